@@ -1,0 +1,97 @@
+"""Coarse alignment of a still block (method.md §3): levelling from the mean specific force, heading
+from the surveyed azimuth of the reference axis, or gyrocompassing where no azimuth is given."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .attitude import tangent_from_up_and_reference
+from .earth import W_IE
+from .site import Site
+
+
+@dataclass(frozen=True)
+class Alignment:
+    """Result of a coarse alignment.
+
+    Attributes:
+        C_bt: attitude body → tangent.
+        azimuth_rad: azimuth of tangent axis 1 (the reference axis' horizontal projection), rad.
+        method: ``"surveyed"`` (azimuth given) or ``"gyrocompass"``.
+        azimuth_sigma_rad: expected 1σ azimuth error from the gyro noise in the window (rad); zero
+            for a surveyed azimuth (its survey error is the site's, not ours). A gyrocompass is also
+            off by ``eps_E / (W_ie cos L)`` for an east gyro bias ``eps_E``, which no still data shows.
+        tilt_sigma_rad: expected 1σ levelling error from accelerometer noise, rad.
+        specific_force_b: mean specific force in the window, m/s².
+        angular_rate_b: mean angular rate in the window, rad/s.
+        seconds: length of the window, s.
+    """
+
+    C_bt: NDArray[np.float64]
+    azimuth_rad: float
+    method: str
+    azimuth_sigma_rad: float
+    tilt_sigma_rad: float
+    specific_force_b: NDArray[np.float64]
+    angular_rate_b: NDArray[np.float64]
+    seconds: float
+
+    @property
+    def up_b(self) -> NDArray[np.float64]:
+        """The local vertical (up) in body axes."""
+        return self.C_bt[2]
+
+
+def _mean_and_sigma(
+    x: NDArray[np.float64], dt: float, blocks: int = 10
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Mean rate of increments ``x`` (per s) and its 1σ from the scatter of ``blocks`` sub-means."""
+    n = x.shape[0]
+    mean = x.sum(axis=0) / (n * dt)
+    m = n // blocks
+    if m < 1:
+        return mean, np.full(3, np.nan)
+    sub = x[: m * blocks].reshape(blocks, m, 3).sum(axis=1) / (m * dt)
+    return mean, sub.std(axis=0, ddof=1) / math.sqrt(blocks)
+
+
+def align(DV: NDArray[np.float64], DTH: NDArray[np.float64], dt: float, site: Site) -> Alignment:
+    """Align on still compensated increments ``DV`` (m/s) and ``DTH`` (rad), shape (n, 3).
+
+    With ``site.azimuth_rad`` set: up from the mean specific force, tangent axis 1 along the
+    horizontal projection of ``site.reference_axis_b``. Without it: gyrocompassing, north from the
+    horizontal part of the mean angular rate. Raises ValueError for data that cannot be aligned.
+    """
+    DV = np.atleast_2d(DV)
+    DTH = np.atleast_2d(DTH)
+    if DV.shape[0] < 10:
+        raise ValueError(f"alignment needs at least 10 samples, got {DV.shape[0]}")
+    f_b, f_sig = _mean_and_sigma(DV, dt)
+    w_b, w_sig = _mean_and_sigma(DTH, dt)
+    g_meas = float(np.linalg.norm(f_b))
+    if not 0.5 * site.g < g_meas < 1.5 * site.g:
+        raise ValueError(
+            f"mean specific force {g_meas:.4f} m/s² is not gravity ({site.g:.4f} m/s²): is the block still?"
+        )
+    up_b = f_b / g_meas
+    tilt_sigma = float(np.sqrt(np.sum(f_sig**2 * (1 - up_b**2)))) / g_meas
+    if site.azimuth_rad is not None:
+        C_bt = tangent_from_up_and_reference(up_b, site.reference_axis_b)
+        return Alignment(C_bt, float(site.azimuth_rad), "surveyed", 0.0, tilt_sigma, f_b, w_b, DV.shape[0] * dt)
+    horiz = W_IE * math.cos(site.latitude_rad)
+    if horiz < 0.2 * W_IE:
+        raise ValueError(
+            f"gyrocompassing is not possible at latitude {math.degrees(site.latitude_rad):.1f}°: give the azimuth"
+        )
+    w_h = w_b - np.dot(w_b, up_b) * up_b
+    north_b = w_h / np.linalg.norm(w_h)
+    east_b = np.cross(north_b, up_b)
+    C_bt = tangent_from_up_and_reference(up_b, site.reference_axis_b)
+    h = C_bt[0]
+    az = math.atan2(float(np.dot(h, east_b)), float(np.dot(h, north_b))) % (2 * math.pi)
+    az_sigma = float(np.sqrt(np.sum((w_sig * east_b) ** 2))) / horiz
+    return Alignment(C_bt, az, "gyrocompass", az_sigma, tilt_sigma, f_b, w_b, DV.shape[0] * dt)

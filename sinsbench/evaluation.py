@@ -1,0 +1,51 @@
+"""Stationary navigation error of a block with and without its pre-launch corrections (eq. 10).
+
+Used by tests, the offline command and the benchmarks: align on a still window just before the
+navigation starts (compensated with the same set the navigation uses, as the flight computer
+would), then navigate and report the radial position error.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .alignment import align
+from .coefficients import CoefficientSet, Corrections
+from .error_model import compensate
+from .navigation import NavSolution, navigate
+from .site import Site
+
+
+def stationary_navigation(
+    dv_raw: NDArray[np.float64],
+    dth_raw: NDArray[np.float64],
+    dt: float,
+    lab: CoefficientSet,
+    site: Site,
+    corrections: Corrections | None,
+    nav_start_s: float,
+    nav_seconds: float,
+    align_seconds: float = 60.0,
+) -> NavSolution:
+    """Navigate ``nav_seconds`` from ``nav_start_s`` after aligning on the ``align_seconds`` before it.
+
+    Args:
+        dv_raw, dth_raw: raw increments of the whole record, m/s and rad, shape (n, 3).
+        dt: sample time, s.
+        lab: stored coefficient set; ``corrections``: pre-launch terms, or None for none.
+        site: the site (its azimuth is used when known, else the block gyrocompasses).
+        nav_start_s, nav_seconds, align_seconds: windows, s from the record start.
+    """
+    a = round((nav_start_s - align_seconds) / dt)
+    s = round(nav_start_s / dt)
+    e = round((nav_start_s + nav_seconds) / dt)
+    if a < 0 or e > dv_raw.shape[0]:
+        raise ValueError(
+            f"the record ({dv_raw.shape[0] * dt:.1f} s) does not hold {align_seconds:g} s of alignment "
+            f"before {nav_start_s:g} s and {nav_seconds:g} s of navigation after it"
+        )
+    DV, DTH = compensate(dv_raw[a:e], dth_raw[a:e], dt, lab, corrections)
+    n_al = s - a
+    al = align(DV[:n_al], DTH[:n_al], dt, site)
+    return navigate(DV[n_al:], DTH[n_al:], dt, al.C_bt, site.w_ie_t(al.azimuth_rad), site.g)

@@ -1,0 +1,195 @@
+"""Scenario and site files (TOML, ``profiles/scenarios/``, ``profiles/sites/``) → simulator specs.
+
+Files are for people, so they use people's units with the unit in the key (``_deg``, ``_ug``,
+``_deg_h``, ``_ppm``); everything is converted to SI here. See ``profiles/scenarios/quiet.toml``
+for a commented example of every key.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from .coefficients import CoefficientSet
+from .resources import find_profile
+from .simulation import BlockSpec, Bump, NoiseModel, Vibration, drifted
+from .site import Site
+from .tomlcheck import ConfigError, Table, load_toml
+from .units import DEG, DEG_PER_H, DEG_PER_SQRT_H, PPM, UG, UG_PER_SQRT_HZ
+
+RATES_HZ = (100, 200, 400, 1000)
+"""Sample rates a SINS-R1 offers (ICD §1)."""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A named simulated session.
+
+    Attributes:
+        name, description: for people.
+        spec: the block physics.
+        seed: random seed of the power-up.
+        duration_s: length of the record, s.
+        align_seconds: alignment window at the start, s.
+    """
+
+    name: str
+    description: str
+    spec: BlockSpec
+    seed: int
+    duration_s: float
+    align_seconds: float
+
+
+def read_site(t: Table) -> Site:
+    """A site from a ``[site]`` table or a site file's top level."""
+    lat = t.number("latitude_deg", lo=-90.0, hi=90.0, unit="°")
+    height = t.number("height_m", 0.0, lo=-500.0, hi=10000.0, unit="m")
+    az = t.number("azimuth_deg", None, lo=-360.0, hi=360.0, unit="°")
+    ref = t.axis("reference_axis", "+X")
+    g = t.number("gravity_m_s2", None, lo=9.7, hi=9.9, unit="m/s²")
+    return Site(lat * DEG, height, None if az is None else az * DEG, ref, g)
+
+
+def load_site(path: str | Path) -> Site:
+    """A site file (``profiles/sites/*.toml``), by path or shipped name."""
+    p = find_profile("sites", str(path))
+    t = Table(load_toml(p), str(p))
+    t.string("name", "")
+    t.string("description", "")
+    site = read_site(t)
+    t.finish()
+    return site
+
+
+def load_coefficients(path: str | Path) -> CoefficientSet:
+    """A coefficient-set file, by path or shipped name (``profiles/coefficients/``)."""
+    p = find_profile("coefficients", str(path))
+    try:
+        return CoefficientSet.from_toml(p.read_text(), str(p))
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+
+
+def _read_noise(t: Table | None) -> NoiseModel:
+    if t is None:
+        return NoiseModel()
+    nm = NoiseModel(
+        accel_vrw=t.number("accel_vrw_ug_per_sqrt_hz", 0.0, lo=0, hi=1e4, unit="µg/√Hz") * UG_PER_SQRT_HZ,
+        gyro_arw=t.number("gyro_arw_deg_per_sqrt_h", 0.0, lo=0, hi=10, unit="°/√h") * DEG_PER_SQRT_H,
+        accel_bias_instability=t.number("accel_bias_instability_ug", 0.0, lo=0, hi=1e4, unit="µg") * UG,
+        accel_bias_tau=t.number("accel_bias_tau_s", 300.0, lo=1e-3, hi=1e7, unit="s"),
+        gyro_bias_instability=t.number("gyro_bias_instability_deg_h", 0.0, lo=0, hi=100, unit="°/h") * DEG_PER_H,
+        gyro_bias_tau=t.number("gyro_bias_tau_s", 300.0, lo=1e-3, hi=1e7, unit="s"),
+        accel_turn_on=t.number("accel_turn_on_ug", 0.0, lo=0, hi=1e4, unit="µg") * UG,
+        gyro_turn_on=t.number("gyro_turn_on_deg_h", 0.0, lo=0, hi=100, unit="°/h") * DEG_PER_H,
+    )
+    t.finish()
+    return nm
+
+
+def _read_drift(t: Table | None, lab: CoefficientSet) -> CoefficientSet:
+    if t is None:
+        return lab
+    z = [0.0, 0.0, 0.0]
+    true = drifted(
+        lab,
+        accel_bias=t.vector("accel_bias_ug", 3, z, lo=-5e4, hi=5e4, unit="µg") * UG,
+        gyro_bias=t.vector("gyro_bias_deg_h", 3, z, lo=-200, hi=200, unit="°/h") * DEG_PER_H,
+        accel_scale_pos=t.vector("accel_scale_pos_ppm", 3, z, lo=-5e4, hi=5e4, unit="ppm") * PPM,
+        accel_scale_neg=t.vector("accel_scale_neg_ppm", 3, z, lo=-5e4, hi=5e4, unit="ppm") * PPM,
+        gyro_scale_pos=t.vector("gyro_scale_pos_ppm", 3, z, lo=-5e4, hi=5e4, unit="ppm") * PPM,
+        gyro_scale_neg=t.vector("gyro_scale_neg_ppm", 3, z, lo=-5e4, hi=5e4, unit="ppm") * PPM,
+    )
+    t.finish()
+    return true
+
+
+def _read_stored(t: Table | None, lab: CoefficientSet) -> CoefficientSet:
+    if t is None:
+        return lab
+    fa = t.vector("accel_bias_factor", 3, [1.0, 1.0, 1.0], lo=-10, hi=10)
+    fg = t.vector("gyro_bias_factor", 3, [1.0, 1.0, 1.0], lo=-10, hi=10)
+    t.finish()
+    return CoefficientSet(
+        replace(lab.accel, bias=lab.accel.bias * fa), replace(lab.gyro, bias=lab.gyro.bias * fg), lab.F
+    )
+
+
+def _read_vibration(t: Table) -> Vibration:
+    band = t.vector("band_hz", 2, lo=0.0, hi=1e4, unit="Hz")
+    if band[1] <= band[0]:
+        raise ConfigError(f"{t.source}: key '{t.path}band_hz' must be [low, high] with low < high, got {list(band)}")
+    v = Vibration(
+        axis_b=t.axis("axis"),
+        psd_g2_per_hz=t.number("psd_g2_per_hz", lo=0.0, hi=10.0, unit="g²/Hz"),
+        band_hz=(float(band[0]), float(band[1])),
+        start_s=t.number("start_s", lo=0.0, unit="s"),
+        duration_s=t.number("duration_s", lo=0.0, unit="s"),
+    )
+    t.finish()
+    return v
+
+
+def _read_bump(t: Table) -> Bump:
+    b = Bump(
+        time_s=t.number("time_s", lo=0.0, unit="s"),
+        axis_b=t.axis("axis"),
+        peak_m_s2=t.number("peak_m_s2", lo=0.0, hi=1e3, unit="m/s²"),
+        duration_s=t.number("duration_s", lo=1e-3, hi=10.0, unit="s"),
+        rotation_rad=t.number("rotation_deg", 0.0, lo=-90, hi=90, unit="°") * DEG,
+        rotation_axis_b=t.axis("rotation_axis", "+Z"),
+    )
+    t.finish()
+    return b
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """A scenario by shipped name (``quiet``, ``paper-test-2``, …) or by path."""
+    p = find_profile("scenarios", str(name_or_path))
+    t = Table(load_toml(p), str(p))
+    name = t.string("name", p.stem)
+    description = t.string("description", "")
+    seed = t.integer("seed", 1, lo=0)
+    rate = t.integer("rate_hz", 200)
+    if rate not in RATES_HZ:
+        raise ConfigError(
+            f"{p}: key 'rate_hz' = {rate} is not a SINS-R1 rate (one of {', '.join(map(str, RATES_HZ))} Hz)"
+        )
+    duration = t.number("duration_s", 240.0, lo=1.0, hi=3600.0, unit="s")
+    align_s = t.number("align_s", 60.0, lo=1.0, hi=duration, unit="s")
+    coeffs_name = t.string("coefficients", "sins-r1-lab")
+    try:
+        beside = p.parent / coeffs_name  # a file next to the scenario, else a shipped name
+        lab = load_coefficients(beside if beside.suffix == ".toml" and beside.exists() else coeffs_name)
+    except FileNotFoundError as exc:
+        raise ConfigError(f"{p}: key 'coefficients': {exc}") from None
+    site_t = t.table("site")
+    assert site_t is not None
+    site = read_site(site_t)
+    site_t.finish()
+    if site.azimuth_rad is None:
+        raise ConfigError(f"{p}: key 'site.azimuth_deg' is missing: a simulated block needs its true azimuth")
+    att = t.table("attitude")
+    assert att is not None
+    up_b = att.axis("up")
+    att.finish()
+    true = _read_drift(t.table("drift", required=False), lab)
+    stored = _read_stored(t.table("stored", required=False), lab)
+    noise = _read_noise(t.table("noise", required=False))
+    vibrations = tuple(_read_vibration(v) for v in t.tables("vibration"))
+    bumps = tuple(_read_bump(b) for b in t.tables("bump"))
+    t.finish()
+    try:
+        spec = BlockSpec(site, up_b, stored, true, noise, float(rate), vibrations, bumps)
+        _ = spec.C_bt
+    except ValueError as exc:
+        raise ConfigError(f"{p}: {exc}") from None
+    return Scenario(name, description, spec, seed, duration, align_s)
+
+
+def known_scenarios() -> list[str]:
+    """Names of the shipped scenarios."""
+    from .resources import list_profiles
+
+    return [f.stem for f in list_profiles("scenarios")]

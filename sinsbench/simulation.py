@@ -1,0 +1,342 @@
+"""The simulated block's physics: what a SINS-R1 standing on its launcher reads, in raw counts.
+
+Given the site, the block's true attitude, the coefficient set stored in it (``lab``) and its
+*true* coefficient set (the lab set after drift), :func:`simulate` produces the raw increment
+counts the real block would stream (ICD §1): Earth rate and gravity through the true attitude,
+white noise (velocity and angle random walk), bias instability (first-order Gauss–Markov), a
+turn-on bias drawn per power-up, random vibration along a body axis from a flat PSD band, bumps
+(a translational jolt and an optional permanent turn), the exact inverse of the error model with
+the true coefficients, and quantization with carry. Everything is vectorised over samples and
+deterministic for a given seed.
+
+Simplifications (the increments are formed per sample from rates at the sample, no coning or
+sculling; vibration is generated at the sample rate and band-limited below 0.45 × the sample
+rate, so its rectification through unequal ``S+``/``S-`` happens per sample) are the simulator's,
+not the block's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.signal import lfilter
+
+from .attitude import rotation_matrix, tangent_from_up_and_reference
+from .coefficients import CoefficientSet, Corrections
+from .earth import gravity_t
+from .error_model import compensate_accel, compensate_gyro, raw_from_true
+from .site import Site
+from .units import G0
+
+DV_LSB = 1e-6
+"""SINS-R1 velocity increment LSB, m/s (ICD §1)."""
+DTH_LSB = 1e-9
+"""SINS-R1 angle increment LSB, rad (ICD §1)."""
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """Sensor noise, SI.
+
+    Attributes:
+        accel_vrw: velocity random walk, m/s/√s.
+        gyro_arw: angle random walk, rad/√s.
+        accel_bias_instability: 1σ of the accelerometer Gauss–Markov bias, m/s².
+        accel_bias_tau: its correlation time, s.
+        gyro_bias_instability: 1σ of the gyro Gauss–Markov bias, rad/s.
+        gyro_bias_tau: its correlation time, s.
+        accel_turn_on: 1σ of the accelerometer turn-on bias, drawn once per power-up, m/s².
+        gyro_turn_on: 1σ of the gyro turn-on bias, rad/s.
+    """
+
+    accel_vrw: float = 0.0
+    gyro_arw: float = 0.0
+    accel_bias_instability: float = 0.0
+    accel_bias_tau: float = 300.0
+    gyro_bias_instability: float = 0.0
+    gyro_bias_tau: float = 300.0
+    accel_turn_on: float = 0.0
+    gyro_turn_on: float = 0.0
+
+
+@dataclass(frozen=True)
+class Vibration:
+    """Random vibration along one body axis: flat acceleration PSD over a band.
+
+    Attributes:
+        axis_b: body direction of the vibration (unit vector).
+        psd_g2_per_hz: one-sided acceleration PSD, g²/Hz.
+        band_hz: (low, high) edges of the band, Hz.
+        start_s, duration_s: when it acts, s from power-up.
+    """
+
+    axis_b: NDArray[np.float64]
+    psd_g2_per_hz: float
+    band_hz: tuple[float, float]
+    start_s: float
+    duration_s: float
+
+    @property
+    def rms_m_s2(self) -> float:
+        """RMS acceleration of the band, m/s² (before clipping to the sample rate's band)."""
+        return G0 * float(np.sqrt(self.psd_g2_per_hz * (self.band_hz[1] - self.band_hz[0])))
+
+
+@dataclass(frozen=True)
+class Bump:
+    """A knock during the countdown: one full sine period of acceleration along ``axis_b`` (net
+    velocity change zero) and an optional permanent turn of ``rotation_rad`` about
+    ``rotation_axis_b`` over the same ``duration_s``.
+
+    Attributes:
+        time_s: start, s from power-up.
+        axis_b: body direction of the jolt (unit vector).
+        peak_m_s2: peak acceleration, m/s².
+        duration_s: length, s.
+        rotation_rad: permanent attitude change, rad.
+        rotation_axis_b: body axis of that turn (unit vector).
+    """
+
+    time_s: float
+    axis_b: NDArray[np.float64]
+    peak_m_s2: float
+    duration_s: float
+    rotation_rad: float = 0.0
+    rotation_axis_b: NDArray[np.float64] = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
+
+
+@dataclass(frozen=True)
+class BlockSpec:
+    """Everything the physics needs.
+
+    Attributes:
+        site: the site, with the true azimuth of the reference axis.
+        up_b: the true local vertical (up) in body axes.
+        lab: the coefficient set stored in the block (what a host compensates with).
+        true: the block's true coefficient set (lab + drift).
+        noise: sensor noise.
+        rate_hz: sample rate, Hz.
+        vibrations, bumps: disturbances.
+        dv_lsb, dth_lsb: count LSBs, m/s and rad.
+        temperature_c: block temperature, °C.
+    """
+
+    site: Site
+    up_b: NDArray[np.float64]
+    lab: CoefficientSet
+    true: CoefficientSet
+    noise: NoiseModel = field(default_factory=NoiseModel)
+    rate_hz: float = 200.0
+    vibrations: tuple[Vibration, ...] = ()
+    bumps: tuple[Bump, ...] = ()
+    dv_lsb: float = DV_LSB
+    dth_lsb: float = DTH_LSB
+    temperature_c: float = 25.0
+
+    @property
+    def dt(self) -> float:
+        """Sample time, s."""
+        return 1.0 / self.rate_hz
+
+    @property
+    def C_bt(self) -> NDArray[np.float64]:
+        """True initial attitude, body → tangent."""
+        return tangent_from_up_and_reference(self.up_b, self.site.reference_axis_b)
+
+
+@dataclass(frozen=True)
+class SimRecord:
+    """A simulated power-up.
+
+    Attributes:
+        dt: sample time, s.
+        dv_counts, dth_counts: raw increment counts, int64, shape (n, 3).
+        dv_lsb, dth_lsb: LSBs, m/s and rad.
+        C_bt: true attitude at each sample, shape (n, 3, 3) (constant unless a bump turns it).
+        turn_on: this power-up's turn-on biases (``f_b`` m/s², ``g_b`` rad/s).
+        truth: the corrections a still-pose estimate should find: the additive terms that make the
+            lab compensation of the still block's noise-free readings equal the truth (drift of
+            biases, scale factors and misalignments as seen in this pose, plus the turn-on bias).
+        gm_bias: the Gauss–Markov bias histories (m/s², rad/s), shape (n, 3) each.
+        temperature_c: block temperature, °C.
+    """
+
+    dt: float
+    dv_counts: NDArray[np.int64]
+    dth_counts: NDArray[np.int64]
+    dv_lsb: float
+    dth_lsb: float
+    C_bt: NDArray[np.float64]
+    turn_on: Corrections
+    truth: Corrections
+    gm_accel: NDArray[np.float64]
+    gm_gyro: NDArray[np.float64]
+    temperature_c: float
+
+    @property
+    def n(self) -> int:
+        """Number of samples."""
+        return self.dv_counts.shape[0]
+
+    @property
+    def dv_raw(self) -> NDArray[np.float64]:
+        """Raw velocity increments, m/s."""
+        return self.dv_counts * self.dv_lsb
+
+    @property
+    def dth_raw(self) -> NDArray[np.float64]:
+        """Raw angle increments, rad."""
+        return self.dth_counts * self.dth_lsb
+
+    @property
+    def time_us(self) -> NDArray[np.int64]:
+        """Block time at each sample, µs from power-up (not wrapped)."""
+        return np.round(np.arange(1, self.n + 1) * self.dt * 1e6).astype(np.int64)
+
+
+def quantize_with_carry(x: NDArray[np.float64], lsb: float) -> NDArray[np.int64]:
+    """Whole counts of increments ``x`` with the remainder carried to the next sample (ICD §1):
+    the running sum of the counts never differs from the exact running sum by more than ½ LSB."""
+    cum = np.floor(np.cumsum(x / lsb, axis=0) + 0.5)
+    out = np.diff(cum, axis=0, prepend=np.zeros((1, *x.shape[1:])))
+    return out.astype(np.int64)
+
+
+def _gauss_markov(rng: np.random.Generator, n: int, dt: float, sigma: float, tau: float) -> NDArray[np.float64]:
+    """(n, 3) first-order Gauss–Markov process of stationary 1σ ``sigma``, correlation time ``tau`` (s)."""
+    if sigma <= 0.0 or n == 0:
+        return np.zeros((n, 3))
+    phi = np.exp(-dt / tau)
+    w = rng.standard_normal((n, 3)) * sigma * np.sqrt(1.0 - phi**2)
+    x0 = rng.standard_normal(3) * sigma
+    return lfilter([1.0], [1.0, -phi], w, axis=0, zi=(phi * x0)[None, :])[0]
+
+
+def _band_noise(
+    rng: np.random.Generator, n: int, dt: float, band: tuple[float, float], rms: float
+) -> NDArray[np.float64]:
+    """Gaussian noise of RMS ``rms`` with a flat spectrum over ``band`` (Hz), clipped to 0.45/dt."""
+    if n < 4 or rms <= 0:
+        return np.zeros(n)
+    lo, hi = band
+    nyq = 0.45 / dt
+    hi_c = min(hi, nyq)
+    if hi_c <= lo:
+        return np.zeros(n)
+    spec = np.fft.rfft(rng.standard_normal(n))
+    f = np.fft.rfftfreq(n, dt)
+    spec[(f < lo) | (f > hi_c)] = 0.0
+    x = np.fft.irfft(spec, n)
+    s = x.std()
+    # Keep the PSD level: only the part of the band below the clip survives.
+    return x * (rms * np.sqrt((hi_c - lo) / (hi - lo)) / s) if s > 0 else x
+
+
+def _window(n: int, dt: float, start_s: float, duration_s: float) -> slice:
+    a = int(np.clip(round(start_s / dt), 0, n))
+    b = int(np.clip(round((start_s + duration_s) / dt), 0, n))
+    return slice(a, b)
+
+
+def still_truth(spec: BlockSpec, C_bt: NDArray[np.float64], turn_on: Corrections) -> Corrections:
+    """The corrections that make the lab compensation exact for the block still at ``C_bt``."""
+    dt = spec.dt
+    site = spec.site
+    DV = (C_bt.T @ np.array([0.0, 0.0, site.g]) * dt)[None]
+    DTH = (C_bt.T @ site.w_ie_t() * dt)[None]
+    dv, dth = raw_from_true(DV, DTH, dt, spec.true, turn_on)
+    f_b = (DV - compensate_accel(dv, dt, spec.lab)) / dt
+    g_b = (DTH - compensate_gyro(dth, DV, dt, spec.lab)) / dt
+    return Corrections(f_b[0], g_b[0])
+
+
+def simulate(spec: BlockSpec, duration_s: float, seed: int) -> SimRecord:
+    """Simulate one power-up of ``duration_s`` seconds; the same seed gives the same counts."""
+    if spec.site.azimuth_rad is None:
+        raise ValueError("the simulator needs the true azimuth of the site")
+    rng = np.random.default_rng(seed)
+    dt = spec.dt
+    n = round(duration_s / dt)
+    noise = spec.noise
+    site = spec.site
+    C0 = spec.C_bt
+    w_ie_t = site.w_ie_t()
+    f_t = -gravity_t(site.g)  # specific force of a still block, tangent frame
+
+    turn_on = Corrections(rng.standard_normal(3) * noise.accel_turn_on, rng.standard_normal(3) * noise.gyro_turn_on)
+
+    # Attitude history and kinematic increments.
+    dtheta_body = np.zeros((n, 3))  # body rotation relative to the Earth, rad per sample
+    accel_extra = np.zeros((n, 3))  # non-gravitational acceleration, body, m/s²
+    C = np.broadcast_to(C0, (n, 3, 3))
+    turning = [b for b in spec.bumps if b.rotation_rad != 0.0]
+    if turning:
+        C = np.array(C)
+    for bump in sorted(spec.bumps, key=lambda b: b.time_s):
+        s = _window(n, dt, bump.time_s, bump.duration_s)
+        tau = (np.arange(s.start, s.stop) * dt - bump.time_s) / bump.duration_s
+        accel_extra[s] += bump.peak_m_s2 * np.sin(2 * np.pi * tau)[:, None] * bump.axis_b
+        if bump.rotation_rad != 0.0:
+            theta = np.zeros(n)
+            theta[s] = bump.rotation_rad * (tau - np.sin(2 * np.pi * tau) / (2 * np.pi))
+            theta[s.stop :] = bump.rotation_rad
+            dtheta_body += np.diff(theta, prepend=0.0)[:, None] * bump.rotation_axis_b
+            C = C @ rotation_matrix(theta[:, None] * bump.rotation_axis_b)
+    for vib in spec.vibrations:
+        s = _window(n, dt, vib.start_s, vib.duration_s)
+        a = _band_noise(rng, s.stop - s.start, dt, vib.band_hz, vib.rms_m_s2)
+        accel_extra[s] += a[:, None] * vib.axis_b
+
+    CT = np.swapaxes(C, 1, 2)
+    DV = (CT @ f_t + accel_extra) * dt
+    DTH = (CT @ w_ie_t) * dt + dtheta_body
+
+    # Sensor noise, in the compensated (SI) domain.
+    gm_a = _gauss_markov(rng, n, dt, noise.accel_bias_instability, noise.accel_bias_tau)
+    gm_g = _gauss_markov(rng, n, dt, noise.gyro_bias_instability, noise.gyro_bias_tau)
+    DV_sensed = DV + gm_a * dt + rng.standard_normal((n, 3)) * (noise.accel_vrw * np.sqrt(dt))
+    DTH_sensed = DTH + gm_g * dt + rng.standard_normal((n, 3)) * (noise.gyro_arw * np.sqrt(dt))
+
+    dv, dth = raw_from_true(DV_sensed, DTH_sensed, dt, spec.true, turn_on)
+    return SimRecord(
+        dt=dt,
+        dv_counts=quantize_with_carry(dv, spec.dv_lsb),
+        dth_counts=quantize_with_carry(dth, spec.dth_lsb),
+        dv_lsb=spec.dv_lsb,
+        dth_lsb=spec.dth_lsb,
+        C_bt=C,
+        turn_on=turn_on,
+        truth=still_truth(spec, C0, turn_on),
+        gm_accel=gm_a,
+        gm_gyro=gm_g,
+        temperature_c=spec.temperature_c,
+    )
+
+
+def drifted(
+    lab: CoefficientSet,
+    accel_bias: NDArray[np.float64] | None = None,
+    gyro_bias: NDArray[np.float64] | None = None,
+    accel_scale_pos: NDArray[np.float64] | None = None,
+    accel_scale_neg: NDArray[np.float64] | None = None,
+    gyro_scale_pos: NDArray[np.float64] | None = None,
+    gyro_scale_neg: NDArray[np.float64] | None = None,
+) -> CoefficientSet:
+    """``lab`` plus a drift: additive biases (m/s², rad/s) and relative scale-factor changes."""
+    a, g = lab.accel, lab.gyro
+    z = np.zeros(3)
+    a = replace(
+        a,
+        bias=a.bias + (z if accel_bias is None else accel_bias),
+        scale_pos=a.scale_pos * (1 + (z if accel_scale_pos is None else accel_scale_pos)),
+        scale_neg=a.scale_neg * (1 + (z if accel_scale_neg is None else accel_scale_neg)),
+    )
+    g = replace(
+        g,
+        bias=g.bias + (z if gyro_bias is None else gyro_bias),
+        scale_pos=g.scale_pos * (1 + (z if gyro_scale_pos is None else gyro_scale_pos)),
+        scale_neg=g.scale_neg * (1 + (z if gyro_scale_neg is None else gyro_scale_neg)),
+    )
+    return CoefficientSet(a, g, lab.F)

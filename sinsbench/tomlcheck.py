@@ -1,0 +1,150 @@
+"""Checked reading of TOML files that people write (profiles, sites, scenarios).
+
+Every error names the file, the key (as a dotted path) and what was expected, and unknown keys are
+refused, so a typo is caught instead of silently ignored.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .attitude import parse_axis
+
+
+class ConfigError(ValueError):
+    """A file a person wrote is malformed; the message names the file and the key."""
+
+
+def load_toml(path: str | Path) -> dict[str, Any]:
+    """Parse a TOML file; a missing or unparsable file raises :class:`ConfigError`."""
+    p = Path(path)
+    try:
+        with p.open("rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: no such file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML: {exc}") from None
+
+
+_MISSING = object()
+
+
+class Table:
+    """A TOML table read with checks. ``source`` is the file, ``path`` the dotted key prefix."""
+
+    def __init__(self, data: dict[str, Any], source: str, path: str = "") -> None:
+        self.data = data
+        self.source = source
+        self.path = path
+        self.used: set[str] = set()
+
+    def _where(self, key: str) -> str:
+        return f"{self.source}: key '{self.path}{key}'"
+
+    def _get(self, key: str, default: Any) -> Any:
+        self.used.add(key)
+        if key in self.data:
+            return self.data[key]
+        if default is _MISSING:
+            close = difflib.get_close_matches(key, [k for k in self.data if isinstance(k, str)], n=1)
+            hint = f" (found '{self.path}{close[0]}': a typo?)" if close else ""
+            raise ConfigError(f"{self._where(key)} is missing{hint}")
+        return default
+
+    def has(self, key: str) -> bool:
+        """Whether ``key`` is present."""
+        return key in self.data
+
+    def number(
+        self, key: str, default: Any = _MISSING, lo: float = -math.inf, hi: float = math.inf, unit: str = ""
+    ) -> float:
+        """A finite number in ``[lo, hi]``."""
+        v = self._get(key, default)
+        if v is None:
+            return v
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ConfigError(f"{self._where(key)} must be a number{(' in ' + unit) if unit else ''}, got {v!r}")
+        if not lo <= v <= hi:
+            raise ConfigError(f"{self._where(key)} = {v} {unit} is outside [{lo:g}, {hi:g}]".replace("  ", " "))
+        return float(v)
+
+    def integer(self, key: str, default: Any = _MISSING, lo: int = -(2**63), hi: int = 2**63 - 1) -> int:
+        """An integer in ``[lo, hi]``."""
+        v = self._get(key, default)
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise ConfigError(f"{self._where(key)} must be an integer, got {v!r}")
+        if not lo <= v <= hi:
+            raise ConfigError(f"{self._where(key)} = {v} is outside [{lo}, {hi}]")
+        return v
+
+    def string(self, key: str, default: Any = _MISSING) -> str:
+        """A string."""
+        v = self._get(key, default)
+        if not isinstance(v, str):
+            raise ConfigError(f"{self._where(key)} must be a string, got {v!r}")
+        return v
+
+    def vector(
+        self, key: str, n: int = 3, default: Any = _MISSING, lo: float = -math.inf, hi: float = math.inf, unit: str = ""
+    ) -> NDArray[np.float64]:
+        """A list of ``n`` finite numbers, each in ``[lo, hi]``."""
+        v = self._get(key, default)
+        if isinstance(v, np.ndarray):
+            return v
+        ok = (
+            isinstance(v, list)
+            and len(v) == n
+            and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)
+        )
+        if not ok:
+            raise ConfigError(
+                f"{self._where(key)} must be a list of {n} numbers{(' in ' + unit) if unit else ''}, got {v!r}"
+            )
+        arr = np.array(v, dtype=float)
+        if np.any(arr < lo) or np.any(arr > hi):
+            raise ConfigError(f"{self._where(key)} = {v} has values outside [{lo:g}, {hi:g}] {unit}".rstrip())
+        return arr
+
+    def axis(self, key: str, default: Any = _MISSING) -> NDArray[np.float64]:
+        """A signed body axis (``"+X"``, ``"-Z"``) or a list of three numbers, as a unit vector."""
+        v = self._get(key, default)
+        if isinstance(v, str):
+            try:
+                return parse_axis(v)
+            except ValueError as exc:
+                raise ConfigError(f"{self._where(key)}: {exc}") from None
+        vec = self.vector(key, 3)
+        norm = float(np.linalg.norm(vec))
+        if norm == 0:
+            raise ConfigError(f"{self._where(key)} must not be the zero vector")
+        return vec / norm
+
+    def table(self, key: str, required: bool = True) -> Table | None:
+        """A sub-table, or None when it is optional and absent."""
+        v = self._get(key, _MISSING if required else None)
+        if v is None:
+            return None
+        if not isinstance(v, dict):
+            raise ConfigError(f"{self._where(key)} must be a table, got {v!r}")
+        return Table(v, self.source, f"{self.path}{key}.")
+
+    def tables(self, key: str) -> list[Table]:
+        """An array of tables (``[[key]]``), possibly empty."""
+        v = self._get(key, [])
+        if not isinstance(v, list) or not all(isinstance(x, dict) for x in v):
+            raise ConfigError(f"{self._where(key)} must be an array of tables ([[{key}]])")
+        return [Table(x, self.source, f"{self.path}{key}[{i}].") for i, x in enumerate(v)]
+
+    def finish(self) -> None:
+        """Refuse keys nobody read (typos, keys of another version)."""
+        unknown = sorted(set(self.data) - self.used)
+        if unknown:
+            raise ConfigError(f"{self.source}: unknown key '{self.path}{unknown[0]}'")

@@ -1,0 +1,76 @@
+"""Earth model and attitude helpers."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from sinsbench.attitude import (
+    parse_axis,
+    prefix_products,
+    rotation_matrix,
+    rotation_vector,
+    tangent_from_up_and_reference,
+)
+from sinsbench.earth import W_IE, earth_rate_t, normal_gravity, north_east_t
+
+
+def test_normal_gravity_reference_values() -> None:
+    """WGS-84 (NIMA TR8350.2): 9.7803253359 at the equator, 9.8321849378 at the poles, m/s²."""
+    assert normal_gravity(0.0) == pytest.approx(9.7803253359, abs=1e-10)
+    assert normal_gravity(math.pi / 2) == pytest.approx(9.8321849378, abs=1e-9)
+    # free-air gradient near the surface ≈ -3.086e-6 s⁻² at 45°
+    grad = (normal_gravity(math.radians(45), 1000.0) - normal_gravity(math.radians(45), 0.0)) / 1000.0
+    assert grad == pytest.approx(-3.086e-6, rel=2e-3)
+
+
+@pytest.mark.parametrize("az_deg", [0.0, 47.0, 90.0, 200.0])
+def test_earth_rate_points_north_and_up(az_deg: float) -> None:
+    lat, az = math.radians(35.0), math.radians(az_deg)
+    w = earth_rate_t(lat, az)
+    north, east = north_east_t(az)
+    assert np.linalg.norm(w) == pytest.approx(W_IE)
+    assert np.dot(w, north) == pytest.approx(W_IE * math.cos(lat))
+    assert np.dot(w, east) == pytest.approx(0.0, abs=1e-20)
+    assert np.cross(east, north) == pytest.approx([0, 0, 1])  # east × north = up: right-handed
+
+
+def test_rotation_matrix_matches_scipy_and_inverts() -> None:
+    rng = np.random.default_rng(1)
+    phi = np.vstack([rng.normal(size=(20, 3)), rng.normal(size=(20, 3)) * 1e-7])
+    R = rotation_matrix(phi)
+    assert np.allclose(R, Rotation.from_rotvec(phi).as_matrix(), atol=1e-15)
+    for p, r in zip(phi[:5], R[:5], strict=True):
+        assert np.allclose(rotation_vector(r), p, atol=1e-12)
+
+
+def test_prefix_products_equal_a_loop() -> None:
+    rng = np.random.default_rng(2)
+    R = rotation_matrix(rng.normal(size=(1000, 3)) * 0.1)
+    P = prefix_products(R)
+    ref = np.eye(3)
+    for k in range(1000):
+        ref = ref @ R[k]
+        if k in (0, 1, 2, 511, 512, 999):
+            assert np.allclose(P[k], ref, atol=1e-12)
+
+
+def test_tangent_frame_from_up_and_reference() -> None:
+    C = tangent_from_up_and_reference([0.1, 0.2, 0.97], parse_axis("+X"))
+    assert np.allclose(C @ C.T, np.eye(3), atol=1e-15) and np.linalg.det(C) == pytest.approx(1.0)
+    up = np.array([0.1, 0.2, 0.97]) / np.linalg.norm([0.1, 0.2, 0.97])
+    assert np.allclose(C[2], up)
+    assert (C @ [1.0, 0, 0])[1] == pytest.approx(0.0, abs=1e-15)  # +X projects onto axis 1...
+    assert (C @ [1.0, 0, 0])[0] > 0  # ...positively
+    with pytest.raises(ValueError, match="vertical"):
+        tangent_from_up_and_reference([1.0, 0, 0], parse_axis("-X"))
+
+
+def test_parse_axis() -> None:
+    assert list(parse_axis("-y")) == [0, -1, 0]
+    assert list(parse_axis("Z")) == [0, 0, 1]
+    with pytest.raises(ValueError, match="not a body axis"):
+        parse_axis("+W")

@@ -1,0 +1,102 @@
+"""Shipped scenarios and sites, checked file reading, the CLI, and the wheel's contents."""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sinsbench.cli import EXIT_CONFIG, EXIT_OK, main
+from sinsbench.scenarios import known_scenarios, load_scenario, load_site
+from sinsbench.tomlcheck import ConfigError
+from sinsbench.units import DEG_PER_H
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_the_shipped_scenarios_load_and_mean_what_they_say() -> None:
+    assert {"quiet", "paper-test-2", "paper-test-3"} <= set(known_scenarios())
+    t2 = load_scenario("paper-test-2")
+    assert len(t2.spec.vibrations) == 1 and list(t2.spec.vibrations[0].axis_b) == [1, 0, 0]
+    t3 = load_scenario("paper-test-3")
+    stored, true = t3.spec.lab.gyro.bias, t3.spec.true.gyro.bias
+    assert stored[1] == pytest.approx(1.7 * -2.77 * DEG_PER_H, rel=1e-6)  # stored Y bias raised by 70 %
+    assert true[1] == pytest.approx(-2.77 * DEG_PER_H, rel=1e-6)  # the block itself unchanged
+    assert list(t3.spec.vibrations[0].axis_b) == [0, 1, 0]
+    assert load_site("example-range").azimuth_rad == pytest.approx(np.radians(47.0))
+
+
+def write(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / "s.toml"
+    p.write_text(text)
+    return p
+
+
+BASE = (ROOT / "profiles" / "scenarios" / "quiet.toml").read_text()
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        ("height_m = 1190.0", "height_m = 1190.0\nheigth = 3", r"unknown key 'site\.heigth'"),
+        ("latitude_deg = 35.69", "latitude_deg = 95.0", r"site\.latitude_deg' = 95.0 ° is outside \[-90, 90\]"),
+        ("latitude_deg = 35.69", "", r"site\.latitude_deg' is missing"),
+        ("latitude_deg = 35.69", 'latitude_deg = "north"', r"site\.latitude_deg' must be a number"),
+        ("latitude_deg = 35.69", "latitude_dg = 35.69", r"'site\.latitude_deg' is missing \(found 'site\.latitude_dg': a typo\?\)"),
+        ("rate_hz = 200 ", "rate_hz = -200 ", r"'rate_hz' = -200 is not a SINS-R1 rate"),
+        ('up = "+X"', 'up = "+W"', r"attitude\.up'.*not a body axis"),
+        ("gyro_bias_deg_h = [1.2, -1.8, 0.9]", "gyro_bias_deg_h = [1.2, -1.8]", r"drift\.gyro_bias_deg_h' must be a list"),
+        ('reference_axis = "+Y"', 'reference_axis = "+X"', r"reference axis \+X is within 5° of the vertical"),
+        ('coefficients = "sins-r1-lab"', 'coefficients = "nope"', r"'coefficients'.*no coefficient named 'nope'"),
+    ],
+)
+def test_a_malformed_scenario_names_file_and_key(tmp_path: Path, old: str, new: str, message: str) -> None:
+    assert old in BASE
+    p = write(tmp_path, BASE.replace(old, new, 1))
+    with pytest.raises(ConfigError, match=message) as info:
+        load_scenario(p)
+    assert str(p) in str(info.value)
+
+
+def test_cli_offline_json_reports_corrections_against_truth(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["offline", "quiet", "--json"]) == EXIT_OK
+    doc = json.loads(capsys.readouterr().out)
+    f, g = doc["corrections"]["f_b"], doc["corrections"]["g_b"]
+    assert f["observable"] == [True, False, False] and all(g["observable"])
+    for key in ("value_rad_s", "sigma_rad_s", "truth_rad_s"):
+        assert len(g[key]) == 3
+    z = (np.array(g["value_rad_s"]) - g["truth_rad_s"]) / np.array(g["sigma_rad_s"])
+    assert np.all(np.abs(z) < 5)
+    nav = doc["navigation_radial_error_m"]
+    assert nav["with corrections"] < nav["lab set only"]
+
+
+def test_cli_table_and_errors(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    assert main(["offline", "quiet"]) == EXIT_OK
+    out = capsys.readouterr().out
+    assert "f_b X" in out and "°/h" in out and "mg" in out
+    assert main(["offline", "no-such-scenario"]) == EXIT_CONFIG
+    assert "no scenario named 'no-such-scenario'" in capsys.readouterr().err
+    bad = write(tmp_path, BASE.replace("latitude_deg = 35.69", "latitude_deg = 95.0"))
+    assert main(["offline", str(bad)]) == EXIT_CONFIG
+    assert "latitude_deg" in capsys.readouterr().err
+    assert main(["scenarios"]) == EXIT_OK
+    assert "paper-test-3" in capsys.readouterr().out
+
+
+def test_the_wheel_carries_the_packages_and_the_profiles(tmp_path: Path) -> None:
+    from hatchling.builders.wheel import WheelBuilder
+
+    wheel = Path(next(iter(WheelBuilder(str(ROOT)).build(directory=str(tmp_path), versions=["standard"]))))
+    names = set(zipfile.ZipFile(wheel).namelist())
+    for must in (
+        "sinsbench/paper_estimator.py",
+        "drivers/__init__.py",
+        "sinsbench/_profiles/scenarios/quiet.toml",
+        "sinsbench/_profiles/coefficients/sins-r1-lab.toml",
+        "sinsbench/_profiles/sites/example-range.toml",
+    ):
+        assert must in names, must
