@@ -152,6 +152,7 @@ class SimRecord:
 
     Attributes:
         dt: sample time, s.
+        start_s: time of the record's start since power-up, s.
         dv_counts, dth_counts: raw increment counts, int64, shape (n, 3).
         dv_lsb, dth_lsb: LSBs, m/s and rad.
         C_bt: true attitude at each sample, shape (n, 3, 3) (constant unless a bump turns it).
@@ -164,6 +165,7 @@ class SimRecord:
     """
 
     dt: float
+    start_s: float
     dv_counts: NDArray[np.int64]
     dth_counts: NDArray[np.int64]
     dv_lsb: float
@@ -192,8 +194,8 @@ class SimRecord:
 
     @property
     def time_us(self) -> NDArray[np.int64]:
-        """Block time at each sample, µs from power-up (not wrapped)."""
-        return np.round(np.arange(1, self.n + 1) * self.dt * 1e6).astype(np.int64)
+        """Block time at the end of each sample, µs from power-up (not wrapped)."""
+        return np.round((self.start_s + np.arange(1, self.n + 1) * self.dt) * 1e6).astype(np.int64)
 
 
 def quantize_with_carry(x: NDArray[np.float64], lsb: float) -> NDArray[np.int64]:
@@ -252,8 +254,22 @@ def still_truth(spec: BlockSpec, C_bt: NDArray[np.float64], turn_on: Corrections
     return Corrections(f_b[0], g_b[0])
 
 
-def simulate(spec: BlockSpec, duration_s: float, seed: int) -> SimRecord:
-    """Simulate one power-up of ``duration_s`` seconds; the same seed gives the same counts."""
+def _bump_profiles(bump: Bump, t: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(turn angle θ(t) in rad, jolt acceleration a(t) in m/s²) of a bump at times ``t`` (s)."""
+    tau = np.clip((t - bump.time_s) / bump.duration_s, 0.0, 1.0)
+    theta = bump.rotation_rad * (tau - np.sin(2 * np.pi * tau) / (2 * np.pi))
+    return theta, bump.peak_m_s2 * np.sin(2 * np.pi * tau)
+
+
+def simulate(
+    spec: BlockSpec, duration_s: float, seed: int, turn_on: Corrections | None = None, start_s: float = 0.0
+) -> SimRecord:
+    """Simulate ``duration_s`` seconds of one power-up; the same seed gives the same counts.
+
+    ``turn_on`` fixes the turn-on biases instead of drawing them, and ``start_s`` (s since power-up)
+    places the record later in the power-up, so a long run can be simulated in chunks: bumps and
+    vibration are scheduled in time since power-up, and the attitude carries every earlier turn.
+    """
     if spec.site.azimuth_rad is None:
         raise ValueError("the simulator needs the true azimuth of the site")
     rng = np.random.default_rng(seed)
@@ -265,27 +281,24 @@ def simulate(spec: BlockSpec, duration_s: float, seed: int) -> SimRecord:
     w_ie_t = site.w_ie_t()
     f_t = -gravity_t(site.g)  # specific force of a still block, tangent frame
 
-    turn_on = Corrections(rng.standard_normal(3) * noise.accel_turn_on, rng.standard_normal(3) * noise.gyro_turn_on)
+    drawn = Corrections(rng.standard_normal(3) * noise.accel_turn_on, rng.standard_normal(3) * noise.gyro_turn_on)
+    turn_on = drawn if turn_on is None else turn_on
 
-    # Attitude history and kinematic increments.
+    # Attitude history and kinematic increments; sample k spans [t_k, t_k + dt].
+    t_k = start_s + np.arange(n + 1) * dt
+    t_mid = t_k[:-1] + 0.5 * dt
     dtheta_body = np.zeros((n, 3))  # body rotation relative to the Earth, rad per sample
     accel_extra = np.zeros((n, 3))  # non-gravitational acceleration, body, m/s²
     C = np.broadcast_to(C0, (n, 3, 3))
-    turning = [b for b in spec.bumps if b.rotation_rad != 0.0]
-    if turning:
-        C = np.array(C)
     for bump in sorted(spec.bumps, key=lambda b: b.time_s):
-        s = _window(n, dt, bump.time_s, bump.duration_s)
-        tau = (np.arange(s.start, s.stop) * dt - bump.time_s) / bump.duration_s
-        accel_extra[s] += bump.peak_m_s2 * np.sin(2 * np.pi * tau)[:, None] * bump.axis_b
+        _, a = _bump_profiles(bump, t_mid)
+        accel_extra += a[:, None] * bump.axis_b
         if bump.rotation_rad != 0.0:
-            theta = np.zeros(n)
-            theta[s] = bump.rotation_rad * (tau - np.sin(2 * np.pi * tau) / (2 * np.pi))
-            theta[s.stop :] = bump.rotation_rad
-            dtheta_body += np.diff(theta, prepend=0.0)[:, None] * bump.rotation_axis_b
-            C = C @ rotation_matrix(theta[:, None] * bump.rotation_axis_b)
+            theta, _ = _bump_profiles(bump, t_k)
+            dtheta_body += np.diff(theta)[:, None] * bump.rotation_axis_b
+            C = C @ rotation_matrix(theta[:-1, None] * bump.rotation_axis_b)
     for vib in spec.vibrations:
-        s = _window(n, dt, vib.start_s, vib.duration_s)
+        s = _window(n, dt, vib.start_s - start_s, vib.duration_s)
         a = _band_noise(rng, s.stop - s.start, dt, vib.band_hz, vib.rms_m_s2)
         accel_extra[s] += a[:, None] * vib.axis_b
 
@@ -302,13 +315,14 @@ def simulate(spec: BlockSpec, duration_s: float, seed: int) -> SimRecord:
     dv, dth = raw_from_true(DV_sensed, DTH_sensed, dt, spec.true, turn_on)
     return SimRecord(
         dt=dt,
+        start_s=start_s,
         dv_counts=quantize_with_carry(dv, spec.dv_lsb),
         dth_counts=quantize_with_carry(dth, spec.dth_lsb),
         dv_lsb=spec.dv_lsb,
         dth_lsb=spec.dth_lsb,
         C_bt=C,
         turn_on=turn_on,
-        truth=still_truth(spec, C0, turn_on),
+        truth=still_truth(spec, C[-1] if n else C0, turn_on),
         gm_accel=gm_a,
         gm_gyro=gm_g,
         temperature_c=spec.temperature_c,

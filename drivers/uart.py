@@ -1,0 +1,248 @@
+"""The SINS-R1 UART link (ICD §3) over any pyserial URL: a device node, ``socket://host:port``
+(serial-to-Ethernet), a pseudo-terminal.
+
+A reader thread takes bytes as they come, hands them to the bulk frame parser, queues samples
+and routes VALUE/RESULT replies to the waiting request by tag. Parameter access: one request at
+a time; each try waits ``reply_timeout`` (50 ms, ICD §3) for the reply with its tag; a lost reply
+is retried, but a write is never applied twice in effect: before a write is sent again the value
+is read back, and a store is re-sent only if the coefficient revision shows it did not happen.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+from collections import deque
+from typing import Any
+
+import serial
+
+from sinsbench.protocol import abort
+from sinsbench.protocol.abort import ParameterError
+from sinsbench.protocol.od import STORE_SIGNATURE, ObjectDictionary, load_od
+from sinsbench.protocol.samples import SampleBatch, SequenceTracker
+from sinsbench.protocol.uart_framing import RESULT, VALUE, Frame, FrameParser, encode_read, encode_write
+
+from .base import BlockLink, LinkError, LinkStats
+
+BAUDRATE = 921600
+REPLY_TIMEOUT_S = 0.05
+
+
+class UartLink(BlockLink):
+    """Host side of the UART link.
+
+    Args:
+        url: pyserial URL or device path.
+        baudrate: line rate (921600 for a SINS-R1).
+        reply_timeout: seconds to wait for each reply (ICD: 50 ms).
+        retries: tries after the first, for a request that got no reply.
+        od: the object dictionary (default: the shipped SINS-R1 EDS plus 0x2001).
+    """
+
+    def __init__(
+        self,
+        url: str,
+        baudrate: int = BAUDRATE,
+        reply_timeout: float = REPLY_TIMEOUT_S,
+        retries: int = 3,
+        od: ObjectDictionary | None = None,
+    ) -> None:
+        self.url = url
+        self.baudrate = baudrate
+        self.reply_timeout = reply_timeout
+        self.retries = retries
+        self.od = od or load_od(uart=True)
+        self.stats = LinkStats()
+        self.parser = FrameParser()
+        self.sequence = SequenceTracker()
+        self._port: serial.SerialBase | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._samples: deque[SampleBatch] = deque()
+        self._have_samples = threading.Condition()
+        self._request = threading.Lock()
+        self._reply_lock = threading.Condition()
+        self._pending: tuple[int, int, int] | None = None
+        self._reply: Frame | None = None
+        self._tag = 0
+        self._error: Exception | None = None
+        self.raw_log: deque[bytes] | None = None  # set to a deque to capture the raw bytes
+
+    # --- lifetime --------------------------------------------------------------------------
+    def open(self) -> None:
+        try:
+            self._port = serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=0.002)
+        except (serial.SerialException, ValueError, OSError) as exc:
+            raise LinkError(f"cannot open UART {self.url!r}: {exc}") from None
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._reader, name="sins-r1-uart-rx", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=1.0)
+            self._thread = None
+        if self._port is not None:
+            with contextlib.suppress(Exception):
+                self._port.close()
+            self._port = None
+
+    # --- reader ----------------------------------------------------------------------------
+    def _reader(self) -> None:
+        port = self._port
+        assert port is not None
+        while not self._stop.is_set():
+            try:
+                data = port.read(max(4096, port.in_waiting))  # returns after 2 ms with what came
+            except (serial.SerialException, OSError) as exc:
+                self._error = LinkError(f"UART {self.url!r} failed: {exc}")
+                with self._have_samples:
+                    self._have_samples.notify_all()
+                return
+            if not data:
+                continue
+            if self.raw_log is not None:
+                self.raw_log.append(data)
+            imu, frames = self.parser.feed(data)
+            ps = self.parser.stats
+            self.stats.bad_frames = ps.bad_crc + ps.bad_header
+            self.stats.resyncs = ps.resyncs
+            self.stats.garbage_bytes = ps.garbage_bytes
+            if len(imu):
+                self.stats.lost += self.sequence.update(imu.seq)
+                self.stats.discontinuities = self.sequence.discontinuities
+                self.stats.samples += len(imu)
+                with self._have_samples:
+                    self._samples.append(imu)
+                    self._have_samples.notify_all()
+            for fr in frames:
+                self._on_reply(fr)
+
+    def _on_reply(self, fr: Frame) -> None:
+        if fr.ftype not in (VALUE, RESULT) or len(fr.payload) < 4:
+            return
+        with self._reply_lock:
+            if self._pending is not None and fr.address() == self._pending:
+                self._reply = fr
+                self._reply_lock.notify_all()
+            else:
+                self.stats.late_replies += 1
+
+    # --- stream ----------------------------------------------------------------------------
+    def start_stream(self) -> None:
+        self.write(0x2001, 0, 1)
+
+    def stop_stream(self) -> None:
+        self.write(0x2001, 0, 0)
+
+    def read_samples(self, timeout: float = 0.1, max_samples: int | None = None) -> SampleBatch:
+        deadline = time.monotonic() + timeout
+        with self._have_samples:
+            while not self._samples:
+                if self._error is not None:
+                    raise self._error
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return SampleBatch.empty()
+                self._have_samples.wait(left)
+            out = []
+            count = 0
+            while self._samples and (max_samples is None or count < max_samples):
+                b = self._samples.popleft()
+                if max_samples is not None and count + len(b) > max_samples:
+                    keep = max_samples - count
+                    self._samples.appendleft(b[keep:])
+                    b = b[:keep]
+                out.append(b)
+                count += len(b)
+        return SampleBatch.concat(out)
+
+    # --- parameters ------------------------------------------------------------------------
+    def _transact(self, frame_for_tag, index: int, sub: int) -> Frame | None:
+        """Send one request and wait for its reply; None on time-out."""
+        port = self._port
+        if port is None:
+            raise LinkError("the UART link is not open")
+        if self._error is not None:
+            raise self._error
+        self._tag = self._tag % 255 + 1
+        tag = self._tag
+        with self._reply_lock:
+            self._pending = (tag, index, sub)
+            self._reply = None
+        try:
+            port.write(frame_for_tag(tag))
+        except (serial.SerialException, OSError) as exc:
+            raise LinkError(f"UART {self.url!r} failed: {exc}") from None
+        deadline = time.monotonic() + self.reply_timeout
+        with self._reply_lock:
+            while self._reply is None:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                self._reply_lock.wait(left)
+            reply, self._pending = self._reply, None
+        if reply is None:
+            self.stats.timeouts += 1
+        return reply
+
+    def _read_once(self, index: int, sub: int) -> tuple[bool, Any]:
+        entry = self.od.entry(index, sub)
+        for attempt in range(self.retries + 1):
+            if attempt:
+                self.stats.retries += 1
+            reply = self._transact(lambda tag: encode_read(tag, index, sub), index, sub)
+            if reply is None:
+                continue
+            if reply.ftype == RESULT:
+                raise ParameterError(reply.code, index, sub)
+            return True, entry.decode(reply.body)
+        return False, None
+
+    def read(self, index: int, sub: int = 0) -> Any:
+        with self._request:
+            ok, value = self._read_once(index, sub)
+        if not ok:
+            raise ParameterError(
+                abort.TIMEOUT,
+                index,
+                sub,
+                f"no reply within {self.reply_timeout * 1e3:.0f} ms after {self.retries + 1} tries",
+            )
+        return value
+
+    def write(self, index: int, sub: int, value: Any) -> None:
+        entry = self.od.entry(index, sub)
+        data = entry.encode(value)
+        is_store = (index, sub) == (0x1010, 1) and value == STORE_SIGNATURE
+        with self._request:
+            revision = self._read_once(0x2400, 2)[1] if is_store else None
+            for attempt in range(self.retries + 1):
+                if attempt:
+                    # The write may have landed and only its RESULT been lost: look before resending.
+                    if is_store:
+                        ok, now = self._read_once(0x2400, 2)
+                        if ok and revision is not None and now != revision:
+                            return
+                    elif "r" in entry.access and (index, sub) != (0x1011, 1):
+                        ok, now = self._read_once(index, sub)
+                        if ok and entry.encode(now) == data:
+                            return
+                    self.stats.retries += 1
+                reply = self._transact(lambda tag: encode_write(tag, index, sub, data), index, sub)
+                if reply is None:
+                    continue
+                if reply.ftype != RESULT:
+                    raise ParameterError(abort.GENERAL, index, sub, "the block answered a WRITE with a VALUE")
+                if reply.code:
+                    raise ParameterError(reply.code, index, sub)
+                return
+        raise ParameterError(
+            abort.TIMEOUT,
+            index,
+            sub,
+            f"no confirmation within {self.reply_timeout * 1e3:.0f} ms after {self.retries + 1} tries",
+        )

@@ -1,0 +1,186 @@
+"""The SINS-R1 object dictionary, read from the shipped EDS (``profiles/sins-r1.eds``), and the
+encoding of its values on the wire (little-endian, ICD §2).
+
+The EDS is the single source of the dictionary for both the drivers and the virtual block: types,
+access, defaults and the write-check ranges (``LowLimit``/``HighLimit``; canopen's importer skips
+REAL32 limits, so they are read here). 0x2001 (streaming state) is UART-only and so is not in the
+EDS; :func:`load_od` adds it for the UART link.
+"""
+
+from __future__ import annotations
+
+import configparser
+import math
+import re
+import struct
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import canopen
+from canopen.objectdictionary import ODArray, ODRecord, ODVariable
+
+from ..resources import profiles_dir
+from .abort import NO_OBJECT, NO_SUBINDEX, OUT_OF_RANGE, WRONG_LENGTH, ParameterError
+
+# CANopen data type codes (CiA 301).
+INTEGER16, INTEGER32 = 0x3, 0x4
+UNSIGNED8, UNSIGNED16, UNSIGNED32 = 0x5, 0x6, 0x7
+REAL32, VISIBLE_STRING = 0x8, 0x9
+
+_FORMATS = {INTEGER16: "<h", INTEGER32: "<i", UNSIGNED8: "<B", UNSIGNED16: "<H", UNSIGNED32: "<I", REAL32: "<f"}
+MAX_STRING = 32
+
+STORE_SIGNATURE = 0x65766173  # "save"
+RESTORE_SIGNATURE = 0x64616F6C  # "load"
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One OD entry.
+
+    Attributes:
+        index, sub: address.
+        name: parameter name.
+        data_type: CANopen type code.
+        access: ``ro``, ``rw``, ``const``, ...
+        default: default value (Python number or str), or None.
+        low, high: write-check range, or None.
+        pdo_mappable: whether it may be mapped into a PDO.
+    """
+
+    index: int
+    sub: int
+    name: str
+    data_type: int
+    access: str
+    default: Any
+    low: float | None
+    high: float | None
+    pdo_mappable: bool
+
+    @property
+    def writable(self) -> bool:
+        return "w" in self.access
+
+    @property
+    def size(self) -> int | None:
+        """Encoded size in bytes (None for strings)."""
+        fmt = _FORMATS.get(self.data_type)
+        return struct.calcsize(fmt) if fmt else None
+
+    def encode(self, value: Any) -> bytes:
+        """Value → wire bytes; raises ParameterError(OUT_OF_RANGE) for what the type cannot hold."""
+        if self.data_type == VISIBLE_STRING:
+            data = str(value).encode("ascii", "replace")
+            return data[:MAX_STRING]
+        fmt = _FORMATS[self.data_type]
+        try:
+            if self.data_type == REAL32:
+                return struct.pack(fmt, float(value))
+            return struct.pack(fmt, int(value))
+        except (struct.error, OverflowError, ValueError, TypeError):
+            raise ParameterError(
+                OUT_OF_RANGE, self.index, self.sub, f"{value!r} does not fit the entry's type"
+            ) from None
+
+    def decode(self, data: bytes) -> Any:
+        """Wire bytes → value; raises ParameterError(WRONG_LENGTH) for a wrong length."""
+        if self.data_type == VISIBLE_STRING:
+            return bytes(data).split(b"\0", 1)[0].decode("ascii", "replace")
+        fmt = _FORMATS[self.data_type]
+        if len(data) != struct.calcsize(fmt):
+            raise ParameterError(WRONG_LENGTH, self.index, self.sub)
+        return struct.unpack(fmt, bytes(data))[0]
+
+    def check_range(self, value: Any) -> None:
+        """Raise ParameterError(OUT_OF_RANGE) for NaN, infinity or a value outside [low, high]."""
+        if self.data_type == REAL32 and not math.isfinite(value):
+            raise ParameterError(OUT_OF_RANGE, self.index, self.sub, f"{value!r} is not a finite number")
+        if (self.low is not None and value < self.low) or (self.high is not None and value > self.high):
+            raise ParameterError(
+                OUT_OF_RANGE,
+                self.index,
+                self.sub,
+                f"{value!r} is outside [{self.low:g}, {self.high:g}] for {self.name}",
+            )
+
+
+@dataclass(frozen=True)
+class ObjectDictionary:
+    """The entries by (index, sub); variables at top level have sub 0."""
+
+    entries: dict[tuple[int, int], Entry]
+    eds_path: Path
+
+    def entry(self, index: int, sub: int) -> Entry:
+        """The entry, or ParameterError with the ICD's 'no such object / sub-index' code."""
+        e = self.entries.get((index, sub))
+        if e is not None:
+            return e
+        if any(k[0] == index for k in self.entries):
+            raise ParameterError(NO_SUBINDEX, index, sub)
+        raise ParameterError(NO_OBJECT, index, sub)
+
+    def __contains__(self, key: tuple[int, int]) -> bool:
+        return key in self.entries
+
+
+def default_eds() -> Path:
+    """The shipped SINS-R1 EDS."""
+    return profiles_dir() / "sins-r1.eds"
+
+
+def _raw_limits(eds: Path) -> dict[str, tuple[str | None, str | None]]:
+    cp = configparser.RawConfigParser()
+    cp.optionxform = str  # type: ignore[assignment,method-assign]
+    cp.read(eds, encoding="utf-8")
+    out = {}
+    for sec in cp.sections():
+        if cp.has_option(sec, "LowLimit") or cp.has_option(sec, "HighLimit"):
+            out[sec.upper()] = (cp.get(sec, "LowLimit", fallback=None), cp.get(sec, "HighLimit", fallback=None))
+    return out
+
+
+@lru_cache(maxsize=8)
+def load_od(eds: Path | None = None, node_id: int = 0x20, uart: bool = False) -> ObjectDictionary:
+    """Read the object dictionary from an EDS (default: the shipped SINS-R1 one)."""
+    path = Path(eds) if eds is not None else default_eds()
+    od = canopen.import_od(str(path), node_id)
+    limits = _raw_limits(path)
+    entries: dict[tuple[int, int], Entry] = {}
+
+    def add(var: ODVariable, sub: int, section: str) -> None:
+        lo_s, hi_s = limits.get(section.upper(), (None, None))
+        conv = float if var.data_type == REAL32 else (lambda s: int(s, 0))
+        entries[(var.index, sub)] = Entry(
+            var.index,
+            sub,
+            var.name,
+            var.data_type,
+            var.access_type,
+            var.default,
+            None if lo_s is None else conv(lo_s),
+            None if hi_s is None else conv(hi_s),
+            bool(var.pdo_mappable),
+        )
+
+    for index in od:
+        obj = od[index]
+        if isinstance(obj, ODVariable):
+            add(obj, 0, f"{index:04X}")
+        elif isinstance(obj, (ODRecord, ODArray)):
+            for sub in obj:
+                add(obj[sub], sub, f"{index:04X}sub{sub:X}")
+    if uart:
+        entries[(0x2001, 0)] = Entry(0x2001, 0, "Streaming state", UNSIGNED8, "rw", 1, 0, 1, False)
+    return ObjectDictionary(entries, path)
+
+
+def parse_address(text: str) -> tuple[int, int]:
+    """``"0x2300:1"`` or ``"2300sub1"`` → (0x2300, 1); a bare index means sub 0."""
+    m = re.fullmatch(r"(?:0x)?([0-9A-Fa-f]{4})(?:(?::|sub)(\d+|0x[0-9A-Fa-f]+))?", text.strip())
+    if not m:
+        raise ValueError(f"not an OD address: {text!r} (expected e.g. 0x2300:1)")
+    return int(m.group(1), 16), int(m.group(2), 0) if m.group(2) else 0

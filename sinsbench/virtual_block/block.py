@@ -1,0 +1,407 @@
+"""The SINS-R1 block's behaviour, independent of the link: its object dictionary with the ICD's
+write checks and abort codes, the pre-operational/operational rules, the two-bank coefficient
+store with CRC and revision, the volatile pre-launch corrections, identity, the status word, and
+its samples, produced from the simulated physics in device time (not wall time).
+
+Write checks run in this order: the object exists, it is writable, the value has the type's
+length, the state allows the write, the value is in range, a store/restore signature is right.
+Thread-safe: the link servers call it from their own threads.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from ..coefficients import ACCEL_SUBS, GYRO_SUBS, CoefficientSet, Corrections
+from ..protocol import abort
+from ..protocol.abort import ParameterError
+from ..protocol.od import RESTORE_SIGNATURE, STORE_SIGNATURE, ObjectDictionary, load_od
+from ..protocol.samples import (
+    STATUS_CORRECTIONS_APPLIED,
+    STATUS_CRC_MISMATCH,
+    STATUS_SPIN_MOTOR,
+    STATUS_TEMPERATURE,
+    STATUS_WARM_UP,
+    SampleBatch,
+)
+from ..simulation import BlockSpec, SimRecord, simulate
+
+VENDOR_ID = 0x53494E53
+PRODUCT_CODE = 0x00005231
+REVISION = 0x00010000
+RATES_HZ = (100, 200, 400, 1000)
+PREOP_ONLY = (
+    {(0x1010, 1), (0x1011, 1), (0x2000, 1)} | {(0x2100, s) for s in range(1, 22)} | {(0x2200, s) for s in range(1, 31)}
+)
+TEMPERATURE_RANGE_C = (-40.0, 70.0)
+
+
+@dataclass
+class Faults:
+    """Fault-injection hooks (for the reliability tests and demos). All off by default.
+
+    Attributes:
+        drop_samples: absolute sample numbers whose frames the link does not send.
+        drop_probability: chance that a sample's frame(s) are lost.
+        corrupt_probability: chance that a sample's UART frame has a byte flipped (CAN: its TPDO
+            is lost instead, the bus's CRC would discard it).
+        silent: the block sends nothing at all (no samples, replies or heartbeat).
+        reply_delay_s: delay before every parameter reply, s.
+        abort_codes: forced abort code per (index, sub) address.
+        power_cut_after_writes: cut the power after this many more accepted writes (a store counts).
+        cut_during_store: the next store is interrupted by a power cut before the bank switch.
+        status_bits: ORed into every sample's status word.
+        nv_crc_mismatch: the stored bank fails its CRC check (status bit 5).
+        temperature_c: overrides the block temperature, °C.
+        spin_up_s: the gyro spin motor reaches speed this long after power-up (status bit 2).
+        warm_up_s: warm-up completes this long after power-up (status bit 7).
+        reboot_s: how long the block is dark after a power cut, s (device time).
+    """
+
+    drop_samples: set[int] = field(default_factory=set)
+    drop_probability: float = 0.0
+    corrupt_probability: float = 0.0
+    silent: bool = False
+    reply_delay_s: float = 0.0
+    abort_codes: dict[tuple[int, int], int] = field(default_factory=dict)
+    power_cut_after_writes: int | None = None
+    cut_during_store: bool = False
+    status_bits: int = 0
+    nv_crc_mismatch: bool = False
+    temperature_c: float | None = None
+    spin_up_s: float = 0.0
+    warm_up_s: float = 0.0
+    reboot_s: float = 0.5
+
+
+@dataclass
+class Bank:
+    """One non-volatile coefficient bank: the 0x2100 and 0x2200 values (REAL32), revision, CRC."""
+
+    accel: list[float]
+    gyro: list[float]
+    revision: int
+    crc: int
+
+
+def _f32(x: float) -> float:
+    return float(np.float32(x))
+
+
+class VirtualBlock:
+    """A SINS-R1 block.
+
+    Args:
+        spec: the physics (its ``lab`` is the set stored in the block at delivery).
+        seed: seed of the first power-up; each later power-up uses ``seed + n``.
+        link: ``"can"`` (boots pre-operational) or ``"uart"`` (streams from power-up, has 0x2001).
+        serial: identity serial number.
+        chunk_s: physics is simulated this many seconds ahead at a time.
+        lab_date: 0x2400 sub 1, UNIX time.
+    """
+
+    def __init__(
+        self,
+        spec: BlockSpec,
+        seed: int = 1,
+        link: str = "can",
+        serial: int = 1,
+        chunk_s: float = 60.0,
+        lab_date: int = 1_780_000_000,
+    ) -> None:
+        if link not in ("can", "uart"):
+            raise ValueError(f"link must be 'can' or 'uart', got {link!r}")
+        self.link = link
+        self.od: ObjectDictionary = load_od(uart=link == "uart")
+        stored = spec.lab.as_float32()
+        self.spec = replace(spec, lab=stored)
+        self.seed = seed
+        self.serial = serial
+        self.chunk_s = chunk_s
+        self.lab_date = lab_date
+        self.faults = Faults()
+        self.lock = threading.RLock()
+        crc = stored.crc32()
+        self.banks = [
+            Bank(stored.accel_od(), stored.gyro_od(), 1, crc),
+            Bank(stored.accel_od(), stored.gyro_od(), 0, 0),
+        ]
+        self.active_bank = 0
+        self.power_on_counter = 0
+        self.heartbeat_ms = 100
+        self.events: list[str] = []
+        self.power_up()
+
+    # --- power -----------------------------------------------------------------------------
+    def power_up(self) -> None:
+        """Boot: RAM from the active bank, volatile objects cleared, a new turn-on bias."""
+        with self.lock:
+            self.power_on_counter += 1
+            bank = self.banks[self.active_bank]
+            self.accel = list(bank.accel)
+            self.gyro = list(bank.gyro)
+            self.prelaunch = [0.0] * 6
+            self.stamp = 0
+            self.apply = 0
+            self.operational = self.link == "uart"
+            self.rate_hz = round(self.spec.rate_hz)
+            self.sample_index = 0  # samples since power-up
+            self.dark_until = 0.0  # wall-clock time until which the block is off (after a cut)
+            self._chunks_done = 0
+            self._record: SimRecord | None = None
+            self._record_start = 0
+            self._turn_on: Corrections | None = None
+            self._last_status = 0
+            self._ensure_record(1)  # the first physics chunk is ready before anyone asks
+            self.events.append(f"power-up #{self.power_on_counter}")
+
+    def power_cut(self) -> None:
+        """Cut the power now: the block goes dark for ``faults.reboot_s`` and then boots."""
+        with self.lock:
+            self.events.append("power cut")
+            self.power_up()
+            self.dark_until = time.monotonic() + self.faults.reboot_s
+
+    @property
+    def dark(self) -> bool:
+        """Whether the block is off or silenced (sends nothing)."""
+        return self.faults.silent or time.monotonic() < self.dark_until
+
+    # --- coefficients ----------------------------------------------------------------------
+    def coefficients(self) -> CoefficientSet:
+        """The coefficient set in RAM (what the block compensates with)."""
+        with self.lock:
+            return CoefficientSet.from_od(self.accel, self.gyro)
+
+    def stored_coefficients(self) -> CoefficientSet:
+        """The set in the active non-volatile bank."""
+        with self.lock:
+            b = self.banks[self.active_bank]
+            return CoefficientSet.from_od(b.accel, b.gyro)
+
+    def corrections(self) -> Corrections:
+        """The volatile pre-launch corrections, 0x2300 subs 1–6."""
+        with self.lock:
+            return Corrections(self.prelaunch[:3], self.prelaunch[3:])
+
+    def _store(self) -> None:
+        new = 1 - self.active_bank
+        old = self.banks[self.active_bank]
+        data = CoefficientSet.from_od(self.accel, self.gyro)
+        self.banks[new] = Bank(list(self.accel), list(self.gyro), (old.revision + 1) & 0xFFFF, data.crc32())
+        if self.faults.cut_during_store:
+            self.faults.cut_during_store = False
+            self.banks[new].crc ^= 0xFFFFFFFF  # half-written: its CRC does not check, no switch
+            self.power_cut()
+            return
+        self.active_bank = new
+        self.events.append(f"store: revision {self.banks[new].revision}")
+
+    # --- object dictionary -----------------------------------------------------------------
+    def _get(self, index: int, sub: int) -> Any:
+        if index == 0x2100 and 1 <= sub <= ACCEL_SUBS:
+            return self.accel[sub - 1]
+        if index == 0x2200 and 1 <= sub <= GYRO_SUBS:
+            return self.gyro[sub - 1]
+        if index == 0x2300 and 1 <= sub <= 6:
+            return self.prelaunch[sub - 1]
+        bank = self.banks[self.active_bank]
+        crc = bank.crc ^ (0xFFFFFFFF if self.faults.nv_crc_mismatch else 0)
+        fixed = {
+            (0x1001, 0): 0x01 if self._last_status & 0x3 else 0,
+            (0x1008, 0): "SINS-R1",
+            (0x1010, 1): 1,
+            (0x1011, 1): 1,
+            (0x1017, 0): self.heartbeat_ms,
+            (0x1018, 1): VENDOR_ID,
+            (0x1018, 2): PRODUCT_CODE,
+            (0x1018, 3): REVISION,
+            (0x1018, 4): self.serial,
+            (0x2000, 1): self.rate_hz,
+            (0x2000, 2): 1e-6 if self.spec.dv_lsb == 1e-6 else self.spec.dv_lsb,
+            (0x2000, 3): self.spec.dth_lsb,
+            (0x2001, 0): int(self.operational),
+            (0x2011, 0): round(self._temperature() * 100),
+            (0x2300, 7): self.stamp,
+            (0x2300, 8): self.apply,
+            (0x2400, 1): self.lab_date,
+            (0x2400, 2): bank.revision,
+            (0x2400, 3): crc,
+            (0x2400, 4): self.power_on_counter,
+        }
+        if (index, sub) in fixed:
+            return fixed[(index, sub)]
+        if index == 0x2010 and 1 <= sub <= 9:
+            last = self._latest
+            return last[sub - 1] if last is not None else 0
+        return self.od.entry(index, sub).default
+
+    _latest: tuple[int, ...] | None = None
+
+    def read(self, index: int, sub: int) -> Any:
+        """The value of an entry; ParameterError with the ICD code when there is none."""
+        with self.lock:
+            entry = self.od.entry(index, sub)
+            forced = self.faults.abort_codes.get((index, sub))
+            if forced:
+                raise ParameterError(forced, index, sub)
+            if "r" not in entry.access and entry.access != "const":
+                raise ParameterError(abort.WRITE_ONLY, index, sub)
+            return self._get(index, sub)
+
+    def read_raw(self, index: int, sub: int) -> bytes:
+        """The wire bytes of an entry's value."""
+        return self.od.entry(index, sub).encode(self.read(index, sub))
+
+    def write_raw(self, index: int, sub: int, data: bytes) -> None:
+        """Write wire bytes to an entry, with every ICD check; ParameterError on refusal."""
+        with self.lock:
+            entry = self.od.entry(index, sub)
+            forced = self.faults.abort_codes.get((index, sub))
+            if forced:
+                raise ParameterError(forced, index, sub)
+            if not entry.writable:
+                raise ParameterError(abort.READ_ONLY, index, sub)
+            if entry.size is not None and len(data) != entry.size:
+                raise ParameterError(abort.WRONG_LENGTH, index, sub)
+            value = entry.decode(data)
+            self.write(index, sub, value, _checked_entry=True)
+
+    def write(self, index: int, sub: int, value: Any, _checked_entry: bool = False) -> None:
+        """Write a value (already decoded) with the state, range and signature checks."""
+        with self.lock:
+            entry = self.od.entry(index, sub)
+            if not _checked_entry:
+                forced = self.faults.abort_codes.get((index, sub))
+                if forced:
+                    raise ParameterError(forced, index, sub)
+                if not entry.writable:
+                    raise ParameterError(abort.READ_ONLY, index, sub)
+            if (index, sub) in PREOP_ONLY and self.operational:
+                raise ParameterError(abort.WRONG_STATE, index, sub)
+            entry.check_range(value)
+            if index == 0x2000 and sub == 1 and value not in RATES_HZ:
+                raise ParameterError(abort.OUT_OF_RANGE, index, sub, f"{value} Hz is not one of {RATES_HZ}")
+            if (index, sub) in ((0x1010, 1), (0x1011, 1)):
+                expected = STORE_SIGNATURE if index == 0x1010 else RESTORE_SIGNATURE
+                if value != expected:
+                    raise ParameterError(abort.BAD_SIGNATURE, index, sub)
+            self._apply_write(index, sub, value)
+            self._count_write()
+
+    def _apply_write(self, index: int, sub: int, value: Any) -> None:
+        if index == 0x2100:
+            self.accel[sub - 1] = _f32(value)
+        elif index == 0x2200:
+            self.gyro[sub - 1] = _f32(value)
+        elif index == 0x2300:
+            if sub <= 6:
+                self.prelaunch[sub - 1] = _f32(value)
+            elif sub == 7:
+                self.stamp = int(value)
+            else:
+                self.apply = int(value)
+        elif (index, sub) == (0x1010, 1):
+            self._store()
+        elif (index, sub) == (0x1011, 1):
+            bank = self.banks[self.active_bank]
+            self.accel, self.gyro = list(bank.accel), list(bank.gyro)
+        elif (index, sub) == (0x2000, 1):
+            if int(value) != self.rate_hz:
+                self.rate_hz = int(value)
+                self._record = None  # physics continues at the new rate
+        elif (index, sub) == (0x2001, 0):
+            self.operational = bool(value)
+        elif (index, sub) == (0x1017, 0):
+            self.heartbeat_ms = int(value)
+        elif index in (0x1800, 0x1801, 0x1802, 0x1803, 0x1A00, 0x1A01, 0x1A02, 0x1A03):
+            pass  # accepted; the block's PDO layout is fixed (ICD §4)
+
+    def _count_write(self) -> None:
+        n = self.faults.power_cut_after_writes
+        if n is not None:
+            if n <= 1:
+                self.faults.power_cut_after_writes = None
+                self.power_cut()
+            else:
+                self.faults.power_cut_after_writes = n - 1
+
+    # --- samples ---------------------------------------------------------------------------
+    @property
+    def dt(self) -> float:
+        """Sample time, s."""
+        return 1.0 / self.rate_hz
+
+    def _temperature(self) -> float:
+        return self.faults.temperature_c if self.faults.temperature_c is not None else self.spec.temperature_c
+
+    def _ensure_record(self, upto: int) -> SimRecord:
+        rec = self._record
+        if rec is None or upto > self._record_start + rec.n:
+            start = self.sample_index
+            spec = replace(self.spec, rate_hz=float(self.rate_hz))
+            seed = self.seed + 1000 * (self.power_on_counter - 1) + self._chunks_done
+            n_s = max(self.chunk_s, (upto - start) / self.rate_hz + 1.0)
+            rec = simulate(spec, n_s, seed, self._turn_on, start_s=start / self.rate_hz)
+            self._turn_on = rec.turn_on
+            self._chunks_done += 1
+            self._record, self._record_start = rec, start
+        return rec
+
+    def truth(self) -> Corrections:
+        """The corrections a still-pose estimate should find in this power-up (the simulator's truth)."""
+        with self.lock:
+            return self._ensure_record(self.sample_index + 1).truth
+
+    def next_samples(self, n: int) -> tuple[SampleBatch, np.ndarray]:
+        """The next ``n`` samples and their absolute sample numbers (device time advances by ``n dt``)."""
+        with self.lock:
+            start = self.sample_index
+            rec = self._ensure_record(start + n)
+            a = start - self._record_start
+            idx = np.arange(start, start + n)
+            t_s = (idx + 1) / self.rate_hz
+            status = np.full(n, self.faults.status_bits, dtype=np.uint16)
+            if self.apply == 1:
+                status |= STATUS_CORRECTIONS_APPLIED
+            if self.faults.nv_crc_mismatch:
+                status |= STATUS_CRC_MISMATCH
+            lo, hi = TEMPERATURE_RANGE_C
+            temp = self._temperature()
+            if not lo <= temp <= hi:
+                status |= STATUS_TEMPERATURE
+            status[t_s < self.faults.spin_up_s] |= STATUS_SPIN_MOTOR
+            status[t_s < self.faults.warm_up_s] |= STATUS_WARM_UP
+            batch = SampleBatch(
+                (idx & 0xFFFF).astype(np.uint16),
+                (np.round(t_s * 1e6).astype(np.int64) & 0xFFFFFFFF).astype(np.uint32),
+                rec.dv_counts[a : a + n].astype(np.int32),
+                rec.dth_counts[a : a + n].astype(np.int32),
+                status,
+                np.full(n, round(temp * 100) / 100.0),
+            )
+            self.sample_index += n
+            if n:
+                self._latest = (
+                    *batch.dv[-1],
+                    *batch.dth[-1],
+                    int(batch.seq[-1]),
+                    int(status[-1]),
+                    int(batch.time_us[-1]),
+                )
+                self._last_status = int(status[-1])
+            return batch, idx
+
+    def keep_mask(self, idx: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Which of these samples' frames the link sends (fault hooks ``drop_*``)."""
+        keep = np.ones(idx.shape[0], bool)
+        if self.faults.drop_samples:
+            keep &= ~np.isin(idx, np.fromiter(self.faults.drop_samples, dtype=np.int64))
+        if self.faults.drop_probability > 0:
+            keep &= rng.random(idx.shape[0]) >= self.faults.drop_probability
+        return keep

@@ -1,0 +1,246 @@
+"""The virtual block on a UART: a pseudo-terminal, or a loopback TCP port (``socket://``).
+
+One thread serves the link: it answers READ/WRITE frames (VALUE/RESULT with the same tag) and
+streams IMU_DATA frames while the block is operational. Pacing: ``speed=1.0`` streams in real
+time, ``speed=k`` k times faster; ``speed=None`` streams as fast as the host reads (the next
+frames are made only when the last ones have left, so a slow reader slows the block's device
+time down instead of losing data).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import os
+import select
+import socket
+import termios
+import threading
+import time
+import tty
+
+import numpy as np
+
+from ..protocol import abort
+from ..protocol.abort import ParameterError
+from ..protocol.uart_framing import (
+    IMU_FRAME,
+    READ,
+    WRITE,
+    FrameParser,
+    encode_imu,
+    encode_result,
+    encode_value,
+)
+from .block import VirtualBlock
+
+_MAX_BATCH = 64  # samples per write when unpaced
+_MAX_IN_FLIGHT = 4096  # bytes: unpaced, the block runs ahead of the reader by at most this much
+
+
+class UartBlockServer:
+    """Serve ``block`` over a byte link. Create with :meth:`pty` or :meth:`tcp`, then :meth:`start`."""
+
+    def __init__(self, block: VirtualBlock, speed: float | None = 1.0, seed: int = 0) -> None:
+        self.block = block
+        self.speed = speed
+        self.url = ""
+        self._rng = np.random.default_rng(seed)
+        self._parser = FrameParser(known_types={READ: 4, WRITE: None})
+        self._out = bytearray()
+        self._replies: list[tuple[float, bytes]] = []
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._fd: int | None = None  # pty master
+        self._keep_fd: int | None = None  # pty slave, kept open so the master never sees EOF
+        self._listener: socket.socket | None = None
+        self._conn: socket.socket | None = None
+        self.frames_sent = 0
+        self.requests = 0
+
+    # --- transports ------------------------------------------------------------------------
+    @classmethod
+    def pty(cls, block: VirtualBlock, speed: float | None = 1.0, seed: int = 0) -> UartBlockServer:
+        """On a new pseudo-terminal; ``url`` is the slave device path for pyserial."""
+        srv = cls(block, speed, seed)
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        tty.setraw(master)
+        os.set_blocking(master, False)
+        srv._fd, srv._keep_fd = master, slave
+        srv.url = os.ttyname(slave)
+        return srv
+
+    @classmethod
+    def tcp(cls, block: VirtualBlock, port: int = 0, speed: float | None = 1.0, seed: int = 0) -> UartBlockServer:
+        """On a loopback TCP port (127.0.0.1 only); ``url`` is ``socket://127.0.0.1:PORT``."""
+        srv = cls(block, speed, seed)
+        lst = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        lst.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        lst.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 16384)
+        lst.bind(("127.0.0.1", port))
+        lst.listen(1)
+        lst.setblocking(False)
+        srv._listener = lst
+        srv.url = f"socket://127.0.0.1:{lst.getsockname()[1]}"
+        return srv
+
+    # --- lifetime --------------------------------------------------------------------------
+    def start(self) -> UartBlockServer:
+        self._thread = threading.Thread(target=self._run, name="sins-r1-uart", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        for closer in (self._conn, self._listener):
+            if closer is not None:
+                with contextlib.suppress(OSError):
+                    closer.close()
+        for fd in (self._fd, self._keep_fd):
+            if fd is not None:
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+        self._fd = self._keep_fd = None
+
+    def __enter__(self) -> UartBlockServer:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    # --- byte I/O --------------------------------------------------------------------------
+    def _rx(self) -> bytes:
+        if self._fd is not None:
+            try:
+                return os.read(self._fd, 65536)
+            except (BlockingIOError, InterruptedError):
+                return b""
+            except OSError:
+                return b""
+        if self._conn is None and self._listener is not None:
+            try:
+                self._conn, _ = self._listener.accept()
+                self._conn.setblocking(False)
+                self._conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                self._out.clear()
+            except (BlockingIOError, InterruptedError):
+                return b""
+        if self._conn is not None:
+            try:
+                data = self._conn.recv(65536)
+            except (BlockingIOError, InterruptedError):
+                return b""
+            except OSError:
+                data = b""
+            if data == b"":
+                with contextlib.suppress(OSError):
+                    self._conn.close()
+                self._conn = None
+            return data or b""
+        return b""
+
+    def _tx(self) -> None:
+        if not self._out:
+            return
+        try:
+            if self._fd is not None:
+                n = os.write(self._fd, self._out)
+            elif self._conn is not None:
+                n = self._conn.send(self._out)
+            else:
+                self._out.clear()
+                return
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            self._out.clear()
+            return
+        del self._out[:n]
+
+    def _in_flight(self) -> int:
+        """Bytes written but not yet taken by the reader (our buffer plus the kernel's queue)."""
+        queued = 0
+        target = self._fd if self._fd is not None else self._conn
+        if target is not None:
+            with contextlib.suppress(OSError, ValueError):
+                buf = fcntl.ioctl(target, termios.TIOCOUTQ, b"\0\0\0\0")
+                queued = int.from_bytes(buf, "little")
+        return len(self._out) + queued
+
+    def _wait(self, timeout: float) -> None:
+        fds = [x for x in (self._fd, self._conn, self._listener) if x is not None]
+        wfds = [x for x in (self._fd, self._conn) if x is not None] if self._out else []
+        if fds:
+            with contextlib.suppress(OSError, ValueError):
+                select.select(fds, wfds, [], timeout)
+        else:
+            time.sleep(timeout)
+
+    # --- protocol --------------------------------------------------------------------------
+    def _handle(self, data: bytes) -> None:
+        _, frames = self._parser.feed(data)
+        for fr in frames:
+            self.requests += 1
+            if self.block.dark:
+                continue
+            tag, index, sub = fr.address()
+            try:
+                if fr.ftype == READ:
+                    reply = encode_value(tag, index, sub, self.block.read_raw(index, sub))
+                else:
+                    self.block.write_raw(index, sub, fr.body)
+                    reply = encode_result(tag, index, sub, 0)
+            except ParameterError as exc:
+                reply = encode_result(tag, index, sub, exc.code)
+            except Exception:  # a bug in the block must not kill the link
+                reply = encode_result(tag, index, sub, abort.GENERAL)
+            if self.block.dark:  # the write cut the power: no reply
+                continue
+            self._replies.append((time.monotonic() + self.block.faults.reply_delay_s, reply))
+
+    def _stream(self, n: int) -> None:
+        batch, idx = self.block.next_samples(n)
+        keep = self.block.keep_mask(idx, self._rng)
+        data = bytearray(encode_imu(batch[keep]))
+        p = self.block.faults.corrupt_probability
+        if p > 0:
+            for k in np.flatnonzero(self._rng.random(int(keep.sum())) < p):
+                pos = int(k) * IMU_FRAME + int(self._rng.integers(2, IMU_FRAME))
+                data[pos] ^= 1 << int(self._rng.integers(0, 8))
+        self._out += data
+        self.frames_sent += int(keep.sum())
+
+    def _run(self) -> None:
+        t_ref = time.monotonic()
+        dev_ref = self.block.sample_index
+        while not self._stop.is_set():
+            data = self._rx()
+            if data:
+                self._handle(data)
+            now = time.monotonic()
+            due = [r for r in self._replies if r[0] <= now]
+            if due:
+                self._replies = [r for r in self._replies if r[0] > now]
+                for _, reply in due:
+                    self._out += reply
+            blk = self.block
+            streaming = blk.operational and not blk.dark
+            if not streaming:
+                t_ref, dev_ref = now, blk.sample_index
+            elif self.speed is None:
+                if self._in_flight() < _MAX_IN_FLIGHT:
+                    self._stream(_MAX_BATCH)
+            else:
+                if blk.sample_index < dev_ref:  # rebooted
+                    t_ref, dev_ref = now, blk.sample_index
+                target = dev_ref + int((now - t_ref) * blk.rate_hz * self.speed)
+                n = min(target - blk.sample_index, 4 * _MAX_BATCH)
+                if n > 0:
+                    self._stream(n)
+            self._tx()
+            if self.speed is None and streaming and self._in_flight() < _MAX_IN_FLIGHT:
+                continue
+            self._wait(0.002)
