@@ -1,0 +1,234 @@
+"""The virtual block on a CAN bus (ICD §4), through the canopen stack's local node.
+
+canopen's :class:`~canopen.LocalNode` is the SDO server (expedited and segmented), the NMT slave
+and the heartbeat producer; the block (:mod:`.block`) answers every read and write through the
+node's callbacks, so the ICD's checks and abort codes are the block's own. SDO requests are
+handed to a worker thread (so a delayed reply, a fault hook, never blocks the Notifier); a
+streaming thread sends the four TPDOs per sample in order while the node is operational, and an
+EMCY when a fault bit appears. One python-can bus, one Notifier (canopen's), both owned here.
+
+Pacing: ``speed=1.0`` real time, ``k`` k times faster, ``None`` as fast as a 1 Mbit/s bus carries
+four 8-byte frames a sample (about 2000 samples/s).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import queue
+import struct
+import threading
+import time
+
+import can
+import canopen
+import numpy as np
+from canopen.sdo import SdoAbortedError
+
+from ..protocol.abort import ParameterError
+from ..protocol.od import default_eds
+from ..protocol.samples import STATUS_ACCEL_FAULT, STATUS_GYRO_FAULT, STATUS_TEMPERATURE
+from .block import VirtualBlock
+
+BITS_PER_FRAME = 125  # an 8-byte standard frame with typical bit stuffing
+BUS_BITRATE = 1_000_000
+EMCY_HARDWARE = 0x5000
+EMCY_TEMPERATURE = 0x4200
+
+
+class CanBlockServer:
+    """Serve ``block`` as CANopen node ``node_id`` on a python-can bus.
+
+    Args:
+        block: the block.
+        interface, channel: python-can interface and channel (``virtual``/any name in tests,
+            ``socketcan``/``vcan0`` on a bench); ignored when ``bus`` is given.
+        node_id: CANopen node-ID (SINS-R1 default 0x20).
+        speed: pacing (see the module doc).
+        bus: an already opened python-can bus to use instead.
+    """
+
+    def __init__(
+        self,
+        block: VirtualBlock,
+        interface: str = "virtual",
+        channel: str = "sinsbench",
+        node_id: int = 0x20,
+        speed: float | None = 1.0,
+        seed: int = 0,
+        bus: can.BusABC | None = None,
+        **bus_kwargs: object,
+    ) -> None:
+        self.block = block
+        self.node_id = node_id
+        self.speed = speed
+        self._rng = np.random.default_rng(seed)
+        self.network = canopen.Network()
+        if bus is not None:
+            self.network.bus = bus
+        self._bus_args = dict(interface=interface, channel=channel, bitrate=BUS_BITRATE, **bus_kwargs)
+        self.node = canopen.LocalNode(node_id, canopen.import_od(str(default_eds()), node_id))
+        self.node.add_read_callback(self._on_read)
+        self.node.add_write_callback(self._on_write)
+        self._requests: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._booted_power = 0
+        self.samples_sent = 0
+        self.emcy_sent: list[int] = []
+
+    # --- lifetime --------------------------------------------------------------------------
+    def start(self) -> CanBlockServer:
+        self.network.connect(**self._bus_args) if self.network.bus is None else self.network.connect()
+        self.network.add_node(self.node)
+        # Route SDO and NMT through our handlers: silence and delays are the block's to decide.
+        self.network.unsubscribe(self.node.sdo.rx_cobid, self.node.sdo.on_request)
+        self.network.subscribe(self.node.sdo.rx_cobid, self._sdo_request)
+        self.network.unsubscribe(0, self.node.nmt.on_command)
+        self.network.subscribe(0, self._nmt_command)
+        self._boot()
+        for target, name in ((self._sdo_worker, "sins-r1-sdo"), (self._stream, "sins-r1-tpdo")):
+            t = threading.Thread(target=target, name=name, daemon=True)
+            t.start()
+            self._threads.append(t)
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._requests.put(None)
+        for t in self._threads:
+            t.join(timeout=2.0)
+        with contextlib.suppress(Exception):
+            self.node.nmt.stop_heartbeat()
+        with contextlib.suppress(Exception):
+            self.network.disconnect()
+
+    def __enter__(self) -> CanBlockServer:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    # --- NMT -------------------------------------------------------------------------------
+    def _boot(self) -> None:
+        """Boot-up message, pre-operational, heartbeat (from 0x1017)."""
+        self._booted_power = self.block.power_on_counter
+        self.node.nmt.stop_heartbeat()
+        self.node.nmt.state = "INITIALISING"  # sends the boot-up message
+        self.node.nmt.state = "PRE-OPERATIONAL"  # starts the heartbeat
+        self.block.operational = False
+
+    def _nmt_command(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        if self.block.dark:
+            return
+        cmd = data[0] if data else 0
+        if cmd in (0x81, 0x82):  # reset node / communication: reboot
+            if cmd == 0x81:
+                self.block.power_up()
+            self._boot()
+            return
+        self.node.nmt.on_command(can_id, data, timestamp)
+        self.block.operational = self.node.nmt.state == "OPERATIONAL"
+
+    # --- SDO -------------------------------------------------------------------------------
+    def _sdo_request(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        self._requests.put(bytes(data))  # nothing blocking in the Notifier thread
+
+    def _sdo_worker(self) -> None:
+        while not self._stop.is_set():
+            req = self._requests.get()
+            if req is None:
+                return
+            if self.block.dark:
+                continue
+            delay = self.block.faults.reply_delay_s
+            if delay > 0:
+                time.sleep(delay)
+            # A write that cuts the power may still see its reply leave, as on a real bus.
+            self.node.sdo.on_request(self.node.sdo.rx_cobid, bytearray(req), time.time())
+
+    def _on_read(self, index: int, subindex: int, od: object) -> object:
+        try:
+            return self.block.read(index, subindex)
+        except ParameterError as exc:
+            raise SdoAbortedError(exc.code) from None
+
+    def _on_write(self, index: int, subindex: int, od: object, data: bytes) -> None:
+        try:
+            self.block.write_raw(index, subindex, bytes(data))
+        except ParameterError as exc:
+            raise SdoAbortedError(exc.code) from None
+        if index == 0x1017:
+            self.node.nmt.on_write(index=index, data=data)
+
+    # --- PDO and EMCY ----------------------------------------------------------------------
+    def _send_samples(self, n: int) -> None:
+        batch, idx = self.block.next_samples(n)
+        keep = self.block.keep_mask(idx, self._rng)
+        corrupt = self._rng.random(n) < self.block.faults.corrupt_probability
+        base = 0x180 + self.node_id
+        send = self.network.send_message
+        for k in range(n):  # one python-can send per frame: a loop is what the bus API offers
+            dv, dth = batch.dv[k], batch.dth[k]
+            frames = [
+                struct.pack("<ii", dv[0], dv[1]),
+                struct.pack("<ii", dv[2], dth[0]),
+                struct.pack("<ii", dth[1], dth[2]),
+                struct.pack("<HHI", batch.seq[k], batch.status[k], batch.time_us[k]),
+            ]
+            lost = -1
+            if not keep[k] or corrupt[k]:
+                lost = int(self._rng.integers(0, 3))  # one of TPDO1–3 never arrives
+            for j, payload in enumerate(frames):
+                if j != lost:
+                    send(base + 0x100 * j, payload)
+        self.samples_sent += n
+        self._emcy(int(batch.status[-1]) if n else 0)
+
+    def _emcy(self, status: int) -> None:
+        hw = bool(status & (STATUS_ACCEL_FAULT | STATUS_GYRO_FAULT))
+        temp = bool(status & STATUS_TEMPERATURE)
+        state = (hw, temp)
+        if state == getattr(self, "_emcy_state", (False, False)):
+            return
+        self._emcy_state = state
+        register = (0x01 if (hw or temp) else 0) | (0x08 if temp else 0)
+        if hw:
+            self.node.emcy.send(EMCY_HARDWARE, register, struct.pack("<H", status) + b"\0\0\0")
+            self.emcy_sent.append(EMCY_HARDWARE)
+        elif temp:
+            self.node.emcy.send(EMCY_TEMPERATURE, register, struct.pack("<H", status) + b"\0\0\0")
+            self.emcy_sent.append(EMCY_TEMPERATURE)
+        else:
+            self.node.emcy.reset()
+            self.emcy_sent.append(0)
+
+    def _stream(self) -> None:
+        rate_bus = BUS_BITRATE / (4 * BITS_PER_FRAME)  # samples/s a 1 Mbit/s bus carries
+        t_ref, dev_ref = time.monotonic(), self.block.sample_index
+        was_dark = False
+        while not self._stop.is_set():
+            blk = self.block
+            now = time.monotonic()
+            if blk.dark:
+                if not was_dark:
+                    with contextlib.suppress(Exception):
+                        self.node.nmt.stop_heartbeat()
+                was_dark = True
+                time.sleep(0.005)
+                continue
+            if was_dark or blk.power_on_counter != self._booted_power:
+                was_dark = False
+                self._boot()
+            if not blk.operational:
+                t_ref, dev_ref = now, blk.sample_index
+                time.sleep(0.002)
+                continue
+            if blk.sample_index < dev_ref:
+                t_ref, dev_ref = now, blk.sample_index
+            per_s = rate_bus if self.speed is None else blk.rate_hz * self.speed
+            target = dev_ref + int((now - t_ref) * per_s)
+            n = min(target - blk.sample_index, 200)
+            if n > 0:
+                self._send_samples(n)
+            else:
+                time.sleep(0.001)
