@@ -9,12 +9,14 @@ a link that cannot be opened or has died raises :class:`LinkError`.
 from __future__ import annotations
 
 import abc
+import threading
 from dataclasses import dataclass, field
 from typing import Any
 
 from sinsbench.coefficients import ACCEL_SUBS, GYRO_SUBS, CoefficientSet, Corrections
+from sinsbench.protocol import abort
 from sinsbench.protocol.abort import ParameterError
-from sinsbench.protocol.od import RESTORE_SIGNATURE, STORE_SIGNATURE
+from sinsbench.protocol.od import RESTORE_SIGNATURE, STORE_SIGNATURE, ObjectDictionary
 from sinsbench.protocol.samples import SampleBatch
 
 __all__ = ["BlockIdentity", "BlockLink", "LinkError", "LinkStats", "ParameterError"]
@@ -74,10 +76,21 @@ class BlockIdentity:
 
 
 class BlockLink(abc.ABC):
-    """A link to one block. Use as a context manager; not for use from several threads at once
-    (the stream may be read from one thread while another does parameter access)."""
+    """A link to one block. Use as a context manager. The stream may be read from one thread
+    while another does parameter access; parameter requests are serialised.
+
+    Parameter access is common to the links: a link supplies one try of a read
+    (:meth:`_send_read`) and of a write (:meth:`_send_write`); this class retries lost replies,
+    and never applies a write twice in effect: before a write is sent again its value is read
+    back, and a store is sent again only when the coefficient revision and the power-on counter
+    show it neither happened nor was cut short by a restart.
+    """
 
     stats: LinkStats
+    od: ObjectDictionary
+    retries: int
+    reply_window_s: float
+    _request: threading.Lock
 
     # --- lifetime --------------------------------------------------------------------------
     @abc.abstractmethod
@@ -98,7 +111,7 @@ class BlockLink(abc.ABC):
     # --- stream ----------------------------------------------------------------------------
     @abc.abstractmethod
     def start_stream(self) -> None:
-        """Make the block stream samples (operational)."""
+        """Make the block stream samples (operational); loss counting restarts with the stream."""
 
     @abc.abstractmethod
     def stop_stream(self) -> None:
@@ -108,14 +121,91 @@ class BlockLink(abc.ABC):
     def read_samples(self, timeout: float = 0.1, max_samples: int | None = None) -> SampleBatch:
         """Samples received since the last call; waits up to ``timeout`` s for at least one."""
 
-    # --- parameters ------------------------------------------------------------------------
+    # --- one try, per link ------------------------------------------------------------------
     @abc.abstractmethod
-    def read(self, index: int, sub: int = 0) -> Any:
-        """An OD entry's value (number or string)."""
+    def _send_read(self, index: int, sub: int) -> tuple[bool, bytes]:
+        """One read request: (True, value bytes), (False, b"") when no reply came in time;
+        ParameterError when the block refused."""
 
     @abc.abstractmethod
+    def _send_write(self, index: int, sub: int, data: bytes) -> bool:
+        """One write request: True when confirmed, False when no reply came in time;
+        ParameterError when the block refused."""
+
+    # --- parameters ------------------------------------------------------------------------
+    def _read_once(self, index: int, sub: int) -> tuple[bool, Any]:
+        entry = self.od.entry(index, sub)
+        for attempt in range(self.retries + 1):
+            if attempt:
+                self.stats.retries += 1
+            ok, data = self._send_read(index, sub)
+            if ok:
+                return True, entry.decode(data[: entry.size] if entry.size is not None else data)
+        return False, None
+
+    def _no_reply(self, index: int, sub: int, what: str) -> ParameterError:
+        return ParameterError(
+            abort.TIMEOUT,
+            index,
+            sub,
+            f"no {what} within {self.reply_window_s * 1e3:.0f} ms after {self.retries + 1} tries",
+        )
+
+    def read(self, index: int, sub: int = 0) -> Any:
+        """An OD entry's value (number or string)."""
+        with self._request:
+            ok, value = self._read_once(index, sub)
+        if not ok:
+            raise self._no_reply(index, sub, "reply")
+        return value
+
     def write(self, index: int, sub: int, value: Any) -> None:
         """Write an OD entry; returns once the block confirmed it."""
+        self.write_raw(index, sub, self.od.entry(index, sub).encode(value))
+
+    def write_raw(self, index: int, sub: int, data: bytes) -> None:
+        """Write wire bytes as they are (no encoding: a wrong length reaches the block)."""
+        entry = self.od.entry(index, sub)
+        is_store = (index, sub) == (0x1010, 1) and data == entry.encode(STORE_SIGNATURE)
+        with self._request:
+            before = (self._read_once(0x2400, 2)[1], self._read_once(0x2400, 4)[1]) if is_store else None
+            for attempt in range(self.retries + 1):
+                if attempt:
+                    # The write may have landed and only its confirmation been lost: look first.
+                    if is_store:
+                        if self._store_landed(before):
+                            return
+                    elif "r" in entry.access and (index, sub) != (0x1011, 1):
+                        ok, now = self._read_once(index, sub)
+                        if ok and entry.encode(now) == data:
+                            return
+                    self.stats.retries += 1
+                if self._send_write(index, sub, data):
+                    return
+        raise self._no_reply(index, sub, "confirmation")
+
+    def _store_landed(self, before: tuple[Any, Any] | None) -> bool:
+        """After an unconfirmed store: True when it landed, False when it provably did not (send
+        it again); raises when that cannot be known or the block restarted meanwhile."""
+        ok_r, revision = self._read_once(0x2400, 2)
+        ok_p, power = self._read_once(0x2400, 4)
+        if before is None or not (ok_r and ok_p):
+            raise ParameterError(
+                abort.TIMEOUT,
+                0x1010,
+                1,
+                "the store was not confirmed and the block does not "
+                "answer: read the coefficient record back before trusting either set",
+            )
+        if power != before[1]:
+            raise ParameterError(
+                abort.GENERAL,
+                0x1010,
+                1,
+                f"the block restarted during the store (revision "
+                f"{revision}, was {before[0]}): what it held in RAM is gone; verify the stored set",
+            )
+        return revision != before[0]
 
     def store(self) -> None:
         """Store all parameters (0x1010 sub 1, "save"); pre-operational only."""

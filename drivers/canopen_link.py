@@ -30,9 +30,8 @@ import canopen
 import numpy as np
 from canopen.sdo import SdoAbortedError, SdoCommunicationError
 
-from sinsbench.protocol import abort
 from sinsbench.protocol.abort import ParameterError
-from sinsbench.protocol.od import STORE_SIGNATURE, ObjectDictionary, default_eds, load_od
+from sinsbench.protocol.od import ObjectDictionary, default_eds, load_od
 from sinsbench.protocol.samples import SampleBatch, SequenceTracker
 
 from .base import BlockLink, LinkError, LinkStats
@@ -85,6 +84,7 @@ class CanopenLink(BlockLink):
         self.node_id = node_id
         self.bitrate = bitrate
         self.sdo_timeout = sdo_timeout
+        self.reply_window_s = sdo_timeout
         self.retries = retries
         self.heartbeat_factor = heartbeat_factor
         self._bus = bus
@@ -133,6 +133,7 @@ class CanopenLink(BlockLink):
         node.nmt.add_heartbeat_callback(self._on_heartbeat)
         node.emcy.add_callback(self._on_emcy)
         self.node = node
+        self._last_heartbeat = time.monotonic()  # grace: the first one is due within a period
 
     def close(self) -> None:
         if self.network is not None:
@@ -202,6 +203,9 @@ class CanopenLink(BlockLink):
         if not self.layout:
             self.read_layout()
         assert self.node is not None
+        self.sequence.reset()
+        self._partial.clear()
+        self._seen_pdos.clear()
         self.node.nmt.state = "OPERATIONAL"
 
     def stop_stream(self) -> None:
@@ -212,7 +216,7 @@ class CanopenLink(BlockLink):
         """Whether a heartbeat came within ``heartbeat_factor`` producer periods (counts a loss)."""
         last = self._last_heartbeat
         ok = last is not None and time.monotonic() - last < self.heartbeat_factor * self._heartbeat_period
-        if not ok and not self._heartbeat_missing and last is not None:
+        if not ok and not self._heartbeat_missing:
             self.stats.heartbeat_lost += 1
             self.events.append("heartbeat lost")
         self._heartbeat_missing = not ok
@@ -266,14 +270,14 @@ class CanopenLink(BlockLink):
         return batch
 
     # --- parameters ------------------------------------------------------------------------
-    def _sdo(self, op: str, index: int, sub: int, data: bytes | None = None) -> tuple[bool, bytes]:
+    def _sdo(self, op: str, index: int, sub: int, data: bytes = b"") -> tuple[bool, bytes]:
         node = self.node
         if node is None:
             raise LinkError("the CAN link is not open")
         try:
             if op == "r":
                 return True, node.sdo.upload(index, sub)
-            node.sdo.download(index, sub, data or b"")
+            node.sdo.download(index, sub, data)
             return True, b""
         except SdoAbortedError as exc:
             raise ParameterError(exc.code, index, sub) from None
@@ -283,53 +287,8 @@ class CanopenLink(BlockLink):
         except can.CanError as exc:
             raise LinkError(f"CAN bus error: {exc}") from None
 
-    def _read_once(self, index: int, sub: int) -> tuple[bool, Any]:
-        entry = self.od.entry(index, sub)
-        for attempt in range(self.retries + 1):
-            if attempt:
-                self.stats.retries += 1
-            ok, data = self._sdo("r", index, sub)
-            if ok:
-                if entry.size is not None:
-                    data = data[: entry.size]
-                return True, entry.decode(data)
-        return False, None
+    def _send_read(self, index: int, sub: int) -> tuple[bool, bytes]:
+        return self._sdo("r", index, sub)
 
-    def read(self, index: int, sub: int = 0) -> Any:
-        with self._request:
-            ok, value = self._read_once(index, sub)
-        if not ok:
-            raise ParameterError(
-                abort.TIMEOUT,
-                index,
-                sub,
-                f"no SDO reply within {self.sdo_timeout * 1e3:.0f} ms after {self.retries + 1} tries",
-            )
-        return value
-
-    def write(self, index: int, sub: int, value: Any) -> None:
-        entry = self.od.entry(index, sub)
-        data = entry.encode(value)
-        is_store = (index, sub) == (0x1010, 1) and value == STORE_SIGNATURE
-        with self._request:
-            revision = self._read_once(0x2400, 2)[1] if is_store else None
-            for attempt in range(self.retries + 1):
-                if attempt:
-                    if is_store:
-                        ok, now = self._read_once(0x2400, 2)
-                        if ok and revision is not None and now != revision:
-                            return
-                    elif "r" in entry.access and (index, sub) != (0x1011, 1):
-                        ok, now = self._read_once(index, sub)
-                        if ok and entry.encode(now) == data:
-                            return
-                    self.stats.retries += 1
-                ok, _ = self._sdo("w", index, sub, data)
-                if ok:
-                    return
-        raise ParameterError(
-            abort.TIMEOUT,
-            index,
-            sub,
-            f"no SDO confirmation within {self.sdo_timeout * 1e3:.0f} ms after {self.retries + 1} tries",
-        )
+    def _send_write(self, index: int, sub: int, data: bytes) -> bool:
+        return self._sdo("w", index, sub, data)[0]

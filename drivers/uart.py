@@ -14,13 +14,12 @@ import contextlib
 import threading
 import time
 from collections import deque
-from typing import Any
 
 import serial
 
 from sinsbench.protocol import abort
 from sinsbench.protocol.abort import ParameterError
-from sinsbench.protocol.od import STORE_SIGNATURE, ObjectDictionary, load_od
+from sinsbench.protocol.od import ObjectDictionary, load_od
 from sinsbench.protocol.samples import SampleBatch, SequenceTracker
 from sinsbench.protocol.uart_framing import RESULT, VALUE, Frame, FrameParser, encode_read, encode_write
 
@@ -52,6 +51,7 @@ class UartLink(BlockLink):
         self.url = url
         self.baudrate = baudrate
         self.reply_timeout = reply_timeout
+        self.reply_window_s = reply_timeout
         self.retries = retries
         self.od = od or load_od(uart=True)
         self.stats = LinkStats()
@@ -133,6 +133,7 @@ class UartLink(BlockLink):
 
     # --- stream ----------------------------------------------------------------------------
     def start_stream(self) -> None:
+        self.sequence.reset()
         self.write(0x2001, 0, 1)
 
     def stop_stream(self) -> None:
@@ -189,60 +190,20 @@ class UartLink(BlockLink):
             self.stats.timeouts += 1
         return reply
 
-    def _read_once(self, index: int, sub: int) -> tuple[bool, Any]:
-        entry = self.od.entry(index, sub)
-        for attempt in range(self.retries + 1):
-            if attempt:
-                self.stats.retries += 1
-            reply = self._transact(lambda tag: encode_read(tag, index, sub), index, sub)
-            if reply is None:
-                continue
-            if reply.ftype == RESULT:
-                raise ParameterError(reply.code, index, sub)
-            return True, entry.decode(reply.body)
-        return False, None
+    def _send_read(self, index: int, sub: int) -> tuple[bool, bytes]:
+        reply = self._transact(lambda tag: encode_read(tag, index, sub), index, sub)
+        if reply is None:
+            return False, b""
+        if reply.ftype == RESULT:
+            raise ParameterError(reply.code, index, sub)
+        return True, reply.body
 
-    def read(self, index: int, sub: int = 0) -> Any:
-        with self._request:
-            ok, value = self._read_once(index, sub)
-        if not ok:
-            raise ParameterError(
-                abort.TIMEOUT,
-                index,
-                sub,
-                f"no reply within {self.reply_timeout * 1e3:.0f} ms after {self.retries + 1} tries",
-            )
-        return value
-
-    def write(self, index: int, sub: int, value: Any) -> None:
-        entry = self.od.entry(index, sub)
-        data = entry.encode(value)
-        is_store = (index, sub) == (0x1010, 1) and value == STORE_SIGNATURE
-        with self._request:
-            revision = self._read_once(0x2400, 2)[1] if is_store else None
-            for attempt in range(self.retries + 1):
-                if attempt:
-                    # The write may have landed and only its RESULT been lost: look before resending.
-                    if is_store:
-                        ok, now = self._read_once(0x2400, 2)
-                        if ok and revision is not None and now != revision:
-                            return
-                    elif "r" in entry.access and (index, sub) != (0x1011, 1):
-                        ok, now = self._read_once(index, sub)
-                        if ok and entry.encode(now) == data:
-                            return
-                    self.stats.retries += 1
-                reply = self._transact(lambda tag: encode_write(tag, index, sub, data), index, sub)
-                if reply is None:
-                    continue
-                if reply.ftype != RESULT:
-                    raise ParameterError(abort.GENERAL, index, sub, "the block answered a WRITE with a VALUE")
-                if reply.code:
-                    raise ParameterError(reply.code, index, sub)
-                return
-        raise ParameterError(
-            abort.TIMEOUT,
-            index,
-            sub,
-            f"no confirmation within {self.reply_timeout * 1e3:.0f} ms after {self.retries + 1} tries",
-        )
+    def _send_write(self, index: int, sub: int, data: bytes) -> bool:
+        reply = self._transact(lambda tag: encode_write(tag, index, sub, data), index, sub)
+        if reply is None:
+            return False
+        if reply.ftype != RESULT:
+            raise ParameterError(abort.GENERAL, index, sub, "the block answered a WRITE with a VALUE")
+        if reply.code:
+            raise ParameterError(reply.code, index, sub)
+        return True

@@ -99,6 +99,10 @@ class SequenceTracker:
     received: int = 0
     discontinuities: int = 0
 
+    def reset(self) -> None:
+        """Forget the last sequence number (a new stream run starts); the counts stay."""
+        self.last = None
+
     def update(self, seq: NDArray[np.uint16]) -> int:
         """Take the next batch's sequence numbers; return the samples lost before and within it."""
         if seq.size == 0:

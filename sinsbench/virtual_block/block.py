@@ -18,9 +18,10 @@ from typing import Any
 import numpy as np
 
 from ..coefficients import ACCEL_SUBS, GYRO_SUBS, CoefficientSet, Corrections
+from ..device_profile import DeviceProfile, load_profile
 from ..protocol import abort
 from ..protocol.abort import ParameterError
-from ..protocol.od import RESTORE_SIGNATURE, STORE_SIGNATURE, ObjectDictionary, load_od
+from ..protocol.od import RESTORE_SIGNATURE, STORE_SIGNATURE, ObjectDictionary
 from ..protocol.samples import (
     STATUS_CORRECTIONS_APPLIED,
     STATUS_CRC_MISMATCH,
@@ -52,6 +53,7 @@ class Faults:
             is lost instead, the bus's CRC would discard it).
         silent: the block sends nothing at all (no samples, replies or heartbeat).
         reply_delay_s: delay before every parameter reply, s.
+        drop_replies: the next this many parameter replies are lost (the request still acts).
         abort_codes: forced abort code per (index, sub) address.
         power_cut_after_writes: cut the power after this many more accepted writes (a store counts).
         cut_during_store: the next store is interrupted by a power cut before the bank switch.
@@ -68,6 +70,7 @@ class Faults:
     corrupt_probability: float = 0.0
     silent: bool = False
     reply_delay_s: float = 0.0
+    drop_replies: int = 0
     abort_codes: dict[tuple[int, int], int] = field(default_factory=dict)
     power_cut_after_writes: int | None = None
     cut_during_store: bool = False
@@ -103,6 +106,7 @@ class VirtualBlock:
         serial: identity serial number.
         chunk_s: physics is simulated this many seconds ahead at a time.
         lab_date: 0x2400 sub 1, UNIX time.
+        profile: the device profile (sample rates, pre-operational-only entries, EDS).
     """
 
     def __init__(
@@ -113,11 +117,13 @@ class VirtualBlock:
         serial: int = 1,
         chunk_s: float = 60.0,
         lab_date: int = 1_780_000_000,
+        profile: DeviceProfile | None = None,
     ) -> None:
         if link not in ("can", "uart"):
             raise ValueError(f"link must be 'can' or 'uart', got {link!r}")
         self.link = link
-        self.od: ObjectDictionary = load_od(uart=link == "uart")
+        self.profile = profile or load_profile()
+        self.od: ObjectDictionary = self.profile.od(uart=link == "uart")
         stored = spec.lab.as_float32()
         self.spec = replace(spec, lab=stored)
         self.seed = seed
@@ -138,7 +144,7 @@ class VirtualBlock:
         self.power_up()
 
     # --- power -----------------------------------------------------------------------------
-    def power_up(self) -> None:
+    def power_up(self, dark_until: float = 0.0) -> None:
         """Boot: RAM from the active bank, volatile objects cleared, a new turn-on bias."""
         with self.lock:
             self.power_on_counter += 1
@@ -151,21 +157,23 @@ class VirtualBlock:
             self.operational = self.link == "uart"
             self.rate_hz = round(self.spec.rate_hz)
             self.sample_index = 0  # samples since power-up
-            self.dark_until = 0.0  # wall-clock time until which the block is off (after a cut)
-            self._chunks_done = 0
-            self._record: SimRecord | None = None
-            self._record_start = 0
+            self.dark_until = dark_until  # monotonic time until which the block is off (after a cut)
+            self._segment = 0  # a new segment of physics starts at every sample-rate change
+            self._seg_start = 0  # sample index where the segment starts
+            self._seg_time_s = 0.0  # its time since power-up, s
+            self._chunks: dict[tuple[int, int], SimRecord] = {}
             self._turn_on: Corrections | None = None
             self._last_status = 0
-            self._ensure_record(1)  # the first physics chunk is ready before anyone asks
+            self._chunk(0)  # the first physics chunk is ready before anyone asks
             self.events.append(f"power-up #{self.power_on_counter}")
 
     def power_cut(self) -> None:
         """Cut the power now: the block goes dark for ``faults.reboot_s`` and then boots."""
         with self.lock:
             self.events.append("power cut")
-            self.power_up()
-            self.dark_until = time.monotonic() + self.faults.reboot_s
+            until = time.monotonic() + self.faults.reboot_s
+            self.dark_until = until  # dark first: a link thread must never see the new power-up lit
+            self.power_up(dark_until=until)
 
     @property
     def dark(self) -> bool:
@@ -223,7 +231,7 @@ class VirtualBlock:
             (0x1018, 3): REVISION,
             (0x1018, 4): self.serial,
             (0x2000, 1): self.rate_hz,
-            (0x2000, 2): 1e-6 if self.spec.dv_lsb == 1e-6 else self.spec.dv_lsb,
+            (0x2000, 2): self.spec.dv_lsb,
             (0x2000, 3): self.spec.dth_lsb,
             (0x2001, 0): int(self.operational),
             (0x2011, 0): round(self._temperature() * 100),
@@ -282,11 +290,13 @@ class VirtualBlock:
                     raise ParameterError(forced, index, sub)
                 if not entry.writable:
                     raise ParameterError(abort.READ_ONLY, index, sub)
-            if (index, sub) in PREOP_ONLY and self.operational:
+            if self.operational and self.profile.is_preop_only(index, sub):
                 raise ParameterError(abort.WRONG_STATE, index, sub)
             entry.check_range(value)
-            if index == 0x2000 and sub == 1 and value not in RATES_HZ:
-                raise ParameterError(abort.OUT_OF_RANGE, index, sub, f"{value} Hz is not one of {RATES_HZ}")
+            if index == 0x2000 and sub == 1 and value not in self.profile.rates_hz:
+                raise ParameterError(
+                    abort.OUT_OF_RANGE, index, sub, f"{value} Hz is not one of {self.profile.rates_hz}"
+                )
             if (index, sub) in ((0x1010, 1), (0x1011, 1)):
                 expected = STORE_SIGNATURE if index == 0x1010 else RESTORE_SIGNATURE
                 if value != expected:
@@ -313,8 +323,11 @@ class VirtualBlock:
             self.accel, self.gyro = list(bank.accel), list(bank.gyro)
         elif (index, sub) == (0x2000, 1):
             if int(value) != self.rate_hz:
-                self.rate_hz = int(value)
-                self._record = None  # physics continues at the new rate
+                self._seg_time_s += (self.sample_index - self._seg_start) / self.rate_hz
+                self._seg_start = self.sample_index
+                self._segment += 1
+                self._chunks.clear()
+                self.rate_hz = int(value)  # physics continues at the new rate
         elif (index, sub) == (0x2001, 0):
             self.operational = bool(value)
         elif (index, sub) == (0x1017, 0):
@@ -331,6 +344,19 @@ class VirtualBlock:
             else:
                 self.faults.power_cut_after_writes = n - 1
 
+    def take_reply_drop(self) -> bool:
+        """Whether the reply about to be sent is to be lost (fault hook ``drop_replies``)."""
+        with self.lock:
+            if self.faults.drop_replies > 0:
+                self.faults.drop_replies -= 1
+                return True
+            return False
+
+    def skip_to(self, sample_index: int) -> None:
+        """Move device time on to ``sample_index`` samples since power-up (to reach a wrap quickly)."""
+        with self.lock:
+            self.sample_index = int(sample_index)
+
     # --- samples ---------------------------------------------------------------------------
     @property
     def dt(self) -> float:
@@ -340,30 +366,49 @@ class VirtualBlock:
     def _temperature(self) -> float:
         return self.faults.temperature_c if self.faults.temperature_c is not None else self.spec.temperature_c
 
-    def _ensure_record(self, upto: int) -> SimRecord:
-        rec = self._record
-        if rec is None or upto > self._record_start + rec.n:
-            start = self.sample_index
+    def _chunk(self, k: int) -> SimRecord:
+        """Chunk ``k`` of the current rate segment: ``chunk_s`` of physics from a fixed boundary,
+        so the samples are the same however the host reads them."""
+        key = (self._segment, k)
+        rec = self._chunks.get(key)
+        if rec is None:
             spec = replace(self.spec, rate_hz=float(self.rate_hz))
-            seed = self.seed + 1000 * (self.power_on_counter - 1) + self._chunks_done
-            n_s = max(self.chunk_s, (upto - start) / self.rate_hz + 1.0)
-            rec = simulate(spec, n_s, seed, self._turn_on, start_s=start / self.rate_hz)
-            self._turn_on = rec.turn_on
-            self._chunks_done += 1
-            self._record, self._record_start = rec, start
+            seed = self.seed + 100_000 * (self.power_on_counter - 1) + 1000 * self._segment + k
+            rec = simulate(spec, self.chunk_s, seed, self._turn_on, start_s=self._seg_time_s + k * self.chunk_s)
+            if self._turn_on is None:
+                self._turn_on = rec.turn_on
+            if len(self._chunks) >= 3:
+                self._chunks.pop(next(iter(self._chunks)))
+            self._chunks[key] = rec
         return rec
+
+    def _counts(self, start: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """Raw counts of samples ``start .. start + n - 1`` (indices since power-up)."""
+        per = round(self.chunk_s * self.rate_hz)
+        dv = np.empty((n, 3), np.int64)
+        dth = np.empty((n, 3), np.int64)
+        i = 0
+        while i < n:
+            rel = start + i - self._seg_start
+            k, a = divmod(rel, per)
+            m = min(per - a, n - i)
+            rec = self._chunk(k)
+            dv[i : i + m] = rec.dv_counts[a : a + m]
+            dth[i : i + m] = rec.dth_counts[a : a + m]
+            i += m
+        return dv, dth
 
     def truth(self) -> Corrections:
         """The corrections a still-pose estimate should find in this power-up (the simulator's truth)."""
         with self.lock:
-            return self._ensure_record(self.sample_index + 1).truth
+            per = round(self.chunk_s * self.rate_hz)
+            return self._chunk((self.sample_index - self._seg_start) // per).truth
 
     def next_samples(self, n: int) -> tuple[SampleBatch, np.ndarray]:
         """The next ``n`` samples and their absolute sample numbers (device time advances by ``n dt``)."""
         with self.lock:
             start = self.sample_index
-            rec = self._ensure_record(start + n)
-            a = start - self._record_start
+            dv, dth = self._counts(start, n)
             idx = np.arange(start, start + n)
             t_s = (idx + 1) / self.rate_hz
             status = np.full(n, self.faults.status_bits, dtype=np.uint16)
@@ -380,8 +425,8 @@ class VirtualBlock:
             batch = SampleBatch(
                 (idx & 0xFFFF).astype(np.uint16),
                 (np.round(t_s * 1e6).astype(np.int64) & 0xFFFFFFFF).astype(np.uint32),
-                rec.dv_counts[a : a + n].astype(np.int32),
-                rec.dth_counts[a : a + n].astype(np.int32),
+                dv.astype(np.int32),
+                dth.astype(np.int32),
                 status,
                 np.full(n, round(temp * 100) / 100.0),
             )

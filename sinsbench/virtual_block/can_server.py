@@ -83,6 +83,7 @@ class CanBlockServer:
         # Route SDO and NMT through our handlers: silence and delays are the block's to decide.
         self.network.unsubscribe(self.node.sdo.rx_cobid, self.node.sdo.on_request)
         self.network.subscribe(self.node.sdo.rx_cobid, self._sdo_request)
+        self.node.sdo.send_response = self._send_sdo_response  # the reply-loss fault hook
         self.network.unsubscribe(0, self.node.nmt.on_command)
         self.network.subscribe(0, self._nmt_command)
         self._boot()
@@ -133,6 +134,10 @@ class CanBlockServer:
     def _sdo_request(self, can_id: int, data: bytearray, timestamp: float) -> None:
         self._requests.put(bytes(data))  # nothing blocking in the Notifier thread
 
+    def _send_sdo_response(self, response: bytes) -> None:
+        if not self.block.dark and not self.block.take_reply_drop():  # a power cut takes the reply too
+            self.network.send_message(self.node.sdo.tx_cobid, response)
+
     def _sdo_worker(self) -> None:
         while not self._stop.is_set():
             req = self._requests.get()
@@ -143,7 +148,6 @@ class CanBlockServer:
             delay = self.block.faults.reply_delay_s
             if delay > 0:
                 time.sleep(delay)
-            # A write that cuts the power may still see its reply leave, as on a real bus.
             self.node.sdo.on_request(self.node.sdo.rx_cobid, bytearray(req), time.time())
 
     def _on_read(self, index: int, subindex: int, od: object) -> object:

@@ -197,7 +197,7 @@ class UartBlockServer:
                 reply = encode_result(tag, index, sub, exc.code)
             except Exception:  # a bug in the block must not kill the link
                 reply = encode_result(tag, index, sub, abort.GENERAL)
-            if self.block.dark:  # the write cut the power: no reply
+            if self.block.dark or self.block.take_reply_drop():  # the write cut the power, or the reply is lost
                 continue
             self._replies.append((time.monotonic() + self.block.faults.reply_delay_s, reply))
 

@@ -1,0 +1,156 @@
+"""Device profiles (``profiles/*.toml``): what a make of block is, how its links are set, where
+its coefficients live. A missing or malformed key is refused with an error naming file and key."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from .protocol.od import ObjectDictionary, load_od, parse_address
+from .resources import profiles_dir
+from .tomlcheck import ConfigError, Table, load_toml
+
+FORMAT = "sinsbench-device/1"
+
+
+@dataclass(frozen=True)
+class DeviceProfile:
+    """A device profile.
+
+    Attributes:
+        path: the file it came from.
+        name, description: for people.
+        eds: path of the EDS (the object dictionary).
+        device_name, vendor_id, product_code: what the block must report to be this make.
+        rates_hz, default_rate_hz: sample rates.
+        dv_lsb, dth_lsb: LSBs, m/s and rad.
+        uart_baudrate, uart_reply_timeout_s, uart_retries: UART settings.
+        can_bitrate, can_node_id, can_sdo_timeout_s, can_heartbeat_s, can_heartbeat_factor: CANopen.
+        accel_index, gyro_index, corrections_index, record_index: object indices.
+        preop_only: (index, sub) pairs writable only in pre-operational (sub None = every sub).
+    """
+
+    path: Path
+    name: str
+    description: str
+    eds: Path
+    device_name: str
+    vendor_id: int
+    product_code: int
+    rates_hz: tuple[int, ...]
+    default_rate_hz: int
+    dv_lsb: float
+    dth_lsb: float
+    uart_baudrate: int
+    uart_reply_timeout_s: float
+    uart_retries: int
+    can_bitrate: int
+    can_node_id: int
+    can_sdo_timeout_s: float
+    can_heartbeat_s: float
+    can_heartbeat_factor: float
+    accel_index: int
+    gyro_index: int
+    corrections_index: int
+    record_index: int
+    preop_only: frozenset[tuple[int, int | None]]
+
+    def od(self, uart: bool = False) -> ObjectDictionary:
+        """The profile's object dictionary (with 0x2001 for the UART link)."""
+        return load_od(self.eds, self.can_node_id, uart)
+
+    def is_preop_only(self, index: int, sub: int) -> bool:
+        return (index, sub) in self.preop_only or (index, None) in self.preop_only
+
+
+def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
+    """A device profile by shipped name (``sins-r1``) or by path."""
+    p = Path(name_or_path)
+    if not p.exists():
+        p = profiles_dir() / (p.name if p.suffix == ".toml" else f"{p.name}.toml")
+    if not p.exists():
+        raise ConfigError(f"no device profile {str(name_or_path)!r} (shipped: sins-r1)")
+    t = Table(load_toml(p), str(p))
+    fmt = t.string("format")
+    if fmt != FORMAT:
+        raise ConfigError(f"{p}: key 'format' must be {FORMAT!r}, got {fmt!r}")
+    name = t.string("name")
+    description = t.string("description", "")
+    eds = p.parent / t.string("eds")
+    if not eds.exists():
+        raise ConfigError(f"{p}: key 'eds': no file {eds}")
+    device_name = t.string("device_name")
+    vendor = t.integer("vendor_id", lo=0, hi=0xFFFFFFFF)
+    product = t.integer("product_code", lo=0, hi=0xFFFFFFFF)
+    s = t.table("sampling")
+    assert s is not None
+    rates = s.data.get("rates_hz")
+    s.used.add("rates_hz")
+    if (
+        not isinstance(rates, list)
+        or not rates
+        or not all(isinstance(r, int) and not isinstance(r, bool) and r > 0 for r in rates)
+    ):
+        raise ConfigError(f"{p}: key 'sampling.rates_hz' must be a list of positive integers (Hz), got {rates!r}")
+    default_rate = s.integer("default_rate_hz", lo=1)
+    if default_rate not in rates:
+        raise ConfigError(f"{p}: key 'sampling.default_rate_hz' = {default_rate} is not in sampling.rates_hz")
+    dv_lsb = s.number("dv_lsb_m_s", lo=1e-12, hi=1.0, unit="m/s")
+    dth_lsb = s.number("dth_lsb_rad", lo=1e-15, hi=1.0, unit="rad")
+    s.finish()
+    u = t.table("uart")
+    assert u is not None
+    baud = u.integer("baudrate", lo=1200, hi=20_000_000)
+    reply = u.number("reply_timeout_ms", lo=1.0, hi=10_000.0, unit="ms") / 1e3
+    uretries = u.integer("retries", lo=0, hi=20)
+    u.finish()
+    c = t.table("canopen")
+    assert c is not None
+    bitrate = c.integer("bitrate", lo=10_000, hi=1_000_000)
+    node_id = c.integer("node_id", lo=1, hi=127)
+    sdo_t = c.number("sdo_timeout_ms", lo=1.0, hi=60_000.0, unit="ms") / 1e3
+    hb = c.number("heartbeat_ms", lo=1.0, hi=65_535.0, unit="ms") / 1e3
+    hbf = c.number("heartbeat_factor", lo=1.0, hi=100.0)
+    c.finish()
+    o = t.table("objects")
+    assert o is not None
+    idx = {k: o.integer(k, lo=0x1000, hi=0xFFFF) for k in ("accelerometer", "gyro", "corrections", "record")}
+    raw = o.data.get("preop_only", [])
+    o.used.add("preop_only")
+    preop: set[tuple[int, int | None]] = set()
+    if not isinstance(raw, list):
+        raise ConfigError(f'{p}: key \'objects.preop_only\' must be a list of addresses like "0x2100" or "0x2000:1"')
+    for item in raw:
+        try:
+            index, sub = parse_address(str(item))
+        except ValueError as exc:
+            raise ConfigError(f"{p}: key 'objects.preop_only': {exc}") from None
+        preop.add((index, sub if ":" in str(item) or "sub" in str(item) else None))
+    o.finish()
+    t.finish()
+    return DeviceProfile(
+        p,
+        name,
+        description,
+        eds,
+        device_name,
+        vendor,
+        product,
+        tuple(rates),
+        default_rate,
+        dv_lsb,
+        dth_lsb,
+        baud,
+        reply,
+        uretries,
+        bitrate,
+        node_id,
+        sdo_t,
+        hb,
+        hbf,
+        idx["accelerometer"],
+        idx["gyro"],
+        idx["corrections"],
+        idx["record"],
+        frozenset(preop),
+    )

@@ -1,0 +1,79 @@
+"""Link-specific behaviour: corrupted UART bytes, late replies, EMCY and boot-up on CANopen."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from sinsbench.protocol import abort
+from sinsbench.protocol.abort import ParameterError
+from sinsbench.protocol.samples import STATUS_GYRO_FAULT
+from sinsbench.scenarios import load_scenario
+from sinsbench.virtual_block.block import VirtualBlock
+
+from .conftest import HAVE_VCAN0, collect, open_link
+
+CAN_KINDS = [
+    "can-virtual",
+    pytest.param("can-vcan0", marks=pytest.mark.skipif(not HAVE_VCAN0, reason="no SocketCAN vcan0 on this machine")),
+]
+
+
+@pytest.mark.parametrize("kind", ["uart-pty", "uart-tcp"])
+def test_corrupted_frames_are_counted_and_never_become_samples(kind: str) -> None:
+    truth, _ = VirtualBlock(load_scenario("quiet").spec, 3, link="uart").next_samples(30000)
+    with open_link(kind, seed=3, start=False) as (block, server, link):
+        block.faults.corrupt_probability = 0.05
+        got = collect(link, 3000)
+    assert link.stats.bad_frames > 50  # ~5 % of what was sent
+    seq = got.seq.astype(np.int64)
+    first = int(seq[0])
+    # every sample delivered is one the block sent, bit for bit
+    index = first + np.cumsum(np.r_[0, np.diff(seq) % 65536])
+    assert got.equal_samples(truth[index])
+    # each corrupted frame cost exactly one sample and was counted once, as a bad frame and as lost
+    assert link.stats.lost == link.stats.bad_frames
+    assert int(index[-1] - index[0] + 1 - len(got)) <= link.stats.lost
+
+
+@pytest.mark.parametrize("kind", ["uart-pty"])
+def test_a_reply_after_its_window_is_ignored_and_counted(kind: str) -> None:
+    with open_link(kind, start=False, retries=0) as (block, _, link):
+        block.faults.reply_delay_s = 0.12
+        with pytest.raises(ParameterError) as info:
+            link.read(0x1008, 0)
+        assert info.value.code == abort.TIMEOUT
+        time.sleep(0.2)
+        block.faults.reply_delay_s = 0.0
+        assert link.read(0x1018, 4) == 1  # the late reply to 0x1008 is not taken for this one
+        assert link.stats.late_replies == 1
+
+
+@pytest.mark.parametrize("kind", CAN_KINDS)
+def test_emcy_is_surfaced(kind: str) -> None:
+    with open_link(kind) as (block, _, link):
+        collect(link, 20)
+        block.faults.status_bits = STATUS_GYRO_FAULT
+        collect(link, 50)
+        block.faults.status_bits = 0
+        block.faults.temperature_c = 85.0
+        collect(link, 50)
+        time.sleep(0.05)
+    codes = [c for c, _, _ in link.stats.emcy]
+    assert codes[:2] == [0x5000, 0x4200]
+    assert any("EMCY 0x5000" in e for e in link.events)
+
+
+@pytest.mark.parametrize("kind", CAN_KINDS)
+def test_a_reboot_is_seen_as_a_boot_up(kind: str) -> None:
+    with open_link(kind) as (block, _, link):
+        collect(link, 20)
+        block.faults.reboot_s = 0.1
+        block.power_cut()
+        time.sleep(0.4)
+        assert link.bootups == 1
+        assert any("boot-up" in e for e in link.events)
+        assert link.read(0x2400, 4) == 2  # power-on counter
+        assert not block.operational  # a CANopen block boots pre-operational
