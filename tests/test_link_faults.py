@@ -24,7 +24,7 @@ CAN_KINDS = [
 @pytest.mark.parametrize("kind", ["uart-pty", "uart-tcp"])
 def test_corrupted_frames_are_counted_and_never_become_samples(kind: str) -> None:
     truth, _ = VirtualBlock(load_scenario("quiet").spec, 3, link="uart").next_samples(30000)
-    with open_link(kind, seed=3, start=False) as (block, server, link):
+    with open_link(kind, seed=3, start=False) as (block, _server, link):
         block.faults.corrupt_probability = 0.05
         got = collect(link, 3000)
     assert link.stats.bad_frames > 50  # ~5 % of what was sent
@@ -77,3 +77,21 @@ def test_a_reboot_is_seen_as_a_boot_up(kind: str) -> None:
         assert any("boot-up" in e for e in link.events)
         assert link.read(0x2400, 4) == 2  # power-on counter
         assert not block.operational  # a CANopen block boots pre-operational
+
+
+def test_python_can_configuration_is_honoured(monkeypatch: pytest.MonkeyPatch) -> None:
+    """With no interface or channel given, the link takes python-can's own configuration
+    (here its environment variables), as every python-can program does."""
+    from drivers.canopen_link import CanopenLink
+    from sinsbench.virtual_block.can_server import CanBlockServer
+
+    monkeypatch.setenv("CAN_INTERFACE", "virtual")
+    monkeypatch.setenv("CAN_CHANNEL", "from-config")
+    block = VirtualBlock(load_scenario("quiet").spec, 1, link="can")
+    with CanBlockServer(block, interface="virtual", channel="from-config"):
+        link = CanopenLink(interface=None, channel=None)
+        link.open()
+        try:
+            assert link.read(0x1008, 0) == "SINS-R1"
+        finally:
+            link.close()

@@ -108,3 +108,41 @@ def test_the_wheel_carries_the_packages_and_the_profiles(tmp_path: Path) -> None
         "sinsbench/_profiles/sites/example-range.toml",
     ):
         assert must in names, must
+
+
+@pytest.mark.parametrize("where", [["--tcp", "0"], ["--pty"]])
+def test_sim_runs_as_its_own_process_and_a_driver_talks_to_it(where: list[str]) -> None:
+    import subprocess
+    import sys
+
+    from drivers.uart import UartLink
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sinsbench.cli", "sim", "--link", "uart", *where, "--speed", "max", "--seconds", "60"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        banner = proc.stdout.readline()
+        url = proc.stdout.readline().strip()
+        assert "listening on UART" in banner, banner + proc.stderr.read()
+        with UartLink(url) as link:
+            assert link.identity().name == "SINS-R1"
+            n = 0
+            while n < 500:
+                n += len(link.read_samples(1.0))
+            assert link.stats.lost == 0 and link.stats.bad_frames == 0
+    finally:
+        proc.terminate()
+        assert proc.wait(10) == 0
+
+
+def test_sim_refuses_a_can_channel_that_does_not_exist(capsys: pytest.CaptureFixture[str]) -> None:
+    from sinsbench.cli import EXIT_LINK
+
+    assert (
+        main(["sim", "--link", "canopen", "--interface", "socketcan", "--channel", "nocan9", "--seconds", "0"])
+        == EXIT_LINK
+    )
+    assert "nocan9" in capsys.readouterr().err
