@@ -161,7 +161,7 @@ def _sim(args: argparse.Namespace, out: Console) -> int:
         try:
             server.start()
         except (can.CanError, OSError, ValueError, ImportError) as exc:
-            raise LinkUnavailable(f"cannot open {args.interface} channel {args.channel!r}: {exc}") from None
+            raise LinkUnavailableError(f"cannot open {args.interface} channel {args.channel!r}: {exc}") from None
     if args.link == "uart":
         server.start()
     pace = "as fast as read" if speed is None else f"{speed:g}× real time"
@@ -181,7 +181,7 @@ def _sim(args: argparse.Namespace, out: Console) -> int:
     return EXIT_OK
 
 
-class LinkUnavailable(Exception):
+class LinkUnavailableError(Exception):
     """A link the command was asked to use cannot be opened."""
 
 
@@ -203,7 +203,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ConfigError, FileNotFoundError) as exc:
         err.print(f"[red]error:[/] {exc}")
         return EXIT_CONFIG
-    except LinkUnavailable as exc:
+    except LinkUnavailableError as exc:
         err.print(f"[red]error:[/] {exc}")
         return EXIT_LINK
     except ValueError as exc:
