@@ -18,39 +18,21 @@ from __future__ import annotations
 
 import contextlib
 import queue
-import struct
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass
 from typing import Any
 
 import can
 import canopen
-import numpy as np
 from canopen.sdo import SdoAbortedError, SdoCommunicationError
 
 from sinsbench.protocol.abort import ParameterError
 from sinsbench.protocol.od import ObjectDictionary, default_eds, load_od
+from sinsbench.protocol.pdo import PdoAssembler, PdoLayout, rows_to_batch
 from sinsbench.protocol.samples import SampleBatch, SequenceTracker
 
 from .base import BlockLink, LinkError, LinkStats
-
-SAMPLE_INDEX = 0x2010
-_FIELD_FMT = {8: "b", 16: "h", 32: "i"}
-_UFIELD_FMT = {8: "B", 16: "H", 32: "I"}
-
-
-@dataclass(frozen=True)
-class PdoLayout:
-    """One TPDO as the block maps it: its COB-ID and the 0x2010 subs it carries, in order."""
-
-    cob_id: int
-    subs: tuple[int, ...]
-    fmt: str
-
-    def unpack(self, data: bytes) -> dict[int, int]:
-        return dict(zip(self.subs, struct.unpack(self.fmt, bytes(data)[: struct.calcsize(self.fmt)]), strict=True))
 
 
 class CanopenLink(BlockLink):
@@ -97,15 +79,11 @@ class CanopenLink(BlockLink):
         self.network: canopen.Network | None = None
         self.node: canopen.RemoteNode | None = None
         self._frames: queue.SimpleQueue[tuple[int, bytes]] = queue.SimpleQueue()
-        self._partial: dict[int, int] = {}
-        self._seen_pdos: set[int] = set()
-        self._closing = 0
-        self._data_cobs: set[int] = set()
+        self.assembler: PdoAssembler | None = None
         self._request = threading.Lock()
         self._last_heartbeat: float | None = None
         self._heartbeat_period = 0.1
         self._heartbeat_missing = False
-        self.incomplete = 0
         self.bootups = 0
 
     # --- lifetime --------------------------------------------------------------------------
@@ -174,25 +152,17 @@ class CanopenLink(BlockLink):
             if cob & 0x80000000:
                 continue  # PDO not valid
             count = int(self.read(0x1A00 + k, 0))
-            subs, fmt = [], "<"
-            for i in range(1, count + 1):
-                m = int(self.read(0x1A00 + k, i))
-                index, sub, bits = m >> 16, (m >> 8) & 0xFF, m & 0xFF
-                if index != SAMPLE_INDEX or bits not in _FIELD_FMT:
-                    raise LinkError(
-                        f"TPDO{k + 1} maps 0x{index:04X} sub {sub} ({bits} bits): not a SINS-R1 sample field"
-                    )
-                subs.append(sub)
-                fmt += _UFIELD_FMT[bits] if sub >= 7 else _FIELD_FMT[bits]
-            layout.append(PdoLayout(cob & 0x7FF, tuple(subs), fmt))
-        mapped = sorted(s for p in layout for s in p.subs)
-        if mapped != list(range(1, 10)):
-            raise LinkError(f"the TPDOs map 0x2010 subs {mapped}, not 1–9 once each")
+            try:
+                layout.append(PdoLayout.from_mapping(cob, [int(self.read(0x1A00 + k, i)) for i in range(1, count + 1)]))
+            except ValueError as exc:
+                raise LinkError(f"TPDO{k + 1}: {exc}") from None
+        try:
+            assembler = PdoAssembler(layout)
+        except ValueError as exc:
+            raise LinkError(str(exc)) from None
         for p in self.layout:
             self.network.unsubscribe(p.cob_id, self._on_pdo)
-        self.layout = layout
-        self._closing = next(p.cob_id for p in layout if 7 in p.subs)
-        self._data_cobs = {p.cob_id for p in layout if p.cob_id != self._closing}
+        self.layout, self.assembler = layout, assembler
         for p in layout:
             self.network.subscribe(p.cob_id, self._on_pdo)
         self._heartbeat_period = max(int(self.read(0x1017, 0)), 1) / 1000.0
@@ -204,8 +174,8 @@ class CanopenLink(BlockLink):
             self.read_layout()
         assert self.node is not None
         self.sequence.reset()
-        self._partial.clear()
-        self._seen_pdos.clear()
+        assert self.assembler is not None
+        self.assembler.reset()
         self.node.nmt.state = "OPERATIONAL"
 
     def stop_stream(self) -> None:
@@ -222,11 +192,16 @@ class CanopenLink(BlockLink):
         self._heartbeat_missing = not ok
         return ok
 
+    @property
+    def incomplete(self) -> int:
+        """Samples dropped because one of their data PDOs never came."""
+        return self.assembler.incomplete if self.assembler is not None else 0
+
     def read_samples(self, timeout: float = 0.1, max_samples: int | None = None) -> SampleBatch:
-        layout = {p.cob_id: p for p in self.layout}
+        asm = self.assembler
         rows: list[tuple[int, ...]] = []
         deadline = time.monotonic() + timeout
-        while max_samples is None or len(rows) < max_samples:
+        while asm is not None and (max_samples is None or len(rows) < max_samples):
             try:
                 left = deadline - time.monotonic()
                 can_id, data = (
@@ -234,36 +209,13 @@ class CanopenLink(BlockLink):
                 )
             except queue.Empty:
                 break
-            p = layout.get(can_id)
-            if p is None:
-                continue
-            if can_id != self._closing:
-                if can_id in self._seen_pdos:  # the closing PDO of the last sample never came
-                    self._partial.clear()
-                    self._seen_pdos.clear()
-                self._partial.update(p.unpack(data))
-                self._seen_pdos.add(can_id)
-                continue
-            fields = p.unpack(data)
-            if self._seen_pdos != self._data_cobs:
-                self.incomplete += 1
-            else:
-                v = {**self._partial, **fields}
-                rows.append(tuple(v[s] for s in range(1, 10)))
-            self._partial.clear()
-            self._seen_pdos.clear()
+            row = asm.feed(can_id, data)
+            if row is not None:
+                rows.append(row)
         if not rows:
             self.heartbeat_ok()
             return SampleBatch.empty()
-        a = np.array(rows, dtype=np.int64)
-        batch = SampleBatch(
-            a[:, 6].astype(np.uint16),
-            a[:, 8].astype(np.uint32),
-            a[:, 0:3].astype(np.int32),
-            a[:, 3:6].astype(np.int32),
-            a[:, 7].astype(np.uint16),
-            np.full(len(rows), np.nan),
-        )
+        batch = rows_to_batch(rows)
         self.stats.lost += self.sequence.update(batch.seq)
         self.stats.discontinuities = self.sequence.discontinuities
         self.stats.samples += len(batch)

@@ -1,0 +1,116 @@
+"""Assembling SINS-R1 samples from TPDOs (ICD §4), live or from a recorded CAN log.
+
+Each TPDO carries some 0x2010 subs; the one that carries the sequence counter (sub 7) closes a
+sample. A sample missing any data PDO since the last closing PDO is lost, not guessed; a data PDO
+that repeats before the closing one means the closing one of the previous sample never came.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .samples import SampleBatch
+
+SAMPLE_INDEX = 0x2010
+SIGNED = {8: "b", 16: "h", 32: "i"}
+UNSIGNED = {8: "B", 16: "H", 32: "I"}
+
+
+@dataclass(frozen=True)
+class PdoLayout:
+    """One TPDO as the block maps it: its COB-ID and the 0x2010 subs it carries, in order."""
+
+    cob_id: int
+    subs: tuple[int, ...]
+    fmt: str
+
+    @classmethod
+    def from_mapping(cls, cob_id: int, entries: list[int]) -> PdoLayout:
+        """From the 0x1A0x mapping entries (``index << 16 | sub << 8 | bits``); ValueError when an
+        entry is not a sample field."""
+        subs, fmt = [], "<"
+        for m in entries:
+            index, sub, bits = m >> 16, (m >> 8) & 0xFF, m & 0xFF
+            if index != SAMPLE_INDEX or bits not in SIGNED or not 1 <= sub <= 9:
+                raise ValueError(f"0x{cob_id:03X} maps 0x{index:04X} sub {sub} ({bits} bits): not a sample field")
+            subs.append(sub)
+            fmt += UNSIGNED[bits] if sub >= 7 else SIGNED[bits]
+        return cls(cob_id & 0x7FF, tuple(subs), fmt)
+
+    def unpack(self, data: bytes) -> dict[int, int]:
+        return dict(zip(self.subs, struct.unpack(self.fmt, bytes(data)[: struct.calcsize(self.fmt)]), strict=True))
+
+    def to_dict(self) -> dict[str, object]:
+        return {"cob_id": self.cob_id, "subs": list(self.subs), "fmt": self.fmt}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, object]) -> PdoLayout:
+        return cls(int(d["cob_id"]), tuple(int(x) for x in d["subs"]), str(d["fmt"]))  # type: ignore[union-attr]
+
+
+@dataclass
+class PdoAssembler:
+    """Feeds PDO frames in bus order, returns complete samples."""
+
+    layout: list[PdoLayout]
+    incomplete: int = 0
+    _by_cob: dict[int, PdoLayout] = field(default_factory=dict)
+    _closing: int = -1
+    _data_cobs: frozenset[int] = frozenset()
+    _partial: dict[int, int] = field(default_factory=dict)
+    _seen: set[int] = field(default_factory=set)
+
+    def __post_init__(self) -> None:
+        mapped = sorted(s for p in self.layout for s in p.subs)
+        if mapped != list(range(1, 10)):
+            raise ValueError(f"the TPDOs map 0x2010 subs {mapped}, not 1–9 once each")
+        self._by_cob = {p.cob_id: p for p in self.layout}
+        self._closing = next(p.cob_id for p in self.layout if 7 in p.subs)
+        self._data_cobs = frozenset(c for c in self._by_cob if c != self._closing)
+
+    @property
+    def cob_ids(self) -> list[int]:
+        return list(self._by_cob)
+
+    def reset(self) -> None:
+        """Drop a partly received sample (a new stream run)."""
+        self._partial.clear()
+        self._seen.clear()
+
+    def feed(self, can_id: int, data: bytes) -> tuple[int, ...] | None:
+        """One frame; returns the nine 0x2010 values of a sample it completes, else None."""
+        p = self._by_cob.get(can_id)
+        if p is None:
+            return None
+        if can_id != self._closing:
+            if can_id in self._seen:  # the closing PDO of the last sample never came
+                self.reset()
+            self._partial.update(p.unpack(data))
+            self._seen.add(can_id)
+            return None
+        fields = p.unpack(data)
+        complete = self._seen == self._data_cobs
+        values = {**self._partial, **fields}
+        self.reset()
+        if not complete:
+            self.incomplete += 1
+            return None
+        return tuple(values[s] for s in range(1, 10))
+
+
+def rows_to_batch(rows: list[tuple[int, ...]]) -> SampleBatch:
+    """Samples from rows of the nine 0x2010 values (subs 1..9); no temperature on CAN."""
+    if not rows:
+        return SampleBatch.empty()
+    a = np.array(rows, dtype=np.int64)
+    return SampleBatch(
+        a[:, 6].astype(np.uint16),
+        a[:, 8].astype(np.uint32),
+        a[:, 0:3].astype(np.int32),
+        a[:, 3:6].astype(np.int32),
+        a[:, 7].astype(np.uint16),
+        np.full(len(rows), np.nan),
+    )
