@@ -126,6 +126,12 @@ class CanopenLink(BlockLink):
             raise LinkError("the CAN link is not open")
         self.network.notifier.add_listener(listener)
 
+    def remove_listener(self, listener: can.Listener) -> None:
+        """Detach a listener added by :meth:`add_listener` (before closing its file)."""
+        if self.network is not None and self.network.notifier is not None:
+            with contextlib.suppress(ValueError):
+                self.network.notifier.remove_listener(listener)
+
     # --- callbacks (Notifier thread: nothing blocking) --------------------------------------
     def _on_heartbeat(self, state: int) -> None:
         now = time.monotonic()

@@ -14,6 +14,7 @@ import contextlib
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 
 import serial
 
@@ -68,7 +69,7 @@ class UartLink(BlockLink):
         self._reply: Frame | None = None
         self._tag = 0
         self._error: Exception | None = None
-        self.raw_log: deque[bytes] | None = None  # set to a deque to capture the raw bytes
+        self.raw_sink: Callable[[bytes], None] | None = None  # gets every received byte (the record)
 
     # --- lifetime --------------------------------------------------------------------------
     def open(self) -> None:
@@ -104,8 +105,8 @@ class UartLink(BlockLink):
                 return
             if not data:
                 continue
-            if self.raw_log is not None:
-                self.raw_log.append(data)
+            if self.raw_sink is not None:
+                self.raw_sink(data)
             imu, frames = self.parser.feed(data)
             ps = self.parser.stats
             self.stats.bad_frames = ps.bad_crc + ps.bad_header

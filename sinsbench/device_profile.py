@@ -14,6 +14,33 @@ FORMAT = "sinsbench-device/1"
 
 
 @dataclass(frozen=True)
+class ReviewLimits:
+    """The go/no-go limits of a session, SI.
+
+    Attributes:
+        f_limit, g_limit: largest |f_b| (m/s²) and |g_b| (rad/s) accepted, per axis.
+        f_sigma_max, g_sigma_max: largest 1σ of an observable correction, m/s² and rad/s.
+        max_lost_samples: samples lost during alignment and stages before it is a no-go.
+        on_motion: ``"restart"`` the stage or ``"abort"`` the session on motion.
+        max_restarts: stage restarts allowed before the session aborts.
+        motion_accel: 1 s mean specific-force deviation that counts as motion, m/s².
+        motion_rate: 1 s mean angular-rate deviation that counts as motion, rad/s.
+        motion_scatter: specific-force standard deviation within 1 s that counts as motion, m/s².
+    """
+
+    f_limit: float = 0.05
+    g_limit: float = 1e-4
+    f_sigma_max: float = 0.05
+    g_sigma_max: float = 1e-4
+    max_lost_samples: int = 0
+    on_motion: str = "restart"
+    max_restarts: int = 3
+    motion_accel: float = 0.02
+    motion_rate: float = 1e-4
+    motion_scatter: float = 0.5
+
+
+@dataclass(frozen=True)
 class DeviceProfile:
     """A device profile.
 
@@ -28,6 +55,7 @@ class DeviceProfile:
         can_bitrate, can_node_id, can_sdo_timeout_s, can_heartbeat_s, can_heartbeat_factor: CANopen.
         accel_index, gyro_index, corrections_index, record_index: object indices.
         preop_only: (index, sub) pairs writable only in pre-operational (sub None = every sub).
+        review: the session's go/no-go limits.
     """
 
     path: Path
@@ -54,6 +82,7 @@ class DeviceProfile:
     corrections_index: int
     record_index: int
     preop_only: frozenset[tuple[int, int | None]]
+    review: ReviewLimits = ReviewLimits()
 
     def od(self, uart: bool = False) -> ObjectDictionary:
         """The profile's object dictionary (with 0x2001 for the UART link)."""
@@ -127,6 +156,7 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
             raise ConfigError(f"{p}: key 'objects.preop_only': {exc}") from None
         preop.add((index, sub if ":" in str(item) or "sub" in str(item) else None))
     o.finish()
+    review = _read_review(t.table("review", required=False))
     t.finish()
     return DeviceProfile(
         p,
@@ -153,4 +183,29 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
         idx["corrections"],
         idx["record"],
         frozenset(preop),
+        review,
     )
+
+
+def _read_review(t: Table | None) -> ReviewLimits:
+    if t is None:
+        return ReviewLimits()
+    from .units import DEG, DEG_PER_H, MG, UG
+
+    on_motion = t.string("on_motion", "restart")
+    if on_motion not in ("restart", "abort"):
+        raise ConfigError(f'{t.source}: key \'{t.path}on_motion\' must be "restart" or "abort", got {on_motion!r}')
+    r = ReviewLimits(
+        f_limit=t.number("f_limit_mg", 5.0, lo=0.0, hi=5.1, unit="mg") * MG,
+        g_limit=t.number("g_limit_deg_h", 20.0, lo=0.0, hi=20.6, unit="°/h") * DEG_PER_H,
+        f_sigma_max=t.number("f_sigma_max_ug", 1000.0, lo=0.0, unit="µg") * UG,
+        g_sigma_max=t.number("g_sigma_max_deg_h", 20.0, lo=0.0, unit="°/h") * DEG_PER_H,
+        max_lost_samples=t.integer("max_lost_samples", 0, lo=0),
+        on_motion=on_motion,
+        max_restarts=t.integer("max_restarts", 3, lo=0, hi=100),
+        motion_accel=t.number("motion_accel_mg", 2.0, lo=0.0, unit="mg") * MG,
+        motion_rate=t.number("motion_rate_deg_s", 0.005, lo=0.0, unit="°/s") * DEG,
+        motion_scatter=t.number("motion_scatter_m_s2", 0.5, lo=0.0, unit="m/s²"),
+    )
+    t.finish()
+    return r

@@ -191,13 +191,31 @@ class PaperEstimator:
         return self.alignment
 
     def run_stage(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> StageResult:
-        """Estimate one stage from its raw window (at least one stage long; extra samples ignored)."""
-        if self.alignment is None:
-            raise RuntimeError("align() must run before the stages")
+        """Estimate one stage from its raw window (at least one stage long; extra samples ignored)
+        and chain its corrections into the cumulative set."""
         per_mark, marks = self.config.samples(self.dt)
         n = per_mark * marks
         if dv_raw.shape[0] < n or dth_raw.shape[0] < n:
             raise ValueError(f"a stage needs {n} samples, got {min(dv_raw.shape[0], dth_raw.shape[0])}")
+        result = self._fit(dv_raw[:n], dth_raw[:n], marks)
+        self.cumulative = result.cumulative
+        self.stages.append(result)
+        return result
+
+    def preview(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> StageResult | None:
+        """The running estimate of a stage still under way, from its whole marks so far (None before
+        two marks); nothing is chained."""
+        per_mark, marks = self.config.samples(self.dt)
+        done = min(dv_raw.shape[0] // per_mark, marks)
+        if done < 2:
+            return None
+        return self._fit(dv_raw[: done * per_mark], dth_raw[: done * per_mark], done)
+
+    def _fit(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64], marks: int) -> StageResult:
+        if self.alignment is None:
+            raise RuntimeError("align() must run before the stages")
+        per_mark = dv_raw.shape[0] // marks
+        n = per_mark * marks
         dt = self.dt
         C = self.alignment.C_bt
         w_ie_t = self.site.w_ie_t(self.alignment.azimuth_rad)
@@ -228,8 +246,7 @@ class PaperEstimator:
         coupling_sigma = np.array([fits["f2"].sigma[1], fits["f1"].sigma[1]]) / g
 
         step = Corrections(C.T @ f_t, C.T @ g_t)
-        self.cumulative = self.cumulative + step
-        result = StageResult(
+        return StageResult(
             index=len(self.stages) + 1,
             t_marks=t_marks,
             tv=tv,
@@ -240,13 +257,11 @@ class PaperEstimator:
             g_t_sigma=g_t_sigma,
             coupling_g_t=coupling,
             coupling_sigma_t=coupling_sigma,
-            cumulative=self.cumulative,
+            cumulative=self.cumulative + step,
             f_sigma_b=_rotate_sigma(C, f_t_sigma),
             g_sigma_b=_rotate_sigma(C, g_t_sigma),
             fits=fits,
         )
-        self.stages.append(result)
-        return result
 
     def result(self) -> Estimate:
         """The answer: the last stage's cumulative corrections with that stage's sigmas."""

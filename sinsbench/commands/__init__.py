@@ -1,0 +1,1 @@
+"""The ``sinsbench`` subcommands, one module each; :mod:`sinsbench.cli` builds the parser."""

@@ -1,0 +1,68 @@
+"""``sinsbench replay RECORD``: re-run the estimator on a session record and compare."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+
+from ..replay import RecordError, replay
+from ..units import DEG_PER_H, MG
+from .common import EXIT_OK, EXIT_REPLAY
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("replay", help="re-run the estimate of a session record and compare with what it reported")
+    p.add_argument("record", help="the session's record folder")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace, out: Console) -> int:
+    try:
+        r = replay(args.record)
+    except RecordError as exc:
+        if args.json:
+            print(json.dumps({"identical": False, "error": str(exc)}))
+        else:
+            out.print(f"[red]refused:[/] {exc}")
+        return EXIT_REPLAY
+    c = r.estimate.corrections
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "identical": r.identical,
+                    "samples": r.samples,
+                    "f_b_m_s2": c.f_b.tolist(),
+                    "g_b_rad_s": c.g_b.tolist(),
+                    "reported_f_b_m_s2": r.reported_f_b.tolist(),
+                    "reported_g_b_rad_s": r.reported_g_b.tolist(),
+                }
+            )
+        )
+    else:
+        t = Table(title=f"replay of {args.record} ({r.samples} samples decoded)")
+        for col in ("term", "replayed", "reported", "difference"):
+            t.add_column(col, justify="right")
+        for kind, a, b, unit, scale in (
+            ("f_b", c.f_b, r.reported_f_b, "mg", MG),
+            ("g_b", c.g_b, r.reported_g_b, "°/h", DEG_PER_H),
+        ):
+            for i, ax in enumerate("XYZ"):
+                t.add_row(
+                    f"{kind} {ax}",
+                    f"{a[i] / scale:+.6f} {unit}",
+                    f"{b[i] / scale:+.6f} {unit}",
+                    f"{(a[i] - b[i]) / scale:.1e}",
+                )
+        out.print(t)
+        out.print(
+            "[green]identical to the session's corrections[/]"
+            if r.identical
+            else f"[red]differs from the session's corrections (max {np.abs(c.g_b - r.reported_g_b).max():.3e})[/]"
+        )
+    return EXIT_OK if r.identical else EXIT_REPLAY

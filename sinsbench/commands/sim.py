@@ -1,0 +1,88 @@
+"""``sinsbench sim``: the virtual SINS-R1 as its own process on a pty, loopback TCP or a CAN bus."""
+
+from __future__ import annotations
+
+import argparse
+
+from rich.console import Console
+
+from ..scenarios import load_scenario
+from .common import EXIT_OK, LinkUnavailableError
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    sim = sub.add_parser("sim", help="run the virtual SINS-R1 block on a UART (pty or loopback TCP) or a CAN bus")
+    sim.add_argument("--scenario", default="quiet", help="scenario the block's physics follows (default quiet)")
+    sim.add_argument("--seed", type=int, help="override the scenario's seed")
+    sim.add_argument("--link", choices=("uart", "canopen"), default="uart", help="link to serve (default uart)")
+    where = sim.add_mutually_exclusive_group()
+    where.add_argument("--pty", action="store_true", help="UART on a new pseudo-terminal (the default)")
+    where.add_argument("--tcp", type=int, metavar="PORT", help="UART on 127.0.0.1:PORT (0 picks a free port)")
+    sim.add_argument("--interface", default="socketcan", help="python-can interface for --link canopen (socketcan)")
+    sim.add_argument("--channel", default="vcan0", help="python-can channel for --link canopen (vcan0)")
+    sim.add_argument("--node-id", type=lambda x: int(x, 0), default=0x20, help="CANopen node-ID (0x20)")
+    sim.add_argument("--speed", default="1", help="device time per wall time: 1 = real time, 10, or 'max'")
+    sim.add_argument("--seconds", type=float, help="stop after this many seconds (default: until Ctrl-C)")
+    sim.set_defaults(run=run)
+
+
+def parse_speed(text: str) -> float | None:
+    """``max`` → None (unpaced), else a positive factor."""
+    if text == "max":
+        return None
+    try:
+        speed = float(text)
+    except ValueError:
+        raise ValueError(f"--speed must be a number or 'max', got {text!r}") from None
+    if speed <= 0:
+        raise ValueError(f"--speed must be positive, got {speed}")
+    return speed
+
+
+def run(args: argparse.Namespace, out: Console) -> int:
+    import signal
+    import threading
+
+    from ..virtual_block.block import VirtualBlock
+
+    sc = load_scenario(args.scenario)
+    seed = sc.seed if args.seed is None else args.seed
+    speed = parse_speed(args.speed)
+    block = VirtualBlock(sc.spec, seed, link="uart" if args.link == "uart" else "can")
+    if args.link == "uart":
+        from ..virtual_block.uart_server import UartBlockServer
+
+        server = (
+            UartBlockServer.tcp(block, args.tcp, speed) if args.tcp is not None else UartBlockServer.pty(block, speed)
+        )
+        where = f"UART {server.url}"
+    else:
+        import can
+
+        from ..virtual_block.can_server import CanBlockServer
+
+        if args.interface == "virtual":
+            out.print("[yellow]note:[/] a python-can 'virtual' bus is seen only inside this process")
+        server = CanBlockServer(block, args.interface, args.channel, args.node_id, speed)
+        where = f"CANopen node 0x{args.node_id:02X} on {args.interface} {args.channel}"
+        try:
+            server.start()
+        except (can.CanError, OSError, ValueError, ImportError) as exc:
+            raise LinkUnavailableError(f"cannot open {args.interface} channel {args.channel!r}: {exc}") from None
+    if args.link == "uart":
+        server.start()
+    pace = "as fast as read" if speed is None else f"{speed:g}× real time"
+    out.print(
+        f"SINS-R1 virtual block ({sc.name}, seed {seed}, {block.rate_hz} Hz, {pace}) listening on {where}",
+        soft_wrap=True,
+    )
+    print(server.url if args.link == "uart" else where, flush=True)  # machine-readable last line
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    try:
+        stop.wait(args.seconds)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.stop()
+    return EXIT_OK
