@@ -55,7 +55,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     err = Console(stderr=True)
     try:
         return int(args.run(args, out))
-    except (ConfigError, FileNotFoundError) as exc:
+    except (ConfigError, FileNotFoundError, FileExistsError) as exc:
         err.print(f"[red]error:[/] {exc}")
         return EXIT_CONFIG
     except LinkUnavailableError as exc:

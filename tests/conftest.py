@@ -59,7 +59,13 @@ _channels = itertools.count()
 
 @contextlib.contextmanager
 def open_link(
-    kind: str, scenario: str = "quiet", seed: int = 1, speed: float | None = None, start: bool = True, **link_kw
+    kind: str,
+    scenario: str = "quiet",
+    seed: int = 1,
+    speed: float | None = None,
+    start: bool = True,
+    spec=None,
+    **link_kw,
 ) -> Iterator[tuple[VirtualBlock, object, object]]:
     """A virtual block served on ``kind`` and a driver connected to it: (block, server, link)."""
     from drivers.canopen_link import CanopenLink
@@ -67,7 +73,7 @@ def open_link(
     from sinsbench.virtual_block.can_server import CanBlockServer
     from sinsbench.virtual_block.uart_server import UartBlockServer
 
-    spec = load_scenario(scenario).spec
+    spec = spec or load_scenario(scenario).spec
     if kind.startswith("uart"):
         block = VirtualBlock(spec, seed, link="uart")
         server = (UartBlockServer.pty if kind == "uart-pty" else UartBlockServer.tcp)(block, speed=speed)

@@ -1,0 +1,296 @@
+"""The pre-launch session end to end against the virtual block, its no-go and abort paths, the
+write-back's rollback, records and replay, and the console."""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rich.console import Console
+
+from sinsbench.attitude import parse_axis
+from sinsbench.cli import main
+from sinsbench.coefficients import Corrections
+from sinsbench.console import ConsoleUI, render
+from sinsbench.device_profile import load_profile
+from sinsbench.error_model import compensate
+from sinsbench.evaluation import stationary_navigation
+from sinsbench.protocol.samples import STATUS_GYRO_FAULT
+from sinsbench.records import RecordWriter
+from sinsbench.replay import RecordError, replay
+from sinsbench.scenarios import load_scenario
+from sinsbench.session import LiveView, Session, SessionConfig
+from sinsbench.simulation import Bump, drifted
+from sinsbench.units import DEG, DEG_PER_H, MG
+
+from .conftest import open_link
+
+SHORT = SessionConfig(align_seconds=12, stages=3, stage_seconds=12, mark_seconds=1.2, settle_seconds=2, yes=True)
+ZERO = [0.0] * 6
+
+
+def run(
+    kind: str,
+    tmp_path: Path,
+    config: SessionConfig = SHORT,
+    profile=None,
+    prepare=None,
+    spec=None,
+    on_event=None,
+    wrap=None,
+    confirm=None,
+):
+    """One session on ``kind``; returns (result, block, record folder)."""
+    folder = tmp_path / f"rec-{kind}"
+    with open_link(kind, start=False, spec=spec) as (block, _server, link):
+        if prepare is not None:
+            prepare(block)
+        record = RecordWriter(folder)
+        if kind.startswith("uart"):
+            link.raw_sink = record.open_uart_capture()
+        else:
+            link.add_listener(record.open_can_capture())
+        site = (spec or load_scenario("quiet").spec).site
+        target = wrap(link) if wrap is not None else link
+        s = Session(
+            target,
+            profile or load_profile(),
+            site,
+            config,
+            record,
+            on_event=on_event,
+            confirm=confirm,
+            link_info={"kind": "uart" if kind.startswith("uart") else "canopen"},
+        )
+        result = s.run()
+        record.close()
+        held = list(block.prelaunch), block.apply
+    return result, block, folder, held
+
+
+@pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
+def test_a_drifted_block_is_corrected_end_to_end(kind: str, tmp_path: Path) -> None:
+    result, block, folder, (held, apply) = run(kind, tmp_path)
+    assert result["status"] == "written", result["message"]
+    truth = block.truth()
+    c = result["corrections"]
+    value = np.r_[c["f_b"]["value_m_s2"], c["g_b"]["value_rad_s"]]
+    sigma = np.r_[c["f_b"]["sigma_m_s2"], c["g_b"]["sigma_rad_s"]]
+    observable = np.r_[c["f_b"]["observable"], c["g_b"]["observable"]]
+    assert list(observable) == [True, False, False, True, True, True]  # X up, azimuth surveyed
+    z = (value - np.r_[truth.f_b, truth.g_b]) / sigma
+    assert np.all(np.abs(z[observable]) < 4), z
+    # what the block holds is what was written: observable values, 0 for the horizontal accelerometers
+    written = np.r_[c["f_b"]["to_write_m_s2"], c["g_b"]["to_write_rad_s"]]
+    assert written[1] == 0.0 and written[2] == 0.0
+    assert held == pytest.approx(list(np.float32(written).astype(float)), abs=0, rel=1e-7) and apply == 1
+    assert result["written"]["verified"] and not result["written"]["rolled_back"]
+    # the block, applying them, navigates better than before (60 s, the same samples for both)
+    spec = block.spec
+    batch, _ = block.next_samples(round(120 * block.rate_hz))
+    dv, dth = batch.dv * spec.dv_lsb, batch.dth * spec.dth_lsb
+    applied = Corrections(held[:3], held[3:])
+    err = {
+        name: stationary_navigation(dv, dth, block.dt, spec.lab, spec.site, corr, 60.0, 60.0).radial_error[-1]
+        for name, corr in (("before", None), ("after", applied))
+    }
+    assert err["after"] < 0.5 * err["before"], err
+    # the record is complete and replays to the same corrections
+    for name in ("meta.json", "events.jsonl", "result.json", "coefficients-before.toml", "coefficients-after.toml"):
+        assert (folder / name).exists(), name
+    again = replay(folder)
+    assert again.identical
+    assert json.loads((folder / "result.json").read_text())["status"] == "written"
+
+
+def _no_write(held, apply) -> None:
+    assert held == ZERO and apply == 0
+
+
+def test_a_fault_bit_is_a_no_go(tmp_path: Path) -> None:
+    result, _, _, held = run(
+        "uart-pty", tmp_path, prepare=lambda b: setattr(b.faults, "status_bits", STATUS_GYRO_FAULT)
+    )
+    assert result["status"] == "no-go" and "sensor fault" in result["message"]
+    _no_write(*held)
+
+
+def test_lost_samples_are_a_no_go(tmp_path: Path) -> None:
+    result, _, _, held = run("uart-pty", tmp_path, prepare=lambda b: setattr(b.faults, "drop_probability", 0.002))
+    assert result["status"] == "no-go" and "samples were lost" in result["message"]
+    _no_write(*held)
+
+
+def test_an_out_of_range_correction_is_a_no_go(tmp_path: Path) -> None:
+    sc = load_scenario("quiet").spec
+    spec = replace(sc, true=drifted(sc.lab, gyro_bias=np.array([0.0, 15.0, 0.0]) * DEG_PER_H))
+    result, _, _, held = run("uart-pty", tmp_path, spec=spec)
+    assert result["status"] == "no-go"
+    assert any("g_b Y" in r and "exceeds the limit" in r for r in result["review"]["reasons"])
+    _no_write(*held)
+
+
+def _bumped_spec():
+    sc = load_scenario("quiet").spec
+    return replace(sc, bumps=(Bump(20.0, parse_axis("+Y"), 3.0, 0.2, 0.05 * DEG, parse_axis("+Z")),))
+
+
+def test_a_bump_restarts_the_stage(tmp_path: Path) -> None:
+    result, _, _, (held, apply) = run("uart-pty", tmp_path, spec=_bumped_spec())
+    assert result["status"] == "written", result["message"]
+    assert result["motion_events"] == 1 and result["restarts"] == 1
+    assert len(result["windows"]["align"]) == 2  # aligned again after the knock
+    assert apply == 1
+
+
+def test_a_bump_aborts_when_the_profile_says_so(tmp_path: Path) -> None:
+    prof = load_profile()
+    prof = replace(prof, review=replace(prof.review, on_motion="abort"))
+    result, _, _, held = run("uart-pty", tmp_path, spec=_bumped_spec(), profile=prof)
+    assert (
+        result["status"] == "aborted" and "motion" in result["message"] and "nothing was written" in result["message"]
+    )
+    _no_write(*held)
+
+
+PHASES = ["identify", "stream", "settle", "align", "stage 1", "stage 2", "stage 3", "review", "write"]
+
+
+@pytest.mark.parametrize("phase", PHASES)
+def test_ctrl_c_at_every_phase_writes_nothing(phase: str, tmp_path: Path) -> None:
+    def interrupt(ev):
+        if ev.get("event") == "phase" and ev.get("phase") == phase:
+            raise KeyboardInterrupt
+
+    result, _, folder, held = run("uart-pty", tmp_path, on_event=interrupt)
+    assert result["status"] == "aborted"
+    _no_write(*held)
+    assert json.loads((folder / "result.json").read_text())["status"] == "aborted"
+
+
+class Flaky:
+    """A link whose n-th 0x2300 write raises (Ctrl-C, or a link that dies), or whose first
+    read-back of 0x2300 is off by a bit: the failures a write-back must survive."""
+
+    def __init__(
+        self, link, fail_on_write: int | None = None, exc: BaseException | None = None, corrupt_readback: bool = False
+    ) -> None:
+        self._link, self._n, self._fail, self._exc, self._corrupt = link, 0, fail_on_write, exc, corrupt_readback
+
+    def __getattr__(self, name):
+        return getattr(self._link, name)
+
+    def write(self, index, sub, value):
+        if index == 0x2300:
+            self._n += 1
+            if self._n == self._fail:
+                raise self._exc
+        return self._link.write(index, sub, value)
+
+    def read_corrections(self):
+        c, stamp, apply = self._link.read_corrections()
+        if self._corrupt and apply == 1:
+            self._corrupt = False
+            c = Corrections(c.f_b * (1 + 1e-3), c.g_b)
+        return c, stamp, apply
+
+
+def test_ctrl_c_in_the_middle_of_the_write_puts_the_old_values_back(tmp_path: Path) -> None:
+    result, _, _, held = run("uart-pty", tmp_path, wrap=lambda ln: Flaky(ln, 4, KeyboardInterrupt()))
+    assert result["status"] == "aborted" and "put back" in result["message"]
+    _no_write(*held)
+
+
+def test_a_failed_verification_restores_the_previous_values(tmp_path: Path) -> None:
+    result, _, _, held = run("uart-pty", tmp_path, wrap=lambda ln: Flaky(ln, corrupt_readback=True))
+    assert result["status"] == "link-error"
+    assert result["written"]["rolled_back"] and not result["written"]["verified"]
+    assert "put back and verified" in result["message"]
+    _no_write(*held)
+
+
+def test_no_confirmation_writes_nothing(tmp_path: Path) -> None:
+    cfg = replace(SHORT, yes=False)
+    result, _, _, held = run("uart-pty", tmp_path, config=cfg, confirm=lambda review: False)
+    assert result["status"] == "aborted" and "did not confirm" in result["message"]
+    _no_write(*held)
+
+
+def test_a_tampered_or_truncated_record_is_refused(tmp_path: Path) -> None:
+    result, _, folder, _ = run("uart-pty", tmp_path)
+    assert replay(folder).identical
+    cap = folder / "capture.bin"
+    data = bytearray(cap.read_bytes())
+    data[len(data) // 2] ^= 0x40
+    cap.write_bytes(bytes(data))
+    with pytest.raises(RecordError, match="tampered"):
+        replay(folder)
+    cap.write_bytes(bytes(data[: len(data) // 3]))
+    with pytest.raises(RecordError, match="truncated"):
+        replay(folder)
+    (folder / "result.json").write_text('{"status": "writ')
+    with pytest.raises(RecordError, match="damaged"):
+        replay(folder)
+
+
+def test_the_console_renders_every_phase() -> None:
+    def text(v: LiveView) -> str:
+        buf = io.StringIO()
+        Console(file=buf, width=110, color_system=None).print(render(v, "site: latitude 35.69°"))
+        return buf.getvalue()
+
+    ident = {"name": "SINS-R1", "serial": 7, "coefficient_revision": 3, "coefficient_crc": 0xABCD, "rate_hz": 200}
+    v = LiveView(phase="settle", message="waiting", identity=ident, rate_hz=200, phase_total=400, phase_done=100)
+    out = text(v)
+    assert "settle" in out and "1.5 s left" in out and "SINS-R1 serial 7" in out and "0x0000ABCD" in out
+    v.phase, v.stage, v.phase_total, v.phase_done = "stage 2", 2, 12000, 6000
+    v.running = Corrections([4e-4, 0, 0], [5e-6, -8e-6, 6e-6])
+    v.f_sigma, v.g_sigma = np.full(3, 7e-5), np.full(3, 8e-7)
+    v.status_word, v.still = STATUS_GYRO_FAULT, False
+    out = text(v)
+    assert "stage 2 (of 3)" in out and "30.0 s left" in out and "mg" in out and "°/h" in out
+    assert "MOTION" in out and "gyro channel fault" in out and f"{4e-4 / MG:+.4f} mg" in out
+    v.verdict = "GO"
+    assert " GO " in text(v)
+    for status, word in (
+        ("written", "WRITTEN"),
+        ("no-go", "NO-GO"),
+        ("aborted", "ABORTED"),
+        ("link-error", "LINK ERROR"),
+    ):
+        v.status, v.verdict, v.reasons = status, "NO-GO" if status == "no-go" else "GO", ["g_b Y: too large"]
+        out = text(v)
+        assert word in out and ("g_b Y: too large" in out)
+
+
+def test_the_console_session_asks_and_a_non_terminal_says_no(tmp_path: Path) -> None:
+    buf = io.StringIO()
+    cfg = replace(SHORT, yes=False)
+    with open_link("uart-pty", start=False) as (block, _server, link):
+        s = Session(link, load_profile(), load_scenario("quiet").spec.site, cfg)
+        result = ConsoleUI(Console(file=buf, width=110, color_system=None), "site").run(s)
+        held = list(block.prelaunch)
+    assert result["status"] == "aborted" and held == ZERO
+    out = buf.getvalue()
+    assert "not a terminal" in out and "ABORTED" in out and "review: GO" in out
+
+
+def test_the_demo_command_and_its_exit_codes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    short = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
+    rc = main(["demo", "--link", "uart", "--yes", "--json", "--record", str(tmp_path / "a"), *short])
+    lines = capsys.readouterr().out.strip().splitlines()
+    final = json.loads(lines[-1])
+    assert rc == 0 and final["status"] == "written"
+    assert all("event" in json.loads(x) for x in lines[:-1])  # one JSON object per line for events
+    assert main(["replay", str(tmp_path / "a")]) == 0
+    # without --yes and without a terminal: aborted, exit code 6, nothing written
+    rc = main(["demo", "--link", "uart", "--record", str(tmp_path / "b"), *short])
+    assert rc == 6 and json.loads((tmp_path / "b" / "result.json").read_text())["status"] == "aborted"
+    # the same record folder twice is refused, not overwritten
+    assert main(["demo", "--link", "uart", "--yes", "--record", str(tmp_path / "a"), *short]) == 3
+    assert math.isfinite(final["corrections"]["g_b"]["sigma_rad_s"][0])
