@@ -18,7 +18,6 @@ from sinsbench.cli import main
 from sinsbench.coefficients import Corrections
 from sinsbench.console import ConsoleUI, render
 from sinsbench.device_profile import load_profile
-from sinsbench.error_model import compensate
 from sinsbench.evaluation import stationary_navigation
 from sinsbench.protocol.samples import STATUS_GYRO_FAULT
 from sinsbench.records import RecordWriter
@@ -141,7 +140,7 @@ def _bumped_spec():
 
 
 def test_a_bump_restarts_the_stage(tmp_path: Path) -> None:
-    result, _, _, (held, apply) = run("uart-pty", tmp_path, spec=_bumped_spec())
+    result, _, _, (_held, apply) = run("uart-pty", tmp_path, spec=_bumped_spec())
     assert result["status"] == "written", result["message"]
     assert result["motion_events"] == 1 and result["restarts"] == 1
     assert len(result["windows"]["align"]) == 2  # aligned again after the knock
@@ -222,7 +221,7 @@ def test_no_confirmation_writes_nothing(tmp_path: Path) -> None:
 
 
 def test_a_tampered_or_truncated_record_is_refused(tmp_path: Path) -> None:
-    result, _, folder, _ = run("uart-pty", tmp_path)
+    _result, _, folder, _ = run("uart-pty", tmp_path)
     assert replay(folder).identical
     cap = folder / "capture.bin"
     data = bytearray(cap.read_bytes())
