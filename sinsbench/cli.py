@@ -56,16 +56,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.run(args, out))
     except (ConfigError, FileNotFoundError, FileExistsError) as exc:
-        err.print(f"[red]error:[/] {exc}")
+        err.print(f"[red]error:[/] {exc}", soft_wrap=True)
         return EXIT_CONFIG
     except LinkUnavailableError as exc:
-        err.print(f"[red]error:[/] {exc}")
+        err.print(f"[red]error:[/] {exc}", soft_wrap=True)
         return EXIT_LINK
     except ParameterError as exc:
-        err.print(f"[red]error:[/] the block refused or did not answer: {exc}")
+        err.print(f"[red]error:[/] the block refused or did not answer: {exc}", soft_wrap=True)
         return EXIT_BLOCK if exc.code == 0x08000000 else EXIT_LINK
     except ValueError as exc:
-        err.print(f"[red]error:[/] {exc}")
+        err.print(f"[red]error:[/] {exc}", soft_wrap=True)
         return EXIT_USAGE
     except KeyboardInterrupt:
         err.print("[yellow]interrupted[/]")

@@ -293,3 +293,51 @@ def test_the_demo_command_and_its_exit_codes(tmp_path: Path, capsys: pytest.Capt
     # the same record folder twice is refused, not overwritten
     assert main(["demo", "--link", "uart", "--yes", "--record", str(tmp_path / "a"), *short]) == 3
     assert math.isfinite(final["corrections"]["g_b"]["sigma_rad_s"][0])
+
+
+@pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
+def test_fold_stores_the_corrections_in_the_lab_biases(kind: str, tmp_path: Path) -> None:
+    cfg = replace(SHORT, fold=True)
+    result, block, folder, (held, apply) = run(kind, tmp_path, config=cfg)
+    assert result["status"] == "written", result["message"]
+    c = result["corrections"]
+    written = Corrections(c["f_b"]["to_write_m_s2"], c["g_b"]["to_write_rad_s"])
+    stored = block.stored_coefficients()
+    lab = load_scenario("quiet").spec.lab.as_float32()
+    assert stored.accel.bias == pytest.approx(lab.accel.bias + written.f_b, rel=1e-6, abs=1e-12)
+    assert stored.gyro.bias == pytest.approx(lab.gyro.bias + written.g_b, rel=1e-6, abs=1e-14)
+    assert block.read(0x2400, 2) == 2 and block.read(0x2400, 3) == stored.crc32()
+    assert held == ZERO and apply == 0  # cleared: nothing applied twice
+    assert (folder / "coefficients-backup.toml").exists()
+
+
+def test_countdown_and_coeffs_commands_against_a_block_on_tcp(tmp_path: Path, capsys) -> None:
+    from sinsbench.virtual_block.block import VirtualBlock
+    from sinsbench.virtual_block.uart_server import UartBlockServer
+
+    block = VirtualBlock(load_scenario("quiet").spec, 5, link="uart")
+    with UartBlockServer.tcp(block, speed=None) as server:
+        link = ["--link", "uart", "--port", server.url]
+        backup = tmp_path / "backup.toml"
+        assert main(["coeffs", "backup", str(backup), *link]) == 0
+        assert main(["coeffs", "read", *link]) == 0
+        assert "revision 1" in capsys.readouterr().out
+        short = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
+        rc = main(
+            ["countdown", *link, "--site", "example-range", "--yes", "--json", "--record", str(tmp_path / "r"), *short]
+        )
+        assert rc == 0 and json.loads(capsys.readouterr().out.strip().splitlines()[-1])["status"] == "written"
+        # restore the backup with a changed bias: stored and verified (revision +1, CRC of the new set)
+        from sinsbench.coefficients import CoefficientSet
+
+        old = CoefficientSet.from_toml(backup.read_text())
+        new = old.with_bias(accel_bias=[0.0013, *old.accel.bias[1:]])
+        (tmp_path / "new.toml").write_text(new.to_toml())
+        assert main(["coeffs", "restore", str(tmp_path / "new.toml"), *link]) == 0
+        assert block.read(0x2400, 2) == 2 and block.stored_coefficients().accel.bias[0] == pytest.approx(0.0013)
+        # conflicting and missing options: a clear message and a distinct exit code
+        assert main(["countdown", *link, "--site", "example-range", "--lat", "10"]) == 2
+        assert main(["countdown", "--link", "uart", "--lat", "10"]) == 2
+        assert main(["countdown", "--link", "uart", "--port", "socket://127.0.0.1:1", "--lat", "10"]) == 4
+    err = capsys.readouterr().err
+    assert "not both" in err and "needs --port" in err and "cannot open UART" in err
