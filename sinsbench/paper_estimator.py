@@ -120,8 +120,9 @@ class Estimate:
         f_sigma_b, g_sigma_b: their 1σ, body axes, m/s² and rad/s.
         observability: what the pose can see; see :meth:`observable_corrections`.
         alignment: the coarse alignment the estimate rests on.
-        stages: per-stage results (the paper's estimator).
+        stages: per-stage results (the paper's estimator; the batch estimator's running snapshots).
         estimator: name of the estimator.
+        covariance: the full covariance of [f_b, g_b] (6 × 6, SI) where the estimator has one.
     """
 
     corrections: Corrections
@@ -131,6 +132,7 @@ class Estimate:
     alignment: Alignment
     stages: list[StageResult]
     estimator: str = "paper"
+    covariance: NDArray[np.float64] | None = None
 
     @property
     def f_observable_b(self) -> NDArray[np.bool_]:

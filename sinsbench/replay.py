@@ -15,7 +15,8 @@ from typing import Any
 import numpy as np
 
 from .coefficients import CoefficientSet
-from .paper_estimator import Estimate, PaperConfig, PaperEstimator
+from .estimators import make_estimator
+from .paper_estimator import Estimate, PaperConfig
 from .protocol.pdo import PdoAssembler, PdoLayout, rows_to_batch
 from .protocol.samples import SampleBatch
 from .protocol.uart_framing import FrameParser
@@ -126,8 +127,12 @@ def replay(folder: str | Path) -> Replay:
             )
         return slice(i, i + n)
 
-    est = PaperEstimator(
-        lab, site, 1.0 / ident["rate_hz"], PaperConfig(cfg["stages"], cfg["stage_seconds"], cfg["mark_seconds"])
+    est = make_estimator(
+        cfg.get("estimator", "paper"),
+        lab,
+        site,
+        1.0 / ident["rate_hz"],
+        PaperConfig(cfg["stages"], cfg["stage_seconds"], cfg["mark_seconds"]),
     )
     aligned = None
     for w in win["stages"]:

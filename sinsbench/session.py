@@ -24,6 +24,7 @@ from .alignment import Alignment
 from .coefficients import CoefficientSet, Corrections
 from .device_profile import DeviceProfile
 from .error_model import compensate
+from .estimators import ESTIMATORS, make_estimator
 from .motion import MotionMonitor, check_motion
 from .paper_estimator import Estimate, PaperConfig, PaperEstimator, StageResult
 from .protocol.abort import ParameterError
@@ -51,7 +52,7 @@ class SessionConfig:
         stages, stage_seconds, mark_seconds: the countdown (3 × 60 s, marks every 6 s).
         settle_seconds: still data needed before the alignment starts, s.
         settle_timeout_s: device seconds to wait for a still block before giving up.
-        estimator: ``"paper"``.
+        estimator: ``"paper"`` (the default) or ``"batch"`` (:mod:`sinsbench.estimators`).
         write_unobservable: write what the fit gave for unobservable corrections instead of 0.
         fold: fold the corrections into the lab biases and store them (needs pre-operational).
         yes: do not ask for confirmation before writing.
@@ -71,8 +72,8 @@ class SessionConfig:
     stamp: int | None = None
 
     def __post_init__(self) -> None:
-        if self.estimator != "paper":
-            raise ValueError(f"unknown estimator {self.estimator!r} (available: paper)")
+        if self.estimator not in ESTIMATORS:
+            raise ValueError(f"unknown estimator {self.estimator!r} (available: {', '.join(ESTIMATORS)})")
         if self.align_seconds <= 0 or self.settle_seconds < 0:
             raise ValueError("--align-seconds must be positive and --settle-seconds not negative")
         PaperConfig(self.stages, self.stage_seconds, self.mark_seconds)  # validates the stage shape
@@ -409,7 +410,9 @@ class Session:
     def _countdown(self) -> Estimate:
         assert self.lab is not None
         cfg = self.config
-        est = PaperEstimator(self.lab, self.site, self.dt, PaperConfig(cfg.stages, cfg.stage_seconds, cfg.mark_seconds))
+        est = make_estimator(
+            cfg.estimator, self.lab, self.site, self.dt, PaperConfig(cfg.stages, cfg.stage_seconds, cfg.mark_seconds)
+        )
         lim = self.profile.review
         k = 1
         need_align = True
@@ -560,6 +563,8 @@ class Session:
                     "to_write_rad_s": written.g_b,
                 },
             }
+            if est.covariance is not None:
+                out["corrections"]["covariance_si"] = est.covariance  # [f_b (m/s²), g_b (rad/s)], 6 × 6
             out["alignment"] = {
                 "method": est.alignment.method,
                 "azimuth_rad": est.alignment.azimuth_rad,

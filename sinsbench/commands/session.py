@@ -32,7 +32,12 @@ def _add_session_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--stage-seconds", type=float, default=60.0, help="stage length, s (default 60)")
     g.add_argument("--mark-seconds", type=float, default=6.0, help="mark interval, s (default 6)")
     g.add_argument("--settle-seconds", type=float, default=5.0, help="still data needed before aligning, s (5)")
-    g.add_argument("--estimator", default="paper", choices=("paper",), help="estimator (default paper)")
+    g.add_argument(
+        "--estimator",
+        default="paper",
+        choices=("paper", "batch"),
+        help="paper: the paper's chained stages (default); batch: one fit over all still data",
+    )
     g.add_argument(
         "--write-unobservable",
         action="store_true",

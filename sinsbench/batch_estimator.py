@@ -1,0 +1,250 @@
+"""An estimator beyond the paper's: one weighted least-squares fit over all the still data of
+the session (the alignment window and every stage), at the Cramér–Rao bound for white noise.
+
+Model. For a still block, the host-compensated mean specific force and angular rate over the
+data are (body axes, SI)::
+
+    f̄ = C_bt' g_t - f_b + n_f          ω̄ = C_bt' w_ie_t - g_b + n_w
+
+with ``C_bt = (I - [φ×]) C0`` a small attitude error ``φ`` (tangent frame) of the levelled
+attitude ``C0``, ``f_b`` and ``g_b`` the corrections to add. Linearised, ``y = H x + n`` with
+``x = [φ, f_b, g_b]`` (9 unknowns) and 6 equations: the tilt and the horizontal accelerometer
+corrections share the same equations (levelling absorbs one into the other), and the gyro
+equations depend on the tilt through the Earth rate: the tilt–gyro coupling is in ``H``, not
+absorbed. Weak priors close the system: heading from the surveyed azimuth (or free when
+gyrocompassing), every correction zero-mean with a fraction of its ICD range. The posterior
+covariance then says what the data saw: a correction whose variance the data did not shrink
+below sin²(10°) of its prior is not observable — exactly method.md §6 (horizontal accelerometers; the
+east gyro without an azimuth), derived, not hard-coded.
+
+Noise. ``R`` comes from the scatter of one-second sub-means of the data itself (white noise
+gives ``N²/T``); a 240 s session has 240 of them, so the sigma is itself well determined.
+"""
+
+from __future__ import annotations
+
+import math
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .alignment import Alignment, align
+from .attitude import skew
+from .coefficients import F_B_MAX, G_B_MAX, CoefficientSet, Corrections
+from .error_model import compensate
+from .observability import Observability
+from .paper_estimator import Estimate, PaperConfig, StageResult
+from .site import Site
+
+
+@dataclass(frozen=True)
+class BatchConfig:
+    """Parameters of the batch estimator.
+
+    Attributes:
+        stages, stage_seconds, mark_seconds: the countdown's shape (for the runner's timing).
+        block_seconds: length of the sub-means that estimate the noise, s.
+        prior_fraction: prior 1σ of each correction as a fraction of its ICD range.
+        heading_sigma_rad: prior 1σ of the surveyed heading (rad).
+        unobservable_ratio: posterior/prior variance above which a correction is not observable:
+            sin²(10°), the paper estimator's tolerance (a body axis may carry at most that share of
+            an unobservable direction's variance).
+    """
+
+    stages: int = 3
+    stage_seconds: float = 60.0
+    mark_seconds: float = 6.0
+    block_seconds: float = 1.0
+    prior_fraction: float = 1.0 / 3.0
+    heading_sigma_rad: float = 1e-4
+    unobservable_ratio: float = math.sin(math.radians(10.0)) ** 2
+
+
+@dataclass(frozen=True)
+class BatchSolution:
+    """The fit: ``x = [φ (rad, tangent), f_b (m/s²), g_b (rad/s)]`` and its covariance."""
+
+    x: NDArray[np.float64]
+    P: NDArray[np.float64]
+    prior: NDArray[np.float64]
+    alignment: Alignment
+    seconds: float
+
+
+def solve(
+    DV: NDArray[np.float64], DTH: NDArray[np.float64], dt: float, site: Site, config: BatchConfig | None = None
+) -> BatchSolution:
+    """The weighted least-squares fit on compensated still increments ``DV`` (m/s), ``DTH`` (rad)."""
+    cfg = config or BatchConfig()
+    n = DV.shape[0]
+    T = n * dt
+    al = align(DV, DTH, dt, site)
+    C0 = al.C_bt
+    g_t = np.array([0.0, 0.0, site.g])  # specific force of a still block, tangent frame
+    w_t = site.w_ie_t(al.azimuth_rad)
+    f_mean, w_mean = DV.sum(0) / T, DTH.sum(0) / T
+    y = np.r_[f_mean - C0.T @ g_t, w_mean - C0.T @ w_t]
+    H = np.zeros((6, 9))
+    H[:3, :3] = -C0.T @ skew(g_t)
+    H[:3, 3:6] = -np.eye(3)
+    H[3:, :3] = -C0.T @ skew(w_t)
+    H[3:, 6:] = -np.eye(3)
+    # Noise of the means from the scatter of sub-means (white noise: var(mean) = var(sub) / K).
+    m = max(1, round(cfg.block_seconds / dt))
+    k = n // m
+    if k >= 4:
+        sub_f = DV[: k * m].reshape(k, m, 3).sum(1) / (m * dt)
+        sub_w = DTH[: k * m].reshape(k, m, 3).sum(1) / (m * dt)
+        var = np.r_[sub_f.var(0, ddof=1), sub_w.var(0, ddof=1)] / k
+    else:
+        var = np.r_[np.full(3, 1e-8), np.full(3, 1e-14)]
+    var = np.maximum(var, np.r_[np.full(3, (1e-6 / T) ** 2 / 12), np.full(3, (1e-9 / T) ** 2 / 12)])  # ≥ quantization
+    heading = cfg.heading_sigma_rad if al.method == "surveyed" else 1.0
+    prior = np.r_[1.0, 1.0, heading, np.full(3, cfg.prior_fraction * F_B_MAX), np.full(3, cfg.prior_fraction * G_B_MAX)]
+    A = H.T @ (H / var[:, None]) + np.diag(1.0 / prior**2)
+    P = np.linalg.inv(A)
+    x = P @ (H.T @ (y / var))
+    return BatchSolution(x, P, prior, al, T)
+
+
+def estimate_from_solution(sol: BatchSolution, cfg: BatchConfig, stages: list[StageResult]) -> Estimate:
+    """The common :class:`~sinsbench.paper_estimator.Estimate` from a fit."""
+    C = sol.alignment.C_bt
+    f_b, g_b = sol.x[3:6], sol.x[6:9]
+    P = sol.P
+    sig = np.sqrt(np.diag(P))
+    ratio = np.diag(P) / sol.prior**2
+    unobs = ratio > cfg.unobservable_ratio
+    # Tangent-frame observability (for projecting what is written): rotate the body blocks.
+    Pf_t = C @ P[3:6, 3:6] @ C.T
+    Pg_t = C @ P[6:9, 6:9] @ C.T
+    pf, pg = sol.prior[3], sol.prior[6]
+    accel_D = _unobservable_directions(Pf_t, pf**2, cfg.unobservable_ratio)
+    gyro_D = _unobservable_directions(Pg_t, pg**2, cfg.unobservable_ratio)
+    obs = Observability(
+        accel_D,
+        gyro_D,
+        ~unobs[3:6],
+        ~unobs[6:9],
+        np.diag(Pf_t) / pf**2 <= cfg.unobservable_ratio,
+        np.diag(Pg_t) / pg**2 <= cfg.unobservable_ratio,
+    )
+    return Estimate(Corrections(f_b, g_b), sig[3:6], sig[6:9], obs, sol.alignment, stages, "batch", P[3:, 3:])
+
+
+def _unobservable_directions(P_t: NDArray[np.float64], prior_var: float, ratio: float) -> NDArray[np.float64]:
+    """Eigen-directions (tangent frame) along which the data left the variance near the prior."""
+    w, V = np.linalg.eigh(P_t)
+    return V[:, w / prior_var > ratio].T.reshape(-1, 3)
+
+
+class BatchEstimator:
+    """All the still data in one fit; the same calls as :class:`~sinsbench.paper_estimator.PaperEstimator`
+    (align, run_stage, preview, result), so the runner, console, JSON and replay can use either."""
+
+    name = "batch"
+
+    def __init__(
+        self,
+        lab: CoefficientSet,
+        site: Site,
+        dt: float,
+        config: PaperConfig | BatchConfig | None = None,
+        initial: Corrections | None = None,
+    ) -> None:
+        if isinstance(config, PaperConfig):
+            config = BatchConfig(config.stages, config.stage_seconds, config.mark_seconds)
+        self.config = config or BatchConfig()
+        self.lab = lab
+        self.site = site
+        self.dt = float(dt)
+        self.initial = initial or Corrections()
+        self.alignment: Alignment | None = None
+        self.stages: list[StageResult] = []
+        self._dv: list[NDArray[np.float64]] = []
+        self._dth: list[NDArray[np.float64]] = []
+
+    def stage_samples(self) -> int:
+        per_mark = round(self.config.mark_seconds / self.dt)
+        return per_mark * round(self.config.stage_seconds / self.config.mark_seconds)
+
+    def _compensated(self, dv: NDArray[np.float64], dth: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
+        return compensate(dv, dth, self.dt, self.lab, self.initial)
+
+    def align(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> Alignment:
+        """Coarse alignment on the window; its data joins the fit. A new alignment (after a bump)
+        starts the still data afresh: the block may have turned."""
+        DV, DTH = self._compensated(dv_raw, dth_raw)
+        self.alignment = align(DV, DTH, self.dt, self.site)
+        self._dv, self._dth = [DV], [DTH]
+        return self.alignment
+
+    def _snapshot(self, DV: NDArray, DTH: NDArray, index: int) -> StageResult:
+        sol = solve(DV, DTH, self.dt, self.site, self.config)
+        est = estimate_from_solution(sol, self.config, [])
+        z3 = np.zeros(3)
+        empty = np.zeros((0, 3))
+        C = sol.alignment.C_bt
+        return StageResult(
+            index,
+            np.zeros(0),
+            empty,
+            empty,
+            C @ est.corrections.f_b,
+            z3,
+            C @ est.corrections.g_b,
+            z3,
+            np.zeros(2),
+            np.zeros(2),
+            est.corrections,
+            est.f_sigma_b,
+            est.g_sigma_b,
+            fits={},
+        )
+
+    def run_stage(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> StageResult:
+        """Add a stage's data; returns the fit over everything so far."""
+        n = self.stage_samples()
+        DV, DTH = self._compensated(dv_raw[:n], dth_raw[:n])
+        self._dv.append(DV)
+        self._dth.append(DTH)
+        snap = self._snapshot(np.concatenate(self._dv), np.concatenate(self._dth), len(self.stages) + 1)
+        self.stages.append(snap)
+        return snap
+
+    def preview(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> StageResult | None:
+        if dv_raw.shape[0] < 2:
+            return None
+        DV, DTH = self._compensated(dv_raw, dth_raw)
+        return self._snapshot(np.concatenate([*self._dv, DV]), np.concatenate([*self._dth, DTH]), len(self.stages) + 1)
+
+    def result(self) -> Estimate:
+        if not self._dv:
+            raise RuntimeError("no data")
+        sol = solve(np.concatenate(self._dv), np.concatenate(self._dth), self.dt, self.site, self.config)
+        return estimate_from_solution(sol, self.config, list(self.stages))
+
+
+def estimate_batch(
+    dv_raw: NDArray[np.float64],
+    dth_raw: NDArray[np.float64],
+    dt: float,
+    lab: CoefficientSet,
+    site: Site,
+    align_seconds: float = 60.0,
+    config: BatchConfig | None = None,
+) -> Estimate:
+    """The batch estimate over a whole still record (alignment window plus the stages)."""
+    est = BatchEstimator(lab, site, dt, config)
+    n_align = round(align_seconds / dt)
+    n_stage = est.stage_samples()
+    need = n_align + est.config.stages * n_stage
+    if dv_raw.shape[0] < need:
+        raise ValueError(f"the record holds {dv_raw.shape[0]} samples; alignment and stages need {need}")
+    est.align(dv_raw[:n_align], dth_raw[:n_align])
+    for k in range(est.config.stages):
+        s = slice(n_align + k * n_stage, n_align + (k + 1) * n_stage)
+        est.run_stage(dv_raw[s], dth_raw[s])
+    return est.result()

@@ -1,0 +1,75 @@
+"""The batch estimator: the same answers as the paper's where the paper is exact, at the
+Cramér–Rao bound with noise, observability derived from its own covariance."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sinsbench.batch_estimator import estimate_batch
+from sinsbench.coefficients import CoefficientSet
+from sinsbench.paper_estimator import estimate_paper
+from sinsbench.simulation import simulate
+
+from .test_paper_estimator import ACCEL_DRIFT, GYRO_DRIFT, POSES, TACTICAL, make
+from .test_session import SHORT, run
+
+
+@pytest.mark.parametrize("site", ["mid-north", "south"])
+@pytest.mark.parametrize("pose", list(POSES))
+def test_noise_free_bias_drift_is_recovered(lab: CoefficientSet, pose: str, site: str) -> None:
+    spec = make(lab, pose, site)
+    rec = simulate(spec, 240, 1)
+    est = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, lab, spec.site)
+    C = spec.C_bt
+    assert (C @ est.corrections.f_b)[2] == pytest.approx((C @ ACCEL_DRIFT)[2], rel=1e-3)
+    assert est.corrections.g_b == pytest.approx(GYRO_DRIFT, rel=1e-3)
+    assert list(est.f_observable_b) == list(np.abs(spec.up_b) > math.cos(math.radians(10)))
+    assert est.g_observable_b.all() and est.covariance.shape == (6, 6)
+
+
+def test_gyrocompassing_leaves_east_unobservable(lab: CoefficientSet) -> None:
+    spec = make(lab, "Z up", "mid-north")
+    rec = simulate(spec, 240, 1)
+    est = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, lab, spec.site.with_azimuth(None))
+    assert est.alignment.method == "gyrocompass"
+    assert list(est.g_observable_b) == [False, False, True]  # X, Y carry east at azimuth 47°
+    assert list(est.observability.g_observable_t) == [False, False, True]
+
+
+def test_at_the_bound_where_the_paper_is_not(lab: CoefficientSet) -> None:
+    """60 seeded sessions: batch RMS within 1.3 × N/√T_still on every observable correction (the
+    bound is 1.0; the paper sits near 2.14 since it keeps stage 3's noise only), sigmas honest."""
+    spec = make(lab, "X up", "mid-north", noise=TACTICAL)
+    err = {"paper": [], "batch": []}
+    sig = []
+    for seed in range(60):
+        rec = simulate(spec, 240, 500 + seed)
+        truth = np.r_[rec.truth.f_b[0], rec.truth.g_b]
+        for name, fn in (("paper", estimate_paper), ("batch", estimate_batch)):
+            e = fn(rec.dv_raw, rec.dth_raw, rec.dt, lab, spec.site)
+            err[name].append(np.r_[e.corrections.f_b[0], e.corrections.g_b] - truth)
+            if name == "batch":
+                sig.append(np.r_[e.f_sigma_b[0], e.g_sigma_b])
+    bound = np.r_[TACTICAL.accel_vrw, np.full(3, TACTICAL.gyro_arw)] / math.sqrt(240.0)
+    rms = {k: np.sqrt(np.mean(np.square(v), axis=0)) for k, v in err.items()}
+    assert np.all(rms["batch"] / bound < 1.3), rms["batch"] / bound
+    assert np.all(rms["paper"] / bound > 1.6), rms["paper"] / bound
+    ratio = np.sqrt(np.mean(np.square(sig), axis=0)) / rms["batch"]
+    assert np.all((ratio > 0.7) & (ratio < 1.4)), ratio
+
+
+def test_a_session_with_the_batch_estimator_replays(tmp_path: Path) -> None:
+    from sinsbench.replay import replay
+
+    result, block, folder, (_, apply) = run("uart-pty", tmp_path, config=replace(SHORT, estimator="batch"))
+    assert result["status"] == "written" and result["estimator"] == "batch" and apply == 1
+    assert len(result["corrections"]["covariance_si"]) == 6
+    truth = block.truth()
+    g = np.asarray(result["corrections"]["g_b"]["value_rad_s"])
+    assert np.all(np.abs(g - truth.g_b) < 4 * np.asarray(result["corrections"]["g_b"]["sigma_rad_s"]))
+    assert replay(folder).identical
