@@ -24,7 +24,6 @@ gives ``N²/T``); a 240 s session has 240 of them, so the sigma is itself well d
 from __future__ import annotations
 
 import math
-
 from dataclasses import dataclass
 
 import numpy as np
