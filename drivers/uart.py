@@ -74,7 +74,7 @@ class UartLink(BlockLink):
     # --- lifetime --------------------------------------------------------------------------
     def open(self) -> None:
         try:
-            self._port = serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=0.002)
+            self._port = serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=0.01)
         except (serial.SerialException, ValueError, OSError) as exc:
             raise LinkError(f"cannot open UART {self.url!r}: {exc}") from None
         self._stop.clear()
@@ -97,7 +97,7 @@ class UartLink(BlockLink):
         assert port is not None
         while not self._stop.is_set():
             try:
-                data = port.read(max(4096, port.in_waiting))  # returns after 2 ms with what came
+                data = port.read(max(4096, port.in_waiting))  # returns after 10 ms with what came
             except (serial.SerialException, OSError) as exc:
                 self._error = LinkError(f"UART {self.url!r} failed: {exc}")
                 with self._have_samples:

@@ -12,7 +12,7 @@ attitude ``C0``, ``f_b`` and ``g_b`` the corrections to add. Linearised, ``y = H
 corrections share the same equations (levelling absorbs one into the other), and the gyro
 equations depend on the tilt through the Earth rate: the tilt–gyro coupling is in ``H``, not
 absorbed. Weak priors close the system: heading from the surveyed azimuth (or free when
-gyrocompassing), every correction zero-mean with a fraction of its ICD range. The posterior
+gyrocompassing), every correction zero-mean within what a calibrated block drifts by. The posterior
 covariance then says what the data saw: a correction whose variance the data did not shrink
 below sin²(10°) of its prior is not observable — exactly method.md §6 (horizontal accelerometers; the
 east gyro without an azimuth), derived, not hard-coded.
@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 
 from .alignment import Alignment, align
 from .attitude import skew
-from .coefficients import F_B_MAX, G_B_MAX, CoefficientSet, Corrections
+from .coefficients import CoefficientSet, Corrections
 from .error_model import compensate
 from .observability import Observability
 from .paper_estimator import Estimate, PaperConfig, StageResult
@@ -45,7 +45,10 @@ class BatchConfig:
     Attributes:
         stages, stage_seconds, mark_seconds: the countdown's shape (for the runner's timing).
         block_seconds: length of the sub-means that estimate the noise, s.
-        prior_fraction: prior 1σ of each correction as a fraction of its ICD range.
+        prior_f_sigma: prior 1σ of each accelerometer correction, m/s² (1 mg: what a lab-calibrated
+            block drifts by at most in storage; it bounds what a horizontal bias, unseen, can
+            leak through the tilt into the gyro estimate: W_ie · σ / g).
+        prior_g_sigma: prior 1σ of each gyro correction, rad/s (10 °/h).
         heading_sigma_rad: prior 1σ of the surveyed heading (rad).
         unobservable_ratio: posterior/prior variance above which a correction is not observable:
             sin²(10°), the paper estimator's tolerance (a body axis may carry at most that share of
@@ -56,7 +59,8 @@ class BatchConfig:
     stage_seconds: float = 60.0
     mark_seconds: float = 6.0
     block_seconds: float = 1.0
-    prior_fraction: float = 1.0 / 3.0
+    prior_f_sigma: float = 1e-3 * 9.80665
+    prior_g_sigma: float = 10.0 * math.pi / 180.0 / 3600.0
     heading_sigma_rad: float = 1e-4
     unobservable_ratio: float = math.sin(math.radians(10.0)) ** 2
 
@@ -101,7 +105,7 @@ def solve(
         var = np.r_[np.full(3, 1e-8), np.full(3, 1e-14)]
     var = np.maximum(var, np.r_[np.full(3, (1e-6 / T) ** 2 / 12), np.full(3, (1e-9 / T) ** 2 / 12)])  # ≥ quantization
     heading = cfg.heading_sigma_rad if al.method == "surveyed" else 1.0
-    prior = np.r_[1.0, 1.0, heading, np.full(3, cfg.prior_fraction * F_B_MAX), np.full(3, cfg.prior_fraction * G_B_MAX)]
+    prior = np.r_[1.0, 1.0, heading, np.full(3, cfg.prior_f_sigma), np.full(3, cfg.prior_g_sigma)]
     A = H.T @ (H / var[:, None]) + np.diag(1.0 / prior**2)
     P = np.linalg.inv(A)
     x = P @ (H.T @ (y / var))

@@ -41,6 +41,7 @@ from .site import Site
 from .writeback import WriteOutcome, fold_corrections, put_back_corrections, write_corrections
 
 STATUSES = ("written", "no-go", "aborted", "link-error")
+_BATCH_S = 0.05  # seconds of samples the runner handles at a time
 
 
 @dataclass(frozen=True)
@@ -227,6 +228,12 @@ class Session:
                 b, self._pending = self._pending, SampleBatch.empty()
             else:
                 b = self.link.read_samples(timeout=0.2)
+                # Work on tens of milliseconds of samples at a time, not on every trickle: the
+                # live view refreshes a few times a second, and small numpy batches cost CPU.
+                want = min(n - got, round(_BATCH_S * self.view.rate_hz)) if self.view.rate_hz else 0
+                if 0 < len(b) < want:
+                    time.sleep(_BATCH_S)
+                    b = SampleBatch.concat([b, self.link.read_samples(timeout=0.0)])
             if not len(b):
                 if time.monotonic() - idle_since > 5.0:
                     raise ParameterError(0x05040000, 0x2010, 0, "the block stopped streaming (no sample for 5 s)")

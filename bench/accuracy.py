@@ -1,0 +1,162 @@
+"""Accuracy benchmark: a seeded Monte Carlo of sessions per case (blocks, sites, attitudes, noise
+grades), for each estimator and each observable correction: RMS error against the injected truth
+divided by the Cramér–Rao bound N/√T_still, and the reported sigma over the observed RMS.
+
+    python -m bench.accuracy [--sessions 200] [--plot]
+
+T_still is all the still data a session has: the 60 s alignment plus the 3 × 60 s countdown.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from sinsbench.attitude import parse_axis
+from sinsbench.batch_estimator import estimate_batch
+from sinsbench.paper_estimator import estimate_paper
+from sinsbench.scenarios import load_coefficients
+from sinsbench.simulation import BlockSpec, NoiseModel, drifted, simulate
+from sinsbench.site import Site
+from sinsbench.units import DEG_PER_H, DEG_PER_SQRT_H, UG, UG_PER_SQRT_HZ
+
+from .common import machine, pyplot, table
+
+GRADES = {  # velocity random walk µg/√Hz, angle random walk °/√h, turn-on µg and °/h
+    "tactical (the paper's)": (50.0, 0.02, 30.0, 0.2),
+    "navigation (better)": (10.0, 0.003, 10.0, 0.02),
+    "industrial (worse)": (150.0, 0.1, 100.0, 1.0),
+}
+SITES = {
+    "35.7° N, az 47°": (35.69, 1190.0, 47.0),
+    "33.9° S, az 200°": (-33.9, 20.0, 200.0),
+    "62° N, az 300°": (62.0, 300.0, 300.0),
+}
+POSES = {"X up": ([1.0, 0, 0], "+Y"), "Z up": ([0, 0, 1.0], "+X"), "tilted 21°": ([0.3, -0.2, 0.93], "+X")}
+T_STILL = 240.0
+
+
+@dataclass(frozen=True)
+class Case:
+    grade: str
+    site: str
+    pose: str
+    gyrocompass: bool = False
+
+    @property
+    def name(self) -> str:
+        return f"{self.grade}, {self.site}, {self.pose}" + (", gyrocompass" if self.gyrocompass else "")
+
+
+CASES = [
+    Case("tactical (the paper's)", "35.7° N, az 47°", "X up"),
+    Case("tactical (the paper's)", "33.9° S, az 200°", "Z up"),
+    Case("tactical (the paper's)", "62° N, az 300°", "tilted 21°"),
+    Case("navigation (better)", "35.7° N, az 47°", "X up"),
+    Case("industrial (worse)", "35.7° N, az 47°", "Z up"),
+    Case("tactical (the paper's)", "35.7° N, az 47°", "Z up", gyrocompass=True),
+]
+NAMES = ["f_b X", "f_b Y", "f_b Z", "g_b X", "g_b Y", "g_b Z"]
+
+
+def run_case(case: Case, sessions: int, rate: float = 100.0) -> dict[str, dict[str, np.ndarray]]:
+    vrw, arw, to_a, to_g = GRADES[case.grade]
+    lat, h, az = SITES[case.site]
+    up, ref = POSES[case.pose]
+    lab = load_coefficients("sins-r1-lab")
+    site = Site(math.radians(lat), h, math.radians(az), parse_axis(ref))
+    noise = NoiseModel(
+        accel_vrw=vrw * UG_PER_SQRT_HZ,
+        gyro_arw=arw * DEG_PER_SQRT_H,
+        accel_turn_on=to_a * UG,
+        gyro_turn_on=to_g * DEG_PER_H,
+    )
+    true = drifted(lab, np.array([25.0, -18.0, 40.0]) * UG, np.array([1.2, -1.8, 0.9]) * DEG_PER_H)
+    spec = BlockSpec(site, np.array(up) / np.linalg.norm(up), lab, true, noise, rate)
+    est_site = site.with_azimuth(None) if case.gyrocompass else site
+    out: dict[str, dict[str, list]] = {k: {"err": [], "sig": [], "obs": []} for k in ("paper", "batch")}
+    C = spec.C_bt
+    for s in range(sessions):
+        rec = simulate(spec, T_STILL, 10_000 + s)
+        for name, fn in (("paper", estimate_paper), ("batch", estimate_batch)):
+            e = fn(rec.dv_raw, rec.dth_raw, rec.dt, lab, est_site)
+            obs = e.observable_corrections()
+            # compare what the data supports: the observable part, against the observable part of the truth
+            truth_f = C.T @ e.observability.project_observable(C @ rec.truth.f_b, "f")
+            truth_g = C.T @ e.observability.project_observable(C @ rec.truth.g_b, "g")
+            out[name]["err"].append(np.r_[obs.f_b - truth_f, obs.g_b - truth_g])
+            out[name]["sig"].append(np.r_[e.f_sigma_b, e.g_sigma_b])
+            out[name]["obs"].append(np.r_[e.f_observable_b, e.g_observable_b])
+    res = {}
+    bound = np.r_[np.full(3, noise.accel_vrw), np.full(3, noise.gyro_arw)] / math.sqrt(T_STILL)
+    for name, d in out.items():
+        err, sig, obs = (np.array(d[k]) for k in ("err", "sig", "obs"))
+        rms = np.sqrt(np.mean(err**2, axis=0))
+        res[name] = {
+            "rms_over_bound": rms / bound,
+            "sigma_over_rms": np.sqrt(np.mean(sig**2, axis=0)) / rms,
+            "observable": obs.all(axis=0),
+        }
+    return res
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--sessions", type=int, default=200)
+    ap.add_argument("--plot", action="store_true", help="write docs/img/accuracy.png (needs the plots extra)")
+    args = ap.parse_args(argv)
+    t0 = time.time()
+    print(f"machine: {machine()}")
+    print(f"{args.sessions} seeded sessions per case; T_still = {T_STILL:g} s (60 s alignment + 3 × 60 s)\n")
+    all_res = {}
+    for case in CASES:
+        res = run_case(case, args.sessions)
+        all_res[case.name] = res
+        rows = []
+        for i, n in enumerate(NAMES):
+            if not (res["paper"]["observable"][i] and res["batch"]["observable"][i]):
+                rows.append([n, "not observable", "", "", ""])
+                continue
+            rows.append(
+                [
+                    n,
+                    f"{res['paper']['rms_over_bound'][i]:.2f}",
+                    f"{res['batch']['rms_over_bound'][i]:.2f}",
+                    f"{res['paper']['sigma_over_rms'][i]:.2f}",
+                    f"{res['batch']['sigma_over_rms'][i]:.2f}",
+                ]
+            )
+        print(f"### {case.name}\n")
+        print(table(["correction", "paper RMS/bound", "batch RMS/bound", "paper σ/RMS", "batch σ/RMS"], rows))
+        print()
+    print(f"({time.time() - t0:.0f} s)")
+    plt = pyplot() if args.plot else None
+    if plt is not None:
+        fig, ax = plt.subplots(figsize=(10, 4.5))
+        labels, paper, batch = [], [], []
+        for cname, res in all_res.items():
+            for i, n in enumerate(NAMES):
+                if res["batch"]["observable"][i] and res["paper"]["observable"][i]:
+                    labels.append(f"{n}\n{cname.split(',')[0].split(' ')[0]} {cname.split(', ')[2]}")
+                    paper.append(res["paper"]["rms_over_bound"][i])
+                    batch.append(res["batch"]["rms_over_bound"][i])
+        x = np.arange(len(labels))
+        ax.bar(x - 0.2, paper, 0.4, label="paper (chained stages)")
+        ax.bar(x + 0.2, batch, 0.4, label="batch (all still data)")
+        ax.axhline(1.0, color="k", lw=0.8)
+        ax.axhline(1.1, color="k", lw=0.8, ls="--")
+        ax.set_ylabel("RMS error / Cramér–Rao bound")
+        ax.set_xticks(x, labels, fontsize=6, rotation=90)
+        ax.legend()
+        fig.tight_layout()
+        fig.savefig(pyplot.__globals__["DOCS_IMG"] / "accuracy.png", dpi=110)
+        print("wrote docs/img/accuracy.png")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

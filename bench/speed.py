@@ -1,0 +1,202 @@
+"""Speed benchmark: decoding, estimating, a live 1000 Hz session, a replay — each against the
+fastest the SINS-R1 links carry (UART 921600 baud at 1000 Hz; CANopen 1 Mbit/s).
+
+    python -m bench.speed [--live-seconds 30]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from sinsbench.batch_estimator import estimate_batch
+from sinsbench.paper_estimator import estimate_paper
+from sinsbench.protocol.pdo import PdoAssembler, PdoLayout
+from sinsbench.protocol.samples import SampleBatch
+from sinsbench.protocol.uart_framing import IMU_FRAME, FrameParser, encode_imu
+from sinsbench.scenarios import load_scenario
+from sinsbench.simulation import simulate
+
+from .common import machine, table
+
+UART_FRAMES_PER_S = 921600 / 10 / IMU_FRAME  # 8N1: 10 bits a byte
+CAN_SAMPLES_PER_S = 1_000_000 / (4 * 111)  # four 8-byte standard frames a sample, no stuffing
+LAYOUT = [
+    PdoLayout.from_mapping(0x1A0, [0x20100120, 0x20100220]),
+    PdoLayout.from_mapping(0x2A0, [0x20100320, 0x20100420]),
+    PdoLayout.from_mapping(0x3A0, [0x20100520, 0x20100620]),
+    PdoLayout.from_mapping(0x4A0, [0x20100710, 0x20100810, 0x20100920]),
+]
+
+
+def _batch(n: int) -> SampleBatch:
+    rng = np.random.default_rng(0)
+    i = np.arange(n)
+    return SampleBatch(
+        (i % 65536).astype(np.uint16),
+        (i * 1000 % 2**32).astype(np.uint32),
+        rng.integers(-50000, 50000, (n, 3)).astype(np.int32),
+        rng.integers(-50000, 50000, (n, 3)).astype(np.int32),
+        np.zeros(n, np.uint16),
+        np.full(n, 25.0),
+    )
+
+
+def uart_decode(n: int = 200_000) -> float:
+    data = encode_imu(_batch(n))
+    p = FrameParser()
+    t = time.perf_counter()
+    for k in range(0, len(data), 4096):
+        p.feed(data[k : k + 4096])
+    dt = time.perf_counter() - t
+    assert p.stats.imu_frames == n
+    return n / dt
+
+
+def can_decode(n: int = 100_000) -> float:
+    import struct
+
+    b = _batch(n)
+    frames = []
+    for k in range(n):
+        frames += [
+            (0x1A0, struct.pack("<ii", *b.dv[k, :2])),
+            (0x2A0, struct.pack("<ii", b.dv[k, 2], b.dth[k, 0])),
+            (0x3A0, struct.pack("<ii", *b.dth[k, 1:])),
+            (0x4A0, struct.pack("<HHI", b.seq[k], 0, b.time_us[k])),
+        ]
+    asm = PdoAssembler(LAYOUT)
+    t = time.perf_counter()
+    got = sum(1 for cid, d in frames if asm.feed(cid, d) is not None)
+    dt = time.perf_counter() - t
+    assert got == n
+    return n / dt
+
+
+def estimators() -> dict[str, float]:
+    sc = load_scenario("quiet-1khz")
+    rec = simulate(sc.spec, 240.0, 1)
+    out = {}
+    for name, fn in (("paper", estimate_paper), ("batch", estimate_batch)):
+        t = time.perf_counter()
+        fn(rec.dv_raw, rec.dth_raw, rec.dt, sc.spec.lab, sc.spec.site)
+        out[name] = rec.n / (time.perf_counter() - t)
+    return out
+
+
+def live_session(seconds: float) -> tuple[float, dict]:
+    """CPU share of one core the host uses for a real-time 1000 Hz session over UART/TCP (the
+    virtual block runs in its own process, so only the host is measured)."""
+    from drivers.uart import UartLink
+    from sinsbench.device_profile import load_profile
+    from sinsbench.session import Session, SessionConfig
+
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sinsbench.cli",
+            "sim",
+            "--link",
+            "uart",
+            "--tcp",
+            "0",
+            "--scenario",
+            "quiet-1khz",
+            "--speed",
+            "1",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        proc.stdout.readline()
+        url = proc.stdout.readline().strip()
+        stage = max((seconds - 12.0) / 3.0, 2.0)
+        cfg = SessionConfig(
+            align_seconds=10, stages=3, stage_seconds=stage, mark_seconds=stage / 10, settle_seconds=2, yes=True
+        )
+        link = UartLink(url)
+        link.open()
+        r0, w0 = resource.getrusage(resource.RUSAGE_SELF), time.perf_counter()
+        result = Session(link, load_profile(), load_scenario("quiet-1khz").spec.site, cfg).run()
+        r1, w1 = resource.getrusage(resource.RUSAGE_SELF), time.perf_counter()
+        link.close()
+    finally:
+        proc.terminate()
+        proc.wait(10)
+    cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    return cpu / (w1 - w0), {"status": result["status"], "wall_s": w1 - w0, "samples": result["link"]["samples"]}
+
+
+def replay_time() -> tuple[float, int]:
+    from sinsbench.cli import main
+    from sinsbench.replay import replay
+
+    folder = Path(tempfile.mkdtemp()) / "rec"
+    with open(os.devnull, "w") as devnull:
+        stdout, sys.stdout = sys.stdout, devnull
+        try:
+            rc = main(
+                ["demo", "--link", "uart", "--scenario", "quiet-1khz", "--yes", "--json", "--record", str(folder)]
+            )
+        finally:
+            sys.stdout = stdout
+    assert rc == 0
+    t = time.perf_counter()
+    r = replay(folder)
+    dt = time.perf_counter() - t
+    assert r.identical
+    return dt, r.samples
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--live-seconds", type=float, default=30.0)
+    args = ap.parse_args(argv)
+    print(f"machine: {machine()}\n")
+    u = uart_decode()
+    c = can_decode()
+    est = estimators()
+    cpu, live = live_session(args.live_seconds)
+    rt, rn = replay_time()
+    rows = [
+        [
+            "UART decoding",
+            f"{u:,.0f} frames/s",
+            f"{UART_FRAMES_PER_S:,.0f} frames/s (921600 baud)",
+            f"{u / UART_FRAMES_PER_S:.0f}×",
+            "≥ 20×",
+        ],
+        [
+            "CANopen sample assembly",
+            f"{c:,.0f} samples/s",
+            f"{CAN_SAMPLES_PER_S:,.0f} samples/s (1 Mbit/s)",
+            f"{c / CAN_SAMPLES_PER_S:.0f}×",
+            "≥ 20×",
+        ],
+        ["paper estimator", f"{est['paper']:,.0f} samples/s", "1,000 samples/s", f"{est['paper'] / 1000:.0f}×", ""],
+        ["batch estimator", f"{est['batch']:,.0f} samples/s", "1,000 samples/s", f"{est['batch'] / 1000:.0f}×", ""],
+        [
+            "live 1000 Hz session (host, UART)",
+            f"{100 * cpu:.1f} % of one core",
+            f"{live['wall_s']:.0f} s, {live['samples']} samples, {live['status']}",
+            "",
+            "< 15 %",
+        ],
+        ["replay of a 4-minute 1000 Hz record", f"{rt:.2f} s", f"{rn} samples", "", "< 1 s"],
+    ]
+    print(table(["what", "measured", "against", "margin", "target"], rows))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
