@@ -63,7 +63,7 @@ CASES = [
 NAMES = ["f_b X", "f_b Y", "f_b Z", "g_b X", "g_b Y", "g_b Z"]
 
 
-def run_case(case: Case, sessions: int, rate: float = 100.0) -> dict[str, dict[str, np.ndarray]]:
+def run_case(case: Case, sessions: int, rate: float = 100.0, seed0: int = 10_000) -> dict[str, dict[str, np.ndarray]]:
     vrw, arw, to_a, to_g = GRADES[case.grade]
     lat, h, az = SITES[case.site]
     up, ref = POSES[case.pose]
@@ -81,7 +81,7 @@ def run_case(case: Case, sessions: int, rate: float = 100.0) -> dict[str, dict[s
     out: dict[str, dict[str, list]] = {k: {"err": [], "sig": [], "obs": []} for k in ("paper", "batch")}
     C = spec.C_bt
     for s in range(sessions):
-        rec = simulate(spec, T_STILL, 10_000 + s)
+        rec = simulate(spec, T_STILL, seed0 + s)
         for name, fn in (("paper", estimate_paper), ("batch", estimate_batch)):
             e = fn(rec.dv_raw, rec.dth_raw, rec.dt, lab, est_site)
             obs = e.observable_corrections()
@@ -113,8 +113,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"machine: {machine()}")
     print(f"{args.sessions} seeded sessions per case; T_still = {T_STILL:g} s (60 s alignment + 3 × 60 s)\n")
     all_res = {}
-    for case in CASES:
-        res = run_case(case, args.sessions)
+    ci = 1.96 / math.sqrt(2 * args.sessions)  # relative 95 % half-width of an RMS from n normal errors
+    print(f"An RMS from {args.sessions} sessions is known to ±{100 * ci:.0f} % (95 %).\n")
+    for k, case in enumerate(CASES):
+        res = run_case(case, args.sessions, seed0=10_000 * (k + 1))
         all_res[case.name] = res
         rows = []
         for i, n in enumerate(NAMES):
@@ -141,7 +143,11 @@ def main(argv: list[str] | None = None) -> int:
         for cname, res in all_res.items():
             for i, n in enumerate(NAMES):
                 if res["batch"]["observable"][i] and res["paper"]["observable"][i]:
-                    labels.append(f"{n}\n{cname.split(',')[0].split(' ')[0]} {cname.split(', ')[2]}")
+                    parts = cname.split(", ")
+                    labels.append(
+                        f"{n}\n{parts[0].split(' ')[0]}\n{parts[1]} {parts[3]}"
+                        + ("\ngyrocompass" if "gyrocompass" in cname else "")
+                    )
                     paper.append(res["paper"]["rms_over_bound"][i])
                     batch.append(res["batch"]["rms_over_bound"][i])
         x = np.arange(len(labels))

@@ -121,6 +121,11 @@ class BlockLink(abc.ABC):
     def read_samples(self, timeout: float = 0.1, max_samples: int | None = None) -> SampleBatch:
         """Samples received since the last call; waits up to ``timeout`` s for at least one."""
 
+    @abc.abstractmethod
+    def start_capture(self, sink: Any) -> None:
+        """Record the raw link from now on (UART: a bytes callable; CAN: a python-can listener);
+        whatever was received before is dropped, so what is read from here on is in the record."""
+
     # --- one try, per link ------------------------------------------------------------------
     @abc.abstractmethod
     def _send_read(self, index: int, sub: int) -> tuple[bool, bytes]:

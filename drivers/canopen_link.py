@@ -126,6 +126,19 @@ class CanopenLink(BlockLink):
             raise LinkError("the CAN link is not open")
         self.network.notifier.add_listener(listener)
 
+    def start_capture(self, listener: can.Listener) -> None:
+        """Record every frame to ``listener`` from now on; frames that came before are dropped, so
+        the samples a caller reads from here on are all in the capture."""
+        self.add_listener(listener)
+        while True:
+            try:
+                self._frames.get_nowait()
+            except queue.Empty:
+                break
+        if self.assembler is not None:
+            self.assembler.reset()
+        self.sequence.reset()  # what was dropped here is not a loss of the link
+
     def remove_listener(self, listener: can.Listener) -> None:
         """Detach a listener added by :meth:`add_listener` (before closing its file)."""
         if self.network is not None and self.network.notifier is not None:

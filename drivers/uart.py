@@ -70,6 +70,7 @@ class UartLink(BlockLink):
         self._tag = 0
         self._error: Exception | None = None
         self.raw_sink: Callable[[bytes], None] | None = None  # gets every received byte (the record)
+        self._capture_lock = threading.Lock()
 
     # --- lifetime --------------------------------------------------------------------------
     def open(self) -> None:
@@ -105,22 +106,26 @@ class UartLink(BlockLink):
                 return
             if not data:
                 continue
-            if self.raw_sink is not None:
-                self.raw_sink(data)
-            imu, frames = self.parser.feed(data)
-            ps = self.parser.stats
-            self.stats.bad_frames = ps.bad_crc + ps.bad_header
-            self.stats.resyncs = ps.resyncs
-            self.stats.garbage_bytes = ps.garbage_bytes
-            if len(imu):
-                self.stats.lost += self.sequence.update(imu.seq)
-                self.stats.discontinuities = self.sequence.discontinuities
-                self.stats.samples += len(imu)
-                with self._have_samples:
-                    self._samples.append(imu)
-                    self._have_samples.notify_all()
-            for fr in frames:
-                self._on_reply(fr)
+            with self._capture_lock:  # the record sees exactly the bytes the live parser sees
+                if self.raw_sink is not None:
+                    self.raw_sink(data)
+                imu, frames = self.parser.feed(data)
+                self._deliver(imu, frames)
+
+    def _deliver(self, imu: SampleBatch, frames: list[Frame]) -> None:
+        ps = self.parser.stats
+        self.stats.bad_frames = ps.bad_crc + ps.bad_header
+        self.stats.resyncs = ps.resyncs
+        self.stats.garbage_bytes = ps.garbage_bytes
+        if len(imu):
+            self.stats.lost += self.sequence.update(imu.seq)
+            self.stats.discontinuities = self.sequence.discontinuities
+            self.stats.samples += len(imu)
+            with self._have_samples:
+                self._samples.append(imu)
+                self._have_samples.notify_all()
+        for fr in frames:
+            self._on_reply(fr)
 
     def _on_reply(self, fr: Frame) -> None:
         if fr.ftype not in (VALUE, RESULT) or len(fr.payload) < 4:
@@ -131,6 +136,17 @@ class UartLink(BlockLink):
                 self._reply_lock.notify_all()
             else:
                 self.stats.late_replies += 1
+
+    def start_capture(self, sink: Callable[[bytes], None]) -> None:
+        """From now on every received byte also goes to ``sink``; samples received before are
+        dropped (and a half-received frame with them), so the stream a caller reads from here on
+        is exactly the one the capture decodes to."""
+        with self._capture_lock:
+            self.raw_sink = sink
+            self.parser.reset()
+            self.sequence.reset()  # what was dropped here is not a loss of the link
+            with self._have_samples:
+                self._samples.clear()
 
     # --- stream ----------------------------------------------------------------------------
     def start_stream(self) -> None:

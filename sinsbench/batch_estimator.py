@@ -45,9 +45,9 @@ class BatchConfig:
     Attributes:
         stages, stage_seconds, mark_seconds: the countdown's shape (for the runner's timing).
         block_seconds: length of the sub-means that estimate the noise, s.
-        prior_f_sigma: prior 1σ of each accelerometer correction, m/s² (1 mg: what a lab-calibrated
-            block drifts by at most in storage; it bounds what a horizontal bias, unseen, can
-            leak through the tilt into the gyro estimate: W_ie · σ / g).
+        prior_f_sigma: prior 1σ of each accelerometer correction, m/s² (1e-3 ≈ 0.1 mg, ten times the
+            storage drift the paper measured); it bounds what a horizontal bias, unseen, can
+            leak through the tilt into the gyro estimate: W_ie · σ / g ≈ 7e-9 rad/s (0.0015 °/h).
         prior_g_sigma: prior 1σ of each gyro correction, rad/s (10 °/h).
         heading_sigma_rad: prior 1σ of the surveyed heading (rad).
         unobservable_ratio: posterior/prior variance above which a correction is not observable:
@@ -59,7 +59,7 @@ class BatchConfig:
     stage_seconds: float = 60.0
     mark_seconds: float = 6.0
     block_seconds: float = 1.0
-    prior_f_sigma: float = 1e-3 * 9.80665
+    prior_f_sigma: float = 1e-3
     prior_g_sigma: float = 10.0 * math.pi / 180.0 / 3600.0
     heading_sigma_rad: float = 1e-4
     unobservable_ratio: float = math.sin(math.radians(10.0)) ** 2

@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from rich.console import Console
 
 from . import __version__
-from .commands import coeffs, offline, replay, session, sim
+from .commands import accept, coeffs, offline, replay, session, sim
 from .commands.common import (
     EXIT_BLOCK,
     EXIT_CONFIG,
@@ -33,6 +33,7 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_parser(sub)
     replay.add_parser(sub)
     coeffs.add_parser(sub)
+    accept.add_parser(sub)
     offline.add_parser(sub)
     sc = sub.add_parser("scenarios", help="list the shipped simulation scenarios")
     sc.set_defaults(run=_scenarios)

@@ -8,10 +8,13 @@ from .paper_estimator import PaperConfig, PaperEstimator
 from .site import Site
 
 ESTIMATORS = {"paper": PaperEstimator, "batch": BatchEstimator}
-"""``paper``: the paper's three chained stages (the default, method.md §4). ``batch``: one fit
-over all the still data, at the Cramér–Rao bound (see docs/benchmarks.md)."""
+"""``batch`` (the default): one fit over all the still data, at the Cramér–Rao bound.
+``paper``: the paper's three chained stages (method.md §4), about 2.1 × the bound. The batch
+estimator is the default because docs/benchmarks.md shows it better on every observable
+correction in every case tried (0.9–1.1 × the bound against 2.0–2.3 ×, with calibrated sigmas),
+and as good in the paper's own tests 2 and 3."""
 
-DEFAULT = "paper"
+DEFAULT = "batch"
 
 
 def make_estimator(

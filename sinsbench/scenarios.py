@@ -7,7 +7,7 @@ for a commented example of every key.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from .coefficients import CoefficientSet
@@ -15,7 +15,7 @@ from .resources import find_profile
 from .simulation import BlockSpec, Bump, NoiseModel, Vibration, drifted
 from .site import Site
 from .tomlcheck import ConfigError, Table, load_toml
-from .units import DEG, DEG_PER_H, DEG_PER_SQRT_H, PPM, UG, UG_PER_SQRT_HZ
+from .units import DEG, DEG_PER_H, DEG_PER_SQRT_H, MG, PPM, UG, UG_PER_SQRT_HZ
 
 RATES_HZ = (100, 200, 400, 1000)
 """Sample rates a SINS-R1 offers (ICD §1)."""
@@ -31,6 +31,8 @@ class Scenario:
         seed: random seed of the power-up.
         duration_s: length of the record, s.
         align_seconds: alignment window at the start, s.
+        motion: overrides of the profile's motion limits for a session on this scenario (SI keys
+            of :class:`~sinsbench.device_profile.ReviewLimits`): a vibration test is not a bump.
     """
 
     name: str
@@ -39,6 +41,7 @@ class Scenario:
     seed: int
     duration_s: float
     align_seconds: float
+    motion: dict[str, float] = field(default_factory=dict)
 
 
 def read_site(t: Table) -> Site:
@@ -178,6 +181,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     stored = _read_stored(t.table("stored", required=False), lab)
     noise = _read_noise(t.table("noise", required=False))
     vibrations = tuple(_read_vibration(v) for v in t.tables("vibration"))
+    motion = _read_session(t.table("session", required=False))
     bumps = tuple(_read_bump(b) for b in t.tables("bump"))
     t.finish()
     try:
@@ -185,7 +189,22 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         _ = spec.C_bt
     except ValueError as exc:
         raise ConfigError(f"{p}: {exc}") from None
-    return Scenario(name, description, spec, seed, duration, align_s)
+    return Scenario(name, description, spec, seed, duration, align_s, motion)
+
+
+def _read_session(t: Table | None) -> dict[str, float]:
+    """``[session]``: motion limits for a session on this scenario (mg, °/s, m/s²)."""
+    if t is None:
+        return {}
+    out = {}
+    if t.has("motion_accel_mg"):
+        out["motion_accel"] = t.number("motion_accel_mg", lo=0.0, unit="mg") * MG
+    if t.has("motion_rate_deg_s"):
+        out["motion_rate"] = t.number("motion_rate_deg_s", lo=0.0, unit="°/s") * DEG
+    if t.has("motion_scatter_m_s2"):
+        out["motion_scatter"] = t.number("motion_scatter_m_s2", lo=0.0, unit="m/s²")
+    t.finish()
+    return out
 
 
 def known_scenarios() -> list[str]:

@@ -21,6 +21,7 @@ import numpy as np
 
 from . import __version__
 from .alignment import Alignment
+from .batch_estimator import BatchEstimator
 from .coefficients import CoefficientSet, Corrections
 from .device_profile import DeviceProfile
 from .error_model import compensate
@@ -53,7 +54,7 @@ class SessionConfig:
         stages, stage_seconds, mark_seconds: the countdown (3 × 60 s, marks every 6 s).
         settle_seconds: still data needed before the alignment starts, s.
         settle_timeout_s: device seconds to wait for a still block before giving up.
-        estimator: ``"paper"`` (the default) or ``"batch"`` (:mod:`sinsbench.estimators`).
+        estimator: ``"batch"`` (the default) or ``"paper"`` (:mod:`sinsbench.estimators`).
         write_unobservable: write what the fit gave for unobservable corrections instead of 0.
         fold: fold the corrections into the lab biases and store them (needs pre-operational).
         yes: do not ask for confirmation before writing.
@@ -66,7 +67,7 @@ class SessionConfig:
     mark_seconds: float = 6.0
     settle_seconds: float = 5.0
     settle_timeout_s: float = 300.0
-    estimator: str = "paper"
+    estimator: str = "batch"
     write_unobservable: bool = False
     fold: bool = False
     yes: bool = False
@@ -342,7 +343,7 @@ class Session:
             if waited * self.dt > self.config.settle_timeout_s:
                 raise SessionAborted(f"the block was not still and ready within {self.config.settle_timeout_s:g} s")
 
-    def _align(self, est: PaperEstimator) -> Alignment:
+    def _align(self, est: PaperEstimator | BatchEstimator) -> Alignment:
         n = round(self.config.align_seconds * self.view.rate_hz)
         self._phase("align", f"coarse alignment on {self.config.align_seconds:g} s of still data", n)
         b, start = self._take(n, self._count_faults)
@@ -364,7 +365,7 @@ class Session:
         )
         return al
 
-    def _stage(self, est: PaperEstimator, k: int) -> StageResult:
+    def _stage(self, est: PaperEstimator | BatchEstimator, k: int) -> StageResult:
         n = est.stage_samples()
         self.view.stage = k
         self._phase(f"stage {k}", f"countdown stage {k} of {self.config.stages}", n)
@@ -476,12 +477,13 @@ class Session:
             self._identify()
             self._phase("stream", "starting the stream")
             self.link.start_stream()
+            lost_before = self.link.stats.lost
             self.estimate = self._countdown()
             self._phase("review", "go/no-go")
             verdict = review(
                 self.estimate,
                 self.profile.review,
-                self.link.stats.lost,
+                self.link.stats.lost - lost_before,  # lost during this session's stream
                 self.view.fault_samples,
                 self.view.motion_events,
                 write_unobservable=self.config.write_unobservable,

@@ -95,3 +95,24 @@ def test_python_can_configuration_is_honoured(monkeypatch: pytest.MonkeyPatch) -
             assert link.read(0x1008, 0) == "SINS-R1"
         finally:
             link.close()
+
+
+@pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
+def test_what_is_read_after_start_capture_is_in_the_capture(kind: str, tmp_path) -> None:
+    """Samples queued before the record started are dropped, so a replay finds every window."""
+    from sinsbench.records import RecordWriter
+    from sinsbench.replay import decode_capture
+
+    with open_link(kind) as (_block, _server, link):
+        time.sleep(0.3)  # an unpaced block has queued hundreds of samples by now
+        rec = RecordWriter(tmp_path)
+        link.start_capture(rec.open_uart_capture() if kind.startswith("uart") else rec.open_can_capture())
+        got = collect(link, 300)
+        if hasattr(link, "remove_listener") and rec.can_logger is not None:
+            link.remove_listener(rec.can_logger)
+        rec.close_capture()
+        layout = [p.to_dict() for p in getattr(link, "layout", [])]
+    decoded = decode_capture(rec.capture_path, layout)
+    key = decoded.seq.astype(np.int64) << 32 | decoded.time_us
+    live = got.seq.astype(np.int64) << 32 | got.time_us
+    assert np.isin(live, key).all()

@@ -51,9 +51,9 @@ def run(
             prepare(block)
         record = RecordWriter(folder)
         if kind.startswith("uart"):
-            link.raw_sink = record.open_uart_capture()
+            link.start_capture(record.open_uart_capture())
         else:
-            link.add_listener(record.open_can_capture())
+            link.start_capture(record.open_can_capture())
         site = (spec or load_scenario("quiet").spec).site
         target = wrap(link) if wrap is not None else link
         s = Session(
@@ -286,7 +286,7 @@ def test_the_demo_command_and_its_exit_codes(tmp_path: Path, capsys: pytest.Capt
     final = json.loads(lines[-1])
     assert rc == 0 and final["status"] == "written"
     assert all("event" in json.loads(x) for x in lines[:-1])  # one JSON object per line for events
-    assert main(["replay", str(tmp_path / "a")]) == 0
+    assert main(["replay", str(tmp_path / "a")]) == 0, capsys.readouterr()
     # without --yes and without a terminal: aborted, exit code 6, nothing written
     rc = main(["demo", "--link", "uart", "--record", str(tmp_path / "b"), *short])
     assert rc == 6 and json.loads((tmp_path / "b" / "result.json").read_text())["status"] == "aborted"
@@ -341,3 +341,17 @@ def test_countdown_and_coeffs_commands_against_a_block_on_tcp(tmp_path: Path, ca
         assert main(["countdown", "--link", "uart", "--port", "socket://127.0.0.1:1", "--lat", "10"]) == 4
     err = capsys.readouterr().err
     assert "not both" in err and "needs --port" in err and "cannot open UART" in err
+
+
+def test_accept_runs_scenarios_and_reports(tmp_path: Path) -> None:
+    rc = main(["accept", "quiet", "paper-test-3", "--report", str(tmp_path)])
+    assert rc == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert [s["pass"] for s in summary] == [True, True]
+    v = json.loads((tmp_path / "paper-test-3" / "verdict.json").read_text())
+    nav = v["navigation_60s"]
+    assert nav["with what the block holds"] < nav["lab set only"]
+    # the test-3 block's stored Y gyro bias was raised by 70 %: the truth carries it and the session found it
+    assert v["truth"]["g_b_rad_s"][1] == pytest.approx(0.7 * 2.77 * DEG_PER_H, rel=0.1)
+    assert (tmp_path / "summary.md").read_text().count("PASS") == 2
+    assert (tmp_path / "quiet" / "record" / "result.json").exists()

@@ -9,6 +9,7 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from ..batch_estimator import BatchConfig, estimate_batch
 from ..evaluation import stationary_navigation
 from ..paper_estimator import PaperConfig, estimate_paper
 from ..scenarios import load_scenario
@@ -24,6 +25,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     off.add_argument("--stages", type=int, default=3, help="chained stages (default 3)")
     off.add_argument("--stage-seconds", type=float, default=60.0, help="stage length, s (default 60)")
     off.add_argument("--mark-seconds", type=float, default=6.0, help="mark interval, s (default 6)")
+    off.add_argument("--estimator", choices=("batch", "paper"), default="batch", help="estimator (default batch)")
     off.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     off.set_defaults(run=run)
 
@@ -33,7 +35,11 @@ def run(args: argparse.Namespace, out: Console) -> int:
     config = PaperConfig(stages=args.stages, stage_seconds=args.stage_seconds, mark_seconds=args.mark_seconds)
     seed = sc.seed if args.seed is None else args.seed
     rec = simulate(sc.spec, sc.duration_s, seed)
-    est = estimate_paper(rec.dv_raw, rec.dth_raw, rec.dt, sc.spec.lab, sc.spec.site, sc.align_seconds, config)
+    if args.estimator == "paper":
+        est = estimate_paper(rec.dv_raw, rec.dth_raw, rec.dt, sc.spec.lab, sc.spec.site, sc.align_seconds, config)
+    else:
+        bcfg = BatchConfig(config.stages, config.stage_seconds, config.mark_seconds)
+        est = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, sc.spec.lab, sc.spec.site, sc.align_seconds, bcfg)
     end = sc.align_seconds + config.stages * config.stage_seconds
     nav_s = rec.n * rec.dt - end
     nav = {}
@@ -71,7 +77,8 @@ def run(args: argparse.Namespace, out: Console) -> int:
         f"seed {seed}, {rec.n} samples at {1 / rec.dt:g} Hz, alignment {est.alignment.method} "
         f"(azimuth {np.degrees(est.alignment.azimuth_rad):.3f}°), {config.stages} × {config.stage_seconds:g} s"
     )
-    t = Table(title="pre-launch corrections (paper's estimator, stage-3 cumulative)")
+    title = "paper's estimator, stage-3 cumulative" if args.estimator == "paper" else "batch estimator, all still data"
+    t = Table(title=f"pre-launch corrections ({title})")
     for col in ("term", "estimate", "1σ", "injected truth", "error / σ", "observable"):
         t.add_column(col, justify="right")
     for name, vals, sig, truth, obs, unit, scale in (

@@ -34,9 +34,9 @@ def _add_session_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--settle-seconds", type=float, default=5.0, help="still data needed before aligning, s (5)")
     g.add_argument(
         "--estimator",
-        default="paper",
-        choices=("paper", "batch"),
-        help="paper: the paper's chained stages (default); batch: one fit over all still data",
+        default="batch",
+        choices=("batch", "paper"),
+        help="batch: one fit over all still data (default, at the Cramér–Rao bound); paper: the paper's chained stages",
     )
     g.add_argument(
         "--write-unobservable",
@@ -115,9 +115,9 @@ def _run(
     folder = Path(args.record) if args.record else default_record_dir(serial)
     record = RecordWriter(folder)
     if info["kind"] == "uart":
-        link.raw_sink = record.open_uart_capture()
+        link.start_capture(record.open_uart_capture())
     else:
-        link.add_listener(record.open_can_capture())
+        link.start_capture(record.open_can_capture())
 
     def emit(ev: dict[str, Any]) -> None:
         print(json.dumps(ev, default=_plain), flush=True)

@@ -212,6 +212,11 @@ class FrameParser:
         imu = decode_imu_payloads(np.concatenate(payload_runs)) if payload_runs else SampleBatch.empty()
         return imu, others
 
+    def reset(self) -> None:
+        """Drop a half-received frame (the next bytes start afresh); the counts stay."""
+        self._buf.clear()
+        self._hunting = False
+
     def _hunt(self, buf: NDArray[np.uint8], start: int, n: int, already: int = 0) -> int:
         """Drop bytes up to the next sync at or after ``start``; count them and the resync."""
         if not self._hunting:

@@ -1,0 +1,184 @@
+"""``sinsbench accept SCENARIO... [--report DIR]``: named scenarios end to end against the virtual
+block — a whole session each, then a check against the simulator's truth — with a report.
+
+A scenario passes when the session wrote its corrections, every observable correction lies
+within 4σ of the truth, and the block, applying what it now holds, navigates (60 s, still)
+with a smaller radial error than with its lab set alone.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+
+from ..coefficients import Corrections
+from ..device_profile import load_profile
+from ..evaluation import stationary_navigation
+from ..records import RecordWriter, write_json_atomic
+from ..scenarios import load_scenario
+from ..session import Session, SessionConfig
+from ..units import DEG_PER_H, MG
+from .common import EXIT_NOGO, EXIT_OK
+
+Z_LIMIT = 4.0
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("accept", help="run named scenarios end to end against the virtual block and report")
+    p.add_argument("scenarios", nargs="+", help="scenario names or files (quiet, paper-test-2, paper-test-3, ...)")
+    p.add_argument("--report", default="acceptance", help="report folder (default ./acceptance)")
+    p.add_argument("--estimator", choices=("batch", "paper"), default="batch")
+    p.set_defaults(run=run)
+
+
+def _one(name: str, folder: Path, estimator: str) -> dict[str, Any]:
+    from drivers.uart import UartLink
+
+    from ..virtual_block.block import VirtualBlock
+    from ..virtual_block.uart_server import UartBlockServer
+
+    sc = load_scenario(name)
+    profile = load_profile()
+    if sc.motion:
+        profile = replace(profile, review=replace(profile.review, **sc.motion))
+    block = VirtualBlock(sc.spec, sc.seed, link="uart")
+    cfg = SessionConfig(align_seconds=sc.align_seconds, estimator=estimator, yes=True)
+    with UartBlockServer.pty(block, speed=None) as server:
+        link = UartLink(server.url)
+        link.open()
+        try:
+            record = RecordWriter(folder / "record")
+            link.start_capture(record.open_uart_capture())
+            truth = block.truth()
+            result = Session(link, profile, sc.spec.site, cfg, record, link_info={"kind": "uart"}).run()
+            record.close()
+            held = Corrections(block.prelaunch[:3], block.prelaunch[3:])
+            after, _ = block.next_samples(round(120 * block.rate_hz))
+        finally:
+            link.close()
+    checks: list[str] = []
+    ok = result["status"] == "written"
+    if not ok:
+        checks.append(f"session {result['status']}: {result['message']}")
+    nav: dict[str, Any] = {}
+    if "corrections" in result:
+        c = result["corrections"]
+        val = np.r_[c["f_b"]["value_m_s2"], c["g_b"]["value_rad_s"]]
+        sig = np.r_[c["f_b"]["sigma_m_s2"], c["g_b"]["sigma_rad_s"]]
+        obs = np.r_[c["f_b"]["observable"], c["g_b"]["observable"]].astype(bool)
+        z = (val - np.r_[truth.f_b, truth.g_b]) / sig
+        bad = [
+            n
+            for n, zi, o in zip(("f_b X", "f_b Y", "f_b Z", "g_b X", "g_b Y", "g_b Z"), z, obs, strict=True)
+            if o and abs(zi) > Z_LIMIT
+        ]
+        if bad:
+            ok = False
+            checks.append(f"{', '.join(bad)} beyond {Z_LIMIT:g}σ of the truth")
+        spec = block.spec
+        dv, dth = after.dv * spec.dv_lsb, after.dth * spec.dth_lsb
+        for label, corr in (("lab set only", None), ("with what the block holds", held)):
+            sol = stationary_navigation(dv, dth, block.dt, spec.lab, spec.site, corr, 60.0, 60.0)
+            nav[label] = {
+                "t_s": sol.t[::50],
+                "radial_m": sol.radial_error[::50],
+                "final_m": float(sol.radial_error[-1]),
+            }
+        if (
+            result["status"] == "written"
+            and nav["with what the block holds"]["final_m"] >= nav["lab set only"]["final_m"]
+        ):
+            ok = False
+            checks.append("the corrected block does not navigate better")
+        result["acceptance_z"] = z
+    verdict = {
+        "scenario": sc.name,
+        "description": sc.description,
+        "pass": ok,
+        "checks": checks,
+        "truth": {"f_b_m_s2": truth.f_b, "g_b_rad_s": truth.g_b},
+        "navigation_60s": {k: v["final_m"] for k, v in nav.items()},
+    }
+    write_json_atomic(folder / "verdict.json", verdict)
+    write_json_atomic(folder / "session.json", result)
+    _plot(folder, sc.name, nav)
+    return {**verdict, "result": result}
+
+
+def _plot(folder: Path, name: str, nav: dict[str, Any]) -> None:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return
+    if not nav:
+        return
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for label, d in nav.items():
+        ax.plot(d["t_s"], d["radial_m"], label=label)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("radial error E (m)")
+    ax.set_title(f"{name}: 60 s still navigation after the session")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(folder / "navigation.png", dpi=100)
+    plt.close(fig)
+
+
+def run(args: argparse.Namespace, out: Console) -> int:
+    report = Path(args.report)
+    report.mkdir(parents=True, exist_ok=True)
+    rows = []
+    verdicts = []
+    for name in args.scenarios:
+        out.print(f"[bold]{name}[/]: running the session on the virtual block ...")
+        v = _one(name, report / Path(name).stem, args.estimator)
+        verdicts.append(v)
+        c = v["result"].get("corrections")
+        g = np.asarray(c["g_b"]["value_rad_s"]) / DEG_PER_H if c else np.full(3, np.nan)
+        f = np.asarray(c["f_b"]["value_m_s2"]) / MG if c else np.full(3, np.nan)
+        nav = v["navigation_60s"]
+        rows.append(
+            [
+                v["scenario"],
+                "PASS" if v["pass"] else "FAIL",
+                v["result"]["status"],
+                ", ".join(f"{x:+.4f}" for x in f),
+                ", ".join(f"{x:+.3f}" for x in g),
+                " → ".join(f"{x:.2f}" for x in nav.values()) if nav else "—",
+                "; ".join(v["checks"]),
+            ]
+        )
+    t = Table(title="acceptance")
+    for col in (
+        "scenario",
+        "verdict",
+        "session",
+        "f_b (mg)",
+        "g_b (°/h)",
+        "60 s radial error (m): lab → held",
+        "notes",
+    ):
+        t.add_column(col)
+    for r in rows:
+        t.add_row(*r)
+    out.print(t)
+    lines = [
+        "# Acceptance report",
+        "",
+        "| scenario | verdict | session | f_b (mg) | g_b (°/h) | 60 s radial error lab → held (m) | notes |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    (report / "summary.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    write_json_atomic(report / "summary.json", [{k: v[k] for k in ("scenario", "pass", "checks")} for v in verdicts])
+    out.print(f"report: {report}")
+    return EXIT_OK if all(v["pass"] for v in verdicts) else EXIT_NOGO
