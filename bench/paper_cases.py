@@ -123,15 +123,16 @@ def case2(seeds: int, plot: bool) -> str:
         rec = simulate(sc.spec, sc.duration_s, sc.seed + k)
         sol = stationary_navigation(rec.dv_raw, rec.dth_raw, rec.dt, lab, sc.spec.site, None, COUNTDOWN_END, nav_s)
         finals["none"].append(float(sol.radial_error[-1]))
-        if k == 0:
-            curves["without correction"] = (sol.t, sol.radial_error)
+        curves.setdefault("without correction", []).append((sol.t[::100], sol.radial_error[::100]))
         for name, fn in ESTIMATORS.items():
             est = fn(rec.dv_raw, rec.dth_raw, rec.dt, lab, sc.spec.site)
             corr = est.observable_corrections()
             sol = stationary_navigation(rec.dv_raw, rec.dth_raw, rec.dt, lab, sc.spec.site, corr, COUNTDOWN_END, nav_s)
             finals[name].append(float(sol.radial_error[-1]))
+            curves.setdefault(f"with the {name} estimator's corrections", []).append(
+                (sol.t[::100], sol.radial_error[::100])
+            )
             if k == 0:
-                curves[f"with the {name} estimator's corrections"] = (sol.t, sol.radial_error)
                 corr_rows.append([f"sinsbench {name} (seed {sc.seed})", *_fmt(est.corrections)])
                 corr_rows.append(["  truth (still pose)", *_fmt(rec.truth)])
     out = [table(["", "f_b X mg", "f_b Y mg", "f_b Z mg", "g_b X °/h", "g_b Y °/h", "g_b Z °/h"], corr_rows), ""]
@@ -141,11 +142,16 @@ def case2(seeds: int, plot: bool) -> str:
     plt = pyplot() if plot else None
     if plt is not None:
         fig, ax = plt.subplots(figsize=(7, 4))
-        for label, (t, e) in curves.items():
-            ax.plot(t, e, label=label)
+        for label, runs in curves.items():
+            t = runs[0][0]
+            e = np.array([r[1] for r in runs])
+            line = ax.plot(t, np.median(e, axis=0), label=f"{label} (median)")[0]
+            ax.fill_between(
+                t, np.percentile(e, 25, axis=0), np.percentile(e, 75, axis=0), alpha=0.2, color=line.get_color()
+            )
         ax.set_xlabel("time after the countdown (s)")
         ax.set_ylabel("radial error E (m)")
-        ax.set_title("paper test 2 (random vibration along X), simulated")
+        ax.set_title(f"paper test 2 (random vibration along X), simulated: {seeds} seeds, quartiles shaded")
         ax.legend()
         fig.tight_layout()
         fig.savefig(DOCS_IMG / "paper-test-2.png", dpi=110)
