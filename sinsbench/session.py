@@ -13,7 +13,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -39,7 +39,7 @@ from .protocol.samples import (
 from .records import RecordWriter, corrections_dict
 from .review import Review, review
 from .site import Site
-from .writeback import WriteOutcome, fold_corrections, put_back_corrections, write_corrections
+from .writeback import WriteOutcome, fold_corrections, put_back_corrections, wait_for_block, write_corrections
 
 STATUSES = ("written", "no-go", "aborted", "link-error")
 _BATCH_S = 0.05  # seconds of samples the runner handles at a time
@@ -450,23 +450,53 @@ class Session:
         self.view.f_observable, self.view.g_observable = obs.f_observable_b, obs.g_observable_b
         return est_result
 
+    def _restarted(self) -> int | None:
+        """The block's power-on count now when it differs from the session's start (None: same)."""
+        now = wait_for_block(self.link)
+        start = self.view.identity.get("power_on_count")
+        return now if now is not None and now != start else None
+
     def _write(self, verdict: Review) -> WriteOutcome:
         stamp = self.config.stamp if self.config.stamp is not None else int(time.time())
         assert self.previous is not None and self.lab is not None
+        stale = (
+            "the block restarted since its data were taken (power-on count {} → {}): a new power-up has a "
+            "new turn-on bias, so these corrections are not its own"
+        )
         self._phase("write", "writing the corrections to 0x2300 and reading them back")
+        start = self.view.identity.get("power_on_count")
+        now = self._restarted()
+        if now is not None:
+            raise SessionAborted(stale.format(start, now) + "; nothing was written, run the session again")
         try:
             outcome = write_corrections(self.link, verdict.to_write, stamp, self.previous)
         except BaseException:  # Ctrl-C in the middle: put the old values back before leaving
             back = put_back_corrections(self.link, self.previous)
             self.outcome = back
             raise SessionAborted(f"interrupted while writing; {back.message}") from None
-        self._event("written" if outcome.ok else "write-failed", message=outcome.message, holds=outcome.holds)
+        now = self._restarted()
+        if now is not None:  # a power cut during the write-back: 0x2300 must not hold a stale estimate
+            back = put_back_corrections(self.link, self.previous)
+            outcome = replace(back, message=stale.format(start, now) + f"; {back.message}")
+        self._event(
+            "written" if outcome.ok else "write-failed",
+            message=outcome.message,
+            holds=outcome.holds,
+            holds_set=outcome.holds_set,
+        )
         if outcome.ok and self.config.fold:
             self._phase("fold", "folding the corrections into the lab biases and storing (pre-operational)")
             self.link.stop_stream()
             folder = self.record.folder if self.record is not None else Path(".")
-            outcome = fold_corrections(self.link, self.lab, verdict.to_write, folder / "coefficients-backup.toml")
-            self._event("folded" if outcome.ok else "fold-failed", message=outcome.message, holds=outcome.holds)
+            outcome = fold_corrections(
+                self.link, self.lab, verdict.to_write, folder / "coefficients-backup.toml", self.previous
+            )
+            self._event(
+                "folded" if outcome.ok else "fold-failed",
+                message=outcome.message,
+                holds=outcome.holds,
+                holds_set=outcome.holds_set,
+            )
         return outcome
 
     # --- the whole session -----------------------------------------------------------------
@@ -603,6 +633,7 @@ class Session:
                 "verified": self.outcome.ok,
                 "rolled_back": self.outcome.rolled_back,
                 "block_holds": self.outcome.holds,
+                "block_holds_set": self.outcome.holds_set,  # "new", "old" or "unknown", read back
             }
             if self.outcome is not None and self.verdict is not None
             else None

@@ -193,8 +193,8 @@ class Flaky:
 
     def read_corrections(self):
         c, stamp, apply = self._link.read_corrections()
-        if self._corrupt and apply == 1:
-            self._corrupt = False
+        if self._corrupt and apply == 1:  # the new values read back wrong this many times
+            self._corrupt -= 1
             c = Corrections(c.f_b * (1 + 1e-3), c.g_b)
         return c, stamp, apply
 
@@ -205,11 +205,17 @@ def test_ctrl_c_in_the_middle_of_the_write_puts_the_old_values_back(tmp_path: Pa
     _no_write(*held)
 
 
+def test_a_transient_bad_read_back_is_read_again(tmp_path: Path) -> None:
+    result, _, _, (_held, apply) = run("uart-pty", tmp_path, wrap=lambda ln: Flaky(ln, corrupt_readback=1))
+    assert result["status"] == "written" and "holds the new values" in result["message"]
+    assert result["written"]["block_holds_set"] == "new" and apply == 1
+
+
 def test_a_failed_verification_restores_the_previous_values(tmp_path: Path) -> None:
-    result, _, _, held = run("uart-pty", tmp_path, wrap=lambda ln: Flaky(ln, corrupt_readback=True))
+    result, _, _, held = run("uart-pty", tmp_path, wrap=lambda ln: Flaky(ln, corrupt_readback=99))
     assert result["status"] == "link-error"
     assert result["written"]["rolled_back"] and not result["written"]["verified"]
-    assert "put back and verified" in result["message"]
+    assert "put back and verified" in result["message"] and result["written"]["block_holds_set"] == "old"
     _no_write(*held)
 
 

@@ -1,0 +1,86 @@
+"""Power cuts at every step of the write-back and of the --fold store: afterwards the block holds
+the complete old set or the complete new one, read back, and the session's record says which."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sinsbench.coefficients import CoefficientSet
+from sinsbench.scenarios import load_scenario
+
+from .test_session import SHORT, ZERO, run
+
+
+def cut_at(phase: str, after_writes: int | None, during_store: bool = False):
+    """An on_event hook that arms the block's power cut when ``phase`` starts."""
+    box = {}
+
+    def hook(ev):
+        if ev.get("event") == "phase" and ev.get("phase") == phase:
+            blk = box["block"]
+            blk.faults.reboot_s = 0.3
+            blk.faults.power_cut_after_writes = after_writes
+            blk.faults.cut_during_store = during_store
+
+    return box, hook
+
+
+def run_with_cut(kind, tmp_path, phase, after, during_store=False, config=SHORT):
+    box, hook = cut_at(phase, after, during_store)
+    return run(kind, tmp_path, config=config, on_event=hook, prepare=lambda b: box.__setitem__("block", b))
+
+
+@pytest.mark.parametrize("after", range(1, 9))
+def test_a_power_cut_after_each_write_back_step_leaves_the_old_set(after: int, tmp_path: Path) -> None:
+    result, block, folder, (held, apply) = run_with_cut("uart-pty", tmp_path, "write", after)
+    assert block.power_on_counter == 2  # the cut happened
+    assert result["status"] == "link-error"
+    assert result["written"]["block_holds_set"] == "old" and not result["written"]["verified"]
+    assert held == ZERO and apply == 0  # 0x2300 is volatile: the rebooted block applies nothing
+    rec = json.loads((folder / "result.json").read_text())
+    assert rec["written"]["block_holds_set"] == "old"
+
+
+@pytest.mark.parametrize("after", [1, 8])
+def test_the_same_on_canopen(after: int, tmp_path: Path) -> None:
+    result, block, _, (held, apply) = run_with_cut("can-virtual", tmp_path, "write", after)
+    assert block.power_on_counter == 2
+    assert result["written"]["block_holds_set"] == "old" and held == ZERO and apply == 0
+
+
+def _sets():
+    lab = load_scenario("quiet").spec.lab.as_float32()
+    return lab
+
+
+@pytest.mark.parametrize(
+    ("after", "during_store"),
+    [(1, False), (2, False), (30, False), (52, False), (53, False), (54, False), (61, False), (None, True)],
+)
+def test_a_power_cut_at_each_fold_step_leaves_one_complete_set(after, during_store, tmp_path: Path) -> None:
+    cfg = replace(SHORT, fold=True)
+    result, block, folder, (held, apply) = run_with_cut("uart-pty", tmp_path, "fold", after, during_store, cfg)
+    assert block.power_on_counter == 2
+    lab = _sets()
+    c = result["corrections"]
+    folded = CoefficientSet(
+        replace(lab.accel, bias=lab.accel.bias + np.asarray(c["f_b"]["to_write_m_s2"])),
+        replace(lab.gyro, bias=lab.gyro.bias + np.asarray(c["g_b"]["to_write_rad_s"])),
+        lab.F,
+    )
+    folded = folded.as_float32()
+    stored, ram = block.stored_coefficients(), block.coefficients()
+    which = result["written"]["block_holds_set"]
+    assert which in ("old", "new"), result["message"]
+    expect = folded if which == "new" else lab
+    assert stored.accel_od() == expect.accel_od() and stored.gyro_od() == expect.gyro_od()
+    assert ram.accel_od() == stored.accel_od() and ram.gyro_od() == stored.gyro_od()  # RAM is the stored set
+    assert block.read(0x2400, 3) == stored.crc32()
+    if which == "new":
+        assert held == ZERO and apply == 0  # nothing applied twice
+    assert json.loads((folder / "result.json").read_text())["written"]["block_holds_set"] == which
