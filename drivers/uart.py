@@ -71,6 +71,8 @@ class UartLink(BlockLink):
         self._error: Exception | None = None
         self.raw_sink: Callable[[bytes], None] | None = None  # gets every received byte (the record)
         self._capture_lock = threading.Lock()
+        self._queued = 0
+        self.max_queue = 2000  # samples read but not yet taken; beyond it the reader waits
 
     # --- lifetime --------------------------------------------------------------------------
     def open(self) -> None:
@@ -97,6 +99,9 @@ class UartLink(BlockLink):
         port = self._port
         assert port is not None
         while not self._stop.is_set():
+            if self._queued > self.max_queue and self._pending is None:
+                time.sleep(0.005)  # backpressure: the block waits for the reader (unless a reply is awaited)
+                continue
             try:
                 data = port.read(max(4096, port.in_waiting))  # returns after 10 ms with what came
             except (serial.SerialException, OSError) as exc:
@@ -123,6 +128,7 @@ class UartLink(BlockLink):
             self.stats.samples += len(imu)
             with self._have_samples:
                 self._samples.append(imu)
+                self._queued += len(imu)
                 self._have_samples.notify_all()
         for fr in frames:
             self._on_reply(fr)
@@ -147,6 +153,7 @@ class UartLink(BlockLink):
             self.sequence.reset()  # what was dropped here is not a loss of the link
             with self._have_samples:
                 self._samples.clear()
+                self._queued = 0
 
     # --- stream ----------------------------------------------------------------------------
     def start_stream(self) -> None:
@@ -170,9 +177,11 @@ class UartLink(BlockLink):
             count = 0
             while self._samples and (max_samples is None or count < max_samples):
                 b = self._samples.popleft()
+                self._queued -= len(b)
                 if max_samples is not None and count + len(b) > max_samples:
                     keep = max_samples - count
                     self._samples.appendleft(b[keep:])
+                    self._queued += len(b) - keep
                     b = b[:keep]
                 out.append(b)
                 count += len(b)

@@ -105,7 +105,10 @@ def review(
     if lost_samples > limits.max_lost_samples:
         reasons.append(f"{lost_samples} samples were lost (at most {limits.max_lost_samples} accepted)")
     if fault_samples:
-        reasons.append(f"{fault_samples} samples carried a sensor fault or over-range status bit")
+        reasons.append(
+            f"{fault_samples} samples carried a fault status bit (sensor fault, over-range, temperature "
+            "out of range or a coefficient CRC mismatch)"
+        )
     if aborted_by_motion:
         reasons.append(f"the block moved during the countdown ({motion_events} times)")
     to_write = Corrections([it.written for it in items[:3]], [it.written for it in items[3:]])

@@ -30,8 +30,10 @@ from .motion import MotionMonitor, check_motion
 from .paper_estimator import Estimate, PaperConfig, PaperEstimator, StageResult
 from .protocol.abort import ParameterError
 from .protocol.samples import (
+    STATUS_CRC_MISMATCH,
     STATUS_NAMES,
     STATUS_SPIN_MOTOR,
+    STATUS_TEMPERATURE,
     STATUS_UNFIT,
     STATUS_WARM_UP,
     SampleBatch,
@@ -182,6 +184,10 @@ class Session:
         self.verdict: Review | None = None
         self.outcome: WriteOutcome | None = None
         self.dt = 0.0
+        self._discontinuities = 0
+        self._bootups = 0
+        self._watching = False
+        self.wrong_device = False
 
     # --- plumbing --------------------------------------------------------------------------
     def abort(self) -> None:
@@ -236,6 +242,7 @@ class Session:
                     time.sleep(_BATCH_S)
                     b = SampleBatch.concat([b, self.link.read_samples(timeout=0.0)])
             if not len(b):
+                self._check_continuity(b)  # a CANopen block that rebooted boots silent (pre-operational)
                 if time.monotonic() - idle_since > 5.0:
                     raise ParameterError(0x05040000, 0x2010, 0, "the block stopped streaming (no sample for 5 s)")
                 continue
@@ -262,12 +269,43 @@ class Session:
         return compensate(dv, dth, self.dt, self.lab)
 
     def _count_faults(self, b: SampleBatch) -> None:
-        unfit = int(np.count_nonzero(b.status & STATUS_UNFIT))
+        """Samples unfit for calibration (ICD §1: bits 0, 1, 3) or taken while the block says its
+        temperature is out of range or its stored coefficients fail their CRC (bits 4, 5)."""
+        self._check_continuity(b)
+        mask = STATUS_UNFIT | STATUS_TEMPERATURE | STATUS_CRC_MISMATCH
+        unfit = int(np.count_nonzero(b.status & mask))
         if unfit:
             self.view.fault_samples += unfit
-            bits = int(np.bitwise_or.reduce(b.status[(b.status & STATUS_UNFIT) != 0]))
+            bits = int(np.bitwise_or.reduce(b.status[(b.status & mask) != 0]))
             names = [t for bit, t in STATUS_NAMES.items() if bits & bit]
             self._event("status-fault", samples=unfit, bits=bits, meaning=names)
+
+    def _check_continuity(self, b: SampleBatch) -> None:
+        """A restart (sequence or block time jumping back, a CANopen boot-up) or a change of the
+        sample period mid-countdown ends the session: the data no longer come from one power-up
+        at one rate."""
+        if not self._watching:
+            return
+        st = self.link.stats
+        boots = getattr(self.link, "bootups", 0)
+        if st.discontinuities > self._discontinuities or boots > self._bootups:
+            self._discontinuities, self._bootups = st.discontinuities, boots
+            raise SessionAborted(
+                "the block restarted mid-countdown (its sequence counter jumped back or it sent a "
+                "boot-up): its turn-on bias is new and its 0x2300 is gone; nothing was written"
+            )
+        if len(b) > 1 and self.dt:
+            period = round(self.dt * 1e6)
+            step = np.diff(b.time_us.astype(np.int64)) % 2**32
+            seq = np.diff(b.seq.astype(np.int64)) % 65536
+            bad = np.abs(step - seq * period) > max(2, period // 100)
+            if np.any(bad):
+                i = int(np.argmax(bad))
+                raise SessionAborted(
+                    f"the block's sample period changed: {int(step[i])} µs between samples "
+                    f"{int(b.seq[i])} and {int(b.seq[i + 1])}, {period} µs expected at "
+                    f"{self.view.rate_hz:g} Hz; nothing was written"
+                )
 
     # --- phases ----------------------------------------------------------------------------
     def _identify(self) -> None:
@@ -275,6 +313,7 @@ class Session:
         ident = self.link.identity()
         p = self.profile
         if ident.name != p.device_name or ident.vendor_id != p.vendor_id or ident.product_code != p.product_code:
+            self.wrong_device = True
             raise ParameterError(
                 0x08000000,
                 0x1008,
@@ -424,6 +463,9 @@ class Session:
         lim = self.profile.review
         k = 1
         need_align = True
+        self._discontinuities = self.link.stats.discontinuities  # a restart from here on ends the session
+        self._bootups = getattr(self.link, "bootups", 0)
+        self._watching = True
         while k <= cfg.stages:
             try:
                 if need_align:
@@ -566,6 +608,7 @@ class Session:
         st = self.link.stats
         out: dict[str, Any] = {
             "status": status,
+            "wrong_device": self.wrong_device,
             "message": message,
             "estimator": self.config.estimator,
             "block": self.view.identity,

@@ -65,6 +65,7 @@ def open_link(
     speed: float | None = None,
     start: bool = True,
     spec=None,
+    setup=None,
     **link_kw,
 ) -> Iterator[tuple[VirtualBlock, object, object]]:
     """A virtual block served on ``kind`` and a driver connected to it: (block, server, link)."""
@@ -87,6 +88,8 @@ def open_link(
             channel = f"test-{os.getpid()}-{next(_channels)}"
             server = CanBlockServer(block, interface="virtual", channel=channel, speed=speed)
             link = CanopenLink(interface="virtual", channel=channel, **link_kw)
+    if setup is not None:
+        setup(block)  # before the block streams a single sample
     server.start()
     link.open()
     try:

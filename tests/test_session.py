@@ -43,10 +43,11 @@ def run(
     on_event=None,
     wrap=None,
     confirm=None,
+    setup=None,
 ):
     """One session on ``kind``; returns (result, block, record folder)."""
     folder = tmp_path / f"rec-{kind}"
-    with open_link(kind, start=False, spec=spec) as (block, _server, link):
+    with open_link(kind, start=False, spec=spec, setup=setup) as (block, _server, link):
         if prepare is not None:
             prepare(block)
         record = RecordWriter(folder)
@@ -121,7 +122,7 @@ def test_a_fault_bit_is_a_no_go(tmp_path: Path) -> None:
 
 def test_lost_samples_are_a_no_go(tmp_path: Path) -> None:
     result, _, _, held = run("uart-pty", tmp_path, prepare=lambda b: setattr(b.faults, "drop_probability", 0.002))
-    assert result["status"] == "no-go" and "samples were lost" in result["message"]
+    assert result["status"] == "no-go" and "samples were lost" in result["message"], result["message"]
     _no_write(*held)
 
 

@@ -20,7 +20,15 @@ from ..scenarios import load_scenario
 from ..session import Session, SessionConfig
 from ..site import Site
 from ..units import DEG, DEG_PER_H, MG
-from .common import STATUS_EXIT, add_link_options, add_site_options, open_link, profile_from_args, site_from_args
+from .common import (
+    EXIT_BLOCK,
+    STATUS_EXIT,
+    add_link_options,
+    add_site_options,
+    open_link,
+    profile_from_args,
+    site_from_args,
+)
 
 _channels = itertools.count()
 
@@ -150,6 +158,8 @@ def _finish(args: argparse.Namespace, out: Console, result: dict[str, Any]) -> i
         out.print(summary_line(result), soft_wrap=True)
         if result.get("record"):
             out.print(f"record: {result['record']}")
+    if result.get("wrong_device"):
+        return EXIT_BLOCK
     return STATUS_EXIT[result["status"]]
 
 

@@ -41,6 +41,7 @@ class PdoLayout:
         return cls(cob_id & 0x7FF, tuple(subs), fmt)
 
     def unpack(self, data: bytes) -> dict[int, int]:
+        """The fields of a frame (at least ``struct.calcsize(fmt)`` bytes long)."""
         return dict(zip(self.subs, struct.unpack(self.fmt, bytes(data)[: struct.calcsize(self.fmt)]), strict=True))
 
     def to_dict(self) -> dict[str, object]:
@@ -57,6 +58,7 @@ class PdoAssembler:
 
     layout: list[PdoLayout]
     incomplete: int = 0
+    bad_length: int = 0
     _by_cob: dict[int, PdoLayout] = field(default_factory=dict)
     _closing: int = -1
     _data_cobs: frozenset[int] = frozenset()
@@ -84,6 +86,10 @@ class PdoAssembler:
         """One frame; returns the nine 0x2010 values of a sample it completes, else None."""
         p = self._by_cob.get(can_id)
         if p is None:
+            return None
+        if len(data) < struct.calcsize(p.fmt):  # a frame cut short: dropped, counted, and its sample lost
+            self.bad_length += 1
+            self.reset()
             return None
         if can_id != self._closing:
             if can_id in self._seen:  # the closing PDO of the last sample never came

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -60,6 +61,9 @@ class Faults:
         status_bits: ORed into every sample's status word.
         nv_crc_mismatch: the stored bank fails its CRC check (status bit 5).
         temperature_c: overrides the block temperature, °C.
+        at: (device time in s since power-up, action) pairs: each action runs once, on the block,
+            when its device time comes (a fault at a chosen moment of the block's own time, however
+            fast or slow the host reads).
         spin_up_s: the gyro spin motor reaches speed this long after power-up (status bit 2).
         warm_up_s: warm-up completes this long after power-up (status bit 7).
         reboot_s: how long the block is dark after a power cut, s (device time).
@@ -77,6 +81,7 @@ class Faults:
     status_bits: int = 0
     nv_crc_mismatch: bool = False
     temperature_c: float | None = None
+    at: list[tuple[float, Callable[[VirtualBlock], None]]] = field(default_factory=list)
     spin_up_s: float = 0.0
     warm_up_s: float = 0.0
     reboot_s: float = 0.5
@@ -407,6 +412,12 @@ class VirtualBlock:
     def next_samples(self, n: int) -> tuple[SampleBatch, np.ndarray]:
         """The next ``n`` samples and their absolute sample numbers (device time advances by ``n dt``)."""
         with self.lock:
+            due = [a for a in self.faults.at if a[0] <= self.sample_index / self.rate_hz]
+            for item in due:
+                self.faults.at.remove(item)
+                item[1](self)
+            if self.dark:
+                return SampleBatch.empty(), np.zeros(0, np.int64)
             start = self.sample_index
             dv, dth = self._counts(start, n)
             idx = np.arange(start, start + n)

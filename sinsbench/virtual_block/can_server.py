@@ -167,6 +167,9 @@ class CanBlockServer:
     # --- PDO and EMCY ----------------------------------------------------------------------
     def _send_samples(self, n: int) -> None:
         batch, idx = self.block.next_samples(n)
+        n = len(batch)  # none when a scheduled fault has just cut the power
+        if n == 0:
+            return
         keep = self.block.keep_mask(idx, self._rng)
         corrupt = self._rng.random(n) < self.block.faults.corrupt_probability
         base = 0x180 + self.node_id

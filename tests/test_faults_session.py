@@ -1,0 +1,281 @@
+"""Block faults and bad input around a session: each injected, each outcome checked."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import struct
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sinsbench.cli import main
+from sinsbench.protocol.pdo import PdoAssembler, PdoLayout
+from sinsbench.protocol.samples import SampleBatch
+from sinsbench.protocol.uart_framing import IMU_FRAME, FrameParser, encode_imu
+from sinsbench.scenarios import load_scenario
+
+from .test_session import SHORT, ZERO, run
+
+
+def at_phase(phase: str, action):
+    box = {}
+
+    def hook(ev):
+        if ev.get("event") == "phase" and ev.get("phase") == phase:
+            action(box["block"])
+
+    return box, hook
+
+
+def run_hooked(kind, tmp_path, phase, action, config=SHORT, spec=None):
+    box, hook = at_phase(phase, action)
+    return run(kind, tmp_path, config=config, spec=spec, on_event=hook, prepare=lambda b: box.__setitem__("block", b))
+
+
+STAGE_2_S = 2 + 12 + 12 + 5  # settle + align + stage 1, and 5 s into stage 2 (device time)
+
+
+def at_device_time(t_s: float, action):
+    """A ``prepare`` that schedules ``action`` at device time ``t_s`` (s since power-up)."""
+    return lambda block: block.faults.at.append((t_s, action))
+
+
+def test_temperature_out_of_range_mid_countdown_is_a_no_go(tmp_path: Path) -> None:
+    hot = at_device_time(STAGE_2_S, lambda b: setattr(b.faults, "temperature_c", 85.0))
+    result, _, _, held = run("uart-pty", tmp_path, setup=hot)
+    assert result["status"] == "no-go" and "temperature out of range" in result["message"]
+    assert held == (ZERO, 0)
+
+
+def test_a_coefficient_crc_mismatch_is_a_no_go(tmp_path: Path) -> None:
+    result, _, _, held = run("uart-pty", tmp_path, prepare=lambda b: setattr(b.faults, "nv_crc_mismatch", True))
+    assert result["status"] == "no-go" and "CRC mismatch" in result["message"]
+    assert held == (ZERO, 0)
+
+
+def test_the_session_waits_for_the_gyros_to_spin_up(tmp_path: Path) -> None:
+    result, _, _, (_, apply) = run("uart-pty", tmp_path, setup=lambda b: setattr(b.faults, "spin_up_s", 20.0))
+    assert result["status"] == "written" and apply == 1
+    first_t = result["windows"]["align"][0]["first"][1] * 1e-6
+    assert first_t > 20.0  # nothing before the spin motor was at speed went into the estimate
+
+
+def test_a_block_that_is_never_still_aborts(tmp_path: Path) -> None:
+    spec = load_scenario("paper-test-2").spec  # shaken all through the countdown, and no [session] override here
+    spec = replace(spec, vibrations=tuple(replace(v, start_s=0.0, duration_s=1e4) for v in spec.vibrations))
+    result, _, _, held = run("uart-pty", tmp_path, config=replace(SHORT, settle_timeout_s=8.0), spec=spec)
+    assert result["status"] == "aborted" and "not still" in result["message"]
+    assert held == (ZERO, 0)
+
+
+@pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
+def test_a_reboot_mid_countdown_aborts_and_writes_nothing(kind: str, tmp_path: Path) -> None:
+    def cut(block):
+        block.faults.reboot_s = 0.2
+        block.power_cut()
+
+    result, block, _, held = run_hooked(kind, tmp_path, "stage 2", cut)
+    assert block.power_on_counter == 2
+    assert result["status"] == "aborted" and "restarted" in result["message"]
+    assert held == (ZERO, 0)
+
+
+def test_a_sample_rate_change_mid_countdown_aborts(tmp_path: Path) -> None:
+    # a faulty block: the rate changes while operational (the ICD forbids it; the hook bypasses the check)
+    faulty = at_device_time(STAGE_2_S, lambda b: b._apply_write(0x2000, 1, 400))
+    result, _, _, held = run("uart-pty", tmp_path, setup=faulty)
+    assert result["status"] == "aborted" and "sample period changed" in result["message"]
+    assert held == (ZERO, 0)
+
+
+def test_a_block_that_is_not_the_profiles_make_exits_8(tmp_path: Path, capsys) -> None:
+    from sinsbench.device_profile import load_profile
+    from sinsbench.virtual_block.block import VirtualBlock
+    from sinsbench.virtual_block.uart_server import UartBlockServer
+
+    prof = load_profile()
+    shutil.copy(prof.eds, tmp_path / "sins-r1.eds")
+    (tmp_path / "other.toml").write_text(
+        prof.path.read_text().replace('device_name = "SINS-R1"', 'device_name = "XYZ-9"')
+    )
+    block = VirtualBlock(load_scenario("quiet").spec, 1, link="uart")
+    with UartBlockServer.tcp(block, speed=None) as server:
+        rc = main(
+            [
+                "countdown",
+                "--link",
+                "uart",
+                "--port",
+                server.url,
+                "--site",
+                "example-range",
+                "--yes",
+                "--json",
+                "--profile",
+                str(tmp_path / "other.toml"),
+                "--record",
+                str(tmp_path / "r"),
+            ]
+        )
+    assert rc == 8
+    final = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert final["wrong_device"] and final["status"] == "link-error"
+    assert "this block is 'SINS-R1'" in final["message"] and list(block.prelaunch) == ZERO
+
+
+def test_a_session_killed_mid_run_leaves_a_readable_record(tmp_path: Path) -> None:
+    rec = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sinsbench.cli",
+            "demo",
+            "--link",
+            "uart",
+            "--yes",
+            "--json",
+            "--realtime",
+            "--record",
+            str(rec),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and not (rec / "events.jsonl").exists():
+        time.sleep(0.1)
+    time.sleep(3.0)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(10)
+    lines = (rec / "events.jsonl").read_text().splitlines()
+    assert lines and all(json.loads(x)["event"] for x in lines)  # every line whole
+    assert json.loads((rec / "meta.json").read_text())["identity"]["name"] == "SINS-R1"
+    assert (rec / "capture.bin").stat().st_size > 0
+    assert main(["replay", str(rec)]) == 7  # refused: the session never finished
+
+
+# --- fuzzing the parser and the assembler ---------------------------------------------------
+def _batch(n: int, seed: int) -> SampleBatch:
+    rng = np.random.default_rng(seed)
+    i = np.arange(n)
+    return SampleBatch(
+        (i % 65536).astype(np.uint16),
+        (i * 5000 % 2**32).astype(np.uint32),
+        rng.integers(-(2**31), 2**31, (n, 3)).astype(np.int32),
+        rng.integers(-(2**31), 2**31, (n, 3)).astype(np.int32),
+        rng.integers(0, 2**16, n).astype(np.uint16),
+        np.zeros(n),
+    )
+
+
+def _rows(b: SampleBatch) -> set[tuple]:
+    return {
+        (int(s), int(t), *map(int, d), *map(int, g), int(x))
+        for s, t, d, g, x in zip(b.seq, b.time_us, b.dv, b.dth, b.status, strict=True)
+    }
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 2**31),
+    flips=st.integers(0, 400),
+    cuts=st.integers(0, 60),
+    junk=st.binary(min_size=0, max_size=4000),
+)
+def test_uart_parser_fuzz(seed: int, flips: int, cuts: int, junk: bytes) -> None:
+    """~100 kB of frames a case with bit flips, deleted runs and junk spliced in: never a crash,
+    never a sample that was not sent, and every frame lost is accounted for by a count."""
+    rng = np.random.default_rng(seed)
+    sent = _batch(2500, seed)
+    data = bytearray(encode_imu(sent))
+    for _ in range(flips):
+        data[int(rng.integers(0, len(data)))] ^= 1 << int(rng.integers(0, 8))
+    for _ in range(cuts):
+        a = int(rng.integers(0, len(data)))
+        del data[a : a + int(rng.integers(1, 80))]
+    pos = int(rng.integers(0, len(data)))
+    data[pos:pos] = junk
+    p = FrameParser()
+    got = []
+    i = 0
+    while i < len(data):
+        step = int(rng.integers(1, 9000))
+        got.append(p.feed(bytes(data[i : i + step]))[0])
+        i += step
+    out = SampleBatch.concat(got)
+    assert _rows(out) <= _rows(sent)
+    lost = len(sent) - len(out)
+    s = p.stats
+    # every frame lost shows up as a bad frame, a resync, garbage bytes, or lies inside a deleted run
+    assert lost <= s.bad_crc + s.bad_header + s.resyncs + s.garbage_bytes // IMU_FRAME + 2 * cuts + 1
+    if flips == 0 and cuts == 0 and not junk:
+        assert lost == 0 and s.bad_crc == 0 and s.resyncs == 0
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31), drop=st.floats(0, 0.3), junk=st.integers(0, 200))
+def test_pdo_assembler_fuzz(seed: int, drop: float, junk: int) -> None:
+    rng = np.random.default_rng(seed)
+    sent = _batch(2000, seed)
+    layout = [
+        PdoLayout.from_mapping(0x1A0, [0x20100120, 0x20100220]),
+        PdoLayout.from_mapping(0x2A0, [0x20100320, 0x20100420]),
+        PdoLayout.from_mapping(0x3A0, [0x20100520, 0x20100620]),
+        PdoLayout.from_mapping(0x4A0, [0x20100710, 0x20100810, 0x20100920]),
+    ]
+    frames = []
+    for k in range(len(sent)):
+        frames += [
+            (0x1A0, struct.pack("<ii", *sent.dv[k, :2])),
+            (0x2A0, struct.pack("<ii", sent.dv[k, 2], sent.dth[k, 0])),
+            (0x3A0, struct.pack("<ii", *sent.dth[k, 1:])),
+            (0x4A0, struct.pack("<HHI", sent.seq[k], sent.status[k], sent.time_us[k])),
+        ]
+    keep = rng.random(len(frames)) >= drop
+    frames = [f for f, k in zip(frames, keep, strict=True) if k]
+    # The ICD's one ambiguity: TPDO1-3 carry no sequence number, so when sample s-1's closing TPDO4
+    # is lost and s loses the data PDOs that s-1 delivered, s closes over s-1's data. No receiver
+    # can tell; every other delivered sample must be exactly one that was sent.
+    closing_lost = {int(sent.seq[k]) for k in range(len(sent)) if not keep[4 * k + 3]}
+    ambiguous = {(s + 1) % 65536 for s in closing_lost}
+    ids = [0x1A0, 0x2A0, 0x3A0, 0x4A0]
+    bad = 0
+    for _ in range(junk):  # frames of other nodes, and the block's own COB-IDs cut short
+        own = rng.random() < 0.5
+        cid = int(rng.choice(ids)) if own else int(rng.integers(0, 0x800))
+        if not own and cid in ids:
+            continue
+        n = int(rng.integers(0, 8)) if own else 8
+        bad += own
+        frames.insert(int(rng.integers(0, len(frames) + 1)), (cid, bytes(rng.integers(0, 256, n).astype(np.uint8))))
+    asm = PdoAssembler(layout)
+    rows = [r for cid, data in frames if (r := asm.feed(cid, data)) is not None]
+    sent_rows = {
+        (
+            int(sent.dv[k, 0]),
+            int(sent.dv[k, 1]),
+            int(sent.dv[k, 2]),
+            int(sent.dth[k, 0]),
+            int(sent.dth[k, 1]),
+            int(sent.dth[k, 2]),
+            int(sent.seq[k]),
+            int(sent.status[k]),
+            int(sent.time_us[k]),
+        )
+        for k in range(len(sent))
+    }
+    assert {r for r in rows if r[6] not in ambiguous} <= sent_rows  # never a sample that was not sent
+    assert asm.bad_length == bad  # every short frame counted
+    if drop == 0 and junk == 0:
+        assert len(rows) == len(sent) and asm.incomplete == 0
