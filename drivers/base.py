@@ -42,6 +42,7 @@ class LinkStats:
         late_replies: replies that arrived after their window and were ignored.
         emcy: emergency messages received, as (code, register, data) (CAN).
         heartbeat_lost: times the heartbeat was missed (CAN).
+        reconnects: times the link was lost and reopened (UART: a cable pulled and put back).
     """
 
     samples: int = 0
@@ -55,6 +56,7 @@ class LinkStats:
     late_replies: int = 0
     emcy: list[tuple[int, int, bytes]] = field(default_factory=list)
     heartbeat_lost: int = 0
+    reconnects: int = 0
 
 
 @dataclass(frozen=True)

@@ -39,6 +39,7 @@ class UartLink(BlockLink):
         reply_timeout: seconds to wait for each reply (ICD: 50 ms).
         retries: tries after the first, for a request that got no reply.
         od: the object dictionary (default: the shipped SINS-R1 EDS plus 0x2001).
+        reconnect_s: how long to keep reopening a port that failed (a pulled cable), s; 0: never.
     """
 
     def __init__(
@@ -48,6 +49,7 @@ class UartLink(BlockLink):
         reply_timeout: float = REPLY_TIMEOUT_S,
         retries: int = 3,
         od: ObjectDictionary | None = None,
+        reconnect_s: float = 10.0,
     ) -> None:
         self.url = url
         self.baudrate = baudrate
@@ -73,6 +75,8 @@ class UartLink(BlockLink):
         self._capture_lock = threading.Lock()
         self._queued = 0
         self.max_queue = 2000  # samples read but not yet taken; beyond it the reader waits
+        self.reconnect_s = reconnect_s
+        self.events: deque[str] = deque(maxlen=1000)
 
     # --- lifetime --------------------------------------------------------------------------
     def open(self) -> None:
@@ -95,16 +99,38 @@ class UartLink(BlockLink):
             self._port = None
 
     # --- reader ----------------------------------------------------------------------------
+    def _reconnect(self, exc: Exception) -> bool:
+        """The port failed (a cable pulled, a serial server gone): reopen it for up to
+        ``reconnect_s``; True when it is back (counted in ``stats.reconnects``)."""
+        self.events.append(f"UART {self.url!r} lost: {exc}; reconnecting")
+        with contextlib.suppress(Exception):
+            self._port.close()  # type: ignore[union-attr]
+        end = time.monotonic() + self.reconnect_s
+        while not self._stop.is_set() and time.monotonic() < end:
+            try:
+                self._port = serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=0.01)
+            except (serial.SerialException, ValueError, OSError):
+                time.sleep(0.2)
+                continue
+            with self._capture_lock:
+                self.parser.reset()  # a frame cut by the break is not completed by new bytes
+            self.stats.reconnects += 1
+            self.events.append(f"UART {self.url!r} back")
+            return True
+        return False
+
     def _reader(self) -> None:
-        port = self._port
-        assert port is not None
         while not self._stop.is_set():
+            port = self._port
+            assert port is not None
             if self._queued > self.max_queue and self._pending is None:
                 time.sleep(0.005)  # backpressure: the block waits for the reader (unless a reply is awaited)
                 continue
             try:
                 data = port.read(max(4096, port.in_waiting))  # returns after 10 ms with what came
             except (serial.SerialException, OSError) as exc:
+                if self.reconnect_s > 0 and self._reconnect(exc):
+                    continue
                 self._error = LinkError(f"UART {self.url!r} failed: {exc}")
                 with self._have_samples:
                     self._have_samples.notify_all()

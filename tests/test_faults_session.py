@@ -279,3 +279,97 @@ def test_pdo_assembler_fuzz(seed: int, drop: float, junk: int) -> None:
     assert asm.bad_length == bad  # every short frame counted
     if drop == 0 and junk == 0:
         assert len(rows) == len(sent) and asm.incomplete == 0
+
+
+def test_a_bump_during_the_alignment_realigns(tmp_path: Path) -> None:
+    from sinsbench.attitude import parse_axis
+    from sinsbench.simulation import Bump
+
+    sc = load_scenario("quiet").spec
+    # the UART block runs ahead of the session by up to the reader's queue (10 s): a bump at 30 s
+    # of device time lands in the alignment of a session that waits 20 s for the spin motor
+    spec = replace(sc, bumps=(Bump(27.0, parse_axis("+Y"), 3.0, 0.2, 0.05 * np.pi / 180, parse_axis("+Z")),))
+    result, _, _, (_, apply) = run(
+        "uart-pty", tmp_path, spec=spec, setup=lambda b: setattr(b.faults, "spin_up_s", 20.0)
+    )
+    assert result["status"] == "written", result["message"]
+    assert result["motion_events"] >= 1 and len(result["windows"]["align"]) == 1 and apply == 1
+    first_align = result["windows"]["align"][0]["first"][1] * 1e-6
+    assert first_align > 27.2  # the alignment that counted began after the knock
+
+
+def _site(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / "site.toml"
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize(
+    ("text", "key"),
+    [
+        ("latitude_deg = 95.0\n", "latitude_deg"),
+        ("height_m = 10.0\n", "latitude_deg' is missing"),
+        ('latitude_deg = "north"\n', "must be a number"),
+        ("latitude_deg = 10.0\nazimuth_deg = 500.0\n", "azimuth_deg"),
+        ('latitude_deg = 10.0\nreference_axis = "+Q"\n', "not a body axis"),
+        ("latitude_deg = 10.0\nlongitude_deg = 5.0\n", "unknown key 'longitude_deg'"),
+        ("latitude_deg = 10.0\ngravity_m_s2 = 12.0\n", "gravity_m_s2"),
+        ("latitude_deg = [\n", "not valid TOML"),
+    ],
+)
+def test_a_malformed_site_file_is_refused_by_name(tmp_path: Path, capsys, text: str, key: str) -> None:
+    site = _site(tmp_path, text)
+    rc = main(["countdown", "--link", "uart", "--port", "socket://127.0.0.1:9", "--site", str(site)])
+    err = capsys.readouterr().err
+    assert rc == 3 and key in err and str(site) in err and "Traceback" not in err
+
+
+def test_unknown_interfaces_ports_and_not_a_block(tmp_path: Path, capsys) -> None:
+    import socket
+    import threading
+
+    assert main(["countdown", "--link", "canopen", "--interface", "nosuchbus", "--channel", "x", "--lat", "10"]) == 4
+    assert "cannot open CAN interface 'nosuchbus'" in capsys.readouterr().err
+    assert main(["countdown", "--link", "uart", "--port", "/dev/does-not-exist", "--lat", "10"]) == 4
+    assert "cannot open UART '/dev/does-not-exist'" in capsys.readouterr().err
+    # a port that is not a block: something on loopback that answers with noise
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(1)
+    stop = threading.Event()
+
+    def noise():
+        conn, _ = srv.accept()
+        while not stop.is_set():
+            try:
+                conn.sendall(os.urandom(512))
+            except OSError:
+                return
+            time.sleep(0.01)
+
+    threading.Thread(target=noise, daemon=True).start()
+    try:
+        rc = main(
+            [
+                "countdown",
+                "--link",
+                "uart",
+                "--port",
+                f"socket://127.0.0.1:{srv.getsockname()[1]}",
+                "--lat",
+                "35",
+                "--alt",
+                "0",
+                "--azimuth",
+                "10",
+                "--yes",
+                "--json",
+                "--record",
+                str(tmp_path / "r"),
+            ]
+        )
+    finally:
+        stop.set()
+        srv.close()
+    out = capsys.readouterr().out.strip().splitlines()
+    assert rc == 4 and json.loads(out[-1])["status"] == "link-error" and "no reply" in json.loads(out[-1])["message"]

@@ -9,7 +9,7 @@ import pytest
 
 from sinsbench.protocol import abort
 from sinsbench.protocol.abort import ParameterError
-from sinsbench.protocol.samples import STATUS_GYRO_FAULT
+from sinsbench.protocol.samples import STATUS_GYRO_FAULT, SampleBatch
 from sinsbench.scenarios import load_scenario
 from sinsbench.virtual_block.block import VirtualBlock
 
@@ -116,3 +116,21 @@ def test_what_is_read_after_start_capture_is_in_the_capture(kind: str, tmp_path)
     key = decoded.seq.astype(np.int64) << 32 | decoded.time_us
     live = got.seq.astype(np.int64) << 32 | got.time_us
     assert np.isin(live, key).all()
+
+
+def test_a_uart_cable_pulled_and_put_back(tmp_path) -> None:
+    """The serial-to-Ethernet server drops the connection mid-stream: the link reopens the port,
+    counts it, and the stream goes on; what was lost in the gap is counted, not invented."""
+    with open_link("uart-tcp") as (_block, server, link):
+        before = collect(link, 200)
+        server._conn.close()  # the cable: pulled
+        deadline = time.monotonic() + 10
+        while link.stats.reconnects == 0 and time.monotonic() < deadline:
+            link.read_samples(0.1)
+        after = collect(link, 400)
+        assert link.stats.reconnects == 1
+        assert any("back" in e for e in link.events)
+        assert link.identity().name == "SINS-R1"  # parameters work again too
+    truth, _ = VirtualBlock(load_scenario("quiet").spec, 1, link="uart").next_samples(int(after.seq.max()) + 1)
+    got = SampleBatch.concat([before, after])
+    assert got.equal_samples(truth[got.seq.astype(np.int64)])  # every sample one the block sent
