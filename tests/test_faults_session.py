@@ -373,3 +373,20 @@ def test_unknown_interfaces_ports_and_not_a_block(tmp_path: Path, capsys) -> Non
         srv.close()
     out = capsys.readouterr().out.strip().splitlines()
     assert rc == 4 and json.loads(out[-1])["status"] == "link-error" and "no reply" in json.loads(out[-1])["message"]
+
+
+def test_a_can_bus_off_mid_countdown_is_a_link_error_and_writes_nothing(tmp_path: Path) -> None:
+    """The host's CAN controller goes bus-off (here: its bus is shut down under it)."""
+    box = {}
+
+    def wrap(link):
+        box["link"] = link
+        return link
+
+    def hook(ev):
+        if ev.get("event") == "phase" and ev.get("phase") == "stage 1":
+            box["link"].network.bus.shutdown()
+
+    result, _, _, held = run("can-virtual", tmp_path, wrap=wrap, on_event=hook)
+    assert result["status"] == "link-error" and "nothing was written" in result["message"]
+    assert held == (ZERO, 0)
