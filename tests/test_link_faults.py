@@ -131,6 +131,7 @@ def test_a_uart_cable_pulled_and_put_back(tmp_path) -> None:
         assert link.stats.reconnects == 1
         assert any("back" in e for e in link.events)
         assert link.identity().name == "SINS-R1"  # parameters work again too
-    truth, _ = VirtualBlock(load_scenario("quiet").spec, 1, link="uart").next_samples(int(after.seq.max()) + 1)
     got = SampleBatch.concat([before, after])
-    assert got.equal_samples(truth[got.seq.astype(np.int64)])  # every sample one the block sent
+    index = got.time_us.astype(np.int64) // 5000 - 1  # sample number since power-up (200 Hz; no wrap here)
+    truth, _ = VirtualBlock(load_scenario("quiet").spec, 1, link="uart").next_samples(int(index.max()) + 1)
+    assert got.equal_samples(truth[index])  # every sample one the block sent

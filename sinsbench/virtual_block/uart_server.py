@@ -228,6 +228,8 @@ class UartBlockServer:
                     self._out += reply
             blk = self.block
             streaming = blk.operational and not blk.dark
+            if self.speed is None and self._listener is not None and self._conn is None:
+                streaming = False  # unpaced and nobody connected: nobody to be as fast as
             if not streaming:
                 t_ref, dev_ref = now, blk.sample_index
             elif self.speed is None:
