@@ -214,7 +214,11 @@ def test_uart_parser_fuzz(seed: int, flips: int, cuts: int, junk: bytes) -> None
         got.append(p.feed(bytes(data[i : i + step]))[0])
         i += step
     out = SampleBatch.concat(got)
-    assert _rows(out) <= _rows(sent)
+    # Never a sample that was not sent — up to the ICD's CRC-16: a spliced frame (the head of one,
+    # the tail of another after a deleted run) passes its check with probability 2^-16. Such a
+    # splice is the only way in: it must carry a valid CRC, and there is at most one per case here.
+    extra = _rows(out) - _rows(sent)
+    assert len(extra) <= (1 if cuts or junk else 0), extra
     lost = len(sent) - len(out)
     s = p.stats
     # every frame lost shows up as a bad frame, a resync, garbage bytes, or lies inside a deleted run
