@@ -34,7 +34,7 @@ from .attitude import skew
 from .coefficients import CoefficientSet, Corrections
 from .error_model import compensate
 from .observability import Observability
-from .paper_estimator import Estimate, PaperConfig, StageResult
+from .paper_estimator import Estimate, PaperConfig, StageResult, run_on_record
 from .site import Site
 
 
@@ -240,14 +240,4 @@ def estimate_batch(
     config: BatchConfig | None = None,
 ) -> Estimate:
     """The batch estimate over a whole still record (alignment window plus the stages)."""
-    est = BatchEstimator(lab, site, dt, config)
-    n_align = round(align_seconds / dt)
-    n_stage = est.stage_samples()
-    need = n_align + est.config.stages * n_stage
-    if dv_raw.shape[0] < need:
-        raise ValueError(f"the record holds {dv_raw.shape[0]} samples; alignment and stages need {need}")
-    est.align(dv_raw[:n_align], dth_raw[:n_align])
-    for k in range(est.config.stages):
-        s = slice(n_align + k * n_stage, n_align + (k + 1) * n_stage)
-        est.run_stage(dv_raw[s], dth_raw[s])
-    return est.result()
+    return run_on_record(BatchEstimator(lab, site, dt, config), dv_raw, dth_raw, align_seconds)

@@ -31,6 +31,7 @@ Choices where the paper is ambiguous, each fixed by the physics and pinned by a 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -298,8 +299,15 @@ def estimate_paper(
         align_seconds: length of the alignment window at the start of the record, s.
         config: stage parameters.
     """
-    est = PaperEstimator(lab, site, dt, config)
-    n_align = round(align_seconds / dt)
+    return run_on_record(PaperEstimator(lab, site, dt, config), dv_raw, dth_raw, align_seconds)
+
+
+def run_on_record(
+    est: Any, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64], align_seconds: float
+) -> Estimate:
+    """Feed a still record to an estimator (this module's or the batch one): the alignment window
+    at its start, then one stage after another; its result."""
+    n_align = round(align_seconds / est.dt)
     n_stage = est.stage_samples()
     need = n_align + est.config.stages * n_stage
     if dv_raw.shape[0] < need:
