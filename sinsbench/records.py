@@ -34,14 +34,15 @@ def write_json_atomic(path: Path, obj: Any) -> None:
     """Write JSON to ``path`` so that it is either the old file or the whole new one."""
     tmp = path.with_name(path.name + ".tmp")
     with tmp.open("w", encoding="utf-8") as fh:
-        json.dump(obj, fh, indent=2, sort_keys=False, default=_jsonable)
+        json.dump(obj, fh, indent=2, sort_keys=False, default=jsonable)
         fh.write("\n")
         fh.flush()
         os.fsync(fh.fileno())
     os.replace(tmp, path)
 
 
-def _jsonable(x: Any) -> Any:
+def jsonable(x: Any) -> Any:
+    """``json.dumps(default=...)`` for numpy arrays and scalars and paths."""
     import numpy as np
 
     if isinstance(x, np.ndarray):
@@ -87,7 +88,7 @@ class RecordWriter:
 
     def event(self, obj: dict[str, Any]) -> None:
         """Append one event line and flush it to the file."""
-        self._events.write(json.dumps(obj, default=_jsonable) + "\n")
+        self._events.write(json.dumps(obj, default=jsonable) + "\n")
         self._events.flush()
 
     def coefficients(self, tag: str, cs: CoefficientSet, corrections: Corrections, stamp: int, apply: int) -> None:

@@ -13,9 +13,10 @@ from typing import Any
 import numpy as np
 from rich.console import Console
 
+from ..attitude import axis_name
 from ..console import ConsoleUI, summary_line
 from ..device_profile import DeviceProfile
-from ..records import RecordWriter, default_record_dir
+from ..records import RecordWriter, default_record_dir, jsonable
 from ..scenarios import load_scenario
 from ..session import Session, SessionConfig
 from ..site import Site
@@ -95,14 +96,8 @@ def _site_text(site: Site) -> str:
     az = "gyrocompass" if site.azimuth_rad is None else f"azimuth {site.azimuth_rad / DEG:.3f}°"
     return (
         f"site: latitude {site.latitude_rad / DEG:.4f}°, height {site.height_m:.0f} m, {az} of "
-        f"{_axis(site.reference_axis_b)}, g = {site.g:.5f} m/s²"
+        f"{axis_name(site.reference_axis_b)}, g = {site.g:.5f} m/s²"
     )
-
-
-def _axis(v: Any) -> str:
-    from ..attitude import axis_name
-
-    return axis_name(v)
 
 
 def _run(
@@ -128,7 +123,7 @@ def _run(
         link.start_capture(record.open_can_capture())
 
     def emit(ev: dict[str, Any]) -> None:
-        print(json.dumps(ev, default=_plain), flush=True)
+        print(json.dumps(ev, default=jsonable), flush=True)
 
     session = Session(link, profile, site, config, record, on_event=emit if args.json else None, link_info=info)
     try:
@@ -143,17 +138,9 @@ def _run(
     return result, session
 
 
-def _plain(x: Any) -> Any:
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, (np.floating, np.integer, np.bool_)):
-        return x.item()
-    return str(x)
-
-
 def _finish(args: argparse.Namespace, out: Console, result: dict[str, Any]) -> int:
     if args.json:
-        print(json.dumps(result, default=_plain), flush=True)
+        print(json.dumps(result, default=jsonable), flush=True)
     else:
         out.print(summary_line(result), soft_wrap=True)
         if result.get("record"):

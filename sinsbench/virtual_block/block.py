@@ -22,7 +22,7 @@ from ..coefficients import ACCEL_SUBS, GYRO_SUBS, CoefficientSet, Corrections
 from ..device_profile import DeviceProfile, load_profile
 from ..protocol import abort
 from ..protocol.abort import ParameterError
-from ..protocol.od import RESTORE_SIGNATURE, STORE_SIGNATURE, ObjectDictionary
+from ..protocol.od import RESTORE_SIGNATURE, STORE_SIGNATURE, Entry, ObjectDictionary
 from ..protocol.samples import (
     STATUS_CORRECTIONS_APPLIED,
     STATUS_CRC_MISMATCH,
@@ -271,30 +271,28 @@ class VirtualBlock:
         """The wire bytes of an entry's value."""
         return self.od.entry(index, sub).encode(self.read(index, sub))
 
+    def _writable(self, index: int, sub: int) -> Entry:
+        """The entry, if it exists, is writable and no fault hook forces an abort on it."""
+        entry = self.od.entry(index, sub)
+        forced = self.faults.abort_codes.get((index, sub))
+        if forced:
+            raise ParameterError(forced, index, sub)
+        if not entry.writable:
+            raise ParameterError(abort.READ_ONLY, index, sub)
+        return entry
+
     def write_raw(self, index: int, sub: int, data: bytes) -> None:
         """Write wire bytes to an entry, with every ICD check; ParameterError on refusal."""
         with self.lock:
-            entry = self.od.entry(index, sub)
-            forced = self.faults.abort_codes.get((index, sub))
-            if forced:
-                raise ParameterError(forced, index, sub)
-            if not entry.writable:
-                raise ParameterError(abort.READ_ONLY, index, sub)
+            entry = self._writable(index, sub)
             if entry.size is not None and len(data) != entry.size:
                 raise ParameterError(abort.WRONG_LENGTH, index, sub)
-            value = entry.decode(data)
-            self.write(index, sub, value, _checked_entry=True)
+            self.write(index, sub, entry.decode(data))
 
-    def write(self, index: int, sub: int, value: Any, _checked_entry: bool = False) -> None:
+    def write(self, index: int, sub: int, value: Any) -> None:
         """Write a value (already decoded) with the state, range and signature checks."""
         with self.lock:
-            entry = self.od.entry(index, sub)
-            if not _checked_entry:
-                forced = self.faults.abort_codes.get((index, sub))
-                if forced:
-                    raise ParameterError(forced, index, sub)
-                if not entry.writable:
-                    raise ParameterError(abort.READ_ONLY, index, sub)
+            entry = self._writable(index, sub)
             if self.operational and self.profile.is_preop_only(index, sub):
                 raise ParameterError(abort.WRONG_STATE, index, sub)
             entry.check_range(value)

@@ -75,6 +75,7 @@ class CanBlockServer:
         self._booted_power = 0
         self.samples_sent = 0
         self.emcy_sent: list[int] = []
+        self._emcy_state = (False, False)  # (hardware fault, temperature) last reported by EMCY
 
     # --- lifetime --------------------------------------------------------------------------
     def start(self) -> CanBlockServer:
@@ -195,7 +196,7 @@ class CanBlockServer:
         hw = bool(status & (STATUS_ACCEL_FAULT | STATUS_GYRO_FAULT))
         temp = bool(status & STATUS_TEMPERATURE)
         state = (hw, temp)
-        if state == getattr(self, "_emcy_state", (False, False)):
+        if state == self._emcy_state:
             return
         self._emcy_state = state
         register = (0x01 if (hw or temp) else 0) | (0x08 if temp else 0)
