@@ -12,6 +12,14 @@ from numpy.typing import NDArray
 from .attitude import tangent_from_up_and_reference
 from .earth import W_IE
 from .site import Site
+from .units import DEG_PER_H
+
+GYRO_DRIFT_PRIOR = 10.0 * DEG_PER_H
+"""Prior 1σ of a gyro correction, rad/s: what a lab-calibrated SINS-R1 may have drifted by
+(10 °/h, the shipped profile's ``[review] g_limit_deg_h``, a few times the paper's Table 1 and 2
+drifts; the batch estimator's prior). Gyrocompassing, the east gyro is not observable, so its
+drift is known only to this prior and turns the azimuth by ``eps_E / (W_ie cos L)``: the prior
+enters the azimuth sigma. A block of a better grade states a smaller one."""
 
 
 @dataclass(frozen=True)
@@ -22,13 +30,20 @@ class Alignment:
         C_bt: attitude body → tangent.
         azimuth_rad: azimuth of tangent axis 1 (the reference axis' horizontal projection), rad.
         method: ``"surveyed"`` (azimuth given) or ``"gyrocompass"``.
-        azimuth_sigma_rad: expected 1σ azimuth error from the gyro noise in the window (rad); zero
-            for a surveyed azimuth (its survey error is the site's, not ours). A gyrocompass is also
-            off by ``eps_E / (W_ie cos L)`` for an east gyro bias ``eps_E``, which no still data shows.
+        azimuth_sigma_rad: expected 1σ azimuth error (rad); zero for a surveyed azimuth (its
+            survey error is the site's, not ours). Gyrocompassing, the root sum of squares of the
+            gyro-noise term (``azimuth_noise_sigma_rad``) and the east-gyro term
+            ``gyro_drift_prior_rad_s / (W_ie cos L)``: an east gyro bias ``eps_E`` turns the found
+            north by ``eps_E / (W_ie cos L)`` and no still data shows it.
         tilt_sigma_rad: expected 1σ levelling error from accelerometer noise, rad.
         specific_force_b: mean specific force in the window, m/s².
         angular_rate_b: mean angular rate in the window, rad/s.
         seconds: length of the window, s.
+        azimuth_noise_sigma_rad: the gyro-noise part of ``azimuth_sigma_rad`` (from 10 sub-means
+            of the window, 9 degrees of freedom), rad.
+        gyro_drift_prior_rad_s: the prior 1σ of the east gyro drift used for the azimuth sigma
+            (gyrocompassing; 0 for a surveyed azimuth), rad/s.
+        horizontal_earth_rate_rad_s: ``W_ie cos L`` at the site, rad/s.
     """
 
     C_bt: NDArray[np.float64]
@@ -39,6 +54,9 @@ class Alignment:
     specific_force_b: NDArray[np.float64]
     angular_rate_b: NDArray[np.float64]
     seconds: float
+    azimuth_noise_sigma_rad: float = 0.0
+    gyro_drift_prior_rad_s: float = 0.0
+    horizontal_earth_rate_rad_s: float = 0.0
 
     @property
     def up_b(self) -> NDArray[np.float64]:
@@ -59,8 +77,17 @@ def _mean_and_sigma(
     return mean, sub.std(axis=0, ddof=1) / math.sqrt(blocks)
 
 
-def align(DV: NDArray[np.float64], DTH: NDArray[np.float64], dt: float, site: Site) -> Alignment:
+def align(
+    DV: NDArray[np.float64],
+    DTH: NDArray[np.float64],
+    dt: float,
+    site: Site,
+    gyro_drift_sigma: float = GYRO_DRIFT_PRIOR,
+) -> Alignment:
     """Align on still compensated increments ``DV`` (m/s) and ``DTH`` (rad), shape (n, 3).
+
+    ``gyro_drift_sigma`` (rad/s): prior 1σ of the east gyro drift, for the gyrocompass azimuth
+    sigma (:data:`GYRO_DRIFT_PRIOR`).
 
     With ``site.azimuth_rad`` set: up from the mean specific force, tangent axis 1 along the
     horizontal projection of ``site.reference_axis_b``. Without it: gyrocompassing, north from the
@@ -79,10 +106,11 @@ def align(DV: NDArray[np.float64], DTH: NDArray[np.float64], dt: float, site: Si
         )
     up_b = f_b / g_meas
     tilt_sigma = float(np.sqrt(np.sum(f_sig**2 * (1 - up_b**2)))) / g_meas
+    horiz = W_IE * math.cos(site.latitude_rad)
     if site.azimuth_rad is not None:
         C_bt = tangent_from_up_and_reference(up_b, site.reference_axis_b)
-        return Alignment(C_bt, float(site.azimuth_rad), "surveyed", 0.0, tilt_sigma, f_b, w_b, DV.shape[0] * dt)
-    horiz = W_IE * math.cos(site.latitude_rad)
+        n_s = DV.shape[0] * dt
+        return Alignment(C_bt, float(site.azimuth_rad), "surveyed", 0.0, tilt_sigma, f_b, w_b, n_s, 0.0, 0.0, horiz)
     if horiz < 0.2 * W_IE:
         raise ValueError(
             f"gyrocompassing is not possible at latitude {math.degrees(site.latitude_rad):.1f}°: give the azimuth"
@@ -93,5 +121,8 @@ def align(DV: NDArray[np.float64], DTH: NDArray[np.float64], dt: float, site: Si
     C_bt = tangent_from_up_and_reference(up_b, site.reference_axis_b)
     h = C_bt[0]
     az = math.atan2(float(np.dot(h, east_b)), float(np.dot(h, north_b))) % (2 * math.pi)
-    az_sigma = float(np.sqrt(np.sum((w_sig * east_b) ** 2))) / horiz
-    return Alignment(C_bt, az, "gyrocompass", az_sigma, tilt_sigma, f_b, w_b, DV.shape[0] * dt)
+    az_noise = float(np.sqrt(np.sum((w_sig * east_b) ** 2))) / horiz
+    az_sigma = math.hypot(az_noise, gyro_drift_sigma / horiz)
+    return Alignment(
+        C_bt, az, "gyrocompass", az_sigma, tilt_sigma, f_b, w_b, DV.shape[0] * dt, az_noise, gyro_drift_sigma, horiz
+    )

@@ -18,7 +18,17 @@ below sin²(10°) of its prior is not observable — exactly method.md §6 (hori
 east gyro without an azimuth), derived, not hard-coded.
 
 Noise. ``R`` comes from the scatter of one-second sub-means of the data itself (white noise
-gives ``N²/T``); a 240 s session has 240 of them, so the sigma is itself well determined.
+gives ``N²/T``); a 240 s session has 240 of them, so the sigma is itself well determined. There
+is no fixed fallback: with fewer than ``MIN_NOISE_DOF + 1`` sub-means the noise is not measured
+and every sigma is NaN (the review refuses it); a session that short is refused before it starts
+(:func:`sinsbench.estimators.check_session_length`). The only floor is the quantization of the
+sums (one LSB over ``T``, a model of the block, not a number picked).
+
+What is written. The observable directions come from the posterior covariance of each block
+(``f_b``, ``g_b``, body axes): an eigen-direction the data shrank below ``unobservable_ratio`` of
+its prior variance is observed. For a still block that is exactly the measured up for the
+accelerometers (the levelling tilt absorbs the horizontal plane, whatever the attitude) and every
+direction for the gyros, or north and up when gyrocompassing.
 """
 
 from __future__ import annotations
@@ -29,11 +39,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .alignment import Alignment, align
+from .alignment import GYRO_DRIFT_PRIOR, Alignment, align
 from .attitude import skew
 from .coefficients import CoefficientSet, Corrections
 from .error_model import compensate
-from .observability import Observability
+from .fitting import MIN_NOISE_DOF
+from .observability import from_directions
 from .paper_estimator import Estimate, PaperConfig, StageResult, run_on_record
 from .site import Site
 
@@ -48,11 +59,13 @@ class BatchConfig:
         prior_f_sigma: prior 1σ of each accelerometer correction, m/s² (1e-3 ≈ 0.1 mg, ten times the
             storage drift the paper measured); it bounds what a horizontal bias, unseen, can
             leak through the tilt into the gyro estimate: W_ie · σ / g ≈ 7e-9 rad/s (0.0015 °/h).
-        prior_g_sigma: prior 1σ of each gyro correction, rad/s (10 °/h).
+        prior_g_sigma: prior 1σ of each gyro correction, rad/s (10 °/h,
+            :data:`sinsbench.alignment.GYRO_DRIFT_PRIOR`); gyrocompassing, it is also what the
+            unobservable east gyro may be off by, and so enters the azimuth sigma.
         heading_sigma_rad: prior 1σ of the surveyed heading (rad).
-        unobservable_ratio: posterior/prior variance above which a correction is not observable:
-            sin²(10°), the paper estimator's tolerance (a body axis may carry at most that share of
-            an unobservable direction's variance).
+        unobservable_ratio: posterior/prior variance above which a direction is not observable:
+            sin²(10°) (the data must have shrunk its variance by 97 %). A test on eigen-directions
+            of the covariance, never on body axes.
     """
 
     stages: int = 3
@@ -60,20 +73,24 @@ class BatchConfig:
     mark_seconds: float = 6.0
     block_seconds: float = 1.0
     prior_f_sigma: float = 1e-3
-    prior_g_sigma: float = 10.0 * math.pi / 180.0 / 3600.0
+    prior_g_sigma: float = GYRO_DRIFT_PRIOR
     heading_sigma_rad: float = 1e-4
     unobservable_ratio: float = math.sin(math.radians(10.0)) ** 2
 
 
 @dataclass(frozen=True)
 class BatchSolution:
-    """The fit: ``x = [φ (rad, tangent), f_b (m/s²), g_b (rad/s)]`` and its covariance."""
+    """The fit: ``x = [φ (rad, tangent), f_b (m/s²), g_b (rad/s)]`` and its covariance.
+
+    ``noise_dof``: degrees of freedom of the measured noise variance (sub-means − 1); below
+    :data:`~sinsbench.fitting.MIN_NOISE_DOF` the covariance is not a measurement."""
 
     x: NDArray[np.float64]
     P: NDArray[np.float64]
     prior: NDArray[np.float64]
     alignment: Alignment
     seconds: float
+    noise_dof: int = 0
 
 
 def solve(
@@ -83,7 +100,7 @@ def solve(
     cfg = config or BatchConfig()
     n = DV.shape[0]
     T = n * dt
-    al = align(DV, DTH, dt, site)
+    al = align(DV, DTH, dt, site, cfg.prior_g_sigma)
     C0 = al.C_bt
     g_t = np.array([0.0, 0.0, site.g])  # specific force of a still block, tangent frame
     w_t = site.w_ie_t(al.azimuth_rad)
@@ -97,50 +114,50 @@ def solve(
     # Noise of the means from the scatter of sub-means (white noise: var(mean) = var(sub) / K).
     m = max(1, round(cfg.block_seconds / dt))
     k = n // m
-    if k >= 4:
+    quantization = np.r_[np.full(3, (1e-6 / T) ** 2 / 12), np.full(3, (1e-9 / T) ** 2 / 12)]  # one LSB over T
+    if k >= 2:
         sub_f = DV[: k * m].reshape(k, m, 3).sum(1) / (m * dt)
         sub_w = DTH[: k * m].reshape(k, m, 3).sum(1) / (m * dt)
-        var = np.r_[sub_f.var(0, ddof=1), sub_w.var(0, ddof=1)] / k
+        var = np.maximum(np.r_[sub_f.var(0, ddof=1), sub_w.var(0, ddof=1)] / k, quantization)
     else:
-        var = np.r_[np.full(3, 1e-8), np.full(3, 1e-14)]
-    var = np.maximum(var, np.r_[np.full(3, (1e-6 / T) ** 2 / 12), np.full(3, (1e-9 / T) ** 2 / 12)])  # ≥ quantization
+        var = quantization  # weights only: with no noise measured, the sigmas are NaN (below)
     heading = cfg.heading_sigma_rad if al.method == "surveyed" else 1.0
     prior = np.r_[1.0, 1.0, heading, np.full(3, cfg.prior_f_sigma), np.full(3, cfg.prior_g_sigma)]
     A = H.T @ (H / var[:, None]) + np.diag(1.0 / prior**2)
     P = np.linalg.inv(A)
     x = P @ (H.T @ (y / var))
-    return BatchSolution(x, P, prior, al, T)
+    return BatchSolution(x, P, prior, al, T, max(k - 1, 0))
 
 
 def estimate_from_solution(sol: BatchSolution, cfg: BatchConfig, stages: list[StageResult]) -> Estimate:
     """The common :class:`~sinsbench.paper_estimator.Estimate` from a fit."""
     C = sol.alignment.C_bt
     f_b, g_b = sol.x[3:6], sol.x[6:9]
-    P = sol.P
-    sig = np.sqrt(np.diag(P))
-    ratio = np.diag(P) / sol.prior**2
-    unobs = ratio > cfg.unobservable_ratio
-    # Tangent-frame observability (for projecting what is written): rotate the body blocks.
-    Pf_t = C @ P[3:6, 3:6] @ C.T
-    Pg_t = C @ P[6:9, 6:9] @ C.T
+    P = sol.P.copy()
     pf, pg = sol.prior[3], sol.prior[6]
-    accel_D = _unobservable_directions(Pf_t, pf**2, cfg.unobservable_ratio)
-    gyro_D = _unobservable_directions(Pg_t, pg**2, cfg.unobservable_ratio)
-    obs = Observability(
-        accel_D,
-        gyro_D,
-        ~unobs[3:6],
-        ~unobs[6:9],
-        np.diag(Pf_t) / pf**2 <= cfg.unobservable_ratio,
-        np.diag(Pg_t) / pg**2 <= cfg.unobservable_ratio,
+    obs = from_directions(
+        C,
+        _observable_directions(P[3:6, 3:6], pf**2, cfg.unobservable_ratio),
+        _observable_directions(P[6:9, 6:9], pg**2, cfg.unobservable_ratio),
     )
-    return Estimate(Corrections(f_b, g_b), sig[3:6], sig[6:9], obs, sol.alignment, stages, "batch", P[3:, 3:])
+    if sol.noise_dof < MIN_NOISE_DOF:
+        P[:] = np.nan  # the noise was not measured: no sigma at all rather than a made-up one
+    sig = np.sqrt(np.diag(P))
+    return Estimate(
+        Corrections(f_b, g_b), sig[3:6], sig[6:9], obs, sol.alignment, stages, "batch", P[3:, 3:], sol.noise_dof
+    )
 
 
-def _unobservable_directions(P_t: NDArray[np.float64], prior_var: float, ratio: float) -> NDArray[np.float64]:
-    """Eigen-directions (tangent frame) along which the data left the variance near the prior."""
-    w, V = np.linalg.eigh(P_t)
-    return V[:, w / prior_var > ratio].T.reshape(-1, 3)
+def _observable_directions(P_b: NDArray[np.float64], prior_var: float, ratio: float) -> NDArray[np.float64]:
+    """Eigen-directions (body axes, rows) along which the data shrank the variance below
+    ``ratio`` of the prior's (the principal axes: the largest 1σ of the subspace is among them).
+    All three: the body axes themselves. Each is signed so its largest component is positive."""
+    w, V = np.linalg.eigh(P_b)
+    D = V[:, w / prior_var <= ratio].T.reshape(-1, 3)
+    if D.shape[0] == 3:
+        return np.eye(3)
+    i = np.argmax(np.abs(D), axis=1)
+    return D * np.sign(D[np.arange(D.shape[0]), i])[:, None]
 
 
 class BatchEstimator:
@@ -180,7 +197,7 @@ class BatchEstimator:
         """Coarse alignment on the window; its data joins the fit. A new alignment (after a bump)
         starts the still data afresh: the block may have turned."""
         DV, DTH = self._compensated(dv_raw, dth_raw)
-        self.alignment = align(DV, DTH, self.dt, self.site)
+        self.alignment = align(DV, DTH, self.dt, self.site, self.config.prior_g_sigma)
         self._dv, self._dth = [DV], [DTH]
         return self.alignment
 

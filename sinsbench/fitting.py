@@ -6,6 +6,8 @@ spread. Here the noise intensity ``q`` (unit²/s) is estimated from the fit resi
 increments* between marks, which are independent for a random walk, and the covariance of the
 estimate is the sandwich ``H Σ H'`` with ``H`` the estimator's matrix and
 ``Σ_jk = q · min(t_j, t_k)`` the random-walk covariance. The estimate itself is the paper's.
+
+No fixed floor: with no residual degrees of freedom the intensity is not measured and is NaN.
 """
 
 from __future__ import annotations
@@ -14,6 +16,13 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+
+MIN_NOISE_DOF = 9
+"""Degrees of freedom a measured noise variance needs before its sigma is trusted: the paper's
+own 10 marks per stage give 9 to each one-parameter fit, the batch estimator needs 10 sub-means
+(9), and the alignment's sigmas use 10 sub-means (9). With ``ν`` degrees of freedom a measured
+sigma scatters by about ``1/√(2ν)`` (24 % at 9); below that a short session's own scatter can
+make its sigma several times too small (at 3 s, 33 ×)."""
 
 
 @dataclass(frozen=True)
@@ -25,7 +34,9 @@ class Fit:
         cov: their covariance.
         sigma: their standard deviations.
         singular_values: of the design matrix (shows the excitation of the fit).
-        noise_intensity: estimated random-walk intensity ``q``, unit²/s.
+        noise_intensity: estimated random-walk intensity ``q``, unit²/s (NaN with no residual
+            degrees of freedom).
+        dof: residual degrees of freedom behind ``noise_intensity``.
         solver: ``"ols"`` (normal equations) or ``"svd"`` (SVD least squares).
     """
 
@@ -35,6 +46,7 @@ class Fit:
     singular_values: NDArray[np.float64]
     noise_intensity: float
     solver: str
+    dof: int = 0
 
 
 def design(t: NDArray[np.float64], quadratic: bool) -> NDArray[np.float64]:
@@ -70,8 +82,8 @@ def fit_random_walk(
     # Random-walk intensity from the increments' residuals.
     dT = np.diff(t)
     r = np.diff(y) - np.diff(U, axis=0) @ coef
-    dof = max(r.size - coef.size, 1)
-    q = float(np.sum(r**2 / dT) / dof)
+    dof = r.size - coef.size
+    q = float(np.sum(r**2 / dT) / dof) if dof > 0 else float("nan")
     Sigma = q * np.minimum.outer(t - t[0], t - t[0])
     cov = H @ Sigma @ H.T
-    return Fit(coef, cov, np.sqrt(np.diag(cov)), sv, q, solver)
+    return Fit(coef, cov, np.sqrt(np.diag(cov)), sv, q, solver, max(dof, 0))

@@ -1,13 +1,19 @@
-"""What a still pose can and cannot observe (method.md §6).
+"""What a still pose can and cannot observe (method.md §6), as directions.
 
 In one still pose, levelling with the same accelerometers absorbs any horizontal accelerometer
-bias, so only the vertical (tangent axis 3) accelerometer correction is observable. With the
-azimuth surveyed, all three gyro corrections are observable against the Earth rate; with the
-azimuth found by gyrocompassing, the east component is absorbed into the azimuth error.
+bias, so only the accelerometer correction along the vertical (tangent axis 3, the block's
+measured up) is observable. With the azimuth surveyed, all three gyro corrections are observable
+against the Earth rate; with the azimuth found by gyrocompassing, the east component is absorbed
+into the azimuth error.
 
-Observability is exact in the tangent frame. A *body* axis is reported observable when it lies
-within ``tolerance_rad`` of the observable subspace (for the accelerometers: of the vertical), i.e.
-when the unobservable components leak into it with a weight below ``sin(tolerance_rad)``.
+Observability is a property of *directions*, not of body axes: a block on a rail elevated 40°
+observes its accelerometer correction along its up direction, which is no body axis. What is
+written is the projection ``P_b · value`` of the estimate onto the observable directions
+(``P_b = D_b' D_b``, ``D_b`` their orthonormal rows in body axes), whatever the attitude.
+
+The per-axis flags are kept for people: a body axis is *observable* when it lies within
+``tolerance_rad`` of the observable subspace (its own component of the estimate is then
+meaningful on its own). They do not decide what is written.
 """
 
 from __future__ import annotations
@@ -30,9 +36,12 @@ class Observability:
         accel_unobservable_t: unit tangent-frame directions the accelerometer corrections cannot be
             seen along (rows), shape (k, 3).
         gyro_unobservable_t: the same for the gyro corrections, shape (k, 3).
-        f_observable_b, g_observable_b: per body axis X, Y, Z.
-        f_observable_t, g_observable_t: per tangent axis 1, 2, 3 (an axis is observable when it
-            is orthogonal to every unobservable direction).
+        f_observable_b, g_observable_b: per body axis X, Y, Z: within the tolerance of the
+            observable subspace.
+        f_observable_t, g_observable_t: per tangent axis 1, 2, 3, the same.
+        f_directions_b, g_directions_b: orthonormal body-frame directions (rows) the pose
+            observes, shape (m, 3): for the accelerometers the measured up, for the gyros all
+            three or, gyrocompassing, north and up.
     """
 
     accel_unobservable_t: NDArray[np.float64]
@@ -41,6 +50,17 @@ class Observability:
     g_observable_b: NDArray[np.bool_]
     f_observable_t: NDArray[np.bool_]
     g_observable_t: NDArray[np.bool_]
+    f_directions_b: NDArray[np.float64]
+    g_directions_b: NDArray[np.float64]
+
+    def directions_b(self, which: str) -> NDArray[np.float64]:
+        """Observable body directions of ``which`` (``"f"`` or ``"g"``), rows, shape (m, 3)."""
+        return self.f_directions_b if which == "f" else self.g_directions_b
+
+    def projector_b(self, which: str) -> NDArray[np.float64]:
+        """``P_b`` (3 × 3, body axes): the orthogonal projector onto what the pose observes."""
+        D = self.directions_b(which)
+        return D.T @ D
 
     def project_observable(self, x_t: NDArray[np.float64], which: str) -> NDArray[np.float64]:
         """``x_t`` with its components along the unobservable directions of ``which`` ("f"/"g")
@@ -52,23 +72,54 @@ class Observability:
         return x
 
 
-def _flags(
-    C_bt: NDArray[np.float64], D: NDArray[np.float64], tol: float
-) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
-    if D.size == 0:
-        return np.ones(3, bool), np.ones(3, bool)
-    leak_b = np.sqrt(np.sum((D @ C_bt) ** 2, axis=0))  # weight of unobservable parts on each body axis
-    leak_t = np.sqrt(np.sum(D**2, axis=0))
-    return leak_b < np.sin(tol), leak_t < 1e-9
+def _complement(D: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Orthonormal rows spanning the orthogonal complement of the rows of ``D`` (in R³)."""
+    D = np.asarray(D, dtype=float).reshape(-1, 3)
+    if D.shape[0] == 0:
+        return np.eye(3)
+    _, s, Vt = np.linalg.svd(D)
+    rank = int(np.sum(s > 1e-9))
+    return Vt[rank:].reshape(-1, 3)
+
+
+def _within(D_obs: NDArray[np.float64], tol: float) -> NDArray[np.bool_]:
+    """Per coordinate axis: within ``tol`` of the span of the rows of ``D_obs``."""
+    if D_obs.shape[0] == 0:
+        return np.zeros(3, bool)
+    inside = np.sum(D_obs**2, axis=0)  # squared length of each axis' projection onto the span
+    return np.clip(1.0 - inside, 0.0, 1.0) < np.sin(tol) ** 2
+
+
+def from_directions(
+    C_bt: NDArray[np.float64],
+    f_directions_b: NDArray[np.float64],
+    g_directions_b: NDArray[np.float64],
+    tolerance_rad: float = DEFAULT_TOLERANCE_RAD,
+) -> Observability:
+    """The whole :class:`Observability` from the observable body directions (orthonormal rows)
+    at attitude ``C_bt``."""
+    fd = np.asarray(f_directions_b, dtype=float).reshape(-1, 3)
+    gd = np.asarray(g_directions_b, dtype=float).reshape(-1, 3)
+    fd_t, gd_t = fd @ C_bt.T, gd @ C_bt.T
+    return Observability(
+        _complement(fd_t),
+        _complement(gd_t),
+        _within(fd, tolerance_rad),
+        _within(gd, tolerance_rad),
+        _within(fd_t, tolerance_rad),
+        _within(gd_t, tolerance_rad),
+        fd,
+        gd,
+    )
 
 
 def still_pose(
     C_bt: NDArray[np.float64], azimuth_rad: float, gyrocompassed: bool, tolerance_rad: float = DEFAULT_TOLERANCE_RAD
 ) -> Observability:
-    """Observability of the corrections for a block still at attitude ``C_bt``."""
-    accel_D = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
-    _, east_t = north_east_t(azimuth_rad)
-    gyro_D = east_t[None, :] if gyrocompassed else np.zeros((0, 3))
-    f_b, f_t = _flags(C_bt, accel_D, tolerance_rad)
-    g_b, g_t = _flags(C_bt, gyro_D, tolerance_rad)
-    return Observability(accel_D, gyro_D.reshape(-1, 3), f_b, g_b, f_t, g_t)
+    """Observability of the corrections for a block still at attitude ``C_bt`` (from geometry):
+    the accelerometers along the measured up (``C_bt[2]``), the gyros along every direction or,
+    gyrocompassing, along north and up."""
+    north_t, _ = north_east_t(azimuth_rad)
+    up_t = np.array([0.0, 0.0, 1.0])
+    g_t = np.vstack([north_t, up_t]) if gyrocompassed else np.eye(3)
+    return from_directions(C_bt, up_t[None, :] @ C_bt, g_t @ C_bt, tolerance_rad)

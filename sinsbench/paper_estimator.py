@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .alignment import Alignment, align
+from .alignment import GYRO_DRIFT_PRIOR, Alignment, align
 from .coefficients import CoefficientSet, Corrections
 from .error_model import compensate
 from .fitting import Fit, fit_random_walk
@@ -53,13 +53,17 @@ class PaperConfig:
         stages: number of chained stages (3).
         stage_seconds: length of a stage, s (60).
         mark_seconds: interval between stored velocities, s (6).
-        observable_tolerance_rad: a body axis counts as observable within this angle (rad).
+        observable_tolerance_rad: a body axis counts as observable within this angle (rad) (the
+            per-axis flags; what is written is the projection onto the observable directions).
+        gyro_drift_sigma: prior 1σ of the east gyro drift for the gyrocompass azimuth sigma,
+            rad/s (:data:`sinsbench.alignment.GYRO_DRIFT_PRIOR`).
     """
 
     stages: int = 3
     stage_seconds: float = 60.0
     mark_seconds: float = 6.0
     observable_tolerance_rad: float = DEFAULT_TOLERANCE_RAD
+    gyro_drift_sigma: float = GYRO_DRIFT_PRIOR
 
     def __post_init__(self) -> None:
         if self.stages < 1:
@@ -124,6 +128,8 @@ class Estimate:
         stages: per-stage results (the paper's estimator; the batch estimator's running snapshots).
         estimator: name of the estimator.
         covariance: the full covariance of [f_b, g_b] (6 × 6, SI) where the estimator has one.
+        noise_dof: degrees of freedom of the noise measurement the sigmas rest on (None: not
+            stated); below :data:`~sinsbench.fitting.MIN_NOISE_DOF` the sigmas are not trusted.
     """
 
     corrections: Corrections
@@ -134,6 +140,7 @@ class Estimate:
     stages: list[StageResult]
     estimator: str = "paper"
     covariance: NDArray[np.float64] | None = None
+    noise_dof: int | None = None
 
     @property
     def f_observable_b(self) -> NDArray[np.bool_]:
@@ -144,12 +151,25 @@ class Estimate:
         return self.observability.g_observable_b
 
     def observable_corrections(self) -> Corrections:
-        """The corrections with their unobservable tangent-frame components set to zero, rotated
-        back to the body: what the data supports (method.md §6), nothing where it supports nothing."""
-        C = self.alignment.C_bt
-        f_t = self.observability.project_observable(C @ self.corrections.f_b, "f")
-        g_t = self.observability.project_observable(C @ self.corrections.g_b, "g")
-        return Corrections(C.T @ f_t, C.T @ g_t)
+        """``P_b · value`` for each triad: the corrections projected onto the directions the pose
+        observes (body axes), whatever the attitude — what the data supports (method.md §6),
+        nothing where it supports nothing."""
+        obs = self.observability
+        return Corrections(obs.projector_b("f") @ self.corrections.f_b, obs.projector_b("g") @ self.corrections.g_b)
+
+    def covariance_b(self, which: str) -> NDArray[np.float64]:
+        """Covariance (3 × 3, body axes, SI²) of ``f_b`` (``"f"``) or ``g_b`` (``"g"``): the
+        estimator's own where it has one; else from the last stage's independent tangent-frame
+        sigmas (the paper's fits are per tangent axis); else the per-axis sigmas."""
+        k = 0 if which == "f" else 3
+        if self.covariance is not None:
+            return np.asarray(self.covariance)[k : k + 3, k : k + 3]
+        if self.stages and np.size(self.stages[-1].f_t_sigma) == 3:
+            s_t = self.stages[-1].f_t_sigma if which == "f" else self.stages[-1].g_t_sigma
+            C = self.alignment.C_bt
+            return C.T @ np.diag(np.square(s_t)) @ C
+        s_b = self.f_sigma_b if which == "f" else self.g_sigma_b
+        return np.diag(np.square(s_b))
 
 
 def _rotate_sigma(C_bt: NDArray[np.float64], sigma_t: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -190,7 +210,7 @@ class PaperEstimator:
     def align(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> Alignment:
         """Coarse alignment on a still window compensated with the lab set (+ initial corrections)."""
         DV, DTH = compensate(dv_raw, dth_raw, self.dt, self.lab, self.cumulative)
-        self.alignment = align(DV, DTH, self.dt, self.site)
+        self.alignment = align(DV, DTH, self.dt, self.site, self.config.gyro_drift_sigma)
         return self.alignment
 
     def run_stage(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> StageResult:
@@ -277,7 +297,10 @@ class PaperEstimator:
             self.alignment.method == "gyrocompass",
             self.config.observable_tolerance_rad,
         )
-        return Estimate(last.cumulative, last.f_sigma_b, last.g_sigma_b, obs, self.alignment, list(self.stages))
+        dof = min(f.dof for name, f in last.fits.items() if name in ("f3", "g1", "g2", "g3"))
+        return Estimate(
+            last.cumulative, last.f_sigma_b, last.g_sigma_b, obs, self.alignment, list(self.stages), noise_dof=dof
+        )
 
 
 def estimate_paper(

@@ -1,32 +1,41 @@
 """The go/no-go review of a pre-launch estimate (pure: numbers in, a verdict out).
 
-Every correction is checked against its limit (the ICD's range and the profile's tighter one)
-and, where the pose observes it, against its standard deviation; a correction the pose cannot
-observe (method.md §6) is written as zero unless the operator asks otherwise. Samples lost,
-status faults and motion are checked too. Any failed check is a no-go, in plain words.
+What is written is the estimate projected onto the directions the pose observes (method.md §6,
+:mod:`.observability`): ``written = P_b · value`` per triad, in body axes, whatever the block's
+attitude — the vertical accelerometer correction along the measured up, nothing along the
+horizontal plane; every gyro direction, or north and up when gyrocompassing. With
+``write_unobservable`` the whole estimate is written instead. The written vector is checked
+against its limit (the ICD's range and the profile's tighter one) per body axis, and each
+observable direction's 1σ against the profile's trust limit. A gyrocompassed azimuth is checked
+against what the unobservable east gyro may do to it. Samples lost, status faults and motion are
+checked too. Any failed check is a no-go, in plain words, each limit in its own unit.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .coefficients import F_B_MAX, G_B_MAX, Corrections
 from .device_profile import ReviewLimits
+from .fitting import MIN_NOISE_DOF
 from .paper_estimator import Estimate
-from .units import DEG_PER_H, MG, UG
+from .units import DEG, DEG_PER_H, MG, UG
 
 
 @dataclass(frozen=True)
 class Item:
-    """One correction in the review.
+    """One correction in the review (a body axis).
 
     Attributes:
         name: ``f_b X`` … ``g_b Z``.
         value, sigma: as estimated, SI (m/s² or rad/s).
-        observable: whether the pose can see it.
-        written: what will be written (zero for an unobservable one, unless asked otherwise).
+        observable: whether the body axis lies within 10° of what the pose observes (for people;
+            what is written is the projection, :class:`Direction`).
+        written: this axis' component of the written vector ``P_b · value``.
         ok: whether it passed its checks; ``why`` says what failed.
     """
 
@@ -40,6 +49,25 @@ class Item:
 
 
 @dataclass(frozen=True)
+class Direction:
+    """One direction the pose observes.
+
+    Attributes:
+        kind: ``f_b`` or ``g_b``.
+        direction_b: unit vector, body axes.
+        value, sigma: the estimate's component along it and its 1σ, SI.
+        ok: whether its 1σ is trusted; ``why`` says otherwise.
+    """
+
+    kind: str
+    direction_b: NDArray[np.float64]
+    value: float
+    sigma: float
+    ok: bool
+    why: str = ""
+
+
+@dataclass(frozen=True)
 class Review:
     """The verdict: ``go`` and the corrections to write, or the reasons it is a no-go."""
 
@@ -47,10 +75,50 @@ class Review:
     items: list[Item]
     reasons: list[str] = field(default_factory=list)
     to_write: Corrections = field(default_factory=Corrections)
+    directions: list[Direction] = field(default_factory=list)
 
 
 def _fmt(name: str, x: float) -> str:
     return f"{x / MG:+.4f} mg" if name.startswith("f") else f"{x / DEG_PER_H:+.4f} °/h"
+
+
+def sigma_text(kind: str, x: float) -> str:
+    """A 1σ (or a limit on one) in its own unit: µg for an accelerometer, °/h for a gyro."""
+    return f"{x / UG:.1f} µg" if kind.startswith("f") else f"{x / DEG_PER_H:.3f} °/h"
+
+
+def direction_text(d: NDArray[np.float64]) -> str:
+    """A body direction for people: ``+X`` for an axis, else its components."""
+    d = np.asarray(d, dtype=float)
+    i = int(np.argmax(np.abs(d)))
+    if abs(abs(d[i]) - 1.0) < 1e-9:
+        return ("+" if d[i] > 0 else "-") + "XYZ"[i]
+    return "[" + ", ".join(f"{x:+.3f}" for x in d) + "]"
+
+
+def gyrocompass_check(est: Estimate, limits: ReviewLimits) -> str | None:
+    """Why a gyrocompassed azimuth makes the session useless, or None.
+
+    The east gyro is not observable when gyrocompassing: its drift ``eps_E`` (known only to its
+    prior 1σ, :data:`sinsbench.alignment.GYRO_DRIFT_PRIOR`) turns the found north by
+    ``eps_E / (W_ie cos L)``, and what the fit then calls the north gyro correction is off by
+    ``eps_E² / (2 W_ie cos L)`` (the measured horizontal rate is longer than the Earth's). When
+    that, at the prior's 1σ, is above the trusted gyro 1σ, the azimuth must be surveyed."""
+    al = est.alignment
+    if al.method != "gyrocompass" or al.horizontal_earth_rate_rad_s <= 0:
+        return None
+    eps = al.gyro_drift_prior_rad_s
+    leak = eps**2 / (2.0 * al.horizontal_earth_rate_rad_s)
+    if leak <= limits.g_sigma_max:
+        return None
+    return (
+        f"survey the azimuth: gyrocompassing cannot find it on this block — an east gyro drift of "
+        f"{eps / DEG_PER_H:.2f} °/h (1σ prior; no still data shows it) leaves the found azimuth "
+        f"uncertain by {al.azimuth_sigma_rad / DEG:.1f}° (1σ; {al.azimuth_noise_sigma_rad / DEG:.3f}° from the "
+        f"gyro noise) and biases the north gyro correction by {leak / DEG_PER_H:.3f} °/h, above the "
+        f"{sigma_text('g', limits.g_sigma_max)} trusted; give the surveyed azimuth (--azimuth, or azimuth_deg "
+        "in the site file)"
+    )
 
 
 def review(
@@ -64,44 +132,46 @@ def review(
 ) -> Review:
     """Review an estimate; see the module doc for the checks."""
     items: list[Item] = []
+    directions: list[Direction] = []
     reasons: list[str] = []
-    obs = est.observable_corrections()
-    for kind, vals, sig, flags, proj, lim, icd, smax in (
-        (
-            "f_b",
-            est.corrections.f_b,
-            est.f_sigma_b,
-            est.f_observable_b,
-            obs.f_b,
-            limits.f_limit,
-            F_B_MAX,
-            limits.f_sigma_max,
-        ),
-        (
-            "g_b",
-            est.corrections.g_b,
-            est.g_sigma_b,
-            est.g_observable_b,
-            obs.g_b,
-            limits.g_limit,
-            G_B_MAX,
-            limits.g_sigma_max,
-        ),
+    obs = est.observability
+    if est.noise_dof is not None and est.noise_dof < MIN_NOISE_DOF:
+        reasons.append(
+            f"the session was too short to measure its own noise: its sigmas rest on {est.noise_dof} "
+            f"degrees of freedom, at least {MIN_NOISE_DOF} are needed"
+        )
+    written_all: dict[str, NDArray[np.float64]] = {}
+    c = est.corrections
+    for kind, which, vals, sig, flags, lim, icd, smax in (
+        ("f_b", "f", c.f_b, est.f_sigma_b, est.f_observable_b, limits.f_limit, F_B_MAX, limits.f_sigma_max),
+        ("g_b", "g", c.g_b, est.g_sigma_b, est.g_observable_b, limits.g_limit, G_B_MAX, limits.g_sigma_max),
     ):
+        vals = np.asarray(vals, dtype=float)
+        written = vals.copy() if write_unobservable else obs.projector_b(which) @ vals
+        written_all[kind] = written
+        cov = est.covariance_b(which)
+        for d in obs.directions_b(which):
+            value, sigma = float(d @ vals), float(math.sqrt(max(float(d @ cov @ d), 0.0)))
+            if not np.isfinite(float(d @ cov @ d)):
+                sigma = float("nan")
+            why = ""
+            if np.isfinite(sigma) and sigma > smax:
+                why = f"its 1σ of {sigma_text(kind, sigma)} is above the {sigma_text(kind, smax)} trusted"
+                reasons.append(f"{kind} along {direction_text(d)}: {why}")
+            directions.append(Direction(kind, d.copy(), value, sigma, not why, why))
         for i, ax in enumerate("XYZ"):
             name = f"{kind} {ax}"
             value, sigma, seen = float(vals[i]), float(sig[i]), bool(flags[i])
-            written = value if write_unobservable else (float(proj[i]) if seen else 0.0)
             why = []
-            if not np.isfinite(value) or not np.isfinite(sigma):
+            if not np.isfinite(value) or not np.isfinite(sigma) or not np.isfinite(written[i]):
                 why.append("not a finite number")
-            elif abs(written) > min(lim, icd):
-                why.append(f"{_fmt(name, written)} exceeds the limit of ±{_fmt(name, min(lim, icd))[1:]}")
-            if seen and np.isfinite(sigma) and sigma > smax:
-                unit = f"{sigma / UG:.1f} µg" if kind == "f_b" else f"{sigma / DEG_PER_H:.3f} °/h"
-                why.append(f"its 1σ of {unit} is above the {smax / UG:.0f} µg / {smax / DEG_PER_H:.2f} °/h trusted")
-            items.append(Item(name, value, sigma, seen, written, not why, "; ".join(why)))
+            elif abs(written[i]) > min(lim, icd):
+                why.append(f"{_fmt(name, written[i])} exceeds the limit of ±{_fmt(name, min(lim, icd))[1:]}")
+            items.append(Item(name, value, sigma, seen, float(written[i]), not why, "; ".join(why)))
             reasons += [f"{name}: {w}" for w in why]
+    gc = gyrocompass_check(est, limits)
+    if gc is not None:
+        reasons.append(gc)
     if lost_samples > limits.max_lost_samples:
         reasons.append(f"{lost_samples} samples were lost (at most {limits.max_lost_samples} accepted)")
     if fault_samples:
@@ -111,5 +181,5 @@ def review(
         )
     if aborted_by_motion:
         reasons.append(f"the block moved during the countdown ({motion_events} times)")
-    to_write = Corrections([it.written for it in items[:3]], [it.written for it in items[3:]])
-    return Review(not reasons, items, reasons, to_write)
+    to_write = Corrections(written_all["f_b"], written_all["g_b"])
+    return Review(not reasons, items, reasons, to_write, directions)
