@@ -135,11 +135,9 @@ def estimate_from_solution(sol: BatchSolution, cfg: BatchConfig, stages: list[St
     f_b, g_b = sol.x[3:6], sol.x[6:9]
     P = sol.P.copy()
     pf, pg = sol.prior[3], sol.prior[6]
-    obs = from_directions(
-        C,
-        _observable_directions(P[3:6, 3:6], pf**2, cfg.unobservable_ratio),
-        _observable_directions(P[6:9, 6:9], pg**2, cfg.unobservable_ratio),
-    )
+    f_dirs = _observable_directions(P[3:6, 3:6], pf**2, cfg.unobservable_ratio)
+    f_dirs = f_dirs * np.where(f_dirs @ C[2] < 0, -1.0, 1.0)[:, None]  # the vertical one along up, not down
+    obs = from_directions(C, f_dirs, _observable_directions(P[6:9, 6:9], pg**2, cfg.unobservable_ratio))
     if sol.noise_dof < MIN_NOISE_DOF:
         P[:] = np.nan  # the noise was not measured: no sigma at all rather than a made-up one
     sig = np.sqrt(np.diag(P))

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
-from .batch_estimator import BatchEstimator
+import math
+
+from .batch_estimator import BatchConfig, BatchEstimator
 from .coefficients import CoefficientSet
+from .fitting import MIN_NOISE_DOF
 from .paper_estimator import PaperConfig, PaperEstimator
 from .site import Site
 
@@ -26,3 +29,54 @@ def make_estimator(
     except KeyError:
         raise ValueError(f"unknown estimator {name!r} (available: {', '.join(ESTIMATORS)})") from None
     return cls(lab, site, dt, config)
+
+
+def minimum_session_seconds(estimator: str, mark_seconds: float = 6.0) -> float:
+    """The shortest still data (s) ``estimator`` can measure its own noise in.
+
+    Every sigma comes from the scatter of the data, and a scatter needs
+    :data:`~sinsbench.fitting.MIN_NOISE_DOF` (9) degrees of freedom to be trusted:
+
+    * ``batch`` measures the noise from the sub-means of ``BatchConfig.block_seconds`` (1 s) over all
+      the still data (alignment and stages): 10 of them, so 10 s of alignment and stages together;
+    * ``paper`` measures it in its last stage alone, from the increments between marks of each
+      one-parameter fit: 10 marks, so a stage of at least ``10 × mark_seconds``.
+    """
+    if estimator == "batch":
+        return (MIN_NOISE_DOF + 1) * BatchConfig().block_seconds
+    return (MIN_NOISE_DOF + 1) * mark_seconds
+
+
+def check_session_length(
+    estimator: str, align_seconds: float, stages: int, stage_seconds: float, mark_seconds: float
+) -> None:
+    """Refuse, before anything starts, a session too short for ``estimator`` to measure its own
+    noise: ValueError naming the options and the shortest session allowed
+    (:func:`minimum_session_seconds`). Values that are not numbers at all are left to the option
+    checks."""
+    try:
+        ok = all(math.isfinite(float(v)) for v in (align_seconds, stage_seconds, mark_seconds))
+    except (TypeError, ValueError):
+        return
+    if not ok or stages < 1 or mark_seconds <= 0:
+        return
+    dof = f"{MIN_NOISE_DOF} degrees of freedom"
+    if estimator == "batch":
+        total = align_seconds + stages * stage_seconds
+        shortest = minimum_session_seconds("batch")
+        if total < shortest - 1e-9:
+            raise ValueError(
+                f"a session of {total:g} s of still data (--align-seconds {align_seconds:g} + --stages {stages} × "
+                f"--stage-seconds {stage_seconds:g}) is too short for the batch estimator to measure its own noise "
+                f"(its sigmas come from the scatter of {MIN_NOISE_DOF + 1} one-second sub-means at least, {dof}): "
+                f"the shortest session is {shortest:g} s of alignment and stages together"
+            )
+        return
+    marks = stage_seconds / mark_seconds
+    if round(marks) < MIN_NOISE_DOF + 1:
+        shortest = minimum_session_seconds("paper", mark_seconds)
+        raise ValueError(
+            f"a stage of {stage_seconds:g} s with marks every {mark_seconds:g} s ({marks:g} marks) is too short for "
+            f"the paper estimator to measure its own noise (it needs {MIN_NOISE_DOF + 1} marks per stage, {dof}): "
+            f"the shortest stage is --stage-seconds {shortest:g} at --mark-seconds {mark_seconds:g}"
+        )

@@ -157,6 +157,15 @@ class Estimate:
         obs = self.observability
         return Corrections(obs.projector_b("f") @ self.corrections.f_b, obs.projector_b("g") @ self.corrections.g_b)
 
+    def along_observable(self, which: str) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """``(D_b, values, sigmas)`` for ``which`` (``"f"``/``"g"``): the observable body directions
+        (rows), the estimate's component along each and its 1σ (NaN where the noise is unknown), SI."""
+        D = self.observability.directions_b(which)
+        x = self.corrections.f_b if which == "f" else self.corrections.g_b
+        var = np.einsum("ij,jk,ik->i", D, self.covariance_b(which), D)
+        sig = np.sqrt(np.where(np.isfinite(var), np.maximum(var, 0.0), np.nan))
+        return D, D @ np.asarray(x, dtype=float), sig
+
     def covariance_b(self, which: str) -> NDArray[np.float64]:
         """Covariance (3 × 3, body axes, SI²) of ``f_b`` (``"f"``) or ``g_b`` (``"g"``): the
         estimator's own where it has one; else from the last stage's independent tangent-frame

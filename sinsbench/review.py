@@ -13,7 +13,6 @@ checked too. Any failed check is a no-go, in plain words, each limit in its own 
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -149,16 +148,13 @@ def review(
         vals = np.asarray(vals, dtype=float)
         written = vals.copy() if write_unobservable else obs.projector_b(which) @ vals
         written_all[kind] = written
-        cov = est.covariance_b(which)
-        for d in obs.directions_b(which):
-            value, sigma = float(d @ vals), float(math.sqrt(max(float(d @ cov @ d), 0.0)))
-            if not np.isfinite(float(d @ cov @ d)):
-                sigma = float("nan")
+        D, d_vals, d_sigs = est.along_observable(which)
+        for d, value, sigma in zip(D, d_vals, d_sigs, strict=True):
             why = ""
             if np.isfinite(sigma) and sigma > smax:
                 why = f"its 1σ of {sigma_text(kind, sigma)} is above the {sigma_text(kind, smax)} trusted"
                 reasons.append(f"{kind} along {direction_text(d)}: {why}")
-            directions.append(Direction(kind, d.copy(), value, sigma, not why, why))
+            directions.append(Direction(kind, d.copy(), float(value), float(sigma), not why, why))
         for i, ax in enumerate("XYZ"):
             name = f"{kind} {ax}"
             value, sigma, seen = float(vals[i]), float(sig[i]), bool(flags[i])

@@ -25,7 +25,7 @@ from .batch_estimator import BatchEstimator
 from .coefficients import CoefficientSet, Corrections
 from .device_profile import DeviceProfile
 from .error_model import compensate
-from .estimators import ESTIMATORS, make_estimator
+from .estimators import ESTIMATORS, check_session_length, make_estimator
 from .motion import MotionMonitor, check_motion
 from .paper_estimator import Estimate, PaperConfig, PaperEstimator, StageResult
 from .protocol.abort import ParameterError
@@ -81,6 +81,7 @@ class SessionConfig:
         if self.align_seconds <= 0 or self.settle_seconds < 0:
             raise ValueError("--align-seconds must be positive and --settle-seconds not negative")
         PaperConfig(self.stages, self.stage_seconds, self.mark_seconds)  # validates the stage shape
+        check_session_length(self.estimator, self.align_seconds, self.stages, self.stage_seconds, self.mark_seconds)
 
 
 @dataclass
@@ -645,12 +646,25 @@ class Session:
                     "to_write_rad_s": written.g_b,
                 },
             }
+            # What the pose observes, as directions: the written vector is P_b · value (method.md §6).
+            for kind, unit, w in (("f_b", "m_s2", written.f_b), ("g_b", "rad_s", written.g_b)):
+                D, along, along_sigma = est.along_observable(kind[0])
+                out["corrections"][kind] |= {
+                    "observable_directions_b": D,  # unit rows, body axes
+                    f"along_directions_{unit}": along,  # the estimate along each, and its 1σ
+                    f"along_directions_sigma_{unit}": along_sigma,
+                    "projector_b": est.observability.projector_b(kind[0]),
+                    f"to_write_t_{unit}": est.alignment.C_bt @ np.asarray(w, dtype=float),  # tangent frame
+                }
             if est.covariance is not None:
                 out["corrections"]["covariance_si"] = est.covariance  # [f_b (m/s²), g_b (rad/s)], 6 × 6
             out["alignment"] = {
                 "method": est.alignment.method,
                 "azimuth_rad": est.alignment.azimuth_rad,
                 "azimuth_sigma_rad": est.alignment.azimuth_sigma_rad,
+                "azimuth_noise_sigma_rad": est.alignment.azimuth_noise_sigma_rad,
+                "gyro_drift_prior_rad_s": est.alignment.gyro_drift_prior_rad_s,
+                "up_b": est.alignment.up_b,
                 "C_bt": est.alignment.C_bt,
             }
             out["stages"] = [
