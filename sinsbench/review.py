@@ -90,7 +90,7 @@ def direction_text(d: NDArray[np.float64]) -> str:
     """A body direction for people: ``+X`` for an axis, else its components."""
     d = np.asarray(d, dtype=float)
     i = int(np.argmax(np.abs(d)))
-    if abs(abs(d[i]) - 1.0) < 1e-9:
+    if abs(abs(d[i]) - 1.0) < 1e-6:
         return ("+" if d[i] > 0 else "-") + "XYZ"[i]
     return "[" + ", ".join(f"{x:+.3f}" for x in d) + "]"
 
