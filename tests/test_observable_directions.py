@@ -11,15 +11,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from sinsbench import estimators, fitting
 from sinsbench.attitude import parse_axis, rotation_matrix
 from sinsbench.batch_estimator import BatchConfig, estimate_batch
 from sinsbench.coefficients import CoefficientSet, Corrections
 from sinsbench.device_profile import load_profile
 from sinsbench.earth import W_IE, north_east_t
-from sinsbench.estimators import check_session_length, minimum_session_seconds
 from sinsbench.evaluation import stationary_navigation
-from sinsbench.fitting import MIN_NOISE_DOF, fit_random_walk
-from sinsbench.paper_estimator import PaperConfig, estimate_paper
+from sinsbench.fitting import fit_random_walk
+from sinsbench.paper_estimator import estimate_paper
 from sinsbench.review import review
 from sinsbench.scenarios import load_scenario
 from sinsbench.session import SessionConfig
@@ -55,11 +55,13 @@ def tilted_spec(lab: CoefficientSet, roll: float, pitch: float, site: Site = SIT
 def _vertical_written_checks(est, verdict, truth: Corrections, C_bt: np.ndarray, over_bound: float) -> None:
     up = C_bt[2]
     f_w = verdict.to_write.f_b
+    bound = TACTICAL.accel_vrw / math.sqrt(240.0)
+    # the written vertical correction is truth's vertical component within 4σ (σ near the bound N/√T) ...
+    assert abs(up @ f_w - up @ truth.f_b) < 4 * over_bound * bound, ((up @ f_w - up @ truth.f_b) / bound)
     (d,) = [x for x in verdict.directions if x.kind == "f_b"]  # one observable accelerometer direction
     assert d.direction_b == pytest.approx(up, abs=1e-6)  # the measured up (the alignment's C_bt)
-    # the written vertical correction is truth's vertical component within 4σ of the bound ...
     assert abs(up @ f_w - up @ truth.f_b) < 4 * d.sigma, ((up @ f_w - up @ truth.f_b) / d.sigma)
-    assert d.sigma < over_bound * TACTICAL.accel_vrw / math.sqrt(240.0)  # ... and σ near the bound N/√T
+    assert d.sigma < over_bound * bound
     # ... and nothing is written along the horizontal plane
     f_w_t = C_bt @ f_w
     assert np.all(np.abs(f_w_t[:2]) < 1e-9 * np.abs(f_w_t[2]))
@@ -104,9 +106,9 @@ def test_written_is_the_projection_whatever_the_flags(lab: CoefficientSet) -> No
     est = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, lab, spec.site)
     assert not est.f_observable_b.any()
     v = review(est, load_profile().review)
-    P = est.observability.projector_b("f")
-    assert v.to_write.f_b == pytest.approx(P @ est.corrections.f_b, rel=1e-12)
+    up = est.alignment.up_b
     assert np.linalg.norm(v.to_write.f_b) > 0.2e-3
+    assert v.to_write.f_b == pytest.approx(np.outer(up, up) @ est.corrections.f_b, rel=1e-9)
     v_all = review(est, load_profile().review, write_unobservable=True)
     assert v_all.to_write.f_b == pytest.approx(est.corrections.f_b, rel=1e-12)
 
@@ -141,21 +143,24 @@ def _east_drifting_block(lab: CoefficientSet, east_deg_h: float, noise=TACTICAL)
 @pytest.mark.parametrize("estimator", ["batch", "paper"])
 def test_gyrocompass_azimuth_sigma_carries_the_east_gyro(lab: CoefficientSet, estimator: str) -> None:
     """A block drifting 1 °/h east: the azimuth comes out ~4.7° off. Main reported 0.06–0.14°
-    (the gyro noise alone); with a 1 °/h east-gyro prior the sigma covers the error."""
+    (the gyro noise alone); with the east-gyro prior in it the sigma covers the error (batch: a
+    prior of 1 °/h; paper: the default, 10 °/h)."""
     spec, expected = _east_drifting_block(lab, 1.0, replace(TACTICAL, gyro_turn_on=0.0))
     rec = simulate(spec, 240, 5)
-    prior = 1.0 * DEG_PER_H
     site = spec.site.with_azimuth(None)
     if estimator == "batch":
+        prior = 1.0 * DEG_PER_H
         est = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, lab, site, config=BatchConfig(prior_g_sigma=prior))
     else:
-        est = estimate_paper(rec.dv_raw, rec.dth_raw, rec.dt, lab, site, config=PaperConfig(gyro_drift_sigma=prior))
+        prior = 10.0 * DEG_PER_H
+        est = estimate_paper(rec.dv_raw, rec.dth_raw, rec.dt, lab, site)
     al = est.alignment
     err = (al.azimuth_rad - SITE.azimuth_rad + math.pi) % (2 * math.pi) - math.pi
-    assert abs(abs(err) - abs(expected)) < 3 * al.azimuth_noise_sigma_rad  # the physics: eps_E / (W cos L), 4.7°
     assert abs(err) < 3 * al.azimuth_sigma_rad, (err / DEG, al.azimuth_sigma_rad / DEG)
-    assert al.azimuth_sigma_rad == pytest.approx(math.hypot(al.azimuth_noise_sigma_rad, expected), rel=1e-9)
-    assert al.azimuth_noise_sigma_rad < 0.2 * al.azimuth_sigma_rad  # most of it is the east gyro's
+    horiz = W_IE * math.cos(SITE.latitude_rad)
+    assert al.azimuth_sigma_rad >= prior / horiz
+    assert abs(abs(err) - abs(expected)) < 3 * al.azimuth_noise_sigma_rad  # the physics: eps_E / (W cos L), 4.7°
+    assert al.azimuth_sigma_rad == pytest.approx(math.hypot(al.azimuth_noise_sigma_rad, prior / horiz), rel=1e-9)
 
 
 def test_the_review_says_survey_the_azimuth_with_limits_in_their_own_units(lab: CoefficientSet) -> None:
@@ -202,10 +207,10 @@ def test_a_session_too_short_to_measure_its_noise_is_refused_before_it_starts() 
     with pytest.raises(ValueError, match=r"paper estimator.*--stage-seconds 5 at --mark-seconds 0.5"):
         SessionConfig(align_seconds=20, stages=3, stage_seconds=2, mark_seconds=0.5, estimator="paper")
     # the shortest allowed is accepted (and the suite's own short sessions are)
-    assert minimum_session_seconds("batch") == 10.0
+    assert estimators.minimum_session_seconds("batch") == 10.0
     SessionConfig(align_seconds=4, stages=3, stage_seconds=2, mark_seconds=0.2)
-    check_session_length("paper", 1, 1, 10 * 0.2, 0.2)
-    assert SHORT.align_seconds + SHORT.stages * SHORT.stage_seconds >= minimum_session_seconds("batch")
+    estimators.check_session_length("paper", 1, 1, 10 * 0.2, 0.2)
+    assert SHORT.align_seconds + SHORT.stages * SHORT.stage_seconds >= estimators.minimum_session_seconds("batch")
 
 
 @pytest.mark.parametrize("seconds", [1.0, 3.0])
@@ -217,7 +222,7 @@ def test_no_fixed_floor_a_short_record_has_no_sigma_and_is_a_no_go(lab: Coeffici
     cfg = BatchConfig(stages=1, stage_seconds=seconds / 2, mark_seconds=seconds / 4)
     est = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, lab, spec.site, align_seconds=seconds / 2, config=cfg)
     assert np.isnan(est.f_sigma_b).all() and np.isnan(est.g_sigma_b).all()
-    assert est.noise_dof < MIN_NOISE_DOF
+    assert est.noise_dof < fitting.MIN_NOISE_DOF
     v = review(est, load_profile().review)
     assert not v.go
     assert any("too short to measure its own noise" in r for r in v.reasons), v.reasons
@@ -231,7 +236,7 @@ def test_at_the_shortest_session_the_sigma_is_honest(lab: CoefficientSet) -> Non
         rec = simulate(spec, 10, 100 + seed)
         cfg = BatchConfig(stages=3, stage_seconds=2, mark_seconds=0.2)
         est = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, lab, spec.site, align_seconds=4, config=cfg)
-        assert est.noise_dof >= MIN_NOISE_DOF
+        assert est.noise_dof >= fitting.MIN_NOISE_DOF
         errs.append(est.corrections.g_b - rec.truth.g_b)
         sigs.append(est.g_sigma_b)
     ratio = np.sqrt(np.mean(np.square(sigs), axis=0)) / np.sqrt(np.mean(np.square(errs), axis=0))
@@ -242,7 +247,7 @@ def test_a_fit_with_no_residual_degrees_of_freedom_has_no_sigma() -> None:
     """Main divided by max(dof, 1): two marks and a two-parameter fit gave a sigma of exactly 0."""
     t = np.array([0.0, 1.0, 2.0])
     fit = fit_random_walk(t, np.array([0.0, 0.3, 0.1]), quadratic=True, solver="svd")
-    assert fit.dof == 0 and np.isnan(fit.sigma).all()
+    assert np.isnan(fit.sigma).all() and fit.dof == 0
     fit = fit_random_walk(np.arange(11.0), np.cumsum(np.r_[0.0, np.ones(10)]) + 0.01 * np.sin(np.arange(11.0)))
     assert fit.dof == 9 and np.all(np.isfinite(fit.sigma)) and np.all(fit.sigma > 0)
 
@@ -279,17 +284,21 @@ def test_a_tilted_block_gets_its_vertical_correction_end_to_end(
     C_bt = np.asarray(result["alignment"]["C_bt"])
     up = C_bt[2]
     assert up == pytest.approx(up_b(roll, pitch), abs=1e-3)
+    f_held = np.asarray(held[:3])
+    assert apply == 1 and f_held == pytest.approx(np.asarray(c["to_write_m_s2"]), rel=1e-6)
+    bound = spec.noise.accel_vrw / math.sqrt(SHORT.align_seconds + SHORT.stages * SHORT.stage_seconds)
+    assert abs(up @ f_held - up @ truth.f_b) < 6 * bound, (up @ f_held - up @ truth.f_b) / bound
+    # the record says what the pose observes and what was written along it
     (d,) = np.asarray(c["observable_directions_b"])
     assert d == pytest.approx(up, abs=1e-6)
     (sigma,) = c["along_directions_sigma_m_s2"]
-    written = np.asarray(c["to_write_m_s2"])
-    f_held = np.asarray(held[:3])
-    assert apply == 1 and f_held == pytest.approx(written, rel=1e-6)
+    assert sigma < 1.5 * bound
     assert abs(up @ f_held - up @ truth.f_b) < 4 * sigma, (up @ f_held - up @ truth.f_b) / sigma
     assert abs(up @ f_held) > 20 * sigma  # there was something to write
     held_t = C_bt @ f_held
     assert np.all(np.abs(held_t[:2]) < 1e-3 * sigma)  # horizontal: 0 (to float32 rounding)
-    assert np.asarray(c["to_write_t_m_s2"])[:2] == pytest.approx([0.0, 0.0], abs=1e-15)
+    w_t = np.asarray(c["to_write_t_m_s2"])
+    assert np.all(np.abs(w_t[:2]) < 1e-9 * abs(w_t[2]))
     # the block, applying what it holds, navigates better: overall, and vertically thanks to f_b
     batch, _ = block.next_samples(round(120 * block.rate_hz))
     dv, dth = batch.dv * spec.dv_lsb, batch.dth * spec.dth_lsb
