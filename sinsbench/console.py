@@ -16,7 +16,7 @@ from rich.table import Table
 from rich.text import Text
 
 from .protocol.samples import STATUS_NAMES
-from .review import Review
+from .review import Review, direction_text, sigma_text
 from .session import LiveView, Session
 from .units import DEG_PER_H, MG
 
@@ -33,8 +33,59 @@ def _status_text(word: int) -> str:
     return ", ".join(names) if names else "all clear"
 
 
-def render(v: LiveView, site: str = "") -> RenderableType:
-    """The console screen for the current state."""
+def _corrections_table(v: LiveView, verdict: Review | None) -> Table:
+    """Each correction's running estimate, 1σ and observability; after the review, the written
+    vector (``P_b · value``, method.md §6) and, below, the directions the pose observes."""
+    title = "running estimate (cumulative)" if verdict is None else "estimate and what is written"
+    est = Table(title=title, expand=False)
+    cols = ("term", "estimate", "1σ", "observable") + (() if verdict is None else ("written",))
+    for col in cols:
+        est.add_column(col, justify="right")
+    written = {it.name: it.written for it in verdict.items} if verdict is not None else {}
+    share: dict[str, np.ndarray] = {}
+    if verdict is not None:
+        for kind in ("f_b", "g_b"):
+            D = np.array([d.direction_b for d in verdict.directions if d.kind == kind]).reshape(-1, 3)
+            share[kind] = np.sum(D**2, axis=0)  # diag(P_b): how much of each body axis is observed
+    for kind, unit, scale in (("f_b", "mg", MG), ("g_b", "°/h", DEG_PER_H)):
+        vals = None if v.running is None else (v.running.f_b if kind == "f_b" else v.running.g_b)
+        sig = v.f_sigma if kind == "f_b" else v.g_sigma
+        obs = v.f_observable if kind == "f_b" else v.g_observable
+        for i, ax in enumerate("XYZ"):
+            name = f"{kind} {ax}"
+            if kind in share:
+                w = float(share[kind][i])
+                seen: Text | str = (
+                    "yes" if w > 0.97 else Text("no (writes 0)", style="yellow") if w < 1e-6 else f"{w:.0%} of it"
+                )
+            else:
+                seen = "—" if obs is None else ("yes" if obs[i] else Text("no", style="yellow"))
+            row = [
+                name,
+                "—" if vals is None else f"{vals[i] / scale:+.4f} {unit}",
+                "—" if sig is None else f"{sig[i] / scale:.4f} {unit}",
+                seen,
+            ]
+            if verdict is not None:
+                row.append(f"{written[name] / scale:+.4f} {unit}")
+            est.add_row(*row)
+    if verdict is not None:
+        lines = []
+        for kind, scale, unit in (("f_b", MG, "mg"), ("g_b", DEG_PER_H, "°/h")):
+            ds = [d for d in verdict.directions if d.kind == kind]
+            if not ds:
+                lines.append(f"{kind}: no direction observed (all written 0)")
+            for d in ds:
+                lines.append(
+                    f"{kind} along {direction_text(d.direction_b)}: {d.value / scale:+.4f} {unit} "
+                    f"± {sigma_text(kind, d.sigma)}"
+                )
+        est.caption = "observed, body axes:\n" + "\n".join(lines)
+    return est
+
+
+def render(v: LiveView, site: str = "", verdict: Review | None = None) -> RenderableType:
+    """The console screen for the current state (``verdict``: the review, once there is one)."""
     ident = v.identity
     head = Text.assemble(
         ("sinsbench pre-launch session  ", "bold"),
@@ -57,20 +108,7 @@ def render(v: LiveView, site: str = "") -> RenderableType:
     )
     phase.add_row("", Text(v.message, style="dim"), "")
 
-    est = Table(title="running estimate (cumulative)", expand=False)
-    for col in ("term", "estimate", "1σ", "observable"):
-        est.add_column(col, justify="right")
-    for kind, unit, scale in (("f_b", "mg", MG), ("g_b", "°/h", DEG_PER_H)):
-        vals = None if v.running is None else (v.running.f_b if kind == "f_b" else v.running.g_b)
-        sig = v.f_sigma if kind == "f_b" else v.g_sigma
-        obs = v.f_observable if kind == "f_b" else v.g_observable
-        for i, ax in enumerate("XYZ"):
-            est.add_row(
-                f"{kind} {ax}",
-                "—" if vals is None else f"{vals[i] / scale:+.4f} {unit}",
-                "—" if sig is None else f"{sig[i] / scale:.4f} {unit}",
-                "—" if obs is None else ("yes" if obs[i] else Text("no (writes 0)", style="yellow")),
-            )
+    est = _corrections_table(v, verdict)
     health = Table.grid(padding=(0, 2))
     health.add_column(style="bold")
     health.add_column()
@@ -126,14 +164,14 @@ class ConsoleUI:
     def run(self, session: Session) -> dict[str, Any]:
         session.confirm = self.confirm
         with Live(
-            get_renderable=lambda: render(session.view, self.site),
+            get_renderable=lambda: render(session.view, self.site, session.verdict),
             console=self.console,
             refresh_per_second=4,
             transient=False,
         ) as live:
             self._live = live
             result = session.run()
-            live.update(render(session.view, self.site), refresh=True)
+            live.update(render(session.view, self.site, session.verdict), refresh=True)
         self._live = None
         return result
 

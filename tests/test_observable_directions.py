@@ -313,3 +313,29 @@ def test_a_tilted_block_gets_its_vertical_correction_end_to_end(
     }
     assert nav["after"].radial_error[-1] < 0.5 * nav["before"].radial_error[-1]
     assert abs(nav["after"].p_t[-1, 2]) < 0.3 * abs(nav["gyros only"].p_t[-1, 2])
+
+
+def test_the_console_shows_the_observable_directions_and_the_written_vector(lab: CoefficientSet) -> None:
+    import io
+
+    from rich.console import Console
+
+    from sinsbench.console import render
+    from sinsbench.session import LiveView
+    from sinsbench.units import MG
+
+    spec = tilted_spec(lab, 30, 40)
+    rec = simulate(spec, 240, 3)
+    est = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, lab, spec.site)
+    verdict = review(est, load_profile().review)
+    v = LiveView(phase="review", identity={"name": "SINS-R1"}, running=est.corrections)
+    v.f_sigma, v.g_sigma = est.f_sigma_b, est.g_sigma_b
+    v.f_observable, v.g_observable = est.f_observable_b, est.g_observable_b
+    buf = io.StringIO()
+    Console(file=buf, width=200, color_system=None).print(render(v, "site", verdict))
+    out = buf.getvalue()
+    up = est.alignment.up_b
+    assert "written" in out and "f_b along [" + ", ".join(f"{x:+.3f}" for x in up) + "]" in out, out
+    for i in range(3):
+        assert f"{verdict.to_write.f_b[i] / MG:+.4f} mg" in out
+    assert "no (writes 0)" not in out  # every tilted body axis carries part of the vertical
