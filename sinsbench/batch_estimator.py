@@ -129,8 +129,12 @@ def solve(
     return BatchSolution(x, P, prior, al, T, max(k - 1, 0))
 
 
-def estimate_from_solution(sol: BatchSolution, cfg: BatchConfig, stages: list[StageResult]) -> Estimate:
-    """The common :class:`~sinsbench.paper_estimator.Estimate` from a fit."""
+def estimate_from_solution(
+    sol: BatchSolution, cfg: BatchConfig, stages: list[StageResult], min_dof: int = MIN_NOISE_DOF
+) -> Estimate:
+    """The common :class:`~sinsbench.paper_estimator.Estimate` from a fit; its sigmas are NaN when
+    the noise rests on fewer than ``min_dof`` degrees of freedom (a running snapshot during the
+    countdown shows them from 1; the result needs :data:`~sinsbench.fitting.MIN_NOISE_DOF`)."""
     C = sol.alignment.C_bt
     f_b, g_b = sol.x[3:6], sol.x[6:9]
     P = sol.P.copy()
@@ -138,7 +142,7 @@ def estimate_from_solution(sol: BatchSolution, cfg: BatchConfig, stages: list[St
     f_dirs = _observable_directions(P[3:6, 3:6], pf**2, cfg.unobservable_ratio)
     f_dirs = f_dirs * np.where(f_dirs @ C[2] < 0, -1.0, 1.0)[:, None]  # the vertical one along up, not down
     obs = from_directions(C, f_dirs, _observable_directions(P[6:9, 6:9], pg**2, cfg.unobservable_ratio))
-    if sol.noise_dof < MIN_NOISE_DOF:
+    if sol.noise_dof < max(min_dof, 1):
         P[:] = np.nan  # the noise was not measured: no sigma at all rather than a made-up one
     sig = np.sqrt(np.diag(P))
     return Estimate(
@@ -201,7 +205,7 @@ class BatchEstimator:
 
     def _snapshot(self, DV: NDArray, DTH: NDArray, index: int) -> StageResult:
         sol = solve(DV, DTH, self.dt, self.site, self.config)
-        est = estimate_from_solution(sol, self.config, [])
+        est = estimate_from_solution(sol, self.config, [], min_dof=1)
         z3 = np.zeros(3)
         empty = np.zeros((0, 3))
         C = sol.alignment.C_bt

@@ -63,7 +63,7 @@ def _corrections_table(v: LiveView, verdict: Review | None) -> Table:
             row = [
                 name,
                 "—" if vals is None else f"{vals[i] / scale:+.4f} {unit}",
-                "—" if sig is None else f"{sig[i] / scale:.4f} {unit}",
+                "—" if sig is None or not np.isfinite(sig[i]) else f"{sig[i] / scale:.4f} {unit}",
                 seen,
             ]
             if verdict is not None:

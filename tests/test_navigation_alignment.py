@@ -114,9 +114,10 @@ def test_gyrocompass_finds_the_azimuth_with_an_honest_sigma() -> None:
     for _ in range(40):
         DV, DTH = still_increments(C_true, 6000, site.w_ie_t())
         DTH = DTH + rng.normal(size=DTH.shape) * arw * math.sqrt(DT)
-        al = align(DV, DTH, DT, site.with_azimuth(None))
+        al = align(DV, DTH, DT, site.with_azimuth(None), gyro_drift_sigma=0.0)
         errs.append((al.azimuth_rad - AZ + math.pi) % (2 * math.pi) - math.pi)
         sigmas.append(al.azimuth_sigma_rad)
+        assert al.azimuth_sigma_rad == al.azimuth_noise_sigma_rad  # no east-gyro prior: the noise alone
     assert al.method == "gyrocompass"
     expected = arw / math.sqrt(60.0) / (W_IE * math.cos(LAT))
     assert np.mean(sigmas) == pytest.approx(expected, rel=0.3)
