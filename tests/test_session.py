@@ -85,9 +85,11 @@ def test_a_drifted_block_is_corrected_end_to_end(kind: str, tmp_path: Path) -> N
     assert list(observable) == [True, False, False, True, True, True]  # X up, azimuth surveyed
     z = (value - np.r_[truth.f_b, truth.g_b]) / sigma
     assert np.all(np.abs(z[observable]) < 4), z
-    # what the block holds is what was written: observable values, 0 for the horizontal accelerometers
+    # what the block holds is what was written: observable values, the accelerometers' along the
+    # measured up only (X to within the levelling tilt), 0 along the horizontal plane
     written = np.r_[c["f_b"]["to_write_m_s2"], c["g_b"]["to_write_rad_s"]]
-    assert written[1] == 0.0 and written[2] == 0.0
+    assert np.all(np.abs(written[1:3]) < 1e-3 * abs(written[0]))
+    assert np.all(np.abs(np.asarray(c["f_b"]["to_write_t_m_s2"])[:2]) < 1e-9 * abs(written[0]))
     assert held == pytest.approx(list(np.float32(written).astype(float)), abs=0, rel=1e-7) and apply == 1
     assert result["written"]["verified"] and not result["written"]["rolled_back"]
     # the block, applying them, navigates better than before (60 s, the same samples for both)
