@@ -339,3 +339,18 @@ def test_the_console_shows_the_observable_directions_and_the_written_vector(lab:
     for i in range(3):
         assert f"{verdict.to_write.f_b[i] / MG:+.4f} mg" in out
     assert "no (writes 0)" not in out  # every tilted body axis carries part of the vertical
+
+
+def test_the_cli_refuses_the_short_session_before_opening_the_link(capsys: pytest.CaptureFixture[str]) -> None:
+    """The 0.06 s session of the issue: exit 2 with the shortest session, and the port (which does
+    not exist) is never opened (main opened it first: exit 4)."""
+    from sinsbench.cli import main
+
+    short = ["--align-seconds", "0.05", "--stages", "1", "--stage-seconds", "0.01", "--mark-seconds", "0.005"]
+    rc = main(
+        ["countdown", "--link", "uart", "--port", "/dev/no-such-port-sinsbench", "--lat", "35", "--alt", "0",
+         "--azimuth", "10", *short, "--settle-seconds", "0", "--yes", "--json"]
+    )  # fmt: skip
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert "too short" in err and "shortest session is 10 s" in err and "no-such-port" not in err

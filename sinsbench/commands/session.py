@@ -153,6 +153,7 @@ def _finish(args: argparse.Namespace, out: Console, result: dict[str, Any]) -> i
 def run_countdown(args: argparse.Namespace, out: Console) -> int:
     profile = profile_from_args(args)
     site = site_from_args(args)
+    _config(args)  # an impossible session (e.g. too short to measure its noise) is refused before the link opens
     link, info = open_link(args, profile)
     try:
         result, _ = _run(args, out, link, info, profile, site)
