@@ -354,3 +354,25 @@ def test_the_cli_refuses_the_short_session_before_opening_the_link(capsys: pytes
     err = capsys.readouterr().err
     assert rc == 2, err
     assert "too short" in err and "shortest session is 10 s" in err and "no-such-port" not in err
+
+
+def test_a_gyrocompass_session_says_survey_the_azimuth_and_writes_nothing() -> None:
+    """Through CANopen: the quiet block gyrocompassed. Main wrote it (azimuth 8° off, σ 0.33°) or
+    refused it with "1.6 °/h is above the 0 µg / 1.00 °/h trusted"."""
+    from sinsbench.session import Session
+
+    from .conftest import open_link
+
+    spec = load_scenario("quiet").spec
+    with open_link("can-virtual", start=False, spec=spec) as (block, _server, link):
+        result = Session(link, load_profile(), spec.site.with_azimuth(None), SHORT).run()
+        held, apply = list(block.prelaunch), block.apply
+    assert result["status"] == "no-go" and held == [0.0] * 6 and apply == 0
+    al = result["alignment"]
+    assert al["method"] == "gyrocompass"
+    az_err = (al["azimuth_rad"] - spec.site.azimuth_rad + math.pi) % (2 * math.pi) - math.pi
+    assert abs(az_err) < 3 * al["azimuth_sigma_rad"]  # the sigma covers what the east gyro did
+    assert al["azimuth_sigma_rad"] > 10 * al["azimuth_noise_sigma_rad"]
+    reasons = result["review"]["reasons"]
+    assert any(r.startswith("survey the azimuth") for r in reasons), reasons
+    assert not any("µg" in r and "°/h" in r for r in reasons), reasons  # each limit in its own unit
