@@ -13,9 +13,9 @@ corrections share the same equations (levelling absorbs one into the other), and
 equations depend on the tilt through the Earth rate: the tilt–gyro coupling is in ``H``, not
 absorbed. Weak priors close the system: heading from the surveyed azimuth (or free when
 gyrocompassing), every correction zero-mean within what a calibrated block drifts by. The posterior
-covariance then says what the data saw: a correction whose variance the data did not shrink
-below sin²(10°) of its prior is not observable — exactly method.md §6 (horizontal accelerometers; the
-east gyro without an azimuth), derived, not hard-coded.
+covariance then says what the data saw: a direction whose variance the data did not shrink
+below sin²(10°) of its prior is not observable — exactly method.md §6 (the horizontal plane for the
+accelerometers; east for the gyros without an azimuth), derived, not hard-coded.
 
 Noise. ``R`` comes from the scatter of one-second sub-means of the data itself (white noise
 gives ``N²/T``); a 240 s session has 240 of them, so the sigma is itself well determined. There
@@ -114,7 +114,8 @@ def solve(
     # Noise of the means from the scatter of sub-means (white noise: var(mean) = var(sub) / K).
     m = max(1, round(cfg.block_seconds / dt))
     k = n // m
-    quantization = np.r_[np.full(3, (1e-6 / T) ** 2 / 12), np.full(3, (1e-9 / T) ** 2 / 12)]  # one LSB over T
+    # the SINS-R1 LSBs (ICD §1: 1e-6 m/s, 1e-9 rad) over T: the uniform rounding of the whole sum
+    quantization = np.r_[np.full(3, (1e-6 / T) ** 2 / 12), np.full(3, (1e-9 / T) ** 2 / 12)]
     if k >= 2:
         sub_f = DV[: k * m].reshape(k, m, 3).sum(1) / (m * dt)
         sub_w = DTH[: k * m].reshape(k, m, 3).sum(1) / (m * dt)
