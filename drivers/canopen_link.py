@@ -33,6 +33,7 @@ from sinsbench.protocol.pdo import PdoAssembler, PdoLayout, rows_to_batch
 from sinsbench.protocol.samples import SampleBatch, SequenceTracker
 
 from .base import BlockLink, LinkError, LinkStats
+from .lock import BlockLock, can_lock_key
 
 
 class CanopenLink(BlockLink):
@@ -85,9 +86,17 @@ class CanopenLink(BlockLink):
         self._heartbeat_period = 0.1
         self._heartbeat_missing = False
         self.bootups = 0
+        self._block_lock: BlockLock | None = None
 
     # --- lifetime --------------------------------------------------------------------------
     def open(self) -> None:
+        if self._bus is None and self._block_lock is None:  # a bus handed in is the caller's to guard
+            self._block_lock = BlockLock(
+                can_lock_key(self.interface, self.channel, self.node_id),
+                f"CAN {self.interface or 'default'} {self.channel or 'default'} node 0x{self.node_id:02X}",
+            )
+        if self._block_lock is not None:
+            self._block_lock.acquire()  # PortBusyError at once when another process holds the node
         net = canopen.Network()
         try:
             if self._bus is not None:
@@ -102,6 +111,8 @@ class CanopenLink(BlockLink):
                 kwargs.setdefault("bitrate", self.bitrate)
                 net.connect(**kwargs)
         except (can.CanError, OSError, ValueError, NotImplementedError, ImportError) as exc:
+            if self._block_lock is not None:
+                self._block_lock.release()
             raise LinkError(f"cannot open CAN interface {self.interface!r} channel {self.channel!r}: {exc}") from None
         self.network = net
         node = canopen.RemoteNode(self.node_id, canopen.import_od(str(default_eds()), self.node_id))
@@ -119,6 +130,8 @@ class CanopenLink(BlockLink):
                 self.network.disconnect()
         self.network = None
         self.node = None
+        if self._block_lock is not None:
+            self._block_lock.release()
 
     def add_listener(self, listener: can.Listener) -> None:
         """Attach a python-can listener (a logger, say) to the link's one Notifier."""

@@ -25,6 +25,7 @@ from sinsbench.protocol.samples import SampleBatch, SequenceTracker
 from sinsbench.protocol.uart_framing import RESULT, VALUE, Frame, FrameParser, encode_read, encode_write
 
 from .base import BlockLink, LinkError, LinkStats
+from .lock import BlockLock, PortBusyError, uart_lock_key
 
 BAUDRATE = 921600
 REPLY_TIMEOUT_S = 0.05
@@ -77,12 +78,27 @@ class UartLink(BlockLink):
         self.max_queue = 2000  # samples read but not yet taken; beyond it the reader waits
         self.reconnect_s = reconnect_s
         self.events: deque[str] = deque(maxlen=1000)
+        self._block_lock: BlockLock | None = None
 
     # --- lifetime --------------------------------------------------------------------------
+    def _open_port(self) -> serial.SerialBase:
+        """The port, opened exclusively where pyserial can (a device node: ``flock`` on it)."""
+        if "://" in self.url:
+            return serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=0.01)
+        return serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=0.01, exclusive=True)
+
     def open(self) -> None:
+        """Take the port's lock (:class:`~drivers.lock.PortBusyError` at once when another process
+        holds it), then open the port exclusively; LinkError when it cannot be opened."""
+        if self._block_lock is None:
+            self._block_lock = BlockLock(uart_lock_key(self.url), f"UART {self.url}")
+        self._block_lock.acquire()
         try:
-            self._port = serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=0.01)
+            self._port = self._open_port()
         except (serial.SerialException, ValueError, OSError) as exc:
+            self._block_lock.release()
+            if "exclusively lock" in str(exc):
+                raise PortBusyError(f"UART {self.url}", "another program (it opened the device exclusively)") from None
             raise LinkError(f"cannot open UART {self.url!r}: {exc}") from None
         self._stop.clear()
         self._thread = threading.Thread(target=self._reader, name="sins-r1-uart-rx", daemon=True)
@@ -97,6 +113,8 @@ class UartLink(BlockLink):
             with contextlib.suppress(Exception):
                 self._port.close()
             self._port = None
+        if self._block_lock is not None:
+            self._block_lock.release()
 
     # --- reader ----------------------------------------------------------------------------
     def _reconnect(self, exc: Exception) -> bool:
@@ -108,7 +126,7 @@ class UartLink(BlockLink):
         end = time.monotonic() + self.reconnect_s
         while not self._stop.is_set() and time.monotonic() < end:
             try:
-                self._port = serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=0.01)
+                self._port = self._open_port()
             except (serial.SerialException, ValueError, OSError):
                 time.sleep(0.2)
                 continue

@@ -1,59 +1,168 @@
-"""The ``sinsbench`` command line. Exit codes are in :mod:`sinsbench.commands.common`."""
+"""The ``sinsbench`` command line. Exit codes are in :mod:`sinsbench.commands.common`.
+
+Start-up imports only what the command given uses: ``sinsbench --help`` and ``--version`` import
+argparse and nothing of numpy, scipy, rich, python-can, canopen or pyserial; a subcommand's module
+(and what it needs) is imported only when that subcommand is on the command line. The table
+:data:`COMMANDS` names each subcommand's module and its one-line help (a test keeps the line the
+same as the module's own).
+"""
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from collections.abc import Sequence
-
-from rich.console import Console
+from typing import Any
 
 from . import __version__
-from .commands import accept, coeffs, offline, replay, session, sim
-from .commands.common import (
-    EXIT_BLOCK,
-    EXIT_CONFIG,
-    EXIT_LINK,
-    EXIT_OK,
-    EXIT_USAGE,
-    LinkUnavailableError,
-)
-from .protocol.abort import ParameterError
-from .scenarios import known_scenarios, load_scenario
-from .tomlcheck import ConfigError
 
-__all__ = ["EXIT_CONFIG", "EXIT_LINK", "EXIT_OK", "EXIT_USAGE", "main"]
+__all__ = ["COMMANDS", "main"]  # EXIT_* too, through __getattr__
+
+COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("session", "the whole session on the built-in virtual SINS-R1 (drifted scenario)"),
+    "countdown": ("session", "the pre-launch session against a real block"),
+    "status": ("status", "what the block is and holds: identity, state, temperature, status bits, 0x2300, 0x2400"),
+    "coeffs": ("coeffs", "read, back up or restore the block's coefficient set"),
+    "records": ("records_cmd", "past sessions at a glance, or one in detail"),
+    "ports": ("ports", "serial ports and local CAN interfaces, and how to run the simulator on vcan0"),
+    "sim": ("sim", "run the virtual SINS-R1 block on a UART (pty or loopback TCP) or a CAN bus"),
+    "replay": ("replay", "re-run the estimate of a session record and compare with what it reported"),
+    "accept": ("accept", "run named scenarios end to end against the virtual block and report"),
+    "offline": ("offline", "simulate a scenario's block and run the pre-launch estimate on its record"),
+    "scenarios": ("", "list the shipped simulation scenarios"),
+}
+"""Subcommand → (module in :mod:`sinsbench.commands`, or "" for one defined here; help line)."""
 
 
-def _parser() -> argparse.ArgumentParser:
+def __getattr__(name: str) -> Any:
+    """``EXIT_*`` from :mod:`sinsbench.commands.common`, imported when first asked for."""
+    if name.startswith("EXIT_"):
+        from .commands import common
+
+        return getattr(common, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _add_logging_options(p: argparse.ArgumentParser, default: Any) -> None:
+    g = p.add_argument_group("logging")
+    g.add_argument(
+        "-v",
+        "--verbose",
+        action="count",
+        default=default if default is argparse.SUPPRESS else 0,
+        help="log to stderr (-v info, -vv debug), the CAN/serial stacks' own lines included",
+    )
+    g.add_argument(
+        "--log-file",
+        metavar="FILE",
+        default=default if default is argparse.SUPPRESS else None,
+        help="append the log (the CAN/serial stacks' own lines included) to FILE",
+    )
+
+
+def _command_in(argv: Sequence[str]) -> str | None:
+    """The subcommand named on the command line, or None (``--help``, ``--version``, none)."""
+    it = iter(argv)
+    for a in it:
+        if a in ("-h", "--help", "--version"):
+            return None
+        if a == "--log-file":
+            next(it, None)
+            continue
+        if a.startswith("-"):
+            continue
+        return a if a in COMMANDS else None
+    return None
+
+
+def _parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser; only ``command``'s module is imported, the other subcommands are help lines."""
     p = argparse.ArgumentParser(prog="sinsbench", description="Pre-launch compensation of strapdown INS blocks.")
     p.add_argument("--version", action="version", version=f"sinsbench {__version__}")
-    sub = p.add_subparsers(dest="command", required=True)
-    session.add_parsers(sub)
-    sim.add_parser(sub)
-    replay.add_parser(sub)
-    coeffs.add_parser(sub)
-    accept.add_parser(sub)
-    offline.add_parser(sub)
-    sc = sub.add_parser("scenarios", help="list the shipped simulation scenarios")
-    sc.set_defaults(run=_scenarios)
+    _add_logging_options(p, None)
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    module = COMMANDS[command][0] if command else None
+    loaded = False
+    for name, (mod, help_line) in COMMANDS.items():
+        if module is not None and mod == module:
+            if not loaded:
+                if mod:
+                    m = importlib.import_module(f"sinsbench.commands.{mod}")
+                    (getattr(m, "add_parsers", None) or m.add_parser)(sub)
+                else:
+                    sub.add_parser(name, help=help_line).set_defaults(run=_scenarios)
+                loaded = True
+        else:
+            sub.add_parser(name, help=help_line)  # a help line only: its options load with it
+    if command:
+        for name, sp in sub.choices.items():
+            if COMMANDS[name][0] == module:
+                _add_logging_options(sp, argparse.SUPPRESS)
     return p
 
 
-def _scenarios(args: argparse.Namespace, out: Console) -> int:
+def _scenarios(args: argparse.Namespace, out: Any) -> int:
+    from .commands.common import EXIT_OK
+    from .scenarios import known_scenarios, load_scenario
+
     for name in known_scenarios():
         out.print(f"[bold]{name}[/]  {load_scenario(name).description}")
     return EXIT_OK
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point; returns the process exit code."""
-    try:
-        args = _parser().parse_args(argv)
-    except SystemExit as exc:  # argparse: --help (0) or a usage error (2)
-        return int(exc.code or 0)
-    out = Console()
-    err = Console(stderr=True)
+def _setup_logging(verbose: int, log_file: str | None) -> list[Any]:
+    """Route python logging (canopen's and python-can's included): to ``log_file`` and, with
+    ``-v``, to stderr; otherwise nowhere (never Python's last-resort lines on stderr). Returns the
+    handlers added, for :func:`_teardown_logging`."""
+    import logging
+
+    root = logging.getLogger()
+    level = logging.DEBUG if verbose >= 2 else logging.INFO if (verbose or log_file) else logging.WARNING
+    fmt = logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s")
+    handlers: list[logging.Handler] = []
+    if log_file:
+        try:
+            fh: logging.Handler = logging.FileHandler(log_file, encoding="utf-8")
+        except OSError as exc:
+            raise FileNotFoundError(f"--log-file {log_file}: cannot open it: {exc.strerror or exc}") from None
+        handlers.append(fh)
+    if verbose:
+        handlers.append(logging.StreamHandler(sys.stderr))
+    if not handlers:
+        handlers.append(logging.NullHandler())
+    for h in handlers:
+        h.setFormatter(fmt)
+        h.setLevel(level)
+        root.addHandler(h)
+    handlers.append(root.level)  # type: ignore[arg-type]  # restored at the end
+    root.setLevel(level)
+    return handlers
+
+
+def _teardown_logging(handlers: list[Any]) -> None:
+    import logging
+
+    root = logging.getLogger()
+    level = handlers.pop()
+    for h in handlers:
+        root.removeHandler(h)
+        h.close()
+    root.setLevel(level)
+
+
+def _dispatch(args: argparse.Namespace, out: Any, err: Any) -> int:
+    """Run the parsed command; every expected failure becomes its exit code and one message."""
+    from .commands.common import (
+        EXIT_BLOCK,
+        EXIT_CONFIG,
+        EXIT_LINK,
+        EXIT_USAGE,
+        LinkUnavailableError,
+    )
+    from .protocol.abort import ParameterError
+    from .tomlcheck import ConfigError
+
     try:
         return int(args.run(args, out))
     except (ConfigError, FileNotFoundError, FileExistsError) as exc:
@@ -71,6 +180,37 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         err.print("[yellow]interrupted[/]")
         return 130
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the process exit code."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        args = _parser(_command_in(argv)).parse_args(argv)
+    except SystemExit as exc:  # argparse: --help (0) or a usage error (2)
+        return int(exc.code or 0)
+    import logging
+
+    from rich.console import Console
+
+    from .commands.common import EXIT_CONFIG
+
+    out = Console()
+    err = Console(stderr=True)
+    try:
+        handlers = _setup_logging(args.verbose, args.log_file)
+    except FileNotFoundError as exc:
+        err.print(f"[red]error:[/] {exc}", soft_wrap=True)
+        return EXIT_CONFIG
+    log = logging.getLogger("sinsbench")
+    log.info("sinsbench %s: %s", __version__, " ".join(argv))
+    code = 1
+    try:
+        code = _dispatch(args, out, err)
+        return code
+    finally:
+        log.info("exit code %d", code)
+        _teardown_logging(handlers)
 
 
 if __name__ == "__main__":  # pragma: no cover
