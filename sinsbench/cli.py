@@ -153,6 +153,8 @@ def _teardown_logging(handlers: list[Any]) -> None:
 
 def _dispatch(args: argparse.Namespace, out: Any, err: Any) -> int:
     """Run the parsed command; every expected failure becomes its exit code and one message."""
+    from rich.markup import escape
+
     from .commands.common import (
         EXIT_BLOCK,
         EXIT_CONFIG,
@@ -166,16 +168,16 @@ def _dispatch(args: argparse.Namespace, out: Any, err: Any) -> int:
     try:
         return int(args.run(args, out))
     except (ConfigError, FileNotFoundError, FileExistsError) as exc:
-        err.print(f"[red]error:[/] {exc}", soft_wrap=True)
+        err.print(f"[red]error:[/] {escape(str(exc))}", soft_wrap=True)
         return EXIT_CONFIG
     except LinkUnavailableError as exc:
-        err.print(f"[red]error:[/] {exc}", soft_wrap=True)
+        err.print(f"[red]error:[/] {escape(str(exc))}", soft_wrap=True)
         return EXIT_LINK
     except ParameterError as exc:
-        err.print(f"[red]error:[/] the block refused or did not answer: {exc}", soft_wrap=True)
+        err.print(f"[red]error:[/] the block refused or did not answer: {escape(str(exc))}", soft_wrap=True)
         return EXIT_BLOCK if exc.code == 0x08000000 else EXIT_LINK
     except ValueError as exc:
-        err.print(f"[red]error:[/] {exc}", soft_wrap=True)
+        err.print(f"[red]error:[/] {escape(str(exc))}", soft_wrap=True)
         return EXIT_USAGE
     except KeyboardInterrupt:
         err.print("[yellow]interrupted[/]")
@@ -192,6 +194,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     import logging
 
     from rich.console import Console
+    from rich.markup import escape
 
     from .commands.common import EXIT_CONFIG
 
@@ -200,7 +203,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         handlers = _setup_logging(args.verbose, args.log_file)
     except FileNotFoundError as exc:
-        err.print(f"[red]error:[/] {exc}", soft_wrap=True)
+        err.print(f"[red]error:[/] {escape(str(exc))}", soft_wrap=True)
         return EXIT_CONFIG
     log = logging.getLogger("sinsbench")
     log.info("sinsbench %s: %s", __version__, " ".join(argv))
