@@ -71,8 +71,10 @@ def file_digest(path: Path) -> tuple[int, str]:
 class RecordWriter:
     """Writes one session's record folder (created if missing; refused if it holds a result)."""
 
-    def __init__(self, folder: str | Path) -> None:
+    def __init__(self, folder: str | Path, meta_extra: dict[str, Any] | None = None) -> None:
         self.folder = Path(folder)
+        self.started_utc = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+        self.meta_extra = dict(meta_extra or {})  # the operator's name and notes, say: kept in meta.json
         self.folder.mkdir(parents=True, exist_ok=True)
         if (self.folder / "result.json").exists():
             raise FileExistsError(f"{self.folder} already holds a session record: choose another --record folder")
@@ -84,7 +86,7 @@ class RecordWriter:
 
     # --- pieces ----------------------------------------------------------------------------
     def meta(self, obj: dict[str, Any]) -> None:
-        write_json_atomic(self.folder / "meta.json", obj)
+        write_json_atomic(self.folder / "meta.json", {"started_utc": self.started_utc, **obj, **self.meta_extra})
 
     def event(self, obj: dict[str, Any]) -> None:
         """Append one event line and flush it to the file."""

@@ -56,6 +56,8 @@ def _add_session_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--yes", action="store_true", help="write without asking for confirmation")
     g.add_argument("--json", action="store_true", help="no live view: JSON lines of events, then the result")
     g.add_argument("--record", help="record folder (default: records/<UTC time>-<serial>)")
+    g.add_argument("--operator", metavar="NAME", help="who runs the session (kept in the record's meta.json)")
+    g.add_argument("--notes", metavar="TEXT", help="free text for the record's meta.json (vehicle, pad, weather)")
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
@@ -116,7 +118,7 @@ def _run(
     except Exception:
         pass
     folder = Path(args.record) if args.record else default_record_dir(serial)
-    record = RecordWriter(folder)
+    record = RecordWriter(folder, {"operator": args.operator, "notes": args.notes})
     if info["kind"] == "uart":
         link.start_capture(record.open_uart_capture())
     else:
