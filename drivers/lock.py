@@ -30,7 +30,7 @@ try:
 except ImportError:  # pragma: no cover - Windows
     fcntl = None  # type: ignore[assignment]
 
-__all__ = ["BlockLock", "PortBusyError", "can_lock_key", "lock_dir", "uart_lock_key"]
+__all__ = ["BlockLock", "PortBusyError", "can_lock_key", "lock_dir", "lock_holder", "uart_lock_key"]
 
 
 class PortBusyError(LinkError):
@@ -71,6 +71,27 @@ def _file_name(key: str) -> str:
     readable = re.sub(r"[^A-Za-z0-9_.-]+", "_", key).strip("_")[:60]
     digest = hashlib.sha256(key.encode()).hexdigest()[:12]
     return f"{readable}-{digest}.lock"
+
+
+def lock_holder(key: str) -> str | None:
+    """Who holds the lock of ``key`` ("PID 1234 (...)"), or None when it is free. Only looks:
+    the lock is taken for an instant and given back at once, nothing is written."""
+    if fcntl is None:
+        return None
+    path = lock_dir() / _file_name(key)
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return None  # never locked
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except OSError:
+            return BlockLock._holder(fd)
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return None
+    finally:
+        os.close(fd)
 
 
 class BlockLock:
