@@ -163,7 +163,7 @@ def file_serial(path: Path, text: str) -> tuple[int | None, str]:
 
 def _ask(out: Console, question: str) -> bool:
     """y/N on the terminal; anything but y/yes is a no."""
-    out.print(escape(question), end="")
+    out.print(question, end="", markup=False, highlight=False)  # "[y/N]" exactly as written
     try:
         return input().strip().lower() in ("y", "yes")
     except (EOFError, KeyboardInterrupt):
@@ -204,7 +204,8 @@ def run(args: argparse.Namespace, out: Console) -> int:
                 same = "[red]RAM differs from the stored set[/]"
             out.print(
                 f"revision {ident.coefficient_revision}, stored CRC 0x{ident.coefficient_crc:08X} "
-                f"(of what was read: 0x{ram:08X}): {same}"
+                f"(of what was read: 0x{ram:08X}): {same}",
+                soft_wrap=True,
             )
             out.print(corrections_table(corrections_2300(link)))
             return EXIT_OK
