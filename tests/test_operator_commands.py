@@ -79,7 +79,7 @@ def test_a_second_process_on_a_held_pty_is_told_the_port_is_busy_and_sends_nothi
         try:
             assert link.read(0x1018, 4) == 1
             reads_before = block.read(0x2400, 4)
-            p = cli("status", *args)
+            p = cli("coeffs", "read", *args)  # a command main has too: there it stole bytes
             assert p.returncode == 4, p.stderr
             assert "port busy" in p.stderr and f"held by PID {os.getpid()}" in p.stderr, p.stderr
             assert "no reply" not in p.stderr
@@ -101,7 +101,7 @@ def test_a_second_process_on_a_held_can_node_is_told_it_is_busy() -> None:
         link.open()
         try:
             assert link.read(0x1018, 4) == 1
-            p = cli("status", *args)
+            p = cli("coeffs", "read", *args)
             assert p.returncode == 4, p.stderr
             assert "port busy" in p.stderr and f"PID {os.getpid()}" in p.stderr and "node 0x20" in p.stderr
             # another node on the same channel is another block: not locked

@@ -340,7 +340,7 @@ def test_countdown_and_coeffs_commands_against_a_block_on_tcp(tmp_path: Path, ca
         old = CoefficientSet.from_toml(backup.read_text())
         new = old.with_bias(accel_bias=[0.0013, *old.accel.bias[1:]])
         (tmp_path / "new.toml").write_text(new.to_toml())
-        assert main(["coeffs", "restore", str(tmp_path / "new.toml"), *link]) == 0
+        assert main(["coeffs", "restore", str(tmp_path / "new.toml"), "--yes", "--force", *link]) == 0  # no [backup]
         assert block.read(0x2400, 2) == 2 and block.stored_coefficients().accel.bias[0] == pytest.approx(0.0013)
         # conflicting and missing options: a clear message and a distinct exit code
         assert main(["countdown", *link, "--site", "example-range", "--lat", "10"]) == 2
