@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -20,11 +21,16 @@ HEAVY = ("numpy", "scipy", "rich", "can", "canopen", "serial")
 TARGET_S = 0.3
 
 
-def time_once(args: list[str]) -> float:
-    """Wall-clock seconds of one ``python -m sinsbench.cli ARGS`` process, start to exit."""
+def time_once(args: list[str]) -> tuple[float, float]:
+    """(wall-clock s, CPU s: user + system) of one ``python -m sinsbench.cli ARGS`` process.
+    The CPU time is what the process itself spent: on a loaded machine it grows far less than the
+    wall-clock time, which also counts the time the process waited for a core."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-m", "sinsbench.cli", *args], stdout=subprocess.DEVNULL, check=True)
-    return time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
 def baseline_once() -> float:
@@ -51,21 +57,16 @@ def main() -> None:
     p.add_argument("--runs", type=int, default=15)
     args = p.parse_args()
     print(f"load average {os.getloadavg()[0]:.2f}, {os.cpu_count()} cores, Python {sys.version.split()[0]}")
-    rows = []
     base = statistics.median(baseline_once() for _ in range(args.runs))
+    print(f"| command | wall, median of {args.runs} | CPU (user + sys), median | heavy modules imported | target |")
+    print("|---|---|---|---|---|")
     for cmd in (["--help"], ["--version"]):
-        times = sorted(time_once(cmd) for _ in range(args.runs))
-        med = statistics.median(times)
-        heavy = imported(cmd)
-        rows.append((" ".join(cmd), med, times[0], times[-1], heavy))
-    print(f"| command | median of {args.runs} | min | max | heavy modules imported | target |")
-    print("|---|---|---|---|---|---|")
-    for cmd, med, lo, hi, heavy in rows:
-        print(
-            f"| sinsbench {cmd} | {med:.3f} s | {lo:.3f} s | {hi:.3f} s | "
-            f"{', '.join(heavy) or 'none'} | < {TARGET_S} s |"
-        )
-    print(f"| python -c pass (the interpreter alone) | {base:.3f} s |  |  |  |  |")
+        runs = [time_once(cmd) for _ in range(args.runs)]
+        wall = statistics.median(r[0] for r in runs)
+        cpu = statistics.median(r[1] for r in runs)
+        heavy = ", ".join(imported(cmd)) or "none"
+        print(f"| sinsbench {' '.join(cmd)} | {wall:.3f} s | {cpu:.3f} s | {heavy} | < {TARGET_S} s |")
+    print(f"| python -c pass (the interpreter alone) | {base:.3f} s |  |  |  |")
 
 
 if __name__ == "__main__":
