@@ -300,9 +300,23 @@ def test_restore_diffs_asks_and_refuses_another_serial(tmp_path: Path, capsys: p
         lab = ROOT / "profiles" / "coefficients" / "sins-r1-lab.toml"
         assert main(["coeffs", "restore", str(lab), "--yes", *args]) == 2
         assert "names no block" in capsys.readouterr().err and block.read(0x2400, 2) == 2
+        # a set from a session record of this block (no [backup] table, the record's meta.json names it)
+        folder = tmp_path / "records" / "s1"
+        folder.mkdir(parents=True)
+        (folder / "meta.json").write_text(json.dumps({"identity": {"serial": 1}}))
+        (folder / "coefficients-before.toml").write_text(CoefficientSet.from_toml(backup.read_text()).to_toml())
+        assert main(["coeffs", "restore", str(folder / "coefficients-before.toml"), "--yes", *args]) == 0
+        assert block.read(0x2400, 2) == 3 and block.stored_coefficients().crc32() == block.read(0x2400, 3)
+        assert main(["coeffs", "restore", str(other), "--yes", "--force", *args]) == 0
+        assert block.read(0x2400, 2) == 4
+        capsys.readouterr()
         # the same set again: nothing to store
         assert main(["coeffs", "restore", str(other), "--yes", "--force", *args]) == 0
-        assert "nothing to store" in capsys.readouterr().out and block.read(0x2400, 2) == 2
+        assert "nothing to store" in capsys.readouterr().out and block.read(0x2400, 2) == 4
+        # RAM changed but not stored: the note says the diff is against RAM
+        block.accel[0] = 1.01
+        assert main(["coeffs", "restore", str(other), "--force", *args]) == 6  # no terminal: nothing stored
+        assert "is not its stored set" in capsys.readouterr().out
 
 
 def _run_on_a_terminal(argv: list[str], answer: bytes) -> tuple[int, str]:

@@ -232,6 +232,12 @@ def run(args: argparse.Namespace, out: Console) -> int:
                 f"CRC 0x{target_crc:08X}): nothing to store"
             )
             return EXIT_OK
+        if cs.crc32() != ident.coefficient_crc:
+            out.print(
+                f"[yellow]note:[/] the block's RAM (CRC 0x{cs.crc32():08X}) is not its stored set "
+                f"(CRC 0x{ident.coefficient_crc:08X}); what changes is shown against RAM",
+                soft_wrap=True,
+            )
         if rows:
             out.print(_diff_table(rows, f"storing {path} changes {len(rows)} of 51 coefficients"))
         else:
