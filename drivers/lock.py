@@ -118,11 +118,7 @@ class BlockLock:
         :class:`LinkError` when the lock folder cannot be used."""
         if fcntl is None or self._fd is not None:
             return
-        try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
-        except OSError as exc:
-            raise LinkError(f"cannot create the lock file {self.path} for {self.what}: {exc}") from None
+        fd = self._open()
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
@@ -134,6 +130,32 @@ class BlockLock:
             os.ftruncate(fd, 0)
             os.pwrite(fd, text.encode("utf-8", "replace"), 0)
         self._fd = fd
+
+    def _open(self) -> int:
+        """The lock file's descriptor. The folder and the files are made for every user (a folder
+        like /tmp: anyone may add a lock, a session of another user on the same port must see it);
+        a file another user made is opened read-only, which ``flock`` takes as well."""
+        folder = self.path.parent
+        try:
+            folder.mkdir(parents=True)
+            os.chmod(folder, 0o1777)
+        except FileExistsError:
+            pass
+        except OSError as exc:
+            raise LinkError(f"cannot create the lock folder {folder} for {self.what}: {exc}") from None
+        try:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
+        except PermissionError:
+            try:
+                return os.open(self.path, os.O_RDONLY)
+            except OSError as exc:
+                raise LinkError(f"cannot open the lock file {self.path} for {self.what}: {exc}") from None
+        except OSError as exc:
+            raise LinkError(f"cannot create the lock file {self.path} for {self.what}: {exc}") from None
+        with contextlib.suppress(OSError):
+            if os.fstat(fd).st_uid == os.getuid():
+                os.fchmod(fd, 0o666)  # not the umask's 0o644: another user must open it too
+        return fd
 
     @staticmethod
     def _holder(fd: int) -> str:

@@ -465,3 +465,22 @@ def test_canopen_log_lines_go_to_the_log_file_or_verbose_never_raw_on_stderr(tmp
     assert p.returncode == 4 and "Transfer aborted by client" in p.stderr
     p = cli("--log-file", str(tmp_path / "no" / "such" / "dir.log"), "ports")
     assert p.returncode == 3 and "--log-file" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_the_lock_folder_and_files_are_open_to_every_user(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A session of another user on the same port must be able to see (and take) the lock: the
+    folder is made like /tmp (1777) and the files 0666, whatever the umask."""
+    import stat
+
+    from drivers.lock import BlockLock, lock_dir
+
+    monkeypatch.setenv("SINSBENCH_LOCK_DIR", str(tmp_path / "locks"))
+    old = os.umask(0o022)
+    try:
+        with BlockLock("uart:/dev/ttyUSB-opcli", "UART /dev/ttyUSB-opcli") as lock:
+            assert lock.path.parent == lock_dir() == tmp_path / "locks"
+            assert stat.S_IMODE(lock.path.parent.stat().st_mode) == 0o1777
+            assert stat.S_IMODE(lock.path.stat().st_mode) == 0o666
+            assert lock.path.read_text().splitlines()[0] == str(os.getpid())
+    finally:
+        os.umask(old)
