@@ -1,0 +1,200 @@
+"""The independent SINS-R1 served over a pseudo-terminal (ICD §3).
+
+The host opens :attr:`UartBlock.port` (the pty's slave path) with pyserial. One thread reads
+requests from the master side and answers them through the transmit thread, which interleaves
+the answers with ``IMU_DATA`` frames. Unpaced (``speed=None``) the stream goes as fast as the
+reader takes it (a pty's buffer is finite, so writes wait for the host); paced, at ``speed`` ×
+real time.
+"""
+
+from __future__ import annotations
+
+import binascii
+import contextlib
+import os
+import select
+import struct
+import threading
+import time
+import tty
+from collections import deque
+
+from .block import Abort, IndependentBlock
+
+SYNC = b"\xa5\x5a"
+IMU_DATA, READ, WRITE, VALUE, RESULT = 0x01, 0x10, 0x11, 0x90, 0x91
+CHUNK = 10  # samples per write in unpaced mode
+
+
+def crc16_ccitt_false(data: bytes) -> int:
+    """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, xorout 0)."""
+    return binascii.crc_hqx(data, 0xFFFF)
+
+
+def frame(ftype: int, payload: bytes) -> bytes:
+    """One UART frame: sync, type, length, payload, CRC (little-endian) over type..payload."""
+    body = bytes([ftype, len(payload)]) + payload
+    return SYNC + body + struct.pack("<H", crc16_ccitt_false(body))
+
+
+def imu_frame(seq: int, t_us: int, dv: tuple[int, ...], dth: tuple[int, ...], status: int, temp: int) -> bytes:
+    return frame(IMU_DATA, struct.pack("<HI3i3iHhH", seq, t_us, *dv, *dth, status, temp, 0))
+
+
+class UartBlock:
+    """Serve an :class:`IndependentBlock` on a pty.
+
+    Args:
+        block: the block (built with ``link="uart"``).
+        speed: ``None`` unpaced; else samples at ``speed`` × the sample rate (1 = real time).
+        late_replies_s: every answer is sent this long after its request came.
+    """
+
+    def __init__(self, block: IndependentBlock, speed: float | None = None, late_replies_s: float = 0.0) -> None:
+        self.block = block
+        self.speed = speed
+        self.late_replies_s = late_replies_s
+        self.master, self._slave = os.openpty()
+        tty.setraw(self._slave)  # no echo, no line discipline until the host opens it
+        os.set_blocking(self.master, False)
+        self.port = os.ttyname(self._slave)
+        self._stop = threading.Event()
+        self._replies: deque[tuple[float, bytes]] = deque()
+        self._replies_lock = threading.Lock()
+        self._rx_buf = bytearray()
+        self.requests = 0
+        self.bad_requests = 0
+        self._threads = [
+            threading.Thread(target=self._rx, name="indep-uart-rx", daemon=True),
+            threading.Thread(target=self._tx, name="indep-uart-tx", daemon=True),
+        ]
+        block.on_power_cycle = self._on_power_cycle
+
+    def __enter__(self) -> UartBlock:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def start(self) -> None:
+        for t in self._threads:
+            t.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        for t in self._threads:
+            t.join(timeout=5.0)
+        for fd in (self.master, self._slave):
+            with contextlib.suppress(OSError):
+                os.close(fd)
+
+    def _on_power_cycle(self) -> None:
+        with self._replies_lock:
+            self._replies.clear()  # answers not yet sent are lost with the power
+        self._rx_buf.clear()
+
+    # --- receive ---------------------------------------------------------------------------
+    def _rx(self) -> None:
+        while not self._stop.is_set():
+            try:
+                ready, _, _ = select.select([self.master], [], [], 0.05)
+                if not ready:
+                    continue
+                data = os.read(self.master, 4096)
+            except OSError:
+                time.sleep(0.01)  # no host on the slave side yet / it closed: keep serving
+                continue
+            self._rx_buf += data
+            self._parse()
+
+    def _parse(self) -> None:
+        buf = self._rx_buf
+        while True:
+            start = buf.find(SYNC)
+            if start < 0:
+                del buf[: max(len(buf) - 1, 0)]
+                return
+            del buf[:start]
+            if len(buf) < 4:
+                return
+            n = buf[3]
+            if len(buf) < 6 + n:
+                return
+            body = bytes(buf[2 : 4 + n])
+            (crc,) = struct.unpack("<H", buf[4 + n : 6 + n])
+            if crc != crc16_ccitt_false(body):
+                self.bad_requests += 1
+                del buf[:1]  # hunt for the next sync
+                continue
+            del buf[: 6 + n]
+            self._handle(body[0], body[2:])
+
+    def _handle(self, ftype: int, payload: bytes) -> None:
+        if ftype not in (READ, WRITE) or len(payload) < 4:
+            self.bad_requests += 1
+            return
+        self.requests += 1
+        tag, index, sub = struct.unpack("<BHB", payload[:4])
+        head = payload[:4]
+        reply: bytes | None
+        if ftype == READ:
+            try:
+                value = self.block.read(index, sub)
+                reply = frame(VALUE, head + value[:32])
+            except Abort as exc:
+                reply = frame(RESULT, head + struct.pack("<I", exc.code))
+        else:
+            try:
+                reply = frame(RESULT, head + struct.pack("<I", 0)) if self.block.write(index, sub, payload[4:]) else None
+            except Abort as exc:
+                reply = frame(RESULT, head + struct.pack("<I", exc.code))
+        if reply is not None:
+            with self._replies_lock:
+                self._replies.append((time.monotonic() + self.late_replies_s, reply))
+
+    # --- transmit --------------------------------------------------------------------------
+    def _due_replies(self) -> bytes:
+        now = time.monotonic()
+        out = b""
+        with self._replies_lock:
+            while self._replies and self._replies[0][0] <= now:
+                out += self._replies.popleft()[1]
+        return out
+
+    def _write_all(self, data: bytes) -> None:
+        view = memoryview(data)
+        while view and not self._stop.is_set():
+            try:
+                _, ready, _ = select.select([], [self.master], [], 0.05)
+                if not ready:
+                    continue
+                n = os.write(self.master, view)
+            except BlockingIOError:
+                continue
+            except OSError:
+                time.sleep(0.01)
+                continue
+            view = view[n:]
+
+    def _tx(self) -> None:
+        t0 = time.monotonic()
+        sent = 0  # samples sent since t0 (paced mode)
+        while not self._stop.is_set():
+            out = self._due_replies()
+            block = self.block
+            if block.operational:
+                if self.speed is None:
+                    n = CHUNK
+                else:
+                    due = int((time.monotonic() - t0) * self.speed * block.rate_hz)
+                    n = min(max(due - sent, 0), 200)
+                    sent += n
+                if n:
+                    out += b"".join(imu_frame(*s) for s in block.produce(n))
+            else:
+                t0, sent = time.monotonic(), 0
+            if out:
+                self._write_all(out)
+            elif self.speed is not None or not block.operational:
+                time.sleep(0.002)
