@@ -11,9 +11,11 @@ from __future__ import annotations
 
 import binascii
 import contextlib
+import fcntl
 import os
 import select
 import struct
+import termios
 import threading
 import time
 import tty
@@ -24,6 +26,7 @@ from .block import Abort, IndependentBlock
 SYNC = b"\xa5\x5a"
 IMU_DATA, READ, WRITE, VALUE, RESULT = 0x01, 0x10, 0x11, 0x90, 0x91
 CHUNK = 10  # samples per write in unpaced mode
+MAX_UNREAD = 2048  # unpaced: bytes the host may leave unread before the block waits (~50 frames)
 
 
 def crc16_ccitt_false(data: bytes) -> int:
@@ -46,7 +49,9 @@ class UartBlock:
 
     Args:
         block: the block (built with ``link="uart"``).
-        speed: ``None`` unpaced; else samples at ``speed`` × the sample rate (1 = real time).
+        speed: ``None`` unpaced (the block keeps at most ``MAX_UNREAD`` bytes unread by the host,
+            so an answer is never queued behind more than a real line would hold); else samples
+            at ``speed`` × the sample rate (1 = real time).
         late_replies_s: every answer is sent this long after its request came.
     """
 
@@ -177,6 +182,13 @@ class UartBlock:
                 continue
             view = view[n:]
 
+    def _unread(self) -> int:
+        """Bytes written to the line that the host has not read yet."""
+        try:
+            return struct.unpack("i", fcntl.ioctl(self._slave, termios.FIONREAD, b"\0\0\0\0"))[0]
+        except OSError:
+            return 0
+
     def _tx(self) -> None:
         t0 = time.monotonic()
         sent = 0  # samples sent since t0 (paced mode)
@@ -185,7 +197,7 @@ class UartBlock:
             block = self.block
             if block.operational:
                 if self.speed is None:
-                    n = CHUNK
+                    n = CHUNK if self._unread() < MAX_UNREAD else 0
                 else:
                     due = int((time.monotonic() - t0) * self.speed * block.rate_hz)
                     n = min(max(due - sent, 0), 200)
@@ -196,5 +208,5 @@ class UartBlock:
                 t0, sent = time.monotonic(), 0
             if out:
                 self._write_all(out)
-            elif self.speed is not None or not block.operational:
-                time.sleep(0.002)
+            else:
+                time.sleep(0.001)

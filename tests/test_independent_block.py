@@ -1,0 +1,302 @@
+"""sinsbench against a SINS-R1 written by someone else from the ICD alone (tests/independent_block).
+
+Every test runs a real ``sinsbench countdown`` as a user would — over a pseudo-terminal opened
+with pyserial, or a python-can virtual bus through the canopen stack — and then looks at what the
+block itself holds in 0x2300, against the drift the block injected (the session should find
+``-drift``). Tests that fail on today's main because of an issue-9 finding are strict xfails that
+name the finding; the lead removes the markers once the fixes are merged.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+import uuid
+import zlib
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from drivers.base import BlockLink
+from drivers.canopen_link import CanopenLink
+from drivers.uart import UartLink
+from sinsbench.cli import main
+from sinsbench.protocol.abort import ParameterError
+from tests.independent_block import DEG_PER_H, MG, SHIPPED_PRODUCT, SHIPPED_VENDOR, BlockSpec, make_block
+from tests.independent_block.block import IndependentBlock
+from tests.independent_block.canopen_block import CanopenBlock
+from tests.independent_block.uart_block import UartBlock
+
+ALIGN_S, STAGES, STAGE_S, MARK_S = 20.0, 1, 30.0, 6.0
+STILL_S = ALIGN_S + STAGES * STAGE_S  # the still data a batch fit uses, s
+SHORT = ["--align-seconds", "20", "--stages", "1", "--stage-seconds", "30", "--mark-seconds", "6"]
+LINKS = ["uart", "can"]
+
+EARLIER = ([0.0, 0.0, -1.0 * MG], [-2.0 * DEG_PER_H, 3.0 * DEG_PER_H, 1.5 * DEG_PER_H], 1_797_100_000)
+
+XFAIL_IDENTITY = pytest.mark.xfail(strict=True, reason="issue 9 finding 8: identity by the ICD's fixed fields")
+XFAIL_TILT = pytest.mark.xfail(strict=True, reason="issue 9 finding 0: vertical correction written along up")
+XFAIL_UNVERIFIED = pytest.mark.xfail(strict=True, reason="issue 9 finding 3: unverified rollback ends apply=0, exit 9")
+XFAIL_HEARTBEAT = pytest.mark.xfail(strict=True, reason="issue 9 finding 4: heartbeat lost mid-countdown is a NO-GO")
+XFAIL_RESTART = pytest.mark.xfail(strict=True, reason="issue 9 finding 2: nothing estimated before a restart is written")
+
+
+def shipped(**kw: object) -> BlockSpec:
+    """A block whose 0x1018 vendor id / product code are the ones the shipped profile pins."""
+    return BlockSpec(vendor_id=SHIPPED_VENDOR, product_code=SHIPPED_PRODUCT, **kw)  # type: ignore[arg-type]
+
+
+@contextmanager
+def served(link: str, block: IndependentBlock, **link_knobs: object) -> Iterator[list[str]]:
+    """Serve ``block`` on ``link``; yields the ``countdown`` link options that reach it."""
+    if link == "uart":
+        with UartBlock(block, **link_knobs) as ub:  # type: ignore[arg-type]
+            yield ["--link", "uart", "--port", ub.port]
+    else:
+        channel = f"indep-{uuid.uuid4().hex}"
+        with CanopenBlock(block, channel, **link_knobs) as cb:  # type: ignore[arg-type]
+            yield ["--link", "canopen", "--interface", "virtual", "--channel", channel]
+
+
+def countdown(
+    capsys: pytest.CaptureFixture[str],
+    tmp_path: Path,
+    link: str,
+    spec: BlockSpec,
+    block_knobs: dict[str, object] | None = None,
+    link_knobs: dict[str, object] | None = None,
+    session: list[str] = SHORT,
+) -> tuple[int, dict, IndependentBlock]:
+    """One ``sinsbench countdown --yes --json`` against a fresh block: (exit code, result, block)."""
+    block = make_block(spec, link, **(block_knobs or {}))
+    capsys.readouterr()
+    with served(link, block, **(link_knobs or {})) as link_args:
+        rc = main(
+            [
+                "countdown",
+                *link_args,
+                *spec.site_args(),
+                *session,
+                "--yes",
+                "--json",
+                "--record",
+                str(tmp_path / f"record-{link}"),
+            ]
+        )
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("{")]
+    result = json.loads(lines[-1]) if lines else {}
+    if lines and "status" not in result:
+        result = {}
+    return rc, result, block
+
+
+def assert_block_holds_the_truth(block: IndependentBlock, spec: BlockSpec, result: dict) -> None:
+    """The block applies (apply = 1) the vertical accelerometer correction along up and the three
+    gyro corrections, each within 4σ of -drift; σ is the session's, floored at the Cramér–Rao
+    bound N/√T of the injected noise, and the session's own σ must not exceed 3 × that bound."""
+    f_b, g_b, _stamp, apply = block.corrections()
+    assert apply == 1
+    up = spec.up_b
+    sf_bound = spec.vrw / np.sqrt(STILL_S)
+    sg_bound = spec.arw / np.sqrt(STILL_S)
+    cov = np.array(result["corrections"]["covariance_si"])
+    s_up = float(np.sqrt(up @ cov[:3, :3] @ up))
+    assert s_up < 3 * sf_bound
+    tol_f = 4 * max(s_up, sf_bound)
+    want_f = up * float(up @ -spec.drift_f_b)
+    assert np.all(np.abs(f_b - want_f) < tol_f + 1e-6), (f_b, want_f, tol_f)
+    sg = np.array(result["corrections"]["g_b"]["sigma_rad_s"])
+    assert np.all(sg < 3 * sg_bound)
+    tol_g = 4 * np.maximum(sg, sg_bound)
+    assert np.all(np.abs(g_b - -spec.drift_g_b) < tol_g), (g_b / DEG_PER_H, -spec.drift_g_b / DEG_PER_H)
+
+
+# --- the block is right: plain sessions that pass on main -----------------------------------
+@pytest.mark.parametrize("link", LINKS)
+def test_a_level_block_of_the_shipped_make_is_written_with_the_truth(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
+) -> None:
+    spec = shipped()
+    rc, result, block = countdown(capsys, tmp_path, link, spec)
+    assert rc == 0 and result["status"] == "written"
+    assert result["written"]["verified"] and result["written"]["block_holds_set"] == "new"
+    assert result["link"]["lost"] == 0
+    if link == "can":
+        assert result["link"]["heartbeat_lost"] == 0
+    assert_block_holds_the_truth(block, spec, result)
+
+
+@pytest.mark.parametrize("link", LINKS)
+def test_late_replies_within_the_reply_window_still_work(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
+) -> None:
+    spec = shipped(seed=11)
+    late = 0.02 if link == "uart" else 0.04  # UART window 50 ms, SDO 300 ms
+    rc, result, block = countdown(capsys, tmp_path, link, spec, link_knobs={"late_replies_s": late})
+    assert rc == 0 and result["status"] == "written"
+    assert_block_holds_the_truth(block, spec, result)
+
+
+def test_replies_later_than_the_uart_window_write_nothing(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    spec = shipped(seed=12)
+    rc, result, block = countdown(capsys, tmp_path, "uart", spec, link_knobs={"late_replies_s": 0.08})
+    assert rc == 4
+    assert block.corrections()[3] == 0
+    assert not any(index == 0x2300 for index, _, _ in block.write_log)
+
+
+# --- desired behaviour (issue 9) -------------------------------------------------------------
+@XFAIL_IDENTITY
+@pytest.mark.parametrize("link", LINKS)
+def test_a_level_block_of_another_make_is_written_with_the_truth(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
+) -> None:
+    spec = BlockSpec(seed=21)  # vendor 0x000004D2, product 0x00000101: ICD-conforming, not pinned
+    rc, result, block = countdown(capsys, tmp_path, link, spec)
+    assert rc == 0 and result["status"] == "written"
+    assert_block_holds_the_truth(block, spec, result)
+
+
+@pytest.mark.parametrize("link", LINKS)
+def test_a_block_with_an_earlier_applied_set_gets_the_new_one(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
+) -> None:
+    spec = shipped(seed=31)
+    rc, result, block = countdown(capsys, tmp_path, link, spec, block_knobs={"earlier_set": EARLIER})
+    assert rc == 0 and result["status"] == "written"
+    assert result["written"]["block_holds_set"] == "new"
+    assert_block_holds_the_truth(block, spec, result)
+
+
+@XFAIL_IDENTITY
+@pytest.mark.parametrize("link", LINKS)
+def test_a_block_of_another_make_with_an_earlier_applied_set_gets_the_new_one(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
+) -> None:
+    spec = BlockSpec(seed=32)
+    rc, result, block = countdown(capsys, tmp_path, link, spec, block_knobs={"earlier_set": EARLIER})
+    assert rc == 0 and result["status"] == "written"
+    assert_block_holds_the_truth(block, spec, result)
+
+
+@XFAIL_TILT
+@pytest.mark.parametrize(
+    ("link", "roll_deg", "pitch_deg"),
+    [("uart", 12.0, 0.0), ("can", 12.0, 0.0), ("uart", 0.0, 40.0), ("can", 0.0, 40.0)],
+)
+def test_a_tilted_block_gets_its_vertical_correction_along_up(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str, roll_deg: float, pitch_deg: float
+) -> None:
+    spec = shipped(roll_deg=roll_deg, pitch_deg=pitch_deg, seed=41)
+    rc, result, block = countdown(capsys, tmp_path, link, spec)
+    assert rc == 0 and result["status"] == "written"
+    assert_block_holds_the_truth(block, spec, result)
+
+
+@XFAIL_UNVERIFIED
+@pytest.mark.parametrize("link", LINKS)
+def test_a_block_that_stores_another_value_than_written_ends_applying_nothing(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
+) -> None:
+    spec = shipped(seed=51)
+    rc, result, block = countdown(
+        capsys, tmp_path, link, spec, block_knobs={"earlier_set": EARLIER, "lie_on_sub": (0x2300, 4)}
+    )
+    assert block.corrections()[3] == 0  # the block applies nothing
+    assert rc == 9 and result["status"] == "unverified"
+    assert result["written"]["block_holds_set"] == "none"
+
+
+@XFAIL_HEARTBEAT
+def test_a_heartbeat_that_stops_mid_countdown_is_not_written(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    # Paced at 4 × real time, so the 9 s of block time left after the stop last >= 2.25 s of wall
+    # time (7 × the 0.3 s the host waits for a heartbeat) however loaded the machine is.
+    session = ["--align-seconds", "10", "--stages", "1", "--stage-seconds", "12", "--mark-seconds", "3"]
+    spec = shipped(seed=61)
+    rc, result, block = countdown(
+        capsys,
+        tmp_path,
+        "can",
+        spec,
+        link_knobs={"speed": 4.0, "heartbeat_stops_at_s": 18.0},
+        session=session,
+    )
+    assert block.corrections()[3] == 0
+    assert not any(index == 0x2300 for index, _, _ in block.write_log)
+    assert rc != 0 and result["status"] != "written"
+    assert result["link"]["heartbeat_lost"] >= 1
+
+
+@XFAIL_RESTART
+@pytest.mark.parametrize("link", LINKS)
+def test_a_power_cut_during_the_write_back_leaves_nothing_from_before_it_applied(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
+) -> None:
+    # The block already applies an earlier set and loses power at the 4th write to 0x2300; it
+    # comes back with 0x2300 zeroed and a new turn-on bias: neither the earlier set nor the
+    # session's estimate (both from before the restart) may be applied afterwards.
+    spec = shipped(seed=71)
+    knobs = {
+        "earlier_set": EARLIER,
+        "power_cut_after_writes": 4,
+        "restart_bias_g": np.array([1.0, -1.0, 0.5]) * DEG_PER_H,
+    }
+    rc, result, block = countdown(capsys, tmp_path, link, spec, block_knobs=knobs)
+    assert block.power_cycles == 1
+    assert block.corrections()[3] == 0
+    assert rc != 0 and result["status"] != "written"
+
+
+# --- the block itself answers as the ICD says (through sinsbench's own drivers) --------------
+@contextmanager
+def driver_link(link: str, block: IndependentBlock) -> Iterator[BlockLink]:
+    with served(link, block) as args:
+        lnk: BlockLink = UartLink(args[3]) if link == "uart" else CanopenLink(interface="virtual", channel=args[5])
+        with lnk:
+            yield lnk
+
+
+@pytest.mark.parametrize("link", LINKS)
+def test_the_independent_block_answers_as_the_icd_says(link: str) -> None:
+    spec = BlockSpec(serial=777)
+    block = make_block(spec, link, power_on_count=9)
+    with driver_link(link, block) as lnk:
+        ident = lnk.identity()
+        assert ident.name == "SINS-R1"  # 7 bytes: a segmented SDO upload on CAN
+        assert (ident.vendor_id, ident.product_code, ident.serial) == (0x4D2, 0x101, 777)
+        assert (ident.rate_hz, ident.power_on_count) == (200, 9)
+        assert ident.dv_lsb == pytest.approx(1e-6) and ident.dth_lsb == pytest.approx(1e-9)
+        coeffs = [lnk.read(0x2100, s) for s in range(1, 22)] + [lnk.read(0x2200, s) for s in range(1, 31)]
+        assert ident.coefficient_crc == zlib.crc32(b"".join(struct.pack("<f", v) for v in coeffs))
+        assert coeffs[6:9] == pytest.approx(list(spec.b_lab)) and coeffs[0] == 1.0
+
+        def code(fn, *a) -> int:
+            with pytest.raises(ParameterError) as info:
+                fn(*a)
+            return info.value.code
+
+        lnk.start_stream()
+        assert len(lnk.read_samples(timeout=10.0)) > 0
+        assert code(lnk.write, 0x1018, 1, 5) == 0x06010002
+        assert code(lnk.write, 0x2300, 1, 0.1) == 0x06090030
+        assert code(lnk.write, 0x2300, 4, float("nan")) == 0x06090030
+        assert code(lnk.write_raw, 0x2300, 8, b"\x01\x00") == 0x06070010
+        assert code(lnk.write, 0x2100, 7, 0.01) == 0x08000022
+        lnk.write(0x2300, 4, 1e-5)  # any state
+        lnk.stop_stream()
+        assert code(lnk.write, 0x1010, 1, 1) == 0x08000020
+        assert code(lnk.write, 0x2200, 22, 2e-4) == 0x06090030
+        lnk.write(0x2100, 7, 0.01)
+        lnk.store()
+        after = lnk.identity()
+        assert after.coefficient_revision == ident.coefficient_revision + 1
+        coeffs[6] = float(np.float32(0.01))
+        assert after.coefficient_crc == zlib.crc32(b"".join(struct.pack("<f", v) for v in coeffs))
+        lnk.write(0x2100, 8, 0.02)  # not stored: lost at power-down
+        block.power_cycle()
+        assert lnk.read(0x2400, 4) == 10
+        assert lnk.read(0x2300, 4) == 0.0 and lnk.read(0x2300, 8) == 0
+        assert lnk.read(0x2100, 7) == pytest.approx(0.01) and lnk.read(0x2100, 8) == pytest.approx(spec.b_lab[1])
