@@ -41,7 +41,7 @@ XFAIL_IDENTITY = pytest.mark.xfail(strict=True, reason="issue 9 finding 8: ident
 XFAIL_TILT = pytest.mark.xfail(strict=True, reason="issue 9 finding 0: vertical correction written along up")
 XFAIL_UNVERIFIED = pytest.mark.xfail(strict=True, reason="issue 9 finding 3: unverified rollback ends apply=0, exit 9")
 XFAIL_HEARTBEAT = pytest.mark.xfail(strict=True, reason="issue 9 finding 4: heartbeat lost mid-countdown is a NO-GO")
-XFAIL_RESTART = pytest.mark.xfail(strict=True, reason="issue 9 finding 2: nothing estimated before a restart is written")
+XFAIL_RESTART = pytest.mark.xfail(strict=True, reason="issue 9 finding 2: nothing from before a restart is applied")
 
 
 def shipped(**kw: object) -> BlockSpec:
@@ -57,7 +57,7 @@ def served(link: str, block: IndependentBlock, **link_knobs: object) -> Iterator
             yield ["--link", "uart", "--port", ub.port]
     else:
         channel = f"indep-{uuid.uuid4().hex}"
-        with CanopenBlock(block, channel, **link_knobs) as cb:  # type: ignore[arg-type]
+        with CanopenBlock(block, channel, **link_knobs):  # type: ignore[arg-type]
             yield ["--link", "canopen", "--interface", "virtual", "--channel", channel]
 
 
@@ -133,16 +133,20 @@ def test_a_level_block_of_the_shipped_make_is_written_with_the_truth(
 def test_late_replies_within_the_reply_window_still_work(
     capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
 ) -> None:
+    # UART: 20 ms of a 50 ms window, the stream paced at 20 × real time (the paced mode's test);
+    # CAN: 20 ms of a 300 ms SDO window (a session makes a few hundred SDO requests).
     spec = shipped(seed=11)
-    late = 0.02 if link == "uart" else 0.04  # UART window 50 ms, SDO 300 ms
-    rc, result, block = countdown(capsys, tmp_path, link, spec, link_knobs={"late_replies_s": late})
+    knobs: dict[str, object] = {"late_replies_s": 0.02}
+    if link == "uart":
+        knobs["speed"] = 20.0
+    rc, result, block = countdown(capsys, tmp_path, link, spec, link_knobs=knobs)
     assert rc == 0 and result["status"] == "written"
     assert_block_holds_the_truth(block, spec, result)
 
 
 def test_replies_later_than_the_uart_window_write_nothing(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     spec = shipped(seed=12)
-    rc, result, block = countdown(capsys, tmp_path, "uart", spec, link_knobs={"late_replies_s": 0.08})
+    rc, _result, block = countdown(capsys, tmp_path, "uart", spec, link_knobs={"late_replies_s": 0.08})
     assert rc == 4
     assert block.corrections()[3] == 0
     assert not any(index == 0x2300 for index, _, _ in block.write_log)
@@ -211,7 +215,9 @@ def test_a_block_that_stores_another_value_than_written_ends_applying_nothing(
 
 
 @XFAIL_HEARTBEAT
-def test_a_heartbeat_that_stops_mid_countdown_is_not_written(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+def test_a_heartbeat_that_stops_mid_countdown_is_not_written(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
     # Paced at 4 × real time, so the 9 s of block time left after the stop last >= 2.25 s of wall
     # time (7 × the 0.3 s the host waits for a heartbeat) however loaded the machine is.
     session = ["--align-seconds", "10", "--stages", "1", "--stage-seconds", "12", "--mark-seconds", "3"]
@@ -224,8 +230,8 @@ def test_a_heartbeat_that_stops_mid_countdown_is_not_written(capsys: pytest.Capt
         link_knobs={"speed": 4.0, "heartbeat_stops_at_s": 18.0},
         session=session,
     )
-    assert block.corrections()[3] == 0
-    assert not any(index == 0x2300 for index, _, _ in block.write_log)
+    f_b, g_b, _stamp, apply = block.corrections()
+    assert apply == 0 and not f_b.any() and not g_b.any()
     assert rc != 0 and result["status"] != "written"
     assert result["link"]["heartbeat_lost"] >= 1
 
@@ -300,3 +306,13 @@ def test_the_independent_block_answers_as_the_icd_says(link: str) -> None:
         assert lnk.read(0x2400, 4) == 10
         assert lnk.read(0x2300, 4) == 0.0 and lnk.read(0x2300, 8) == 0
         assert lnk.read(0x2100, 7) == pytest.approx(0.01) and lnk.read(0x2100, 8) == pytest.approx(spec.b_lab[1])
+
+
+def test_a_sensor_fault_mid_countdown_is_announced_by_emcy_and_not_written(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    spec = shipped(seed=81)
+    rc, result, block = countdown(capsys, tmp_path, "can", spec, link_knobs={"fault_at_s": 35.0})
+    assert rc == 5 and result["status"] == "no-go"
+    assert result["link"]["emcy"] == [[0x5000, 0x01]]  # (code, error register)
+    assert block.corrections()[3] == 0

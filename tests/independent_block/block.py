@@ -46,7 +46,7 @@ RATES_HZ = (100, 200, 400, 1000)
 _FMT = {"u8": "<B", "u16": "<H", "u32": "<I", "i16": "<h", "i32": "<i", "f32": "<f"}
 
 
-class Abort(Exception):
+class Abort(Exception):  # noqa: N818 - the ICD's word for a refusal
     """The block refuses an access with an ICD abort code."""
 
     def __init__(self, code: int) -> None:
@@ -274,7 +274,9 @@ class IndependentBlock:
         e[(0x2000, 2)] = const("f32", DV_LSB)
         e[(0x2000, 3)] = const("f32", DTH_LSB)
         if self.link == "uart":
-            e[(0x2001, 0)] = Entry("u8", "rw", lambda: int(self.operational), self._set_streaming, lambda v: v in (0, 1))
+            e[(0x2001, 0)] = Entry(
+                "u8", "rw", lambda: int(self.operational), self._set_streaming, lambda v: v in (0, 1)
+            )
         e[(0x2010, 0)] = const("u8", 9)
         for sub in range(1, 10):
             kind = "i32" if sub <= 6 else ("u16" if sub <= 8 else "u32")
@@ -304,7 +306,9 @@ class IndependentBlock:
                 check=lambda v, lim=lim: math.isfinite(v) and abs(v) <= lim,
             )
         e[(0x2300, 7)] = Entry("u32", "rw", lambda: self.stamp, lambda v: setattr(self, "stamp", int(v)))
-        e[(0x2300, 8)] = Entry("u8", "rw", lambda: self.apply, lambda v: setattr(self, "apply", int(v)), lambda v: v in (0, 1))
+        e[(0x2300, 8)] = Entry(
+            "u8", "rw", lambda: self.apply, lambda v: setattr(self, "apply", int(v)), lambda v: v in (0, 1)
+        )
         e[(0x2400, 0)] = const("u8", 4)
         e[(0x2400, 1)] = Entry("u32", "ro", lambda: self.lab_date)
         e[(0x2400, 2)] = Entry("u16", "ro", lambda: self.coefficient_revision)

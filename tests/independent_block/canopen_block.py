@@ -98,7 +98,8 @@ class CanopenBlock:
             e[(0x1800 + k, 2)] = Entry("u8", "ro", lambda: 0xFE)
             e[(0x1800 + k, 3)] = Entry("u16", "ro", lambda: 0)
             e[(0x1800 + k, 5)] = Entry("u16", "ro", lambda: 0)
-            e[(0x1A00 + k, 0)] = Entry("u8", "ro", lambda n=len(_MAPPING[k]): n)
+            count = len(_MAPPING[k])
+            e[(0x1A00 + k, 0)] = Entry("u8", "ro", lambda n=count: n)
             for i, m in enumerate(_MAPPING[k], start=1):
                 e[(0x1A00 + k, i)] = Entry("u32", "ro", lambda m=m: m)
         self.block.error_register = lambda: 0x01 if self._fault_announced else 0x00  # type: ignore[method-assign]

@@ -140,7 +140,7 @@ class UartBlock:
             self.bad_requests += 1
             return
         self.requests += 1
-        tag, index, sub = struct.unpack("<BHB", payload[:4])
+        _tag, index, sub = struct.unpack("<BHB", payload[:4])
         head = payload[:4]
         reply: bytes | None
         if ftype == READ:
@@ -151,7 +151,8 @@ class UartBlock:
                 reply = frame(RESULT, head + struct.pack("<I", exc.code))
         else:
             try:
-                reply = frame(RESULT, head + struct.pack("<I", 0)) if self.block.write(index, sub, payload[4:]) else None
+                landed = self.block.write(index, sub, payload[4:])  # False: power lost, no answer
+                reply = frame(RESULT, head + struct.pack("<I", 0)) if landed else None
             except Abort as exc:
                 reply = frame(RESULT, head + struct.pack("<I", exc.code))
         if reply is not None:
