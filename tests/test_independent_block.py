@@ -316,3 +316,50 @@ def test_a_sensor_fault_mid_countdown_is_announced_by_emcy_and_not_written(
     assert rc == 5 and result["status"] == "no-go"
     assert result["link"]["emcy"] == [[0x5000, 0x01]]  # (code, error register)
     assert block.corrections()[3] == 0
+
+
+@pytest.mark.parametrize("link", LINKS)
+def test_the_independent_block_changes_rate_in_pre_operational_only(link: str) -> None:
+    spec = shipped(yaw_deg=0.0)
+    block = make_block(spec, link)
+    with driver_link(link, block) as lnk:
+        lnk.start_stream()
+        with pytest.raises(ParameterError) as info:
+            lnk.write(0x2000, 1, 400)
+        assert info.value.code == 0x08000022
+        lnk.stop_stream()
+        with pytest.raises(ParameterError) as info:
+            lnk.write(0x2000, 1, 300)
+        assert info.value.code == 0x06090030
+        lnk.write(0x2000, 1, 400)
+        lnk.start_stream()
+        got = []
+        while sum(len(b) for b in got) < 2000:
+            batch = lnk.read_samples(timeout=10.0)
+            assert len(batch) > 0
+            got.append(batch)
+        lnk.stop_stream()
+    # On UART the samples sent at 200 Hz before the stop may still come first: look at the last 1600.
+    seq = np.concatenate([b.seq for b in got]).astype(np.int64)[-1600:]
+    t_us = np.concatenate([b.time_us for b in got]).astype(np.int64)[-1600:]
+    dv = np.concatenate([b.dv for b in got]).astype(np.int64)[-1600:]
+    assert np.all(np.diff(seq) == 1) and np.all(np.diff(t_us) == 2500)
+    # Level, X north: body Z reads -g; over 4 s of 2.5 ms samples the mean specific force is
+    # within 5σ of the truth (σ = 3e-5 m/s/√s / √4 s = 1.5e-5 m/s²).
+    f_z = dv[:, 2].sum() * 1e-6 / (len(dv) * 2.5e-3)
+    want = block.physics.f_b[2] + spec.drift_f_b[2] - spec.b_lab[2]
+    assert f_z == pytest.approx(want, abs=1e-4)
+
+
+def test_quantization_carries_the_remainder() -> None:
+    spec = shipped(vrw=0.0, arw=0.0)
+    phys = make_block(spec, "uart").physics
+    dv, dth = phys.next(1000, 1 / 1000)
+    dv2, dth2 = phys.next(1234, 1 / 1000)
+    total_dv = np.vstack([dv, dv2]).sum(axis=0) * 1e-6
+    total_dth = np.vstack([dth, dth2]).sum(axis=0) * 1e-9
+    t = 2.234
+    exact_f = (phys.f_b + spec.drift_f_b - spec.b_lab) * t
+    exact_w = (phys.w_ib_b + spec.drift_g_b - spec.bg_lab) * t
+    assert np.all(np.abs(total_dv - exact_f) <= 1e-6) and np.all(np.abs(total_dth - exact_w) <= 1e-9)
+    assert len(np.unique(dv[:, 2])) == 2  # a non-integer count per sample: two neighbouring values

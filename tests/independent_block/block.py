@@ -201,6 +201,7 @@ class IndependentBlock:
         self.rate_hz = 200
         self.operational = self.link == "uart"  # UART streams from power-up; CAN boots pre-operational
         self.seq_total = 0
+        self.time_us = 0.0  # block time since power-up, µs
         self.last = (0, 0, 0, 0, 0, 0, 0, 0, 0)
         self.physics.reset_carry()
         self.heartbeat_ms = 100
@@ -222,8 +223,8 @@ class IndependentBlock:
 
     @property
     def block_time_s(self) -> float:
-        """Seconds of samples since power-up."""
-        return self.seq_total / self.rate_hz
+        """Seconds of samples since power-up (block time)."""
+        return self.time_us * 1e-6
 
     def status_word(self) -> int:
         return (0x40 if self.apply == 1 else 0) | self.fault_bits
@@ -236,8 +237,9 @@ class IndependentBlock:
             out = []
             for k in range(n):
                 seq = self.seq_total & 0xFFFF
-                t_us = round(self.seq_total * 1e6 / self.rate_hz) & 0xFFFFFFFF
+                t_us = round(self.time_us) & 0xFFFFFFFF
                 self.seq_total += 1
+                self.time_us += 1e6 / self.rate_hz
                 a = tuple(int(x) for x in dv[k])
                 w = tuple(int(x) for x in dth[k])
                 out.append((seq, t_us, a, w, status, self.temperature))

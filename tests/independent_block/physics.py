@@ -36,6 +36,8 @@ E2_WGS84 = 0.00669437999013
 DV_LSB = 1e-6  # m/s per count (ICD §1)
 DTH_LSB = 1e-9  # rad per count
 
+NOISE_BLOCK = 4096  # samples of noise drawn at a time
+
 NED_TO_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 
 
@@ -110,6 +112,7 @@ class StillBlockPhysics:
         self.rng = rng
         self.turn_on_f = np.zeros(3)  # extra raw bias after a restart (new turn-on bias), m/s²
         self.turn_on_g = np.zeros(3)  # rad/s
+        self._noise = np.zeros((0, 6))  # unit normal draws not used yet (drawn in fixed blocks)
         self.reset_carry()
 
     def reset_carry(self) -> None:
@@ -125,12 +128,21 @@ class StillBlockPhysics:
         counts = np.diff(np.vstack([np.zeros((1, 3)), emitted]), axis=0)
         return counts.astype(np.int64), total[-1] - emitted[-1]
 
+    def _unit_noise(self, n: int) -> NDArray[np.float64]:
+        """The next ``n`` rows of unit normal draws (6 per sample). Drawn in fixed blocks, so
+        sample k gets the same noise whatever the batch sizes the link asks for."""
+        while len(self._noise) < n:
+            self._noise = np.vstack([self._noise, self.rng.standard_normal((NOISE_BLOCK, 6))])
+        out, self._noise = self._noise[:n], self._noise[n:]
+        return out
+
     def next(self, n: int, dt: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
         """The next ``n`` samples of length ``dt`` s: (dv counts (n, 3), dth counts (n, 3))."""
         raw_f = self.f_b + self.drift_f_b - self.b_lab + self.turn_on_f
         raw_w = self.w_ib_b + self.drift_g_b - self.bg_lab + self.turn_on_g
-        dv = raw_f * dt + self.vrw * np.sqrt(dt) * self.rng.standard_normal((n, 3))
-        dth = raw_w * dt + self.arw * np.sqrt(dt) * self.rng.standard_normal((n, 3))
+        z = self._unit_noise(n)
+        dv = raw_f * dt + self.vrw * np.sqrt(dt) * z[:, :3]
+        dth = raw_w * dt + self.arw * np.sqrt(dt) * z[:, 3:]
         c_dv, self._carry_dv = self._quantize(dv / DV_LSB, self._carry_dv)
         c_dth, self._carry_dth = self._quantize(dth / DTH_LSB, self._carry_dth)
         return c_dv, c_dth
