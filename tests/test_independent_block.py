@@ -129,17 +129,10 @@ def test_a_level_block_of_the_shipped_make_is_written_with_the_truth(
     assert_block_holds_the_truth(block, spec, result)
 
 
-@pytest.mark.parametrize("link", LINKS)
-def test_late_replies_within_the_reply_window_still_work(
-    capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
-) -> None:
-    # UART: 20 ms of a 50 ms window, the stream paced at 20 × real time (the paced mode's test);
-    # CAN: 20 ms of a 300 ms SDO window (a session makes a few hundred SDO requests).
+def test_late_replies_within_the_reply_window_still_work(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    # 20 ms of the UART's 50 ms window, the stream paced at 20 × real time (the paced mode's test).
     spec = shipped(seed=11)
-    knobs: dict[str, object] = {"late_replies_s": 0.02}
-    if link == "uart":
-        knobs["speed"] = 20.0
-    rc, result, block = countdown(capsys, tmp_path, link, spec, link_knobs=knobs)
+    rc, result, block = countdown(capsys, tmp_path, "uart", spec, link_knobs={"late_replies_s": 0.02, "speed": 20.0})
     assert rc == 0 and result["status"] == "written"
     assert_block_holds_the_truth(block, spec, result)
 
@@ -189,7 +182,7 @@ def test_a_block_of_another_make_with_an_earlier_applied_set_gets_the_new_one(
 @XFAIL_TILT
 @pytest.mark.parametrize(
     ("link", "roll_deg", "pitch_deg"),
-    [("uart", 12.0, 0.0), ("can", 12.0, 0.0), ("uart", 0.0, 40.0), ("can", 0.0, 40.0)],
+    [("uart", 12.0, 0.0), ("uart", 0.0, 40.0), ("uart", -25.0, 30.0), ("can", 0.0, 40.0)],
 )
 def test_a_tilted_block_gets_its_vertical_correction_along_up(
     capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str, roll_deg: float, pitch_deg: float

@@ -173,6 +173,7 @@ class IndependentBlock:
         self.power_cut_after_writes = power_cut_after_writes
         self.power_cut_index = power_cut_index
         self.counted_writes = 0
+        self._cut_pending = False  # the write being applied is the one the power is lost after
         self.power_cycles = 0
         self.restart_bias_f = np.zeros(3) if restart_bias_f is None else np.asarray(restart_bias_f, float)
         self.restart_bias_g = np.zeros(3) if restart_bias_g is None else np.asarray(restart_bias_g, float)
@@ -205,6 +206,11 @@ class IndependentBlock:
         self.last = (0, 0, 0, 0, 0, 0, 0, 0, 0)
         self.physics.reset_carry()
         self.heartbeat_ms = 100
+
+    def reset_application(self) -> None:
+        """NMT reset node: volatile state back to its power-up values (no power lost)."""
+        with self.lock:
+            self._power_up()
 
     def power_cycle(self) -> None:
         """Power lost and back: volatile state gone, power-on counter + 1, a new turn-on bias."""
@@ -361,8 +367,6 @@ class IndependentBlock:
         with self.lock:
             entry = self.lookup(index, sub)
             return entry.encode(entry.get())
-
-    _cut_pending = False
 
     def write(self, index: int, sub: int, data: bytes) -> bool:
         """Apply a write (raises :class:`Abort`); returns False when the block lost power right

@@ -22,6 +22,7 @@ import can
 from .block import Abort, Entry, IndependentBlock
 
 NMT_PRE, NMT_OP, NMT_STOPPED, NMT_BOOT = 0x7F, 0x05, 0x04, 0x00
+NMT_OFF = -1  # no power: nothing sent, nothing heard
 SDO_TOGGLE = 0x05030000
 SDO_BAD_COMMAND = 0x05040001
 SDO_GENERAL = 0x08000000
@@ -136,7 +137,7 @@ class CanopenBlock:
         self._send(0x700 + self.node_id, b"\x00")
 
     def _on_power_cycle(self) -> None:
-        self.state = NMT_STOPPED + 0x100  # off: nothing sent, nothing heard
+        self.state = NMT_OFF
         self.block.operational = False
         time.sleep(self.power_off_s)
         self._fault_announced = False
@@ -153,7 +154,7 @@ class CanopenBlock:
                 continue
             if msg.arbitration_id == 0x000 and len(msg.data) >= 2:
                 self._nmt(msg.data[0], msg.data[1])
-            elif msg.arbitration_id == 0x600 + self.node_id and len(msg.data) == 8 and self.state != NMT_STOPPED:
+            elif msg.arbitration_id == 0x600 + self.node_id and len(msg.data) == 8 and self.state in (NMT_PRE, NMT_OP):
                 reply = self._sdo_request(bytes(msg.data))
                 if reply is not None:
                     if self.late_replies_s:
@@ -171,7 +172,7 @@ class CanopenBlock:
             elif cs == 0x80:
                 self.state = NMT_PRE
             elif cs == 0x81:  # reset node: application back to its power-on values
-                self.block._power_up()
+                self.block.reset_application()
                 self._boot()
                 return
             elif cs == 0x82:  # reset communication
