@@ -18,6 +18,7 @@ import time
 from typing import Any
 
 import can
+from can.interfaces.virtual import VirtualBus
 
 from .block import Abort, Entry, IndependentBlock
 
@@ -126,9 +127,27 @@ class CanopenBlock:
             self.bus.shutdown()
 
     def _send(self, can_id: int, data: bytes) -> None:
+        bus = self.bus
         with self._send_lock:
+            if isinstance(bus, VirtualBus):
+                # What VirtualBus.send does, without its deepcopy of every frame (5 × faster: the
+                # block's side must not be what limits an unpaced session).
+                ts = time.time()
+                for q in list(bus.channel):
+                    if q is not bus.queue:
+                        q.put(
+                            can.Message(
+                                timestamp=ts,
+                                arbitration_id=can_id,
+                                data=data,
+                                is_extended_id=False,
+                                is_rx=True,
+                                channel=bus.channel_id,
+                            )
+                        )
+                return
             with contextlib.suppress(can.CanError):
-                self.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
+                bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
 
     def _boot(self) -> None:
         self.state = NMT_PRE
