@@ -41,6 +41,7 @@ XFAIL_IDENTITY = pytest.mark.xfail(strict=True, reason="issue 9 finding 8: ident
 XFAIL_TILT = pytest.mark.xfail(strict=True, reason="issue 9 finding 0: vertical correction written along up")
 XFAIL_UNVERIFIED = pytest.mark.xfail(strict=True, reason="issue 9 finding 3: unverified rollback ends apply=0, exit 9")
 XFAIL_HEARTBEAT = pytest.mark.xfail(strict=True, reason="issue 9 finding 4: heartbeat lost mid-countdown is a NO-GO")
+XFAIL_MIXED = pytest.mark.xfail(strict=True, reason="issue 9 finding 1: no mixed set applied after an interruption")
 XFAIL_RESTART = pytest.mark.xfail(strict=True, reason="issue 9 finding 2: nothing from before a restart is applied")
 
 
@@ -247,6 +248,25 @@ def test_a_power_cut_during_the_write_back_leaves_nothing_from_before_it_applied
     assert block.power_cycles == 1
     assert block.corrections()[3] == 0
     assert rc != 0 and result["status"] != "written"
+
+
+@XFAIL_MIXED
+def test_a_cable_pulled_during_the_write_back_leaves_no_mixed_set_applied(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    # The block applies an earlier set; the link dies (power stays) right after the 4th write to
+    # 0x2300. Whatever the write order, the block must then apply nothing or the earlier set whole.
+    # UART only: the host takes ~11 s to give up on a silent block (~20 s on CAN, whose SDO
+    # window is 300 ms); the knob works on both links.
+    spec = shipped(seed=91)
+    rc, result, block = countdown(
+        capsys, tmp_path, "uart", spec, block_knobs={"earlier_set": EARLIER, "cable_pulled_after_writes": 4}
+    )
+    assert block.cable_pulled and block.power_cycles == 0
+    f_b, g_b, _stamp, apply = block.corrections()
+    earlier_whole = np.array_equal(f_b, np.float32(EARLIER[0])) and np.array_equal(g_b, np.float32(EARLIER[1]))
+    assert apply == 0 or earlier_whole, (f_b, g_b, apply)
+    assert rc != 0 and result.get("status") != "written"
 
 
 # --- the block itself answers as the ICD says (through sinsbench's own drivers) --------------

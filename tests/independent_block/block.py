@@ -127,7 +127,10 @@ class IndependentBlock:
         lie_on_sub: ``(index, sub)`` of a REAL32 that silently stores ``written + lie_delta``.
         power_cut_after_writes: the block loses power right after this many counted writes (the
             write lands, its answer is never sent; an interrupted store leaves the old bank).
-        power_cut_index: which writes count (an index; ``None``: every write).
+        power_cut_index: which writes count (an index; ``None``: every write); the same count
+            drives ``cable_pulled_after_writes``.
+        cable_pulled_after_writes: the link goes dead (cable pulled, both directions) right after
+            this many counted writes; the block keeps power and everything it holds.
         restart_bias_f, restart_bias_g: raw bias added at every restart (a new turn-on bias).
         on_power_cycle: called (from the link's thread) after each power cycle.
     """
@@ -147,6 +150,7 @@ class IndependentBlock:
         lie_delta: float = 2e-6,
         power_cut_after_writes: int | None = None,
         power_cut_index: int | None = 0x2300,
+        cable_pulled_after_writes: int | None = None,
         restart_bias_f: np.ndarray | None = None,
         restart_bias_g: np.ndarray | None = None,
         power_on_count: int = 57,
@@ -173,6 +177,8 @@ class IndependentBlock:
         self.power_cut_after_writes = power_cut_after_writes
         self.power_cut_index = power_cut_index
         self.counted_writes = 0
+        self.cable_pulled_after_writes = cable_pulled_after_writes
+        self.cable_pulled = False  # the links neither send nor hear anything once True
         self._cut_pending = False  # the write being applied is the one the power is lost after
         self.power_cycles = 0
         self.restart_bias_f = np.zeros(3) if restart_bias_f is None else np.asarray(restart_bias_f, float)
@@ -399,6 +405,9 @@ class IndependentBlock:
             finally:
                 self._cut_pending = False
             self.write_log.append((index, sub, bytes(data)))
+        if counted and self.counted_writes == self.cable_pulled_after_writes:
+            self.cable_pulled = True
+            return False
         if cut:
             self.power_cycle()
             return False

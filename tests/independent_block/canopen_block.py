@@ -128,6 +128,8 @@ class CanopenBlock:
 
     def _send(self, can_id: int, data: bytes) -> None:
         bus = self.bus
+        if self.block.cable_pulled:
+            return
         with self._send_lock:
             if isinstance(bus, VirtualBus):
                 # What VirtualBus.send does, without its deepcopy of every frame (5 × faster: the
@@ -169,7 +171,7 @@ class CanopenBlock:
                 msg = self.bus.recv(0.05)
             except can.CanError:
                 continue
-            if msg is None or msg.is_extended_id or msg.is_remote_frame:
+            if msg is None or msg.is_extended_id or msg.is_remote_frame or self.block.cable_pulled:
                 continue
             if msg.arbitration_id == 0x000 and len(msg.data) >= 2:
                 self._nmt(msg.data[0], msg.data[1])

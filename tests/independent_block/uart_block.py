@@ -110,6 +110,8 @@ class UartBlock:
             except OSError:
                 time.sleep(0.01)  # no host on the slave side yet / it closed: keep serving
                 continue
+            if self.block.cable_pulled:
+                continue  # nothing reaches the block
             self._rx_buf += data
             self._parse()
 
@@ -194,6 +196,9 @@ class UartBlock:
         t0 = time.monotonic()
         sent = 0  # samples sent since t0 (paced mode)
         while not self._stop.is_set():
+            if self.block.cable_pulled:
+                time.sleep(0.01)
+                continue
             out = self._due_replies()
             block = self.block
             if block.operational:
