@@ -376,3 +376,23 @@ def test_quantization_carries_the_remainder() -> None:
     exact_w = (phys.w_ib_b + spec.drift_g_b - spec.bg_lab) * t
     assert np.all(np.abs(total_dv - exact_f) <= 1e-6) and np.all(np.abs(total_dth - exact_w) <= 1e-9)
     assert len(np.unique(dv[:, 2])) == 2  # a non-integer count per sample: two neighbouring values
+
+
+@pytest.mark.xfail(strict=True, reason="issue 9 finding 9: a session too short to measure its noise is refused")
+def test_a_session_too_short_to_measure_its_noise_is_refused(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    session = ["--align-seconds", "1", "--stages", "1", "--stage-seconds", "2", "--mark-seconds", "0.5"]
+    spec = shipped(seed=101)
+    rc, _result, block = countdown(capsys, tmp_path, "uart", spec, session=[*session, "--settle-seconds", "0"])
+    assert rc == 2
+    assert not any(index == 0x2300 for index, _, _ in block.write_log)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 9 finding 10: reserved status bits 8-15 are rejected")
+def test_samples_with_reserved_status_bits_set_are_not_used(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    spec = shipped(seed=111)
+    # ICD §1: bits 8-15 are reserved and read 0; this block breaks that.
+    rc, _result, block = countdown(capsys, tmp_path, "uart", spec, block_knobs={"status_bits": 0x0100})
+    assert rc != 0
+    assert block.corrections()[3] == 0

@@ -132,6 +132,8 @@ class IndependentBlock:
         cable_pulled_after_writes: the link goes dead (cable pulled, both directions) right after
             this many counted writes; the block keeps power and everything it holds.
         restart_bias_f, restart_bias_g: raw bias added at every restart (a new turn-on bias).
+        status_bits: status word bits every sample carries (a fault, or reserved bits 8–15 set
+            by a block that breaks the ICD).
         on_power_cycle: called (from the link's thread) after each power cycle.
     """
 
@@ -151,6 +153,7 @@ class IndependentBlock:
         power_cut_after_writes: int | None = None,
         power_cut_index: int | None = 0x2300,
         cable_pulled_after_writes: int | None = None,
+        status_bits: int = 0,
         restart_bias_f: np.ndarray | None = None,
         restart_bias_g: np.ndarray | None = None,
         power_on_count: int = 57,
@@ -186,7 +189,7 @@ class IndependentBlock:
         self.on_power_cycle: Callable[[], None] | None = None
         self.write_log: list[tuple[int, int, bytes]] = []  # every write the block accepted
         self.heartbeat_ms = 100
-        self.fault_bits = 0  # status bits 0..5 forced on (a fault), 0: none
+        self.fault_bits = status_bits  # status bits forced on in every sample (0: none)
         self._power_up()
         if earlier_set is not None:
             f, g, stamp = earlier_set
