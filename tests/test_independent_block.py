@@ -30,8 +30,7 @@ from tests.independent_block.block import IndependentBlock
 from tests.independent_block.canopen_block import CanopenBlock
 from tests.independent_block.uart_block import UartBlock
 
-ALIGN_S, STAGES, STAGE_S, MARK_S = 20.0, 1, 30.0, 6.0
-STILL_S = ALIGN_S + STAGES * STAGE_S  # the still data a batch fit uses, s
+STILL_S = 20.0 + 1 * 30.0  # the still data a batch fit uses with SHORT (alignment + stages), s
 SHORT = ["--align-seconds", "20", "--stages", "1", "--stage-seconds", "30", "--mark-seconds", "6"]
 LINKS = ["uart", "can"]
 
@@ -87,10 +86,8 @@ def countdown(
                 str(tmp_path / f"record-{link}"),
             ]
         )
-    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("{")]
-    result = json.loads(lines[-1]) if lines else {}
-    if lines and "status" not in result:
-        result = {}
+    docs = [json.loads(ln) for ln in capsys.readouterr().out.splitlines() if ln.startswith("{")]
+    result = next((d for d in reversed(docs) if "status" in d and "event" not in d), {})  # the result object
     return rc, result, block
 
 
@@ -103,13 +100,16 @@ def assert_block_holds_the_truth(block: IndependentBlock, spec: BlockSpec, resul
     up = spec.up_b
     sf_bound = spec.vrw / np.sqrt(STILL_S)
     sg_bound = spec.arw / np.sqrt(STILL_S)
-    cov = np.array(result["corrections"]["covariance_si"])
-    s_up = float(np.sqrt(up @ cov[:3, :3] @ up))
+    corr = result["corrections"]
+    if "covariance_si" in corr:
+        s_up = float(np.sqrt(up @ np.array(corr["covariance_si"])[:3, :3] @ up))
+    else:
+        s_up = float(np.sqrt(np.sum((up * np.array(corr["f_b"]["sigma_m_s2"])) ** 2)))
     assert s_up < 3 * sf_bound
     tol_f = 4 * max(s_up, sf_bound)
     want_f = up * float(up @ -spec.drift_f_b)
     assert np.all(np.abs(f_b - want_f) < tol_f + 1e-6), (f_b, want_f, tol_f)
-    sg = np.array(result["corrections"]["g_b"]["sigma_rad_s"])
+    sg = np.array(corr["g_b"]["sigma_rad_s"])
     assert np.all(sg < 3 * sg_bound)
     tol_g = 4 * np.maximum(sg, sg_bound)
     assert np.all(np.abs(g_b - -spec.drift_g_b) < tol_g), (g_b / DEG_PER_H, -spec.drift_g_b / DEG_PER_H)
