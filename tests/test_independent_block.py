@@ -346,16 +346,22 @@ def test_the_independent_block_changes_rate_in_pre_operational_only(link: str) -
         assert info.value.code == 0x06090030
         lnk.write(0x2000, 1, 400)
         lnk.start_stream()
+        # Samples sent at 200 Hz before the stop may still be queued: collect until 1600 samples
+        # have come after the first 2.5 ms step.
         got = []
-        while sum(len(b) for b in got) < 2000:
+        while True:
             batch = lnk.read_samples(timeout=10.0)
             assert len(batch) > 0
             got.append(batch)
+            t_us = np.concatenate([b.time_us for b in got]).astype(np.int64)
+            steps = np.flatnonzero(np.diff(t_us) == 2500)
+            if len(steps) and len(t_us) - steps[0] >= 1600:
+                break
         lnk.stop_stream()
-    # On UART the samples sent at 200 Hz before the stop may still come first: look at the last 1600.
-    seq = np.concatenate([b.seq for b in got]).astype(np.int64)[-1600:]
-    t_us = np.concatenate([b.time_us for b in got]).astype(np.int64)[-1600:]
-    dv = np.concatenate([b.dv for b in got]).astype(np.int64)[-1600:]
+    k = steps[0]
+    seq = np.concatenate([b.seq for b in got]).astype(np.int64)[k : k + 1600]
+    dv = np.concatenate([b.dv for b in got]).astype(np.int64)[k : k + 1600]
+    t_us = t_us[k : k + 1600]
     assert np.all(np.diff(seq) == 1) and np.all(np.diff(t_us) == 2500)
     # Level, X north: body Z reads -g; over 4 s of 2.5 ms samples the mean specific force is
     # within 5σ of the truth (σ = 3e-5 m/s/√s / √4 s = 1.5e-5 m/s²).

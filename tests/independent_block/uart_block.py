@@ -1,10 +1,11 @@
 """The independent SINS-R1 served over a pseudo-terminal (ICD §3).
 
 The host opens :attr:`UartBlock.port` (the pty's slave path) with pyserial. One thread reads
-requests from the master side and answers them through the transmit thread, which interleaves
-the answers with ``IMU_DATA`` frames. Unpaced (``speed=None``) the stream goes as fast as the
-reader takes it (a pty's buffer is finite, so writes wait for the host); paced, at ``speed`` ×
-real time.
+requests from the master side and answers each at once (or ``late_replies_s`` later), between two
+chunks of ``IMU_DATA`` frames that the transmit thread writes. Unpaced (``speed=None``) the stream
+goes as fast as the reader takes it; paced, at ``speed`` × real time. Either way the block keeps at
+most ``MAX_UNREAD`` bytes unread by the host, as a real line at 921600 baud holds little: an
+answer never waits behind more than ~50 frames.
 """
 
 from __future__ import annotations
@@ -19,7 +20,6 @@ import termios
 import threading
 import time
 import tty
-from collections import deque
 
 from .block import Abort, IndependentBlock
 
@@ -64,8 +64,7 @@ class UartBlock:
         os.set_blocking(self.master, False)
         self.port = os.ttyname(self._slave)
         self._stop = threading.Event()
-        self._replies: deque[tuple[float, bytes]] = deque()
-        self._replies_lock = threading.Lock()
+        self._write_lock = threading.Lock()  # one writer at a time: frames are never interleaved
         self._rx_buf = bytearray()
         self.requests = 0
         self.bad_requests = 0
@@ -95,9 +94,7 @@ class UartBlock:
                 os.close(fd)
 
     def _on_power_cycle(self) -> None:
-        with self._replies_lock:
-            self._replies.clear()  # answers not yet sent are lost with the power
-        self._rx_buf.clear()
+        self._rx_buf.clear()  # a request half received is lost with the power
 
     # --- receive ---------------------------------------------------------------------------
     def _rx(self) -> None:
@@ -158,19 +155,18 @@ class UartBlock:
             except Abort as exc:
                 reply = frame(RESULT, head + struct.pack("<I", exc.code))
         if reply is not None:
-            with self._replies_lock:
-                self._replies.append((time.monotonic() + self.late_replies_s, reply))
+            # Answered from this thread, between two chunks of the stream (the host sends one
+            # request at a time, so a late answer may hold this thread).
+            if self.late_replies_s:
+                time.sleep(self.late_replies_s)
+            self._write_all(reply)
 
     # --- transmit --------------------------------------------------------------------------
-    def _due_replies(self) -> bytes:
-        now = time.monotonic()
-        out = b""
-        with self._replies_lock:
-            while self._replies and self._replies[0][0] <= now:
-                out += self._replies.popleft()[1]
-        return out
-
     def _write_all(self, data: bytes) -> None:
+        with self._write_lock:
+            self._write_locked(data)
+
+    def _write_locked(self, data: bytes) -> None:
         view = memoryview(data)
         while view and not self._stop.is_set():
             try:
@@ -199,20 +195,18 @@ class UartBlock:
             if self.block.cable_pulled:
                 time.sleep(0.01)
                 continue
-            out = self._due_replies()
             block = self.block
-            if block.operational:
+            n = 0
+            if not block.operational:
+                t0, sent = time.monotonic(), 0
+            elif self._unread() < MAX_UNREAD:  # paced too: a real line holds only so much
                 if self.speed is None:
-                    n = CHUNK if self._unread() < MAX_UNREAD else 0
+                    n = CHUNK
                 else:
                     due = int((time.monotonic() - t0) * self.speed * block.rate_hz)
-                    n = min(max(due - sent, 0), 200)
+                    n = min(max(due - sent, 0), 5 * CHUNK)
                     sent += n
-                if n:
-                    out += b"".join(imu_frame(*s) for s in block.produce(n))
-            else:
-                t0, sent = time.monotonic(), 0
-            if out:
-                self._write_all(out)
+            if n:
+                self._write_all(b"".join(imu_frame(*s) for s in block.produce(n)))
             else:
                 time.sleep(0.001)
