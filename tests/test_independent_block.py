@@ -1,0 +1,404 @@
+"""sinsbench against a SINS-R1 written by someone else from the ICD alone (tests/independent_block).
+
+Every test runs a real ``sinsbench countdown`` as a user would — over a pseudo-terminal opened
+with pyserial, or a python-can virtual bus through the canopen stack — and then looks at what the
+block itself holds in 0x2300, against the drift the block injected (the session should find
+``-drift``). Tests that fail on today's main because of an issue-9 finding are strict xfails that
+name the finding; the lead removes the markers once the fixes are merged.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+import uuid
+import zlib
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from drivers.base import BlockLink
+from drivers.canopen_link import CanopenLink
+from drivers.uart import UartLink
+from sinsbench.cli import main
+from sinsbench.protocol.abort import ParameterError
+from tests.independent_block import DEG_PER_H, MG, SHIPPED_PRODUCT, SHIPPED_VENDOR, BlockSpec, make_block
+from tests.independent_block.block import IndependentBlock
+from tests.independent_block.canopen_block import CanopenBlock
+from tests.independent_block.uart_block import UartBlock
+
+STILL_S = 20.0 + 1 * 30.0  # the still data a batch fit uses with SHORT (alignment + stages), s
+SHORT = ["--align-seconds", "20", "--stages", "1", "--stage-seconds", "30", "--mark-seconds", "6"]
+LINKS = ["uart", "can"]
+
+EARLIER = ([0.0, 0.0, -1.0 * MG], [-2.0 * DEG_PER_H, 3.0 * DEG_PER_H, 1.5 * DEG_PER_H], 1_797_100_000)
+
+XFAIL_IDENTITY = pytest.mark.xfail(strict=True, reason="issue 9 finding 8: identity by the ICD's fixed fields")
+XFAIL_TILT = pytest.mark.xfail(strict=True, reason="issue 9 finding 0: vertical correction written along up")
+XFAIL_UNVERIFIED = pytest.mark.xfail(strict=True, reason="issue 9 finding 3: unverified rollback ends apply=0, exit 9")
+XFAIL_HEARTBEAT = pytest.mark.xfail(strict=True, reason="issue 9 finding 4: heartbeat lost mid-countdown is a NO-GO")
+XFAIL_MIXED = pytest.mark.xfail(strict=True, reason="issue 9 finding 1: no mixed set applied after an interruption")
+XFAIL_RESTART = pytest.mark.xfail(strict=True, reason="issue 9 finding 2: nothing from before a restart is applied")
+
+
+def shipped(**kw: object) -> BlockSpec:
+    """A block whose 0x1018 vendor id / product code are the ones the shipped profile pins."""
+    return BlockSpec(vendor_id=SHIPPED_VENDOR, product_code=SHIPPED_PRODUCT, **kw)  # type: ignore[arg-type]
+
+
+@contextmanager
+def served(link: str, block: IndependentBlock, **link_knobs: object) -> Iterator[list[str]]:
+    """Serve ``block`` on ``link``; yields the ``countdown`` link options that reach it."""
+    if link == "uart":
+        with UartBlock(block, **link_knobs) as ub:  # type: ignore[arg-type]
+            yield ["--link", "uart", "--port", ub.port]
+    else:
+        channel = f"indep-{uuid.uuid4().hex}"
+        with CanopenBlock(block, channel, **link_knobs):  # type: ignore[arg-type]
+            yield ["--link", "canopen", "--interface", "virtual", "--channel", channel]
+
+
+def countdown(
+    capsys: pytest.CaptureFixture[str],
+    tmp_path: Path,
+    link: str,
+    spec: BlockSpec,
+    block_knobs: dict[str, object] | None = None,
+    link_knobs: dict[str, object] | None = None,
+    session: list[str] = SHORT,
+) -> tuple[int, dict, IndependentBlock]:
+    """One ``sinsbench countdown --yes --json`` against a fresh block: (exit code, result, block)."""
+    block = make_block(spec, link, **(block_knobs or {}))
+    capsys.readouterr()
+    with served(link, block, **(link_knobs or {})) as link_args:
+        rc = main(
+            [
+                "countdown",
+                *link_args,
+                *spec.site_args(),
+                *session,
+                "--yes",
+                "--json",
+                "--record",
+                str(tmp_path / f"record-{link}"),
+            ]
+        )
+    docs = [json.loads(ln) for ln in capsys.readouterr().out.splitlines() if ln.startswith("{")]
+    result = next((d for d in reversed(docs) if "status" in d and "event" not in d), {})  # the result object
+    return rc, result, block
+
+
+def assert_block_holds_the_truth(block: IndependentBlock, spec: BlockSpec, result: dict) -> None:
+    """The block applies (apply = 1) the vertical accelerometer correction along up and the three
+    gyro corrections, each within 4σ of -drift; σ is the session's, floored at the Cramér–Rao
+    bound N/√T of the injected noise, and the session's own σ must not exceed 3 × that bound."""
+    f_b, g_b, _stamp, apply = block.corrections()
+    assert apply == 1
+    up = spec.up_b
+    sf_bound = spec.vrw / np.sqrt(STILL_S)
+    sg_bound = spec.arw / np.sqrt(STILL_S)
+    corr = result["corrections"]
+    if "covariance_si" in corr:
+        s_up = float(np.sqrt(up @ np.array(corr["covariance_si"])[:3, :3] @ up))
+    else:
+        s_up = float(np.sqrt(np.sum((up * np.array(corr["f_b"]["sigma_m_s2"])) ** 2)))
+    assert s_up < 3 * sf_bound
+    tol_f = 4 * max(s_up, sf_bound)
+    want_f = up * float(up @ -spec.drift_f_b)
+    assert np.all(np.abs(f_b - want_f) < tol_f + 1e-6), (f_b, want_f, tol_f)
+    sg = np.array(corr["g_b"]["sigma_rad_s"])
+    assert np.all(sg < 3 * sg_bound)
+    tol_g = 4 * np.maximum(sg, sg_bound)
+    assert np.all(np.abs(g_b - -spec.drift_g_b) < tol_g), (g_b / DEG_PER_H, -spec.drift_g_b / DEG_PER_H)
+
+
+# --- the block is right: plain sessions that pass on main -----------------------------------
+@pytest.mark.parametrize("link", LINKS)
+def test_a_level_block_of_the_shipped_make_is_written_with_the_truth(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
+) -> None:
+    spec = shipped()
+    rc, result, block = countdown(capsys, tmp_path, link, spec)
+    assert rc == 0 and result["status"] == "written"
+    assert result["written"]["verified"] and result["written"]["block_holds_set"] == "new"
+    assert result["link"]["lost"] == 0
+    if link == "can":
+        assert result["link"]["heartbeat_lost"] == 0
+    assert_block_holds_the_truth(block, spec, result)
+
+
+def test_late_replies_within_the_reply_window_still_work(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    # 20 ms of the UART's 50 ms window, the stream paced at 20 × real time (the paced mode's test).
+    spec = shipped(seed=11)
+    rc, result, block = countdown(capsys, tmp_path, "uart", spec, link_knobs={"late_replies_s": 0.02, "speed": 20.0})
+    assert rc == 0 and result["status"] == "written"
+    assert_block_holds_the_truth(block, spec, result)
+
+
+def test_replies_later_than_the_uart_window_write_nothing(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    spec = shipped(seed=12)
+    rc, _result, block = countdown(capsys, tmp_path, "uart", spec, link_knobs={"late_replies_s": 0.08})
+    assert rc == 4
+    assert block.corrections()[3] == 0
+    assert not any(index == 0x2300 for index, _, _ in block.write_log)
+
+
+# --- desired behaviour (issue 9) -------------------------------------------------------------
+@XFAIL_IDENTITY
+@pytest.mark.parametrize("link", LINKS)
+def test_a_level_block_of_another_make_is_written_with_the_truth(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
+) -> None:
+    spec = BlockSpec(seed=21)  # vendor 0x000004D2, product 0x00000101: ICD-conforming, not pinned
+    rc, result, block = countdown(capsys, tmp_path, link, spec)
+    assert rc == 0 and result["status"] == "written"
+    assert_block_holds_the_truth(block, spec, result)
+
+
+@pytest.mark.parametrize("link", LINKS)
+def test_a_block_with_an_earlier_applied_set_gets_the_new_one(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
+) -> None:
+    spec = shipped(seed=31)
+    rc, result, block = countdown(capsys, tmp_path, link, spec, block_knobs={"earlier_set": EARLIER})
+    assert rc == 0 and result["status"] == "written"
+    assert result["written"]["block_holds_set"] == "new"
+    assert_block_holds_the_truth(block, spec, result)
+
+
+@XFAIL_IDENTITY
+@pytest.mark.parametrize("link", LINKS)
+def test_a_block_of_another_make_with_an_earlier_applied_set_gets_the_new_one(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
+) -> None:
+    spec = BlockSpec(seed=32)
+    rc, result, block = countdown(capsys, tmp_path, link, spec, block_knobs={"earlier_set": EARLIER})
+    assert rc == 0 and result["status"] == "written"
+    assert_block_holds_the_truth(block, spec, result)
+
+
+@XFAIL_TILT
+@pytest.mark.parametrize(
+    ("link", "roll_deg", "pitch_deg"),
+    [("uart", 12.0, 0.0), ("uart", 0.0, 40.0), ("uart", -25.0, 30.0), ("can", 0.0, 40.0)],
+)
+def test_a_tilted_block_gets_its_vertical_correction_along_up(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str, roll_deg: float, pitch_deg: float
+) -> None:
+    spec = shipped(roll_deg=roll_deg, pitch_deg=pitch_deg, seed=41)
+    rc, result, block = countdown(capsys, tmp_path, link, spec)
+    assert rc == 0 and result["status"] == "written"
+    assert_block_holds_the_truth(block, spec, result)
+
+
+@XFAIL_UNVERIFIED
+@pytest.mark.parametrize("link", LINKS)
+def test_a_block_that_stores_another_value_than_written_ends_applying_nothing(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
+) -> None:
+    spec = shipped(seed=51)
+    rc, result, block = countdown(
+        capsys, tmp_path, link, spec, block_knobs={"earlier_set": EARLIER, "lie_on_sub": (0x2300, 4)}
+    )
+    assert block.corrections()[3] == 0  # the block applies nothing
+    assert rc == 9 and result["status"] == "unverified"
+    assert result["written"]["block_holds_set"] == "none"
+
+
+@XFAIL_HEARTBEAT
+def test_a_heartbeat_that_stops_mid_countdown_is_not_written(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    # Paced at 4 × real time, so the 9 s of block time left after the stop last >= 2.25 s of wall
+    # time (7 × the 0.3 s the host waits for a heartbeat) however loaded the machine is.
+    session = ["--align-seconds", "10", "--stages", "1", "--stage-seconds", "12", "--mark-seconds", "3"]
+    spec = shipped(seed=61)
+    rc, result, block = countdown(
+        capsys,
+        tmp_path,
+        "can",
+        spec,
+        link_knobs={"speed": 4.0, "heartbeat_stops_at_s": 18.0},
+        session=session,
+    )
+    f_b, g_b, _stamp, apply = block.corrections()
+    assert apply == 0 and not f_b.any() and not g_b.any()
+    assert rc != 0 and result["status"] != "written"
+    assert result["link"]["heartbeat_lost"] >= 1
+
+
+@XFAIL_RESTART
+@pytest.mark.parametrize("link", LINKS)
+def test_a_power_cut_during_the_write_back_leaves_nothing_from_before_it_applied(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
+) -> None:
+    # The block already applies an earlier set and loses power at the 4th write to 0x2300; it
+    # comes back with 0x2300 zeroed and a new turn-on bias: neither the earlier set nor the
+    # session's estimate (both from before the restart) may be applied afterwards.
+    spec = shipped(seed=71)
+    knobs = {
+        "earlier_set": EARLIER,
+        "power_cut_after_writes": 4,
+        "restart_bias_g": np.array([1.0, -1.0, 0.5]) * DEG_PER_H,
+    }
+    rc, result, block = countdown(capsys, tmp_path, link, spec, block_knobs=knobs)
+    assert block.power_cycles == 1
+    assert block.corrections()[3] == 0
+    assert rc != 0 and result["status"] != "written"
+
+
+@XFAIL_MIXED
+def test_a_cable_pulled_during_the_write_back_leaves_no_mixed_set_applied(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    # The block applies an earlier set; the link dies (power stays) right after the 4th write to
+    # 0x2300. Whatever the write order, the block must then apply nothing or the earlier set whole.
+    # UART only: the host takes ~11 s to give up on a silent block (~20 s on CAN, whose SDO
+    # window is 300 ms); the knob works on both links.
+    spec = shipped(seed=91)
+    rc, result, block = countdown(
+        capsys, tmp_path, "uart", spec, block_knobs={"earlier_set": EARLIER, "cable_pulled_after_writes": 4}
+    )
+    assert block.cable_pulled and block.power_cycles == 0
+    f_b, g_b, _stamp, apply = block.corrections()
+    earlier_whole = np.array_equal(f_b, np.float32(EARLIER[0])) and np.array_equal(g_b, np.float32(EARLIER[1]))
+    assert apply == 0 or earlier_whole, (f_b, g_b, apply)
+    assert rc != 0 and result.get("status") != "written"
+
+
+# --- the block itself answers as the ICD says (through sinsbench's own drivers) --------------
+@contextmanager
+def driver_link(link: str, block: IndependentBlock) -> Iterator[BlockLink]:
+    with served(link, block) as args:
+        lnk: BlockLink = UartLink(args[3]) if link == "uart" else CanopenLink(interface="virtual", channel=args[5])
+        with lnk:
+            yield lnk
+
+
+@pytest.mark.parametrize("link", LINKS)
+def test_the_independent_block_answers_as_the_icd_says(link: str) -> None:
+    spec = BlockSpec(serial=777)
+    block = make_block(spec, link, power_on_count=9)
+    with driver_link(link, block) as lnk:
+        ident = lnk.identity()
+        assert ident.name == "SINS-R1"  # 7 bytes: a segmented SDO upload on CAN
+        assert (ident.vendor_id, ident.product_code, ident.serial) == (0x4D2, 0x101, 777)
+        assert (ident.rate_hz, ident.power_on_count) == (200, 9)
+        assert ident.dv_lsb == pytest.approx(1e-6) and ident.dth_lsb == pytest.approx(1e-9)
+        coeffs = [lnk.read(0x2100, s) for s in range(1, 22)] + [lnk.read(0x2200, s) for s in range(1, 31)]
+        assert ident.coefficient_crc == zlib.crc32(b"".join(struct.pack("<f", v) for v in coeffs))
+        assert coeffs[6:9] == pytest.approx(list(spec.b_lab)) and coeffs[0] == 1.0
+
+        def code(fn, *a) -> int:
+            with pytest.raises(ParameterError) as info:
+                fn(*a)
+            return info.value.code
+
+        lnk.start_stream()
+        assert len(lnk.read_samples(timeout=10.0)) > 0
+        assert code(lnk.write, 0x1018, 1, 5) == 0x06010002
+        assert code(lnk.write, 0x2300, 1, 0.1) == 0x06090030
+        assert code(lnk.write, 0x2300, 4, float("nan")) == 0x06090030
+        assert code(lnk.write_raw, 0x2300, 8, b"\x01\x00") == 0x06070010
+        assert code(lnk.write, 0x2100, 7, 0.01) == 0x08000022
+        lnk.write(0x2300, 4, 1e-5)  # any state
+        lnk.stop_stream()
+        assert code(lnk.write, 0x1010, 1, 1) == 0x08000020
+        assert code(lnk.write, 0x2200, 22, 2e-4) == 0x06090030
+        lnk.write(0x2100, 7, 0.01)
+        lnk.store()
+        after = lnk.identity()
+        assert after.coefficient_revision == ident.coefficient_revision + 1
+        coeffs[6] = float(np.float32(0.01))
+        assert after.coefficient_crc == zlib.crc32(b"".join(struct.pack("<f", v) for v in coeffs))
+        lnk.write(0x2100, 8, 0.02)  # not stored: lost at power-down
+        block.power_cycle()
+        assert lnk.read(0x2400, 4) == 10
+        assert lnk.read(0x2300, 4) == 0.0 and lnk.read(0x2300, 8) == 0
+        assert lnk.read(0x2100, 7) == pytest.approx(0.01) and lnk.read(0x2100, 8) == pytest.approx(spec.b_lab[1])
+
+
+def test_a_sensor_fault_mid_countdown_is_announced_by_emcy_and_not_written(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    spec = shipped(seed=81)
+    rc, result, block = countdown(capsys, tmp_path, "can", spec, link_knobs={"fault_at_s": 35.0})
+    assert rc == 5 and result["status"] == "no-go"
+    assert result["link"]["emcy"] == [[0x5000, 0x01]]  # (code, error register)
+    assert block.corrections()[3] == 0
+
+
+@pytest.mark.parametrize("link", LINKS)
+def test_the_independent_block_changes_rate_in_pre_operational_only(link: str) -> None:
+    spec = shipped(yaw_deg=0.0)
+    block = make_block(spec, link)
+    with driver_link(link, block) as lnk:
+        lnk.start_stream()
+        with pytest.raises(ParameterError) as info:
+            lnk.write(0x2000, 1, 400)
+        assert info.value.code == 0x08000022
+        lnk.stop_stream()
+        with pytest.raises(ParameterError) as info:
+            lnk.write(0x2000, 1, 300)
+        assert info.value.code == 0x06090030
+        lnk.write(0x2000, 1, 400)
+        lnk.start_stream()
+        # Samples sent at 200 Hz before the stop may still be queued: collect until 1600 samples
+        # have come after the first 2.5 ms step.
+        got = []
+        while True:
+            batch = lnk.read_samples(timeout=10.0)
+            assert len(batch) > 0
+            got.append(batch)
+            t_us = np.concatenate([b.time_us for b in got]).astype(np.int64)
+            steps = np.flatnonzero(np.diff(t_us) == 2500)
+            if len(steps) and len(t_us) - steps[0] >= 1600:
+                break
+        lnk.stop_stream()
+    k = steps[0]
+    seq = np.concatenate([b.seq for b in got]).astype(np.int64)[k : k + 1600]
+    dv = np.concatenate([b.dv for b in got]).astype(np.int64)[k : k + 1600]
+    t_us = t_us[k : k + 1600]
+    assert np.all(np.diff(seq) == 1) and np.all(np.diff(t_us) == 2500)
+    # Level, X north: body Z reads -g; over 4 s of 2.5 ms samples the mean specific force is
+    # within 5σ of the truth (σ = 3e-5 m/s/√s / √4 s = 1.5e-5 m/s²).
+    f_z = dv[:, 2].sum() * 1e-6 / (len(dv) * 2.5e-3)
+    want = block.physics.f_b[2] + spec.drift_f_b[2] - spec.b_lab[2]
+    assert f_z == pytest.approx(want, abs=1e-4)
+
+
+def test_quantization_carries_the_remainder() -> None:
+    spec = shipped(vrw=0.0, arw=0.0)
+    phys = make_block(spec, "uart").physics
+    dv, dth = phys.next(1000, 1 / 1000)
+    dv2, dth2 = phys.next(1234, 1 / 1000)
+    total_dv = np.vstack([dv, dv2]).sum(axis=0) * 1e-6
+    total_dth = np.vstack([dth, dth2]).sum(axis=0) * 1e-9
+    t = 2.234
+    exact_f = (phys.f_b + spec.drift_f_b - spec.b_lab) * t
+    exact_w = (phys.w_ib_b + spec.drift_g_b - spec.bg_lab) * t
+    assert np.all(np.abs(total_dv - exact_f) <= 1e-6) and np.all(np.abs(total_dth - exact_w) <= 1e-9)
+    assert len(np.unique(dv[:, 2])) == 2  # a non-integer count per sample: two neighbouring values
+
+
+@pytest.mark.xfail(strict=True, reason="issue 9 finding 9: a session too short to measure its noise is refused")
+def test_a_session_too_short_to_measure_its_noise_is_refused(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    session = ["--align-seconds", "1", "--stages", "1", "--stage-seconds", "2", "--mark-seconds", "0.5"]
+    spec = shipped(seed=101)
+    rc, _result, block = countdown(capsys, tmp_path, "uart", spec, session=[*session, "--settle-seconds", "0"])
+    assert rc == 2
+    assert not any(index == 0x2300 for index, _, _ in block.write_log)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 9 finding 10: reserved status bits 8-15 are rejected")
+def test_samples_with_reserved_status_bits_set_are_not_used(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    spec = shipped(seed=111)
+    # ICD §1: bits 8-15 are reserved and read 0; this block breaks that.
+    rc, _result, block = countdown(capsys, tmp_path, "uart", spec, block_knobs={"status_bits": 0x0100})
+    assert rc != 0
+    assert block.corrections()[3] == 0
