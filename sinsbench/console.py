@@ -25,6 +25,7 @@ _FINAL = {
     "no-go": ("NO-GO", "bold white on red"),
     "aborted": ("ABORTED", "bold black on yellow"),
     "link-error": ("LINK ERROR", "bold white on red"),
+    "unverified": ("UNVERIFIED", "bold white on red"),
 }
 
 

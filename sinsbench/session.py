@@ -4,8 +4,10 @@ Timing is in device samples, never wall-clock time: a block that streams faster 
 (the virtual one) is handled exactly like one that does not. The runner reads the stream through
 any :class:`drivers.base.BlockLink`, keeps the live state in :attr:`Session.view` for a console,
 reports every step as an event, writes the record as it goes, and always ends with a result
-whose ``status`` is ``written``, ``no-go``, ``aborted`` or ``link-error``. Nothing is written to
-the block before a GO and a confirmation; a write that cannot be verified is rolled back.
+whose ``status`` is ``written``, ``no-go``, ``aborted``, ``link-error`` or ``unverified`` (the
+write-back and its rollback could not be verified: the block applies nothing, or its state is
+unknown). Nothing is written to the block before a GO and a confirmation; a write that cannot be
+verified is rolled back.
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ from .review import Review, review
 from .site import Site
 from .writeback import WriteOutcome, fold_corrections, put_back_corrections, wait_for_block, write_corrections
 
-STATUSES = ("written", "no-go", "aborted", "link-error")
+STATUSES = ("written", "no-go", "aborted", "link-error", "unverified")
 _BATCH_S = 0.05  # seconds of samples the runner handles at a time
 
 
@@ -505,40 +507,42 @@ class Session:
             "the block restarted since its data were taken (power-on count {} → {}): a new power-up has a "
             "new turn-on bias, so these corrections are not its own"
         )
-        self._phase("write", "writing the corrections to 0x2300 and reading them back")
         start = self.view.identity.get("power_on_count")
+        if self.config.fold:
+            self._phase("fold", "folding the corrections into the lab biases and storing (pre-operational)")
+        else:
+            self._phase("write", "writing the corrections to 0x2300 and reading them back")
         now = self._restarted()
         if now is not None:
             raise SessionAborted(stale.format(start, now) + "; nothing was written, run the session again")
         try:
-            outcome = write_corrections(self.link, verdict.to_write, stamp, self.previous)
-        except BaseException:  # Ctrl-C in the middle: put the old values back before leaving
-            back = put_back_corrections(self.link, self.previous)
-            self.outcome = back
-            raise SessionAborted(f"interrupted while writing; {back.message}") from None
-        now = self._restarted()
-        if now is not None:  # a power cut during the write-back: 0x2300 must not hold a stale estimate
-            back = put_back_corrections(self.link, self.previous)
-            outcome = replace(back, message=stale.format(start, now) + f"; {back.message}")
+            if self.config.fold:
+                self.link.stop_stream()
+                folder = self.record.folder if self.record is not None else Path(".")
+                outcome = fold_corrections(
+                    self.link, self.lab, verdict.to_write, folder / "coefficients-backup.toml", self.previous, start
+                )
+            else:
+                outcome = write_corrections(self.link, verdict.to_write, stamp, self.previous, start)
+        except BaseException:  # a second Ctrl-C while the first was being undone: try once more
+            outcome = put_back_corrections(self.link, self.previous, start, first="interrupted while writing")
+            outcome = replace(outcome, interrupted=True)
+        self.outcome = outcome
+        if outcome.interrupted:
+            raise SessionAborted(f"interrupted while writing; {outcome.message}")
+        if outcome.ok:
+            now = self._restarted()
+            if now is not None:  # after the last read-back: its 0x2300 is its own (zero), nothing is written
+                back = put_back_corrections(self.link, self.previous, start)
+                outcome = replace(back, message=stale.format(start, now) + f"; {back.message}")
+                self.outcome = outcome
+        kind = "folded" if self.config.fold else "written"
         self._event(
-            "written" if outcome.ok else "write-failed",
+            kind if outcome.ok else ("fold-failed" if self.config.fold else "write-failed"),
             message=outcome.message,
             holds=outcome.holds,
             holds_set=outcome.holds_set,
         )
-        if outcome.ok and self.config.fold:
-            self._phase("fold", "folding the corrections into the lab biases and storing (pre-operational)")
-            self.link.stop_stream()
-            folder = self.record.folder if self.record is not None else Path(".")
-            outcome = fold_corrections(
-                self.link, self.lab, verdict.to_write, folder / "coefficients-backup.toml", self.previous
-            )
-            self._event(
-                "folded" if outcome.ok else "fold-failed",
-                message=outcome.message,
-                holds=outcome.holds,
-                holds_set=outcome.holds_set,
-            )
         return outcome
 
     # --- the whole session -----------------------------------------------------------------
@@ -586,6 +590,8 @@ class Session:
             if not isinstance(exc, (LinkError, OSError)):
                 raise
             status, message = "link-error", f"{exc}; nothing was written" if self.outcome is None else str(exc)
+        if self.outcome is not None and self.outcome.unverified:
+            status = "unverified"  # the block applies nothing, or its state is unknown: never "rolled back"
         self.view.status = status
         self.view.message = message
         result = self._result(status, message)
@@ -676,7 +682,9 @@ class Session:
                 "verified": self.outcome.ok,
                 "rolled_back": self.outcome.rolled_back,
                 "block_holds": self.outcome.holds,
-                "block_holds_set": self.outcome.holds_set,  # "new", "old" or "unknown", read back
+                "block_holds_set": self.outcome.holds_set,  # "new", "old", "none" (applies nothing), "unknown"
+                "unverified": self.outcome.unverified,
+                "interrupted": self.outcome.interrupted,
             }
             if self.outcome is not None and self.verdict is not None
             else None

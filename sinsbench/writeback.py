@@ -1,18 +1,40 @@
 """Writing corrections into the block and proving they landed; putting back what was there when
-they did not. Nothing is left half-written: every outcome says which set the block now holds —
-the complete new one or the complete old one, read back — or that it could not be read.
+they did not. The order of the writes is chosen so that whatever stops them (a power cut, a
+pulled cable, Ctrl-C, a killed host) the block applies either nothing or one whole verified set —
+never new values mixed with old ones — and every outcome says which (``holds_set``):
 
-* :func:`write_corrections`: 0x2300 subs 1–6 (the corrections), 7 (session stamp), 8 = 1
-  (apply); all read back and compared as the REAL32 values the block stores.
-* :func:`fold_corrections`: add the corrections to the lab biases (0x2100/0x2200 subs 7–9),
-  store, verify values, CRC and revision, then clear 0x2300 so nothing is applied twice. Needs
+* ``"new"``: the session's set is in force, read back.
+* ``"old"``: exactly what the block applied before the session, read back (put back, or never
+  changed).
+* ``"none"``: the block applies no pre-launch corrections (0x2300 sub 8 = 0, read back, or
+  provable from the writes sent: nothing sent since the read-back could set it).
+* ``"unknown"``: neither could be established; the message lists the values read or what the
+  block may be applying.
+
+:func:`write_corrections` writes 0x2300 in this order, on both links:
+
+1. sub 8 (apply) = 0, read back: from here the block applies nothing, whatever its subs 1–7 hold;
+2. subs 1–7 (the corrections, the session stamp);
+3. all 8 read back (subs 1–7 the new values, sub 8 still 0);
+4. sub 8 = 1, and all 8 read back again.
+
+Until step 4 is sent the block applies nothing; after it, the whole set verified in step 3.
+
+After any failure the block is waited for (it may be rebooting) and read. If it holds the new set
+the write is done. Otherwise the previous set is put back in the same order (apply = 0 first,
+the values, read back, then the previous apply flag, read back); when that cannot be verified the
+block is left with apply = 0 (read back when it answers) and the outcome is ``unverified``.
+
+The block's power-on counter (0x2400 sub 4) is read after every write. A block that restarted
+has a new turn-on bias and a zeroed 0x2300 of its own: nothing estimated or read before the
+restart is ever written to it. Only when a write sent before the restart landed after it (a
+link's resend) is it undone, by apply = 0 and zeros (the block's own power-up state).
+
+* :func:`fold_corrections`: clear 0x2300 sub 8 (verified) first, then add the corrections to the
+  lab biases (0x2100/0x2200 subs 7–9), store, verify values, CRC and revision, then zero 0x2300
+  subs 1–7. The folded biases and an applied 0x2300 set are never in force together. Needs
   pre-operational; the full set is backed up to disk first.
 * :func:`restore_coefficients`: write a whole set, store and verify (``sinsbench coeffs restore``).
-
-After any failure (an abort, a link that stops answering, a power cut between two writes) the
-block is first waited for (it may be rebooting), then read: if it already holds the new values
-the write is done; otherwise the old ones are put back (0x2300 by writing them; a coefficient
-set by restoring the stored bank or storing the backup) and read back.
 """
 
 from __future__ import annotations
@@ -26,10 +48,19 @@ import numpy as np
 from .coefficients import CoefficientSet, Corrections
 
 WAIT_FOR_BLOCK_S = 5.0
+APPLY = 8  # 0x2300 sub 8: apply the corrections
 
 
 class VerifyError(Exception):
     """What was read back is not what was written."""
+
+
+class RestartedError(Exception):
+    """The block's power-on counter changed: it restarted since the session's data were taken."""
+
+    def __init__(self, before: int, now: int) -> None:
+        super().__init__(f"the block restarted (power-on count {before} → {now})")
+        self.before, self.now = before, now
 
 
 @dataclass(frozen=True)
@@ -41,7 +72,11 @@ class WriteOutcome:
         rolled_back: they were not, and the previous values were put back (verified).
         message: plain words for the operator.
         holds: what the block holds now, read back (None when it could not be read).
-        holds_set: ``"new"``, ``"old"`` or ``"unknown"``.
+        holds_set: ``"new"``, ``"old"``, ``"none"`` (applies nothing) or ``"unknown"``.
+        unverified: the write-back failed and the block could not be brought back to the
+            previous set, verified: it applies nothing or its state is unknown (session status
+            ``unverified``, exit code 9).
+        interrupted: the operator interrupted the write (Ctrl-C); the previous set was put back.
     """
 
     ok: bool
@@ -49,6 +84,8 @@ class WriteOutcome:
     message: str
     holds: dict[str, object] | None
     holds_set: str = "unknown"
+    unverified: bool = False
+    interrupted: bool = False
 
 
 def _f32(x: float) -> float:
@@ -57,6 +94,10 @@ def _f32(x: float) -> float:
 
 def _corr_values(c: Corrections, stamp: int, apply: int) -> list[float | int]:
     return [*(_f32(v) for v in c.f_b), *(_f32(v) for v in c.g_b), int(stamp), int(apply)]
+
+
+ZERO_2300: list[float | int] = [0.0] * 6 + [0, 0]
+"""0x2300 as a block powers up: no corrections, stamp 0, apply 0."""
 
 
 def _read_2300(link) -> list[float | int]:
@@ -68,12 +109,68 @@ def _holds(values: list[float | int]) -> dict[str, object]:
     return {"f_b_m_s2": values[0:3], "g_b_rad_s": values[3:6], "stamp": values[6], "apply": values[7]}
 
 
-def _write_2300(link, values: list[float | int]) -> None:
-    for sub, v in enumerate(values, start=1):
-        link.write(0x2300, sub, v)
-    back = _read_2300(link)
-    if back != list(values):
-        raise VerifyError(f"0x2300 reads back {back}, not {list(values)}")
+def _which(held: list[float | int], new: list[float | int] | None, old: list[float | int]) -> str:
+    """Name what the block holds: "new", "old", "none" (apply 0) or "unknown"."""
+    if new is not None and held == new:
+        return "new"
+    if held == old:
+        return "old"
+    if held[7] == 0:
+        return "none"
+    return "unknown"
+
+
+def _fmt(values: list[float | int]) -> str:
+    return (
+        f"f_b {[f'{v:.6g}' for v in values[0:3]]} m/s², g_b {[f'{v:.6g}' for v in values[3:6]]} rad/s, "
+        f"stamp {values[6]}, apply {values[7]}"
+    )
+
+
+class _Writer:
+    """0x2300 writes that check the power-on counter after each one, and remember what the block
+    may be applying given what was sent (for when it can no longer be read)."""
+
+    def __init__(self, link, power_on: int | None, old: list[float | int]) -> None:
+        self.link = link
+        self.power_on = power_on
+        self.old = old
+        self.maybe: set[str] = {"old" if old[7] else "none"}  # what the block may apply now
+        self.target = "old"
+
+    def check(self) -> None:
+        if self.power_on is not None:
+            now = int(self.link.read(0x2400, 4))
+            if now != self.power_on:
+                raise RestartedError(self.power_on, now)
+
+    def write(self, sub: int, value: float | int) -> None:
+        if sub == APPLY:
+            self.maybe.add("none" if value == 0 else self.target)
+        self.link.write(0x2300, sub, value)
+        self.check()
+
+    def put(self, target: list[float | int], name: str) -> None:
+        """The safe order: apply 0 (read back), subs 1–7, all read back, then the apply flag."""
+        self.target = name
+        self.write(APPLY, 0)
+        if int(self.link.read(0x2300, APPLY)) != 0:
+            raise VerifyError("0x2300 sub 8 does not read back 0")
+        self.maybe = {"none"}  # nothing sent from here until the apply flag can make it apply
+        for sub in range(1, 8):
+            self.write(sub, target[sub - 1])
+        want = [*target[:7], 0]
+        back = _read_2300(self.link)
+        self.check()
+        if back != want:
+            raise VerifyError(f"0x2300 reads back {_fmt(back)}, not {_fmt(want)}")
+        if target[7]:
+            self.write(APPLY, target[7])
+            back = _read_2300(self.link)
+            self.check()
+            if back != list(target):
+                raise VerifyError(f"0x2300 reads back {_fmt(back)}, not {_fmt(target)}")
+            self.maybe = {name}
 
 
 def wait_for_block(link, timeout_s: float = WAIT_FOR_BLOCK_S) -> int | None:
@@ -88,40 +185,156 @@ def wait_for_block(link, timeout_s: float = WAIT_FOR_BLOCK_S) -> int | None:
             time.sleep(0.1)
 
 
-def _recover_2300(link, new: list[float | int], old: list[float | int], first: str) -> WriteOutcome:
-    if wait_for_block(link) is None:
+def _unreadable(w: _Writer, first: str) -> WriteOutcome:
+    """The block cannot be read: say what it may apply, from what was sent (a restart: nothing)."""
+    maybe = w.maybe | {"none"}  # a block that restarted meanwhile applies nothing
+    words = {"new": "the new set (verified before apply was set)", "old": "the previous set", "none": "nothing"}
+    if maybe == {"none"}:
         return WriteOutcome(
             False,
             False,
-            f"{first}; the block does not answer: its 0x2300 is unknown, check it "
-            "before launch (0x2300 is volatile: a block that restarts comes up with none applied)",
+            f"{first}; the block does not answer: block applies nothing (0x2300 sub 8 = 0 was read back "
+            "and nothing sent since could set it; a restart clears it too); check it before launch",
             None,
-            "unknown",
+            "none",
+            unverified=True,
         )
+    return WriteOutcome(
+        False,
+        False,
+        f"{first}; the block does not answer: block state unknown: it applies "
+        + " or ".join(words[m] for m in sorted(maybe))
+        + "; check 0x2300 before launch",
+        None,
+        "unknown",
+        unverified=True,
+    )
+
+
+def _after_restart(link, w: _Writer, now: int, first: str, new: list[float | int] | None) -> WriteOutcome:
+    """The block restarted: write nothing from before; undo a write that landed after the restart."""
+    why = (
+        f"{first}; the block restarted (power-on count {w.power_on} → {now}): a new power-up has a new "
+        "turn-on bias, so nothing estimated or read before it is written"
+    )
     try:
-        now = _read_2300(link)
-        if now == new:
-            return WriteOutcome(
-                True, False, f"{first}; but the block holds the new values, read back and verified", _holds(now), "new"
-            )
-        _write_2300(link, old)
+        held = _read_2300(link)
+        if int(link.read(0x2400, 4)) != now:
+            raise RestartedError(now, int(link.read(0x2400, 4)))
+    except Exception as exc:
+        return _unreadable(_restarted_view(w, now), f"{why}; reading its 0x2300 failed ({exc})")
+    if held == ZERO_2300:
+        which = _which(held, new, w.old)
+        return WriteOutcome(
+            False, False, f"{why}; its own 0x2300 reads back zero, apply 0: block applies nothing", _holds(held), which
+        )
+    # a write sent before the restart landed after it (a link's resend): back to the power-up state
+    w2 = _Writer(link, now, held)
+    try:
+        w2.put(ZERO_2300, "none")
+        back = _read_2300(link)
+    except Exception as exc:
+        why = f"{why}; a write landed after the restart and clearing it failed ({exc})"
+        return _settle_apply_zero(link, w2, new, w.old, why)
+    return WriteOutcome(
+        False,
+        False,
+        f"{why}; a write sent before the restart landed after it: cleared (apply 0 first, then zeros), "
+        "read back: block applies nothing",
+        _holds(back),
+        _which(back, new, w.old),
+    )
+
+
+def _restarted_view(w: _Writer, now: int) -> _Writer:
+    """The writer's view after a restart: the power-on count is ``now`` (nothing is sent)."""
+    w2 = _Writer(w.link, now, w.old)
+    w2.maybe = w.maybe | {"none"}
+    return w2
+
+
+def _settle_apply_zero(
+    link, w: _Writer, new: list[float | int] | None, old: list[float | int], first: str
+) -> WriteOutcome:
+    """The last resort: apply = 0, read back when the block answers; the outcome is unverified
+    unless what it then holds is the previous set after all."""
+    try:
+        w.write(APPLY, 0)
+    except RestartedError as r:
+        return _after_restart(link, w, r.now, first, new)
+    except Exception:
+        pass
+    try:
+        held = _read_2300(link)
+    except Exception as exc:
+        return _unreadable(w, f"{first}; setting apply = 0 could not be confirmed ({exc})")
+    which = _which(held, new, old)
+    if which in ("old", "new"):
+        return WriteOutcome(
+            which == "new",
+            which == "old",
+            f"{first}; but the block holds the {which} set, read back and verified",
+            _holds(held),
+            which,
+        )
+    if which == "none":
+        return WriteOutcome(
+            False,
+            False,
+            f"{first}: block applies nothing (0x2300 sub 8 = 0, read back; the values it holds are "
+            f"neither set: {_fmt(held)}); do not launch on it before a session verifies a set",
+            _holds(held),
+            "none",
+            unverified=True,
+        )
+    return WriteOutcome(
+        False,
+        False,
+        f"{first}: block state unknown: values {_fmt(held)}; set 0x2300 sub 8 = 0 before launch",
+        _holds(held),
+        "unknown",
+        unverified=True,
+    )
+
+
+def _recover_2300(
+    link,
+    w: _Writer,
+    new: list[float | int] | None,
+    old: list[float | int],
+    first: str,
+    wait_s: float = WAIT_FOR_BLOCK_S,
+) -> WriteOutcome:
+    """After a failed write: accept the new set if it is there (``new`` not None), else put the
+    previous one back in the safe order; failing that, apply = 0."""
+    now = wait_for_block(link, wait_s)
+    if now is None:
+        return _unreadable(w, first)
+    if w.power_on is not None and now != w.power_on:
+        return _after_restart(link, w, now, first, new)
+    try:
+        held = _read_2300(link)
+        w.check()
+    except RestartedError as r:
+        return _after_restart(link, w, r.now, first, new)
+    except Exception:
+        held = None
+    if held is not None and new is not None and held == new:
+        return WriteOutcome(
+            True, False, f"{first}; but the block holds the new values, read back and verified", _holds(held), "new"
+        )
+    if held is not None and held == old:
+        why = f"{first}; the block holds the previous 0x2300 values, read back and verified"
+        return WriteOutcome(False, True, why, _holds(held), "old")
+    try:
+        w.put(old, "old")
         return WriteOutcome(
             False, True, f"{first}; the previous 0x2300 values were put back and verified", _holds(old), "old"
         )
+    except RestartedError as r:
+        return _after_restart(link, w, r.now, first, new)
     except Exception as exc:
-        try:
-            held = _read_2300(link)
-        except Exception:
-            held = None
-        which = "new" if held == new else "old" if held == old else "unknown"
-        return WriteOutcome(
-            False,
-            False,
-            f"{first}; putting the previous values back failed too ({exc}): the "
-            f"block's 0x2300 holds the {which} set" + ("" if which != "unknown" else ", check it before launch"),
-            None if held is None else _holds(held),
-            which,
-        )
+        return _settle_apply_zero(link, w, new, old, f"{first}; putting the previous values back failed too ({exc})")
 
 
 def write_corrections(
@@ -129,23 +342,48 @@ def write_corrections(
     corrections: Corrections,
     stamp: int,
     previous: tuple[Corrections, int, int],
+    power_on: int | None = None,
+    wait_s: float = WAIT_FOR_BLOCK_S,
 ) -> WriteOutcome:
-    """Write and verify the pre-launch corrections; on any failure put ``previous`` back."""
+    """Write and verify the pre-launch corrections in the safe order (see the module doc); on any
+    failure put ``previous`` (corrections, stamp, apply as read before) back. ``power_on``: the
+    power-on count the data were taken at (None: not checked). A Ctrl-C inside is caught: the
+    previous set is put back and the outcome says ``interrupted``."""
     new = _corr_values(corrections, stamp, 1)
     old = _corr_values(*previous)
+    w = _Writer(link, power_on, old)
     try:
-        _write_2300(link, new)
+        w.check()
+        w.put(new, "new")
         return WriteOutcome(
-            True, False, "corrections written and verified in 0x2300 (applied: sub 8 = 1)", _holds(new), "new"
+            True,
+            False,
+            "corrections written and verified in 0x2300 (apply = 0 first, values read back, then sub 8 = 1)",
+            _holds(new),
+            "new",
         )
+    except RestartedError as r:
+        return _after_restart(link, w, r.now, "the write-back stopped", new)
     except Exception as exc:
-        return _recover_2300(link, new, old, f"the write-back failed ({exc})")
+        return _recover_2300(link, w, new, old, f"the write-back failed ({exc})", wait_s)
+    except BaseException:  # Ctrl-C: put the previous set back before leaving
+        out = _recover_2300(link, w, None, old, "interrupted while writing", wait_s)
+        return replace(out, interrupted=True)
 
 
-def put_back_corrections(link, previous: tuple[Corrections, int, int]) -> WriteOutcome:
-    """Write ``previous`` (corrections, stamp, apply) back to 0x2300 and verify it."""
+def put_back_corrections(
+    link,
+    previous: tuple[Corrections, int, int],
+    power_on: int | None = None,
+    wait_s: float = WAIT_FOR_BLOCK_S,
+    first: str = "the write-back was interrupted",
+) -> WriteOutcome:
+    """Put ``previous`` (corrections, stamp, apply) back in the safe order and verify it; a block
+    that restarted since ``power_on`` gets nothing from before."""
     old = _corr_values(*previous)
-    return _recover_2300(link, [], old, "the write-back was interrupted")
+    w = _Writer(link, power_on, old)
+    w.maybe = {"old", "none", "new"}  # called when it is not known how far a write got
+    return _recover_2300(link, w, None, old, first, wait_s)
 
 
 def _write_set(link, cs: CoefficientSet) -> None:
@@ -166,16 +404,32 @@ def _holds_stored(link, target: CoefficientSet, revision: int) -> bool:
     )
 
 
-def restore_coefficients(link, cs: CoefficientSet, backup: CoefficientSet) -> WriteOutcome:
+def restore_coefficients(
+    link,
+    cs: CoefficientSet,
+    backup: CoefficientSet,
+    power_on: int | None = None,
+    wait_s: float = WAIT_FOR_BLOCK_S,
+) -> WriteOutcome:
     """Write a whole set, store it and verify (values, CRC, revision + 1); on failure leave the
-    block holding ``backup`` (the stored set before), verified. Pre-operational (the caller)."""
+    block holding ``backup`` (the stored set before), verified. Pre-operational (the caller).
+    ``power_on``: a block whose power-on count is no longer this one restarted: then nothing is
+    written to it again (its RAM is its stored bank; a stray write is undone by a restore)."""
     target, old = cs.as_float32(), backup.as_float32()
-    rev = int(link.read(0x2400, 2))
+    try:
+        rev = int(link.read(0x2400, 2))
+    except Exception as exc:
+        return WriteOutcome(
+            False, False, f"the coefficient revision could not be read ({exc}); no coefficient was written", None, "old"
+        )
+    interrupted = False
     try:
         _write_set(link, target)
         link.store()
         if not _holds_stored(link, target, (rev + 1) & 0xFFFF):
             raise VerifyError("what the block holds after the store is not the set written")
+        if power_on is not None and int(link.read(0x2400, 4)) != power_on:
+            raise VerifyError("the block restarted during the store")
         return WriteOutcome(
             True,
             False,
@@ -185,22 +439,41 @@ def restore_coefficients(link, cs: CoefficientSet, backup: CoefficientSet) -> Wr
         )
     except Exception as exc:
         first = f"storing the new set failed ({exc})"
-    if wait_for_block(link) is None:
+    except BaseException:  # Ctrl-C: leave one whole set, as after any failure
+        first, interrupted = "interrupted while storing the new set", True
+    out = _recover_stored(link, target, old, rev, first, power_on, wait_s)
+    return replace(out, interrupted=interrupted and not out.ok)
+
+
+def _recover_stored(
+    link, target: CoefficientSet, old: CoefficientSet, rev: int, first: str, power_on: int | None, wait_s: float
+) -> WriteOutcome:
+    now = wait_for_block(link, wait_s)
+    if now is None:
         return WriteOutcome(
-            False, False, f"{first}; the block does not answer: read its set and CRC before launch", None, "unknown"
+            False,
+            False,
+            f"{first}; the block does not answer: block state unknown: read its set and CRC before launch",
+            None,
+            "unknown",
+            unverified=True,
         )
+    restarted = power_on is not None and now != power_on
     try:
         link.stop_stream()  # a block that rebooted may stream again (UART)
         stored_crc, now_rev = int(link.read(0x2400, 3)), int(link.read(0x2400, 2))
-        if stored_crc == target.crc32() and now_rev == (rev + 1) & 0xFFFF and _holds_stored(link, target, now_rev):
-            return WriteOutcome(
-                True,
-                False,
-                f"{first}; but the new set is stored (revision {now_rev}, CRC "
-                f"0x{stored_crc:08X}), read back and verified",
-                {"crc": stored_crc, "revision": now_rev},
-                "new",
-            )
+        if stored_crc == target.crc32() and now_rev == (rev + 1) & 0xFFFF:
+            if restarted:
+                link.restore()  # RAM from the stored bank: undoes a write that landed after the restart
+            if _holds_stored(link, target, now_rev):
+                return WriteOutcome(
+                    True,
+                    False,
+                    f"{first}; but the new set is stored (revision {now_rev}, CRC "
+                    f"0x{stored_crc:08X}), read back and verified",
+                    {"crc": stored_crc, "revision": now_rev},
+                    "new",
+                )
         if stored_crc == old.crc32():
             link.restore()  # RAM from the stored (old) bank: nothing new is stored, nothing to store again
             if _holds_stored(link, old, now_rev):
@@ -212,6 +485,11 @@ def restore_coefficients(link, cs: CoefficientSet, backup: CoefficientSet) -> Wr
                     {"crc": stored_crc, "revision": now_rev},
                     "old",
                 )
+        if restarted:
+            raise VerifyError(
+                f"the block restarted (power-on count {power_on} → {now}) and stores neither set "
+                f"(CRC 0x{stored_crc:08X}); nothing from before the restart is written to it"
+            )
         _write_set(link, old)
         link.store()
         rev2 = int(link.read(0x2400, 2))
@@ -228,9 +506,11 @@ def restore_coefficients(link, cs: CoefficientSet, backup: CoefficientSet) -> Wr
         return WriteOutcome(
             False,
             False,
-            f"{first}; putting the previous set back failed too ({exc}): read the block's set and CRC before launch",
+            f"{first}; putting the previous set back failed too ({exc}): block state unknown: read the "
+            "block's set and CRC before launch",
             None,
             "unknown",
+            unverified=True,
         )
 
 
@@ -240,9 +520,12 @@ def fold_corrections(
     corrections: Corrections,
     backup_path: Path,
     previous: tuple[Corrections, int, int] | None = None,
+    power_on: int | None = None,
+    wait_s: float = WAIT_FOR_BLOCK_S,
 ) -> WriteOutcome:
     """Fold the corrections into the lab biases and store (see the module doc). ``previous`` is
-    what 0x2300 held before the session (put back if the fold fails after clearing it)."""
+    what 0x2300 held before (its apply flag is cleared first, and put back if the fold fails
+    with the lab set still stored); ``power_on`` as for :func:`write_corrections`."""
     backup_path.write_text(lab.to_toml(), encoding="utf-8")
     folded = CoefficientSet(
         replace(lab.accel, bias=lab.accel.bias + corrections.f_b),
@@ -258,28 +541,46 @@ def fold_corrections(
             None,
             "old",
         )
-    outcome = restore_coefficients(link, folded, lab)
-    if not outcome.ok:
-        return outcome
-    cleared = _corr_values(Corrections(), 0, 0)
+    old = _corr_values(*(previous or (Corrections(), 0, 0)))
+    w = _Writer(link, power_on, old)
+    # 1. nothing applied from 0x2300 before a single bias changes
     try:
-        _write_2300(link, cleared)
+        w.check()
+        w.write(APPLY, 0)
+        if int(link.read(0x2300, APPLY)) != 0:
+            raise VerifyError("0x2300 sub 8 does not read back 0")
+        w.maybe = {"none"}
+    except RestartedError as r:
+        return _after_restart(link, w, r.now, "the fold stopped before any bias was written", None)
     except Exception as exc:
-        back = _recover_2300(link, cleared, cleared, f"clearing 0x2300 after the fold failed ({exc})")
-        if back.holds_set == "unknown":
-            return WriteOutcome(
-                False,
-                False,
-                f"the folded set is stored, but {back.message}: the corrections "
-                "may be applied twice; write 0x2300 sub 8 = 0 before launch",
-                outcome.holds,
-                "unknown",
-            )
-    return WriteOutcome(
-        True,
-        False,
-        f"corrections folded into the lab biases and stored; {outcome.message}; "
-        f"0x2300 cleared; backup of the previous set: {backup_path}",
-        outcome.holds,
-        "new",
-    )
+        return _recover_2300(link, w, None, old, f"clearing 0x2300 apply before the fold failed ({exc})", wait_s)
+    except BaseException:
+        out = _recover_2300(link, w, None, old, "interrupted before the fold", wait_s)
+        return replace(out, interrupted=True)
+    # 2. the folded biases, stored and verified (or the lab set, verified)
+    outcome = restore_coefficients(link, folded, lab, power_on, wait_s)
+    if outcome.ok:
+        # 3. 0x2300 subs 1–7 to zero (apply is 0 already; a restart zeroes them too)
+        note = "0x2300 cleared"
+        try:
+            for sub in range(1, 8):
+                w.write(sub, 0)
+            if _read_2300(link) != ZERO_2300:
+                note = "0x2300 apply = 0 (its values could not be zeroed)"
+        except RestartedError:
+            note = "the block restarted after the store: its own 0x2300 is zero"
+        except Exception as exc:
+            note = f"0x2300 apply = 0, read back before the fold (zeroing its values failed: {exc})"
+        return WriteOutcome(
+            True,
+            False,
+            f"corrections folded into the lab biases and stored; {outcome.message}; {note}; "
+            f"backup of the previous set: {backup_path}",
+            outcome.holds,
+            "new",
+        )
+    if outcome.holds_set != "old":  # the stored set is unknown: apply stays 0
+        return replace(outcome, message=f"{outcome.message}; 0x2300 sub 8 = 0 was read back before the fold")
+    # the lab set is stored and in RAM, verified: put the previous 0x2300 back (or leave nothing applied)
+    back = _recover_2300(link, w, None, old, outcome.message, wait_s)
+    return replace(back, rolled_back=back.holds_set == "old", interrupted=outcome.interrupted)

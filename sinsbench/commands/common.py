@@ -28,8 +28,17 @@ EXIT_REPLAY = 7
 """A replay was refused (truncated or tampered record) or did not reproduce the corrections."""
 EXIT_BLOCK = 8
 """The device on the link is not the block the profile describes."""
+EXIT_UNVERIFIED = 9
+"""A write-back could not be verified and neither could its rollback: the block applies nothing
+(0x2300 sub 8 = 0) or its state is unknown (session status unverified)."""
 
-STATUS_EXIT = {"written": EXIT_OK, "no-go": EXIT_NOGO, "aborted": EXIT_ABORTED, "link-error": EXIT_LINK}
+STATUS_EXIT = {
+    "written": EXIT_OK,
+    "no-go": EXIT_NOGO,
+    "aborted": EXIT_ABORTED,
+    "link-error": EXIT_LINK,
+    "unverified": EXIT_UNVERIFIED,
+}
 
 
 class LinkUnavailableError(Exception):

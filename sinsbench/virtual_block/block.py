@@ -67,6 +67,11 @@ class Faults:
         spin_up_s: the gyro spin motor reaches speed this long after power-up (status bit 2).
         warm_up_s: warm-up completes this long after power-up (status bit 7).
         reboot_s: how long the block is dark after a power cut, s (device time).
+        lie_on: addresses whose writes store a different value every time (a block that silently
+            corrupts an entry: REAL32 values are offset by a growing amount, integers by 1).
+        after_write: (k, action) pairs: each action runs once, on the block, right after the k-th
+            accepted write from when it was armed (its reply is then sent only if the block is
+            still lit: a cut or a pulled cable takes it).
     """
 
     drop_samples: set[int] = field(default_factory=set)
@@ -85,6 +90,8 @@ class Faults:
     spin_up_s: float = 0.0
     warm_up_s: float = 0.0
     reboot_s: float = 0.5
+    lie_on: set[tuple[int, int]] = field(default_factory=set)
+    after_write: list[tuple[int, Callable[[VirtualBlock], None]]] = field(default_factory=list)
 
 
 @dataclass
@@ -146,6 +153,7 @@ class VirtualBlock:
         self.power_on_counter = 0
         self.heartbeat_ms = 100
         self.events: list[str] = []
+        self._lies = 0
         self.power_up()
 
     # --- power -----------------------------------------------------------------------------
@@ -196,6 +204,13 @@ class VirtualBlock:
         with self.lock:
             b = self.banks[self.active_bank]
             return CoefficientSet.from_od(b.accel, b.gyro)
+
+    def preset_corrections(self, c: Corrections, stamp: int, apply: int = 1) -> None:
+        """Start from an earlier session's 0x2300 in this power-up (what a second session of the
+        day finds): ``c`` (m/s², rad/s), the stamp and the apply flag, as REAL32."""
+        with self.lock:
+            self.prelaunch = [_f32(v) for v in (*c.f_b, *c.g_b)]
+            self.stamp, self.apply = int(stamp), int(apply)
 
     def corrections(self) -> Corrections:
         """The volatile pre-launch corrections, 0x2300 subs 1–6."""
@@ -304,6 +319,9 @@ class VirtualBlock:
                 expected = STORE_SIGNATURE if index == 0x1010 else RESTORE_SIGNATURE
                 if value != expected:
                     raise ParameterError(abort.BAD_SIGNATURE, index, sub)
+            if (index, sub) in self.faults.lie_on:
+                self._lies += 1
+                value = value + 1 if isinstance(value, int) else value + 1e-6 * self._lies
             self._apply_write(index, sub, value)
             self._count_write()
 
@@ -339,6 +357,13 @@ class VirtualBlock:
             pass  # accepted; the block's PDO layout is fixed (ICD §4)
 
     def _count_write(self) -> None:
+        for item in list(self.faults.after_write):
+            k, action = item
+            if k <= 1:
+                self.faults.after_write.remove(item)
+                action(self)
+            else:
+                self.faults.after_write[self.faults.after_write.index(item)] = (k - 1, action)
         n = self.faults.power_cut_after_writes
         if n is not None:
             if n <= 1:
