@@ -158,12 +158,16 @@ class BlockLink(abc.ABC):
             f"no {what} within {self.reply_window_s * 1e3:.0f} ms after {self.retries + 1} tries",
         )
 
+    _power_on: int | None = None  # the power-on counter last read (0x2400 sub 4)
+
     def read(self, index: int, sub: int = 0) -> Any:
         """An OD entry's value (number or string)."""
         with self._request:
             ok, value = self._read_once(index, sub)
         if not ok:
             raise self._no_reply(index, sub, "reply")
+        if (index, sub) == (0x2400, 4):
+            self._power_on = int(value)
         return value
 
     def write(self, index: int, sub: int, value: Any) -> None:
@@ -186,10 +190,26 @@ class BlockLink(abc.ABC):
                         ok, now = self._read_once(index, sub)
                         if ok and entry.encode(now) == data:
                             return
+                    if self._power_on is not None and not self._same_power_up(index, sub):
+                        continue  # the block does not answer: a resend could land on a new power-up
                     self.stats.retries += 1
                 if self._send_write(index, sub, data):
                     return
         raise self._no_reply(index, sub, "confirmation")
+
+    def _same_power_up(self, index: int, sub: int) -> bool:
+        """Before a resend: True when the power-on counter still reads as last read, False when it
+        cannot be read; raises when the block restarted (a write from before is not sent again)."""
+        ok, power = self._read_once(0x2400, 4)
+        if ok and int(power) != self._power_on:
+            raise ParameterError(
+                abort.GENERAL,
+                index,
+                sub,
+                f"the block restarted (power-on count {self._power_on} → {power}) before the write was "
+                "confirmed: it is not sent again",
+            )
+        return bool(ok)
 
     def _store_landed(self, before: tuple[Any, Any] | None) -> bool:
         """After an unconfirmed store: True when it landed, False when it provably did not (send

@@ -563,14 +563,15 @@ def fold_corrections(
         # 3. 0x2300 subs 1–7 to zero (apply is 0 already; a restart zeroes them too)
         note = "0x2300 cleared"
         try:
+            w.check()
             for sub in range(1, 8):
                 w.write(sub, 0)
             if _read_2300(link) != ZERO_2300:
                 note = "0x2300 apply = 0 (its values could not be zeroed)"
         except RestartedError:
             note = "the block restarted after the store: its own 0x2300 is zero"
-        except Exception as exc:
-            note = f"0x2300 apply = 0, read back before the fold (zeroing its values failed: {exc})"
+        except BaseException as exc:  # a failure or Ctrl-C here: the fold is stored and verified, apply is 0
+            note = f"0x2300 apply = 0, read back before the fold (zeroing its values failed: {exc!r})"
         return WriteOutcome(
             True,
             False,
