@@ -200,7 +200,8 @@ class BlockLink(abc.ABC):
     def _same_power_up(self, index: int, sub: int) -> bool:
         """Before a resend: True when the power-on counter still reads as last read, False when it
         cannot be read; raises when the block restarted (a write from before is not sent again)."""
-        ok, power = self._read_once(0x2400, 4)
+        ok, data = self._send_read(0x2400, 4)  # one try: a block that does not answer now gets nothing
+        power = self.od.entry(0x2400, 4).decode(data[:4]) if ok else None
         if ok and int(power) != self._power_on:
             raise ParameterError(
                 abort.GENERAL,

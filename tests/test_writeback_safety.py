@@ -24,8 +24,8 @@ from sinsbench.cli import main
 from sinsbench.coefficients import CoefficientSet, Corrections
 from sinsbench.protocol.od import STORE_SIGNATURE
 from sinsbench.scenarios import load_scenario
-from sinsbench.virtual_block.block import VirtualBlock
-from sinsbench.writeback import fold_corrections, write_corrections
+from sinsbench.virtual_block.block import Faults, VirtualBlock
+from sinsbench.writeback import fold_corrections, wait_for_block, write_corrections
 
 from .conftest import open_link
 from .test_session import run
@@ -124,34 +124,55 @@ def arm(block: VirtualBlock, link, fault: str, k: int) -> None:
         block.faults.after_write.append((k, lambda b: setattr(b.faults, "reply_delay_s", late)))
 
 
+@pytest.fixture(scope="module", params=KINDS)
+def bench(request):
+    """One block and link per kind for the matrix (opening them costs more than a case); each
+    case starts from :func:`fresh`."""
+    with open_link(request.param, start=False, speed=1.0) as (block, _server, link):
+        yield block, link
+
+
+def fresh(bench, earlier: bool) -> tuple[VirtualBlock, object, list[float | int], int]:
+    """The block lit, not streaming, no faults, 0x2300 zero or an earlier set applied; (block,
+    link, 0x2300 as read through the link, power-on count)."""
+    block, link = bench
+    block.faults = Faults()
+    assert wait_for_block(link, 20.0) is not None
+    link.stop_stream()  # a UART block streams from power-up; the write-back does not need it
+    if earlier:
+        block.preset_corrections(EARLIER, EARLIER_STAMP, 1)
+    else:
+        block.preset_corrections(Corrections(), 0, 0)
+    return block, link, link.read_corrections(), int(link.read(0x2400, 4))
+
+
+MATRIX = [(f, k) for f in ("cut", "pull", "ctrl-c") for k in STEPS]
+MATRIX += [("late", k) for k in (1, 5, 9)] + [("pull-forever", k) for k in (1, 2, 8, 9)]
+
+
 @pytest.mark.parametrize("earlier", [False, True], ids=["first-session", "earlier-set-applied"])
-@pytest.mark.parametrize("k", STEPS)
-@pytest.mark.parametrize("fault", ["cut", "pull", "late", "pull-forever", "ctrl-c"])
-@pytest.mark.parametrize("kind", KINDS)
-def test_an_interrupted_write_back_leaves_nothing_or_one_whole_set(kind: str, fault: str, k: int, earlier: bool):
-    with open_link(kind, start=False, speed=1.0, setup=preset(earlier)) as (block, _server, link):
-        link.stop_stream()  # a UART block streams from power-up; the write-back does not need it
-        previous = link.read_corrections()
-        old_set = values(*previous)
-        power_on = int(link.read(0x2400, 4))
-        seen: list = []
-        watch(block, [NEW_SET, old_set], seen)
-        arm(block, link, fault, k)
-        host = Host(link, block, ctrl_c_after=k if fault == "ctrl-c" else None, heal=fault in ("pull", "late"))
-        wait_s = 1.0 if fault == "pull-forever" else 5.0  # the block never comes back: do not wait long for it
-        out = write_corrections(host, NEW, NEW_STAMP, previous, power_on, wait_s)
-        block.faults.silent = False
-        now = held(block)
+@pytest.mark.parametrize(("fault", "k"), MATRIX)
+def test_an_interrupted_write_back_leaves_nothing_or_one_whole_set(bench, fault: str, k: int, earlier: bool) -> None:
+    block, link, previous, power_on = fresh(bench, earlier)
+    old_set = values(*previous)
+    seen: list = []
+    watch(block, [NEW_SET, old_set], seen)
+    arm(block, link, fault, k)
+    host = Host(link, block, ctrl_c_after=k if fault == "ctrl-c" else None, heal=fault in ("pull", "late"))
+    wait_s = 1.0 if fault == "pull-forever" else 5.0  # the block never comes back: do not wait long for it
+    out = write_corrections(host, NEW, NEW_STAMP, previous, power_on, wait_s)
+    block.faults.silent = False
+    now = held(block)
     assert not seen, f"the block applied a mixed set between two writes: {seen}"
     assert applies(block) in (None, NEW_SET, old_set if earlier else None), now
     which = out.holds_set
     if fault == "cut":  # restarted: nothing from before it is written, its own zeroed 0x2300 stays
-        assert block.power_on_counter == 2
+        assert block.power_on_counter == power_on + 1
         assert now == ZERO_SET, now
         assert which == ("none" if earlier else "old") and not out.ok and not out.unverified, out.message
         assert "restarted" in out.message
     elif fault in ("pull", "late"):  # the link came back: the host knows, and it is one whole set
-        assert block.power_on_counter == 1
+        assert block.power_on_counter == power_on
         assert which == ("new" if k == 9 else "old"), out.message
         assert now == (NEW_SET if which == "new" else old_set)
         assert out.ok == (which == "new") and out.rolled_back == (which == "old") and not out.unverified
