@@ -128,7 +128,10 @@ def arm(block: VirtualBlock, link, fault: str, k: int) -> None:
 def bench(request):
     """One block and link per kind for the matrix (opening them costs more than a case); each
     case starts from :func:`fresh`."""
-    with open_link(request.param, start=False, speed=1.0) as (block, _server, link):
+    # one resend, and on the in-process CAN bus a 150 ms SDO window: a failing write costs a
+    # fraction of a second instead of seconds (the links' defaults are 3 and 2 resends, 300 ms)
+    kw = {"retries": 1} if request.param.startswith("uart") else {"retries": 1, "sdo_timeout": 0.15}
+    with open_link(request.param, start=False, speed=1.0, **kw) as (block, _server, link):
         yield block, link
 
 
@@ -147,19 +150,34 @@ def fresh(bench, earlier: bool) -> tuple[VirtualBlock, object, list[float | int]
 
 
 MATRIX = [(f, k) for f in ("cut", "pull", "ctrl-c") for k in STEPS]
-MATRIX += [("late", k) for k in (1, 5, 9)] + [("pull-forever", k) for k in (1, 2, 8, 9)]
+# replies late from write k on, and a cable that never comes back: on CANopen (the cheaper link),
+# at the steps where what the host can know differs (before, at and after apply = 0; apply = 1)
+CAN_ONLY = [("late", k) for k in (1, 5, 9)] + [("pull-forever", k) for k in (1, 2, 8, 9)]
 
 
 @pytest.mark.parametrize("earlier", [False, True], ids=["first-session", "earlier-set-applied"])
 @pytest.mark.parametrize(("fault", "k"), MATRIX)
 def test_an_interrupted_write_back_leaves_nothing_or_one_whole_set(bench, fault: str, k: int, earlier: bool) -> None:
+    interrupted_write_back(bench, fault, k, earlier)
+
+
+@pytest.mark.parametrize("bench", ["can-virtual"], indirect=True)
+@pytest.mark.parametrize("earlier", [False, True], ids=["first-session", "earlier-set-applied"])
+@pytest.mark.parametrize(("fault", "k"), CAN_ONLY)
+def test_late_replies_and_a_cable_never_put_back(bench, fault: str, k: int, earlier: bool) -> None:
+    interrupted_write_back(bench, fault, k, earlier)
+
+
+def interrupted_write_back(bench, fault: str, k: int, earlier: bool) -> None:
+    """One case: the fault after the k-th write-back write; then what the block applies (the
+    truth) is nothing or one whole set, and the outcome names it."""
     block, link, previous, power_on = fresh(bench, earlier)
     old_set = values(*previous)
     seen: list = []
     watch(block, [NEW_SET, old_set], seen)
     arm(block, link, fault, k)
     host = Host(link, block, ctrl_c_after=k if fault == "ctrl-c" else None, heal=fault in ("pull", "late"))
-    wait_s = 1.0 if fault == "pull-forever" else 5.0  # the block never comes back: do not wait long for it
+    wait_s = 0.5 if fault == "pull-forever" else 5.0  # the block never comes back: do not wait long for it
     out = write_corrections(host, NEW, NEW_STAMP, previous, power_on, wait_s)
     block.faults.silent = False
     now = held(block)
