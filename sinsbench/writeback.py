@@ -386,11 +386,19 @@ def put_back_corrections(
     return _recover_2300(link, w, None, old, first, wait_s)
 
 
-def _write_set(link, cs: CoefficientSet) -> None:
-    for sub, v in enumerate(cs.accel_od(), start=1):
-        link.write(0x2100, sub, v)
-    for sub, v in enumerate(cs.gyro_od(), start=1):
-        link.write(0x2200, sub, v)
+def _same_power_up(link, power_on: int) -> None:
+    now = int(link.read(0x2400, 4))
+    if now != power_on:
+        raise RestartedError(power_on, now)
+
+
+def _write_set(link, cs: CoefficientSet, power_on: int) -> None:
+    """Write a whole set into RAM, the power-on counter read after each write: a block that
+    restarted (its RAM reloaded from the stored bank) gets no more of it, and is never stored."""
+    for index, od in ((0x2100, cs.accel_od()), (0x2200, cs.gyro_od())):
+        for sub, v in enumerate(od, start=1):
+            link.write(index, sub, v)
+            _same_power_up(link, power_on)
 
 
 def _holds_stored(link, target: CoefficientSet, revision: int) -> bool:
@@ -413,23 +421,25 @@ def restore_coefficients(
 ) -> WriteOutcome:
     """Write a whole set, store it and verify (values, CRC, revision + 1); on failure leave the
     block holding ``backup`` (the stored set before), verified. Pre-operational (the caller).
-    ``power_on``: a block whose power-on count is no longer this one restarted: then nothing is
-    written to it again (its RAM is its stored bank; a stray write is undone by a restore)."""
+    ``power_on`` (default: read at the start): a block whose power-on count is no longer this one
+    restarted: nothing more is written to it and nothing is stored (its RAM is reloaded from its
+    stored bank by a restore, which undoes a write that landed after the restart)."""
     target, old = cs.as_float32(), backup.as_float32()
     try:
         rev = int(link.read(0x2400, 2))
+        if power_on is None:
+            power_on = int(link.read(0x2400, 4))
     except Exception as exc:
         return WriteOutcome(
             False, False, f"the coefficient revision could not be read ({exc}); no coefficient was written", None, "old"
         )
     interrupted = False
     try:
-        _write_set(link, target)
+        _write_set(link, target, power_on)
         link.store()
         if not _holds_stored(link, target, (rev + 1) & 0xFFFF):
             raise VerifyError("what the block holds after the store is not the set written")
-        if power_on is not None and int(link.read(0x2400, 4)) != power_on:
-            raise VerifyError("the block restarted during the store")
+        _same_power_up(link, power_on)
         return WriteOutcome(
             True,
             False,
@@ -446,7 +456,7 @@ def restore_coefficients(
 
 
 def _recover_stored(
-    link, target: CoefficientSet, old: CoefficientSet, rev: int, first: str, power_on: int | None, wait_s: float
+    link, target: CoefficientSet, old: CoefficientSet, rev: int, first: str, power_on: int, wait_s: float
 ) -> WriteOutcome:
     now = wait_for_block(link, wait_s)
     if now is None:
@@ -458,7 +468,7 @@ def _recover_stored(
             "unknown",
             unverified=True,
         )
-    restarted = power_on is not None and now != power_on
+    restarted = now != power_on
     try:
         link.stop_stream()  # a block that rebooted may stream again (UART)
         stored_crc, now_rev = int(link.read(0x2400, 3)), int(link.read(0x2400, 2))
@@ -490,7 +500,7 @@ def _recover_stored(
                 f"the block restarted (power-on count {power_on} → {now}) and stores neither set "
                 f"(CRC 0x{stored_crc:08X}); nothing from before the restart is written to it"
             )
-        _write_set(link, old)
+        _write_set(link, old, now)
         link.store()
         rev2 = int(link.read(0x2400, 2))
         if _holds_stored(link, old, rev2):
