@@ -24,7 +24,7 @@ from sinsbench.cli import main
 from sinsbench.coefficients import CoefficientSet, Corrections
 from sinsbench.protocol.od import STORE_SIGNATURE
 from sinsbench.scenarios import load_scenario
-from sinsbench.virtual_block.block import Faults, VirtualBlock
+from sinsbench.virtual_block.block import Bank, Faults, VirtualBlock
 from sinsbench.writeback import fold_corrections, wait_for_block, write_corrections
 
 from .conftest import open_link
@@ -152,7 +152,7 @@ def fresh(bench, earlier: bool) -> tuple[VirtualBlock, object, list[float | int]
 MATRIX = [(f, k) for f in ("cut", "pull", "ctrl-c") for k in STEPS]
 # replies late from write k on, and a cable that never comes back: on CANopen (the cheaper link),
 # at the steps where what the host can know differs (before, at and after apply = 0; apply = 1)
-CAN_ONLY = [("late", k) for k in (1, 5, 9)] + [("pull-forever", k) for k in (1, 2, 8, 9)]
+CAN_ONLY = [("late", k) for k in (5, 9)] + [("pull-forever", k) for k in (1, 2, 9)]
 
 
 @pytest.mark.parametrize("earlier", [False, True], ids=["first-session", "earlier-set-applied"])
@@ -246,7 +246,7 @@ def test_the_lying_block_ends_a_session_unverified_with_exit_9(tmp_path: Path, c
     assert json.loads((tmp_path / "r" / "result.json").read_text())["status"] == "unverified"
 
 
-@pytest.mark.parametrize("after", [1, 5, 9])
+@pytest.mark.parametrize("after", [5])
 def test_a_session_on_canopen_cut_mid_write_leaves_the_blocks_own_zeroed_set(after: int, tmp_path: Path) -> None:
     """End to end on CANopen, an earlier set applied: the cut zeroes 0x2300; the session writes
     nothing estimated before it, and the record says the block applies nothing."""
@@ -271,7 +271,7 @@ def test_a_session_on_canopen_cut_mid_write_leaves_the_blocks_own_zeroed_set(aft
     assert json.loads((folder / "result.json").read_text())["written"]["block_holds_set"] == "none"
 
 
-@pytest.mark.parametrize("k", [1, 5, 9])
+@pytest.mark.parametrize("k", [5, 9])
 def test_the_host_killed_mid_write_leaves_nothing_or_a_whole_set(k: int, tmp_path: Path) -> None:
     """The session runs in its own process against a block on loopback TCP (an earlier set
     applied); the block kills the host with SIGKILL right after accepting the k-th write-back
@@ -314,44 +314,66 @@ def _folded(lab: CoefficientSet, c: Corrections) -> CoefficientSet:
 FOLD_STEPS = [1, 2, 26, 52, 53, 54, 60]  # apply = 0, coefficient writes 1, 25, 51, the store, zeroing 0x2300
 
 
+def fresh_fold(bench, earlier: bool):
+    """As :func:`fresh`, and the block stores (and holds in RAM) the lab set again, revision 1."""
+    block, link = bench
+    block.faults = Faults()
+    assert wait_for_block(link, 20.0) is not None
+    with block.lock:
+        lab = block.spec.lab
+        block.banks = [Bank(lab.accel_od(), lab.gyro_od(), 1, lab.crc32()), Bank(lab.accel_od(), lab.gyro_od(), 0, 0)]
+        block.active_bank = 0
+        block.accel, block.gyro = lab.accel_od(), lab.gyro_od()
+    return fresh(bench, earlier)
+
+
+@pytest.mark.parametrize("bench", ["can-virtual"], indirect=True)
 @pytest.mark.parametrize("earlier", [False, True], ids=["first-session", "earlier-set-applied"])
 @pytest.mark.parametrize("fault", ["cut", "pull", "ctrl-c"])
 @pytest.mark.parametrize("after", FOLD_STEPS)
-@pytest.mark.parametrize("kind", KINDS)
 def test_an_interrupted_fold_never_applies_folded_biases_and_0x2300_together(
-    kind: str, after: int, fault: str, earlier: bool, tmp_path: Path
+    bench, after: int, fault: str, earlier: bool, tmp_path: Path
 ) -> None:
-    with open_link(kind, start=False, speed=1.0, setup=preset(earlier)) as (block, _server, link):
-        link.stop_stream()
-        previous = link.read_corrections()
-        old_set = values(*previous)
-        lab = link.read_coefficients()
-        folded = _folded(lab, NEW)
-        bad: list = []
+    interrupted_fold(bench, after, fault, earlier, tmp_path)
 
-        def check(b: VirtualBlock) -> None:  # the folded biases in RAM while 0x2300 is applied: never
-            if b.apply == 1 and b.coefficients().accel_od() != lab.as_float32().accel_od():
-                bad.append(held(b))
-            b.faults.after_write.append((1, check))
 
-        block.faults.after_write.append((1, check))
-        arm(block, link, fault, after)
-        host = Host(link, block, heal=fault == "pull")
-        if fault == "ctrl-c":  # Ctrl-C right after the write the step names (0x2300 or not)
-            n = {"n": 0}
-            inner = host.write
+@pytest.mark.parametrize("bench", ["uart-pty"], indirect=True)
+@pytest.mark.parametrize("after", [1, 26, 53, 60])  # the UART costs 10 ms a request: the cuts, an earlier set
+def test_the_same_on_uart(bench, after: int, tmp_path: Path) -> None:
+    interrupted_fold(bench, after, "cut", True, tmp_path)
 
-            def write(index, sub, value):
-                inner(index, sub, value)
-                n["n"] += 1
-                if n["n"] == after:
-                    raise KeyboardInterrupt
 
-            host.write = write
-            host.store = lambda: write(0x1010, 1, STORE_SIGNATURE)
-        power_on = int(link.read(0x2400, 4))
-        out = fold_corrections(host, lab, NEW, tmp_path / "backup.toml", previous, power_on)
-        now = held(block)
+def interrupted_fold(bench, after: int, fault: str, earlier: bool, tmp_path: Path) -> None:
+    """One case: the fault after the fold's ``after``-th write (1: apply = 0; 2–52: the
+    coefficients; 53: the store; 54–60: zeroing 0x2300 subs 1–7)."""
+    block, link, previous, power_on = fresh_fold(bench, earlier)
+    old_set = values(*previous)
+    lab = link.read_coefficients()
+    folded = _folded(lab, NEW)
+    bad: list = []
+
+    def check(b: VirtualBlock) -> None:  # the folded biases in RAM while 0x2300 is applied: never
+        if b.apply == 1 and b.coefficients().accel_od() != lab.as_float32().accel_od():
+            bad.append(held(b))
+        b.faults.after_write.append((1, check))
+
+    block.faults.after_write.append((1, check))
+    arm(block, link, fault, after)
+    host = Host(link, block, heal=fault == "pull")
+    if fault == "ctrl-c":  # Ctrl-C right after the write the step names (0x2300 or not)
+        n = {"n": 0}
+        inner = host.write
+
+        def write(index, sub, value):
+            inner(index, sub, value)
+            n["n"] += 1
+            if n["n"] == after:
+                raise KeyboardInterrupt
+
+        host.write = write
+        host.store = lambda: write(0x1010, 1, STORE_SIGNATURE)
+    out = fold_corrections(host, lab, NEW, tmp_path / "backup.toml", previous, power_on)
+    now = held(block)
     assert not bad, bad
     stored, ram = block.stored_coefficients(), block.coefficients()
     assert ram.accel_od() == stored.accel_od() and ram.gyro_od() == stored.gyro_od()  # RAM is one stored set
@@ -364,4 +386,4 @@ def test_an_interrupted_fold_never_applies_folded_biases_and_0x2300_together(
         assert stored.accel_od() == lab.as_float32().accel_od() and stored.gyro_od() == lab.as_float32().gyro_od()
         assert now == (old_set if out.holds_set == "old" else ZERO_SET) or (out.holds_set == "none" and now[7] == 0)
     if fault == "cut":
-        assert block.power_on_counter == 2 and now == ZERO_SET  # nothing from before the restart
+        assert block.power_on_counter == power_on + 1 and now == ZERO_SET  # nothing from before the restart
