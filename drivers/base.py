@@ -85,7 +85,8 @@ class BlockLink(abc.ABC):
     (:meth:`_send_read`) and of a write (:meth:`_send_write`); this class retries lost replies,
     and never applies a write twice in effect: before a write is sent again its value is read
     back, and a store is sent again only when the coefficient revision and the power-on counter
-    show it neither happened nor was cut short by a restart.
+    show it neither happened nor was cut short by a restart. Once the power-on counter has been
+    read, any write is sent again only while it still reads the same (never onto a new power-up).
     """
 
     stats: LinkStats
@@ -200,8 +201,7 @@ class BlockLink(abc.ABC):
     def _same_power_up(self, index: int, sub: int) -> bool:
         """Before a resend: True when the power-on counter still reads as last read, False when it
         cannot be read; raises when the block restarted (a write from before is not sent again)."""
-        ok, data = self._send_read(0x2400, 4)  # one try: a block that does not answer now gets nothing
-        power = self.od.entry(0x2400, 4).decode(data[:4]) if ok else None
+        ok, power = self._read_once(0x2400, 4)
         if ok and int(power) != self._power_on:
             raise ParameterError(
                 abort.GENERAL,

@@ -530,7 +530,7 @@ class Session:
         self.outcome = outcome
         if outcome.interrupted:
             raise SessionAborted(f"interrupted while writing; {outcome.message}")
-        if outcome.ok:
+        if outcome.ok and not self.config.fold:  # a fold verified in the stored bank survives a restart
             now = self._restarted()
             if now is not None:  # after the last read-back: its 0x2300 is its own (zero), nothing is written
                 back = put_back_corrections(self.link, self.previous, start)

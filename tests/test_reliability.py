@@ -35,7 +35,7 @@ def run_with_cut(kind, tmp_path, phase, after, during_store=False, config=SHORT)
     return run(kind, tmp_path, config=config, on_event=hook, prepare=lambda b: box.__setitem__("block", b))
 
 
-@pytest.mark.parametrize("after", range(1, 9))
+@pytest.mark.parametrize("after", range(1, 10))
 def test_a_power_cut_after_each_write_back_step_leaves_the_old_set(after: int, tmp_path: Path) -> None:
     result, block, folder, (held, apply) = run_with_cut("uart-pty", tmp_path, "write", after)
     assert block.power_on_counter == 2  # the cut happened
@@ -46,7 +46,7 @@ def test_a_power_cut_after_each_write_back_step_leaves_the_old_set(after: int, t
     assert rec["written"]["block_holds_set"] == "old"
 
 
-@pytest.mark.parametrize("after", [1, 8])
+@pytest.mark.parametrize("after", [1, 9])
 def test_the_same_on_canopen(after: int, tmp_path: Path) -> None:
     result, block, _, (held, apply) = run_with_cut("can-virtual", tmp_path, "write", after)
     assert block.power_on_counter == 2
