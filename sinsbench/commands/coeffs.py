@@ -24,7 +24,7 @@ from rich.table import Table
 
 from ..coefficients import OFFDIAG_NAMES, CoefficientSet
 from ..units import DEG_PER_H, G0, MG
-from .common import EXIT_ABORTED, EXIT_LINK, EXIT_OK, add_link_options, open_link, profile_from_args
+from .common import EXIT_ABORTED, EXIT_LINK, EXIT_OK, EXIT_UNVERIFIED, add_link_options, open_link, profile_from_args
 from .status import corrections_2300, corrections_table
 
 
@@ -258,6 +258,6 @@ def run(args: argparse.Namespace, out: Console) -> int:
         link.stop_stream()
         outcome = restore_coefficients(link, new, cs)
         out.print(("[green]" if outcome.ok else "[red]") + outcome.message + "[/]")
-        return EXIT_OK if outcome.ok else EXIT_LINK
+        return EXIT_OK if outcome.ok else EXIT_UNVERIFIED if outcome.unverified else EXIT_LINK
     finally:
         link.close()
