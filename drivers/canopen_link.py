@@ -10,13 +10,19 @@
 * SDO access raises :class:`~sinsbench.protocol.abort.ParameterError` with the block's abort
   code, or 0x05040000 when it did not answer; writes are retried only after reading back that
   they did not land (as on the UART link).
-* Heartbeat supervision (a miss is a producer time × ``heartbeat_factor`` without one) and EMCY
-  are counted in :attr:`stats` and kept in :attr:`events`.
+* Heartbeat supervision: a miss is ``heartbeat_factor`` producer times (0x1017) without a
+  heartbeat. While the block streams it is measured on the block's own clock, in bus order: the
+  block time of the samples that came since the last heartbeat (a producer that stopped while
+  the PDOs go on is a loss, and a host slow to read, or a block faster than real time, is not).
+  While it does not stream, the host clock decides (:meth:`CanopenLink.heartbeat_ok`): nothing at
+  all heard from the node for that long. Losses and EMCY are counted in :attr:`stats` and kept in
+  :attr:`events`; 0x1017 = 0 (no producer) turns the supervision off.
 """
 
 from __future__ import annotations
 
 import contextlib
+import math
 import queue
 import threading
 import time
@@ -81,9 +87,11 @@ class CanopenLink(BlockLink):
         self._frames: queue.SimpleQueue[tuple[int, bytes]] = queue.SimpleQueue()
         self.assembler: PdoAssembler | None = None
         self._request = threading.Lock()
-        self._last_heartbeat: float | None = None
+        self._last_heartbeat: float | None = None  # host clock of the last heartbeat
+        self._hb_ref_us: int | None = None  # block time of the first sample after the last heartbeat
         self._heartbeat_period = 0.1
         self._heartbeat_missing = False
+        self._streaming = False
         self.bootups = 0
 
     # --- lifetime --------------------------------------------------------------------------
@@ -109,6 +117,7 @@ class CanopenLink(BlockLink):
         node.sdo.RESPONSE_TIMEOUT = self.sdo_timeout
         node.sdo.MAX_RETRIES = 1  # retries are ours: never resend a write blindly
         node.nmt.add_heartbeat_callback(self._on_heartbeat)
+        net.subscribe(0x700 + self.node_id, self._on_heartbeat_frame)
         node.emcy.add_callback(self._on_emcy)
         self.node = node
         self._last_heartbeat = time.monotonic()  # grace: the first one is due within a period
@@ -138,6 +147,7 @@ class CanopenLink(BlockLink):
         if self.assembler is not None:
             self.assembler.reset()
         self.sequence.reset()  # what was dropped here is not a loss of the link
+        self._hb_ref_us = None  # nor were the heartbeats dropped with it
 
     def remove_listener(self, listener: can.Listener) -> None:
         """Detach a listener added by :meth:`add_listener` (before closing its file)."""
@@ -156,6 +166,9 @@ class CanopenLink(BlockLink):
     def _on_emcy(self, err: canopen.emcy.EmcyError) -> None:
         self.stats.emcy.append((err.code, err.register, bytes(err.data)))
         self.events.append(f"EMCY 0x{err.code:04X} (register 0x{err.register:02X}): {err.get_desc()}")
+
+    def _on_heartbeat_frame(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        self._frames.put((can_id, b""))  # a marker, in bus order among the PDOs
 
     def _on_pdo(self, can_id: int, data: bytearray, timestamp: float) -> None:
         self._frames.put((can_id, bytes(data)))
@@ -184,7 +197,7 @@ class CanopenLink(BlockLink):
         self.layout, self.assembler = layout, assembler
         for p in layout:
             self.network.subscribe(p.cob_id, self._on_pdo)
-        self._heartbeat_period = max(int(self.read(0x1017, 0)), 1) / 1000.0
+        self._heartbeat_period = int(self.read(0x1017, 0)) / 1000.0  # 0: the block sends none
         return layout
 
     # --- stream ----------------------------------------------------------------------------
@@ -195,21 +208,59 @@ class CanopenLink(BlockLink):
         self.sequence.reset()
         assert self.assembler is not None
         self.assembler.reset()
+        self._hb_ref_us = None
+        self._streaming = True
         self.node.nmt.state = "OPERATIONAL"
 
     def stop_stream(self) -> None:
         assert self.node is not None
+        self._streaming = False
         self.node.nmt.state = "PRE-OPERATIONAL"
 
-    def heartbeat_ok(self) -> bool:
-        """Whether a heartbeat came within ``heartbeat_factor`` producer periods (counts a loss)."""
-        last = self._last_heartbeat
-        ok = last is not None and time.monotonic() - last < self.heartbeat_factor * self._heartbeat_period
-        if not ok and not self._heartbeat_missing:
+    @property
+    def heartbeat_window_s(self) -> float:
+        """Time without a heartbeat that counts as a loss, s (0: not supervised)."""
+        return self.heartbeat_factor * self._heartbeat_period
+
+    def _heartbeat_lost(self, gap_s: float, clock: str) -> None:
+        if not self._heartbeat_missing:
             self.stats.heartbeat_lost += 1
-            self.events.append("heartbeat lost")
-        self._heartbeat_missing = not ok
-        return ok
+            self.events.append(
+                f"heartbeat lost: none for {gap_s:.2f} s of {clock} "
+                f"({self.heartbeat_factor:g} × the producer time of {self._heartbeat_period * 1e3:.0f} ms allowed)"
+            )
+        self._heartbeat_missing = True
+
+    def _supervise(self, time_us: int | None) -> None:
+        """The reader took a heartbeat (None) or a sample stamped ``time_us`` (block time, µs), in
+        bus order: count a loss when the block's own time ran past the window without a heartbeat."""
+        if time_us is None:
+            self._hb_ref_us, self._heartbeat_missing = None, False  # measured from the next sample
+            return
+        window_us = self.heartbeat_window_s * 1e6
+        if self._hb_ref_us is None:
+            self._hb_ref_us = time_us
+            return
+        gap_us = (time_us - self._hb_ref_us) % 2**32
+        if gap_us >= 2**31:  # block time went back: a restart, not a heartbeat question
+            self._hb_ref_us = time_us
+        elif window_us > 0 and gap_us > window_us:
+            self._heartbeat_lost(gap_us * 1e-6, "the block's time while its PDOs kept coming")
+
+    def heartbeat_ok(self) -> bool:
+        """Whether a heartbeat came within the window on the host clock; counts a loss when not.
+        Always True when 0x1017 is 0. The reader asks it only while the block is not streaming
+        (a streaming block is supervised on its own clock, see the module doc)."""
+        window = self.heartbeat_window_s
+        if window <= 0:
+            return True
+        last = self._last_heartbeat
+        gap = time.monotonic() - last if last is not None else math.inf
+        if gap >= window:
+            self._heartbeat_lost(gap, "host time")
+        else:
+            self._heartbeat_missing = False
+        return gap < window
 
     @property
     def incomplete(self) -> int:
@@ -228,11 +279,16 @@ class CanopenLink(BlockLink):
                 )
             except queue.Empty:
                 break
+            if can_id == 0x700 + self.node_id:
+                self._supervise(None)
+                continue
             row = asm.feed(can_id, data)
             if row is not None:
+                self._supervise(row[8])
                 rows.append(row)
         if not rows:
-            self.heartbeat_ok()
+            if not self._streaming:
+                self.heartbeat_ok()
             return SampleBatch.empty()
         batch = rows_to_batch(rows)
         self.stats.lost += self.sequence.update(batch.seq)

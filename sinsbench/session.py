@@ -32,6 +32,7 @@ from .protocol.abort import ParameterError
 from .protocol.samples import (
     STATUS_CRC_MISMATCH,
     STATUS_NAMES,
+    STATUS_RESERVED,
     STATUS_SPIN_MOTOR,
     STATUS_TEMPERATURE,
     STATUS_UNFIT,
@@ -188,6 +189,9 @@ class Session:
         self._bootups = 0
         self._watching = False
         self.wrong_device = False
+        self._heartbeat_lost = 0  # the link's count the session has reported so far
+        self._reserved_bits = 0  # reserved status bits (8–15) seen in the session's samples
+        self._reserved_samples = 0
 
     # --- plumbing --------------------------------------------------------------------------
     def abort(self) -> None:
@@ -269,10 +273,15 @@ class Session:
         return compensate(dv, dth, self.dt, self.lab)
 
     def _count_faults(self, b: SampleBatch) -> None:
-        """Samples unfit for calibration (ICD §1: bits 0, 1, 3) or taken while the block says its
-        temperature is out of range or its stored coefficients fail their CRC (bits 4, 5)."""
+        """Samples unfit for calibration (ICD §1: bits 0, 1, 3), taken while the block says its
+        temperature is out of range or its stored coefficients fail their CRC (bits 4, 5), or with
+        a reserved bit set (8–15, which the ICD says read 0: the block is not speaking the ICD)."""
         self._check_continuity(b)
-        mask = STATUS_UNFIT | STATUS_TEMPERATURE | STATUS_CRC_MISMATCH
+        mask = STATUS_UNFIT | STATUS_TEMPERATURE | STATUS_CRC_MISMATCH | STATUS_RESERVED
+        reserved = b.status & STATUS_RESERVED
+        if np.any(reserved):
+            self._reserved_samples += int(np.count_nonzero(reserved))
+            self._reserved_bits |= int(np.bitwise_or.reduce(reserved))
         unfit = int(np.count_nonzero(b.status & mask))
         if unfit:
             self.view.fault_samples += unfit
@@ -287,6 +296,10 @@ class Session:
         if not self._watching:
             return
         st = self.link.stats
+        if st.heartbeat_lost > self._heartbeat_lost:  # acted on at the review (a NO-GO); told now
+            self._heartbeat_lost = st.heartbeat_lost
+            said = [e for e in getattr(self.link, "events", []) if e.startswith("heartbeat lost")]
+            self._event("heartbeat-lost", count=st.heartbeat_lost, message=said[-1] if said else "heartbeat lost")
         boots = getattr(self.link, "bootups", 0)
         if st.discontinuities > self._discontinuities or boots > self._bootups:
             self._discontinuities, self._bootups = st.discontinuities, boots
@@ -465,6 +478,7 @@ class Session:
         need_align = True
         self._discontinuities = self.link.stats.discontinuities  # a restart from here on ends the session
         self._bootups = getattr(self.link, "bootups", 0)
+        self._heartbeat_lost = self.link.stats.heartbeat_lost
         self._watching = True
         while k <= cfg.stages:
             try:
@@ -541,6 +555,27 @@ class Session:
             )
         return outcome
 
+    def _supervision_verdict(self, verdict: Review, heartbeat_before: int) -> Review:
+        """The review, made a NO-GO by what the link supervision saw: a heartbeat lost during the
+        session (the node's own liveness failed while its PDOs went on: what it will do with a
+        write cannot be trusted), or samples with reserved status bits (not this ICD's block)."""
+        reasons = []
+        lost = self.link.stats.heartbeat_lost - heartbeat_before
+        if lost:
+            reasons.append(
+                f"the CANopen heartbeat was lost {lost} time(s) during the session (link.heartbeat_lost): "
+                "the block's supervision failed"
+            )
+        if self._reserved_samples:
+            bits = [i for i in range(8, 16) if self._reserved_bits >> i & 1]
+            reasons.append(
+                f"{self._reserved_samples} samples had reserved status bit(s) {', '.join(map(str, bits))} "
+                f"set (status 0x{self._reserved_bits:04X}; the ICD says bits 8–15 read 0)"
+            )
+        if not reasons:
+            return verdict
+        return replace(verdict, go=False, reasons=[*verdict.reasons, *reasons])
+
     # --- the whole session -----------------------------------------------------------------
     def run(self) -> dict[str, Any]:
         """Run to the end; never raises for the outcomes of STATUSES (Ctrl-C included)."""
@@ -550,6 +585,7 @@ class Session:
             self._phase("stream", "starting the stream")
             self.link.start_stream()
             lost_before = self.link.stats.lost
+            heartbeat_before = self.link.stats.heartbeat_lost
             self.estimate = self._countdown()
             self._phase("review", "go/no-go")
             verdict = review(
@@ -560,6 +596,7 @@ class Session:
                 self.view.motion_events,
                 write_unobservable=self.config.write_unobservable,
             )
+            verdict = self._supervision_verdict(verdict, heartbeat_before)
             self.verdict = verdict
             self.view.verdict = "GO" if verdict.go else "NO-GO"
             self.view.reasons = verdict.reasons

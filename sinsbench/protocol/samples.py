@@ -17,6 +17,8 @@ STATUS_CORRECTIONS_APPLIED = 1 << 6
 STATUS_WARM_UP = 1 << 7
 STATUS_UNFIT = STATUS_ACCEL_FAULT | STATUS_GYRO_FAULT | STATUS_OVER_RANGE
 """A sample with any of these bits is not fit for calibration (ICD §1)."""
+STATUS_RESERVED = 0xFF00
+"""Bits 8–15: reserved, read 0 (ICD §1); a sample with one set is not from a block of this ICD."""
 
 STATUS_NAMES = {
     STATUS_ACCEL_FAULT: "accelerometer channel fault",
@@ -27,6 +29,7 @@ STATUS_NAMES = {
     STATUS_CRC_MISMATCH: "coefficient CRC mismatch",
     STATUS_CORRECTIONS_APPLIED: "pre-launch corrections applied",
     STATUS_WARM_UP: "warm-up not complete",
+    **{1 << i: f"reserved bit {i} (the ICD says it reads 0)" for i in range(8, 16)},
 }
 
 

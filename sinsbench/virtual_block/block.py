@@ -67,6 +67,7 @@ class Faults:
         spin_up_s: the gyro spin motor reaches speed this long after power-up (status bit 2).
         warm_up_s: warm-up completes this long after power-up (status bit 7).
         reboot_s: how long the block is dark after a power cut, s (device time).
+        heartbeat_stopped: the CANopen heartbeat producer stops (PDOs and SDOs go on).
     """
 
     drop_samples: set[int] = field(default_factory=set)
@@ -85,6 +86,7 @@ class Faults:
     spin_up_s: float = 0.0
     warm_up_s: float = 0.0
     reboot_s: float = 0.5
+    heartbeat_stopped: bool = False
 
 
 @dataclass

@@ -175,7 +175,10 @@ class CanBlockServer:
         corrupt = self._rng.random(n) < self.block.faults.corrupt_probability
         base = 0x180 + self.node_id
         send = self.network.send_message
+        beat = 0 if self.block.faults.heartbeat_stopped else round(self.block.rate_hz * self.block.heartbeat_ms / 1000)
         for k in range(n):  # one python-can send per frame: a loop is what the bus API offers
+            if beat and idx[k] % beat == 0:  # the heartbeat producer also runs on the block's own clock
+                send(0x700 + self.node_id, b"\x05")  # operational
             dv, dth = batch.dv[k], batch.dth[k]
             frames = [
                 struct.pack("<ii", dv[0], dv[1]),
@@ -227,6 +230,8 @@ class CanBlockServer:
             if was_dark or blk.power_on_counter != self._booted_power:
                 was_dark = False
                 self._boot()
+            if blk.faults.heartbeat_stopped:
+                self.node.nmt.stop_heartbeat()  # the fault hook (idempotent): the producer stops, the rest goes on
             if not blk.operational:
                 t_ref, dev_ref = now, blk.sample_index
                 time.sleep(0.002)
