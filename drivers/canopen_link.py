@@ -174,20 +174,28 @@ class CanopenLink(BlockLink):
         self._frames.put((can_id, bytes(data)))
 
     # --- PDO layout ------------------------------------------------------------------------
-    def read_layout(self) -> list[PdoLayout]:
-        """Read the TPDO COB-IDs and mappings from the block (0x1800–0x1803, 0x1A00–0x1A03) and
-        subscribe to them. Raises LinkError when the mapping is not one this link can assemble."""
-        assert self.network is not None
-        layout = []
+    def read_mapping(self) -> list[tuple[int, list[int]]]:
+        """The block's valid TPDOs as it maps them: (COB-ID, 0x1A0x entries) from 0x1800–0x1803 and
+        0x1A00–0x1A03, as read (an identity check compares them with the ICD's)."""
+        mapping = []
         for k in range(4):
             cob = int(self.read(0x1800 + k, 1))
             if cob & 0x80000000:
                 continue  # PDO not valid
             count = int(self.read(0x1A00 + k, 0))
+            mapping.append((cob, [int(self.read(0x1A00 + k, i)) for i in range(1, count + 1)]))
+        return mapping
+
+    def read_layout(self, mapping: list[tuple[int, list[int]]] | None = None) -> list[PdoLayout]:
+        """Take the TPDO layout from the block (or from ``mapping`` as :meth:`read_mapping` gave it)
+        and subscribe to it. Raises LinkError when the mapping is not one this link can assemble."""
+        assert self.network is not None
+        layout = []
+        for cob, entries in self.read_mapping() if mapping is None else mapping:
             try:
-                layout.append(PdoLayout.from_mapping(cob, [int(self.read(0x1A00 + k, i)) for i in range(1, count + 1)]))
+                layout.append(PdoLayout.from_mapping(cob, entries))
             except ValueError as exc:
-                raise LinkError(f"TPDO{k + 1}: {exc}") from None
+                raise LinkError(f"TPDO on 0x{cob & 0x7FF:03X}: {exc}") from None
         try:
             assembler = PdoAssembler(layout)
         except ValueError as exc:

@@ -18,6 +18,7 @@ from .commands.common import (
     EXIT_USAGE,
     LinkUnavailableError,
 )
+from .identity import WrongDeviceError
 from .protocol.abort import ParameterError
 from .scenarios import known_scenarios, load_scenario
 from .tomlcheck import ConfigError
@@ -62,9 +63,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except LinkUnavailableError as exc:
         err.print(f"[red]error:[/] {exc}", soft_wrap=True)
         return EXIT_LINK
+    except WrongDeviceError as exc:  # exit 8 is for identity only, never for an abort code
+        err.print(f"[red]error:[/] wrong device: {exc}", soft_wrap=True)
+        return EXIT_BLOCK
     except ParameterError as exc:
         err.print(f"[red]error:[/] the block refused or did not answer: {exc}", soft_wrap=True)
-        return EXIT_BLOCK if exc.code == 0x08000000 else EXIT_LINK
+        return EXIT_LINK
     except ValueError as exc:
         err.print(f"[red]error:[/] {exc}", soft_wrap=True)
         return EXIT_USAGE

@@ -48,7 +48,9 @@ class DeviceProfile:
         path: the file it came from.
         name, description: for people.
         eds: path of the EDS (the object dictionary).
-        device_name, vendor_id, product_code: what the block must report to be this make.
+        device_name: what 0x1008 must read (the ICD fixes it).
+        vendor_id, product_code: 0x1018 subs 1, 2 when the profile pins them (None: any maker;
+            the ICD does not fix them).
         rates_hz, default_rate_hz: sample rates.
         dv_lsb, dth_lsb: LSBs, m/s and rad.
         uart_baudrate, uart_reply_timeout_s, uart_retries: UART settings.
@@ -63,8 +65,8 @@ class DeviceProfile:
     description: str
     eds: Path
     device_name: str
-    vendor_id: int
-    product_code: int
+    vendor_id: int | None
+    product_code: int | None
     rates_hz: tuple[int, ...]
     default_rate_hz: int
     dv_lsb: float
@@ -109,8 +111,8 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
     if not eds.exists():
         raise ConfigError(f"{p}: key 'eds': no file {eds}")
     device_name = t.string("device_name")
-    vendor = t.integer("vendor_id", lo=0, hi=0xFFFFFFFF)
-    product = t.integer("product_code", lo=0, hi=0xFFFFFFFF)
+    vendor = t.integer("vendor_id", lo=0, hi=0xFFFFFFFF) if t.has("vendor_id") else None  # optional: a pin
+    product = t.integer("product_code", lo=0, hi=0xFFFFFFFF) if t.has("product_code") else None
     s = t.table("sampling")
     assert s is not None
     rates = s.data.get("rates_hz")

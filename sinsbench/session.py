@@ -26,6 +26,7 @@ from .coefficients import CoefficientSet, Corrections
 from .device_profile import DeviceProfile
 from .error_model import compensate
 from .estimators import ESTIMATORS, make_estimator
+from .identity import WrongDeviceError, check_identity, check_mapping, probe_layout
 from .motion import MotionMonitor, check_motion
 from .paper_estimator import Estimate, PaperConfig, PaperEstimator, StageResult
 from .protocol.abort import ParameterError
@@ -325,15 +326,17 @@ class Session:
         self._phase("identify", "reading the block's identity and coefficient set")
         ident = self.link.identity()
         p = self.profile
-        if ident.name != p.device_name or ident.vendor_id != p.vendor_id or ident.product_code != p.product_code:
+        can = hasattr(self.link, "read_mapping")
+        mapping = None
+        try:  # by what the ICD fixes: name, LSBs, the objects and (CANopen) the TPDO mapping
+            check_identity(ident, p)
+            probe_layout(self.link.read, can)
+            if can:
+                mapping = self.link.read_mapping()
+                check_mapping(mapping, self.link.od)
+        except WrongDeviceError:
             self.wrong_device = True
-            raise ParameterError(
-                0x08000000,
-                0x1008,
-                0,
-                f"this block is {ident.name!r} (vendor 0x{ident.vendor_id:08X}, "
-                f"product 0x{ident.product_code:08X}), not a {p.name}",
-            )
+            raise
         self.view.identity = asdict(ident)
         self.view.rate_hz = float(ident.rate_hz)
         self.dt = 1.0 / ident.rate_hz
@@ -345,8 +348,8 @@ class Session:
                 f"stored set (0x{ident.coefficient_crc:08X}): RAM was changed since the last store",
             )
         self.previous = self.link.read_corrections()
-        if hasattr(self.link, "read_layout") and not self.link.layout:
-            self.link.read_layout()  # CANopen: the TPDO mapping, from the block, before the stream starts
+        if mapping is not None:
+            self.link.read_layout(mapping)  # CANopen: the TPDO mapping checked above, before the stream starts
         if self.record is not None:
             self.record.meta(
                 {
@@ -615,6 +618,8 @@ class Session:
             status, message = "aborted", str(exc) or "aborted by the operator (Ctrl-C)"
             if self.outcome is None:
                 message += "; nothing was written"
+        except WrongDeviceError as exc:
+            status, message = "link-error", f"{exc}; nothing was written"
         except ParameterError as exc:
             status, message = "link-error", f"{exc}; nothing was written" if self.outcome is None else str(exc)
         except Exception as exc:

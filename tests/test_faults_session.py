@@ -130,7 +130,8 @@ def test_a_block_that_is_not_the_profiles_make_exits_8(tmp_path: Path, capsys) -
     assert rc == 8
     final = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert final["wrong_device"] and final["status"] == "link-error"
-    assert "this block is 'SINS-R1'" in final["message"] and list(block.prelaunch) == ZERO
+    assert "0x1008 device name is 'SINS-R1'" in final["message"] and "device_name is 'XYZ-9'" in final["message"]
+    assert list(block.prelaunch) == ZERO
 
 
 def test_a_session_killed_mid_run_leaves_a_readable_record(tmp_path: Path) -> None:

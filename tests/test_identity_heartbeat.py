@@ -4,7 +4,10 @@ samples told apart from a restart. Every test goes through the real links to the
 
 from __future__ import annotations
 
+import contextlib
+import itertools
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -59,3 +62,144 @@ def test_the_healthy_demo_reports_no_heartbeat_lost(tmp_path: Path, capsys) -> N
     final = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert rc == 0 and final["status"] == "written", final["message"]
     assert final["link"]["heartbeat_lost"] == 0
+
+
+# --- finding 8: identity by what the ICD fixes --------------------------------------------
+
+OTHER_MAKE = (0x4F544852, 0x00000777)  # a vendor id and product code that are not the project's
+
+
+def another_make(block) -> None:
+    block.vendor_id, block.product_code = OTHER_MAKE
+
+
+@contextlib.contextmanager
+def cli_link(kind: str, setup=None):
+    """A virtual block served for the command line: (block, the link options)."""
+    from sinsbench.scenarios import load_scenario
+    from sinsbench.virtual_block.block import VirtualBlock
+    from sinsbench.virtual_block.can_server import CanBlockServer
+    from sinsbench.virtual_block.uart_server import UartBlockServer
+
+    block = VirtualBlock(load_scenario("quiet").spec, 3, link="uart" if kind.startswith("uart") else "can")
+    if setup is not None:
+        setup(block)
+    if kind.startswith("uart"):
+        with UartBlockServer.tcp(block, speed=None) as server:
+            yield block, ["--link", "uart", "--port", server.url]
+    else:
+        channel = f"identity-{os.getpid()}-{next(_channels)}"
+        with CanBlockServer(block, interface="virtual", channel=channel, speed=None):
+            yield block, ["--link", "canopen", "--interface", "virtual", "--channel", channel]
+
+
+_channels = itertools.count()
+SHORT_CLI = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
+
+
+def countdown(opts: list[str], tmp_path: Path, capsys, profile: Path | None = None) -> tuple[int, dict]:
+    more = ["--profile", str(profile)] if profile is not None else []
+    args = ["--site", "example-range", "--yes", "--json", "--record", str(tmp_path / "r"), *SHORT_CLI, *more]
+    rc = main(["countdown", *opts, *args])
+    return rc, json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+
+
+def pinned_profile(tmp_path: Path) -> Path:
+    """The shipped profile with the project's own vendor id pinned."""
+    prof = load_profile()
+    shutil.copy(prof.eds, tmp_path / prof.eds.name)
+    text = prof.path.read_text()
+    assert "# vendor_id = 0x00000000" in text  # the shipped profile pins no maker
+    out = tmp_path / "pinned.toml"
+    out.write_text(text.replace("# vendor_id = 0x00000000", "vendor_id = 0x53494E53"))
+    return out
+
+
+def test_the_shipped_profile_pins_no_maker() -> None:
+    prof = load_profile()
+    assert prof.vendor_id is None and prof.product_code is None
+    assert prof.device_name == "SINS-R1"
+
+
+@pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
+def test_a_block_of_another_make_works_with_the_shipped_profile(kind: str, tmp_path: Path) -> None:
+    result, _, _, (held, apply) = run(kind, tmp_path, setup=another_make)
+    assert result["status"] == "written", result["message"]
+    assert not result["wrong_device"] and apply == 1 and held != ZERO
+    assert (result["block"]["vendor_id"], result["block"]["product_code"]) == OTHER_MAKE
+
+
+@pytest.mark.parametrize("kind", ["uart-tcp", "can-virtual"])
+def test_a_profile_that_pins_the_vendor_refuses_another_make_with_exit_8(kind: str, tmp_path: Path, capsys) -> None:
+    with cli_link(kind, another_make) as (block, opts):
+        rc, final = countdown(opts, tmp_path, capsys, pinned_profile(tmp_path))
+    assert rc == 8 and final["wrong_device"] and final["status"] == "link-error"
+    msg = final["message"]
+    assert "vendor id" in msg and "0x4F544852" in msg and "vendor_id = 0x53494E53" in msg  # what differed
+    assert "set vendor_id = 0x4F544852" in msg  # and how to pin this maker
+    assert "nothing was written" in msg and list(block.prelaunch) == ZERO and block.apply == 0
+
+
+@pytest.mark.parametrize("kind", ["uart-tcp", "can-virtual"])
+def test_a_block_named_differently_is_refused(kind: str, tmp_path: Path, capsys) -> None:
+    with cli_link(kind, lambda b: setattr(b, "device_name", "SINS-R2")) as (block, opts):
+        rc, final = countdown(opts, tmp_path, capsys)
+    assert rc == 8 and final["wrong_device"]
+    assert "0x1008 device name is 'SINS-R2'" in final["message"] and "device_name is 'SINS-R1'" in final["message"]
+    assert list(block.prelaunch) == ZERO
+
+
+def test_a_block_with_other_lsbs_is_refused(tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    from sinsbench.scenarios import load_scenario
+
+    spec = replace(load_scenario("quiet").spec, dv_lsb=2e-6)
+    result, _, _, held = run("uart-pty", tmp_path, spec=spec)
+    assert result["wrong_device"] and result["status"] == "link-error"
+    assert "dv LSB (0x2000 sub 2)" in result["message"] and "sampling.dv_lsb_m_s" in result["message"]
+    assert held == (ZERO, 0)
+
+
+def test_a_block_without_the_icd_objects_is_refused(tmp_path: Path) -> None:
+    from sinsbench.protocol import abort
+
+    result, _, _, held = run(
+        "can-virtual", tmp_path, setup=lambda b: b.faults.abort_codes.__setitem__((0x2200, 30), abort.NO_SUBINDEX)
+    )
+    assert result["wrong_device"] and "no 0x2200 sub 30" in result["message"]
+    assert held == (ZERO, 0)
+
+
+def test_a_tpdo_mapping_that_is_not_the_icds_is_refused() -> None:
+    from sinsbench.identity import WrongDeviceError, check_mapping
+
+    from .conftest import open_link
+
+    with open_link("can-virtual", start=False) as (_, _, link):
+        mapping = link.read_mapping()  # what the virtual block maps, read through the real stack
+    check_mapping(mapping, link.od)  # the ICD's: accepted
+    regrouped = [(mapping[0][0], [*mapping[0][1], *mapping[1][1]]), *mapping[2:]]
+    check_mapping(regrouped, link.od)  # another grouping of the same fields: accepted (the link reads it)
+    narrow = [(mapping[0][0], [mapping[0][1][0] & ~0xFF | 16, mapping[0][1][1]]), *mapping[1:]]
+    with pytest.raises(WrongDeviceError, match=r"0x2010 sub 1 \(16 bits\): the ICD's is 32 bits"):
+        check_mapping(narrow, link.od)
+    with pytest.raises(WrongDeviceError, match=r"0x2010 subs \[9\] are mapped in no TPDO"):
+        check_mapping([*mapping[:3], (mapping[3][0], mapping[3][1][:2])], link.od)
+
+
+@pytest.mark.parametrize("kind", ["uart-tcp", "can-virtual"])
+def test_a_general_error_in_coeffs_is_a_link_error_not_a_wrong_device(kind: str, capsys) -> None:
+    from sinsbench.protocol import abort
+
+    with cli_link(kind, lambda b: b.faults.abort_codes.__setitem__((0x2100, 5), abort.GENERAL)) as (_, opts):
+        rc = main(["coeffs", "read", *opts])
+    err = capsys.readouterr().err
+    assert rc == 4, err
+    assert "general error" in err and "0x08000000" in err and "wrong device" not in err
+
+
+def test_coeffs_refuses_a_block_named_differently_with_exit_8(capsys) -> None:
+    with cli_link("uart-tcp", lambda b: setattr(b, "device_name", "XYZ-9")) as (_, opts):
+        rc = main(["coeffs", "read", *opts])
+    assert rc == 8 and "0x1008 device name is 'XYZ-9'" in capsys.readouterr().err

@@ -10,6 +10,7 @@ from rich.console import Console
 from rich.table import Table
 
 from ..coefficients import OFFDIAG_NAMES, CoefficientSet
+from ..identity import check_identity
 from ..writeback import restore_coefficients
 from .common import EXIT_LINK, EXIT_OK, add_link_options, open_link, profile_from_args
 
@@ -48,8 +49,9 @@ def run(args: argparse.Namespace, out: Console) -> int:
     profile = profile_from_args(args)
     link, _ = open_link(args, profile)
     try:
-        cs = link.read_coefficients()
         ident = link.identity()
+        check_identity(ident, profile)  # WrongDeviceError: exit 8
+        cs = link.read_coefficients()
         if args.action == "read":
             out.print(_table(cs))
             out.print(

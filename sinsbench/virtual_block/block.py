@@ -138,6 +138,7 @@ class VirtualBlock:
         self.chunk_s = chunk_s
         self.lab_date = lab_date
         self.faults = Faults()
+        self.device_name, self.vendor_id, self.product_code = "SINS-R1", VENDOR_ID, PRODUCT_CODE  # another make: set
         self.lock = threading.RLock()
         crc = stored.crc32()
         self.banks = [
@@ -229,12 +230,12 @@ class VirtualBlock:
         crc = bank.crc ^ (0xFFFFFFFF if self.faults.nv_crc_mismatch else 0)
         fixed = {
             (0x1001, 0): 0x01 if self._last_status & 0x3 else 0,
-            (0x1008, 0): "SINS-R1",
+            (0x1008, 0): self.device_name,
             (0x1010, 1): 1,
             (0x1011, 1): 1,
             (0x1017, 0): self.heartbeat_ms,
-            (0x1018, 1): VENDOR_ID,
-            (0x1018, 2): PRODUCT_CODE,
+            (0x1018, 1): self.vendor_id,
+            (0x1018, 2): self.product_code,
             (0x1018, 3): REVISION,
             (0x1018, 4): self.serial,
             (0x2000, 1): self.rate_hz,

@@ -1,0 +1,116 @@
+"""Is the device on the link the block the profile describes? Decided by what the ICD fixes, not
+by what one maker happens to put in 0x1018.
+
+The ICD fixes the device name (0x1008), the LSBs (0x2000 subs 2, 3) and the object layout: the
+coefficient, correction and record objects with their subs, and on CANopen a TPDO mapping that
+carries every 0x2010 sample field once at its ICD width (which TPDO carries which field is read
+from the block, as the ICD asks, and may differ). It does not fix the vendor id or the product
+code (0x1018 subs 1, 2): a profile may pin them (``vendor_id``, ``product_code``), and only then
+are they checked. Anything else that differs raises :class:`WrongDeviceError` (exit 8) saying
+what differed and which profile key would describe this block. Pure: the link's reads are
+passed in.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from .protocol import abort
+from .protocol.abort import ParameterError
+from .protocol.od import ObjectDictionary
+
+__all__ = ["CAN_PROBES", "LAYOUT_PROBES", "WrongDeviceError", "check_identity", "check_mapping", "probe_layout"]
+
+SAMPLE_INDEX = 0x2010
+LAYOUT_PROBES = ((0x2100, 21), (0x2200, 30), (0x2300, 8), (0x2400, 4))
+"""The last sub of each object the session uses: a block that lacks one is not of this layout."""
+CAN_PROBES = tuple((0x1800 + k, 1) for k in range(4)) + tuple((0x1A00 + k, 0) for k in range(4))
+"""CANopen: the TPDO communication and mapping objects (ICD §4)."""
+
+
+class WrongDeviceError(Exception):
+    """The device on the link is not the block the profile describes (the one cause of exit 8)."""
+
+
+def check_identity(ident: Any, profile: Any) -> None:
+    """Compare a block's identity (:class:`drivers.base.BlockIdentity`) with the profile.
+
+    Raises:
+        WrongDeviceError: naming every entry that differs and the profile key that describes it.
+    """
+    diffs: list[str] = []
+    if ident.name != profile.device_name:
+        diffs.append(
+            f"its 0x1008 device name is {ident.name!r}, the profile's device_name is {profile.device_name!r}"
+        )
+    for what, sub, got, want, key, unit in (
+        ("dv LSB", 2, ident.dv_lsb, profile.dv_lsb, "sampling.dv_lsb_m_s", "m/s"),
+        ("dth LSB", 3, ident.dth_lsb, profile.dth_lsb, "sampling.dth_lsb_rad", "rad"),
+    ):
+        # REAL32 on the wire: equal to the profile's value to float32 precision
+        if not (isinstance(got, (int, float)) and math.isclose(got, want, rel_tol=1e-6)):
+            diffs.append(f"its {what} (0x2000 sub {sub}) is {got!r} {unit}, the profile's {key} is {want:g} {unit}")
+    for what, sub, got, want, key in (
+        ("vendor id", 1, ident.vendor_id, profile.vendor_id, "vendor_id"),
+        ("product code", 2, ident.product_code, profile.product_code, "product_code"),
+    ):
+        if want is not None and got != want:
+            diffs.append(
+                f"its 0x1018 {what} (sub {sub}) is 0x{got:08X}, the profile pins {key} = 0x{want:08X} "
+                f"(set {key} = 0x{got:08X} in a profile for this maker, or remove the key: the ICD does not fix it)"
+            )
+    if diffs:
+        raise WrongDeviceError(
+            f"this block is not a {profile.name} as the profile {profile.path} describes it: " + "; ".join(diffs)
+        )
+
+
+def probe_layout(read: Callable[[int, int], Any], can: bool = False) -> None:
+    """Read the last sub of every object the session uses (:data:`LAYOUT_PROBES`, and
+    :data:`CAN_PROBES` on CANopen); a block that answers "no such object / sub-index" is not of
+    this layout. Other refusals (a general error, a time-out) pass through as ParameterError."""
+    for index, sub in LAYOUT_PROBES + (CAN_PROBES if can else ()):
+        try:
+            read(index, sub)
+        except ParameterError as exc:
+            if exc.code in (abort.NO_OBJECT, abort.NO_SUBINDEX):
+                raise WrongDeviceError(
+                    f"this block has no 0x{index:04X} sub {sub} ({exc.message}): its object dictionary "
+                    "is not the ICD's layout"
+                ) from None
+            raise
+
+
+def check_mapping(mapping: Sequence[tuple[int, Sequence[int]]], od: ObjectDictionary) -> None:
+    """A CANopen block's TPDO mapping (per valid TPDO: its COB-ID and its 0x1A0x entries,
+    ``index << 16 | sub << 8 | bits``) must carry 0x2010 subs 1–9 once each at the ICD's widths,
+    and nothing else.
+
+    Raises:
+        WrongDeviceError: naming the TPDO and the entry that is not the ICD's.
+    """
+    seen: dict[int, int] = {}
+    problems: list[str] = []
+    for cob, entries in mapping:
+        for m in entries:
+            index, sub, bits = m >> 16, (m >> 8) & 0xFF, m & 0xFF
+            where = f"the TPDO on 0x{cob & 0x7FF:03X} maps 0x{index:04X} sub {sub} ({bits} bits)"
+            if index != SAMPLE_INDEX or not 1 <= sub <= 9:
+                problems.append(f"{where}: not a sample field of the ICD")
+                continue
+            size = od.entry(SAMPLE_INDEX, sub).size
+            if size is None or bits != 8 * size:
+                problems.append(f"{where}: the ICD's is {8 * (size or 0)} bits")
+            seen[sub] = seen.get(sub, 0) + 1
+    missing = [s for s in range(1, 10) if s not in seen]
+    twice = [s for s, n in seen.items() if n > 1]
+    if missing:
+        problems.append(f"0x2010 subs {missing} are mapped in no TPDO")
+    if twice:
+        problems.append(f"0x2010 subs {twice} are mapped more than once")
+    if problems:
+        raise WrongDeviceError(
+            "this block's TPDO mapping (0x1A00–0x1A03) is not the ICD's: " + "; ".join(problems)
+        )
