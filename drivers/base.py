@@ -17,7 +17,7 @@ from sinsbench.coefficients import ACCEL_SUBS, GYRO_SUBS, CoefficientSet, Correc
 from sinsbench.protocol import abort
 from sinsbench.protocol.abort import ParameterError
 from sinsbench.protocol.od import RESTORE_SIGNATURE, STORE_SIGNATURE, ObjectDictionary
-from sinsbench.protocol.samples import SampleBatch
+from sinsbench.protocol.samples import SampleBatch, SequenceTracker
 
 __all__ = ["BlockIdentity", "BlockLink", "LinkError", "LinkStats", "ParameterError"]
 
@@ -37,6 +37,8 @@ class LinkStats:
         resyncs: times the UART parser had to hunt for the next sync.
         garbage_bytes: bytes dropped while resynchronising.
         discontinuities: sequence jumps that are not losses (reboot, reset).
+        duplicates: samples received twice, identical (a repeated frame), dropped.
+        reordered: samples received after a later one (out of order), dropped (counted lost).
         timeouts: parameter requests that got no reply in time (each try).
         retries: parameter requests sent again.
         late_replies: replies that arrived after their window and were ignored.
@@ -51,6 +53,8 @@ class LinkStats:
     resyncs: int = 0
     garbage_bytes: int = 0
     discontinuities: int = 0
+    duplicates: int = 0
+    reordered: int = 0
     timeouts: int = 0
     retries: int = 0
     late_replies: int = 0
@@ -75,6 +79,20 @@ class BlockIdentity:
     coefficient_crc: int
     lab_date: int
     power_on_count: int
+
+
+def count_sequence(stats: LinkStats, tracker: SequenceTracker, batch: SampleBatch) -> SampleBatch:
+    """Pass a received batch through the link's sequence tracker: the batch without repeated and
+    late samples; the losses, duplicates, reordered samples and restarts counted in ``stats``."""
+    batch, lost = tracker.feed(batch)
+    stats.lost += lost
+    stats.discontinuities, stats.duplicates, stats.reordered = (
+        tracker.discontinuities,
+        tracker.duplicates,
+        tracker.reordered,
+    )
+    stats.samples += len(batch)
+    return batch
 
 
 class BlockLink(abc.ABC):

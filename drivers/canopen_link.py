@@ -38,7 +38,7 @@ from sinsbench.protocol.od import ObjectDictionary, default_eds, load_od
 from sinsbench.protocol.pdo import PdoAssembler, PdoLayout, rows_to_batch
 from sinsbench.protocol.samples import SampleBatch, SequenceTracker
 
-from .base import BlockLink, LinkError, LinkStats
+from .base import BlockLink, LinkError, LinkStats, count_sequence
 
 
 class CanopenLink(BlockLink):
@@ -146,7 +146,7 @@ class CanopenLink(BlockLink):
                 break
         if self.assembler is not None:
             self.assembler.reset()
-        self.sequence.reset()  # what was dropped here is not a loss of the link
+        self.sequence.clear()  # what was dropped here is not a loss of the link
         self._hb_ref_us = None  # nor were the heartbeats dropped with it
 
     def remove_listener(self, listener: can.Listener) -> None:
@@ -298,11 +298,7 @@ class CanopenLink(BlockLink):
             if not self._streaming:
                 self.heartbeat_ok()
             return SampleBatch.empty()
-        batch = rows_to_batch(rows)
-        self.stats.lost += self.sequence.update(batch.seq)
-        self.stats.discontinuities = self.sequence.discontinuities
-        self.stats.samples += len(batch)
-        return batch
+        return count_sequence(self.stats, self.sequence, rows_to_batch(rows))
 
     # --- parameters ------------------------------------------------------------------------
     def _sdo(self, op: str, index: int, sub: int, data: bytes = b"") -> tuple[bool, bytes]:

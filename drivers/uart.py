@@ -24,7 +24,7 @@ from sinsbench.protocol.od import ObjectDictionary, load_od
 from sinsbench.protocol.samples import SampleBatch, SequenceTracker
 from sinsbench.protocol.uart_framing import RESULT, VALUE, Frame, FrameParser, encode_read, encode_write
 
-from .base import BlockLink, LinkError, LinkStats
+from .base import BlockLink, LinkError, LinkStats, count_sequence
 
 BAUDRATE = 921600
 REPLY_TIMEOUT_S = 0.05
@@ -149,9 +149,8 @@ class UartLink(BlockLink):
         self.stats.resyncs = ps.resyncs
         self.stats.garbage_bytes = ps.garbage_bytes
         if len(imu):
-            self.stats.lost += self.sequence.update(imu.seq)
-            self.stats.discontinuities = self.sequence.discontinuities
-            self.stats.samples += len(imu)
+            imu = count_sequence(self.stats, self.sequence, imu)
+        if len(imu):
             with self._have_samples:
                 self._samples.append(imu)
                 self._queued += len(imu)
@@ -176,7 +175,7 @@ class UartLink(BlockLink):
         with self._capture_lock:
             self.raw_sink = sink
             self.parser.reset()
-            self.sequence.reset()  # what was dropped here is not a loss of the link
+            self.sequence.clear()  # what was dropped here is not a loss of the link
             with self._have_samples:
                 self._samples.clear()
                 self._queued = 0

@@ -18,7 +18,7 @@ from .coefficients import CoefficientSet
 from .estimators import make_estimator
 from .paper_estimator import Estimate, PaperConfig
 from .protocol.pdo import PdoAssembler, PdoLayout, rows_to_batch
-from .protocol.samples import SampleBatch
+from .protocol.samples import SampleBatch, SequenceTracker
 from .protocol.uart_framing import FrameParser
 from .records import file_digest
 from .site import Site
@@ -59,7 +59,7 @@ def decode_capture(path: Path, layout: list[dict[str, Any]] | None) -> SampleBat
     if path.suffix == ".bin":
         parser = FrameParser()
         imu, _ = parser.feed(path.read_bytes())
-        return imu
+        return SequenceTracker().feed(imu)[0]  # repeated and late samples dropped, as the link did
     import can
 
     if not layout:
@@ -70,7 +70,7 @@ def decode_capture(path: Path, layout: list[dict[str, Any]] | None) -> SampleBat
         row = asm.feed(msg.arbitration_id, bytes(msg.data))
         if row is not None:
             rows.append(row)
-    return rows_to_batch(rows)
+    return SequenceTracker().feed(rows_to_batch(rows))[0]
 
 
 def replay(folder: str | Path) -> Replay:

@@ -193,6 +193,8 @@ class Session:
         self._heartbeat_lost = 0  # the link's count the session has reported so far
         self._reserved_bits = 0  # reserved status bits (8–15) seen in the session's samples
         self._reserved_samples = 0
+        self._repeats = (link.stats.duplicates, link.stats.reordered)  # what the session has told so far
+        self._reordered0 = link.stats.reordered  # the link's count before this session
 
     # --- plumbing --------------------------------------------------------------------------
     def abort(self) -> None:
@@ -293,20 +295,39 @@ class Session:
     def _check_continuity(self, b: SampleBatch) -> None:
         """A restart (sequence or block time jumping back, a CANopen boot-up) or a change of the
         sample period mid-countdown ends the session: the data no longer come from one power-up
-        at one rate."""
+        at one rate. A repeated sample or one that came late (the link dropped it) is not a
+        restart: it is told as what it is, and a late one counts among the lost."""
+        st = self.link.stats
+        seen = (st.duplicates, st.reordered)
+        if seen != self._repeats:
+            (dup0, late0), self._repeats = self._repeats, seen
+            self._event(
+                "sequence",
+                duplicates=seen[0],
+                reordered=seen[1],
+                message=f"{seen[0] - dup0} repeated sample(s) (same sequence, time and counts) and "
+                f"{seen[1] - late0} sample(s) out of order dropped by the link; not a restart",
+            )
         if not self._watching:
             return
-        st = self.link.stats
         if st.heartbeat_lost > self._heartbeat_lost:  # acted on at the review (a NO-GO); told now
             self._heartbeat_lost = st.heartbeat_lost
             said = [e for e in getattr(self.link, "events", []) if e.startswith("heartbeat lost")]
             self._event("heartbeat-lost", count=st.heartbeat_lost, message=said[-1] if said else "heartbeat lost")
         boots = getattr(self.link, "bootups", 0)
         if st.discontinuities > self._discontinuities or boots > self._bootups:
+            jumps = getattr(getattr(self.link, "sequence", None), "jumps", [])
+            seen = (
+                "it sent a boot-up"
+                if boots > self._bootups
+                else f"its sequence counter jumped back: {jumps[-1]}"
+                if jumps
+                else "its sequence counter jumped back"
+            )
             self._discontinuities, self._bootups = st.discontinuities, boots
             raise SessionAborted(
-                "the block restarted mid-countdown (its sequence counter jumped back or it sent a "
-                "boot-up): its turn-on bias is new and its 0x2300 is gone; nothing was written"
+                f"the block restarted mid-countdown ({seen}): its turn-on bias is new and its 0x2300 "
+                "is gone; nothing was written"
             )
         if len(b) > 1 and self.dt:
             period = round(self.dt * 1e6)
@@ -569,6 +590,9 @@ class Session:
                 f"the CANopen heartbeat was lost {lost} time(s) during the session (link.heartbeat_lost): "
                 "the block's supervision failed"
             )
+        late = self.link.stats.reordered - self._reordered0
+        if late:
+            reasons.append(f"{late} sample(s) came out of order (dropped; they are among the lost)")
         if self._reserved_samples:
             bits = [i for i in range(8, 16) if self._reserved_bits >> i & 1]
             reasons.append(
@@ -664,6 +688,8 @@ class Session:
                 "retries": st.retries,
                 "emcy": [list(e[:2]) for e in st.emcy],
                 "heartbeat_lost": st.heartbeat_lost,
+                "duplicates": st.duplicates,
+                "reordered": st.reordered,
             },
             "motion_events": self.view.motion_events,
             "restarts": self.view.restarts,

@@ -9,6 +9,7 @@ import itertools
 import json
 import os
 import shutil
+import time
 from pathlib import Path
 
 import pytest
@@ -16,7 +17,7 @@ import pytest
 from sinsbench.cli import main
 from sinsbench.device_profile import load_profile
 
-from .test_faults_session import STAGE_2_S, at_device_time
+from .test_faults_session import STAGE_2_S, at_device_time, run_hooked
 from .test_session import ZERO, run
 
 # --- finding 4: the heartbeat ---------------------------------------------------------------
@@ -203,3 +204,75 @@ def test_coeffs_refuses_a_block_named_differently_with_exit_8(capsys) -> None:
     with cli_link("uart-tcp", lambda b: setattr(b, "device_name", "XYZ-9")) as (_, opts):
         rc = main(["coeffs", "read", *opts])
     assert rc == 8 and "0x1008 device name is 'XYZ-9'" in capsys.readouterr().err
+
+
+# --- finding 10: repeated and late samples are not a restart; reserved status bits ----------
+
+MID_COUNTDOWN = STAGE_2_S * 200  # a sample number in stage 2 (200 Hz)
+
+
+def test_a_repeated_uart_frame_is_dropped_not_a_restart(tmp_path: Path) -> None:
+    from sinsbench.replay import replay
+
+    events: list[dict] = []
+    result, _, folder, (_, apply) = run(
+        "uart-pty",
+        tmp_path,
+        setup=lambda b: b.faults.repeat_samples.add(MID_COUNTDOWN),
+        on_event=events.append,
+    )
+    assert result["status"] == "written", result["message"]  # the stream the estimate saw is the block's, exactly
+    assert result["link"]["duplicates"] == 1 and result["link"]["lost"] == 0 and apply == 1
+    told = [e for e in events if e["event"] == "sequence"]
+    assert told and "repeated" in told[0]["message"] and "not a restart" in told[0]["message"]
+    assert replay(folder).identical  # the replay drops the repeated frame as the link did
+
+
+def test_a_late_can_sample_is_told_as_such_not_as_a_restart(tmp_path: Path) -> None:
+    result, _, _, held = run("can-virtual", tmp_path, setup=lambda b: b.faults.late_samples.add(MID_COUNTDOWN))
+    assert result["status"] == "no-go", result["message"]  # its place in the stream is a gap: a lost sample
+    assert "restarted" not in result["message"] and "came out of order" in result["message"]
+    assert result["link"]["reordered"] == 1 and result["link"]["lost"] == 1
+    assert held == (ZERO, 0)
+
+
+@pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
+def test_a_real_restart_is_still_a_restart(kind: str) -> None:
+    from .conftest import collect, open_link
+
+    def until(cond, what: str) -> None:
+        end = time.monotonic() + 30.0
+        while not cond():
+            assert time.monotonic() < end, f"no {what} within 30 s"
+            link.read_samples(0.1)
+
+    with open_link(kind) as (block, _, link):
+        collect(link, 3000)  # far past the tracker's reorder window
+        block.faults.reboot_s = 0.2
+        block.power_cut()
+        if kind.startswith("can"):
+            until(lambda: link.bootups == 1, "boot-up")
+            link.start_stream()  # a CANopen block boots pre-operational
+        until(lambda: link.stats.discontinuities >= 1, "restart seen in the sequence")
+    st = link.stats
+    assert st.discontinuities == 1 and st.duplicates == 0 and st.reordered == 0
+    assert "→ 0," in link.sequence.jumps[-1]  # the new power-up's counter starts again
+
+
+def test_a_session_on_a_restarted_block_still_says_restarted(tmp_path: Path) -> None:
+    def cut(block) -> None:
+        block.faults.reboot_s = 0.2
+        block.power_cut()
+
+    result, block, _, held = run_hooked("can-virtual", tmp_path, "stage 2", cut)
+    assert block.power_on_counter == 2 and result["status"] == "aborted"
+    assert "restarted" in result["message"] and "out of order" not in result["message"] and held == (ZERO, 0)
+
+
+@pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
+def test_reserved_status_bits_make_a_sample_unfit(kind: str, tmp_path: Path) -> None:
+    odd = at_device_time(STAGE_2_S, lambda b: setattr(b.faults, "status_bits", 0x0A00))  # bits 9 and 11
+    result, _, _, held = run(kind, tmp_path, setup=odd)
+    assert result["status"] == "no-go", result["message"]
+    assert result["fault_samples"] > 0 and "reserved status bit(s) 9, 11" in result["message"]
+    assert held == (ZERO, 0)

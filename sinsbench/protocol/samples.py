@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -90,24 +90,48 @@ class SampleBatch:
 
 @dataclass
 class SequenceTracker:
-    """Counts lost samples from the 16-bit sequence counter, across wraps and batches.
+    """Counts lost samples from the 16-bit sequence counter, across wraps and batches, and tells a
+    repeated or late sample from a restart.
 
-    A forward jump of ``d`` (mod 65536) loses ``d - 1`` samples; a jump backwards or a repeat
-    (``d`` of 0 or beyond ``max_gap``) is a discontinuity (a reboot, a resync), counted apart.
+    A forward jump of ``d`` (mod 65536) loses ``d - 1`` samples. A sample that does not move the
+    sequence forward (``d`` of 0 or beyond ``max_gap``) is, by :meth:`feed`:
+
+    * a **duplicate** when it equals, field for field (sequence, block time, counts, status), one
+      of the last ``history`` samples: dropped and counted in ``duplicates`` (a repeated frame);
+    * **reordered** when its sequence number is at most ``reorder_max`` behind, is one that was
+      missing among the recent samples, and its block time fits its sequence number at the
+      stream's sample period: dropped (it was already counted lost) and counted in ``reordered``;
+    * else a **discontinuity** (a restart: the sequence and time jumping back, a reset), kept and
+      counted in ``discontinuities``; the history starts again from it.
+
+    :meth:`reset` starts the loss count again (a new stream run); :meth:`clear` forgets the
+    history too (a new capture), so a replay of a capture decides exactly as the live link did.
     """
 
     max_gap: int = 30000
+    reorder_max: int = 64
+    history: int = 256
     last: int | None = None
     lost: int = 0
     received: int = 0
     discontinuities: int = 0
+    duplicates: int = 0
+    reordered: int = 0
+    jumps: list[str] = field(default_factory=list)
+    _recent: SampleBatch | None = None
+    _period_us: int | None = None
 
     def reset(self) -> None:
         """Forget the last sequence number (a new stream run starts); the counts stay."""
         self.last = None
 
+    def clear(self) -> None:
+        """Forget the last sequence number and the recent samples (a new capture starts)."""
+        self.last, self._recent, self._period_us = None, None, None
+
     def update(self, seq: NDArray[np.uint16]) -> int:
-        """Take the next batch's sequence numbers; return the samples lost before and within it."""
+        """Take the next batch's sequence numbers; return the samples lost before and within it.
+        (Sequence numbers only: a repeat or a jump back is a discontinuity; see :meth:`feed`.)"""
         if seq.size == 0:
             return 0
         s = seq.astype(np.int64)
@@ -122,3 +146,70 @@ class SequenceTracker:
         self.received += int(s.size)
         self.last = int(s[-1])
         return lost
+
+    def feed(self, b: SampleBatch) -> tuple[SampleBatch, int]:
+        """Take the next batch: (the batch without duplicates and late samples, samples lost)."""
+        if not len(b):
+            return b, 0
+        s = b.seq.astype(np.int64)
+        prev = np.empty_like(s)
+        recent = self._recent
+        prev[0] = s[0] - 1 if recent is None or not len(recent) else int(recent.seq[-1])
+        prev[1:] = s[:-1]
+        d = (s - prev) % 65536
+        if np.any((d == 0) | (d > self.max_gap)):
+            b = b[self._classify(b)]  # rare: sample by sample (each kept one is learned there)
+        else:
+            self._learn(b)
+        before = self.discontinuities
+        lost = self.update(b.seq)
+        self.discontinuities = before  # _classify counted the restarts
+        return b, lost
+
+    def _learn(self, b: SampleBatch) -> None:
+        """Keep the last ``history`` samples and the sample period they show."""
+        if not len(b):
+            return
+        both = b if self._recent is None else SampleBatch.concat([self._recent, b])
+        self._recent = both[-self.history :]
+        seq = both.seq.astype(np.int64)
+        step = np.flatnonzero((np.diff(seq) % 65536) == 1)
+        if step.size:
+            k = int(step[-1])
+            self._period_us = int((int(both.time_us[k + 1]) - int(both.time_us[k])) % 2**32)
+
+    def _classify(self, b: SampleBatch) -> NDArray[np.bool_]:
+        keep = np.ones(len(b), bool)
+        for i in range(len(b)):
+            recent = self._recent
+            if recent is None or not len(recent):
+                self._learn(b[i : i + 1])
+                continue
+            s, t = int(b.seq[i]), int(b.time_us[i])
+            top_s, top_t = int(recent.seq[-1]), int(recent.time_us[-1])
+            d = (s - top_s) % 65536
+            if 1 <= d <= self.max_gap:
+                self._learn(b[i : i + 1])
+                continue
+            same = np.flatnonzero(recent.seq == s)
+            if any(b[i : i + 1].equal_samples(recent[j : j + 1]) for j in same):
+                self.duplicates += 1
+                keep[i] = False
+                continue
+            back = (top_s - s) % 65536
+            span = (top_s - int(recent.seq[0])) % 65536
+            period = self._period_us
+            if (
+                same.size == 0
+                and 1 <= back <= min(self.reorder_max, span - 1)
+                and period
+                and abs((top_t - t) % 2**32 - back * period) <= max(2, period // 100)
+            ):
+                self.reordered += 1
+                keep[i] = False
+                continue
+            self.discontinuities += 1
+            self.jumps.append(f"sequence {top_s} → {s}, block time {top_t * 1e-6:.6f} s → {t * 1e-6:.6f} s")
+            self._recent, self._period_us = None, None  # a new timeline
+            self._learn(b[i : i + 1])
+        return keep

@@ -68,6 +68,8 @@ class Faults:
         warm_up_s: warm-up completes this long after power-up (status bit 7).
         reboot_s: how long the block is dark after a power cut, s (device time).
         heartbeat_stopped: the CANopen heartbeat producer stops (PDOs and SDOs go on).
+        repeat_samples: absolute sample numbers the link sends twice, identical (a repeated frame).
+        late_samples: absolute sample numbers the link sends after the next one (out of order).
     """
 
     drop_samples: set[int] = field(default_factory=set)
@@ -87,6 +89,8 @@ class Faults:
     warm_up_s: float = 0.0
     reboot_s: float = 0.5
     heartbeat_stopped: bool = False
+    repeat_samples: set[int] = field(default_factory=set)
+    late_samples: set[int] = field(default_factory=set)
 
 
 @dataclass
@@ -420,6 +424,8 @@ class VirtualBlock:
             if self.dark:
                 return SampleBatch.empty(), np.zeros(0, np.int64)
             start = self.sample_index
+            if n > 1 and start + n - 1 in self.faults.late_samples:
+                n -= 1  # a late sample goes out after the next one: never the last of a batch
             dv, dth = self._counts(start, n)
             idx = np.arange(start, start + n)
             t_s = (idx + 1) / self.rate_hz
@@ -452,6 +458,12 @@ class VirtualBlock:
                     int(batch.time_us[-1]),
                 )
                 self._last_status = int(status[-1])
+            if self.faults.late_samples or self.faults.repeat_samples:
+                order = np.arange(n)
+                for k in np.flatnonzero(np.isin(idx[:-1], list(self.faults.late_samples))):
+                    order[k], order[k + 1] = order[k + 1], order[k]
+                order = np.repeat(order, 1 + np.isin(idx[order], list(self.faults.repeat_samples)))
+                batch, idx = batch[order], idx[order]
             return batch, idx
 
     def keep_mask(self, idx: np.ndarray, rng: np.random.Generator) -> np.ndarray:
