@@ -146,7 +146,7 @@ class CanopenLink(BlockLink):
                 break
         if self.assembler is not None:
             self.assembler.reset()
-        self.sequence.clear()  # what was dropped here is not a loss of the link
+        self.sequence.reset()  # what was dropped here is not a loss of the link
         self._hb_ref_us = None  # nor were the heartbeats dropped with it
 
     def remove_listener(self, listener: can.Listener) -> None:

@@ -175,7 +175,7 @@ class UartLink(BlockLink):
         with self._capture_lock:
             self.raw_sink = sink
             self.parser.reset()
-            self.sequence.clear()  # what was dropped here is not a loss of the link
+            self.sequence.reset()  # what was dropped here is not a loss of the link
             with self._have_samples:
                 self._samples.clear()
                 self._queued = 0

@@ -250,13 +250,14 @@ def test_a_real_restart_is_still_a_restart(kind: str) -> None:
         collect(link, 3000)  # far past the tracker's reorder window
         block.faults.reboot_s = 0.2
         block.power_cut()
-        if kind.startswith("can"):
+        if kind.startswith("can"):  # a CANopen block says so: it boots up (pre-operational)
             until(lambda: link.bootups == 1, "boot-up")
-            link.start_stream()  # a CANopen block boots pre-operational
-        until(lambda: link.stats.discontinuities >= 1, "restart seen in the sequence")
-    st = link.stats
-    assert st.discontinuities == 1 and st.duplicates == 0 and st.reordered == 0
-    assert "→ 0," in link.sequence.jumps[-1]  # the new power-up's counter starts again
+            link.start_stream()
+            collect(link, 300)
+        else:  # a UART block streams on: its sequence and time start again
+            until(lambda: link.stats.discontinuities >= 1, "restart seen in the sequence")
+            assert link.stats.discontinuities == 1 and "→ 0," in link.sequence.jumps[-1]
+    assert link.stats.duplicates == 0 and link.stats.reordered == 0  # never taken for a repeat or a late one
 
 
 def test_a_session_on_a_restarted_block_still_says_restarted(tmp_path: Path) -> None:
@@ -276,3 +277,29 @@ def test_reserved_status_bits_make_a_sample_unfit(kind: str, tmp_path: Path) -> 
     assert result["status"] == "no-go", result["message"]
     assert result["fault_samples"] > 0 and "reserved status bit(s) 9, 11" in result["message"]
     assert held == (ZERO, 0)
+
+
+def test_the_tracker_decides_the_same_however_the_stream_is_split() -> None:
+    """The replay feeds the whole capture at once, the link feeds it as it comes: same verdicts."""
+    import numpy as np
+
+    from sinsbench.protocol.samples import SampleBatch, SequenceTracker
+    from sinsbench.scenarios import load_scenario
+    from sinsbench.virtual_block.block import VirtualBlock
+
+    block = VirtualBlock(load_scenario("quiet").spec, 2, link="uart")
+    block.faults.repeat_samples = {50, 51, 300, 65}
+    block.faults.late_samples = {120, 400}
+    parts = [block.next_samples(n)[0] for n in (37, 1, 90, 64, 200, 113, 5)]
+    whole = SampleBatch.concat(parts)
+    one = SequenceTracker()
+    kept_whole, lost_whole = one.feed(whole)
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        cuts = np.sort(rng.choice(np.arange(1, len(whole)), 12, replace=False))
+        t = SequenceTracker()
+        kept = SampleBatch.concat([t.feed(whole[a:b])[0] for a, b in zip([0, *cuts], [*cuts, len(whole)], strict=True)])
+        assert kept.equal_samples(kept_whole) and t.lost == lost_whole
+        assert (t.duplicates, t.reordered, t.discontinuities) == (one.duplicates, one.reordered, 0)
+    assert (one.duplicates, one.reordered) == (4, 2) and lost_whole == 2
+    assert np.all(np.diff(kept_whole.seq.astype(np.int64)) >= 1)

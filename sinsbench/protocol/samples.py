@@ -104,8 +104,8 @@ class SequenceTracker:
     * else a **discontinuity** (a restart: the sequence and time jumping back, a reset), kept and
       counted in ``discontinuities``; the history starts again from it.
 
-    :meth:`reset` starts the loss count again (a new stream run); :meth:`clear` forgets the
-    history too (a new capture), so a replay of a capture decides exactly as the live link did.
+    :meth:`reset` starts again (a new stream run, a new capture): what came before is neither
+    lost nor compared with, so a replay of a capture decides as the live link did.
     """
 
     max_gap: int = 30000
@@ -122,11 +122,8 @@ class SequenceTracker:
     _period_us: int | None = None
 
     def reset(self) -> None:
-        """Forget the last sequence number (a new stream run starts); the counts stay."""
-        self.last = None
-
-    def clear(self) -> None:
-        """Forget the last sequence number and the recent samples (a new capture starts)."""
+        """Forget the last sequence number and the recent samples (a new stream run or capture
+        starts); the counts stay."""
         self.last, self._recent, self._period_us = None, None, None
 
     def update(self, seq: NDArray[np.uint16]) -> int:
