@@ -118,13 +118,15 @@ class SequenceTracker:
     duplicates: int = 0
     reordered: int = 0
     jumps: list[str] = field(default_factory=list)
-    _recent: SampleBatch | None = None
+    _tail: list[SampleBatch] = field(default_factory=list)  # the recent batches, at least ``history`` samples
+    _tail_n: int = 0
+    _top: tuple[int, int] | None = None  # (sequence, block time) of the newest sample kept
     _period_us: int | None = None
 
     def reset(self) -> None:
         """Forget the last sequence number and the recent samples (a new stream run or capture
         starts); the counts stay."""
-        self.last, self._recent, self._period_us = None, None, None
+        self.last, self._tail, self._tail_n, self._top, self._period_us = None, [], 0, None, None
 
     def update(self, seq: NDArray[np.uint16]) -> int:
         """Take the next batch's sequence numbers; return the samples lost before and within it.
@@ -150,8 +152,7 @@ class SequenceTracker:
             return b, 0
         s = b.seq.astype(np.int64)
         prev = np.empty_like(s)
-        recent = self._recent
-        prev[0] = s[0] - 1 if recent is None or not len(recent) else int(recent.seq[-1])
+        prev[0] = s[0] - 1 if self._top is None else self._top[0]
         prev[1:] = s[:-1]
         d = (s - prev) % 65536
         if np.any((d == 0) | (d > self.max_gap)):
@@ -164,30 +165,40 @@ class SequenceTracker:
         return b, lost
 
     def _learn(self, b: SampleBatch) -> None:
-        """Keep the last ``history`` samples and the sample period they show."""
-        if not len(b):
+        """Keep the recent samples (by reference: cheap on the common path), the newest one, and
+        the sample period of the last step."""
+        n = len(b)
+        if not n:
             return
-        both = b if self._recent is None else SampleBatch.concat([self._recent, b])
-        self._recent = both[-self.history :]
-        seq = both.seq.astype(np.int64)
-        step = np.flatnonzero((np.diff(seq) % 65536) == 1)
-        if step.size:
-            k = int(step[-1])
-            self._period_us = int((int(both.time_us[k + 1]) - int(both.time_us[k])) % 2**32)
+        self._tail.append(b)
+        self._tail_n += n
+        while len(self._tail) > 1 and self._tail_n - len(self._tail[0]) >= self.history:
+            self._tail_n -= len(self._tail.pop(0))
+        s, t = int(b.seq[-1]), int(b.time_us[-1])
+        prev = (int(b.seq[-2]), int(b.time_us[-2])) if n > 1 else self._top
+        if prev is not None and (s - prev[0]) % 65536 == 1:
+            self._period_us = (t - prev[1]) % 2**32
+        self._top = (s, t)
+
+    def _recent(self) -> SampleBatch:
+        """The last ``history`` samples kept, as one batch."""
+        r = SampleBatch.concat(self._tail)[-self.history :]
+        self._tail, self._tail_n = [r], len(r)
+        return r
 
     def _classify(self, b: SampleBatch) -> NDArray[np.bool_]:
         keep = np.ones(len(b), bool)
         for i in range(len(b)):
-            recent = self._recent
-            if recent is None or not len(recent):
+            if self._top is None:
                 self._learn(b[i : i + 1])
                 continue
             s, t = int(b.seq[i]), int(b.time_us[i])
-            top_s, top_t = int(recent.seq[-1]), int(recent.time_us[-1])
+            top_s, top_t = self._top
             d = (s - top_s) % 65536
             if 1 <= d <= self.max_gap:
                 self._learn(b[i : i + 1])
                 continue
+            recent = self._recent()
             same = np.flatnonzero(recent.seq == s)
             if any(b[i : i + 1].equal_samples(recent[j : j + 1]) for j in same):
                 self.duplicates += 1
@@ -207,6 +218,6 @@ class SequenceTracker:
                 continue
             self.discontinuities += 1
             self.jumps.append(f"sequence {top_s} → {s}, block time {top_t * 1e-6:.6f} s → {t * 1e-6:.6f} s")
-            self._recent, self._period_us = None, None  # a new timeline
+            self._tail, self._tail_n, self._top, self._period_us = [], 0, None, None  # a new timeline
             self._learn(b[i : i + 1])
         return keep
