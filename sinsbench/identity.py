@@ -21,7 +21,15 @@ from .protocol import abort
 from .protocol.abort import ParameterError
 from .protocol.od import ObjectDictionary
 
-__all__ = ["CAN_PROBES", "LAYOUT_PROBES", "WrongDeviceError", "check_identity", "check_mapping", "probe_layout"]
+__all__ = [
+    "CAN_PROBES",
+    "LAYOUT_PROBES",
+    "WrongDeviceError",
+    "check_identity",
+    "check_mapping",
+    "probe_layout",
+    "read_identity",
+]
 
 SAMPLE_INDEX = 0x2010
 LAYOUT_PROBES = ((0x2100, 21), (0x2200, 30), (0x2300, 8), (0x2400, 4))
@@ -67,6 +75,27 @@ def check_identity(ident: Any, profile: Any) -> None:
         )
 
 
+def _absent(exc: ParameterError) -> WrongDeviceError | None:
+    if exc.code in (abort.NO_OBJECT, abort.NO_SUBINDEX):
+        return WrongDeviceError(
+            f"this block has no 0x{exc.index:04X} sub {exc.sub} ({exc.message}): its object dictionary "
+            "is not the ICD's layout"
+        )
+    return None
+
+
+def read_identity(identity: Callable[[], Any]) -> Any:
+    """``identity()`` (a link's :meth:`~drivers.base.BlockLink.identity`); a block that has no
+    such object or sub-index is not of the ICD's layout (WrongDeviceError)."""
+    try:
+        return identity()
+    except ParameterError as exc:
+        wrong = _absent(exc)
+        if wrong is not None:
+            raise wrong from None
+        raise
+
+
 def probe_layout(read: Callable[[int, int], Any], can: bool = False) -> None:
     """Read the last sub of every object the session uses (:data:`LAYOUT_PROBES`, and
     :data:`CAN_PROBES` on CANopen); a block that answers "no such object / sub-index" is not of
@@ -75,11 +104,9 @@ def probe_layout(read: Callable[[int, int], Any], can: bool = False) -> None:
         try:
             read(index, sub)
         except ParameterError as exc:
-            if exc.code in (abort.NO_OBJECT, abort.NO_SUBINDEX):
-                raise WrongDeviceError(
-                    f"this block has no 0x{index:04X} sub {sub} ({exc.message}): its object dictionary "
-                    "is not the ICD's layout"
-                ) from None
+            wrong = _absent(exc)
+            if wrong is not None:
+                raise wrong from None
             raise
 
 

@@ -26,7 +26,7 @@ from .coefficients import CoefficientSet, Corrections
 from .device_profile import DeviceProfile
 from .error_model import compensate
 from .estimators import ESTIMATORS, make_estimator
-from .identity import WrongDeviceError, check_identity, check_mapping, probe_layout
+from .identity import WrongDeviceError, check_identity, check_mapping, probe_layout, read_identity
 from .motion import MotionMonitor, check_motion
 from .paper_estimator import Estimate, PaperConfig, PaperEstimator, StageResult
 from .protocol.abort import ParameterError
@@ -345,11 +345,11 @@ class Session:
     # --- phases ----------------------------------------------------------------------------
     def _identify(self) -> None:
         self._phase("identify", "reading the block's identity and coefficient set")
-        ident = self.link.identity()
         p = self.profile
         can = hasattr(self.link, "read_mapping")
         mapping = None
         try:  # by what the ICD fixes: name, LSBs, the objects and (CANopen) the TPDO mapping
+            ident = read_identity(self.link.identity)
             check_identity(ident, p)
             probe_layout(self.link.read, can)
             if can:

@@ -170,6 +170,10 @@ def test_a_block_without_the_icd_objects_is_refused(tmp_path: Path) -> None:
     )
     assert result["wrong_device"] and "no 0x2200 sub 30" in result["message"]
     assert held == (ZERO, 0)
+    result, _, _, _ = run(
+        "uart-pty", tmp_path, setup=lambda b: b.faults.abort_codes.__setitem__((0x2400, 4), abort.NO_OBJECT)
+    )
+    assert result["wrong_device"] and "no 0x2400 sub 4 (no such object)" in result["message"]
 
 
 def test_a_tpdo_mapping_that_is_not_the_icds_is_refused() -> None:

@@ -10,7 +10,7 @@ from rich.console import Console
 from rich.table import Table
 
 from ..coefficients import OFFDIAG_NAMES, CoefficientSet
-from ..identity import check_identity
+from ..identity import check_identity, read_identity
 from ..writeback import restore_coefficients
 from .common import EXIT_LINK, EXIT_OK, add_link_options, open_link, profile_from_args
 
@@ -49,7 +49,7 @@ def run(args: argparse.Namespace, out: Console) -> int:
     profile = profile_from_args(args)
     link, _ = open_link(args, profile)
     try:
-        ident = link.identity()
+        ident = read_identity(link.identity)
         check_identity(ident, profile)  # WrongDeviceError: exit 8
         cs = link.read_coefficients()
         if args.action == "read":
