@@ -317,7 +317,7 @@ class Session:
         boots = getattr(self.link, "bootups", 0)
         if st.discontinuities > self._discontinuities or boots > self._bootups:
             jumps = getattr(getattr(self.link, "sequence", None), "jumps", [])
-            seen = (
+            how = (
                 "it sent a boot-up"
                 if boots > self._bootups
                 else f"its sequence counter jumped back: {jumps[-1]}"
@@ -326,7 +326,7 @@ class Session:
             )
             self._discontinuities, self._bootups = st.discontinuities, boots
             raise SessionAborted(
-                f"the block restarted mid-countdown ({seen}): its turn-on bias is new and its 0x2300 "
+                f"the block restarted mid-countdown ({how}): its turn-on bias is new and its 0x2300 "
                 "is gone; nothing was written"
             )
         if len(b) > 1 and self.dt:
