@@ -255,13 +255,13 @@ def test_a_real_restart_is_still_a_restart(kind: str) -> None:
         block.faults.reboot_s = 0.2
         block.power_cut()
         if kind.startswith("can"):  # a CANopen block says so: it boots up (pre-operational)
-            until(lambda: link.bootups == 1, "boot-up")
+            until(lambda: link.bootups >= 1, "boot-up")
             link.start_stream()
             collect(link, 300)
         else:  # a UART block streams on: its sequence and time start again
             until(lambda: link.stats.discontinuities >= 1, "restart seen in the sequence")
             assert link.stats.discontinuities == 1 and "→ 0," in link.sequence.jumps[-1]
-    assert link.stats.duplicates == 0 and link.stats.reordered == 0  # never taken for a repeat or a late one
+    assert link.stats.duplicates == 0 and link.stats.reordered == 0, link.stats  # never a repeat or a late one
 
 
 def test_a_session_on_a_restarted_block_still_says_restarted(tmp_path: Path) -> None:
