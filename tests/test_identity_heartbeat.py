@@ -18,7 +18,16 @@ from sinsbench.cli import main
 from sinsbench.device_profile import load_profile
 
 from .test_faults_session import STAGE_2_S, at_device_time, run_hooked
-from .test_session import ZERO, run
+from .test_session import ZERO
+from .test_session import run as _run
+
+LOADED_UART = {"reply_timeout": 0.25}
+"""These tests are about identity and the sample stream, not reply timing: on a loaded two-core
+host a 50 ms reply window (the ICD's, for a block) is sometimes missed 4 times in a row."""
+
+
+def run(kind: str, tmp_path: Path, **kw):
+    return _run(kind, tmp_path, link_kw=LOADED_UART if kind.startswith("uart") else None, **kw)
 
 # --- finding 4: the heartbeat ---------------------------------------------------------------
 
@@ -98,21 +107,24 @@ _channels = itertools.count()
 SHORT_CLI = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
 
 
-def countdown(opts: list[str], tmp_path: Path, capsys, profile: Path | None = None) -> tuple[int, dict]:
-    more = ["--profile", str(profile)] if profile is not None else []
-    args = ["--site", "example-range", "--yes", "--json", "--record", str(tmp_path / "r"), *SHORT_CLI, *more]
-    rc = main(["countdown", *opts, *args])
+def countdown(opts: list[str], tmp_path: Path, capsys, profile: Path) -> tuple[int, dict]:
+    args = ["--site", "example-range", "--yes", "--json", "--record", str(tmp_path / "r"), *SHORT_CLI]
+    rc = main(["countdown", *opts, *args, "--profile", str(profile)])
     return rc, json.loads(capsys.readouterr().out.strip().splitlines()[-1])
 
 
-def pinned_profile(tmp_path: Path) -> Path:
-    """The shipped profile with the project's own vendor id pinned."""
+def profile_copy(tmp_path: Path, pin_vendor: bool = False) -> Path:
+    """The shipped profile with a UART reply window a loaded test host keeps (see LOADED_UART),
+    and with the project's own vendor id pinned when asked."""
     prof = load_profile()
     shutil.copy(prof.eds, tmp_path / prof.eds.name)
     text = prof.path.read_text()
-    assert "# vendor_id = 0x00000000" in text  # the shipped profile pins no maker
-    out = tmp_path / "pinned.toml"
-    out.write_text(text.replace("# vendor_id = 0x00000000", "vendor_id = 0x53494E53"))
+    assert "# vendor_id = 0x00000000" in text and "reply_timeout_ms = 50 " in text  # the shipped profile pins no maker
+    text = text.replace("reply_timeout_ms = 50 ", "reply_timeout_ms = 250 ")
+    if pin_vendor:
+        text = text.replace("# vendor_id = 0x00000000", "vendor_id = 0x53494E53")
+    out = tmp_path / ("pinned.toml" if pin_vendor else "profile.toml")
+    out.write_text(text)
     return out
 
 
@@ -133,7 +145,7 @@ def test_a_block_of_another_make_works_with_the_shipped_profile(kind: str, tmp_p
 @pytest.mark.parametrize("kind", ["uart-tcp", "can-virtual"])
 def test_a_profile_that_pins_the_vendor_refuses_another_make_with_exit_8(kind: str, tmp_path: Path, capsys) -> None:
     with cli_link(kind, another_make) as (block, opts):
-        rc, final = countdown(opts, tmp_path, capsys, pinned_profile(tmp_path))
+        rc, final = countdown(opts, tmp_path, capsys, profile_copy(tmp_path, pin_vendor=True))
     assert rc == 8 and final["wrong_device"] and final["status"] == "link-error"
     msg = final["message"]
     assert "vendor id" in msg and "0x4F544852" in msg and "vendor_id = 0x53494E53" in msg  # what differed
@@ -144,7 +156,7 @@ def test_a_profile_that_pins_the_vendor_refuses_another_make_with_exit_8(kind: s
 @pytest.mark.parametrize("kind", ["uart-tcp", "can-virtual"])
 def test_a_block_named_differently_is_refused(kind: str, tmp_path: Path, capsys) -> None:
     with cli_link(kind, lambda b: setattr(b, "device_name", "SINS-R2")) as (block, opts):
-        rc, final = countdown(opts, tmp_path, capsys)
+        rc, final = countdown(opts, tmp_path, capsys, profile_copy(tmp_path))
     assert rc == 8 and final["wrong_device"]
     assert "0x1008 device name is 'SINS-R2'" in final["message"] and "device_name is 'SINS-R1'" in final["message"]
     assert list(block.prelaunch) == ZERO
@@ -194,19 +206,19 @@ def test_a_tpdo_mapping_that_is_not_the_icds_is_refused() -> None:
 
 
 @pytest.mark.parametrize("kind", ["uart-tcp", "can-virtual"])
-def test_a_general_error_in_coeffs_is_a_link_error_not_a_wrong_device(kind: str, capsys) -> None:
+def test_a_general_error_in_coeffs_is_a_link_error_not_a_wrong_device(kind: str, tmp_path: Path, capsys) -> None:
     from sinsbench.protocol import abort
 
     with cli_link(kind, lambda b: b.faults.abort_codes.__setitem__((0x2100, 5), abort.GENERAL)) as (_, opts):
-        rc = main(["coeffs", "read", *opts])
+        rc = main(["coeffs", "read", *opts, "--profile", str(profile_copy(tmp_path))])
     err = capsys.readouterr().err
     assert rc == 4, err
     assert "general error" in err and "0x08000000" in err and "wrong device" not in err
 
 
-def test_coeffs_refuses_a_block_named_differently_with_exit_8(capsys) -> None:
+def test_coeffs_refuses_a_block_named_differently_with_exit_8(tmp_path: Path, capsys) -> None:
     with cli_link("uart-tcp", lambda b: setattr(b, "device_name", "XYZ-9")) as (_, opts):
-        rc = main(["coeffs", "read", *opts])
+        rc = main(["coeffs", "read", *opts, "--profile", str(profile_copy(tmp_path))])
     assert rc == 8 and "0x1008 device name is 'XYZ-9'" in capsys.readouterr().err
 
 
@@ -250,7 +262,7 @@ def test_a_real_restart_is_still_a_restart(kind: str) -> None:
             assert time.monotonic() < end, f"no {what} within 30 s"
             link.read_samples(0.1)
 
-    with open_link(kind) as (block, _, link):
+    with open_link(kind, **(LOADED_UART if kind.startswith("uart") else {})) as (block, _, link):
         collect(link, 3000)  # far past the tracker's reorder window
         block.faults.reboot_s = 0.2
         block.power_cut()

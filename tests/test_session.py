@@ -44,10 +44,11 @@ def run(
     wrap=None,
     confirm=None,
     setup=None,
+    link_kw=None,
 ):
     """One session on ``kind``; returns (result, block, record folder)."""
     folder = tmp_path / f"rec-{kind}"
-    with open_link(kind, start=False, spec=spec, setup=setup) as (block, _server, link):
+    with open_link(kind, start=False, spec=spec, setup=setup, **(link_kw or {})) as (block, _server, link):
         if prepare is not None:
             prepare(block)
         record = RecordWriter(folder)
