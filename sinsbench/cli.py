@@ -162,6 +162,7 @@ def _dispatch(args: argparse.Namespace, out: Any, err: Any) -> int:
         EXIT_USAGE,
         LinkUnavailableError,
     )
+    from .identity import WrongDeviceError
     from .protocol.abort import ParameterError
     from .tomlcheck import ConfigError
 
@@ -173,9 +174,12 @@ def _dispatch(args: argparse.Namespace, out: Any, err: Any) -> int:
     except LinkUnavailableError as exc:
         err.print(f"[red]error:[/] {escape(str(exc))}", soft_wrap=True)
         return EXIT_LINK
+    except WrongDeviceError as exc:  # exit 8 is for identity only, never for an abort code
+        err.print(f"[red]error:[/] wrong device: {escape(str(exc))}", soft_wrap=True)
+        return EXIT_BLOCK
     except ParameterError as exc:
         err.print(f"[red]error:[/] the block refused or did not answer: {escape(str(exc))}", soft_wrap=True)
-        return EXIT_BLOCK if exc.code == 0x08000000 else EXIT_LINK
+        return EXIT_LINK
     except ValueError as exc:
         err.print(f"[red]error:[/] {escape(str(exc))}", soft_wrap=True)
         return EXIT_USAGE

@@ -28,12 +28,14 @@ from .coefficients import CoefficientSet, Corrections
 from .device_profile import DeviceProfile
 from .error_model import compensate
 from .estimators import ESTIMATORS, check_session_length, make_estimator
+from .identity import WrongDeviceError, check_identity, check_mapping, probe_layout, read_identity
 from .motion import MotionMonitor, check_motion
 from .paper_estimator import Estimate, PaperConfig, PaperEstimator, StageResult
 from .protocol.abort import ParameterError
 from .protocol.samples import (
     STATUS_CRC_MISMATCH,
     STATUS_NAMES,
+    STATUS_RESERVED,
     STATUS_SPIN_MOTOR,
     STATUS_TEMPERATURE,
     STATUS_UNFIT,
@@ -191,6 +193,11 @@ class Session:
         self._bootups = 0
         self._watching = False
         self.wrong_device = False
+        self._heartbeat_lost = 0  # the link's count the session has reported so far
+        self._reserved_bits = 0  # reserved status bits (8–15) seen in the session's samples
+        self._reserved_samples = 0
+        self._repeats = (link.stats.duplicates, link.stats.reordered)  # what the session has told so far
+        self._reordered0 = link.stats.reordered  # the link's count before this session
 
     # --- plumbing --------------------------------------------------------------------------
     def abort(self) -> None:
@@ -272,10 +279,15 @@ class Session:
         return compensate(dv, dth, self.dt, self.lab)
 
     def _count_faults(self, b: SampleBatch) -> None:
-        """Samples unfit for calibration (ICD §1: bits 0, 1, 3) or taken while the block says its
-        temperature is out of range or its stored coefficients fail their CRC (bits 4, 5)."""
+        """Samples unfit for calibration (ICD §1: bits 0, 1, 3), taken while the block says its
+        temperature is out of range or its stored coefficients fail their CRC (bits 4, 5), or with
+        a reserved bit set (8–15, which the ICD says read 0: the block is not speaking the ICD)."""
         self._check_continuity(b)
-        mask = STATUS_UNFIT | STATUS_TEMPERATURE | STATUS_CRC_MISMATCH
+        mask = STATUS_UNFIT | STATUS_TEMPERATURE | STATUS_CRC_MISMATCH | STATUS_RESERVED
+        reserved = b.status & STATUS_RESERVED
+        if np.any(reserved):
+            self._reserved_samples += int(np.count_nonzero(reserved))
+            self._reserved_bits |= int(np.bitwise_or.reduce(reserved))
         unfit = int(np.count_nonzero(b.status & mask))
         if unfit:
             self.view.fault_samples += unfit
@@ -286,16 +298,39 @@ class Session:
     def _check_continuity(self, b: SampleBatch) -> None:
         """A restart (sequence or block time jumping back, a CANopen boot-up) or a change of the
         sample period mid-countdown ends the session: the data no longer come from one power-up
-        at one rate."""
+        at one rate. A repeated sample or one that came late (the link dropped it) is not a
+        restart: it is told as what it is, and a late one counts among the lost."""
+        st = self.link.stats
+        seen = (st.duplicates, st.reordered)
+        if seen != self._repeats:
+            (dup0, late0), self._repeats = self._repeats, seen
+            self._event(
+                "sequence",
+                duplicates=seen[0],
+                reordered=seen[1],
+                message=f"{seen[0] - dup0} repeated sample(s) (same sequence, time and counts) and "
+                f"{seen[1] - late0} sample(s) out of order dropped by the link; not a restart",
+            )
         if not self._watching:
             return
-        st = self.link.stats
+        if st.heartbeat_lost > self._heartbeat_lost:  # acted on at the review (a NO-GO); told now
+            self._heartbeat_lost = st.heartbeat_lost
+            said = [e for e in getattr(self.link, "events", []) if e.startswith("heartbeat lost")]
+            self._event("heartbeat-lost", count=st.heartbeat_lost, message=said[-1] if said else "heartbeat lost")
         boots = getattr(self.link, "bootups", 0)
         if st.discontinuities > self._discontinuities or boots > self._bootups:
+            jumps = getattr(getattr(self.link, "sequence", None), "jumps", [])
+            how = (
+                "it sent a boot-up"
+                if boots > self._bootups
+                else f"its sequence counter jumped back: {jumps[-1]}"
+                if jumps
+                else "its sequence counter jumped back"
+            )
             self._discontinuities, self._bootups = st.discontinuities, boots
             raise SessionAborted(
-                "the block restarted mid-countdown (its sequence counter jumped back or it sent a "
-                "boot-up): its turn-on bias is new and its 0x2300 is gone; nothing was written"
+                f"the block restarted mid-countdown ({how}): its turn-on bias is new and its 0x2300 "
+                "is gone; nothing was written"
             )
         if len(b) > 1 and self.dt:
             period = round(self.dt * 1e6)
@@ -313,17 +348,19 @@ class Session:
     # --- phases ----------------------------------------------------------------------------
     def _identify(self) -> None:
         self._phase("identify", "reading the block's identity and coefficient set")
-        ident = self.link.identity()
         p = self.profile
-        if ident.name != p.device_name or ident.vendor_id != p.vendor_id or ident.product_code != p.product_code:
+        can = hasattr(self.link, "read_mapping")
+        mapping = None
+        try:  # by what the ICD fixes: name, LSBs, the objects and (CANopen) the TPDO mapping
+            ident = read_identity(self.link.identity)
+            check_identity(ident, p)
+            probe_layout(self.link.read, can)
+            if can:
+                mapping = self.link.read_mapping()
+                check_mapping(mapping, self.link.od)
+        except WrongDeviceError:
             self.wrong_device = True
-            raise ParameterError(
-                0x08000000,
-                0x1008,
-                0,
-                f"this block is {ident.name!r} (vendor 0x{ident.vendor_id:08X}, "
-                f"product 0x{ident.product_code:08X}), not a {p.name}",
-            )
+            raise
         self.view.identity = asdict(ident)
         self.view.rate_hz = float(ident.rate_hz)
         self.dt = 1.0 / ident.rate_hz
@@ -335,8 +372,8 @@ class Session:
                 f"stored set (0x{ident.coefficient_crc:08X}): RAM was changed since the last store",
             )
         self.previous = self.link.read_corrections()
-        if hasattr(self.link, "read_layout") and not self.link.layout:
-            self.link.read_layout()  # CANopen: the TPDO mapping, from the block, before the stream starts
+        if mapping is not None:
+            self.link.read_layout(mapping)  # CANopen: the TPDO mapping checked above, before the stream starts
         if self.record is not None:
             self.record.meta(
                 {
@@ -468,6 +505,7 @@ class Session:
         need_align = True
         self._discontinuities = self.link.stats.discontinuities  # a restart from here on ends the session
         self._bootups = getattr(self.link, "bootups", 0)
+        self._heartbeat_lost = self.link.stats.heartbeat_lost
         self._watching = True
         while k <= cfg.stages:
             try:
@@ -546,6 +584,30 @@ class Session:
         )
         return outcome
 
+    def _supervision_verdict(self, verdict: Review, heartbeat_before: int) -> Review:
+        """The review, made a NO-GO by what the link supervision saw: a heartbeat lost during the
+        session (the node's own liveness failed while its PDOs went on: what it will do with a
+        write cannot be trusted), or samples with reserved status bits (not this ICD's block)."""
+        reasons = []
+        lost = self.link.stats.heartbeat_lost - heartbeat_before
+        if lost:
+            reasons.append(
+                f"the CANopen heartbeat was lost {lost} time(s) during the session (link.heartbeat_lost): "
+                "the block's supervision failed"
+            )
+        late = self.link.stats.reordered - self._reordered0
+        if late:
+            reasons.append(f"{late} sample(s) came out of order (dropped; they are among the lost)")
+        if self._reserved_samples:
+            bits = [i for i in range(8, 16) if self._reserved_bits >> i & 1]
+            reasons.append(
+                f"{self._reserved_samples} samples had reserved status bit(s) {', '.join(map(str, bits))} "
+                f"set (status 0x{self._reserved_bits:04X}; the ICD says bits 8–15 read 0)"
+            )
+        if not reasons:
+            return verdict
+        return replace(verdict, go=False, reasons=[*verdict.reasons, *reasons])
+
     # --- the whole session -----------------------------------------------------------------
     def run(self) -> dict[str, Any]:
         """Run to the end; never raises for the outcomes of STATUSES (Ctrl-C included)."""
@@ -555,6 +617,7 @@ class Session:
             self._phase("stream", "starting the stream")
             self.link.start_stream()
             lost_before = self.link.stats.lost
+            heartbeat_before = self.link.stats.heartbeat_lost
             self.estimate = self._countdown()
             self._phase("review", "go/no-go")
             verdict = review(
@@ -565,6 +628,7 @@ class Session:
                 self.view.motion_events,
                 write_unobservable=self.config.write_unobservable,
             )
+            verdict = self._supervision_verdict(verdict, heartbeat_before)
             self.verdict = verdict
             self.view.verdict = "GO" if verdict.go else "NO-GO"
             self.view.reasons = verdict.reasons
@@ -583,6 +647,8 @@ class Session:
             status, message = "aborted", str(exc) or "aborted by the operator (Ctrl-C)"
             if self.outcome is None:
                 message += "; nothing was written"
+        except WrongDeviceError as exc:
+            status, message = "link-error", f"{exc}; nothing was written"
         except ParameterError as exc:
             status, message = "link-error", f"{exc}; nothing was written" if self.outcome is None else str(exc)
         except Exception as exc:
@@ -629,6 +695,8 @@ class Session:
                 "retries": st.retries,
                 "emcy": [list(e[:2]) for e in st.emcy],
                 "heartbeat_lost": st.heartbeat_lost,
+                "duplicates": st.duplicates,
+                "reordered": st.reordered,
             },
             "motion_events": self.view.motion_events,
             "restarts": self.view.restarts,

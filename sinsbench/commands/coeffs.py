@@ -23,6 +23,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from ..coefficients import OFFDIAG_NAMES, CoefficientSet
+from ..identity import check_identity, read_identity
 from ..units import DEG_PER_H, G0, MG
 from .common import EXIT_ABORTED, EXIT_LINK, EXIT_OK, EXIT_UNVERIFIED, add_link_options, open_link, profile_from_args
 from .status import corrections_2300, corrections_table
@@ -194,8 +195,9 @@ def run(args: argparse.Namespace, out: Console) -> int:
     profile = profile_from_args(args)
     link, _ = open_link(args, profile)
     try:
+        ident = read_identity(link.identity)
+        check_identity(ident, profile)  # WrongDeviceError: exit 8
         cs = link.read_coefficients()
-        ident = link.identity()
         if args.action == "read":
             out.print(_table(cs))
             ram = cs.crc32()

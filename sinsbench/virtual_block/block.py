@@ -72,6 +72,9 @@ class Faults:
         after_write: (k, action) pairs: each action runs once, on the block, right after the k-th
             accepted write from when it was armed (its reply is then sent only if the block is
             still lit: a cut or a pulled cable takes it).
+        heartbeat_stopped: the CANopen heartbeat producer stops (PDOs and SDOs go on).
+        repeat_samples: absolute sample numbers the link sends twice, identical (a repeated frame).
+        late_samples: absolute sample numbers the link sends after the next one (out of order).
     """
 
     drop_samples: set[int] = field(default_factory=set)
@@ -92,6 +95,9 @@ class Faults:
     reboot_s: float = 0.5
     lie_on: set[tuple[int, int]] = field(default_factory=set)
     after_write: list[tuple[int, Callable[[VirtualBlock], None]]] = field(default_factory=list)
+    heartbeat_stopped: bool = False
+    repeat_samples: set[int] = field(default_factory=set)
+    late_samples: set[int] = field(default_factory=set)
 
 
 @dataclass
@@ -143,6 +149,7 @@ class VirtualBlock:
         self.chunk_s = chunk_s
         self.lab_date = lab_date
         self.faults = Faults()
+        self.device_name, self.vendor_id, self.product_code = "SINS-R1", VENDOR_ID, PRODUCT_CODE  # another make: set
         self.lock = threading.RLock()
         crc = stored.crc32()
         self.banks = [
@@ -242,12 +249,12 @@ class VirtualBlock:
         crc = bank.crc ^ (0xFFFFFFFF if self.faults.nv_crc_mismatch else 0)
         fixed = {
             (0x1001, 0): 0x01 if self._last_status & 0x3 else 0,
-            (0x1008, 0): "SINS-R1",
+            (0x1008, 0): self.device_name,
             (0x1010, 1): 1,
             (0x1011, 1): 1,
             (0x1017, 0): self.heartbeat_ms,
-            (0x1018, 1): VENDOR_ID,
-            (0x1018, 2): PRODUCT_CODE,
+            (0x1018, 1): self.vendor_id,
+            (0x1018, 2): self.product_code,
             (0x1018, 3): REVISION,
             (0x1018, 4): self.serial,
             (0x2000, 1): self.rate_hz,
@@ -442,6 +449,8 @@ class VirtualBlock:
             if self.dark:
                 return SampleBatch.empty(), np.zeros(0, np.int64)
             start = self.sample_index
+            if n > 1 and start + n - 1 in self.faults.late_samples:
+                n -= 1  # a late sample goes out after the next one: never the last of a batch
             dv, dth = self._counts(start, n)
             idx = np.arange(start, start + n)
             t_s = (idx + 1) / self.rate_hz
@@ -474,6 +483,12 @@ class VirtualBlock:
                     int(batch.time_us[-1]),
                 )
                 self._last_status = int(status[-1])
+            if self.faults.late_samples or self.faults.repeat_samples:
+                order = np.arange(n)
+                for k in np.flatnonzero(np.isin(idx[:-1], list(self.faults.late_samples))):
+                    order[k], order[k + 1] = order[k + 1], order[k]
+                order = np.repeat(order, 1 + np.isin(idx[order], list(self.faults.repeat_samples)))
+                batch, idx = batch[order], idx[order]
             return batch, idx
 
     def keep_mask(self, idx: np.ndarray, rng: np.random.Generator) -> np.ndarray:
