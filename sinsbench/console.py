@@ -5,6 +5,11 @@ be rendered into a ``Console(file=...)`` and checked."""
 
 from __future__ import annotations
 
+import os
+import select
+import sys
+import threading
+import time
 from typing import Any
 
 import numpy as np
@@ -15,10 +20,12 @@ from rich.progress_bar import ProgressBar
 from rich.table import Table
 from rich.text import Text
 
+from .attitude import axis_name
 from .protocol.samples import STATUS_NAMES
 from .review import Review
-from .session import LiveView, Session
-from .units import DEG_PER_H, MG
+from .session import DEAD_LINK_S, ConfirmState, LiveView, Session, SessionAborted
+from .site import Site
+from .units import DEG, DEG_PER_H, MG
 
 _FINAL = {
     "written": ("WRITTEN", "bold white on green"),
@@ -33,17 +40,90 @@ def _status_text(word: int) -> str:
     return ", ".join(names) if names else "all clear"
 
 
-def render(v: LiveView, site: str = "") -> RenderableType:
-    """The console screen for the current state."""
+def site_text(site: Site) -> str:
+    """The header's site line: latitude, height, the gravity used and where the azimuth comes from."""
+    if site.azimuth_rad is None:
+        az = f"azimuth: gyrocompass (of {axis_name(site.reference_axis_b)}; the east gyro is not observable)"
+    else:
+        az = f"azimuth: surveyed {site.azimuth_rad / DEG:.3f}° (of {axis_name(site.reference_axis_b)})"
+    g = "given" if site.gravity_m_s2 is not None else "WGS-84 normal gravity at this height"
+    return (
+        f"site: latitude {site.latitude_rad / DEG:.4f}°, height {site.height_m:.0f} m, "
+        f"gravity used {site.g:.5f} m/s² ({g}), {az}"
+    )
+
+
+def _human(name: str, x: float) -> str:
+    return f"{x / MG:+.4f} mg" if name.startswith("f") else f"{x / DEG_PER_H:+.4f} °/h"
+
+
+def _si(name: str, x: float) -> str:
+    return f"{x:+.4e} m/s²" if name.startswith("f") else f"{x:+.4e} rad/s"
+
+
+def render_confirm(c: ConfirmState, now: float | None = None) -> RenderableType:
+    """The confirmation: what will be written (mg or °/h beside SI), what 0x2300 holds now and
+    whether it is applied, the prompt with a visible ``[y/N]`` and its time left, then the answer."""
+    t = Table(title="about to write to 0x2300 (volatile pre-launch corrections)", expand=False)
+    for col in ("term", "to write", "to write (SI)", "0x2300 now", "observable"):
+        t.add_column(col, justify="right")
+    prev = c.previous[0] if c.previous is not None else None
+    for i, it in enumerate(c.items):
+        now_v = "?" if prev is None else _human(it.name, float((prev.f_b if i < 3 else prev.g_b)[i % 3]))
+        t.add_row(
+            it.name,
+            _human(it.name, it.written),
+            _si(it.name, it.written),
+            now_v,
+            "yes" if it.observable else Text("no (writes 0)" if it.written == 0 else "no", style="yellow"),
+        )
+    if c.previous is None:
+        held = Text("0x2300 was not read: what the block applies now is unknown", style="yellow")
+    else:
+        _, stamp, apply = c.previous
+        held = Text(
+            f"0x2300 now: stamp {stamp}, "
+            + ("APPLIED (sub 8 = 1): an earlier session's corrections" if apply else "not applied (sub 8 = 0)")
+            + "; after the write: applied (sub 8 = 1), verified by reading back"
+        )
+    if c.answer is None:
+        prompt = Text.assemble(
+            ("Write these corrections to the block? ", "bold"),
+            ("[y/N] ", "bold"),
+            (c.typed + "_", "bold cyan"),
+            (f"   ({c.seconds_left(now):.0f} s left; no answer in {c.timeout_s:g} s writes nothing)", "dim"),
+        )
+    else:
+        said = {
+            "yes": ("answer: yes — writing", "bold green"),
+            "no": ("answer: no — nothing written", "bold yellow"),
+            "timeout": (f"no answer within {c.timeout_s:g} s — nothing written", "bold yellow"),
+            "interrupted": ("interrupted — nothing written", "bold yellow"),
+        }.get(c.answer, (c.answer, "bold"))
+        prompt = Text.assemble(("Write these corrections to the block? [y/N] ", "bold"), said)
+    return Panel(Group(t, held, prompt), title="confirm", border_style="cyan")
+
+
+def render(v: LiveView, site: str = "", now: float | None = None, wall: float | None = None) -> RenderableType:
+    """The console screen for the current state (``now``: ``time.monotonic()``, ``wall``:
+    ``time.time()``, both for tests; default the clocks)."""
     ident = v.identity
+    wall = time.time() if wall is None else wall
     head = Text.assemble(
         ("sinsbench pre-launch session  ", "bold"),
         (f"{ident.get('name', '?')} serial {ident.get('serial', '?')}", "cyan"),
         f"  coefficients rev {ident.get('coefficient_revision', '?')} "
         f"CRC 0x{ident.get('coefficient_crc', 0):08X}  {ident.get('rate_hz', '?')} Hz",
     )
+    tm = v.t_minus_s
+    clock = time.strftime("%H:%M:%S UTC", time.gmtime(wall))
+    head.append("\n")
+    head.append(f"T-{tm:6.1f} s" if tm is not None else "T- —", style="bold")
+    head.append(" to the end of the countdown (device time)" if tm else "" if tm is None else " countdown done")
+    head.append(f"   {clock}")
     if site:
         head.append(f"\n{site}")
+    trouble = v.trouble(now)
     phase = Table.grid(padding=(0, 2))
     phase.add_column()
     phase.add_column(min_width=30)
@@ -74,13 +154,35 @@ def render(v: LiveView, site: str = "") -> RenderableType:
     health = Table.grid(padding=(0, 2))
     health.add_column(style="bold")
     health.add_column()
-    rate = f"{v.measured_rate_hz:.1f} Hz" if v.measured_rate_hz else "—"
-    health.add_row("link", f"{v.samples} samples, {rate}, lost {v.lost}, bad frames {v.bad_frames}")
-    still = Text("still", style="green") if v.still else Text("MOTION", style="bold red")
+    dead = v.no_data_s(now)
+    if dead > DEAD_LINK_S:
+        rate = Text(f"NO DATA for {dead:.1f} s", style="bold white on red")
+    else:
+        rate = Text(f"{v.measured_rate_hz:.1f} Hz" if v.measured_rate_hz else "—")
+    lost = Text(f"lost {v.session_lost}", style="bold white on red" if v.session_lost else "")
+    link = Text.assemble(f"{v.samples} samples, ", rate, ", ", lost, f", bad frames {v.bad_frames}")
+    if v.heartbeat_missing:
+        link.append("  HEARTBEAT MISSING", style="bold white on red")
+    elif v.heartbeat_lost:
+        link.append(f"  heartbeat lost {v.heartbeat_lost}×", style="bold red")
+    health.add_row("link", link)
+    if v.still is None:
+        still = Text("stillness not checked yet", style="yellow")
+    elif v.still:
+        still = Text("still", style="green")
+    else:
+        still = Text("MOTION", style="bold white on red")
     health.add_row("block", Text.assemble(still, f"  motion events {v.motion_events}, restarts {v.restarts}"))
-    status = Text(_status_text(v.status_word), style="red" if v.status_word & 0x3B else "")
-    health.add_row("status", Text.assemble(f"0x{v.status_word:04X} ", status, f"  (unfit samples {v.fault_samples})"))
-    parts: list[RenderableType] = [Panel(head), phase, est, health]
+    status = Text(_status_text(v.status_word), style="bold white on red" if v.status_word & 0x3B else "")
+    faults = Text(f"unfit samples {v.fault_samples}", style="bold white on red" if v.fault_samples else "")
+    health.add_row("status", Text.assemble(f"0x{v.status_word:04X} ", status, "  (", faults, ")"))
+    parts: list[RenderableType] = [Panel(head, border_style="red" if trouble else "green"), phase, est, health]
+    if trouble and v.status is None:
+        parts.append(
+            Panel(Text("  " + "; ".join(trouble), style="bold white on red"), title="TROUBLE", border_style="red")
+        )
+    if v.confirm is not None:
+        parts.append(render_confirm(v.confirm, now))
     if v.verdict is not None and v.status is None:
         style = "bold white on green" if v.verdict == "GO" else "bold white on red"
         parts.append(Panel(Text(f" {v.verdict} ", style=style, justify="center"), title="review"))
@@ -98,33 +200,71 @@ def render(v: LiveView, site: str = "") -> RenderableType:
 
 
 class ConsoleUI:
-    """Runs a session under a live view; asks before writing; Ctrl-C aborts cleanly."""
+    """Runs a session under a live view; asks before writing; Ctrl-C aborts cleanly.
 
-    def __init__(self, console: Console | None = None, site: str = "") -> None:
+    The confirmation is drawn inside the live view (it stays on screen after the answer) and
+    read from the terminal a key at a time without echo (``input_fd``, default stdin), so the view
+    goes on refreshing while the session reads the stream. A console or input that is not a
+    terminal cannot ask: the session then writes nothing and says that ``--yes`` is the way."""
+
+    def __init__(self, console: Console | None = None, site: str = "", input_fd: int | None = None) -> None:
         self.console = console or Console()
         self.site = site
+        self.input_fd = input_fd
         self._live: Live | None = None
+        self._session: Session | None = None
+
+    def _fd(self) -> int | None:
+        if self.input_fd is not None:
+            return self.input_fd
+        try:
+            return sys.stdin.fileno()
+        except (AttributeError, OSError, ValueError):
+            return None
 
     def confirm(self, verdict: Review) -> bool:
-        """Ask the operator; anything but y/yes is a no. A console that is not a terminal says no."""
-        if self._live is not None:
-            self._live.stop()
+        """Read y/yes + Enter from the terminal (anything else is a no); runs in the session's
+        confirmation thread and stops when the session stops waiting (timeout, Ctrl-C)."""
+        fd = self._fd()
+        if not self.console.is_terminal or fd is None or not os.isatty(fd):
+            raise SessionAborted(
+                "there is no terminal to ask the operator for confirmation; --yes writes without asking"
+            )
+        session = self._session
+        cancel = session.confirm_cancel if session is not None else threading.Event()
+        state = session.view.confirm if session is not None else None
+        import termios
+        import tty
+
+        old = termios.tcgetattr(fd)
+        typed = ""
         try:
-            if not self.console.is_terminal:
-                self.console.print("[yellow]not a terminal: nothing written (pass --yes to write without asking)[/]")
-                return False
-            lines = "\n".join(f"  {it.name}: {it.written:+.6e}" for it in verdict.items)
-            self.console.print(f"[bold]GO.[/] About to write to 0x2300:\n{lines}")
-            answer = self.console.input("Write these corrections to the block? [y/N] ")
-            return answer.strip().lower() in ("y", "yes")
-        except (EOFError, KeyboardInterrupt):
+            tty.setcbreak(fd)  # a key at a time, no echo; Ctrl-C still sends SIGINT
+            while not cancel.is_set():
+                ready, _, _ = select.select([fd], [], [], 0.1)
+                if not ready:
+                    continue
+                data = os.read(fd, 64)
+                if not data:
+                    return False  # end of input: no
+                for ch in data.decode("utf-8", "replace"):
+                    if ch in "\r\n":
+                        return typed.strip().lower() in ("y", "yes")
+                    if ch in "\x7f\b":
+                        typed = typed[:-1]
+                    elif ch == "\x04":  # Ctrl-D
+                        return False
+                    elif ch.isprintable() and len(typed) < 16:
+                        typed += ch
+                if state is not None:
+                    state.typed = typed
             return False
         finally:
-            if self._live is not None:
-                self._live.start()
+            termios.tcsetattr(fd, termios.TCSADRAIN, old)
 
     def run(self, session: Session) -> dict[str, Any]:
         session.confirm = self.confirm
+        self._session = session
         with Live(
             get_renderable=lambda: render(session.view, self.site),
             console=self.console,

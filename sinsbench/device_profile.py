@@ -56,6 +56,8 @@ class DeviceProfile:
         accel_index, gyro_index, corrections_index, record_index: object indices.
         preop_only: (index, sub) pairs writable only in pre-operational (sub None = every sub).
         review: the session's go/no-go limits.
+        confirm_timeout_s: how long a session's confirmation waits for an answer before writing
+            nothing, s (``[session] confirm_timeout_s``, default 120).
     """
 
     path: Path
@@ -83,6 +85,7 @@ class DeviceProfile:
     record_index: int
     preop_only: frozenset[tuple[int, int | None]]
     review: ReviewLimits = ReviewLimits()
+    confirm_timeout_s: float = 120.0
 
     def od(self, uart: bool = False) -> ObjectDictionary:
         """The profile's object dictionary (with 0x2001 for the UART link)."""
@@ -157,6 +160,11 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
         preop.add((index, sub if ":" in str(item) or "sub" in str(item) else None))
     o.finish()
     review = _read_review(t.table("review", required=False))
+    sess = t.table("session", required=False)
+    confirm_timeout = 120.0
+    if sess is not None:
+        confirm_timeout = sess.number("confirm_timeout_s", 120.0, lo=1.0, hi=3600.0, unit="s")
+        sess.finish()
     t.finish()
     return DeviceProfile(
         p,
@@ -184,6 +192,7 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
         idx["record"],
         frozenset(preop),
         review,
+        confirm_timeout,
     )
 
 

@@ -5,7 +5,10 @@ Timing is in device samples, never wall-clock time: a block that streams faster 
 any :class:`drivers.base.BlockLink`, keeps the live state in :attr:`Session.view` for a console,
 reports every step as an event, writes the record as it goes, and always ends with a result
 whose ``status`` is ``written``, ``no-go``, ``aborted`` or ``link-error``. Nothing is written to
-the block before a GO and a confirmation; a write that cannot be verified is rolled back.
+the block before a GO and a confirmation (asked while the stream is still read, with a timeout);
+a write that cannot be verified is rolled back. A NO-GO that is already certain (lost samples,
+a fault sample) ends the countdown early, and a pose the site cannot describe is refused in the
+first seconds of the settle.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import numpy as np
 
 from . import __version__
 from .alignment import Alignment
+from .attitude import axis_name, tangent_from_up_and_reference
 from .batch_estimator import BatchEstimator
 from .coefficients import CoefficientSet, Corrections
 from .device_profile import DeviceProfile
@@ -41,10 +45,14 @@ from .protocol.samples import (
 from .records import RecordWriter, corrections_dict
 from .review import Review, review
 from .site import Site
+from .units import DEG_PER_H, MG
 from .writeback import WriteOutcome, fold_corrections, put_back_corrections, wait_for_block, write_corrections
 
 STATUSES = ("written", "no-go", "aborted", "link-error")
 _BATCH_S = 0.05  # seconds of samples the runner handles at a time
+GRAVITY_MARGIN = 2.0 * MG
+"""How far |f| of a still block may differ from the site's gravity beyond the profile's f_b limit,
+m/s² (scale-factor errors, a site height off by a few metres): more is a wrong site or a wrong pose."""
 
 
 @dataclass(frozen=True)
@@ -60,6 +68,8 @@ class SessionConfig:
         write_unobservable: write what the fit gave for unobservable corrections instead of 0.
         fold: fold the corrections into the lab biases and store them (needs pre-operational).
         yes: do not ask for confirmation before writing.
+        run_to_end: run the countdown to its end even when a NO-GO is already certain (lost
+            samples beyond the limit, a fault sample); by default such a session ends at once.
         stamp: session stamp written to 0x2300 sub 7 (UNIX time; default: now).
     """
 
@@ -73,6 +83,7 @@ class SessionConfig:
     write_unobservable: bool = False
     fold: bool = False
     yes: bool = False
+    run_to_end: bool = False
     stamp: int | None = None
 
     def __post_init__(self) -> None:
@@ -83,9 +94,41 @@ class SessionConfig:
         PaperConfig(self.stages, self.stage_seconds, self.mark_seconds)  # validates the stage shape
 
 
+DEAD_LINK_S = 0.5
+"""Seconds without a sample, while the session reads the stream, before the view says the link is dead."""
+
+
+@dataclass
+class ConfirmState:
+    """What the confirmation shows, and how it ended (the console draws it; it stays on screen).
+
+    Attributes:
+        items: the review's items (what will be written, SI, per axis).
+        previous: what 0x2300 held at identify: corrections, session stamp, apply flag (None: unread).
+        timeout_s: seconds the prompt waits before nothing is written.
+        deadline: ``time.monotonic()`` at which it gives up.
+        typed: what the operator has typed so far.
+        answer: ``None`` while waiting, then ``"yes"``, ``"no"``, ``"timeout"`` or ``"interrupted"``.
+    """
+
+    items: list[Any]
+    previous: tuple[Corrections, int, int] | None
+    timeout_s: float
+    deadline: float
+    typed: str = ""
+    answer: str | None = None
+
+    def seconds_left(self, now: float | None = None) -> float:
+        return max(self.deadline - (time.monotonic() if now is None else now), 0.0)
+
+
 @dataclass
 class LiveView:
-    """What a console shows; the runner updates it, a console reads it (a few times a second)."""
+    """What a console shows; the runner updates it, a console reads it (a few times a second).
+
+    ``still`` is None until a stillness check has run. ``last_data_at`` (``time.monotonic()``) and
+    ``expect_data`` tell a dead link from a phase that does not read the stream. ``align_samples``
+    and ``stage_samples`` give the T-minus of the whole countdown, in device time."""
 
     phase: str = "connect"
     message: str = ""
@@ -102,13 +145,21 @@ class LiveView:
     g_observable: np.ndarray | None = None
     samples: int = 0
     lost: int = 0
+    lost_base: int = 0  # samples lost before this session's stream started
     bad_frames: int = 0
     measured_rate_hz: float = 0.0
-    still: bool = True
+    still: bool | None = None
     motion_events: int = 0
     restarts: int = 0
     status_word: int = 0
     fault_samples: int = 0
+    heartbeat_lost: int = 0
+    heartbeat_missing: bool = False
+    last_data_at: float | None = None
+    expect_data: bool = False
+    align_samples: int = 0
+    stage_samples: int = 0
+    confirm: ConfirmState | None = None
     verdict: str | None = None
     reasons: list[str] = field(default_factory=list)
     status: str | None = None
@@ -117,6 +168,54 @@ class LiveView:
     def seconds_left(self) -> float:
         """Device seconds left in the current phase."""
         return max(self.phase_total - self.phase_done, 0) / self.rate_hz if self.rate_hz else 0.0
+
+    @property
+    def t_minus_s(self) -> float | None:
+        """Device seconds to the end of the countdown (settle counted at its shortest), 0 after
+        it, None before the stream or when the plan is not known yet."""
+        if not self.rate_hz or not self.stage_samples:
+            return None
+        left = max(self.phase_total - self.phase_done, 0)
+        if self.phase == "settle":
+            after = self.align_samples + self.stages * self.stage_samples
+        elif self.phase == "align":
+            after = self.stages * self.stage_samples
+        elif self.phase.startswith("stage"):
+            after = max(self.stages - self.stage, 0) * self.stage_samples
+        elif self.phase in ("review", "confirm", "write", "fold", "done"):
+            return 0.0
+        else:
+            return None
+        return (left + after) / self.rate_hz
+
+    @property
+    def session_lost(self) -> int:
+        """Samples lost since this session's stream started."""
+        return max(self.lost - self.lost_base, 0)
+
+    def no_data_s(self, now: float | None = None) -> float:
+        """Seconds since the last sample while the session expects samples (0: data flowing)."""
+        if not self.expect_data or self.last_data_at is None:
+            return 0.0
+        return max((time.monotonic() if now is None else now) - self.last_data_at, 0.0)
+
+    def trouble(self, now: float | None = None) -> list[str]:
+        """What is wrong right now, in plain words (empty: nothing)."""
+        out = []
+        dead = self.no_data_s(now)
+        if dead > DEAD_LINK_S:
+            out.append(f"no data for {dead:.1f} s")
+        if self.session_lost:
+            out.append(f"{self.session_lost} samples lost")
+        if self.fault_samples:
+            out.append(f"{self.fault_samples} samples with a fault status bit")
+        if self.heartbeat_missing:
+            out.append("CAN heartbeat missing")
+        elif self.heartbeat_lost:
+            out.append(f"CAN heartbeat lost {self.heartbeat_lost} times")
+        if self.still is False:
+            out.append("the block is moving")
+        return out
 
 
 def _window(b: SampleBatch, start: int) -> dict[str, Any]:
@@ -136,6 +235,14 @@ class SessionAborted(Exception):  # noqa: N818 - it is an outcome, not an error
 
 class _Motion(Exception):  # noqa: N818
     pass
+
+
+class _CertainNoGo(Exception):  # noqa: N818
+    """The review can only say NO-GO: the countdown ends early (its reasons, in plain words)."""
+
+    def __init__(self, reasons: list[str]) -> None:
+        super().__init__("; ".join(reasons))
+        self.reasons = reasons
 
 
 class Session:
@@ -188,6 +295,8 @@ class Session:
         self._bootups = 0
         self._watching = False
         self.wrong_device = False
+        self._lost_before: int | None = None  # link.stats.lost when this session's stream started
+        self.confirm_cancel = threading.Event()  # set when the confirmation stops waiting (a console's cue)
 
     # --- plumbing --------------------------------------------------------------------------
     def abort(self) -> None:
@@ -210,7 +319,12 @@ class Session:
         st = self.link.stats
         v = self.view
         v.samples, v.lost, v.bad_frames = st.samples, st.lost, st.bad_frames
+        heartbeat_ok = getattr(self.link, "heartbeat_ok", None)
+        if heartbeat_ok is not None:  # CANopen: a heartbeat missed while PDOs still flow counts too
+            v.heartbeat_missing = not heartbeat_ok()
+        v.heartbeat_lost = getattr(st, "heartbeat_lost", 0)
         if len(batch):
+            v.last_data_at = time.monotonic()
             v.status_word = int(batch.status[-1])
             if len(batch) > 1 and self.dt:
                 span = (int(batch.time_us[-1]) - int(batch.time_us[0])) % 2**32
@@ -228,6 +342,7 @@ class Session:
         got = 0
         start = self._index
         idle_since = time.monotonic()
+        self.view.expect_data = True  # from here a silent link shows as dead in the view
         while got < n:
             if self._abort.is_set():
                 raise SessionAborted("aborted by the operator")
@@ -242,6 +357,7 @@ class Session:
                     time.sleep(_BATCH_S)
                     b = SampleBatch.concat([b, self.link.read_samples(timeout=0.0)])
             if not len(b):
+                self._update_link_view(b)  # the heartbeat, and how long the link has been silent
                 self._check_continuity(b)  # a CANopen block that rebooted boots silent (pre-operational)
                 if time.monotonic() - idle_since > 5.0:
                     raise ParameterError(0x05040000, 0x2010, 0, "the block stopped streaming (no sample for 5 s)")
@@ -257,7 +373,27 @@ class Session:
             self._update_link_view(b)
             if check is not None:
                 check(b)
+            self._check_certain_no_go()
+        self.view.expect_data = False
         return SampleBatch.concat(parts), start
+
+    def _check_certain_no_go(self) -> None:
+        """End the countdown at once when the review can only say NO-GO (unless ``run_to_end``):
+        more samples lost since the stream started than the profile accepts, or a fault sample."""
+        if self.config.run_to_end or self._lost_before is None:
+            return
+        lim = self.profile.review
+        reasons = []
+        lost = self.link.stats.lost - self._lost_before
+        if lost > lim.max_lost_samples:
+            reasons.append(f"{lost} samples were lost (at most {lim.max_lost_samples} accepted)")
+        if self.view.fault_samples:
+            reasons.append(
+                f"{self.view.fault_samples} samples carried a fault status bit (sensor fault, over-range, "
+                "temperature out of range or a coefficient CRC mismatch)"
+            )
+        if reasons:
+            raise _CertainNoGo(reasons)
 
     def _raw(self, b: SampleBatch) -> tuple[np.ndarray, np.ndarray]:
         ident = self.view.identity
@@ -356,16 +492,34 @@ class Session:
         self._event("identity", **asdict(ident))
 
     def _settle(self) -> None:
-        """Wait for the spin motor, warm-up and a still block."""
+        """Wait for the spin motor, warm-up and a still block, then check the pose against the
+        site on that first still window (:meth:`_check_pose`), before any alignment. The timer
+        counts the still, ready samples gathered so far: it only goes back to 0 when the block
+        moves or is not ready, and says so."""
+        cfg = self.config
+        per_mark, marks = PaperConfig(cfg.stages, cfg.stage_seconds, cfg.mark_seconds).samples(self.dt)
+        self.view.align_samples = round(cfg.align_seconds * self.view.rate_hz)  # for the T-minus
+        self.view.stage_samples = per_mark * marks
         need = max(round(self.config.settle_seconds * self.view.rate_hz), 1)
         self._phase("settle", "waiting for the gyros to spin up and the block to be still", need)
         limits = self.profile.review
         waited = 0
         window: list[SampleBatch] = []
+        live = {"base": 0, "ready": True}
+        busy = STATUS_SPIN_MOTOR | STATUS_WARM_UP
+
+        def progress(piece: SampleBatch) -> None:
+            if np.any(piece.status & busy):
+                live["ready"] = False
+            done = live["base"] + self.view.phase_done  # _take set phase_done to this chunk's count
+            self.view.phase_done = min(done, need) if live["ready"] else 0
+
         while True:
-            b, _ = self._take(max(round(self.view.rate_hz), 1))
+            b, _ = self._take(max(round(self.view.rate_hz), 1), progress)
             waited += len(b)
-            ready = not np.any(b.status & (STATUS_SPIN_MOTOR | STATUS_WARM_UP))
+            ready = not np.any(b.status & busy)
+            if not ready:
+                self.view.message = "waiting for the gyros to spin up and the block to warm up"
             window = [*window, b] if ready else []
             data = SampleBatch.concat(window)
             if len(data) >= need:
@@ -376,11 +530,47 @@ class Session:
                 )
                 self.view.still = not m.moving
                 if not m.moving:
+                    self._check_pose(f_ref)
                     return
                 window = []
-            self.view.phase_done = min(len(data), need)
+                self.view.message = "the block is moving: waiting for it to be still"
+            live["base"], live["ready"] = min(sum(len(w) for w in window), need), True
+            self.view.phase_done = live["base"]
             if waited * self.dt > self.config.settle_timeout_s:
                 raise SessionAborted(f"the block was not still and ready within {self.config.settle_timeout_s:g} s")
+
+    def _check_pose(self, f_b: np.ndarray) -> None:
+        """Refuse a pose the site cannot describe, from the mean specific force ``f_b`` (m/s², body
+        axes) of the first still window: gravity's magnitude off the site's by more than the
+        profile's f_b limit + :data:`GRAVITY_MARGIN` (a wrong latitude, height or gravity), or an
+        azimuth reference axis within 5° of the vertical (its azimuth is undefined)."""
+        g_meas = float(np.linalg.norm(f_b))
+        up_b = f_b / g_meas
+        ref = np.asarray(self.site.reference_axis_b, dtype=float)
+        ref_up_deg = float(np.degrees(np.arccos(np.clip(abs(np.dot(ref / np.linalg.norm(ref), up_b)), 0.0, 1.0))))
+        tol = self.profile.review.f_limit + GRAVITY_MARGIN
+        self._event(
+            "pose",
+            up_b=up_b,
+            gravity_measured_m_s2=g_meas,
+            gravity_site_m_s2=self.site.g,
+            reference_axis_b=ref,
+            reference_axis_from_vertical_deg=ref_up_deg,
+        )
+        if abs(g_meas - self.site.g) > tol:
+            raise SessionAborted(
+                f"the block measures gravity {g_meas:.5f} m/s², the site's is {self.site.g:.5f} m/s² "
+                f"({(g_meas - self.site.g) / MG:+.2f} mg; at most ±{tol / MG:.1f} mg accepted): check the site's "
+                "latitude, height and gravity (or the block's calibration)"
+            )
+        try:
+            tangent_from_up_and_reference(up_b, ref)
+        except ValueError:
+            raise SessionAborted(
+                f"the azimuth reference axis {axis_name(ref)} is {ref_up_deg:.1f}° from the vertical in this pose "
+                f"(up is {axis_name(np.round(up_b, 3))} in body axes), so it has no azimuth: name a horizontal "
+                "body axis (--azimuth-axis, or the site file's reference_axis)"
+            ) from None
 
     def _align(self, est: PaperEstimator | BatchEstimator) -> Alignment:
         n = round(self.config.align_seconds * self.view.rate_hz)
@@ -541,6 +731,87 @@ class Session:
             )
         return outcome
 
+    def _previous_note(self) -> str:
+        """What the block still applies when this session wrote nothing (0x2300 as read at identify)."""
+        if self.previous is None:
+            return ""
+        c, stamp, apply = self.previous
+        if not apply:
+            return "; the block applies no pre-launch corrections (0x2300 sub 8 = 0)"
+        f = ", ".join(f"{x / MG:+.4f}" for x in c.f_b)
+        g = ", ".join(f"{x / DEG_PER_H:+.4f}" for x in c.g_b)
+        return (
+            f"; the block still applies an earlier session's corrections (0x2300 stamp {stamp}: "
+            f"f_b [{f}] mg, g_b [{g}] °/h)"
+        )
+
+    def _confirm_write(self, verdict: Review) -> None:
+        """Ask ``self.confirm`` (in a thread) while this thread keeps reading the stream, so the
+        view's link health and stillness stay live; no answer within the profile's
+        ``session.confirm_timeout_s`` is a no. Raises SessionAborted unless the answer is yes."""
+        timeout = self.profile.confirm_timeout_s
+        self._phase("confirm", "waiting for the operator to confirm the write")
+        v = self.view
+        v.confirm = ConfirmState(verdict.items, self.previous, timeout, time.monotonic() + timeout)
+        self._event("confirm", items=[asdict(it) for it in verdict.items], timeout_s=timeout)
+        if self.confirm is None:
+            v.confirm.answer = "no"
+            raise SessionAborted("there is no prompt to ask the operator in this mode; --yes writes without asking")
+        box: dict[str, Any] = {}
+        answered = threading.Event()
+
+        def ask() -> None:
+            try:
+                box["yes"] = bool(self.confirm(verdict)) if self.confirm is not None else False
+            except BaseException as exc:  # handed to the session's thread
+                box["error"] = exc
+            finally:
+                answered.set()
+
+        al = self.estimate.alignment if self.estimate is not None else None
+        lim = self.profile.review
+        monitor = (
+            MotionMonitor(
+                self.dt, al.specific_force_b, al.angular_rate_b, lim.motion_accel, lim.motion_rate, lim.motion_scatter
+            )
+            if al is not None and self.lab is not None
+            else None
+        )
+        self.confirm_cancel.clear()
+        threading.Thread(target=ask, name="sinsbench-confirm", daemon=True).start()
+        v.expect_data = True
+        try:
+            while not answered.is_set():
+                if self._abort.is_set():
+                    raise SessionAborted("aborted by the operator")
+                left = v.confirm.seconds_left()
+                if left <= 0:
+                    v.confirm.answer = "timeout"
+                    raise SessionAborted(
+                        f"no answer within {timeout:g} s (the profile's session.confirm_timeout_s)"
+                    )
+                b = self.link.read_samples(timeout=min(0.1, left))
+                self._index += len(b)
+                self._update_link_view(b)
+                if len(b) and monitor is not None:
+                    m = monitor.feed(*self._compensated(b))
+                    if m.first_window >= 0 or m.accel_dev:
+                        v.still = not m.moving
+        except BaseException:
+            if v.confirm.answer is None:
+                v.confirm.answer = "interrupted"
+            raise
+        finally:
+            v.expect_data = False
+            self.confirm_cancel.set()
+        if "error" in box:
+            v.confirm.answer = v.confirm.answer or "no"
+            raise box["error"]
+        v.confirm.answer = "yes" if box.get("yes") else "no"
+        if not box.get("yes"):
+            raise SessionAborted("the operator did not confirm the write (answered no)")
+        self._event("confirmed")
+
     # --- the whole session -----------------------------------------------------------------
     def run(self) -> dict[str, Any]:
         """Run to the end; never raises for the outcomes of STATUSES (Ctrl-C included)."""
@@ -550,6 +821,7 @@ class Session:
             self._phase("stream", "starting the stream")
             self.link.start_stream()
             lost_before = self.link.stats.lost
+            self._lost_before = self.view.lost_base = lost_before  # a certain NO-GO ends the countdown early
             self.estimate = self._countdown()
             self._phase("review", "go/no-go")
             verdict = review(
@@ -568,16 +840,21 @@ class Session:
                 status, message = "no-go", "NO-GO: nothing was written. " + "; ".join(verdict.reasons)
             else:
                 if not self.config.yes:
-                    self._phase("confirm", "waiting for the operator to confirm the write")
-                    if self.confirm is None or not self.confirm(verdict):
-                        raise SessionAborted("the operator did not confirm the write")
+                    self._confirm_write(verdict)
                 self.outcome = self._write(verdict)
                 status = "written" if self.outcome.ok else "link-error"
                 message = self.outcome.message
+        except _CertainNoGo as exc:
+            self.verdict = Review(False, [], exc.reasons)
+            self.view.verdict, self.view.reasons = "NO-GO", exc.reasons
+            self._event("review", go=False, reasons=exc.reasons, items=[], early=True)
+            status = "no-go"
+            message = "NO-GO, the countdown ended early: nothing was written. " + "; ".join(exc.reasons)
+            message += self._previous_note()
         except (SessionAborted, KeyboardInterrupt) as exc:
             status, message = "aborted", str(exc) or "aborted by the operator (Ctrl-C)"
             if self.outcome is None:
-                message += "; nothing was written"
+                message += "; nothing was written" + self._previous_note()
         except ParameterError as exc:
             status, message = "link-error", f"{exc}; nothing was written" if self.outcome is None else str(exc)
         except Exception as exc:
@@ -588,6 +865,7 @@ class Session:
             status, message = "link-error", f"{exc}; nothing was written" if self.outcome is None else str(exc)
         self.view.status = status
         self.view.message = message
+        self.view.expect_data = False
         result = self._result(status, message)
         self._event("result", status=status, message=message)
         if self.record is not None:

@@ -283,7 +283,7 @@ def test_the_console_session_asks_and_a_non_terminal_says_no(tmp_path: Path) -> 
         held = list(block.prelaunch)
     assert result["status"] == "aborted" and held == ZERO
     out = buf.getvalue()
-    assert "not a terminal" in out and "ABORTED" in out and "review: GO" in out
+    assert "no terminal to ask" in out and "--yes" in out and "ABORTED" in out and "review: GO" in out
 
 
 def test_the_demo_command_and_its_exit_codes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
