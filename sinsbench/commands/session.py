@@ -7,20 +7,21 @@ import argparse
 import itertools
 import json
 import os
+import signal
+import threading
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from rich.console import Console
 
-from ..attitude import axis_name
-from ..console import ConsoleUI, summary_line
+from ..console import ConsoleUI, site_text, summary_line
 from ..device_profile import DeviceProfile
 from ..records import RecordWriter, default_record_dir, jsonable
 from ..scenarios import load_scenario
 from ..session import Session, SessionConfig
 from ..site import Site
-from ..units import DEG, DEG_PER_H, MG
+from ..units import DEG_PER_H, MG
 from .common import (
     EXIT_BLOCK,
     STATUS_EXIT,
@@ -54,6 +55,11 @@ def _add_session_options(p: argparse.ArgumentParser) -> None:
     )
     g.add_argument("--fold", action="store_true", help="fold the corrections into the lab biases and store them")
     g.add_argument("--yes", action="store_true", help="write without asking for confirmation")
+    g.add_argument(
+        "--run-to-end",
+        action="store_true",
+        help="run the countdown to its end even when a NO-GO is already certain (default: end it at once)",
+    )
     g.add_argument("--json", action="store_true", help="no live view: JSON lines of events, then the result")
     g.add_argument("--record", help="record folder (default: records/<UTC time>-<serial>)")
 
@@ -89,14 +95,7 @@ def _config(args: argparse.Namespace) -> SessionConfig:
         write_unobservable=args.write_unobservable,
         fold=args.fold,
         yes=args.yes,
-    )
-
-
-def _site_text(site: Site) -> str:
-    az = "gyrocompass" if site.azimuth_rad is None else f"azimuth {site.azimuth_rad / DEG:.3f}°"
-    return (
-        f"site: latitude {site.latitude_rad / DEG:.4f}°, height {site.height_m:.0f} m, {az} of "
-        f"{axis_name(site.reference_axis_b)}, g = {site.g:.5f} m/s²"
+        run_to_end=args.run_to_end,
     )
 
 
@@ -126,16 +125,65 @@ def _run(
         print(json.dumps(ev, default=jsonable), flush=True)
 
     session = Session(link, profile, site, config, record, on_event=emit if args.json else None, link_info=info)
+    signals = SessionSignals(session)
     try:
-        if args.json:
-            result = session.run()
-        else:
-            result = ConsoleUI(out, _site_text(site)).run(session)
+        with signals:
+            if args.json:
+                result = session.run()  # no prompt: without --yes nothing is written, and it says so
+            else:
+                result = ConsoleUI(out, site_text(site)).run(session)
+            for name in signals.names[1:]:
+                record.event({"event": "signal", "signal": name, "message": "ignored: the session was already ending"})
     finally:
         record.close()
+    if signals.received:
+        result = {**result, "signal": signals.names[0]}
     if extra:
         result = {**result, **extra}
     return result, session
+
+
+class SessionSignals:
+    """SIGINT, SIGTERM and SIGHUP during a session: the first ends it like a Ctrl-C (a
+    KeyboardInterrupt where the session is, so a write in progress is put back and the record
+    gets its outcome and result.json); any later one, or one after the outcome, is only noted
+    (nothing is left half-done). The process then exits with 128 + the first signal's number
+    (130, 143, 129). Handlers are installed only in the main thread and put back on exit."""
+
+    SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
+
+    def __init__(self, session: Session) -> None:
+        self.session = session
+        self.received: list[int] = []
+        self._old: dict[int, Any] = {}
+
+    @property
+    def names(self) -> list[str]:
+        return [signal.Signals(s).name for s in self.received]
+
+    @property
+    def exit_code(self) -> int | None:
+        return 128 + self.received[0] if self.received else None
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        self.received.append(signum)
+        self.session.abort()
+        if len(self.received) == 1 and self.session.view.status is None:
+            name = signal.Signals(signum).name
+            raise KeyboardInterrupt("" if signum == signal.SIGINT else f"ended by {name}")
+
+    def __enter__(self) -> SessionSignals:
+        if threading.current_thread() is threading.main_thread():
+            for name in self.SIGNALS:
+                sig = getattr(signal, name, None)
+                if sig is not None:
+                    self._old[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old.clear()
 
 
 def _finish(args: argparse.Namespace, out: Console, result: dict[str, Any]) -> int:
@@ -145,6 +193,8 @@ def _finish(args: argparse.Namespace, out: Console, result: dict[str, Any]) -> i
         out.print(summary_line(result), soft_wrap=True)
         if result.get("record"):
             out.print(f"record: {result['record']}")
+    if result.get("signal"):
+        return 128 + int(signal.Signals[result["signal"]])  # 130 SIGINT, 143 SIGTERM, 129 SIGHUP
     if result.get("wrong_device"):
         return EXIT_BLOCK
     return STATUS_EXIT[result["status"]]
