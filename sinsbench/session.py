@@ -50,9 +50,10 @@ from .writeback import WriteOutcome, fold_corrections, put_back_corrections, wai
 
 STATUSES = ("written", "no-go", "aborted", "link-error")
 _BATCH_S = 0.05  # seconds of samples the runner handles at a time
-GRAVITY_MARGIN = 2.0 * MG
+GRAVITY_MARGIN = 1.0 * MG
 """How far |f| of a still block may differ from the site's gravity beyond the profile's f_b limit,
-m/s² (scale-factor errors, a site height off by a few metres): more is a wrong site or a wrong pose."""
+m/s² (noise, scale-factor errors): more is a wrong site (latitude, height, gravity) or a block whose
+vertical correction would exceed its limit anyway."""
 
 
 @dataclass(frozen=True)
@@ -335,9 +336,12 @@ class Session:
             self.record.flush()
             self._last_flush = now
 
-    def _take(self, n: int, check: Callable[[SampleBatch], None] | None = None) -> tuple[SampleBatch, int]:
+    def _take(
+        self, n: int, check: Callable[[SampleBatch], None] | None = None, progress: bool = True
+    ) -> tuple[SampleBatch, int]:
         """Exactly ``n`` samples of the stream (device samples, however fast they come), and the
-        stream index of the first. ``check`` sees each new piece (motion, status, live view)."""
+        stream index of the first. ``check`` sees each new piece (motion, status, live view);
+        ``progress=False`` leaves the view's phase progress to the caller."""
         parts: list[SampleBatch] = []
         got = 0
         start = self._index
@@ -369,7 +373,8 @@ class Session:
             parts.append(b)
             got += len(b)
             self._index += len(b)
-            self.view.phase_done = got
+            if progress:
+                self.view.phase_done = got
             self._update_link_view(b)
             if check is not None:
                 check(b)
@@ -505,17 +510,17 @@ class Session:
         limits = self.profile.review
         waited = 0
         window: list[SampleBatch] = []
-        live = {"base": 0, "ready": True}
+        live = {"base": 0, "got": 0, "ready": True}
         busy = STATUS_SPIN_MOTOR | STATUS_WARM_UP
 
         def progress(piece: SampleBatch) -> None:
+            live["got"] += len(piece)
             if np.any(piece.status & busy):
                 live["ready"] = False
-            done = live["base"] + self.view.phase_done  # _take set phase_done to this chunk's count
-            self.view.phase_done = min(done, need) if live["ready"] else 0
+            self.view.phase_done = min(live["base"] + live["got"], need) if live["ready"] else 0
 
         while True:
-            b, _ = self._take(max(round(self.view.rate_hz), 1), progress)
+            b, _ = self._take(max(round(self.view.rate_hz), 1), progress, progress=False)
             waited += len(b)
             ready = not np.any(b.status & busy)
             if not ready:
@@ -534,7 +539,7 @@ class Session:
                     return
                 window = []
                 self.view.message = "the block is moving: waiting for it to be still"
-            live["base"], live["ready"] = min(sum(len(w) for w in window), need), True
+            live["base"], live["got"], live["ready"] = min(sum(len(w) for w in window), need), 0, True
             self.view.phase_done = live["base"]
             if waited * self.dt > self.config.settle_timeout_s:
                 raise SessionAborted(f"the block was not still and ready within {self.config.settle_timeout_s:g} s")

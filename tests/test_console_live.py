@@ -1,0 +1,396 @@
+"""The operator's live view and the confirmation (issue 10): trouble shown as it happens, the
+T-minus and the wall clock, pose checks in the settle, a NO-GO that is certain ends the countdown
+early, the confirmation's content, timeout and terminal, through the real links."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import termios
+import threading
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+from rich.console import Console
+
+from sinsbench.attitude import parse_axis
+from sinsbench.cli import main
+from sinsbench.coefficients import Corrections
+from sinsbench.console import ConsoleUI, render, site_text
+from sinsbench.device_profile import load_profile
+from sinsbench.protocol.samples import STATUS_GYRO_FAULT
+from sinsbench.records import RecordWriter
+from sinsbench.review import Item
+from sinsbench.scenarios import load_scenario
+from sinsbench.session import ConfirmState, LiveView, Session, SessionConfig
+from sinsbench.site import Site
+from sinsbench.units import DEG, DEG_PER_H, MG
+
+from .conftest import open_link
+from .test_session import SHORT, ZERO
+
+IDENT = {"name": "SINS-R1", "serial": 7, "coefficient_revision": 3, "coefficient_crc": 0xABCD, "rate_hz": 200}
+
+
+def text(v: LiveView, site: str = "", now: float | None = None, wall: float = 0.0) -> str:
+    con = Console(record=True, width=130, file=open(os.devnull, "w"))
+    con.print(render(v, site, now=now, wall=wall))
+    out = con.export_text()
+    con.file.close()
+    return out
+
+
+def header_style(v: LiveView, now: float | None = None) -> str:
+    return str(render(v, now=now).renderables[0].border_style)
+
+
+# --- the view, rendered from its states -----------------------------------------------------
+def test_stillness_is_unknown_until_checked_and_the_view_starts_green() -> None:
+    v = LiveView(phase="settle", identity=IDENT, rate_hz=200)
+    out = text(v)
+    assert "stillness not checked yet" in out and "still " not in out.replace("stillness", "")
+    assert v.trouble() == [] and header_style(v) == "green"
+    v.still = True
+    assert "still" in text(v).replace("stillness", "") and "not checked" not in text(v)
+
+
+def test_a_lost_sample_a_fault_and_motion_turn_the_view_red_with_the_reason() -> None:
+    v = LiveView(phase="stage 1", stage=1, identity=IDENT, rate_hz=200, lost=5, lost_base=5, still=True)
+    assert v.trouble() == [] and "TROUBLE" not in text(v)  # lost before this session's stream: not trouble
+    v.lost = 6
+    assert v.trouble() == ["1 samples lost"] and header_style(v) == "red"
+    out = text(v)
+    assert "TROUBLE" in out and "1 samples lost" in out and "lost 1" in out
+    v.lost, v.fault_samples, v.status_word = 5, 3, STATUS_GYRO_FAULT
+    out = text(v)
+    assert "3 samples with a fault status bit" in out and "gyro channel fault" in out and header_style(v) == "red"
+    v.fault_samples, v.status_word, v.still = 0, 0, False
+    assert v.trouble() == ["the block is moving"] and "MOTION" in text(v)
+
+
+def test_a_dead_link_says_no_data_instead_of_a_stale_rate() -> None:
+    now = 1000.0
+    v = LiveView(phase="stage 2", stage=2, identity=IDENT, rate_hz=200, measured_rate_hz=200.0, still=True)
+    v.last_data_at, v.expect_data = now - 0.3, True
+    assert "200.0 Hz" in text(v, now=now) and header_style(v, now) == "green"  # 0.3 s: still flowing
+    out = text(v, now=now + 1.0)
+    assert "NO DATA for 1.3 s" in out and "200.0 Hz" not in out and "no data for 1.3 s" in out
+    assert header_style(v, now + 1.0) == "red"
+    v.expect_data = False  # a phase that does not read the stream (write, review) is not a dead link
+    assert "200.0 Hz" in text(v, now=now + 1.0) and v.trouble(now + 1.0) == []
+
+
+def test_a_lost_heartbeat_is_shown_while_it_is_missing_and_after() -> None:
+    v = LiveView(phase="align", identity=IDENT, rate_hz=200, still=True, heartbeat_missing=True, heartbeat_lost=1)
+    out = text(v)
+    assert "HEARTBEAT MISSING" in out and "CAN heartbeat missing" in out and header_style(v) == "red"
+    v.heartbeat_missing = False
+    assert v.trouble() == ["CAN heartbeat lost 1 times"] and "heartbeat lost 1×" in text(v)
+
+
+def test_the_view_shows_t_minus_for_the_whole_countdown_and_the_wall_clock() -> None:
+    v = LiveView(phase="settle", identity=IDENT, rate_hz=200, stages=3, align_samples=12000, stage_samples=12000)
+    v.phase_total, v.phase_done = 1000, 400  # 3 s of the settle left
+    assert v.t_minus_s == pytest.approx(3 + 60 + 180)
+    out = text(v, wall=1_700_000_000.0)  # 2023-11-14 22:13:20 UTC
+    assert "T- 243.0 s" in out and "22:13:20 UTC" in out
+    v.phase, v.stage, v.phase_total, v.phase_done = "stage 2", 2, 12000, 3000
+    assert v.t_minus_s == pytest.approx(45 + 60)
+    v.phase = "confirm"
+    assert v.t_minus_s == 0 and "countdown done" in text(v)
+    assert LiveView(phase="identify").t_minus_s is None
+
+
+def test_the_header_shows_latitude_height_gravity_and_the_azimuth_source() -> None:
+    surveyed = Site(35.69 * DEG, 1200.0, 12.5 * DEG, parse_axis("+Y"))
+    line = site_text(surveyed)
+    assert "latitude 35.6900°" in line and "height 1200 m" in line and "surveyed 12.500° (of +Y)" in line
+    assert f"gravity used {surveyed.g:.5f} m/s² (WGS-84 normal gravity at this height)" in line
+    gyro = site_text(Site(35.69 * DEG, 0.0, None, gravity_m_s2=9.79))
+    assert "gyrocompass" in gyro and "gravity used 9.79000 m/s² (given)" in gyro
+    assert "height 1200 m" in text(LiveView(identity=IDENT), line)
+
+
+def _items() -> list[Item]:
+    f = [0.0, 0.0, 0.35 * MG]
+    g = [2.0 * DEG_PER_H, -1.5 * DEG_PER_H, 0.0]
+    names = [f"f_b {a}" for a in "XYZ"] + [f"g_b {a}" for a in "XYZ"]
+    return [Item(n, x, 1e-6, x != 0, x, True) for n, x in zip(names, f + g, strict=True)]
+
+
+def test_the_confirmation_shows_what_will_be_written_beside_what_the_block_holds() -> None:
+    prev = (Corrections([0, 0, 0.1 * MG], [0.5 * DEG_PER_H, 0, 0]), 1_700_000_000, 1)
+    v = LiveView(phase="confirm", identity=IDENT, rate_hz=200, still=True, verdict="GO")
+    v.confirm = ConfirmState(_items(), prev, 120.0, 500.0 + 118.0)
+    out = text(v, now=500.0)
+    assert "[y/N]" in out and "118 s left" in out and "no answer in 120 s writes nothing" in out
+    assert "+0.3500 mg" in out and f"{0.35 * MG:+.4e} m/s²" in out  # mg beside SI
+    assert "+2.0000 °/h" in out and f"{2.0 * DEG_PER_H:+.4e} rad/s" in out
+    assert "+0.1000 mg" in out and "+0.5000 °/h" in out  # what 0x2300 holds now
+    assert "stamp 1700000000" in out and "APPLIED (sub 8 = 1)" in out
+    v.confirm.answer = "no"
+    v.status, v.message = "aborted", "the operator did not confirm the write (answered no); nothing was written"
+    out = text(v, now=600.0)
+    assert "answer: no — nothing written" in out and "+0.3500 mg" in out  # the text stays after the answer
+    v.confirm = ConfirmState(_items(), (Corrections(), 0, 0), 120.0, 0.0, answer="timeout")
+    out = text(v, now=600.0)
+    assert "no answer within 120 s — nothing written" in out and "not applied (sub 8 = 0)" in out
+
+
+# --- sessions through the real links ---------------------------------------------------------
+def session_run(
+    kind: str,
+    tmp_path: Path,
+    config: SessionConfig = SHORT,
+    profile=None,
+    spec=None,
+    site: Site | None = None,
+    setup=None,
+    confirm=None,
+    wrap=None,
+    events: list | None = None,
+    prepare=None,
+):
+    """One session on ``kind``: (result, session, what 0x2300 holds afterwards, events)."""
+    events = [] if events is None else events
+    spec = spec or load_scenario("quiet").spec
+    with open_link(kind, start=False, spec=spec, setup=setup) as (block, _server, link):
+        if prepare is not None:
+            prepare(block)
+        record = RecordWriter(tmp_path / f"rec-{kind}")
+        (link.start_capture(record.open_uart_capture() if kind.startswith("uart") else record.open_can_capture()))
+        s = Session(
+            wrap(link) if wrap else link,
+            profile or load_profile(),
+            site or spec.site,
+            config,
+            record,
+            on_event=events.append,
+            link_info={"kind": kind},
+        )
+        if confirm is not None:
+            s.confirm = lambda review: confirm(s, review)
+        result = s.run()
+        record.close()
+        held = (list(block.prelaunch), block.apply)
+    return result, s, held, events
+
+
+def phases(events: list) -> list[str]:
+    return [e["phase"] for e in events if e["event"] == "phase"]
+
+
+def at_phase(phase: str, action, events: list):
+    """An event list that runs ``action(block)`` when the session enters ``phase``, and its
+    ``prepare`` (the block's device time is not the session's: it streams before the session starts)."""
+    box: dict = {}
+
+    class Hook(list):
+        def append(self, ev):
+            super().append(ev)
+            if ev.get("event") == "phase" and ev.get("phase") == phase:
+                action(box["block"])
+
+    return Hook(events), lambda block: box.__setitem__("block", block)
+
+
+def drop_soon(n: int = 1):
+    """Drop ``n`` samples a few samples ahead of what the block has made."""
+
+    def action(b):
+        with b.lock:
+            b.faults.drop_samples.update(range(b.sample_index + 50, b.sample_index + 50 + n))
+
+    return action
+
+
+@pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
+def test_a_lost_sample_ends_the_countdown_early_as_a_no_go(kind: str, tmp_path: Path) -> None:
+    # where the drop lands depends on how far ahead of the host the block streams (a UART block
+    # streams from power-up into the driver's buffer); it is in the session's stream either way
+    events, prepare = at_phase("settle", drop_soon(), [])
+    result, s, held, events = session_run(kind, tmp_path, prepare=prepare, events=events)
+    assert result["status"] == "no-go" and "ended early" in result["message"], result["message"]
+    assert "1 samples were lost" in result["message"] and "nothing was written" in result["message"]
+    assert held == (ZERO, 0) and result["written"] is None and result["review"]["go"] is False
+    assert "stage 3" not in phases(events) and "write" not in phases(events)
+    assert s.view.verdict == "NO-GO" and result["link"]["lost"] == 1
+    full = (2 + 12 + 3 * 12) * 200
+    assert s._index < full - 12 * 200  # at least a whole stage less than the full countdown
+
+
+def test_with_run_to_end_the_countdown_runs_on_to_the_review(tmp_path: Path) -> None:
+    cfg = replace(SHORT, run_to_end=True)
+    events, prepare = at_phase("settle", drop_soon(), [])
+    result, _, held, events = session_run("uart-pty", tmp_path, config=cfg, prepare=prepare, events=events)
+    assert result["status"] == "no-go" and "ended early" not in result["message"]
+    assert "stage 3" in phases(events) and len(result["stages"]) == 3 and held == (ZERO, 0)
+
+
+def test_a_fault_sample_ends_the_countdown_early(tmp_path: Path) -> None:
+    events, prepare = at_phase("stage 2", lambda b: setattr(b.faults, "status_bits", STATUS_GYRO_FAULT), [])
+    result, _, held, events = session_run("can-virtual", tmp_path, prepare=prepare, events=events)
+    assert result["status"] == "no-go" and "ended early" in result["message"]
+    assert "fault status bit" in result["message"] and held == (ZERO, 0)
+    assert "stage 2" in phases(events) and "stage 3" not in phases(events)
+
+
+@pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
+def test_a_vertical_reference_axis_is_refused_in_the_settle(kind: str, tmp_path: Path) -> None:
+    sc = load_scenario("quiet").spec
+    assert list(sc.up_b) == [1.0, 0.0, 0.0]  # the block stands on its X axis
+    forgot = replace(sc.site, reference_axis_b=parse_axis("+X"))  # no --azimuth-axis: the default +X
+    result, _, held, events = session_run(kind, tmp_path, site=forgot)
+    assert result["status"] == "aborted", result["message"]
+    msg = result["message"]
+    assert "reference axis +X is 0.0° from the vertical" in msg and "up is +X" in msg and "--azimuth-axis" in msg
+    assert "align" not in phases(events) and held == (ZERO, 0)
+    pose = next(e for e in events if e["event"] == "pose")
+    assert pose["reference_axis_from_vertical_deg"] == pytest.approx(0.0, abs=0.5)
+
+
+def test_a_gravity_magnitude_wrong_for_the_site_is_refused_in_the_settle(tmp_path: Path) -> None:
+    sc = load_scenario("quiet").spec
+    wrong = replace(sc.site, gravity_m_s2=9.83)  # another site's gravity: 3.6 mg off here
+    result, _, held, events = session_run("uart-pty", tmp_path, site=wrong)
+    msg = result["message"]
+    assert result["status"] == "aborted" and "the block measures gravity" in msg, msg
+    pose = next(e for e in events if e["event"] == "pose")
+    off = (pose["gravity_measured_m_s2"] - wrong.g) / MG
+    assert off == pytest.approx((sc.site.g - wrong.g) / MG, abs=0.5)  # the truth: the real site's gravity
+    assert f"{off:+.2f} mg" in msg and "at most ±2.0 mg" in msg
+    assert "align" not in phases(events) and held == (ZERO, 0)
+    # the right site passes the same check
+    ok, _, _, ev2 = session_run("uart-pty", tmp_path / "ok", config=replace(SHORT, stages=1))
+    assert ok["status"] == "written" and "align" in phases(ev2)
+
+
+def test_the_settle_timer_counts_steadily(tmp_path: Path) -> None:
+    seen: list[int] = []
+
+    class Watched(LiveView):
+        """The view, noting every value its settle timer takes (what a refresh could show)."""
+
+        def __setattr__(self, name, value):
+            if name == "phase_done" and getattr(self, "phase", "") == "settle":
+                seen.append(value)
+            super().__setattr__(name, value)
+
+    cfg = replace(SHORT, settle_seconds=4, stages=1)
+    with open_link("uart-pty", start=False) as (_block, _server, link):
+        s = Session(link, load_profile(), load_scenario("quiet").spec.site, cfg)
+        s.view = Watched(stages=1)
+        assert s.run()["status"] == "written"
+    assert len(seen) > 3 and seen == sorted(seen), seen  # never jumps back on a still, ready block
+    assert max(seen) == 800
+
+
+def hold_until_cancelled(s: Session, review) -> bool:
+    s.confirm_cancel.wait(60)
+    return True  # too late: the session has stopped waiting
+
+
+@pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
+def test_the_confirmation_times_out_writes_nothing_and_keeps_reading(kind: str, tmp_path: Path) -> None:
+    prof = replace(load_profile(), confirm_timeout_s=1.5)
+    at_confirm: dict = {}
+
+    def confirm(s, review):
+        at_confirm["samples"] = s.link.stats.samples
+        return hold_until_cancelled(s, review)
+
+    result, s, held, _ = session_run(
+        kind, tmp_path, config=replace(SHORT, yes=False, stages=1), profile=prof, confirm=confirm
+    )
+    assert result["status"] == "aborted" and "no answer within 1.5 s" in result["message"]
+    assert "nothing was written" in result["message"] and held == (ZERO, 0)
+    assert "the block applies no pre-launch corrections (0x2300 sub 8 = 0)" in result["message"]
+    # the stream went on being read while the prompt waited: at 200 Hz, 1.5 s is ~300 samples
+    assert result["link"]["samples"] - at_confirm["samples"] > 100 and s.view.still is True
+    assert s.view.confirm.answer == "timeout" and s.view.lost == 0
+
+
+def test_the_confirm_timeout_is_a_profile_key(tmp_path: Path) -> None:
+    src = load_profile().path
+    text_ = src.read_text() + "\n[session]\nconfirm_timeout_s = 30\n"
+    (tmp_path / "sins-r1.eds").write_bytes((src.parent / "sins-r1.eds").read_bytes())
+    (tmp_path / "p.toml").write_text(text_)
+    assert load_profile(tmp_path / "p.toml").confirm_timeout_s == 30.0
+    assert load_profile().confirm_timeout_s == 120.0
+    from sinsbench.tomlcheck import ConfigError
+
+    (tmp_path / "bad.toml").write_text(text_.replace("confirm_timeout_s = 30", "confirm_timeout_s = -1"))
+    with pytest.raises(ConfigError, match=r"session\.confirm_timeout_s"):
+        load_profile(tmp_path / "bad.toml")
+
+
+def test_a_no_says_that_an_earlier_sessions_corrections_are_still_applied(tmp_path: Path) -> None:
+    earlier = [0.0, 0.0, 0.2 * MG, 1.0 * DEG_PER_H, 0.0, 0.0]
+
+    def setup(block):
+        for sub, x in enumerate(earlier, start=1):
+            block.write(0x2300, sub, x)
+        block.write(0x2300, 7, 1_700_000_000)
+        block.write(0x2300, 8, 1)
+
+    result, _, (held, apply), _ = session_run(
+        "uart-pty", tmp_path, config=replace(SHORT, yes=False, stages=1), setup=setup, confirm=lambda s, r: False
+    )
+    msg = result["message"]
+    assert result["status"] == "aborted" and "did not confirm" in msg and "nothing was written" in msg
+    assert "still applies an earlier session's corrections (0x2300 stamp 1700000000" in msg
+    assert "+0.2000] mg" in msg and "[+1.0000, +0.0000, +0.0000] °/h" in msg
+    assert apply == 1 and held == pytest.approx(earlier, rel=1e-6)  # untouched
+
+
+def test_the_demo_without_yes_and_without_a_terminal_says_so(tmp_path: Path, capsys) -> None:
+    short = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
+    rc = main(["demo", "--link", "uart", "--stages", "1", "--record", str(tmp_path / "b"), *short])
+    result = json.loads((tmp_path / "b" / "result.json").read_text())
+    assert rc == 6 and result["status"] == "aborted"
+    assert "there is no terminal to ask the operator" in result["message"] and "--yes" in result["message"]
+    assert "did not confirm" not in result["message"]
+    rc = main(["demo", "--link", "uart", "--stages", "1", "--json", "--record", str(tmp_path / "c"), *short])
+    final = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert rc == 6 and "--yes writes without asking" in final["message"]
+
+
+def _cbreak(fd: int) -> bool:
+    return not termios.tcgetattr(fd)[3] & termios.ICANON
+
+
+@pytest.mark.parametrize("answer", [b"y\r", b"n\r", b"yes\x7f\x7f\x7fno\r"])
+def test_the_console_asks_on_a_real_terminal_and_the_text_stays(answer: bytes, tmp_path: Path) -> None:
+    master, slave = os.openpty()
+    con = Console(record=True, width=130, force_terminal=True, file=open(os.devnull, "w"))
+    ui = ConsoleUI(con, "site: test", input_fd=slave)
+    cfg = replace(SHORT, yes=False, stages=1)
+    out: dict = {}
+    try:
+        with open_link("uart-pty", start=False) as (block, _server, link):
+            s = Session(link, load_profile(), load_scenario("quiet").spec.site, cfg)
+            t = threading.Thread(target=lambda: out.setdefault("r", ui.run(s)), daemon=True)
+            t.start()
+            end = time.monotonic() + 60
+            while not (s.view.confirm is not None and _cbreak(slave)):  # the prompt reads keys now
+                assert time.monotonic() < end and t.is_alive(), f"no prompt: {out}"
+                time.sleep(0.02)
+            os.write(master, answer)
+            t.join(60)
+            held = (list(block.prelaunch), block.apply)
+    finally:
+        with contextlib.suppress(OSError):
+            os.close(master)
+            os.close(slave)
+    con.file.close()
+    result, screen = out["r"], con.export_text()
+    assert "[y/N]" in screen and "m/s²" in screen and "°/h" in screen and "0x2300 now" in screen
+    if answer == b"y\r":
+        assert result["status"] == "written" and held[1] == 1 and "answer: yes — writing" in screen
+    else:
+        assert result["status"] == "aborted" and held == (ZERO, 0)
+        assert "answer: no — nothing written" in screen and "did not confirm" in result["message"]
+    assert "about to write to 0x2300" in screen.split("outcome")[-2]  # still on screen above the outcome
