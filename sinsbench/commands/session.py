@@ -126,16 +126,16 @@ def _run(
 
     session = Session(link, profile, site, config, record, on_event=emit if args.json else None, link_info=info)
     signals = SessionSignals(session)
-    try:
-        with signals:
+    with signals:  # until the record is closed: a second signal does not cut it short
+        try:
             if args.json:
                 result = session.run()  # no prompt: without --yes nothing is written, and it says so
             else:
                 result = ConsoleUI(out, site_text(site)).run(session)
             for name in signals.names[1:]:
                 record.event({"event": "signal", "signal": name, "message": "ignored: the session was already ending"})
-    finally:
-        record.close()
+        finally:
+            record.close()
     if signals.received:
         result = {**result, "signal": signals.names[0]}
     if extra:

@@ -1,0 +1,203 @@
+"""SIGTERM, SIGHUP and a second Ctrl-C end a session like the first Ctrl-C (issue 10): nothing
+half-done, the record completed with its outcome and result.json, exit codes 143 / 129 / 130.
+Real processes (``sinsbench demo`` against the virtual block) get real signals at several phases;
+each test waits for the phase's event line, never for a time."""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from sinsbench.commands.session import SessionSignals
+from sinsbench.device_profile import load_profile
+from sinsbench.records import RecordWriter
+from sinsbench.scenarios import load_scenario
+from sinsbench.session import Session
+
+from .conftest import open_link
+from .test_session import SHORT, ZERO
+
+SHORT_ARGS = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
+TIMEOUT_S = 120.0  # generous: a loaded two-core machine
+
+
+def _lines(stream) -> queue.Queue:
+    q: queue.Queue = queue.Queue()
+
+    def pump() -> None:
+        for line in iter(stream.readline, ""):
+            q.put(line)
+        q.put(None)
+
+    threading.Thread(target=pump, daemon=True).start()
+    return q
+
+
+def _wait_for(q: queue.Queue, phase: str, seen: list[dict]) -> None:
+    end = time.monotonic() + TIMEOUT_S
+    while time.monotonic() < end:
+        try:
+            line = q.get(timeout=1.0)
+        except queue.Empty:
+            continue
+        if line is None:
+            raise AssertionError(f"the session ended before phase {phase!r}: {seen[-3:]}")
+        ev = json.loads(line)
+        seen.append(ev)
+        if ev.get("event") == "phase" and ev.get("phase") == phase:
+            return
+    raise AssertionError(f"no phase {phase!r} within {TIMEOUT_S} s")
+
+
+def _demo(rec: Path, *extra: str, **kw) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "sinsbench.cli", "demo", "--link", "uart", "--record", str(rec), *SHORT_ARGS, *extra]
+    return subprocess.Popen(cmd, text=True, **kw)
+
+
+def _check_record(rec: Path, signame: str) -> dict:
+    result = json.loads((rec / "result.json").read_text())
+    assert result["status"] == "aborted", result["message"]
+    assert "nothing was written" in result["message"] and result["written"] is None
+    events = [json.loads(x) for x in (rec / "events.jsonl").read_text().splitlines()]
+    assert any(e["event"] == "result" and e["status"] == "aborted" for e in events)
+    if signame != "SIGINT":
+        assert f"ended by {signame}" in result["message"]
+    else:
+        assert "Ctrl-C" in result["message"]
+    return {"result": result, "events": events}
+
+
+@pytest.mark.parametrize(
+    ("signals", "phase", "code"),
+    [
+        ((signal.SIGTERM,), "align", 143),
+        ((signal.SIGHUP,), "stage 1", 129),
+        ((signal.SIGTERM,), "stage 2", 143),
+        ((signal.SIGINT, signal.SIGINT), "settle", 130),  # a second Ctrl-C while the first one ends it
+        ((signal.SIGTERM, signal.SIGINT), "align", 143),
+    ],
+)
+def test_a_signal_ends_the_session_like_ctrl_c(signals, phase: str, code: int, tmp_path: Path) -> None:
+    rec = tmp_path / "rec"
+    proc = _demo(rec, "--yes", "--json", "--realtime", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    seen: list[dict] = []
+    try:
+        _wait_for(_lines(proc.stdout), phase, seen)
+        for sig in signals:
+            os.kill(proc.pid, sig)
+        rc = proc.wait(TIMEOUT_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert rc == code, proc.stderr.read()
+    first = signal.Signals(signals[0]).name
+    got = _check_record(rec, first)
+    assert got["result"]["link"]["samples"] > 0
+    ignored = [e["signal"] for e in got["events"] if e["event"] == "signal"]
+    later = [signal.Signals(s).name for s in signals[1:]]
+    if later == [first]:  # the same signal twice at once may reach the process as one (POSIX)
+        assert ignored in ([], later)
+    else:
+        assert ignored == later
+
+
+def test_sigterm_while_the_confirmation_waits_on_a_terminal(tmp_path: Path) -> None:
+    """The console session on a real pseudo-terminal, SIGTERM while its prompt waits."""
+    rec = tmp_path / "rec"
+    master, slave = os.openpty()
+    env = {**os.environ, "TERM": "xterm-256color", "COLUMNS": "130", "LINES": "60"}
+    proc = _demo(rec, "--stages", "1", stdin=slave, stdout=slave, stderr=slave, env=env, close_fds=True)
+    os.close(slave)
+    screen = bytearray()
+
+    def drain() -> None:
+        while True:
+            try:
+                data = os.read(master, 65536)
+            except OSError:
+                return
+            if not data:
+                return
+            screen.extend(data)
+
+    threading.Thread(target=drain, daemon=True).start()
+    try:
+        end = time.monotonic() + TIMEOUT_S
+        events = rec / "events.jsonl"
+        while not (events.exists() and '"phase": "confirm"' in events.read_text()):
+            assert time.monotonic() < end and proc.poll() is None, f"no confirmation: {bytes(screen[-2000:])!r}"
+            time.sleep(0.05)
+        os.kill(proc.pid, signal.SIGTERM)
+        rc = proc.wait(TIMEOUT_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        time.sleep(0.2)
+        os.close(master)
+    assert rc == 143
+    got = _check_record(rec, "SIGTERM")
+    assert "the block applies no pre-launch corrections" in got["result"]["message"]
+    assert b"[y/N]" in bytes(screen)
+
+
+class SignalOnWrite:
+    """The real link; the 3rd write to 0x2300 sends this process ``first`` (the write is cut
+    short there), and the first write after it, during the put-back, ``second``."""
+
+    def __init__(self, link, first: int, second: int) -> None:
+        self._link, self._n, self._first, self._second = link, 0, first, second
+
+    def __getattr__(self, name):
+        return getattr(self._link, name)
+
+    def write(self, index, sub, value):
+        if index == 0x2300:
+            self._n += 1
+            if self._n == 3:
+                os.kill(os.getpid(), self._first)  # the handler raises here, like a Ctrl-C
+            elif self._n == 4:
+                os.kill(os.getpid(), self._second)  # during the put-back: noted, not obeyed
+        return self._link.write(index, sub, value)
+
+
+@pytest.mark.parametrize(
+    ("kind", "first", "second", "code"),
+    [
+        ("uart-pty", signal.SIGTERM, signal.SIGINT, 143),
+        ("can-virtual", signal.SIGTERM, signal.SIGINT, 143),
+        ("uart-pty", signal.SIGINT, signal.SIGINT, 130),  # a second Ctrl-C during the put-back
+        ("can-virtual", signal.SIGHUP, signal.SIGTERM, 129),
+    ],
+)
+def test_signals_in_the_middle_of_the_write_let_the_put_back_finish(
+    kind: str, first: int, second: int, code: int, tmp_path: Path
+) -> None:
+    folder = tmp_path / "rec"
+    with open_link(kind, start=False) as (block, _server, link):
+        record = RecordWriter(folder)
+        site = load_scenario("quiet").spec.site
+        s = Session(SignalOnWrite(link, first, second), load_profile(), site, replace(SHORT, stages=1), record)
+        sigs = SessionSignals(s)
+        old = signal.getsignal(signal.SIGTERM)
+        with sigs:
+            result = s.run()
+        record.close()
+        held = (list(block.prelaunch), block.apply)
+    assert signal.getsignal(signal.SIGTERM) is old  # put back
+    assert sigs.received == [first, second] and sigs.exit_code == code
+    assert result["status"] == "aborted" and "interrupted while writing" in result["message"]
+    assert "put back" in result["message"]
+    assert result["written"]["block_holds_set"] == "old" and held == (ZERO, 0)
+    assert json.loads((folder / "result.json").read_text())["status"] == "aborted"
