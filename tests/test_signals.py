@@ -83,8 +83,9 @@ def _check_record(rec: Path, signame: str) -> dict:
         ((signal.SIGTERM,), "align", 143),
         ((signal.SIGHUP,), "stage 1", 129),
         ((signal.SIGTERM,), "stage 2", 143),
-        ((signal.SIGINT, signal.SIGINT), "settle", 130),  # a second Ctrl-C while the first one ends it
-        ((signal.SIGTERM, signal.SIGINT), "align", 143),
+        # a second Ctrl-C at once (two different signals at once are handled in signal-number
+        # order, so that ordering is tested in-process, below)
+        ((signal.SIGINT, signal.SIGINT), "settle", 130),
     ],
 )
 def test_a_signal_ends_the_session_like_ctrl_c(signals, phase: str, code: int, tmp_path: Path) -> None:
