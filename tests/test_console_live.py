@@ -394,3 +394,24 @@ def test_the_console_asks_on_a_real_terminal_and_the_text_stays(answer: bytes, t
         assert result["status"] == "aborted" and held == (ZERO, 0)
         assert "answer: no — nothing written" in screen and "did not confirm" in result["message"]
     assert "about to write to 0x2300" in screen.split("outcome")[-2]  # still on screen above the outcome
+
+
+def test_a_heartbeat_lost_while_pdos_still_flow_is_shown(tmp_path: Path) -> None:
+    """The block's heartbeat producer stops in stage 1 while its TPDOs go on: the view shows it
+    (on main the link only looked at the heartbeat when no sample came)."""
+    seen: dict = {}
+    with open_link("can-virtual", start=False) as (_block, server, link):
+        s = Session(link, load_profile(), load_scenario("quiet").spec.site, SHORT)
+
+        def hook(ev):
+            if ev.get("event") == "phase" and ev.get("phase") == "stage 1":
+                server.node.nmt.stop_heartbeat()
+            if ev.get("event") == "phase" and ev.get("phase") == "stage 3":
+                seen["trouble"] = s.view.trouble()
+                seen["screen"] = text(s.view)
+
+        s.on_event = hook
+        result = s.run()
+    assert result["link"]["heartbeat_lost"] >= 1 and result["link"]["lost"] == 0
+    assert any("CAN heartbeat" in t for t in seen["trouble"]), seen["trouble"]
+    assert "HEARTBEAT MISSING" in seen["screen"] or "heartbeat lost" in seen["screen"]
