@@ -177,10 +177,11 @@ class LiveView:
         if not self.rate_hz or not self.stage_samples:
             return None
         left = max(self.phase_total - self.phase_done, 0)
+        to_run = self.stages - max(self.stage - 1, 0)  # after a bump, stage k is run again
         if self.phase == "settle":
-            after = self.align_samples + self.stages * self.stage_samples
+            after = self.align_samples + to_run * self.stage_samples
         elif self.phase == "align":
-            after = self.stages * self.stage_samples
+            after = to_run * self.stage_samples
         elif self.phase.startswith("stage"):
             after = max(self.stages - self.stage, 0) * self.stage_samples
         elif self.phase in ("review", "confirm", "write", "fold", "done"):
@@ -256,7 +257,9 @@ class Session:
         config: how to run.
         record: where the record goes (None: no record).
         on_event: called with every event (a dict); for JSON lines or a console log.
-        confirm: asked before writing unless ``config.yes``; returns True to write.
+        confirm: asked before writing unless ``config.yes``, in a thread while the session goes on
+            reading the stream; returns True to write; may raise SessionAborted with the reason
+            it cannot ask. No answer within the profile's ``confirm_timeout_s`` is a no.
         link_info: how the link was opened, for the record (kind, port or interface/channel).
     """
 

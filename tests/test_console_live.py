@@ -99,6 +99,8 @@ def test_the_view_shows_t_minus_for_the_whole_countdown_and_the_wall_clock() -> 
     assert "T- 243.0 s" in out and "22:13:20 UTC" in out
     v.phase, v.stage, v.phase_total, v.phase_done = "stage 2", 2, 12000, 3000
     assert v.t_minus_s == pytest.approx(45 + 60)
+    v.phase, v.phase_total, v.phase_done = "settle", 1000, 1000  # a bump in stage 2: settle, align, stage 2 again
+    assert v.t_minus_s == pytest.approx(60 + 2 * 60)
     v.phase = "confirm"
     assert v.t_minus_s == 0 and "countdown done" in text(v)
     assert LiveView(phase="identify").t_minus_s is None
