@@ -417,3 +417,35 @@ def test_a_heartbeat_lost_while_pdos_still_flow_is_shown(tmp_path: Path) -> None
     assert result["link"]["heartbeat_lost"] >= 1 and result["link"]["lost"] == 0
     assert any("CAN heartbeat" in t for t in seen["trouble"]), seen["trouble"]
     assert "HEARTBEAT MISSING" in seen["screen"] or "heartbeat lost" in seen["screen"]
+
+
+@pytest.mark.parametrize("kind", ["can-virtual"])  # an unpaced UART block streams far ahead into the driver
+def test_a_block_gone_silent_shows_no_data_not_a_stale_rate(kind: str, tmp_path: Path) -> None:
+    """The block goes silent in stage 1: while the session waits (5 s) the view says how long
+    there has been no data; then the session ends as a link error with nothing written."""
+    screens: list[str] = []
+    done = threading.Event()
+    with open_link(kind, start=False) as (block, _server, link):
+        s = Session(link, load_profile(), load_scenario("quiet").spec.site, SHORT)
+
+        def hook(ev):
+            if ev.get("event") == "phase" and ev.get("phase") == "stage 1":
+                block.faults.silent = True
+
+        def watch():
+            while not done.is_set():
+                if s.view.no_data_s() > 1.0:
+                    screens.append(text(s.view))
+                    return
+                time.sleep(0.05)
+
+        s.on_event = hook
+        t = threading.Thread(target=watch, daemon=True)
+        t.start()
+        result = s.run()
+        done.set()
+        t.join(10)
+        held = (list(block.prelaunch), block.apply)
+    assert result["status"] == "link-error" and "stopped streaming" in result["message"]
+    assert held == (ZERO, 0) and screens, "the view never said the link was silent"
+    assert "NO DATA for" in screens[0] and " Hz," not in screens[0] and "TROUBLE" in screens[0]
