@@ -227,7 +227,7 @@ def test_a_lost_sample_ends_the_countdown_early_as_a_no_go(kind: str, tmp_path: 
 def test_with_run_to_end_the_countdown_runs_on_to_the_review(tmp_path: Path) -> None:
     cfg = replace(SHORT, run_to_end=True)
     events, prepare = at_phase("settle", drop_soon(), [])
-    result, _, held, events = session_run("uart-pty", tmp_path, config=cfg, prepare=prepare, events=events)
+    result, _, held, events = session_run("can-virtual", tmp_path, config=cfg, prepare=prepare, events=events)
     assert result["status"] == "no-go" and "ended early" not in result["message"]
     assert "stage 3" in phases(events) and len(result["stages"]) == 3 and held == (ZERO, 0)
 
@@ -257,7 +257,7 @@ def test_a_vertical_reference_axis_is_refused_in_the_settle(kind: str, tmp_path:
 def test_a_gravity_magnitude_wrong_for_the_site_is_refused_in_the_settle(tmp_path: Path) -> None:
     sc = load_scenario("quiet").spec
     wrong = replace(sc.site, gravity_m_s2=9.83)  # another site's gravity: 3.6 mg off here
-    result, _, held, events = session_run("uart-pty", tmp_path, site=wrong)
+    result, _, held, events = session_run("can-virtual", tmp_path, site=wrong)
     msg = result["message"]
     assert result["status"] == "aborted" and "the block measures gravity" in msg, msg
     pose = next(e for e in events if e["event"] == "pose")
@@ -266,7 +266,7 @@ def test_a_gravity_magnitude_wrong_for_the_site_is_refused_in_the_settle(tmp_pat
     assert f"{off:+.2f} mg" in msg and "at most ±2.0 mg" in msg
     assert "align" not in phases(events) and held == (ZERO, 0)
     # the right site passes the same check
-    ok, _, _, ev2 = session_run("uart-pty", tmp_path / "ok", config=replace(SHORT, stages=1))
+    ok, _, _, ev2 = session_run("can-virtual", tmp_path / "ok", config=replace(SHORT, stages=1))
     assert ok["status"] == "written" and "align" in phases(ev2)
 
 
@@ -282,7 +282,7 @@ def test_the_settle_timer_counts_steadily(tmp_path: Path) -> None:
             super().__setattr__(name, value)
 
     cfg = replace(SHORT, settle_seconds=4, stages=1)
-    with open_link("uart-pty", start=False) as (_block, _server, link):
+    with open_link("can-virtual", start=False) as (_block, _server, link):
         s = Session(link, load_profile(), load_scenario("quiet").spec.site, cfg)
         s.view = Watched(stages=1)
         assert s.run()["status"] == "written"
@@ -339,7 +339,7 @@ def test_a_no_says_that_an_earlier_sessions_corrections_are_still_applied(tmp_pa
         block.write(0x2300, 8, 1)
 
     result, _, (held, apply), _ = session_run(
-        "uart-pty", tmp_path, config=replace(SHORT, yes=False, stages=1), setup=setup, confirm=lambda s, r: False
+        "can-virtual", tmp_path, config=replace(SHORT, yes=False, stages=1), setup=setup, confirm=lambda s, r: False
     )
     msg = result["message"]
     assert result["status"] == "aborted" and "did not confirm" in msg and "nothing was written" in msg
@@ -350,12 +350,12 @@ def test_a_no_says_that_an_earlier_sessions_corrections_are_still_applied(tmp_pa
 
 def test_the_demo_without_yes_and_without_a_terminal_says_so(tmp_path: Path, capsys) -> None:
     short = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
-    rc = main(["demo", "--link", "uart", "--stages", "1", "--record", str(tmp_path / "b"), *short])
+    rc = main(["demo", "--stages", "1", "--record", str(tmp_path / "b"), *short])
     result = json.loads((tmp_path / "b" / "result.json").read_text())
     assert rc == 6 and result["status"] == "aborted"
     assert "there is no terminal to ask the operator" in result["message"] and "--yes" in result["message"]
     assert "did not confirm" not in result["message"]
-    rc = main(["demo", "--link", "uart", "--stages", "1", "--json", "--record", str(tmp_path / "c"), *short])
+    rc = main(["demo", "--stages", "1", "--json", "--record", str(tmp_path / "c"), *short])
     final = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert rc == 6 and "--yes writes without asking" in final["message"]
 
@@ -372,7 +372,7 @@ def test_the_console_asks_on_a_real_terminal_and_the_text_stays(answer: bytes, t
     cfg = replace(SHORT, yes=False, stages=1)
     out: dict = {}
     try:
-        with open_link("uart-pty", start=False) as (block, _server, link):
+        with open_link("can-virtual", start=False) as (block, _server, link):
             s = Session(link, load_profile(), load_scenario("quiet").spec.site, cfg)
             t = threading.Thread(target=lambda: out.setdefault("r", ui.run(s)), daemon=True)
             t.start()
@@ -449,3 +449,16 @@ def test_a_block_gone_silent_shows_no_data_not_a_stale_rate(kind: str, tmp_path:
     assert result["status"] == "link-error" and "stopped streaming" in result["message"]
     assert held == (ZERO, 0) and screens, "the view never said the link was silent"
     assert "NO DATA for" in screens[0] and " Hz," not in screens[0] and "TROUBLE" in screens[0]
+
+
+def test_an_early_no_go_renders_with_its_reasons() -> None:
+    from sinsbench.review import Review
+
+    v = LiveView(phase="stage 1", stage=1, identity=IDENT, rate_hz=200, still=True, lost=1)
+    v.verdict, v.reasons, v.status = "NO-GO", ["1 samples were lost (at most 0 accepted)"], "no-go"
+    v.message = "NO-GO, the countdown ended early: nothing was written."
+    con = Console(record=True, width=130, file=open(os.devnull, "w"))
+    con.print(render(v, "", Review(False, [], v.reasons)))  # an early NO-GO's review has no items
+    out = con.export_text()
+    con.file.close()
+    assert "ended early" in out and "1 samples were lost" in out and "NO-GO" in out

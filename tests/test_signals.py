@@ -60,7 +60,7 @@ def _wait_for(q: queue.Queue, phase: str, seen: list[dict]) -> None:
 
 
 def _demo(rec: Path, *extra: str, **kw) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "sinsbench.cli", "demo", "--link", "uart", "--record", str(rec), *SHORT_ARGS, *extra]
+    cmd = [sys.executable, "-m", "sinsbench.cli", "demo", "--record", str(rec), *SHORT_ARGS, *extra]
     return subprocess.Popen(cmd, text=True, **kw)
 
 
