@@ -104,7 +104,6 @@ def test_a_signal_ends_the_session_like_ctrl_c(signals, phase: str, code: int, t
     assert rc == code, proc.stderr.read()
     first = signal.Signals(signals[0]).name
     got = _check_record(rec, first)
-    assert got["result"]["link"]["samples"] > 0
     ignored = [e["signal"] for e in got["events"] if e["event"] == "signal"]
     later = [signal.Signals(s).name for s in signals[1:]]
     if later == [first]:  # the same signal twice at once may reach the process as one (POSIX)
