@@ -130,6 +130,11 @@ class BlockLink(abc.ABC):
         self.close()
 
     # --- stream ----------------------------------------------------------------------------
+    def heartbeat_missing(self) -> bool:
+        """Whether the block's liveness signal is missing right now (never counts a loss itself).
+        A link without one (UART) says False."""
+        return False
+
     @abc.abstractmethod
     def start_stream(self) -> None:
         """Make the block stream samples (operational); loss counting restarts with the stream."""

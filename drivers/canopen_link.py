@@ -268,6 +268,11 @@ class CanopenLink(BlockLink):
         elif window_us > 0 and gap_us > window_us:
             self._heartbeat_lost(gap_us * 1e-6, "the block's time while its PDOs kept coming")
 
+    def heartbeat_missing(self) -> bool:
+        """Whether the supervision (block clock while streaming, host clock otherwise) last found the
+        heartbeat missing; asking does not count a loss, so a console may ask on every refresh."""
+        return self._heartbeat_missing
+
     def heartbeat_ok(self) -> bool:
         """Whether a heartbeat came within the window on the host clock; counts a loss when not.
         Always True when 0x1017 is 0. The reader asks it only while the block is not streaming

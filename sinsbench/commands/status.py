@@ -13,6 +13,7 @@ from dataclasses import asdict
 from typing import Any
 
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from ..units import DEG_PER_H, MG
@@ -122,12 +123,14 @@ def _last_status_word(link: Any, streaming: bool) -> tuple[int, str]:
 
 def read_status(link: Any, profile: Any) -> dict[str, Any]:
     """Everything ``sinsbench status`` shows, read from the block (JSON-ready, SI with mg, °/h)."""
+    from ..identity import WrongDeviceError, check_identity
+
     ident = link.identity()
-    matches = (
-        ident.name == profile.device_name
-        and ident.vendor_id == profile.vendor_id
-        and ident.product_code == profile.product_code
-    )
+    try:  # the same identity rule as a session: what the ICD fixes, the maker only where pinned
+        check_identity(ident, profile)
+        matches, mismatch = True, ""
+    except WrongDeviceError as exc:
+        matches, mismatch = False, str(exc)
     state = _state(link)
     word, source = _last_status_word(link, state["streaming"])
     ram = link.read_coefficients()
@@ -136,6 +139,7 @@ def read_status(link: Any, profile: Any) -> dict[str, Any]:
         "identity": asdict(ident),
         "profile": profile.name,
         "profile_matches": matches,
+        "profile_mismatch": mismatch,
         "state": state,
         "temperature_c": int(link.read(0x2011, 0)) / 100.0,
         "error_register": int(link.read(0x1001, 0)),
@@ -161,6 +165,8 @@ def render(s: dict[str, Any], link_text: str, out: Console) -> None:
     who.add_column()
     match = "[green]matches[/]" if s["profile_matches"] else "[bold red]does NOT match[/]"
     who.add_row("device", f"{i['name']} serial {i['serial']} ({match} profile {s['profile']})")
+    if s["profile_mismatch"]:
+        who.add_row("mismatch", f"[red]{escape(s['profile_mismatch'])}[/]")
     who.add_row("identity", f"vendor 0x{i['vendor_id']:08X}, product 0x{i['product_code']:08X}, rev {i['revision']}")
     who.add_row("sampling", f"{i['rate_hz']} Hz, dv LSB {i['dv_lsb']:g} m/s, dθ LSB {i['dth_lsb']:g} rad")
     st = s["state"]
