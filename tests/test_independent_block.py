@@ -3,8 +3,9 @@
 Every test runs a real ``sinsbench countdown`` as a user would — over a pseudo-terminal opened
 with pyserial, or a python-can virtual bus through the canopen stack — and then looks at what the
 block itself holds in 0x2300, against the drift the block injected (the session should find
-``-drift``). Tests that fail on today's main because of an issue-9 finding are strict xfails that
-name the finding; the lead removes the markers once the fixes are merged.
+``-drift``). Each issue-9 finding the block can show (another make, a tilted pose, a lying
+read-back, a stopped heartbeat, a power cut or a pulled cable mid-write, a session too short to
+measure its noise, reserved status bits) has a test here that failed before the fix.
 """
 
 from __future__ import annotations
@@ -36,12 +37,6 @@ LINKS = ["uart", "can"]
 
 EARLIER = ([0.0, 0.0, -1.0 * MG], [-2.0 * DEG_PER_H, 3.0 * DEG_PER_H, 1.5 * DEG_PER_H], 1_797_100_000)
 
-XFAIL_IDENTITY = pytest.mark.xfail(strict=True, reason="issue 9 finding 8: identity by the ICD's fixed fields")
-XFAIL_TILT = pytest.mark.xfail(strict=True, reason="issue 9 finding 0: vertical correction written along up")
-XFAIL_UNVERIFIED = pytest.mark.xfail(strict=True, reason="issue 9 finding 3: unverified rollback ends apply=0, exit 9")
-XFAIL_HEARTBEAT = pytest.mark.xfail(strict=True, reason="issue 9 finding 4: heartbeat lost mid-countdown is a NO-GO")
-XFAIL_MIXED = pytest.mark.xfail(strict=True, reason="issue 9 finding 1: no mixed set applied after an interruption")
-XFAIL_RESTART = pytest.mark.xfail(strict=True, reason="issue 9 finding 2: nothing from before a restart is applied")
 
 
 def shipped(**kw: object) -> BlockSpec:
@@ -147,7 +142,6 @@ def test_replies_later_than_the_uart_window_write_nothing(capsys: pytest.Capture
 
 
 # --- desired behaviour (issue 9) -------------------------------------------------------------
-@XFAIL_IDENTITY
 @pytest.mark.parametrize("link", LINKS)
 def test_a_level_block_of_another_make_is_written_with_the_truth(
     capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
@@ -169,7 +163,6 @@ def test_a_block_with_an_earlier_applied_set_gets_the_new_one(
     assert_block_holds_the_truth(block, spec, result)
 
 
-@XFAIL_IDENTITY
 @pytest.mark.parametrize("link", LINKS)
 def test_a_block_of_another_make_with_an_earlier_applied_set_gets_the_new_one(
     capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
@@ -180,7 +173,6 @@ def test_a_block_of_another_make_with_an_earlier_applied_set_gets_the_new_one(
     assert_block_holds_the_truth(block, spec, result)
 
 
-@XFAIL_TILT
 @pytest.mark.parametrize(
     ("link", "roll_deg", "pitch_deg"),
     [("uart", 12.0, 0.0), ("uart", 0.0, 40.0), ("uart", -25.0, 30.0), ("can", 0.0, 40.0)],
@@ -194,7 +186,6 @@ def test_a_tilted_block_gets_its_vertical_correction_along_up(
     assert_block_holds_the_truth(block, spec, result)
 
 
-@XFAIL_UNVERIFIED
 @pytest.mark.parametrize("link", LINKS)
 def test_a_block_that_stores_another_value_than_written_ends_applying_nothing(
     capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
@@ -208,7 +199,6 @@ def test_a_block_that_stores_another_value_than_written_ends_applying_nothing(
     assert result["written"]["block_holds_set"] == "none"
 
 
-@XFAIL_HEARTBEAT
 def test_a_heartbeat_that_stops_mid_countdown_is_not_written(
     capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
@@ -230,7 +220,6 @@ def test_a_heartbeat_that_stops_mid_countdown_is_not_written(
     assert result["link"]["heartbeat_lost"] >= 1
 
 
-@XFAIL_RESTART
 @pytest.mark.parametrize("link", LINKS)
 def test_a_power_cut_during_the_write_back_leaves_nothing_from_before_it_applied(
     capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
@@ -250,7 +239,6 @@ def test_a_power_cut_during_the_write_back_leaves_nothing_from_before_it_applied
     assert rc != 0 and result["status"] != "written"
 
 
-@XFAIL_MIXED
 def test_a_cable_pulled_during_the_write_back_leaves_no_mixed_set_applied(
     capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
@@ -384,7 +372,6 @@ def test_quantization_carries_the_remainder() -> None:
     assert len(np.unique(dv[:, 2])) == 2  # a non-integer count per sample: two neighbouring values
 
 
-@pytest.mark.xfail(strict=True, reason="issue 9 finding 9: a session too short to measure its noise is refused")
 def test_a_session_too_short_to_measure_its_noise_is_refused(
     capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
@@ -395,7 +382,6 @@ def test_a_session_too_short_to_measure_its_noise_is_refused(
     assert not any(index == 0x2300 for index, _, _ in block.write_log)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 9 finding 10: reserved status bits 8-15 are rejected")
 def test_samples_with_reserved_status_bits_set_are_not_used(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     spec = shipped(seed=111)
     # ICD §1: bits 8-15 are reserved and read 0; this block breaks that.
