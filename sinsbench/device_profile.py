@@ -6,16 +6,19 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from .coefficients import F_B_MAX, G_B_MAX
 from .protocol.od import ObjectDictionary, load_od, parse_address
 from .resources import profiles_dir
 from .tomlcheck import ConfigError, Table, load_toml
+from .units import DEG, DEG_PER_H, MG, UG
 
 FORMAT = "sinsbench-device/1"
 
 
 @dataclass(frozen=True)
 class ReviewLimits:
-    """The go/no-go limits of a session, SI.
+    """The go/no-go limits of a session, SI. The defaults are the shipped SINS-R1 profile's
+    ``[review]``: what a profile without a ``[review]`` section (or without one of its keys) gets.
 
     Attributes:
         f_limit, g_limit: largest |f_b| (m/s²) and |g_b| (rad/s) accepted, per axis.
@@ -28,16 +31,31 @@ class ReviewLimits:
         motion_scatter: specific-force standard deviation within 1 s that counts as motion, m/s².
     """
 
-    f_limit: float = 0.05
-    g_limit: float = 1e-4
-    f_sigma_max: float = 0.05
-    g_sigma_max: float = 1e-4
+    f_limit: float = 1.0 * MG
+    g_limit: float = 10.0 * DEG_PER_H
+    f_sigma_max: float = 30.0 * UG
+    g_sigma_max: float = 1.0 * DEG_PER_H
     max_lost_samples: int = 0
     on_motion: str = "restart"
     max_restarts: int = 3
-    motion_accel: float = 0.02
-    motion_rate: float = 1e-4
+    motion_accel: float = 2.0 * MG
+    motion_rate: float = 0.005 * DEG
     motion_scatter: float = 0.5
+
+
+SIGMA_RATIO = 3.0
+"""A trusted correction at its limit is at least this many σ from zero: the floor of the σ limits."""
+
+REVIEW_FLOORS: dict[str, tuple[float, str]] = {
+    "f_limit": (F_B_MAX, "the ICD's range of 0x2300 f_b, 0.05 m/s²"),
+    "g_limit": (G_B_MAX, "the ICD's range of 0x2300 g_b, 1e-4 rad/s"),
+    "max_lost_samples": (0, "a lost sample is a gap in the velocity and angle sums the fit integrates"),
+    "motion_accel": (F_B_MAX, "a specific-force shift larger than the largest f_b the block accepts (a 0.29° tilt)"),
+    "motion_rate": (G_B_MAX, "a rate change larger than the largest g_b the block accepts"),
+    "motion_scatter": (0.5, "a knock of 0.16 g peak over 0.2 s within a second"),
+}
+"""The hard floors of ``[review]`` (SI, and why), besides ``f_sigma_max ≤ f_limit / 3`` and
+``g_sigma_max ≤ g_limit / 3`` (:data:`SIGMA_RATIO`). See :func:`load_profile`."""
 
 
 @dataclass(frozen=True)
@@ -93,7 +111,31 @@ class DeviceProfile:
 
 
 def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
-    """A device profile by shipped name (``sins-r1``) or by path."""
+    """A device profile by shipped name (``sins-r1``) or by path.
+
+    ``[review]`` (the go/no-go) may be tightened by a profile, never loosened past a hard floor
+    from the ICD and the physics; a missing section or key takes the shipped SINS-R1 value
+    (:class:`ReviewLimits`), and a value past its floor is refused naming the file, the key and the
+    floor (:class:`~sinsbench.tomlcheck.ConfigError`, the CLI's exit 3):
+
+    - ``f_limit_mg`` ≤ 5.0986 mg (0.05 m/s²) and ``g_limit_deg_h`` ≤ 20.6265 °/h (1e-4 rad/s): the
+      ICD's write-check ranges of 0x2300 (shipped 1.0 mg and 10 °/h);
+    - ``f_sigma_max_ug`` ≤ ``f_limit`` / 3 and ``g_sigma_max_deg_h`` ≤ ``g_limit`` / 3 (333 µg and
+      3.33 °/h with the shipped limits; shipped 30 µg and 1 °/h);
+    - ``max_lost_samples`` = 0: a lost sample is a gap in the velocity and angle sums the fit integrates;
+    - ``motion_accel_mg`` ≤ 5.0986 mg (0.05 m/s², a 0.29° tilt), ``motion_rate_deg_s`` ≤ 0.00573 °/s
+      (1e-4 rad/s), ``motion_scatter_m_s2`` ≤ 0.5 m/s² (shipped 2.0 mg, 0.005 °/s, 0.5 m/s²).
+
+    The σ limits: a correction trusted at its own limit must be at least :data:`SIGMA_RATIO` = 3 σ
+    out of its own noise (a σ limit looser than that trusts what the session cannot tell from
+    noise at the very size the review accepts). The motion limits: a
+    mean specific force or rate that moved by more than the largest correction the block accepts
+    is not the block standing still, and a scatter floor of 0.5 m/s² within 1 s sees a knock of
+    0.16 g peak over 0.2 s (the test bump, 0.3 g, scatters 0.95 m/s²). ``max_restarts`` (0–100)
+    and ``on_motion`` (``restart``/``abort``) are both safe either way. Limits set in code
+    (``dataclasses.replace``, as ``accept`` does for a shaker scenario) are not profiles and are
+    not checked here.
+    """
     p = Path(name_or_path)
     if not p.exists():
         p = profiles_dir() / (p.name if p.suffix == ".toml" else f"{p.name}.toml")
@@ -188,24 +230,48 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
 
 
 def _read_review(t: Table | None) -> ReviewLimits:
+    """``[review]`` with the floors of :data:`REVIEW_FLOORS` (see :func:`load_profile`)."""
+    d = ReviewLimits()
     if t is None:
-        return ReviewLimits()
-    from .units import DEG, DEG_PER_H, MG, UG
+        return d
 
-    on_motion = t.string("on_motion", "restart")
+    def refuse(key: str, shown: str, floor: str, why: str) -> ConfigError:
+        return ConfigError(
+            f"{t.source}: key '{t.path}{key}' = {shown} is looser than its floor of {floor} ({why}); "
+            "a profile may tighten the review, never loosen it"
+        )
+
+    def capped(key: str, default_si: float, scale: float, unit: str, floor_si: float, why: str) -> float:
+        v = t.number(key, default_si / scale, lo=0.0, unit=unit) * scale
+        if v > floor_si * (1 + 1e-12):
+            raise refuse(key, f"{v / scale:g} {unit}", f"{floor_si / scale:.6g} {unit}", why)
+        return v
+
+    fl = REVIEW_FLOORS
+    on_motion = t.string("on_motion", d.on_motion)
     if on_motion not in ("restart", "abort"):
         raise ConfigError(f'{t.source}: key \'{t.path}on_motion\' must be "restart" or "abort", got {on_motion!r}')
+    f_limit = capped("f_limit_mg", d.f_limit, MG, "mg", *fl["f_limit"])
+    g_limit = capped("g_limit_deg_h", d.g_limit, DEG_PER_H, "°/h", *fl["g_limit"])
+    ratio = f"a correction at its limit must be at least {SIGMA_RATIO:g} σ from zero"
+    f_sig = capped("f_sigma_max_ug", d.f_sigma_max, UG, "µg", f_limit / SIGMA_RATIO, f"f_limit_mg / 3: {ratio}")
+    g_sig = capped(
+        "g_sigma_max_deg_h", d.g_sigma_max, DEG_PER_H, "°/h", g_limit / SIGMA_RATIO, f"g_limit_deg_h / 3: {ratio}"
+    )
+    lost = t.integer("max_lost_samples", d.max_lost_samples, lo=0)
+    if lost > fl["max_lost_samples"][0]:
+        raise refuse("max_lost_samples", str(lost), "0", fl["max_lost_samples"][1])
     r = ReviewLimits(
-        f_limit=t.number("f_limit_mg", 5.0, lo=0.0, hi=5.1, unit="mg") * MG,
-        g_limit=t.number("g_limit_deg_h", 20.0, lo=0.0, hi=20.6, unit="°/h") * DEG_PER_H,
-        f_sigma_max=t.number("f_sigma_max_ug", 1000.0, lo=0.0, unit="µg") * UG,
-        g_sigma_max=t.number("g_sigma_max_deg_h", 20.0, lo=0.0, unit="°/h") * DEG_PER_H,
-        max_lost_samples=t.integer("max_lost_samples", 0, lo=0),
+        f_limit=f_limit,
+        g_limit=g_limit,
+        f_sigma_max=f_sig,
+        g_sigma_max=g_sig,
+        max_lost_samples=lost,
         on_motion=on_motion,
-        max_restarts=t.integer("max_restarts", 3, lo=0, hi=100),
-        motion_accel=t.number("motion_accel_mg", 2.0, lo=0.0, unit="mg") * MG,
-        motion_rate=t.number("motion_rate_deg_s", 0.005, lo=0.0, unit="°/s") * DEG,
-        motion_scatter=t.number("motion_scatter_m_s2", 0.5, lo=0.0, unit="m/s²"),
+        max_restarts=t.integer("max_restarts", d.max_restarts, lo=0, hi=100),
+        motion_accel=capped("motion_accel_mg", d.motion_accel, MG, "mg", *fl["motion_accel"]),
+        motion_rate=capped("motion_rate_deg_s", d.motion_rate, DEG, "°/s", *fl["motion_rate"]),
+        motion_scatter=capped("motion_scatter_m_s2", d.motion_scatter, 1.0, "m/s²", *fl["motion_scatter"]),
     )
     t.finish()
     return r

@@ -22,16 +22,39 @@ class ConfigError(ValueError):
     """A file a person wrote is malformed; the message names the file and the key."""
 
 
+MAX_TOML_BYTES = 4 << 20
+"""The largest TOML file read (4 MiB): profiles, sites and scenarios are a few KiB."""
+
+
 def load_toml(path: str | Path) -> dict[str, Any]:
-    """Parse a TOML file; a missing or unparsable file raises :class:`ConfigError`."""
+    """Parse a TOML file; a missing, unreadable, binary, oversized, too deeply nested or unparsable
+    file raises :class:`ConfigError` naming it (never a traceback)."""
     p = Path(path)
     try:
         with p.open("rb") as fh:
-            return tomllib.load(fh)
+            data = fh.read(MAX_TOML_BYTES + 1)
     except FileNotFoundError:
         raise ConfigError(f"{p}: no such file") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{p}: is a folder, not a TOML file") from None
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot be read ({exc.strerror or exc})") from None
+    if len(data) > MAX_TOML_BYTES:
+        raise ConfigError(f"{p}: larger than {MAX_TOML_BYTES // 1024} KiB: not a TOML file a person wrote")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"{p}: not a TOML file (expected UTF-8 text; byte {exc.start} is 0x{data[exc.start]:02X})"
+        ) from None
+    if "\0" in text:
+        raise ConfigError(f"{p}: not a TOML file (expected text; it holds NUL bytes)")
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"{p}: not valid TOML here: arrays or inline tables nested too deeply") from None
 
 
 _MISSING = object()

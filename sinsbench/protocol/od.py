@@ -132,10 +132,56 @@ def default_eds() -> Path:
     return profiles_dir() / "sins-r1.eds"
 
 
-def _raw_limits(eds: Path) -> dict[str, tuple[str | None, str | None]]:
+MAX_EDS_BYTES = 4 << 20
+"""The largest EDS read (4 MiB; the SINS-R1 one is ~30 KiB)."""
+
+REQUIRED_OBJECTS = (0x1008, 0x1018, 0x2000, 0x2010, 0x2100, 0x2200, 0x2300, 0x2400)
+"""The objects of the ICD's dictionary (§2) an EDS must describe (0x2001 is UART-only)."""
+
+
+def _read_eds_text(path: Path) -> str:
+    """The EDS as text; ConfigError naming the file for a missing, unreadable or binary one."""
+    from ..tomlcheck import ConfigError
+
+    try:
+        with path.open("rb") as fh:
+            data = fh.read(MAX_EDS_BYTES + 1)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such EDS file") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: is a folder, not an EDS file") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: the EDS cannot be read ({exc.strerror or exc})") from None
+    if len(data) > MAX_EDS_BYTES:
+        raise ConfigError(f"{path}: larger than {MAX_EDS_BYTES >> 20} MiB: not an EDS")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"{path}: not an EDS (expected a CANopen EDS, INI text; byte {exc.start} is 0x{data[exc.start]:02X})"
+        ) from None
+    if "\0" in text:
+        raise ConfigError(f"{path}: not an EDS (expected a CANopen EDS, INI text; it holds NUL bytes)")
+    return text
+
+
+def _parse_ini(path: Path, text: str) -> configparser.RawConfigParser:
+    from ..tomlcheck import ConfigError
+
     cp = configparser.RawConfigParser()
     cp.optionxform = str  # type: ignore[assignment,method-assign]
-    cp.read(eds, encoding="utf-8")
+    try:
+        cp.read_string(text, str(path))
+    except configparser.Error as exc:
+        first = str(exc).splitlines()[0]
+        raise ConfigError(f"{path}: not an EDS (expected a CANopen EDS, INI sections and keys): {first}") from None
+    missing = [sec for sec in ("FileInfo", "DeviceInfo", "MandatoryObjects") if not cp.has_section(sec)]
+    if missing:
+        raise ConfigError(f"{path}: not an EDS (expected a CANopen EDS): it has no [{missing[0]}] section")
+    return cp
+
+
+def _raw_limits(cp: configparser.RawConfigParser) -> dict[str, tuple[str | None, str | None]]:
     out = {}
     for sec in cp.sections():
         if cp.has_option(sec, "LowLimit") or cp.has_option(sec, "HighLimit"):
@@ -145,25 +191,45 @@ def _raw_limits(eds: Path) -> dict[str, tuple[str | None, str | None]]:
 
 @lru_cache(maxsize=8)
 def load_od(eds: Path | None = None, node_id: int = 0x20, uart: bool = False) -> ObjectDictionary:
-    """Read the object dictionary from an EDS (default: the shipped SINS-R1 one)."""
+    """Read the object dictionary from an EDS (default: the shipped SINS-R1 one).
+
+    A file that is missing, binary, not INI text, not an EDS (no ``[FileInfo]``, ``[DeviceInfo]``,
+    ``[MandatoryObjects]``), that canopen cannot import, or that lacks an object of the ICD's
+    dictionary (:data:`REQUIRED_OBJECTS`) raises :class:`~sinsbench.tomlcheck.ConfigError` naming
+    the file (the CLI's exit 3), never a traceback."""
+    import io
+
+    from ..tomlcheck import ConfigError
+
     path = Path(eds) if eds is not None else default_eds()
-    od = canopen.import_od(str(path), node_id)
-    limits = _raw_limits(path)
+    text = _read_eds_text(path)
+    cp = _parse_ini(path, text)
+    source = io.StringIO(text)
+    source.name = "od.eds"  # canopen picks the format by the name; the content was checked above
+    try:
+        od = canopen.import_od(source, node_id)
+    except RecursionError:
+        raise ConfigError(f"{path}: not an EDS canopen can read (nested too deeply)") from None
+    except Exception as exc:  # canopen raises ValueError, KeyError, ObjectDictionaryError, ... for a bad EDS
+        raise ConfigError(f"{path}: not an EDS canopen can read: {type(exc).__name__}: {exc}") from None
+    absent = [f"0x{i:04X}" for i in REQUIRED_OBJECTS if i not in od]
+    if absent:
+        raise ConfigError(f"{path}: the EDS lacks object(s) {', '.join(absent)} of the SINS-R1 dictionary (ICD §2)")
+    try:
+        limits = _raw_limits(cp)
+    except configparser.Error as exc:
+        raise ConfigError(f"{path}: a LowLimit/HighLimit cannot be read: {exc}") from None
     entries: dict[tuple[int, int], Entry] = {}
 
     def add(var: ODVariable, sub: int, section: str) -> None:
         lo_s, hi_s = limits.get(section.upper(), (None, None))
         conv = float if var.data_type == REAL32 else (lambda s: int(s, 0))
+        try:
+            lo, hi = (None if lo_s is None else conv(lo_s)), (None if hi_s is None else conv(hi_s))
+        except ValueError:
+            raise ConfigError(f"{path}: [{section}] LowLimit/HighLimit {lo_s!r}/{hi_s!r} is not a number") from None
         entries[(var.index, sub)] = Entry(
-            var.index,
-            sub,
-            var.name,
-            var.data_type,
-            var.access_type,
-            var.default,
-            None if lo_s is None else conv(lo_s),
-            None if hi_s is None else conv(hi_s),
-            bool(var.pdo_mappable),
+            var.index, sub, var.name, var.data_type, var.access_type, var.default, lo, hi, bool(var.pdo_mappable)
         )
 
     for index in od:
