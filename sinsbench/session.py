@@ -23,6 +23,7 @@ from . import __version__
 from .alignment import Alignment
 from .batch_estimator import BatchEstimator
 from .coefficients import CoefficientSet, Corrections
+from .countdown import check_countdown
 from .device_profile import DeviceProfile
 from .error_model import compensate
 from .estimators import ESTIMATORS, make_estimator
@@ -78,8 +79,15 @@ class SessionConfig:
     def __post_init__(self) -> None:
         if self.estimator not in ESTIMATORS:
             raise ValueError(f"unknown estimator {self.estimator!r} (available: {', '.join(ESTIMATORS)})")
-        if self.align_seconds <= 0 or self.settle_seconds < 0:
-            raise ValueError("--align-seconds must be positive and --settle-seconds not negative")
+        check_countdown(  # finite, bounded, whole marks (sinsbench.countdown)
+            self.align_seconds,
+            self.stages,
+            self.stage_seconds,
+            self.mark_seconds,
+            self.settle_seconds,
+            self.settle_timeout_s,
+            self.stamp,
+        )
         PaperConfig(self.stages, self.stage_seconds, self.mark_seconds)  # validates the stage shape
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Callable
 from typing import Any
 
 from ..attitude import parse_axis
@@ -36,18 +37,81 @@ class LinkUnavailableError(Exception):
     """A link the command was asked to use cannot be opened."""
 
 
+def number(lo: float, hi: float, unit: str = "", lo_open: bool = False) -> Callable[[str], float]:
+    """An argparse ``type``: a finite number in ``[lo, hi]`` (``(lo, hi]`` with ``lo_open``).
+    argparse names the option in its message and exits 2 (usage) before anything is opened."""
+    u = f" {unit}" if unit else ""
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number{(' of ' + unit) if unit else ''}") from None
+        if not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"{text!r} is not a finite number{(' of ' + unit) if unit else ''}")
+        if v < lo or v > hi or (lo_open and v == lo):
+            raise argparse.ArgumentTypeError(f"{v:g}{u} is outside {'(' if lo_open else '['}{lo:g}, {hi:g}]{u}")
+        return v
+
+    return parse
+
+
+def integer(lo: int, hi: int, what: str = "") -> Callable[[str], int]:
+    """An argparse ``type``: an integer (decimal or ``0x`` hex) in ``[lo, hi]``."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text, 0)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"{v} is outside [{lo}, {hi}]{(' (' + what + ')') if what else ''}")
+        return v
+
+    return parse
+
+
+def body_axis(text: str) -> str:
+    """An argparse ``type``: a signed body axis name (``+X``, ``-Z``), checked."""
+    try:
+        parse_axis(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+NODE_IDS = (1, 127)
+"""CANopen node-IDs a block may have (CiA 301; the ICD's default is 0x20)."""
+BAUDRATES = (1200, 20_000_000)
+"""UART line rates accepted, bit/s (as the profile's ``uart.baudrate``)."""
+BITRATES = (10_000, 1_000_000)
+"""CAN bit rates accepted, bit/s (CiA 301: 10 kbit/s to 1 Mbit/s; as the profile's ``canopen.bitrate``)."""
+HEIGHT_M = (-500.0, 10_000.0)
+"""Site heights accepted, m (as a site file's ``height_m``)."""
+GRAVITY_M_S2 = (9.7, 9.9)
+"""Local gravity accepted, m/s² (everywhere on Earth's surface lies inside)."""
+
+
 def add_link_options(p: argparse.ArgumentParser, required: bool = True) -> None:
     """``--link uart --port URL`` or ``--link canopen --interface NAME --channel NAME [--node-id N]``."""
     g = p.add_argument_group("link")
     g.add_argument("--link", choices=("uart", "canopen"), required=required, help="how the block is connected")
     g.add_argument("--port", help="UART: a pyserial URL or device (/dev/ttyUSB0, socket://127.0.0.1:PORT)")
-    g.add_argument("--baudrate", type=int, help="UART line rate (default: the profile's, 921600)")
+    g.add_argument(
+        "--baudrate", type=integer(*BAUDRATES, "bit/s"), help="UART line rate (default: the profile's, 921600)"
+    )
     g.add_argument(
         "--interface", help="CANopen: python-can interface (socketcan, pcan, ...; default: python-can's config)"
     )
     g.add_argument("--channel", help="CANopen: python-can channel (can0, vcan0, ...; default: python-can's config)")
-    g.add_argument("--bitrate", type=int, help="CANopen bit rate (default: the profile's, 1 Mbit/s)")
-    g.add_argument("--node-id", type=lambda x: int(x, 0), help="CANopen node-ID (default: the profile's, 0x20)")
+    g.add_argument(
+        "--bitrate", type=integer(*BITRATES, "bit/s"), help="CANopen bit rate (default: the profile's, 1 Mbit/s)"
+    )
+    g.add_argument(
+        "--node-id",
+        type=integer(*NODE_IDS, "the CANopen node-IDs of CiA 301"),
+        help="CANopen node-ID, 1–127 (default: the profile's, 0x20)",
+    )
     p.add_argument("--profile", default="sins-r1", help="device profile name or file (default: the shipped SINS-R1)")
 
 
@@ -55,19 +119,30 @@ def add_site_options(p: argparse.ArgumentParser) -> None:
     """``--site FILE`` or ``--lat --alt --azimuth [--gravity] [--azimuth-axis]`` (degrees, metres)."""
     g = p.add_argument_group("site")
     g.add_argument("--site", help="site file (profiles/sites/*.toml) or shipped site name")
-    g.add_argument("--lat", type=float, help="geodetic latitude, degrees")
-    g.add_argument("--alt", type=float, help="height, metres")
+    g.add_argument("--lat", type=number(-90.0, 90.0, "°"), help="geodetic latitude, degrees (-90..90)")
+    g.add_argument(
+        "--alt",
+        type=number(*HEIGHT_M, "m"),
+        help="ellipsoidal height, metres (-500..10000); with --lat, this or --gravity is required",
+    )
     g.add_argument(
         "--azimuth",
-        type=float,
-        help="surveyed azimuth of the reference axis, degrees from true north (omit to gyrocompass)",
+        type=number(-360.0, 360.0, "°"),
+        help="surveyed azimuth of the reference axis, degrees from true north, wrapped to 0..360 (omit to gyrocompass)",
     )
-    g.add_argument("--gravity", type=float, help="local gravity, m/s² (default: WGS-84 normal gravity)")
-    g.add_argument("--azimuth-axis", help="body axis the azimuth refers to: +X, -Y, ... (default +X)")
+    g.add_argument(
+        "--gravity", type=number(*GRAVITY_M_S2, "m/s²"), help="local gravity, m/s² (default: WGS-84 normal gravity)"
+    )
+    g.add_argument("--azimuth-axis", type=body_axis, help="body axis the azimuth refers to: +X, -Y, ... (default +X)")
 
 
 def site_from_args(args: argparse.Namespace, default: Site | None = None) -> Site:
-    """The site the options describe; ValueError for conflicting or missing ones."""
+    """The site the options describe; ValueError for conflicting or missing ones.
+
+    Nothing is assumed: with ``--lat`` the height (``--alt``) or the surveyed gravity
+    (``--gravity``) is required, since normal gravity falls by 0.31 mg per 1000 m (a missing
+    height taken as 0 m at a 1200 m site is a 0.37 mg vertical error). The azimuth is wrapped to
+    [0°, 360°)."""
     manual = [x is not None for x in (args.lat, args.alt, args.azimuth, args.gravity, args.azimuth_axis)]
     if args.site and any(manual):
         raise ValueError("give either --site or --lat/--alt/--azimuth/--gravity/--azimuth-axis, not both")
@@ -76,14 +151,19 @@ def site_from_args(args: argparse.Namespace, default: Site | None = None) -> Sit
     if args.lat is None:
         if default is not None and not any(manual):
             return default
-        raise ValueError("the site is needed: --site FILE, or --lat (and --alt, --azimuth)")
-    if not -90.0 <= args.lat <= 90.0:
-        raise ValueError(f"--lat {args.lat} is outside [-90, 90] degrees")
+        raise ValueError(
+            "the site is needed: --site FILE, or --lat DEG with --alt M (or --gravity M_S2) [--azimuth DEG]"
+        )
+    if args.alt is None and args.gravity is None:
+        raise ValueError(
+            "--lat needs the site's height, --alt M (or its surveyed gravity, --gravity M_S2): a missing height "
+            "is not taken as 0 m (normal gravity changes by 0.31 mg per 1000 m of height)"
+        )
     axis = parse_axis(args.azimuth_axis) if args.azimuth_axis else parse_axis("+X")
     return Site(
         math.radians(args.lat),
-        args.alt or 0.0,
-        None if args.azimuth is None else args.azimuth * DEG,
+        0.0 if args.alt is None else args.alt,
+        None if args.azimuth is None else (args.azimuth % 360.0) * DEG,
         axis,
         args.gravity,
     )
@@ -133,4 +213,7 @@ def open_link(args: argparse.Namespace, profile: DeviceProfile) -> tuple[Any, di
 
 
 def profile_from_args(args: argparse.Namespace) -> DeviceProfile:
-    return load_profile(args.profile)
+    """The profile ``--profile`` names, its EDS read and checked (before any link is opened)."""
+    profile = load_profile(args.profile)
+    profile.od()  # a bad EDS is a ConfigError naming it now, not a driver's failure later
+    return profile

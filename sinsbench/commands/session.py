@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -15,6 +16,7 @@ from rich.console import Console
 
 from ..attitude import axis_name
 from ..console import ConsoleUI, summary_line
+from ..countdown import STAGES_MAX
 from ..device_profile import DeviceProfile
 from ..records import RecordWriter, default_record_dir, jsonable
 from ..scenarios import load_scenario
@@ -26,6 +28,8 @@ from .common import (
     STATUS_EXIT,
     add_link_options,
     add_site_options,
+    integer,
+    number,
     open_link,
     profile_from_args,
     site_from_args,
@@ -36,11 +40,14 @@ _channels = itertools.count()
 
 def _add_session_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("session")
-    g.add_argument("--align-seconds", type=float, default=60.0, help="alignment window, s (default 60)")
-    g.add_argument("--stages", type=int, default=3, help="countdown stages (default 3)")
-    g.add_argument("--stage-seconds", type=float, default=60.0, help="stage length, s (default 60)")
-    g.add_argument("--mark-seconds", type=float, default=6.0, help="mark interval, s (default 6)")
-    g.add_argument("--settle-seconds", type=float, default=5.0, help="still data needed before aligning, s (5)")
+    s = number(-math.inf, math.inf, "seconds")  # finite here; bounds and whole marks: sinsbench.countdown
+    g.add_argument("--align-seconds", type=s, default=60.0, help="alignment window, s (default 60, at most 3600)")
+    g.add_argument("--stages", type=integer(1, STAGES_MAX), default=3, help="countdown stages (default 3, 1..10)")
+    g.add_argument(
+        "--stage-seconds", type=s, default=60.0, help="stage length, s, a whole number of marks (default 60, ≤ 3600)"
+    )
+    g.add_argument("--mark-seconds", type=s, default=6.0, help="mark interval, s (default 6, at least 0.01)")
+    g.add_argument("--settle-seconds", type=s, default=5.0, help="still data needed before aligning, s (5)")
     g.add_argument(
         "--estimator",
         default="batch",
@@ -67,7 +74,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         help="canopen: a python-can virtual bus (default); uart: a pseudo-terminal",
     )
     demo.add_argument("--scenario", default="quiet", help="the block's scenario (default quiet: drifted, still)")
-    demo.add_argument("--seed", type=int, help="override the scenario's seed")
+    demo.add_argument("--seed", type=integer(0, 2**63 - 1), help="override the scenario's seed (0 or more)")
     demo.add_argument("--realtime", action="store_true", help="stream in real time (default: as fast as the link goes)")
     _add_session_options(demo)
     demo.set_defaults(run=run_demo)
@@ -108,8 +115,9 @@ def _run(
     profile: DeviceProfile,
     site: Site,
     extra: dict[str, Any] | None = None,
+    config: SessionConfig | None = None,
 ) -> tuple[dict[str, Any], Session]:
-    config = _config(args)
+    config = config or _config(args)
     serial = "block"
     try:
         serial = str(link.read(0x1018, 4))
@@ -153,9 +161,10 @@ def _finish(args: argparse.Namespace, out: Console, result: dict[str, Any]) -> i
 def run_countdown(args: argparse.Namespace, out: Console) -> int:
     profile = profile_from_args(args)
     site = site_from_args(args)
+    config = _config(args)  # every option and file checked before the link is opened
     link, info = open_link(args, profile)
     try:
-        result, _ = _run(args, out, link, info, profile, site)
+        result, _ = _run(args, out, link, info, profile, site, config=config)
     finally:
         link.close()
     return _finish(args, out, result)
@@ -171,6 +180,7 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
     from ..virtual_block.uart_server import UartBlockServer
 
     sc = load_scenario(args.scenario)
+    config = _config(args)  # checked before the virtual block and its link are started
     seed = sc.seed if args.seed is None else args.seed
     profile = load_profile()
     speed = 1.0 if args.realtime else None
@@ -204,6 +214,7 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
                 profile,
                 sc.spec.site,
                 {"demo_truth": {"f_b_m_s2": truth.f_b, "g_b_rad_s": truth.g_b}},
+                config,
             )
         finally:
             link.close()
