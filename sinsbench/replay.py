@@ -1,12 +1,30 @@
 """Re-running a session's estimate from its record: decode the raw capture exactly as the link
 did, take the same windows, run the same estimator, compare with what the session reported.
 
-A record whose capture is missing, shorter or different from what ``result.json`` says (size and
-SHA-256), or whose windows do not fit the decoded stream, is refused with a clear message.
+The whole record is verified, and a record that fails any check is refused
+(:class:`RecordError`, the CLI's exit 7) with a message naming what differs:
+
+* ``meta.json``, ``result.json`` and ``events.jsonl`` exist and parse; every events line is one
+  JSON object with an ``event`` name, and the file ends with a whole line (not cut in half);
+* the event sequence is that of a finished session: the phases ``identify``, ``stream``,
+  ``align``, ``stage 1`` … ``stage N`` (N from ``meta.json``) and ``review`` in that order, one
+  ``identity``, an ``aligned`` per alignment window, one ``stage`` event per stage in order, one
+  ``review``, the write-back's events (``written``/``write-failed``/``folded``/``fold-failed``)
+  after it, and one ``result`` event last (only ``warning`` lines may follow it); other event
+  kinds are allowed anywhere;
+* ``result.json`` agrees with the events: status and message with the ``result`` event, the
+  block identity with ``identity`` and ``meta.json``, ``review`` with the ``review`` event, what
+  was to be written (``written.corrections`` and each ``to_write``) with the review's items, and
+  ``written`` (verified, what the block holds, which set) with the last write-back event;
+  a ``written`` status needs a GO, a verified write event and ``written.verified``;
+* the capture is the one the session wrote (size and SHA-256), every window is in it, and
+  re-running the estimator on it reproduces the corrections, their σ and observability, and every
+  stage's cumulative corrections, to the last bit.
 """
 
 from __future__ import annotations
 
+import itertools
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,28 +48,177 @@ class RecordError(ValueError):
 
 @dataclass(frozen=True)
 class Replay:
-    """A replayed estimate next to what the session reported."""
+    """A replayed estimate next to what the session reported.
+
+    Attributes:
+        estimate: the replayed estimate.
+        reported_f_b, reported_g_b: the session's corrections, m/s² and rad/s.
+        samples: samples decoded from the capture.
+        differences: what the replay did not reproduce, in words (empty: everything).
+    """
 
     estimate: Estimate
     reported_f_b: np.ndarray
     reported_g_b: np.ndarray
     samples: int
+    differences: tuple[str, ...] = ()
 
     @property
     def identical(self) -> bool:
-        """The same corrections, to the last bit."""
+        """The same corrections, σ, observability and stage results, to the last bit."""
         c = self.estimate.corrections
-        return bool(np.array_equal(c.f_b, self.reported_f_b) and np.array_equal(c.g_b, self.reported_g_b))
+        same = np.array_equal(c.f_b, self.reported_f_b) and np.array_equal(c.g_b, self.reported_g_b)
+        return bool(same and not self.differences)
+
+
+WRITE_EVENTS = ("written", "write-failed", "folded", "fold-failed")
+"""The write-back's events; the last one says what the result's ``written`` block must say."""
+AFTER_RESULT = ("warning",)
+"""Events that may follow the ``result`` event (the read-back of the block for the record)."""
 
 
 def _load(folder: Path, name: str) -> dict[str, Any]:
     p = folder / name
     try:
-        return json.loads(p.read_text(encoding="utf-8"))
+        obj = json.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise RecordError(f"{folder} is not a complete session record: {name} is missing") from None
-    except json.JSONDecodeError as exc:
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise RecordError(f"{p} is damaged (not valid JSON: {exc})") from None
+    if not isinstance(obj, dict):
+        raise RecordError(f"{p} is damaged (not a JSON object)")
+    return obj
+
+
+def read_events(folder: Path) -> list[dict[str, Any]]:
+    """Every line of ``events.jsonl`` as an event; RecordError for a cut, garbled or foreign line."""
+    p = folder / "events.jsonl"
+    try:
+        raw = p.read_bytes()
+    except FileNotFoundError:
+        raise RecordError(f"{folder} is not a complete session record: events.jsonl is missing") from None
+    if not raw:
+        raise RecordError(f"{p} is empty: truncated")
+    if not raw.endswith(b"\n"):
+        raise RecordError(f"{p} ends in the middle of a line (byte {len(raw)}): truncated")
+    events = []
+    for i, line in enumerate(raw[:-1].split(b"\n"), start=1):
+        try:
+            ev = json.loads(line.decode("utf-8"))
+        except (ValueError, UnicodeDecodeError):
+            raise RecordError(
+                f"{p} line {i} is not a JSON event ({bytes(line[:40])!r}): truncated or tampered"
+            ) from None
+        if not isinstance(ev, dict) or not isinstance(ev.get("event"), str):
+            raise RecordError(f"{p} line {i} is not a session event (no 'event' name): tampered")
+        events.append(ev)
+    return events
+
+
+def _same(a: Any, b: Any) -> bool:
+    """JSON values equal, numbers exactly (as they were written)."""
+    return json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
+
+
+def verify_events(folder: Path, events: list[dict[str, Any]], meta: dict[str, Any], result: dict[str, Any]) -> None:
+    """The event sequence is a finished session's, and ``result.json`` agrees with it (module doc)."""
+    ev_path, res_path = folder / "events.jsonl", folder / "result.json"
+    kinds = [e["event"] for e in events]
+
+    def refuse(what: str) -> RecordError:
+        return RecordError(f"{folder}: {what}: the record is truncated or tampered")
+
+    def one(kind: str) -> int:
+        at = [i for i, k in enumerate(kinds) if k == kind]
+        if not at and kind == "result":
+            raise refuse(f"{ev_path.name} ends after '{kinds[-1]}', before the session's 'result' event")
+        if len(at) != 1:
+            raise refuse(f"{ev_path.name} holds {len(at)} '{kind}' events, a finished session has one")
+        return at[0]
+
+    t = [e["t_s"] for e in events if isinstance(e.get("t_s"), (int, float))]
+    if any(b < a for a, b in itertools.pairwise(t)):
+        raise refuse(f"the times of {ev_path.name} go backwards")
+    i_result = one("result")
+    late = [k for k in kinds[i_result + 1 :] if k not in AFTER_RESULT]
+    if late:
+        raise refuse(f"{ev_path.name} has a '{late[0]}' event after the 'result' event")
+    end = events[i_result]
+    for key in ("status", "message"):
+        if not _same(end.get(key), result.get(key)):
+            raise refuse(f"{res_path.name} {key} {result.get(key)!r} is not the 'result' event's {end.get(key)!r}")
+    i_ident = one("identity")
+    ident = {k: v for k, v in events[i_ident].items() if k not in ("event", "t_s")}
+    if not _same(ident, meta.get("identity")) or not _same(ident, result.get("block")):
+        raise refuse(f"the block identity differs between {ev_path.name}, meta.json and {res_path.name}")
+    if "corrections" not in result:
+        return  # a session that ended before its estimate: replay() refuses it with its reason
+    stages = int(meta["config"]["stages"])
+    phases = [(i, e.get("phase")) for i, e in enumerate(events) if e["event"] == "phase"]
+    want = ["identify", "stream", "align", *(f"stage {k}" for k in range(1, stages + 1)), "review"]
+    pos, seen_at = 0, []
+    for i, name in phases:
+        if pos < len(want) and name == want[pos]:
+            seen_at.append(i)
+            pos += 1
+    if pos < len(want):
+        raise refuse(f"{ev_path.name} lacks the phase '{want[pos]}' a finished session has")
+    stage_ev = [e for e in events if e["event"] == "stage"]
+    if [e.get("index") for e in stage_ev] != list(range(1, stages + 1)):
+        got = [e.get("index") for e in stage_ev]
+        raise refuse(f"{ev_path.name} has stage events {got}, a finished {stages}-stage session has 1..{stages}")
+    win = result.get("windows") or {}
+    if kinds.count("aligned") != len(win.get("align", [])) or len(win.get("stages", [])) != stages:
+        raise refuse(f"the alignments and stages of {ev_path.name} are not the windows in {res_path.name}")
+    rstages = result.get("stages") or []
+    if len(rstages) != stages:
+        raise refuse(f"{res_path.name} lists {len(rstages)} stages, the session ran {stages}")
+    for e, r in zip(stage_ev, rstages, strict=True):
+        cum = r.get("cumulative", {})
+        if not (_same(e.get("f_b_m_s2"), cum.get("f_b_m_s2")) and _same(e.get("g_b_rad_s"), cum.get("g_b_rad_s"))):
+            raise refuse(f"stage {e['index']} of {res_path.name} is not its stage event")
+    i_review = one("review")
+    if i_review < seen_at[-1] or kinds.index("stage") > i_review or i_review > i_result:
+        raise refuse(f"the 'review' event of {ev_path.name} is out of order")
+    rev_ev, rev = events[i_review], result.get("review") or {}
+    if not (_same(rev_ev.get("go"), rev.get("go")) and _same(rev_ev.get("reasons"), rev.get("reasons"))):
+        raise refuse(f"{res_path.name} review {rev} is not the 'review' event's")
+    items = rev_ev.get("items") or []
+    to_write = [it.get("written") for it in items]
+    c = result["corrections"]
+    planned = [*c["f_b"].get("to_write_m_s2", []), *c["g_b"].get("to_write_rad_s", [])]
+    if len(items) != 6 or not _same(to_write, planned):
+        raise refuse(f"{res_path.name} corrections to_write are not what the review planned to write")
+    writes = [i for i, k in enumerate(kinds) if k in WRITE_EVENTS]
+    written = result.get("written")
+    if any(not i_review < i < i_result for i in writes):
+        raise refuse(f"a write-back event of {ev_path.name} is outside the review … result span")
+    if not rev_ev.get("go") and (writes or written is not None):
+        raise refuse(f"{res_path.name} reports a write-back after a NO-GO")
+    if written is not None:
+        w_corr = written.get("corrections") or {}
+        if not _same([*w_corr.get("f_b_m_s2", []), *w_corr.get("g_b_rad_s", [])], to_write):
+            raise refuse(f"{res_path.name} written.corrections are not what the review planned to write")
+    if writes:
+        last = events[writes[-1]]
+        if written is None:
+            raise refuse(f"{res_path.name} has no 'written' block although the session wrote ('{last['event']}')")
+        checks = (
+            ("verified", written.get("verified"), last["event"] in ("written", "folded")),
+            ("block_holds", written.get("block_holds"), last.get("holds")),
+            ("block_holds_set", written.get("block_holds_set"), last.get("holds_set")),
+        )
+        for key, got, expect in checks:
+            if not _same(got, expect):
+                raise refuse(f"{res_path.name} written.{key} {got!r} is not the '{last['event']}' event's {expect!r}")
+        holds = written.get("block_holds")
+        if last["event"] == "written" and written.get("block_holds_set") == "new" and isinstance(holds, dict):
+            f32 = [float(np.float32(x)) for x in to_write]
+            if not _same([*holds.get("f_b_m_s2", []), *holds.get("g_b_rad_s", [])], f32):
+                raise refuse(f"{res_path.name} says the block holds the new set, but not the values to write")
+    if result.get("status") == "written":
+        if not rev_ev.get("go") or not writes or written is None or not written.get("verified"):
+            raise refuse(f"{res_path.name} says 'written' without a GO and a verified write-back")
 
 
 def decode_capture(path: Path, layout: list[dict[str, Any]] | None) -> SampleBatch:
@@ -73,13 +240,31 @@ def decode_capture(path: Path, layout: list[dict[str, Any]] | None) -> SampleBat
     return rows_to_batch(rows)
 
 
+class RecordMissingError(RecordError):
+    """There is no record folder at all (the CLI's exit 3, a missing file)."""
+
+
 def replay(folder: str | Path) -> Replay:
-    """Replay the record in ``folder``; raises RecordError for a record that cannot be trusted."""
+    """Replay the record in ``folder``; raises RecordError for a record that cannot be trusted
+    (RecordMissingError when there is no such folder)."""
     folder = Path(folder)
     if not folder.is_dir():
-        raise RecordError(f"no record folder {folder}")
+        raise RecordMissingError(f"no record folder {folder}")
+    try:
+        return _replay(folder)
+    except RecordError:
+        raise
+    except (KeyError, IndexError, TypeError, ValueError, AttributeError) as exc:
+        raise RecordError(
+            f"{folder}: the record is malformed ({type(exc).__name__}: {exc}): truncated or tampered"
+        ) from None
+
+
+def _replay(folder: Path) -> Replay:
     meta = _load(folder, "meta.json")
     result = _load(folder, "result.json")
+    events = read_events(folder)
+    verify_events(folder, events, meta, result)
     cap = result.get("capture")
     if not cap:
         raise RecordError(f"{folder}/result.json names no capture: the session did not record its stream")
@@ -135,12 +320,36 @@ def replay(folder: str | Path) -> Replay:
         PaperConfig(cfg["stages"], cfg["stage_seconds"], cfg["mark_seconds"]),
     )
     aligned = None
+    stage_results = []
     for w in win["stages"]:
         if w["align"] != aligned:  # the stage was run on this alignment (a bump makes the session align again)
             s_al = locate(win["align"][w["align"]])
             est.align(dv[s_al], dth[s_al])
             aligned = w["align"]
         s_st = locate(w)
-        est.run_stage(dv[s_st], dth[s_st])
+        stage_results.append(est.run_stage(dv[s_st], dth[s_st]))
+    out = est.result()
     c = result["corrections"]
-    return Replay(est.result(), np.asarray(c["f_b"]["value_m_s2"]), np.asarray(c["g_b"]["value_rad_s"]), len(stream))
+    differences = []
+    for label, replayed, reported in (
+        ("f_b σ", out.f_sigma_b, c["f_b"]["sigma_m_s2"]),
+        ("g_b σ", out.g_sigma_b, c["g_b"]["sigma_rad_s"]),
+        ("f_b observability", out.f_observable_b, c["f_b"]["observable"]),
+        ("g_b observability", out.g_observable_b, c["g_b"]["observable"]),
+    ):
+        if not np.array_equal(np.asarray(replayed), np.asarray(reported)):
+            differences.append(f"{label}: replayed {np.asarray(replayed).tolist()}, reported {reported}")
+    for k, (st, rep) in enumerate(zip(stage_results, result["stages"], strict=True), start=1):
+        cum = rep["cumulative"]
+        if not (
+            np.array_equal(st.cumulative.f_b, np.asarray(cum["f_b_m_s2"]))
+            and np.array_equal(st.cumulative.g_b, np.asarray(cum["g_b_rad_s"]))
+        ):
+            differences.append(f"stage {k}'s cumulative corrections")
+    return Replay(
+        out,
+        np.asarray(c["f_b"]["value_m_s2"], dtype=float),
+        np.asarray(c["g_b"]["value_rad_s"], dtype=float),
+        len(stream),
+        tuple(differences),
+    )

@@ -9,9 +9,9 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from ..replay import RecordError, replay
+from ..replay import RecordError, RecordMissingError, replay
 from ..units import DEG_PER_H, MG
-from .common import EXIT_OK, EXIT_REPLAY
+from .common import EXIT_CONFIG, EXIT_OK, EXIT_REPLAY
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -25,11 +25,12 @@ def run(args: argparse.Namespace, out: Console) -> int:
     try:
         r = replay(args.record)
     except RecordError as exc:
+        missing = isinstance(exc, RecordMissingError)
         if args.json:
             print(json.dumps({"identical": False, "error": str(exc)}))
         else:
-            out.print(f"[red]refused:[/] {exc}")
-        return EXIT_REPLAY
+            out.print(f"[red]{'error' if missing else 'refused'}:[/] {exc}", soft_wrap=True)
+        return EXIT_CONFIG if missing else EXIT_REPLAY
     c = r.estimate.corrections
     if args.json:
         print(
@@ -41,6 +42,7 @@ def run(args: argparse.Namespace, out: Console) -> int:
                     "g_b_rad_s": c.g_b.tolist(),
                     "reported_f_b_m_s2": r.reported_f_b.tolist(),
                     "reported_g_b_rad_s": r.reported_g_b.tolist(),
+                    "differences": list(r.differences),
                 }
             )
         )
@@ -61,8 +63,10 @@ def run(args: argparse.Namespace, out: Console) -> int:
                 )
         out.print(t)
         out.print(
-            "[green]identical to the session's corrections[/]"
+            "[green]identical to the session's corrections, σ and stages[/]"
             if r.identical
             else f"[red]differs from the session's corrections (max {np.abs(c.g_b - r.reported_g_b).max():.3e})[/]"
         )
+        for d in r.differences:
+            out.print(f"[red]differs:[/] {d}", soft_wrap=True)
     return EXIT_OK if r.identical else EXIT_REPLAY
