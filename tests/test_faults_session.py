@@ -332,9 +332,10 @@ def test_unknown_interfaces_ports_and_not_a_block(tmp_path: Path, capsys) -> Non
     import socket
     import threading
 
-    assert main(["countdown", "--link", "canopen", "--interface", "nosuchbus", "--channel", "x", "--lat", "10"]) == 4
+    site = ["--lat", "10", "--alt", "0"]
+    assert main(["countdown", "--link", "canopen", "--interface", "nosuchbus", "--channel", "x", *site]) == 4
     assert "cannot open CAN interface 'nosuchbus'" in capsys.readouterr().err
-    assert main(["countdown", "--link", "uart", "--port", "/dev/does-not-exist", "--lat", "10"]) == 4
+    assert main(["countdown", "--link", "uart", "--port", "/dev/does-not-exist", *site]) == 4
     assert "cannot open UART '/dev/does-not-exist'" in capsys.readouterr().err
     # a port that is not a block: something on loopback that answers with noise
     srv = socket.socket()

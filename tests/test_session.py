@@ -344,8 +344,9 @@ def test_countdown_and_coeffs_commands_against_a_block_on_tcp(tmp_path: Path, ca
         assert block.read(0x2400, 2) == 2 and block.stored_coefficients().accel.bias[0] == pytest.approx(0.0013)
         # conflicting and missing options: a clear message and a distinct exit code
         assert main(["countdown", *link, "--site", "example-range", "--lat", "10"]) == 2
-        assert main(["countdown", "--link", "uart", "--lat", "10"]) == 2
-        assert main(["countdown", "--link", "uart", "--port", "socket://127.0.0.1:1", "--lat", "10"]) == 4
+        assert main(["countdown", "--link", "uart", "--lat", "10", "--alt", "0"]) == 2
+        site = ["--lat", "10", "--alt", "0"]
+        assert main(["countdown", "--link", "uart", "--port", "socket://127.0.0.1:1", *site]) == 4
     err = capsys.readouterr().err
     assert "not both" in err and "needs --port" in err and "cannot open UART" in err
 
