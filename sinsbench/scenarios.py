@@ -62,6 +62,8 @@ def load_site(path: str | Path) -> Site:
     t.string("description", "")
     site = read_site(t)
     t.finish()
+    if not t.has("height_m") and not t.has("gravity_m_s2"):
+        raise ConfigError(f"{p}: key 'height_m' is missing (or give gravity_m_s2): a site's height is not assumed 0 m")
     return site
 
 

@@ -328,3 +328,19 @@ def test_an_eds_that_is_not_an_eds_is_refused_naming_it(
         assert expect in err and "Cannot import from" not in err and "Traceback" not in err, err
         shown = "/etc/passwd" if eds.startswith("/") else str(tmp_path / eds) if eds != "." else str(tmp_path)
         assert shown in err, err
+
+
+def test_a_site_file_without_height_or_gravity_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    p = tmp_path / "site.toml"
+    p.write_text("latitude_deg = 35.69\nazimuth_deg = 47.0\n", encoding="utf-8")
+    assert main(["countdown", *NOBODY, "--site", str(p)]) == EXIT_CONFIG
+    err = capsys.readouterr().err
+    assert str(p) in err and "'height_m' is missing" in err and "cannot open" not in err
+    p.write_text("latitude_deg = 35.69\ngravity_m_s2 = 9.7963\n", encoding="utf-8")
+    assert main(["countdown", *NOBODY, "--site", str(p)]) == EXIT_LINK  # a surveyed gravity is enough
+
+
+def test_offline_checks_the_countdown_shape_too(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["offline", "quiet", "--stage-seconds", "20"]) == EXIT_USAGE
+    assert main(["offline", "quiet", "--stages", "100000"]) == EXIT_USAGE
+    assert "18 or 24" in capsys.readouterr().err

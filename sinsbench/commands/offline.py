@@ -10,6 +10,7 @@ from rich.console import Console
 from rich.table import Table
 
 from ..batch_estimator import BatchConfig, estimate_batch
+from ..countdown import check_countdown
 from ..evaluation import stationary_navigation
 from ..paper_estimator import PaperConfig, estimate_paper
 from ..scenarios import load_scenario
@@ -32,6 +33,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace, out: Console) -> int:
     sc = load_scenario(args.scenario)
+    check_countdown(sc.align_seconds, args.stages, args.stage_seconds, args.mark_seconds)  # bounded, whole marks
     config = PaperConfig(stages=args.stages, stage_seconds=args.stage_seconds, mark_seconds=args.mark_seconds)
     seed = sc.seed if args.seed is None else args.seed
     rec = simulate(sc.spec, sc.duration_s, seed)
