@@ -147,12 +147,12 @@ def verify_events(folder: Path, events: list[dict[str, Any]], meta: dict[str, An
     for key in ("status", "message"):
         if not _same(end.get(key), result.get(key)):
             raise refuse(f"{res_path.name} {key} {result.get(key)!r} is not the 'result' event's {end.get(key)!r}")
+    if "corrections" not in result:
+        return  # a session that ended before its estimate: replay() refuses it with its reason
     i_ident = one("identity")
     ident = {k: v for k, v in events[i_ident].items() if k not in ("event", "t_s")}
     if not _same(ident, meta.get("identity")) or not _same(ident, result.get("block")):
         raise refuse(f"the block identity differs between {ev_path.name}, meta.json and {res_path.name}")
-    if "corrections" not in result:
-        return  # a session that ended before its estimate: replay() refuses it with its reason
     stages = int(meta["config"]["stages"])
     phases = [(i, e.get("phase")) for i, e in enumerate(events) if e["event"] == "phase"]
     want = ["identify", "stream", "align", *(f"stage {k}" for k in range(1, stages + 1)), "review"]
@@ -337,7 +337,7 @@ def _replay(folder: Path) -> Replay:
         ("f_b observability", out.f_observable_b, c["f_b"]["observable"]),
         ("g_b observability", out.g_observable_b, c["g_b"]["observable"]),
     ):
-        if not np.array_equal(np.asarray(replayed), np.asarray(reported)):
+        if not np.array_equal(np.asarray(replayed, dtype=float), np.asarray(reported, dtype=float), equal_nan=True):
             differences.append(f"{label}: replayed {np.asarray(replayed).tolist()}, reported {reported}")
     for k, (st, rep) in enumerate(zip(stage_results, result["stages"], strict=True), start=1):
         cum = rep["cumulative"]

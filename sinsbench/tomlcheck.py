@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import difflib
 import math
+import re
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -24,6 +25,23 @@ class ConfigError(ValueError):
 
 MAX_TOML_BYTES = 4 << 20
 """The largest TOML file read (4 MiB): profiles, sites and scenarios are a few KiB."""
+MAX_KEY_PARTS = 64
+"""Most dotted parts in one line's keys (tomllib takes time quadratic in them: 100 000 take hours)."""
+_TOKENS = re.compile(r"[^\w.+\-]+")
+_FLOAT = re.compile(r"[+-]?\d[\d_]*(?:\.\d[\d_]*)?(?:[eE][+-]?\d[\d_]*)?")
+
+
+def _check_key_depth(p: Path, text: str) -> None:
+    """Refuse a line whose keys have more than MAX_KEY_PARTS dotted parts (linear time)."""
+    for n, line in enumerate(text.splitlines(), start=1):
+        if line.count(".") <= MAX_KEY_PARTS:
+            continue
+        dots = sum(t.count(".") for t in _TOKENS.split(line) if "." in t and not _FLOAT.fullmatch(t))
+        if dots > MAX_KEY_PARTS:
+            raise ConfigError(
+                f"{p}: line {n}: a key of more than {MAX_KEY_PARTS} dotted parts: not valid TOML here "
+                "(nested too deeply)"
+            )
 
 
 def load_toml(path: str | Path) -> dict[str, Any]:
@@ -49,6 +67,7 @@ def load_toml(path: str | Path) -> dict[str, Any]:
         ) from None
     if "\0" in text:
         raise ConfigError(f"{p}: not a TOML file (expected text; it holds NUL bytes)")
+    _check_key_depth(p, text)
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

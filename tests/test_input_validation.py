@@ -276,6 +276,20 @@ def test_a_deeply_nested_toml_is_refused_naming_the_file(
     assert str(p) in err and "nested too deeply" in err and "Traceback" not in err
 
 
+@pytest.mark.parametrize("sep", [".", " . "])
+def test_a_key_of_thousands_of_dotted_parts_is_refused_naming_the_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], sep: str
+) -> None:
+    """tomllib's time grows with the square of a key's parts (100 000 take hours): refused first."""
+    p = _profile(tmp_path, SHIPPED.replace('name = "SINS-R1"', "name" + f"{sep}a" * 3000 + " = 1"))
+    assert main(["countdown", *NOBODY, *SITE, "--profile", str(p)]) == EXIT_CONFIG
+    err = capsys.readouterr().err
+    assert str(p) in err and "dotted parts" in err and "line 4" in err
+    ok = SHIPPED.replace("rates_hz = [100, 200, 400, 1000]", "rates_hz = [" + "1.5, " * 200 + "100, 200]")
+    with pytest.raises(ConfigError, match="positive integers"):  # many floats on a line are not a deep key
+        load_profile(_profile(tmp_path, ok, "floats.toml"))
+
+
 def test_a_deeply_nested_scenario_is_refused_naming_the_file(tmp_path: Path, capsys) -> None:
     p = _nested(tmp_path)
     assert main(["demo", "--yes", "--scenario", str(p)]) == EXIT_CONFIG
