@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import shutil
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +20,7 @@ import pytest
 from sinsbench.cli import main
 from sinsbench.commands.common import EXIT_CONFIG, EXIT_OK, EXIT_REPLAY
 from sinsbench.device_profile import load_profile
+from sinsbench.protocol.samples import STATUS_GYRO_FAULT
 from sinsbench.records import RecordWriter, write_json_atomic
 from sinsbench.replay import RecordError, replay
 from sinsbench.scenarios import load_scenario
@@ -29,14 +31,17 @@ from .conftest import open_link
 SHORT = SessionConfig(align_seconds=12, stages=3, stage_seconds=12, mark_seconds=1.2, settle_seconds=2, yes=True)
 
 
-def _session(kind: str, folder: Path) -> dict[str, Any]:
-    with open_link(kind, start=False) as (_block, _server, link):
+def _session(kind: str, folder: Path, config: SessionConfig = SHORT, prepare=None, confirm=None) -> dict[str, Any]:
+    with open_link(kind, start=False) as (block, _server, link):
+        if prepare is not None:
+            prepare(block)
         record = RecordWriter(folder)
         if kind.startswith("uart"):
             link.start_capture(record.open_uart_capture())
         else:
             link.start_capture(record.open_can_capture())
-        s = Session(link, load_profile(), load_scenario("quiet").spec.site, SHORT, record, link_info={"kind": kind})
+        site = load_scenario("quiet").spec.site
+        s = Session(link, load_profile(), site, config, record, confirm=confirm, link_info={"kind": kind})
         result = s.run()
         record.close()
     return result
@@ -96,6 +101,22 @@ def test_a_can_record_replays_and_is_verified_the_same(tmp_path: Path, capsys: p
     lines = _lines(folder)
     (folder / "events.jsonl").write_text("".join(lines[: len(lines) - 3]))
     _refused(folder, capsys, "before the session's 'result' event")
+
+
+def test_a_no_go_and_a_declined_record_replay(tmp_path: Path) -> None:
+    """The verification knows the sessions that write nothing: no write-back events, no ``written``."""
+    folder = tmp_path / "nogo"
+    r = _session("uart-pty", folder, prepare=lambda b: setattr(b.faults, "status_bits", STATUS_GYRO_FAULT))
+    assert r["status"] == "no-go" and r["written"] is None
+    assert replay(folder).identical
+    folder = tmp_path / "declined"
+    r = _session("uart-pty", folder, replace(SHORT, yes=False), confirm=lambda review: False)
+    assert r["status"] == "aborted" and r["review"]["go"]
+    assert replay(folder).identical
+    # a NO-GO record edited to say it wrote is refused
+    _edit_result(folder, lambda res: res.update(status="written"))
+    with pytest.raises(RecordError, match="status"):
+        replay(folder)
 
 
 def test_events_cut_in_half_are_refused(copy: Path, capsys: pytest.CaptureFixture[str]) -> None:
