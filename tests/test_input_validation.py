@@ -358,3 +358,30 @@ def test_offline_checks_the_countdown_shape_too(capsys: pytest.CaptureFixture[st
     assert main(["offline", "quiet", "--stage-seconds", "20"]) == EXIT_USAGE
     assert main(["offline", "quiet", "--stages", "100000"]) == EXIT_USAGE
     assert "18 or 24" in capsys.readouterr().err
+
+
+def test_a_record_folder_that_holds_a_session_is_refused_before_the_link(tmp_path: Path, capsys) -> None:
+    (tmp_path / "result.json").write_text("{}")
+    assert main(["countdown", *NOBODY, *SITE, "--record", str(tmp_path)]) == EXIT_CONFIG
+    assert "already holds a session record" in capsys.readouterr().err
+    assert main(["countdown", *NOBODY, *SITE, "--record", str(tmp_path / "result.json")]) == EXIT_CONFIG
+    assert "is a file" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("args", "option"),
+    [
+        (["--speed", "nan"], "--speed"),
+        (["--speed", "inf"], "--speed"),
+        (["--speed", "-1"], "--speed"),
+        (["--node-id", "0"], "--node-id"),
+        (["--node-id", "200"], "--node-id"),
+        (["--tcp", "70000"], "--tcp"),
+        (["--seconds", "nan"], "--seconds"),
+    ],
+)
+def test_sim_checks_its_options_before_serving(capsys: pytest.CaptureFixture[str], args: list, option: str) -> None:
+    """``--seconds 0``: a value that got through would serve for no time and exit 0."""
+    argv = ["sim", *args] if option == "--seconds" else ["sim", *args, "--seconds", "0"]
+    assert main(argv) == EXIT_USAGE
+    assert option in capsys.readouterr().err

@@ -99,6 +99,16 @@ def _config(args: argparse.Namespace) -> SessionConfig:
     )
 
 
+def _check_record(args: argparse.Namespace) -> None:
+    """A ``--record`` that is a file or already holds a session is refused before a link opens."""
+    if args.record:
+        p = Path(args.record)
+        if p.exists() and not p.is_dir():
+            raise FileExistsError(f"--record {p} is a file, not a folder")
+        if (p / "result.json").exists():
+            raise FileExistsError(f"{p} already holds a session record: choose another --record folder")
+
+
 def _site_text(site: Site) -> str:
     az = "gyrocompass" if site.azimuth_rad is None else f"azimuth {site.azimuth_rad / DEG:.3f}°"
     return (
@@ -162,6 +172,7 @@ def run_countdown(args: argparse.Namespace, out: Console) -> int:
     profile = profile_from_args(args)
     site = site_from_args(args)
     config = _config(args)  # every option and file checked before the link is opened
+    _check_record(args)
     link, info = open_link(args, profile)
     try:
         result, _ = _run(args, out, link, info, profile, site, config=config)
@@ -181,6 +192,7 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
 
     sc = load_scenario(args.scenario)
     config = _config(args)  # checked before the virtual block and its link are started
+    _check_record(args)
     seed = sc.seed if args.seed is None else args.seed
     profile = load_profile()
     speed = 1.0 if args.realtime else None

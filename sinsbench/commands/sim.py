@@ -3,26 +3,31 @@
 from __future__ import annotations
 
 import argparse
+import math
 
 from rich.console import Console
 
 from ..scenarios import load_scenario
-from .common import EXIT_OK, LinkUnavailableError
+from .common import EXIT_OK, NODE_IDS, LinkUnavailableError, integer, number
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     sim = sub.add_parser("sim", help="run the virtual SINS-R1 block on a UART (pty or loopback TCP) or a CAN bus")
     sim.add_argument("--scenario", default="quiet", help="scenario the block's physics follows (default quiet)")
-    sim.add_argument("--seed", type=int, help="override the scenario's seed")
+    sim.add_argument("--seed", type=integer(0, 2**63 - 1), help="override the scenario's seed (0 or more)")
     sim.add_argument("--link", choices=("uart", "canopen"), default="uart", help="link to serve (default uart)")
     where = sim.add_mutually_exclusive_group()
     where.add_argument("--pty", action="store_true", help="UART on a new pseudo-terminal (the default)")
-    where.add_argument("--tcp", type=int, metavar="PORT", help="UART on 127.0.0.1:PORT (0 picks a free port)")
+    where.add_argument(
+        "--tcp", type=integer(0, 65535), metavar="PORT", help="UART on 127.0.0.1:PORT (0 picks a free port)"
+    )
     sim.add_argument("--interface", default="socketcan", help="python-can interface for --link canopen (socketcan)")
     sim.add_argument("--channel", default="vcan0", help="python-can channel for --link canopen (vcan0)")
-    sim.add_argument("--node-id", type=lambda x: int(x, 0), default=0x20, help="CANopen node-ID (0x20)")
+    sim.add_argument("--node-id", type=integer(*NODE_IDS), default=0x20, help="CANopen node-ID, 1–127 (0x20)")
     sim.add_argument("--speed", default="1", help="device time per wall time: 1 = real time, 10, or 'max'")
-    sim.add_argument("--seconds", type=float, help="stop after this many seconds (default: until Ctrl-C)")
+    sim.add_argument(
+        "--seconds", type=number(0.0, 1e7, "s"), help="stop after this many seconds (default: until Ctrl-C)"
+    )
     sim.set_defaults(run=run)
 
 
@@ -34,8 +39,8 @@ def parse_speed(text: str) -> float | None:
         speed = float(text)
     except ValueError:
         raise ValueError(f"--speed must be a number or 'max', got {text!r}") from None
-    if speed <= 0:
-        raise ValueError(f"--speed must be positive, got {speed}")
+    if not math.isfinite(speed) or speed <= 0:
+        raise ValueError(f"--speed must be a positive finite number or 'max', got {text!r}")
     return speed
 
 
