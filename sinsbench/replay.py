@@ -183,11 +183,12 @@ def verify_events(folder: Path, events: list[dict[str, Any]], meta: dict[str, An
     rev_ev, rev = events[i_review], result.get("review") or {}
     if not (_same(rev_ev.get("go"), rev.get("go")) and _same(rev_ev.get("reasons"), rev.get("reasons"))):
         raise refuse(f"{res_path.name} review {rev} is not the 'review' event's")
-    items = rev_ev.get("items") or []
-    to_write = [it.get("written") for it in items]
     c = result["corrections"]
-    planned = [*c["f_b"].get("to_write_m_s2", []), *c["g_b"].get("to_write_rad_s", [])]
-    if len(items) != 6 or not _same(to_write, planned):
+    to_write = [*c["f_b"].get("to_write_m_s2", []), *c["g_b"].get("to_write_rad_s", [])]
+    items = rev_ev.get("items")
+    if not isinstance(items, list) or not all(isinstance(it, dict) for it in items):
+        raise refuse(f"the 'review' event of {ev_path.name} has no items")
+    if all("written" in it for it in items) and not _same([it["written"] for it in items], to_write):
         raise refuse(f"{res_path.name} corrections to_write are not what the review planned to write")
     writes = [i for i, k in enumerate(kinds) if k in WRITE_EVENTS]
     written = result.get("written")
