@@ -8,6 +8,7 @@ silently run 18 s). Messages name the command-line option, since that is where p
 from __future__ import annotations
 
 import math
+import numbers
 
 ALIGN_MAX_S = 3600.0
 """Longest alignment window, s (the paper's is 60 s)."""
@@ -28,7 +29,7 @@ STAMP_MAX = 2**32 - 1
 
 
 def _finite(option: str, value: float, unit: str = "seconds") -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
         raise ValueError(f"{option} {value!r} is not a finite number of {unit}")
     return float(value)
 
@@ -66,7 +67,7 @@ def check_countdown(
     """Raise ValueError, naming the option, for a countdown shape out of bounds (module doc)."""
     align = _finite("--align-seconds", align_seconds)
     _within("--align-seconds", align, 0.0, ALIGN_MAX_S)
-    if isinstance(stages, bool) or not isinstance(stages, int):
+    if isinstance(stages, bool) or not isinstance(stages, numbers.Integral):
         raise ValueError(f"--stages {stages!r} is not a whole number")
     if not 1 <= stages <= STAGES_MAX:
         raise ValueError(f"--stages {stages} is outside [1, {STAGES_MAX}]")
@@ -89,5 +90,7 @@ def check_countdown(
     _within("settle_timeout_s", timeout, 0.0, SETTLE_TIMEOUT_MAX_S)
     settle = _finite("--settle-seconds", settle_seconds)
     _within("--settle-seconds", settle, 0.0, min(SETTLE_MAX_S, timeout), lo_open=False)
-    if stamp is not None and (isinstance(stamp, bool) or not isinstance(stamp, int) or not 0 <= stamp <= STAMP_MAX):
+    if stamp is not None and (
+        isinstance(stamp, bool) or not isinstance(stamp, numbers.Integral) or not 0 <= stamp <= STAMP_MAX
+    ):
         raise ValueError(f"session stamp {stamp!r} is not a UNIX time in [0, {STAMP_MAX}] (0x2300 sub 7)")
