@@ -34,11 +34,11 @@ def _profile(tmp_path: Path, text: str, name: str = "p.toml") -> Path:
     return p
 
 
-def _with_review(key: str, value: str) -> str:
-    """The shipped profile with one ``[review]`` key set to ``value``."""
-    text, n = re.subn(rf"(?m)^{key} = [^#\n]*", f"{key} = {value} ", SHIPPED)
+def _with_review(key: str, value: str, text: str = SHIPPED) -> str:
+    """``text`` (the shipped profile) with one ``[review]`` key set to ``value``."""
+    out, n = re.subn(rf"(?m)^{key} = [^#\n]*", f"{key} = {value} ", text)
     assert n == 1, key
-    return text
+    return out
 
 
 # --- finding 5: the review has floors no profile can loosen ------------------------------------
@@ -88,17 +88,10 @@ def test_a_looser_review_limit_is_refused_naming_file_key_and_floor(
 def test_the_sigma_floor_follows_the_profiles_own_limit(tmp_path: Path) -> None:
     """A tighter f_limit tightens the σ floor with it: 0.3 mg / 3 = 100 µg."""
     text = _with_review("f_limit_mg", "0.3")
-    assert load_profile(_profile(tmp_path, _with_review_text(text, "f_sigma_max_ug", "100"))).review.f_sigma_max == (
-        pytest.approx(100 * UG)
-    )
+    review = load_profile(_profile(tmp_path, _with_review("f_sigma_max_ug", "100", text))).review
+    assert review.f_sigma_max == pytest.approx(100 * UG)
     with pytest.raises(ConfigError, match=r"floor of 100 µg"):
-        load_profile(_profile(tmp_path, _with_review_text(text, "f_sigma_max_ug", "101"), "q.toml"))
-
-
-def _with_review_text(text: str, key: str, value: str) -> str:
-    out, n = re.subn(rf"(?m)^{key} = [^#\n]*", f"{key} = {value} ", text)
-    assert n == 1
-    return out
+        load_profile(_profile(tmp_path, _with_review("f_sigma_max_ug", "101", text), "q.toml"))
 
 
 def test_tighter_limits_and_limits_at_their_floor_are_accepted(tmp_path: Path) -> None:
@@ -110,7 +103,7 @@ def test_tighter_limits_and_limits_at_their_floor_are_accepted(tmp_path: Path) -
         ("motion_accel_mg", "1.0"),
         ("motion_rate_deg_s", repr(REVIEW_FLOORS["motion_rate"][0] / DEG)),
     ):
-        text = _with_review_text(text, key, value)
+        text = _with_review(key, value, text)
     r = load_profile(_profile(tmp_path, text)).review
     assert r.f_limit == pytest.approx(0.05) and r.g_limit == pytest.approx(5 * DEG_PER_H)
     assert r.f_sigma_max == pytest.approx(10 * UG) and r.motion_rate == pytest.approx(1e-4)
