@@ -85,9 +85,11 @@ def test_a_drifted_block_is_corrected_end_to_end(kind: str, tmp_path: Path) -> N
     assert list(observable) == [True, False, False, True, True, True]  # X up, azimuth surveyed
     z = (value - np.r_[truth.f_b, truth.g_b]) / sigma
     assert np.all(np.abs(z[observable]) < 4), z
-    # what the block holds is what was written: observable values, 0 for the horizontal accelerometers
+    # what the block holds is what was written: observable values, the accelerometers' along the
+    # measured up only (X to within the levelling tilt), 0 along the horizontal plane
     written = np.r_[c["f_b"]["to_write_m_s2"], c["g_b"]["to_write_rad_s"]]
-    assert written[1] == 0.0 and written[2] == 0.0
+    assert np.all(np.abs(written[1:3]) < 1e-3 * abs(written[0]))
+    assert np.all(np.abs(np.asarray(c["f_b"]["to_write_t_m_s2"])[:2]) < 1e-9 * abs(written[0]))
     assert held == pytest.approx(list(np.float32(written).astype(float)), abs=0, rel=1e-7) and apply == 1
     assert result["written"]["verified"] and not result["written"]["rolled_back"]
     # the block, applying them, navigates better than before (60 s, the same samples for both)
@@ -340,7 +342,7 @@ def test_countdown_and_coeffs_commands_against_a_block_on_tcp(tmp_path: Path, ca
         old = CoefficientSet.from_toml(backup.read_text())
         new = old.with_bias(accel_bias=[0.0013, *old.accel.bias[1:]])
         (tmp_path / "new.toml").write_text(new.to_toml())
-        assert main(["coeffs", "restore", str(tmp_path / "new.toml"), *link]) == 0
+        assert main(["coeffs", "restore", str(tmp_path / "new.toml"), "--yes", "--force", *link]) == 0  # no [backup]
         assert block.read(0x2400, 2) == 2 and block.stored_coefficients().accel.bias[0] == pytest.approx(0.0013)
         # conflicting and missing options: a clear message and a distinct exit code
         assert main(["countdown", *link, "--site", "example-range", "--lat", "10"]) == 2
