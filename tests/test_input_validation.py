@@ -194,7 +194,7 @@ def test_lat_without_height_or_gravity_is_refused(capsys: pytest.CaptureFixture[
 
 
 def test_the_site_options_make_the_site_they_say() -> None:
-    p = _parser()
+    p = _parser("countdown")
     args = p.parse_args(["countdown", *NOBODY, "--lat", "35.69", "--alt", "1190", "--azimuth", "-90"])
     site = site_from_args(args)
     assert site.height_m == 1190.0 and site.azimuth_rad == pytest.approx(270 * DEG)  # wrapped to [0, 360)

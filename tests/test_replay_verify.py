@@ -32,7 +32,9 @@ SHORT = SessionConfig(align_seconds=12, stages=3, stage_seconds=12, mark_seconds
 
 
 def _session(kind: str, folder: Path, config: SessionConfig = SHORT, prepare=None, confirm=None) -> dict[str, Any]:
-    with open_link(kind, start=False) as (block, _server, link):
+    # generous reply windows: the record, not the link's timing, is what these tests are about
+    patience = {"reply_timeout": 1.0} if kind.startswith("uart") else {"sdo_timeout": 2.0, "heartbeat_factor": 50.0}
+    with open_link(kind, start=False, **patience) as (block, _server, link):
         if prepare is not None:
             prepare(block)
         record = RecordWriter(folder)
