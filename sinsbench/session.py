@@ -79,6 +79,8 @@ class SessionConfig:
     def __post_init__(self) -> None:
         if self.estimator not in ESTIMATORS:
             raise ValueError(f"unknown estimator {self.estimator!r} (available: {', '.join(ESTIMATORS)})")
+        # too short to measure its noise first (it names the shortest session), then the bounds
+        check_session_length(self.estimator, self.align_seconds, self.stages, self.stage_seconds, self.mark_seconds)
         check_countdown(  # finite, bounded, whole marks (sinsbench.countdown)
             self.align_seconds,
             self.stages,
@@ -89,7 +91,6 @@ class SessionConfig:
             self.stamp,
         )
         PaperConfig(self.stages, self.stage_seconds, self.mark_seconds)  # validates the stage shape
-        check_session_length(self.estimator, self.align_seconds, self.stages, self.stage_seconds, self.mark_seconds)
 
 
 @dataclass
