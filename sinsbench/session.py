@@ -28,6 +28,7 @@ from .alignment import Alignment
 from .attitude import axis_name, tangent_from_up_and_reference
 from .batch_estimator import BatchEstimator
 from .coefficients import CoefficientSet, Corrections
+from .countdown import check_countdown
 from .device_profile import DeviceProfile
 from .error_model import compensate
 from .estimators import ESTIMATORS, check_session_length, make_estimator
@@ -93,10 +94,18 @@ class SessionConfig:
     def __post_init__(self) -> None:
         if self.estimator not in ESTIMATORS:
             raise ValueError(f"unknown estimator {self.estimator!r} (available: {', '.join(ESTIMATORS)})")
-        if self.align_seconds <= 0 or self.settle_seconds < 0:
-            raise ValueError("--align-seconds must be positive and --settle-seconds not negative")
-        PaperConfig(self.stages, self.stage_seconds, self.mark_seconds)  # validates the stage shape
+        # too short to measure its noise first (it names the shortest session), then the bounds
         check_session_length(self.estimator, self.align_seconds, self.stages, self.stage_seconds, self.mark_seconds)
+        check_countdown(  # finite, bounded, whole marks (sinsbench.countdown)
+            self.align_seconds,
+            self.stages,
+            self.stage_seconds,
+            self.mark_seconds,
+            self.settle_seconds,
+            self.settle_timeout_s,
+            self.stamp,
+        )
+        PaperConfig(self.stages, self.stage_seconds, self.mark_seconds)  # validates the stage shape
 
 
 DEAD_LINK_S = 0.5

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import difflib
 import math
+import re
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -22,16 +23,57 @@ class ConfigError(ValueError):
     """A file a person wrote is malformed; the message names the file and the key."""
 
 
+MAX_TOML_BYTES = 4 << 20
+"""The largest TOML file read (4 MiB): profiles, sites and scenarios are a few KiB."""
+MAX_KEY_PARTS = 64
+"""Most dotted parts in one line's keys (tomllib takes time quadratic in them: 100 000 take hours)."""
+_TOKENS = re.compile(r"[^\w.+\-]+")
+_FLOAT = re.compile(r"[+-]?\d[\d_]*(?:\.\d[\d_]*)?(?:[eE][+-]?\d[\d_]*)?")
+
+
+def _check_key_depth(p: Path, text: str) -> None:
+    """Refuse a line whose keys have more than MAX_KEY_PARTS dotted parts (linear time)."""
+    for n, line in enumerate(text.splitlines(), start=1):
+        if line.count(".") <= MAX_KEY_PARTS:
+            continue
+        dots = sum(t.count(".") for t in _TOKENS.split(line) if "." in t and not _FLOAT.fullmatch(t))
+        if dots > MAX_KEY_PARTS:
+            raise ConfigError(
+                f"{p}: line {n}: a key of more than {MAX_KEY_PARTS} dotted parts: not valid TOML here "
+                "(nested too deeply)"
+            )
+
+
 def load_toml(path: str | Path) -> dict[str, Any]:
-    """Parse a TOML file; a missing or unparsable file raises :class:`ConfigError`."""
+    """Parse a TOML file; a missing, unreadable, binary, oversized, too deeply nested or unparsable
+    file raises :class:`ConfigError` naming it (never a traceback)."""
     p = Path(path)
     try:
         with p.open("rb") as fh:
-            return tomllib.load(fh)
+            data = fh.read(MAX_TOML_BYTES + 1)
     except FileNotFoundError:
         raise ConfigError(f"{p}: no such file") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{p}: is a folder, not a TOML file") from None
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot be read ({exc.strerror or exc})") from None
+    if len(data) > MAX_TOML_BYTES:
+        raise ConfigError(f"{p}: larger than {MAX_TOML_BYTES // 1024} KiB: not a TOML file a person wrote")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"{p}: not a TOML file (expected UTF-8 text; byte {exc.start} is 0x{data[exc.start]:02X})"
+        ) from None
+    if "\0" in text:
+        raise ConfigError(f"{p}: not a TOML file (expected text; it holds NUL bytes)")
+    _check_key_depth(p, text)
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"{p}: not valid TOML here: arrays or inline tables nested too deeply") from None
 
 
 _MISSING = object()
