@@ -13,7 +13,9 @@
 * Heartbeat supervision: a miss is ``heartbeat_factor`` producer times (0x1017) without a
   heartbeat. While the block streams it is measured on the block's own clock, in bus order: the
   block time of the samples that came since the last heartbeat (a producer that stopped while
-  the PDOs go on is a loss, and a host slow to read, or a block faster than real time, is not).
+  the PDOs go on is a loss, and a host slow to read is not), and a loss needs the host clock to
+  agree (a simulated block whose samples run ahead of real time while its heartbeat keeps real
+  time is not one).
   While it does not stream, the host clock decides (:meth:`CanopenLink.heartbeat_ok`): nothing at
   all heard from the node for that long. Losses and EMCY are counted in :attr:`stats` and kept in
   :attr:`events`; 0x1017 = 0 (no producer) turns the supervision off.
@@ -265,8 +267,16 @@ class CanopenLink(BlockLink):
         gap_us = (time_us - self._hb_ref_us) % 2**32
         if gap_us >= 2**31:  # block time went back: a restart, not a heartbeat question
             self._hb_ref_us = time_us
-        elif window_us > 0 and gap_us > window_us:
+        elif window_us > 0 and gap_us > window_us and self._host_gap_s() >= self.heartbeat_window_s:
+            # both clocks: the block's (a host slow to read is not a loss) and the host's (a
+            # simulated block whose samples run ahead of real time while its heartbeat keeps
+            # real time is not one either); for a real block the two agree
             self._heartbeat_lost(gap_us * 1e-6, "the block's time while its PDOs kept coming")
+
+    def _host_gap_s(self) -> float:
+        """Host seconds since the last heartbeat was received (inf: none yet)."""
+        last = self._last_heartbeat
+        return time.monotonic() - last if last is not None else math.inf
 
     def heartbeat_missing(self) -> bool:
         """Whether the supervision (block clock while streaming, host clock otherwise) last found the

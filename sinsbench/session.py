@@ -318,6 +318,7 @@ class Session:
         self._repeats = (link.stats.duplicates, link.stats.reordered)  # what the session has told so far
         self._reordered0 = link.stats.reordered  # the link's count before this session
         self._lost_before: int | None = None  # link.stats.lost when this session's stream started
+        self._heartbeat_before = 0  # link.stats.heartbeat_lost when this session's stream started
         self.confirm_cancel = threading.Event()  # set when the confirmation stops waiting (a console's cue)
 
     # --- plumbing --------------------------------------------------------------------------
@@ -904,7 +905,7 @@ class Session:
             self._phase("stream", "starting the stream")
             self.link.start_stream()
             lost_before = self.link.stats.lost
-            heartbeat_before = self.link.stats.heartbeat_lost
+            heartbeat_before = self._heartbeat_before = self.link.stats.heartbeat_lost
             self._lost_before = self.view.lost_base = lost_before  # a certain NO-GO ends the countdown early
             self.estimate = self._countdown()
             self._phase("review", "go/no-go")
@@ -930,11 +931,14 @@ class Session:
                 status = "written" if self.outcome.ok else "link-error"
                 message = self.outcome.message
         except _CertainNoGo as exc:
-            self.verdict = Review(False, [], exc.reasons)
-            self.view.verdict, self.view.reasons = "NO-GO", exc.reasons
-            self._event("review", go=False, reasons=exc.reasons, items=[], early=True)
+            # what the link supervision saw (reserved status bits, late samples, a lost heartbeat)
+            # is said too: it is often why the samples were unfit or lost
+            self.verdict = self._supervision_verdict(Review(False, [], exc.reasons), self._heartbeat_before)
+            reasons = self.verdict.reasons
+            self.view.verdict, self.view.reasons = "NO-GO", reasons
+            self._event("review", go=False, reasons=reasons, items=[], early=True)
             status = "no-go"
-            message = "NO-GO, the countdown ended early: nothing was written. " + "; ".join(exc.reasons)
+            message = "NO-GO, the countdown ended early: nothing was written. " + "; ".join(reasons)
             message += self._previous_note()
         except (SessionAborted, KeyboardInterrupt) as exc:
             status, message = "aborted", str(exc) or "aborted by the operator (Ctrl-C)"

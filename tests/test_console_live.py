@@ -402,12 +402,12 @@ def test_a_heartbeat_lost_while_pdos_still_flow_is_shown(tmp_path: Path) -> None
     """The block's heartbeat producer stops in stage 1 while its TPDOs go on: the view shows it
     (on main the link only looked at the heartbeat when no sample came)."""
     seen: dict = {}
-    with open_link("can-virtual", start=False) as (_block, server, link):
+    with open_link("can-virtual", start=False) as (block, _server, link):
         s = Session(link, load_profile(), load_scenario("quiet").spec.site, SHORT)
 
         def hook(ev):
             if ev.get("event") == "phase" and ev.get("phase") == "stage 1":
-                server.node.nmt.stop_heartbeat()
+                block.faults.heartbeat_stopped = True  # the producer stops; the TPDOs go on
             if ev.get("event") == "phase" and ev.get("phase") == "stage 3":
                 seen["trouble"] = s.view.trouble()
                 seen["screen"] = text(s.view)

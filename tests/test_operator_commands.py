@@ -212,7 +212,7 @@ def test_status_shows_what_the_block_is_and_holds(kind: str, capsys: pytest.Capt
             assert s["status_word"]["bits"] == [
                 "gyro spin motor not at speed",
                 "pre-launch corrections applied",
-                "reserved bit 9",
+                "reserved bit 9 (the ICD says it reads 0)",
             ]
         else:  # pre-operational after boot-up: the heartbeat says so, nothing streams
             assert s["state"]["nmt"] == "PRE-OPERATIONAL" and not s["state"]["streaming"]
