@@ -17,6 +17,7 @@
 from __future__ import annotations
 
 import contextlib
+import logging
 import queue
 import threading
 import time
@@ -33,6 +34,25 @@ from sinsbench.protocol.pdo import PdoAssembler, PdoLayout, rows_to_batch
 from sinsbench.protocol.samples import SampleBatch, SequenceTracker
 
 from .base import BlockLink, LinkError, LinkStats
+
+_BUS_ERROR = -1  # a pseudo CAN-ID on the frame queue: the bus failed (wakes a waiting reader)
+logging.getLogger("canopen").addHandler(logging.NullHandler())  # a library logs; the program decides where
+logging.getLogger("can").addHandler(logging.NullHandler())
+
+
+class _BusWatch(can.Listener):
+    """The Notifier's last listener: a receive error (bus-off, the interface gone, the bus shut
+    down under the link) fails the link at once instead of killing the Notifier thread with a
+    traceback on stderr."""
+
+    def __init__(self, link: CanopenLink) -> None:
+        self.link = link
+
+    def on_message_received(self, msg: can.Message) -> None:
+        pass
+
+    def on_error(self, exc: Exception) -> None:
+        self.link._on_bus_error(exc)
 
 
 class CanopenLink(BlockLink):
@@ -85,6 +105,7 @@ class CanopenLink(BlockLink):
         self._heartbeat_period = 0.1
         self._heartbeat_missing = False
         self.bootups = 0
+        self._bus_error: LinkError | None = None
 
     # --- lifetime --------------------------------------------------------------------------
     def open(self) -> None:
@@ -104,6 +125,9 @@ class CanopenLink(BlockLink):
         except (can.CanError, OSError, ValueError, NotImplementedError, ImportError) as exc:
             raise LinkError(f"cannot open CAN interface {self.interface!r} channel {self.channel!r}: {exc}") from None
         self.network = net
+        self._bus_error = None
+        if net.notifier is not None:
+            net.notifier.add_listener(_BusWatch(self))
         node = canopen.RemoteNode(self.node_id, canopen.import_od(str(default_eds()), self.node_id))
         net.add_node(node)
         node.sdo.RESPONSE_TIMEOUT = self.sdo_timeout
@@ -116,7 +140,7 @@ class CanopenLink(BlockLink):
     def close(self) -> None:
         if self.network is not None:
             with contextlib.suppress(Exception):
-                self.network.disconnect()
+                self.network.disconnect()  # the Notifier is stopped (its thread joined) before the bus is shut
         self.network = None
         self.node = None
 
@@ -156,6 +180,15 @@ class CanopenLink(BlockLink):
     def _on_emcy(self, err: canopen.emcy.EmcyError) -> None:
         self.stats.emcy.append((err.code, err.register, bytes(err.data)))
         self.events.append(f"EMCY 0x{err.code:04X} (register 0x{err.register:02X}): {err.get_desc()}")
+
+    def _on_bus_error(self, exc: Exception) -> None:
+        if self._bus_error is None:
+            self._bus_error = LinkError(f"CAN bus error: {exc}")
+            self.events.append(f"CAN bus error: {exc}")
+            self._frames.put((_BUS_ERROR, b""))
+        # The Notifier calls recv again at once; on a dead bus that would spin a core until close()
+        # stops it. Nothing is lost by waiting here: the bus carries nothing any more.
+        time.sleep(0.05)
 
     def _on_pdo(self, can_id: int, data: bytearray, timestamp: float) -> None:
         self._frames.put((can_id, bytes(data)))
@@ -217,6 +250,8 @@ class CanopenLink(BlockLink):
         return self.assembler.incomplete if self.assembler is not None else 0
 
     def read_samples(self, timeout: float = 0.1, max_samples: int | None = None) -> SampleBatch:
+        if self._bus_error is not None:
+            raise self._bus_error
         asm = self.assembler
         rows: list[tuple[int, ...]] = []
         deadline = time.monotonic() + timeout
@@ -228,6 +263,8 @@ class CanopenLink(BlockLink):
                 )
             except queue.Empty:
                 break
+            if can_id == _BUS_ERROR:
+                raise self._bus_error or LinkError("CAN bus error")
             row = asm.feed(can_id, data)
             if row is not None:
                 rows.append(row)
@@ -245,6 +282,8 @@ class CanopenLink(BlockLink):
         node = self.node
         if node is None:
             raise LinkError("the CAN link is not open")
+        if self._bus_error is not None:
+            raise self._bus_error
         try:
             if op == "r":
                 return True, node.sdo.upload(index, sub)

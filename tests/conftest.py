@@ -45,6 +45,11 @@ from sinsbench.scenarios import load_scenario  # noqa: E402
 from sinsbench.virtual_block.block import VirtualBlock  # noqa: E402
 
 HAVE_VCAN0 = os.path.exists("/sys/class/net/vcan0")
+TEST_REPLY_TIMEOUT_S = 2.0
+"""Reply timeout of a test link (UART reply, CANopen SDO), s. The ICD's 50 ms is a real block's
+firmware answering; the virtual block's replies share two loaded CPU cores with the host and every
+other test, so a test link waits generously. Tests of the timeout itself set a short one
+(:func:`set_reply_timeout`) only where no reply is due."""
 LINKS = [
     "uart-pty",
     "uart-tcp",
@@ -75,6 +80,7 @@ def open_link(
     from sinsbench.virtual_block.uart_server import UartBlockServer
 
     spec = spec or load_scenario(scenario).spec
+    link_kw.setdefault("reply_timeout" if kind.startswith("uart") else "sdo_timeout", TEST_REPLY_TIMEOUT_S)
     if kind.startswith("uart"):
         block = VirtualBlock(spec, seed, link="uart")
         server = (UartBlockServer.pty if kind == "uart-pty" else UartBlockServer.tcp)(block, speed=speed)
@@ -115,3 +121,74 @@ def collect(link, n: int, timeout: float = 20.0):
         out.append(b)
         got += len(b)
     return SampleBatch.concat(out)
+
+
+def set_reply_timeout(link, seconds: float) -> None:
+    """Change a link's reply timeout (UART reply or CANopen SDO) after it was opened, s."""
+    link.reply_window_s = seconds
+    if hasattr(link, "reply_timeout"):
+        link.reply_timeout = seconds
+    else:
+        link.sdo_timeout = seconds
+        link.node.sdo.RESPONSE_TIMEOUT = seconds
+
+
+def wait_until(cond, timeout: float = 30.0, what: str = "the condition", step=None) -> None:
+    """Wait for ``cond()`` to hold (fails the test after ``timeout`` s); ``step()`` runs between
+    polls (reading samples, say), else a short sleep."""
+    import time
+
+    end = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > end:
+            raise AssertionError(f"{what} did not happen within {timeout:g} s")
+        if step is not None:
+            step()
+        else:
+            time.sleep(0.01)
+
+
+def sample_index(batch):
+    """Each sample's number since power-up, from its block time (200 Hz, no wrap)."""
+    import numpy as np
+
+    return batch.time_us.astype(np.int64) // 5000 - 1
+
+
+def collect_from(link, first: int, n: int, timeout: float = 30.0):
+    """At least ``n`` samples numbered ``first`` or later since power-up (200 Hz, no time wrap);
+    what came before is read and dropped."""
+    import time
+
+    from sinsbench.protocol.samples import SampleBatch
+
+    out, got, end = [], 0, time.monotonic() + timeout
+    while got < n:
+        if time.monotonic() > end:
+            raise AssertionError(f"only {got} of {n} samples from sample {first} in {timeout} s")
+        b = link.read_samples(0.2)
+        b = b[sample_index(b) >= first]
+        out.append(b)
+        got += len(b)
+    return SampleBatch.concat(out)
+
+
+def generous_profile(folder) -> str:
+    """A copy of the shipped device profile (beside its EDS, in ``folder``) whose reply timeouts are
+    :data:`TEST_REPLY_TIMEOUT_S`, for commands run against the virtual block (``--profile``)."""
+    import shutil
+    from pathlib import Path
+
+    from sinsbench.device_profile import load_profile
+
+    prof = load_profile()
+    folder = Path(folder)
+    shutil.copy(prof.eds, folder / Path(prof.eds).name)
+    ms = round(TEST_REPLY_TIMEOUT_S * 1e3)
+    text = prof.path.read_text()
+    for key in ("reply_timeout_ms", "sdo_timeout_ms"):
+        lines = [f"{key} = {ms}" if ln.split("=")[0].strip() == key else ln for ln in text.splitlines()]
+        text = "\n".join(lines) + "\n"
+    path = folder / "sins-r1-test.toml"
+    path.write_text(text)
+    return str(path)

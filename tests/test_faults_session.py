@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import signal
 import struct
 import subprocess
@@ -24,6 +23,7 @@ from sinsbench.protocol.samples import SampleBatch
 from sinsbench.protocol.uart_framing import IMU_FRAME, FrameParser, encode_imu
 from sinsbench.scenarios import load_scenario
 
+from .conftest import generous_profile, wait_until
 from .test_session import SHORT, ZERO, run
 
 
@@ -103,10 +103,10 @@ def test_a_block_that_is_not_the_profiles_make_exits_8(tmp_path: Path, capsys) -
     from sinsbench.virtual_block.block import VirtualBlock
     from sinsbench.virtual_block.uart_server import UartBlockServer
 
-    prof = load_profile()
-    shutil.copy(prof.eds, tmp_path / "sins-r1.eds")
+    load_profile()
+    generous = Path(generous_profile(tmp_path))  # the virtual block's replies share loaded cores with the host
     (tmp_path / "other.toml").write_text(
-        prof.path.read_text().replace('device_name = "SINS-R1"', 'device_name = "XYZ-9"')
+        generous.read_text().replace('device_name = "SINS-R1"', 'device_name = "XYZ-9"')
     )
     block = VirtualBlock(load_scenario("quiet").spec, 1, link="uart")
     with UartBlockServer.tcp(block, speed=None) as server:
@@ -152,11 +152,14 @@ def test_a_session_killed_mid_run_leaves_a_readable_record(tmp_path: Path) -> No
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline and not (rec / "events.jsonl").exists():
-        time.sleep(0.1)
-    time.sleep(3.0)
-    os.kill(proc.pid, signal.SIGKILL)
+    def mid_run() -> bool:  # identified, and raw bytes on disk: the session is under way
+        cap = rec / "capture.bin"
+        return (rec / "meta.json").exists() and cap.exists() and cap.stat().st_size > 0
+
+    try:
+        wait_until(mid_run, timeout=120, what="the demo's first captured bytes")
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
     proc.wait(10)
     lines = (rec / "events.jsonl").read_text().splitlines()
     assert lines and all(json.loads(x)["event"] for x in lines)  # every line whole
@@ -379,6 +382,7 @@ def test_unknown_interfaces_ports_and_not_a_block(tmp_path: Path, capsys) -> Non
     assert rc == 4 and json.loads(out[-1])["status"] == "link-error" and "no reply" in json.loads(out[-1])["message"]
 
 
+@pytest.mark.filterwarnings("error::pytest.PytestUnhandledThreadExceptionWarning")  # no Notifier traceback
 def test_a_can_bus_off_mid_countdown_is_a_link_error_and_writes_nothing(tmp_path: Path) -> None:
     """The host's CAN controller goes bus-off (here: its bus is shut down under it)."""
     box = {}

@@ -13,7 +13,7 @@ from sinsbench.protocol.samples import STATUS_GYRO_FAULT, SampleBatch
 from sinsbench.scenarios import load_scenario
 from sinsbench.virtual_block.block import VirtualBlock
 
-from .conftest import HAVE_VCAN0, collect, open_link
+from .conftest import HAVE_VCAN0, TEST_REPLY_TIMEOUT_S, collect, open_link, set_reply_timeout, wait_until
 
 CAN_KINDS = [
     "can-virtual",
@@ -40,13 +40,14 @@ def test_corrupted_frames_are_counted_and_never_become_samples(kind: str) -> Non
 
 @pytest.mark.parametrize("kind", ["uart-pty"])
 def test_a_reply_after_its_window_is_ignored_and_counted(kind: str) -> None:
-    with open_link(kind, start=False, retries=0) as (block, _, link):
-        block.faults.reply_delay_s = 0.12
+    with open_link(kind, start=False, retries=0, reply_timeout=0.05) as (block, _, link):
+        block.faults.reply_delay_s = 0.12  # never within the 50 ms window, however loaded the machine
         with pytest.raises(ParameterError) as info:
             link.read(0x1008, 0)
         assert info.value.code == abort.TIMEOUT
         time.sleep(0.2)
         block.faults.reply_delay_s = 0.0
+        set_reply_timeout(link, TEST_REPLY_TIMEOUT_S)  # this reply is due: wait for it generously
         assert link.read(0x1018, 4) == 1  # the late reply to 0x1008 is not taken for this one
         assert link.stats.late_replies == 1
 
@@ -56,11 +57,11 @@ def test_emcy_is_surfaced(kind: str) -> None:
     with open_link(kind) as (block, _, link):
         collect(link, 20)
         block.faults.status_bits = STATUS_GYRO_FAULT
-        collect(link, 50)
-        block.faults.status_bits = 0
-        block.faults.temperature_c = 85.0
-        collect(link, 50)
-        time.sleep(0.05)
+        wait_until(lambda: len(link.stats.emcy) >= 1, what="the gyro-fault EMCY", step=lambda: link.read_samples(0.1))
+        with block.lock:  # both at once: no sample in between is fault-free (that would be an EMCY reset)
+            block.faults.status_bits = 0
+            block.faults.temperature_c = 85.0
+        wait_until(lambda: len(link.stats.emcy) >= 2, what="the temperature EMCY", step=lambda: link.read_samples(0.1))
     codes = [c for c, _, _ in link.stats.emcy]
     assert codes[:2] == [0x5000, 0x4200]
     assert any("EMCY 0x5000" in e for e in link.events)
@@ -72,7 +73,7 @@ def test_a_reboot_is_seen_as_a_boot_up(kind: str) -> None:
         collect(link, 20)
         block.faults.reboot_s = 0.1
         block.power_cut()
-        time.sleep(0.4)
+        wait_until(lambda: link.bootups >= 1, what="the boot-up message")
         assert link.bootups == 1
         assert any("boot-up" in e for e in link.events)
         assert link.read(0x2400, 4) == 2  # power-on counter
@@ -135,3 +136,19 @@ def test_a_uart_cable_pulled_and_put_back(tmp_path) -> None:
     index = got.time_us.astype(np.int64) // 5000 - 1  # sample number since power-up (200 Hz; no wrap here)
     truth, _ = VirtualBlock(load_scenario("quiet").spec, 1, link="uart").next_samples(int(index.max()) + 1)
     assert got.equal_samples(truth[index])  # every sample one the block sent
+
+
+@pytest.mark.filterwarnings("error::pytest.PytestUnhandledThreadExceptionWarning")
+def test_a_bus_gone_under_the_link_fails_it_at_once_without_a_notifier_traceback() -> None:
+    """Bus-off (here: the host's bus shut down under the running Notifier): the next read raises
+    LinkError naming the bus error, parameters too; the Notifier thread does not die with a traceback."""
+    from drivers.base import LinkError
+
+    with open_link("can-virtual") as (_block, _server, link):
+        collect(link, 20)
+        link.network.bus.shutdown()
+        with pytest.raises(LinkError, match="CAN bus error"):
+            wait_until(lambda: False, timeout=30, what="the bus error", step=lambda: link.read_samples(0.1))
+        with pytest.raises(LinkError, match="closed bus"):
+            link.read(0x1008, 0)
+        assert any("CAN bus error" in e for e in link.events)

@@ -14,7 +14,7 @@ from sinsbench.protocol.abort import ParameterError
 from sinsbench.protocol.od import RESTORE_SIGNATURE, STORE_SIGNATURE
 from sinsbench.protocol.samples import STATUS_CORRECTIONS_APPLIED
 
-from .conftest import LINKS, collect, open_link
+from .conftest import LINKS, TEST_REPLY_TIMEOUT_S, collect, collect_from, open_link, set_reply_timeout, wait_until
 
 pytestmark = pytest.mark.parametrize("kind", LINKS)
 
@@ -104,14 +104,11 @@ def test_state_rules(kind: str) -> None:
         link.write(0x2300, 1, 0.001)  # 0x2300 is writable in any state
         link.write(0x2300, 8, 1)
         assert link.read(0x2300, 1) == pytest.approx(0.001)
-        time.sleep(0.1)
-        link.read_samples(0.05)
-        fresh = collect(link, 20)
-        assert np.all(fresh.status[-10:] & STATUS_CORRECTIONS_APPLIED)  # bit 6 follows 0x2300 sub 8
+        # every sample the block made after the write was confirmed carries bit 6 (0x2300 sub 8)
+        fresh = collect_from(link, block.sample_index, 20)
+        assert np.all(fresh.status & STATUS_CORRECTIONS_APPLIED)
         link.write(0x2300, 8, 0)
-        time.sleep(0.1)
-        link.read_samples(0.05)
-        assert not np.any(collect(link, 20).status[-10:] & STATUS_CORRECTIONS_APPLIED)
+        assert not np.any(collect_from(link, block.sample_index, 20).status & STATUS_CORRECTIONS_APPLIED)
 
 
 def test_store_restore_crc_and_power_cycle(kind: str) -> None:
@@ -207,17 +204,17 @@ def test_a_lost_reply_never_applies_a_write_twice(kind: str) -> None:
 
 
 def test_silence_and_forced_aborts(kind: str) -> None:
-    with open_link(
-        kind, start=False, **({"reply_timeout": 0.05} if kind.startswith("uart") else {"sdo_timeout": 0.1})
-    ) as (block, _, link):
+    with open_link(kind, start=False) as (block, _, link):
         block.faults.abort_codes[(0x2400, 4)] = abort.GENERAL
         expect_abort(abort.GENERAL, link.read, 0x2400, 4)
         block.faults.silent = True
+        set_reply_timeout(link, 0.05 if kind.startswith("uart") else 0.1)  # short: no reply is due
         expect_abort(abort.TIMEOUT, link.read, 0x1008, 0)
         assert link.stats.timeouts >= 2
         if kind.startswith("can"):
-            time.sleep(0.4)
-            assert not link.heartbeat_ok() and link.stats.heartbeat_lost == 1
+            wait_until(lambda: not link.heartbeat_ok(), what="the heartbeat loss")  # 3 periods after the last
+            assert link.stats.heartbeat_lost == 1
+        set_reply_timeout(link, TEST_REPLY_TIMEOUT_S)
         block.faults.silent = False
         assert link.read(0x1008, 0) == "SINS-R1"
 

@@ -117,6 +117,8 @@ def test_sim_runs_as_its_own_process_and_a_driver_talks_to_it(where: list[str]) 
 
     from drivers.uart import UartLink
 
+    from .conftest import TEST_REPLY_TIMEOUT_S
+
     proc = subprocess.Popen(
         [sys.executable, "-m", "sinsbench.cli", "sim", "--link", "uart", *where, "--speed", "max", "--seconds", "60"],
         stdout=subprocess.PIPE,
@@ -127,7 +129,7 @@ def test_sim_runs_as_its_own_process_and_a_driver_talks_to_it(where: list[str]) 
         banner = proc.stdout.readline()
         url = proc.stdout.readline().strip()
         assert "listening on UART" in banner, banner + proc.stderr.read()
-        with UartLink(url) as link:
+        with UartLink(url, reply_timeout=TEST_REPLY_TIMEOUT_S) as link:
             assert link.identity().name == "SINS-R1"
             n = 0
             while n < 500:

@@ -27,7 +27,7 @@ from sinsbench.session import LiveView, Session, SessionConfig
 from sinsbench.simulation import Bump, drifted
 from sinsbench.units import DEG, DEG_PER_H, MG
 
-from .conftest import open_link
+from .conftest import generous_profile, open_link
 
 SHORT = SessionConfig(align_seconds=12, stages=3, stage_seconds=12, mark_seconds=1.2, settle_seconds=2, yes=True)
 ZERO = [0.0] * 6
@@ -324,7 +324,7 @@ def test_countdown_and_coeffs_commands_against_a_block_on_tcp(tmp_path: Path, ca
 
     block = VirtualBlock(load_scenario("quiet").spec, 5, link="uart")
     with UartBlockServer.tcp(block, speed=None) as server:
-        link = ["--link", "uart", "--port", server.url]
+        link = ["--link", "uart", "--port", server.url, "--profile", generous_profile(tmp_path)]
         backup = tmp_path / "backup.toml"
         assert main(["coeffs", "backup", str(backup), *link]) == 0
         assert main(["coeffs", "read", *link]) == 0
