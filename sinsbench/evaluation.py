@@ -49,3 +49,47 @@ def stationary_navigation(
     n_al = s - a
     al = align(DV[:n_al], DTH[:n_al], dt, site)
     return navigate(DV[n_al:], DTH[n_al:], dt, al.C_bt, site.w_ie_t(al.azimuth_rad), site.g)
+
+
+def radial_error_sigma(
+    dv_raw: NDArray[np.float64],
+    dth_raw: NDArray[np.float64],
+    dt: float,
+    lab: CoefficientSet,
+    site: Site,
+    corrections: Corrections,
+    covariance: NDArray[np.float64],
+    nav_start_s: float,
+    nav_seconds: float,
+    align_seconds: float = 60.0,
+) -> float:
+    """1σ of the final radial error that the corrections' own uncertainty gives, m.
+
+    The final position error is linear in the corrections for errors this small: its Jacobian is
+    taken by finite differences (one navigation per correction term with a non-zero variance, the
+    step its 1σ), projected on the error's direction and combined with ``covariance``.
+
+    Args:
+        corrections: the corrections navigated with (terms written as 0 carry no uncertainty).
+        covariance: 6 × 6 covariance of ``[f_b (m/s²), g_b (rad/s)]``; zero rows for terms fixed at 0.
+        The rest as :func:`stationary_navigation`.
+    """
+    base = stationary_navigation(
+        dv_raw, dth_raw, dt, lab, site, corrections, nav_start_s, nav_seconds, align_seconds
+    ).p_t[-1]
+    norm = float(np.linalg.norm(base))
+    if norm == 0.0:
+        return 0.0
+    u = base / norm
+    x0 = np.r_[corrections.f_b, corrections.g_b]
+    cov = np.asarray(covariance, dtype=float)
+    sig = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    grad = np.zeros(6)  # d|p| / dx along each term, m per SI unit
+    for i in np.flatnonzero(sig > 0):
+        x = x0.copy()
+        x[i] += sig[i]
+        p = stationary_navigation(
+            dv_raw, dth_raw, dt, lab, site, Corrections(x[:3], x[3:]), nav_start_s, nav_seconds, align_seconds
+        ).p_t[-1]
+        grad[i] = float(u @ (p - base)) / sig[i]
+    return float(np.sqrt(max(grad @ cov @ grad, 0.0)))

@@ -4,6 +4,11 @@ block — a whole session each, then a check against the simulator's truth — w
 A scenario passes when the session wrote its corrections, every observable correction lies
 within 4σ of the truth, and the block, applying what it now holds, navigates (60 s, still)
 with a smaller radial error than with its lab set alone.
+
+Deterministic per seed: the block waits with its stream off until the session starts it, so the
+session takes the same samples whatever the machine's load, and the 60 s navigation check uses
+the samples that follow the session's last stage (by sample number), not whatever the block had
+streamed by the time the session ended.
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ from typing import Any
 
 import numpy as np
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from ..coefficients import Corrections
@@ -34,23 +40,29 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("scenarios", nargs="+", help="scenario names or files (quiet, paper-test-2, paper-test-3, ...)")
     p.add_argument("--report", default="acceptance", help="report folder (default ./acceptance)")
     p.add_argument("--estimator", choices=("batch", "paper"), default="batch")
+    p.add_argument("--seed", type=int, help="override each scenario's seed (the same seed gives the same report)")
     p.set_defaults(run=run)
 
 
-def _one(name: str, folder: Path, estimator: str) -> dict[str, Any]:
+PLOTS_SKIPPED = "plots skipped: matplotlib is not installed (pip install 'sinsbench[plots]' to get them)"
+
+
+def _one(name: str, folder: Path, estimator: str, seed: int | None = None) -> dict[str, Any]:
     from drivers.uart import UartLink
 
     from ..virtual_block.block import VirtualBlock
-    from ..virtual_block.uart_server import UartBlockServer
+    from ..virtual_block.uart_server import IN_PROCESS_REPLY_TIMEOUT_S, UartBlockServer
 
     sc = load_scenario(name)
+    seed = sc.seed if seed is None else seed
     profile = load_profile()
     if sc.motion:
         profile = replace(profile, review=replace(profile.review, **sc.motion))
-    block = VirtualBlock(sc.spec, sc.seed, link="uart")
+    block = VirtualBlock(sc.spec, seed, link="uart")
+    block.write(0x2001, 0, 0)  # stream off until the session starts it: the same samples on every run
     cfg = SessionConfig(align_seconds=sc.align_seconds, estimator=estimator, yes=True)
     with UartBlockServer.pty(block, speed=None) as server:
-        link = UartLink(server.url)
+        link = UartLink(server.url, reply_timeout=IN_PROCESS_REPLY_TIMEOUT_S)
         link.open()
         try:
             record = RecordWriter(folder / "record")
@@ -59,9 +71,12 @@ def _one(name: str, folder: Path, estimator: str) -> dict[str, Any]:
             result = Session(link, profile, sc.spec.site, cfg, record, link_info={"kind": "uart"}).run()
             record.close()
             held = Corrections(block.prelaunch[:3], block.prelaunch[3:])
-            after, _ = block.next_samples(round(120 * block.rate_hz))
         finally:
             link.close()
+    stages = result.get("windows", {}).get("stages") or []
+    if stages:  # the samples right after the session's last stage, by block time (no wrap in a session)
+        block.skip_to(round(stages[-1]["last"][1] * 1e-6 * block.rate_hz))
+    after, _ = block.next_samples(round(120 * block.rate_hz))
     checks: list[str] = []
     ok = result["status"] == "written"
     if not ok:
@@ -100,27 +115,30 @@ def _one(name: str, folder: Path, estimator: str) -> dict[str, Any]:
     verdict = {
         "scenario": sc.name,
         "description": sc.description,
+        "seed": seed,
         "pass": ok,
         "checks": checks,
         "truth": {"f_b_m_s2": truth.f_b, "g_b_rad_s": truth.g_b},
         "navigation_60s": {k: v["final_m"] for k, v in nav.items()},
     }
+    plot = _plot(folder, sc.name, nav)
+    verdict["plot"] = plot
     write_json_atomic(folder / "verdict.json", verdict)
     write_json_atomic(folder / "session.json", result)
-    _plot(folder, sc.name, nav)
     return {**verdict, "result": result}
 
 
-def _plot(folder: Path, name: str, nav: dict[str, Any]) -> None:
+def _plot(folder: Path, name: str, nav: dict[str, Any]) -> str | None:
+    """Write ``navigation.png``; its name, or None when there is nothing to plot or no matplotlib."""
+    if not nav:
+        return None
     try:
         import matplotlib
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError:
-        return
-    if not nav:
-        return
+        return None
     fig, ax = plt.subplots(figsize=(6, 3.5))
     for label, d in nav.items():
         ax.plot(d["t_s"], d["radial_m"], label=label)
@@ -131,6 +149,15 @@ def _plot(folder: Path, name: str, nav: dict[str, Any]) -> None:
     fig.tight_layout()
     fig.savefig(folder / "navigation.png", dpi=100)
     plt.close(fig)
+    return "navigation.png"
+
+
+def _have_matplotlib() -> bool:
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 def run(args: argparse.Namespace, out: Console) -> int:
@@ -140,7 +167,7 @@ def run(args: argparse.Namespace, out: Console) -> int:
     verdicts = []
     for name in args.scenarios:
         out.print(f"[bold]{name}[/]: running the session on the virtual block ...")
-        v = _one(name, report / Path(name).stem, args.estimator)
+        v = _one(name, report / Path(name).stem, args.estimator, getattr(args, "seed", None))
         verdicts.append(v)
         c = v["result"].get("corrections")
         g = np.asarray(c["g_b"]["value_rad_s"]) / DEG_PER_H if c else np.full(3, np.nan)
@@ -178,7 +205,21 @@ def run(args: argparse.Namespace, out: Console) -> int:
         "|---|---|---|---|---|---|---|",
     ]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
+    have_plots = _have_matplotlib()
+    lines += ["", "## Navigation after the session (60 s, still)", ""]
+    for name, v in zip(args.scenarios, verdicts, strict=True):
+        if v["plot"]:
+            rel = f"{Path(name).stem}/{v['plot']}"
+            lines += [f"[{v['scenario']}: {rel}]({rel})", "", f"![{v['scenario']}]({rel})", ""]
+        elif have_plots:
+            lines += [f"{v['scenario']}: no plot (the session produced no corrections)", ""]
+    if not have_plots:
+        lines += [PLOTS_SKIPPED, ""]
     (report / "summary.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
-    write_json_atomic(report / "summary.json", [{k: v[k] for k in ("scenario", "pass", "checks")} for v in verdicts])
+    write_json_atomic(
+        report / "summary.json", [{k: v[k] for k in ("scenario", "seed", "pass", "checks", "plot")} for v in verdicts]
+    )
+    if not have_plots:
+        out.print(f"[yellow]{escape(PLOTS_SKIPPED)}[/]")
     out.print(f"report: {report}")
     return EXIT_OK if all(v["pass"] for v in verdicts) else EXIT_NOGO

@@ -10,7 +10,8 @@ from rich.console import Console
 from rich.table import Table
 
 from ..batch_estimator import BatchConfig, estimate_batch
-from ..evaluation import stationary_navigation
+from ..coefficients import Corrections
+from ..evaluation import radial_error_sigma, stationary_navigation
 from ..paper_estimator import PaperConfig, estimate_paper
 from ..scenarios import load_scenario
 from ..simulation import simulate
@@ -30,6 +31,55 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     off.set_defaults(run=run)
 
 
+TERMS = ("f_b X", "f_b Y", "f_b Z", "g_b X", "g_b Y", "g_b Z")
+
+
+def worse_reasons(
+    lab_m: float,
+    corrected_m: float,
+    truth_m: float,
+    sigma_m: float,
+    vibrating: bool,
+    unobservable: list[str],
+    off: list[str],
+) -> list[str]:
+    """Why the corrections made the navigation worse (``corrected_m > lab_m``), for people.
+
+    Args:
+        lab_m, corrected_m: final radial error with the lab set alone and with the corrections, m.
+        truth_m: the same with the injected truth (its observable terms, as a session writes), m.
+        sigma_m: 1σ of ``corrected_m`` from the corrections' own uncertainty, m.
+        vibrating: the block vibrates during the navigation.
+        unobservable: terms the pose cannot observe (written as 0).
+        off: observable terms more than 3σ from the truth, with their error/σ.
+    """
+    why = []
+    if abs(corrected_m - truth_m) <= 2.0 * sigma_m:
+        why.append(
+            f"within the noise of one run: the corrections' own 1σ moves this error by ±{sigma_m:.2f} m, "
+            f"and with the injected truth it would be {truth_m:.2f} m"
+        )
+    else:
+        why.append(
+            f"more than 2σ (±{sigma_m:.2f} m) from what the injected truth gives ({truth_m:.2f} m): "
+            "the estimate itself is off"
+            + (f" ({', '.join(off)} from the truth)" if off else "")
+        )
+    if truth_m >= 0.5 * lab_m:
+        why.append(
+            f"most of this error is not a bias the corrections remove: with the injected truth it is still "
+            f"{truth_m / lab_m:.0%} of the lab-only error"
+        )
+    if vibrating:
+        why.append(
+            "the block vibrates during the navigation: asymmetric scale factors rectify the vibration into a "
+            "bias that comes and goes with it, which no still-pose correction holds"
+        )
+    if unobservable:
+        why.append(f"{', '.join(unobservable)} cannot be observed in this pose and were not corrected (written as 0)")
+    return why
+
+
 def run(args: argparse.Namespace, out: Console) -> int:
     sc = load_scenario(args.scenario)
     config = PaperConfig(stages=args.stages, stage_seconds=args.stage_seconds, mark_seconds=args.mark_seconds)
@@ -42,12 +92,39 @@ def run(args: argparse.Namespace, out: Console) -> int:
         est = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, sc.spec.lab, sc.spec.site, sc.align_seconds, bcfg)
     end = sc.align_seconds + config.stages * config.stage_seconds
     nav_s = rec.n * rec.dt - end
-    nav = {}
+    nav: dict[str, float] = {}
+    why: list[str] = []
+    c, tr = est.corrections, rec.truth
     if nav_s >= 1.0:
-        for label, corr in (("lab set only", None), ("with corrections", est.observable_corrections())):
+        written = est.observable_corrections()
+        for label, corr in (("lab set only", None), ("with corrections", written)):
             sol = stationary_navigation(rec.dv_raw, rec.dth_raw, rec.dt, sc.spec.lab, sc.spec.site, corr, end, nav_s)
             nav[label] = float(sol.radial_error[-1])
-    c, tr = est.corrections, rec.truth
+        if nav["with corrections"] > nav["lab set only"]:
+            obs = np.r_[est.f_observable_b, est.g_observable_b].astype(bool)
+            x_true = np.where(obs, np.r_[tr.f_b, tr.g_b], 0.0)
+            sol = stationary_navigation(
+                rec.dv_raw, rec.dth_raw, rec.dt, sc.spec.lab, sc.spec.site,
+                Corrections(x_true[:3], x_true[3:]), end, nav_s,
+            )
+            nav["with the injected truth"] = float(sol.radial_error[-1])
+            sig6 = np.r_[est.f_sigma_b, est.g_sigma_b]
+            cov = est.covariance if est.covariance is not None else np.diag(sig6**2)
+            cov = np.where(np.outer(obs, obs), cov, 0.0)  # terms written as 0 carry no uncertainty
+            nav["corrections 1σ"] = radial_error_sigma(
+                rec.dv_raw, rec.dth_raw, rec.dt, sc.spec.lab, sc.spec.site, written, cov, end, nav_s
+            )
+            z = (np.r_[c.f_b, c.g_b] - np.r_[tr.f_b, tr.g_b]) / np.where(sig6 > 0, sig6, np.inf)
+            vib = any(v.start_s < end + nav_s and v.start_s + v.duration_s > end for v in sc.spec.vibrations)
+            why = worse_reasons(
+                nav["lab set only"],
+                nav["with corrections"],
+                nav["with the injected truth"],
+                nav["corrections 1σ"],
+                vib,
+                [t for t, o in zip(TERMS, obs, strict=True) if not o],
+                [f"{t} {zi:+.1f}σ" for t, zi, o in zip(TERMS, z, obs, strict=True) if o and abs(zi) > 3.0],
+            )
     if args.json:
         doc = {
             "scenario": sc.name,
@@ -69,6 +146,8 @@ def run(args: argparse.Namespace, out: Console) -> int:
             },
             "alignment": {"method": est.alignment.method, "azimuth_rad": est.alignment.azimuth_rad},
             "navigation_radial_error_m": {"seconds": nav_s, **nav},
+            "navigation_worse_with_corrections": bool(why),
+            "navigation_why_worse": why,
         }
         out.print_json(json.dumps(doc))
         return EXIT_OK
@@ -99,6 +178,11 @@ def run(args: argparse.Namespace, out: Console) -> int:
     if nav:
         out.print(
             f"radial position error after {nav_s:g} s of stationary navigation: "
-            + ", ".join(f"{k}: {v:.2f} m" for k, v in nav.items())
+            f"lab set only: {nav['lab set only']:.2f} m, with corrections: {nav['with corrections']:.2f} m"
         )
+    if why:
+        worse = nav["with corrections"] - nav["lab set only"]
+        out.print(f"[yellow]the corrections made this navigation worse by {worse:.2f} m.[/] Why:")
+        for line in why:
+            out.print(f"  - {line}")
     return EXIT_OK

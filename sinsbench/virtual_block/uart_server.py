@@ -34,6 +34,11 @@ from ..protocol.uart_framing import (
 )
 from .block import VirtualBlock
 
+IN_PROCESS_REPLY_TIMEOUT_S = 2.0
+"""Reply timeout for a host link to a virtual block in the same process (the demo, ``accept``), s.
+The ICD's 50 ms is what a real block's firmware meets; the virtual block's replies share the CPU
+with the host's own threads, so on a loaded machine 50 ms would measure the load, not the block."""
+
 _MAX_BATCH = 64  # samples per write when unpaced
 _MAX_IN_FLIGHT = 4096  # bytes: unpaced, the block runs ahead of the reader by at most this much
 
