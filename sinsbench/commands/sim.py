@@ -17,13 +17,52 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     sim.add_argument("--link", choices=("uart", "canopen"), default="uart", help="link to serve (default uart)")
     where = sim.add_mutually_exclusive_group()
     where.add_argument("--pty", action="store_true", help="UART on a new pseudo-terminal (the default)")
-    where.add_argument("--tcp", type=int, metavar="PORT", help="UART on 127.0.0.1:PORT (0 picks a free port)")
+    where.add_argument(
+        "--tcp", type=_tcp_port, metavar="PORT", help="UART on 127.0.0.1:PORT (0 picks a free port)"
+    )
     sim.add_argument("--interface", default="socketcan", help="python-can interface for --link canopen (socketcan)")
     sim.add_argument("--channel", default="vcan0", help="python-can channel for --link canopen (vcan0)")
     sim.add_argument("--node-id", type=lambda x: int(x, 0), default=0x20, help="CANopen node-ID (0x20)")
-    sim.add_argument("--speed", default="1", help="device time per wall time: 1 = real time, 10, or 'max'")
+    sim.add_argument(
+        "--speed",
+        default="1",
+        help="device time per wall time: 1 = real time, 10, or 'max' (as fast as the host reads); "
+        "a UART speed the line rate cannot carry is refused",
+    )
+    sim.add_argument("--baudrate", type=int, default=921600, help="UART line rate the speed must fit (921600)")
     sim.add_argument("--seconds", type=float, help="stop after this many seconds (default: until Ctrl-C)")
     sim.set_defaults(run=run)
+
+
+LINE_SHARE_MAX = 0.95
+"""Share of the UART line a paced stream may take; the rest is for the replies."""
+
+
+def _tcp_port(text: str) -> int:
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--tcp must be a port number 0..65535, got {text!r}") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"--tcp must be a port number 0..65535, got {port}")
+    return port
+
+
+def check_line_rate(rate_hz: float, speed: float | None, baudrate: int) -> None:
+    """ValueError when a paced UART stream at ``rate_hz`` × ``speed`` does not fit the line."""
+    from ..protocol.uart_framing import IMU_FRAME
+    from ..virtual_block.uart_server import UART_BITS_PER_BYTE, line_share
+
+    if speed is None:
+        return
+    share = line_share(rate_hz, speed, baudrate)
+    if share > LINE_SHARE_MAX:
+        top = LINE_SHARE_MAX * baudrate / (rate_hz * IMU_FRAME * UART_BITS_PER_BYTE)
+        raise ValueError(
+            f"--speed {speed:g} at {rate_hz:g} Hz needs {rate_hz * speed:g} frames/s of {IMU_FRAME} bytes, "
+            f"{share:.0%} of a {baudrate}-baud line (8N1), which leaves no room for replies: "
+            f"at most --speed {int(top * 10) / 10:g} on this line, or --speed max (as fast as the host reads)"
+        )
 
 
 def parse_speed(text: str) -> float | None:
@@ -52,9 +91,17 @@ def run(args: argparse.Namespace, out: Console) -> int:
     if args.link == "uart":
         from ..virtual_block.uart_server import UartBlockServer
 
-        server = (
-            UartBlockServer.tcp(block, args.tcp, speed) if args.tcp is not None else UartBlockServer.pty(block, speed)
-        )
+        check_line_rate(block.rate_hz, speed, args.baudrate)
+        try:
+            server = (
+                UartBlockServer.tcp(block, args.tcp, speed)
+                if args.tcp is not None
+                else UartBlockServer.pty(block, speed)
+            )
+        except OSError as exc:
+            where = f"127.0.0.1:{args.tcp}" if args.tcp is not None else "a new pseudo-terminal"
+            hint = " (another simulator? --tcp 0 picks a free port)" if args.tcp is not None else ""
+            raise LinkUnavailableError(f"cannot listen on {where}: {exc.strerror or exc}{hint}") from None
         where = f"UART {server.url}"
     else:
         import can

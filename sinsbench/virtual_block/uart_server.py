@@ -5,6 +5,12 @@ streams IMU_DATA frames while the block is operational. Pacing: ``speed=1.0`` st
 time, ``speed=k`` k times faster; ``speed=None`` streams as fast as the host reads (the next
 frames are made only when the last ones have left, so a slow reader slows the block's device
 time down instead of losing data).
+
+Paced, the block keeps its own time as a real one does: a host that does not read (or reads
+slower than the block sends) loses the frames beyond 64 kB in flight — it sees them lost by the
+sequence counter — so a reply never waits behind more than those, not behind everything
+streamed since the host last read.
+:func:`line_share` says how much of a line rate a stream needs.
 """
 
 from __future__ import annotations
@@ -39,8 +45,17 @@ IN_PROCESS_REPLY_TIMEOUT_S = 2.0
 The ICD's 50 ms is what a real block's firmware meets; the virtual block's replies share the CPU
 with the host's own threads, so on a loaded machine 50 ms would measure the load, not the block."""
 
+UART_BITS_PER_BYTE = 10  # 8N1: a start bit, 8 data bits, a stop bit
+
+
+def line_share(rate_hz: float, speed: float, baudrate: int) -> float:
+    """Share of a UART line (``baudrate``, 8N1) that IMU_DATA frames at ``rate_hz`` × ``speed`` need."""
+    return rate_hz * speed * IMU_FRAME * UART_BITS_PER_BYTE / baudrate
+
+
 _MAX_BATCH = 64  # samples per write when unpaced
 _MAX_IN_FLIGHT = 4096  # bytes: unpaced, the block runs ahead of the reader by at most this much
+_PACED_IN_FLIGHT = 65536  # bytes: paced, frames beyond this many not taken by the host are lost
 
 
 class UartBlockServer:
@@ -61,6 +76,7 @@ class UartBlockServer:
         self._listener: socket.socket | None = None
         self._conn: socket.socket | None = None
         self.frames_sent = 0
+        self.frames_dropped = 0  # paced: frames a full line could not take (the host did not read)
         self.requests = 0
 
     # --- transports ------------------------------------------------------------------------
@@ -81,10 +97,14 @@ class UartBlockServer:
         """On a loopback TCP port (127.0.0.1 only); ``url`` is ``socket://127.0.0.1:PORT``."""
         srv = cls(block, speed, seed)
         lst = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        lst.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        lst.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 16384)
-        lst.bind(("127.0.0.1", port))
-        lst.listen(1)
+        try:
+            lst.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            lst.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 16384)
+            lst.bind(("127.0.0.1", port))  # OSError EADDRINUSE on a busy port: the caller says so
+            lst.listen(1)
+        except BaseException:
+            lst.close()
+            raise
         lst.setblocking(False)
         srv._listener = lst
         srv.url = f"socket://127.0.0.1:{lst.getsockname()[1]}"
@@ -209,6 +229,9 @@ class UartBlockServer:
     def _stream(self, n: int) -> None:
         batch, idx = self.block.next_samples(n)
         keep = self.block.keep_mask(idx, self._rng)
+        if self.speed is not None and self._in_flight() > _PACED_IN_FLIGHT:  # paced, and the host does not read
+            self.frames_dropped += int(keep.sum())
+            keep[:] = False  # lost, as on a line: the block's time goes on
         data = bytearray(encode_imu(batch[keep]))
         p = self.block.faults.corrupt_probability
         if p > 0:

@@ -1,0 +1,91 @@
+"""``accept`` reproducible per seed with its plots linked (or said to be skipped), and ``offline``
+saying when the corrections made navigation worse and why."""
+
+from __future__ import annotations
+
+import json
+import re
+import sys
+from pathlib import Path
+
+import pytest
+
+from sinsbench.cli import main
+from sinsbench.commands.offline import worse_reasons
+
+NUMBERS = ("corrections", "stages", "alignment", "windows", "acceptance_z")
+
+
+def _have_matplotlib() -> bool:
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def test_accept_gives_the_same_numbers_for_the_same_seed_and_links_its_plots(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # run 1 without matplotlib (an import of it fails, as on a machine without it)
+    with monkeypatch.context() as m:
+        m.setitem(sys.modules, "matplotlib", None)
+        assert main(["accept", "quiet", "--report", str(tmp_path / "a")]) == 0
+    out = capsys.readouterr().out
+    assert "plots skipped" in out and "pip install 'sinsbench[plots]'" in out
+    summary_a = (tmp_path / "a" / "summary.md").read_text()
+    assert "pip install 'sinsbench[plots]'" in summary_a and not (tmp_path / "a" / "quiet" / "navigation.png").exists()
+    # run 2, the same scenario and seed, with matplotlib where it is installed
+    assert main(["accept", "quiet", "--report", str(tmp_path / "b")]) == 0
+    va, vb = (json.loads((tmp_path / r / "quiet" / "verdict.json").read_text()) for r in "ab")
+    sa, sb = (json.loads((tmp_path / r / "quiet" / "session.json").read_text()) for r in "ab")
+    va.pop("plot"), vb.pop("plot")
+    assert va == vb  # truth, 60 s radial errors, verdict: identical
+    assert {k: sa[k] for k in NUMBERS} == {k: sb[k] for k in NUMBERS}
+    summary_b = (tmp_path / "b" / "summary.md").read_text()
+    links = re.findall(r"\]\(([^)]+\.png)\)", summary_b)
+    if _have_matplotlib():
+        assert links and all((tmp_path / "b" / link).is_file() for link in links)
+        assert "quiet/navigation.png" in links
+    else:
+        assert "pip install 'sinsbench[plots]'" in summary_b
+
+
+def test_accept_seed_option_is_recorded(tmp_path: Path) -> None:
+    from sinsbench.commands.accept import _one
+
+    v = _one("quiet", tmp_path / "q", "batch", seed=5)
+    assert v["seed"] == 5 and json.loads((tmp_path / "q" / "verdict.json").read_text())["seed"] == 5
+
+
+def test_offline_says_when_the_corrections_made_navigation_worse_and_why(capsys: pytest.CaptureFixture[str]) -> None:
+    """paper-test-2 (vibration along X all through the countdown and the navigation): the
+    corrections navigate worse than the lab set alone, and the output says so, with why."""
+    assert main(["offline", "paper-test-2"]) == 0
+    out = " ".join(capsys.readouterr().out.split())
+    lab = float(re.search(r"lab set only: ([\d.]+) m", out).group(1))
+    corr = float(re.search(r"with corrections: ([\d.]+) m", out).group(1))
+    assert corr > lab
+    assert f"made this navigation worse by {corr - lab:.2f} m" in out
+    assert "within the noise of one run" in out and "with the injected truth it would be" in out
+    assert "vibrates during the navigation" in out
+    assert "f_b X, f_b Y cannot be observed" in out
+
+
+def test_the_reasons_follow_the_numbers() -> None:
+    # an estimate far off the truth, a lab-only error mostly removed by the truth, no vibration
+    why = worse_reasons(10.0, 12.0, 2.0, 1.0, False, [], ["f_b Z -4.0σ"])
+    assert len(why) == 1 and "the estimate itself is off" in why[0] and "f_b Z -4.0σ" in why[0]
+    # within the noise; the truth leaves most of the error; vibration; unobservable terms
+    why = worse_reasons(10.0, 11.0, 9.5, 1.0, True, ["f_b X"], [])
+    assert "within the noise" in why[0] and "±1.00 m" in why[0]
+    assert any("95% of the lab-only error" in w for w in why)
+    assert any("vibrates" in w for w in why) and any("f_b X cannot be observed" in w for w in why)
+
+
+def test_offline_says_nothing_of_the_kind_when_the_corrections_help(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["offline", "quiet", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    nav = doc["navigation_radial_error_m"]
+    assert nav["with corrections"] < nav["lab set only"]
+    assert doc["navigation_worse_with_corrections"] is False and doc["navigation_why_worse"] == []
