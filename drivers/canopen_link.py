@@ -40,6 +40,14 @@ logging.getLogger("canopen").addHandler(logging.NullHandler())  # a library logs
 logging.getLogger("can").addHandler(logging.NullHandler())
 
 
+def _configured_interface() -> str | None:
+    """The interface python-can's own configuration (file, environment) names, if any."""
+    try:
+        return can.util.load_config().get("interface")
+    except Exception:
+        return None
+
+
 class _BusWatch(can.Listener):
     """The Notifier's last listener: a receive error (bus-off, the interface gone, the bus shut
     down under the link) fails the link at once instead of killing the Notifier thread with a
@@ -123,7 +131,21 @@ class CanopenLink(BlockLink):
                 kwargs.setdefault("bitrate", self.bitrate)
                 net.connect(**kwargs)
         except (can.CanError, OSError, ValueError, NotImplementedError, ImportError) as exc:
-            raise LinkError(f"cannot open CAN interface {self.interface!r} channel {self.channel!r}: {exc}") from None
+            what = (
+                f"CAN interface {self.interface!r} channel {self.channel!r}"
+                if self.interface is not None or self.channel is not None
+                else "the CAN bus python-can's configuration names"
+            )
+            if self.interface is not None and self.channel is None:
+                what = f"CAN interface {self.interface!r} (channel from python-can's configuration)"
+            elif self.interface is None and self.channel is not None:
+                what = f"CAN channel {self.channel!r} (interface from python-can's configuration)"
+            if self.interface is None and not _configured_interface():
+                raise LinkError(
+                    "no CAN interface: give --interface and --channel, or name them in python-can's "
+                    "configuration (~/.canrc, or CAN_INTERFACE and CAN_CHANNEL)"
+                ) from None
+            raise LinkError(f"cannot open {what}: {exc}") from None
         self.network = net
         self._bus_error = None
         if net.notifier is not None:

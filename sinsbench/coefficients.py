@@ -152,7 +152,7 @@ class CoefficientSet:
         def check(name: str, values: NDArray[np.float64], lo: float, hi: float) -> None:
             for i, x in enumerate(np.asarray(values).reshape(-1)):
                 if not math.isfinite(x) or not lo <= x <= hi:
-                    problems.append(f"{name}[{i}] = {x!r} is outside [{lo:g}, {hi:g}]")
+                    problems.append(f"{name}[{i}] = {float(x)!r} is outside [{lo:g}, {hi:g}]")
 
         for prefix, triad, bmax in (("accel", self.accel, ACCEL_BIAS_MAX), ("gyro", self.gyro, GYRO_BIAS_MAX)):
             check(f"{prefix}.scale_pos", triad.scale_pos, *SCALE_RANGE)
@@ -205,7 +205,7 @@ class Corrections:
         for name, v, lim in (("f_b", self.f_b, F_B_MAX), ("g_b", self.g_b, G_B_MAX)):
             for i, x in enumerate(v):
                 if not math.isfinite(x) or abs(x) > lim:
-                    out.append(f"{name}[{'XYZ'[i]}] = {x!r} exceeds ±{lim:g}")
+                    out.append(f"{name}[{'XYZ'[i]}] = {float(x)!r} exceeds ±{lim:g}")
         return out
 
 

@@ -576,7 +576,7 @@ class Session:
                 message = self.outcome.message
         except (SessionAborted, KeyboardInterrupt) as exc:
             status, message = "aborted", str(exc) or "aborted by the operator (Ctrl-C)"
-            if self.outcome is None:
+            if self.outcome is None and "nothing was written" not in message:
                 message += "; nothing was written"
         except ParameterError as exc:
             status, message = "link-error", f"{exc}; nothing was written" if self.outcome is None else str(exc)

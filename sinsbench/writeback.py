@@ -73,7 +73,8 @@ def _write_2300(link, values: list[float | int]) -> None:
         link.write(0x2300, sub, v)
     back = _read_2300(link)
     if back != list(values):
-        raise VerifyError(f"0x2300 reads back {back}, not {list(values)}")
+        plain = [v.item() if hasattr(v, "item") else v for v in values]  # no numpy reprs in the message
+        raise VerifyError(f"0x2300 reads back {back}, not {plain}")
 
 
 def wait_for_block(link, timeout_s: float = WAIT_FOR_BLOCK_S) -> int | None:

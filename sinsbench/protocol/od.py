@@ -36,6 +36,11 @@ STORE_SIGNATURE = 0x65766173  # "save"
 RESTORE_SIGNATURE = 0x64616F6C  # "load"
 
 
+def _plain(value: Any) -> Any:
+    """A numpy scalar as the Python number it holds (a message shows ``0.3``, not ``np.float64(0.3)``)."""
+    return value.item() if hasattr(value, "item") and getattr(value, "shape", None) == () else value
+
+
 @dataclass(frozen=True)
 class Entry:
     """One OD entry.
@@ -82,7 +87,7 @@ class Entry:
             return struct.pack(fmt, int(value))
         except (struct.error, OverflowError, ValueError, TypeError):
             raise ParameterError(
-                OUT_OF_RANGE, self.index, self.sub, f"{value!r} does not fit the entry's type"
+                OUT_OF_RANGE, self.index, self.sub, f"{_plain(value)!r} does not fit the entry's type"
             ) from None
 
     def decode(self, data: bytes) -> Any:
@@ -97,13 +102,13 @@ class Entry:
     def check_range(self, value: Any) -> None:
         """Raise ParameterError(OUT_OF_RANGE) for NaN, infinity or a value outside [low, high]."""
         if self.data_type == REAL32 and not math.isfinite(value):
-            raise ParameterError(OUT_OF_RANGE, self.index, self.sub, f"{value!r} is not a finite number")
+            raise ParameterError(OUT_OF_RANGE, self.index, self.sub, f"{_plain(value)!r} is not a finite number")
         if (self.low is not None and value < self.low) or (self.high is not None and value > self.high):
             raise ParameterError(
                 OUT_OF_RANGE,
                 self.index,
                 self.sub,
-                f"{value!r} is outside [{self.low:g}, {self.high:g}] for {self.name}",
+                f"{_plain(value)!r} is outside [{self.low:g}, {self.high:g}] for {self.name}",
             )
 
 
