@@ -168,7 +168,7 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
     from ..device_profile import load_profile
     from ..virtual_block.block import VirtualBlock
     from ..virtual_block.can_server import CanBlockServer
-    from ..virtual_block.uart_server import UartBlockServer
+    from ..virtual_block.uart_server import IN_PROCESS_REPLY_TIMEOUT_S, UartBlockServer
 
     sc = load_scenario(args.scenario)
     seed = sc.seed if args.seed is None else args.seed
@@ -178,11 +178,12 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
     if args.link == "canopen":
         channel = f"sinsbench-demo-{os.getpid()}-{next(_channels)}"
         server = CanBlockServer(block, "virtual", channel, profile.can_node_id, speed)
-        link = CanopenLink("virtual", channel, profile.can_node_id, sdo_timeout=profile.can_sdo_timeout_s)
+        # the in-process block shares the CPU with the host: a generous timeout (not the profile's real-block one)
+        link = CanopenLink("virtual", channel, profile.can_node_id, sdo_timeout=IN_PROCESS_REPLY_TIMEOUT_S)
         info = {"kind": "canopen", "interface": "virtual", "channel": channel, "node_id": profile.can_node_id}
     else:
         server = UartBlockServer.pty(block, speed)
-        link = UartLink(server.url, reply_timeout=profile.uart_reply_timeout_s, retries=profile.uart_retries)
+        link = UartLink(server.url, reply_timeout=IN_PROCESS_REPLY_TIMEOUT_S, retries=profile.uart_retries)
         info = {"kind": "uart", "port": server.url}
     if not args.json:
         out.print(
