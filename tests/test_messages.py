@@ -59,3 +59,8 @@ def test_a_reboot_mid_countdown_says_nothing_was_written_once(tmp_path: Path) ->
     result, _, _, _ = run_hooked("uart-pty", tmp_path, "stage 2", cut)
     assert result["status"] == "aborted" and "restarted" in result["message"]
     assert result["message"].count("nothing was written") == 1, result["message"]
+
+
+def test_replay_of_a_missing_folder_is_a_missing_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["replay", str(tmp_path / "nowhere")]) == 3
+    assert "no record folder" in capsys.readouterr().err

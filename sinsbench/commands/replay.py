@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 import numpy as np
 from rich.console import Console
@@ -22,6 +23,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace, out: Console) -> int:
+    if not Path(args.record).is_dir():  # a missing folder is a missing file (3), not a refused record (7)
+        raise FileNotFoundError(f"no record folder {args.record}")
     try:
         r = replay(args.record)
     except RecordError as exc:
