@@ -168,13 +168,20 @@ def test_sequence_and_time_wrap(kind: str) -> None:
         assert np.any(np.diff(b.seq.astype(np.int64)) < 0)  # it wrapped...
         assert link.stats.lost == 0 and link.stats.discontinuities == 0  # ...and nothing was lost
         link.stop_stream()
-        time.sleep(0.1)
-        link.read_samples(0.1)
-        block.skip_to(round((2**32 / 1e6 - 0.2) * 200))  # block time wraps 0.2 s later
+        start = round((2**32 / 1e6 - 0.2) * 200)  # block time wraps 0.2 s later
+        block.skip_to(start)
         link.start_stream()
-        t = collect(link, 200).time_us.astype(np.int64)
+        # only samples made from `start` on (by sequence number): a CANopen stop is an unconfirmed
+        # NMT command, so samples of the first stream may still arrive on a loaded machine
+        parts, got = [], 0
+        while got < 200:
+            b = link.read_samples(0.2)
+            b = b[(b.seq.astype(np.int64) - start) % 65536 < 20000]
+            parts.append(b)
+            got += len(b)
+        t = np.concatenate([p.time_us for p in parts]).astype(np.int64)
         d = np.diff(t) % 2**32
-        assert np.all(d[-150:] == 5000) and np.any(np.diff(t) < 0)
+        assert np.all(d == 5000) and np.any(np.diff(t) < 0)
 
 
 def test_lost_samples_are_counted_not_guessed(kind: str) -> None:

@@ -137,7 +137,7 @@ def test_sim_runs_as_its_own_process_and_a_driver_talks_to_it(where: list[str]) 
             assert link.stats.lost == 0 and link.stats.bad_frames == 0
     finally:
         proc.terminate()
-        assert proc.wait(10) == 0
+        assert proc.wait(120) == 0  # a loaded machine may take its time; 0 is what is checked
 
 
 def test_sim_refuses_a_can_channel_that_does_not_exist(capsys: pytest.CaptureFixture[str]) -> None:
