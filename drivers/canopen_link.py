@@ -131,21 +131,15 @@ class CanopenLink(BlockLink):
                 kwargs.setdefault("bitrate", self.bitrate)
                 net.connect(**kwargs)
         except (can.CanError, OSError, ValueError, NotImplementedError, ImportError) as exc:
-            what = (
-                f"CAN interface {self.interface!r} channel {self.channel!r}"
-                if self.interface is not None or self.channel is not None
-                else "the CAN bus python-can's configuration names"
-            )
-            if self.interface is not None and self.channel is None:
-                what = f"CAN interface {self.interface!r} (channel from python-can's configuration)"
-            elif self.interface is None and self.channel is not None:
-                what = f"CAN channel {self.channel!r} (interface from python-can's configuration)"
             if self.interface is None and not _configured_interface():
                 raise LinkError(
                     "no CAN interface: give --interface and --channel, or name them in python-can's "
                     "configuration (~/.canrc, or CAN_INTERFACE and CAN_CHANNEL)"
                 ) from None
-            raise LinkError(f"cannot open {what}: {exc}") from None
+            configured = "(from python-can's configuration)"
+            iface = configured if self.interface is None else repr(self.interface)
+            chan = configured if self.channel is None else repr(self.channel)
+            raise LinkError(f"cannot open CAN interface {iface} channel {chan}: {exc}") from None
         self.network = net
         self._bus_error = None
         if net.notifier is not None:
