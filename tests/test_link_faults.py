@@ -152,3 +152,19 @@ def test_a_bus_gone_under_the_link_fails_it_at_once_without_a_notifier_traceback
         with pytest.raises(LinkError, match="closed bus"):
             link.read(0x1008, 0)
         assert any("CAN bus error" in e for e in link.events)
+
+
+@pytest.mark.parametrize("kind", ["uart-pty", "uart-tcp", "can-virtual"])
+def test_a_store_cut_by_the_power_is_never_confirmed_however_soon_the_block_is_back(kind: str) -> None:
+    """The reply to a store that cut the power dies with the power, even when the block is lit
+    again before the reply would go out (a loaded machine delays the reply past a short reboot;
+    here the reboot takes no time at all)."""
+    with open_link(kind, start=False) as (block, _, link):
+        if kind.startswith("uart"):
+            link.stop_stream()
+        block.faults.reboot_s = 0.0
+        link.write(0x2100, 7, 0.05)
+        block.faults.cut_during_store = True
+        with pytest.raises(ParameterError, match="restarted during the store"):
+            link.store()
+        assert block.power_on_counter == 2 and block.read(0x2400, 2) == 1  # the store did not happen

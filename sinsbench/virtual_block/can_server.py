@@ -76,6 +76,7 @@ class CanBlockServer:
         self.samples_sent = 0
         self.emcy_sent: list[int] = []
         self._emcy_state = (False, False)  # (hardware fault, temperature) last reported by EMCY
+        self._request_power = 0  # the power-on count when the SDO request in hand arrived
 
     # --- lifetime --------------------------------------------------------------------------
     def start(self) -> CanBlockServer:
@@ -136,7 +137,10 @@ class CanBlockServer:
         self._requests.put(bytes(data))  # nothing blocking in the Notifier thread
 
     def _send_sdo_response(self, response: bytes) -> None:
-        if not self.block.dark and not self.block.take_reply_drop():  # a power cut takes the reply too
+        # A power cut takes the reply too: one during this request moved the power-on count (the
+        # block may already be lit again on a loaded machine, so "dark" alone is not enough).
+        cut = self.block.power_on_counter != self._request_power
+        if not cut and not self.block.dark and not self.block.take_reply_drop():
             self.network.send_message(self.node.sdo.tx_cobid, response)
 
     def _sdo_worker(self) -> None:
@@ -149,6 +153,7 @@ class CanBlockServer:
             delay = self.block.faults.reply_delay_s
             if delay > 0:
                 time.sleep(delay)
+            self._request_power = self.block.power_on_counter
             self.node.sdo.on_request(self.node.sdo.rx_cobid, bytearray(req), time.time())
 
     def _on_read(self, index: int, subindex: int, od: object) -> object:

@@ -212,6 +212,7 @@ class UartBlockServer:
             if self.block.dark:
                 continue
             tag, index, sub = fr.address()
+            power = self.block.power_on_counter
             try:
                 if fr.ftype == READ:
                     reply = encode_value(tag, index, sub, self.block.read_raw(index, sub))
@@ -222,7 +223,9 @@ class UartBlockServer:
                 reply = encode_result(tag, index, sub, exc.code)
             except Exception:  # a bug in the block must not kill the link
                 reply = encode_result(tag, index, sub, abort.GENERAL)
-            if self.block.dark or self.block.take_reply_drop():  # the write cut the power, or the reply is lost
+            # The write cut the power (the power-on count moved: whatever the clock says by now, the
+            # reply died with the power), the block is dark, or the fault hook loses the reply.
+            if self.block.power_on_counter != power or self.block.dark or self.block.take_reply_drop():
                 continue
             self._replies.append((time.monotonic() + self.block.faults.reply_delay_s, reply))
 
