@@ -121,7 +121,11 @@ def test_a_fault_bit_is_a_no_go(tmp_path: Path) -> None:
 
 
 def test_lost_samples_are_a_no_go(tmp_path: Path) -> None:
-    result, _, _, held = run("uart-pty", tmp_path, prepare=lambda b: setattr(b.faults, "drop_probability", 0.002))
+    def lossy(block) -> None:
+        block.write(0x2001, 0, 0)  # the stream starts with the session: its window is the same samples every run
+        block.faults.drop_probability = 0.002  # ~20 of the window's 10 000 (a fixed pattern: the server's seed)
+
+    result, _, _, held = run("uart-pty", tmp_path, setup=lossy)
     assert result["status"] == "no-go" and "samples were lost" in result["message"], result["message"]
     _no_write(*held)
 
