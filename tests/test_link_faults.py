@@ -33,8 +33,10 @@ def test_corrupted_frames_are_counted_and_never_become_samples(kind: str) -> Non
     # every sample delivered is one the block sent, bit for bit
     index = first + np.cumsum(np.r_[0, np.diff(seq) % 65536])
     assert got.equal_samples(truth[index])
-    # each corrupted frame cost exactly one sample and was counted once, as a bad frame and as lost
-    assert link.stats.lost == link.stats.bad_frames
+    # each corrupted frame cost exactly one sample and was counted once, as a bad frame and as lost;
+    # a frame corrupted before the first good sample or after the last one read (where close()
+    # happens to cut the stream) is a bad frame that no sequence gap can show
+    assert link.stats.lost <= link.stats.bad_frames <= link.stats.lost + 2
     assert int(index[-1] - index[0] + 1 - len(got)) <= link.stats.lost
 
 
