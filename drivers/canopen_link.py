@@ -24,6 +24,7 @@
 from __future__ import annotations
 
 import contextlib
+import logging
 import math
 import queue
 import threading
@@ -42,6 +43,33 @@ from sinsbench.protocol.samples import SampleBatch, SequenceTracker
 
 from .base import BlockLink, LinkError, LinkStats, count_sequence
 from .lock import BlockLock, can_lock_key
+
+_BUS_ERROR = -1  # a pseudo CAN-ID on the frame queue: the bus failed (wakes a waiting reader)
+logging.getLogger("canopen").addHandler(logging.NullHandler())  # a library logs; the program decides where
+logging.getLogger("can").addHandler(logging.NullHandler())
+
+
+def _configured_interface() -> str | None:
+    """The interface python-can's own configuration (file, environment) names, if any."""
+    try:
+        return can.util.load_config().get("interface")
+    except Exception:
+        return None
+
+
+class _BusWatch(can.Listener):
+    """The Notifier's last listener: a receive error (bus-off, the interface gone, the bus shut
+    down under the link) fails the link at once instead of killing the Notifier thread with a
+    traceback on stderr."""
+
+    def __init__(self, link: CanopenLink) -> None:
+        self.link = link
+
+    def on_message_received(self, msg: can.Message) -> None:
+        pass
+
+    def on_error(self, exc: Exception) -> None:
+        self.link._on_bus_error(exc)
 
 
 class CanopenLink(BlockLink):
@@ -97,6 +125,7 @@ class CanopenLink(BlockLink):
         self._streaming = False
         self.bootups = 0
         self._block_lock: BlockLock | None = None
+        self._bus_error: LinkError | None = None
 
     # --- lifetime --------------------------------------------------------------------------
     def open(self) -> None:
@@ -123,8 +152,19 @@ class CanopenLink(BlockLink):
         except (can.CanError, OSError, ValueError, NotImplementedError, ImportError) as exc:
             if self._block_lock is not None:
                 self._block_lock.release()
-            raise LinkError(f"cannot open CAN interface {self.interface!r} channel {self.channel!r}: {exc}") from None
+            if self.interface is None and not _configured_interface():
+                raise LinkError(
+                    "no CAN interface: give --interface and --channel, or name them in python-can's "
+                    "configuration (~/.canrc, or CAN_INTERFACE and CAN_CHANNEL)"
+                ) from None
+            configured = "(from python-can's configuration)"
+            iface = configured if self.interface is None else repr(self.interface)
+            chan = configured if self.channel is None else repr(self.channel)
+            raise LinkError(f"cannot open CAN interface {iface} channel {chan}: {exc}") from None
         self.network = net
+        self._bus_error = None
+        if net.notifier is not None:
+            net.notifier.add_listener(_BusWatch(self))
         node = canopen.RemoteNode(self.node_id, canopen.import_od(str(default_eds()), self.node_id))
         net.add_node(node)
         node.sdo.RESPONSE_TIMEOUT = self.sdo_timeout
@@ -138,7 +178,7 @@ class CanopenLink(BlockLink):
     def close(self) -> None:
         if self.network is not None:
             with contextlib.suppress(Exception):
-                self.network.disconnect()
+                self.network.disconnect()  # the Notifier is stopped (its thread joined) before the bus is shut
         self.network = None
         self.node = None
         if self._block_lock is not None:
@@ -184,6 +224,15 @@ class CanopenLink(BlockLink):
 
     def _on_heartbeat_frame(self, can_id: int, data: bytearray, timestamp: float) -> None:
         self._frames.put((can_id, b""))  # a marker, in bus order among the PDOs
+
+    def _on_bus_error(self, exc: Exception) -> None:
+        if self._bus_error is None:
+            self._bus_error = LinkError(f"CAN bus error: {exc}")
+            self.events.append(f"CAN bus error: {exc}")
+            self._frames.put((_BUS_ERROR, b""))
+        # The Notifier calls recv again at once; on a dead bus that would spin a core until close()
+        # stops it. Nothing is lost by waiting here: the bus carries nothing any more.
+        time.sleep(0.05)
 
     def _on_pdo(self, can_id: int, data: bytearray, timestamp: float) -> None:
         self._frames.put((can_id, bytes(data)))
@@ -304,6 +353,8 @@ class CanopenLink(BlockLink):
         return self.assembler.incomplete if self.assembler is not None else 0
 
     def read_samples(self, timeout: float = 0.1, max_samples: int | None = None) -> SampleBatch:
+        if self._bus_error is not None:
+            raise self._bus_error
         asm = self.assembler
         rows: list[tuple[int, ...]] = []
         deadline = time.monotonic() + timeout
@@ -315,6 +366,8 @@ class CanopenLink(BlockLink):
                 )
             except queue.Empty:
                 break
+            if can_id == _BUS_ERROR:
+                raise self._bus_error or LinkError("CAN bus error")
             if can_id == 0x700 + self.node_id:
                 self._supervise(None)
                 continue
@@ -333,6 +386,8 @@ class CanopenLink(BlockLink):
         node = self.node
         if node is None:
             raise LinkError("the CAN link is not open")
+        if self._bus_error is not None:
+            raise self._bus_error
         try:
             if op == "r":
                 return True, node.sdo.upload(index, sub)

@@ -942,7 +942,7 @@ class Session:
             message += self._previous_note()
         except (SessionAborted, KeyboardInterrupt) as exc:
             status, message = "aborted", str(exc) or "aborted by the operator (Ctrl-C)"
-            if self.outcome is None:
+            if self.outcome is None and "nothing was written" not in message:
                 message += "; nothing was written" + self._previous_note()
         except WrongDeviceError as exc:
             status, message = "link-error", f"{exc}; nothing was written"

@@ -5,6 +5,12 @@ streams IMU_DATA frames while the block is operational. Pacing: ``speed=1.0`` st
 time, ``speed=k`` k times faster; ``speed=None`` streams as fast as the host reads (the next
 frames are made only when the last ones have left, so a slow reader slows the block's device
 time down instead of losing data).
+
+Paced, the block keeps its own time as a real one does: a host that does not read (or reads
+slower than the block sends) loses the frames beyond 64 kB in flight — it sees them lost by the
+sequence counter — so a reply never waits behind more than those, not behind everything
+streamed since the host last read.
+:func:`line_share` says how much of a line rate a stream needs.
 """
 
 from __future__ import annotations
@@ -34,8 +40,22 @@ from ..protocol.uart_framing import (
 )
 from .block import VirtualBlock
 
+IN_PROCESS_REPLY_TIMEOUT_S = 2.0
+"""Reply timeout for a host link to a virtual block in the same process (the demo, ``accept``), s.
+The ICD's 50 ms is what a real block's firmware meets; the virtual block's replies share the CPU
+with the host's own threads, so on a loaded machine 50 ms would measure the load, not the block."""
+
+UART_BITS_PER_BYTE = 10  # 8N1: a start bit, 8 data bits, a stop bit
+
+
+def line_share(rate_hz: float, speed: float, baudrate: int) -> float:
+    """Share of a UART line (``baudrate``, 8N1) that IMU_DATA frames at ``rate_hz`` × ``speed`` need."""
+    return rate_hz * speed * IMU_FRAME * UART_BITS_PER_BYTE / baudrate
+
+
 _MAX_BATCH = 64  # samples per write when unpaced
 _MAX_IN_FLIGHT = 4096  # bytes: unpaced, the block runs ahead of the reader by at most this much
+_PACED_IN_FLIGHT = 65536  # bytes: paced, frames beyond this many not taken by the host are lost
 
 
 class UartBlockServer:
@@ -56,6 +76,7 @@ class UartBlockServer:
         self._listener: socket.socket | None = None
         self._conn: socket.socket | None = None
         self.frames_sent = 0
+        self.frames_dropped = 0  # paced: frames a full line could not take (the host did not read)
         self.requests = 0
 
     # --- transports ------------------------------------------------------------------------
@@ -76,10 +97,14 @@ class UartBlockServer:
         """On a loopback TCP port (127.0.0.1 only); ``url`` is ``socket://127.0.0.1:PORT``."""
         srv = cls(block, speed, seed)
         lst = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        lst.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        lst.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 16384)
-        lst.bind(("127.0.0.1", port))
-        lst.listen(1)
+        try:
+            lst.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            lst.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 16384)
+            lst.bind(("127.0.0.1", port))  # OSError EADDRINUSE on a busy port: the caller says so
+            lst.listen(1)
+        except BaseException:
+            lst.close()
+            raise
         lst.setblocking(False)
         srv._listener = lst
         srv.url = f"socket://127.0.0.1:{lst.getsockname()[1]}"
@@ -187,6 +212,7 @@ class UartBlockServer:
             if self.block.dark:
                 continue
             tag, index, sub = fr.address()
+            power = self.block.power_on_counter
             try:
                 if fr.ftype == READ:
                     reply = encode_value(tag, index, sub, self.block.read_raw(index, sub))
@@ -197,13 +223,18 @@ class UartBlockServer:
                 reply = encode_result(tag, index, sub, exc.code)
             except Exception:  # a bug in the block must not kill the link
                 reply = encode_result(tag, index, sub, abort.GENERAL)
-            if self.block.dark or self.block.take_reply_drop():  # the write cut the power, or the reply is lost
+            # The write cut the power (the power-on count moved: whatever the clock says by now, the
+            # reply died with the power), the block is dark, or the fault hook loses the reply.
+            if self.block.power_on_counter != power or self.block.dark or self.block.take_reply_drop():
                 continue
             self._replies.append((time.monotonic() + self.block.faults.reply_delay_s, reply))
 
     def _stream(self, n: int) -> None:
         batch, idx = self.block.next_samples(n)
         keep = self.block.keep_mask(idx, self._rng)
+        if self.speed is not None and self._in_flight() > _PACED_IN_FLIGHT:  # paced, and the host does not read
+            self.frames_dropped += int(keep.sum())
+            keep[:] = False  # lost, as on a line: the block's time goes on
         data = bytearray(encode_imu(batch[keep]))
         p = self.block.faults.corrupt_probability
         if p > 0:
