@@ -75,12 +75,20 @@ def test_the_json_keys_the_readme_names_are_the_real_ones(tmp_path: Path, capsys
 
 
 def _subcommands() -> dict[str, argparse.ArgumentParser]:
-    sub = next(a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction))
-    return dict(sub.choices)
+    """Each subcommand's full parser (the CLI builds a subcommand's options only when it is named)."""
+
+    def subparsers(p: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
+        return dict(next(a for a in p._actions if isinstance(a, argparse._SubParsersAction)).choices)
+
+    return {name: subparsers(_parser(name))[name] for name in subparsers(_parser())}
+
+
+GLOBAL = {"--help", "--verbose", "--log-file"}
+"""Options every command takes (the README's "Every command" bullet)."""
 
 
 def _options(p: argparse.ArgumentParser) -> set[str]:
-    return {o for a in p._actions for o in a.option_strings if o.startswith("--") and o != "--help"}
+    return {o for a in p._actions for o in a.option_strings if o.startswith("--") and o not in GLOBAL}
 
 
 def test_the_readme_commands_match_their_help() -> None:
@@ -88,7 +96,7 @@ def test_the_readme_commands_match_their_help() -> None:
     bullets = {}
     for m in re.finditer(r"^- (?:`sinsbench (\w+)|(session options))(.*?)(?=^- |\Z)", text, re.M | re.S):
         bullets[m.group(1) or m.group(2)] = m.group(0)
-    shared = {"demo": ["session options"], "countdown": ["session options"], "coeffs": ["countdown"]}
+    shared = {"demo": ["session options"], "countdown": ["session options"], "coeffs": ["countdown"], "status": ["countdown"]}
     commands = _subcommands()
     assert set(commands) <= set(bullets), f"commands without a README entry: {set(commands) - set(bullets)}"
     for name, parser in commands.items():
