@@ -96,7 +96,12 @@ def test_the_readme_commands_match_their_help() -> None:
     bullets = {}
     for m in re.finditer(r"^- (?:`sinsbench (\w+)|(session options))(.*?)(?=^- |\Z)", text, re.M | re.S):
         bullets[m.group(1) or m.group(2)] = m.group(0)
-    shared = {"demo": ["session options"], "countdown": ["session options"], "coeffs": ["countdown"], "status": ["countdown"]}
+    shared = {
+        "demo": ["session options"],
+        "countdown": ["session options"],
+        "coeffs": ["countdown"],
+        "status": ["countdown"],
+    }
     commands = _subcommands()
     assert set(commands) <= set(bullets), f"commands without a README entry: {set(commands) - set(bullets)}"
     for name, parser in commands.items():
