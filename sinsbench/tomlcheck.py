@@ -44,29 +44,38 @@ def _check_key_depth(p: Path, text: str) -> None:
             )
 
 
-def load_toml(path: str | Path) -> dict[str, Any]:
-    """Parse a TOML file; a missing, unreadable, binary, oversized, too deeply nested or unparsable
-    file raises :class:`ConfigError` naming it (never a traceback)."""
-    p = Path(path)
+
+def read_text_file(path: Path, kind: str, max_bytes: int, expected: str) -> str:
+    """A file people write (TOML, EDS) as text, read at most ``max_bytes``; a missing, unreadable,
+    oversized, binary or NUL-holding one raises :class:`ConfigError` naming the file, ``kind``
+    (``"a TOML file"``) and what was ``expected`` (never a traceback)."""
     try:
-        with p.open("rb") as fh:
-            data = fh.read(MAX_TOML_BYTES + 1)
+        with path.open("rb") as fh:
+            data = fh.read(max_bytes + 1)
     except FileNotFoundError:
-        raise ConfigError(f"{p}: no such file") from None
+        raise ConfigError(f"{path}: no such file (expected {kind})") from None
     except IsADirectoryError:
-        raise ConfigError(f"{p}: is a folder, not a TOML file") from None
+        raise ConfigError(f"{path}: is a folder, not {kind}") from None
     except OSError as exc:
-        raise ConfigError(f"{p}: cannot be read ({exc.strerror or exc})") from None
-    if len(data) > MAX_TOML_BYTES:
-        raise ConfigError(f"{p}: larger than {MAX_TOML_BYTES // 1024} KiB: not a TOML file a person wrote")
+        raise ConfigError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    size = f"{max_bytes >> 20} MiB" if max_bytes >= 1 << 20 else f"{max_bytes >> 10} KiB"
+    if len(data) > max_bytes:
+        raise ConfigError(f"{path}: larger than {size}: not {kind}")
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ConfigError(
-            f"{p}: not a TOML file (expected UTF-8 text; byte {exc.start} is 0x{data[exc.start]:02X})"
+            f"{path}: not {kind} (expected {expected}; byte {exc.start} is 0x{data[exc.start]:02X})"
         ) from None
     if "\0" in text:
-        raise ConfigError(f"{p}: not a TOML file (expected text; it holds NUL bytes)")
+        raise ConfigError(f"{path}: not {kind} (expected {expected}; it holds NUL bytes)")
+    return text
+
+def load_toml(path: str | Path) -> dict[str, Any]:
+    """Parse a TOML file; a missing, unreadable, binary, oversized, too deeply nested or unparsable
+    file raises :class:`ConfigError` naming it (never a traceback)."""
+    p = Path(path)
+    text = read_text_file(p, "a TOML file", MAX_TOML_BYTES, "UTF-8 text")
     _check_key_depth(p, text)
     try:
         return tomllib.loads(text)

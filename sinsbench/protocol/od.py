@@ -146,28 +146,9 @@ REQUIRED_OBJECTS = (0x1008, 0x1018, 0x2000, 0x2010, 0x2100, 0x2200, 0x2300, 0x24
 
 def _read_eds_text(path: Path) -> str:
     """The EDS as text; ConfigError naming the file for a missing, unreadable or binary one."""
-    from ..tomlcheck import ConfigError
+    from ..tomlcheck import read_text_file
 
-    try:
-        with path.open("rb") as fh:
-            data = fh.read(MAX_EDS_BYTES + 1)
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such EDS file") from None
-    except IsADirectoryError:
-        raise ConfigError(f"{path}: is a folder, not an EDS file") from None
-    except OSError as exc:
-        raise ConfigError(f"{path}: the EDS cannot be read ({exc.strerror or exc})") from None
-    if len(data) > MAX_EDS_BYTES:
-        raise ConfigError(f"{path}: larger than {MAX_EDS_BYTES >> 20} MiB: not an EDS")
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ConfigError(
-            f"{path}: not an EDS (expected a CANopen EDS, INI text; byte {exc.start} is 0x{data[exc.start]:02X})"
-        ) from None
-    if "\0" in text:
-        raise ConfigError(f"{path}: not an EDS (expected a CANopen EDS, INI text; it holds NUL bytes)")
-    return text
+    return read_text_file(path, "an EDS", MAX_EDS_BYTES, "a CANopen EDS, INI text")
 
 
 def _parse_ini(path: Path, text: str) -> configparser.RawConfigParser:
