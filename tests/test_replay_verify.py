@@ -106,9 +106,15 @@ def test_a_can_record_replays_and_is_verified_the_same(tmp_path: Path, capsys: p
 
 
 def test_a_no_go_and_a_declined_record_replay(tmp_path: Path) -> None:
-    """The verification knows the sessions that write nothing: no write-back events, no ``written``."""
+    """The verification knows the sessions that write nothing: no write-back events, no ``written``.
+    (The fault-bit NO-GO runs to the end: a countdown ended early has no estimate to reproduce.)"""
     folder = tmp_path / "nogo"
-    r = _session("uart-pty", folder, prepare=lambda b: setattr(b.faults, "status_bits", STATUS_GYRO_FAULT))
+    r = _session(
+        "uart-pty",
+        folder,
+        replace(SHORT, run_to_end=True),
+        prepare=lambda b: setattr(b.faults, "status_bits", STATUS_GYRO_FAULT),
+    )
     assert r["status"] == "no-go" and r["written"] is None
     assert replay(folder).identical
     folder = tmp_path / "declined"
