@@ -5,6 +5,7 @@ samples told apart from a restart. Every test goes through the real links to the
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import itertools
 import json
 import os
@@ -18,7 +19,7 @@ from sinsbench.cli import main
 from sinsbench.device_profile import load_profile
 
 from .test_faults_session import STAGE_2_S, at_device_time, run_hooked
-from .test_session import ZERO
+from .test_session import SHORT, ZERO
 from .test_session import run as _run
 
 LOADED_UART = {"reply_timeout": 0.25}
@@ -245,7 +246,12 @@ def test_a_repeated_uart_frame_is_dropped_not_a_restart(tmp_path: Path) -> None:
 
 
 def test_a_late_can_sample_is_told_as_such_not_as_a_restart(tmp_path: Path) -> None:
-    result, _, _, held = run("can-virtual", tmp_path, setup=lambda b: b.faults.late_samples.add(MID_COUNTDOWN))
+    # run to the end: the gap the late sample leaves is a certain NO-GO, and ending early at the gap
+    # could come before the late sample itself is read (a batch boundary), so nothing could tell it
+    config = dataclasses.replace(SHORT, run_to_end=True)
+    result, _, _, held = run(
+        "can-virtual", tmp_path, config=config, setup=lambda b: b.faults.late_samples.add(MID_COUNTDOWN)
+    )
     assert result["status"] == "no-go", result["message"]  # its place in the stream is a gap: a lost sample
     assert "restarted" not in result["message"] and "came out of order" in result["message"]
     assert result["link"]["reordered"] == 1 and result["link"]["lost"] == 1
