@@ -1,4 +1,5 @@
-"""An independent SINS-R1 block, written from ../shared/icd/SINS-R1.md and method.md §2 alone
+"""An independent SINS-R1 block, written from the SINS-R1 ICD (docs/icd.md restates it) and the
+error model (docs/method.md §2) alone
 (not from sinsbench's own virtual block), to test sinsbench as a user would against a block
 written by someone else from the same contract.
 
