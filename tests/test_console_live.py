@@ -218,10 +218,13 @@ def test_a_lost_sample_ends_the_countdown_early_as_a_no_go(kind: str, tmp_path: 
     assert result["status"] == "no-go" and "ended early" in result["message"], result["message"]
     assert "1 samples were lost" in result["message"] and "nothing was written" in result["message"]
     assert held == (ZERO, 0) and result["written"] is None and result["review"]["go"] is False
-    assert "stage 3" not in phases(events) and "write" not in phases(events)
+    assert "write" not in phases(events)
     assert s.view.verdict == "NO-GO" and result["link"]["lost"] == 1
     full = (2 + 12 + 3 * 12) * 200
-    assert s._index < full - 12 * 200  # at least a whole stage less than the full countdown
+    assert s._index < full  # the countdown did not run to its end
+    if kind.startswith("can"):  # no buffer ahead of the host: the drop lands within the stage it was made in
+        assert "stage 3" not in phases(events)
+        assert s._index < full - 12 * 200  # at least a whole stage less than the full countdown
 
 
 def test_with_run_to_end_the_countdown_runs_on_to_the_review(tmp_path: Path) -> None:

@@ -440,7 +440,8 @@ class VirtualBlock:
             return self._chunk((self.sample_index - self._seg_start) // per).truth
 
     def next_samples(self, n: int) -> tuple[SampleBatch, np.ndarray]:
-        """The next ``n`` samples and their absolute sample numbers (device time advances by ``n dt``)."""
+        """The next ``n`` samples and their absolute sample numbers (device time advances by ``n dt``);
+        one more when the last would be a late sample (``Faults.late_samples``)."""
         with self.lock:
             due = [a for a in self.faults.at if a[0] <= self.sample_index / self.rate_hz]
             for item in due:
@@ -449,8 +450,10 @@ class VirtualBlock:
             if self.dark:
                 return SampleBatch.empty(), np.zeros(0, np.int64)
             start = self.sample_index
-            if n > 1 and start + n - 1 in self.faults.late_samples:
-                n -= 1  # a late sample goes out after the next one: never the last of a batch
+            if n >= 1 and start + n - 1 in self.faults.late_samples:
+                # a late sample goes out after the next one, so it is never the last of a batch:
+                # one more sample (a batch of one would otherwise send it on time, unnoticed)
+                n += 1
             dv, dth = self._counts(start, n)
             idx = np.arange(start, start + n)
             t_s = (idx + 1) / self.rate_hz
