@@ -16,13 +16,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sinsbench.attitude import parse_axis
-from sinsbench.batch_estimator import estimate_batch
-from sinsbench.paper_estimator import estimate_paper
-from sinsbench.scenarios import load_coefficients
-from sinsbench.simulation import BlockSpec, NoiseModel, drifted, simulate
-from sinsbench.site import Site
-from sinsbench.units import DEG_PER_H, DEG_PER_SQRT_H, UG, UG_PER_SQRT_HZ
+from sinsbench.core.attitude import parse_axis
+from sinsbench.core.site import Site
+from sinsbench.core.units import DEG_PER_H, DEG_PER_SQRT_H, UG, UG_PER_SQRT_HZ
+from sinsbench.estimators.batch import estimate_batch
+from sinsbench.estimators.paper import estimate_paper
+from sinsbench.sim.physics import BlockSpec, NoiseModel, drifted, simulate
+from sinsbench.sim.scenarios import load_coefficients
 
 from .common import machine, pyplot, table
 

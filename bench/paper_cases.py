@@ -10,12 +10,12 @@ import argparse
 
 import numpy as np
 
-from sinsbench.batch_estimator import estimate_batch
-from sinsbench.evaluation import stationary_navigation
-from sinsbench.paper_estimator import estimate_paper
-from sinsbench.scenarios import load_coefficients, load_scenario
-from sinsbench.simulation import simulate
-from sinsbench.units import DEG_PER_H, MG
+from sinsbench.core.evaluation import stationary_navigation
+from sinsbench.core.units import DEG_PER_H, MG
+from sinsbench.estimators.batch import estimate_batch
+from sinsbench.estimators.paper import estimate_paper
+from sinsbench.sim.physics import simulate
+from sinsbench.sim.scenarios import load_coefficients, load_scenario
 
 from .common import DOCS_IMG, machine, pyplot, table
 

@@ -17,13 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
-from sinsbench.batch_estimator import estimate_batch
-from sinsbench.paper_estimator import estimate_paper
+from sinsbench.estimators.batch import estimate_batch
+from sinsbench.estimators.paper import estimate_paper
 from sinsbench.protocol.pdo import PdoAssembler, PdoLayout
 from sinsbench.protocol.samples import SampleBatch
 from sinsbench.protocol.uart_framing import IMU_FRAME, FrameParser, encode_imu
-from sinsbench.scenarios import load_scenario
-from sinsbench.simulation import simulate
+from sinsbench.sim.physics import simulate
+from sinsbench.sim.scenarios import load_scenario
 
 from .common import machine, table
 
@@ -96,8 +96,8 @@ def live_session(seconds: float) -> tuple[float, dict]:
     """CPU share of one core the host uses for a real-time 1000 Hz session over UART/TCP (the
     virtual block runs in its own process, so only the host is measured)."""
     from drivers.uart import UartLink
-    from sinsbench.device_profile import load_profile
-    from sinsbench.session import Session, SessionConfig
+    from sinsbench.files.device_profile import load_profile
+    from sinsbench.session.runner import Session, SessionConfig
 
     proc = subprocess.Popen(
         [
@@ -139,7 +139,7 @@ def live_session(seconds: float) -> tuple[float, dict]:
 
 def replay_time() -> tuple[float, int]:
     from sinsbench.cli import main
-    from sinsbench.replay import replay
+    from sinsbench.session.replay import replay
 
     folder = Path(tempfile.mkdtemp()) / "rec"
     with open(os.devnull, "w") as devnull:

@@ -13,7 +13,7 @@ import threading
 from dataclasses import dataclass, field
 from typing import Any
 
-from sinsbench.coefficients import ACCEL_SUBS, GYRO_SUBS, CoefficientSet, Corrections
+from sinsbench.core.coefficients import ACCEL_SUBS, GYRO_SUBS, CoefficientSet, Corrections
 from sinsbench.protocol import abort
 from sinsbench.protocol.abort import ParameterError
 from sinsbench.protocol.od import RESTORE_SIGNATURE, STORE_SIGNATURE, ObjectDictionary

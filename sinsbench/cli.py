@@ -15,7 +15,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-from . import __version__
+from sinsbench import __version__
 
 __all__ = ["COMMANDS", "main"]  # EXIT_* too, through __getattr__
 
@@ -38,7 +38,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
 def __getattr__(name: str) -> Any:
     """``EXIT_*`` from :mod:`sinsbench.commands.common`, imported when first asked for."""
     if name.startswith("EXIT_"):
-        from .commands import common
+        from sinsbench.commands import common
 
         return getattr(common, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
@@ -103,8 +103,8 @@ def _parser(command: str | None = None) -> argparse.ArgumentParser:
 
 
 def _scenarios(args: argparse.Namespace, out: Any) -> int:
-    from .commands.common import EXIT_OK
-    from .scenarios import known_scenarios, load_scenario
+    from sinsbench.commands.common import EXIT_OK
+    from sinsbench.sim.scenarios import known_scenarios, load_scenario
 
     for name in known_scenarios():
         out.print(f"[bold]{name}[/]  {load_scenario(name).description}")
@@ -155,16 +155,16 @@ def _dispatch(args: argparse.Namespace, out: Any, err: Any) -> int:
     """Run the parsed command; every expected failure becomes its exit code and one message."""
     from rich.markup import escape
 
-    from .commands.common import (
+    from sinsbench.commands.common import (
         EXIT_BLOCK,
         EXIT_CONFIG,
         EXIT_LINK,
         EXIT_USAGE,
         LinkUnavailableError,
     )
-    from .identity import WrongDeviceError
-    from .protocol.abort import ParameterError
-    from .tomlcheck import ConfigError
+    from sinsbench.files.tomlcheck import ConfigError
+    from sinsbench.protocol.abort import ParameterError
+    from sinsbench.session.identity import WrongDeviceError
 
     try:
         return int(args.run(args, out))
@@ -200,7 +200,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from rich.console import Console
     from rich.markup import escape
 
-    from .commands.common import EXIT_CONFIG
+    from sinsbench.commands.common import EXIT_CONFIG
 
     out = Console()
     err = Console(stderr=True)

@@ -1,5 +1,5 @@
 """The operator console (rich): a live view of the session, refreshed a few times a second
-(rich's own refresh thread reads :class:`~sinsbench.session.LiveView`; nothing is drawn per
+(rich's own refresh thread reads :class:`~sinsbench.session.runner.LiveView`; nothing is drawn per
 sample), and an unmistakable GO / NO-GO at the end. :func:`render` is pure, so every phase can
 be rendered into a ``Console(file=...)`` and checked."""
 
@@ -20,12 +20,12 @@ from rich.progress_bar import ProgressBar
 from rich.table import Table
 from rich.text import Text
 
-from .attitude import axis_name
-from .protocol.samples import STATUS_NAMES
-from .review import Review, direction_text, sigma_text
-from .session import DEAD_LINK_S, ConfirmState, LiveView, Session, SessionAborted
-from .site import Site
-from .units import DEG, DEG_PER_H, MG
+from sinsbench.core.attitude import axis_name
+from sinsbench.core.site import Site
+from sinsbench.core.units import DEG, DEG_PER_H, MG
+from sinsbench.protocol.samples import STATUS_NAMES
+from sinsbench.session.review import Review, direction_text, sigma_text
+from sinsbench.session.runner import DEAD_LINK_S, ConfirmState, LiveView, Session, SessionAborted
 
 _FINAL = {
     "written": ("WRITTEN", "bold white on green"),

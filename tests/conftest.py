@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from hypothesis import strategies as st
 
-from sinsbench.coefficients import CoefficientSet, SensorTriad
-from sinsbench.scenarios import load_coefficients
+from sinsbench.core.coefficients import CoefficientSet, SensorTriad
+from sinsbench.sim.scenarios import load_coefficients
 
 
 def _arr(n: int, lo: float, hi: float) -> st.SearchStrategy[np.ndarray]:
@@ -41,8 +41,8 @@ import itertools  # noqa: E402
 import os  # noqa: E402
 from collections.abc import Iterator  # noqa: E402
 
-from sinsbench.scenarios import load_scenario  # noqa: E402
-from sinsbench.virtual_block.block import VirtualBlock  # noqa: E402
+from sinsbench.sim.block import VirtualBlock  # noqa: E402
+from sinsbench.sim.scenarios import load_scenario  # noqa: E402
 
 HAVE_VCAN0 = os.path.exists("/sys/class/net/vcan0")
 TEST_REPLY_TIMEOUT_S = 2.0
@@ -76,8 +76,8 @@ def open_link(
     """A virtual block served on ``kind`` and a driver connected to it: (block, server, link)."""
     from drivers.canopen_link import CanopenLink
     from drivers.uart import UartLink
-    from sinsbench.virtual_block.can_server import CanBlockServer
-    from sinsbench.virtual_block.uart_server import UartBlockServer
+    from sinsbench.sim.can_server import CanBlockServer
+    from sinsbench.sim.uart_server import UartBlockServer
 
     spec = spec or load_scenario(scenario).spec
     link_kw.setdefault("reply_timeout" if kind.startswith("uart") else "sdo_timeout", TEST_REPLY_TIMEOUT_S)
@@ -179,7 +179,7 @@ def generous_profile(folder) -> str:
     import shutil
     from pathlib import Path
 
-    from sinsbench.device_profile import load_profile
+    from sinsbench.files.device_profile import load_profile
 
     prof = load_profile()
     folder = Path(folder)

@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sinsbench.batch_estimator import estimate_batch
-from sinsbench.coefficients import CoefficientSet
-from sinsbench.paper_estimator import estimate_paper
-from sinsbench.simulation import simulate
+from sinsbench.core.coefficients import CoefficientSet
+from sinsbench.estimators.batch import estimate_batch
+from sinsbench.estimators.paper import estimate_paper
+from sinsbench.sim.physics import simulate
 
 from .test_paper_estimator import ACCEL_DRIFT, GYRO_DRIFT, POSES, TACTICAL, make
 from .test_session import SHORT, run
@@ -64,7 +64,7 @@ def test_at_the_bound_where_the_paper_is_not(lab: CoefficientSet) -> None:
 
 
 def test_a_session_with_the_batch_estimator_replays(tmp_path: Path) -> None:
-    from sinsbench.replay import replay
+    from sinsbench.session.replay import replay
 
     result, block, folder, (_, apply) = run("uart-pty", tmp_path, config=replace(SHORT, estimator="batch"))
     assert result["status"] == "written" and result["estimator"] == "batch" and apply == 1

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 
-from sinsbench.coefficients import CoefficientSet, Corrections
+from sinsbench.core.coefficients import CoefficientSet, Corrections
 
 from .conftest import coefficient_sets
 

@@ -16,18 +16,18 @@ from pathlib import Path
 import pytest
 from rich.console import Console
 
-from sinsbench.attitude import parse_axis
 from sinsbench.cli import main
-from sinsbench.coefficients import Corrections
 from sinsbench.console import ConsoleUI, render, site_text
-from sinsbench.device_profile import load_profile
+from sinsbench.core.attitude import parse_axis
+from sinsbench.core.coefficients import Corrections
+from sinsbench.core.site import Site
+from sinsbench.core.units import DEG, DEG_PER_H, MG
+from sinsbench.files.device_profile import load_profile
 from sinsbench.protocol.samples import STATUS_GYRO_FAULT
-from sinsbench.records import RecordWriter
-from sinsbench.review import Item
-from sinsbench.scenarios import load_scenario
-from sinsbench.session import ConfirmState, LiveView, Session, SessionConfig
-from sinsbench.site import Site
-from sinsbench.units import DEG, DEG_PER_H, MG
+from sinsbench.session.records import RecordWriter
+from sinsbench.session.review import Item
+from sinsbench.session.runner import ConfirmState, LiveView, Session, SessionConfig
+from sinsbench.sim.scenarios import load_scenario
 
 from .conftest import open_link
 from .test_session import SHORT, ZERO
@@ -325,7 +325,7 @@ def test_the_confirm_timeout_is_a_profile_key(tmp_path: Path) -> None:
     (tmp_path / "p.toml").write_text(text_)
     assert load_profile(tmp_path / "p.toml").confirm_timeout_s == 30.0
     assert load_profile().confirm_timeout_s == 120.0
-    from sinsbench.tomlcheck import ConfigError
+    from sinsbench.files.tomlcheck import ConfigError
 
     (tmp_path / "bad.toml").write_text(text_.replace("confirm_timeout_s = 30", "confirm_timeout_s = -1"))
     with pytest.raises(ConfigError, match=r"session\.confirm_timeout_s"):
@@ -455,7 +455,7 @@ def test_a_block_gone_silent_shows_no_data_not_a_stale_rate(kind: str, tmp_path:
 
 
 def test_an_early_no_go_renders_with_its_reasons() -> None:
-    from sinsbench.review import Review
+    from sinsbench.session.review import Review
 
     v = LiveView(phase="stage 1", stage=1, identity=IDENT, rate_hz=200, still=True, lost=1)
     v.verdict, v.reasons, v.status = "NO-GO", ["1 samples were lost (at most 0 accepted)"], "no-go"

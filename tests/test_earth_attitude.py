@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from sinsbench.attitude import (
+from sinsbench.core.attitude import (
     parse_axis,
     prefix_products,
     rotation_matrix,
     rotation_vector,
     tangent_from_up_and_reference,
 )
-from sinsbench.earth import W_IE, earth_rate_t, normal_gravity, north_east_t
+from sinsbench.core.earth import W_IE, earth_rate_t, normal_gravity, north_east_t
 
 
 def test_normal_gravity_reference_values() -> None:

@@ -7,8 +7,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from sinsbench.coefficients import CoefficientSet, Corrections, SensorTriad
-from sinsbench.error_model import compensate, raw_from_true
+from sinsbench.core.coefficients import CoefficientSet, Corrections, SensorTriad
+from sinsbench.core.error_model import compensate, raw_from_true
 
 from .conftest import coefficient_sets
 

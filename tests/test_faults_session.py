@@ -21,7 +21,7 @@ from sinsbench.cli import main
 from sinsbench.protocol.pdo import PdoAssembler, PdoLayout
 from sinsbench.protocol.samples import SampleBatch
 from sinsbench.protocol.uart_framing import IMU_FRAME, FrameParser, encode_imu
-from sinsbench.scenarios import load_scenario
+from sinsbench.sim.scenarios import load_scenario
 
 from .conftest import generous_profile, wait_until
 from .test_session import SHORT, ZERO, run
@@ -99,9 +99,9 @@ def test_a_sample_rate_change_mid_countdown_aborts(tmp_path: Path) -> None:
 
 
 def test_a_block_that_is_not_the_profiles_make_exits_8(tmp_path: Path, capsys) -> None:
-    from sinsbench.device_profile import load_profile
-    from sinsbench.virtual_block.block import VirtualBlock
-    from sinsbench.virtual_block.uart_server import UartBlockServer
+    from sinsbench.files.device_profile import load_profile
+    from sinsbench.sim.block import VirtualBlock
+    from sinsbench.sim.uart_server import UartBlockServer
 
     load_profile()
     generous = Path(generous_profile(tmp_path))  # the virtual block's replies share loaded cores with the host
@@ -290,8 +290,8 @@ def test_pdo_assembler_fuzz(seed: int, drop: float, junk: int) -> None:
 
 
 def test_a_bump_during_the_alignment_realigns(tmp_path: Path) -> None:
-    from sinsbench.attitude import parse_axis
-    from sinsbench.simulation import Bump
+    from sinsbench.core.attitude import parse_axis
+    from sinsbench.sim.physics import Bump
 
     sc = load_scenario("quiet").spec
     # the UART block runs ahead of the session by up to the reader's queue (10 s): a bump at 30 s

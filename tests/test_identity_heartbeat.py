@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from sinsbench.cli import main
-from sinsbench.device_profile import load_profile
+from sinsbench.files.device_profile import load_profile
 
 from .test_faults_session import STAGE_2_S, at_device_time, run_hooked
 from .test_session import SHORT, ZERO
@@ -87,10 +87,10 @@ def another_make(block) -> None:
 @contextlib.contextmanager
 def cli_link(kind: str, setup=None):
     """A virtual block served for the command line: (block, the link options)."""
-    from sinsbench.scenarios import load_scenario
-    from sinsbench.virtual_block.block import VirtualBlock
-    from sinsbench.virtual_block.can_server import CanBlockServer
-    from sinsbench.virtual_block.uart_server import UartBlockServer
+    from sinsbench.sim.block import VirtualBlock
+    from sinsbench.sim.can_server import CanBlockServer
+    from sinsbench.sim.scenarios import load_scenario
+    from sinsbench.sim.uart_server import UartBlockServer
 
     block = VirtualBlock(load_scenario("quiet").spec, 3, link="uart" if kind.startswith("uart") else "can")
     if setup is not None:
@@ -166,7 +166,7 @@ def test_a_block_named_differently_is_refused(kind: str, tmp_path: Path, capsys)
 def test_a_block_with_other_lsbs_is_refused(tmp_path: Path) -> None:
     from dataclasses import replace
 
-    from sinsbench.scenarios import load_scenario
+    from sinsbench.sim.scenarios import load_scenario
 
     spec = replace(load_scenario("quiet").spec, dv_lsb=2e-6)
     result, _, _, held = run("uart-pty", tmp_path, spec=spec)
@@ -190,7 +190,7 @@ def test_a_block_without_the_icd_objects_is_refused(tmp_path: Path) -> None:
 
 
 def test_a_tpdo_mapping_that_is_not_the_icds_is_refused() -> None:
-    from sinsbench.identity import WrongDeviceError, check_mapping
+    from sinsbench.session.identity import WrongDeviceError, check_mapping
 
     from .conftest import open_link
 
@@ -229,7 +229,7 @@ MID_COUNTDOWN = STAGE_2_S * 200  # a sample number in stage 2 (200 Hz)
 
 
 def test_a_repeated_uart_frame_is_dropped_not_a_restart(tmp_path: Path) -> None:
-    from sinsbench.replay import replay
+    from sinsbench.session.replay import replay
 
     events: list[dict] = []
     result, _, folder, (_, apply) = run(
@@ -306,8 +306,8 @@ def test_the_tracker_decides_the_same_however_the_stream_is_split() -> None:
     import numpy as np
 
     from sinsbench.protocol.samples import SampleBatch, SequenceTracker
-    from sinsbench.scenarios import load_scenario
-    from sinsbench.virtual_block.block import VirtualBlock
+    from sinsbench.sim.block import VirtualBlock
+    from sinsbench.sim.scenarios import load_scenario
 
     block = VirtualBlock(load_scenario("quiet").spec, 2, link="uart")
     block.faults.repeat_samples = {50, 51, 300, 65}

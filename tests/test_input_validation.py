@@ -16,11 +16,11 @@ import pytest
 
 from sinsbench.cli import _parser, main
 from sinsbench.commands.common import EXIT_CONFIG, EXIT_LINK, EXIT_USAGE, site_from_args
-from sinsbench.device_profile import REVIEW_FLOORS, ReviewLimits, load_profile
-from sinsbench.resources import profiles_dir
-from sinsbench.session import SessionConfig
-from sinsbench.tomlcheck import ConfigError
-from sinsbench.units import DEG, DEG_PER_H, MG, UG
+from sinsbench.core.units import DEG, DEG_PER_H, MG, UG
+from sinsbench.files.device_profile import REVIEW_FLOORS, ReviewLimits, load_profile
+from sinsbench.files.resources import profiles_dir
+from sinsbench.files.tomlcheck import ConfigError
+from sinsbench.session.runner import SessionConfig
 
 NOBODY = ["--link", "uart", "--port", "socket://127.0.0.1:1"]  # refused at once: nothing listens on port 1
 SITE = ["--lat", "35.69", "--alt", "1190"]

@@ -10,8 +10,8 @@ import pytest
 from sinsbench.protocol import abort
 from sinsbench.protocol.abort import ParameterError
 from sinsbench.protocol.samples import STATUS_GYRO_FAULT, SampleBatch
-from sinsbench.scenarios import load_scenario
-from sinsbench.virtual_block.block import VirtualBlock
+from sinsbench.sim.block import VirtualBlock
+from sinsbench.sim.scenarios import load_scenario
 
 from .conftest import HAVE_VCAN0, TEST_REPLY_TIMEOUT_S, collect, open_link, set_reply_timeout, wait_until
 
@@ -86,7 +86,7 @@ def test_python_can_configuration_is_honoured(monkeypatch: pytest.MonkeyPatch) -
     """With no interface or channel given, the link takes python-can's own configuration
     (here its environment variables), as every python-can program does."""
     from drivers.canopen_link import CanopenLink
-    from sinsbench.virtual_block.can_server import CanBlockServer
+    from sinsbench.sim.can_server import CanBlockServer
 
     monkeypatch.setenv("CAN_INTERFACE", "virtual")
     monkeypatch.setenv("CAN_CHANNEL", "from-config")
@@ -103,8 +103,8 @@ def test_python_can_configuration_is_honoured(monkeypatch: pytest.MonkeyPatch) -
 @pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
 def test_what_is_read_after_start_capture_is_in_the_capture(kind: str, tmp_path) -> None:
     """Samples queued before the record started are dropped, so a replay finds every window."""
-    from sinsbench.records import RecordWriter
-    from sinsbench.replay import decode_capture
+    from sinsbench.session.records import RecordWriter
+    from sinsbench.session.replay import decode_capture
 
     with open_link(kind) as (_block, _server, link):
         time.sleep(0.3)  # an unpaced block has queued hundreds of samples by now

@@ -228,8 +228,8 @@ def test_silence_and_forced_aborts(kind: str) -> None:
 
 def test_the_same_samples_on_every_link(kind: str) -> None:
     """For one seed and scenario, the samples a link delivers are the block's own, count for count."""
-    from sinsbench.scenarios import load_scenario
-    from sinsbench.virtual_block.block import VirtualBlock
+    from sinsbench.sim.block import VirtualBlock
+    from sinsbench.sim.scenarios import load_scenario
 
     reference = VirtualBlock(load_scenario("quiet").spec, 7, link="can")
     truth, _ = reference.next_samples(5000)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from sinsbench.cli import main
-from sinsbench.coefficients import Corrections
+from sinsbench.core.coefficients import Corrections
 from sinsbench.protocol.abort import ParameterError
 from sinsbench.protocol.od import load_od
 

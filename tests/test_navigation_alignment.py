@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from sinsbench.alignment import align
-from sinsbench.attitude import parse_axis, rotation_matrix, tangent_from_up_and_reference
-from sinsbench.earth import W_IE, earth_rate_t, gravity_t
-from sinsbench.navigation import attitude_history, navigate
-from sinsbench.site import Site
+from sinsbench.core.alignment import align
+from sinsbench.core.attitude import parse_axis, rotation_matrix, tangent_from_up_and_reference
+from sinsbench.core.earth import W_IE, earth_rate_t, gravity_t
+from sinsbench.core.navigation import attitude_history, navigate
+from sinsbench.core.site import Site
 
 LAT = math.radians(35.7)
 AZ = math.radians(30.0)

@@ -11,21 +11,22 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sinsbench import estimators, fitting
-from sinsbench.attitude import parse_axis, rotation_matrix
-from sinsbench.batch_estimator import BatchConfig, estimate_batch
-from sinsbench.coefficients import CoefficientSet, Corrections
-from sinsbench.device_profile import load_profile
-from sinsbench.earth import W_IE, north_east_t
-from sinsbench.evaluation import stationary_navigation
-from sinsbench.fitting import fit_random_walk
-from sinsbench.paper_estimator import estimate_paper
-from sinsbench.review import review
-from sinsbench.scenarios import load_scenario
-from sinsbench.session import SessionConfig
-from sinsbench.simulation import BlockSpec, drifted, simulate
-from sinsbench.site import Site
-from sinsbench.units import DEG, DEG_PER_H, DEG_PER_SQRT_H, UG
+from sinsbench import estimators
+from sinsbench.core import fitting
+from sinsbench.core.attitude import parse_axis, rotation_matrix
+from sinsbench.core.coefficients import CoefficientSet, Corrections
+from sinsbench.core.earth import W_IE, north_east_t
+from sinsbench.core.evaluation import stationary_navigation
+from sinsbench.core.fitting import fit_random_walk
+from sinsbench.core.site import Site
+from sinsbench.core.units import DEG, DEG_PER_H, DEG_PER_SQRT_H, UG
+from sinsbench.estimators.batch import BatchConfig, estimate_batch
+from sinsbench.estimators.paper import estimate_paper
+from sinsbench.files.device_profile import load_profile
+from sinsbench.session.review import review
+from sinsbench.session.runner import SessionConfig
+from sinsbench.sim.physics import BlockSpec, drifted, simulate
+from sinsbench.sim.scenarios import load_scenario
 
 from .test_paper_estimator import TACTICAL
 from .test_session import SHORT, run
@@ -321,8 +322,8 @@ def test_the_console_shows_the_observable_directions_and_the_written_vector(lab:
     from rich.console import Console
 
     from sinsbench.console import render
-    from sinsbench.session import LiveView
-    from sinsbench.units import MG
+    from sinsbench.core.units import MG
+    from sinsbench.session.runner import LiveView
 
     spec = tilted_spec(lab, 30, 40)
     rec = simulate(spec, 240, 3)
@@ -359,7 +360,7 @@ def test_the_cli_refuses_the_short_session_before_opening_the_link(capsys: pytes
 def test_a_gyrocompass_session_says_survey_the_azimuth_and_writes_nothing() -> None:
     """Through CANopen: the quiet block gyrocompassed. Main wrote it (azimuth 8° off, σ 0.33°) or
     refused it with "1.6 °/h is above the 0 µg / 1.00 °/h trusted"."""
-    from sinsbench.session import Session
+    from sinsbench.session.runner import Session
 
     from .conftest import open_link
 

@@ -21,11 +21,11 @@ import numpy as np
 import pytest
 
 from sinsbench.cli import main
-from sinsbench.coefficients import CoefficientSet
+from sinsbench.core.coefficients import CoefficientSet
+from sinsbench.core.units import DEG_PER_H, MG
 from sinsbench.protocol.samples import STATUS_CORRECTIONS_APPLIED, STATUS_SPIN_MOTOR
-from sinsbench.scenarios import load_scenario
-from sinsbench.units import DEG_PER_H, MG
-from sinsbench.virtual_block.block import VirtualBlock
+from sinsbench.sim.block import VirtualBlock
+from sinsbench.sim.scenarios import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 _channels = itertools.count()
@@ -37,8 +37,8 @@ def served(
 ) -> Iterator[tuple[VirtualBlock, list[str]]]:
     """A virtual block served on a pty or a python-can virtual channel, with no host link open:
     (block, the CLI's link options)."""
-    from sinsbench.virtual_block.can_server import CanBlockServer
-    from sinsbench.virtual_block.uart_server import UartBlockServer
+    from sinsbench.sim.can_server import CanBlockServer
+    from sinsbench.sim.uart_server import UartBlockServer
 
     block = VirtualBlock(load_scenario("quiet").spec, 1, link="uart" if kind == "uart" else "can", serial=serial)
     if setup is not None:

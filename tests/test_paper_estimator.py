@@ -8,14 +8,14 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from sinsbench.attitude import parse_axis
-from sinsbench.coefficients import CoefficientSet, Corrections
-from sinsbench.earth import W_IE, north_east_t
-from sinsbench.evaluation import stationary_navigation
-from sinsbench.paper_estimator import PaperConfig, estimate_paper
-from sinsbench.simulation import BlockSpec, NoiseModel, drifted, simulate
-from sinsbench.site import Site
-from sinsbench.units import DEG_PER_H, DEG_PER_SQRT_H, UG, UG_PER_SQRT_HZ
+from sinsbench.core.attitude import parse_axis
+from sinsbench.core.coefficients import CoefficientSet, Corrections
+from sinsbench.core.earth import W_IE, north_east_t
+from sinsbench.core.evaluation import stationary_navigation
+from sinsbench.core.site import Site
+from sinsbench.core.units import DEG_PER_H, DEG_PER_SQRT_H, UG, UG_PER_SQRT_HZ
+from sinsbench.estimators.paper import PaperConfig, estimate_paper
+from sinsbench.sim.physics import BlockSpec, NoiseModel, drifted, simulate
 
 ACCEL_DRIFT = np.array([20.0, -15.0, 30.0]) * UG  # m/s²
 GYRO_DRIFT = np.array([1.0, -2.0, 1.5]) * DEG_PER_H  # rad/s

@@ -9,7 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sinsbench.device_profile import load_profile
+from sinsbench.files.device_profile import load_profile
+from sinsbench.files.tomlcheck import ConfigError
 from sinsbench.protocol.crc import crc16, crc16_rows
 from sinsbench.protocol.od import REAL32, UNSIGNED8, UNSIGNED16, UNSIGNED32, VISIBLE_STRING, load_od
 from sinsbench.protocol.samples import SampleBatch, SequenceTracker
@@ -21,7 +22,6 @@ from sinsbench.protocol.uart_framing import (
     encode_result,
     encode_value,
 )
-from sinsbench.tomlcheck import ConfigError
 
 
 def batch(n: int, start: int = 0) -> SampleBatch:

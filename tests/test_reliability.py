@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sinsbench.coefficients import CoefficientSet
-from sinsbench.scenarios import load_scenario
+from sinsbench.core.coefficients import CoefficientSet
+from sinsbench.sim.scenarios import load_scenario
 
 from .test_session import SHORT, ZERO, run
 

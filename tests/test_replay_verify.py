@@ -19,12 +19,12 @@ import pytest
 
 from sinsbench.cli import main
 from sinsbench.commands.common import EXIT_CONFIG, EXIT_OK, EXIT_REPLAY
-from sinsbench.device_profile import load_profile
+from sinsbench.files.device_profile import load_profile
 from sinsbench.protocol.samples import STATUS_GYRO_FAULT
-from sinsbench.records import RecordWriter, write_json_atomic
-from sinsbench.replay import RecordError, replay
-from sinsbench.scenarios import load_scenario
-from sinsbench.session import Session, SessionConfig
+from sinsbench.session.records import RecordWriter, write_json_atomic
+from sinsbench.session.replay import RecordError, replay
+from sinsbench.session.runner import Session, SessionConfig
+from sinsbench.sim.scenarios import load_scenario
 
 from .conftest import open_link
 

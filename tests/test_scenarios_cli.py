@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from sinsbench.cli import EXIT_CONFIG, EXIT_OK, main
-from sinsbench.scenarios import known_scenarios, load_scenario, load_site
-from sinsbench.tomlcheck import ConfigError
-from sinsbench.units import DEG_PER_H
+from sinsbench.core.units import DEG_PER_H
+from sinsbench.files.tomlcheck import ConfigError
+from sinsbench.sim.scenarios import known_scenarios, load_scenario, load_site
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -101,7 +101,7 @@ def test_the_wheel_carries_the_packages_and_the_profiles(tmp_path: Path) -> None
     wheel = Path(next(iter(WheelBuilder(str(ROOT)).build(directory=str(tmp_path), versions=["standard"]))))
     names = set(zipfile.ZipFile(wheel).namelist())
     for must in (
-        "sinsbench/paper_estimator.py",
+        "sinsbench/estimators/paper.py",
         "drivers/__init__.py",
         "sinsbench/_profiles/scenarios/quiet.toml",
         "sinsbench/_profiles/coefficients/sins-r1-lab.toml",

@@ -13,19 +13,19 @@ import numpy as np
 import pytest
 from rich.console import Console
 
-from sinsbench.attitude import parse_axis
 from sinsbench.cli import main
-from sinsbench.coefficients import Corrections
 from sinsbench.console import ConsoleUI, render
-from sinsbench.device_profile import load_profile
-from sinsbench.evaluation import stationary_navigation
+from sinsbench.core.attitude import parse_axis
+from sinsbench.core.coefficients import Corrections
+from sinsbench.core.evaluation import stationary_navigation
+from sinsbench.core.units import DEG, DEG_PER_H, MG
+from sinsbench.files.device_profile import load_profile
 from sinsbench.protocol.samples import STATUS_GYRO_FAULT
-from sinsbench.records import RecordWriter
-from sinsbench.replay import RecordError, replay
-from sinsbench.scenarios import load_scenario
-from sinsbench.session import LiveView, Session, SessionConfig
-from sinsbench.simulation import Bump, drifted
-from sinsbench.units import DEG, DEG_PER_H, MG
+from sinsbench.session.records import RecordWriter
+from sinsbench.session.replay import RecordError, replay
+from sinsbench.session.runner import LiveView, Session, SessionConfig
+from sinsbench.sim.physics import Bump, drifted
+from sinsbench.sim.scenarios import load_scenario
 
 from .conftest import generous_profile, open_link
 
@@ -326,8 +326,8 @@ def test_fold_stores_the_corrections_in_the_lab_biases(kind: str, tmp_path: Path
 
 
 def test_countdown_and_coeffs_commands_against_a_block_on_tcp(tmp_path: Path, capsys) -> None:
-    from sinsbench.virtual_block.block import VirtualBlock
-    from sinsbench.virtual_block.uart_server import UartBlockServer
+    from sinsbench.sim.block import VirtualBlock
+    from sinsbench.sim.uart_server import UartBlockServer
 
     block = VirtualBlock(load_scenario("quiet").spec, 5, link="uart")
     with UartBlockServer.tcp(block, speed=None) as server:
@@ -342,7 +342,7 @@ def test_countdown_and_coeffs_commands_against_a_block_on_tcp(tmp_path: Path, ca
         )
         assert rc == 0 and json.loads(capsys.readouterr().out.strip().splitlines()[-1])["status"] == "written"
         # restore the backup with a changed bias: stored and verified (revision +1, CRC of the new set)
-        from sinsbench.coefficients import CoefficientSet
+        from sinsbench.core.coefficients import CoefficientSet
 
         old = CoefficientSet.from_toml(backup.read_text())
         new = old.with_bias(accel_bias=[0.0013, *old.accel.bias[1:]])

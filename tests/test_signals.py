@@ -19,10 +19,10 @@ from pathlib import Path
 import pytest
 
 from sinsbench.commands.session import SessionSignals
-from sinsbench.device_profile import load_profile
-from sinsbench.records import RecordWriter
-from sinsbench.scenarios import load_scenario
-from sinsbench.session import Session
+from sinsbench.files.device_profile import load_profile
+from sinsbench.session.records import RecordWriter
+from sinsbench.session.runner import Session
+from sinsbench.sim.scenarios import load_scenario
 
 from .conftest import open_link
 from .test_session import SHORT, ZERO

@@ -44,9 +44,9 @@ def test_a_paced_block_whose_host_does_not_read_loses_frames_and_still_answers()
     """At 10× nobody reads for a while: the block does not pile up an unbounded backlog in front
     of its replies; the frames that did not fit are lost (counted by the host), parameters work."""
     from drivers.uart import UartLink
-    from sinsbench.scenarios import load_scenario
-    from sinsbench.virtual_block.block import VirtualBlock
-    from sinsbench.virtual_block.uart_server import _PACED_IN_FLIGHT, UartBlockServer
+    from sinsbench.sim.block import VirtualBlock
+    from sinsbench.sim.scenarios import load_scenario
+    from sinsbench.sim.uart_server import _PACED_IN_FLIGHT, UartBlockServer
 
     block = VirtualBlock(load_scenario("quiet").spec, 1, link="uart")
     with UartBlockServer.pty(block, speed=10.0) as server:

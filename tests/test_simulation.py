@@ -8,12 +8,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from sinsbench.attitude import parse_axis, rotation_vector
-from sinsbench.coefficients import CoefficientSet
-from sinsbench.error_model import compensate
-from sinsbench.simulation import BlockSpec, Bump, NoiseModel, Vibration, drifted, quantize_with_carry, simulate
-from sinsbench.site import Site
-from sinsbench.units import DEG, DEG_PER_H, DEG_PER_SQRT_H, G0, PPM, UG, UG_PER_SQRT_HZ
+from sinsbench.core.attitude import parse_axis, rotation_vector
+from sinsbench.core.coefficients import CoefficientSet
+from sinsbench.core.error_model import compensate
+from sinsbench.core.site import Site
+from sinsbench.core.units import DEG, DEG_PER_H, DEG_PER_SQRT_H, G0, PPM, UG, UG_PER_SQRT_HZ
+from sinsbench.sim.physics import BlockSpec, Bump, NoiseModel, Vibration, drifted, quantize_with_carry, simulate
 
 SITE = Site(math.radians(35.7), 1190.0, math.radians(47.0), parse_axis("+Y"))
 

@@ -13,7 +13,10 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-HEAVY = ("numpy", "scipy", "rich", "can", "canopen", "serial", "drivers", "sinsbench.session", "sinsbench.simulation")
+HEAVY = (
+    "numpy", "scipy", "rich", "can", "canopen", "serial", "drivers",
+    "sinsbench.session.runner", "sinsbench.sim.physics",
+)
 
 
 def _modules_after(code: str) -> list[str]:
@@ -38,13 +41,13 @@ def test_a_subcommand_imports_only_its_own_module() -> None:
     # ``records`` opens no link and runs no session (commands.common, shared by every command,
     # still reads the EDS through canopen); ``coeffs`` needs no session (and nothing of scipy)
     loaded = _modules_after("from sinsbench.cli import main\nmain(['records', '--dir', '/nonexistent'])")
-    assert not {"serial", "drivers", "scipy", "sinsbench.session"} & set(loaded), loaded
+    assert not {"serial", "drivers", "scipy", "sinsbench.session.runner"} & set(loaded), loaded
     loaded = _modules_after("from sinsbench.cli import main\nmain(['coeffs', '--help'])")
-    assert not {"scipy", "sinsbench.session"} & set(loaded), loaded
+    assert not {"scipy", "sinsbench.session.runner"} & set(loaded), loaded
 
 
 def test_the_simulator_does_not_import_scipy() -> None:
-    assert "scipy" not in _modules_after("import sinsbench.simulation")
+    assert "scipy" not in _modules_after("import sinsbench.sim.physics")
 
 
 def test_every_command_help_line_is_the_modules_own() -> None:
@@ -73,7 +76,7 @@ def _minimal_args(name: str) -> list[str]:
 
 
 def test_the_ar1_filter_is_the_recurrence() -> None:
-    from sinsbench.simulation import ar1_filter
+    from sinsbench.sim.physics import ar1_filter
 
     rng = np.random.default_rng(3)
     phi = float(np.exp(-0.005 / 100.0))

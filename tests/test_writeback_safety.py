@@ -21,11 +21,11 @@ import numpy as np
 import pytest
 
 from sinsbench.cli import main
-from sinsbench.coefficients import CoefficientSet, Corrections
+from sinsbench.core.coefficients import CoefficientSet, Corrections
 from sinsbench.protocol.od import STORE_SIGNATURE
-from sinsbench.scenarios import load_scenario
-from sinsbench.virtual_block.block import Bank, Faults, VirtualBlock
-from sinsbench.writeback import fold_corrections, wait_for_block, write_corrections
+from sinsbench.session.writeback import fold_corrections, wait_for_block, write_corrections
+from sinsbench.sim.block import Bank, Faults, VirtualBlock
+from sinsbench.sim.scenarios import load_scenario
 
 from .conftest import open_link
 from .test_session import run
@@ -225,7 +225,7 @@ def test_a_block_that_lies_on_read_back_is_left_applying_nothing(kind: str, earl
 
 
 def test_the_lying_block_ends_a_session_unverified_with_exit_9(tmp_path: Path, capsys) -> None:
-    from sinsbench.virtual_block.uart_server import UartBlockServer
+    from sinsbench.sim.uart_server import UartBlockServer
 
     block = VirtualBlock(load_scenario("quiet").spec, 3, link="uart")
     block.preset_corrections(EARLIER, EARLIER_STAMP, 1)
@@ -276,7 +276,7 @@ def test_the_host_killed_mid_write_leaves_nothing_or_a_whole_set(k: int, tmp_pat
     """The session runs in its own process against a block on loopback TCP (an earlier set
     applied); the block kills the host with SIGKILL right after accepting the k-th write-back
     write, before replying. Nothing can clean up: what the block applies is what the order left."""
-    from sinsbench.virtual_block.uart_server import UartBlockServer
+    from sinsbench.sim.uart_server import UartBlockServer
 
     block = VirtualBlock(load_scenario("quiet").spec, 4, link="uart")
     block.preset_corrections(EARLIER, EARLIER_STAMP, 1)

@@ -23,14 +23,14 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from ..coefficients import Corrections
-from ..device_profile import load_profile
-from ..evaluation import stationary_navigation
-from ..records import RecordWriter, write_json_atomic
-from ..scenarios import load_scenario
-from ..session import Session, SessionConfig
-from ..units import DEG_PER_H, MG
-from .common import EXIT_NOGO, EXIT_OK
+from sinsbench.commands.common import EXIT_NOGO, EXIT_OK
+from sinsbench.core.coefficients import Corrections
+from sinsbench.core.evaluation import stationary_navigation
+from sinsbench.core.units import DEG_PER_H, MG
+from sinsbench.files.device_profile import load_profile
+from sinsbench.session.records import RecordWriter, write_json_atomic
+from sinsbench.session.runner import Session, SessionConfig
+from sinsbench.sim.scenarios import load_scenario
 
 Z_LIMIT = 4.0
 
@@ -49,9 +49,8 @@ PLOTS_SKIPPED = "plots skipped: matplotlib is not installed (pip install 'sinsbe
 
 def _one(name: str, folder: Path, estimator: str, seed: int | None = None) -> dict[str, Any]:
     from drivers.uart import UartLink
-
-    from ..virtual_block.block import VirtualBlock
-    from ..virtual_block.uart_server import IN_PROCESS_REPLY_TIMEOUT_S, UartBlockServer
+    from sinsbench.sim.block import VirtualBlock
+    from sinsbench.sim.uart_server import IN_PROCESS_REPLY_TIMEOUT_S, UartBlockServer
 
     sc = load_scenario(name)
     seed = sc.seed if seed is None else seed

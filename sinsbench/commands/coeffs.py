@@ -22,11 +22,19 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from ..coefficients import OFFDIAG_NAMES, CoefficientSet
-from ..identity import check_identity, read_identity
-from ..units import DEG_PER_H, G0, MG
-from .common import EXIT_ABORTED, EXIT_LINK, EXIT_OK, EXIT_UNVERIFIED, add_link_options, open_link, profile_from_args
-from .status import corrections_2300, corrections_table
+from sinsbench.commands.common import (
+    EXIT_ABORTED,
+    EXIT_LINK,
+    EXIT_OK,
+    EXIT_UNVERIFIED,
+    add_link_options,
+    open_link,
+    profile_from_args,
+)
+from sinsbench.commands.status import corrections_2300, corrections_table
+from sinsbench.core.coefficients import OFFDIAG_NAMES, CoefficientSet
+from sinsbench.core.units import DEG_PER_H, G0, MG
+from sinsbench.session.identity import check_identity, read_identity
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -255,7 +263,7 @@ def run(args: argparse.Namespace, out: Console) -> int:
             if not _ask(out, f"Store this set in block serial {ident.serial}? [y/N] "):
                 out.print("nothing was written")
                 return EXIT_ABORTED
-        from ..writeback import restore_coefficients
+        from sinsbench.session.writeback import restore_coefficients
 
         link.stop_stream()
         outcome = restore_coefficients(link, new, cs)

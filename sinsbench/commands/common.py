@@ -7,11 +7,11 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-from ..attitude import parse_axis
-from ..device_profile import DeviceProfile, load_profile
-from ..scenarios import load_site
-from ..site import Site
-from ..units import DEG
+from sinsbench.core.attitude import parse_axis
+from sinsbench.core.site import Site
+from sinsbench.core.units import DEG
+from sinsbench.files.device_profile import DeviceProfile, load_profile
+from sinsbench.sim.scenarios import load_site
 
 EXIT_OK = 0
 """Done (a session: corrections written and verified)."""

@@ -9,15 +9,15 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from ..batch_estimator import BatchConfig, estimate_batch
-from ..coefficients import Corrections
-from ..countdown import check_countdown
-from ..evaluation import radial_error_sigma, stationary_navigation
-from ..paper_estimator import PaperConfig, estimate_paper
-from ..scenarios import load_scenario
-from ..simulation import simulate
-from ..units import DEG_PER_H, MG
-from .common import EXIT_OK
+from sinsbench.commands.common import EXIT_OK
+from sinsbench.core.coefficients import Corrections
+from sinsbench.core.countdown import check_countdown
+from sinsbench.core.evaluation import radial_error_sigma, stationary_navigation
+from sinsbench.core.units import DEG_PER_H, MG
+from sinsbench.estimators.batch import BatchConfig, estimate_batch
+from sinsbench.estimators.paper import PaperConfig, estimate_paper
+from sinsbench.sim.physics import simulate
+from sinsbench.sim.scenarios import load_scenario
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

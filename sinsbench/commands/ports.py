@@ -21,7 +21,7 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from .common import EXIT_OK
+from sinsbench.commands.common import EXIT_OK
 
 LOCAL_CAN_INTERFACES = ("socketcan",)
 """python-can interfaces whose detection is local (the kernel's CAN devices)."""

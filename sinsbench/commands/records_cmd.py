@@ -19,8 +19,8 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from ..units import DEG, DEG_PER_H, MG
-from .common import EXIT_OK
+from sinsbench.commands.common import EXIT_OK
+from sinsbench.core.units import DEG, DEG_PER_H, MG
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -10,9 +10,9 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from ..replay import RecordError, RecordMissingError, replay
-from ..units import DEG_PER_H, MG
-from .common import EXIT_CONFIG, EXIT_OK, EXIT_REPLAY
+from sinsbench.commands.common import EXIT_CONFIG, EXIT_OK, EXIT_REPLAY
+from sinsbench.core.units import DEG_PER_H, MG
+from sinsbench.session.replay import RecordError, RecordMissingError, replay
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -16,15 +16,7 @@ from typing import Any
 import numpy as np
 from rich.console import Console
 
-from ..console import ConsoleUI, site_text, summary_line
-from ..countdown import STAGES_MAX
-from ..device_profile import DeviceProfile
-from ..records import RecordWriter, default_record_dir, jsonable
-from ..scenarios import load_scenario
-from ..session import Session, SessionConfig
-from ..site import Site
-from ..units import DEG_PER_H, MG
-from .common import (
+from sinsbench.commands.common import (
     EXIT_BLOCK,
     STATUS_EXIT,
     add_link_options,
@@ -35,13 +27,21 @@ from .common import (
     profile_from_args,
     site_from_args,
 )
+from sinsbench.console import ConsoleUI, site_text, summary_line
+from sinsbench.core.countdown import STAGES_MAX
+from sinsbench.core.site import Site
+from sinsbench.core.units import DEG_PER_H, MG
+from sinsbench.files.device_profile import DeviceProfile
+from sinsbench.session.records import RecordWriter, default_record_dir, jsonable
+from sinsbench.session.runner import Session, SessionConfig
+from sinsbench.sim.scenarios import load_scenario
 
 _channels = itertools.count()
 
 
 def _add_session_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("session")
-    s = number(-math.inf, math.inf, "seconds")  # finite here; bounds and whole marks: sinsbench.countdown
+    s = number(-math.inf, math.inf, "seconds")  # finite here; bounds and whole marks: sinsbench.core.countdown
     g.add_argument("--align-seconds", type=s, default=60.0, help="alignment window, s (default 60, at most 3600)")
     g.add_argument("--stages", type=integer(1, STAGES_MAX), default=3, help="countdown stages (default 3, 1..10)")
     g.add_argument(
@@ -236,11 +236,10 @@ def run_countdown(args: argparse.Namespace, out: Console) -> int:
 def run_demo(args: argparse.Namespace, out: Console) -> int:
     from drivers.canopen_link import CanopenLink
     from drivers.uart import UartLink
-
-    from ..device_profile import load_profile
-    from ..virtual_block.block import VirtualBlock
-    from ..virtual_block.can_server import CanBlockServer
-    from ..virtual_block.uart_server import IN_PROCESS_REPLY_TIMEOUT_S, UartBlockServer
+    from sinsbench.files.device_profile import load_profile
+    from sinsbench.sim.block import VirtualBlock
+    from sinsbench.sim.can_server import CanBlockServer
+    from sinsbench.sim.uart_server import IN_PROCESS_REPLY_TIMEOUT_S, UartBlockServer
 
     sc = load_scenario(args.scenario)
     config = _config(args)  # checked before the virtual block and its link are started

@@ -7,8 +7,8 @@ import math
 
 from rich.console import Console
 
-from ..scenarios import load_scenario
-from .common import EXIT_OK, NODE_IDS, LinkUnavailableError, integer, number
+from sinsbench.commands.common import EXIT_OK, NODE_IDS, LinkUnavailableError, integer, number
+from sinsbench.sim.scenarios import load_scenario
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -45,8 +45,8 @@ LINE_SHARE_MAX = 0.95
 
 def check_line_rate(rate_hz: float, speed: float | None, baudrate: int) -> None:
     """ValueError when a paced UART stream at ``rate_hz`` × ``speed`` does not fit the line."""
-    from ..protocol.uart_framing import IMU_FRAME
-    from ..virtual_block.uart_server import UART_BITS_PER_BYTE, line_share
+    from sinsbench.protocol.uart_framing import IMU_FRAME
+    from sinsbench.sim.uart_server import UART_BITS_PER_BYTE, line_share
 
     if speed is None:
         return
@@ -77,14 +77,14 @@ def run(args: argparse.Namespace, out: Console) -> int:
     import signal
     import threading
 
-    from ..virtual_block.block import VirtualBlock
+    from sinsbench.sim.block import VirtualBlock
 
     sc = load_scenario(args.scenario)
     seed = sc.seed if args.seed is None else args.seed
     speed = parse_speed(args.speed)
     block = VirtualBlock(sc.spec, seed, link="uart" if args.link == "uart" else "can")
     if args.link == "uart":
-        from ..virtual_block.uart_server import UartBlockServer
+        from sinsbench.sim.uart_server import UartBlockServer
 
         check_line_rate(block.rate_hz, speed, args.baudrate)
         try:
@@ -101,7 +101,7 @@ def run(args: argparse.Namespace, out: Console) -> int:
     else:
         import can
 
-        from ..virtual_block.can_server import CanBlockServer
+        from sinsbench.sim.can_server import CanBlockServer
 
         if args.interface == "virtual":
             out.print("[yellow]note:[/] a python-can 'virtual' bus is seen only inside this process")

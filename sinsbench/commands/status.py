@@ -16,8 +16,8 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from ..units import DEG_PER_H, MG
-from .common import EXIT_BLOCK, EXIT_OK, add_link_options, open_link, profile_from_args
+from sinsbench.commands.common import EXIT_BLOCK, EXIT_OK, add_link_options, open_link, profile_from_args
+from sinsbench.core.units import DEG_PER_H, MG
 
 STREAM_LOOK_S = 0.5
 """How long status listens to a streaming block for its latest status word, s."""
@@ -39,7 +39,7 @@ def utc(stamp: int) -> str | None:
 
 def status_bits(word: int) -> list[str]:
     """The names of the bits set in a SINS-R1 status word (ICD §1); reserved bits by number."""
-    from ..protocol.samples import STATUS_NAMES
+    from sinsbench.protocol.samples import STATUS_NAMES
 
     names = [name for bit, name in STATUS_NAMES.items() if word & bit]
     known = 0
@@ -123,7 +123,7 @@ def _last_status_word(link: Any, streaming: bool) -> tuple[int, str]:
 
 def read_status(link: Any, profile: Any) -> dict[str, Any]:
     """Everything ``sinsbench status`` shows, read from the block (JSON-ready, SI with mg, °/h)."""
-    from ..identity import WrongDeviceError, check_identity
+    from sinsbench.session.identity import WrongDeviceError, check_identity
 
     ident = link.identity()
     try:  # the same identity rule as a session: what the ICD fixes, the maker only where pinned

@@ -21,8 +21,8 @@ from typing import Any
 import canopen
 from canopen.objectdictionary import ODArray, ODRecord, ODVariable
 
-from ..resources import profiles_dir
-from .abort import NO_OBJECT, NO_SUBINDEX, OUT_OF_RANGE, WRONG_LENGTH, ParameterError
+from sinsbench.files.resources import profiles_dir
+from sinsbench.protocol.abort import NO_OBJECT, NO_SUBINDEX, OUT_OF_RANGE, WRONG_LENGTH, ParameterError
 
 # CANopen data type codes (CiA 301).
 INTEGER16, INTEGER32 = 0x3, 0x4
@@ -146,13 +146,13 @@ REQUIRED_OBJECTS = (0x1008, 0x1018, 0x2000, 0x2010, 0x2100, 0x2200, 0x2300, 0x24
 
 def _read_eds_text(path: Path) -> str:
     """The EDS as text; ConfigError naming the file for a missing, unreadable or binary one."""
-    from ..tomlcheck import read_text_file
+    from sinsbench.files.tomlcheck import read_text_file
 
     return read_text_file(path, "an EDS", MAX_EDS_BYTES, "a CANopen EDS, INI text")
 
 
 def _parse_ini(path: Path, text: str) -> configparser.RawConfigParser:
-    from ..tomlcheck import ConfigError
+    from sinsbench.files.tomlcheck import ConfigError
 
     cp = configparser.RawConfigParser()
     cp.optionxform = str  # type: ignore[assignment,method-assign]
@@ -181,11 +181,11 @@ def load_od(eds: Path | None = None, node_id: int = 0x20, uart: bool = False) ->
 
     A file that is missing, binary, not INI text, not an EDS (no ``[FileInfo]``, ``[DeviceInfo]``,
     ``[MandatoryObjects]``), that canopen cannot import, or that lacks an object of the ICD's
-    dictionary (:data:`REQUIRED_OBJECTS`) raises :class:`~sinsbench.tomlcheck.ConfigError` naming
+    dictionary (:data:`REQUIRED_OBJECTS`) raises :class:`~sinsbench.files.tomlcheck.ConfigError` naming
     the file (the CLI's exit 3), never a traceback."""
     import io
 
-    from ..tomlcheck import ConfigError
+    from sinsbench.files.tomlcheck import ConfigError
 
     path = Path(eds) if eds is not None else default_eds()
     text = _read_eds_text(path)

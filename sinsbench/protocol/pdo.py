@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .samples import SampleBatch
+from sinsbench.protocol.samples import SampleBatch
 
 SAMPLE_INDEX = 0x2010
 SIGNED = {8: "b", 16: "h", 32: "i"}

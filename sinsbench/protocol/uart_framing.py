@@ -16,8 +16,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from .crc import crc16, crc16_rows
-from .samples import SampleBatch
+from sinsbench.protocol.crc import crc16, crc16_rows
+from sinsbench.protocol.samples import SampleBatch
 
 SYNC = b"\xa5\x5a"
 IMU_DATA = 0x01

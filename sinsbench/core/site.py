@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from .earth import earth_rate_t, normal_gravity
+from sinsbench.core.earth import earth_rate_t, normal_gravity
 
 
 @dataclass(frozen=True)

@@ -39,14 +39,14 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .alignment import GYRO_DRIFT_PRIOR, Alignment, align
-from .attitude import skew
-from .coefficients import CoefficientSet, Corrections
-from .error_model import compensate
-from .fitting import MIN_NOISE_DOF
-from .observability import from_directions
-from .paper_estimator import Estimate, PaperConfig, StageResult, run_on_record
-from .site import Site
+from sinsbench.core.alignment import GYRO_DRIFT_PRIOR, Alignment, align
+from sinsbench.core.attitude import skew
+from sinsbench.core.coefficients import CoefficientSet, Corrections
+from sinsbench.core.error_model import compensate
+from sinsbench.core.fitting import MIN_NOISE_DOF
+from sinsbench.core.observability import from_directions
+from sinsbench.core.site import Site
+from sinsbench.estimators.paper import Estimate, PaperConfig, StageResult, run_on_record
 
 
 @dataclass(frozen=True)
@@ -60,7 +60,7 @@ class BatchConfig:
             storage drift the paper measured); it bounds what a horizontal bias, unseen, can
             leak through the tilt into the gyro estimate: W_ie · σ / g ≈ 7e-9 rad/s (0.0015 °/h).
         prior_g_sigma: prior 1σ of each gyro correction, rad/s (10 °/h,
-            :data:`sinsbench.alignment.GYRO_DRIFT_PRIOR`); gyrocompassing, it is also what the
+            :data:`sinsbench.core.alignment.GYRO_DRIFT_PRIOR`); gyrocompassing, it is also what the
             unobservable east gyro may be off by, and so enters the azimuth sigma.
         heading_sigma_rad: prior 1σ of the surveyed heading (rad).
         unobservable_ratio: posterior/prior variance above which a direction is not observable:
@@ -83,7 +83,7 @@ class BatchSolution:
     """The fit: ``x = [φ (rad, tangent), f_b (m/s²), g_b (rad/s)]`` and its covariance.
 
     ``noise_dof``: degrees of freedom of the measured noise variance (sub-means − 1); below
-    :data:`~sinsbench.fitting.MIN_NOISE_DOF` the covariance is not a measurement."""
+    :data:`~sinsbench.core.fitting.MIN_NOISE_DOF` the covariance is not a measurement."""
 
     x: NDArray[np.float64]
     P: NDArray[np.float64]
@@ -133,9 +133,9 @@ def solve(
 def estimate_from_solution(
     sol: BatchSolution, cfg: BatchConfig, stages: list[StageResult], min_dof: int = MIN_NOISE_DOF
 ) -> Estimate:
-    """The common :class:`~sinsbench.paper_estimator.Estimate` from a fit; its sigmas are NaN when
+    """The common :class:`~sinsbench.estimators.paper.Estimate` from a fit; its sigmas are NaN when
     the noise rests on fewer than ``min_dof`` degrees of freedom (a running snapshot during the
-    countdown shows them from 1; the result needs :data:`~sinsbench.fitting.MIN_NOISE_DOF`)."""
+    countdown shows them from 1; the result needs :data:`~sinsbench.core.fitting.MIN_NOISE_DOF`)."""
     C = sol.alignment.C_bt
     f_b, g_b = sol.x[3:6], sol.x[6:9]
     P = sol.P.copy()
@@ -164,7 +164,7 @@ def _observable_directions(P_b: NDArray[np.float64], prior_var: float, ratio: fl
 
 
 class BatchEstimator:
-    """All the still data in one fit; the same calls as :class:`~sinsbench.paper_estimator.PaperEstimator`
+    """All the still data in one fit; the same calls as :class:`~sinsbench.estimators.paper.PaperEstimator`
     (align, run_stage, preview, result), so the runner, console, JSON and replay can use either."""
 
     name = "batch"

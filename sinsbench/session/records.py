@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .coefficients import CoefficientSet, Corrections
+from sinsbench.core.coefficients import CoefficientSet, Corrections
 
 
 def default_record_dir(serial: int | str = "block", root: str | Path = "records") -> Path:

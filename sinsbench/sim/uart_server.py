@@ -27,9 +27,9 @@ import tty
 
 import numpy as np
 
-from ..protocol import abort
-from ..protocol.abort import ParameterError
-from ..protocol.uart_framing import (
+from sinsbench.protocol import abort
+from sinsbench.protocol.abort import ParameterError
+from sinsbench.protocol.uart_framing import (
     IMU_FRAME,
     READ,
     WRITE,
@@ -38,7 +38,7 @@ from ..protocol.uart_framing import (
     encode_result,
     encode_value,
 )
-from .block import VirtualBlock
+from sinsbench.sim.block import VirtualBlock
 
 IN_PROCESS_REPLY_TIMEOUT_S = 2.0
 """Reply timeout for a host link to a virtual block in the same process (the demo, ``accept``), s.

@@ -9,10 +9,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .attitude import tangent_from_up_and_reference
-from .earth import W_IE
-from .site import Site
-from .units import DEG_PER_H
+from sinsbench.core.attitude import tangent_from_up_and_reference
+from sinsbench.core.earth import W_IE
+from sinsbench.core.site import Site
+from sinsbench.core.units import DEG_PER_H
 
 GYRO_DRIFT_PRIOR = 10.0 * DEG_PER_H
 """Prior 1σ of a gyro correction, rad/s: what a lab-calibrated SINS-R1 may have drifted by

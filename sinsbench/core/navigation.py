@@ -27,8 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .attitude import prefix_products, rotation_matrix
-from .earth import gravity_t
+from sinsbench.core.attitude import prefix_products, rotation_matrix
+from sinsbench.core.earth import gravity_t
 
 
 @dataclass(frozen=True)

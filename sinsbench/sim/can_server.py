@@ -24,10 +24,10 @@ import canopen
 import numpy as np
 from canopen.sdo import SdoAbortedError
 
-from ..protocol.abort import ParameterError
-from ..protocol.od import default_eds
-from ..protocol.samples import STATUS_ACCEL_FAULT, STATUS_GYRO_FAULT, STATUS_TEMPERATURE
-from .block import VirtualBlock
+from sinsbench.protocol.abort import ParameterError
+from sinsbench.protocol.od import default_eds
+from sinsbench.protocol.samples import STATUS_ACCEL_FAULT, STATUS_GYRO_FAULT, STATUS_TEMPERATURE
+from sinsbench.sim.block import VirtualBlock
 
 BITS_PER_FRAME = 125  # an 8-byte standard frame with typical bit stuffing
 BUS_BITRATE = 1_000_000

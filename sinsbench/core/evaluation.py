@@ -10,11 +10,11 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from .alignment import align
-from .coefficients import CoefficientSet, Corrections
-from .error_model import compensate
-from .navigation import NavSolution, navigate
-from .site import Site
+from sinsbench.core.alignment import align
+from sinsbench.core.coefficients import CoefficientSet, Corrections
+from sinsbench.core.error_model import compensate
+from sinsbench.core.navigation import NavSolution, navigate
+from sinsbench.core.site import Site
 
 
 def stationary_navigation(

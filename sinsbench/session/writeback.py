@@ -45,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .coefficients import CoefficientSet, Corrections
+from sinsbench.core.coefficients import CoefficientSet, Corrections
 
 WAIT_FOR_BLOCK_S = 5.0
 APPLY = 8  # 0x2300 sub 8: apply the corrections

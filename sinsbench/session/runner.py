@@ -23,20 +23,21 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__
-from .alignment import Alignment
-from .attitude import axis_name, tangent_from_up_and_reference
-from .batch_estimator import BatchEstimator
-from .coefficients import CoefficientSet, Corrections
-from .countdown import check_countdown
-from .device_profile import DeviceProfile
-from .error_model import compensate
-from .estimators import ESTIMATORS, check_session_length, make_estimator
-from .identity import WrongDeviceError, check_identity, check_mapping, probe_layout, read_identity
-from .motion import MotionMonitor, check_motion
-from .paper_estimator import Estimate, PaperConfig, PaperEstimator, StageResult
-from .protocol.abort import ParameterError
-from .protocol.samples import (
+from sinsbench import __version__
+from sinsbench.core.alignment import Alignment
+from sinsbench.core.attitude import axis_name, tangent_from_up_and_reference
+from sinsbench.core.coefficients import CoefficientSet, Corrections
+from sinsbench.core.countdown import check_countdown
+from sinsbench.core.error_model import compensate
+from sinsbench.core.motion import MotionMonitor, check_motion
+from sinsbench.core.site import Site
+from sinsbench.core.units import DEG_PER_H, MG
+from sinsbench.estimators import ESTIMATORS, check_session_length, make_estimator
+from sinsbench.estimators.batch import BatchEstimator
+from sinsbench.estimators.paper import Estimate, PaperConfig, PaperEstimator, StageResult
+from sinsbench.files.device_profile import DeviceProfile
+from sinsbench.protocol.abort import ParameterError
+from sinsbench.protocol.samples import (
     STATUS_CRC_MISMATCH,
     STATUS_NAMES,
     STATUS_RESERVED,
@@ -46,11 +47,16 @@ from .protocol.samples import (
     STATUS_WARM_UP,
     SampleBatch,
 )
-from .records import RecordWriter, corrections_dict
-from .review import Review, review
-from .site import Site
-from .units import DEG_PER_H, MG
-from .writeback import WriteOutcome, fold_corrections, put_back_corrections, wait_for_block, write_corrections
+from sinsbench.session.identity import WrongDeviceError, check_identity, check_mapping, probe_layout, read_identity
+from sinsbench.session.records import RecordWriter, corrections_dict
+from sinsbench.session.review import Review, review
+from sinsbench.session.writeback import (
+    WriteOutcome,
+    fold_corrections,
+    put_back_corrections,
+    wait_for_block,
+    write_corrections,
+)
 
 STATUSES = ("written", "no-go", "aborted", "link-error", "unverified")
 _BATCH_S = 0.05  # seconds of samples the runner handles at a time
@@ -96,7 +102,7 @@ class SessionConfig:
             raise ValueError(f"unknown estimator {self.estimator!r} (available: {', '.join(ESTIMATORS)})")
         # too short to measure its noise first (it names the shortest session), then the bounds
         check_session_length(self.estimator, self.align_seconds, self.stages, self.stage_seconds, self.mark_seconds)
-        check_countdown(  # finite, bounded, whole marks (sinsbench.countdown)
+        check_countdown(  # finite, bounded, whole marks (sinsbench.core.countdown)
             self.align_seconds,
             self.stages,
             self.stage_seconds,

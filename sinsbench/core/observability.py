@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .earth import north_east_t
+from sinsbench.core.earth import north_east_t
 
 DEFAULT_TOLERANCE_RAD = float(np.radians(10.0))
 

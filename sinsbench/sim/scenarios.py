@@ -10,12 +10,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from .coefficients import CoefficientSet
-from .resources import find_profile
-from .simulation import BlockSpec, Bump, NoiseModel, Vibration, drifted
-from .site import Site
-from .tomlcheck import ConfigError, Table, load_toml
-from .units import DEG, DEG_PER_H, DEG_PER_SQRT_H, MG, PPM, UG, UG_PER_SQRT_HZ
+from sinsbench.core.coefficients import CoefficientSet
+from sinsbench.core.site import Site
+from sinsbench.core.units import DEG, DEG_PER_H, DEG_PER_SQRT_H, MG, PPM, UG, UG_PER_SQRT_HZ
+from sinsbench.files.resources import find_profile
+from sinsbench.files.tomlcheck import ConfigError, Table, load_toml
+from sinsbench.sim.physics import BlockSpec, Bump, NoiseModel, Vibration, drifted
 
 RATES_HZ = (100, 200, 400, 1000)
 """Sample rates a SINS-R1 offers (ICD §1)."""
@@ -32,7 +32,7 @@ class Scenario:
         duration_s: length of the record, s.
         align_seconds: alignment window at the start, s.
         motion: overrides of the profile's motion limits for a session on this scenario (SI keys
-            of :class:`~sinsbench.device_profile.ReviewLimits`): a vibration test is not a bump.
+            of :class:`~sinsbench.files.device_profile.ReviewLimits`): a vibration test is not a bump.
     """
 
     name: str
@@ -211,6 +211,6 @@ def _read_session(t: Table | None) -> dict[str, float]:
 
 def known_scenarios() -> list[str]:
     """Names of the shipped scenarios."""
-    from .resources import list_profiles
+    from sinsbench.files.resources import list_profiles
 
     return [f.stem for f in list_profiles("scenarios")]

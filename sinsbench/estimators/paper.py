@@ -36,13 +36,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .alignment import GYRO_DRIFT_PRIOR, Alignment, align
-from .coefficients import CoefficientSet, Corrections
-from .error_model import compensate
-from .fitting import Fit, fit_random_walk
-from .navigation import navigate
-from .observability import DEFAULT_TOLERANCE_RAD, Observability, still_pose
-from .site import Site
+from sinsbench.core.alignment import GYRO_DRIFT_PRIOR, Alignment, align
+from sinsbench.core.coefficients import CoefficientSet, Corrections
+from sinsbench.core.error_model import compensate
+from sinsbench.core.fitting import Fit, fit_random_walk
+from sinsbench.core.navigation import navigate
+from sinsbench.core.observability import DEFAULT_TOLERANCE_RAD, Observability, still_pose
+from sinsbench.core.site import Site
 
 
 @dataclass(frozen=True)
@@ -56,7 +56,7 @@ class PaperConfig:
         observable_tolerance_rad: a body axis counts as observable within this angle (rad) (the
             per-axis flags; what is written is the projection onto the observable directions).
         gyro_drift_sigma: prior 1σ of the east gyro drift for the gyrocompass azimuth sigma,
-            rad/s (:data:`sinsbench.alignment.GYRO_DRIFT_PRIOR`).
+            rad/s (:data:`sinsbench.core.alignment.GYRO_DRIFT_PRIOR`).
     """
 
     stages: int = 3
@@ -129,7 +129,7 @@ class Estimate:
         estimator: name of the estimator.
         covariance: the full covariance of [f_b, g_b] (6 × 6, SI) where the estimator has one.
         noise_dof: degrees of freedom of the noise measurement the sigmas rest on (None: not
-            stated); below :data:`~sinsbench.fitting.MIN_NOISE_DOF` the sigmas are not trusted.
+            stated); below :data:`~sinsbench.core.fitting.MIN_NOISE_DOF` the sigmas are not trusted.
     """
 
     corrections: Corrections

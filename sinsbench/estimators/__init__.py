@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import math
 
-from .batch_estimator import BatchConfig, BatchEstimator
-from .coefficients import CoefficientSet
-from .fitting import MIN_NOISE_DOF
-from .paper_estimator import PaperConfig, PaperEstimator
-from .site import Site
+from sinsbench.core.coefficients import CoefficientSet
+from sinsbench.core.fitting import MIN_NOISE_DOF
+from sinsbench.core.site import Site
+from sinsbench.estimators.batch import BatchConfig, BatchEstimator
+from sinsbench.estimators.paper import PaperConfig, PaperEstimator
 
 ESTIMATORS = {"paper": PaperEstimator, "batch": BatchEstimator}
 """``batch`` (the default): one fit over all the still data, at the Cramér–Rao bound.
@@ -35,7 +35,7 @@ def minimum_session_seconds(estimator: str, mark_seconds: float = 6.0) -> float:
     """The shortest still data (s) ``estimator`` can measure its own noise in.
 
     Every sigma comes from the scatter of the data, and a scatter needs
-    :data:`~sinsbench.fitting.MIN_NOISE_DOF` (9) degrees of freedom to be trusted:
+    :data:`~sinsbench.core.fitting.MIN_NOISE_DOF` (9) degrees of freedom to be trusted:
 
     * ``batch`` measures the noise from the sub-means of ``BatchConfig.block_seconds`` (1 s) over all
       the still data (alignment and stages): 10 of them, so 10 s of alignment and stages together;

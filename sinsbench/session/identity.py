@@ -17,9 +17,9 @@ import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from .protocol import abort
-from .protocol.abort import ParameterError
-from .protocol.od import ObjectDictionary
+from sinsbench.protocol import abort
+from sinsbench.protocol.abort import ParameterError
+from sinsbench.protocol.od import ObjectDictionary
 
 __all__ = [
     "CAN_PROBES",

@@ -22,7 +22,7 @@ import itertools
 import numpy as np
 from numpy.typing import NDArray
 
-from .coefficients import CoefficientSet, Corrections
+from sinsbench.core.coefficients import CoefficientSet, Corrections
 
 # The eight sign patterns, one row each: True where the component is taken as positive.
 _PATTERNS = np.array(list(itertools.product([True, False], repeat=3)))

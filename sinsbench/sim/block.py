@@ -18,12 +18,12 @@ from typing import Any
 
 import numpy as np
 
-from ..coefficients import ACCEL_SUBS, GYRO_SUBS, CoefficientSet, Corrections
-from ..device_profile import DeviceProfile, load_profile
-from ..protocol import abort
-from ..protocol.abort import ParameterError
-from ..protocol.od import RESTORE_SIGNATURE, STORE_SIGNATURE, Entry, ObjectDictionary
-from ..protocol.samples import (
+from sinsbench.core.coefficients import ACCEL_SUBS, GYRO_SUBS, CoefficientSet, Corrections
+from sinsbench.files.device_profile import DeviceProfile, load_profile
+from sinsbench.protocol import abort
+from sinsbench.protocol.abort import ParameterError
+from sinsbench.protocol.od import RESTORE_SIGNATURE, STORE_SIGNATURE, Entry, ObjectDictionary
+from sinsbench.protocol.samples import (
     STATUS_CORRECTIONS_APPLIED,
     STATUS_CRC_MISMATCH,
     STATUS_SPIN_MOTOR,
@@ -31,7 +31,7 @@ from ..protocol.samples import (
     STATUS_WARM_UP,
     SampleBatch,
 )
-from ..simulation import BlockSpec, SimRecord, simulate
+from sinsbench.sim.physics import BlockSpec, SimRecord, simulate
 
 VENDOR_ID = 0x53494E53
 PRODUCT_CODE = 0x00005231

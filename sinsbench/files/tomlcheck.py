@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .attitude import parse_axis
+from sinsbench.core.attitude import parse_axis
 
 
 class ConfigError(ValueError):

@@ -18,11 +18,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from .coefficients import F_B_MAX, G_B_MAX, Corrections
-from .device_profile import ReviewLimits
-from .fitting import MIN_NOISE_DOF
-from .paper_estimator import Estimate
-from .units import DEG, DEG_PER_H, MG, UG
+from sinsbench.core.coefficients import F_B_MAX, G_B_MAX, Corrections
+from sinsbench.core.fitting import MIN_NOISE_DOF
+from sinsbench.core.units import DEG, DEG_PER_H, MG, UG
+from sinsbench.estimators.paper import Estimate
+from sinsbench.files.device_profile import ReviewLimits
 
 
 @dataclass(frozen=True)
@@ -99,7 +99,7 @@ def gyrocompass_check(est: Estimate, limits: ReviewLimits) -> str | None:
     """Why a gyrocompassed azimuth makes the session useless, or None.
 
     The east gyro is not observable when gyrocompassing: its drift ``eps_E`` (known only to its
-    prior 1σ, :data:`sinsbench.alignment.GYRO_DRIFT_PRIOR`) turns the found north by
+    prior 1σ, :data:`sinsbench.core.alignment.GYRO_DRIFT_PRIOR`) turns the found north by
     ``eps_E / (W_ie cos L)``, and what the fit then calls the north gyro correction is off by
     ``eps_E² / (2 W_ie cos L)`` (the measured horizontal rate is longer than the Earth's). When
     that, at the prior's 1σ, is above the trusted gyro 1σ, the azimuth must be surveyed."""

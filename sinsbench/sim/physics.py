@@ -22,12 +22,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from .attitude import rotation_matrix, tangent_from_up_and_reference
-from .coefficients import CoefficientSet, Corrections
-from .earth import gravity_t
-from .error_model import compensate_accel, compensate_gyro, raw_from_true
-from .site import Site
-from .units import G0
+from sinsbench.core.attitude import rotation_matrix, tangent_from_up_and_reference
+from sinsbench.core.coefficients import CoefficientSet, Corrections
+from sinsbench.core.earth import gravity_t
+from sinsbench.core.error_model import compensate_accel, compensate_gyro, raw_from_true
+from sinsbench.core.site import Site
+from sinsbench.core.units import G0
 
 DV_LSB = 1e-6
 """SINS-R1 velocity increment LSB, m/s (ICD §1)."""

@@ -32,14 +32,14 @@ from typing import Any
 
 import numpy as np
 
-from .coefficients import CoefficientSet
-from .estimators import make_estimator
-from .paper_estimator import Estimate, PaperConfig
-from .protocol.pdo import PdoAssembler, PdoLayout, rows_to_batch
-from .protocol.samples import SampleBatch, SequenceTracker
-from .protocol.uart_framing import FrameParser
-from .records import file_digest
-from .site import Site
+from sinsbench.core.coefficients import CoefficientSet
+from sinsbench.core.site import Site
+from sinsbench.estimators import make_estimator
+from sinsbench.estimators.paper import Estimate, PaperConfig
+from sinsbench.protocol.pdo import PdoAssembler, PdoLayout, rows_to_batch
+from sinsbench.protocol.samples import SampleBatch, SequenceTracker
+from sinsbench.protocol.uart_framing import FrameParser
+from sinsbench.session.records import file_digest
 
 
 class RecordError(ValueError):

@@ -6,11 +6,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from .coefficients import F_B_MAX, G_B_MAX
-from .protocol.od import ObjectDictionary, load_od, parse_address
-from .resources import profiles_dir
-from .tomlcheck import ConfigError, Table, load_toml
-from .units import DEG, DEG_PER_H, MG, UG
+from sinsbench.core.coefficients import F_B_MAX, G_B_MAX
+from sinsbench.core.units import DEG, DEG_PER_H, MG, UG
+from sinsbench.files.resources import profiles_dir
+from sinsbench.files.tomlcheck import ConfigError, Table, load_toml
+from sinsbench.protocol.od import ObjectDictionary, load_od, parse_address
 
 FORMAT = "sinsbench-device/1"
 
@@ -121,7 +121,7 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
     ``[review]`` (the go/no-go) may be tightened by a profile, never loosened past a hard floor
     from the ICD and the physics; a missing section or key takes the shipped SINS-R1 value
     (:class:`ReviewLimits`), and a value past its floor is refused naming the file, the key and the
-    floor (:class:`~sinsbench.tomlcheck.ConfigError`, the CLI's exit 3):
+    floor (:class:`~sinsbench.files.tomlcheck.ConfigError`, the CLI's exit 3):
 
     - ``f_limit_mg`` ≤ 5.0986 mg (0.05 m/s²) and ``g_limit_deg_h`` ≤ 20.6265 °/h (1e-4 rad/s): the
       ICD's write-check ranges of 0x2300 (shipped 1.0 mg and 10 °/h);
