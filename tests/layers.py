@@ -1,0 +1,335 @@
+"""The layers of sinsbench, what each may import, and the import graph they make.
+
+One AST walk of every module under ``sinsbench/`` and ``drivers/`` (imports at any depth: inside
+functions, classes and ``if TYPE_CHECKING:`` blocks too, since a deferred import is still a
+dependency), used by ``tests/test_layers.py`` to keep the rules and by this module's command to
+draw the graph (docs/architecture.md)::
+
+    .venv/bin/python -m tests.layers          # layer -> layer, with counts, as text
+    .venv/bin/python -m tests.layers --dot    # the same as Graphviz DOT (| dot -Tsvg > layers.svg)
+
+Not seen: imports by a computed name (``importlib.import_module(f"sinsbench.commands.{mod}")`` in
+``cli.py``, which may import the commands anyway).
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import sys
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGES = ("sinsbench", "drivers")
+
+# --- the layers --------------------------------------------------------------------------------
+LAYERS = {
+    "sinsbench": "root",  # the package's __init__: the version, nothing else
+    "sinsbench.errors": "errors",
+    "sinsbench.core": "core",
+    "sinsbench.estimators": "estimators",
+    "sinsbench.protocol": "protocol",
+    "sinsbench.files": "files",
+    "sinsbench.session": "session",
+    "sinsbench.sim": "sim",
+    "sinsbench.console": "console",
+    "sinsbench.commands": "commands",
+    "sinsbench.cli": "cli",
+    "drivers": "drivers",
+}
+"""Module (or package) → layer; a module is in the layer of its longest listed prefix."""
+
+ORDER = ("root", "errors", "core", "estimators", "protocol", "files", "drivers", "session", "sim", "console",
+         "commands", "cli")  # fmt: skip
+"""The layers bottom-up (the graph's order)."""
+
+_PURE_FIRST_PARTY = {"root", "errors"}
+MAY_IMPORT: dict[str, set[str]] = {
+    "root": set(),
+    "errors": {"errors"},
+    "core": {"core", *_PURE_FIRST_PARTY},
+    "estimators": {"estimators", "core", *_PURE_FIRST_PARTY},
+    "protocol": {"protocol", "core", *_PURE_FIRST_PARTY},
+    "files": {"files", "protocol", "core", *_PURE_FIRST_PARTY},
+    "drivers": {"drivers", "files", "protocol", "core", *_PURE_FIRST_PARTY},
+    "session": {"session", "estimators", "files", "protocol", "core", *_PURE_FIRST_PARTY},
+    "sim": {"sim", "files", "protocol", "core", *_PURE_FIRST_PARTY},
+    "console": {"console", "session", "estimators", "files", "protocol", "core", *_PURE_FIRST_PARTY},
+    "commands": set(ORDER) - {"cli"},  # the composition root: everything but the parser above it
+    "cli": set(ORDER) - {"drivers"},  # the parser and the exit codes; links are opened by the commands
+}
+"""Layer → the project layers its modules may import. Together: only ``commands`` imports
+``drivers``; the session, the simulator and the drivers never import one another (the session
+talks to a link through its interface, handed in by a command); nothing below ``commands``
+imports ``commands``, ``cli`` or ``console``."""
+
+MODULE_MAY_IMPORT: dict[str, set[str]] = {
+    # the go/no-go is a pure decision (numbers in, a verdict out): its limits come in as a value
+    "sinsbench.session.review": {"session", "estimators", "core", *_PURE_FIRST_PARTY},
+    # the one place that starts a virtual block and connects a real link to it, for the CLI,
+    # accept and the tests (issue 11): composition like commands/, so it may import drivers
+    "sinsbench.sim.harness": MAY_IMPORT["sim"] | {"drivers"},
+}
+"""Modules whose rule differs from their layer's (it replaces it)."""
+
+SIM_COMMANDS = {"accept", "offline", "session", "sim"}
+"""The commands that run the virtual block (demo is in ``commands/session.py``); every other module
+of ``commands/`` serves real blocks and records, and never imports ``sinsbench.sim``."""
+
+PURE = {"core", "estimators", "protocol", "errors"}
+"""Layers held to :data:`PURE_STDLIB` and :data:`NUMERIC` outside the project."""
+PURE_MODULES = {"sinsbench.session.review"}
+"""Modules outside those layers held to the same."""
+
+PURE_STDLIB = {
+    "__future__", "abc", "array", "binascii", "bisect", "cmath", "collections", "copy", "dataclasses",
+    "decimal", "difflib", "enum", "fractions", "functools", "hashlib", "heapq", "itertools", "math",
+    "numbers", "operator", "re", "statistics", "string", "struct", "textwrap", "types", "typing", "zlib",
+}  # fmt: skip
+"""The standard library a pure layer may use: computation only. Refused by omission, among others:
+``os``, ``io``, ``sys``, ``pathlib``, ``shutil``, ``tempfile`` (files), ``socket``, ``select``,
+``fcntl``, ``termios``, ``tty`` (ports and terminals), ``threading``, ``multiprocessing``,
+``subprocess``, ``signal``, ``queue`` (concurrency), ``time`` (the clock), ``logging``, ``warnings``
+(output), ``random`` (global state: numpy's ``Generator`` is passed in), and the file formats
+``tomllib``, ``json``, ``configparser``, ``csv``, ``pickle``, ``sqlite3`` (parsing files is the
+``files`` layer's job). A module that does none of that may be added here."""
+NUMERIC = {"numpy", "scipy"}
+"""The third-party packages a pure layer may use (no ``serial``, ``can``, ``canopen``, ``rich``,
+``matplotlib``)."""
+
+# --- known violations, being fixed now (issue 11) -------------------------------------------------
+ALLOWED_VIOLATIONS: dict[tuple[str, str], str] = {
+    # (importing module, imported module or package): why it is still here
+    ("sinsbench.session.runner", "drivers.base"): (
+        "the session imports drivers (BlockLink, LinkError; inside run() to hide a cycle): the link "
+        "interface moves into sinsbench (issue 11, 'one link interface')"
+    ),
+    ("sinsbench.session.review", "sinsbench.files.device_profile"): (
+        "review imports the profile loader for ReviewLimits: the limits type moves beside the review "
+        "(issue 11, 'layers cross')"
+    ),
+    ("sinsbench.commands.common", "sinsbench.sim.scenarios"): (
+        "the countdown's --site is read by sim/scenarios.load_site: site files move to files/ "
+        "(issue 11, 'the countdown reads its launch site through the simulation-scenario module')"
+    ),
+    ("sinsbench.protocol.od", "sinsbench.files.resources"): (
+        "the OD finds the shipped EDS itself (default_eds): the EDS file is the files layer's "
+        "(issue 11, 'one source for each device fact')"
+    ),
+    ("sinsbench.protocol.od", "sinsbench.files.tomlcheck"): (
+        "the OD reads the EDS file and raises ConfigError: reading it is the files layer's, the error "
+        "moves to sinsbench/errors.py (issue 11)"
+    ),
+    ("sinsbench.protocol.od", "canopen"): (
+        "load_od parses the EDS with canopen.import_od: an I/O stack in the pure protocol layer (issue 11)"
+    ),
+    ("sinsbench.protocol.od", "configparser"): "load_od parses the EDS's raw limits itself (issue 11)",
+    ("sinsbench.protocol.od", "io"): "load_od hands canopen the EDS text as a file object (issue 11)",
+    ("sinsbench.protocol.od", "pathlib"): "load_od takes and reads an EDS path (issue 11)",
+    ("sinsbench.core.coefficients", "tomllib"): (
+        "CoefficientSet.from_toml parses TOML in the core: the coefficient file format is the files "
+        "layer's (issue 11)"
+    ),
+}
+"""Imports that break a rule today and are being removed; each entry must still match an import
+(the test says when one no longer does, so the list only shrinks). Empty it as the fixes land."""
+
+
+# --- the walk ------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Import:
+    """One imported module, as a module of the project sees it."""
+
+    module: str
+    """The importing module, dotted (``sinsbench.session.review``)."""
+    target: str
+    """The imported module, dotted and absolute; for ``from X import Y`` it is ``X.Y`` when that is a
+    module of the project, else ``X``."""
+    path: Path
+    line: int
+    deferred: bool
+    """Inside a function (imported when it runs, not with the module)."""
+
+
+def module_name(path: Path) -> str:
+    """``sinsbench/session/review.py`` → ``sinsbench.session.review`` (a package: its ``__init__``)."""
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def modules() -> list[Path]:
+    """Every module of the packages, sorted."""
+    return sorted(p for pkg in PACKAGES for p in (ROOT / pkg).rglob("*.py"))
+
+
+def _is_project_module(name: str) -> bool:
+    p = ROOT.joinpath(*name.split("."))
+    return p.with_suffix(".py").is_file() or (p / "__init__.py").is_file()
+
+
+def _absolute(module: str, is_package: bool, level: int, name: str | None) -> str:
+    """The absolute name of a relative import ``from .name`` (``level`` dots) in ``module``."""
+    base = module.split(".")
+    base = base if is_package else base[:-1]
+    if level > 1:
+        base = base[: len(base) - (level - 1)]
+    return ".".join([*base, name] if name else base)
+
+
+def imports_of(path: Path, source: str | None = None, module: str | None = None) -> list[Import]:
+    """Every import in one module (``source``: its text, read from ``path`` when None; ``module``: its
+    dotted name, from ``path`` when None), at any depth."""
+    module = module_name(path) if module is None else module
+    text = path.read_text(encoding="utf-8") if source is None else source
+    tree = ast.parse(text, filename=str(path))
+    out: list[Import] = []
+
+    def visit(node: ast.AST, deferred: bool) -> None:
+        for child in ast.iter_child_nodes(node):
+            inner = deferred or isinstance(child, ast.FunctionDef | ast.AsyncFunctionDef | ast.Lambda)
+            if isinstance(child, ast.Import):
+                out.extend(Import(module, a.name, path, child.lineno, deferred) for a in child.names)
+            elif isinstance(child, ast.ImportFrom):
+                base = (
+                    _absolute(module, path.name == "__init__.py", child.level, child.module)
+                    if child.level
+                    else child.module or ""
+                )
+                for a in child.names:
+                    sub = f"{base}.{a.name}"
+                    first_party = base.split(".")[0] in PACKAGES
+                    target = sub if first_party and a.name != "*" and _is_project_module(sub) else base
+                    out.append(Import(module, target, path, child.lineno, deferred))
+            visit(child, inner)
+
+    visit(tree, False)
+    return list(dict.fromkeys(out))  # ``from x import a, b`` is one import of x
+
+
+@cache
+def walk() -> tuple[Import, ...]:
+    """Every import of every module of the packages (parsed once per process)."""
+    return tuple(i for p in modules() for i in imports_of(p))
+
+
+def layer_of(name: str) -> str | None:
+    """The layer of a project module, or None (the standard library, a third party, or a module of
+    the project that is in no layer)."""
+    parts = name.split(".")
+    for n in range(len(parts), 0, -1):
+        prefix = ".".join(parts[:n])
+        if prefix == "sinsbench" and n < len(parts):
+            return None  # sinsbench.x: x is in no layer (the root is sinsbench/__init__.py alone)
+        if prefix in LAYERS:
+            return LAYERS[prefix]
+    return None
+
+
+# --- the rules -----------------------------------------------------------------------------------
+def _matches(target: str, key: str) -> bool:
+    return target == key or target.startswith(key + ".")
+
+
+def problem(imp: Import) -> str | None:
+    """What rule ``imp`` breaks (None: it keeps them all)."""
+    here = layer_of(imp.module)
+    if here is None:
+        return f"{imp.module} is in no layer (add it to tests.layers.LAYERS and docs/architecture.md)"
+    there = layer_of(imp.target)
+    top = imp.target.split(".")[0]
+    if there is None and top in PACKAGES:
+        return f"imports {imp.target}, a module in no layer"
+    if there is not None:
+        allowed = MODULE_MAY_IMPORT.get(imp.module, MAY_IMPORT[here])
+        if there not in allowed:
+            return (
+                f"{imp.module} ({here}) imports {imp.target} ({there}); "
+                f"it may import the layers {', '.join(sorted(allowed))}"
+            )
+        command = imp.module.split(".")[2] if imp.module.count(".") >= 2 else ""
+        if here == "commands" and there == "sim" and command not in SIM_COMMANDS:
+            return (
+                f"{imp.module} serves real blocks but imports the simulator ({imp.target}); only the "
+                f"commands {', '.join(sorted(SIM_COMMANDS))} run the virtual block"
+            )
+        return None
+    if (here in PURE or imp.module in PURE_MODULES) and top not in PURE_STDLIB | NUMERIC:
+        what = "the I/O, clock, concurrency or file-format module" if top in sys.stdlib_module_names else "the package"
+        return (
+            f"{imp.module} is pure (no I/O) but imports {what} {imp.target}; pure code may use "
+            "tests.layers.PURE_STDLIB, numpy and scipy"
+        )
+    return None
+
+
+def violations(walked: Iterable[Import] | None = None) -> list[tuple[Import, str]]:
+    """Every import that breaks a rule, allowed or not."""
+    out = []
+    for imp in walk() if walked is None else walked:
+        why = problem(imp)
+        if why is not None:
+            out.append((imp, why))
+    return out
+
+
+def allowed(imp: Import) -> bool:
+    """Whether ``imp`` is a known violation of :data:`ALLOWED_VIOLATIONS`."""
+    return any(imp.module == m and _matches(imp.target, t) for m, t in ALLOWED_VIOLATIONS)
+
+
+# --- the graph -----------------------------------------------------------------------------------
+def graph(walked: Iterable[Import] | None = None) -> dict[tuple[str, str], tuple[int, bool]]:
+    """Layer → layer (not a layer to itself): (distinct module → module imports, whether one of them
+    breaks a rule)."""
+    edges: dict[tuple[str, str], set[tuple[str, str]]] = {}
+    broken: set[tuple[str, str]] = set()
+    for imp in walk() if walked is None else walked:
+        a, b = layer_of(imp.module), layer_of(imp.target)
+        if a is None or b is None or a == b:
+            continue
+        edges.setdefault((a, b), set()).add((imp.module, imp.target))
+        if problem(imp) is not None:
+            broken.add((a, b))
+    rank = {name: i for i, name in enumerate(ORDER)}
+    return {e: (len(edges[e]), e in broken) for e in sorted(edges, key=lambda e: (-rank[e[0]], -rank[e[1]]))}
+
+
+def as_text(g: dict[tuple[str, str], tuple[int, bool]]) -> str:
+    """One line an edge: ``session -> core  31``; ``!`` marks an edge that breaks a rule."""
+    width = max((len(a) for a, _ in g), default=0)
+    lines = [f"{a:<{width}} -> {b:<10} {n:3d}{'  !' if bad else ''}" for (a, b), (n, bad) in g.items()]
+    lines.append("(distinct module -> module imports between layers; ! an edge with an import that breaks a rule)")
+    return "\n".join(lines)
+
+
+def as_dot(g: dict[tuple[str, str], tuple[int, bool]]) -> str:
+    """The graph in Graphviz DOT (an importer above what it imports); an edge that breaks a rule is
+    red and dashed."""
+    out = ["digraph sinsbench {", '  node [shape=box, fontname="Helvetica"];']
+    used = {x for e in g for x in e}
+    out += [f'  "{name}";' for name in ORDER if name in used]
+    for (a, b), (n, bad) in g.items():
+        style = ', color=red, fontcolor=red, style=dashed' if bad else ""
+        out.append(f'  "{a}" -> "{b}" [label="{n}"{style}];')
+    out.append("}")
+    return "\n".join(out)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(
+        prog="python -m tests.layers", description="The package-level import graph of sinsbench and drivers."
+    )
+    p.add_argument("--dot", action="store_true", help="Graphviz DOT instead of text")
+    args = p.parse_args(argv)
+    g = graph()
+    print(as_dot(g) if args.dot else as_text(g))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
