@@ -76,8 +76,8 @@ MODULE_MAY_IMPORT: dict[str, set[str]] = {
 """Modules whose rule differs from their layer's (it replaces it)."""
 
 SIM_COMMANDS = {"accept", "offline", "session", "sim"}
-"""The commands that run the virtual block (demo is in ``commands/session.py``); every other module
-of ``commands/`` serves real blocks and records, and never imports ``sinsbench.sim``."""
+"""The commands that use the simulator (``demo`` is in ``commands/session.py``); every other module of
+``commands/`` serves real blocks and records, and never imports ``sinsbench.sim``."""
 
 PURE = {"core", "estimators", "protocol", "errors"}
 """Layers held to :data:`PURE_STDLIB` and :data:`NUMERIC` outside the project."""
@@ -255,7 +255,7 @@ def problem(imp: Import) -> str | None:
         if here == "commands" and there == "sim" and command not in SIM_COMMANDS:
             return (
                 f"{imp.module} serves real blocks but imports the simulator ({imp.target}); only the "
-                f"commands {', '.join(sorted(SIM_COMMANDS))} run the virtual block"
+                f"commands {', '.join(sorted(SIM_COMMANDS))} use it"
             )
         return None
     if (here in PURE or imp.module in PURE_MODULES) and top not in PURE_STDLIB | NUMERIC:

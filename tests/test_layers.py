@@ -167,3 +167,22 @@ def test_the_graph_counts_layer_to_layer_imports() -> None:
     text, dot = as_text(g), as_dot(g)
     assert "estimators -> core" in " ".join(text.split()) and dot.startswith("digraph")
     assert f'"estimators" -> "core" [label="{n}"]' in dot
+
+
+def test_the_architecture_page_states_these_rules() -> None:
+    """docs/architecture.md's table of what may import what is MAY_IMPORT, cell for cell, and the
+    page and the README say how to draw the graph."""
+    page = (ROOT / "docs" / "architecture.md").read_text(encoding="utf-8")
+    rows = [line for line in page.splitlines() if line.startswith("| ")]
+    header = next(r for r in rows if r.startswith("| imports → |"))
+    columns = [c.strip() for c in header.strip("|").split("|")][1:]
+    table = {}
+    for r in rows:
+        cells = [c.strip() for c in r.strip("|").split("|")]
+        if cells[0].startswith("**") and len(cells) == len(columns) + 1:
+            table[cells[0].strip("*")] = {col for col, cell in zip(columns, cells[1:], strict=True) if cell == "✓"}
+    assert set(table) == set(MAY_IMPORT) - {"root", "errors"}
+    for layer, said in table.items():
+        assert said == MAY_IMPORT[layer] & set(columns), f"docs/architecture.md, row {layer}"
+    assert "python -m tests.layers --dot" in page
+    assert "(docs/architecture.md)" in (ROOT / "README.md").read_text(encoding="utf-8")
