@@ -283,39 +283,48 @@ def allowed(imp: Import) -> bool:
 
 
 # --- the graph -----------------------------------------------------------------------------------
-def graph(walked: Iterable[Import] | None = None) -> dict[tuple[str, str], tuple[int, bool]]:
-    """Layer → layer (not a layer to itself): (distinct module → module imports, whether one of them
-    breaks a rule)."""
+def graph(walked: Iterable[Import] | None = None) -> dict[tuple[str, str], tuple[int, int]]:
+    """Layer → layer (not a layer to itself): (distinct module → module imports, how many of them
+    break a rule)."""
     edges: dict[tuple[str, str], set[tuple[str, str]]] = {}
-    broken: set[tuple[str, str]] = set()
+    broken: dict[tuple[str, str], set[tuple[str, str]]] = {}
     for imp in walk() if walked is None else walked:
         a, b = layer_of(imp.module), layer_of(imp.target)
         if a is None or b is None or a == b:
             continue
         edges.setdefault((a, b), set()).add((imp.module, imp.target))
         if problem(imp) is not None:
-            broken.add((a, b))
+            broken.setdefault((a, b), set()).add((imp.module, imp.target))
     rank = {name: i for i, name in enumerate(ORDER)}
-    return {e: (len(edges[e]), e in broken) for e in sorted(edges, key=lambda e: (-rank[e[0]], -rank[e[1]]))}
+    order = sorted(edges, key=lambda e: (-rank[e[0]], -rank[e[1]]))
+    return {e: (len(edges[e]), len(broken.get(e, ()))) for e in order}
 
 
-def as_text(g: dict[tuple[str, str], tuple[int, bool]]) -> str:
-    """One line an edge: ``session -> core  31``; ``!`` marks an edge that breaks a rule."""
+def as_text(g: dict[tuple[str, str], tuple[int, int]]) -> str:
+    """One line an edge (``session -> core  15``; ``! 1`` says how many of them break a rule), then
+    every import that breaks a rule, with where it is."""
     width = max((len(a) for a, _ in g), default=0)
-    lines = [f"{a:<{width}} -> {b:<10} {n:3d}{'  !' if bad else ''}" for (a, b), (n, bad) in g.items()]
-    lines.append("(distinct module -> module imports between layers; ! an edge with an import that breaks a rule)")
+    lines = [f"{a:<{width}} -> {b:<10} {n:3d}{f'  ! {bad}' if bad else ''}" for (a, b), (n, bad) in g.items()]
+    lines.append("(distinct module -> module imports between two layers; ! how many break a rule)")
+    broken = violations()
+    if broken:
+        lines.append("")
+        lines.append("imports that break a rule (known: in ALLOWED_VIOLATIONS, being fixed; NEW: test_layers fails):")
+        lines += [
+            f"  {'known' if allowed(i) else 'NEW  '} {i.path.relative_to(ROOT)}:{i.line}: {why}" for i, why in broken
+        ]
     return "\n".join(lines)
 
 
-def as_dot(g: dict[tuple[str, str], tuple[int, bool]]) -> str:
-    """The graph in Graphviz DOT (an importer above what it imports); an edge that breaks a rule is
-    red and dashed."""
+def as_dot(g: dict[tuple[str, str], tuple[int, int]]) -> str:
+    """The graph in Graphviz DOT (an importer above what it imports); an edge with imports that
+    break a rule is red and dashed, labelled ``count (broken !)``."""
     out = ["digraph sinsbench {", '  node [shape=box, fontname="Helvetica"];']
     used = {x for e in g for x in e}
     out += [f'  "{name}";' for name in ORDER if name in used]
     for (a, b), (n, bad) in g.items():
-        style = ', color=red, fontcolor=red, style=dashed' if bad else ""
-        out.append(f'  "{a}" -> "{b}" [label="{n}"{style}];')
+        style = f' ({bad} !)", color=red, fontcolor=red, style=dashed' if bad else '"'
+        out.append(f'  "{a}" -> "{b}" [label="{n}{style}];')
     out.append("}")
     return "\n".join(out)
 

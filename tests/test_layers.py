@@ -163,7 +163,8 @@ def test_the_graph_counts_layer_to_layer_imports() -> None:
     n, _ = g[("estimators", "core")]
     pairs = {(i.module, i.target) for i in walk() if (layer_of(i.module), layer_of(i.target)) == ("estimators", "core")}
     assert n == len(pairs) > 0
-    assert g[("session", "drivers")][1] is True  # a known violation is drawn as one
+    assert g[("session", "drivers")][1] == 1  # a known violation is drawn as one
+    assert g[("commands", "sim")][1] == 1 < g[("commands", "sim")][0]  # commands/common: the site loader
     text, dot = as_text(g), as_dot(g)
     assert "estimators -> core" in " ".join(text.split()) and dot.startswith("digraph")
     assert f'"estimators" -> "core" [label="{n}"]' in dot
