@@ -17,6 +17,7 @@ from .layers import (
     MAY_IMPORT,
     MODULE_MAY_IMPORT,
     ORDER,
+    PACKAGES,
     ROOT,
     Import,
     allowed,
@@ -187,3 +188,11 @@ def test_the_architecture_page_states_these_rules() -> None:
         assert said == MAY_IMPORT[layer] & set(columns), f"docs/architecture.md, row {layer}"
     assert "python -m tests.layers --dot" in page
     assert "(docs/architecture.md)" in (ROOT / "README.md").read_text(encoding="utf-8")
+
+
+def test_the_independent_block_shares_no_code_with_the_project() -> None:
+    """tests/independent_block/ is a SINS-R1 from the ICD alone: it imports nothing of sinsbench or drivers."""
+    files = sorted((ROOT / "tests" / "independent_block").glob("*.py"))
+    assert len(files) >= 4
+    shared = [f"{_where(i)}: {i.target}" for p in files for i in imports_of(p) if i.target.split(".")[0] in PACKAGES]
+    assert not shared, shared
