@@ -61,10 +61,10 @@ MAY_IMPORT: dict[str, set[str]] = {
     "commands": set(ORDER) - {"cli"},  # the composition root: everything but the parser above it
     "cli": set(ORDER) - {"drivers"},  # the parser and the exit codes; links are opened by the commands
 }
-"""Layer → the project layers its modules may import. Together: only ``commands`` imports
-``drivers``; the session, the simulator and the drivers never import one another (the session
-talks to a link through its interface, handed in by a command); nothing below ``commands``
-imports ``commands``, ``cli`` or ``console``."""
+"""Layer → the project layers its modules may import. Together: only ``commands`` (and the
+simulator's harness) imports ``drivers``; the session, the simulator and the drivers never import
+one another (the session talks to a link through its interface, handed in by a command); nothing
+below ``commands`` imports ``commands``, ``cli`` or ``console``."""
 
 MODULE_MAY_IMPORT: dict[str, set[str]] = {
     # the go/no-go is a pure decision (numbers in, a verdict out): its limits come in as a value
@@ -99,44 +99,6 @@ PURE_STDLIB = {
 NUMERIC = {"numpy", "scipy"}
 """The third-party packages a pure layer may use (no ``serial``, ``can``, ``canopen``, ``rich``,
 ``matplotlib``)."""
-
-# --- known violations, being fixed now (issue 11) -------------------------------------------------
-ALLOWED_VIOLATIONS: dict[tuple[str, str], str] = {
-    # (importing module, imported module or package): why it is still here
-    ("sinsbench.session.runner", "drivers.base"): (
-        "the session imports drivers (BlockLink, LinkError; inside run() to hide a cycle): the link "
-        "interface moves into sinsbench (issue 11, 'one link interface')"
-    ),
-    ("sinsbench.session.review", "sinsbench.files.device_profile"): (
-        "review imports the profile loader for ReviewLimits: the limits type moves beside the review "
-        "(issue 11, 'layers cross')"
-    ),
-    ("sinsbench.commands.common", "sinsbench.sim.scenarios"): (
-        "the countdown's --site is read by sim/scenarios.load_site: site files move to files/ "
-        "(issue 11, 'the countdown reads its launch site through the simulation-scenario module')"
-    ),
-    ("sinsbench.protocol.od", "sinsbench.files.resources"): (
-        "the OD finds the shipped EDS itself (default_eds): the EDS file is the files layer's "
-        "(issue 11, 'one source for each device fact')"
-    ),
-    ("sinsbench.protocol.od", "sinsbench.files.tomlcheck"): (
-        "the OD reads the EDS file and raises ConfigError: reading it is the files layer's, the error "
-        "moves to sinsbench/errors.py (issue 11)"
-    ),
-    ("sinsbench.protocol.od", "canopen"): (
-        "load_od parses the EDS with canopen.import_od: an I/O stack in the pure protocol layer (issue 11)"
-    ),
-    ("sinsbench.protocol.od", "configparser"): "load_od parses the EDS's raw limits itself (issue 11)",
-    ("sinsbench.protocol.od", "io"): "load_od hands canopen the EDS text as a file object (issue 11)",
-    ("sinsbench.protocol.od", "pathlib"): "load_od takes and reads an EDS path (issue 11)",
-    ("sinsbench.core.coefficients", "tomllib"): (
-        "CoefficientSet.from_toml parses TOML in the core: the coefficient file format is the files "
-        "layer's (issue 11)"
-    ),
-}
-"""Imports that break a rule today and are being removed; each entry must still match an import
-(the test says when one no longer does, so the list only shrinks). Empty it as the fixes land."""
-
 
 # --- the walk ------------------------------------------------------------------------------------
 @dataclass(frozen=True)
@@ -231,10 +193,6 @@ def layer_of(name: str) -> str | None:
 
 
 # --- the rules -----------------------------------------------------------------------------------
-def _matches(target: str, key: str) -> bool:
-    return target == key or target.startswith(key + ".")
-
-
 def problem(imp: Import) -> str | None:
     """What rule ``imp`` breaks (None: it keeps them all)."""
     here = layer_of(imp.module)
@@ -277,11 +235,6 @@ def violations(walked: Iterable[Import] | None = None) -> list[tuple[Import, str
     return out
 
 
-def allowed(imp: Import) -> bool:
-    """Whether ``imp`` is a known violation of :data:`ALLOWED_VIOLATIONS`."""
-    return any(imp.module == m and _matches(imp.target, t) for m, t in ALLOWED_VIOLATIONS)
-
-
 # --- the graph -----------------------------------------------------------------------------------
 def graph(walked: Iterable[Import] | None = None) -> dict[tuple[str, str], tuple[int, int]]:
     """Layer → layer (not a layer to itself): (distinct module → module imports, how many of them
@@ -309,10 +262,8 @@ def as_text(g: dict[tuple[str, str], tuple[int, int]]) -> str:
     broken = violations()
     if broken:
         lines.append("")
-        lines.append("imports that break a rule (known: in ALLOWED_VIOLATIONS, being fixed; NEW: test_layers fails):")
-        lines += [
-            f"  {'known' if allowed(i) else 'NEW  '} {i.path.relative_to(ROOT)}:{i.line}: {why}" for i, why in broken
-        ]
+        lines.append("imports that break a rule (test_layers fails on any not in its ALLOWED_VIOLATIONS):")
+        lines += [f"  {i.path.relative_to(ROOT)}:{i.line}: {why}" for i, why in broken]
     return "\n".join(lines)
 
 

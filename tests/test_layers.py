@@ -1,8 +1,9 @@
 """The layer rules of docs/architecture.md, kept: every import of every module under ``sinsbench/``
 and ``drivers/`` (at any depth, inside functions too) is one its layer may make.
 
-The rules, the layers and the known violations still being fixed are in :mod:`tests.layers`
-(``ALLOWED_VIOLATIONS``, each with its reason); ``python -m tests.layers --dot`` draws the graph.
+The layers and the rules are in :mod:`tests.layers` (``python -m tests.layers --dot`` draws the
+graph); the imports that break a rule today, each with its reason, are in ``ALLOWED_VIOLATIONS``
+below: this test fails on any other, and on an entry whose import is gone.
 """
 
 from __future__ import annotations
@@ -12,7 +13,6 @@ from pathlib import Path
 import pytest
 
 from .layers import (
-    ALLOWED_VIOLATIONS,
     LAYERS,
     MAY_IMPORT,
     MODULE_MAY_IMPORT,
@@ -20,7 +20,6 @@ from .layers import (
     PACKAGES,
     ROOT,
     Import,
-    allowed,
     as_dot,
     as_text,
     graph,
@@ -32,6 +31,41 @@ from .layers import (
     violations,
     walk,
 )
+
+# --- known violations, being fixed now (issue 11) ----------------------------------------------
+# (importing module, imported module or package; a package covers its modules): why it is still
+# here. Each broke a rule when the layout was moved into subpackages and is being removed by the
+# work on issue 11 running now; remove an entry when its import is gone (the test says so), until
+# the list is empty. Never add one: fix the import, or change the rule in tests/layers.py and
+# docs/architecture.md together.
+ALLOWED_VIOLATIONS: dict[tuple[str, str], str] = {
+    # session -> drivers: the link interface is imported from drivers (inside Session.run, to hide
+    # the cycle); it moves into sinsbench ("one link interface", "only the composition root imports
+    # drivers")
+    ("sinsbench.session.runner", "drivers.base"): "the session imports drivers.base (LinkError)",
+    # session.review -> files: the pure go/no-go imports the profile loader for its limits type
+    ("sinsbench.session.review", "sinsbench.files.device_profile"): "review imports ReviewLimits from the loader",
+    # commands/common -> sim: the countdown's --site FILE is read by the scenario loader
+    # ("the countdown reads its launch site through the simulation-scenario module")
+    ("sinsbench.commands.common", "sinsbench.sim.scenarios"): "load_site lives in sim/scenarios.py",
+    # protocol.od reads the EDS file itself (finds the shipped one, reads and parses it with
+    # canopen, raises the files layer's ConfigError): the EDS file is the files layer's
+    # ("one source for each device fact: the EDS and the profile")
+    ("sinsbench.protocol.od", "sinsbench.files.resources"): "default_eds finds the shipped EDS",
+    ("sinsbench.protocol.od", "sinsbench.files.tomlcheck"): "load_od reads the file, raises ConfigError",
+    ("sinsbench.protocol.od", "canopen"): "load_od parses the EDS with canopen.import_od",
+    ("sinsbench.protocol.od", "configparser"): "load_od parses the EDS's raw limits",
+    ("sinsbench.protocol.od", "io"): "load_od hands canopen the EDS text as a file",
+    ("sinsbench.protocol.od", "pathlib"): "load_od takes an EDS path",
+    # core -> tomllib: the coefficient set's TOML file format is in the core (from_toml); parsing
+    # files is the files layer's
+    ("sinsbench.core.coefficients", "tomllib"): "CoefficientSet.from_toml parses TOML",
+}
+
+
+def allowed(imp: Import) -> bool:
+    """Whether ``imp`` is a known violation of :data:`ALLOWED_VIOLATIONS`."""
+    return any(imp.module == m and (imp.target == t or imp.target.startswith(t + ".")) for m, t in ALLOWED_VIOLATIONS)
 
 
 def _where(imp: Import) -> str:
@@ -50,6 +84,15 @@ def test_no_new_import_breaks_a_layer_rule() -> None:
     assert not new, "imports that break the layer rules (docs/architecture.md):\n" + "\n".join(new)
 
 
+def test_the_known_violations_are_found_with_their_reason() -> None:
+    """What the allow-list excuses is what the rules find today: the three the issue names among them."""
+    known = {(i.module, i.target) for i, _ in violations() if allowed(i)}
+    assert ("sinsbench.session.runner", "drivers.base") in known  # the session imports drivers, deferred
+    assert ("sinsbench.session.review", "sinsbench.files.device_profile") in known  # review -> the profile loader
+    assert ("sinsbench.commands.common", "sinsbench.sim.scenarios") in known  # the countdown's site via sim
+    assert all(why.strip() for why in ALLOWED_VIOLATIONS.values())
+
+
 def test_every_allowed_violation_still_happens() -> None:
     """The allow-list only shrinks: an entry whose import is gone (fixed) must be removed."""
     found = violations()
@@ -58,7 +101,7 @@ def test_every_allowed_violation_still_happens() -> None:
         for m, t in ALLOWED_VIOLATIONS
         if not any(imp.module == m and (imp.target == t or imp.target.startswith(t + ".")) for imp, _ in found)
     ]
-    assert not stale, f"fixed: remove from tests/layers.py ALLOWED_VIOLATIONS: {stale}"
+    assert not stale, f"fixed: remove from ALLOWED_VIOLATIONS in tests/test_layers.py: {stale}"
 
 
 def test_the_rules_are_layered() -> None:
