@@ -84,15 +84,6 @@ def test_no_new_import_breaks_a_layer_rule() -> None:
     assert not new, "imports that break the layer rules (docs/architecture.md):\n" + "\n".join(new)
 
 
-def test_the_known_violations_are_found_with_their_reason() -> None:
-    """What the allow-list excuses is what the rules find today: the three the issue names among them."""
-    known = {(i.module, i.target) for i, _ in violations() if allowed(i)}
-    assert ("sinsbench.session.runner", "drivers.base") in known  # the session imports drivers, deferred
-    assert ("sinsbench.session.review", "sinsbench.files.device_profile") in known  # review -> the profile loader
-    assert ("sinsbench.commands.common", "sinsbench.sim.scenarios") in known  # the countdown's site via sim
-    assert all(why.strip() for why in ALLOWED_VIOLATIONS.values())
-
-
 def test_every_allowed_violation_still_happens() -> None:
     """The allow-list only shrinks: an entry whose import is gone (fixed) must be removed."""
     found = violations()
@@ -151,6 +142,8 @@ def _check(module: str, source: str) -> list[str | None]:
         ("sinsbench.session.runner", "import sinsbench.cli", True),
         ("sinsbench.session.runner", "from sinsbench import console", True),
         ("sinsbench.session.review", "import time", True),
+        ("sinsbench.session.review", "from sinsbench.files.device_profile import ReviewLimits", True),
+        ("sinsbench.session.records", "from sinsbench.files.device_profile import DeviceProfile\nimport os", False),
         # the simulator: never the session, a command or a driver (the harness alone may connect one)
         ("sinsbench.sim.block", "from sinsbench.session.writeback import write_corrections", True),
         ("sinsbench.sim.block", "from sinsbench.commands import common", True),
@@ -164,6 +157,7 @@ def _check(module: str, source: str) -> list[str | None]:
         # the composition root imports everything; a real-block command never the simulator
         ("sinsbench.commands.session", "from drivers.uart import UartLink\nfrom sinsbench.sim import block", False),
         ("sinsbench.commands.status", "def f():\n    from sinsbench.sim.scenarios import load_scenario", True),
+        ("sinsbench.commands.common", "from sinsbench.sim.scenarios import load_site", True),
         ("sinsbench.commands.status", "from sinsbench.cli import main", True),
         ("sinsbench.cli", "from drivers.base import LinkError", True),
         ("sinsbench.newthing", "import numpy", True),
