@@ -27,21 +27,19 @@ import contextlib
 import logging
 import math
 import queue
-import threading
 import time
-from collections import deque
 from typing import Any
 
 import can
 import canopen
 from canopen.sdo import SdoAbortedError, SdoCommunicationError
 
+from sinsbench.link import BlockLink, LinkError
 from sinsbench.protocol.abort import ParameterError
-from sinsbench.protocol.od import ObjectDictionary, default_eds, load_od
+from sinsbench.protocol.od import ObjectDictionary, load_od
 from sinsbench.protocol.pdo import PdoAssembler, PdoLayout, rows_to_batch
-from sinsbench.protocol.samples import SampleBatch, SequenceTracker
+from sinsbench.protocol.samples import SampleBatch
 
-from .base import BlockLink, LinkError, LinkStats, count_sequence
 from .lock import BlockLock, can_lock_key
 
 _BUS_ERROR = -1  # a pseudo CAN-ID on the frame queue: the bus failed (wakes a waiting reader)
@@ -84,7 +82,12 @@ class CanopenLink(BlockLink):
         retries: tries after the first for an SDO that got no reply.
         heartbeat_factor: heartbeat periods without one before the link counts a loss.
         bus: an already opened python-can bus to use instead.
+        od: the block's object dictionary, the profile's EDS (default: the shipped SINS-R1 one);
+            the canopen stack's node reads the same file.
     """
+
+    has_pdo_mapping = True
+    has_heartbeat = True
 
     def __init__(
         self,
@@ -96,28 +99,22 @@ class CanopenLink(BlockLink):
         retries: int = 2,
         heartbeat_factor: float = 3.0,
         bus: can.BusABC | None = None,
+        od: ObjectDictionary | None = None,
         **bus_kwargs: Any,
     ) -> None:
+        super().__init__(od or load_od(node_id=node_id), retries, sdo_timeout)
         self.interface = interface
         self.channel = channel
         self.node_id = node_id
         self.bitrate = bitrate
-        self.sdo_timeout = sdo_timeout
-        self.reply_window_s = sdo_timeout
-        self.retries = retries
         self.heartbeat_factor = heartbeat_factor
         self._bus = bus
         self._bus_kwargs = bus_kwargs
-        self.od: ObjectDictionary = load_od()
-        self.stats = LinkStats()
-        self.sequence = SequenceTracker()
-        self.events: deque[str] = deque(maxlen=1000)
         self.layout: list[PdoLayout] = []
         self.network: canopen.Network | None = None
         self.node: canopen.RemoteNode | None = None
         self._frames: queue.SimpleQueue[tuple[int, bytes]] = queue.SimpleQueue()
         self.assembler: PdoAssembler | None = None
-        self._request = threading.Lock()
         self._last_heartbeat: float | None = None  # host clock of the last heartbeat
         self._hb_ref_us: int | None = None  # block time of the first sample after the last heartbeat
         self._heartbeat_period = 0.1
@@ -165,9 +162,9 @@ class CanopenLink(BlockLink):
         self._bus_error = None
         if net.notifier is not None:
             net.notifier.add_listener(_BusWatch(self))
-        node = canopen.RemoteNode(self.node_id, canopen.import_od(str(default_eds()), self.node_id))
+        node = canopen.RemoteNode(self.node_id, canopen.import_od(str(self.od.eds_path), self.node_id))
         net.add_node(node)
-        node.sdo.RESPONSE_TIMEOUT = self.sdo_timeout
+        node.sdo.RESPONSE_TIMEOUT = self.reply_window_s
         node.sdo.MAX_RETRIES = 1  # retries are ours: never resend a write blindly
         node.nmt.add_heartbeat_callback(self._on_heartbeat)
         net.subscribe(0x700 + self.node_id, self._on_heartbeat_frame)
@@ -183,6 +180,12 @@ class CanopenLink(BlockLink):
         self.node = None
         if self._block_lock is not None:
             self._block_lock.release()
+
+    def set_reply_window(self, seconds: float) -> None:
+        """Wait ``seconds`` for each SDO reply from now on (also on an open link)."""
+        self.reply_window_s = seconds
+        if self.node is not None:
+            self.node.sdo.RESPONSE_TIMEOUT = seconds
 
     def add_listener(self, listener: can.Listener) -> None:
         """Attach a python-can listener (a logger, say) to the link's one Notifier."""
@@ -209,6 +212,10 @@ class CanopenLink(BlockLink):
         if self.network is not None and self.network.notifier is not None:
             with contextlib.suppress(ValueError):
                 self.network.notifier.remove_listener(listener)
+
+    def stop_capture(self, listener: can.Listener) -> None:
+        """Stop recording to ``listener`` (:meth:`remove_listener`)."""
+        self.remove_listener(listener)
 
     # --- callbacks (Notifier thread: nothing blocking) --------------------------------------
     def _on_heartbeat(self, state: int) -> None:
@@ -332,6 +339,15 @@ class CanopenLink(BlockLink):
         heartbeat missing; asking does not count a loss, so a console may ask on every refresh."""
         return self._heartbeat_missing
 
+    def wait_for_heartbeat(self, timeout: float) -> str | None:
+        """The NMT state the block's next heartbeat reports, None when none came within ``timeout`` s."""
+        if self.node is None:
+            raise LinkError("the CAN link is not open")
+        try:
+            return str(self.node.nmt.wait_for_heartbeat(timeout=timeout))
+        except canopen.nmt.NmtError:
+            return None
+
     def heartbeat_ok(self) -> bool:
         """Whether a heartbeat came within the window on the host clock; counts a loss when not.
         Always True when 0x1017 is 0. The reader asks it only while the block is not streaming
@@ -379,7 +395,7 @@ class CanopenLink(BlockLink):
             if not self._streaming:
                 self.heartbeat_ok()
             return SampleBatch.empty()
-        return count_sequence(self.stats, self.sequence, rows_to_batch(rows))
+        return self._count_sequence(rows_to_batch(rows))
 
     # --- parameters ------------------------------------------------------------------------
     def _sdo(self, op: str, index: int, sub: int, data: bytes = b"") -> tuple[bool, bytes]:

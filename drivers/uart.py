@@ -15,16 +15,17 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
+from typing import Any
 
 import serial
 
+from sinsbench.link import BlockLink, LinkError
 from sinsbench.protocol import abort
 from sinsbench.protocol.abort import ParameterError
 from sinsbench.protocol.od import ObjectDictionary, load_od
-from sinsbench.protocol.samples import SampleBatch, SequenceTracker
+from sinsbench.protocol.samples import SampleBatch
 from sinsbench.protocol.uart_framing import RESULT, VALUE, Frame, FrameParser, encode_read, encode_write
 
-from .base import BlockLink, LinkError, LinkStats, count_sequence
 from .lock import BlockLock, PortBusyError, uart_lock_key
 
 BAUDRATE = 921600
@@ -39,7 +40,7 @@ class UartLink(BlockLink):
         baudrate: line rate (921600 for a SINS-R1).
         reply_timeout: seconds to wait for each reply (ICD: 50 ms).
         retries: tries after the first, for a request that got no reply.
-        od: the object dictionary (default: the shipped SINS-R1 EDS plus 0x2001).
+        od: the object dictionary, the profile's EDS plus 0x2001 (default: the shipped SINS-R1 one).
         reconnect_s: how long to keep reopening a port that failed (a pulled cable), s; 0: never.
     """
 
@@ -52,21 +53,15 @@ class UartLink(BlockLink):
         od: ObjectDictionary | None = None,
         reconnect_s: float = 10.0,
     ) -> None:
+        super().__init__(od or load_od(uart=True), retries, reply_timeout)
         self.url = url
         self.baudrate = baudrate
-        self.reply_timeout = reply_timeout
-        self.reply_window_s = reply_timeout
-        self.retries = retries
-        self.od = od or load_od(uart=True)
-        self.stats = LinkStats()
         self.parser = FrameParser()
-        self.sequence = SequenceTracker()
         self._port: serial.SerialBase | None = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._samples: deque[SampleBatch] = deque()
         self._have_samples = threading.Condition()
-        self._request = threading.Lock()
         self._reply_lock = threading.Condition()
         self._pending: tuple[int, int, int] | None = None
         self._reply: Frame | None = None
@@ -77,7 +72,6 @@ class UartLink(BlockLink):
         self._queued = 0
         self.max_queue = 2000  # samples read but not yet taken; beyond it the reader waits
         self.reconnect_s = reconnect_s
-        self.events: deque[str] = deque(maxlen=1000)
         self._block_lock: BlockLock | None = None
 
     # --- lifetime --------------------------------------------------------------------------
@@ -167,7 +161,7 @@ class UartLink(BlockLink):
         self.stats.resyncs = ps.resyncs
         self.stats.garbage_bytes = ps.garbage_bytes
         if len(imu):
-            imu = count_sequence(self.stats, self.sequence, imu)
+            imu = self._count_sequence(imu)
         if len(imu):
             with self._have_samples:
                 self._samples.append(imu)
@@ -197,6 +191,12 @@ class UartLink(BlockLink):
             with self._have_samples:
                 self._samples.clear()
                 self._queued = 0
+
+    def stop_capture(self, sink: Any) -> None:
+        """Stop sending received bytes to ``sink`` (when it is the one capturing)."""
+        with self._capture_lock:
+            if self.raw_sink is sink:
+                self.raw_sink = None
 
     # --- stream ----------------------------------------------------------------------------
     def start_stream(self) -> None:
@@ -231,7 +231,7 @@ class UartLink(BlockLink):
         return SampleBatch.concat(out)
 
     # --- parameters ------------------------------------------------------------------------
-    def _transact(self, frame_for_tag, index: int, sub: int) -> Frame | None:
+    def _transact(self, frame_for_tag: Callable[[int], bytes], index: int, sub: int) -> Frame | None:
         """Send one request and wait for its reply; None on time-out."""
         port = self._port
         if port is None:
@@ -247,7 +247,7 @@ class UartLink(BlockLink):
             port.write(frame_for_tag(tag))
         except (serial.SerialException, OSError) as exc:
             raise LinkError(f"UART {self.url!r} failed: {exc}") from None
-        deadline = time.monotonic() + self.reply_timeout
+        deadline = time.monotonic() + self.reply_window_s
         with self._reply_lock:
             while self._reply is None:
                 left = deadline - time.monotonic()

@@ -125,12 +125,7 @@ def collect(link, n: int, timeout: float = 20.0):
 
 def set_reply_timeout(link, seconds: float) -> None:
     """Change a link's reply timeout (UART reply or CANopen SDO) after it was opened, s."""
-    link.reply_window_s = seconds
-    if hasattr(link, "reply_timeout"):
-        link.reply_timeout = seconds
-    else:
-        link.sdo_timeout = seconds
-        link.node.sdo.RESPONSE_TIMEOUT = seconds
+    link.set_reply_window(seconds)
 
 
 def wait_until(cond, timeout: float = 30.0, what: str = "the condition", step=None) -> None:

@@ -109,12 +109,12 @@ def test_what_is_read_after_start_capture_is_in_the_capture(kind: str, tmp_path)
     with open_link(kind) as (_block, _server, link):
         time.sleep(0.3)  # an unpaced block has queued hundreds of samples by now
         rec = RecordWriter(tmp_path)
-        link.start_capture(rec.open_uart_capture() if kind.startswith("uart") else rec.open_can_capture())
+        sink = rec.open_uart_capture() if kind.startswith("uart") else rec.open_can_capture()
+        link.start_capture(sink)
         got = collect(link, 300)
-        if hasattr(link, "remove_listener") and rec.can_logger is not None:
-            link.remove_listener(rec.can_logger)
+        link.stop_capture(sink)
         rec.close_capture()
-        layout = [p.to_dict() for p in getattr(link, "layout", [])]
+        layout = [p.to_dict() for p in link.layout]
     decoded = decode_capture(rec.capture_path, layout)
     key = decoded.seq.astype(np.int64) << 32 | decoded.time_us
     live = got.seq.astype(np.int64) << 32 | got.time_us

@@ -10,7 +10,7 @@ import json
 import math
 import time
 from dataclasses import asdict
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rich.console import Console
 from rich.markup import escape
@@ -18,6 +18,9 @@ from rich.table import Table
 
 from sinsbench.commands.common import EXIT_BLOCK, EXIT_OK, add_link_options, open_link, profile_from_args
 from sinsbench.core.units import DEG_PER_H, MG
+
+if TYPE_CHECKING:
+    from sinsbench.link import BlockLink
 
 STREAM_LOOK_S = 0.5
 """How long status listens to a streaming block for its latest status word, s."""
@@ -82,13 +85,13 @@ def corrections_table(c: dict[str, Any]) -> Table:
     return t
 
 
-def _state(link: Any) -> dict[str, Any]:
+def _state(link: BlockLink) -> dict[str, Any]:
     """NMT state from the heartbeat (CAN) or 0x2001 (UART), without changing it."""
-    if hasattr(link, "node"):  # CANopen
+    if link.has_heartbeat:  # CANopen
         period_ms = int(link.read(0x1017, 0))
         wait_s = 2.0 + 3 * period_ms / 1000.0
         try:
-            nmt = link.node.nmt.wait_for_heartbeat(timeout=wait_s)
+            nmt = link.wait_for_heartbeat(wait_s)
         except Exception:
             nmt = None
         return {
@@ -101,12 +104,12 @@ def _state(link: Any) -> dict[str, Any]:
     return {"nmt": "OPERATIONAL" if streaming else "PRE-OPERATIONAL", "streaming": streaming, "note": None}
 
 
-def _last_status_word(link: Any, streaming: bool) -> tuple[int, str]:
+def _last_status_word(link: BlockLink, streaming: bool) -> tuple[int, str]:
     """The status word of the latest sample: from the stream when the block streams (and a
     sample arrives within :data:`STREAM_LOOK_S`), else 0x2010 sub 8."""
     if streaming:
         try:
-            if hasattr(link, "read_layout") and not link.layout:
+            if not link.layout:  # CANopen: the TPDO layout, read once (UART: none)
                 link.read_layout()
             end = time.monotonic() + STREAM_LOOK_S
             last = None

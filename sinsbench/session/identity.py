@@ -43,7 +43,7 @@ class WrongDeviceError(Exception):
 
 
 def check_identity(ident: Any, profile: Any) -> None:
-    """Compare a block's identity (:class:`drivers.base.BlockIdentity`) with the profile.
+    """Compare a block's identity (:class:`sinsbench.link.BlockIdentity`) with the profile.
 
     Raises:
         WrongDeviceError: naming every entry that differs and the profile key that describes it.
@@ -85,7 +85,7 @@ def _absent(exc: ParameterError) -> WrongDeviceError | None:
 
 
 def read_identity(identity: Callable[[], Any]) -> Any:
-    """``identity()`` (a link's :meth:`~drivers.base.BlockLink.identity`); a block that has no
+    """``identity()`` (a link's :meth:`~sinsbench.link.BlockLink.identity`); a block that has no
     such object or sub-index is not of the ICD's layout (WrongDeviceError)."""
     try:
         return identity()

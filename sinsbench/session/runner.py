@@ -2,7 +2,7 @@
 
 Timing is in device samples, never wall-clock time: a block that streams faster than real time
 (the virtual one) is handled exactly like one that does not. The runner reads the stream through
-any :class:`drivers.base.BlockLink`, keeps the live state in :attr:`Session.view` for a console,
+any :class:`sinsbench.link.BlockLink`, keeps the live state in :attr:`Session.view` for a console,
 reports every step as an event, writes the record as it goes, and always ends with a result
 whose ``status`` is ``written``, ``no-go``, ``aborted``, ``link-error`` or ``unverified`` (the
 write-back and its rollback could not be verified: the block applies nothing, or its state is
@@ -36,6 +36,7 @@ from sinsbench.estimators import ESTIMATORS, check_session_length, make_estimato
 from sinsbench.estimators.batch import BatchEstimator
 from sinsbench.estimators.paper import Estimate, PaperConfig, PaperEstimator, StageResult
 from sinsbench.files.device_profile import DeviceProfile
+from sinsbench.link import BlockLink, LinkError
 from sinsbench.protocol.abort import ParameterError
 from sinsbench.protocol.samples import (
     STATUS_CRC_MISMATCH,
@@ -270,7 +271,7 @@ class Session:
     """One pre-launch session on an open link.
 
     Args:
-        link: an open :class:`drivers.base.BlockLink`.
+        link: an open :class:`sinsbench.link.BlockLink`.
         profile: the device profile (identity to expect, review limits).
         site: the launch site.
         config: how to run.
@@ -284,7 +285,7 @@ class Session:
 
     def __init__(
         self,
-        link: Any,
+        link: BlockLink,
         profile: DeviceProfile,
         site: Site,
         config: SessionConfig | None = None,
@@ -474,11 +475,11 @@ class Session:
             return
         if st.heartbeat_lost > self._heartbeat_lost:  # acted on at the review (a NO-GO); told now
             self._heartbeat_lost = st.heartbeat_lost
-            said = [e for e in getattr(self.link, "events", []) if e.startswith("heartbeat lost")]
+            said = [e for e in self.link.events if e.startswith("heartbeat lost")]
             self._event("heartbeat-lost", count=st.heartbeat_lost, message=said[-1] if said else "heartbeat lost")
-        boots = getattr(self.link, "bootups", 0)
+        boots = self.link.bootups
         if st.discontinuities > self._discontinuities or boots > self._bootups:
-            jumps = getattr(getattr(self.link, "sequence", None), "jumps", [])
+            jumps = self.link.sequence.jumps
             how = (
                 "it sent a boot-up"
                 if boots > self._bootups
@@ -508,7 +509,7 @@ class Session:
     def _identify(self) -> None:
         self._phase("identify", "reading the block's identity and coefficient set")
         p = self.profile
-        can = hasattr(self.link, "read_mapping")
+        can = self.link.has_pdo_mapping
         mapping = None
         try:  # by what the ICD fixes: name, LSBs, the objects and (CANopen) the TPDO mapping
             ident = read_identity(self.link.identity)
@@ -548,7 +549,7 @@ class Session:
                     },
                     "config": asdict(self.config),
                     "identity": asdict(ident),
-                    "pdo_layout": [q.to_dict() for q in getattr(self.link, "layout", [])],
+                    "pdo_layout": [q.to_dict() for q in self.link.layout],
                 }
             )
             self.record.coefficients("before", self.lab, *self.previous)
@@ -717,7 +718,7 @@ class Session:
         k = 1
         need_align = True
         self._discontinuities = self.link.stats.discontinuities  # a restart from here on ends the session
-        self._bootups = getattr(self.link, "bootups", 0)
+        self._bootups = self.link.bootups
         self._heartbeat_lost = self.link.stats.heartbeat_lost
         self._watching = True
         while k <= cfg.stages:
@@ -954,11 +955,7 @@ class Session:
             status, message = "link-error", f"{exc}; nothing was written"
         except ParameterError as exc:
             status, message = "link-error", f"{exc}; nothing was written" if self.outcome is None else str(exc)
-        except Exception as exc:
-            from drivers.base import LinkError
-
-            if not isinstance(exc, (LinkError, OSError)):
-                raise
+        except (LinkError, OSError) as exc:
             status, message = "link-error", f"{exc}; nothing was written" if self.outcome is None else str(exc)
         if self.outcome is not None and self.outcome.unverified:
             status = "unverified"  # the block applies nothing, or its state is unknown: never "rolled back"
@@ -975,8 +972,8 @@ class Session:
             except Exception as exc:
                 self.record.event({"event": "warning", "message": f"could not read the block back: {exc}"})
             logger = self.record.can_logger
-            if logger is not None and hasattr(self.link, "remove_listener"):
-                self.link.remove_listener(logger)
+            if logger is not None:
+                self.link.stop_capture(logger)
             self.record.result(result)
         return result
 

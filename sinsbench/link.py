@@ -1,0 +1,383 @@
+"""The one link interface: what the session and the commands may ask of a block, whatever carries
+it (UART, CANopen, a link of another make).
+
+:class:`BlockLink` is to a SINS-R1 link what python-can's ``BusABC`` is to a CAN bus: an abstract
+base whose every optional capability is a method or attribute **with a default**, so a caller
+never asks ``hasattr``: a CANopen-only call (the TPDO mapping, the heartbeat, the boot-ups, the
+capture listener) is answered on a UART link by the base's default ("nothing", "no", 0). The
+drivers (``drivers/``) implement it; nothing in ``sinsbench`` imports them except the CLI's
+composition root (``sinsbench/commands/``), which builds a driver from a :class:`LinkAddress`.
+
+A link gives a stream of :class:`~sinsbench.protocol.samples.SampleBatch` and parameter access
+(read, write, store, restore, identity). Every refusal or silence from the block raises
+:class:`~sinsbench.protocol.abort.ParameterError` with the ICD abort code and a plain message;
+a link that cannot be opened or has died raises :class:`LinkError`.
+"""
+
+from __future__ import annotations
+
+import abc
+import threading
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from sinsbench.core.coefficients import ACCEL_SUBS, GYRO_SUBS, CoefficientSet, Corrections
+from sinsbench.protocol import abort
+from sinsbench.protocol.abort import ParameterError
+from sinsbench.protocol.od import RESTORE_SIGNATURE, STORE_SIGNATURE, ObjectDictionary
+from sinsbench.protocol.pdo import PdoLayout
+from sinsbench.protocol.samples import SampleBatch, SequenceTracker
+
+__all__ = ["BlockIdentity", "BlockLink", "LinkAddress", "LinkError", "LinkStats", "ParameterError"]
+
+
+class LinkError(Exception):
+    """The link cannot be opened, or has failed (port gone, bus off, node silent)."""
+
+
+@dataclass
+class LinkStats:
+    """Link health counters.
+
+    Attributes:
+        samples: samples delivered.
+        lost: samples missing from the sequence (dropped frames, incomplete PDO sets).
+        bad_frames: frames dropped for a bad CRC or a bad header (UART).
+        resyncs: times the UART parser had to hunt for the next sync.
+        garbage_bytes: bytes dropped while resynchronising.
+        discontinuities: sequence jumps that are not losses (reboot, reset).
+        duplicates: samples received twice, identical (a repeated frame), dropped.
+        reordered: samples received after a later one (out of order), dropped (counted lost).
+        timeouts: parameter requests that got no reply in time (each try).
+        retries: parameter requests sent again.
+        late_replies: replies that arrived after their window and were ignored.
+        emcy: emergency messages received, as (code, register, data) (CAN).
+        heartbeat_lost: times the heartbeat was missed (CAN).
+        reconnects: times the link was lost and reopened (UART: a cable pulled and put back).
+    """
+
+    samples: int = 0
+    lost: int = 0
+    bad_frames: int = 0
+    resyncs: int = 0
+    garbage_bytes: int = 0
+    discontinuities: int = 0
+    duplicates: int = 0
+    reordered: int = 0
+    timeouts: int = 0
+    retries: int = 0
+    late_replies: int = 0
+    emcy: list[tuple[int, int, bytes]] = field(default_factory=list)
+    heartbeat_lost: int = 0
+    reconnects: int = 0
+
+
+@dataclass(frozen=True)
+class BlockIdentity:
+    """Who the block is (ICD 0x1008, 0x1018, 0x2000, 0x2400)."""
+
+    name: str
+    vendor_id: int
+    product_code: int
+    revision: int
+    serial: int
+    rate_hz: int
+    dv_lsb: float
+    dth_lsb: float
+    coefficient_revision: int
+    coefficient_crc: int
+    lab_date: int
+    power_on_count: int
+
+
+@dataclass(frozen=True)
+class LinkAddress:
+    """Where a block is and how it is reached: what the composition root turns into a driver
+    (``sinsbench.commands.common.make_link``), and what a session record says of its link.
+
+    Attributes:
+        kind: ``"uart"`` or ``"canopen"``.
+        port: UART: a pyserial URL or device (``/dev/ttyUSB0``, ``socket://127.0.0.1:PORT``, a pty).
+        baudrate: UART line rate, bit/s (None: the profile's).
+        interface, channel: CANopen: python-can interface and channel (None: python-can's configuration).
+        node_id: CANopen node-ID (None: the profile's).
+        bitrate: CAN bit rate, bit/s (None: the profile's).
+    """
+
+    kind: Literal["uart", "canopen"]
+    port: str | None = None
+    baudrate: int | None = None
+    interface: str | None = None
+    channel: str | None = None
+    node_id: int | None = None
+    bitrate: int | None = None
+
+    def info(self, default_node_id: int | None = None) -> dict[str, Any]:
+        """What a session record says of the link (``meta.json``'s ``link``)."""
+        if self.kind == "uart":
+            return {"kind": "uart", "port": self.port}
+        node = self.node_id if self.node_id is not None else default_node_id
+        return {"kind": "canopen", "interface": self.interface, "channel": self.channel, "node_id": node}
+
+
+class BlockLink(abc.ABC):
+    """A link to one block. Use as a context manager. The stream may be read from one thread
+    while another does parameter access; parameter requests are serialised.
+
+    Parameter access is common to the links: a link supplies one try of a read
+    (:meth:`_send_read`) and of a write (:meth:`_send_write`); this class retries lost replies,
+    and never applies a write twice in effect: before a write is sent again its value is read
+    back, and a store is sent again only when the coefficient revision and the power-on counter
+    show it neither happened nor was cut short by a restart. Once the power-on counter has been
+    read, any write is sent again only while it still reads the same (never onto a new power-up).
+
+    Optional capabilities, with the defaults of a link that has none of them (a UART one):
+    :attr:`has_pdo_mapping` (the stream travels in TPDOs the block maps: :meth:`read_mapping`,
+    :meth:`read_layout`, :attr:`layout`), :attr:`has_heartbeat` (:meth:`heartbeat_missing`,
+    :meth:`wait_for_heartbeat`), :attr:`bootups`, :meth:`stop_capture`. Every link has
+    :attr:`stats`, :attr:`sequence` (its loss counter, whose ``jumps`` tell restarts) and
+    :attr:`events` (what it saw, in words), set up by :meth:`__init__`.
+    """
+
+    has_pdo_mapping: bool = False
+    """Whether the stream travels in TPDOs whose mapping the block defines (CANopen)."""
+    has_heartbeat: bool = False
+    """Whether the block sends a heartbeat the link supervises (CANopen)."""
+    bootups: int = 0
+    """Boot-up messages seen since the link opened (a restart the block announced; CANopen)."""
+    layout: Sequence[PdoLayout] = ()
+    """The TPDO layout the link assembles samples from (CANopen, once read)."""
+
+    def __init__(self, od: ObjectDictionary, retries: int, reply_window_s: float) -> None:
+        """``od``: the block's object dictionary (the profile's EDS); ``retries``: tries after the
+        first for a request that got no reply; ``reply_window_s``: how long each try waits, s."""
+        self.od = od
+        self.retries = retries
+        self.reply_window_s = reply_window_s
+        self.stats = LinkStats()
+        self.sequence = SequenceTracker()
+        self.events: deque[str] = deque(maxlen=1000)
+        self._request = threading.Lock()
+
+    # --- lifetime --------------------------------------------------------------------------
+    @abc.abstractmethod
+    def open(self) -> None:
+        """Open the link (raises LinkError when it cannot)."""
+
+    @abc.abstractmethod
+    def close(self) -> None:
+        """Close the link; idempotent."""
+
+    def __enter__(self) -> BlockLink:
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def set_reply_window(self, seconds: float) -> None:
+        """Wait ``seconds`` for each reply from now on (also on an open link)."""
+        self.reply_window_s = seconds
+
+    # --- stream ----------------------------------------------------------------------------
+    def heartbeat_missing(self) -> bool:
+        """Whether the block's liveness signal is missing right now (never counts a loss itself).
+        A link without one (UART) says False."""
+        return False
+
+    def wait_for_heartbeat(self, timeout: float) -> str | None:
+        """The NMT state the block's next heartbeat reports (``"OPERATIONAL"``, ...), or None when
+        none came within ``timeout`` s, or the link has no heartbeat (UART)."""
+        return None
+
+    @abc.abstractmethod
+    def start_stream(self) -> None:
+        """Make the block stream samples (operational); loss counting restarts with the stream."""
+
+    @abc.abstractmethod
+    def stop_stream(self) -> None:
+        """Stop the stream (pre-operational), as coefficient writes and stores require."""
+
+    @abc.abstractmethod
+    def read_samples(self, timeout: float = 0.1, max_samples: int | None = None) -> SampleBatch:
+        """Samples received since the last call; waits up to ``timeout`` s for at least one."""
+
+    @abc.abstractmethod
+    def start_capture(self, sink: Any) -> None:
+        """Record the raw link from now on (UART: a bytes callable; CAN: a python-can listener);
+        whatever was received before is dropped, so what is read from here on is in the record."""
+
+    def stop_capture(self, sink: Any) -> None:
+        """Stop recording to ``sink`` (before its file is closed). The default does nothing."""
+        return None
+
+    def read_mapping(self) -> list[tuple[int, list[int]]]:
+        """The block's valid TPDOs as it maps them: (COB-ID, mapping entries). A link without
+        PDOs (UART) has none."""
+        return []
+
+    def read_layout(self, mapping: list[tuple[int, list[int]]] | None = None) -> list[PdoLayout]:
+        """Take the TPDO layout from the block (or from ``mapping``) and assemble samples by it.
+        A link without PDOs (UART) has nothing to take: []."""
+        return []
+
+    def _count_sequence(self, batch: SampleBatch) -> SampleBatch:
+        """Pass a received batch through :attr:`sequence`: the batch without repeated and late
+        samples; the losses, duplicates, reordered samples and restarts counted in :attr:`stats`."""
+        stats, tracker = self.stats, self.sequence
+        batch, lost = tracker.feed(batch)
+        stats.lost += lost
+        stats.discontinuities, stats.duplicates, stats.reordered = (
+            tracker.discontinuities,
+            tracker.duplicates,
+            tracker.reordered,
+        )
+        stats.samples += len(batch)
+        return batch
+
+    # --- one try, per link ------------------------------------------------------------------
+    @abc.abstractmethod
+    def _send_read(self, index: int, sub: int) -> tuple[bool, bytes]:
+        """One read request: (True, value bytes), (False, b"") when no reply came in time;
+        ParameterError when the block refused."""
+
+    @abc.abstractmethod
+    def _send_write(self, index: int, sub: int, data: bytes) -> bool:
+        """One write request: True when confirmed, False when no reply came in time;
+        ParameterError when the block refused."""
+
+    # --- parameters ------------------------------------------------------------------------
+    def _read_once(self, index: int, sub: int) -> tuple[bool, Any]:
+        entry = self.od.entry(index, sub)
+        for attempt in range(self.retries + 1):
+            if attempt:
+                self.stats.retries += 1
+            ok, data = self._send_read(index, sub)
+            if ok:
+                return True, entry.decode(data[: entry.size] if entry.size is not None else data)
+        return False, None
+
+    def _no_reply(self, index: int, sub: int, what: str) -> ParameterError:
+        return ParameterError(
+            abort.TIMEOUT,
+            index,
+            sub,
+            f"no {what} within {self.reply_window_s * 1e3:.0f} ms after {self.retries + 1} tries",
+        )
+
+    _power_on: int | None = None  # the power-on counter last read (0x2400 sub 4)
+
+    def read(self, index: int, sub: int = 0) -> Any:
+        """An OD entry's value (number or string)."""
+        with self._request:
+            ok, value = self._read_once(index, sub)
+        if not ok:
+            raise self._no_reply(index, sub, "reply")
+        if (index, sub) == (0x2400, 4):
+            self._power_on = int(value)
+        return value
+
+    def write(self, index: int, sub: int, value: Any) -> None:
+        """Write an OD entry; returns once the block confirmed it."""
+        self.write_raw(index, sub, self.od.entry(index, sub).encode(value))
+
+    def write_raw(self, index: int, sub: int, data: bytes) -> None:
+        """Write wire bytes as they are (no encoding: a wrong length reaches the block)."""
+        entry = self.od.entry(index, sub)
+        is_store = (index, sub) == (0x1010, 1) and data == entry.encode(STORE_SIGNATURE)
+        with self._request:
+            before = (self._read_once(0x2400, 2)[1], self._read_once(0x2400, 4)[1]) if is_store else None
+            for attempt in range(self.retries + 1):
+                if attempt:
+                    # The write may have landed and only its confirmation been lost: look first.
+                    if is_store:
+                        if self._store_landed(before):
+                            return
+                    elif "r" in entry.access and (index, sub) != (0x1011, 1):
+                        ok, now = self._read_once(index, sub)
+                        if ok and entry.encode(now) == data:
+                            return
+                    if self._power_on is not None and not self._same_power_up(index, sub):
+                        continue  # the block does not answer: a resend could land on a new power-up
+                    self.stats.retries += 1
+                if self._send_write(index, sub, data):
+                    return
+        raise self._no_reply(index, sub, "confirmation")
+
+    def _same_power_up(self, index: int, sub: int) -> bool:
+        """Before a resend: True when the power-on counter still reads as last read, False when it
+        cannot be read; raises when the block restarted (a write from before is not sent again)."""
+        ok, power = self._read_once(0x2400, 4)
+        if ok and int(power) != self._power_on:
+            raise ParameterError(
+                abort.GENERAL,
+                index,
+                sub,
+                f"the block restarted (power-on count {self._power_on} → {power}) before the write was "
+                "confirmed: it is not sent again",
+            )
+        return bool(ok)
+
+    def _store_landed(self, before: tuple[Any, Any] | None) -> bool:
+        """After an unconfirmed store: True when it landed, False when it provably did not (send
+        it again); raises when that cannot be known or the block restarted meanwhile."""
+        ok_r, revision = self._read_once(0x2400, 2)
+        ok_p, power = self._read_once(0x2400, 4)
+        if before is None or not (ok_r and ok_p):
+            raise ParameterError(
+                abort.TIMEOUT,
+                0x1010,
+                1,
+                "the store was not confirmed and the block does not "
+                "answer: read the coefficient record back before trusting either set",
+            )
+        if power != before[1]:
+            raise ParameterError(
+                abort.GENERAL,
+                0x1010,
+                1,
+                f"the block restarted during the store (revision "
+                f"{revision}, was {before[0]}): what it held in RAM is gone; verify the stored set",
+            )
+        return revision != before[0]
+
+    def store(self) -> None:
+        """Store all parameters (0x1010 sub 1, "save"); pre-operational only."""
+        self.write(0x1010, 1, STORE_SIGNATURE)
+
+    def restore(self) -> None:
+        """Restore the lab coefficients (0x1011 sub 1, "load"); pre-operational only."""
+        self.write(0x1011, 1, RESTORE_SIGNATURE)
+
+    def identity(self) -> BlockIdentity:
+        """Read the block's identity, sampling and coefficient record."""
+        r = self.read
+        return BlockIdentity(
+            name=str(r(0x1008, 0)),
+            vendor_id=r(0x1018, 1),
+            product_code=r(0x1018, 2),
+            revision=r(0x1018, 3),
+            serial=r(0x1018, 4),
+            rate_hz=r(0x2000, 1),
+            dv_lsb=r(0x2000, 2),
+            dth_lsb=r(0x2000, 3),
+            coefficient_revision=r(0x2400, 2),
+            coefficient_crc=r(0x2400, 3),
+            lab_date=r(0x2400, 1),
+            power_on_count=r(0x2400, 4),
+        )
+
+    def read_coefficients(self) -> CoefficientSet:
+        """The block's full coefficient set (0x2100 subs 1–21, 0x2200 subs 1–30)."""
+        accel = [self.read(0x2100, s) for s in range(1, ACCEL_SUBS + 1)]
+        gyro = [self.read(0x2200, s) for s in range(1, GYRO_SUBS + 1)]
+        return CoefficientSet.from_od(accel, gyro)
+
+    def read_corrections(self) -> tuple[Corrections, int, int]:
+        """0x2300: the pre-launch corrections, the session stamp and the apply flag."""
+        v = [self.read(0x2300, s) for s in range(1, 9)]
+        return Corrections(np.asarray(v[0:3], float), np.asarray(v[3:6], float)), int(v[6]), int(v[7])
