@@ -37,7 +37,7 @@ def lab() -> CoefficientSet:
 
 # --- links to the virtual block ------------------------------------------------------------
 import contextlib  # noqa: E402
-import itertools  # noqa: E402
+import functools  # noqa: E402
 import os  # noqa: E402
 from collections.abc import Iterator  # noqa: E402
 
@@ -59,7 +59,8 @@ LINKS = [
         marks=pytest.mark.skipif(not HAVE_VCAN0, reason="no SocketCAN vcan0 on this machine (no CAN in the kernel)"),
     ),
 ]
-_channels = itertools.count()
+_TRANSPORTS = {"uart-pty": ("uart-pty", {}), "uart-tcp": ("uart-tcp", {}), "can-virtual": ("can", {})}
+_TRANSPORTS["can-vcan0"] = ("can", {"interface": "socketcan", "channel": "vcan0"})
 
 
 @contextlib.contextmanager
@@ -71,40 +72,27 @@ def open_link(
     start: bool = True,
     spec=None,
     setup=None,
+    profile=None,
     **link_kw,
 ) -> Iterator[tuple[VirtualBlock, object, object]]:
-    """A virtual block served on ``kind`` and a driver connected to it: (block, server, link)."""
-    from drivers.canopen_link import CanopenLink
-    from drivers.uart import UartLink
-    from sinsbench.sim.can_server import CanBlockServer
-    from sinsbench.sim.uart_server import UartBlockServer
+    """A virtual block served on ``kind`` and a driver connected to it: (block, server, link), through
+    the one harness (:mod:`sinsbench.sim.harness`) and the CLI's own driver factory
+    (:func:`sinsbench.commands.common.make_link`). ``profile`` describes the block and the link
+    (default: the shipped one); ``link_kw`` are the driver's own arguments."""
+    from sinsbench.commands.common import make_link
+    from sinsbench.files.device_profile import load_profile
+    from sinsbench.sim.harness import connect, new_block
 
+    transport, where = _TRANSPORTS[kind]
+    profile = profile or load_profile()
     spec = spec or load_scenario(scenario).spec
     link_kw.setdefault("reply_timeout" if kind.startswith("uart") else "sdo_timeout", TEST_REPLY_TIMEOUT_S)
-    if kind.startswith("uart"):
-        block = VirtualBlock(spec, seed, link="uart")
-        server = (UartBlockServer.pty if kind == "uart-pty" else UartBlockServer.tcp)(block, speed=speed)
-        link = UartLink(server.url, **link_kw)
-    else:
-        block = VirtualBlock(spec, seed, link="can")
-        if kind == "can-vcan0":
-            server = CanBlockServer(block, interface="socketcan", channel="vcan0", speed=speed)
-            link = CanopenLink(interface="socketcan", channel="vcan0", **link_kw)
-        else:
-            channel = f"test-{os.getpid()}-{next(_channels)}"
-            server = CanBlockServer(block, interface="virtual", channel=channel, speed=speed)
-            link = CanopenLink(interface="virtual", channel=channel, **link_kw)
+    block = new_block(spec, seed, transport, profile)
     if setup is not None:
         setup(block)  # before the block streams a single sample
-    server.start()
-    link.open()
-    try:
-        if start:
-            link.start_stream()
-        yield block, server, link
-    finally:
-        link.close()
-        server.stop()
+    make = functools.partial(make_link, profile=profile, **link_kw)
+    with connect(block, transport, make, speed, start_stream=start, **where) as h:
+        yield block, h.server, h.link
 
 
 def collect(link, n: int, timeout: float = 20.0):

@@ -48,30 +48,29 @@ PLOTS_SKIPPED = "plots skipped: matplotlib is not installed (pip install 'sinsbe
 
 
 def _one(name: str, folder: Path, estimator: str, seed: int | None = None) -> dict[str, Any]:
-    from drivers.uart import UartLink
-    from sinsbench.sim.block import VirtualBlock
-    from sinsbench.sim.uart_server import IN_PROCESS_REPLY_TIMEOUT_S, UartBlockServer
+    from functools import partial
+
+    from sinsbench.commands.common import make_link
+    from sinsbench.sim.harness import connect, new_block
+    from sinsbench.sim.uart_server import IN_PROCESS_REPLY_TIMEOUT_S
 
     sc = load_scenario(name)
     seed = sc.seed if seed is None else seed
     profile = load_profile()
     if sc.motion:
-        profile = replace(profile, review=replace(profile.review, **sc.motion))
-    block = VirtualBlock(sc.spec, seed, link="uart")
+        motion: dict[str, Any] = dict(sc.motion)  # SI motion limits (floats) by ReviewLimits field
+        profile = replace(profile, review=replace(profile.review, **motion))
+    block = new_block(sc.spec, seed, "uart-pty", profile)
     block.write(0x2001, 0, 0)  # stream off until the session starts it: the same samples on every run
     cfg = SessionConfig(align_seconds=sc.align_seconds, estimator=estimator, yes=True)
-    with UartBlockServer.pty(block, speed=None) as server:
-        link = UartLink(server.url, reply_timeout=IN_PROCESS_REPLY_TIMEOUT_S)
-        link.open()
-        try:
-            record = RecordWriter(folder / "record")
-            link.start_capture(record.open_uart_capture())
-            truth = block.truth()
-            result = Session(link, profile, sc.spec.site, cfg, record, link_info={"kind": "uart"}).run()
-            record.close()
-            held = Corrections(block.prelaunch[:3], block.prelaunch[3:])
-        finally:
-            link.close()
+    make = partial(make_link, profile=profile, reply_timeout_s=IN_PROCESS_REPLY_TIMEOUT_S)
+    with connect(block, "uart-pty", make) as h:
+        record = RecordWriter(folder / "record")
+        h.link.start_capture(record.open_uart_capture())
+        truth = block.truth()
+        result = Session(h.link, profile, sc.spec.site, cfg, record, link_info={"kind": "uart"}).run()
+        record.close()
+        held = Corrections(np.asarray(block.prelaunch[:3]), np.asarray(block.prelaunch[3:]))
     stages = result.get("windows", {}).get("stages") or []
     if stages:  # the samples right after the session's last stage, by block time (no wrap in a session)
         block.skip_to(round(stages[-1]["last"][1] * 1e-6 * block.rate_hz))
@@ -96,7 +95,7 @@ def _one(name: str, folder: Path, estimator: str, seed: int | None = None) -> di
             ok = False
             checks.append(f"{', '.join(bad)} beyond {Z_LIMIT:g}σ of the truth")
         spec = block.spec
-        dv, dth = after.dv * spec.dv_lsb, after.dth * spec.dth_lsb
+        dv, dth = (after.dv * spec.dv_lsb).astype(np.float64), (after.dth * spec.dth_lsb).astype(np.float64)
         for label, corr in (("lab set only", None), ("with what the block holds", held)):
             sol = stationary_navigation(dv, dth, block.dt, spec.lab, spec.site, corr, 60.0, 60.0)
             nav[label] = {

@@ -1,4 +1,8 @@
-"""What the subcommands share: exit codes, link and site options, opening a link."""
+"""What the subcommands share: exit codes, link and site options, building and opening a link.
+
+The CLI is the composition root: :func:`make_link` is where a driver (``drivers/``) is chosen and
+built from a :class:`~sinsbench.link.LinkAddress` and the device profile; nothing else in
+``sinsbench`` imports ``drivers``."""
 
 from __future__ import annotations
 
@@ -11,6 +15,7 @@ from sinsbench.core.attitude import parse_axis
 from sinsbench.core.site import Site
 from sinsbench.core.units import DEG
 from sinsbench.files.device_profile import DeviceProfile, load_profile
+from sinsbench.link import BlockLink, LinkAddress, LinkError
 from sinsbench.sim.scenarios import load_site
 
 EXIT_OK = 0
@@ -178,47 +183,66 @@ def site_from_args(args: argparse.Namespace, default: Site | None = None) -> Sit
     )
 
 
-def open_link(args: argparse.Namespace, profile: DeviceProfile) -> tuple[Any, dict[str, Any]]:
-    """Open the link the options name; (link, description for the record)."""
-    from drivers.base import LinkError
+def make_link(
+    address: LinkAddress, profile: DeviceProfile, reply_timeout_s: float | None = None, **driver_kw: Any
+) -> BlockLink:
+    """The driver for ``address`` (not opened), set up from the device profile: its EDS (the
+    link's object dictionary, on CANopen also the canopen stack's), line or bit rate, node-ID,
+    reply timeout, retries, heartbeat factor. What ``address`` names wins over the profile;
+    ``reply_timeout_s`` over the profile's timeout (a virtual block in this process shares the CPU:
+    ``sinsbench.sim.uart_server.IN_PROCESS_REPLY_TIMEOUT_S``); ``driver_kw``, in the driver's own
+    argument names (``reply_timeout``, ``sdo_timeout``, ``retries``, ...), over both.
+
+    This is the composition root's one place that imports ``drivers``."""
     from drivers.canopen_link import CanopenLink
     from drivers.uart import UartLink
+    from sinsbench.protocol.od import load_od
 
+    if address.kind == "uart":
+        if address.port is None:
+            raise ValueError("a UART link needs a port")
+        uart: dict[str, Any] = {
+            "baudrate": address.baudrate or profile.uart_baudrate,
+            "reply_timeout": profile.uart_reply_timeout_s if reply_timeout_s is None else reply_timeout_s,
+            "retries": profile.uart_retries,
+            "od": profile.od(uart=True),
+        }
+        return UartLink(address.port, **{**uart, **driver_kw})
+    node_id = address.node_id or profile.can_node_id
+    can: dict[str, Any] = {
+        "node_id": node_id,
+        "bitrate": address.bitrate or profile.can_bitrate,
+        "sdo_timeout": profile.can_sdo_timeout_s if reply_timeout_s is None else reply_timeout_s,
+        "heartbeat_factor": profile.can_heartbeat_factor,
+        "od": load_od(profile.eds, node_id),
+    }
+    return CanopenLink(address.interface, address.channel, **{**can, **driver_kw})
+
+
+def link_address(args: argparse.Namespace) -> LinkAddress:
+    """The link the options name; ValueError for options of the other link or a missing port."""
     if args.link == "uart":
         if args.interface or args.channel or args.node_id is not None or args.bitrate:
             raise ValueError("--interface/--channel/--node-id/--bitrate are CANopen options; this is --link uart")
         if not args.port:
             raise ValueError("--link uart needs --port (a device such as /dev/ttyUSB0, or socket://HOST:PORT)")
-        link = UartLink(
-            args.port,
-            args.baudrate or profile.uart_baudrate,
-            profile.uart_reply_timeout_s,
-            profile.uart_retries,
-            profile.od(uart=True),
-        )
-        info = {"kind": "uart", "port": args.port}
-    else:
-        if args.port or args.baudrate:
-            raise ValueError("--port/--baudrate are UART options; this is --link canopen")
-        link = CanopenLink(
-            args.interface,
-            args.channel,
-            args.node_id or profile.can_node_id,
-            args.bitrate or profile.can_bitrate,
-            profile.can_sdo_timeout_s,
-            heartbeat_factor=profile.can_heartbeat_factor,
-        )
-        info = {
-            "kind": "canopen",
-            "interface": args.interface,
-            "channel": args.channel,
-            "node_id": args.node_id or profile.can_node_id,
-        }
+        return LinkAddress("uart", port=args.port, baudrate=args.baudrate)
+    if args.port or args.baudrate:
+        raise ValueError("--port/--baudrate are UART options; this is --link canopen")
+    return LinkAddress(
+        "canopen", interface=args.interface, channel=args.channel, node_id=args.node_id, bitrate=args.bitrate
+    )
+
+
+def open_link(args: argparse.Namespace, profile: DeviceProfile) -> tuple[BlockLink, dict[str, Any]]:
+    """Open the link the options name; (link, description for the record)."""
+    address = link_address(args)
+    link = make_link(address, profile)
     try:
         link.open()
     except LinkError as exc:
         raise LinkUnavailableError(str(exc)) from None
-    return link, info
+    return link, address.info(profile.can_node_id)
 
 
 def profile_from_args(args: argparse.Namespace) -> DeviceProfile:

@@ -4,14 +4,12 @@ block or on a real one."""
 from __future__ import annotations
 
 import argparse
-import itertools
 import json
 import math
-import os
 import signal
 import threading
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from rich.console import Console
@@ -22,6 +20,7 @@ from sinsbench.commands.common import (
     add_link_options,
     add_site_options,
     integer,
+    make_link,
     number,
     open_link,
     profile_from_args,
@@ -32,11 +31,13 @@ from sinsbench.core.countdown import STAGES_MAX
 from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, MG
 from sinsbench.files.device_profile import DeviceProfile
+from sinsbench.link import BlockLink
 from sinsbench.session.records import RecordWriter, default_record_dir, jsonable
 from sinsbench.session.runner import Session, SessionConfig
 from sinsbench.sim.scenarios import load_scenario
 
-_channels = itertools.count()
+if TYPE_CHECKING:
+    from sinsbench.sim.harness import Transport
 
 
 def _add_session_options(p: argparse.ArgumentParser) -> None:
@@ -121,7 +122,7 @@ def _check_record(args: argparse.Namespace) -> None:
 def _run(
     args: argparse.Namespace,
     out: Console,
-    link: Any,
+    link: BlockLink,
     info: dict[str, Any],
     profile: DeviceProfile,
     site: Site,
@@ -234,12 +235,11 @@ def run_countdown(args: argparse.Namespace, out: Console) -> int:
 
 
 def run_demo(args: argparse.Namespace, out: Console) -> int:
-    from drivers.canopen_link import CanopenLink
-    from drivers.uart import UartLink
+    from functools import partial
+
     from sinsbench.files.device_profile import load_profile
-    from sinsbench.sim.block import VirtualBlock
-    from sinsbench.sim.can_server import CanBlockServer
-    from sinsbench.sim.uart_server import IN_PROCESS_REPLY_TIMEOUT_S, UartBlockServer
+    from sinsbench.sim.harness import connect, new_block
+    from sinsbench.sim.uart_server import IN_PROCESS_REPLY_TIMEOUT_S
 
     sc = load_scenario(args.scenario)
     config = _config(args)  # checked before the virtual block and its link are started
@@ -247,43 +247,29 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
     seed = sc.seed if args.seed is None else args.seed
     profile = load_profile()
     speed = 1.0 if args.realtime else None
-    block = VirtualBlock(sc.spec, seed, link="can" if args.link == "canopen" else "uart")
-    if args.link == "canopen":
-        channel = f"sinsbench-demo-{os.getpid()}-{next(_channels)}"
-        server = CanBlockServer(block, "virtual", channel, profile.can_node_id, speed)
-        # the in-process block shares the CPU with the host: a generous timeout (not the profile's real-block one)
-        link = CanopenLink("virtual", channel, profile.can_node_id, sdo_timeout=IN_PROCESS_REPLY_TIMEOUT_S)
-        info = {"kind": "canopen", "interface": "virtual", "channel": channel, "node_id": profile.can_node_id}
-    else:
-        server = UartBlockServer.pty(block, speed)
-        link = UartLink(server.url, reply_timeout=IN_PROCESS_REPLY_TIMEOUT_S, retries=profile.uart_retries)
-        info = {"kind": "uart", "port": server.url}
-    if not args.json:
-        out.print(
-            f"[bold]demo[/]: virtual SINS-R1 ({sc.name}: {sc.description}) on "
-            f"{'a python-can virtual bus' if args.link == 'canopen' else 'pseudo-terminal ' + server.url}, "
-            f"{'real time' if args.realtime else 'as fast as the link carries'}",
-            soft_wrap=True,
-        )
-    server.start()
-    try:
-        link.open()
-        try:
-            truth = block.truth()
-            result, _session = _run(
-                args,
-                out,
-                link,
-                info,
-                profile,
-                sc.spec.site,
-                {"demo_truth": {"f_b_m_s2": truth.f_b, "g_b_rad_s": truth.g_b}},
-                config,
+    transport: Transport = "can" if args.link == "canopen" else "uart-pty"
+    block = new_block(sc.spec, seed, transport, profile)
+    # the in-process block shares the CPU with the host: a generous timeout (not the profile's real-block one)
+    make = partial(make_link, profile=profile, reply_timeout_s=IN_PROCESS_REPLY_TIMEOUT_S)
+    with connect(block, transport, make, speed) as h:
+        if not args.json:
+            where = "a python-can virtual bus" if args.link == "canopen" else f"pseudo-terminal {h.address.port}"
+            out.print(
+                f"[bold]demo[/]: virtual SINS-R1 ({sc.name}: {sc.description}) on {where}, "
+                f"{'real time' if args.realtime else 'as fast as the link carries'}",
+                soft_wrap=True,
             )
-        finally:
-            link.close()
-    finally:
-        server.stop()
+        truth = block.truth()
+        result, _session = _run(
+            args,
+            out,
+            h.link,
+            h.address.info(),
+            profile,
+            sc.spec.site,
+            {"demo_truth": {"f_b_m_s2": truth.f_b, "g_b_rad_s": truth.g_b}},
+            config,
+        )
     if not args.json and result.get("corrections"):
         out.print()
         f = np.asarray(result["corrections"]["f_b"]["value_m_s2"])

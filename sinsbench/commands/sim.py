@@ -74,57 +74,57 @@ def parse_speed(text: str) -> float | None:
 
 
 def run(args: argparse.Namespace, out: Console) -> int:
+    import contextlib
     import signal
     import threading
 
-    from sinsbench.sim.block import VirtualBlock
+    import can
+
+    from sinsbench.sim.harness import Transport, new_block, serve
 
     sc = load_scenario(args.scenario)
     seed = sc.seed if args.seed is None else args.seed
     speed = parse_speed(args.speed)
-    block = VirtualBlock(sc.spec, seed, link="uart" if args.link == "uart" else "can")
+    transport: Transport = "can" if args.link == "canopen" else "uart-tcp" if args.tcp is not None else "uart-pty"
+    block = new_block(sc.spec, seed, transport)
     if args.link == "uart":
-        from sinsbench.sim.uart_server import UartBlockServer
-
         check_line_rate(block.rate_hz, speed, args.baudrate)
+    elif args.interface == "virtual":
+        out.print("[yellow]note:[/] a python-can 'virtual' bus is seen only inside this process")
+    with contextlib.ExitStack() as stack:
         try:
-            server = (
-                UartBlockServer.tcp(block, args.tcp, speed)
-                if args.tcp is not None
-                else UartBlockServer.pty(block, speed)
+            served = stack.enter_context(
+                serve(
+                    block,
+                    transport,
+                    speed,
+                    tcp_port=args.tcp or 0,
+                    interface=args.interface,
+                    channel=args.channel,
+                    node_id=args.node_id,
+                )
             )
         except OSError as exc:
-            where = f"127.0.0.1:{args.tcp}" if args.tcp is not None else "a new pseudo-terminal"
-            hint = " (another simulator? --tcp 0 picks a free port)" if args.tcp is not None else ""
-            raise LinkUnavailableError(f"cannot listen on {where}: {exc.strerror or exc}{hint}") from None
-        where = f"UART {server.url}"
-    else:
-        import can
-
-        from sinsbench.sim.can_server import CanBlockServer
-
-        if args.interface == "virtual":
-            out.print("[yellow]note:[/] a python-can 'virtual' bus is seen only inside this process")
-        server = CanBlockServer(block, args.interface, args.channel, args.node_id, speed)
-        where = f"CANopen node 0x{args.node_id:02X} on {args.interface} {args.channel}"
-        try:
-            server.start()
-        except (can.CanError, OSError, ValueError, ImportError) as exc:
+            if args.link == "uart":
+                where = f"127.0.0.1:{args.tcp}" if args.tcp is not None else "a new pseudo-terminal"
+                hint = " (another simulator? --tcp 0 picks a free port)" if args.tcp is not None else ""
+                raise LinkUnavailableError(f"cannot listen on {where}: {exc.strerror or exc}{hint}") from None
             raise LinkUnavailableError(f"cannot open {args.interface} channel {args.channel!r}: {exc}") from None
-    if args.link == "uart":
-        server.start()
-    pace = "as fast as read" if speed is None else f"{speed:g}× real time"
-    out.print(
-        f"SINS-R1 virtual block ({sc.name}, seed {seed}, {block.rate_hz} Hz, {pace}) listening on {where}",
-        soft_wrap=True,
-    )
-    print(server.url if args.link == "uart" else where, flush=True)  # machine-readable last line
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    try:
-        stop.wait(args.seconds)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        server.stop()
+        except (can.CanError, ValueError, ImportError) as exc:
+            raise LinkUnavailableError(f"cannot open {args.interface} channel {args.channel!r}: {exc}") from None
+        address = served.address
+        if address.kind == "uart":
+            where = f"UART {address.port}"
+        else:
+            where = f"CANopen node 0x{address.node_id or 0:02X} on {args.interface} {args.channel}"
+        pace = "as fast as read" if speed is None else f"{speed:g}× real time"
+        out.print(
+            f"SINS-R1 virtual block ({sc.name}, seed {seed}, {block.rate_hz} Hz, {pace}) listening on {where}",
+            soft_wrap=True,
+        )
+        print(address.port if address.kind == "uart" else where, flush=True)  # machine-readable last line
+        stop = threading.Event()
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+        with contextlib.suppress(KeyboardInterrupt):
+            stop.wait(args.seconds)
     return EXIT_OK

@@ -1,7 +1,8 @@
 """The virtual block on a CAN bus (ICD §4), through the canopen stack's local node.
 
 canopen's :class:`~canopen.LocalNode` is the SDO server (expedited and segmented), the NMT slave
-and the heartbeat producer; the block (:mod:`.block`) answers every read and write through the
+and the heartbeat producer, on the block's own object dictionary (its profile's EDS, the file the
+host's link reads too); the block (:mod:`.block`) answers every read and write through the
 node's callbacks, so the ICD's checks and abort codes are the block's own. SDO requests are
 handed to a worker thread (so a delayed reply, a fault hook, never blocks the Notifier); a
 streaming thread sends the four TPDOs per sample in order while the node is operational, and an
@@ -25,7 +26,6 @@ import numpy as np
 from canopen.sdo import SdoAbortedError
 
 from sinsbench.protocol.abort import ParameterError
-from sinsbench.protocol.od import default_eds
 from sinsbench.protocol.samples import STATUS_ACCEL_FAULT, STATUS_GYRO_FAULT, STATUS_TEMPERATURE
 from sinsbench.sim.block import VirtualBlock
 
@@ -66,7 +66,7 @@ class CanBlockServer:
         if bus is not None:
             self.network.bus = bus
         self._bus_args = dict(interface=interface, channel=channel, bitrate=BUS_BITRATE, **bus_kwargs)
-        self.node = canopen.LocalNode(node_id, canopen.import_od(str(default_eds()), node_id))
+        self.node = canopen.LocalNode(node_id, canopen.import_od(str(block.od.eds_path), node_id))
         self.node.add_read_callback(self._on_read)
         self.node.add_write_callback(self._on_write)
         self._requests: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
@@ -85,7 +85,7 @@ class CanBlockServer:
         # Route SDO and NMT through our handlers: silence and delays are the block's to decide.
         self.network.unsubscribe(self.node.sdo.rx_cobid, self.node.sdo.on_request)
         self.network.subscribe(self.node.sdo.rx_cobid, self._sdo_request)
-        self.node.sdo.send_response = self._send_sdo_response  # the reply-loss fault hook
+        self.node.sdo.send_response = self._send_sdo_response  # type: ignore[method-assign]  # the reply-loss fault hook
         self.network.unsubscribe(0, self.node.nmt.on_command)
         self.network.subscribe(0, self._nmt_command)
         self._boot()
