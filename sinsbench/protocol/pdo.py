@@ -73,10 +73,6 @@ class PdoAssembler:
         self._closing = next(p.cob_id for p in self.layout if 7 in p.subs)
         self._data_cobs = frozenset(c for c in self._by_cob if c != self._closing)
 
-    @property
-    def cob_ids(self) -> list[int]:
-        return list(self._by_cob)
-
     def reset(self) -> None:
         """Drop a partly received sample (a new stream run)."""
         self._partial.clear()

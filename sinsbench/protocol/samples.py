@@ -113,7 +113,6 @@ class SequenceTracker:
     history: int = 256
     last: int | None = None
     lost: int = 0
-    received: int = 0
     discontinuities: int = 0
     duplicates: int = 0
     reordered: int = 0
@@ -142,7 +141,6 @@ class SequenceTracker:
         lost = int(np.sum(np.where(jumps, 0, d - 1)))
         self.discontinuities += int(np.sum(jumps))
         self.lost += lost
-        self.received += int(s.size)
         self.last = int(s[-1])
         return lost
 
