@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -48,8 +49,8 @@ class PdoLayout:
         return {"cob_id": self.cob_id, "subs": list(self.subs), "fmt": self.fmt}
 
     @classmethod
-    def from_dict(cls, d: dict[str, object]) -> PdoLayout:
-        return cls(int(d["cob_id"]), tuple(int(x) for x in d["subs"]), str(d["fmt"]))  # type: ignore[union-attr]
+    def from_dict(cls, d: dict[str, Any]) -> PdoLayout:
+        return cls(int(d["cob_id"]), tuple(int(x) for x in d["subs"]), str(d["fmt"]))
 
 
 @dataclass
