@@ -34,12 +34,12 @@ import can
 import canopen
 from canopen.sdo import SdoAbortedError, SdoCommunicationError
 
-from sinsbench.link import BlockLink, LinkError
 from sinsbench.protocol.abort import ParameterError
 from sinsbench.protocol.od import ObjectDictionary, load_od
 from sinsbench.protocol.pdo import PdoAssembler, PdoLayout, rows_to_batch
 from sinsbench.protocol.samples import SampleBatch
 
+from .base import LinkError, RetryingLink
 from .lock import BlockLock, can_lock_key
 
 _BUS_ERROR = -1  # a pseudo CAN-ID on the frame queue: the bus failed (wakes a waiting reader)
@@ -70,7 +70,7 @@ class _BusWatch(can.Listener):
         self.link._on_bus_error(exc)
 
 
-class CanopenLink(BlockLink):
+class CanopenLink(RetryingLink):
     """Host side of the CANopen link.
 
     Args:

@@ -19,20 +19,20 @@ from typing import Any
 
 import serial
 
-from sinsbench.link import BlockLink, LinkError
 from sinsbench.protocol import abort
 from sinsbench.protocol.abort import ParameterError
 from sinsbench.protocol.od import ObjectDictionary, load_od
 from sinsbench.protocol.samples import SampleBatch
 from sinsbench.protocol.uart_framing import RESULT, VALUE, Frame, FrameParser, encode_read, encode_write
 
+from .base import LinkError, RetryingLink
 from .lock import BlockLock, PortBusyError, uart_lock_key
 
 BAUDRATE = 921600
 REPLY_TIMEOUT_S = 0.05
 
 
-class UartLink(BlockLink):
+class UartLink(RetryingLink):
     """Host side of the UART link.
 
     Args:
