@@ -1,156 +1,38 @@
-"""The one interface the core and the runner see, whatever the link to the block.
+"""What the drivers share: :class:`RetryingLink`, the parameter access of a
+:class:`~sinsbench.link.BlockLink` (the one link interface, defined in :mod:`sinsbench.link` so the
+session and the commands type against it without importing a driver) built on one try of a read
+and one of a write. The interface's types are named here too, for the drivers.
 
-A link gives a stream of :class:`~sinsbench.protocol.samples.SampleBatch` and parameter access
-(read, write, store, restore, identity). Every refusal or silence from the block raises
-:class:`~sinsbench.protocol.abort.ParameterError` with the ICD abort code and a plain message;
-a link that cannot be opened or has died raises :class:`LinkError`.
+Every refusal or silence from the block raises :class:`~sinsbench.protocol.abort.ParameterError`
+with the ICD abort code and a plain message; a link that cannot be opened or has died raises
+:class:`~sinsbench.link.LinkError`.
 """
 
 from __future__ import annotations
 
 import abc
-import threading
-from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from sinsbench.core.coefficients import ACCEL_SUBS, GYRO_SUBS, CoefficientSet, Corrections
+from sinsbench.link import BlockIdentity, BlockLink, LinkAddress, LinkError, LinkStats
 from sinsbench.protocol import abort
 from sinsbench.protocol.abort import ParameterError
-from sinsbench.protocol.od import RESTORE_SIGNATURE, STORE_SIGNATURE, ObjectDictionary
-from sinsbench.protocol.samples import SampleBatch, SequenceTracker
+from sinsbench.protocol.od import RESTORE_SIGNATURE, STORE_SIGNATURE
 
-__all__ = ["BlockIdentity", "BlockLink", "LinkError", "LinkStats", "ParameterError"]
-
-
-class LinkError(Exception):
-    """The link cannot be opened, or has failed (port gone, bus off, node silent)."""
+__all__ = ["BlockIdentity", "BlockLink", "LinkAddress", "LinkError", "LinkStats", "ParameterError", "RetryingLink"]
 
 
-@dataclass
-class LinkStats:
-    """Link health counters.
-
-    Attributes:
-        samples: samples delivered.
-        lost: samples missing from the sequence (dropped frames, incomplete PDO sets).
-        bad_frames: frames dropped for a bad CRC or a bad header (UART).
-        resyncs: times the UART parser had to hunt for the next sync.
-        garbage_bytes: bytes dropped while resynchronising.
-        discontinuities: sequence jumps that are not losses (reboot, reset).
-        duplicates: samples received twice, identical (a repeated frame), dropped.
-        reordered: samples received after a later one (out of order), dropped (counted lost).
-        timeouts: parameter requests that got no reply in time (each try).
-        retries: parameter requests sent again.
-        late_replies: replies that arrived after their window and were ignored.
-        emcy: emergency messages received, as (code, register, data) (CAN).
-        heartbeat_lost: times the heartbeat was missed (CAN).
-        reconnects: times the link was lost and reopened (UART: a cable pulled and put back).
+class RetryingLink(BlockLink):
+    """A :class:`~sinsbench.link.BlockLink` whose parameter access is common to the drivers: a
+    driver supplies one try of a read (:meth:`_send_read`) and of a write (:meth:`_send_write`);
+    this class retries lost replies, and never applies a write twice in effect: before a write is
+    sent again its value is read back, and a store is sent again only when the coefficient
+    revision and the power-on counter show it neither happened nor was cut short by a restart.
+    Once the power-on counter has been read, any write is sent again only while it still reads
+    the same (never onto a new power-up).
     """
-
-    samples: int = 0
-    lost: int = 0
-    bad_frames: int = 0
-    resyncs: int = 0
-    garbage_bytes: int = 0
-    discontinuities: int = 0
-    duplicates: int = 0
-    reordered: int = 0
-    timeouts: int = 0
-    retries: int = 0
-    late_replies: int = 0
-    emcy: list[tuple[int, int, bytes]] = field(default_factory=list)
-    heartbeat_lost: int = 0
-    reconnects: int = 0
-
-
-@dataclass(frozen=True)
-class BlockIdentity:
-    """Who the block is (ICD 0x1008, 0x1018, 0x2000, 0x2400)."""
-
-    name: str
-    vendor_id: int
-    product_code: int
-    revision: int
-    serial: int
-    rate_hz: int
-    dv_lsb: float
-    dth_lsb: float
-    coefficient_revision: int
-    coefficient_crc: int
-    lab_date: int
-    power_on_count: int
-
-
-def count_sequence(stats: LinkStats, tracker: SequenceTracker, batch: SampleBatch) -> SampleBatch:
-    """Pass a received batch through the link's sequence tracker: the batch without repeated and
-    late samples; the losses, duplicates, reordered samples and restarts counted in ``stats``."""
-    batch, lost = tracker.feed(batch)
-    stats.lost += lost
-    stats.discontinuities, stats.duplicates, stats.reordered = (
-        tracker.discontinuities,
-        tracker.duplicates,
-        tracker.reordered,
-    )
-    stats.samples += len(batch)
-    return batch
-
-
-class BlockLink(abc.ABC):
-    """A link to one block. Use as a context manager. The stream may be read from one thread
-    while another does parameter access; parameter requests are serialised.
-
-    Parameter access is common to the links: a link supplies one try of a read
-    (:meth:`_send_read`) and of a write (:meth:`_send_write`); this class retries lost replies,
-    and never applies a write twice in effect: before a write is sent again its value is read
-    back, and a store is sent again only when the coefficient revision and the power-on counter
-    show it neither happened nor was cut short by a restart. Once the power-on counter has been
-    read, any write is sent again only while it still reads the same (never onto a new power-up).
-    """
-
-    stats: LinkStats
-    od: ObjectDictionary
-    retries: int
-    reply_window_s: float
-    _request: threading.Lock
-
-    # --- lifetime --------------------------------------------------------------------------
-    @abc.abstractmethod
-    def open(self) -> None:
-        """Open the link (raises LinkError when it cannot)."""
-
-    @abc.abstractmethod
-    def close(self) -> None:
-        """Close the link; idempotent."""
-
-    def __enter__(self) -> BlockLink:
-        self.open()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    # --- stream ----------------------------------------------------------------------------
-    def heartbeat_missing(self) -> bool:
-        """Whether the block's liveness signal is missing right now (never counts a loss itself).
-        A link without one (UART) says False."""
-        return False
-
-    @abc.abstractmethod
-    def start_stream(self) -> None:
-        """Make the block stream samples (operational); loss counting restarts with the stream."""
-
-    @abc.abstractmethod
-    def stop_stream(self) -> None:
-        """Stop the stream (pre-operational), as coefficient writes and stores require."""
-
-    @abc.abstractmethod
-    def read_samples(self, timeout: float = 0.1, max_samples: int | None = None) -> SampleBatch:
-        """Samples received since the last call; waits up to ``timeout`` s for at least one."""
-
-    @abc.abstractmethod
-    def start_capture(self, sink: Any) -> None:
-        """Record the raw link from now on (UART: a bytes callable; CAN: a python-can listener);
-        whatever was received before is dropped, so what is read from here on is in the record."""
 
     # --- one try, per link ------------------------------------------------------------------
     @abc.abstractmethod
@@ -293,4 +175,4 @@ class BlockLink(abc.ABC):
     def read_corrections(self) -> tuple[Corrections, int, int]:
         """0x2300: the pre-launch corrections, the session stamp and the apply flag."""
         v = [self.read(0x2300, s) for s in range(1, 9)]
-        return Corrections(v[0:3], v[3:6]), int(v[6]), int(v[7])
+        return Corrections(np.asarray(v[0:3], float), np.asarray(v[3:6], float)), int(v[6]), int(v[7])
