@@ -15,6 +15,7 @@ from sinsbench import estimators
 from sinsbench.core import fitting
 from sinsbench.core.attitude import parse_axis, rotation_matrix
 from sinsbench.core.coefficients import CoefficientSet, Corrections
+from sinsbench.core.countdown import Countdown
 from sinsbench.core.earth import W_IE, north_east_t
 from sinsbench.core.evaluation import stationary_navigation
 from sinsbench.core.fitting import fit_random_walk
@@ -220,8 +221,8 @@ def test_no_fixed_floor_a_short_record_has_no_sigma_and_is_a_no_go(lab: Coeffici
     small. Without the noise measured there is no sigma, and the review says why."""
     spec = tilted_spec(lab, 0, 0)
     rec = simulate(spec, seconds, 2)
-    cfg = BatchConfig(stages=1, stage_seconds=seconds / 2, mark_seconds=seconds / 4)
-    est = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, lab, spec.site, align_seconds=seconds / 2, config=cfg)
+    cfg = Countdown(stages=1, stage_seconds=seconds / 2, mark_seconds=seconds / 4)
+    est = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, lab, spec.site, align_seconds=seconds / 2, countdown=cfg)
     assert np.isnan(est.f_sigma_b).all() and np.isnan(est.g_sigma_b).all()
     assert est.noise_dof < fitting.MIN_NOISE_DOF
     v = review(est, load_profile().review)
@@ -235,8 +236,8 @@ def test_at_the_shortest_session_the_sigma_is_honest(lab: CoefficientSet) -> Non
     errs, sigs = [], []
     for seed in range(60):
         rec = simulate(spec, 10, 100 + seed)
-        cfg = BatchConfig(stages=3, stage_seconds=2, mark_seconds=0.2)
-        est = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, lab, spec.site, align_seconds=4, config=cfg)
+        cfg = Countdown(stages=3, stage_seconds=2, mark_seconds=0.2)
+        est = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, lab, spec.site, align_seconds=4, countdown=cfg)
         assert est.noise_dof >= fitting.MIN_NOISE_DOF
         errs.append(est.corrections.g_b - rec.truth.g_b)
         sigs.append(est.g_sigma_b)

@@ -10,11 +10,12 @@ import pytest
 
 from sinsbench.core.attitude import parse_axis
 from sinsbench.core.coefficients import CoefficientSet, Corrections
+from sinsbench.core.countdown import Countdown
 from sinsbench.core.earth import W_IE, north_east_t
 from sinsbench.core.evaluation import stationary_navigation
 from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, DEG_PER_SQRT_H, UG, UG_PER_SQRT_HZ
-from sinsbench.estimators.paper import PaperConfig, estimate_paper
+from sinsbench.estimators.paper import estimate_paper
 from sinsbench.sim.physics import BlockSpec, NoiseModel, drifted, simulate
 
 ACCEL_DRIFT = np.array([20.0, -15.0, 30.0]) * UG  # m/s²
@@ -77,7 +78,9 @@ def test_stage_structure_is_the_papers(lab: CoefficientSet) -> None:
     rec = simulate(spec, 240, 1)
     est = estimate_paper(rec.dv_raw, rec.dth_raw, rec.dt, lab, spec.site)
     assert len(est.stages) == 3
-    for st in est.stages:
+    for stage in est.stages:
+        st = stage.fit
+        assert st is not None
         assert st.tv.shape == (11, 3) and st.ta.shape == (11, 3)
         assert np.all(st.tv[0] == 0) and np.all(st.ta[0] == 0)
         assert st.t_marks == pytest.approx(np.arange(11) * 6.0)
@@ -85,7 +88,9 @@ def test_stage_structure_is_the_papers(lab: CoefficientSet) -> None:
         assert st.fits["f3"].solver == "ols" and st.fits["f1"].solver == "svd"
         assert len(st.singular_values["f1"]) == 2  # horizontal: [t, t²/2]
     # chaining: stage 1 does the work, later stages only trim it
-    assert np.abs(est.stages[0].g_t).max() > 100 * np.abs(est.stages[2].g_t).max()
+    first, last = est.stages[0].fit, est.stages[2].fit
+    assert first is not None and last is not None
+    assert np.abs(first.g_t).max() > 100 * np.abs(last.g_t).max()
     assert est.corrections == est.stages[-1].cumulative
 
 
@@ -99,12 +104,13 @@ def test_stage_and_mark_lengths_are_parameters(lab: CoefficientSet) -> None:
         lab,
         spec.site,
         align_seconds=30,
-        config=PaperConfig(stages=2, stage_seconds=40, mark_seconds=4),
+        countdown=Countdown(stages=2, stage_seconds=40, mark_seconds=4),
     )
-    assert len(est.stages) == 2 and est.stages[0].tv.shape == (11, 3)
+    fit = est.stages[0].fit
+    assert len(est.stages) == 2 and fit is not None and fit.tv.shape == (11, 3)
     assert est.corrections.g_b == pytest.approx(GYRO_DRIFT, rel=1e-3)
     with pytest.raises(ValueError, match="need"):
-        estimate_paper(rec.dv_raw, rec.dth_raw, rec.dt, lab, spec.site, config=PaperConfig())
+        estimate_paper(rec.dv_raw, rec.dth_raw, rec.dt, lab, spec.site, countdown=Countdown())
 
 
 def test_tilt_gyro_coupling_is_separated_and_reported(lab: CoefficientSet) -> None:
@@ -113,7 +119,8 @@ def test_tilt_gyro_coupling_is_separated_and_reported(lab: CoefficientSet) -> No
     spec = make(lab, "Z up", "mid-north", gyro=np.array([3.0, -4.0, 1.0]) * DEG_PER_H)
     rec = simulate(spec, 240, 1)
     est = estimate_paper(rec.dv_raw, rec.dth_raw, rec.dt, lab, spec.site)
-    s1 = est.stages[0]
+    s1 = est.stages[0].fit
+    assert s1 is not None
     assert s1.coupling_g_t == pytest.approx(s1.g_t[:2], rel=0.02)
     # ...and the accelerometer fit is not fooled: its horizontal terms stay near zero (≪ g·eps·T)
     assert np.abs(s1.f_t[:2]).max() < 0.05 * 9.8 * 4 * DEG_PER_H * 60

@@ -1,5 +1,9 @@
 """The shape of a pre-launch countdown (alignment, stages, marks, settle) and its bounds.
 
+:class:`Countdown` is the one description of the countdown's shape every estimator and the
+session share (stages, their length, the mark interval); :func:`check_countdown` bounds a whole
+session's shape for the command line.
+
 Every length is checked before anything is opened: finite, inside its bound, and a stage a whole
 number of marks (the estimators take ``round(stage / mark)`` marks, so 20 s of 6 s marks would
 silently run 18 s). Messages name the command-line option, since that is where people set them.
@@ -9,6 +13,7 @@ from __future__ import annotations
 
 import math
 import numbers
+from dataclasses import dataclass
 
 ALIGN_MAX_S = 3600.0
 """Longest alignment window, s (the paper's is 60 s)."""
@@ -26,6 +31,38 @@ SETTLE_TIMEOUT_MAX_S = 3600.0
 """Longest wait for a still block, s."""
 STAMP_MAX = 2**32 - 1
 """Largest session stamp (0x2300 sub 7 is UNSIGNED32)."""
+
+
+@dataclass(frozen=True)
+class Countdown:
+    """The countdown's shape: ``stages`` stages of ``stage_seconds`` each, the velocity and angle
+    errors stored every ``mark_seconds`` (the paper's 3 × 60 s, marks every 6 s).
+
+    Attributes:
+        stages: number of stages (3).
+        stage_seconds: length of a stage, s (60).
+        mark_seconds: interval between marks, s (6).
+    """
+
+    stages: int = 3
+    stage_seconds: float = 60.0
+    mark_seconds: float = 6.0
+
+    def __post_init__(self) -> None:
+        if self.stages < 1:
+            raise ValueError(f"stages must be at least 1, got {self.stages}")
+        if self.mark_seconds <= 0 or self.stage_seconds < 2 * self.mark_seconds:
+            raise ValueError(f"a stage of {self.stage_seconds} s needs at least two marks of {self.mark_seconds} s")
+
+    def samples(self, dt: float) -> tuple[int, int]:
+        """(samples per mark, marks per stage) at sample time ``dt`` (s)."""
+        per_mark = round(self.mark_seconds / dt)
+        return per_mark, round(self.stage_seconds / self.mark_seconds)
+
+    def stage_samples(self, dt: float) -> int:
+        """Samples in one stage at sample time ``dt`` (s): whole marks."""
+        per_mark, marks = self.samples(dt)
+        return per_mark * marks
 
 
 def _finite(option: str, value: float, unit: str = "seconds") -> float:

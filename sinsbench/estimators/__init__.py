@@ -1,34 +1,39 @@
-"""The estimators a session can use, by name (``--estimator``)."""
+"""The estimators a session can use, by name (``--estimator``); each is an
+:class:`~sinsbench.estimators.base.Estimator` (the interface, its :class:`~.base.Estimate` and
+:class:`~.base.StageResult`, and :func:`~.base.run_on_record` are in :mod:`.base`)."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 from sinsbench.core.coefficients import CoefficientSet
+from sinsbench.core.countdown import Countdown
 from sinsbench.core.fitting import MIN_NOISE_DOF
 from sinsbench.core.site import Site
+from sinsbench.estimators.base import Estimator
 from sinsbench.estimators.batch import BatchConfig, BatchEstimator
-from sinsbench.estimators.paper import PaperConfig, PaperEstimator
+from sinsbench.estimators.paper import PaperEstimator
 
-ESTIMATORS = {"paper": PaperEstimator, "batch": BatchEstimator}
+ESTIMATORS: dict[str, Callable[[CoefficientSet, Site, float, Countdown], Estimator]] = {
+    "paper": PaperEstimator,
+    "batch": BatchEstimator,
+}
 """``batch`` (the default): one fit over all the still data, at the Cramér–Rao bound.
 ``paper``: the paper's three chained stages (method.md §4), about 2.1 × the bound. The batch
 estimator is the default because docs/benchmarks.md shows it better on every observable
 correction in every case tried (0.9–1.1 × the bound against 2.0–2.3 ×, with calibrated sigmas),
 and as good in the paper's own tests 2 and 3."""
 
-DEFAULT = "batch"
 
-
-def make_estimator(
-    name: str, lab: CoefficientSet, site: Site, dt: float, config: PaperConfig
-) -> PaperEstimator | BatchEstimator:
-    """A fresh estimator by name; ValueError for an unknown one."""
+def make_estimator(name: str, lab: CoefficientSet, site: Site, dt: float, countdown: Countdown) -> Estimator:
+    """A fresh estimator by name, with its default parameters, for sample time ``dt`` (s) and the
+    countdown's shape; ValueError for an unknown one."""
     try:
         cls = ESTIMATORS[name]
     except KeyError:
         raise ValueError(f"unknown estimator {name!r} (available: {', '.join(ESTIMATORS)})") from None
-    return cls(lab, site, dt, config)
+    return cls(lab, site, dt, countdown)
 
 
 def minimum_session_seconds(estimator: str, mark_seconds: float = 6.0) -> float:

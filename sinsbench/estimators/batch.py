@@ -42,19 +42,19 @@ from numpy.typing import NDArray
 from sinsbench.core.alignment import GYRO_DRIFT_PRIOR, Alignment, align
 from sinsbench.core.attitude import skew
 from sinsbench.core.coefficients import CoefficientSet, Corrections
+from sinsbench.core.countdown import Countdown
 from sinsbench.core.error_model import compensate
 from sinsbench.core.fitting import MIN_NOISE_DOF
 from sinsbench.core.observability import from_directions
 from sinsbench.core.site import Site
-from sinsbench.estimators.paper import Estimate, PaperConfig, StageResult, run_on_record
+from sinsbench.estimators.base import Estimate, StageResult, run_on_record
 
 
 @dataclass(frozen=True)
 class BatchConfig:
-    """Parameters of the batch estimator.
+    """Parameters of the batch estimator beyond the countdown's shape (:class:`~sinsbench.core.countdown.Countdown`).
 
     Attributes:
-        stages, stage_seconds, mark_seconds: the countdown's shape (for the runner's timing).
         block_seconds: length of the sub-means that estimate the noise, s.
         prior_f_sigma: prior 1σ of each accelerometer correction, m/s² (1e-3 ≈ 0.1 mg, ten times the
             storage drift the paper measured); it bounds what a horizontal bias, unseen, can
@@ -68,9 +68,6 @@ class BatchConfig:
             of the covariance, never on body axes.
     """
 
-    stages: int = 3
-    stage_seconds: float = 60.0
-    mark_seconds: float = 6.0
     block_seconds: float = 1.0
     prior_f_sigma: float = 1e-3
     prior_g_sigma: float = GYRO_DRIFT_PRIOR
@@ -133,7 +130,7 @@ def solve(
 def estimate_from_solution(
     sol: BatchSolution, cfg: BatchConfig, stages: list[StageResult], min_dof: int = MIN_NOISE_DOF
 ) -> Estimate:
-    """The common :class:`~sinsbench.estimators.paper.Estimate` from a fit; its sigmas are NaN when
+    """The common :class:`~sinsbench.estimators.base.Estimate` from a fit; its sigmas are NaN when
     the noise rests on fewer than ``min_dof`` degrees of freedom (a running snapshot during the
     countdown shows them from 1; the result needs :data:`~sinsbench.core.fitting.MIN_NOISE_DOF`)."""
     C = sol.alignment.C_bt
@@ -164,8 +161,10 @@ def _observable_directions(P_b: NDArray[np.float64], prior_var: float, ratio: fl
 
 
 class BatchEstimator:
-    """All the still data in one fit; the same calls as :class:`~sinsbench.estimators.paper.PaperEstimator`
-    (align, run_stage, preview, result), so the runner, console, JSON and replay can use either."""
+    """All the still data in one fit: an :class:`~sinsbench.estimators.base.Estimator` like
+    :class:`~sinsbench.estimators.paper.PaperEstimator` (align, run_stage, preview, result), so the
+    runner, console, JSON and replay can use either. Its stages are running snapshots of the fit
+    over everything so far (no per-stage fits: :attr:`StageResult.fit` is None)."""
 
     name = "batch"
 
@@ -174,11 +173,11 @@ class BatchEstimator:
         lab: CoefficientSet,
         site: Site,
         dt: float,
-        config: PaperConfig | BatchConfig | None = None,
+        countdown: Countdown | None = None,
+        config: BatchConfig | None = None,
         initial: Corrections | None = None,
     ) -> None:
-        if isinstance(config, PaperConfig):
-            config = BatchConfig(config.stages, config.stage_seconds, config.mark_seconds)
+        self.countdown = countdown or Countdown()
         self.config = config or BatchConfig()
         self.lab = lab
         self.site = site
@@ -190,10 +189,11 @@ class BatchEstimator:
         self._dth: list[NDArray[np.float64]] = []
 
     def stage_samples(self) -> int:
-        per_mark = round(self.config.mark_seconds / self.dt)
-        return per_mark * round(self.config.stage_seconds / self.config.mark_seconds)
+        return self.countdown.stage_samples(self.dt)
 
-    def _compensated(self, dv: NDArray[np.float64], dth: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
+    def _compensated(
+        self, dv: NDArray[np.float64], dth: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         return compensate(dv, dth, self.dt, self.lab, self.initial)
 
     def align(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> Alignment:
@@ -204,28 +204,10 @@ class BatchEstimator:
         self._dv, self._dth = [DV], [DTH]
         return self.alignment
 
-    def _snapshot(self, DV: NDArray, DTH: NDArray, index: int) -> StageResult:
+    def _snapshot(self, DV: NDArray[np.float64], DTH: NDArray[np.float64], index: int) -> StageResult:
         sol = solve(DV, DTH, self.dt, self.site, self.config)
         est = estimate_from_solution(sol, self.config, [], min_dof=1)
-        z3 = np.zeros(3)
-        empty = np.zeros((0, 3))
-        C = sol.alignment.C_bt
-        return StageResult(
-            index,
-            np.zeros(0),
-            empty,
-            empty,
-            C @ est.corrections.f_b,
-            z3,
-            C @ est.corrections.g_b,
-            z3,
-            np.zeros(2),
-            np.zeros(2),
-            est.corrections,
-            est.f_sigma_b,
-            est.g_sigma_b,
-            fits={},
-        )
+        return StageResult(index, est.corrections, est.f_sigma_b, est.g_sigma_b)
 
     def run_stage(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> StageResult:
         """Add a stage's data; returns the fit over everything so far."""
@@ -257,7 +239,9 @@ def estimate_batch(
     lab: CoefficientSet,
     site: Site,
     align_seconds: float = 60.0,
+    countdown: Countdown | None = None,
     config: BatchConfig | None = None,
 ) -> Estimate:
-    """The batch estimate over a whole still record (alignment window plus the stages)."""
-    return run_on_record(BatchEstimator(lab, site, dt, config), dv_raw, dth_raw, align_seconds)
+    """The batch estimate over a whole still record (alignment window, ``align_seconds`` s, plus
+    the stages of ``countdown``)."""
+    return run_on_record(BatchEstimator(lab, site, dt, countdown, config), dv_raw, dth_raw, align_seconds)

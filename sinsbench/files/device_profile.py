@@ -7,40 +7,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from sinsbench.core.coefficients import F_B_MAX, G_B_MAX
+from sinsbench.core.review_limits import ReviewLimits
 from sinsbench.core.units import DEG, DEG_PER_H, MG, UG
 from sinsbench.files.resources import profiles_dir
 from sinsbench.files.tomlcheck import ConfigError, Table, load_toml
 from sinsbench.protocol.od import ObjectDictionary, load_od, parse_address
 
 FORMAT = "sinsbench-device/1"
-
-
-@dataclass(frozen=True)
-class ReviewLimits:
-    """The go/no-go limits of a session, SI. The defaults are the shipped SINS-R1 profile's
-    ``[review]``: what a profile without a ``[review]`` section (or without one of its keys) gets.
-
-    Attributes:
-        f_limit, g_limit: largest |f_b| (m/s²) and |g_b| (rad/s) accepted, per axis.
-        f_sigma_max, g_sigma_max: largest 1σ of an observable correction, m/s² and rad/s.
-        max_lost_samples: samples lost during alignment and stages before it is a no-go.
-        on_motion: ``"restart"`` the stage or ``"abort"`` the session on motion.
-        max_restarts: stage restarts allowed before the session aborts.
-        motion_accel: 1 s mean specific-force deviation that counts as motion, m/s².
-        motion_rate: 1 s mean angular-rate deviation that counts as motion, rad/s.
-        motion_scatter: specific-force standard deviation within 1 s that counts as motion, m/s².
-    """
-
-    f_limit: float = 1.0 * MG
-    g_limit: float = 10.0 * DEG_PER_H
-    f_sigma_max: float = 30.0 * UG
-    g_sigma_max: float = 1.0 * DEG_PER_H
-    max_lost_samples: int = 0
-    on_motion: str = "restart"
-    max_restarts: int = 3
-    motion_accel: float = 2.0 * MG
-    motion_rate: float = 0.005 * DEG
-    motion_scatter: float = 0.5
 
 
 SIGMA_RATIO = 3.0
@@ -104,7 +77,7 @@ class DeviceProfile:
     corrections_index: int
     record_index: int
     preop_only: frozenset[tuple[int, int | None]]
-    review: ReviewLimits = ReviewLimits()
+    review: ReviewLimits = ReviewLimits()  # noqa: RUF009 - frozen, shared safely
     confirm_timeout_s: float = 120.0
 
     def od(self, uart: bool = False) -> ObjectDictionary:

@@ -7,8 +7,8 @@ horizontal plane; every gyro direction, or north and up when gyrocompassing. Wit
 ``write_unobservable`` the whole estimate is written instead. The written vector is checked
 against its limit (the ICD's range and the profile's tighter one) per body axis, and each
 observable direction's 1σ against the profile's trust limit. A gyrocompassed azimuth is checked
-against what the unobservable east gyro may do to it. Samples lost, status faults and motion are
-checked too. Any failed check is a no-go, in plain words, each limit in its own unit.
+against what the unobservable east gyro may do to it. Samples lost and status faults are checked
+too (motion is the session's: it restarts the stage or aborts). Any failed check is a no-go, in plain words, each limit in its own unit.
 """
 
 from __future__ import annotations
@@ -20,9 +20,9 @@ from numpy.typing import NDArray
 
 from sinsbench.core.coefficients import F_B_MAX, G_B_MAX, Corrections
 from sinsbench.core.fitting import MIN_NOISE_DOF
+from sinsbench.core.review_limits import ReviewLimits
 from sinsbench.core.units import DEG, DEG_PER_H, MG, UG
-from sinsbench.estimators.paper import Estimate
-from sinsbench.files.device_profile import ReviewLimits
+from sinsbench.estimators.base import Estimate
 
 
 @dataclass(frozen=True)
@@ -125,11 +125,10 @@ def review(
     limits: ReviewLimits,
     lost_samples: int = 0,
     fault_samples: int = 0,
-    motion_events: int = 0,
-    aborted_by_motion: bool = False,
     write_unobservable: bool = False,
 ) -> Review:
-    """Review an estimate; see the module doc for the checks."""
+    """Review an estimate; see the module doc for the checks. (Motion is not reviewed here: the
+    session restarts the stage or aborts on it, :attr:`ReviewLimits.on_motion`.)"""
     items: list[Item] = []
     directions: list[Direction] = []
     reasons: list[str] = []
@@ -150,15 +149,15 @@ def review(
         written_all[kind] = written
         D, d_vals, d_sigs = est.along_observable(which)
         for d, value, sigma in zip(D, d_vals, d_sigs, strict=True):
-            why = ""
+            untrusted = ""
             if np.isfinite(sigma) and sigma > smax:
-                why = f"its 1σ of {sigma_text(kind, sigma)} is above the {sigma_text(kind, smax)} trusted"
-                reasons.append(f"{kind} along {direction_text(d)}: {why}")
-            directions.append(Direction(kind, d.copy(), float(value), float(sigma), not why, why))
+                untrusted = f"its 1σ of {sigma_text(kind, sigma)} is above the {sigma_text(kind, smax)} trusted"
+                reasons.append(f"{kind} along {direction_text(d)}: {untrusted}")
+            directions.append(Direction(kind, d.copy(), float(value), float(sigma), not untrusted, untrusted))
         for i, ax in enumerate("XYZ"):
             name = f"{kind} {ax}"
             value, sigma, seen = float(vals[i]), float(sig[i]), bool(flags[i])
-            why = []
+            why: list[str] = []
             if not np.isfinite(value) or not np.isfinite(sigma) or not np.isfinite(written[i]):
                 why.append("not a finite number")
             elif abs(written[i]) > min(lim, icd):
@@ -175,7 +174,5 @@ def review(
             f"{fault_samples} samples carried a fault status bit (sensor fault, over-range, temperature "
             "out of range or a coefficient CRC mismatch)"
         )
-    if aborted_by_motion:
-        reasons.append(f"the block moved during the countdown ({motion_events} times)")
     to_write = Corrections(written_all["f_b"], written_all["g_b"])
     return Review(not reasons, items, reasons, to_write, directions)
