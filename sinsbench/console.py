@@ -1,5 +1,5 @@
 """The operator console (rich): a live view of the session, refreshed a few times a second
-(rich's own refresh thread reads :class:`~sinsbench.session.runner.LiveView`; nothing is drawn per
+(rich's own refresh thread reads :class:`~sinsbench.session.view.LiveView`; nothing is drawn per
 sample), and an unmistakable GO / NO-GO at the end. :func:`render` is pure, so every phase can
 be rendered into a ``Console(file=...)`` and checked."""
 
@@ -10,7 +10,6 @@ import select
 import sys
 import threading
 import time
-from typing import Any
 
 import numpy as np
 from rich.console import Console, Group, RenderableType
@@ -24,8 +23,11 @@ from sinsbench.core.attitude import axis_name
 from sinsbench.core.site import Site
 from sinsbench.core.units import DEG, DEG_PER_H, MG
 from sinsbench.protocol.samples import STATUS_NAMES
+from sinsbench.session.outcomes import SessionAborted
+from sinsbench.session.result import SessionResult
 from sinsbench.session.review import Review, direction_text, sigma_text
-from sinsbench.session.runner import DEAD_LINK_S, ConfirmState, LiveView, Session, SessionAborted
+from sinsbench.session.runner import Session
+from sinsbench.session.view import DEAD_LINK_S, ConfirmState, LiveView
 
 _FINAL = {
     "written": ("WRITTEN", "bold white on green"),
@@ -233,11 +235,11 @@ def render(
         parts.append(Panel(Text(f" {v.verdict} ", style=style, justify="center"), title="review"))
     if v.status is not None:
         word, style = _FINAL.get(v.status, (v.status.upper(), "bold"))
-        verdict = "" if v.verdict is None else f"review: {v.verdict}\n"
+        said = "" if v.verdict is None else f"review: {v.verdict}\n"
         reasons = "".join(f"\n • {r}" for r in v.reasons)
         parts.append(
             Panel(
-                Group(Text(f"  {word}  ", style=style, justify="center"), Text(verdict + v.message + reasons)),
+                Group(Text(f"  {word}  ", style=style, justify="center"), Text(said + v.message + reasons)),
                 title="outcome",
             )
         )
@@ -307,7 +309,7 @@ class ConsoleUI:
         finally:
             termios.tcsetattr(fd, termios.TCSADRAIN, old)
 
-    def run(self, session: Session) -> dict[str, Any]:
+    def run(self, session: Session) -> SessionResult:
         session.confirm = self.confirm
         self._session = session
         with Live(
@@ -323,14 +325,14 @@ class ConsoleUI:
         return result
 
 
-def summary_line(result: dict[str, Any]) -> str:
+def summary_line(result: SessionResult) -> str:
     """One line for the end of a run."""
-    c = result.get("corrections")
-    if not c:
-        return f"{result['status']}: {result['message']}"
-    f = np.asarray(c["f_b"]["to_write_m_s2"]) / MG
-    g = np.asarray(c["g_b"]["to_write_rad_s"]) / DEG_PER_H
+    c = result.corrections
+    if c is None:
+        return f"{result.status}: {result.message}"
+    f = np.asarray(c.f_b.to_write) / MG
+    g = np.asarray(c.g_b.to_write) / DEG_PER_H
     return (
-        f"{result['status']}: f_b = [{', '.join(f'{x:+.4f}' for x in f)}] mg, "
-        f"g_b = [{', '.join(f'{x:+.4f}' for x in g)}] °/h — {result['message']}"
+        f"{result.status}: f_b = [{', '.join(f'{x:+.4f}' for x in f)}] mg, "
+        f"g_b = [{', '.join(f'{x:+.4f}' for x in g)}] °/h — {result.message}"
     )

@@ -175,7 +175,7 @@ def session_run(
         )
         if confirm is not None:
             s.confirm = lambda review: confirm(s, review)
-        result = s.run()
+        result = s.run().to_dict()
         record.close()
         held = (list(block.prelaunch), block.apply)
     return result, s, held, events
@@ -221,10 +221,10 @@ def test_a_lost_sample_ends_the_countdown_early_as_a_no_go(kind: str, tmp_path: 
     assert "write" not in phases(events)
     assert s.view.verdict == "NO-GO" and result["link"]["lost"] == 1
     full = (2 + 12 + 3 * 12) * 200
-    assert s._index < full  # the countdown did not run to its end
+    assert s.stream.index < full  # the countdown did not run to its end
     if kind.startswith("can"):  # no buffer ahead of the host: the drop lands within the stage it was made in
         assert "stage 3" not in phases(events)
-        assert s._index < full - 12 * 200  # at least a whole stage less than the full countdown
+        assert s.stream.index < full - 12 * 200  # at least a whole stage less than the full countdown
 
 
 def test_with_run_to_end_the_countdown_runs_on_to_the_review(tmp_path: Path) -> None:
@@ -288,7 +288,7 @@ def test_the_settle_timer_counts_steadily(tmp_path: Path) -> None:
     with open_link("can-virtual", start=False) as (_block, _server, link):
         s = Session(link, load_profile(), load_scenario("quiet").spec.site, cfg)
         s.view = Watched(stages=1)
-        assert s.run()["status"] == "written"
+        assert s.run().status == "written"
     assert len(seen) > 3 and seen == sorted(seen), seen  # never jumps back on a still, ready block
     assert max(seen) == 800
 
@@ -391,7 +391,7 @@ def test_the_console_asks_on_a_real_terminal_and_the_text_stays(answer: bytes, t
             os.close(master)
             os.close(slave)
     con.file.close()
-    result, screen = out["r"], con.export_text()
+    result, screen = out["r"].to_dict(), con.export_text()
     assert "[y/N]" in screen and "m/s²" in screen and "°/h" in screen and "0x2300 now" in screen
     if answer == b"y\r":
         assert result["status"] == "written" and held[1] == 1 and "answer: yes — writing" in screen
@@ -416,7 +416,7 @@ def test_a_heartbeat_lost_while_pdos_still_flow_is_shown(tmp_path: Path) -> None
                 seen["screen"] = text(s.view)
 
         s.on_event = hook
-        result = s.run()
+        result = s.run().to_dict()
     assert result["link"]["heartbeat_lost"] >= 1 and result["link"]["lost"] == 0
     assert any("CAN heartbeat" in t for t in seen["trouble"]), seen["trouble"]
     assert "HEARTBEAT MISSING" in seen["screen"] or "heartbeat lost" in seen["screen"]
@@ -445,7 +445,7 @@ def test_a_block_gone_silent_shows_no_data_not_a_stale_rate(kind: str, tmp_path:
         s.on_event = hook
         t = threading.Thread(target=watch, daemon=True)
         t.start()
-        result = s.run()
+        result = s.run().to_dict()
         done.set()
         t.join(10)
         held = (list(block.prelaunch), block.apply)

@@ -367,7 +367,7 @@ def test_a_gyrocompass_session_says_survey_the_azimuth_and_writes_nothing() -> N
 
     spec = load_scenario("quiet").spec
     with open_link("can-virtual", start=False, spec=spec) as (block, _server, link):
-        result = Session(link, load_profile(), spec.site.with_azimuth(None), SHORT).run()
+        result = Session(link, load_profile(), spec.site.with_azimuth(None), SHORT).run().to_dict()
         held, apply = list(block.prelaunch), block.apply
     assert result["status"] == "no-go" and held == [0.0] * 6 and apply == 0
     al = result["alignment"]

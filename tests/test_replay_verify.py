@@ -44,7 +44,7 @@ def _session(kind: str, folder: Path, config: SessionConfig = SHORT, prepare=Non
             link.start_capture(record.open_can_capture())
         site = load_scenario("quiet").spec.site
         s = Session(link, load_profile(), site, config, record, confirm=confirm, link_info={"kind": kind})
-        result = s.run()
+        result = s.run().to_dict()
         record.close()
     return result
 

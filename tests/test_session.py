@@ -68,7 +68,7 @@ def run(
             confirm=confirm,
             link_info={"kind": "uart" if kind.startswith("uart") else "canopen"},
         )
-        result = s.run()
+        result = s.run().to_dict()
         record.close()
         held = list(block.prelaunch), block.apply
     return result, block, folder, held
@@ -288,7 +288,7 @@ def test_the_console_session_asks_and_a_non_terminal_says_no(tmp_path: Path) -> 
         s = Session(link, load_profile(), load_scenario("quiet").spec.site, cfg)
         result = ConsoleUI(Console(file=buf, width=110, color_system=None), "site").run(s)
         held = list(block.prelaunch)
-    assert result["status"] == "aborted" and held == ZERO
+    assert result.status == "aborted" and held == ZERO
     out = buf.getvalue()
     assert "no terminal to ask" in out and "--yes" in out and "ABORTED" in out and "review: GO" in out
 

@@ -192,7 +192,7 @@ def test_signals_in_the_middle_of_the_write_let_the_put_back_finish(
         sigs = SessionSignals(s)
         old = signal.getsignal(signal.SIGTERM)
         with sigs:
-            result = s.run()
+            result = s.run().to_dict()
         record.close()
         held = (list(block.prelaunch), block.apply)
     assert signal.getsignal(signal.SIGTERM) is old  # put back

@@ -29,6 +29,7 @@ from sinsbench.core.evaluation import stationary_navigation
 from sinsbench.core.units import DEG_PER_H, MG
 from sinsbench.files.device_profile import load_profile
 from sinsbench.session.records import RecordWriter, write_json_atomic
+from sinsbench.session.result import STATUS_WRITTEN
 from sinsbench.session.runner import Session, SessionConfig
 from sinsbench.sim.scenarios import load_scenario
 
@@ -72,20 +73,20 @@ def _one(name: str, folder: Path, estimator: str, seed: int | None = None) -> di
             held = Corrections(block.prelaunch[:3], block.prelaunch[3:])
         finally:
             link.close()
-    stages = result.get("windows", {}).get("stages") or []
+    stages = result.windows.stages
     if stages:  # the samples right after the session's last stage, by block time (no wrap in a session)
-        block.skip_to(round(stages[-1]["last"][1] * 1e-6 * block.rate_hz))
+        block.skip_to(round(stages[-1].last[1] * 1e-6 * block.rate_hz))
     after, _ = block.next_samples(round(120 * block.rate_hz))
     checks: list[str] = []
-    ok = result["status"] == "written"
+    ok = result.status == STATUS_WRITTEN
     if not ok:
-        checks.append(f"session {result['status']}: {result['message']}")
+        checks.append(f"session {result.status}: {result.message}")
     nav: dict[str, Any] = {}
-    if "corrections" in result:
-        c = result["corrections"]
-        val = np.r_[c["f_b"]["value_m_s2"], c["g_b"]["value_rad_s"]]
-        sig = np.r_[c["f_b"]["sigma_m_s2"], c["g_b"]["sigma_rad_s"]]
-        obs = np.r_[c["f_b"]["observable"], c["g_b"]["observable"]].astype(bool)
+    c = result.corrections
+    if c is not None:
+        val = np.r_[c.f_b.value, c.g_b.value]
+        sig = np.r_[c.f_b.sigma, c.g_b.sigma]
+        obs = np.r_[c.f_b.observable, c.g_b.observable].astype(bool)
         z = (val - np.r_[truth.f_b, truth.g_b]) / sig
         bad = [
             n
@@ -96,7 +97,8 @@ def _one(name: str, folder: Path, estimator: str, seed: int | None = None) -> di
             ok = False
             checks.append(f"{', '.join(bad)} beyond {Z_LIMIT:g}σ of the truth")
         spec = block.spec
-        dv, dth = after.dv * spec.dv_lsb, after.dth * spec.dth_lsb
+        dv = np.asarray(after.dv * spec.dv_lsb, dtype=np.float64)  # m/s, rad
+        dth = np.asarray(after.dth * spec.dth_lsb, dtype=np.float64)
         for label, corr in (("lab set only", None), ("with what the block holds", held)):
             sol = stationary_navigation(dv, dth, block.dt, spec.lab, spec.site, corr, 60.0, 60.0)
             nav[label] = {
@@ -105,12 +107,12 @@ def _one(name: str, folder: Path, estimator: str, seed: int | None = None) -> di
                 "final_m": float(sol.radial_error[-1]),
             }
         if (
-            result["status"] == "written"
+            result.status == STATUS_WRITTEN
             and nav["with what the block holds"]["final_m"] >= nav["lab set only"]["final_m"]
         ):
             ok = False
             checks.append("the corrected block does not navigate better")
-        result["acceptance_z"] = z
+        result.extra["acceptance_z"] = z  # each correction's error against the truth, in its σ
     verdict = {
         "scenario": sc.name,
         "description": sc.description,
@@ -123,7 +125,7 @@ def _one(name: str, folder: Path, estimator: str, seed: int | None = None) -> di
     plot = _plot(folder, sc.name, nav)
     verdict["plot"] = plot
     write_json_atomic(folder / "verdict.json", verdict)
-    write_json_atomic(folder / "session.json", result)
+    write_json_atomic(folder / "session.json", result.to_dict())
     return {**verdict, "result": result}
 
 
@@ -168,15 +170,15 @@ def run(args: argparse.Namespace, out: Console) -> int:
         out.print(f"[bold]{name}[/]: running the session on the virtual block ...")
         v = _one(name, report / Path(name).stem, args.estimator, getattr(args, "seed", None))
         verdicts.append(v)
-        c = v["result"].get("corrections")
-        g = np.asarray(c["g_b"]["value_rad_s"]) / DEG_PER_H if c else np.full(3, np.nan)
-        f = np.asarray(c["f_b"]["value_m_s2"]) / MG if c else np.full(3, np.nan)
+        c = v["result"].corrections
+        g = np.asarray(c.g_b.value) / DEG_PER_H if c is not None else np.full(3, np.nan)
+        f = np.asarray(c.f_b.value) / MG if c is not None else np.full(3, np.nan)
         nav = v["navigation_60s"]
         rows.append(
             [
                 v["scenario"],
                 "PASS" if v["pass"] else "FAIL",
-                v["result"]["status"],
+                v["result"].status,
                 ", ".join(f"{x:+.4f}" for x in f),
                 ", ".join(f"{x:+.3f}" for x in g),
                 " → ".join(f"{x:.2f}" for x in nav.values()) if nav else "—",

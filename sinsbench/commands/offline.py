@@ -11,11 +11,13 @@ from rich.table import Table
 
 from sinsbench.commands.common import EXIT_OK
 from sinsbench.core.coefficients import Corrections
-from sinsbench.core.countdown import check_countdown
+from sinsbench.core.countdown import Countdown, check_countdown
 from sinsbench.core.evaluation import radial_error_sigma, stationary_navigation
 from sinsbench.core.units import DEG_PER_H, MG
-from sinsbench.estimators.batch import BatchConfig, estimate_batch
-from sinsbench.estimators.paper import PaperConfig, estimate_paper
+from sinsbench.estimators.batch import estimate_batch
+from sinsbench.estimators.paper import estimate_paper
+from sinsbench.session.records import jsonable
+from sinsbench.session.result import AlignmentResult, CorrectionsResult
 from sinsbench.sim.physics import simulate
 from sinsbench.sim.scenarios import load_scenario
 
@@ -84,14 +86,11 @@ def worse_reasons(
 def run(args: argparse.Namespace, out: Console) -> int:
     sc = load_scenario(args.scenario)
     check_countdown(sc.align_seconds, args.stages, args.stage_seconds, args.mark_seconds)  # bounded, whole marks
-    config = PaperConfig(stages=args.stages, stage_seconds=args.stage_seconds, mark_seconds=args.mark_seconds)
+    config = Countdown(stages=args.stages, stage_seconds=args.stage_seconds, mark_seconds=args.mark_seconds)
     seed = sc.seed if args.seed is None else args.seed
     rec = simulate(sc.spec, sc.duration_s, seed)
-    if args.estimator == "paper":
-        est = estimate_paper(rec.dv_raw, rec.dth_raw, rec.dt, sc.spec.lab, sc.spec.site, sc.align_seconds, config)
-    else:
-        bcfg = BatchConfig(config.stages, config.stage_seconds, config.mark_seconds)
-        est = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, sc.spec.lab, sc.spec.site, sc.align_seconds, bcfg)
+    estimate = estimate_paper if args.estimator == "paper" else estimate_batch
+    est = estimate(rec.dv_raw, rec.dth_raw, rec.dt, sc.spec.lab, sc.spec.site, sc.align_seconds, config)
     end = sc.align_seconds + config.stages * config.stage_seconds
     nav_s = rec.n * rec.dt - end
     nav: dict[str, float] = {}
@@ -128,30 +127,22 @@ def run(args: argparse.Namespace, out: Console) -> int:
                 [f"{t} {zi:+.1f}σ" for t, zi, o in zip(TERMS, z, obs, strict=True) if o and abs(zi) > 3.0],
             )
     if args.json:
+        # the session result's own parts (sinsbench.session.result), with what a session writes by
+        # default (the observable projection) and the injected truth beside each triad
+        corrections = CorrectionsResult.from_estimate(est, est.observable_corrections()).to_dict()
+        corrections["f_b"]["truth_m_s2"] = tr.f_b
+        corrections["g_b"]["truth_rad_s"] = tr.g_b
         doc = {
             "scenario": sc.name,
             "seed": seed,
             "estimator": est.estimator,
-            "corrections": {
-                "f_b": {
-                    "value_m_s2": c.f_b.tolist(),
-                    "sigma_m_s2": est.f_sigma_b.tolist(),
-                    "observable": est.f_observable_b.tolist(),
-                    "truth_m_s2": tr.f_b.tolist(),
-                },
-                "g_b": {
-                    "value_rad_s": c.g_b.tolist(),
-                    "sigma_rad_s": est.g_sigma_b.tolist(),
-                    "observable": est.g_observable_b.tolist(),
-                    "truth_rad_s": tr.g_b.tolist(),
-                },
-            },
-            "alignment": {"method": est.alignment.method, "azimuth_rad": est.alignment.azimuth_rad},
+            "corrections": corrections,
+            "alignment": AlignmentResult.from_alignment(est.alignment).to_dict(),
             "navigation_radial_error_m": {"seconds": nav_s, **nav},
             "navigation_worse_with_corrections": bool(why),
             "navigation_why_worse": why,
         }
-        out.print_json(json.dumps(doc))
+        out.print_json(json.dumps(doc, default=jsonable))
         return EXIT_OK
     out.print(f"[bold]{sc.name}[/]: {sc.description}")
     out.print(

@@ -33,6 +33,7 @@ from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, MG
 from sinsbench.files.device_profile import DeviceProfile
 from sinsbench.session.records import RecordWriter, default_record_dir, jsonable
+from sinsbench.session.result import SessionResult
 from sinsbench.session.runner import Session, SessionConfig
 from sinsbench.sim.scenarios import load_scenario
 
@@ -127,7 +128,7 @@ def _run(
     site: Site,
     extra: dict[str, Any] | None = None,
     config: SessionConfig | None = None,
-) -> tuple[dict[str, Any], Session]:
+) -> tuple[SessionResult, Session]:
     config = config or _config(args)
     serial = "block"
     try:
@@ -157,9 +158,9 @@ def _run(
         finally:
             record.close()
     if signals.received:
-        result = {**result, "signal": signals.names[0]}
+        result.signal = signals.names[0]
     if extra:
-        result = {**result, **extra}
+        result.extra = {**result.extra, **extra}
     return result, session
 
 
@@ -206,18 +207,18 @@ class SessionSignals:
         self._old.clear()
 
 
-def _finish(args: argparse.Namespace, out: Console, result: dict[str, Any]) -> int:
+def _finish(args: argparse.Namespace, out: Console, result: SessionResult) -> int:
     if args.json:
-        print(json.dumps(result, default=jsonable), flush=True)
+        print(json.dumps(result.to_dict(), default=jsonable), flush=True)
     else:
         out.print(summary_line(result), soft_wrap=True)
-        if result.get("record"):
-            out.print(f"record: {result['record']}")
-    if result.get("signal"):
-        return 128 + int(signal.Signals[result["signal"]])  # 130 SIGINT, 143 SIGTERM, 129 SIGHUP
-    if result.get("wrong_device"):
+        if result.record:
+            out.print(f"record: {result.record}")
+    if result.signal:
+        return 128 + int(signal.Signals[result.signal])  # 130 SIGINT, 143 SIGTERM, 129 SIGHUP
+    if result.wrong_device:
         return EXIT_BLOCK
-    return STATUS_EXIT[result["status"]]
+    return STATUS_EXIT[result.status]
 
 
 def run_countdown(args: argparse.Namespace, out: Console) -> int:
@@ -284,10 +285,10 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
             link.close()
     finally:
         server.stop()
-    if not args.json and result.get("corrections"):
+    if not args.json and result.corrections is not None:
         out.print()
-        f = np.asarray(result["corrections"]["f_b"]["value_m_s2"])
-        g = np.asarray(result["corrections"]["g_b"]["value_rad_s"])
+        f = np.asarray(result.corrections.f_b.value)
+        g = np.asarray(result.corrections.g_b.value)
         out.print(
             "the simulator's truth for this power-up: f_b = ["
             + ", ".join(f"{x / MG:+.4f}" for x in truth.f_b)

@@ -20,9 +20,10 @@ import os
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 from sinsbench.core.coefficients import CoefficientSet, Corrections
+from sinsbench.core.site import Site
 
 
 def default_record_dir(serial: int | str = "block", root: str | Path = "records") -> Path:
@@ -59,6 +60,35 @@ def corrections_dict(c: Corrections) -> dict[str, list[float]]:
     return {"f_b_m_s2": [float(x) for x in c.f_b], "g_b_rad_s": [float(x) for x in c.g_b]}
 
 
+def session_meta(
+    version: str,
+    link: dict[str, Any],
+    profile: Path,
+    site: Site,
+    config: dict[str, Any],
+    identity: dict[str, Any],
+    pdo_layout: list[dict[str, Any]],
+) -> dict[str, Any]:
+    """``meta.json``: what ran — sinsbench's version, how the link was opened, the profile's file,
+    the site (SI: rad, m, m/s²; the azimuth null when gyrocompassing), the session's
+    configuration, the block's identity and (CANopen) the TPDO layout a replay decodes with."""
+    return {
+        "sinsbench": version,
+        "link": link,
+        "profile": str(profile),
+        "site": {
+            "latitude_rad": site.latitude_rad,
+            "height_m": site.height_m,
+            "azimuth_rad": site.azimuth_rad,
+            "reference_axis_b": site.reference_axis_b,
+            "gravity_m_s2": site.gravity_m_s2,
+        },
+        "config": config,
+        "identity": identity,
+        "pdo_layout": pdo_layout,
+    }
+
+
 def file_digest(path: Path) -> tuple[int, str]:
     """(size in bytes, SHA-256 hex) of a file."""
     h = hashlib.sha256()
@@ -79,10 +109,10 @@ class RecordWriter:
         if (self.folder / "result.json").exists():
             raise FileExistsError(f"{self.folder} already holds a session record: choose another --record folder")
         self._events = (self.folder / "events.jsonl").open("a", encoding="utf-8")
-        self._raw = None
+        self._raw: IO[bytes] | None = None
         self._raw_lock = threading.Lock()
         self.capture_path: Path | None = None
-        self.can_logger = None
+        self.can_logger: Any = None  # a python-can Logger while capturing
 
     # --- pieces ----------------------------------------------------------------------------
     def meta(self, obj: dict[str, Any]) -> None:

@@ -33,13 +33,15 @@ from typing import Any
 import numpy as np
 
 from sinsbench.core.coefficients import CoefficientSet
+from sinsbench.core.countdown import Countdown
 from sinsbench.core.site import Site
 from sinsbench.estimators import make_estimator
-from sinsbench.estimators.paper import Estimate, PaperConfig
+from sinsbench.estimators.base import Estimate
 from sinsbench.protocol.pdo import PdoAssembler, PdoLayout, rows_to_batch
 from sinsbench.protocol.samples import SampleBatch, SequenceTracker
 from sinsbench.protocol.uart_framing import FrameParser
-from sinsbench.session.records import file_digest
+from sinsbench.session.records import file_digest, jsonable
+from sinsbench.session.result import STATUS_WRITTEN, SessionResult, Window
 
 
 class RecordError(ValueError):
@@ -116,11 +118,11 @@ def read_events(folder: Path) -> list[dict[str, Any]]:
 
 
 def _same(a: Any, b: Any) -> bool:
-    """JSON values equal, numbers exactly (as they were written)."""
-    return json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
+    """JSON values equal, numbers exactly (as they were written; numpy arrays as their lists)."""
+    return json.dumps(a, sort_keys=True, default=jsonable) == json.dumps(b, sort_keys=True, default=jsonable)
 
 
-def verify_events(folder: Path, events: list[dict[str, Any]], meta: dict[str, Any], result: dict[str, Any]) -> None:
+def verify_events(folder: Path, events: list[dict[str, Any]], meta: dict[str, Any], result: SessionResult) -> None:
     """The event sequence is a finished session's, and ``result.json`` agrees with it (module doc)."""
     ev_path, res_path = folder / "events.jsonl", folder / "result.json"
     kinds = [e["event"] for e in events]
@@ -144,14 +146,15 @@ def verify_events(folder: Path, events: list[dict[str, Any]], meta: dict[str, An
     if late:
         raise refuse(f"{ev_path.name} has a '{late[0]}' event after the 'result' event")
     end = events[i_result]
-    for key in ("status", "message"):
-        if not _same(end.get(key), result.get(key)):
-            raise refuse(f"{res_path.name} {key} {result.get(key)!r} is not the 'result' event's {end.get(key)!r}")
-    if "corrections" not in result:
+    for key, value in (("status", result.status), ("message", result.message)):
+        if not _same(end.get(key), value):
+            raise refuse(f"{res_path.name} {key} {value!r} is not the 'result' event's {end.get(key)!r}")
+    c = result.corrections
+    if c is None:
         return  # a session that ended before its estimate: replay() refuses it with its reason
     i_ident = one("identity")
     ident = {k: v for k, v in events[i_ident].items() if k not in ("event", "t_s")}
-    if not _same(ident, meta.get("identity")) or not _same(ident, result.get("block")):
+    if not _same(ident, meta.get("identity")) or not _same(ident, result.block):
         raise refuse(f"the block identity differs between {ev_path.name}, meta.json and {res_path.name}")
     stages = int(meta["config"]["stages"])
     phases = [(i, e.get("phase")) for i, e in enumerate(events) if e["event"] == "phase"]
@@ -167,58 +170,58 @@ def verify_events(folder: Path, events: list[dict[str, Any]], meta: dict[str, An
     if [e.get("index") for e in stage_ev] != list(range(1, stages + 1)):
         got = [e.get("index") for e in stage_ev]
         raise refuse(f"{ev_path.name} has stage events {got}, a finished {stages}-stage session has 1..{stages}")
-    win = result.get("windows") or {}
-    if kinds.count("aligned") != len(win.get("align", [])) or len(win.get("stages", [])) != stages:
+    win = result.windows
+    if kinds.count("aligned") != len(win.align) or len(win.stages) != stages:
         raise refuse(f"the alignments and stages of {ev_path.name} are not the windows in {res_path.name}")
-    rstages = result.get("stages") or []
+    rstages = result.stages or []
     if len(rstages) != stages:
         raise refuse(f"{res_path.name} lists {len(rstages)} stages, the session ran {stages}")
     for e, r in zip(stage_ev, rstages, strict=True):
-        cum = r.get("cumulative", {})
-        if not (_same(e.get("f_b_m_s2"), cum.get("f_b_m_s2")) and _same(e.get("g_b_rad_s"), cum.get("g_b_rad_s"))):
+        cum = r.cumulative
+        if not (_same(e.get("f_b_m_s2"), cum.f_b) and _same(e.get("g_b_rad_s"), cum.g_b)):
             raise refuse(f"stage {e['index']} of {res_path.name} is not its stage event")
     i_review = one("review")
     if i_review < seen_at[-1] or kinds.index("stage") > i_review or i_review > i_result:
         raise refuse(f"the 'review' event of {ev_path.name} is out of order")
-    rev_ev, rev = events[i_review], result.get("review") or {}
-    if not (_same(rev_ev.get("go"), rev.get("go")) and _same(rev_ev.get("reasons"), rev.get("reasons"))):
-        raise refuse(f"{res_path.name} review {rev} is not the 'review' event's")
-    c = result["corrections"]
-    to_write = [*c["f_b"].get("to_write_m_s2", []), *c["g_b"].get("to_write_rad_s", [])]
+    rev_ev, rev = events[i_review], result.review
+    go, reasons = (None, None) if rev is None else (rev.go, rev.reasons)
+    if not (_same(rev_ev.get("go"), go) and _same(rev_ev.get("reasons"), reasons)):
+        raise refuse(f"{res_path.name} review {None if rev is None else rev.to_dict()} is not the 'review' event's")
+    to_write = [*c.f_b.to_write.tolist(), *c.g_b.to_write.tolist()]
     items = rev_ev.get("items")
     if not isinstance(items, list) or not all(isinstance(it, dict) for it in items):
         raise refuse(f"the 'review' event of {ev_path.name} has no items")
     if all("written" in it for it in items) and not _same([it["written"] for it in items], to_write):
         raise refuse(f"{res_path.name} corrections to_write are not what the review planned to write")
     writes = [i for i, k in enumerate(kinds) if k in WRITE_EVENTS]
-    written = result.get("written")
+    written = result.written
     if any(not i_review < i < i_result for i in writes):
         raise refuse(f"a write-back event of {ev_path.name} is outside the review … result span")
     if not rev_ev.get("go") and (writes or written is not None):
         raise refuse(f"{res_path.name} reports a write-back after a NO-GO")
     if written is not None:
-        w_corr = written.get("corrections") or {}
-        if not _same([*w_corr.get("f_b_m_s2", []), *w_corr.get("g_b_rad_s", [])], to_write):
+        w_corr = written.corrections
+        if not _same([*w_corr.f_b.tolist(), *w_corr.g_b.tolist()], to_write):
             raise refuse(f"{res_path.name} written.corrections are not what the review planned to write")
     if writes:
         last = events[writes[-1]]
         if written is None:
             raise refuse(f"{res_path.name} has no 'written' block although the session wrote ('{last['event']}')")
-        checks = (
-            ("verified", written.get("verified"), last["event"] in ("written", "folded")),
-            ("block_holds", written.get("block_holds"), last.get("holds")),
-            ("block_holds_set", written.get("block_holds_set"), last.get("holds_set")),
+        checks: tuple[tuple[str, Any, Any], ...] = (
+            ("verified", written.verified, last["event"] in ("written", "folded")),
+            ("block_holds", written.block_holds, last.get("holds")),
+            ("block_holds_set", written.block_holds_set, last.get("holds_set")),
         )
         for key, got, expect in checks:
             if not _same(got, expect):
                 raise refuse(f"{res_path.name} written.{key} {got!r} is not the '{last['event']}' event's {expect!r}")
-        holds = written.get("block_holds")
-        if last["event"] == "written" and written.get("block_holds_set") == "new" and isinstance(holds, dict):
+        holds = written.block_holds
+        if last["event"] == "written" and written.block_holds_set == "new" and isinstance(holds, dict):
             f32 = [float(np.float32(x)) for x in to_write]
             if not _same([*holds.get("f_b_m_s2", []), *holds.get("g_b_rad_s", [])], f32):
                 raise refuse(f"{res_path.name} says the block holds the new set, but not the values to write")
-    if result.get("status") == "written":
-        if not rev_ev.get("go") or not writes or written is None or not written.get("verified"):
+    if result.status == STATUS_WRITTEN:
+        if not rev_ev.get("go") or not writes or written is None or not written.verified:
             raise refuse(f"{res_path.name} says 'written' without a GO and a verified write-back")
 
 
@@ -263,23 +266,24 @@ def replay(folder: str | Path) -> Replay:
 
 def _replay(folder: Path) -> Replay:
     meta = _load(folder, "meta.json")
-    result = _load(folder, "result.json")
+    result = SessionResult.from_dict(_load(folder, "result.json"))
     events = read_events(folder)
     verify_events(folder, events, meta, result)
-    cap = result.get("capture")
-    if not cap:
+    cap = result.capture
+    if cap is None:
         raise RecordError(f"{folder}/result.json names no capture: the session did not record its stream")
-    path = folder / cap["file"]
+    path = folder / cap.file
     if not path.exists():
         raise RecordError(f"{path} is missing")
     size, digest = file_digest(path)
-    if size != cap["bytes"] or digest != cap["sha256"]:
+    if size != cap.bytes or digest != cap.sha256:
         raise RecordError(
-            f"{path} is not the capture the session wrote ({size} bytes, expected {cap['bytes']}; "
+            f"{path} is not the capture the session wrote ({size} bytes, expected {cap.bytes}; "
             "the digest differs): truncated or tampered"
         )
-    if "corrections" not in result:
-        raise RecordError(f"{folder}: the session ended ({result.get('status')}) before it had an estimate")
+    c = result.corrections
+    if c is None or result.stages is None:
+        raise RecordError(f"{folder}: the session ended ({result.status}) before it had an estimate")
     try:
         lab = CoefficientSet.from_toml((folder / "coefficients-before.toml").read_text(encoding="utf-8"))
     except (FileNotFoundError, ValueError) as exc:
@@ -292,23 +296,23 @@ def _replay(folder: Path) -> Replay:
     stream = decode_capture(path, meta.get("pdo_layout"))
     dv = stream.dv * ident["dv_lsb"]
     dth = stream.dth * ident["dth_lsb"]
-    win = result["windows"]
-    if not win.get("align") or not win.get("stages"):
+    win = result.windows
+    if not win.align or not win.stages:
         raise RecordError(f"{folder}/result.json lists no alignment or stage windows")
     key = stream.seq.astype(np.int64) << 32 | stream.time_us.astype(np.int64)
 
-    def locate(w: dict[str, Any]) -> slice:
-        first = np.flatnonzero(key == (w["first"][0] << 32 | w["first"][1]))
-        n = w["stop"] - w["start"]
+    def locate(w: Window) -> slice:
+        first = np.flatnonzero(key == (w.first[0] << 32 | w.first[1]))
+        n = w.stop - w.start
         if first.size == 0 or first[0] + n > len(stream):
             raise RecordError(
-                f"{path}: the window starting at sequence {w['first'][0]} is not in the capture: "
+                f"{path}: the window starting at sequence {w.first[0]} is not in the capture: "
                 "truncated or not this session's"
             )
         i = int(first[0])
-        if [int(stream.seq[i + n - 1]), int(stream.time_us[i + n - 1])] != w["last"]:
+        if (int(stream.seq[i + n - 1]), int(stream.time_us[i + n - 1])) != w.last:
             raise RecordError(
-                f"{path}: the window starting at sequence {w['first'][0]} does not end where the "
+                f"{path}: the window starting at sequence {w.first[0]} does not end where the "
                 "session's did: the capture is not this session's stream"
             )
         return slice(i, i + n)
@@ -318,39 +322,33 @@ def _replay(folder: Path) -> Replay:
         lab,
         site,
         1.0 / ident["rate_hz"],
-        PaperConfig(cfg["stages"], cfg["stage_seconds"], cfg["mark_seconds"]),
+        Countdown(cfg["stages"], cfg["stage_seconds"], cfg["mark_seconds"]),
     )
     aligned = None
     stage_results = []
-    for w in win["stages"]:
-        if w["align"] != aligned:  # the stage was run on this alignment (a bump makes the session align again)
-            s_al = locate(win["align"][w["align"]])
+    for w in win.stages:
+        if w.align != aligned:  # the stage was run on this alignment (a bump makes the session align again)
+            if w.align is None:
+                raise RecordError(f"{folder}/result.json: a stage window names no alignment window")
+            s_al = locate(win.align[w.align])
             est.align(dv[s_al], dth[s_al])
-            aligned = w["align"]
+            aligned = w.align
         s_st = locate(w)
         stage_results.append(est.run_stage(dv[s_st], dth[s_st]))
     out = est.result()
-    c = result["corrections"]
     differences = []
     for label, replayed, reported in (
-        ("f_b σ", out.f_sigma_b, c["f_b"]["sigma_m_s2"]),
-        ("g_b σ", out.g_sigma_b, c["g_b"]["sigma_rad_s"]),
-        ("f_b observability", out.f_observable_b, c["f_b"]["observable"]),
-        ("g_b observability", out.g_observable_b, c["g_b"]["observable"]),
+        ("f_b σ", out.f_sigma_b, c.f_b.sigma),
+        ("g_b σ", out.g_sigma_b, c.g_b.sigma),
+        ("f_b observability", out.f_observable_b, c.f_b.observable),
+        ("g_b observability", out.g_observable_b, c.g_b.observable),
     ):
         if not np.array_equal(np.asarray(replayed, dtype=float), np.asarray(reported, dtype=float), equal_nan=True):
-            differences.append(f"{label}: replayed {np.asarray(replayed).tolist()}, reported {reported}")
-    for k, (st, rep) in enumerate(zip(stage_results, result["stages"], strict=True), start=1):
-        cum = rep["cumulative"]
+            differences.append(f"{label}: replayed {np.asarray(replayed).tolist()}, reported {reported.tolist()}")
+    for k, (st, rep) in enumerate(zip(stage_results, result.stages, strict=True), start=1):
         if not (
-            np.array_equal(st.cumulative.f_b, np.asarray(cum["f_b_m_s2"]))
-            and np.array_equal(st.cumulative.g_b, np.asarray(cum["g_b_rad_s"]))
+            np.array_equal(st.cumulative.f_b, rep.cumulative.f_b)
+            and np.array_equal(st.cumulative.g_b, rep.cumulative.g_b)
         ):
             differences.append(f"stage {k}'s cumulative corrections")
-    return Replay(
-        out,
-        np.asarray(c["f_b"]["value_m_s2"], dtype=float),
-        np.asarray(c["g_b"]["value_rad_s"], dtype=float),
-        len(stream),
-        tuple(differences),
-    )
+    return Replay(out, c.f_b.value, c.g_b.value, len(stream), tuple(differences))

@@ -8,7 +8,8 @@ horizontal plane; every gyro direction, or north and up when gyrocompassing. Wit
 against its limit (the ICD's range and the profile's tighter one) per body axis, and each
 observable direction's 1σ against the profile's trust limit. A gyrocompassed azimuth is checked
 against what the unobservable east gyro may do to it. Samples lost and status faults are checked
-too (motion is the session's: it restarts the stage or aborts). Any failed check is a no-go, in plain words, each limit in its own unit.
+too (motion is the session's: it restarts the stage or aborts). Any failed check is a no-go, in
+plain words, each limit in its own unit.
 """
 
 from __future__ import annotations

@@ -1,0 +1,38 @@
+"""The go/no-go limits of a session (SI): what :func:`sinsbench.session.review.review` checks an
+estimate against and how the session treats motion. A device profile's ``[review]`` section
+sets them (:func:`sinsbench.files.device_profile.load_profile` builds this type and checks each
+value against its floor)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from sinsbench.core.units import DEG, DEG_PER_H, MG, UG
+
+
+@dataclass(frozen=True)
+class ReviewLimits:
+    """The go/no-go limits of a session, SI. The defaults are the shipped SINS-R1 profile's
+    ``[review]``: what a profile without a ``[review]`` section (or without one of its keys) gets.
+
+    Attributes:
+        f_limit, g_limit: largest |f_b| (m/s²) and |g_b| (rad/s) accepted, per axis.
+        f_sigma_max, g_sigma_max: largest 1σ of an observable correction, m/s² and rad/s.
+        max_lost_samples: samples lost during alignment and stages before it is a no-go.
+        on_motion: ``"restart"`` the stage or ``"abort"`` the session on motion.
+        max_restarts: stage restarts allowed before the session aborts.
+        motion_accel: 1 s mean specific-force deviation that counts as motion, m/s².
+        motion_rate: 1 s mean angular-rate deviation that counts as motion, rad/s.
+        motion_scatter: specific-force standard deviation within 1 s that counts as motion, m/s².
+    """
+
+    f_limit: float = 1.0 * MG
+    g_limit: float = 10.0 * DEG_PER_H
+    f_sigma_max: float = 30.0 * UG
+    g_sigma_max: float = 1.0 * DEG_PER_H
+    max_lost_samples: int = 0
+    on_motion: str = "restart"
+    max_restarts: int = 3
+    motion_accel: float = 2.0 * MG
+    motion_rate: float = 0.005 * DEG
+    motion_scatter: float = 0.5

@@ -1,0 +1,197 @@
+"""What every estimator is and gives: the :class:`Estimator` interface the session, the replay and
+:func:`run_on_record` call, its per-stage :class:`StageResult` and its answer, :class:`Estimate`.
+
+An estimator is fed one window at a time, raw increments (counts × LSB) in m/s and rad, shape
+(n, 3): :meth:`~Estimator.align` on the alignment window, :meth:`~Estimator.run_stage` once per
+stage of the :class:`~sinsbench.core.countdown.Countdown`, then :meth:`~Estimator.result`. It does
+no I/O. The estimators by name are in :mod:`sinsbench.estimators`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sinsbench.core.alignment import Alignment
+from sinsbench.core.coefficients import Corrections
+from sinsbench.core.countdown import Countdown
+from sinsbench.core.fitting import Fit
+from sinsbench.core.observability import Observability
+
+
+@dataclass(frozen=True)
+class StageFit:
+    """The per-stage fits of an estimator that fits each stage on its own (the paper's, method.md §4).
+
+    Attributes:
+        t_marks: mark times from the stage start, s, shape (m,).
+        tv: velocity error at the marks, tangent frame, m/s, shape (m, 3) (11 × 3 by default).
+        ta: angle error at the marks, tangent frame, rad, shape (m, 3).
+        f_t, f_t_sigma: this stage's accelerometer correction (increment), tangent frame, m/s².
+        g_t, g_t_sigma: this stage's gyro correction (increment), tangent frame, rad/s.
+        coupling_g_t, coupling_sigma_t: horizontal gyro residual (tangent axes 1, 2) implied by the
+            ``t²/2`` terms of the horizontal velocity fits, rad/s: the tilt–gyro coupling.
+        fits: the six fits by name (``f1 f2 f3 g1 g2 g3``), each with its singular values.
+    """
+
+    t_marks: NDArray[np.float64]
+    tv: NDArray[np.float64]
+    ta: NDArray[np.float64]
+    f_t: NDArray[np.float64]
+    f_t_sigma: NDArray[np.float64]
+    g_t: NDArray[np.float64]
+    g_t_sigma: NDArray[np.float64]
+    coupling_g_t: NDArray[np.float64]
+    coupling_sigma_t: NDArray[np.float64]
+    fits: dict[str, Fit] = field(repr=False)
+
+    @property
+    def singular_values(self) -> dict[str, NDArray[np.float64]]:
+        """Singular values of each fit's design matrix, by fit name."""
+        return {k: f.singular_values for k, f in self.fits.items()}
+
+
+@dataclass(frozen=True)
+class StageResult:
+    """One stage, as every estimator reports it.
+
+    Attributes:
+        index: 1-based stage number.
+        cumulative: the corrections after this stage (body axes), m/s² and rad/s: the paper's
+            chained sum, the batch estimator's fit over all the still data so far.
+        f_sigma_b, g_sigma_b: 1σ of that estimate in body axes, m/s² and rad/s (the paper's: this
+            stage's own noise).
+        fit: the stage's own fits, for an estimator that fits each stage (the paper's); None for
+            one that fits all the data at once (the batch estimator).
+    """
+
+    index: int
+    cumulative: Corrections
+    f_sigma_b: NDArray[np.float64]
+    g_sigma_b: NDArray[np.float64]
+    fit: StageFit | None = None
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """An estimator's answer.
+
+    Attributes:
+        corrections: the estimated ``f_b`` (m/s²) and ``g_b`` (rad/s), as the fits returned them.
+        f_sigma_b, g_sigma_b: their 1σ, body axes, m/s² and rad/s.
+        observability: what the pose can see; see :meth:`observable_corrections`.
+        alignment: the coarse alignment the estimate rests on.
+        stages: per-stage results (the paper's estimator; the batch estimator's running snapshots).
+        estimator: name of the estimator.
+        covariance: the full covariance of [f_b, g_b] (6 × 6, SI) where the estimator has one.
+        noise_dof: degrees of freedom of the noise measurement the sigmas rest on (None: not
+            stated); below :data:`~sinsbench.core.fitting.MIN_NOISE_DOF` the sigmas are not trusted.
+    """
+
+    corrections: Corrections
+    f_sigma_b: NDArray[np.float64]
+    g_sigma_b: NDArray[np.float64]
+    observability: Observability
+    alignment: Alignment
+    stages: list[StageResult]
+    estimator: str = "paper"
+    covariance: NDArray[np.float64] | None = None
+    noise_dof: int | None = None
+
+    @property
+    def f_observable_b(self) -> NDArray[np.bool_]:
+        return self.observability.f_observable_b
+
+    @property
+    def g_observable_b(self) -> NDArray[np.bool_]:
+        return self.observability.g_observable_b
+
+    def observable_corrections(self) -> Corrections:
+        """``P_b · value`` for each triad: the corrections projected onto the directions the pose
+        observes (body axes), whatever the attitude — what the data supports (method.md §6),
+        nothing where it supports nothing."""
+        obs = self.observability
+        return Corrections(obs.projector_b("f") @ self.corrections.f_b, obs.projector_b("g") @ self.corrections.g_b)
+
+    def along_observable(self, which: str) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """``(D_b, values, sigmas)`` for ``which`` (``"f"``/``"g"``): the observable body directions
+        (rows), the estimate's component along each and its 1σ (NaN where the noise is unknown), SI."""
+        D = self.observability.directions_b(which)
+        x = self.corrections.f_b if which == "f" else self.corrections.g_b
+        var = np.einsum("ij,jk,ik->i", D, self.covariance_b(which), D)
+        sig = np.sqrt(np.where(np.isfinite(var), np.maximum(var, 0.0), np.nan))
+        return D, D @ np.asarray(x, dtype=float), sig
+
+    def covariance_b(self, which: str) -> NDArray[np.float64]:
+        """Covariance (3 × 3, body axes, SI²) of ``f_b`` (``"f"``) or ``g_b`` (``"g"``): the
+        estimator's own where it has one; else from the last stage's independent tangent-frame
+        sigmas (the paper's fits are per tangent axis); else the per-axis sigmas."""
+        k = 0 if which == "f" else 3
+        if self.covariance is not None:
+            return np.asarray(self.covariance)[k : k + 3, k : k + 3]
+        last = self.stages[-1].fit if self.stages else None
+        if last is not None and np.size(last.f_t_sigma) == 3:
+            s_t = last.f_t_sigma if which == "f" else last.g_t_sigma
+            C = self.alignment.C_bt
+            return C.T @ np.diag(np.square(s_t)) @ C
+        s_b = self.f_sigma_b if which == "f" else self.g_sigma_b
+        return np.diag(np.square(s_b))
+
+
+class Estimator(Protocol):
+    """The calls the session (:mod:`sinsbench.session.runner`), the replay and :func:`run_on_record`
+    make on an estimator; :class:`~sinsbench.estimators.paper.PaperEstimator` and
+    :class:`~sinsbench.estimators.batch.BatchEstimator` are the two.
+
+    Attributes:
+        name: the estimator's name (``--estimator``).
+        dt: sample time, s.
+        countdown: the countdown's shape it runs.
+        alignment: the last coarse alignment (None before :meth:`align`).
+    """
+
+    name: str
+    dt: float
+    countdown: Countdown
+    alignment: Alignment | None
+
+    def stage_samples(self) -> int:
+        """Samples in one stage at this sample time."""
+        ...
+
+    def align(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> Alignment:
+        """Coarse alignment on a still window; a new alignment (after a bump) starts afresh."""
+        ...
+
+    def run_stage(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> StageResult:
+        """Take one stage's window (at least one stage long; extra samples ignored)."""
+        ...
+
+    def preview(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> StageResult | None:
+        """The running estimate of a stage still under way (None when too short); nothing is kept."""
+        ...
+
+    def result(self) -> Estimate:
+        """The answer after the stages."""
+        ...
+
+
+def run_on_record(
+    est: Estimator, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64], align_seconds: float
+) -> Estimate:
+    """Feed a still record to an estimator: the alignment window (``align_seconds``, s) at its
+    start, then one stage after another; its result."""
+    n_align = round(align_seconds / est.dt)
+    n_stage = est.stage_samples()
+    stages = est.countdown.stages
+    need = n_align + stages * n_stage
+    if dv_raw.shape[0] < need:
+        raise ValueError(f"the record holds {dv_raw.shape[0]} samples; alignment and {stages} stages need {need}")
+    est.align(dv_raw[:n_align], dth_raw[:n_align])
+    for k in range(stages):
+        s = slice(n_align + k * n_stage, n_align + (k + 1) * n_stage)
+        est.run_stage(dv_raw[s], dth_raw[s])
+    return est.result()

@@ -1,0 +1,136 @@
+"""What a console shows of a session: :class:`LiveView` (the runner updates it, a console reads
+it a few times a second) and :class:`ConfirmState` (the confirmation prompt and its answer)."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from sinsbench.core.coefficients import Corrections
+
+DEAD_LINK_S = 0.5
+"""Seconds without a sample, while the session reads the stream, before the view says the link is dead."""
+
+
+@dataclass
+class ConfirmState:
+    """What the confirmation shows, and how it ended (the console draws it; it stays on screen).
+
+    Attributes:
+        items: the review's items (what will be written, SI, per axis).
+        previous: what 0x2300 held at identify: corrections, session stamp, apply flag (None: unread).
+        timeout_s: seconds the prompt waits before nothing is written.
+        deadline: ``time.monotonic()`` at which it gives up.
+        typed: what the operator has typed so far.
+        answer: ``None`` while waiting, then ``"yes"``, ``"no"``, ``"timeout"`` or ``"interrupted"``.
+    """
+
+    items: list[Any]
+    previous: tuple[Corrections, int, int] | None
+    timeout_s: float
+    deadline: float
+    typed: str = ""
+    answer: str | None = None
+
+    def seconds_left(self, now: float | None = None) -> float:
+        return max(self.deadline - (time.monotonic() if now is None else now), 0.0)
+
+
+@dataclass
+class LiveView:
+    """What a console shows; the runner updates it, a console reads it (a few times a second).
+
+    ``still`` is None until a stillness check has run. ``last_data_at`` (``time.monotonic()``) and
+    ``expect_data`` tell a dead link from a phase that does not read the stream. ``align_samples``
+    and ``stage_samples`` give the T-minus of the whole countdown, in device time."""
+
+    phase: str = "connect"
+    message: str = ""
+    stage: int = 0
+    stages: int = 3
+    phase_done: int = 0
+    phase_total: int = 0
+    rate_hz: float = 0.0
+    identity: dict[str, Any] = field(default_factory=dict)
+    running: Corrections | None = None
+    f_sigma: np.ndarray | None = None
+    g_sigma: np.ndarray | None = None
+    f_observable: np.ndarray | None = None
+    g_observable: np.ndarray | None = None
+    samples: int = 0
+    lost: int = 0
+    lost_base: int = 0  # samples lost before this session's stream started
+    bad_frames: int = 0
+    measured_rate_hz: float = 0.0
+    still: bool | None = None
+    motion_events: int = 0
+    restarts: int = 0
+    status_word: int = 0
+    fault_samples: int = 0
+    heartbeat_lost: int = 0
+    heartbeat_missing: bool = False
+    last_data_at: float | None = None
+    expect_data: bool = False
+    align_samples: int = 0
+    stage_samples: int = 0
+    confirm: ConfirmState | None = None
+    verdict: str | None = None
+    reasons: list[str] = field(default_factory=list)
+    status: str | None = None
+
+    @property
+    def seconds_left(self) -> float:
+        """Device seconds left in the current phase."""
+        return max(self.phase_total - self.phase_done, 0) / self.rate_hz if self.rate_hz else 0.0
+
+    @property
+    def t_minus_s(self) -> float | None:
+        """Device seconds to the end of the countdown (settle counted at its shortest), 0 after
+        it, None before the stream or when the plan is not known yet."""
+        if not self.rate_hz or not self.stage_samples:
+            return None
+        left = max(self.phase_total - self.phase_done, 0)
+        to_run = self.stages - max(self.stage - 1, 0)  # after a bump, stage k is run again
+        if self.phase == "settle":
+            after = self.align_samples + to_run * self.stage_samples
+        elif self.phase == "align":
+            after = to_run * self.stage_samples
+        elif self.phase.startswith("stage"):
+            after = max(self.stages - self.stage, 0) * self.stage_samples
+        elif self.phase in ("review", "confirm", "write", "fold", "done"):
+            return 0.0
+        else:
+            return None
+        return (left + after) / self.rate_hz
+
+    @property
+    def session_lost(self) -> int:
+        """Samples lost since this session's stream started."""
+        return max(self.lost - self.lost_base, 0)
+
+    def no_data_s(self, now: float | None = None) -> float:
+        """Seconds since the last sample while the session expects samples (0: data flowing)."""
+        if not self.expect_data or self.last_data_at is None:
+            return 0.0
+        return max((time.monotonic() if now is None else now) - self.last_data_at, 0.0)
+
+    def trouble(self, now: float | None = None) -> list[str]:
+        """What is wrong right now, in plain words (empty: nothing)."""
+        out = []
+        dead = self.no_data_s(now)
+        if dead > DEAD_LINK_S:
+            out.append(f"no data for {dead:.1f} s")
+        if self.session_lost:
+            out.append(f"{self.session_lost} samples lost")
+        if self.fault_samples:
+            out.append(f"{self.fault_samples} samples with a fault status bit")
+        if self.heartbeat_missing:
+            out.append("CAN heartbeat missing")
+        elif self.heartbeat_lost:
+            out.append(f"CAN heartbeat lost {self.heartbeat_lost} times")
+        if self.still is False:
+            out.append("the block is moving")
+        return out
