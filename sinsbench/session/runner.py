@@ -158,11 +158,11 @@ class Session:
         self.on_event = on_event
         self.confirm = confirm
         self.link_info = link_info or {}
-        self.view = LiveView(stages=self.config.stages)
         self._abort = threading.Event()
         self._t0 = time.monotonic()
         self.stream = StreamReader(
-            link, self.view, profile.review, self._event, self._abort, record, self.config.run_to_end
+            link, LiveView(stages=self.config.stages), profile.review, self._event, self._abort, record,
+            self.config.run_to_end,
         )
         self.windows = Windows()  # the stream windows the estimate used
         self.lab: CoefficientSet | None = None
@@ -173,6 +173,15 @@ class Session:
         self.dt = 0.0
         self.wrong_device = False
         self.confirm_cancel = threading.Event()  # set when the confirmation stops waiting (a console's cue)
+
+    @property
+    def view(self) -> LiveView:
+        """The live state a console shows (the stream reader keeps its link health current)."""
+        return self.stream.view
+
+    @view.setter
+    def view(self, v: LiveView) -> None:
+        self.stream.view = v
 
     # --- plumbing --------------------------------------------------------------------------
     def abort(self) -> None:
