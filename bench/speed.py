@@ -134,7 +134,7 @@ def live_session(seconds: float) -> tuple[float, dict]:
         proc.terminate()
         proc.wait(10)
     cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
-    return cpu / (w1 - w0), {"status": result["status"], "wall_s": w1 - w0, "samples": result["link"]["samples"]}
+    return cpu / (w1 - w0), {"status": result.status, "wall_s": w1 - w0, "samples": result.link.samples}
 
 
 def replay_time() -> tuple[float, int]:
