@@ -1,5 +1,11 @@
 """The pre-launch session: connect, identify, settle, align, count down, review, write back, verify.
 
+This module is the phase sequence (:class:`Session`); the other parts of a session live beside it:
+:mod:`.stream` reads the stream and checks it as it comes, :mod:`.view` is what a console shows,
+:mod:`.review` the go/no-go, :mod:`.writeback` the verified write with its rollback,
+:mod:`.records` the record folder, :mod:`.result` the typed result (the schema of ``result.json``)
+and :mod:`.outcomes` how a session ends early.
+
 Timing is in device samples, never wall-clock time: a block that streams faster than real time
 (the virtual one) is handled exactly like one that does not. The runner reads the stream through
 any :class:`drivers.base.BlockLink`, keeps the live state in :attr:`Session.view` for a console,
