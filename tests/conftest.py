@@ -29,6 +29,13 @@ coefficient_sets = st.builds(CoefficientSet, _triad(0.5), _triad(1e-3), _arr(9, 
 """Any coefficient set the ICD's write checks accept."""
 
 
+@pytest.fixture(autouse=True)
+def _own_history(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every test's sessions go to a fleet history of its own (XDG_DATA_HOME), never the user's:
+    a demo's block has one serial, and its earlier sessions in another test must not judge it."""
+    monkeypatch.setenv("XDG_DATA_HOME", str(tmp_path_factory.mktemp("xdg-data")))
+
+
 @pytest.fixture(scope="session")
 def lab() -> CoefficientSet:
     """The shipped example lab set."""

@@ -71,6 +71,11 @@ def _add_session_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--record", help="record folder (default: records/<UTC time>-<serial>)")
     g.add_argument("--operator", metavar="NAME", help="who runs the session (kept in the record's meta.json)")
     g.add_argument("--notes", metavar="TEXT", help="free text for the record's meta.json (vehicle, pad, weather)")
+    g.add_argument(
+        "--history",
+        metavar="PATH|URL|off",
+        help="the fleet history: a SQLite file, postgresql://…, or off (default: the user's data folder)",
+    )
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
@@ -144,7 +149,20 @@ def _run(
     def emit(ev: dict[str, Any]) -> None:
         print(json.dumps(ev, default=jsonable), flush=True)
 
-    session = Session(link, profile, site, config, record, on_event=emit if args.json else None, link_info=info)
+    history, where = None, getattr(args, "history", None)
+    if where is None or where.lower() not in ("off", "none", "no"):
+        from sinsbench.history.hook import SessionHistory
+
+        def history_event(ev: dict[str, Any]) -> None:
+            record.event(ev)
+            if args.json:
+                emit(ev)
+
+        history = SessionHistory(where, profile, None if args.json else out, history_event, folder)
+    session = Session(
+        link, profile, site, config, record, on_event=emit if args.json else None, link_info=info,
+        history_check=history.check if history is not None else None,
+    )
     signals = SessionSignals(session)
     with signals:  # until the record is closed: a second signal does not cut it short
         try:
@@ -156,6 +174,8 @@ def _run(
                 record.event({"event": "signal", "signal": name, "message": "ignored: the session was already ending"})
         finally:
             record.close()
+    if history is not None:  # from the closed record, as `sinsbench history import` does
+        result = {**result, "history": history.store(folder)}
     if signals.received:
         result = {**result, "signal": signals.names[0]}
     if extra:

@@ -43,6 +43,24 @@ class ReviewLimits:
     motion_scatter: float = 0.5
 
 
+@dataclass(frozen=True)
+class HistoryLimits:
+    """What the fleet history checks in a session's review (``[history]``; sinsbench/history/check.py).
+
+    Attributes:
+        jump_sigma: a new estimate more than this many σ from the block's trend is a jump.
+        on_jump: ``"no-go"`` (nothing is written) or ``"warn"`` (said, and the review stands).
+        min_sessions: earlier trusted sessions of the block needed before it checks.
+        due_days: a trend that leaves the review's limits within this many days says the block
+            is due for lab calibration (a warning only).
+    """
+
+    jump_sigma: float = 5.0
+    on_jump: str = "no-go"
+    min_sessions: int = 3
+    due_days: float = 180.0
+
+
 SIGMA_RATIO = 3.0
 """A trusted correction at its limit is at least this many σ from zero: the floor of the σ limits."""
 
@@ -106,6 +124,7 @@ class DeviceProfile:
     preop_only: frozenset[tuple[int, int | None]]
     review: ReviewLimits = ReviewLimits()
     confirm_timeout_s: float = 120.0
+    history: HistoryLimits = HistoryLimits()
 
     def od(self, uart: bool = False) -> ObjectDictionary:
         """The profile's object dictionary (with 0x2001 for the UART link)."""
@@ -209,6 +228,7 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
     if sess is not None:
         confirm_timeout = sess.number("confirm_timeout_s", 120.0, lo=1.0, hi=3600.0, unit="s")
         sess.finish()
+    history = _read_history(t.table("history", required=False))
     t.finish()
     return DeviceProfile(
         p,
@@ -237,7 +257,26 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
         frozenset(preop),
         review,
         confirm_timeout,
+        history,
     )
+
+
+def _read_history(t: Table | None) -> HistoryLimits:
+    """``[history]``: the keys of :class:`HistoryLimits` (a missing section or key: its default)."""
+    d = HistoryLimits()
+    if t is None:
+        return d
+    on_jump = t.string("on_jump", d.on_jump)
+    if on_jump not in ("warn", "no-go"):
+        raise ConfigError(f'{t.source}: key \'{t.path}on_jump\' must be "warn" or "no-go", got {on_jump!r}')
+    h = HistoryLimits(
+        jump_sigma=t.number("jump_sigma", d.jump_sigma, lo=1.0, hi=1000.0, unit="σ"),
+        on_jump=on_jump,
+        min_sessions=t.integer("min_sessions", d.min_sessions, lo=1, hi=100000),
+        due_days=t.number("due_days", d.due_days, lo=0.0, hi=36525.0, unit="days"),
+    )
+    t.finish()
+    return h
 
 
 def _read_review(t: Table | None) -> ReviewLimits:

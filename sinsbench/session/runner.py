@@ -280,6 +280,9 @@ class Session:
             reading the stream; returns True to write; may raise SessionAborted with the reason
             it cannot ask. No answer within the profile's ``confirm_timeout_s`` is a no.
         link_info: how the link was opened, for the record (kind, port or interface/channel).
+        history_check: given the block's identity, the estimate and the review, returns the
+            review as the block's history sees it (sinsbench/history: a jump may make it NO-GO);
+            called after the review, before the confirmation.
     """
 
     def __init__(
@@ -292,6 +295,7 @@ class Session:
         on_event: Callable[[dict[str, Any]], None] | None = None,
         confirm: Callable[[Review], bool] | None = None,
         link_info: dict[str, Any] | None = None,
+        history_check: Callable[[dict[str, Any], Estimate, Review], Review] | None = None,
     ) -> None:
         self.link = link
         self.profile = profile
@@ -301,6 +305,7 @@ class Session:
         self.on_event = on_event
         self.confirm = confirm
         self.link_info = link_info or {}
+        self.history_check = history_check
         self.view = LiveView(stages=self.config.stages)
         self._abort = threading.Event()
         self._pending = SampleBatch.empty()
@@ -924,6 +929,8 @@ class Session:
                 write_unobservable=self.config.write_unobservable,
             )
             verdict = self._supervision_verdict(verdict, heartbeat_before)
+            if self.history_check is not None:
+                verdict = self.history_check(self.view.identity, self.estimate, verdict)
             self.verdict = verdict
             self.view.verdict = "GO" if verdict.go else "NO-GO"
             self.view.reasons = verdict.reasons

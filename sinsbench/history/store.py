@@ -1,0 +1,323 @@
+"""The history store: SQLite by default, PostgreSQL when benches share one (SQLAlchemy Core, psycopg 3).
+
+Where it is (:func:`resolve_target`): ``--history PATH`` (a SQLite file) or
+``--history postgresql://user@host/db``; by default ``$XDG_DATA_HOME/sinsbench/history.sqlite``
+(``~/.local/share/sinsbench/history.sqlite``).
+
+Every session is stored in ONE transaction (its row and its corrections' rows): a process killed
+mid-store leaves nothing of it. SQLite transactions take the database's write lock at their start
+(``BEGIN IMMEDIATE``, waiting up to a minute for another writer), PostgreSQL's run in its own
+isolation with the record digest UNIQUE: two benches storing at once lose nothing, and the same
+record stored twice (a re-import, a race) is one row.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import sqlalchemy as sa
+from sqlalchemy.engine import Connection, Engine
+
+from sinsbench.history import schema
+from sinsbench.history.entry import Correction, SessionEntry
+
+SQLITE_BUSY_TIMEOUT_S = 60.0
+"""How long a SQLite writer waits for another bench's transaction to end."""
+CONNECT_TIMEOUT_S = 5
+"""How long a PostgreSQL connection may take before the history counts as unreachable."""
+
+
+class HistoryUnavailableError(RuntimeError):
+    """The history cannot be opened or written (unreachable server, unwritable file, a schema
+    from a newer sinsbench); the message says which and why."""
+
+
+def default_history_path() -> Path:
+    """``$XDG_DATA_HOME/sinsbench/history.sqlite``, else ``~/.local/share/sinsbench/history.sqlite``."""
+    base = os.environ.get("XDG_DATA_HOME") or ""
+    root = Path(base) if base and Path(base).is_absolute() else Path.home() / ".local" / "share"
+    return root / "sinsbench" / "history.sqlite"
+
+
+def is_postgres(target: str) -> bool:
+    return target.startswith(("postgresql://", "postgres://", "postgresql+psycopg://"))
+
+
+def resolve_target(target: str | os.PathLike[str] | None) -> str:
+    """The SQLAlchemy URL of a ``--history`` value (None: the default SQLite file)."""
+    if target is None:
+        target = default_history_path()
+    t = str(target)
+    if is_postgres(t):
+        return "postgresql+psycopg://" + t.split("://", 1)[1]
+    if "://" in t:
+        raise ValueError(f"--history {t}: a SQLite file path or a postgresql:// URL expected")
+    return "sqlite:///" + str(Path(t).expanduser().resolve())
+
+
+def shown(target: str | os.PathLike[str] | None) -> str:
+    """The history's place for people (a PostgreSQL password masked)."""
+    if target is None:
+        return str(default_history_path())
+    t = str(target)
+    if is_postgres(t):
+        return sa.engine.make_url(resolve_target(t)).render_as_string(hide_password=True).replace("+psycopg", "")
+    return t
+
+
+def _sqlite_engine(url: str) -> Engine:
+    path = Path(url[len("sqlite:///") :])
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        why = exc.strerror or exc
+        raise HistoryUnavailableError(f"cannot create the history's folder {path.parent}: {why}") from None
+    engine = sa.create_engine(url, connect_args={"timeout": SQLITE_BUSY_TIMEOUT_S})
+
+    @sa.event.listens_for(engine, "connect")
+    def _connect(dbapi_conn: Any, record: Any) -> None:
+        dbapi_conn.isolation_level = None  # the transactions are ours (BEGIN IMMEDIATE below)
+        cur = dbapi_conn.cursor()
+        cur.execute("PRAGMA foreign_keys = ON")
+        cur.execute(f"PRAGMA busy_timeout = {int(SQLITE_BUSY_TIMEOUT_S * 1000)}")
+        cur.execute("PRAGMA journal_mode = WAL")  # readers do not block the writer
+        cur.close()
+
+    @sa.event.listens_for(engine, "begin")
+    def _begin(conn: Connection) -> None:
+        conn.exec_driver_sql("BEGIN IMMEDIATE")  # the write lock now, not at the first write
+
+    return engine
+
+
+def _utc_now() -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+
+
+@dataclass(frozen=True)
+class BlockSummary:
+    """One block in the history: its serial, name, how many sessions, when, how they ended."""
+
+    serial: str | None
+    name: str
+    sessions: int
+    written: int
+    first_utc: str
+    last_utc: str
+    last_status: str
+
+
+class HistoryStore:
+    """An open history (the schema brought to :data:`schema.SCHEMA_VERSION` on opening).
+
+    Raises:
+        HistoryUnavailableError: the database cannot be reached, created or migrated.
+        ValueError: ``target`` is neither a path nor a postgresql:// URL.
+    """
+
+    def __init__(self, target: str | os.PathLike[str] | None = None, *, migrate: bool = True) -> None:
+        self.target = shown(target)
+        url = resolve_target(target)
+        try:
+            if url.startswith("sqlite"):
+                self.engine = _sqlite_engine(url)
+            else:
+                self.engine = sa.create_engine(
+                    url, connect_args={"connect_timeout": CONNECT_TIMEOUT_S}, pool_pre_ping=True
+                )
+        except ModuleNotFoundError as exc:
+            raise HistoryUnavailableError(
+                f"a PostgreSQL history needs psycopg ({exc}): pip install 'sinsbench[postgres]'"
+            ) from None
+        if migrate:
+            self._guard(self._migrate)
+
+    def _guard(self, fn: Any, *a: Any) -> Any:
+        try:
+            return fn(*a)
+        except schema.SchemaTooNewError as exc:
+            raise HistoryUnavailableError(f"history {self.target}: {exc}") from None
+        except (sa.exc.OperationalError, sa.exc.InterfaceError, sa.exc.DatabaseError, OSError) as exc:
+            why = str(getattr(exc, "orig", None) or exc).strip().splitlines()
+            raise HistoryUnavailableError(f"history {self.target}: {why[0] if why else type(exc).__name__}") from None
+
+    def _migrate(self) -> list[int]:
+        with self.engine.begin() as conn:
+            return schema.migrate(conn, _utc_now())
+
+    def close(self) -> None:
+        self.engine.dispose()
+
+    def __enter__(self) -> HistoryStore:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # --- writing ---------------------------------------------------------------------------
+    def add(self, entry: SessionEntry) -> bool:
+        """Store one session in one transaction; False when its digest is already stored."""
+        return bool(self._guard(self._add, entry))
+
+    def _add(self, entry: SessionEntry) -> bool:
+        s = schema.sessions
+        try:
+            with self.engine.begin() as conn:
+                if conn.execute(sa.select(s.c.id).where(s.c.digest == entry.digest)).first() is not None:
+                    return False
+                sid = self._insert_session(conn, entry)
+                self._insert_corrections(conn, sid, entry.corrections)
+            return True
+        except sa.exc.IntegrityError:
+            # another bench stored the same record between our look and our insert: one row
+            with self.engine.connect() as conn:
+                if conn.execute(sa.select(s.c.id).where(s.c.digest == entry.digest)).first() is not None:
+                    return False
+            raise
+
+    def _insert_session(self, conn: Connection, e: SessionEntry) -> int:
+        crc = e.coefficient_crc
+        r = conn.execute(
+            sa.insert(schema.sessions).values(
+                digest=e.digest,
+                serial=e.serial,
+                started_utc=e.started_utc,
+                started_s=e.started_s,
+                status=e.status,
+                message=e.message,
+                estimator=e.estimator,
+                identity=json.dumps(e.identity),
+                coefficient_crc=crc,
+                site=json.dumps(e.site),
+                pose_up_b=None if e.pose_up_b is None else json.dumps(e.pose_up_b),
+                review_go=e.review_go,
+                review_reasons=json.dumps(e.review_reasons),
+                written=None if e.written is None else json.dumps(e.written),
+                verified=e.verified,
+                block_holds_set=e.block_holds_set,
+                record_path=e.record_path,
+                operator=e.operator,
+                notes=e.notes,
+                link_kind=e.link_kind,
+                stored_utc=_utc_now(),
+                temperature_c=e.temperature_c,
+            )
+        )
+        pk = r.inserted_primary_key
+        assert pk is not None
+        return int(pk[0])
+
+    def _insert_corrections(self, conn: Connection, session_id: int, cs: Iterable[Correction]) -> None:
+        rows = [
+            {
+                "session_id": session_id,
+                "kind": c.kind,
+                "axis": c.axis,
+                "value_si": c.value,
+                "sigma_si": c.sigma,
+                "observable": c.observable,
+                "to_write_si": c.to_write,
+            }
+            for c in cs
+        ]
+        if rows:
+            conn.execute(sa.insert(schema.corrections), rows)
+
+    # --- reading ---------------------------------------------------------------------------
+    def blocks(self) -> list[BlockSummary]:
+        """Every block with sessions, by serial (sessions with no serial last)."""
+        return list(self._guard(self._blocks))
+
+    def _blocks(self) -> list[BlockSummary]:
+        s = schema.sessions
+        q = sa.select(s.c.serial, s.c.started_utc, s.c.status, s.c.identity).order_by(s.c.started_s, s.c.id)
+        by: dict[str | None, list[Any]] = {}
+        with self.engine.connect() as conn:
+            for row in conn.execute(q):
+                by.setdefault(row.serial, []).append(row)
+        out = []
+        for serial, rows in by.items():
+            name = str(json.loads(rows[-1].identity or "{}").get("name", "?"))
+            out.append(
+                BlockSummary(
+                    serial,
+                    name,
+                    len(rows),
+                    sum(r.status == "written" for r in rows),
+                    rows[0].started_utc,
+                    rows[-1].started_utc,
+                    rows[-1].status,
+                )
+            )
+        return sorted(out, key=lambda b: (b.serial is None, _serial_key(b.serial)))
+
+    def sessions(self, serial: str | None) -> list[SessionEntry]:
+        """A block's sessions, oldest first (``None``: the sessions that never read a serial)."""
+        return list(self._guard(self._sessions, serial))
+
+    def count(self) -> int:
+        """How many sessions the history holds."""
+        return int(self._guard(self._count))
+
+    def _count(self) -> int:
+        with self.engine.connect() as conn:
+            return int(conn.execute(sa.select(sa.func.count()).select_from(schema.sessions)).scalar() or 0)
+
+    def _sessions(self, serial: str | None) -> list[SessionEntry]:
+        s, c = schema.sessions, schema.corrections
+        cond = s.c.serial.is_(None) if serial is None else s.c.serial == serial
+        with self.engine.connect() as conn:
+            rows = conn.execute(sa.select(s).where(cond).order_by(s.c.started_s, s.c.id)).all()
+            ids = [r.id for r in rows]
+            corr: dict[int, list[Correction]] = {}
+            if ids:
+                q = sa.select(c).where(c.c.session_id.in_(ids)).order_by(c.c.session_id, c.c.kind, c.c.axis)
+                for r in conn.execute(q):
+                    corr.setdefault(r.session_id, []).append(
+                        Correction(r.kind, int(r.axis), float(r.value_si), float(r.sigma_si), bool(r.observable),
+                                   None if r.to_write_si is None else float(r.to_write_si))
+                    )
+        return [
+            SessionEntry(
+                digest=r.digest,
+                serial=r.serial,
+                started_utc=r.started_utc,
+                started_s=float(r.started_s),
+                status=r.status,
+                message=r.message,
+                estimator=r.estimator,
+                identity=json.loads(r.identity),
+                site=json.loads(r.site),
+                pose_up_b=None if r.pose_up_b is None else json.loads(r.pose_up_b),
+                temperature_c=r.temperature_c,
+                review_go=r.review_go,
+                review_reasons=json.loads(r.review_reasons),
+                written=None if r.written is None else json.loads(r.written),
+                verified=r.verified,
+                block_holds_set=r.block_holds_set,
+                record_path=r.record_path,
+                operator=r.operator,
+                notes=r.notes,
+                link_kind=r.link_kind,
+                corrections=tuple(corr.get(r.id, [])),
+            )
+            for r in rows
+        ]
+
+    def schema_version(self) -> int:
+        def v() -> int:
+            with self.engine.connect() as conn:
+                return schema.current_version(conn)
+
+        return int(self._guard(v))
+
+
+def _serial_key(serial: str | None) -> tuple[int, int, str]:
+    s = serial or ""
+    return (0, int(s), "") if s.isdigit() else (1, 0, s)
