@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "status": ("status", "what the block is and holds: identity, state, temperature, status bits, 0x2300, 0x2400"),
     "coeffs": ("coeffs", "read, back up or restore the block's coefficient set"),
     "records": ("records_cmd", "past sessions at a glance, or one in detail"),
+    "history": ("history", "the fleet history: blocks, a block's drift and trend, importing records"),
     "ports": ("ports", "serial ports and local CAN interfaces, and how to run the simulator on vcan0"),
     "sim": ("sim", "run the virtual SINS-R1 block on a UART (pty or loopback TCP) or a CAN bus"),
     "replay": ("replay", "re-run the estimate of a session record and compare with what it reported"),
