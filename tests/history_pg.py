@@ -73,7 +73,7 @@ def start() -> tuple[PgServer | None, str]:
         return None, "psycopg is not installed (pip install 'sinsbench[postgres]')"
     bindir = _bindir()
     if bindir is None:
-        return None, "no PostgreSQL server binaries (initdb, pg_ctl, postgres) on PATH, /usr/local/bin or /usr/lib/postgresql"
+        return None, "no PostgreSQL server (initdb, pg_ctl, postgres) on PATH, /usr/local/bin or /usr/lib/postgresql"
     root = Path(tempfile.mkdtemp(prefix="sinsbench-pg-"))
     runas: list[str] = []
     if os.geteuid() == 0:  # postgres refuses root: run it as nobody

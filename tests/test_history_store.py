@@ -83,7 +83,9 @@ def test_a_real_record_is_stored_whole_and_read_back(target: str, record: Path) 
     assert back.written is not None and back.written["verified"] is True and back.block_holds_set == "new"
 
 
-def test_import_is_idempotent_by_digest(target: str, record: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_import_is_idempotent_by_digest(
+    target: str, record: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     moved = tmp_path / "copied-elsewhere"
     subprocess.run(["cp", "-r", str(record), str(moved)], check=True)
     assert main(["history", "import", str(record), "--history", target, "--json"]) == 0
@@ -96,7 +98,9 @@ def test_import_is_idempotent_by_digest(target: str, record: Path, tmp_path: Pat
         assert store.count() == 1
 
 
-def test_an_unreadable_record_is_refused_by_name(target: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_an_unreadable_record_is_refused_by_name(
+    target: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     bad = tmp_path / "cut"
     bad.mkdir()
     (bad / "events.jsonl").write_text('{"event": "identify"}\n')
@@ -192,7 +196,8 @@ def test_the_schema_upgrades_from_v1(target: str, record: Path) -> None:
     store = HistoryStore(target, migrate=False)  # the engine only (SQLite's locking as always)
     v1_row = {
         "digest": "a" * 64, "serial": "77", "started_utc": "2026-01-02T03:04:05Z", "started_s": 1767323045.0,
-        "status": "written", "message": "ok", "estimator": "batch", "identity": json.dumps({"serial": 77, "coefficient_crc": 123}),
+        "status": "written", "message": "ok", "estimator": "batch",
+        "identity": json.dumps({"serial": 77, "coefficient_crc": 123}),
         "coefficient_crc": 123, "site": "{}", "review_go": True, "review_reasons": "[]", "record_path": "/r",
         "stored_utc": "2026-01-02T03:05:00Z",
     }
