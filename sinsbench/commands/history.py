@@ -200,8 +200,6 @@ def block_trends(entries: list[Any], profile: Any, now_s: float) -> dict[str, di
     """Per correction the trend over the block's trusted sessions with its newest lab set."""
     from sinsbench.history.check import MONTH_S, axis_trend, baseline
     from sinsbench.history.entry import AXES, KINDS
-    from sinsbench.history.trend import Z95
-
     crc = entries[-1].coefficient_crc if entries else None
     base = baseline(entries, crc)
     out: dict[str, dict[str, Any]] = {}
@@ -226,7 +224,7 @@ def block_trends(entries: list[Any], profile: Any, now_s: float) -> dict[str, di
                 "tau_si": trend.tau,
                 "predicted_now_si": float(value),
                 "predicted_now_sigma_si": float(sigma),
-                "prediction_95_si": [float(value) - Z95 * float(sigma), float(value) + Z95 * float(sigma)],
+                "prediction_95_si": [float(value) - trend.q95 * float(sigma), float(value) + trend.q95 * float(sigma)],
                 "limit_si": lim,
                 "reaches_limit_utc": None if cross is None else time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(cross)),
                 "due": cross is not None and cross <= now_s + profile.history.due_days * 86400.0,
@@ -374,7 +372,6 @@ def plot_block(serial: str, entries: list[Any], trends: dict[str, Any], path: Pa
     import numpy as np
 
     from sinsbench.history.entry import AXES, KINDS
-    from sinsbench.history.trend import Z95
 
     def date(t: float) -> dt.datetime:
         return dt.datetime.fromtimestamp(t, tz=dt.UTC)
@@ -401,9 +398,10 @@ def plot_block(serial: str, entries: list[Any], trends: dict[str, Any], path: Pa
             tr = trends.get(key)
             if tr is not None:
                 v, s = tr["_trend"].predict(grid)
+                q = tr["_trend"].q95
                 ds = [date(t) for t in grid]
                 ax.plot(ds, v / scale, "C1-", label="trend")
-                ax.fill_between(ds, (v - Z95 * s) / scale, (v + Z95 * s) / scale, color="C1", alpha=0.2,
+                ax.fill_between(ds, (v - q * s) / scale, (v + q * s) / scale, color="C1", alpha=0.2,
                                 label="95 % prediction")
             if not pts:
                 ax.text(0.5, 0.5, "not observed at these poses", ha="center", va="center", transform=ax.transAxes)

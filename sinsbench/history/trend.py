@@ -13,7 +13,8 @@ a constant (``p = 1``: a line through two points would claim a slope it cannot k
 is that session's value with τ unknown (0).
 
 The predicted true value at ``t`` has the variance ``x(t)ᵀ C x(t) + τ²`` (``C`` the fit's
-covariance); a new session's estimate ``y`` with 1σ ``σ`` is ``z = (y - ŷ) / √(xᵀCx + τ² + σ²)``
+covariance; the 95 % interval uses Student's t with ``n - p`` degrees of freedom when τ was
+estimated); a new session's estimate ``y`` with 1σ ``σ`` is ``z = (y - ŷ) / √(xᵀCx + τ² + σ²)``
 standard deviations from the block's trend.
 """
 
@@ -26,7 +27,30 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 Z95 = 1.959963984540054
-"""Two-sided 95 % normal quantile: the prediction interval shown is ŷ ± Z95 · σ."""
+"""Two-sided 95 % normal quantile (the interval's factor when τ is not estimated)."""
+
+
+_T975 = (
+    12.706205, 4.302653, 3.182446, 2.776445, 2.570582, 2.446912, 2.364624, 2.306004, 2.262157, 2.228139,
+    2.200985, 2.178813, 2.160369, 2.144787, 2.131450, 2.119905, 2.109816, 2.100922, 2.093024, 2.085963,
+    2.079614, 2.073873, 2.068658, 2.063899, 2.059539, 2.055529, 2.051831, 2.048407, 2.045230, 2.042272,
+)
+
+
+def t975(dof: int) -> float:
+    """Student's t 97.5 % quantile for ``dof`` ≥ 1 degrees of freedom (a table to 30, then the
+    Cornish–Fisher expansion, within 2e-6 of it; no scipy import for a command's table)."""
+    if dof < 1:
+        raise ValueError(f"dof must be at least 1, got {dof}")
+    if dof <= len(_T975):
+        return _T975[dof - 1]
+    z, nu = Z95, float(dof)
+    return (
+        z
+        + (z**3 + z) / (4 * nu)
+        + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * nu**2)
+        + (3 * z**7 + 19 * z**5 + 17 * z**3 - 15 * z) / (384 * nu**3)
+    )
 
 
 @dataclass(frozen=True)
@@ -69,6 +93,12 @@ class Trend:
         value, s = self.predict(t_s)
         total = math.sqrt(float(s) ** 2 + sigma**2)
         return float((y - float(value)) / total) if total > 0 else math.inf * np.sign(y - float(value))
+
+    @property
+    def q95(self) -> float:
+        """The factor of the 95 % prediction interval ŷ ± q95 · σ: Student's t with the fit's
+        degrees of freedom when τ was estimated from them, else the normal quantile."""
+        return t975(self.dof) if self.tau > 0.0 and self.dof >= 1 else Z95
 
     @property
     def slope_sigma(self) -> float:
@@ -132,7 +162,7 @@ def fit_trend(t_s: ArrayLike, y: ArrayLike, sigma: ArrayLike) -> Trend | None:
                 lo = mid
             else:
                 hi = mid
-            if hi - lo <= 1e-12 * hi:
+            if hi - lo <= 1e-6 * hi:  # τ to a part in a million: far below what n sessions tell
                 break
         tau2 = hi
         q, x, cov = chi2(tau2)
