@@ -277,7 +277,7 @@ def _block(args: argparse.Namespace, out: Console, err: Console, serial: str) ->
         try:
             plot_block(serial, entries, trends, Path(args.plot))
         except ModuleNotFoundError:
-            err.print(f"[red]error:[/] {PLOTS_MISSING}")
+            err.print(f"[red]error:[/] {escape(PLOTS_MISSING)}", soft_wrap=True)
             return EXIT_CONFIG
         except OSError as exc:
             err.print(f"[red]error:[/] --plot {escape(args.plot)}: {escape(exc.strerror or str(exc))}")
@@ -310,20 +310,30 @@ def _print_block(out: Console, serial: str, entries: list[Any], trends: dict[str
     from sinsbench.history.entry import AXES, KINDS
 
     name = entries[-1].identity.get("name", "?")
-    t = Table(title=f"{name} serial {serial}: {len(entries)} sessions (each correction ± 1σ; — not observed)",
-              title_justify="left")
-    for col in ("date (UTC)", "status", "°C"):
-        t.add_column(col)
-    for kind in KINDS:
-        for ax in AXES:
-            t.add_column(f"{kind} {ax} {_unit(kind)}", justify="right")
+    seen = [  # only the corrections some session observed (an X-up block never sees f_b Y, Z)
+        (kind, axis) for kind in KINDS for axis in range(3)
+        if any((c := e.correction(kind, axis)) is not None and c.observable for e in entries)
+    ]
+    hidden = 6 - len(seen)
+    t = Table(
+        title=f"{name} serial {serial}: {len(entries)} sessions (each correction ± 1σ"
+        + (f"; {hidden} never observed, not shown" if hidden else "") + ")",
+        title_justify="left",
+    )
+    t.add_column("date (UTC)")
+    t.add_column("status", no_wrap=True)
+    temps = any(e.temperature_c is not None for e in entries)
+    if temps:
+        t.add_column("°C", justify="right")
+    for kind, axis in seen:
+        t.add_column(f"{kind} {AXES[axis]} {_unit(kind)}", justify="right")
     for e in entries:
-        cells = [e.started_utc.replace("T", " ")[:16], e.status,
-                 "" if e.temperature_c is None else f"{e.temperature_c:.1f}"]
-        for kind in KINDS:
-            for axis in range(3):
-                c = e.correction(kind, axis)
-                cells.append("—" if c is None or not c.observable else f"{_fmt(kind, c.value)}±{_sig(kind, c.sigma)}")
+        cells = [e.started_utc.replace("T", " ")[:16], e.status]
+        if temps:
+            cells.append("" if e.temperature_c is None else f"{e.temperature_c:.1f}")
+        for kind, axis in seen:
+            c = e.correction(kind, axis)
+            cells.append("—" if c is None or not c.observable else f"{_fmt(kind, c.value)}±{_sig(kind, c.sigma)}")
         t.add_row(*cells)
     out.print(t)
     if not trends:

@@ -1,0 +1,184 @@
+"""The history in real sessions (``sinsbench demo`` on the virtual block over a python-can
+virtual bus): the sessions accumulate in the default history (XDG_DATA_HOME), ``history SERIAL``
+shows them and plots them, a block whose Y gyro jumped by 10 σ is a NO-GO naming the figure, the
+same block without the jump is written, and a history that cannot be reached blocks nothing."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import re
+import socket
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from sinsbench.cli import main
+from sinsbench.core.units import DEG_PER_H
+from sinsbench.files.resources import profiles_dir
+from sinsbench.history.entry import entry_from_record
+from sinsbench.history.store import HistoryStore, default_history_path
+
+SHORT = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
+DAY = 86400.0
+SCATTER = (0.5, -0.8, 0.3)
+"""Three earlier sessions of the block about the first demo's estimates, in their own σ."""
+
+
+@dataclasses.dataclass
+class Fleet:
+    xdg: Path
+    records: list[Path]
+    results: list[dict[str, Any]]
+    codes: list[int]
+    jump_deg_h: float
+
+
+@pytest.fixture(scope="module")
+def fleet(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Fleet]:
+    """The virtual block's life: a first demo session; three earlier sessions put in its history
+    (a month apart, about the first one's estimates); a session of the same block whose Y gyro
+    drifted 10 σ more; then the same block as at first again."""
+    root = tmp_path_factory.mktemp("fleet")
+    xdg = root / "xdg"
+    cap = _Capture()
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("XDG_DATA_HOME", str(xdg))
+        recs = [root / "first", root / "jumped", root / "again"]
+        code0, first = cap.demo(recs[0])
+        e = entry_from_record(recs[0])
+        with HistoryStore() as store:
+            for i, k in enumerate(SCATTER):
+                earlier = tuple(dataclasses.replace(c, value=c.value + k * c.sigma) for c in e.corrections)
+                t = e.started_s - (3 - i) * 30 * DAY
+                when = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(t))
+                store.add(
+                    dataclasses.replace(
+                        e, digest=f"earlier-{i}".ljust(64, "0"), started_s=t, started_utc=when, corrections=earlier
+                    )
+                )
+        sigma_y = first["corrections"]["g_b"]["sigma_rad_s"][1]
+        jump = 10.0 * sigma_y / DEG_PER_H
+        text = (profiles_dir() / "scenarios" / "quiet.toml").read_text()
+        drifted = re.sub(
+            r"gyro_bias_deg_h = \[1\.2, -1\.8, 0\.9\]", f"gyro_bias_deg_h = [1.2, {-1.8 - jump:.6f}, 0.9]", text
+        )
+        assert drifted != text
+        sc = root / "quiet-jumped.toml"
+        sc.write_text(drifted)
+        code1, jumped = cap.demo(recs[1], "--scenario", str(sc))
+        code2, again = cap.demo(recs[2])
+    yield Fleet(xdg, recs, [first, jumped, again], [code0, code1, code2], jump)
+
+
+class _Capture:
+    """Runs ``main`` with stdout captured (a module fixture has no capsys)."""
+
+    def demo(self, record: Path, *extra: str) -> tuple[int, dict[str, Any]]:
+        import contextlib
+        import io
+
+        buf = io.StringIO()
+        with contextlib.redirect_stdout(buf):
+            code = main(["demo", "--yes", "--json", "--stages", "1", *SHORT, "--record", str(record), *extra])
+        return code, json.loads(buf.getvalue().strip().splitlines()[-1])
+
+
+def test_demo_sessions_accumulate_in_the_default_history(fleet: Fleet, monkeypatch: pytest.MonkeyPatch,
+                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setenv("XDG_DATA_HOME", str(fleet.xdg))
+    assert default_history_path().is_file()
+    assert all(r["history"]["stored"] for r in fleet.results)
+    assert main(["history", "--json"]) == 0
+    (block,) = json.loads(capsys.readouterr().out)["blocks"]
+    assert block["serial"] == "1" and block["sessions"] == 6 and block["written"] == 5  # the jump wrote nothing
+    assert main(["history", "1", "--json"]) == 0
+    got = json.loads(capsys.readouterr().out)
+    by_digest = {s["digest"]: s for s in got["sessions"]}
+    for rec, res in zip(fleet.records, fleet.results, strict=True):
+        s = by_digest[entry_from_record(rec).digest]
+        assert s["status"] == res["status"] and s["record_path"] == str(rec.resolve())
+        g = {c["name"]: c for c in s["corrections"]}["g_b Y"]
+        assert g["value_si"] == res["corrections"]["g_b"]["value_rad_s"][1]
+        assert g["sigma_si"] == res["corrections"]["g_b"]["sigma_rad_s"][1]
+    assert got["trends"]["g_b Y"]["sessions"] == 5 and got["trends"]["g_b Y"]["linear"]
+    assert main(["history", "1"]) == 0
+    table = capsys.readouterr().out
+    assert "serial 1: 6 sessions" in table and "no-go" in table and "trend per correction" in table
+    assert main(["history", "1", "--csv"]) == 0
+    assert len(capsys.readouterr().out.strip().splitlines()) == 1 + 6 * 6
+
+
+def test_a_block_whose_y_gyro_jumped_10_sigma_is_a_no_go(fleet: Fleet) -> None:
+    code, res = fleet.codes[1], fleet.results[1]
+    assert code == 5 and res["status"] == "no-go" and res["written"] is None
+    finding = res["history"]["finding"]
+    assert [j["name"] for j in finding["jumps"]] == ["g_b Y"] and finding["no_go"]
+    (why,) = [r for r in res["review"]["reasons"] if "trend" in r]
+    z = finding["jumps"][0]["z"]
+    assert abs(z) > 5.0
+    assert why.startswith(f"g_b Y is {abs(z):.1f} σ from this block's trend: damaged or swapped block?")
+    # the estimate saw the jump the simulator injected (within its own 4σ)
+    est = res["corrections"]["g_b"]["value_rad_s"][1] - fleet.results[0]["corrections"]["g_b"]["value_rad_s"][1]
+    assert abs(est / DEG_PER_H + fleet.jump_deg_h) < 4 * 1.5 * fleet.jump_deg_h / 10
+    events = [json.loads(x) for x in (fleet.records[1] / "events.jsonl").read_text().splitlines()]
+    assert any(ev["event"] == "history" and ev["no_go"] for ev in events)
+
+
+def test_the_same_block_without_the_jump_is_written(fleet: Fleet) -> None:
+    assert fleet.codes[0] == 0 and fleet.codes[2] == 0
+    res = fleet.results[2]
+    assert res["status"] == "written" and res["written"]["verified"]
+    finding = res["history"]["finding"]
+    assert not finding["jumps"] and "g_b Y" in finding["predictions_si"] and finding["sessions"] == 4
+    first = fleet.results[0]
+    assert not first["history"]["finding"]["predictions_si"] and "from 3 on" in first["history"]["finding"]["note"]
+
+
+def test_history_plot_draws_the_block(fleet: Fleet, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("matplotlib")
+    png = tmp_path / "drift.png"
+    assert main(["history", "1", "--plot", str(png), "--history", str(fleet.xdg / "sinsbench" / "history.sqlite")]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+    assert f"plot: {png}" in capsys.readouterr().out
+
+
+def test_history_plot_without_matplotlib_says_how(fleet: Fleet, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # import matplotlib: ModuleNotFoundError
+    h = str(fleet.xdg / "sinsbench" / "history.sqlite")
+    assert main(["history", "1", "--plot", str(tmp_path / "x.png"), "--history", h]) == 3
+    assert "pip install 'sinsbench[plots]'" in capsys.readouterr().err and not (tmp_path / "x.png").exists()
+
+
+def test_history_usage_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    h = str(tmp_path / "h.sqlite")
+    assert main(["history", "--history", h]) == 0
+    assert "holds no sessions yet" in capsys.readouterr().out
+    assert main(["history", "42", "--history", h]) == 3
+    assert "no sessions of block 42" in capsys.readouterr().err
+    assert main(["history", "import", "--history", h]) == 2
+    assert main(["history", "--plot", "x.png", "--history", h]) == 2
+    assert main(["history", "--history", "mysql://x/y"]) == 2
+    assert "a SQLite file path or a postgresql:// URL" in capsys.readouterr().err
+
+
+def test_an_unreachable_history_never_blocks_a_session(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))  # bound, not listening: connections are refused
+        url = f"postgresql://nobody@127.0.0.1:{s.getsockname()[1]}/fleet"
+        rec = tmp_path / "r"
+        code = main(["demo", "--yes", "--stages", "1", *SHORT, "--record", str(rec), "--history", url])
+    out = capsys.readouterr().out
+    assert code == 0 and (rec / "result.json").is_file()
+    said = [ln for ln in out.splitlines() if ln.startswith("history:")]
+    assert len(said) == 1 and "not used, the session goes on without it" in said[0], out
+    assert f"sinsbench history import {rec}" in out.replace("\n", "")
+    h = str(tmp_path / "later.sqlite")  # imported later
+    assert main(["history", "import", str(rec), "--history", h]) == 0
+    with HistoryStore(h) as store:
+        assert [x.status for x in store.sessions("1")] == ["written"]
