@@ -268,6 +268,8 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
     profile = load_profile()
     speed = 1.0 if args.realtime else None
     block = VirtualBlock(sc.spec, seed, link="can" if args.link == "canopen" else "uart")
+    server: Any  # CanBlockServer or UartBlockServer, and their links
+    link: Any
     if args.link == "canopen":
         channel = f"sinsbench-demo-{os.getpid()}-{next(_channels)}"
         server = CanBlockServer(block, "virtual", channel, profile.can_node_id, speed)
