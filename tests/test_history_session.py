@@ -127,6 +127,7 @@ def test_a_block_whose_y_gyro_jumped_10_sigma_is_a_no_go(fleet: Fleet) -> None:
     assert abs(est / DEG_PER_H + fleet.jump_deg_h) < 4 * 1.5 * fleet.jump_deg_h / 10
     events = [json.loads(x) for x in (fleet.records[1] / "events.jsonl").read_text().splitlines()]
     assert any(ev["event"] == "history" and ev["no_go"] for ev in events)
+    assert main(["replay", str(fleet.records[1])]) == 0  # the record, its history event in it, still verifies
 
 
 def test_the_same_block_without_the_jump_is_written(fleet: Fleet) -> None:
@@ -165,6 +166,8 @@ def test_history_usage_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert main(["history", "--plot", "x.png", "--history", h]) == 2
     assert main(["history", "--history", "mysql://x/y"]) == 2
     assert "a SQLite file path or a postgresql:// URL" in capsys.readouterr().err
+    assert main(["demo", "--yes", "--record", str(tmp_path / "r"), "--history", "mysql://x/y"]) == 2
+    assert "--history mysql://x/y" in capsys.readouterr().err and not (tmp_path / "r").exists()
 
 
 def test_an_unreachable_history_never_blocks_a_session(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

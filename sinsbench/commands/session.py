@@ -114,13 +114,18 @@ def _config(args: argparse.Namespace) -> SessionConfig:
 
 
 def _check_record(args: argparse.Namespace) -> None:
-    """A ``--record`` that is a file or already holds a session is refused before a link opens."""
+    """A ``--record`` that is a file or already holds a session, or a ``--history`` that is neither a
+    path nor a postgresql:// URL, is refused before a link opens."""
     if args.record:
         p = Path(args.record)
         if p.exists() and not p.is_dir():
             raise FileExistsError(f"--record {p} is a file, not a folder")
         if (p / "result.json").exists():
             raise FileExistsError(f"{p} already holds a session record: choose another --record folder")
+    if getattr(args, "history", None) and args.history.lower() not in ("off", "none", "no"):
+        from sinsbench.history.store import resolve_target
+
+        resolve_target(args.history)  # neither a path nor postgresql://: exit 2 naming --history, no link opened
 
 
 def _run(
