@@ -110,7 +110,9 @@ def _corrections_table(v: LiveView, verdict: Review | None) -> Table:
     vector (``P_b · value``, method.md §6) and, below, the directions the pose observes."""
     title = "running estimate (cumulative)" if verdict is None else "estimate and what is written"
     est = Table(title=title, expand=False)
+    predicted = v.history_predicted  # the block's own trend from the fleet history (sinsbench/history)
     cols = ("term", "estimate", "1σ", "observable") + (() if verdict is None else ("written",))
+    cols += ("this block's trend",) if predicted else ()
     for col in cols:
         est.add_column(col, justify="right")
     written = {it.name: it.written for it in verdict.items} if verdict is not None else {}
@@ -140,6 +142,9 @@ def _corrections_table(v: LiveView, verdict: Review | None) -> Table:
             ]
             if verdict is not None:
                 row.append(f"{written[name] / scale:+.4f} {unit}")
+            if predicted:
+                p = predicted.get(name)
+                row.append("—" if p is None else f"{p[0] / scale:+.4f} ± {p[1] / scale:.4f} {unit}")
             est.add_row(*row)
     if verdict is not None:
         lines = []
@@ -233,11 +238,11 @@ def render(
         parts.append(Panel(Text(f" {v.verdict} ", style=style, justify="center"), title="review"))
     if v.status is not None:
         word, style = _FINAL.get(v.status, (v.status.upper(), "bold"))
-        verdict = "" if v.verdict is None else f"review: {v.verdict}\n"
+        said = "" if v.verdict is None else f"review: {v.verdict}\n"
         reasons = "".join(f"\n • {r}" for r in v.reasons)
         parts.append(
             Panel(
-                Group(Text(f"  {word}  ", style=style, justify="center"), Text(verdict + v.message + reasons)),
+                Group(Text(f"  {word}  ", style=style, justify="center"), Text(said + v.message + reasons)),
                 title="outcome",
             )
         )

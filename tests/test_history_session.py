@@ -185,3 +185,25 @@ def test_an_unreachable_history_never_blocks_a_session(tmp_path: Path, capsys: p
     assert main(["history", "import", str(rec), "--history", h]) == 0
     with HistoryStore(h) as store:
         assert [x.status for x in store.sessions("1")] == ["written"]
+
+
+def test_the_live_view_shows_the_blocks_trend_beside_the_estimate(fleet: Fleet) -> None:
+    from rich.console import Console
+
+    from sinsbench.console import render
+    from sinsbench.files.device_profile import load_profile
+    from sinsbench.history.hook import SessionHistory
+    from sinsbench.session.runner import LiveView
+
+    h = SessionHistory(str(fleet.xdg / "sinsbench" / "history.sqlite"), load_profile(), None)
+    predicted = h.predicted("1")
+    assert set(predicted) == {"f_b X", "g_b X", "g_b Y", "g_b Z"}  # the axes the X-up block observed
+    v = LiveView(history_predicted=predicted)
+    con = Console(width=160, record=True)
+    con.print(render(v))
+    text = con.export_text()
+    value, sigma = predicted["g_b Y"]
+    assert "this block's trend" in text and f"{value / DEG_PER_H:+.4f} ± {sigma / DEG_PER_H:.4f} °/h" in text
+    con = Console(width=160, record=True)
+    con.print(render(LiveView()))
+    assert "this block's trend" not in con.export_text()  # no history, no column

@@ -168,6 +168,8 @@ def _run(
         link, profile, site, config, record, on_event=emit if args.json else None, link_info=info,
         history_check=history.check if history is not None else None,
     )
+    if history is not None and serial != "block":  # the live view shows this block's trend beside the estimate
+        session.view.history_predicted = history.predicted(serial)
     signals = SessionSignals(session)
     with signals:  # until the record is closed: a second signal does not cut it short
         try:

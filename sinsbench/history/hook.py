@@ -89,6 +89,21 @@ class SessionHistory:
         if self.console is not None:
             self.console.print(f"[yellow]{escape(line)}[/]", soft_wrap=True)
 
+    def predicted(self, serial: str | None, now_s: float | None = None) -> dict[str, tuple[float, float]]:
+        """Per correction, this block's trend at ``now_s`` (value, 1σ; SI) for the live view, from
+        trusted sessions with its newest session's lab set (the block's CRC is not read yet);
+        {} when the history has too few of them or cannot be reached (said once)."""
+        if serial is None or self.failure is not None:
+            return {}
+        try:
+            past = self._open().sessions(str(serial))
+        except Exception as exc:
+            self._unreachable(exc)
+            return {}
+        crc = past[-1].coefficient_crc if past else None
+        now = time.time() if now_s is None else now_s
+        return check_block(past, [], now, crc, self.profile.history, self.profile.review).predictions
+
     def check(self, identity: dict[str, Any], est: Estimate, verdict: Review) -> Review:
         """The Session's ``history_check``: the review with the history's finding applied."""
         serial = identity.get("serial")

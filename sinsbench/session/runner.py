@@ -183,6 +183,7 @@ class LiveView:
     verdict: str | None = None
     reasons: list[str] = field(default_factory=list)
     status: str | None = None
+    history_predicted: dict[str, tuple[float, float]] = field(default_factory=dict)  # name → this block's trend (SI)
 
     @property
     def seconds_left(self) -> float:
