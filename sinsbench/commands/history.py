@@ -360,7 +360,7 @@ def _print_block(out: Console, serial: str, entries: list[Any], trends: dict[str
             key, str(tr["sessions"]), slope, f"{_sig(kind, tr['tau_si'])} {u}",
             f"{_fmt(kind, tr['predicted_now_si'])} ± {_sig(kind, tr['predicted_now_sigma_si'])} {u}",
             f"[{_fmt(kind, lo)}, {_fmt(kind, hi)}]", f"±{_sig(kind, tr['limit_si'])} {u}"
-            + (f", reached {reach[:10]}" if reach else ""),
+            + (f", reaches it {reach[:10]}" if reach else ""),
         )
         if tr["due"]:
             notes.append(f"{key}: due for lab calibration by {reach[:10]} (the trend reaches the review's limit)")
