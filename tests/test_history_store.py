@@ -94,6 +94,11 @@ def test_import_is_idempotent_by_digest(
     assert main(["history", "import", str(record), str(moved), "--history", target, "--json"]) == 0
     again = json.loads(capsys.readouterr().out)
     assert [r["stored"] for r in again["records"]] == [False, False] and again["history_sessions"] == 1
+    assert main(["history", "import", str(record.parent), "--history", target, "--json"]) == 0  # a folder of records
+    assert [r["record"] for r in json.loads(capsys.readouterr().out)["records"]] == [str(record)]
+    assert main(["history", "--csv", "--history", target]) == 0
+    head, row = capsys.readouterr().out.strip().splitlines()
+    assert head.startswith("serial,name,sessions,written") and row.startswith("1,SINS-R1,1,1,")
     with HistoryStore(target) as store:
         assert store.count() == 1
 
