@@ -36,3 +36,21 @@ class ReviewLimits:
     motion_accel: float = 2.0 * MG
     motion_rate: float = 0.005 * DEG
     motion_scatter: float = 0.5
+
+
+@dataclass(frozen=True)
+class HistoryLimits:
+    """What the fleet history checks in a session's review (``[history]``; sinsbench/history/check.py).
+
+    Attributes:
+        jump_sigma: a new estimate more than this many σ from the block's trend is a jump.
+        on_jump: ``"no-go"`` (nothing is written) or ``"warn"`` (said, and the review stands).
+        min_sessions: earlier trusted sessions of the block needed before it checks.
+        due_days: a trend that leaves the review's limits within this many days says the block
+            is due for lab calibration (a warning only).
+    """
+
+    jump_sigma: float = 5.0
+    on_jump: str = "no-go"
+    min_sessions: int = 3
+    due_days: float = 180.0

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from sinsbench.core.coefficients import F_B_MAX, G_B_MAX
-from sinsbench.core.review_limits import ReviewLimits
+from sinsbench.core.review_limits import HistoryLimits, ReviewLimits
 from sinsbench.core.units import DEG, DEG_PER_H, MG, UG
 from sinsbench.files.resources import profiles_dir
 from sinsbench.files.tomlcheck import ConfigError, Table, load_toml
@@ -79,6 +79,7 @@ class DeviceProfile:
     preop_only: frozenset[tuple[int, int | None]]
     review: ReviewLimits = ReviewLimits()  # noqa: RUF009 - frozen, shared safely
     confirm_timeout_s: float = 120.0
+    history: HistoryLimits = HistoryLimits()  # noqa: RUF009 - frozen, shared safely
 
     def od(self, uart: bool = False) -> ObjectDictionary:
         """The profile's object dictionary (with 0x2001 for the UART link)."""
@@ -182,6 +183,7 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
     if sess is not None:
         confirm_timeout = sess.number("confirm_timeout_s", 120.0, lo=1.0, hi=3600.0, unit="s")
         sess.finish()
+    history = _read_history(t.table("history", required=False))
     t.finish()
     return DeviceProfile(
         p,
@@ -210,7 +212,26 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
         frozenset(preop),
         review,
         confirm_timeout,
+        history,
     )
+
+
+def _read_history(t: Table | None) -> HistoryLimits:
+    """``[history]``: the keys of :class:`HistoryLimits` (a missing section or key: its default)."""
+    d = HistoryLimits()
+    if t is None:
+        return d
+    on_jump = t.string("on_jump", d.on_jump)
+    if on_jump not in ("warn", "no-go"):
+        raise ConfigError(f'{t.source}: key \'{t.path}on_jump\' must be "warn" or "no-go", got {on_jump!r}')
+    h = HistoryLimits(
+        jump_sigma=t.number("jump_sigma", d.jump_sigma, lo=1.0, hi=1000.0, unit="σ"),
+        on_jump=on_jump,
+        min_sessions=t.integer("min_sessions", d.min_sessions, lo=1, hi=100000),
+        due_days=t.number("due_days", d.due_days, lo=0.0, hi=36525.0, unit="days"),
+    )
+    t.finish()
+    return h
 
 
 def _read_review(t: Table | None) -> ReviewLimits:
