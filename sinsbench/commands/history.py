@@ -302,7 +302,7 @@ def _block(args: argparse.Namespace, out: Console, err: Console, serial: str) ->
         return EXIT_OK
     _print_block(out, serial, entries, public, profile)
     if args.plot:
-        out.print(f"plot: {escape(args.plot)}")
+        out.print(f"plot: {escape(args.plot)}", soft_wrap=True)  # a path is never wrapped
     return EXIT_OK
 
 
