@@ -14,16 +14,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from sinsbench.core.coefficients import ACCEL_SUBS, GYRO_SUBS, CoefficientSet, Corrections
+from sinsbench.errors import LinkError
 from sinsbench.protocol import abort
-from sinsbench.protocol.abort import ParameterError
+from sinsbench.protocol.abort import NoReplyError, ParameterError
 from sinsbench.protocol.od import RESTORE_SIGNATURE, STORE_SIGNATURE, ObjectDictionary
 from sinsbench.protocol.samples import SampleBatch, SequenceTracker
 
 __all__ = ["BlockIdentity", "BlockLink", "LinkError", "LinkStats", "ParameterError"]
-
-
-class LinkError(Exception):
-    """The link cannot be opened, or has failed (port gone, bus off, node silent)."""
 
 
 @dataclass
@@ -174,9 +171,8 @@ class BlockLink(abc.ABC):
                 return True, entry.decode(data[: entry.size] if entry.size is not None else data)
         return False, None
 
-    def _no_reply(self, index: int, sub: int, what: str) -> ParameterError:
-        return ParameterError(
-            abort.TIMEOUT,
+    def _no_reply(self, index: int, sub: int, what: str) -> NoReplyError:
+        return NoReplyError(
             index,
             sub,
             f"no {what} within {self.reply_window_s * 1e3:.0f} ms after {self.retries + 1} tries",

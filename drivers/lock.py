@@ -23,7 +23,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from .base import LinkError
+from sinsbench.errors import LinkError, LinkUnavailableError
 
 try:
     import fcntl
@@ -33,7 +33,7 @@ except ImportError:  # pragma: no cover - Windows
 __all__ = ["BlockLock", "PortBusyError", "can_lock_key", "lock_dir", "lock_holder", "uart_lock_key"]
 
 
-class PortBusyError(LinkError):
+class PortBusyError(LinkUnavailableError):
     """Another process holds the port or the CAN node (its PID is in the message)."""
 
     def __init__(self, what: str, holder: str) -> None:

@@ -152,40 +152,24 @@ def _teardown_logging(handlers: list[Any]) -> None:
 
 
 def _dispatch(args: argparse.Namespace, out: Any, err: Any) -> int:
-    """Run the parsed command; every expected failure becomes its exit code and one message."""
+    """Run the parsed command; every expected failure becomes one message and the exit code its
+    type has in :data:`~sinsbench.commands.common.ERROR_EXITS` (an unexpected one, a bug, raises)."""
     from rich.markup import escape
 
-    from sinsbench.commands.common import (
-        EXIT_BLOCK,
-        EXIT_CONFIG,
-        EXIT_LINK,
-        EXIT_USAGE,
-        LinkUnavailableError,
-    )
-    from sinsbench.files.tomlcheck import ConfigError
-    from sinsbench.protocol.abort import ParameterError
-    from sinsbench.session.identity import WrongDeviceError
+    from sinsbench.commands.common import error_exit
 
     try:
         return int(args.run(args, out))
-    except (ConfigError, FileNotFoundError, FileExistsError) as exc:
-        err.print(f"[red]error:[/] {escape(str(exc))}", soft_wrap=True)
-        return EXIT_CONFIG
-    except LinkUnavailableError as exc:
-        err.print(f"[red]error:[/] {escape(str(exc))}", soft_wrap=True)
-        return EXIT_LINK
-    except WrongDeviceError as exc:  # exit 8 is for identity only, never for an abort code
-        err.print(f"[red]error:[/] wrong device: {escape(str(exc))}", soft_wrap=True)
-        return EXIT_BLOCK
-    except ParameterError as exc:
-        err.print(f"[red]error:[/] the block refused or did not answer: {escape(str(exc))}", soft_wrap=True)
-        return EXIT_LINK
-    except ValueError as exc:
-        err.print(f"[red]error:[/] {escape(str(exc))}", soft_wrap=True)
-        return EXIT_USAGE
     except KeyboardInterrupt:
         err.print("[yellow]interrupted[/]")
         return 130
+    except Exception as exc:
+        known = error_exit(exc)
+        if known is None:
+            raise
+        code, words = known
+        err.print(f"[red]error:[/] {words}{escape(str(exc))}", soft_wrap=True)
+        return code
 
 
 def main(argv: Sequence[str] | None = None) -> int:

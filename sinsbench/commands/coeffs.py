@@ -34,6 +34,7 @@ from sinsbench.commands.common import (
 from sinsbench.commands.status import corrections_2300, corrections_table
 from sinsbench.core.coefficients import OFFDIAG_NAMES, CoefficientSet
 from sinsbench.core.units import DEG_PER_H, G0, MG
+from sinsbench.errors import UsageError
 from sinsbench.session.identity import check_identity, read_identity
 
 
@@ -183,9 +184,9 @@ def _ask(out: Console, question: str) -> bool:
 # --- the command -----------------------------------------------------------------------------
 def run(args: argparse.Namespace, out: Console) -> int:
     if args.action in ("backup", "restore") and not args.file:
-        raise ValueError(f"coeffs {args.action} needs a FILE")
+        raise UsageError(f"coeffs {args.action} needs a FILE")
     if args.action != "restore" and (args.yes or args.force):
-        raise ValueError(
+        raise UsageError(
             "--yes/--force are for coeffs restore"
             + ("; a backup never overwrites a file: give a new FILE" if args.action == "backup" else "")
         )
@@ -199,7 +200,7 @@ def run(args: argparse.Namespace, out: Console) -> int:
         text = path.read_text(encoding="utf-8")  # a missing file: exit 3 before the link is opened
         new = CoefficientSet.from_toml(text, args.file)
         if new.as_float32().range_violations():
-            raise ValueError(f"{path}: the block would refuse: " + "; ".join(new.as_float32().range_violations()))
+            raise UsageError(f"{path}: the block would refuse: " + "; ".join(new.as_float32().range_violations()))
     profile = profile_from_args(args)
     link, _ = open_link(args, profile)
     try:
@@ -232,7 +233,7 @@ def run(args: argparse.Namespace, out: Console) -> int:
         if serial != ident.serial:
             why = source if serial is None else f"{source} is {serial}; this block is serial {ident.serial}"
             if not args.force:
-                raise ValueError(f"refused: {why}; nothing was written (--force to store it anyway)")
+                raise UsageError(f"refused: {why}; nothing was written (--force to store it anyway)")
             out.print(f"[yellow]--force:[/] {escape(why)}")
         rows = diff_sets(cs, new)
         target_crc = new.as_float32().crc32()

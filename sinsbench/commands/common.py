@@ -1,4 +1,5 @@
-"""What the subcommands share: exit codes, link and site options, opening a link."""
+"""What the subcommands share: exit codes (and the one table from an exception's type to its
+code), link and site options, opening a link."""
 
 from __future__ import annotations
 
@@ -10,8 +11,20 @@ from typing import Any
 from sinsbench.core.attitude import parse_axis
 from sinsbench.core.site import Site
 from sinsbench.core.units import DEG
+from sinsbench.errors import (
+    FileError,
+    LinkError,
+    LinkUnavailableError,
+    RecordError,
+    RestartedError,
+    SessionAborted,
+    UsageError,
+    VerifyError,
+    WrongDeviceError,
+)
 from sinsbench.files.device_profile import DeviceProfile, load_profile
-from sinsbench.sim.scenarios import load_site
+from sinsbench.files.site_file import load_site
+from sinsbench.protocol.abort import ParameterError
 
 EXIT_OK = 0
 """Done (a session: corrections written and verified)."""
@@ -41,9 +54,36 @@ STATUS_EXIT = {
     "unverified": EXIT_UNVERIFIED,
 }
 
+ERROR_EXITS: dict[type[BaseException], tuple[int, str]] = {
+    UsageError: (EXIT_USAGE, ""),
+    FileError: (EXIT_CONFIG, ""),
+    LinkError: (EXIT_LINK, ""),
+    ParameterError: (EXIT_LINK, "the block refused or did not answer: "),
+    RestartedError: (EXIT_LINK, ""),
+    SessionAborted: (EXIT_ABORTED, ""),
+    RecordError: (EXIT_REPLAY, ""),
+    WrongDeviceError: (EXIT_BLOCK, "wrong device: "),  # exit 8 is for identity only, never for an abort code
+    VerifyError: (EXIT_UNVERIFIED, ""),
+    # Python's own, outside the tree
+    FileNotFoundError: (EXIT_CONFIG, ""),
+    FileExistsError: (EXIT_CONFIG, ""),
+    ValueError: (EXIT_USAGE, ""),
+}
+"""Exception type → (exit code, the words the CLI puts before its message): the families of
+:mod:`sinsbench.errors` and Python's own file and value errors. A type not listed has the entry of
+the first of its bases (in method resolution order) that is: a ``ConfigError`` is a ``FileError``
+(3) before it is a ``ValueError`` (2), a ``NoReplyError`` a ``ParameterError``, a
+``RecordMissingError`` a ``FileError`` before a ``RecordError``."""
 
-class LinkUnavailableError(Exception):
-    """A link the command was asked to use cannot be opened."""
+
+def error_exit(exc: BaseException | type[BaseException]) -> tuple[int, str] | None:
+    """The :data:`ERROR_EXITS` entry of an exception (or exception type), by type alone; None for
+    one that is not an expected failure (a bug: the CLI lets its traceback show)."""
+    cls = exc if isinstance(exc, type) else type(exc)
+    for base in cls.__mro__:
+        if base in ERROR_EXITS:
+            return ERROR_EXITS[base]
+    return None
 
 
 def number(lo: float, hi: float, unit: str = "", lo_open: bool = False) -> Callable[[str], float]:
@@ -154,17 +194,17 @@ def site_from_args(args: argparse.Namespace, default: Site | None = None) -> Sit
     [0°, 360°)."""
     manual = [x is not None for x in (args.lat, args.alt, args.azimuth, args.gravity, args.azimuth_axis)]
     if args.site and any(manual):
-        raise ValueError("give either --site or --lat/--alt/--azimuth/--gravity/--azimuth-axis, not both")
+        raise UsageError("give either --site or --lat/--alt/--azimuth/--gravity/--azimuth-axis, not both")
     if args.site:
         return load_site(args.site)
     if args.lat is None:
         if default is not None and not any(manual):
             return default
-        raise ValueError(
+        raise UsageError(
             "the site is needed: --site FILE, or --lat DEG with --alt M (or --gravity M_S2) [--azimuth DEG]"
         )
     if args.alt is None and args.gravity is None:
-        raise ValueError(
+        raise UsageError(
             "--lat needs the site's height, --alt M (or its surveyed gravity, --gravity M_S2): a missing height "
             "is not taken as 0 m (normal gravity changes by 0.31 mg per 1000 m of height)"
         )
@@ -180,16 +220,15 @@ def site_from_args(args: argparse.Namespace, default: Site | None = None) -> Sit
 
 def open_link(args: argparse.Namespace, profile: DeviceProfile) -> tuple[Any, dict[str, Any]]:
     """Open the link the options name; (link, description for the record)."""
-    from drivers.base import LinkError
     from drivers.canopen_link import CanopenLink
     from drivers.uart import UartLink
 
     if args.link == "uart":
         if args.interface or args.channel or args.node_id is not None or args.bitrate:
-            raise ValueError("--interface/--channel/--node-id/--bitrate are CANopen options; this is --link uart")
+            raise UsageError("--interface/--channel/--node-id/--bitrate are CANopen options; this is --link uart")
         if not args.port:
-            raise ValueError("--link uart needs --port (a device such as /dev/ttyUSB0, or socket://HOST:PORT)")
-        link = UartLink(
+            raise UsageError("--link uart needs --port (a device such as /dev/ttyUSB0, or socket://HOST:PORT)")
+        link: UartLink | CanopenLink = UartLink(
             args.port,
             args.baudrate or profile.uart_baudrate,
             profile.uart_reply_timeout_s,
@@ -199,7 +238,7 @@ def open_link(args: argparse.Namespace, profile: DeviceProfile) -> tuple[Any, di
         info = {"kind": "uart", "port": args.port}
     else:
         if args.port or args.baudrate:
-            raise ValueError("--port/--baudrate are UART options; this is --link canopen")
+            raise UsageError("--port/--baudrate are UART options; this is --link canopen")
         link = CanopenLink(
             args.interface,
             args.channel,

@@ -21,6 +21,7 @@ from rich.table import Table
 
 from sinsbench.commands.common import EXIT_OK
 from sinsbench.core.units import DEG, DEG_PER_H, MG
+from sinsbench.errors import UsageError
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -278,7 +279,7 @@ def run(args: argparse.Namespace, out: Console) -> int:
     root = Path(args.dir)
     if args.action == "list":
         if args.record:
-            raise ValueError("records list takes no RECORD (records show RECORD shows one)")
+            raise UsageError("records list takes no RECORD (records show RECORD shows one)")
         rows = list_records(root)
         if args.json:
             print(json.dumps(rows), flush=True)
@@ -288,7 +289,7 @@ def run(args: argparse.Namespace, out: Console) -> int:
             out.print(_list_table(rows, root))
         return EXIT_OK
     if not args.record:
-        raise ValueError("records show needs a RECORD (a folder, or its name under --dir)")
+        raise UsageError("records show needs a RECORD (a folder, or its name under --dir)")
     d = detail(find_record(args.record, root))
     if args.json:
         print(json.dumps(d), flush=True)

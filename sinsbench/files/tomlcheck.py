@@ -11,17 +11,13 @@ import math
 import re
 import tomllib
 from pathlib import Path
-from typing import Any
+from typing import Any, overload
 
 import numpy as np
 from numpy.typing import NDArray
 
 from sinsbench.core.attitude import parse_axis
-
-
-class ConfigError(ValueError):
-    """A file a person wrote is malformed; the message names the file and the key."""
-
+from sinsbench.errors import ConfigError
 
 MAX_TOML_BYTES = 4 << 20
 """The largest TOML file read (4 MiB): profiles, sites and scenarios are a few KiB."""
@@ -114,10 +110,14 @@ class Table:
         """Whether ``key`` is present."""
         return key in self.data
 
+    @overload
+    def number(self, key: str, default: None, lo: float = ..., hi: float = ..., unit: str = ...) -> float | None: ...
+    @overload
+    def number(self, key: str, default: float = ..., lo: float = ..., hi: float = ..., unit: str = ...) -> float: ...
     def number(
         self, key: str, default: Any = _MISSING, lo: float = -math.inf, hi: float = math.inf, unit: str = ""
-    ) -> float:
-        """A finite number in ``[lo, hi]``."""
+    ) -> float | None:
+        """A finite number in ``[lo, hi]`` (``None`` where the key is absent and the default is None)."""
         v = self._get(key, default)
         if v is None:
             return v

@@ -1,6 +1,13 @@
-"""ICD abort codes (CANopen SDO numbering, used on both links) and the one exception that carries them."""
+"""ICD abort codes (CANopen SDO numbering, used on both links) and the exceptions that carry them.
+
+:class:`ParameterError` (the block refused an access) and :class:`NoReplyError` (it did not
+answer in time) are part of the tree of :mod:`sinsbench.errors`; they live here, beside the codes
+and their words.
+"""
 
 from __future__ import annotations
+
+from sinsbench.errors import LinkError, SinsbenchError
 
 NO_OBJECT = 0x06020000
 NO_SUBINDEX = 0x06090011
@@ -27,8 +34,8 @@ MESSAGES = {
 }
 
 
-class ParameterError(Exception):
-    """A parameter access the block refused or never answered.
+class ParameterError(SinsbenchError):
+    """A parameter access the block refused (:class:`NoReplyError`: never answered) (exit 4).
 
     Attributes:
         code: the ICD abort code (0x05040000 for a time-out).
@@ -42,3 +49,11 @@ class ParameterError(Exception):
         self.sub = int(sub)
         self.message = message or MESSAGES.get(self.code, "refused")
         super().__init__(f"0x{self.index:04X} sub {self.sub}: {self.message} (abort code 0x{self.code:08X})")
+
+
+class NoReplyError(ParameterError, LinkError):
+    """The block did not answer a parameter request in time (after the link's retries): a link
+    error that carries the ICD's time-out code, 0x05040000 (exit 4)."""
+
+    def __init__(self, index: int, sub: int, message: str | None = None) -> None:
+        super().__init__(TIMEOUT, index, sub, message)

@@ -17,6 +17,7 @@ import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from sinsbench.errors import WrongDeviceError
 from sinsbench.protocol import abort
 from sinsbench.protocol.abort import ParameterError
 from sinsbench.protocol.od import ObjectDictionary
@@ -36,10 +37,6 @@ LAYOUT_PROBES = ((0x2100, 21), (0x2200, 30), (0x2300, 8), (0x2400, 4))
 """The last sub of each object the session uses: a block that lacks one is not of this layout."""
 CAN_PROBES = tuple((0x1800 + k, 1) for k in range(4)) + tuple((0x1A00 + k, 0) for k in range(4))
 """CANopen: the TPDO communication and mapping objects (ICD §4)."""
-
-
-class WrongDeviceError(Exception):
-    """The device on the link is not the block the profile describes (the one cause of exit 8)."""
 
 
 def check_identity(ident: Any, profile: Any) -> None:

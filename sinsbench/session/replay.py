@@ -34,16 +34,13 @@ import numpy as np
 
 from sinsbench.core.coefficients import CoefficientSet
 from sinsbench.core.site import Site
+from sinsbench.errors import RecordError, RecordMissingError
 from sinsbench.estimators import make_estimator
 from sinsbench.estimators.paper import Estimate, PaperConfig
 from sinsbench.protocol.pdo import PdoAssembler, PdoLayout, rows_to_batch
 from sinsbench.protocol.samples import SampleBatch, SequenceTracker
 from sinsbench.protocol.uart_framing import FrameParser
 from sinsbench.session.records import file_digest
-
-
-class RecordError(ValueError):
-    """The record cannot be replayed (missing, truncated, tampered, inconsistent)."""
 
 
 @dataclass(frozen=True)
@@ -239,10 +236,6 @@ def decode_capture(path: Path, layout: list[dict[str, Any]] | None) -> SampleBat
         if row is not None:
             rows.append(row)
     return SequenceTracker().feed(rows_to_batch(rows))[0]
-
-
-class RecordMissingError(RecordError):
-    """There is no record folder at all (the CLI's exit 3, a missing file)."""
 
 
 def replay(folder: str | Path) -> Replay:

@@ -32,6 +32,7 @@ from sinsbench.core.error_model import compensate
 from sinsbench.core.motion import MotionMonitor, check_motion
 from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, MG
+from sinsbench.errors import SessionAborted, StreamStoppedError
 from sinsbench.estimators import ESTIMATORS, check_session_length, make_estimator
 from sinsbench.estimators.batch import BatchEstimator
 from sinsbench.estimators.paper import Estimate, PaperConfig, PaperEstimator, StageResult
@@ -250,10 +251,6 @@ def _window(b: SampleBatch, start: int) -> dict[str, Any]:
     }
 
 
-class SessionAborted(Exception):  # noqa: N818 - it is an outcome, not an error
-    """The operator (Ctrl-C, a declined confirmation) or the runner stopped the session."""
-
-
 class _Motion(Exception):  # noqa: N818
     pass
 
@@ -392,7 +389,7 @@ class Session:
                 self._update_link_view(b)  # the heartbeat, and how long the link has been silent
                 self._check_continuity(b)  # a CANopen block that rebooted boots silent (pre-operational)
                 if time.monotonic() - idle_since > 5.0:
-                    raise ParameterError(0x05040000, 0x2010, 0, "the block stopped streaming (no sample for 5 s)")
+                    raise StreamStoppedError(5.0)
                 continue
             idle_since = time.monotonic()
             if got + len(b) > n:

@@ -46,21 +46,10 @@ from pathlib import Path
 import numpy as np
 
 from sinsbench.core.coefficients import CoefficientSet, Corrections
+from sinsbench.errors import RestartedError, VerifyError
 
 WAIT_FOR_BLOCK_S = 5.0
 APPLY = 8  # 0x2300 sub 8: apply the corrections
-
-
-class VerifyError(Exception):
-    """What was read back is not what was written."""
-
-
-class RestartedError(Exception):
-    """The block's power-on counter changed: it restarted since the session's data were taken."""
-
-    def __init__(self, before: int, now: int) -> None:
-        super().__init__(f"the block restarted (power-on count {before} → {now})")
-        self.before, self.now = before, now
 
 
 @dataclass(frozen=True)

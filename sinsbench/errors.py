@@ -1,0 +1,124 @@
+"""The one exception tree: every error sinsbench raises on purpose derives from :class:`SinsbenchError`.
+
+The CLI turns an exception into its exit code by its type alone (never by an abort code or a
+message): the table is :data:`sinsbench.commands.common.ERROR_EXITS`, and a test holds every
+class below to the code written beside it (the EXIT_* constants of
+:mod:`sinsbench.commands.common`). A class below its family has its family's code unless one is
+written. The tree (in brackets the module of a class that lives beside the data it carries,
+``sinsbench.protocol.abort`` or ``drivers.lock``; import it from there)::
+
+    SinsbenchError                   base; never raised itself
+    ├── UsageError                2  bad arguments: missing, conflicting, out of range (a ValueError)
+    ├── FileError                 3  a file missing, unreadable, or one that must not be overwritten
+    │   ├── ConfigError           3  a file a person wrote is malformed; names file and key (a ValueError)
+    │   └── RecordMissingError    3  no session-record folder at all (also a RecordError)
+    ├── LinkError                 4  the link cannot be opened, or has failed (port gone, bus off)
+    │   ├── LinkUnavailableError  4  the link a command names cannot be opened
+    │   │   └── PortBusyError     4  another process holds the port or the CAN node [drivers.lock]
+    │   ├── NoReplyError          4  no reply in time: also a ParameterError, code 0x05040000 [protocol.abort]
+    │   ├── BadFrameError         4  the block answered with a frame that is no reply to the request
+    │   └── StreamStoppedError    4  the block stopped streaming samples
+    ├── ParameterError            4  the block refused an access: ICD abort code, index, sub [protocol.abort]
+    ├── RestartedError            4  the block restarted (power-on counter) since the data were taken
+    ├── SessionAborted            6  the operator or the runner stopped the session; nothing was written
+    ├── RecordError               7  a record cannot be replayed: truncated, tampered (a ValueError)
+    ├── WrongDeviceError          8  the device is not the block the profile describes (8 is this alone)
+    └── VerifyError               9  what was read back is not what was written (write-back unverified)
+
+Outside the tree the CLI maps only Python's own: ``FileNotFoundError`` and ``FileExistsError`` to
+3, any other ``ValueError`` to 2, Ctrl-C to 130; anything else is a bug and shows its traceback.
+Signals end a session with 128 + the signal's number (129 SIGHUP, 130 SIGINT, 143 SIGTERM).
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "BadFrameError",
+    "ConfigError",
+    "FileError",
+    "LinkError",
+    "LinkUnavailableError",
+    "RecordError",
+    "RecordMissingError",
+    "RestartedError",
+    "SessionAborted",
+    "SinsbenchError",
+    "StreamStoppedError",
+    "UsageError",
+    "VerifyError",
+    "WrongDeviceError",
+]
+
+
+class SinsbenchError(Exception):
+    """The base of every error sinsbench raises on purpose; its message is for the operator (it
+    names the option, file, key or object concerned). Never raised itself: raise a family's class."""
+
+
+class UsageError(SinsbenchError, ValueError):
+    """Bad arguments: an option missing, conflicting with another or out of its range (exit 2)."""
+
+
+class FileError(SinsbenchError):
+    """A file is missing, cannot be read, or must not be overwritten (exit 3)."""
+
+
+class ConfigError(FileError, ValueError):
+    """A file a person wrote is malformed; the message names the file and the key (exit 3)."""
+
+
+class LinkError(SinsbenchError):
+    """The link cannot be opened, or has failed (port gone, bus off, node silent) (exit 4)."""
+
+
+class LinkUnavailableError(LinkError):
+    """A link the command was asked to use cannot be opened (exit 4)."""
+
+
+class BadFrameError(LinkError):
+    """The block answered with a frame that is no reply to the request (a WRITE answered with a
+    VALUE, say): the link does not carry the ICD's protocol as it should (exit 4)."""
+
+
+class StreamStoppedError(LinkError):
+    """The block stopped streaming: no sample for ``silent_s`` seconds (exit 4).
+
+    Attributes:
+        silent_s: how long no sample came, s.
+    """
+
+    def __init__(self, silent_s: float) -> None:
+        self.silent_s = float(silent_s)
+        super().__init__(f"the block stopped streaming (no sample for {self.silent_s:g} s)")
+
+
+class RestartedError(SinsbenchError):
+    """The block's power-on counter changed: it restarted since the session's data were taken (exit 4).
+
+    Attributes:
+        before, now: the power-on counts (0x2400 sub 4).
+    """
+
+    def __init__(self, before: int, now: int) -> None:
+        super().__init__(f"the block restarted (power-on count {before} → {now})")
+        self.before, self.now = before, now
+
+
+class SessionAborted(SinsbenchError):  # noqa: N818 - it is an outcome, not an error
+    """The operator (Ctrl-C, a declined confirmation) or the runner stopped the session (exit 6)."""
+
+
+class RecordError(SinsbenchError, ValueError):
+    """The record cannot be replayed (missing, truncated, tampered, inconsistent) (exit 7)."""
+
+
+class RecordMissingError(FileError, RecordError):
+    """There is no record folder at all: a missing file (exit 3), not a refused record."""
+
+
+class WrongDeviceError(SinsbenchError):
+    """The device on the link is not the block the profile describes (the one cause of exit 8)."""
+
+
+class VerifyError(SinsbenchError):
+    """What was read back is not what was written (exit 9: the write-back is unverified)."""
