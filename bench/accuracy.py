@@ -21,8 +21,8 @@ from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, DEG_PER_SQRT_H, UG, UG_PER_SQRT_HZ
 from sinsbench.estimators.batch import estimate_batch
 from sinsbench.estimators.paper import estimate_paper
+from sinsbench.files.coefficient_file import load_coefficients
 from sinsbench.sim.physics import BlockSpec, NoiseModel, drifted, simulate
-from sinsbench.sim.scenarios import load_coefficients
 
 from .common import machine, pyplot, table
 

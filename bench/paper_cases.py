@@ -14,8 +14,9 @@ from sinsbench.core.evaluation import stationary_navigation
 from sinsbench.core.units import DEG_PER_H, MG
 from sinsbench.estimators.batch import estimate_batch
 from sinsbench.estimators.paper import estimate_paper
+from sinsbench.files.coefficient_file import load_coefficients
 from sinsbench.sim.physics import simulate
-from sinsbench.sim.scenarios import load_coefficients, load_scenario
+from sinsbench.sim.scenarios import load_scenario
 
 from .common import DOCS_IMG, machine, pyplot, table
 

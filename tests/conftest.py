@@ -7,7 +7,7 @@ import pytest
 from hypothesis import strategies as st
 
 from sinsbench.core.coefficients import CoefficientSet, SensorTriad
-from sinsbench.sim.scenarios import load_coefficients
+from sinsbench.files.coefficient_file import load_coefficients
 
 
 def _arr(n: int, lo: float, hi: float) -> st.SearchStrategy[np.ndarray]:

@@ -11,8 +11,9 @@ import pytest
 
 from sinsbench.cli import EXIT_CONFIG, EXIT_OK, main
 from sinsbench.core.units import DEG_PER_H
+from sinsbench.files.site_file import load_site
 from sinsbench.files.tomlcheck import ConfigError
-from sinsbench.sim.scenarios import known_scenarios, load_scenario, load_site
+from sinsbench.sim.scenarios import known_scenarios, load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -1,4 +1,5 @@
-"""Scenario and site files (TOML, ``profiles/scenarios/``, ``profiles/sites/``) → simulator specs.
+"""Scenario files (TOML, ``profiles/scenarios/``) → simulator specs (site and coefficient files:
+:mod:`sinsbench.files.site_file`, :mod:`sinsbench.files.coefficient_file`).
 
 Files are for people, so they use people's units with the unit in the key (``_deg``, ``_ug``,
 ``_deg_h``, ``_ppm``); everything is converted to SI here. See ``profiles/scenarios/quiet.toml``
@@ -11,10 +12,12 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from sinsbench.core.coefficients import CoefficientSet
-from sinsbench.core.site import Site
 from sinsbench.core.units import DEG, DEG_PER_H, DEG_PER_SQRT_H, MG, PPM, UG, UG_PER_SQRT_HZ
+from sinsbench.errors import ConfigError
+from sinsbench.files.coefficient_file import load_coefficients
 from sinsbench.files.resources import find_profile
-from sinsbench.files.tomlcheck import ConfigError, Table, load_toml
+from sinsbench.files.site_file import read_site
+from sinsbench.files.tomlcheck import Table, load_toml
 from sinsbench.sim.physics import BlockSpec, Bump, NoiseModel, Vibration, drifted
 
 RATES_HZ = (100, 200, 400, 1000)
@@ -42,38 +45,6 @@ class Scenario:
     duration_s: float
     align_seconds: float
     motion: dict[str, float] = field(default_factory=dict)
-
-
-def read_site(t: Table) -> Site:
-    """A site from a ``[site]`` table or a site file's top level."""
-    lat = t.number("latitude_deg", lo=-90.0, hi=90.0, unit="°")
-    height = t.number("height_m", 0.0, lo=-500.0, hi=10000.0, unit="m")
-    az = t.number("azimuth_deg", None, lo=-360.0, hi=360.0, unit="°")
-    ref = t.axis("reference_axis", "+X")
-    g = t.number("gravity_m_s2", None, lo=9.7, hi=9.9, unit="m/s²")
-    return Site(lat * DEG, height, None if az is None else az * DEG, ref, g)
-
-
-def load_site(path: str | Path) -> Site:
-    """A site file (``profiles/sites/*.toml``), by path or shipped name."""
-    p = find_profile("sites", str(path))
-    t = Table(load_toml(p), str(p))
-    t.string("name", "")
-    t.string("description", "")
-    site = read_site(t)
-    t.finish()
-    if not t.has("height_m") and not t.has("gravity_m_s2"):
-        raise ConfigError(f"{p}: key 'height_m' is missing (or give gravity_m_s2): a site's height is not assumed 0 m")
-    return site
-
-
-def load_coefficients(path: str | Path) -> CoefficientSet:
-    """A coefficient-set file, by path or shipped name (``profiles/coefficients/``)."""
-    p = find_profile("coefficients", str(path))
-    try:
-        return CoefficientSet.from_toml(p.read_text(), str(p))
-    except ValueError as exc:
-        raise ConfigError(str(exc)) from None
 
 
 def _read_noise(t: Table | None) -> NoiseModel:
