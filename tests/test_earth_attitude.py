@@ -47,6 +47,21 @@ def test_rotation_matrix_matches_scipy_and_inverts() -> None:
         assert np.allclose(rotation_vector(r), p, atol=1e-12)
 
 
+@pytest.mark.parametrize("shape", [(3,), (7, 3), (2, 4, 3), (0, 3)])
+def test_rotation_matrix_and_vector_keep_their_vectorised_shapes(shape: tuple[int, ...]) -> None:
+    """A vector gives a matrix, a stack a stack of any leading shape, and back; tiny angles (a still
+    block's 1e-9 rad per sample) are exact to the last bits, not rounded to the identity."""
+    phi = np.random.default_rng(3).normal(size=shape) * 0.3
+    R = rotation_matrix(phi)
+    assert R.shape == (*shape[:-1], 3, 3) and R.dtype == np.float64
+    assert rotation_vector(R).shape == shape
+    assert np.allclose(rotation_vector(R), phi, atol=1e-14)
+    assert np.allclose(R @ np.swapaxes(R, -1, -2), np.eye(3), atol=1e-15)
+    tiny = np.array([1e-9, -2e-9, 3e-9])
+    assert rotation_vector(rotation_matrix(tiny)) == pytest.approx(tiny, rel=1e-9, abs=0)
+    assert rotation_matrix(tiny)[1, 0] == pytest.approx(tiny[2], rel=1e-12)  # [phi×] to first order
+
+
 def test_prefix_products_equal_a_loop() -> None:
     rng = np.random.default_rng(2)
     R = rotation_matrix(rng.normal(size=(1000, 3)) * 0.1)

@@ -43,6 +43,26 @@ def test_crc16_ccitt_false_check_value() -> None:
     assert list(crc16_rows(rows)) == [0x29B1] * 4
 
 
+def _crc16_bitwise(data: bytes) -> int:
+    """CRC-16/CCITT-FALSE by its definition, one bit at a time (the reference of both below)."""
+    crc = 0xFFFF
+    for byte in data:
+        crc ^= byte << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
+    return crc
+
+
+@pytest.mark.parametrize("width", [0, 1, 2, 38, 41, 255])
+def test_the_scalar_crc_and_the_vectorised_one_agree(width: int) -> None:
+    """One frame (binascii.crc_hqx from 0xFFFF) and many at once (the numpy table) give the same
+    CRC for every row, and both are the definition's."""
+    rows = np.random.default_rng(width).integers(0, 256, (64, width), dtype=np.uint8)
+    vectorised = [int(c) for c in crc16_rows(rows)]
+    assert vectorised == [crc16(r.tobytes()) for r in rows] == [_crc16_bitwise(r.tobytes()) for r in rows]
+    assert crc16(memoryview(rows[0].tobytes())) == crc16(bytearray(rows[0].tobytes())) == vectorised[0]
+
+
 def test_imu_frame_layout_is_the_icd_table() -> None:
     b = batch(1)
     frame = encode_imu(b)

@@ -27,42 +27,26 @@ def skew(v: ArrayLike) -> NDArray[np.float64]:
 
 
 def rotation_matrix(rotvec: ArrayLike) -> NDArray[np.float64]:
-    """``exp([phi×])`` for rotation vector(s) ``phi`` (rad), by Rodrigues' formula.
-
-    Stable for tiny angles (series below 1e-4 rad), which is the common case: a still block turns
-    by ~1e-7 rad per sample. Shape ``(3,)`` gives ``(3, 3)``; ``(n, 3)`` gives ``(n, 3, 3)``.
+    """``exp([phi×])`` for rotation vector(s) ``phi`` (rad), by scipy's
+    :class:`~scipy.spatial.transform.Rotation` (through the unit quaternion: exact for tiny angles,
+    the common case: a still block turns by ~1e-7 rad per sample). Shape ``(3,)`` gives ``(3, 3)``;
+    ``(..., 3)`` gives ``(..., 3, 3)``.
     """
+    from scipy.spatial.transform import Rotation  # here, not at import: the CLI and the simulator start without scipy
+
     phi = np.asarray(rotvec, dtype=float)
-    theta2 = np.einsum("...i,...i->...", phi, phi)
-    theta = np.sqrt(theta2)
-    small = theta < 1e-4
-    safe = np.where(small, 1.0, theta)
-    a = np.where(small, 1.0 - theta2 / 6.0 + theta2**2 / 120.0, np.sin(safe) / safe)
-    b = np.where(small, 0.5 - theta2 / 24.0 + theta2**2 / 720.0, (1.0 - np.cos(safe)) / safe**2)
-    k = skew(phi)
-    eye = np.broadcast_to(np.eye(3), k.shape)
-    return eye + a[..., None, None] * k + b[..., None, None] * (k @ k)
+    C = Rotation.from_rotvec(phi.reshape(-1, 3)).as_matrix()
+    return np.asarray(C, dtype=np.float64).reshape(*phi.shape[:-1], 3, 3)
 
 
 def rotation_vector(C: ArrayLike) -> NDArray[np.float64]:
-    """Inverse of :func:`rotation_matrix` for a single DCM (angle below π), rad."""
-    C = np.asarray(C, dtype=float)
-    cos_t = np.clip((np.trace(C) - 1.0) / 2.0, -1.0, 1.0)
-    theta = float(np.arccos(cos_t))
-    w = 0.5 * np.array([C[2, 1] - C[1, 2], C[0, 2] - C[2, 0], C[1, 0] - C[0, 1]])
-    if theta < 1e-6:
-        return w
-    return w * theta / np.sin(theta)
+    """Inverse of :func:`rotation_matrix` (angle below π), rad: a DCM ``(3, 3)`` gives ``(3,)``,
+    a stack ``(..., 3, 3)`` gives ``(..., 3)``."""
+    from scipy.spatial.transform import Rotation
 
-
-def orthonormalize(C: ArrayLike) -> NDArray[np.float64]:
-    """Nearest proper rotation matrix to ``C`` (polar decomposition via SVD)."""
-    u, _, vt = np.linalg.svd(np.asarray(C, dtype=float))
-    R = u @ vt
-    if np.linalg.det(R) < 0:
-        u[:, -1] *= -1
-        R = u @ vt
-    return R
+    M = np.asarray(C, dtype=float)
+    phi = Rotation.from_matrix(M.reshape(-1, 3, 3)).as_rotvec()
+    return np.asarray(phi, dtype=np.float64).reshape(*M.shape[:-2], 3)
 
 
 def prefix_products(R: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -1,6 +1,8 @@
-"""CRC-16/CCITT-FALSE (UART frames, ICD §3), scalar and vectorised over many frames at once."""
+"""CRC-16/CCITT-FALSE (UART frames, ICD §3): one frame by :func:`binascii.crc_hqx`, many at once vectorised."""
 
 from __future__ import annotations
+
+import binascii
 
 import numpy as np
 from numpy.typing import NDArray
@@ -17,16 +19,13 @@ def _table() -> NDArray[np.uint16]:
 
 
 TABLE = _table()
-_TABLE_LIST = [int(x) for x in TABLE]
+"""CRC-16/CCITT-FALSE table, for :func:`crc16_rows`."""
 
 
 def crc16(data: bytes | bytearray | memoryview) -> int:
-    """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, xorout 0) of ``data``."""
-    crc = 0xFFFF
-    t = _TABLE_LIST
-    for b in bytes(data):
-        crc = ((crc << 8) & 0xFFFF) ^ t[((crc >> 8) ^ b) & 0xFF]
-    return crc
+    """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, xorout 0) of ``data``: the
+    standard library's :func:`binascii.crc_hqx` (the same polynomial, unreflected) from 0xFFFF."""
+    return binascii.crc_hqx(data, 0xFFFF)
 
 
 def crc16_rows(rows: NDArray[np.uint8]) -> NDArray[np.uint16]:
