@@ -155,7 +155,7 @@ def test_a_bug_is_not_taken_for_an_expected_failure() -> None:
 
 
 def test_the_old_names_are_the_tree_s_classes() -> None:
-    from drivers.base import LinkError as base_link_error
+    from drivers.base import LinkError as BaseLinkError
     from drivers.lock import PortBusyError
     from sinsbench.commands.common import LinkUnavailableError
     from sinsbench.files.tomlcheck import ConfigError
@@ -164,7 +164,7 @@ def test_the_old_names_are_the_tree_s_classes() -> None:
     from sinsbench.session.runner import SessionAborted
     from sinsbench.session.writeback import RestartedError, VerifyError
 
-    assert (base_link_error, LinkUnavailableError, ConfigError, WrongDeviceError) == (
+    assert (BaseLinkError, LinkUnavailableError, ConfigError, WrongDeviceError) == (
         errors.LinkError,
         errors.LinkUnavailableError,
         errors.ConfigError,
