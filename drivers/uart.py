@@ -18,7 +18,7 @@ from collections.abc import Callable
 
 import serial
 
-from sinsbench.protocol import abort
+from sinsbench.errors import BadFrameError
 from sinsbench.protocol.abort import ParameterError
 from sinsbench.protocol.od import ObjectDictionary, load_od
 from sinsbench.protocol.samples import SampleBatch, SequenceTracker
@@ -272,7 +272,7 @@ class UartLink(BlockLink):
         if reply is None:
             return False
         if reply.ftype != RESULT:
-            raise ParameterError(abort.GENERAL, index, sub, "the block answered a WRITE with a VALUE")
+            raise BadFrameError(f"0x{index:04X} sub {sub}: the block answered a WRITE with a VALUE")
         if reply.code:
             raise ParameterError(reply.code, index, sub)
         return True

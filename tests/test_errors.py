@@ -233,3 +233,43 @@ def test_the_link_options_read_no_simulator_module() -> None:
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert p.returncode == 0, p.stderr
     assert json.loads(p.stdout.strip().splitlines()[-1]) == []
+
+
+def test_a_write_answered_with_a_value_is_a_bad_frame_not_an_abort_code() -> None:
+    """A UART block that answers a WRITE with a VALUE frame broke the protocol: a BadFrameError (a
+    link error), not a ParameterError with the general abort code 0x08000000 it never sent. The
+    block here is a real pseudo-terminal whose far end answers every request with a VALUE."""
+    import os
+    import threading
+
+    from drivers.uart import UartLink
+    from sinsbench.protocol.uart_framing import FrameParser, encode_value
+
+    master, slave = os.openpty()
+    stop = threading.Event()
+
+    def peer() -> None:
+        parser = FrameParser()
+        while not stop.is_set():
+            try:
+                data = os.read(master, 4096)
+            except OSError:
+                return
+            for f in parser.feed(data)[1]:
+                tag, index, sub = f.address()
+                os.write(master, encode_value(tag, index, sub, f.body or b"\0\0\0\0"))
+
+    t = threading.Thread(target=peer, daemon=True)
+    t.start()
+    link = UartLink(os.ttyname(slave), reply_timeout=2.0, reconnect_s=0.0)
+    link.open()
+    try:
+        with pytest.raises(errors.BadFrameError, match="0x2300 sub 1: the block answered a WRITE with a VALUE"):
+            link.write(0x2300, 1, 0.0)
+    finally:
+        stop.set()
+        link.close()
+        os.close(slave)
+        os.close(master)
+        t.join(5)
+    assert error_exit(errors.BadFrameError("x")) == (EXIT_LINK, "")
