@@ -78,21 +78,30 @@ def _site_text(site: Any) -> str | None:
         return None
 
 
-def _written_text(result: dict[str, Any] | None) -> str:
-    """What the session wrote, for people: the corrections in mg and °/h and what the block holds."""
-    if result is None:
-        return "?"
-    w = result.get("written")
+def _written_parts(w: Any, sep: str, f_digits: int, g_digits: int) -> tuple[str, str, str, str] | str:
+    """A result's ``written``, for people: (f_b in mg, g_b in °/h, each joined by ``sep``,
+    "verified" or "NOT verified", the set the block holds); or, when there is nothing to show,
+    the words for it."""
     if not isinstance(w, dict):
         return "nothing"
     try:
         c = w["corrections"]
-        f = ", ".join(f"{x / MG:+.4f}" for x in c["f_b_m_s2"])
-        g = ", ".join(f"{x / DEG_PER_H:+.3f}" for x in c["g_b_rad_s"])
-        verified = "verified" if w.get("verified") else "NOT verified"
-        return f"f_b [{f}] mg, g_b [{g}] °/h; {verified}, block holds {w.get('block_holds_set', '?')} set"
+        f = sep.join(f"{x / MG:+.{f_digits}f}" for x in c["f_b_m_s2"])
+        g = sep.join(f"{x / DEG_PER_H:+.{g_digits}f}" for x in c["g_b_rad_s"])
     except (KeyError, TypeError, ValueError):
         return "written (unreadable details)"
+    return f, g, "verified" if w.get("verified") else "NOT verified", str(w.get("block_holds_set", "?"))
+
+
+def _written_text(result: dict[str, Any] | None) -> str:
+    """What the session wrote, for people: the corrections in mg and °/h and what the block holds."""
+    if result is None:
+        return "?"
+    parts = _written_parts(result.get("written"), ", ", 4, 3)
+    if isinstance(parts, str):
+        return parts
+    f, g, verified, holds = parts
+    return f"f_b [{f}] mg, g_b [{g}] °/h; {verified}, block holds {holds} set"
 
 
 def summarise(folder: Path) -> dict[str, Any] | None:
@@ -136,16 +145,11 @@ _STYLE = {"written": "green", "no-go": "red", "aborted": "yellow", "link-error":
 
 
 def _short_written(w: Any) -> str:
-    if not isinstance(w, dict):
-        return "nothing"
-    try:
-        c = w["corrections"]
-        f = " ".join(f"{x / MG:+.3f}" for x in c["f_b_m_s2"])
-        g = " ".join(f"{x / DEG_PER_H:+.2f}" for x in c["g_b_rad_s"])
-    except (KeyError, TypeError, ValueError):
-        return "written (unreadable details)"
-    holds = w.get("block_holds_set", "?")
-    return f"f_b {f} mg\ng_b {g} °/h\n{'verified' if w.get('verified') else 'NOT verified'}; holds {holds}"
+    parts = _written_parts(w, " ", 3, 2)
+    if isinstance(parts, str):
+        return parts
+    f, g, verified, holds = parts
+    return f"f_b {f} mg\ng_b {g} °/h\n{verified}; holds {holds}"
 
 
 def _short_site(site: str | None) -> str:
@@ -257,21 +261,17 @@ def _show(d: dict[str, Any], out: Console) -> None:
         ct = Table(title="corrections (estimate ± 1σ; what was to be written)")
         for col in ("", "estimate", "1σ", "to write", "observable"):
             ct.add_column(col, justify="right")
-        f, g = c["f_b"], c["g_b"]
-        ct.add_row(
-            "f_b (mg)",
-            _fmt3(f.get("value_m_s2"), MG, "+.4f"),
-            _fmt3(f.get("sigma_m_s2"), MG, ".4f"),
-            _fmt3(f.get("to_write_m_s2"), MG, "+.4f"),
-            str(f.get("observable")),
-        )
-        ct.add_row(
-            "g_b (°/h)",
-            _fmt3(g.get("value_rad_s"), DEG_PER_H, "+.3f"),
-            _fmt3(g.get("sigma_rad_s"), DEG_PER_H, ".3f"),
-            _fmt3(g.get("to_write_rad_s"), DEG_PER_H, "+.3f"),
-            str(g.get("observable")),
-        )
+        for label, part, si, scale, digits in (
+            ("f_b (mg)", c["f_b"], "m_s2", MG, 4),
+            ("g_b (°/h)", c["g_b"], "rad_s", DEG_PER_H, 3),
+        ):
+            ct.add_row(
+                label,
+                _fmt3(part.get(f"value_{si}"), scale, f"+.{digits}f"),
+                _fmt3(part.get(f"sigma_{si}"), scale, f".{digits}f"),
+                _fmt3(part.get(f"to_write_{si}"), scale, f"+.{digits}f"),
+                str(part.get("observable")),
+            )
         out.print(ct)
 
 
