@@ -1,4 +1,5 @@
-"""The ``sinsbench`` command line. Exit codes are in :mod:`sinsbench.commands.common`.
+"""The ``sinsbench`` command line. Exit codes are in :mod:`sinsbench.commands.common`; an error's
+code is its type's (:data:`~sinsbench.commands.common.ERROR_EXITS`, the tree of :mod:`sinsbench.errors`).
 
 Start-up imports only what the command given uses: ``sinsbench --help`` and ``--version`` import
 argparse and nothing of numpy, scipy, rich, python-can, canopen or pyserial; a subcommand's module

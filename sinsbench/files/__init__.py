@@ -1,2 +1,2 @@
-"""Files people write and the project ships: checked TOML reading, device profiles (with their EDS) and
-where the shipped profiles live."""
+"""Files people write and the project ships: checked TOML reading, device profiles (with their EDS),
+site and coefficient-set files, and where the shipped profiles live."""
