@@ -237,8 +237,7 @@ class BlockLink(abc.ABC):
         ok_r, revision = self._read_once(0x2400, 2)
         ok_p, power = self._read_once(0x2400, 4)
         if before is None or not (ok_r and ok_p):
-            raise ParameterError(
-                abort.TIMEOUT,
+            raise NoReplyError(
                 0x1010,
                 1,
                 "the store was not confirmed and the block does not "

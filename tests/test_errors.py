@@ -273,3 +273,17 @@ def test_a_write_answered_with_a_value_is_a_bad_frame_not_an_abort_code() -> Non
         os.close(master)
         t.join(5)
     assert error_exit(errors.BadFrameError("x")) == (EXIT_LINK, "")
+
+
+@pytest.mark.parametrize("kind", [k for k in LINKS if k in ("uart-pty", "can-virtual")])
+def test_a_store_the_block_never_confirms_nor_answers_after_is_a_no_reply(kind: str) -> None:
+    """The block goes silent right after it took a store: whether the store landed cannot be read
+    back, and that is a no reply (a NoReplyError carrying 0x05040000), not a refusal."""
+    with open_link(kind, start=False) as (block, _server, link):
+        if kind.startswith("uart"):
+            link.stop_stream()
+        set_reply_timeout(link, 0.3)
+        block.faults.after_write.append((1, lambda b: setattr(b.faults, "silent", True)))
+        with pytest.raises(abort.NoReplyError, match="the store was not confirmed and the block does not answer"):
+            link.store()
+    assert (info := error_exit(abort.NoReplyError(0x1010, 1))) is not None and info[0] == EXIT_LINK
