@@ -18,7 +18,7 @@ import numpy as np
 from sinsbench.core.coefficients import ACCEL_SUBS, GYRO_SUBS, CoefficientSet, Corrections
 from sinsbench.link import BlockIdentity, BlockLink, LinkAddress, LinkError, LinkStats
 from sinsbench.protocol import abort
-from sinsbench.protocol.abort import ParameterError
+from sinsbench.protocol.abort import NoReplyError, ParameterError
 from sinsbench.protocol.od import RESTORE_SIGNATURE, STORE_SIGNATURE
 
 __all__ = ["BlockIdentity", "BlockLink", "LinkAddress", "LinkError", "LinkStats", "ParameterError", "RetryingLink"]
@@ -56,9 +56,8 @@ class RetryingLink(BlockLink):
                 return True, entry.decode(data[: entry.size] if entry.size is not None else data)
         return False, None
 
-    def _no_reply(self, index: int, sub: int, what: str) -> ParameterError:
-        return ParameterError(
-            abort.TIMEOUT,
+    def _no_reply(self, index: int, sub: int, what: str) -> NoReplyError:
+        return NoReplyError(
             index,
             sub,
             f"no {what} within {self.reply_window_s * 1e3:.0f} ms after {self.retries + 1} tries",
@@ -123,8 +122,7 @@ class RetryingLink(BlockLink):
         ok_r, revision = self._read_once(0x2400, 2)
         ok_p, power = self._read_once(0x2400, 4)
         if before is None or not (ok_r and ok_p):
-            raise ParameterError(
-                abort.TIMEOUT,
+            raise NoReplyError(
                 0x1010,
                 1,
                 "the store was not confirmed and the block does not "

@@ -24,16 +24,13 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from sinsbench.core.coefficients import CoefficientSet, Corrections
+from sinsbench.errors import LinkError
 from sinsbench.protocol.abort import ParameterError
 from sinsbench.protocol.od import ObjectDictionary
 from sinsbench.protocol.pdo import PdoLayout
 from sinsbench.protocol.samples import SampleBatch, SequenceTracker
 
 __all__ = ["BlockIdentity", "BlockLink", "LinkAddress", "LinkError", "LinkStats", "ParameterError"]
-
-
-class LinkError(Exception):
-    """The link cannot be opened, or has failed (port gone, bus off, node silent)."""
 
 
 @dataclass

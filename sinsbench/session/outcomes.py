@@ -3,9 +3,7 @@ raise, which :meth:`sinsbench.session.runner.Session.run` turns into a result's 
 
 from __future__ import annotations
 
-
-class SessionAborted(Exception):  # noqa: N818 - it is an outcome, not an error
-    """The operator (Ctrl-C, a declined confirmation) or the runner stopped the session."""
+from sinsbench.errors import SessionAborted  # noqa: F401 - re-exported: the session's own outcome, in the tree
 
 
 class Motion(Exception):  # noqa: N818

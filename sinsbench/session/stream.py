@@ -21,8 +21,8 @@ from numpy.typing import NDArray
 from sinsbench.core.coefficients import CoefficientSet
 from sinsbench.core.error_model import compensate
 from sinsbench.core.review_limits import ReviewLimits
+from sinsbench.errors import StreamStoppedError
 from sinsbench.link import BlockLink
-from sinsbench.protocol.abort import ParameterError
 from sinsbench.protocol.samples import (
     STATUS_CRC_MISMATCH,
     STATUS_NAMES,
@@ -175,7 +175,7 @@ class StreamReader:
                 self.update_view(b)  # the heartbeat, and how long the link has been silent
                 self.check_continuity(b)  # a CANopen block that rebooted boots silent (pre-operational)
                 if time.monotonic() - idle_since > SILENT_S:
-                    raise ParameterError(0x05040000, 0x2010, 0, "the block stopped streaming (no sample for 5 s)")
+                    raise StreamStoppedError(5.0)
                 continue
             idle_since = time.monotonic()
             if got + len(b) > n:
