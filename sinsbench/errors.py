@@ -4,14 +4,16 @@ The CLI turns an exception into its exit code by its type alone (never by an abo
 message): the table is :data:`sinsbench.commands.common.ERROR_EXITS`, and a test holds every
 class below to the code written beside it (the EXIT_* constants of
 :mod:`sinsbench.commands.common`). A class below its family has its family's code unless one is
-written. The tree (in brackets the module of a class that lives beside the data it carries,
-``sinsbench.protocol.abort`` or ``drivers.lock``; import it from there)::
+written. The tree (in brackets the module of a class that lives beside the data or the code it belongs to,
+such as ``sinsbench.protocol.abort`` or ``drivers.lock``; import it from there)::
 
     SinsbenchError                   base; never raised itself
     ├── UsageError                2  bad arguments: missing, conflicting, out of range (a ValueError)
     ├── FileError                 3  a file missing, unreadable, or one that must not be overwritten
     │   ├── ConfigError           3  a file a person wrote is malformed; names file and key (a ValueError)
-    │   └── RecordMissingError    3  no session-record folder at all (also a RecordError)
+    │   ├── RecordMissingError    3  no session-record folder at all (also a RecordError)
+    │   ├── HistoryUnavailableError 3  the fleet history cannot be opened or written [history.store]
+    │   └── SchemaTooNewError     3  the history's schema is from a newer sinsbench [history.schema]
     ├── LinkError                 4  the link cannot be opened, or has failed (port gone, bus off)
     │   ├── LinkUnavailableError  4  the link a command names cannot be opened
     │   │   └── PortBusyError     4  another process holds the port or the CAN node [drivers.lock]
@@ -21,7 +23,10 @@ written. The tree (in brackets the module of a class that lives beside the data 
     ├── ParameterError            4  the block refused an access: ICD abort code, index, sub [protocol.abort]
     ├── RestartedError            4  the block restarted (power-on counter) since the data were taken
     ├── SessionAborted            6  the operator or the runner stopped the session; nothing was written
+    ├── Motion                    6  the block moved; the session restarts the stage or aborts [session.outcomes]
+    ├── CertainNoGo               5  the review can only say NO-GO: the countdown ends early [session.outcomes]
     ├── RecordError               7  a record cannot be replayed: truncated, tampered (a ValueError)
+    │   └── RecordUnreadableError 7  a record folder the history cannot store [history.entry]
     ├── WrongDeviceError          8  the device is not the block the profile describes (8 is this alone)
     └── VerifyError               9  what was read back is not what was written (write-back unverified)
 

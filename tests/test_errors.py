@@ -217,9 +217,9 @@ def test_a_block_that_stops_streaming_is_a_link_error_without_a_made_up_abort_co
         s.on_event = hook
         result = s.run()
         held = (list(block.prelaunch), block.apply)
-    assert result["status"] == "link-error"
-    assert result["message"].startswith("the block stopped streaming (no sample for 5 s); nothing was written")
-    assert "abort code" not in result["message"] and "0x2010" not in result["message"]
+    assert result.status == "link-error"
+    assert result.message.startswith("the block stopped streaming (no sample for 5 s); nothing was written")
+    assert "abort code" not in result.message and "0x2010" not in result.message
     assert held == (ZERO, 0)
 
 

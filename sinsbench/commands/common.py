@@ -31,6 +31,7 @@ from sinsbench.files.device_profile import DeviceProfile, load_profile
 from sinsbench.files.site_file import load_site
 from sinsbench.link import BlockLink, LinkAddress
 from sinsbench.protocol.abort import ParameterError
+from sinsbench.session.outcomes import CertainNoGo, Motion
 
 EXIT_OK = 0
 """Done (a session: corrections written and verified)."""
@@ -67,6 +68,8 @@ ERROR_EXITS: dict[type[BaseException], tuple[int, str]] = {
     ParameterError: (EXIT_LINK, "the block refused or did not answer: "),
     RestartedError: (EXIT_LINK, ""),
     SessionAborted: (EXIT_ABORTED, ""),
+    Motion: (EXIT_ABORTED, ""),  # caught inside a session; listed so that the table is the whole tree
+    CertainNoGo: (EXIT_NOGO, ""),
     RecordError: (EXIT_REPLAY, ""),
     WrongDeviceError: (EXIT_BLOCK, "wrong device: "),  # exit 8 is for identity only, never for an abort code
     VerifyError: (EXIT_UNVERIFIED, ""),

@@ -18,13 +18,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from sinsbench.errors import RecordError
+
 KINDS = ("f_b", "g_b")
 """The corrections, in the record's order: accelerometer bias (m/s²) and gyro bias (rad/s)."""
 AXES = "XYZ"
 _UNIT = {"f_b": "m_s2", "g_b": "rad_s"}
 
 
-class RecordUnreadableError(ValueError):
+class RecordUnreadableError(RecordError):
     """A record folder that cannot be stored (no result.json, bad JSON): the message names the file."""
 
 

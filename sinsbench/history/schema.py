@@ -21,6 +21,8 @@ from collections.abc import Callable
 import sqlalchemy as sa
 from sqlalchemy.engine import Connection
 
+from sinsbench.errors import FileError
+
 SCHEMA_VERSION = 2
 """The version this sinsbench writes and reads."""
 
@@ -103,7 +105,7 @@ MIGRATIONS: list[tuple[int, Callable[[Connection], None]]] = [(1, _v1), (2, _v2)
 """(version, function): applied in order to a database whose version is lower."""
 
 
-class SchemaTooNewError(RuntimeError):
+class SchemaTooNewError(FileError):
     """The database was written by a newer sinsbench (a schema version this one does not know)."""
 
 

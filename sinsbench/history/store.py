@@ -24,6 +24,7 @@ from typing import Any
 import sqlalchemy as sa
 from sqlalchemy.engine import Connection, Engine
 
+from sinsbench.errors import FileError
 from sinsbench.history import schema
 from sinsbench.history.entry import Correction, SessionEntry
 
@@ -33,7 +34,7 @@ CONNECT_TIMEOUT_S = 5
 """How long a PostgreSQL connection may take before the history counts as unreachable."""
 
 
-class HistoryUnavailableError(RuntimeError):
+class HistoryUnavailableError(FileError):
     """The history cannot be opened or written (unreachable server, unwritable file, a schema
     from a newer sinsbench); the message says which and why."""
 

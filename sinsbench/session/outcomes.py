@@ -3,14 +3,14 @@ raise, which :meth:`sinsbench.session.runner.Session.run` turns into a result's 
 
 from __future__ import annotations
 
-from sinsbench.errors import SessionAborted  # noqa: F401 - re-exported: the session's own outcome, in the tree
+from sinsbench.errors import SessionAborted, SinsbenchError  # noqa: F401 - SessionAborted re-exported
 
 
-class Motion(Exception):  # noqa: N818
+class Motion(SinsbenchError):  # noqa: N818 - caught inside the session, never reaches the CLI
     """The block moved during the alignment or a stage: the session restarts the stage or aborts (profile)."""
 
 
-class CertainNoGo(Exception):  # noqa: N818
+class CertainNoGo(SinsbenchError):  # noqa: N818 - caught inside the session, never reaches the CLI
     """The review can only say NO-GO: the countdown ends early (its reasons, in plain words)."""
 
     def __init__(self, reasons: list[str]) -> None:
