@@ -13,10 +13,21 @@ import threading
 from dataclasses import dataclass, field
 from typing import Any
 
-from sinsbench.core.coefficients import ACCEL_SUBS, GYRO_SUBS, CoefficientSet, Corrections
+from sinsbench.core.coefficients import ACCEL_SUBS, CORRECTION_SUBS, GYRO_SUBS, CoefficientSet, Corrections
 from sinsbench.protocol import abort
 from sinsbench.protocol.abort import ParameterError
-from sinsbench.protocol.od import RESTORE_SIGNATURE, STORE_SIGNATURE, ObjectDictionary
+from sinsbench.protocol.od import (
+    DEVICE_NAME,
+    PRODUCT_CODE,
+    RESTORE,
+    RESTORE_SIGNATURE,
+    REVISION_NUMBER,
+    SERIAL_NUMBER,
+    STORE,
+    STORE_SIGNATURE,
+    VENDOR_ID,
+    ObjectDictionary,
+)
 from sinsbench.protocol.samples import SampleBatch, SequenceTracker
 
 __all__ = ["BlockIdentity", "BlockLink", "LinkError", "LinkStats", "ParameterError"]
@@ -65,7 +76,7 @@ class LinkStats:
 
 @dataclass(frozen=True)
 class BlockIdentity:
-    """Who the block is (ICD 0x1008, 0x1018, 0x2000, 0x2400)."""
+    """Who the block is (ICD 0x1008, 0x1018, the sampling and record objects)."""
 
     name: str
     vendor_id: int
@@ -182,7 +193,7 @@ class BlockLink(abc.ABC):
             f"no {what} within {self.reply_window_s * 1e3:.0f} ms after {self.retries + 1} tries",
         )
 
-    _power_on: int | None = None  # the power-on counter last read (0x2400 sub 4)
+    _power_on: int | None = None  # the power-on counter last read (the record object's sub 4)
 
     def read(self, index: int, sub: int = 0) -> Any:
         """An OD entry's value (number or string)."""
@@ -190,7 +201,7 @@ class BlockLink(abc.ABC):
             ok, value = self._read_once(index, sub)
         if not ok:
             raise self._no_reply(index, sub, "reply")
-        if (index, sub) == (0x2400, 4):
+        if (index, sub) == self.od.objects.power_on:
             self._power_on = int(value)
         return value
 
@@ -201,16 +212,17 @@ class BlockLink(abc.ABC):
     def write_raw(self, index: int, sub: int, data: bytes) -> None:
         """Write wire bytes as they are (no encoding: a wrong length reaches the block)."""
         entry = self.od.entry(index, sub)
-        is_store = (index, sub) == (0x1010, 1) and data == entry.encode(STORE_SIGNATURE)
+        o = self.od.objects
+        is_store = (index, sub) == STORE and data == entry.encode(STORE_SIGNATURE)
         with self._request:
-            before = (self._read_once(0x2400, 2)[1], self._read_once(0x2400, 4)[1]) if is_store else None
+            before = (self._read_once(*o.revision)[1], self._read_once(*o.power_on)[1]) if is_store else None
             for attempt in range(self.retries + 1):
                 if attempt:
                     # The write may have landed and only its confirmation been lost: look first.
                     if is_store:
                         if self._store_landed(before):
                             return
-                    elif "r" in entry.access and (index, sub) != (0x1011, 1):
+                    elif "r" in entry.access and (index, sub) != RESTORE:
                         ok, now = self._read_once(index, sub)
                         if ok and entry.encode(now) == data:
                             return
@@ -224,7 +236,7 @@ class BlockLink(abc.ABC):
     def _same_power_up(self, index: int, sub: int) -> bool:
         """Before a resend: True when the power-on counter still reads as last read, False when it
         cannot be read; raises when the block restarted (a write from before is not sent again)."""
-        ok, power = self._read_once(0x2400, 4)
+        ok, power = self._read_once(*self.od.objects.power_on)
         if ok and int(power) != self._power_on:
             raise ParameterError(
                 abort.GENERAL,
@@ -238,21 +250,19 @@ class BlockLink(abc.ABC):
     def _store_landed(self, before: tuple[Any, Any] | None) -> bool:
         """After an unconfirmed store: True when it landed, False when it provably did not (send
         it again); raises when that cannot be known or the block restarted meanwhile."""
-        ok_r, revision = self._read_once(0x2400, 2)
-        ok_p, power = self._read_once(0x2400, 4)
+        ok_r, revision = self._read_once(*self.od.objects.revision)
+        ok_p, power = self._read_once(*self.od.objects.power_on)
         if before is None or not (ok_r and ok_p):
             raise ParameterError(
                 abort.TIMEOUT,
-                0x1010,
-                1,
+                *STORE,
                 "the store was not confirmed and the block does not "
                 "answer: read the coefficient record back before trusting either set",
             )
         if power != before[1]:
             raise ParameterError(
                 abort.GENERAL,
-                0x1010,
-                1,
+                *STORE,
                 f"the block restarted during the store (revision "
                 f"{revision}, was {before[0]}): what it held in RAM is gone; verify the stored set",
             )
@@ -260,37 +270,39 @@ class BlockLink(abc.ABC):
 
     def store(self) -> None:
         """Store all parameters (0x1010 sub 1, "save"); pre-operational only."""
-        self.write(0x1010, 1, STORE_SIGNATURE)
+        self.write(*STORE, STORE_SIGNATURE)
 
     def restore(self) -> None:
         """Restore the lab coefficients (0x1011 sub 1, "load"); pre-operational only."""
-        self.write(0x1011, 1, RESTORE_SIGNATURE)
+        self.write(*RESTORE, RESTORE_SIGNATURE)
 
     def identity(self) -> BlockIdentity:
         """Read the block's identity, sampling and coefficient record."""
-        r = self.read
+        r, o = self.read, self.od.objects
         return BlockIdentity(
-            name=str(r(0x1008, 0)),
-            vendor_id=r(0x1018, 1),
-            product_code=r(0x1018, 2),
-            revision=r(0x1018, 3),
-            serial=r(0x1018, 4),
-            rate_hz=r(0x2000, 1),
-            dv_lsb=r(0x2000, 2),
-            dth_lsb=r(0x2000, 3),
-            coefficient_revision=r(0x2400, 2),
-            coefficient_crc=r(0x2400, 3),
-            lab_date=r(0x2400, 1),
-            power_on_count=r(0x2400, 4),
+            name=str(r(DEVICE_NAME, 0)),
+            vendor_id=r(*VENDOR_ID),
+            product_code=r(*PRODUCT_CODE),
+            revision=r(*REVISION_NUMBER),
+            serial=r(*SERIAL_NUMBER),
+            rate_hz=r(*o.rate),
+            dv_lsb=r(*o.dv_lsb),
+            dth_lsb=r(*o.dth_lsb),
+            coefficient_revision=r(*o.revision),
+            coefficient_crc=r(*o.crc),
+            lab_date=r(*o.lab_date),
+            power_on_count=r(*o.power_on),
         )
 
     def read_coefficients(self) -> CoefficientSet:
-        """The block's full coefficient set (0x2100 subs 1–21, 0x2200 subs 1–30)."""
-        accel = [self.read(0x2100, s) for s in range(1, ACCEL_SUBS + 1)]
-        gyro = [self.read(0x2200, s) for s in range(1, GYRO_SUBS + 1)]
+        """The block's full coefficient set (accelerometer object subs 1–21, gyro object 1–30)."""
+        o = self.od.objects
+        accel = [self.read(o.accelerometer, s) for s in range(1, ACCEL_SUBS + 1)]
+        gyro = [self.read(o.gyro, s) for s in range(1, GYRO_SUBS + 1)]
         return CoefficientSet.from_od(accel, gyro)
 
     def read_corrections(self) -> tuple[Corrections, int, int]:
-        """0x2300: the pre-launch corrections, the session stamp and the apply flag."""
-        v = [self.read(0x2300, s) for s in range(1, 9)]
-        return Corrections(v[0:3], v[3:6]), int(v[6]), int(v[7])
+        """The corrections object: the pre-launch corrections, the session stamp and the apply flag."""
+        o = self.od.objects
+        v = [self.read(o.corrections, s) for s in range(1, CORRECTION_SUBS + 1)]
+        return Corrections(v[0:3], v[3:6]), int(self.read(*o.stamp)), int(self.read(*o.apply))

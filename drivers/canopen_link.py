@@ -37,7 +37,16 @@ import canopen
 from canopen.sdo import SdoAbortedError, SdoCommunicationError
 
 from sinsbench.protocol.abort import ParameterError
-from sinsbench.protocol.od import ObjectDictionary, default_eds, load_od
+from sinsbench.protocol.od import (
+    COB_ID_SUB,
+    HEARTBEAT,
+    PDO_INVALID,
+    TPDO_COMMUNICATION,
+    TPDO_MAPPING,
+    ObjectDictionary,
+    default_eds,
+    load_od,
+)
 from sinsbench.protocol.pdo import PdoAssembler, PdoLayout, rows_to_batch
 from sinsbench.protocol.samples import SampleBatch, SequenceTracker
 
@@ -242,12 +251,12 @@ class CanopenLink(BlockLink):
         """The block's valid TPDOs as it maps them: (COB-ID, 0x1A0x entries) from 0x1800–0x1803 and
         0x1A00–0x1A03, as read (an identity check compares them with the ICD's)."""
         mapping = []
-        for k in range(4):
-            cob = int(self.read(0x1800 + k, 1))
-            if cob & 0x80000000:
+        for k in range(self.od.tpdo_count):
+            cob = int(self.read(TPDO_COMMUNICATION + k, COB_ID_SUB))
+            if cob & PDO_INVALID:
                 continue  # PDO not valid
-            count = int(self.read(0x1A00 + k, 0))
-            mapping.append((cob, [int(self.read(0x1A00 + k, i)) for i in range(1, count + 1)]))
+            count = int(self.read(TPDO_MAPPING + k, 0))
+            mapping.append((cob, [int(self.read(TPDO_MAPPING + k, i)) for i in range(1, count + 1)]))
         return mapping
 
     def read_layout(self, mapping: list[tuple[int, list[int]]] | None = None) -> list[PdoLayout]:
@@ -257,7 +266,7 @@ class CanopenLink(BlockLink):
         layout = []
         for cob, entries in self.read_mapping() if mapping is None else mapping:
             try:
-                layout.append(PdoLayout.from_mapping(cob, entries))
+                layout.append(PdoLayout.from_mapping(cob, entries, self.od.objects.sample))
             except ValueError as exc:
                 raise LinkError(f"TPDO on 0x{cob & 0x7FF:03X}: {exc}") from None
         try:
@@ -269,7 +278,7 @@ class CanopenLink(BlockLink):
         self.layout, self.assembler = layout, assembler
         for p in layout:
             self.network.subscribe(p.cob_id, self._on_pdo)
-        self._heartbeat_period = int(self.read(0x1017, 0)) / 1000.0  # 0: the block sends none
+        self._heartbeat_period = int(self.read(HEARTBEAT, 0)) / 1000.0  # 0: the block sends none
         return layout
 
     # --- stream ----------------------------------------------------------------------------

@@ -39,7 +39,7 @@ class UartLink(BlockLink):
         baudrate: line rate (921600 for a SINS-R1).
         reply_timeout: seconds to wait for each reply (ICD: 50 ms).
         retries: tries after the first, for a request that got no reply.
-        od: the object dictionary (default: the shipped SINS-R1 EDS plus 0x2001).
+        od: the object dictionary (default: the shipped SINS-R1 EDS plus the stream-state object).
         reconnect_s: how long to keep reopening a port that failed (a pulled cable), s; 0: never.
     """
 
@@ -201,10 +201,10 @@ class UartLink(BlockLink):
     # --- stream ----------------------------------------------------------------------------
     def start_stream(self) -> None:
         self.sequence.reset()
-        self.write(0x2001, 0, 1)
+        self.write(*self.od.objects.stream_state, 1)
 
     def stop_stream(self) -> None:
-        self.write(0x2001, 0, 0)
+        self.write(*self.od.objects.stream_state, 0)
 
     def read_samples(self, timeout: float = 0.1, max_samples: int | None = None) -> SampleBatch:
         deadline = time.monotonic() + timeout

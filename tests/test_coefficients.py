@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 
 from sinsbench.core.coefficients import CoefficientSet, Corrections
+from sinsbench.files.device_profile import load_profile
 
 from .conftest import coefficient_sets
 
@@ -63,10 +64,11 @@ def test_malformed_file_names_the_key(lab: CoefficientSet, edit, key: str) -> No
     text = edit(lab.to_toml())
     assert text != lab.to_toml()
     with pytest.raises(ValueError, match=key.replace("[", r"\[").replace("]", r"\]").replace(".", r"\.")):
-        CoefficientSet.from_toml(text, "lab.toml")
+        CoefficientSet.from_toml(text, "lab.toml", load_profile().ranges)  # the ranges: the EDS's
 
 
 def test_correction_range_checks() -> None:
-    assert Corrections([0.01, 0, 0], [1e-5, 0, 0]).range_violations() == []
-    problems = Corrections([0.06, 0, float("nan")], [0, 2e-4, 0]).range_violations()
+    ranges = load_profile().ranges
+    assert Corrections([0.01, 0, 0], [1e-5, 0, 0]).range_violations(ranges) == []
+    problems = Corrections([0.06, 0, float("nan")], [0, 2e-4, 0]).range_violations(ranges)
     assert len(problems) == 3 and "f_b[X]" in problems[0]

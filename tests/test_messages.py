@@ -26,7 +26,7 @@ def test_the_demo_says_nothing_in_numpy_reprs_or_none(tmp_path: Path, capsys: py
 
 def test_range_messages_show_plain_numbers() -> None:
     bad = Corrections(np.array([0.06, 0.0, 0.0]), np.array([0.0, 0.0, math.nan]))
-    msgs = bad.range_violations()
+    msgs = bad.range_violations(load_od().ranges)
     assert msgs == ["f_b[X] = 0.06 exceeds ±0.05", "g_b[Z] = nan exceeds ±0.0001"]
     entry = load_od().entry(0x2300, 1)
     with pytest.raises(ParameterError) as info:

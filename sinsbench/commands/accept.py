@@ -58,7 +58,8 @@ def _one(name: str, folder: Path, estimator: str, seed: int | None = None) -> di
     if sc.motion:
         profile = replace(profile, review=replace(profile.review, **sc.motion))
     block = VirtualBlock(sc.spec, seed, link="uart")
-    block.write(0x2001, 0, 0)  # stream off until the session starts it: the same samples on every run
+    # stream off until the session starts it: the same samples on every run
+    block.write(*block.od.objects.stream_state, 0)
     cfg = SessionConfig(align_seconds=sc.align_seconds, estimator=estimator, yes=True)
     with UartBlockServer.pty(block, speed=None) as server:
         link = UartLink(server.url, reply_timeout=IN_PROCESS_REPLY_TIMEOUT_S)

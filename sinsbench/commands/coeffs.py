@@ -34,6 +34,7 @@ from sinsbench.commands.common import (
 from sinsbench.commands.status import corrections_2300, corrections_table
 from sinsbench.core.coefficients import OFFDIAG_NAMES, CoefficientSet
 from sinsbench.core.units import DEG_PER_H, G0, MG
+from sinsbench.protocol.od import ObjectMap, load_od
 from sinsbench.session.identity import check_identity, read_identity
 
 
@@ -56,13 +57,15 @@ _DIMLESS = ("", 1e-6, "ppm")
 _MIS = ("", 1e-6, "µrad")
 
 
-def coefficient_names() -> list[tuple[int, int, str, str, float, str]]:
-    """(index, sub, name, SI unit, human unit in SI, human unit name) of 0x2100 subs 1–21 and
-    0x2200 subs 1–30, in OD order."""
+def coefficient_names(objects: ObjectMap | None = None) -> list[tuple[int, int, str, str, float, str]]:
+    """(index, sub, name, SI unit, human unit in SI, human unit name) of the accelerometer object's
+    subs 1–21 and the gyro object's 1–30 (``objects``: a profile's; default the shipped one's), in
+    OD order."""
+    o = objects or load_od().objects
     rows: list[tuple[int, int, str, str, float, str]] = []
     for index, s, b, m, bias_unit in (
-        (0x2100, "S", "b", "M", ("m/s²", MG, "mg")),
-        (0x2200, "K", "bg", "N", ("rad/s", DEG_PER_H, "°/h")),
+        (o.accelerometer, "S", "b", "M", ("m/s²", MG, "mg")),
+        (o.gyro, "K", "bg", "N", ("rad/s", DEG_PER_H, "°/h")),
     ):
         names = (
             [(f"{s}+ {a}", _DIMLESS) for a in "XYZ"]
@@ -71,7 +74,7 @@ def coefficient_names() -> list[tuple[int, int, str, str, float, str]]:
             + [(f"{m}+ {p}", _MIS) for p in OFFDIAG_NAMES]
             + [(f"{m}- {p}", _MIS) for p in OFFDIAG_NAMES]
         )
-        if index == 0x2200:
+        if index == o.gyro:
             names += [(f"F {r}{c}", ("rad/s per m/s²", DEG_PER_H / G0, "°/h per g")) for r in "XYZ" for c in "XYZ"]
         rows += [(index, sub, n, u[0], u[1], u[2]) for sub, (n, u) in enumerate(names, start=1)]
     return rows
@@ -81,22 +84,23 @@ def _values(cs: CoefficientSet) -> list[float]:
     return cs.accel_od() + cs.gyro_od()
 
 
-def _table(cs: CoefficientSet) -> Table:
-    t = Table(title="coefficient set (0x2100 accelerometer, 0x2200 gyro)")
+def _table(cs: CoefficientSet, objects: ObjectMap | None = None) -> Table:
+    o = objects or load_od().objects
+    t = Table(title=f"coefficient set (0x{o.accelerometer:04X} accelerometer, 0x{o.gyro:04X} gyro)")
     for col in ("index", "sub", "name", "value", "unit"):
         t.add_column(col, justify="right")
-    for (index, sub, name, unit, _, _), v in zip(coefficient_names(), _values(cs), strict=True):
+    for (index, sub, name, unit, _, _), v in zip(coefficient_names(o), _values(cs), strict=True):
         t.add_row(f"0x{index:04X}", str(sub), name, f"{v:.9g}", unit)
     return t
 
 
-def diff_sets(block: CoefficientSet, new: CoefficientSet) -> list[dict[str, Any]]:
+def diff_sets(block: CoefficientSet, new: CoefficientSet, objects: ObjectMap | None = None) -> list[dict[str, Any]]:
     """The coefficients that storing ``new`` would change (as REAL32, as the block holds them):
     index, sub, name, the block's and the new value in SI, the change in a unit for people."""
     old_v = _values(block.as_float32())
     new_v = _values(new.as_float32())
     out = []
-    for (index, sub, name, unit, scale, human), a, b in zip(coefficient_names(), old_v, new_v, strict=True):
+    for (index, sub, name, unit, scale, human), a, b in zip(coefficient_names(objects), old_v, new_v, strict=True):
         if a != b:
             out.append(
                 {
@@ -198,16 +202,18 @@ def run(args: argparse.Namespace, out: Console) -> int:
         path = Path(args.file)
         text = path.read_text(encoding="utf-8")  # a missing file: exit 3 before the link is opened
         new = CoefficientSet.from_toml(text, args.file)
-        if new.as_float32().range_violations():
-            raise ValueError(f"{path}: the block would refuse: " + "; ".join(new.as_float32().range_violations()))
     profile = profile_from_args(args)
+    if new is not None:
+        refused = new.as_float32().range_violations(profile.ranges)
+        if refused:
+            raise ValueError(f"{path}: the block would refuse: " + "; ".join(refused))
     link, _ = open_link(args, profile)
     try:
         ident = read_identity(link.identity)
         check_identity(ident, profile)  # WrongDeviceError: exit 8
         cs = link.read_coefficients()
         if args.action == "read":
-            out.print(_table(cs))
+            out.print(_table(cs, link.od.objects))
             ram = cs.crc32()
             same = "RAM holds the stored set"
             if ram != ident.coefficient_crc:
@@ -234,7 +240,7 @@ def run(args: argparse.Namespace, out: Console) -> int:
             if not args.force:
                 raise ValueError(f"refused: {why}; nothing was written (--force to store it anyway)")
             out.print(f"[yellow]--force:[/] {escape(why)}")
-        rows = diff_sets(cs, new)
+        rows = diff_sets(cs, new, link.od.objects)
         target_crc = new.as_float32().crc32()
         if not rows and target_crc == ident.coefficient_crc:
             out.print(

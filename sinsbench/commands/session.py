@@ -32,6 +32,7 @@ from sinsbench.core.countdown import STAGES_MAX
 from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, MG
 from sinsbench.files.device_profile import DeviceProfile
+from sinsbench.protocol.od import SERIAL_NUMBER
 from sinsbench.session.records import RecordWriter, default_record_dir, jsonable
 from sinsbench.session.runner import Session, SessionConfig
 from sinsbench.sim.scenarios import load_scenario
@@ -131,7 +132,7 @@ def _run(
     config = config or _config(args)
     serial = "block"
     try:
-        serial = str(link.read(0x1018, 4))
+        serial = str(link.read(*SERIAL_NUMBER))
     except Exception:
         pass
     folder = Path(args.record) if args.record else default_record_dir(serial)

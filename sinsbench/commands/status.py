@@ -18,6 +18,7 @@ from rich.table import Table
 
 from sinsbench.commands.common import EXIT_BLOCK, EXIT_OK, add_link_options, open_link, profile_from_args
 from sinsbench.core.units import DEG_PER_H, MG
+from sinsbench.protocol.od import ERROR_REGISTER, HEARTBEAT
 
 STREAM_LOOK_S = 0.5
 """How long status listens to a streaming block for its latest status word, s."""
@@ -85,7 +86,7 @@ def corrections_table(c: dict[str, Any]) -> Table:
 def _state(link: Any) -> dict[str, Any]:
     """NMT state from the heartbeat (CAN) or 0x2001 (UART), without changing it."""
     if hasattr(link, "node"):  # CANopen
-        period_ms = int(link.read(0x1017, 0))
+        period_ms = int(link.read(HEARTBEAT, 0))
         wait_s = 2.0 + 3 * period_ms / 1000.0
         try:
             nmt = link.node.nmt.wait_for_heartbeat(timeout=wait_s)
@@ -97,7 +98,7 @@ def _state(link: Any) -> dict[str, Any]:
             "streaming": nmt == "OPERATIONAL",
             "note": None if nmt else f"no heartbeat within {wait_s:g} s (0x1017 = {period_ms} ms)",
         }
-    streaming = int(link.read(0x2001, 0)) == 1
+    streaming = int(link.read(*link.od.objects.stream_state)) == 1
     return {"nmt": "OPERATIONAL" if streaming else "PRE-OPERATIONAL", "streaming": streaming, "note": None}
 
 
@@ -118,7 +119,8 @@ def _last_status_word(link: Any, streaming: bool) -> tuple[int, str]:
                 return last, "stream"
         except Exception:
             pass
-    return int(link.read(0x2010, 8)), "0x2010 sub 8 (the last sample the block made)"
+    index, sub = link.od.objects.status_word
+    return int(link.read(index, sub)), f"0x{index:04X} sub {sub} (the last sample the block made)"
 
 
 def read_status(link: Any, profile: Any) -> dict[str, Any]:
@@ -141,8 +143,8 @@ def read_status(link: Any, profile: Any) -> dict[str, Any]:
         "profile_matches": matches,
         "profile_mismatch": mismatch,
         "state": state,
-        "temperature_c": int(link.read(0x2011, 0)) / 100.0,
-        "error_register": int(link.read(0x1001, 0)),
+        "temperature_c": int(link.read(*link.od.objects.temperature_value)) / 100.0,
+        "error_register": int(link.read(ERROR_REGISTER, 0)),
         "status_word": {"value": word, "source": source, "bits": status_bits(word)},
         "corrections": corrections_2300(link),
         "stored_set": {

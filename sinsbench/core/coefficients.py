@@ -3,10 +3,15 @@ pre-launch corrections.
 
 Object-dictionary layout (ICD §2):
 
-* 0x2100 sub 1–3 ``S+`` X, Y, Z; 4–6 ``S-``; 7–9 bias ``b`` (m/s²); 10–15 ``M+`` XY, XZ, YX, YZ,
-  ZX, ZY; 16–21 ``M-`` in the same order.
-* 0x2200 sub 1–3 ``K+``; 4–6 ``K-``; 7–9 bias ``bg`` (rad/s); 10–15 ``N+``; 16–21 ``N-``;
-  22–30 ``F`` row-major XX … ZZ (rad/s per m/s²).
+* accelerometer object (SINS-R1: 0x2100) sub 1–3 ``S+`` X, Y, Z; 4–6 ``S-``; 7–9 bias ``b``
+  (m/s²); 10–15 ``M+`` XY, XZ, YX, YZ, ZX, ZY; 16–21 ``M-`` in the same order.
+* gyro object (SINS-R1: 0x2200) sub 1–3 ``K+``; 4–6 ``K-``; 7–9 bias ``bg`` (rad/s); 10–15
+  ``N+``; 16–21 ``N-``; 22–30 ``F`` row-major XX … ZZ (rad/s per m/s²).
+
+The object indices themselves are the device profile's (``[objects]``) and the write-check
+ranges the EDS's (``LowLimit``/``HighLimit``): the loader gives them to this module as a
+:class:`Ranges` (:attr:`sinsbench.protocol.od.ObjectDictionary.ranges`); nothing here knows a
+device's numbers.
 
 The TOML file format written by :func:`dumps_toml` is this project's own; it keeps full float64
 precision (Python's shortest round-trip repr).
@@ -31,16 +36,44 @@ OFFDIAG = ((0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1))
 OFFDIAG_NAMES = ("XY", "XZ", "YX", "YZ", "ZX", "ZY")
 
 ACCEL_SUBS = 21
+"""Values of the accelerometer object, subs 1..21 (the model's S±, b, M±)."""
 GYRO_SUBS = 30
+"""Values of the gyro object, subs 1..30 (K±, bg, N±, F)."""
+CORRECTION_SUBS = 6
+"""Values of the corrections object, subs 1..6 (f_b, g_b)."""
 
-# ICD §2 write-check ranges.
-SCALE_RANGE = (0.9, 1.1)
-ACCEL_BIAS_MAX = 0.5  # m/s²
-GYRO_BIAS_MAX = 1e-3  # rad/s
-MISALIGNMENT_MAX = 0.05
-F_MAX = 1e-4  # rad/s per m/s²
-F_B_MAX = 0.05  # m/s²
-G_B_MAX = 1e-4  # rad/s
+Limits = tuple[tuple[float, float], ...]
+"""``(low, high)`` per sub, in sub order."""
+
+
+@dataclass(frozen=True)
+class Ranges:
+    """A block's write-check ranges (ICD §2), ``(low, high)`` per sub: the accelerometer object's
+    21, the gyro object's 30 and the corrections' 6 (f_b X..Z in m/s², g_b X..Z in rad/s). Read
+    from the EDS by :attr:`sinsbench.protocol.od.ObjectDictionary.ranges`."""
+
+    accel: Limits
+    gyro: Limits
+    corrections: Limits
+
+    def __post_init__(self) -> None:
+        for name, n in (("accel", ACCEL_SUBS), ("gyro", GYRO_SUBS), ("corrections", CORRECTION_SUBS)):
+            if len(getattr(self, name)) != n:
+                raise ValueError(f"Ranges.{name}: expected {n} (low, high) pairs, got {len(getattr(self, name))}")
+
+    @staticmethod
+    def _largest(limits: Limits) -> float:
+        return min(min(hi, -lo) for lo, hi in limits)
+
+    @property
+    def f_b_max(self) -> float:
+        """The largest |f_b| the block accepts on every axis, m/s²."""
+        return self._largest(self.corrections[:3])
+
+    @property
+    def g_b_max(self) -> float:
+        """The largest |g_b| the block accepts on every axis, rad/s."""
+        return self._largest(self.corrections[3:])
 
 
 def _offdiag_matrix(diag: NDArray[np.float64], off: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -145,22 +178,23 @@ class CoefficientSet:
         data = struct.pack(f"<{ACCEL_SUBS + GYRO_SUBS}f", *(self.accel_od() + self.gyro_od()))
         return zlib.crc32(data) & 0xFFFFFFFF
 
-    def range_violations(self) -> list[str]:
-        """ICD write-check violations, one plain sentence each; empty when every value is valid."""
+    def range_violations(self, ranges: Ranges) -> list[str]:
+        """Write-check violations against a block's ``ranges``, one plain sentence each; empty
+        when every value is valid."""
         problems: list[str] = []
 
-        def check(name: str, values: NDArray[np.float64], lo: float, hi: float) -> None:
-            for i, x in enumerate(np.asarray(values).reshape(-1)):
+        def check(name: str, values: NDArray[np.float64], limits: Limits) -> None:
+            for i, (x, (lo, hi)) in enumerate(zip(np.asarray(values).reshape(-1), limits, strict=True)):
                 if not math.isfinite(x) or not lo <= x <= hi:
                     problems.append(f"{name}[{i}] = {float(x)!r} is outside [{lo:g}, {hi:g}]")
 
-        for prefix, triad, bmax in (("accel", self.accel, ACCEL_BIAS_MAX), ("gyro", self.gyro, GYRO_BIAS_MAX)):
-            check(f"{prefix}.scale_pos", triad.scale_pos, *SCALE_RANGE)
-            check(f"{prefix}.scale_neg", triad.scale_neg, *SCALE_RANGE)
-            check(f"{prefix}.bias", triad.bias, -bmax, bmax)
-            check(f"{prefix}.mis_pos", triad.mis_pos, -MISALIGNMENT_MAX, MISALIGNMENT_MAX)
-            check(f"{prefix}.mis_neg", triad.mis_neg, -MISALIGNMENT_MAX, MISALIGNMENT_MAX)
-        check("F", self.F, -F_MAX, F_MAX)
+        for prefix, triad, lim in (("accel", self.accel, ranges.accel), ("gyro", self.gyro, ranges.gyro)):
+            check(f"{prefix}.scale_pos", triad.scale_pos, lim[0:3])
+            check(f"{prefix}.scale_neg", triad.scale_neg, lim[3:6])
+            check(f"{prefix}.bias", triad.bias, lim[6:9])
+            check(f"{prefix}.mis_pos", triad.mis_pos, lim[9:15])
+            check(f"{prefix}.mis_neg", triad.mis_neg, lim[15:21])
+        check("F", self.F, ranges.gyro[21:30])
         return problems
 
     def with_bias(self, accel_bias: ArrayLike | None = None, gyro_bias: ArrayLike | None = None) -> CoefficientSet:
@@ -175,13 +209,14 @@ class CoefficientSet:
         return dumps_toml(self)
 
     @classmethod
-    def from_toml(cls, text: str, source: str = "<string>") -> CoefficientSet:
-        """Parse a TOML document written by :meth:`to_toml`; errors name ``source`` and the key."""
+    def from_toml(cls, text: str, source: str = "<string>", ranges: Ranges | None = None) -> CoefficientSet:
+        """Parse a TOML document written by :meth:`to_toml`; errors name ``source`` and the key.
+        With ``ranges`` (a block's, from its EDS) a value the block would refuse is an error too."""
         try:
             doc = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
             raise ValueError(f"{source}: not valid TOML: {exc}") from exc
-        return from_toml_dict(doc, source)
+        return from_toml_dict(doc, source, ranges)
 
 
 @dataclass(frozen=True)
@@ -199,13 +234,15 @@ class Corrections:
     def __add__(self, other: Corrections) -> Corrections:
         return Corrections(self.f_b + other.f_b, self.g_b + other.g_b)
 
-    def range_violations(self) -> list[str]:
-        """ICD write-check violations of 0x2300 subs 1–6; empty when valid."""
+    def range_violations(self, ranges: Ranges) -> list[str]:
+        """Write-check violations of the corrections' subs 1–6 against a block's ``ranges``;
+        empty when valid."""
         out = []
-        for name, v, lim in (("f_b", self.f_b, F_B_MAX), ("g_b", self.g_b, G_B_MAX)):
-            for i, x in enumerate(v):
-                if not math.isfinite(x) or abs(x) > lim:
-                    out.append(f"{name}[{'XYZ'[i]}] = {float(x)!r} exceeds ±{lim:g}")
+        for name, v, lims in (("f_b", self.f_b, ranges.corrections[:3]), ("g_b", self.g_b, ranges.corrections[3:])):
+            for i, (x, (lo, hi)) in enumerate(zip(v, lims, strict=True)):
+                if not math.isfinite(x) or not lo <= x <= hi:
+                    bound = f"±{hi:g}" if lo == -hi else f"[{lo:g}, {hi:g}]"
+                    out.append(f"{name}[{'XYZ'[i]}] = {float(x)!r} exceeds {bound}")
         return out
 
 
@@ -250,8 +287,9 @@ def _number_list(table: dict[str, Any], key: str, n: int, where: str) -> NDArray
     return np.array(value, dtype=float)
 
 
-def from_toml_dict(doc: dict[str, Any], source: str = "<string>") -> CoefficientSet:
-    """Build a set from a parsed TOML document; a missing or malformed key raises ValueError."""
+def from_toml_dict(doc: dict[str, Any], source: str = "<string>", ranges: Ranges | None = None) -> CoefficientSet:
+    """Build a set from a parsed TOML document; a missing or malformed key raises ValueError, and
+    with ``ranges`` so does a value outside them."""
     if doc.get("format") != FORMAT:
         raise ValueError(f"{source}: key 'format' must be {FORMAT!r}, got {doc.get('format')!r}")
     triads = []
@@ -269,7 +307,7 @@ def from_toml_dict(doc: dict[str, Any], source: str = "<string>") -> Coefficient
         raise ValueError(f"{source} [gyro]: key 'accel_sensitivity' must be a 3×3 list of numbers")
     F_arr = np.array([_number_list({"row": r}, "row", 3, f"{source} [gyro] accel_sensitivity") for r in F])
     cs = CoefficientSet(triads[0], triads[1], F_arr)
-    problems = cs.range_violations()
+    problems = [] if ranges is None else cs.range_violations(ranges)
     if problems:
         raise ValueError(f"{source}: values outside the ICD ranges: " + "; ".join(problems))
     return cs

@@ -1,16 +1,33 @@
 """Device profiles (``profiles/*.toml``): what a make of block is, how its links are set, where
-its coefficients live. A missing or malformed key is refused with an error naming file and key."""
+its coefficients live. A missing or malformed key is refused with an error naming file and key.
+
+With its EDS a profile is the one source of the device's facts (everything else reads them):
+
+* from the EDS (:mod:`sinsbench.protocol.od`): the dictionary, the write-check ranges
+  (:attr:`DeviceProfile.ranges`), the LSBs and the default rate (0x2000's defaults), the
+  heartbeat default (0x1017), the device name (0x1008), the TPDO mapping, the bit rates;
+* from the profile: the indices of the objects (``[objects]``, :class:`~sinsbench.protocol.od.ObjectMap`,
+  each checked to be in the EDS with the subs the code uses), the rates the block accepts, the
+  pre-operational-only entries, the link settings, the review;
+* in both, checked against each other at load (the EDS is the source; a profile that says
+  otherwise is refused naming the file, the key and the EDS): ``device_name``,
+  ``sampling.dv_lsb_m_s``, ``sampling.dth_lsb_rad``, ``sampling.default_rate_hz``,
+  ``canopen.heartbeat_ms``, ``canopen.bitrate``.
+"""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
-from sinsbench.core.coefficients import F_B_MAX, G_B_MAX
-from sinsbench.core.units import DEG, DEG_PER_H, MG, UG
+from sinsbench.core.coefficients import ACCEL_SUBS, GYRO_SUBS, Ranges
+from sinsbench.core.units import DEG, DEG_PER_H, G0, MG, UG
 from sinsbench.files.resources import profiles_dir
 from sinsbench.files.tomlcheck import ConfigError, Table, load_toml
-from sinsbench.protocol.od import ObjectDictionary, load_od, parse_address
+from sinsbench.protocol.abort import ParameterError
+from sinsbench.protocol.od import DEVICE_NAME, HEARTBEAT, ObjectDictionary, ObjectMap, load_od, parse_address
 
 FORMAT = "sinsbench-device/1"
 
@@ -46,16 +63,29 @@ class ReviewLimits:
 SIGMA_RATIO = 3.0
 """A trusted correction at its limit is at least this many σ from zero: the floor of the σ limits."""
 
-REVIEW_FLOORS: dict[str, tuple[float, str]] = {
-    "f_limit": (F_B_MAX, "the ICD's range of 0x2300 f_b, 0.05 m/s²"),
-    "g_limit": (G_B_MAX, "the ICD's range of 0x2300 g_b, 1e-4 rad/s"),
-    "max_lost_samples": (0, "a lost sample is a gap in the velocity and angle sums the fit integrates"),
-    "motion_accel": (F_B_MAX, "a specific-force shift larger than the largest f_b the block accepts (a 0.29° tilt)"),
-    "motion_rate": (G_B_MAX, "a rate change larger than the largest g_b the block accepts"),
-    "motion_scatter": (0.5, "a knock of 0.16 g peak over 0.2 s within a second"),
-}
-"""The hard floors of ``[review]`` (SI, and why), besides ``f_sigma_max ≤ f_limit / 3`` and
-``g_sigma_max ≤ g_limit / 3`` (:data:`SIGMA_RATIO`). See :func:`load_profile`."""
+
+def review_floors(ranges: Ranges, corrections: int) -> dict[str, tuple[float, str]]:
+    """The hard floors of ``[review]`` (SI, and why) for a block of these write-check ranges
+    (the EDS's), besides ``f_sigma_max ≤ f_limit / 3`` and ``g_sigma_max ≤ g_limit / 3``
+    (:data:`SIGMA_RATIO`). See :func:`load_profile`. ``REVIEW_FLOORS``: the shipped EDS's."""
+    f_max, g_max = ranges.f_b_max, ranges.g_b_max
+    obj, tilt = f"0x{corrections:04X}", math.degrees(f_max / G0)
+    return {
+        "f_limit": (f_max, f"the ICD's range of {obj} f_b, {f_max:g} m/s²"),
+        "g_limit": (g_max, f"the ICD's range of {obj} g_b, {g_max:g} rad/s"),
+        "max_lost_samples": (0, "a lost sample is a gap in the velocity and angle sums the fit integrates"),
+        "motion_accel": (f_max, f"a specific-force shift larger than the largest f_b the block accepts (a {tilt:.2f}° tilt)"),
+        "motion_rate": (g_max, "a rate change larger than the largest g_b the block accepts"),
+        "motion_scatter": (0.5, "a knock of 0.16 g peak over 0.2 s within a second"),
+    }
+
+
+def __getattr__(name: str) -> Any:
+    """``REVIEW_FLOORS``: :func:`review_floors` of the shipped profile's EDS (read when asked)."""
+    if name == "REVIEW_FLOORS":
+        od = load_profile().od()
+        return review_floors(od.ranges, od.objects.corrections)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclass(frozen=True)
@@ -64,16 +94,18 @@ class DeviceProfile:
 
     Attributes:
         path: the file it came from.
-        name, description: for people.
+        name: for people (what the wrong-device message calls the block).
         eds: path of the EDS (the object dictionary).
-        device_name: what 0x1008 must read (the ICD fixes it).
+        device_name: what 0x1008 must read (the ICD fixes it; the EDS's default, checked).
         vendor_id, product_code: 0x1018 subs 1, 2 when the profile pins them (None: any maker;
             the ICD does not fix them).
-        rates_hz, default_rate_hz: sample rates.
-        dv_lsb, dth_lsb: LSBs, m/s and rad.
+        rates_hz: the sample rates the block accepts (the EDS gives no list).
+        default_rate_hz: the rate a block powers up with (the EDS's default, checked).
+        dv_lsb, dth_lsb: LSBs, m/s and rad (the EDS's defaults, checked).
         uart_baudrate, uart_reply_timeout_s, uart_retries: UART settings.
-        can_bitrate, can_node_id, can_sdo_timeout_s, can_heartbeat_s, can_heartbeat_factor: CANopen.
-        accel_index, gyro_index, corrections_index, record_index: object indices.
+        can_bitrate, can_node_id, can_sdo_timeout_s, can_heartbeat_s, can_heartbeat_factor: CANopen
+            (bit rate and heartbeat checked against the EDS).
+        objects: the indices of the objects the code uses (``[objects]``).
         preop_only: (index, sub) pairs writable only in pre-operational (sub None = every sub).
         review: the session's go/no-go limits.
         confirm_timeout_s: how long a session's confirmation waits for an answer before writing
@@ -82,7 +114,6 @@ class DeviceProfile:
 
     path: Path
     name: str
-    description: str
     eds: Path
     device_name: str
     vendor_id: int | None
@@ -99,17 +130,20 @@ class DeviceProfile:
     can_sdo_timeout_s: float
     can_heartbeat_s: float
     can_heartbeat_factor: float
-    accel_index: int
-    gyro_index: int
-    corrections_index: int
-    record_index: int
+    objects: ObjectMap
     preop_only: frozenset[tuple[int, int | None]]
     review: ReviewLimits = ReviewLimits()
     confirm_timeout_s: float = 120.0
 
     def od(self, uart: bool = False) -> ObjectDictionary:
-        """The profile's object dictionary (with 0x2001 for the UART link)."""
-        return load_od(self.eds, self.can_node_id, uart)
+        """The profile's object dictionary (with the stream-state object for the UART link), its
+        objects named by the profile."""
+        return load_od(self.eds, self.can_node_id, uart, self.objects)
+
+    @property
+    def ranges(self) -> Ranges:
+        """The write-check ranges of the coefficient set and the corrections (the EDS's)."""
+        return self.od().ranges
 
     def is_preop_only(self, index: int, sub: int) -> bool:
         return (index, sub) in self.preop_only or (index, None) in self.preop_only
@@ -118,13 +152,19 @@ class DeviceProfile:
 def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
     """A device profile by shipped name (``sins-r1``) or by path.
 
+    ``[objects]`` names every object the code uses; each must be in the EDS with the subs the code
+    uses (the accelerometer object subs 1–21, the gyro 1–30, both and the corrections' 1–6 with
+    ``LowLimit``/``HighLimit``), and the keys the EDS also carries must agree with it (see the
+    module doc); otherwise :class:`~sinsbench.files.tomlcheck.ConfigError` naming the file, the
+    key and the EDS.
+
     ``[review]`` (the go/no-go) may be tightened by a profile, never loosened past a hard floor
     from the ICD and the physics; a missing section or key takes the shipped SINS-R1 value
     (:class:`ReviewLimits`), and a value past its floor is refused naming the file, the key and the
     floor (:class:`~sinsbench.files.tomlcheck.ConfigError`, the CLI's exit 3):
 
     - ``f_limit_mg`` ≤ 5.0986 mg (0.05 m/s²) and ``g_limit_deg_h`` ≤ 20.6265 °/h (1e-4 rad/s): the
-      ICD's write-check ranges of 0x2300 (shipped 1.0 mg and 10 °/h);
+      write-check ranges of the corrections in the EDS (shipped 1.0 mg and 10 °/h);
     - ``f_sigma_max_ug`` ≤ ``f_limit`` / 3 and ``g_sigma_max_deg_h`` ≤ ``g_limit`` / 3 (333 µg and
       3.33 °/h with the shipped limits; shipped 30 µg and 1 °/h);
     - ``max_lost_samples`` = 0: a lost sample is a gap in the velocity and angle sums the fit integrates;
@@ -151,7 +191,6 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
     if fmt != FORMAT:
         raise ConfigError(f"{p}: key 'format' must be {FORMAT!r}, got {fmt!r}")
     name = t.string("name")
-    description = t.string("description", "")
     eds = p.parent / t.string("eds")
     if not eds.exists():
         raise ConfigError(f"{p}: key 'eds': no file {eds}")
@@ -185,12 +224,12 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
     bitrate = c.integer("bitrate", lo=10_000, hi=1_000_000)
     node_id = c.integer("node_id", lo=1, hi=127)
     sdo_t = c.number("sdo_timeout_ms", lo=1.0, hi=60_000.0, unit="ms") / 1e3
-    hb = c.number("heartbeat_ms", lo=1.0, hi=65_535.0, unit="ms") / 1e3
+    hb_ms = c.number("heartbeat_ms", lo=1.0, hi=65_535.0, unit="ms")
     hbf = c.number("heartbeat_factor", lo=1.0, hi=100.0)
     c.finish()
     o = t.table("objects")
     assert o is not None
-    idx = {k: o.integer(k, lo=0x1000, hi=0xFFFF) for k in ("accelerometer", "gyro", "corrections", "record")}
+    objects = ObjectMap(**{k: o.integer(k, lo=0x1000, hi=0xFFFF) for k in ObjectMap.KEYS})
     raw = o.data.get("preop_only", [])
     o.used.add("preop_only")
     preop: set[tuple[int, int | None]] = set()
@@ -203,7 +242,15 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
             raise ConfigError(f"{p}: key 'objects.preop_only': {exc}") from None
         preop.add((index, sub if ":" in str(item) or "sub" in str(item) else None))
     o.finish()
-    review = _read_review(t.table("review", required=False))
+    try:
+        od = load_od(eds, node_id, False, objects)
+    except ConfigError as exc:
+        raise ConfigError(f"{p}: key 'eds': {exc}") from None
+    ranges = _check_against_eds(p, od, device_name, default_rate, dv_lsb, dth_lsb, hb_ms, bitrate)
+    # the defaults of a missing [review] are checked too: they must fit this EDS's ranges
+    review = _read_review(
+        t.table("review", required=False) or Table({}, str(p), "review."), review_floors(ranges, objects.corrections)
+    )
     sess = t.table("session", required=False)
     confirm_timeout = 120.0
     if sess is not None:
@@ -213,38 +260,93 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
     return DeviceProfile(
         p,
         name,
-        description,
         eds,
         device_name,
         vendor,
         product,
         tuple(rates),
         default_rate,
-        dv_lsb,
-        dth_lsb,
+        float(od.default(*objects.dv_lsb)),
+        float(od.default(*objects.dth_lsb)),
         baud,
         reply,
         uretries,
         bitrate,
         node_id,
         sdo_t,
-        hb,
+        hb_ms / 1e3,
         hbf,
-        idx["accelerometer"],
-        idx["gyro"],
-        idx["corrections"],
-        idx["record"],
+        objects,
         frozenset(preop),
         review,
         confirm_timeout,
     )
 
 
-def _read_review(t: Table | None) -> ReviewLimits:
-    """``[review]`` with the floors of :data:`REVIEW_FLOORS` (see :func:`load_profile`)."""
+def _check_against_eds(
+    p: Path,
+    od: ObjectDictionary,
+    device_name: str,
+    default_rate: int,
+    dv_lsb: float,
+    dth_lsb: float,
+    heartbeat_ms: float,
+    bitrate: int,
+) -> Ranges:
+    """The profile's objects have the subs the code uses in the EDS, and its keys the EDS also
+    carries say what the EDS says; the EDS's write-check ranges. ConfigError naming the key."""
+    eds, o = od.eds_path, od.objects
+    needs = {
+        "sampling": (3, "rate, dv LSB, dth LSB"),
+        "sample": (o.SAMPLE_FIELDS, "the sample's fields"),
+        "accelerometer": (ACCEL_SUBS, "the coefficient model's S±, b, M±"),
+        "gyro": (GYRO_SUBS, "the coefficient model's K±, bg, N±, F"),
+        "corrections": (o.APPLY_SUB, "f_b, g_b, the stamp and the apply flag"),
+        "record": (4, "lab date, revision, CRC, power-on counter"),
+    }
+    for key, (n, what) in needs.items():
+        index = getattr(o, key)
+        top = od.highest_sub(index)
+        if top < n:
+            raise ConfigError(
+                f"{p}: key 'objects.{key}' = 0x{index:04X}: the EDS {eds} gives it subs up to {top}, "
+                f"the code uses 1–{n} ({what})"
+            )
+    try:
+        ranges = od.ranges
+    except ParameterError as exc:
+        raise ConfigError(f"{p}: key 'eds': 0x{exc.index:04X} sub {exc.sub}: {exc.message}") from None
+
+    def differs(key: str, shown: str, where: str, eds_value: object) -> ConfigError:
+        return ConfigError(f"{p}: key '{key}' = {shown} differs from the EDS {eds}: {where} is {eds_value!r}")
+
+    if od.default(DEVICE_NAME) != device_name:
+        raise differs("device_name", repr(device_name), f"0x{DEVICE_NAME:04X} DefaultValue", od.default(DEVICE_NAME))
+    for key, got, addr, unit in (
+        ("sampling.dv_lsb_m_s", dv_lsb, o.dv_lsb, "m/s"),
+        ("sampling.dth_lsb_rad", dth_lsb, o.dth_lsb, "rad"),
+    ):
+        want = od.default(*addr)
+        if not (isinstance(want, (int, float)) and math.isclose(got, want, rel_tol=1e-6)):
+            raise differs(key, f"{got:g} {unit}", f"0x{addr[0]:04X} sub {addr[1]} DefaultValue", want)
+    if od.default(*o.rate) != default_rate:
+        raise differs(
+            "sampling.default_rate_hz", str(default_rate), f"0x{o.sampling:04X} sub 1 DefaultValue", od.default(*o.rate)
+        )
+    if od.default(HEARTBEAT) != heartbeat_ms:
+        hb = od.default(HEARTBEAT)
+        raise differs("canopen.heartbeat_ms", f"{heartbeat_ms:g}", f"0x{HEARTBEAT:04X} DefaultValue", hb)
+    if od.bitrates and bitrate not in od.bitrates:
+        raise ConfigError(
+            f"{p}: key 'canopen.bitrate' = {bitrate}: the EDS {eds} supports "
+            f"{', '.join(str(b) for b in sorted(od.bitrates))} bit/s ([DeviceInfo] BaudRate_*)"
+        )
+    return ranges
+
+
+def _read_review(t: Table, fl: dict[str, tuple[float, str]]) -> ReviewLimits:
+    """``[review]`` with the floors ``fl`` (:func:`review_floors`; see :func:`load_profile`)."""
     d = ReviewLimits()
-    if t is None:
-        return d
 
     def refuse(key: str, shown: str, floor: str, why: str) -> ConfigError:
         return ConfigError(
@@ -253,12 +355,11 @@ def _read_review(t: Table | None) -> ReviewLimits:
         )
 
     def capped(key: str, default_si: float, scale: float, unit: str, floor_si: float, why: str) -> float:
-        v = t.number(key, default_si / scale, lo=0.0, unit=unit) * scale
+        v = t.number(key, lo=0.0, unit=unit) * scale if t.has(key) else default_si  # a default stays exact
         if v > floor_si * (1 + 1e-12):
             raise refuse(key, f"{v / scale:g} {unit}", f"{floor_si / scale:.6g} {unit}", why)
         return v
 
-    fl = REVIEW_FLOORS
     on_motion = t.string("on_motion", d.on_motion)
     if on_motion not in ("restart", "abort"):
         raise ConfigError(f'{t.source}: key \'{t.path}on_motion\' must be "restart" or "abort", got {on_motion!r}')

@@ -2,9 +2,14 @@
 encoding of its values on the wire (little-endian, ICD §2).
 
 The EDS is the single source of the dictionary for both the drivers and the virtual block: types,
-access, defaults and the write-check ranges (``LowLimit``/``HighLimit``; canopen's importer skips
-REAL32 limits, so they are read here). 0x2001 (streaming state) is UART-only and so is not in the
-EDS; :func:`load_od` adds it for the UART link.
+access, defaults, the write-check ranges (``LowLimit``/``HighLimit``; canopen's importer skips
+REAL32 limits, so they are read here; :attr:`ObjectDictionary.ranges`), the LSBs and the default
+rate (0x2000's defaults), the heartbeat default (0x1017), the TPDO mapping (0x1800–, 0x1A00–;
+:meth:`ObjectDictionary.tpdo_mapping`), the bit rates and the number of TPDOs (``[DeviceInfo]``).
+The manufacturer objects are named by the device profile's ``[objects]`` table
+(:class:`ObjectMap`, every one checked to be in the EDS); the CiA 301 communication objects the
+ICD uses are named here, once each. The streaming-state object (ICD 0x2001) is UART-only and so
+is not in the EDS; :func:`load_od` adds it for the UART link at ``[objects] stream``.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ from typing import Any
 import canopen
 from canopen.objectdictionary import ODArray, ODRecord, ODVariable
 
+from sinsbench.core.coefficients import ACCEL_SUBS, GYRO_SUBS, Ranges
 from sinsbench.files.resources import profiles_dir
 from sinsbench.protocol.abort import NO_OBJECT, NO_SUBINDEX, OUT_OF_RANGE, WRONG_LENGTH, ParameterError
 
@@ -34,6 +40,26 @@ MAX_STRING = 32
 
 STORE_SIGNATURE = 0x65766173  # "save"
 RESTORE_SIGNATURE = 0x64616F6C  # "load"
+
+# The CiA 301 communication objects the ICD uses (ICD §2, §4), named once.
+ERROR_REGISTER = 0x1001
+DEVICE_NAME = 0x1008
+STORE = (0x1010, 1)
+"""Store parameters, sub 1 "save all" (:data:`STORE_SIGNATURE`)."""
+RESTORE = (0x1011, 1)
+"""Restore default parameters, sub 1 "restore the lab coefficients" (:data:`RESTORE_SIGNATURE`)."""
+HEARTBEAT = 0x1017
+"""Producer heartbeat time, ms."""
+IDENTITY = 0x1018
+VENDOR_ID, PRODUCT_CODE, REVISION_NUMBER, SERIAL_NUMBER = ((IDENTITY, s) for s in range(1, 5))
+"""0x1018 subs 1–4."""
+TPDO_COMMUNICATION = 0x1800
+"""TPDO ``k`` (0-based) communication parameter is ``TPDO_COMMUNICATION + k``; sub 1 its COB-ID."""
+TPDO_MAPPING = 0x1A00
+"""TPDO ``k`` mapping parameter is ``TPDO_MAPPING + k``; sub 0 the count, subs 1.. the entries."""
+COB_ID_SUB = 1
+PDO_INVALID = 0x80000000
+"""COB-ID bit 31: the PDO is not valid (not sent)."""
 
 
 def _plain(value: Any) -> Any:
@@ -113,11 +139,104 @@ class Entry:
 
 
 @dataclass(frozen=True)
+class ObjectMap:
+    """The manufacturer objects of the ICD's dictionary (§2) by what they hold. Their indices are
+    the device profile's ``[objects]`` table (each one checked to be in the EDS); what each sub
+    holds is the ICD's, named here. Addresses are ``(index, sub)`` pairs: ``link.read(*o.apply)``.
+
+    Attributes:
+        sampling: rate (sub 1, Hz), dv LSB (sub 2, m/s), dth LSB (sub 3, rad).
+        stream: streaming state, UART only (sub 0: 1 streams).
+        sample: the sample, subs 1–9 (dv X..Z, dth X..Z, sequence, status word, block time).
+        temperature: block temperature, 0.01 °C (sub 0).
+        accelerometer, gyro: the coefficient set (layout: :mod:`sinsbench.core.coefficients`).
+        corrections: the volatile pre-launch corrections: f_b subs 1–3, g_b 4–6, stamp 7, apply 8.
+        record: lab date 1, coefficient revision 2, CRC-32 3, power-on counter 4.
+    """
+
+    sampling: int
+    stream: int
+    sample: int
+    temperature: int
+    accelerometer: int
+    gyro: int
+    corrections: int
+    record: int
+
+    KEYS = ("sampling", "stream", "sample", "temperature", "accelerometer", "gyro", "corrections", "record")
+    """The profile's ``[objects]`` keys, in this order."""
+    SAMPLE_FIELDS = 9
+    """0x2010-style sample subs 1..9."""
+    SEQUENCE_SUB, STATUS_SUB, TIME_SUB = 7, 8, 9
+    STAMP_SUB, APPLY_SUB = 7, 8
+
+    @property
+    def in_eds(self) -> tuple[tuple[str, int], ...]:
+        """(key, index) of the objects an EDS must describe (all but the UART-only stream state)."""
+        return tuple((k, getattr(self, k)) for k in self.KEYS if k != "stream")
+
+    @property
+    def rate(self) -> tuple[int, int]:
+        return (self.sampling, 1)
+
+    @property
+    def dv_lsb(self) -> tuple[int, int]:
+        return (self.sampling, 2)
+
+    @property
+    def dth_lsb(self) -> tuple[int, int]:
+        return (self.sampling, 3)
+
+    @property
+    def stream_state(self) -> tuple[int, int]:
+        return (self.stream, 0)
+
+    @property
+    def status_word(self) -> tuple[int, int]:
+        return (self.sample, self.STATUS_SUB)
+
+    @property
+    def temperature_value(self) -> tuple[int, int]:
+        return (self.temperature, 0)
+
+    @property
+    def stamp(self) -> tuple[int, int]:
+        return (self.corrections, self.STAMP_SUB)
+
+    @property
+    def apply(self) -> tuple[int, int]:
+        return (self.corrections, self.APPLY_SUB)
+
+    @property
+    def lab_date(self) -> tuple[int, int]:
+        return (self.record, 1)
+
+    @property
+    def revision(self) -> tuple[int, int]:
+        return (self.record, 2)
+
+    @property
+    def crc(self) -> tuple[int, int]:
+        return (self.record, 3)
+
+    @property
+    def power_on(self) -> tuple[int, int]:
+        return (self.record, 4)
+
+
+@dataclass(frozen=True)
 class ObjectDictionary:
-    """The entries by (index, sub); variables at top level have sub 0."""
+    """The entries by (index, sub); variables at top level have sub 0. ``objects`` names the
+    manufacturer objects; ``node_id`` is the one ``$NODEID`` was resolved with."""
 
     entries: dict[tuple[int, int], Entry]
     eds_path: Path
+    objects: ObjectMap
+    node_id: int = 0x20
+    bitrates: frozenset[int] = frozenset()
+    """Bit rates the EDS's ``[DeviceInfo]`` supports (``BaudRate_<kbit/s>=1``), bit/s."""
+    tpdo_count: int = 0
+    """``[DeviceInfo] NrOfTXPDO``."""
 
     def entry(self, index: int, sub: int) -> Entry:
         """The entry, or ParameterError with the ICD's 'no such object / sub-index' code."""
@@ -131,6 +250,51 @@ class ObjectDictionary:
     def __contains__(self, key: tuple[int, int]) -> bool:
         return key in self.entries
 
+    def default(self, index: int, sub: int = 0) -> Any:
+        """The EDS's ``DefaultValue`` of an entry."""
+        return self.entry(index, sub).default
+
+    def highest_sub(self, index: int) -> int:
+        """The last sub of an object (0 for a variable); ParameterError when there is none."""
+        subs = [k[1] for k in self.entries if k[0] == index]
+        if not subs:
+            raise ParameterError(NO_OBJECT, index, 0)
+        return max(subs)
+
+    def tpdo_mapping(self) -> list[tuple[int, list[int]]]:
+        """The TPDO mapping as the EDS's defaults give it (for :attr:`node_id`): per TPDO
+        (0x1800 + k, 0x1A00 + k for k < :attr:`tpdo_count`) its COB-ID and its mapping entries
+        (``index << 16 | sub << 8 | bits``), invalid PDOs left out."""
+        out = []
+        for k in range(self.tpdo_count):
+            cob = int(self.default(TPDO_COMMUNICATION + k, COB_ID_SUB))
+            if cob & PDO_INVALID:
+                continue
+            n = int(self.default(TPDO_MAPPING + k, 0))
+            out.append((cob, [int(self.default(TPDO_MAPPING + k, i)) for i in range(1, n + 1)]))
+        return out
+
+    def limits(self, index: int, subs: range) -> tuple[tuple[float, float], ...]:
+        """``(LowLimit, HighLimit)`` of these subs of an object; ParameterError(OUT_OF_RANGE) naming
+        the EDS when one has none."""
+        out = []
+        for sub in subs:
+            e = self.entry(index, sub)
+            if e.low is None or e.high is None:
+                raise ParameterError(OUT_OF_RANGE, index, sub, f"{self.eds_path} gives {e.name} no LowLimit/HighLimit")
+            out.append((float(e.low), float(e.high)))
+        return tuple(out)
+
+    @property
+    def ranges(self) -> Ranges:
+        """The ICD's write-check ranges of the coefficient set and the corrections, from the EDS."""
+        o = self.objects
+        return Ranges(
+            self.limits(o.accelerometer, range(1, ACCEL_SUBS + 1)),
+            self.limits(o.gyro, range(1, GYRO_SUBS + 1)),
+            self.limits(o.corrections, range(1, 7)),
+        )
+
 
 def default_eds() -> Path:
     """The shipped SINS-R1 EDS."""
@@ -140,8 +304,15 @@ def default_eds() -> Path:
 MAX_EDS_BYTES = 4 << 20
 """The largest EDS read (4 MiB; the SINS-R1 one is ~30 KiB)."""
 
-REQUIRED_OBJECTS = (0x1008, 0x1018, 0x2000, 0x2010, 0x2100, 0x2200, 0x2300, 0x2400)
-"""The objects of the ICD's dictionary (§2) an EDS must describe (0x2001 is UART-only)."""
+REQUIRED_OBJECTS = (DEVICE_NAME, IDENTITY)
+"""The communication objects an EDS must describe, besides every object of :attr:`ObjectMap.in_eds`."""
+
+
+def _shipped_objects() -> ObjectMap:
+    """The shipped device profile's ``[objects]`` (what :func:`load_od` names without a profile)."""
+    from sinsbench.files.device_profile import load_profile
+
+    return load_profile().objects
 
 
 def _read_eds_text(path: Path) -> str:
@@ -175,19 +346,26 @@ def _raw_limits(cp: configparser.RawConfigParser) -> dict[str, tuple[str | None,
     return out
 
 
-@lru_cache(maxsize=8)
-def load_od(eds: Path | None = None, node_id: int = 0x20, uart: bool = False) -> ObjectDictionary:
-    """Read the object dictionary from an EDS (default: the shipped SINS-R1 one).
+def load_od(
+    eds: Path | None = None, node_id: int = 0x20, uart: bool = False, objects: ObjectMap | None = None
+) -> ObjectDictionary:
+    """Read the object dictionary from an EDS (default: the shipped SINS-R1 one), its manufacturer
+    objects named by ``objects`` (default: the shipped profile's ``[objects]``; a device profile
+    passes its own, :meth:`~sinsbench.files.device_profile.DeviceProfile.od`).
 
     A file that is missing, binary, not INI text, not an EDS (no ``[FileInfo]``, ``[DeviceInfo]``,
     ``[MandatoryObjects]``), that canopen cannot import, or that lacks an object of the ICD's
-    dictionary (:data:`REQUIRED_OBJECTS`) raises :class:`~sinsbench.files.tomlcheck.ConfigError` naming
-    the file (the CLI's exit 3), never a traceback."""
+    dictionary (:data:`REQUIRED_OBJECTS`, :attr:`ObjectMap.in_eds`) raises
+    :class:`~sinsbench.files.tomlcheck.ConfigError` naming the file (the CLI's exit 3), never a traceback."""
+    return _load_od(Path(eds) if eds is not None else default_eds(), node_id, uart, objects or _shipped_objects())
+
+
+@lru_cache(maxsize=16)
+def _load_od(path: Path, node_id: int, uart: bool, objects: ObjectMap) -> ObjectDictionary:
     import io
 
     from sinsbench.files.tomlcheck import ConfigError
 
-    path = Path(eds) if eds is not None else default_eds()
     text = _read_eds_text(path)
     cp = _parse_ini(path, text)
     source = io.StringIO(text)
@@ -199,6 +377,7 @@ def load_od(eds: Path | None = None, node_id: int = 0x20, uart: bool = False) ->
     except Exception as exc:  # canopen raises ValueError, KeyError, ObjectDictionaryError, ... for a bad EDS
         raise ConfigError(f"{path}: not an EDS canopen can read: {type(exc).__name__}: {exc}") from None
     absent = [f"0x{i:04X}" for i in REQUIRED_OBJECTS if i not in od]
+    absent += [f"0x{i:04X} (the profile's objects.{key})" for key, i in objects.in_eds if i not in od]
     if absent:
         raise ConfigError(f"{path}: the EDS lacks object(s) {', '.join(absent)} of the SINS-R1 dictionary (ICD §2)")
     try:
@@ -226,12 +405,23 @@ def load_od(eds: Path | None = None, node_id: int = 0x20, uart: bool = False) ->
             for sub in obj:
                 add(obj[sub], sub, f"{index:04X}sub{sub:X}")
     if uart:
-        entries[(0x2001, 0)] = Entry(0x2001, 0, "Streaming state", UNSIGNED8, "rw", 1, 0, 1, False)
-    return ObjectDictionary(entries, path)
+        entries[objects.stream_state] = Entry(*objects.stream_state, "Streaming state", UNSIGNED8, "rw", 1, 0, 1, False)
+    info = cp["DeviceInfo"]
+    bitrates = frozenset(
+        int(k.split("_", 1)[1]) * 1000
+        for k, v in info.items()
+        if k.startswith("BaudRate_") and k.split("_", 1)[1].isdigit() and v.strip() == "1"
+    )
+    try:
+        tpdos = int(info.get("NrOfTXPDO", "0"), 0)
+    except ValueError:
+        raise ConfigError(f"{path}: [DeviceInfo] NrOfTXPDO = {info.get('NrOfTXPDO')!r} is not a number") from None
+    return ObjectDictionary(entries, path, objects, node_id, bitrates, tpdos)
 
 
 def parse_address(text: str) -> tuple[int, int]:
-    """``"0x2300:1"`` or ``"2300sub1"`` → (0x2300, 1); a bare index means sub 0."""
+    """``"0x2300:1"`` or ``"2300sub1"`` → (0x2300, 1); a bare index means sub 0 (an example
+    address, not a fact)."""
     m = re.fullmatch(r"(?:0x)?([0-9A-Fa-f]{4})(?:(?::|sub)(\d+|0x[0-9A-Fa-f]+))?", text.strip())
     if not m:
         raise ValueError(f"not an OD address: {text!r} (expected e.g. 0x2300:1)")

@@ -1,8 +1,10 @@
-"""Assembling SINS-R1 samples from TPDOs (ICD §4), live or from a recorded CAN log.
+"""Assembling SINS-R1 samples from TPDOs (ICD §4), live or from a recorded CAN log, and packing
+them (the virtual block): both from a mapping (the block's, read from it, or the EDS's defaults).
 
-Each TPDO carries some 0x2010 subs; the one that carries the sequence counter (sub 7) closes a
-sample. A sample missing any data PDO since the last closing PDO is lost, not guessed; a data PDO
-that repeats before the closing one means the closing one of the previous sample never came.
+Each TPDO carries some subs of the sample object (ICD 0x2010, the profile's ``objects.sample``);
+the one that carries the sequence counter (sub 7) closes a sample. A sample missing any data PDO
+since the last closing PDO is lost, not guessed; a data PDO that repeats before the closing one
+means the closing one of the previous sample never came.
 """
 
 from __future__ import annotations
@@ -12,33 +14,46 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sinsbench.protocol.od import ObjectMap, load_od
 from sinsbench.protocol.samples import SampleBatch
 
-SAMPLE_INDEX = 0x2010
+FIELDS = ObjectMap.SAMPLE_FIELDS
 SIGNED = {8: "b", 16: "h", 32: "i"}
 UNSIGNED = {8: "B", 16: "H", 32: "I"}
 
 
 @dataclass(frozen=True)
 class PdoLayout:
-    """One TPDO as the block maps it: its COB-ID and the 0x2010 subs it carries, in order."""
+    """One TPDO as the block maps it: its COB-ID and the sample subs it carries, in order."""
 
     cob_id: int
     subs: tuple[int, ...]
     fmt: str
 
     @classmethod
-    def from_mapping(cls, cob_id: int, entries: list[int]) -> PdoLayout:
-        """From the 0x1A0x mapping entries (``index << 16 | sub << 8 | bits``); ValueError when an
+    def from_mapping(cls, cob_id: int, entries: list[int], sample_index: int | None = None) -> PdoLayout:
+        """From the 0x1A0x mapping entries (``index << 16 | sub << 8 | bits``) of a block whose
+        sample object is ``sample_index`` (default: the shipped profile's); ValueError when an
         entry is not a sample field."""
+        if sample_index is None:
+            sample_index = load_od().objects.sample
         subs, fmt = [], "<"
         for m in entries:
             index, sub, bits = m >> 16, (m >> 8) & 0xFF, m & 0xFF
-            if index != SAMPLE_INDEX or bits not in SIGNED or not 1 <= sub <= 9:
+            if index != sample_index or bits not in SIGNED or not 1 <= sub <= FIELDS:
                 raise ValueError(f"0x{cob_id:03X} maps 0x{index:04X} sub {sub} ({bits} bits): not a sample field")
             subs.append(sub)
-            fmt += UNSIGNED[bits] if sub >= 7 else SIGNED[bits]
+            fmt += UNSIGNED[bits] if sub >= ObjectMap.SEQUENCE_SUB else SIGNED[bits]
         return cls(cob_id & 0x7FF, tuple(subs), fmt)
+
+    @property
+    def closes(self) -> bool:
+        """Whether this TPDO carries the sequence counter (closes a sample)."""
+        return ObjectMap.SEQUENCE_SUB in self.subs
+
+    def pack(self, fields: tuple[int, ...] | list[int]) -> bytes:
+        """The frame of one sample, from its nine field values (subs 1..9)."""
+        return struct.pack(self.fmt, *(fields[s - 1] for s in self.subs))
 
     def unpack(self, data: bytes) -> dict[int, int]:
         """The fields of a frame (at least ``struct.calcsize(fmt)`` bytes long)."""
@@ -67,15 +82,11 @@ class PdoAssembler:
 
     def __post_init__(self) -> None:
         mapped = sorted(s for p in self.layout for s in p.subs)
-        if mapped != list(range(1, 10)):
-            raise ValueError(f"the TPDOs map 0x2010 subs {mapped}, not 1–9 once each")
+        if mapped != list(range(1, FIELDS + 1)):
+            raise ValueError(f"the TPDOs map sample subs {mapped}, not 1–{FIELDS} once each")
         self._by_cob = {p.cob_id: p for p in self.layout}
-        self._closing = next(p.cob_id for p in self.layout if 7 in p.subs)
+        self._closing = next(p.cob_id for p in self.layout if p.closes)
         self._data_cobs = frozenset(c for c in self._by_cob if c != self._closing)
-
-    @property
-    def cob_ids(self) -> list[int]:
-        return list(self._by_cob)
 
     def reset(self) -> None:
         """Drop a partly received sample (a new stream run)."""
@@ -83,7 +94,7 @@ class PdoAssembler:
         self._seen.clear()
 
     def feed(self, can_id: int, data: bytes) -> tuple[int, ...] | None:
-        """One frame; returns the nine 0x2010 values of a sample it completes, else None."""
+        """One frame; returns the nine sample values of a sample it completes, else None."""
         p = self._by_cob.get(can_id)
         if p is None:
             return None
@@ -104,11 +115,11 @@ class PdoAssembler:
         if not complete:
             self.incomplete += 1
             return None
-        return tuple(values[s] for s in range(1, 10))
+        return tuple(values[s] for s in range(1, FIELDS + 1))
 
 
 def rows_to_batch(rows: list[tuple[int, ...]]) -> SampleBatch:
-    """Samples from rows of the nine 0x2010 values (subs 1..9); no temperature on CAN."""
+    """Samples from rows of the nine sample values (subs 1..9); no temperature on CAN."""
     if not rows:
         return SampleBatch.empty()
     a = np.array(rows, dtype=np.int64)

@@ -19,23 +19,38 @@ from typing import Any
 
 from sinsbench.protocol import abort
 from sinsbench.protocol.abort import ParameterError
-from sinsbench.protocol.od import ObjectDictionary
+from sinsbench.protocol.od import (
+    COB_ID_SUB,
+    PRODUCT_CODE,
+    TPDO_COMMUNICATION,
+    TPDO_MAPPING,
+    VENDOR_ID,
+    ObjectDictionary,
+    load_od,
+)
 
 __all__ = [
-    "CAN_PROBES",
-    "LAYOUT_PROBES",
     "WrongDeviceError",
+    "can_probes",
     "check_identity",
     "check_mapping",
+    "layout_probes",
     "probe_layout",
     "read_identity",
 ]
 
-SAMPLE_INDEX = 0x2010
-LAYOUT_PROBES = ((0x2100, 21), (0x2200, 30), (0x2300, 8), (0x2400, 4))
-"""The last sub of each object the session uses: a block that lacks one is not of this layout."""
-CAN_PROBES = tuple((0x1800 + k, 1) for k in range(4)) + tuple((0x1A00 + k, 0) for k in range(4))
-"""CANopen: the TPDO communication and mapping objects (ICD §4)."""
+
+def layout_probes(od: ObjectDictionary) -> tuple[tuple[int, int], ...]:
+    """The last sub of each object the session uses, as the EDS has them (SINS-R1: 0x2100 sub 21,
+    0x2200 sub 30, 0x2300 sub 8, 0x2400 sub 4): a block that lacks one is not of this layout."""
+    o = od.objects
+    return tuple((i, od.highest_sub(i)) for i in (o.accelerometer, o.gyro, o.corrections, o.record))
+
+
+def can_probes(od: ObjectDictionary) -> tuple[tuple[int, int], ...]:
+    """CANopen: the TPDO communication and mapping objects (ICD §4), as many as the EDS has."""
+    k = range(od.tpdo_count)
+    return tuple((TPDO_COMMUNICATION + i, COB_ID_SUB) for i in k) + tuple((TPDO_MAPPING + i, 0) for i in k)
 
 
 class WrongDeviceError(Exception):
@@ -53,20 +68,23 @@ def check_identity(ident: Any, profile: Any) -> None:
         diffs.append(
             f"its 0x1008 device name is {ident.name!r}, the profile's device_name is {profile.device_name!r}"
         )
-    for what, sub, got, want, key, unit in (
-        ("dv LSB", 2, ident.dv_lsb, profile.dv_lsb, "sampling.dv_lsb_m_s", "m/s"),
-        ("dth LSB", 3, ident.dth_lsb, profile.dth_lsb, "sampling.dth_lsb_rad", "rad"),
+    o = profile.objects
+    for what, (index, sub), got, want, key, unit in (
+        ("dv LSB", o.dv_lsb, ident.dv_lsb, profile.dv_lsb, "sampling.dv_lsb_m_s", "m/s"),
+        ("dth LSB", o.dth_lsb, ident.dth_lsb, profile.dth_lsb, "sampling.dth_lsb_rad", "rad"),
     ):
         # REAL32 on the wire: equal to the profile's value to float32 precision
         if not (isinstance(got, (int, float)) and math.isclose(got, want, rel_tol=1e-6)):
-            diffs.append(f"its {what} (0x2000 sub {sub}) is {got!r} {unit}, the profile's {key} is {want:g} {unit}")
-    for what, sub, got, want, key in (
-        ("vendor id", 1, ident.vendor_id, profile.vendor_id, "vendor_id"),
-        ("product code", 2, ident.product_code, profile.product_code, "product_code"),
+            diffs.append(
+                f"its {what} (0x{index:04X} sub {sub}) is {got!r} {unit}, the profile's {key} is {want:g} {unit}"
+            )
+    for what, (index, sub), got, want, key in (
+        ("vendor id", VENDOR_ID, ident.vendor_id, profile.vendor_id, "vendor_id"),
+        ("product code", PRODUCT_CODE, ident.product_code, profile.product_code, "product_code"),
     ):
         if want is not None and got != want:
             diffs.append(
-                f"its 0x1018 {what} (sub {sub}) is 0x{got:08X}, the profile pins {key} = 0x{want:08X} "
+                f"its 0x{index:04X} {what} (sub {sub}) is 0x{got:08X}, the profile pins {key} = 0x{want:08X} "
                 f"(set {key} = 0x{got:08X} in a profile for this maker, or remove the key: the ICD does not fix it)"
             )
     if diffs:
@@ -96,11 +114,13 @@ def read_identity(identity: Callable[[], Any]) -> Any:
         raise
 
 
-def probe_layout(read: Callable[[int, int], Any], can: bool = False) -> None:
-    """Read the last sub of every object the session uses (:data:`LAYOUT_PROBES`, and
-    :data:`CAN_PROBES` on CANopen); a block that answers "no such object / sub-index" is not of
-    this layout. Other refusals (a general error, a time-out) pass through as ParameterError."""
-    for index, sub in LAYOUT_PROBES + (CAN_PROBES if can else ()):
+def probe_layout(read: Callable[[int, int], Any], can: bool = False, od: ObjectDictionary | None = None) -> None:
+    """Read the last sub of every object the session uses (:func:`layout_probes`, and
+    :func:`can_probes` on CANopen) of the dictionary ``od`` (default: the shipped profile's); a
+    block that answers "no such object / sub-index" is not of this layout. Other refusals (a
+    general error, a time-out) pass through as ParameterError."""
+    od = od or load_od()
+    for index, sub in layout_probes(od) + (can_probes(od) if can else ()):
         try:
             read(index, sub)
         except ParameterError as exc:
@@ -112,32 +132,34 @@ def probe_layout(read: Callable[[int, int], Any], can: bool = False) -> None:
 
 def check_mapping(mapping: Sequence[tuple[int, Sequence[int]]], od: ObjectDictionary) -> None:
     """A CANopen block's TPDO mapping (per valid TPDO: its COB-ID and its 0x1A0x entries,
-    ``index << 16 | sub << 8 | bits``) must carry 0x2010 subs 1–9 once each at the ICD's widths,
-    and nothing else.
+    ``index << 16 | sub << 8 | bits``) must carry the sample object's subs 1–9 (ICD 0x2010, ``od``'s
+    ``objects.sample``) once each at the widths of ``od`` (the EDS's), and nothing else.
 
     Raises:
         WrongDeviceError: naming the TPDO and the entry that is not the ICD's.
     """
+    sample, fields = od.objects.sample, od.objects.SAMPLE_FIELDS
     seen: dict[int, int] = {}
     problems: list[str] = []
     for cob, entries in mapping:
         for m in entries:
             index, sub, bits = m >> 16, (m >> 8) & 0xFF, m & 0xFF
             where = f"the TPDO on 0x{cob & 0x7FF:03X} maps 0x{index:04X} sub {sub} ({bits} bits)"
-            if index != SAMPLE_INDEX or not 1 <= sub <= 9:
+            if index != sample or not 1 <= sub <= fields:
                 problems.append(f"{where}: not a sample field of the ICD")
                 continue
-            size = od.entry(SAMPLE_INDEX, sub).size
+            size = od.entry(sample, sub).size
             if size is None or bits != 8 * size:
                 problems.append(f"{where}: the ICD's is {8 * (size or 0)} bits")
             seen[sub] = seen.get(sub, 0) + 1
-    missing = [s for s in range(1, 10) if s not in seen]
+    missing = [s for s in range(1, fields + 1) if s not in seen]
     twice = [s for s, n in seen.items() if n > 1]
     if missing:
-        problems.append(f"0x2010 subs {missing} are mapped in no TPDO")
+        problems.append(f"0x{sample:04X} subs {missing} are mapped in no TPDO")
     if twice:
-        problems.append(f"0x2010 subs {twice} are mapped more than once")
+        problems.append(f"0x{sample:04X} subs {twice} are mapped more than once")
     if problems:
+        last = TPDO_MAPPING + od.tpdo_count - 1
         raise WrongDeviceError(
-            "this block's TPDO mapping (0x1A00–0x1A03) is not the ICD's: " + "; ".join(problems)
+            f"this block's TPDO mapping (0x{TPDO_MAPPING:04X}–0x{last:04X}) is not the ICD's: " + "; ".join(problems)
         )

@@ -36,6 +36,7 @@ from sinsbench.core.coefficients import CoefficientSet
 from sinsbench.core.site import Site
 from sinsbench.estimators import make_estimator
 from sinsbench.estimators.paper import Estimate, PaperConfig
+from sinsbench.protocol.od import load_od
 from sinsbench.protocol.pdo import PdoAssembler, PdoLayout, rows_to_batch
 from sinsbench.protocol.samples import SampleBatch, SequenceTracker
 from sinsbench.protocol.uart_framing import FrameParser
@@ -281,7 +282,8 @@ def _replay(folder: Path) -> Replay:
     if "corrections" not in result:
         raise RecordError(f"{folder}: the session ended ({result.get('status')}) before it had an estimate")
     try:
-        lab = CoefficientSet.from_toml((folder / "coefficients-before.toml").read_text(encoding="utf-8"))
+        text = (folder / "coefficients-before.toml").read_text(encoding="utf-8")
+        lab = CoefficientSet.from_toml(text, ranges=load_od().ranges)  # what a SINS-R1 accepts
     except (FileNotFoundError, ValueError) as exc:
         raise RecordError(f"{folder}/coefficients-before.toml: {exc}") from None
     s = meta["site"]

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from sinsbench.core.coefficients import F_B_MAX, G_B_MAX, Corrections
+from sinsbench.core.coefficients import Corrections
 from sinsbench.core.fitting import MIN_NOISE_DOF
 from sinsbench.core.units import DEG, DEG_PER_H, MG, UG
 from sinsbench.estimators.paper import Estimate
@@ -141,9 +141,10 @@ def review(
         )
     written_all: dict[str, NDArray[np.float64]] = {}
     c = est.corrections
-    for kind, which, vals, sig, flags, lim, icd, smax in (
-        ("f_b", "f", c.f_b, est.f_sigma_b, est.f_observable_b, limits.f_limit, F_B_MAX, limits.f_sigma_max),
-        ("g_b", "g", c.g_b, est.g_sigma_b, est.g_observable_b, limits.g_limit, G_B_MAX, limits.g_sigma_max),
+    # the limits are within the block's write-check ranges: the profile loader checks them against its EDS
+    for kind, which, vals, sig, flags, lim, smax in (
+        ("f_b", "f", c.f_b, est.f_sigma_b, est.f_observable_b, limits.f_limit, limits.f_sigma_max),
+        ("g_b", "g", c.g_b, est.g_sigma_b, est.g_observable_b, limits.g_limit, limits.g_sigma_max),
     ):
         vals = np.asarray(vals, dtype=float)
         written = vals.copy() if write_unobservable else obs.projector_b(which) @ vals
@@ -161,8 +162,8 @@ def review(
             why = []
             if not np.isfinite(value) or not np.isfinite(sigma) or not np.isfinite(written[i]):
                 why.append("not a finite number")
-            elif abs(written[i]) > min(lim, icd):
-                why.append(f"{_fmt(name, written[i])} exceeds the limit of ±{_fmt(name, min(lim, icd))[1:]}")
+            elif abs(written[i]) > lim:
+                why.append(f"{_fmt(name, written[i])} exceeds the limit of ±{_fmt(name, lim)[1:]}")
             items.append(Item(name, value, sigma, seen, float(written[i]), not why, "; ".join(why)))
             reasons += [f"{name}: {w}" for w in why]
     gc = gyrocompass_check(est, limits)

@@ -392,7 +392,8 @@ class Session:
                 self._update_link_view(b)  # the heartbeat, and how long the link has been silent
                 self._check_continuity(b)  # a CANopen block that rebooted boots silent (pre-operational)
                 if time.monotonic() - idle_since > 5.0:
-                    raise ParameterError(0x05040000, 0x2010, 0, "the block stopped streaming (no sample for 5 s)")
+                    sample = self.link.od.objects.sample
+                    raise ParameterError(0x05040000, sample, 0, "the block stopped streaming (no sample for 5 s)")
                 continue
             idle_since = time.monotonic()
             if got + len(b) > n:
@@ -513,7 +514,7 @@ class Session:
         try:  # by what the ICD fixes: name, LSBs, the objects and (CANopen) the TPDO mapping
             ident = read_identity(self.link.identity)
             check_identity(ident, p)
-            probe_layout(self.link.read, can)
+            probe_layout(self.link.read, can, self.link.od)
             if can:
                 mapping = self.link.read_mapping()
                 check_mapping(mapping, self.link.od)

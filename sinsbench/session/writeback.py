@@ -46,9 +46,10 @@ from pathlib import Path
 import numpy as np
 
 from sinsbench.core.coefficients import CoefficientSet, Corrections
+from sinsbench.protocol.od import ObjectMap
 
 WAIT_FOR_BLOCK_S = 5.0
-APPLY = 8  # 0x2300 sub 8: apply the corrections
+APPLY = ObjectMap.APPLY_SUB  # the corrections object's sub 8: apply the corrections
 
 
 class VerifyError(Exception):
@@ -140,21 +141,21 @@ class _Writer:
 
     def check(self) -> None:
         if self.power_on is not None:
-            now = int(self.link.read(0x2400, 4))
+            now = int(self.link.read(*self.link.od.objects.power_on))
             if now != self.power_on:
                 raise RestartedError(self.power_on, now)
 
     def write(self, sub: int, value: float | int) -> None:
         if sub == APPLY:
             self.maybe.add("none" if value == 0 else self.target)
-        self.link.write(0x2300, sub, value)
+        self.link.write(self.link.od.objects.corrections, sub, value)
         self.check()
 
     def put(self, target: list[float | int], name: str) -> None:
         """The safe order: apply 0 (read back), subs 1–7, all read back, then the apply flag."""
         self.target = name
         self.write(APPLY, 0)
-        if int(self.link.read(0x2300, APPLY)) != 0:
+        if int(self.link.read(*self.link.od.objects.apply)) != 0:
             raise VerifyError("0x2300 sub 8 does not read back 0")
         self.maybe = {"none"}  # nothing sent from here until the apply flag can make it apply
         for sub in range(1, 8):
@@ -178,7 +179,7 @@ def wait_for_block(link, timeout_s: float = WAIT_FOR_BLOCK_S) -> int | None:
     end = time.monotonic() + timeout_s
     while True:
         try:
-            return int(link.read(0x2400, 4))
+            return int(link.read(*link.od.objects.power_on))
         except Exception:
             if time.monotonic() > end:
                 return None
@@ -219,8 +220,8 @@ def _after_restart(link, w: _Writer, now: int, first: str, new: list[float | int
     )
     try:
         held = _read_2300(link)
-        if int(link.read(0x2400, 4)) != now:
-            raise RestartedError(now, int(link.read(0x2400, 4)))
+        if int(link.read(*link.od.objects.power_on)) != now:
+            raise RestartedError(now, int(link.read(*link.od.objects.power_on)))
     except Exception as exc:
         return _unreadable(_restarted_view(w, now), f"{why}; reading its 0x2300 failed ({exc})")
     if held == ZERO_2300:
@@ -387,7 +388,7 @@ def put_back_corrections(
 
 
 def _same_power_up(link, power_on: int) -> None:
-    now = int(link.read(0x2400, 4))
+    now = int(link.read(*link.od.objects.power_on))
     if now != power_on:
         raise RestartedError(power_on, now)
 
@@ -395,7 +396,8 @@ def _same_power_up(link, power_on: int) -> None:
 def _write_set(link, cs: CoefficientSet, power_on: int) -> None:
     """Write a whole set into RAM, the power-on counter read after each write: a block that
     restarted (its RAM reloaded from the stored bank) gets no more of it, and is never stored."""
-    for index, od in ((0x2100, cs.accel_od()), (0x2200, cs.gyro_od())):
+    o = link.od.objects
+    for index, od in ((o.accelerometer, cs.accel_od()), (o.gyro, cs.gyro_od())):
         for sub, v in enumerate(od, start=1):
             link.write(index, sub, v)
             _same_power_up(link, power_on)
@@ -407,8 +409,8 @@ def _holds_stored(link, target: CoefficientSet, revision: int) -> bool:
     return (
         back.accel_od() == target.accel_od()
         and back.gyro_od() == target.gyro_od()
-        and link.read(0x2400, 3) == target.crc32()
-        and link.read(0x2400, 2) == revision
+        and link.read(*link.od.objects.crc) == target.crc32()
+        and link.read(*link.od.objects.revision) == revision
     )
 
 
@@ -426,9 +428,9 @@ def restore_coefficients(
     stored bank by a restore, which undoes a write that landed after the restart)."""
     target, old = cs.as_float32(), backup.as_float32()
     try:
-        rev = int(link.read(0x2400, 2))
+        rev = int(link.read(*link.od.objects.revision))
         if power_on is None:
-            power_on = int(link.read(0x2400, 4))
+            power_on = int(link.read(*link.od.objects.power_on))
     except Exception as exc:
         return WriteOutcome(
             False, False, f"the coefficient revision could not be read ({exc}); no coefficient was written", None, "old"
@@ -471,7 +473,7 @@ def _recover_stored(
     restarted = now != power_on
     try:
         link.stop_stream()  # a block that rebooted may stream again (UART)
-        stored_crc, now_rev = int(link.read(0x2400, 3)), int(link.read(0x2400, 2))
+        stored_crc, now_rev = int(link.read(*link.od.objects.crc)), int(link.read(*link.od.objects.revision))
         if stored_crc == target.crc32() and now_rev == (rev + 1) & 0xFFFF:
             if restarted:
                 link.restore()  # RAM from the stored bank: undoes a write that landed after the restart
@@ -502,7 +504,7 @@ def _recover_stored(
             )
         _write_set(link, old, now)
         link.store()
-        rev2 = int(link.read(0x2400, 2))
+        rev2 = int(link.read(*link.od.objects.revision))
         if _holds_stored(link, old, rev2):
             return WriteOutcome(
                 False,
@@ -542,7 +544,7 @@ def fold_corrections(
         replace(lab.gyro, bias=lab.gyro.bias + corrections.g_b),
         lab.F,
     )
-    problems = folded.range_violations()
+    problems = folded.range_violations(link.od.ranges)
     if problems:
         return WriteOutcome(
             False,
@@ -557,7 +559,7 @@ def fold_corrections(
     try:
         w.check()
         w.write(APPLY, 0)
-        if int(link.read(0x2300, APPLY)) != 0:
+        if int(link.read(*link.od.objects.apply)) != 0:
             raise VerifyError("0x2300 sub 8 does not read back 0")
         w.maybe = {"none"}
     except RestartedError as r:

@@ -18,11 +18,27 @@ from typing import Any
 
 import numpy as np
 
-from sinsbench.core.coefficients import ACCEL_SUBS, GYRO_SUBS, CoefficientSet, Corrections
+from sinsbench.core.coefficients import ACCEL_SUBS, CORRECTION_SUBS, GYRO_SUBS, CoefficientSet, Corrections
 from sinsbench.files.device_profile import DeviceProfile, load_profile
 from sinsbench.protocol import abort
 from sinsbench.protocol.abort import ParameterError
-from sinsbench.protocol.od import RESTORE_SIGNATURE, STORE_SIGNATURE, Entry, ObjectDictionary
+from sinsbench.protocol.od import (
+    DEVICE_NAME,
+    ERROR_REGISTER,
+    HEARTBEAT,
+    PRODUCT_CODE,
+    RESTORE,
+    RESTORE_SIGNATURE,
+    REVISION_NUMBER,
+    SERIAL_NUMBER,
+    STORE,
+    STORE_SIGNATURE,
+    TPDO_COMMUNICATION,
+    TPDO_MAPPING,
+    VENDOR_ID,
+    Entry,
+    ObjectDictionary,
+)
 from sinsbench.protocol.samples import (
     STATUS_CORRECTIONS_APPLIED,
     STATUS_CRC_MISMATCH,
@@ -33,13 +49,6 @@ from sinsbench.protocol.samples import (
 )
 from sinsbench.sim.physics import BlockSpec, SimRecord, simulate
 
-VENDOR_ID = 0x53494E53
-PRODUCT_CODE = 0x00005231
-REVISION = 0x00010000
-RATES_HZ = (100, 200, 400, 1000)
-PREOP_ONLY = (
-    {(0x1010, 1), (0x1011, 1), (0x2000, 1)} | {(0x2100, s) for s in range(1, 22)} | {(0x2200, s) for s in range(1, 31)}
-)
 TEMPERATURE_RANGE_C = (-40.0, 70.0)
 
 
@@ -124,7 +133,8 @@ class VirtualBlock:
         serial: identity serial number.
         chunk_s: physics is simulated this many seconds ahead at a time.
         lab_date: 0x2400 sub 1, UNIX time.
-        profile: the device profile (sample rates, pre-operational-only entries, EDS).
+        profile: the device profile (its EDS: the dictionary, identity and defaults; its objects,
+            sample rates, pre-operational-only entries).
     """
 
     def __init__(
@@ -149,7 +159,14 @@ class VirtualBlock:
         self.chunk_s = chunk_s
         self.lab_date = lab_date
         self.faults = Faults()
-        self.device_name, self.vendor_id, self.product_code = "SINS-R1", VENDOR_ID, PRODUCT_CODE  # another make: set
+        od, self.o = self.od, self.od.objects
+        # the EDS's identity (another make: set these)
+        self.device_name, self.vendor_id, self.product_code = (
+            str(od.default(DEVICE_NAME)),
+            int(od.default(*VENDOR_ID)),
+            int(od.default(*PRODUCT_CODE)),
+        )
+        self.revision = int(od.default(*REVISION_NUMBER))
         self.lock = threading.RLock()
         crc = stored.crc32()
         self.banks = [
@@ -158,7 +175,7 @@ class VirtualBlock:
         ]
         self.active_bank = 0
         self.power_on_counter = 0
-        self.heartbeat_ms = 100
+        self.heartbeat_ms = int(od.default(HEARTBEAT))
         self.events: list[str] = []
         self._lies = 0
         self.power_up()
@@ -239,39 +256,40 @@ class VirtualBlock:
 
     # --- object dictionary -----------------------------------------------------------------
     def _get(self, index: int, sub: int) -> Any:
-        if index == 0x2100 and 1 <= sub <= ACCEL_SUBS:
+        o = self.o
+        if index == o.accelerometer and 1 <= sub <= ACCEL_SUBS:
             return self.accel[sub - 1]
-        if index == 0x2200 and 1 <= sub <= GYRO_SUBS:
+        if index == o.gyro and 1 <= sub <= GYRO_SUBS:
             return self.gyro[sub - 1]
-        if index == 0x2300 and 1 <= sub <= 6:
+        if index == o.corrections and 1 <= sub <= CORRECTION_SUBS:
             return self.prelaunch[sub - 1]
         bank = self.banks[self.active_bank]
         crc = bank.crc ^ (0xFFFFFFFF if self.faults.nv_crc_mismatch else 0)
         fixed = {
-            (0x1001, 0): 0x01 if self._last_status & 0x3 else 0,
-            (0x1008, 0): self.device_name,
-            (0x1010, 1): 1,
-            (0x1011, 1): 1,
-            (0x1017, 0): self.heartbeat_ms,
-            (0x1018, 1): self.vendor_id,
-            (0x1018, 2): self.product_code,
-            (0x1018, 3): REVISION,
-            (0x1018, 4): self.serial,
-            (0x2000, 1): self.rate_hz,
-            (0x2000, 2): self.spec.dv_lsb,
-            (0x2000, 3): self.spec.dth_lsb,
-            (0x2001, 0): int(self.operational),
-            (0x2011, 0): round(self._temperature() * 100),
-            (0x2300, 7): self.stamp,
-            (0x2300, 8): self.apply,
-            (0x2400, 1): self.lab_date,
-            (0x2400, 2): bank.revision,
-            (0x2400, 3): crc,
-            (0x2400, 4): self.power_on_counter,
+            (ERROR_REGISTER, 0): 0x01 if self._last_status & 0x3 else 0,
+            (DEVICE_NAME, 0): self.device_name,
+            STORE: 1,
+            RESTORE: 1,
+            (HEARTBEAT, 0): self.heartbeat_ms,
+            VENDOR_ID: self.vendor_id,
+            PRODUCT_CODE: self.product_code,
+            REVISION_NUMBER: self.revision,
+            SERIAL_NUMBER: self.serial,
+            o.rate: self.rate_hz,
+            o.dv_lsb: self.spec.dv_lsb,
+            o.dth_lsb: self.spec.dth_lsb,
+            o.stream_state: int(self.operational),
+            o.temperature_value: round(self._temperature() * 100),
+            o.stamp: self.stamp,
+            o.apply: self.apply,
+            o.lab_date: self.lab_date,
+            o.revision: bank.revision,
+            o.crc: crc,
+            o.power_on: self.power_on_counter,
         }
         if (index, sub) in fixed:
             return fixed[(index, sub)]
-        if index == 0x2010 and 1 <= sub <= 9:
+        if index == o.sample and 1 <= sub <= o.SAMPLE_FIELDS:
             last = self._latest
             return last[sub - 1] if last is not None else 0
         return self.od.entry(index, sub).default
@@ -318,12 +336,12 @@ class VirtualBlock:
             if self.operational and self.profile.is_preop_only(index, sub):
                 raise ParameterError(abort.WRONG_STATE, index, sub)
             entry.check_range(value)
-            if index == 0x2000 and sub == 1 and value not in self.profile.rates_hz:
+            if (index, sub) == self.o.rate and value not in self.profile.rates_hz:
                 raise ParameterError(
                     abort.OUT_OF_RANGE, index, sub, f"{value} Hz is not one of {self.profile.rates_hz}"
                 )
-            if (index, sub) in ((0x1010, 1), (0x1011, 1)):
-                expected = STORE_SIGNATURE if index == 0x1010 else RESTORE_SIGNATURE
+            if (index, sub) in (STORE, RESTORE):
+                expected = STORE_SIGNATURE if (index, sub) == STORE else RESTORE_SIGNATURE
                 if value != expected:
                     raise ParameterError(abort.BAD_SIGNATURE, index, sub)
             if (index, sub) in self.faults.lie_on:
@@ -333,35 +351,36 @@ class VirtualBlock:
             self._count_write()
 
     def _apply_write(self, index: int, sub: int, value: Any) -> None:
-        if index == 0x2100:
+        o = self.o
+        if index == o.accelerometer:
             self.accel[sub - 1] = _f32(value)
-        elif index == 0x2200:
+        elif index == o.gyro:
             self.gyro[sub - 1] = _f32(value)
-        elif index == 0x2300:
-            if sub <= 6:
+        elif index == o.corrections:
+            if sub <= CORRECTION_SUBS:
                 self.prelaunch[sub - 1] = _f32(value)
-            elif sub == 7:
+            elif sub == o.STAMP_SUB:
                 self.stamp = int(value)
             else:
                 self.apply = int(value)
-        elif (index, sub) == (0x1010, 1):
+        elif (index, sub) == STORE:
             self._store()
-        elif (index, sub) == (0x1011, 1):
+        elif (index, sub) == RESTORE:
             bank = self.banks[self.active_bank]
             self.accel, self.gyro = list(bank.accel), list(bank.gyro)
-        elif (index, sub) == (0x2000, 1):
+        elif (index, sub) == o.rate:
             if int(value) != self.rate_hz:
                 self._seg_time_s += (self.sample_index - self._seg_start) / self.rate_hz
                 self._seg_start = self.sample_index
                 self._segment += 1
                 self._chunks.clear()
                 self.rate_hz = int(value)  # physics continues at the new rate
-        elif (index, sub) == (0x2001, 0):
+        elif (index, sub) == o.stream_state:
             self.operational = bool(value)
-        elif (index, sub) == (0x1017, 0):
+        elif (index, sub) == (HEARTBEAT, 0):
             self.heartbeat_ms = int(value)
-        elif index in (0x1800, 0x1801, 0x1802, 0x1803, 0x1A00, 0x1A01, 0x1A02, 0x1A03):
-            pass  # accepted; the block's PDO layout is fixed (ICD §4)
+        elif 0 <= index - TPDO_COMMUNICATION < self.od.tpdo_count or 0 <= index - TPDO_MAPPING < self.od.tpdo_count:
+            pass  # accepted; the block's PDO layout is fixed (ICD §4): the EDS's
 
     def _count_write(self) -> None:
         for item in list(self.faults.after_write):

@@ -25,7 +25,8 @@ import numpy as np
 from canopen.sdo import SdoAbortedError
 
 from sinsbench.protocol.abort import ParameterError
-from sinsbench.protocol.od import default_eds
+from sinsbench.protocol.od import HEARTBEAT, default_eds
+from sinsbench.protocol.pdo import PdoLayout
 from sinsbench.protocol.samples import STATUS_ACCEL_FAULT, STATUS_GYRO_FAULT, STATUS_TEMPERATURE
 from sinsbench.sim.block import VirtualBlock
 
@@ -77,6 +78,7 @@ class CanBlockServer:
         self.emcy_sent: list[int] = []
         self._emcy_state = (False, False)  # (hardware fault, temperature) last reported by EMCY
         self._request_power = 0  # the power-on count when the SDO request in hand arrived
+        self._layout: list[PdoLayout] | None = None
 
     # --- lifetime --------------------------------------------------------------------------
     def start(self) -> CanBlockServer:
@@ -113,7 +115,7 @@ class CanBlockServer:
 
     # --- NMT -------------------------------------------------------------------------------
     def _boot(self) -> None:
-        """Boot-up message, pre-operational, heartbeat (from 0x1017)."""
+        """Boot-up message, pre-operational, heartbeat (from the heartbeat object)."""
         self._booted_power = self.block.power_on_counter
         self.node.nmt.stop_heartbeat()
         self.node.nmt.state = "INITIALISING"  # sends the boot-up message
@@ -167,10 +169,20 @@ class CanBlockServer:
             self.block.write_raw(index, subindex, bytes(data))
         except ParameterError as exc:
             raise SdoAbortedError(exc.code) from None
-        if index == 0x1017:
+        if index == HEARTBEAT:
             self.node.nmt.on_write(index=index, data=data)
 
     # --- PDO and EMCY ----------------------------------------------------------------------
+    def _tpdos(self) -> list[PdoLayout]:
+        """The TPDOs as the block's EDS maps them (its defaults), for this node-ID."""
+        if self._layout is None:
+            od = self.block.od
+            self._layout = [
+                PdoLayout.from_mapping(cob - od.node_id + self.node_id, entries, od.objects.sample)
+                for cob, entries in od.tpdo_mapping()
+            ]
+        return self._layout
+
     def _send_samples(self, n: int) -> None:
         batch, idx = self.block.next_samples(n)
         n = len(batch)  # none when a scheduled fault has just cut the power
@@ -178,25 +190,21 @@ class CanBlockServer:
             return
         keep = self.block.keep_mask(idx, self._rng)
         corrupt = self._rng.random(n) < self.block.faults.corrupt_probability
-        base = 0x180 + self.node_id
+        tpdos = self._tpdos()
+        data_pdos = [j for j, p in enumerate(tpdos) if not p.closes]
         send = self.network.send_message
         beat = 0 if self.block.faults.heartbeat_stopped else round(self.block.rate_hz * self.block.heartbeat_ms / 1000)
         for k in range(n):  # one python-can send per frame: a loop is what the bus API offers
             if beat and idx[k] % beat == 0:  # the heartbeat producer also runs on the block's own clock
                 send(0x700 + self.node_id, b"\x05")  # operational
             dv, dth = batch.dv[k], batch.dth[k]
-            frames = [
-                struct.pack("<ii", dv[0], dv[1]),
-                struct.pack("<ii", dv[2], dth[0]),
-                struct.pack("<ii", dth[1], dth[2]),
-                struct.pack("<HHI", batch.seq[k], batch.status[k], batch.time_us[k]),
-            ]
+            fields = (*dv, *dth, batch.seq[k], batch.status[k], batch.time_us[k])
             lost = -1
             if not keep[k] or corrupt[k]:
-                lost = int(self._rng.integers(0, 3))  # one of TPDO1–3 never arrives
-            for j, payload in enumerate(frames):
+                lost = data_pdos[int(self._rng.integers(0, len(data_pdos)))]  # one data TPDO never arrives
+            for j, p in enumerate(tpdos):
                 if j != lost:
-                    send(base + 0x100 * j, payload)
+                    send(p.cob_id, p.pack(fields))
         self.samples_sent += n
         self._emcy(int(batch.status[-1]) if n else 0)
 

@@ -29,10 +29,19 @@ from sinsbench.core.error_model import compensate_accel, compensate_gyro, raw_fr
 from sinsbench.core.site import Site
 from sinsbench.core.units import G0
 
-DV_LSB = 1e-6
-"""SINS-R1 velocity increment LSB, m/s (ICD §1)."""
-DTH_LSB = 1e-9
-"""SINS-R1 angle increment LSB, rad (ICD §1)."""
+
+def _shipped_dv_lsb() -> float:
+    """The shipped SINS-R1's velocity increment LSB, m/s (its EDS, 0x2000 sub 2)."""
+    from sinsbench.files.device_profile import load_profile
+
+    return load_profile().dv_lsb
+
+
+def _shipped_dth_lsb() -> float:
+    """The shipped SINS-R1's angle increment LSB, rad (its EDS, 0x2000 sub 3)."""
+    from sinsbench.files.device_profile import load_profile
+
+    return load_profile().dth_lsb
 
 
 @dataclass(frozen=True)
@@ -118,7 +127,7 @@ class BlockSpec:
         noise: sensor noise.
         rate_hz: sample rate, Hz.
         vibrations, bumps: disturbances.
-        dv_lsb, dth_lsb: count LSBs, m/s and rad.
+        dv_lsb, dth_lsb: count LSBs, m/s and rad (default: the shipped SINS-R1's).
         temperature_c: block temperature, °C.
     """
 
@@ -130,8 +139,8 @@ class BlockSpec:
     rate_hz: float = 200.0
     vibrations: tuple[Vibration, ...] = ()
     bumps: tuple[Bump, ...] = ()
-    dv_lsb: float = DV_LSB
-    dth_lsb: float = DTH_LSB
+    dv_lsb: float = field(default_factory=_shipped_dv_lsb)
+    dth_lsb: float = field(default_factory=_shipped_dth_lsb)
     temperature_c: float = 25.0
 
     @property

@@ -13,12 +13,10 @@ from pathlib import Path
 from sinsbench.core.coefficients import CoefficientSet
 from sinsbench.core.site import Site
 from sinsbench.core.units import DEG, DEG_PER_H, DEG_PER_SQRT_H, MG, PPM, UG, UG_PER_SQRT_HZ
+from sinsbench.files.device_profile import load_profile
 from sinsbench.files.resources import find_profile
 from sinsbench.files.tomlcheck import ConfigError, Table, load_toml
 from sinsbench.sim.physics import BlockSpec, Bump, NoiseModel, Vibration, drifted
-
-RATES_HZ = (100, 200, 400, 1000)
-"""Sample rates a SINS-R1 offers (ICD §1)."""
 
 
 @dataclass(frozen=True)
@@ -71,7 +69,7 @@ def load_coefficients(path: str | Path) -> CoefficientSet:
     """A coefficient-set file, by path or shipped name (``profiles/coefficients/``)."""
     p = find_profile("coefficients", str(path))
     try:
-        return CoefficientSet.from_toml(p.read_text(), str(p))
+        return CoefficientSet.from_toml(p.read_text(), str(p), load_profile().ranges)  # the SINS-R1's ranges
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
 
@@ -156,10 +154,12 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     name = t.string("name", p.stem)
     description = t.string("description", "")
     seed = t.integer("seed", 1, lo=0)
-    rate = t.integer("rate_hz", 200)
-    if rate not in RATES_HZ:
+    device = load_profile()  # a scenario simulates the shipped SINS-R1
+    rate = t.integer("rate_hz", device.default_rate_hz)
+    if rate not in device.rates_hz:
         raise ConfigError(
-            f"{p}: key 'rate_hz' = {rate} is not a SINS-R1 rate (one of {', '.join(map(str, RATES_HZ))} Hz)"
+            f"{p}: key 'rate_hz' = {rate} is not a {device.name} rate "
+            f"(one of {', '.join(map(str, device.rates_hz))} Hz)"
         )
     duration = t.number("duration_s", 240.0, lo=1.0, hi=3600.0, unit="s")
     align_s = t.number("align_s", 60.0, lo=1.0, hi=duration, unit="s")
@@ -187,7 +187,9 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     bumps = tuple(_read_bump(b) for b in t.tables("bump"))
     t.finish()
     try:
-        spec = BlockSpec(site, up_b, stored, true, noise, float(rate), vibrations, bumps)
+        spec = BlockSpec(
+            site, up_b, stored, true, noise, float(rate), vibrations, bumps, device.dv_lsb, device.dth_lsb
+        )
         _ = spec.C_bt
     except ValueError as exc:
         raise ConfigError(f"{p}: {exc}") from None
