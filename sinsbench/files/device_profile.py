@@ -103,8 +103,9 @@ class DeviceProfile:
         default_rate_hz: the rate a block powers up with (the EDS's default, checked).
         dv_lsb, dth_lsb: LSBs, m/s and rad (the EDS's defaults, checked).
         uart_baudrate, uart_reply_timeout_s, uart_retries: UART settings.
-        can_bitrate, can_node_id, can_sdo_timeout_s, can_heartbeat_s, can_heartbeat_factor: CANopen
-            (bit rate and heartbeat checked against the EDS).
+        can_bitrate, can_node_id, can_sdo_timeout_s, can_heartbeat_factor: CANopen (the bit rate
+            checked against the EDS; ``canopen.heartbeat_ms`` is only checked against the EDS's
+            0x1017 default, which the block reports and the virtual block starts from).
         objects: the indices of the objects the code uses (``[objects]``).
         preop_only: (index, sub) pairs writable only in pre-operational (sub None = every sub).
         review: the session's go/no-go limits.
@@ -128,7 +129,6 @@ class DeviceProfile:
     can_bitrate: int
     can_node_id: int
     can_sdo_timeout_s: float
-    can_heartbeat_s: float
     can_heartbeat_factor: float
     objects: ObjectMap
     preop_only: frozenset[tuple[int, int | None]]
@@ -274,7 +274,6 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
         bitrate,
         node_id,
         sdo_t,
-        hb_ms / 1e3,
         hbf,
         objects,
         frozenset(preop),

@@ -357,11 +357,17 @@ def load_od(
     ``[MandatoryObjects]``), that canopen cannot import, or that lacks an object of the ICD's
     dictionary (:data:`REQUIRED_OBJECTS`, :attr:`ObjectMap.in_eds`) raises
     :class:`~sinsbench.files.tomlcheck.ConfigError` naming the file (the CLI's exit 3), never a traceback."""
-    return _load_od(Path(eds) if eds is not None else default_eds(), node_id, uart, objects or _shipped_objects())
+    path = Path(eds) if eds is not None else default_eds()
+    try:
+        st = path.stat()
+        stamp = (st.st_mtime_ns, st.st_size)  # a file rewritten in place is read again
+    except OSError:
+        stamp = (0, 0)  # reading it names the problem
+    return _load_od(path, stamp, node_id, uart, objects or _shipped_objects())
 
 
 @lru_cache(maxsize=16)
-def _load_od(path: Path, node_id: int, uart: bool, objects: ObjectMap) -> ObjectDictionary:
+def _load_od(path: Path, stamp: tuple[int, int], node_id: int, uart: bool, objects: ObjectMap) -> ObjectDictionary:
     import io
 
     from sinsbench.files.tomlcheck import ConfigError
