@@ -13,6 +13,8 @@ import threading
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from sinsbench.core.coefficients import ACCEL_SUBS, CORRECTION_SUBS, GYRO_SUBS, CoefficientSet, Corrections
 from sinsbench.protocol import abort
 from sinsbench.protocol.abort import ParameterError
@@ -305,4 +307,6 @@ class BlockLink(abc.ABC):
         """The corrections object: the pre-launch corrections, the session stamp and the apply flag."""
         o = self.od.objects
         v = [self.read(o.corrections, s) for s in range(1, CORRECTION_SUBS + 1)]
-        return Corrections(v[0:3], v[3:6]), int(self.read(*o.stamp)), int(self.read(*o.apply))
+        return Corrections(np.array(v[0:3], float), np.array(v[3:6], float)), int(self.read(*o.stamp)), int(
+            self.read(*o.apply)
+        )

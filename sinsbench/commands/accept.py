@@ -56,7 +56,7 @@ def _one(name: str, folder: Path, estimator: str, seed: int | None = None) -> di
     seed = sc.seed if seed is None else seed
     profile = load_profile()
     if sc.motion:
-        profile = replace(profile, review=replace(profile.review, **sc.motion))
+        profile = replace(profile, review=replace(profile.review, **sc.motion))  # type: ignore[arg-type]
     block = VirtualBlock(sc.spec, seed, link="uart")
     # stream off until the session starts it: the same samples on every run
     block.write(*block.od.objects.stream_state, 0)
@@ -70,7 +70,7 @@ def _one(name: str, folder: Path, estimator: str, seed: int | None = None) -> di
             truth = block.truth()
             result = Session(link, profile, sc.spec.site, cfg, record, link_info={"kind": "uart"}).run()
             record.close()
-            held = Corrections(block.prelaunch[:3], block.prelaunch[3:])
+            held = Corrections(np.array(block.prelaunch[:3]), np.array(block.prelaunch[3:]))
         finally:
             link.close()
     stages = result.get("windows", {}).get("stages") or []
@@ -97,7 +97,8 @@ def _one(name: str, folder: Path, estimator: str, seed: int | None = None) -> di
             ok = False
             checks.append(f"{', '.join(bad)} beyond {Z_LIMIT:g}σ of the truth")
         spec = block.spec
-        dv, dth = after.dv * spec.dv_lsb, after.dth * spec.dth_lsb
+        dv = np.multiply(after.dv, spec.dv_lsb, dtype=np.float64)
+        dth = np.multiply(after.dth, spec.dth_lsb, dtype=np.float64)
         for label, corr in (("lab set only", None), ("with what the block holds", held)):
             sol = stationary_navigation(dv, dth, block.dt, spec.lab, spec.site, corr, 60.0, 60.0)
             nav[label] = {

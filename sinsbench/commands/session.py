@@ -249,6 +249,8 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
     profile = load_profile()
     speed = 1.0 if args.realtime else None
     block = VirtualBlock(sc.spec, seed, link="can" if args.link == "canopen" else "uart")
+    server: CanBlockServer | UartBlockServer
+    link: CanopenLink | UartLink
     if args.link == "canopen":
         channel = f"sinsbench-demo-{os.getpid()}-{next(_channels)}"
         server = CanBlockServer(block, "virtual", channel, profile.can_node_id, speed)
@@ -262,7 +264,7 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
     if not args.json:
         out.print(
             f"[bold]demo[/]: virtual SINS-R1 ({sc.name}: {sc.description}) on "
-            f"{'a python-can virtual bus' if args.link == 'canopen' else 'pseudo-terminal ' + server.url}, "
+            f"{'a python-can virtual bus' if args.link == 'canopen' else 'pseudo-terminal ' + str(info['port'])}, "
             f"{'real time' if args.realtime else 'as fast as the link carries'}",
             soft_wrap=True,
         )

@@ -74,7 +74,10 @@ def review_floors(ranges: Ranges, corrections: int) -> dict[str, tuple[float, st
         "f_limit": (f_max, f"the ICD's range of {obj} f_b, {f_max:g} m/s²"),
         "g_limit": (g_max, f"the ICD's range of {obj} g_b, {g_max:g} rad/s"),
         "max_lost_samples": (0, "a lost sample is a gap in the velocity and angle sums the fit integrates"),
-        "motion_accel": (f_max, f"a specific-force shift larger than the largest f_b the block accepts (a {tilt:.2f}° tilt)"),
+        "motion_accel": (
+            f_max,
+            f"a specific-force shift larger than the largest f_b the block accepts (a {tilt:.2f}° tilt)",
+        ),
         "motion_rate": (g_max, "a rate change larger than the largest g_b the block accepts"),
         "motion_scatter": (0.5, "a knock of 0.16 g peak over 0.2 s within a second"),
     }

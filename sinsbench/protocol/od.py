@@ -399,8 +399,9 @@ def _load_od(path: Path, stamp: tuple[int, int], node_id: int, uart: bool, objec
             lo, hi = (None if lo_s is None else conv(lo_s)), (None if hi_s is None else conv(hi_s))
         except ValueError:
             raise ConfigError(f"{path}: [{section}] LowLimit/HighLimit {lo_s!r}/{hi_s!r} is not a number") from None
+        dtype = int(var.data_type or 0)
         entries[(var.index, sub)] = Entry(
-            var.index, sub, var.name, var.data_type, var.access_type, var.default, lo, hi, bool(var.pdo_mappable)
+            var.index, sub, var.name, dtype, var.access_type, var.default, lo, hi, bool(var.pdo_mappable)
         )
 
     for index in od:

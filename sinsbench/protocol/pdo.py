@@ -64,7 +64,9 @@ class PdoLayout:
 
     @classmethod
     def from_dict(cls, d: dict[str, object]) -> PdoLayout:
-        return cls(int(d["cob_id"]), tuple(int(x) for x in d["subs"]), str(d["fmt"]))  # type: ignore[union-attr]
+        cob, subs = d["cob_id"], d["subs"]
+        assert isinstance(cob, int) and isinstance(subs, (list, tuple))
+        return cls(cob, tuple(int(x) for x in subs), str(d["fmt"]))
 
 
 @dataclass

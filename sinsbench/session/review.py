@@ -159,13 +159,13 @@ def review(
         for i, ax in enumerate("XYZ"):
             name = f"{kind} {ax}"
             value, sigma, seen = float(vals[i]), float(sig[i]), bool(flags[i])
-            why = []
+            whys: list[str] = []
             if not np.isfinite(value) or not np.isfinite(sigma) or not np.isfinite(written[i]):
-                why.append("not a finite number")
+                whys.append("not a finite number")
             elif abs(written[i]) > lim:
-                why.append(f"{_fmt(name, written[i])} exceeds the limit of ±{_fmt(name, lim)[1:]}")
-            items.append(Item(name, value, sigma, seen, float(written[i]), not why, "; ".join(why)))
-            reasons += [f"{name}: {w}" for w in why]
+                whys.append(f"{_fmt(name, written[i])} exceeds the limit of ±{_fmt(name, lim)[1:]}")
+            items.append(Item(name, value, sigma, seen, float(written[i]), not whys, "; ".join(whys)))
+            reasons += [f"{name}: {w}" for w in whys]
     gc = gyrocompass_check(est, limits)
     if gc is not None:
         reasons.append(gc)

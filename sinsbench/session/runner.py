@@ -494,8 +494,8 @@ class Session:
             )
         if len(b) > 1 and self.dt:
             period = round(self.dt * 1e6)
-            step = np.diff(b.time_us.astype(np.int64)) % 2**32
-            seq = np.diff(b.seq.astype(np.int64)) % 65536
+            step = np.mod(np.diff(b.time_us.astype(np.int64)), 2**32)
+            seq = np.mod(np.diff(b.seq.astype(np.int64)), 65536)
             bad = np.abs(step - seq * period) > max(2, period // 100)
             if np.any(bad):
                 i = int(np.argmax(bad))

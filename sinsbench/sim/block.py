@@ -239,7 +239,7 @@ class VirtualBlock:
     def corrections(self) -> Corrections:
         """The volatile pre-launch corrections, 0x2300 subs 1–6."""
         with self.lock:
-            return Corrections(self.prelaunch[:3], self.prelaunch[3:])
+            return Corrections(np.array(self.prelaunch[:3]), np.array(self.prelaunch[3:]))
 
     def _store(self) -> None:
         new = 1 - self.active_bank

@@ -87,7 +87,7 @@ class CanBlockServer:
         # Route SDO and NMT through our handlers: silence and delays are the block's to decide.
         self.network.unsubscribe(self.node.sdo.rx_cobid, self.node.sdo.on_request)
         self.network.subscribe(self.node.sdo.rx_cobid, self._sdo_request)
-        self.node.sdo.send_response = self._send_sdo_response  # the reply-loss fault hook
+        self.node.sdo.send_response = self._send_sdo_response  # type: ignore[method-assign]  # the reply-loss fault hook
         self.network.unsubscribe(0, self.node.nmt.on_command)
         self.network.subscribe(0, self._nmt_command)
         self._boot()

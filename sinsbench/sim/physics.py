@@ -193,12 +193,12 @@ class SimRecord:
     @property
     def dv_raw(self) -> NDArray[np.float64]:
         """Raw velocity increments, m/s."""
-        return self.dv_counts * self.dv_lsb
+        return np.multiply(self.dv_counts, self.dv_lsb, dtype=np.float64)
 
     @property
     def dth_raw(self) -> NDArray[np.float64]:
         """Raw angle increments, rad."""
-        return self.dth_counts * self.dth_lsb
+        return np.multiply(self.dth_counts, self.dth_lsb, dtype=np.float64)
 
     @property
     def time_us(self) -> NDArray[np.int64]:
@@ -317,7 +317,7 @@ def simulate(
     turn_on = drawn if turn_on is None else turn_on
 
     # Attitude history and kinematic increments; sample k spans [t_k, t_k + dt].
-    t_k = start_s + np.arange(n + 1) * dt
+    t_k: NDArray[np.float64] = np.add(start_s, np.arange(n + 1) * dt, dtype=np.float64)
     t_mid = t_k[:-1] + 0.5 * dt
     dtheta_body = np.zeros((n, 3))  # body rotation relative to the Earth, rad per sample
     accel_extra = np.zeros((n, 3))  # non-gravitational acceleration, body, m/s²
