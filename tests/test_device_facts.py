@@ -187,7 +187,6 @@ def test_a_tighter_eds_range_is_honoured_by_the_review_floors_and_the_checks(tmp
         (lambda t: t.replace("dth_lsb_rad = 1e-9", "dth_lsb_rad = 1e-8"), "sampling.dth_lsb_rad", "0x2000 sub 3"),
         (lambda t: t.replace("default_rate_hz = 200", "default_rate_hz = 400"), "default_rate_hz", "0x2000 sub 1"),
         (lambda t: t.replace("heartbeat_ms = 100", "heartbeat_ms = 50"), "canopen.heartbeat_ms", "0x1017"),
-        (lambda t: t.replace('device_name = "SINS-R1"', 'device_name = "SINS-R2"'), "device_name", "0x1008"),
         (lambda t: t.replace("bitrate = 1000000", "bitrate = 500000"), "canopen.bitrate", "BaudRate_"),
         (lambda t: t.replace("record = 0x2400", "record = 0x2600"), "objects.record", "0x2600"),
         (lambda t: t.replace("sample = 0x2010", "sample = 0x2011"), "objects.sample", "subs up to 0"),

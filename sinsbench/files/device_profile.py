@@ -5,14 +5,17 @@ With its EDS a profile is the one source of the device's facts (everything else 
 
 * from the EDS (:mod:`sinsbench.protocol.od`): the dictionary, the write-check ranges
   (:attr:`DeviceProfile.ranges`), the LSBs and the default rate (0x2000's defaults), the
-  heartbeat default (0x1017), the device name (0x1008), the TPDO mapping, the bit rates;
+  heartbeat default (0x1017), the identity a virtual block reports (0x1008, 0x1018), the TPDO
+  mapping, the bit rates;
 * from the profile: the indices of the objects (``[objects]``, :class:`~sinsbench.protocol.od.ObjectMap`,
   each checked to be in the EDS with the subs the code uses), the rates the block accepts, the
-  pre-operational-only entries, the link settings, the review;
+  pre-operational-only entries, the link settings, the review, and ``device_name``: what the
+  host expects 0x1008 to read (a profile that expects another name than its EDS's reaches the
+  block and is told "wrong device", exit 8);
 * in both, checked against each other at load (the EDS is the source; a profile that says
-  otherwise is refused naming the file, the key and the EDS): ``device_name``,
-  ``sampling.dv_lsb_m_s``, ``sampling.dth_lsb_rad``, ``sampling.default_rate_hz``,
-  ``canopen.heartbeat_ms``, ``canopen.bitrate``.
+  otherwise is refused naming the file, the key and the EDS): ``sampling.dv_lsb_m_s``,
+  ``sampling.dth_lsb_rad``, ``sampling.default_rate_hz``, ``canopen.heartbeat_ms``,
+  ``canopen.bitrate``.
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ from sinsbench.core.units import DEG, DEG_PER_H, G0, MG, UG
 from sinsbench.files.resources import profiles_dir
 from sinsbench.files.tomlcheck import ConfigError, Table, load_toml
 from sinsbench.protocol.abort import ParameterError
-from sinsbench.protocol.od import DEVICE_NAME, HEARTBEAT, ObjectDictionary, ObjectMap, load_od, parse_address
+from sinsbench.protocol.od import HEARTBEAT, ObjectDictionary, ObjectMap, load_od, parse_address
 
 FORMAT = "sinsbench-device/1"
 
@@ -99,7 +102,7 @@ class DeviceProfile:
         path: the file it came from.
         name: for people (what the wrong-device message calls the block).
         eds: path of the EDS (the object dictionary).
-        device_name: what 0x1008 must read (the ICD fixes it; the EDS's default, checked).
+        device_name: what 0x1008 must read (the ICD fixes it).
         vendor_id, product_code: 0x1018 subs 1, 2 when the profile pins them (None: any maker;
             the ICD does not fix them).
         rates_hz: the sample rates the block accepts (the EDS gives no list).
@@ -249,7 +252,7 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
         od = load_od(eds, node_id, False, objects)
     except ConfigError as exc:
         raise ConfigError(f"{p}: key 'eds': {exc}") from None
-    ranges = _check_against_eds(p, od, device_name, default_rate, dv_lsb, dth_lsb, hb_ms, bitrate)
+    ranges = _check_against_eds(p, od, default_rate, dv_lsb, dth_lsb, hb_ms, bitrate)
     # the defaults of a missing [review] are checked too: they must fit this EDS's ranges
     review = _read_review(
         t.table("review", required=False) or Table({}, str(p), "review."), review_floors(ranges, objects.corrections)
@@ -288,7 +291,6 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
 def _check_against_eds(
     p: Path,
     od: ObjectDictionary,
-    device_name: str,
     default_rate: int,
     dv_lsb: float,
     dth_lsb: float,
@@ -322,8 +324,6 @@ def _check_against_eds(
     def differs(key: str, shown: str, where: str, eds_value: object) -> ConfigError:
         return ConfigError(f"{p}: key '{key}' = {shown} differs from the EDS {eds}: {where} is {eds_value!r}")
 
-    if od.default(DEVICE_NAME) != device_name:
-        raise differs("device_name", repr(device_name), f"0x{DEVICE_NAME:04X} DefaultValue", od.default(DEVICE_NAME))
     for key, got, addr, unit in (
         ("sampling.dv_lsb_m_s", dv_lsb, o.dv_lsb, "m/s"),
         ("sampling.dth_lsb_rad", dth_lsb, o.dth_lsb, "rad"),
