@@ -201,10 +201,10 @@ class UartLink(RetryingLink):
     # --- stream ----------------------------------------------------------------------------
     def start_stream(self) -> None:
         self.sequence.reset()
-        self.write(0x2001, 0, 1)
+        self.write(*self.od.objects.stream_state, 1)
 
     def stop_stream(self) -> None:
-        self.write(0x2001, 0, 0)
+        self.write(*self.od.objects.stream_state, 0)
 
     def read_samples(self, timeout: float = 0.1, max_samples: int | None = None) -> SampleBatch:
         deadline = time.monotonic() + timeout

@@ -62,7 +62,8 @@ def _one(name: str, folder: Path, estimator: str, seed: int | None = None) -> di
         motion: dict[str, Any] = dict(sc.motion)  # SI motion limits (floats) by ReviewLimits field
         profile = replace(profile, review=replace(profile.review, **motion))
     block = new_block(sc.spec, seed, "uart-pty", profile)
-    block.write(0x2001, 0, 0)  # stream off until the session starts it: the same samples on every run
+    # stream off until the session starts it: the same samples on every run
+    block.write(*block.od.objects.stream_state, 0)
     cfg = SessionConfig(align_seconds=sc.align_seconds, estimator=estimator, yes=True)
     make = partial(make_link, profile=profile, reply_timeout_s=IN_PROCESS_REPLY_TIMEOUT_S)
     with connect(block, "uart-pty", make) as h:

@@ -38,6 +38,7 @@ from sinsbench.core.site import Site
 from sinsbench.errors import RecordError, RecordMissingError
 from sinsbench.estimators import make_estimator
 from sinsbench.estimators.base import Estimate
+from sinsbench.protocol.od import load_od
 from sinsbench.protocol.pdo import PdoAssembler, PdoLayout, rows_to_batch
 from sinsbench.protocol.samples import SampleBatch, SequenceTracker
 from sinsbench.protocol.uart_framing import FrameParser
@@ -278,7 +279,8 @@ def _replay(folder: Path) -> Replay:
     if c is None or result.stages is None:
         raise RecordError(f"{folder}: the session ended ({result.status}) before it had an estimate")
     try:
-        lab = CoefficientSet.from_toml((folder / "coefficients-before.toml").read_text(encoding="utf-8"))
+        text = (folder / "coefficients-before.toml").read_text(encoding="utf-8")
+        lab = CoefficientSet.from_toml(text, ranges=load_od().ranges)  # what a SINS-R1 accepts
     except (FileNotFoundError, ValueError) as exc:
         raise RecordError(f"{folder}/coefficients-before.toml: {exc}") from None
     s = meta["site"]

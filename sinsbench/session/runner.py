@@ -221,7 +221,7 @@ class Session:
         try:  # by what the ICD fixes: name, LSBs, the objects and (CANopen) the TPDO mapping
             ident = read_identity(self.link.identity)
             check_identity(ident, p)
-            probe_layout(self.link.read, can)
+            probe_layout(self.link.read, can, self.link.od)
             if can:
                 mapping = self.link.read_mapping()
                 check_mapping(mapping, self.link.od)
