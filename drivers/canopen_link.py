@@ -30,6 +30,7 @@ import queue
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from typing import Any
 
 import can
@@ -84,6 +85,8 @@ class CanopenLink(BlockLink):
         retries: tries after the first for an SDO that got no reply.
         heartbeat_factor: heartbeat periods without one before the link counts a loss.
         bus: an already opened python-can bus to use instead.
+        bus_factory: opens the bus (under the node's lock) instead of ``can.Bus`` with
+            ``interface``, ``channel``, ``bitrate`` and ``bus_kwargs`` (the CLI's python-can options).
     """
 
     def __init__(
@@ -96,6 +99,7 @@ class CanopenLink(BlockLink):
         retries: int = 2,
         heartbeat_factor: float = 3.0,
         bus: can.BusABC | None = None,
+        bus_factory: Callable[[], can.BusABC] | None = None,
         **bus_kwargs: Any,
     ) -> None:
         self.interface = interface
@@ -108,6 +112,7 @@ class CanopenLink(BlockLink):
         self.heartbeat_factor = heartbeat_factor
         self._bus = bus
         self._bus_kwargs = bus_kwargs
+        self._bus_factory = bus_factory
         self.od: ObjectDictionary = load_od()
         self.stats = LinkStats()
         self.sequence = SequenceTracker()
@@ -140,6 +145,9 @@ class CanopenLink(BlockLink):
         try:
             if self._bus is not None:
                 net.bus = self._bus
+                net.connect()
+            elif self._bus_factory is not None:
+                net.bus = self._bus_factory()
                 net.connect()
             else:
                 kwargs: dict[str, Any] = dict(self._bus_kwargs)

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 from sinsbench.core.attitude import parse_axis
@@ -102,7 +105,8 @@ GRAVITY_M_S2 = (9.7, 9.9)
 
 
 def add_link_options(p: argparse.ArgumentParser, required: bool = True) -> None:
-    """``--link uart --port URL`` or ``--link canopen --interface NAME --channel NAME [--node-id N]``."""
+    """``--link uart --port URL`` or ``--link canopen`` with python-can's own bus options
+    (:func:`add_can_bus_options`) and ``[--node-id N]``."""
     g = p.add_argument_group("link")
     g.add_argument("--link", choices=("uart", "canopen"), required=required, help="how the block is connected")
     g.add_argument("--port", help="UART: a pyserial URL or device (/dev/ttyUSB0, socket://127.0.0.1:PORT)")
@@ -110,18 +114,142 @@ def add_link_options(p: argparse.ArgumentParser, required: bool = True) -> None:
         "--baudrate", type=integer(*BAUDRATES, "bit/s"), help="UART line rate (default: the profile's, 921600)"
     )
     g.add_argument(
-        "--interface", help="CANopen: python-can interface (socketcan, pcan, ...; default: python-can's config)"
-    )
-    g.add_argument("--channel", help="CANopen: python-can channel (can0, vcan0, ...; default: python-can's config)")
-    g.add_argument(
-        "--bitrate", type=integer(*BITRATES, "bit/s"), help="CANopen bit rate (default: the profile's, 1 Mbit/s)"
-    )
-    g.add_argument(
         "--node-id",
         type=integer(*NODE_IDS, "the CANopen node-IDs of CiA 301"),
         help="CANopen node-ID, 1–127 (default: the profile's, 0x20)",
     )
+    add_can_bus_options(p)
     p.add_argument("--profile", default="sins-r1", help="device profile name or file (default: the shipped SINS-R1)")
+
+
+CAN_BUS_OPTIONS = ("interface", "channel", "bitrate", "fd", "data_bitrate", "timing", "bus_kwargs")
+"""The namespace keys of python-can's bus options (absent from the namespace when not given)."""
+
+
+def add_can_bus_options(p: argparse.ArgumentParser) -> None:
+    """python-can's own bus options, through :func:`can.cli.add_bus_arguments`: ``-i/--interface``,
+    ``-c/--channel``, ``-b/--bitrate``, ``--fd``, ``--data-bitrate``, ``--timing``, ``--bus-kwargs``.
+    What is not given comes from python-can's configuration (``~/can.conf``, ``~/.canrc``,
+    ``CAN_INTERFACE``/``CAN_CHANNEL``/``CAN_BITRATE``/``CAN_CONFIG``; ``--bus-kwargs
+    config_context=NAME`` reads the section ``[NAME]`` instead of ``[default]``). ``--bitrate``
+    keeps the CiA 301 range check (10 kbit/s to 1 Mbit/s); ``--timing`` does not print to stdout
+    (python-can's action does, which would break ``--json``)."""
+    from can.cli import add_bus_arguments
+
+    add_bus_arguments(p, group_title="CAN bus (python-can's own options; default: python-can's configuration)")
+    for a in p._actions:
+        if a.dest == "bitrate":
+            a.type = integer(*BITRATES, "bit/s")
+            a.help = "CAN bit rate, bit/s (default: python-can's configuration, else the profile's, 1 Mbit/s)"
+        elif a.dest == "interface":
+            a.metavar = "INTERFACE"
+            a.help = (
+                "python-can interface: socketcan, pcan, kvaser, vector, ixxat, slcan, virtual, ... (any python-can "
+                "knows; the network ones, udp_multicast and socketcand, are refused)"
+            )
+        elif a.dest == "channel":
+            a.help = "python-can channel: can0, vcan0, PCAN_USBBUS1, 0, ..."
+        elif a.dest == "timing":
+            a.__class__ = _quiet_timing_action()
+
+
+def _quiet_timing_action() -> type[argparse.Action]:
+    from can.cli import _BitTimingAction  # python-can's own parser of --timing; it prints what it parsed
+
+    class QuietTiming(_BitTimingAction):
+        def __call__(self, *args: Any, **kwargs: Any) -> None:
+            with contextlib.redirect_stdout(io.StringIO()):
+                super().__call__(*args, **kwargs)
+
+    return QuietTiming
+
+
+def can_options_given(args: argparse.Namespace) -> list[str]:
+    """The python-can bus options on the command line (``--interface``, ...)."""
+    return ["--" + k.replace("_", "-") for k in CAN_BUS_OPTIONS if k in args]
+
+
+@dataclass(frozen=True)
+class CanBus:
+    """The CAN bus the options and python-can's configuration name, resolved before it is opened.
+
+    Attributes:
+        interface, channel: python-can's interface and channel.
+        bitrate: the bit rate, bit/s (``--timing``'s, ``--bitrate``, the configuration's or the
+            profile's, in that order).
+        configured: the keys python-can's configuration supplied (empty: all from the command line).
+        extra: what :func:`can.cli.create_bus_from_namespace` is given beyond the namespace (the
+            profile's bit rate when neither the options nor the configuration name one).
+    """
+
+    interface: str
+    channel: Any
+    bitrate: int
+    configured: tuple[str, ...]
+    extra: dict[str, Any]
+
+    def describe(self) -> str:
+        src = f" (from python-can's configuration: {', '.join(self.configured)})" if self.configured else ""
+        return f"{self.interface} channel {self.channel!r} at {self.bitrate / 1e3:g} kbit/s{src}"
+
+
+def resolve_can_bus(args: argparse.Namespace, default_bitrate: int) -> CanBus:
+    """The bus the options name, python-can's configuration filling in what they do not;
+    ValueError (exit 2) when there is none, or it is a network CAN interface (CAN over UDP or
+    TCP: sinsbench talks to a block on a local bus only), or its bit rate is out of range."""
+    import can
+
+    from sinsbench.commands.ports import NETWORK_CAN_INTERFACES
+
+    given = {k: getattr(args, k) for k in CAN_BUS_OPTIONS[:-1] if k in args}
+    kwargs = dict(getattr(args, "bus_kwargs", None) or {})
+    context = kwargs.pop("config_context", None)
+    try:
+        cfg = can.util.load_config(config={**given, **kwargs}, context=context)
+    except can.CanInterfaceNotImplementedError as exc:
+        if given.get("interface") is None:
+            raise ValueError(
+                "no CAN interface: give -i/--interface and -c/--channel, or name them in python-can's "
+                "configuration (~/can.conf or ~/.canrc, section [default], or CAN_INTERFACE and CAN_CHANNEL)"
+            ) from None
+        raise ValueError(f"CAN interface: {exc}") from None
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"python-can's configuration: {exc}") from None
+    keys = ("interface", "channel", "bitrate", "timing")
+    configured = tuple(k for k in keys if cfg.get(k) is not None and k not in given)
+    iface = str(cfg["interface"])
+    if iface in NETWORK_CAN_INTERFACES:
+        where = "python-can's configuration names" if "interface" in configured else "--interface"
+        raise ValueError(
+            f"{where} {iface!r}, which carries CAN over a network: sinsbench talks to a block on a local bus "
+            "only (socketcan, pcan, kvaser, vector, ..., or virtual)"
+        )
+    extra: dict[str, Any] = {}
+    timing = cfg.get("timing")
+    if timing is not None:
+        bitrate = int(getattr(timing, "nom_bitrate", None) or timing.bitrate)
+    elif cfg.get("bitrate") is not None:
+        bitrate = int(cfg["bitrate"])
+    else:
+        bitrate = default_bitrate
+        extra["bitrate"] = default_bitrate
+    if not BITRATES[0] <= bitrate <= BITRATES[1]:
+        where = "python-can's configuration" if "bitrate" in configured else "the bit timing"
+        raise ValueError(f"{where} gives {bitrate} bit/s, outside the CiA 301 range [{BITRATES[0]}, {BITRATES[1]}]")
+    return CanBus(iface, cfg.get("channel"), bitrate, configured, extra)
+
+
+def create_can_bus(args: argparse.Namespace, bus: CanBus) -> Any:
+    """Open the bus the options name (:func:`can.cli.create_bus_from_namespace`, the profile's bit
+    rate added when nothing names one); python-can's error as a ``can.CanError``."""
+    import can
+    from can.cli import create_bus_from_namespace
+
+    try:
+        return create_bus_from_namespace(args, **bus.extra)
+    except argparse.ArgumentError as exc:  # python-can wraps the interface's own error
+        cause = exc.__cause__
+        raise can.CanInitializationError(str(cause) if cause is not None else str(exc)) from cause
 
 
 def add_site_options(p: argparse.ArgumentParser) -> None:
@@ -185,34 +313,38 @@ def open_link(args: argparse.Namespace, profile: DeviceProfile) -> tuple[Any, di
     from drivers.uart import UartLink
 
     if args.link == "uart":
-        if args.interface or args.channel or args.node_id is not None or args.bitrate:
-            raise ValueError("--interface/--channel/--node-id/--bitrate are CANopen options; this is --link uart")
+        if can_options_given(args) or args.node_id is not None:
+            given = ", ".join([*can_options_given(args), *(["--node-id"] if args.node_id is not None else [])])
+            raise ValueError(f"{given}: CANopen options; this is --link uart")
         if not args.port:
             raise ValueError("--link uart needs --port (a device such as /dev/ttyUSB0, or socket://HOST:PORT)")
-        link = UartLink(
+        link: Any = UartLink(
             args.port,
             args.baudrate or profile.uart_baudrate,
             profile.uart_reply_timeout_s,
             profile.uart_retries,
             profile.od(uart=True),
         )
-        info = {"kind": "uart", "port": args.port}
+        info: dict[str, Any] = {"kind": "uart", "port": args.port}
     else:
         if args.port or args.baudrate:
             raise ValueError("--port/--baudrate are UART options; this is --link canopen")
+        bus = resolve_can_bus(args, profile.can_bitrate)
         link = CanopenLink(
-            args.interface,
-            args.channel,
+            bus.interface,
+            bus.channel,
             args.node_id or profile.can_node_id,
-            args.bitrate or profile.can_bitrate,
+            bus.bitrate,
             profile.can_sdo_timeout_s,
             heartbeat_factor=profile.can_heartbeat_factor,
+            bus_factory=lambda: create_can_bus(args, bus),
         )
         info = {
             "kind": "canopen",
-            "interface": args.interface,
-            "channel": args.channel,
+            "interface": bus.interface,
+            "channel": bus.channel,
             "node_id": args.node_id or profile.can_node_id,
+            "bitrate": bus.bitrate,
         }
     try:
         link.open()

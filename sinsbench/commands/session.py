@@ -19,12 +19,16 @@ from rich.console import Console
 from sinsbench.commands.common import (
     EXIT_BLOCK,
     STATUS_EXIT,
+    add_can_bus_options,
     add_link_options,
     add_site_options,
+    can_options_given,
+    create_can_bus,
     integer,
     number,
     open_link,
     profile_from_args,
+    resolve_can_bus,
     site_from_args,
 )
 from sinsbench.console import ConsoleUI, site_text, summary_line
@@ -84,6 +88,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     demo.add_argument("--scenario", default="quiet", help="the block's scenario (default quiet: drifted, still)")
     demo.add_argument("--seed", type=integer(0, 2**63 - 1), help="override the scenario's seed (0 or more)")
     demo.add_argument("--realtime", action="store_true", help="stream in real time (default: as fast as the link goes)")
+    add_can_bus_options(demo)  # given: the block and the host share that bus (vcan0, say); else an in-process one
     _add_session_options(demo)
     demo.set_defaults(run=run_demo)
     cd = sub.add_parser("countdown", help="the pre-launch session against a real block")
@@ -248,7 +253,23 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
     profile = load_profile()
     speed = 1.0 if args.realtime else None
     block = VirtualBlock(sc.spec, seed, link="can" if args.link == "canopen" else "uart")
-    if args.link == "canopen":
+    if args.link == "uart" and can_options_given(args):
+        raise ValueError(f"{', '.join(can_options_given(args))}: CAN bus options; this is --link uart")
+    server: Any
+    link: Any
+    if args.link == "canopen" and can_options_given(args):
+        bus = resolve_can_bus(args, profile.can_bitrate)
+        server = CanBlockServer(block, node_id=profile.can_node_id, speed=speed, bus=create_can_bus(args, bus))
+        link = CanopenLink(
+            bus.interface,
+            bus.channel,
+            profile.can_node_id,
+            bus.bitrate,
+            sdo_timeout=IN_PROCESS_REPLY_TIMEOUT_S,
+            bus_factory=lambda: create_can_bus(args, bus),
+        )
+        info = {"kind": "canopen", "interface": bus.interface, "channel": bus.channel, "node_id": profile.can_node_id}
+    elif args.link == "canopen":
         channel = f"sinsbench-demo-{os.getpid()}-{next(_channels)}"
         server = CanBlockServer(block, "virtual", channel, profile.can_node_id, speed)
         # the in-process block shares the CPU with the host: a generous timeout (not the profile's real-block one)

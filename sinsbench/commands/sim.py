@@ -4,10 +4,21 @@ from __future__ import annotations
 
 import argparse
 import math
+from typing import Any
 
 from rich.console import Console
 
-from sinsbench.commands.common import EXIT_OK, NODE_IDS, LinkUnavailableError, integer, number
+from sinsbench.commands.common import (
+    EXIT_OK,
+    NODE_IDS,
+    LinkUnavailableError,
+    add_can_bus_options,
+    can_options_given,
+    create_can_bus,
+    integer,
+    number,
+    resolve_can_bus,
+)
 from sinsbench.sim.scenarios import load_scenario
 
 
@@ -21,8 +32,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     where.add_argument(
         "--tcp", type=integer(0, 65535), metavar="PORT", help="UART on 127.0.0.1:PORT (0 picks a free port)"
     )
-    sim.add_argument("--interface", default="socketcan", help="python-can interface for --link canopen (socketcan)")
-    sim.add_argument("--channel", default="vcan0", help="python-can channel for --link canopen (vcan0)")
+    add_can_bus_options(sim)  # as countdown's: python-can's options, else its configuration
     sim.add_argument("--node-id", type=integer(*NODE_IDS), default=0x20, help="CANopen node-ID, 1–127 (0x20)")
     sim.add_argument(
         "--speed",
@@ -82,8 +92,14 @@ def run(args: argparse.Namespace, out: Console) -> int:
     sc = load_scenario(args.scenario)
     seed = sc.seed if args.seed is None else args.seed
     speed = parse_speed(args.speed)
+    if args.link == "uart" and can_options_given(args):
+        raise ValueError(f"{', '.join(can_options_given(args))}: CAN bus options; this is --link uart")
+    from sinsbench.sim.can_server import BUS_BITRATE
+
+    bus = resolve_can_bus(args, BUS_BITRATE) if args.link == "canopen" else None
     block = VirtualBlock(sc.spec, seed, link="uart" if args.link == "uart" else "can")
-    if args.link == "uart":
+    server: Any
+    if bus is None:
         from sinsbench.sim.uart_server import UartBlockServer
 
         check_line_rate(block.rate_hz, speed, args.baudrate)
@@ -103,14 +119,14 @@ def run(args: argparse.Namespace, out: Console) -> int:
 
         from sinsbench.sim.can_server import CanBlockServer
 
-        if args.interface == "virtual":
+        if bus.interface == "virtual":
             out.print("[yellow]note:[/] a python-can 'virtual' bus is seen only inside this process")
-        server = CanBlockServer(block, args.interface, args.channel, args.node_id, speed)
-        where = f"CANopen node 0x{args.node_id:02X} on {args.interface} {args.channel}"
+        where = f"CANopen node 0x{args.node_id:02X} on {bus.interface} {bus.channel}"
         try:
+            server = CanBlockServer(block, node_id=args.node_id, speed=speed, bus=create_can_bus(args, bus))
             server.start()
         except (can.CanError, OSError, ValueError, ImportError) as exc:
-            raise LinkUnavailableError(f"cannot open {args.interface} channel {args.channel!r}: {exc}") from None
+            raise LinkUnavailableError(f"cannot open CAN bus {bus.describe()}: {exc}") from None
     if args.link == "uart":
         server.start()
     pace = "as fast as read" if speed is None else f"{speed:g}× real time"
