@@ -36,7 +36,13 @@ from sinsbench.core.countdown import STAGES_MAX
 from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, MG
 from sinsbench.files.device_profile import DeviceProfile
-from sinsbench.session.records import RecordWriter, default_record_dir, jsonable
+from sinsbench.session.records import (
+    CAN_CAPTURE_FORMATS,
+    RecordWriter,
+    check_capture_format,
+    default_record_dir,
+    jsonable,
+)
 from sinsbench.session.runner import Session, SessionConfig
 from sinsbench.sim.scenarios import load_scenario
 
@@ -73,6 +79,11 @@ def _add_session_options(p: argparse.ArgumentParser) -> None:
     )
     g.add_argument("--json", action="store_true", help="no live view: JSON lines of events, then the result")
     g.add_argument("--record", help="record folder (default: records/<UTC time>-<serial>)")
+    g.add_argument(
+        "--capture-format",
+        metavar="FORMAT",
+        help="CAN capture file format, by its suffix: " + ", ".join(CAN_CAPTURE_FORMATS) + " (default log)",
+    )
     g.add_argument("--operator", metavar="NAME", help="who runs the session (kept in the record's meta.json)")
     g.add_argument("--notes", metavar="TEXT", help="free text for the record's meta.json (vehicle, pad, weather)")
 
@@ -114,7 +125,12 @@ def _config(args: argparse.Namespace) -> SessionConfig:
 
 
 def _check_record(args: argparse.Namespace) -> None:
-    """A ``--record`` that is a file or already holds a session is refused before a link opens."""
+    """A ``--record`` that is a file or already holds a session is refused before a link opens
+    (and a ``--capture-format`` that is none, or one for a UART link)."""
+    if args.capture_format:
+        if args.link == "uart":
+            raise ValueError(f"--capture-format {args.capture_format}: a UART capture is the raw bytes (capture.bin)")
+        check_capture_format(args.capture_format)
     if args.record:
         p = Path(args.record)
         if p.exists() and not p.is_dir():
@@ -141,10 +157,7 @@ def _run(
         pass
     folder = Path(args.record) if args.record else default_record_dir(serial)
     record = RecordWriter(folder, {"operator": args.operator, "notes": args.notes})
-    if info["kind"] == "uart":
-        link.start_capture(record.open_uart_capture())
-    else:
-        link.start_capture(record.open_can_capture())
+    link.start_capture(record.open_capture(info["kind"], args.capture_format))
 
     def emit(ev: dict[str, Any]) -> None:
         print(json.dumps(ev, default=jsonable), flush=True)

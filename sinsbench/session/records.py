@@ -3,7 +3,9 @@ truncated and unreadable.
 
 * ``meta.json``: what ran (link, profile, site, configuration, identity), written at the start;
 * ``events.jsonl``: one JSON object per line, flushed line by line;
-* ``capture.bin`` (UART: the raw bytes as received) or ``capture.log`` (CAN: a python-can log);
+* ``capture.bin`` (UART: the raw bytes as received) or ``capture.<format>`` (CAN: every frame on
+  the bus, written by python-can's ``can.Logger`` in the format its suffix names, ``log`` by
+  default: :data:`CAN_CAPTURE_FORMATS`);
 * ``coefficients-before.toml`` / ``coefficients-after.toml`` and ``corrections-*.json``;
 * ``result.json``: the outcome, with the capture's size and SHA-256 so a replay can refuse a
   truncated or tampered record.
@@ -17,12 +19,45 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import queue
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 from sinsbench.core.coefficients import CoefficientSet, Corrections
+
+CAN_CAPTURE_FORMATS: dict[str, str] = {
+    "log": "can-utils candump log (1 µs)",
+    "asc": "Vector ASCII (1 µs, relative to the measurement's start)",
+    "blf": "Vector binary logging format (1 ns; compressed itself)",
+    "trc": "PEAK trace 2.1 (1 µs)",
+    "csv": "python-can CSV (the timestamp's every digit)",
+    "mf4": "ASAM MDF 4 (asammdf: pip install 'sinsbench[mf4]')",
+    "log.gz": "candump log, gzip",
+    "asc.gz": "ASC, gzip",
+    "trc.gz": "TRC, gzip",
+    "csv.gz": "CSV, gzip",
+}
+"""The CAN capture formats (``capture.<format>``, written by ``can.Logger`` and read by
+``can.LogReader``, both choosing by the suffix) and the timestamp resolution each keeps, as the
+round-trip tests check it (tests/test_can_captures.py). BLF compresses itself (no ``blf.gz``)."""
+CAN_CAPTURE_DEFAULT = "log"
+
+
+def check_capture_format(fmt: str) -> str:
+    """``fmt`` as a CAN capture format (a leading dot and the case ignored); ValueError naming
+    ``--capture-format`` and the formats, and for ``mf4`` without asammdf what to install."""
+    f = fmt.strip().lower().lstrip(".")
+    if f not in CAN_CAPTURE_FORMATS:
+        hint = " (BLF compresses itself: use blf)" if f == "blf.gz" else ""
+        raise ValueError(f"--capture-format {fmt!r}: not one of {', '.join(CAN_CAPTURE_FORMATS)}{hint}")
+    if f == "mf4":
+        import importlib.util
+
+        if importlib.util.find_spec("asammdf") is None:
+            raise ValueError("--capture-format mf4 needs asammdf: pip install 'sinsbench[mf4]'")
+    return f
 
 
 def default_record_dir(serial: int | str = "block", root: str | Path = "records") -> Path:
@@ -68,6 +103,60 @@ def file_digest(path: Path) -> tuple[int, str]:
     return path.stat().st_size, h.hexdigest()
 
 
+class CanCapture:
+    """A python-can listener that writes every frame to ``path`` through ``can.Logger`` (the
+    writer the suffix names) in a thread of its own: the link's Notifier only queues the frame,
+    so a writer slower than the bus (ASC formats each line; an unpaced virtual block sends some
+    8000 frames/s) never delays the SDO replies the Notifier hands to the canopen stack. The
+    frames are written in bus order, all of them by :meth:`stop`."""
+
+    _FLUSH = object()
+    _STOP = object()
+
+    def __init__(self, path: Path) -> None:
+        import can
+
+        self.path = path
+        self.writer = can.Logger(str(path))
+        self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._run, name=f"capture {path.name}", daemon=True)
+        self._thread.start()
+
+    # the can.Listener interface (duck-typed: the Notifier calls these)
+    def on_message_received(self, msg: Any) -> None:
+        self._queue.put(msg)
+
+    __call__ = on_message_received
+
+    def on_error(self, exc: Exception) -> None:
+        pass
+
+    def flush(self) -> None:
+        """Have what was queued so far pushed to the file (not waited for)."""
+        self._queue.put(self._FLUSH)
+
+    def stop(self) -> None:
+        """Write what is queued, then close the file."""
+        if self._thread.is_alive():
+            self._queue.put(self._STOP)
+            self._thread.join()
+
+    def _run(self) -> None:
+        try:
+            while True:
+                item = self._queue.get()
+                if item is self._STOP:
+                    return
+                if item is self._FLUSH:
+                    fh = getattr(self.writer, "file", None)
+                    if fh is not None:
+                        fh.flush()
+                    continue
+                self.writer.on_message_received(item)
+        finally:
+            self.writer.stop()
+
+
 class RecordWriter:
     """Writes one session's record folder (created if missing; refused if it holds a result)."""
 
@@ -79,10 +168,10 @@ class RecordWriter:
         if (self.folder / "result.json").exists():
             raise FileExistsError(f"{self.folder} already holds a session record: choose another --record folder")
         self._events = (self.folder / "events.jsonl").open("a", encoding="utf-8")
-        self._raw = None
+        self._raw: BinaryIO | None = None
         self._raw_lock = threading.Lock()
         self.capture_path: Path | None = None
-        self.can_logger = None
+        self.can_logger: Any = None  # a can.Logger's writer
 
     # --- pieces ----------------------------------------------------------------------------
     def meta(self, obj: dict[str, Any]) -> None:
@@ -103,8 +192,28 @@ class RecordWriter:
             self.folder / f"corrections-{tag}.json", {**corrections_dict(corrections), "stamp": stamp, "apply": apply}
         )
 
+    def open_capture(self, kind: str, fmt: str | None = None) -> Any:
+        """Start the raw capture of a link of ``kind`` (``uart``, or ``canopen``/``can``); returns
+        what the link's ``start_capture`` takes. UART: ``capture.bin``, the bytes as received (no
+        ``fmt``). CAN: ``capture.<fmt>`` through python-can's ``can.Logger``, which picks the writer
+        by the suffix (``fmt`` one of :data:`CAN_CAPTURE_FORMATS`, default ``log``)."""
+        if kind == "uart":
+            if fmt not in (None, "bin"):
+                raise ValueError(f"--capture-format {fmt}: a UART capture is the raw bytes (capture.bin)")
+            return self._open_uart_capture()
+        if kind not in ("canopen", "can"):
+            raise ValueError(f"no capture for a link of kind {kind!r}")
+        return self._open_can_capture(check_capture_format(fmt or CAN_CAPTURE_DEFAULT))
+
     def open_uart_capture(self) -> Any:
-        """Start ``capture.bin``; returns the sink to give the UART link."""
+        """``open_capture("uart")``."""
+        return self.open_capture("uart")
+
+    def open_can_capture(self, fmt: str | None = None) -> Any:
+        """``open_capture("canopen", fmt)``."""
+        return self.open_capture("canopen", fmt)
+
+    def _open_uart_capture(self) -> Any:
         self.capture_path = self.folder / "capture.bin"
         self._raw = self.capture_path.open("ab")
 
@@ -115,12 +224,9 @@ class RecordWriter:
 
         return sink
 
-    def open_can_capture(self) -> Any:
-        """Start ``capture.log`` (python-can's canutils log); returns the listener for the link."""
-        import can
-
-        self.capture_path = self.folder / "capture.log"
-        self.can_logger = can.Logger(str(self.capture_path))
+    def _open_can_capture(self, fmt: str) -> Any:
+        self.capture_path = self.folder / f"capture.{fmt}"
+        self.can_logger = CanCapture(self.capture_path)
         return self.can_logger
 
     def flush(self) -> None:
@@ -129,9 +235,7 @@ class RecordWriter:
             if self._raw is not None:
                 self._raw.flush()
         if self.can_logger is not None:
-            fh = getattr(self.can_logger, "file", None)
-            if fh is not None:
-                fh.flush()
+            self.can_logger.flush()
 
     def result(self, obj: dict[str, Any]) -> None:
         """Close the capture and write ``result.json`` with the capture's size and digest."""

@@ -222,9 +222,25 @@ def verify_events(folder: Path, events: list[dict[str, Any]], meta: dict[str, An
             raise refuse(f"{res_path.name} says 'written' without a GO and a verified write-back")
 
 
+def capture_format_of(path: Path) -> str:
+    """The format a capture's name gives: ``bin`` (UART) or a CAN one (``log``, ``asc.gz``, ...)."""
+    from sinsbench.session.records import CAN_CAPTURE_FORMATS
+
+    name = path.name.lower()
+    if name.endswith(".bin"):
+        return "bin"
+    for fmt in sorted(CAN_CAPTURE_FORMATS, key=len, reverse=True):  # asc.gz before its .gz
+        if name.endswith("." + fmt):
+            return fmt
+    raise RecordError(f"{path}: not a capture sinsbench writes (.bin, or {', '.join(CAN_CAPTURE_FORMATS)})")
+
+
 def decode_capture(path: Path, layout: list[dict[str, Any]] | None) -> SampleBatch:
-    """The sample stream of a capture: UART bytes (``.bin``) or a python-can log (``.log``)."""
-    if path.suffix == ".bin":
+    """The sample stream of a capture: UART bytes (``.bin``) or a CAN log in any format python-can's
+    ``can.LogReader`` reads by the suffix (``.log``, ``.asc``, ``.blf``, ``.trc``, ``.csv``,
+    ``.mf4``, the text ones also ``.gz``)."""
+    fmt = capture_format_of(path)
+    if fmt == "bin":
         parser = FrameParser()
         imu, _ = parser.feed(path.read_bytes())
         return SequenceTracker().feed(imu)[0]  # repeated and late samples dropped, as the link did
@@ -234,10 +250,18 @@ def decode_capture(path: Path, layout: list[dict[str, Any]] | None) -> SampleBat
         raise RecordError(f"{path}: a CAN capture needs the TPDO layout in meta.json")
     asm = PdoAssembler([PdoLayout.from_dict(d) for d in layout])
     rows = []
-    for msg in can.LogReader(str(path)):
-        row = asm.feed(msg.arbitration_id, bytes(msg.data))
-        if row is not None:
-            rows.append(row)
+    try:
+        for msg in can.LogReader(str(path)):
+            if msg.is_remote_frame or msg.is_error_frame:
+                continue  # as canopen's listener on the live link: neither reaches a PDO
+            row = asm.feed(msg.arbitration_id, bytes(msg.data))
+            if row is not None:
+                rows.append(row)
+    except ImportError as exc:
+        need = exc.name or str(exc)
+        raise RecordError(f"{path}: reading a .{fmt} capture needs {need}: pip install 'sinsbench[mf4]'") from None
+    except (ValueError, KeyError, IndexError, EOFError, OSError) as exc:
+        raise RecordError(f"{path}: python-can cannot read it as .{fmt} ({type(exc).__name__}: {exc})") from None
     return SequenceTracker().feed(rows_to_batch(rows))[0]
 
 
