@@ -306,8 +306,30 @@ def site_from_args(args: argparse.Namespace, default: Site | None = None) -> Sit
     )
 
 
-def open_link(args: argparse.Namespace, profile: DeviceProfile) -> tuple[Any, dict[str, Any]]:
-    """Open the link the options name; (link, description for the record)."""
+def stream_budget(link: Any, bitrate: int) -> Any:
+    """The bus load of the block's stream (:class:`sinsbench.protocol.bus_budget.BusLoad`), from
+    what the block says: its TPDO mappings (0x1A00–0x1A03, the mapped bits give each frame's
+    length), its sample rate (0x2000 sub 1) and heartbeat (0x1017), at ``bitrate``."""
+    from sinsbench.protocol.bus_budget import stream_load
+
+    dlcs = []
+    for index in (0x1A00, 0x1A01, 0x1A02, 0x1A03):
+        count = int(link.read(index, 0))
+        bits = sum(int(link.read(index, k)) & 0xFF for k in range(1, count + 1))
+        if count:
+            dlcs.append((bits + 7) // 8)
+    rate_hz = float(link.read(0x2000, 1))
+    heartbeat_s = int(link.read(0x1017, 0)) / 1000.0
+    return stream_load(dlcs, rate_hz, bitrate, heartbeat_s or None)
+
+
+def open_link(
+    args: argparse.Namespace, profile: DeviceProfile, budget: bool = False
+) -> tuple[Any, dict[str, Any]]:
+    """Open the link the options name; (link, description for the record). With ``budget``, a
+    CAN bus that cannot carry the block's stream is refused once the link is open, before
+    anything else is done (:class:`~sinsbench.protocol.bus_budget.BusBudgetError`, exit 2, with
+    the figure: :func:`stream_budget`)."""
     from drivers.base import LinkError
     from drivers.canopen_link import CanopenLink
     from drivers.uart import UartLink
@@ -350,6 +372,16 @@ def open_link(args: argparse.Namespace, profile: DeviceProfile) -> tuple[Any, di
         link.open()
     except LinkError as exc:
         raise LinkUnavailableError(str(exc)) from None
+    if budget and info["kind"] == "canopen":
+        from sinsbench.protocol.bus_budget import check_stream_fits
+
+        try:
+            load = stream_budget(link, info["bitrate"])
+            info["bus_load_worst"] = round(load.share_worst, 4)
+            check_stream_fits(load)
+        except BaseException:
+            link.close()
+            raise
     return link, info
 
 

@@ -243,7 +243,7 @@ def run_countdown(args: argparse.Namespace, out: Console) -> int:
     site = site_from_args(args)
     config = _config(args)  # every option and file checked (an impossible session refused) before the link opens
     _check_record(args)
-    link, info = open_link(args, profile)
+    link, info = open_link(args, profile, budget=True)  # a bus that cannot carry the stream: refused, exit 2
     try:
         result, _ = _run(args, out, link, info, profile, site, config=config)
     finally:

@@ -10,7 +10,8 @@ the end of the CRC, ``34 + 8 n`` bits, so at worst it adds ``(34 + 8 n - 1) // 4
 The budget is taken at the worst case, not at a "typical" stuffing: the SINS-R1's counts are
 small signed integers whose upper bytes are all zeros or all ones, the patterns that stuff
 most, so its real frames sit near the worst case (:func:`stuffed_frame_bits` gives a frame's
-exact length; a still block's TPDOs measure 120–130 bits). At 1000 Hz the four 8-byte TPDOs are
+exact length: a still virtual block's TPDOs measure 118–126 bits, mean 122, where random data
+would be 114). At 1000 Hz the four 8-byte TPDOs are
 4000 frames/s: 444 kbit/s unstuffed, 540 kbit/s worst case — 54 % of 1 Mbit/s, 108 % of
 500 kbit/s.
 
