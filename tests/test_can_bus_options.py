@@ -75,7 +75,8 @@ def test_a_can_conf_section_names_the_bus(tmp_path: Path, capsys, no_can_config:
     config_context=NAME``, then the environment: each names the bus nothing on the command line names."""
     ch_default, ch_bench = _channel(), _channel()
     (no_can_config / "can.conf").write_text(
-        f"[default]\ninterface = virtual\nchannel = {ch_default}\n\n[bench2]\ninterface = virtual\nchannel = {ch_bench}\n"
+        f"[default]\ninterface = virtual\nchannel = {ch_default}\n\n"
+        f"[bench2]\ninterface = virtual\nchannel = {ch_bench}\n"
     )
     prof = generous_profile(tmp_path)
     with _served(ch_default):

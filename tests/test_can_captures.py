@@ -84,9 +84,8 @@ def test_a_capture_round_trips_bit_exact(captures: dict[str, Any], fmt: str) -> 
     assert len(sent) > 400
     assert len(back) == len(sent), f"{fmt}: {len(back)} frames read back of {len(sent)} written"
     for i, (a, b) in enumerate(zip(sent, back, strict=True)):
-        assert (b.arbitration_id, b.is_extended_id, bytes(b.data)) == (a.arbitration_id, a.is_extended_id, bytes(a.data)), (
-            f"{fmt}: frame {i} differs"
-        )
+        got = (b.arbitration_id, b.is_extended_id, bytes(b.data))
+        assert got == (a.arbitration_id, a.is_extended_id, bytes(a.data)), f"{fmt}: frame {i} differs"
     t_sent = np.array([m.timestamp for m in sent])
     t_back = np.array([m.timestamp for m in back])
     if fmt in RELATIVE:
