@@ -6,7 +6,8 @@ truncated and unreadable.
 * ``capture.bin`` (UART: the raw bytes as received) or ``capture.<format>`` (CAN: every frame on
   the bus, written by python-can's ``can.Logger`` in the format its suffix names, ``log`` by
   default: :data:`CAN_CAPTURE_FORMATS`);
-* ``coefficients-before.toml`` / ``coefficients-after.toml`` and ``corrections-*.json``;
+* ``coefficients-before.toml`` / ``coefficients-after.toml`` and ``corrections-*.json``, and the
+  block's ``as-found.dcf`` / ``as-left.dcf`` (CiA 306: its EDS with the values read);
 * ``result.json``: the outcome, with the capture's size and SHA-256 so a replay can refuse a
   truncated or tampered record.
 
@@ -43,6 +44,8 @@ CAN_CAPTURE_FORMATS: dict[str, str] = {
 ``can.LogReader``, both choosing by the suffix) and the timestamp resolution each keeps, as the
 round-trip tests check it (tests/test_can_captures.py). BLF compresses itself (no ``blf.gz``)."""
 CAN_CAPTURE_DEFAULT = "log"
+DCF_NAMES = {"before": "as-found.dcf", "after": "as-left.dcf"}
+"""The block's configuration as CiA 306 DCFs, beside ``coefficients-before/after.toml``."""
 
 
 def check_capture_format(fmt: str) -> str:
@@ -171,10 +174,12 @@ class RecordWriter:
         self._raw: BinaryIO | None = None
         self._raw_lock = threading.Lock()
         self.capture_path: Path | None = None
+        self._meta: dict[str, Any] = {}
         self.can_logger: Any = None  # a can.Logger's writer
 
     # --- pieces ----------------------------------------------------------------------------
     def meta(self, obj: dict[str, Any]) -> None:
+        self._meta = obj  # what the DCFs are made of (identity, layout, link, profile)
         write_json_atomic(self.folder / "meta.json", {"started_utc": self.started_utc, **obj, **self.meta_extra})
 
     def event(self, obj: dict[str, Any]) -> None:
@@ -191,6 +196,44 @@ class RecordWriter:
         write_json_atomic(
             self.folder / f"corrections-{tag}.json", {**corrections_dict(corrections), "stamp": stamp, "apply": apply}
         )
+        if tag in DCF_NAMES:
+            try:
+                self.dcf(tag, cs, corrections, stamp, apply)
+            except Exception as exc:  # the DCF is for other tools: never the session's failure
+                self.event({"event": "warning", "message": f"{DCF_NAMES[tag]} not written: {exc}"})
+
+    def dcf(self, tag: str, cs: CoefficientSet, corrections: Corrections, stamp: int, apply: int) -> Path:
+        """``as-found.dcf`` (tag ``before``) or ``as-left.dcf`` (``after``): the block's EDS with
+        the values the session read (:mod:`sinsbench.files.dcf`)."""
+        from sinsbench.files.dcf import block_values, dcf_text, identity_values, layout_values
+        from sinsbench.files.device_profile import load_profile
+
+        meta = self._meta
+        ident = dict(meta.get("identity") or {})
+        if tag != "before":  # 0x2400 was read as the session began: after a fold it is not what it was
+            for k in ("lab_date", "coefficient_revision", "coefficient_crc", "power_on_count"):
+                ident.pop(k, None)
+        profile = load_profile(meta["profile"]) if meta.get("profile") else load_profile()
+        link = meta.get("link") or {}
+        values = {
+            **identity_values(ident),
+            **layout_values(meta.get("pdo_layout") or []),
+            **block_values(cs.accel_od(), cs.gyro_od(), corrections.f_b, corrections.g_b, stamp, apply),
+        }
+        what = "as found when the session began" if tag == "before" else "as left when the session ended"
+        text = dcf_text(
+            profile.eds,
+            values,
+            int(link.get("node_id") or profile.can_node_id),
+            link.get("bitrate") or (profile.can_bitrate if link.get("kind") == "canopen" else None),
+            f"{ident.get('name', profile.device_name)} serial {ident.get('serial', '?')}",
+            f"{profile.name} serial {ident.get('serial', '?')}, {what} (sinsbench record {self.folder.name})",
+        )
+        path = self.folder / DCF_NAMES[tag]
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+        return path
 
     def open_capture(self, kind: str, fmt: str | None = None) -> Any:
         """Start the raw capture of a link of ``kind`` (``uart``, or ``canopen``/``can``); returns

@@ -1,0 +1,141 @@
+"""The block's configuration as a DCF (CiA 306 device configuration file): its EDS with each
+object the session read given its ``ParameterValue``, and a ``[DeviceComissioning]`` section
+(node-ID, bit rate, the block's name and serial), so a CANopen tool (CANopen Magic, canopen's
+``import_od``, a configuration manager) can load, compare or download it.
+
+A session writes ``as-found.dcf`` (what the block held when the session began) and
+``as-left.dcf`` (what it held at the end) beside ``coefficients-before/after.toml``. Only what
+was read gets a ``ParameterValue``: identity (0x1008, 0x1018), sampling (0x2000), the TPDO
+layout (0x1800–0x1803 sub 1, 0x1A00–0x1A03), the coefficient set (0x2100, 0x2200), the
+pre-launch corrections (0x2300) and, as found, the record (0x2400); an entry without one was not
+read (a DCF consumer takes its ``DefaultValue``).
+"""
+
+from __future__ import annotations
+
+import configparser
+import io
+import re
+import time
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+from sinsbench.files.tomlcheck import read_text_file
+from sinsbench.protocol.od import MAX_EDS_BYTES
+
+SECTION = re.compile(r"^([0-9A-Fa-f]{4})(?:sub([0-9A-Fa-f]+))?$")
+FLOAT_TYPES = {0x0008, 0x0011}  # REAL32, REAL64
+STRING_TYPES = {0x0009, 0x000A, 0x000B}  # VISIBLE_STRING, OCTET_STRING, UNICODE_STRING
+
+
+def _value_text(value: Any, data_type: int) -> str:
+    if data_type in FLOAT_TYPES:
+        return repr(float(value))  # a float32 read from the block: its double's repr is exact
+    if data_type in STRING_TYPES:
+        return str(value)
+    return f"0x{int(value):X}"
+
+
+def identity_values(ident: Mapping[str, Any]) -> dict[tuple[int, int], Any]:
+    """Object values from a session's ``identity`` (``meta.json``): 0x1008, 0x1018, 0x2000, 0x2400."""
+    v: dict[tuple[int, int], Any] = {}
+    pairs = {
+        (0x1008, 0): "name",
+        (0x1018, 1): "vendor_id",
+        (0x1018, 2): "product_code",
+        (0x1018, 3): "revision",
+        (0x1018, 4): "serial",
+        (0x2000, 1): "rate_hz",
+        (0x2000, 2): "dv_lsb",
+        (0x2000, 3): "dth_lsb",
+        (0x2400, 1): "lab_date",
+        (0x2400, 2): "coefficient_revision",
+        (0x2400, 3): "coefficient_crc",
+        (0x2400, 4): "power_on_count",
+    }
+    for key, name in pairs.items():
+        if ident.get(name) is not None:
+            v[key] = ident[name]
+    return v
+
+
+def layout_values(layout: Iterable[Mapping[str, Any]]) -> dict[tuple[int, int], Any]:
+    """0x1800–0x1803 sub 1 and 0x1A00–0x1A03 from a session's ``pdo_layout`` (``meta.json``)."""
+    import struct
+
+    v: dict[tuple[int, int], Any] = {}
+    for n, p in enumerate(layout):
+        v[(0x1800 + n, 1)] = int(p["cob_id"])
+        subs = [int(s) for s in p["subs"]]
+        fmt = str(p["fmt"]).lstrip("<")
+        v[(0x1A00 + n, 0)] = len(subs)
+        for k, (sub, code) in enumerate(zip(subs, fmt, strict=True), start=1):
+            v[(0x1A00 + n, k)] = 0x2010 << 16 | sub << 8 | struct.calcsize(code) * 8
+    return v
+
+
+def block_values(
+    accel_od: Iterable[float],
+    gyro_od: Iterable[float],
+    f_b: Iterable[float],
+    g_b: Iterable[float],
+    stamp: int,
+    apply: int,
+) -> dict[tuple[int, int], Any]:
+    """0x2100 and 0x2200 (the coefficient set, in the OD's layout) and 0x2300 (the corrections)."""
+    v: dict[tuple[int, int], Any] = {}
+    for index, values in ((0x2100, accel_od), (0x2200, gyro_od)):
+        for sub, x in enumerate(values, start=1):
+            v[(index, sub)] = float(x)
+    for sub, x in enumerate([*f_b, *g_b], start=1):
+        v[(0x2300, sub)] = float(x)
+    v[(0x2300, 7)] = int(stamp)
+    v[(0x2300, 8)] = int(apply)
+    return v
+
+
+def dcf_text(
+    eds: Path,
+    values: Mapping[tuple[int, int], Any],
+    node_id: int,
+    bitrate: int | None,
+    node_name: str,
+    description: str,
+) -> str:
+    """The DCF: the EDS ``eds`` with ``ParameterValue`` for every (index, sub) in ``values``; a
+    value for an object the EDS does not describe is a ValueError naming it."""
+    cp = configparser.RawConfigParser(strict=False, interpolation=None)
+    cp.optionxform = str  # type: ignore[assignment,method-assign]  # keep the keys' case
+    cp.read_string(read_text_file(eds, "an EDS", MAX_EDS_BYTES, "an EDS (INI) file"), source=str(eds))
+    sections: dict[tuple[int, int], str] = {}
+    for name in cp.sections():
+        m = SECTION.match(name)
+        if m:
+            index, sub = int(m.group(1), 16), int(m.group(2) or "0", 16)
+            if m.group(2) is None and cp.has_option(name, "SubNumber"):
+                continue  # a record's or an array's header: its subs carry the values
+            sections[(index, sub)] = name
+    for (index, sub), value in sorted(values.items()):
+        section = sections.get((index, sub))
+        if section is None:
+            raise ValueError(f"{eds}: no object 0x{index:04X} sub {sub} to give a value to")
+        data_type = int(cp.get(section, "DataType", fallback="0x0007"), 0)
+        cp.set(section, "ParameterValue", _value_text(value, data_type))
+    now = time.gmtime()
+    if cp.has_section("FileInfo"):
+        cp.set("FileInfo", "Description", description)
+        cp.set("FileInfo", "ModifiedBy", "sinsbench")
+        cp.set("FileInfo", "ModificationDate", time.strftime("%m-%d-%Y", now))
+        cp.set("FileInfo", "ModificationTime", time.strftime("%I:%M%p", now))
+    if not cp.has_section("DeviceComissioning"):  # CiA 306 spells it so
+        cp.add_section("DeviceComissioning")
+    cp.set("DeviceComissioning", "NodeID", f"0x{node_id:02X}")
+    cp.set("DeviceComissioning", "NodeName", node_name)
+    if bitrate:
+        cp.set("DeviceComissioning", "Baudrate", str(bitrate // 1000))  # kbit/s
+    cp.set("DeviceComissioning", "NetNumber", "0")
+    cp.set("DeviceComissioning", "LSS_SerialNumber", "0")
+    out = io.StringIO()
+    cp.write(out, space_around_delimiters=False)
+    return out.getvalue()
