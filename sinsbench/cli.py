@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "countdown": ("session", "the pre-launch session against a real block"),
     "status": ("status", "what the block is and holds: identity, state, temperature, status bits, 0x2300, 0x2400"),
     "coeffs": ("coeffs", "read, back up or restore the block's coefficient set"),
+    "monitor": ("monitor", "a live decoded view of the block: identity, state, samples, status, bus load"),
     "records": ("records_cmd", "past sessions at a glance, or one in detail"),
     "ports": ("ports", "serial ports and local CAN interfaces, and how to run the simulator on vcan0"),
     "sim": ("sim", "run the virtual SINS-R1 block on a UART (pty or loopback TCP) or a CAN bus"),

@@ -69,6 +69,7 @@ def _minimal_args(name: str) -> list[str]:
         "coeffs": ["read", "--link", "uart"],
         "countdown": ["--link", "uart"],
         "status": ["--link", "uart"],
+        "monitor": ["--link", "uart"],
         "replay": ["x"],
         "accept": ["quiet"],
         "offline": ["quiet"],
