@@ -105,7 +105,7 @@ def _interval(
     b = SampleBatch.concat(batches) if batches else SampleBatch.empty()
     n = len(b)
     tick = 1.0 / ident.rate_hz
-    span_us = int(np.sum(np.diff(b.time_us.astype(np.int64)) % (1 << 32))) if n > 1 else 0
+    span_us = int(np.sum(np.mod(np.diff(b.time_us.astype(np.int64)), 1 << 32))) if n > 1 else 0
     iv = Interval(
         t_s,
         n,
