@@ -183,3 +183,16 @@ def test_sim_takes_the_same_bus_options_and_has_no_default_of_its_own(capsys, no
     t.join(30)
     assert rc == 0 and heard, "the simulator on the configured bus was never heard"
     assert f"on virtual {ch}" in capsys.readouterr().out
+
+
+@pytest.mark.skipif(not os.path.exists("/sys/class/net/vcan0"), reason="no SocketCAN vcan0 (no vcan in this kernel)")
+def test_a_demo_over_socketcan_vcan0(tmp_path: Path, capsys) -> None:
+    """The virtual block and the host on a real kernel CAN bus: two sockets on vcan0, every frame
+    through SocketCAN, the session written and replayed from its capture."""
+    rec = tmp_path / "r"
+    rc = main(["demo", "-i", "socketcan", "-c", "vcan0", "--yes", "--json", "--record", str(rec), *SHORT])
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert rc == 0, result.get("message")
+    meta = json.loads((rec / "meta.json").read_text())
+    assert meta["link"]["interface"] == "socketcan" and meta["link"]["channel"] == "vcan0"
+    assert main(["replay", str(rec), "--json"]) == 0
