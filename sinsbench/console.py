@@ -162,9 +162,11 @@ def render(
     verdict: Review | None = None,
     now: float | None = None,
     wall: float | None = None,
+    bus: str | None = None,
 ) -> RenderableType:
     """The console screen for the current state (``verdict``: the review, once there is one;
-    ``now``: ``time.monotonic()``, ``wall``: ``time.time()``, both for tests; default the clocks)."""
+    ``now``: ``time.monotonic()``, ``wall``: ``time.time()``, both for tests; default the clocks;
+    ``bus``: the CAN bus load measured, in words)."""
     ident = v.identity
     wall = time.time() if wall is None else wall
     head = Text.assemble(
@@ -211,6 +213,8 @@ def render(
     elif v.heartbeat_lost:
         link.append(f"  heartbeat lost {v.heartbeat_lost}×", style="bold red")
     health.add_row("link", link)
+    if bus:
+        health.add_row("bus", bus)
     if v.still is None:
         still = Text("stillness not checked yet", style="yellow")
     elif v.still:
@@ -233,11 +237,11 @@ def render(
         parts.append(Panel(Text(f" {v.verdict} ", style=style, justify="center"), title="review"))
     if v.status is not None:
         word, style = _FINAL.get(v.status, (v.status.upper(), "bold"))
-        verdict = "" if v.verdict is None else f"review: {v.verdict}\n"
+        said = "" if v.verdict is None else f"review: {v.verdict}\n"
         reasons = "".join(f"\n • {r}" for r in v.reasons)
         parts.append(
             Panel(
-                Group(Text(f"  {word}  ", style=style, justify="center"), Text(verdict + v.message + reasons)),
+                Group(Text(f"  {word}  ", style=style, justify="center"), Text(said + v.message + reasons)),
                 title="outcome",
             )
         )
@@ -310,17 +314,47 @@ class ConsoleUI:
     def run(self, session: Session) -> dict[str, Any]:
         session.confirm = self.confirm
         self._session = session
-        with Live(
-            get_renderable=lambda: render(session.view, self.site, session.verdict),
-            console=self.console,
-            refresh_per_second=4,
-            transient=False,
-        ) as live:
-            self._live = live
-            result = session.run()
-            live.update(render(session.view, self.site, session.verdict), refresh=True)
+        meter, bitrate = _bus_meter(session)
+        bus = (lambda: bus_text(meter, bitrate)) if meter is not None and bitrate else (lambda: None)
+        try:
+            with Live(
+                get_renderable=lambda: render(session.view, self.site, session.verdict, bus=bus()),
+                console=self.console,
+                refresh_per_second=4,
+                transient=False,
+            ) as live:
+                self._live = live
+                result = session.run()
+                live.update(render(session.view, self.site, session.verdict, bus=bus()), refresh=True)
+        finally:
+            if meter is not None:
+                session.link.remove_listener(meter)
         self._live = None
         return result
+
+
+def _bus_meter(session: Session) -> tuple[Any, int | None]:
+    """A :class:`~sinsbench.protocol.bus_budget.FrameMeter` on a CAN link's Notifier (None on UART)."""
+    from sinsbench.protocol.bus_budget import FrameMeter
+
+    info = getattr(session, "link_info", None) or {}
+    link = session.link
+    if info.get("kind") != "canopen" or not hasattr(link, "add_listener"):
+        return None, None
+    meter = FrameMeter()
+    try:
+        link.add_listener(meter)
+    except Exception:
+        return None, None
+    return meter, info.get("bitrate") or 1_000_000
+
+
+def bus_text(meter: Any, bitrate: int) -> str:
+    """``bus load 10.1 % of 1000 kbit/s measured (820 frames/s)``, or that it is being measured."""
+    share, fps = meter.share(bitrate)
+    if share is None:
+        return f"bus load at {bitrate / 1e3:g} kbit/s: measuring"
+    return f"bus load {share:.1%} of {bitrate / 1e3:g} kbit/s measured ({fps:.0f} frames/s)"
 
 
 def summary_line(result: dict[str, Any]) -> str:

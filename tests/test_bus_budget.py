@@ -104,3 +104,28 @@ def test_a_countdown_on_a_bus_too_slow_for_the_stream_is_refused_before_it_start
         assert (rec / "result.json").exists()
         meta = json.loads((rec / "meta.json").read_text())
         assert meta["link"]["bus_load_worst"] == pytest.approx(0.5407, abs=1e-4)  # 4010 frames/s at 1 Mbit/s
+
+
+def test_the_measured_load_of_a_real_stream_lies_between_the_bounds() -> None:
+    """The meter on a link's Notifier (the virtual block's TPDOs over the canopen stack): frames/s
+    and bits, each frame at its exact stuffed length, between unstuffed and worst case."""
+    from sinsbench.protocol.bus_budget import FrameMeter
+    from tests.conftest import collect, open_link
+
+    meter = FrameMeter(window_s=0.0)
+    with open_link("can-virtual") as (_block, _server, link):
+        link.add_listener(meter)
+        meter.take()
+        collect(link, 300)
+        share, fps = meter.share(1_000_000)
+        link.remove_listener(meter)
+    assert share is not None and fps is not None and fps > 0
+    bits_per_frame = share * 1_000_000 / fps
+    assert 111 <= bits_per_frame <= 135, bits_per_frame  # 8-byte TPDOs (and 1-byte heartbeats, SDOs)
+
+
+def test_the_live_view_shows_the_measured_bus_load(tmp_path: Path, capsys) -> None:
+    short = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
+    assert main(["demo", "--yes", "--record", str(tmp_path / "r"), *short]) == 0
+    out = capsys.readouterr().out
+    assert "bus load" in out and "of 1000 kbit/s measured" in out and "frames/s" in out

@@ -17,9 +17,8 @@ the end. Nothing else is written.
 from __future__ import annotations
 
 import argparse
-import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from rich.console import Console
@@ -28,6 +27,7 @@ from rich.table import Table
 
 from sinsbench.commands.common import EXIT_OK, add_link_options, number, open_link, profile_from_args, stream_budget
 from sinsbench.core.units import DEG_PER_H, MG
+from sinsbench.protocol.bus_budget import FrameMeter
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -38,37 +38,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--interval", type=number(0.05, 60.0, "s"), default=0.5, help="refresh interval, s (default 0.5)"
     )
     p.set_defaults(run=run)
-
-
-@dataclass
-class FrameMeter:
-    """A python-can listener on the link's Notifier: frames per COB-ID and the last payload of
-    each (cheap in the Notifier thread; the bits are counted at each refresh)."""
-
-    counts: dict[int, int] = field(default_factory=dict)
-    last: dict[int, bytes] = field(default_factory=dict)
-    lock: threading.Lock = field(default_factory=threading.Lock)
-
-    def on_message_received(self, msg: Any) -> None:
-        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
-            return
-        with self.lock:
-            self.counts[msg.arbitration_id] = self.counts.get(msg.arbitration_id, 0) + 1
-            self.last[msg.arbitration_id] = bytes(msg.data)
-
-    __call__ = on_message_received
-
-    def on_error(self, exc: Exception) -> None:
-        pass
-
-    def stop(self) -> None:
-        pass
-
-    def take(self) -> tuple[dict[int, int], dict[int, bytes]]:
-        """The counts since the last take, and the last payloads."""
-        with self.lock:
-            counts, self.counts = self.counts, {}
-            return counts, dict(self.last)
 
 
 @dataclass
@@ -126,11 +95,11 @@ def _interval(
         iv.heartbeat = "ok" if lost == 0 else f"LOST {lost}×"
         emcy = list(link.stats.emcy)
         iv.emcy = "none" if not emcy else f"{len(emcy)}, last 0x{emcy[-1][0]:04X}"
-        counts, last = meter.take()
+        counts, last, _dt = meter.take()
         frames = sum(counts.values())
         iv.frames_per_s = frames / dt_s if dt_s > 0 else 0.0
         if bitrate and dt_s > 0:
-            bits = sum(c * stuffed_frame_bits(cob, last[cob]) for cob, c in counts.items() if cob in last)
+            bits = sum(c * stuffed_frame_bits(i, last[i]) for i, c in counts.items() if i in last and i <= 0x7FF)
             iv.load = bits / dt_s / bitrate
     return iv
 
