@@ -196,3 +196,10 @@ def test_a_demo_over_socketcan_vcan0(tmp_path: Path, capsys) -> None:
     meta = json.loads((rec / "meta.json").read_text())
     assert meta["link"]["interface"] == "socketcan" and meta["link"]["channel"] == "vcan0"
     assert main(["replay", str(rec), "--json"]) == 0
+
+
+def test_a_demo_or_sim_on_a_bus_that_cannot_open_is_a_link_error(capsys, no_can_config: Path) -> None:
+    assert main(["demo", "-i", "socketcan", "-c", "nosuchcan9", "--yes", "--json"]) == 4
+    assert "cannot open CAN bus socketcan channel 'nosuchcan9'" in capsys.readouterr().err
+    assert main(["sim", "--link", "canopen", "-i", "socketcan", "-c", "nosuchcan9", "--seconds", "0"]) == 4
+    assert "cannot open CAN bus socketcan channel 'nosuchcan9'" in capsys.readouterr().err

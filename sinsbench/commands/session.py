@@ -19,6 +19,7 @@ from rich.console import Console
 from sinsbench.commands.common import (
     EXIT_BLOCK,
     STATUS_EXIT,
+    LinkUnavailableError,
     add_can_bus_options,
     add_link_options,
     add_site_options,
@@ -271,8 +272,13 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
     server: Any
     link: Any
     if args.link == "canopen" and can_options_given(args):
+        import can
+
         bus = resolve_can_bus(args, profile.can_bitrate)
-        server = CanBlockServer(block, node_id=profile.can_node_id, speed=speed, bus=create_can_bus(args, bus))
+        try:
+            server = CanBlockServer(block, node_id=profile.can_node_id, speed=speed, bus=create_can_bus(args, bus))
+        except (can.CanError, OSError, ValueError, ImportError) as exc:
+            raise LinkUnavailableError(f"cannot open CAN bus {bus.describe()}: {exc}") from None
         link = CanopenLink(
             bus.interface,
             bus.channel,
