@@ -101,9 +101,9 @@ def test_the_environment_names_the_bus(tmp_path: Path, capsys, no_can_config: Pa
     assert s["link"]["channel"] == ch and s["link"]["bitrate"] == 800_000
 
 
-def test_no_bus_named_anywhere_is_a_clear_usage_error(capsys, no_can_config: Path) -> None:
+def test_no_bus_named_anywhere_is_a_clear_link_error(capsys, no_can_config: Path) -> None:
     rc, _, err = _status([], capsys)
-    assert rc == 2 and "no CAN interface" in err and "can.conf" in err and "Traceback" not in err
+    assert rc == 4 and "no CAN interface" in err and "can.conf" in err and "Traceback" not in err
 
 
 @pytest.mark.parametrize("iface", ["udp_multicast", "socketcand"])
@@ -149,7 +149,7 @@ def test_an_interface_python_can_does_not_know_is_a_usage_error(capsys) -> None:
 def test_sim_takes_the_same_bus_options_and_has_no_default_of_its_own(capsys, no_can_config: Path) -> None:
     """``sim --link canopen`` names its bus as countdown does: -i/-c, else python-can's
     configuration (no socketcan/vcan0 of its own); a host on that bus sees the block."""
-    assert main(["sim", "--link", "canopen", "--seconds", "0"]) == 2
+    assert main(["sim", "--link", "canopen", "--seconds", "0"]) == 4
     assert "no CAN interface" in capsys.readouterr().err
     ch = _channel()
     (no_can_config / "can.conf").write_text(f"[default]\ninterface = virtual\nchannel = {ch}\n")

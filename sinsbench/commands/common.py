@@ -195,8 +195,9 @@ class CanBus:
 
 def resolve_can_bus(args: argparse.Namespace, default_bitrate: int) -> CanBus:
     """The bus the options name, python-can's configuration filling in what they do not;
-    ValueError (exit 2) when there is none, or it is a network CAN interface (CAN over UDP or
-    TCP: sinsbench talks to a block on a local bus only), or its bit rate is out of range."""
+    LinkUnavailableError (exit 4) when there is none; ValueError (exit 2) when it is a network
+    CAN interface (CAN over UDP or TCP: sinsbench talks to a block on a local bus only), or its
+    bit rate is out of range."""
     import can
 
     from sinsbench.commands.ports import NETWORK_CAN_INTERFACES
@@ -207,9 +208,9 @@ def resolve_can_bus(args: argparse.Namespace, default_bitrate: int) -> CanBus:
     try:
         cfg = can.util.load_config(config={**given, **kwargs}, context=context)
     except can.CanInterfaceNotImplementedError as exc:
-        if given.get("interface") is None:
-            raise ValueError(
-                "no CAN interface: give -i/--interface and -c/--channel, or name them in python-can's "
+        if given.get("interface") is None:  # a link that cannot be opened: exit 4, as before
+            raise LinkUnavailableError(
+                "no CAN interface: give --interface and --channel (-i, -c), or name them in python-can's "
                 "configuration (~/can.conf or ~/.canrc, section [default], or CAN_INTERFACE and CAN_CHANNEL)"
             ) from None
         raise ValueError(f"CAN interface: {exc}") from None
