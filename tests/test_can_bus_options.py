@@ -141,9 +141,10 @@ def test_timing_is_python_cans_and_prints_nothing_on_stdout(tmp_path: Path, caps
     assert json.loads(out)["link"]["bitrate"] == 1_000_000
 
 
-def test_an_interface_python_can_does_not_know_is_a_usage_error(capsys) -> None:
-    assert main(["status", "--link", "canopen", "-i", "nosuchbus", "-c", "x"]) == 2
-    assert "invalid choice: 'nosuchbus'" in capsys.readouterr().err
+def test_an_interface_python_can_does_not_know_is_a_link_error_naming_what_it_has(capsys) -> None:
+    assert main(["status", "--link", "canopen", "-i", "nosuchbus", "-c", "x"]) == 4
+    err = capsys.readouterr().err
+    assert "cannot open CAN interface 'nosuchbus': python-can has no such interface" in err and "socketcan" in err
 
 
 def test_sim_takes_the_same_bus_options_and_has_no_default_of_its_own(capsys, no_can_config: Path) -> None:

@@ -337,10 +337,8 @@ def test_unknown_interfaces_ports_and_not_a_block(tmp_path: Path, capsys) -> Non
     import threading
 
     site = ["--lat", "10", "--alt", "0"]
-    # an interface python-can does not know is a usage error (its -i/--interface choices); one it
-    # knows that cannot be opened here is a link error
-    assert main(["countdown", "--link", "canopen", "--interface", "nosuchbus", "--channel", "x", *site]) == 2
-    assert "invalid choice: 'nosuchbus'" in capsys.readouterr().err
+    assert main(["countdown", "--link", "canopen", "--interface", "nosuchbus", "--channel", "x", *site]) == 4
+    assert "cannot open CAN interface 'nosuchbus'" in capsys.readouterr().err
     assert main(["countdown", "--link", "canopen", "-i", "socketcan", "-c", "nosuchcan9", *site]) == 4
     assert "cannot open CAN interface 'socketcan' channel 'nosuchcan9'" in capsys.readouterr().err
     assert main(["countdown", "--link", "uart", "--port", "/dev/does-not-exist", *site]) == 4

@@ -142,6 +142,9 @@ def add_can_bus_options(p: argparse.ArgumentParser) -> None:
             a.type = integer(*BITRATES, "bit/s")
             a.help = "CAN bit rate, bit/s (default: python-can's configuration, else the profile's, 1 Mbit/s)"
         elif a.dest == "interface":
+            # python-can's choices would make an unknown name argparse's exit 2 before the other
+            # options and files are checked; it is a link that cannot be opened (exit 4), named
+            a.choices = None
             a.metavar = "INTERFACE"
             a.help = (
                 "python-can interface: socketcan, pcan, kvaser, vector, ixxat, slcan, virtual, ... (any python-can "
@@ -207,13 +210,16 @@ def resolve_can_bus(args: argparse.Namespace, default_bitrate: int) -> CanBus:
     context = kwargs.pop("config_context", None)
     try:
         cfg = can.util.load_config(config={**given, **kwargs}, context=context)
-    except can.CanInterfaceNotImplementedError as exc:
+    except can.CanInterfaceNotImplementedError:
         if given.get("interface") is None:  # a link that cannot be opened: exit 4, as before
             raise LinkUnavailableError(
                 "no CAN interface: give --interface and --channel (-i, -c), or name them in python-can's "
                 "configuration (~/can.conf or ~/.canrc, section [default], or CAN_INTERFACE and CAN_CHANNEL)"
             ) from None
-        raise ValueError(f"CAN interface: {exc}") from None
+        known = ", ".join(sorted(can.VALID_INTERFACES))
+        raise LinkUnavailableError(
+            f"cannot open CAN interface {given['interface']!r}: python-can has no such interface (it has {known})"
+        ) from None
     except (ValueError, TypeError) as exc:
         raise ValueError(f"python-can's configuration: {exc}") from None
     keys = ("interface", "channel", "bitrate", "timing")
