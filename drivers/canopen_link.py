@@ -28,6 +28,7 @@ import logging
 import math
 import queue
 import time
+from collections.abc import Callable
 from typing import Any
 
 import can
@@ -92,6 +93,8 @@ class CanopenLink(RetryingLink):
         bus: an already opened python-can bus to use instead.
         od: the block's object dictionary, the profile's EDS (default: the shipped SINS-R1 one);
             the canopen stack's node reads the same file.
+        bus_factory: opens the bus (under the node's lock) instead of ``can.Bus`` with
+            ``interface``, ``channel``, ``bitrate`` and ``bus_kwargs`` (the CLI's python-can options).
     """
 
     has_pdo_mapping = True
@@ -108,6 +111,7 @@ class CanopenLink(RetryingLink):
         heartbeat_factor: float = 3.0,
         bus: can.BusABC | None = None,
         od: ObjectDictionary | None = None,
+        bus_factory: Callable[[], can.BusABC] | None = None,
         **bus_kwargs: Any,
     ) -> None:
         super().__init__(od or load_od(node_id=node_id), retries, sdo_timeout)
@@ -118,6 +122,7 @@ class CanopenLink(RetryingLink):
         self.heartbeat_factor = heartbeat_factor
         self._bus = bus
         self._bus_kwargs = bus_kwargs
+        self._bus_factory = bus_factory
         self.layout: list[PdoLayout] = []
         self.network: canopen.Network | None = None
         self.node: canopen.RemoteNode | None = None
@@ -145,6 +150,9 @@ class CanopenLink(RetryingLink):
         try:
             if self._bus is not None:
                 net.bus = self._bus
+                net.connect()
+            elif self._bus_factory is not None:
+                net.bus = self._bus_factory()
                 net.connect()
             else:
                 kwargs: dict[str, Any] = dict(self._bus_kwargs)
@@ -200,6 +208,11 @@ class CanopenLink(RetryingLink):
         if self.network is None or self.network.notifier is None:
             raise LinkError("the CAN link is not open")
         self.network.notifier.add_listener(listener)
+
+    def watch_frames(self, listener: Any) -> bool:
+        """Every received frame to ``listener`` too (the live view's bus-load meter)."""
+        self.add_listener(listener)
+        return True
 
     def start_capture(self, listener: can.Listener) -> None:
         """Record every frame to ``listener`` from now on; frames that came before are dropped, so

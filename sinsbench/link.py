@@ -115,7 +115,10 @@ class LinkAddress:
         if self.kind == "uart":
             return {"kind": "uart", "port": self.port}
         node = self.node_id if self.node_id is not None else default_node_id
-        return {"kind": "canopen", "interface": self.interface, "channel": self.channel, "node_id": node}
+        out: dict[str, Any] = {"kind": "canopen", "interface": self.interface, "channel": self.channel, "node_id": node}
+        if self.bitrate is not None:
+            out["bitrate"] = self.bitrate
+        return out
 
 
 class BlockLink(abc.ABC):
@@ -202,6 +205,11 @@ class BlockLink(abc.ABC):
     def stop_capture(self, sink: Any) -> None:
         """Stop recording to ``sink`` (before its file is closed). The default does nothing."""
         return None
+
+    def watch_frames(self, listener: Any) -> bool:
+        """Let ``listener`` (a python-can listener) see every frame the link receives, for a bus-load
+        meter; False where the link carries no frames (UART), True once it is attached."""
+        return False
 
     def read_mapping(self) -> list[tuple[int, list[int]]]:
         """The block's valid TPDOs as it maps them: (COB-ID, mapping entries). A link without

@@ -17,13 +17,19 @@ from rich.console import Console
 from sinsbench.commands.common import (
     EXIT_BLOCK,
     STATUS_EXIT,
+    LinkUnavailableError,
+    UsageError,
+    add_can_bus_options,
     add_link_options,
     add_site_options,
+    can_options_given,
+    create_can_bus,
     integer,
     make_link,
     number,
     open_link,
     profile_from_args,
+    resolve_can_bus,
     site_from_args,
 )
 from sinsbench.console import ConsoleUI, site_text, summary_line
@@ -33,7 +39,13 @@ from sinsbench.core.units import DEG_PER_H, MG
 from sinsbench.files.device_profile import DeviceProfile
 from sinsbench.link import BlockLink
 from sinsbench.protocol.od import SERIAL_NUMBER
-from sinsbench.session.records import RecordWriter, default_record_dir, jsonable
+from sinsbench.session.records import (
+    CAN_CAPTURE_FORMATS,
+    RecordWriter,
+    check_capture_format,
+    default_record_dir,
+    jsonable,
+)
 from sinsbench.session.result import SessionResult
 from sinsbench.session.runner import Session, SessionConfig
 from sinsbench.sim.scenarios import load_scenario
@@ -72,6 +84,11 @@ def _add_session_options(p: argparse.ArgumentParser) -> None:
     )
     g.add_argument("--json", action="store_true", help="no live view: JSON lines of events, then the result")
     g.add_argument("--record", help="record folder (default: records/<UTC time>-<serial>)")
+    g.add_argument(
+        "--capture-format",
+        metavar="FORMAT",
+        help="CAN capture file format, by its suffix: " + ", ".join(CAN_CAPTURE_FORMATS) + " (default log)",
+    )
     g.add_argument("--operator", metavar="NAME", help="who runs the session (kept in the record's meta.json)")
     g.add_argument("--notes", metavar="TEXT", help="free text for the record's meta.json (vehicle, pad, weather)")
     g.add_argument(
@@ -92,6 +109,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     demo.add_argument("--scenario", default="quiet", help="the block's scenario (default quiet: drifted, still)")
     demo.add_argument("--seed", type=integer(0, 2**63 - 1), help="override the scenario's seed (0 or more)")
     demo.add_argument("--realtime", action="store_true", help="stream in real time (default: as fast as the link goes)")
+    add_can_bus_options(demo)  # given: the block and the host share that bus (vcan0, say); else an in-process one
     _add_session_options(demo)
     demo.set_defaults(run=run_demo)
     cd = sub.add_parser("countdown", help="the pre-launch session against a real block")
@@ -118,7 +136,12 @@ def _config(args: argparse.Namespace) -> SessionConfig:
 
 def _check_record(args: argparse.Namespace) -> None:
     """A ``--record`` that is a file or already holds a session, or a ``--history`` that is neither a
-    path nor a postgresql:// URL, is refused before a link opens."""
+    path nor a postgresql:// URL, is refused before a link opens (and a ``--capture-format`` that is
+    none, or one for a UART link)."""
+    if args.capture_format:
+        if args.link == "uart":
+            raise UsageError(f"--capture-format {args.capture_format}: a UART capture is the raw bytes (capture.bin)")
+        check_capture_format(args.capture_format)
     if args.record:
         p = Path(args.record)
         if p.exists() and not p.is_dir():
@@ -149,10 +172,7 @@ def _run(
         pass
     folder = Path(args.record) if args.record else default_record_dir(serial)
     record = RecordWriter(folder, {"operator": args.operator, "notes": args.notes})
-    if info["kind"] == "uart":
-        link.start_capture(record.open_uart_capture())
-    else:
-        link.start_capture(record.open_can_capture())
+    link.start_capture(record.open_capture(info["kind"], args.capture_format))
 
     def emit(ev: dict[str, Any]) -> None:
         print(json.dumps(ev, default=jsonable), flush=True)
@@ -255,7 +275,7 @@ def run_countdown(args: argparse.Namespace, out: Console) -> int:
     site = site_from_args(args)
     config = _config(args)  # every option and file checked (an impossible session refused) before the link opens
     _check_record(args)
-    link, info = open_link(args, profile)
+    link, info = open_link(args, profile, budget=True)  # a bus that cannot carry the stream: refused, exit 2
     try:
         result, _ = _run(args, out, link, info, profile, site, config=config)
     finally:
@@ -278,11 +298,26 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
     speed = 1.0 if args.realtime else None
     transport: Transport = "can" if args.link == "canopen" else "uart-pty"
     block = new_block(sc.spec, seed, transport, profile)
+    if args.link == "uart" and can_options_given(args):
+        raise UsageError(f"{', '.join(can_options_given(args))}: CAN bus options; this is --link uart")
+    on_bus: dict[str, Any] = {}  # the block on the bus python-can's options name (else a virtual bus of its own)
+    make_kw: dict[str, Any] = {}
+    bus_text = "a python-can virtual bus"
+    if args.link == "canopen" and can_options_given(args):
+        import can
+
+        bus = resolve_can_bus(args, profile.can_bitrate)
+        try:
+            on_bus = {"bus": create_can_bus(args, bus), "interface": bus.interface, "channel": bus.channel}
+        except (can.CanError, OSError, ValueError, ImportError) as exc:
+            raise LinkUnavailableError(f"cannot open CAN bus {bus.describe()}: {exc}") from None
+        make_kw["bus_factory"] = lambda: create_can_bus(args, bus)
+        bus_text = f"CAN bus {bus.describe()}"
     # the in-process block shares the CPU with the host: a generous timeout (not the profile's real-block one)
-    make = partial(make_link, profile=profile, reply_timeout_s=IN_PROCESS_REPLY_TIMEOUT_S)
-    with connect(block, transport, make, speed) as h:
+    make = partial(make_link, profile=profile, reply_timeout_s=IN_PROCESS_REPLY_TIMEOUT_S, **make_kw)
+    with connect(block, transport, make, speed, **on_bus) as h:
         if not args.json:
-            where = "a python-can virtual bus" if args.link == "canopen" else f"pseudo-terminal {h.address.port}"
+            where = bus_text if args.link == "canopen" else f"pseudo-terminal {h.address.port}"
             out.print(
                 f"[bold]demo[/]: virtual SINS-R1 ({sc.name}: {sc.description}) on {where}, "
                 f"{'real time' if args.realtime else 'as fast as the link carries'}",

@@ -4,10 +4,22 @@ from __future__ import annotations
 
 import argparse
 import math
+from typing import Any
 
 from rich.console import Console
 
-from sinsbench.commands.common import EXIT_OK, NODE_IDS, LinkUnavailableError, integer, number
+from sinsbench.commands.common import (
+    EXIT_OK,
+    NODE_IDS,
+    LinkUnavailableError,
+    UsageError,
+    add_can_bus_options,
+    can_options_given,
+    create_can_bus,
+    integer,
+    number,
+    resolve_can_bus,
+)
 from sinsbench.sim.scenarios import load_scenario
 
 
@@ -21,8 +33,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     where.add_argument(
         "--tcp", type=integer(0, 65535), metavar="PORT", help="UART on 127.0.0.1:PORT (0 picks a free port)"
     )
-    sim.add_argument("--interface", default="socketcan", help="python-can interface for --link canopen (socketcan)")
-    sim.add_argument("--channel", default="vcan0", help="python-can channel for --link canopen (vcan0)")
+    add_can_bus_options(sim)  # as countdown's: python-can's options, else its configuration
     sim.add_argument("--node-id", type=integer(*NODE_IDS), default=0x20, help="CANopen node-ID, 1–127 (0x20)")
     sim.add_argument(
         "--speed",
@@ -80,43 +91,43 @@ def run(args: argparse.Namespace, out: Console) -> int:
 
     import can
 
+    from sinsbench.sim.can_server import BUS_BITRATE
     from sinsbench.sim.harness import Transport, new_block, serve
 
     sc = load_scenario(args.scenario)
     seed = sc.seed if args.seed is None else args.seed
     speed = parse_speed(args.speed)
+    if args.link == "uart" and can_options_given(args):
+        raise UsageError(f"{', '.join(can_options_given(args))}: CAN bus options; this is --link uart")
+    bus = resolve_can_bus(args, BUS_BITRATE) if args.link == "canopen" else None
     transport: Transport = "can" if args.link == "canopen" else "uart-tcp" if args.tcp is not None else "uart-pty"
     block = new_block(sc.spec, seed, transport)
     if args.link == "uart":
         check_line_rate(block.rate_hz, speed, args.baudrate)
-    elif args.interface == "virtual":
+    elif bus is not None and bus.interface == "virtual":
         out.print("[yellow]note:[/] a python-can 'virtual' bus is seen only inside this process")
     with contextlib.ExitStack() as stack:
         try:
+            on_bus: dict[str, Any] = {}
+            if bus is not None:  # the bus python-can's options and configuration name
+                on_bus = {"interface": bus.interface, "channel": bus.channel, "bus": create_can_bus(args, bus)}
             served = stack.enter_context(
-                serve(
-                    block,
-                    transport,
-                    speed,
-                    tcp_port=args.tcp or 0,
-                    interface=args.interface,
-                    channel=args.channel,
-                    node_id=args.node_id,
-                )
+                serve(block, transport, speed, tcp_port=args.tcp or 0, node_id=args.node_id, **on_bus)
             )
         except OSError as exc:
-            if args.link == "uart":
+            if bus is None:
                 where = f"127.0.0.1:{args.tcp}" if args.tcp is not None else "a new pseudo-terminal"
                 hint = " (another simulator? --tcp 0 picks a free port)" if args.tcp is not None else ""
                 raise LinkUnavailableError(f"cannot listen on {where}: {exc.strerror or exc}{hint}") from None
-            raise LinkUnavailableError(f"cannot open {args.interface} channel {args.channel!r}: {exc}") from None
+            raise LinkUnavailableError(f"cannot open CAN bus {bus.describe()}: {exc}") from None
         except (can.CanError, ValueError, ImportError) as exc:
-            raise LinkUnavailableError(f"cannot open {args.interface} channel {args.channel!r}: {exc}") from None
+            what = bus.describe() if bus is not None else "the link"
+            raise LinkUnavailableError(f"cannot open CAN bus {what}: {exc}") from None
         address = served.address
-        if address.kind == "uart":
+        if address.kind == "uart" or bus is None:
             where = f"UART {address.port}"
         else:
-            where = f"CANopen node 0x{address.node_id or 0:02X} on {args.interface} {args.channel}"
+            where = f"CANopen node 0x{address.node_id or 0:02X} on {bus.interface} {bus.channel}"
         pace = "as fast as read" if speed is None else f"{speed:g}× real time"
         out.print(
             f"SINS-R1 virtual block ({sc.name}, seed {seed}, {block.rate_hz} Hz, {pace}) listening on {where}",

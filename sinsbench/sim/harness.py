@@ -21,7 +21,7 @@ import itertools
 import os
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 from sinsbench.files.device_profile import DeviceProfile
 from sinsbench.link import BlockLink, LinkAddress
@@ -82,6 +82,7 @@ def serve(
     interface: str = "virtual",
     channel: str | None = None,
     node_id: int | None = None,
+    bus: Any = None,
 ) -> Iterator[Served]:
     """Serve ``block`` on ``transport`` until the block of the ``with`` ends.
 
@@ -92,6 +93,8 @@ def serve(
         tcp_port: ``uart-tcp``: the loopback port (0 picks a free one).
         interface, channel: ``can``: the python-can bus; no channel on ``virtual`` is a new one.
         node_id: ``can``: the block's node-ID (default: its profile's).
+        bus: ``can``: a python-can bus already opened (the CLI's bus options) that the block
+            serves on instead of ``interface``/``channel``; it is the server's to close.
 
     Raises:
         ValueError: a transport the block was not made for.
@@ -111,7 +114,7 @@ def serve(
         node = block.profile.can_node_id if node_id is None else node_id
         if channel is None:
             channel = f"sinsbench-{os.getpid()}-{next(_channels)}"  # a virtual bus of its own
-        server = CanBlockServer(block, interface, channel, node, speed)
+        server = CanBlockServer(block, interface, channel, node, speed, bus=bus)
         address = LinkAddress("canopen", interface=interface, channel=channel, node_id=node)
     try:
         server.start()
@@ -137,11 +140,12 @@ def connect(
     interface: str = "virtual",
     channel: str | None = None,
     node_id: int | None = None,
+    bus: Any = None,
 ) -> Iterator[Connected]:
     """Serve ``block`` (:func:`serve`) and open ``make_link(address)`` to it; with ``start_stream``
     the block is made to stream. The link is closed before the server stops."""
     with serve(
-        block, transport, speed, tcp_port=tcp_port, interface=interface, channel=channel, node_id=node_id
+        block, transport, speed, tcp_port=tcp_port, interface=interface, channel=channel, node_id=node_id, bus=bus
     ) as served:
         link = make_link(served.address)
         link.open()
