@@ -137,6 +137,7 @@ class CanopenLink(BlockLink):
         if self._block_lock is not None:
             self._block_lock.acquire()  # PortBusyError at once when another process holds the node
         net = canopen.Network()
+        net.NOTIFIER_CYCLE = 0.1  # s: close() waits one receive at most on a quiet bus (canopen's 1 s)
         try:
             if self._bus is not None:
                 net.bus = self._bus

@@ -145,7 +145,7 @@ class UartLink(BlockLink):
                 time.sleep(0.005)  # backpressure: the block waits for the reader (unless a reply is awaited)
                 continue
             try:
-                data = port.read(max(4096, port.in_waiting))  # returns after 10 ms with what came
+                data = self._read_some(port)
             except (serial.SerialException, OSError) as exc:
                 if self.reconnect_s > 0 and self._reconnect(exc):
                     continue
@@ -160,6 +160,18 @@ class UartLink(BlockLink):
                     self.raw_sink(data)
                 imu, frames = self.parser.feed(data)
                 self._deliver(imu, frames)
+
+    def _read_some(self, port: serial.SerialBase) -> bytes:
+        """What came, after at most the port's 10 ms. A device node or pty counts its waiting bytes:
+        return at once when one is there, with all that wait (a reply is not held back by the
+        poll: ``read(4096)`` waited out 10 ms of the ICD's 50 ms reply window every time). A URL
+        port (``socket://``) counts 0 or 1: ``read(4096)`` returns after 10 ms with what came."""
+        if "://" in self.url:
+            return port.read(max(4096, port.in_waiting))
+        data = port.read(port.in_waiting or 1)
+        if data and port.in_waiting:
+            data += port.read(port.in_waiting)
+        return data
 
     def _deliver(self, imu: SampleBatch, frames: list[Frame]) -> None:
         ps = self.parser.stats

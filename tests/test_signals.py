@@ -27,7 +27,10 @@ from sinsbench.sim.scenarios import load_scenario
 from .conftest import open_link
 from .test_session import SHORT, ZERO
 
-SHORT_ARGS = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
+# In real time (--realtime) each phase lasts seconds, so a signal sent when its line is read lands
+# in it; the shortest countdown the batch estimator accepts (2 s + 3 × 4 s of still data ≥ 10 s)
+# leaves 8 s or more between any phase signalled here and the write.
+SHORT_ARGS = ["--align-seconds", "2", "--stage-seconds", "4", "--mark-seconds", "1", "--settle-seconds", "2"]
 TIMEOUT_S = 120.0  # generous: a loaded two-core machine
 
 
@@ -117,7 +120,8 @@ def test_sigterm_while_the_confirmation_waits_on_a_terminal(tmp_path: Path) -> N
     rec = tmp_path / "rec"
     master, slave = os.openpty()
     env = {**os.environ, "TERM": "xterm-256color", "COLUMNS": "130", "LINES": "60"}
-    proc = _demo(rec, "--stages", "1", stdin=slave, stdout=slave, stderr=slave, env=env, close_fds=True)
+    one = ["--stages", "1", "--align-seconds", "6"]  # 6 s + 4 s: the batch estimator's shortest session
+    proc = _demo(rec, *one, stdin=slave, stdout=slave, stderr=slave, env=env, close_fds=True)
     os.close(slave)
     screen = bytearray()
 

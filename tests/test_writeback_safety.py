@@ -27,7 +27,7 @@ from sinsbench.session.writeback import fold_corrections, wait_for_block, write_
 from sinsbench.sim.block import Bank, Faults, VirtualBlock
 from sinsbench.sim.scenarios import load_scenario
 
-from .conftest import open_link
+from .conftest import open_link, set_reply_timeout
 from .test_session import run
 
 KINDS = ["uart-pty", "can-virtual"]
@@ -78,12 +78,29 @@ def watch(block: VirtualBlock, allowed: list[list[float | int]], seen: list) -> 
     block.faults.after_write.append((1, check))
 
 
+NO_REPLY_DUE_S = 0.05
+"""The link's reply window while no reply is due (the ICD's 50 ms): the cable is pulled."""
+
+
 class Host:
     """The real link with a host-side fault: Ctrl-C right after the k-th 0x2300 write returns, or
-    the cable put back (the block lit and prompt again) once a request has failed."""
+    the cable put back (the block lit and prompt again) once a request has failed.
 
-    def __init__(self, link, block: VirtualBlock, ctrl_c_after: int | None = None, heal: bool = False) -> None:
+    ``silent_from``: the 0x2300 write on whose acceptance the block goes silent (a pulled cable,
+    :func:`arm`). No reply is due from that write on until the cable is put back, so the link waits
+    :data:`NO_REPLY_DUE_S` instead of its generous window there (on UART, five windows of 2 s were
+    waited out per case); every reply that is due is still waited for with the generous window."""
+
+    def __init__(
+        self,
+        link,
+        block: VirtualBlock,
+        ctrl_c_after: int | None = None,
+        heal: bool = False,
+        silent_from: int | None = None,
+    ) -> None:
         self._link, self._block, self._ctrl_c, self._heal, self._n = link, block, ctrl_c_after, heal, 0
+        self._silent_from, self._window = silent_from, link.reply_window_s
 
     def __getattr__(self, name):
         return getattr(self._link, name)
@@ -96,6 +113,7 @@ class Host:
                 self._heal = False
                 self._block.faults.silent = False
                 self._block.faults.reply_delay_s = 0.0
+                set_reply_timeout(self._link, self._window)  # replies are due again
             raise
 
     def read(self, index, sub=0):
@@ -105,6 +123,8 @@ class Host:
         return self._call(self._link.read_corrections)
 
     def write(self, index, sub, value):
+        if index == 0x2300 and self._n + 1 == self._silent_from:
+            set_reply_timeout(self._link, NO_REPLY_DUE_S)  # its reply, and all until the heal, never come
         self._call(self._link.write, index, sub, value)
         if index == 0x2300:
             self._n += 1
@@ -176,9 +196,19 @@ def interrupted_write_back(bench, fault: str, k: int, earlier: bool) -> None:
     seen: list = []
     watch(block, [NEW_SET, old_set], seen)
     arm(block, link, fault, k)
-    host = Host(link, block, ctrl_c_after=k if fault == "ctrl-c" else None, heal=fault in ("pull", "late"))
+    window = link.reply_window_s
+    host = Host(
+        link,
+        block,
+        ctrl_c_after=k if fault == "ctrl-c" else None,
+        heal=fault in ("pull", "late"),
+        silent_from=k if fault == "pull" else None,
+    )
     wait_s = 0.5 if fault == "pull-forever" else 5.0  # the block never comes back: do not wait long for it
-    out = write_corrections(host, NEW, NEW_STAMP, previous, power_on, wait_s)
+    try:
+        out = write_corrections(host, NEW, NEW_STAMP, previous, power_on, wait_s)
+    finally:
+        set_reply_timeout(link, window)  # the next case starts with the bench's window, whatever happened
     block.faults.silent = False
     now = held(block)
     assert not seen, f"the block applied a mixed set between two writes: {seen}"

@@ -63,6 +63,7 @@ class CanBlockServer:
         self.speed = speed
         self._rng = np.random.default_rng(seed)
         self.network = canopen.Network()
+        self.network.NOTIFIER_CYCLE = 0.1  # s: stopping waits one receive at most (canopen's 1 s)
         if bus is not None:
             self.network.bus = bus
         self._bus_args = dict(interface=interface, channel=channel, bitrate=BUS_BITRATE, **bus_kwargs)
