@@ -56,7 +56,10 @@ LINKS = [
     "can-virtual",
     pytest.param(
         "can-vcan0",
-        marks=pytest.mark.skipif(not HAVE_VCAN0, reason="no SocketCAN vcan0 on this machine (no CAN in the kernel)"),
+        marks=[
+            pytest.mark.skipif(not HAVE_VCAN0, reason="no SocketCAN vcan0 on this machine (no CAN in the kernel)"),
+            pytest.mark.xdist_group("vcan0"),  # one real bus: its tests on one worker (--dist loadgroup)
+        ],
     ),
 ]
 _channels = itertools.count()
@@ -192,3 +195,20 @@ def generous_profile(folder) -> str:
     path = folder / "sins-r1-test.toml"
     path.write_text(text)
     return str(path)
+
+
+# --- isolation: under pytest-xdist, and beside the other runs on the machine -----------------
+@pytest.fixture(autouse=True, scope="session")
+def _own_lock_folder(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    """The port and node locks (drivers/lock.py) of this run (this xdist worker) in a folder of its
+    own, inherited by the processes the tests start: a lock a test takes never meets another
+    run's. The machine-wide default folder is shared by every run on the machine, and a test
+    whose key is fixed (python-can's configured default interface and channel) took the same lock
+    file as that test in another worker or worktree, and one of them failed "port busy"."""
+    old = os.environ.get("SINSBENCH_LOCK_DIR")
+    os.environ["SINSBENCH_LOCK_DIR"] = str(tmp_path_factory.mktemp("locks"))
+    yield
+    if old is None:
+        os.environ.pop("SINSBENCH_LOCK_DIR", None)
+    else:
+        os.environ["SINSBENCH_LOCK_DIR"] = old

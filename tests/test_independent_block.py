@@ -117,7 +117,7 @@ def test_a_level_block_of_the_shipped_make_is_written_with_the_truth(
 ) -> None:
     spec = shipped()
     rc, result, block = countdown(capsys, tmp_path, link, spec)
-    assert rc == 0 and result["status"] == "written"
+    assert rc == 0 and result["status"] == "written", result.get("message")
     assert result["written"]["verified"] and result["written"]["block_holds_set"] == "new"
     assert result["link"]["lost"] == 0
     if link == "can":
@@ -129,7 +129,7 @@ def test_late_replies_within_the_reply_window_still_work(capsys: pytest.CaptureF
     # 20 ms of the UART's 50 ms window, the stream paced at 20 × real time (the paced mode's test).
     spec = shipped(seed=11)
     rc, result, block = countdown(capsys, tmp_path, "uart", spec, link_knobs={"late_replies_s": 0.02, "speed": 20.0})
-    assert rc == 0 and result["status"] == "written"
+    assert rc == 0 and result["status"] == "written", result.get("message")
     assert_block_holds_the_truth(block, spec, result)
 
 
@@ -148,7 +148,7 @@ def test_a_level_block_of_another_make_is_written_with_the_truth(
 ) -> None:
     spec = BlockSpec(seed=21)  # vendor 0x000004D2, product 0x00000101: ICD-conforming, not pinned
     rc, result, block = countdown(capsys, tmp_path, link, spec)
-    assert rc == 0 and result["status"] == "written"
+    assert rc == 0 and result["status"] == "written", result.get("message")
     assert_block_holds_the_truth(block, spec, result)
 
 
@@ -158,7 +158,7 @@ def test_a_block_with_an_earlier_applied_set_gets_the_new_one(
 ) -> None:
     spec = shipped(seed=31)
     rc, result, block = countdown(capsys, tmp_path, link, spec, block_knobs={"earlier_set": EARLIER})
-    assert rc == 0 and result["status"] == "written"
+    assert rc == 0 and result["status"] == "written", result.get("message")
     assert result["written"]["block_holds_set"] == "new"
     assert_block_holds_the_truth(block, spec, result)
 
@@ -169,7 +169,7 @@ def test_a_block_of_another_make_with_an_earlier_applied_set_gets_the_new_one(
 ) -> None:
     spec = BlockSpec(seed=32)
     rc, result, block = countdown(capsys, tmp_path, link, spec, block_knobs={"earlier_set": EARLIER})
-    assert rc == 0 and result["status"] == "written"
+    assert rc == 0 and result["status"] == "written", result.get("message")
     assert_block_holds_the_truth(block, spec, result)
 
 
@@ -182,7 +182,7 @@ def test_a_tilted_block_gets_its_vertical_correction_along_up(
 ) -> None:
     spec = shipped(roll_deg=roll_deg, pitch_deg=pitch_deg, seed=41)
     rc, result, block = countdown(capsys, tmp_path, link, spec)
-    assert rc == 0 and result["status"] == "written"
+    assert rc == 0 and result["status"] == "written", result.get("message")
     assert_block_holds_the_truth(block, spec, result)
 
 
@@ -195,7 +195,7 @@ def test_a_block_that_stores_another_value_than_written_ends_applying_nothing(
         capsys, tmp_path, link, spec, block_knobs={"earlier_set": EARLIER, "lie_on_sub": (0x2300, 4)}
     )
     assert block.corrections()[3] == 0  # the block applies nothing
-    assert rc == 9 and result["status"] == "unverified"
+    assert rc == 9 and result["status"] == "unverified", result.get("message")
     assert result["written"]["block_holds_set"] == "none"
 
 
@@ -234,7 +234,7 @@ def test_a_power_cut_during_the_write_back_leaves_nothing_from_before_it_applied
         "restart_bias_g": np.array([1.0, -1.0, 0.5]) * DEG_PER_H,
     }
     rc, result, block = countdown(capsys, tmp_path, link, spec, block_knobs=knobs)
-    assert block.power_cycles == 1
+    assert block.power_cycles == 1, result.get("message")
     assert block.corrections()[3] == 0
     assert rc != 0 and result["status"] != "written"
 
@@ -314,7 +314,7 @@ def test_a_sensor_fault_mid_countdown_is_announced_by_emcy_and_not_written(
 ) -> None:
     spec = shipped(seed=81)
     rc, result, block = countdown(capsys, tmp_path, "can", spec, link_knobs={"fault_at_s": 35.0})
-    assert rc == 5 and result["status"] == "no-go"
+    assert rc == 5 and result["status"] == "no-go", result.get("message")
     assert result["link"]["emcy"] == [[0x5000, 0x01]]  # (code, error register)
     assert block.corrections()[3] == 0
 

@@ -17,7 +17,13 @@ from .conftest import HAVE_VCAN0, TEST_REPLY_TIMEOUT_S, collect, open_link, set_
 
 CAN_KINDS = [
     "can-virtual",
-    pytest.param("can-vcan0", marks=pytest.mark.skipif(not HAVE_VCAN0, reason="no SocketCAN vcan0 on this machine")),
+    pytest.param(
+        "can-vcan0",
+        marks=[
+            pytest.mark.skipif(not HAVE_VCAN0, reason="no SocketCAN vcan0 on this machine"),
+            pytest.mark.xdist_group("vcan0"),  # one real bus: its tests on one worker (--dist loadgroup)
+        ],
+    ),
 ]
 
 

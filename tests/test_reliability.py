@@ -35,7 +35,12 @@ def run_with_cut(kind, tmp_path, phase, after, during_store=False, config=SHORT)
     return run(kind, tmp_path, config=config, on_event=hook, prepare=lambda b: box.__setitem__("block", b))
 
 
-@pytest.mark.parametrize("after", range(1, 10))
+# A whole session per case: the session's part (its status, result and record after a cut in the
+# write) is the same at every step, and the write-back's own safety at every step of all nine is
+# test_writeback_safety's matrix. Here the steps where the write-back does something else: apply
+# = 0 (1), the first value (2), a value 0.0 that reads back as sent after the restart (3), the
+# stamp (8) and apply = 1 (9) — each costs the cut write's whole 2 s reply window on UART.
+@pytest.mark.parametrize("after", [1, 2, 3, 8, 9])
 def test_a_power_cut_after_each_write_back_step_leaves_the_old_set(after: int, tmp_path: Path) -> None:
     result, block, folder, (held, apply) = run_with_cut("uart-pty", tmp_path, "write", after)
     assert block.power_on_counter == 2  # the cut happened
@@ -60,7 +65,10 @@ def _sets():
 
 @pytest.mark.parametrize(
     ("after", "during_store"),
-    [(1, False), (2, False), (30, False), (52, False), (53, False), (54, False), (61, False), (None, True)],
+    # the writes at the fold's phase boundaries (apply = 0, the coefficients, the store, the zeroing
+    # of 0x2300) and a cut inside the store; 30, an interior coefficient write, was the same code
+    # path as its neighbours (test_writeback_safety's fold matrix cuts the interior too)
+    [(1, False), (2, False), (52, False), (53, False), (54, False), (61, False), (None, True)],
 )
 def test_a_power_cut_at_each_fold_step_leaves_one_complete_set(after, during_store, tmp_path: Path) -> None:
     cfg = replace(SHORT, fold=True)
