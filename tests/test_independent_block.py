@@ -31,6 +31,8 @@ from tests.independent_block.block import IndependentBlock
 from tests.independent_block.canopen_block import CanopenBlock
 from tests.independent_block.uart_block import UartBlock
 
+from .conftest import generous_profile
+
 STILL_S = 20.0 + 1 * 30.0  # the still data a batch fit uses with SHORT (alignment + stages), s
 SHORT = ["--align-seconds", "20", "--stages", "1", "--stage-seconds", "30", "--mark-seconds", "6"]
 LINKS = ["uart", "can"]
@@ -64,9 +66,14 @@ def countdown(
     block_knobs: dict[str, object] | None = None,
     link_knobs: dict[str, object] | None = None,
     session: list[str] = SHORT,
+    icd_window: bool = False,
 ) -> tuple[int, dict, IndependentBlock]:
-    """One ``sinsbench countdown --yes --json`` against a fresh block: (exit code, result, block)."""
+    """One ``sinsbench countdown --yes --json`` against a fresh block: (exit code, result, block).
+    The reply windows are the generous test ones (:func:`generous_profile`: the block's replies
+    share the loaded cores; the shipped 50 ms failed a soak run, "no reply within 50 ms"), unless
+    ``icd_window`` (the shipped profile's ICD windows, for the tests of the window itself)."""
     block = make_block(spec, link, **(block_knobs or {}))
+    profile = [] if icd_window else ["--profile", generous_profile(tmp_path)]
     capsys.readouterr()
     with served(link, block, **(link_knobs or {})) as link_args:
         rc = main(
@@ -75,6 +82,7 @@ def countdown(
                 *link_args,
                 *spec.site_args(),
                 *session,
+                *profile,
                 "--yes",
                 "--json",
                 "--record",
@@ -128,14 +136,15 @@ def test_a_level_block_of_the_shipped_make_is_written_with_the_truth(
 def test_late_replies_within_the_reply_window_still_work(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     # 20 ms of the UART's 50 ms window, the stream paced at 20 × real time (the paced mode's test).
     spec = shipped(seed=11)
-    rc, result, block = countdown(capsys, tmp_path, "uart", spec, link_knobs={"late_replies_s": 0.02, "speed": 20.0})
+    knobs = {"late_replies_s": 0.02, "speed": 20.0}
+    rc, result, block = countdown(capsys, tmp_path, "uart", spec, link_knobs=knobs, icd_window=True)
     assert rc == 0 and result["status"] == "written", result.get("message")
     assert_block_holds_the_truth(block, spec, result)
 
 
 def test_replies_later_than_the_uart_window_write_nothing(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     spec = shipped(seed=12)
-    rc, _result, block = countdown(capsys, tmp_path, "uart", spec, link_knobs={"late_replies_s": 0.08})
+    rc, _result, block = countdown(capsys, tmp_path, "uart", spec, link_knobs={"late_replies_s": 0.08}, icd_window=True)
     assert rc == 4
     assert block.corrections()[3] == 0
     assert not any(index == 0x2300 for index, _, _ in block.write_log)
