@@ -30,10 +30,10 @@ from .common import machine, table
 UART_FRAMES_PER_S = 921600 / 10 / IMU_FRAME  # 8N1: 10 bits a byte
 CAN_SAMPLES_PER_S = 1_000_000 / (4 * 111)  # four 8-byte standard frames a sample, no stuffing
 LAYOUT = [
-    PdoLayout.from_mapping(0x1A0, [0x20100120, 0x20100220]),
-    PdoLayout.from_mapping(0x2A0, [0x20100320, 0x20100420]),
-    PdoLayout.from_mapping(0x3A0, [0x20100520, 0x20100620]),
-    PdoLayout.from_mapping(0x4A0, [0x20100710, 0x20100810, 0x20100920]),
+    PdoLayout.from_mapping(0x1A0, [0x20100120, 0x20100220], 0x2010),
+    PdoLayout.from_mapping(0x2A0, [0x20100320, 0x20100420], 0x2010),
+    PdoLayout.from_mapping(0x3A0, [0x20100520, 0x20100620], 0x2010),
+    PdoLayout.from_mapping(0x4A0, [0x20100710, 0x20100810, 0x20100920], 0x2010),
 ]
 
 

@@ -35,16 +35,9 @@ import can
 import canopen
 from canopen.sdo import SdoAbortedError, SdoCommunicationError
 
+from sinsbench.files.eds import load_od
 from sinsbench.protocol.abort import ParameterError
-from sinsbench.protocol.od import (
-    COB_ID_SUB,
-    HEARTBEAT,
-    PDO_INVALID,
-    TPDO_COMMUNICATION,
-    TPDO_MAPPING,
-    ObjectDictionary,
-    load_od,
-)
+from sinsbench.protocol.od import COB_ID_SUB, HEARTBEAT, PDO_INVALID, TPDO_COMMUNICATION, TPDO_MAPPING, ObjectDictionary
 from sinsbench.protocol.pdo import PdoAssembler, PdoLayout, rows_to_batch
 from sinsbench.protocol.samples import SampleBatch
 
@@ -214,6 +207,12 @@ class CanopenLink(RetryingLink):
         """Every received frame to ``listener`` too (the live view's bus-load meter)."""
         self.add_listener(listener)
         return True
+
+    def unwatch_frames(self, listener: Any) -> None:
+        self.remove_listener(listener)
+
+    def nmt_state(self) -> str | None:
+        return None if self.node is None else str(self.node.nmt.state)
 
     def start_capture(self, listener: can.Listener) -> None:
         """Record every frame to ``listener`` from now on; frames that came before are dropped, so

@@ -20,8 +20,9 @@ from typing import Any
 import serial
 
 from sinsbench.errors import BadFrameError
+from sinsbench.files.eds import load_od
 from sinsbench.protocol.abort import ParameterError
-from sinsbench.protocol.od import ObjectDictionary, load_od
+from sinsbench.protocol.od import ObjectDictionary
 from sinsbench.protocol.samples import SampleBatch
 from sinsbench.protocol.uart_framing import RESULT, VALUE, Frame, FrameParser, encode_read, encode_write
 

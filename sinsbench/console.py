@@ -336,14 +336,14 @@ class ConsoleUI:
                 live.update(render(session.view, self.site, session.verdict, bus=bus()), refresh=True)
         finally:
             if meter is not None:
-                session.link.remove_listener(meter)
+                session.link.unwatch_frames(meter)
         self._live = None
         return result
 
 
 def _bus_meter(session: Session) -> tuple[Any, int | None]:
-    """A :class:`~sinsbench.protocol.bus_budget.FrameMeter` on a CAN link's Notifier (None on UART)."""
-    from sinsbench.protocol.bus_budget import FrameMeter
+    """A :class:`~sinsbench.session.bus_meter.FrameMeter` on a CAN link's Notifier (None on UART)."""
+    from sinsbench.session.bus_meter import FrameMeter
 
     info = session.link_info
     meter = FrameMeter()

@@ -9,6 +9,7 @@ such as ``sinsbench.protocol.abort`` or ``drivers.lock``; import it from there):
 
     SinsbenchError                   base; never raised itself
     ├── UsageError                2  bad arguments: missing, conflicting, out of range (a ValueError)
+    │   └── BusBudgetError        2  the CAN bus cannot carry the block's stream [protocol.bus_budget]
     ├── FileError                 3  a file missing, unreadable, or one that must not be overwritten
     │   ├── ConfigError           3  a file a person wrote is malformed; names file and key (a ValueError)
     │   ├── RecordMissingError    3  no session-record folder at all (also a RecordError)

@@ -211,6 +211,19 @@ class BlockLink(abc.ABC):
         meter; False where the link carries no frames (UART), True once it is attached."""
         return False
 
+    def unwatch_frames(self, listener: Any) -> None:
+        """Detach a listener :meth:`watch_frames` attached. The default does nothing."""
+        return None
+
+    def nmt_state(self) -> str | None:
+        """The block's network-management state as the link last saw it (CANopen: ``OPERATIONAL``,
+        ``PRE-OPERATIONAL``, ...); None where the link has none (UART)."""
+        return None
+
+    def heartbeat_ok(self) -> bool:
+        """Check the liveness signal on the host's clock now (a link without one: True)."""
+        return True
+
     def read_mapping(self) -> list[tuple[int, list[int]]]:
         """The block's valid TPDOs as it maps them: (COB-ID, mapping entries). A link without
         PDOs (UART) has none."""

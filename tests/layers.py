@@ -33,7 +33,9 @@ LAYERS = {
     "sinsbench.estimators": "estimators",
     "sinsbench.protocol": "protocol",
     "sinsbench.files": "files",
+    "sinsbench.link": "link",
     "sinsbench.session": "session",
+    "sinsbench.history": "history",
     "sinsbench.sim": "sim",
     "sinsbench.console": "console",
     "sinsbench.commands": "commands",
@@ -42,8 +44,8 @@ LAYERS = {
 }
 """Module (or package) → layer; a module is in the layer of its longest listed prefix."""
 
-ORDER = ("root", "errors", "core", "estimators", "protocol", "files", "drivers", "session", "sim", "console",
-         "commands", "cli")  # fmt: skip
+ORDER = ("root", "errors", "core", "estimators", "protocol", "files", "link", "drivers", "session", "history", "sim",
+         "console", "commands", "cli")  # fmt: skip
 """The layers bottom-up (the graph's order)."""
 
 _PURE_FIRST_PARTY = {"root", "errors"}
@@ -54,10 +56,12 @@ MAY_IMPORT: dict[str, set[str]] = {
     "estimators": {"estimators", "core", *_PURE_FIRST_PARTY},
     "protocol": {"protocol", "core", *_PURE_FIRST_PARTY},
     "files": {"files", "protocol", "core", *_PURE_FIRST_PARTY},
-    "drivers": {"drivers", "files", "protocol", "core", *_PURE_FIRST_PARTY},
-    "session": {"session", "estimators", "files", "protocol", "core", *_PURE_FIRST_PARTY},
-    "sim": {"sim", "files", "protocol", "core", *_PURE_FIRST_PARTY},
-    "console": {"console", "session", "estimators", "files", "protocol", "core", *_PURE_FIRST_PARTY},
+    "link": {"link", "protocol", "core", *_PURE_FIRST_PARTY},
+    "drivers": {"drivers", "link", "files", "protocol", "core", *_PURE_FIRST_PARTY},
+    "session": {"session", "link", "estimators", "files", "protocol", "core", *_PURE_FIRST_PARTY},
+    "history": {"history", "session", "estimators", "files", "protocol", "core", *_PURE_FIRST_PARTY},
+    "sim": {"sim", "link", "files", "protocol", "core", *_PURE_FIRST_PARTY},
+    "console": {"console", "session", "link", "estimators", "files", "protocol", "core", *_PURE_FIRST_PARTY},
     "commands": set(ORDER) - {"cli"},  # the composition root: everything but the parser above it
     "cli": set(ORDER) - {"drivers"},  # the parser and the exit codes; links are opened by the commands
 }
@@ -96,6 +100,12 @@ PURE_STDLIB = {
 (output), ``random`` (global state: numpy's ``Generator`` is passed in), and the file formats
 ``tomllib``, ``json``, ``configparser``, ``csv``, ``pickle``, ``sqlite3`` (parsing files is the
 ``files`` layer's job). A module that does none of that may be added here."""
+PURE_EXCEPTIONS = {
+    # the dictionary keeps the Path of the EDS it was read from (a value the links hand to canopen);
+    # it opens nothing: reading the file is sinsbench.files.eds's
+    ("sinsbench.protocol.od", "pathlib"),
+}
+"""(pure module, standard module) pairs allowed for a reason given beside each."""
 NUMERIC = {"numpy", "scipy"}
 """The third-party packages a pure layer may use (no ``serial``, ``can``, ``canopen``, ``rich``,
 ``matplotlib``)."""
@@ -216,7 +226,8 @@ def problem(imp: Import) -> str | None:
                 f"commands {', '.join(sorted(SIM_COMMANDS))} use it"
             )
         return None
-    if (here in PURE or imp.module in PURE_MODULES) and top not in PURE_STDLIB | NUMERIC:
+    pure = here in PURE or imp.module in PURE_MODULES
+    if pure and top not in PURE_STDLIB | NUMERIC and (imp.module, top) not in PURE_EXCEPTIONS:
         what = "the I/O, clock, concurrency or file-format module" if top in sys.stdlib_module_names else "the package"
         return (
             f"{imp.module} is pure (no I/O) but imports {what} {imp.target}; pure code may use "

@@ -109,7 +109,7 @@ def test_a_countdown_on_a_bus_too_slow_for_the_stream_is_refused_before_it_start
 def test_the_measured_load_of_a_real_stream_lies_between_the_bounds() -> None:
     """The meter on a link's Notifier (the virtual block's TPDOs over the canopen stack): frames/s
     and bits, each frame at its exact stuffed length, between unstuffed and worst case."""
-    from sinsbench.protocol.bus_budget import FrameMeter
+    from sinsbench.session.bus_meter import FrameMeter
     from tests.conftest import collect, open_link
 
     meter = FrameMeter(window_s=0.0)

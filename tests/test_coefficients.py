@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 
 from sinsbench.core.coefficients import CoefficientSet, Corrections
+from sinsbench.files.coefficient_file import coefficients_from_toml
 from sinsbench.files.device_profile import load_profile
 
 from .conftest import coefficient_sets
@@ -38,7 +39,7 @@ def test_od_layout_follows_the_icd() -> None:
 @settings(max_examples=50, deadline=None)
 @given(cs=coefficient_sets)
 def test_toml_round_trip_is_exact(cs: CoefficientSet) -> None:
-    back = CoefficientSet.from_toml(cs.to_toml())
+    back = coefficients_from_toml(cs.to_toml())
     assert back.accel_od() == cs.accel_od()
     assert back.gyro_od() == cs.gyro_od()
 
@@ -64,7 +65,7 @@ def test_malformed_file_names_the_key(lab: CoefficientSet, edit, key: str) -> No
     text = edit(lab.to_toml())
     assert text != lab.to_toml()
     with pytest.raises(ValueError, match=key.replace("[", r"\[").replace("]", r"\]").replace(".", r"\.")):
-        CoefficientSet.from_toml(text, "lab.toml", load_profile().ranges)  # the ranges: the EDS's
+        coefficients_from_toml(text, "lab.toml", load_profile().ranges)  # the ranges: the EDS's
 
 
 def test_correction_range_checks() -> None:

@@ -10,7 +10,7 @@ import canopen
 import numpy as np
 
 from sinsbench.cli import main
-from sinsbench.core.coefficients import CoefficientSet
+from sinsbench.files.coefficient_file import coefficients_from_toml
 
 SHORT = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
 
@@ -29,8 +29,8 @@ def test_a_session_leaves_as_found_and_as_left_dcfs(tmp_path: Path, capsys) -> N
         assert od[0x1018][4].value == ident["serial"] and od[0x1018][1].value == ident["vendor_id"]
         assert od[0x2000][1].value == ident["rate_hz"]
         assert od[0x1800][1].value == 0x1A0 and od[0x1A03][1].value == 0x20100710  # sequence, 16 bits
-    before = CoefficientSet.from_toml((rec / "coefficients-before.toml").read_text())
-    after = CoefficientSet.from_toml((rec / "coefficients-after.toml").read_text())
+    before = coefficients_from_toml((rec / "coefficients-before.toml").read_text())
+    after = coefficients_from_toml((rec / "coefficients-after.toml").read_text())
     assert [found[0x2100][s].value for s in range(1, 22)] == before.accel_od()
     assert [found[0x2200][s].value for s in range(1, 31)] == before.gyro_od()
     assert [left[0x2100][s].value for s in range(1, 22)] == after.accel_od()

@@ -237,10 +237,10 @@ def test_pdo_assembler_fuzz(seed: int, drop: float, junk: int) -> None:
     rng = np.random.default_rng(seed)
     sent = _batch(2000, seed)
     layout = [
-        PdoLayout.from_mapping(0x1A0, [0x20100120, 0x20100220]),
-        PdoLayout.from_mapping(0x2A0, [0x20100320, 0x20100420]),
-        PdoLayout.from_mapping(0x3A0, [0x20100520, 0x20100620]),
-        PdoLayout.from_mapping(0x4A0, [0x20100710, 0x20100810, 0x20100920]),
+        PdoLayout.from_mapping(0x1A0, [0x20100120, 0x20100220], 0x2010),
+        PdoLayout.from_mapping(0x2A0, [0x20100320, 0x20100420], 0x2010),
+        PdoLayout.from_mapping(0x3A0, [0x20100520, 0x20100620], 0x2010),
+        PdoLayout.from_mapping(0x4A0, [0x20100710, 0x20100810, 0x20100920], 0x2010),
     ]
     frames = []
     for k in range(len(sent)):

@@ -32,35 +32,11 @@ from .layers import (
     walk,
 )
 
-# --- known violations, being fixed now (issue 11) ----------------------------------------------
+# --- known violations -------------------------------------------------------------------------
 # (importing module, imported module or package; a package covers its modules): why it is still
-# here. Each broke a rule when the layout was moved into subpackages and is being removed by the
-# work on issue 11 running now; remove an entry when its import is gone (the test says so), until
-# the list is empty. Never add one: fix the import, or change the rule in tests/layers.py and
-# docs/architecture.md together.
-ALLOWED_VIOLATIONS: dict[tuple[str, str], str] = {
-    # session -> drivers: the link interface is imported from drivers (inside Session.run, to hide
-    # the cycle); it moves into sinsbench ("one link interface", "only the composition root imports
-    # drivers")
-    ("sinsbench.session.runner", "drivers.base"): "the session imports drivers.base (LinkError)",
-    # session.review -> files: the pure go/no-go imports the profile loader for its limits type
-    ("sinsbench.session.review", "sinsbench.files.device_profile"): "review imports ReviewLimits from the loader",
-    # commands/common -> sim: the countdown's --site FILE is read by the scenario loader
-    # ("the countdown reads its launch site through the simulation-scenario module")
-    ("sinsbench.commands.common", "sinsbench.sim.scenarios"): "load_site lives in sim/scenarios.py",
-    # protocol.od reads the EDS file itself (finds the shipped one, reads and parses it with
-    # canopen, raises the files layer's ConfigError): the EDS file is the files layer's
-    # ("one source for each device fact: the EDS and the profile")
-    ("sinsbench.protocol.od", "sinsbench.files.resources"): "default_eds finds the shipped EDS",
-    ("sinsbench.protocol.od", "sinsbench.files.tomlcheck"): "load_od reads the file, raises ConfigError",
-    ("sinsbench.protocol.od", "canopen"): "load_od parses the EDS with canopen.import_od",
-    ("sinsbench.protocol.od", "configparser"): "load_od parses the EDS's raw limits",
-    ("sinsbench.protocol.od", "io"): "load_od hands canopen the EDS text as a file",
-    ("sinsbench.protocol.od", "pathlib"): "load_od takes an EDS path",
-    # core -> tomllib: the coefficient set's TOML file format is in the core (from_toml); parsing
-    # files is the files layer's
-    ("sinsbench.core.coefficients", "tomllib"): "CoefficientSet.from_toml parses TOML",
-}
+# here. The list that the move into subpackages left (issue 11) is empty: keep it so. Never add an
+# entry: fix the import, or change the rule in tests/layers.py and docs/architecture.md together.
+ALLOWED_VIOLATIONS: dict[tuple[str, str], str] = {}
 
 
 def allowed(imp: Import) -> bool:
@@ -201,8 +177,8 @@ def test_the_graph_counts_layer_to_layer_imports() -> None:
     n, _ = g[("estimators", "core")]
     pairs = {(i.module, i.target) for i in walk() if (layer_of(i.module), layer_of(i.target)) == ("estimators", "core")}
     assert n == len(pairs) > 0
-    assert g[("session", "drivers")][1] == 1  # a known violation is drawn as one
-    assert g[("commands", "sim")][1] == 1 < g[("commands", "sim")][0]  # commands/common: the site loader
+    assert ("session", "drivers") not in g and ("sim", "session") not in g
+    assert all(bad == 0 for _, bad in g.values())  # no import breaks a rule (a broken one is drawn red)
     text, dot = as_text(g), as_dot(g)
     assert "estimators -> core" in " ".join(text.split()) and dot.startswith("digraph")
     assert f'"estimators" -> "core" [label="{n}"]' in dot

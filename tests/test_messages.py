@@ -10,8 +10,8 @@ import pytest
 
 from sinsbench.cli import main
 from sinsbench.core.coefficients import Corrections
+from sinsbench.files.eds import load_od
 from sinsbench.protocol.abort import ParameterError
-from sinsbench.protocol.od import load_od
 
 SHORT = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
 

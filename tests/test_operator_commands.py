@@ -21,8 +21,8 @@ import numpy as np
 import pytest
 
 from sinsbench.cli import main
-from sinsbench.core.coefficients import CoefficientSet
 from sinsbench.core.units import DEG_PER_H, MG
+from sinsbench.files.coefficient_file import coefficients_from_toml
 from sinsbench.protocol.samples import STATUS_CORRECTIONS_APPLIED, STATUS_SPIN_MOTOR
 from sinsbench.sim.block import VirtualBlock
 from sinsbench.sim.scenarios import load_scenario
@@ -261,7 +261,7 @@ def test_backup_never_overwrites_and_records_the_serial(tmp_path: Path, capsys: 
 
 def _edited(path: Path, out: Path, accel_bias_delta_mg: float, gyro_bias_delta_deg_h: float, serial: int) -> None:
     text = path.read_text()
-    cs = CoefficientSet.from_toml(text)
+    cs = coefficients_from_toml(text)
     new = cs.with_bias(
         accel_bias=cs.accel.bias + np.array([accel_bias_delta_mg * MG, 0, 0]),
         gyro_bias=cs.gyro.bias + np.array([0, gyro_bias_delta_deg_h * DEG_PER_H, 0]),
@@ -294,7 +294,7 @@ def test_restore_diffs_asks_and_refuses_another_serial(tmp_path: Path, capsys: p
         assert main(["coeffs", "restore", str(other), "--yes", "--force", *args]) == 0
         assert block.read(0x2400, 2) == 2
         stored = block.stored_coefficients()
-        want = CoefficientSet.from_toml(other.read_text()).as_float32()
+        want = coefficients_from_toml(other.read_text()).as_float32()
         assert stored.accel_od() == want.accel_od() and stored.gyro_od() == want.gyro_od()
         # a file that names no block (a lab file): refused without --force
         lab = ROOT / "profiles" / "coefficients" / "sins-r1-lab.toml"
@@ -304,7 +304,7 @@ def test_restore_diffs_asks_and_refuses_another_serial(tmp_path: Path, capsys: p
         folder = tmp_path / "records" / "s1"
         folder.mkdir(parents=True)
         (folder / "meta.json").write_text(json.dumps({"identity": {"serial": 1}}))
-        (folder / "coefficients-before.toml").write_text(CoefficientSet.from_toml(backup.read_text()).to_toml())
+        (folder / "coefficients-before.toml").write_text(coefficients_from_toml(backup.read_text()).to_toml())
         assert main(["coeffs", "restore", str(folder / "coefficients-before.toml"), "--yes", *args]) == 0
         assert block.read(0x2400, 2) == 3 and block.stored_coefficients().crc32() == block.read(0x2400, 3)
         assert main(["coeffs", "restore", str(other), "--yes", "--force", *args]) == 0
@@ -367,7 +367,7 @@ def test_restore_asks_y_n_on_a_terminal(tmp_path: Path) -> None:
         assert rc == 0 and "stored and verified" in seen, seen
         assert block.read(0x2400, 2) == 2
         assert block.stored_coefficients().accel.bias[0] == pytest.approx(
-            CoefficientSet.from_toml(new.read_text()).accel.bias[0], rel=1e-6
+            coefficients_from_toml(new.read_text()).accel.bias[0], rel=1e-6
         )
 
 

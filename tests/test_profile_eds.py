@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from sinsbench.files.device_profile import DeviceProfile, load_profile
-from sinsbench.protocol.od import default_eds
+from sinsbench.files.eds import default_eds
 
 from .conftest import LINKS, open_link
 

@@ -10,9 +10,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sinsbench.files.device_profile import load_profile
+from sinsbench.files.eds import load_od
 from sinsbench.files.tomlcheck import ConfigError
 from sinsbench.protocol.crc import crc16, crc16_rows
-from sinsbench.protocol.od import REAL32, UNSIGNED8, UNSIGNED16, UNSIGNED32, VISIBLE_STRING, load_od
+from sinsbench.protocol.od import REAL32, UNSIGNED8, UNSIGNED16, UNSIGNED32, VISIBLE_STRING
 from sinsbench.protocol.samples import SampleBatch, SequenceTracker
 from sinsbench.protocol.uart_framing import (
     IMU_FRAME,

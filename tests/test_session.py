@@ -19,6 +19,7 @@ from sinsbench.core.attitude import parse_axis
 from sinsbench.core.coefficients import Corrections
 from sinsbench.core.evaluation import stationary_navigation
 from sinsbench.core.units import DEG, DEG_PER_H, MG
+from sinsbench.files.coefficient_file import coefficients_from_toml
 from sinsbench.files.device_profile import load_profile
 from sinsbench.protocol.samples import STATUS_GYRO_FAULT
 from sinsbench.session.records import RecordWriter
@@ -342,9 +343,8 @@ def test_countdown_and_coeffs_commands_against_a_block_on_tcp(tmp_path: Path, ca
         )
         assert rc == 0 and json.loads(capsys.readouterr().out.strip().splitlines()[-1])["status"] == "written"
         # restore the backup with a changed bias: stored and verified (revision +1, CRC of the new set)
-        from sinsbench.core.coefficients import CoefficientSet
 
-        old = CoefficientSet.from_toml(backup.read_text())
+        old = coefficients_from_toml(backup.read_text())
         new = old.with_bias(accel_bias=[0.0013, *old.accel.bias[1:]])
         (tmp_path / "new.toml").write_text(new.to_toml())
         assert main(["coeffs", "restore", str(tmp_path / "new.toml"), "--yes", "--force", *link]) == 0  # no [backup]

@@ -35,7 +35,9 @@ from sinsbench.commands.status import corrections_2300, corrections_table
 from sinsbench.core.coefficients import OFFDIAG_NAMES, CoefficientSet
 from sinsbench.core.units import DEG_PER_H, G0, MG
 from sinsbench.errors import UsageError
-from sinsbench.protocol.od import ObjectMap, load_od
+from sinsbench.files.coefficient_file import coefficients_from_toml
+from sinsbench.files.eds import load_od
+from sinsbench.protocol.od import ObjectMap
 from sinsbench.session.identity import check_identity, read_identity
 
 
@@ -202,7 +204,7 @@ def run(args: argparse.Namespace, out: Console) -> int:
     elif args.action == "restore":
         path = Path(args.file)
         text = path.read_text(encoding="utf-8")  # a missing file: exit 3 before the link is opened
-        new = CoefficientSet.from_toml(text, args.file)
+        new = coefficients_from_toml(text, args.file)
     profile = profile_from_args(args)
     if new is not None:
         refused = new.as_float32().range_violations(profile.ranges)

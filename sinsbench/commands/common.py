@@ -393,7 +393,7 @@ def make_link(
     This is the composition root's one place that imports ``drivers``."""
     from drivers.canopen_link import CanopenLink
     from drivers.uart import UartLink
-    from sinsbench.protocol.od import load_od
+    from sinsbench.files.eds import load_od
 
     if address.kind == "uart":
         if address.port is None:

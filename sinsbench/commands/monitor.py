@@ -27,7 +27,7 @@ from rich.table import Table
 
 from sinsbench.commands.common import EXIT_OK, add_link_options, number, open_link, profile_from_args, stream_budget
 from sinsbench.core.units import DEG_PER_H, MG
-from sinsbench.protocol.bus_budget import FrameMeter
+from sinsbench.session.bus_meter import FrameMeter
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -89,8 +89,7 @@ def _interval(
         int(link.stats.bad_frames),
     )
     if meter is not None:
-        node = getattr(link, "node", None)
-        iv.nmt = str(node.nmt.state) if node is not None else None
+        iv.nmt = link.nmt_state()
         lost = int(link.stats.heartbeat_lost)
         iv.heartbeat = "ok" if lost == 0 else f"LOST {lost}×"
         emcy = list(link.stats.emcy)
@@ -177,12 +176,12 @@ def run(args: argparse.Namespace, out: Console) -> int:
             need = stream_budget(link, info["bitrate"])
             head += f"; the stream needs {need.describe()}"
             meter = FrameMeter()
-            link.add_listener(meter)
+            link.watch_frames(meter)
         out.print(escape(head), soft_wrap=True)
         if not s["state"]["streaming"]:
             link.start_stream()
             started = True
-        elif hasattr(link, "read_layout") and not link.layout:
+        elif link.has_pdo_mapping and not link.layout:
             link.read_layout()
         _loop(args, out, link, ident, meter, info.get("bitrate"), f"SINS-R1 serial {i['serial']}")
     except KeyboardInterrupt:
@@ -192,8 +191,8 @@ def run(args: argparse.Namespace, out: Console) -> int:
             if started:
                 link.stop_stream()
         finally:
-            if meter is not None and hasattr(link, "remove_listener"):
-                link.remove_listener(meter)
+            if meter is not None:
+                link.unwatch_frames(meter)
             link.close()
     return EXIT_OK
 
@@ -220,7 +219,7 @@ def _loop(
                 if len(b):
                     batches.append(b)
             now = time.monotonic()
-            if meter is not None and hasattr(link, "heartbeat_ok") and not batches:
+            if meter is not None and not batches:
                 link.heartbeat_ok()  # no stream: the host clock decides
             iv = _interval(now - t0, now - mark, batches, ident, link, meter, bitrate)
             mark = now

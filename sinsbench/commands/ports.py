@@ -77,7 +77,7 @@ def socketcan_available() -> bool:
 def kernel_can_devices() -> list[dict[str, Any]]:
     """CAN network devices in /sys/class/net (type 280), up or down, vcan or real."""
     root = Path("/sys/class/net")
-    out = []
+    out: list[dict[str, Any]] = []
     if not root.is_dir():
         return out
     for dev in sorted(root.iterdir()):

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import math
 import struct
-import tomllib
 import zlib
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -207,16 +206,6 @@ class CoefficientSet:
     def to_toml(self) -> str:
         """This set as a TOML document of the sinsbench coefficient format."""
         return dumps_toml(self)
-
-    @classmethod
-    def from_toml(cls, text: str, source: str = "<string>", ranges: Ranges | None = None) -> CoefficientSet:
-        """Parse a TOML document written by :meth:`to_toml`; errors name ``source`` and the key.
-        With ``ranges`` (a block's, from its EDS) a value the block would refuse is an error too."""
-        try:
-            doc = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"{source}: not valid TOML: {exc}") from exc
-        return from_toml_dict(doc, source, ranges)
 
 
 @dataclass(frozen=True)

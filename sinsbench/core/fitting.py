@@ -86,4 +86,4 @@ def fit_random_walk(
     q = float(np.sum(r**2 / dT) / dof) if dof > 0 else float("nan")
     Sigma = q * np.minimum.outer(t - t[0], t - t[0])
     cov = H @ Sigma @ H.T
-    return Fit(coef, cov, np.sqrt(np.diag(cov)), sv, q, solver, max(dof, 0))
+    return Fit(coef, cov, np.sqrt(np.diag(cov)), np.asarray(sv, dtype=np.float64), q, solver, max(dof, 0))

@@ -21,7 +21,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from sinsbench.protocol.od import default_eds
+from sinsbench.files.eds import default_eds
 
 TPDO_COMM = (0x1800, 0x1801, 0x1802, 0x1803)
 TPDO_MAP = (0x1A00, 0x1A01, 0x1A02, 0x1A03)

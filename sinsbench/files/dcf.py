@@ -21,8 +21,8 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
+from sinsbench.files.eds import MAX_EDS_BYTES
 from sinsbench.files.tomlcheck import read_text_file
-from sinsbench.protocol.od import MAX_EDS_BYTES
 
 SECTION = re.compile(r"^([0-9A-Fa-f]{4})(?:sub([0-9A-Fa-f]+))?$")
 FLOAT_TYPES = {0x0008, 0x0011}  # REAL32, REAL64

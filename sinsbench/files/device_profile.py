@@ -28,10 +28,11 @@ from typing import Any
 from sinsbench.core.coefficients import ACCEL_SUBS, GYRO_SUBS, Ranges
 from sinsbench.core.review_limits import HistoryLimits, ReviewLimits
 from sinsbench.core.units import DEG, DEG_PER_H, G0, MG, UG
+from sinsbench.files.eds import load_od
 from sinsbench.files.resources import profiles_dir
 from sinsbench.files.tomlcheck import ConfigError, Table, load_toml
 from sinsbench.protocol.abort import ParameterError
-from sinsbench.protocol.od import HEARTBEAT, ObjectDictionary, ObjectMap, load_od, parse_address
+from sinsbench.protocol.od import HEARTBEAT, ObjectDictionary, ObjectMap, parse_address
 
 FORMAT = "sinsbench-device/1"
 

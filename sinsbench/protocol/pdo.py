@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from sinsbench.protocol.od import ObjectMap, load_od
+from sinsbench.protocol.od import ObjectMap
 from sinsbench.protocol.samples import SampleBatch
 
 FIELDS = ObjectMap.SAMPLE_FIELDS
@@ -32,12 +32,10 @@ class PdoLayout:
     fmt: str
 
     @classmethod
-    def from_mapping(cls, cob_id: int, entries: list[int], sample_index: int | None = None) -> PdoLayout:
+    def from_mapping(cls, cob_id: int, entries: list[int], sample_index: int) -> PdoLayout:
         """From the 0x1A0x mapping entries (``index << 16 | sub << 8 | bits``) of a block whose
-        sample object is ``sample_index`` (default: the shipped profile's); ValueError when an
+        sample object is ``sample_index`` (the profile's ``[objects] sample``); ValueError when an
         entry is not a sample field."""
-        if sample_index is None:
-            sample_index = load_od().objects.sample
         subs, fmt = [], "<"
         for m in entries:
             index, sub, bits = m >> 16, (m >> 8) & 0xFF, m & 0xFF

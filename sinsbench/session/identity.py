@@ -18,6 +18,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from sinsbench.errors import WrongDeviceError
+from sinsbench.files.eds import load_od
 from sinsbench.protocol import abort
 from sinsbench.protocol.abort import ParameterError
 from sinsbench.protocol.od import (
@@ -27,7 +28,6 @@ from sinsbench.protocol.od import (
     TPDO_MAPPING,
     VENDOR_ID,
     ObjectDictionary,
-    load_od,
 )
 
 __all__ = [

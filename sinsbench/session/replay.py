@@ -32,13 +32,13 @@ from typing import Any
 
 import numpy as np
 
-from sinsbench.core.coefficients import CoefficientSet
 from sinsbench.core.countdown import Countdown
 from sinsbench.core.site import Site
 from sinsbench.errors import RecordError, RecordMissingError
 from sinsbench.estimators import make_estimator
 from sinsbench.estimators.base import Estimate
-from sinsbench.protocol.od import load_od
+from sinsbench.files.coefficient_file import coefficients_from_toml
+from sinsbench.files.eds import load_od
 from sinsbench.protocol.pdo import PdoAssembler, PdoLayout, rows_to_batch
 from sinsbench.protocol.samples import SampleBatch, SequenceTracker
 from sinsbench.protocol.uart_framing import FrameParser
@@ -304,7 +304,7 @@ def _replay(folder: Path) -> Replay:
         raise RecordError(f"{folder}: the session ended ({result.status}) before it had an estimate")
     try:
         text = (folder / "coefficients-before.toml").read_text(encoding="utf-8")
-        lab = CoefficientSet.from_toml(text, ranges=load_od().ranges)  # what a SINS-R1 accepts
+        lab = coefficients_from_toml(text, ranges=load_od().ranges)  # what a SINS-R1 accepts
     except (FileNotFoundError, ValueError) as exc:
         raise RecordError(f"{folder}/coefficients-before.toml: {exc}") from None
     s = meta["site"]
