@@ -166,9 +166,16 @@ def collect_from(link, first: int, n: int, timeout: float = 30.0):
     return SampleBatch.concat(out)
 
 
+TEST_HEARTBEAT_FACTOR = 10.0
+"""Heartbeat periods without one before a test link counts it lost (the profile's is 3): the virtual
+block's heartbeat producer shares two loaded cores with the host, and a 300 ms gap is no lost
+block there. A stopped heartbeat is still seen, a second later."""
+
+
 def generous_profile(folder) -> str:
     """A copy of the shipped device profile (beside its EDS, in ``folder``) whose reply timeouts are
-    :data:`TEST_REPLY_TIMEOUT_S`, for commands run against the virtual block (``--profile``)."""
+    :data:`TEST_REPLY_TIMEOUT_S` and heartbeat factor :data:`TEST_HEARTBEAT_FACTOR`, for commands run
+    against the virtual block (``--profile``)."""
     import shutil
     from pathlib import Path
 
@@ -179,8 +186,9 @@ def generous_profile(folder) -> str:
     shutil.copy(prof.eds, folder / Path(prof.eds).name)
     ms = round(TEST_REPLY_TIMEOUT_S * 1e3)
     text = prof.path.read_text()
-    for key in ("reply_timeout_ms", "sdo_timeout_ms"):
-        lines = [f"{key} = {ms}" if ln.split("=")[0].strip() == key else ln for ln in text.splitlines()]
+    values = {"reply_timeout_ms": ms, "sdo_timeout_ms": ms, "heartbeat_factor": TEST_HEARTBEAT_FACTOR}
+    for key, value in values.items():
+        lines = [f"{key} = {value}" if ln.split("=")[0].strip() == key else ln for ln in text.splitlines()]
         text = "\n".join(lines) + "\n"
     path = folder / "sins-r1-test.toml"
     path.write_text(text)

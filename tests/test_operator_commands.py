@@ -27,6 +27,8 @@ from sinsbench.protocol.samples import STATUS_CORRECTIONS_APPLIED, STATUS_SPIN_M
 from sinsbench.sim.block import VirtualBlock
 from sinsbench.sim.scenarios import load_scenario
 
+from .conftest import generous_profile
+
 ROOT = Path(__file__).resolve().parent.parent
 _channels = itertools.count()
 
@@ -36,7 +38,11 @@ def served(
     kind: str, speed: float | None = 1.0, setup=None, serial: int = 1
 ) -> Iterator[tuple[VirtualBlock, list[str]]]:
     """A virtual block served on a pty or a python-can virtual channel, with no host link open:
-    (block, the CLI's link options)."""
+    (block, the CLI's link options, with the tests' generous profile: the block's replies share the
+    loaded cores with the command)."""
+    import shutil
+    import tempfile
+
     from sinsbench.sim.can_server import CanBlockServer
     from sinsbench.sim.uart_server import UartBlockServer
 
@@ -50,11 +56,14 @@ def served(
         channel = f"opcli-{os.getpid()}-{next(_channels)}"
         server = CanBlockServer(block, interface="virtual", channel=channel, speed=speed)
         args = ["--link", "canopen", "--interface", "virtual", "--channel", channel]
+    folder = tempfile.mkdtemp(prefix="sinsbench-served-")
+    args += ["--profile", generous_profile(folder)]
     server.start()
     try:
         yield block, args
     finally:
         server.stop()
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def cli(*args: str, stdin=subprocess.DEVNULL, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:

@@ -29,7 +29,7 @@ from sinsbench.session.writeback import fold_corrections, wait_for_block, write_
 from sinsbench.sim.block import Bank, Faults, VirtualBlock
 from sinsbench.sim.scenarios import load_scenario
 
-from .conftest import open_link, set_reply_timeout
+from .conftest import generous_profile, open_link, set_reply_timeout
 from .test_session import run
 
 KINDS = ["uart-pty", "can-virtual"]
@@ -347,6 +347,7 @@ def test_the_host_killed_mid_write_leaves_nothing_or_a_whole_set(k: int, tmp_pat
     with UartBlockServer.tcp(block, speed=None) as server:
         cmd = [sys.executable, "-m", "sinsbench.cli", "countdown", "--link", "uart", "--port", server.url]
         cmd += ["--site", "example-range", "--yes", "--json", "--record", str(tmp_path / "r"), *short]
+        cmd += ["--profile", generous_profile(tmp_path)]  # the block's replies share the loaded cores
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         box["pid"] = proc.pid
         rc = proc.wait(180)
