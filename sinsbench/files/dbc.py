@@ -21,14 +21,12 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from sinsbench.files.eds import default_eds
+from sinsbench.files.eds import default_eds, load_od
+from sinsbench.protocol.od import TPDO_COMMUNICATION, TPDO_MAPPING
 
-TPDO_COMM = (0x1800, 0x1801, 0x1802, 0x1803)
-TPDO_MAP = (0x1A00, 0x1A01, 0x1A02, 0x1A03)
-SAMPLE_INDEX = 0x2010
-LSB_INDEX = 0x2000
 DV_SUBS = (1, 2, 3)
 DTH_SUBS = (4, 5, 6)
+"""The sample object's subs that carry dv and dth counts (ICD §1: X, Y, Z each)."""
 SIGNED_TYPES = {0x02: 8, 0x03: 16, 0x04: 32}
 """CiA 301 data types INTEGER8/16/32 → bits."""
 UNSIGNED_TYPES = {0x05: 8, 0x06: 16, 0x07: 32}
@@ -58,9 +56,14 @@ def dbc_text(eds: Path | None = None, node_id: int = 0x20) -> str:
     import canopen
 
     path = eds or default_eds()
+    o = load_od(path, node_id).objects  # the EDS checked, and where the sample and the LSBs are
     od: Any = canopen.import_od(str(path), node_id)  # canopen is untyped here
-    dv_lsb = float(od[LSB_INDEX][2].default)
-    dth_lsb = float(od[LSB_INDEX][3].default)
+    sample = o.sample
+    dv_lsb = float(od[o.dv_lsb[0]][o.dv_lsb[1]].default)
+    dth_lsb = float(od[o.dth_lsb[0]][o.dth_lsb[1]].default)
+    n_tpdo = load_od(path, node_id).tpdo_count
+    tpdo_comm = [TPDO_COMMUNICATION + k for k in range(n_tpdo)]
+    tpdo_map = [TPDO_MAPPING + k for k in range(n_tpdo)]
     lines = [
         'VERSION ""',
         "",
@@ -75,20 +78,24 @@ def dbc_text(eds: Path | None = None, node_id: int = 0x20) -> str:
         f'CM_ "SINS-R1 sample TPDOs at node-ID 0x{node_id:02X}, generated from {path.name} by '
         'sinsbench.files.dbc; TPDO4 closes a sample: a sample missing TPDO1-3 since the last TPDO4 is lost.";'
     ]
-    for n, (comm, mapping) in enumerate(zip(TPDO_COMM, TPDO_MAP, strict=True), start=1):
+    for n, (comm, mapping) in enumerate(zip(tpdo_comm, tpdo_map, strict=True), start=1):
         cob_id = int(od[comm][1].default) & 0x7FF
         count = int(od[mapping][0].default)
         signals, bit = [], 0
         for k in range(1, count + 1):
             entry = int(od[mapping][k].default)
             index, sub, bits = entry >> 16, (entry >> 8) & 0xFF, entry & 0xFF
-            if index != SAMPLE_INDEX:
-                raise ValueError(f"{path}: 0x{mapping:04X} sub {k} maps 0x{index:04X}, not a sample field (0x2010)")
-            var = od[SAMPLE_INDEX][sub]
+            if index != sample:
+                raise ValueError(
+                    f"{path}: 0x{mapping:04X} sub {k} maps 0x{index:04X}, not a sample field (0x{sample:04X})"
+                )
+            var = od[sample][sub]
             signed = var.data_type in SIGNED_TYPES
             width = SIGNED_TYPES.get(var.data_type) or UNSIGNED_TYPES.get(var.data_type)
             if width != bits:
-                raise ValueError(f"{path}: 0x{mapping:04X} sub {k} maps 0x2010 sub {sub} as {bits} bits, not {width}")
+                raise ValueError(
+                    f"{path}: 0x{mapping:04X} sub {k} maps 0x{sample:04X} sub {sub} as {bits} bits, not {width}"
+                )
             factor, unit = 1.0, ""
             if sub in DV_SUBS:
                 factor, unit = dv_lsb, "m/s"

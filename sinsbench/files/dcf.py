@@ -23,6 +23,17 @@ from typing import Any
 
 from sinsbench.files.eds import MAX_EDS_BYTES
 from sinsbench.files.tomlcheck import read_text_file
+from sinsbench.protocol.od import (
+    COB_ID_SUB,
+    DEVICE_NAME,
+    PRODUCT_CODE,
+    REVISION_NUMBER,
+    SERIAL_NUMBER,
+    TPDO_COMMUNICATION,
+    TPDO_MAPPING,
+    VENDOR_ID,
+    ObjectMap,
+)
 
 SECTION = re.compile(r"^([0-9A-Fa-f]{4})(?:sub([0-9A-Fa-f]+))?$")
 FLOAT_TYPES = {0x0008, 0x0011}  # REAL32, REAL64
@@ -37,22 +48,23 @@ def _value_text(value: Any, data_type: int) -> str:
     return f"0x{int(value):X}"
 
 
-def identity_values(ident: Mapping[str, Any]) -> dict[tuple[int, int], Any]:
-    """Object values from a session's ``identity`` (``meta.json``): 0x1008, 0x1018, 0x2000, 0x2400."""
+def identity_values(ident: Mapping[str, Any], o: ObjectMap) -> dict[tuple[int, int], Any]:
+    """Object values from a session's ``identity`` (``meta.json``): the device name, the identity
+    object, the sampling object and the record object (``o``: the profile's ``[objects]``)."""
     v: dict[tuple[int, int], Any] = {}
     pairs = {
-        (0x1008, 0): "name",
-        (0x1018, 1): "vendor_id",
-        (0x1018, 2): "product_code",
-        (0x1018, 3): "revision",
-        (0x1018, 4): "serial",
-        (0x2000, 1): "rate_hz",
-        (0x2000, 2): "dv_lsb",
-        (0x2000, 3): "dth_lsb",
-        (0x2400, 1): "lab_date",
-        (0x2400, 2): "coefficient_revision",
-        (0x2400, 3): "coefficient_crc",
-        (0x2400, 4): "power_on_count",
+        (DEVICE_NAME, 0): "name",
+        (VENDOR_ID[0], VENDOR_ID[1]): "vendor_id",
+        (PRODUCT_CODE[0], PRODUCT_CODE[1]): "product_code",
+        (REVISION_NUMBER[0], REVISION_NUMBER[1]): "revision",
+        (SERIAL_NUMBER[0], SERIAL_NUMBER[1]): "serial",
+        o.rate: "rate_hz",
+        o.dv_lsb: "dv_lsb",
+        o.dth_lsb: "dth_lsb",
+        o.lab_date: "lab_date",
+        o.revision: "coefficient_revision",
+        o.crc: "coefficient_crc",
+        o.power_on: "power_on_count",
     }
     for key, name in pairs.items():
         if ident.get(name) is not None:
@@ -60,18 +72,19 @@ def identity_values(ident: Mapping[str, Any]) -> dict[tuple[int, int], Any]:
     return v
 
 
-def layout_values(layout: Iterable[Mapping[str, Any]]) -> dict[tuple[int, int], Any]:
-    """0x1800–0x1803 sub 1 and 0x1A00–0x1A03 from a session's ``pdo_layout`` (``meta.json``)."""
+def layout_values(layout: Iterable[Mapping[str, Any]], o: ObjectMap) -> dict[tuple[int, int], Any]:
+    """The TPDO communication (sub 1) and mapping objects from a session's ``pdo_layout``
+    (``meta.json``), the fields in the sample object ``o.sample``."""
     import struct
 
     v: dict[tuple[int, int], Any] = {}
     for n, p in enumerate(layout):
-        v[(0x1800 + n, 1)] = int(p["cob_id"])
+        v[(TPDO_COMMUNICATION + n, COB_ID_SUB)] = int(p["cob_id"])
         subs = [int(s) for s in p["subs"]]
         fmt = str(p["fmt"]).lstrip("<")
-        v[(0x1A00 + n, 0)] = len(subs)
+        v[(TPDO_MAPPING + n, 0)] = len(subs)
         for k, (sub, code) in enumerate(zip(subs, fmt, strict=True), start=1):
-            v[(0x1A00 + n, k)] = 0x2010 << 16 | sub << 8 | struct.calcsize(code) * 8
+            v[(TPDO_MAPPING + n, k)] = o.sample << 16 | sub << 8 | struct.calcsize(code) * 8
     return v
 
 
@@ -82,16 +95,18 @@ def block_values(
     g_b: Iterable[float],
     stamp: int,
     apply: int,
+    o: ObjectMap,
 ) -> dict[tuple[int, int], Any]:
-    """0x2100 and 0x2200 (the coefficient set, in the OD's layout) and 0x2300 (the corrections)."""
+    """The coefficient objects (the set in the OD's layout) and the corrections object, with its
+    session stamp and apply flag (``o``: the profile's ``[objects]``)."""
     v: dict[tuple[int, int], Any] = {}
-    for index, values in ((0x2100, accel_od), (0x2200, gyro_od)):
+    for index, values in ((o.accelerometer, accel_od), (o.gyro, gyro_od)):
         for sub, x in enumerate(values, start=1):
             v[(index, sub)] = float(x)
     for sub, x in enumerate([*f_b, *g_b], start=1):
-        v[(0x2300, sub)] = float(x)
-    v[(0x2300, 7)] = int(stamp)
-    v[(0x2300, 8)] = int(apply)
+        v[(o.corrections, sub)] = float(x)
+    v[o.stamp] = int(stamp)
+    v[o.apply] = int(apply)
     return v
 
 

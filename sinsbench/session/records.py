@@ -246,9 +246,11 @@ class RecordWriter:
         profile = load_profile(meta["profile"]) if meta.get("profile") else load_profile()
         link = meta.get("link") or {}
         values = {
-            **identity_values(ident),
-            **layout_values(meta.get("pdo_layout") or []),
-            **block_values(cs.accel_od(), cs.gyro_od(), corrections.f_b, corrections.g_b, stamp, apply),
+            **identity_values(ident, profile.objects),
+            **layout_values(meta.get("pdo_layout") or [], profile.objects),
+            **block_values(
+                cs.accel_od(), cs.gyro_od(), corrections.f_b, corrections.g_b, stamp, apply, profile.objects
+            ),
         }
         what = "as found when the session began" if tag == "before" else "as left when the session ended"
         text = dcf_text(
