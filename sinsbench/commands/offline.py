@@ -14,7 +14,7 @@ from sinsbench.core.coefficients import Corrections
 from sinsbench.core.countdown import Countdown, check_countdown
 from sinsbench.core.evaluation import radial_error_sigma, stationary_navigation
 from sinsbench.core.units import DEG_PER_H, MG
-from sinsbench.estimators.batch import estimate_batch
+from sinsbench.estimators.batch import BatchConfig, estimate_batch
 from sinsbench.estimators.paper import estimate_paper
 from sinsbench.session.records import jsonable
 from sinsbench.session.result import AlignmentResult, CorrectionsResult
@@ -89,8 +89,12 @@ def run(args: argparse.Namespace, out: Console) -> int:
     config = Countdown(stages=args.stages, stage_seconds=args.stage_seconds, mark_seconds=args.mark_seconds)
     seed = sc.seed if args.seed is None else args.seed
     rec = simulate(sc.spec, sc.duration_s, seed)
-    estimate = estimate_paper if args.estimator == "paper" else estimate_batch
-    est = estimate(rec.dv_raw, rec.dth_raw, rec.dt, sc.spec.lab, sc.spec.site, sc.align_seconds, config)
+    spec = sc.spec
+    if args.estimator == "paper":
+        est = estimate_paper(rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site, sc.align_seconds, config)
+    else:  # the block's LSBs: the batch estimator's noise floor
+        lsb = BatchConfig(lsb=(spec.dv_lsb, spec.dth_lsb))
+        est = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site, sc.align_seconds, config, lsb)
     end = sc.align_seconds + config.stages * config.stage_seconds
     nav_s = rec.n * rec.dt - end
     nav: dict[str, float] = {}

@@ -26,9 +26,19 @@ correction in every case tried (0.9–1.1 × the bound against 2.0–2.3 ×, wit
 and as good in the paper's own tests 2 and 3."""
 
 
-def make_estimator(name: str, lab: CoefficientSet, site: Site, dt: float, countdown: Countdown) -> Estimator:
-    """A fresh estimator by name, with its default parameters, for sample time ``dt`` (s) and the
-    countdown's shape; ValueError for an unknown one."""
+def make_estimator(
+    name: str,
+    lab: CoefficientSet,
+    site: Site,
+    dt: float,
+    countdown: Countdown,
+    lsb: tuple[float, float] | None = None,
+) -> Estimator:
+    """A fresh estimator by name, with its default parameters, for sample time ``dt`` (s), the
+    countdown's shape and the block's dv and dth LSBs (m/s, rad: the batch estimator's noise
+    floor); ValueError for an unknown one."""
+    if name == "batch":
+        return BatchEstimator(lab, site, dt, countdown, BatchConfig(lsb=lsb))
     try:
         cls = ESTIMATORS[name]
     except KeyError:

@@ -66,6 +66,8 @@ class BatchConfig:
         unobservable_ratio: posterior/prior variance above which a direction is not observable:
             sin²(10°) (the data must have shrunk its variance by 97 %). A test on eigen-directions
             of the covariance, never on body axes.
+        lsb: the block's dv and dth LSBs, m/s and rad (its EDS, read from the block at identify):
+            the rounding of the whole sum is the floor of the noise variance; None: no floor.
     """
 
     block_seconds: float = 1.0
@@ -73,6 +75,7 @@ class BatchConfig:
     prior_g_sigma: float = GYRO_DRIFT_PRIOR
     heading_sigma_rad: float = 1e-4
     unobservable_ratio: float = math.sin(math.radians(10.0)) ** 2
+    lsb: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -111,14 +114,15 @@ def solve(
     # Noise of the means from the scatter of sub-means (white noise: var(mean) = var(sub) / K).
     m = max(1, round(cfg.block_seconds / dt))
     k = n // m
-    # the SINS-R1 LSBs (ICD §1: 1e-6 m/s, 1e-9 rad) over T: the uniform rounding of the whole sum
-    quantization = np.r_[np.full(3, (1e-6 / T) ** 2 / 12), np.full(3, (1e-9 / T) ** 2 / 12)]
+    # the block's LSBs over T: the uniform rounding of the whole sum
+    dv_lsb, dth_lsb = cfg.lsb if cfg.lsb is not None else (0.0, 0.0)
+    quantization = np.r_[np.full(3, (dv_lsb / T) ** 2 / 12), np.full(3, (dth_lsb / T) ** 2 / 12)]
     if k >= 2:
         sub_f = DV[: k * m].reshape(k, m, 3).sum(1) / (m * dt)
         sub_w = DTH[: k * m].reshape(k, m, 3).sum(1) / (m * dt)
         var = np.maximum(np.r_[sub_f.var(0, ddof=1), sub_w.var(0, ddof=1)] / k, quantization)
-    else:
-        var = quantization  # weights only: with no noise measured, the sigmas are NaN (below)
+    else:  # weights only: with no noise measured, the sigmas are NaN (below)
+        var = quantization if cfg.lsb is not None else np.ones(6)
     heading = cfg.heading_sigma_rad if al.method == "surveyed" else 1.0
     prior = np.r_[1.0, 1.0, heading, np.full(3, cfg.prior_f_sigma), np.full(3, cfg.prior_g_sigma)]
     A = H.T @ (H / var[:, None]) + np.diag(1.0 / prior**2)

@@ -342,6 +342,7 @@ def _replay(folder: Path) -> Replay:
         site,
         1.0 / ident["rate_hz"],
         Countdown(cfg["stages"], cfg["stage_seconds"], cfg["mark_seconds"]),
+        (ident["dv_lsb"], ident["dth_lsb"]),
     )
     aligned = None
     stage_results = []

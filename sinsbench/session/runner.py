@@ -411,7 +411,10 @@ class Session:
     def _countdown(self) -> Estimate:
         assert self.lab is not None
         cfg = self.config
-        est = make_estimator(cfg.estimator, self.lab, self.site, self.dt, cfg.countdown)
+        ident = self.view.identity
+        est = make_estimator(
+            cfg.estimator, self.lab, self.site, self.dt, cfg.countdown, (ident["dv_lsb"], ident["dth_lsb"])
+        )
         lim = self.profile.review
         k = 1
         need_align = True
