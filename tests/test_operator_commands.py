@@ -57,7 +57,7 @@ def served(
         server = CanBlockServer(block, interface="virtual", channel=channel, speed=speed)
         args = ["--link", "canopen", "--interface", "virtual", "--channel", channel]
     folder = tempfile.mkdtemp(prefix="sinsbench-served-")
-    args += ["--profile", generous_profile(folder)]
+    args = ["--profile", generous_profile(folder), *args]  # the port or channel stays last
     server.start()
     try:
         yield block, args
