@@ -273,3 +273,20 @@ def test_the_shipped_profile_reads_its_facts_from_its_eds() -> None:
     assert od.ranges.accel[6] == (-0.5, 0.5) and od.ranges.gyro[21] == (-1e-4, 1e-4)
     assert od.tpdo_count == 4 and od.bitrates == {SHIPPED.can_bitrate}
     assert not re.search(r"^description\s*=", SHIPPED.path.read_text(), re.M)  # parsed, never read: removed
+
+
+def test_both_links_the_cli_builds_use_the_profiles_own_object_map(tmp_path: Path) -> None:
+    """The composition root's drivers read the profile's ``[objects]``, not the shipped one: a
+    profile that moves the corrections to 0x2500 gets a UART and a CANopen link that write there."""
+    from sinsbench.commands.common import make_link
+    from sinsbench.link import LinkAddress
+
+    prof = load_profile(
+        _copy(tmp_path, _move_corrections, lambda t: t.replace("corrections = 0x2300", "corrections = 0x2500"))
+    )
+    uart = make_link(LinkAddress("uart", port="/dev/null"), prof)
+    can = make_link(LinkAddress("canopen", interface="virtual", channel="facts", node_id=0x21), prof)
+    for link in (uart, can):
+        assert link.od.objects == prof.objects and link.od.objects.corrections == 0x2500
+        assert (0x2500, 1) in link.od and (0x2300, 1) not in link.od
+    assert can.od.node_id == 0x21  # the address's node-ID, not the profile's

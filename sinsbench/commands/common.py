@@ -411,7 +411,7 @@ def make_link(
         "bitrate": address.bitrate or profile.can_bitrate,
         "sdo_timeout": profile.can_sdo_timeout_s if reply_timeout_s is None else reply_timeout_s,
         "heartbeat_factor": profile.can_heartbeat_factor,
-        "od": load_od(profile.eds, node_id),
+        "od": load_od(profile.eds, node_id, objects=profile.objects),  # the profile's own object map
     }
     return CanopenLink(address.interface, address.channel, **{**can, **driver_kw})
 

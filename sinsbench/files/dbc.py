@@ -109,7 +109,7 @@ def dbc_text(eds: Path | None = None, node_id: int = 0x20) -> str:
                 f' SG_ {name} : {bit}|{bits}@1{"-" if signed else "+"} ({_g(factor)},0) '
                 f'[{_g(lo * factor)}|{_g(hi * factor)}] "{unit}" {HOST}'
             )
-            comments.append(f'CM_ SG_ {cob_id} {name} "0x2010 sub {sub}: {var.name}";')
+            comments.append(f'CM_ SG_ {cob_id} {name} "0x{sample:04X} sub {sub}: {var.name}";')
             bit += bits
         lines.append(f"BO_ {cob_id} TPDO{n}: {bit // 8} {NODE}")
         lines.extend(signals)

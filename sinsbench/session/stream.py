@@ -175,7 +175,7 @@ class StreamReader:
                 self.update_view(b)  # the heartbeat, and how long the link has been silent
                 self.check_continuity(b)  # a CANopen block that rebooted boots silent (pre-operational)
                 if time.monotonic() - idle_since > SILENT_S:
-                    raise StreamStoppedError(5.0)
+                    raise StreamStoppedError(SILENT_S)
                 continue
             idle_since = time.monotonic()
             if got + len(b) > n:
