@@ -416,21 +416,23 @@ def make_link(
     return CanopenLink(address.interface, address.channel, **{**can, **driver_kw})
 
 
-def link_address(args: argparse.Namespace, profile: DeviceProfile) -> LinkAddress:
-    """The link the options name; ValueError for options of the other link or a missing port."""
+def link_address(args: argparse.Namespace, profile: DeviceProfile) -> tuple[LinkAddress, CanBus | None]:
+    """The link the options name, and on CANopen the bus python-can's options and configuration
+    name (resolved once); UsageError for options of the other link or a missing port."""
     if args.link == "uart":
         if can_options_given(args) or args.node_id is not None:
             given = ", ".join([*can_options_given(args), *(["--node-id"] if args.node_id is not None else [])])
             raise UsageError(f"{given}: CANopen options; this is --link uart")
         if not args.port:
             raise UsageError("--link uart needs --port (a device such as /dev/ttyUSB0, or socket://HOST:PORT)")
-        return LinkAddress("uart", port=args.port, baudrate=args.baudrate)
+        return LinkAddress("uart", port=args.port, baudrate=args.baudrate), None
     if args.port or args.baudrate:
         raise UsageError("--port/--baudrate are UART options; this is --link canopen")
     bus = resolve_can_bus(args, profile.can_bitrate)
-    return LinkAddress(
+    address = LinkAddress(
         "canopen", interface=bus.interface, channel=bus.channel, node_id=args.node_id, bitrate=bus.bitrate
     )
+    return address, bus
 
 
 def open_link(
@@ -440,10 +442,9 @@ def open_link(
     CAN bus that cannot carry the block's stream is refused once the link is open, before
     anything else is done (:class:`~sinsbench.protocol.bus_budget.BusBudgetError`, exit 2, with
     the figure: :func:`stream_budget`)."""
-    address = link_address(args, profile)
+    address, bus = link_address(args, profile)
     driver_kw: dict[str, Any] = {}
-    if address.kind == "canopen":  # python-can opens the bus the options and its configuration name
-        bus = resolve_can_bus(args, profile.can_bitrate)
+    if bus is not None:  # python-can opens the bus the options and its configuration name
         driver_kw["bus_factory"] = lambda: create_can_bus(args, bus)
     link = make_link(address, profile, **driver_kw)
     try:
