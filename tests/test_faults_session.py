@@ -294,16 +294,17 @@ def test_a_bump_during_the_alignment_realigns(tmp_path: Path) -> None:
     from sinsbench.sim.physics import Bump
 
     sc = load_scenario("quiet").spec
-    # the UART block runs ahead of the session by up to the reader's queue (10 s): a bump at 30 s
-    # of device time lands in the alignment of a session that waits 20 s for the spin motor
-    spec = replace(sc, bumps=(Bump(27.0, parse_axis("+Y"), 3.0, 0.2, 0.05 * np.pi / 180, parse_axis("+Z")),))
+    # the UART block runs ahead of the session by up to the reader's queue (10 s): a bump at 47 s
+    # of device time lands in the alignment of a session that waits 20 s for the spin motor and
+    # settles for 20 s (two windows of the stillness check)
+    spec = replace(sc, bumps=(Bump(47.0, parse_axis("+Y"), 3.0, 0.2, 0.05 * np.pi / 180, parse_axis("+Z")),))
     result, _, _, (_, apply) = run(
         "uart-pty", tmp_path, spec=spec, setup=lambda b: setattr(b.faults, "spin_up_s", 20.0)
     )
     assert result["status"] == "written", result["message"]
     assert result["motion_events"] >= 1 and len(result["windows"]["align"]) == 1 and apply == 1
     first_align = result["windows"]["align"][0]["first"][1] * 1e-6
-    assert first_align > 27.2  # the alignment that counted began after the knock
+    assert first_align > 47.2  # the alignment that counted began after the knock
 
 
 def _site(tmp_path: Path, text: str) -> Path:

@@ -145,7 +145,8 @@ def test_an_out_of_range_correction_is_a_no_go(tmp_path: Path) -> None:
 
 def _bumped_spec():
     sc = load_scenario("quiet").spec
-    return replace(sc, bumps=(Bump(20.0, parse_axis("+Y"), 3.0, 0.2, 0.05 * DEG, parse_axis("+Z")),))
+    # in stage 1: after the settle (two 10 s windows of the stillness check) and the 12 s alignment
+    return replace(sc, bumps=(Bump(38.0, parse_axis("+Y"), 3.0, 0.2, 0.05 * DEG, parse_axis("+Z")),))
 
 
 def test_a_bump_restarts_the_stage(tmp_path: Path) -> None:

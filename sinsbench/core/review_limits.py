@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from sinsbench.core.motion import StillLimits
 from sinsbench.core.units import DEG, DEG_PER_H, MG, UG
 
 
@@ -21,9 +22,15 @@ class ReviewLimits:
         max_lost_samples: samples lost during alignment and stages before it is a no-go.
         on_motion: ``"restart"`` the stage or ``"abort"`` the session on motion.
         max_restarts: stage restarts allowed before the session aborts.
-        motion_accel: 1 s mean specific-force deviation that counts as motion, m/s².
-        motion_rate: 1 s mean angular-rate deviation that counts as motion, rad/s.
-        motion_scatter: specific-force standard deviation within 1 s that counts as motion, m/s².
+        motion_accel: mean specific-force deviation over a ``motion_window_s`` window that counts
+            as motion, m/s² (:mod:`sinsbench.core.motion`).
+        motion_rate: a slew: the settle's least-squares rate off the Earth rate's magnitude, rad/s.
+        motion_scatter: specific-force standard deviation within 1 s that counts as motion (a
+            jolt), m/s².
+        motion_angle: a net turn: the window's mean attitude (from the gyros) off the line of the
+            attitude before it, rad; zero-mean sway leaves at most 0.22 of its amplitude in it.
+        motion_window_s: the sliding window of the mean-force and net-turn tests, s (long against
+            sway periods).
     """
 
     f_limit: float = 1.0 * MG
@@ -36,6 +43,15 @@ class ReviewLimits:
     motion_accel: float = 2.0 * MG
     motion_rate: float = 0.005 * DEG
     motion_scatter: float = 0.5
+    motion_angle: float = 0.025 * DEG
+    motion_window_s: float = 10.0
+
+    @property
+    def still(self) -> StillLimits:
+        """The motion limits as the detector takes them."""
+        return StillLimits(
+            self.motion_accel, self.motion_angle, self.motion_rate, self.motion_scatter, self.motion_window_s
+        )
 
 
 @dataclass(frozen=True)

@@ -57,6 +57,11 @@ def review_floors(ranges: Ranges, corrections: int) -> dict[str, tuple[float, st
         ),
         "motion_rate": (g_max, "a rate change larger than the largest g_b the block accepts"),
         "motion_scatter": (0.5, "a knock of 0.16 g peak over 0.2 s within a second"),
+        "motion_angle": (
+            f_max / G0,
+            f"a net turn larger than the {tilt:.2f}° tilt whose gravity component is the largest f_b the block accepts",
+        ),
+        "motion_window_s": (30.0, "a longer window averages a bump's turn or push over more still data"),
     }
 
 
@@ -150,7 +155,8 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
       3.33 °/h with the shipped limits; shipped 30 µg and 1 °/h);
     - ``max_lost_samples`` = 0: a lost sample is a gap in the velocity and angle sums the fit integrates;
     - ``motion_accel_mg`` ≤ 5.0986 mg (0.05 m/s², a 0.29° tilt), ``motion_rate_deg_s`` ≤ 0.00573 °/s
-      (1e-4 rad/s), ``motion_scatter_m_s2`` ≤ 0.5 m/s² (shipped 2.0 mg, 0.005 °/s, 0.5 m/s²).
+      (1e-4 rad/s), ``motion_scatter_m_s2`` ≤ 0.5 m/s², ``motion_angle_deg`` ≤ 0.29° (the tilt of
+      0.05 m/s²), ``motion_window_s`` 2–30 s (shipped 2.0 mg, 0.005 °/s, 0.5 m/s², 0.025°, 10 s).
 
     The σ limits: a correction trusted at its own limit must be at least :data:`SIGMA_RATIO` = 3 σ
     out of its own noise (a σ limit looser than that trusts what the session cannot tell from
@@ -368,6 +374,12 @@ def _read_review(t: Table, fl: dict[str, tuple[float, str]]) -> ReviewLimits:
         "g_sigma_max_deg_h", d.g_sigma_max, DEG_PER_H, "°/h", g_limit / SIGMA_RATIO, f"g_limit_deg_h / 3: {ratio}"
     )
     lost = t.integer("max_lost_samples", d.max_lost_samples, lo=0)
+    window = capped("motion_window_s", d.motion_window_s, 1.0, "s", *fl["motion_window_s"])
+    if window < 2.0:
+        raise ConfigError(
+            f"{t.source}: key '{t.path}motion_window_s' = {window:g} s is shorter than 2 s: the window must be "
+            "long against the sway periods (1-10 s) for a mean to tell sway from motion"
+        )
     if lost > fl["max_lost_samples"][0]:
         raise refuse("max_lost_samples", str(lost), "0", fl["max_lost_samples"][1])
     r = ReviewLimits(
@@ -381,6 +393,8 @@ def _read_review(t: Table, fl: dict[str, tuple[float, str]]) -> ReviewLimits:
         motion_accel=capped("motion_accel_mg", d.motion_accel, MG, "mg", *fl["motion_accel"]),
         motion_rate=capped("motion_rate_deg_s", d.motion_rate, DEG, "°/s", *fl["motion_rate"]),
         motion_scatter=capped("motion_scatter_m_s2", d.motion_scatter, 1.0, "m/s²", *fl["motion_scatter"]),
+        motion_angle=capped("motion_angle_deg", d.motion_angle, DEG, "°", *fl["motion_angle"]),
+        motion_window_s=window,
     )
     t.finish()
     return r

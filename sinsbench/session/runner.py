@@ -185,6 +185,7 @@ class Session:
         self.dt = 0.0
         self.wrong_device = False
         self.confirm_cancel = threading.Event()  # set when the confirmation stops waiting (a console's cue)
+        self._still: MotionMonitor | None = None  # the stillness of the stages, from the alignment on
 
     @property
     def view(self) -> LiveView:
@@ -264,7 +265,9 @@ class Session:
         cfg = self.config
         self.view.align_samples = round(cfg.align_seconds * self.view.rate_hz)  # for the T-minus
         self.view.stage_samples = cfg.countdown.stage_samples(self.dt)
-        need = max(round(self.config.settle_seconds * self.view.rate_hz), 1)
+        # "still" only after a real check: two of the detector's windows, long against sway periods
+        settle_s = max(self.config.settle_seconds, 2 * self.profile.review.motion_window_s)
+        need = max(round(settle_s * self.view.rate_hz), 1)
         self._phase("settle", "waiting for the gyros to spin up and the block to be still", need)
         limits = self.profile.review
         waited = 0
@@ -288,16 +291,14 @@ class Session:
             data = SampleBatch.concat(window)
             if len(data) >= need:
                 DV, DTH = self.stream.compensated(data[-need:])
-                f_ref, w_ref = DV.mean(0) / self.dt, DTH.mean(0) / self.dt
-                m = check_motion(
-                    DV, DTH, self.dt, f_ref, w_ref, limits.motion_accel, limits.motion_rate, limits.motion_scatter
-                )
+                f_ref = DV.mean(0) / self.dt
+                m = check_motion(DV, DTH, self.dt, limits.still, w_earth=float(np.linalg.norm(self.site.w_ie_t())))
                 self.view.still = not m.moving
                 if not m.moving:
                     self._check_pose(f_ref)
                     return
                 window = []
-                self.view.message = "the block is moving: waiting for it to be still"
+                self.view.message = f"the block is moving ({m.reason}): waiting for it to be still"
             live["base"], live["got"], live["ready"] = min(sum(len(w) for w in window), need), 0, True
             self.view.phase_done = live["base"]
             if waited * self.dt > self.config.settle_timeout_s:
@@ -342,12 +343,14 @@ class Session:
         b, start = self.stream.take(n, self.stream.count_faults)
         dv, dth = self.stream.raw(b)
         DV, DTH = self.stream.compensated(b)
-        f_ref, w_ref = DV.mean(0) / self.dt, DTH.mean(0) / self.dt
         lim = self.profile.review
-        m = check_motion(DV, DTH, self.dt, f_ref, w_ref, lim.motion_accel, lim.motion_rate, lim.motion_scatter)
+        m = check_motion(DV, DTH, self.dt, lim.still)
         if m.moving:
-            raise Motion(f"motion during the alignment (window {m.first_window})")
+            raise Motion(f"motion during the alignment (at {m.first_window} s: {m.reason})")
         al = est.align(dv, dth)
+        # the stages are judged against the alignment, whose attitude history the net-turn test continues
+        self._still = MotionMonitor(self.dt, al.specific_force_b, al.angular_rate_b, lim.still)
+        self._still.seed(DV, DTH)
         self.windows.align.append(window(b, start))
         self._event(
             "aligned",
@@ -364,22 +367,17 @@ class Session:
         self._phase(f"stage {k}", f"countdown stage {k} of {self.config.stages}", n)
         al = est.alignment
         assert al is not None
-        lim = self.profile.review
         parts: list[SampleBatch] = []
         last_preview = [0]
-        monitor = MotionMonitor(
-            self.dt, al.specific_force_b, al.angular_rate_b, lim.motion_accel, lim.motion_rate, lim.motion_scatter
-        )
+        monitor = self._still
+        assert monitor is not None
 
         def check(b: SampleBatch) -> None:
             self.stream.count_faults(b)
             m = monitor.feed(*self.stream.compensated(b))
             self.view.still = not m.moving
             if m.moving:
-                raise Motion(
-                    f"motion in stage {k}: specific force off by {m.accel_dev:.3f} m/s², rate off by "
-                    f"{np.degrees(m.rate_dev):.4f} °/s, scatter {m.scatter:.3f} m/s²"
-                )
+                raise Motion(f"motion in stage {k}: {m.reason}")
             parts.append(b)
             done = sum(len(p) for p in parts)
             if done - last_preview[0] >= self.view.rate_hz * self.config.mark_seconds:
@@ -541,15 +539,7 @@ class Session:
             finally:
                 answered.set()
 
-        al = self.estimate.alignment if self.estimate is not None else None
-        lim = self.profile.review
-        monitor = (
-            MotionMonitor(
-                self.dt, al.specific_force_b, al.angular_rate_b, lim.motion_accel, lim.motion_rate, lim.motion_scatter
-            )
-            if al is not None and self.lab is not None
-            else None
-        )
+        monitor = self._still if self.lab is not None else None  # the stages' monitor goes on
         state = v.confirm
         self.confirm_cancel.clear()
         threading.Thread(target=ask, name="sinsbench-confirm", daemon=True).start()
