@@ -47,7 +47,7 @@ from sinsbench.protocol.samples import (
     STATUS_WARM_UP,
     SampleBatch,
 )
-from sinsbench.sim.physics import BlockSpec, SimRecord, simulate
+from sinsbench.sim.physics import BlockSpec, SimRecord, simulate, still_truth
 
 TEMPERATURE_RANGE_C = (-40.0, 70.0)
 
@@ -418,7 +418,18 @@ class VirtualBlock:
         return 1.0 / self.rate_hz
 
     def _temperature(self) -> float:
-        return self.faults.temperature_c if self.faults.temperature_c is not None else self.spec.temperature_c
+        """The block's temperature now (at the latest sample it produced), °C: the fault hook's,
+        else the physics' (the warm-up curve of ``spec.thermal``, or the constant ``temperature_c``)."""
+        if self.faults.temperature_c is not None:
+            return self.faults.temperature_c
+        if self.spec.thermal is None:
+            return self.spec.temperature_c
+        return float(self._sample_temperatures(max(self.sample_index - 1, self._seg_start), 1)[0])
+
+    def _power_seed(self) -> int:
+        """Seed of this power-up's continuous physics (sway, wander, warm-up): one per power-up,
+        so chunks and rate changes join without a step."""
+        return self.seed + 100_000 * (self.power_on_counter - 1)
 
     def _chunk(self, k: int) -> SimRecord:
         """Chunk ``k`` of the current rate segment: ``chunk_s`` of physics from a fixed boundary,
@@ -428,7 +439,14 @@ class VirtualBlock:
         if rec is None:
             spec = replace(self.spec, rate_hz=float(self.rate_hz))
             seed = self.seed + 100_000 * (self.power_on_counter - 1) + 1000 * self._segment + k
-            rec = simulate(spec, self.chunk_s, seed, self._turn_on, start_s=self._seg_time_s + k * self.chunk_s)
+            rec = simulate(
+                spec,
+                self.chunk_s,
+                seed,
+                self._turn_on,
+                start_s=self._seg_time_s + k * self.chunk_s,
+                power_seed=self._power_seed(),
+            )
             if self._turn_on is None:
                 self._turn_on = rec.turn_on
             if len(self._chunks) >= 3:
@@ -438,9 +456,19 @@ class VirtualBlock:
 
     def _counts(self, start: int, n: int) -> tuple[np.ndarray, np.ndarray]:
         """Raw counts of samples ``start .. start + n - 1`` (indices since power-up)."""
+        dv, dth, _ = self._samples(start, n)
+        return dv, dth
+
+    def _sample_temperatures(self, start: int, n: int) -> np.ndarray:
+        """The physics' temperature of samples ``start .. start + n - 1``, °C."""
+        return self._samples(start, n)[2]
+
+    def _samples(self, start: int, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Raw counts and temperatures (°C) of samples ``start .. start + n - 1`` (indices since power-up)."""
         per = round(self.chunk_s * self.rate_hz)
         dv = np.empty((n, 3), np.int64)
         dth = np.empty((n, 3), np.int64)
+        temp = np.empty(n)
         i = 0
         while i < n:
             rel = start + i - self._seg_start
@@ -449,14 +477,40 @@ class VirtualBlock:
             rec = self._chunk(k)
             dv[i : i + m] = rec.dv_counts[a : a + m]
             dth[i : i + m] = rec.dth_counts[a : a + m]
+            temp[i : i + m] = rec.temperature_c[a : a + m]
             i += m
-        return dv, dth
+        return dv, dth, temp
 
     def truth(self) -> Corrections:
         """The corrections a still-pose estimate should find in this power-up (the simulator's truth)."""
         with self.lock:
             per = round(self.chunk_s * self.rate_hz)
             return self._chunk((self.sample_index - self._seg_start) // per).truth
+
+    def truth_now(self) -> Corrections:
+        """:meth:`truth` plus the bias wander and the temperature's effect at the latest sample the
+        block produced (what an estimate referred to this moment should find; the simulator's truth)."""
+        with self.lock:
+            per = round(self.chunk_s * self.rate_hz)
+            last = max(self.sample_index - 1, self._seg_start)
+            k, a = divmod(last - self._seg_start, per)
+            rec = self._chunk(k)
+            if a == rec.n - 1:
+                return rec.truth_end
+            spec = replace(self.spec, rate_hz=float(self.rate_hz))
+            th = spec.thermal
+            if th is None:
+                return still_truth(spec, rec.C_rest, rec.turn_on, rec.wander_accel[a], rec.wander_gyro[a])
+            dT = float(rec.temperature_c[a]) - th.lab_c
+            return still_truth(
+                spec,
+                rec.C_rest,
+                rec.turn_on,
+                rec.wander_accel[a],
+                rec.wander_gyro[a],
+                1.0 + dT * th.accel_scale_tc,
+                1.0 + dT * th.gyro_scale_tc,
+            )
 
     def next_samples(self, n: int) -> tuple[SampleBatch, np.ndarray]:
         """The next ``n`` samples and their absolute sample numbers (device time advances by ``n dt``);
@@ -473,7 +527,7 @@ class VirtualBlock:
                 # a late sample goes out after the next one, so it is never the last of a batch:
                 # one more sample (a batch of one would otherwise send it on time, unnoticed)
                 n += 1
-            dv, dth = self._counts(start, n)
+            dv, dth, temp_phys = self._samples(start, n)
             idx = np.arange(start, start + n)
             t_s = (idx + 1) / self.rate_hz
             status = np.full(n, self.faults.status_bits, dtype=np.uint16)
@@ -482,9 +536,9 @@ class VirtualBlock:
             if self.faults.nv_crc_mismatch:
                 status |= STATUS_CRC_MISMATCH
             lo, hi = TEMPERATURE_RANGE_C
-            temp = self._temperature()
-            if not lo <= temp <= hi:
-                status |= STATUS_TEMPERATURE
+            forced = self.faults.temperature_c
+            temp = np.full(n, forced) if forced is not None else temp_phys
+            status[(temp < lo) | (temp > hi)] |= STATUS_TEMPERATURE
             status[t_s < self.faults.spin_up_s] |= STATUS_SPIN_MOTOR
             status[t_s < self.faults.warm_up_s] |= STATUS_WARM_UP
             batch = SampleBatch(
@@ -493,7 +547,7 @@ class VirtualBlock:
                 dv.astype(np.int32),
                 dth.astype(np.int32),
                 status,
-                np.full(n, round(temp * 100) / 100.0),
+                np.round(temp * 100) / 100.0,
             )
             self.sample_index += n
             if n:

@@ -3,21 +3,36 @@
 Given the site, the block's true attitude, the coefficient set stored in it (``lab``) and its
 *true* coefficient set (the lab set after drift), :func:`simulate` produces the raw increment
 counts the real block would stream (ICD §1): Earth rate and gravity through the true attitude,
-white noise (velocity and angle random walk), bias instability (first-order Gauss–Markov), a
-turn-on bias drawn per power-up, random vibration along a body axis from a flat PSD band, bumps
-(a translational jolt and an optional permanent turn), the exact inverse of the error model with
-the true coefficients, and quantization with carry. Everything is vectorised over samples and
-deterministic for a given seed.
+white noise (velocity and angle random walk), bias wander (first-order Gauss–Markov bias
+instability and a bias random walk: rate random walk of the gyros, acceleration random walk of the
+accelerometers), a turn-on bias drawn per power-up, random vibration along a body axis or along
+all three from a flat PSD band, bumps (a translational jolt and an optional permanent turn), the
+sway of the launcher (:class:`Sway`: modes and gusts about a pivot, the block on a lever arm
+above it), a warm-up temperature curve with bias and scale-factor temperature coefficients
+(:class:`Thermal`), the exact inverse of the error model with the true coefficients, and
+quantization with carry. Everything is vectorised over samples and deterministic for a given seed.
+
+What is continuous over a power-up: the processes that have a memory — the sway (modes and
+gusts), the bias wander (Gauss–Markov and random walk) and the temperature — are functions of the
+time since power-up and of the power-up's seed (``power_seed`` of :func:`simulate`), generated on
+a fixed time grid from keyed random streams, so a power-up simulated in chunks (as the virtual
+block does) joins without a step. White noise and vibration are drawn per chunk (``seed``): they
+have no memory to break.
 
 Simplifications (the increments are formed per sample from rates at the sample, no coning or
-sculling; vibration is generated at the sample rate and band-limited below 0.45 × the sample
-rate, so its rectification through unequal ``S+``/``S-`` happens per sample) are the simulator's,
-not the block's.
+sculling, except under sway, where the angle increments are the exact rotation between the
+sample's two attitudes; vibration is generated at the sample rate and band-limited below
+0.45 × the sample rate, so its rectification through unequal ``S+``/``S-`` happens per sample:
+a 200 Hz block sees a 20–200 Hz pad vibration only from 20 to 90 Hz, at the band's PSD, i.e.
+√(70/180) = 0.62 of its rms, the part above 90 Hz is left out rather than folded in; the bias
+wander is exact on its grid, 0.1 s or finer, and linear between grid points) are the
+simulator's, not the block's.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -57,6 +72,12 @@ class NoiseModel:
         gyro_bias_tau: its correlation time, s.
         accel_turn_on: 1σ of the accelerometer turn-on bias, drawn once per power-up, m/s².
         gyro_turn_on: 1σ of the gyro turn-on bias, rad/s.
+        accel_rrw: acceleration random walk (the accelerometer bias random walk), m/s²/√s: the
+            bias moves by ``accel_rrw·√t`` (1σ per axis) in ``t`` seconds from 0 at power-up.
+        gyro_rrw: rate random walk (the gyro bias random walk), rad/s/√s.
+
+    The Gauss–Markov bias starts each power-up from its stationary distribution (1σ
+    ``*_bias_instability``); the random walk starts from zero (the turn-on bias is its start).
     """
 
     accel_vrw: float = 0.0
@@ -67,20 +88,27 @@ class NoiseModel:
     gyro_bias_tau: float = 300.0
     accel_turn_on: float = 0.0
     gyro_turn_on: float = 0.0
+    accel_rrw: float = 0.0
+    gyro_rrw: float = 0.0
 
 
 @dataclass(frozen=True)
 class Vibration:
-    """Random vibration along one body axis: flat acceleration PSD over a band.
+    """Random vibration along one body axis, or along all three: flat acceleration PSD over a band.
+
+    The band is clipped to 0.45 × the block's sample rate (the increments are generated at the
+    sample rate): a 1000 Hz block sees all of a 20–200 Hz pad vibration, a 200 Hz block only its
+    20–90 Hz part (at the same PSD, so √(70/180) = 0.62 of the rms), a 100 Hz block 20–45 Hz.
 
     Attributes:
-        axis_b: body direction of the vibration (unit vector).
-        psd_g2_per_hz: one-sided acceleration PSD, g²/Hz.
+        axis_b: body direction of the vibration (unit vector), or None: each body axis vibrates
+            independently with this PSD (the rms per axis is :attr:`rms_m_s2`).
+        psd_g2_per_hz: one-sided acceleration PSD, g²/Hz (per axis).
         band_hz: (low, high) edges of the band, Hz.
         start_s, duration_s: when it acts, s from power-up.
     """
 
-    axis_b: NDArray[np.float64]
+    axis_b: NDArray[np.float64] | None
     psd_g2_per_hz: float
     band_hz: tuple[float, float]
     start_s: float
@@ -88,7 +116,7 @@ class Vibration:
 
     @property
     def rms_m_s2(self) -> float:
-        """RMS acceleration of the band, m/s² (before clipping to the sample rate's band)."""
+        """RMS acceleration of the band, m/s² (per axis; before clipping to the sample rate's band)."""
         return G0 * float(np.sqrt(self.psd_g2_per_hz * (self.band_hz[1] - self.band_hz[0])))
 
 
@@ -116,6 +144,224 @@ class Bump:
 
 
 @dataclass(frozen=True)
+class SwayMode:
+    """One mode of the launcher's sway: a sinusoidal rotation about a horizontal axis at the pivot.
+
+    Attributes:
+        axis_t: rotation axis, a unit horizontal vector in the tangent frame (axis 1 at the site's
+            azimuth, axis 2 90° left of it, axis 3 up: ``axis_t[2]`` is 0).
+        amplitude_rad: peak rotation, rad.
+        freq_hz: frequency, Hz.
+        phase_rad: phase at power-up, rad (the mode is ``amplitude·sin(2π f t + phase)``).
+    """
+
+    axis_t: NDArray[np.float64]
+    amplitude_rad: float
+    freq_hz: float
+    phase_rad: float = 0.0
+
+    def __post_init__(self) -> None:
+        a = np.asarray(self.axis_t, dtype=float)
+        if a.shape != (3,) or not np.all(np.isfinite(a)) or abs(float(np.linalg.norm(a)) - 1.0) > 1e-9:
+            raise ValueError(f"a sway mode's axis must be a unit vector in the tangent frame, got {self.axis_t!r}")
+        if abs(a[2]) > 1e-9:
+            raise ValueError(f"a sway mode's axis must be horizontal (its up component 0), got {list(a)}")
+        if not (np.isfinite(self.amplitude_rad) and self.amplitude_rad >= 0):
+            raise ValueError(f"a sway mode's amplitude must be ≥ 0 rad, got {self.amplitude_rad!r}")
+        if not (np.isfinite(self.freq_hz) and self.freq_hz > 0):
+            raise ValueError(f"a sway mode's frequency must be > 0 Hz, got {self.freq_hz!r}")
+        object.__setattr__(self, "axis_t", a)
+
+
+_GUST_COMPONENTS = 64
+"""Sinusoids per horizontal axis in the gust process (random frequencies in the band, random phases)."""
+
+
+@dataclass(frozen=True)
+class Sway:
+    """The launcher's sway: rotation about a pivot below the block, as a sum of modes and gusts.
+
+    The rotation vector at the pivot, in the tangent frame, is ``θ_t(t)`` = the sum of the modes
+    plus gusts: on each horizontal tangent axis independently a band-limited random rotation of
+    rms ``gust_rms_rad``, flat over ``gust_band_hz`` (a sum of :data:`_GUST_COMPONENTS` sinusoids
+    with frequencies and phases drawn from the power-up's seed: smooth, with exact derivatives, a
+    function of the time since power-up). The attitude is ``C_bt(t) = R(θ_t(t)) · C_bt0``; the
+    block, ``lever_arm_m`` above the pivot (along up), moves by ``r_t = (R(θ_t) − I)·[0, 0, L]``
+    and feels ``d²r_t/dt²`` (tangential and centripetal) on top of gravity.
+
+    Attributes:
+        modes: the deterministic modes.
+        gust_rms_rad: rms of the gust rotation per horizontal axis, rad.
+        gust_band_hz: (low, high) of the gusts' flat spectrum, Hz.
+        lever_arm_m: height of the block above the pivot, m.
+    """
+
+    modes: tuple[SwayMode, ...] = ()
+    gust_rms_rad: float = 0.0
+    gust_band_hz: tuple[float, float] = (0.1, 1.0)
+    lever_arm_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        lo, hi = self.gust_band_hz
+        if not (np.isfinite(self.gust_rms_rad) and self.gust_rms_rad >= 0):
+            raise ValueError(f"the gust rms must be ≥ 0 rad, got {self.gust_rms_rad!r}")
+        if not (0 < lo < hi and np.isfinite(hi)):
+            raise ValueError(f"the gust band must be (low, high) with 0 < low < high Hz, got {self.gust_band_hz!r}")
+        if not np.isfinite(self.lever_arm_m):
+            raise ValueError(f"the lever arm must be finite, got {self.lever_arm_m!r}")
+
+    @property
+    def active(self) -> bool:
+        """Whether the sway moves the block at all."""
+        return self.gust_rms_rad > 0 or any(m.amplitude_rad > 0 for m in self.modes)
+
+    def rotation(self, t: NDArray[np.float64], seed: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(θ_t, dθ_t/dt)`` at times ``t`` (s since power-up), rad and rad/s, shape (n, 3) each,
+        for the power-up of ``seed`` (the gusts' frequencies and phases)."""
+        t = np.asarray(t, dtype=float)
+        th = np.zeros((t.shape[0], 3))
+        thd = np.zeros((t.shape[0], 3))
+        for m in self.modes:
+            w = 2 * np.pi * m.freq_hz
+            arg = w * t + m.phase_rad
+            th += np.multiply.outer(m.amplitude_rad * np.sin(arg), m.axis_t)
+            thd += np.multiply.outer(m.amplitude_rad * w * np.cos(arg), m.axis_t)
+        if self.gust_rms_rad > 0:
+            rng = np.random.default_rng([seed, _STREAM_GUST])
+            lo, hi = self.gust_band_hz
+            amp = self.gust_rms_rad * np.sqrt(2.0 / _GUST_COMPONENTS)
+            for axis in (0, 1):
+                f = rng.uniform(lo, hi, _GUST_COMPONENTS)
+                ph = rng.uniform(0.0, 2 * np.pi, _GUST_COMPONENTS)
+                for fi, pi in zip(f, ph, strict=True):
+                    w = 2 * np.pi * fi
+                    arg = w * t + pi
+                    th[:, axis] += amp * np.sin(arg)
+                    thd[:, axis] += amp * w * np.cos(arg)
+        return th, thd
+
+    def lever_velocity_t(self, t: NDArray[np.float64], seed: int) -> NDArray[np.float64]:
+        """``dr_t/dt`` of the block at times ``t``: the lever arm's velocity, tangent frame, m/s,
+        shape (n, 3). ``r_t = (R(θ) − I)·[0, 0, L]``, so ``dr_t/dt = ω_t × (R(θ)·[0, 0, L])`` with
+        ``ω_t = J(θ)·dθ/dt`` (the left Jacobian of SO(3): exact for any angle)."""
+        th, thd = self.rotation(t, seed)
+        e = np.array([0.0, 0.0, self.lever_arm_m])
+        s, a, b = _rodrigues(th)
+        c1 = np.cross(th, e)
+        Re = e + s[:, None] * c1 + a[:, None] * np.cross(th, c1)
+        c2 = np.cross(th, thd)
+        omega = thd + a[:, None] * c2 + b[:, None] * np.cross(th, c2)
+        return np.asarray(np.cross(omega, Re), dtype=np.float64)
+
+
+def _rodrigues(th: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """``sin φ/φ``, ``(1 − cos φ)/φ²``, ``(φ − sin φ)/φ³`` of ``φ = |th|`` per row (series below 1e-3 rad)."""
+    phi = np.linalg.norm(th, axis=-1)
+    p2 = phi * phi
+    small = phi < 1e-3
+    ps = np.where(small, 1.0, phi)
+    s = np.where(small, 1 - p2 / 6 + p2 * p2 / 120, np.sin(ps) / ps)
+    a = np.where(small, 0.5 - p2 / 24 + p2 * p2 / 720, (1 - np.cos(ps)) / ps**2)
+    b = np.where(small, 1.0 / 6 - p2 / 120 + p2 * p2 / 5040, (ps - np.sin(ps)) / ps**3)
+    return s, a, b
+
+
+@dataclass(frozen=True)
+class Thermal:
+    """A block that warms up after power-up, with temperature coefficients of bias and scale factor.
+
+    The temperature ``T(t) = end_c + (start_c − end_c)·exp(−t/tau_s)`` (t since power-up, °C). The
+    lab calibration holds at ``lab_c``: away from it the biases move by ``*_bias_tc·(T − lab_c)``
+    and the scale factors by the factor ``1 + *_scale_tc·(T − lab_c)`` (per body axis).
+
+    Attributes:
+        start_c, end_c: temperature at power-up and the one it settles to, °C.
+        tau_s: time constant of the warm-up, s.
+        lab_c: temperature of the lab calibration, °C.
+        accel_bias_tc: accelerometer bias temperature coefficient, m/s²/°C, shape (3,).
+        gyro_bias_tc: gyro bias temperature coefficient, rad/s/°C, shape (3,).
+        accel_scale_tc: accelerometer scale-factor temperature coefficient, 1/°C, shape (3,).
+        gyro_scale_tc: gyro scale-factor temperature coefficient, 1/°C, shape (3,).
+    """
+
+    start_c: float
+    end_c: float
+    tau_s: float
+    lab_c: float = 25.0
+    accel_bias_tc: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    gyro_bias_tc: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    accel_scale_tc: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    gyro_scale_tc: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.tau_s) and self.tau_s > 0):
+            raise ValueError(f"the warm-up time constant must be > 0 s, got {self.tau_s!r}")
+        for name in ("accel_bias_tc", "gyro_bias_tc", "accel_scale_tc", "gyro_scale_tc"):
+            v = np.asarray(getattr(self, name), dtype=float)
+            if v.shape != (3,) or not np.all(np.isfinite(v)):
+                raise ValueError(f"Thermal.{name} must be 3 finite numbers, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, v)
+
+    def temperature(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``T(t)``, °C, at times ``t`` (s since power-up)."""
+        t = np.asarray(t, dtype=float)
+        return np.asarray(self.end_c + (self.start_c - self.end_c) * np.exp(-t / self.tau_s), dtype=np.float64)
+
+
+# Keys of the random streams of a power-up's continuous processes (see _keyed_normals).
+_STREAM_GM_ACCEL, _STREAM_GM_GYRO, _STREAM_RW_ACCEL, _STREAM_RW_GYRO, _STREAM_GUST = 1, 2, 3, 4, 5
+_KEYED_BLOCK = 4096
+_RW_STEP_S = 0.1
+
+
+def _keyed_normals(seed: int, stream: int, m: int) -> NDArray[np.float64]:
+    """The first ``m`` (3-vector) standard normals of stream ``stream`` of the power-up ``seed``:
+    drawn in keyed blocks, so the first values never depend on how many are asked for."""
+    blocks = [
+        np.random.default_rng([seed, stream, b]).standard_normal((_KEYED_BLOCK, 3))
+        for b in range(-(-m // _KEYED_BLOCK))
+    ]
+    return np.concatenate(blocks)[:m] if blocks else np.zeros((0, 3))
+
+
+def _interp_grid(values: NDArray[np.float64], step: float, t: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Linear interpolation of grid ``values`` (at ``j·step``, shape (J, 3)) at times ``t``."""
+    x = np.asarray(t, dtype=float) / step
+    j = np.clip(np.floor(x).astype(np.int64), 0, values.shape[0] - 2)
+    u = (x - j)[:, None]
+    return np.asarray(values[j] * (1 - u) + values[j + 1] * u, dtype=np.float64)
+
+
+def gauss_markov_at(t: NDArray[np.float64], seed: int, stream: int, sigma: float, tau: float) -> NDArray[np.float64]:
+    """(n, 3) first-order Gauss–Markov process (stationary 1σ ``sigma``, correlation time ``tau`` s)
+    at times ``t`` (s since power-up) of the power-up ``seed``: exact on a grid of ``tau/50``
+    (0.1 s at most, 1 ms at least) from its stationary start at power-up, linear between."""
+    t = np.asarray(t, dtype=float)
+    if sigma <= 0.0 or t.shape[0] == 0:
+        return np.zeros((t.shape[0], 3))
+    step = float(np.clip(tau / 50.0, 1e-3, _RW_STEP_S))
+    J = int(np.ceil(max(float(t.max()), 0.0) / step)) + 2
+    z = _keyed_normals(seed, stream, J)
+    phi = float(np.exp(-step / tau))
+    w = z[1:] * (sigma * np.sqrt(1.0 - phi**2))
+    x0 = z[0] * sigma
+    grid = np.concatenate([x0[None], ar1_filter(w, phi, x0)])
+    return _interp_grid(grid, step, t)
+
+
+def random_walk_at(t: NDArray[np.float64], seed: int, stream: int, rw: float) -> NDArray[np.float64]:
+    """(n, 3) random walk of ``rw`` per √s (1σ per axis), 0 at power-up, at times ``t`` (s since
+    power-up) of the power-up ``seed``: exact on a 0.1 s grid, linear between."""
+    t = np.asarray(t, dtype=float)
+    if rw <= 0.0 or t.shape[0] == 0:
+        return np.zeros((t.shape[0], 3))
+    J = int(np.ceil(max(float(t.max()), 0.0) / _RW_STEP_S)) + 2
+    z = _keyed_normals(seed, stream, J - 1) * (rw * np.sqrt(_RW_STEP_S))
+    grid = np.concatenate([np.zeros((1, 3)), np.cumsum(z, axis=0)])
+    return _interp_grid(grid, _RW_STEP_S, t)
+
+
+@dataclass(frozen=True)
 class BlockSpec:
     """Everything the physics needs.
 
@@ -128,7 +374,10 @@ class BlockSpec:
         rate_hz: sample rate, Hz.
         vibrations, bumps: disturbances.
         dv_lsb, dth_lsb: count LSBs, m/s and rad (default: the shipped SINS-R1's).
-        temperature_c: block temperature, °C.
+        temperature_c: block temperature, °C, constant (when ``thermal`` is None).
+        sway: the launcher's sway (None: the launcher stands still).
+        thermal: the warm-up curve and temperature coefficients (None: ``temperature_c``, and no
+            temperature effect).
     """
 
     site: Site
@@ -142,6 +391,8 @@ class BlockSpec:
     dv_lsb: float = field(default_factory=_shipped_dv_lsb)
     dth_lsb: float = field(default_factory=_shipped_dth_lsb)
     temperature_c: float = 25.0
+    sway: Sway | None = None
+    thermal: Thermal | None = None
 
     @property
     def dt(self) -> float:
@@ -163,13 +414,23 @@ class SimRecord:
         start_s: time of the record's start since power-up, s.
         dv_counts, dth_counts: raw increment counts, int64, shape (n, 3).
         dv_lsb, dth_lsb: LSBs, m/s and rad.
-        C_bt: true attitude at each sample, shape (n, 3, 3) (constant unless a bump turns it).
+        C_bt: true attitude at the start of each sample, shape (n, 3, 3) (constant unless a bump
+            turns it or the launcher sways).
         turn_on: this power-up's turn-on biases (``f_b`` m/s², ``g_b`` rad/s).
         truth: the corrections a still-pose estimate should find: the additive terms that make the
             lab compensation of the still block's noise-free readings equal the truth (drift of
-            biases, scale factors and misalignments as seen in this pose, plus the turn-on bias).
-        gm_bias: the Gauss–Markov bias histories (m/s², rad/s), shape (n, 3) each.
-        temperature_c: block temperature, °C.
+            biases, scale factors and misalignments as seen in this pose, plus the turn-on bias),
+            in the pose at the end of the record without its sway (the launcher's rest pose).
+        gm_accel, gm_gyro: the Gauss–Markov bias histories (m/s², rad/s), shape (n, 3) each.
+        temperature_c: block temperature at each sample (its middle), °C, shape (n,).
+        truth_end: what a perfect estimate referred to the END of the record finds: ``truth``
+            plus the bias wander (Gauss–Markov and random walk) and the temperature's effect
+            (bias and scale factor, as seen in this pose) at the last sample, in the same
+            convention as ``truth`` (the correction to add).
+        wander_accel, wander_gyro: the total time-varying bias at each sample (Gauss–Markov +
+            random walk + temperature bias), m/s² and rad/s, shape (n, 3) each (the sensor adds it).
+        C_rest: the launcher's rest pose at the end of the record (``C_bt`` without the sway, with
+            the bumps' turns): the pose ``truth`` and ``truth_end`` are in.
     """
 
     dt: float
@@ -183,7 +444,11 @@ class SimRecord:
     truth: Corrections
     gm_accel: NDArray[np.float64]
     gm_gyro: NDArray[np.float64]
-    temperature_c: float
+    temperature_c: NDArray[np.float64]
+    truth_end: Corrections
+    wander_accel: NDArray[np.float64]
+    wander_gyro: NDArray[np.float64]
+    C_rest: NDArray[np.float64]
 
     @property
     def n(self) -> int:
@@ -212,16 +477,6 @@ def quantize_with_carry(x: NDArray[np.float64], lsb: float) -> NDArray[np.int64]
     cum = np.floor(np.cumsum(x / lsb, axis=0) + 0.5)
     out = np.diff(cum, axis=0, prepend=np.zeros((1, *x.shape[1:])))
     return out.astype(np.int64)
-
-
-def _gauss_markov(rng: np.random.Generator, n: int, dt: float, sigma: float, tau: float) -> NDArray[np.float64]:
-    """(n, 3) first-order Gauss–Markov process of stationary 1σ ``sigma``, correlation time ``tau`` (s)."""
-    if sigma <= 0.0 or n == 0:
-        return np.zeros((n, 3))
-    phi = np.exp(-dt / tau)
-    w = rng.standard_normal((n, 3)) * sigma * np.sqrt(1.0 - phi**2)
-    x0 = rng.standard_normal(3) * sigma
-    return ar1_filter(w, phi, x0)
 
 
 def ar1_filter(
@@ -274,13 +529,29 @@ def _window(n: int, dt: float, start_s: float, duration_s: float) -> slice:
     return slice(a, b)
 
 
-def still_truth(spec: BlockSpec, C_bt: NDArray[np.float64], turn_on: Corrections) -> Corrections:
-    """The corrections that make the lab compensation exact for the block still at ``C_bt``."""
+def still_truth(
+    spec: BlockSpec,
+    C_bt: NDArray[np.float64],
+    turn_on: Corrections,
+    bias_a: NDArray[np.float64] | None = None,
+    bias_g: NDArray[np.float64] | None = None,
+    scale_a: NDArray[np.float64] | None = None,
+    scale_g: NDArray[np.float64] | None = None,
+) -> Corrections:
+    """The corrections that make the lab compensation exact for the block still at ``C_bt``; with
+    ``bias_*`` (m/s², rad/s) and ``scale_*`` (factors, per body axis) the sensor's momentary extra
+    bias and scale (wander, temperature) as well."""
     dt = spec.dt
     site = spec.site
     DV = (C_bt.T @ np.array([0.0, 0.0, site.g]) * dt)[None]
     DTH = (C_bt.T @ site.w_ie_t() * dt)[None]
-    dv, dth = raw_from_true(DV, DTH, dt, spec.true, turn_on)
+    DV_s = DV if scale_a is None else DV * scale_a
+    DTH_s = DTH if scale_g is None else DTH * scale_g
+    if bias_a is not None:
+        DV_s = DV_s + bias_a * dt
+    if bias_g is not None:
+        DTH_s = DTH_s + bias_g * dt
+    dv, dth = raw_from_true(DV_s, DTH_s, dt, spec.true, turn_on)
     f_b = (DV - compensate_accel(dv, dt, spec.lab)) / dt
     g_b = (DTH - compensate_gyro(dth, DV, dt, spec.lab)) / dt
     return Corrections(f_b[0], g_b[0])
@@ -293,18 +564,41 @@ def _bump_profiles(bump: Bump, t: NDArray[np.float64]) -> tuple[NDArray[np.float
     return theta, bump.peak_m_s2 * np.sin(2 * np.pi * tau)
 
 
+def _bump_rotations(bumps: tuple[Bump, ...], t: NDArray[np.float64]) -> Any:
+    """The bumps' permanent turns at times ``t`` as one scipy ``Rotation`` stack (body frame,
+    applied in time order: ``C = C0 · B(t)``)."""
+    from scipy.spatial.transform import Rotation
+
+    B = Rotation.identity(t.shape[0])
+    for bump in sorted(bumps, key=lambda b: b.time_s):
+        if bump.rotation_rad != 0.0:
+            theta, _ = _bump_profiles(bump, t)
+            B = B * Rotation.from_rotvec(theta[:, None] * bump.rotation_axis_b)
+    return B
+
+
 def simulate(
-    spec: BlockSpec, duration_s: float, seed: int, turn_on: Corrections | None = None, start_s: float = 0.0
+    spec: BlockSpec,
+    duration_s: float,
+    seed: int,
+    turn_on: Corrections | None = None,
+    start_s: float = 0.0,
+    power_seed: int | None = None,
 ) -> SimRecord:
     """Simulate ``duration_s`` seconds of one power-up; the same seed gives the same counts.
 
     ``turn_on`` fixes the turn-on biases instead of drawing them, and ``start_s`` (s since power-up)
-    places the record later in the power-up, so a long run can be simulated in chunks: bumps and
-    vibration are scheduled in time since power-up, and the attitude carries every earlier turn.
+    places the record later in the power-up, so a long run can be simulated in chunks: bumps,
+    vibration and the warm-up are scheduled in time since power-up, and the attitude carries every
+    earlier turn. ``seed`` draws the white noise, the vibration and the turn-on bias of this
+    record; ``power_seed`` (default: ``seed``) is the power-up's, from which the continuous
+    processes (sway gusts, bias wander) are drawn as functions of the time since power-up: chunks
+    with the same ``power_seed`` join without a step, whatever their own ``seed``.
     """
     if spec.site.azimuth_rad is None:
         raise ValueError("the simulator needs the true azimuth of the site")
     rng = np.random.default_rng(seed)
+    pseed = seed if power_seed is None else power_seed
     dt = spec.dt
     n = round(duration_s / dt)
     noise = spec.noise
@@ -319,32 +613,76 @@ def simulate(
     # Attitude history and kinematic increments; sample k spans [t_k, t_k + dt].
     t_k: NDArray[np.float64] = np.add(start_s, np.arange(n + 1) * dt, dtype=np.float64)
     t_mid = t_k[:-1] + 0.5 * dt
-    dtheta_body = np.zeros((n, 3))  # body rotation relative to the Earth, rad per sample
     accel_extra = np.zeros((n, 3))  # non-gravitational acceleration, body, m/s²
-    C = np.broadcast_to(C0, (n, 3, 3))
-    for bump in sorted(spec.bumps, key=lambda b: b.time_s):
+    for bump in spec.bumps:
         _, a = _bump_profiles(bump, t_mid)
         accel_extra += a[:, None] * bump.axis_b
-        if bump.rotation_rad != 0.0:
-            theta, _ = _bump_profiles(bump, t_k)
-            dtheta_body += np.diff(theta)[:, None] * bump.rotation_axis_b
-            C = C @ rotation_matrix(theta[:-1, None] * bump.rotation_axis_b)
     for vib in spec.vibrations:
         s = _window(n, dt, vib.start_s - start_s, vib.duration_s)
-        a = _band_noise(rng, s.stop - s.start, dt, vib.band_hz, vib.rms_m_s2)
-        accel_extra[s] += a[:, None] * vib.axis_b
+        if vib.axis_b is None:
+            for axis in range(3):
+                accel_extra[s, axis] += _band_noise(rng, s.stop - s.start, dt, vib.band_hz, vib.rms_m_s2)
+        else:
+            a = _band_noise(rng, s.stop - s.start, dt, vib.band_hz, vib.rms_m_s2)
+            accel_extra[s] += a[:, None] * vib.axis_b
 
-    CT = np.swapaxes(C, 1, 2)
-    DV = (CT @ f_t + accel_extra) * dt
-    DTH = (CT @ w_ie_t) * dt + dtheta_body
+    sway = spec.sway
+    if sway is not None and sway.active and n > 0:
+        # Exact kinematics: the attitude at every sample boundary, the angle increment the exact
+        # rotation between two of them (seen from inertial space: the tangent frame turns with
+        # the Earth), the lever arm's velocity increment the exact difference of its velocity.
+        from scipy.spatial.transform import Rotation
 
-    # Sensor noise, in the compensated (SI) domain.
-    gm_a = _gauss_markov(rng, n, dt, noise.accel_bias_instability, noise.accel_bias_tau)
-    gm_g = _gauss_markov(rng, n, dt, noise.gyro_bias_instability, noise.gyro_bias_tau)
-    DV_sensed = DV + gm_a * dt + rng.standard_normal((n, 3)) * (noise.accel_vrw * np.sqrt(dt))
-    DTH_sensed = DTH + gm_g * dt + rng.standard_normal((n, 3)) * (noise.gyro_arw * np.sqrt(dt))
+        q0 = Rotation.from_matrix(C0)
+        th_k, _ = sway.rotation(t_k, pseed)
+        th_m, _ = sway.rotation(t_mid, pseed)
+        q_k = Rotation.from_rotvec(th_k) * q0 * _bump_rotations(spec.bumps, t_k)
+        C_mid = (Rotation.from_rotvec(th_m) * q0 * _bump_rotations(spec.bumps, t_mid)).as_matrix()
+        DTH = (q_k[:-1].inv() * Rotation.from_rotvec(w_ie_t * dt) * q_k[1:]).as_rotvec()
+        C_all = q_k.as_matrix()
+        C = C_all[:-1]
+        dv_lever_t = np.diff(sway.lever_velocity_t(t_k, pseed), axis=0)
+        DV = np.einsum("nji,nj->ni", C_mid, f_t * dt + dv_lever_t) + accel_extra * dt
+        C_rest_end = C0 @ _bump_rotations(spec.bumps, t_k[-2:-1]).as_matrix()[0]
+    else:
+        dtheta_body = np.zeros((n, 3))  # body rotation relative to the Earth, rad per sample
+        C = np.broadcast_to(C0, (n, 3, 3))
+        for bump in sorted(spec.bumps, key=lambda b: b.time_s):
+            if bump.rotation_rad != 0.0:
+                theta, _ = _bump_profiles(bump, t_k)
+                dtheta_body += np.diff(theta)[:, None] * bump.rotation_axis_b
+                C = C @ rotation_matrix(theta[:-1, None] * bump.rotation_axis_b)
+        CT = np.swapaxes(C, 1, 2)
+        DV = (CT @ f_t + accel_extra) * dt
+        DTH = (CT @ w_ie_t) * dt + dtheta_body
+        C_rest_end = C[-1] if n else C0
+
+    # Sensor errors, in the compensated (SI) domain: temperature, bias wander, white noise.
+    gm_a = gauss_markov_at(t_mid, pseed, _STREAM_GM_ACCEL, noise.accel_bias_instability, noise.accel_bias_tau)
+    gm_g = gauss_markov_at(t_mid, pseed, _STREAM_GM_GYRO, noise.gyro_bias_instability, noise.gyro_bias_tau)
+    wander_a = gm_a + random_walk_at(t_mid, pseed, _STREAM_RW_ACCEL, noise.accel_rrw)
+    wander_g = gm_g + random_walk_at(t_mid, pseed, _STREAM_RW_GYRO, noise.gyro_rrw)
+    th = spec.thermal
+    if th is None:
+        temperature = np.full(n, float(spec.temperature_c))
+        scale_a = scale_g = np.ones((n, 3))
+    else:
+        temperature = th.temperature(t_mid)
+        dT = (temperature - th.lab_c)[:, None]
+        wander_a = wander_a + dT * th.accel_bias_tc
+        wander_g = wander_g + dT * th.gyro_bias_tc
+        scale_a = 1.0 + dT * th.accel_scale_tc
+        scale_g = 1.0 + dT * th.gyro_scale_tc
+        DV = DV * scale_a
+        DTH = DTH * scale_g
+    DV_sensed = DV + wander_a * dt + rng.standard_normal((n, 3)) * (noise.accel_vrw * np.sqrt(dt))
+    DTH_sensed = DTH + wander_g * dt + rng.standard_normal((n, 3)) * (noise.gyro_arw * np.sqrt(dt))
 
     dv, dth = raw_from_true(DV_sensed, DTH_sensed, dt, spec.true, turn_on)
+    truth = still_truth(spec, C_rest_end, turn_on)
+    truth_end = (
+        still_truth(spec, C_rest_end, turn_on, wander_a[-1], wander_g[-1], scale_a[-1], scale_g[-1]) if n else truth
+    )
     return SimRecord(
         dt=dt,
         start_s=start_s,
@@ -354,10 +692,14 @@ def simulate(
         dth_lsb=spec.dth_lsb,
         C_bt=C,
         turn_on=turn_on,
-        truth=still_truth(spec, C[-1] if n else C0, turn_on),
+        truth=truth,
         gm_accel=gm_a,
         gm_gyro=gm_g,
-        temperature_c=spec.temperature_c,
+        temperature_c=temperature,
+        truth_end=truth_end,
+        wander_accel=wander_a,
+        wander_gyro=wander_g,
+        C_rest=C_rest_end,
     )
 
 
