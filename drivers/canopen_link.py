@@ -19,6 +19,11 @@
   While it does not stream, the host clock decides (:meth:`CanopenLink.heartbeat_ok`): nothing at
   all heard from the node for that long. Losses and EMCY are counted in :attr:`stats` and kept in
   :attr:`events`; 0x1017 = 0 (no producer) turns the supervision off.
+* Temperature: the PDOs carry none, so while the block streams the reader polls 0x2011 over SDO
+  once a second of the block's time (one try, in the reader's own thread, between two reads of
+  the frame queue: the PDOs queue meanwhile, and a write-back, from the same thread, never meets
+  a poll). The samples carry the last value polled (``SampleBatch.temperature_c``), NaN before
+  the first; after :data:`TEMPERATURE_GIVE_UP` polls in a row without a reply it stops polling.
 """
 
 from __future__ import annotations
@@ -29,10 +34,12 @@ import math
 import queue
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import can
 import canopen
+import numpy as np
 from canopen.sdo import SdoAbortedError, SdoCommunicationError
 
 from sinsbench.files.eds import load_od
@@ -45,6 +52,10 @@ from .base import LinkError, RetryingLink
 from .lock import BlockLock, can_lock_key
 
 _BUS_ERROR = -1  # a pseudo CAN-ID on the frame queue: the bus failed (wakes a waiting reader)
+TEMPERATURE_POLL_US = 1_000_000
+"""Block time between two polls of the temperature (0x2011) while the block streams, µs (1 Hz)."""
+TEMPERATURE_GIVE_UP = 3
+"""Polls of 0x2011 in a row without a reply (or refused) after which the link stops polling."""
 logging.getLogger("canopen").addHandler(logging.NullHandler())  # a library logs; the program decides where
 logging.getLogger("can").addHandler(logging.NullHandler())
 
@@ -129,6 +140,9 @@ class CanopenLink(RetryingLink):
         self.bootups = 0
         self._block_lock: BlockLock | None = None
         self._bus_error: LinkError | None = None
+        self.temperature_c = math.nan  # the last 0x2011 polled, °C (NaN: none yet)
+        self._temp_poll_us: int | None = None  # block time of the last poll
+        self._temp_failures = 0
 
     # --- lifetime --------------------------------------------------------------------------
     def open(self) -> None:
@@ -309,6 +323,7 @@ class CanopenLink(RetryingLink):
         assert self.assembler is not None
         self.assembler.reset()
         self._hb_ref_us = None
+        self._temp_poll_us = None  # poll at the first sample
         self._streaming = True
         self.node.nmt.state = "OPERATIONAL"
 
@@ -416,7 +431,37 @@ class CanopenLink(RetryingLink):
             if not self._streaming:
                 self.heartbeat_ok()
             return SampleBatch.empty()
-        return self._count_sequence(rows_to_batch(rows))
+        batch = self._count_sequence(rows_to_batch(rows))
+        if not len(batch):
+            return batch
+        batch = replace(batch, temperature_c=np.full(len(batch), self.temperature_c))  # held since the last poll
+        self._poll_temperature(int(batch.time_us[-1]))
+        return batch
+
+    def _poll_temperature(self, time_us: int) -> None:
+        """Read 0x2011 (0.01 °C) once when a second of block time has passed since the last poll."""
+        if not self._streaming or self._temp_failures >= TEMPERATURE_GIVE_UP:
+            return
+        last = self._temp_poll_us
+        if last is not None and (time_us - last) % 2**32 < TEMPERATURE_POLL_US:
+            return
+        self._temp_poll_us = time_us
+        index, sub = self.od.objects.temperature_value
+        try:
+            with self._request:  # one try: a poll is never worth the retries a write gets
+                ok, data = self._send_read(index, sub)
+            entry = self.od.entry(index, sub)
+            if ok:
+                self.temperature_c = int(entry.decode(data[: entry.size] if entry.size is not None else data)) / 100.0
+                self._temp_failures = 0
+                return
+        except ParameterError:
+            pass
+        self._temp_failures += 1
+        if self._temp_failures == TEMPERATURE_GIVE_UP:
+            self.events.append(
+                f"0x{index:04X} (temperature) did not answer {TEMPERATURE_GIVE_UP} polls in a row: no longer polled"
+            )
 
     # --- parameters ------------------------------------------------------------------------
     def _sdo(self, op: str, index: int, sub: int, data: bytes = b"") -> tuple[bool, bytes]:

@@ -70,3 +70,21 @@ class HistoryLimits:
     on_jump: str = "no-go"
     min_sessions: int = 3
     due_days: float = 180.0
+
+
+@dataclass(frozen=True)
+class TemperatureLimits:
+    """The block's temperature in a session (``[temperature]`` of the device profile).
+
+    Attributes:
+        lab_c: the temperature of the lab calibration (T_lab), °C: the session reports |T − T_lab|.
+        max_rate: the warm-up is over when |dT/dt| over ``window_s`` is at most this, °C/s (the
+            profile gives °C/min).
+        window_s: the span of block time the rate is fitted over, s.
+        timeout_s: block seconds a still block may take to warm up before the session aborts.
+    """
+
+    lab_c: float = 25.0
+    max_rate: float = 0.1 / 60.0
+    window_s: float = 20.0
+    timeout_s: float = 1800.0

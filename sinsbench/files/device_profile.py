@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from sinsbench.core.coefficients import ACCEL_SUBS, GYRO_SUBS, Ranges
-from sinsbench.core.review_limits import HistoryLimits, ReviewLimits
+from sinsbench.core.review_limits import HistoryLimits, ReviewLimits, TemperatureLimits
 from sinsbench.core.units import DEG, DEG_PER_H, G0, MG, UG
 from sinsbench.files.eds import load_od
 from sinsbench.files.resources import profiles_dir
@@ -96,6 +96,8 @@ class DeviceProfile:
         review: the session's go/no-go limits.
         confirm_timeout_s: how long a session's confirmation waits for an answer before writing
             nothing, s (``[session] confirm_timeout_s``, default 120).
+        history: the fleet history's check (``[history]``).
+        temperature: T_lab and the warm-up wait (``[temperature]``).
     """
 
     path: Path
@@ -120,6 +122,7 @@ class DeviceProfile:
     review: ReviewLimits = ReviewLimits()  # noqa: RUF009 - frozen, shared safely
     confirm_timeout_s: float = 120.0
     history: HistoryLimits = HistoryLimits()  # noqa: RUF009 - frozen, shared safely
+    temperature: TemperatureLimits = TemperatureLimits()  # noqa: RUF009 - frozen, shared safely
 
     def od(self, uart: bool = False) -> ObjectDictionary:
         """The profile's object dictionary (with the stream-state object for the UART link), its
@@ -244,6 +247,7 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
         confirm_timeout = sess.number("confirm_timeout_s", 120.0, lo=1.0, hi=3600.0, unit="s")
         sess.finish()
     history = _read_history(t.table("history", required=False))
+    temperature = _read_temperature(t.table("temperature", required=False))
     t.finish()
     return DeviceProfile(
         p,
@@ -268,7 +272,24 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
         review,
         confirm_timeout,
         history,
+        temperature,
     )
+
+
+def _read_temperature(t: Table | None) -> TemperatureLimits:
+    """``[temperature]``: ``lab_c`` (°C), ``max_rate_c_per_min``, ``window_s``, ``warm_up_timeout_s``
+    (a missing section or key: the :class:`TemperatureLimits` default)."""
+    d = TemperatureLimits()
+    if t is None:
+        return d
+    out = TemperatureLimits(
+        lab_c=t.number("lab_c", d.lab_c, lo=-40.0, hi=85.0, unit="°C"),
+        max_rate=t.number("max_rate_c_per_min", d.max_rate * 60.0, lo=1e-4, hi=10.0, unit="°C/min") / 60.0,
+        window_s=t.number("window_s", d.window_s, lo=5.0, hi=600.0, unit="s"),
+        timeout_s=t.number("warm_up_timeout_s", d.timeout_s, lo=1.0, hi=36000.0, unit="s"),
+    )
+    t.finish()
+    return out
 
 
 def _read_history(t: Table | None) -> HistoryLimits:

@@ -443,6 +443,47 @@ class Capture:
         return cls(d["file"], int(d["bytes"]), d["sha256"])
 
 
+@dataclass(frozen=True)
+class TemperatureResult:
+    """``temperature``: the block's temperature over the session's data, °C.
+
+    Attributes:
+        mean_c: the mean over the data the estimate used (the alignment and the stages); None
+            when the link carried none during them.
+        end_c: the last value of the countdown's data (at its end), °C.
+        lab_c: the lab calibration's temperature T_lab (the profile's ``temperature.lab_c``).
+        rate_c_per_min: dT/dt when the warm-up was judged over, °C/min (None: not judged).
+    """
+
+    mean_c: float | None
+    end_c: float | None
+    lab_c: float
+    rate_c_per_min: float | None = None
+
+    @property
+    def from_lab_c(self) -> float | None:
+        """|T − T_lab| of the mean (else of the last value), °C."""
+        t = self.mean_c if self.mean_c is not None else self.end_c
+        return None if t is None else abs(t - self.lab_c)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "mean_c": self.mean_c,
+            "end_c": self.end_c,
+            "lab_c": self.lab_c,
+            "from_lab_c": self.from_lab_c,
+            "rate_c_per_min": self.rate_c_per_min,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> TemperatureResult:
+        def num(k: str) -> float | None:
+            v = d.get(k)
+            return None if v is None else float(v)
+
+        return cls(num("mean_c"), num("end_c"), float(d["lab_c"]), num("rate_c_per_min"))
+
+
 @dataclass
 class SessionResult:
     """The outcome of a session (module doc for the keys). ``status`` is one of the ``STATUS_*``
@@ -466,6 +507,7 @@ class SessionResult:
     written: WrittenResult | None = None
     capture: Capture | None = None
     signal: str | None = None
+    temperature: TemperatureResult | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
     def set_estimate(self, est: Estimate, to_write: Corrections) -> None:
@@ -492,6 +534,13 @@ class SessionResult:
         }
         if self.corrections is not None:
             out["corrections"] = self.corrections.to_dict()
+        if self.temperature is not None:
+            t = self.temperature
+            out["temperature"] = t.to_dict()
+            out["temperature_c"] = t.mean_c  # the fleet history's key (sinsbench/history/entry.py)
+            if "corrections" in out:  # T with the corrections it is the estimate at
+                out["corrections"]["temperature_mean_c"] = t.mean_c
+                out["corrections"]["temperature_end_c"] = t.end_c
         if self.alignment is not None:
             out["alignment"] = self.alignment.to_dict()
         if self.stages is not None:
@@ -531,4 +580,5 @@ class SessionResult:
             written=part("written", WrittenResult.from_dict),
             capture=part("capture", Capture.from_dict),
             signal=d.get("signal"),
+            temperature=part("temperature", TemperatureResult.from_dict),
         )

@@ -55,6 +55,7 @@ from sinsbench.session.result import (
     LinkCounts,
     ReviewSummary,
     SessionResult,
+    TemperatureResult,
     Windows,
     WrittenResult,
 )
@@ -130,6 +131,12 @@ class SessionConfig:
         return Countdown(self.stages, self.stage_seconds, self.mark_seconds)
 
 
+def _temperature_sum(b: SampleBatch) -> tuple[float, int]:
+    """The sum (°C) and the count of the batch's temperatures the link carried."""
+    ok = np.isfinite(b.temperature_c)
+    return float(b.temperature_c[ok].sum()), int(ok.sum())
+
+
 class Session:
     """One pre-launch session on an open link.
 
@@ -186,6 +193,11 @@ class Session:
         self.wrong_device = False
         self.confirm_cancel = threading.Event()  # set when the confirmation stops waiting (a console's cue)
         self._still: MotionMonitor | None = None  # the stillness of the stages, from the alignment on
+        self._no_temperature_said = False
+        self._warm_rate: float | None = None  # °C/s when the warm-up was judged over
+        self._t_align = (0.0, 0)  # temperature sum (°C) and count over the alignment used
+        self._t_stages: list[tuple[float, int]] = []  # ... over each stage used
+        self._t_end: float | None = None  # the last temperature of the countdown's data, °C
 
     @property
     def view(self) -> LiveView:
@@ -271,6 +283,7 @@ class Session:
         self._phase("settle", "waiting for the gyros to spin up and the block to be still", need)
         limits = self.profile.review
         waited = 0
+        warming = 0  # still, ready samples spent waiting for the warm-up
         window: list[SampleBatch] = []
         live = {"base": 0, "got": 0, "ready": True}
         busy = STATUS_SPIN_MOTOR | STATUS_WARM_UP
@@ -295,14 +308,63 @@ class Session:
                 m = check_motion(DV, DTH, self.dt, limits.still, w_earth=float(np.linalg.norm(self.site.w_ie_t())))
                 self.view.still = not m.moving
                 if not m.moving:
-                    self._check_pose(f_ref)
-                    return
-                window = []
-                self.view.message = f"the block is moving ({m.reason}): waiting for it to be still"
+                    if self._warm(warming):
+                        self._check_pose(f_ref)
+                        return
+                    window = [data[-need:]]  # still: the wait is the warm-up's, not the settle's
+                    warming += len(b)
+                    waited -= len(b)
+                else:
+                    window = []
+                    self.view.message = f"the block is moving ({m.reason}): waiting for it to be still"
             live["base"], live["got"], live["ready"] = min(sum(len(w) for w in window), need), 0, True
             self.view.phase_done = live["base"]
             if waited * self.dt > self.config.settle_timeout_s:
                 raise SessionAborted(f"the block was not still and ready within {self.config.settle_timeout_s:g} s")
+
+    def _warm(self, warming: int) -> bool:
+        """Whether the block's temperature has settled: |dT/dt| over the profile's window at most its
+        ``temperature.max_rate_c_per_min`` (True, said once, when the link carries no temperature).
+        ``warming``: still samples spent waiting for it so far; past the profile's
+        ``warm_up_timeout_s`` the session aborts naming the rate. On the way: the view's message and
+        a ``warm-up`` event every 10 s of waiting; at the end a ``temperature`` event with |T − T_lab|."""
+        tl = self.profile.temperature
+        track = self.stream.temperature
+        if track.last_c is None:
+            if not self._no_temperature_said:
+                self._no_temperature_said = True
+                self._event("warning", message="the link carries no temperature: the warm-up is not checked")
+            return True
+        rate = track.rate(tl.window_s)
+        v = self.view
+        v.temperature_rate_c_per_min = None if rate is None else rate * 60.0
+        waited_s = warming * self.dt
+        if rate is not None and abs(rate) <= tl.max_rate:
+            t = track.last_c
+            self._event(
+                "temperature",
+                temperature_c=t,
+                rate_c_per_min=rate * 60.0,
+                lab_c=tl.lab_c,
+                from_lab_c=abs(t - tl.lab_c),
+                waited_s=waited_s,
+            )
+            self._warm_rate = rate
+            return True
+        shown = "measuring" if rate is None else f"{rate * 60.0:+.3f} °C/min"
+        v.message = (
+            f"waiting for the block to warm up: dT/dt {shown} (at most ±{tl.max_rate * 60.0:g} °C/min), "
+            f"T {track.last_c:.2f} °C, {waited_s:.0f} of {tl.timeout_s:g} s"
+        )
+        if rate is not None and int(waited_s // 10) != int((waited_s - self.dt * self.view.rate_hz) // 10):
+            self._event("warm-up", temperature_c=track.last_c, rate_c_per_min=rate * 60.0, waited_s=waited_s)
+        if waited_s > tl.timeout_s:
+            raise SessionAborted(
+                f"the block did not warm up within {tl.timeout_s:g} s: its temperature still changes by "
+                f"{shown} over {tl.window_s:g} s (at most ±{tl.max_rate * 60.0:g} °C/min, the profile's "
+                "temperature.max_rate_c_per_min)"
+            )
+        return False
 
     def _check_pose(self, f_b: np.ndarray) -> None:
         """Refuse a pose the site cannot describe, from the mean specific force ``f_b`` (m/s², body
@@ -348,6 +410,7 @@ class Session:
         if m.moving:
             raise Motion(f"motion during the alignment (at {m.first_window} s: {m.reason})")
         al = est.align(dv, dth)
+        self._t_align, self._t_stages = _temperature_sum(b), []
         # the stages are judged against the alignment, whose attitude history the net-turn test continues
         self._still = MotionMonitor(self.dt, al.specific_force_b, al.angular_rate_b, lim.still)
         self._still.seed(DV, DTH)
@@ -390,6 +453,10 @@ class Session:
         b, start = self.stream.take(n, check)
         result = est.run_stage(*self.stream.raw(b))
         self.windows.stages.append(window(b, start, align=len(self.windows.align) - 1))
+        self._t_stages.append(_temperature_sum(b))
+        t_ok = b.temperature_c[np.isfinite(b.temperature_c)]
+        self._t_end = float(t_ok[-1]) if t_ok.size else self._t_end
+        t_stage = self._t_stages[-1]
         self._show(result.cumulative, result.f_sigma_b, result.g_sigma_b)
         self._event(
             "stage",
@@ -399,6 +466,8 @@ class Session:
             f_sigma_m_s2=result.f_sigma_b,
             g_sigma_rad_s=result.g_sigma_b,
             coupling_g_t_rad_s=None if result.fit is None else result.fit.coupling_g_t,
+            temperature_mean_c=t_stage[0] / t_stage[1] if t_stage[1] else None,
+            temperature_end_c=self._t_end,
         )
         return result
 
@@ -665,6 +734,16 @@ class Session:
         )
         if self.estimate is not None:
             out.set_estimate(self.estimate, self.verdict.to_write if self.verdict is not None else Corrections())
+        used = [self._t_align, *self._t_stages]
+        n_t = sum(n for _, n in used)
+        if n_t or self.stream.temperature.last_c is not None:
+            tl = self.profile.temperature
+            out.temperature = TemperatureResult(
+                sum(x for x, _ in used) / n_t if n_t else None,
+                self._t_end if self._t_end is not None else self.stream.temperature.last_c,
+                tl.lab_c,
+                None if self._warm_rate is None else self._warm_rate * 60.0,
+            )
         if self.verdict is not None:
             out.review = ReviewSummary(self.verdict.go, self.verdict.reasons)
             if self.outcome is not None:

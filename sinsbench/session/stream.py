@@ -40,6 +40,52 @@ BATCH_S = 0.05
 """Seconds of samples the runner handles at a time."""
 SILENT_S = 5.0
 """Seconds without a sample, while samples are awaited, after which the block has stopped streaming."""
+TEMPERATURE_KEEP_S = 3600.0
+"""Block seconds of temperature history kept for the warm-up rate."""
+
+
+class TemperatureTrack:
+    """The block's temperature as the stream carries it (UART: every frame; CANopen: 0x2011 polled,
+    held between polls, NaN before the first): one point (block time, mean °C) per batch, for the
+    warm-up rate. Block time is unwrapped from the samples' 32-bit µs counter."""
+
+    def __init__(self) -> None:
+        self._t: list[float] = []
+        self._c: list[float] = []
+        self._last_us: int | None = None
+        self._wraps = 0
+        self.last_c: float | None = None
+
+    def add(self, b: SampleBatch) -> None:
+        """Take the temperatures of a batch (non-empty)."""
+        us = int(b.time_us[-1])
+        if self._last_us is not None and us < self._last_us and self._last_us - us > 2**31:
+            self._wraps += 1
+        self._last_us = us
+        ok = np.isfinite(b.temperature_c)
+        if not np.any(ok):
+            return
+        t = (us + self._wraps * 2**32) * 1e-6
+        c = float(np.mean(b.temperature_c[ok]))
+        self._t.append(t)
+        self._c.append(c)
+        self.last_c = float(b.temperature_c[ok][-1])
+        if self._t[0] < t - TEMPERATURE_KEEP_S:
+            i = int(np.searchsorted(self._t, t - TEMPERATURE_KEEP_S))
+            del self._t[:i], self._c[:i]
+
+    def rate(self, window_s: float) -> float | None:
+        """The least-squares rate of the temperature over the last
+        ``window_s`` of block time, °C/s; None until the points span 90 % of the window."""
+        if len(self._t) < 3:
+            return None
+        t = np.asarray(self._t)
+        sel = t >= t[-1] - window_s
+        ts, cs = t[sel], np.asarray(self._c)[sel]
+        if ts.size < 3 or ts[-1] - ts[0] < 0.9 * window_s:
+            return None
+        tm = ts - ts.mean()
+        return float(tm @ (cs - cs.mean()) / (tm @ tm))
 
 
 def window(b: SampleBatch, start: int, align: int | None = None) -> Window:
@@ -99,6 +145,7 @@ class StreamReader:
         self._reordered0 = link.stats.reordered  # the link's count before this session
         self.lost_before: int | None = None  # link.stats.lost when this session's stream started
         self.heartbeat_before = 0  # link.stats.heartbeat_lost when this session's stream started
+        self.temperature = TemperatureTrack()
 
     # --- the stream ---------------------------------------------------------------------------
     def started(self) -> None:
@@ -130,6 +177,8 @@ class StreamReader:
         if len(batch):
             v.last_data_at = time.monotonic()
             v.status_word = int(batch.status[-1])
+            self.temperature.add(batch)
+            v.temperature_c = self.temperature.last_c
             if len(batch) > 1 and self.dt:
                 span = (int(batch.time_us[-1]) - int(batch.time_us[0])) % 2**32
                 if span:

@@ -81,6 +81,8 @@ class LiveView:
     reasons: list[str] = field(default_factory=list)
     status: str | None = None
     history_predicted: dict[str, tuple[float, float]] = field(default_factory=dict)  # name → this block's trend (SI)
+    temperature_c: float | None = None  # the block's latest temperature, °C (None: the link carries none yet)
+    temperature_rate_c_per_min: float | None = None  # its rate over the profile's window, °C/min
 
     @property
     def seconds_left(self) -> float:
