@@ -479,6 +479,17 @@ def quantize_with_carry(x: NDArray[np.float64], lsb: float) -> NDArray[np.int64]
     return out.astype(np.int64)
 
 
+def _gauss_markov(rng: np.random.Generator, n: int, dt: float, sigma: float, tau: float) -> NDArray[np.float64]:
+    """(n, 3) first-order Gauss–Markov process of stationary 1σ ``sigma``, correlation time ``tau``
+    (s), exact on the sample grid, drawn from ``rng`` (a record that is its own power-up)."""
+    if sigma <= 0.0 or n == 0:
+        return np.zeros((n, 3))
+    phi = np.exp(-dt / tau)
+    w = rng.standard_normal((n, 3)) * sigma * np.sqrt(1.0 - phi**2)
+    x0 = rng.standard_normal(3) * sigma
+    return ar1_filter(w, phi, x0)
+
+
 def ar1_filter(
     w: NDArray[np.float64], phi: float, x_prev: NDArray[np.float64], block: int = 128
 ) -> NDArray[np.float64]:
@@ -591,9 +602,13 @@ def simulate(
     places the record later in the power-up, so a long run can be simulated in chunks: bumps,
     vibration and the warm-up are scheduled in time since power-up, and the attitude carries every
     earlier turn. ``seed`` draws the white noise, the vibration and the turn-on bias of this
-    record; ``power_seed`` (default: ``seed``) is the power-up's, from which the continuous
-    processes (sway gusts, bias wander) are drawn as functions of the time since power-up: chunks
-    with the same ``power_seed`` join without a step, whatever their own ``seed``.
+    record; ``power_seed`` is the power-up's, from which the continuous processes (sway gusts,
+    bias wander) are drawn as functions of the time since power-up: chunks with the same
+    ``power_seed`` join without a step, whatever their own ``seed`` (the virtual block passes
+    one per power-up). Without it the record is a power-up of its own: the gusts and the random
+    walk come from ``seed``'s keyed streams, the Gauss–Markov bias from ``seed``'s own stream on
+    the sample grid (the same counts as before the wander became continuous: every seeded record
+    of a scenario reads as it did).
     """
     if spec.site.azimuth_rad is None:
         raise ValueError("the simulator needs the true azimuth of the site")
@@ -658,8 +673,12 @@ def simulate(
         C_rest_end = C[-1] if n else C0
 
     # Sensor errors, in the compensated (SI) domain: temperature, bias wander, white noise.
-    gm_a = gauss_markov_at(t_mid, pseed, _STREAM_GM_ACCEL, noise.accel_bias_instability, noise.accel_bias_tau)
-    gm_g = gauss_markov_at(t_mid, pseed, _STREAM_GM_GYRO, noise.gyro_bias_instability, noise.gyro_bias_tau)
+    if power_seed is None:  # a record of its own: its Gauss–Markov bias from its own stream, as ever
+        gm_a = _gauss_markov(rng, n, dt, noise.accel_bias_instability, noise.accel_bias_tau)
+        gm_g = _gauss_markov(rng, n, dt, noise.gyro_bias_instability, noise.gyro_bias_tau)
+    else:
+        gm_a = gauss_markov_at(t_mid, pseed, _STREAM_GM_ACCEL, noise.accel_bias_instability, noise.accel_bias_tau)
+        gm_g = gauss_markov_at(t_mid, pseed, _STREAM_GM_GYRO, noise.gyro_bias_instability, noise.gyro_bias_tau)
     wander_a = gm_a + random_walk_at(t_mid, pseed, _STREAM_RW_ACCEL, noise.accel_rrw)
     wander_g = gm_g + random_walk_at(t_mid, pseed, _STREAM_RW_GYRO, noise.gyro_rrw)
     th = spec.thermal
