@@ -19,7 +19,12 @@ from sinsbench.files.device_profile import load_profile
 from sinsbench.files.resources import find_profile
 from sinsbench.files.site_file import read_site
 from sinsbench.files.tomlcheck import Table, load_toml
-from sinsbench.sim.physics import BlockSpec, Bump, NoiseModel, Vibration, drifted
+from sinsbench.sim.physics import BlockSpec, Bump, NoiseModel, Sway, SwayMode, Thermal, Vibration, drifted
+
+ARCMIN = DEG / 60.0
+"""One minute of arc in rad (sway amplitudes in the files)."""
+PER_SQRT_H = 1.0 / 60.0
+"""``1/√h`` in ``1/√s``: a random walk per √h, per √s."""
 
 
 @dataclass(frozen=True)
@@ -57,6 +62,8 @@ def _read_noise(t: Table | None) -> NoiseModel:
         gyro_bias_tau=t.number("gyro_bias_tau_s", 300.0, lo=1e-3, hi=1e7, unit="s"),
         accel_turn_on=t.number("accel_turn_on_ug", 0.0, lo=0, hi=1e4, unit="µg") * UG,
         gyro_turn_on=t.number("gyro_turn_on_deg_h", 0.0, lo=0, hi=100, unit="°/h") * DEG_PER_H,
+        accel_rrw=t.number("accel_rrw_ug_per_sqrt_h", 0.0, lo=0, hi=1e5, unit="µg/√h") * UG * PER_SQRT_H,
+        gyro_rrw=t.number("gyro_rrw_deg_h_per_sqrt_h", 0.0, lo=0, hi=100, unit="°/h/√h") * DEG_PER_H * PER_SQRT_H,
     )
     t.finish()
     return nm
@@ -94,8 +101,11 @@ def _read_vibration(t: Table) -> Vibration:
     band = t.vector("band_hz", 2, lo=0.0, hi=1e4, unit="Hz")
     if band[1] <= band[0]:
         raise ConfigError(f"{t.source}: key '{t.path}band_hz' must be [low, high] with low < high, got {list(band)}")
+    all_axes = t.has("axis") and t.data["axis"] == "all"
+    if all_axes:
+        t.used.add("axis")
     v = Vibration(
-        axis_b=t.axis("axis"),
+        axis_b=None if all_axes else t.axis("axis"),
         psd_g2_per_hz=t.number("psd_g2_per_hz", lo=0.0, hi=10.0, unit="g²/Hz"),
         band_hz=(float(band[0]), float(band[1])),
         start_s=t.number("start_s", lo=0.0, unit="s"),
@@ -116,6 +126,61 @@ def _read_bump(t: Table) -> Bump:
     )
     t.finish()
     return b
+
+
+def _read_sway(t: Table | None) -> Sway | None:
+    """``[sway]`` with its ``[[sway.mode]]`` tables: the launcher's sway (arcmin, Hz, m)."""
+    if t is None:
+        return None
+    modes = []
+    for m in t.tables("mode"):
+        axis = m.axis("axis")
+        if abs(axis[2]) > 1e-9:
+            raise ConfigError(
+                f"{m.source}: key '{m.path}axis' must be horizontal in the tangent frame "
+                f"(\"+X\", \"+Y\" or [x, y, 0]: the sway turns about a horizontal axis), got {list(axis)}"
+            )
+        modes.append(
+            SwayMode(
+                axis_t=axis,
+                amplitude_rad=m.number("amplitude_arcmin", lo=0.0, hi=600.0, unit="arcmin") * ARCMIN,
+                freq_hz=m.number("freq_hz", lo=1e-3, hi=100.0, unit="Hz"),
+                phase_rad=m.number("phase_deg", 0.0, lo=-360.0, hi=360.0, unit="°") * DEG,
+            )
+        )
+        m.finish()
+    band = t.vector("gust_band_hz", 2, [0.1, 1.0], lo=1e-3, hi=100.0, unit="Hz")
+    if band[1] <= band[0]:
+        raise ConfigError(
+            f"{t.source}: key '{t.path}gust_band_hz' must be [low, high] with low < high, got {list(band)}"
+        )
+    sway = Sway(
+        modes=tuple(modes),
+        gust_rms_rad=t.number("gust_rms_arcmin", 0.0, lo=0.0, hi=600.0, unit="arcmin") * ARCMIN,
+        gust_band_hz=(float(band[0]), float(band[1])),
+        lever_arm_m=t.number("lever_arm_m", 0.0, lo=0.0, hi=200.0, unit="m"),
+    )
+    t.finish()
+    return sway
+
+
+def _read_thermal(t: Table | None) -> Thermal | None:
+    """``[thermal]``: the warm-up curve (°C, s) and the temperature coefficients (per °C)."""
+    if t is None:
+        return None
+    z = [0.0, 0.0, 0.0]
+    th = Thermal(
+        start_c=t.number("start_c", lo=-60.0, hi=120.0, unit="°C"),
+        end_c=t.number("end_c", lo=-60.0, hi=120.0, unit="°C"),
+        tau_s=t.number("tau_s", lo=1.0, hi=1e6, unit="s"),
+        lab_c=t.number("lab_c", 25.0, lo=-60.0, hi=120.0, unit="°C"),
+        accel_bias_tc=t.vector("accel_bias_tc_ug_per_c", 3, z, lo=-1e4, hi=1e4, unit="µg/°C") * UG,
+        gyro_bias_tc=t.vector("gyro_bias_tc_deg_h_per_c", 3, z, lo=-100, hi=100, unit="°/h/°C") * DEG_PER_H,
+        accel_scale_tc=t.vector("accel_scale_tc_ppm_per_c", 3, z, lo=-1e4, hi=1e4, unit="ppm/°C") * PPM,
+        gyro_scale_tc=t.vector("gyro_scale_tc_ppm_per_c", 3, z, lo=-1e4, hi=1e4, unit="ppm/°C") * PPM,
+    )
+    t.finish()
+    return th
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
@@ -156,10 +221,27 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     vibrations = tuple(_read_vibration(v) for v in t.tables("vibration"))
     motion = _read_session(t.table("session", required=False))
     bumps = tuple(_read_bump(b) for b in t.tables("bump"))
+    sway = _read_sway(t.table("sway", required=False))
+    thermal = _read_thermal(t.table("thermal", required=False))
+    temperature = t.number("temperature_c", 25.0, lo=-60.0, hi=120.0, unit="°C")
+    if thermal is not None and t.has("temperature_c"):
+        raise ConfigError(f"{p}: key 'temperature_c' and table [thermal] both set the temperature: give one")
     t.finish()
     try:
         spec = BlockSpec(
-            site, up_b, stored, true, noise, float(rate), vibrations, bumps, device.dv_lsb, device.dth_lsb
+            site,
+            up_b,
+            stored,
+            true,
+            noise,
+            float(rate),
+            vibrations,
+            bumps,
+            device.dv_lsb,
+            device.dth_lsb,
+            temperature_c=temperature,
+            sway=sway,
+            thermal=thermal,
         )
         _ = spec.C_bt
     except ValueError as exc:
