@@ -537,7 +537,7 @@ class VirtualBlock:
                 status |= STATUS_CRC_MISMATCH
             lo, hi = TEMPERATURE_RANGE_C
             forced = self.faults.temperature_c
-            temp = np.full(n, forced) if forced is not None else temp_phys
+            temp = np.round((np.full(n, forced) if forced is not None else temp_phys) * 100) / 100.0  # 0.01 °C
             status[(temp < lo) | (temp > hi)] |= STATUS_TEMPERATURE
             status[t_s < self.faults.spin_up_s] |= STATUS_SPIN_MOTOR
             status[t_s < self.faults.warm_up_s] |= STATUS_WARM_UP
@@ -547,7 +547,7 @@ class VirtualBlock:
                 dv.astype(np.int32),
                 dth.astype(np.int32),
                 status,
-                np.round(temp * 100) / 100.0,
+                temp,
             )
             self.sample_index += n
             if n:
