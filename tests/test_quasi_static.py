@@ -127,24 +127,33 @@ from sinsbench.session.runner import SessionConfig  # noqa: E402
 
 from .test_session import run  # noqa: E402
 
-SWAY_SESSION = SessionConfig(align_seconds=30, stages=2, stage_seconds=20, mark_seconds=2, settle_seconds=2, yes=True)
+SWAY_SESSION = SessionConfig(align_seconds=30, stages=2, stage_seconds=10, mark_seconds=1, settle_seconds=2, yes=True)
 
 
-@pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
-def test_a_swaying_launcher_is_not_motion_end_to_end(kind: str, tmp_path: Path) -> None:
+@pytest.mark.parametrize(("kind", "scenario"), [("uart-pty", "pad-sway"), ("can-virtual", "gusty")])
+def test_a_swaying_launcher_is_not_motion_end_to_end(kind: str, scenario: str, tmp_path: Path) -> None:
+    # gusty: 2′ of modes and gusts at 0.1-1 Hz, 20 m above the pivot, 0.01 g pad vibration; at
+    # 200 Hz here (its 1000 Hz block simulates a minute ahead, slower than a loaded CI's 5 s of
+    # patience; the 1000 Hz vibration is the array test's above)
     events: list[dict] = []
-    result, _, _, _ = run(kind, tmp_path, SWAY_SESSION, spec=pad(0.3), on_event=events.append)
-    assert result["status"] != "aborted", result["message"]
+    spec = load_scenario(scenario).spec
+    spec = replace(spec, rate_hz=200.0)
+    result, _, _, _ = run(kind, tmp_path, SWAY_SESSION, spec=spec, on_event=events.append)
+    assert result["status"] in ("written", "no-go"), result["message"]  # the estimate's σ is not this test's
     assert result["motion_events"] == 0 and result["restarts"] == 0, result["message"]
     assert not [e for e in events if e["event"] == "motion"]
+    # a block at a steady temperature does not wait for a warm-up
+    done = [e for e in events if e["event"] == "temperature"]
+    assert done and done[0]["waited_s"] == 0.0 and not [e for e in events if e["event"] == "warm-up"]
 
 
 def test_a_005_deg_bump_under_sway_restarts_the_stage_end_to_end(tmp_path: Path) -> None:
-    # stage 1 starts after the settle (20 s) and the alignment (30 s) of device time, and the UART
-    # block runs ahead of the session by at most its queue: 12 s into it is stage 1
+    # the stage starts after the settle (20 s) and the alignment (30 s) of device time, and the
+    # UART block runs ahead of the session by at most its queue (10 s): 10 s into a 30 s stage
+    config = replace(SWAY_SESSION, stages=1, stage_seconds=30, mark_seconds=3)
     events: list[dict] = []
-    spec = pad(0.3, bumps=(_turn(SETTLE_S + 30.0 + 12.0, 0.05),))
-    result, _, _, _ = run("uart-pty", tmp_path, SWAY_SESSION, spec=spec, on_event=events.append)
+    spec = pad(0.3, bumps=(_turn(SETTLE_S + 30.0 + 10.0, 0.05),))
+    result, _, _, _ = run("uart-pty", tmp_path, config, spec=spec, on_event=events.append)
     motions = [e for e in events if e["event"] == "motion"]
     assert result["restarts"] == 1 and len(motions) == 1, result["message"]
-    assert "net turn" in motions[0]["message"], motions[0]
+    assert "stage 1" in motions[0]["message"] and "net turn" in motions[0]["message"], motions[0]
