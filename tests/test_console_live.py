@@ -290,7 +290,7 @@ def test_the_settle_timer_counts_steadily(tmp_path: Path) -> None:
         s.view = Watched(stages=1)
         assert s.run().status == "written"
     assert len(seen) > 3 and seen == sorted(seen), seen  # never jumps back on a still, ready block
-    assert max(seen) == 800
+    assert max(seen) == 4000  # 20 s at 200 Hz: the settle takes two of the stillness check's 10 s windows
 
 
 def hold_until_cancelled(s: Session, review) -> bool:
