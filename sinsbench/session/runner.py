@@ -34,6 +34,7 @@ from sinsbench.core.alignment import Alignment
 from sinsbench.core.attitude import axis_name, tangent_from_up_and_reference
 from sinsbench.core.coefficients import CoefficientSet, Corrections
 from sinsbench.core.countdown import Countdown, check_countdown
+from sinsbench.core.earth import W_IE
 from sinsbench.core.motion import MotionMonitor, check_motion
 from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, MG
@@ -305,7 +306,7 @@ class Session:
             if len(data) >= need:
                 DV, DTH = self.stream.compensated(data[-need:])
                 f_ref = DV.mean(0) / self.dt
-                m = check_motion(DV, DTH, self.dt, limits.still, w_earth=float(np.linalg.norm(self.site.w_ie_t())))
+                m = check_motion(DV, DTH, self.dt, limits.still, w_earth=W_IE)  # |Earth rate|: any azimuth
                 self.view.still = not m.moving
                 if not m.moving:
                     if self._warm(warming):
