@@ -21,6 +21,7 @@ from sinsbench.protocol.samples import STATUS_TEMPERATURE
 from sinsbench.sim.block import VirtualBlock
 from sinsbench.sim.physics import (
     BlockSpec,
+    Bump,
     NoiseModel,
     Sway,
     SwayMode,
@@ -61,8 +62,9 @@ def still(lab: CoefficientSet, **kw) -> BlockSpec:
 def test_sway_gyro_increments_integrate_back_to_the_swaying_attitude(lab: CoefficientSet) -> None:
     """The angle increments are exact differences of the attitude: the strapdown integration
     C_k+1 = exp(−w_ie dt)·C_k·exp(Δθ_k) of the compensated counts follows the true swaying attitude
-    to 1e-9 rad (the count quantization) all through the record."""
-    rec = simulate(still(lab, sway=PAD_SWAY), 20.0, 1)
+    to 1e-9 rad (the count quantization) all through the record, a bump's turn included."""
+    bump = Bump(8.0, parse_axis("+Y"), 2.0, 0.2, rotation_rad=0.05 * DEG, rotation_axis_b=parse_axis("+Z"))
+    rec = simulate(still(lab, sway=PAD_SWAY, bumps=(bump,)), 20.0, 1)
     _, DTH = compensate(rec.dv_raw, rec.dth_raw, rec.dt, lab)
     P = prefix_products(rotation_matrix(DTH))
     k = np.arange(1, rec.n)
@@ -71,6 +73,8 @@ def test_sway_gyro_increments_integrate_back_to_the_swaying_attitude(lab: Coeffi
     swing = np.linalg.norm(rotation_vector(np.swapaxes(rec.C_bt, 1, 2) @ rec.C_bt[0]), axis=1)
     assert swing.max() > 0.5 * ARCMIN  # the block really sways (so 1e-9 rad means something)
     assert err.max() < 1e-9
+    C0 = still(lab).C_bt  # the rest pose at the end carries the bump's turn, not the sway
+    assert np.allclose(rec.C_rest, C0 @ rotation_matrix([0.0, 0.0, 0.05 * DEG]), rtol=0, atol=1e-15)
 
 
 def test_sway_attitude_is_the_modes_about_the_pivot(lab: CoefficientSet) -> None:

@@ -229,22 +229,26 @@ class Sway:
         if self.gust_rms_rad > 0:
             rng = np.random.default_rng([seed, _STREAM_GUST])
             lo, hi = self.gust_band_hz
-            amp = self.gust_rms_rad * np.sqrt(2.0 / _GUST_COMPONENTS)
+            amp = np.full(_GUST_COMPONENTS, self.gust_rms_rad * np.sqrt(2.0 / _GUST_COMPONENTS))
             for axis in (0, 1):
                 f = rng.uniform(lo, hi, _GUST_COMPONENTS)
                 ph = rng.uniform(0.0, 2 * np.pi, _GUST_COMPONENTS)
-                for fi, pi in zip(f, ph, strict=True):
-                    w = 2 * np.pi * fi
-                    arg = w * t + pi
-                    th[:, axis] += amp * np.sin(arg)
-                    thd[:, axis] += amp * w * np.cos(arg)
+                g, gd = _multisine(t, 2 * np.pi * f, ph, amp)
+                th[:, axis] += g
+                thd[:, axis] += gd
         return th, thd
 
-    def lever_velocity_t(self, t: NDArray[np.float64], seed: int) -> NDArray[np.float64]:
+    def lever_velocity_t(
+        self,
+        t: NDArray[np.float64],
+        seed: int,
+        rotation: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
+    ) -> NDArray[np.float64]:
         """``dr_t/dt`` of the block at times ``t``: the lever arm's velocity, tangent frame, m/s,
         shape (n, 3). ``r_t = (R(θ) − I)·[0, 0, L]``, so ``dr_t/dt = ω_t × (R(θ)·[0, 0, L])`` with
-        ``ω_t = J(θ)·dθ/dt`` (the left Jacobian of SO(3): exact for any angle)."""
-        th, thd = self.rotation(t, seed)
+        ``ω_t = J(θ)·dθ/dt`` (the left Jacobian of SO(3): exact for any angle). ``rotation``:
+        :meth:`rotation` at ``t`` when the caller has it already."""
+        th, thd = self.rotation(t, seed) if rotation is None else rotation
         e = np.array([0.0, 0.0, self.lever_arm_m])
         s, a, b = _rodrigues(th)
         c1 = np.cross(th, e)
@@ -252,6 +256,79 @@ class Sway:
         c2 = np.cross(th, thd)
         omega = thd + a[:, None] * c2 + b[:, None] * np.cross(th, c2)
         return np.asarray(np.cross(omega, Re), dtype=np.float64)
+
+
+def _multisine(
+    t: NDArray[np.float64], w: NDArray[np.float64], ph: NDArray[np.float64], amp: NDArray[np.float64], block: int = 1024
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``Σ amp·sin(w t + ph)`` and its time derivative at times ``t``. On a uniform grid (the
+    samples) by phasors, ``exp(i(w t_0 + ph))·exp(i w j dt)``, one table of ``block`` offsets for
+    every block: a complex product per term instead of a sine and a cosine."""
+    n = t.shape[0]
+    out = np.empty(n)
+    outd = np.empty(n)
+    dt = float(t[-1] - t[0]) / (n - 1) if n > 1 else 0.0
+    uniform = n > block and dt > 0 and np.abs(t - (t[0] + np.arange(n) * dt)).max() < 1e-9
+    E = np.exp(1j * np.multiply.outer(np.arange(block) * dt, w)) if uniform else None
+    for s0 in range(0, n, block):
+        m = min(block, n - s0)
+        if E is not None:
+            Z = E[:m] * np.exp(1j * (w * t[s0] + ph))
+        else:
+            Z = np.exp(1j * (np.multiply.outer(t[s0 : s0 + m], w) + ph))
+        out[s0 : s0 + m] = Z.imag @ amp
+        outd[s0 : s0 + m] = Z.real @ (amp * w)
+    return out, outd
+
+
+def _quat_from_rotvec(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Unit quaternions ``[w, x, y, z]`` of rotation vectors ``v`` (rad), shape (n, 4)."""
+    phi = np.linalg.norm(v, axis=-1)
+    half = 0.5 * phi
+    small = phi < 1e-4
+    k = np.where(small, 0.5 - phi * phi / 48.0, np.sin(half) / np.where(small, 1.0, phi))
+    return np.concatenate([np.cos(half)[..., None], v * k[..., None]], axis=-1)
+
+
+def _quat_mul(p: NDArray[np.float64], q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Hamilton products ``p ⊗ q`` (broadcast): the rotation of ``q`` first, then ``p``."""
+    pw, px, py, pz = np.moveaxis(p, -1, 0)
+    qw, qx, qy, qz = np.moveaxis(q, -1, 0)
+    return np.stack(
+        [
+            pw * qw - px * qx - py * qy - pz * qz,
+            pw * qx + px * qw + py * qz - pz * qy,
+            pw * qy - px * qz + py * qw + pz * qx,
+            pw * qz + px * qy - py * qx + pz * qw,
+        ],
+        axis=-1,
+    )
+
+
+def _quat_conj(q: NDArray[np.float64]) -> NDArray[np.float64]:
+    return q * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def _quat_to_matrix(q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """DCMs of unit quaternions ``[w, x, y, z]``, shape (n, 3, 3)."""
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
+        ],
+        axis=-2,
+    )
+
+
+def _quat_to_rotvec(q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Rotation vectors (rad) of unit quaternions (angle below π: the sign is taken with w ≥ 0)."""
+    q = np.where(q[..., :1] < 0, -q, q)
+    s = np.linalg.norm(q[..., 1:], axis=-1)
+    angle = 2.0 * np.arctan2(s, q[..., 0])
+    k = np.where(s < 1e-12, 2.0 / np.maximum(q[..., 0], 1e-300), angle / np.where(s < 1e-12, 1.0, s))
+    return np.asarray(q[..., 1:] * k[..., None], dtype=np.float64)
 
 
 def _rodrigues(th: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
@@ -648,15 +725,19 @@ def simulate(
         # the Earth), the lever arm's velocity increment the exact difference of its velocity.
         from scipy.spatial.transform import Rotation
 
-        q0 = Rotation.from_matrix(C0)
-        th_k, _ = sway.rotation(t_k, pseed)
-        th_m, _ = sway.rotation(t_mid, pseed)
-        q_k = Rotation.from_rotvec(th_k) * q0 * _bump_rotations(spec.bumps, t_k)
-        C_mid = (Rotation.from_rotvec(th_m) * q0 * _bump_rotations(spec.bumps, t_mid)).as_matrix()
-        DTH = (q_k[:-1].inv() * Rotation.from_rotvec(w_ie_t * dt) * q_k[1:]).as_rotvec()
-        C_all = q_k.as_matrix()
+        x, y, z, w = Rotation.from_matrix(C0).as_quat()
+        q0 = np.array([w, x, y, z])
+        th_k, thd_k = sway.rotation(t_k, pseed)
+        q_k = _quat_mul(_quat_from_rotvec(th_k), q0)
+        if any(b.rotation_rad != 0.0 for b in spec.bumps):
+            xb = _bump_rotations(spec.bumps, t_k).as_quat()
+            q_k = _quat_mul(q_k, np.concatenate([xb[:, 3:], xb[:, :3]], axis=1))
+        q_w = _quat_from_rotvec((w_ie_t * dt)[None])
+        DTH = _quat_to_rotvec(_quat_mul(_quat_mul(_quat_conj(q_k[:-1]), q_w), q_k[1:]))
+        C_all = _quat_to_matrix(q_k)
         C = C_all[:-1]
-        dv_lever_t = np.diff(sway.lever_velocity_t(t_k, pseed), axis=0)
+        C_mid = 0.5 * (C_all[:-1] + C_all[1:])  # the attitude mid-sample, to (Δθ)²/8 ≈ 1e-12
+        dv_lever_t = np.diff(sway.lever_velocity_t(t_k, pseed, (th_k, thd_k)), axis=0)
         DV = np.einsum("nji,nj->ni", C_mid, f_t * dt + dv_lever_t) + accel_extra * dt
         C_rest_end = C0 @ _bump_rotations(spec.bumps, t_k[-2:-1]).as_matrix()[0]
     else:
