@@ -301,8 +301,10 @@ def test_pad_scenarios_carry_their_physics() -> None:
     th = load_scenario("warm-up").spec.thermal
     assert th is not None and (th.start_c, th.end_c, th.tau_s) == (10.0, 35.0, 300.0)
     quiet, noisy = load_scenario("quiet").spec, load_scenario("noisy-block").spec
-    assert noisy.noise.gyro_arw == pytest.approx(3 * quiet.noise.gyro_arw)
-    assert noisy.noise.accel_vrw == pytest.approx(3 * quiet.noise.accel_vrw)
+    # three times the profile's noise spec (0.03 °/√h, 75 µg/√Hz: 1.5 × quiet's), the rest quiet's
+    assert noisy.noise.gyro_arw == pytest.approx(3 * 1.5 * quiet.noise.gyro_arw)
+    assert noisy.noise.accel_vrw == pytest.approx(3 * 1.5 * quiet.noise.accel_vrw)
+    assert noisy.noise.gyro_bias_instability == quiet.noise.gyro_bias_instability
     wander = load_scenario("wander").spec.noise
     assert wander.gyro_rrw > 0 and wander.accel_rrw > 0
     assert wander.gyro_bias_instability > quiet.noise.gyro_bias_instability
