@@ -247,6 +247,20 @@ def test_block_sets_the_temperature_status_bit_per_sample(lab: CoefficientSet) -
     assert block.read(*block.o.temperature_value) == round(T[-1] * 100)
 
 
+def test_the_blocks_truth_now_follows_the_warm_up(lab: CoefficientSet) -> None:
+    """VirtualBlock.truth_now: the truth referred to the latest sample it produced (mid-chunk and
+    at a chunk's end, where it is that record's truth_end)."""
+    block = VirtualBlock(still(lab, thermal=THERMAL), link="uart", chunk_s=5.0)
+    C = still(lab).C_bt
+    f_true = C.T @ [0.0, 0.0, SITE.g]
+    for n in (300, 700):  # to 1.5 s (mid-chunk), then to 5 s (the chunk's last sample)
+        _, idx = block.next_samples(n)
+        dT = THERMAL.temperature(np.array([(idx[-1] + 0.5) / 200.0]))[0] - 25.0
+        expected = block.truth().f_b - (THERMAL.accel_bias_tc + THERMAL.accel_scale_tc * f_true) * dT
+        assert np.allclose(block.truth_now().f_b, expected, rtol=1e-3, atol=1e-9)
+    assert np.array_equal(block.truth_now().f_b, block._chunk(0).truth_end.f_b)
+
+
 @pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
 def test_host_reads_the_warm_up_on_the_link(kind: str, lab: CoefficientSet) -> None:
     """Through a real link: the per-sample temperature in the UART frames follows the warm-up
