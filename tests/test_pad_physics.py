@@ -120,7 +120,7 @@ def _everything(lab: CoefficientSet) -> BlockSpec:
         accel_rrw=2e-4,
         gyro_rrw=1e-6,
     )
-    return still(lab, sway=PAD_SWAY, noise=noise, thermal=THERMAL)
+    return still(lab, sway=PAD_SWAY, noise=noise, thermal=replace(THERMAL, fluctuation_c=0.5, fluctuation_tau_s=3.0))
 
 
 def test_two_chunks_are_one_long_run(lab: CoefficientSet) -> None:
@@ -140,8 +140,10 @@ def test_two_chunks_are_one_long_run(lab: CoefficientSet) -> None:
     assert np.allclose(b2.truth_end.f_b, a.truth_end.f_b, rtol=1e-12) and np.allclose(
         b2.truth_end.g_b, a.truth_end.g_b, rtol=1e-12
     )
-    # the wander really moves (a test of continuity of something that is constant would not fail)
+    # the wander and the temperature's fluctuation really move (continuity of a constant cannot fail)
     assert np.abs(a.wander_accel[-1] - a.wander_accel[0]).max() > 50 * UG
+    fluct = a.temperature_c - THERMAL.temperature((np.arange(a.n) + 0.5) * a.dt)
+    assert 0.2 < fluct.std() < 1.0
 
 
 def test_the_virtual_block_reads_the_same_whatever_its_chunk_length(lab: CoefficientSet) -> None:

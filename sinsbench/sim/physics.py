@@ -359,6 +359,9 @@ class Thermal:
         gyro_bias_tc: gyro bias temperature coefficient, rad/s/°C, shape (3,).
         accel_scale_tc: accelerometer scale-factor temperature coefficient, 1/°C, shape (3,).
         gyro_scale_tc: gyro scale-factor temperature coefficient, 1/°C, shape (3,).
+        fluctuation_c: 1σ of a slow random fluctuation about the curve (air, sun, the pad's
+            equipment), °C: a first-order Gauss–Markov process of the power-up, continuous over it.
+        fluctuation_tau_s: its correlation time, s.
     """
 
     start_c: float
@@ -369,24 +372,35 @@ class Thermal:
     gyro_bias_tc: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
     accel_scale_tc: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
     gyro_scale_tc: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+    fluctuation_c: float = 0.0
+    fluctuation_tau_s: float = 60.0
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.tau_s) and self.tau_s > 0):
             raise ValueError(f"the warm-up time constant must be > 0 s, got {self.tau_s!r}")
+        if not (np.isfinite(self.fluctuation_c) and self.fluctuation_c >= 0):
+            raise ValueError(f"the temperature fluctuation must be ≥ 0 °C, got {self.fluctuation_c!r}")
+        if not (np.isfinite(self.fluctuation_tau_s) and self.fluctuation_tau_s > 0):
+            raise ValueError(f"the fluctuation's correlation time must be > 0 s, got {self.fluctuation_tau_s!r}")
         for name in ("accel_bias_tc", "gyro_bias_tc", "accel_scale_tc", "gyro_scale_tc"):
             v = np.asarray(getattr(self, name), dtype=float)
             if v.shape != (3,) or not np.all(np.isfinite(v)):
                 raise ValueError(f"Thermal.{name} must be 3 finite numbers, got {getattr(self, name)!r}")
             object.__setattr__(self, name, v)
 
-    def temperature(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
-        """``T(t)``, °C, at times ``t`` (s since power-up)."""
+    def temperature(self, t: NDArray[np.float64], seed: int | None = None) -> NDArray[np.float64]:
+        """``T(t)``, °C, at times ``t`` (s since power-up): the warm-up curve, plus the power-up
+        ``seed``'s fluctuation when it is given (and ``fluctuation_c`` > 0)."""
         t = np.asarray(t, dtype=float)
-        return np.asarray(self.end_c + (self.start_c - self.end_c) * np.exp(-t / self.tau_s), dtype=np.float64)
+        T = self.end_c + (self.start_c - self.end_c) * np.exp(-t / self.tau_s)
+        if seed is not None and self.fluctuation_c > 0:
+            T = T + gauss_markov_at(t, seed, _STREAM_TEMPERATURE, self.fluctuation_c, self.fluctuation_tau_s)[:, 0]
+        return np.asarray(T, dtype=np.float64)
 
 
 # Keys of the random streams of a power-up's continuous processes (see _keyed_normals).
 _STREAM_GM_ACCEL, _STREAM_GM_GYRO, _STREAM_RW_ACCEL, _STREAM_RW_GYRO, _STREAM_GUST = 1, 2, 3, 4, 5
+_STREAM_TEMPERATURE = 6
 _KEYED_BLOCK = 4096
 _RW_STEP_S = 0.1
 
@@ -767,7 +781,7 @@ def simulate(
         temperature = np.full(n, float(spec.temperature_c))
         scale_a = scale_g = np.ones((n, 3))
     else:
-        temperature = th.temperature(t_mid)
+        temperature = th.temperature(t_mid, pseed)
         dT = (temperature - th.lab_c)[:, None]
         wander_a = wander_a + dT * th.accel_bias_tc
         wander_g = wander_g + dT * th.gyro_bias_tc

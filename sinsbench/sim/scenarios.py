@@ -178,6 +178,8 @@ def _read_thermal(t: Table | None) -> Thermal | None:
         gyro_bias_tc=t.vector("gyro_bias_tc_deg_h_per_c", 3, z, lo=-100, hi=100, unit="°/h/°C") * DEG_PER_H,
         accel_scale_tc=t.vector("accel_scale_tc_ppm_per_c", 3, z, lo=-1e4, hi=1e4, unit="ppm/°C") * PPM,
         gyro_scale_tc=t.vector("gyro_scale_tc_ppm_per_c", 3, z, lo=-1e4, hi=1e4, unit="ppm/°C") * PPM,
+        fluctuation_c=t.number("fluctuation_c", 0.0, lo=0.0, hi=20.0, unit="°C"),
+        fluctuation_tau_s=t.number("fluctuation_tau_s", 60.0, lo=1.0, hi=1e6, unit="s"),
     )
     t.finish()
     return th
