@@ -489,7 +489,9 @@ class VirtualBlock:
 
     def truth_now(self) -> Corrections:
         """:meth:`truth` plus the bias wander and the temperature's effect at the latest sample the
-        block produced (what an estimate referred to this moment should find; the simulator's truth)."""
+        block produced (what an estimate referred to this moment should find; the simulator's truth),
+        in the launcher's rest pose at the end of that sample's physics chunk (a bump's turn later in
+        the chunk included: the still-pose truth depends on the pose only through scale factors)."""
         with self.lock:
             per = round(self.chunk_s * self.rate_hz)
             last = max(self.sample_index - 1, self._seg_start)
