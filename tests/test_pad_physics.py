@@ -21,6 +21,7 @@ from sinsbench.protocol.samples import STATUS_TEMPERATURE
 from sinsbench.sim.block import VirtualBlock
 from sinsbench.sim.physics import (
     BlockSpec,
+    Bump,
     NoiseModel,
     Sway,
     SwayMode,
@@ -61,8 +62,9 @@ def still(lab: CoefficientSet, **kw) -> BlockSpec:
 def test_sway_gyro_increments_integrate_back_to_the_swaying_attitude(lab: CoefficientSet) -> None:
     """The angle increments are exact differences of the attitude: the strapdown integration
     C_k+1 = exp(−w_ie dt)·C_k·exp(Δθ_k) of the compensated counts follows the true swaying attitude
-    to 1e-9 rad (the count quantization) all through the record."""
-    rec = simulate(still(lab, sway=PAD_SWAY), 20.0, 1)
+    to 1e-9 rad (the count quantization) all through the record, a bump's turn included."""
+    bump = Bump(8.0, parse_axis("+Y"), 2.0, 0.2, rotation_rad=0.05 * DEG, rotation_axis_b=parse_axis("+Z"))
+    rec = simulate(still(lab, sway=PAD_SWAY, bumps=(bump,)), 20.0, 1)
     _, DTH = compensate(rec.dv_raw, rec.dth_raw, rec.dt, lab)
     P = prefix_products(rotation_matrix(DTH))
     k = np.arange(1, rec.n)
@@ -71,6 +73,8 @@ def test_sway_gyro_increments_integrate_back_to_the_swaying_attitude(lab: Coeffi
     swing = np.linalg.norm(rotation_vector(np.swapaxes(rec.C_bt, 1, 2) @ rec.C_bt[0]), axis=1)
     assert swing.max() > 0.5 * ARCMIN  # the block really sways (so 1e-9 rad means something)
     assert err.max() < 1e-9
+    C0 = still(lab).C_bt  # the rest pose at the end carries the bump's turn, not the sway
+    assert np.allclose(rec.C_rest, C0 @ rotation_matrix([0.0, 0.0, 0.05 * DEG]), rtol=0, atol=1e-15)
 
 
 def test_sway_attitude_is_the_modes_about_the_pivot(lab: CoefficientSet) -> None:
@@ -116,7 +120,7 @@ def _everything(lab: CoefficientSet) -> BlockSpec:
         accel_rrw=2e-4,
         gyro_rrw=1e-6,
     )
-    return still(lab, sway=PAD_SWAY, noise=noise, thermal=THERMAL)
+    return still(lab, sway=PAD_SWAY, noise=noise, thermal=replace(THERMAL, fluctuation_c=0.5, fluctuation_tau_s=3.0))
 
 
 def test_two_chunks_are_one_long_run(lab: CoefficientSet) -> None:
@@ -136,8 +140,10 @@ def test_two_chunks_are_one_long_run(lab: CoefficientSet) -> None:
     assert np.allclose(b2.truth_end.f_b, a.truth_end.f_b, rtol=1e-12) and np.allclose(
         b2.truth_end.g_b, a.truth_end.g_b, rtol=1e-12
     )
-    # the wander really moves (a test of continuity of something that is constant would not fail)
+    # the wander and the temperature's fluctuation really move (continuity of a constant cannot fail)
     assert np.abs(a.wander_accel[-1] - a.wander_accel[0]).max() > 50 * UG
+    fluct = a.temperature_c - THERMAL.temperature((np.arange(a.n) + 0.5) * a.dt)
+    assert 0.2 < fluct.std() < 1.0
 
 
 def test_the_virtual_block_reads_the_same_whatever_its_chunk_length(lab: CoefficientSet) -> None:
@@ -243,6 +249,20 @@ def test_block_sets_the_temperature_status_bit_per_sample(lab: CoefficientSet) -
     assert block.read(*block.o.temperature_value) == round(T[-1] * 100)
 
 
+def test_the_blocks_truth_now_follows_the_warm_up(lab: CoefficientSet) -> None:
+    """VirtualBlock.truth_now: the truth referred to the latest sample it produced (mid-chunk and
+    at a chunk's end, where it is that record's truth_end)."""
+    block = VirtualBlock(still(lab, thermal=THERMAL), link="uart", chunk_s=5.0)
+    C = still(lab).C_bt
+    f_true = C.T @ [0.0, 0.0, SITE.g]
+    for n in (300, 700):  # to 1.5 s (mid-chunk), then to 5 s (the chunk's last sample)
+        _, idx = block.next_samples(n)
+        dT = THERMAL.temperature(np.array([(idx[-1] + 0.5) / 200.0]))[0] - 25.0
+        expected = block.truth().f_b - (THERMAL.accel_bias_tc + THERMAL.accel_scale_tc * f_true) * dT
+        assert np.allclose(block.truth_now().f_b, expected, rtol=1e-3, atol=1e-9)
+    assert np.array_equal(block.truth_now().f_b, block._chunk(0).truth_end.f_b)
+
+
 @pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
 def test_host_reads_the_warm_up_on_the_link(kind: str, lab: CoefficientSet) -> None:
     """Through a real link: the per-sample temperature in the UART frames follows the warm-up
@@ -297,8 +317,10 @@ def test_pad_scenarios_carry_their_physics() -> None:
     th = load_scenario("warm-up").spec.thermal
     assert th is not None and (th.start_c, th.end_c, th.tau_s) == (10.0, 35.0, 300.0)
     quiet, noisy = load_scenario("quiet").spec, load_scenario("noisy-block").spec
-    assert noisy.noise.gyro_arw == pytest.approx(3 * quiet.noise.gyro_arw)
-    assert noisy.noise.accel_vrw == pytest.approx(3 * quiet.noise.accel_vrw)
+    # three times the profile's noise spec (0.03 °/√h, 75 µg/√Hz: 1.5 × quiet's), the rest quiet's
+    assert noisy.noise.gyro_arw == pytest.approx(3 * 1.5 * quiet.noise.gyro_arw)
+    assert noisy.noise.accel_vrw == pytest.approx(3 * 1.5 * quiet.noise.accel_vrw)
+    assert noisy.noise.gyro_bias_instability == quiet.noise.gyro_bias_instability
     wander = load_scenario("wander").spec.noise
     assert wander.gyro_rrw > 0 and wander.accel_rrw > 0
     assert wander.gyro_bias_instability > quiet.noise.gyro_bias_instability
