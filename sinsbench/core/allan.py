@@ -1,0 +1,413 @@
+"""Allan deviation of inertial sensor data and the noise figures read from it (pure numpy).
+
+The input is what a strapdown block delivers: per-sample increments ``x_i`` (velocity increments,
+m/s, or angle increments, rad) at a fixed interval ``dt``. Their running sum ``θ_k = Σ_{i<k} x_i``
+(``θ_0 = 0``) is the "phase" of frequency metrology and the rate ``x_i/dt`` its "frequency". For a
+cluster of ``m`` samples (``τ = m·dt``) the **overlapping** Allan variance (IEEE Std 952-1997
+eq. C.6; IEEE Std 1293-2018 §B; NIST SP 1065 eq. 13) is::
+
+    σ²(τ) = 1 / (2 τ² (N − 2m)) · Σ_{k=0}^{N−2m−1} (θ_{k+2m} − 2 θ_{k+m} + θ_k)²
+
+with ``N + 1`` running-sum points from ``n = N`` samples. It is computed per τ from the running
+sums with numpy slicing (no Python loop over samples). The constant part of the rate (gravity,
+Earth rate, bias) cancels in the second difference; it is removed before summing only to keep the
+running sums small.
+
+**Confidence intervals.** ``ν·s²/σ²`` is taken as χ² with ``ν`` equivalent degrees of freedom,
+``ν`` from the simple formulas for the overlapping estimator of Howe, Allan & Barnes (1981),
+tabulated in NIST SP 1065 (Riley 2008) Table 5, with ``N`` the number of phase points (samples + 1)
+and the dominant noise type identified at each τ from the local log-log slope μ of the curve
+(white phase / quantisation μ ≈ −1, white rate ≈ −½, flicker rate ≈ 0, random-walk rate ≈ +½;
+the nearest one is used)::
+
+    white PM   ν = (N+1)(N−2m) / (2(N−m))
+    white FM   ν = [3(N−1)/(2m) − 2(N−2)/N] · 4m²/(4m²+5)
+    flicker FM ν = 2(N−2)²/(2.3N−4.9)  (m = 1),   5N²/(4m(N+3m))  (m ≥ 2)
+    RW FM      ν = (N−2)/(m(N−3)²) · [(N−1)² − 3m(N−1) + 4m²]
+
+The interval is ``[s·√(ν/χ²_{1−p/2}(ν)), s·√(ν/χ²_{p/2}(ν))]`` (NIST SP 1065 eq. 45), ``p`` = 1 −
+confidence (default 68.27 %, the 1σ interval); the χ² quantiles by the Wilson–Hilferty cube
+(within 2 % of the tables from ν = 5; 7 % at the 5 % tail of ν = 3, the last τ of a short record).
+
+**Noise figures** (:func:`noise_figures`). As IEEE Std 952-1997 Annex C (C.1, "least-squares
+fit"): the Allan variance is the sum of the independent terms of the usual noise model::
+
+    σ²(τ) = 3Q²/τ² + N²/τ + (2 ln2/π)·B² + K²τ/3 + R²τ²/2
+
+(Q quantisation, N white rate = angle / velocity random walk, B flicker = bias instability, K rate
+random walk, R rate ramp), so the coefficients ``A_j`` of ``τ^j`` are fitted by weighted linear
+least squares, non-negative (the best of the fits on every subset of the terms whose coefficients
+all come out ≥ 0), weighted by the variance of each point ``2σ⁴(τ)/ν`` taken from the model
+itself (iterated: weights from the measured points are biased towards the points that came out
+low). Then ``N = √A_{-1}`` (the −½ slope region), ``K = √(3A_1)`` (+½), ``Q = √(A_{-2}/3)``,
+``R = √(2A_2)`` and the bias instability ``B = √A_0 / 0.664``. Their uncertainties are from the
+fit's covariance (delta method, ``σ_N = σ_A/(2N)``), scaled by the square root of the reduced χ²
+of the fit when it is above 1 (a curve the model does not describe, such as sway, widens them),
+and multiplied by :data:`CORRELATION_FACTOR` for the correlation between the overlapping estimates
+at neighbouring τ, which the weighted fit treats as independent (the factor is measured:
+``tests/test_allan.py`` checks the stated σ against the scatter of many seeds).
+
+**Bias instability** B is the flat floor of the curve: the fit's constant term ``A_0 = (0.664 B)²``
+(``√(2 ln2/π) = 0.664``, IEEE Std 952 C.1.3), i.e. the floor of the fitted curve rather than its
+lowest measured point (the minimum of scattered points is biased low: on flicker noise of 200 s the
+lowest point read B at 0.4–1.0 ×, the fitted floor at 0.9–1.1 ×). Where the floor is not 2σ above
+zero there is none within the record and B is only an upper bound (``b_resolved`` False).
+
+Units: ``adev`` in the units of rate (m/s² or rad/s); N in m/s/√s or rad/√s (× 1/UG_PER_SQRT_HZ
+for µg/√Hz, × 1/DEG_PER_SQRT_H for °/√h, :mod:`sinsbench.core.units`); B in m/s² or rad/s; K in
+m/s²·/√s or rad/s/√s; Q in m/s or rad; R in m/s³ or rad/s².
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from itertools import combinations
+
+import numpy as np
+from numpy.typing import NDArray
+
+BIAS_INSTABILITY_FACTOR = math.sqrt(2.0 * math.log(2.0) / math.pi)
+"""0.664: the flat floor of the Allan deviation of flicker rate noise is this × B (IEEE Std 952)."""
+
+ONE_SIGMA = math.erf(1.0 / math.sqrt(2.0))
+"""0.6827: the confidence of a 1σ interval."""
+
+CORRELATION_FACTOR = 2.0
+"""Multiplies the fitted figures' σ for the correlation between the overlapping Allan variances at
+neighbouring τ (the weighted fit treats them as independent). Measured by Monte Carlo on the
+default τ grid (8 per decade): white rate noise of 60 s, 300 s and 1200 s at 200 Hz, 60 seeds × 3
+axes, gives a scatter of (N̂ − N)/σ_fit of 2.08, 2.01 and 1.72 (and 1.2–1.5 for K with random-walk
+rate noise); with the factor the stated σ covers the scatter. The non-negative fit leaves N̂ low by
+about 0.2 of its stated σ (a quantisation term is only ever added)."""
+
+POINTS_PER_DECADE = 8
+"""Default τ grid density (log-spaced cluster sizes, duplicates removed)."""
+
+MIN_SAMPLES = 8
+"""Fewest samples an Allan deviation is computed from (τ up to T/4 needs at least 4 clusters)."""
+
+# the power-law exponents of the AVAR terms fitted, τ^j
+_TERMS = (-2, -1, 0, 1, 2)
+
+
+@dataclass(frozen=True)
+class AllanDeviation:
+    """The overlapping Allan deviation of three axes.
+
+    Attributes:
+        tau: cluster times, s, shape (m,).
+        adev: Allan deviation per τ and axis, in units of rate (m/s² or rad/s), (m, 3).
+        ci_low, ci_high: the ``confidence`` interval of ``adev``, same units, (m, 3).
+        dof: equivalent χ² degrees of freedom of each point, (m, 3).
+        clusters: samples per cluster (τ / dt), (m,).
+        dt: sample interval, s.
+        n: samples the curve came from.
+        confidence: of ``ci_low``..``ci_high`` (0.6827 = 1σ).
+    """
+
+    tau: NDArray[np.float64]
+    adev: NDArray[np.float64]
+    ci_low: NDArray[np.float64]
+    ci_high: NDArray[np.float64]
+    dof: NDArray[np.float64]
+    clusters: NDArray[np.int64]
+    dt: float
+    n: int
+    confidence: float = ONE_SIGMA
+
+    @property
+    def avar(self) -> NDArray[np.float64]:
+        """The Allan variance, (rate unit)², (m, 3)."""
+        return self.adev**2
+
+
+@dataclass(frozen=True)
+class NoiseFigures:
+    """Per-axis noise figures read from an Allan deviation (see the module doc for the estimators).
+
+    Every field is shape (3,), SI; each ``*_sigma`` is that figure's 1σ uncertainty.
+
+    Attributes:
+        n: white rate noise coefficient N: angle random walk, rad/√s, or velocity random walk,
+            m/s/√s (the −½ slope region; σ(τ) = N/√τ).
+        b: bias instability B (the fitted flat floor / 0.664), rad/s or m/s².
+        b_tau: the τ where the fitted curve is lowest, s.
+        b_resolved: False where the floor is not 2σ above zero (no floor within the record: B is
+            then an upper bound).
+        k: rate random walk K (+½ slope; σ(τ) = K·√(τ/3)), rad/s/√s or m/s²/√s.
+        q: quantisation noise Q (σ(τ) = √3·Q/τ), rad or m/s.
+        r: rate ramp R (σ(τ) = R·τ/√2), rad/s² or m/s³.
+        fit_chi2: the reduced χ² of the Allan-variance fit (about 1 when the noise model fits).
+    """
+
+    n: NDArray[np.float64]
+    n_sigma: NDArray[np.float64]
+    b: NDArray[np.float64]
+    b_sigma: NDArray[np.float64]
+    b_tau: NDArray[np.float64]
+    b_resolved: NDArray[np.bool_]
+    k: NDArray[np.float64]
+    k_sigma: NDArray[np.float64]
+    q: NDArray[np.float64]
+    q_sigma: NDArray[np.float64]
+    r: NDArray[np.float64]
+    r_sigma: NDArray[np.float64]
+    fit_chi2: NDArray[np.float64]
+
+    def n_bounds(self, confidence: float = 0.95) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """One-sided bounds of N at ``confidence``: (lower, upper), each (3,): N is above the lower
+        one (and below the upper one) with that confidence (a normal approximation of the fit)."""
+        z = normal_quantile(confidence)
+        return np.maximum(self.n - z * self.n_sigma, 0.0), self.n + z * self.n_sigma
+
+
+def normal_quantile(p: float) -> float:
+    """The standard normal quantile ``z`` with ``Φ(z) = p`` (0 < p < 1), by bisection on erf."""
+    if not 0.0 < p < 1.0:
+        raise ValueError(f"a probability must be in (0, 1), got {p!r}")
+    lo, hi = -40.0, 40.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if 0.5 * (1.0 + math.erf(mid / math.sqrt(2.0))) < p:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def chi2_quantile(p: float, nu: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The χ² quantile of probability ``p`` at ``nu`` degrees of freedom (Wilson–Hilferty)."""
+    z = normal_quantile(p)
+    nu = np.asarray(nu, dtype=float)
+    c = 2.0 / (9.0 * nu)
+    return nu * np.maximum(1.0 - c + z * np.sqrt(c), 1e-6) ** 3
+
+
+def default_clusters(n: int, points_per_decade: int = POINTS_PER_DECADE) -> NDArray[np.int64]:
+    """Log-spaced cluster sizes from 1 sample to a quarter of ``n`` (τ from dt to T/4)."""
+    top = n // 4
+    if top < 1:
+        raise ValueError(f"an Allan deviation needs at least {MIN_SAMPLES} samples, got {n}")
+    k = max(2, math.ceil(math.log10(top) * points_per_decade) + 1) if top > 1 else 1
+    m = np.unique(np.round(np.logspace(0.0, math.log10(top), k)).astype(np.int64))
+    return m[(m >= 1) & (m <= top)]
+
+
+def edf(n_phase: int, m: NDArray[np.float64], alpha: NDArray[np.int64]) -> NDArray[np.float64]:
+    """Equivalent degrees of freedom of the overlapping Allan variance (NIST SP 1065 Table 5).
+
+    Args:
+        n_phase: number of phase (running-sum) points, samples + 1.
+        m: cluster sizes, any shape.
+        alpha: power-law exponent of the rate PSD at each point (2 white PM, 0 white FM = white
+            rate noise, −1 flicker FM, −2 random-walk FM), broadcast with ``m``.
+    """
+    big_n = float(n_phase)
+    m = np.asarray(m, dtype=float)
+    alpha = np.asarray(alpha)
+    white_pm = (big_n + 1) * (big_n - 2 * m) / (2 * (big_n - m))
+    white_fm = (3 * (big_n - 1) / (2 * m) - 2 * (big_n - 2) / big_n) * (4 * m**2 / (4 * m**2 + 5))
+    flicker_fm = np.where(m == 1, 2 * (big_n - 2) ** 2 / (2.3 * big_n - 4.9), 5 * big_n**2 / (4 * m * (big_n + 3 * m)))
+    rw_fm = (big_n - 2) / (m * (big_n - 3) ** 2) * ((big_n - 1) ** 2 - 3 * m * (big_n - 1) + 4 * m**2)
+    out = np.select([alpha >= 1, alpha == 0, alpha == -1], [white_pm, white_fm, flicker_fm], rw_fm)
+    return np.maximum(out, 1.0)
+
+
+def _noise_type(tau: NDArray[np.float64], adev: NDArray[np.float64]) -> NDArray[np.int64]:
+    """The dominant power-law noise (rate PSD exponent α) at each τ from the local log-log slope
+    μ of the Allan deviation, per axis: white rate (α = 0) where μ < −¼, flicker (−1) up to +¼,
+    random-walk rate (−2) above. The slope is taken over a window of five points (a single
+    point's scatter must not pick a noise type); white phase / quantisation (μ ≈ −1) is read as
+    white rate, whose dof are the smaller (the conservative side)."""
+    if tau.size < 2:
+        return np.zeros(adev.shape, dtype=np.int64)
+    lt = np.log(tau)
+    la = np.log(np.maximum(adev, np.finfo(float).tiny))
+    half = 2
+    idx = np.arange(tau.size)
+    lo = np.clip(idx - half, 0, tau.size - 1)
+    hi = np.clip(idx + half, 0, tau.size - 1)
+    hi = np.where(hi == lo, np.minimum(lo + 1, tau.size - 1), hi)
+    lo = np.where(hi == lo, np.maximum(hi - 1, 0), lo)
+    slope = (la[hi] - la[lo]) / (lt[hi] - lt[lo])[:, None]
+    return np.select([slope < -0.25, slope <= 0.25], [0, -1], -2).astype(np.int64)
+
+
+def allan_deviation(
+    increments: NDArray[np.float64],
+    dt: float,
+    taus: NDArray[np.float64] | None = None,
+    confidence: float = ONE_SIGMA,
+) -> AllanDeviation:
+    """The overlapping Allan deviation of per-sample increments, per axis (see the module doc).
+
+    Args:
+        increments: (n, 3) per-sample increments, m/s (velocity) or rad (angle).
+        dt: sample interval, s.
+        taus: cluster times, s (rounded to whole samples, from dt to T/2, duplicates dropped);
+            None: log-spaced from one sample to T/4.
+        confidence: of the interval (0.6827: 1σ).
+
+    Returns:
+        :class:`AllanDeviation` with ``adev`` in units of rate (m/s² or rad/s).
+
+    Raises:
+        ValueError: not (n, 3) finite values, fewer than :data:`MIN_SAMPLES` samples, a dt or a τ
+            out of range.
+    """
+    x = np.asarray(increments, dtype=float)
+    if x.ndim != 2 or x.shape[1] != 3:
+        raise ValueError(f"increments must be an (n, 3) array, got shape {x.shape}")
+    n = x.shape[0]
+    if n < MIN_SAMPLES:
+        raise ValueError(f"an Allan deviation needs at least {MIN_SAMPLES} samples, got {n}")
+    if not (math.isfinite(dt) and dt > 0.0):
+        raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError("increments must be finite")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
+    if taus is None:
+        m = default_clusters(n)
+    else:
+        t = np.asarray(taus, dtype=float).ravel()
+        if t.size == 0 or not np.all(np.isfinite(t)):
+            raise ValueError("taus must be finite cluster times, s")
+        m = np.unique(np.round(t / dt).astype(np.int64))
+        if m[0] < 1 or 2 * m[-1] > n:
+            raise ValueError(f"taus must be from dt = {dt:g} s to T/2 = {n * dt / 2:g} s")
+    # running sums of the increments less their mean (the mean rate cancels in the 2nd difference)
+    theta = np.zeros((n + 1, 3))
+    np.cumsum(x - x.mean(axis=0), axis=0, out=theta[1:])
+    avar = np.empty((m.size, 3))
+    for j, mj in enumerate(m):  # one vectorised pass over the samples per τ
+        d = theta[2 * mj :] - 2.0 * theta[mj : n + 1 - mj] + theta[: n + 1 - 2 * mj]
+        avar[j] = np.einsum("ij,ij->j", d, d) / (2.0 * (mj * dt) ** 2 * d.shape[0])
+    tau = m.astype(np.float64) * dt
+    adev: NDArray[np.float64] = np.sqrt(avar)
+    return _with_intervals(tau, adev, m, dt, n, confidence)
+
+
+def _with_intervals(
+    tau: NDArray[np.float64],
+    adev: NDArray[np.float64],
+    m: NDArray[np.int64],
+    dt: float,
+    n: int,
+    confidence: float,
+) -> AllanDeviation:
+    """The :class:`AllanDeviation` of measured points, with their dof and intervals."""
+    alpha = _noise_type(tau, adev)
+    nu = edf(n + 1, m[:, None].astype(float), alpha)
+    p = 1.0 - confidence
+    lo = adev * np.sqrt(nu / chi2_quantile(1.0 - p / 2.0, nu))
+    hi = adev * np.sqrt(nu / chi2_quantile(p / 2.0, nu))
+    return AllanDeviation(tau, adev, lo, hi, nu, m.astype(np.int64), float(dt), int(n), float(confidence))
+
+
+def _fit_axis(tau: NDArray[np.float64], avar: NDArray[np.float64], nu: NDArray[np.float64]) -> tuple[
+    NDArray[np.float64], NDArray[np.float64], float
+]:
+    """Non-negative weighted least squares of ``avar ≈ Σ_j A_j τ^j`` (j in _TERMS) for one axis.
+
+    Returns (A (5,), covariance (5, 5), reduced χ²). Terms not in the chosen subset are 0 with
+    variance from the fit that adds them back (so an absent term still gets an upper bound)."""
+    full = np.column_stack([tau**j for j in _TERMS])
+    scale = np.array([np.max(np.abs(full[:, i])) for i in range(full.shape[1])])
+    u = full / scale  # column-scaled design (τ spans decades)
+    model = np.maximum(avar, np.max(avar) * 1e-12)
+    best: tuple[float, tuple[int, ...], NDArray[np.float64]] | None = None
+    for _ in range(6):
+        w = np.sqrt(nu / 2.0) / model  # 1 / σ(avar_i)
+        best = None
+        for k in range(1, len(_TERMS) + 1):
+            for subset in combinations(range(len(_TERMS)), k):
+                if len(subset) > tau.size:
+                    continue
+                a = u[:, subset] * w[:, None]
+                coef, *_ = np.linalg.lstsq(a, avar * w, rcond=None)
+                if np.any(coef < 0.0):
+                    continue
+                chi2 = float(np.sum((a @ coef - avar * w) ** 2))
+                if best is None or chi2 < best[0] - 1e-12 * abs(chi2):
+                    best = (chi2, subset, coef)
+        assert best is not None  # the single terms include a non-negative one
+        coefs = np.zeros(len(_TERMS))
+        coefs[list(best[1])] = best[2]
+        new = u @ coefs
+        model = np.maximum(new, np.max(avar) * 1e-12)
+    assert best is not None
+    chi2, subset, _ = best
+    w = np.sqrt(nu / 2.0) / model
+    coef_scaled = np.zeros(len(_TERMS))
+    coef_scaled[list(subset)] = best[2]
+    dof = max(tau.size - len(subset), 1)
+    red = chi2 / dof
+    cov = np.zeros((len(_TERMS), len(_TERMS)))
+    chosen = list(subset)
+    aw = u[:, chosen] * w[:, None]
+    cov_c = np.linalg.pinv(aw.T @ aw)
+    cov[np.ix_(chosen, chosen)] = cov_c
+    # an absent term: its variance had it been fitted alongside the chosen ones
+    for i in range(len(_TERMS)):
+        if i not in subset:
+            cols = [*chosen, i]
+            if len(cols) <= tau.size:
+                a2 = u[:, cols] * w[:, None]
+                cov[i, i] = np.linalg.pinv(a2.T @ a2)[-1, -1]
+    factor = max(red, 1.0)
+    return coef_scaled / scale, cov * factor / np.outer(scale, scale), red
+
+
+def noise_figures(ad: AllanDeviation) -> NoiseFigures:
+    """The noise figures of each axis of an Allan deviation (see the module doc).
+
+    Args:
+        ad: from :func:`allan_deviation`.
+
+    Returns:
+        :class:`NoiseFigures`, SI (N in rad/√s or m/s/√s, B in rad/s or m/s², ...).
+    """
+    fig: dict[str, list[float]] = {
+        k: [] for k in ("n", "n_s", "k", "k_s", "q", "q_s", "r", "r_s", "b", "b_s", "b_tau", "chi2")
+    }
+    resolved: list[bool] = []
+    for axis in range(3):
+        avar = ad.adev[:, axis] ** 2
+        nu = ad.dof[:, axis]
+        if not np.any(avar > 0.0):
+            coef, cov, red = np.zeros(5), np.zeros((5, 5)), 0.0
+        else:
+            coef, cov, red = _fit_axis(ad.tau, avar, nu)
+        var = np.maximum(np.diag(cov), 0.0) * CORRELATION_FACTOR**2
+        for key, j, mult in (("q", 0, 1.0 / 3.0), ("n", 1, 1.0), ("k", 3, 3.0), ("r", 4, 2.0)):  # A_j → figure²
+            a, sa = coef[j] * mult, math.sqrt(var[j]) * mult  # the figure squared and its σ
+            value = math.sqrt(a)
+            # the half-width of √(a ± σ_a): the delta method σ_a/(2√a) when σ_a ≪ a, and a bound
+            # √σ_a/2 when a is about 0
+            fig[key].append(value)
+            fig[f"{key}_s"].append(0.5 * (math.sqrt(a + sa) - math.sqrt(max(a - sa, 0.0))))
+        a0, sa0 = coef[2], math.sqrt(var[2])  # the flat term (0.664 B)² and its σ
+        fig["b"].append(math.sqrt(a0) / BIAS_INSTABILITY_FACTOR)
+        fig["b_s"].append(0.5 * (math.sqrt(a0 + sa0) - math.sqrt(max(a0 - sa0, 0.0))) / BIAS_INSTABILITY_FACTOR)
+        model = np.column_stack([ad.tau**j for j in _TERMS]) @ coef
+        fig["b_tau"].append(float(ad.tau[int(np.argmin(model))]))
+        fig["chi2"].append(float(red))
+        resolved.append(bool(a0 > 2.0 * sa0))  # a floor 2σ above zero
+    arr = {k: np.array(v, dtype=float) for k, v in fig.items()}
+    return NoiseFigures(
+        n=arr["n"],
+        n_sigma=arr["n_s"],
+        b=arr["b"],
+        b_sigma=arr["b_s"],
+        b_tau=arr["b_tau"],
+        b_resolved=np.array(resolved, dtype=bool),
+        k=arr["k"],
+        k_sigma=arr["k_s"],
+        q=arr["q"],
+        q_sigma=arr["q_s"],
+        r=arr["r"],
+        r_sigma=arr["r_s"],
+        fit_chi2=arr["chi2"],
+    )
