@@ -11,6 +11,7 @@ import pytest
 
 from sinsbench.core.allan import (
     BIAS_INSTABILITY_FACTOR,
+    AllanAccumulator,
     allan_deviation,
     chi2_quantile,
     edf,
@@ -49,9 +50,33 @@ def test_overlapping_avar_is_the_definition() -> None:
 def test_default_taus_run_from_one_sample_to_a_quarter_of_the_record() -> None:
     ad = allan_deviation(white(np.random.default_rng(2), 4000, N_GYRO), DT)
     assert ad.tau[0] == pytest.approx(DT)
-    assert ad.tau[-1] == pytest.approx(1000 * DT)
+    assert 1000 * DT / 1.34 < ad.tau[-1] <= 1000 * DT  # the last grid point at or below T/4
     ratios = ad.tau[1:] / ad.tau[:-1]
     assert np.all(ratios > 1.0) and ratios.max() <= 2.0 and ratios[-5:].max() < 1.4  # 8 a decade
+
+
+def test_accumulator_is_the_batch_curve_piece_by_piece() -> None:
+    """The live running sums, fed in pieces of random length, give the batch curve of all the data
+    fed (same τ, same values), and forget everything on reset."""
+    rng = np.random.default_rng(8)
+    x = white(rng, 7777, N_GYRO) + np.array([1e-3, 2e-3, -4e-3])
+    acc = AllanAccumulator(DT, max_tau_s=100.0)
+    i = 0
+    while i < len(x):
+        k = int(rng.integers(1, 300))
+        acc.feed(x[i : i + k])
+        i += k
+    live, batch = acc.deviation(), allan_deviation(x, DT)
+    assert live is not None
+    np.testing.assert_allclose(live.tau, batch.tau)
+    np.testing.assert_allclose(live.adev, batch.adev, rtol=1e-9)
+    np.testing.assert_allclose(live.dof, batch.dof)
+    acc.reset()
+    assert acc.deviation() is None
+    acc.feed(x[:1000])
+    again = acc.deviation()
+    assert again is not None
+    np.testing.assert_allclose(again.adev, allan_deviation(x[:1000], DT).adev, rtol=1e-9)
 
 
 def test_quantiles() -> None:

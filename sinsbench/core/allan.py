@@ -67,6 +67,8 @@ from itertools import combinations
 import numpy as np
 from numpy.typing import NDArray
 
+from sinsbench.core.units import DEG_PER_SQRT_H, UG_PER_SQRT_HZ
+
 BIAS_INSTABILITY_FACTOR = math.sqrt(2.0 * math.log(2.0) / math.pi)
 """0.664: the flat floor of the Allan deviation of flicker rate noise is this × B (IEEE Std 952)."""
 
@@ -89,6 +91,25 @@ MIN_SAMPLES = 8
 
 # the power-law exponents of the AVAR terms fitted, τ^j
 _TERMS = (-2, -1, 0, 1, 2)
+
+
+@dataclass(frozen=True)
+class NoiseSpec:
+    """The block's noise specification (the device profile's ``[noise]``), SI.
+
+    Attributes:
+        gyro_arw_max: largest angle random walk N of a gyro, rad/√s (the profile in °/√h).
+        accel_vrw_max: largest velocity random walk N of an accelerometer, m/s/√s (µg/√Hz).
+        confidence: a figure is a NO-GO when it exceeds its spec at this confidence (its one-sided
+            lower bound is above the spec).
+        consistency_alpha: the stage-to-stage χ² test flags a bias that moved at this false-alarm
+            probability.
+    """
+
+    gyro_arw_max: float = 0.03 * DEG_PER_SQRT_H
+    accel_vrw_max: float = 75.0 * UG_PER_SQRT_HZ
+    confidence: float = 0.95
+    consistency_alpha: float = 0.001
 
 
 @dataclass(frozen=True)
@@ -184,14 +205,23 @@ def chi2_quantile(p: float, nu: NDArray[np.float64]) -> NDArray[np.float64]:
     return nu * np.maximum(1.0 - c + z * np.sqrt(c), 1e-6) ** 3
 
 
-def default_clusters(n: int, points_per_decade: int = POINTS_PER_DECADE) -> NDArray[np.int64]:
-    """Log-spaced cluster sizes from 1 sample to a quarter of ``n`` (τ from dt to T/4)."""
-    top = n // 4
+def cluster_grid(top: int, points_per_decade: int = POINTS_PER_DECADE) -> NDArray[np.int64]:
+    """The cluster sizes of the τ grid up to ``top`` samples: ``round(10^(i/points_per_decade))``,
+    i = 0, 1, …, duplicates removed. Anchored at one sample, so a curve of any length (and the
+    live :class:`AllanAccumulator`) has its points at the same τ."""
     if top < 1:
+        return np.zeros(0, dtype=np.int64)
+    k = math.floor(math.log10(top) * points_per_decade + 1e-9) + 1
+    m = np.unique(np.round(10.0 ** (np.arange(k) / points_per_decade)).astype(np.int64))
+    return m[m <= top]
+
+
+def default_clusters(n: int, points_per_decade: int = POINTS_PER_DECADE) -> NDArray[np.int64]:
+    """The default τ grid of ``n`` samples: :func:`cluster_grid` from one sample to a quarter of
+    the record (τ from dt to T/4)."""
+    if n < MIN_SAMPLES:
         raise ValueError(f"an Allan deviation needs at least {MIN_SAMPLES} samples, got {n}")
-    k = max(2, math.ceil(math.log10(top) * points_per_decade) + 1) if top > 1 else 1
-    m = np.unique(np.round(np.logspace(0.0, math.log10(top), k)).astype(np.int64))
-    return m[(m >= 1) & (m <= top)]
+    return cluster_grid(n // 4, points_per_decade)
 
 
 def edf(n_phase: int, m: NDArray[np.float64], alpha: NDArray[np.int64]) -> NDArray[np.float64]:
@@ -246,7 +276,7 @@ def allan_deviation(
         increments: (n, 3) per-sample increments, m/s (velocity) or rad (angle).
         dt: sample interval, s.
         taus: cluster times, s (rounded to whole samples, from dt to T/2, duplicates dropped);
-            None: log-spaced from one sample to T/4.
+            None: :func:`default_clusters`, log-spaced from one sample to T/4.
         confidence: of the interval (0.6827: 1σ).
 
     Returns:
@@ -411,3 +441,85 @@ def noise_figures(ad: AllanDeviation) -> NoiseFigures:
         r_sigma=arr["r_s"],
         fit_chi2=arr["chi2"],
     )
+
+
+class AllanAccumulator:
+    """The overlapping Allan variance of a stream, kept as running sums: the same numbers as
+    :func:`allan_deviation` on all the data fed so far, at a cost per sample that does not grow
+    with the length (the live noise figures of a countdown of any length).
+
+    Per cluster size m of :func:`cluster_grid` up to ``max_tau_s`` it keeps the sum of the squared
+    second differences of the running sum and their count; the last 2m running-sum values are
+    kept to continue them across pieces. Pieces are handled a second of samples at a time.
+
+    Args:
+        dt: sample interval, s.
+        max_tau_s: longest τ kept, s (memory: 2 × max_tau_s / dt running-sum values of 3 axes).
+    """
+
+    def __init__(self, dt: float, max_tau_s: float = 120.0) -> None:
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
+        self.dt = float(dt)
+        self.clusters = cluster_grid(max(int(max_tau_s / dt), 1))
+        self._chunk = max(round(1.0 / dt), 1)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything fed (a new contiguous run starts, after a bump say)."""
+        self.n = 0
+        self._ref: NDArray[np.float64] | None = None  # the rate taken out to keep the sums small
+        self._tail = np.zeros((1, 3))  # the last running-sum values (θ_0 = 0 to start)
+        self._sums = np.zeros((self.clusters.size, 3))
+        self._counts = np.zeros(self.clusters.size, dtype=np.int64)
+        self._pending: list[NDArray[np.float64]] = []
+        self._pending_n = 0
+
+    def feed(self, increments: NDArray[np.float64]) -> None:
+        """Add (k, 3) per-sample increments (m/s or rad), contiguous with those fed before."""
+        x = np.asarray(increments, dtype=float)
+        if x.ndim != 2 or x.shape[1] != 3:
+            raise ValueError(f"increments must be an (n, 3) array, got shape {x.shape}")
+        if not x.shape[0]:
+            return
+        self._pending.append(x)
+        self._pending_n += x.shape[0]
+        if self._pending_n >= self._chunk:
+            self._flush()
+
+    def _flush(self) -> None:
+        if not self._pending:
+            return
+        x = np.concatenate(self._pending)
+        self._pending, self._pending_n = [], 0
+        if self._ref is None:
+            self._ref = x.mean(axis=0)
+        theta = self._tail[-1] + np.cumsum(x - self._ref, axis=0)
+        full = np.concatenate([self._tail, theta])
+        old = self._tail.shape[0]  # full[old:] are the new points; full[j] is θ at n_before - old + 1 + j
+        n_pts = self.n + 1 + x.shape[0]  # running-sum points so far
+        first = n_pts - full.shape[0]  # the absolute index of full[0]
+        for i, m in enumerate(self.clusters):
+            lo = max(old, 2 * m - first)  # second differences ending at a new point, full[j - 2m] existing
+            if lo >= full.shape[0]:
+                continue
+            d = full[lo:] - 2.0 * full[lo - m : full.shape[0] - m] + full[lo - 2 * m : full.shape[0] - 2 * m]
+            self._sums[i] += np.einsum("ij,ij->j", d, d)
+            self._counts[i] += d.shape[0]
+        self.n += x.shape[0]
+        keep = int(2 * self.clusters[-1]) + 1
+        self._tail = full[-keep:].copy()
+
+    def deviation(self, confidence: float = ONE_SIGMA) -> AllanDeviation | None:
+        """The Allan deviation of everything fed, at the τ up to T/4 (None: too few samples)."""
+        self._flush()
+        if self.n < MIN_SAMPLES:
+            return None
+        use = (self._counts > 0) & (4 * self.clusters <= self.n)
+        if not np.any(use):
+            return None
+        m = self.clusters[use]
+        avar = self._sums[use] / (2.0 * (m[:, None] * self.dt) ** 2 * self._counts[use][:, None])
+        tau = m.astype(np.float64) * self.dt
+        adev: NDArray[np.float64] = np.sqrt(avar)
+        return _with_intervals(tau, adev, m, self.dt, self.n, confidence)
