@@ -25,9 +25,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from sinsbench.core.allan import NoiseSpec
 from sinsbench.core.coefficients import ACCEL_SUBS, GYRO_SUBS, Ranges
 from sinsbench.core.review_limits import HistoryLimits, ReviewLimits
-from sinsbench.core.units import DEG, DEG_PER_H, G0, MG, UG
+from sinsbench.core.units import DEG, DEG_PER_H, DEG_PER_SQRT_H, G0, MG, UG, UG_PER_SQRT_HZ
 from sinsbench.files.eds import load_od
 from sinsbench.files.resources import profiles_dir
 from sinsbench.files.tomlcheck import ConfigError, Table, load_toml
@@ -91,6 +92,7 @@ class DeviceProfile:
         review: the session's go/no-go limits.
         confirm_timeout_s: how long a session's confirmation waits for an answer before writing
             nothing, s (``[session] confirm_timeout_s``, default 120).
+        noise: the block's noise specification (``[noise]``; the noise gate, sinsbench/core/allan.py).
     """
 
     path: Path
@@ -115,6 +117,7 @@ class DeviceProfile:
     review: ReviewLimits = ReviewLimits()  # noqa: RUF009 - frozen, shared safely
     confirm_timeout_s: float = 120.0
     history: HistoryLimits = HistoryLimits()  # noqa: RUF009 - frozen, shared safely
+    noise: NoiseSpec = NoiseSpec()  # noqa: RUF009 - frozen, shared safely
 
     def od(self, uart: bool = False) -> ObjectDictionary:
         """The profile's object dictionary (with the stream-state object for the UART link), its
@@ -238,6 +241,7 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
         confirm_timeout = sess.number("confirm_timeout_s", 120.0, lo=1.0, hi=3600.0, unit="s")
         sess.finish()
     history = _read_history(t.table("history", required=False))
+    noise = _read_noise(t.table("noise", required=False))
     t.finish()
     return DeviceProfile(
         p,
@@ -262,6 +266,7 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
         review,
         confirm_timeout,
         history,
+        noise=noise,
     )
 
 
@@ -281,6 +286,28 @@ def _read_history(t: Table | None) -> HistoryLimits:
     )
     t.finish()
     return h
+
+
+def _read_noise(t: Table | None) -> NoiseSpec:
+    """``[noise]``: the block's noise specification (a missing section or key: the shipped
+    SINS-R1's, :class:`~sinsbench.core.allan.NoiseSpec`). The specs are the block's own (a profile
+    of a quieter or noisier make sets its own), each positive and at most a sanity bound far
+    beyond any navigation-grade block (1 °/√h, 1000 µg/√Hz); the confidence 0.5–0.9999."""
+    d = NoiseSpec()
+    if t is None:
+        return d
+
+    def spec(key: str, default_si: float, scale: float, unit: str, hi: float) -> float:
+        return t.number(key, lo=1e-9, hi=hi, unit=unit) * scale if t.has(key) else default_si
+
+    n = NoiseSpec(
+        gyro_arw_max=spec("gyro_arw_max_deg_per_sqrt_h", d.gyro_arw_max, DEG_PER_SQRT_H, "°/√h", 1.0),
+        accel_vrw_max=spec("accel_vrw_max_ug_per_sqrt_hz", d.accel_vrw_max, UG_PER_SQRT_HZ, "µg/√Hz", 1000.0),
+        confidence=t.number("confidence", d.confidence, lo=0.5, hi=0.9999),
+        consistency_alpha=t.number("consistency_alpha", d.consistency_alpha, lo=1e-9, hi=0.5),
+    )
+    t.finish()
+    return n
 
 
 def _check_against_eds(

@@ -14,15 +14,17 @@ plain words, each limit in its own unit.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
+from sinsbench.core.allan import BIAS_INSTABILITY_FACTOR, NoiseFigures, NoiseSpec
 from sinsbench.core.coefficients import Corrections
 from sinsbench.core.fitting import MIN_NOISE_DOF
 from sinsbench.core.review_limits import ReviewLimits
-from sinsbench.core.units import DEG, DEG_PER_H, MG, UG
+from sinsbench.core.units import DEG, DEG_PER_H, DEG_PER_SQRT_H, MG, UG, UG_PER_SQRT_HZ
 from sinsbench.estimators.base import Estimate
 
 
@@ -178,3 +180,192 @@ def review(
         )
     to_write = Corrections(written_all["f_b"], written_all["g_b"])
     return Review(not reasons, items, reasons, to_write, directions)
+
+
+# --- the noise gate and the stage-to-stage consistency (issue 12, item 4) ------------------------
+
+ARW_UNIT = "°/√h"
+VRW_UNIT = "µg/√Hz"
+
+
+@dataclass(frozen=True)
+class NoiseRow:
+    """One figure of the noise table, in the people's unit of the spec.
+
+    Attributes:
+        name: ``VRW X`` … ``ARW Z``.
+        unit: ``µg/√Hz`` or ``°/√h``.
+        value, sigma: the measured figure and its 1σ, in ``unit``.
+        lower, upper: its one-sided bounds at the spec's confidence, in ``unit``.
+        spec: the profile's largest, in ``unit``.
+        status: ``"pass"`` (below the spec at the confidence), ``"fail"`` (above it at the
+            confidence: a NO-GO) or ``"unsure"`` (neither yet).
+    """
+
+    name: str
+    unit: str
+    value: float
+    sigma: float
+    lower: float
+    upper: float
+    spec: float
+    status: str
+
+    def text(self) -> str:
+        """``ARW X 0.0201 ± 0.0003 °/√h (spec ≤ 0.0300): pass``."""
+        digits = 4 if self.unit == ARW_UNIT else 1
+        return (
+            f"{self.name} {self.value:.{digits}f} ± {self.sigma:.{digits}f} {self.unit} "
+            f"(spec ≤ {self.spec:.{digits}f}): {self.status}"
+        )
+
+
+def noise_rows(f_fig: NoiseFigures, g_fig: NoiseFigures, spec: NoiseSpec) -> list[NoiseRow]:
+    """The accelerometers' VRW and the gyros' ARW against the spec, per axis (VRW X … ARW Z)."""
+    rows = []
+    for kind, fig, limit, unit, scale in (
+        ("VRW", f_fig, spec.accel_vrw_max, VRW_UNIT, UG_PER_SQRT_HZ),
+        ("ARW", g_fig, spec.gyro_arw_max, ARW_UNIT, DEG_PER_SQRT_H),
+    ):
+        lower, upper = fig.n_bounds(spec.confidence)
+        for i, ax in enumerate("XYZ"):
+            status = "fail" if lower[i] > limit else "pass" if upper[i] <= limit else "unsure"
+            rows.append(
+                NoiseRow(
+                    f"{kind} {ax}",
+                    unit,
+                    float(fig.n[i] / scale),
+                    float(fig.n_sigma[i] / scale),
+                    float(lower[i] / scale),
+                    float(upper[i] / scale),
+                    float(limit / scale),
+                    status,
+                )
+            )
+    return rows
+
+
+def noise_gate(rows: list[NoiseRow], spec: NoiseSpec) -> tuple[list[str], list[str]]:
+    """The noise gate: (NO-GO reasons, warnings). A figure above its spec at the spec's confidence
+    is a NO-GO naming the figure and the spec; one whose estimate is above the spec but not yet at
+    that confidence is a warning."""
+    conf = f"{spec.confidence * 100:g} %"
+    reasons, warnings = [], []
+    digits = {ARW_UNIT: 4, VRW_UNIT: 1}
+    for r in rows:
+        d = digits[r.unit]
+        if r.status == "fail":
+            reasons.append(
+                f"{r.name} is {r.value:.{d}f} {r.unit} (at least {r.lower:.{d}f} at {conf} confidence), "
+                f"above the block's specification of {r.spec:.{d}f} {r.unit} (the profile's [noise])"
+            )
+        elif r.value > r.spec:
+            warnings.append(
+                f"{r.name} is {r.value:.{d}f} ± {r.sigma:.{d}f} {r.unit}, above the specification of "
+                f"{r.spec:.{d}f} {r.unit} but not at {conf} confidence"
+            )
+    return reasons, warnings
+
+
+@dataclass(frozen=True)
+class Consistency:
+    """The χ² test of stage-to-stage consistency (:func:`stage_consistency`).
+
+    Attributes:
+        chi2: per sensor and axis, (2, 3): accelerometers, gyros.
+        dof: degrees of freedom of each (stages − 1).
+        p_value: of the whole (all six axes, 6 × dof degrees of freedom).
+        axis_p: each axis' own p-value, (2, 3).
+        moved: names of the axes whose own p-value is below ``alpha`` / 6 (``f_b X`` …).
+        alpha: the false-alarm probability of the flag.
+        flagged: the whole test or an axis is below ``alpha``.
+    """
+
+    chi2: NDArray[np.float64]
+    dof: int
+    p_value: float
+    axis_p: NDArray[np.float64]
+    moved: list[str]
+    alpha: float
+    flagged: bool
+
+    def message(self) -> str:
+        """The warning, in plain words (empty when nothing moved)."""
+        if not self.flagged:
+            return ""
+        which = ", ".join(self.moved) if self.moved else "no single axis; all six together"
+        return (
+            f"a bias moved between the countdown stages: their mean rates and forces disagree beyond "
+            f"their measured noise (χ² p = {self.p_value:.2g}, below {self.alpha:g}; {which}); the "
+            "block may still be warming up or its bias wanders more than its noise model says"
+        )
+
+
+def chi2_sf(x: float, k: int) -> float:
+    """The χ² survival function P(χ²_k > x) (regularised upper incomplete gamma, series/continued
+    fraction as in Numerical Recipes §6.2; pure Python, k ≥ 1)."""
+    if x <= 0.0:
+        return 1.0
+    a, xx = 0.5 * k, 0.5 * x
+    gln = math.lgamma(a)
+    if xx < a + 1.0:  # the series of P
+        term = total = 1.0 / a
+        ap = a
+        for _ in range(1000):
+            ap += 1.0
+            term *= xx / ap
+            total += term
+            if abs(term) < abs(total) * 1e-15:
+                break
+        return max(0.0, 1.0 - total * math.exp(-xx + a * math.log(xx) - gln))
+    b = xx + 1.0 - a  # the continued fraction of Q (Lentz)
+    c, d = 1.0 / 1e-300, 1.0 / b
+    h = d
+    for i in range(1, 1000):
+        an = -i * (i - a)
+        b += 2.0
+        d = an * d + b
+        d = 1e-300 if abs(d) < 1e-300 else d
+        c = b + an / c
+        c = 1e-300 if abs(c) < 1e-300 else c
+        d = 1.0 / d
+        delta = d * c
+        h *= delta
+        if abs(delta - 1.0) < 1e-15:
+            break
+    return math.exp(-xx + a * math.log(xx) - gln) * h
+
+
+def stage_consistency(
+    f_means: NDArray[np.float64],
+    g_means: NDArray[np.float64],
+    stage_seconds: float,
+    f_fig: NoiseFigures,
+    g_fig: NoiseFigures,
+    alpha: float,
+) -> Consistency | None:
+    """Do the stages' mean specific forces and rates agree, given the measured noise?
+
+    Each stage's mean (m/s², rad/s, body axes, shape (stages, 3)) is compared with the mean of all
+    stages: ``χ² = Σ_k (ȳ_k − ȳ)² / σ²``, ``stages − 1`` degrees of freedom per axis, where σ² is
+    the variance of a mean over one stage that the stationary part of the measured noise gives,
+    the Allan variance at τ = one stage of the white and flicker terms: ``N²/T + (0.664 B)²``
+    (for white noise exactly the variance of a mean; rate random walk and a ramp are left out: a
+    bias moving is what the test is for). None with fewer than two stages."""
+    f_means, g_means = np.atleast_2d(f_means), np.atleast_2d(g_means)
+    s = f_means.shape[0]
+    if s < 2 or stage_seconds <= 0:
+        return None
+    chi2 = np.zeros((2, 3))
+    for j, (means, fig) in enumerate(((f_means, f_fig), (g_means, g_fig))):
+        var = fig.n**2 / stage_seconds + (BIAS_INSTABILITY_FACTOR * fig.b) ** 2
+        dev = means - means.mean(axis=0)
+        chi2[j] = np.sum(dev**2, axis=0) / np.maximum(var, np.finfo(float).tiny)
+    dof = s - 1
+    total = float(np.sum(chi2))
+    p = chi2_sf(total, 6 * dof)
+    axis_p = np.array([[chi2_sf(float(c), dof) for c in row] for row in chi2])
+    # each axis at alpha / 6 (Bonferroni) beside the joint test at alpha: false alarms at most 2 alpha
+    names = [f"{k} {ax}" for k in ("f_b", "g_b") for ax in "XYZ"]
+    moved = [name for name, p_axis in zip(names, axis_p.ravel(), strict=True) if p_axis < alpha / 6]
+    return Consistency(chi2, dof, p, axis_p, moved, alpha, bool(p < alpha or moved))
