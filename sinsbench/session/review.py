@@ -15,12 +15,20 @@ plain words, each limit in its own unit.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from sinsbench.core.allan import BIAS_INSTABILITY_FACTOR, NoiseFigures, NoiseSpec
+from sinsbench.core.allan import (
+    BIAS_INSTABILITY_FACTOR,
+    MIN_SAMPLES,
+    AllanAccumulator,
+    NoiseFigures,
+    NoiseSpec,
+    noise_figures,
+)
 from sinsbench.core.coefficients import Corrections
 from sinsbench.core.fitting import MIN_NOISE_DOF
 from sinsbench.core.review_limits import ReviewLimits
@@ -369,3 +377,141 @@ def stage_consistency(
     names = [f"{k} {ax}" for k in ("f_b", "g_b") for ax in "XYZ"]
     moved = [name for name, p_axis in zip(names, axis_p.ravel(), strict=True) if p_axis < alpha / 6]
     return Consistency(chi2, dof, p, axis_p, moved, alpha, bool(p < alpha or moved))
+
+
+class NoiseMonitor:
+    """The session's own noise, measured live (pure: increments in, figures and a verdict out).
+
+    It keeps the Allan variance of the accelerometers and the gyros as running sums
+    (:class:`~sinsbench.core.allan.AllanAccumulator`: the cost per sample does not grow with the
+    countdown) over the still data of one contiguous run (the alignment and the stages after it;
+    :meth:`reset` after a bump), and each stage's sum of increments for the χ² consistency test.
+    Every ``every_s`` of data (and at the end) it reads the noise figures and the table against
+    the spec; :meth:`certain_no_go` says the gate's reasons once they are certain.
+
+    Args:
+        dt: sample interval, s.
+        spec: the profile's ``[noise]``.
+        every_s: seconds of data between two live readings of the figures.
+        first_s: the first reading, s of data (the figures need a few seconds).
+    """
+
+    def __init__(self, dt: float, spec: NoiseSpec, every_s: float = 5.0, first_s: float = 3.0) -> None:
+        self.dt, self.spec = dt, spec
+        self._acc_f, self._acc_g = AllanAccumulator(dt), AllanAccumulator(dt)
+        self._every = max(round(every_s / dt), 1)
+        self._first = max(round(first_s / dt), MIN_SAMPLES * 4)
+        self.reset()
+
+    def reset(self) -> None:
+        """A new contiguous run (after a bump): the noise and the stages so far are forgotten."""
+        self._acc_f.reset()
+        self._acc_g.reset()
+        self._next = self._first
+        self.figures: tuple[NoiseFigures, NoiseFigures] | None = None
+        self.rows: list[NoiseRow] = []
+        self.reasons: list[str] = []
+        self.warnings: list[str] = []
+        self._stages: dict[int, list[Any]] = {}  # stage → [Σ dv (3,), Σ dth (3,), samples]
+        self._held: list[tuple[NDArray[np.float64], NDArray[np.float64], int]] = []
+        self._held_n = 0
+
+    @property
+    def samples(self) -> int:
+        """Samples of the current run fed so far."""
+        return self._acc_f.n
+
+    def feed(
+        self, dv: NDArray[np.float64], dth: NDArray[np.float64], stage: int = 0, hold_s: float | None = None
+    ) -> bool:
+        """Add a piece of increments (m/s, rad; (k, 3) each) of the alignment (``stage`` 0) or of
+        stage ``stage``. With ``hold_s`` the last ``hold_s`` seconds are held back (None: all of
+        them) until :meth:`release`: data count only once the motion check has passed them, so a
+        bump is a restart, never a noisy block. Returns True when the figures were read again."""
+        self._held.append((np.asarray(dv, dtype=float), np.asarray(dth, dtype=float), stage))
+        self._held_n += len(dv)
+        if hold_s is None:
+            return False
+        return self.release(keep=round(hold_s / self.dt))
+
+    def release(self, keep: int = 0) -> bool:
+        """Count the held pieces but the last ``keep`` samples' worth (True: the figures were read again)."""
+        fresh = False
+        while self._held and self._held_n - len(self._held[0][0]) >= keep:
+            dv, dth, stage = self._held.pop(0)
+            self._held_n -= len(dv)
+            fresh = self._count(dv, dth, stage) or fresh
+        return fresh
+
+    def _count(self, dv: NDArray[np.float64], dth: NDArray[np.float64], stage: int) -> bool:
+        self._acc_f.feed(dv)
+        self._acc_g.feed(dth)
+        if stage > 0:
+            acc = self._stages.setdefault(stage, [np.zeros(3), np.zeros(3), 0])
+            acc[0] = acc[0] + np.sum(dv, axis=0)
+            acc[1] = acc[1] + np.sum(dth, axis=0)
+            acc[2] += len(dv)
+        if self.samples >= self._next:
+            self._next = self.samples + self._every
+            return self.evaluate()
+        return False
+
+    def drop_stage(self, stage: int) -> None:
+        """Forget a stage's sums (it is run again)."""
+        self._stages.pop(stage, None)
+
+    def evaluate(self) -> bool:
+        """Read the figures and the table now (False: too few samples yet)."""
+        ad_f, ad_g = self._acc_f.deviation(), self._acc_g.deviation()
+        if ad_f is None or ad_g is None:
+            return False
+        self.figures = (noise_figures(ad_f), noise_figures(ad_g))
+        self.rows = noise_rows(*self.figures, self.spec)
+        self.reasons, self.warnings = noise_gate(self.rows, self.spec)
+        return True
+
+    def certain_no_go(self) -> list[str]:
+        """The gate's NO-GO reasons, certain at the spec's confidence on the data so far (empty: none)."""
+        return list(self.reasons)
+
+    def consistency(self, stage_seconds: float) -> Consistency | None:
+        """The χ² test over the stages completed in this run (None: fewer than two, or no figures)."""
+        done = [v for _, v in sorted(self._stages.items()) if v[2] > 0]
+        if len(done) < 2 or self.figures is None:
+            return None
+        f_means = np.array([v[0] / (v[2] * self.dt) for v in done])
+        g_means = np.array([v[1] / (v[2] * self.dt) for v in done])
+        return stage_consistency(f_means, g_means, stage_seconds, *self.figures, self.spec.consistency_alpha)
+
+    def to_dict(self, stage_seconds: float) -> dict[str, Any]:
+        """The result's ``noise``: the figures (SI), the table against the spec, the gate, the χ² test."""
+        out: dict[str, Any] = {"samples": self.samples, "spec": asdict(self.spec)}
+        if self.figures is not None:
+            for key, fig in zip(("accelerometers", "gyros"), self.figures, strict=True):
+                out[key] = {
+                    "n": fig.n,
+                    "n_sigma": fig.n_sigma,
+                    "b": fig.b,
+                    "b_sigma": fig.b_sigma,
+                    "b_resolved": fig.b_resolved,
+                    "k": fig.k,
+                    "k_sigma": fig.k_sigma,
+                }
+        out["table"] = [asdict(r) for r in self.rows]
+        out["no_go"] = list(self.reasons)
+        out["warnings"] = list(self.warnings)
+        c = self.consistency(stage_seconds)
+        out["consistency"] = (
+            None
+            if c is None
+            else {
+                "chi2": c.chi2,
+                "dof": c.dof,
+                "p_value": c.p_value,
+                "moved": c.moved,
+                "alpha": c.alpha,
+                "flagged": c.flagged,
+                "message": c.message(),
+            }
+        )
+        return out

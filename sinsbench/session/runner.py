@@ -58,7 +58,7 @@ from sinsbench.session.result import (
     Windows,
     WrittenResult,
 )
-from sinsbench.session.review import Review, review
+from sinsbench.session.review import NoiseMonitor, Review, review
 from sinsbench.session.stream import StreamReader, window
 from sinsbench.session.view import DEAD_LINK_S, ConfirmState, LiveView
 from sinsbench.session.writeback import (
@@ -185,6 +185,7 @@ class Session:
         self.dt = 0.0
         self.wrong_device = False
         self.confirm_cancel = threading.Event()  # set when the confirmation stops waiting (a console's cue)
+        self.noise: NoiseMonitor | None = None  # the session's own noise, measured (the noise gate)
 
     @property
     def view(self) -> LiveView:
@@ -339,7 +340,12 @@ class Session:
     def _align(self, est: Estimator) -> Alignment:
         n = round(self.config.align_seconds * self.view.rate_hz)
         self._phase("align", f"coarse alignment on {self.config.align_seconds:g} s of still data", n)
-        b, start = self.stream.take(n, self.stream.count_faults)
+
+        def check(piece: SampleBatch) -> None:
+            self.stream.count_faults(piece)
+            self._noise_feed(piece, 0, hold=True)  # counted once the motion check has passed it
+
+        b, start = self.stream.take(n, check)
         dv, dth = self.stream.raw(b)
         DV, DTH = self.stream.compensated(b)
         f_ref, w_ref = DV.mean(0) / self.dt, DTH.mean(0) / self.dt
@@ -347,6 +353,7 @@ class Session:
         m = check_motion(DV, DTH, self.dt, f_ref, w_ref, lim.motion_accel, lim.motion_rate, lim.motion_scatter)
         if m.moving:
             raise Motion(f"motion during the alignment (window {m.first_window})")
+        self._noise_release()
         al = est.align(dv, dth)
         self.windows.align.append(window(b, start))
         self._event(
@@ -381,6 +388,7 @@ class Session:
                     f"{np.degrees(m.rate_dev):.4f} °/s, scatter {m.scatter:.3f} m/s²"
                 )
             parts.append(b)
+            self._noise_feed(b, k)
             done = sum(len(p) for p in parts)
             if done - last_preview[0] >= self.view.rate_hz * self.config.mark_seconds:
                 last_preview[0] = done
@@ -390,6 +398,7 @@ class Session:
                     self._show(pv.cumulative, pv.f_sigma_b, pv.g_sigma_b)
 
         b, start = self.stream.take(n, check)
+        self._noise_release()
         result = est.run_stage(*self.stream.raw(b))
         self.windows.stages.append(window(b, start, align=len(self.windows.align) - 1))
         self._show(result.cumulative, result.f_sigma_b, result.g_sigma_b)
@@ -418,6 +427,7 @@ class Session:
         lim = self.profile.review
         k = 1
         need_align = True
+        self.noise = NoiseMonitor(self.dt, self.profile.noise)
         self.stream.watch()  # a restart from here on ends the session
         while k <= cfg.stages:
             try:
@@ -439,6 +449,7 @@ class Session:
                     raise SessionAborted(f"{m}; {why}") from None
                 self.view.restarts += 1
                 self.stream.drop_pending()
+                self.noise.reset()  # a new still run: its noise and stages are measured afresh
                 need_align = True  # the block may have turned: settle and align again, then redo the stage
         est_result = est.result()
         obs = est_result.observability
@@ -503,6 +514,52 @@ class Session:
         if not reasons:
             return verdict
         return replace(verdict, go=False, reasons=[*verdict.reasons, *reasons])
+
+    # --- the noise gate (sinsbench/core/allan.py; issue 12 item 4) -----------------------------
+    NOISE_HOLD_S = 5.0
+    """Seconds of a stage's newest data the noise gate holds back until the motion check has seen
+    them (a bump restarts the stage; it must not read as a noisy block)."""
+
+    def _noise_feed(self, b: SampleBatch, stage: int, hold: bool = False) -> None:
+        """Feed the live noise figures (the view's noise line); a NO-GO of the noise gate that is
+        certain at the profile's confidence ends the countdown at once (unless ``run_to_end``)."""
+        if self.noise is None:
+            return
+        if self.noise.feed(*self.stream.raw(b), stage=stage, hold_s=None if hold else self.NOISE_HOLD_S):
+            self._noise_show()
+
+    def _noise_release(self) -> None:
+        """The held data passed the motion check: count them, read the figures, gate."""
+        if self.noise is None:
+            return
+        self.noise.release()
+        if self.noise.evaluate():
+            self._noise_show()
+
+    def _noise_show(self) -> None:
+        assert self.noise is not None
+        self.view.noise = self.noise.rows
+        if self.noise.reasons and not self.config.run_to_end:
+            raise CertainNoGo(self.noise.certain_no_go())
+
+    def _noise_verdict(self, verdict: Review) -> Review:
+        """The review with the noise gate's reasons (a NO-GO) and its warnings (said, as events):
+        a figure only above its spec by less than the confidence, and the χ² consistency test of
+        the stages (a bias that moved: a warning, see docs/method.md)."""
+        if self.noise is None:
+            return verdict
+        self.noise.release()
+        self.noise.evaluate()
+        self.view.noise = self.noise.rows
+        warnings = list(self.noise.warnings)
+        c = self.noise.consistency(self.config.stage_seconds)
+        if c is not None and c.flagged:
+            warnings.append(c.message())
+        for w in warnings:
+            self._event("warning", message=w)
+        if not self.noise.reasons:
+            return verdict
+        return replace(verdict, go=False, reasons=[*verdict.reasons, *self.noise.reasons])
 
     def _previous_note(self) -> str:
         """What the block still applies when this session wrote nothing (0x2300 as read at identify)."""
@@ -605,6 +662,7 @@ class Session:
                 write_unobservable=self.config.write_unobservable,
             )
             verdict = self._supervision_verdict(verdict)
+            verdict = self._noise_verdict(verdict)
             if self.history_check is not None:
                 verdict = self.history_check(self.view.identity, self.estimate, verdict)
             self.verdict = verdict
@@ -673,6 +731,8 @@ class Session:
             windows=self.windows,
             record=str(self.record.folder) if self.record is not None else None,
         )
+        if self.noise is not None and self.noise.samples:
+            out.extra["noise"] = self.noise.to_dict(self.config.stage_seconds)
         if self.estimate is not None:
             out.set_estimate(self.estimate, self.verdict.to_write if self.verdict is not None else Corrections())
         if self.verdict is not None:

@@ -81,6 +81,7 @@ class LiveView:
     reasons: list[str] = field(default_factory=list)
     status: str | None = None
     history_predicted: dict[str, tuple[float, float]] = field(default_factory=dict)  # name → this block's trend (SI)
+    noise: list[Any] = field(default_factory=list)  # the noise table against the spec (review.NoiseRow), live
 
     @property
     def seconds_left(self) -> float:
