@@ -233,6 +233,8 @@ def render(
     status = Text(_status_text(v.status_word), style="bold white on red" if v.status_word & 0x3B else "")
     faults = Text(f"unfit samples {v.fault_samples}", style="bold white on red" if v.fault_samples else "")
     health.add_row("status", Text.assemble(f"0x{v.status_word:04X} ", status, "  (", faults, ")"))
+    if v.noise:  # the session's own noise against the block's spec (the noise gate)
+        health.add_row("noise", Text(v.noise_text(), style="bold white on red" if "fail" in v.noise_text() else ""))
     parts: list[RenderableType] = [Panel(head, border_style="red" if trouble else "green"), phase, est, health]
     if trouble and v.status is None:
         parts.append(

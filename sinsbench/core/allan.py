@@ -336,58 +336,74 @@ def _with_intervals(
     return AllanDeviation(tau, adev, lo, hi, nu, m.astype(np.int64), float(dt), int(n), float(confidence))
 
 
-def _fit_axis(tau: NDArray[np.float64], avar: NDArray[np.float64], nu: NDArray[np.float64]) -> tuple[
-    NDArray[np.float64], NDArray[np.float64], float
-]:
+def _subsets(p: int) -> list[NDArray[np.int64]]:
+    """Every non-empty subset of ``range(p)``, grouped by size: a (count, size) index array each."""
+    return [np.array(list(combinations(range(p), k)), dtype=np.int64) for k in range(1, p + 1)]
+
+
+_SUBSETS = _subsets(len(_TERMS))
+
+
+def _fit_axis(
+    tau: NDArray[np.float64], avar: NDArray[np.float64], nu: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
     """Non-negative weighted least squares of ``avar ≈ Σ_j A_j τ^j`` (j in _TERMS) for one axis.
 
-    Returns (A (5,), covariance (5, 5), reduced χ²). Terms not in the chosen subset are 0 with
-    variance from the fit that adds them back (so an absent term still gets an upper bound)."""
-    full = np.column_stack([tau**j for j in _TERMS])
-    scale = np.array([np.max(np.abs(full[:, i])) for i in range(full.shape[1])])
-    u = full / scale  # column-scaled design (τ spans decades)
-    model = np.maximum(avar, np.max(avar) * 1e-12)
-    best: tuple[float, tuple[int, ...], NDArray[np.float64]] | None = None
-    for _ in range(6):
-        w = np.sqrt(nu / 2.0) / model  # 1 / σ(avar_i)
-        best = None
-        for k in range(1, len(_TERMS) + 1):
-            for subset in combinations(range(len(_TERMS)), k):
-                if len(subset) > tau.size:
-                    continue
-                a = u[:, subset] * w[:, None]
-                coef, *_ = np.linalg.lstsq(a, avar * w, rcond=None)
-                if np.any(coef < 0.0):
-                    continue
-                chi2 = float(np.sum((a @ coef - avar * w) ** 2))
-                if best is None or chi2 < best[0] - 1e-12 * abs(chi2):
-                    best = (chi2, subset, coef)
-        assert best is not None  # the single terms include a non-negative one
-        coefs = np.zeros(len(_TERMS))
-        coefs[list(best[1])] = best[2]
-        new = u @ coefs
-        model = np.maximum(new, np.max(avar) * 1e-12)
-    assert best is not None
-    chi2, subset, _ = best
-    w = np.sqrt(nu / 2.0) / model
-    coef_scaled = np.zeros(len(_TERMS))
-    coef_scaled[list(subset)] = best[2]
-    dof = max(tau.size - len(subset), 1)
+    Every subset of the terms is solved at once by its normal equations (columns scaled to unit
+    weighted norm), and the one with the smallest χ² among those with all coefficients ≥ 0 is
+    kept; the weights come from the model of the previous pass (iterated until the coefficients
+    change by under 1e-4, at most 10 passes).
+    Returns (A (5,), covariance (5, 5), reduced χ²). A term not in the chosen subset is 0, with
+    the variance it would have had fitted alongside the chosen ones (an upper bound on it)."""
+    x_all = np.column_stack([tau**j for j in _TERMS])
+    p = len(_TERMS)
+    floor = float(np.max(avar)) * 1e-12
+    model = np.maximum(avar, floor)
+    chosen = np.zeros(0, dtype=np.int64)
+    coefs = np.zeros(p)
+    gram = np.eye(p)
+    norms = np.ones(p)
+    chi2 = 0.0
+    for _ in range(10):
+        sw = np.sqrt(nu / 2.0) / model  # 1 / σ(avar_i)
+        xw = x_all * sw[:, None]
+        yw = avar * sw
+        norms = np.linalg.norm(xw, axis=0)
+        norms[norms == 0.0] = 1.0
+        z = xw / norms
+        gram, rhs, yy = z.T @ z, z.T @ yw, float(yw @ yw)
+        best_chi2, best_idx, best_c = math.inf, chosen, np.zeros(0)
+        for idx in _SUBSETS:
+            if idx.shape[1] > tau.size:
+                continue
+            g = gram[idx[:, :, None], idx[:, None, :]]
+            b = rhs[idx]
+            try:
+                c = np.linalg.solve(g, b[:, :, None])[:, :, 0]
+            except np.linalg.LinAlgError:  # a degenerate subset (terms collinear on this τ grid)
+                c = np.einsum("sij,sj->si", np.linalg.pinv(g), b)
+            q = yy - 2.0 * np.sum(c * b, axis=1) + np.einsum("si,sij,sj->s", c, g, c)
+            q = np.where(np.all(c >= 0.0, axis=1), q, np.inf)
+            i = int(np.argmin(q))
+            if q[i] < best_chi2 and (math.isinf(best_chi2) or q[i] < best_chi2 - 1e-12 * abs(best_chi2)):
+                best_chi2, best_idx, best_c = float(q[i]), idx[i], c[i]
+        new = np.zeros(p)
+        new[best_idx] = best_c / norms[best_idx]
+        converged = np.array_equal(best_idx, chosen) and np.allclose(new, coefs, rtol=1e-4, atol=0.0)
+        chosen, coefs, chi2 = best_idx, new, max(best_chi2, 0.0)
+        model = np.maximum(x_all @ coefs, floor)
+        if converged:
+            break
+    dof = max(tau.size - chosen.size, 1)
     red = chi2 / dof
-    cov = np.zeros((len(_TERMS), len(_TERMS)))
-    chosen = list(subset)
-    aw = u[:, chosen] * w[:, None]
-    cov_c = np.linalg.pinv(aw.T @ aw)
-    cov[np.ix_(chosen, chosen)] = cov_c
-    # an absent term: its variance had it been fitted alongside the chosen ones
-    for i in range(len(_TERMS)):
-        if i not in subset:
-            cols = [*chosen, i]
-            if len(cols) <= tau.size:
-                a2 = u[:, cols] * w[:, None]
-                cov[i, i] = np.linalg.pinv(a2.T @ a2)[-1, -1]
-    factor = max(red, 1.0)
-    return coef_scaled / scale, cov * factor / np.outer(scale, scale), red
+    cov_z = np.zeros((p, p))
+    cov_z[np.ix_(chosen, chosen)] = np.linalg.pinv(gram[np.ix_(chosen, chosen)])
+    for i in range(p):  # an absent term: its variance had it been fitted alongside the chosen ones
+        if i not in chosen and chosen.size < tau.size:
+            cols = [*chosen.tolist(), i]
+            cov_z[i, i] = np.linalg.pinv(gram[np.ix_(cols, cols)])[-1, -1]
+    cov = cov_z / np.outer(norms, norms) * max(red, 1.0)
+    return coefs, cov, red
 
 
 def noise_figures(ad: AllanDeviation) -> NoiseFigures:

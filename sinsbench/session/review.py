@@ -195,6 +195,15 @@ def review(
 ARW_UNIT = "°/√h"
 VRW_UNIT = "µg/√Hz"
 
+FIT_CHI2_MAX = 10.0
+"""Largest reduced χ² of an axis' Allan-variance fit (:func:`sinsbench.core.allan.noise_figures`)
+for which its figure is gated. Sensor noise alone fits the noise model: white noise of 3–240 s
+gives 0.4–1.8 (2.4 at most over 160 axes), Gauss–Markov wander up to 3.6. A curve it does not fit
+carries something else, the pad's motion: the `pad-sway` scenario's gyros give 227 and 251, the
+`gusty` scenario's vibrating accelerometers 3900–4600. Its figure is then no noise figure (a
+zero-mean sway or vibration is not the block's noise, and its σ is not N/√T): the row reads
+``"unmeasured"`` and the gate says so as a warning instead of a NO-GO."""
+
 
 @dataclass(frozen=True)
 class NoiseRow:
@@ -207,7 +216,9 @@ class NoiseRow:
         lower, upper: its one-sided bounds at the spec's confidence, in ``unit``.
         spec: the profile's largest, in ``unit``.
         status: ``"pass"`` (below the spec at the confidence), ``"fail"`` (above it at the
-            confidence: a NO-GO) or ``"unsure"`` (neither yet).
+            confidence: a NO-GO), ``"unsure"`` (neither yet) or ``"unmeasured"`` (the curve is not
+            sensor noise: its fit's reduced χ² is above :data:`FIT_CHI2_MAX`).
+        fit_chi2: the reduced χ² of the axis' Allan-variance fit.
     """
 
     name: str
@@ -218,6 +229,7 @@ class NoiseRow:
     upper: float
     spec: float
     status: str
+    fit_chi2: float = 0.0
 
     def text(self) -> str:
         """``ARW X 0.0201 ± 0.0003 °/√h (spec ≤ 0.0300): pass``."""
@@ -238,6 +250,8 @@ def noise_rows(f_fig: NoiseFigures, g_fig: NoiseFigures, spec: NoiseSpec) -> lis
         lower, upper = fig.n_bounds(spec.confidence)
         for i, ax in enumerate("XYZ"):
             status = "fail" if lower[i] > limit else "pass" if upper[i] <= limit else "unsure"
+            if fig.fit_chi2[i] > FIT_CHI2_MAX:
+                status = "unmeasured"
             rows.append(
                 NoiseRow(
                     f"{kind} {ax}",
@@ -248,6 +262,7 @@ def noise_rows(f_fig: NoiseFigures, g_fig: NoiseFigures, spec: NoiseSpec) -> lis
                     float(upper[i] / scale),
                     float(limit / scale),
                     status,
+                    float(fig.fit_chi2[i]),
                 )
             )
     return rows
@@ -256,7 +271,7 @@ def noise_rows(f_fig: NoiseFigures, g_fig: NoiseFigures, spec: NoiseSpec) -> lis
 def noise_gate(rows: list[NoiseRow], spec: NoiseSpec) -> tuple[list[str], list[str]]:
     """The noise gate: (NO-GO reasons, warnings). A figure above its spec at the spec's confidence
     is a NO-GO naming the figure and the spec; one whose estimate is above the spec but not yet at
-    that confidence is a warning."""
+    that confidence is a warning, and so is one whose curve is not sensor noise (``unmeasured``)."""
     conf = f"{spec.confidence * 100:g} %"
     reasons, warnings = [], []
     digits = {ARW_UNIT: 4, VRW_UNIT: 1}
@@ -266,6 +281,11 @@ def noise_gate(rows: list[NoiseRow], spec: NoiseSpec) -> tuple[list[str], list[s
             reasons.append(
                 f"{r.name} is {r.value:.{d}f} {r.unit} (at least {r.lower:.{d}f} at {conf} confidence), "
                 f"above the block's specification of {r.spec:.{d}f} {r.unit} (the profile's [noise])"
+            )
+        elif r.status == "unmeasured":
+            warnings.append(
+                f"{r.name} could not be measured: the Allan deviation is not sensor noise alone (its fit's "
+                f"χ² is {r.fit_chi2:.0f} per degree of freedom; sway or vibration?), so it is not gated"
             )
         elif r.value > r.spec:
             warnings.append(
@@ -359,20 +379,28 @@ def stage_consistency(
     the variance of a mean over one stage that the stationary part of the measured noise gives,
     the Allan variance at τ = one stage of the white and flicker terms: ``N²/T + (0.664 B)²``
     (for white noise exactly the variance of a mean; rate random walk and a ramp are left out: a
-    bias moving is what the test is for). None with fewer than two stages."""
+    bias moving is what the test is for). An axis whose noise could not be measured (its fit's
+    reduced χ² above :data:`FIT_CHI2_MAX`: the pad's motion) is left out. None with fewer than two
+    stages or no axis measured."""
     f_means, g_means = np.atleast_2d(f_means), np.atleast_2d(g_means)
     s = f_means.shape[0]
     if s < 2 or stage_seconds <= 0:
         return None
     chi2 = np.zeros((2, 3))
+    measured = np.ones((2, 3), dtype=bool)
     for j, (means, fig) in enumerate(((f_means, f_fig), (g_means, g_fig))):
         var = fig.n**2 / stage_seconds + (BIAS_INSTABILITY_FACTOR * fig.b) ** 2
         dev = means - means.mean(axis=0)
         chi2[j] = np.sum(dev**2, axis=0) / np.maximum(var, np.finfo(float).tiny)
+        measured[j] = fig.fit_chi2 <= FIT_CHI2_MAX
+    chi2 = np.where(measured, chi2, 0.0)  # an axis whose noise is not measured is not tested
     dof = s - 1
+    if not np.any(measured):
+        return None
     total = float(np.sum(chi2))
-    p = chi2_sf(total, 6 * dof)
-    axis_p = np.array([[chi2_sf(float(c), dof) for c in row] for row in chi2])
+    p = chi2_sf(total, int(np.count_nonzero(measured)) * dof)
+    axis_p = np.array([[chi2_sf(float(c), dof) if ok else 1.0 for c, ok in zip(row, m, strict=True)]
+                       for row, m in zip(chi2, measured, strict=True)])
     # each axis at alpha / 6 (Bonferroni) beside the joint test at alpha: false alarms at most 2 alpha
     names = [f"{k} {ax}" for k in ("f_b", "g_b") for ax in "XYZ"]
     moved = [name for name, p_axis in zip(names, axis_p.ravel(), strict=True) if p_axis < alpha / 6]

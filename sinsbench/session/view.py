@@ -83,6 +83,22 @@ class LiveView:
     history_predicted: dict[str, tuple[float, float]] = field(default_factory=dict)  # name → this block's trend (SI)
     noise: list[Any] = field(default_factory=list)  # the noise table against the spec (review.NoiseRow), live
 
+    def noise_text(self) -> str:
+        """The noise figures against the spec on one line (empty before the first reading):
+        ``VRW 50.0 50.6 50.0 µg/√Hz (spec ≤ 75.0) pass · ARW 0.0196 0.0200 0.0203 °/√h (spec ≤ 0.0300) pass``,
+        each triad with its worst row's status (fail, unmeasured, unsure, pass)."""
+        out = []
+        order = ["fail", "unmeasured", "unsure", "pass"]
+        for kind in ("VRW", "ARW"):
+            rows = [r for r in self.noise if r.name.startswith(kind)]
+            if not rows:
+                continue
+            d = 1 if kind == "VRW" else 4
+            worst = min((r.status for r in rows), key=order.index)
+            values = " ".join(f"{r.value:.{d}f}" for r in rows)
+            out.append(f"{kind} {values} {rows[0].unit} (spec ≤ {rows[0].spec:.{d}f}) {worst}")
+        return " · ".join(out)
+
     @property
     def seconds_left(self) -> float:
         """Device seconds left in the current phase."""
