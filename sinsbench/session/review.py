@@ -195,13 +195,14 @@ def review(
 ARW_UNIT = "°/√h"
 VRW_UNIT = "µg/√Hz"
 
-FIT_CHI2_MAX = 10.0
+FIT_CHI2_MAX = 5.0
 """Largest reduced χ² of an axis' Allan-variance fit (:func:`sinsbench.core.allan.noise_figures`)
 for which its figure is gated. Sensor noise alone fits the noise model: white noise of 3–240 s
-gives 0.4–1.8 (2.4 at most over 160 axes), Gauss–Markov wander up to 3.6. A curve it does not fit
-carries something else, the pad's motion: the `pad-sway` scenario's gyros give 227 and 251, the
-`gusty` scenario's vibrating accelerometers 3900–4600. Its figure is then no noise figure (a
-zero-mean sway or vibration is not the block's noise, and its σ is not N/√T): the row reads
+gives 0.4–1.8 (2.4 at most over 160 axes), a strong Gauss–Markov hump up to 3.6. A curve it does
+not fit carries something else, the pad's motion: a 2′ sway at 0.45 Hz over 60 s gives 8.7–8.9,
+the `pad-sway` scenario's gyros 227 and 251, the `gusty` scenario's vibrating accelerometers
+3900–4600. Its figure is then no noise figure (a zero-mean sway or vibration is not the block's
+noise, and its σ is not N/√T): the row reads
 ``"unmeasured"`` and the gate says so as a warning instead of a NO-GO."""
 
 
