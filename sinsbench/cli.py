@@ -33,6 +33,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "replay": ("replay", "re-run the estimate of a session record and compare with what it reported"),
     "accept": ("accept", "run named scenarios end to end against the virtual block and report"),
     "offline": ("offline", "simulate a scenario's block and run the pre-launch estimate on its record"),
+    "allan": ("allan", "the Allan deviation and noise figures of a record or a scenario, against the spec"),
     "scenarios": ("", "list the shipped simulation scenarios"),
 }
 """Subcommand → (module in :mod:`sinsbench.commands`, or "" for one defined here; help line)."""

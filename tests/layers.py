@@ -79,7 +79,7 @@ MODULE_MAY_IMPORT: dict[str, set[str]] = {
 }
 """Modules whose rule differs from their layer's (it replaces it)."""
 
-SIM_COMMANDS = {"accept", "offline", "session", "sim"}
+SIM_COMMANDS = {"accept", "allan", "offline", "session", "sim"}
 """The commands that use the simulator (``demo`` is in ``commands/session.py``); every other module of
 ``commands/`` serves real blocks and records, and never imports ``sinsbench.sim``."""
 

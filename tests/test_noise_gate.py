@@ -77,7 +77,7 @@ def test_gate_rules_pass_fail_and_unsure() -> None:
     assert len(reasons) == 3 and all("ARW" in r and "specification of 0.0300 °/√h" in r for r in reasons), reasons
     _, _, f_fig, g_fig = figures(N_F, 1.02 * SPEC.gyro_arw_max, 3.0, 3)
     rows = noise_rows(f_fig, g_fig, SPEC)
-    reasons, warnings = noise_gate(rows, SPEC)
+    reasons, _warnings = noise_gate(rows, SPEC)
     assert not reasons and {r.status for r in rows[3:]} == {"unsure"}
 
 
@@ -158,3 +158,57 @@ def test_the_noisy_block_scenario_over_uart(tmp_path: Path) -> None:
     for name in ("VRW X", "VRW Y", "VRW Z", "ARW X", "ARW Y", "ARW Z"):
         assert name in result["message"]
     assert held == (ZERO, 0) and "stage 3" not in phases(events)
+
+
+# --- sinsbench allan RECORD|SCENARIO ------------------------------------------------------------
+
+
+def test_allan_command_on_a_record_gives_the_sessions_own_figures(tmp_path: Path, capsys) -> None:
+    """A quiet session over CANopen is written with its noise table all pass and no moved bias;
+    `sinsbench allan RECORD` decodes its capture and prints the same figures (the same data: the
+    last alignment and its stages), exit 0."""
+    import json
+
+    from sinsbench.cli import main
+    from sinsbench.commands.common import EXIT_OK
+
+    result, _s, _held, _events = session_run("can-virtual", tmp_path)
+    assert result["status"] == "written", result["message"]
+    noise = result["noise"]
+    assert [r["status"] for r in noise["table"]] == ["pass"] * 6
+    assert noise["no_go"] == [] and noise["consistency"] is not None and not noise["consistency"]["flagged"]
+    capsys.readouterr()
+    assert main(["allan", str(tmp_path / "rec-can-virtual"), "--json"]) == EXIT_OK
+    doc = json.loads(capsys.readouterr().out)
+    for key in ("accelerometers", "gyros"):
+        np.testing.assert_allclose(doc[key]["n"], noise[key]["n"], rtol=1e-9)
+    assert [r["status"] for r in doc["table"]] == ["pass"] * 6
+    assert doc["data"].startswith("the last alignment and 3 stage(s)")
+
+
+def test_allan_command_on_scenarios_and_its_exit_codes(tmp_path: Path, capsys) -> None:
+    """`sinsbench allan SCENARIO`: quiet passes (exit 0), noisy-block fails every figure (exit 5,
+    naming the spec); a missing record folder or an unknown scenario is exit 3, a bad --seconds 2.
+    --out draws the plot with matplotlib, and says how to get it without."""
+    import json
+
+    from sinsbench.cli import main
+    from sinsbench.commands.common import EXIT_CONFIG, EXIT_NOGO, EXIT_OK, EXIT_USAGE
+
+    assert main(["allan", "quiet", "--seconds", "30"]) == EXIT_OK
+    out = capsys.readouterr().out
+    assert "ARW X °/√h" in out and "pass" in out and "fail" not in out
+    png = tmp_path / "allan.png"
+    assert main(["allan", "noisy-block", "--seconds", "30", "--json", "--out", str(png)]) == EXIT_NOGO
+    doc = json.loads(capsys.readouterr().out)
+    assert [r["status"] for r in doc["table"]] == ["fail"] * 6
+    assert all("specification of" in r for r in doc["no_go"])
+    try:
+        import matplotlib  # noqa: F401
+
+        assert png.stat().st_size > 1000 and doc["plot"] == str(png)
+    except ModuleNotFoundError:
+        assert doc["plot"] is None and "pip install 'sinsbench[plots]'" in doc["plot_note"]
+    assert main(["allan", str(tmp_path / "no-such-record") + "/"]) == EXIT_CONFIG
+    assert main(["allan", "no-such-scenario"]) == EXIT_CONFIG
+    assert main(["allan", "quiet", "--seconds", "0"]) == EXIT_USAGE

@@ -79,9 +79,10 @@ CORRELATION_FACTOR = 2.0
 """Multiplies the fitted figures' σ for the correlation between the overlapping Allan variances at
 neighbouring τ (the weighted fit treats them as independent). Measured by Monte Carlo on the
 default τ grid (8 per decade): white rate noise of 60 s, 300 s and 1200 s at 200 Hz, 60 seeds × 3
-axes, gives a scatter of (N̂ − N)/σ_fit of 2.08, 2.01 and 1.72 (and 1.2–1.5 for K with random-walk
-rate noise); with the factor the stated σ covers the scatter. The non-negative fit leaves N̂ low by
-about 0.2 of its stated σ (a quantisation term is only ever added)."""
+axes (20 for 1200 s), gives a scatter of (N̂ − N)/σ_fit of 2.1, 2.0 and 1.7 (1.5–1.8 for K with
+rate random walk); with the factor the stated σ covers the scatter (0.84–1.04 of it). The
+non-negative fit leaves N̂ low by 0.1–0.4 of its stated σ (a quantisation term is only ever added)."""
+
 
 POINTS_PER_DECADE = 8
 """Default τ grid density (log-spaced cluster sizes, duplicates removed)."""

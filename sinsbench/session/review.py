@@ -425,7 +425,7 @@ class NoiseMonitor:
         first_s: the first reading, s of data (the figures need a few seconds).
     """
 
-    def __init__(self, dt: float, spec: NoiseSpec, every_s: float = 5.0, first_s: float = 3.0) -> None:
+    def __init__(self, dt: float, spec: NoiseSpec, every_s: float = 10.0, first_s: float = 3.0) -> None:
         self.dt, self.spec = dt, spec
         self._acc_f, self._acc_g = AllanAccumulator(dt), AllanAccumulator(dt)
         self._every = max(round(every_s / dt), 1)

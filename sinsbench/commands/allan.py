@@ -1,0 +1,234 @@
+"""``sinsbench allan RECORD|SCENARIO``: the noise of a block, measured (issue 12 items 4 and 6).
+
+The Allan deviation of each accelerometer and gyro (sinsbench/core/allan.py) and the noise table:
+per axis the velocity / angle random walk N with its 1σ against the profile's ``[noise]`` spec
+(pass / fail / unsure / unmeasured, as the session's noise gate decides), the bias instability B
+and the rate random walk K. From a session record (its raw capture decoded as the link did, the
+still data of its last alignment and the stages run on it: the data the session's gate saw) or a
+scenario (its block simulated, the whole record). ``--out FILE.png`` draws the log-log Allan plot
+with the spec lines (the plots extra, matplotlib). Exit 0; 5 when a figure exceeds its spec at
+the profile's confidence (the gate's NO-GO); 3 for a missing record folder, an unknown scenario
+or a bad profile; 7 for a capture that cannot be read.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from rich.console import Console
+from rich.markup import escape
+from rich.table import Table
+
+from sinsbench.commands.common import EXIT_NOGO, EXIT_OK
+from sinsbench.core.allan import AllanDeviation, NoiseFigures, NoiseSpec, allan_deviation, noise_figures
+from sinsbench.core.units import DEG_PER_H, DEG_PER_SQRT_H, UG, UG_PER_SQRT_HZ
+from sinsbench.errors import RecordError, RecordMissingError, UsageError
+from sinsbench.files.device_profile import load_profile
+from sinsbench.session.records import jsonable
+from sinsbench.session.replay import decode_capture
+from sinsbench.session.result import SessionResult, Window
+from sinsbench.session.review import NoiseRow, noise_gate, noise_rows
+
+PLOTS_SKIPPED = "plot skipped: matplotlib is not installed (pip install 'sinsbench[plots]' to draw it)"
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("allan", help="the Allan deviation and noise figures of a record or a scenario, against spec")
+    p.add_argument("source", metavar="RECORD|SCENARIO", help="a session record folder, or a scenario name or file")
+    p.add_argument("--profile", default="sins-r1", help="device profile whose [noise] is the spec (default sins-r1)")
+    p.add_argument("--seed", type=int, help="a scenario's seed (default: the scenario's own)")
+    p.add_argument("--seconds", type=float, help="a scenario: seconds to simulate (default: its duration_s)")
+    p.add_argument("--out", metavar="FILE.png", help="draw the log-log Allan plot with the spec lines (plots extra)")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    p.set_defaults(run=run)
+
+
+def _record_increments(folder: Path) -> tuple[NDArray[np.float64], NDArray[np.float64], float, str]:
+    """The still run of a record (its last alignment window to its last stage on it, contiguous
+    in the capture), as raw increments m/s and rad; the sample interval; what was taken."""
+    try:
+        meta = json.loads((folder / "meta.json").read_text(encoding="utf-8"))
+        result = SessionResult.from_dict(json.loads((folder / "result.json").read_text(encoding="utf-8")))
+        ident = meta["identity"]
+        dt = 1.0 / float(ident["rate_hz"])
+    except FileNotFoundError as exc:
+        raise RecordError(f"{folder}: {Path(exc.filename).name} is missing: not a finished session record") from None
+    except (ValueError, KeyError, TypeError) as exc:
+        raise RecordError(f"{folder}: the record is malformed ({type(exc).__name__}: {exc})") from None
+    cap = result.capture
+    if cap is None or not (folder / cap.file).exists():
+        raise RecordError(f"{folder}: the record has no raw capture (result.json capture)")
+    stream = decode_capture(folder / cap.file, meta.get("pdo_layout"))
+    dv = np.asarray(stream.dv * float(ident["dv_lsb"]), dtype=np.float64)
+    dth = np.asarray(stream.dth * float(ident["dth_lsb"]), dtype=np.float64)
+    win = result.windows
+    if not win.align:
+        return dv, dth, dt, f"the whole capture ({len(dv) * dt:.0f} s; the record lists no still windows)"
+    key = stream.seq.astype(np.int64) << 32 | stream.time_us.astype(np.int64)
+
+    def at(first: tuple[int, int]) -> int:
+        hit = np.flatnonzero(key == (first[0] << 32 | first[1]))
+        if hit.size == 0:
+            raise RecordError(f"{folder}: the window at sequence {first[0]} is not in the capture")
+        return int(hit[0])
+
+    a = len(win.align) - 1
+    last: Window = win.align[a]
+    stages = [w for w in win.stages if w.align == a]
+    end_w = stages[-1] if stages else last
+    i0 = at(last.first)
+    i1 = at(end_w.first) + (end_w.stop - end_w.start)
+    what = f"the last alignment and {len(stages)} stage(s) on it ({(i1 - i0) * dt:.0f} s)"
+    return dv[i0:i1], dth[i0:i1], dt, what
+
+
+def _scenario_increments(
+    name: str, seed: int | None, seconds: float | None
+) -> tuple[NDArray[np.float64], NDArray[np.float64], float, str]:
+    from sinsbench.sim.physics import simulate
+    from sinsbench.sim.scenarios import load_scenario
+
+    sc = load_scenario(name)
+    duration = sc.duration_s if seconds is None else seconds
+    if not (np.isfinite(duration) and 1.0 <= duration <= 3600.0):
+        raise UsageError(f"--seconds must be 1–3600 s, got {seconds!r}")
+    rec = simulate(sc.spec, duration, sc.seed if seed is None else seed)
+    dv = np.asarray(rec.dv_counts * rec.dv_lsb, dtype=np.float64)
+    dth = np.asarray(rec.dth_counts * rec.dth_lsb, dtype=np.float64)
+    return dv, dth, rec.dt, f"scenario {sc.name}, {duration:g} s simulated"
+
+
+def _plot(path: Path, ads: tuple[AllanDeviation, AllanDeviation], spec: NoiseSpec) -> None:
+    """The log-log Allan deviation of both triads with the spec lines N_max/√τ (ModuleNotFoundError
+    without matplotlib)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    for ax, ad, limit, scale, unit, title in (
+        (axes[0], ads[0], spec.accel_vrw_max, UG, "µg", "accelerometers"),
+        (axes[1], ads[1], spec.gyro_arw_max, DEG_PER_H, "°/h", "gyros"),
+    ):
+        for i, name in enumerate("XYZ"):
+            lo = (ad.adev[:, i] - ad.ci_low[:, i]) / scale
+            hi = (ad.ci_high[:, i] - ad.adev[:, i]) / scale
+            ax.errorbar(ad.tau, ad.adev[:, i] / scale, yerr=[lo, hi], label=name, marker=".", lw=1, capsize=2)
+        ax.loglog(ad.tau, limit / np.sqrt(ad.tau) / scale, "k--", label="spec N_max/√τ")
+        ax.set_xlabel("τ, s")
+        ax.set_ylabel(f"Allan deviation, {unit}")
+        ax.set_title(title)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _figures_dict(fig: NoiseFigures) -> dict[str, Any]:
+    return {
+        "n": fig.n,
+        "n_sigma": fig.n_sigma,
+        "b": fig.b,
+        "b_sigma": fig.b_sigma,
+        "b_resolved": fig.b_resolved,
+        "k": fig.k,
+        "k_sigma": fig.k_sigma,
+        "fit_chi2": fig.fit_chi2,
+    }
+
+
+def run(args: argparse.Namespace, out: Console) -> int:
+    profile = load_profile(args.profile)
+    spec = profile.noise
+    src = Path(args.source)
+    if src.is_dir():
+        dv, dth, dt, what = _record_increments(src)
+    elif src.suffix == "" and not src.exists() and ("/" in args.source or args.source.startswith(".")):
+        raise RecordMissingError(f"no record folder {src}")
+    else:
+        dv, dth, dt, what = _scenario_increments(args.source, args.seed, args.seconds)
+    if len(dv) < 64:
+        raise RecordError(f"{args.source}: {len(dv)} samples, too few for an Allan deviation")
+    ads = (allan_deviation(dv, dt), allan_deviation(dth, dt))
+    figs = (noise_figures(ads[0]), noise_figures(ads[1]))
+    rows = noise_rows(*figs, spec)
+    reasons, warnings = noise_gate(rows, spec)
+    plotted: str | None = None
+    plot_note = ""
+    if args.out:
+        try:
+            _plot(Path(args.out), ads, spec)
+            plotted = str(args.out)
+        except ModuleNotFoundError:
+            plot_note = PLOTS_SKIPPED
+    if args.json:
+        doc = {
+            "source": args.source,
+            "data": what,
+            "dt_s": dt,
+            "samples": len(dv),
+            "spec": {
+                "gyro_arw_max_deg_per_sqrt_h": spec.gyro_arw_max / DEG_PER_SQRT_H,
+                "accel_vrw_max_ug_per_sqrt_hz": spec.accel_vrw_max / UG_PER_SQRT_HZ,
+                "confidence": spec.confidence,
+            },
+            "table": [asdict(r) for r in rows],
+            "accelerometers": _figures_dict(figs[0]),
+            "gyros": _figures_dict(figs[1]),
+            "allan": {
+                k: {"tau_s": ad.tau, "adev": ad.adev, "ci_low": ad.ci_low, "ci_high": ad.ci_high}
+                for k, ad in (("accelerometers", ads[0]), ("gyros", ads[1]))
+            },
+            "no_go": reasons,
+            "warnings": warnings,
+            "plot": plotted,
+            "plot_note": plot_note or None,
+        }
+        print(json.dumps(doc, default=jsonable))
+    else:
+        _table(out, args.source, what, rows, figs, spec)
+        for w in warnings:
+            out.print(f"[yellow]warning:[/yellow] {escape(w)}")
+        for r in reasons:
+            out.print(f"[bold red]NO-GO:[/bold red] {escape(r)}")
+        if plotted:
+            out.print(f"Allan plot: {escape(plotted)}", soft_wrap=True)
+        elif plot_note:
+            out.print(escape(plot_note))
+    return EXIT_NOGO if reasons else EXIT_OK
+
+
+def _table(
+    out: Console, source: str, what: str, rows: list[NoiseRow], figs: tuple[NoiseFigures, NoiseFigures], spec: NoiseSpec
+) -> None:
+    t = Table(title=f"noise of {source}: {what}", title_justify="left")
+    for col in ("axis", "N ± 1σ", "spec ≤", f"at {spec.confidence * 100:g} %", "B bias instab.", "K rate RW"):
+        t.add_column(col, justify="right" if col != "axis" else "left")
+    for j, r in enumerate(rows):
+        fig = figs[0] if j < 3 else figs[1]
+        i = j % 3
+        d = 1 if r.name.startswith("VRW") else 4
+        scale, unit, bd = (UG, "µg", 2) if j < 3 else (DEG_PER_H, "°/h", 4)
+        if fig.b_resolved[i]:
+            b = f"{fig.b[i] / scale:.{bd}f} ± {fig.b_sigma[i] / scale:.{bd}f} {unit}"
+        else:  # no floor within the record: an upper bound (2σ)
+            b = f"≤ {(fig.b[i] + 2 * fig.b_sigma[i]) / scale:.{bd}f} {unit} (no floor)"
+        k = f"{fig.k[i] / scale:.{bd + 1}f} ± {fig.k_sigma[i] / scale:.{bd + 1}f} {unit}/√s"
+        style = {"fail": "bold red", "pass": "green", "unsure": "yellow", "unmeasured": "yellow"}[r.status]
+        t.add_row(
+            f"{r.name} {r.unit}",
+            f"{r.value:.{d}f} ± {r.sigma:.{d}f}",
+            f"{r.spec:.{d}f}",
+            f"[{style}]{r.status}[/{style}]",
+            b,
+            k,
+        )
+    out.print(t)
