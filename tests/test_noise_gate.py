@@ -212,3 +212,21 @@ def test_allan_command_on_scenarios_and_its_exit_codes(tmp_path: Path, capsys) -
     assert main(["allan", str(tmp_path / "no-such-record") + "/"]) == EXIT_CONFIG
     assert main(["allan", "no-such-scenario"]) == EXIT_CONFIG
     assert main(["allan", "quiet", "--seconds", "0"]) == EXIT_USAGE
+
+
+def test_the_live_view_shows_the_noise_against_spec() -> None:
+    """The console's noise line: each triad's figures, the spec and the worst status."""
+    from rich.console import Console
+
+    from sinsbench.console import render
+    from sinsbench.session.view import LiveView
+
+    _, _, f_fig, g_fig = figures(N_F, 3 * SPEC.gyro_arw_max, 10.0, 6)
+    v = LiveView()
+    v.noise = noise_rows(f_fig, g_fig, SPEC)
+    line = v.noise_text()
+    assert line.startswith("VRW 49.9 49.3 49.6 µg/√Hz (spec ≤ 75.0) pass")
+    assert "°/√h (spec ≤ 0.0300) fail" in line and " · ARW 0.09" in line
+    con = Console(record=True, width=160)
+    con.print(render(v))
+    assert "noise" in con.export_text() and "fail" in con.export_text()

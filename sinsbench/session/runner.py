@@ -186,6 +186,7 @@ class Session:
         self.wrong_device = False
         self.confirm_cancel = threading.Event()  # set when the confirmation stops waiting (a console's cue)
         self.noise: NoiseMonitor | None = None  # the session's own noise, measured (the noise gate)
+        self.noise_warnings: list[str] = []
 
     @property
     def view(self) -> LiveView:
@@ -557,6 +558,7 @@ class Session:
             warnings.append(c.message())
         for w in warnings:
             self._event("warning", message=w)
+        self.noise_warnings = warnings  # said again in the review event
         if not self.noise.reasons:
             return verdict
         return replace(verdict, go=False, reasons=[*verdict.reasons, *self.noise.reasons])
@@ -668,7 +670,13 @@ class Session:
             self.verdict = verdict
             self.view.verdict = "GO" if verdict.go else "NO-GO"
             self.view.reasons = verdict.reasons
-            self._event("review", go=verdict.go, reasons=verdict.reasons, items=[asdict(it) for it in verdict.items])
+            self._event(
+                "review",
+                go=verdict.go,
+                reasons=verdict.reasons,
+                items=[asdict(it) for it in verdict.items],
+                warnings=self.noise_warnings,  # the noise gate's: a figure short of certain, a bias that moved
+            )
             if not verdict.go:
                 status, message = STATUS_NO_GO, "NO-GO: nothing was written. " + "; ".join(verdict.reasons)
             else:
