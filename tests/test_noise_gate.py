@@ -229,4 +229,5 @@ def test_the_live_view_shows_the_noise_against_spec() -> None:
     assert "°/√h (spec ≤ 0.0300) fail" in line and " · ARW 0.09" in line
     con = Console(record=True, width=160)
     con.print(render(v))
-    assert "noise" in con.export_text() and "fail" in con.export_text()
+    text = con.export_text()
+    assert "noise   VRW 49.9" in text and "(spec ≤ 0.0300) fail" in text
