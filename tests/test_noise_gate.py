@@ -231,3 +231,20 @@ def test_the_live_view_shows_the_noise_against_spec() -> None:
     con.print(render(v))
     text = con.export_text()
     assert "noise   VRW 49.9" in text and "(spec ≤ 0.0300) fail" in text
+
+
+def test_a_bias_that_moves_between_stages_is_a_warning_in_the_review_and_result(tmp_path: Path) -> None:
+    """A block warming up fast (τ 60 s, 50 µg/°C on X): its accelerometer X bias moves by far more
+    than its noise between the 12 s stages. Over CANopen the session is still written (a warning,
+    not a NO-GO), the review event and the result's noise say the bias moved, naming f_b X."""
+    from sinsbench.core.units import UG
+
+    sc = load_scenario("warm-up").spec
+    assert sc.thermal is not None
+    thermal = replace(sc.thermal, tau_s=60.0, accel_bias_tc=np.array([50.0, 0.0, 0.0]) * UG)
+    result, _s, _held, events = session_run("can-virtual", tmp_path, spec=replace(sc, thermal=thermal))
+    assert result["status"] == "written", result["message"]
+    c = result["noise"]["consistency"]
+    assert c["flagged"] and "f_b X" in c["moved"] and c["p_value"] < 1e-6
+    review = next(e for e in events if e["event"] == "review")
+    assert any("a bias moved between the countdown stages" in w and "f_b X" in w for w in review["warnings"])
