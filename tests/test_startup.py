@@ -73,6 +73,7 @@ def _minimal_args(name: str) -> list[str]:
         "replay": ["x"],
         "accept": ["quiet"],
         "offline": ["quiet"],
+        "allan": ["quiet"],
     }.get(name, [])
 
 

@@ -39,7 +39,8 @@ PLOTS_SKIPPED = "plot skipped: matplotlib is not installed (pip install 'sinsben
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("allan", help="the Allan deviation and noise figures of a record or a scenario, against spec")
+    help_line = "the Allan deviation and noise figures of a record or a scenario, against the spec"
+    p = sub.add_parser("allan", help=help_line)
     p.add_argument("source", metavar="RECORD|SCENARIO", help="a session record folder, or a scenario name or file")
     p.add_argument("--profile", default="sins-r1", help="device profile whose [noise] is the spec (default sins-r1)")
     p.add_argument("--seed", type=int, help="a scenario's seed (default: the scenario's own)")
