@@ -25,9 +25,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from sinsbench.core.allan import NoiseSpec
 from sinsbench.core.coefficients import ACCEL_SUBS, GYRO_SUBS, Ranges
 from sinsbench.core.review_limits import HistoryLimits, ReviewLimits, TemperatureLimits
-from sinsbench.core.units import DEG, DEG_PER_H, G0, MG, UG
+from sinsbench.core.units import DEG, DEG_PER_H, DEG_PER_SQRT_H, G0, MG, UG, UG_PER_SQRT_HZ
 from sinsbench.files.eds import load_od
 from sinsbench.files.resources import profiles_dir
 from sinsbench.files.tomlcheck import ConfigError, Table, load_toml
@@ -98,6 +99,7 @@ class DeviceProfile:
             nothing, s (``[session] confirm_timeout_s``, default 120).
         history: the fleet history's check (``[history]``).
         temperature: T_lab and the warm-up wait (``[temperature]``).
+        noise: the block's noise specification (``[noise]``; the noise gate, sinsbench/core/allan.py).
     """
 
     path: Path
@@ -123,6 +125,7 @@ class DeviceProfile:
     confirm_timeout_s: float = 120.0
     history: HistoryLimits = HistoryLimits()  # noqa: RUF009 - frozen, shared safely
     temperature: TemperatureLimits = TemperatureLimits()  # noqa: RUF009 - frozen, shared safely
+    noise: NoiseSpec = NoiseSpec()  # noqa: RUF009 - frozen, shared safely
 
     def od(self, uart: bool = False) -> ObjectDictionary:
         """The profile's object dictionary (with the stream-state object for the UART link), its
@@ -248,6 +251,7 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
         sess.finish()
     history = _read_history(t.table("history", required=False))
     temperature = _read_temperature(t.table("temperature", required=False))
+    noise = _read_noise(t.table("noise", required=False))
     t.finish()
     return DeviceProfile(
         p,
@@ -273,6 +277,7 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
         confirm_timeout,
         history,
         temperature,
+        noise=noise,
     )
 
 
@@ -308,6 +313,28 @@ def _read_history(t: Table | None) -> HistoryLimits:
     )
     t.finish()
     return h
+
+
+def _read_noise(t: Table | None) -> NoiseSpec:
+    """``[noise]``: the block's noise specification (a missing section or key: the shipped
+    SINS-R1's, :class:`~sinsbench.core.allan.NoiseSpec`). The specs are the block's own (a profile
+    of a quieter or noisier make sets its own), each positive and at most a sanity bound far
+    beyond any navigation-grade block (1 °/√h, 1000 µg/√Hz); the confidence 0.5–0.9999."""
+    d = NoiseSpec()
+    if t is None:
+        return d
+
+    def spec(key: str, default_si: float, scale: float, unit: str, hi: float) -> float:
+        return t.number(key, lo=1e-9, hi=hi, unit=unit) * scale if t.has(key) else default_si
+
+    n = NoiseSpec(
+        gyro_arw_max=spec("gyro_arw_max_deg_per_sqrt_h", d.gyro_arw_max, DEG_PER_SQRT_H, "°/√h", 1.0),
+        accel_vrw_max=spec("accel_vrw_max_ug_per_sqrt_hz", d.accel_vrw_max, UG_PER_SQRT_HZ, "µg/√Hz", 1000.0),
+        confidence=t.number("confidence", d.confidence, lo=0.5, hi=0.9999),
+        consistency_alpha=t.number("consistency_alpha", d.consistency_alpha, lo=1e-9, hi=0.5),
+    )
+    t.finish()
+    return n
 
 
 def _check_against_eds(

@@ -1,0 +1,542 @@
+"""Allan deviation of inertial sensor data and the noise figures read from it (pure numpy).
+
+The input is what a strapdown block delivers: per-sample increments ``x_i`` (velocity increments,
+m/s, or angle increments, rad) at a fixed interval ``dt``. Their running sum ``θ_k = Σ_{i<k} x_i``
+(``θ_0 = 0``) is the "phase" of frequency metrology and the rate ``x_i/dt`` its "frequency". For a
+cluster of ``m`` samples (``τ = m·dt``) the **overlapping** Allan variance (IEEE Std 952-1997
+eq. C.6; IEEE Std 1293-2018 §B; NIST SP 1065 eq. 13) is::
+
+    σ²(τ) = 1 / (2 τ² (N − 2m)) · Σ_{k=0}^{N−2m−1} (θ_{k+2m} − 2 θ_{k+m} + θ_k)²
+
+with ``N + 1`` running-sum points from ``n = N`` samples. It is computed per τ from the running
+sums with numpy slicing (no Python loop over samples). The constant part of the rate (gravity,
+Earth rate, bias) cancels in the second difference; it is removed before summing only to keep the
+running sums small.
+
+**Confidence intervals.** ``ν·s²/σ²`` is taken as χ² with ``ν`` equivalent degrees of freedom,
+``ν`` from the simple formulas for the overlapping estimator of Howe, Allan & Barnes (1981),
+tabulated in NIST SP 1065 (Riley 2008) Table 5, with ``N`` the number of phase points (samples + 1)
+and the dominant noise type identified at each τ from the local log-log slope μ of the curve
+(white phase / quantisation μ ≈ −1, white rate ≈ −½, flicker rate ≈ 0, random-walk rate ≈ +½;
+the nearest one is used)::
+
+    white PM   ν = (N+1)(N−2m) / (2(N−m))
+    white FM   ν = [3(N−1)/(2m) − 2(N−2)/N] · 4m²/(4m²+5)
+    flicker FM ν = 2(N−2)²/(2.3N−4.9)  (m = 1),   5N²/(4m(N+3m))  (m ≥ 2)
+    RW FM      ν = (N−2)/(m(N−3)²) · [(N−1)² − 3m(N−1) + 4m²]
+
+The interval is ``[s·√(ν/χ²_{1−p/2}(ν)), s·√(ν/χ²_{p/2}(ν))]`` (NIST SP 1065 eq. 45), ``p`` = 1 −
+confidence (default 68.27 %, the 1σ interval); the χ² quantiles by the Wilson–Hilferty cube
+(within 2 % of the tables from ν = 5; 7 % at the 5 % tail of ν = 3, the last τ of a short record).
+
+**Noise figures** (:func:`noise_figures`). As IEEE Std 952-1997 Annex C (C.1, "least-squares
+fit"): the Allan variance is the sum of the independent terms of the usual noise model::
+
+    σ²(τ) = 3Q²/τ² + N²/τ + (2 ln2/π)·B² + K²τ/3 + R²τ²/2
+
+(Q quantisation, N white rate = angle / velocity random walk, B flicker = bias instability, K rate
+random walk, R rate ramp), so the coefficients ``A_j`` of ``τ^j`` are fitted by weighted linear
+least squares, non-negative (the best of the fits on every subset of the terms whose coefficients
+all come out ≥ 0), weighted by the variance of each point ``2σ⁴(τ)/ν`` taken from the model
+itself (iterated: weights from the measured points are biased towards the points that came out
+low). Then ``N = √A_{-1}`` (the −½ slope region), ``K = √(3A_1)`` (+½), ``Q = √(A_{-2}/3)``,
+``R = √(2A_2)`` and the bias instability ``B = √A_0 / 0.664``. Their uncertainties are from the
+fit's covariance (delta method, ``σ_N = σ_A/(2N)``), scaled by the square root of the reduced χ²
+of the fit when it is above 1 (a curve the model does not describe, such as sway, widens them),
+and multiplied by :data:`CORRELATION_FACTOR` for the correlation between the overlapping estimates
+at neighbouring τ, which the weighted fit treats as independent (the factor is measured:
+``tests/test_allan.py`` checks the stated σ against the scatter of many seeds).
+
+**Bias instability** B is the flat floor of the curve: the fit's constant term ``A_0 = (0.664 B)²``
+(``√(2 ln2/π) = 0.664``, IEEE Std 952 C.1.3), i.e. the floor of the fitted curve rather than its
+lowest measured point (the minimum of scattered points is biased low: on flicker noise of 200 s the
+lowest point read B at 0.4–1.0 ×, the fitted floor at 0.9–1.1 ×). Where the floor is not 2σ above
+zero there is none within the record and B is only an upper bound (``b_resolved`` False).
+
+Units: ``adev`` in the units of rate (m/s² or rad/s); N in m/s/√s or rad/√s (× 1/UG_PER_SQRT_HZ
+for µg/√Hz, × 1/DEG_PER_SQRT_H for °/√h, :mod:`sinsbench.core.units`); B in m/s² or rad/s; K in
+m/s²·/√s or rad/s/√s; Q in m/s or rad; R in m/s³ or rad/s².
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from itertools import combinations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sinsbench.core.units import DEG_PER_SQRT_H, UG_PER_SQRT_HZ
+
+BIAS_INSTABILITY_FACTOR = math.sqrt(2.0 * math.log(2.0) / math.pi)
+"""0.664: the flat floor of the Allan deviation of flicker rate noise is this × B (IEEE Std 952)."""
+
+ONE_SIGMA = math.erf(1.0 / math.sqrt(2.0))
+"""0.6827: the confidence of a 1σ interval."""
+
+CORRELATION_FACTOR = 2.0
+"""Multiplies the fitted figures' σ for the correlation between the overlapping Allan variances at
+neighbouring τ (the weighted fit treats them as independent). Measured by Monte Carlo on the
+default τ grid (8 per decade): white rate noise of 60 s, 300 s and 1200 s at 200 Hz, 60 seeds × 3
+axes (20 for 1200 s), gives a scatter of (N̂ − N)/σ_fit of 2.1, 2.0 and 1.7 (1.5–1.8 for K with
+rate random walk); with the factor the stated σ covers the scatter (0.84–1.04 of it). The
+non-negative fit leaves N̂ low by 0.1–0.4 of its stated σ (a quantisation term is only ever added)."""
+
+
+POINTS_PER_DECADE = 8
+"""Default τ grid density (log-spaced cluster sizes, duplicates removed)."""
+
+MIN_SAMPLES = 8
+"""Fewest samples an Allan deviation is computed from (τ up to T/4 needs at least 4 clusters)."""
+
+# the power-law exponents of the AVAR terms fitted, τ^j
+_TERMS = (-2, -1, 0, 1, 2)
+
+
+@dataclass(frozen=True)
+class NoiseSpec:
+    """The block's noise specification (the device profile's ``[noise]``), SI.
+
+    Attributes:
+        gyro_arw_max: largest angle random walk N of a gyro, rad/√s (the profile in °/√h).
+        accel_vrw_max: largest velocity random walk N of an accelerometer, m/s/√s (µg/√Hz).
+        confidence: a figure is a NO-GO when it exceeds its spec at this confidence (its one-sided
+            lower bound is above the spec).
+        consistency_alpha: the stage-to-stage χ² test flags a bias that moved at this false-alarm
+            probability.
+    """
+
+    gyro_arw_max: float = 0.03 * DEG_PER_SQRT_H
+    accel_vrw_max: float = 75.0 * UG_PER_SQRT_HZ
+    confidence: float = 0.95
+    consistency_alpha: float = 0.001
+
+
+@dataclass(frozen=True)
+class AllanDeviation:
+    """The overlapping Allan deviation of three axes.
+
+    Attributes:
+        tau: cluster times, s, shape (m,).
+        adev: Allan deviation per τ and axis, in units of rate (m/s² or rad/s), (m, 3).
+        ci_low, ci_high: the ``confidence`` interval of ``adev``, same units, (m, 3).
+        dof: equivalent χ² degrees of freedom of each point, (m, 3).
+        clusters: samples per cluster (τ / dt), (m,).
+        dt: sample interval, s.
+        n: samples the curve came from.
+        confidence: of ``ci_low``..``ci_high`` (0.6827 = 1σ).
+    """
+
+    tau: NDArray[np.float64]
+    adev: NDArray[np.float64]
+    ci_low: NDArray[np.float64]
+    ci_high: NDArray[np.float64]
+    dof: NDArray[np.float64]
+    clusters: NDArray[np.int64]
+    dt: float
+    n: int
+    confidence: float = ONE_SIGMA
+
+    @property
+    def avar(self) -> NDArray[np.float64]:
+        """The Allan variance, (rate unit)², (m, 3)."""
+        return self.adev**2
+
+
+@dataclass(frozen=True)
+class NoiseFigures:
+    """Per-axis noise figures read from an Allan deviation (see the module doc for the estimators).
+
+    Every field is shape (3,), SI; each ``*_sigma`` is that figure's 1σ uncertainty.
+
+    Attributes:
+        n: white rate noise coefficient N: angle random walk, rad/√s, or velocity random walk,
+            m/s/√s (the −½ slope region; σ(τ) = N/√τ).
+        b: bias instability B (the fitted flat floor / 0.664), rad/s or m/s².
+        b_tau: the τ where the fitted curve is lowest, s.
+        b_resolved: False where the floor is not 2σ above zero (no floor within the record: B is
+            then an upper bound).
+        k: rate random walk K (+½ slope; σ(τ) = K·√(τ/3)), rad/s/√s or m/s²/√s.
+        q: quantisation noise Q (σ(τ) = √3·Q/τ), rad or m/s.
+        r: rate ramp R (σ(τ) = R·τ/√2), rad/s² or m/s³.
+        fit_chi2: the reduced χ² of the Allan-variance fit (about 1 when the noise model fits).
+    """
+
+    n: NDArray[np.float64]
+    n_sigma: NDArray[np.float64]
+    b: NDArray[np.float64]
+    b_sigma: NDArray[np.float64]
+    b_tau: NDArray[np.float64]
+    b_resolved: NDArray[np.bool_]
+    k: NDArray[np.float64]
+    k_sigma: NDArray[np.float64]
+    q: NDArray[np.float64]
+    q_sigma: NDArray[np.float64]
+    r: NDArray[np.float64]
+    r_sigma: NDArray[np.float64]
+    fit_chi2: NDArray[np.float64]
+
+    def n_bounds(self, confidence: float = 0.95) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """One-sided bounds of N at ``confidence``: (lower, upper), each (3,): N is above the lower
+        one (and below the upper one) with that confidence (a normal approximation of the fit)."""
+        z = normal_quantile(confidence)
+        return np.maximum(self.n - z * self.n_sigma, 0.0), self.n + z * self.n_sigma
+
+
+def normal_quantile(p: float) -> float:
+    """The standard normal quantile ``z`` with ``Φ(z) = p`` (0 < p < 1), by bisection on erf."""
+    if not 0.0 < p < 1.0:
+        raise ValueError(f"a probability must be in (0, 1), got {p!r}")
+    lo, hi = -40.0, 40.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if 0.5 * (1.0 + math.erf(mid / math.sqrt(2.0))) < p:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def chi2_quantile(p: float, nu: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The χ² quantile of probability ``p`` at ``nu`` degrees of freedom (Wilson–Hilferty)."""
+    z = normal_quantile(p)
+    nu = np.asarray(nu, dtype=float)
+    c = 2.0 / (9.0 * nu)
+    return nu * np.maximum(1.0 - c + z * np.sqrt(c), 1e-6) ** 3
+
+
+def cluster_grid(top: int, points_per_decade: int = POINTS_PER_DECADE) -> NDArray[np.int64]:
+    """The cluster sizes of the τ grid up to ``top`` samples: ``round(10^(i/points_per_decade))``,
+    i = 0, 1, …, duplicates removed. Anchored at one sample, so a curve of any length (and the
+    live :class:`AllanAccumulator`) has its points at the same τ."""
+    if top < 1:
+        return np.zeros(0, dtype=np.int64)
+    k = math.floor(math.log10(top) * points_per_decade + 1e-9) + 1
+    m = np.unique(np.round(10.0 ** (np.arange(k) / points_per_decade)).astype(np.int64))
+    return m[m <= top]
+
+
+def default_clusters(n: int, points_per_decade: int = POINTS_PER_DECADE) -> NDArray[np.int64]:
+    """The default τ grid of ``n`` samples: :func:`cluster_grid` from one sample to a quarter of
+    the record (τ from dt to T/4)."""
+    if n < MIN_SAMPLES:
+        raise ValueError(f"an Allan deviation needs at least {MIN_SAMPLES} samples, got {n}")
+    return cluster_grid(n // 4, points_per_decade)
+
+
+def edf(n_phase: int, m: NDArray[np.float64], alpha: NDArray[np.int64]) -> NDArray[np.float64]:
+    """Equivalent degrees of freedom of the overlapping Allan variance (NIST SP 1065 Table 5).
+
+    Args:
+        n_phase: number of phase (running-sum) points, samples + 1.
+        m: cluster sizes, any shape.
+        alpha: power-law exponent of the rate PSD at each point (2 white PM, 0 white FM = white
+            rate noise, −1 flicker FM, −2 random-walk FM), broadcast with ``m``.
+    """
+    big_n = float(n_phase)
+    m = np.asarray(m, dtype=float)
+    alpha = np.asarray(alpha)
+    white_pm = (big_n + 1) * (big_n - 2 * m) / (2 * (big_n - m))
+    white_fm = (3 * (big_n - 1) / (2 * m) - 2 * (big_n - 2) / big_n) * (4 * m**2 / (4 * m**2 + 5))
+    flicker_fm = np.where(m == 1, 2 * (big_n - 2) ** 2 / (2.3 * big_n - 4.9), 5 * big_n**2 / (4 * m * (big_n + 3 * m)))
+    rw_fm = (big_n - 2) / (m * (big_n - 3) ** 2) * ((big_n - 1) ** 2 - 3 * m * (big_n - 1) + 4 * m**2)
+    out = np.select([alpha >= 1, alpha == 0, alpha == -1], [white_pm, white_fm, flicker_fm], rw_fm)
+    return np.maximum(out, 1.0)
+
+
+def _noise_type(tau: NDArray[np.float64], adev: NDArray[np.float64]) -> NDArray[np.int64]:
+    """The dominant power-law noise (rate PSD exponent α) at each τ from the local log-log slope
+    μ of the Allan deviation, per axis: white rate (α = 0) where μ < −¼, flicker (−1) up to +¼,
+    random-walk rate (−2) above. The slope is taken over a window of five points (a single
+    point's scatter must not pick a noise type); white phase / quantisation (μ ≈ −1) is read as
+    white rate, whose dof are the smaller (the conservative side)."""
+    if tau.size < 2:
+        return np.zeros(adev.shape, dtype=np.int64)
+    lt = np.log(tau)
+    la = np.log(np.maximum(adev, np.finfo(float).tiny))
+    half = 2
+    idx = np.arange(tau.size)
+    lo = np.clip(idx - half, 0, tau.size - 1)
+    hi = np.clip(idx + half, 0, tau.size - 1)
+    hi = np.where(hi == lo, np.minimum(lo + 1, tau.size - 1), hi)
+    lo = np.where(hi == lo, np.maximum(hi - 1, 0), lo)
+    slope = (la[hi] - la[lo]) / (lt[hi] - lt[lo])[:, None]
+    return np.select([slope < -0.25, slope <= 0.25], [0, -1], -2).astype(np.int64)
+
+
+def allan_deviation(
+    increments: NDArray[np.float64],
+    dt: float,
+    taus: NDArray[np.float64] | None = None,
+    confidence: float = ONE_SIGMA,
+) -> AllanDeviation:
+    """The overlapping Allan deviation of per-sample increments, per axis (see the module doc).
+
+    Args:
+        increments: (n, 3) per-sample increments, m/s (velocity) or rad (angle).
+        dt: sample interval, s.
+        taus: cluster times, s (rounded to whole samples, from dt to T/2, duplicates dropped);
+            None: :func:`default_clusters`, log-spaced from one sample to T/4.
+        confidence: of the interval (0.6827: 1σ).
+
+    Returns:
+        :class:`AllanDeviation` with ``adev`` in units of rate (m/s² or rad/s).
+
+    Raises:
+        ValueError: not (n, 3) finite values, fewer than :data:`MIN_SAMPLES` samples, a dt or a τ
+            out of range.
+    """
+    x = np.asarray(increments, dtype=float)
+    if x.ndim != 2 or x.shape[1] != 3:
+        raise ValueError(f"increments must be an (n, 3) array, got shape {x.shape}")
+    n = x.shape[0]
+    if n < MIN_SAMPLES:
+        raise ValueError(f"an Allan deviation needs at least {MIN_SAMPLES} samples, got {n}")
+    if not (math.isfinite(dt) and dt > 0.0):
+        raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError("increments must be finite")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
+    if taus is None:
+        m = default_clusters(n)
+    else:
+        t = np.asarray(taus, dtype=float).ravel()
+        if t.size == 0 or not np.all(np.isfinite(t)):
+            raise ValueError("taus must be finite cluster times, s")
+        m = np.unique(np.round(t / dt).astype(np.int64))
+        if m[0] < 1 or 2 * m[-1] > n:
+            raise ValueError(f"taus must be from dt = {dt:g} s to T/2 = {n * dt / 2:g} s")
+    # running sums of the increments less their mean (the mean rate cancels in the 2nd difference)
+    theta = np.zeros((n + 1, 3))
+    np.cumsum(x - x.mean(axis=0), axis=0, out=theta[1:])
+    avar = np.empty((m.size, 3))
+    for j, mj in enumerate(m):  # one vectorised pass over the samples per τ
+        d = theta[2 * mj :] - 2.0 * theta[mj : n + 1 - mj] + theta[: n + 1 - 2 * mj]
+        avar[j] = np.einsum("ij,ij->j", d, d) / (2.0 * (mj * dt) ** 2 * d.shape[0])
+    tau = m.astype(np.float64) * dt
+    adev: NDArray[np.float64] = np.sqrt(avar)
+    return _with_intervals(tau, adev, m, dt, n, confidence)
+
+
+def _with_intervals(
+    tau: NDArray[np.float64],
+    adev: NDArray[np.float64],
+    m: NDArray[np.int64],
+    dt: float,
+    n: int,
+    confidence: float,
+) -> AllanDeviation:
+    """The :class:`AllanDeviation` of measured points, with their dof and intervals."""
+    alpha = _noise_type(tau, adev)
+    nu = edf(n + 1, m[:, None].astype(float), alpha)
+    p = 1.0 - confidence
+    lo = adev * np.sqrt(nu / chi2_quantile(1.0 - p / 2.0, nu))
+    hi = adev * np.sqrt(nu / chi2_quantile(p / 2.0, nu))
+    return AllanDeviation(tau, adev, lo, hi, nu, m.astype(np.int64), float(dt), int(n), float(confidence))
+
+
+def _subsets(p: int) -> list[NDArray[np.int64]]:
+    """Every non-empty subset of ``range(p)``, grouped by size: a (count, size) index array each."""
+    return [np.array(list(combinations(range(p), k)), dtype=np.int64) for k in range(1, p + 1)]
+
+
+_SUBSETS = _subsets(len(_TERMS))
+
+
+def _fit_axis(
+    tau: NDArray[np.float64], avar: NDArray[np.float64], nu: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+    """Non-negative weighted least squares of ``avar ≈ Σ_j A_j τ^j`` (j in _TERMS) for one axis.
+
+    Every subset of the terms is solved at once by its normal equations (columns scaled to unit
+    weighted norm), and the one with the smallest χ² among those with all coefficients ≥ 0 is
+    kept; the weights come from the model of the previous pass (iterated until the coefficients
+    change by under 1e-4, at most 10 passes).
+    Returns (A (5,), covariance (5, 5), reduced χ²). A term not in the chosen subset is 0, with
+    the variance it would have had fitted alongside the chosen ones (an upper bound on it)."""
+    x_all = np.column_stack([tau**j for j in _TERMS])
+    p = len(_TERMS)
+    floor = float(np.max(avar)) * 1e-12
+    model = np.maximum(avar, floor)
+    chosen = np.zeros(0, dtype=np.int64)
+    coefs = np.zeros(p)
+    gram = np.eye(p)
+    norms = np.ones(p)
+    chi2 = 0.0
+    for _ in range(10):
+        sw = np.sqrt(nu / 2.0) / model  # 1 / σ(avar_i)
+        xw = x_all * sw[:, None]
+        yw = avar * sw
+        norms = np.linalg.norm(xw, axis=0)
+        norms[norms == 0.0] = 1.0
+        z = xw / norms
+        gram, rhs, yy = z.T @ z, z.T @ yw, float(yw @ yw)
+        best_chi2, best_idx, best_c = math.inf, chosen, np.zeros(0)
+        for idx in _SUBSETS:
+            if idx.shape[1] > tau.size:
+                continue
+            g = gram[idx[:, :, None], idx[:, None, :]]
+            b = rhs[idx]
+            try:
+                c = np.linalg.solve(g, b[:, :, None])[:, :, 0]
+            except np.linalg.LinAlgError:  # a degenerate subset (terms collinear on this τ grid)
+                c = np.einsum("sij,sj->si", np.linalg.pinv(g), b)
+            q = yy - 2.0 * np.sum(c * b, axis=1) + np.einsum("si,sij,sj->s", c, g, c)
+            q = np.where(np.all(c >= 0.0, axis=1), q, np.inf)
+            i = int(np.argmin(q))
+            if q[i] < best_chi2 and (math.isinf(best_chi2) or q[i] < best_chi2 - 1e-12 * abs(best_chi2)):
+                best_chi2, best_idx, best_c = float(q[i]), idx[i], c[i]
+        new = np.zeros(p)
+        new[best_idx] = best_c / norms[best_idx]
+        converged = np.array_equal(best_idx, chosen) and np.allclose(new, coefs, rtol=1e-4, atol=0.0)
+        chosen, coefs, chi2 = best_idx, new, max(best_chi2, 0.0)
+        model = np.maximum(x_all @ coefs, floor)
+        if converged:
+            break
+    dof = max(tau.size - chosen.size, 1)
+    red = chi2 / dof
+    cov_z = np.zeros((p, p))
+    cov_z[np.ix_(chosen, chosen)] = np.linalg.pinv(gram[np.ix_(chosen, chosen)])
+    for i in range(p):  # an absent term: its variance had it been fitted alongside the chosen ones
+        if i not in chosen and chosen.size < tau.size:
+            cols = [*chosen.tolist(), i]
+            cov_z[i, i] = np.linalg.pinv(gram[np.ix_(cols, cols)])[-1, -1]
+    cov = cov_z / np.outer(norms, norms) * max(red, 1.0)
+    return coefs, cov, red
+
+
+def noise_figures(ad: AllanDeviation) -> NoiseFigures:
+    """The noise figures of each axis of an Allan deviation (see the module doc).
+
+    Args:
+        ad: from :func:`allan_deviation`.
+
+    Returns:
+        :class:`NoiseFigures`, SI (N in rad/√s or m/s/√s, B in rad/s or m/s², ...).
+    """
+    fig: dict[str, list[float]] = {
+        k: [] for k in ("n", "n_s", "k", "k_s", "q", "q_s", "r", "r_s", "b", "b_s", "b_tau", "chi2")
+    }
+    resolved: list[bool] = []
+    for axis in range(3):
+        avar = ad.adev[:, axis] ** 2
+        nu = ad.dof[:, axis]
+        if not np.any(avar > 0.0):
+            coef, cov, red = np.zeros(5), np.zeros((5, 5)), 0.0
+        else:
+            coef, cov, red = _fit_axis(ad.tau, avar, nu)
+        var = np.maximum(np.diag(cov), 0.0) * CORRELATION_FACTOR**2
+        for key, j, mult in (("q", 0, 1.0 / 3.0), ("n", 1, 1.0), ("k", 3, 3.0), ("r", 4, 2.0)):  # A_j → figure²
+            a, sa = coef[j] * mult, math.sqrt(var[j]) * mult  # the figure squared and its σ
+            value = math.sqrt(a)
+            # the half-width of √(a ± σ_a): the delta method σ_a/(2√a) when σ_a ≪ a, and a bound
+            # √σ_a/2 when a is about 0
+            fig[key].append(value)
+            fig[f"{key}_s"].append(0.5 * (math.sqrt(a + sa) - math.sqrt(max(a - sa, 0.0))))
+        a0, sa0 = coef[2], math.sqrt(var[2])  # the flat term (0.664 B)² and its σ
+        fig["b"].append(math.sqrt(a0) / BIAS_INSTABILITY_FACTOR)
+        fig["b_s"].append(0.5 * (math.sqrt(a0 + sa0) - math.sqrt(max(a0 - sa0, 0.0))) / BIAS_INSTABILITY_FACTOR)
+        model = np.column_stack([ad.tau**j for j in _TERMS]) @ coef
+        fig["b_tau"].append(float(ad.tau[int(np.argmin(model))]))
+        fig["chi2"].append(float(red))
+        resolved.append(bool(a0 > 2.0 * sa0))  # a floor 2σ above zero
+    arr = {k: np.array(v, dtype=float) for k, v in fig.items()}
+    return NoiseFigures(
+        n=arr["n"],
+        n_sigma=arr["n_s"],
+        b=arr["b"],
+        b_sigma=arr["b_s"],
+        b_tau=arr["b_tau"],
+        b_resolved=np.array(resolved, dtype=bool),
+        k=arr["k"],
+        k_sigma=arr["k_s"],
+        q=arr["q"],
+        q_sigma=arr["q_s"],
+        r=arr["r"],
+        r_sigma=arr["r_s"],
+        fit_chi2=arr["chi2"],
+    )
+
+
+class AllanAccumulator:
+    """The overlapping Allan variance of a stream, kept as running sums: the same numbers as
+    :func:`allan_deviation` on all the data fed so far, at a cost per sample that does not grow
+    with the length (the live noise figures of a countdown of any length).
+
+    Per cluster size m of :func:`cluster_grid` up to ``max_tau_s`` it keeps the sum of the squared
+    second differences of the running sum and their count; the last 2m running-sum values are
+    kept to continue them across pieces. Pieces are handled a second of samples at a time.
+
+    Args:
+        dt: sample interval, s.
+        max_tau_s: longest τ kept, s (memory: 2 × max_tau_s / dt running-sum values of 3 axes).
+    """
+
+    def __init__(self, dt: float, max_tau_s: float = 120.0) -> None:
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
+        self.dt = float(dt)
+        self.clusters = cluster_grid(max(int(max_tau_s / dt), 1))
+        self._chunk = max(round(1.0 / dt), 1)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything fed (a new contiguous run starts, after a bump say)."""
+        self.n = 0
+        self._ref: NDArray[np.float64] | None = None  # the rate taken out to keep the sums small
+        self._tail = np.zeros((1, 3))  # the last running-sum values (θ_0 = 0 to start)
+        self._sums = np.zeros((self.clusters.size, 3))
+        self._counts = np.zeros(self.clusters.size, dtype=np.int64)
+        self._pending: list[NDArray[np.float64]] = []
+        self._pending_n = 0
+
+    def feed(self, increments: NDArray[np.float64]) -> None:
+        """Add (k, 3) per-sample increments (m/s or rad), contiguous with those fed before."""
+        x = np.asarray(increments, dtype=float)
+        if x.ndim != 2 or x.shape[1] != 3:
+            raise ValueError(f"increments must be an (n, 3) array, got shape {x.shape}")
+        if not x.shape[0]:
+            return
+        self._pending.append(x)
+        self._pending_n += x.shape[0]
+        if self._pending_n >= self._chunk:
+            self._flush()
+
+    def _flush(self) -> None:
+        if not self._pending:
+            return
+        x = np.concatenate(self._pending)
+        self._pending, self._pending_n = [], 0
+        if self._ref is None:
+            self._ref = x.mean(axis=0)
+        theta = self._tail[-1] + np.cumsum(x - self._ref, axis=0)
+        full = np.concatenate([self._tail, theta])
+        old = self._tail.shape[0]  # full[old:] are the new points; full[j] is θ at n_before - old + 1 + j
+        n_pts = self.n + 1 + x.shape[0]  # running-sum points so far
+        first = n_pts - full.shape[0]  # the absolute index of full[0]
+        for i, m in enumerate(self.clusters):
+            lo = max(old, 2 * m - first)  # second differences ending at a new point, full[j - 2m] existing
+            if lo >= full.shape[0]:
+                continue
+            d = full[lo:] - 2.0 * full[lo - m : full.shape[0] - m] + full[lo - 2 * m : full.shape[0] - 2 * m]
+            self._sums[i] += np.einsum("ij,ij->j", d, d)
+            self._counts[i] += d.shape[0]
+        self.n += x.shape[0]
+        keep = int(2 * self.clusters[-1]) + 1
+        self._tail = full[-keep:].copy()
+
+    def deviation(self, confidence: float = ONE_SIGMA) -> AllanDeviation | None:
+        """The Allan deviation of everything fed, at the τ up to T/4 (None: too few samples)."""
+        self._flush()
+        if self.n < MIN_SAMPLES:
+            return None
+        use = (self._counts > 0) & (4 * self.clusters <= self.n)
+        if not np.any(use):
+            return None
+        m = self.clusters[use]
+        avar = self._sums[use] / (2.0 * (m[:, None] * self.dt) ** 2 * self._counts[use][:, None])
+        tau = m.astype(np.float64) * self.dt
+        adev: NDArray[np.float64] = np.sqrt(avar)
+        return _with_intervals(tau, adev, m, self.dt, self.n, confidence)
