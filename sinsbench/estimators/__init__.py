@@ -10,9 +10,11 @@ from collections.abc import Callable
 from sinsbench.core.coefficients import CoefficientSet
 from sinsbench.core.countdown import Countdown
 from sinsbench.core.fitting import MIN_NOISE_DOF
+from sinsbench.core.plan import Plan
 from sinsbench.core.site import Site
 from sinsbench.estimators.base import Estimator
 from sinsbench.estimators.batch import BatchConfig, BatchEstimator
+from sinsbench.estimators.dwells import PlanConfig, PlanEstimator
 from sinsbench.estimators.paper import PaperEstimator
 
 ESTIMATORS: dict[str, Callable[[CoefficientSet, Site, float, Countdown], Estimator]] = {
@@ -33,10 +35,23 @@ def make_estimator(
     dt: float,
     countdown: Countdown,
     lsb: tuple[float, float] | None = None,
+    plan: Plan | None = None,
 ) -> Estimator:
     """A fresh estimator by name, with its default parameters, for sample time ``dt`` (s), the
     countdown's shape and the block's dv and dth LSBs (m/s, rad: the batch estimator's noise
-    floor); ValueError for an unknown one."""
+    floor); ValueError for an unknown one.
+
+    With a pose ``plan`` of more than one dwell (:mod:`sinsbench.core.plan`), ``batch`` is the
+    fit over all the dwells (:class:`~.dwells.PlanEstimator`; the countdown's stages must be the
+    plan's ``total_stages``) and ``paper`` is refused: it is single-pose only."""
+    if plan is not None and plan.poses > 1:
+        if name == "batch":
+            return PlanEstimator(lab, site, dt, countdown, plan, PlanConfig(batch=BatchConfig(lsb=lsb)))
+        if name in ESTIMATORS:
+            raise ValueError(
+                f"the {name} estimator is single-pose only: plan {plan.name!r} has {plan.poses} poses "
+                "(use --estimator batch, whose fit takes every dwell)"
+            )
     if name == "batch":
         return BatchEstimator(lab, site, dt, countdown, BatchConfig(lsb=lsb))
     try:

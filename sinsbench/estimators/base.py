@@ -4,7 +4,9 @@
 An estimator is fed one window at a time, raw increments (counts × LSB) in m/s and rad, shape
 (n, 3): :meth:`~Estimator.align` on the alignment window, :meth:`~Estimator.run_stage` once per
 stage of the :class:`~sinsbench.core.countdown.Countdown`, then :meth:`~Estimator.result`. It does
-no I/O. The estimators by name are in :mod:`sinsbench.estimators`.
+no I/O. The estimators by name are in :mod:`sinsbench.estimators`. A session that turns the block
+between still dwells (a pose plan, :mod:`sinsbench.core.plan`) calls
+:meth:`~Estimator.begin_dwell` before each new pose's stages.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from sinsbench.core.coefficients import Corrections
 from sinsbench.core.countdown import Countdown
 from sinsbench.core.fitting import Fit
 from sinsbench.core.observability import Observability
+from sinsbench.core.plan import Dwell
 
 
 @dataclass(frozen=True)
@@ -164,6 +167,13 @@ class Estimator(Protocol):
 
     def align(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> Alignment:
         """Coarse alignment on a still window; a new alignment (after a bump) starts afresh."""
+        ...
+
+    def begin_dwell(self, dwell: Dwell) -> None:
+        """A new pose of the plan (:mod:`sinsbench.core.plan`): the runner calls it after the slew
+        to the pose, once the block has settled, before that dwell's stages (for the first dwell,
+        after :meth:`align`; calling it there is optional). A single-pose estimator accepts the
+        first dwell and raises ValueError ("single-pose only") for any later one."""
         ...
 
     def run_stage(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> StageResult:

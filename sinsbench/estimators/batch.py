@@ -46,6 +46,7 @@ from sinsbench.core.countdown import Countdown
 from sinsbench.core.error_model import compensate
 from sinsbench.core.fitting import MIN_NOISE_DOF
 from sinsbench.core.observability import from_directions
+from sinsbench.core.plan import Dwell, single_pose_only
 from sinsbench.core.site import Site
 from sinsbench.estimators.base import Estimate, StageResult, run_on_record
 
@@ -207,6 +208,10 @@ class BatchEstimator:
         self.alignment = align(DV, DTH, self.dt, self.site, self.config.prior_g_sigma)
         self._dv, self._dth = [DV], [DTH]
         return self.alignment
+
+    def begin_dwell(self, dwell: Dwell) -> None:
+        """Single-pose: the first dwell only (a plan's fit is :class:`~sinsbench.estimators.dwells.PlanEstimator`)."""
+        single_pose_only(self.name, dwell)
 
     def _snapshot(self, DV: NDArray[np.float64], DTH: NDArray[np.float64], index: int) -> StageResult:
         sol = solve(DV, DTH, self.dt, self.site, self.config)

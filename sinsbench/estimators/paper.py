@@ -42,6 +42,7 @@ from sinsbench.core.error_model import compensate
 from sinsbench.core.fitting import Fit, fit_random_walk
 from sinsbench.core.navigation import navigate
 from sinsbench.core.observability import DEFAULT_TOLERANCE_RAD, still_pose
+from sinsbench.core.plan import Dwell, single_pose_only
 from sinsbench.core.site import Site
 from sinsbench.estimators.base import Estimate, StageFit, StageResult, run_on_record
 
@@ -103,6 +104,10 @@ class PaperEstimator:
         DV, DTH = compensate(dv_raw, dth_raw, self.dt, self.lab, self.cumulative)
         self.alignment = align(DV, DTH, self.dt, self.site, self.config.gyro_drift_sigma)
         return self.alignment
+
+    def begin_dwell(self, dwell: Dwell) -> None:
+        """The paper's estimator is single-pose only (method.md §4): the first dwell only."""
+        single_pose_only(self.name, dwell)
 
     def run_stage(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> StageResult:
         """Estimate one stage from its raw window (at least one stage long; extra samples ignored)
