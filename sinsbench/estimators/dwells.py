@@ -119,22 +119,18 @@ class PoseNotReachedError(ValueError):
         label: its label.
         planned_t, measured_t: the commanded and measured turns from the previous dwell, rotation
             vectors, tangent frame, rad.
+        miss_t: the rotation from where the plan put the block to where it is (tangent frame, rad).
         sigma_t: 1σ per axis of the comparison (resolver and measurement together), rad.
         distance: the miss in σ (Mahalanobis).
     """
 
-    def __init__(
-        self,
-        index: int,
-        label: str,
-        planned_t: NDArray[np.float64],
-        measured_t: NDArray[np.float64],
-        sigma_t: NDArray[np.float64],
-        distance: float,
-    ) -> None:
+    def __init__(self, index: int, label: str, check: PoseCheck) -> None:
         self.index, self.label = index, label
-        self.planned_t, self.measured_t, self.sigma_t, self.distance = planned_t, measured_t, sigma_t, distance
-        miss = measured_t - planned_t
+        self.planned_t, self.measured_t, self.miss_t = check.planned_t, check.measured_t, check.miss_t
+        self.sigma_t, self.distance = check.sigma_t, check.distance
+        measured_t, planned_t, miss, sigma_t, distance = (
+            self.measured_t, self.planned_t, self.miss_t, self.sigma_t, self.distance
+        )
         deg = ", ".join(f"{math.degrees(float(v)):.3f}" for v in measured_t)
         plan = ", ".join(f"{math.degrees(float(v)):.3f}" for v in planned_t)
         off = ", ".join(f"{math.degrees(float(v)):+.3f}" for v in miss)
@@ -154,6 +150,7 @@ class PoseCheck:
     index: int
     planned_t: NDArray[np.float64]
     measured_t: NDArray[np.float64]
+    miss_t: NDArray[np.float64]
     sigma_t: NDArray[np.float64]
     distance: float
     reached: bool
@@ -617,8 +614,9 @@ def check_turn(
     C_prev = rotation_matrix(-x[lay.psi(k - 1)]) @ sol.refs[k - 1]
     C_k = rotation_matrix(-x[lay.psi(k)]) @ sol.refs[k]
     R_meas = C_k @ C_prev.T
-    return PoseCheck(k, np.asarray(planned_t, float), rotation_vector(R_meas), np.sqrt(np.diag(S)), d,
-                     d <= cfg.pose_sigmas)
+    return PoseCheck(
+        k, np.asarray(planned_t, float), rotation_vector(R_meas), miss, np.sqrt(np.diag(S)), d, d <= cfg.pose_sigmas
+    )
 
 
 def _fold(f_b: NDArray[np.float64], sp: NDArray[np.float64], sn: NDArray[np.float64], f_launch: NDArray[np.float64]
@@ -836,7 +834,9 @@ class PlanEstimator:
         assert self.alignment is not None
         K = len(data)
         ties = (self._free_ties if free else self._ties)[:K]
-        scale = self._scale and K == self.plan.poses
+        # the running fit carries the s± once every pose is in; the pose check always (a scale error
+        # read as a bias would move the levelled tilts of the poses before)
+        scale = self._scale and (free or K == self.plan.poses)
         return solve_dwells(data, ties, self.alignment, self.site, self.config, scale)
 
     def check_pose(self, k: int | None = None) -> PoseCheck:
@@ -877,8 +877,7 @@ class PlanEstimator:
                 self._dv[self.dwell].pop()
                 self._dth[self.dwell].pop()
                 d = self.plan.dwells[self.dwell]
-                raise PoseNotReachedError(self.dwell, d.label, check.planned_t, check.measured_t, check.sigma_t,
-                                     check.distance)
+                raise PoseNotReachedError(self.dwell, d.label, check)
             self._checked[self.dwell] = True
         self._stages_in_dwell += 1
         snap = self._snapshot(self._data(), len(self.stages) + 1)

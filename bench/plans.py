@@ -1,0 +1,242 @@
+"""Accuracy of the multi-pose fit (method.md §8): a seeded Monte Carlo of sessions per pose plan
+(1 pose, 2 poses 180° apart in azimuth, the six-position bench plan), each correction's RMS error
+against the injected truth divided by its Cramér–Rao bound from the plan's own information matrix
+(:func:`sinsbench.estimators.dwells.plan_information`), and the reported sigma over the RMS.
+
+    python -m bench.plans [--sessions 200] [--plot]      (or python -m bench.accuracy --plans)
+
+Offline, each dwell is simulated by :func:`sinsbench.sim.physics.simulate` on a spec whose attitude
+is the plan's (no slew: the fit takes still data only); one power-up, so the turn-on biases are the
+same in every dwell.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sinsbench.core.attitude import parse_axis, rotation_matrix
+from sinsbench.core.coefficients import CoefficientSet, Corrections
+from sinsbench.core.countdown import Countdown
+from sinsbench.core.plan import Plan, builtin_plan
+from sinsbench.core.site import Site
+from sinsbench.core.units import DEG_PER_H, DEG_PER_SQRT_H, PPM, UG, UG_PER_SQRT_HZ
+from sinsbench.estimators.dwells import PlanEstimate, PlanEstimator, plan_information, run_on_dwells
+from sinsbench.files.coefficient_file import load_coefficients
+from sinsbench.sim.physics import BlockSpec, NoiseModel, SimRecord, drifted, simulate
+
+from .common import machine, pyplot, table
+
+STAGE_S = 60.0
+ALIGN_S = 60.0
+
+
+def spec_at(spec: BlockSpec, C_bt: NDArray[np.float64]) -> BlockSpec:
+    """``spec`` with the block at attitude ``C_bt`` (in the tangent frame of ``spec.site``): its up
+    and, as the reference, its most horizontal body axis with that axis' azimuth."""
+    up = C_bt[2]
+    ref = np.eye(3)[int(np.argmin(np.abs(up)))]
+    h = C_bt @ ref
+    beta = math.atan2(h[1], h[0])  # counter-clockwise from tangent axis 1, seen from above
+    s0 = spec.site
+    assert s0.azimuth_rad is not None
+    site = Site(s0.latitude_rad, s0.height_m, (s0.azimuth_rad - beta) % (2 * math.pi), ref, s0.gravity_m_s2)
+    out = replace(spec, site=site, up_b=up)
+    if not np.allclose(rotation_matrix(np.array([0.0, 0.0, beta])) @ out.C_bt, C_bt, atol=1e-9):
+        raise AssertionError("spec_at: the attitude was not reproduced")
+    return out
+
+
+def simulate_plan(
+    spec: BlockSpec,
+    plan: Plan,
+    seed: int,
+    stage_seconds: float = STAGE_S,
+    align_seconds: float = ALIGN_S,
+    attitudes: list[NDArray[np.float64]] | None = None,
+    turn_on: Corrections | None = None,
+) -> list[SimRecord]:
+    """One record per dwell of ``plan`` from the block's ``spec.C_bt`` (or at the given true
+    ``attitudes``: a pose not reached): the first holds the alignment window too. One power-up:
+    the turn-on biases are drawn once (or ``turn_on``) and shared."""
+    rng = np.random.default_rng(seed)
+    att = true_attitudes(plan, spec.C_bt, rng) if attitudes is None else attitudes
+    if turn_on is None:
+        n = spec.noise
+        turn_on = Corrections(rng.standard_normal(3) * n.accel_turn_on, rng.standard_normal(3) * n.gyro_turn_on)
+    out = []
+    for k, (d, C) in enumerate(zip(plan.dwells, att, strict=True)):
+        seconds = d.stages * stage_seconds + (align_seconds if k == 0 else 0.0)
+        out.append(simulate(spec_at(spec, C), seconds, seed * 100 + k, turn_on=turn_on))
+    return out
+
+
+def true_attitudes(plan: Plan, C_bt0: NDArray[np.float64], rng: np.random.Generator) -> list[NDArray[np.float64]]:
+    """The attitudes a launcher or table reaches: each commanded turn made about the axes that
+    carry the block (``C_k = C_{k-1} Q_k``, ``Q_k`` the commanded turn in body axes) and missed
+    by a rotation drawn from the dwell's σ per axis (none where the turn is estimated)."""
+    nominal = plan.attitudes(C_bt0)
+    out = [np.asarray(C_bt0, dtype=float)]
+    for k in range(1, plan.poses):
+        d = plan.dwells[k]
+        Q = nominal[k - 1].T @ d.R_t @ nominal[k - 1]
+        miss = np.zeros(3) if d.turn_sigma_rad is None else rng.standard_normal(3) * d.turn_sigma_rad
+        out.append(out[-1] @ Q @ rotation_matrix(miss))
+    return out
+
+
+def truth(lab: CoefficientSet, true: CoefficientSet, turn_on: Corrections) -> dict[str, NDArray[np.float64]]:
+    """The corrections the fit should find: accelerometer bias, gyro bias (SI) and the relative
+    ``S±`` corrections (``S±_true / S±_lab - 1``)."""
+    return {
+        "f": true.accel.bias + turn_on.f_b - lab.accel.bias,
+        "g": true.gyro.bias + turn_on.g_b - lab.gyro.bias,
+        "s+": true.accel.scale_pos / lab.accel.scale_pos - 1.0,
+        "s-": true.accel.scale_neg / lab.accel.scale_neg - 1.0,
+    }
+
+
+@dataclass(frozen=True)
+class PlanCase:
+    name: str
+    plan: str
+    scale_drift_ppm: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
+
+
+PLAN_CASES = [
+    PlanCase("1 pose (still, 3 stages)", "still"),
+    PlanCase("2 poses (flip 180° in azimuth, 2 + 2 stages)", "flip"),
+    PlanCase("6 poses (six-position, 1 stage each)", "six-position", ((120.0, -80.0, 60.0), (-50.0, 90.0, 70.0))),
+]
+NAMES = ["f_b X", "f_b Y", "f_b Z", "g_b X", "g_b Y", "g_b Z", "S+ X", "S+ Y", "S+ Z", "S- X", "S- Y", "S- Z"]
+UNITS = [UG] * 3 + [DEG_PER_H] * 3 + [PPM] * 6
+NOISE = NoiseModel(
+    accel_vrw=50.0 * UG_PER_SQRT_HZ,
+    gyro_arw=0.02 * DEG_PER_SQRT_H,
+    accel_turn_on=30.0 * UG,
+    gyro_turn_on=0.2 * DEG_PER_H,
+)
+SITE = Site(math.radians(35.69), 1190.0, math.radians(47.0), parse_axis("+Y"))
+
+
+def case_spec(case: PlanCase, rate: float = 100.0) -> tuple[BlockSpec, Plan]:
+    """The block (the quiet scenario's pose, +X up, tactical noise) and the plan of a case."""
+    lab = load_coefficients("sins-r1-lab")
+    sp, sn = (None, None) if case.scale_drift_ppm is None else (np.array(v) * PPM for v in case.scale_drift_ppm)
+    true = drifted(lab, np.array([25.0, -18.0, 40.0]) * UG, np.array([1.2, -1.8, 0.9]) * DEG_PER_H, sp, sn)
+    spec = BlockSpec(SITE, np.array([1.0, 0.0, 0.0]), lab, true, NOISE, rate)
+    return spec, builtin_plan(case.plan, spec.C_bt)
+
+
+def estimate_plan(spec: BlockSpec, plan: Plan, records: list[SimRecord]) -> PlanEstimate:
+    """The plan fit on one simulated session (the block's nominal attitude known: its spec's)."""
+    est = PlanEstimator(
+        spec.lab, spec.site, spec.dt, Countdown(plan.total_stages, STAGE_S), plan, C_bt_nominal=spec.C_bt
+    )
+    return run_on_dwells(est, [(r.dv_raw, r.dth_raw) for r in records], ALIGN_S)
+
+
+def run_plan_case(case: PlanCase, sessions: int, seed0: int = 50_000) -> dict[str, NDArray[np.float64]]:
+    """RMS/bound, σ/RMS and the observable flags of the 12 corrections (NaN where not modelled)."""
+    spec, plan = case_spec(case)
+    info = plan_information(plan, spec.site, spec.C_bt, NOISE, STAGE_S, ALIGN_S)
+    obs, b = info
+    bound = np.r_[b.f, b.g, b.s_pos, b.s_neg]
+    observable = np.r_[obs.f_axes, obs.g_axes, obs.s_pos_axes, obs.s_neg_axes]
+    errs, sigs = [], []
+    for s in range(sessions):
+        recs = simulate_plan(spec, plan, seed0 + s)
+        e = estimate_plan(spec, plan, recs)
+        t = truth(spec.lab, spec.true, recs[0].turn_on)
+        scaled = e.information is not None and e.information.observable.s_pos.shape[0] > 0
+        f = e.bias_f_b if scaled else e.corrections.f_b
+        if not scaled:  # a still pose's f_b holds the scale error at its g; none injected in these cases
+            t["s+"] = t["s-"] = np.full(3, np.nan)
+        errs.append(np.r_[f - t["f"], e.corrections.g_b - t["g"], e.scale_pos - t["s+"], e.scale_neg - t["s-"]])
+        f_sig = np.sqrt(np.diag(np.asarray(e.covariance)[:3, :3])) if not scaled else _bias_sigma(e)
+        sigs.append(np.r_[f_sig, e.g_sigma_b, e.scale_pos_sigma, e.scale_neg_sigma])
+    err, sig = np.array(errs), np.array(sigs)
+    rms = np.sqrt(np.mean(err**2, axis=0))
+    return {
+        "rms_over_bound": rms / bound,
+        "sigma_over_rms": np.sqrt(np.mean(sig**2, axis=0)) / rms,
+        "observable": observable,
+        "bound": bound,
+    }
+
+
+def _bias_sigma(e: PlanEstimate) -> NDArray[np.float64]:
+    """1σ of the bias alone (the written f_b holds the folded scale errors too)."""
+    info = e.information
+    assert info is not None
+    # the fit's own covariance of [f_b, g_b, s+, s-] is info.bounds.covariance (the same system)
+    return np.sqrt(np.diag(info.bounds.covariance)[:3])
+
+
+def plan_main(sessions: int, plot: bool) -> int:
+    t0 = time.time()
+    ci = 1.96 / math.sqrt(2 * sessions)
+    print(f"{sessions} seeded sessions per plan; stages of {STAGE_S:g} s, {ALIGN_S:g} s alignment; tactical noise")
+    print(f"(50 µg/√Hz, 0.02 °/√h), turns known to 2″ (1σ per axis). An RMS from {sessions} sessions is known to")
+    print(f"±{100 * ci:.0f} % (95 %).\n")
+    results = {}
+    for k, case in enumerate(PLAN_CASES):
+        res = run_plan_case(case, sessions, seed0=50_000 * (k + 1))
+        results[case.name] = res
+        rows = []
+        for i, n in enumerate(NAMES):
+            if not np.isfinite(res["bound"][i]):
+                continue
+            if not res["observable"][i]:
+                rows.append([n, f"{res['bound'][i] / UNITS[i]:.3g}", "not observable", ""])
+                continue
+            rows.append(
+                [
+                    n,
+                    f"{res['bound'][i] / UNITS[i]:.3g}",
+                    f"{res['rms_over_bound'][i]:.2f}",
+                    f"{res['sigma_over_rms'][i]:.2f}",
+                ]
+            )
+        print(f"### {case.name}\n")
+        print(table(["correction", "bound 1σ (µg, °/h, ppm)", "RMS/bound", "σ/RMS"], rows))
+        print()
+    print(f"({time.time() - t0:.0f} s)")
+    plt = pyplot() if plot else None
+    if plt is not None:
+        from .common import DOCS_IMG
+
+        fig, ax = plt.subplots(figsize=(10, 4))
+        width = 0.27
+        x = np.arange(len(NAMES))
+        for j, (cname, res) in enumerate(results.items()):
+            v = np.where(res["observable"] & np.isfinite(res["bound"]), res["rms_over_bound"], np.nan)
+            ax.bar(x + (j - 1) * width, v, width, label=cname)
+        ax.axhline(1.0, color="k", lw=0.8)
+        ax.axhline(1.2, color="k", lw=0.8, ls="--")
+        ax.set_xticks(x, NAMES, fontsize=8)
+        ax.set_ylabel("RMS error / Cramér–Rao bound of the plan")
+        ax.set_title("multi-pose fit: observable corrections (missing bar: not observable or not modelled)", fontsize=9)
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        fig.savefig(DOCS_IMG / "plans.png", dpi=110)
+        print("wrote docs/img/plans.png")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
+    ap.add_argument("--sessions", type=int, default=200)
+    ap.add_argument("--plot", action="store_true", help="write docs/img/plans.png (needs the plots extra)")
+    args = ap.parse_args(argv)
+    print(f"machine: {machine()}")
+    return plan_main(args.sessions, args.plot)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
