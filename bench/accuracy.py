@@ -2,7 +2,9 @@
 grades), for each estimator and each observable correction: RMS error against the injected truth
 divided by the Cramér–Rao bound N/√T_still, and the reported sigma over the observed RMS.
 
-    python -m bench.accuracy [--sessions 200] [--plot]
+    python -m bench.accuracy [--sessions 200] [--plot] [--plans]
+
+``--plans``: the pose plans instead (1, 2 and 6 poses, :mod:`bench.plans`).
 
 T_still is all the still data a session has: the 60 s alignment plus the 3 × 60 s countdown.
 """
@@ -108,7 +110,13 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sessions", type=int, default=200)
     ap.add_argument("--plot", action="store_true", help="write docs/img/accuracy.png (needs the plots extra)")
+    ap.add_argument("--plans", action="store_true", help="the multi-pose plans instead (bench/plans.py)")
     args = ap.parse_args(argv)
+    if args.plans:  # pose plans: 1, 2 and 6 poses against the plan's own bound (bench/plans.py)
+        from .plans import plan_main
+
+        print(f"machine: {machine()}")
+        return plan_main(args.sessions, args.plot)
     t0 = time.time()
     print(f"machine: {machine()}")
     print(f"{args.sessions} seeded sessions per case; T_still = {T_STILL:g} s (60 s alignment + 3 × 60 s)\n")

@@ -53,7 +53,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sinsbench.core.alignment import Alignment, align
-from sinsbench.core.attitude import rotation_matrix, rotation_vector, skew
+from sinsbench.core.attitude import skew
 from sinsbench.core.coefficients import CoefficientSet, Corrections
 from sinsbench.core.countdown import Countdown
 from sinsbench.core.error_model import compensate
@@ -64,6 +64,46 @@ from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, PPM, UG
 from sinsbench.estimators.base import Estimate, StageResult
 from sinsbench.estimators.batch import BatchConfig
+
+
+def rotation_matrix(rotvec: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``exp([v×])`` of one rotation vector (rad), by Rodrigues' formula (with its series below
+    1e-4 rad): the fit builds a few hundred of them per stage, and scipy's Rotation
+    (:func:`sinsbench.core.attitude.rotation_matrix`, the same map) costs milliseconds a call."""
+    v = np.asarray(rotvec, dtype=float)
+    th2 = float(v @ v)
+    K = skew(v)
+    if th2 < 1e-8:
+        a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
+    else:
+        th = math.sqrt(th2)
+        a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
+    return np.eye(3) + a * K + b * (K @ K)
+
+
+def rotation_vector(C: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Inverse of :func:`rotation_matrix` (angle up to π), rad, through the unit quaternion
+    (Shepperd's choice of the largest component: exact near 0 and near π)."""
+    M = np.asarray(C, dtype=float)
+    tr = float(np.trace(M))
+    d = np.diag(M)
+    i = int(np.argmax(d))
+    if tr >= d[i]:
+        w = 0.5 * math.sqrt(max(1.0 + tr, 0.0))
+        q = np.array([M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]]) / (4.0 * w)
+    else:
+        j, k = (i + 1) % 3, (i + 2) % 3
+        q = np.zeros(3)
+        q[i] = 0.5 * math.sqrt(max(1.0 + d[i] - d[j] - d[k], 0.0))
+        q[j] = (M[j, i] + M[i, j]) / (4.0 * q[i])
+        q[k] = (M[k, i] + M[i, k]) / (4.0 * q[i])
+        w = (M[k, j] - M[j, k]) / (4.0 * q[i])
+    if w < 0:
+        w, q = -w, -q
+    s = float(np.linalg.norm(q))
+    if s < 1e-12:
+        return 2.0 * q / max(w, 1e-300)
+    return 2.0 * math.atan2(s, w) * q / s
 
 
 class NoiseDensities(Protocol):
@@ -89,9 +129,11 @@ class PlanConfig:
             and down, :func:`models_scale`).
         turn_free_sigma_rad: prior 1σ of a later dwell's attitude error (rad): free.
         pose_sigmas: a measured turn further than this many σ from the commanded one is a pose
-            not reached (Mahalanobis distance over the three axes).
-        estimated_turn_tolerance_rad: the σ a turn to be estimated is checked with (rad): 0.5°,
-            so a 5° miss is 10 σ.
+            not reached (Mahalanobis distance over the three axes: 1.5e-4 false alarms a check).
+            The heading of a pose comes from the Earth rate: a tactical gyro (0.02 °/√h) measures
+            it to about 0.65° in two minutes, so a 5° miss is 7 σ.
+        estimated_turn_tolerance_rad: the σ a turn to be estimated is checked with (rad): 0.25°,
+            a pose within about 1° of the commanded one is reached.
         iterations: Gauss–Newton passes (the later dwells' references re-centred).
         turn_frame: ``"body"``: a turn is about axes fixed to the block (a launcher's or table's
             axes carry it; the resolver reads the angle about them), so the attitude error the
@@ -105,8 +147,8 @@ class PlanConfig:
     prior_scale_sigma: float = 1e-3
     scale: bool | None = None
     turn_free_sigma_rad: float = 1.0
-    pose_sigmas: float = 5.0
-    estimated_turn_tolerance_rad: float = math.radians(0.5)
+    pose_sigmas: float = 4.5
+    estimated_turn_tolerance_rad: float = math.radians(0.25)
     iterations: int = 3
     turn_frame: str = "body"
 
@@ -178,28 +220,57 @@ class DwellData:
     sub_seconds: float
 
 
-def reduce_dwell(DV: NDArray[np.float64], DTH: NDArray[np.float64], dt: float, block_seconds: float) -> DwellData:
-    """The sufficient statistics of one dwell's compensated increments ``DV`` (m/s), ``DTH`` (rad)."""
+class Chunk(NamedTuple):
+    """Sums of one window of compensated increments (a stage, an alignment window): samples,
+    the sums of ``DV`` (m/s), ``DTH`` (rad) and of ``DV``'s positive and negative parts, and the
+    one-second sub-means of force and rate (rows; a window's last partial second is left out)."""
+
+    n: int
+    dv: NDArray[np.float64]
+    dth: NDArray[np.float64]
+    pos: NDArray[np.float64]
+    neg: NDArray[np.float64]
+    sub_f: NDArray[np.float64]
+    sub_w: NDArray[np.float64]
+
+
+def chunk(DV: NDArray[np.float64], DTH: NDArray[np.float64], dt: float, block_seconds: float) -> Chunk:
+    """The :class:`Chunk` of one window."""
     n = DV.shape[0]
-    T = n * dt
     m = max(1, round(block_seconds / dt))
     k = n // m
-    if k >= 2:
-        sub_f = DV[: k * m].reshape(k, m, 3).sum(1) / (m * dt)
-        sub_w = DTH[: k * m].reshape(k, m, 3).sum(1) / (m * dt)
-        var = np.r_[sub_f.var(0, ddof=1), sub_w.var(0, ddof=1)]
-    else:
-        var = np.full(6, np.nan)
+    sub_f = DV[: k * m].reshape(k, m, 3).sum(1) / (m * dt)
+    sub_w = DTH[: k * m].reshape(k, m, 3).sum(1) / (m * dt)
+    return Chunk(n, DV.sum(0), DTH.sum(0), np.maximum(DV, 0.0).sum(0), np.minimum(DV, 0.0).sum(0), sub_f, sub_w)
+
+
+def combine(chunks: list[Chunk], dt: float, block_seconds: float) -> DwellData:
+    """One dwell's :class:`DwellData` from its windows."""
+    n = sum(c.n for c in chunks)
+    T = n * dt
+    sub_f = np.concatenate([c.sub_f for c in chunks])
+    sub_w = np.concatenate([c.sub_w for c in chunks])
+    k = sub_f.shape[0]
+    var = np.r_[sub_f.var(0, ddof=1), sub_w.var(0, ddof=1)] if k >= 2 else np.full(6, np.nan)
+    m = max(1, round(block_seconds / dt))
+    def total(name: str) -> NDArray[np.float64]:
+        return np.sum([getattr(c, name) for c in chunks], axis=0) / T
+
     return DwellData(
-        DV.sum(0) / T,
-        DTH.sum(0) / T,
-        np.maximum(DV, 0.0).sum(0) / T,
-        np.minimum(DV, 0.0).sum(0) / T,
+        total("dv"),
+        total("dth"),
+        total("pos"),
+        total("neg"),
         var,
         max(k - 1, 0),
         T,
         m * dt,
     )
+
+
+def reduce_dwell(DV: NDArray[np.float64], DTH: NDArray[np.float64], dt: float, block_seconds: float) -> DwellData:
+    """The sufficient statistics of one dwell's compensated increments ``DV`` (m/s), ``DTH`` (rad)."""
+    return combine([chunk(DV, DTH, dt, block_seconds)], dt, block_seconds)
 
 
 def models_scale(attitudes: list[NDArray[np.float64]], cos_limit: float = math.cos(math.radians(30.0))) -> bool:
@@ -613,9 +684,12 @@ def check_turn(
     x, lay = sol.x, sol.layout
     C_prev = rotation_matrix(-x[lay.psi(k - 1)]) @ sol.refs[k - 1]
     C_k = rotation_matrix(-x[lay.psi(k)]) @ sol.refs[k]
-    R_meas = C_k @ C_prev.T
+    measured = rotation_vector(C_k @ C_prev.T)
+    th = float(np.linalg.norm(measured))
+    if th > math.pi / 2 and float(measured @ planned_t) < 0:  # 184° said as 184°, not as −176°
+        measured = -measured * (2 * math.pi - th) / th
     return PoseCheck(
-        k, np.asarray(planned_t, float), rotation_vector(R_meas), miss, np.sqrt(np.diag(S)), d, d <= cfg.pose_sigmas
+        k, np.asarray(planned_t, float), measured, miss, np.sqrt(np.diag(S)), d, d <= cfg.pose_sigmas
     )
 
 
@@ -736,10 +810,8 @@ class PlanEstimator:
         self.stages: list[StageResult] = []
         self.dwell = 0
         self._stages_in_dwell = 0
-        self._checked = [True] + [False] * (plan.poses - 1)
         self.pose_checks: list[PoseCheck] = []
-        self._dv: list[list[NDArray[np.float64]]] = [[] for _ in plan.dwells]
-        self._dth: list[list[NDArray[np.float64]]] = [[] for _ in plan.dwells]
+        self._chunks: list[list[Chunk]] = [[] for _ in plan.dwells]
         self._scale = bool(self.config.scale)  # None: decided on the alignment (models_scale)
         self.C_bt_nominal = None if C_bt_nominal is None else np.asarray(C_bt_nominal, dtype=float)
         self._ties: list[Tie | None] = []
@@ -765,11 +837,11 @@ class PlanEstimator:
             self._free_ties = plan_ties(self.plan, nominal, self.config.turn_frame, free=True)
             if self.config.scale is None:
                 self._scale = models_scale(self.plan.attitudes(nominal))
-            self._dv[0], self._dth[0] = [DV], [DTH]
+            self._chunks[0] = [self._chunk(DV, DTH)]
             self.stages = []
             self._stages_in_dwell = 0
             return self.alignment
-        self._dv[self.dwell], self._dth[self.dwell] = [DV], [DTH]
+        self._chunks[self.dwell] = [self._chunk(DV, DTH)]
         return self._level_only(DV, DTH)
 
     def _level_only(self, DV: NDArray[np.float64], DTH: NDArray[np.float64]) -> Alignment:
@@ -790,9 +862,8 @@ class PlanEstimator:
             tie = self._ties[j]
             assert tie is not None
             C = tie.predict(C)
-            if self._dv[j]:
-                DV = np.concatenate(self._dv[j])
-                C = rotation_matrix(level_turn(C, DV.sum(0))) @ C
+            if self._chunks[j]:
+                C = rotation_matrix(level_turn(C, np.sum([c.dv for c in self._chunks[j]], axis=0))) @ C
         return C
 
     def begin_dwell(self, dwell: Dwell) -> None:
@@ -817,17 +888,16 @@ class PlanEstimator:
         self.dwell = nxt
         self._stages_in_dwell = 0
 
-    def _data(self, extra: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None) -> list[DwellData]:
+    def _chunk(self, DV: NDArray[np.float64], DTH: NDArray[np.float64]) -> Chunk:
+        return chunk(DV, DTH, self.dt, self.config.batch.block_seconds)
+
+    def _data(self, extra: Chunk | None = None) -> list[DwellData]:
         out = []
-        bs = self.config.batch.block_seconds
         for k in range(self.dwell + 1):
-            dv, dth = list(self._dv[k]), list(self._dth[k])
-            if extra is not None and k == self.dwell:
-                dv.append(extra[0])
-                dth.append(extra[1])
-            if not dv:
+            chunks = self._chunks[k] + ([extra] if extra is not None and k == self.dwell else [])
+            if not chunks:
                 break
-            out.append(reduce_dwell(np.concatenate(dv), np.concatenate(dth), self.dt, bs))
+            out.append(combine(chunks, self.dt, self.config.batch.block_seconds))
         return out
 
     def _solve(self, data: list[DwellData], free: bool = False) -> PlanSolution:
@@ -856,9 +926,11 @@ class PlanEstimator:
         return StageResult(index, est.corrections, est.f_sigma_b, est.g_sigma_b)
 
     def run_stage(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> StageResult:
-        """Add a stage's data to the current dwell; the fit over everything so far. The first
-        stage of a later dwell first checks its pose: :class:`PoseNotReachedError` (the data is not
-        kept) when the block is not where the plan put it."""
+        """Add a stage's data to the current dwell; the fit over everything so far. In a later
+        dwell every stage first checks the pose on the dwell's data so far (a 5° miss in azimuth
+        shows in the Earth rate the more clearly the longer the dwell):
+        :class:`PoseNotReachedError` (the stage's data is not kept) when the block is not where
+        the plan put it."""
         if self.alignment is None:
             raise RuntimeError("align first")
         if self._stages_in_dwell >= self.plan.dwells[self.dwell].stages:
@@ -868,17 +940,13 @@ class PlanEstimator:
             )
         n = self.stage_samples()
         DV, DTH = self._compensated(dv_raw[:n], dth_raw[:n])
-        self._dv[self.dwell].append(DV)
-        self._dth[self.dwell].append(DTH)
-        if not self._checked[self.dwell]:
+        self._chunks[self.dwell].append(self._chunk(DV, DTH))
+        if self.dwell > 0:
             check = self.check_pose()
             self.pose_checks.append(check)
             if not check.reached:
-                self._dv[self.dwell].pop()
-                self._dth[self.dwell].pop()
-                d = self.plan.dwells[self.dwell]
-                raise PoseNotReachedError(self.dwell, d.label, check)
-            self._checked[self.dwell] = True
+                self._chunks[self.dwell].pop()
+                raise PoseNotReachedError(self.dwell, self.plan.dwells[self.dwell].label, check)
         self._stages_in_dwell += 1
         snap = self._snapshot(self._data(), len(self.stages) + 1)
         self.stages.append(snap)
@@ -888,10 +956,10 @@ class PlanEstimator:
         if dv_raw.shape[0] < 2 or self.alignment is None:
             return None
         DV, DTH = self._compensated(dv_raw, dth_raw)
-        return self._snapshot(self._data((DV, DTH)), len(self.stages) + 1)
+        return self._snapshot(self._data(self._chunk(DV, DTH)), len(self.stages) + 1)
 
     def result(self) -> PlanEstimate:
-        if self.alignment is None or not self._dv[0]:
+        if self.alignment is None or not self._chunks[0]:
             raise RuntimeError("no data")
         sol = self._solve(self._data())
         return estimate_from_plan_solution(sol, self.config, self.lab, self.site.g, list(self.stages))
