@@ -217,3 +217,15 @@ def test_describe_plan_prints_time_and_observability() -> None:
     assert "scale factors: not modelled" in text
     still = builtin_plan("still", X_UP)
     assert "axes X;" in "\n".join(describe_plan(still, _info(still), 60.0, 60.0))
+
+
+def test_gyrocompassing_a_flip_separates_the_east_gyro_from_the_azimuth() -> None:
+    """Without a surveyed azimuth one pose cannot see its east gyro (it turns the found north);
+    two poses 180° apart in azimuth can (method.md §6, §8)."""
+    site = SITE.with_azimuth(None)
+    still = plan_information(builtin_plan("still", X_UP), site, X_UP, NOISE, 60.0, 60.0)
+    flip = plan_information(builtin_plan("flip", X_UP), site, X_UP, NOISE, 60.0, 60.0)
+    assert still.observable.g.shape[0] == 2
+    assert flip.observable.g.shape[0] == 3 and flip.observable.g_axes.all()
+    # about the noise's bound, not the 10 °/h prior
+    assert np.all(flip.bounds.g < 3 * NOISE.gyro_arw / math.sqrt(300.0))
