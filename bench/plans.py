@@ -26,7 +26,13 @@ from sinsbench.core.countdown import Countdown
 from sinsbench.core.plan import Plan, builtin_plan
 from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, DEG_PER_SQRT_H, PPM, UG, UG_PER_SQRT_HZ
-from sinsbench.estimators.dwells import PlanEstimate, PlanEstimator, plan_information, run_on_dwells
+from sinsbench.estimators.dwells import (
+    PlanEstimate,
+    PlanEstimator,
+    PoseNotReachedError,
+    plan_information,
+    run_on_dwells,
+)
 from sinsbench.files.coefficient_file import load_coefficients
 from sinsbench.sim.physics import BlockSpec, NoiseModel, SimRecord, drifted, simulate
 
@@ -149,9 +155,14 @@ def run_plan_case(case: PlanCase, sessions: int, seed0: int = 50_000) -> dict[st
     bound = np.r_[b.f, b.g, b.s_pos, b.s_neg]
     observable = np.r_[obs.f_axes, obs.g_axes, obs.s_pos_axes, obs.s_neg_axes]
     errs, sigs = [], []
+    refused = 0
     for s in range(sessions):
         recs = simulate_plan(spec, plan, seed0 + s)
-        e = estimate_plan(spec, plan, recs)
+        try:
+            e = estimate_plan(spec, plan, recs)
+        except PoseNotReachedError:  # a false alarm of the pose check: counted, not averaged
+            refused += 1
+            continue
         t = truth(spec.lab, spec.true, recs[0].turn_on)
         scaled = e.information is not None and e.information.observable.s_pos.shape[0] > 0
         f = e.bias_f_b if scaled else e.corrections.f_b
@@ -167,6 +178,7 @@ def run_plan_case(case: PlanCase, sessions: int, seed0: int = 50_000) -> dict[st
         "sigma_over_rms": np.sqrt(np.mean(sig**2, axis=0)) / rms,
         "observable": observable,
         "bound": bound,
+        "refused": np.array(refused),
     }
 
 
@@ -205,7 +217,7 @@ def plan_main(sessions: int, plot: bool) -> int:
             )
         print(f"### {case.name}\n")
         print(table(["correction", "bound 1σ (µg, °/h, ppm)", "RMS/bound", "σ/RMS"], rows))
-        print()
+        print(f"\n{int(res['refused'])} of {sessions} sessions stopped by the pose check (every pose was reached).\n")
     print(f"({time.time() - t0:.0f} s)")
     plt = pyplot() if plot else None
     if plt is not None:
