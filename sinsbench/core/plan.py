@@ -11,11 +11,12 @@ resolver per axis, ``turn_sigma_rad`` (rad); ``None`` there means the change is 
 fit estimates it. ``stages`` is how many countdown stages of the session's stage length are taken
 in that pose (the first dwell also holds the alignment window).
 
-What the tilt part of a turn's σ decides (method.md §8): a horizontal accelerometer bias ``b`` and
-a tilt ``b / g`` read the same in one pose; a second pose separates them only if the change of
-tilt between the poses is known to better than ``b / g`` (1e-4 m/s² is 2″). A launcher's azimuth
-flip about a vertical axis keeps the tilt; say how well with ``turn_sigma_rad``. The azimuth part
-of the σ leaks ``Ω cos L · δα`` into the east gyro.
+``turn_t`` says the turn at the commanded attitudes; the fit (:mod:`sinsbench.estimators.dwells`)
+takes it as made about the axes that carry the block (a launcher's bearing, a table's axes), so
+a flip reverses the block's tilt in body axes. What the σ decides (method.md §8): a horizontal
+accelerometer bias ``b`` and a tilt ``b / g`` read the same in one pose; a second pose separates
+them only if the turn is known to better than ``b / g`` (1e-4 m/s² is 2″). The azimuth part of
+the σ leaks ``Ω cos L · δα`` into the east gyro.
 
 Built-in plans (:func:`builtin_plan`): ``still`` (one dwell), ``flip`` (180° in azimuth, two
 dwells), ``six-position`` (each body axis up and down in turn, from the block's initial attitude),

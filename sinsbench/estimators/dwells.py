@@ -11,10 +11,13 @@ with ``p_k``, ``m_k`` the means of the positive and negative parts of the compen
 accelerometers' ``S±`` (method.md §2: ``S±_true = S±_lab (1 + s±)``), modelled only when the plan
 puts every body axis both up and down (:func:`models_scale`). Each dwell has its own small
 attitude error ``ψ_k`` (tangent frame) about a reference ``Ĉ_k``: the first dwell's is its
-coarse alignment, a later one's the commanded pose ``R(turn_k) Ĉ_{k-1}`` levelled on its own data.
-The turn ties consecutive dwells: ``δ_k = ε_k - ψ_k + R_k ψ_{k-1}`` is the miss of the turn
-(``ε_k`` the levelling's own change), a pseudo-measurement ``δ_k = 0 ± σ_k`` per axis when the
-dwell states its resolver's σ, nothing when the turn is estimated.
+coarse alignment, a later one's the commanded pose levelled on its own data. The turn is made
+about axes that carry the block (a launcher's bearing, a table's axes; :class:`Tie`,
+``PlanConfig.turn_frame``): ``C_k = R(δ_k) C_{k-1} Q_k`` with ``Q_k`` the commanded turn in body
+axes at the block's nominal (square-mounted) attitude, so ``δ_k = ε_k - ψ_k + ψ_{k-1}`` is the
+miss of the turn (``ε_k`` the levelling's own change): the attitude error rides through the turn
+(two-position alignment). A pseudo-measurement ``δ_k = 0 ± σ_k`` per axis when the dwell states
+its resolver's σ, nothing when the turn is estimated.
 
 Unknowns ``x = [ψ_0 … ψ_{K-1}, f_b, g_b, (s+, s-)]``; weak priors close the system (the batch
 estimator's: tilts free, heading from the survey or free, corrections within what a calibrated
@@ -36,8 +39,8 @@ their observable directions, with the scale-factor errors folded into ``f_b`` at
 (:attr:`PlanEstimate.lab_update`, ``S± × (1 + s±)`` where observed) for a lab store of 0x2100;
 the session does not write them.
 
-Pose check. Before a new dwell's data joins the fit, :meth:`PlanEstimator.run_stage` compares the
-measured change (the dwells' levelled attitudes and their Earth-rate headings, every turn left
+Pose check. Before each stage of a later dwell joins the fit, :meth:`PlanEstimator.run_stage`
+compares the measured change (the dwells' levelled attitudes and their Earth-rate headings, every turn left
 free) with the commanded one; beyond :attr:`PlanConfig.pose_sigmas` σ (the resolver's σ and the
 measurement's, or :attr:`PlanConfig.estimated_turn_tolerance_rad` where the turn is estimated) it
 raises :class:`PoseNotReachedError` with what was measured.
