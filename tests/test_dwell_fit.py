@@ -199,7 +199,7 @@ def test_a_pose_missed_by_5_degrees_is_detected(sigma: float | None, miss_deg: t
 def test_a_pose_reached_within_its_sigma_passes_the_check() -> None:
     spec = _spec(rate=50.0)
     plan = builtin_plan("flip", spec.C_bt, turn_sigma_rad=None)
-    # a launcher without a resolver: 0.3° short in azimuth is inside the 0.5° of an estimated turn
+    # a launcher without a resolver: 0.3° short in azimuth is inside an estimated turn's 0.25° (1σ)
     recs = _missed_flip(spec, plan, np.radians([0.0, 0.0, -0.3]))
     e, est = _fit(spec, plan, recs, POSE_STAGE, POSE_STAGE)
     assert len(est.pose_checks) == 2 and all(c.reached for c in est.pose_checks)
@@ -207,7 +207,7 @@ def test_a_pose_reached_within_its_sigma_passes_the_check() -> None:
     assert abs(math.degrees(last.miss_t[2]) + 0.3) < 4 * math.degrees(last.sigma_t[2])
     # the estimated turn is what the data says (the gyros' Earth rate), not the plan's 180°
     turned = math.degrees(float(np.linalg.norm(e.turns_t[0])))
-    assert abs(turned - (180.0 - 0.3)) < 4 * math.degrees(float(np.sqrt(e.covariance[5, 5]) * 0 + last.sigma_t[2]))
+    assert abs(turned - (180.0 - 0.3)) < 4 * math.degrees(float(last.sigma_t[2]))
     t = truth(spec.lab, spec.true, recs[0].turn_on)
     assert np.all(np.abs((e.corrections.g_b - t["g"]) / e.g_sigma_b) < 4.5)
 
