@@ -126,12 +126,14 @@ def test_the_core_and_the_estimators_import_no_outer_layer(layer: str) -> None:
         if m.startswith(OUTER) or m in ("sinsbench.cli",)
     }
     assert not bad, sorted(bad)
-    if layer == "estimators":  # and the estimators only the core (and each other)
+    if layer == "estimators":  # and the estimators only the core, each other and the exception tree
         other = {
             m
             for p in (PACKAGE / layer).glob("*.py")
             for m in _imports(p)
-            if m.startswith("sinsbench.") and not m.startswith(("sinsbench.core", "sinsbench.estimators"))
+            if m.startswith("sinsbench.")
+            and not m.startswith(("sinsbench.core", "sinsbench.estimators"))
+            and m != "sinsbench.errors"  # pure, allowed to every layer (tests/layers.py)
         }
         assert not other, sorted(other)
 
