@@ -34,6 +34,7 @@ LAYERS = {
     "sinsbench.protocol": "protocol",
     "sinsbench.files": "files",
     "sinsbench.link": "link",
+    "sinsbench.turntable": "link",  # the turntable interface, beside the link's: the session talks to both
     "sinsbench.session": "session",
     "sinsbench.history": "history",
     "sinsbench.sim": "sim",

@@ -47,7 +47,7 @@ from sinsbench.protocol.samples import (
     STATUS_WARM_UP,
     SampleBatch,
 )
-from sinsbench.sim.physics import BlockSpec, SimRecord, simulate
+from sinsbench.sim.physics import BlockSpec, SimRecord, Slew, attitude_at, simulate, slew_about_t
 
 TEMPERATURE_RANGE_C = (-40.0, 70.0)
 
@@ -184,6 +184,9 @@ class VirtualBlock:
     def power_up(self, dark_until: float = 0.0) -> None:
         """Boot: RAM from the active bank, volatile objects cleared, a new turn-on bias."""
         with self.lock:
+            if self.spec.slews and hasattr(self, "sample_index"):  # the block keeps the attitude it was turned to
+                now = self.device_time_s
+                self.spec = replace(self.spec, slews=tuple(replace(s, time_s=s.time_s - now) for s in self.spec.slews))
             self.power_on_counter += 1
             bank = self.banks[self.active_bank]
             self.accel = list(bank.accel)
@@ -410,6 +413,31 @@ class VirtualBlock:
         """Move device time on to ``sample_index`` samples since power-up (to reach a wrap quickly)."""
         with self.lock:
             self.sample_index = int(sample_index)
+
+    # --- turning the block (a turntable or launcher: sinsbench.sim.turntable) -----------------
+    @property
+    def device_time_s(self) -> float:
+        """Time of the next sample's start since power-up, s (device time)."""
+        with self.lock:
+            return self._seg_time_s + (self.sample_index - self._seg_start) / self.rate_hz
+
+    def attitude(self, t_s: float | None = None) -> np.ndarray:
+        """The block's true ``C_bt`` at device time ``t_s`` (default: now)."""
+        with self.lock:
+            return attitude_at(self.spec, self.device_time_s if t_s is None else t_s)
+
+    def turn(self, turn_t: np.ndarray, rate_rad_s: float, accel_rad_s2: float) -> Slew:
+        """Start turning the block now (device time) by the rotation vector ``turn_t`` (rad,
+        tangent frame) at ``rate_rad_s`` with ``accel_rad_s2`` (:class:`~sinsbench.sim.physics.Slew`);
+        the samples from now on follow it, on every link. Returns the slew (its ``end_s``)."""
+        with self.lock:
+            if self.spec.slews and self.spec.slews[-1].end_s > self.device_time_s:
+                raise RuntimeError("the block is still turning")
+            slew = slew_about_t(self.spec, turn_t, self.device_time_s, rate_rad_s, accel_rad_s2)
+            self.spec = replace(self.spec, slews=(*self.spec.slews, slew))
+            self._chunks.clear()  # the same seeds: samples before the turn come out the same
+            self.events.append(f"turn: {np.degrees(slew.rotation_rad):.3f}° over {slew.duration_s:.2f} s")
+            return slew
 
     # --- samples ---------------------------------------------------------------------------
     @property

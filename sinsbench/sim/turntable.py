@@ -1,0 +1,88 @@
+"""The virtual block's turntable: :class:`~sinsbench.turntable.Turntable` for the simulated
+SINS-R1. A move turns the simulated block itself (:meth:`sinsbench.sim.block.VirtualBlock.turn`),
+from the block's present device time, with a launcher's slew profile (:class:`~sinsbench.sim.physics.Slew`:
+accelerate, cruise, decelerate), so every link that serves the block (UART, CANopen) streams the
+turn and the new pose. The move ends when the block's device time passes the slew's end, however
+fast the block streams (unpaced, paced, real time).
+
+For the tests a table can miss on purpose (``miss_rad``: it turns that much more than commanded,
+about the same axis, and reports the commanded turn, as a launcher with a slipping resolver would).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sinsbench.core.attitude import rotation_matrix, rotation_vector
+from sinsbench.sim.block import VirtualBlock
+from sinsbench.sim.physics import Slew
+from sinsbench.turntable import Turntable, TurntableError
+
+RAMP_S = 1.0
+"""Seconds the virtual table takes to reach its cruise rate (and to stop from it): its acceleration
+is the rate over this (3 °/s² at a launcher's 3 °/s)."""
+
+
+class VirtualTurntable(Turntable):
+    """Turns a :class:`~sinsbench.sim.block.VirtualBlock`.
+
+    Args:
+        block: the simulated block it carries.
+        ramp_s: seconds to reach the cruise rate (the acceleration is ``rate / ramp_s``), s.
+        miss_rad: an error it makes on purpose, rad: each move turns this much further than
+            commanded (about the commanded axis) and reports the commanded turn.
+    """
+
+    name = "virtual"
+
+    def __init__(self, block: VirtualBlock, ramp_s: float = RAMP_S, miss_rad: float = 0.0) -> None:
+        if not ramp_s > 0:
+            raise ValueError(f"ramp_s must be positive, got {ramp_s!r}")
+        self.block = block
+        self.ramp_s = float(ramp_s)
+        self.miss_rad = float(miss_rad)
+        self.slews: list[Slew] = []
+        self._angles = np.zeros(3)
+        self._position = np.eye(3)
+        self._closed = threading.Event()
+
+    def move(self, turn_t: NDArray[np.float64], rate_rad_s: float) -> None:
+        if self._closed.is_set():
+            raise TurntableError("the virtual turntable is closed")
+        turn = np.asarray(turn_t, dtype=float).reshape(3)
+        if not (np.all(np.isfinite(turn)) and np.isfinite(rate_rad_s) and rate_rad_s > 0):
+            raise TurntableError(f"cannot turn by {turn} rad at {rate_rad_s} rad/s")
+        if not self.wait_done(0.0):
+            raise TurntableError("the turntable is still moving")
+        angle = float(np.linalg.norm(turn))
+        actual = turn if angle == 0 or self.miss_rad == 0 else turn * (angle + self.miss_rad) / angle
+        try:
+            slew = self.block.turn(actual, float(rate_rad_s), float(rate_rad_s) / self.ramp_s)
+        except RuntimeError as exc:
+            raise TurntableError(str(exc)) from None
+        self.slews.append(slew)
+        self._angles = turn.copy()  # what it reports: the commanded turn
+        self._position = rotation_matrix(turn) @ self._position
+
+    def wait_done(self, timeout_s: float) -> bool:
+        end = time.monotonic() + max(float(timeout_s), 0.0)
+        while True:
+            if not self.slews or self.block.device_time_s >= self.slews[-1].end_s:
+                return True
+            if time.monotonic() >= end:
+                return False
+            time.sleep(min(0.01, max(end - time.monotonic(), 0.0)))
+
+    @property
+    def angles(self) -> NDArray[np.float64]:
+        return self._angles.copy()
+
+    def position(self) -> NDArray[np.float64]:
+        return np.asarray(rotation_vector(self._position), dtype=np.float64)
+
+    def close(self) -> None:
+        self._closed.set()
