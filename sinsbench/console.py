@@ -204,6 +204,9 @@ def render(
         f"{v.seconds_left:5.1f} s left" if v.phase_total else "",
     )
     phase.add_row("", Text(v.message, style="dim"), "")
+    if v.dwells:  # a pose plan: which pose, and while turning what to turn (sinsbench.session.runner._turn)
+        where = f"plan {v.plan}: pose {max(v.dwell, 1)} of {v.dwells}"
+        phase.add_row(Text("plan", style="bold"), Text(where, style="bold cyan" if v.phase == "turn" else ""), "")
 
     est = _corrections_table(v, verdict if verdict is not None and verdict.items else None)  # an early NO-GO has none
     health = Table.grid(padding=(0, 2))
@@ -227,6 +230,8 @@ def render(
         still = Text("stillness not checked yet", style="yellow")
     elif v.still:
         still = Text("still", style="green")
+    elif v.phase == "turn":
+        still = Text("turning (the plan's slew: expected)", style="bold cyan")
     else:
         still = Text("MOTION", style="bold white on red")
     health.add_row("block", Text.assemble(still, f"  motion events {v.motion_events}, restarts {v.restarts}"))

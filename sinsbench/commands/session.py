@@ -34,6 +34,7 @@ from sinsbench.commands.common import (
 )
 from sinsbench.console import ConsoleUI, site_text, summary_line
 from sinsbench.core.countdown import STAGES_MAX
+from sinsbench.core.plan import BUILTIN_PLANS
 from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, MG
 from sinsbench.files.device_profile import DeviceProfile
@@ -49,6 +50,7 @@ from sinsbench.session.records import (
 from sinsbench.session.result import SessionResult
 from sinsbench.session.runner import Session, SessionConfig
 from sinsbench.sim.scenarios import load_scenario
+from sinsbench.turntable import Turntable
 
 if TYPE_CHECKING:
     from sinsbench.sim.harness import Transport
@@ -58,12 +60,28 @@ def _add_session_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("session")
     s = number(-math.inf, math.inf, "seconds")  # finite here; bounds and whole marks: sinsbench.core.countdown
     g.add_argument("--align-seconds", type=s, default=60.0, help="alignment window, s (default 60, at most 3600)")
-    g.add_argument("--stages", type=integer(1, STAGES_MAX), default=3, help="countdown stages (default 3, 1..10)")
+    g.add_argument(
+        "--stages",
+        type=integer(1, STAGES_MAX),
+        help="countdown stages (default 3, 1..10); with a built-in --plan: stages per pose (default the plan's)",
+    )
     g.add_argument(
         "--stage-seconds", type=s, default=60.0, help="stage length, s, a whole number of marks (default 60, ≤ 3600)"
     )
     g.add_argument("--mark-seconds", type=s, default=6.0, help="mark interval, s (default 6, at least 0.01)")
     g.add_argument("--settle-seconds", type=s, default=5.0, help="still data needed before aligning, s (5)")
+    g.add_argument(
+        "--plan",
+        metavar="NAME|FILE",
+        help="a pose plan: " + ", ".join(BUILTIN_PLANS) + " or a plan file (default: one pose, no plan)",
+    )
+    g.add_argument(
+        "--slew-rate",
+        type=number(0.01, 100.0, "°/s"),
+        default=3.0,
+        metavar="DEG_S",
+        help="the rate a turntable turns at between a plan's poses, °/s (default 3, a launcher's)",
+    )
     g.add_argument(
         "--estimator",
         default="batch",
@@ -109,6 +127,12 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     demo.add_argument("--scenario", default="quiet", help="the block's scenario (default quiet: drifted, still)")
     demo.add_argument("--seed", type=integer(0, 2**63 - 1), help="override the scenario's seed (0 or more)")
     demo.add_argument("--realtime", action="store_true", help="stream in real time (default: as fast as the link goes)")
+    demo.add_argument(
+        "--turntable",
+        choices=("virtual",),
+        default="virtual",
+        help="what turns the block between a --plan's poses: the virtual block's own turntable (the default)",
+    )
     add_can_bus_options(demo)  # given: the block and the host share that bus (vcan0, say); else an in-process one
     _add_session_options(demo)
     demo.set_defaults(run=run_demo)
@@ -120,9 +144,12 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
 
 
 def _config(args: argparse.Namespace) -> SessionConfig:
+    plan = getattr(args, "plan", None)
+    if plan is not None:
+        check_plan_option(plan, args.stages, args.estimator)
     return SessionConfig(
         args.align_seconds,
-        args.stages,
+        (3 if plan is None else 1) if args.stages is None else args.stages,
         args.stage_seconds,
         args.mark_seconds,
         args.settle_seconds,
@@ -131,7 +158,28 @@ def _config(args: argparse.Namespace) -> SessionConfig:
         fold=args.fold,
         yes=args.yes,
         run_to_end=args.run_to_end,
+        plan=plan,
+        plan_stages=args.stages if plan is not None else None,
+        slew_rate_rad_s=math.radians(getattr(args, "slew_rate", 3.0)),
     )
+
+
+def check_plan_option(plan: str, stages: int | None, estimator: str) -> None:
+    """``--plan`` checked before a link opens: a built-in's name or a readable plan file (exit 3
+    naming the file and key), ``--stages`` only with a built-in one, and a multi-pose plan only
+    with an estimator that fits every pose (exit 2)."""
+    from sinsbench.session.poses import resolve_plan
+
+    if plan not in BUILTIN_PLANS:
+        if not Path(plan).exists():
+            raise UsageError(f"--plan {plan}: neither a built-in plan ({', '.join(BUILTIN_PLANS)}) nor a plan file")
+        if stages is not None:
+            raise UsageError(f"--stages {stages}: a plan file ({plan}) gives each pose's stages itself")
+    poses = resolve_plan(plan, np.eye(3), stages).poses
+    if poses > 1 and estimator == "paper":
+        raise UsageError(
+            f"--plan {plan} has {poses} poses: the paper estimator is single-pose only (use --estimator batch)"
+        )
 
 
 def _check_record(args: argparse.Namespace) -> None:
@@ -163,6 +211,7 @@ def _run(
     site: Site,
     extra: dict[str, Any] | None = None,
     config: SessionConfig | None = None,
+    turntable: Turntable | None = None,
 ) -> tuple[SessionResult, Session]:
     config = config or _config(args)
     serial = "block"
@@ -189,7 +238,7 @@ def _run(
         history = SessionHistory(where, profile, None if args.json else out, history_event, folder)
     session = Session(
         link, profile, site, config, record, on_event=emit if args.json else None, link_info=info,
-        history_check=history.check if history is not None else None,
+        history_check=history.check if history is not None else None, turntable=turntable,
     )
     if history is not None and serial != "block":  # the live view shows this block's trend beside the estimate
         session.view.history_predicted = history.predicted(serial)
@@ -324,6 +373,11 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
                 soft_wrap=True,
             )
         truth = block.truth()
+        table = None
+        if config.plan is not None:
+            from sinsbench.sim.turntable import VirtualTurntable
+
+            table = VirtualTurntable(block)  # --turntable virtual: the block's own
         result, _session = _run(
             args,
             out,
@@ -333,6 +387,7 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
             sc.spec.site,
             {"demo_truth": {"f_b_m_s2": truth.f_b, "g_b_rad_s": truth.g_b}},
             config,
+            table,
         )
     if not args.json and result.corrections is not None:
         out.print()

@@ -20,6 +20,7 @@ cannot describe is refused in the first seconds of the settle.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -35,6 +36,7 @@ from sinsbench.core.attitude import axis_name, tangent_from_up_and_reference
 from sinsbench.core.coefficients import CoefficientSet, Corrections
 from sinsbench.core.countdown import Countdown, check_countdown
 from sinsbench.core.motion import MotionMonitor, check_motion
+from sinsbench.core.plan import Dwell, Plan
 from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, MG
 from sinsbench.estimators import ESTIMATORS, check_session_length, make_estimator
@@ -44,7 +46,17 @@ from sinsbench.link import BlockLink, LinkError
 from sinsbench.protocol.abort import ParameterError
 from sinsbench.protocol.samples import STATUS_SPIN_MOTOR, STATUS_WARM_UP, SampleBatch
 from sinsbench.session.identity import WrongDeviceError, check_identity, check_mapping, probe_layout, read_identity
-from sinsbench.session.outcomes import CertainNoGo, Motion, SessionAborted
+from sinsbench.session.outcomes import CertainNoGo, Motion, PoseNotReachedError, SessionAborted
+from sinsbench.session.poses import (
+    POSE_SIGMAS,
+    TurnCheck,
+    check_turn,
+    integrate_turn,
+    measurement_sigma_t,
+    not_reached_message,
+    resolve_plan,
+    turn_text,
+)
 from sinsbench.session.records import RecordWriter, session_meta
 from sinsbench.session.result import (
     STATUS_ABORTED,
@@ -68,6 +80,7 @@ from sinsbench.session.writeback import (
     wait_for_block,
     write_corrections,
 )
+from sinsbench.turntable import Turntable
 
 __all__ = ["DEAD_LINK_S", "ConfirmState", "LiveView", "Session", "SessionAborted", "SessionConfig"]
 
@@ -93,6 +106,11 @@ class SessionConfig:
         run_to_end: run the countdown to its end even when a NO-GO is already certain (lost
             samples beyond the limit, a fault sample); by default such a session ends at once.
         stamp: session stamp written to 0x2300 sub 7 (UNIX time; default: now).
+        plan: a pose plan, a built-in's name (``flip``, ``six-position``, ...) or a plan file
+            (:mod:`sinsbench.core.plan`); None: today's one pose. Resolved on the first still
+            window (the six-position plan's turns depend on the block's attitude).
+        plan_stages: stages per dwell of a built-in plan (None: the plan's own).
+        slew_rate_rad_s: the cruise rate a turntable is commanded to turn at between poses, rad/s.
     """
 
     align_seconds: float = 60.0
@@ -107,6 +125,9 @@ class SessionConfig:
     yes: bool = False
     run_to_end: bool = False
     stamp: int | None = None
+    plan: str | None = None
+    plan_stages: int | None = None
+    slew_rate_rad_s: float = math.radians(3.0)
 
     def __post_init__(self) -> None:
         if self.estimator not in ESTIMATORS:
@@ -147,6 +168,9 @@ class Session:
         history_check: given the block's identity, the estimate and the review, returns the
             review as the block's history sees it (sinsbench/history: a jump may make it NO-GO);
             called after the review, before the confirmation.
+        turntable: what turns the block between the poses of ``config.plan``
+            (:class:`sinsbench.turntable.Turntable`); None: the operator turns it, told by the
+            console, and the session waits for the turn and the stillness after it.
     """
 
     def __init__(
@@ -160,6 +184,7 @@ class Session:
         confirm: Callable[[Review], bool] | None = None,
         link_info: dict[str, Any] | None = None,
         history_check: Callable[[dict[str, Any], Estimate, Review], Review] | None = None,
+        turntable: Turntable | None = None,
     ) -> None:
         self.link = link
         self.profile = profile
@@ -185,6 +210,11 @@ class Session:
         self.dt = 0.0
         self.wrong_device = False
         self.confirm_cancel = threading.Event()  # set when the confirmation stops waiting (a console's cue)
+        self.turntable = turntable
+        self.plan: Plan | None = None  # the pose plan, once resolved on the first still window
+        self.turns: list[TurnCheck] = []  # each later pose's measured turn against the plan's
+        self._still_f_b: np.ndarray | None = None  # mean specific force of the last settle window, m/s²
+        self._motion_ref: tuple[np.ndarray, np.ndarray] | None = None  # a later pose's still f_b, w_b
 
     @property
     def view(self) -> LiveView:
@@ -295,6 +325,7 @@ class Session:
                 self.view.still = not m.moving
                 if not m.moving:
                     self._check_pose(f_ref)
+                    self._still_f_b = f_ref
                     return
                 window = []
                 self.view.message = "the block is moving: waiting for it to be still"
@@ -361,15 +392,14 @@ class Session:
     def _stage(self, est: Estimator, k: int) -> StageResult:
         n = est.stage_samples()
         self.view.stage = k
-        self._phase(f"stage {k}", f"countdown stage {k} of {self.config.stages}", n)
+        self._phase(f"stage {k}", f"countdown stage {k} of {self.view.stages}", n)
         al = est.alignment
         assert al is not None
         lim = self.profile.review
         parts: list[SampleBatch] = []
         last_preview = [0]
-        monitor = MotionMonitor(
-            self.dt, al.specific_force_b, al.angular_rate_b, lim.motion_accel, lim.motion_rate, lim.motion_scatter
-        )
+        f_ref, w_ref = self._motion_ref or (al.specific_force_b, al.angular_rate_b)  # a later pose: its own
+        monitor = MotionMonitor(self.dt, f_ref, w_ref, lim.motion_accel, lim.motion_rate, lim.motion_scatter)
 
         def check(b: SampleBatch) -> None:
             self.stream.count_faults(b)
@@ -411,6 +441,8 @@ class Session:
     def _countdown(self) -> Estimate:
         assert self.lab is not None
         cfg = self.config
+        if cfg.plan is not None:
+            return self._plan_countdown()
         ident = self.view.identity
         est = make_estimator(
             cfg.estimator, self.lab, self.site, self.dt, cfg.countdown, (ident["dv_lsb"], ident["dth_lsb"])
@@ -444,6 +476,172 @@ class Session:
         obs = est_result.observability
         self.view.f_observable, self.view.g_observable = obs.f_observable_b, obs.g_observable_b
         return est_result
+
+    # --- a pose plan (issue 13) ----------------------------------------------------------------
+    def _resolve_plan(self, C_bt0: np.ndarray) -> Plan:
+        """The plan of ``config.plan`` from the first still pose's attitude ``C_bt0``."""
+        cfg = self.config
+        assert cfg.plan is not None
+        plan = resolve_plan(cfg.plan, C_bt0, cfg.plan_stages)
+        self.plan = plan
+        self.view.dwells, self.view.stages = plan.poses, plan.total_stages
+        self.view.plan = plan.name
+        self._event(
+            "plan",
+            name=plan.name,
+            description=plan.description,
+            dwells=[
+                {"label": d.label, "turn_t_rad": d.turn_t, "turn_sigma_rad": d.turn_sigma_rad, "stages": d.stages}
+                for d in plan.dwells
+            ],
+            still_seconds=plan.seconds(cfg.stage_seconds, cfg.align_seconds),
+            turntable=None if self.turntable is None else self.turntable.name,
+        )
+        return plan
+
+    def _plan_countdown(self) -> Estimate:
+        """The countdown of a pose plan: the first dwell as a one-pose countdown (settle, align,
+        its stages), then for each later dwell the turn (:meth:`_turn`: told, driven, measured and
+        checked), :meth:`Estimator.begin_dwell`, and its stages. A bump in the first dwell restarts
+        it as the profile says; in a later one it ends the session (the pose is no longer the
+        plan's, and the turns measured so far no longer hold)."""
+        assert self.lab is not None
+        cfg = self.config
+        ident = self.view.identity
+        lim = self.profile.review
+        self.stream.watch()
+        while True:
+            self._motion_ref = None
+            try:
+                self._settle()
+                assert self._still_f_b is not None
+                C_bt0 = tangent_from_up_and_reference(
+                    self._still_f_b / np.linalg.norm(self._still_f_b), np.asarray(self.site.reference_axis_b, float)
+                )
+                plan = self.plan or self._resolve_plan(C_bt0)
+                countdown = Countdown(plan.total_stages, cfg.stage_seconds, cfg.mark_seconds)
+                est = make_estimator(
+                    cfg.estimator, self.lab, self.site, self.dt, countdown, (ident["dv_lsb"], ident["dth_lsb"]),
+                    plan=plan,
+                )
+                al = self._align(est)
+                for k in range(1, plan.dwells[0].stages + 1):
+                    self._stage(est, k)
+                break
+            except Motion as m:
+                self.view.motion_events += 1
+                self._event("motion", message=str(m), policy=lim.on_motion)
+                if lim.on_motion == "abort" or self.view.restarts >= lim.max_restarts:
+                    why = "the profile says abort on motion" if lim.on_motion == "abort" else (
+                        f"{lim.max_restarts} restarts already"
+                    )
+                    raise SessionAborted(f"{m}; {why}") from None
+                self.view.restarts += 1
+                self.stream.drop_pending()
+        k = plan.dwells[0].stages + 1
+        C_prev = al.C_bt
+        for i, dwell in enumerate(plan.dwells[1:], start=1):
+            C_prev = self._turn(i, dwell, C_prev, al)
+            est.begin_dwell(dwell)
+            for _ in range(dwell.stages):
+                try:
+                    self._stage(est, k)
+                except Motion as m:
+                    self.view.motion_events += 1
+                    self._event("motion", message=str(m), policy="abort")
+                    raise SessionAborted(
+                        f"{m} (pose {i + 1} of plan {plan.name}: a bump after a turn leaves the block off the plan's "
+                        "pose); nothing was written"
+                    ) from None
+                except ValueError as exc:  # the fit's own check that the pose was reached
+                    if type(exc).__name__ != "PoseNotReachedError":
+                        raise
+                    raise PoseNotReachedError(f"{exc}; nothing was written", dwell=i + 1) from None
+                k += 1
+        est_result = est.result()
+        obs = est_result.observability
+        self.view.f_observable, self.view.g_observable = obs.f_observable_b, obs.g_observable_b
+        return est_result
+
+    def _turn(self, i: int, dwell: Dwell, C_prev: np.ndarray, al: Alignment) -> np.ndarray:
+        """Into dwell ``i`` (0-based) of the plan: tell the next pose, drive the turntable (if any),
+        read the stream through the slew (motion expected, not a fault), wait for it to end and
+        for ``settle_seconds`` of stillness after it, then measure the turn the block made from
+        every sample since the last stage (:func:`~sinsbench.session.poses.integrate_turn`) and
+        check it against the plan (:class:`PoseNotReachedError` beyond its σ). Returns the
+        measured attitude of the new pose."""
+        assert self.plan is not None and dwell.turn_t is not None
+        cfg, lim, tt = self.config, self.profile.review, self.turntable
+        turn = np.asarray(dwell.turn_t, dtype=float)
+        words = turn_text(turn, C_prev)
+        who = f"the {tt.name} turntable turns the block" if tt is not None else "turn the launcher"
+        self.view.dwell = i + 1
+        self.view.pose = f"next pose: {i + 1} of {self.plan.poses} ({dwell.label}): {who} {words}"
+        self._phase("turn", self.view.pose)
+        self._event("next-pose", dwell=i + 1, label=dwell.label, turn_t_rad=turn, message=self.view.pose,
+                    turntable=None if tt is None else tt.name)
+        if tt is not None:
+            tt.move(turn, cfg.slew_rate_rad_s)
+        rate = self.view.rate_hz
+        piece = max(round(rate * 0.25), 1)
+        need = max(round(cfg.settle_seconds * rate), 1)
+        w_earth = float(np.linalg.norm(self.site.w_ie_t()))
+        slew_s = float(np.linalg.norm(turn)) / cfg.slew_rate_rad_s
+        parts: list[SampleBatch] = []
+        got, still_from = 0, -1
+        moved = tt is not None
+        while True:
+            b, _ = self.stream.take(piece, self.stream.count_faults, progress=False)
+            parts.append(b)
+            got += len(b)
+            DTH = self.stream.compensated(b)[1]
+            turning = float(np.linalg.norm(DTH.sum(0))) / (len(b) * self.dt) > w_earth + lim.motion_rate
+            self.view.still = not turning
+            moved = moved or turning
+            if still_from < 0 and (tt.wait_done(0.0) if tt is not None else moved):
+                still_from = got
+                self.view.message = f"{self.view.pose} — the slew has ended: settling"
+            elif still_from < 0:
+                self.view.message = f"{self.view.pose} — waiting for the slew to end"
+            if still_from >= 0 and got - still_from >= need:
+                DVw, DTHw = self.stream.compensated(SampleBatch.concat(parts[-(need // piece + 2) :])[-need:])
+                f_ref, w_ref = DVw.mean(0) / self.dt, DTHw.mean(0) / self.dt
+                m = check_motion(
+                    DVw, DTHw, self.dt, f_ref, w_ref, lim.motion_accel, lim.motion_rate, lim.motion_scatter
+                )
+                self.view.still = not m.moving
+                if not m.moving and float(np.linalg.norm(w_ref)) <= w_earth + lim.motion_rate:
+                    break
+            if got * self.dt > cfg.settle_timeout_s + slew_s:
+                why = "the slew never ended" if still_from < 0 else "it never settled"
+                raise SessionAborted(
+                    f"pose {i + 1} of plan {self.plan.name}: the block was not turned and still within "
+                    f"{cfg.settle_timeout_s + slew_s:.0f} s ({why}); nothing was written"
+                )
+        data = SampleBatch.concat(parts)
+        seconds = len(data) * self.dt
+        _, DTH = self.stream.compensated(data)
+        measured, C_new = integrate_turn(DTH, self.dt, C_prev, self.site.w_ie_t())
+        arw = float(np.max(np.std(DTHw, axis=0))) / math.sqrt(self.dt)
+        sig = measurement_sigma_t(measured, seconds, arw, al.tilt_sigma_rad, al.azimuth_sigma_rad)
+        check = check_turn(i + 1, turn, dwell.turn_sigma_rad, measured, sig, seconds)
+        self.turns.append(check)
+        reported = None if tt is None else tt.angles.tolist()
+        self._event("turned", label=dwell.label, turntable_reported_t_rad=reported, **check.to_dict())
+        if not check.reached:
+            raise PoseNotReachedError(
+                not_reached_message(check, dwell.label), check.dwell, tuple(check.planned_t), tuple(check.measured_t),
+                check.error_rad, POSE_SIGMAS * float(np.linalg.norm(check.sigma_t)),
+            )
+        g_meas = float(np.linalg.norm(f_ref))
+        tol = lim.f_limit + GRAVITY_MARGIN
+        if abs(g_meas - self.site.g) > tol:
+            raise SessionAborted(
+                f"pose {i + 1}: the block measures gravity {g_meas:.5f} m/s², the site's is {self.site.g:.5f} m/s² "
+                f"({(g_meas - self.site.g) / MG:+.2f} mg; at most ±{tol / MG:.1f} mg accepted); nothing was written"
+            )
+        self._still_f_b, self._motion_ref = f_ref, (f_ref, w_ref)
+        return C_new
 
     def _restarted(self) -> int | None:
         """The block's power-on count now when it differs from the session's start (None: same)."""
@@ -673,6 +871,13 @@ class Session:
             windows=self.windows,
             record=str(self.record.folder) if self.record is not None else None,
         )
+        if self.plan is not None:
+            out.extra["plan"] = {
+                "name": self.plan.name,
+                "dwells": [{"label": d.label, "stages": d.stages} for d in self.plan.dwells],
+                "turntable": None if self.turntable is None else self.turntable.name,
+                "turns": [t.to_dict() for t in self.turns],
+            }
         if self.estimate is not None:
             out.set_estimate(self.estimate, self.verdict.to_write if self.verdict is not None else Corrections())
         if self.verdict is not None:

@@ -81,6 +81,10 @@ class LiveView:
     reasons: list[str] = field(default_factory=list)
     status: str | None = None
     history_predicted: dict[str, tuple[float, float]] = field(default_factory=dict)  # name → this block's trend (SI)
+    plan: str = ""  # the pose plan's name ("" : one pose)
+    dwell: int = 0  # the plan's pose under way (1-based; 0: none yet)
+    dwells: int = 0  # the plan's poses
+    pose: str = ""  # what the operator is told to turn for the next pose
 
     @property
     def seconds_left(self) -> float:
@@ -100,6 +104,8 @@ class LiveView:
         elif self.phase == "align":
             after = to_run * self.stage_samples
         elif self.phase.startswith("stage"):
+            after = max(self.stages - self.stage, 0) * self.stage_samples
+        elif self.phase == "turn":  # a plan's slew: its length is the table's, the stages left are known
             after = max(self.stages - self.stage, 0) * self.stage_samples
         elif self.phase in ("review", "confirm", "write", "fold", "done"):
             return 0.0
@@ -132,6 +138,6 @@ class LiveView:
             out.append("CAN heartbeat missing")
         elif self.heartbeat_lost:
             out.append(f"CAN heartbeat lost {self.heartbeat_lost} times")
-        if self.still is False:
+        if self.still is False and self.phase != "turn":  # a plan's slew is expected motion, not trouble
             out.append("the block is moving")
         return out
