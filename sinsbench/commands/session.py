@@ -34,7 +34,6 @@ from sinsbench.commands.common import (
 )
 from sinsbench.console import ConsoleUI, site_text, summary_line
 from sinsbench.core.countdown import STAGES_MAX
-from sinsbench.core.plan import BUILTIN_PLANS
 from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, MG
 from sinsbench.files.device_profile import DeviceProfile
@@ -73,7 +72,7 @@ def _add_session_options(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--plan",
         metavar="NAME|FILE",
-        help="a pose plan: " + ", ".join(BUILTIN_PLANS) + " or a plan file (default: one pose, no plan)",
+        help="a pose plan: a built-in (flip, six-position, ...) or a plan file (default: one pose, no plan)",
     )
     g.add_argument(
         "--slew-rate",
@@ -168,6 +167,7 @@ def check_plan_option(plan: str, stages: int | None, estimator: str) -> None:
     """``--plan`` checked before a link opens: a built-in's name or a readable plan file (exit 3
     naming the file and key), ``--stages`` only with a built-in one, and a multi-pose plan only
     with an estimator that fits every pose (exit 2)."""
+    from sinsbench.core.plan import BUILTIN_PLANS
     from sinsbench.session.poses import resolve_plan
 
     if plan not in BUILTIN_PLANS:

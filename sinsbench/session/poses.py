@@ -18,13 +18,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from sinsbench.core.alignment import GYRO_DRIFT_PRIOR
 from sinsbench.core.attitude import axis_name, prefix_products, rotation_matrix, rotation_vector
-from sinsbench.core.plan import BUILTIN_PLANS, Plan, builtin_plan
+
+if TYPE_CHECKING:
+    from sinsbench.core.plan import Plan
 
 TURN_SCALE_SIGMA = 5e-4
 """1σ of the relative error of a turn the block measures (gyro scale-factor residual after the lab
@@ -125,6 +128,8 @@ def resolve_plan(spec: str, C_bt0: NDArray[np.float64], stages: int | None = Non
     """The plan ``spec`` names: a built-in's name (:data:`~sinsbench.core.plan.BUILTIN_PLANS`,
     ``stages`` per dwell, None: its own) or a plan file (its own stages), from the first pose's
     attitude ``C_bt0``. ValueError for an unknown name, ConfigError for a bad file."""
+    from sinsbench.core.plan import BUILTIN_PLANS, builtin_plan
+
     if spec in BUILTIN_PLANS:
         return builtin_plan(spec, C_bt0, stages)
     from sinsbench.files.plan_file import load_plan

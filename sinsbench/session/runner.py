@@ -26,7 +26,7 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -36,7 +36,6 @@ from sinsbench.core.attitude import axis_name, tangent_from_up_and_reference
 from sinsbench.core.coefficients import CoefficientSet, Corrections
 from sinsbench.core.countdown import Countdown, check_countdown
 from sinsbench.core.motion import MotionMonitor, check_motion
-from sinsbench.core.plan import Dwell, Plan
 from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, MG
 from sinsbench.estimators import ESTIMATORS, check_session_length, make_estimator
@@ -81,6 +80,9 @@ from sinsbench.session.writeback import (
     write_corrections,
 )
 from sinsbench.turntable import Turntable
+
+if TYPE_CHECKING:
+    from sinsbench.core.plan import Dwell, Plan
 
 __all__ = ["DEAD_LINK_S", "ConfirmState", "LiveView", "Session", "SessionAborted", "SessionConfig"]
 
