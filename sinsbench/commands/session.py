@@ -164,17 +164,14 @@ def _config(args: argparse.Namespace) -> SessionConfig:
 
 
 def check_plan_option(plan: str, stages: int | None, estimator: str) -> None:
-    """``--plan`` checked before a link opens: a built-in's name or a readable plan file (exit 3
-    naming the file and key), ``--stages`` only with a built-in one, and a multi-pose plan only
+    """``--plan`` checked before a link opens: a built-in's name, a shipped plan's or a readable
+    plan file (else exit 3 naming the file and key), ``--stages`` only with a built-in one, and a multi-pose plan only
     with an estimator that fits every pose (exit 2)."""
     from sinsbench.core.plan import BUILTIN_PLANS
     from sinsbench.session.poses import resolve_plan
 
-    if plan not in BUILTIN_PLANS:
-        if not Path(plan).exists():
-            raise UsageError(f"--plan {plan}: neither a built-in plan ({', '.join(BUILTIN_PLANS)}) nor a plan file")
-        if stages is not None:
-            raise UsageError(f"--stages {stages}: a plan file ({plan}) gives each pose's stages itself")
+    if plan not in BUILTIN_PLANS and stages is not None:
+        raise UsageError(f"--stages {stages}: the plan {plan} gives each pose's stages itself")
     poses = resolve_plan(plan, np.eye(3), stages).poses
     if poses > 1 and estimator == "paper":
         raise UsageError(

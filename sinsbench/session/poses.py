@@ -126,15 +126,14 @@ def check_turn(
 
 def resolve_plan(spec: str, C_bt0: NDArray[np.float64], stages: int | None = None) -> Plan:
     """The plan ``spec`` names: a built-in's name (:data:`~sinsbench.core.plan.BUILTIN_PLANS`,
-    ``stages`` per dwell, None: its own) or a plan file (its own stages), from the first pose's
+    ``stages`` per dwell, None: its own), a shipped plan's or a plan file (its own stages), from the first pose's
     attitude ``C_bt0``. ValueError for an unknown name, ConfigError for a bad file."""
     from sinsbench.core.plan import BUILTIN_PLANS, builtin_plan
+    from sinsbench.files.plan_file import load_plan
 
     if spec in BUILTIN_PLANS:
         return builtin_plan(spec, C_bt0, stages)
-    from sinsbench.files.plan_file import load_plan
-
-    return load_plan(spec)
+    return load_plan(spec, C_bt0)  # a shipped plan's name (profiles/plans/) or a path
 
 
 def _deg_vec(v: NDArray[np.float64]) -> str:

@@ -40,6 +40,7 @@ from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, MG
 from sinsbench.estimators import ESTIMATORS, check_session_length, make_estimator
 from sinsbench.estimators.base import Estimate, Estimator, StageResult
+from sinsbench.estimators.dwells import PoseNotReachedError as FitPoseNotReached
 from sinsbench.files.device_profile import DeviceProfile
 from sinsbench.link import BlockLink, LinkError
 from sinsbench.protocol.abort import ParameterError
@@ -555,10 +556,11 @@ class Session:
                         f"{m} (pose {i + 1} of plan {plan.name}: a bump after a turn leaves the block off the plan's "
                         "pose); nothing was written"
                     ) from None
-                except ValueError as exc:  # the fit's own check that the pose was reached
-                    if type(exc).__name__ != "PoseNotReachedError":
-                        raise
-                    raise PoseNotReachedError(f"{exc}; nothing was written", dwell=i + 1) from None
+                except FitPoseNotReached as exc:  # the fit's own check, on the pose's first stage
+                    raise PoseNotReachedError(
+                        f"{exc}; nothing was written", i + 1, tuple(exc.planned_t), tuple(exc.measured_t),
+                        float(np.linalg.norm(exc.measured_t - exc.planned_t)),
+                    ) from None
                 k += 1
         est_result = est.result()
         obs = est_result.observability
@@ -590,8 +592,7 @@ class Session:
         w_earth = float(np.linalg.norm(self.site.w_ie_t()))
         slew_s = float(np.linalg.norm(turn)) / cfg.slew_rate_rad_s
         parts: list[SampleBatch] = []
-        got, still_from = 0, -1
-        moved = tt is not None
+        got, last_turning, table_done = 0, -1, -1  # samples read; the end of the last turning piece; table done at
         while True:
             b, _ = self.stream.take(piece, self.stream.count_faults, progress=False)
             parts.append(b)
@@ -599,12 +600,19 @@ class Session:
             DTH = self.stream.compensated(b)[1]
             turning = float(np.linalg.norm(DTH.sum(0))) / (len(b) * self.dt) > w_earth + lim.motion_rate
             self.view.still = not turning
-            moved = moved or turning
-            if still_from < 0 and (tt.wait_done(0.0) if tt is not None else moved):
-                still_from = got
-                self.view.message = f"{self.view.pose} — the slew has ended: settling"
-            elif still_from < 0:
-                self.view.message = f"{self.view.pose} — waiting for the slew to end"
+            if turning:
+                last_turning = got
+            if table_done < 0 and (tt is None or tt.wait_done(0.0)):
+                table_done = got
+            # the slew has ended when the stream has shown it and is still after it (a table's word
+            # alone is not enough: the samples read may lag the table by what the link holds
+            # queued); a stream that shows no turn for settle_timeout_s after the table's "done" (or,
+            # with no table, after the operator was told) is measured as it is: a pose not reached
+            ended = table_done >= 0 and (last_turning >= 0 or (got - table_done) * self.dt > cfg.settle_timeout_s)
+            still_from = max(last_turning, table_done) if ended else -1
+            self.view.message = f"{self.view.pose} — " + (
+                "waiting for the slew to end" if not ended or turning else "the slew has ended: settling"
+            )
             if still_from >= 0 and got - still_from >= need:
                 DVw, DTHw = self.stream.compensated(SampleBatch.concat(parts[-(need // piece + 2) :])[-need:])
                 f_ref, w_ref = DVw.mean(0) / self.dt, DTHw.mean(0) / self.dt
@@ -614,11 +622,14 @@ class Session:
                 self.view.still = not m.moving
                 if not m.moving and float(np.linalg.norm(w_ref)) <= w_earth + lim.motion_rate:
                     break
-            if got * self.dt > cfg.settle_timeout_s + slew_s:
-                why = "the slew never ended" if still_from < 0 else "it never settled"
+            late = (got - still_from) * self.dt > cfg.settle_timeout_s if still_from >= 0 else (
+                table_done < 0 and got * self.dt > cfg.settle_timeout_s + slew_s
+            )
+            if late:
+                why = "the turntable never said its move was done" if still_from < 0 else "it was never still after it"
                 raise SessionAborted(
-                    f"pose {i + 1} of plan {self.plan.name}: the block was not turned and still within "
-                    f"{cfg.settle_timeout_s + slew_s:.0f} s ({why}); nothing was written"
+                    f"pose {i + 1} of plan {self.plan.name}: {why} (within {cfg.settle_timeout_s:g} s, "
+                    "the session's settle timeout); nothing was written"
                 )
         data = SampleBatch.concat(parts)
         seconds = len(data) * self.dt
