@@ -47,7 +47,7 @@ from sinsbench.protocol.samples import (
     STATUS_WARM_UP,
     SampleBatch,
 )
-from sinsbench.sim.physics import BlockSpec, SimRecord, Slew, attitude_at, simulate, slew_about_t
+from sinsbench.sim.physics import BlockSpec, SimRecord, Slew, attitude_at, simulate
 
 TEMPERATURE_RANGE_C = (-40.0, 70.0)
 
@@ -426,17 +426,22 @@ class VirtualBlock:
         with self.lock:
             return attitude_at(self.spec, self.device_time_s if t_s is None else t_s)
 
-    def turn(self, turn_t: np.ndarray, rate_rad_s: float, accel_rad_s2: float) -> Slew:
-        """Start turning the block now (device time) by the rotation vector ``turn_t`` (rad,
-        tangent frame) at ``rate_rad_s`` with ``accel_rad_s2`` (:class:`~sinsbench.sim.physics.Slew`);
-        the samples from now on follow it, on every link. Returns the slew (its ``end_s``)."""
+    def turn(self, rotation_b: np.ndarray, rate_rad_s: float, accel_rad_s2: float) -> Slew:
+        """Start turning the block now (device time) by the rotation vector ``rotation_b`` (rad, about
+        an axis fixed to the block, in body axes) at ``rate_rad_s`` with ``accel_rad_s2``
+        (:class:`~sinsbench.sim.physics.Slew`); the samples from now on follow it, on every link.
+        Returns the slew (its ``end_s``)."""
         with self.lock:
-            if self.spec.slews and self.spec.slews[-1].end_s > self.device_time_s:
+            now = self.device_time_s
+            if self.spec.slews and self.spec.slews[-1].end_s > now:
                 raise RuntimeError("the block is still turning")
-            slew = slew_about_t(self.spec, turn_t, self.device_time_s, rate_rad_s, accel_rad_s2)
+            rot = np.asarray(rotation_b, dtype=float).reshape(3)
+            angle = float(np.linalg.norm(rot))
+            axis = rot / angle if angle > 0 else np.array([0.0, 0.0, 1.0])
+            slew = Slew(now, axis, angle, float(rate_rad_s), float(accel_rad_s2))
             self.spec = replace(self.spec, slews=(*self.spec.slews, slew))
             self._chunks.clear()  # the same seeds: samples before the turn come out the same
-            self.events.append(f"turn: {np.degrees(slew.rotation_rad):.3f}° over {slew.duration_s:.2f} s")
+            self.events.append(f"turn: {np.degrees(angle):.3f}° over {slew.duration_s:.2f} s")
             return slew
 
     # --- samples ---------------------------------------------------------------------------

@@ -365,18 +365,6 @@ def attitude_at(spec: BlockSpec, t_s: float) -> NDArray[np.float64]:
     return np.asarray(C, dtype=np.float64)
 
 
-def slew_about_t(
-    spec: BlockSpec, turn_t: NDArray[np.float64], time_s: float, rate_rad_s: float, accel_rad_s2: float
-) -> Slew:
-    """The :class:`Slew` that turns the block by the rotation vector ``turn_t`` (rad, tangent
-    frame: ``C_bt`` after = ``exp([turn_t×]) C_bt`` before) from ``time_s`` on."""
-    turn = np.asarray(turn_t, dtype=float)
-    angle = float(np.linalg.norm(turn))
-    axis_t = turn / angle if angle > 0 else np.array([0.0, 0.0, 1.0])
-    axis_b = attitude_at(spec, time_s).T @ axis_t  # a turn about an axis leaves that axis fixed
-    return Slew(float(time_s), axis_b / np.linalg.norm(axis_b), angle, float(rate_rad_s), float(accel_rad_s2))
-
-
 def simulate(
     spec: BlockSpec, duration_s: float, seed: int, turn_on: Corrections | None = None, start_s: float = 0.0
 ) -> SimRecord:

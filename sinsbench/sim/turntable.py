@@ -5,12 +5,21 @@ accelerate, cruise, decelerate), so every link that serves the block (UART, CANo
 turn and the new pose. The move ends when the block's device time passes the slew's end, however
 fast the block streams (unpaced, paced, real time).
 
+The table's axes carry the block: a move's ``turn_t`` is about the table's axes as the plan
+describes them in the tangent frame of the block's nominal attitude (the block mounted square on the
+table: its true attitude at the first move with its up put exactly on the nearest body axis when
+within 1°, as the plan fit takes it, :func:`sinsbench.estimators.dwells.square_mount`), so the axis
+of every turn is fixed in the block, and a block whose launcher is not quite level keeps that tilt
+about the turned axes (what makes a flip separate the horizontal accelerometer biases from the
+tilt: two-position alignment).
+
 For the tests a table can miss on purpose (``miss_rad``: it turns that much more than commanded,
 about the same axis, and reports the commanded turn, as a launcher with a slipping resolver would).
 """
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 
@@ -27,6 +36,23 @@ RAMP_S = 1.0
 is the rate over this (3 °/s² at a launcher's 3 °/s)."""
 
 
+def square_mount(C_bt: NDArray[np.float64], within_rad: float = math.radians(1.0)) -> NDArray[np.float64]:
+    """``C_bt`` with its up put exactly on the nearest body axis when within ``within_rad`` (the
+    smallest turn that does it), else ``C_bt``: the nominal attitude of a block mounted square."""
+    up = np.asarray(C_bt, dtype=float)[2]
+    i = int(np.argmax(np.abs(up)))
+    if abs(up[i]) < math.cos(within_rad):
+        return np.asarray(C_bt, dtype=float)
+    e = np.zeros(3)
+    e[i] = math.copysign(1.0, up[i])
+    a_t = C_bt @ e
+    k = np.cross(a_t, [0.0, 0.0, 1.0])
+    s = float(np.linalg.norm(k))
+    if s < 1e-15:
+        return np.asarray(C_bt, dtype=float)
+    return np.asarray(rotation_matrix(math.atan2(s, float(a_t[2])) * k / s) @ C_bt, dtype=np.float64)
+
+
 class VirtualTurntable(Turntable):
     """Turns a :class:`~sinsbench.sim.block.VirtualBlock`.
 
@@ -35,11 +61,19 @@ class VirtualTurntable(Turntable):
         ramp_s: seconds to reach the cruise rate (the acceleration is ``rate / ramp_s``), s.
         miss_rad: an error it makes on purpose, rad: each move turns this much further than
             commanded (about the commanded axis) and reports the commanded turn.
+        axes_C_bt: the nominal attitude its axes are given in (default: the block's true attitude
+            at the first move, mounted square, module doc).
     """
 
     name = "virtual"
 
-    def __init__(self, block: VirtualBlock, ramp_s: float = RAMP_S, miss_rad: float = 0.0) -> None:
+    def __init__(
+        self,
+        block: VirtualBlock,
+        ramp_s: float = RAMP_S,
+        miss_rad: float = 0.0,
+        axes_C_bt: NDArray[np.float64] | None = None,
+    ) -> None:
         if not ramp_s > 0:
             raise ValueError(f"ramp_s must be positive, got {ramp_s!r}")
         self.block = block
@@ -49,6 +83,7 @@ class VirtualTurntable(Turntable):
         self._angles = np.zeros(3)
         self._position = np.eye(3)
         self._closed = threading.Event()
+        self.nominal: NDArray[np.float64] | None = None if axes_C_bt is None else np.asarray(axes_C_bt, dtype=float)
 
     def move(self, turn_t: NDArray[np.float64], rate_rad_s: float) -> None:
         if self._closed.is_set():
@@ -60,13 +95,16 @@ class VirtualTurntable(Turntable):
             raise TurntableError("the turntable is still moving")
         angle = float(np.linalg.norm(turn))
         actual = turn if angle == 0 or self.miss_rad == 0 else turn * (angle + self.miss_rad) / angle
-        try:
-            slew = self.block.turn(actual, float(rate_rad_s), float(rate_rad_s) / self.ramp_s)
+        if self.nominal is None:
+            self.nominal = square_mount(self.block.attitude())
+        try:  # about the table's axis, fixed in the block: its body direction in the nominal attitude
+            slew = self.block.turn(self.nominal.T @ actual, float(rate_rad_s), float(rate_rad_s) / self.ramp_s)
         except RuntimeError as exc:
             raise TurntableError(str(exc)) from None
         self.slews.append(slew)
         self._angles = turn.copy()  # what it reports: the commanded turn
         self._position = rotation_matrix(turn) @ self._position
+        self.nominal = rotation_matrix(turn) @ self.nominal  # the commanded pose: the next move's axes
 
     def wait_done(self, timeout_s: float) -> bool:
         end = time.monotonic() + max(float(timeout_s), 0.0)
