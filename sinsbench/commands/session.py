@@ -52,6 +52,7 @@ from sinsbench.sim.scenarios import load_scenario
 from sinsbench.turntable import Turntable
 
 if TYPE_CHECKING:
+    from sinsbench.core.plan import Plan
     from sinsbench.sim.harness import Transport
 
 
@@ -144,11 +145,12 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
 
 def _config(args: argparse.Namespace) -> SessionConfig:
     plan = getattr(args, "plan", None)
-    if plan is not None:
-        check_plan_option(plan, args.stages, args.estimator)
+    stages = 3 if args.stages is None else args.stages
+    if plan is not None:  # the countdown's checks see the plan's stages over all its poses
+        stages = min(check_plan_option(plan, args.stages, args.estimator).total_stages, STAGES_MAX)
     return SessionConfig(
         args.align_seconds,
-        (3 if plan is None else 1) if args.stages is None else args.stages,
+        stages,
         args.stage_seconds,
         args.mark_seconds,
         args.settle_seconds,
@@ -163,7 +165,7 @@ def _config(args: argparse.Namespace) -> SessionConfig:
     )
 
 
-def check_plan_option(plan: str, stages: int | None, estimator: str) -> None:
+def check_plan_option(plan: str, stages: int | None, estimator: str) -> Plan:
     """``--plan`` checked before a link opens: a built-in's name, a shipped plan's or a readable
     plan file (else exit 3 naming the file and key), ``--stages`` only with a built-in one, and a multi-pose plan only
     with an estimator that fits every pose (exit 2)."""
@@ -172,11 +174,12 @@ def check_plan_option(plan: str, stages: int | None, estimator: str) -> None:
 
     if plan not in BUILTIN_PLANS and stages is not None:
         raise UsageError(f"--stages {stages}: the plan {plan} gives each pose's stages itself")
-    poses = resolve_plan(plan, np.eye(3), stages).poses
-    if poses > 1 and estimator == "paper":
+    resolved = resolve_plan(plan, np.eye(3), stages)
+    if resolved.poses > 1 and estimator == "paper":
         raise UsageError(
-            f"--plan {plan} has {poses} poses: the paper estimator is single-pose only (use --estimator batch)"
+            f"--plan {plan} has {resolved.poses} poses: the paper estimator is single-pose only (use --estimator batch)"
         )
+    return resolved
 
 
 def _check_record(args: argparse.Namespace) -> None:

@@ -1,0 +1,216 @@
+"""A session that runs a pose plan (issue 13): the virtual block turned by its turntable with a
+launcher's slew (physics and both links), the session's turns between the poses (told, driven,
+waited for, measured from the block's own gyros and checked against the plan), a pose that was not
+reached, ``demo --plan`` end to end on both links, and the console during a turn."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rich.console import Console
+
+from sinsbench.cli import main
+from sinsbench.commands.common import STATUS_EXIT
+from sinsbench.core.attitude import rotation_matrix
+from sinsbench.core.error_model import compensate
+from sinsbench.errors import PoseNotReachedError, SessionAborted
+from sinsbench.files.device_profile import load_profile
+from sinsbench.session.poses import integrate_turn
+from sinsbench.session.runner import Session, SessionConfig
+from sinsbench.session.view import LiveView
+from sinsbench.sim.block import VirtualBlock
+from sinsbench.sim.physics import Slew, simulate
+from sinsbench.sim.scenarios import load_scenario
+from sinsbench.sim.turntable import VirtualTurntable
+
+from .conftest import open_link
+
+DEG = math.pi / 180.0
+SHORT = ["--align-seconds", "10", "--stage-seconds", "5", "--mark-seconds", "1", "--settle-seconds", "1"]
+"""A short session: 10 s alignment, 5 s stages, 1 s settle."""
+FAST_SLEW = ["--slew-rate", "90"]
+"""A table turning at 90 °/s (ramp 1 s): a 180° flip in 3 s of device time."""
+
+
+def _short_config(plan: str, **kw: object) -> SessionConfig:
+    base = dict(
+        align_seconds=10.0, stages=1, stage_seconds=5.0, mark_seconds=1.0, settle_seconds=1.0, yes=True, plan=plan,
+        slew_rate_rad_s=90 * DEG,
+    )
+    base.update(kw)
+    return SessionConfig(**base)  # type: ignore[arg-type]
+
+
+# --- the slew: physics, array level ---------------------------------------------------------------
+def test_a_slew_accelerates_cruises_and_decelerates_to_exactly_its_turn() -> None:
+    s = Slew(10.0, np.array([1.0, 0.0, 0.0]), math.pi, 3 * DEG, 3 * DEG)  # a launcher: 3 °/s, 3 °/s²
+    t = np.arange(0.0, 90.0, 0.005)
+    th = s.angle(t)
+    rate = np.diff(th) / 0.005
+    assert s.duration_s == pytest.approx(61.0) and s.end_s == pytest.approx(71.0)  # 180/3 + one ramp
+    assert th[t < 10.0].max() == 0.0 and th[t >= s.end_s].min() == math.pi  # exact at rest, before and after
+    assert rate.max() <= 3 * DEG + 1e-12 and rate.min() >= 0.0
+    assert np.abs(np.diff(rate) / 0.005).max() <= 3 * DEG * 1.001
+    short = Slew(0.0, np.array([0.0, 0.0, 1.0]), -2 * DEG, 3 * DEG, 3 * DEG)  # too short to reach the rate
+    assert short.duration_s == pytest.approx(2 * math.sqrt(2 / 3)) and short.angle(np.array([5.0]))[0] == -2 * DEG
+
+
+def test_the_simulated_block_measures_its_turn_and_reads_gravity_in_the_new_pose() -> None:
+    """The gyros integrate to the commanded turn (the simulator's truth), the samples before the
+    slew are those of the block never turned, and a block tilted 0.1° keeps its tilt about the
+    turned axis: a flip reverses it in body axes (what separates a bias from a tilt)."""
+    spec = load_scenario("quiet").spec
+    up = np.array([1.0, 0.0, 0.0]) + np.array([0.0, 1.0, 0.0]) * 0.1 * DEG
+    spec = replace(spec, up_b=up / np.linalg.norm(up))
+    still = simulate(spec, 16.0, seed=3)
+    turned_spec = replace(spec, slews=(Slew(5.0, np.array([1.0, 0.0, 0.0]), math.pi, 30 * DEG, 30 * DEG),))
+    rec = simulate(turned_spec, 16.0, seed=3)
+    k = round(5.0 / rec.dt)
+    assert np.array_equal(rec.dv_counts[:k], still.dv_counts[:k])
+    assert np.array_equal(rec.dth_counts[:k], still.dth_counts[:k])
+    DV, DTH = compensate(rec.dv_raw, rec.dth_raw, rec.dt, spec.lab)
+    C0, C1 = rec.C_bt[0], rec.C_bt[-1]
+    measured, C_meas = integrate_turn(DTH, rec.dt, C0, spec.site.w_ie_t())
+    np.testing.assert_allclose(C_meas, rotation_matrix(measured) @ C0, atol=1e-12)
+    true_turn = C1 @ C0.T
+    err = rotation_matrix(measured) @ true_turn.T
+    assert np.degrees(np.arccos(np.clip((np.trace(err) - 1) / 2, -1, 1))) < 0.05  # the gyros' own drift over 16 s
+    f_end = DV[-600:].mean(0) / rec.dt  # the last 3 s, after the slew
+    np.testing.assert_allclose(f_end, C1.T @ [0.0, 0.0, spec.site.g], atol=2e-3)
+    assert C1[2, 1] == pytest.approx(-C0[2, 1], rel=1e-6)  # the body's tilt about X reversed by the flip
+
+
+def test_the_virtual_turntable_turns_about_the_block_s_axes_and_keeps_the_pose_across_a_power_cut() -> None:
+    block = VirtualBlock(load_scenario("quiet").spec, 1, "uart")
+    block.next_samples(200)
+    table = VirtualTurntable(block)
+    C0 = block.attitude()
+    table.move(np.array([0.0, -90 * DEG, 0.0]), 45 * DEG)  # the reference axis raised 90°
+    assert not table.wait_done(0.0)
+    with pytest.raises(Exception, match="still moving"):
+        table.move(np.array([0.0, 0.0, 1.0]), 45 * DEG)
+    block.next_samples(round(table.slews[-1].duration_s * 200) + 1)
+    assert table.wait_done(0.0)
+    C1 = block.attitude()
+    np.testing.assert_allclose(C1, rotation_matrix(np.array([0.0, -90 * DEG, 0.0])) @ C0, atol=1e-12)
+    np.testing.assert_allclose(table.angles, [0.0, -90 * DEG, 0.0])
+    block.power_cut()  # the block boots where it was turned to, not back in its first pose
+    np.testing.assert_allclose(block.attitude(), C1, atol=1e-12)
+
+
+# --- the session, through real links --------------------------------------------------------------
+def _events(out: str) -> list[dict]:
+    return [json.loads(line) for line in out.splitlines() if line.startswith("{")]
+
+
+@pytest.mark.parametrize("link", ["uart", "canopen"])
+def test_demo_plan_flip_runs_end_to_end(link: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``sinsbench demo --plan flip --yes``: the virtual turntable flips the block between the
+    poses, the session tells the next pose, measures the 180° the block turned and writes; with
+    the two poses every accelerometer and gyro correction is observable."""
+    rc = main(["demo", "--link", link, "--plan", "flip", "--stages", "1", "--yes", "--json", "--history", "off",
+               "--record", str(tmp_path / "r"), *SHORT, *FAST_SLEW])  # fmt: skip
+    out = capsys.readouterr().out
+    evs = _events(out)
+    result = evs[-1]
+    assert rc == 0 and result["status"] == "written", result["message"]
+    kinds = [e.get("event") for e in evs]
+    assert kinds.index("plan") < kinds.index("next-pose") < kinds.index("turned") < kinds.index("review")
+    nxt = next(e for e in evs if e.get("event") == "next-pose")
+    assert "180.0° in azimuth" in nxt["message"] and nxt["turntable"] == "virtual"
+    (turn,) = result["plan"]["turns"]
+    assert turn["reached"] and np.degrees(turn["error_rad"]) < 0.2
+    assert np.linalg.norm(turn["measured_t_rad"]) == pytest.approx(math.pi, abs=0.2 * DEG)
+    assert not any(e.get("event") == "motion" for e in evs)  # the slew is expected, not a bump
+    c = result["corrections"]
+    assert all(c["f_b"]["observable"]) and all(c["g_b"]["observable"])
+    stages = [e for e in evs if e.get("event") == "stage"]
+    assert [e["index"] for e in stages] == [1, 2]  # one stage per pose (--stages 1)
+
+
+def test_a_slew_that_misses_its_pose_by_5_degrees_stops_the_session(tmp_path: Path) -> None:
+    """The virtual turntable turns 185° where the plan commands 180° (and says 180°): the block's
+    own gyros show it, the session stops with what was measured, nothing is written (exit 6)."""
+    sc = load_scenario("quiet")
+    seen: list[dict] = []
+    with open_link("uart-pty", start=False) as (block, _server, link):
+        table = VirtualTurntable(block, miss_rad=5 * DEG)
+        cfg = _short_config("flip", plan_stages=1)
+        result = Session(link, load_profile(), sc.spec.site, cfg, on_event=seen.append, turntable=table).run()
+        held = list(block.prelaunch), block.apply
+    assert result.status == "aborted" and STATUS_EXIT[result.status] == 6
+    assert "pose 2 ('flipped 180°') was not reached" in result.message and "nothing was written" in result.message
+    (turn,) = result.extra["plan"]["turns"]
+    assert not turn["reached"] and np.degrees(turn["error_rad"]) == pytest.approx(5.0, abs=0.2)
+    assert turn["distance_sigma"] > 10
+    assert held == ([0.0] * 6, 0)  # nothing written
+    assert max(e["index"] for e in seen if e["event"] == "stage") == 1  # none in the missed pose
+    assert issubclass(PoseNotReachedError, SessionAborted)
+
+
+def test_without_a_turntable_the_operator_is_told_what_to_turn_and_a_short_turn_is_caught() -> None:
+    """No turntable: the session tells what to turn and waits for the block to turn and settle.
+    An operator who turns the launcher 175° where the plan says 180° is caught (over CANopen)."""
+    sc = load_scenario("quiet")
+    told: list[str] = []
+    with open_link("can-virtual", start=False) as (block, _server, link):
+
+        def on_event(ev: dict) -> None:
+            if ev["event"] == "next-pose" and not told:
+                told.append(ev["message"])  # the operator turns the launcher about its azimuth axis (body X here)
+                block.turn(np.array([175 * DEG, 0.0, 0.0]), 60 * DEG, 60 * DEG)
+
+        cfg = _short_config("flip", settle_timeout_s=60.0, plan_stages=1)
+        result = Session(link, load_profile(), sc.spec.site, cfg, on_event=on_event).run()
+    assert told and "turn the launcher 180.0° in azimuth" in told[0]
+    (turn,) = result.extra["plan"]["turns"]
+    assert result.status == "aborted" and "not reached" in result.message, result.message
+    assert not turn["reached"] and np.degrees(turn["error_rad"]) == pytest.approx(5.0, abs=0.2)
+
+
+def test_demo_six_position_runs_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The six-position bench plan: each body axis up and down, five turns measured and reached."""
+    rc = main(["demo", "--plan", "six-position", "--stages", "1", "--yes", "--json", "--history", "off",
+               "--record", str(tmp_path / "r"), *SHORT, *FAST_SLEW])  # fmt: skip
+    evs = _events(capsys.readouterr().out)
+    result = evs[-1]
+    assert rc == 0 and result["status"] == "written", result["message"]
+    turns = result["plan"]["turns"]
+    assert len(turns) == 5 and all(t["reached"] for t in turns)
+    ups = [e["message"].rsplit("then ", 1)[1] for e in evs if e.get("event") == "next-pose"]
+    assert sorted(ups) == sorted(f"{s}{a} points up" for s in "+-" for a in "XYZ" if s + a != "+X")  # from +X up
+
+
+# --- the options and the console --------------------------------------------------------------------
+def test_plan_options_are_checked_before_a_link_opens(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["demo", "--plan", "no-such-plan", "--yes", *SHORT]) == 3  # no such plan file
+    assert "no-such-plan" in capsys.readouterr().err
+    assert main(["demo", "--plan", "flip", "--estimator", "paper", "--yes", *SHORT]) == 2
+    assert "single-pose only" in capsys.readouterr().err
+    assert main(["demo", "--plan", "launcher-flip", "--stages", "2", "--yes", *SHORT]) == 2
+    assert "gives each pose's stages itself" in capsys.readouterr().err
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "bad"\n[[dwell]]\nstages = 1\n[[dwell]]\nstages = 1\n')
+    assert main(["demo", "--plan", str(bad), "--yes", *SHORT]) == 3
+    assert "bad.toml" in capsys.readouterr().err
+
+
+def test_the_console_tells_the_next_pose_and_the_slew_is_no_trouble() -> None:
+    from sinsbench.console import render
+
+    v = LiveView(phase="turn", stages=4, stage=2, rate_hz=200.0, stage_samples=1000, plan="flip", dwell=2, dwells=2)
+    v.message = "next pose: 2 of 2 (flipped 180°): turn the launcher 180.0° in azimuth — waiting for the slew to end"
+    v.still = False
+    con = Console(file=None, width=160, record=True)
+    con.print(render(v, now=0.0, wall=0.0))
+    text = con.export_text()
+    assert "turn the launcher 180.0° in azimuth" in text and "plan flip: pose 2 of 2" in text
+    assert "turning (the plan's slew: expected)" in text
+    assert "TROUBLE" not in text and v.trouble(now=0.0) == []
+    v.phase = "stage 3"
+    assert "the block is moving" in v.trouble(now=0.0)  # outside a turn, motion is trouble still
