@@ -25,7 +25,7 @@ such as ``sinsbench.protocol.abort`` or ``drivers.lock``; import it from there):
     ├── ParameterError            4  the block refused an access: ICD abort code, index, sub [protocol.abort]
     ├── RestartedError            4  the block restarted (power-on counter) since the data were taken
     ├── SessionAborted            6  the operator or the runner stopped the session; nothing was written
-    │   └── PoseNotReachedError   6  a plan's pose was not reached: the measured turn is not the planned one
+    │   └── PoseNotReachedError   6  a pose of a plan was not reached: turned not as planned [estimators.dwells]
     ├── Motion                    6  the block moved; the session restarts the stage or aborts [session.outcomes]
     ├── CertainNoGo               5  the review can only say NO-GO: the countdown ends early [session.outcomes]
     ├── RecordError               7  a record cannot be replayed: truncated, tampered (a ValueError)
@@ -46,7 +46,6 @@ __all__ = [
     "FileError",
     "LinkError",
     "LinkUnavailableError",
-    "PoseNotReachedError",
     "RecordError",
     "RecordMissingError",
     "RestartedError",
@@ -115,33 +114,6 @@ class RestartedError(SinsbenchError):
 
 class SessionAborted(SinsbenchError):  # noqa: N818 - it is an outcome, not an error
     """The operator (Ctrl-C, a declined confirmation) or the runner stopped the session (exit 6)."""
-
-
-class PoseNotReachedError(SessionAborted):
-    """A pose of the plan was not reached: the turn the block measured differs from the planned one
-    by more than the plan's σ allows; the session stops with what was measured (exit 6, aborted).
-
-    Attributes:
-        dwell: the 1-based dwell of the plan that was not reached.
-        planned_rad, measured_rad: the planned and the measured turns, rotation vectors, rad,
-            tangent frame (length 3 each).
-        error_rad: the angle between them, rad.
-        limit_rad: the largest error accepted, rad.
-    """
-
-    def __init__(
-        self,
-        message: str,
-        dwell: int = 0,
-        planned_rad: tuple[float, ...] = (),
-        measured_rad: tuple[float, ...] = (),
-        error_rad: float = float("nan"),
-        limit_rad: float = float("nan"),
-    ) -> None:
-        super().__init__(message)
-        self.dwell = dwell
-        self.planned_rad, self.measured_rad = tuple(planned_rad), tuple(measured_rad)
-        self.error_rad, self.limit_rad = float(error_rad), float(limit_rad)
 
 
 class RecordError(SinsbenchError, ValueError):

@@ -120,6 +120,13 @@ def _instance(cls: type[errors.SinsbenchError]) -> errors.SinsbenchError:
         return cls(5.0)
     if issubclass(cls, errors.RestartedError):
         return cls(3, 4)
+    if cls.__name__ == "PoseNotReachedError":
+        import numpy as np
+
+        from sinsbench.estimators.dwells import PoseCheck
+
+        planned, measured, miss = np.array([0.0, 0.0, 3.1416]), np.array([0.0, 0.0, -3.0543]), np.array([0, 0, 0.0873])
+        return cls(1, "flipped", PoseCheck(1, planned, measured, miss, np.full(3, 0.003), 29.1, False))  # type: ignore[call-arg]
     if cls.__name__ == "PortBusyError":
         return cls("UART /dev/ttyUSB0", "PID 4242")  # type: ignore[call-arg]
     return cls(f"a {cls.__name__} raised by a command")

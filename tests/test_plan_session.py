@@ -18,7 +18,8 @@ from sinsbench.cli import main
 from sinsbench.commands.common import STATUS_EXIT
 from sinsbench.core.attitude import rotation_matrix
 from sinsbench.core.error_model import compensate
-from sinsbench.errors import PoseNotReachedError, SessionAborted
+from sinsbench.errors import SessionAborted
+from sinsbench.estimators.dwells import PoseNotReachedError
 from sinsbench.files.device_profile import load_profile
 from sinsbench.session.poses import integrate_turn
 from sinsbench.session.runner import Session, SessionConfig
@@ -144,7 +145,8 @@ def test_a_slew_that_misses_its_pose_by_5_degrees_stops_the_session(tmp_path: Pa
         result = Session(link, load_profile(), sc.spec.site, cfg, on_event=seen.append, turntable=table).run()
         held = list(block.prelaunch), block.apply
     assert result.status == "aborted" and STATUS_EXIT[result.status] == 6
-    assert "pose 2 ('flipped 180°') was not reached" in result.message and "nothing was written" in result.message
+    assert "pose 2 ('flipped 180°') not reached: the block turned" in result.message
+    assert "-175.0" in result.message and "nothing was written" in result.message  # 185°: what was measured
     (turn,) = result.extra["plan"]["turns"]
     assert not turn["reached"] and np.degrees(turn["error_rad"]) == pytest.approx(5.0, abs=0.2)
     assert turn["distance_sigma"] > 10

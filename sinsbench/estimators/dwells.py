@@ -62,6 +62,7 @@ from sinsbench.core.observability import from_directions
 from sinsbench.core.plan import Dwell, Plan, level_turn
 from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, PPM, UG
+from sinsbench.errors import SessionAborted
 from sinsbench.estimators.base import Estimate, StageResult
 from sinsbench.estimators.batch import BatchConfig
 
@@ -111,8 +112,10 @@ class PlanConfig:
     turn_frame: str = "body"
 
 
-class PoseNotReachedError(ValueError):
-    """A dwell's measured pose differs from the plan's beyond its σ (:meth:`PlanEstimator.run_stage`).
+class PoseNotReachedError(SessionAborted, ValueError):
+    """A dwell's measured pose differs from the plan's beyond its σ (:meth:`PlanEstimator.run_stage`,
+    and the session's own check of the turn it measured through the slew): the session stops,
+    nothing is written (in the tree of :mod:`sinsbench.errors`, exit 6).
 
     Attributes:
         index: the dwell (0-based).

@@ -3,7 +3,7 @@ raise, which :meth:`sinsbench.session.runner.Session.run` turns into a result's 
 
 from __future__ import annotations
 
-from sinsbench.errors import PoseNotReachedError, SessionAborted, SinsbenchError  # noqa: F401 - re-exported
+from sinsbench.errors import SessionAborted, SinsbenchError  # noqa: F401 - SessionAborted re-exported
 
 
 class Motion(SinsbenchError):  # noqa: N818 - caught inside the session, never reaches the CLI

@@ -136,10 +136,6 @@ def resolve_plan(spec: str, C_bt0: NDArray[np.float64], stages: int | None = Non
     return load_plan(spec, C_bt0)  # a shipped plan's name (profiles/plans/) or a path
 
 
-def _deg_vec(v: NDArray[np.float64]) -> str:
-    return "[" + ", ".join(f"{math.degrees(float(x)):+.3f}" for x in v) + "]°"
-
-
 def turn_text(turn_t: NDArray[np.float64], C_bt: NDArray[np.float64]) -> str:
     """What to turn, for the operator: the angle and the axis (in azimuth when about the vertical,
     else the tangent-frame axis), and which body axis points up after it."""
@@ -158,13 +154,3 @@ def turn_text(turn_t: NDArray[np.float64], C_bt: NDArray[np.float64]) -> str:
     up_b = (rotation_matrix(turn) @ C_bt)[2]
     near = np.round(up_b, 3)
     return f"{what}: then {axis_name(near) if np.count_nonzero(near) == 1 else np.round(up_b, 3).tolist()} points up"
-
-
-def not_reached_message(check: TurnCheck, label: str) -> str:
-    """The operator's words for a pose not reached: what was planned, what the block measured."""
-    return (
-        f"pose {check.dwell} ({label!r}) was not reached: the block measured a turn of {_deg_vec(check.measured_t)} "
-        f"(tangent axes 1, 2, 3) where the plan commands {_deg_vec(check.planned_t)}: "
-        f"{math.degrees(check.error_rad):.2f}° off, {check.distance:.1f} σ (1σ {_deg_vec(check.sigma_t)}, "
-        f"at most {POSE_SIGMAS:g} σ accepted); nothing was written"
-    )

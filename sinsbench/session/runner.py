@@ -40,20 +40,18 @@ from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, MG
 from sinsbench.estimators import ESTIMATORS, check_session_length, make_estimator
 from sinsbench.estimators.base import Estimate, Estimator, StageResult
-from sinsbench.estimators.dwells import PoseNotReachedError as FitPoseNotReached
+from sinsbench.estimators.dwells import PoseCheck, PoseNotReachedError
 from sinsbench.files.device_profile import DeviceProfile
 from sinsbench.link import BlockLink, LinkError
 from sinsbench.protocol.abort import ParameterError
 from sinsbench.protocol.samples import STATUS_SPIN_MOTOR, STATUS_WARM_UP, SampleBatch
 from sinsbench.session.identity import WrongDeviceError, check_identity, check_mapping, probe_layout, read_identity
-from sinsbench.session.outcomes import CertainNoGo, Motion, PoseNotReachedError, SessionAborted
+from sinsbench.session.outcomes import CertainNoGo, Motion, SessionAborted
 from sinsbench.session.poses import (
-    POSE_SIGMAS,
     TurnCheck,
     check_turn,
     integrate_turn,
     measurement_sigma_t,
-    not_reached_message,
     resolve_plan,
     turn_text,
 )
@@ -556,11 +554,6 @@ class Session:
                         f"{m} (pose {i + 1} of plan {plan.name}: a bump after a turn leaves the block off the plan's "
                         "pose); nothing was written"
                     ) from None
-                except FitPoseNotReached as exc:  # the fit's own check, on the pose's first stage
-                    raise PoseNotReachedError(
-                        f"{exc}; nothing was written", i + 1, tuple(exc.planned_t), tuple(exc.measured_t),
-                        float(np.linalg.norm(exc.measured_t - exc.planned_t)),
-                    ) from None
                 k += 1
         est_result = est.result()
         obs = est_result.observability
@@ -641,11 +634,10 @@ class Session:
         self.turns.append(check)
         reported = None if tt is None else tt.angles.tolist()
         self._event("turned", label=dwell.label, turntable_reported_t_rad=reported, **check.to_dict())
-        if not check.reached:
-            raise PoseNotReachedError(
-                not_reached_message(check, dwell.label), check.dwell, tuple(check.planned_t), tuple(check.measured_t),
-                check.error_rad, POSE_SIGMAS * float(np.linalg.norm(check.sigma_t)),
-            )
+        if not check.reached:  # the plan fit's error, with what the block's gyros measured through the slew
+            raise PoseNotReachedError(i, dwell.label, PoseCheck(
+                i, check.planned_t, check.measured_t, check.error_t, check.sigma_t, check.distance, False
+            ))
         g_meas = float(np.linalg.norm(f_ref))
         tol = lim.f_limit + GRAVITY_MARGIN
         if abs(g_meas - self.site.g) > tol:
