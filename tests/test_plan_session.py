@@ -216,3 +216,17 @@ def test_the_console_tells_the_next_pose_and_the_slew_is_no_trouble() -> None:
     assert "TROUBLE" not in text and v.trouble(now=0.0) == []
     v.phase = "stage 3"
     assert "the block is moving" in v.trouble(now=0.0)  # outside a turn, motion is trouble still
+
+
+def test_accept_bench_plan_passes_against_the_truth_in_its_launch_pose(tmp_path: Path) -> None:
+    """``accept bench-plan`` (the six-position bench plan over a pty, on the virtual turntable):
+    written, every observable correction within 4σ of the simulator's truth in the launch pose,
+    and the block navigates better with what it holds (a short session)."""
+    from sinsbench.commands.accept import _one
+
+    short = dict(align_seconds=10.0, stage_seconds=5.0, mark_seconds=1.0, settle_seconds=1.0, slew_rate_rad_s=90 * DEG)
+    v = _one("bench-plan", tmp_path, "batch", config=short)
+    assert v["pass"], v["checks"]
+    assert v["plan"] == "bench-six" and len(v["result"].extra["plan"]["turns"]) == 5
+    nav = v["navigation_60s"]
+    assert nav["with what the block holds"] < nav["lab set only"]

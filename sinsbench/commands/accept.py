@@ -5,6 +5,14 @@ A scenario passes when the session wrote its corrections, every observable corre
 within 4σ of the truth, and the block, applying what it now holds, navigates (60 s, still)
 with a smaller radial error than with its lab set alone.
 
+A pose plan (issue 13): the scenarios ``launcher-flip`` (the quiet block on a launcher that slews
+180° in azimuth between two dwells, ``profiles/plans/launcher-flip.toml``) and ``bench-plan`` (on a
+two-axis bench table, each body axis up and down, ``profiles/plans/bench-six.toml``) run their plan
+with the virtual turntable at a launcher's 3 °/s; ``--plan`` runs every named scenario with one.
+With a plan the truth is the block's in its launch pose (the last dwell, where the corrections are
+written for), and the navigation check runs there, its azimuth the true one of a horizontal body
+axis in that pose.
+
 Deterministic per seed: the block waits with its stream off until the session starts it, so the
 session takes the same samples whatever the machine's load, and the 60 s navigation check uses
 the samples that follow the session's last stage (by sample number), not whatever the block had
@@ -14,6 +22,7 @@ streamed by the time the session ended.
 from __future__ import annotations
 
 import argparse
+import math
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -26,6 +35,7 @@ from rich.table import Table
 from sinsbench.commands.common import EXIT_NOGO, EXIT_OK
 from sinsbench.core.coefficients import Corrections
 from sinsbench.core.evaluation import stationary_navigation
+from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, MG
 from sinsbench.files.device_profile import load_profile
 from sinsbench.session.records import RecordWriter, write_json_atomic
@@ -35,6 +45,12 @@ from sinsbench.sim.scenarios import load_scenario
 
 Z_LIMIT = 4.0
 
+PLAN_SCENARIOS = {
+    "launcher-flip": ("quiet", "launcher-flip"),
+    "bench-plan": ("quiet", "bench-six"),
+}
+"""Acceptance scenarios that run a pose plan: name → (the block's scenario, the plan)."""
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("accept", help="run named scenarios end to end against the virtual block and report")
@@ -42,20 +58,54 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--report", default="acceptance", help="report folder (default ./acceptance)")
     p.add_argument("--estimator", choices=("batch", "paper"), default="batch")
     p.add_argument("--seed", type=int, help="override each scenario's seed (the same seed gives the same report)")
+    p.add_argument(
+        "--plan",
+        metavar="NAME|FILE",
+        help="run every scenario with this pose plan on the virtual turntable (launcher-flip, bench-plan: their own)",
+    )
+    p.add_argument(
+        "--turntable", choices=("virtual",), default="virtual", help="what turns the block between a plan's poses"
+    )
     p.set_defaults(run=run)
 
 
 PLOTS_SKIPPED = "plots skipped: matplotlib is not installed (pip install 'sinsbench[plots]' to get them)"
 
 
-def _one(name: str, folder: Path, estimator: str, seed: int | None = None) -> dict[str, Any]:
+def _launch_site(site: Site, C_bt: np.ndarray) -> Site:
+    """The site as the block stands at ``C_bt`` after a plan: the body
+    axis nearest the horizontal as the reference axis, with its true azimuth (the tangent frame of
+    ``site`` is the one the block's physics runs in)."""
+    k = int(np.argmin(np.abs(C_bt[2])))
+    ref = np.zeros(3)
+    ref[k] = 1.0
+    p = C_bt @ ref  # its direction in the first pose's tangent frame (axis 1 at the site's azimuth)
+    assert site.azimuth_rad is not None
+    az = (site.azimuth_rad - math.atan2(p[1], p[0])) % (2 * math.pi)  # azimuth clockwise, axis 2 to the left
+    return replace(site, azimuth_rad=az, reference_axis_b=ref)
+
+
+def _one(
+    name: str,
+    folder: Path,
+    estimator: str,
+    seed: int | None = None,
+    plan: str | None = None,
+    config: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """One scenario end to end; ``plan`` runs it as a pose plan on the virtual turntable, and
+    ``config`` overrides the session's :class:`SessionConfig` fields (tests: a short session)."""
     from functools import partial
 
     from sinsbench.commands.common import make_link
     from sinsbench.sim.harness import connect, new_block
+    from sinsbench.sim.turntable import VirtualTurntable
     from sinsbench.sim.uart_server import IN_PROCESS_REPLY_TIMEOUT_S
 
-    sc = load_scenario(name)
+    scenario, plan = PLAN_SCENARIOS.get(name, (name, plan))
+    sc = load_scenario(scenario)
+    if name in PLAN_SCENARIOS:
+        sc = replace(sc, name=name, description=f"{sc.description}; plan {plan}")
     seed = sc.seed if seed is None else seed
     profile = load_profile()
     if sc.motion:
@@ -64,15 +114,24 @@ def _one(name: str, folder: Path, estimator: str, seed: int | None = None) -> di
     block = new_block(sc.spec, seed, "uart-pty", profile)
     # stream off until the session starts it: the same samples on every run
     block.write(*block.od.objects.stream_state, 0)
-    cfg = SessionConfig(align_seconds=sc.align_seconds, estimator=estimator, yes=True)
+    cfg = SessionConfig(align_seconds=sc.align_seconds, estimator=estimator, yes=True, plan=plan)
+    if config:
+        cfg = replace(cfg, **config)
     make = partial(make_link, profile=profile, reply_timeout_s=IN_PROCESS_REPLY_TIMEOUT_S)
     with connect(block, "uart-pty", make) as h:
         record = RecordWriter(folder / "record")
         h.link.start_capture(record.open_uart_capture())
         truth = block.truth()
-        result = Session(h.link, profile, sc.spec.site, cfg, record, link_info={"kind": "uart"}).run()
+        table = VirtualTurntable(block) if plan is not None else None
+        result = Session(
+            h.link, profile, sc.spec.site, cfg, record, link_info={"kind": "uart"}, turntable=table
+        ).run()
         record.close()
         held = Corrections(np.asarray(block.prelaunch[:3]), np.asarray(block.prelaunch[3:]))
+    site = sc.spec.site
+    if plan is not None:  # the launch pose: the last dwell's truth, and its azimuth for the navigation
+        truth = block.truth()
+        site = _launch_site(site, block.attitude())
     stages = result.windows.stages
     if stages:  # the samples right after the session's last stage, by block time (no wrap in a session)
         block.skip_to(round(stages[-1].last[1] * 1e-6 * block.rate_hz))
@@ -99,7 +158,7 @@ def _one(name: str, folder: Path, estimator: str, seed: int | None = None) -> di
         spec = block.spec
         dv, dth = (after.dv * spec.dv_lsb).astype(np.float64), (after.dth * spec.dth_lsb).astype(np.float64)
         for label, corr in (("lab set only", None), ("with what the block holds", held)):
-            sol = stationary_navigation(dv, dth, block.dt, spec.lab, spec.site, corr, 60.0, 60.0)
+            sol = stationary_navigation(dv, dth, block.dt, spec.lab, site, corr, 60.0, 60.0)
             nav[label] = {
                 "t_s": sol.t[::50],
                 "radial_m": sol.radial_error[::50],
@@ -116,6 +175,7 @@ def _one(name: str, folder: Path, estimator: str, seed: int | None = None) -> di
         "scenario": sc.name,
         "description": sc.description,
         "seed": seed,
+        "plan": plan,
         "pass": ok,
         "checks": checks,
         "truth": {"f_b_m_s2": truth.f_b, "g_b_rad_s": truth.g_b},
@@ -167,7 +227,7 @@ def run(args: argparse.Namespace, out: Console) -> int:
     verdicts = []
     for name in args.scenarios:
         out.print(f"[bold]{name}[/]: running the session on the virtual block ...")
-        v = _one(name, report / Path(name).stem, args.estimator, getattr(args, "seed", None))
+        v = _one(name, report / Path(name).stem, args.estimator, getattr(args, "seed", None), args.plan)
         verdicts.append(v)
         c = v["result"].corrections
         g = np.asarray(c.g_b.value) / DEG_PER_H if c is not None else np.full(3, np.nan)
