@@ -207,6 +207,9 @@ def render(
     if v.dwells:  # a pose plan: which pose, and while turning what to turn (sinsbench.session.runner._turn)
         where = f"plan {v.plan}: pose {max(v.dwell, 1)} of {v.dwells}"
         phase.add_row(Text("plan", style="bold"), Text(where, style="bold cyan" if v.phase == "turn" else ""), "")
+        shown = [ln for ln in v.plan_preview[1:] if "observable" in ln] if v.phase in ("align", "stage 1") else []
+        for line in shown:  # what the plan will observe, while its first pose is measured
+            phase.add_row("", Text(line.strip(), style="dim"), "")
 
     est = _corrections_table(v, verdict if verdict is not None and verdict.items else None)  # an early NO-GO has none
     health = Table.grid(padding=(0, 2))

@@ -122,6 +122,8 @@ def test_demo_plan_flip_runs_end_to_end(link: str, tmp_path: Path, capsys: pytes
     assert rc == 0 and result["status"] == "written", result["message"]
     kinds = [e.get("event") for e in evs]
     assert kinds.index("plan") < kinds.index("next-pose") < kinds.index("turned") < kinds.index("review")
+    preview = next(e for e in evs if e.get("event") == "plan")["preview"]  # told before the countdown
+    assert any("accelerometer f_b: observable along 3 direction(s)" in ln for ln in preview)
     nxt = next(e for e in evs if e.get("event") == "next-pose")
     assert "180.0° in azimuth" in nxt["message"] and nxt["turntable"] == "virtual"
     (turn,) = result["plan"]["turns"]

@@ -165,6 +165,18 @@ def _config(args: argparse.Namespace) -> SessionConfig:
     )
 
 
+def _plan_preview(config: SessionConfig, site: Site, C_bt0: np.ndarray, noise: Any) -> list[str]:
+    """Before the session: what the plan will make observable (the plan fit's own covariance, at the
+    block's attitude and noise densities) and its total time (sinsbench.estimators.dwells)."""
+    from sinsbench.estimators.dwells import describe_plan, plan_information
+    from sinsbench.session.poses import resolve_plan
+
+    assert config.plan is not None
+    plan = resolve_plan(config.plan, C_bt0, config.plan_stages)
+    info = plan_information(plan, site, C_bt0, noise, config.stage_seconds, config.align_seconds)
+    return describe_plan(plan, info, config.stage_seconds, config.align_seconds)
+
+
 def check_plan_option(plan: str, stages: int | None, estimator: str) -> Plan:
     """``--plan`` checked before a link opens: a built-in's name, a shipped plan's or a readable
     plan file (else exit 3 naming the file and key), ``--stages`` only with a built-in one, and a multi-pose plan only
@@ -378,6 +390,9 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
             from sinsbench.sim.turntable import VirtualTurntable
 
             table = VirtualTurntable(block)  # --turntable virtual: the block's own
+            if not args.json:
+                for line in _plan_preview(config, sc.spec.site, block.attitude(), sc.spec.noise):
+                    out.print(line, soft_wrap=True, markup=False)
         result, _session = _run(
             args,
             out,

@@ -40,7 +40,7 @@ from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, MG
 from sinsbench.estimators import ESTIMATORS, check_session_length, make_estimator
 from sinsbench.estimators.base import Estimate, Estimator, StageResult
-from sinsbench.estimators.dwells import PoseCheck, PoseNotReachedError
+from sinsbench.estimators.dwells import PoseCheck, PoseNotReachedError, describe_plan, plan_information
 from sinsbench.files.device_profile import DeviceProfile
 from sinsbench.link import BlockLink, LinkError
 from sinsbench.protocol.abort import ParameterError
@@ -89,6 +89,15 @@ GRAVITY_MARGIN = 1.0 * MG
 """How far |f| of a still block may differ from the site's gravity beyond the profile's f_b limit,
 m/s² (noise, scale-factor errors): more is a wrong site (latitude, height, gravity) or a block whose
 vertical correction would exceed its limit anyway."""
+
+
+@dataclass(frozen=True)
+class SettleNoise:
+    """White-noise densities measured on a settle window (what the plan preview needs): velocity
+    random walk ``accel_vrw`` m/s/√s and angle random walk ``gyro_arw`` rad/√s."""
+
+    accel_vrw: float
+    gyro_arw: float
 
 
 @dataclass(frozen=True)
@@ -215,6 +224,7 @@ class Session:
         self.plan: Plan | None = None  # the pose plan, once resolved on the first still window
         self.turns: list[TurnCheck] = []  # each later pose's measured turn against the plan's
         self._still_f_b: np.ndarray | None = None  # mean specific force of the last settle window, m/s²
+        self._still_noise = (0.0, 0.0)  # the last settle window's increment scatter per sample: m/s, rad
         self._motion_ref: tuple[np.ndarray, np.ndarray] | None = None  # a later pose's still f_b, w_b
 
     @property
@@ -327,6 +337,7 @@ class Session:
                 if not m.moving:
                     self._check_pose(f_ref)
                     self._still_f_b = f_ref
+                    self._still_noise = (float(np.std(DV, 0).mean()), float(np.std(DTH, 0).mean()))
                     return
                 window = []
                 self.view.message = "the block is moving: waiting for it to be still"
@@ -487,6 +498,13 @@ class Session:
         self.plan = plan
         self.view.dwells, self.view.stages = plan.poses, plan.total_stages
         self.view.plan = plan.name
+        try:  # what the plan will make observable, from the settle window's own noise (per √s)
+            noise = SettleNoise(*(x / math.sqrt(self.dt) for x in self._still_noise))
+            info = plan_information(plan, self.site, C_bt0, noise, cfg.stage_seconds, cfg.align_seconds)
+            preview = describe_plan(plan, info, cfg.stage_seconds, cfg.align_seconds)
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            preview = [f"plan {plan.name}: {plan.poses} poses (what it makes observable could not be computed: {exc})"]
+        self.view.plan_preview = preview
         self._event(
             "plan",
             name=plan.name,
@@ -497,6 +515,7 @@ class Session:
             ],
             still_seconds=plan.seconds(cfg.stage_seconds, cfg.align_seconds),
             turntable=None if self.turntable is None else self.turntable.name,
+            preview=preview,
         )
         return plan
 

@@ -85,6 +85,7 @@ class LiveView:
     dwell: int = 0  # the plan's pose under way (1-based; 0: none yet)
     dwells: int = 0  # the plan's poses
     pose: str = ""  # what the operator is told to turn for the next pose
+    plan_preview: list[str] = field(default_factory=list)  # what the plan makes observable, its time (lines)
 
     @property
     def seconds_left(self) -> float:
