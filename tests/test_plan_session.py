@@ -134,6 +134,8 @@ def test_demo_plan_flip_runs_end_to_end(link: str, tmp_path: Path, capsys: pytes
     assert all(c["f_b"]["observable"]) and all(c["g_b"]["observable"])
     stages = [e for e in evs if e.get("event") == "stage"]
     assert [e["index"] for e in stages] == [1, 2]  # one stage per pose (--stages 1)
+    assert main(["replay", str(tmp_path / "r")]) == 0  # the record reproduces the plan's fit, pose by pose
+    assert "identical to the session's corrections" in capsys.readouterr().out
 
 
 def test_a_slew_that_misses_its_pose_by_5_degrees_stops_the_session(tmp_path: Path) -> None:

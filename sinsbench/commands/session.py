@@ -404,6 +404,9 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
             config,
             table,
         )
+        if table is not None:  # the corrections are the launch pose's (the plan's last): so is the truth to compare
+            truth = block.truth()
+            result.extra["demo_truth"] = {"f_b_m_s2": truth.f_b, "g_b_rad_s": truth.g_b, "pose": "launch (last dwell)"}
     if not args.json and result.corrections is not None:
         out.print()
         f = np.asarray(result.corrections.f_b.value)

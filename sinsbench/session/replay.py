@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from sinsbench.core.countdown import Countdown
+from sinsbench.core.plan import Dwell, Plan
 from sinsbench.core.site import Site
 from sinsbench.errors import RecordError, RecordMissingError
 from sinsbench.estimators import make_estimator
@@ -154,7 +155,8 @@ def verify_events(folder: Path, events: list[dict[str, Any]], meta: dict[str, An
     ident = {k: v for k, v in events[i_ident].items() if k not in ("event", "t_s")}
     if not _same(ident, meta.get("identity")) or not _same(ident, result.block):
         raise refuse(f"the block identity differs between {ev_path.name}, meta.json and {res_path.name}")
-    stages = int(meta["config"]["stages"])
+    plan = plan_of(events)
+    stages = int(meta["config"]["stages"]) if plan is None else plan.total_stages
     phases = [(i, e.get("phase")) for i, e in enumerate(events) if e["event"] == "phase"]
     want = ["identify", "stream", "align", *(f"stage {k}" for k in range(1, stages + 1)), "review"]
     pos, seen_at = 0, []
@@ -282,6 +284,22 @@ def replay(folder: str | Path) -> Replay:
         ) from None
 
 
+def plan_of(events: list[dict[str, Any]]) -> Plan | None:
+    """The pose plan a session ran, from its ``plan`` event (None: one pose)."""
+    ev = next((e for e in events if e.get("event") == "plan"), None)
+    if ev is None:
+        return None
+    try:
+        dwells = tuple(
+            Dwell(None if d["turn_t_rad"] is None else np.asarray(d["turn_t_rad"], float), d["turn_sigma_rad"],
+                  int(d["stages"]), str(d["label"]))
+            for d in ev["dwells"]
+        )
+        return Plan(str(ev["name"]), dwells, str(ev.get("description", "")))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise RecordError(f"the plan event of the record is malformed: {exc}") from None
+
+
 def _replay(folder: Path) -> Replay:
     meta = _load(folder, "meta.json")
     result = SessionResult.from_dict(_load(folder, "result.json"))
@@ -336,17 +354,24 @@ def _replay(folder: Path) -> Replay:
             )
         return slice(i, i + n)
 
+    plan = plan_of(events)
     est = make_estimator(
         cfg.get("estimator", "paper"),
         lab,
         site,
         1.0 / ident["rate_hz"],
-        Countdown(cfg["stages"], cfg["stage_seconds"], cfg["mark_seconds"]),
+        Countdown(cfg["stages"] if plan is None else plan.total_stages, cfg["stage_seconds"], cfg["mark_seconds"]),
         (ident["dv_lsb"], ident["dth_lsb"]),
+        plan=plan,
     )
     aligned = None
     stage_results = []
-    for w in win.stages:
+    begins = {} if plan is None else {  # stage index (0-based) → the dwell that begins there
+        sum(d.stages for d in plan.dwells[:i]): d for i, d in enumerate(plan.dwells) if i > 0
+    }
+    for k, w in enumerate(win.stages):
+        if k in begins:  # a plan's next pose, as the session began it after the turn
+            est.begin_dwell(begins[k])
         if w.align != aligned:  # the stage was run on this alignment (a bump makes the session align again)
             if w.align is None:
                 raise RecordError(f"{folder}/result.json: a stage window names no alignment window")
