@@ -14,7 +14,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -47,7 +47,7 @@ from sinsbench.protocol.samples import (
     STATUS_WARM_UP,
     SampleBatch,
 )
-from sinsbench.sim.physics import BlockSpec, SimRecord, Slew, attitude_at, simulate
+from sinsbench.sim.physics import BlockSpec, SimRecord, simulate
 
 TEMPERATURE_RANGE_C = (-40.0, 70.0)
 
@@ -121,6 +121,10 @@ class Bank:
 
 def _f32(x: float) -> float:
     return float(np.float32(x))
+
+
+if TYPE_CHECKING:
+    from sinsbench.sim.physics import Slew
 
 
 class VirtualBlock:
@@ -423,6 +427,8 @@ class VirtualBlock:
 
     def attitude(self, t_s: float | None = None) -> np.ndarray:
         """The block's true ``C_bt`` at device time ``t_s`` (default: now)."""
+        from sinsbench.sim.physics import attitude_at
+
         with self.lock:
             return attitude_at(self.spec, self.device_time_s if t_s is None else t_s)
 
@@ -431,6 +437,8 @@ class VirtualBlock:
         an axis fixed to the block, in body axes) at ``rate_rad_s`` with ``accel_rad_s2``
         (:class:`~sinsbench.sim.physics.Slew`); the samples from now on follow it, on every link.
         Returns the slew (its ``end_s``)."""
+        from sinsbench.sim.physics import Slew
+
         with self.lock:
             now = self.device_time_s
             if self.spec.slews and self.spec.slews[-1].end_s > now:

@@ -116,63 +116,6 @@ class Bump:
 
 
 @dataclass(frozen=True)
-class Slew:
-    """A commanded turn of the launcher or turntable: ``rotation_rad`` about the body axis
-    ``axis_b`` (unit; the tangent-frame axis of the turn seen in the body before it, which a turn
-    about it leaves fixed), starting at ``time_s`` with a trapezoidal rate profile: constant
-    acceleration ``accel_rad_s2`` up to ``rate_rad_s``, cruise, the same deceleration to rest
-    (a triangle when the turn is too short to reach the rate). Translational accelerations of the
-    turn (lever arm) are not modelled: the block turns about its own centre.
-
-    Attributes:
-        time_s: start, s from power-up (negative: a turn made before this power-up).
-        axis_b: body axis of the turn (unit vector).
-        rotation_rad: the turn's angle, rad (signed about ``axis_b``).
-        rate_rad_s: cruise rate, rad/s (> 0).
-        accel_rad_s2: acceleration and deceleration, rad/s² (> 0).
-    """
-
-    time_s: float
-    axis_b: NDArray[np.float64]
-    rotation_rad: float
-    rate_rad_s: float
-    accel_rad_s2: float
-
-    def _phases(self) -> tuple[float, float, float]:
-        """(ramp time, cruise time, peak rate): s, s, rad/s."""
-        a, angle = self.accel_rad_s2, abs(self.rotation_rad)
-        peak = min(self.rate_rad_s, float(np.sqrt(angle * a)))
-        ramp = peak / a
-        cruise = (angle - peak * ramp) / peak if peak > 0 else 0.0
-        return ramp, max(cruise, 0.0), peak
-
-    @property
-    def duration_s(self) -> float:
-        """Length of the turn, s."""
-        ramp, cruise, _ = self._phases()
-        return 2 * ramp + cruise
-
-    @property
-    def end_s(self) -> float:
-        """When the block is at rest again, s from power-up."""
-        return self.time_s + self.duration_s
-
-    def angle(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
-        """The angle turned by times ``t`` (s from power-up), rad: 0 before, exactly
-        ``rotation_rad`` after (so the increments formed from it sum to the turn)."""
-        ramp, cruise, peak = self._phases()
-        a, total = self.accel_rad_s2, abs(self.rotation_rad)
-        tau = np.clip(np.asarray(t, dtype=float) - self.time_s, 0.0, 2 * ramp + cruise)
-        left = 2 * ramp + cruise - tau
-        theta = np.where(
-            tau < ramp,
-            0.5 * a * tau**2,
-            np.where(left < ramp, total - 0.5 * a * left**2, 0.5 * a * ramp**2 + peak * (tau - ramp)),
-        )
-        return np.sign(self.rotation_rad) * theta
-
-
-@dataclass(frozen=True)
 class BlockSpec:
     """Everything the physics needs.
 
@@ -352,19 +295,6 @@ def _bump_profiles(bump: Bump, t: NDArray[np.float64]) -> tuple[NDArray[np.float
     return theta, bump.peak_m_s2 * np.sin(2 * np.pi * tau)
 
 
-def attitude_at(spec: BlockSpec, t_s: float) -> NDArray[np.float64]:
-    """The block's true ``C_bt`` at ``t_s`` (s from power-up), every bump's and slew's turn up to
-    then composed as :func:`simulate` composes them."""
-    C = spec.C_bt
-    t = np.array([t_s], dtype=float)
-    for bump in sorted(spec.bumps, key=lambda b: b.time_s):
-        if bump.rotation_rad != 0.0:
-            C = C @ rotation_matrix(_bump_profiles(bump, t)[0][0] * bump.rotation_axis_b)
-    for slew in spec.slews:
-        C = C @ rotation_matrix(slew.angle(t)[0] * slew.axis_b)
-    return np.asarray(C, dtype=np.float64)
-
-
 def simulate(
     spec: BlockSpec, duration_s: float, seed: int, turn_on: Corrections | None = None, start_s: float = 0.0
 ) -> SimRecord:
@@ -463,3 +393,73 @@ def drifted(
         scale_neg=g.scale_neg * (1 + (z if gyro_scale_neg is None else gyro_scale_neg)),
     )
     return CoefficientSet(a, g, lab.F)
+
+
+@dataclass(frozen=True)
+class Slew:
+    """A commanded turn of the launcher or turntable: ``rotation_rad`` about the body axis
+    ``axis_b`` (unit; the tangent-frame axis of the turn seen in the body before it, which a turn
+    about it leaves fixed), starting at ``time_s`` with a trapezoidal rate profile: constant
+    acceleration ``accel_rad_s2`` up to ``rate_rad_s``, cruise, the same deceleration to rest
+    (a triangle when the turn is too short to reach the rate). Translational accelerations of the
+    turn (lever arm) are not modelled: the block turns about its own centre.
+
+    Attributes:
+        time_s: start, s from power-up (negative: a turn made before this power-up).
+        axis_b: body axis of the turn (unit vector).
+        rotation_rad: the turn's angle, rad (signed about ``axis_b``).
+        rate_rad_s: cruise rate, rad/s (> 0).
+        accel_rad_s2: acceleration and deceleration, rad/s² (> 0).
+    """
+
+    time_s: float
+    axis_b: NDArray[np.float64]
+    rotation_rad: float
+    rate_rad_s: float
+    accel_rad_s2: float
+
+    def _phases(self) -> tuple[float, float, float]:
+        """(ramp time, cruise time, peak rate): s, s, rad/s."""
+        a, angle = self.accel_rad_s2, abs(self.rotation_rad)
+        peak = min(self.rate_rad_s, float(np.sqrt(angle * a)))
+        ramp = peak / a
+        cruise = (angle - peak * ramp) / peak if peak > 0 else 0.0
+        return ramp, max(cruise, 0.0), peak
+
+    @property
+    def duration_s(self) -> float:
+        """Length of the turn, s."""
+        ramp, cruise, _ = self._phases()
+        return 2 * ramp + cruise
+
+    @property
+    def end_s(self) -> float:
+        """When the block is at rest again, s from power-up."""
+        return self.time_s + self.duration_s
+
+    def angle(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The angle turned by times ``t`` (s from power-up), rad: 0 before, exactly
+        ``rotation_rad`` after (so the increments formed from it sum to the turn)."""
+        ramp, cruise, peak = self._phases()
+        a, total = self.accel_rad_s2, abs(self.rotation_rad)
+        tau = np.clip(np.asarray(t, dtype=float) - self.time_s, 0.0, 2 * ramp + cruise)
+        left = 2 * ramp + cruise - tau
+        theta = np.where(
+            tau < ramp,
+            0.5 * a * tau**2,
+            np.where(left < ramp, total - 0.5 * a * left**2, 0.5 * a * ramp**2 + peak * (tau - ramp)),
+        )
+        return np.sign(self.rotation_rad) * theta
+
+
+def attitude_at(spec: BlockSpec, t_s: float) -> NDArray[np.float64]:
+    """The block's true ``C_bt`` at ``t_s`` (s from power-up), every bump's and slew's turn up to
+    then composed as :func:`simulate` composes them."""
+    C = spec.C_bt
+    t = np.array([t_s], dtype=float)
+    for bump in sorted(spec.bumps, key=lambda b: b.time_s):
+        if bump.rotation_rad != 0.0:
+            C = C @ rotation_matrix(_bump_profiles(bump, t)[0][0] * bump.rotation_axis_b)
+    for slew in spec.slews:
+        C = C @ rotation_matrix(slew.angle(t)[0] * slew.axis_b)
+    return np.asarray(C, dtype=np.float64)
