@@ -154,6 +154,10 @@ class SessionConfig:
             self.stamp,
         )
         Countdown(self.stages, self.stage_seconds, self.mark_seconds)  # validates the stage shape
+        if not (math.isfinite(self.slew_rate_rad_s) and self.slew_rate_rad_s > 0):
+            raise ValueError(f"the slew rate must be a positive number of rad/s, got {self.slew_rate_rad_s!r}")
+        if self.plan_stages is not None and not 1 <= self.plan_stages <= 10:
+            raise ValueError(f"stages per pose must be 1..10, got {self.plan_stages!r}")
 
     @property
     def countdown(self) -> Countdown:
@@ -540,10 +544,13 @@ class Session:
                 )
                 plan = self.plan or self._resolve_plan(C_bt0)
                 countdown = Countdown(plan.total_stages, cfg.stage_seconds, cfg.mark_seconds)
-                est = make_estimator(
-                    cfg.estimator, self.lab, self.site, self.dt, countdown, (ident["dv_lsb"], ident["dth_lsb"]),
-                    plan=plan,
-                )
+                try:
+                    est = make_estimator(
+                        cfg.estimator, self.lab, self.site, self.dt, countdown, (ident["dv_lsb"], ident["dth_lsb"]),
+                        plan=plan,
+                    )
+                except ValueError as exc:  # a multi-pose plan for a single-pose estimator
+                    raise SessionAborted(f"{exc}; nothing was written") from None
                 al = self._align(est)
                 for k in range(1, plan.dwells[0].stages + 1):
                     self._stage(est, k)
