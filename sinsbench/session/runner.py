@@ -16,6 +16,11 @@ unknown). Nothing is written to the block before a GO and a confirmation (asked 
 is still read, with a timeout); a write that cannot be verified is rolled back. A NO-GO that is
 already certain (lost samples, a fault sample) ends the countdown early, and a pose the site
 cannot describe is refused in the first seconds of the settle.
+
+With a pose plan (``SessionConfig.plan``, issue 13) the countdown runs each pose's stages in turn:
+between them the operator is told the next pose, a :class:`~sinsbench.turntable.Turntable` (if
+any) drives it, the slew is read as expected motion, and the turn the block's own gyros measured
+is checked against the plan before the next pose's stages (:mod:`sinsbench.session.poses`).
 """
 
 from __future__ import annotations
