@@ -131,7 +131,8 @@ def test_the_core_and_the_estimators_import_no_outer_layer(layer: str) -> None:
             m
             for p in (PACKAGE / layer).glob("*.py")
             for m in _imports(p)
-            if m.startswith("sinsbench.") and not m.startswith(("sinsbench.core", "sinsbench.estimators"))
+            if m.startswith("sinsbench.")
+            and not m.startswith(("sinsbench.core", "sinsbench.estimators", "sinsbench.errors"))  # the one tree
         }
         assert not other, sorted(other)
 
