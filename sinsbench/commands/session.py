@@ -49,8 +49,10 @@ from sinsbench.session.records import (
 from sinsbench.session.result import SessionResult
 from sinsbench.session.runner import Session, SessionConfig
 from sinsbench.sim.scenarios import load_scenario
+from sinsbench.turntable import Turntable
 
 if TYPE_CHECKING:
+    from sinsbench.core.plan import Plan
     from sinsbench.sim.harness import Transport
 
 
@@ -58,12 +60,28 @@ def _add_session_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("session")
     s = number(-math.inf, math.inf, "seconds")  # finite here; bounds and whole marks: sinsbench.core.countdown
     g.add_argument("--align-seconds", type=s, default=60.0, help="alignment window, s (default 60, at most 3600)")
-    g.add_argument("--stages", type=integer(1, STAGES_MAX), default=3, help="countdown stages (default 3, 1..10)")
+    g.add_argument(
+        "--stages",
+        type=integer(1, STAGES_MAX),
+        help="countdown stages (default 3, 1..10); with a built-in --plan: stages per pose (default the plan's)",
+    )
     g.add_argument(
         "--stage-seconds", type=s, default=60.0, help="stage length, s, a whole number of marks (default 60, ≤ 3600)"
     )
     g.add_argument("--mark-seconds", type=s, default=6.0, help="mark interval, s (default 6, at least 0.01)")
     g.add_argument("--settle-seconds", type=s, default=5.0, help="still data needed before aligning, s (5)")
+    g.add_argument(
+        "--plan",
+        metavar="NAME|FILE",
+        help="a pose plan: a built-in (flip, six-position, ...) or a plan file (default: one pose, no plan)",
+    )
+    g.add_argument(
+        "--slew-rate",
+        type=number(0.01, 100.0, "°/s"),
+        default=3.0,
+        metavar="DEG_S",
+        help="the rate a turntable turns at between a plan's poses, °/s (default 3, a launcher's)",
+    )
     g.add_argument(
         "--estimator",
         default="batch",
@@ -109,6 +127,12 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     demo.add_argument("--scenario", default="quiet", help="the block's scenario (default quiet: drifted, still)")
     demo.add_argument("--seed", type=integer(0, 2**63 - 1), help="override the scenario's seed (0 or more)")
     demo.add_argument("--realtime", action="store_true", help="stream in real time (default: as fast as the link goes)")
+    demo.add_argument(
+        "--turntable",
+        choices=("virtual",),
+        default="virtual",
+        help="what turns the block between a --plan's poses: the virtual block's own turntable (the default)",
+    )
     add_can_bus_options(demo)  # given: the block and the host share that bus (vcan0, say); else an in-process one
     _add_session_options(demo)
     demo.set_defaults(run=run_demo)
@@ -120,9 +144,13 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
 
 
 def _config(args: argparse.Namespace) -> SessionConfig:
+    plan = getattr(args, "plan", None)
+    stages = 3 if args.stages is None else args.stages
+    if plan is not None:  # the countdown's checks see the plan's stages over all its poses
+        stages = min(check_plan_option(plan, args.stages, args.estimator).total_stages, STAGES_MAX)
     return SessionConfig(
         args.align_seconds,
-        args.stages,
+        stages,
         args.stage_seconds,
         args.mark_seconds,
         args.settle_seconds,
@@ -131,7 +159,39 @@ def _config(args: argparse.Namespace) -> SessionConfig:
         fold=args.fold,
         yes=args.yes,
         run_to_end=args.run_to_end,
+        plan=plan,
+        plan_stages=args.stages if plan is not None else None,
+        slew_rate_rad_s=math.radians(getattr(args, "slew_rate", 3.0)),
     )
+
+
+def _plan_preview(config: SessionConfig, site: Site, C_bt0: np.ndarray, noise: Any) -> list[str]:
+    """Before the session: what the plan will make observable (the plan fit's own covariance, at the
+    block's attitude and noise densities) and its total time (sinsbench.estimators.dwells)."""
+    from sinsbench.estimators.dwells import describe_plan, plan_information
+    from sinsbench.session.poses import resolve_plan
+
+    assert config.plan is not None
+    plan = resolve_plan(config.plan, C_bt0, config.plan_stages)
+    info = plan_information(plan, site, C_bt0, noise, config.stage_seconds, config.align_seconds)
+    return describe_plan(plan, info, config.stage_seconds, config.align_seconds)
+
+
+def check_plan_option(plan: str, stages: int | None, estimator: str) -> Plan:
+    """``--plan`` checked before a link opens: a built-in's name, a shipped plan's or a readable
+    plan file (else exit 3 naming the file and key), ``--stages`` only with a built-in one, and a multi-pose plan only
+    with an estimator that fits every pose (exit 2)."""
+    from sinsbench.core.plan import BUILTIN_PLANS
+    from sinsbench.session.poses import resolve_plan
+
+    if plan not in BUILTIN_PLANS and stages is not None:
+        raise UsageError(f"--stages {stages}: the plan {plan} gives each pose's stages itself")
+    resolved = resolve_plan(plan, np.eye(3), stages)
+    if resolved.poses > 1 and estimator == "paper":
+        raise UsageError(
+            f"--plan {plan} has {resolved.poses} poses: the paper estimator is single-pose only (use --estimator batch)"
+        )
+    return resolved
 
 
 def _check_record(args: argparse.Namespace) -> None:
@@ -163,6 +223,7 @@ def _run(
     site: Site,
     extra: dict[str, Any] | None = None,
     config: SessionConfig | None = None,
+    turntable: Turntable | None = None,
 ) -> tuple[SessionResult, Session]:
     config = config or _config(args)
     serial = "block"
@@ -189,7 +250,7 @@ def _run(
         history = SessionHistory(where, profile, None if args.json else out, history_event, folder)
     session = Session(
         link, profile, site, config, record, on_event=emit if args.json else None, link_info=info,
-        history_check=history.check if history is not None else None,
+        history_check=history.check if history is not None else None, turntable=turntable,
     )
     if history is not None and serial != "block":  # the live view shows this block's trend beside the estimate
         session.view.history_predicted = history.predicted(serial)
@@ -324,6 +385,14 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
                 soft_wrap=True,
             )
         truth = block.truth()
+        table = None
+        if config.plan is not None:
+            from sinsbench.sim.turntable import VirtualTurntable
+
+            table = VirtualTurntable(block)  # --turntable virtual: the block's own
+            if not args.json:
+                for line in _plan_preview(config, sc.spec.site, block.attitude(), sc.spec.noise):
+                    out.print(line, soft_wrap=True, markup=False)
         result, _session = _run(
             args,
             out,
@@ -333,7 +402,11 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
             sc.spec.site,
             {"demo_truth": {"f_b_m_s2": truth.f_b, "g_b_rad_s": truth.g_b}},
             config,
+            table,
         )
+        if table is not None:  # the corrections are the launch pose's (the plan's last): so is the truth to compare
+            truth = block.truth()
+            result.extra["demo_truth"] = {"f_b_m_s2": truth.f_b, "g_b_rad_s": truth.g_b, "pose": "launch (last dwell)"}
     if not args.json and result.corrections is not None:
         out.print()
         f = np.asarray(result.corrections.f_b.value)

@@ -16,16 +16,22 @@ unknown). Nothing is written to the block before a GO and a confirmation (asked 
 is still read, with a timeout); a write that cannot be verified is rolled back. A NO-GO that is
 already certain (lost samples, a fault sample) ends the countdown early, and a pose the site
 cannot describe is refused in the first seconds of the settle.
+
+With a pose plan (``SessionConfig.plan``, issue 13) the countdown runs each pose's stages in turn:
+between them the operator is told the next pose, a :class:`~sinsbench.turntable.Turntable` (if
+any) drives it, the slew is read as expected motion, and the turn the block's own gyros measured
+is checked against the plan before the next pose's stages (:mod:`sinsbench.session.poses`).
 """
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -40,12 +46,21 @@ from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, MG
 from sinsbench.estimators import ESTIMATORS, check_session_length, make_estimator
 from sinsbench.estimators.base import Estimate, Estimator, StageResult
+from sinsbench.estimators.dwells import PoseCheck, PoseNotReachedError, describe_plan, plan_information
 from sinsbench.files.device_profile import DeviceProfile
 from sinsbench.link import BlockLink, LinkError
 from sinsbench.protocol.abort import ParameterError
 from sinsbench.protocol.samples import STATUS_SPIN_MOTOR, STATUS_WARM_UP, SampleBatch
 from sinsbench.session.identity import WrongDeviceError, check_identity, check_mapping, probe_layout, read_identity
 from sinsbench.session.outcomes import CertainNoGo, Motion, SessionAborted
+from sinsbench.session.poses import (
+    TurnCheck,
+    check_turn,
+    integrate_turn,
+    measurement_sigma_t,
+    resolve_plan,
+    turn_text,
+)
 from sinsbench.session.records import RecordWriter, session_meta
 from sinsbench.session.result import (
     STATUS_ABORTED,
@@ -70,6 +85,10 @@ from sinsbench.session.writeback import (
     wait_for_block,
     write_corrections,
 )
+from sinsbench.turntable import Turntable
+
+if TYPE_CHECKING:
+    from sinsbench.core.plan import Dwell, Plan
 
 __all__ = ["DEAD_LINK_S", "ConfirmState", "LiveView", "Session", "SessionAborted", "SessionConfig"]
 
@@ -77,6 +96,15 @@ GRAVITY_MARGIN = 1.0 * MG
 """How far |f| of a still block may differ from the site's gravity beyond the profile's f_b limit,
 m/s² (noise, scale-factor errors): more is a wrong site (latitude, height, gravity) or a block whose
 vertical correction would exceed its limit anyway."""
+
+
+@dataclass(frozen=True)
+class SettleNoise:
+    """White-noise densities measured on a settle window (what the plan preview needs): velocity
+    random walk ``accel_vrw`` m/s/√s and angle random walk ``gyro_arw`` rad/√s."""
+
+    accel_vrw: float
+    gyro_arw: float
 
 
 @dataclass(frozen=True)
@@ -95,6 +123,11 @@ class SessionConfig:
         run_to_end: run the countdown to its end even when a NO-GO is already certain (lost
             samples beyond the limit, a fault sample); by default such a session ends at once.
         stamp: session stamp written to 0x2300 sub 7 (UNIX time; default: now).
+        plan: a pose plan, a built-in's name (``flip``, ``six-position``, ...) or a plan file
+            (:mod:`sinsbench.core.plan`); None: today's one pose. Resolved on the first still
+            window (the six-position plan's turns depend on the block's attitude).
+        plan_stages: stages per dwell of a built-in plan (None: the plan's own).
+        slew_rate_rad_s: the cruise rate a turntable is commanded to turn at between poses, rad/s.
     """
 
     align_seconds: float = 60.0
@@ -109,6 +142,9 @@ class SessionConfig:
     yes: bool = False
     run_to_end: bool = False
     stamp: int | None = None
+    plan: str | None = None
+    plan_stages: int | None = None
+    slew_rate_rad_s: float = math.radians(3.0)
 
     def __post_init__(self) -> None:
         if self.estimator not in ESTIMATORS:
@@ -125,6 +161,10 @@ class SessionConfig:
             self.stamp,
         )
         Countdown(self.stages, self.stage_seconds, self.mark_seconds)  # validates the stage shape
+        if not (math.isfinite(self.slew_rate_rad_s) and self.slew_rate_rad_s > 0):
+            raise ValueError(f"the slew rate must be a positive number of rad/s, got {self.slew_rate_rad_s!r}")
+        if self.plan_stages is not None and not 1 <= self.plan_stages <= 10:
+            raise ValueError(f"stages per pose must be 1..10, got {self.plan_stages!r}")
 
     @property
     def countdown(self) -> Countdown:
@@ -155,6 +195,9 @@ class Session:
         history_check: given the block's identity, the estimate and the review, returns the
             review as the block's history sees it (sinsbench/history: a jump may make it NO-GO);
             called after the review, before the confirmation.
+        turntable: what turns the block between the poses of ``config.plan``
+            (:class:`sinsbench.turntable.Turntable`); None: the operator turns it, told by the
+            console, and the session waits for the turn and the stillness after it.
     """
 
     def __init__(
@@ -168,6 +211,7 @@ class Session:
         confirm: Callable[[Review], bool] | None = None,
         link_info: dict[str, Any] | None = None,
         history_check: Callable[[dict[str, Any], Estimate, Review], Review] | None = None,
+        turntable: Turntable | None = None,
     ) -> None:
         self.link = link
         self.profile = profile
@@ -201,6 +245,12 @@ class Session:
         self._t_end: float | None = None  # the last temperature of the countdown's data, °C
         self.noise: NoiseMonitor | None = None  # the session's own noise, measured (the noise gate)
         self.noise_warnings: list[str] = []
+        self.turntable = turntable
+        self.plan: Plan | None = None  # the pose plan, once resolved on the first still window
+        self.turns: list[TurnCheck] = []  # each later pose's measured turn against the plan's
+        self._still_f_b: np.ndarray | None = None  # mean specific force of the last settle window, m/s²
+        self._still_noise = (0.0, 0.0)  # the last settle window's increment scatter per sample: m/s, rad
+        self._motion_ref: tuple[np.ndarray, np.ndarray] | None = None  # a later pose's still f_b, w_b
 
     @property
     def view(self) -> LiveView:
@@ -313,6 +363,8 @@ class Session:
                 if not m.moving:
                     if self._warm(warming):
                         self._check_pose(f_ref)
+                        self._still_f_b = f_ref
+                        self._still_noise = (float(np.std(DV, 0).mean()), float(np.std(DTH, 0).mean()))
                         return
                     window = [data[-need:]]  # still: the wait is the warm-up's, not the settle's
                     warming += len(b)
@@ -436,7 +488,7 @@ class Session:
     def _stage(self, est: Estimator, k: int) -> StageResult:
         n = est.stage_samples()
         self.view.stage = k
-        self._phase(f"stage {k}", f"countdown stage {k} of {self.config.stages}", n)
+        self._phase(f"stage {k}", f"countdown stage {k} of {self.view.stages}", n)
         al = est.alignment
         assert al is not None
         parts: list[SampleBatch] = []
@@ -489,6 +541,8 @@ class Session:
     def _countdown(self) -> Estimate:
         assert self.lab is not None
         cfg = self.config
+        if cfg.plan is not None:
+            return self._plan_countdown()
         ident = self.view.identity
         est = make_estimator(
             cfg.estimator, self.lab, self.site, self.dt, cfg.countdown, (ident["dv_lsb"], ident["dth_lsb"])
@@ -524,6 +578,188 @@ class Session:
         obs = est_result.observability
         self.view.f_observable, self.view.g_observable = obs.f_observable_b, obs.g_observable_b
         return est_result
+
+    # --- a pose plan (issue 13) ----------------------------------------------------------------
+    def _resolve_plan(self, C_bt0: np.ndarray) -> Plan:
+        """The plan of ``config.plan`` from the first still pose's attitude ``C_bt0``."""
+        cfg = self.config
+        assert cfg.plan is not None
+        plan = resolve_plan(cfg.plan, C_bt0, cfg.plan_stages)
+        self.plan = plan
+        self.view.dwells, self.view.stages = plan.poses, plan.total_stages
+        self.view.plan = plan.name
+        try:  # what the plan will make observable, from the settle window's own noise (per √s)
+            noise = SettleNoise(*(x / math.sqrt(self.dt) for x in self._still_noise))
+            info = plan_information(plan, self.site, C_bt0, noise, cfg.stage_seconds, cfg.align_seconds)
+            preview = describe_plan(plan, info, cfg.stage_seconds, cfg.align_seconds)
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            preview = [f"plan {plan.name}: {plan.poses} poses (what it makes observable could not be computed: {exc})"]
+        self.view.plan_preview = preview
+        self._event(
+            "plan",
+            name=plan.name,
+            description=plan.description,
+            dwells=[
+                {"label": d.label, "turn_t_rad": d.turn_t, "turn_sigma_rad": d.turn_sigma_rad, "stages": d.stages}
+                for d in plan.dwells
+            ],
+            still_seconds=plan.seconds(cfg.stage_seconds, cfg.align_seconds),
+            turntable=None if self.turntable is None else self.turntable.name,
+            preview=preview,
+        )
+        return plan
+
+    def _plan_countdown(self) -> Estimate:
+        """The countdown of a pose plan: the first dwell as a one-pose countdown (settle, align,
+        its stages), then for each later dwell the turn (:meth:`_turn`: told, driven, measured and
+        checked), :meth:`Estimator.begin_dwell`, and its stages. A bump in the first dwell restarts
+        it as the profile says; in a later one it ends the session (the pose is no longer the
+        plan's, and the turns measured so far no longer hold)."""
+        assert self.lab is not None
+        cfg = self.config
+        ident = self.view.identity
+        lim = self.profile.review
+        self.stream.watch()
+        while True:
+            self._motion_ref = None
+            try:
+                self._settle()
+                assert self._still_f_b is not None
+                C_bt0 = tangent_from_up_and_reference(
+                    self._still_f_b / np.linalg.norm(self._still_f_b), np.asarray(self.site.reference_axis_b, float)
+                )
+                plan = self.plan or self._resolve_plan(C_bt0)
+                countdown = Countdown(plan.total_stages, cfg.stage_seconds, cfg.mark_seconds)
+                try:
+                    est = make_estimator(
+                        cfg.estimator, self.lab, self.site, self.dt, countdown, (ident["dv_lsb"], ident["dth_lsb"]),
+                        plan=plan,
+                    )
+                except ValueError as exc:  # a multi-pose plan for a single-pose estimator
+                    raise SessionAborted(f"{exc}; nothing was written") from None
+                al = self._align(est)
+                for k in range(1, plan.dwells[0].stages + 1):
+                    self._stage(est, k)
+                break
+            except Motion as m:
+                self.view.motion_events += 1
+                self._event("motion", message=str(m), policy=lim.on_motion)
+                if lim.on_motion == "abort" or self.view.restarts >= lim.max_restarts:
+                    why = "the profile says abort on motion" if lim.on_motion == "abort" else (
+                        f"{lim.max_restarts} restarts already"
+                    )
+                    raise SessionAborted(f"{m}; {why}") from None
+                self.view.restarts += 1
+                self.stream.drop_pending()
+        k = plan.dwells[0].stages + 1
+        C_prev = al.C_bt
+        for i, dwell in enumerate(plan.dwells[1:], start=1):
+            C_prev = self._turn(i, dwell, C_prev, al)
+            est.begin_dwell(dwell)
+            for _ in range(dwell.stages):
+                try:
+                    self._stage(est, k)
+                except Motion as m:
+                    self.view.motion_events += 1
+                    self._event("motion", message=str(m), policy="abort")
+                    raise SessionAborted(
+                        f"{m} (pose {i + 1} of plan {plan.name}: a bump after a turn leaves the block off the plan's "
+                        "pose); nothing was written"
+                    ) from None
+                k += 1
+        est_result = est.result()
+        obs = est_result.observability
+        self.view.f_observable, self.view.g_observable = obs.f_observable_b, obs.g_observable_b
+        return est_result
+
+    def _turn(self, i: int, dwell: Dwell, C_prev: np.ndarray, al: Alignment) -> np.ndarray:
+        """Into dwell ``i`` (0-based) of the plan: tell the next pose, drive the turntable (if any),
+        read the stream through the slew (motion expected, not a fault), wait for it to end and
+        for ``settle_seconds`` of stillness after it, then measure the turn the block made from
+        every sample since the last stage (:func:`~sinsbench.session.poses.integrate_turn`) and
+        check it against the plan (:class:`PoseNotReachedError` beyond its σ). Returns the
+        measured attitude of the new pose."""
+        assert self.plan is not None and dwell.turn_t is not None
+        cfg, lim, tt = self.config, self.profile.review, self.turntable
+        turn = np.asarray(dwell.turn_t, dtype=float)
+        words = turn_text(turn, C_prev)
+        who = f"the {tt.name} turntable turns the block" if tt is not None else "turn the launcher"
+        self.view.dwell = i + 1
+        self.view.pose = f"next pose: {i + 1} of {self.plan.poses} ({dwell.label}): {who} {words}"
+        self._phase("turn", self.view.pose)
+        self._event("next-pose", dwell=i + 1, label=dwell.label, turn_t_rad=turn, message=self.view.pose,
+                    turntable=None if tt is None else tt.name)
+        if tt is not None:
+            tt.move(turn, cfg.slew_rate_rad_s)
+        rate = self.view.rate_hz
+        piece = max(round(rate * 0.25), 1)
+        need = max(round(cfg.settle_seconds * rate), 1)
+        w_earth = float(np.linalg.norm(self.site.w_ie_t()))
+        slew_s = float(np.linalg.norm(turn)) / cfg.slew_rate_rad_s
+        parts: list[SampleBatch] = []
+        got, last_turning, table_done = 0, -1, -1  # samples read; the end of the last turning piece; table done at
+        while True:
+            b, _ = self.stream.take(piece, self.stream.count_faults, progress=False)
+            parts.append(b)
+            got += len(b)
+            DTH = self.stream.compensated(b)[1]
+            turning = float(np.linalg.norm(DTH.sum(0))) / (len(b) * self.dt) > w_earth + lim.motion_rate
+            self.view.still = not turning
+            if turning:
+                last_turning = got
+            if table_done < 0 and (tt is None or tt.wait_done(0.0)):
+                table_done = got
+            # the slew has ended when the stream has shown it and is still after it (a table's word
+            # alone is not enough: the samples read may lag the table by what the link holds
+            # queued); a stream that shows no turn for settle_timeout_s after the table's "done" (or,
+            # with no table, after the operator was told) is measured as it is: a pose not reached
+            ended = table_done >= 0 and (last_turning >= 0 or (got - table_done) * self.dt > cfg.settle_timeout_s)
+            still_from = max(last_turning, table_done) if ended else -1
+            self.view.message = f"{self.view.pose} — " + (
+                "waiting for the slew to end" if not ended or turning else "the slew has ended: settling"
+            )
+            if still_from >= 0 and got - still_from >= need:
+                DVw, DTHw = self.stream.compensated(SampleBatch.concat(parts[-(need // piece + 2) :])[-need:])
+                f_ref, w_ref = DVw.mean(0) / self.dt, DTHw.mean(0) / self.dt
+                m = check_motion(DVw, DTHw, self.dt, lim.still, w_earth=w_earth)
+                self.view.still = not m.moving
+                if not m.moving and float(np.linalg.norm(w_ref)) <= w_earth + lim.motion_rate:
+                    break
+            late = (got - still_from) * self.dt > cfg.settle_timeout_s if still_from >= 0 else (
+                table_done < 0 and got * self.dt > cfg.settle_timeout_s + slew_s
+            )
+            if late:
+                why = "the turntable never said its move was done" if still_from < 0 else "it was never still after it"
+                raise SessionAborted(
+                    f"pose {i + 1} of plan {self.plan.name}: {why} (within {cfg.settle_timeout_s:g} s, "
+                    "the session's settle timeout); nothing was written"
+                )
+        data = SampleBatch.concat(parts)
+        seconds = len(data) * self.dt
+        _, DTH = self.stream.compensated(data)
+        measured, C_new = integrate_turn(DTH, self.dt, C_prev, self.site.w_ie_t())
+        arw = float(np.max(np.std(DTHw, axis=0))) / math.sqrt(self.dt)
+        sig = measurement_sigma_t(measured, seconds, arw, al.tilt_sigma_rad, al.azimuth_sigma_rad)
+        check = check_turn(i + 1, turn, dwell.turn_sigma_rad, measured, sig, seconds)
+        self.turns.append(check)
+        reported = None if tt is None else tt.angles.tolist()
+        self._event("turned", label=dwell.label, turntable_reported_t_rad=reported, **check.to_dict())
+        if not check.reached:  # the plan fit's error, with what the block's gyros measured through the slew
+            raise PoseNotReachedError(i, dwell.label, PoseCheck(
+                i, check.planned_t, check.measured_t, check.error_t, check.sigma_t, check.distance, False
+            ))
+        g_meas = float(np.linalg.norm(f_ref))
+        tol = lim.f_limit + GRAVITY_MARGIN
+        if abs(g_meas - self.site.g) > tol:
+            raise SessionAborted(
+                f"pose {i + 1}: the block measures gravity {g_meas:.5f} m/s², the site's is {self.site.g:.5f} m/s² "
+                f"({(g_meas - self.site.g) / MG:+.2f} mg; at most ±{tol / MG:.1f} mg accepted); nothing was written"
+            )
+        self._still_f_b, self._motion_ref = f_ref, (f_ref, w_ref)
+        # the stages of this pose are judged against its own still window, the net-turn test's history
+        self._still = MotionMonitor(self.dt, f_ref, w_ref, lim.still)
+        self._still.seed(DVw, DTHw)
+        return C_new
 
     def _restarted(self) -> int | None:
         """The block's power-on count now when it differs from the session's start (None: same)."""
@@ -801,6 +1037,13 @@ class Session:
         )
         if self.noise is not None and self.noise.samples:
             out.extra["noise"] = self.noise.to_dict(self.config.stage_seconds)
+        if self.plan is not None:
+            out.extra["plan"] = {
+                "name": self.plan.name,
+                "dwells": [{"label": d.label, "stages": d.stages} for d in self.plan.dwells],
+                "turntable": None if self.turntable is None else self.turntable.name,
+                "turns": [t.to_dict() for t in self.turns],
+            }
         if self.estimate is not None:
             out.set_estimate(self.estimate, self.verdict.to_write if self.verdict is not None else Corrections())
         used = [self._t_align, *self._t_stages]

@@ -469,6 +469,7 @@ class BlockSpec:
         sway: the launcher's sway (None: the launcher stands still).
         thermal: the warm-up curve and temperature coefficients (None: ``temperature_c``, and no
             temperature effect).
+        slews: commanded turns (a turntable or launcher moving the block between poses), in time order.
     """
 
     site: Site
@@ -484,6 +485,7 @@ class BlockSpec:
     temperature_c: float = 25.0
     sway: Sway | None = None
     thermal: Thermal | None = None
+    slews: tuple[Slew, ...] = ()
 
     @property
     def dt(self) -> float:
@@ -666,9 +668,9 @@ def _bump_profiles(bump: Bump, t: NDArray[np.float64]) -> tuple[NDArray[np.float
     return theta, bump.peak_m_s2 * np.sin(2 * np.pi * tau)
 
 
-def _bump_rotations(bumps: tuple[Bump, ...], t: NDArray[np.float64]) -> Any:
-    """The bumps' permanent turns at times ``t`` as one scipy ``Rotation`` stack (body frame,
-    applied in time order: ``C = C0 · B(t)``)."""
+def _bump_rotations(bumps: tuple[Bump, ...], t: NDArray[np.float64], slews: tuple[Slew, ...] = ()) -> Any:
+    """The bumps' permanent turns, then the commanded slews, at times ``t`` as one scipy
+    ``Rotation`` stack (body frame, applied in time order: ``C = C0 · B(t)``)."""
     from scipy.spatial.transform import Rotation
 
     B = Rotation.identity(t.shape[0])
@@ -676,6 +678,8 @@ def _bump_rotations(bumps: tuple[Bump, ...], t: NDArray[np.float64]) -> Any:
         if bump.rotation_rad != 0.0:
             theta, _ = _bump_profiles(bump, t)
             B = B * Rotation.from_rotvec(theta[:, None] * bump.rotation_axis_b)
+    for slew in slews:  # after the bumps' turns, as on the still path
+        B = B * Rotation.from_rotvec(slew.angle(t)[:, None] * slew.axis_b)
     return B
 
 
@@ -743,8 +747,8 @@ def simulate(
         q0 = np.array([w, x, y, z])
         th_k, thd_k = sway.rotation(t_k, pseed)
         q_k = _quat_mul(_quat_from_rotvec(th_k), q0)
-        if any(b.rotation_rad != 0.0 for b in spec.bumps):
-            xb = _bump_rotations(spec.bumps, t_k).as_quat()
+        if any(b.rotation_rad != 0.0 for b in spec.bumps) or spec.slews:
+            xb = _bump_rotations(spec.bumps, t_k, spec.slews).as_quat()
             q_k = _quat_mul(q_k, np.concatenate([xb[:, 3:], xb[:, :3]], axis=1))
         q_w = _quat_from_rotvec((w_ie_t * dt)[None])
         DTH = _quat_to_rotvec(_quat_mul(_quat_mul(_quat_conj(q_k[:-1]), q_w), q_k[1:]))
@@ -753,7 +757,7 @@ def simulate(
         C_mid = 0.5 * (C_all[:-1] + C_all[1:])  # the attitude mid-sample, to (Δθ)²/8 ≈ 1e-12
         dv_lever_t = np.diff(sway.lever_velocity_t(t_k, pseed, (th_k, thd_k)), axis=0)
         DV = np.einsum("nji,nj->ni", C_mid, f_t * dt + dv_lever_t) + accel_extra * dt
-        C_rest_end = C0 @ _bump_rotations(spec.bumps, t_k[-2:-1]).as_matrix()[0]
+        C_rest_end = C0 @ _bump_rotations(spec.bumps, t_k[-2:-1], spec.slews).as_matrix()[0]
     else:
         dtheta_body = np.zeros((n, 3))  # body rotation relative to the Earth, rad per sample
         C = np.broadcast_to(C0, (n, 3, 3))
@@ -762,6 +766,11 @@ def simulate(
                 theta, _ = _bump_profiles(bump, t_k)
                 dtheta_body += np.diff(theta)[:, None] * bump.rotation_axis_b
                 C = C @ rotation_matrix(theta[:-1, None] * bump.rotation_axis_b)
+        for slew in spec.slews:  # after the bumps' turns: a bump's turn is composed before every slew
+            theta = slew.angle(t_k)
+            dtheta_body += np.diff(theta)[:, None] * slew.axis_b
+            if theta[0] != 0.0 or theta[-1] != 0.0:
+                C = C @ rotation_matrix(theta[:-1, None] * slew.axis_b)
         CT = np.swapaxes(C, 1, 2)
         DV = (CT @ f_t + accel_extra) * dt
         DTH = (CT @ w_ie_t) * dt + dtheta_body
@@ -842,3 +851,73 @@ def drifted(
         scale_neg=g.scale_neg * (1 + (z if gyro_scale_neg is None else gyro_scale_neg)),
     )
     return CoefficientSet(a, g, lab.F)
+
+
+@dataclass(frozen=True)
+class Slew:
+    """A commanded turn of the launcher or turntable: ``rotation_rad`` about the body axis
+    ``axis_b`` (unit; the tangent-frame axis of the turn seen in the body before it, which a turn
+    about it leaves fixed), starting at ``time_s`` with a trapezoidal rate profile: constant
+    acceleration ``accel_rad_s2`` up to ``rate_rad_s``, cruise, the same deceleration to rest
+    (a triangle when the turn is too short to reach the rate). Translational accelerations of the
+    turn (lever arm) are not modelled: the block turns about its own centre.
+
+    Attributes:
+        time_s: start, s from power-up (negative: a turn made before this power-up).
+        axis_b: body axis of the turn (unit vector).
+        rotation_rad: the turn's angle, rad (signed about ``axis_b``).
+        rate_rad_s: cruise rate, rad/s (> 0).
+        accel_rad_s2: acceleration and deceleration, rad/s² (> 0).
+    """
+
+    time_s: float
+    axis_b: NDArray[np.float64]
+    rotation_rad: float
+    rate_rad_s: float
+    accel_rad_s2: float
+
+    def _phases(self) -> tuple[float, float, float]:
+        """(ramp time, cruise time, peak rate): s, s, rad/s."""
+        a, angle = self.accel_rad_s2, abs(self.rotation_rad)
+        peak = min(self.rate_rad_s, float(np.sqrt(angle * a)))
+        ramp = peak / a
+        cruise = (angle - peak * ramp) / peak if peak > 0 else 0.0
+        return ramp, max(cruise, 0.0), peak
+
+    @property
+    def duration_s(self) -> float:
+        """Length of the turn, s."""
+        ramp, cruise, _ = self._phases()
+        return 2 * ramp + cruise
+
+    @property
+    def end_s(self) -> float:
+        """When the block is at rest again, s from power-up."""
+        return self.time_s + self.duration_s
+
+    def angle(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The angle turned by times ``t`` (s from power-up), rad: 0 before, exactly
+        ``rotation_rad`` after (so the increments formed from it sum to the turn)."""
+        ramp, cruise, peak = self._phases()
+        a, total = self.accel_rad_s2, abs(self.rotation_rad)
+        tau = np.clip(np.asarray(t, dtype=float) - self.time_s, 0.0, 2 * ramp + cruise)
+        left = 2 * ramp + cruise - tau
+        theta = np.where(
+            tau < ramp,
+            0.5 * a * tau**2,
+            np.where(left < ramp, total - 0.5 * a * left**2, 0.5 * a * ramp**2 + peak * (tau - ramp)),
+        )
+        return np.sign(self.rotation_rad) * theta
+
+
+def attitude_at(spec: BlockSpec, t_s: float) -> NDArray[np.float64]:
+    """The block's true ``C_bt`` at ``t_s`` (s from power-up), every bump's and slew's turn up to
+    then composed as :func:`simulate` composes them."""
+    C = spec.C_bt
+    t = np.array([t_s], dtype=float)
+    for bump in sorted(spec.bumps, key=lambda b: b.time_s):
+        if bump.rotation_rad != 0.0:
+            C = C @ rotation_matrix(_bump_profiles(bump, t)[0][0] * bump.rotation_axis_b)
+    for slew in spec.slews:
+        C = C @ rotation_matrix(slew.angle(t)[0] * slew.axis_b)
+    return np.asarray(C, dtype=np.float64)
