@@ -46,6 +46,7 @@ def lab() -> CoefficientSet:
 import contextlib  # noqa: E402
 import functools  # noqa: E402
 import os  # noqa: E402
+import time  # noqa: E402
 from collections.abc import Iterator  # noqa: E402
 
 from sinsbench.sim.block import VirtualBlock  # noqa: E402
@@ -124,6 +125,55 @@ def collect(link, n: int, timeout: float = 20.0):
 def set_reply_timeout(link, seconds: float) -> None:
     """Change a link's reply timeout (UART reply or CANopen SDO) after it was opened, s."""
     link.set_reply_window(seconds)
+
+
+NO_REPLY_DUE_S = 0.05
+"""The reply window of a test link's try whose reply the virtual block will not send (the ICD's
+50 ms): a window that is meant to expire may be short; every reply that is due keeps
+:data:`TEST_REPLY_TIMEOUT_S`."""
+
+
+def short_window_for_lost_replies(link, block: VirtualBlock) -> None:
+    """From now on, each one-try request of ``link`` (a driver's ``_send_read``/``_send_write``)
+    whose reply ``block`` is known not to send in time waits only :data:`NO_REPLY_DUE_S` instead of
+    the generous window; every other try keeps the link's window. Known from the block's fault
+    hooks at the moment the try is sent: the block is silent (a pulled cable), its replies are
+    late (``reply_delay_s`` > 0: tests set it above this window), it loses the next reply
+    (``drop_replies``), or this write cuts its power (``power_cut_after_writes`` == 1, a store with
+    ``cut_during_store``) — then the wrapper waits for the cut (the power-on count moves) and the
+    end of the reboot (``dark_until``: events and a clock, not a margin) before the link's next
+    try, which therefore meets the rebooted block as it did after a whole 2 s window (a write the
+    block refuses is not expected where this is used). Each of these tries cost a whole generous
+    window before (2 s)."""
+    from sinsbench.protocol.od import STORE
+
+    def no_reply_due(index: int, sub: int, is_write: bool) -> tuple[bool, bool]:
+        f = block.faults
+        cut = is_write and (f.power_cut_after_writes == 1 or (f.cut_during_store and (index, sub) == STORE))
+        return (f.silent or f.reply_delay_s > 0 or f.drop_replies > 0 or cut), cut
+
+    def wrap(send, is_write: bool):
+        def one_try(index: int, sub: int, *data):
+            lost, cut = no_reply_due(index, sub, is_write)
+            if not lost:
+                return send(index, sub, *data)
+            window, power = link.reply_window_s, block.power_on_counter
+            link.set_reply_window(min(window, NO_REPLY_DUE_S))
+            try:
+                return send(index, sub, *data)
+            finally:
+                link.set_reply_window(window)
+                if cut:  # the cut happened (the power-on count moved) and the reboot is over
+                    wait_until(
+                        lambda: block.power_on_counter != power and time.monotonic() >= block.dark_until,
+                        30.0,
+                        "the block's power cut and reboot",
+                    )
+
+        return one_try
+
+    link._send_read = wrap(link._send_read, False)
+    link._send_write = wrap(link._send_write, True)
 
 
 def wait_until(cond, timeout: float = 30.0, what: str = "the condition", step=None) -> None:

@@ -11,10 +11,19 @@ import pytest
 
 from sinsbench.protocol import abort
 from sinsbench.protocol.abort import ParameterError
-from sinsbench.protocol.od import RESTORE_SIGNATURE, STORE_SIGNATURE
+from sinsbench.protocol.od import RESTORE_SIGNATURE, STORE, STORE_SIGNATURE
 from sinsbench.protocol.samples import STATUS_CORRECTIONS_APPLIED
 
-from .conftest import LINKS, TEST_REPLY_TIMEOUT_S, collect, collect_from, open_link, set_reply_timeout, wait_until
+from .conftest import (
+    LINKS,
+    TEST_REPLY_TIMEOUT_S,
+    collect,
+    collect_from,
+    open_link,
+    set_reply_timeout,
+    short_window_for_lost_replies,
+    wait_until,
+)
 
 pytestmark = pytest.mark.parametrize("kind", LINKS)
 
@@ -129,7 +138,7 @@ def test_store_restore_crc_and_power_cycle(kind: str) -> None:
         # power cycle: the stored set survives, 0x2300 is volatile
         block.faults.reboot_s = 0.2
         block.power_cut()
-        time.sleep(0.5)
+        wait_until(lambda: not block.dark, what="the block's reboot")
         if kind.startswith("uart"):
             preop(link, kind)
         ident = link.identity()
@@ -141,9 +150,10 @@ def test_store_restore_crc_and_power_cycle(kind: str) -> None:
             preop(link, kind)
         link.write(0x2100, 7, 0.05)
         block.faults.cut_during_store = True
+        short_window_for_lost_replies(link, block)  # the cut store's reply never comes: 50 ms, not 2 s
         with pytest.raises(ParameterError):
             link.store()
-        time.sleep(0.5)
+        assert block.power_on_counter == 3 and not block.dark  # cut, and (the wrapper waited) lit again
         if kind.startswith("uart"):
             preop(link, kind)
         assert link.read(0x2100, 7) == pytest.approx(0.0123)
@@ -200,14 +210,24 @@ def test_lost_samples_are_counted_not_guessed(kind: str) -> None:
 def test_a_lost_reply_never_applies_a_write_twice(kind: str) -> None:
     with open_link(kind, start=False) as (block, _, link):
         preop(link, kind)
+        short_window_for_lost_replies(link, block)  # the lost replies' tries wait 50 ms, not 2 s
+        send_write = link._send_write
+
+        def lose_the_confirmation(index, sub, data):  # the store's own reply, not its revision read
+            if (index, sub) == STORE and link.stats.timeouts == 0:
+                block.faults.drop_replies = 1
+            return send_write(index, sub, data)
+
+        link._send_write = lose_the_confirmation
         rev = link.read(0x2400, 2)
-        block.faults.drop_replies = 1
         link.store()  # the confirmation is lost; the driver must see the revision moved and stop
         assert link.read(0x2400, 2) == rev + 1
-        assert link.stats.timeouts >= 1
+        assert link.stats.timeouts == 1 and block.faults.drop_replies == 0
+        link._send_write = send_write
         block.faults.drop_replies = 1
         link.write(0x2300, 2, 0.004)
         assert link.read(0x2300, 2) == pytest.approx(0.004)
+        assert link.stats.timeouts == 2 and block.faults.drop_replies == 0
 
 
 def test_silence_and_forced_aborts(kind: str) -> None:
