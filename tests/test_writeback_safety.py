@@ -29,7 +29,7 @@ from sinsbench.session.writeback import fold_corrections, wait_for_block, write_
 from sinsbench.sim.block import Bank, Faults, VirtualBlock
 from sinsbench.sim.scenarios import load_scenario
 
-from .conftest import generous_profile, open_link, set_reply_timeout
+from .conftest import NO_REPLY_DUE_S, generous_profile, open_link, set_reply_timeout, short_window_for_lost_replies
 from .test_session import run
 
 KINDS = ["uart-pty", "can-virtual"]
@@ -78,10 +78,6 @@ def watch(block: VirtualBlock, allowed: list[list[float | int]], seen: list) -> 
         b.faults.after_write.append((1, check))
 
     block.faults.after_write.append((1, check))
-
-
-NO_REPLY_DUE_S = 0.05
-"""The link's reply window while no reply is due (the ICD's 50 ms): the cable is pulled."""
 
 
 class Host:
@@ -141,8 +137,8 @@ def arm(block: VirtualBlock, link, fault: str, k: int) -> None:
         block.faults.power_cut_after_writes = k
     elif fault in ("pull", "pull-forever"):
         block.faults.after_write.append((k, lambda b: setattr(b.faults, "silent", True)))
-    elif fault == "late":
-        late = 3 * link.reply_window_s
+    elif fault == "late":  # never within the window of a try sent while replies are late (NO_REPLY_DUE_S)
+        late = 3 * NO_REPLY_DUE_S
         block.faults.after_write.append((k, lambda b: setattr(b.faults, "reply_delay_s", late)))
 
 
@@ -150,10 +146,11 @@ def arm(block: VirtualBlock, link, fault: str, k: int) -> None:
 def bench(request):
     """One block and link per kind for the matrix (opening them costs more than a case); each
     case starts from :func:`fresh`."""
-    # one resend, and on the in-process CAN bus a 150 ms SDO window: a failing write costs a
-    # fraction of a second instead of seconds (the links' defaults are 3 and 2 resends, 300 ms)
-    kw = {"retries": 1} if request.param.startswith("uart") else {"retries": 1, "sdo_timeout": 0.15}
-    with open_link(request.param, start=False, speed=1.0, **kw) as (block, _server, link):
+    # One resend (the links' defaults are 3 and 2). Every reply that is due is waited for with the
+    # generous test window on both links (the CAN bench waited 150 ms, a margin a loaded machine
+    # can miss); a try whose reply the block will not send (cut, pulled, late, lost) waits 50 ms.
+    with open_link(request.param, start=False, speed=1.0, retries=1) as (block, _server, link):
+        short_window_for_lost_replies(link, block)
         yield block, link
 
 
@@ -227,7 +224,7 @@ def interrupted_write_back(bench, fault: str, k: int, earlier: bool) -> None:
         block,
         ctrl_c_after=k if fault == "ctrl-c" else None,
         heal=fault in ("pull", "late"),
-        silent_from=k if fault == "pull" else None,
+        silent_from=k if fault in ("pull", "pull-forever") else None,
     )
     wait_s = 0.5 if fault == "pull-forever" else 5.0  # the block never comes back: do not wait long for it
     try:
