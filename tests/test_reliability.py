@@ -13,6 +13,7 @@ import pytest
 from sinsbench.core.coefficients import CoefficientSet
 from sinsbench.sim.scenarios import load_scenario
 
+from .conftest import short_window_for_lost_replies
 from .test_session import SHORT, ZERO, run
 
 
@@ -32,14 +33,26 @@ def cut_at(phase: str, after_writes: int | None, during_store: bool = False):
 
 def run_with_cut(kind, tmp_path, phase, after, during_store=False, config=SHORT):
     box, hook = cut_at(phase, after, during_store)
-    return run(kind, tmp_path, config=config, on_event=hook, prepare=lambda b: box.__setitem__("block", b))
+
+    def short_for_the_cut(link):  # the cut write's reply dies: its try waits 50 ms, not the 2 s window
+        short_window_for_lost_replies(link, box["block"])
+        return link
+
+    return run(
+        kind,
+        tmp_path,
+        config=config,
+        on_event=hook,
+        prepare=lambda b: box.__setitem__("block", b),
+        wrap=short_for_the_cut,
+    )
 
 
 # A whole session per case: the session's part (its status, result and record after a cut in the
 # write) is the same at every step, and the write-back's own safety at every step of all nine is
 # test_writeback_safety's matrix. Here the steps where the write-back does something else: apply
 # = 0 (1), the first value (2), a value 0.0 that reads back as sent after the restart (3), the
-# stamp (8) and apply = 1 (9) — each costs the cut write's whole 2 s reply window on UART.
+# stamp (8) and apply = 1 (9).
 @pytest.mark.parametrize("after", [1, 2, 3, 8, 9])
 def test_a_power_cut_after_each_write_back_step_leaves_the_old_set(after: int, tmp_path: Path) -> None:
     result, block, folder, (held, apply) = run_with_cut("uart-pty", tmp_path, "write", after)

@@ -19,8 +19,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from sinsbench.cli import main
 from sinsbench.core.coefficients import CoefficientSet, Corrections
@@ -122,7 +120,10 @@ class Host:
 
     def write(self, index, sub, value):
         if index == 0x2300 and self._n + 1 == self._silent_from:
-            set_reply_timeout(self._link, NO_REPLY_DUE_S)  # its reply, and all until the heal, never come
+            # its reply, and all until the heal, never come; once only: this write fails, so the
+            # count stays, and the put-back's first write (a reply due) used to get 50 ms too
+            self._silent_from = None
+            set_reply_timeout(self._link, NO_REPLY_DUE_S)
         self._call(self._link.write, index, sub, value)
         if index == 0x2300:
             self._n += 1
@@ -169,22 +170,17 @@ def fresh(bench, earlier: bool) -> tuple[VirtualBlock, object, list[float | int]
 
 
 MATRIX = [(f, k) for f in ("cut", "pull", "ctrl-c") for k in STEPS]
-# A power cut on UART costs the whole reply window (2 s) of the write it cuts: the reply dies with
-# the power, and the link's resend must then meet the rebooted block, so that window cannot be
-# shortened as for a pulled cable. There the cut runs at the steps where what happens differs —
-# the phases' boundaries and the link's two resend paths: 1 (apply = 0: its read-back after the
-# restart equals what was sent), 2 (the first value: it differs), 3 (a value 0.0: it equals), 8
-# (the stamp), 9 (apply = 1) — and at one more interior step hypothesis picks
-# (test_a_power_cut_at_an_interior_step_on_uart). CANopen runs every fault at every step.
-UART_CUT_STEPS = (1, 2, 3, 8, 9)
+# Every fault at every step on both links. (A power cut on UART cost the whole 2 s reply window of
+# the write it cuts, so it ran at five steps plus one hypothesis picked; the cut try now waits
+# 50 ms and the reboot, short_window_for_lost_replies, and the UART runs all nine.)
 
 
 def _matrix():
     for kind in KINDS:
         for fault, k in MATRIX:
-            if kind == "uart-pty" and fault == "cut" and k not in UART_CUT_STEPS:
-                continue
             yield pytest.param(kind, fault, k, id=f"{kind}-{fault}-{k}")
+
+
 # replies late from write k on, and a cable that never comes back: on CANopen (the cheaper link),
 # at the steps where what the host can know differs (before, at and after apply = 0; apply = 1)
 CAN_ONLY = [("late", k) for k in (5, 9)] + [("pull-forever", k) for k in (1, 2, 9)]
@@ -194,13 +190,6 @@ CAN_ONLY = [("late", k) for k in (5, 9)] + [("pull-forever", k) for k in (1, 2, 
 @pytest.mark.parametrize(("bench", "fault", "k"), list(_matrix()), indirect=["bench"])
 def test_an_interrupted_write_back_leaves_nothing_or_one_whole_set(bench, fault: str, k: int, earlier: bool) -> None:
     interrupted_write_back(bench, fault, k, earlier)
-
-
-@pytest.mark.parametrize("bench", ["uart-pty"], indirect=True)
-@settings(max_examples=2, deadline=None)
-@given(k=st.sampled_from([k for k in STEPS if k not in UART_CUT_STEPS]), earlier=st.booleans())
-def test_a_power_cut_at_an_interior_step_on_uart(bench, k: int, earlier: bool) -> None:
-    interrupted_write_back(bench, "cut", k, earlier)
 
 
 @pytest.mark.parametrize("bench", ["can-virtual"], indirect=True)
@@ -309,12 +298,17 @@ def test_a_session_on_canopen_cut_mid_write_leaves_the_blocks_own_zeroed_set(aft
             box["block"].faults.reboot_s = 0.3
             box["block"].faults.power_cut_after_writes = after
 
+    def short_for_the_cut(link):  # the cut write's reply dies: its try waits 50 ms, not the 2 s window
+        short_window_for_lost_replies(link, box["block"])
+        return link
+
     result, block, folder, (prelaunch, apply) = run(
         "can-virtual",
         tmp_path,
         on_event=hook,
         prepare=lambda b: box.__setitem__("block", b),
         setup=preset(True),
+        wrap=short_for_the_cut,
     )
     assert block.power_on_counter == 2
     assert result["status"] == "link-error" and "restarted" in result["message"], result["message"]
