@@ -152,23 +152,39 @@ def short_window_for_lost_replies(link, block: VirtualBlock) -> None:
         cut = is_write and (f.power_cut_after_writes == 1 or (f.cut_during_store and (index, sub) == STORE))
         return (f.silent or f.reply_delay_s > 0 or f.drop_replies > 0 or cut), cut
 
+    def after_lost(power: int):  # the cut happened (the power-on count moved) and the reboot is over
+        wait_until(
+            lambda: block.power_on_counter != power and time.monotonic() >= block.dark_until,
+            30.0,
+            "the block's power cut and reboot",
+        )
+
+    def lost(index: int, sub: int, is_write: bool):
+        due, cut = no_reply_due(index, sub, is_write)
+        return (functools.partial(after_lost, block.power_on_counter) if cut else True) if due else False
+
+    short_window_when(link, lost)
+
+
+def short_window_when(link, lost) -> None:
+    """Wrap ``link``'s one-try requests: a try for which ``lost(index, sub, is_write)`` is true when
+    it is sent (no reply will come) waits :data:`NO_REPLY_DUE_S`; the link's own window is back for
+    the next. ``lost`` may return a callable instead of True, called after that try (to wait for
+    what the lost reply stands for, a reboot, say)."""
+
     def wrap(send, is_write: bool):
         def one_try(index: int, sub: int, *data):
-            lost, cut = no_reply_due(index, sub, is_write)
-            if not lost:
+            then = lost(index, sub, is_write)
+            if not then:
                 return send(index, sub, *data)
-            window, power = link.reply_window_s, block.power_on_counter
+            window = link.reply_window_s
             link.set_reply_window(min(window, NO_REPLY_DUE_S))
             try:
                 return send(index, sub, *data)
             finally:
                 link.set_reply_window(window)
-                if cut:  # the cut happened (the power-on count moved) and the reboot is over
-                    wait_until(
-                        lambda: block.power_on_counter != power and time.monotonic() >= block.dark_until,
-                        30.0,
-                        "the block's power cut and reboot",
-                    )
+                if callable(then):
+                    then()
 
         return one_try
 

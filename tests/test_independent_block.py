@@ -14,9 +14,10 @@ import json
 import struct
 import uuid
 import zlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -31,7 +32,7 @@ from tests.independent_block.block import IndependentBlock
 from tests.independent_block.canopen_block import CanopenBlock
 from tests.independent_block.uart_block import UartBlock
 
-from .conftest import generous_profile
+from .conftest import generous_profile, short_window_when
 
 STILL_S = 20.0 + 1 * 30.0  # the still data a batch fit uses with SHORT (alignment + stages), s
 SHORT = ["--align-seconds", "20", "--stages", "1", "--stage-seconds", "30", "--mark-seconds", "6"]
@@ -67,15 +68,17 @@ def countdown(
     link_knobs: dict[str, object] | None = None,
     session: list[str] = SHORT,
     icd_window: bool = False,
+    link_hook: Callable[[BlockLink, IndependentBlock], None] | None = None,
 ) -> tuple[int, dict, IndependentBlock]:
     """One ``sinsbench countdown --yes --json`` against a fresh block: (exit code, result, block).
     The reply windows are the generous test ones (:func:`generous_profile`: the block's replies
     share the loaded cores; the shipped 50 ms failed a soak run, "no reply within 50 ms"), unless
-    ``icd_window`` (the shipped profile's ICD windows, for the tests of the window itself)."""
+    ``icd_window`` (the shipped profile's ICD windows, for the tests of the window itself).
+    ``link_hook(link, block)`` runs on the link the command makes, before it is opened."""
     block = make_block(spec, link, **(block_knobs or {}))
     profile = [] if icd_window else ["--profile", generous_profile(tmp_path)]
     capsys.readouterr()
-    with served(link, block, **(link_knobs or {})) as link_args:
+    with served(link, block, **(link_knobs or {})) as link_args, each_link(block, link_hook):
         rc = main(
             [
                 "countdown",
@@ -92,6 +95,26 @@ def countdown(
     docs = [json.loads(ln) for ln in capsys.readouterr().out.splitlines() if ln.startswith("{")]
     result = next((d for d in reversed(docs) if "status" in d and "event" not in d), {})  # the result object
     return rc, result, block
+
+
+@contextmanager
+def each_link(block: IndependentBlock, hook: Callable[[BlockLink, IndependentBlock], None] | None) -> Iterator[None]:
+    """While it lasts, ``hook(link, block)`` runs on each link the CLI makes (its one factory)."""
+    import sinsbench.commands.common as common
+
+    made = common.make_link
+
+    def make(*args: Any, **kw: Any) -> BlockLink:
+        lnk = made(*args, **kw)
+        if hook is not None:
+            hook(lnk, block)
+        return lnk
+
+    common.make_link = make  # type: ignore[assignment]
+    try:
+        yield
+    finally:
+        common.make_link = made  # type: ignore[assignment]
 
 
 def assert_block_holds_the_truth(block: IndependentBlock, spec: BlockSpec, result: dict) -> None:
@@ -253,11 +276,24 @@ def test_a_cable_pulled_during_the_write_back_leaves_no_mixed_set_applied(
 ) -> None:
     # The block applies an earlier set; the link dies (power stays) right after the 4th write to
     # 0x2300. Whatever the write order, the block must then apply nothing or the earlier set whole.
-    # UART only: the host takes ~11 s to give up on a silent block (~20 s on CAN, whose SDO
-    # window is 300 ms); the knob works on both links.
+    # UART only (the knob works on both links). No reply is due from the 4th write on: those tries
+    # wait 50 ms (the host waited out ~25 generous 2 s windows giving up on the silent block).
     spec = shipped(seed=91)
+
+    def short_once_pulled(lnk: BlockLink, blk: IndependentBlock) -> None:
+        def lost(index: int, _sub: int, is_write: bool) -> bool:
+            pulls = blk.counted_writes + 1 == blk.cable_pulled_after_writes  # the write the cable goes with
+            return blk.cable_pulled or (is_write and index == blk.power_cut_index and pulls)
+
+        short_window_when(lnk, lost)
+
     rc, result, block = countdown(
-        capsys, tmp_path, "uart", spec, block_knobs={"earlier_set": EARLIER, "cable_pulled_after_writes": 4}
+        capsys,
+        tmp_path,
+        "uart",
+        spec,
+        block_knobs={"earlier_set": EARLIER, "cable_pulled_after_writes": 4},
+        link_hook=short_once_pulled,
     )
     assert block.cable_pulled and block.power_cycles == 0
     f_b, g_b, _stamp, apply = block.corrections()
