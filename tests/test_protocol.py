@@ -54,13 +54,15 @@ def _crc16_bitwise(data: bytes) -> int:
     return crc
 
 
+@pytest.mark.parametrize("n", [64, 600])  # crc16_rows: per row below 512 rows, the numpy table above
 @pytest.mark.parametrize("width", [0, 1, 2, 38, 41, 255])
-def test_the_scalar_crc_and_the_vectorised_one_agree(width: int) -> None:
+def test_the_scalar_crc_and_the_vectorised_one_agree(width: int, n: int) -> None:
     """One frame (binascii.crc_hqx from 0xFFFF) and many at once (the numpy table) give the same
     CRC for every row, and both are the definition's."""
-    rows = np.random.default_rng(width).integers(0, 256, (64, width), dtype=np.uint8)
+    rows = np.random.default_rng(width).integers(0, 256, (n, width), dtype=np.uint8)
     vectorised = [int(c) for c in crc16_rows(rows)]
-    assert vectorised == [crc16(r.tobytes()) for r in rows] == [_crc16_bitwise(r.tobytes()) for r in rows]
+    assert vectorised == [crc16(r.tobytes()) for r in rows]
+    assert vectorised[:64] == [_crc16_bitwise(r.tobytes()) for r in rows[:64]]
     assert crc16(memoryview(rows[0].tobytes())) == crc16(bytearray(rows[0].tobytes())) == vectorised[0]
 
 

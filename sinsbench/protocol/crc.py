@@ -28,9 +28,20 @@ def crc16(data: bytes | bytearray | memoryview) -> int:
     return binascii.crc_hqx(data, 0xFFFF)
 
 
+_ROWS_PER_CALL = 512
+"""Below this many rows :func:`crc16_rows` calls :func:`binascii.crc_hqx` per row: a frame or a
+few dozen (what one read of a line brings) cost ~1 µs each there against ~130 µs for the numpy
+steps of one call."""
+
+
 def crc16_rows(rows: NDArray[np.uint8]) -> NDArray[np.uint16]:
     """CRC-16/CCITT-FALSE of every row of a (frames, bytes) uint8 array: one numpy step per byte
-    column instead of a Python loop per frame."""
+    column instead of a Python loop per frame (few rows: :func:`crc16` per row, faster there)."""
+    n, width = rows.shape
+    if 0 < width and n < _ROWS_PER_CALL:
+        data = np.ascontiguousarray(rows, dtype=np.uint8).tobytes()
+        crcs = (binascii.crc_hqx(data[i : i + width], 0xFFFF) for i in range(0, n * width, width))
+        return np.fromiter(crcs, dtype=np.uint16, count=n)
     crc = np.full(rows.shape[0], 0xFFFF, dtype=np.uint16)
     for j in range(rows.shape[1]):
         crc = (crc << 8) ^ TABLE[(crc >> 8) ^ rows[:, j]]
