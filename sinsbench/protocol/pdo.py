@@ -9,6 +9,7 @@ means the closing one of the previous sample never came.
 
 from __future__ import annotations
 
+import functools
 import struct
 from dataclasses import dataclass, field
 from typing import Any
@@ -21,6 +22,12 @@ from sinsbench.protocol.samples import SampleBatch
 FIELDS = ObjectMap.SAMPLE_FIELDS
 SIGNED = {8: "b", 16: "h", 32: "i"}
 UNSIGNED = {8: "B", 16: "H", 32: "I"}
+
+
+@functools.lru_cache(maxsize=64)
+def _struct(fmt: str) -> struct.Struct:
+    """The compiled struct of a TPDO layout (every frame of a stream is packed or read with it)."""
+    return struct.Struct(fmt)
 
 
 @dataclass(frozen=True)
@@ -52,11 +59,11 @@ class PdoLayout:
 
     def pack(self, fields: tuple[int, ...] | list[int]) -> bytes:
         """The frame of one sample, from its nine field values (subs 1..9)."""
-        return struct.pack(self.fmt, *(fields[s - 1] for s in self.subs))
+        return _struct(self.fmt).pack(*(fields[s - 1] for s in self.subs))
 
     def unpack(self, data: bytes) -> dict[int, int]:
         """The fields of a frame (at least ``struct.calcsize(fmt)`` bytes long)."""
-        return dict(zip(self.subs, struct.unpack(self.fmt, bytes(data)[: struct.calcsize(self.fmt)]), strict=True))
+        return dict(zip(self.subs, _struct(self.fmt).unpack_from(data), strict=True))
 
     def to_dict(self) -> dict[str, object]:
         return {"cob_id": self.cob_id, "subs": list(self.subs), "fmt": self.fmt}
