@@ -2,12 +2,21 @@
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
-from hypothesis import strategies as st
+import sys
 
-from sinsbench.core.coefficients import CoefficientSet, SensorTriad
-from sinsbench.files.coefficient_file import load_coefficients
+# The suite's own bytecode (sinsbench, drivers, and pytest's assertion-rewritten test modules) is
+# cached in __pycache__ even where PYTHONDONTWRITEBYTECODE is set (it is on the project's shared
+# machine): without the cache each xdist worker spent ~6 s of CPU rewriting and compiling the
+# tests at every run, and each `python -m sinsbench.cli` a test starts ~0.25 s compiling sinsbench
+# (those processes read the cache this one writes). __pycache__ is in .gitignore.
+sys.dont_write_bytecode = False
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from sinsbench.core.coefficients import CoefficientSet, SensorTriad  # noqa: E402
+from sinsbench.files.coefficient_file import load_coefficients  # noqa: E402
 
 
 def _arr(n: int, lo: float, hi: float) -> st.SearchStrategy[np.ndarray]:
