@@ -32,7 +32,7 @@ from tests.independent_block.block import IndependentBlock
 from tests.independent_block.canopen_block import CanopenBlock
 from tests.independent_block.uart_block import UartBlock
 
-from .conftest import generous_profile, short_window_when
+from .conftest import TEST_REPLY_TIMEOUT_S, generous_profile, short_window_when
 
 STILL_S = 20.0 + 1 * 30.0  # the still data a batch fit uses with SHORT (alignment + stages), s
 SHORT = ["--align-seconds", "20", "--stages", "1", "--stage-seconds", "30", "--mark-seconds", "6"]
@@ -157,10 +157,13 @@ def test_a_level_block_of_the_shipped_make_is_written_with_the_truth(
 
 
 def test_late_replies_within_the_reply_window_still_work(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
-    # 20 ms of the UART's 50 ms window, the stream paced at 20 × real time (the paced mode's test).
+    # Every reply 20 ms late, the stream paced at 20 × real time (the paced mode's test), within the
+    # generous test window: 20 ms of the ICD's 50 ms left a 30 ms margin that a loaded run missed
+    # ("0x2000 sub 3: no reply within 50 ms after 4 tries"). The ICD window itself:
+    # test_replies_later_than_the_uart_window_write_nothing (a window meant to expire).
     spec = shipped(seed=11)
     knobs = {"late_replies_s": 0.02, "speed": 20.0}
-    rc, result, block = countdown(capsys, tmp_path, "uart", spec, link_knobs=knobs, icd_window=True)
+    rc, result, block = countdown(capsys, tmp_path, "uart", spec, link_knobs=knobs)
     assert rc == 0 and result["status"] == "written", result.get("message")
     assert_block_holds_the_truth(block, spec, result)
 
@@ -306,7 +309,12 @@ def test_a_cable_pulled_during_the_write_back_leaves_no_mixed_set_applied(
 @contextmanager
 def driver_link(link: str, block: IndependentBlock) -> Iterator[BlockLink]:
     with served(link, block) as args:
-        lnk: BlockLink = UartLink(args[3]) if link == "uart" else CanopenLink(interface="virtual", channel=args[5])
+        w = TEST_REPLY_TIMEOUT_S  # the replies share the loaded cores (the ICD windows: 50 ms, 300 ms)
+        lnk: BlockLink = (
+            UartLink(args[3], reply_timeout=w)
+            if link == "uart"
+            else CanopenLink(interface="virtual", channel=args[5], sdo_timeout=w)
+        )
         with lnk:
             yield lnk
 

@@ -27,7 +27,7 @@ from sinsbench.protocol.samples import STATUS_CORRECTIONS_APPLIED, STATUS_SPIN_M
 from sinsbench.sim.block import VirtualBlock
 from sinsbench.sim.scenarios import load_scenario
 
-from .conftest import generous_profile
+from .conftest import TEST_REPLY_TIMEOUT_S, generous_profile
 
 ROOT = Path(__file__).resolve().parent.parent
 _channels = itertools.count()
@@ -83,7 +83,7 @@ def test_a_second_process_on_a_held_pty_is_told_the_port_is_busy_and_sends_nothi
     from drivers.uart import UartLink
 
     with served("uart") as (block, args):
-        link = UartLink(args[-1])
+        link = UartLink(args[-1], reply_timeout=TEST_REPLY_TIMEOUT_S)  # the ICD's 50 ms failed a loaded run here
         link.open()
         try:
             assert link.read(0x1018, 4) == 1
@@ -106,7 +106,7 @@ def test_a_second_process_on_a_held_can_node_is_told_it_is_busy() -> None:
     from drivers.canopen_link import CanopenLink
 
     with served("can") as (_block, args):
-        link = CanopenLink("virtual", args[-1])
+        link = CanopenLink("virtual", args[-1], sdo_timeout=TEST_REPLY_TIMEOUT_S)
         link.open()
         try:
             assert link.read(0x1018, 4) == 1
@@ -136,7 +136,7 @@ def test_two_opens_in_one_process_and_a_symlinked_device_share_the_lock(tmp_path
                     UartLink(url).open()
         finally:
             first.close()
-        again = UartLink(str(alias))
+        again = UartLink(str(alias), reply_timeout=TEST_REPLY_TIMEOUT_S)
         again.open()
         assert again.read(0x1008, 0) == "SINS-R1"
         again.close()
