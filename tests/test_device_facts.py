@@ -39,10 +39,12 @@ NOT_AN_OBJECT = {("sinsbench/protocol/crc.py", 0x1021)}
 def _literals(path: Path) -> list[tuple[int, int, str]]:
     """(line, value, source text) of every int literal written in hex."""
     text = path.read_text(encoding="utf-8")
+    lines = [ln.encode("utf-8") for ln in text.splitlines()]  # the offsets count UTF-8 bytes
     out = []
     for node in ast.walk(ast.parse(text)):
-        if isinstance(node, ast.Constant) and type(node.value) is int:
-            src = ast.get_source_segment(text, node) or ""
+        if isinstance(node, ast.Constant) and type(node.value) is int and node.end_lineno == node.lineno:
+            # what ast.get_source_segment gives, without its split of the whole file per literal
+            src = lines[node.lineno - 1][node.col_offset : node.end_col_offset].decode("utf-8")
             if src.lower().startswith("0x"):
                 out.append((node.lineno, node.value, src))
     return out
