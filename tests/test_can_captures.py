@@ -36,6 +36,9 @@ from sinsbench.session.records import CAN_CAPTURE_FORMATS, RecordWriter
 from sinsbench.session.replay import decode_capture
 from tests.conftest import collect, open_link
 
+# One worker (--dist loadgroup): the module's captures are made once, not once per xdist worker.
+pytestmark = pytest.mark.xdist_group("can-captures")
+
 HAVE_ASAMMDF = __import__("importlib.util").util.find_spec("asammdf") is not None
 FORMATS = [pytest.param(f, marks=pytest.mark.skipif(not HAVE_ASAMMDF, reason="asammdf not installed")) if f == "mf4"
            else f for f in CAN_CAPTURE_FORMATS]  # fmt: skip

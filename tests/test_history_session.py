@@ -23,6 +23,9 @@ from sinsbench.files.resources import profiles_dir
 from sinsbench.history.entry import entry_from_record
 from sinsbench.history.store import HistoryStore, default_history_path
 
+# One worker (--dist loadgroup): the module's `fleet` (three demo sessions) is built once, not once per xdist worker.
+pytestmark = pytest.mark.xdist_group("history-fleet")
+
 SHORT = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
 DAY = 86400.0
 SCATTER = (0.5, -0.8, 0.3)

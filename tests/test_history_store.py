@@ -21,6 +21,10 @@ from sinsbench.history.entry import SessionEntry, entry_from_record, record_dige
 from sinsbench.history.store import HistoryStore, HistoryUnavailableError, default_history_path
 from tests import history_pg
 
+# One worker (--dist loadgroup): the module's PostgreSQL server and demo record are made once,
+# not once per xdist worker.
+pytestmark = pytest.mark.xdist_group("history-store")
+
 ROOT = Path(__file__).resolve().parent.parent
 SHORT = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
 

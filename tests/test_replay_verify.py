@@ -28,6 +28,9 @@ from sinsbench.sim.scenarios import load_scenario
 
 from .conftest import open_link
 
+# One worker (--dist loadgroup): the module's recorded session is run once, not once per xdist worker.
+pytestmark = pytest.mark.xdist_group("replay-record")
+
 SHORT = SessionConfig(align_seconds=12, stages=3, stage_seconds=12, mark_seconds=1.2, settle_seconds=2, yes=True)
 
 
