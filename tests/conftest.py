@@ -285,3 +285,23 @@ def _own_lock_folder(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]
         os.environ.pop("SINSBENCH_LOCK_DIR", None)
     else:
         os.environ["SINSBENCH_LOCK_DIR"] = old
+
+
+# --- order: the long ones first, so that the two xdist workers end together -------------------
+RUN_FIRST = (
+    "test_history_store.py",  # one-worker groups (xdist_group): a group scheduled last runs alone
+    "test_history_session.py",
+    "test_replay_verify.py",
+    "test_can_captures.py",
+    "test_signals.py",  # real-time sessions in their own processes
+    "test_accept_offline.py",
+    "test_session.py",
+    "test_independent_block.py",
+)
+"""Modules run before the others (in this order), the rest in collection order: with the long
+tests and the one-worker groups last, one worker ran on alone at the end of the run."""
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    rank = {name: i for i, name in enumerate(RUN_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(RUN_FIRST)))  # stable: a module stays together
