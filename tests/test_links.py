@@ -211,10 +211,11 @@ def test_a_lost_reply_never_applies_a_write_twice(kind: str) -> None:
     with open_link(kind, start=False) as (block, _, link):
         preop(link, kind)
         short_window_for_lost_replies(link, block)  # the lost replies' tries wait 50 ms, not 2 s
-        send_write = link._send_write
+        send_write, armed = link._send_write, []
 
         def lose_the_confirmation(index, sub, data):  # the store's own reply, not its revision read
-            if (index, sub) == STORE and link.stats.timeouts == 0:
+            if (index, sub) == STORE and not armed:
+                armed.append(True)
                 block.faults.drop_replies = 1
             return send_write(index, sub, data)
 
@@ -222,7 +223,7 @@ def test_a_lost_reply_never_applies_a_write_twice(kind: str) -> None:
         rev = link.read(0x2400, 2)
         link.store()  # the confirmation is lost; the driver must see the revision moved and stop
         assert link.read(0x2400, 2) == rev + 1
-        assert link.stats.timeouts >= 1 and block.faults.drop_replies == 0  # the store's own reply was lost
+        assert armed and link.stats.timeouts >= 1 and block.faults.drop_replies == 0  # the store's reply was lost
         link._send_write = send_write
         block.faults.drop_replies = 1
         link.write(0x2300, 2, 0.004)
