@@ -2,12 +2,21 @@
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
-from hypothesis import strategies as st
+import sys
 
-from sinsbench.core.coefficients import CoefficientSet, SensorTriad
-from sinsbench.files.coefficient_file import load_coefficients
+# The suite's own bytecode (sinsbench, drivers, and pytest's assertion-rewritten test modules) is
+# cached in __pycache__ even where PYTHONDONTWRITEBYTECODE is set (it is on the project's shared
+# machine): without the cache each xdist worker spent ~6 s of CPU rewriting and compiling the
+# tests at every run, and each `python -m sinsbench.cli` a test starts ~0.25 s compiling sinsbench
+# (those processes read the cache this one writes). __pycache__ is in .gitignore.
+sys.dont_write_bytecode = False
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from sinsbench.core.coefficients import CoefficientSet, SensorTriad  # noqa: E402
+from sinsbench.files.coefficient_file import load_coefficients  # noqa: E402
 
 
 def _arr(n: int, lo: float, hi: float) -> st.SearchStrategy[np.ndarray]:
@@ -46,6 +55,7 @@ def lab() -> CoefficientSet:
 import contextlib  # noqa: E402
 import functools  # noqa: E402
 import os  # noqa: E402
+import time  # noqa: E402
 from collections.abc import Iterator  # noqa: E402
 
 from sinsbench.sim.block import VirtualBlock  # noqa: E402
@@ -124,6 +134,71 @@ def collect(link, n: int, timeout: float = 20.0):
 def set_reply_timeout(link, seconds: float) -> None:
     """Change a link's reply timeout (UART reply or CANopen SDO) after it was opened, s."""
     link.set_reply_window(seconds)
+
+
+NO_REPLY_DUE_S = 0.05
+"""The reply window of a test link's try whose reply the virtual block will not send (the ICD's
+50 ms): a window that is meant to expire may be short; every reply that is due keeps
+:data:`TEST_REPLY_TIMEOUT_S`."""
+
+
+def short_window_for_lost_replies(link, block: VirtualBlock) -> None:
+    """From now on, each one-try request of ``link`` (a driver's ``_send_read``/``_send_write``)
+    whose reply ``block`` is known not to send in time waits only :data:`NO_REPLY_DUE_S` instead of
+    the generous window; every other try keeps the link's window. Known from the block's fault
+    hooks at the moment the try is sent: the block is silent (a pulled cable), its replies are
+    late (``reply_delay_s`` > 0: tests set it above this window), it loses the next reply
+    (``drop_replies``), or this write cuts its power (``power_cut_after_writes`` == 1, a store with
+    ``cut_during_store``) — then the wrapper waits for the cut (the power-on count moves) and the
+    end of the reboot (``dark_until``: events and a clock, not a margin) before the link's next
+    try, which therefore meets the rebooted block as it did after a whole 2 s window (a write the
+    block refuses is not expected where this is used). Each of these tries cost a whole generous
+    window before (2 s)."""
+    from sinsbench.protocol.od import STORE
+
+    def no_reply_due(index: int, sub: int, is_write: bool) -> tuple[bool, bool]:
+        f = block.faults
+        cut = is_write and (f.power_cut_after_writes == 1 or (f.cut_during_store and (index, sub) == STORE))
+        return (f.silent or f.reply_delay_s > 0 or f.drop_replies > 0 or cut), cut
+
+    def after_lost(power: int):  # the cut happened (the power-on count moved) and the reboot is over
+        wait_until(
+            lambda: block.power_on_counter != power and time.monotonic() >= block.dark_until,
+            30.0,
+            "the block's power cut and reboot",
+        )
+
+    def lost(index: int, sub: int, is_write: bool):
+        due, cut = no_reply_due(index, sub, is_write)
+        return (functools.partial(after_lost, block.power_on_counter) if cut else True) if due else False
+
+    short_window_when(link, lost)
+
+
+def short_window_when(link, lost) -> None:
+    """Wrap ``link``'s one-try requests: a try for which ``lost(index, sub, is_write)`` is true when
+    it is sent (no reply will come) waits :data:`NO_REPLY_DUE_S`; the link's own window is back for
+    the next. ``lost`` may return a callable instead of True, called after that try (to wait for
+    what the lost reply stands for, a reboot, say)."""
+
+    def wrap(send, is_write: bool):
+        def one_try(index: int, sub: int, *data):
+            then = lost(index, sub, is_write)
+            if not then:
+                return send(index, sub, *data)
+            window = link.reply_window_s
+            link.set_reply_window(min(window, NO_REPLY_DUE_S))
+            try:
+                return send(index, sub, *data)
+            finally:
+                link.set_reply_window(window)
+                if callable(then):
+                    then()
+
+        return one_try
+
+    link._send_read = wrap(link._send_read, False)
+    link._send_write = wrap(link._send_write, True)
 
 
 def wait_until(cond, timeout: float = 30.0, what: str = "the condition", step=None) -> None:
@@ -210,3 +285,23 @@ def _own_lock_folder(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]
         os.environ.pop("SINSBENCH_LOCK_DIR", None)
     else:
         os.environ["SINSBENCH_LOCK_DIR"] = old
+
+
+# --- order: the long ones first, so that the two xdist workers end together -------------------
+RUN_FIRST = (
+    "test_history_store.py",  # one-worker groups (xdist_group): a group scheduled last runs alone
+    "test_history_session.py",
+    "test_replay_verify.py",
+    "test_can_captures.py",
+    "test_signals.py",  # real-time sessions in their own processes
+    "test_accept_offline.py",
+    "test_session.py",
+    "test_independent_block.py",
+)
+"""Modules run before the others (in this order), the rest in collection order: with the long
+tests and the one-worker groups last, one worker ran on alone at the end of the run."""
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    rank = {name: i for i, name in enumerate(RUN_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(RUN_FIRST)))  # stable: a module stays together
