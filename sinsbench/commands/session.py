@@ -404,9 +404,15 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
             config,
             table,
         )
-        if table is not None:  # the corrections are the launch pose's (the plan's last): so is the truth to compare
-            truth = block.truth()
-            result.extra["demo_truth"] = {"f_b_m_s2": truth.f_b, "g_b_rad_s": truth.g_b, "pose": "launch (last dwell)"}
+        # the truth to compare, referred to the end of the countdown (bias wander and warm-up included)
+        # and in the launch pose (a plan's last dwell)
+        truth = block.truth_now()
+        result.extra["demo_truth"] = {
+            "f_b_m_s2": truth.f_b,
+            "g_b_rad_s": truth.g_b,
+            "at": "end of the session",
+            "pose": "launch (last dwell)" if table is not None else "the only one",
+        }
     if not args.json and result.corrections is not None:
         out.print()
         f = np.asarray(result.corrections.f_b.value)
