@@ -235,14 +235,20 @@ def test_the_live_view_shows_the_noise_against_spec() -> None:
 
 def test_a_bias_that_moves_between_stages_is_a_warning_in_the_review_and_result(tmp_path: Path) -> None:
     """A block warming up fast (τ 60 s, 50 µg/°C on X): its accelerometer X bias moves by far more
-    than its noise between the 12 s stages. Over CANopen the session is still written (a warning,
-    not a NO-GO), the review event and the result's noise say the bias moved, naming f_b X."""
+    than its noise between the 12 s stages. The profile's warm-up wait is opened wide (100 °C/min)
+    so the countdown runs while the block warms (the shipped profile waits for the warm-up first,
+    and then nothing moves). Over CANopen the session is still written (a warning, not a NO-GO),
+    the review event and the result's noise say the bias moved, naming f_b X."""
     from sinsbench.core.units import UG
 
     sc = load_scenario("warm-up").spec
     assert sc.thermal is not None
     thermal = replace(sc.thermal, tau_s=60.0, accel_bias_tc=np.array([50.0, 0.0, 0.0]) * UG)
-    result, _s, _held, events = session_run("can-virtual", tmp_path, spec=replace(sc, thermal=thermal))
+    base = load_profile()
+    no_wait = replace(base, temperature=replace(base.temperature, max_rate=100.0 / 60.0))
+    result, _s, _held, events = session_run(
+        "can-virtual", tmp_path, profile=no_wait, spec=replace(sc, thermal=thermal)
+    )
     assert result["status"] == "written", result["message"]
     c = result["noise"]["consistency"]
     assert c["flagged"] and "f_b X" in c["moved"] and c["p_value"] < 1e-6
