@@ -17,7 +17,6 @@ import argparse
 import json
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -133,19 +132,6 @@ def _plot(path: Path, ads: tuple[AllanDeviation, AllanDeviation], spec: NoiseSpe
     plt.close(fig)
 
 
-def _figures_dict(fig: NoiseFigures) -> dict[str, Any]:
-    return {
-        "n": fig.n,
-        "n_sigma": fig.n_sigma,
-        "b": fig.b,
-        "b_sigma": fig.b_sigma,
-        "b_resolved": fig.b_resolved,
-        "k": fig.k,
-        "k_sigma": fig.k_sigma,
-        "fit_chi2": fig.fit_chi2,
-    }
-
-
 def run(args: argparse.Namespace, out: Console) -> int:
     profile = load_profile(args.profile)
     spec = profile.noise
@@ -182,8 +168,8 @@ def run(args: argparse.Namespace, out: Console) -> int:
                 "confidence": spec.confidence,
             },
             "table": [asdict(r) for r in rows],
-            "accelerometers": _figures_dict(figs[0]),
-            "gyros": _figures_dict(figs[1]),
+            "accelerometers": figs[0].to_dict(),
+            "gyros": figs[1].to_dict(),
             "allan": {
                 k: {"tau_s": ad.tau, "adev": ad.adev, "ci_low": ad.ci_low, "ci_high": ad.ci_high}
                 for k, ad in (("accelerometers", ads[0]), ("gyros", ads[1]))

@@ -177,6 +177,11 @@ class NoiseFigures:
     r_sigma: NDArray[np.float64]
     fit_chi2: NDArray[np.float64]
 
+    def to_dict(self) -> dict[str, NDArray[np.float64]]:
+        """The figures by name (SI, per axis): what ``result.json`` and ``sinsbench allan --json`` carry."""
+        keys = ("n", "n_sigma", "b", "b_sigma", "b_resolved", "k", "k_sigma", "fit_chi2")
+        return {k: getattr(self, k) for k in keys}
+
     def n_bounds(self, confidence: float = 0.95) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """One-sided bounds of N at ``confidence``: (lower, upper), each (3,): N is above the lower
         one (and below the upper one) with that confidence (a normal approximation of the fit)."""

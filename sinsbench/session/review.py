@@ -517,15 +517,7 @@ class NoiseMonitor:
         out: dict[str, Any] = {"samples": self.samples, "spec": asdict(self.spec)}
         if self.figures is not None:
             for key, fig in zip(("accelerometers", "gyros"), self.figures, strict=True):
-                out[key] = {
-                    "n": fig.n,
-                    "n_sigma": fig.n_sigma,
-                    "b": fig.b,
-                    "b_sigma": fig.b_sigma,
-                    "b_resolved": fig.b_resolved,
-                    "k": fig.k,
-                    "k_sigma": fig.k_sigma,
-                }
+                out[key] = fig.to_dict()
         out["table"] = [asdict(r) for r in self.rows]
         out["no_go"] = list(self.reasons)
         out["warnings"] = list(self.warnings)
