@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from sinsbench.core.alignment import GYRO_DRIFT_PRIOR
 from sinsbench.core.attitude import axis_name, prefix_products, rotation_matrix, rotation_vector
+from sinsbench.estimators.dwells import PoseCheck
 
 if TYPE_CHECKING:
     from sinsbench.core.plan import Plan
@@ -39,40 +40,31 @@ ESTIMATED_TURN_TOLERANCE_RAD = math.radians(0.5)
 
 
 @dataclass(frozen=True)
-class TurnCheck:
-    """The measured turn into a dwell against the plan's. Rotation vectors, tangent frame, rad.
+class TurnCheck(PoseCheck):
+    """The turn the block's own gyros measured through the slew into a dwell, against the plan's:
+    the fit's :class:`~sinsbench.estimators.dwells.PoseCheck` (``index`` the dwell, 0-based;
+    ``miss_t`` the rotation from the planned to the measured pose, ``R_meas R_plan'``; ``sigma_t``
+    the plan's σ and the measurement's together; ``reached`` within :data:`POSE_SIGMAS` σ) and
+    the span it was measured over.
 
     Attributes:
-        dwell: the dwell (1-based).
-        planned_t, measured_t: the planned and measured turns.
-        error_t: the rotation from the planned to the measured pose (``R_meas R_plan'``).
-        sigma_t: 1σ per axis of the comparison (the plan's σ and the measurement's together).
-        distance: the miss in σ.
-        reached: within :data:`POSE_SIGMAS` σ.
         seconds: length of the slew and settle the turn was measured over, s.
     """
 
-    dwell: int
-    planned_t: NDArray[np.float64]
-    measured_t: NDArray[np.float64]
-    error_t: NDArray[np.float64]
-    sigma_t: NDArray[np.float64]
-    distance: float
-    reached: bool
-    seconds: float
+    seconds: float = 0.0
 
     @property
     def error_rad(self) -> float:
         """The angle between the planned and the measured pose, rad."""
-        return float(np.linalg.norm(self.error_t))
+        return float(np.linalg.norm(self.miss_t))
 
     def to_dict(self) -> dict[str, object]:
-        """For the events and result.json (SI)."""
+        """For the events and result.json (SI; ``dwell`` 1-based, as the console says it)."""
         return {
-            "dwell": self.dwell,
+            "dwell": self.index + 1,
             "planned_t_rad": self.planned_t.tolist(),
             "measured_t_rad": self.measured_t.tolist(),
-            "error_t_rad": self.error_t.tolist(),
+            "error_t_rad": self.miss_t.tolist(),
             "error_rad": self.error_rad,
             "sigma_t_rad": self.sigma_t.tolist(),
             "distance_sigma": self.distance,
@@ -106,14 +98,14 @@ def measurement_sigma_t(
 
 
 def check_turn(
-    dwell: int,
+    index: int,
     planned_t: NDArray[np.float64],
     turn_sigma_rad: float | None,
     measured_t: NDArray[np.float64],
     sigma_meas_t: NDArray[np.float64],
     seconds: float,
 ) -> TurnCheck:
-    """The measured turn into ``dwell`` against the planned one with the plan's ``turn_sigma_rad``
+    """The measured turn into dwell ``index`` (0-based) against the planned one with the plan's ``turn_sigma_rad``
     per axis (None: :data:`ESTIMATED_TURN_TOLERANCE_RAD`) and the measurement's ``sigma_meas_t``."""
     planned = np.asarray(planned_t, dtype=float)
     measured = np.asarray(measured_t, dtype=float)
@@ -121,7 +113,7 @@ def check_turn(
     s_plan = ESTIMATED_TURN_TOLERANCE_RAD if turn_sigma_rad is None else float(turn_sigma_rad)
     sigma = np.sqrt(np.square(sigma_meas_t) + s_plan**2)
     d = float(np.sqrt(np.sum(np.square(err / sigma))))
-    return TurnCheck(dwell, planned, measured, err, sigma, d, d <= POSE_SIGMAS, float(seconds))
+    return TurnCheck(index, planned, measured, err, sigma, d, d <= POSE_SIGMAS, float(seconds))
 
 
 def resolve_plan(spec: str, C_bt0: NDArray[np.float64], stages: int | None = None) -> Plan:

@@ -46,7 +46,7 @@ from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, MG
 from sinsbench.estimators import ESTIMATORS, check_session_length, make_estimator
 from sinsbench.estimators.base import Estimate, Estimator, StageResult
-from sinsbench.estimators.dwells import PoseCheck, PoseNotReachedError, describe_plan, plan_information
+from sinsbench.estimators.dwells import PoseNotReachedError, describe_plan, plan_information
 from sinsbench.files.device_profile import DeviceProfile
 from sinsbench.link import BlockLink, LinkError
 from sinsbench.protocol.abort import ParameterError
@@ -740,14 +740,12 @@ class Session:
         measured, C_new = integrate_turn(DTH, self.dt, C_prev, self.site.w_ie_t())
         arw = float(np.max(np.std(DTHw, axis=0))) / math.sqrt(self.dt)
         sig = measurement_sigma_t(measured, seconds, arw, al.tilt_sigma_rad, al.azimuth_sigma_rad)
-        check = check_turn(i + 1, turn, dwell.turn_sigma_rad, measured, sig, seconds)
+        check = check_turn(i, turn, dwell.turn_sigma_rad, measured, sig, seconds)
         self.turns.append(check)
         reported = None if tt is None else tt.angles.tolist()
         self._event("turned", label=dwell.label, turntable_reported_t_rad=reported, **check.to_dict())
         if not check.reached:  # the plan fit's error, with what the block's gyros measured through the slew
-            raise PoseNotReachedError(i, dwell.label, PoseCheck(
-                i, check.planned_t, check.measured_t, check.error_t, check.sigma_t, check.distance, False
-            ))
+            raise PoseNotReachedError(i, dwell.label, check)
         g_meas = float(np.linalg.norm(f_ref))
         tol = lim.f_limit + GRAVITY_MARGIN
         if abs(g_meas - self.site.g) > tol:
