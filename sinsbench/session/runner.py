@@ -547,7 +547,6 @@ class Session:
         est = make_estimator(
             cfg.estimator, self.lab, self.site, self.dt, cfg.countdown, (ident["dv_lsb"], ident["dth_lsb"])
         )
-        lim = self.profile.review
         k = 1
         need_align = True
         self.noise = NoiseMonitor(self.dt, self.profile.noise)
@@ -561,19 +560,30 @@ class Session:
                 self._stage(est, k)
                 k += 1
             except Motion as m:
-                self.view.motion_events += 1
-                self._event("motion", message=str(m), policy=lim.on_motion)
-                if lim.on_motion == "abort" or self.view.restarts >= lim.max_restarts:
-                    why = (
-                        "the profile says abort on motion"
-                        if lim.on_motion == "abort"
-                        else f"{lim.max_restarts} restarts already"
-                    )
-                    raise SessionAborted(f"{m}; {why}") from None
-                self.view.restarts += 1
-                self.stream.drop_pending()
-                self.noise.reset()  # a new still run: its noise and stages are measured afresh
+                self._restart_after(m)
                 need_align = True  # the block may have turned: settle and align again, then redo the stage
+        return self._finish(est)
+
+    def _restart_after(self, m: Motion) -> None:
+        """Motion in a still run: said, then a restart (settle and align again) or, when the
+        profile says abort or its restarts are spent, :class:`SessionAborted`."""
+        lim = self.profile.review
+        self.view.motion_events += 1
+        self._event("motion", message=str(m), policy=lim.on_motion)
+        if lim.on_motion == "abort" or self.view.restarts >= lim.max_restarts:
+            why = (
+                "the profile says abort on motion"
+                if lim.on_motion == "abort"
+                else f"{lim.max_restarts} restarts already"
+            )
+            raise SessionAborted(f"{m}; {why}") from None
+        self.view.restarts += 1
+        self.stream.drop_pending()
+        if self.noise is not None:
+            self.noise.reset()  # a new still run: its noise and stages are measured afresh
+
+    def _finish(self, est: Estimator) -> Estimate:
+        """The estimator's result, its observable directions shown."""
         est_result = est.result()
         obs = est_result.observability
         self.view.f_observable, self.view.g_observable = obs.f_observable_b, obs.g_observable_b
@@ -618,7 +628,6 @@ class Session:
         assert self.lab is not None
         cfg = self.config
         ident = self.view.identity
-        lim = self.profile.review
         self.stream.watch()
         while True:
             self._motion_ref = None
@@ -642,15 +651,7 @@ class Session:
                     self._stage(est, k)
                 break
             except Motion as m:
-                self.view.motion_events += 1
-                self._event("motion", message=str(m), policy=lim.on_motion)
-                if lim.on_motion == "abort" or self.view.restarts >= lim.max_restarts:
-                    why = "the profile says abort on motion" if lim.on_motion == "abort" else (
-                        f"{lim.max_restarts} restarts already"
-                    )
-                    raise SessionAborted(f"{m}; {why}") from None
-                self.view.restarts += 1
-                self.stream.drop_pending()
+                self._restart_after(m)
         k = plan.dwells[0].stages + 1
         C_prev = al.C_bt
         for i, dwell in enumerate(plan.dwells[1:], start=1):
@@ -667,10 +668,7 @@ class Session:
                         "pose); nothing was written"
                     ) from None
                 k += 1
-        est_result = est.result()
-        obs = est_result.observability
-        self.view.f_observable, self.view.g_observable = obs.f_observable_b, obs.g_observable_b
-        return est_result
+        return self._finish(est)
 
     def _turn(self, i: int, dwell: Dwell, C_prev: np.ndarray, al: Alignment) -> np.ndarray:
         """Into dwell ``i`` (0-based) of the plan: tell the next pose, drive the turntable (if any),
