@@ -90,6 +90,25 @@ def render_confirm(c: ConfirmState, now: float | None = None) -> RenderableType:
             + ("APPLIED (sub 8 = 1): an earlier session's corrections" if apply else "not applied (sub 8 = 0)")
             + "; after the write: applied (sub 8 = 1), verified by reading back"
         )
+    parts: list[RenderableType] = [t]
+    if c.scale:
+        st = Table(
+            title="and to 0x2100 subs 1–6 (accelerometer S±, in RAM: not stored; a power-up brings back the lab's)",
+            expand=False,
+        )
+        for col in ("term", "now", "to write", "change", "1σ", "observed"):
+            st.add_column(col, justify="right")
+        for r in c.scale:
+            st.add_row(
+                r["name"],
+                f"{r['previous']:.9f}",
+                f"{r['new']:.9f}",
+                f"{r['change_ppm']:+.1f} ppm",
+                f"{r['sigma_ppm']:.1f} ppm",
+                "yes" if r["observable"] else Text("no (kept)", style="yellow"),
+            )
+        st.caption = "f_b above is the bias alone: the scale errors are corrected by the S±, not folded into f_b"
+        parts.append(st)
     if c.answer is None:
         prompt = Text.assemble(
             ("Write these corrections to the block? ", "bold"),
@@ -105,7 +124,7 @@ def render_confirm(c: ConfirmState, now: float | None = None) -> RenderableType:
             "interrupted": ("interrupted — nothing written", "bold yellow"),
         }.get(c.answer, (c.answer, "bold"))
         prompt = Text.assemble(("Write these corrections to the block? [y/N] ", "bold"), said)
-    return Panel(Group(t, held, prompt), title="confirm", border_style="cyan")
+    return Panel(Group(*parts, held, prompt), title="confirm", border_style="cyan")
 
 
 def _corrections_table(v: LiveView, verdict: Review | None) -> Table:

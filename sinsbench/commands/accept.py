@@ -121,7 +121,6 @@ def _one(
     with connect(block, "uart-pty", make) as h:
         record = RecordWriter(folder / "record")
         h.link.start_capture(record.open_uart_capture())
-        truth = block.truth()
         table = VirtualTurntable(block) if plan is not None else None
         result = Session(
             h.link, profile, sc.spec.site, cfg, record, link_info={"kind": "uart"}, turntable=table
@@ -129,12 +128,16 @@ def _one(
         record.close()
         held = Corrections(np.asarray(block.prelaunch[:3]), np.asarray(block.prelaunch[3:]))
     site = sc.spec.site
-    if plan is not None:  # the launch pose: the last dwell's truth, and its azimuth for the navigation
-        truth = block.truth()
+    if plan is not None:  # the launch pose: its azimuth for the navigation
         site = _launch_site(site, block.attitude())
     stages = result.windows.stages
     if stages:  # the samples right after the session's last stage, by block time (no wrap in a session)
         block.skip_to(round(stages[-1].last[1] * 1e-6 * block.rate_hz))
+    # the truth at the moment the corrections refer to: the end of the last stage (bias wander and
+    # warm-up included, as `demo` compares), in the pose the block is in (a plan's launch pose),
+    # for the coefficient set in the block's RAM (a plan session's S± written into 0x2100)
+    truth = block.truth_now()
+    ram = block.coefficients()
     after, _ = block.next_samples(round(120 * block.rate_hz))
     checks: list[str] = []
     ok = result.status == STATUS_WRITTEN
@@ -157,8 +160,8 @@ def _one(
             checks.append(f"{', '.join(bad)} beyond {Z_LIMIT:g}σ of the truth")
         spec = block.spec
         dv, dth = (after.dv * spec.dv_lsb).astype(np.float64), (after.dth * spec.dth_lsb).astype(np.float64)
-        for label, corr in (("lab set only", None), ("with what the block holds", held)):
-            sol = stationary_navigation(dv, dth, block.dt, spec.lab, site, corr, 60.0, 60.0)
+        for label, cs, corr in (("lab set only", spec.lab, None), ("with what the block holds", ram, held)):
+            sol = stationary_navigation(dv, dth, block.dt, cs, site, corr, 60.0, 60.0)
             nav[label] = {
                 "t_s": sol.t[::50],
                 "radial_m": sol.radial_error[::50],

@@ -490,12 +490,23 @@ class AllanAccumulator:
     def reset(self) -> None:
         """Forget everything fed (a new contiguous run starts, after a bump say)."""
         self.n = 0
+        self._seg_n = 0  # samples of the current contiguous segment (:meth:`gap`)
         self._ref: NDArray[np.float64] | None = None  # the rate taken out to keep the sums small
         self._tail = np.zeros((1, 3))  # the last running-sum values (θ_0 = 0 to start)
         self._sums = np.zeros((self.clusters.size, 3))
         self._counts = np.zeros(self.clusters.size, dtype=np.int64)
         self._pending: list[NDArray[np.float64]] = []
         self._pending_n = 0
+
+    def gap(self) -> None:
+        """The next increments are not contiguous with those fed so far (a plan's next pose, after
+        a slew): the sums so far are kept, no second difference spans the gap, and the rate taken
+        out starts afresh (a turned block reads gravity on other axes). The Allan variance is then
+        that of the segments pooled (each τ over the segments long enough for it)."""
+        self._flush()
+        self._seg_n = 0
+        self._ref = None
+        self._tail = np.zeros((1, 3))
 
     def feed(self, increments: NDArray[np.float64]) -> None:
         """Add (k, 3) per-sample increments (m/s or rad), contiguous with those fed before."""
@@ -519,7 +530,7 @@ class AllanAccumulator:
         theta = self._tail[-1] + np.cumsum(x - self._ref, axis=0)
         full = np.concatenate([self._tail, theta])
         old = self._tail.shape[0]  # full[old:] are the new points; full[j] is θ at n_before - old + 1 + j
-        n_pts = self.n + 1 + x.shape[0]  # running-sum points so far
+        n_pts = self._seg_n + 1 + x.shape[0]  # running-sum points of this segment so far
         first = n_pts - full.shape[0]  # the absolute index of full[0]
         for i, m in enumerate(self.clusters):
             lo = max(old, 2 * m - first)  # second differences ending at a new point, full[j - 2m] existing
@@ -529,6 +540,7 @@ class AllanAccumulator:
             self._sums[i] += np.einsum("ij,ij->j", d, d)
             self._counts[i] += d.shape[0]
         self.n += x.shape[0]
+        self._seg_n += x.shape[0]
         keep = int(2 * self.clusters[-1]) + 1
         self._tail = full[-keep:].copy()
 

@@ -36,8 +36,9 @@ What is written (0x2300 carries ``f_b``, ``g_b`` only, ICD §2): ``g_b`` and ``f
 their observable directions, with the scale-factor errors folded into ``f_b`` at the launch pose
 (the last dwell: ``f_b + s+ ∘ max(f_L, 0) + s- ∘ min(f_L, 0)``, exact there, as a still fit's
 ``f_b`` is). The ``s±`` themselves, with their σ, are in :class:`PlanEstimate` and as a lab set
-(:attr:`PlanEstimate.lab_update`, ``S± × (1 + s±)`` where observed) for a lab store of 0x2100;
-the session does not write them.
+(:attr:`PlanEstimate.lab_update`, ``S± × (1 + s±)`` where observed) for 0x2100 subs 1–6. When
+the session writes them there with 0x2300 (:meth:`PlanEstimate.with_scale_written`), ``f_b`` is
+the bias alone: the scale errors are corrected once, by the ``S±``.
 
 Pose check. Before each stage of a later dwell joins the fit, :meth:`PlanEstimator.run_stage`
 compares the measured change (the dwells' levelled attitudes and their Earth-rate headings, every turn left
@@ -592,6 +593,9 @@ class PlanEstimate(Estimate):
         scale_pos_sigma, scale_neg_sigma: their 1σ (NaN where not modelled).
         scale_observable: per axis, ``S+`` then ``S-`` (6 flags).
         lab_update: the lab set with ``S± × (1 + s±)`` where observed (None: nothing observed).
+        bias_covariance: the covariance of [``bias_f_b``, ``g_b``] (6 × 6, SI): that of what is
+            written when the ``S±`` go to 0x2100 with it (:meth:`with_scale_written`).
+        scale_written: True when ``corrections.f_b`` is the bias alone (:meth:`with_scale_written`).
         turns_t: the measured turn into each later dwell, rotation vectors, tangent frame, rad.
         dwell_attitudes: each dwell's fitted ``C_bt``.
     """
@@ -603,9 +607,27 @@ class PlanEstimate(Estimate):
     scale_neg_sigma: NDArray[np.float64] = field(default_factory=lambda: np.full(3, np.nan))
     scale_observable: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(6, bool))
     lab_update: CoefficientSet | None = None
+    bias_covariance: NDArray[np.float64] | None = None
+    scale_written: bool = False
     turns_t: tuple[NDArray[np.float64], ...] = ()
     dwell_attitudes: tuple[NDArray[np.float64], ...] = ()
     information: PlanInformation | None = None
+
+    def with_scale_written(self) -> PlanEstimate:
+        """The estimate as written when the new ``S±`` (:attr:`lab_update`) go to 0x2100 with
+        0x2300: ``f_b`` is the bias alone, with its own σ (the scale errors are in the ``S±``, not
+        folded into ``f_b`` a second time). Unchanged when there is no ``lab_update``."""
+        if self.lab_update is None or self.scale_written:
+            return self
+        cov = self.bias_covariance
+        f_sig = self.f_sigma_b if cov is None else np.sqrt(np.diag(cov))[:3]
+        return replace(
+            self,
+            corrections=Corrections(np.array(self.bias_f_b), np.array(self.corrections.g_b)),
+            f_sigma_b=f_sig,
+            covariance=cov,
+            scale_written=True,
+        )
 
 
 @dataclass(frozen=True)
@@ -726,6 +748,7 @@ def estimate_from_plan_solution(
     J = np.zeros((6, n))  # [f_b written, g_b] from x
     J[:3, lay.f] = np.eye(3)
     J[3:, lay.g] = np.eye(3)
+    J_bias = J.copy()  # [f_b bias alone, g_b]: what is written when the S± go to 0x2100
     sp = sn = np.zeros(3)
     sps = sns = np.full(3, np.nan)
     s_obs = np.zeros(6, bool)
@@ -743,10 +766,12 @@ def estimate_from_plan_solution(
             lab_update = CoefficientSet(replace(a, scale_pos=pos, scale_neg=neg), lab.gyro, lab.F)
     f_written = _fold(f_b, sp, sn, f_L) if lay.scale else f_b
     cov = J @ sol.P @ J.T
+    bias_cov = J_bias @ sol.P @ J_bias.T
     fd = obs.f * np.where(obs.f @ C_L[2] < -0.5, -1.0, 1.0)[:, None]  # a vertical one along up
     observability = from_directions(C_L, fd, obs.g)
     if sol.noise_dof < max(min_dof, 1):
         cov[:] = np.nan
+        bias_cov[:] = np.nan
         sps = sns = np.full(3, np.nan)
     sig = np.sqrt(np.diag(cov))
     turns = []
@@ -772,6 +797,7 @@ def estimate_from_plan_solution(
         scale_neg_sigma=sns,
         scale_observable=s_obs,
         lab_update=lab_update,
+        bias_covariance=bias_cov,
         turns_t=tuple(turns),
         dwell_attitudes=atts,
         information=info,

@@ -38,6 +38,7 @@ from sinsbench.core.site import Site
 from sinsbench.errors import RecordError, RecordMissingError
 from sinsbench.estimators import make_estimator
 from sinsbench.estimators.base import Estimate
+from sinsbench.estimators.dwells import PlanEstimate
 from sinsbench.files.coefficient_file import coefficients_from_toml
 from sinsbench.files.eds import load_od
 from sinsbench.protocol.pdo import PdoAssembler, PdoLayout, rows_to_batch
@@ -302,7 +303,8 @@ def plan_of(events: list[dict[str, Any]]) -> Plan | None:
 
 def _replay(folder: Path) -> Replay:
     meta = _load(folder, "meta.json")
-    result = SessionResult.from_dict(_load(folder, "result.json"))
+    raw = _load(folder, "result.json")
+    result = SessionResult.from_dict(raw)
     events = read_events(folder)
     verify_events(folder, events, meta, result)
     cap = result.capture
@@ -381,6 +383,8 @@ def _replay(folder: Path) -> Replay:
         s_st = locate(w)
         stage_results.append(est.run_stage(dv[s_st], dth[s_st]))
     out = est.result()
+    if (raw.get("scale_factors") or {}).get("f_b") == "bias only" and isinstance(out, PlanEstimate):
+        out = out.with_scale_written()  # the session wrote the S± into 0x2100: f_b the bias alone
     differences = []
     for label, replayed, reported in (
         ("f_b σ", out.f_sigma_b, c.f_b.sigma),

@@ -372,6 +372,7 @@ def stage_consistency(
     f_fig: NoiseFigures,
     g_fig: NoiseFigures,
     alpha: float,
+    groups: NDArray[np.int64] | None = None,
 ) -> Consistency | None:
     """Do the stages' mean specific forces and rates agree, given the measured noise?
 
@@ -382,20 +383,27 @@ def stage_consistency(
     (for white noise exactly the variance of a mean; rate random walk and a ramp are left out: a
     bias moving is what the test is for). An axis whose noise could not be measured (its fit's
     reduced χ² above :data:`FIT_CHI2_MAX`: the pad's motion) is left out. None with fewer than two
-    stages or no axis measured."""
+    stages or no axis measured. ``groups`` (per stage, e.g. a plan's pose): each stage is compared
+    with the mean of its own group (a turned block reads gravity on other axes), ``stages −
+    groups`` degrees of freedom; None is one group."""
     f_means, g_means = np.atleast_2d(f_means), np.atleast_2d(g_means)
     s = f_means.shape[0]
-    if s < 2 or stage_seconds <= 0:
+    grp = np.zeros(s, dtype=np.int64) if groups is None else np.asarray(groups, dtype=np.int64)
+    labels = np.unique(grp)
+    if s - labels.size < 1 or stage_seconds <= 0:
         return None
     chi2 = np.zeros((2, 3))
     measured = np.ones((2, 3), dtype=bool)
     for j, (means, fig) in enumerate(((f_means, f_fig), (g_means, g_fig))):
         var = fig.n**2 / stage_seconds + (BIAS_INSTABILITY_FACTOR * fig.b) ** 2
-        dev = means - means.mean(axis=0)
+        centre = np.zeros_like(means)
+        for g in labels:
+            centre[grp == g] = means[grp == g].mean(axis=0)
+        dev = means - centre
         chi2[j] = np.sum(dev**2, axis=0) / np.maximum(var, np.finfo(float).tiny)
         measured[j] = fig.fit_chi2 <= FIT_CHI2_MAX
     chi2 = np.where(measured, chi2, 0.0)  # an axis whose noise is not measured is not tested
-    dof = s - 1
+    dof = s - labels.size
     if not np.any(measured):
         return None
     total = float(np.sum(chi2))
@@ -442,6 +450,8 @@ class NoiseMonitor:
         self.reasons: list[str] = []
         self.warnings: list[str] = []
         self._stages: dict[int, list[Any]] = {}  # stage → [Σ dv (3,), Σ dth (3,), samples]
+        self._pose = 0  # a plan's pose the data now fed are taken in (:meth:`new_pose`)
+        self._pose_of: dict[int, int] = {}  # stage → its pose
         self._held: list[tuple[NDArray[np.float64], NDArray[np.float64], int]] = []
         self._held_n = 0
 
@@ -477,6 +487,7 @@ class NoiseMonitor:
         self._acc_g.feed(dth)
         if stage > 0:
             acc = self._stages.setdefault(stage, [np.zeros(3), np.zeros(3), 0])
+            self._pose_of[stage] = self._pose
             acc[0] = acc[0] + np.sum(dv, axis=0)
             acc[1] = acc[1] + np.sum(dth, axis=0)
             acc[2] += len(dv)
@@ -484,6 +495,15 @@ class NoiseMonitor:
             self._next = self.samples + self._every
             return self.evaluate()
         return False
+
+    def new_pose(self) -> None:
+        """A plan's next pose: what is fed from now on is not contiguous with what came before (the
+        slew is not fed), and its stages are compared with each other only (the block reads gravity
+        on other axes). The figures so far are kept: one sensor, measured over all the poses."""
+        self.release()
+        self._acc_f.gap()
+        self._acc_g.gap()
+        self._pose += 1
 
     def drop_stage(self, stage: int) -> None:
         """Forget a stage's sums (it is run again)."""
@@ -505,12 +525,15 @@ class NoiseMonitor:
 
     def consistency(self, stage_seconds: float) -> Consistency | None:
         """The χ² test over the stages completed in this run (None: fewer than two, or no figures)."""
-        done = [v for _, v in sorted(self._stages.items()) if v[2] > 0]
+        done = [(k, v) for k, v in sorted(self._stages.items()) if v[2] > 0]
         if len(done) < 2 or self.figures is None:
             return None
-        f_means = np.array([v[0] / (v[2] * self.dt) for v in done])
-        g_means = np.array([v[1] / (v[2] * self.dt) for v in done])
-        return stage_consistency(f_means, g_means, stage_seconds, *self.figures, self.spec.consistency_alpha)
+        f_means = np.array([v[0] / (v[2] * self.dt) for _, v in done])
+        g_means = np.array([v[1] / (v[2] * self.dt) for _, v in done])
+        groups = np.array([self._pose_of.get(k, 0) for k, _ in done], dtype=np.int64)
+        return stage_consistency(
+            f_means, g_means, stage_seconds, *self.figures, self.spec.consistency_alpha, groups=groups
+        )
 
     def to_dict(self, stage_seconds: float) -> dict[str, Any]:
         """The result's ``noise``: the figures (SI), the table against the spec, the gate, the χ² test."""

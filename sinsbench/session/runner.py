@@ -43,10 +43,10 @@ from sinsbench.core.countdown import Countdown, check_countdown
 from sinsbench.core.earth import W_IE
 from sinsbench.core.motion import MotionMonitor, check_motion
 from sinsbench.core.site import Site
-from sinsbench.core.units import DEG_PER_H, MG
+from sinsbench.core.units import DEG_PER_H, MG, PPM
 from sinsbench.estimators import ESTIMATORS, check_session_length, make_estimator
 from sinsbench.estimators.base import Estimate, Estimator, StageResult
-from sinsbench.estimators.dwells import PoseNotReachedError, describe_plan, plan_information
+from sinsbench.estimators.dwells import PlanEstimate, PoseNotReachedError, describe_plan, plan_information
 from sinsbench.files.device_profile import DeviceProfile
 from sinsbench.link import BlockLink, LinkError
 from sinsbench.protocol.abort import ParameterError
@@ -79,6 +79,7 @@ from sinsbench.session.review import NoiseMonitor, Review, review
 from sinsbench.session.stream import StreamReader, window
 from sinsbench.session.view import DEAD_LINK_S, ConfirmState, LiveView
 from sinsbench.session.writeback import (
+    ScaleWrite,
     WriteOutcome,
     fold_corrections,
     put_back_corrections,
@@ -128,6 +129,10 @@ class SessionConfig:
             window (the six-position plan's turns depend on the block's attitude).
         plan_stages: stages per dwell of a built-in plan (None: the plan's own).
         slew_rate_rad_s: the cruise rate a turntable is commanded to turn at between poses, rad/s.
+        write_scale: after a plan that observed the accelerometers' ``S±`` (the six-position
+            plan), write them into 0x2100 subs 1–6 with 0x2300, verified, not stored (``f_b`` is
+            then the bias alone); False: 0x2300 only, the scale errors folded into ``f_b`` at the
+            launch pose.
     """
 
     align_seconds: float = 60.0
@@ -145,6 +150,7 @@ class SessionConfig:
     plan: str | None = None
     plan_stages: int | None = None
     slew_rate_rad_s: float = math.radians(3.0)
+    write_scale: bool = True
 
     def __post_init__(self) -> None:
         if self.estimator not in ESTIMATORS:
@@ -251,6 +257,7 @@ class Session:
         self._still_f_b: np.ndarray | None = None  # mean specific force of the last settle window, m/s²
         self._still_noise = (0.0, 0.0)  # the last settle window's increment scatter per sample: m/s, rad
         self._motion_ref: tuple[np.ndarray, np.ndarray] | None = None  # a later pose's still f_b, w_b
+        self.scale: ScaleWrite | None = None  # the S± a plan session writes into 0x2100 (subs 1–6)
 
     @property
     def view(self) -> LiveView:
@@ -628,6 +635,7 @@ class Session:
         assert self.lab is not None
         cfg = self.config
         ident = self.view.identity
+        noise = self.noise = NoiseMonitor(self.dt, self.profile.noise)  # the noise gate, as in a one-pose countdown
         self.stream.watch()
         while True:
             self._motion_ref = None
@@ -656,6 +664,7 @@ class Session:
         C_prev = al.C_bt
         for i, dwell in enumerate(plan.dwells[1:], start=1):
             C_prev = self._turn(i, dwell, C_prev, al)
+            noise.new_pose()  # the slew is not fed: the new pose's data are a new segment
             est.begin_dwell(dwell)
             for _ in range(dwell.stages):
                 try:
@@ -757,6 +766,51 @@ class Session:
         self._still.seed(DVw, DTHw)
         return C_new
 
+    def _restream(self) -> None:
+        """The stream back on after a write-back that stopped it for 0x2100 (the block is left
+        streaming, as after any session); a failure is said, the write-back's outcome stands."""
+        try:
+            self.link.start_stream()
+        except Exception as exc:
+            self._event("warning", message=f"the stream could not be started again after the write-back ({exc})")
+
+    def _scale_choice(self, est: Estimate) -> Estimate:
+        """A plan fit that observed the ``S±`` (``lab_update``): with ``config.write_scale`` they go
+        to 0x2100 with 0x2300 and the estimate's ``f_b`` is the bias alone
+        (:meth:`~sinsbench.estimators.dwells.PlanEstimate.with_scale_written`); the write-back
+        then writes both (:class:`~sinsbench.session.writeback.ScaleWrite`)."""
+        if not isinstance(est, PlanEstimate) or est.lab_update is None or not self.config.write_scale:
+            return est
+        assert self.lab is not None
+        self.scale = ScaleWrite.of(est.lab_update, self.lab)
+        out = est.with_scale_written()
+        self._event("scale-factors", **self._scale_dict(out))
+        return out
+
+    def _scale_dict(self, est: Estimate | None = None) -> dict[str, Any]:
+        """result.json's ``scale_factors``: per ``S±`` of 0x2100 subs 1–6 the value before, the
+        new one, the change and its 1σ in ppm, observed or not; and that ``f_b`` is the bias only."""
+        est = est if est is not None else self.estimate
+        assert self.scale is not None and isinstance(est, PlanEstimate)
+        rel = np.r_[est.scale_pos, est.scale_neg]
+        sig = np.r_[est.scale_pos_sigma, est.scale_neg_sigma]
+        rows = []
+        for i, name in enumerate(f"{p} {a}" for p in ("S+", "S-") for a in "XYZ"):
+            old, new = self.scale.old[i], self.scale.new[i]
+            rows.append(
+                {
+                    "name": name,
+                    "sub": i + 1,
+                    "previous": old,
+                    "new": new,
+                    "change_ppm": (new / old - 1.0) / PPM,
+                    "estimate_ppm": float(rel[i]) / PPM,
+                    "sigma_ppm": float(sig[i]) / PPM,
+                    "observable": bool(est.scale_observable[i]),
+                }
+            )
+        return {"object": "0x2100 subs 1-6", "f_b": "bias only", "stored": False, "terms": rows}
+
     def _restarted(self) -> int | None:
         """The block's power-on count now when it differs from the session's start (None: same)."""
         now = wait_for_block(self.link)
@@ -782,13 +836,22 @@ class Session:
             if self.config.fold:
                 self.link.stop_stream()
                 folder = self.record.folder if self.record is not None else Path(".")
+                base = self.estimate.lab_update if isinstance(self.estimate, PlanEstimate) and self.scale else None
                 outcome = fold_corrections(
-                    self.link, self.lab, verdict.to_write, folder / "coefficients-backup.toml", self.previous, start
+                    self.link, self.lab, verdict.to_write, folder / "coefficients-backup.toml", self.previous, start,
+                    base=base,
                 )
+            elif self.scale is not None:  # 0x2100 is pre-operational only (ICD §2): the stream stops
+                self.link.stop_stream()
+                outcome = write_corrections(self.link, verdict.to_write, stamp, self.previous, start, scale=self.scale)
+                self._restream()
             else:
                 outcome = write_corrections(self.link, verdict.to_write, stamp, self.previous, start)
         except BaseException:  # a second Ctrl-C while the first was being undone: try once more
-            outcome = put_back_corrections(self.link, self.previous, start, first="interrupted while writing")
+            outcome = put_back_corrections(
+                self.link, self.previous, start, first="interrupted while writing",
+                scale=None if self.config.fold else self.scale,
+            )
             outcome = replace(outcome, interrupted=True)
         self.outcome = outcome
         if outcome.interrupted:
@@ -796,7 +859,7 @@ class Session:
         if outcome.ok and not self.config.fold:  # a fold verified in the stored bank survives a restart
             now = self._restarted()
             if now is not None:  # after the last read-back: its 0x2300 is its own (zero), nothing is written
-                back = put_back_corrections(self.link, self.previous, start)
+                back = put_back_corrections(self.link, self.previous, start, scale=self.scale)
                 outcome = replace(back, message=stale.format(start, now) + f"; {back.message}")
                 self.outcome = outcome
         kind = "folded" if self.config.fold else "written"
@@ -884,7 +947,10 @@ class Session:
         timeout = self.profile.confirm_timeout_s
         self._phase("confirm", "waiting for the operator to confirm the write")
         v = self.view
-        v.confirm = ConfirmState(verdict.items, self.previous, timeout, time.monotonic() + timeout)
+        v.confirm = ConfirmState(
+            verdict.items, self.previous, timeout, time.monotonic() + timeout,
+            scale=None if self.scale is None else self._scale_dict()["terms"],
+        )
         self._event("confirm", items=[asdict(it) for it in verdict.items], timeout_s=timeout)
         if self.confirm is None:
             v.confirm.answer = "no"
@@ -946,7 +1012,7 @@ class Session:
             self.link.start_stream()
             self.stream.started()
             lost_before = self.stream.lost_before or 0
-            self.estimate = self._countdown()
+            self.estimate = self._scale_choice(self._countdown())
             self._phase("review", "go/no-go")
             verdict = review(
                 self.estimate,
@@ -1042,6 +1108,8 @@ class Session:
             }
         if self.estimate is not None:
             out.set_estimate(self.estimate, self.verdict.to_write if self.verdict is not None else Corrections())
+            if self.scale is not None:
+                out.extra["scale_factors"] = self._scale_dict()
         used = [self._t_align, *self._t_stages]
         n_t = sum(n for _, n in used)
         if n_t or self.stream.temperature.last_c is not None:

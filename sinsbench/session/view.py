@@ -26,6 +26,8 @@ class ConfirmState:
         deadline: ``time.monotonic()`` at which it gives up.
         typed: what the operator has typed so far.
         answer: ``None`` while waiting, then ``"yes"``, ``"no"``, ``"timeout"`` or ``"interrupted"``.
+        scale: the ``S±`` a plan session writes into 0x2100 subs 1–6 with 0x2300 (result.json's
+            ``scale_factors.terms``: previous, new, change and 1σ in ppm), None: none.
     """
 
     items: list[Any]
@@ -34,6 +36,7 @@ class ConfirmState:
     deadline: float
     typed: str = ""
     answer: str | None = None
+    scale: list[dict[str, Any]] | None = None
 
     def seconds_left(self, now: float | None = None) -> float:
         return max(self.deadline - (time.monotonic() if now is None else now), 0.0)

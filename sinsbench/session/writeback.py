@@ -30,6 +30,20 @@ has a new turn-on bias and a zeroed 0x2300 of its own: nothing estimated or read
 restart is ever written to it. Only when a write sent before the restart landed after it (a
 link's resend) is it undone, by apply = 0 and zeros (the block's own power-up state).
 
+With the ``S±`` of a plan session (``scale``, 0x2100 subs 1–6: ``S+`` X, Y, Z, ``S-`` X, Y, Z;
+ICD §2: pre-operational only, volatile until a store) the block must be pre-operational (the
+caller stops the stream; an operational block answers 0x08000022 and nothing changes) and the
+order is:
+
+1. 0x2300 sub 8 (apply) = 0, read back;
+2. 0x2100 subs 1–6 the new ``S±``, all six read back bit-exact;
+3. 0x2300 as above (values, read back, apply = 1, read back), then the ``S±`` read back again.
+
+Nothing is stored (0x1010): the lab set on flash stays the lab's and a power-up brings it back.
+After any failure the previous ``S±`` are put back (apply = 0 first, read back) before the
+previous 0x2300: the block holds the old ``S±`` with the old 0x2300, or the new with the new —
+or, when that cannot be verified, the outcome is ``unverified`` with what was read.
+
 * :func:`fold_corrections`: clear 0x2300 sub 8 (verified) first, then add the corrections to the
   lab biases (0x2100/0x2200 subs 7–9), store, verify values, CRC and revision, then zero 0x2300
   subs 1–7. The folded biases and an applied 0x2300 set are never in force together. Needs
@@ -127,6 +141,7 @@ class _Writer:
         self.old = old
         self.maybe: set[str] = {"old" if old[7] else "none"}  # what the block may apply now
         self.target = "old"
+        self.scale_touched = False  # a 0x2100 S± write was sent
 
     def check(self) -> None:
         if self.power_on is not None:
@@ -327,6 +342,194 @@ def _recover_2300(
         return _settle_apply_zero(link, w, new, old, f"{first}; putting the previous values back failed too ({exc})")
 
 
+@dataclass(frozen=True)
+class ScaleWrite:
+    """The accelerometers' ``S±`` for 0x2100 subs 1–6 (``S+`` X, Y, Z then ``S-`` X, Y, Z): the new
+    values and what the block held before (as read at identify), REAL32-exact."""
+
+    new: tuple[float, ...]
+    old: tuple[float, ...]
+
+    @classmethod
+    def of(cls, new: CoefficientSet, old: CoefficientSet) -> ScaleWrite:
+        """From the new and the previous coefficient sets (their accelerometers' ``S±``)."""
+
+        def six(cs: CoefficientSet) -> tuple[float, ...]:
+            return tuple(_f32(v) for v in (*cs.accel.scale_pos, *cs.accel.scale_neg))
+
+        return cls(six(new), six(old))
+
+
+SCALE_SUBS = range(1, 7)
+"""0x2100's ``S+`` X, Y, Z (subs 1–3) and ``S-`` X, Y, Z (subs 4–6)."""
+
+
+def _read_scale(link) -> list[float]:
+    return [_f32(link.read(link.od.objects.accelerometer, sub)) for sub in SCALE_SUBS]
+
+
+def _fmt_scale(values: list[float] | tuple[float, ...]) -> str:
+    return f"S+ {[f'{v:.9g}' for v in values[:3]]}, S- {[f'{v:.9g}' for v in values[3:]]}"
+
+
+def _put_scale(w: _Writer, values: tuple[float, ...]) -> None:
+    """0x2100 subs 1–6 written, then read back bit-exact (0x2300 sub 8 is 0, read back, before)."""
+    w.scale_touched = True
+    for sub, v in zip(SCALE_SUBS, values, strict=True):
+        w.link.write(w.link.od.objects.accelerometer, sub, v)
+        w.check()
+    back = _read_scale(w.link)
+    w.check()
+    if back != list(values):
+        raise VerifyError(f"0x2100 subs 1–6 read back {_fmt_scale(back)}, not {_fmt_scale(values)}")
+
+
+def _with_scale(holds: dict[str, object] | None, s: list[float] | tuple[float, ...] | None) -> dict[str, object] | None:
+    if holds is None or s is None:
+        return holds
+    return {**holds, "scale_pos": list(s[:3]), "scale_neg": list(s[3:])}
+
+
+def _scale_outcome(link, out: WriteOutcome, scale: ScaleWrite) -> WriteOutcome:
+    """A 0x2300 outcome made truthful about 0x2100's ``S±``: "new" needs the new ``S±`` too,
+    "old" and "none" the previous ones; anything else is ``unknown`` (unverified)."""
+    try:
+        held_s = _read_scale(link)
+    except Exception as exc:
+        return replace(
+            out,
+            ok=False,
+            rolled_back=False,
+            message=f"{out.message}; 0x2100 subs 1–6 could not be read ({exc}): its S± are unknown (a "
+            "power-up brings back the stored ones); check them before launch",
+            holds_set="unknown",
+            unverified=True,
+        )
+    holds = _with_scale(out.holds, held_s)
+    if out.holds_set == "new" and tuple(held_s) == scale.new:
+        return replace(out, holds=holds)
+    if out.holds_set in ("old", "none") and tuple(held_s) == scale.old:
+        return replace(out, holds=holds, ok=False, message=f"{out.message}; 0x2100 S± the previous ones, read back")
+    return replace(
+        out,
+        ok=False,
+        rolled_back=False,
+        holds=holds,
+        holds_set="unknown",
+        unverified=True,
+        message=f"{out.message}; but 0x2100 subs 1–6 read back {_fmt_scale(held_s)}, neither the new "
+        f"({_fmt_scale(scale.new)}) nor the previous ({_fmt_scale(scale.old)}) S±: block state unknown; "
+        "check 0x2100 before launch (a power-up brings back the stored set)",
+    )
+
+
+def _write_with_scale(
+    link,
+    w: _Writer,
+    new: list[float | int],
+    old: list[float | int],
+    scale: ScaleWrite,
+    wait_s: float,
+) -> WriteOutcome:
+    """The module doc's order with the ``S±``; on any failure the previous ``S±`` and 0x2300."""
+    try:
+        w.check()
+        w.write(APPLY, 0)
+        if int(link.read(*link.od.objects.apply)) != 0:
+            raise VerifyError("0x2300 sub 8 does not read back 0")
+        w.maybe = {"none"}
+        _put_scale(w, scale.new)
+        w.put(new, "new")
+        back = _read_scale(link)
+        w.check()
+        if tuple(back) != scale.new:
+            raise VerifyError(f"0x2100 subs 1–6 read back {_fmt_scale(back)} after 0x2300, not the new S±")
+        return WriteOutcome(
+            True,
+            False,
+            "S± written to 0x2100 subs 1–6 and corrections to 0x2300, all verified (apply = 0 first, the S± read "
+            "back, the corrections read back, then sub 8 = 1); the S± are not stored: a power-up brings back "
+            "the lab's",
+            _with_scale(_holds(new), list(scale.new)),
+            "new",
+        )
+    except RestartedError as r:
+        return _scale_outcome(link, _after_restart(link, w, r.now, "the write-back stopped", new), scale)
+    except Exception as exc:
+        return _recover_scale(link, w, new, old, scale, f"the write-back failed ({exc})", wait_s)
+    except BaseException:  # Ctrl-C: the previous set back before leaving
+        out = _recover_scale(link, w, None, old, scale, "interrupted while writing", wait_s)
+        return replace(out, interrupted=True)
+
+
+def _recover_scale(
+    link,
+    w: _Writer,
+    new: list[float | int] | None,
+    old: list[float | int],
+    scale: ScaleWrite,
+    first: str,
+    wait_s: float,
+) -> WriteOutcome:
+    """After a failed write with the ``S±``: keep the new set when all of it is there (``new``
+    not None), else apply = 0, the previous ``S±`` back (read back), then the previous 0x2300."""
+    now = wait_for_block(link, wait_s)
+    if now is None:
+        out = _unreadable(w, first)
+        if w.scale_touched:
+            return replace(
+                out,
+                holds_set="unknown",
+                message=f"{out.message}; 0x2100's S± may be the new or the previous ones (a power-up brings "
+                "back the stored set)",
+            )
+        return out
+    if w.power_on is not None and now != w.power_on:
+        return _scale_outcome(link, _after_restart(link, w, now, first, new), scale)
+    try:
+        held, held_s = _read_2300(link), _read_scale(link)
+        w.check()
+    except RestartedError as r:
+        return _scale_outcome(link, _after_restart(link, w, r.now, first, new), scale)
+    except Exception:
+        held, held_s = None, None
+    if held_s is not None and new is not None and held == new and tuple(held_s) == scale.new:
+        return WriteOutcome(
+            True,
+            False,
+            f"{first}; but the block holds the new S± and corrections, read back and verified",
+            _with_scale(_holds(new), held_s),
+            "new",
+        )
+    if held_s is not None and held == old and tuple(held_s) == scale.old:
+        why = f"{first}; the block holds the previous S± and 0x2300 values, read back and verified"
+        return WriteOutcome(False, True, why, _with_scale(_holds(old), held_s), "old")
+    try:
+        w.write(APPLY, 0)
+        if int(link.read(*link.od.objects.apply)) != 0:
+            raise VerifyError("0x2300 sub 8 does not read back 0")
+        w.maybe = {"none"}
+        if held_s is None or tuple(held_s) != scale.old:
+            _put_scale(w, scale.old)
+        w.put(old, "old")
+        back_s = _read_scale(link)
+        w.check()
+        if tuple(back_s) != scale.old:
+            raise VerifyError(f"0x2100 subs 1–6 read back {_fmt_scale(back_s)}, not the previous S±")
+        return WriteOutcome(
+            False,
+            True,
+            f"{first}; the previous S± (0x2100 subs 1–6) and 0x2300 values were put back and verified",
+            _with_scale(_holds(old), back_s),
+            "old",
+        )
+    except RestartedError as r:
+        return _scale_outcome(link, _after_restart(link, w, r.now, first, new), scale)
+    except Exception as exc:
+        why = f"{first}; putting the previous S± and values back failed too ({exc})"
+        return _scale_outcome(link, _settle_apply_zero(link, w, new, old, why), scale)
+
+
 def write_corrections(
     link,
     corrections: Corrections,
@@ -334,14 +537,18 @@ def write_corrections(
     previous: tuple[Corrections, int, int],
     power_on: int | None = None,
     wait_s: float = WAIT_FOR_BLOCK_S,
+    scale: ScaleWrite | None = None,
 ) -> WriteOutcome:
     """Write and verify the pre-launch corrections in the safe order (see the module doc); on any
     failure put ``previous`` (corrections, stamp, apply as read before) back. ``power_on``: the
     power-on count the data were taken at (None: not checked). A Ctrl-C inside is caught: the
-    previous set is put back and the outcome says ``interrupted``."""
+    previous set is put back and the outcome says ``interrupted``. ``scale``: the ``S±`` to write
+    into 0x2100 subs 1–6 with them (the block pre-operational; see the module doc)."""
     new = _corr_values(corrections, stamp, 1)
     old = _corr_values(*previous)
     w = _Writer(link, power_on, old)
+    if scale is not None:
+        return _write_with_scale(link, w, new, old, scale, wait_s)
     try:
         w.check()
         w.put(new, "new")
@@ -367,12 +574,17 @@ def put_back_corrections(
     power_on: int | None = None,
     wait_s: float = WAIT_FOR_BLOCK_S,
     first: str = "the write-back was interrupted",
+    scale: ScaleWrite | None = None,
 ) -> WriteOutcome:
     """Put ``previous`` (corrections, stamp, apply) back in the safe order and verify it; a block
-    that restarted since ``power_on`` gets nothing from before."""
+    that restarted since ``power_on`` gets nothing from before. ``scale``: the write-back wrote
+    0x2100's ``S±`` too: the previous ones go back first."""
     old = _corr_values(*previous)
     w = _Writer(link, power_on, old)
     w.maybe = {"old", "none", "new"}  # called when it is not known how far a write got
+    if scale is not None:
+        w.scale_touched = True
+        return _recover_scale(link, w, None, old, scale, first, wait_s)
     return _recover_2300(link, w, None, old, first, wait_s)
 
 
@@ -523,15 +735,19 @@ def fold_corrections(
     previous: tuple[Corrections, int, int] | None = None,
     power_on: int | None = None,
     wait_s: float = WAIT_FOR_BLOCK_S,
+    base: CoefficientSet | None = None,
 ) -> WriteOutcome:
     """Fold the corrections into the lab biases and store (see the module doc). ``previous`` is
     what 0x2300 held before (its apply flag is cleared first, and put back if the fold fails
-    with the lab set still stored); ``power_on`` as for :func:`write_corrections`."""
+    with the lab set still stored); ``power_on`` as for :func:`write_corrections`. ``base``: the
+    set the biases are added to (a plan session's lab set with its new ``S±``; default ``lab``):
+    stored, so a fold stores the ``S±`` too; ``lab`` stays the backup."""
     backup_path.write_text(lab.to_toml(), encoding="utf-8")
+    into = lab if base is None else base
     folded = CoefficientSet(
-        replace(lab.accel, bias=lab.accel.bias + corrections.f_b),
-        replace(lab.gyro, bias=lab.gyro.bias + corrections.g_b),
-        lab.F,
+        replace(into.accel, bias=into.accel.bias + corrections.f_b),
+        replace(into.gyro, bias=into.gyro.bias + corrections.g_b),
+        into.F,
     )
     problems = folded.range_violations(link.od.ranges)
     if problems:

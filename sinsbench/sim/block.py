@@ -522,25 +522,41 @@ class VirtualBlock:
             i += m
         return dv, dth, temp
 
+    def _ram_delta(self, rec: SimRecord) -> Corrections:
+        """What the truth changes by when the block compensates with its RAM set (0x2100/0x2200 as
+        written since power-up, a plan session's ``S±`` say) instead of the stored set the
+        physics' truth is computed against: the corrections are those of the set in force."""
+        ram = CoefficientSet.from_od(self.accel, self.gyro)
+        lab = self.spec.lab
+        if ram.accel_od() == lab.accel_od() and ram.gyro_od() == lab.gyro_od():
+            return Corrections()
+        spec = replace(self.spec, rate_hz=float(self.rate_hz))
+        new = still_truth(replace(spec, lab=ram), rec.C_rest, rec.turn_on)
+        old = still_truth(spec, rec.C_rest, rec.turn_on)
+        return Corrections(new.f_b - old.f_b, new.g_b - old.g_b)
+
     def truth(self) -> Corrections:
-        """The corrections a still-pose estimate should find in this power-up (the simulator's truth)."""
+        """The corrections a still-pose estimate should find in this power-up (the simulator's
+        truth), for the coefficient set in RAM (what the block compensates with)."""
         with self.lock:
             per = round(self.chunk_s * self.rate_hz)
-            return self._chunk((self.sample_index - self._seg_start) // per).truth
+            rec = self._chunk((self.sample_index - self._seg_start) // per)
+            return rec.truth + self._ram_delta(rec)
 
     def truth_now(self) -> Corrections:
         """:meth:`truth` plus the bias wander and the temperature's effect at the latest sample the
         block produced (what an estimate referred to this moment should find; the simulator's truth),
         in the launcher's rest pose at the end of that sample's physics chunk (a bump's turn later in
-        the chunk included: the still-pose truth depends on the pose only through scale factors)."""
+        the chunk included: the still-pose truth depends on the pose only through scale factors),
+        for the coefficient set in RAM (what the block compensates with)."""
         with self.lock:
             per = round(self.chunk_s * self.rate_hz)
             last = max(self.sample_index - 1, self._seg_start)
             k, a = divmod(last - self._seg_start, per)
             rec = self._chunk(k)
             if a == rec.n - 1:
-                return rec.truth_end
-            spec = replace(self.spec, rate_hz=float(self.rate_hz))
+                return rec.truth_end + self._ram_delta(rec)
+            spec = replace(self.spec, rate_hz=float(self.rate_hz), lab=CoefficientSet.from_od(self.accel, self.gyro))
             th = spec.thermal
             if th is None:
                 return still_truth(spec, rec.C_rest, rec.turn_on, rec.wander_accel[a], rec.wander_gyro[a])
