@@ -232,5 +232,7 @@ def test_accept_bench_plan_passes_against_the_truth_in_its_launch_pose(tmp_path:
     v = _one("bench-plan", tmp_path, "batch", config=short)
     assert v["pass"], v["checks"]
     assert v["plan"] == "bench-six" and len(v["result"].extra["plan"]["turns"]) == 5
+    sf = v["result"].extra["scale_factors"]  # the scale-drift block's S±: written into 0x2100, within 4σ
+    assert all(t["observable"] for t in sf["terms"]) and np.all(np.abs(v["result"].extra["acceptance_z_scale"]) < 4)
     nav = v["navigation_60s"]
     assert nav["with what the block holds"] < nav["lab set only"]

@@ -36,7 +36,7 @@ from sinsbench.commands.common import EXIT_NOGO, EXIT_OK
 from sinsbench.core.coefficients import Corrections
 from sinsbench.core.evaluation import stationary_navigation
 from sinsbench.core.site import Site
-from sinsbench.core.units import DEG_PER_H, MG
+from sinsbench.core.units import DEG_PER_H, MG, PPM
 from sinsbench.files.device_profile import load_profile
 from sinsbench.session.records import RecordWriter, write_json_atomic
 from sinsbench.session.result import STATUS_WRITTEN
@@ -47,7 +47,7 @@ Z_LIMIT = 4.0
 
 PLAN_SCENARIOS = {
     "launcher-flip": ("quiet", "launcher-flip"),
-    "bench-plan": ("quiet", "bench-six"),
+    "bench-plan": ("scale-drift", "bench-six"),  # S± drifted: the plan writes them into 0x2100
 }
 """Acceptance scenarios that run a pose plan: name → (the block's scenario, the plan)."""
 
@@ -174,6 +174,19 @@ def _one(
             ok = False
             checks.append("the corrected block does not navigate better")
         result.extra["acceptance_z"] = z  # each correction's error against the truth, in its σ
+        sf = result.extra.get("scale_factors")
+        if sf is not None and result.status == STATUS_WRITTEN:  # the S± the block now holds (0x2100), against the truth
+            true_s = np.r_[spec.true.accel.scale_pos, spec.true.accel.scale_neg]
+            held_s = np.r_[ram.accel.scale_pos, ram.accel.scale_neg]
+            z_s = [
+                (h - t) / (term["previous"] * term["sigma_ppm"] * PPM)
+                for h, t, term in zip(held_s, true_s, sf["terms"], strict=True)
+            ]
+            bad_s = [t["name"] for t, zi in zip(sf["terms"], z_s, strict=True) if t["observable"] and abs(zi) > Z_LIMIT]
+            if bad_s:
+                ok = False
+                checks.append(f"0x2100 {', '.join(bad_s)} beyond {Z_LIMIT:g}σ of the truth")
+            result.extra["acceptance_z_scale"] = z_s
     verdict = {
         "scenario": sc.name,
         "description": sc.description,

@@ -94,6 +94,13 @@ def _add_session_options(p: argparse.ArgumentParser) -> None:
         help="write what the fit gave for corrections the pose cannot observe (default: 0)",
     )
     g.add_argument("--fold", action="store_true", help="fold the corrections into the lab biases and store them")
+    g.add_argument(
+        "--no-scale-write",
+        dest="write_scale",
+        action="store_false",
+        help="a plan that observes the S± (six-position): write 0x2300 only, the scale errors folded into f_b at "
+        "the launch pose (default: the new S± into 0x2100 subs 1-6 too, verified, not stored)",
+    )
     g.add_argument("--yes", action="store_true", help="write without asking for confirmation")
     g.add_argument(
         "--run-to-end",
@@ -162,6 +169,7 @@ def _config(args: argparse.Namespace) -> SessionConfig:
         plan=plan,
         plan_stages=args.stages if plan is not None else None,
         slew_rate_rad_s=math.radians(getattr(args, "slew_rate", 3.0)),
+        write_scale=getattr(args, "write_scale", True),
     )
 
 
