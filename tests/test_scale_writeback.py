@@ -105,6 +105,34 @@ def test_six_position_session_writes_the_scale_factors_into_0x2100_verified(kind
     assert ev["terms"][0]["name"] == "S+ X"
 
 
+def test_a_fold_after_six_positions_stores_the_scale_factors_with_the_biases(tmp_path: Path) -> None:
+    """``--fold`` after the six-position plan: the S± are stored with the folded biases (the fold
+    adds the bias alone to the lab set with its new S±); the block then needs no correction: its
+    truth for the stored set it compensates with is zero within 4σ, 0x2300 cleared."""
+    from sinsbench.session.records import RecordWriter
+
+    spec = _scale_drifted()
+    with open_link("uart-pty", start=False, spec=spec) as (block, _server, link):
+        record = RecordWriter(tmp_path / "r")
+        result = Session(
+            link, load_profile(), spec.site, _config("six-position", fold=True), record,
+            turntable=VirtualTurntable(block),
+        ).run()
+        record.close()
+    assert result.status == "written", result.message
+    sf = result.to_dict()["scale_factors"]
+    assert sf["stored"] is True
+    stored = block.stored_coefficients()
+    np.testing.assert_array_equal(_six(stored), [t["new"] for t in sf["terms"]])
+    assert block.apply == 0 and list(block.prelaunch) == [0.0] * 6
+    block.skip_to(round(result.windows.stages[-1].last[1] * 1e-6 * block.rate_hz))
+    left = block.truth_now()  # what the folded, stored set still misses
+    c = result.corrections
+    assert c is not None
+    assert np.all(np.abs(left.f_b / c.f_b.sigma) < 4.0), left.f_b / c.f_b.sigma
+    assert np.all(np.abs(left.g_b / c.g_b.sigma) < 4.0), left.g_b / c.g_b.sigma
+
+
 # --- the write-back with the S±, rolled back together ----------------------------------------------
 NEW = Corrections(np.array([1e-4, -2e-4, 3e-4]), np.array([1e-6, -1e-6, 2e-6]))
 STAMP = 1_790_000_000
@@ -244,3 +272,25 @@ def test_accept_judges_against_the_truth_at_the_end_of_the_last_stage(tmp_path: 
     np.testing.assert_allclose(v["truth"]["f_b_m_s2"], at_end.f_b, rtol=0, atol=1e-12)
     np.testing.assert_allclose(v["truth"]["g_b_rad_s"], at_end.g_b, rtol=0, atol=1e-15)
     assert np.max(np.abs(at_end.g_b - constant.g_b)) > 0  # the two truths differ: the test can fail
+
+
+def test_the_confirmation_shows_the_scale_factors_before_and_after_in_ppm() -> None:
+    """The prompt of a plan session that writes S±: each S± now, to write, its change and 1σ in ppm,
+    and that f_b is the bias alone."""
+    from rich.console import Console
+
+    from sinsbench.console import render_confirm
+    from sinsbench.session.view import ConfirmState
+
+    terms = [
+        {"name": f"{p} {a}", "previous": 1.0001, "new": 1.0001 * (1 + 3e-4), "change_ppm": 300.0, "sigma_ppm": 21.5,
+         "observable": True}
+        for p in ("S+", "S-") for a in "XYZ"
+    ]  # fmt: skip
+    c = ConfirmState([], (Corrections(), 0, 0), 60.0, 1e9, scale=terms)
+    con = Console(file=None, width=200, record=True)
+    con.print(render_confirm(c, now=0.0))
+    text = con.export_text()
+    assert "0x2100 subs 1–6" in text and "not stored" in text
+    assert "S- Z" in text and "1.000100000" in text and "+300.0 ppm" in text and "21.5 ppm" in text
+    assert "f_b above is the bias alone" in text

@@ -809,7 +809,8 @@ class Session:
                     "observable": bool(est.scale_observable[i]),
                 }
             )
-        return {"object": "0x2100 subs 1-6", "f_b": "bias only", "stored": False, "terms": rows}
+        # stored only by --fold (the S± stored with the folded biases); else RAM until a power-up
+        return {"object": "0x2100 subs 1-6", "f_b": "bias only", "stored": self.config.fold, "terms": rows}
 
     def _restarted(self) -> int | None:
         """The block's power-on count now when it differs from the session's start (None: same)."""
