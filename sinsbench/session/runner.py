@@ -828,6 +828,8 @@ class Session:
         start = self.view.identity.get("power_on_count")
         if self.config.fold:
             self._phase("fold", "folding the corrections into the lab biases and storing (pre-operational)")
+        elif self.scale is not None:
+            self._phase("write", "writing the S± to 0x2100, the corrections to 0x2300 (pre-operational), reading back")
         else:
             self._phase("write", "writing the corrections to 0x2300 and reading them back")
         now = self._restarted()
