@@ -255,6 +255,33 @@ def test_the_allan_sums_of_two_poses_are_those_of_each_pose() -> None:
     assert np.all(np.abs(dev.adev[0] / (1e-5 / dt) - 1.0) < 0.05), dev.adev[0]
 
 
+# --- the turn between poses: the slew, not a nudge before it ------------------------------------------
+def test_a_nudge_before_the_slew_is_not_taken_for_the_slew() -> None:
+    """Told the next pose, the operator nudges the launcher (0.3°), it stands still 3 s, then slews
+    180°: the session waits for the slew (the stream must turn through half the commanded angle)
+    and measures the pose reached. On main the nudge and a second of stillness ended the wait and
+    the pose was "not reached" by 179.7° (seen with the noisy block too: its gyro noise read as
+    turning pieces queued before the slew, half of the runs)."""
+    sc = load_scenario("quiet")
+    told: list[str] = []
+    with open_link("can-virtual", start=False) as (block, _server, link):
+
+        def on_event(ev: dict) -> None:
+            if ev["event"] == "next-pose" and not told:
+                told.append(ev["message"])
+                now = block.device_time_s
+                block.turn(np.array([0.3 * DEG, 0.0, 0.0]), 30 * DEG, 60 * DEG)  # the nudge, ~0.1 s
+                slew = np.array([180 * DEG, 0.0, 0.0])
+                block.faults.at.append((now + 3.0, lambda b: b.turn(slew, 90 * DEG, 90 * DEG)))
+
+        cfg = _config("flip", settle_timeout_s=60.0)
+        result = Session(link, load_profile(), sc.spec.site, cfg, on_event=on_event).run()
+    assert told
+    (turn,) = result.extra["plan"]["turns"]
+    assert turn["reached"], result.message
+    assert result.status == "written", result.message
+
+
 # --- accept: the truth at the moment the corrections refer to ----------------------------------------
 def test_accept_judges_against_the_truth_at_the_end_of_the_last_stage(tmp_path: Path) -> None:
     """`accept wander` (bias random walk): the verdict's truth is the block's truth at the end of

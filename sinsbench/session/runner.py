@@ -97,6 +97,9 @@ GRAVITY_MARGIN = 1.0 * MG
 """How far |f| of a still block may differ from the site's gravity beyond the profile's f_b limit,
 m/s² (noise, scale-factor errors): more is a wrong site (latitude, height, gravity) or a block whose
 vertical correction would exceed its limit anyway."""
+TURN_SHOWN_SHARE = 0.5
+"""Share of a plan's commanded turn the stream must show turning (rad swept in the pieces read as
+turning) before the slew counts as seen."""
 
 
 @dataclass(frozen=True)
@@ -705,6 +708,7 @@ class Session:
         slew_s = float(np.linalg.norm(turn)) / cfg.slew_rate_rad_s
         parts: list[SampleBatch] = []
         got, last_turning, table_done = 0, -1, -1  # samples read; the end of the last turning piece; table done at
+        swept, angle = 0.0, float(np.linalg.norm(turn))  # rad turned through in the turning pieces; commanded
         while True:
             b, _ = self.stream.take(piece, self.stream.count_faults, progress=False)
             parts.append(b)
@@ -714,13 +718,17 @@ class Session:
             self.view.still = not turning
             if turning:
                 last_turning = got
+                swept += float(np.linalg.norm(DTH.sum(0)))
             if table_done < 0 and (tt is None or tt.wait_done(0.0)):
                 table_done = got
             # the slew has ended when the stream has shown it and is still after it (a table's word
             # alone is not enough: the samples read may lag the table by what the link holds
             # queued); a stream that shows no turn for settle_timeout_s after the table's "done" (or,
-            # with no table, after the operator was told) is measured as it is: a pose not reached
-            ended = table_done >= 0 and (last_turning >= 0 or (got - table_done) * self.dt > cfg.settle_timeout_s)
+            # with no table, after the operator was told) is measured as it is: a pose not reached.
+            # The stream has shown the slew once it turned through half the commanded angle: a nudge
+            # or a noisy gyro's few "turning" pieces read before the slew (queued behind them) are not it
+            shown = last_turning >= 0 and swept >= TURN_SHOWN_SHARE * angle
+            ended = table_done >= 0 and (shown or (got - table_done) * self.dt > cfg.settle_timeout_s)
             still_from = max(last_turning, table_done) if ended else -1
             self.view.message = f"{self.view.pose} — " + (
                 "waiting for the slew to end" if not ended or turning else "the slew has ended: settling"
