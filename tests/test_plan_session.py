@@ -114,8 +114,10 @@ def test_demo_plan_flip_runs_end_to_end(link: str, tmp_path: Path, capsys: pytes
     """``sinsbench demo --plan flip --yes``: the virtual turntable flips the block between the
     poses, the session tells the next pose, measures the 180° the block turned and writes; with
     the two poses every accelerometer and gyro correction is observable."""
+    # 10 s stages: with 5 s the horizontal f_b's σ (~16 µg, the noise bound) sits at the observable
+    # threshold (17.7 µg: sin 10° of the 0.1 mg prior) and one run in several flagged f_b Z unobservable
     rc = main(["demo", "--link", link, "--plan", "flip", "--stages", "1", "--yes", "--json", "--history", "off",
-               "--record", str(tmp_path / "r"), *SHORT, *FAST_SLEW])  # fmt: skip
+               "--record", str(tmp_path / "r"), *SHORT, "--stage-seconds", "10", *FAST_SLEW])  # fmt: skip
     out = capsys.readouterr().out
     evs = _events(out)
     result = evs[-1]
