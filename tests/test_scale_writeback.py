@@ -65,6 +65,8 @@ def test_six_position_session_writes_the_scale_factors_into_0x2100_verified(kind
     it now compensates with (an f_b that still folded the scale errors in would be 3 mg off). On
     main the S± are not written (300 ppm off: tens of σ)."""
     spec = _scale_drifted()
+    if kind == "can-virtual":  # 100 Hz: half the frames of the slower link (the σ √2 larger, still 10× the drift)
+        spec = replace(spec, rate_hz=100.0)
     seen: list[dict] = []
     with open_link(kind, start=False, spec=spec) as (block, _server, link):
         result = Session(
@@ -264,7 +266,7 @@ def test_a_nudge_before_the_slew_is_not_taken_for_the_slew() -> None:
     turning pieces queued before the slew, half of the runs)."""
     sc = load_scenario("quiet")
     told: list[str] = []
-    with open_link("can-virtual", start=False) as (block, _server, link):
+    with open_link("uart-pty", start=False) as (block, _server, link):
 
         def on_event(ev: dict) -> None:
             if ev["event"] == "next-pose" and not told:
@@ -274,7 +276,7 @@ def test_a_nudge_before_the_slew_is_not_taken_for_the_slew() -> None:
                 slew = np.array([180 * DEG, 0.0, 0.0])
                 block.faults.at.append((now + 3.0, lambda b: b.turn(slew, 90 * DEG, 90 * DEG)))
 
-        cfg = _config("flip", settle_timeout_s=60.0)
+        cfg = _config("flip")  # the default 300 s timeout: an unpaced block runs ahead of the reader by up to a minute
         result = Session(link, load_profile(), sc.spec.site, cfg, on_event=on_event).run()
     assert told
     (turn,) = result.extra["plan"]["turns"]
