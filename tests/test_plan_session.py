@@ -114,8 +114,10 @@ def test_demo_plan_flip_runs_end_to_end(link: str, tmp_path: Path, capsys: pytes
     """``sinsbench demo --plan flip --yes``: the virtual turntable flips the block between the
     poses, the session tells the next pose, measures the 180° the block turned and writes; with
     the two poses every accelerometer and gyro correction is observable."""
+    # 10 s stages: with 5 s the horizontal f_b's σ (~16 µg, the noise bound) sits at the observable
+    # threshold (17.7 µg: sin 10° of the 0.1 mg prior) and one run in several flagged f_b Z unobservable
     rc = main(["demo", "--link", link, "--plan", "flip", "--stages", "1", "--yes", "--json", "--history", "off",
-               "--record", str(tmp_path / "r"), *SHORT, *FAST_SLEW])  # fmt: skip
+               "--record", str(tmp_path / "r"), *SHORT, "--stage-seconds", "10", *FAST_SLEW])  # fmt: skip
     out = capsys.readouterr().out
     evs = _events(out)
     result = evs[-1]
@@ -232,5 +234,7 @@ def test_accept_bench_plan_passes_against_the_truth_in_its_launch_pose(tmp_path:
     v = _one("bench-plan", tmp_path, "batch", config=short)
     assert v["pass"], v["checks"]
     assert v["plan"] == "bench-six" and len(v["result"].extra["plan"]["turns"]) == 5
+    sf = v["result"].extra["scale_factors"]  # the scale-drift block's S±: written into 0x2100, within 4σ
+    assert all(t["observable"] for t in sf["terms"]) and np.all(np.abs(v["result"].extra["acceptance_z_scale"]) < 4)
     nav = v["navigation_60s"]
     assert nav["with what the block holds"] < nav["lab set only"]
