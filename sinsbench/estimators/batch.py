@@ -1,40 +1,48 @@
-"""An estimator beyond the paper's: one weighted least-squares fit over all the still data of
-the session (the alignment window and every stage), at the Cramér–Rao bound for white noise.
+"""An estimator beyond the paper's: one fit over all the still data of the session (the alignment
+window and every stage) that carries the motion of a swaying launcher, at the Cramér–Rao bound
+for white noise, its corrections referred to the end of the countdown (the moment of launch).
 
-Model. For a still block, the host-compensated mean specific force and angular rate over the
-data are (body axes, SI)::
+Model (method.md §7). A launcher is quasi-static, not still: wind tilts it by ``a(t)`` about the
+horizontal axes and the block, ``r_b`` (body axes) from the pivot, moves by
+``(C_bt(t) - C_bt(0)) r_b``. The gyros see the sway exactly, so the strapdown navigation of
+:mod:`sinsbench.core.navigation` (attitude from the gyros, velocity and position in the tangent
+frame from the accelerometers) carries it: the navigated position is the lever-arm motion plus
+the navigation error. Per block of ``block_seconds`` the estimator observes
 
-    f̄ = C_bt' g_t - f_b + n_f          ω̄ = C_bt' w_ie_t - g_b + n_w
+* the navigated position ``P(t_k) = (C(t_k) - C(0)) r_b + δp(t_k)`` (the lever arm as a
+  regressor built from the gyro attitude; bounded, zero-mean in velocity), and
+* the heading change ``z_k = rotvec(C(t_k) C(0)')_up = ψ_up(0) - ψ_up(t_k)`` (sway turns the block
+  about horizontal axes only: the true heading does not change),
 
-with ``C_bt = (I - [φ×]) C0`` a small attitude error ``φ`` (tangent frame) of the levelled
-attitude ``C0``, ``f_b`` and ``g_b`` the corrections to add. Linearised, ``y = H x + n`` with
-``x = [φ, f_b, g_b]`` (9 unknowns) and 6 equations: the tilt and the horizontal accelerometer
-corrections share the same equations (levelling absorbs one into the other), and the gyro
-equations depend on the tilt through the Earth rate: the tilt–gyro coupling is in ``H``, not
-absorbed. Weak priors close the system: heading from the surveyed azimuth (or free when
-gyrocompassing), every correction zero-mean within what a calibrated block drifts by. The posterior
-covariance then says what the data saw: a direction whose variance the data did not shrink
-below sin²(10°) of its prior is not observable — exactly method.md §6 (the horizontal plane for the
-accelerometers; east for the gyros without an azimuth), derived, not hard-coded.
+and the error state ``[δp, δv, ψ, f_b, g_b, r_b, ψ_up(0)]`` follows the linear error equations of a
+still navigator (``δv' = [g×]ψ - 2[w×]δv - C f_b``, ``ψ' = C g_b - [w×]ψ``: the tilt–gyro
+coupling and the Earth-rate coupling are in the model). A Kalman filter over the blocks is the
+least-squares fit of that model, computed recursively: its state and covariance are the fit's
+sufficient statistics, so adding a block, or looking at the estimate (a preview), costs the same
+at any length of the countdown. Its estimate is that of the *last* block: with a bias that wanders
+(``accel_rrw``/``gyro_rrw``: the biases as random walks) it is the bias at the end; with constant
+biases (the default) it is the fit over all the data.
 
-Noise. ``R`` comes from the scatter of one-second sub-means of the data itself (white noise
-gives ``N²/T``); a 240 s session has 240 of them, so the sigma is itself well determined. There
-is no fixed fallback: with fewer than ``MIN_NOISE_DOF + 1`` sub-means the noise is not measured
-and every sigma is NaN (the review refuses it); a session that short is refused before it starts
-(:func:`sinsbench.estimators.check_session_length`). The only floor is the quantization of the
-sums (one LSB over ``T``, a model of the block, not a number picked).
+Noise. Every sigma comes from noise measured in the session's own data, never from the scatter of
+sub-means (which counts sway as noise): the angle random walk per gyro from the second
+differences of the increments (the sway, below a few hertz, cancels in them), the velocity random
+walk per tangent axis from the filter's own position innovations (the residuals of the model:
+lever arm, sway and pad vibration do not enter them). With too few blocks to measure it
+(``MIN_NOISE_DOF``) every sigma is NaN (the review refuses it); a session that short is refused
+before it starts (:func:`sinsbench.estimators.check_session_length`).
 
-What is written. The observable directions come from the posterior covariance of each block
-(``f_b``, ``g_b``, body axes): an eigen-direction the data shrank below ``unobservable_ratio`` of
-its prior variance is observed. For a still block that is exactly the measured up for the
-accelerometers (the levelling tilt absorbs the horizontal plane, whatever the attitude) and every
-direction for the gyros, or north and up when gyrocompassing.
+Priors close the system: heading from the surveyed azimuth (or free when gyrocompassing), the
+initial tilt free (levelling absorbs the horizontal accelerometer corrections), every correction
+zero-mean within what a calibrated block drifts by, the lever arm within ``lever_sigma_m``. The
+posterior covariance then says what the data saw: a direction whose variance the data did not
+shrink below sin²(10°) of its prior is not observable — exactly method.md §6 (the horizontal
+plane for the accelerometers; east for the gyros without an azimuth), derived, not hard-coded.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -45,6 +53,7 @@ from sinsbench.core.coefficients import CoefficientSet, Corrections
 from sinsbench.core.countdown import Countdown
 from sinsbench.core.error_model import compensate
 from sinsbench.core.fitting import MIN_NOISE_DOF
+from sinsbench.core.navigation import navigate
 from sinsbench.core.observability import from_directions
 from sinsbench.core.site import Site
 from sinsbench.estimators.base import Estimate, StageResult, run_on_record
@@ -55,7 +64,8 @@ class BatchConfig:
     """Parameters of the batch estimator beyond the countdown's shape (:class:`~sinsbench.core.countdown.Countdown`).
 
     Attributes:
-        block_seconds: length of the sub-means that estimate the noise, s.
+        block_seconds: length of the blocks the filter steps by, s (the position and heading are
+            observed at their ends).
         prior_f_sigma: prior 1σ of each accelerometer correction, m/s² (1e-3 ≈ 0.1 mg, ten times the
             storage drift the paper measured); it bounds what a horizontal bias, unseen, can
             leak through the tilt into the gyro estimate: W_ie · σ / g ≈ 7e-9 rad/s (0.0015 °/h).
@@ -67,7 +77,21 @@ class BatchConfig:
             sin²(10°) (the data must have shrunk its variance by 97 %). A test on eigen-directions
             of the covariance, never on body axes.
         lsb: the block's dv and dth LSBs, m/s and rad (its EDS, read from the block at identify):
-            the rounding of the whole sum is the floor of the noise variance; None: no floor.
+            the floor of the measured noise (the rounding of the increments); None: no floor.
+        tilt_sigma_rad: prior 1σ of the initial horizontal tilt error, rad (large: the data, not
+            the prior, level the block; the horizontal accelerometer corrections stay unobservable).
+        velocity_sigma_m_s: prior 1σ of the block's velocity at the start, m/s (a swaying block
+            moves: 2′ at 1 Hz, 20 m above the pivot is 0.07 m/s).
+        lever_sigma_m: prior 1σ of each body component of the lever arm ``r_b`` from the sway
+            pivot to the block, m.
+        position_sigma_m: 1σ of the model error of the observed position per block, m (the lever
+            arm turned by the tilt error, ``|r| · |ψ|``; well below the noise).
+        accel_rrw: accelerometer bias random walk assumed, m/s²/√s (0: constant biases; > 0: the
+            estimate is the bias at the end and its sigma includes the walk).
+        gyro_rrw: gyro bias random walk assumed, rad/s/√s (as ``accel_rrw``).
+        noise_passes: passes of the final fit: the first measures the velocity random walk from
+            the innovations of a fit with the second-difference estimate, each next one refits
+            with the noise the last one measured.
     """
 
     block_seconds: float = 1.0
@@ -76,14 +100,41 @@ class BatchConfig:
     heading_sigma_rad: float = 1e-4
     unobservable_ratio: float = math.sin(math.radians(10.0)) ** 2
     lsb: tuple[float, float] | None = None
+    tilt_sigma_rad: float = 1e-2
+    velocity_sigma_m_s: float = 0.3
+    lever_sigma_m: float = 30.0
+    position_sigma_m: float = 1e-5
+    accel_rrw: float = 0.0
+    gyro_rrw: float = 0.0
+    noise_passes: int = 3
+
+
+@dataclass(frozen=True)
+class NoiseFigures:
+    """The white noise the fit measured in the session's data, SI.
+
+    Attributes:
+        accel_vrw_t: velocity random walk per tangent axis, m/s/√s (from the filter's innovations).
+        gyro_arw_b: angle random walk per gyro, rad/√s (from the second differences of the increments).
+        accel_hf_b: velocity random walk per accelerometer from second differences, m/s/√s (what
+            a still, vibration-free block shows; pad vibration raises it, so it only starts the fit).
+        blocks: blocks whose innovations measured the velocity random walk.
+    """
+
+    accel_vrw_t: NDArray[np.float64]
+    gyro_arw_b: NDArray[np.float64]
+    accel_hf_b: NDArray[np.float64]
+    blocks: int
 
 
 @dataclass(frozen=True)
 class BatchSolution:
-    """The fit: ``x = [φ (rad, tangent), f_b (m/s²), g_b (rad/s)]`` and its covariance.
+    """The fit: ``x = [φ (rad, tangent, the tilt error at the end), f_b (m/s²), g_b (rad/s)]`` and
+    its covariance; the corrections are those at the end of the data.
 
-    ``noise_dof``: degrees of freedom of the measured noise variance (sub-means − 1); below
-    :data:`~sinsbench.core.fitting.MIN_NOISE_DOF` the covariance is not a measurement."""
+    ``noise_dof``: degrees of freedom of the measured noise (blocks − 1); below
+    :data:`~sinsbench.core.fitting.MIN_NOISE_DOF` the covariance is not a measurement.
+    ``noise``: the noise figures measured; ``lever_b``: the fitted lever arm (m, body axes)."""
 
     x: NDArray[np.float64]
     P: NDArray[np.float64]
@@ -91,44 +142,270 @@ class BatchSolution:
     alignment: Alignment
     seconds: float
     noise_dof: int = 0
+    noise: NoiseFigures | None = None
+    lever_b: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+
+
+# --- the error-state filter -------------------------------------------------------------------
+_P, _V, _PSI, _F, _G, _R, _C = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15), slice(15, 18), 18
+_N = 19
+
+
+def _vec(x: NDArray[np.float64]) -> tuple[float, ...]:
+    return tuple(float(f"{v:.4g}") for v in np.ravel(x))
+
+
+class _Filter:
+    """The Kalman filter over blocks: state ``[δp, δv, ψ, f_b, g_b, r_b, ψ_up(0)]`` (SI, tangent
+    frame but the corrections and the lever arm, body axes) and its covariance. Copyable: a preview
+    steps a copy."""
+
+    def __init__(self, C0: NDArray[np.float64], w_t: NDArray[np.float64], g: float, cfg: BatchConfig, heading: float):
+        self.C0, self.w_t, self.g, self.cfg = C0, w_t, g, cfg
+        self.x = np.zeros(_N)
+        P = np.zeros((_N, _N))
+        P[_V, _V] = np.eye(3) * cfg.velocity_sigma_m_s**2
+        P[_PSI, _PSI] = np.diag([cfg.tilt_sigma_rad**2, cfg.tilt_sigma_rad**2, heading**2])
+        P[_F, _F] = np.eye(3) * cfg.prior_f_sigma**2
+        P[_G, _G] = np.eye(3) * cfg.prior_g_sigma**2
+        P[_R, _R] = np.eye(3) * cfg.lever_sigma_m**2
+        P[_C, _C] = P[8, 8] = P[8, _C] = P[_C, 8] = heading**2  # ψ_up(0) is the initial heading error
+        self.P = P
+        self.t = 0.0
+        self.innov = np.zeros(3)  # Σ ν²/S per tangent axis (position innovations)
+        self.count = 0
+        self._cache: dict[tuple, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
+        F = np.zeros((_N, _N))
+        F[_P, _V] = np.eye(3)
+        F[_V, _PSI] = skew([0.0, 0.0, g])
+        F[_V, _V] = -2.0 * skew(w_t)
+        F[_V, _F] = -C0
+        F[_PSI, _PSI] = -skew(w_t)
+        F[_PSI, _G] = C0
+        self.F = F
+
+    def copy(self) -> _Filter:
+        c = object.__new__(_Filter)
+        c.__dict__.update(self.__dict__)
+        c.x, c.P, c.innov = self.x.copy(), self.P.copy(), self.innov.copy()
+        return c
+
+    def _transition(
+        self, h: float, qv_t: NDArray[np.float64], qth_b: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        key = (round(h, 12), _vec(qv_t), _vec(qth_b))  # to 4 digits: a finer change changes nothing
+        hit = self._cache.get(key)
+        if hit is not None:
+            return hit
+        from scipy.linalg import expm  # here, not at import: the CLI starts without scipy
+
+        Qc = np.zeros((_N, _N))
+        Qc[_V, _V] = np.diag(qv_t)
+        Qc[_PSI, _PSI] = self.C0 @ np.diag(qth_b) @ self.C0.T
+        Qc[_F, _F] = np.eye(3) * self.cfg.accel_rrw**2
+        Qc[_G, _G] = np.eye(3) * self.cfg.gyro_rrw**2
+        M = np.zeros((2 * _N, 2 * _N))  # Van Loan: exact discretisation of the continuous model
+        M[:_N, :_N] = -self.F * h
+        M[:_N, _N:] = Qc * h
+        M[_N:, _N:] = self.F.T * h
+        E = expm(M)
+        Phi = E[_N:, _N:].T
+        Q = Phi @ E[:_N, _N:]
+        out = (Phi, 0.5 * (Q + Q.T))
+        if len(self._cache) > 64:
+            self._cache.clear()
+        self._cache[key] = out
+        return out
+
+    def step(
+        self,
+        h: float,
+        y: NDArray[np.float64],
+        z: float,
+        L: NDArray[np.float64],
+        qv_t: NDArray[np.float64],
+        qth_b: NDArray[np.float64],
+        heading_noise: float,
+    ) -> None:
+        """Advance by ``h`` seconds and take the block's observations: navigated position ``y``
+        (m, tangent), heading change ``z`` (rad), lever regressor ``L = C(t) - C(0)``."""
+        Phi, Q = self._transition(h, qv_t, qth_b)
+        x = Phi @ self.x
+        P = Phi @ self.P @ Phi.T + Q
+        # H = [[I at δp, L at r_b], [-1 at ψ_up, +1 at ψ_up(0)]], used through its structure
+        PHt = np.empty((_N, 4))
+        PHt[:, :3] = P[:, _P] + P[:, _R] @ L.T
+        PHt[:, 3] = P[:, _C] - P[:, 8]
+        S = np.empty((4, 4))
+        S[:3] = PHt[_P] + L @ PHt[_R]
+        S[3] = PHt[_C] - PHt[8]
+        S = 0.5 * (S + S.T)
+        S[np.arange(3), np.arange(3)] += self.cfg.position_sigma_m**2
+        S[3, 3] += heading_noise**2
+        nu = np.r_[y - x[_P] - L @ x[_R], z + x[8] - x[_C]]
+        K = np.linalg.solve(S, PHt.T).T
+        self.x = x + K @ nu
+        KP = K @ PHt.T  # Joseph form with the optimal gain: P - K H P - P H' K' + K S K'
+        P = P - KP - KP.T + K @ S @ K.T
+        self.P = 0.5 * (P + P.T)
+        self.innov += nu[:3] ** 2 / np.diag(S)[:3]
+        self.count += 1
+        self.t += h
+
+
+@dataclass
+class _Block:
+    samples: int
+    y: NDArray[np.float64]
+    z: float
+    L: NDArray[np.float64]
+
+
+class _Accumulator:
+    """The running sufficient statistics of the fit: the navigation state at the last sample, the
+    blocks observed so far (a few numbers each) and the sums of the noise measurement. Adding data
+    costs what the data costs; an estimate costs the same at any length."""
+
+    def __init__(self, alignment: Alignment, site: Site, dt: float, cfg: BatchConfig):
+        self.al, self.site, self.dt, self.cfg = alignment, site, float(dt), cfg
+        self.C0 = alignment.C_bt
+        self.w_t = site.w_ie_t(alignment.azimuth_rad)
+        self.g = site.g
+        self.m = max(1, round(cfg.block_seconds / dt))
+        self.heading = cfg.heading_sigma_rad if alignment.method == "surveyed" else 1.0
+        self.C = self.C0.copy()
+        self.v = np.zeros(3)
+        self.p = np.zeros(3)
+        self.n = 0
+        self.blocks: list[_Block] = []
+        self.filter = _Filter(self.C0, self.w_t, self.g, cfg, self.heading)
+        self.filtered = 0  # blocks the running filter has taken
+        self.tail: _Block | None = None  # the samples after the last whole block
+        # second differences of the increments: sums of squares per axis and their count
+        self._d2 = np.zeros(6)
+        self._d2n = 0
+        self._last = np.zeros((0, 6))
+
+    def copy(self) -> _Accumulator:
+        c = object.__new__(_Accumulator)
+        c.__dict__.update(self.__dict__)
+        c.blocks = list(self.blocks)
+        c.filter = self.filter.copy()
+        c._d2 = self._d2.copy()
+        return c
+
+    # --- data ---
+    def add(self, DV: NDArray[np.float64], DTH: NDArray[np.float64]) -> None:
+        """Append compensated increments (m/s, rad), shape (n, 3)."""
+        k = DV.shape[0]
+        if k == 0:
+            return
+        X = np.concatenate([self._last, np.c_[DV, DTH]])
+        if X.shape[0] >= 3:
+            d2 = X[2:] - 2.0 * X[1:-1] + X[:-2]
+            self._d2 += np.einsum("ij,ij->j", d2, d2)
+            self._d2n += d2.shape[0]
+        self._last = X[-2:].copy()
+        nav = navigate(DV, DTH, self.dt, self.C, self.w_t, self.g, self.v)
+        n0 = self.n
+        ends = np.arange((n0 // self.m + 1) * self.m, n0 + k + 1, self.m) - n0  # block ends in this chunk
+        for e in ends:
+            C = nav.C_bt[e]
+            self.blocks.append(_Block(self.m, self.p + nav.p_t[e], _heading(C, self.C0), C - self.C0))
+        self.C, self.v, self.p = nav.C_bt[-1], nav.v_t[-1], self.p + nav.p_t[-1]
+        self.n = n0 + k
+        rest = self.n % self.m
+        self.tail = _Block(rest, self.p.copy(), _heading(self.C, self.C0), self.C - self.C0) if rest else None
+
+    # --- noise ---
+    def hf_noise(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(VRW per accelerometer m²/s³, ARW per gyro rad²/s) from the second differences of the
+        increments: white increments of variance σ² give var = 6σ², σ² = N²·dt. The block's LSBs
+        are the floor (the rounding of the increments)."""
+        if self._d2n == 0:
+            return np.full(3, np.nan), np.full(3, np.nan)
+        q = self._d2 / (6.0 * self._d2n * self.dt)
+        if self.cfg.lsb is not None:
+            dv_lsb, dth_lsb = self.cfg.lsb
+            q = np.maximum(q, np.r_[np.full(3, dv_lsb**2), np.full(3, dth_lsb**2)] / (12.0 * self.dt))
+        return q[:3], q[3:]
+
+    def _heading_noise(self) -> float:
+        lsb = self.cfg.lsb[1] if self.cfg.lsb is not None else 0.0
+        return max(lsb, 1e-9)
+
+    def _qv_start(self, qf_b: NDArray[np.float64]) -> NDArray[np.float64]:
+        return np.asarray((self.C0**2) @ qf_b, dtype=float)
+
+    # --- fits ---
+    def _run(self, flt: _Filter, blocks: list[_Block], qv_t: NDArray[np.float64], qth_b: NDArray[np.float64]) -> None:
+        hn = self._heading_noise()
+        for b in blocks:
+            flt.step(b.samples * self.dt, b.y, b.z, b.L, qv_t, qth_b, hn)
+
+    def running(self) -> tuple[_Filter, NDArray[np.float64], NDArray[np.float64]]:
+        """The running filter brought up to the last whole block (the noise measured so far), then a
+        copy of it over the samples after it: what a preview shows."""
+        qf_b, qth_b = self.hf_noise()
+        qv = self._qv_start(qf_b)
+        if self.filter.count:
+            qv = qv * self.filter.innov / self.filter.count
+        if np.all(np.isfinite(qth_b)):
+            self._run(self.filter, self.blocks[self.filtered :], qv, qth_b)
+            self.filtered = len(self.blocks)
+        flt = self.filter.copy()
+        if self.tail is not None and np.all(np.isfinite(qth_b)):
+            self._run(flt, [self.tail], qv, qth_b)
+        return flt, qv, qth_b
+
+    def final(self) -> tuple[_Filter, NDArray[np.float64], NDArray[np.float64]]:
+        """The fit over all the data with the noise measured from its own innovations: pass 1
+        starts from the second-difference noise, each next pass refits with the velocity random
+        walk the last pass's innovations measured."""
+        qf_b, qth_b = self.hf_noise()
+        qv = self._qv_start(qf_b)
+        blocks = self.blocks + ([self.tail] if self.tail is not None else [])
+        flt = _Filter(self.C0, self.w_t, self.g, self.cfg, self.heading)
+        if not np.all(np.isfinite(qth_b)):
+            return flt, qv, qth_b
+        for i in range(max(1, self.cfg.noise_passes)):
+            flt = _Filter(self.C0, self.w_t, self.g, self.cfg, self.heading)
+            self._run(flt, blocks, qv, qth_b)
+            if i + 1 < self.cfg.noise_passes and flt.count >= 2:
+                qv = qv * flt.innov / flt.count
+        return flt, qv, qth_b
+
+    def solution(self, final: bool) -> BatchSolution:
+        flt, qv, qth = self.final() if final else self.running()
+        cfg = self.cfg
+        T = self.n * self.dt
+        idx = np.r_[6, 7, 8, 9, 10, 11, 12, 13, 14]
+        x = flt.x[idx]
+        P = flt.P[np.ix_(idx, idx)]
+        pf = math.sqrt(cfg.prior_f_sigma**2 + cfg.accel_rrw**2 * T)
+        pg = math.sqrt(cfg.prior_g_sigma**2 + cfg.gyro_rrw**2 * T)
+        prior = np.r_[cfg.tilt_sigma_rad, cfg.tilt_sigma_rad, self.heading, np.full(3, pf), np.full(3, pg)]
+        qf_b, _ = self.hf_noise()
+        noise = NoiseFigures(np.sqrt(qv), np.sqrt(qth), np.sqrt(qf_b), flt.count)
+        return BatchSolution(x, P, prior, self.al, T, max(flt.count - 1, 0), noise, flt.x[_R].copy())
+
+
+def _heading(C: NDArray[np.float64], C0: NDArray[np.float64]) -> float:
+    """The up component (rad) of the rotation from ``C0`` to ``C`` (tangent frame), small angles."""
+    D = C @ C0.T
+    return 0.5 * float(D[1, 0] - D[0, 1])
 
 
 def solve(
     DV: NDArray[np.float64], DTH: NDArray[np.float64], dt: float, site: Site, config: BatchConfig | None = None
 ) -> BatchSolution:
-    """The weighted least-squares fit on compensated still increments ``DV`` (m/s), ``DTH`` (rad)."""
+    """The fit on compensated still (or swaying) increments ``DV`` (m/s), ``DTH`` (rad), aligned
+    on the same data."""
     cfg = config or BatchConfig()
-    n = DV.shape[0]
-    T = n * dt
     al = align(DV, DTH, dt, site, cfg.prior_g_sigma)
-    C0 = al.C_bt
-    g_t = np.array([0.0, 0.0, site.g])  # specific force of a still block, tangent frame
-    w_t = site.w_ie_t(al.azimuth_rad)
-    f_mean, w_mean = DV.sum(0) / T, DTH.sum(0) / T
-    y = np.r_[f_mean - C0.T @ g_t, w_mean - C0.T @ w_t]
-    H = np.zeros((6, 9))
-    H[:3, :3] = -C0.T @ skew(g_t)
-    H[:3, 3:6] = -np.eye(3)
-    H[3:, :3] = -C0.T @ skew(w_t)
-    H[3:, 6:] = -np.eye(3)
-    # Noise of the means from the scatter of sub-means (white noise: var(mean) = var(sub) / K).
-    m = max(1, round(cfg.block_seconds / dt))
-    k = n // m
-    # the block's LSBs over T: the uniform rounding of the whole sum
-    dv_lsb, dth_lsb = cfg.lsb if cfg.lsb is not None else (0.0, 0.0)
-    quantization = np.r_[np.full(3, (dv_lsb / T) ** 2 / 12), np.full(3, (dth_lsb / T) ** 2 / 12)]
-    if k >= 2:
-        sub_f = DV[: k * m].reshape(k, m, 3).sum(1) / (m * dt)
-        sub_w = DTH[: k * m].reshape(k, m, 3).sum(1) / (m * dt)
-        var = np.maximum(np.r_[sub_f.var(0, ddof=1), sub_w.var(0, ddof=1)] / k, quantization)
-    else:  # weights only: with no noise measured, the sigmas are NaN (below)
-        var = quantization if cfg.lsb is not None else np.ones(6)
-    heading = cfg.heading_sigma_rad if al.method == "surveyed" else 1.0
-    prior = np.r_[1.0, 1.0, heading, np.full(3, cfg.prior_f_sigma), np.full(3, cfg.prior_g_sigma)]
-    A = H.T @ (H / var[:, None]) + np.diag(1.0 / prior**2)
-    P = np.linalg.inv(A)
-    x = P @ (H.T @ (y / var))
-    return BatchSolution(x, P, prior, al, T, max(k - 1, 0))
+    acc = _Accumulator(al, site, dt, cfg)
+    acc.add(DV, DTH)
+    return acc.solution(final=True)
 
 
 def estimate_from_solution(
@@ -168,7 +445,11 @@ class BatchEstimator:
     """All the still data in one fit: an :class:`~sinsbench.estimators.base.Estimator` like
     :class:`~sinsbench.estimators.paper.PaperEstimator` (align, run_stage, preview, result), so the
     runner, console, JSON and replay can use either. Its stages are running snapshots of the fit
-    over everything so far (no per-stage fits: :attr:`StageResult.fit` is None)."""
+    over everything so far (no per-stage fits: :attr:`StageResult.fit` is None).
+
+    Running: the data are compensated and navigated once, as they come; a preview of the stage
+    under way continues from where the last preview of the same stage stopped (a copy: nothing is
+    kept), so each costs what its new samples cost, whatever the length of the countdown."""
 
     name = "batch"
 
@@ -189,8 +470,8 @@ class BatchEstimator:
         self.initial = initial or Corrections()
         self.alignment: Alignment | None = None
         self.stages: list[StageResult] = []
-        self._dv: list[NDArray[np.float64]] = []
-        self._dth: list[NDArray[np.float64]] = []
+        self._acc: _Accumulator | None = None
+        self._pending: tuple[int, NDArray[np.float64], _Accumulator] | None = None  # (samples, last row, state)
 
     def stage_samples(self) -> int:
         return self.countdown.stage_samples(self.dt)
@@ -205,35 +486,56 @@ class BatchEstimator:
         starts the still data afresh: the block may have turned."""
         DV, DTH = self._compensated(dv_raw, dth_raw)
         self.alignment = align(DV, DTH, self.dt, self.site, self.config.prior_g_sigma)
-        self._dv, self._dth = [DV], [DTH]
+        self._acc = _Accumulator(self.alignment, self.site, self.dt, self.config)
+        self._acc.add(DV, DTH)
+        self._pending = None
         return self.alignment
 
-    def _snapshot(self, DV: NDArray[np.float64], DTH: NDArray[np.float64], index: int) -> StageResult:
-        sol = solve(DV, DTH, self.dt, self.site, self.config)
-        est = estimate_from_solution(sol, self.config, [], min_dof=1)
+    def _stage_state(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> _Accumulator:
+        """The accumulator after the stage's data so far: the last preview's, continued when these
+        data extend the ones it saw (same length prefix, same last sample), else afresh from the
+        stages before."""
+        if self._acc is None:
+            raise RuntimeError("align() must run before the stages")
+        n = dv_raw.shape[0]
+        p = self._pending
+        if p is not None and p[0] <= n and np.array_equal(np.r_[dv_raw[p[0] - 1], dth_raw[p[0] - 1]], p[1]):
+            acc, start = p[2].copy(), p[0]
+        else:
+            acc, start = self._acc.copy(), 0
+        if n > start:
+            acc.add(*self._compensated(dv_raw[start:n], dth_raw[start:n]))
+        if n:
+            self._pending = (n, np.r_[dv_raw[n - 1], dth_raw[n - 1]], acc)
+        return acc
+
+    def _snapshot(self, acc: _Accumulator, index: int) -> StageResult:
+        est = estimate_from_solution(acc.solution(final=False), self.config, [], min_dof=1)
         return StageResult(index, est.corrections, est.f_sigma_b, est.g_sigma_b)
 
     def run_stage(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> StageResult:
         """Add a stage's data; returns the fit over everything so far."""
         n = self.stage_samples()
-        DV, DTH = self._compensated(dv_raw[:n], dth_raw[:n])
-        self._dv.append(DV)
-        self._dth.append(DTH)
-        snap = self._snapshot(np.concatenate(self._dv), np.concatenate(self._dth), len(self.stages) + 1)
+        acc = self._stage_state(dv_raw[:n], dth_raw[:n])
+        self._acc, self._pending = acc, None
+        snap = self._snapshot(acc.copy(), len(self.stages) + 1)
         self.stages.append(snap)
         return snap
 
     def preview(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> StageResult | None:
         if dv_raw.shape[0] < 2:
             return None
-        DV, DTH = self._compensated(dv_raw, dth_raw)
-        return self._snapshot(np.concatenate([*self._dv, DV]), np.concatenate([*self._dth, DTH]), len(self.stages) + 1)
+        acc = self._stage_state(dv_raw, dth_raw)
+        return self._snapshot(acc.copy(), len(self.stages) + 1)
+
+    def solution(self) -> BatchSolution:
+        """The final fit over all the data so far (noise measured from its own innovations)."""
+        if self._acc is None or self._acc.n == 0:
+            raise RuntimeError("no data")
+        return self._acc.solution(final=True)
 
     def result(self) -> Estimate:
-        if not self._dv:
-            raise RuntimeError("no data")
-        sol = solve(np.concatenate(self._dv), np.concatenate(self._dth), self.dt, self.site, self.config)
-        return estimate_from_solution(sol, self.config, list(self.stages))
+        return estimate_from_solution(self.solution(), self.config, list(self.stages))
 
 
 def estimate_batch(
@@ -246,6 +548,7 @@ def estimate_batch(
     countdown: Countdown | None = None,
     config: BatchConfig | None = None,
 ) -> Estimate:
-    """The batch estimate over a whole still record (alignment window, ``align_seconds`` s, plus
-    the stages of ``countdown``)."""
+    """The batch estimate over a whole record (alignment window, ``align_seconds`` s, plus the
+    stages of ``countdown``)."""
     return run_on_record(BatchEstimator(lab, site, dt, countdown, config), dv_raw, dth_raw, align_seconds)
+
