@@ -231,6 +231,11 @@ class _Filter:
         (m, tangent), heading change ``z`` (rad), lever regressor ``L = C(t) - C(0)``."""
         Phi, Q = self._transition(h, qv_t, qth_b)
         x = Phi @ self.x
+        # second order: a computed frame tilted by ψ sees gravity short by g|ψ_h|²/2 along up (a
+        # gyro drift of 2 °/h tilts it by 2e-3 rad in 4 minutes: 2 µg), the known input of an EKF
+        dv_up = -0.25 * self.g * h * float(self.x[6] ** 2 + self.x[7] ** 2 + x[6] ** 2 + x[7] ** 2)
+        x[5] += dv_up
+        x[2] += 0.5 * h * dv_up
         P = Phi @ self.P @ Phi.T + Q
         # H = [[I at δp, L at r_b], [-1 at ψ_up, +1 at ψ_up(0)]], used through its structure
         PHt = np.empty((_N, 4))

@@ -365,8 +365,9 @@ class Session:
         al = est.alignment
         assert al is not None
         lim = self.profile.review
-        parts: list[SampleBatch] = []
-        last_preview = [0]
+        # the stage's raw increments so far, filled as they come: a preview sees views, not copies
+        buf_dv, buf_dth = np.empty((n, 3)), np.empty((n, 3))
+        last_preview, got = [0], [0]
         monitor = MotionMonitor(
             self.dt, al.specific_force_b, al.angular_rate_b, lim.motion_accel, lim.motion_rate, lim.motion_scatter
         )
@@ -380,12 +381,12 @@ class Session:
                     f"motion in stage {k}: specific force off by {m.accel_dev:.3f} m/s², rate off by "
                     f"{np.degrees(m.rate_dev):.4f} °/s, scatter {m.scatter:.3f} m/s²"
                 )
-            parts.append(b)
-            done = sum(len(p) for p in parts)
+            a, done = got[0], got[0] + len(b)
+            buf_dv[a:done], buf_dth[a:done] = self.stream.raw(b)
+            got[0] = done
             if done - last_preview[0] >= self.view.rate_hz * self.config.mark_seconds:
                 last_preview[0] = done
-                data = SampleBatch.concat(parts)
-                pv = est.preview(*self.stream.raw(data))
+                pv = est.preview(buf_dv[:done], buf_dth[:done])
                 if pv is not None:
                     self._show(pv.cumulative, pv.f_sigma_b, pv.g_sigma_b)
 
