@@ -92,6 +92,50 @@ def estimators() -> dict[str, float]:
     return out
 
 
+def long_countdown(minutes: float = 60.0, stages: int = 1, estimator: type | None = None) -> dict[str, float]:
+    """The estimator's share of one core during a ``minutes``-long 1000 Hz countdown (``stages``
+    stages), fed as the session feeds it: 50 ms batches into the stage's buffer, a preview every
+    6 s, each stage at its end. CPU time (process, user + system) of that work over the data's
+    seconds, in the first and in the last minute: a cost that grows with the countdown shows as
+    the last minute's above the first's. The data are simulated a minute at a time (not timed)."""
+    from sinsbench.core.countdown import Countdown
+    from sinsbench.estimators.batch import BatchEstimator
+
+    sc = load_scenario("quiet-1khz")
+    spec, dt = sc.spec, sc.spec.dt
+    stage_s = minutes * 60.0 / stages
+    cd = Countdown(stages=stages, stage_seconds=stage_s, mark_seconds=stage_s / 10)
+    est = (estimator or BatchEstimator)(spec.lab, spec.site, dt, cd)
+    turn_on = simulate(spec, 0.01, 7).turn_on
+    rec = simulate(spec, 60.0, 7, turn_on=turn_on)
+    est.align(rec.dv_raw, rec.dth_raw)
+    n_stage, batch, every = est.stage_samples(), round(0.05 / dt), round(6.0 / dt)
+    cpu = {}
+    minute = 1
+    for _ in range(stages):
+        buf_dv, buf_dth = np.empty((n_stage, 3)), np.empty((n_stage, 3))
+        got = last = 0
+        while got < n_stage:
+            rec = simulate(spec, 60.0, 7 + minute, turn_on=turn_on, start_s=60.0 * minute)
+            dv, dth = rec.dv_raw, rec.dth_raw
+            t0 = time.process_time()
+            for a in range(0, dv.shape[0], batch):
+                k = min(batch, n_stage - got, dv.shape[0] - a)
+                if k <= 0:
+                    break
+                buf_dv[got : got + k], buf_dth[got : got + k] = dv[a : a + k], dth[a : a + k]
+                got += k
+                if got - last >= every:
+                    last = got
+                    est.preview(buf_dv[:got], buf_dth[:got])
+            if got >= n_stage:
+                est.run_stage(buf_dv, buf_dth)
+            cpu[minute] = (time.process_time() - t0) / 60.0
+            minute += 1
+    est.result()
+    return {"first": cpu[1], "last": cpu[max(cpu)], "minutes": float(max(cpu)), "all": cpu}
+
+
 def live_session(seconds: float) -> tuple[float, dict]:
     """CPU share of one core the host uses for a real-time 1000 Hz session over UART/TCP (the
     virtual block runs in its own process, so only the host is measured)."""

@@ -231,11 +231,13 @@ class _Filter:
         (m, tangent), heading change ``z`` (rad), lever regressor ``L = C(t) - C(0)``."""
         Phi, Q = self._transition(h, qv_t, qth_b)
         x = Phi @ self.x
-        # second order: a computed frame tilted by ψ sees gravity short by g|ψ_h|²/2 along up (a
-        # gyro drift of 2 °/h tilts it by 2e-3 rad in 4 minutes: 2 µg), the known input of an EKF
-        dv_up = -0.25 * self.g * h * float(self.x[6] ** 2 + self.x[7] ** 2 + x[6] ** 2 + x[7] ** 2)
-        x[5] += dv_up
-        x[2] += 0.5 * h * dv_up
+        # second order: a computed frame turned by ψ sees gravity as R(-ψ) g = g + [g×]ψ + ½ g (ψ ψ_up
+        # - up |ψ|²): short by g|ψ_h|²/2 along up (a gyro drift of 2 °/h tilts it by 2e-3 rad in 4
+        # minutes: 2 µg), ½ g ψ_up ψ_h across; the known input of an extended filter
+        a, b = self.x[_PSI], x[_PSI]
+        dv2 = 0.25 * self.g * h * (a * a[2] + b * b[2] - np.array([0.0, 0.0, a @ a + b @ b]))
+        x[_V] += dv2
+        x[_P] += 0.5 * h * dv2
         P = Phi @ self.P @ Phi.T + Q
         # H = [[I at δp, L at r_b], [-1 at ψ_up, +1 at ψ_up(0)]], used through its structure
         PHt = np.empty((_N, 4))
@@ -523,7 +525,7 @@ class BatchEstimator:
         n = self.stage_samples()
         acc = self._stage_state(dv_raw[:n], dth_raw[:n])
         self._acc, self._pending = acc, None
-        snap = self._snapshot(acc.copy(), len(self.stages) + 1)
+        snap = self._snapshot(acc, len(self.stages) + 1)
         self.stages.append(snap)
         return snap
 
@@ -531,7 +533,7 @@ class BatchEstimator:
         if dv_raw.shape[0] < 2:
             return None
         acc = self._stage_state(dv_raw, dth_raw)
-        return self._snapshot(acc.copy(), len(self.stages) + 1)
+        return self._snapshot(acc, len(self.stages) + 1)
 
     def solution(self) -> BatchSolution:
         """The final fit over all the data so far (noise measured from its own innovations)."""
