@@ -104,10 +104,98 @@ def run_case(case: Case, sessions: int, rate: float = 100.0, seed0: int = 10_000
     return res
 
 
+PAD_CASES = {  # scenario: (seconds since power-up the session starts, why)
+    "pad-sway": (0.0, "0.5′ at 0.45 Hz and 0.3′ at 0.8 Hz, 8 m above the pivot"),
+    "gusty": (0.0, "sway modes plus gusts"),
+    "wander": (0.0, "Gauss–Markov 20 µg / 0.2 °/h (120 s) and random walks 30 µg/√h, 0.8 °/h/√h"),
+    "warm-up": (600.0, "powered cold: the countdown starts 600 s after power-up (T 30.9 → 33.2 °C)"),
+}
+
+
+def pad_bound(spec, rec, rw: tuple[float, float]) -> np.ndarray:
+    """The Cramér–Rao bound of an end-referred estimate under the scenario's own noise: the
+    posterior sigma of the batch fit's model given the true white noise and the true bias random
+    walks (a Gauss–Markov bias of 1σ s and correlation time τ counted as a walk of 2s²/τ), body
+    axes, accelerometers then gyros. With no wander it is N/√T_still."""
+    from sinsbench.estimators.batch import BatchConfig, BatchEstimator, _Filter
+
+    n = spec.noise
+    est = BatchEstimator(spec.lab, spec.site, rec.dt, config=BatchConfig(lsb=(spec.dv_lsb, spec.dth_lsb)))
+    est.align(rec.dv_raw, rec.dth_raw)
+    acc = est._acc
+    assert acc is not None
+    flt = _Filter(acc.C0, acc.w_t, acc.g, acc.cfg, acc.heading, np.array([rw]))
+    blocks = acc.blocks + ([acc.tail] if acc.tail is not None else [])
+    acc._run(flt, blocks, np.full(3, n.accel_vrw**2), np.full(3, n.gyro_arw**2))
+    P = flt.P[0]
+    return np.sqrt(np.r_[np.diag(P[9:12, 9:12]), np.diag(P[12:15, 12:15])])
+
+
+def run_pad_case(name: str, sessions: int, seed0: int) -> dict[str, dict[str, np.ndarray]]:
+    """A scenario of issue 12 (sway, wander, warm-up): RMS error of each estimator against the
+    truth at the END of the still data (``SimRecord.truth_end``) over the bound of an estimate of
+    that end value (:func:`pad_bound`), and σ over RMS."""
+    from sinsbench.sim.scenarios import load_scenario
+
+    sc = load_scenario(name)
+    spec = sc.spec
+    start = PAD_CASES[name][0]
+    n = spec.noise
+    rw = (
+        n.accel_rrw**2 + (2 * n.accel_bias_instability**2 / n.accel_bias_tau if n.accel_bias_instability else 0.0),
+        n.gyro_rrw**2 + (2 * n.gyro_bias_instability**2 / n.gyro_bias_tau if n.gyro_bias_instability else 0.0),
+    )
+    out: dict[str, dict[str, list]] = {k: {"err": [], "sig": [], "obs": [], "bound": []} for k in ("paper", "batch")}
+    for s in range(sessions):
+        rec = simulate(spec, T_STILL, seed0 + s, start_s=start)
+        C = rec.C_rest
+        bound = pad_bound(spec, rec, rw)
+        for est_name, fn in (("paper", estimate_paper), ("batch", estimate_batch)):
+            e = fn(rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site)
+            obs = e.observable_corrections()
+            truth_f = C.T @ e.observability.project_observable(C @ rec.truth_end.f_b, "f")
+            truth_g = C.T @ e.observability.project_observable(C @ rec.truth_end.g_b, "g")
+            out[est_name]["err"].append(np.r_[obs.f_b - truth_f, obs.g_b - truth_g])
+            out[est_name]["sig"].append(np.r_[e.f_sigma_b, e.g_sigma_b])
+            out[est_name]["obs"].append(np.r_[e.f_observable_b, e.g_observable_b])
+            out[est_name]["bound"].append(bound)
+    res = {}
+    for est_name, d in out.items():
+        err, sig, obs, bnd = (np.array(d[k]) for k in ("err", "sig", "obs", "bound"))
+        rms = np.sqrt(np.mean(err**2, axis=0))
+        res[est_name] = {
+            "rms_over_bound": rms / np.sqrt(np.mean(bnd**2, axis=0)),
+            "sigma_over_rms": np.sqrt(np.mean(sig**2, axis=0)) / rms,
+            "observable": obs.all(axis=0),
+        }
+    return res
+
+
+def _rows(res: dict[str, dict[str, np.ndarray]]) -> list[list[str]]:
+    rows = []
+    for i, n in enumerate(NAMES):
+        if not (res["paper"]["observable"][i] and res["batch"]["observable"][i]):
+            rows.append([n, "not observable", "", "", ""])
+            continue
+        rows.append(
+            [
+                n,
+                f"{res['paper']['rms_over_bound'][i]:.2f}",
+                f"{res['batch']['rms_over_bound'][i]:.2f}",
+                f"{res['paper']['sigma_over_rms'][i]:.2f}",
+                f"{res['batch']['sigma_over_rms'][i]:.2f}",
+            ]
+        )
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sessions", type=int, default=200)
     ap.add_argument("--plot", action="store_true", help="write docs/img/accuracy.png (needs the plots extra)")
+    ap.add_argument("--pad-sessions", type=int, default=100, help="sessions per pad scenario (0: none)")
+    ap.add_argument("--pad", nargs="*", help="only these pad scenarios")
+    ap.add_argument("--no-still", action="store_true", help="skip the still cases")
     args = ap.parse_args(argv)
     t0 = time.time()
     print(f"machine: {machine()}")
@@ -115,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
     all_res = {}
     ci = 1.96 / math.sqrt(2 * args.sessions)  # relative 95 % half-width of an RMS from n normal errors
     print(f"An RMS from {args.sessions} sessions is known to ±{100 * ci:.0f} % (95 %).\n")
-    for k, case in enumerate(CASES):
+    for k, case in enumerate([] if args.no_still else CASES):
         res = run_case(case, args.sessions, seed0=10_000 * (k + 1))
         all_res[case.name] = res
         rows = []
@@ -135,6 +223,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"### {case.name}\n")
         print(table(["correction", "paper RMS/bound", "batch RMS/bound", "paper σ/RMS", "batch σ/RMS"], rows))
         print()
+    pad = {}
+    if args.pad_sessions:
+        print(f"## Real pads: {args.pad_sessions} seeded sessions per scenario, against the truth at the end\n")
+        for k, name in enumerate(PAD_CASES):
+            if args.pad and name not in args.pad:
+                continue
+            res = run_pad_case(name, args.pad_sessions, 90_000 + 1000 * k)
+            pad[name] = res
+            print(f"### {name}: {PAD_CASES[name][1]}\n")
+            print(table(["correction", "paper RMS/bound", "batch RMS/bound", "paper σ/RMS", "batch σ/RMS"], _rows(res)))
+            print()
     print(f"({time.time() - t0:.0f} s)")
     plt = pyplot() if args.plot else None
     if plt is not None:

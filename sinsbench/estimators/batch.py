@@ -89,9 +89,9 @@ class BatchConfig:
         accel_rrw: accelerometer bias random walk assumed, m/s²/√s (0: constant biases; > 0: the
             estimate is the bias at the end and its sigma includes the walk).
         gyro_rrw: gyro bias random walk assumed, rad/s/√s (as ``accel_rrw``).
-        noise_passes: passes of the final fit: the first measures the velocity random walk from
-            the innovations of a fit with the second-difference estimate, each next one refits
-            with the noise the last one measured.
+        fit_random_walk: the final fit measures the bias random walks too (the most likely of
+            :data:`RANDOM_WALK_GRID`, never below ``accel_rrw``/``gyro_rrw``): a bias that wanders
+            is then estimated at the end of the data, with the sigma of that end value.
     """
 
     block_seconds: float = 1.0
@@ -106,7 +106,7 @@ class BatchConfig:
     position_sigma_m: float = 1e-5
     accel_rrw: float = 0.0
     gyro_rrw: float = 0.0
-    noise_passes: int = 3
+    fit_random_walk: bool = True
 
 
 @dataclass(frozen=True)
@@ -119,12 +119,16 @@ class NoiseFigures:
         accel_hf_b: velocity random walk per accelerometer from second differences, m/s/√s (what
             a still, vibration-free block shows; pad vibration raises it, so it only starts the fit).
         blocks: blocks whose innovations measured the velocity random walk.
+        accel_rrw, gyro_rrw: the bias random walks the fit kept (the most likely of
+            :data:`RANDOM_WALK_GRID`, at least the configured ones), m/s²/√s and rad/s/√s.
     """
 
     accel_vrw_t: NDArray[np.float64]
     gyro_arw_b: NDArray[np.float64]
     accel_hf_b: NDArray[np.float64]
     blocks: int
+    accel_rrw: float = 0.0
+    gyro_rrw: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -146,6 +150,16 @@ class BatchSolution:
     lever_b: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
 
 
+RANDOM_WALK_GRID = (
+    np.array([0.0, 3e-12, 1e-11, 3e-11, 1e-10, 3e-10, 1e-9, 3e-9]),
+    np.array([0.0, 1e-16, 3e-16, 1e-15, 3e-15, 1e-14, 3e-14, 1e-13]),
+)
+"""The bias random walks the final fit tries (variances per second: accelerometers m²/s⁵, gyros
+rad²/s³), each row at once in one pass (the gyros', then the accelerometers'); it keeps the most
+likely. Zero is a steady bias; the largest are 55 µg/√h
+and 1.1 °/h/√h, beyond a tactical block's wander. Over 240 s a walk of ``q`` moves the bias by
+``√(q·240 s)``: 0.03 µg to 85 µg, 0.03 °/h to 1 °/h."""
+
 # --- the error-state filter -------------------------------------------------------------------
 _P, _V, _PSI, _F, _G, _R, _C = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15), slice(15, 18), 18
 _N = 19
@@ -157,12 +171,22 @@ def _vec(x: NDArray[np.float64]) -> tuple[float, ...]:
 
 class _Filter:
     """The Kalman filter over blocks: state ``[δp, δv, ψ, f_b, g_b, r_b, ψ_up(0)]`` (SI, tangent
-    frame but the corrections and the lever arm, body axes) and its covariance. Copyable: a preview
-    steps a copy."""
+    frame but the corrections and the lever arm, body axes) and its covariance, for ``G``
+    hypotheses of the bias random walks at once (``rw``: rows of accelerometer and gyro random-walk
+    variances, m²/s⁵ and rad²/s³), each with its log-likelihood. Copyable: a preview steps a copy."""
 
-    def __init__(self, C0: NDArray[np.float64], w_t: NDArray[np.float64], g: float, cfg: BatchConfig, heading: float):
+    def __init__(
+        self,
+        C0: NDArray[np.float64],
+        w_t: NDArray[np.float64],
+        g: float,
+        cfg: BatchConfig,
+        heading: float,
+        rw: NDArray[np.float64] | None = None,
+    ):
         self.C0, self.w_t, self.g, self.cfg = C0, w_t, g, cfg
-        self.x = np.zeros(_N)
+        self.rw = np.array([[cfg.accel_rrw**2, cfg.gyro_rrw**2]]) if rw is None else np.atleast_2d(rw)
+        G = self.rw.shape[0]
         P = np.zeros((_N, _N))
         P[_V, _V] = np.eye(3) * cfg.velocity_sigma_m_s**2
         P[_PSI, _PSI] = np.diag([cfg.tilt_sigma_rad**2, cfg.tilt_sigma_rad**2, heading**2])
@@ -170,9 +194,11 @@ class _Filter:
         P[_G, _G] = np.eye(3) * cfg.prior_g_sigma**2
         P[_R, _R] = np.eye(3) * cfg.lever_sigma_m**2
         P[_C, _C] = P[8, 8] = P[8, _C] = P[_C, 8] = heading**2  # ψ_up(0) is the initial heading error
-        self.P = P
+        self.x = np.zeros((G, _N))
+        self.P = np.broadcast_to(P, (G, _N, _N)).copy()
         self.t = 0.0
-        self.innov = np.zeros(3)  # Σ ν²/S per tangent axis (position innovations)
+        self.innov = np.zeros((G, 3))  # Σ ν²/S per tangent axis (position innovations)
+        self.loglik = np.zeros(G)
         self.count = 0
         self._cache: dict[tuple, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
         F = np.zeros((_N, _N))
@@ -187,7 +213,7 @@ class _Filter:
     def copy(self) -> _Filter:
         c = object.__new__(_Filter)
         c.__dict__.update(self.__dict__)
-        c.x, c.P, c.innov = self.x.copy(), self.P.copy(), self.innov.copy()
+        c.x, c.P, c.innov, c.loglik = self.x.copy(), self.P.copy(), self.innov.copy(), self.loglik.copy()
         return c
 
     def _transition(
@@ -199,23 +225,26 @@ class _Filter:
             return hit
         from scipy.linalg import expm  # here, not at import: the CLI starts without scipy
 
-        Qc = np.zeros((_N, _N))
-        Qc[_V, _V] = np.diag(qv_t)
-        Qc[_PSI, _PSI] = self.C0 @ np.diag(qth_b) @ self.C0.T
-        Qc[_F, _F] = np.eye(3) * self.cfg.accel_rrw**2
-        Qc[_G, _G] = np.eye(3) * self.cfg.gyro_rrw**2
-        M = np.zeros((2 * _N, 2 * _N))  # Van Loan: exact discretisation of the continuous model
-        M[:_N, :_N] = -self.F * h
-        M[:_N, _N:] = Qc * h
-        M[_N:, _N:] = self.F.T * h
-        E = expm(M)
-        Phi = E[_N:, _N:].T
-        Q = Phi @ E[:_N, _N:]
-        out = (Phi, 0.5 * (Q + Q.T))
+        Phi = np.empty((self.rw.shape[0], _N, _N))
+        Q = np.empty_like(Phi)
+        for i, (qf, qg) in enumerate(self.rw):
+            Qc = np.zeros((_N, _N))
+            Qc[_V, _V] = np.diag(qv_t)
+            Qc[_PSI, _PSI] = self.C0 @ np.diag(qth_b) @ self.C0.T
+            Qc[_F, _F] = np.eye(3) * qf
+            Qc[_G, _G] = np.eye(3) * qg
+            M = np.zeros((2 * _N, 2 * _N))  # Van Loan: exact discretisation of the continuous model
+            M[:_N, :_N] = -self.F * h
+            M[:_N, _N:] = Qc * h
+            M[_N:, _N:] = self.F.T * h
+            E = expm(M)
+            Phi[i] = E[_N:, _N:].T
+            Qi = Phi[i] @ E[:_N, _N:]
+            Q[i] = 0.5 * (Qi + Qi.T)
         if len(self._cache) > 64:
             self._cache.clear()
-        self._cache[key] = out
-        return out
+        self._cache[key] = (Phi, Q)
+        return Phi, Q
 
     def step(
         self,
@@ -230,32 +259,39 @@ class _Filter:
         """Advance by ``h`` seconds and take the block's observations: navigated position ``y``
         (m, tangent), heading change ``z`` (rad), lever regressor ``L = C(t) - C(0)``."""
         Phi, Q = self._transition(h, qv_t, qth_b)
-        x = Phi @ self.x
+        x = np.einsum("gij,gj->gi", Phi, self.x)
         # second order: a computed frame turned by ψ sees gravity as R(-ψ) g = g + [g×]ψ + ½ g (ψ ψ_up
         # - up |ψ|²): short by g|ψ_h|²/2 along up (a gyro drift of 2 °/h tilts it by 2e-3 rad in 4
         # minutes: 2 µg), ½ g ψ_up ψ_h across; the known input of an extended filter
-        a, b = self.x[_PSI], x[_PSI]
-        dv2 = 0.25 * self.g * h * (a * a[2] + b * b[2] - np.array([0.0, 0.0, a @ a + b @ b]))
-        x[_V] += dv2
-        x[_P] += 0.5 * h * dv2
-        P = Phi @ self.P @ Phi.T + Q
+        a, b = self.x[:, _PSI], x[:, _PSI]
+        dv2 = a * a[:, 2:3] + b * b[:, 2:3]
+        dv2[:, 2] -= np.einsum("gi,gi->g", a, a) + np.einsum("gi,gi->g", b, b)
+        dv2 *= 0.25 * self.g * h
+        x[:, _V] += dv2
+        x[:, _P] += 0.5 * h * dv2
+        P = Phi @ self.P @ np.swapaxes(Phi, 1, 2) + Q
         # H = [[I at δp, L at r_b], [-1 at ψ_up, +1 at ψ_up(0)]], used through its structure
-        PHt = np.empty((_N, 4))
-        PHt[:, :3] = P[:, _P] + P[:, _R] @ L.T
-        PHt[:, 3] = P[:, _C] - P[:, 8]
-        S = np.empty((4, 4))
-        S[:3] = PHt[_P] + L @ PHt[_R]
-        S[3] = PHt[_C] - PHt[8]
-        S = 0.5 * (S + S.T)
-        S[np.arange(3), np.arange(3)] += self.cfg.position_sigma_m**2
-        S[3, 3] += heading_noise**2
-        nu = np.r_[y - x[_P] - L @ x[_R], z + x[8] - x[_C]]
-        K = np.linalg.solve(S, PHt.T).T
-        self.x = x + K @ nu
-        KP = K @ PHt.T  # Joseph form with the optimal gain: P - K H P - P H' K' + K S K'
-        P = P - KP - KP.T + K @ S @ K.T
-        self.P = 0.5 * (P + P.T)
-        self.innov += nu[:3] ** 2 / np.diag(S)[:3]
+        PHt = np.empty((P.shape[0], _N, 4))
+        PHt[:, :, :3] = P[:, :, _P] + P[:, :, _R] @ L.T
+        PHt[:, :, 3] = P[:, :, _C] - P[:, :, 8]
+        S = np.empty((P.shape[0], 4, 4))
+        S[:, :3] = PHt[:, _P] + L @ PHt[:, _R]
+        S[:, 3] = PHt[:, _C] - PHt[:, 8]
+        S = 0.5 * (S + np.swapaxes(S, 1, 2))
+        S[:, np.arange(3), np.arange(3)] += self.cfg.position_sigma_m**2
+        S[:, 3, 3] += heading_noise**2
+        nu = np.empty((P.shape[0], 4))
+        nu[:, :3] = y - x[:, _P] - x[:, _R] @ L.T
+        nu[:, 3] = z + x[:, 8] - x[:, _C]
+        K = np.swapaxes(np.linalg.solve(S, np.swapaxes(PHt, 1, 2)), 1, 2)
+        self.x = x + np.einsum("gij,gj->gi", K, nu)
+        KP = K @ np.swapaxes(PHt, 1, 2)  # Joseph form with the optimal gain: P - K H P - P H' K' + K S K'
+        P = P - KP - np.swapaxes(KP, 1, 2) + K @ S @ np.swapaxes(K, 1, 2)
+        self.P = 0.5 * (P + np.swapaxes(P, 1, 2))
+        d = np.diagonal(S, axis1=1, axis2=2)
+        self.innov += nu[:, :3] ** 2 / d[:, :3]
+        _, logdet = np.linalg.slogdet(S)
+        self.loglik -= 0.5 * (logdet + np.einsum("gi,gi->g", nu, np.linalg.solve(S, nu[:, :, None])[:, :, 0]))
         self.count += 1
         self.t += h
 
@@ -356,7 +392,7 @@ class _Accumulator:
         qf_b, qth_b = self.hf_noise()
         qv = self._qv_start(qf_b)
         if self.filter.count:
-            qv = qv * self.filter.innov / self.filter.count
+            qv = qv * self.filter.innov[0] / self.filter.count
         if np.all(np.isfinite(qth_b)):
             self._run(self.filter, self.blocks[self.filtered :], qv, qth_b)
             self.filtered = len(self.blocks)
@@ -366,20 +402,38 @@ class _Accumulator:
         return flt, qv, qth_b
 
     def final(self) -> tuple[_Filter, NDArray[np.float64], NDArray[np.float64]]:
-        """The fit over all the data with the noise measured from its own innovations: pass 1
-        starts from the second-difference noise, each next pass refits with the velocity random
-        walk the last pass's innovations measured."""
+        """The fit over all the data with the noise measured from its own residuals: pass 1 starts
+        from the second-difference noise and measures the velocity random walk from its innovations;
+        pass 2 fits every bias random walk of :data:`RANDOM_WALK_GRID` at once and keeps the most
+        likely (the wander the data show, none for a steady block), the gyros' first, then the
+        accelerometers'; the last pass is the fit with both."""
         qf_b, qth_b = self.hf_noise()
         qv = self._qv_start(qf_b)
         blocks = self.blocks + ([self.tail] if self.tail is not None else [])
-        flt = _Filter(self.C0, self.w_t, self.g, self.cfg, self.heading)
+        cfg = self.cfg
+
+        def fresh(rw: NDArray[np.float64] | None = None) -> _Filter:
+            return _Filter(self.C0, self.w_t, self.g, cfg, self.heading, rw)
+
+        flt = fresh()
         if not np.all(np.isfinite(qth_b)):
             return flt, qv, qth_b
-        for i in range(max(1, self.cfg.noise_passes)):
-            flt = _Filter(self.C0, self.w_t, self.g, self.cfg, self.heading)
-            self._run(flt, blocks, qv, qth_b)
-            if i + 1 < self.cfg.noise_passes and flt.count >= 2:
-                qv = qv * flt.innov / flt.count
+        self._run(flt, blocks, qv, qth_b)
+        if flt.count >= 2:
+            qv = qv * flt.innov[0] / flt.count
+        rw = flt.rw.copy()
+        if cfg.fit_random_walk and flt.count >= MIN_NOISE_DOF + 1:
+            floor = np.array([cfg.accel_rrw**2, cfg.gyro_rrw**2])
+            for j in (1, 0):  # the gyros' walk first (it tilts the frame), then the accelerometers'
+                grid = np.repeat(rw, RANDOM_WALK_GRID[j].size, axis=0)
+                grid[:, j] = np.maximum(RANDOM_WALK_GRID[j], floor[j])
+                many = fresh(grid)
+                self._run(many, blocks, qv, qth_b)
+                best = int(np.argmax(many.loglik))
+                rw = grid[best : best + 1]
+            qv = qv * many.innov[best] / many.count
+        flt = fresh(rw)
+        self._run(flt, blocks, qv, qth_b)
         return flt, qv, qth_b
 
     def solution(self, final: bool) -> BatchSolution:
@@ -387,14 +441,17 @@ class _Accumulator:
         cfg = self.cfg
         T = self.n * self.dt
         idx = np.r_[6, 7, 8, 9, 10, 11, 12, 13, 14]
-        x = flt.x[idx]
-        P = flt.P[np.ix_(idx, idx)]
-        pf = math.sqrt(cfg.prior_f_sigma**2 + cfg.accel_rrw**2 * T)
-        pg = math.sqrt(cfg.prior_g_sigma**2 + cfg.gyro_rrw**2 * T)
+        x = flt.x[0, idx]
+        P = flt.P[0][np.ix_(idx, idx)]
+        qf_rw, qg_rw = (float(v) for v in flt.rw[0])
+        pf = math.sqrt(cfg.prior_f_sigma**2 + qf_rw * T)
+        pg = math.sqrt(cfg.prior_g_sigma**2 + qg_rw * T)
         prior = np.r_[cfg.tilt_sigma_rad, cfg.tilt_sigma_rad, self.heading, np.full(3, pf), np.full(3, pg)]
         qf_b, _ = self.hf_noise()
-        noise = NoiseFigures(np.sqrt(qv), np.sqrt(qth), np.sqrt(qf_b), flt.count)
-        return BatchSolution(x, P, prior, self.al, T, max(flt.count - 1, 0), noise, flt.x[_R].copy())
+        noise = NoiseFigures(
+            np.sqrt(qv), np.sqrt(qth), np.sqrt(qf_b), flt.count, math.sqrt(qf_rw), math.sqrt(qg_rw)
+        )
+        return BatchSolution(x, P, prior, self.al, T, max(flt.count - 1, 0), noise, flt.x[0, _R].copy())
 
 
 def _heading(C: NDArray[np.float64], C0: NDArray[np.float64]) -> float:

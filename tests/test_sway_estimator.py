@@ -1,0 +1,143 @@
+"""Issue 12, items 3, 4 (the estimator's side) and 7: the batch estimator carries the motion of a
+swaying launcher (the gyros' attitude history, the lever arm), measures its noise from the
+residuals of that model rather than from the scatter of sub-means, refers a wandering bias to the
+end of the data, and keeps running sums so a preview costs what its new samples cost.
+
+The margins are set from a Monte Carlo run once (bench/accuracy.py, docs/benchmarks.md): under
+pad-sway the batch gyro sigmas are 0.95–1.05 × N/√T and the errors within them; main's were up to
+20 × N/√T (the sway counted as noise) with errors of (θ(T) − θ(0))/T."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sinsbench.core.coefficients import CoefficientSet
+from sinsbench.core.countdown import Countdown
+from sinsbench.estimators import batch
+from sinsbench.estimators.batch import BatchEstimator, estimate_batch
+from sinsbench.sim.physics import simulate
+from sinsbench.sim.scenarios import load_scenario
+
+SHORT_COUNTDOWN = Countdown(stages=2, stage_seconds=30, mark_seconds=3)  # with 20 s of alignment: 80 s
+
+
+def _errors_and_sigmas(name: str, seeds: range, start_s: float = 0.0, seconds: float = 80.0):
+    sc = load_scenario(name)
+    spec = sc.spec
+    out = []
+    for seed in seeds:
+        rec = simulate(spec, seconds, seed, start_s=start_s)
+        e = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site, 20.0, SHORT_COUNTDOWN)
+        C = rec.C_rest
+        up = C[2]
+        err = np.r_[up @ (e.corrections.f_b - rec.truth_end.f_b), e.corrections.g_b - rec.truth_end.g_b]
+        sig = np.r_[math.sqrt(up @ e.covariance_b("f") @ up), e.g_sigma_b]
+        out.append((err, sig))
+    return spec, out
+
+
+def test_a_swaying_launcher_gives_errors_within_sigmas_at_the_bound() -> None:
+    """pad-sway (0.5′ at 0.45 Hz, 0.3′ at 0.8 Hz, 8 m above the pivot), 80 s records: main's gyro
+    sigmas were 3–20 × N/√T (the scatter of one-second sub-means is the sway's) and its gyro
+    errors (θ(T) − θ(0))/T; here both are the white noise's."""
+    spec, out = _errors_and_sigmas("pad-sway", range(3))
+    n = spec.noise
+    bound = np.r_[n.accel_vrw, np.full(3, n.gyro_arw)] / math.sqrt(80.0)
+    for err, sig in out:
+        assert np.all(np.abs(err) < 4 * sig), (err / sig)
+        # the sigma is the noise's, not the sway's: within 1.5 × N/√T (measured 1.0–1.1 × at 80 s)
+        assert np.all(sig < 1.5 * bound), sig / bound
+        assert np.all(sig > 0.7 * bound), sig / bound
+
+
+def test_a_wandering_bias_is_referred_to_the_end_with_a_sigma_that_knows_it() -> None:
+    """wander (Gauss–Markov 0.2 °/h over 120 s and 0.8 °/h/√h): the bias moves by tenths of °/h
+    during the countdown. Main's constant-bias fit reported N/√T and missed the end value by
+    several of those sigmas; the fit here keeps the most likely bias walk, so its sigma includes
+    the wander and the end value lies within it."""
+    spec, out = _errors_and_sigmas("wander", range(3))
+    n = spec.noise
+    white = n.gyro_arw / math.sqrt(80.0)
+    for err, sig in out:
+        assert np.all(np.abs(err) < 4 * sig), (err / sig)
+        assert np.all(sig[1:] > 1.5 * white), sig[1:] / white  # the wander is in the gyro sigmas
+
+
+def test_a_steady_block_keeps_its_constant_bias_fit() -> None:
+    """quiet without wander: the bias walk the fit keeps is none (or one too small to move a
+    sigma), so the sigmas stay at N/√T."""
+    sc = load_scenario("quiet")
+    spec = replace(sc.spec, noise=replace(sc.spec.noise, accel_bias_instability=0.0, gyro_bias_instability=0.0))
+    rec = simulate(spec, 80.0, 3)
+    sol = batch.solve(*BatchEstimator(spec.lab, spec.site, rec.dt)._compensated(rec.dv_raw, rec.dth_raw), rec.dt, spec.site)
+    assert sol.noise is not None
+    assert sol.noise.gyro_rrw <= math.sqrt(3e-16)  # at most 0.02 °/h over the 80 s
+    n = spec.noise
+    assert sol.noise.gyro_arw_b == pytest.approx(np.full(3, n.gyro_arw), rel=0.05)
+    assert sol.noise.accel_vrw_t == pytest.approx(np.full(3, n.accel_vrw), rel=0.35)  # 80 one-second blocks
+
+
+def test_a_preview_costs_its_new_samples_and_changes_nothing(monkeypatch: pytest.MonkeyPatch, lab: CoefficientSet) -> None:
+    """Item 7: main re-concatenated and refitted all the data at every preview. Here each sample is
+    navigated once however many previews look at the stage, and a preview leaves the estimate of
+    the stage what it would have been without it."""
+    sc = load_scenario("pad-sway")
+    spec = sc.spec
+    rec = simulate(spec, 80.0, 5)
+    dv, dth, dt = rec.dv_raw, rec.dth_raw, rec.dt
+    seen: list[int] = []
+    real = batch.navigate
+
+    def counting(DV, DTH, *a, **k):
+        seen.append(DV.shape[0])
+        return real(DV, DTH, *a, **k)
+
+    monkeypatch.setattr(batch, "navigate", counting)
+    n_align = round(20.0 / dt)
+
+    def run(previews: bool):
+        est = BatchEstimator(spec.lab, spec.site, dt, SHORT_COUNTDOWN)
+        est.align(dv[:n_align], dth[:n_align])
+        n = est.stage_samples()
+        for k in range(SHORT_COUNTDOWN.stages):
+            s = slice(n_align + k * n, n_align + (k + 1) * n)
+            if previews:
+                for m in range(round(1.0 / dt), n, round(1.0 / dt)):  # every second
+                    est.preview(dv[s][:m], dth[s][:m])
+            est.run_stage(dv[s], dth[s])
+        return est.result()
+
+    seen.clear()
+    with_previews = run(True)
+    assert sum(seen) == n_align + SHORT_COUNTDOWN.stages * round(30.0 / dt)  # each sample once
+    plain = run(False)
+    assert with_previews.corrections.g_b == pytest.approx(plain.corrections.g_b, rel=1e-9, abs=1e-15)
+    assert with_previews.g_sigma_b == pytest.approx(plain.g_sigma_b, rel=1e-9)
+
+
+def test_a_swaying_session_through_a_real_link_lands_within_4_sigma(tmp_path: Path) -> None:
+    """One short session on the virtual block over a real pseudo-terminal, the launcher swaying
+    (pad-sway): written, and every gyro correction within 4σ of the truth (the profile's motion
+    limits opened for the sway: quasi-static stillness is another item of the issue)."""
+    from sinsbench.files.device_profile import load_profile
+
+    from .test_session import SHORT, run
+
+    spec = load_scenario("pad-sway").spec
+    prof = load_profile()
+    prof = replace(prof, review=replace(prof.review, motion_rate=math.radians(0.2), motion_accel=0.05))
+    cfg = replace(SHORT, estimator="batch")
+    result, block, _, (_, apply) = run("uart-pty", tmp_path, config=cfg, profile=prof, spec=spec)
+    assert result["status"] == "written", result.get("review")
+    truth = block.truth()
+    g = np.asarray(result["corrections"]["g_b"]["value_rad_s"])
+    s = np.asarray(result["corrections"]["g_b"]["sigma_rad_s"])
+    assert np.all(np.abs(g - truth.g_b) < 4 * s), (g - truth.g_b) / s
+    n = spec.noise
+    T = cfg.align_seconds + cfg.stages * cfg.stage_seconds
+    assert np.all(s < 1.5 * n.gyro_arw / math.sqrt(T)), s / (n.gyro_arw / math.sqrt(T))
