@@ -1,7 +1,7 @@
 """Speed benchmark: decoding, estimating, a live 1000 Hz session, a replay — each against the
 fastest the SINS-R1 links carry (UART 921600 baud at 1000 Hz; CANopen 1 Mbit/s).
 
-    python -m bench.speed [--live-seconds 30]
+    python -m bench.speed [--live-seconds 30] [--long-minutes 60]
 """
 
 from __future__ import annotations
@@ -133,7 +133,7 @@ def long_countdown(minutes: float = 60.0, stages: int = 1, estimator: type | Non
             cpu[minute] = (time.process_time() - t0) / 60.0
             minute += 1
     est.result()
-    return {"first": cpu[1], "last": cpu[max(cpu)], "minutes": float(max(cpu)), "all": cpu}
+    return {"first": cpu[1], "last": cpu[max(cpu)], "minutes": float(max(cpu))}
 
 
 def live_session(seconds: float) -> tuple[float, dict]:
@@ -205,11 +205,13 @@ def replay_time() -> tuple[float, int]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--live-seconds", type=float, default=30.0)
+    ap.add_argument("--long-minutes", type=float, default=60.0, help="the long countdown's length, min")
     args = ap.parse_args(argv)
     print(f"machine: {machine()}\n")
     u = uart_decode()
     c = can_decode()
     est = estimators()
+    long = long_countdown(args.long_minutes)
     cpu, live = live_session(args.live_seconds)
     rt, rn = replay_time()
     rows = [
@@ -237,6 +239,13 @@ def main(argv: list[str] | None = None) -> int:
             "< 15 %",
         ],
         ["replay of a 4-minute 1000 Hz record", f"{rt:.2f} s", f"{rn} samples", "", "< 1 s"],
+        [
+            f"batch estimator in a {long['minutes']:.0f}-minute 1000 Hz countdown (one stage, previews every 6 s)",
+            f"{100 * long['last']:.1f} % of one core in its last minute",
+            f"{100 * long['first']:.1f} % in its first",
+            "",
+            "< 10 % with the session",
+        ],
     ]
     print(table(["what", "measured", "against", "margin", "target"], rows))
     return 0
