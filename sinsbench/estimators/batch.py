@@ -160,6 +160,11 @@ likely. Zero is a steady bias; the largest are 55 µg/√h
 and 1.1 °/h/√h, beyond a tactical block's wander. Over 240 s a walk of ``q`` moves the bias by
 ``√(q·240 s)``: 0.03 µg to 85 µg, 0.03 °/h to 1 °/h."""
 
+WALK_EVIDENCE = 1.0
+"""The log-likelihood gain over a steady bias a random walk of the grid needs before the fit keeps
+it (a likelihood-ratio test at 2·Δ = 2, about 8 % false alarms on a boundary): on white noise
+alone the most likely walk gains a few hundredths, so a steady block keeps its constant-bias fit."""
+
 # --- the error-state filter -------------------------------------------------------------------
 _P, _V, _PSI, _F, _G, _R, _C = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15), slice(15, 18), 18
 _N = 19
@@ -429,7 +434,9 @@ class _Accumulator:
                 grid[:, j] = np.maximum(RANDOM_WALK_GRID[j], floor[j])
                 many = fresh(grid)
                 self._run(many, blocks, qv, qth_b)
-                best = int(np.argmax(many.loglik))
+                # a walk must earn its place: a log-likelihood gain of WALK_EVIDENCE over none
+                # (white noise alone shows gains of hundredths; a real wander, units)
+                best = int(np.argmax(many.loglik - WALK_EVIDENCE * (grid[:, j] > floor[j])))
                 rw = grid[best : best + 1]
             qv = qv * many.innov[best] / many.count
         flt = fresh(rw)
