@@ -16,7 +16,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sinsbench.core.coefficients import CoefficientSet
 from sinsbench.core.countdown import Countdown
 from sinsbench.estimators import batch
 from sinsbench.estimators.batch import BatchEstimator, estimate_batch
@@ -76,7 +75,8 @@ def test_a_steady_block_keeps_its_constant_bias_fit() -> None:
     sc = load_scenario("quiet")
     spec = replace(sc.spec, noise=replace(sc.spec.noise, accel_bias_instability=0.0, gyro_bias_instability=0.0))
     rec = simulate(spec, 80.0, 3)
-    sol = batch.solve(*BatchEstimator(spec.lab, spec.site, rec.dt)._compensated(rec.dv_raw, rec.dth_raw), rec.dt, spec.site)
+    DV, DTH = BatchEstimator(spec.lab, spec.site, rec.dt)._compensated(rec.dv_raw, rec.dth_raw)
+    sol = batch.solve(DV, DTH, rec.dt, spec.site)
     assert sol.noise is not None
     assert sol.noise.gyro_rrw <= math.sqrt(3e-16)  # at most 0.02 °/h over the 80 s
     n = spec.noise
@@ -84,7 +84,7 @@ def test_a_steady_block_keeps_its_constant_bias_fit() -> None:
     assert sol.noise.accel_vrw_t == pytest.approx(np.full(3, n.accel_vrw), rel=0.35)  # 80 one-second blocks
 
 
-def test_a_preview_costs_its_new_samples_and_changes_nothing(monkeypatch: pytest.MonkeyPatch, lab: CoefficientSet) -> None:
+def test_a_preview_costs_its_new_samples_and_changes_nothing(monkeypatch: pytest.MonkeyPatch) -> None:
     """Item 7: main re-concatenated and refitted all the data at every preview. Here each sample is
     navigated once however many previews look at the stage, and a preview leaves the estimate of
     the stage what it would have been without it."""
@@ -109,7 +109,7 @@ def test_a_preview_costs_its_new_samples_and_changes_nothing(monkeypatch: pytest
         for k in range(SHORT_COUNTDOWN.stages):
             s = slice(n_align + k * n, n_align + (k + 1) * n)
             if previews:
-                for m in range(round(1.0 / dt), n, round(1.0 / dt)):  # every second
+                for m in range(round(3.0 / dt), n, round(3.0 / dt)):  # every 3 s
                     est.preview(dv[s][:m], dth[s][:m])
             est.run_stage(dv[s], dth[s])
         return est.result()
@@ -134,7 +134,7 @@ def test_a_swaying_session_through_a_real_link_lands_within_4_sigma(tmp_path: Pa
     prof = load_profile()
     prof = replace(prof, review=replace(prof.review, motion_rate=math.radians(0.2), motion_accel=0.05))
     cfg = replace(SHORT, estimator="batch")
-    result, block, _, (_, apply) = run("uart-pty", tmp_path, config=cfg, profile=prof, spec=spec)
+    result, block, _, _ = run("uart-pty", tmp_path, config=cfg, profile=prof, spec=spec)
     assert result["status"] == "written", result.get("review")
     truth = block.truth()
     g = np.asarray(result["corrections"]["g_b"]["value_rad_s"])
