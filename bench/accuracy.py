@@ -161,12 +161,12 @@ def run_pad_case(name: str, sessions: int, seed0: int) -> dict[str, dict[str, np
             out[est_name]["bound"].append(bound)
     res = {}
     for est_name, d in out.items():
-        err, sig, obs, bnd = (np.array(d[k]) for k in ("err", "sig", "obs", "bound"))
+        err, sig, flags, bnd = (np.array(d[k]) for k in ("err", "sig", "obs", "bound"))
         rms = np.sqrt(np.mean(err**2, axis=0))
         res[est_name] = {
             "rms_over_bound": rms / np.sqrt(np.mean(bnd**2, axis=0)),
             "sigma_over_rms": np.sqrt(np.mean(sig**2, axis=0)) / rms,
-            "observable": obs.all(axis=0),
+            "observable": flags.all(axis=0),
         }
     return res
 
