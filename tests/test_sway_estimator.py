@@ -85,9 +85,9 @@ def test_a_steady_block_keeps_its_constant_bias_fit() -> None:
 
 
 def test_a_preview_costs_its_new_samples_and_changes_nothing(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Item 7: main re-concatenated and refitted all the data at every preview. Here each sample is
-    navigated once however many previews look at the stage, and a preview leaves the estimate of
-    the stage what it would have been without it."""
+    """Item 7: main re-concatenated and refitted all the data at every preview. Here a preview
+    navigates only the samples since the last one, and leaves the result what it would have been
+    without it, to the last bit."""
     sc = load_scenario("pad-sway")
     spec = sc.spec
     rec = simulate(spec, 80.0, 5)
@@ -116,10 +116,14 @@ def test_a_preview_costs_its_new_samples_and_changes_nothing(monkeypatch: pytest
 
     seen.clear()
     with_previews = run(True)
-    assert sum(seen) == n_align + SHORT_COUNTDOWN.stages * round(30.0 / dt)  # each sample once
+    n_stage, step = round(30.0 / dt), round(3.0 / dt)
+    previews = len(range(step, n_stage, step))
+    # the alignment, then per stage: each preview its 3 s of new samples, the stage whole at its end
+    assert seen == [n_align] + ([step] * previews + [n_stage]) * SHORT_COUNTDOWN.stages
     plain = run(False)
-    assert with_previews.corrections.g_b == pytest.approx(plain.corrections.g_b, rel=1e-9, abs=1e-15)
-    assert with_previews.g_sigma_b == pytest.approx(plain.g_sigma_b, rel=1e-9)
+    # to the last bit: a replay (no previews) reproduces the session
+    assert np.array_equal(with_previews.corrections.g_b, plain.corrections.g_b)
+    assert np.array_equal(with_previews.g_sigma_b, plain.g_sigma_b)
 
 
 def test_a_swaying_session_through_a_real_link_lands_within_4_sigma(tmp_path: Path) -> None:

@@ -518,9 +518,9 @@ class BatchEstimator:
     runner, console, JSON and replay can use either. Its stages are running snapshots of the fit
     over everything so far (no per-stage fits: :attr:`StageResult.fit` is None).
 
-    Running: the data are compensated and navigated once, as they come; a preview of the stage
-    under way continues from where the last preview of the same stage stopped (a copy: nothing is
-    kept), so each costs what its new samples cost, whatever the length of the countdown."""
+    Running: a preview of the stage under way continues from where the last preview of the same
+    stage stopped (nothing of it is kept for the result), so each costs what its new samples cost,
+    whatever the length of the countdown; a stage is taken whole once, at its end."""
 
     name = "batch"
 
@@ -585,9 +585,14 @@ class BatchEstimator:
         return StageResult(index, est.corrections, est.f_sigma_b, est.g_sigma_b)
 
     def run_stage(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> StageResult:
-        """Add a stage's data; returns the fit over everything so far."""
+        """Add a stage's data; returns the fit over everything so far. The stage is taken whole,
+        from the state before it (not continued from its previews): a replay of the record, which
+        has no previews, then computes the same numbers to the last bit."""
         n = self.stage_samples()
-        acc = self._stage_state(dv_raw[:n], dth_raw[:n])
+        if self._acc is None:
+            raise RuntimeError("align() must run before the stages")
+        acc = self._acc.copy()
+        acc.add(*self._compensated(dv_raw[:n], dth_raw[:n]))
         self._acc, self._pending = acc, None
         snap = self._snapshot(acc, len(self.stages) + 1)
         self.stages.append(snap)
