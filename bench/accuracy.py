@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -105,7 +105,8 @@ def run_case(case: Case, sessions: int, rate: float = 100.0, seed0: int = 10_000
 
 
 PAD_CASES = {  # scenario: (seconds since power-up the session starts, why)
-    "pad-sway": (0.0, "0.5′ at 0.45 Hz and 0.3′ at 0.8 Hz, 8 m above the pivot"),
+    "pad-sway/white": (0.0, "pad-sway with white noise only (its Gauss–Markov wander off): the sway alone"),
+    "pad-sway": (0.0, "0.5′ at 0.45 Hz and 0.3′ at 0.8 Hz, 8 m above the pivot, quiet's 5 µg / 0.01 °/h wander"),
     "gusty": (0.0, "sway modes plus gusts"),
     "wander": (0.0, "Gauss–Markov 20 µg / 0.2 °/h (120 s) and random walks 30 µg/√h, 0.8 °/h/√h"),
     "warm-up": (600.0, "powered cold: the countdown starts 600 s after power-up (T 30.9 → 33.2 °C)"),
@@ -137,8 +138,10 @@ def run_pad_case(name: str, sessions: int, seed0: int) -> dict[str, dict[str, np
     that end value (:func:`pad_bound`), and σ over RMS."""
     from sinsbench.sim.scenarios import load_scenario
 
-    sc = load_scenario(name)
+    sc = load_scenario(name.split("/")[0])
     spec = sc.spec
+    if name.endswith("/white"):
+        spec = replace(spec, noise=replace(spec.noise, accel_bias_instability=0.0, gyro_bias_instability=0.0))
     start = PAD_CASES[name][0]
     n = spec.noise
     rw = (

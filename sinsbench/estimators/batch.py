@@ -160,10 +160,14 @@ likely. Zero is a steady bias; the largest are 55 µg/√h
 and 1.1 °/h/√h, beyond a tactical block's wander. Over 240 s a walk of ``q`` moves the bias by
 ``√(q·240 s)``: 0.03 µg to 85 µg, 0.03 °/h to 1 °/h."""
 
-WALK_EVIDENCE = 1.0
+WALK_EVIDENCE = 2.0
 """The log-likelihood gain over a steady bias a random walk of the grid needs before the fit keeps
-it (a likelihood-ratio test at 2·Δ = 2, about 8 % false alarms on a boundary): on white noise
+it (a likelihood-ratio test at 2·Δ = 4, about 2 % false alarms on a boundary): on white noise
 alone the most likely walk gains a few hundredths, so a steady block keeps its constant-bias fit."""
+
+INNOVATION_BURN_IN = 10
+"""Blocks the filter takes before its position innovations count towards the velocity random walk
+(the first ones are set by the priors of the initial velocity and lever arm, not by the noise)."""
 
 # --- the error-state filter -------------------------------------------------------------------
 _P, _V, _PSI, _F, _G, _R, _C = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15), slice(15, 18), 18
@@ -205,6 +209,7 @@ class _Filter:
         self.innov = np.zeros((G, 3))  # Σ ν²/S per tangent axis (position innovations)
         self.loglik = np.zeros(G)
         self.count = 0
+        self.innov_n = 0
         self._cache: dict[tuple, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
         F = np.zeros((_N, _N))
         F[_P, _V] = np.eye(3)
@@ -294,7 +299,9 @@ class _Filter:
         P = P - KP - np.swapaxes(KP, 1, 2) + K @ S @ np.swapaxes(K, 1, 2)
         self.P = 0.5 * (P + np.swapaxes(P, 1, 2))
         d = np.diagonal(S, axis1=1, axis2=2)
-        self.innov += nu[:, :3] ** 2 / d[:, :3]
+        if self.count >= INNOVATION_BURN_IN:  # while the priors dominate S, ν²/S says nothing of the noise
+            self.innov += nu[:, :3] ** 2 / d[:, :3]
+            self.innov_n += 1
         _, logdet = np.linalg.slogdet(S)
         self.loglik -= 0.5 * (logdet + np.einsum("gi,gi->g", nu, np.linalg.solve(S, nu[:, :, None])[:, :, 0]))
         self.count += 1
@@ -396,8 +403,8 @@ class _Accumulator:
         copy of it over the samples after it: what a preview shows."""
         qf_b, qth_b = self.hf_noise()
         qv = self._qv_start(qf_b)
-        if self.filter.count:
-            qv = qv * self.filter.innov[0] / self.filter.count
+        if self.filter.innov_n >= MIN_NOISE_DOF:
+            qv = qv * self.filter.innov[0] / self.filter.innov_n
         if np.all(np.isfinite(qth_b)):
             self._run(self.filter, self.blocks[self.filtered :], qv, qth_b)
             self.filtered = len(self.blocks)
@@ -424,8 +431,8 @@ class _Accumulator:
         if not np.all(np.isfinite(qth_b)):
             return flt, qv, qth_b
         self._run(flt, blocks, qv, qth_b)
-        if flt.count >= 2:
-            qv = qv * flt.innov[0] / flt.count
+        if flt.innov_n >= MIN_NOISE_DOF:
+            qv = qv * flt.innov[0] / flt.innov_n
         rw = flt.rw.copy()
         if cfg.fit_random_walk and flt.count >= MIN_NOISE_DOF + 1:
             floor = np.array([cfg.accel_rrw**2, cfg.gyro_rrw**2])
@@ -438,7 +445,8 @@ class _Accumulator:
                 # (white noise alone shows gains of hundredths; a real wander, units)
                 best = int(np.argmax(many.loglik - WALK_EVIDENCE * (grid[:, j] > floor[j])))
                 rw = grid[best : best + 1]
-            qv = qv * many.innov[best] / many.count
+            if many.innov_n >= MIN_NOISE_DOF:
+                qv = qv * many.innov[best] / many.innov_n
         flt = fresh(rw)
         self._run(flt, blocks, qv, qth_b)
         return flt, qv, qth_b
