@@ -194,6 +194,7 @@ class _Filter:
         rw: NDArray[np.float64] | None = None,
     ):
         self.C0, self.w_t, self.g, self.cfg = C0, w_t, g, cfg
+        self.surveyed = heading < 0.01
         self.rw = np.array([[cfg.accel_rrw**2, cfg.gyro_rrw**2]]) if rw is None else np.atleast_2d(rw)
         G = self.rw.shape[0]
         P = np.zeros((_N, _N))
@@ -273,9 +274,10 @@ class _Filter:
         # second order: a computed frame turned by ψ sees gravity as R(-ψ) g = g + [g×]ψ + ½ g (ψ ψ_up
         # - up |ψ|²): short by g|ψ_h|²/2 along up (a gyro drift of 2 °/h tilts it by 2e-3 rad in 4
         # minutes: 2 µg), ½ g ψ_up ψ_h across; the known input of an extended filter
+        # (the across term only with a surveyed heading: gyrocompassing, ψ_up is free within 1 rad)
         a, b = self.x[:, _PSI], x[:, _PSI]
-        dv2 = a * a[:, 2:3] + b * b[:, 2:3]
-        dv2[:, 2] -= np.einsum("gi,gi->g", a, a) + np.einsum("gi,gi->g", b, b)
+        dv2 = (a * a[:, 2:3] + b * b[:, 2:3]) if self.surveyed else np.zeros_like(a)
+        dv2[:, 2] = -(a[:, 0] ** 2 + a[:, 1] ** 2 + b[:, 0] ** 2 + b[:, 1] ** 2)
         dv2 *= 0.25 * self.g * h
         x[:, _V] += dv2
         x[:, _P] += 0.5 * h * dv2
