@@ -160,10 +160,11 @@ likely. Zero is a steady bias; the largest are 55 µg/√h
 and 1.1 °/h/√h, beyond a tactical block's wander. Over 240 s a walk of ``q`` moves the bias by
 ``√(q·240 s)``: 0.03 µg to 85 µg, 0.03 °/h to 1 °/h."""
 
-WALK_EVIDENCE = 2.0
+WALK_EVIDENCE = 1.0
 """The log-likelihood gain over a steady bias a random walk of the grid needs before the fit keeps
-it (a likelihood-ratio test at 2·Δ = 4, about 2 % false alarms on a boundary): on white noise
-alone the most likely walk gains a few hundredths, so a steady block keeps its constant-bias fit."""
+it (a likelihood-ratio test at 2·Δ = 2, about 8 % false alarms on a boundary): on white noise
+alone the most likely walk gains a few hundredths to a few tenths, so a steady block keeps its
+constant-bias fit; at 2 the 20 µg wander of ``wander`` went unseen in one of two 80 s records."""
 
 INNOVATION_BURN_IN = 10
 """Blocks the filter takes before its position innovations count towards the velocity random walk
