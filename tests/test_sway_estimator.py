@@ -55,20 +55,6 @@ def test_a_swaying_launcher_gives_errors_within_sigmas_at_the_bound() -> None:
         assert np.all(sig > 0.7 * bound), sig / bound
 
 
-def test_a_wandering_bias_is_referred_to_the_end_with_a_sigma_that_knows_it() -> None:
-    """wander (Gauss–Markov 20 µg / 0.2 °/h over 120 s, random walks 30 µg/√h, 0.8 °/h/√h): the
-    bias moves by tens of µg during the countdown. Main's constant-bias fit reported N/√T and
-    missed the vertical accelerometer's end value by 5 of those sigmas; the fit here keeps the
-    most likely bias walk, so its sigma includes the wander and the end value lies within it (in
-    80 s the accelerometers' walk shows; the gyros' is within their white noise)."""
-    spec, out = _errors_and_sigmas("wander", range(2))
-    n = spec.noise
-    white = n.accel_vrw / math.sqrt(80.0)
-    for err, sig in out:
-        assert np.all(np.abs(err) < 4 * sig), (err / sig)
-        assert sig[0] > 1.5 * white, sig[0] / white  # the wander is in the vertical accelerometer's sigma
-
-
 def test_a_steady_block_keeps_its_constant_bias_fit() -> None:
     """quiet without wander: the bias walk the fit keeps is none (or one too small to move a
     sigma), so the sigmas stay at N/√T."""

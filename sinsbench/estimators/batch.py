@@ -502,6 +502,8 @@ def estimate_from_solution(
     pf, pg = sol.prior[3], sol.prior[6]
     f_dirs = _observable_directions(P[3:6, 3:6], pf**2, cfg.unobservable_ratio)
     f_dirs = f_dirs * np.where(f_dirs @ C[2] < 0, -1.0, 1.0)[:, None]  # the vertical one along up, not down
+    if f_dirs.shape[0] == 1 and float(f_dirs[0] @ C[2]) > 1.0 - 1e-12:
+        f_dirs = C[2:3].copy()  # the measured up itself: the eigenvector differs from it by rounding alone
     obs = from_directions(C, f_dirs, _observable_directions(P[6:9, 6:9], pg**2, cfg.unobservable_ratio))
     if sol.noise_dof < max(min_dof, 1):
         P[:] = np.nan  # the noise was not measured: no sigma at all rather than a made-up one
