@@ -1,7 +1,7 @@
 """Issue 12, items 3, 4 (the estimator's side) and 7: the batch estimator carries the motion of a
 swaying launcher (the gyros' attitude history, the lever arm), measures its noise from the
-residuals of that model rather than from the scatter of sub-means, refers a wandering bias to the
-end of the data, and keeps running sums so a preview costs what its new samples cost.
+residuals of that model rather than from the scatter of sub-means, keeps its constant-bias fit on
+a steady block, and keeps running sums so a preview costs what its new samples cost.
 
 The margins are set from a Monte Carlo run once (bench/accuracy.py, docs/benchmarks.md): under
 pad-sway the batch gyro sigmas are 0.95–1.05 × N/√T and the errors within them; main's were up to
