@@ -2,7 +2,9 @@
 grades), for each estimator and each observable correction: RMS error against the injected truth
 divided by the Cramér–Rao bound N/√T_still, and the reported sigma over the observed RMS.
 
-    python -m bench.accuracy [--sessions 200] [--plot]
+    python -m bench.accuracy [--sessions 200] [--plot] [--plans]
+
+``--plans``: the pose plans instead (1, 2 and 6 poses, :mod:`bench.plans`).
 
 T_still is all the still data a session has: the 60 s alignment plus the 3 × 60 s countdown.
 """
@@ -199,7 +201,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--pad-sessions", type=int, default=100, help="sessions per pad scenario (0: none)")
     ap.add_argument("--pad", nargs="*", help="only these pad scenarios")
     ap.add_argument("--no-still", action="store_true", help="skip the still cases")
+    ap.add_argument("--plans", action="store_true", help="the multi-pose plans instead (bench/plans.py)")
     args = ap.parse_args(argv)
+    if args.plans:  # pose plans: 1, 2 and 6 poses against the plan's own bound (bench/plans.py)
+        from .plans import plan_main
+
+        print(f"machine: {machine()}")
+        return plan_main(args.sessions, args.plot)
     t0 = time.time()
     print(f"machine: {machine()}")
     print(f"{args.sessions} seeded sessions per case; T_still = {T_STILL:g} s (60 s alignment + 3 × 60 s)\n")

@@ -204,6 +204,12 @@ def render(
         f"{v.seconds_left:5.1f} s left" if v.phase_total else "",
     )
     phase.add_row("", Text(v.message, style="dim"), "")
+    if v.dwells:  # a pose plan: which pose, and while turning what to turn (sinsbench.session.runner._turn)
+        where = f"plan {v.plan}: pose {max(v.dwell, 1)} of {v.dwells}"
+        phase.add_row(Text("plan", style="bold"), Text(where, style="bold cyan" if v.phase == "turn" else ""), "")
+        shown = [ln for ln in v.plan_preview[1:] if "observable" in ln] if v.phase in ("align", "stage 1") else []
+        for line in shown:  # what the plan will observe, while its first pose is measured
+            phase.add_row("", Text(line.strip(), style="dim"), "")
 
     est = _corrections_table(v, verdict if verdict is not None and verdict.items else None)  # an early NO-GO has none
     health = Table.grid(padding=(0, 2))
@@ -227,12 +233,16 @@ def render(
         still = Text("stillness not checked yet", style="yellow")
     elif v.still:
         still = Text("still", style="green")
+    elif v.phase == "turn":
+        still = Text("turning (the plan's slew: expected)", style="bold cyan")
     else:
         still = Text("MOTION", style="bold white on red")
     health.add_row("block", Text.assemble(still, f"  motion events {v.motion_events}, restarts {v.restarts}"))
     status = Text(_status_text(v.status_word), style="bold white on red" if v.status_word & 0x3B else "")
     faults = Text(f"unfit samples {v.fault_samples}", style="bold white on red" if v.fault_samples else "")
     health.add_row("status", Text.assemble(f"0x{v.status_word:04X} ", status, "  (", faults, ")"))
+    if v.noise:  # the session's own noise against the block's spec (the noise gate)
+        health.add_row("noise", Text(v.noise_text(), style="bold white on red" if "fail" in v.noise_text() else ""))
     parts: list[RenderableType] = [Panel(head, border_style="red" if trouble else "green"), phase, est, health]
     if trouble and v.status is None:
         parts.append(

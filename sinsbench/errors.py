@@ -20,10 +20,12 @@ such as ``sinsbench.protocol.abort`` or ``drivers.lock``; import it from there):
     │   │   └── PortBusyError     4  another process holds the port or the CAN node [drivers.lock]
     │   ├── NoReplyError          4  no reply in time: also a ParameterError, code 0x05040000 [protocol.abort]
     │   ├── BadFrameError         4  the block answered with a frame that is no reply to the request
-    │   └── StreamStoppedError    4  the block stopped streaming samples
+    │   ├── StreamStoppedError    4  the block stopped streaming samples
+    │   └── TurntableError        4  the turntable refused a move or failed [turntable]
     ├── ParameterError            4  the block refused an access: ICD abort code, index, sub [protocol.abort]
     ├── RestartedError            4  the block restarted (power-on counter) since the data were taken
     ├── SessionAborted            6  the operator or the runner stopped the session; nothing was written
+    │   └── PoseNotReachedError   6  a pose of a plan was not reached: turned not as planned [estimators.dwells]
     ├── Motion                    6  the block moved; the session restarts the stage or aborts [session.outcomes]
     ├── CertainNoGo               5  the review can only say NO-GO: the countdown ends early [session.outcomes]
     ├── RecordError               7  a record cannot be replayed: truncated, tampered (a ValueError)

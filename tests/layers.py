@@ -34,6 +34,7 @@ LAYERS = {
     "sinsbench.protocol": "protocol",
     "sinsbench.files": "files",
     "sinsbench.link": "link",
+    "sinsbench.turntable": "link",  # the turntable interface, beside the link's: the session talks to both
     "sinsbench.session": "session",
     "sinsbench.history": "history",
     "sinsbench.sim": "sim",
@@ -79,7 +80,7 @@ MODULE_MAY_IMPORT: dict[str, set[str]] = {
 }
 """Modules whose rule differs from their layer's (it replaces it)."""
 
-SIM_COMMANDS = {"accept", "offline", "session", "sim"}
+SIM_COMMANDS = {"accept", "allan", "offline", "session", "sim"}
 """The commands that use the simulator (``demo`` is in ``commands/session.py``); every other module of
 ``commands/`` serves real blocks and records, and never imports ``sinsbench.sim``."""
 

@@ -55,6 +55,7 @@ from sinsbench.core.error_model import compensate
 from sinsbench.core.fitting import MIN_NOISE_DOF
 from sinsbench.core.navigation import navigate
 from sinsbench.core.observability import from_directions
+from sinsbench.core.plan import Dwell, single_pose_only
 from sinsbench.core.site import Site
 from sinsbench.estimators.base import Estimate, StageResult, run_on_record
 
@@ -574,6 +575,10 @@ class BatchEstimator:
         self._acc.add(DV, DTH)
         self._pending = None
         return self.alignment
+
+    def begin_dwell(self, dwell: Dwell) -> None:
+        """Single-pose: the first dwell only (a plan's fit is :class:`~sinsbench.estimators.dwells.PlanEstimator`)."""
+        single_pose_only(self.name, dwell)
 
     def _stage_state(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> _Accumulator:
         """The accumulator after the stage's data so far: the last preview's, continued when these

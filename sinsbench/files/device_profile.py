@@ -25,9 +25,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from sinsbench.core.allan import NoiseSpec
 from sinsbench.core.coefficients import ACCEL_SUBS, GYRO_SUBS, Ranges
-from sinsbench.core.review_limits import HistoryLimits, ReviewLimits
-from sinsbench.core.units import DEG, DEG_PER_H, G0, MG, UG
+from sinsbench.core.review_limits import HistoryLimits, ReviewLimits, TemperatureLimits
+from sinsbench.core.units import DEG, DEG_PER_H, DEG_PER_SQRT_H, G0, MG, UG, UG_PER_SQRT_HZ
 from sinsbench.files.eds import load_od
 from sinsbench.files.resources import profiles_dir
 from sinsbench.files.tomlcheck import ConfigError, Table, load_toml
@@ -57,6 +58,11 @@ def review_floors(ranges: Ranges, corrections: int) -> dict[str, tuple[float, st
         ),
         "motion_rate": (g_max, "a rate change larger than the largest g_b the block accepts"),
         "motion_scatter": (0.5, "a knock of 0.16 g peak over 0.2 s within a second"),
+        "motion_angle": (
+            f_max / G0,
+            f"a net turn larger than the {tilt:.2f}° tilt whose gravity component is the largest f_b the block accepts",
+        ),
+        "motion_window_s": (30.0, "a longer window averages a bump's turn or push over more still data"),
     }
 
 
@@ -91,6 +97,9 @@ class DeviceProfile:
         review: the session's go/no-go limits.
         confirm_timeout_s: how long a session's confirmation waits for an answer before writing
             nothing, s (``[session] confirm_timeout_s``, default 120).
+        history: the fleet history's check (``[history]``).
+        temperature: T_lab and the warm-up wait (``[temperature]``).
+        noise: the block's noise specification (``[noise]``; the noise gate, sinsbench/core/allan.py).
     """
 
     path: Path
@@ -115,6 +124,8 @@ class DeviceProfile:
     review: ReviewLimits = ReviewLimits()  # noqa: RUF009 - frozen, shared safely
     confirm_timeout_s: float = 120.0
     history: HistoryLimits = HistoryLimits()  # noqa: RUF009 - frozen, shared safely
+    temperature: TemperatureLimits = TemperatureLimits()  # noqa: RUF009 - frozen, shared safely
+    noise: NoiseSpec = NoiseSpec()  # noqa: RUF009 - frozen, shared safely
 
     def od(self, uart: bool = False) -> ObjectDictionary:
         """The profile's object dictionary (with the stream-state object for the UART link), its
@@ -150,7 +161,8 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
       3.33 °/h with the shipped limits; shipped 30 µg and 1 °/h);
     - ``max_lost_samples`` = 0: a lost sample is a gap in the velocity and angle sums the fit integrates;
     - ``motion_accel_mg`` ≤ 5.0986 mg (0.05 m/s², a 0.29° tilt), ``motion_rate_deg_s`` ≤ 0.00573 °/s
-      (1e-4 rad/s), ``motion_scatter_m_s2`` ≤ 0.5 m/s² (shipped 2.0 mg, 0.005 °/s, 0.5 m/s²).
+      (1e-4 rad/s), ``motion_scatter_m_s2`` ≤ 0.5 m/s², ``motion_angle_deg`` ≤ 0.29° (the tilt of
+      0.05 m/s²), ``motion_window_s`` 2–30 s (shipped 2.0 mg, 0.005 °/s, 0.5 m/s², 0.025°, 10 s).
 
     The σ limits: a correction trusted at its own limit must be at least :data:`SIGMA_RATIO` = 3 σ
     out of its own noise (a σ limit looser than that trusts what the session cannot tell from
@@ -238,6 +250,8 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
         confirm_timeout = sess.number("confirm_timeout_s", 120.0, lo=1.0, hi=3600.0, unit="s")
         sess.finish()
     history = _read_history(t.table("history", required=False))
+    temperature = _read_temperature(t.table("temperature", required=False))
+    noise = _read_noise(t.table("noise", required=False))
     t.finish()
     return DeviceProfile(
         p,
@@ -262,7 +276,25 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
         review,
         confirm_timeout,
         history,
+        temperature,
+        noise=noise,
     )
+
+
+def _read_temperature(t: Table | None) -> TemperatureLimits:
+    """``[temperature]``: ``lab_c`` (°C), ``max_rate_c_per_min``, ``window_s``, ``warm_up_timeout_s``
+    (a missing section or key: the :class:`TemperatureLimits` default)."""
+    d = TemperatureLimits()
+    if t is None:
+        return d
+    out = TemperatureLimits(
+        lab_c=t.number("lab_c", d.lab_c, lo=-40.0, hi=85.0, unit="°C"),
+        max_rate=t.number("max_rate_c_per_min", d.max_rate * 60.0, lo=1e-4, hi=10.0, unit="°C/min") / 60.0,
+        window_s=t.number("window_s", d.window_s, lo=5.0, hi=600.0, unit="s"),
+        timeout_s=t.number("warm_up_timeout_s", d.timeout_s, lo=1.0, hi=36000.0, unit="s"),
+    )
+    t.finish()
+    return out
 
 
 def _read_history(t: Table | None) -> HistoryLimits:
@@ -281,6 +313,28 @@ def _read_history(t: Table | None) -> HistoryLimits:
     )
     t.finish()
     return h
+
+
+def _read_noise(t: Table | None) -> NoiseSpec:
+    """``[noise]``: the block's noise specification (a missing section or key: the shipped
+    SINS-R1's, :class:`~sinsbench.core.allan.NoiseSpec`). The specs are the block's own (a profile
+    of a quieter or noisier make sets its own), each positive and at most a sanity bound far
+    beyond any navigation-grade block (1 °/√h, 1000 µg/√Hz); the confidence 0.5–0.9999."""
+    d = NoiseSpec()
+    if t is None:
+        return d
+
+    def spec(key: str, default_si: float, scale: float, unit: str, hi: float) -> float:
+        return t.number(key, lo=1e-9, hi=hi, unit=unit) * scale if t.has(key) else default_si
+
+    n = NoiseSpec(
+        gyro_arw_max=spec("gyro_arw_max_deg_per_sqrt_h", d.gyro_arw_max, DEG_PER_SQRT_H, "°/√h", 1.0),
+        accel_vrw_max=spec("accel_vrw_max_ug_per_sqrt_hz", d.accel_vrw_max, UG_PER_SQRT_HZ, "µg/√Hz", 1000.0),
+        confidence=t.number("confidence", d.confidence, lo=0.5, hi=0.9999),
+        consistency_alpha=t.number("consistency_alpha", d.consistency_alpha, lo=1e-9, hi=0.5),
+    )
+    t.finish()
+    return n
 
 
 def _check_against_eds(
@@ -368,6 +422,12 @@ def _read_review(t: Table, fl: dict[str, tuple[float, str]]) -> ReviewLimits:
         "g_sigma_max_deg_h", d.g_sigma_max, DEG_PER_H, "°/h", g_limit / SIGMA_RATIO, f"g_limit_deg_h / 3: {ratio}"
     )
     lost = t.integer("max_lost_samples", d.max_lost_samples, lo=0)
+    window = capped("motion_window_s", d.motion_window_s, 1.0, "s", *fl["motion_window_s"])
+    if window < 2.0:
+        raise ConfigError(
+            f"{t.source}: key '{t.path}motion_window_s' = {window:g} s is shorter than 2 s: the window must be "
+            "long against the sway periods (1-10 s) for a mean to tell sway from motion"
+        )
     if lost > fl["max_lost_samples"][0]:
         raise refuse("max_lost_samples", str(lost), "0", fl["max_lost_samples"][1])
     r = ReviewLimits(
@@ -381,6 +441,8 @@ def _read_review(t: Table, fl: dict[str, tuple[float, str]]) -> ReviewLimits:
         motion_accel=capped("motion_accel_mg", d.motion_accel, MG, "mg", *fl["motion_accel"]),
         motion_rate=capped("motion_rate_deg_s", d.motion_rate, DEG, "°/s", *fl["motion_rate"]),
         motion_scatter=capped("motion_scatter_m_s2", d.motion_scatter, 1.0, "m/s²", *fl["motion_scatter"]),
+        motion_angle=capped("motion_angle_deg", d.motion_angle, DEG, "°", *fl["motion_angle"]),
+        motion_window_s=window,
     )
     t.finish()
     return r

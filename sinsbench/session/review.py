@@ -14,15 +14,25 @@ plain words, each limit in its own unit.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from sinsbench.core.allan import (
+    BIAS_INSTABILITY_FACTOR,
+    MIN_SAMPLES,
+    AllanAccumulator,
+    NoiseFigures,
+    NoiseSpec,
+    noise_figures,
+)
 from sinsbench.core.coefficients import Corrections
 from sinsbench.core.fitting import MIN_NOISE_DOF
 from sinsbench.core.review_limits import ReviewLimits
-from sinsbench.core.units import DEG, DEG_PER_H, MG, UG
+from sinsbench.core.units import DEG, DEG_PER_H, DEG_PER_SQRT_H, MG, UG, UG_PER_SQRT_HZ
 from sinsbench.estimators.base import Estimate
 
 
@@ -178,3 +188,351 @@ def review(
         )
     to_write = Corrections(written_all["f_b"], written_all["g_b"])
     return Review(not reasons, items, reasons, to_write, directions)
+
+
+# --- the noise gate and the stage-to-stage consistency (issue 12, item 4) ------------------------
+
+ARW_UNIT = "°/√h"
+VRW_UNIT = "µg/√Hz"
+
+FIT_CHI2_MAX = 5.0
+"""Largest reduced χ² of an axis' Allan-variance fit (:func:`sinsbench.core.allan.noise_figures`)
+for which its figure is gated. Sensor noise alone fits the noise model: white noise of 3–240 s
+gives 0.4–1.8 (2.4 at most over 160 axes), a strong Gauss–Markov hump up to 3.6. A curve it does
+not fit carries something else, the pad's motion: a 2′ sway at 0.45 Hz over 60 s gives 8.7–8.9,
+the `pad-sway` scenario's gyros 227 and 251, the `gusty` scenario's vibrating accelerometers
+3900–4600. Its figure is then no noise figure (a zero-mean sway or vibration is not the block's
+noise, and its σ is not N/√T): the row reads
+``"unmeasured"`` and the gate says so as a warning instead of a NO-GO."""
+
+
+@dataclass(frozen=True)
+class NoiseRow:
+    """One figure of the noise table, in the people's unit of the spec.
+
+    Attributes:
+        name: ``VRW X`` … ``ARW Z``.
+        unit: ``µg/√Hz`` or ``°/√h``.
+        value, sigma: the measured figure and its 1σ, in ``unit``.
+        lower, upper: its one-sided bounds at the spec's confidence, in ``unit``.
+        spec: the profile's largest, in ``unit``.
+        status: ``"pass"`` (below the spec at the confidence), ``"fail"`` (above it at the
+            confidence: a NO-GO), ``"unsure"`` (neither yet) or ``"unmeasured"`` (the curve is not
+            sensor noise: its fit's reduced χ² is above :data:`FIT_CHI2_MAX`).
+        fit_chi2: the reduced χ² of the axis' Allan-variance fit.
+    """
+
+    name: str
+    unit: str
+    value: float
+    sigma: float
+    lower: float
+    upper: float
+    spec: float
+    status: str
+    fit_chi2: float = 0.0
+
+    def text(self) -> str:
+        """``ARW X 0.0201 ± 0.0003 °/√h (spec ≤ 0.0300): pass``."""
+        digits = 4 if self.unit == ARW_UNIT else 1
+        return (
+            f"{self.name} {self.value:.{digits}f} ± {self.sigma:.{digits}f} {self.unit} "
+            f"(spec ≤ {self.spec:.{digits}f}): {self.status}"
+        )
+
+
+def noise_rows(f_fig: NoiseFigures, g_fig: NoiseFigures, spec: NoiseSpec) -> list[NoiseRow]:
+    """The accelerometers' VRW and the gyros' ARW against the spec, per axis (VRW X … ARW Z)."""
+    rows = []
+    for kind, fig, limit, unit, scale in (
+        ("VRW", f_fig, spec.accel_vrw_max, VRW_UNIT, UG_PER_SQRT_HZ),
+        ("ARW", g_fig, spec.gyro_arw_max, ARW_UNIT, DEG_PER_SQRT_H),
+    ):
+        lower, upper = fig.n_bounds(spec.confidence)
+        for i, ax in enumerate("XYZ"):
+            status = "fail" if lower[i] > limit else "pass" if upper[i] <= limit else "unsure"
+            if fig.fit_chi2[i] > FIT_CHI2_MAX:
+                status = "unmeasured"
+            rows.append(
+                NoiseRow(
+                    f"{kind} {ax}",
+                    unit,
+                    float(fig.n[i] / scale),
+                    float(fig.n_sigma[i] / scale),
+                    float(lower[i] / scale),
+                    float(upper[i] / scale),
+                    float(limit / scale),
+                    status,
+                    float(fig.fit_chi2[i]),
+                )
+            )
+    return rows
+
+
+def noise_gate(rows: list[NoiseRow], spec: NoiseSpec) -> tuple[list[str], list[str]]:
+    """The noise gate: (NO-GO reasons, warnings). A figure above its spec at the spec's confidence
+    is a NO-GO naming the figure and the spec; one whose estimate is above the spec but not yet at
+    that confidence is a warning, and so is one whose curve is not sensor noise (``unmeasured``)."""
+    conf = f"{spec.confidence * 100:g} %"
+    reasons, warnings = [], []
+    digits = {ARW_UNIT: 4, VRW_UNIT: 1}
+    for r in rows:
+        d = digits[r.unit]
+        if r.status == "fail":
+            reasons.append(
+                f"{r.name} is {r.value:.{d}f} {r.unit} (at least {r.lower:.{d}f} at {conf} confidence), "
+                f"above the block's specification of {r.spec:.{d}f} {r.unit} (the profile's [noise])"
+            )
+        elif r.status == "unmeasured":
+            warnings.append(
+                f"{r.name} could not be measured: the Allan deviation is not sensor noise alone (its fit's "
+                f"χ² is {r.fit_chi2:.0f} per degree of freedom; sway or vibration?), so it is not gated"
+            )
+        elif r.value > r.spec:
+            warnings.append(
+                f"{r.name} is {r.value:.{d}f} ± {r.sigma:.{d}f} {r.unit}, above the specification of "
+                f"{r.spec:.{d}f} {r.unit} but not at {conf} confidence"
+            )
+    return reasons, warnings
+
+
+@dataclass(frozen=True)
+class Consistency:
+    """The χ² test of stage-to-stage consistency (:func:`stage_consistency`).
+
+    Attributes:
+        chi2: per sensor and axis, (2, 3): accelerometers, gyros.
+        dof: degrees of freedom of each (stages − 1).
+        p_value: of the whole (all six axes, 6 × dof degrees of freedom).
+        axis_p: each axis' own p-value, (2, 3).
+        moved: names of the axes whose own p-value is below ``alpha`` / 6 (``f_b X`` …).
+        alpha: the false-alarm probability of the flag.
+        flagged: the whole test or an axis is below ``alpha``.
+    """
+
+    chi2: NDArray[np.float64]
+    dof: int
+    p_value: float
+    axis_p: NDArray[np.float64]
+    moved: list[str]
+    alpha: float
+    flagged: bool
+
+    def message(self) -> str:
+        """The warning, in plain words (empty when nothing moved)."""
+        if not self.flagged:
+            return ""
+        which = ", ".join(self.moved) if self.moved else "no single axis; all six together"
+        return (
+            f"a bias moved between the countdown stages: their mean rates and forces disagree beyond "
+            f"their measured noise (χ² p = {self.p_value:.2g}, below {self.alpha:g}; {which}); the "
+            "block may still be warming up or its bias wanders more than its noise model says"
+        )
+
+
+def chi2_sf(x: float, k: int) -> float:
+    """The χ² survival function P(χ²_k > x) (regularised upper incomplete gamma, series/continued
+    fraction as in Numerical Recipes §6.2; pure Python, k ≥ 1)."""
+    if x <= 0.0:
+        return 1.0
+    a, xx = 0.5 * k, 0.5 * x
+    gln = math.lgamma(a)
+    if xx < a + 1.0:  # the series of P
+        term = total = 1.0 / a
+        ap = a
+        for _ in range(1000):
+            ap += 1.0
+            term *= xx / ap
+            total += term
+            if abs(term) < abs(total) * 1e-15:
+                break
+        return max(0.0, 1.0 - total * math.exp(-xx + a * math.log(xx) - gln))
+    b = xx + 1.0 - a  # the continued fraction of Q (Lentz)
+    c, d = 1.0 / 1e-300, 1.0 / b
+    h = d
+    for i in range(1, 1000):
+        an = -i * (i - a)
+        b += 2.0
+        d = an * d + b
+        d = 1e-300 if abs(d) < 1e-300 else d
+        c = b + an / c
+        c = 1e-300 if abs(c) < 1e-300 else c
+        d = 1.0 / d
+        delta = d * c
+        h *= delta
+        if abs(delta - 1.0) < 1e-15:
+            break
+    return math.exp(-xx + a * math.log(xx) - gln) * h
+
+
+def stage_consistency(
+    f_means: NDArray[np.float64],
+    g_means: NDArray[np.float64],
+    stage_seconds: float,
+    f_fig: NoiseFigures,
+    g_fig: NoiseFigures,
+    alpha: float,
+) -> Consistency | None:
+    """Do the stages' mean specific forces and rates agree, given the measured noise?
+
+    Each stage's mean (m/s², rad/s, body axes, shape (stages, 3)) is compared with the mean of all
+    stages: ``χ² = Σ_k (ȳ_k − ȳ)² / σ²``, ``stages − 1`` degrees of freedom per axis, where σ² is
+    the variance of a mean over one stage that the stationary part of the measured noise gives,
+    the Allan variance at τ = one stage of the white and flicker terms: ``N²/T + (0.664 B)²``
+    (for white noise exactly the variance of a mean; rate random walk and a ramp are left out: a
+    bias moving is what the test is for). An axis whose noise could not be measured (its fit's
+    reduced χ² above :data:`FIT_CHI2_MAX`: the pad's motion) is left out. None with fewer than two
+    stages or no axis measured."""
+    f_means, g_means = np.atleast_2d(f_means), np.atleast_2d(g_means)
+    s = f_means.shape[0]
+    if s < 2 or stage_seconds <= 0:
+        return None
+    chi2 = np.zeros((2, 3))
+    measured = np.ones((2, 3), dtype=bool)
+    for j, (means, fig) in enumerate(((f_means, f_fig), (g_means, g_fig))):
+        var = fig.n**2 / stage_seconds + (BIAS_INSTABILITY_FACTOR * fig.b) ** 2
+        dev = means - means.mean(axis=0)
+        chi2[j] = np.sum(dev**2, axis=0) / np.maximum(var, np.finfo(float).tiny)
+        measured[j] = fig.fit_chi2 <= FIT_CHI2_MAX
+    chi2 = np.where(measured, chi2, 0.0)  # an axis whose noise is not measured is not tested
+    dof = s - 1
+    if not np.any(measured):
+        return None
+    total = float(np.sum(chi2))
+    p = chi2_sf(total, int(np.count_nonzero(measured)) * dof)
+    axis_p = np.array([[chi2_sf(float(c), dof) if ok else 1.0 for c, ok in zip(row, m, strict=True)]
+                       for row, m in zip(chi2, measured, strict=True)])
+    # each axis at alpha / 6 (Bonferroni) beside the joint test at alpha: false alarms at most 2 alpha
+    names = [f"{k} {ax}" for k in ("f_b", "g_b") for ax in "XYZ"]
+    moved = [name for name, p_axis in zip(names, axis_p.ravel(), strict=True) if p_axis < alpha / 6]
+    return Consistency(chi2, dof, p, axis_p, moved, alpha, bool(p < alpha or moved))
+
+
+class NoiseMonitor:
+    """The session's own noise, measured live (pure: increments in, figures and a verdict out).
+
+    It keeps the Allan variance of the accelerometers and the gyros as running sums
+    (:class:`~sinsbench.core.allan.AllanAccumulator`: the cost per sample does not grow with the
+    countdown) over the still data of one contiguous run (the alignment and the stages after it;
+    :meth:`reset` after a bump), and each stage's sum of increments for the χ² consistency test.
+    Every ``every_s`` of data (and at the end) it reads the noise figures and the table against
+    the spec; :meth:`certain_no_go` says the gate's reasons once they are certain.
+
+    Args:
+        dt: sample interval, s.
+        spec: the profile's ``[noise]``.
+        every_s: seconds of data between two live readings of the figures.
+        first_s: the first reading, s of data (the figures need a few seconds).
+    """
+
+    def __init__(self, dt: float, spec: NoiseSpec, every_s: float = 10.0, first_s: float = 3.0) -> None:
+        self.dt, self.spec = dt, spec
+        self._acc_f, self._acc_g = AllanAccumulator(dt), AllanAccumulator(dt)
+        self._every = max(round(every_s / dt), 1)
+        self._first = max(round(first_s / dt), MIN_SAMPLES * 4)
+        self.reset()
+
+    def reset(self) -> None:
+        """A new contiguous run (after a bump): the noise and the stages so far are forgotten."""
+        self._acc_f.reset()
+        self._acc_g.reset()
+        self._next = self._first
+        self.figures: tuple[NoiseFigures, NoiseFigures] | None = None
+        self.rows: list[NoiseRow] = []
+        self.reasons: list[str] = []
+        self.warnings: list[str] = []
+        self._stages: dict[int, list[Any]] = {}  # stage → [Σ dv (3,), Σ dth (3,), samples]
+        self._held: list[tuple[NDArray[np.float64], NDArray[np.float64], int]] = []
+        self._held_n = 0
+
+    @property
+    def samples(self) -> int:
+        """Samples of the current run fed so far."""
+        return self._acc_f.n
+
+    def feed(
+        self, dv: NDArray[np.float64], dth: NDArray[np.float64], stage: int = 0, hold_s: float | None = None
+    ) -> bool:
+        """Add a piece of increments (m/s, rad; (k, 3) each) of the alignment (``stage`` 0) or of
+        stage ``stage``. With ``hold_s`` the last ``hold_s`` seconds are held back (None: all of
+        them) until :meth:`release`: data count only once the motion check has passed them, so a
+        bump is a restart, never a noisy block. Returns True when the figures were read again."""
+        self._held.append((np.asarray(dv, dtype=float), np.asarray(dth, dtype=float), stage))
+        self._held_n += len(dv)
+        if hold_s is None:
+            return False
+        return self.release(keep=round(hold_s / self.dt))
+
+    def release(self, keep: int = 0) -> bool:
+        """Count the held pieces but the last ``keep`` samples' worth (True: the figures were read again)."""
+        fresh = False
+        while self._held and self._held_n - len(self._held[0][0]) >= keep:
+            dv, dth, stage = self._held.pop(0)
+            self._held_n -= len(dv)
+            fresh = self._count(dv, dth, stage) or fresh
+        return fresh
+
+    def _count(self, dv: NDArray[np.float64], dth: NDArray[np.float64], stage: int) -> bool:
+        self._acc_f.feed(dv)
+        self._acc_g.feed(dth)
+        if stage > 0:
+            acc = self._stages.setdefault(stage, [np.zeros(3), np.zeros(3), 0])
+            acc[0] = acc[0] + np.sum(dv, axis=0)
+            acc[1] = acc[1] + np.sum(dth, axis=0)
+            acc[2] += len(dv)
+        if self.samples >= self._next:
+            self._next = self.samples + self._every
+            return self.evaluate()
+        return False
+
+    def drop_stage(self, stage: int) -> None:
+        """Forget a stage's sums (it is run again)."""
+        self._stages.pop(stage, None)
+
+    def evaluate(self) -> bool:
+        """Read the figures and the table now (False: too few samples yet)."""
+        ad_f, ad_g = self._acc_f.deviation(), self._acc_g.deviation()
+        if ad_f is None or ad_g is None:
+            return False
+        self.figures = (noise_figures(ad_f), noise_figures(ad_g))
+        self.rows = noise_rows(*self.figures, self.spec)
+        self.reasons, self.warnings = noise_gate(self.rows, self.spec)
+        return True
+
+    def certain_no_go(self) -> list[str]:
+        """The gate's NO-GO reasons, certain at the spec's confidence on the data so far (empty: none)."""
+        return list(self.reasons)
+
+    def consistency(self, stage_seconds: float) -> Consistency | None:
+        """The χ² test over the stages completed in this run (None: fewer than two, or no figures)."""
+        done = [v for _, v in sorted(self._stages.items()) if v[2] > 0]
+        if len(done) < 2 or self.figures is None:
+            return None
+        f_means = np.array([v[0] / (v[2] * self.dt) for v in done])
+        g_means = np.array([v[1] / (v[2] * self.dt) for v in done])
+        return stage_consistency(f_means, g_means, stage_seconds, *self.figures, self.spec.consistency_alpha)
+
+    def to_dict(self, stage_seconds: float) -> dict[str, Any]:
+        """The result's ``noise``: the figures (SI), the table against the spec, the gate, the χ² test."""
+        out: dict[str, Any] = {"samples": self.samples, "spec": asdict(self.spec)}
+        if self.figures is not None:
+            for key, fig in zip(("accelerometers", "gyros"), self.figures, strict=True):
+                out[key] = fig.to_dict()
+        out["table"] = [asdict(r) for r in self.rows]
+        out["no_go"] = list(self.reasons)
+        out["warnings"] = list(self.warnings)
+        c = self.consistency(stage_seconds)
+        out["consistency"] = (
+            None
+            if c is None
+            else {
+                "chi2": c.chi2,
+                "dof": c.dof,
+                "p_value": c.p_value,
+                "moved": c.moved,
+                "alpha": c.alpha,
+                "flagged": c.flagged,
+                "message": c.message(),
+            }
+        )
+        return out

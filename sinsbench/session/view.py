@@ -81,6 +81,30 @@ class LiveView:
     reasons: list[str] = field(default_factory=list)
     status: str | None = None
     history_predicted: dict[str, tuple[float, float]] = field(default_factory=dict)  # name → this block's trend (SI)
+    temperature_c: float | None = None  # the block's latest temperature, °C (None: the link carries none yet)
+    temperature_rate_c_per_min: float | None = None  # its rate over the profile's window, °C/min
+    noise: list[Any] = field(default_factory=list)  # the noise table against the spec (review.NoiseRow), live
+
+    def noise_text(self) -> str:
+        """The noise figures against the spec on one line (empty before the first reading):
+        ``VRW 50.0 50.6 50.0 µg/√Hz (spec ≤ 75.0) pass · ARW 0.0196 0.0200 0.0203 °/√h (spec ≤ 0.0300) pass``,
+        each triad with its worst row's status (fail, unmeasured, unsure, pass)."""
+        out = []
+        order = ["fail", "unmeasured", "unsure", "pass"]
+        for kind in ("VRW", "ARW"):
+            rows = [r for r in self.noise if r.name.startswith(kind)]
+            if not rows:
+                continue
+            d = 1 if kind == "VRW" else 4
+            worst = min((r.status for r in rows), key=order.index)
+            values = " ".join(f"{r.value:.{d}f}" for r in rows)
+            out.append(f"{kind} {values} {rows[0].unit} (spec ≤ {rows[0].spec:.{d}f}) {worst}")
+        return " · ".join(out)
+    plan: str = ""  # the pose plan's name ("" : one pose)
+    dwell: int = 0  # the plan's pose under way (1-based; 0: none yet)
+    dwells: int = 0  # the plan's poses
+    pose: str = ""  # what the operator is told to turn for the next pose
+    plan_preview: list[str] = field(default_factory=list)  # what the plan makes observable, its time (lines)
 
     @property
     def seconds_left(self) -> float:
@@ -100,6 +124,8 @@ class LiveView:
         elif self.phase == "align":
             after = to_run * self.stage_samples
         elif self.phase.startswith("stage"):
+            after = max(self.stages - self.stage, 0) * self.stage_samples
+        elif self.phase == "turn":  # a plan's slew: its length is the table's, the stages left are known
             after = max(self.stages - self.stage, 0) * self.stage_samples
         elif self.phase in ("review", "confirm", "write", "fold", "done"):
             return 0.0
@@ -132,6 +158,6 @@ class LiveView:
             out.append("CAN heartbeat missing")
         elif self.heartbeat_lost:
             out.append(f"CAN heartbeat lost {self.heartbeat_lost} times")
-        if self.still is False:
+        if self.still is False and self.phase != "turn":  # a plan's slew is expected motion, not trouble
             out.append("the block is moving")
         return out
