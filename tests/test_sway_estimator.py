@@ -56,16 +56,21 @@ def test_a_swaying_launcher_gives_errors_within_sigmas_at_the_bound() -> None:
 
 
 def test_a_steady_block_keeps_its_constant_bias_fit() -> None:
-    """quiet without wander: the bias walk the fit keeps is none (or one too small to move a
-    sigma), so the sigmas stay at N/√T."""
+    """quiet without wander: the bias walks the fit weighs leave the sigmas at N/√T (a walk of the
+    grid kept whole on a gain of 1 in log-likelihood took 2–3 × N/√T in one record of ten)."""
     sc = load_scenario("quiet")
     spec = replace(sc.spec, noise=replace(sc.spec.noise, accel_bias_instability=0.0, gyro_bias_instability=0.0))
     rec = simulate(spec, 80.0, 3)
     DV, DTH = BatchEstimator(spec.lab, spec.site, rec.dt)._compensated(rec.dv_raw, rec.dth_raw)
     sol = batch.solve(DV, DTH, rec.dt, spec.site)
     assert sol.noise is not None
-    assert sol.noise.gyro_rrw <= math.sqrt(3e-16)  # at most 0.02 °/h over the 80 s
     n = spec.noise
+    e = batch.estimate_from_solution(sol, batch.BatchConfig(), [])
+    up = sol.alignment.C_bt[2]
+    bound = np.r_[n.accel_vrw, np.full(3, n.gyro_arw)] / math.sqrt(80.0)
+    sig = np.r_[math.sqrt(up @ e.covariance_b("f") @ up), e.g_sigma_b]
+    assert np.all(sig < 1.2 * bound), sig / bound
+    assert sol.noise.gyro_rrw <= math.sqrt(3e-15)  # the walks' posterior mean: at most 0.07 °/h over the 80 s
     assert sol.noise.gyro_arw_b == pytest.approx(np.full(3, n.gyro_arw), rel=0.05)
     assert sol.noise.accel_vrw_t == pytest.approx(np.full(3, n.accel_vrw), rel=0.35)  # 80 one-second blocks
 

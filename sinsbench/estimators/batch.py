@@ -90,9 +90,10 @@ class BatchConfig:
         accel_rrw: accelerometer bias random walk assumed, m/s²/√s (0: constant biases; > 0: the
             estimate is the bias at the end and its sigma includes the walk).
         gyro_rrw: gyro bias random walk assumed, rad/s/√s (as ``accel_rrw``).
-        fit_random_walk: the final fit measures the bias random walks too (the most likely of
-            :data:`RANDOM_WALK_GRID`, never below ``accel_rrw``/``gyro_rrw``): a bias that wanders
-            is then estimated at the end of the data, with the sigma of that end value.
+        fit_random_walk: the final fit weighs the bias random walks too (every pair of
+            :data:`RANDOM_WALK_GRID`, never below ``accel_rrw``/``gyro_rrw``, averaged by their
+            posterior weights, :func:`walk_weights`): a bias that wanders is then estimated at the
+            end of the data, with the sigma of that end value.
     """
 
     block_seconds: float = 1.0
@@ -120,8 +121,8 @@ class NoiseFigures:
         accel_hf_b: velocity random walk per accelerometer from second differences, m/s/√s (what
             a still, vibration-free block shows; pad vibration raises it, so it only starts the fit).
         blocks: blocks whose innovations measured the velocity random walk.
-        accel_rrw, gyro_rrw: the bias random walks the fit kept (the most likely of
-            :data:`RANDOM_WALK_GRID`, at least the configured ones), m/s²/√s and rad/s/√s.
+        accel_rrw, gyro_rrw: the bias random walks of the fit, m/s²/√s and rad/s/√s (the root of
+            the posterior mean of the walk variances over :data:`RANDOM_WALK_GRID`).
     """
 
     accel_vrw_t: NDArray[np.float64]
@@ -161,11 +162,55 @@ likely. Zero is a steady bias; the largest are 55 µg/√h
 and 1.1 °/h/√h, beyond a tactical block's wander. Over 240 s a walk of ``q`` moves the bias by
 ``√(q·240 s)``: 0.03 µg to 85 µg, 0.03 °/h to 1 °/h."""
 
-WALK_EVIDENCE = 1.0
-"""The log-likelihood gain over a steady bias a random walk of the grid needs before the fit keeps
-it (a likelihood-ratio test at 2·Δ = 2, about 8 % false alarms on a boundary): on white noise
-alone the most likely walk gains a few hundredths to a few tenths, so a steady block keeps its
-constant-bias fit; at 2 the 20 µg wander of ``wander`` went unseen in one of two 80 s records."""
+UP_SNAP_COS = math.cos(1e-4)
+"""One observed accelerometer direction within 1e-4 rad of the measured up is the up itself. The
+eigenvector of the posterior is the up only to the ratio of its cross terms to the prior variance
+of the unobserved horizontal plane (1e-6 m²/s⁴): averaging over the bias walks (:func:`walk_weights`)
+adds the spread of the hypotheses' estimates, which tilts it by ~1e-6 rad; a block whose pose
+observes another direction is off the up by far more (one pose observes the vertical alone)."""
+
+STEADY_PRIOR = 0.9
+"""Prior probability that a sensor group's bias is steady (no random walk), per group; the rest is
+spread evenly over the grid's walks (log-uniform in the walk). A calibrated block is as likely
+steady as wandering, and no walk of the grid is favoured before the data: the posterior weights
+of :func:`walk_weights` then rest on the likelihoods alone.
+
+Why not keep the most likely walk when it gains enough (the test this replaced, a gain of 1 in
+log-likelihood): on white noise the most likely walk of the grid gains more than 1 in about one
+record in ten per group (30 seeded 240 s quiet records with their Gauss–Markov wander off: 3 of 30
+gyro grids above 1, the largest 2.1), and a kept walk refers the estimate to the end with all its
+sigma, 2–3 × N/√T; a higher threshold instead drops walks that move the end value by a sigma or
+two. Averaging over the walks by their posterior weights has neither step."""
+
+
+def walk_grid(qf_floor: float = 0.0, qg_floor: float = 0.0) -> NDArray[np.float64]:
+    """Every pair of :data:`RANDOM_WALK_GRID` walks (rows ``[q_accel, q_gyro]``, the gyro walk
+    fastest), each at least its floor (the configured walks, m²/s⁵ and rad²/s³)."""
+    qf = np.maximum(RANDOM_WALK_GRID[0], qf_floor)
+    qg = np.maximum(RANDOM_WALK_GRID[1], qg_floor)
+    return np.array(np.meshgrid(qf, qg, indexing="ij")).reshape(2, -1).T
+
+
+def walk_prior(rw: NDArray[np.float64], cfg: BatchConfig) -> NDArray[np.float64]:
+    """Prior weights of the walk hypotheses ``rw`` (rows ``[q_accel, q_gyro]``): per group
+    :data:`STEADY_PRIOR` on the floor (the configured walk, 0 by default) and the rest evenly over
+    the others, the groups independent. A single hypothesis has weight 1."""
+    rw = np.atleast_2d(rw)
+    if rw.shape[0] == 1:
+        return np.ones(1)
+    out = np.ones(rw.shape[0])
+    for j, floor in enumerate((cfg.accel_rrw**2, cfg.gyro_rrw**2)):
+        steady = rw[:, j] <= floor
+        n_walk = int(np.unique(rw[~steady, j]).size)
+        out *= np.where(steady, STEADY_PRIOR, (1.0 - STEADY_PRIOR) / max(n_walk, 1)) if n_walk else 1.0
+    return out / out.sum()
+
+
+def walk_weights(loglik: NDArray[np.float64], rw: NDArray[np.float64], cfg: BatchConfig) -> NDArray[np.float64]:
+    """Posterior weights of the walk hypotheses given their log-likelihoods (sum 1)."""
+    lp = np.asarray(loglik, dtype=float) + np.log(walk_prior(rw, cfg))
+    w = np.exp(lp - lp.max())
+    return np.asarray(w / w.sum(), dtype=np.float64)
 
 INNOVATION_BURN_IN = 10
 """Blocks the filter takes before its position innovations count towards the velocity random walk
@@ -418,11 +463,15 @@ class _Accumulator:
         return flt, qv, qth_b
 
     def final(self) -> tuple[_Filter, NDArray[np.float64], NDArray[np.float64]]:
-        """The fit over all the data with the noise measured from its own residuals: pass 1 starts
-        from the second-difference noise and measures the velocity random walk from its innovations;
-        pass 2 fits every bias random walk of :data:`RANDOM_WALK_GRID` at once and keeps the most
-        likely (the wander the data show, none for a steady block), the gyros' first, then the
-        accelerometers'; the last pass is the fit with both."""
+        """The fit over all the data with the noise measured from its own residuals: pass 1 assumes
+        steady biases, starts from the second-difference noise and measures the velocity random walk
+        from its innovations; pass 2 runs every pair of bias random walks of
+        :data:`RANDOM_WALK_GRID` (gyros' × accelerometers', one batched pass of the filter) and
+        re-measures the velocity random walk under the most likely pair; pass 3 runs the grid again
+        with that noise. The returned filter holds every hypothesis with its log-likelihood; the
+        solution averages them by their posterior weights (:func:`walk_weights`), so a walk the
+        data hint at but cannot establish widens the sigma by as much as it is likely, instead of
+        being kept or dropped whole."""
         qf_b, qth_b = self.hf_noise()
         qv = self._qv_start(qf_b)
         blocks = self.blocks + ([self.tail] if self.tail is not None else [])
@@ -437,32 +486,30 @@ class _Accumulator:
         self._run(flt, blocks, qv, qth_b)
         if flt.innov_n >= MIN_NOISE_DOF:
             qv = qv * flt.innov[0] / flt.innov_n
-        rw = flt.rw.copy()
-        if cfg.fit_random_walk and flt.count >= MIN_NOISE_DOF + 1:
-            floor = np.array([cfg.accel_rrw**2, cfg.gyro_rrw**2])
-            for j in (1, 0):  # the gyros' walk first (it tilts the frame), then the accelerometers'
-                grid = np.repeat(rw, RANDOM_WALK_GRID[j].size, axis=0)
-                grid[:, j] = np.maximum(RANDOM_WALK_GRID[j], floor[j])
-                many = fresh(grid)
-                self._run(many, blocks, qv, qth_b)
-                # a walk must earn its place: a log-likelihood gain of WALK_EVIDENCE over none
-                # (white noise alone shows gains of hundredths; a real wander, units)
-                best = int(np.argmax(many.loglik - WALK_EVIDENCE * (grid[:, j] > floor[j])))
-                rw = grid[best : best + 1]
-            if many.innov_n >= MIN_NOISE_DOF:
-                qv = qv * many.innov[best] / many.innov_n
-        flt = fresh(rw)
-        self._run(flt, blocks, qv, qth_b)
-        return flt, qv, qth_b
+        if not (cfg.fit_random_walk and flt.count >= MIN_NOISE_DOF + 1):
+            return flt, qv, qth_b
+        grid = walk_grid(cfg.accel_rrw**2, cfg.gyro_rrw**2)
+        many = fresh(grid)
+        self._run(many, blocks, qv, qth_b)
+        best = int(np.argmax(many.loglik + np.log(walk_prior(grid, cfg))))
+        if many.innov_n >= MIN_NOISE_DOF:
+            qv = qv * many.innov[best] / many.innov_n
+        many = fresh(grid)
+        self._run(many, blocks, qv, qth_b)
+        return many, qv, qth_b
 
     def solution(self, final: bool) -> BatchSolution:
         flt, qv, qth = self.final() if final else self.running()
         cfg = self.cfg
         T = self.n * self.dt
-        idx = np.r_[6, 7, 8, 9, 10, 11, 12, 13, 14]
-        x = flt.x[0, idx]
-        P = flt.P[0][np.ix_(idx, idx)]
-        qf_rw, qg_rw = (float(v) for v in flt.rw[0])
+        idx = np.r_[6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17]
+        w = walk_weights(flt.loglik, flt.rw, cfg)
+        xs = flt.x[:, idx]
+        x_all = w @ xs
+        d = xs - x_all
+        P_all = np.einsum("g,gij->ij", w, flt.P[:, idx][:, :, idx]) + np.einsum("g,gi,gj->ij", w, d, d)
+        x, P, lever = x_all[:9], P_all[:9, :9], x_all[9:]
+        qf_rw, qg_rw = (float(v) for v in w @ flt.rw)
         pf = math.sqrt(cfg.prior_f_sigma**2 + qf_rw * T)
         pg = math.sqrt(cfg.prior_g_sigma**2 + qg_rw * T)
         prior = np.r_[cfg.tilt_sigma_rad, cfg.tilt_sigma_rad, self.heading, np.full(3, pf), np.full(3, pg)]
@@ -470,7 +517,7 @@ class _Accumulator:
         noise = NoiseFigures(
             np.sqrt(qv), np.sqrt(qth), np.sqrt(qf_b), flt.count, math.sqrt(qf_rw), math.sqrt(qg_rw)
         )
-        return BatchSolution(x, P, prior, self.al, T, max(flt.count - 1, 0), noise, flt.x[0, _R].copy())
+        return BatchSolution(x, P, prior, self.al, T, max(flt.count - 1, 0), noise, lever)
 
 
 def _heading(C: NDArray[np.float64], C0: NDArray[np.float64]) -> float:
@@ -503,8 +550,8 @@ def estimate_from_solution(
     pf, pg = sol.prior[3], sol.prior[6]
     f_dirs = _observable_directions(P[3:6, 3:6], pf**2, cfg.unobservable_ratio)
     f_dirs = f_dirs * np.where(f_dirs @ C[2] < 0, -1.0, 1.0)[:, None]  # the vertical one along up, not down
-    if f_dirs.shape[0] == 1 and float(f_dirs[0] @ C[2]) > 1.0 - 1e-12:
-        f_dirs = C[2:3].copy()  # the measured up itself: the eigenvector differs from it by rounding alone
+    if f_dirs.shape[0] == 1 and float(f_dirs[0] @ C[2]) > UP_SNAP_COS:
+        f_dirs = C[2:3].copy()  # the measured up itself (one pose observes the vertical alone, method.md §6)
     obs = from_directions(C, f_dirs, _observable_directions(P[6:9, 6:9], pg**2, cfg.unobservable_ratio))
     if sol.noise_dof < max(min_dof, 1):
         P[:] = np.nan  # the noise was not measured: no sigma at all rather than a made-up one

@@ -49,7 +49,7 @@ raises :class:`PoseNotReachedError` with what was measured.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import NamedTuple, Protocol
 
 import numpy as np
@@ -67,7 +67,7 @@ from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, PPM, UG
 from sinsbench.errors import SessionAborted
 from sinsbench.estimators.base import Estimate, StageResult
-from sinsbench.estimators.batch import BatchConfig
+from sinsbench.estimators.batch import BatchConfig, BatchEstimator
 
 
 def rotation_matrix(rotvec: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -822,6 +822,8 @@ class PlanEstimator:
         self.C_bt_nominal = None if C_bt_nominal is None else np.asarray(C_bt_nominal, dtype=float)
         self._ties: list[Tie | None] = []
         self._free_ties: list[Tie | None] = []
+        # one pose: the batch estimator's own fit (the sway-carrying filter), not the means' fit
+        self._single = BatchEstimator(lab, site, dt, self.countdown, self.config.batch, initial) if plan.poses == 1 else None
 
     def stage_samples(self) -> int:
         return self.countdown.stage_samples(self.dt)
@@ -835,6 +837,10 @@ class PlanEstimator:
         """On the first dwell: the coarse alignment, its data joins the fit, everything before
         starts afresh. On a later dwell (after :meth:`begin_dwell`): a levelling window in the new
         pose, which replaces that dwell's data so far; the first alignment is kept."""
+        if self._single is not None:
+            self.alignment = self._single.align(dv_raw, dth_raw)
+            self.stages = self._single.stages
+            return self.alignment
         DV, DTH = self._compensated(dv_raw, dth_raw)
         if self.dwell == 0:
             self.alignment = align(DV, DTH, self.dt, self.site, self.config.batch.prior_g_sigma)
@@ -939,6 +945,9 @@ class PlanEstimator:
         the plan put it."""
         if self.alignment is None:
             raise RuntimeError("align first")
+        if self._single is not None:
+            self.stages = self._single.stages
+            return self._single.run_stage(dv_raw, dth_raw)
         if self._stages_in_dwell >= self.plan.dwells[self.dwell].stages:
             raise ValueError(
                 f"pose {self.dwell + 1} ({self.plan.dwells[self.dwell].label!r}) takes "
@@ -961,10 +970,16 @@ class PlanEstimator:
     def preview(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> StageResult | None:
         if dv_raw.shape[0] < 2 or self.alignment is None:
             return None
+        if self._single is not None:
+            return self._single.preview(dv_raw, dth_raw)
         DV, DTH = self._compensated(dv_raw, dth_raw)
         return self._snapshot(self._data(self._chunk(DV, DTH)), len(self.stages) + 1)
 
     def result(self) -> PlanEstimate:
+        if self._single is not None:
+            e = self._single.result()
+            base = {f.name: getattr(e, f.name) for f in fields(Estimate)}
+            return PlanEstimate(**base, bias_f_b=e.corrections.f_b, dwell_attitudes=(e.alignment.C_bt,))
         if self.alignment is None or not self._chunks[0]:
             raise RuntimeError("no data")
         sol = self._solve(self._data())
