@@ -52,9 +52,11 @@ def test_accept_gives_the_same_numbers_for_the_same_seed_and_links_its_plots(
 
 
 def test_offline_says_when_the_corrections_made_navigation_worse_and_why(capsys: pytest.CaptureFixture[str]) -> None:
-    """paper-test-2 (vibration along X all through the countdown and the navigation): the
-    corrections navigate worse than the lab set alone, and the output says so, with why."""
-    assert main(["offline", "paper-test-2"]) == 0
+    """paper-test-2 (vibration along X all through the countdown and the navigation) with the
+    paper's estimator: its corrections navigate worse than the lab set alone (24.8 m against
+    11.5 m), and the output says so, with why. (The batch estimator's corrections navigate this
+    record better than the lab set since it carries the motion, 6.6 m: no longer the case.)"""
+    assert main(["offline", "paper-test-2", "--estimator", "paper"]) == 0
     out = " ".join(capsys.readouterr().out.split())
     lab = float(re.search(r"lab set only: ([\d.]+) m", out).group(1))
     corr = float(re.search(r"with corrections: ([\d.]+) m", out).group(1))
