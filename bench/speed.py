@@ -92,14 +92,21 @@ def estimators() -> dict[str, float]:
     return out
 
 
-def long_countdown(minutes: float = 60.0, stages: int = 1, estimator: type | None = None) -> dict[str, float]:
+def long_countdown(
+    minutes: float = 60.0, stages: int = 1, estimator: type | None = None, runner_work: bool = False
+) -> dict[str, float]:
     """The estimator's share of one core during a ``minutes``-long 1000 Hz countdown (``stages``
     stages), fed as the session feeds it: 50 ms batches into the stage's buffer, a preview every
-    6 s, each stage at its end. CPU time (process, user + system) of that work over the data's
-    seconds, in the first and in the last minute: a cost that grows with the countdown shows as
-    the last minute's above the first's. The data are simulated a minute at a time (not timed)."""
+    6 s, each stage at its end; with ``runner_work`` also what the runner does per batch besides
+    (the compensation, the motion monitor's check and the live noise monitor's feed, as
+    ``Session._stage``). CPU time (process, user + system) of that work over the data's seconds,
+    in the first and in the last minute: a cost that grows with the countdown shows as the last
+    minute's above the first's. The data are simulated a minute at a time (not timed)."""
     from sinsbench.core.countdown import Countdown
+    from sinsbench.core.motion import MotionMonitor
     from sinsbench.estimators.batch import BatchEstimator
+    from sinsbench.files.device_profile import load_profile
+    from sinsbench.session.review import NoiseMonitor
 
     sc = load_scenario("quiet-1khz")
     spec, dt = sc.spec, sc.spec.dt
@@ -108,8 +115,14 @@ def long_countdown(minutes: float = 60.0, stages: int = 1, estimator: type | Non
     est = (estimator or BatchEstimator)(spec.lab, spec.site, dt, cd)
     turn_on = simulate(spec, 0.01, 7).turn_on
     rec = simulate(spec, 60.0, 7, turn_on=turn_on)
-    est.align(rec.dv_raw, rec.dth_raw)
+    al = est.align(rec.dv_raw, rec.dth_raw)
     n_stage, batch, every = est.stage_samples(), round(0.05 / dt), round(6.0 / dt)
+    profile = load_profile()
+    still = MotionMonitor(dt, al.specific_force_b, al.angular_rate_b, profile.review.still)
+    still.seed(*est._compensated(rec.dv_raw, rec.dth_raw))
+    noise = NoiseMonitor(dt, profile.noise)
+    noise.feed(rec.dv_raw, rec.dth_raw)
+    noise.release()
     cpu = {}
     minute = 1
     for _ in range(stages):
@@ -123,6 +136,10 @@ def long_countdown(minutes: float = 60.0, stages: int = 1, estimator: type | Non
                 k = min(batch, n_stage - got, dv.shape[0] - a)
                 if k <= 0:
                     break
+                if runner_work:
+                    m = still.feed(*est._compensated(dv[a : a + k], dth[a : a + k]))
+                    assert not m.moving, m.reason
+                    noise.feed(dv[a : a + k], dth[a : a + k], stage=1, hold_s=5.0)
                 buf_dv[got : got + k], buf_dth[got : got + k] = dv[a : a + k], dth[a : a + k]
                 got += k
                 if got - last >= every:
@@ -212,6 +229,7 @@ def main(argv: list[str] | None = None) -> int:
     c = can_decode()
     est = estimators()
     long = long_countdown(args.long_minutes)
+    long_all = long_countdown(args.long_minutes, runner_work=True)
     cpu, live = live_session(args.live_seconds)
     rt, rn = replay_time()
     rows = [
@@ -243,6 +261,13 @@ def main(argv: list[str] | None = None) -> int:
             f"batch estimator in a {long['minutes']:.0f}-minute 1000 Hz countdown (one stage, previews every 6 s)",
             f"{100 * long['last']:.1f} % of one core in its last minute",
             f"{100 * long['first']:.1f} % in its first",
+            "",
+            "< 10 % with the session",
+        ],
+        [
+            "the same with the runner's per-batch work (motion and noise monitors, compensation)",
+            f"{100 * long_all['last']:.1f} % of one core in its last minute",
+            f"{100 * long_all['first']:.1f} % in its first",
             "",
             "< 10 % with the session",
         ],
