@@ -178,6 +178,7 @@ def live_session(seconds: float) -> tuple[float, dict]:
         stdout=subprocess.PIPE,
         text=True,
     )
+    assert proc.stdout is not None
     try:
         proc.stdout.readline()
         url = proc.stdout.readline().strip()

@@ -109,8 +109,14 @@ def test_a_preview_costs_its_new_samples_and_changes_nothing(monkeypatch: pytest
     with_previews = run(True)
     n_stage, step = round(30.0 / dt), round(3.0 / dt)
     previews = len(range(step, n_stage, step))
-    # the alignment, then per stage: each preview its 3 s of new samples, the stage whole at its end
-    assert seen == [n_align] + ([step] * previews + [n_stage]) * SHORT_COUNTDOWN.stages
+    # block by block, each sample once: a preview navigates its new samples (and the short block
+    # after the last whole one, never kept), a stage's end only what came after its last preview
+    # (main's and the first sway fit's end took the whole stage again: a 60-minute stage cost 35 %
+    # of a core in its last minute)
+    m = round(1.0 / dt)
+    total = n_align + SHORT_COUNTDOWN.stages * n_stage
+    assert max(seen) <= m
+    assert total <= sum(seen) <= total + (previews + 1) * SHORT_COUNTDOWN.stages * m
     plain = run(False)
     # to the last bit: a replay (no previews) reproduces the session
     assert np.array_equal(with_previews.corrections.g_b, plain.corrections.g_b)

@@ -42,6 +42,7 @@ plane for the accelerometers; east for the gyros without an azimuth), derived, n
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -277,10 +278,13 @@ class _Filter:
     def _transition(
         self, h: float, qv_t: NDArray[np.float64], qth_b: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        key = (round(h, 12), _vec(qv_t), _vec(qth_b))  # to 4 digits: a finer change changes nothing
+        # to 4 digits (a finer change changes nothing), and computed from the rounded values, so a
+        # cached transition is exactly the one computed afresh (the cache is shared by copies)
+        key = (round(h, 12), _vec(qv_t), _vec(qth_b))
         hit = self._cache.get(key)
         if hit is not None:
             return hit
+        h, qv_t, qth_b = key[0], np.array(key[1]), np.array(key[2])
         from scipy.linalg import expm  # here, not at import: the CLI starts without scipy
 
         Phi = np.empty((self.rw.shape[0], _N, _N))
@@ -366,12 +370,26 @@ class _Block:
 
 
 class _Accumulator:
-    """The running sufficient statistics of the fit: the navigation state at the last sample, the
-    blocks observed so far (a few numbers each) and the sums of the noise measurement. Adding data
-    costs what the data costs; an estimate costs the same at any length."""
+    """The running sufficient statistics of the fit: the navigation state at the last whole block,
+    the blocks observed so far (a few numbers each), the sums of the noise measurement, and the
+    raw samples after the last whole block. Adding data costs what the data costs; an estimate
+    costs the same at any length.
 
-    def __init__(self, alignment: Alignment, site: Site, dt: float, cfg: BatchConfig):
+    Whatever the pieces the data come in, each block is compensated, navigated and summed on its
+    own, so the state after the same samples is the same to the last bit (a session's previews
+    and a replay without them agree, and a stage continues from its last preview)."""
+
+    def __init__(
+        self,
+        alignment: Alignment,
+        site: Site,
+        dt: float,
+        cfg: BatchConfig,
+        comp: Callable[[NDArray[np.float64], NDArray[np.float64]], tuple[NDArray[np.float64], NDArray[np.float64]]]
+        | None = None,
+    ):
         self.al, self.site, self.dt, self.cfg = alignment, site, float(dt), cfg
+        self.comp = comp
         self.C0 = alignment.C_bt
         self.w_t = site.w_ie_t(alignment.azimuth_rad)
         self.g = site.g
@@ -383,9 +401,9 @@ class _Accumulator:
         self.n = 0
         self.blocks: list[_Block] = []
         self.filter = _Filter(self.C0, self.w_t, self.g, cfg, self.heading)
-        self.filtered = 0  # blocks the running filter has taken
-        self.tail: _Block | None = None  # the samples after the last whole block
-        # second differences of the increments: sums of squares per axis and their count
+        self._run_noise: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None  # its last (qv, qth)
+        self._raw = np.zeros((0, 6))  # the samples after the last whole block, as given
+        # second differences of the compensated increments: sums of squares per axis and their count
         self._d2 = np.zeros(6)
         self._d2n = 0
         self._last = np.zeros((0, 6))
@@ -395,40 +413,69 @@ class _Accumulator:
         c.__dict__.update(self.__dict__)
         c.blocks = list(self.blocks)
         c.filter = self.filter.copy()
-        c._d2 = self._d2.copy()
         return c
 
     # --- data ---
+    def _compensate(self, X: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        return (X[:, :3], X[:, 3:]) if self.comp is None else self.comp(X[:, :3], X[:, 3:])
+
     def add(self, DV: NDArray[np.float64], DTH: NDArray[np.float64]) -> None:
-        """Append compensated increments (m/s, rad), shape (n, 3)."""
+        """Append increments, shape (n, 3): raw (m/s, rad) when the accumulator compensates
+        (``comp``), else compensated."""
         k = DV.shape[0]
         if k == 0:
             return
-        X = np.concatenate([self._last, np.c_[DV, DTH]])
-        if X.shape[0] >= 3:
-            d2 = X[2:] - 2.0 * X[1:-1] + X[:-2]
-            self._d2 += np.einsum("ij,ij->j", d2, d2)
+        X = np.concatenate([self._raw, np.c_[DV, DTH]])
+        m = self.m
+        whole = X.shape[0] // m
+        for i in range(whole):
+            self._take_block(*self._compensate(X[i * m : (i + 1) * m]))
+        self._raw = X[whole * m :].copy()
+        self.n += k
+
+    def _take_block(self, DV: NDArray[np.float64], DTH: NDArray[np.float64]) -> None:
+        Y = np.concatenate([self._last, np.c_[DV, DTH]])
+        if Y.shape[0] >= 3:
+            d2 = Y[2:] - 2.0 * Y[1:-1] + Y[:-2]
+            self._d2 = self._d2 + np.einsum("ij,ij->j", d2, d2)
             self._d2n += d2.shape[0]
-        self._last = X[-2:].copy()
+        self._last = Y[-2:].copy()
         nav = navigate(DV, DTH, self.dt, self.C, self.w_t, self.g, self.v)
-        n0 = self.n
-        ends = np.arange((n0 // self.m + 1) * self.m, n0 + k + 1, self.m) - n0  # block ends in this chunk
-        for e in ends:
-            C = nav.C_bt[e]
-            self.blocks.append(_Block(self.m, self.p + nav.p_t[e], _heading(C, self.C0), C - self.C0))
-        self.C, self.v, self.p = nav.C_bt[-1], nav.v_t[-1], self.p + nav.p_t[-1]
-        self.n = n0 + k
-        rest = self.n % self.m
-        self.tail = _Block(rest, self.p.copy(), _heading(self.C, self.C0), self.C - self.C0) if rest else None
+        C = nav.C_bt[-1]
+        self.p = self.p + nav.p_t[-1]
+        self.blocks.append(_Block(DV.shape[0], self.p.copy(), _heading(C, self.C0), C - self.C0))
+        self.C, self.v = C, nav.v_t[-1]
+        self._step_running()
+
+    @property
+    def tail(self) -> _Block | None:
+        """The samples after the last whole block, navigated from its end (a preview's last,
+        short block; never kept)."""
+        if not self._raw.shape[0]:
+            return None
+        DV, DTH = self._compensate(self._raw)
+        nav = navigate(DV, DTH, self.dt, self.C, self.w_t, self.g, self.v)
+        C = nav.C_bt[-1]
+        return _Block(DV.shape[0], self.p + nav.p_t[-1], _heading(C, self.C0), C - self.C0)
 
     # --- noise ---
     def hf_noise(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """(VRW per accelerometer m²/s³, ARW per gyro rad²/s) from the second differences of the
-        increments: white increments of variance σ² give var = 6σ², σ² = N²·dt. The block's LSBs
-        are the floor (the rounding of the increments)."""
-        if self._d2n == 0:
+        increments, every sample so far: white increments of variance σ² give var = 6σ², σ² = N²·dt.
+        The block's LSBs are the floor (the rounding of the increments)."""
+        d2s, d2n = self._d2, self._d2n
+        if self._raw.shape[0]:  # the samples after the last whole block count too
+            DV, DTH = self._compensate(self._raw)
+            Y = np.concatenate([self._last, np.c_[DV, DTH]])
+            if Y.shape[0] >= 3:
+                d2 = Y[2:] - 2.0 * Y[1:-1] + Y[:-2]
+                d2s, d2n = d2s + np.einsum("ij,ij->j", d2, d2), d2n + d2.shape[0]
+        return self._noise(d2s, d2n)
+
+    def _noise(self, d2s: NDArray[np.float64], d2n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        if d2n == 0:
             return np.full(3, np.nan), np.full(3, np.nan)
-        q = self._d2 / (6.0 * self._d2n * self.dt)
+        q = d2s / (6.0 * d2n * self.dt)
         if self.cfg.lsb is not None:
             dv_lsb, dth_lsb = self.cfg.lsb
             q = np.maximum(q, np.r_[np.full(3, dv_lsb**2), np.full(3, dth_lsb**2)] / (12.0 * self.dt))
@@ -448,19 +495,28 @@ class _Accumulator:
             flt.step(b.samples * self.dt, b.y, b.z, b.L, qv_t, qth_b, hn)
 
     def running(self) -> tuple[_Filter, NDArray[np.float64], NDArray[np.float64]]:
-        """The running filter brought up to the last whole block (the noise measured so far), then a
-        copy of it over the samples after it: what a preview shows."""
-        qf_b, qth_b = self.hf_noise()
+        """The running filter, which took every whole block as it came (with the noise measured up
+        to it, :meth:`_step_running`), then a copy of it over the samples after them: what a
+        preview shows."""
+        flt = self.filter.copy()
+        tail = self.tail
+        if tail is not None and self._run_noise is not None:
+            self._run(flt, [tail], *self._run_noise)
+        qv, qth = self._run_noise if self._run_noise is not None else (np.full(3, np.nan), np.full(3, np.nan))
+        return flt, qv, qth
+
+    def _step_running(self) -> None:
+        """Step the running filter by the block just taken, with the noise measured from the
+        blocks so far (second differences; the velocity random walk scaled by the filter's own
+        innovations once they count): a function of the data alone, however they came."""
+        qf_b, qth_b = self._noise(self._d2, self._d2n)
+        if not np.all(np.isfinite(qth_b)):
+            return
         qv = self._qv_start(qf_b)
         if self.filter.innov_n >= MIN_NOISE_DOF:
             qv = qv * self.filter.innov[0] / self.filter.innov_n
-        if np.all(np.isfinite(qth_b)):
-            self._run(self.filter, self.blocks[self.filtered :], qv, qth_b)
-            self.filtered = len(self.blocks)
-        flt = self.filter.copy()
-        if self.tail is not None and np.all(np.isfinite(qth_b)):
-            self._run(flt, [self.tail], qv, qth_b)
-        return flt, qv, qth_b
+        self._run_noise = (qv, qth_b)
+        self._run(self.filter, self.blocks[-1:], qv, qth_b)
 
     def final(self) -> tuple[_Filter, NDArray[np.float64], NDArray[np.float64]]:
         """The fit over all the data with the noise measured from its own residuals: pass 1 assumes
@@ -474,7 +530,8 @@ class _Accumulator:
         being kept or dropped whole."""
         qf_b, qth_b = self.hf_noise()
         qv = self._qv_start(qf_b)
-        blocks = self.blocks + ([self.tail] if self.tail is not None else [])
+        tail = self.tail
+        blocks = self.blocks + ([tail] if tail is not None else [])
         cfg = self.cfg
 
         def fresh(rw: NDArray[np.float64] | None = None) -> _Filter:
@@ -618,8 +675,8 @@ class BatchEstimator:
         starts the still data afresh: the block may have turned."""
         DV, DTH = self._compensated(dv_raw, dth_raw)
         self.alignment = align(DV, DTH, self.dt, self.site, self.config.prior_g_sigma)
-        self._acc = _Accumulator(self.alignment, self.site, self.dt, self.config)
-        self._acc.add(DV, DTH)
+        self._acc = _Accumulator(self.alignment, self.site, self.dt, self.config, self._compensated)
+        self._acc.add(dv_raw, dth_raw)
         self._pending = None
         return self.alignment
 
@@ -640,7 +697,7 @@ class BatchEstimator:
         else:
             acc, start = self._acc.copy(), 0
         if n > start:
-            acc.add(*self._compensated(dv_raw[start:n], dth_raw[start:n]))
+            acc.add(dv_raw[start:n], dth_raw[start:n])
         if n:
             self._pending = (n, np.r_[dv_raw[n - 1], dth_raw[n - 1]], acc)
         return acc
@@ -650,14 +707,12 @@ class BatchEstimator:
         return StageResult(index, est.corrections, est.f_sigma_b, est.g_sigma_b)
 
     def run_stage(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> StageResult:
-        """Add a stage's data; returns the fit over everything so far. The stage is taken whole,
-        from the state before it (not continued from its previews): a replay of the record, which
-        has no previews, then computes the same numbers to the last bit."""
+        """Add a stage's data; returns the fit over everything so far. The stage continues from
+        its last preview (only the samples after it are navigated: the end of a long stage costs
+        what its last seconds cost); the accumulator takes each block on its own, so a replay of
+        the record, which has no previews, computes the same numbers to the last bit."""
         n = self.stage_samples()
-        if self._acc is None:
-            raise RuntimeError("align() must run before the stages")
-        acc = self._acc.copy()
-        acc.add(*self._compensated(dv_raw[:n], dth_raw[:n]))
+        acc = self._stage_state(dv_raw[:n], dth_raw[:n])
         self._acc, self._pending = acc, None
         snap = self._snapshot(acc, len(self.stages) + 1)
         self.stages.append(snap)

@@ -823,7 +823,9 @@ class PlanEstimator:
         self._ties: list[Tie | None] = []
         self._free_ties: list[Tie | None] = []
         # one pose: the batch estimator's own fit (the sway-carrying filter), not the means' fit
-        self._single = BatchEstimator(lab, site, dt, self.countdown, self.config.batch, initial) if plan.poses == 1 else None
+        self._single = (
+            BatchEstimator(lab, site, dt, self.countdown, self.config.batch, initial) if plan.poses == 1 else None
+        )
 
     def stage_samples(self) -> int:
         return self.countdown.stage_samples(self.dt)
