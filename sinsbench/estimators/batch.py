@@ -612,7 +612,7 @@ def estimate_from_solution(
     obs = from_directions(C, f_dirs, _observable_directions(P[6:9, 6:9], pg**2, cfg.unobservable_ratio))
     if sol.noise_dof < max(min_dof, 1):
         P[:] = np.nan  # the noise was not measured: no sigma at all rather than a made-up one
-    sig = np.sqrt(np.diag(P))
+    sig = np.sqrt(np.maximum(np.diag(P), 0.0))  # a noise-free record's variance rounds about 0 (NaN stays NaN)
     return Estimate(
         Corrections(f_b, g_b), sig[3:6], sig[6:9], obs, sol.alignment, stages, "batch", P[3:, 3:], sol.noise_dof
     )
