@@ -120,7 +120,9 @@ def test_sigterm_while_the_confirmation_waits_on_a_terminal(tmp_path: Path) -> N
     rec = tmp_path / "rec"
     master, slave = os.openpty()
     env = {**os.environ, "TERM": "xterm-256color", "COLUMNS": "130", "LINES": "60"}
-    one = ["--stages", "1", "--align-seconds", "6"]  # 6 s + 4 s: the batch estimator's shortest session
+    # 6 s + 14 s: the sway-carrying batch fit levels with the gyros' attitude, not "the block does
+    # not move", so in 10 s its horizontal gyro sigma is 1.3 °/h, past the 1 °/h trusted (NO-GO)
+    one = ["--stages", "1", "--align-seconds", "6", "--stage-seconds", "14"]
     proc = _demo(rec, *one, stdin=slave, stdout=slave, stderr=slave, env=env, close_fds=True)
     os.close(slave)
     screen = bytearray()

@@ -170,6 +170,13 @@ of the unobserved horizontal plane (1e-6 m²/s⁴): averaging over the bias walk
 adds the spread of the hypotheses' estimates, which tilts it by ~1e-6 rad; a block whose pose
 observes another direction is off the up by far more (one pose observes the vertical alone)."""
 
+WALK_MIN_BLOCKS = 60
+"""Blocks (1 s each) the final fit needs before it weighs bias walks at all: in a shorter record the
+likelihood cannot tell a walk of the grid from none, so the average would return the prior's
+spread (a 10 s session's horizontal gyro sigma doubled to 1.3 °/h, past the trust limit). Below
+it the fit is the steady-bias one and its sigma is that of a steady bias: a session under a
+minute does not account for wander."""
+
 STEADY_PRIOR = 0.9
 """Prior probability that a sensor group's bias is steady (no random walk), per group; the rest is
 spread evenly over the grid's walks (log-uniform in the walk). A calibrated block is as likely
@@ -543,7 +550,7 @@ class _Accumulator:
         self._run(flt, blocks, qv, qth_b)
         if flt.innov_n >= MIN_NOISE_DOF:
             qv = qv * flt.innov[0] / flt.innov_n
-        if not (cfg.fit_random_walk and flt.count >= MIN_NOISE_DOF + 1):
+        if not (cfg.fit_random_walk and flt.count >= max(MIN_NOISE_DOF + 1, WALK_MIN_BLOCKS)):
             return flt, qv, qth_b
         grid = walk_grid(cfg.accel_rrw**2, cfg.gyro_rrw**2)
         many = fresh(grid)
