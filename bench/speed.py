@@ -1,7 +1,7 @@
 """Speed benchmark: decoding, estimating, a live 1000 Hz session, a replay — each against the
 fastest the SINS-R1 links carry (UART 921600 baud at 1000 Hz; CANopen 1 Mbit/s).
 
-    python -m bench.speed [--live-seconds 30]
+    python -m bench.speed [--live-seconds 30] [--long-minutes 60]
 """
 
 from __future__ import annotations
@@ -92,6 +92,67 @@ def estimators() -> dict[str, float]:
     return out
 
 
+def long_countdown(
+    minutes: float = 60.0, stages: int = 1, estimator: type | None = None, runner_work: bool = False
+) -> dict[str, float]:
+    """The estimator's share of one core during a ``minutes``-long 1000 Hz countdown (``stages``
+    stages), fed as the session feeds it: 50 ms batches into the stage's buffer, a preview every
+    6 s, each stage at its end; with ``runner_work`` also what the runner does per batch besides
+    (the compensation, the motion monitor's check and the live noise monitor's feed, as
+    ``Session._stage``). CPU time (process, user + system) of that work over the data's seconds,
+    in the first and in the last minute: a cost that grows with the countdown shows as the last
+    minute's above the first's. The data are simulated a minute at a time (not timed)."""
+    from sinsbench.core.countdown import Countdown
+    from sinsbench.core.motion import MotionMonitor
+    from sinsbench.estimators.batch import BatchEstimator
+    from sinsbench.files.device_profile import load_profile
+    from sinsbench.session.review import NoiseMonitor
+
+    sc = load_scenario("quiet-1khz")
+    spec, dt = sc.spec, sc.spec.dt
+    stage_s = minutes * 60.0 / stages
+    cd = Countdown(stages=stages, stage_seconds=stage_s, mark_seconds=stage_s / 10)
+    est = (estimator or BatchEstimator)(spec.lab, spec.site, dt, cd)
+    turn_on = simulate(spec, 0.01, 7).turn_on
+    rec = simulate(spec, 60.0, 7, turn_on=turn_on)
+    al = est.align(rec.dv_raw, rec.dth_raw)
+    n_stage, batch, every = est.stage_samples(), round(0.05 / dt), round(6.0 / dt)
+    profile = load_profile()
+    still = MotionMonitor(dt, al.specific_force_b, al.angular_rate_b, profile.review.still)
+    still.seed(*est._compensated(rec.dv_raw, rec.dth_raw))
+    noise = NoiseMonitor(dt, profile.noise)
+    noise.feed(rec.dv_raw, rec.dth_raw)
+    noise.release()
+    cpu = {}
+    minute = 1
+    for _ in range(stages):
+        buf_dv, buf_dth = np.empty((n_stage, 3)), np.empty((n_stage, 3))
+        got = last = 0
+        while got < n_stage:
+            rec = simulate(spec, 60.0, 7 + minute, turn_on=turn_on, start_s=60.0 * minute)
+            dv, dth = rec.dv_raw, rec.dth_raw
+            t0 = time.process_time()
+            for a in range(0, dv.shape[0], batch):
+                k = min(batch, n_stage - got, dv.shape[0] - a)
+                if k <= 0:
+                    break
+                if runner_work:
+                    m = still.feed(*est._compensated(dv[a : a + k], dth[a : a + k]))
+                    assert not m.moving, m.reason
+                    noise.feed(dv[a : a + k], dth[a : a + k], stage=1, hold_s=5.0)
+                buf_dv[got : got + k], buf_dth[got : got + k] = dv[a : a + k], dth[a : a + k]
+                got += k
+                if got - last >= every:
+                    last = got
+                    est.preview(buf_dv[:got], buf_dth[:got])
+            if got >= n_stage:
+                est.run_stage(buf_dv, buf_dth)
+            cpu[minute] = (time.process_time() - t0) / 60.0
+            minute += 1
+    est.result()
+    return {"first": cpu[1], "last": cpu[max(cpu)], "minutes": float(max(cpu))}
+
+
 def live_session(seconds: float) -> tuple[float, dict]:
     """CPU share of one core the host uses for a real-time 1000 Hz session over UART/TCP (the
     virtual block runs in its own process, so only the host is measured)."""
@@ -117,6 +178,7 @@ def live_session(seconds: float) -> tuple[float, dict]:
         stdout=subprocess.PIPE,
         text=True,
     )
+    assert proc.stdout is not None
     try:
         proc.stdout.readline()
         url = proc.stdout.readline().strip()
@@ -161,11 +223,14 @@ def replay_time() -> tuple[float, int]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--live-seconds", type=float, default=30.0)
+    ap.add_argument("--long-minutes", type=float, default=60.0, help="the long countdown's length, min")
     args = ap.parse_args(argv)
     print(f"machine: {machine()}\n")
     u = uart_decode()
     c = can_decode()
     est = estimators()
+    long = long_countdown(args.long_minutes)
+    long_all = long_countdown(args.long_minutes, runner_work=True)
     cpu, live = live_session(args.live_seconds)
     rt, rn = replay_time()
     rows = [
@@ -193,6 +258,20 @@ def main(argv: list[str] | None = None) -> int:
             "< 15 %",
         ],
         ["replay of a 4-minute 1000 Hz record", f"{rt:.2f} s", f"{rn} samples", "", "< 1 s"],
+        [
+            f"batch estimator in a {long['minutes']:.0f}-minute 1000 Hz countdown (one stage, previews every 6 s)",
+            f"{100 * long['last']:.1f} % of one core in its last minute",
+            f"{100 * long['first']:.1f} % in its first",
+            "",
+            "< 10 % with the session",
+        ],
+        [
+            "the same with the runner's per-batch work (motion and noise monitors, compensation)",
+            f"{100 * long_all['last']:.1f} % of one core in its last minute",
+            f"{100 * long_all['first']:.1f} % in its first",
+            "",
+            "< 10 % with the session",
+        ],
     ]
     print(table(["what", "measured", "against", "margin", "target"], rows))
     return 0

@@ -1,40 +1,49 @@
-"""An estimator beyond the paper's: one weighted least-squares fit over all the still data of
-the session (the alignment window and every stage), at the Cramér–Rao bound for white noise.
+"""An estimator beyond the paper's: one fit over all the still data of the session (the alignment
+window and every stage) that carries the motion of a swaying launcher, at the Cramér–Rao bound
+for white noise, its corrections referred to the end of the countdown (the moment of launch).
 
-Model. For a still block, the host-compensated mean specific force and angular rate over the
-data are (body axes, SI)::
+Model (method.md §7). A launcher is quasi-static, not still: wind tilts it by ``a(t)`` about the
+horizontal axes and the block, ``r_b`` (body axes) from the pivot, moves by
+``(C_bt(t) - C_bt(0)) r_b``. The gyros see the sway exactly, so the strapdown navigation of
+:mod:`sinsbench.core.navigation` (attitude from the gyros, velocity and position in the tangent
+frame from the accelerometers) carries it: the navigated position is the lever-arm motion plus
+the navigation error. Per block of ``block_seconds`` the estimator observes
 
-    f̄ = C_bt' g_t - f_b + n_f          ω̄ = C_bt' w_ie_t - g_b + n_w
+* the navigated position ``P(t_k) = (C(t_k) - C(0)) r_b + δp(t_k)`` (the lever arm as a
+  regressor built from the gyro attitude; bounded, zero-mean in velocity), and
+* the heading change ``z_k = rotvec(C(t_k) C(0)')_up = ψ_up(0) - ψ_up(t_k)`` (sway turns the block
+  about horizontal axes only: the true heading does not change),
 
-with ``C_bt = (I - [φ×]) C0`` a small attitude error ``φ`` (tangent frame) of the levelled
-attitude ``C0``, ``f_b`` and ``g_b`` the corrections to add. Linearised, ``y = H x + n`` with
-``x = [φ, f_b, g_b]`` (9 unknowns) and 6 equations: the tilt and the horizontal accelerometer
-corrections share the same equations (levelling absorbs one into the other), and the gyro
-equations depend on the tilt through the Earth rate: the tilt–gyro coupling is in ``H``, not
-absorbed. Weak priors close the system: heading from the surveyed azimuth (or free when
-gyrocompassing), every correction zero-mean within what a calibrated block drifts by. The posterior
-covariance then says what the data saw: a direction whose variance the data did not shrink
-below sin²(10°) of its prior is not observable — exactly method.md §6 (the horizontal plane for the
-accelerometers; east for the gyros without an azimuth), derived, not hard-coded.
+and the error state ``[δp, δv, ψ, f_b, g_b, r_b, ψ_up(0)]`` follows the linear error equations of a
+still navigator (``δv' = [g×]ψ - 2[w×]δv - C f_b``, ``ψ' = C g_b - [w×]ψ``: the tilt–gyro
+coupling and the Earth-rate coupling are in the model). A Kalman filter over the blocks is the
+least-squares fit of that model, computed recursively: its state and covariance are the fit's
+sufficient statistics, so adding a block, or looking at the estimate (a preview), costs the same
+at any length of the countdown. Its estimate is that of the *last* block: with a bias that wanders
+(``accel_rrw``/``gyro_rrw``: the biases as random walks) it is the bias at the end; with constant
+biases (the default) it is the fit over all the data.
 
-Noise. ``R`` comes from the scatter of one-second sub-means of the data itself (white noise
-gives ``N²/T``); a 240 s session has 240 of them, so the sigma is itself well determined. There
-is no fixed fallback: with fewer than ``MIN_NOISE_DOF + 1`` sub-means the noise is not measured
-and every sigma is NaN (the review refuses it); a session that short is refused before it starts
-(:func:`sinsbench.estimators.check_session_length`). The only floor is the quantization of the
-sums (one LSB over ``T``, a model of the block, not a number picked).
+Noise. Every sigma comes from noise measured in the session's own data, never from the scatter of
+sub-means (which counts sway as noise): the angle random walk per gyro from the second
+differences of the increments (the sway, below a few hertz, cancels in them), the velocity random
+walk per tangent axis from the filter's own position innovations (the residuals of the model:
+lever arm, sway and pad vibration do not enter them). With too few blocks to measure it
+(``MIN_NOISE_DOF``) every sigma is NaN (the review refuses it); a session that short is refused
+before it starts (:func:`sinsbench.estimators.check_session_length`).
 
-What is written. The observable directions come from the posterior covariance of each block
-(``f_b``, ``g_b``, body axes): an eigen-direction the data shrank below ``unobservable_ratio`` of
-its prior variance is observed. For a still block that is exactly the measured up for the
-accelerometers (the levelling tilt absorbs the horizontal plane, whatever the attitude) and every
-direction for the gyros, or north and up when gyrocompassing.
+Priors close the system: heading from the surveyed azimuth (or free when gyrocompassing), the
+initial tilt free (levelling absorbs the horizontal accelerometer corrections), every correction
+zero-mean within what a calibrated block drifts by, the lever arm within ``lever_sigma_m``. The
+posterior covariance then says what the data saw: a direction whose variance the data did not
+shrink below sin²(10°) of its prior is not observable — exactly method.md §6 (the horizontal
+plane for the accelerometers; east for the gyros without an azimuth), derived, not hard-coded.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -45,6 +54,7 @@ from sinsbench.core.coefficients import CoefficientSet, Corrections
 from sinsbench.core.countdown import Countdown
 from sinsbench.core.error_model import compensate
 from sinsbench.core.fitting import MIN_NOISE_DOF
+from sinsbench.core.navigation import navigate
 from sinsbench.core.observability import from_directions
 from sinsbench.core.plan import Dwell, single_pose_only
 from sinsbench.core.site import Site
@@ -56,7 +66,8 @@ class BatchConfig:
     """Parameters of the batch estimator beyond the countdown's shape (:class:`~sinsbench.core.countdown.Countdown`).
 
     Attributes:
-        block_seconds: length of the sub-means that estimate the noise, s.
+        block_seconds: length of the blocks the filter steps by, s (the position and heading are
+            observed at their ends).
         prior_f_sigma: prior 1σ of each accelerometer correction, m/s² (1e-3 ≈ 0.1 mg, ten times the
             storage drift the paper measured); it bounds what a horizontal bias, unseen, can
             leak through the tilt into the gyro estimate: W_ie · σ / g ≈ 7e-9 rad/s (0.0015 °/h).
@@ -68,7 +79,22 @@ class BatchConfig:
             sin²(10°) (the data must have shrunk its variance by 97 %). A test on eigen-directions
             of the covariance, never on body axes.
         lsb: the block's dv and dth LSBs, m/s and rad (its EDS, read from the block at identify):
-            the rounding of the whole sum is the floor of the noise variance; None: no floor.
+            the floor of the measured noise (the rounding of the increments); None: no floor.
+        tilt_sigma_rad: prior 1σ of the initial horizontal tilt error, rad (large: the data, not
+            the prior, level the block; the horizontal accelerometer corrections stay unobservable).
+        velocity_sigma_m_s: prior 1σ of the block's velocity at the start, m/s (a swaying block
+            moves: 2′ at 1 Hz, 20 m above the pivot is 0.07 m/s).
+        lever_sigma_m: prior 1σ of each body component of the lever arm ``r_b`` from the sway
+            pivot to the block, m.
+        position_sigma_m: 1σ of the model error of the observed position per block, m (the lever
+            arm turned by the tilt error, ``|r| · |ψ|``; well below the noise).
+        accel_rrw: accelerometer bias random walk assumed, m/s²/√s (0: constant biases; > 0: the
+            estimate is the bias at the end and its sigma includes the walk).
+        gyro_rrw: gyro bias random walk assumed, rad/s/√s (as ``accel_rrw``).
+        fit_random_walk: the final fit weighs the bias random walks too (every pair of
+            :data:`RANDOM_WALK_GRID`, never below ``accel_rrw``/``gyro_rrw``, averaged by their
+            posterior weights, :func:`walk_weights`): a bias that wanders is then estimated at the
+            end of the data, with the sigma of that end value.
     """
 
     block_seconds: float = 1.0
@@ -77,14 +103,45 @@ class BatchConfig:
     heading_sigma_rad: float = 1e-4
     unobservable_ratio: float = math.sin(math.radians(10.0)) ** 2
     lsb: tuple[float, float] | None = None
+    tilt_sigma_rad: float = 1e-2
+    velocity_sigma_m_s: float = 0.3
+    lever_sigma_m: float = 30.0
+    position_sigma_m: float = 1e-5
+    accel_rrw: float = 0.0
+    gyro_rrw: float = 0.0
+    fit_random_walk: bool = True
+
+
+@dataclass(frozen=True)
+class NoiseFigures:
+    """The white noise the fit measured in the session's data, SI.
+
+    Attributes:
+        accel_vrw_t: velocity random walk per tangent axis, m/s/√s (from the filter's innovations).
+        gyro_arw_b: angle random walk per gyro, rad/√s (from the second differences of the increments).
+        accel_hf_b: velocity random walk per accelerometer from second differences, m/s/√s (what
+            a still, vibration-free block shows; pad vibration raises it, so it only starts the fit).
+        blocks: blocks whose innovations measured the velocity random walk.
+        accel_rrw, gyro_rrw: the bias random walks of the fit, m/s²/√s and rad/s/√s (the root of
+            the posterior mean of the walk variances over :data:`RANDOM_WALK_GRID`).
+    """
+
+    accel_vrw_t: NDArray[np.float64]
+    gyro_arw_b: NDArray[np.float64]
+    accel_hf_b: NDArray[np.float64]
+    blocks: int
+    accel_rrw: float = 0.0
+    gyro_rrw: float = 0.0
 
 
 @dataclass(frozen=True)
 class BatchSolution:
-    """The fit: ``x = [φ (rad, tangent), f_b (m/s²), g_b (rad/s)]`` and its covariance.
+    """The fit: ``x = [φ (rad, tangent, the tilt error at the end), f_b (m/s²), g_b (rad/s)]`` and
+    its covariance; the corrections are those at the end of the data.
 
-    ``noise_dof``: degrees of freedom of the measured noise variance (sub-means − 1); below
-    :data:`~sinsbench.core.fitting.MIN_NOISE_DOF` the covariance is not a measurement."""
+    ``noise_dof``: degrees of freedom of the measured noise (blocks − 1); below
+    :data:`~sinsbench.core.fitting.MIN_NOISE_DOF` the covariance is not a measurement.
+    ``noise``: the noise figures measured; ``lever_b``: the fitted lever arm (m, body axes)."""
 
     x: NDArray[np.float64]
     P: NDArray[np.float64]
@@ -92,44 +149,457 @@ class BatchSolution:
     alignment: Alignment
     seconds: float
     noise_dof: int = 0
+    noise: NoiseFigures | None = None
+    lever_b: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
+
+
+RANDOM_WALK_GRID = (
+    np.array([0.0, 3e-12, 1e-11, 3e-11, 1e-10, 3e-10, 1e-9, 3e-9]),
+    np.array([0.0, 1e-16, 3e-16, 1e-15, 3e-15, 1e-14, 3e-14, 1e-13]),
+)
+"""The bias random walks the final fit tries (variances per second: accelerometers m²/s⁵, gyros
+rad²/s³), each row at once in one pass (the gyros', then the accelerometers'); it keeps the most
+likely. Zero is a steady bias; the largest are 55 µg/√h
+and 1.1 °/h/√h, beyond a tactical block's wander. Over 240 s a walk of ``q`` moves the bias by
+``√(q·240 s)``: 0.03 µg to 85 µg, 0.03 °/h to 1 °/h."""
+
+UP_SNAP_COS = math.cos(1e-4)
+"""One observed accelerometer direction within 1e-4 rad of the measured up is the up itself. The
+eigenvector of the posterior is the up only to the ratio of its cross terms to the prior variance
+of the unobserved horizontal plane (1e-6 m²/s⁴): averaging over the bias walks (:func:`walk_weights`)
+adds the spread of the hypotheses' estimates, which tilts it by ~1e-6 rad; a block whose pose
+observes another direction is off the up by far more (one pose observes the vertical alone)."""
+
+WALK_MIN_BLOCKS = 60
+"""Blocks (1 s each) the final fit needs before it weighs bias walks at all: in a shorter record the
+likelihood cannot tell a walk of the grid from none, so the average would return the prior's
+spread (a 10 s session's horizontal gyro sigma doubled to 1.3 °/h, past the trust limit). Below
+it the fit is the steady-bias one and its sigma is that of a steady bias: a session under a
+minute does not account for wander."""
+
+STEADY_PRIOR = 0.9
+"""Prior probability that a sensor group's bias is steady (no random walk), per group; the rest is
+spread evenly over the grid's walks (log-uniform in the walk). A calibrated block is as likely
+steady as wandering, and no walk of the grid is favoured before the data: the posterior weights
+of :func:`walk_weights` then rest on the likelihoods alone.
+
+Why not keep the most likely walk when it gains enough (the test this replaced, a gain of 1 in
+log-likelihood): on white noise the most likely walk of the grid gains more than 1 in about one
+record in ten per group (30 seeded 240 s quiet records with their Gauss–Markov wander off: 3 of 30
+gyro grids above 1, the largest 2.1), and a kept walk refers the estimate to the end with all its
+sigma, 2–3 × N/√T; a higher threshold instead drops walks that move the end value by a sigma or
+two. Averaging over the walks by their posterior weights has neither step."""
+
+
+def walk_grid(qf_floor: float = 0.0, qg_floor: float = 0.0) -> NDArray[np.float64]:
+    """Every pair of :data:`RANDOM_WALK_GRID` walks (rows ``[q_accel, q_gyro]``, the gyro walk
+    fastest), each at least its floor (the configured walks, m²/s⁵ and rad²/s³)."""
+    qf = np.maximum(RANDOM_WALK_GRID[0], qf_floor)
+    qg = np.maximum(RANDOM_WALK_GRID[1], qg_floor)
+    return np.array(np.meshgrid(qf, qg, indexing="ij")).reshape(2, -1).T
+
+
+def walk_prior(rw: NDArray[np.float64], cfg: BatchConfig) -> NDArray[np.float64]:
+    """Prior weights of the walk hypotheses ``rw`` (rows ``[q_accel, q_gyro]``): per group
+    :data:`STEADY_PRIOR` on the floor (the configured walk, 0 by default) and the rest evenly over
+    the others, the groups independent. A single hypothesis has weight 1."""
+    rw = np.atleast_2d(rw)
+    if rw.shape[0] == 1:
+        return np.ones(1)
+    out = np.ones(rw.shape[0])
+    for j, floor in enumerate((cfg.accel_rrw**2, cfg.gyro_rrw**2)):
+        steady = rw[:, j] <= floor
+        n_walk = int(np.unique(rw[~steady, j]).size)
+        out *= np.where(steady, STEADY_PRIOR, (1.0 - STEADY_PRIOR) / max(n_walk, 1)) if n_walk else 1.0
+    return out / out.sum()
+
+
+def walk_weights(loglik: NDArray[np.float64], rw: NDArray[np.float64], cfg: BatchConfig) -> NDArray[np.float64]:
+    """Posterior weights of the walk hypotheses given their log-likelihoods (sum 1)."""
+    lp = np.asarray(loglik, dtype=float) + np.log(walk_prior(rw, cfg))
+    w = np.exp(lp - lp.max())
+    return np.asarray(w / w.sum(), dtype=np.float64)
+
+INNOVATION_BURN_IN = 10
+"""Blocks the filter takes before its position innovations count towards the velocity random walk
+(the first ones are set by the priors of the initial velocity and lever arm, not by the noise)."""
+
+# --- the error-state filter -------------------------------------------------------------------
+_P, _V, _PSI, _F, _G, _R, _C = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15), slice(15, 18), 18
+_N = 19
+
+
+def _vec(x: NDArray[np.float64]) -> tuple[float, ...]:
+    return tuple(float(f"{v:.4g}") for v in np.ravel(x))
+
+
+class _Filter:
+    """The Kalman filter over blocks: state ``[δp, δv, ψ, f_b, g_b, r_b, ψ_up(0)]`` (SI, tangent
+    frame but the corrections and the lever arm, body axes) and its covariance, for ``G``
+    hypotheses of the bias random walks at once (``rw``: rows of accelerometer and gyro random-walk
+    variances, m²/s⁵ and rad²/s³), each with its log-likelihood. Copyable: a preview steps a copy."""
+
+    def __init__(
+        self,
+        C0: NDArray[np.float64],
+        w_t: NDArray[np.float64],
+        g: float,
+        cfg: BatchConfig,
+        heading: float,
+        rw: NDArray[np.float64] | None = None,
+    ):
+        self.C0, self.w_t, self.g, self.cfg = C0, w_t, g, cfg
+        self.surveyed = heading < 0.01
+        self.rw = np.array([[cfg.accel_rrw**2, cfg.gyro_rrw**2]]) if rw is None else np.atleast_2d(rw)
+        G = self.rw.shape[0]
+        P = np.zeros((_N, _N))
+        P[_V, _V] = np.eye(3) * cfg.velocity_sigma_m_s**2
+        P[_PSI, _PSI] = np.diag([cfg.tilt_sigma_rad**2, cfg.tilt_sigma_rad**2, heading**2])
+        P[_F, _F] = np.eye(3) * cfg.prior_f_sigma**2
+        P[_G, _G] = np.eye(3) * cfg.prior_g_sigma**2
+        P[_R, _R] = np.eye(3) * cfg.lever_sigma_m**2
+        P[_C, _C] = P[8, 8] = P[8, _C] = P[_C, 8] = heading**2  # ψ_up(0) is the initial heading error
+        self.x = np.zeros((G, _N))
+        self.P = np.broadcast_to(P, (G, _N, _N)).copy()
+        self.t = 0.0
+        self.innov = np.zeros((G, 3))  # Σ ν²/S per tangent axis (position innovations)
+        self.loglik = np.zeros(G)
+        self.count = 0
+        self.innov_n = 0
+        self._cache: dict[tuple, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
+        F = np.zeros((_N, _N))
+        F[_P, _V] = np.eye(3)
+        F[_V, _PSI] = skew([0.0, 0.0, g])
+        F[_V, _V] = -2.0 * skew(w_t)
+        F[_V, _F] = -C0
+        F[_PSI, _PSI] = -skew(w_t)
+        F[_PSI, _G] = C0
+        self.F = F
+
+    def copy(self) -> _Filter:
+        c = object.__new__(_Filter)
+        c.__dict__.update(self.__dict__)
+        c.x, c.P, c.innov, c.loglik = self.x.copy(), self.P.copy(), self.innov.copy(), self.loglik.copy()
+        return c
+
+    def _transition(
+        self, h: float, qv_t: NDArray[np.float64], qth_b: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        # to 4 digits (a finer change changes nothing), and computed from the rounded values, so a
+        # cached transition is exactly the one computed afresh (the cache is shared by copies)
+        key = (round(h, 12), _vec(qv_t), _vec(qth_b))
+        hit = self._cache.get(key)
+        if hit is not None:
+            return hit
+        h, qv_t, qth_b = key[0], np.array(key[1]), np.array(key[2])
+        from scipy.linalg import expm  # here, not at import: the CLI starts without scipy
+
+        Phi = np.empty((self.rw.shape[0], _N, _N))
+        Q = np.empty_like(Phi)
+        for i, (qf, qg) in enumerate(self.rw):
+            Qc = np.zeros((_N, _N))
+            Qc[_V, _V] = np.diag(qv_t)
+            Qc[_PSI, _PSI] = self.C0 @ np.diag(qth_b) @ self.C0.T
+            Qc[_F, _F] = np.eye(3) * qf
+            Qc[_G, _G] = np.eye(3) * qg
+            M = np.zeros((2 * _N, 2 * _N))  # Van Loan: exact discretisation of the continuous model
+            M[:_N, :_N] = -self.F * h
+            M[:_N, _N:] = Qc * h
+            M[_N:, _N:] = self.F.T * h
+            E = expm(M)
+            Phi[i] = E[_N:, _N:].T
+            Qi = Phi[i] @ E[:_N, _N:]
+            Q[i] = 0.5 * (Qi + Qi.T)
+        if len(self._cache) > 64:
+            self._cache.clear()
+        self._cache[key] = (Phi, Q)
+        return Phi, Q
+
+    def step(
+        self,
+        h: float,
+        y: NDArray[np.float64],
+        z: float,
+        L: NDArray[np.float64],
+        qv_t: NDArray[np.float64],
+        qth_b: NDArray[np.float64],
+        heading_noise: float,
+    ) -> None:
+        """Advance by ``h`` seconds and take the block's observations: navigated position ``y``
+        (m, tangent), heading change ``z`` (rad), lever regressor ``L = C(t) - C(0)``."""
+        Phi, Q = self._transition(h, qv_t, qth_b)
+        x = np.einsum("gij,gj->gi", Phi, self.x)
+        # second order: a computed frame turned by ψ sees gravity as R(-ψ) g = g + [g×]ψ + ½ g (ψ ψ_up
+        # - up |ψ|²): short by g|ψ_h|²/2 along up (a gyro drift of 2 °/h tilts it by 2e-3 rad in 4
+        # minutes: 2 µg), ½ g ψ_up ψ_h across; the known input of an extended filter
+        # (the across term only with a surveyed heading: gyrocompassing, ψ_up is free within 1 rad)
+        a, b = self.x[:, _PSI], x[:, _PSI]
+        dv2 = (a * a[:, 2:3] + b * b[:, 2:3]) if self.surveyed else np.zeros_like(a)
+        dv2[:, 2] = -(a[:, 0] ** 2 + a[:, 1] ** 2 + b[:, 0] ** 2 + b[:, 1] ** 2)
+        dv2 *= 0.25 * self.g * h
+        x[:, _V] += dv2
+        x[:, _P] += 0.5 * h * dv2
+        P = Phi @ self.P @ np.swapaxes(Phi, 1, 2) + Q
+        # H = [[I at δp, L at r_b], [-1 at ψ_up, +1 at ψ_up(0)]], used through its structure
+        PHt = np.empty((P.shape[0], _N, 4))
+        PHt[:, :, :3] = P[:, :, _P] + P[:, :, _R] @ L.T
+        PHt[:, :, 3] = P[:, :, _C] - P[:, :, 8]
+        S = np.empty((P.shape[0], 4, 4))
+        S[:, :3] = PHt[:, _P] + L @ PHt[:, _R]
+        S[:, 3] = PHt[:, _C] - PHt[:, 8]
+        S = 0.5 * (S + np.swapaxes(S, 1, 2))
+        S[:, np.arange(3), np.arange(3)] += self.cfg.position_sigma_m**2
+        S[:, 3, 3] += heading_noise**2
+        nu = np.empty((P.shape[0], 4))
+        nu[:, :3] = y - x[:, _P] - x[:, _R] @ L.T
+        nu[:, 3] = z + x[:, 8] - x[:, _C]
+        K = np.swapaxes(np.linalg.solve(S, np.swapaxes(PHt, 1, 2)), 1, 2)
+        self.x = x + np.einsum("gij,gj->gi", K, nu)
+        KP = K @ np.swapaxes(PHt, 1, 2)  # Joseph form with the optimal gain: P - K H P - P H' K' + K S K'
+        P = P - KP - np.swapaxes(KP, 1, 2) + K @ S @ np.swapaxes(K, 1, 2)
+        self.P = 0.5 * (P + np.swapaxes(P, 1, 2))
+        d = np.diagonal(S, axis1=1, axis2=2)
+        if self.count >= INNOVATION_BURN_IN:  # while the priors dominate S, ν²/S says nothing of the noise
+            self.innov += nu[:, :3] ** 2 / d[:, :3]
+            self.innov_n += 1
+        _, logdet = np.linalg.slogdet(S)
+        self.loglik -= 0.5 * (logdet + np.einsum("gi,gi->g", nu, np.linalg.solve(S, nu[:, :, None])[:, :, 0]))
+        self.count += 1
+        self.t += h
+
+
+@dataclass
+class _Block:
+    samples: int
+    y: NDArray[np.float64]
+    z: float
+    L: NDArray[np.float64]
+
+
+class _Accumulator:
+    """The running sufficient statistics of the fit: the navigation state at the last whole block,
+    the blocks observed so far (a few numbers each), the sums of the noise measurement, and the
+    raw samples after the last whole block. Adding data costs what the data costs; an estimate
+    costs the same at any length.
+
+    Whatever the pieces the data come in, each block is compensated, navigated and summed on its
+    own, so the state after the same samples is the same to the last bit (a session's previews
+    and a replay without them agree, and a stage continues from its last preview)."""
+
+    def __init__(
+        self,
+        alignment: Alignment,
+        site: Site,
+        dt: float,
+        cfg: BatchConfig,
+        comp: Callable[[NDArray[np.float64], NDArray[np.float64]], tuple[NDArray[np.float64], NDArray[np.float64]]]
+        | None = None,
+    ):
+        self.al, self.site, self.dt, self.cfg = alignment, site, float(dt), cfg
+        self.comp = comp
+        self.C0 = alignment.C_bt
+        self.w_t = site.w_ie_t(alignment.azimuth_rad)
+        self.g = site.g
+        self.m = max(1, round(cfg.block_seconds / dt))
+        self.heading = cfg.heading_sigma_rad if alignment.method == "surveyed" else 1.0
+        self.C = self.C0.copy()
+        self.v = np.zeros(3)
+        self.p = np.zeros(3)
+        self.n = 0
+        self.blocks: list[_Block] = []
+        self.filter = _Filter(self.C0, self.w_t, self.g, cfg, self.heading)
+        self._run_noise: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None  # its last (qv, qth)
+        self._raw = np.zeros((0, 6))  # the samples after the last whole block, as given
+        # second differences of the compensated increments: sums of squares per axis and their count
+        self._d2 = np.zeros(6)
+        self._d2n = 0
+        self._last = np.zeros((0, 6))
+
+    def copy(self) -> _Accumulator:
+        c = object.__new__(_Accumulator)
+        c.__dict__.update(self.__dict__)
+        c.blocks = list(self.blocks)
+        c.filter = self.filter.copy()
+        return c
+
+    # --- data ---
+    def _compensate(self, X: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        return (X[:, :3], X[:, 3:]) if self.comp is None else self.comp(X[:, :3], X[:, 3:])
+
+    def add(self, DV: NDArray[np.float64], DTH: NDArray[np.float64]) -> None:
+        """Append increments, shape (n, 3): raw (m/s, rad) when the accumulator compensates
+        (``comp``), else compensated."""
+        k = DV.shape[0]
+        if k == 0:
+            return
+        X = np.concatenate([self._raw, np.c_[DV, DTH]])
+        m = self.m
+        whole = X.shape[0] // m
+        for i in range(whole):
+            self._take_block(*self._compensate(X[i * m : (i + 1) * m]))
+        self._raw = X[whole * m :].copy()
+        self.n += k
+
+    def _take_block(self, DV: NDArray[np.float64], DTH: NDArray[np.float64]) -> None:
+        Y = np.concatenate([self._last, np.c_[DV, DTH]])
+        if Y.shape[0] >= 3:
+            d2 = Y[2:] - 2.0 * Y[1:-1] + Y[:-2]
+            self._d2 = self._d2 + np.einsum("ij,ij->j", d2, d2)
+            self._d2n += d2.shape[0]
+        self._last = Y[-2:].copy()
+        nav = navigate(DV, DTH, self.dt, self.C, self.w_t, self.g, self.v)
+        C = nav.C_bt[-1]
+        self.p = self.p + nav.p_t[-1]
+        self.blocks.append(_Block(DV.shape[0], self.p.copy(), _heading(C, self.C0), C - self.C0))
+        self.C, self.v = C, nav.v_t[-1]
+        self._step_running()
+
+    @property
+    def tail(self) -> _Block | None:
+        """The samples after the last whole block, navigated from its end (a preview's last,
+        short block; never kept)."""
+        if not self._raw.shape[0]:
+            return None
+        DV, DTH = self._compensate(self._raw)
+        nav = navigate(DV, DTH, self.dt, self.C, self.w_t, self.g, self.v)
+        C = nav.C_bt[-1]
+        return _Block(DV.shape[0], self.p + nav.p_t[-1], _heading(C, self.C0), C - self.C0)
+
+    # --- noise ---
+    def hf_noise(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(VRW per accelerometer m²/s³, ARW per gyro rad²/s) from the second differences of the
+        increments, every sample so far: white increments of variance σ² give var = 6σ², σ² = N²·dt.
+        The block's LSBs are the floor (the rounding of the increments)."""
+        d2s, d2n = self._d2, self._d2n
+        if self._raw.shape[0]:  # the samples after the last whole block count too
+            DV, DTH = self._compensate(self._raw)
+            Y = np.concatenate([self._last, np.c_[DV, DTH]])
+            if Y.shape[0] >= 3:
+                d2 = Y[2:] - 2.0 * Y[1:-1] + Y[:-2]
+                d2s, d2n = d2s + np.einsum("ij,ij->j", d2, d2), d2n + d2.shape[0]
+        return self._noise(d2s, d2n)
+
+    def _noise(self, d2s: NDArray[np.float64], d2n: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        if d2n == 0:
+            return np.full(3, np.nan), np.full(3, np.nan)
+        q = d2s / (6.0 * d2n * self.dt)
+        if self.cfg.lsb is not None:
+            dv_lsb, dth_lsb = self.cfg.lsb
+            q = np.maximum(q, np.r_[np.full(3, dv_lsb**2), np.full(3, dth_lsb**2)] / (12.0 * self.dt))
+        return q[:3], q[3:]
+
+    def _heading_noise(self) -> float:
+        lsb = self.cfg.lsb[1] if self.cfg.lsb is not None else 0.0
+        return max(lsb, 1e-9)
+
+    def _qv_start(self, qf_b: NDArray[np.float64]) -> NDArray[np.float64]:
+        return np.asarray((self.C0**2) @ qf_b, dtype=float)
+
+    # --- fits ---
+    def _run(self, flt: _Filter, blocks: list[_Block], qv_t: NDArray[np.float64], qth_b: NDArray[np.float64]) -> None:
+        hn = self._heading_noise()
+        for b in blocks:
+            flt.step(b.samples * self.dt, b.y, b.z, b.L, qv_t, qth_b, hn)
+
+    def running(self) -> tuple[_Filter, NDArray[np.float64], NDArray[np.float64]]:
+        """The running filter, which took every whole block as it came (with the noise measured up
+        to it, :meth:`_step_running`), then a copy of it over the samples after them: what a
+        preview shows."""
+        flt = self.filter.copy()
+        tail = self.tail
+        if tail is not None and self._run_noise is not None:
+            self._run(flt, [tail], *self._run_noise)
+        qv, qth = self._run_noise if self._run_noise is not None else (np.full(3, np.nan), np.full(3, np.nan))
+        return flt, qv, qth
+
+    def _step_running(self) -> None:
+        """Step the running filter by the block just taken, with the noise measured from the
+        blocks so far (second differences; the velocity random walk scaled by the filter's own
+        innovations once they count): a function of the data alone, however they came."""
+        qf_b, qth_b = self._noise(self._d2, self._d2n)
+        if not np.all(np.isfinite(qth_b)):
+            return
+        qv = self._qv_start(qf_b)
+        if self.filter.innov_n >= MIN_NOISE_DOF:
+            qv = qv * self.filter.innov[0] / self.filter.innov_n
+        self._run_noise = (qv, qth_b)
+        self._run(self.filter, self.blocks[-1:], qv, qth_b)
+
+    def final(self) -> tuple[_Filter, NDArray[np.float64], NDArray[np.float64]]:
+        """The fit over all the data with the noise measured from its own residuals: pass 1 assumes
+        steady biases, starts from the second-difference noise and measures the velocity random walk
+        from its innovations; pass 2 runs every pair of bias random walks of
+        :data:`RANDOM_WALK_GRID` (gyros' × accelerometers', one batched pass of the filter) and
+        re-measures the velocity random walk under the most likely pair; pass 3 runs the grid again
+        with that noise. The returned filter holds every hypothesis with its log-likelihood; the
+        solution averages them by their posterior weights (:func:`walk_weights`), so a walk the
+        data hint at but cannot establish widens the sigma by as much as it is likely, instead of
+        being kept or dropped whole."""
+        qf_b, qth_b = self.hf_noise()
+        qv = self._qv_start(qf_b)
+        tail = self.tail
+        blocks = self.blocks + ([tail] if tail is not None else [])
+        cfg = self.cfg
+
+        def fresh(rw: NDArray[np.float64] | None = None) -> _Filter:
+            return _Filter(self.C0, self.w_t, self.g, cfg, self.heading, rw)
+
+        flt = fresh()
+        if not np.all(np.isfinite(qth_b)):
+            return flt, qv, qth_b
+        self._run(flt, blocks, qv, qth_b)
+        if flt.innov_n >= MIN_NOISE_DOF:
+            qv = qv * flt.innov[0] / flt.innov_n
+        if not (cfg.fit_random_walk and flt.count >= max(MIN_NOISE_DOF + 1, WALK_MIN_BLOCKS)):
+            return flt, qv, qth_b
+        grid = walk_grid(cfg.accel_rrw**2, cfg.gyro_rrw**2)
+        many = fresh(grid)
+        self._run(many, blocks, qv, qth_b)
+        best = int(np.argmax(many.loglik + np.log(walk_prior(grid, cfg))))
+        if many.innov_n >= MIN_NOISE_DOF:
+            qv = qv * many.innov[best] / many.innov_n
+        many = fresh(grid)
+        self._run(many, blocks, qv, qth_b)
+        return many, qv, qth_b
+
+    def solution(self, final: bool) -> BatchSolution:
+        flt, qv, qth = self.final() if final else self.running()
+        cfg = self.cfg
+        T = self.n * self.dt
+        idx = np.r_[6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17]
+        w = walk_weights(flt.loglik, flt.rw, cfg)
+        xs = flt.x[:, idx]
+        x_all = w @ xs
+        d = xs - x_all
+        P_all = np.einsum("g,gij->ij", w, flt.P[:, idx][:, :, idx]) + np.einsum("g,gi,gj->ij", w, d, d)
+        x, P, lever = x_all[:9], P_all[:9, :9], x_all[9:]
+        qf_rw, qg_rw = (float(v) for v in w @ flt.rw)
+        pf = math.sqrt(cfg.prior_f_sigma**2 + qf_rw * T)
+        pg = math.sqrt(cfg.prior_g_sigma**2 + qg_rw * T)
+        prior = np.r_[cfg.tilt_sigma_rad, cfg.tilt_sigma_rad, self.heading, np.full(3, pf), np.full(3, pg)]
+        qf_b, _ = self.hf_noise()
+        noise = NoiseFigures(
+            np.sqrt(qv), np.sqrt(qth), np.sqrt(qf_b), flt.count, math.sqrt(qf_rw), math.sqrt(qg_rw)
+        )
+        return BatchSolution(x, P, prior, self.al, T, max(flt.count - 1, 0), noise, lever)
+
+
+def _heading(C: NDArray[np.float64], C0: NDArray[np.float64]) -> float:
+    """The up component (rad) of the rotation from ``C0`` to ``C`` (tangent frame), small angles."""
+    D = C @ C0.T
+    return 0.5 * float(D[1, 0] - D[0, 1])
 
 
 def solve(
     DV: NDArray[np.float64], DTH: NDArray[np.float64], dt: float, site: Site, config: BatchConfig | None = None
 ) -> BatchSolution:
-    """The weighted least-squares fit on compensated still increments ``DV`` (m/s), ``DTH`` (rad)."""
+    """The fit on compensated still (or swaying) increments ``DV`` (m/s), ``DTH`` (rad), aligned
+    on the same data."""
     cfg = config or BatchConfig()
-    n = DV.shape[0]
-    T = n * dt
     al = align(DV, DTH, dt, site, cfg.prior_g_sigma)
-    C0 = al.C_bt
-    g_t = np.array([0.0, 0.0, site.g])  # specific force of a still block, tangent frame
-    w_t = site.w_ie_t(al.azimuth_rad)
-    f_mean, w_mean = DV.sum(0) / T, DTH.sum(0) / T
-    y = np.r_[f_mean - C0.T @ g_t, w_mean - C0.T @ w_t]
-    H = np.zeros((6, 9))
-    H[:3, :3] = -C0.T @ skew(g_t)
-    H[:3, 3:6] = -np.eye(3)
-    H[3:, :3] = -C0.T @ skew(w_t)
-    H[3:, 6:] = -np.eye(3)
-    # Noise of the means from the scatter of sub-means (white noise: var(mean) = var(sub) / K).
-    m = max(1, round(cfg.block_seconds / dt))
-    k = n // m
-    # the block's LSBs over T: the uniform rounding of the whole sum
-    dv_lsb, dth_lsb = cfg.lsb if cfg.lsb is not None else (0.0, 0.0)
-    quantization = np.r_[np.full(3, (dv_lsb / T) ** 2 / 12), np.full(3, (dth_lsb / T) ** 2 / 12)]
-    if k >= 2:
-        sub_f = DV[: k * m].reshape(k, m, 3).sum(1) / (m * dt)
-        sub_w = DTH[: k * m].reshape(k, m, 3).sum(1) / (m * dt)
-        var = np.maximum(np.r_[sub_f.var(0, ddof=1), sub_w.var(0, ddof=1)] / k, quantization)
-    else:  # weights only: with no noise measured, the sigmas are NaN (below)
-        var = quantization if cfg.lsb is not None else np.ones(6)
-    heading = cfg.heading_sigma_rad if al.method == "surveyed" else 1.0
-    prior = np.r_[1.0, 1.0, heading, np.full(3, cfg.prior_f_sigma), np.full(3, cfg.prior_g_sigma)]
-    A = H.T @ (H / var[:, None]) + np.diag(1.0 / prior**2)
-    P = np.linalg.inv(A)
-    x = P @ (H.T @ (y / var))
-    return BatchSolution(x, P, prior, al, T, max(k - 1, 0))
+    acc = _Accumulator(al, site, dt, cfg)
+    acc.add(DV, DTH)
+    return acc.solution(final=True)
 
 
 def estimate_from_solution(
@@ -144,10 +614,12 @@ def estimate_from_solution(
     pf, pg = sol.prior[3], sol.prior[6]
     f_dirs = _observable_directions(P[3:6, 3:6], pf**2, cfg.unobservable_ratio)
     f_dirs = f_dirs * np.where(f_dirs @ C[2] < 0, -1.0, 1.0)[:, None]  # the vertical one along up, not down
+    if f_dirs.shape[0] == 1 and float(f_dirs[0] @ C[2]) > UP_SNAP_COS:
+        f_dirs = C[2:3].copy()  # the measured up itself (one pose observes the vertical alone, method.md §6)
     obs = from_directions(C, f_dirs, _observable_directions(P[6:9, 6:9], pg**2, cfg.unobservable_ratio))
     if sol.noise_dof < max(min_dof, 1):
         P[:] = np.nan  # the noise was not measured: no sigma at all rather than a made-up one
-    sig = np.sqrt(np.diag(P))
+    sig = np.sqrt(np.maximum(np.diag(P), 0.0))  # a noise-free record's variance rounds about 0 (NaN stays NaN)
     return Estimate(
         Corrections(f_b, g_b), sig[3:6], sig[6:9], obs, sol.alignment, stages, "batch", P[3:, 3:], sol.noise_dof
     )
@@ -169,7 +641,11 @@ class BatchEstimator:
     """All the still data in one fit: an :class:`~sinsbench.estimators.base.Estimator` like
     :class:`~sinsbench.estimators.paper.PaperEstimator` (align, run_stage, preview, result), so the
     runner, console, JSON and replay can use either. Its stages are running snapshots of the fit
-    over everything so far (no per-stage fits: :attr:`StageResult.fit` is None)."""
+    over everything so far (no per-stage fits: :attr:`StageResult.fit` is None).
+
+    Running: a preview of the stage under way continues from where the last preview of the same
+    stage stopped (nothing of it is kept for the result), so each costs what its new samples cost,
+    whatever the length of the countdown; a stage is taken whole once, at its end."""
 
     name = "batch"
 
@@ -190,8 +666,8 @@ class BatchEstimator:
         self.initial = initial or Corrections()
         self.alignment: Alignment | None = None
         self.stages: list[StageResult] = []
-        self._dv: list[NDArray[np.float64]] = []
-        self._dth: list[NDArray[np.float64]] = []
+        self._acc: _Accumulator | None = None
+        self._pending: tuple[int, NDArray[np.float64], _Accumulator] | None = None  # (samples, last row, state)
 
     def stage_samples(self) -> int:
         return self.countdown.stage_samples(self.dt)
@@ -206,39 +682,63 @@ class BatchEstimator:
         starts the still data afresh: the block may have turned."""
         DV, DTH = self._compensated(dv_raw, dth_raw)
         self.alignment = align(DV, DTH, self.dt, self.site, self.config.prior_g_sigma)
-        self._dv, self._dth = [DV], [DTH]
+        self._acc = _Accumulator(self.alignment, self.site, self.dt, self.config, self._compensated)
+        self._acc.add(dv_raw, dth_raw)
+        self._pending = None
         return self.alignment
 
     def begin_dwell(self, dwell: Dwell) -> None:
         """Single-pose: the first dwell only (a plan's fit is :class:`~sinsbench.estimators.dwells.PlanEstimator`)."""
         single_pose_only(self.name, dwell)
 
-    def _snapshot(self, DV: NDArray[np.float64], DTH: NDArray[np.float64], index: int) -> StageResult:
-        sol = solve(DV, DTH, self.dt, self.site, self.config)
-        est = estimate_from_solution(sol, self.config, [], min_dof=1)
+    def _stage_state(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> _Accumulator:
+        """The accumulator after the stage's data so far: the last preview's, continued when these
+        data extend the ones it saw (same length prefix, same last sample), else afresh from the
+        stages before."""
+        if self._acc is None:
+            raise RuntimeError("align() must run before the stages")
+        n = dv_raw.shape[0]
+        p = self._pending
+        if p is not None and p[0] <= n and np.array_equal(np.r_[dv_raw[p[0] - 1], dth_raw[p[0] - 1]], p[1]):
+            acc, start = p[2].copy(), p[0]
+        else:
+            acc, start = self._acc.copy(), 0
+        if n > start:
+            acc.add(dv_raw[start:n], dth_raw[start:n])
+        if n:
+            self._pending = (n, np.r_[dv_raw[n - 1], dth_raw[n - 1]], acc)
+        return acc
+
+    def _snapshot(self, acc: _Accumulator, index: int) -> StageResult:
+        est = estimate_from_solution(acc.solution(final=False), self.config, [], min_dof=1)
         return StageResult(index, est.corrections, est.f_sigma_b, est.g_sigma_b)
 
     def run_stage(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> StageResult:
-        """Add a stage's data; returns the fit over everything so far."""
+        """Add a stage's data; returns the fit over everything so far. The stage continues from
+        its last preview (only the samples after it are navigated: the end of a long stage costs
+        what its last seconds cost); the accumulator takes each block on its own, so a replay of
+        the record, which has no previews, computes the same numbers to the last bit."""
         n = self.stage_samples()
-        DV, DTH = self._compensated(dv_raw[:n], dth_raw[:n])
-        self._dv.append(DV)
-        self._dth.append(DTH)
-        snap = self._snapshot(np.concatenate(self._dv), np.concatenate(self._dth), len(self.stages) + 1)
+        acc = self._stage_state(dv_raw[:n], dth_raw[:n])
+        self._acc, self._pending = acc, None
+        snap = self._snapshot(acc, len(self.stages) + 1)
         self.stages.append(snap)
         return snap
 
     def preview(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> StageResult | None:
         if dv_raw.shape[0] < 2:
             return None
-        DV, DTH = self._compensated(dv_raw, dth_raw)
-        return self._snapshot(np.concatenate([*self._dv, DV]), np.concatenate([*self._dth, DTH]), len(self.stages) + 1)
+        acc = self._stage_state(dv_raw, dth_raw)
+        return self._snapshot(acc, len(self.stages) + 1)
+
+    def solution(self) -> BatchSolution:
+        """The final fit over all the data so far (noise measured from its own innovations)."""
+        if self._acc is None or self._acc.n == 0:
+            raise RuntimeError("no data")
+        return self._acc.solution(final=True)
 
     def result(self) -> Estimate:
-        if not self._dv:
-            raise RuntimeError("no data")
-        sol = solve(np.concatenate(self._dv), np.concatenate(self._dth), self.dt, self.site, self.config)
-        return estimate_from_solution(sol, self.config, list(self.stages))
+        return estimate_from_solution(self.solution(), self.config, list(self.stages))
 
 
 def estimate_batch(
@@ -251,6 +751,7 @@ def estimate_batch(
     countdown: Countdown | None = None,
     config: BatchConfig | None = None,
 ) -> Estimate:
-    """The batch estimate over a whole still record (alignment window, ``align_seconds`` s, plus
-    the stages of ``countdown``)."""
+    """The batch estimate over a whole record (alignment window, ``align_seconds`` s, plus the
+    stages of ``countdown``)."""
     return run_on_record(BatchEstimator(lab, site, dt, countdown, config), dv_raw, dth_raw, align_seconds)
+

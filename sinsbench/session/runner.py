@@ -501,8 +501,9 @@ class Session:
         self._phase(f"stage {k}", f"countdown stage {k} of {self.view.stages}", n)
         al = est.alignment
         assert al is not None
-        parts: list[SampleBatch] = []
-        last_preview = [0]
+        # the stage's raw increments so far, filled as they come: a preview sees views, not copies
+        buf_dv, buf_dth = np.empty((n, 3)), np.empty((n, 3))
+        last_preview, got = [0], [0]
         monitor = self._still
         assert monitor is not None
 
@@ -512,13 +513,13 @@ class Session:
             self.view.still = not m.moving
             if m.moving:
                 raise Motion(f"motion in stage {k}: {m.reason}")
-            parts.append(b)
+            a, done = got[0], got[0] + len(b)
+            buf_dv[a:done], buf_dth[a:done] = self.stream.raw(b)
+            got[0] = done
             self._noise_feed(b, k)
-            done = sum(len(p) for p in parts)
             if done - last_preview[0] >= self.view.rate_hz * self.config.mark_seconds:
                 last_preview[0] = done
-                data = SampleBatch.concat(parts)
-                pv = est.preview(*self.stream.raw(data))
+                pv = est.preview(buf_dv[:done], buf_dth[:done])
                 if pv is not None:
                     self._show(pv.cumulative, pv.f_sigma_b, pv.g_sigma_b)
 
