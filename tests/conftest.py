@@ -247,10 +247,18 @@ block's heartbeat producer shares two loaded cores with the host, and a 300 ms g
 block there. A stopped heartbeat is still seen, a second later."""
 
 
-def generous_profile(folder) -> str:
+SHORT_SETTLE = {"motion_window_s": 2.0, "window_s": 5.0}
+"""The shortest windows a profile may set for the settle, s: the motion detector's (shipped 10 s; the
+settle takes two) and the temperature rate's (``[temperature] window_s``, shipped 20 s): the settle
+then waits ~5 s of still data instead of 20 s. For tests whose point is neither the motion detector
+nor the warm-up (a signal, a bus budget): 15 s of block time less per session (in real time, 15 s
+of wall time)."""
+
+
+def generous_profile(folder, short_settle: bool = False) -> str:
     """A copy of the shipped device profile (beside its EDS, in ``folder``) whose reply timeouts are
     :data:`TEST_REPLY_TIMEOUT_S` and heartbeat factor :data:`TEST_HEARTBEAT_FACTOR`, for commands run
-    against the virtual block (``--profile``)."""
+    against the virtual block (``--profile``); with ``short_settle`` also :data:`SHORT_SETTLE`."""
     import shutil
     from pathlib import Path
 
@@ -262,6 +270,8 @@ def generous_profile(folder) -> str:
     ms = round(TEST_REPLY_TIMEOUT_S * 1e3)
     text = prof.path.read_text()
     values = {"reply_timeout_ms": ms, "sdo_timeout_ms": ms, "heartbeat_factor": TEST_HEARTBEAT_FACTOR}
+    if short_settle:
+        values.update(SHORT_SETTLE)
     for key, value in values.items():
         lines = [f"{key} = {value}" if ln.split("=")[0].strip() == key else ln for ln in text.splitlines()]
         text = "\n".join(lines) + "\n"

@@ -24,7 +24,7 @@ from sinsbench.session.records import RecordWriter
 from sinsbench.session.runner import Session
 from sinsbench.sim.scenarios import load_scenario
 
-from .conftest import open_link
+from .conftest import generous_profile, open_link
 from .test_session import SHORT, ZERO
 
 # In real time (--realtime) each phase lasts seconds, so a signal sent when its line is read lands
@@ -63,7 +63,11 @@ def _wait_for(q: queue.Queue, phase: str, seen: list[dict]) -> None:
 
 
 def _demo(rec: Path, *extra: str, **kw) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "sinsbench.cli", "demo", "--record", str(rec), *SHORT_ARGS, *extra]
+    # the short settle (conftest.SHORT_SETTLE): ~5 s of still data, not 20 s (in real time, 15 s less per
+    # test); the signals land in the phases they did, the write as far after them as before
+    profile = generous_profile(rec.parent, short_settle=True)
+    cmd = [sys.executable, "-m", "sinsbench.cli", "demo", "--record", str(rec), "--profile", profile, *SHORT_ARGS]
+    cmd += extra
     return subprocess.Popen(cmd, text=True, **kw)
 
 

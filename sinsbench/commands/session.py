@@ -127,6 +127,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     demo.add_argument("--scenario", default="quiet", help="the block's scenario (default quiet: drifted, still)")
     demo.add_argument("--seed", type=integer(0, 2**63 - 1), help="override the scenario's seed (0 or more)")
     demo.add_argument("--realtime", action="store_true", help="stream in real time (default: as fast as the link goes)")
+    demo.add_argument("--profile", default="sins-r1", help="device profile name or file (default: the shipped SINS-R1)")
     demo.add_argument(
         "--turntable",
         choices=("virtual",),
@@ -347,7 +348,6 @@ def run_countdown(args: argparse.Namespace, out: Console) -> int:
 def run_demo(args: argparse.Namespace, out: Console) -> int:
     from functools import partial
 
-    from sinsbench.files.device_profile import load_profile
     from sinsbench.sim.harness import connect, new_block
     from sinsbench.sim.uart_server import IN_PROCESS_REPLY_TIMEOUT_S
 
@@ -355,7 +355,7 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
     config = _config(args)  # checked before the virtual block and its link are started
     _check_record(args)
     seed = sc.seed if args.seed is None else args.seed
-    profile = load_profile()
+    profile = profile_from_args(args)  # the block's and the host's (default: the shipped SINS-R1)
     speed = 1.0 if args.realtime else None
     transport: Transport = "can" if args.link == "canopen" else "uart-pty"
     block = new_block(sc.spec, seed, transport, profile)
