@@ -82,7 +82,8 @@ def test_a_countdown_on_a_bus_too_slow_for_the_stream_is_refused_before_it_start
     tmp_path: Path, capsys, bitrate: int, refused: bool
 ) -> None:
     """A 1000 Hz block at 500 kbit/s: exit 2 with the load, before the session starts (no
-    record); at 1 Mbit/s the same block passes the budget and the session runs (a short one)."""
+    record); at 1 Mbit/s the same block passes the budget and the session runs (a short one: its
+    settle ~5 s of still data, not 20 s, conftest's SHORT_SETTLE, at 1000 samples/s)."""
     ch = f"budget-{os.getpid()}-{next(_n)}"
     block = VirtualBlock(load_scenario("quiet-1khz").spec, 3, link="can")
     assert block.rate_hz == 1000
@@ -91,8 +92,8 @@ def test_a_countdown_on_a_bus_too_slow_for_the_stream_is_refused_before_it_start
              "--settle-seconds", "1"]  # fmt: skip
     with CanBlockServer(block, interface="virtual", channel=ch, speed=None):
         rc = main(["countdown", "--link", "canopen", "-i", "virtual", "-c", ch, "-b", str(bitrate),
-                   "--profile", generous_profile(tmp_path), "--site", "example-range", "--yes", "--json",
-                   "--record", str(rec), *short])  # fmt: skip
+                   "--profile", generous_profile(tmp_path, short_settle=True), "--site", "example-range",
+                   "--yes", "--json", "--record", str(rec), *short])  # fmt: skip
     cap = capsys.readouterr()
     if refused:
         assert rc == 2, cap.err

@@ -69,14 +69,17 @@ def countdown(
     session: list[str] = SHORT,
     icd_window: bool = False,
     link_hook: Callable[[BlockLink, IndependentBlock], None] | None = None,
+    short_settle: bool = True,
 ) -> tuple[int, dict, IndependentBlock]:
     """One ``sinsbench countdown --yes --json`` against a fresh block: (exit code, result, block).
     The reply windows are the generous test ones (:func:`generous_profile`: the block's replies
     share the loaded cores; the shipped 50 ms failed a soak run, "no reply within 50 ms"), unless
     ``icd_window`` (the shipped profile's ICD windows, for the tests of the window itself).
-    ``link_hook(link, block)`` runs on the link the command makes, before it is opened."""
+    ``link_hook(link, block)`` runs on the link the command makes, before it is opened.
+    ``short_settle``: the settle waits ~5 s of still data, not 20 s (conftest's ``SHORT_SETTLE``;
+    off where a fault is timed from power-up or the test is of the settle's noise)."""
     block = make_block(spec, link, **(block_knobs or {}))
-    profile = [] if icd_window else ["--profile", generous_profile(tmp_path)]
+    profile = [] if icd_window else ["--profile", generous_profile(tmp_path, short_settle)]
     capsys.readouterr()
     with served(link, block, **(link_knobs or {})) as link_args, each_link(block, link_hook):
         rc = main(
@@ -248,6 +251,7 @@ def test_a_heartbeat_that_stops_mid_countdown_is_not_written(
         spec,
         link_knobs={"speed": 4.0, "heartbeat_stops_at_s": 18.0},
         session=session,
+        short_settle=False,  # the stop is timed from power-up: the shipped settle leaves it 24 s of block time
     )
     f_b, g_b, _stamp, apply = block.corrections()
     assert apply == 0 and not f_b.any() and not g_b.any()
@@ -366,7 +370,7 @@ def test_a_sensor_fault_mid_countdown_is_announced_by_emcy_and_not_written(
     capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
     spec = shipped(seed=81)
-    rc, result, block = countdown(capsys, tmp_path, "can", spec, link_knobs={"fault_at_s": 35.0})
+    rc, result, block = countdown(capsys, tmp_path, "can", spec, link_knobs={"fault_at_s": 35.0}, short_settle=False)
     assert rc == 5 and result["status"] == "no-go", result.get("message")
     assert result["link"]["emcy"] == [[0x5000, 0x01]]  # (code, error register)
     assert block.corrections()[3] == 0
@@ -430,7 +434,8 @@ def test_a_session_too_short_to_measure_its_noise_is_refused(
 ) -> None:
     session = ["--align-seconds", "1", "--stages", "1", "--stage-seconds", "2", "--mark-seconds", "0.5"]
     spec = shipped(seed=101)
-    rc, _result, block = countdown(capsys, tmp_path, "uart", spec, session=[*session, "--settle-seconds", "0"])
+    session += ["--settle-seconds", "0"]
+    rc, _result, block = countdown(capsys, tmp_path, "uart", spec, session=session, short_settle=False)
     assert rc == 2
     assert not any(index == 0x2300 for index, _, _ in block.write_log)
 
