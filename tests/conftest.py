@@ -255,6 +255,21 @@ nor the warm-up (a signal, a bus budget): 15 s of block time less per session (i
 of wall time)."""
 
 
+def short_settle_profile(profile=None):
+    """``profile`` (default: the shipped one) with :data:`SHORT_SETTLE`'s windows, for an in-process
+    :class:`~sinsbench.session.runner.Session`."""
+    from dataclasses import replace
+
+    from sinsbench.files.device_profile import load_profile
+
+    profile = profile or load_profile()
+    return replace(
+        profile,
+        review=replace(profile.review, motion_window_s=SHORT_SETTLE["motion_window_s"]),
+        temperature=replace(profile.temperature, window_s=SHORT_SETTLE["window_s"]),
+    )
+
+
 def generous_profile(folder, short_settle: bool = False) -> str:
     """A copy of the shipped device profile (beside its EDS, in ``folder``) whose reply timeouts are
     :data:`TEST_REPLY_TIMEOUT_S` and heartbeat factor :data:`TEST_HEARTBEAT_FACTOR`, for commands run

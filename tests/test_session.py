@@ -28,7 +28,7 @@ from sinsbench.session.runner import LiveView, Session, SessionConfig
 from sinsbench.sim.physics import Bump, drifted
 from sinsbench.sim.scenarios import load_scenario
 
-from .conftest import generous_profile, open_link
+from .conftest import generous_profile, open_link, short_settle_profile
 
 SHORT = SessionConfig(align_seconds=12, stages=3, stage_seconds=12, mark_seconds=1.2, settle_seconds=2, yes=True)
 ZERO = [0.0] * 6
@@ -46,8 +46,11 @@ def run(
     confirm=None,
     setup=None,
     link_kw=None,
+    short_settle=False,
 ):
-    """One session on ``kind``; returns (result, block, record folder)."""
+    """One session on ``kind``; returns (result, block, record folder). ``short_settle``: the
+    profile's motion and temperature-rate windows the shortest allowed (conftest's ``SHORT_SETTLE``):
+    the settle waits ~5 s of still data instead of 20 s, for tests whose point is not the settle."""
     folder = tmp_path / f"rec-{kind}"
     with open_link(kind, start=False, spec=spec, setup=setup, **(link_kw or {})) as (block, _server, link):
         if prepare is not None:
@@ -61,7 +64,7 @@ def run(
         target = wrap(link) if wrap is not None else link
         s = Session(
             target,
-            profile or load_profile(),
+            short_settle_profile(profile) if short_settle else profile or load_profile(),
             site,
             config,
             record,
@@ -77,7 +80,7 @@ def run(
 
 @pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
 def test_a_drifted_block_is_corrected_end_to_end(kind: str, tmp_path: Path) -> None:
-    result, block, folder, (held, apply) = run(kind, tmp_path)
+    result, block, folder, (held, apply) = run(kind, tmp_path, short_settle=True)
     assert result["status"] == "written", result["message"]
     truth = block.truth()
     c = result["corrections"]
@@ -118,7 +121,7 @@ def _no_write(held, apply) -> None:
 
 def test_a_fault_bit_is_a_no_go(tmp_path: Path) -> None:
     result, _, _, held = run(
-        "uart-pty", tmp_path, prepare=lambda b: setattr(b.faults, "status_bits", STATUS_GYRO_FAULT)
+        "uart-pty", tmp_path, prepare=lambda b: setattr(b.faults, "status_bits", STATUS_GYRO_FAULT), short_settle=True
     )
     assert result["status"] == "no-go" and "sensor fault" in result["message"]
     _no_write(*held)
@@ -137,7 +140,7 @@ def test_lost_samples_are_a_no_go(tmp_path: Path) -> None:
 def test_an_out_of_range_correction_is_a_no_go(tmp_path: Path) -> None:
     sc = load_scenario("quiet").spec
     spec = replace(sc, true=drifted(sc.lab, gyro_bias=np.array([0.0, 15.0, 0.0]) * DEG_PER_H))
-    result, _, _, held = run("uart-pty", tmp_path, spec=spec)
+    result, _, _, held = run("uart-pty", tmp_path, spec=spec, short_settle=True)
     assert result["status"] == "no-go"
     assert any("g_b Y" in r and "exceeds the limit" in r for r in result["review"]["reasons"])
     _no_write(*held)
@@ -176,7 +179,7 @@ def test_ctrl_c_at_every_phase_writes_nothing(phase: str, tmp_path: Path) -> Non
         if ev.get("event") == "phase" and ev.get("phase") == phase:
             raise KeyboardInterrupt
 
-    result, _, folder, held = run("uart-pty", tmp_path, on_event=interrupt)
+    result, _, folder, held = run("uart-pty", tmp_path, on_event=interrupt, short_settle=True)
     assert result["status"] == "aborted"
     _no_write(*held)
     assert json.loads((folder / "result.json").read_text())["status"] == "aborted"
@@ -210,19 +213,20 @@ class Flaky:
 
 
 def test_ctrl_c_in_the_middle_of_the_write_puts_the_old_values_back(tmp_path: Path) -> None:
-    result, _, _, held = run("uart-pty", tmp_path, wrap=lambda ln: Flaky(ln, 4, KeyboardInterrupt()))
+    result, _, _, held = run("uart-pty", tmp_path, wrap=lambda ln: Flaky(ln, 4, KeyboardInterrupt()), short_settle=True)
     assert result["status"] == "aborted" and "put back" in result["message"]
     _no_write(*held)
 
 
 def test_a_transient_bad_read_back_is_read_again(tmp_path: Path) -> None:
-    result, _, _, (_held, apply) = run("uart-pty", tmp_path, wrap=lambda ln: Flaky(ln, corrupt_readback=1))
+    flaky = lambda ln: Flaky(ln, corrupt_readback=1)  # noqa: E731
+    result, _, _, (_held, apply) = run("uart-pty", tmp_path, wrap=flaky, short_settle=True)
     assert result["status"] == "written" and "holds the new values" in result["message"]
     assert result["written"]["block_holds_set"] == "new" and apply == 1
 
 
 def test_a_failed_verification_restores_the_previous_values(tmp_path: Path) -> None:
-    result, _, _, held = run("uart-pty", tmp_path, wrap=lambda ln: Flaky(ln, corrupt_readback=99))
+    result, _, _, held = run("uart-pty", tmp_path, wrap=lambda ln: Flaky(ln, corrupt_readback=99), short_settle=True)
     assert result["status"] == "link-error"
     assert result["written"]["rolled_back"] and not result["written"]["verified"]
     assert "put back and verified" in result["message"] and result["written"]["block_holds_set"] == "old"
@@ -231,13 +235,13 @@ def test_a_failed_verification_restores_the_previous_values(tmp_path: Path) -> N
 
 def test_no_confirmation_writes_nothing(tmp_path: Path) -> None:
     cfg = replace(SHORT, yes=False)
-    result, _, _, held = run("uart-pty", tmp_path, config=cfg, confirm=lambda review: False)
+    result, _, _, held = run("uart-pty", tmp_path, config=cfg, confirm=lambda review: False, short_settle=True)
     assert result["status"] == "aborted" and "did not confirm" in result["message"]
     _no_write(*held)
 
 
 def test_a_tampered_or_truncated_record_is_refused(tmp_path: Path) -> None:
-    _result, _, folder, _ = run("uart-pty", tmp_path)
+    _result, _, folder, _ = run("uart-pty", tmp_path, short_settle=True)
     assert replay(folder).identical
     cap = folder / "capture.bin"
     data = bytearray(cap.read_bytes())
@@ -314,7 +318,7 @@ def test_the_demo_command_and_its_exit_codes(tmp_path: Path, capsys: pytest.Capt
 @pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
 def test_fold_stores_the_corrections_in_the_lab_biases(kind: str, tmp_path: Path) -> None:
     cfg = replace(SHORT, fold=True)
-    result, block, folder, (held, apply) = run(kind, tmp_path, config=cfg)
+    result, block, folder, (held, apply) = run(kind, tmp_path, config=cfg, short_settle=True)
     assert result["status"] == "written", result["message"]
     c = result["corrections"]
     written = Corrections(c["f_b"]["to_write_m_s2"], c["g_b"]["to_write_rad_s"])
