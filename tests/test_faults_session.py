@@ -39,7 +39,9 @@ def at_phase(phase: str, action):
 
 def run_hooked(kind, tmp_path, phase, action, config=SHORT, spec=None):
     box, hook = at_phase(phase, action)
-    return run(kind, tmp_path, config=config, spec=spec, on_event=hook, prepare=lambda b: box.__setitem__("block", b))
+    keep = lambda b: box.__setitem__("block", b)  # noqa: E731
+    # the fault comes at a phase's start, whatever the settle's length: ~5 s of settle, not 20 s
+    return run(kind, tmp_path, config=config, spec=spec, on_event=hook, prepare=keep, short_settle=True)
 
 
 STAGE_2_S = 2 + 12 + 12 + 5  # settle + align + stage 1, and 5 s into stage 2 (device time)
@@ -58,7 +60,8 @@ def test_temperature_out_of_range_mid_countdown_is_a_no_go(tmp_path: Path) -> No
 
 
 def test_a_coefficient_crc_mismatch_is_a_no_go(tmp_path: Path) -> None:
-    result, _, _, held = run("uart-pty", tmp_path, prepare=lambda b: setattr(b.faults, "nv_crc_mismatch", True))
+    mismatch = lambda b: setattr(b.faults, "nv_crc_mismatch", True)  # noqa: E731
+    result, _, _, held = run("uart-pty", tmp_path, prepare=mismatch, short_settle=True)
     assert result["status"] == "no-go" and "CRC mismatch" in result["message"]
     assert held == (ZERO, 0)
 
@@ -400,6 +403,6 @@ def test_a_can_bus_off_mid_countdown_is_a_link_error_and_writes_nothing(tmp_path
         if ev.get("event") == "phase" and ev.get("phase") == "stage 1":
             box["link"].network.bus.shutdown()
 
-    result, _, _, held = run("can-virtual", tmp_path, wrap=wrap, on_event=hook)
+    result, _, _, held = run("can-virtual", tmp_path, wrap=wrap, on_event=hook, short_settle=True)
     assert result["status"] == "link-error" and "nothing was written" in result["message"]
     assert held == (ZERO, 0)

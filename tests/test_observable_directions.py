@@ -279,7 +279,7 @@ def test_a_tilted_block_gets_its_vertical_correction_end_to_end(
     quiet = load_scenario("quiet").spec
     spec = tilted_spec(quiet.lab, roll, pitch, noise=quiet.noise)
     spec = replace(spec, rate_hz=quiet.rate_hz)
-    result, block, _folder, (held, apply) = run(kind, tmp_path, spec=spec)
+    result, block, _folder, (held, apply) = run(kind, tmp_path, spec=spec, short_settle=True)
     assert result["status"] == "written", result["message"]
     truth = block.truth()
     c = result["corrections"]["f_b"]

@@ -45,6 +45,7 @@ def run_with_cut(kind, tmp_path, phase, after, during_store=False, config=SHORT)
         on_event=hook,
         prepare=lambda b: box.__setitem__("block", b),
         wrap=short_for_the_cut,
+        short_settle=True,  # the cut is in the write or the fold: ~5 s of settle, not 20 s
     )
 
 
