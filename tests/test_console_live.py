@@ -29,7 +29,7 @@ from sinsbench.session.review import Item
 from sinsbench.session.runner import ConfirmState, LiveView, Session, SessionConfig
 from sinsbench.sim.scenarios import load_scenario
 
-from .conftest import open_link
+from .conftest import open_link, short_settle_profile
 from .test_session import SHORT, ZERO
 
 IDENT = {"name": "SINS-R1", "serial": 7, "coefficient_revision": 3, "coefficient_crc": 0xABCD, "rate_hz": 200}
@@ -155,8 +155,11 @@ def session_run(
     wrap=None,
     events: list | None = None,
     prepare=None,
+    short_settle=True,
 ):
-    """One session on ``kind``: (result, session, what 0x2300 holds afterwards, events)."""
+    """One session on ``kind``: (result, session, what 0x2300 holds afterwards, events).
+    ``short_settle`` (the default here: no test of this helper is of the settle's length): ~5 s of
+    settle instead of 20 s (conftest's ``short_settle_profile``)."""
     events = [] if events is None else events
     spec = spec or load_scenario("quiet").spec
     with open_link(kind, start=False, spec=spec, setup=setup) as (block, _server, link):
@@ -166,7 +169,7 @@ def session_run(
         (link.start_capture(record.open_uart_capture() if kind.startswith("uart") else record.open_can_capture()))
         s = Session(
             wrap(link) if wrap else link,
-            profile or load_profile(),
+            short_settle_profile(profile) if short_settle else profile or load_profile(),
             site or spec.site,
             config,
             record,
@@ -214,7 +217,9 @@ def test_a_lost_sample_ends_the_countdown_early_as_a_no_go(kind: str, tmp_path: 
     # where the drop lands depends on how far ahead of the host the block streams (a UART block
     # streams from power-up into the driver's buffer); it is in the session's stream either way
     events, prepare = at_phase("settle", drop_soon(), [])
-    result, s, held, events = session_run(kind, tmp_path, prepare=prepare, events=events)
+    # the shipped settle: where the drop lands in the host's stream is this test's reasoning (with a
+    # 5 s settle the UART drop went unseen and the session was written)
+    result, s, held, events = session_run(kind, tmp_path, prepare=prepare, events=events, short_settle=False)
     assert result["status"] == "no-go" and "ended early" in result["message"], result["message"]
     assert "1 samples were lost" in result["message"] and "nothing was written" in result["message"]
     assert held == (ZERO, 0) and result["written"] is None and result["review"]["go"] is False
@@ -376,7 +381,7 @@ def test_the_console_asks_on_a_real_terminal_and_the_text_stays(answer: bytes, t
     out: dict = {}
     try:
         with open_link("can-virtual", start=False) as (block, _server, link):
-            s = Session(link, load_profile(), load_scenario("quiet").spec.site, cfg)
+            s = Session(link, short_settle_profile(), load_scenario("quiet").spec.site, cfg)
             t = threading.Thread(target=lambda: out.setdefault("r", ui.run(s)), daemon=True)
             t.start()
             end = time.monotonic() + 60
@@ -406,7 +411,7 @@ def test_a_heartbeat_lost_while_pdos_still_flow_is_shown(tmp_path: Path) -> None
     (on main the link only looked at the heartbeat when no sample came)."""
     seen: dict = {}
     with open_link("can-virtual", start=False) as (block, _server, link):
-        s = Session(link, load_profile(), load_scenario("quiet").spec.site, SHORT)
+        s = Session(link, short_settle_profile(), load_scenario("quiet").spec.site, SHORT)
 
         def hook(ev):
             if ev.get("event") == "phase" and ev.get("phase") == "stage 1":
@@ -429,7 +434,7 @@ def test_a_block_gone_silent_shows_no_data_not_a_stale_rate(kind: str, tmp_path:
     screens: list[str] = []
     done = threading.Event()
     with open_link(kind, start=False) as (block, _server, link):
-        s = Session(link, load_profile(), load_scenario("quiet").spec.site, SHORT)
+        s = Session(link, short_settle_profile(), load_scenario("quiet").spec.site, SHORT)
 
         def hook(ev):
             if ev.get("event") == "phase" and ev.get("phase") == "stage 1":
