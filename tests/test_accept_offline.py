@@ -12,6 +12,7 @@ import pytest
 
 from sinsbench.cli import main
 from sinsbench.commands.offline import worse_reasons
+from sinsbench.core.units import DEG_PER_H
 
 NUMBERS = ("corrections", "stages", "alignment", "windows", "acceptance_z")
 
@@ -27,12 +28,22 @@ def _have_matplotlib() -> bool:
 def test_accept_gives_the_same_numbers_for_the_same_seed_and_links_its_plots(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    # run 1 without matplotlib (an import of it fails, as on a machine without it)
+    # run 1 without matplotlib (an import of it fails, as on a machine without it), two scenarios
+    # (what test_session's test_accept_runs_scenarios_and_reports ran: its quiet session was this one)
     with monkeypatch.context() as m:
         m.setitem(sys.modules, "matplotlib", None)
-        assert main(["accept", "quiet", "--report", str(tmp_path / "a")]) == 0
+        assert main(["accept", "quiet", "paper-test-3", "--report", str(tmp_path / "a")]) == 0
     out = capsys.readouterr().out
     assert "plots skipped" in out and "pip install 'sinsbench[plots]'" in out
+    summary = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert [s["pass"] for s in summary] == [True, True]
+    v = json.loads((tmp_path / "a" / "paper-test-3" / "verdict.json").read_text())
+    nav = v["navigation_60s"]
+    assert nav["with what the block holds"] < nav["lab set only"]
+    # the test-3 block's stored Y gyro bias was raised by 70 %: the truth carries it and the session found it
+    assert v["truth"]["g_b_rad_s"][1] == pytest.approx(0.7 * 2.77 * DEG_PER_H, rel=0.1)
+    assert (tmp_path / "a" / "summary.md").read_text().count("PASS") == 2
+    assert (tmp_path / "a" / "quiet" / "record" / "result.json").exists()
     summary_a = (tmp_path / "a" / "summary.md").read_text()
     assert "pip install 'sinsbench[plots]'" in summary_a and not (tmp_path / "a" / "quiet" / "navigation.png").exists()
     # run 2, the same scenario and seed, with matplotlib where it is installed

@@ -363,15 +363,4 @@ def test_countdown_and_coeffs_commands_against_a_block_on_tcp(tmp_path: Path, ca
     assert "not both" in err and "needs --port" in err and "cannot open UART" in err
 
 
-def test_accept_runs_scenarios_and_reports(tmp_path: Path) -> None:
-    rc = main(["accept", "quiet", "paper-test-3", "--report", str(tmp_path)])
-    assert rc == 0
-    summary = json.loads((tmp_path / "summary.json").read_text())
-    assert [s["pass"] for s in summary] == [True, True]
-    v = json.loads((tmp_path / "paper-test-3" / "verdict.json").read_text())
-    nav = v["navigation_60s"]
-    assert nav["with what the block holds"] < nav["lab set only"]
-    # the test-3 block's stored Y gyro bias was raised by 70 %: the truth carries it and the session found it
-    assert v["truth"]["g_b_rad_s"][1] == pytest.approx(0.7 * 2.77 * DEG_PER_H, rel=0.1)
-    assert (tmp_path / "summary.md").read_text().count("PASS") == 2
-    assert (tmp_path / "quiet" / "record" / "result.json").exists()
+# test_accept_runs_scenarios_and_reports: in test_accept_offline.py, whose accept run of quiet it shares
