@@ -295,6 +295,12 @@ def generous_profile(folder, short_settle: bool = False) -> str:
     return str(path)
 
 
+def short_settle_args(folder) -> list[str]:
+    """``--profile`` with :func:`generous_profile`'s short-settle copy (in ``folder``), for a
+    ``demo`` or ``countdown`` whose point is not the settle: ~5 s of still data, not 20 s."""
+    return ["--profile", generous_profile(folder, short_settle=True)]
+
+
 # --- isolation: under pytest-xdist, and beside the other runs on the machine -----------------
 @pytest.fixture(autouse=True, scope="session")
 def _own_lock_folder(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:

@@ -24,7 +24,7 @@ from sinsbench.protocol.bus_budget import (
 from sinsbench.sim.block import VirtualBlock
 from sinsbench.sim.can_server import CanBlockServer
 from sinsbench.sim.scenarios import load_scenario
-from tests.conftest import generous_profile
+from tests.conftest import generous_profile, short_settle_args
 
 SINS_R1 = [8, 8, 8, 8]
 """The four 8-byte TPDOs of a SINS-R1 sample (ICD §4)."""
@@ -127,6 +127,6 @@ def test_the_measured_load_of_a_real_stream_lies_between_the_bounds() -> None:
 
 def test_the_live_view_shows_the_measured_bus_load(tmp_path: Path, capsys) -> None:
     short = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
-    assert main(["demo", "--yes", "--record", str(tmp_path / "r"), *short]) == 0
+    assert main(["demo", "--yes", "--record", str(tmp_path / "r"), *short, *short_settle_args(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "bus load" in out and "of 1000 kbit/s measured" in out and "frames/s" in out

@@ -34,7 +34,7 @@ import pytest
 from sinsbench.cli import main
 from sinsbench.session.records import CAN_CAPTURE_FORMATS, RecordWriter
 from sinsbench.session.replay import decode_capture
-from tests.conftest import collect, open_link
+from tests.conftest import collect, open_link, short_settle_args
 
 # One worker (--dist loadgroup): the module's captures are made once, not once per xdist worker.
 pytestmark = pytest.mark.xdist_group("can-captures")
@@ -113,7 +113,8 @@ SHORT = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.
 @pytest.mark.parametrize("fmt", ["blf", "asc"])
 def test_a_session_captured_as_blf_or_asc_replays_bit_exact(tmp_path: Path, capsys, fmt: str) -> None:
     rec = tmp_path / "r"
-    assert main(["demo", "--yes", "--json", "--record", str(rec), "--capture-format", fmt, *SHORT]) == 0
+    argv = ["--record", str(rec), "--capture-format", fmt, *SHORT, *short_settle_args(tmp_path)]
+    assert main(["demo", "--yes", "--json", *argv]) == 0
     capsys.readouterr()
     result = json.loads((rec / "result.json").read_text())
     assert result["capture"]["file"] == f"capture.{fmt}"

@@ -29,7 +29,7 @@ from sinsbench.session.review import Item
 from sinsbench.session.runner import ConfirmState, LiveView, Session, SessionConfig
 from sinsbench.sim.scenarios import load_scenario
 
-from .conftest import open_link, short_settle_profile
+from .conftest import open_link, short_settle_args, short_settle_profile
 from .test_session import SHORT, ZERO
 
 IDENT = {"name": "SINS-R1", "serial": 7, "coefficient_revision": 3, "coefficient_crc": 0xABCD, "rate_hz": 200}
@@ -358,6 +358,7 @@ def test_a_no_says_that_an_earlier_sessions_corrections_are_still_applied(tmp_pa
 
 def test_the_demo_without_yes_and_without_a_terminal_says_so(tmp_path: Path, capsys) -> None:
     short = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
+    short += short_settle_args(tmp_path)
     rc = main(["demo", "--stages", "1", "--record", str(tmp_path / "b"), *short])
     result = json.loads((tmp_path / "b" / "result.json").read_text())
     assert rc == 6 and result["status"] == "aborted"

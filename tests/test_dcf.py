@@ -12,12 +12,14 @@ import numpy as np
 from sinsbench.cli import main
 from sinsbench.files.coefficient_file import coefficients_from_toml
 
+from .conftest import short_settle_args
+
 SHORT = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
 
 
 def test_a_session_leaves_as_found_and_as_left_dcfs(tmp_path: Path, capsys) -> None:
     rec = tmp_path / "r"
-    assert main(["demo", "--yes", "--json", "--record", str(rec), *SHORT]) == 0
+    assert main(["demo", "--yes", "--json", "--record", str(rec), *SHORT, *short_settle_args(tmp_path)]) == 0
     capsys.readouterr()
     meta = json.loads((rec / "meta.json").read_text())
     result = json.loads((rec / "result.json").read_text())

@@ -13,6 +13,8 @@ import pytest
 from sinsbench.cli import _parser, main
 from sinsbench.commands import common
 
+from .conftest import short_settle_args
+
 ROOT = Path(__file__).resolve().parent.parent
 README = (ROOT / "README.md").read_text(encoding="utf-8")
 
@@ -66,7 +68,7 @@ def _resolve(doc, path: str) -> bool:
 
 def test_the_json_keys_the_readme_names_are_the_real_ones(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     short = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
-    assert main(["demo", "--yes", "--json", "--record", str(tmp_path / "r"), *short]) == 0
+    assert main(["demo", "--yes", "--json", "--record", str(tmp_path / "r"), *short, *short_settle_args(tmp_path)]) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     keys = re.findall(r"`([a-z_][\w.\[\]]*)`", section("json-keys"))
     assert len(keys) > 10

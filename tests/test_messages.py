@@ -13,11 +13,13 @@ from sinsbench.core.coefficients import Corrections
 from sinsbench.files.eds import load_od
 from sinsbench.protocol.abort import ParameterError
 
+from .conftest import short_settle_args
+
 SHORT = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
 
 
 def test_the_demo_says_nothing_in_numpy_reprs_or_none(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["demo", "--yes", "--record", str(tmp_path / "r"), *SHORT]) == 0
+    assert main(["demo", "--yes", "--record", str(tmp_path / "r"), *SHORT, *short_settle_args(tmp_path)]) == 0
     out = capsys.readouterr()
     text = out.out + out.err
     assert "WRITTEN" in text

@@ -27,7 +27,7 @@ from sinsbench.protocol.samples import STATUS_CORRECTIONS_APPLIED, STATUS_SPIN_M
 from sinsbench.sim.block import VirtualBlock
 from sinsbench.sim.scenarios import load_scenario
 
-from .conftest import TEST_REPLY_TIMEOUT_S, generous_profile
+from .conftest import TEST_REPLY_TIMEOUT_S, generous_profile, short_settle_args
 
 ROOT = Path(__file__).resolve().parent.parent
 _channels = itertools.count()
@@ -398,7 +398,7 @@ SHORT = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.
 def test_records_list_and_show_with_operator_and_notes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     rec = tmp_path / "records"
     argv = ["demo", "--yes", "--json", "--record", str(rec / "s1"), "--operator", "A. Tester", "--notes", "pad 2 [dry]"]
-    assert main([*argv, *SHORT]) == 0
+    assert main([*argv, *SHORT, *short_settle_args(tmp_path)]) == 0
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     meta = json.loads((rec / "s1" / "meta.json").read_text())
     assert meta["operator"] == "A. Tester" and meta["notes"] == "pad 2 [dry]" and meta["started_utc"].endswith("Z")

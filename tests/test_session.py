@@ -28,7 +28,7 @@ from sinsbench.session.runner import LiveView, Session, SessionConfig
 from sinsbench.sim.physics import Bump, drifted
 from sinsbench.sim.scenarios import load_scenario
 
-from .conftest import generous_profile, open_link, short_settle_profile
+from .conftest import generous_profile, open_link, short_settle_args, short_settle_profile
 
 SHORT = SessionConfig(align_seconds=12, stages=3, stage_seconds=12, mark_seconds=1.2, settle_seconds=2, yes=True)
 ZERO = [0.0] * 6
@@ -301,6 +301,7 @@ def test_the_console_session_asks_and_a_non_terminal_says_no(tmp_path: Path) -> 
 
 def test_the_demo_command_and_its_exit_codes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     short = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
+    short += short_settle_args(tmp_path)
     rc = main(["demo", "--link", "uart", "--yes", "--json", "--record", str(tmp_path / "a"), *short])
     lines = capsys.readouterr().out.strip().splitlines()
     final = json.loads(lines[-1])
