@@ -23,6 +23,8 @@ from sinsbench.files.resources import profiles_dir
 from sinsbench.history.entry import entry_from_record
 from sinsbench.history.store import HistoryStore, default_history_path
 
+from .conftest import short_settle_args
+
 # One worker (--dist loadgroup): the module's `fleet` (three demo sessions) is built once, not once per xdist worker.
 pytestmark = pytest.mark.xdist_group("history-fleet")
 
@@ -48,7 +50,7 @@ def fleet(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Fleet]:
     drifted 10 σ more; then the same block as at first again."""
     root = tmp_path_factory.mktemp("fleet")
     xdg = root / "xdg"
-    cap = _Capture()
+    cap = _Capture(short_settle_args(root))
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("XDG_DATA_HOME", str(xdg))
         recs = [root / "first", root / "jumped", root / "again"]
@@ -79,7 +81,11 @@ def fleet(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Fleet]:
 
 
 class _Capture:
-    """Runs ``main`` with stdout captured (a module fixture has no capsys)."""
+    """Runs ``main`` with stdout captured (a module fixture has no capsys); ``args`` are added to
+    every demo (the short settle's ``--profile``: the history's point is the stages' estimates)."""
+
+    def __init__(self, args: list[str]) -> None:
+        self.args = args
 
     def demo(self, record: Path, *extra: str) -> tuple[int, dict[str, Any]]:
         import contextlib
@@ -87,7 +93,8 @@ class _Capture:
 
         buf = io.StringIO()
         with contextlib.redirect_stdout(buf):
-            code = main(["demo", "--yes", "--json", "--stages", "1", *SHORT, "--record", str(record), *extra])
+            argv = ["--yes", "--json", "--stages", "1", *SHORT, *self.args, "--record", str(record), *extra]
+            code = main(["demo", *argv])
         return code, json.loads(buf.getvalue().strip().splitlines()[-1])
 
 
@@ -178,7 +185,8 @@ def test_an_unreachable_history_never_blocks_a_session(tmp_path: Path, capsys: p
         s.bind(("127.0.0.1", 0))  # bound, not listening: connections are refused
         url = f"postgresql://nobody@127.0.0.1:{s.getsockname()[1]}/fleet"
         rec = tmp_path / "r"
-        code = main(["demo", "--yes", "--stages", "1", *SHORT, "--record", str(rec), "--history", url])
+        argv = ["--yes", "--stages", "1", *SHORT, *short_settle_args(tmp_path), "--record", str(rec)]
+        code = main(["demo", *argv, "--history", url])
     out = capsys.readouterr().out
     assert code == 0 and (rec / "result.json").is_file()
     said = [ln for ln in out.splitlines() if ln.startswith("history:")]
