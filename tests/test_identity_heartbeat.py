@@ -45,7 +45,7 @@ def test_a_heartbeat_stopped_mid_countdown_is_a_no_go(tmp_path: Path) -> None:
 
 
 def test_a_healthy_session_loses_no_heartbeat(tmp_path: Path) -> None:
-    result, _, _, (_, apply) = run("can-virtual", tmp_path)
+    result, _, _, (_, apply) = run("can-virtual", tmp_path, short_settle=True)
     assert result["status"] == "written" and apply == 1
     assert result["link"]["heartbeat_lost"] == 0
 
@@ -137,7 +137,7 @@ def test_the_shipped_profile_pins_no_maker() -> None:
 
 @pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
 def test_a_block_of_another_make_works_with_the_shipped_profile(kind: str, tmp_path: Path) -> None:
-    result, _, _, (held, apply) = run(kind, tmp_path, setup=another_make)
+    result, _, _, (held, apply) = run(kind, tmp_path, setup=another_make, short_settle=True)
     assert result["status"] == "written", result["message"]
     assert not result["wrong_device"] and apply == 1 and held != ZERO
     assert (result["block"]["vendor_id"], result["block"]["product_code"]) == OTHER_MAKE

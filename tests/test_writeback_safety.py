@@ -309,6 +309,7 @@ def test_a_session_on_canopen_cut_mid_write_leaves_the_blocks_own_zeroed_set(aft
         prepare=lambda b: box.__setitem__("block", b),
         setup=preset(True),
         wrap=short_for_the_cut,
+        short_settle=True,  # the cut is in the write: ~5 s of settle, not 20 s
     )
     assert block.power_on_counter == 2
     assert result["status"] == "link-error" and "restarted" in result["message"], result["message"]
@@ -338,7 +339,7 @@ def test_the_host_killed_mid_write_leaves_nothing_or_a_whole_set(k: int, tmp_pat
     with UartBlockServer.tcp(block, speed=None) as server:
         cmd = [sys.executable, "-m", "sinsbench.cli", "countdown", "--link", "uart", "--port", server.url]
         cmd += ["--site", "example-range", "--yes", "--json", "--record", str(tmp_path / "r"), *short]
-        cmd += ["--profile", generous_profile(tmp_path)]  # the block's replies share the loaded cores
+        cmd += ["--profile", generous_profile(tmp_path, short_settle=True)]  # replies share the loaded cores
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         box["pid"] = proc.pid
         rc = proc.wait(180)
