@@ -19,14 +19,13 @@ import pytest
 
 from sinsbench.cli import main
 from sinsbench.commands.common import EXIT_CONFIG, EXIT_OK, EXIT_REPLAY
-from sinsbench.files.device_profile import load_profile
 from sinsbench.protocol.samples import STATUS_GYRO_FAULT
 from sinsbench.session.records import RecordWriter, write_json_atomic
 from sinsbench.session.replay import RecordError, replay
 from sinsbench.session.runner import Session, SessionConfig
 from sinsbench.sim.scenarios import load_scenario
 
-from .conftest import open_link
+from .conftest import open_link, short_settle_profile
 
 # One worker (--dist loadgroup): the module's recorded session is run once, not once per xdist worker.
 pytestmark = pytest.mark.xdist_group("replay-record")
@@ -46,7 +45,8 @@ def _session(kind: str, folder: Path, config: SessionConfig = SHORT, prepare=Non
         else:
             link.start_capture(record.open_can_capture())
         site = load_scenario("quiet").spec.site
-        s = Session(link, load_profile(), site, config, record, confirm=confirm, link_info={"kind": kind})
+        # the short settle (~5 s, not 20 s, of still data): the record is the point, not the settle
+        s = Session(link, short_settle_profile(), site, config, record, confirm=confirm, link_info={"kind": kind})
         result = s.run().to_dict()
         record.close()
     return result
