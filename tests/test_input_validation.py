@@ -245,6 +245,12 @@ def test_the_demo_checks_its_options_before_starting_the_block(capsys: pytest.Ca
     assert '"event"' not in out.out and "18 or 24" in out.err
 
 
+def test_the_demo_names_a_profile_it_cannot_load(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["demo", "--yes", "--json", "--profile", str(tmp_path / "no.toml")]) == EXIT_CONFIG
+    out = capsys.readouterr()
+    assert '"event"' not in out.out and "no.toml" in out.err and "Traceback" not in out.err
+
+
 # --- finding 7: files that are not what they should be -----------------------------------------
 def _nested(tmp_path: Path) -> Path:
     p = tmp_path / "nested.toml"
