@@ -67,7 +67,7 @@ def _demo(rec: Path, *extra: str, **kw) -> subprocess.Popen:
     # test); the signals land in the phases they did, the write as far after them as before
     profile = generous_profile(rec.parent, short_settle=True)
     cmd = [sys.executable, "-m", "sinsbench.cli", "demo", "--record", str(rec), "--profile", profile, *SHORT_ARGS]
-    cmd += extra
+    cmd += ["--history", "off", *extra]  # the record is the point: no fleet history (~0.7 s of imports)
     return subprocess.Popen(cmd, text=True, **kw)
 
 
