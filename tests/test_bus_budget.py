@@ -24,7 +24,7 @@ from sinsbench.protocol.bus_budget import (
 from sinsbench.sim.block import VirtualBlock
 from sinsbench.sim.can_server import CanBlockServer
 from sinsbench.sim.scenarios import load_scenario
-from tests.conftest import generous_profile
+from tests.conftest import generous_profile, short_settle_args
 
 SINS_R1 = [8, 8, 8, 8]
 """The four 8-byte TPDOs of a SINS-R1 sample (ICD §4)."""
@@ -82,7 +82,8 @@ def test_a_countdown_on_a_bus_too_slow_for_the_stream_is_refused_before_it_start
     tmp_path: Path, capsys, bitrate: int, refused: bool
 ) -> None:
     """A 1000 Hz block at 500 kbit/s: exit 2 with the load, before the session starts (no
-    record); at 1 Mbit/s the same block passes the budget and the session runs (a short one)."""
+    record); at 1 Mbit/s the same block passes the budget and the session runs (a short one: its
+    settle ~5 s of still data, not 20 s, conftest's SHORT_SETTLE, at 1000 samples/s)."""
     ch = f"budget-{os.getpid()}-{next(_n)}"
     block = VirtualBlock(load_scenario("quiet-1khz").spec, 3, link="can")
     assert block.rate_hz == 1000
@@ -91,8 +92,8 @@ def test_a_countdown_on_a_bus_too_slow_for_the_stream_is_refused_before_it_start
              "--settle-seconds", "1"]  # fmt: skip
     with CanBlockServer(block, interface="virtual", channel=ch, speed=None):
         rc = main(["countdown", "--link", "canopen", "-i", "virtual", "-c", ch, "-b", str(bitrate),
-                   "--profile", generous_profile(tmp_path), "--site", "example-range", "--yes", "--json",
-                   "--record", str(rec), *short])  # fmt: skip
+                   "--profile", generous_profile(tmp_path, short_settle=True), "--site", "example-range",
+                   "--yes", "--json", "--record", str(rec), *short])  # fmt: skip
     cap = capsys.readouterr()
     if refused:
         assert rc == 2, cap.err
@@ -126,6 +127,6 @@ def test_the_measured_load_of_a_real_stream_lies_between_the_bounds() -> None:
 
 def test_the_live_view_shows_the_measured_bus_load(tmp_path: Path, capsys) -> None:
     short = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
-    assert main(["demo", "--yes", "--record", str(tmp_path / "r"), *short]) == 0
+    assert main(["demo", "--yes", "--record", str(tmp_path / "r"), *short, *short_settle_args(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "bus load" in out and "of 1000 kbit/s measured" in out and "frames/s" in out
