@@ -42,12 +42,16 @@ def test_gyrocompassing_leaves_east_unobservable(lab: CoefficientSet) -> None:
 
 
 def test_at_the_bound_where_the_paper_is_not(lab: CoefficientSet) -> None:
-    """60 seeded sessions: batch RMS within 1.3 × N/√T_still on every observable correction (the
-    bound is 1.0; the paper sits near 2.14 since it keeps stage 3's noise only), sigmas honest."""
+    """30 seeded sessions: batch RMS within 1.3 × N/√T_still on every observable correction (the
+    bound is 1.0; the paper sits near 2.14 since it keeps stage 3's noise only), sigmas honest.
+    Measured with the sway-model fit (f_b X, g_b X, Y, Z): batch 1.21 / 1.02 / 0.98 / 1.17, paper
+    2.00 / 2.14 / 2.14 / 2.59, σ/RMS 0.91 / 1.07 / 1.14 / 0.96 over these 30; over 60 seeds 1.13 /
+    0.90 / 1.02 / 1.13, 2.01 / 1.88 / 2.49 / 2.42 and 0.97 / 1.20 / 1.09 / 0.99. 30, not 60: the
+    sway-model fit costs ~1.5 s of CPU a record and the 60 took 94 s of one worker."""
     spec = make(lab, "X up", "mid-north", noise=TACTICAL)
     err = {"paper": [], "batch": []}
     sig = []
-    for seed in range(60):
+    for seed in range(30):
         rec = simulate(spec, 240, 500 + seed)
         truth = np.r_[rec.truth.f_b[0], rec.truth.g_b]
         for name, fn in (("paper", estimate_paper), ("batch", estimate_batch)):
