@@ -217,22 +217,8 @@ def main(argv: list[str] | None = None) -> int:
     for k, case in enumerate([] if args.no_still else CASES):
         res = run_case(case, args.sessions, seed0=10_000 * (k + 1))
         all_res[case.name] = res
-        rows = []
-        for i, n in enumerate(NAMES):
-            if not (res["paper"]["observable"][i] and res["batch"]["observable"][i]):
-                rows.append([n, "not observable", "", "", ""])
-                continue
-            rows.append(
-                [
-                    n,
-                    f"{res['paper']['rms_over_bound'][i]:.2f}",
-                    f"{res['batch']['rms_over_bound'][i]:.2f}",
-                    f"{res['paper']['sigma_over_rms'][i]:.2f}",
-                    f"{res['batch']['sigma_over_rms'][i]:.2f}",
-                ]
-            )
         print(f"### {case.name}\n")
-        print(table(["correction", "paper RMS/bound", "batch RMS/bound", "paper σ/RMS", "batch σ/RMS"], rows))
+        print(table(["correction", "paper RMS/bound", "batch RMS/bound", "paper σ/RMS", "batch σ/RMS"], _rows(res)))
         print()
     pad = {}
     if args.pad_sessions:

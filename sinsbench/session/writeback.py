@@ -423,6 +423,25 @@ def _scale_outcome(link, out: WriteOutcome, scale: ScaleWrite) -> WriteOutcome:
     )
 
 
+def _set_with_scale(
+    w: _Writer, s: tuple[float, ...], values: list[float | int], target: str, which: str, *, put_s: bool = True
+) -> None:
+    """apply = 0 (read back), 0x2100's ``S±`` ``s`` (read back; skipped with ``put_s`` False), the
+    0x2300 ``values`` (read back, their apply flag last), then the ``S±`` read back once more.
+    ``which`` names ``s`` in an error ("new", "previous")."""
+    w.write(APPLY, 0)
+    if int(w.link.read(*w.link.od.objects.apply)) != 0:
+        raise VerifyError("0x2300 sub 8 does not read back 0")
+    w.maybe = {"none"}
+    if put_s:
+        _put_scale(w, s)
+    w.put(values, target)
+    back = _read_scale(w.link)
+    w.check()
+    if tuple(back) != s:
+        raise VerifyError(f"0x2100 subs 1–6 read back {_fmt_scale(back)} after 0x2300, not the {which} S±")
+
+
 def _write_with_scale(
     link,
     w: _Writer,
@@ -434,16 +453,7 @@ def _write_with_scale(
     """The module doc's order with the ``S±``; on any failure the previous ``S±`` and 0x2300."""
     try:
         w.check()
-        w.write(APPLY, 0)
-        if int(link.read(*link.od.objects.apply)) != 0:
-            raise VerifyError("0x2300 sub 8 does not read back 0")
-        w.maybe = {"none"}
-        _put_scale(w, scale.new)
-        w.put(new, "new")
-        back = _read_scale(link)
-        w.check()
-        if tuple(back) != scale.new:
-            raise VerifyError(f"0x2100 subs 1–6 read back {_fmt_scale(back)} after 0x2300, not the new S±")
+        _set_with_scale(w, scale.new, new, "new", "new")
         return WriteOutcome(
             True,
             False,
@@ -505,22 +515,12 @@ def _recover_scale(
         why = f"{first}; the block holds the previous S± and 0x2300 values, read back and verified"
         return WriteOutcome(False, True, why, _with_scale(_holds(old), held_s), "old")
     try:
-        w.write(APPLY, 0)
-        if int(link.read(*link.od.objects.apply)) != 0:
-            raise VerifyError("0x2300 sub 8 does not read back 0")
-        w.maybe = {"none"}
-        if held_s is None or tuple(held_s) != scale.old:
-            _put_scale(w, scale.old)
-        w.put(old, "old")
-        back_s = _read_scale(link)
-        w.check()
-        if tuple(back_s) != scale.old:
-            raise VerifyError(f"0x2100 subs 1–6 read back {_fmt_scale(back_s)}, not the previous S±")
+        _set_with_scale(w, scale.old, old, "old", "previous", put_s=held_s is None or tuple(held_s) != scale.old)
         return WriteOutcome(
             False,
             True,
             f"{first}; the previous S± (0x2100 subs 1–6) and 0x2300 values were put back and verified",
-            _with_scale(_holds(old), back_s),
+            _with_scale(_holds(old), list(scale.old)),
             "old",
         )
     except RestartedError as r:
