@@ -309,37 +309,60 @@ def _recover_2300(
     old: list[float | int],
     first: str,
     wait_s: float = WAIT_FOR_BLOCK_S,
+    scale: ScaleWrite | None = None,
 ) -> WriteOutcome:
     """After a failed write: accept the new set if it is there (``new`` not None), else put the
-    previous one back in the safe order; failing that, apply = 0."""
+    previous one back in the safe order; failing that, apply = 0. With ``scale`` (a write that
+    touched 0x2100's ``S±`` too) the set is the ``S±`` with 0x2300: "new" and "old" need both, the
+    previous ``S±`` go back first (apply = 0 before them), and every outcome is made truthful about
+    the ``S±`` (:func:`_scale_outcome`)."""
+
+    def told(out: WriteOutcome) -> WriteOutcome:
+        return out if scale is None else _scale_outcome(link, out, scale)
+
     now = wait_for_block(link, wait_s)
     if now is None:
-        return _unreadable(w, first)
+        out = _unreadable(w, first)
+        if w.scale_touched:
+            return replace(
+                out,
+                holds_set="unknown",
+                message=f"{out.message}; 0x2100's S± may be the new or the previous ones (a power-up brings "
+                "back the stored set)",
+            )
+        return out
     if w.power_on is not None and now != w.power_on:
-        return _after_restart(link, w, now, first, new)
+        return told(_after_restart(link, w, now, first, new))
+    new_s, old_s = (None, None) if scale is None else (scale.new, scale.old)
     try:
         held = _read_2300(link)
+        held_s = None if scale is None else tuple(_read_scale(link))
         w.check()
     except RestartedError as r:
-        return _after_restart(link, w, r.now, first, new)
+        return told(_after_restart(link, w, r.now, first, new))
     except Exception:
-        held = None
-    if held is not None and new is not None and held == new:
-        return WriteOutcome(
-            True, False, f"{first}; but the block holds the new values, read back and verified", _holds(held), "new"
-        )
-    if held is not None and held == old:
-        why = f"{first}; the block holds the previous 0x2300 values, read back and verified"
-        return WriteOutcome(False, True, why, _holds(held), "old")
+        held, held_s = None, None
+    s_and = "" if scale is None else "S± and "
+    if held is not None and new is not None and held == new and held_s == new_s:
+        what = "values" if scale is None else "S± and corrections"
+        why = f"{first}; but the block holds the new {what}, read back and verified"
+        return WriteOutcome(True, False, why, _with_scale(_holds(held), held_s), "new")
+    if held is not None and held == old and held_s == old_s:
+        why = f"{first}; the block holds the previous {s_and}0x2300 values, read back and verified"
+        return WriteOutcome(False, True, why, _with_scale(_holds(held), held_s), "old")
     try:
-        w.put(old, "old")
-        return WriteOutcome(
-            False, True, f"{first}; the previous 0x2300 values were put back and verified", _holds(old), "old"
-        )
+        if scale is None:
+            w.put(old, "old")
+        else:
+            _set_with_scale(w, scale.old, old, "old", "previous", put_s=held_s != scale.old)
+        what = "0x2300" if scale is None else "S± (0x2100 subs 1–6) and 0x2300"
+        why = f"{first}; the previous {what} values were put back and verified"
+        return WriteOutcome(False, True, why, _with_scale(_holds(old), old_s), "old")
     except RestartedError as r:
-        return _after_restart(link, w, r.now, first, new)
+        return told(_after_restart(link, w, r.now, first, new))
     except Exception as exc:
-        return _settle_apply_zero(link, w, new, old, f"{first}; putting the previous values back failed too ({exc})")
+        why = f"{first}; putting the previous {s_and}values back failed too ({exc})"
+        return told(_settle_apply_zero(link, w, new, old, why))
 
 
 @dataclass(frozen=True)
@@ -466,68 +489,10 @@ def _write_with_scale(
     except RestartedError as r:
         return _scale_outcome(link, _after_restart(link, w, r.now, "the write-back stopped", new), scale)
     except Exception as exc:
-        return _recover_scale(link, w, new, old, scale, f"the write-back failed ({exc})", wait_s)
+        return _recover_2300(link, w, new, old, f"the write-back failed ({exc})", wait_s, scale)
     except BaseException:  # Ctrl-C: the previous set back before leaving
-        out = _recover_scale(link, w, None, old, scale, "interrupted while writing", wait_s)
+        out = _recover_2300(link, w, None, old, "interrupted while writing", wait_s, scale)
         return replace(out, interrupted=True)
-
-
-def _recover_scale(
-    link,
-    w: _Writer,
-    new: list[float | int] | None,
-    old: list[float | int],
-    scale: ScaleWrite,
-    first: str,
-    wait_s: float,
-) -> WriteOutcome:
-    """After a failed write with the ``S±``: keep the new set when all of it is there (``new``
-    not None), else apply = 0, the previous ``S±`` back (read back), then the previous 0x2300."""
-    now = wait_for_block(link, wait_s)
-    if now is None:
-        out = _unreadable(w, first)
-        if w.scale_touched:
-            return replace(
-                out,
-                holds_set="unknown",
-                message=f"{out.message}; 0x2100's S± may be the new or the previous ones (a power-up brings "
-                "back the stored set)",
-            )
-        return out
-    if w.power_on is not None and now != w.power_on:
-        return _scale_outcome(link, _after_restart(link, w, now, first, new), scale)
-    try:
-        held, held_s = _read_2300(link), _read_scale(link)
-        w.check()
-    except RestartedError as r:
-        return _scale_outcome(link, _after_restart(link, w, r.now, first, new), scale)
-    except Exception:
-        held, held_s = None, None
-    if held_s is not None and new is not None and held == new and tuple(held_s) == scale.new:
-        return WriteOutcome(
-            True,
-            False,
-            f"{first}; but the block holds the new S± and corrections, read back and verified",
-            _with_scale(_holds(new), held_s),
-            "new",
-        )
-    if held_s is not None and held == old and tuple(held_s) == scale.old:
-        why = f"{first}; the block holds the previous S± and 0x2300 values, read back and verified"
-        return WriteOutcome(False, True, why, _with_scale(_holds(old), held_s), "old")
-    try:
-        _set_with_scale(w, scale.old, old, "old", "previous", put_s=held_s is None or tuple(held_s) != scale.old)
-        return WriteOutcome(
-            False,
-            True,
-            f"{first}; the previous S± (0x2100 subs 1–6) and 0x2300 values were put back and verified",
-            _with_scale(_holds(old), list(scale.old)),
-            "old",
-        )
-    except RestartedError as r:
-        return _scale_outcome(link, _after_restart(link, w, r.now, first, new), scale)
-    except Exception as exc:
-        why = f"{first}; putting the previous S± and values back failed too ({exc})"
-        return _scale_outcome(link, _settle_apply_zero(link, w, new, old, why), scale)
 
 
 def write_corrections(
@@ -584,7 +549,7 @@ def put_back_corrections(
     w.maybe = {"old", "none", "new"}  # called when it is not known how far a write got
     if scale is not None:
         w.scale_touched = True
-        return _recover_scale(link, w, None, old, scale, first, wait_s)
+        return _recover_2300(link, w, None, old, first, wait_s, scale)
     return _recover_2300(link, w, None, old, first, wait_s)
 
 
