@@ -278,6 +278,7 @@ def test_the_lying_block_ends_a_session_unverified_with_exit_9(tmp_path: Path, c
                 "countdown",
                 *("--link", "uart", "--port", server.url, "--site", "example-range"),
                 *("--yes", "--json", "--record", str(tmp_path / "r"), *short),
+                *("--profile", generous_profile(tmp_path, short_settle=True)),
             ]
         )
     final = json.loads(capsys.readouterr().out.strip().splitlines()[-1])

@@ -266,7 +266,7 @@ class _Filter:
         self.loglik = np.zeros(G)
         self.count = 0
         self.innov_n = 0
-        self._cache: dict[tuple, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
+        self._cache: dict[float, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}  # by step length
         F = np.zeros((_N, _N))
         F[_P, _V] = np.eye(3)
         F[_V, _PSI] = skew([0.0, 0.0, g])
@@ -282,37 +282,58 @@ class _Filter:
         c.x, c.P, c.innov, c.loglik = self.x.copy(), self.P.copy(), self.innov.copy(), self.loglik.copy()
         return c
 
-    def _transition(
-        self, h: float, qv_t: NDArray[np.float64], qth_b: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        # to 4 digits (a finer change changes nothing), and computed from the rounded values, so a
-        # cached transition is exactly the one computed afresh (the cache is shared by copies)
-        key = (round(h, 12), _vec(qv_t), _vec(qth_b))
+    def _basis(self, h: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The transition over ``h`` seconds and the discrete process noise of each unit intensity
+        (Van Loan's exact discretisation, one ``expm`` per unit): ``Φ`` (N, N) and ``Qk`` (8, N, N)
+        for the velocity random walk per tangent axis, the angle random walk per gyro and the
+        accelerometer and gyro bias random walks. ``Q = ∫ Φ(s) Qc Φ(s)' ds`` is linear in ``Qc``,
+        so any noise is a weighted sum of these: the ``expm`` runs once per step length, not per
+        block (the running filter's noise changes at every block)."""
+        key = round(h, 12)
         hit = self._cache.get(key)
         if hit is not None:
             return hit
-        h, qv_t, qth_b = key[0], np.array(key[1]), np.array(key[2])
         from scipy.linalg import expm  # here, not at import: the CLI starts without scipy
 
-        Phi = np.empty((self.rw.shape[0], _N, _N))
-        Q = np.empty_like(Phi)
-        for i, (qf, qg) in enumerate(self.rw):
+        units = []
+        for i in range(3):
             Qc = np.zeros((_N, _N))
-            Qc[_V, _V] = np.diag(qv_t)
-            Qc[_PSI, _PSI] = self.C0 @ np.diag(qth_b) @ self.C0.T
-            Qc[_F, _F] = np.eye(3) * qf
-            Qc[_G, _G] = np.eye(3) * qg
-            M = np.zeros((2 * _N, 2 * _N))  # Van Loan: exact discretisation of the continuous model
+            Qc[3 + i, 3 + i] = 1.0
+            units.append(Qc)
+        for i in range(3):
+            Qc = np.zeros((_N, _N))
+            Qc[_PSI, _PSI] = np.outer(self.C0[:, i], self.C0[:, i])
+            units.append(Qc)
+        for block in (_F, _G):
+            Qc = np.zeros((_N, _N))
+            Qc[block, block] = np.eye(3)
+            units.append(Qc)
+        Phi = np.empty((_N, _N))
+        Qk = np.empty((len(units), _N, _N))
+        for k, Qc in enumerate(units):
+            M = np.zeros((2 * _N, 2 * _N))
             M[:_N, :_N] = -self.F * h
             M[:_N, _N:] = Qc * h
             M[_N:, _N:] = self.F.T * h
             E = expm(M)
-            Phi[i] = E[_N:, _N:].T
-            Qi = Phi[i] @ E[:_N, _N:]
-            Q[i] = 0.5 * (Qi + Qi.T)
+            Phi = E[_N:, _N:].T
+            Qi = Phi @ E[:_N, _N:]
+            Qk[k] = 0.5 * (Qi + Qi.T)
         if len(self._cache) > 64:
             self._cache.clear()
-        self._cache[key] = (Phi, Q)
+        self._cache[key] = (Phi, Qk)
+        return Phi, Qk
+
+    def _transition(
+        self, h: float, qv_t: NDArray[np.float64], qth_b: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``Φ`` (N, N) and the process noise of every hypothesis (G, N, N) over ``h`` seconds with
+        the white noise ``qv_t`` (m²/s³ per tangent axis) and ``qth_b`` (rad²/s per gyro): the
+        intensities to 4 digits (a finer change changes nothing), so the noise is a function of
+        the rounded values whatever the path to them."""
+        Phi, Qk = self._basis(h)
+        white = np.r_[_vec(qv_t), _vec(qth_b)]
+        Q = np.einsum("k,kij->ij", white, Qk[:6])[None] + np.einsum("gk,kij->gij", self.rw, Qk[6:])
         return Phi, Q
 
     def step(
@@ -328,7 +349,7 @@ class _Filter:
         """Advance by ``h`` seconds and take the block's observations: navigated position ``y``
         (m, tangent), heading change ``z`` (rad), lever regressor ``L = C(t) - C(0)``."""
         Phi, Q = self._transition(h, qv_t, qth_b)
-        x = np.einsum("gij,gj->gi", Phi, self.x)
+        x = self.x @ Phi.T
         # second order: a computed frame turned by ψ sees gravity as R(-ψ) g = g + [g×]ψ + ½ g (ψ ψ_up
         # - up |ψ|²): short by g|ψ_h|²/2 along up (a gyro drift of 2 °/h tilts it by 2e-3 rad in 4
         # minutes: 2 µg), ½ g ψ_up ψ_h across; the known input of an extended filter
@@ -339,7 +360,7 @@ class _Filter:
         dv2 *= 0.25 * self.g * h
         x[:, _V] += dv2
         x[:, _P] += 0.5 * h * dv2
-        P = Phi @ self.P @ np.swapaxes(Phi, 1, 2) + Q
+        P = Phi @ self.P @ Phi.T + Q
         # H = [[I at δp, L at r_b], [-1 at ψ_up, +1 at ψ_up(0)]], used through its structure
         PHt = np.empty((P.shape[0], _N, 4))
         PHt[:, :, :3] = P[:, :, _P] + P[:, :, _R] @ L.T
