@@ -12,6 +12,7 @@ import resource
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -199,6 +200,140 @@ def live_session(seconds: float) -> tuple[float, dict]:
     return cpu / (w1 - w0), {"status": result.status, "wall_s": w1 - w0, "samples": result.link.samples}
 
 
+def serve_block(scenario: str) -> int:
+    """The block's own process for :func:`live_countdown`: the virtual block of ``scenario`` on
+    loopback TCP, its URL on stdout; then one command a line on stdin, ``speed X`` (device time per
+    wall time; ``max``: as fast as the host reads), answered ``ok``; end of input ends it."""
+    from sinsbench.sim.harness import new_block, serve
+
+    block = new_block(load_scenario(scenario).spec, load_scenario(scenario).seed, "uart-tcp")
+    with serve(block, "uart-tcp", 1.0) as served:
+        print(served.address.port, flush=True)
+        for line in sys.stdin:
+            word = line.split()
+            if len(word) == 2 and word[0] == "speed":
+                served.server.speed = None if word[1] == "max" else float(word[1])
+                print("ok", flush=True)
+    return 0
+
+
+def live_countdown(minutes: float = 60.0, stages: int = 3, lead_s: float = 120.0) -> dict[str, float]:
+    """A whole live session of a ``minutes``-long 1000 Hz countdown (``stages`` stages, 60 s
+    alignment, a preview every 6 s) measured end to end: the real :class:`Session` over the real
+    UART driver to the virtual block on loopback TCP, under the operator's console (rich's
+    :class:`ConsoleUI`, refreshing 4 times a second, drawn to a terminal console on ``/dev/null``),
+    with ``--yes``.
+
+    The block runs in its own process (:func:`serve_block`), so this process's CPU time
+    (``time.process_time``: every thread of it — the session, the driver's reader, rich's refresh)
+    is the host's alone. The block streams in real time (1×) through the settle, the alignment and
+    the first minute of stage 1, then as fast as the host reads (unpaced: the hour's middle costs
+    minutes, not an hour), and in real time again from ``lead_s`` before the end of the last stage
+    (the host's queue, at most the driver's 2 s, is read by then), so the first and the last minute
+    are measured as an operator's run has them: batches of 50 ms as they come, the console's four
+    frames a second. Returns the CPU seconds per second of block data (the share of one core at
+    real time) in the first minute of stage 1 and in the last minute of the last stage, the wall
+    seconds per device second of those minutes (1 when paced), the unpaced part's speed-up, and
+    the CPU and wall time of the end (final fit, review, write, verify)."""
+
+    from rich.console import Console
+
+    from drivers.uart import UartLink
+    from sinsbench.console import ConsoleUI, site_text
+    from sinsbench.files.device_profile import load_profile
+    from sinsbench.session.runner import Session, SessionConfig
+
+    scenario = "quiet-1khz"
+    site = load_scenario(scenario).spec.site
+    root = Path(__file__).resolve().parent.parent
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "bench.speed", "--serve-block", scenario],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=root,
+    )
+    assert proc.stdin is not None and proc.stdout is not None
+    pipe_in, pipe_out = proc.stdin, proc.stdout
+
+    def pace(speed: str) -> None:
+        pipe_in.write(f"speed {speed}\n")
+        pipe_in.flush()
+        assert pipe_out.readline().strip() == "ok"
+
+    marks: dict[str, tuple[int, float, float]] = {}  # name → (device samples, CPU s, wall s)
+    try:
+        url = pipe_out.readline().strip()
+        stage_s = minutes * 60.0 / stages
+        cfg = SessionConfig(align_seconds=60, stages=stages, stage_seconds=stage_s, mark_seconds=6.0, yes=True)
+        link = UartLink(url)
+        link.open()
+        session = Session(link, load_profile(), site, cfg)
+        term = Console(file=open(os.devnull, "w"), force_terminal=True, width=120, height=50, color_system="truecolor")
+        ui = ConsoleUI(term, site_text(site))
+        n_stage = cfg.countdown.stage_samples(0.001)
+        done = threading.Event()
+
+        def watch() -> None:
+            # the countdown's position as the view has it, 20 times a second (wall)
+            state = "first"
+            while not done.wait(0.05):
+                v = session.view
+                pos = v.phase_done
+                now = (pos, time.process_time(), time.perf_counter())
+                if v.phase == "stage 1" and state == "first" and "first0" not in marks:
+                    marks["first0"] = now
+                if v.phase == "stage 1" and state == "first" and pos >= 60_000:
+                    marks["first1"], state = now, "fast"
+                    pace("max")
+                    marks["fast0"] = now
+                if v.phase == f"stage {stages}" and state == "fast" and pos >= n_stage - lead_s * 1000:
+                    marks["fast1"] = now
+                    pace("1")
+                    state = "last"
+                last_stage = v.phase == f"stage {stages}"
+                if last_stage and state == "last" and pos >= n_stage - 60_000 and "last0" not in marks:
+                    marks["last0"] = now
+                if state == "last" and (v.phase != f"stage {stages}" or pos >= n_stage) and "last1" not in marks:
+                    marks["last1"] = now
+                    state = "end"
+
+        w = threading.Thread(target=watch, daemon=True)
+        w.start()
+        result = ui.run(session)
+        end = (0, time.process_time(), time.perf_counter())
+        done.set()
+        w.join()
+        link.close()
+    finally:
+        pipe_in.close()
+        proc.wait(30)
+    missing = [k for k in ("first0", "first1", "fast0", "fast1", "last0", "last1") if k not in marks]
+    assert not missing, (missing, result.status, result.message)
+
+    def per(a: str, b: str) -> tuple[float, float]:
+        (n0, c0, w0), (n1, c1, w1) = marks[a], marks[b]
+        if a == "fast0":  # from the first minute of stage 1 to the fast part's end in the last stage
+            n1 += (stages - 1) * n_stage
+        dev = (n1 - n0) / 1000.0
+        return (c1 - c0) / dev, (w1 - w0) / dev
+
+    first, first_wall = per("first0", "first1")
+    last, last_wall = per("last0", "last1")
+    _, fast_wall = per("fast0", "fast1")
+    return {
+        "first": first,
+        "first_wall": first_wall,
+        "last": last,
+        "last_wall": last_wall,
+        "fast_speedup": 1.0 / fast_wall,
+        "end_cpu_s": end[1] - marks["last1"][1],
+        "end_wall_s": end[2] - marks["last1"][2],
+        "minutes": minutes,
+        "status": result.status,  # type: ignore[dict-item]
+    }
+
+
 def replay_time() -> tuple[float, int]:
     from sinsbench.cli import main
     from sinsbench.session.replay import replay
@@ -224,7 +359,19 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--live-seconds", type=float, default=30.0)
     ap.add_argument("--long-minutes", type=float, default=60.0, help="the long countdown's length, min")
+    ap.add_argument(
+        "--live-minutes", type=float, default=60.0, help="the live session's countdown, min (3 stages; 0: not run)"
+    )
+    ap.add_argument("--only-live", action="store_true", help="only the live session's countdown")
+    ap.add_argument("--serve-block", metavar="SCENARIO", help=argparse.SUPPRESS)  # live_countdown's block process
     args = ap.parse_args(argv)
+    if args.serve_block:
+        return serve_block(args.serve_block)
+    if args.only_live:
+        print(f"machine: {machine()}\n")
+        lc = live_countdown(args.live_minutes)
+        print(table(["what", "measured"], [[k, f"{v:.4g}" if isinstance(v, float) else str(v)] for k, v in lc.items()]))
+        return 0
     print(f"machine: {machine()}\n")
     u = uart_decode()
     c = can_decode()

@@ -247,6 +247,7 @@ class UartBlockServer:
     def _run(self) -> None:
         t_ref = time.monotonic()
         dev_ref = self.block.sample_index
+        paced = self.speed
         while not self._stop.is_set():
             data = self._rx()
             if data:
@@ -261,8 +262,8 @@ class UartBlockServer:
             streaming = blk.operational and not blk.dark
             if self.speed is None and self._listener is not None and self._conn is None:
                 streaming = False  # unpaced and nobody connected: nobody to be as fast as
-            if not streaming:
-                t_ref, dev_ref = now, blk.sample_index
+            if not streaming or self.speed != paced:  # a new pace (``speed`` set while serving) starts from now
+                t_ref, dev_ref, paced = now, blk.sample_index, self.speed
             elif self.speed is None:
                 if self._in_flight() < _MAX_IN_FLIGHT:
                     self._stream(_MAX_BATCH)
