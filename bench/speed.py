@@ -242,6 +242,7 @@ def live_countdown(minutes: float = 60.0, stages: int = 3, lead_s: float = 120.0
     from sinsbench.console import ConsoleUI, site_text
     from sinsbench.files.device_profile import load_profile
     from sinsbench.session.runner import Session, SessionConfig
+    from sinsbench.sim.uart_server import IN_PROCESS_REPLY_TIMEOUT_S
 
     scenario = "quiet-1khz"
     site = load_scenario(scenario).spec.site
@@ -262,11 +263,14 @@ def live_countdown(minutes: float = 60.0, stages: int = 3, lead_s: float = 120.0
         assert pipe_out.readline().strip() == "ok"
 
     marks: dict[str, tuple[int, float, float]] = {}  # name → (device samples, CPU s, wall s)
+    threads: dict[str, dict[str, float]] = {}  # name → CPU s of each thread of this process
     try:
         url = pipe_out.readline().strip()
         stage_s = minutes * 60.0 / stages
-        cfg = SessionConfig(align_seconds=60, stages=stages, stage_seconds=stage_s, mark_seconds=6.0, yes=True)
-        link = UartLink(url)
+        cfg = SessionConfig(
+            align_seconds=60, stages=stages, stage_seconds=stage_s, mark_seconds=6.0, yes=True, run_to_end=True
+        )
+        link = UartLink(url, reply_timeout=IN_PROCESS_REPLY_TIMEOUT_S)  # the measure is the CPU, not the reply times
         link.open()
         session = Session(link, load_profile(), site, cfg)
         term = Console(file=open(os.devnull, "w"), force_terminal=True, width=120, height=50, color_system="truecolor")
@@ -281,10 +285,11 @@ def live_countdown(minutes: float = 60.0, stages: int = 3, lead_s: float = 120.0
                 v = session.view
                 pos = v.phase_done
                 now = (pos, time.process_time(), time.perf_counter())
+                per_thread = _thread_cpu()
                 if v.phase == "stage 1" and state == "first" and "first0" not in marks:
-                    marks["first0"] = now
+                    marks["first0"], threads["first0"] = now, per_thread
                 if v.phase == "stage 1" and state == "first" and pos >= 60_000:
-                    marks["first1"], state = now, "fast"
+                    marks["first1"], threads["first1"], state = now, per_thread, "fast"
                     pace("max")
                     marks["fast0"] = now
                 if v.phase == f"stage {stages}" and state == "fast" and pos >= n_stage - lead_s * 1000:
@@ -293,9 +298,9 @@ def live_countdown(minutes: float = 60.0, stages: int = 3, lead_s: float = 120.0
                     state = "last"
                 last_stage = v.phase == f"stage {stages}"
                 if last_stage and state == "last" and pos >= n_stage - 60_000 and "last0" not in marks:
-                    marks["last0"] = now
+                    marks["last0"], threads["last0"] = now, per_thread
                 if state == "last" and (v.phase != f"stage {stages}" or pos >= n_stage) and "last1" not in marks:
-                    marks["last1"] = now
+                    marks["last1"], threads["last1"] = now, per_thread
                     state = "end"
 
         w = threading.Thread(target=watch, daemon=True)
@@ -318,6 +323,10 @@ def live_countdown(minutes: float = 60.0, stages: int = 3, lead_s: float = 120.0
         dev = (n1 - n0) / 1000.0
         return (c1 - c0) / dev, (w1 - w0) / dev
 
+    def by_thread(a: str, b: str) -> dict[str, float]:
+        dev = (marks[b][0] - marks[a][0]) / 1000.0
+        return {k: (threads[b][k] - threads[a].get(k, 0.0)) / dev for k in threads[b]}
+
     first, first_wall = per("first0", "first1")
     last, last_wall = per("last0", "last1")
     _, fast_wall = per("fast0", "fast1")
@@ -331,7 +340,36 @@ def live_countdown(minutes: float = 60.0, stages: int = 3, lead_s: float = 120.0
         "end_wall_s": end[2] - marks["last1"][2],
         "minutes": minutes,
         "status": result.status,  # type: ignore[dict-item]
+        "lost": float(result.link.lost),
+        **{f"first {k}": v for k, v in by_thread("first0", "first1").items()},
+        **{f"last {k}": v for k, v in by_thread("last0", "last1").items()},
     }
+
+
+def _thread_cpu() -> dict[str, float]:
+    """CPU seconds of each live thread of this process by role: ``session`` (the main thread),
+    ``link`` (the UART driver's reader), ``console`` (rich's refresh), ``bench`` (the rest: the
+    benchmark's own watcher)."""
+    from rich.live import _RefreshThread
+
+    out = {"session": 0.0, "link": 0.0, "console": 0.0, "bench": 0.0}
+    for t in threading.enumerate():
+        if t.ident is None:
+            continue
+        try:
+            cpu = time.clock_gettime(time.pthread_getcpuclockid(t.ident))
+        except OSError:  # the thread ended meanwhile
+            continue
+        if t is threading.main_thread():
+            role = "session"
+        elif t.name.startswith("sins-r1-uart"):
+            role = "link"
+        elif isinstance(t, _RefreshThread):
+            role = "console"
+        else:
+            role = "bench"
+        out[role] += cpu
+    return out
 
 
 def replay_time() -> tuple[float, int]:

@@ -13,10 +13,12 @@ import time
 from typing import Any
 
 import numpy as np
-from rich.console import Console, Group, RenderableType
+from rich.console import Console, ConsoleOptions, Group, RenderableType, RenderResult
 from rich.live import Live
+from rich.measure import Measurement
 from rich.panel import Panel
 from rich.progress_bar import ProgressBar
+from rich.segment import Segment
 from rich.table import Table
 from rich.text import Text
 
@@ -127,16 +129,47 @@ def render_confirm(c: ConfirmState, now: float | None = None) -> RenderableType:
     return Panel(Group(*parts, held, prompt), title="confirm", border_style="cyan")
 
 
-def _corrections_table(v: LiveView, verdict: Review | None) -> Table:
+class _Drawn:
+    """A renderable that rich lays out once and shows again, line for line, while its content
+    (``key``) and width are the same. The corrections table changes at a preview (every 6 s of
+    device time) while the screen is refreshed four times a second, and its layout is most of a
+    refresh's cost (7 of 10 ms of CPU): drawn again only when it changed, the console costs a
+    third of what it did. One table is kept (the last one drawn)."""
+
+    _last: tuple[Any, list[list[Segment]]] | None = None
+
+    def __init__(self, key: Any, make: Any) -> None:
+        self.key, self.make = key, make
+
+    def __rich_console__(self, console: Console, options: ConsoleOptions) -> RenderResult:
+        key = (self.key, options.max_width, options.min_width, options.legacy_windows, console.color_system)
+        last = _Drawn._last
+        if last is None or last[0] != key:
+            last = (key, console.render_lines(self.make(), options, pad=False, new_lines=False))
+            _Drawn._last = last
+        new_line = Segment.line()
+        for line in last[1]:
+            yield from line
+            yield new_line
+
+    def __rich_measure__(self, console: Console, options: ConsoleOptions) -> Measurement:
+        return Measurement.get(console, options, self.make())
+
+
+def _cell_key(cell: Text | str) -> tuple[str, str]:
+    return (cell.plain, str(cell.style)) if isinstance(cell, Text) else (cell, "")
+
+
+def _corrections_table(v: LiveView, verdict: Review | None) -> _Drawn:
     """Each correction's running estimate, 1σ and observability; after the review, the written
-    vector (``P_b · value``, method.md §6) and, below, the directions the pose observes."""
+    vector (``P_b · value``, method.md §6) and, below, the directions the pose observes. Laid out
+    again only when a cell changed (:class:`_Drawn`)."""
     title = "running estimate (cumulative)" if verdict is None else "estimate and what is written"
-    est = Table(title=title, expand=False)
     predicted = v.history_predicted  # the block's own trend from the fleet history (sinsbench/history)
     cols = ("term", "estimate", "1σ", "observable") + (() if verdict is None else ("written",))
     cols += ("this block's trend",) if predicted else ()
-    for col in cols:
-        est.add_column(col, justify="right")
+    rows: list[list[Text | str]] = []
+    caption: str | None = None
     written = {it.name: it.written for it in verdict.items} if verdict is not None else {}
     share: dict[str, np.ndarray] = {}
     if verdict is not None:
@@ -167,7 +200,7 @@ def _corrections_table(v: LiveView, verdict: Review | None) -> Table:
             if predicted:
                 p = predicted.get(name)
                 row.append("—" if p is None else f"{p[0] / scale:+.4f} ± {p[1] / scale:.4f} {unit}")
-            est.add_row(*row)
+            rows.append(row)
     if verdict is not None:
         lines = []
         for kind, scale, unit in (("f_b", MG, "mg"), ("g_b", DEG_PER_H, "°/h")):
@@ -179,8 +212,17 @@ def _corrections_table(v: LiveView, verdict: Review | None) -> Table:
                     f"{kind} along {direction_text(d.direction_b)}: {d.value / scale:+.4f} {unit} "
                     f"± {sigma_text(kind, d.sigma)}"
                 )
-        est.caption = "observed, body axes:\n" + "\n".join(lines)
-    return est
+        caption = "observed, body axes:\n" + "\n".join(lines)
+
+    def make() -> Table:
+        est = Table(title=title, expand=False, caption=caption)
+        for col in cols:
+            est.add_column(col, justify="right")
+        for row in rows:
+            est.add_row(*row)
+        return est
+
+    return _Drawn((title, cols, tuple(tuple(_cell_key(c) for c in r) for r in rows), caption), make)
 
 
 def render(
