@@ -96,12 +96,12 @@ def run_case(case: Case, sessions: int, rate: float = 100.0, seed0: int = 10_000
     res = {}
     bound = np.r_[np.full(3, noise.accel_vrw), np.full(3, noise.gyro_arw)] / math.sqrt(T_STILL)
     for name, d in out.items():
-        err, sig, obs = (np.array(d[k]) for k in ("err", "sig", "obs"))
+        err, sig, seen = (np.array(d[k]) for k in ("err", "sig", "obs"))
         rms = np.sqrt(np.mean(err**2, axis=0))
         res[name] = {
             "rms_over_bound": rms / bound,
             "sigma_over_rms": np.sqrt(np.mean(sig**2, axis=0)) / rms,
-            "observable": obs.all(axis=0),
+            "observable": seen.all(axis=0),
         }
     return res
 
@@ -115,11 +115,13 @@ PAD_CASES = {  # scenario: (seconds since power-up the session starts, why)
 }
 
 
-def pad_bound(spec, rec, rw: tuple[float, float]) -> np.ndarray:
+def pad_bound(spec, rec, rw: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
     """The Cramér–Rao bound of an end-referred estimate under the scenario's own noise: the
     posterior sigma of the batch fit's model given the true white noise and the true bias random
     walks (a Gauss–Markov bias of 1σ s and correlation time τ counted as a walk of 2s²/τ), body
-    axes, accelerometers then gyros. With no wander it is N/√T_still."""
+    axes, accelerometers then gyros. With no wander it is N/√T_still. Also that filter's estimate
+    (the same order): the best estimate of these very records, what the batch estimator would
+    find if it knew the noise (its error is the records' own draw of the noise)."""
     from sinsbench.estimators.batch import BatchConfig, BatchEstimator, _Filter
 
     n = spec.noise
@@ -131,56 +133,106 @@ def pad_bound(spec, rec, rw: tuple[float, float]) -> np.ndarray:
     blocks = acc.blocks + ([acc.tail] if acc.tail is not None else [])
     acc._run(flt, blocks, np.full(3, n.accel_vrw**2), np.full(3, n.gyro_arw**2))
     P = flt.P[0]
-    return np.sqrt(np.r_[np.diag(P[9:12, 9:12]), np.diag(P[12:15, 12:15])])
+    return np.sqrt(np.r_[np.diag(P[9:12, 9:12]), np.diag(P[12:15, 12:15])]), flt.x[0, 9:15].copy()
 
 
-def run_pad_case(name: str, sessions: int, seed0: int) -> dict[str, dict[str, np.ndarray]]:
-    """A scenario of issue 12 (sway, wander, warm-up): RMS error of each estimator against the
-    truth at the END of the still data (``SimRecord.truth_end``) over the bound of an estimate of
-    that end value (:func:`pad_bound`), and σ over RMS."""
+def _pad_spec(name: str):
     from sinsbench.sim.scenarios import load_scenario
 
-    sc = load_scenario(name.split("/")[0])
-    spec = sc.spec
+    spec = load_scenario(name.split("/")[0]).spec
     if name.endswith("/white"):
         spec = replace(spec, noise=replace(spec.noise, accel_bias_instability=0.0, gyro_bias_instability=0.0))
-    start = PAD_CASES[name][0]
+    return spec
+
+
+def _pad_session(name: str, seed: int) -> dict[str, dict[str, np.ndarray]]:
+    """One seeded record of a pad scenario: each estimator's error against the truth at the end,
+    its sigma and observability, the bound, and the error of the best estimate of the same record
+    (:func:`pad_bound`'s filter), all on the estimator's observable part."""
+    spec = _pad_spec(name)
     n = spec.noise
     rw = (
         n.accel_rrw**2 + (2 * n.accel_bias_instability**2 / n.accel_bias_tau if n.accel_bias_instability else 0.0),
         n.gyro_rrw**2 + (2 * n.gyro_bias_instability**2 / n.gyro_bias_tau if n.gyro_bias_instability else 0.0),
     )
-    out: dict[str, dict[str, list]] = {k: {"err": [], "sig": [], "obs": [], "bound": []} for k in ("paper", "batch")}
-    for s in range(sessions):
-        rec = simulate(spec, T_STILL, seed0 + s, start_s=start)
-        C = rec.C_rest
-        bound = pad_bound(spec, rec, rw)
-        for est_name, fn in (("paper", estimate_paper), ("batch", estimate_batch)):
-            e = fn(rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site)
-            obs = e.observable_corrections()
-            truth_f = C.T @ e.observability.project_observable(C @ rec.truth_end.f_b, "f")
-            truth_g = C.T @ e.observability.project_observable(C @ rec.truth_end.g_b, "g")
-            out[est_name]["err"].append(np.r_[obs.f_b - truth_f, obs.g_b - truth_g])
-            out[est_name]["sig"].append(np.r_[e.f_sigma_b, e.g_sigma_b])
-            out[est_name]["obs"].append(np.r_[e.f_observable_b, e.g_observable_b])
-            out[est_name]["bound"].append(bound)
+    rec = simulate(spec, T_STILL, seed, start_s=PAD_CASES[name][0])
+    C = rec.C_rest
+    bound, best = pad_bound(spec, rec, rw)
+    out: dict[str, dict[str, np.ndarray]] = {}
+    for est_name, fn in (("paper", estimate_paper), ("batch", estimate_batch)):
+        e = fn(rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site)
+        obs = e.observable_corrections()
+        ob = e.observability
+
+        def part(f_b: np.ndarray, g_b: np.ndarray, ob=ob) -> np.ndarray:
+            return np.r_[C.T @ ob.project_observable(C @ f_b, "f"), C.T @ ob.project_observable(C @ g_b, "g")]
+
+        truth = part(rec.truth_end.f_b, rec.truth_end.g_b)
+        out[est_name] = {
+            "err": np.r_[obs.f_b, obs.g_b] - truth,
+            "sig": np.r_[e.f_sigma_b, e.g_sigma_b],
+            "obs": np.r_[e.f_observable_b, e.g_observable_b],
+            "bound": bound,
+            "best": part(best[:3], best[3:]) - truth,
+        }
+    return out
+
+
+def run_pad_case(name: str, sessions: int, seed0: int, jobs: int = 1) -> dict[str, dict[str, np.ndarray]]:
+    """A scenario of issue 12 (sway, wander, warm-up): RMS error of each estimator against the
+    truth at the END of the still data (``SimRecord.truth_end``) over the bound of an estimate of
+    that end value (:func:`pad_bound`), and σ over RMS. Beside them, paired on the same records:
+    the RMS of the best estimate (the filter that knows the true noise) over the bound — how lucky
+    the draw of these sessions was — and each estimator's RMS over the best one's, what the
+    estimator itself adds, free of that luck (in 24 sessions an RMS is known to ±28 %, this ratio
+    to a few %). ``jobs``: sessions simulated and fitted in that many processes."""
+    seeds = [seed0 + s for s in range(sessions)]
+    if jobs > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(jobs) as pool:
+            per = list(pool.map(_pad_session, [name] * sessions, seeds))
+    else:
+        per = [_pad_session(name, s) for s in seeds]
     res = {}
-    for est_name, d in out.items():
-        err, sig, flags, bnd = (np.array(d[k]) for k in ("err", "sig", "obs", "bound"))
+    for est_name in ("paper", "batch"):
+        keys = ("err", "sig", "obs", "bound", "best")
+        err, sig, flags, bnd, best = (np.array([p[est_name][k] for p in per]) for k in keys)
         rms = np.sqrt(np.mean(err**2, axis=0))
+        rms_best = np.sqrt(np.mean(best**2, axis=0))
+        b = np.sqrt(np.mean(bnd**2, axis=0))
         res[est_name] = {
-            "rms_over_bound": rms / np.sqrt(np.mean(bnd**2, axis=0)),
+            "rms_over_bound": rms / b,
             "sigma_over_rms": np.sqrt(np.mean(sig**2, axis=0)) / rms,
+            "sigma_over_bound": np.sqrt(np.mean(sig**2, axis=0)) / b,
+            "best_over_bound": rms_best / b,
+            "rms_over_best": rms / rms_best,
             "observable": flags.all(axis=0),
         }
     return res
 
 
+PAD_HEAD = [
+    "correction",
+    "paper RMS/bound",
+    "batch RMS/bound",
+    "paper σ/RMS",
+    "batch σ/RMS",
+    "best RMS/bound",
+    "batch RMS/best",
+    "batch σ/bound",
+]
+"""The pad tables' columns: beside the four of the still cases, the best estimate's RMS over the
+bound on the same records (the draw's luck), the batch RMS over the best one's (what the
+estimator adds) and the batch σ over the bound (what σ/RMS tends to with many sessions)."""
+
+
 def _rows(res: dict[str, dict[str, np.ndarray]]) -> list[list[str]]:
+    pad = "best_over_bound" in res["batch"]
     rows = []
     for i, n in enumerate(NAMES):
         if not (res["paper"]["observable"][i] and res["batch"]["observable"][i]):
-            rows.append([n, "not observable", "", "", ""])
+            rows.append([n, "not observable", "", "", ""] + (["", "", ""] if pad else []))
             continue
         rows.append(
             [
@@ -190,6 +242,15 @@ def _rows(res: dict[str, dict[str, np.ndarray]]) -> list[list[str]]:
                 f"{res['paper']['sigma_over_rms'][i]:.2f}",
                 f"{res['batch']['sigma_over_rms'][i]:.2f}",
             ]
+            + (
+                [
+                    f"{res['batch']['best_over_bound'][i]:.2f}",
+                    f"{res['batch']['rms_over_best'][i]:.3f}",
+                    f"{res['batch']['sigma_over_bound'][i]:.2f}",
+                ]
+                if pad
+                else []
+            )
         )
     return rows
 
@@ -201,6 +262,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--pad-sessions", type=int, default=100, help="sessions per pad scenario (0: none)")
     ap.add_argument("--pad", nargs="*", help="only these pad scenarios")
     ap.add_argument("--no-still", action="store_true", help="skip the still cases")
+    ap.add_argument("--jobs", type=int, default=1, help="pad sessions run in this many processes")
     ap.add_argument("--plans", action="store_true", help="the multi-pose plans instead (bench/plans.py)")
     args = ap.parse_args(argv)
     if args.plans:  # pose plans: 1, 2 and 6 poses against the plan's own bound (bench/plans.py)
@@ -226,10 +288,10 @@ def main(argv: list[str] | None = None) -> int:
         for k, name in enumerate(PAD_CASES):
             if args.pad and name not in args.pad:
                 continue
-            res = run_pad_case(name, args.pad_sessions, 90_000 + 1000 * k)
+            res = run_pad_case(name, args.pad_sessions, 90_000 + 1000 * k, args.jobs)
             pad[name] = res
             print(f"### {name}: {PAD_CASES[name][1]}\n")
-            print(table(["correction", "paper RMS/bound", "batch RMS/bound", "paper σ/RMS", "batch σ/RMS"], _rows(res)))
+            print(table(PAD_HEAD, _rows(res)))
             print()
     print(f"({time.time() - t0:.0f} s)")
     plt = pyplot() if args.plot else None
