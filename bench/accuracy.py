@@ -206,7 +206,7 @@ def run_pad_case(name: str, sessions: int, seed0: int, jobs: int = 1) -> dict[st
             "sigma_over_rms": np.sqrt(np.mean(sig**2, axis=0)) / rms,
             "sigma_over_bound": np.sqrt(np.mean(sig**2, axis=0)) / b,
             "best_over_bound": rms_best / b,
-            "rms_over_best": rms / rms_best,
+            "rms_over_best": np.divide(rms, rms_best, out=np.full(rms.shape, np.nan), where=rms_best > 0),
             "observable": flags.all(axis=0),
         }
     return res
@@ -275,7 +275,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{args.sessions} seeded sessions per case; T_still = {T_STILL:g} s (60 s alignment + 3 × 60 s)\n")
     all_res = {}
     ci = 1.96 / math.sqrt(2 * args.sessions)  # relative 95 % half-width of an RMS from n normal errors
-    print(f"An RMS from {args.sessions} sessions is known to ±{100 * ci:.0f} % (95 %).\n")
+    if not args.no_still:
+        print(f"An RMS from {args.sessions} sessions is known to ±{100 * ci:.0f} % (95 %).\n")
     for k, case in enumerate([] if args.no_still else CASES):
         res = run_case(case, args.sessions, seed0=10_000 * (k + 1))
         all_res[case.name] = res
@@ -285,6 +286,8 @@ def main(argv: list[str] | None = None) -> int:
     pad = {}
     if args.pad_sessions:
         print(f"## Real pads: {args.pad_sessions} seeded sessions per scenario, against the truth at the end\n")
+        ci_pad = 1.96 / math.sqrt(2 * args.pad_sessions)
+        print(f"An RMS from {args.pad_sessions} sessions is known to ±{100 * ci_pad:.0f} % (95 %).\n")
         for k, name in enumerate(PAD_CASES):
             if args.pad and name not in args.pad:
                 continue
