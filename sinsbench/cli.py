@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 from typing import Any
@@ -176,8 +177,22 @@ def _dispatch(args: argparse.Namespace, out: Any, err: Any) -> int:
         return code
 
 
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+"""The environment variables that size numpy's BLAS thread pool, read once when numpy loads."""
+
+
+def single_threaded_blas() -> None:
+    """One BLAS thread, unless the environment says otherwise (before numpy is imported; no effect
+    after). Every matrix here is small (the batch filter's 19 × 19 and its 38 × 38 ``expm``): a
+    pool of BLAS threads only spins. On two busy cores one ``expm`` took 8 ms of CPU with
+    OpenBLAS's pool and 0.14 ms with one thread, and the live session paid it once per block."""
+    for name in BLAS_THREAD_VARIABLES:
+        os.environ.setdefault(name, "1")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the process exit code."""
+    single_threaded_blas()
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         args = _parser(_command_in(argv)).parse_args(argv)
