@@ -5,6 +5,8 @@ needs of the virtual block (a pace set while it serves starts from then)."""
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 import threading
 from typing import Any, cast
 
@@ -107,3 +109,30 @@ def test_a_pace_set_while_the_block_serves_starts_from_then() -> None:
         moved.set()
         t.join(5.0)
         assert ok, f"the block streamed {block.sample_index - start} samples in 15 s after the pace was set"
+
+
+BLAS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _cli_blas(extra: dict[str, str]) -> list[str]:
+    code = (
+        "import os, sys\n"
+        "from sinsbench.cli import main\n"
+        "assert 'numpy' not in sys.modules\n"
+        "main(['scenarios'])\n"
+        "assert 'numpy' in sys.modules\n"
+        f"print(' '.join(os.environ.get(k, '-') for k in {BLAS!r}))\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k not in BLAS} | extra
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    return out.stdout.strip().splitlines()[-1].split()
+
+
+def test_the_cli_loads_numpy_with_one_blas_thread_unless_the_environment_says() -> None:
+    """Every matrix of the session is small; OpenBLAS's thread pool spun on a busy two-core
+    machine (one 38 × 38 ``expm`` of the batch filter, once per block of the live session: 8 ms
+    of CPU against 0.14 ms with one thread). The CLI sets one BLAS thread before numpy loads, and
+    keeps what the operator's environment sets."""
+    assert _cli_blas({}) == ["1", "1", "1"]
+    assert _cli_blas({"OPENBLAS_NUM_THREADS": "2"}) == ["2", "1", "1"]
