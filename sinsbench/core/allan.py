@@ -492,7 +492,7 @@ class AllanAccumulator:
         self.n = 0
         self._seg_n = 0  # samples of the current contiguous segment (:meth:`gap`)
         self._ref: NDArray[np.float64] | None = None  # the rate taken out to keep the sums small
-        self._tail = np.zeros((1, 3))  # the last running-sum values (θ_0 = 0 to start)
+        self._new_segment()
         self._sums = np.zeros((self.clusters.size, 3))
         self._counts = np.zeros(self.clusters.size, dtype=np.int64)
         self._pending: list[NDArray[np.float64]] = []
@@ -506,7 +506,19 @@ class AllanAccumulator:
         self._flush()
         self._seg_n = 0
         self._ref = None
-        self._tail = np.zeros((1, 3))
+        self._new_segment()
+
+    @property
+    def _tail(self) -> NDArray[np.float64]:
+        """The running sum's kept last values (at most 2 × the largest cluster + 1 rows)."""
+        return self._buf[max(self._len - int(2 * self.clusters[-1]) - 1, 0) : self._len]
+
+    def _new_segment(self) -> None:
+        # the running sum's last values, kept in a buffer that new points are written into (its
+        # last 2m + 1 rows are what the second differences need): no copy of the 2 × max_tau_s of
+        # them per second of data, a move of them once in 16 chunks
+        self._buf = np.zeros((int(2 * self.clusters[-1]) + 1 + 16 * self._chunk, 3))
+        self._len = 1  # θ_0 = 0 to start
 
     def feed(self, increments: NDArray[np.float64]) -> None:
         """Add (k, 3) per-sample increments (m/s or rad), contiguous with those fed before."""
@@ -527,9 +539,19 @@ class AllanAccumulator:
         self._pending, self._pending_n = [], 0
         if self._ref is None:
             self._ref = x.mean(axis=0)
-        theta = self._tail[-1] + np.cumsum(x - self._ref, axis=0)
-        full = np.concatenate([self._tail, theta])
-        old = self._tail.shape[0]  # full[old:] are the new points; full[j] is θ at n_before - old + 1 + j
+        keep = int(2 * self.clusters[-1]) + 1
+        k, end = x.shape[0], self._len
+        start = max(end - keep, 0)  # the kept tail: buf[start:end]
+        if end + k > self._buf.shape[0]:  # move the tail to the front (a bigger buffer for a big piece)
+            tail = self._buf[start:end].copy()
+            if tail.shape[0] + k > self._buf.shape[0]:
+                self._buf = np.zeros((tail.shape[0] + k + 16 * self._chunk, 3))
+            self._buf[: tail.shape[0]] = tail
+            start, end = 0, tail.shape[0]
+        self._buf[end : end + k] = self._buf[end - 1] + np.cumsum(x - self._ref, axis=0)
+        self._len = end + k
+        full = self._buf[start : end + k]
+        old = end - start  # full[old:] are the new points; full[j] is θ at n_before - old + 1 + j
         n_pts = self._seg_n + 1 + x.shape[0]  # running-sum points of this segment so far
         first = n_pts - full.shape[0]  # the absolute index of full[0]
         for i, m in enumerate(self.clusters):
@@ -541,8 +563,6 @@ class AllanAccumulator:
             self._counts[i] += d.shape[0]
         self.n += x.shape[0]
         self._seg_n += x.shape[0]
-        keep = int(2 * self.clusters[-1]) + 1
-        self._tail = full[-keep:].copy()
 
     def deviation(self, confidence: float = ONE_SIGMA) -> AllanDeviation | None:
         """The Allan deviation of everything fed, at the τ up to T/4 (None: too few samples)."""
