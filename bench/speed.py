@@ -458,6 +458,19 @@ def main(argv: list[str] | None = None) -> int:
             "< 10 % with the session",
         ],
     ]
+    if args.live_minutes > 0:
+        lc = live_countdown(args.live_minutes)
+        rows.append(
+            [
+                f"live session of a {lc['minutes']:.0f}-minute 1000 Hz countdown, end to end (host: session, "
+                "UART driver, console)",
+                f"{100 * lc['last']:.1f} % of one core in its last minute",
+                f"{100 * lc['first']:.1f} % in its first; session {100 * lc['last session']:.1f} %, driver "
+                f"{100 * lc['last link']:.1f} %, console {100 * lc['last console']:.1f} %; {lc['status']}",
+                "",
+                "< 10 % at the end",
+            ]
+        )
     print(table(["what", "measured", "against", "margin", "target"], rows))
     return 0
 
