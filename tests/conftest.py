@@ -11,6 +11,13 @@ import sys
 # (those processes read the cache this one writes). __pycache__ is in .gitignore.
 sys.dont_write_bytecode = False
 
+# One BLAS thread in every xdist worker, as the CLI has (sinsbench.cli.single_threaded_blas): set
+# before numpy loads. The matrices are small; OpenBLAS's pool of two threads per worker only spins,
+# and on two cores two workers' pools took CPU from each other and from the blocks they test.
+from sinsbench.cli import single_threaded_blas  # noqa: E402
+
+single_threaded_blas()
+
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
