@@ -21,7 +21,7 @@ import numpy as np
 from sinsbench.core.attitude import parse_axis
 from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, DEG_PER_SQRT_H, UG, UG_PER_SQRT_HZ
-from sinsbench.estimators.batch import estimate_batch
+from sinsbench.estimators.batch import BatchConfig, estimate_batch
 from sinsbench.estimators.paper import estimate_paper
 from sinsbench.files.coefficient_file import load_coefficients
 from sinsbench.sim.physics import BlockSpec, NoiseModel, drifted, simulate
@@ -115,11 +115,44 @@ PAD_CASES = {  # scenario: (seconds since power-up the session starts, why)
 }
 
 
-def pad_bound(spec, rec, rw: tuple[float, float]) -> np.ndarray:
+def spec_config(spec) -> BatchConfig:
+    """The batch fit's configuration for a scenario's block: its LSBs and, as a device profile's
+    ``[noise]`` would state them, its specified Gauss–Markov bias instability (method.md §7)."""
+    n = spec.noise
+    return BatchConfig(
+        lsb=(spec.dv_lsb, spec.dth_lsb),
+        accel_bias_instability=n.accel_bias_instability,
+        gyro_bias_instability=n.gyro_bias_instability,
+        accel_bias_tau_s=n.accel_bias_tau or 600.0,
+        gyro_bias_tau_s=n.gyro_bias_tau or 600.0,
+    )
+
+
+def true_hypothesis(spec, name: str) -> np.ndarray:
+    """The batch filter's hypothesis row (:func:`~sinsbench.estimators.batch.walk_grid`) of the
+    scenario's true wander: its random walks and Gauss–Markov biases; with a warm-up, the
+    accelerometers' a straight ramp of the bias (the thermal bias is linear in a temperature that
+    is nearly a straight line over the record: the bound of an estimate that knows the shape but
+    not the coefficient), their Gauss–Markov bias then counted as a walk of 2s²/τ."""
+    from sinsbench.estimators.batch import MODE_GAUSS_MARKOV, MODE_NONE, MODE_RAMP, RAMP_VERTICAL_SIGMA
+
+    n = spec.noise
+
+    def gm(s: float, tau: float) -> list[float]:
+        return [MODE_GAUSS_MARKOV, s * s, 1.0 / tau] if s else [MODE_NONE, 0.0, 0.0]
+
+    f, g = gm(n.accel_bias_instability, n.accel_bias_tau), gm(n.gyro_bias_instability, n.gyro_bias_tau)
+    qf = n.accel_rrw**2
+    if PAD_CASES[name][0] > 0.0:  # the warm-up
+        f = [MODE_RAMP, RAMP_VERTICAL_SIGMA**2, 0.0]
+        qf += 2 * n.accel_bias_instability**2 / n.accel_bias_tau if n.accel_bias_instability else 0.0
+    return np.array([qf, n.gyro_rrw**2, *f, *g])
+
+
+def pad_bound(spec, rec, rw: np.ndarray) -> np.ndarray:
     """The Cramér–Rao bound of an end-referred estimate under the scenario's own noise: the
-    posterior sigma of the batch fit's model given the true white noise and the true bias random
-    walks (a Gauss–Markov bias of 1σ s and correlation time τ counted as a walk of 2s²/τ), body
-    axes, accelerometers then gyros. With no wander it is N/√T_still."""
+    posterior sigma of the batch fit's model given the true white noise and the true wander
+    (:func:`true_hypothesis`), body axes, accelerometers then gyros. With no wander it is N/√T_still."""
     from sinsbench.estimators.batch import BatchConfig, BatchEstimator, _Filter
 
     n = spec.noise
@@ -130,8 +163,8 @@ def pad_bound(spec, rec, rw: tuple[float, float]) -> np.ndarray:
     flt = _Filter(acc.C0, acc.w_t, acc.g, acc.cfg, acc.heading, np.array([rw]))
     blocks = acc.blocks + ([acc.tail] if acc.tail is not None else [])
     acc._run(flt, blocks, np.full(3, n.accel_vrw**2), np.full(3, n.gyro_arw**2))
-    P = flt.P[0]
-    return np.sqrt(np.r_[np.diag(P[9:12, 9:12]), np.diag(P[12:15, 12:15])])
+    P = flt.end_estimates()[1][0]
+    return np.sqrt(np.diag(P)[3:9])
 
 
 def run_pad_case(name: str, sessions: int, seed0: int) -> dict[str, dict[str, np.ndarray]]:
@@ -145,18 +178,16 @@ def run_pad_case(name: str, sessions: int, seed0: int) -> dict[str, dict[str, np
     if name.endswith("/white"):
         spec = replace(spec, noise=replace(spec.noise, accel_bias_instability=0.0, gyro_bias_instability=0.0))
     start = PAD_CASES[name][0]
-    n = spec.noise
-    rw = (
-        n.accel_rrw**2 + (2 * n.accel_bias_instability**2 / n.accel_bias_tau if n.accel_bias_instability else 0.0),
-        n.gyro_rrw**2 + (2 * n.gyro_bias_instability**2 / n.gyro_bias_tau if n.gyro_bias_instability else 0.0),
-    )
+    rw = true_hypothesis(spec, name)
+    cfg = spec_config(spec)
     out: dict[str, dict[str, list]] = {k: {"err": [], "sig": [], "obs": [], "bound": []} for k in ("paper", "batch")}
     for s in range(sessions):
         rec = simulate(spec, T_STILL, seed0 + s, start_s=start)
         C = rec.C_rest
         bound = pad_bound(spec, rec, rw)
         for est_name, fn in (("paper", estimate_paper), ("batch", estimate_batch)):
-            e = fn(rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site)
+            kw = {"config": cfg} if est_name == "batch" else {}
+            e = fn(rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site, **kw)
             obs = e.observable_corrections()
             truth_f = C.T @ e.observability.project_observable(C @ rec.truth_end.f_b, "f")
             truth_g = C.T @ e.observability.project_observable(C @ rec.truth_end.g_b, "g")

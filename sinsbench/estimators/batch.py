@@ -95,6 +95,15 @@ class BatchConfig:
             :data:`RANDOM_WALK_GRID`, never below ``accel_rrw``/``gyro_rrw``, averaged by their
             posterior weights, :func:`walk_weights`): a bias that wanders is then estimated at the
             end of the data, with the sigma of that end value.
+        fit_wander: the final fit's hypotheses include Gauss–Markov biases
+            (:data:`GAUSS_MARKOV_SIGMAS` × :data:`GAUSS_MARKOV_TAUS`) and, for the accelerometers,
+            bias ramps (a block still warming up, :data:`RAMP_VERTICAL_SIGMA`), beside the walks.
+        accel_bias_instability, gyro_bias_instability: the block's specified Gauss–Markov bias,
+            stationary 1σ, m/s² and rad/s (0: none specified). Every hypothesis but the ramps then
+            carries it (the floor of the wander, as ``accel_rrw`` is of the walks): 240 s of data
+            cannot tell a gyro bias instability of a few tenths of °/h from none (the likelihood
+            ratio is ~1.5 where the steady prior is 117), so its sigma must come from the spec.
+        accel_bias_tau_s, gyro_bias_tau_s: its correlation times, s.
     """
 
     block_seconds: float = 1.0
@@ -110,6 +119,35 @@ class BatchConfig:
     accel_rrw: float = 0.0
     gyro_rrw: float = 0.0
     fit_random_walk: bool = True
+    fit_wander: bool = True
+    accel_bias_instability: float = 0.0
+    gyro_bias_instability: float = 0.0
+    accel_bias_tau_s: float = 600.0
+    gyro_bias_tau_s: float = 600.0
+
+    def __post_init__(self) -> None:
+        for k in ("accel_bias_instability", "gyro_bias_instability", "accel_rrw", "gyro_rrw"):
+            v = getattr(self, k)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"BatchConfig.{k} must be a finite value ≥ 0, got {v!r}")
+        for k in ("accel_bias_tau_s", "gyro_bias_tau_s"):
+            v = getattr(self, k)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"BatchConfig.{k} must be a finite time > 0 s, got {v!r}")
+
+    def floor_mode(self, j: int) -> tuple[float, float, float]:
+        """``(mode, a, b)`` of sensor group ``j`` (0 accelerometers, 1 gyros) in every hypothesis
+        but the ramps: the specified Gauss–Markov bias, or none."""
+        s, tau = (
+            (self.accel_bias_instability, self.accel_bias_tau_s)
+            if j == 0
+            else (self.gyro_bias_instability, self.gyro_bias_tau_s)
+        )
+        return (float(MODE_GAUSS_MARKOV), s * s, 1.0 / tau) if s > 0.0 else (float(MODE_NONE), 0.0, 0.0)
+
+    def floor_hypothesis(self) -> NDArray[np.float64]:
+        """The one hypothesis of the running filter: the configured walks and specified Gauss–Markov biases."""
+        return np.array([[self.accel_rrw**2, self.gyro_rrw**2, *self.floor_mode(0), *self.floor_mode(1)]])
 
 
 @dataclass(frozen=True)
@@ -191,25 +229,102 @@ sigma, 2–3 × N/√T; a higher threshold instead drops walks that move the end
 two. Averaging over the walks by their posterior weights has neither step."""
 
 
-def walk_grid(qf_floor: float = 0.0, qg_floor: float = 0.0) -> NDArray[np.float64]:
-    """Every pair of :data:`RANDOM_WALK_GRID` walks (rows ``[q_accel, q_gyro]``, the gyro walk
-    fastest), each at least its floor (the configured walks, m²/s⁵ and rad²/s³)."""
-    qf = np.maximum(RANDOM_WALK_GRID[0], qf_floor)
-    qg = np.maximum(RANDOM_WALK_GRID[1], qg_floor)
-    return np.array(np.meshgrid(qf, qg, indexing="ij")).reshape(2, -1).T
+_UG = 9.80665e-6  # m/s² per µg
+_DEG_H = math.radians(1.0) / 3600.0  # rad/s per °/h
+
+GAUSS_MARKOV_TAUS = (60.0, 300.0)
+"""Correlation times (s) of the Gauss–Markov bias hypotheses of the final fit (method.md §7): a
+bias instability wanders on 10²–10³ s; shorter than the 1 s blocks it is white noise, much longer
+than the record a random walk (the walks above)."""
+
+GAUSS_MARKOV_SIGMAS = (np.array([5.0, 15.0, 45.0]) * _UG, np.array([0.05, 0.15, 0.45]) * _DEG_H)
+"""Stationary 1σ of the Gauss–Markov bias hypotheses, accelerometers (m/s²: 5, 15, 45 µg) and
+gyros (rad/s: 0.05, 0.15, 0.45 °/h), each with every :data:`GAUSS_MARKOV_TAUS`: a factor of 3
+apart, from below the white floor of a 240 s record (3 µg, 0.077 °/h for a tactical block) to
+beyond a tactical block's instability. The final fit averages over them by posterior weight, as
+over the walks."""
+
+RAMP_VERTICAL_SIGMA = 3.0 * _UG
+"""Prior 1σ of the rate of change of the accelerometer bias along the up, m/s³ (3 µg/s): a block
+still warming up (method.md §7) — its scale factors drift with temperature, and along gravity a
+scale change is a bias of ``sc·g·ΔT`` (20 ppm/°C × 0.01 °C/s is 2 µg/s)."""
+
+RAMP_HORIZONTAL_SIGMA = 0.05 * _UG
+"""Prior 1σ of the rate of the accelerometer bias across the up, m/s³ (0.05 µg/s: 15 µg/°C of
+bias coefficient at 0.003 °C/s). Across gravity only the bias coefficient acts, and a horizontal
+bias ramp is seen only as a gyro bias (the tilt follows it: r/g), so this prior is what a warming
+block's horizontal accelerometers may leak into the horizontal gyro estimate: 0.01 °/h."""
+
+RAMP_RATE_WALKS = (0.0, 1e-12)
+"""Random walks of the ramp's rate along the up, m²/s⁷, of the ramp hypotheses: 0 a straight
+ramp, 1e-12 one whose rate changes by ~1.5 µg/s over 240 s (a warm-up's exponential halves its
+rate in 200 s at a 300 s time constant; a straight ramp leaves ~40 µg of curvature)."""
+
+MODE_NONE, MODE_GAUSS_MARKOV, MODE_RAMP = 0, 1, 2
+"""What the wander states ``m`` of a sensor group are in a hypothesis (:func:`walk_grid`): absent,
+a Gauss–Markov bias added to the (constant or walking) bias, or the rate of the bias (a ramp)."""
+
+
+def _group_hypotheses(
+    q: NDArray[np.float64], j: int, floor: tuple[float, float, float] = (0.0, 0.0, 0.0), wander: bool = True
+) -> NDArray[np.float64]:
+    """The hypotheses of one sensor group (``j`` 0 accelerometers, 1 gyros), rows
+    ``[q_walk, mode, a, b]``: every walk of ``q`` with the group's ``floor`` mode (the specified
+    Gauss–Markov bias, or none); with ``wander``, every Gauss–Markov bias of the grid larger than
+    the floor's (``a`` its variance, ``b`` = 1/τ) and for the accelerometers the ramps (``a`` the
+    variance of the vertical rate, ``b`` its random walk), each on the lowest walk."""
+    rows = [[qi, *floor] for qi in q]
+    if wander:
+        s0 = math.sqrt(floor[1]) if floor[0] == MODE_GAUSS_MARKOV else 0.0
+        rows += [
+            [q[0], MODE_GAUSS_MARKOV, s**2, 1.0 / tau]
+            for s in GAUSS_MARKOV_SIGMAS[j]
+            if s > s0
+            for tau in GAUSS_MARKOV_TAUS
+        ]
+        if j == 0:
+            rows += [[q[0], MODE_RAMP, RAMP_VERTICAL_SIGMA**2, qr] for qr in RAMP_RATE_WALKS]
+    return np.array(rows, dtype=float)
+
+
+def walk_grid(cfg: BatchConfig | None = None) -> NDArray[np.float64]:
+    """Every pair of the groups' hypotheses (:func:`_group_hypotheses`): rows ``[q_accel, q_gyro,
+    mode_f, a_f, b_f, mode_g, a_g, b_g]`` (the walks m²/s⁵ and rad²/s³, each at least the
+    configured walk; the gyro's fastest), the wander states as ``cfg`` says (``fit_wander``, the
+    specified Gauss–Markov biases)."""
+    cfg = cfg or BatchConfig()
+    hf = _group_hypotheses(np.maximum(RANDOM_WALK_GRID[0], cfg.accel_rrw**2), 0, cfg.floor_mode(0), cfg.fit_wander)
+    hg = _group_hypotheses(np.maximum(RANDOM_WALK_GRID[1], cfg.gyro_rrw**2), 1, cfg.floor_mode(1), cfg.fit_wander)
+    i, k = np.meshgrid(np.arange(hf.shape[0]), np.arange(hg.shape[0]), indexing="ij")
+    a, b = hf[i.ravel()], hg[k.ravel()]
+    return np.c_[a[:, 0], b[:, 0], a[:, 1:], b[:, 1:]]
+
+
+def _hypotheses(rw: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Rows of ``[q_accel, q_gyro]`` (walks alone) widened to the 8 columns of :func:`walk_grid`."""
+    rw = np.atleast_2d(np.asarray(rw, dtype=float))
+    if rw.shape[1] == 8:
+        return rw
+    return np.c_[rw[:, :2], np.zeros((rw.shape[0], 6))]
+
+
+def _group_cols(j: int) -> list[int]:
+    return [j, 2, 3, 4] if j == 0 else [j, 5, 6, 7]
 
 
 def walk_prior(rw: NDArray[np.float64], cfg: BatchConfig) -> NDArray[np.float64]:
-    """Prior weights of the walk hypotheses ``rw`` (rows ``[q_accel, q_gyro]``): per group
-    :data:`STEADY_PRIOR` on the floor (the configured walk, 0 by default) and the rest evenly over
-    the others, the groups independent. A single hypothesis has weight 1."""
-    rw = np.atleast_2d(rw)
+    """Prior weights of the hypotheses ``rw`` (rows of :func:`walk_grid`): per group
+    :data:`STEADY_PRIOR` on the steady bias (the configured walk, 0 by default, and no wander
+    state) and the rest evenly over the group's other hypotheses (walks, Gauss–Markov biases,
+    ramps), the groups independent. A single hypothesis has weight 1."""
+    rw = _hypotheses(rw)
     if rw.shape[0] == 1:
         return np.ones(1)
     out = np.ones(rw.shape[0])
     for j, floor in enumerate((cfg.accel_rrw**2, cfg.gyro_rrw**2)):
-        steady = rw[:, j] <= floor
-        n_walk = int(np.unique(rw[~steady, j]).size)
+        cols = _group_cols(j)
+        steady = (rw[:, j] <= floor) & np.all(rw[:, cols[1:]] == np.array(cfg.floor_mode(j)), axis=1)
+        n_walk = int(np.unique(rw[~steady][:, cols], axis=0).shape[0]) if np.any(~steady) else 0
         out *= np.where(steady, STEADY_PRIOR, (1.0 - STEADY_PRIOR) / max(n_walk, 1)) if n_walk else 1.0
     return out / out.sum()
 
@@ -220,13 +335,15 @@ def walk_weights(loglik: NDArray[np.float64], rw: NDArray[np.float64], cfg: Batc
     w = np.exp(lp - lp.max())
     return np.asarray(w / w.sum(), dtype=np.float64)
 
+
 INNOVATION_BURN_IN = 10
 """Blocks the filter takes before its position innovations count towards the velocity random walk
 (the first ones are set by the priors of the initial velocity and lever arm, not by the noise)."""
 
 # --- the error-state filter -------------------------------------------------------------------
 _P, _V, _PSI, _F, _G, _R, _C = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15), slice(15, 18), 18
-_N = 19
+_MF, _MG = slice(19, 22), slice(22, 25)  # the wander states of the accelerometers and gyros (body axes)
+_N = 25
 
 
 def _vec(x: NDArray[np.float64]) -> tuple[float, ...]:
@@ -234,10 +351,13 @@ def _vec(x: NDArray[np.float64]) -> tuple[float, ...]:
 
 
 class _Filter:
-    """The Kalman filter over blocks: state ``[δp, δv, ψ, f_b, g_b, r_b, ψ_up(0)]`` (SI, tangent
-    frame but the corrections and the lever arm, body axes) and its covariance, for ``G``
-    hypotheses of the bias random walks at once (``rw``: rows of accelerometer and gyro random-walk
-    variances, m²/s⁵ and rad²/s³), each with its log-likelihood. Copyable: a preview steps a copy."""
+    """The Kalman filter over blocks: state ``[δp, δv, ψ, f_b, g_b, r_b, ψ_up(0), m_f, m_g]`` (SI,
+    tangent frame but the corrections, the lever arm and the wander states, body axes) and its
+    covariance, for ``G`` hypotheses of the bias wander at once (``rw``: rows of :func:`walk_grid`,
+    or ``[q_accel, q_gyro]`` for walks alone), each with its log-likelihood. Per group the wander
+    state ``m`` is, by the hypothesis' mode, absent (zero, no variance), a first-order Gauss–Markov
+    bias ``m' = -m/τ + w`` added to the bias (stationary at the start), or the rate of the bias
+    (``f_b' = m_f``, a ramp; its rate a random walk). Copyable: a preview steps a copy."""
 
     def __init__(
         self,
@@ -250,7 +370,7 @@ class _Filter:
     ):
         self.C0, self.w_t, self.g, self.cfg = C0, w_t, g, cfg
         self.surveyed = heading < 0.01
-        self.rw = np.array([[cfg.accel_rrw**2, cfg.gyro_rrw**2]]) if rw is None else np.atleast_2d(rw)
+        self.rw = cfg.floor_hypothesis() if rw is None else _hypotheses(rw)
         G = self.rw.shape[0]
         P = np.zeros((_N, _N))
         P[_V, _V] = np.eye(3) * cfg.velocity_sigma_m_s**2
@@ -261,6 +381,9 @@ class _Filter:
         P[_C, _C] = P[8, 8] = P[8, _C] = P[_C, 8] = heading**2  # ψ_up(0) is the initial heading error
         self.x = np.zeros((G, _N))
         self.P = np.broadcast_to(P, (G, _N, _N)).copy()
+        self.up_b = C0[2].copy()  # the up in body axes
+        for i, h in enumerate(self.rw):
+            self.P[i, _MF, _MF], self.P[i, _MG, _MG] = self._wander_prior(h)
         self.t = 0.0
         self.innov = np.zeros((G, 3))  # Σ ν²/S per tangent axis (position innovations)
         self.loglik = np.zeros(G)
@@ -275,6 +398,65 @@ class _Filter:
         F[_PSI, _PSI] = -skew(w_t)
         F[_PSI, _G] = C0
         self.F = F
+
+    def _wander_prior(self, h: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Initial covariance of ``m_f`` and ``m_g`` under hypothesis ``h`` (a row of :func:`walk_grid`)."""
+        out = []
+        for mode, a in ((h[2], h[3]), (h[5], h[6])):
+            if mode == MODE_GAUSS_MARKOV:
+                out.append(np.eye(3) * a)
+            elif mode == MODE_RAMP:
+                uu = np.outer(self.up_b, self.up_b)
+                out.append(RAMP_HORIZONTAL_SIGMA**2 * (np.eye(3) - uu) + a * uu)
+            else:
+                out.append(np.zeros((3, 3)))
+        return out[0], out[1]
+
+    def _model(
+        self, h: NDArray[np.float64], qv_t: NDArray[np.float64], qth_b: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(F, Qc) of the continuous model under hypothesis ``h``."""
+        F = self.F.copy()
+        Qc = np.zeros((_N, _N))
+        Qc[_V, _V] = np.diag(qv_t)
+        Qc[_PSI, _PSI] = self.C0 @ np.diag(qth_b) @ self.C0.T
+        Qc[_F, _F] = np.eye(3) * h[0]
+        Qc[_G, _G] = np.eye(3) * h[1]
+        groups = ((h[2], h[3], h[4], _MF, _F, _V, -1.0), (h[5], h[6], h[7], _MG, _G, _PSI, 1.0))
+        for mode, a, b, M, B, row, sign in groups:
+            if mode == MODE_GAUSS_MARKOV:  # the bias is B + m: m enters where B does
+                F[row, M] = sign * self.C0
+                F[M, M] = -b * np.eye(3)
+                Qc[M, M] = 2.0 * a * b * np.eye(3)
+            elif mode == MODE_RAMP:  # B' = m, the rate's random walk along the up
+                F[B, M] = np.eye(3)
+                Qc[M, M] = b * np.outer(self.up_b, self.up_b)
+        return F, Qc
+
+    def end_estimates(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Per hypothesis, ``[ψ, f_b, g_b, r_b]`` at the end of the data (the bias at the end:
+        ``f_b + m_f`` under a Gauss–Markov hypothesis, ``f_b`` otherwise) and its covariance,
+        shapes (G, 12) and (G, 12, 12)."""
+        G = self.rw.shape[0]
+        A = np.zeros((G, 12, _N))
+        A[:, np.arange(12), np.r_[6:18]] = 1.0
+        for j, (col, M) in enumerate(((2, _MF), (5, _MG))):
+            gm = self.rw[:, col] == MODE_GAUSS_MARKOV
+            A[np.ix_(gm, np.arange(3 + 3 * j, 6 + 3 * j), np.r_[M])] = np.eye(3)
+        x = np.einsum("gij,gj->gi", A, self.x)
+        P = A @ self.P @ np.swapaxes(A, 1, 2)
+        return x, 0.5 * (P + np.swapaxes(P, 1, 2))
+
+    def prior_variances(self, T: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Per hypothesis, the prior variance of each accelerometer and gyro bias at ``T`` s (the
+        isotropic part: a ramp's vertical prior is left out, the horizontal plane is what the
+        observability test must judge), SI²."""
+        h = self.rw
+        vf = self.cfg.prior_f_sigma**2 + h[:, 0] * T
+        vf = vf + np.where(h[:, 2] == MODE_GAUSS_MARKOV, h[:, 3], 0.0)
+        vf = vf + np.where(h[:, 2] == MODE_RAMP, (RAMP_HORIZONTAL_SIGMA * T) ** 2, 0.0)
+        vg = self.cfg.prior_g_sigma**2 + h[:, 1] * T + np.where(h[:, 5] == MODE_GAUSS_MARKOV, h[:, 6], 0.0)
+        return vf, vg
 
     def copy(self) -> _Filter:
         c = object.__new__(_Filter)
@@ -296,16 +478,12 @@ class _Filter:
 
         Phi = np.empty((self.rw.shape[0], _N, _N))
         Q = np.empty_like(Phi)
-        for i, (qf, qg) in enumerate(self.rw):
-            Qc = np.zeros((_N, _N))
-            Qc[_V, _V] = np.diag(qv_t)
-            Qc[_PSI, _PSI] = self.C0 @ np.diag(qth_b) @ self.C0.T
-            Qc[_F, _F] = np.eye(3) * qf
-            Qc[_G, _G] = np.eye(3) * qg
+        for i, hyp in enumerate(self.rw):
+            F, Qc = self._model(hyp, qv_t, qth_b)
             M = np.zeros((2 * _N, 2 * _N))  # Van Loan: exact discretisation of the continuous model
-            M[:_N, :_N] = -self.F * h
+            M[:_N, :_N] = -F * h
             M[:_N, _N:] = Qc * h
-            M[_N:, _N:] = self.F.T * h
+            M[_N:, _N:] = F.T * h
             E = expm(M)
             Phi[i] = E[_N:, _N:].T
             Qi = Phi[i] @ E[:_N, _N:]
@@ -552,7 +730,7 @@ class _Accumulator:
             qv = qv * flt.innov[0] / flt.innov_n
         if not (cfg.fit_random_walk and flt.count >= max(MIN_NOISE_DOF + 1, WALK_MIN_BLOCKS)):
             return flt, qv, qth_b
-        grid = walk_grid(cfg.accel_rrw**2, cfg.gyro_rrw**2)
+        grid = walk_grid(cfg)
         many = fresh(grid)
         self._run(many, blocks, qv, qth_b)
         best = int(np.argmax(many.loglik + np.log(walk_prior(grid, cfg))))
@@ -566,16 +744,15 @@ class _Accumulator:
         flt, qv, qth = self.final() if final else self.running()
         cfg = self.cfg
         T = self.n * self.dt
-        idx = np.r_[6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17]
         w = walk_weights(flt.loglik, flt.rw, cfg)
-        xs = flt.x[:, idx]
+        xs, Ps = flt.end_estimates()
         x_all = w @ xs
         d = xs - x_all
-        P_all = np.einsum("g,gij->ij", w, flt.P[:, idx][:, :, idx]) + np.einsum("g,gi,gj->ij", w, d, d)
+        P_all = np.einsum("g,gij->ij", w, Ps) + np.einsum("g,gi,gj->ij", w, d, d)
         x, P, lever = x_all[:9], P_all[:9, :9], x_all[9:]
-        qf_rw, qg_rw = (float(v) for v in w @ flt.rw)
-        pf = math.sqrt(cfg.prior_f_sigma**2 + qf_rw * T)
-        pg = math.sqrt(cfg.prior_g_sigma**2 + qg_rw * T)
+        qf_rw, qg_rw = (float(v) for v in w @ flt.rw[:, :2])
+        vf, vg = flt.prior_variances(T)
+        pf, pg = math.sqrt(float(w @ vf)), math.sqrt(float(w @ vg))
         prior = np.r_[cfg.tilt_sigma_rad, cfg.tilt_sigma_rad, self.heading, np.full(3, pf), np.full(3, pg)]
         qf_b, _ = self.hf_noise()
         noise = NoiseFigures(
