@@ -117,10 +117,13 @@ PAD_CASES = {  # scenario: (seconds since power-up the session starts, why)
 
 def spec_config(spec) -> BatchConfig:
     """The batch fit's configuration for a scenario's block: its LSBs and, as a device profile's
-    ``[noise]`` would state them, its specified Gauss–Markov bias instability (method.md §7)."""
+    ``[noise]`` would state them, its specified Gauss–Markov bias instability and bias random walks
+    (the floors of the fit's wander hypotheses, method.md §7)."""
     n = spec.noise
     return BatchConfig(
         lsb=(spec.dv_lsb, spec.dth_lsb),
+        accel_rrw=n.accel_rrw,
+        gyro_rrw=n.gyro_rrw,
         accel_bias_instability=n.accel_bias_instability,
         gyro_bias_instability=n.gyro_bias_instability,
         accel_bias_tau_s=n.accel_bias_tau or 600.0,
