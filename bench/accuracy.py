@@ -96,12 +96,12 @@ def run_case(case: Case, sessions: int, rate: float = 100.0, seed0: int = 10_000
     res = {}
     bound = np.r_[np.full(3, noise.accel_vrw), np.full(3, noise.gyro_arw)] / math.sqrt(T_STILL)
     for name, d in out.items():
-        err, sig, obs = (np.array(d[k]) for k in ("err", "sig", "obs"))
+        err, sig, seen = (np.array(d[k]) for k in ("err", "sig", "obs"))
         rms = np.sqrt(np.mean(err**2, axis=0))
         res[name] = {
             "rms_over_bound": rms / bound,
             "sigma_over_rms": np.sqrt(np.mean(sig**2, axis=0)) / rms,
-            "observable": obs.all(axis=0),
+            "observable": seen.all(axis=0),
         }
     return res
 
@@ -188,9 +188,11 @@ def run_pad_case(name: str, sessions: int, seed0: int) -> dict[str, dict[str, np
         rec = simulate(spec, T_STILL, seed0 + s, start_s=start)
         C = rec.C_rest
         bound = pad_bound(spec, rec, rw)
-        for est_name, fn in (("paper", estimate_paper), ("batch", estimate_batch)):
-            kw = {"config": cfg} if est_name == "batch" else {}
-            e = fn(rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site, **kw)
+        for est_name in ("paper", "batch"):
+            if est_name == "batch":
+                e = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site, config=cfg)
+            else:
+                e = estimate_paper(rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site)
             obs = e.observable_corrections()
             truth_f = C.T @ e.observability.project_observable(C @ rec.truth_end.f_b, "f")
             truth_g = C.T @ e.observability.project_observable(C @ rec.truth_end.g_b, "g")

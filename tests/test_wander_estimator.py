@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 import pytest
@@ -110,4 +111,5 @@ def test_the_grid_holds_gauss_markov_and_ramp_hypotheses_on_the_specified_floor(
 )
 def test_a_malformed_wander_spec_names_its_key(key: str, value: float) -> None:
     with pytest.raises(ValueError, match=key):
-        BatchConfig(**{key: value})
+        kwargs: dict[str, Any] = {key: value}
+        BatchConfig(**kwargs)

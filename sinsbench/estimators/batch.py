@@ -23,6 +23,15 @@ at any length of the countdown. Its estimate is that of the *last* block: with a
 (``accel_rrw``/``gyro_rrw``: the biases as random walks) it is the bias at the end; with constant
 biases (the default) it is the fit over all the data.
 
+Wander (method.md §7). Six more states ``m_f``, ``m_g`` (body axes) carry, by hypothesis, a
+first-order Gauss–Markov bias added to ``f_b``/``g_b`` (``m' = -m/τ + w``, stationary at the
+start) or the rate of the accelerometer bias (a ramp: a block still warming up), or nothing. The
+final fit averages over a grid of such hypotheses and of bias random walks by their posterior
+weights (:func:`walk_grid`, :func:`walk_weights`); a specified bias instability
+(``accel_bias_instability``/``gyro_bias_instability``) is the floor every hypothesis but the ramps
+carries, as ``accel_rrw``/``gyro_rrw`` are of the walks. The running filter (previews, the stages'
+snapshots) steps the floor hypothesis alone: a block costs the same at any length.
+
 Noise. Every sigma comes from noise measured in the session's own data, never from the scatter of
 sub-means (which counts sway as noise): the angle random walk per gyro from the second
 differences of the increments (the sway, below a few hertz, cancels in them), the velocity random
