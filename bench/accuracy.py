@@ -170,10 +170,11 @@ def pad_bound(spec, rec, rw: np.ndarray) -> np.ndarray:
     return np.sqrt(np.diag(P)[3:9])
 
 
-def run_pad_case(name: str, sessions: int, seed0: int) -> dict[str, dict[str, np.ndarray]]:
+def run_pad_case(name: str, sessions: int, seed0: int, use_spec: bool = True) -> dict[str, dict[str, np.ndarray]]:
     """A scenario of issue 12 (sway, wander, warm-up): RMS error of each estimator against the
     truth at the END of the still data (``SimRecord.truth_end``) over the bound of an estimate of
-    that end value (:func:`pad_bound`), and σ over RMS."""
+    that end value (:func:`pad_bound`), and σ over RMS. ``use_spec``: the batch fit knows the
+    block's specified wander (:func:`spec_config`), else only its LSBs (the data alone)."""
     from sinsbench.sim.scenarios import load_scenario
 
     sc = load_scenario(name.split("/")[0])
@@ -182,7 +183,7 @@ def run_pad_case(name: str, sessions: int, seed0: int) -> dict[str, dict[str, np
         spec = replace(spec, noise=replace(spec.noise, accel_bias_instability=0.0, gyro_bias_instability=0.0))
     start = PAD_CASES[name][0]
     rw = true_hypothesis(spec, name)
-    cfg = spec_config(spec)
+    cfg = spec_config(spec) if use_spec else BatchConfig(lsb=(spec.dv_lsb, spec.dth_lsb))
     out: dict[str, dict[str, list]] = {k: {"err": [], "sig": [], "obs": [], "bound": []} for k in ("paper", "batch")}
     for s in range(sessions):
         rec = simulate(spec, T_STILL, seed0 + s, start_s=start)
@@ -237,6 +238,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--pad-sessions", type=int, default=100, help="sessions per pad scenario (0: none)")
     ap.add_argument("--pad", nargs="*", help="only these pad scenarios")
     ap.add_argument("--no-still", action="store_true", help="skip the still cases")
+    ap.add_argument(
+        "--no-spec", action="store_true", help="pad cases: the batch fit without the block's specified wander"
+    )
     ap.add_argument("--plans", action="store_true", help="the multi-pose plans instead (bench/plans.py)")
     args = ap.parse_args(argv)
     if args.plans:  # pose plans: 1, 2 and 6 poses against the plan's own bound (bench/plans.py)
@@ -262,7 +266,7 @@ def main(argv: list[str] | None = None) -> int:
         for k, name in enumerate(PAD_CASES):
             if args.pad and name not in args.pad:
                 continue
-            res = run_pad_case(name, args.pad_sessions, 90_000 + 1000 * k)
+            res = run_pad_case(name, args.pad_sessions, 90_000 + 1000 * k, not args.no_spec)
             pad[name] = res
             print(f"### {name}: {PAD_CASES[name][1]}\n")
             print(table(["correction", "paper RMS/bound", "batch RMS/bound", "paper σ/RMS", "batch σ/RMS"], _rows(res)))
