@@ -113,3 +113,35 @@ def test_a_malformed_wander_spec_names_its_key(key: str, value: float) -> None:
     with pytest.raises(ValueError, match=key):
         kwargs: dict[str, Any] = {key: value}
         BatchConfig(**kwargs)
+
+
+def test_a_block_still_warming_up_is_fitted_as_a_ramp_at_the_end() -> None:
+    """The warm-up scenario 30 s after power-up (its vertical accelerometer bias climbs ~17 µg/s:
+    the scale factor's 20 ppm/°C read as a bias along gravity, plus the bias coefficient), one
+    114 s record: the ramp hypotheses take the accelerometers' posterior (0.98; 0.96 on seed 1),
+    the end value is within 2σ (measured −0.43σ, −0.97σ on seed 1) and the sigma is the ramp's,
+    13 µg, where main's walks-only grid, which follows the ramp too (its error +0.74σ), reports
+    18 µg (its σ/RMS on the 600 s warm-up Monte Carlo: 1.31, docs/benchmarks.md). What this does
+    not show: that main is off by > 3σ on a warm-up — it is not, in every warm-up tried (its
+    largest walks follow a 2–17 µg/s ramp)."""
+    from sinsbench.estimators.batch import BatchEstimator, estimate_from_solution
+
+    spec = replace(load_scenario("warm-up").spec, rate_hz=100.0)
+    countdown = Countdown(stages=2, stage_seconds=42.0)
+    rec = simulate(spec, ALIGN_S + 84.0, 0, start_s=30.0)
+    lsb = (spec.dv_lsb, spec.dth_lsb)
+    est = BatchEstimator(spec.lab, spec.site, rec.dt, countdown, BatchConfig(lsb=lsb))
+    n0, n1 = round(ALIGN_S / rec.dt), est.stage_samples()
+    est.align(rec.dv_raw[:n0], rec.dth_raw[:n0])
+    for k in range(2):
+        s = slice(n0 + k * n1, n0 + (k + 1) * n1)
+        est.run_stage(rec.dv_raw[s], rec.dth_raw[s])
+    sol = est.solution()  # the final fit once: the estimate and the weights of its hypotheses
+    e = estimate_from_solution(sol, est.config, est.stages)
+    assert sol.noise is not None and sol.noise.accel_modes[MODE_RAMP] > 0.5, sol.noise
+    err, sig = e.corrections.f_b[0] - rec.truth_end.f_b[0], e.f_sigma_b[0]
+    assert abs(err) < 2.0 * sig and sig < 16 * UG, (err / UG, sig / UG)
+    old = estimate_batch(
+        rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site, ALIGN_S, countdown, BatchConfig(lsb=lsb, fit_wander=False)
+    )
+    assert old.f_sigma_b[0] > 1.25 * sig

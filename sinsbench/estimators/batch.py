@@ -171,6 +171,8 @@ class NoiseFigures:
         blocks: blocks whose innovations measured the velocity random walk.
         accel_rrw, gyro_rrw: the bias random walks of the fit, m/s²/√s and rad/s/√s (the root of
             the posterior mean of the walk variances over :data:`RANDOM_WALK_GRID`).
+        accel_modes, gyro_modes: posterior weights of the wander states' modes per sensor group
+            (none, Gauss–Markov, ramp; sum 1): what the data say the bias does.
     """
 
     accel_vrw_t: NDArray[np.float64]
@@ -179,6 +181,8 @@ class NoiseFigures:
     blocks: int
     accel_rrw: float = 0.0
     gyro_rrw: float = 0.0
+    accel_modes: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    gyro_modes: tuple[float, float, float] = (1.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -540,17 +544,26 @@ class _Filter:
         nu = np.empty((P.shape[0], 4))
         nu[:, :3] = y - x[:, _P] - x[:, _R] @ L.T
         nu[:, 3] = z + x[:, 8] - x[:, _C]
-        K = np.swapaxes(np.linalg.solve(S, np.swapaxes(PHt, 1, 2)), 1, 2)
-        self.x = x + np.einsum("gij,gj->gi", K, nu)
-        KP = K @ np.swapaxes(PHt, 1, 2)  # Joseph form with the optimal gain: P - K H P - P H' K' + K S K'
-        P = P - KP - np.swapaxes(KP, 1, 2) + K @ S @ np.swapaxes(K, 1, 2)
-        self.P = 0.5 * (P + np.swapaxes(P, 1, 2))
-        d = np.diagonal(S, axis1=1, axis2=2)
-        if self.count >= INNOVATION_BURN_IN:  # while the priors dominate S, ν²/S says nothing of the noise
-            self.innov += nu[:, :3] ** 2 / d[:, :3]
-            self.innov_n += 1
-        _, logdet = np.linalg.slogdet(S)
-        self.loglik -= 0.5 * (logdet + np.einsum("gi,gi->g", nu, np.linalg.solve(S, nu[:, :, None])[:, :, 0]))
+        with np.errstate(all="ignore"):  # a diverging hypothesis is dropped below, not warned about
+            K = np.swapaxes(np.linalg.solve(S, np.swapaxes(PHt, 1, 2)), 1, 2)
+            x_new = x + np.einsum("gij,gj->gi", K, nu)
+            KP = K @ np.swapaxes(PHt, 1, 2)  # Joseph form with the optimal gain: P - K H P - P H' K' + K S K'
+            P = P - KP - np.swapaxes(KP, 1, 2) + K @ S @ np.swapaxes(K, 1, 2)
+            P = 0.5 * (P + np.swapaxes(P, 1, 2))
+            d = np.diagonal(S, axis1=1, axis2=2)
+            _, logdet = np.linalg.slogdet(S)
+            ll = 0.5 * (logdet + np.einsum("gi,gi->g", nu, np.linalg.solve(S, nu[:, :, None])[:, :, 0]))
+            # a hypothesis whose fit leaves the small-angle model (a horizontal tilt beyond 0.1 rad)
+            # or the numbers is impossible: its likelihood is 0 and its state stays where it was
+            ok = np.isfinite(ll) & np.all(np.isfinite(x_new), axis=1) & np.all(np.isfinite(P), axis=(1, 2))
+            ok &= np.all(np.abs(x_new[:, 6:8]) < 0.1, axis=1)
+            ok &= self.loglik > -np.inf
+            if self.count >= INNOVATION_BURN_IN:  # while the priors dominate S, ν²/S says nothing of the noise
+                self.innov += np.where(ok[:, None], nu[:, :3] ** 2 / d[:, :3], 0.0)
+                self.innov_n += 1
+        self.x = np.where(ok[:, None], x_new, self.x)
+        self.P = np.where(ok[:, None, None], P, self.P)
+        self.loglik = np.where(ok, self.loglik - np.where(ok, ll, 0.0), -np.inf)
         self.count += 1
         self.t += h
 
@@ -764,8 +777,12 @@ class _Accumulator:
         pf, pg = math.sqrt(float(w @ vf)), math.sqrt(float(w @ vg))
         prior = np.r_[cfg.tilt_sigma_rad, cfg.tilt_sigma_rad, self.heading, np.full(3, pf), np.full(3, pg)]
         qf_b, _ = self.hf_noise()
+        modes = [
+            (float(w[h == MODE_NONE].sum()), float(w[h == MODE_GAUSS_MARKOV].sum()), float(w[h == MODE_RAMP].sum()))
+            for h in (flt.rw[:, 2], flt.rw[:, 5])
+        ]
         noise = NoiseFigures(
-            np.sqrt(qv), np.sqrt(qth), np.sqrt(qf_b), flt.count, math.sqrt(qf_rw), math.sqrt(qg_rw)
+            np.sqrt(qv), np.sqrt(qth), np.sqrt(qf_b), flt.count, math.sqrt(qf_rw), math.sqrt(qg_rw), modes[0], modes[1]
         )
         return BatchSolution(x, P, prior, self.al, T, max(flt.count - 1, 0), noise, lever)
 
