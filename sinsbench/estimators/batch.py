@@ -110,8 +110,8 @@ class BatchConfig:
         accel_bias_instability, gyro_bias_instability: the block's specified Gauss–Markov bias,
             stationary 1σ, m/s² and rad/s (0: none specified). Every hypothesis but the ramps then
             carries it (the floor of the wander, as ``accel_rrw`` is of the walks): 240 s of data
-            cannot tell a gyro bias instability of a few tenths of °/h from none (the likelihood
-            ratio is ~1.5 where the steady prior is 117), so its sigma must come from the spec.
+            cannot tell a gyro bias instability of a few tenths of °/h from none (it gains ~1.5 in
+            log-likelihood, where the prior favours steady by 4.8), so its sigma must come from the spec.
         accel_bias_tau_s, gyro_bias_tau_s: its correlation times, s.
     """
 
