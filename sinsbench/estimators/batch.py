@@ -52,7 +52,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -730,11 +730,12 @@ class _Accumulator:
         steady biases, starts from the second-difference noise and measures the velocity random walk
         from its innovations; pass 2 runs every pair of bias random walks of
         :data:`RANDOM_WALK_GRID` (gyros' × accelerometers', one batched pass of the filter) and
-        re-measures the velocity random walk under the most likely pair; pass 3 runs the grid again
-        with that noise. The returned filter holds every hypothesis with its log-likelihood; the
-        solution averages them by their posterior weights (:func:`walk_weights`), so a walk the
-        data hint at but cannot establish widens the sigma by as much as it is likely, instead of
-        being kept or dropped whole."""
+        re-measures the velocity random walk under the most likely pair; pass 3 runs the whole grid
+        (:func:`walk_grid`: the walks and the wander states' hypotheses) with that noise. The
+        returned filter holds every hypothesis with its log-likelihood; the solution averages them
+        by their posterior weights (:func:`walk_weights`), so a walk the data hint at but cannot
+        establish widens the sigma by as much as it is likely, instead of being kept or dropped
+        whole."""
         qf_b, qth_b = self.hf_noise()
         qv = self._qv_start(qf_b)
         tail = self.tail
@@ -752,12 +753,13 @@ class _Accumulator:
             qv = qv * flt.innov[0] / flt.innov_n
         if not (cfg.fit_random_walk and flt.count >= max(MIN_NOISE_DOF + 1, WALK_MIN_BLOCKS)):
             return flt, qv, qth_b
-        grid = walk_grid(cfg)
-        many = fresh(grid)
+        walks = walk_grid(replace(cfg, fit_wander=False))  # pass 2: the walks alone (64), to re-measure the noise
+        many = fresh(walks)
         self._run(many, blocks, qv, qth_b)
-        best = int(np.argmax(many.loglik + np.log(walk_prior(grid, cfg))))
+        best = int(np.argmax(many.loglik + np.log(walk_prior(walks, cfg))))
         if many.innov_n >= MIN_NOISE_DOF:
             qv = qv * many.innov[best] / many.innov_n
+        grid = walk_grid(cfg)
         many = fresh(grid)
         self._run(many, blocks, qv, qth_b)
         return many, qv, qth_b
