@@ -68,7 +68,10 @@ def test_a_gauss_markov_bias_is_estimated_at_the_end_with_an_honest_sigma() -> N
     0.69–1.31, so the test fails when the sigma is off by more than ~30 %, or by chance in about
     1 % of seed sets; the seeds are fixed). The model of main (steady biases: the Gauss–Markov
     wander counted as nothing) on two of the same records is off by up to 5.7 σ (RMS of z 3.2
-    on these two, 3.2 on four): its sigma is the white floor's."""
+    on these two, 3.2 on four): its sigma is the white floor's. On 618d5cc (no wander states, no
+    spec: its default walk grid) the five records give RMS 1.91 (gyros 1.9–2.6), past the 1.5 of
+    this test; this branch without the spec (the data alone) gives 1.86: 90 s of data cannot tell
+    a gyro's Gauss–Markov bias from a steady one, the spec is what makes the sigma honest."""
     spec = _gm_spec()
     lsb = (spec.dv_lsb, spec.dth_lsb)
     n = spec.noise
