@@ -21,7 +21,7 @@ import numpy as np
 from sinsbench.core.attitude import parse_axis
 from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, DEG_PER_SQRT_H, UG, UG_PER_SQRT_HZ
-from sinsbench.estimators.batch import estimate_batch
+from sinsbench.estimators.batch import BatchConfig, estimate_batch
 from sinsbench.estimators.paper import estimate_paper
 from sinsbench.files.coefficient_file import load_coefficients
 from sinsbench.sim.physics import BlockSpec, NoiseModel, drifted, simulate
@@ -115,13 +115,50 @@ PAD_CASES = {  # scenario: (seconds since power-up the session starts, why)
 }
 
 
-def pad_bound(spec, rec, rw: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+def spec_config(spec) -> BatchConfig:
+    """The batch fit's configuration for a scenario's block: its LSBs and, as a device profile's
+    ``[noise]`` would state them, its specified Gauss–Markov bias instability and bias random walks
+    (the floors of the fit's wander hypotheses, method.md §7)."""
+    n = spec.noise
+    return BatchConfig(
+        lsb=(spec.dv_lsb, spec.dth_lsb),
+        accel_rrw=n.accel_rrw,
+        gyro_rrw=n.gyro_rrw,
+        accel_bias_instability=n.accel_bias_instability,
+        gyro_bias_instability=n.gyro_bias_instability,
+        accel_bias_tau_s=n.accel_bias_tau or 600.0,
+        gyro_bias_tau_s=n.gyro_bias_tau or 600.0,
+    )
+
+
+def true_hypothesis(spec, name: str) -> np.ndarray:
+    """The batch filter's hypothesis row (:func:`~sinsbench.estimators.batch.walk_grid`) of the
+    scenario's true wander: its random walks and Gauss–Markov biases; with a warm-up, the
+    accelerometers' a straight ramp of the bias (the thermal bias is linear in a temperature that
+    is nearly a straight line over the record: the bound of an estimate that knows the shape but
+    not the coefficient), their Gauss–Markov bias then counted as a walk of 2s²/τ."""
+    from sinsbench.estimators.batch import MODE_GAUSS_MARKOV, MODE_NONE, MODE_RAMP, RAMP_VERTICAL_SIGMA
+
+    n = spec.noise
+
+    def gm(s: float, tau: float) -> list[float]:
+        return [MODE_GAUSS_MARKOV, s * s, 1.0 / tau] if s else [MODE_NONE, 0.0, 0.0]
+
+    f, g = gm(n.accel_bias_instability, n.accel_bias_tau), gm(n.gyro_bias_instability, n.gyro_bias_tau)
+    qf = n.accel_rrw**2
+    if PAD_CASES[name][0] > 0.0:  # the warm-up
+        f = [MODE_RAMP, RAMP_VERTICAL_SIGMA**2, 0.0]
+        qf += 2 * n.accel_bias_instability**2 / n.accel_bias_tau if n.accel_bias_instability else 0.0
+    return np.array([qf, n.gyro_rrw**2, *f, *g])
+
+
+def pad_bound(spec, rec, rw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The Cramér–Rao bound of an end-referred estimate under the scenario's own noise: the
-    posterior sigma of the batch fit's model given the true white noise and the true bias random
-    walks (a Gauss–Markov bias of 1σ s and correlation time τ counted as a walk of 2s²/τ), body
-    axes, accelerometers then gyros. With no wander it is N/√T_still. Also that filter's estimate
-    (the same order): the best estimate of these very records, what the batch estimator would
-    find if it knew the noise (its error is the records' own draw of the noise)."""
+    posterior sigma of the batch fit's model given the true white noise and the true wander
+    (:func:`true_hypothesis`), body axes, accelerometers then gyros. With no wander it is N/√T_still.
+    Also that filter's estimate at the end (the same order): the best estimate of these very
+    records, what the batch estimator would find if it knew the noise (its error is the records'
+    own draw of the noise)."""
     from sinsbench.estimators.batch import BatchConfig, BatchEstimator, _Filter
 
     n = spec.noise
@@ -132,8 +169,8 @@ def pad_bound(spec, rec, rw: tuple[float, float]) -> tuple[np.ndarray, np.ndarra
     flt = _Filter(acc.C0, acc.w_t, acc.g, acc.cfg, acc.heading, np.array([rw]))
     blocks = acc.blocks + ([acc.tail] if acc.tail is not None else [])
     acc._run(flt, blocks, np.full(3, n.accel_vrw**2), np.full(3, n.gyro_arw**2))
-    P = flt.P[0]
-    return np.sqrt(np.r_[np.diag(P[9:12, 9:12]), np.diag(P[12:15, 12:15])]), flt.x[0, 9:15].copy()
+    x_end, P_end = flt.end_estimates()
+    return np.sqrt(np.diag(P_end[0])[3:9]), x_end[0, 3:9].copy()
 
 
 def _pad_spec(name: str):
@@ -145,22 +182,24 @@ def _pad_spec(name: str):
     return spec
 
 
-def _pad_session(name: str, seed: int) -> dict[str, dict[str, np.ndarray]]:
+def _pad_session(name: str, seed: int, use_spec: bool = True) -> dict[str, dict[str, np.ndarray]]:
     """One seeded record of a pad scenario: each estimator's error against the truth at the end,
     its sigma and observability, the bound, and the error of the best estimate of the same record
-    (:func:`pad_bound`'s filter), all on the estimator's observable part."""
+    (:func:`pad_bound`'s filter), all on the estimator's observable part. ``use_spec``: the batch
+    fit knows the block's specified wander (:func:`spec_config`), else only its LSBs (the data
+    alone)."""
     spec = _pad_spec(name)
-    n = spec.noise
-    rw = (
-        n.accel_rrw**2 + (2 * n.accel_bias_instability**2 / n.accel_bias_tau if n.accel_bias_instability else 0.0),
-        n.gyro_rrw**2 + (2 * n.gyro_bias_instability**2 / n.gyro_bias_tau if n.gyro_bias_instability else 0.0),
-    )
+    rw = true_hypothesis(spec, name)
+    cfg = spec_config(spec) if use_spec else BatchConfig(lsb=(spec.dv_lsb, spec.dth_lsb))
     rec = simulate(spec, T_STILL, seed, start_s=PAD_CASES[name][0])
     C = rec.C_rest
     bound, best = pad_bound(spec, rec, rw)
     out: dict[str, dict[str, np.ndarray]] = {}
-    for est_name, fn in (("paper", estimate_paper), ("batch", estimate_batch)):
-        e = fn(rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site)
+    for est_name in ("paper", "batch"):
+        if est_name == "batch":
+            e = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site, config=cfg)
+        else:
+            e = estimate_paper(rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site)
         obs = e.observable_corrections()
         ob = e.observability
 
@@ -178,22 +217,25 @@ def _pad_session(name: str, seed: int) -> dict[str, dict[str, np.ndarray]]:
     return out
 
 
-def run_pad_case(name: str, sessions: int, seed0: int, jobs: int = 1) -> dict[str, dict[str, np.ndarray]]:
+def run_pad_case(
+    name: str, sessions: int, seed0: int, jobs: int = 1, use_spec: bool = True
+) -> dict[str, dict[str, np.ndarray]]:
     """A scenario of issue 12 (sway, wander, warm-up): RMS error of each estimator against the
     truth at the END of the still data (``SimRecord.truth_end``) over the bound of an estimate of
     that end value (:func:`pad_bound`), and σ over RMS. Beside them, paired on the same records:
     the RMS of the best estimate (the filter that knows the true noise) over the bound — how lucky
     the draw of these sessions was — and each estimator's RMS over the best one's, what the
     estimator itself adds, free of that luck (in 24 sessions an RMS is known to ±28 %, this ratio
-    to a few %). ``jobs``: sessions simulated and fitted in that many processes."""
+    to a few %). ``jobs``: sessions simulated and fitted in that many processes; ``use_spec``: as
+    :func:`_pad_session`."""
     seeds = [seed0 + s for s in range(sessions)]
     if jobs > 1:
         from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(jobs) as pool:
-            per = list(pool.map(_pad_session, [name] * sessions, seeds))
+            per = list(pool.map(_pad_session, [name] * sessions, seeds, [use_spec] * sessions))
     else:
-        per = [_pad_session(name, s) for s in seeds]
+        per = [_pad_session(name, s, use_spec) for s in seeds]
     res = {}
     for est_name in ("paper", "batch"):
         keys = ("err", "sig", "obs", "bound", "best")
@@ -263,6 +305,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--pad", nargs="*", help="only these pad scenarios")
     ap.add_argument("--no-still", action="store_true", help="skip the still cases")
     ap.add_argument("--jobs", type=int, default=1, help="pad sessions run in this many processes")
+    ap.add_argument(
+        "--no-spec", action="store_true", help="pad cases: the batch fit without the block's specified wander"
+    )
     ap.add_argument("--plans", action="store_true", help="the multi-pose plans instead (bench/plans.py)")
     args = ap.parse_args(argv)
     if args.plans:  # pose plans: 1, 2 and 6 poses against the plan's own bound (bench/plans.py)
@@ -291,7 +336,7 @@ def main(argv: list[str] | None = None) -> int:
         for k, name in enumerate(PAD_CASES):
             if args.pad and name not in args.pad:
                 continue
-            res = run_pad_case(name, args.pad_sessions, 90_000 + 1000 * k, args.jobs)
+            res = run_pad_case(name, args.pad_sessions, 90_000 + 1000 * k, args.jobs, not args.no_spec)
             pad[name] = res
             print(f"### {name}: {PAD_CASES[name][1]}\n")
             print(table(PAD_HEAD, _rows(res)))

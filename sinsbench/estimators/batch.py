@@ -23,6 +23,15 @@ at any length of the countdown. Its estimate is that of the *last* block: with a
 (``accel_rrw``/``gyro_rrw``: the biases as random walks) it is the bias at the end; with constant
 biases (the default) it is the fit over all the data.
 
+Wander (method.md §7). Six more states ``m_f``, ``m_g`` (body axes) carry, by hypothesis, a
+first-order Gauss–Markov bias added to ``f_b``/``g_b`` (``m' = -m/τ + w``, stationary at the
+start) or the rate of the accelerometer bias (a ramp: a block still warming up), or nothing. The
+final fit averages over a grid of such hypotheses and of bias random walks by their posterior
+weights (:func:`walk_grid`, :func:`walk_weights`); a specified bias instability
+(``accel_bias_instability``/``gyro_bias_instability``) is the floor every hypothesis but the ramps
+carries, as ``accel_rrw``/``gyro_rrw`` are of the walks. The running filter (previews, the stages'
+snapshots) steps the floor hypothesis alone: a block costs the same at any length.
+
 Noise. Every sigma comes from noise measured in the session's own data, never from the scatter of
 sub-means (which counts sway as noise): the angle random walk per gyro from the second
 differences of the increments (the sway, below a few hertz, cancels in them), the velocity random
@@ -43,7 +52,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -95,6 +104,15 @@ class BatchConfig:
             :data:`RANDOM_WALK_GRID`, never below ``accel_rrw``/``gyro_rrw``, averaged by their
             posterior weights, :func:`walk_weights`): a bias that wanders is then estimated at the
             end of the data, with the sigma of that end value.
+        fit_wander: the final fit's hypotheses include Gauss–Markov biases
+            (:data:`GAUSS_MARKOV_SIGMAS` × :data:`GAUSS_MARKOV_TAUS`) and, for the accelerometers,
+            bias ramps (a block still warming up, :data:`RAMP_VERTICAL_SIGMA`), beside the walks.
+        accel_bias_instability, gyro_bias_instability: the block's specified Gauss–Markov bias,
+            stationary 1σ, m/s² and rad/s (0: none specified). Every hypothesis but the ramps then
+            carries it (the floor of the wander, as ``accel_rrw`` is of the walks): 240 s of data
+            cannot tell a gyro bias instability of a few tenths of °/h from none (it gains ~1.5 in
+            log-likelihood, where the prior favours steady by 4.8), so its sigma must come from the spec.
+        accel_bias_tau_s, gyro_bias_tau_s: its correlation times, s.
     """
 
     block_seconds: float = 1.0
@@ -110,6 +128,35 @@ class BatchConfig:
     accel_rrw: float = 0.0
     gyro_rrw: float = 0.0
     fit_random_walk: bool = True
+    fit_wander: bool = True
+    accel_bias_instability: float = 0.0
+    gyro_bias_instability: float = 0.0
+    accel_bias_tau_s: float = 600.0
+    gyro_bias_tau_s: float = 600.0
+
+    def __post_init__(self) -> None:
+        for k in ("accel_bias_instability", "gyro_bias_instability", "accel_rrw", "gyro_rrw"):
+            v = getattr(self, k)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"BatchConfig.{k} must be a finite value ≥ 0, got {v!r}")
+        for k in ("accel_bias_tau_s", "gyro_bias_tau_s"):
+            v = getattr(self, k)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"BatchConfig.{k} must be a finite time > 0 s, got {v!r}")
+
+    def floor_mode(self, j: int) -> tuple[float, float, float]:
+        """``(mode, a, b)`` of sensor group ``j`` (0 accelerometers, 1 gyros) in every hypothesis
+        but the ramps: the specified Gauss–Markov bias, or none."""
+        s, tau = (
+            (self.accel_bias_instability, self.accel_bias_tau_s)
+            if j == 0
+            else (self.gyro_bias_instability, self.gyro_bias_tau_s)
+        )
+        return (float(MODE_GAUSS_MARKOV), s * s, 1.0 / tau) if s > 0.0 else (float(MODE_NONE), 0.0, 0.0)
+
+    def floor_hypothesis(self) -> NDArray[np.float64]:
+        """The one hypothesis of the running filter: the configured walks and specified Gauss–Markov biases."""
+        return np.array([[self.accel_rrw**2, self.gyro_rrw**2, *self.floor_mode(0), *self.floor_mode(1)]])
 
 
 @dataclass(frozen=True)
@@ -124,6 +171,8 @@ class NoiseFigures:
         blocks: blocks whose innovations measured the velocity random walk.
         accel_rrw, gyro_rrw: the bias random walks of the fit, m/s²/√s and rad/s/√s (the root of
             the posterior mean of the walk variances over :data:`RANDOM_WALK_GRID`).
+        accel_modes, gyro_modes: posterior weights of the wander states' modes per sensor group
+            (none, Gauss–Markov, ramp; sum 1): what the data say the bias does.
     """
 
     accel_vrw_t: NDArray[np.float64]
@@ -132,6 +181,8 @@ class NoiseFigures:
     blocks: int
     accel_rrw: float = 0.0
     gyro_rrw: float = 0.0
+    accel_modes: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    gyro_modes: tuple[float, float, float] = (1.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -191,25 +242,102 @@ sigma, 2–3 × N/√T; a higher threshold instead drops walks that move the end
 two. Averaging over the walks by their posterior weights has neither step."""
 
 
-def walk_grid(qf_floor: float = 0.0, qg_floor: float = 0.0) -> NDArray[np.float64]:
-    """Every pair of :data:`RANDOM_WALK_GRID` walks (rows ``[q_accel, q_gyro]``, the gyro walk
-    fastest), each at least its floor (the configured walks, m²/s⁵ and rad²/s³)."""
-    qf = np.maximum(RANDOM_WALK_GRID[0], qf_floor)
-    qg = np.maximum(RANDOM_WALK_GRID[1], qg_floor)
-    return np.array(np.meshgrid(qf, qg, indexing="ij")).reshape(2, -1).T
+_UG = 9.80665e-6  # m/s² per µg
+_DEG_H = math.radians(1.0) / 3600.0  # rad/s per °/h
+
+GAUSS_MARKOV_TAUS = (60.0, 300.0)
+"""Correlation times (s) of the Gauss–Markov bias hypotheses of the final fit (method.md §7): a
+bias instability wanders on 10²–10³ s; shorter than the 1 s blocks it is white noise, much longer
+than the record a random walk (the walks above)."""
+
+GAUSS_MARKOV_SIGMAS = (np.array([5.0, 15.0, 45.0]) * _UG, np.array([0.05, 0.15, 0.45]) * _DEG_H)
+"""Stationary 1σ of the Gauss–Markov bias hypotheses, accelerometers (m/s²: 5, 15, 45 µg) and
+gyros (rad/s: 0.05, 0.15, 0.45 °/h), each with every :data:`GAUSS_MARKOV_TAUS`: a factor of 3
+apart, from below the white floor of a 240 s record (3 µg, 0.077 °/h for a tactical block) to
+beyond a tactical block's instability. The final fit averages over them by posterior weight, as
+over the walks."""
+
+RAMP_VERTICAL_SIGMA = 3.0 * _UG
+"""Prior 1σ of the rate of change of the accelerometer bias along the up, m/s³ (3 µg/s): a block
+still warming up (method.md §7) — its scale factors drift with temperature, and along gravity a
+scale change is a bias of ``sc·g·ΔT`` (20 ppm/°C × 0.01 °C/s is 2 µg/s)."""
+
+RAMP_HORIZONTAL_SIGMA = 0.05 * _UG
+"""Prior 1σ of the rate of the accelerometer bias across the up, m/s³ (0.05 µg/s: 15 µg/°C of
+bias coefficient at 0.003 °C/s). Across gravity only the bias coefficient acts, and a horizontal
+bias ramp is seen only as a gyro bias (the tilt follows it: r/g), so this prior is what a warming
+block's horizontal accelerometers may leak into the horizontal gyro estimate: 0.01 °/h."""
+
+RAMP_RATE_WALKS = (0.0, 1e-12)
+"""Random walks of the ramp's rate along the up, m²/s⁷, of the ramp hypotheses: 0 a straight
+ramp, 1e-12 one whose rate changes by ~1.5 µg/s over 240 s (a warm-up's exponential halves its
+rate in 200 s at a 300 s time constant; a straight ramp leaves ~40 µg of curvature)."""
+
+MODE_NONE, MODE_GAUSS_MARKOV, MODE_RAMP = 0, 1, 2
+"""What the wander states ``m`` of a sensor group are in a hypothesis (:func:`walk_grid`): absent,
+a Gauss–Markov bias added to the (constant or walking) bias, or the rate of the bias (a ramp)."""
+
+
+def _group_hypotheses(
+    q: NDArray[np.float64], j: int, floor: tuple[float, float, float] = (0.0, 0.0, 0.0), wander: bool = True
+) -> NDArray[np.float64]:
+    """The hypotheses of one sensor group (``j`` 0 accelerometers, 1 gyros), rows
+    ``[q_walk, mode, a, b]``: every walk of ``q`` with the group's ``floor`` mode (the specified
+    Gauss–Markov bias, or none); with ``wander``, every Gauss–Markov bias of the grid larger than
+    the floor's (``a`` its variance, ``b`` = 1/τ) and for the accelerometers the ramps (``a`` the
+    variance of the vertical rate, ``b`` its random walk), each on the lowest walk."""
+    rows = [[qi, *floor] for qi in q]
+    if wander:
+        s0 = math.sqrt(floor[1]) if floor[0] == MODE_GAUSS_MARKOV else 0.0
+        rows += [
+            [q[0], MODE_GAUSS_MARKOV, s**2, 1.0 / tau]
+            for s in GAUSS_MARKOV_SIGMAS[j]
+            if s > s0
+            for tau in GAUSS_MARKOV_TAUS
+        ]
+        if j == 0:
+            rows += [[q[0], MODE_RAMP, RAMP_VERTICAL_SIGMA**2, qr] for qr in RAMP_RATE_WALKS]
+    return np.array(rows, dtype=float)
+
+
+def walk_grid(cfg: BatchConfig | None = None) -> NDArray[np.float64]:
+    """Every pair of the groups' hypotheses (:func:`_group_hypotheses`): rows ``[q_accel, q_gyro,
+    mode_f, a_f, b_f, mode_g, a_g, b_g]`` (the walks m²/s⁵ and rad²/s³, each at least the
+    configured walk; the gyro's fastest), the wander states as ``cfg`` says (``fit_wander``, the
+    specified Gauss–Markov biases)."""
+    cfg = cfg or BatchConfig()
+    hf = _group_hypotheses(np.maximum(RANDOM_WALK_GRID[0], cfg.accel_rrw**2), 0, cfg.floor_mode(0), cfg.fit_wander)
+    hg = _group_hypotheses(np.maximum(RANDOM_WALK_GRID[1], cfg.gyro_rrw**2), 1, cfg.floor_mode(1), cfg.fit_wander)
+    i, k = np.meshgrid(np.arange(hf.shape[0]), np.arange(hg.shape[0]), indexing="ij")
+    a, b = hf[i.ravel()], hg[k.ravel()]
+    return np.c_[a[:, 0], b[:, 0], a[:, 1:], b[:, 1:]]
+
+
+def _hypotheses(rw: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Rows of ``[q_accel, q_gyro]`` (walks alone) widened to the 8 columns of :func:`walk_grid`."""
+    rw = np.atleast_2d(np.asarray(rw, dtype=float))
+    if rw.shape[1] == 8:
+        return rw
+    return np.c_[rw[:, :2], np.zeros((rw.shape[0], 6))]
+
+
+def _group_cols(j: int) -> list[int]:
+    return [j, 2, 3, 4] if j == 0 else [j, 5, 6, 7]
 
 
 def walk_prior(rw: NDArray[np.float64], cfg: BatchConfig) -> NDArray[np.float64]:
-    """Prior weights of the walk hypotheses ``rw`` (rows ``[q_accel, q_gyro]``): per group
-    :data:`STEADY_PRIOR` on the floor (the configured walk, 0 by default) and the rest evenly over
-    the others, the groups independent. A single hypothesis has weight 1."""
-    rw = np.atleast_2d(rw)
+    """Prior weights of the hypotheses ``rw`` (rows of :func:`walk_grid`): per group
+    :data:`STEADY_PRIOR` on the steady bias (the configured walk, 0 by default, and no wander
+    state) and the rest evenly over the group's other hypotheses (walks, Gauss–Markov biases,
+    ramps), the groups independent. A single hypothesis has weight 1."""
+    rw = _hypotheses(rw)
     if rw.shape[0] == 1:
         return np.ones(1)
     out = np.ones(rw.shape[0])
     for j, floor in enumerate((cfg.accel_rrw**2, cfg.gyro_rrw**2)):
-        steady = rw[:, j] <= floor
-        n_walk = int(np.unique(rw[~steady, j]).size)
+        cols = _group_cols(j)
+        steady = (rw[:, j] <= floor) & np.all(rw[:, cols[1:]] == np.array(cfg.floor_mode(j)), axis=1)
+        n_walk = int(np.unique(rw[~steady][:, cols], axis=0).shape[0]) if np.any(~steady) else 0
         out *= np.where(steady, STEADY_PRIOR, (1.0 - STEADY_PRIOR) / max(n_walk, 1)) if n_walk else 1.0
     return out / out.sum()
 
@@ -220,13 +348,15 @@ def walk_weights(loglik: NDArray[np.float64], rw: NDArray[np.float64], cfg: Batc
     w = np.exp(lp - lp.max())
     return np.asarray(w / w.sum(), dtype=np.float64)
 
+
 INNOVATION_BURN_IN = 10
 """Blocks the filter takes before its position innovations count towards the velocity random walk
 (the first ones are set by the priors of the initial velocity and lever arm, not by the noise)."""
 
 # --- the error-state filter -------------------------------------------------------------------
 _P, _V, _PSI, _F, _G, _R, _C = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15), slice(15, 18), 18
-_N = 19
+_MF, _MG = slice(19, 22), slice(22, 25)  # the wander states of the accelerometers and gyros (body axes)
+_N = 25
 
 
 def _vec(x: NDArray[np.float64]) -> tuple[float, ...]:
@@ -234,10 +364,13 @@ def _vec(x: NDArray[np.float64]) -> tuple[float, ...]:
 
 
 class _Filter:
-    """The Kalman filter over blocks: state ``[δp, δv, ψ, f_b, g_b, r_b, ψ_up(0)]`` (SI, tangent
-    frame but the corrections and the lever arm, body axes) and its covariance, for ``G``
-    hypotheses of the bias random walks at once (``rw``: rows of accelerometer and gyro random-walk
-    variances, m²/s⁵ and rad²/s³), each with its log-likelihood. Copyable: a preview steps a copy."""
+    """The Kalman filter over blocks: state ``[δp, δv, ψ, f_b, g_b, r_b, ψ_up(0), m_f, m_g]`` (SI,
+    tangent frame but the corrections, the lever arm and the wander states, body axes) and its
+    covariance, for ``G`` hypotheses of the bias wander at once (``rw``: rows of :func:`walk_grid`,
+    or ``[q_accel, q_gyro]`` for walks alone), each with its log-likelihood. Per group the wander
+    state ``m`` is, by the hypothesis' mode, absent (zero, no variance), a first-order Gauss–Markov
+    bias ``m' = -m/τ + w`` added to the bias (stationary at the start), or the rate of the bias
+    (``f_b' = m_f``, a ramp; its rate a random walk). Copyable: a preview steps a copy."""
 
     def __init__(
         self,
@@ -250,7 +383,7 @@ class _Filter:
     ):
         self.C0, self.w_t, self.g, self.cfg = C0, w_t, g, cfg
         self.surveyed = heading < 0.01
-        self.rw = np.array([[cfg.accel_rrw**2, cfg.gyro_rrw**2]]) if rw is None else np.atleast_2d(rw)
+        self.rw = cfg.floor_hypothesis() if rw is None else _hypotheses(rw)
         G = self.rw.shape[0]
         P = np.zeros((_N, _N))
         P[_V, _V] = np.eye(3) * cfg.velocity_sigma_m_s**2
@@ -261,12 +394,16 @@ class _Filter:
         P[_C, _C] = P[8, 8] = P[8, _C] = P[_C, 8] = heading**2  # ψ_up(0) is the initial heading error
         self.x = np.zeros((G, _N))
         self.P = np.broadcast_to(P, (G, _N, _N)).copy()
+        self.up_b = C0[2].copy()  # the up in body axes
+        for i, h in enumerate(self.rw):
+            self.P[i, _MF, _MF], self.P[i, _MG, _MG] = self._wander_prior(h)
         self.t = 0.0
         self.innov = np.zeros((G, 3))  # Σ ν²/S per tangent axis (position innovations)
         self.loglik = np.zeros(G)
         self.count = 0
         self.innov_n = 0
         self._cache: dict[float, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}  # by step length
+        self._last_q: tuple[tuple, NDArray[np.float64], NDArray[np.float64]] | None = None  # the last noise, its (Φ, Q)
         F = np.zeros((_N, _N))
         F[_P, _V] = np.eye(3)
         F[_V, _PSI] = skew([0.0, 0.0, g])
@@ -276,6 +413,65 @@ class _Filter:
         F[_PSI, _G] = C0
         self.F = F
 
+    def _wander_prior(self, h: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Initial covariance of ``m_f`` and ``m_g`` under hypothesis ``h`` (a row of :func:`walk_grid`)."""
+        out = []
+        for mode, a in ((h[2], h[3]), (h[5], h[6])):
+            if mode == MODE_GAUSS_MARKOV:
+                out.append(np.eye(3) * a)
+            elif mode == MODE_RAMP:
+                uu = np.outer(self.up_b, self.up_b)
+                out.append(RAMP_HORIZONTAL_SIGMA**2 * (np.eye(3) - uu) + a * uu)
+            else:
+                out.append(np.zeros((3, 3)))
+        return out[0], out[1]
+
+    def _model(
+        self, h: NDArray[np.float64], qv_t: NDArray[np.float64], qth_b: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(F, Qc) of the continuous model under hypothesis ``h``."""
+        F = self.F.copy()
+        Qc = np.zeros((_N, _N))
+        Qc[_V, _V] = np.diag(qv_t)
+        Qc[_PSI, _PSI] = self.C0 @ np.diag(qth_b) @ self.C0.T
+        Qc[_F, _F] = np.eye(3) * h[0]
+        Qc[_G, _G] = np.eye(3) * h[1]
+        groups = ((h[2], h[3], h[4], _MF, _F, _V, -1.0), (h[5], h[6], h[7], _MG, _G, _PSI, 1.0))
+        for mode, a, b, M, B, row, sign in groups:
+            if mode == MODE_GAUSS_MARKOV:  # the bias is B + m: m enters where B does
+                F[row, M] = sign * self.C0
+                F[M, M] = -b * np.eye(3)
+                Qc[M, M] = 2.0 * a * b * np.eye(3)
+            elif mode == MODE_RAMP:  # B' = m, the rate's random walk along the up
+                F[B, M] = np.eye(3)
+                Qc[M, M] = b * np.outer(self.up_b, self.up_b)
+        return F, Qc
+
+    def end_estimates(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Per hypothesis, ``[ψ, f_b, g_b, r_b]`` at the end of the data (the bias at the end:
+        ``f_b + m_f`` under a Gauss–Markov hypothesis, ``f_b`` otherwise) and its covariance,
+        shapes (G, 12) and (G, 12, 12)."""
+        G = self.rw.shape[0]
+        A = np.zeros((G, 12, _N))
+        A[:, np.arange(12), np.r_[6:18]] = 1.0
+        for j, (col, M) in enumerate(((2, _MF), (5, _MG))):
+            gm = self.rw[:, col] == MODE_GAUSS_MARKOV
+            A[np.ix_(gm, np.arange(3 + 3 * j, 6 + 3 * j), np.r_[M])] = np.eye(3)
+        x = np.einsum("gij,gj->gi", A, self.x)
+        P = A @ self.P @ np.swapaxes(A, 1, 2)
+        return x, 0.5 * (P + np.swapaxes(P, 1, 2))
+
+    def prior_variances(self, T: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Per hypothesis, the prior variance of each accelerometer and gyro bias at ``T`` s (the
+        isotropic part: a ramp's vertical prior is left out, the horizontal plane is what the
+        observability test must judge), SI²."""
+        h = self.rw
+        vf = self.cfg.prior_f_sigma**2 + h[:, 0] * T
+        vf = vf + np.where(h[:, 2] == MODE_GAUSS_MARKOV, h[:, 3], 0.0)
+        vf = vf + np.where(h[:, 2] == MODE_RAMP, (RAMP_HORIZONTAL_SIGMA * T) ** 2, 0.0)
+        vg = self.cfg.prior_g_sigma**2 + h[:, 1] * T + np.where(h[:, 5] == MODE_GAUSS_MARKOV, h[:, 6], 0.0)
+        return vf, vg
+
     def copy(self) -> _Filter:
         c = object.__new__(_Filter)
         c.__dict__.update(self.__dict__)
@@ -283,42 +479,51 @@ class _Filter:
         return c
 
     def _basis(self, h: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """The transition over ``h`` seconds and the discrete process noise of each unit intensity
-        (Van Loan's exact discretisation, one ``expm`` per unit): ``Φ`` (N, N) and ``Qk`` (8, N, N)
-        for the velocity random walk per tangent axis, the angle random walk per gyro and the
-        accelerometer and gyro bias random walks. ``Q = ∫ Φ(s) Qc Φ(s)' ds`` is linear in ``Qc``,
-        so any noise is a weighted sum of these: the ``expm`` runs once per step length, not per
-        block (the running filter's noise changes at every block)."""
+        """The transition over ``h`` seconds and the discrete process noise of each unit intensity,
+        per hypothesis (Van Loan's exact discretisation): ``Φ`` (G, N, N) and ``Qk`` (G, 7, N, N),
+        the noise of a unit velocity random walk per tangent axis, of a unit angle random walk per
+        gyro, and the hypothesis' own wander noise (its bias walks and wander state). ``Q = ∫ Φ(s)
+        Qc Φ(s)' ds`` is linear in ``Qc``, so the noise of any measured white noise is a weighted
+        sum of these: the ``expm`` run once per step length (the six white units once per distinct
+        wander model ``F``), not per block (the running filter's noise changes at every block)."""
         key = round(h, 12)
         hit = self._cache.get(key)
         if hit is not None:
             return hit
         from scipy.linalg import expm  # here, not at import: the CLI starts without scipy
 
-        units = []
-        for i in range(3):
-            Qc = np.zeros((_N, _N))
-            Qc[3 + i, 3 + i] = 1.0
-            units.append(Qc)
-        for i in range(3):
-            Qc = np.zeros((_N, _N))
-            Qc[_PSI, _PSI] = np.outer(self.C0[:, i], self.C0[:, i])
-            units.append(Qc)
-        for block in (_F, _G):
-            Qc = np.zeros((_N, _N))
-            Qc[block, block] = np.eye(3)
-            units.append(Qc)
-        Phi = np.empty((_N, _N))
-        Qk = np.empty((len(units), _N, _N))
-        for k, Qc in enumerate(units):
+        def van_loan(F: NDArray[np.float64], Qc: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
             M = np.zeros((2 * _N, 2 * _N))
-            M[:_N, :_N] = -self.F * h
+            M[:_N, :_N] = -F * h
             M[:_N, _N:] = Qc * h
-            M[_N:, _N:] = self.F.T * h
+            M[_N:, _N:] = F.T * h
             E = expm(M)
             Phi = E[_N:, _N:].T
             Qi = Phi @ E[:_N, _N:]
-            Qk[k] = 0.5 * (Qi + Qi.T)
+            return Phi, 0.5 * (Qi + Qi.T)
+
+        units = []
+        for i in range(3):
+            U = np.zeros((_N, _N))
+            U[3 + i, 3 + i] = 1.0
+            units.append(U)
+        for i in range(3):
+            U = np.zeros((_N, _N))
+            U[_PSI, _PSI] = np.outer(self.C0[:, i], self.C0[:, i])
+            units.append(U)
+        G = self.rw.shape[0]
+        Phi = np.empty((G, _N, _N))
+        Qk = np.empty((G, 7, _N, _N))
+        white: dict[bytes, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
+        zero = np.zeros(3)
+        for g, hyp in enumerate(self.rw):
+            F, Qc = self._model(hyp, zero, zero)
+            fk = F.tobytes()
+            if fk not in white:
+                per = [van_loan(F, U) for U in units]
+                white[fk] = (per[0][0], np.array([q for _, q in per]))
+            Phi[g], Qk[g, :6] = white[fk]
+            Qk[g, 6] = van_loan(F, Qc)[1]
         if len(self._cache) > 64:
             self._cache.clear()
         self._cache[key] = (Phi, Qk)
@@ -327,13 +532,18 @@ class _Filter:
     def _transition(
         self, h: float, qv_t: NDArray[np.float64], qth_b: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """``Φ`` (N, N) and the process noise of every hypothesis (G, N, N) over ``h`` seconds with
-        the white noise ``qv_t`` (m²/s³ per tangent axis) and ``qth_b`` (rad²/s per gyro): the
+        """``Φ`` and the process noise of every hypothesis (G, N, N each) over ``h`` seconds with the
+        white noise ``qv_t`` (m²/s³ per tangent axis) and ``qth_b`` (rad²/s per gyro): the
         intensities to 4 digits (a finer change changes nothing), so the noise is a function of
         the rounded values whatever the path to them."""
+        white = (*_vec(qv_t), *_vec(qth_b))
+        key = (round(h, 12), white)
+        last = self._last_q
+        if last is not None and last[0] == key:  # a fit's passes keep one noise over every block
+            return last[1], last[2]
         Phi, Qk = self._basis(h)
-        white = np.r_[_vec(qv_t), _vec(qth_b)]
-        Q = np.einsum("k,kij->ij", white, Qk[:6])[None] + np.einsum("gk,kij->gij", self.rw, Qk[6:])
+        Q = np.einsum("k,gkij->gij", np.array(white), Qk[:, :6]) + Qk[:, 6]
+        self._last_q = (key, Phi, Q)
         return Phi, Q
 
     def step(
@@ -349,7 +559,7 @@ class _Filter:
         """Advance by ``h`` seconds and take the block's observations: navigated position ``y``
         (m, tangent), heading change ``z`` (rad), lever regressor ``L = C(t) - C(0)``."""
         Phi, Q = self._transition(h, qv_t, qth_b)
-        x = self.x @ Phi.T
+        x = np.einsum("gij,gj->gi", Phi, self.x)
         # second order: a computed frame turned by ψ sees gravity as R(-ψ) g = g + [g×]ψ + ½ g (ψ ψ_up
         # - up |ψ|²): short by g|ψ_h|²/2 along up (a gyro drift of 2 °/h tilts it by 2e-3 rad in 4
         # minutes: 2 µg), ½ g ψ_up ψ_h across; the known input of an extended filter
@@ -360,7 +570,7 @@ class _Filter:
         dv2 *= 0.25 * self.g * h
         x[:, _V] += dv2
         x[:, _P] += 0.5 * h * dv2
-        P = Phi @ self.P @ Phi.T + Q
+        P = Phi @ self.P @ np.swapaxes(Phi, 1, 2) + Q
         # H = [[I at δp, L at r_b], [-1 at ψ_up, +1 at ψ_up(0)]], used through its structure
         PHt = np.empty((P.shape[0], _N, 4))
         PHt[:, :, :3] = P[:, :, _P] + P[:, :, _R] @ L.T
@@ -374,17 +584,26 @@ class _Filter:
         nu = np.empty((P.shape[0], 4))
         nu[:, :3] = y - x[:, _P] - x[:, _R] @ L.T
         nu[:, 3] = z + x[:, 8] - x[:, _C]
-        K = np.swapaxes(np.linalg.solve(S, np.swapaxes(PHt, 1, 2)), 1, 2)
-        self.x = x + np.einsum("gij,gj->gi", K, nu)
-        KP = K @ np.swapaxes(PHt, 1, 2)  # Joseph form with the optimal gain: P - K H P - P H' K' + K S K'
-        P = P - KP - np.swapaxes(KP, 1, 2) + K @ S @ np.swapaxes(K, 1, 2)
-        self.P = 0.5 * (P + np.swapaxes(P, 1, 2))
-        d = np.diagonal(S, axis1=1, axis2=2)
-        if self.count >= INNOVATION_BURN_IN:  # while the priors dominate S, ν²/S says nothing of the noise
-            self.innov += nu[:, :3] ** 2 / d[:, :3]
-            self.innov_n += 1
-        _, logdet = np.linalg.slogdet(S)
-        self.loglik -= 0.5 * (logdet + np.einsum("gi,gi->g", nu, np.linalg.solve(S, nu[:, :, None])[:, :, 0]))
+        with np.errstate(all="ignore"):  # a diverging hypothesis is dropped below, not warned about
+            K = np.swapaxes(np.linalg.solve(S, np.swapaxes(PHt, 1, 2)), 1, 2)
+            x_new = x + np.einsum("gij,gj->gi", K, nu)
+            KP = K @ np.swapaxes(PHt, 1, 2)  # Joseph form with the optimal gain: P - K H P - P H' K' + K S K'
+            P = P - KP - np.swapaxes(KP, 1, 2) + K @ S @ np.swapaxes(K, 1, 2)
+            P = 0.5 * (P + np.swapaxes(P, 1, 2))
+            d = np.diagonal(S, axis1=1, axis2=2)
+            _, logdet = np.linalg.slogdet(S)
+            ll = 0.5 * (logdet + np.einsum("gi,gi->g", nu, np.linalg.solve(S, nu[:, :, None])[:, :, 0]))
+            # a hypothesis whose fit leaves the small-angle model (a horizontal tilt beyond 0.1 rad)
+            # or the numbers is impossible: its likelihood is 0 and its state stays where it was
+            ok = np.isfinite(ll) & np.all(np.isfinite(x_new), axis=1) & np.all(np.isfinite(P), axis=(1, 2))
+            ok &= np.all(np.abs(x_new[:, 6:8]) < 0.1, axis=1)
+            ok &= self.loglik > -np.inf
+            if self.count >= INNOVATION_BURN_IN:  # while the priors dominate S, ν²/S says nothing of the noise
+                self.innov += np.where(ok[:, None], nu[:, :3] ** 2 / d[:, :3], 0.0)
+                self.innov_n += 1
+        self.x = np.where(ok[:, None], x_new, self.x)
+        self.P = np.where(ok[:, None, None], P, self.P)
+        self.loglik = np.where(ok, self.loglik - np.where(ok, ll, 0.0), -np.inf)
         self.count += 1
         self.t += h
 
@@ -551,11 +770,12 @@ class _Accumulator:
         steady biases, starts from the second-difference noise and measures the velocity random walk
         from its innovations; pass 2 runs every pair of bias random walks of
         :data:`RANDOM_WALK_GRID` (gyros' × accelerometers', one batched pass of the filter) and
-        re-measures the velocity random walk under the most likely pair; pass 3 runs the grid again
-        with that noise. The returned filter holds every hypothesis with its log-likelihood; the
-        solution averages them by their posterior weights (:func:`walk_weights`), so a walk the
-        data hint at but cannot establish widens the sigma by as much as it is likely, instead of
-        being kept or dropped whole."""
+        re-measures the velocity random walk under the most likely pair; pass 3 runs the whole grid
+        (:func:`walk_grid`: the walks and the wander states' hypotheses) with that noise. The
+        returned filter holds every hypothesis with its log-likelihood; the solution averages them
+        by their posterior weights (:func:`walk_weights`), so a walk the data hint at but cannot
+        establish widens the sigma by as much as it is likely, instead of being kept or dropped
+        whole."""
         qf_b, qth_b = self.hf_noise()
         qv = self._qv_start(qf_b)
         tail = self.tail
@@ -573,12 +793,13 @@ class _Accumulator:
             qv = qv * flt.innov[0] / flt.innov_n
         if not (cfg.fit_random_walk and flt.count >= max(MIN_NOISE_DOF + 1, WALK_MIN_BLOCKS)):
             return flt, qv, qth_b
-        grid = walk_grid(cfg.accel_rrw**2, cfg.gyro_rrw**2)
-        many = fresh(grid)
+        walks = walk_grid(replace(cfg, fit_wander=False))  # pass 2: the walks alone (64), to re-measure the noise
+        many = fresh(walks)
         self._run(many, blocks, qv, qth_b)
-        best = int(np.argmax(many.loglik + np.log(walk_prior(grid, cfg))))
+        best = int(np.argmax(many.loglik + np.log(walk_prior(walks, cfg))))
         if many.innov_n >= MIN_NOISE_DOF:
             qv = qv * many.innov[best] / many.innov_n
+        grid = walk_grid(cfg)
         many = fresh(grid)
         self._run(many, blocks, qv, qth_b)
         return many, qv, qth_b
@@ -587,20 +808,23 @@ class _Accumulator:
         flt, qv, qth = self.final() if final else self.running()
         cfg = self.cfg
         T = self.n * self.dt
-        idx = np.r_[6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17]
         w = walk_weights(flt.loglik, flt.rw, cfg)
-        xs = flt.x[:, idx]
+        xs, Ps = flt.end_estimates()
         x_all = w @ xs
         d = xs - x_all
-        P_all = np.einsum("g,gij->ij", w, flt.P[:, idx][:, :, idx]) + np.einsum("g,gi,gj->ij", w, d, d)
+        P_all = np.einsum("g,gij->ij", w, Ps) + np.einsum("g,gi,gj->ij", w, d, d)
         x, P, lever = x_all[:9], P_all[:9, :9], x_all[9:]
-        qf_rw, qg_rw = (float(v) for v in w @ flt.rw)
-        pf = math.sqrt(cfg.prior_f_sigma**2 + qf_rw * T)
-        pg = math.sqrt(cfg.prior_g_sigma**2 + qg_rw * T)
+        qf_rw, qg_rw = (float(v) for v in w @ flt.rw[:, :2])
+        vf, vg = flt.prior_variances(T)
+        pf, pg = math.sqrt(float(w @ vf)), math.sqrt(float(w @ vg))
         prior = np.r_[cfg.tilt_sigma_rad, cfg.tilt_sigma_rad, self.heading, np.full(3, pf), np.full(3, pg)]
         qf_b, _ = self.hf_noise()
+        modes = [
+            (float(w[h == MODE_NONE].sum()), float(w[h == MODE_GAUSS_MARKOV].sum()), float(w[h == MODE_RAMP].sum()))
+            for h in (flt.rw[:, 2], flt.rw[:, 5])
+        ]
         noise = NoiseFigures(
-            np.sqrt(qv), np.sqrt(qth), np.sqrt(qf_b), flt.count, math.sqrt(qf_rw), math.sqrt(qg_rw)
+            np.sqrt(qv), np.sqrt(qth), np.sqrt(qf_b), flt.count, math.sqrt(qf_rw), math.sqrt(qg_rw), modes[0], modes[1]
         )
         return BatchSolution(x, P, prior, self.al, T, max(flt.count - 1, 0), noise, lever)
 
