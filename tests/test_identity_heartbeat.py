@@ -9,7 +9,6 @@ import dataclasses
 import itertools
 import json
 import os
-import shutil
 import time
 from pathlib import Path
 
@@ -18,17 +17,18 @@ import pytest
 from sinsbench.cli import main
 from sinsbench.files.device_profile import load_profile
 
+from .conftest import generous_profile
 from .test_faults_session import STAGE_2_S, at_device_time, run_hooked
 from .test_session import SHORT, ZERO
 from .test_session import run as _run
 
-LOADED_UART = {"reply_timeout": 0.25}
-"""These tests are about identity and the sample stream, not reply timing: on a loaded two-core
-host a 50 ms reply window (the ICD's, for a block) is sometimes missed 4 times in a row."""
+# These tests are about identity and the sample stream, not reply timing: their links wait the
+# tests' generous TEST_REPLY_TIMEOUT_S (open_link's default; 250 ms here was missed once in a loaded
+# run, a retry in test_reserved_status_bits_make_a_sample_unfit), their commands the generous profile.
 
 
 def run(kind: str, tmp_path: Path, **kw):
-    return _run(kind, tmp_path, link_kw=LOADED_UART if kind.startswith("uart") else None, **kw)
+    return _run(kind, tmp_path, **kw)
 
 # --- finding 4: the heartbeat ---------------------------------------------------------------
 
@@ -115,13 +115,11 @@ def countdown(opts: list[str], tmp_path: Path, capsys, profile: Path) -> tuple[i
 
 
 def profile_copy(tmp_path: Path, pin_vendor: bool = False) -> Path:
-    """The shipped profile with a UART reply window a loaded test host keeps (see LOADED_UART),
-    and with the project's own vendor id pinned when asked."""
-    prof = load_profile()
-    shutil.copy(prof.eds, tmp_path / prof.eds.name)
-    text = prof.path.read_text()
-    assert "# vendor_id = 0x00000000" in text and "reply_timeout_ms = 50 " in text  # the shipped profile pins no maker
-    text = text.replace("reply_timeout_ms = 50 ", "reply_timeout_ms = 250 ")
+    """The tests' generous copy of the shipped profile (:func:`generous_profile`: 2 s UART and SDO
+    reply windows, a loaded test host keeps them; the shipped 50 ms / 300 ms are a real block's),
+    with the project's own vendor id pinned when asked."""
+    text = Path(generous_profile(tmp_path)).read_text()
+    assert "# vendor_id = 0x00000000" in text and "reply_timeout_ms = 2000" in text  # the shipped profile pins no maker
     if pin_vendor:
         text = text.replace("# vendor_id = 0x00000000", "vendor_id = 0x53494E53")
     out = tmp_path / ("pinned.toml" if pin_vendor else "profile.toml")
@@ -268,7 +266,7 @@ def test_a_real_restart_is_still_a_restart(kind: str) -> None:
             assert time.monotonic() < end, f"no {what} within 30 s"
             link.read_samples(0.1)
 
-    with open_link(kind, **(LOADED_UART if kind.startswith("uart") else {})) as (block, _, link):
+    with open_link(kind) as (block, _, link):
         collect(link, 3000)  # far past the tracker's reorder window
         block.faults.reboot_s = 0.2
         block.power_cut()

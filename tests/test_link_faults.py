@@ -98,7 +98,7 @@ def test_python_can_configuration_is_honoured(monkeypatch: pytest.MonkeyPatch) -
     monkeypatch.setenv("CAN_CHANNEL", "from-config")
     block = VirtualBlock(load_scenario("quiet").spec, 1, link="can")
     with CanBlockServer(block, interface="virtual", channel="from-config"):
-        link = CanopenLink(interface=None, channel=None)
+        link = CanopenLink(interface=None, channel=None, sdo_timeout=TEST_REPLY_TIMEOUT_S)  # a reply is due
         link.open()
         try:
             assert link.read(0x1008, 0) == "SINS-R1"
