@@ -323,3 +323,42 @@ def test_the_tracker_decides_the_same_however_the_stream_is_split() -> None:
         assert (t.duplicates, t.reordered, t.discontinuities) == (one.duplicates, one.reordered, 0)
     assert (one.duplicates, one.reordered) == (4, 2) and lost_whole == 2
     assert np.all(np.diff(kept_whole.seq.astype(np.int64)) >= 1)
+
+
+def test_a_start_sent_as_soon_as_the_boot_up_is_seen_is_not_lost() -> None:
+    """The virtual CANopen block's boot sent the boot-up, then set pre-operational: a host that
+    answered the boot-up with a start at once (a soak run: the booting thread preempted between the
+    two) had its start undone, the stream never came back ("only 174 of 300 samples" in
+    test_a_real_restart_is_still_a_restart). Here the boot is held between the two on purpose."""
+    from .conftest import collect, open_link
+
+    with open_link("can-virtual") as (block, server, link):
+        collect(link, 300)
+        nmt = server.node.nmt
+        base = type(nmt)
+
+        class PreemptedBoot(base):  # type: ignore[misc, valid-type]
+            @property
+            def state(self) -> str:
+                return base.state.fget(self)
+
+            @state.setter
+            def state(self, new: str) -> None:
+                if new == "PRE-OPERATIONAL":
+                    time.sleep(0.5)  # the booting thread preempted right after the boot-up went out
+                base.state.fset(self, new)
+
+        nmt.__class__ = PreemptedBoot
+        block.faults.reboot_s = 0.2
+        bootups = link.bootups
+        block.power_cut()
+        end = time.monotonic() + 30.0
+        while link.bootups == bootups:
+            assert time.monotonic() < end, "no boot-up within 30 s"
+            link.read_samples(0.01)
+        link.start_stream()  # at once, as a host may
+        time.sleep(1.0)  # the boot has ended by now
+        assert block.operational, "the start was undone by the rest of the boot"
+        link.read_samples(0.0)
+        got = collect(link, 300)
+    assert len(got) >= 300

@@ -76,6 +76,7 @@ class CanBlockServer:
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._booted_power = 0
+        self._nmt_lock = threading.RLock()  # a boot and an NMT command never interleave
         self.samples_sent = 0
         self.emcy_sent: list[int] = []
         self._emcy_state = (False, False)  # (hardware fault, temperature) last reported by EMCY
@@ -117,24 +118,29 @@ class CanBlockServer:
 
     # --- NMT -------------------------------------------------------------------------------
     def _boot(self) -> None:
-        """Boot-up message, pre-operational, heartbeat (from the heartbeat object)."""
-        self._booted_power = self.block.power_on_counter
-        self.node.nmt.stop_heartbeat()
-        self.node.nmt.state = "INITIALISING"  # sends the boot-up message
-        self.node.nmt.state = "PRE-OPERATIONAL"  # starts the heartbeat
-        self.block.operational = False
+        """Boot-up message, pre-operational, heartbeat (from the heartbeat object). Pre-operational
+        before the boot-up goes out, and NMT commands wait for the boot to end: a host that
+        answers the boot-up with a start at once (a loaded machine preempting this thread between
+        the two) was otherwise put back to pre-operational by the rest of the boot, its start lost."""
+        with self._nmt_lock:
+            self._booted_power = self.block.power_on_counter
+            self.block.operational = False
+            self.node.nmt.stop_heartbeat()
+            self.node.nmt.state = "INITIALISING"  # sends the boot-up message
+            self.node.nmt.state = "PRE-OPERATIONAL"  # starts the heartbeat
 
     def _nmt_command(self, can_id: int, data: bytearray, timestamp: float) -> None:
         if self.block.dark:
             return
         cmd = data[0] if data else 0
-        if cmd in (0x81, 0x82):  # reset node / communication: reboot
-            if cmd == 0x81:
-                self.block.power_up()
-            self._boot()
-            return
-        self.node.nmt.on_command(can_id, data, timestamp)
-        self.block.operational = self.node.nmt.state == "OPERATIONAL"
+        with self._nmt_lock:
+            if cmd in (0x81, 0x82):  # reset node / communication: reboot
+                if cmd == 0x81:
+                    self.block.power_up()
+                self._boot()
+                return
+            self.node.nmt.on_command(can_id, data, timestamp)
+            self.block.operational = self.node.nmt.state == "OPERATIONAL"
 
     # --- SDO -------------------------------------------------------------------------------
     def _sdo_request(self, can_id: int, data: bytearray, timestamp: float) -> None:
