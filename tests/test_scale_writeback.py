@@ -131,7 +131,14 @@ def test_a_fold_after_six_positions_stores_the_scale_factors_with_the_biases(tmp
     left = block.truth_now()  # what the folded, stored set still misses
     c = result.corrections
     assert c is not None
-    assert np.all(np.abs(left.f_b / c.f_b.sigma) < 4.0), left.f_b / c.f_b.sigma
+    # in the launch pose an accelerometer reads f_i = g·up_i: the stored S± miss reads as a bias of
+    # ΔS·f_i there, so the residual's 1σ is the bias σ and the σ of that S± times |f_i| (on the
+    # vertical axis ~235 µm/s² beside ~110: the bias σ alone made this a 4σ check at ~2.7σ RMS)
+    f_launch = block.attitude().T @ np.array([0.0, 0.0, spec.site.g])
+    s_sig = np.array([t["sigma_ppm"] for t in sf["terms"]]) * 1e-6
+    s_axis = np.where(f_launch >= 0.0, s_sig[:3], s_sig[3:])
+    f_sig = np.hypot(c.f_b.sigma, s_axis * np.abs(f_launch))
+    assert np.all(np.abs(left.f_b / f_sig) < 4.0), (left.f_b / f_sig, left.f_b / c.f_b.sigma)
     assert np.all(np.abs(left.g_b / c.g_b.sigma) < 4.0), left.g_b / c.g_b.sigma
 
 
