@@ -159,7 +159,7 @@ def pad_bound(spec, rec, rw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     Also that filter's estimate at the end (the same order): the best estimate of these very
     records, what the batch estimator would find if it knew the noise (its error is the records'
     own draw of the noise)."""
-    from sinsbench.estimators.batch import BatchConfig, BatchEstimator, _Filter
+    from sinsbench.estimators.batch import BatchEstimator, _Filter
 
     n = spec.noise
     est = BatchEstimator(spec.lab, spec.site, rec.dt, config=BatchConfig(lsb=(spec.dv_lsb, spec.dth_lsb)))

@@ -206,7 +206,8 @@ def serve_block(scenario: str) -> int:
     wall time; ``max``: as fast as the host reads), answered ``ok``; end of input ends it."""
     from sinsbench.sim.harness import new_block, serve
 
-    block = new_block(load_scenario(scenario).spec, load_scenario(scenario).seed, "uart-tcp")
+    sc = load_scenario(scenario)
+    block = new_block(sc.spec, sc.seed, "uart-tcp")
     with serve(block, "uart-tcp", 1.0) as served:
         print(served.address.port, flush=True)
         for line in sys.stdin:

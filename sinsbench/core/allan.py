@@ -485,6 +485,7 @@ class AllanAccumulator:
         self.dt = float(dt)
         self.clusters = cluster_grid(max(int(max_tau_s / dt), 1))
         self._chunk = max(round(1.0 / dt), 1)
+        self._keep = int(2 * self.clusters[-1]) + 1  # running-sum points the second differences need
         self.reset()
 
     def reset(self) -> None:
@@ -511,13 +512,13 @@ class AllanAccumulator:
     @property
     def _tail(self) -> NDArray[np.float64]:
         """The running sum's kept last values (at most 2 × the largest cluster + 1 rows)."""
-        return self._buf[max(self._len - int(2 * self.clusters[-1]) - 1, 0) : self._len]
+        return self._buf[max(self._len - self._keep, 0) : self._len]
 
     def _new_segment(self) -> None:
         # the running sum's last values, kept in a buffer that new points are written into (its
         # last 2m + 1 rows are what the second differences need): no copy of the 2 × max_tau_s of
         # them per second of data, a move of them once in 16 chunks
-        self._buf = np.zeros((int(2 * self.clusters[-1]) + 1 + 16 * self._chunk, 3))
+        self._buf = np.zeros((self._keep + 16 * self._chunk, 3))
         self._len = 1  # θ_0 = 0 to start
 
     def feed(self, increments: NDArray[np.float64]) -> None:
@@ -539,9 +540,8 @@ class AllanAccumulator:
         self._pending, self._pending_n = [], 0
         if self._ref is None:
             self._ref = x.mean(axis=0)
-        keep = int(2 * self.clusters[-1]) + 1
         k, end = x.shape[0], self._len
-        start = max(end - keep, 0)  # the kept tail: buf[start:end]
+        start = max(end - self._keep, 0)  # the kept tail: buf[start:end]
         if end + k > self._buf.shape[0]:  # move the tail to the front (a bigger buffer for a big piece)
             tail = self._buf[start:end].copy()
             if tail.shape[0] + k > self._buf.shape[0]:

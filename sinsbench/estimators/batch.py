@@ -426,14 +426,11 @@ class _Filter:
                 out.append(np.zeros((3, 3)))
         return out[0], out[1]
 
-    def _model(
-        self, h: NDArray[np.float64], qv_t: NDArray[np.float64], qth_b: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """(F, Qc) of the continuous model under hypothesis ``h``."""
+    def _model(self, h: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(F, Qc) of the continuous model under hypothesis ``h``, ``Qc`` its own wander noise (the
+        bias walks and the wander state's; the white noise is :meth:`_basis`'s units)."""
         F = self.F.copy()
         Qc = np.zeros((_N, _N))
-        Qc[_V, _V] = np.diag(qv_t)
-        Qc[_PSI, _PSI] = self.C0 @ np.diag(qth_b) @ self.C0.T
         Qc[_F, _F] = np.eye(3) * h[0]
         Qc[_G, _G] = np.eye(3) * h[1]
         groups = ((h[2], h[3], h[4], _MF, _F, _V, -1.0), (h[5], h[6], h[7], _MG, _G, _PSI, 1.0))
@@ -515,9 +512,8 @@ class _Filter:
         Phi = np.empty((G, _N, _N))
         Qk = np.empty((G, 7, _N, _N))
         white: dict[bytes, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
-        zero = np.zeros(3)
         for g, hyp in enumerate(self.rw):
-            F, Qc = self._model(hyp, zero, zero)
+            F, Qc = self._model(hyp)
             fk = F.tobytes()
             if fk not in white:
                 per = [van_loan(F, U) for U in units]
