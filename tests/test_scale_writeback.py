@@ -69,6 +69,7 @@ def test_six_position_session_writes_the_scale_factors_into_0x2100_verified(kind
         spec = replace(spec, rate_hz=100.0)
     seen: list[dict] = []
     with open_link(kind, start=False, spec=spec) as (block, _server, link):
+        link.stop_stream()  # off until the session starts it, as `accept` has it (a UART block streams from power-up)
         result = Session(
             link, load_profile(), spec.site, _config("six-position"), on_event=seen.append,
             turntable=VirtualTurntable(block),
@@ -115,6 +116,7 @@ def test_a_fold_after_six_positions_stores_the_scale_factors_with_the_biases(tmp
 
     spec = _scale_drifted()
     with open_link("uart-pty", start=False, spec=spec) as (block, _server, link):
+        link.stop_stream()  # off until the session starts it, as `accept` has it (a UART block streams from power-up)
         record = RecordWriter(tmp_path / "r")
         result = Session(
             link, load_profile(), spec.site, _config("six-position", fold=True), record,
