@@ -11,6 +11,7 @@ is read back, and a store is re-sent only if the coefficient revision shows it d
 from __future__ import annotations
 
 import contextlib
+import select
 import threading
 import time
 from collections import deque
@@ -31,6 +32,11 @@ from .lock import BlockLock, PortBusyError, uart_lock_key
 
 BAUDRATE = 921600
 REPLY_TIMEOUT_S = 0.05
+READ_BATCH_S = 0.02
+"""While no reply is awaited, the reader takes what came every 20 ms (a 1000 Hz block: ~20 frames
+a read), not as each frame or each 10 ms poll comes: a 1000 Hz stream over ``socket://`` cost the
+reader 6 % of a core at ~90 reads a second (pyserial's read loop alone 2.6 %). A request wakes it at
+once. 20 ms of the fastest line (921600 baud) is 1.8 kB, under a tty's 4 kB input buffer."""
 
 
 class UartLink(RetryingLink):
@@ -61,6 +67,7 @@ class UartLink(RetryingLink):
         self._port: serial.SerialBase | None = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
+        self._wake = threading.Event()  # a request was sent (or the link closes): read now
         self._samples: deque[SampleBatch] = deque()
         self._have_samples = threading.Condition()
         self._reply_lock = threading.Condition()
@@ -77,9 +84,10 @@ class UartLink(RetryingLink):
 
     # --- lifetime --------------------------------------------------------------------------
     def _open_port(self) -> serial.SerialBase:
-        """The port, opened exclusively where pyserial can (a device node: ``flock`` on it)."""
+        """The port, opened exclusively where pyserial can (a device node: ``flock`` on it). A URL
+        port reads without blocking (timeout 0): :meth:`_read_some` waits itself."""
         if "://" in self.url:
-            return serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=0.01)
+            return serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=0)
         return serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=0.01, exclusive=True)
 
     def open(self) -> None:
@@ -101,6 +109,7 @@ class UartLink(RetryingLink):
 
     def close(self) -> None:
         self._stop.set()
+        self._wake.set()
         if self._thread is not None:
             self._thread.join(timeout=1.0)
             self._thread = None
@@ -139,6 +148,9 @@ class UartLink(RetryingLink):
             if self._queued > self.max_queue and self._pending is None:
                 time.sleep(0.005)  # backpressure: the block waits for the reader (unless a reply is awaited)
                 continue
+            if self._pending is None:
+                self._wake.wait(READ_BATCH_S)  # let a batch gather; a request sent ends the wait
+                self._wake.clear()
             try:
                 data = self._read_some(port)
             except (serial.SerialException, OSError) as exc:
@@ -157,16 +169,26 @@ class UartLink(RetryingLink):
                 self._deliver(imu, frames)
 
     def _read_some(self, port: serial.SerialBase) -> bytes:
-        """What came, after at most the port's 10 ms. A device node or pty counts its waiting bytes:
-        return at once when one is there, with all that wait (a reply is not held back by the
-        poll: ``read(4096)`` waited out 10 ms of the ICD's 50 ms reply window every time). A URL
-        port (``socket://``) counts 0 or 1: ``read(4096)`` returns after 10 ms with what came."""
-        if "://" in self.url:
-            return port.read(max(4096, port.in_waiting))
-        data = port.read(port.in_waiting or 1)
-        if data and port.in_waiting:
-            data += port.read(port.in_waiting)
-        return data
+        """What came, after at most 10 ms. A device node or pty counts its waiting bytes: return at
+        once when one is there, with all that wait (a reply is not held back by the poll:
+        ``read(4096)`` waited out 10 ms of the ICD's 50 ms reply window every time). A URL port
+        (``socket://``) reads without blocking: all that waits, after waiting up to 10 ms for a first
+        byte on its socket (``fileno``), or 1 ms where the URL's handler has none."""
+        if "://" not in self.url:
+            data = port.read(port.in_waiting or 1)
+            if data and port.in_waiting:
+                data += port.read(port.in_waiting)
+            return data
+        data = port.read(65536)
+        if data or self._stop.is_set():
+            return data
+        try:
+            fd = port.fileno()
+        except (AttributeError, NotImplementedError, OSError):
+            time.sleep(0.001)
+        else:
+            select.select([fd], [], [], 0.01)
+        return port.read(65536)
 
     def _deliver(self, imu: SampleBatch, frames: list[Frame]) -> None:
         ps = self.parser.stats
@@ -260,6 +282,7 @@ class UartLink(RetryingLink):
             port.write(frame_for_tag(tag))
         except (serial.SerialException, OSError) as exc:
             raise LinkError(f"UART {self.url!r} failed: {exc}") from None
+        self._wake.set()  # the reader reads at once while the reply is awaited
         deadline = time.monotonic() + self.reply_window_s
         with self._reply_lock:
             while self._reply is None:
