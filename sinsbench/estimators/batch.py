@@ -363,6 +363,34 @@ def _vec(x: NDArray[np.float64]) -> tuple[float, ...]:
     return tuple(float(f"{v:.4g}") for v in np.ravel(x))
 
 
+def _ldl_solve4(
+    S: NDArray[np.float64], B: NDArray[np.float64], nu: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """The factorisation ``S = L D L'`` (``L`` unit lower triangular, ``D`` diagonal) of each 4×4
+    ``S`` (G, 4, 4), written out over the leading axis (one vectorised pass, no LAPACK call per
+    matrix), and with it ``U = B L'⁻¹`` (G, n, 4) and ``e = L⁻¹ ν`` (G, 4). Returns ``(diag D, U,
+    e)``: then ``B S⁻¹ ν = U D⁻¹ e``, ``B S⁻¹ B' = U D⁻¹ U'``, ``log |det S| = Σ log |d|``,
+    ``ν' S⁻¹ ν = Σ e²/d``. No square root: a pivot that rounding leaves a hair below zero (a heading
+    innovation free within 1 rad, its variance the difference of two equal ones) is taken as it is,
+    as an LU solve takes it; a zero pivot (a diverging hypothesis) gives inf or NaN in its rows,
+    never an exception: call under ``np.errstate(all="ignore")``."""
+    Lo = np.zeros_like(S)  # Lo[:, i, j] = L_ij, i > j
+    d = np.empty(S.shape[:2])
+    for j in range(4):
+        ld = Lo[:, j, :j] * d[:, :j]
+        d[:, j] = S[:, j, j] - np.einsum("gk,gk->g", ld, Lo[:, j, :j]) if j else S[:, 0, 0]
+        for i in range(j + 1, 4):
+            t = S[:, i, j] - np.einsum("gk,gk->g", Lo[:, i, :j], ld) if j else S[:, i, 0]
+            Lo[:, i, j] = t / d[:, j]
+    U = np.empty_like(B)
+    e = np.empty_like(nu)
+    U[:, :, 0], e[:, 0] = B[:, :, 0], nu[:, 0]
+    for i in range(1, 4):  # forward substitution L u = b, for the rows of B and for ν at once
+        U[:, :, i] = B[:, :, i] - np.einsum("gnk,gk->gn", U[:, :, :i], Lo[:, i, :i])
+        e[:, i] = nu[:, i] - np.einsum("gk,gk->g", e[:, :i], Lo[:, i, :i])
+    return d, U, e
+
+
 class _Filter:
     """The Kalman filter over blocks: state ``[δp, δv, ψ, f_b, g_b, r_b, ψ_up(0), m_f, m_g]`` (SI,
     tangent frame but the corrections, the lever arm and the wander states, body axes) and its
@@ -404,6 +432,8 @@ class _Filter:
         self.innov_n = 0
         self._cache: dict[float, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}  # by step length
         self._last_q: tuple[tuple, NDArray[np.float64], NDArray[np.float64]] | None = None  # the last noise, its (Φ, Q)
+        self._phi: NDArray[np.float64] | None = None  # the last Φ stepped with, and Φ' contiguous
+        self._phi_t = np.zeros((0, _N, _N))
         F = np.zeros((_N, _N))
         F[_P, _V] = np.eye(3)
         F[_V, _PSI] = skew([0.0, 0.0, g])
@@ -555,7 +585,9 @@ class _Filter:
         """Advance by ``h`` seconds and take the block's observations: navigated position ``y``
         (m, tangent), heading change ``z`` (rad), lever regressor ``L = C(t) - C(0)``."""
         Phi, Q = self._transition(h, qv_t, qth_b)
-        x = np.einsum("gij,gj->gi", Phi, self.x)
+        if Phi is not self._phi:  # Φ' contiguous, once per transition: a strided operand is 5 × slower
+            self._phi, self._phi_t = Phi, np.ascontiguousarray(np.swapaxes(Phi, 1, 2))
+        x = (Phi @ self.x[:, :, None])[:, :, 0]
         # second order: a computed frame turned by ψ sees gravity as R(-ψ) g = g + [g×]ψ + ½ g (ψ ψ_up
         # - up |ψ|²): short by g|ψ_h|²/2 along up (a gyro drift of 2 °/h tilts it by 2e-3 rad in 4
         # minutes: 2 µg), ½ g ψ_up ψ_h across; the known input of an extended filter
@@ -566,7 +598,7 @@ class _Filter:
         dv2 *= 0.25 * self.g * h
         x[:, _V] += dv2
         x[:, _P] += 0.5 * h * dv2
-        P = Phi @ self.P @ np.swapaxes(Phi, 1, 2) + Q
+        P = Phi @ self.P @ self._phi_t + Q
         # H = [[I at δp, L at r_b], [-1 at ψ_up, +1 at ψ_up(0)]], used through its structure
         PHt = np.empty((P.shape[0], _N, 4))
         PHt[:, :, :3] = P[:, :, _P] + P[:, :, _R] @ L.T
@@ -581,14 +613,16 @@ class _Filter:
         nu[:, :3] = y - x[:, _P] - x[:, _R] @ L.T
         nu[:, 3] = z + x[:, 8] - x[:, _C]
         with np.errstate(all="ignore"):  # a diverging hypothesis is dropped below, not warned about
-            K = np.swapaxes(np.linalg.solve(S, np.swapaxes(PHt, 1, 2)), 1, 2)
-            x_new = x + np.einsum("gij,gj->gi", K, nu)
-            KP = K @ np.swapaxes(PHt, 1, 2)  # Joseph form with the optimal gain: P - K H P - P H' K' + K S K'
-            P = P - KP - np.swapaxes(KP, 1, 2) + K @ S @ np.swapaxes(K, 1, 2)
+            # one factorisation S = L D L' per hypothesis serves the gain, the likelihood's
+            # determinant and its quadratic form (:func:`_ldl_solve4`): K ν = U D⁻¹ e and
+            # K H P = K S K' = U D⁻¹ U' (the Joseph form with the optimal gain is P - U D⁻¹ U')
+            dS, U, e = _ldl_solve4(S, PHt, nu)
+            Ud = U / dS[:, None, :]
+            x_new = x + (Ud @ e[:, :, None])[:, :, 0]
+            P = P - Ud @ np.swapaxes(U, 1, 2)
             P = 0.5 * (P + np.swapaxes(P, 1, 2))
             d = np.diagonal(S, axis1=1, axis2=2)
-            _, logdet = np.linalg.slogdet(S)
-            ll = 0.5 * (logdet + np.einsum("gi,gi->g", nu, np.linalg.solve(S, nu[:, :, None])[:, :, 0]))
+            ll = 0.5 * (np.log(np.abs(dS)).sum(axis=1) + np.einsum("gi,gi->g", e * e, 1.0 / dS))
             # a hypothesis whose fit leaves the small-angle model (a horizontal tilt beyond 0.1 rad)
             # or the numbers is impossible: its likelihood is 0 and its state stays where it was
             ok = np.isfinite(ll) & np.all(np.isfinite(x_new), axis=1) & np.all(np.isfinite(P), axis=(1, 2))
@@ -597,8 +631,11 @@ class _Filter:
             if self.count >= INNOVATION_BURN_IN:  # while the priors dominate S, ν²/S says nothing of the noise
                 self.innov += np.where(ok[:, None], nu[:, :3] ** 2 / d[:, :3], 0.0)
                 self.innov_n += 1
-        self.x = np.where(ok[:, None], x_new, self.x)
-        self.P = np.where(ok[:, None, None], P, self.P)
+        if ok.all():
+            self.x, self.P = x_new, P
+        else:
+            self.x = np.where(ok[:, None], x_new, self.x)
+            self.P = np.where(ok[:, None, None], P, self.P)
         self.loglik = np.where(ok, self.loglik - np.where(ok, ll, 0.0), -np.inf)
         self.count += 1
         self.t += h
