@@ -542,6 +542,32 @@ class _Filter:
         Phi = np.empty((G, _N, _N))
         Qk = np.empty((G, 7, _N, _N))
         white: dict[bytes, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
+        unit: dict[tuple[bytes, int, bytes], NDArray[np.float64]] = {}
+        blocks = (_F, _G, _MF, _MG)
+
+        def own(F: NDArray[np.float64], fk: bytes, Qc: NDArray[np.float64]) -> NDArray[np.float64]:
+            """The hypothesis' own noise, a sum over the diagonal blocks of its ``Qc`` (the bias
+            walks, the wander states' noise) of each block's scale times the noise of that block
+            made unit (largest entry 1), the unit's ``expm`` once per model ``F``: the grid's
+            hypotheses differ in scale far more than in shape (224 hypotheses, 12 models)."""
+            rest = Qc.copy()
+            for B in blocks:
+                rest[B, B] = 0.0
+            if np.any(rest):  # not block-diagonal over them: at once
+                return van_loan(F, Qc)[1]
+            Q = np.zeros((_N, _N))
+            for i, B in enumerate(blocks):
+                c = float(np.max(np.abs(Qc[B, B])))
+                if c == 0.0:
+                    continue
+                U = np.zeros((_N, _N))
+                U[B, B] = Qc[B, B] / c
+                k = (fk, i, U[B, B].tobytes())
+                if k not in unit:
+                    unit[k] = van_loan(F, U)[1]
+                Q += c * unit[k]
+            return Q
+
         for g, hyp in enumerate(self.rw):
             F, Qc = self._model(hyp)
             fk = F.tobytes()
@@ -549,7 +575,7 @@ class _Filter:
                 per = [van_loan(F, U) for U in units]
                 white[fk] = (per[0][0], np.array([q for _, q in per]))
             Phi[g], Qk[g, :6] = white[fk]
-            Qk[g, 6] = van_loan(F, Qc)[1]
+            Qk[g, 6] = own(F, fk, Qc)
         if len(self._cache) > 64:
             self._cache.clear()
         self._cache[key] = (Phi, Qk)
