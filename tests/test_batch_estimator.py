@@ -77,3 +77,37 @@ def test_a_session_with_the_batch_estimator_replays(tmp_path: Path) -> None:
     g = np.asarray(result["corrections"]["g_b"]["value_rad_s"])
     assert np.all(np.abs(g - truth.g_b) < 4 * np.asarray(result["corrections"]["g_b"]["sigma_rad_s"]))
     assert replay(folder).identical
+
+
+def test_the_one_factorisation_of_the_innovation_covariance_is_the_lapack_solve() -> None:
+    """The filter's update factorises each hypothesis' 4×4 innovation covariance once (L D L',
+    written out over the hypothesis axis) for the gain, log|det S| and ν'S⁻¹ν: equal to LAPACK's
+    solve and slogdet on positive, badly scaled and indefinite matrices, and a singular
+    one gives non-finite numbers, never an exception (np.linalg.solve raises on it: a diverging
+    hypothesis would have ended the whole fit)."""
+    from sinsbench.estimators.batch import _ldl_solve4
+
+    rng = np.random.default_rng(3)
+    A = rng.standard_normal((5, 4, 4))
+    S = A @ np.swapaxes(A, 1, 2) + 1e-3 * np.eye(4)
+    D = np.diag([1e2, 1e-4, 1e-8, 1.0])
+    S[1] = D @ S[1] @ D  # units far apart: metres², rad²
+    S[2, 3, 3] = S[2, 3, :3] @ np.linalg.solve(S[2, :3, :3], S[2, :3, 3]) - 1e-3  # a pivot below 0
+    S[4] = 0.0  # singular
+    B, nu = rng.standard_normal((5, 25, 4)), rng.standard_normal((5, 4))
+    with np.errstate(all="ignore"):
+        d, U, e = _ldl_solve4(S, B, nu)
+        Ud = U / d[:, None, :]
+    ok = slice(0, 4)
+    Sinv_nu = np.linalg.solve(S[ok], nu[ok][:, :, None])[:, :, 0]
+    K = np.swapaxes(np.linalg.solve(S[ok], np.swapaxes(B[ok], 1, 2)), 1, 2)
+    assert np.allclose((Ud @ e[:, :, None])[ok, :, 0], np.einsum("gij,gj->gi", B[ok], Sinv_nu), rtol=1e-7, atol=0)
+    KP = K @ np.swapaxes(B[ok], 1, 2)
+    assert np.allclose((Ud @ np.swapaxes(U, 1, 2))[ok], KP, rtol=1e-7, atol=1e-9 * np.abs(KP).max())
+    sign, logdet = np.linalg.slogdet(S[ok])
+    assert np.allclose(np.log(np.abs(d[ok])).sum(axis=1), logdet, rtol=1e-9)
+    assert np.allclose(np.einsum("gi,gi->g", e[ok] * e[ok], 1.0 / d[ok]), np.einsum("gi,gi->g", nu[ok], Sinv_nu), rtol=1e-7)
+    assert sign[2] < 0 and np.sum(d[2] < 0) == 1  # the indefinite one: taken as it is, as LU takes it
+    assert not np.all(np.isfinite(Ud[4]))  # the singular one: non-finite, the filter drops it
+    with pytest.raises(np.linalg.LinAlgError):
+        np.linalg.solve(S[4:], nu[4:, :, None])
