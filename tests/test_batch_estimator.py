@@ -106,7 +106,8 @@ def test_the_one_factorisation_of_the_innovation_covariance_is_the_lapack_solve(
     assert np.allclose((Ud @ np.swapaxes(U, 1, 2))[ok], KP, rtol=1e-7, atol=1e-9 * np.abs(KP).max())
     sign, logdet = np.linalg.slogdet(S[ok])
     assert np.allclose(np.log(np.abs(d[ok])).sum(axis=1), logdet, rtol=1e-9)
-    assert np.allclose(np.einsum("gi,gi->g", e[ok] * e[ok], 1.0 / d[ok]), np.einsum("gi,gi->g", nu[ok], Sinv_nu), rtol=1e-7)
+    quad = np.einsum("gi,gi->g", e[ok] * e[ok], 1.0 / d[ok])
+    assert np.allclose(quad, np.einsum("gi,gi->g", nu[ok], Sinv_nu), rtol=1e-7)
     assert sign[2] < 0 and np.sum(d[2] < 0) == 1  # the indefinite one: taken as it is, as LU takes it
     assert not np.all(np.isfinite(Ud[4]))  # the singular one: non-finite, the filter drops it
     with pytest.raises(np.linalg.LinAlgError):
