@@ -80,48 +80,53 @@ class PdoAssembler:
     layout: list[PdoLayout]
     incomplete: int = 0
     bad_length: int = 0
-    _by_cob: dict[int, PdoLayout] = field(default_factory=dict)
+    _by_cob: dict[int, tuple[struct.Struct, tuple[int, ...], int]] = field(default_factory=dict)
     _closing: int = -1
-    _data_cobs: frozenset[int] = frozenset()
-    _partial: dict[int, int] = field(default_factory=dict)
-    _seen: set[int] = field(default_factory=set)
+    _data_mask: int = 0
+    _values: list[int] = field(default_factory=lambda: [0] * FIELDS)
+    _seen: int = 0  # bit i: the i-th TPDO of the layout came since the last closing one
 
     def __post_init__(self) -> None:
         mapped = sorted(s for p in self.layout for s in p.subs)
         if mapped != list(range(1, FIELDS + 1)):
             raise ValueError(f"the TPDOs map sample subs {mapped}, not 1–{FIELDS} once each")
-        self._by_cob = {p.cob_id: p for p in self.layout}
+        # per COB-ID: its compiled struct, the positions of its fields in the sample, its bit
+        self._by_cob = {
+            p.cob_id: (_struct(p.fmt), tuple(s - 1 for s in p.subs), 1 << i) for i, p in enumerate(self.layout)
+        }
         self._closing = next(p.cob_id for p in self.layout if p.closes)
-        self._data_cobs = frozenset(c for c in self._by_cob if c != self._closing)
+        self._data_mask = sum(bit for c, (_, _, bit) in self._by_cob.items() if c != self._closing)
 
     def reset(self) -> None:
         """Drop a partly received sample (a new stream run)."""
-        self._partial.clear()
-        self._seen.clear()
+        self._seen = 0
 
     def feed(self, can_id: int, data: bytes) -> tuple[int, ...] | None:
-        """One frame; returns the nine sample values of a sample it completes, else None."""
+        """One frame; returns the nine sample values of a sample it completes, else None. Per
+        frame: one dict look-up, one compiled unpack into the sample's list, a bit mask of the
+        TPDOs seen (no dict built per frame: this runs 4000 times a second of a 1000 Hz stream)."""
         p = self._by_cob.get(can_id)
         if p is None:
             return None
-        if len(data) < struct.calcsize(p.fmt):  # a frame cut short: dropped, counted, and its sample lost
+        st, pos, bit = p
+        if len(data) < st.size:  # a frame cut short: dropped, counted, and its sample lost
             self.bad_length += 1
-            self.reset()
+            self._seen = 0
             return None
+        v = self._values
+        for i, x in zip(pos, st.unpack_from(data), strict=True):
+            v[i] = x
         if can_id != self._closing:
-            if can_id in self._seen:  # the closing PDO of the last sample never came
-                self.reset()
-            self._partial.update(p.unpack(data))
-            self._seen.add(can_id)
+            if self._seen & bit:  # the closing PDO of the last sample never came: this one starts a new one
+                self._seen = 0
+            self._seen |= bit
             return None
-        fields = p.unpack(data)
-        complete = self._seen == self._data_cobs
-        values = {**self._partial, **fields}
-        self.reset()
+        complete = self._seen == self._data_mask
+        self._seen = 0
         if not complete:
             self.incomplete += 1
             return None
-        return tuple(values[s] for s in range(1, FIELDS + 1))
+        return tuple(v)
 
 
 def rows_to_batch(rows: list[tuple[int, ...]]) -> SampleBatch:
