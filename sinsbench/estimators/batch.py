@@ -624,7 +624,8 @@ class _Filter:
         dv2 *= 0.25 * self.g * h
         x[:, _V] += dv2
         x[:, _P] += 0.5 * h * dv2
-        P = Phi @ self.P @ self._phi_t + Q
+        P = Phi @ self.P @ self._phi_t
+        P += Q
         # H = [[I at δp, L at r_b], [-1 at ψ_up, +1 at ψ_up(0)]], used through its structure
         PHt = np.empty((P.shape[0], _N, 4))
         PHt[:, :, :3] = P[:, :, _P] + P[:, :, _R] @ L.T
@@ -645,8 +646,9 @@ class _Filter:
             dS, U, e = _ldl_solve4(S, PHt, nu)
             Ud = U / dS[:, None, :]
             x_new = x + (Ud @ e[:, :, None])[:, :, 0]
-            P = P - Ud @ np.swapaxes(U, 1, 2)
-            P = 0.5 * (P + np.swapaxes(P, 1, 2))
+            P -= Ud @ np.swapaxes(U, 1, 2)  # P is this step's own array: in place
+            P = P + np.swapaxes(P, 1, 2)
+            P *= 0.5
             d = np.diagonal(S, axis1=1, axis2=2)
             ll = 0.5 * (np.log(np.abs(dS)).sum(axis=1) + np.einsum("gi,gi->g", e * e, 1.0 / dS))
             # a hypothesis whose fit leaves the small-angle model (a horizontal tilt beyond 0.1 rad)
