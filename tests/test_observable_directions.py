@@ -36,6 +36,10 @@ from .test_session import SHORT, run
 ATTITUDES = [(0, 0), (12, 0), (0, 40), (12, 20), (30, 40), (45, 45)]
 SITE = Site(math.radians(35.69), 1190.0, math.radians(47.0), parse_axis("+X"))
 GYRO_DRIFT = np.array([1.2, -1.8, 0.9]) * DEG_PER_H
+STEADY = BatchConfig(fit_random_walk=False)
+"""The batch fit with steady biases alone (one pass, no grid of walks and wander: ~0.1 s of CPU
+a record, not ~2 s) for the tests whose point is what the review, the projection and the console
+do with an estimate, not the estimate's statistics."""
 
 
 def up_b(roll_deg: float, pitch_deg: float) -> np.ndarray:
@@ -105,7 +109,7 @@ def test_written_is_the_projection_whatever_the_flags(lab: CoefficientSet) -> No
     yet the written vector is P_b · value, not zero; with --write-unobservable it is the value."""
     spec = tilted_spec(lab, 45, 45)
     rec = simulate(spec, 240, 3)
-    est = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, lab, spec.site)
+    est = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, lab, spec.site, config=STEADY)
     assert not est.f_observable_b.any()
     v = review(est, load_profile().review)
     up = est.alignment.up_b
@@ -168,14 +172,14 @@ def test_gyrocompass_azimuth_sigma_carries_the_east_gyro(lab: CoefficientSet, es
 def test_the_review_says_survey_the_azimuth_with_limits_in_their_own_units(lab: CoefficientSet) -> None:
     spec, _ = _east_drifting_block(lab, 1.0)
     rec = simulate(spec, 240, 5)
-    est = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, lab, spec.site.with_azimuth(None))
+    est = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, lab, spec.site.with_azimuth(None), config=STEADY)
     v = review(est, load_profile().review)
     assert not v.go
     (why,) = [r for r in v.reasons if r.startswith("survey the azimuth")]
     assert "10.00 °/h" in why and "above the 1.000 °/h trusted" in why and "µg" not in why
     # a gyro 1σ above its limit is said in °/h only; an accelerometer one in µg only
     tight = replace(load_profile().review, g_sigma_max=0.001 * DEG_PER_H, f_sigma_max=0.1 * UG)
-    v = review(estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, lab, spec.site), tight)
+    v = review(estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, lab, spec.site, config=STEADY), tight)
     g_msgs = [r for r in v.reasons if r.startswith("g_b") and "trusted" in r]
     f_msgs = [r for r in v.reasons if r.startswith("f_b") and "trusted" in r]
     assert g_msgs and f_msgs
@@ -259,7 +263,7 @@ def test_review_limits_are_checked_on_the_written_vector(lab: CoefficientSet) ->
     over three tilted body axes is refused when one of its components is beyond the limit."""
     spec = tilted_spec(lab, 30, 40)
     rec = simulate(spec, 240, 3)
-    est = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, lab, spec.site)
+    est = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, lab, spec.site, config=STEADY)
     up = est.alignment.up_b
     vertical = abs(up @ est.corrections.f_b)
     limits = replace(load_profile().review, f_limit=0.5 * vertical * max(abs(up)))
@@ -328,7 +332,7 @@ def test_the_console_shows_the_observable_directions_and_the_written_vector(lab:
 
     spec = tilted_spec(lab, 30, 40)
     rec = simulate(spec, 240, 3)
-    est = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, lab, spec.site)
+    est = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, lab, spec.site, config=STEADY)
     verdict = review(est, load_profile().review)
     v = LiveView(phase="review", identity={"name": "SINS-R1"}, running=est.corrections)
     v.f_sigma, v.g_sigma = est.f_sigma_b, est.g_sigma_b
