@@ -85,7 +85,8 @@ def run_case(case: Case, sessions: int, rate: float = 100.0, seed0: int = 10_000
     for s in range(sessions):
         rec = simulate(spec, T_STILL, seed0 + s)
         for name, fn in (("paper", estimate_paper), ("batch", estimate_batch)):
-            e = fn(rec.dv_raw, rec.dth_raw, rec.dt, lab, est_site)
+            kw = {"temperature_c": rec.temperature_c} if name == "batch" else {}  # the block's, as UART carries it
+            e = fn(rec.dv_raw, rec.dth_raw, rec.dt, lab, est_site, **kw)
             obs = e.observable_corrections()
             # compare what the data supports: the observable part, against the observable part of the truth
             truth_f = C.T @ e.observability.project_observable(C @ rec.truth.f_b, "f")
@@ -133,11 +134,18 @@ def spec_config(spec) -> BatchConfig:
 
 def true_hypothesis(spec, name: str) -> np.ndarray:
     """The batch filter's hypothesis row (:func:`~sinsbench.estimators.batch.walk_grid`) of the
-    scenario's true wander: its random walks and Gauss–Markov biases; with a warm-up, the
-    accelerometers' a straight ramp of the bias (the thermal bias is linear in a temperature that
-    is nearly a straight line over the record: the bound of an estimate that knows the shape but
-    not the coefficient), their Gauss–Markov bias then counted as a walk of 2s²/τ."""
-    from sinsbench.estimators.batch import MODE_GAUSS_MARKOV, MODE_NONE, MODE_RAMP, RAMP_VERTICAL_SIGMA
+    scenario's true wander: its random walks and Gauss–Markov biases; with a warm-up, both groups'
+    thermal bias (the bias linear in the block's temperature with an unknown coefficient, the
+    estimator's prior on it: the bound of an estimate that knows the shape but not the
+    coefficient; it replaced Round 3's straight ramp of the accelerometer bias), their
+    Gauss–Markov bias then counted as a walk of 2s²/τ."""
+    from sinsbench.estimators.batch import (
+        MODE_GAUSS_MARKOV,
+        MODE_NONE,
+        MODE_THERMAL,
+        THERMAL_GYRO_SIGMA,
+        THERMAL_VERTICAL_SIGMA,
+    )
 
     n = spec.noise
 
@@ -145,11 +153,12 @@ def true_hypothesis(spec, name: str) -> np.ndarray:
         return [MODE_GAUSS_MARKOV, s * s, 1.0 / tau] if s else [MODE_NONE, 0.0, 0.0]
 
     f, g = gm(n.accel_bias_instability, n.accel_bias_tau), gm(n.gyro_bias_instability, n.gyro_bias_tau)
-    qf = n.accel_rrw**2
+    qf, qg = n.accel_rrw**2, n.gyro_rrw**2
     if PAD_CASES[name][0] > 0.0:  # the warm-up
-        f = [MODE_RAMP, RAMP_VERTICAL_SIGMA**2, 0.0]
+        f, g = [MODE_THERMAL, THERMAL_VERTICAL_SIGMA**2, 0.0], [MODE_THERMAL, THERMAL_GYRO_SIGMA**2, 0.0]
         qf += 2 * n.accel_bias_instability**2 / n.accel_bias_tau if n.accel_bias_instability else 0.0
-    return np.array([qf, n.gyro_rrw**2, *f, *g])
+        qg += 2 * n.gyro_bias_instability**2 / n.gyro_bias_tau if n.gyro_bias_instability else 0.0
+    return np.array([qf, qg, *f, *g])
 
 
 def pad_bound(spec, rec, rw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -163,7 +172,7 @@ def pad_bound(spec, rec, rw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
     n = spec.noise
     est = BatchEstimator(spec.lab, spec.site, rec.dt, config=BatchConfig(lsb=(spec.dv_lsb, spec.dth_lsb)))
-    est.align(rec.dv_raw, rec.dth_raw)
+    est.align(rec.dv_raw, rec.dth_raw, rec.temperature_c)
     acc = est._acc
     assert acc is not None
     flt = _Filter(acc.C0, acc.w_t, acc.g, acc.cfg, acc.heading, np.array([rw]))
@@ -197,7 +206,9 @@ def _pad_session(name: str, seed: int, use_spec: bool = True) -> dict[str, dict[
     out: dict[str, dict[str, np.ndarray]] = {}
     for est_name in ("paper", "batch"):
         if est_name == "batch":
-            e = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site, config=cfg)
+            e = estimate_batch(
+                rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site, config=cfg, temperature_c=rec.temperature_c
+            )
         else:
             e = estimate_paper(rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site)
         obs = e.observable_corrections()

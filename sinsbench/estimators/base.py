@@ -92,6 +92,9 @@ class Estimate:
         covariance: the full covariance of [f_b, g_b] (6 × 6, SI) where the estimator has one.
         noise_dof: degrees of freedom of the noise measurement the sigmas rest on (None: not
             stated); below :data:`~sinsbench.core.fitting.MIN_NOISE_DOF` the sigmas are not trusted.
+        temperature_term: how the estimate modelled a bias that moves with temperature: the batch
+            fit's ``"thermal"`` (the bias ``b_end + k·(T − T_end)``, the temperature from the
+            samples) or ``"ramp: …"`` (no temperature: a time ramp, and why); None: not modelled.
     """
 
     corrections: Corrections
@@ -103,6 +106,7 @@ class Estimate:
     estimator: str = "paper"
     covariance: NDArray[np.float64] | None = None
     noise_dof: int | None = None
+    temperature_term: str | None = None
 
     @property
     def f_observable_b(self) -> NDArray[np.bool_]:
@@ -165,8 +169,16 @@ class Estimator(Protocol):
         """Samples in one stage at this sample time."""
         ...
 
-    def align(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> Alignment:
-        """Coarse alignment on a still window; a new alignment (after a bump) starts afresh."""
+    def align(
+        self,
+        dv_raw: NDArray[np.float64],
+        dth_raw: NDArray[np.float64],
+        temperature_c: NDArray[np.float64] | None = None,
+    ) -> Alignment:
+        """Coarse alignment on a still window; a new alignment (after a bump) starts afresh.
+        ``temperature_c`` (every call): the block's temperature per sample, °C, shape (n,), NaN
+        where the link carried none (CANopen before its first poll of 0x2011), None for none at
+        all; an estimator that has no use for it ignores it."""
         ...
 
     def begin_dwell(self, dwell: Dwell) -> None:
@@ -176,11 +188,21 @@ class Estimator(Protocol):
         first dwell and raises ValueError ("single-pose only") for any later one."""
         ...
 
-    def run_stage(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> StageResult:
+    def run_stage(
+        self,
+        dv_raw: NDArray[np.float64],
+        dth_raw: NDArray[np.float64],
+        temperature_c: NDArray[np.float64] | None = None,
+    ) -> StageResult:
         """Take one stage's window (at least one stage long; extra samples ignored)."""
         ...
 
-    def preview(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> StageResult | None:
+    def preview(
+        self,
+        dv_raw: NDArray[np.float64],
+        dth_raw: NDArray[np.float64],
+        temperature_c: NDArray[np.float64] | None = None,
+    ) -> StageResult | None:
         """The running estimate of a stage still under way (None when too short); nothing is kept."""
         ...
 
@@ -190,18 +212,24 @@ class Estimator(Protocol):
 
 
 def run_on_record(
-    est: Estimator, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64], align_seconds: float
+    est: Estimator,
+    dv_raw: NDArray[np.float64],
+    dth_raw: NDArray[np.float64],
+    align_seconds: float,
+    temperature_c: NDArray[np.float64] | None = None,
 ) -> Estimate:
     """Feed a still record to an estimator: the alignment window (``align_seconds``, s) at its
-    start, then one stage after another; its result."""
+    start, then one stage after another; its result. ``temperature_c``: per sample, °C (None:
+    not carried)."""
     n_align = round(align_seconds / est.dt)
     n_stage = est.stage_samples()
     stages = est.countdown.stages
     need = n_align + stages * n_stage
     if dv_raw.shape[0] < need:
         raise ValueError(f"the record holds {dv_raw.shape[0]} samples; alignment and {stages} stages need {need}")
-    est.align(dv_raw[:n_align], dth_raw[:n_align])
+    T = None if temperature_c is None else np.asarray(temperature_c, dtype=float)
+    est.align(dv_raw[:n_align], dth_raw[:n_align], None if T is None else T[:n_align])
     for k in range(stages):
         s = slice(n_align + k * n_stage, n_align + (k + 1) * n_stage)
-        est.run_stage(dv_raw[s], dth_raw[s])
+        est.run_stage(dv_raw[s], dth_raw[s], None if T is None else T[s])
     return est.result()

@@ -172,7 +172,10 @@ class NoiseFigures:
         accel_rrw, gyro_rrw: the bias random walks of the fit, m/s²/√s and rad/s/√s (the root of
             the posterior mean of the walk variances over :data:`RANDOM_WALK_GRID`).
         accel_modes, gyro_modes: posterior weights of the wander states' modes per sensor group
-            (none, Gauss–Markov, ramp; sum 1): what the data say the bias does.
+            (none, Gauss–Markov, ramp, thermal; sum 1): what the data say the bias does.
+        temperature_term: what the final fit's wander grid did with the temperature
+            (:meth:`_Accumulator.temperature_term`: ``"thermal"``, or ``"ramp: …"`` and why); None
+            for a fit without a wander grid (a running snapshot, a record under a minute).
     """
 
     accel_vrw_t: NDArray[np.float64]
@@ -181,8 +184,9 @@ class NoiseFigures:
     blocks: int
     accel_rrw: float = 0.0
     gyro_rrw: float = 0.0
-    accel_modes: tuple[float, float, float] = (1.0, 0.0, 0.0)
-    gyro_modes: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    accel_modes: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0)
+    gyro_modes: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0)
+    temperature_term: str | None = None
 
 
 @dataclass(frozen=True)
@@ -273,19 +277,41 @@ RAMP_RATE_WALKS = (0.0, 1e-12)
 ramp, 1e-12 one whose rate changes by ~1.5 µg/s over 240 s (a warm-up's exponential halves its
 rate in 200 s at a 300 s time constant; a straight ramp leaves ~40 µg of curvature)."""
 
-MODE_NONE, MODE_GAUSS_MARKOV, MODE_RAMP = 0, 1, 2
+MODE_NONE, MODE_GAUSS_MARKOV, MODE_RAMP, MODE_THERMAL = 0, 1, 2, 3
 """What the wander states ``m`` of a sensor group are in a hypothesis (:func:`walk_grid`): absent,
-a Gauss–Markov bias added to the (constant or walking) bias, or the rate of the bias (a ramp)."""
+a Gauss–Markov bias added to the (constant or walking) bias, the rate of the bias (a ramp), or
+the bias' temperature coefficient ``k`` (the bias ``b_end + k·(T(t) − T_end)``, ``k`` constant)."""
+
+THERMAL_VERTICAL_SIGMA = 30.0 * _UG
+"""Prior 1σ of the accelerometer bias' temperature coefficient along the up, m/s²/°C (30 µg/°C):
+the bias coefficient of a tactical block after its lab compensation (8–15 µg/°C) plus its scale
+coefficient read along gravity (10–20 ppm/°C × 1 g), which along the up is a bias ∝ T too."""
+
+THERMAL_HORIZONTAL_SIGMA = 15.0 * _UG
+"""Prior 1σ of the accelerometer bias' temperature coefficient across the up, m/s²/°C (15 µg/°C:
+the bias coefficient alone; across gravity a scale change reads nothing)."""
+
+THERMAL_GYRO_SIGMA = 0.03 * _DEG_H
+"""Prior 1σ of each gyro bias' temperature coefficient, rad/s/°C (0.03 °/h/°C: 0.01–0.02 °/h/°C
+of bias coefficient; the scale coefficient × Earth rate adds 1e-4 °/h/°C)."""
 
 
 def _group_hypotheses(
-    q: NDArray[np.float64], j: int, floor: tuple[float, float, float] = (0.0, 0.0, 0.0), wander: bool = True
+    q: NDArray[np.float64],
+    j: int,
+    floor: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    wander: bool = True,
+    thermal: bool = False,
 ) -> NDArray[np.float64]:
     """The hypotheses of one sensor group (``j`` 0 accelerometers, 1 gyros), rows
     ``[q_walk, mode, a, b]``: every walk of ``q`` with the group's ``floor`` mode (the specified
     Gauss–Markov bias, or none); with ``wander``, every Gauss–Markov bias of the grid larger than
     the floor's (``a`` its variance, ``b`` = 1/τ) and for the accelerometers the ramps (``a`` the
-    variance of the vertical rate, ``b`` its random walk), each on the lowest walk."""
+    variance of the vertical rate, ``b`` its random walk), each on the lowest walk. With
+    ``thermal`` (every block has its temperature) the ramps give way to one thermal hypothesis
+    per group (``a`` the variance of the temperature coefficient, vertical for the
+    accelerometers), on the lowest walk plus the floor's Gauss–Markov bias as a walk of ``2s²/τ``
+    (its one wander state is the coefficient)."""
     rows = [[qi, *floor] for qi in q]
     if wander:
         s0 = math.sqrt(floor[1]) if floor[0] == MODE_GAUSS_MARKOV else 0.0
@@ -295,19 +321,27 @@ def _group_hypotheses(
             if s > s0
             for tau in GAUSS_MARKOV_TAUS
         ]
-        if j == 0:
+        if thermal:
+            q_th = q[0] + (2.0 * floor[1] * floor[2] if floor[0] == MODE_GAUSS_MARKOV else 0.0)
+            s_th = THERMAL_VERTICAL_SIGMA if j == 0 else THERMAL_GYRO_SIGMA
+            rows += [[q_th, MODE_THERMAL, s_th**2, 0.0]]
+        elif j == 0:
             rows += [[q[0], MODE_RAMP, RAMP_VERTICAL_SIGMA**2, qr] for qr in RAMP_RATE_WALKS]
     return np.array(rows, dtype=float)
 
 
-def walk_grid(cfg: BatchConfig | None = None) -> NDArray[np.float64]:
+def walk_grid(cfg: BatchConfig | None = None, thermal: bool = False) -> NDArray[np.float64]:
     """Every pair of the groups' hypotheses (:func:`_group_hypotheses`): rows ``[q_accel, q_gyro,
     mode_f, a_f, b_f, mode_g, a_g, b_g]`` (the walks m²/s⁵ and rad²/s³, each at least the
     configured walk; the gyro's fastest), the wander states as ``cfg`` says (``fit_wander``, the
-    specified Gauss–Markov biases)."""
+    specified Gauss–Markov biases); ``thermal``: the thermal hypotheses instead of the ramps."""
     cfg = cfg or BatchConfig()
-    hf = _group_hypotheses(np.maximum(RANDOM_WALK_GRID[0], cfg.accel_rrw**2), 0, cfg.floor_mode(0), cfg.fit_wander)
-    hg = _group_hypotheses(np.maximum(RANDOM_WALK_GRID[1], cfg.gyro_rrw**2), 1, cfg.floor_mode(1), cfg.fit_wander)
+    hf = _group_hypotheses(
+        np.maximum(RANDOM_WALK_GRID[0], cfg.accel_rrw**2), 0, cfg.floor_mode(0), cfg.fit_wander, thermal
+    )
+    hg = _group_hypotheses(
+        np.maximum(RANDOM_WALK_GRID[1], cfg.gyro_rrw**2), 1, cfg.floor_mode(1), cfg.fit_wander, thermal
+    )
     i, k = np.meshgrid(np.arange(hf.shape[0]), np.arange(hg.shape[0]), indexing="ij")
     a, b = hf[i.ravel()], hg[k.ravel()]
     return np.c_[a[:, 0], b[:, 0], a[:, 1:], b[:, 1:]]
@@ -397,6 +431,8 @@ class _Filter:
         self.up_b = C0[2].copy()  # the up in body axes
         for i, h in enumerate(self.rw):
             self.P[i, _MF, _MF], self.P[i, _MG, _MG] = self._wander_prior(h)
+        self.thermal = (np.flatnonzero(self.rw[:, 2] == MODE_THERMAL), np.flatnonzero(self.rw[:, 5] == MODE_THERMAL))
+        self.temp_change = 0.0  # Σ of the blocks' temperature changes, °C (the thermal prior at the end)
         self.t = 0.0
         self.innov = np.zeros((G, 3))  # Σ ν²/S per tangent axis (position innovations)
         self.loglik = np.zeros(G)
@@ -422,6 +458,11 @@ class _Filter:
             elif mode == MODE_RAMP:
                 uu = np.outer(self.up_b, self.up_b)
                 out.append(RAMP_HORIZONTAL_SIGMA**2 * (np.eye(3) - uu) + a * uu)
+            elif mode == MODE_THERMAL and len(out) == 0:  # the accelerometers' coefficient: vertical and across
+                uu = np.outer(self.up_b, self.up_b)
+                out.append(THERMAL_HORIZONTAL_SIGMA**2 * (np.eye(3) - uu) + a * uu)
+            elif mode == MODE_THERMAL:
+                out.append(np.eye(3) * a)
             else:
                 out.append(np.zeros((3, 3)))
         return out[0], out[1]
@@ -442,6 +483,8 @@ class _Filter:
             elif mode == MODE_RAMP:  # B' = m, the rate's random walk along the up
                 F[B, M] = np.eye(3)
                 Qc[M, M] = b * np.outer(self.up_b, self.up_b)
+            elif mode == MODE_THERMAL:  # B' = m·dT/dt: the ramp's, its column scaled per block (_thermal_phi)
+                F[B, M] = np.eye(3)
         return F, Qc
 
     def end_estimates(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -466,7 +509,9 @@ class _Filter:
         vf = self.cfg.prior_f_sigma**2 + h[:, 0] * T
         vf = vf + np.where(h[:, 2] == MODE_GAUSS_MARKOV, h[:, 3], 0.0)
         vf = vf + np.where(h[:, 2] == MODE_RAMP, (RAMP_HORIZONTAL_SIGMA * T) ** 2, 0.0)
+        vf = vf + np.where(h[:, 2] == MODE_THERMAL, (THERMAL_HORIZONTAL_SIGMA * self.temp_change) ** 2, 0.0)
         vg = self.cfg.prior_g_sigma**2 + h[:, 1] * T + np.where(h[:, 5] == MODE_GAUSS_MARKOV, h[:, 6], 0.0)
+        vg = vg + np.where(h[:, 5] == MODE_THERMAL, h[:, 6] * self.temp_change**2, 0.0)
         return vf, vg
 
     def copy(self) -> _Filter:
@@ -551,10 +596,14 @@ class _Filter:
         qv_t: NDArray[np.float64],
         qth_b: NDArray[np.float64],
         heading_noise: float,
+        dT: float = 0.0,
     ) -> None:
         """Advance by ``h`` seconds and take the block's observations: navigated position ``y``
-        (m, tangent), heading change ``z`` (rad), lever regressor ``L = C(t) - C(0)``."""
+        (m, tangent), heading change ``z`` (rad), lever regressor ``L = C(t) - C(0)``; ``dT`` the
+        block's temperature change, °C (the thermal hypotheses' bias moves by ``k·dT``)."""
         Phi, Q = self._transition(h, qv_t, qth_b)
+        Phi = _thermal_phi(Phi, self.thermal, dT / h)
+        self.temp_change += dT if math.isfinite(dT) else 0.0
         x = np.einsum("gij,gj->gi", Phi, self.x)
         # second order: a computed frame turned by ψ sees gravity as R(-ψ) g = g + [g×]ψ + ½ g (ψ ψ_up
         # - up |ψ|²): short by g|ψ_h|²/2 along up (a gyro drift of 2 °/h tilts it by 2e-3 rad in 4
@@ -604,12 +653,29 @@ class _Filter:
         self.t += h
 
 
+def _thermal_phi(
+    Phi: NDArray[np.float64], thermal: tuple[NDArray[np.intp], NDArray[np.intp]], rate: float
+) -> NDArray[np.float64]:
+    """``Φ`` with the wander state's column scaled by the block's temperature rate ``rate`` (°C/s)
+    for the thermal hypotheses (``thermal``: their indices, accelerometers and gyros): their model
+    is the ramp's with the rate ``k·dT/dt``, and ``Φ`` is linear in that column (``k`` is constant
+    and drives only the bias); the noise is the ramp's without the rate's walk, unchanged."""
+    if not (thermal[0].size or thermal[1].size):
+        return Phi
+    Phi = Phi.copy()
+    for idx, M in zip(thermal, (_MF, _MG), strict=True):
+        if idx.size:
+            Phi[np.ix_(idx, np.arange(19), np.r_[M])] *= rate
+    return Phi
+
+
 @dataclass
 class _Block:
     samples: int
     y: NDArray[np.float64]
     z: float
     L: NDArray[np.float64]
+    dT: float = math.nan  # the temperature change over the block, °C (block means; NaN: not carried)
 
 
 class _Accumulator:
@@ -645,7 +711,8 @@ class _Accumulator:
         self.blocks: list[_Block] = []
         self.filter = _Filter(self.C0, self.w_t, self.g, cfg, self.heading)
         self._run_noise: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None  # its last (qv, qth)
-        self._raw = np.zeros((0, 6))  # the samples after the last whole block, as given
+        self._raw = np.zeros((0, 7))  # the samples after the last whole block, as given (dv, dth, T °C)
+        self._T_last: float | None = None  # the last whole block's mean temperature, °C (None: no block yet)
         # second differences of the compensated increments: sums of squares per axis and their count
         self._d2 = np.zeros(6)
         self._d2n = 0
@@ -660,23 +727,39 @@ class _Accumulator:
 
     # --- data ---
     def _compensate(self, X: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        return (X[:, :3], X[:, 3:]) if self.comp is None else self.comp(X[:, :3], X[:, 3:])
+        return (X[:, :3], X[:, 3:6]) if self.comp is None else self.comp(X[:, :3], X[:, 3:6])
 
-    def add(self, DV: NDArray[np.float64], DTH: NDArray[np.float64]) -> None:
+    def add(
+        self, DV: NDArray[np.float64], DTH: NDArray[np.float64], temperature_c: NDArray[np.float64] | None = None
+    ) -> None:
         """Append increments, shape (n, 3): raw (m/s, rad) when the accumulator compensates
-        (``comp``), else compensated."""
+        (``comp``), else compensated; ``temperature_c`` the block's temperature per sample, °C,
+        shape (n,) (NaN where the link carried none; None: none at all)."""
         k = DV.shape[0]
         if k == 0:
             return
-        X = np.concatenate([self._raw, np.c_[DV, DTH]])
+        T = np.full(k, np.nan) if temperature_c is None else np.asarray(temperature_c, dtype=float).reshape(k)
+        X = np.concatenate([self._raw, np.c_[DV, DTH, T]])
         m = self.m
         whole = X.shape[0] // m
         for i in range(whole):
-            self._take_block(*self._compensate(X[i * m : (i + 1) * m]))
+            B = X[i * m : (i + 1) * m]
+            self._take_block(*self._compensate(B), self._block_dT(B[:, 6]))
         self._raw = X[whole * m :].copy()
         self.n += k
 
-    def _take_block(self, DV: NDArray[np.float64], DTH: NDArray[np.float64]) -> None:
+    def _block_dT(self, T: NDArray[np.float64]) -> float:
+        """The temperature change (°C) a whole block stands for: its mean temperature less the
+        last block's (0 for the first block; NaN where either carried none). The thermal model's
+        bias is then ``b_end + k·(T̄ − T̄_end)`` at the blocks' means: the changes sum to the
+        temperature's whole change (the 0.01 °C steps of the readings and CANopen's values held
+        between 1 Hz polls average out, they do not add up)."""
+        ok = np.isfinite(T)
+        Tm = float(T[ok].mean()) if ok.any() else math.nan
+        last, self._T_last = self._T_last, Tm
+        return 0.0 if last is None and ok.any() else Tm - (math.nan if last is None else last)
+
+    def _take_block(self, DV: NDArray[np.float64], DTH: NDArray[np.float64], dT: float = math.nan) -> None:
         Y = np.concatenate([self._last, np.c_[DV, DTH]])
         if Y.shape[0] >= 3:
             d2 = Y[2:] - 2.0 * Y[1:-1] + Y[:-2]
@@ -686,7 +769,7 @@ class _Accumulator:
         nav = navigate(DV, DTH, self.dt, self.C, self.w_t, self.g, self.v)
         C = nav.C_bt[-1]
         self.p = self.p + nav.p_t[-1]
-        self.blocks.append(_Block(DV.shape[0], self.p.copy(), _heading(C, self.C0), C - self.C0))
+        self.blocks.append(_Block(DV.shape[0], self.p.copy(), _heading(C, self.C0), C - self.C0, dT))
         self.C, self.v = C, nav.v_t[-1]
         self._step_running()
 
@@ -699,7 +782,8 @@ class _Accumulator:
         DV, DTH = self._compensate(self._raw)
         nav = navigate(DV, DTH, self.dt, self.C, self.w_t, self.g, self.v)
         C = nav.C_bt[-1]
-        return _Block(DV.shape[0], self.p + nav.p_t[-1], _heading(C, self.C0), C - self.C0)
+        dT = self.blocks[-1].dT * DV.shape[0] / self.m if self.blocks else 0.0  # the last block's rate, held
+        return _Block(DV.shape[0], self.p + nav.p_t[-1], _heading(C, self.C0), C - self.C0, dT)
 
     # --- noise ---
     def hf_noise(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -735,7 +819,7 @@ class _Accumulator:
     def _run(self, flt: _Filter, blocks: list[_Block], qv_t: NDArray[np.float64], qth_b: NDArray[np.float64]) -> None:
         hn = self._heading_noise()
         for b in blocks:
-            flt.step(b.samples * self.dt, b.y, b.z, b.L, qv_t, qth_b, hn)
+            flt.step(b.samples * self.dt, b.y, b.z, b.L, qv_t, qth_b, hn, b.dT)
 
     def running(self) -> tuple[_Filter, NDArray[np.float64], NDArray[np.float64]]:
         """The running filter, which took every whole block as it came (with the noise measured up
@@ -795,10 +879,23 @@ class _Accumulator:
         best = int(np.argmax(many.loglik + np.log(walk_prior(walks, cfg))))
         if many.innov_n >= MIN_NOISE_DOF:
             qv = qv * many.innov[best] / many.innov_n
-        grid = walk_grid(cfg)
+        grid = walk_grid(cfg, self.temperature_term(blocks) == "thermal")
         many = fresh(grid)
         self._run(many, blocks, qv, qth_b)
         return many, qv, qth_b
+
+    def temperature_term(self, blocks: list[_Block] | None = None) -> str:
+        """What the final fit's wander grid does with the temperature: ``"thermal"`` (every block
+        carried it: the thermal hypotheses, :data:`MODE_THERMAL`) or ``"ramp: …"`` (the time ramps
+        instead, and why: no temperature, or missing in some blocks, e.g. CANopen before its first
+        poll of 0x2011)."""
+        blocks = self.blocks if blocks is None else blocks
+        missing = sum(1 for b in blocks if not math.isfinite(b.dT))
+        if blocks and not missing:
+            return "thermal"
+        if missing == len(blocks):
+            return "ramp: no temperature"
+        return f"ramp: no temperature in {missing} of {len(blocks)} blocks"
 
     def solution(self, final: bool) -> BatchSolution:
         flt, qv, qth = self.final() if final else self.running()
@@ -815,12 +912,11 @@ class _Accumulator:
         pf, pg = math.sqrt(float(w @ vf)), math.sqrt(float(w @ vg))
         prior = np.r_[cfg.tilt_sigma_rad, cfg.tilt_sigma_rad, self.heading, np.full(3, pf), np.full(3, pg)]
         qf_b, _ = self.hf_noise()
-        modes = [
-            (float(w[h == MODE_NONE].sum()), float(w[h == MODE_GAUSS_MARKOV].sum()), float(w[h == MODE_RAMP].sum()))
-            for h in (flt.rw[:, 2], flt.rw[:, 5])
-        ]
+        modes = [tuple(float(w[h == k].sum()) for k in range(4)) for h in (flt.rw[:, 2], flt.rw[:, 5])]
+        term = self.temperature_term() if final and cfg.fit_wander and flt.rw.shape[0] > 1 else None
         noise = NoiseFigures(
-            np.sqrt(qv), np.sqrt(qth), np.sqrt(qf_b), flt.count, math.sqrt(qf_rw), math.sqrt(qg_rw), modes[0], modes[1]
+            np.sqrt(qv), np.sqrt(qth), np.sqrt(qf_b), flt.count, math.sqrt(qf_rw), math.sqrt(qg_rw), modes[0], modes[1],
+            term,
         )
         return BatchSolution(x, P, prior, self.al, T, max(flt.count - 1, 0), noise, lever)
 
@@ -832,14 +928,19 @@ def _heading(C: NDArray[np.float64], C0: NDArray[np.float64]) -> float:
 
 
 def solve(
-    DV: NDArray[np.float64], DTH: NDArray[np.float64], dt: float, site: Site, config: BatchConfig | None = None
+    DV: NDArray[np.float64],
+    DTH: NDArray[np.float64],
+    dt: float,
+    site: Site,
+    config: BatchConfig | None = None,
+    temperature_c: NDArray[np.float64] | None = None,
 ) -> BatchSolution:
     """The fit on compensated still (or swaying) increments ``DV`` (m/s), ``DTH`` (rad), aligned
-    on the same data."""
+    on the same data; ``temperature_c`` per sample, °C (None or NaN: none)."""
     cfg = config or BatchConfig()
     al = align(DV, DTH, dt, site, cfg.prior_g_sigma)
     acc = _Accumulator(al, site, dt, cfg)
-    acc.add(DV, DTH)
+    acc.add(DV, DTH, temperature_c)
     return acc.solution(final=True)
 
 
@@ -861,8 +962,10 @@ def estimate_from_solution(
     if sol.noise_dof < max(min_dof, 1):
         P[:] = np.nan  # the noise was not measured: no sigma at all rather than a made-up one
     sig = np.sqrt(np.maximum(np.diag(P), 0.0))  # a noise-free record's variance rounds about 0 (NaN stays NaN)
+    term = sol.noise.temperature_term if sol.noise is not None else None
     return Estimate(
-        Corrections(f_b, g_b), sig[3:6], sig[6:9], obs, sol.alignment, stages, "batch", P[3:, 3:], sol.noise_dof
+        Corrections(f_b, g_b), sig[3:6], sig[6:9], obs, sol.alignment, stages, "batch", P[3:, 3:], sol.noise_dof,
+        term,
     )
 
 
@@ -918,13 +1021,19 @@ class BatchEstimator:
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         return compensate(dv, dth, self.dt, self.lab, self.initial)
 
-    def align(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> Alignment:
+    def align(
+        self,
+        dv_raw: NDArray[np.float64],
+        dth_raw: NDArray[np.float64],
+        temperature_c: NDArray[np.float64] | None = None,
+    ) -> Alignment:
         """Coarse alignment on the window; its data joins the fit. A new alignment (after a bump)
-        starts the still data afresh: the block may have turned."""
+        starts the still data afresh: the block may have turned. ``temperature_c``: per sample,
+        °C (NaN or None: not carried; the final fit then models a warm-up as a time ramp)."""
         DV, DTH = self._compensated(dv_raw, dth_raw)
         self.alignment = align(DV, DTH, self.dt, self.site, self.config.prior_g_sigma)
         self._acc = _Accumulator(self.alignment, self.site, self.dt, self.config, self._compensated)
-        self._acc.add(dv_raw, dth_raw)
+        self._acc.add(dv_raw, dth_raw, temperature_c)
         self._pending = None
         return self.alignment
 
@@ -932,7 +1041,9 @@ class BatchEstimator:
         """Single-pose: the first dwell only (a plan's fit is :class:`~sinsbench.estimators.dwells.PlanEstimator`)."""
         single_pose_only(self.name, dwell)
 
-    def _stage_state(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> _Accumulator:
+    def _stage_state(
+        self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64], temperature_c: NDArray[np.float64] | None
+    ) -> _Accumulator:
         """The accumulator after the stage's data so far: the last preview's, continued when these
         data extend the ones it saw (same length prefix, same last sample), else afresh from the
         stages before."""
@@ -945,7 +1056,7 @@ class BatchEstimator:
         else:
             acc, start = self._acc.copy(), 0
         if n > start:
-            acc.add(dv_raw[start:n], dth_raw[start:n])
+            acc.add(dv_raw[start:n], dth_raw[start:n], None if temperature_c is None else temperature_c[start:n])
         if n:
             self._pending = (n, np.r_[dv_raw[n - 1], dth_raw[n - 1]], acc)
         return acc
@@ -954,22 +1065,32 @@ class BatchEstimator:
         est = estimate_from_solution(acc.solution(final=False), self.config, [], min_dof=1)
         return StageResult(index, est.corrections, est.f_sigma_b, est.g_sigma_b)
 
-    def run_stage(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> StageResult:
+    def run_stage(
+        self,
+        dv_raw: NDArray[np.float64],
+        dth_raw: NDArray[np.float64],
+        temperature_c: NDArray[np.float64] | None = None,
+    ) -> StageResult:
         """Add a stage's data; returns the fit over everything so far. The stage continues from
         its last preview (only the samples after it are navigated: the end of a long stage costs
         what its last seconds cost); the accumulator takes each block on its own, so a replay of
         the record, which has no previews, computes the same numbers to the last bit."""
         n = self.stage_samples()
-        acc = self._stage_state(dv_raw[:n], dth_raw[:n])
+        acc = self._stage_state(dv_raw[:n], dth_raw[:n], None if temperature_c is None else temperature_c[:n])
         self._acc, self._pending = acc, None
         snap = self._snapshot(acc, len(self.stages) + 1)
         self.stages.append(snap)
         return snap
 
-    def preview(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> StageResult | None:
+    def preview(
+        self,
+        dv_raw: NDArray[np.float64],
+        dth_raw: NDArray[np.float64],
+        temperature_c: NDArray[np.float64] | None = None,
+    ) -> StageResult | None:
         if dv_raw.shape[0] < 2:
             return None
-        acc = self._stage_state(dv_raw, dth_raw)
+        acc = self._stage_state(dv_raw, dth_raw, temperature_c)
         return self._snapshot(acc, len(self.stages) + 1)
 
     def solution(self) -> BatchSolution:
@@ -991,8 +1112,11 @@ def estimate_batch(
     align_seconds: float = 60.0,
     countdown: Countdown | None = None,
     config: BatchConfig | None = None,
+    temperature_c: NDArray[np.float64] | None = None,
 ) -> Estimate:
     """The batch estimate over a whole record (alignment window, ``align_seconds`` s, plus the
-    stages of ``countdown``)."""
-    return run_on_record(BatchEstimator(lab, site, dt, countdown, config), dv_raw, dth_raw, align_seconds)
+    stages of ``countdown``); ``temperature_c`` per sample, °C (None: not carried)."""
+    return run_on_record(
+        BatchEstimator(lab, site, dt, countdown, config), dv_raw, dth_raw, align_seconds, temperature_c
+    )
 

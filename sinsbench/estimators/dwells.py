@@ -861,7 +861,12 @@ class PlanEstimator:
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         return compensate(dv, dth, self.dt, self.lab, self.initial)
 
-    def align(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> Alignment:
+    def align(
+        self,
+        dv_raw: NDArray[np.float64],
+        dth_raw: NDArray[np.float64],
+        temperature_c: NDArray[np.float64] | None = None,
+    ) -> Alignment:
         """On the first dwell: the coarse alignment, its data joins the fit, everything before
         starts afresh. On a later dwell (after :meth:`begin_dwell`): a levelling window in the new
         pose, which replaces that dwell's data so far; the first alignment is kept."""
@@ -965,7 +970,12 @@ class PlanEstimator:
         est = estimate_from_plan_solution(self._solve(data), self.config, self.lab, self.site.g, [], min_dof=1)
         return StageResult(index, est.corrections, est.f_sigma_b, est.g_sigma_b)
 
-    def run_stage(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> StageResult:
+    def run_stage(
+        self,
+        dv_raw: NDArray[np.float64],
+        dth_raw: NDArray[np.float64],
+        temperature_c: NDArray[np.float64] | None = None,
+    ) -> StageResult:
         """Add a stage's data to the current dwell; the fit over everything so far. In a later
         dwell every stage first checks the pose on the dwell's data so far (a 5° miss in azimuth
         shows in the Earth rate the more clearly the longer the dwell):
@@ -995,7 +1005,12 @@ class PlanEstimator:
         self.stages.append(snap)
         return snap
 
-    def preview(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> StageResult | None:
+    def preview(
+        self,
+        dv_raw: NDArray[np.float64],
+        dth_raw: NDArray[np.float64],
+        temperature_c: NDArray[np.float64] | None = None,
+    ) -> StageResult | None:
         if dv_raw.shape[0] < 2 or self.alignment is None:
             return None
         if self._single is not None:

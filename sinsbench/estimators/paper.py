@@ -99,7 +99,12 @@ class PaperEstimator:
         """Samples in one stage at this sample time."""
         return self.countdown.stage_samples(self.dt)
 
-    def align(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> Alignment:
+    def align(
+        self,
+        dv_raw: NDArray[np.float64],
+        dth_raw: NDArray[np.float64],
+        temperature_c: NDArray[np.float64] | None = None,
+    ) -> Alignment:
         """Coarse alignment on a still window compensated with the lab set (+ initial corrections)."""
         DV, DTH = compensate(dv_raw, dth_raw, self.dt, self.lab, self.cumulative)
         self.alignment = align(DV, DTH, self.dt, self.site, self.config.gyro_drift_sigma)
@@ -109,7 +114,12 @@ class PaperEstimator:
         """The paper's estimator is single-pose only (method.md §4): the first dwell only."""
         single_pose_only(self.name, dwell)
 
-    def run_stage(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> StageResult:
+    def run_stage(
+        self,
+        dv_raw: NDArray[np.float64],
+        dth_raw: NDArray[np.float64],
+        temperature_c: NDArray[np.float64] | None = None,
+    ) -> StageResult:
         """Estimate one stage from its raw window (at least one stage long; extra samples ignored)
         and chain its corrections into the cumulative set."""
         per_mark, marks = self.countdown.samples(self.dt)
@@ -121,7 +131,12 @@ class PaperEstimator:
         self.stages.append(result)
         return result
 
-    def preview(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64]) -> StageResult | None:
+    def preview(
+        self,
+        dv_raw: NDArray[np.float64],
+        dth_raw: NDArray[np.float64],
+        temperature_c: NDArray[np.float64] | None = None,
+    ) -> StageResult | None:
         """The running estimate of a stage still under way, from its whole marks so far (None before
         two marks); nothing is chained."""
         per_mark, marks = self.countdown.samples(self.dt)
