@@ -49,6 +49,10 @@ DCF_NAMES = {"before": "as-found.dcf", "after": "as-left.dcf"}
 """The block's configuration as CiA 306 DCFs, beside ``coefficients-before/after.toml``."""
 
 
+TEMPERATURE_FILE = "temperature.csv"
+"""The record's file of the temperatures given to the estimator where the capture has none (CAN)."""
+
+
 def check_capture_format(fmt: str) -> str:
     """``fmt`` as a CAN capture format (a leading dot and the case ignored); ValueError naming
     ``--capture-format`` and the formats, and for ``mf4`` without asammdf what to install."""
@@ -216,6 +220,18 @@ class RecordWriter:
         """Append one event line and flush it to the file."""
         self._events.write(json.dumps(obj, default=jsonable) + "\n")
         self._events.flush()
+
+    def temperature(self, seq: Any, time_us: Any, temperature_c: Any) -> None:
+        """Append samples' temperatures (°C, as the link gave them to the estimator) to
+        ``temperature.csv`` (``seq,time_us,temperature_c``, exact decimal floats, ``nan`` where
+        none): what a CAN capture does not carry, for the replay."""
+        path = self.folder / TEMPERATURE_FILE
+        new = not path.exists()
+        with path.open("a", encoding="utf-8") as f:
+            if new:
+                f.write("seq,time_us,temperature_c\n")
+            rows = zip(seq, time_us, temperature_c, strict=True)
+            f.writelines(f"{int(q)},{int(t)},{float(c)!r}\n" for q, t, c in rows)
 
     def coefficients(self, tag: str, cs: CoefficientSet, corrections: Corrections, stamp: int, apply: int) -> None:
         """``coefficients-<tag>.toml`` and ``corrections-<tag>.json``."""

@@ -31,6 +31,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from sinsbench.core.countdown import Countdown
 from sinsbench.core.plan import Dwell, Plan
@@ -269,6 +270,33 @@ def decode_capture(path: Path, layout: list[dict[str, Any]] | None) -> SampleBat
     return SequenceTracker().feed(rows_to_batch(rows))[0]
 
 
+def recorded_temperature(folder: Path, key: NDArray[np.int64]) -> NDArray[np.float64]:
+    """The temperatures (°C) the session gave the estimator with the samples of ``key``
+    (``seq << 32 | time_us``) where the capture carries none (CAN): the record's
+    ``temperature.csv`` (:meth:`~sinsbench.session.records.RecordWriter.temperature`); NaN for
+    a sample it does not list, all NaN for a record without it (a session before it was kept:
+    its estimator had no temperature either)."""
+    from sinsbench.session.records import TEMPERATURE_FILE
+
+    out = np.full(key.shape[0], np.nan)
+    path = folder / TEMPERATURE_FILE
+    if not path.exists():
+        return out
+    try:
+        rows = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, dtype=float)
+    except ValueError as exc:
+        raise RecordError(f"{path}: not a temperature file sinsbench writes ({exc})") from None
+    if rows.size == 0:
+        return out
+    k = rows[:, 0].astype(np.int64) << 32 | rows[:, 1].astype(np.int64)
+    order = np.argsort(key, kind="stable")
+    pos = np.searchsorted(key[order], k)
+    hit = pos < key.shape[0]
+    hit[hit] = key[order][pos[hit]] == k[hit]
+    out[order[pos[hit]]] = rows[hit, 2]
+    return out
+
+
 def replay(folder: str | Path) -> Replay:
     """Replay the record in ``folder``; raises RecordError for a record that cannot be trusted
     (RecordMissingError when there is no such folder)."""
@@ -339,6 +367,7 @@ def _replay(folder: Path) -> Replay:
     if not win.align or not win.stages:
         raise RecordError(f"{folder}/result.json lists no alignment or stage windows")
     key = stream.seq.astype(np.int64) << 32 | stream.time_us.astype(np.int64)
+    temp = stream.temperature_c if capture_format_of(path) == "bin" else recorded_temperature(folder, key)
 
     def locate(w: Window) -> slice:
         first = np.flatnonzero(key == (w.first[0] << 32 | w.first[1]))
@@ -378,10 +407,10 @@ def _replay(folder: Path) -> Replay:
             if w.align is None:
                 raise RecordError(f"{folder}/result.json: a stage window names no alignment window")
             s_al = locate(win.align[w.align])
-            est.align(dv[s_al], dth[s_al])
+            est.align(dv[s_al], dth[s_al], temp[s_al])
             aligned = w.align
         s_st = locate(w)
-        stage_results.append(est.run_stage(dv[s_st], dth[s_st]))
+        stage_results.append(est.run_stage(dv[s_st], dth[s_st], temp[s_st]))
     out = est.result()
     if (raw.get("scale_factors") or {}).get("f_b") == "bias only" and isinstance(out, PlanEstimate):
         out = out.with_scale_written()  # the session wrote the S± into 0x2100: f_b the bias alone
@@ -394,6 +423,8 @@ def _replay(folder: Path) -> Replay:
     ):
         if not np.array_equal(np.asarray(replayed, dtype=float), np.asarray(reported, dtype=float), equal_nan=True):
             differences.append(f"{label}: replayed {np.asarray(replayed).tolist()}, reported {reported.tolist()}")
+    if "temperature_term" in raw and raw["temperature_term"] != out.temperature_term:
+        differences.append(f"temperature term: replayed {out.temperature_term!r}, reported {raw['temperature_term']!r}")
     for k, (st, rep) in enumerate(zip(stage_results, result.stages, strict=True), start=1):
         if not (
             np.array_equal(st.cumulative.f_b, rep.cumulative.f_b)

@@ -480,7 +480,8 @@ class Session:
         if m.moving:
             raise Motion(f"motion during the alignment (at {m.first_window} s: {m.reason})")
         self._noise_release()
-        al = est.align(dv, dth)
+        al = est.align(dv, dth, b.temperature_c)
+        self._keep_temperature(b)
         self._t_align, self._t_stages = _temperature_sum(b), []
         # the stages are judged against the alignment, whose attitude history the net-turn test continues
         self._still = MotionMonitor(self.dt, al.specific_force_b, al.angular_rate_b, lim.still)
@@ -502,7 +503,7 @@ class Session:
         al = est.alignment
         assert al is not None
         # the stage's raw increments so far, filled as they come: a preview sees views, not copies
-        buf_dv, buf_dth = np.empty((n, 3)), np.empty((n, 3))
+        buf_dv, buf_dth, buf_t = np.empty((n, 3)), np.empty((n, 3)), np.empty(n)
         last_preview, got = [0], [0]
         monitor = self._still
         assert monitor is not None
@@ -515,17 +516,19 @@ class Session:
                 raise Motion(f"motion in stage {k}: {m.reason}")
             a, done = got[0], got[0] + len(b)
             buf_dv[a:done], buf_dth[a:done] = self.stream.raw(b)
+            buf_t[a:done] = b.temperature_c
             got[0] = done
             self._noise_feed(b, k)
             if done - last_preview[0] >= self.view.rate_hz * self.config.mark_seconds:
                 last_preview[0] = done
-                pv = est.preview(buf_dv[:done], buf_dth[:done])
+                pv = est.preview(buf_dv[:done], buf_dth[:done], buf_t[:done])
                 if pv is not None:
                     self._show(pv.cumulative, pv.f_sigma_b, pv.g_sigma_b)
 
         b, start = self.stream.take(n, check)
         self._noise_release()
-        result = est.run_stage(*self.stream.raw(b))
+        result = est.run_stage(*self.stream.raw(b), b.temperature_c)
+        self._keep_temperature(b)
         self.windows.stages.append(window(b, start, align=len(self.windows.align) - 1))
         self._t_stages.append(_temperature_sum(b))
         t_ok = b.temperature_c[np.isfinite(b.temperature_c)]
@@ -544,6 +547,14 @@ class Session:
             temperature_end_c=self._t_end,
         )
         return result
+
+    def _keep_temperature(self, b: SampleBatch) -> None:
+        """Keep in the record the temperatures the estimator was given with a window, where the
+        capture does not carry them (CANopen: 0x2011 polled and held by the link, not in the PDOs),
+        so a replay gives the estimator the same (:func:`sinsbench.session.replay.replay`)."""
+        rec = self.record
+        if rec is not None and rec.capture_path is not None and rec.capture_path.suffix != ".bin":
+            rec.temperature(b.seq, b.time_us, b.temperature_c)
 
     def _show(self, c: Corrections, fs: np.ndarray, gs: np.ndarray) -> None:
         v = self.view
@@ -1120,6 +1131,8 @@ class Session:
             }
         if self.estimate is not None:
             out.set_estimate(self.estimate, self.verdict.to_write if self.verdict is not None else Corrections())
+            if self.estimate.temperature_term is not None:  # the batch fit's thermal term, or its fallback
+                out.extra["temperature_term"] = self.estimate.temperature_term
             if self.scale is not None:
                 out.extra["scale_factors"] = self._scale_dict()
         used = [self._t_align, *self._t_stages]

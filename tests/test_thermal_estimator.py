@@ -1,0 +1,93 @@
+"""The batch estimator's temperature term (issue 12 items 4–5, method.md §7): a block still
+warming up has biases linear in its temperature, ``b_end + k·(T − T_end)``; given the temperature
+per sample, the final fit's thermal hypotheses find the bias at the end with the sigma of that end
+value, where a time ramp (the fallback without temperature, main's fit) cannot follow the
+exponential warm-up. Array level: the simulator's records straight into the fit."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from sinsbench.core.countdown import Countdown
+from sinsbench.estimators.batch import BatchConfig, estimate_batch
+from sinsbench.sim.physics import simulate
+from sinsbench.sim.scenarios import load_scenario
+
+COUNTDOWN = Countdown(stages=3, stage_seconds=30.0, mark_seconds=3.0)  # 30 s alignment + 3 × 30 s: 120 s
+ALIGN_S = 30.0
+SHORT = Countdown(stages=2, stage_seconds=20.0, mark_seconds=2.0)  # 20 s + 2 × 20 s: the 60 blocks a grid needs
+
+
+def _fast_warm_up():
+    """The warm-up scenario's block (X up; bias and scale temperature coefficients on both
+    sensors) at 100 Hz warming with a 60 s time constant: from 20 s to 140 s after power-up the
+    temperature climbs 15 °C and its rate falls from 0.30 to 0.04 °C/s (the vertical
+    accelerometer's bias moves by ~480 µg, the gyros' by 0.1–0.3 °/h)."""
+    spec = load_scenario("warm-up").spec
+    assert spec.thermal is not None
+    return replace(spec, rate_hz=100.0, thermal=replace(spec.thermal, tau_s=60.0))
+
+
+def test_a_warm_up_is_estimated_at_its_end_within_sigma_with_the_temperature() -> None:
+    spec = _fast_warm_up()
+    rec = simulate(spec, 120.0, 1, start_s=20.0)
+    cfg = BatchConfig(lsb=(spec.dv_lsb, spec.dth_lsb))  # a session's: the data alone, no noise spec
+    T = np.round(rec.temperature_c, 2)  # as the UART frames carry it: 0.01 °C
+    truth = np.r_[rec.truth_end.f_b, rec.truth_end.g_b]
+
+    def fit(temperature_c):
+        e = estimate_batch(
+            rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site, ALIGN_S, COUNTDOWN, cfg, temperature_c
+        )
+        err = np.r_[e.corrections.f_b, e.corrections.g_b] - truth
+        return e, err, np.r_[e.f_sigma_b, e.g_sigma_b]
+
+    e, err, sig = fit(T)
+    assert e.temperature_term == "thermal"
+    assert e.f_observable_b.tolist() == [True, False, False] and e.g_observable_b.all()
+    z = err[[0, 3, 4, 5]] / sig[[0, 3, 4, 5]]  # the vertical accelerometer and the three gyros
+    assert np.all(np.abs(z) < 2.0), z
+    # without the temperature the fit falls back to the time ramp (main's grid, the same numbers):
+    # the exponential is not a straight line, the walks take it up with a wider sigma and still miss
+    r, err_r, sig_r = fit(None)
+    assert r.temperature_term == "ramp: no temperature"
+    assert abs(err_r[0]) > 2.5 * sig_r[0], (err_r[0], sig_r[0])
+    assert sig[0] < 0.8 * sig_r[0] and abs(err[0]) < 0.2 * abs(err_r[0]), (sig[0], sig_r[0], err[0], err_r[0])
+    # the horizontal accelerometers' own coefficient tilts the block as the temperature climbs: the
+    # ramp's prior (0.05 µg/s across the up) does not hold it and the horizontal gyros are off
+    assert abs(err_r[4]) > 2.5 * sig_r[4], (err_r[4], sig_r[4])
+
+
+def test_a_thermally_steady_block_keeps_its_fit() -> None:
+    """quiet (25 °C throughout): the thermal hypotheses see no temperature change, so each gives
+    the steady fit's estimate; only the prior's share among the alternatives moves."""
+    spec = replace(load_scenario("quiet").spec, rate_hz=100.0)
+    rec = simulate(spec, 60.0, 3)
+    cfg = BatchConfig(lsb=(spec.dv_lsb, spec.dth_lsb))
+    args = (rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site, 20.0, SHORT, cfg)
+    e, r = estimate_batch(*args, rec.temperature_c), estimate_batch(*args)
+    assert e.temperature_term == "thermal" and r.temperature_term == "ramp: no temperature"
+    sig = np.r_[e.f_sigma_b, e.g_sigma_b]
+    sig_r = np.r_[r.f_sigma_b, r.g_sigma_b]
+    ok = np.r_[e.f_observable_b, e.g_observable_b]
+    assert np.allclose(sig[ok], sig_r[ok], rtol=0.03), (sig[ok] / sig_r[ok])
+    d = np.r_[e.corrections.f_b - r.corrections.f_b, e.corrections.g_b - r.corrections.g_b]
+    assert np.all(np.abs(d[ok]) < 0.05 * sig[ok]), d[ok] / sig[ok]
+
+
+def test_a_block_without_temperature_in_some_blocks_falls_back_to_the_ramp() -> None:
+    """CANopen before its first poll of 0x2011: the first samples carry NaN. A block without a
+    temperature has no temperature change, so the thermal model cannot be used: the time ramps,
+    and the estimate says why."""
+    spec = _fast_warm_up()
+    rec = simulate(spec, 60.0, 1, start_s=20.0)
+    T = rec.temperature_c.copy()
+    T[:150] = np.nan  # 1.5 s
+    cfg = BatchConfig(lsb=(spec.dv_lsb, spec.dth_lsb))
+    args = (rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site, 20.0, SHORT, cfg)
+    e = estimate_batch(*args, T)
+    assert e.temperature_term == "ramp: no temperature in 2 of 60 blocks"  # the first block with one has no change yet
+    r = estimate_batch(*args)
+    assert np.array_equal(e.corrections.f_b, r.corrections.f_b) and np.array_equal(e.f_sigma_b, r.f_sigma_b)
