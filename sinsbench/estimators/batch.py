@@ -308,11 +308,17 @@ def _group_hypotheses(
     Gauss–Markov bias, or none); with ``wander``, every Gauss–Markov bias of the grid larger than
     the floor's (``a`` its variance, ``b`` = 1/τ) and for the accelerometers the ramps (``a`` the
     variance of the vertical rate, ``b`` its random walk), each on the lowest walk. With
-    ``thermal`` (every block has its temperature) the ramps give way to one thermal hypothesis
-    per group (``a`` the variance of the temperature coefficient, vertical for the
-    accelerometers), on the lowest walk plus the floor's Gauss–Markov bias as a walk of ``2s²/τ``
-    (its one wander state is the coefficient)."""
-    rows = [[qi, *floor] for qi in q]
+    ``thermal`` (every block has its temperature) every walk carries the thermal bias instead of
+    the floor (``a`` the prior variance of the temperature coefficient, vertical for the
+    accelerometers; the floor's Gauss–Markov bias, which needs the one wander state too, as a walk
+    of ``2s²/τ``) and the ramps are left out: a block's bias follows its temperature whatever else
+    it does, and at a steady temperature the thermal state does nothing (the walk alone)."""
+    if thermal:
+        q_th = q + (2.0 * floor[1] * floor[2] if floor[0] == MODE_GAUSS_MARKOV else 0.0)
+        s_th = THERMAL_VERTICAL_SIGMA if j == 0 else THERMAL_GYRO_SIGMA
+        rows = [[qi, MODE_THERMAL, s_th**2, 0.0] for qi in q_th]
+    else:
+        rows = [[qi, *floor] for qi in q]
     if wander:
         s0 = math.sqrt(floor[1]) if floor[0] == MODE_GAUSS_MARKOV else 0.0
         rows += [
@@ -321,11 +327,7 @@ def _group_hypotheses(
             if s > s0
             for tau in GAUSS_MARKOV_TAUS
         ]
-        if thermal:
-            q_th = q[0] + (2.0 * floor[1] * floor[2] if floor[0] == MODE_GAUSS_MARKOV else 0.0)
-            s_th = THERMAL_VERTICAL_SIGMA if j == 0 else THERMAL_GYRO_SIGMA
-            rows += [[q_th, MODE_THERMAL, s_th**2, 0.0]]
-        elif j == 0:
+        if j == 0 and not thermal:
             rows += [[q[0], MODE_RAMP, RAMP_VERTICAL_SIGMA**2, qr] for qr in RAMP_RATE_WALKS]
     return np.array(rows, dtype=float)
 
@@ -334,7 +336,7 @@ def walk_grid(cfg: BatchConfig | None = None, thermal: bool = False) -> NDArray[
     """Every pair of the groups' hypotheses (:func:`_group_hypotheses`): rows ``[q_accel, q_gyro,
     mode_f, a_f, b_f, mode_g, a_g, b_g]`` (the walks m²/s⁵ and rad²/s³, each at least the
     configured walk; the gyro's fastest), the wander states as ``cfg`` says (``fit_wander``, the
-    specified Gauss–Markov biases); ``thermal``: the thermal hypotheses instead of the ramps."""
+    specified Gauss–Markov biases); ``thermal``: the walks carry the thermal bias, no ramps."""
     cfg = cfg or BatchConfig()
     hf = _group_hypotheses(
         np.maximum(RANDOM_WALK_GRID[0], cfg.accel_rrw**2), 0, cfg.floor_mode(0), cfg.fit_wander, thermal
@@ -362,7 +364,8 @@ def _group_cols(j: int) -> list[int]:
 def walk_prior(rw: NDArray[np.float64], cfg: BatchConfig) -> NDArray[np.float64]:
     """Prior weights of the hypotheses ``rw`` (rows of :func:`walk_grid`): per group
     :data:`STEADY_PRIOR` on the steady bias (the configured walk, 0 by default, and no wander
-    state) and the rest evenly over the group's other hypotheses (walks, Gauss–Markov biases,
+    state; in a thermal grid the same walk with the thermal bias, the floor's Gauss–Markov bias as
+    its walk) and the rest evenly over the group's other hypotheses (walks, Gauss–Markov biases,
     ramps), the groups independent. A single hypothesis has weight 1."""
     rw = _hypotheses(rw)
     if rw.shape[0] == 1:
@@ -370,7 +373,11 @@ def walk_prior(rw: NDArray[np.float64], cfg: BatchConfig) -> NDArray[np.float64]
     out = np.ones(rw.shape[0])
     for j, floor in enumerate((cfg.accel_rrw**2, cfg.gyro_rrw**2)):
         cols = _group_cols(j)
-        steady = (rw[:, j] <= floor) & np.all(rw[:, cols[1:]] == np.array(cfg.floor_mode(j)), axis=1)
+        fm = cfg.floor_mode(j)
+        th = rw[:, cols[1]] == MODE_THERMAL
+        if th.any():  # the thermal grid's steady walk: the floor's Gauss–Markov bias as a walk (_group_hypotheses)
+            floor = floor + (2.0 * fm[1] * fm[2] if fm[0] == MODE_GAUSS_MARKOV else 0.0)
+        steady = (rw[:, j] <= floor) & (np.all(rw[:, cols[1:]] == np.array(fm), axis=1) | th)
         n_walk = int(np.unique(rw[~steady][:, cols], axis=0).shape[0]) if np.any(~steady) else 0
         out *= np.where(steady, STEADY_PRIOR, (1.0 - STEADY_PRIOR) / max(n_walk, 1)) if n_walk else 1.0
     return out / out.sum()
@@ -873,13 +880,14 @@ class _Accumulator:
             qv = qv * flt.innov[0] / flt.innov_n
         if not (cfg.fit_random_walk and flt.count >= max(MIN_NOISE_DOF + 1, WALK_MIN_BLOCKS)):
             return flt, qv, qth_b
-        walks = walk_grid(replace(cfg, fit_wander=False))  # pass 2: the walks alone (64), to re-measure the noise
+        thermal = self.temperature_term(blocks) == "thermal"
+        walks = walk_grid(replace(cfg, fit_wander=False), thermal)  # pass 2: the walks alone (64), re-measure the noise
         many = fresh(walks)
         self._run(many, blocks, qv, qth_b)
         best = int(np.argmax(many.loglik + np.log(walk_prior(walks, cfg))))
         if many.innov_n >= MIN_NOISE_DOF:
             qv = qv * many.innov[best] / many.innov_n
-        grid = walk_grid(cfg, self.temperature_term(blocks) == "thermal")
+        grid = walk_grid(cfg, thermal)
         many = fresh(grid)
         self._run(many, blocks, qv, qth_b)
         return many, qv, qth_b
