@@ -7,13 +7,20 @@ exponential warm-up. Array level: the simulator's records straight into the fit.
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
+import pytest
 
 from sinsbench.core.countdown import Countdown
 from sinsbench.estimators.batch import BatchConfig, estimate_batch
+from sinsbench.files.device_profile import load_profile
+from sinsbench.session.replay import replay
+from sinsbench.session.runner import SessionConfig
 from sinsbench.sim.physics import simulate
 from sinsbench.sim.scenarios import load_scenario
+
+from .test_session import run
 
 COUNTDOWN = Countdown(stages=3, stage_seconds=30.0, mark_seconds=3.0)  # 30 s alignment + 3 × 30 s: 120 s
 ALIGN_S = 30.0
@@ -91,3 +98,29 @@ def test_a_block_without_temperature_in_some_blocks_falls_back_to_the_ramp() -> 
     assert e.temperature_term == "ramp: no temperature in 2 of 60 blocks"  # the first block with one has no change yet
     r = estimate_batch(*args)
     assert np.array_equal(e.corrections.f_b, r.corrections.f_b) and np.array_equal(e.f_sigma_b, r.f_sigma_b)
+
+
+@pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
+def test_a_session_on_a_warming_block_gives_the_estimator_its_temperature(kind: str, tmp_path: Path) -> None:
+    """Through the real links: the UART frames carry the temperature per sample, the CANopen link
+    polls 0x2011 once a block second and holds it; the session hands it to the estimator, whose
+    result says the thermal term was used, and the vertical accelerometer's correction is within
+    3σ of the simulator's truth at the end of the last stage. The replay gives the estimator the
+    same temperatures (UART: the capture's; CAN: the record's temperature.csv) and the session's
+    corrections to the bit. The warm-up does not wait (the profile's rate limit far above it)."""
+    spec = _fast_warm_up()  # 100 Hz
+    prof = load_profile()
+    prof = replace(prof, temperature=replace(prof.temperature, max_rate=100.0))
+    cfg = SessionConfig(align_seconds=20, stages=2, stage_seconds=20, mark_seconds=2, settle_seconds=2, yes=True)
+    result, block, folder, _ = run(kind, tmp_path, cfg, profile=prof, spec=spec, short_settle=True)
+    assert result["status"] in ("written", "no-go"), result["message"]
+    assert result["temperature_term"] == "thermal"
+    last = result["windows"]["stages"][-1]["last"]
+    truth = block.truth_now(last[1] // 10_000 - 1)  # the last stage's last sample (100 Hz)
+    c = result["corrections"]
+    err = c["f_b"]["value_m_s2"][0] - truth.f_b[0]
+    assert abs(err) < 3.0 * c["f_b"]["sigma_m_s2"][0], (err, c["f_b"]["sigma_m_s2"][0])
+    assert (folder / "temperature.csv").exists() == (kind == "can-virtual")
+    r = replay(folder)
+    assert r.identical, r.differences
+    assert r.estimate.temperature_term == "thermal"

@@ -543,15 +543,16 @@ class VirtualBlock:
             rec = self._chunk((self.sample_index - self._seg_start) // per)
             return rec.truth + self._ram_delta(rec)
 
-    def truth_now(self) -> Corrections:
+    def truth_now(self, sample: int | None = None) -> Corrections:
         """:meth:`truth` plus the bias wander and the temperature's effect at the latest sample the
-        block produced (what an estimate referred to this moment should find; the simulator's truth),
+        block produced, or at ``sample`` (its number since power-up) of the present power-up
+        (what an estimate referred to this moment should find; the simulator's truth),
         in the launcher's rest pose at the end of that sample's physics chunk (a bump's turn later in
         the chunk included: the still-pose truth depends on the pose only through scale factors),
         for the coefficient set in RAM (what the block compensates with)."""
         with self.lock:
             per = round(self.chunk_s * self.rate_hz)
-            last = max(self.sample_index - 1, self._seg_start)
+            last = max(self.sample_index - 1, self._seg_start) if sample is None else int(sample)
             k, a = divmod(last - self._seg_start, per)
             rec = self._chunk(k)
             if a == rec.n - 1:
