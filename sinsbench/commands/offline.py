@@ -94,7 +94,9 @@ def run(args: argparse.Namespace, out: Console) -> int:
         est = estimate_paper(rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site, sc.align_seconds, config)
     else:  # the block's LSBs: the batch estimator's noise floor
         lsb = BatchConfig(lsb=(spec.dv_lsb, spec.dth_lsb))
-        est = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site, sc.align_seconds, config, lsb)
+        est = estimate_batch(  # with the temperature per sample, as the UART frames carry it
+            rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site, sc.align_seconds, config, lsb, rec.temperature_c
+        )
     end = sc.align_seconds + config.stages * config.stage_seconds
     nav_s = rec.n * rec.dt - end
     nav: dict[str, float] = {}
@@ -140,6 +142,7 @@ def run(args: argparse.Namespace, out: Console) -> int:
             "scenario": sc.name,
             "seed": seed,
             "estimator": est.estimator,
+            "temperature_term": est.temperature_term,
             "corrections": corrections,
             "alignment": AlignmentResult.from_alignment(est.alignment).to_dict(),
             "navigation_radial_error_m": {"seconds": nav_s, **nav},
