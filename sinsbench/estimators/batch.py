@@ -410,8 +410,10 @@ class _Filter:
     covariance, for ``G`` hypotheses of the bias wander at once (``rw``: rows of :func:`walk_grid`,
     or ``[q_accel, q_gyro]`` for walks alone), each with its log-likelihood. Per group the wander
     state ``m`` is, by the hypothesis' mode, absent (zero, no variance), a first-order Gauss–Markov
-    bias ``m' = -m/τ + w`` added to the bias (stationary at the start), or the rate of the bias
-    (``f_b' = m_f``, a ramp; its rate a random walk). Copyable: a preview steps a copy."""
+    bias ``m' = -m/τ + w`` added to the bias (stationary at the start), the rate of the bias
+    (``f_b' = m_f``, a ramp; its rate a random walk), or the bias' temperature coefficient
+    (``f_b' = m_f·dT/dt``, thermal: the ramp's model with its column of ``Φ`` scaled by each
+    block's temperature rate, :func:`_thermal_phi`). Copyable: a preview steps a copy."""
 
     def __init__(
         self,
