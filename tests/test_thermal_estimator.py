@@ -68,20 +68,19 @@ def test_a_warm_up_is_estimated_at_its_end_within_sigma_with_the_temperature() -
 
 
 def test_a_thermally_steady_block_keeps_its_fit() -> None:
-    """quiet (25 °C throughout): the thermal hypotheses see no temperature change, so each gives
-    the steady fit's estimate; only the prior's share among the alternatives moves."""
+    """quiet (25 °C throughout): a temperature that does not change has nothing to fit, and the
+    thermal grid would turn a specified Gauss–Markov floor into a walk: the fit is the one without
+    temperature, to the bit, and says why."""
     spec = replace(load_scenario("quiet").spec, rate_hz=100.0)
     rec = simulate(spec, 60.0, 3)
-    cfg = BatchConfig(lsb=(spec.dv_lsb, spec.dth_lsb))
+    cfg = BatchConfig(lsb=(spec.dv_lsb, spec.dth_lsb), accel_bias_instability=5e-5, gyro_bias_instability=5e-8)
     args = (rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site, 20.0, SHORT, cfg)
-    e, r = estimate_batch(*args, rec.temperature_c), estimate_batch(*args)
-    assert e.temperature_term == "thermal" and r.temperature_term == "ramp: no temperature"
-    sig = np.r_[e.f_sigma_b, e.g_sigma_b]
-    sig_r = np.r_[r.f_sigma_b, r.g_sigma_b]
-    ok = np.r_[e.f_observable_b, e.g_observable_b]
-    assert np.allclose(sig[ok], sig_r[ok], rtol=0.03), (sig[ok] / sig_r[ok])
-    d = np.r_[e.corrections.f_b - r.corrections.f_b, e.corrections.g_b - r.corrections.g_b]
-    assert np.all(np.abs(d[ok]) < 0.05 * sig[ok]), d[ok] / sig[ok]
+    T = 25.0 + 0.01 * (np.arange(rec.dv_raw.shape[0]) % 2)  # 0.01 °C steps up and down: a steady reading
+    e, r = estimate_batch(*args, T), estimate_batch(*args)
+    assert e.temperature_term == "ramp: the temperature changed by 0.00 °C (< 0.1 °C)"
+    assert r.temperature_term == "ramp: no temperature"
+    assert np.array_equal(e.corrections.f_b, r.corrections.f_b) and np.array_equal(e.corrections.g_b, r.corrections.g_b)
+    assert np.array_equal(e.f_sigma_b, r.f_sigma_b) and np.array_equal(e.g_sigma_b, r.g_sigma_b)
 
 
 def test_a_block_without_temperature_in_some_blocks_falls_back_to_the_ramp() -> None:

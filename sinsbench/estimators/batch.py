@@ -291,6 +291,13 @@ THERMAL_HORIZONTAL_SIGMA = 15.0 * _UG
 """Prior 1σ of the accelerometer bias' temperature coefficient across the up, m/s²/°C (15 µg/°C:
 the bias coefficient alone; across gravity a scale change reads nothing)."""
 
+THERMAL_MIN_CHANGE_C = 0.1
+"""The temperature change over the record (range of the block means, °C) from which the final fit
+models the bias as thermal: below it a coefficient within the prior moves the bias by less than
+3 µg / 0.003 °/h, under the white floor of a 240 s record, and the grid is the one without
+temperature (the specified Gauss–Markov floor kept as it is: the thermal grid makes it a walk, a
+worse model of a steady block's wander)."""
+
 THERMAL_GYRO_SIGMA = 0.03 * _DEG_H
 """Prior 1σ of each gyro bias' temperature coefficient, rad/s/°C (0.03 °/h/°C: 0.01–0.02 °/h/°C
 of bias coefficient; the scale coefficient × Earth rate adds 1e-4 °/h/°C)."""
@@ -896,13 +903,18 @@ class _Accumulator:
 
     def temperature_term(self, blocks: list[_Block] | None = None) -> str:
         """What the final fit's wander grid does with the temperature: ``"thermal"`` (every block
-        carried it: the thermal hypotheses, :data:`MODE_THERMAL`) or ``"ramp: …"`` (the time ramps
-        instead, and why: no temperature, or missing in some blocks, e.g. CANopen before its first
-        poll of 0x2011)."""
+        carried it and it changed by :data:`THERMAL_MIN_CHANGE_C` or more: the thermal hypotheses,
+        :data:`MODE_THERMAL`) or ``"ramp: …"`` (the grid without them, the time ramps, and why: no
+        temperature, missing in some blocks, e.g. CANopen before its first poll of 0x2011, or a
+        steady one)."""
         blocks = self.blocks if blocks is None else blocks
         missing = sum(1 for b in blocks if not math.isfinite(b.dT))
         if blocks and not missing:
-            return "thermal"
+            T = np.cumsum([0.0] + [b.dT for b in blocks])  # the blocks' mean temperatures less the first's
+            change = float(T.max() - T.min())
+            if change >= THERMAL_MIN_CHANGE_C:
+                return "thermal"
+            return f"ramp: the temperature changed by {change:.2f} °C (< {THERMAL_MIN_CHANGE_C:g} °C)"
         if missing == len(blocks):
             return "ramp: no temperature"
         return f"ramp: no temperature in {missing} of {len(blocks)} blocks"
