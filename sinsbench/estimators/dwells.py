@@ -869,7 +869,8 @@ class PlanEstimator:
     ) -> Alignment:
         """On the first dwell: the coarse alignment, its data joins the fit, everything before
         starts afresh. On a later dwell (after :meth:`begin_dwell`): a levelling window in the new
-        pose, which replaces that dwell's data so far; the first alignment is kept."""
+        pose, which replaces that dwell's data so far; the first alignment is kept.
+        ``temperature_c``: taken, not used (no temperature term in this fit)."""
         if self._single is not None:
             self.alignment = self._single.align(dv_raw, dth_raw)
             self.stages = self._single.stages

@@ -105,7 +105,8 @@ class PaperEstimator:
         dth_raw: NDArray[np.float64],
         temperature_c: NDArray[np.float64] | None = None,
     ) -> Alignment:
-        """Coarse alignment on a still window compensated with the lab set (+ initial corrections)."""
+        """Coarse alignment on a still window compensated with the lab set (+ initial corrections).
+        ``temperature_c``: taken, not used (no temperature term in this fit)."""
         DV, DTH = compensate(dv_raw, dth_raw, self.dt, self.lab, self.cumulative)
         self.alignment = align(DV, DTH, self.dt, self.site, self.config.gyro_drift_sigma)
         return self.alignment
