@@ -40,10 +40,16 @@ class Turntable(abc.ABC):
     name: str = "turntable"
 
     @abc.abstractmethod
-    def move(self, turn_t: NDArray[np.float64], rate_rad_s: float) -> None:
+    def move(self, turn_t: NDArray[np.float64], rate_rad_s: float, at_s: float | None = None) -> None:
         """Start turning the block by the rotation vector ``turn_t`` (rad, tangent frame) at the
         cruise rate ``rate_rad_s`` (rad/s, > 0); returns at once. TurntableError when the table
-        refuses (already moving, out of its travel)."""
+        refuses (already moving, out of its travel).
+
+        ``at_s``: the block time (s, the stream's time stamp) of the last sample the session has
+        read, the session's present. A real table turns at once, and a real block streaming in real
+        time is then within the link's latency of that sample, so a real table may ignore it; a
+        simulated one whose block runs ahead of what the host has read (unpaced) starts from it
+        (:class:`sinsbench.sim.turntable.VirtualTurntable`)."""
 
     @abc.abstractmethod
     def wait_done(self, timeout_s: float) -> bool:

@@ -25,7 +25,7 @@ import argparse
 import math
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from rich.console import Console
@@ -33,7 +33,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from sinsbench.commands.common import EXIT_NOGO, EXIT_OK
-from sinsbench.core.coefficients import Corrections
+from sinsbench.core.coefficients import CoefficientSet, Corrections
 from sinsbench.core.evaluation import stationary_navigation
 from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, MG, PPM
@@ -43,7 +43,15 @@ from sinsbench.session.result import STATUS_WRITTEN
 from sinsbench.session.runner import Session, SessionConfig
 from sinsbench.sim.scenarios import load_scenario
 
+if TYPE_CHECKING:
+    from sinsbench.sim.block import VirtualBlock
+
 Z_LIMIT = 4.0
+TURN_LEAD_S = 20.0
+"""A plan's virtual turntable starts each move this long (block time) after the last sample the
+session read (:class:`~sinsbench.sim.turntable.VirtualTurntable`): longer than the UART link can hold
+queued ahead of the session (the reader's backpressure at 2000 samples, 10 s at 200 Hz, and the
+pty's 4 kB), so the same seed gives the same samples in every pose however loaded the machine."""
 
 PLAN_SCENARIOS = {
     "launcher-flip": ("quiet", "launcher-flip"),
@@ -121,7 +129,8 @@ def _one(
     with connect(block, "uart-pty", make) as h:
         record = RecordWriter(folder / "record")
         h.link.start_capture(record.open_uart_capture())
-        table = VirtualTurntable(block) if plan is not None else None
+        # each move from the block time the session has read, not from wherever the unpaced block has got to
+        table = VirtualTurntable(block, start_lead_s=TURN_LEAD_S) if plan is not None else None
         result = Session(
             h.link, profile, sc.spec.site, cfg, record, link_info={"kind": "uart"}, turntable=table
         ).run()
@@ -136,8 +145,8 @@ def _one(
     # the truth at the moment the corrections refer to: the end of the last stage (bias wander and
     # warm-up included, as `demo` compares), in the pose the block is in (a plan's launch pose),
     # for the coefficient set in the block's RAM (a plan session's S± written into 0x2100)
-    truth = block.truth_now()
     ram = block.coefficients()
+    truth = acceptance_truth(block)
     after, _ = block.next_samples(round(120 * block.rate_hz))
     checks: list[str] = []
     ok = result.status == STATUS_WRITTEN
@@ -187,6 +196,10 @@ def _one(
                 ok = False
                 checks.append(f"0x2100 {', '.join(bad_s)} beyond {Z_LIMIT:g}σ of the truth")
             result.extra["acceptance_z_scale"] = z_s
+    if table is not None:
+        result.extra["turn_starts_s"] = [s.time_s for s in table.slews]  # block time each move started at
+        # (intended, actual) of a move the block had run more than TURN_LEAD_S ahead of: not the same samples every run
+        result.extra["late_turn_starts_s"] = list(table.late_starts)
     verdict = {
         "scenario": sc.name,
         "description": sc.description,
@@ -202,6 +215,23 @@ def _one(
     write_json_atomic(folder / "verdict.json", verdict)
     write_json_atomic(folder / "session.json", result.to_dict())
     return {**verdict, "result": result}
+
+
+def acceptance_truth(block: VirtualBlock) -> Corrections:
+    """The corrections the session should have found, at the block's present (the end of the last
+    stage once accept has skipped there): the RAM set's truth (:meth:`VirtualBlock.truth_now`).
+    When the session wrote ``S±`` into 0x2100 (the RAM's differ from the stored set's), the
+    ``f_b`` it wrote is the bias alone, with the bias' own σ
+    (:meth:`~sinsbench.estimators.dwells.PlanEstimate.with_scale_written`), and its truth is the
+    RAM set's with the true ``S±`` — not the RAM set's own, which folds the written ``S±``' error in
+    at the launch pose (−Z up: ``δS−Z · g``, 2–4σ of ``f_b Z`` on its own); the ``S±`` are checked
+    against their truth by themselves."""
+    ram, stored, true = block.coefficients(), block.spec.lab, block.spec.true
+    a = ram.accel
+    if np.array_equal(a.scale_pos, stored.accel.scale_pos) and np.array_equal(a.scale_neg, stored.accel.scale_neg):
+        return block.truth_now()
+    exact = replace(a, scale_pos=true.accel.scale_pos, scale_neg=true.accel.scale_neg)
+    return block.truth_now(CoefficientSet(exact, ram.gyro, ram.F))
 
 
 def _plot(folder: Path, name: str, nav: dict[str, Any]) -> str | None:

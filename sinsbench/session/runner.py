@@ -700,8 +700,9 @@ class Session:
         self._phase("turn", self.view.pose)
         self._event("next-pose", dwell=i + 1, label=dwell.label, turn_t_rad=turn, message=self.view.pose,
                     turntable=None if tt is None else tt.name)
-        if tt is not None:
-            tt.move(turn, cfg.slew_rate_rad_s)
+        if tt is not None:  # told the block time of the last sample read: the session's present (Turntable.move)
+            stages = self.windows.stages
+            tt.move(turn, cfg.slew_rate_rad_s, at_s=stages[-1].last[1] * 1e-6 if stages else None)
         rate = self.view.rate_hz
         piece = max(round(rate * 0.25), 1)
         need = max(round(cfg.settle_seconds * rate), 1)

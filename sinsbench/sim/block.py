@@ -432,17 +432,21 @@ class VirtualBlock:
         with self.lock:
             return attitude_at(self.spec, self.device_time_s if t_s is None else t_s)
 
-    def turn(self, rotation_b: np.ndarray, rate_rad_s: float, accel_rad_s2: float) -> Slew:
-        """Start turning the block now (device time) by the rotation vector ``rotation_b`` (rad, about
-        an axis fixed to the block, in body axes) at ``rate_rad_s`` with ``accel_rad_s2``
-        (:class:`~sinsbench.sim.physics.Slew`); the samples from now on follow it, on every link.
-        Returns the slew (its ``end_s``)."""
+    def turn(
+        self, rotation_b: np.ndarray, rate_rad_s: float, accel_rad_s2: float, start_s: float | None = None
+    ) -> Slew:
+        """Start turning the block now (device time), or at device time ``start_s`` when that is
+        later, by the rotation vector ``rotation_b`` (rad, about an axis fixed to the block, in body
+        axes) at ``rate_rad_s`` with ``accel_rad_s2`` (:class:`~sinsbench.sim.physics.Slew`); the
+        samples from then on follow it, on every link. Returns the slew (its ``time_s``, ``end_s``)."""
         from sinsbench.sim.physics import Slew
 
         with self.lock:
             now = self.device_time_s
             if self.spec.slews and self.spec.slews[-1].end_s > now:
                 raise RuntimeError("the block is still turning")
+            if start_s is not None and start_s > now:
+                now = float(start_s)
             rot = np.asarray(rotation_b, dtype=float).reshape(3)
             angle = float(np.linalg.norm(rot))
             axis = rot / angle if angle > 0 else np.array([0.0, 0.0, 1.0])
@@ -522,11 +526,11 @@ class VirtualBlock:
             i += m
         return dv, dth, temp
 
-    def _ram_delta(self, rec: SimRecord) -> Corrections:
+    def _ram_delta(self, rec: SimRecord, ram: CoefficientSet | None = None) -> Corrections:
         """What the truth changes by when the block compensates with its RAM set (0x2100/0x2200 as
-        written since power-up, a plan session's ``S±`` say) instead of the stored set the
-        physics' truth is computed against: the corrections are those of the set in force."""
-        ram = CoefficientSet.from_od(self.accel, self.gyro)
+        written since power-up, a plan session's ``S±`` say), or with ``ram``, instead of the stored
+        set the physics' truth is computed against: the corrections are those of the set in force."""
+        ram = CoefficientSet.from_od(self.accel, self.gyro) if ram is None else ram
         lab = self.spec.lab
         if ram.accel_od() == lab.accel_od() and ram.gyro_od() == lab.gyro_od():
             return Corrections()
@@ -543,20 +547,22 @@ class VirtualBlock:
             rec = self._chunk((self.sample_index - self._seg_start) // per)
             return rec.truth + self._ram_delta(rec)
 
-    def truth_now(self) -> Corrections:
+    def truth_now(self, coefficients: CoefficientSet | None = None) -> Corrections:
         """:meth:`truth` plus the bias wander and the temperature's effect at the latest sample the
         block produced (what an estimate referred to this moment should find; the simulator's truth),
         in the launcher's rest pose at the end of that sample's physics chunk (a bump's turn later in
         the chunk included: the still-pose truth depends on the pose only through scale factors),
-        for the coefficient set in RAM (what the block compensates with)."""
+        for the coefficient set in RAM (what the block compensates with), or for ``coefficients``
+        (the RAM set with the true ``S±``, say: the bias alone)."""
         with self.lock:
             per = round(self.chunk_s * self.rate_hz)
             last = max(self.sample_index - 1, self._seg_start)
             k, a = divmod(last - self._seg_start, per)
             rec = self._chunk(k)
             if a == rec.n - 1:
-                return rec.truth_end + self._ram_delta(rec)
-            spec = replace(self.spec, rate_hz=float(self.rate_hz), lab=CoefficientSet.from_od(self.accel, self.gyro))
+                return rec.truth_end + self._ram_delta(rec, coefficients)
+            ram = CoefficientSet.from_od(self.accel, self.gyro) if coefficients is None else coefficients
+            spec = replace(self.spec, rate_hz=float(self.rate_hz), lab=ram)
             th = spec.thermal
             if th is None:
                 return still_truth(spec, rec.C_rest, rec.turn_on, rec.wander_accel[a], rec.wander_gyro[a])

@@ -13,6 +13,18 @@ of every turn is fixed in the block, and a block whose launcher is not quite lev
 about the turned axes (what makes a flip separate the horizontal accelerometer biases from the
 tilt: two-position alignment).
 
+When to start. A real table turns when it is told, and a real block streams in real time, so
+the sample the session read last is within the link's latency of the block's present. An unpaced
+virtual block is not: it runs ahead of the host by what the link holds queued (the UART reader's
+backpressure: up to ~10 s of samples at 200 Hz under load), so a move "now" would start at a
+block time that depends on the machine's load, and which samples fall in the next pose's stages
+with it (the simulator's noise is fixed in block time: a test with a fixed seed read another
+stretch of it each run). With ``start_lead_s`` the move starts ``start_lead_s`` after the block
+time the session says it has read (``move(..., at_s=...)``: the table's reaction time, as it were,
+chosen longer than the link can hold), so the same seed gives the same samples in every pose;
+if the block has already run beyond that, the move starts at its present and is listed in
+:attr:`VirtualTurntable.late_starts`.
+
 For the tests a table can miss on purpose (``miss_rad``: it turns that much more than commanded,
 about the same axis, and reports the commanded turn, as a launcher with a slipping resolver would).
 """
@@ -30,6 +42,9 @@ from sinsbench.core.attitude import rotation_matrix, rotation_vector
 from sinsbench.sim.block import VirtualBlock
 from sinsbench.sim.physics import Slew
 from sinsbench.turntable import Turntable, TurntableError
+
+TIME_WRAP_S = 2.0**32 * 1e-6
+"""The stream's time stamp wraps after this many seconds (32-bit µs, ICD)."""
 
 RAMP_S = 1.0
 """Seconds the virtual table takes to reach its cruise rate (and to stop from it): its acceleration
@@ -63,6 +78,8 @@ class VirtualTurntable(Turntable):
             commanded (about the commanded axis) and reports the commanded turn.
         axes_C_bt: the nominal attitude its axes are given in (default: the block's true attitude
             at the first move, mounted square, module doc).
+        start_lead_s: a move told the session's present (``at_s``) starts this long after it,
+            block time, s (0: at the block's present, as before; module doc).
     """
 
     name = "virtual"
@@ -73,9 +90,14 @@ class VirtualTurntable(Turntable):
         ramp_s: float = RAMP_S,
         miss_rad: float = 0.0,
         axes_C_bt: NDArray[np.float64] | None = None,
+        start_lead_s: float = 0.0,
     ) -> None:
         if not ramp_s > 0:
             raise ValueError(f"ramp_s must be positive, got {ramp_s!r}")
+        if not (math.isfinite(start_lead_s) and start_lead_s >= 0):
+            raise ValueError(f"start_lead_s must be finite and >= 0, got {start_lead_s!r}")
+        self.start_lead_s = float(start_lead_s)
+        self.late_starts: list[tuple[float, float]] = []  # (intended, actual) block times of moves started late
         self.block = block
         self.ramp_s = float(ramp_s)
         self.miss_rad = float(miss_rad)
@@ -85,7 +107,21 @@ class VirtualTurntable(Turntable):
         self._closed = threading.Event()
         self.nominal: NDArray[np.float64] | None = None if axes_C_bt is None else np.asarray(axes_C_bt, dtype=float)
 
-    def move(self, turn_t: NDArray[np.float64], rate_rad_s: float) -> None:
+    def _start(self, at_s: float | None) -> float | None:
+        """The block time a move told the session's present ``at_s`` starts at (None: now)."""
+        if at_s is None or self.start_lead_s == 0.0:
+            return None
+        now = self.block.device_time_s
+        at = float(at_s)
+        if math.isfinite(at):  # the stream's time stamp wraps (32-bit µs): the turn nearest below the present
+            at += math.floor((now - at) / TIME_WRAP_S + 1e-9) * TIME_WRAP_S if now > at else 0.0
+        want = at + self.start_lead_s
+        if want < now:
+            self.late_starts.append((want, now))
+            return None
+        return want
+
+    def move(self, turn_t: NDArray[np.float64], rate_rad_s: float, at_s: float | None = None) -> None:
         if self._closed.is_set():
             raise TurntableError("the virtual turntable is closed")
         turn = np.asarray(turn_t, dtype=float).reshape(3)
@@ -98,7 +134,9 @@ class VirtualTurntable(Turntable):
         if self.nominal is None:
             self.nominal = square_mount(self.block.attitude())
         try:  # about the table's axis, fixed in the block: its body direction in the nominal attitude
-            slew = self.block.turn(self.nominal.T @ actual, float(rate_rad_s), float(rate_rad_s) / self.ramp_s)
+            slew = self.block.turn(
+                self.nominal.T @ actual, float(rate_rad_s), float(rate_rad_s) / self.ramp_s, self._start(at_s)
+            )
         except RuntimeError as exc:
             raise TurntableError(str(exc)) from None
         self.slews.append(slew)
