@@ -146,7 +146,7 @@ def _one(
     # warm-up included, as `demo` compares), in the pose the block is in (a plan's launch pose),
     # for the coefficient set in the block's RAM (a plan session's S± written into 0x2100)
     ram = block.coefficients()
-    truth = acceptance_truth(block)
+    truth = acceptance_truth(block, result.status == STATUS_WRITTEN and result.extra.get("scale_factors") is not None)
     after, _ = block.next_samples(round(120 * block.rate_hz))
     checks: list[str] = []
     ok = result.status == STATUS_WRITTEN
@@ -217,20 +217,18 @@ def _one(
     return {**verdict, "result": result}
 
 
-def acceptance_truth(block: VirtualBlock) -> Corrections:
+def acceptance_truth(block: VirtualBlock, scale_written: bool) -> Corrections:
     """The corrections the session should have found, at the block's present (the end of the last
     stage once accept has skipped there): the RAM set's truth (:meth:`VirtualBlock.truth_now`).
-    When the session wrote ``S±`` into 0x2100 (the RAM's differ from the stored set's), the
-    ``f_b`` it wrote is the bias alone, with the bias' own σ
-    (:meth:`~sinsbench.estimators.dwells.PlanEstimate.with_scale_written`), and its truth is the
+    When the session wrote ``S±`` into 0x2100 (``scale_written``), the ``f_b`` it wrote is the bias
+    alone, with the bias' own σ (:meth:`~sinsbench.estimators.dwells.PlanEstimate.with_scale_written`), and its truth is the
     RAM set's with the true ``S±`` — not the RAM set's own, which folds the written ``S±``' error in
     at the launch pose (−Z up: ``δS−Z · g``, 2–4σ of ``f_b Z`` on its own); the ``S±`` are checked
     against their truth by themselves."""
-    ram, stored, true = block.coefficients(), block.spec.lab, block.spec.true
-    a = ram.accel
-    if np.array_equal(a.scale_pos, stored.accel.scale_pos) and np.array_equal(a.scale_neg, stored.accel.scale_neg):
+    if not scale_written:
         return block.truth_now()
-    exact = replace(a, scale_pos=true.accel.scale_pos, scale_neg=true.accel.scale_neg)
+    ram, true = block.coefficients(), block.spec.true
+    exact = replace(ram.accel, scale_pos=true.accel.scale_pos, scale_neg=true.accel.scale_neg)
     return block.truth_now(CoefficientSet(exact, ram.gyro, ram.F))
 
 
