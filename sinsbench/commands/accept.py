@@ -222,9 +222,9 @@ def acceptance_truth(block: VirtualBlock, scale_written: bool) -> Corrections:
     stage once accept has skipped there): the RAM set's truth (:meth:`VirtualBlock.truth_now`).
     When the session wrote ``S±`` into 0x2100 (``scale_written``), the ``f_b`` it wrote is the bias
     alone, with the bias' own σ (:meth:`~sinsbench.estimators.dwells.PlanEstimate.with_scale_written`),
-    and its truth is the RAM set's with the true ``S±`` — not the RAM set's own, which folds the written ``S±``' error in
-    at the launch pose (−Z up: ``δS−Z · g``, 2–4σ of ``f_b Z`` on its own); the ``S±`` are checked
-    against their truth by themselves."""
+    and its truth is the RAM set's with the true ``S±`` — not the RAM set's own, which folds the
+    written ``S±``' error in at the launch pose (−Z up: ``δS−Z · g``, 2–4σ of ``f_b Z`` on its own);
+    the ``S±`` are checked against their truth by themselves."""
     if not scale_written:
         return block.truth_now()
     ram, true = block.coefficients(), block.spec.true
