@@ -104,6 +104,63 @@ def test_the_virtual_turntable_turns_about_the_block_s_axes_and_keeps_the_pose_a
     np.testing.assert_allclose(block.attitude(), C1, atol=1e-12)
 
 
+def test_a_move_told_the_session_s_present_starts_at_the_same_block_time_however_far_the_block_ran_ahead() -> None:
+    """An unpaced block runs ahead of the host by what the link holds queued (7–17 s of block time
+    in a loaded bench-plan run): a move "now" started wherever the block had got to, so a fixed seed
+    put other samples in the next pose's stages each run. Told the block time of the last sample the
+    session read, the virtual table starts ``start_lead_s`` after it, whatever the block's present;
+    one the block has already run beyond starts at its present and is listed as late."""
+    turn, rate = np.array([180 * DEG, 0.0, 0.0]), 90 * DEG
+    starts = []
+    for ahead_s in (0.5, 7.0, 17.0):
+        block = VirtualBlock(load_scenario("quiet").spec, 1, "uart")
+        block.next_samples(round((30.0 + ahead_s) * 200))  # the session has read to 30 s
+        table = VirtualTurntable(block, start_lead_s=20.0)
+        table.move(turn, rate, at_s=30.0)
+        starts.append(table.slews[-1].time_s)
+        assert table.late_starts == []
+        block.next_samples(round((20.0 - ahead_s + table.slews[-1].duration_s) * 200) + 1)
+        assert table.wait_done(0.0)
+    assert starts == [50.0, 50.0, 50.0]
+    block = VirtualBlock(load_scenario("quiet").spec, 1, "uart")
+    block.next_samples(round(55.0 * 200))  # 25 s ahead of the 30 s read: beyond the lead
+    table = VirtualTurntable(block, start_lead_s=20.0)
+    table.move(turn, rate, at_s=30.0)
+    assert table.slews[-1].time_s == pytest.approx(55.0) and table.late_starts == [(50.0, pytest.approx(55.0))]
+    with pytest.raises(ValueError, match="start_lead_s"):
+        VirtualTurntable(block, start_lead_s=-1.0)
+
+
+def test_accept_compares_the_bias_written_with_the_scale_factors_against_the_bias_alone() -> None:
+    """With its S± written into 0x2100 a plan session writes the bias alone into 0x2300, with the
+    bias' own σ; accept's truth for it is then the block's with the true S± in RAM, not with the
+    written ones (their error, folded in at the launch pose, is δS·g on the vertical axis: on main
+    the f_b Z of ``accept bench-plan`` missed by −3.65, +3.19, −3.97σ over seeds 1–3, its S−Z by
+    1.35, −1.37, 1.83σ)."""
+    from sinsbench.commands.accept import acceptance_truth
+    from sinsbench.core.units import PPM, UG
+
+    sc = load_scenario("scale-drift")
+    spec = replace(sc.spec, up_b=np.array([0.0, 0.0, -1.0]))  # the bench plan's launch pose: −Z up
+    block = VirtualBlock(spec, 1, "uart")
+    block.next_samples(2000)
+    true, lab = spec.true.accel, spec.lab.accel
+    bias_alone = acceptance_truth(block, scale_written=True)  # the RAM still holds the stored set here
+    # as a session writes them: each S± 1e-4 off the truth (a few σ of a short plan)
+    block.write(*block.od.objects.stream_state, 0)  # pre-operational, as the write-back has it
+    od = block.od.objects.accelerometer
+    for i, v in enumerate(np.r_[true.scale_pos * (1 + 100 * PPM), true.scale_neg * (1 - 100 * PPM)]):
+        block.write(od, i + 1, float(v))
+    got = acceptance_truth(block, scale_written=True)
+    np.testing.assert_allclose(got.f_b, bias_alone.f_b, atol=0.01 * UG)  # whatever S± the RAM holds
+    np.testing.assert_allclose(got.g_b, block.truth_now().g_b, atol=1e-15)
+    # the bias alone: what the block was given (drift, turn-on, wander) less the stored set's, no scale term
+    assert np.all(np.abs(got.f_b - (true.bias - lab.bias)) < 100 * UG)
+    folded = block.truth_now()  # the RAM set's own truth: the written S−Z's error times g on Z
+    assert abs((folded.f_b - got.f_b)[2]) == pytest.approx(100 * PPM * spec.site.g, rel=0.01)
+    np.testing.assert_allclose(acceptance_truth(block, scale_written=False).f_b, folded.f_b)
+
+
 # --- the session, through real links --------------------------------------------------------------
 def _events(out: str) -> list[dict]:
     return [json.loads(line) for line in out.splitlines() if line.startswith("{")]
@@ -238,3 +295,11 @@ def test_accept_bench_plan_passes_against_the_truth_in_its_launch_pose(tmp_path:
     assert all(t["observable"] for t in sf["terms"]) and np.all(np.abs(v["result"].extra["acceptance_z_scale"]) < 4)
     nav = v["navigation_60s"]
     assert nav["with what the block holds"] < nav["lab set only"]
+    # each turn started a fixed block time after the pose's last stage, however far the unpaced block
+    # had run ahead of the session: the same seed, the same samples in every pose, every run
+    from sinsbench.commands.accept import TURN_LEAD_S
+
+    r = v["result"]
+    ends = [w.last[1] * 1e-6 for w in r.windows.stages[:-1]]
+    np.testing.assert_allclose(r.extra["turn_starts_s"], np.array(ends) + TURN_LEAD_S, atol=1e-9)
+    assert r.extra["late_turn_starts_s"] == []
