@@ -304,6 +304,8 @@ def render(
     health.add_row("status", Text.assemble(f"0x{v.status_word:04X} ", status, "  (", faults, ")"))
     if v.noise:  # the session's own noise against the block's spec (the noise gate)
         health.add_row("noise", Text(v.noise_text(), style="bold white on red" if "fail" in v.noise_text() else ""))
+    if v.wander_spec:  # the specified wander the estimator's sigmas carry (the profile's [noise])
+        health.add_row("wander", f"spec: {v.wander_spec}")
     parts: list[RenderableType] = [Panel(head, border_style="red" if trouble else "green"), phase, est, health]
     if trouble and v.status is None:
         parts.append(

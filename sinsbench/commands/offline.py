@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import asdict
 
 import numpy as np
 from rich.console import Console
@@ -16,6 +17,7 @@ from sinsbench.core.evaluation import radial_error_sigma, stationary_navigation
 from sinsbench.core.units import DEG_PER_H, MG
 from sinsbench.estimators.batch import BatchConfig, estimate_batch
 from sinsbench.estimators.paper import estimate_paper
+from sinsbench.files.device_profile import load_profile
 from sinsbench.session.records import jsonable
 from sinsbench.session.result import AlignmentResult, CorrectionsResult
 from sinsbench.sim.physics import simulate
@@ -31,6 +33,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     off.add_argument("--mark-seconds", type=float, default=6.0, help="mark interval, s (default 6)")
     off.add_argument("--estimator", choices=("batch", "paper"), default="batch", help="estimator (default batch)")
     off.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
+    off.add_argument(
+        "--profile",
+        default="sins-r1",
+        help="device profile whose [noise] wander spec the batch fit carries (default sins-r1)",
+    )
     off.set_defaults(run=run)
 
 
@@ -85,6 +92,7 @@ def worse_reasons(
 
 def run(args: argparse.Namespace, out: Console) -> int:
     sc = load_scenario(args.scenario)
+    wander = load_profile(args.profile).noise.wander  # the block's specified wander, as a session's estimator has it
     check_countdown(sc.align_seconds, args.stages, args.stage_seconds, args.mark_seconds)  # bounded, whole marks
     config = Countdown(stages=args.stages, stage_seconds=args.stage_seconds, mark_seconds=args.mark_seconds)
     seed = sc.seed if args.seed is None else args.seed
@@ -92,9 +100,9 @@ def run(args: argparse.Namespace, out: Console) -> int:
     spec = sc.spec
     if args.estimator == "paper":
         est = estimate_paper(rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site, sc.align_seconds, config)
-    else:  # the block's LSBs: the batch estimator's noise floor
-        lsb = BatchConfig(lsb=(spec.dv_lsb, spec.dth_lsb))
-        est = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site, sc.align_seconds, config, lsb)
+    else:  # the block's LSBs (the batch estimator's noise floor) and the profile's specified wander
+        bc = BatchConfig(lsb=(spec.dv_lsb, spec.dth_lsb), **asdict(wander))
+        est = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site, sc.align_seconds, config, bc)
     end = sc.align_seconds + config.stages * config.stage_seconds
     nav_s = rec.n * rec.dt - end
     nav: dict[str, float] = {}
@@ -145,6 +153,7 @@ def run(args: argparse.Namespace, out: Console) -> int:
             "navigation_radial_error_m": {"seconds": nav_s, **nav},
             "navigation_worse_with_corrections": bool(why),
             "navigation_why_worse": why,
+            "wander_spec": {**wander.to_dict(), "text": wander.text()} if args.estimator == "batch" else None,
         }
         out.print_json(json.dumps(doc, default=jsonable))
         return EXIT_OK
@@ -172,6 +181,8 @@ def run(args: argparse.Namespace, out: Console) -> int:
                 "yes" if obs[i] else "[yellow]no[/]",
             )
     out.print(t)
+    if args.estimator == "batch":
+        out.print(f"specified wander ({args.profile}): {wander.text()}")
     if nav:
         out.print(
             f"radial position error after {nav_s:g} s of stationary navigation: "

@@ -46,6 +46,8 @@ def run(args: argparse.Namespace, out: Console) -> int:
                     "reported_f_b_m_s2": r.reported_f_b.tolist(),
                     "reported_g_b_rad_s": r.reported_g_b.tolist(),
                     "differences": list(r.differences),
+                    "wander_spec": None if r.wander is None else r.wander.to_dict(),
+                    "notes": list(r.notes),
                 }
             )
         )
@@ -72,4 +74,8 @@ def run(args: argparse.Namespace, out: Console) -> int:
         )
         for d in r.differences:
             out.print(f"[red]differs:[/] {d}", soft_wrap=True)
+        if r.wander is not None:
+            out.print(f"specified wander (the record's): {r.wander.text()}", soft_wrap=True)
+        for note in r.notes:
+            out.print(f"[yellow]note:[/] {note}", soft_wrap=True)
     return EXIT_OK if r.identical else EXIT_REPLAY

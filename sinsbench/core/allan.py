@@ -67,7 +67,7 @@ from itertools import combinations
 import numpy as np
 from numpy.typing import NDArray
 
-from sinsbench.core.units import DEG_PER_SQRT_H, UG_PER_SQRT_HZ
+from sinsbench.core.units import DEG_PER_H, DEG_PER_SQRT_H, UG, UG_PER_SQRT_HZ
 
 BIAS_INSTABILITY_FACTOR = math.sqrt(2.0 * math.log(2.0) / math.pi)
 """0.664: the flat floor of the Allan deviation of flicker rate noise is this × B (IEEE Std 952)."""
@@ -95,6 +95,63 @@ _TERMS = (-2, -1, 0, 1, 2)
 
 
 @dataclass(frozen=True)
+class WanderSpec:
+    """The block's specified bias wander (the device profile's ``[noise]`` wander keys), SI: what
+    the batch fit carries as the floor of every hypothesis (:class:`~sinsbench.estimators.batch.BatchConfig`,
+    the same field names). 240 s of data cannot tell a gyro bias instability of a few tenths of
+    °/h from a steady bias, so without a spec the gyro sigma is the white one.
+
+    Attributes:
+        accel_bias_instability, gyro_bias_instability: the stationary 1σ of a first-order
+            Gauss–Markov bias per axis, m/s² and rad/s (0: none specified). Not the Allan floor: a
+            Gauss–Markov bias of 1σ ``s`` has its Allan maximum ≈ 0.62 ``s`` near 1.9 τ.
+        accel_bias_tau_s, gyro_bias_tau_s: its correlation times, s.
+        accel_rrw, gyro_rrw: the bias random walks, m/s²/√s and rad/s/√s (0: none).
+    """
+
+    accel_bias_instability: float = 0.0
+    gyro_bias_instability: float = 0.0
+    accel_bias_tau_s: float = 600.0
+    gyro_bias_tau_s: float = 600.0
+    accel_rrw: float = 0.0
+    gyro_rrw: float = 0.0
+
+    @property
+    def given(self) -> bool:
+        """Any wander specified at all."""
+        figures = (self.accel_bias_instability, self.gyro_bias_instability, self.accel_rrw, self.gyro_rrw)
+        return any(v > 0.0 for v in figures)
+
+    def to_dict(self) -> dict[str, float]:
+        """SI, the field names (what a record's ``meta.json`` and ``result.json`` carry)."""
+        return {k: float(getattr(self, k)) for k in self.__dataclass_fields__}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, float]) -> WanderSpec:
+        """From :meth:`to_dict` (KeyError, TypeError or ValueError for a malformed one)."""
+        return cls(**{k: float(d[k]) for k in cls.__dataclass_fields__})
+
+    def text(self) -> str:
+        """For people, in µg and °/h: ``bias instability 5 µg (τ 600 s) · 0.01 °/h (τ 600 s); random walk
+        none · none`` (``none specified`` when nothing is)."""
+        if not self.given:
+            return "none specified"
+
+        def gm(s: float, tau: float, scale: float, unit: str) -> str:
+            return f"{s / scale:.3g} {unit} (τ {tau:g} s)" if s > 0.0 else "none"
+
+        def rw(q: float, scale: float, unit: str) -> str:
+            return f"{q / scale:.3g} {unit}" if q > 0.0 else "none"
+
+        per_sqrt_h = 1.0 / 60.0  # 1/√h in 1/√s
+        return (
+            f"bias instability {gm(self.accel_bias_instability, self.accel_bias_tau_s, UG, 'µg')} · "
+            f"{gm(self.gyro_bias_instability, self.gyro_bias_tau_s, DEG_PER_H, '°/h')}; random walk "
+            f"{rw(self.accel_rrw, UG * per_sqrt_h, 'µg/√h')} · {rw(self.gyro_rrw, DEG_PER_H * per_sqrt_h, '°/h/√h')}"
+        )
+
+
+@dataclass(frozen=True)
 class NoiseSpec:
     """The block's noise specification (the device profile's ``[noise]``), SI.
 
@@ -105,12 +162,15 @@ class NoiseSpec:
             lower bound is above the spec).
         consistency_alpha: the stage-to-stage χ² test flags a bias that moved at this false-alarm
             probability.
+        wander: the specified bias wander the batch fit carries (:class:`WanderSpec`; the
+            default: none specified).
     """
 
     gyro_arw_max: float = 0.03 * DEG_PER_SQRT_H
     accel_vrw_max: float = 75.0 * UG_PER_SQRT_HZ
     confidence: float = 0.95
     consistency_alpha: float = 0.001
+    wander: WanderSpec = WanderSpec()
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import asdict
 
+from sinsbench.core.allan import WanderSpec
 from sinsbench.core.coefficients import CoefficientSet
 from sinsbench.core.countdown import Countdown
 from sinsbench.core.fitting import MIN_NOISE_DOF
@@ -36,24 +38,31 @@ def make_estimator(
     countdown: Countdown,
     lsb: tuple[float, float] | None = None,
     plan: Plan | None = None,
+    wander: WanderSpec | None = None,
 ) -> Estimator:
     """A fresh estimator by name, with its default parameters, for sample time ``dt`` (s), the
     countdown's shape and the block's dv and dth LSBs (m/s, rad: the batch estimator's noise
     floor); ValueError for an unknown one.
 
+    ``wander``: the block's specified bias wander (the device profile's ``[noise]``,
+    :class:`~sinsbench.core.allan.WanderSpec`), the floor of the batch fit's wander hypotheses
+    (:class:`~.batch.BatchConfig`'s fields of the same names); None: none specified. The paper's
+    estimator has no wander model and ignores it.
+
     With a pose ``plan`` of more than one dwell (:mod:`sinsbench.core.plan`), ``batch`` is the
     fit over all the dwells (:class:`~.dwells.PlanEstimator`; the countdown's stages must be the
     plan's ``total_stages``) and ``paper`` is refused: it is single-pose only."""
+    batch = BatchConfig(lsb=lsb, **asdict(wander or WanderSpec()))
     if plan is not None and plan.poses > 1:
         if name == "batch":
-            return PlanEstimator(lab, site, dt, countdown, plan, PlanConfig(batch=BatchConfig(lsb=lsb)))
+            return PlanEstimator(lab, site, dt, countdown, plan, PlanConfig(batch=batch))
         if name in ESTIMATORS:
             raise ValueError(
                 f"the {name} estimator is single-pose only: plan {plan.name!r} has {plan.poses} poses "
                 "(use --estimator batch, whose fit takes every dwell)"
             )
     if name == "batch":
-        return BatchEstimator(lab, site, dt, countdown, BatchConfig(lsb=lsb))
+        return BatchEstimator(lab, site, dt, countdown, batch)
     try:
         cls = ESTIMATORS[name]
     except KeyError:

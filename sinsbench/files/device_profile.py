@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from sinsbench.core.allan import NoiseSpec
+from sinsbench.core.allan import NoiseSpec, WanderSpec
 from sinsbench.core.coefficients import ACCEL_SUBS, GYRO_SUBS, Ranges
 from sinsbench.core.review_limits import HistoryLimits, ReviewLimits, TemperatureLimits
 from sinsbench.core.units import DEG, DEG_PER_H, DEG_PER_SQRT_H, G0, MG, UG, UG_PER_SQRT_HZ
@@ -319,7 +319,8 @@ def _read_noise(t: Table | None) -> NoiseSpec:
     """``[noise]``: the block's noise specification (a missing section or key: the shipped
     SINS-R1's, :class:`~sinsbench.core.allan.NoiseSpec`). The specs are the block's own (a profile
     of a quieter or noisier make sets its own), each positive and at most a sanity bound far
-    beyond any navigation-grade block (1 °/√h, 1000 µg/√Hz); the confidence 0.5–0.9999."""
+    beyond any navigation-grade block (1 °/√h, 1000 µg/√Hz); the confidence 0.5–0.9999. The
+    specified wander the batch fit carries: :func:`_read_wander`."""
     d = NoiseSpec()
     if t is None:
         return d
@@ -332,9 +333,42 @@ def _read_noise(t: Table | None) -> NoiseSpec:
         accel_vrw_max=spec("accel_vrw_max_ug_per_sqrt_hz", d.accel_vrw_max, UG_PER_SQRT_HZ, "µg/√Hz", 1000.0),
         confidence=t.number("confidence", d.confidence, lo=0.5, hi=0.9999),
         consistency_alpha=t.number("consistency_alpha", d.consistency_alpha, lo=1e-9, hi=0.5),
+        wander=_read_wander(t),
     )
     t.finish()
     return n
+
+
+def _read_wander(t: Table) -> WanderSpec:
+    """The wander keys of ``[noise]`` (each optional; absent: none specified), in the units of the
+    scenario files' ``[noise]`` and of a datasheet: ``accel_bias_instability_ug`` and
+    ``gyro_bias_instability_deg_h`` (the stationary 1σ of a Gauss–Markov bias, 0–10⁴ µg and
+    0–100 °/h) with their correlation times ``accel_bias_tau_s`` / ``gyro_bias_tau_s`` (1 s–10⁷ s,
+    needed with an instability above 0: a Gauss–Markov bias without one is no model), and the bias
+    random walks ``accel_rrw_ug_per_sqrt_h`` (0–10⁵ µg/√h) and ``gyro_rrw_deg_h_per_sqrt_h``
+    (0–100 °/h/√h)."""
+    d = WanderSpec()
+    per_sqrt_h = 1.0 / 60.0  # 1/√h in 1/√s
+
+    def gm(key: str, tau_key: str, scale: float, unit: str, hi: float, tau_default: float) -> tuple[float, float]:
+        s = t.number(key, 0.0, lo=0.0, hi=hi, unit=unit) * scale
+        if s > 0.0 and not t.has(tau_key):
+            raise ConfigError(
+                f"{t.source}: key '{t.path}{tau_key}' is needed with {t.path}{key} (the correlation time, s, "
+                "of the Gauss–Markov bias the instability is the 1σ of)"
+            )
+        return s, t.number(tau_key, tau_default, lo=1.0, hi=1e7, unit="s")
+
+    fs, ftau = gm("accel_bias_instability_ug", "accel_bias_tau_s", UG, "µg", 1e4, d.accel_bias_tau_s)
+    gs, gtau = gm("gyro_bias_instability_deg_h", "gyro_bias_tau_s", DEG_PER_H, "°/h", 100.0, d.gyro_bias_tau_s)
+    return WanderSpec(
+        accel_bias_instability=fs,
+        gyro_bias_instability=gs,
+        accel_bias_tau_s=ftau,
+        gyro_bias_tau_s=gtau,
+        accel_rrw=t.number("accel_rrw_ug_per_sqrt_h", 0.0, lo=0.0, hi=1e5, unit="µg/√h") * UG * per_sqrt_h,
+        gyro_rrw=t.number("gyro_rrw_deg_h_per_sqrt_h", 0.0, lo=0.0, hi=100.0, unit="°/h/√h") * DEG_PER_H * per_sqrt_h,
+    )
 
 
 def _check_against_eds(

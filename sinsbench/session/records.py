@@ -106,10 +106,14 @@ def session_meta(
     config: dict[str, Any],
     identity: dict[str, Any],
     pdo_layout: list[dict[str, Any]],
+    wander_spec: dict[str, float] | None = None,
 ) -> dict[str, Any]:
     """``meta.json``: what ran — sinsbench's version, how the link was opened, the profile's file,
     the site (SI: rad, m, m/s²; the azimuth null when gyrocompassing), the session's
-    configuration, the block's identity and (CANopen) the TPDO layout a replay decodes with."""
+    configuration, the block's identity, (CANopen) the TPDO layout a replay decodes with, and the
+    block's specified bias wander the estimator was given (``wander_spec``: the profile's
+    ``[noise]`` as :meth:`~sinsbench.core.allan.WanderSpec.to_dict`, SI; a replay uses it, not
+    today's profile)."""
     return {
         "sinsbench": version,
         "link": link,
@@ -124,6 +128,7 @@ def session_meta(
         "config": config,
         "identity": identity,
         "pdo_layout": pdo_layout,
+        **({} if wander_spec is None else {"wander_spec": wander_spec}),
     }
 
 

@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from sinsbench.core.allan import WanderSpec
 from sinsbench.core.countdown import Countdown
 from sinsbench.core.plan import Dwell, Plan
 from sinsbench.core.site import Site
@@ -57,6 +58,10 @@ class Replay:
         reported_f_b, reported_g_b: the session's corrections, m/s² and rad/s.
         samples: samples decoded from the capture.
         differences: what the replay did not reproduce, in words (empty: everything).
+        wander: the specified bias wander the estimator was given: the record's (``meta.json``
+            ``wander_spec``), None for a record from before sessions carried it (replayed with
+            none specified, as those sessions ran).
+        notes: what a reader should know about the replay, in words (not differences).
     """
 
     estimate: Estimate
@@ -64,6 +69,8 @@ class Replay:
     reported_g_b: np.ndarray
     samples: int
     differences: tuple[str, ...] = ()
+    wander: WanderSpec | None = None
+    notes: tuple[str, ...] = ()
 
     @property
     def identical(self) -> bool:
@@ -357,6 +364,18 @@ def _replay(folder: Path) -> Replay:
         return slice(i, i + n)
 
     plan = plan_of(events)
+    notes = []
+    wander = None  # the spec the session's estimator was given, from the record (never today's profile)
+    if meta.get("wander_spec") is not None:
+        try:
+            wander = WanderSpec.from_dict(meta["wander_spec"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise RecordError(f"{folder}/meta.json wander_spec is malformed ({exc}): truncated or tampered") from None
+    else:
+        notes.append(
+            "the record carries no specified bias wander (meta.json wander_spec: written before sessions carried "
+            "it): replayed with none specified, as such a session ran"
+        )
     est = make_estimator(
         cfg.get("estimator", "paper"),
         lab,
@@ -365,6 +384,7 @@ def _replay(folder: Path) -> Replay:
         Countdown(cfg["stages"] if plan is None else plan.total_stages, cfg["stage_seconds"], cfg["mark_seconds"]),
         (ident["dv_lsb"], ident["dth_lsb"]),
         plan=plan,
+        wander=wander,
     )
     aligned = None
     stage_results = []
@@ -400,4 +420,4 @@ def _replay(folder: Path) -> Replay:
             and np.array_equal(st.cumulative.g_b, rep.cumulative.g_b)
         ):
             differences.append(f"stage {k}'s cumulative corrections")
-    return Replay(out, c.f_b.value, c.g_b.value, len(stream), tuple(differences))
+    return Replay(out, c.f_b.value, c.g_b.value, len(stream), tuple(differences), wander, tuple(notes))

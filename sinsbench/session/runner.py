@@ -306,6 +306,7 @@ class Session:
             raise
         self.view.identity = asdict(ident)
         self.view.rate_hz = float(ident.rate_hz)
+        self.view.wander_spec = self.profile.noise.wander.text()
         self.dt = self.stream.dt = 1.0 / ident.rate_hz
         self.lab = self.stream.lab = self.link.read_coefficients()
         if self.lab.crc32() != ident.coefficient_crc:
@@ -327,6 +328,7 @@ class Session:
                     asdict(self.config),
                     asdict(ident),
                     [q.to_dict() for q in self.link.layout],
+                    self.profile.noise.wander.to_dict(),
                 )
             )
             self.record.coefficients("before", self.lab, *self.previous)
@@ -556,7 +558,8 @@ class Session:
             return self._plan_countdown()
         ident = self.view.identity
         est = make_estimator(
-            cfg.estimator, self.lab, self.site, self.dt, cfg.countdown, (ident["dv_lsb"], ident["dth_lsb"])
+            cfg.estimator, self.lab, self.site, self.dt, cfg.countdown, (ident["dv_lsb"], ident["dth_lsb"]),
+            wander=self.profile.noise.wander,
         )
         k = 1
         need_align = True
@@ -654,7 +657,7 @@ class Session:
                 try:
                     est = make_estimator(
                         cfg.estimator, self.lab, self.site, self.dt, countdown, (ident["dv_lsb"], ident["dth_lsb"]),
-                        plan=plan,
+                        plan=plan, wander=self.profile.noise.wander,
                     )
                 except ValueError as exc:  # a multi-pose plan for a single-pose estimator
                     raise SessionAborted(f"{exc}; nothing was written") from None
@@ -1111,6 +1114,8 @@ class Session:
         )
         if self.noise is not None and self.noise.samples:
             out.extra["noise"] = self.noise.to_dict(self.config.stage_seconds)
+        w = self.profile.noise.wander  # the specified wander the estimator was given (SI, and for people)
+        out.extra["wander_spec"] = {**w.to_dict(), "text": w.text()}
         if self.plan is not None:
             out.extra["plan"] = {
                 "name": self.plan.name,

@@ -87,6 +87,7 @@ class LiveView:
     temperature_c: float | None = None  # the block's latest temperature, °C (None: the link carries none yet)
     temperature_rate_c_per_min: float | None = None  # its rate over the profile's window, °C/min
     noise: list[Any] = field(default_factory=list)  # the noise table against the spec (review.NoiseRow), live
+    wander_spec: str = ""  # the specified bias wander the estimator carries, µg and °/h (WanderSpec.text)
 
     def noise_text(self) -> str:
         """The noise figures against the spec on one line (empty before the first reading):
