@@ -1,0 +1,157 @@
+"""The block's specified bias wander from the device profile (issue 12 item 4): the ``[noise]``
+wander keys parsed and refused by name, carried into a real session's batch fit (its record and
+result say so, a replay uses the record's), and, on arrays, a seeded wander record's gyro sigma
+with the spec at the bound of the end value rather than the white N/√T."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sinsbench.core.allan import WanderSpec
+from sinsbench.core.countdown import Countdown
+from sinsbench.core.units import DEG_PER_H, UG
+from sinsbench.estimators import make_estimator
+from sinsbench.estimators.base import run_on_record
+from sinsbench.files.device_profile import load_profile
+from sinsbench.files.tomlcheck import ConfigError
+from sinsbench.session.replay import replay
+from sinsbench.sim.physics import simulate
+from sinsbench.sim.scenarios import load_scenario
+
+from .test_console_live import session_run
+
+WANDER_KEYS = (
+    "accel_bias_instability_ug",
+    "accel_bias_tau_s",
+    "gyro_bias_instability_deg_h",
+    "gyro_bias_tau_s",
+    "accel_rrw_ug_per_sqrt_h",
+    "gyro_rrw_deg_h_per_sqrt_h",
+)
+PER_SQRT_H = 1.0 / 60.0
+
+
+def profile_with(tmp_path: Path, keys: dict[str, str]) -> Path:
+    """The shipped profile (with its EDS) in ``tmp_path``, its ``[noise]`` wander keys replaced by ``keys``."""
+    prof = load_profile()
+    (tmp_path / Path(prof.eds).name).write_bytes(Path(prof.eds).read_bytes())
+    lines = [ln for ln in prof.path.read_text().splitlines() if ln.split("=")[0].strip() not in WANDER_KEYS]
+    at = lines.index(next(ln for ln in lines if ln.startswith("[noise]")))
+    lines[at + 1 : at + 1] = [f"{k} = {v}" for k, v in keys.items()]
+    path = tmp_path / "spec.toml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_the_shipped_profile_states_the_virtual_blocks_wander() -> None:
+    """sins-r1.toml: 5 µg and 0.01 °/h (1σ, τ 600 s), no random walks (the quiet block's)."""
+    w = load_profile().noise.wander
+    assert w.accel_bias_instability == pytest.approx(5.0 * UG) and w.accel_bias_tau_s == 600.0
+    assert w.gyro_bias_instability == pytest.approx(0.01 * DEG_PER_H) and w.gyro_bias_tau_s == 600.0
+    assert w.accel_rrw == 0.0 and w.gyro_rrw == 0.0 and w.given
+    assert w.text() == "bias instability 5 µg (τ 600 s) · 0.01 °/h (τ 600 s); random walk none · none"
+
+
+def test_the_wander_keys_are_read_in_si(tmp_path: Path) -> None:
+    """People's units in the file (µg, °/h, µg/√h, °/h/√h), SI inside; absent keys: none specified."""
+    keys = {
+        "accel_bias_instability_ug": "20.0",
+        "accel_bias_tau_s": "120.0",
+        "gyro_bias_instability_deg_h": "0.2",
+        "gyro_bias_tau_s": "300",
+        "accel_rrw_ug_per_sqrt_h": "30.0",
+        "gyro_rrw_deg_h_per_sqrt_h": "0.8",
+    }
+    w = load_profile(profile_with(tmp_path, keys)).noise.wander
+    assert w.accel_bias_instability == pytest.approx(20.0 * UG) and w.accel_bias_tau_s == 120.0
+    assert w.gyro_bias_instability == pytest.approx(0.2 * DEG_PER_H) and w.gyro_bias_tau_s == 300.0
+    assert w.accel_rrw == pytest.approx(30.0 * UG * PER_SQRT_H)
+    assert w.gyro_rrw == pytest.approx(0.8 * DEG_PER_H * PER_SQRT_H)
+    assert WanderSpec.from_dict(w.to_dict()) == w
+    none = load_profile(profile_with(tmp_path, {})).noise.wander
+    assert none == WanderSpec() and not none.given and none.text() == "none specified"
+
+
+@pytest.mark.parametrize(
+    ("keys", "named"),
+    [
+        ({"gyro_bias_instability_deg_h": "-0.1", "gyro_bias_tau_s": "600"}, "noise.gyro_bias_instability_deg_h"),
+        ({"accel_bias_instability_ug": '"lots"', "accel_bias_tau_s": "600"}, "noise.accel_bias_instability_ug"),
+        ({"gyro_bias_instability_deg_h": "0.01", "gyro_bias_tau_s": "0.5"}, "noise.gyro_bias_tau_s"),
+        ({"gyro_bias_instability_deg_h": "0.01"}, "noise.gyro_bias_tau_s' is needed"),
+        ({"accel_rrw_ug_per_sqrt_h": "-3"}, "noise.accel_rrw_ug_per_sqrt_h"),
+        ({"gyro_rrw_deg_h_per_sqrt_h": "1e6"}, "noise.gyro_rrw_deg_h_per_sqrt_h"),
+        ({"gyro_bias_instability": "0.01"}, "unknown key 'noise.gyro_bias_instability'"),  # no unit in the name
+    ],
+)
+def test_a_bad_wander_key_is_refused_by_name(tmp_path: Path, keys: dict[str, str], named: str) -> None:
+    with pytest.raises(ConfigError, match=named.replace(".", r"\.")):
+        load_profile(profile_with(tmp_path, keys))
+
+
+def test_a_uart_session_carries_the_profiles_wander_and_its_replay_uses_the_records(tmp_path: Path) -> None:
+    """A session over a pseudo-terminal whose profile specifies a wander of 0.3 °/h (τ 120 s) and
+    20 µg: meta.json and result.json carry it, the gyro sigmas are wider than the white ones (1.27 ×
+    on 48 s: the same record replayed without the spec), and the replay (which takes the spec from the
+    record, not from a profile) gives the session's result to the bit. A record without the spec
+    is replayed with none, and says so."""
+    keys = {
+        "accel_bias_instability_ug": "20",
+        "accel_bias_tau_s": "120",
+        "gyro_bias_instability_deg_h": "0.3",
+        "gyro_bias_tau_s": "120",
+    }
+    profile = load_profile(profile_with(tmp_path, keys))
+    result, _s, _held, _events = session_run("uart-pty", tmp_path, profile=profile)
+    assert result["status"] == "written", result["message"]
+    folder = tmp_path / "rec-uart-pty"
+    want = profile.noise.wander.to_dict()
+    assert json.loads((folder / "meta.json").read_text())["wander_spec"] == want
+    assert {k: v for k, v in result["wander_spec"].items() if k != "text"} == want
+    assert result["wander_spec"]["text"].startswith("bias instability 20 µg (τ 120 s) · 0.3 °/h (τ 120 s)")
+    r = replay(folder)
+    assert r.identical, r.differences
+    assert r.wander == profile.noise.wander and r.notes == ()
+    # the same record without the spec (as a record from before sessions carried it)
+    meta = json.loads((folder / "meta.json").read_text())
+    del meta["wander_spec"]
+    (folder / "meta.json").write_text(json.dumps(meta))
+    r0 = replay(folder)
+    assert r0.wander is None and "no specified bias wander" in r0.notes[0]
+    assert not r0.identical and any(d.startswith("g_b σ") for d in r0.differences)
+    sig_spec, sig_white = np.asarray(result["corrections"]["g_b"]["sigma_rad_s"]), r0.estimate.g_sigma_b
+    assert np.all(sig_spec > 1.15 * sig_white), (sig_spec / DEG_PER_H, sig_white / DEG_PER_H)
+
+
+def test_with_the_spec_a_wander_records_gyro_sigma_is_the_bound_not_the_white_one() -> None:
+    """A seeded `wander` record (Gauss–Markov 0.2 °/h at 120 s and 0.8 °/h/√h of rate random walk,
+    100 Hz, 30 s + 2 × 30 s) through make_estimator with the scenario's wander as the spec: each
+    gyro σ within 10 % of the bound of the end value (the posterior σ of the filter that knows the
+    true wander, bench.accuracy.pad_bound; 0.18–0.21 °/h), where the white N/√T is 0.126 °/h
+    (the σ without the spec: 0.13–0.18 °/h on this seed)."""
+    from bench.accuracy import pad_bound, true_hypothesis
+
+    spec = replace(load_scenario("wander").spec, rate_hz=100.0)
+    n = spec.noise
+    wander = WanderSpec(
+        n.accel_bias_instability, n.gyro_bias_instability, n.accel_bias_tau, n.gyro_bias_tau, n.accel_rrw, n.gyro_rrw
+    )
+    rec = simulate(spec, 90.0, 2)
+    est = make_estimator(
+        "batch", spec.lab, spec.site, rec.dt, Countdown(stages=2, stage_seconds=30.0),
+        (spec.dv_lsb, spec.dth_lsb), wander=wander,
+    )
+    e = run_on_record(est, rec.dv_raw, rec.dth_raw, 30.0)
+    bound = pad_bound(spec, rec, true_hypothesis(spec, "wander"))[0][3:]
+    white = n.gyro_arw / math.sqrt(90.0)
+    ratio = e.g_sigma_b / bound
+    assert np.all((ratio > 0.95) & (ratio < 1.10)), ratio
+    assert np.all(e.g_sigma_b > 1.4 * white), (e.g_sigma_b / DEG_PER_H, white / DEG_PER_H)
+    z = (e.corrections.g_b - rec.truth_end.g_b) / e.g_sigma_b
+    assert np.all(np.abs(z) < 3.0), z
