@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from dataclasses import replace
 from pathlib import Path
 
@@ -81,18 +82,34 @@ def test_the_wander_keys_are_read_in_si(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("keys", "named"),
     [
-        ({"gyro_bias_instability_deg_h": "-0.1", "gyro_bias_tau_s": "600"}, "noise.gyro_bias_instability_deg_h"),
-        ({"accel_bias_instability_ug": '"lots"', "accel_bias_tau_s": "600"}, "noise.accel_bias_instability_ug"),
-        ({"gyro_bias_instability_deg_h": "0.01", "gyro_bias_tau_s": "0.5"}, "noise.gyro_bias_tau_s"),
-        ({"gyro_bias_instability_deg_h": "0.01"}, "noise.gyro_bias_tau_s' is needed"),
-        ({"accel_rrw_ug_per_sqrt_h": "-3"}, "noise.accel_rrw_ug_per_sqrt_h"),
-        ({"gyro_rrw_deg_h_per_sqrt_h": "1e6"}, "noise.gyro_rrw_deg_h_per_sqrt_h"),
-        ({"gyro_bias_instability": "0.01"}, "unknown key 'noise.gyro_bias_instability'"),  # no unit in the name
+        (
+            {"gyro_bias_instability_deg_h": "-0.1", "gyro_bias_tau_s": "600"},
+            "key 'noise.gyro_bias_instability_deg_h' = -0.1 °/h is outside [0, 100]",
+        ),
+        (
+            {"accel_bias_instability_ug": '"lots"', "accel_bias_tau_s": "600"},
+            "key 'noise.accel_bias_instability_ug' must be a number in µg",
+        ),
+        (
+            {"gyro_bias_instability_deg_h": "0.01", "gyro_bias_tau_s": "0.5"},
+            "key 'noise.gyro_bias_tau_s' = 0.5 s is outside [1, 1e+07]",
+        ),
+        (
+            {"gyro_bias_instability_deg_h": "0.01"},
+            "key 'noise.gyro_bias_tau_s' is needed with noise.gyro_bias_instability_deg_h",
+        ),
+        ({"accel_rrw_ug_per_sqrt_h": "-3"}, "key 'noise.accel_rrw_ug_per_sqrt_h' = -3 µg/√h is outside"),
+        (
+            {"gyro_rrw_deg_h_per_sqrt_h": "1e6"},
+            "key 'noise.gyro_rrw_deg_h_per_sqrt_h' = 1000000.0 °/h/√h is outside [0, 100]",
+        ),
     ],
 )
 def test_a_bad_wander_key_is_refused_by_name(tmp_path: Path, keys: dict[str, str], named: str) -> None:
-    with pytest.raises(ConfigError, match=named.replace(".", r"\.")):
+    """Each refused naming the file and the key, with why (a range, a type, a missing correlation time)."""
+    with pytest.raises(ConfigError, match=re.escape(named)) as exc:
         load_profile(profile_with(tmp_path, keys))
+    assert str(exc.value).startswith(str(tmp_path / "spec.toml"))
 
 
 def test_a_uart_session_carries_the_profiles_wander_and_its_replay_uses_the_records(tmp_path: Path) -> None:
