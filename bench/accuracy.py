@@ -14,10 +14,11 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
+from sinsbench.core.allan import WanderSpec
 from sinsbench.core.attitude import parse_axis
 from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, DEG_PER_SQRT_H, UG, UG_PER_SQRT_HZ
@@ -115,20 +116,42 @@ PAD_CASES = {  # scenario: (seconds since power-up the session starts, why)
 }
 
 
-def spec_config(spec) -> BatchConfig:
-    """The batch fit's configuration for a scenario's block: its LSBs and, as a device profile's
-    ``[noise]`` would state them, its specified Gauss–Markov bias instability and bias random walks
-    (the floors of the fit's wander hypotheses, method.md §7)."""
+def scenario_wander(spec) -> WanderSpec:
+    """A scenario block's true wander as a device profile's ``[noise]`` would state it
+    (:class:`~sinsbench.core.allan.WanderSpec`): its Gauss–Markov bias instability and bias random walks."""
     n = spec.noise
-    return BatchConfig(
-        lsb=(spec.dv_lsb, spec.dth_lsb),
-        accel_rrw=n.accel_rrw,
-        gyro_rrw=n.gyro_rrw,
+    return WanderSpec(
         accel_bias_instability=n.accel_bias_instability,
         gyro_bias_instability=n.gyro_bias_instability,
         accel_bias_tau_s=n.accel_bias_tau or 600.0,
         gyro_bias_tau_s=n.gyro_bias_tau or 600.0,
+        accel_rrw=n.accel_rrw,
+        gyro_rrw=n.gyro_rrw,
     )
+
+
+SPEC_SOURCES = ("scenario", "profile", "none")
+"""Where the pad cases' batch fit takes its specified wander from: the scenario's truth (the
+default: a block whose maker states its wander right), the shipped profile's ``[noise]`` (what a
+session against this block is given: for pad-sway the same as its truth, for wander 4–20 × below
+it), or none (the data alone)."""
+
+
+def spec_config(spec, source: str = "scenario") -> BatchConfig:
+    """The batch fit's configuration for a scenario's block: its LSBs and its specified wander
+    (the floors of the fit's wander hypotheses, method.md §7) from ``source`` (:data:`SPEC_SOURCES`),
+    as a session's ``make_estimator`` builds it."""
+    if source not in SPEC_SOURCES:
+        raise ValueError(f"unknown spec source {source!r} (one of {', '.join(SPEC_SOURCES)})")
+    if source == "scenario":
+        wander = scenario_wander(spec)
+    elif source == "profile":
+        from sinsbench.files.device_profile import load_profile
+
+        wander = load_profile().noise.wander
+    else:
+        wander = WanderSpec()
+    return BatchConfig(lsb=(spec.dv_lsb, spec.dth_lsb), **asdict(wander))
 
 
 def true_hypothesis(spec, name: str) -> np.ndarray:
@@ -182,15 +205,14 @@ def _pad_spec(name: str):
     return spec
 
 
-def _pad_session(name: str, seed: int, use_spec: bool = True) -> dict[str, dict[str, np.ndarray]]:
+def _pad_session(name: str, seed: int, spec_from: str = "scenario") -> dict[str, dict[str, np.ndarray]]:
     """One seeded record of a pad scenario: each estimator's error against the truth at the end,
     its sigma and observability, the bound, and the error of the best estimate of the same record
-    (:func:`pad_bound`'s filter), all on the estimator's observable part. ``use_spec``: the batch
-    fit knows the block's specified wander (:func:`spec_config`), else only its LSBs (the data
-    alone)."""
+    (:func:`pad_bound`'s filter), all on the estimator's observable part. ``spec_from``: where the
+    batch fit's specified wander comes from (:func:`spec_config`; ``none``: the data alone)."""
     spec = _pad_spec(name)
     rw = true_hypothesis(spec, name)
-    cfg = spec_config(spec) if use_spec else BatchConfig(lsb=(spec.dv_lsb, spec.dth_lsb))
+    cfg = spec_config(spec, spec_from)
     rec = simulate(spec, T_STILL, seed, start_s=PAD_CASES[name][0])
     C = rec.C_rest
     bound, best = pad_bound(spec, rec, rw)
@@ -218,7 +240,7 @@ def _pad_session(name: str, seed: int, use_spec: bool = True) -> dict[str, dict[
 
 
 def run_pad_case(
-    name: str, sessions: int, seed0: int, jobs: int = 1, use_spec: bool = True
+    name: str, sessions: int, seed0: int, jobs: int = 1, spec_from: str = "scenario"
 ) -> dict[str, dict[str, np.ndarray]]:
     """A scenario of issue 12 (sway, wander, warm-up): RMS error of each estimator against the
     truth at the END of the still data (``SimRecord.truth_end``) over the bound of an estimate of
@@ -226,16 +248,16 @@ def run_pad_case(
     the RMS of the best estimate (the filter that knows the true noise) over the bound — how lucky
     the draw of these sessions was — and each estimator's RMS over the best one's, what the
     estimator itself adds, free of that luck (in 24 sessions an RMS is known to ±28 %, this ratio
-    to a few %). ``jobs``: sessions simulated and fitted in that many processes; ``use_spec``: as
+    to a few %). ``jobs``: sessions simulated and fitted in that many processes; ``spec_from``: as
     :func:`_pad_session`."""
     seeds = [seed0 + s for s in range(sessions)]
     if jobs > 1:
         from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(jobs) as pool:
-            per = list(pool.map(_pad_session, [name] * sessions, seeds, [use_spec] * sessions))
+            per = list(pool.map(_pad_session, [name] * sessions, seeds, [spec_from] * sessions))
     else:
-        per = [_pad_session(name, s, use_spec) for s in seeds]
+        per = [_pad_session(name, s, spec_from) for s in seeds]
     res = {}
     for est_name in ("paper", "batch"):
         keys = ("err", "sig", "obs", "bound", "best")
@@ -308,6 +330,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--no-spec", action="store_true", help="pad cases: the batch fit without the block's specified wander"
     )
+    ap.add_argument(
+        "--spec-from",
+        choices=SPEC_SOURCES,
+        default="scenario",
+        help="pad cases: the batch fit's specified wander from the scenario's truth (default), the shipped "
+        "profile's [noise] (a session's), or none (as --no-spec)",
+    )
     ap.add_argument("--plans", action="store_true", help="the multi-pose plans instead (bench/plans.py)")
     args = ap.parse_args(argv)
     if args.plans:  # pose plans: 1, 2 and 6 poses against the plan's own bound (bench/plans.py)
@@ -332,11 +361,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.pad_sessions:
         print(f"## Real pads: {args.pad_sessions} seeded sessions per scenario, against the truth at the end\n")
         ci_pad = 1.96 / math.sqrt(2 * args.pad_sessions)
-        print(f"An RMS from {args.pad_sessions} sessions is known to ±{100 * ci_pad:.0f} % (95 %).\n")
+        spec_from = "none" if args.no_spec else args.spec_from
+        print(f"An RMS from {args.pad_sessions} sessions is known to ±{100 * ci_pad:.0f} % (95 %).")
+        said = f"the {spec_from}'s" if spec_from != "none" else "none (the data alone)"
+        print(f"The batch fit's specified wander: {said}.\n")
         for k, name in enumerate(PAD_CASES):
             if args.pad and name not in args.pad:
                 continue
-            res = run_pad_case(name, args.pad_sessions, 90_000 + 1000 * k, args.jobs, not args.no_spec)
+            res = run_pad_case(name, args.pad_sessions, 90_000 + 1000 * k, args.jobs, spec_from)
             pad[name] = res
             print(f"### {name}: {PAD_CASES[name][1]}\n")
             print(table(PAD_HEAD, _rows(res)))
