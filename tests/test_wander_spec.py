@@ -172,3 +172,19 @@ def test_with_the_spec_a_wander_records_gyro_sigma_is_the_bound_not_the_white_on
     assert np.all(e.g_sigma_b > 1.4 * white), (e.g_sigma_b / DEG_PER_H, white / DEG_PER_H)
     z = (e.corrections.g_b - rec.truth_end.g_b) / e.g_sigma_b
     assert np.all(np.abs(z) < 3.0), z
+
+
+def test_the_console_shows_the_spec_in_ug_and_deg_h() -> None:
+    """The live view's wander row: the profile's spec the sigmas carry, in µg and °/h."""
+    from rich.console import Console
+
+    from sinsbench.console import render
+    from sinsbench.session.view import LiveView
+
+    v = LiveView()
+    v.wander_spec = load_profile().noise.wander.text()
+    con = Console(record=True, width=160)
+    con.print(render(v))
+    assert "wander  spec: bias instability 5 µg (τ 600 s) · 0.01 °/h (τ 600 s); random walk none · none" in (
+        con.export_text()
+    )
