@@ -166,6 +166,7 @@ def run(args: argparse.Namespace, out: Console) -> int:
                 "gyro_arw_max_deg_per_sqrt_h": spec.gyro_arw_max / DEG_PER_SQRT_H,
                 "accel_vrw_max_ug_per_sqrt_hz": spec.accel_vrw_max / UG_PER_SQRT_HZ,
                 "confidence": spec.confidence,
+                "wander": {**spec.wander.to_dict(), "text": spec.wander.text()},  # what the batch fit carries
             },
             "table": [asdict(r) for r in rows],
             "accelerometers": figs[0].to_dict(),
@@ -182,6 +183,7 @@ def run(args: argparse.Namespace, out: Console) -> int:
         print(json.dumps(doc, default=jsonable))
     else:
         _table(out, args.source, what, rows, figs, spec)
+        out.print(f"specified wander (the batch fit's floor): {spec.wander.text()}", soft_wrap=True)
         for w in warnings:
             out.print(f"[yellow]warning:[/yellow] {escape(w)}")
         for r in reasons:
