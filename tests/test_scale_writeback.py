@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from sinsbench.commands.accept import TURN_LEAD_S, acceptance_truth
 from sinsbench.core.allan import AllanAccumulator
 from sinsbench.core.coefficients import Corrections
 from sinsbench.core.units import PPM
@@ -70,9 +71,12 @@ def test_six_position_session_writes_the_scale_factors_into_0x2100_verified(kind
     seen: list[dict] = []
     with open_link(kind, start=False, spec=spec) as (block, _server, link):
         link.stop_stream()  # off until the session starts it, as `accept` has it (a UART block streams from power-up)
+        # each turn at a block time fixed by the session's samples, as accept has it: the same samples
+        # every run, however far the unpaced block ran ahead (a CAN run on a loaded machine failed
+        # "pose 6 (−Z up) not reached … 4.6 σ" on a stretch of noise that another run did not read)
+        table = VirtualTurntable(block, start_lead_s=TURN_LEAD_S)
         result = Session(
-            link, load_profile(), spec.site, _config("six-position"), on_event=seen.append,
-            turntable=VirtualTurntable(block),
+            link, load_profile(), spec.site, _config("six-position"), on_event=seen.append, turntable=table,
         ).run()
         streaming = block.operational
     assert result.status == "written", result.message
@@ -92,8 +96,9 @@ def test_six_position_session_writes_the_scale_factors_into_0x2100_verified(kind
     assert _six(stored).tolist() == _six(block.spec.lab).tolist()  # not stored: the lab's set on flash (REAL32)
     assert streaming  # the stream was stopped for 0x2100 and started again
     # 0x2300 against the truth at the end of the last stage, for the set in RAM (the new S±)
+    assert table.late_starts == []  # every turn where the session's samples put it
     block.skip_to(round(result.windows.stages[-1].last[1] * 1e-6 * block.rate_hz))
-    truth = block.truth_now()
+    truth = acceptance_truth(block, scale_written=True)  # the bias alone: the S± written are judged above
     c = result.corrections
     assert c is not None
     z_f = (np.asarray(block.prelaunch[:3]) - truth.f_b) / c.f_b.sigma
@@ -120,7 +125,7 @@ def test_a_fold_after_six_positions_stores_the_scale_factors_with_the_biases(tmp
         record = RecordWriter(tmp_path / "r")
         result = Session(
             link, load_profile(), spec.site, _config("six-position", fold=True), record,
-            turntable=VirtualTurntable(block),
+            turntable=VirtualTurntable(block, start_lead_s=TURN_LEAD_S),
         ).run()
         record.close()
     assert result.status == "written", result.message
