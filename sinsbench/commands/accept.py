@@ -42,16 +42,17 @@ from sinsbench.session.records import RecordWriter, write_json_atomic
 from sinsbench.session.result import STATUS_WRITTEN
 from sinsbench.session.runner import Session, SessionConfig
 from sinsbench.sim.scenarios import load_scenario
+from sinsbench.sim.turntable import UNPACED_LEAD_S
 
 if TYPE_CHECKING:
     from sinsbench.sim.block import VirtualBlock
 
 Z_LIMIT = 4.0
-TURN_LEAD_S = 20.0
+TURN_LEAD_S = UNPACED_LEAD_S
 """A plan's virtual turntable starts each move this long (block time) after the last sample the
-session read (:class:`~sinsbench.sim.turntable.VirtualTurntable`): longer than the UART link can hold
-queued ahead of the session (the reader's backpressure at 2000 samples, 10 s at 200 Hz, and the
-pty's 4 kB), so the same seed gives the same samples in every pose however loaded the machine."""
+session read (:class:`~sinsbench.sim.turntable.VirtualTurntable`, :data:`~sinsbench.sim.turntable.UNPACED_LEAD_S`):
+longer than the UART link can hold queued ahead of the session, so the same seed gives the same
+samples in every pose however loaded the machine."""
 
 PLAN_SCENARIOS = {
     "launcher-flip": ("quiet", "launcher-flip"),

@@ -395,9 +395,10 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
         truth = block.truth()
         table = None
         if config.plan is not None:
-            from sinsbench.sim.turntable import VirtualTurntable
+            from sinsbench.sim.turntable import UNPACED_LEAD_S, VirtualTurntable
 
-            table = VirtualTurntable(block)  # --turntable virtual: the block's own
+            # --turntable virtual: the block's own; unpaced, each move where the session's samples put it
+            table = VirtualTurntable(block, start_lead_s=0.0 if args.realtime else UNPACED_LEAD_S)
             if not args.json:
                 for line in _plan_preview(config, sc.spec.site, block.attitude(), sc.spec.noise):
                     out.print(line, soft_wrap=True, markup=False)

@@ -50,6 +50,12 @@ RAMP_S = 1.0
 """Seconds the virtual table takes to reach its cruise rate (and to stop from it): its acceleration
 is the rate over this (3 °/s² at a launcher's 3 °/s)."""
 
+UNPACED_LEAD_S = 20.0
+"""The ``start_lead_s`` of a table on an unpaced block (``accept``, ``demo`` without
+``--realtime``): longer than the UART link can hold queued (~10 s of samples at 200 Hz, plus the
+pty's buffer), so every move starts where the session's samples put it. A block in real time
+needs none (its present is the session's, to the link's latency): 0 there, no wait per turn."""
+
 
 def square_mount(C_bt: NDArray[np.float64], within_rad: float = math.radians(1.0)) -> NDArray[np.float64]:
     """``C_bt`` with its up put exactly on the nearest body axis when within ``within_rad`` (the
