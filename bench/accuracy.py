@@ -348,6 +348,13 @@ def main(argv: list[str] | None = None) -> int:
         help="pad cases: the batch fit's specified wander from the scenario's truth (default), the shipped "
         "profile's [noise] (a session's), or none (as --no-spec)",
     )
+    ap.add_argument(
+        "--pad-seed-offset",
+        type=int,
+        default=0,
+        help="pad cases: seeds from 90000 + 1000·k + this (k the scenario's index); 100000 gives seeds no round before "
+        "the final one used",
+    )
     ap.add_argument("--plans", action="store_true", help="the multi-pose plans instead (bench/plans.py)")
     args = ap.parse_args(argv)
     if args.plans:  # pose plans: 1, 2 and 6 poses against the plan's own bound (bench/plans.py)
@@ -379,9 +386,10 @@ def main(argv: list[str] | None = None) -> int:
         for k, name in enumerate(PAD_CASES):
             if args.pad and name not in args.pad:
                 continue
-            res = run_pad_case(name, args.pad_sessions, 90_000 + 1000 * k, args.jobs, spec_from)
+            seed0 = 90_000 + 1000 * k + args.pad_seed_offset
+            res = run_pad_case(name, args.pad_sessions, seed0, args.jobs, spec_from)
             pad[name] = res
-            print(f"### {name}: {PAD_CASES[name][1]}\n")
+            print(f"### {name}: {PAD_CASES[name][1]} (seeds {seed0}–{seed0 + args.pad_sessions - 1})\n")
             print(table(PAD_HEAD, _rows(res)))
             print()
     print(f"({time.time() - t0:.0f} s)")
