@@ -166,7 +166,7 @@ def run(args: argparse.Namespace, out: Console) -> int:
                 "gyro_arw_max_deg_per_sqrt_h": spec.gyro_arw_max / DEG_PER_SQRT_H,
                 "accel_vrw_max_ug_per_sqrt_hz": spec.accel_vrw_max / UG_PER_SQRT_HZ,
                 "confidence": spec.confidence,
-                "wander": {**spec.wander.to_dict(), "text": spec.wander.text()},  # what the batch fit carries
+                "wander": spec.wander.described(),  # what the batch fit carries
             },
             "table": [asdict(r) for r in rows],
             "accelerometers": figs[0].to_dict(),

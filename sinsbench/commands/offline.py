@@ -156,7 +156,7 @@ def run(args: argparse.Namespace, out: Console) -> int:
             "navigation_radial_error_m": {"seconds": nav_s, **nav},
             "navigation_worse_with_corrections": bool(why),
             "navigation_why_worse": why,
-            "wander_spec": {**wander.to_dict(), "text": wander.text()} if args.estimator == "batch" else None,
+            "wander_spec": wander.described() if args.estimator == "batch" else None,
         }
         out.print_json(json.dumps(doc, default=jsonable))
         return EXIT_OK

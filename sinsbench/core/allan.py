@@ -126,6 +126,11 @@ class WanderSpec:
         """SI, the field names (what a record's ``meta.json`` and ``result.json`` carry)."""
         return {k: float(getattr(self, k)) for k in self.__dataclass_fields__}
 
+    def described(self) -> dict[str, float | str]:
+        """:meth:`to_dict` with :meth:`text` under ``"text"``: what a result, ``offline --json`` and
+        ``allan --json`` show of it."""
+        return {**self.to_dict(), "text": self.text()}
+
     @classmethod
     def from_dict(cls, d: dict[str, float]) -> WanderSpec:
         """From :meth:`to_dict` (KeyError, TypeError or ValueError for a malformed one)."""

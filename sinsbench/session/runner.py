@@ -1126,8 +1126,7 @@ class Session:
         )
         if self.noise is not None and self.noise.samples:
             out.extra["noise"] = self.noise.to_dict(self.config.stage_seconds)
-        w = self.profile.noise.wander  # the specified wander the estimator was given (SI, and for people)
-        out.extra["wander_spec"] = {**w.to_dict(), "text": w.text()}
+        out.extra["wander_spec"] = self.profile.noise.wander.described()  # what the estimator was given
         if self.plan is not None:
             out.extra["plan"] = {
                 "name": self.plan.name,
