@@ -866,6 +866,11 @@ class _Accumulator:
         dT = self.blocks[-1].dT * DV.shape[0] / self.m if self.blocks else 0.0  # the last block's rate, held
         return _Block(DV.shape[0], self.p + nav.p_t[-1], _heading(C, self.C0), C - self.C0, dT)
 
+    def fit_blocks(self) -> list[_Block]:
+        """The blocks the final fit steps through: every whole block and the :attr:`tail`."""
+        tail = self.tail
+        return self.blocks + ([tail] if tail is not None else [])
+
     # --- noise ---
     def hf_noise(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """(VRW per accelerometer m²/s³, ARW per gyro rad²/s) from the second differences of the
@@ -939,8 +944,7 @@ class _Accumulator:
         whole."""
         qf_b, qth_b = self.hf_noise()
         qv = self._qv_start(qf_b)
-        tail = self.tail
-        blocks = self.blocks + ([tail] if tail is not None else [])
+        blocks = self.fit_blocks()
         cfg = self.cfg
 
         def fresh(rw: NDArray[np.float64] | None = None) -> _Filter:
@@ -971,8 +975,9 @@ class _Accumulator:
         carried it and it changed by :data:`THERMAL_MIN_CHANGE_C` or more: the thermal hypotheses,
         :data:`MODE_THERMAL`) or ``"ramp: …"`` (the grid without them, the time ramps, and why: no
         temperature, missing in some blocks, e.g. CANopen before its first poll of 0x2011, or a
-        steady one)."""
-        blocks = self.blocks if blocks is None else blocks
+        steady one), over ``blocks`` (default: the final fit's, :meth:`fit_blocks`, so what the
+        estimate reports is what its grid did)."""
+        blocks = self.fit_blocks() if blocks is None else blocks
         missing = sum(1 for b in blocks if not math.isfinite(b.dT))
         if blocks and not missing:
             T = np.cumsum([0.0] + [b.dT for b in blocks])  # the blocks' mean temperatures less the first's
