@@ -497,18 +497,14 @@ class _Filter:
 
     def _wander_prior(self, h: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Initial covariance of ``m_f`` and ``m_g`` under hypothesis ``h`` (a row of :func:`walk_grid`)."""
+        uu = np.outer(self.up_b, self.up_b)
+        across = {MODE_RAMP: RAMP_HORIZONTAL_SIGMA, MODE_THERMAL: THERMAL_HORIZONTAL_SIGMA}
         out = []
-        for mode, a in ((h[2], h[3]), (h[5], h[6])):
-            if mode == MODE_GAUSS_MARKOV:
+        for j, (mode, a) in enumerate(((h[2], h[3]), (h[5], h[6]))):
+            if mode == MODE_GAUSS_MARKOV or (mode == MODE_THERMAL and j == 1):  # each axis alike
                 out.append(np.eye(3) * a)
-            elif mode == MODE_RAMP:
-                uu = np.outer(self.up_b, self.up_b)
-                out.append(RAMP_HORIZONTAL_SIGMA**2 * (np.eye(3) - uu) + a * uu)
-            elif mode == MODE_THERMAL and len(out) == 0:  # the accelerometers' coefficient: vertical and across
-                uu = np.outer(self.up_b, self.up_b)
-                out.append(THERMAL_HORIZONTAL_SIGMA**2 * (np.eye(3) - uu) + a * uu)
-            elif mode == MODE_THERMAL:
-                out.append(np.eye(3) * a)
+            elif mode in across:  # the accelerometers' rate or coefficient: ``a`` along the up, its own across
+                out.append(across[mode] ** 2 * (np.eye(3) - uu) + a * uu)
             else:
                 out.append(np.zeros((3, 3)))
         return out[0], out[1]
