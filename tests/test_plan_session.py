@@ -297,9 +297,9 @@ def test_accept_bench_plan_passes_against_the_truth_in_its_launch_pose(tmp_path:
     assert nav["with what the block holds"] < nav["lab set only"]
     # each turn started a fixed block time after the pose's last stage, however far the unpaced block
     # had run ahead of the session: the same seed, the same samples in every pose, every run
-    from sinsbench.commands.accept import TURN_LEAD_S
+    from sinsbench.sim.turntable import UNPACED_LEAD_S
 
     r = v["result"]
     ends = [w.last[1] * 1e-6 for w in r.windows.stages[:-1]]
-    np.testing.assert_allclose(r.extra["turn_starts_s"], np.array(ends) + TURN_LEAD_S, atol=1e-9)
+    np.testing.assert_allclose(r.extra["turn_starts_s"], np.array(ends) + UNPACED_LEAD_S, atol=1e-9)
     assert r.extra["late_turn_starts_s"] == []

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sinsbench.commands.accept import TURN_LEAD_S, acceptance_truth
+from sinsbench.commands.accept import acceptance_truth
 from sinsbench.core.allan import AllanAccumulator
 from sinsbench.core.coefficients import Corrections
 from sinsbench.core.units import PPM
@@ -25,7 +25,7 @@ from sinsbench.session.writeback import ScaleWrite, write_corrections
 from sinsbench.sim.block import VirtualBlock
 from sinsbench.sim.physics import BlockSpec, drifted
 from sinsbench.sim.scenarios import load_scenario
-from sinsbench.sim.turntable import VirtualTurntable
+from sinsbench.sim.turntable import UNPACED_LEAD_S, VirtualTurntable
 
 from .conftest import open_link
 
@@ -74,7 +74,7 @@ def test_six_position_session_writes_the_scale_factors_into_0x2100_verified(kind
         # each turn at a block time fixed by the session's samples, as accept has it: the same samples
         # every run, however far the unpaced block ran ahead (a CAN run on a loaded machine failed
         # "pose 6 (−Z up) not reached … 4.6 σ" on a stretch of noise that another run did not read)
-        table = VirtualTurntable(block, start_lead_s=TURN_LEAD_S)
+        table = VirtualTurntable(block, start_lead_s=UNPACED_LEAD_S)
         result = Session(
             link, load_profile(), spec.site, _config("six-position"), on_event=seen.append, turntable=table,
         ).run()
@@ -125,7 +125,7 @@ def test_a_fold_after_six_positions_stores_the_scale_factors_with_the_biases(tmp
         record = RecordWriter(tmp_path / "r")
         result = Session(
             link, load_profile(), spec.site, _config("six-position", fold=True), record,
-            turntable=VirtualTurntable(block, start_lead_s=TURN_LEAD_S),
+            turntable=VirtualTurntable(block, start_lead_s=UNPACED_LEAD_S),
         ).run()
         record.close()
     assert result.status == "written", result.message

@@ -48,11 +48,6 @@ if TYPE_CHECKING:
     from sinsbench.sim.block import VirtualBlock
 
 Z_LIMIT = 4.0
-TURN_LEAD_S = UNPACED_LEAD_S
-"""A plan's virtual turntable starts each move this long (block time) after the last sample the
-session read (:class:`~sinsbench.sim.turntable.VirtualTurntable`, :data:`~sinsbench.sim.turntable.UNPACED_LEAD_S`):
-longer than the UART link can hold queued ahead of the session, so the same seed gives the same
-samples in every pose however loaded the machine."""
 
 PLAN_SCENARIOS = {
     "launcher-flip": ("quiet", "launcher-flip"),
@@ -131,7 +126,7 @@ def _one(
         record = RecordWriter(folder / "record")
         h.link.start_capture(record.open_uart_capture())
         # each move from the block time the session has read, not from wherever the unpaced block has got to
-        table = VirtualTurntable(block, start_lead_s=TURN_LEAD_S) if plan is not None else None
+        table = VirtualTurntable(block, start_lead_s=UNPACED_LEAD_S) if plan is not None else None
         result = Session(
             h.link, profile, sc.spec.site, cfg, record, link_info={"kind": "uart"}, turntable=table
         ).run()
@@ -199,7 +194,7 @@ def _one(
             result.extra["acceptance_z_scale"] = z_s
     if table is not None:
         result.extra["turn_starts_s"] = [s.time_s for s in table.slews]  # block time each move started at
-        # (intended, actual) of a move the block had run more than TURN_LEAD_S ahead of: not the same samples every run
+        # (intended, actual) of a move the block had run more than the lead ahead of: not the same samples every run
         result.extra["late_turn_starts_s"] = list(table.late_starts)
     verdict = {
         "scenario": sc.name,
