@@ -16,8 +16,11 @@ from sinsbench.estimators.batch import (
     MODE_GAUSS_MARKOV,
     MODE_NONE,
     MODE_RAMP,
+    SPEC_STEADY_PRIOR,
+    STEADY_PRIOR,
     BatchConfig,
     estimate_batch,
+    steady_prior,
     walk_grid,
     walk_prior,
 )
@@ -103,7 +106,9 @@ def test_the_grid_holds_gauss_markov_and_ramp_hypotheses_on_the_specified_floor(
     w = walk_prior(grid, cfg)
     floor = (grid[:, 0] == 0) & (grid[:, 1] == 0) & (grid[:, 2] == MODE_NONE) & (grid[:, 7] == 1 / 120.0)
     floor &= np.isclose(grid[:, 6], (0.1 * DEG_H) ** 2, rtol=1e-12, atol=0.0)
-    assert w.sum() == pytest.approx(1.0) and w[floor].sum() == pytest.approx(0.9**2)
+    # the accelerometers state no wander (0.9 on a steady bias), the gyros do (0.99 on the spec)
+    assert (steady_prior(cfg, 0), steady_prior(cfg, 1)) == (STEADY_PRIOR, SPEC_STEADY_PRIOR) == (0.9, 0.99)
+    assert w.sum() == pytest.approx(1.0) and w[floor].sum() == pytest.approx(0.9 * 0.99)
     plain = walk_grid(BatchConfig(fit_wander=False))
     assert plain.shape[0] == 64 and np.all(plain[:, [2, 5]] == MODE_NONE)  # main's grid of walks
 

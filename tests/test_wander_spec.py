@@ -26,6 +26,7 @@ from sinsbench.sim.physics import simulate
 from sinsbench.sim.scenarios import load_scenario
 
 from .test_console_live import session_run
+from .test_session import SHORT
 
 WANDER_KEYS = (
     "accel_bias_instability_ug",
@@ -188,3 +189,74 @@ def test_the_console_shows_the_spec_in_ug_and_deg_h() -> None:
     assert "wander  spec: bias instability 5 µg (τ 600 s) · 0.01 °/h (τ 600 s); random walk none · none" in (
         con.export_text()
     )
+
+
+def _pad_record(name: str, seed: int):
+    """A seeded 240 s record of a pad scenario (bench.accuracy's session) and the batch estimate of
+    it given the shipped profile's wander spec, as a session against that block gets it."""
+    from bench.accuracy import PAD_CASES, T_STILL, _pad_spec
+
+    spec = _pad_spec(name)
+    rec = simulate(spec, T_STILL, seed, start_s=PAD_CASES[name][0])
+    wander = load_profile().noise.wander
+    est = make_estimator("batch", spec.lab, spec.site, rec.dt, Countdown(), (spec.dv_lsb, spec.dth_lsb), wander=wander)
+    return spec, rec, run_on_record(est, rec.dv_raw, rec.dth_raw, 60.0, rec.temperature_c)
+
+
+def test_a_block_within_its_spec_gets_the_bounds_sigma_not_a_wider_one() -> None:
+    """A warm-up record (seed 194000 of docs/benchmarks.md's final table: the block within the
+    profile's 5 µg / 0.01 °/h, its noise hinting at a wander) with the profile's spec: the
+    vertical accelerometer's and the gyros' σ within 15 % of the bound (the posterior σ of the
+    filter that knows the true model, bench.accuracy.pad_bound), each within 3σ of the truth at
+    the end, and no wander warning. With a prior of 0.9 on the spec (before the prior trusted a
+    stated spec 0.99) the gyro σ were 1.60 / 1.32 / 1.41 × the bound."""
+    from bench.accuracy import pad_bound, true_hypothesis
+    from sinsbench.session.review import wander_warnings
+
+    spec, rec, e = _pad_record("warm-up", 194000)
+    bound = pad_bound(spec, rec, true_hypothesis(spec, "warm-up"))[0]
+    up = rec.C_rest.T @ np.array([0.0, 0.0, 1.0])
+    sig = np.r_[math.sqrt(float(up @ e.covariance_b("f") @ up)), e.g_sigma_b]
+    ratio = sig / bound[[0, 3, 4, 5]]
+    assert np.all((ratio > 0.9) & (ratio < 1.15)), ratio
+    err = np.r_[up @ (e.corrections.f_b - rec.truth_end.f_b), e.corrections.g_b - rec.truth_end.g_b]
+    assert np.all(np.abs(err / sig) < 3.0), err / sig
+    assert e.wander_beyond is not None and max(e.wander_beyond[1]) < 10.0
+    assert wander_warnings(e, "the spec") == []
+
+
+def test_a_block_wandering_beyond_its_spec_is_said_so() -> None:
+    """A `wander` record (Gauss–Markov 20 µg / 0.2 °/h at 120 s plus random walks: 4–20 × the
+    profile's 5 µg / 0.01 °/h at 600 s) whose 240 s show the accelerometers' wander (seed 193001):
+    the Bayes factor of a wander beyond the spec against it is above 10, and the warning names the
+    group, the factor and the spec."""
+    from sinsbench.session.review import WANDER_WARN_BAYES, wander_warnings
+
+    _spec, _rec, e = _pad_record("wander", 193001)
+    assert e.wander_beyond is not None
+    (w_f, _w_g), (b_f, b_g) = e.wander_beyond
+    assert b_f > WANDER_WARN_BAYES and 0.0 < w_f < 1.0, e.wander_beyond
+    text = load_profile().noise.wander.text()
+    said = wander_warnings(e, text)
+    assert said and said[0].startswith("the accelerometers' bias wanders beyond the profile's wander spec (")
+    assert text in said[0] and f"{b_f:.0f} to 1" in said[0]
+    assert len(said) == 1 + (b_g > WANDER_WARN_BAYES)
+
+
+def test_a_session_on_a_block_wandering_beyond_its_spec_warns_in_the_review(tmp_path: Path) -> None:
+    """Over a pseudo-terminal, 66 s of still data (past the minute the fit needs to weigh a
+    wander) from a block whose accelerometers wander by a Gauss–Markov 200 µg at τ 30 s, 40 × the
+    shipped profile's 5 µg: the review event and result.json say the accelerometers wander beyond
+    the spec, with the Bayes factor; the gyros (the profile's 0.01 °/h, this block's none) do not."""
+    base = load_scenario("quiet").spec
+    spec = replace(base, noise=replace(base.noise, accel_bias_instability=200.0 * UG, accel_bias_tau=30.0))
+    config = replace(SHORT, stage_seconds=18.0, mark_seconds=1.8)
+    events: list = []
+    result, _s, _held, _events = session_run("uart-pty", tmp_path, config=config, spec=spec, events=events)
+    beyond = result["wander_beyond_spec"]
+    assert beyond["accelerometers"]["bayes_factor"] > beyond["warn_above_bayes_factor"] == 10.0, beyond
+    assert beyond["gyros"]["bayes_factor"] < 10.0, beyond
+    review = next(e for e in events if e["event"] == "review")
+    said = [w for w in review["warnings"] if "wanders beyond the profile's wander spec" in w]
+    assert len(said) == 1 and said[0].startswith("the accelerometers' bias"), review["warnings"]
+    assert "bias instability 5 µg (τ 600 s)" in said[0]

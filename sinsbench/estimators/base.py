@@ -95,6 +95,10 @@ class Estimate:
         temperature_term: how the estimate modelled a bias that moves with temperature: the batch
             fit's ``"thermal"`` (the bias ``b_end + k·(T − T_end)``, the temperature from the
             samples) or ``"ramp: …"`` (no temperature: a time ramp, and why); None: not modelled.
+        wander_beyond: the batch fit's posterior weight, per sensor group (accelerometers,
+            gyros), of a bias that wanders beyond what the profile states (its ``[noise]`` wander
+            spec; a steady bias where it states none), and the Bayes factor of that against the
+            spec: ``((w_f, w_g), (B_f, B_g))``; None: not weighed (no wander grid).
     """
 
     corrections: Corrections
@@ -107,6 +111,7 @@ class Estimate:
     covariance: NDArray[np.float64] | None = None
     noise_dof: int | None = None
     temperature_term: str | None = None
+    wander_beyond: tuple[tuple[float, float], tuple[float, float]] | None = None
 
     @property
     def f_observable_b(self) -> NDArray[np.bool_]:

@@ -176,6 +176,11 @@ class NoiseFigures:
         temperature_term: what the final fit's wander grid did with the temperature
             (:meth:`_Accumulator.temperature_term`: ``"thermal"``, or ``"ramp: …"`` and why); None
             for a fit without a wander grid (a running snapshot, a record under a minute).
+        wander_beyond: per sensor group (accelerometers, gyros) the posterior weight of its bias
+            wandering beyond what the configuration states (:func:`wander_weights`: the profile's
+            specified wander, or a steady bias where it states none) and the Bayes factor of that
+            against it (:func:`wander_evidence`), ``((w_f, w_g), (B_f, B_g))``; None for a fit of
+            one hypothesis (a running snapshot, a record under a minute).
     """
 
     accel_vrw_t: NDArray[np.float64]
@@ -187,6 +192,7 @@ class NoiseFigures:
     accel_modes: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0)
     gyro_modes: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0)
     temperature_term: str | None = None
+    wander_beyond: tuple[tuple[float, float], tuple[float, float]] | None = None
 
 
 @dataclass(frozen=True)
@@ -233,10 +239,11 @@ it the fit is the steady-bias one and its sigma is that of a steady bias: a sess
 minute does not account for wander."""
 
 STEADY_PRIOR = 0.9
-"""Prior probability that a sensor group's bias is steady (no random walk), per group; the rest is
-spread evenly over the grid's walks (log-uniform in the walk). A calibrated block is as likely
-steady as wandering, and no walk of the grid is favoured before the data: the posterior weights
-of :func:`walk_weights` then rest on the likelihoods alone.
+"""Prior probability that a sensor group's bias is steady (no random walk), per group, where the
+profile states no wander for it (:func:`steady_prior`; :data:`SPEC_STEADY_PRIOR` where it does);
+the rest is spread evenly over the grid's walks (log-uniform in the walk). No walk of the grid is
+favoured before the data: the posterior weights of :func:`walk_weights` then rest on the
+likelihoods alone.
 
 Why not keep the most likely walk when it gains enough (the test this replaced, a gain of 1 in
 log-likelihood): on white noise the most likely walk of the grid gains more than 1 in about one
@@ -244,6 +251,18 @@ record in ten per group (30 seeded 240 s quiet records with their Gauss–Markov
 gyro grids above 1, the largest 2.1), and a kept walk refers the estimate to the end with all its
 sigma, 2–3 × N/√T; a higher threshold instead drops walks that move the end value by a sigma or
 two. Averaging over the walks by their posterior weights has neither step."""
+
+SPEC_STEADY_PRIOR = 0.99
+"""Prior probability that a sensor group wanders no more than the profile states (its specified
+Gauss–Markov bias instability and bias random walk), when it states any (:func:`steady_prior`):
+one block in a hundred beyond its maker's figure. The spec is then the steady hypothesis and the
+grid's larger wanders share 0.01. At :data:`STEADY_PRIOR`'s 0.9 the average over those larger
+wanders widened the sigma of a block within its spec by 4–11 % (one session in ten by 15–60 %:
+the noise of that record hints at a wander); at 0.99 its sigma is the bound's to 1 %
+(``python -m bench.prior_sweep``, docs/benchmarks.md). A block that wanders beyond its spec wins
+the larger wanders' weight from the likelihood alone, and the session says so
+(:func:`wander_weights`, ``sinsbench.session.review.wander_warnings``)."""
+
 
 
 _UG = 9.80665e-6  # m/s² per µg
@@ -368,33 +387,83 @@ def _group_cols(j: int) -> list[int]:
     return [j, 2, 3, 4] if j == 0 else [j, 5, 6, 7]
 
 
-def walk_prior(rw: NDArray[np.float64], cfg: BatchConfig) -> NDArray[np.float64]:
-    """Prior weights of the hypotheses ``rw`` (rows of :func:`walk_grid`): per group
-    :data:`STEADY_PRIOR` on the steady bias (the configured walk, 0 by default, and no wander
-    state; in a thermal grid the same walk with the thermal bias, the floor's Gauss–Markov bias as
-    its walk) and the rest evenly over the group's other hypotheses (walks, Gauss–Markov biases,
-    ramps), the groups independent. A single hypothesis has weight 1."""
+def steady_prior(cfg: BatchConfig, j: int) -> float:
+    """Prior probability that sensor group ``j`` (0 accelerometers, 1 gyros) wanders no more than
+    its steady hypothesis says: :data:`SPEC_STEADY_PRIOR` when the profile states its wander (a
+    Gauss–Markov bias instability or a bias random walk), else :data:`STEADY_PRIOR`."""
+    s, q = (cfg.accel_bias_instability, cfg.accel_rrw) if j == 0 else (cfg.gyro_bias_instability, cfg.gyro_rrw)
+    return SPEC_STEADY_PRIOR if (s > 0.0 or q > 0.0) else STEADY_PRIOR
+
+
+def _steady_rows(rw: NDArray[np.float64], cfg: BatchConfig, j: int) -> NDArray[np.bool_]:
+    """Which hypotheses ``rw`` (rows of :func:`walk_grid`) hold group ``j`` steady: the configured
+    walk (0 by default) and no wander state beyond the specified one; in a thermal grid the same
+    walk with the thermal bias (the floor's Gauss–Markov bias as its walk, :func:`_group_hypotheses`)."""
+    cols = _group_cols(j)
+    fm = cfg.floor_mode(j)
+    floor = cfg.accel_rrw**2 if j == 0 else cfg.gyro_rrw**2
+    th = rw[:, cols[1]] == MODE_THERMAL
+    if th.any():
+        floor = floor + (2.0 * fm[1] * fm[2] if fm[0] == MODE_GAUSS_MARKOV else 0.0)
+    return np.asarray((rw[:, j] <= floor) & (np.all(rw[:, cols[1:]] == np.array(fm), axis=1) | th))
+
+
+def walk_prior(
+    rw: NDArray[np.float64], cfg: BatchConfig, steady: tuple[float, float] | None = None
+) -> NDArray[np.float64]:
+    """Prior weights of the hypotheses ``rw`` (rows of :func:`walk_grid`): per group its steady
+    prior (:func:`steady_prior`, or ``steady`` given per group) on the steady hypothesis
+    (:func:`_steady_rows`) and the rest evenly over the group's other hypotheses (walks,
+    Gauss–Markov biases, ramps), the groups independent. A single hypothesis has weight 1."""
     rw = _hypotheses(rw)
     if rw.shape[0] == 1:
         return np.ones(1)
     out = np.ones(rw.shape[0])
-    for j, floor in enumerate((cfg.accel_rrw**2, cfg.gyro_rrw**2)):
-        cols = _group_cols(j)
-        fm = cfg.floor_mode(j)
-        th = rw[:, cols[1]] == MODE_THERMAL
-        if th.any():  # the thermal grid's steady walk: the floor's Gauss–Markov bias as a walk (_group_hypotheses)
-            floor = floor + (2.0 * fm[1] * fm[2] if fm[0] == MODE_GAUSS_MARKOV else 0.0)
-        steady = (rw[:, j] <= floor) & (np.all(rw[:, cols[1:]] == np.array(fm), axis=1) | th)
-        n_walk = int(np.unique(rw[~steady][:, cols], axis=0).shape[0]) if np.any(~steady) else 0
-        out *= np.where(steady, STEADY_PRIOR, (1.0 - STEADY_PRIOR) / max(n_walk, 1)) if n_walk else 1.0
+    for j in range(2):
+        p = steady_prior(cfg, j) if steady is None else steady[j]
+        st = _steady_rows(rw, cfg, j)
+        n_walk = int(np.unique(rw[~st][:, _group_cols(j)], axis=0).shape[0]) if np.any(~st) else 0
+        out *= np.where(st, p, (1.0 - p) / max(n_walk, 1)) if n_walk else 1.0
     return out / out.sum()
 
 
-def walk_weights(loglik: NDArray[np.float64], rw: NDArray[np.float64], cfg: BatchConfig) -> NDArray[np.float64]:
-    """Posterior weights of the walk hypotheses given their log-likelihoods (sum 1)."""
-    lp = np.asarray(loglik, dtype=float) + np.log(walk_prior(rw, cfg))
+def walk_weights(
+    loglik: NDArray[np.float64],
+    rw: NDArray[np.float64],
+    cfg: BatchConfig,
+    steady: tuple[float, float] | None = None,
+) -> NDArray[np.float64]:
+    """Posterior weights of the walk hypotheses given their log-likelihoods (sum 1); ``steady``
+    as :func:`walk_prior`."""
+    lp = np.asarray(loglik, dtype=float) + np.log(walk_prior(rw, cfg, steady))
     w = np.exp(lp - lp.max())
     return np.asarray(w / w.sum(), dtype=np.float64)
+
+
+def wander_weights(w: NDArray[np.float64], rw: NDArray[np.float64], cfg: BatchConfig) -> NDArray[np.float64]:
+    """Per group (accelerometers, gyros) the posterior weight ``w`` puts on the hypotheses that are
+    not its steady one (:func:`_steady_rows`): the probability, given the data, that the group's
+    bias wanders beyond what the configuration (the profile's spec) states."""
+    rw = _hypotheses(rw)
+    if rw.shape[0] == 1:
+        return np.zeros(2)
+    return np.array([float(w[~_steady_rows(rw, cfg, j)].sum()) for j in range(2)])
+
+
+def wander_evidence(
+    w: NDArray[np.float64], rw: NDArray[np.float64], cfg: BatchConfig, steady: tuple[float, float] | None = None
+) -> NDArray[np.float64]:
+    """Per group the Bayes factor of a wander beyond the steady hypothesis against it: the
+    posterior odds of :func:`wander_weights` over the prior odds (:func:`steady_prior`, or
+    ``steady`` as the weights ``w`` had it), what the data alone say, whatever the prior (1: they
+    cannot tell; above 10: strong evidence). At most 1e12 × the prior odds (a posterior that
+    rounds to 1)."""
+    beyond = np.minimum(wander_weights(w, rw, cfg), 1.0 - 1e-12)
+    out = np.zeros(2)
+    for j in range(2):
+        p = steady_prior(cfg, j) if steady is None else steady[j]
+        out[j] = beyond[j] / (1.0 - beyond[j]) * p / (1.0 - p)
+    return out
 
 
 INNOVATION_BURN_IN = 10
@@ -1002,9 +1071,13 @@ class _Accumulator:
         qf_b, _ = self.hf_noise()
         modes = [tuple(float(w[h == k].sum()) for k in range(4)) for h in (flt.rw[:, 2], flt.rw[:, 5])]
         term = self.temperature_term() if final and cfg.fit_wander and flt.rw.shape[0] > 1 else None
+        wb = None
+        if flt.rw.shape[0] > 1:
+            wp, bf = wander_weights(w, flt.rw, cfg), wander_evidence(w, flt.rw, cfg)
+            wb = ((float(wp[0]), float(wp[1])), (float(bf[0]), float(bf[1])))
         noise = NoiseFigures(
             np.sqrt(qv), np.sqrt(qth), np.sqrt(qf_b), flt.count, math.sqrt(qf_rw), math.sqrt(qg_rw), modes[0], modes[1],
-            term,
+            term, wb,
         )
         return BatchSolution(x, P, prior, self.al, T, max(flt.count - 1, 0), noise, lever)
 
@@ -1051,9 +1124,10 @@ def estimate_from_solution(
         P[:] = np.nan  # the noise was not measured: no sigma at all rather than a made-up one
     sig = np.sqrt(np.maximum(np.diag(P), 0.0))  # a noise-free record's variance rounds about 0 (NaN stays NaN)
     term = sol.noise.temperature_term if sol.noise is not None else None
+    beyond = sol.noise.wander_beyond if sol.noise is not None else None
     return Estimate(
         Corrections(f_b, g_b), sig[3:6], sig[6:9], obs, sol.alignment, stages, "batch", P[3:, 3:], sol.noise_dof,
-        term,
+        term, beyond,
     )
 
 

@@ -365,6 +365,32 @@ def chi2_sf(x: float, k: int) -> float:
     return math.exp(-xx + a * math.log(xx) - gln) * h
 
 
+WANDER_WARN_BAYES = 10.0
+"""Bayes factor (:attr:`~sinsbench.estimators.base.Estimate.wander_beyond`) of a wander beyond the
+profile's spec against it above which the session warns, per sensor group: strong evidence,
+whatever the prior. Blocks within their spec stay below it (0 of 768 pad-sway and warm-up
+sessions: docs/benchmarks.md, Round 5); a block wandering 4–20 × beyond it crosses it only when its
+record shows the wander (240 s of data seldom tell a 0.2 °/h bias instability from 0.01)."""
+
+
+def wander_warnings(estimate: Estimate | None, spec_text: str, above: float = WANDER_WARN_BAYES) -> list[str]:
+    """The warnings for sensor groups whose bias the batch fit finds wandering beyond the
+    profile's ``[noise]`` wander spec (``spec_text``: :meth:`WanderSpec.text`), in plain words;
+    empty when the fit weighed no wander (another estimator, a record under a minute)."""
+    if estimate is None or estimate.wander_beyond is None:
+        return []
+    out = []
+    weights, factors = estimate.wander_beyond
+    for name, w, b in zip(("accelerometers", "gyros"), weights, factors, strict=True):
+        if b > above:
+            out.append(
+                f"the {name}' bias wanders beyond the profile's wander spec ({spec_text}): the data favour "
+                f"a larger wander {b:.0f} to 1 (posterior {w:.2f}), and their sigmas are only as honest as "
+                "the spec: state the block's own wander in the profile's [noise]"
+            )
+    return out
+
+
 def stage_consistency(
     f_means: NDArray[np.float64],
     g_means: NDArray[np.float64],

@@ -75,7 +75,7 @@ from sinsbench.session.result import (
     Windows,
     WrittenResult,
 )
-from sinsbench.session.review import NoiseMonitor, Review, review
+from sinsbench.session.review import WANDER_WARN_BAYES, NoiseMonitor, Review, review, wander_warnings
 from sinsbench.session.stream import StreamReader, window
 from sinsbench.session.view import DEAD_LINK_S, ConfirmState, LiveView
 from sinsbench.session.writeback import (
@@ -936,20 +936,22 @@ class Session:
     def _noise_verdict(self, verdict: Review) -> Review:
         """The review with the noise gate's reasons (a NO-GO) and its warnings (said, as events):
         a figure only above its spec by less than the confidence, and the χ² consistency test of
-        the stages (a bias that moved: a warning, see docs/method.md)."""
-        if self.noise is None:
-            return verdict
-        self.noise.release()
-        self.noise.evaluate()
-        self.view.noise = self.noise.rows
-        warnings = list(self.noise.warnings)
-        c = self.noise.consistency(self.config.stage_seconds)
-        if c is not None and c.flagged:
-            warnings.append(c.message())
+        the stages (a bias that moved: a warning, see docs/method.md), and the batch fit's finding
+        that a group's bias wanders beyond the profile's wander spec (a warning)."""
+        warnings = []
+        if self.noise is not None:
+            self.noise.release()
+            self.noise.evaluate()
+            self.view.noise = self.noise.rows
+            warnings += self.noise.warnings
+            c = self.noise.consistency(self.config.stage_seconds)
+            if c is not None and c.flagged:
+                warnings.append(c.message())
+        warnings += wander_warnings(self.estimate, self.profile.noise.wander.text())
         for w in warnings:
             self._event("warning", message=w)
         self.noise_warnings = warnings  # said again in the review event
-        if not self.noise.reasons:
+        if self.noise is None or not self.noise.reasons:
             return verdict
         return replace(verdict, go=False, reasons=[*verdict.reasons, *self.noise.reasons])
 
@@ -1138,6 +1140,13 @@ class Session:
             out.set_estimate(self.estimate, self.verdict.to_write if self.verdict is not None else Corrections())
             if self.estimate.temperature_term is not None:  # the batch fit's thermal term, or its fallback
                 out.extra["temperature_term"] = self.estimate.temperature_term
+            if self.estimate.wander_beyond is not None:  # the batch fit's weight on a wander beyond the spec
+                (wa, wg), (ba, bg) = self.estimate.wander_beyond
+                out.extra["wander_beyond_spec"] = {
+                    "accelerometers": {"posterior": wa, "bayes_factor": ba},
+                    "gyros": {"posterior": wg, "bayes_factor": bg},
+                    "warn_above_bayes_factor": WANDER_WARN_BAYES,
+                }
             if self.scale is not None:
                 out.extra["scale_factors"] = self._scale_dict()
         used = [self._t_align, *self._t_stages]
