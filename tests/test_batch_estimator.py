@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from sinsbench.core.coefficients import CoefficientSet
-from sinsbench.estimators.batch import estimate_batch
+from sinsbench.estimators.batch import BatchConfig, estimate_batch
 from sinsbench.estimators.paper import estimate_paper
 from sinsbench.sim.physics import simulate
 
@@ -42,23 +42,27 @@ def test_gyrocompassing_leaves_east_unobservable(lab: CoefficientSet) -> None:
 
 
 def test_at_the_bound_where_the_paper_is_not(lab: CoefficientSet) -> None:
-    """30 seeded sessions: batch RMS within 1.3 × N/√T_still on every observable correction (the
-    bound is 1.0; the paper sits near 2.14 since it keeps stage 3's noise only), sigmas honest.
-    Measured with the sway-model fit (f_b X, g_b X, Y, Z): batch 1.21 / 1.02 / 0.98 / 1.17, paper
-    2.00 / 2.14 / 2.14 / 2.59, σ/RMS 0.91 / 1.07 / 1.14 / 0.96 over these 30; over 60 seeds 1.13 /
-    0.90 / 1.02 / 1.13, 2.01 / 1.88 / 2.49 / 2.42 and 0.97 / 1.20 / 1.09 / 0.99. 30, not 60: the
-    sway-model fit costs ~1.5 s of CPU a record and the 60 took 94 s of one worker."""
+    """30 seeded sessions of a steady block in white noise: batch RMS within 1.3 × N/√T_still on
+    every observable correction (the bound is 1.0; the paper sits near 2.14 since it keeps stage
+    3's noise only), sigmas honest. The batch fit is the one the bound is of, a steady bias
+    (``fit_random_walk=False``: N/√T is the Cramér–Rao bound of a constant bias in white noise;
+    the walk and wander grid's average is tested on records that wander, test_wander_*, and by
+    bench.accuracy), a quarter of the default fit's CPU. Measured over these 30 (f_b X, g_b X, Y,
+    Z): batch 1.22 / 1.02 / 0.98 / 1.15, σ/RMS 0.82 / 0.98 / 1.06 / 0.90; the default fit 1.21 /
+    1.02 / 0.98 / 1.17 and 0.91 / 1.07 / 1.14 / 0.96 (its σ the walk average's, no spec given);
+    paper 2.00 / 2.14 / 2.14 / 2.59."""
     spec = make(lab, "X up", "mid-north", noise=TACTICAL)
+    steady = BatchConfig(fit_random_walk=False)
     err = {"paper": [], "batch": []}
     sig = []
     for seed in range(30):
         rec = simulate(spec, 240, 500 + seed)
         truth = np.r_[rec.truth.f_b[0], rec.truth.g_b]
-        for name, fn in (("paper", estimate_paper), ("batch", estimate_batch)):
-            e = fn(rec.dv_raw, rec.dth_raw, rec.dt, lab, spec.site)
-            err[name].append(np.r_[e.corrections.f_b[0], e.corrections.g_b] - truth)
-            if name == "batch":
-                sig.append(np.r_[e.f_sigma_b[0], e.g_sigma_b])
+        e = estimate_paper(rec.dv_raw, rec.dth_raw, rec.dt, lab, spec.site)
+        err["paper"].append(np.r_[e.corrections.f_b[0], e.corrections.g_b] - truth)
+        e = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, lab, spec.site, config=steady)
+        err["batch"].append(np.r_[e.corrections.f_b[0], e.corrections.g_b] - truth)
+        sig.append(np.r_[e.f_sigma_b[0], e.g_sigma_b])
     bound = np.r_[TACTICAL.accel_vrw, np.full(3, TACTICAL.gyro_arw)] / math.sqrt(240.0)
     rms = {k: np.sqrt(np.mean(np.square(v), axis=0)) for k, v in err.items()}
     assert np.all(rms["batch"] / bound < 1.3), rms["batch"] / bound
