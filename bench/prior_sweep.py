@@ -1,5 +1,6 @@
 """The batch fit's steady prior against σ/RMS: one final fit per seeded pad session, its hypotheses
-averaged under each prior of a list (the fits are the same; only the posterior weights change).
+averaged under each prior of a list (the fits are the same: the noise they run with is chosen
+under the walks' own 0.9 prior whatever the spec; only the final grid's weights change).
 
     python -m bench.prior_sweep [--pad pad-sway warm-up wander] [--sessions 384] [--jobs 2]
         [--spec-from profile] [--priors 0.9 0.97 0.99 0.999] [--seed-offset 100000]
@@ -71,6 +72,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed-offset", type=int, default=100_000)
     args = ap.parse_args(argv)
     priors = tuple(args.priors)
+    if not all(0.0 < p < 1.0 for p in priors):
+        ap.error(f"--priors must lie strictly between 0 and 1, got {' '.join(map(str, priors))}")
     print(f"machine: {machine()}")
     ci = 1.96 / math.sqrt(2 * args.sessions)
     print(f"{args.sessions} sessions per scenario, ±{100 * ci:.0f} % (95 %) on an RMS; spec from {args.spec_from}\n")

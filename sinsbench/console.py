@@ -313,16 +313,17 @@ def render(
         )
     if v.confirm is not None:
         parts.append(render_confirm(v.confirm, now))
+    warned = Text("".join(f"\n ! {w}" for w in v.warnings), style="bold yellow")
     if v.verdict is not None and v.status is None:
         style = "bold white on green" if v.verdict == "GO" else "bold white on red"
-        parts.append(Panel(Text(f" {v.verdict} ", style=style, justify="center"), title="review"))
+        parts.append(Panel(Group(Text(f" {v.verdict} ", style=style, justify="center"), warned), title="review"))
     if v.status is not None:
         word, style = _FINAL.get(v.status, (v.status.upper(), "bold"))
         said = "" if v.verdict is None else f"review: {v.verdict}\n"
         reasons = "".join(f"\n • {r}" for r in v.reasons)
         parts.append(
             Panel(
-                Group(Text(f"  {word}  ", style=style, justify="center"), Text(said + v.message + reasons)),
+                Group(Text(f"  {word}  ", style=style, justify="center"), Text(said + v.message + reasons), warned),
                 title="outcome",
             )
         )

@@ -19,6 +19,8 @@ from sinsbench.estimators.batch import (
     SPEC_STEADY_PRIOR,
     STEADY_PRIOR,
     BatchConfig,
+    _group_cols,
+    _steady_rows,
     estimate_batch,
     steady_prior,
     walk_grid,
@@ -111,6 +113,27 @@ def test_the_grid_holds_gauss_markov_and_ramp_hypotheses_on_the_specified_floor(
     assert w.sum() == pytest.approx(1.0) and w[floor].sum() == pytest.approx(0.9 * 0.99)
     plain = walk_grid(BatchConfig(fit_wander=False))
     assert plain.shape[0] == 64 and np.all(plain[:, [2, 5]] == MODE_NONE)  # main's grid of walks
+
+
+def test_a_specified_walk_above_the_grids_second_keeps_the_steady_prior_its_value() -> None:
+    """A profile's walk at or above the grid's second walk (30 µg/√h, 0.5 °/h/√h): the grid's
+    lower walks are raised to it, so the steady row repeats (3 accelerometer and 4 gyro copies);
+    each copy used to take the whole steady prior (0.99 became 0.9966 and 0.9975, the Bayes factor
+    of a wander 3–4 × too small). Now the copies share it: the steady weight is the prior's, and a
+    grid without copies is weighed as before."""
+    per_sqrt_h = 1.0 / 60.0
+    cfg = BatchConfig(accel_rrw=30.0 * UG * per_sqrt_h, gyro_rrw=0.5 * DEG_H * per_sqrt_h)
+    grid = walk_grid(cfg)
+    w = walk_prior(grid, cfg)
+    for j, copies in ((0, 3), (1, 4)):
+        st = _steady_rows(grid, cfg, j)
+        _, count = np.unique(grid[:, _group_cols(j)], axis=0, return_counts=True)
+        assert count.max() == copies * count.min() and st.sum() == count.max()  # the steady row, `copies` times
+        assert w[st].sum() == pytest.approx(SPEC_STEADY_PRIOR, rel=1e-12), (j, w[st].sum())
+    plain = BatchConfig(gyro_bias_instability=0.1 * DEG_H, gyro_bias_tau_s=120.0)
+    g = walk_grid(plain)
+    for j in range(2):  # no copies: every group hypothesis once per row of the other group
+        assert len(set(np.unique(g[:, _group_cols(j)], axis=0, return_counts=True)[1])) == 1
 
 
 @pytest.mark.parametrize(

@@ -238,7 +238,7 @@ def test_a_block_wandering_beyond_its_spec_is_said_so() -> None:
     assert b_f > WANDER_WARN_BAYES and 0.0 < w_f < 1.0, e.wander_beyond
     text = load_profile().noise.wander.text()
     said = wander_warnings(e, text)
-    assert said and said[0].startswith("the accelerometers' bias wanders beyond the profile's wander spec (")
+    assert said and said[0].startswith("the accelerometers' bias may wander beyond the profile's wander spec (")
     assert text in said[0] and f"{b_f:.0f} to 1" in said[0]
     assert len(said) == 1 + (b_g > WANDER_WARN_BAYES)
 
@@ -252,11 +252,20 @@ def test_a_session_on_a_block_wandering_beyond_its_spec_warns_in_the_review(tmp_
     spec = replace(base, noise=replace(base.noise, accel_bias_instability=200.0 * UG, accel_bias_tau=30.0))
     config = replace(SHORT, stage_seconds=18.0, mark_seconds=1.8)
     events: list = []
-    result, _s, _held, _events = session_run("uart-pty", tmp_path, config=config, spec=spec, events=events)
+    result, s, _held, _events = session_run("uart-pty", tmp_path, config=config, spec=spec, events=events)
     beyond = result["wander_beyond_spec"]
     assert beyond["accelerometers"]["bayes_factor"] > beyond["warn_above_bayes_factor"] == 10.0, beyond
     assert beyond["gyros"]["bayes_factor"] < 10.0, beyond
     review = next(e for e in events if e["event"] == "review")
-    said = [w for w in review["warnings"] if "wanders beyond the profile's wander spec" in w]
+    said = [w for w in review["warnings"] if "may wander beyond the profile's wander spec" in w]
     assert len(said) == 1 and said[0].startswith("the accelerometers' bias"), review["warnings"]
     assert "bias instability 5 µg (τ 600 s)" in said[0]
+    # and on the console: the outcome panel lists the review's warnings
+    from rich.console import Console
+
+    from sinsbench.console import render
+
+    assert said[0] in s.view.warnings
+    con = Console(record=True, width=400)
+    con.print(render(s.view))
+    assert "! the accelerometers' bias may wander beyond the profile's wander spec" in con.export_text()

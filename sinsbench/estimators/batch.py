@@ -414,7 +414,12 @@ def walk_prior(
     """Prior weights of the hypotheses ``rw`` (rows of :func:`walk_grid`): per group its steady
     prior (:func:`steady_prior`, or ``steady`` given per group) on the steady hypothesis
     (:func:`_steady_rows`) and the rest evenly over the group's other hypotheses (walks,
-    Gauss–Markov biases, ramps), the groups independent. A single hypothesis has weight 1."""
+    Gauss–Markov biases, ramps), the groups independent. A single hypothesis has weight 1.
+
+    A group hypothesis the grid holds more than once (a specified walk at or above the grid's
+    second walk: the walks below it are raised to it, so the steady row repeats) shares its
+    weight among its copies, so the steady prior stays ``p`` (and the Bayes factor of
+    :func:`wander_evidence` true); a grid without copies is weighed as it always was, to the bit."""
     rw = _hypotheses(rw)
     if rw.shape[0] == 1:
         return np.ones(1)
@@ -424,6 +429,9 @@ def walk_prior(
         st = _steady_rows(rw, cfg, j)
         n_walk = int(np.unique(rw[~st][:, _group_cols(j)], axis=0).shape[0]) if np.any(~st) else 0
         out *= np.where(st, p, (1.0 - p) / max(n_walk, 1)) if n_walk else 1.0
+        _, at, count = np.unique(rw[:, _group_cols(j)], axis=0, return_inverse=True, return_counts=True)
+        if count.min() != count.max():  # copies of a group hypothesis (each row of the other group has them)
+            out /= count[np.ravel(at)]
     return out / out.sum()
 
 
@@ -1027,7 +1035,9 @@ class _Accumulator:
         walks = walk_grid(replace(cfg, fit_wander=False), thermal)  # pass 2: the walks alone (64), re-measure the noise
         many = fresh(walks)
         self._run(many, blocks, qv, qth_b)
-        best = int(np.argmax(many.loglik + np.log(walk_prior(walks, cfg))))
+        # the noise is re-measured under the most likely walk pair by the walks' own prior (0.9 on
+        # steady), as before a stated spec was trusted 0.99: that prior weighs the final grid only
+        best = int(np.argmax(many.loglik + np.log(walk_prior(walks, cfg, (STEADY_PRIOR, STEADY_PRIOR)))))
         if many.innov_n >= MIN_NOISE_DOF:
             qv = qv * many.innov[best] / many.innov_n
         grid = walk_grid(cfg, thermal)

@@ -368,8 +368,8 @@ def chi2_sf(x: float, k: int) -> float:
 WANDER_WARN_BAYES = 10.0
 """Bayes factor (:attr:`~sinsbench.estimators.base.Estimate.wander_beyond`) of a wander beyond the
 profile's spec against it above which the session warns, per sensor group: strong evidence,
-whatever the prior. Blocks within their spec stay below it (0 of 768 pad-sway and warm-up
-sessions: docs/benchmarks.md, Round 5); a block wandering 4–20 × beyond it crosses it only when its
+whatever the prior. Blocks within their spec stay below it (at most 1 of 768 pad-sway and
+warm-up sessions: docs/benchmarks.md, Round 5); a block wandering 4–20 × beyond it crosses it only when its
 record shows the wander (240 s of data seldom tell a 0.2 °/h bias instability from 0.01)."""
 
 
@@ -381,12 +381,14 @@ def wander_warnings(estimate: Estimate | None, spec_text: str, above: float = WA
         return []
     out = []
     weights, factors = estimate.wander_beyond
+    stated = f"the profile's wander spec ({spec_text})" if spec_text != "none specified" else "a steady bias"
     for name, w, b in zip(("accelerometers", "gyros"), weights, factors, strict=True):
-        if b > above:
+        if b > above:  # NaN (a fit whose likelihoods failed) says nothing
+            odds = f"{b:.0f}" if b < 1e6 else "more than a million"
             out.append(
-                f"the {name}' bias wanders beyond the profile's wander spec ({spec_text}): the data favour "
-                f"a larger wander {b:.0f} to 1 (posterior {w:.2f}), and their sigmas are only as honest as "
-                "the spec: state the block's own wander in the profile's [noise]"
+                f"the {name}' bias may wander beyond {stated}: the data favour a larger wander {odds} to 1 "
+                f"(posterior {w:.2f}), and their sigmas are only as honest as the spec: state the block's "
+                "own wander in the profile's [noise]"
             )
     return out
 

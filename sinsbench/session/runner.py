@@ -951,6 +951,7 @@ class Session:
         for w in warnings:
             self._event("warning", message=w)
         self.noise_warnings = warnings  # said again in the review event
+        self.view.warnings = warnings  # and on the console, in the review and the outcome
         if self.noise is None or not self.noise.reasons:
             return verdict
         return replace(verdict, go=False, reasons=[*verdict.reasons, *self.noise.reasons])
@@ -1141,7 +1142,9 @@ class Session:
             if self.estimate.temperature_term is not None:  # the batch fit's thermal term, or its fallback
                 out.extra["temperature_term"] = self.estimate.temperature_term
             if self.estimate.wander_beyond is not None:  # the batch fit's weight on a wander beyond the spec
-                (wa, wg), (ba, bg) = self.estimate.wander_beyond
+                (wa, wg), (ba, bg) = (
+                    tuple(v if math.isfinite(v) else None for v in pair) for pair in self.estimate.wander_beyond
+                )  # a fit whose likelihoods failed gives NaN: JSON null, never an invalid NaN
                 out.extra["wander_beyond_spec"] = {
                     "accelerometers": {"posterior": wa, "bayes_factor": ba},
                     "gyros": {"posterior": wg, "bayes_factor": bg},

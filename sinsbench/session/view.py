@@ -82,6 +82,7 @@ class LiveView:
     confirm: ConfirmState | None = None
     verdict: str | None = None
     reasons: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)  # the review's: a noise figure unsure, a bias moved, wander
     status: str | None = None
     history_predicted: dict[str, tuple[float, float]] = field(default_factory=dict)  # name → this block's trend (SI)
     temperature_c: float | None = None  # the block's latest temperature, °C (None: the link carries none yet)
