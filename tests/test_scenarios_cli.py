@@ -81,6 +81,13 @@ def test_cli_offline_json_reports_corrections_against_truth(capsys: pytest.Captu
     assert np.all(np.abs(z) < 5)
     nav = doc["navigation_radial_error_m"]
     assert nav["with corrections"] < nav["lab set only"]
+    # the fit's weight on a wander beyond the profile's spec, as result.json has it: a quiet block
+    # within the spec, no warning
+    beyond = doc["wander_beyond_spec"]
+    assert set(beyond) == {"accelerometers", "gyros", "warn_above_bayes_factor"}
+    for k in ("accelerometers", "gyros"):
+        assert 0.0 <= beyond[k]["posterior"] < 0.5 and beyond[k]["bayes_factor"] < 10.0, beyond
+    assert doc["warnings"] == []
 
 
 def test_cli_table_and_errors(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:

@@ -20,6 +20,7 @@ from sinsbench.estimators.paper import estimate_paper
 from sinsbench.files.device_profile import load_profile
 from sinsbench.session.records import jsonable
 from sinsbench.session.result import AlignmentResult, CorrectionsResult
+from sinsbench.session.review import wander_beyond_dict, wander_warnings
 from sinsbench.sim.physics import simulate
 from sinsbench.sim.scenarios import load_scenario
 
@@ -157,6 +158,8 @@ def run(args: argparse.Namespace, out: Console) -> int:
             "navigation_worse_with_corrections": bool(why),
             "navigation_why_worse": why,
             "wander_spec": wander.described() if args.estimator == "batch" else None,
+            "wander_beyond_spec": wander_beyond_dict(est),
+            "warnings": wander_warnings(est, wander.text()),
         }
         out.print_json(json.dumps(doc, default=jsonable))
         return EXIT_OK
@@ -186,6 +189,8 @@ def run(args: argparse.Namespace, out: Console) -> int:
     out.print(t)
     if args.estimator == "batch":
         out.print(f"specified wander ({args.profile}): {wander.text()}")
+        for w in wander_warnings(est, wander.text()):
+            out.print(f"[yellow]warning:[/] {w}", markup=True, highlight=False)
     if nav:
         out.print(
             f"radial position error after {nav_s:g} s of stationary navigation: "

@@ -373,6 +373,20 @@ warm-up sessions: docs/benchmarks.md, Round 5); a block wandering 4–20 × beyo
 record shows the wander (240 s of data seldom tell a 0.2 °/h bias instability from 0.01)."""
 
 
+def wander_beyond_dict(estimate: Estimate | None) -> dict[str, Any] | None:
+    """``wander_beyond_spec`` of result.json (and ``offline --json``): per sensor group the fit's
+    posterior weight and Bayes factor of a wander beyond the profile's spec (JSON null where a fit's
+    likelihoods failed and gave NaN), and the warning's threshold; None where no wander was weighed."""
+    if estimate is None or estimate.wander_beyond is None:
+        return None
+    (wa, wg), (ba, bg) = (tuple(v if math.isfinite(v) else None for v in pair) for pair in estimate.wander_beyond)
+    return {
+        "accelerometers": {"posterior": wa, "bayes_factor": ba},
+        "gyros": {"posterior": wg, "bayes_factor": bg},
+        "warn_above_bayes_factor": WANDER_WARN_BAYES,
+    }
+
+
 def wander_warnings(estimate: Estimate | None, spec_text: str, above: float = WANDER_WARN_BAYES) -> list[str]:
     """The warnings for sensor groups whose bias the batch fit finds wandering beyond the
     profile's ``[noise]`` wander spec (``spec_text``: :meth:`WanderSpec.text`), in plain words;

@@ -75,7 +75,7 @@ from sinsbench.session.result import (
     Windows,
     WrittenResult,
 )
-from sinsbench.session.review import WANDER_WARN_BAYES, NoiseMonitor, Review, review, wander_warnings
+from sinsbench.session.review import NoiseMonitor, Review, review, wander_beyond_dict, wander_warnings
 from sinsbench.session.stream import StreamReader, window
 from sinsbench.session.view import DEAD_LINK_S, ConfirmState, LiveView
 from sinsbench.session.writeback import (
@@ -1141,15 +1141,9 @@ class Session:
             out.set_estimate(self.estimate, self.verdict.to_write if self.verdict is not None else Corrections())
             if self.estimate.temperature_term is not None:  # the batch fit's thermal term, or its fallback
                 out.extra["temperature_term"] = self.estimate.temperature_term
-            if self.estimate.wander_beyond is not None:  # the batch fit's weight on a wander beyond the spec
-                (wa, wg), (ba, bg) = (
-                    tuple(v if math.isfinite(v) else None for v in pair) for pair in self.estimate.wander_beyond
-                )  # a fit whose likelihoods failed gives NaN: JSON null, never an invalid NaN
-                out.extra["wander_beyond_spec"] = {
-                    "accelerometers": {"posterior": wa, "bayes_factor": ba},
-                    "gyros": {"posterior": wg, "bayes_factor": bg},
-                    "warn_above_bayes_factor": WANDER_WARN_BAYES,
-                }
+            beyond = wander_beyond_dict(self.estimate)  # the batch fit's weight on a wander beyond the spec
+            if beyond is not None:
+                out.extra["wander_beyond_spec"] = beyond
             if self.scale is not None:
                 out.extra["scale_factors"] = self._scale_dict()
         used = [self._t_align, *self._t_stages]
