@@ -50,15 +50,13 @@ def _session(name: str, seed: int, spec_from: str, priors: tuple[float, ...]) ->
     err, sig, beyond = [], [], []
     for p in priors:
         w = batch.walk_weights(flt.loglik, flt.rw, cfg, steady=(p, p))
-        x = w @ xs
-        d = xs - x
-        P = np.einsum("g,gij->ij", w, Ps) + np.einsum("g,gi,gj->ij", w, d, d)
+        x, P = batch.mixture(w, xs, Ps)
         f_b, g_b = x[3:6], x[6:9]
         e = np.r_[up_b * (up_b @ f_b), g_b] - truth
         s_f = math.sqrt(float(up_b @ P[3:6, 3:6] @ up_b))
         err.append(e[list(AXES)])
         sig.append(np.r_[s_f, np.sqrt(np.diag(P)[6:9])])
-        beyond.append(batch.wander_evidence(w, flt.rw, cfg, steady=(p, p)))
+        beyond.append(batch.wander_evidence(batch.wander_weights(w, flt.rw, cfg), cfg, steady=(p, p)))
     return {"err": np.array(err), "sig": np.array(sig), "bound": bound[list(AXES)], "beyond": np.array(beyond)}
 
 

@@ -222,7 +222,7 @@ def test_a_block_within_its_spec_gets_the_bounds_sigma_not_a_wider_one() -> None
     err = np.r_[up @ (e.corrections.f_b - rec.truth_end.f_b), e.corrections.g_b - rec.truth_end.g_b]
     assert np.all(np.abs(err / sig) < 3.0), err / sig
     assert e.wander_beyond is not None and max(e.wander_beyond[1]) < 10.0
-    assert wander_warnings(e, "the spec") == []
+    assert wander_warnings(e, load_profile().noise.wander) == []
 
 
 def test_a_block_wandering_beyond_its_spec_is_said_so() -> None:
@@ -237,7 +237,7 @@ def test_a_block_wandering_beyond_its_spec_is_said_so() -> None:
     (w_f, _w_g), (b_f, b_g) = e.wander_beyond
     assert b_f > WANDER_WARN_BAYES and 0.0 < w_f < 1.0, e.wander_beyond
     text = load_profile().noise.wander.text()
-    said = wander_warnings(e, text)
+    said = wander_warnings(e, load_profile().noise.wander)
     assert said and said[0].startswith("the accelerometers' bias may wander beyond the profile's wander spec (")
     assert text in said[0] and f"{b_f:.0f} to 1" in said[0]
     assert len(said) == 1 + (b_g > WANDER_WARN_BAYES)

@@ -159,7 +159,7 @@ def run(args: argparse.Namespace, out: Console) -> int:
             "navigation_why_worse": why,
             "wander_spec": wander.described() if args.estimator == "batch" else None,
             "wander_beyond_spec": wander_beyond_dict(est),
-            "warnings": wander_warnings(est, wander.text()),
+            "warnings": wander_warnings(est, wander),
         }
         out.print_json(json.dumps(doc, default=jsonable))
         return EXIT_OK
@@ -189,7 +189,7 @@ def run(args: argparse.Namespace, out: Console) -> int:
     out.print(t)
     if args.estimator == "batch":
         out.print(f"specified wander ({args.profile}): {wander.text()}")
-        for w in wander_warnings(est, wander.text()):
+        for w in wander_warnings(est, wander):
             out.print(f"[yellow]warning:[/] {w}", markup=True, highlight=False)
     if nav:
         out.print(

@@ -395,6 +395,11 @@ def steady_prior(cfg: BatchConfig, j: int) -> float:
     return SPEC_STEADY_PRIOR if (s > 0.0 or q > 0.0) else STEADY_PRIOR
 
 
+def _steady_pair(cfg: BatchConfig, steady: tuple[float, float] | None) -> tuple[float, float]:
+    """The steady prior of each group: ``steady`` where given, else :func:`steady_prior`'s."""
+    return (steady_prior(cfg, 0), steady_prior(cfg, 1)) if steady is None else steady
+
+
 def _steady_rows(rw: NDArray[np.float64], cfg: BatchConfig, j: int) -> NDArray[np.bool_]:
     """Which hypotheses ``rw`` (rows of :func:`walk_grid`) hold group ``j`` steady: the configured
     walk (0 by default) and no wander state beyond the specified one; in a thermal grid the same
@@ -424,8 +429,7 @@ def walk_prior(
     if rw.shape[0] == 1:
         return np.ones(1)
     out = np.ones(rw.shape[0])
-    for j in range(2):
-        p = steady_prior(cfg, j) if steady is None else steady[j]
+    for j, p in enumerate(_steady_pair(cfg, steady)):
         st = _steady_rows(rw, cfg, j)
         n_walk = int(np.unique(rw[~st][:, _group_cols(j)], axis=0).shape[0]) if np.any(~st) else 0
         out *= np.where(st, p, (1.0 - p) / max(n_walk, 1)) if n_walk else 1.0
@@ -459,19 +463,27 @@ def wander_weights(w: NDArray[np.float64], rw: NDArray[np.float64], cfg: BatchCo
 
 
 def wander_evidence(
-    w: NDArray[np.float64], rw: NDArray[np.float64], cfg: BatchConfig, steady: tuple[float, float] | None = None
+    beyond: NDArray[np.float64], cfg: BatchConfig, steady: tuple[float, float] | None = None
 ) -> NDArray[np.float64]:
     """Per group the Bayes factor of a wander beyond the steady hypothesis against it: the
-    posterior odds of :func:`wander_weights` over the prior odds (:func:`steady_prior`, or
-    ``steady`` as the weights ``w`` had it), what the data alone say, whatever the prior (1: they
+    posterior odds of ``beyond`` (:func:`wander_weights`) over the prior odds (:func:`steady_prior`,
+    or ``steady`` as the weights had it), what the data alone say, whatever the prior (1: they
     cannot tell; above 10: strong evidence). At most 1e12 × the prior odds (a posterior that
     rounds to 1)."""
-    beyond = np.minimum(wander_weights(w, rw, cfg), 1.0 - 1e-12)
-    out = np.zeros(2)
-    for j in range(2):
-        p = steady_prior(cfg, j) if steady is None else steady[j]
-        out[j] = beyond[j] / (1.0 - beyond[j]) * p / (1.0 - p)
-    return out
+    b = np.minimum(beyond, 1.0 - 1e-12)
+    p = np.array(_steady_pair(cfg, steady))
+    return np.asarray(b / (1.0 - b) * p / (1.0 - p), dtype=np.float64)
+
+
+def mixture(
+    w: NDArray[np.float64], xs: NDArray[np.float64], Ps: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The hypotheses' end estimates ``xs`` (G, n) and covariances ``Ps`` (G, n, n) averaged by
+    their weights ``w`` (G,): the mean and the covariance of the mixture (within the hypotheses
+    plus the spread between them)."""
+    x = w @ xs
+    d = xs - x
+    return x, np.einsum("g,gij->ij", w, Ps) + np.einsum("g,gi,gj->ij", w, d, d)
 
 
 INNOVATION_BURN_IN = 10
@@ -1069,10 +1081,7 @@ class _Accumulator:
         cfg = self.cfg
         T = self.n * self.dt
         w = walk_weights(flt.loglik, flt.rw, cfg)
-        xs, Ps = flt.end_estimates()
-        x_all = w @ xs
-        d = xs - x_all
-        P_all = np.einsum("g,gij->ij", w, Ps) + np.einsum("g,gi,gj->ij", w, d, d)
+        x_all, P_all = mixture(w, *flt.end_estimates())
         x, P, lever = x_all[:9], P_all[:9, :9], x_all[9:]
         qf_rw, qg_rw = (float(v) for v in w @ flt.rw[:, :2])
         vf, vg = flt.prior_variances(T)
@@ -1083,7 +1092,8 @@ class _Accumulator:
         term = self.temperature_term() if final and cfg.fit_wander and flt.rw.shape[0] > 1 else None
         wb = None
         if flt.rw.shape[0] > 1:
-            wp, bf = wander_weights(w, flt.rw, cfg), wander_evidence(w, flt.rw, cfg)
+            wp = wander_weights(w, flt.rw, cfg)
+            bf = wander_evidence(wp, cfg)
             wb = ((float(wp[0]), float(wp[1])), (float(bf[0]), float(bf[1])))
         noise = NoiseFigures(
             np.sqrt(qv), np.sqrt(qth), np.sqrt(qf_b), flt.count, math.sqrt(qf_rw), math.sqrt(qg_rw), modes[0], modes[1],

@@ -27,6 +27,7 @@ from sinsbench.core.allan import (
     AllanAccumulator,
     NoiseFigures,
     NoiseSpec,
+    WanderSpec,
     noise_figures,
 )
 from sinsbench.core.coefficients import Corrections
@@ -387,15 +388,15 @@ def wander_beyond_dict(estimate: Estimate | None) -> dict[str, Any] | None:
     }
 
 
-def wander_warnings(estimate: Estimate | None, spec_text: str, above: float = WANDER_WARN_BAYES) -> list[str]:
+def wander_warnings(estimate: Estimate | None, spec: WanderSpec, above: float = WANDER_WARN_BAYES) -> list[str]:
     """The warnings for sensor groups whose bias the batch fit finds wandering beyond the
-    profile's ``[noise]`` wander spec (``spec_text``: :meth:`WanderSpec.text`), in plain words;
-    empty when the fit weighed no wander (another estimator, a record under a minute)."""
+    profile's ``[noise]`` wander ``spec``, in plain words; empty when the fit weighed no wander
+    (another estimator, a record under a minute)."""
     if estimate is None or estimate.wander_beyond is None:
         return []
     out = []
     weights, factors = estimate.wander_beyond
-    stated = f"the profile's wander spec ({spec_text})" if spec_text != "none specified" else "a steady bias"
+    stated = f"the profile's wander spec ({spec.text()})" if spec.given else "a steady bias"
     for name, w, b in zip(("accelerometers", "gyros"), weights, factors, strict=True):
         if b > above:  # NaN (a fit whose likelihoods failed) says nothing
             odds = f"{b:.0f}" if b < 1e6 else "more than a million"

@@ -947,7 +947,7 @@ class Session:
             c = self.noise.consistency(self.config.stage_seconds)
             if c is not None and c.flagged:
                 warnings.append(c.message())
-        warnings += wander_warnings(self.estimate, self.profile.noise.wander.text())
+        warnings += wander_warnings(self.estimate, self.profile.noise.wander)
         for w in warnings:
             self._event("warning", message=w)
         self.noise_warnings = warnings  # said again in the review event
