@@ -8,8 +8,6 @@ import json
 import re
 from pathlib import Path
 
-import pytest
-
 from sinsbench.cli import _parser, main
 from sinsbench.commands import common
 
@@ -19,10 +17,52 @@ ROOT = Path(__file__).resolve().parent.parent
 README = (ROOT / "README.md").read_text(encoding="utf-8")
 
 
-def section(name: str) -> str:
-    m = re.search(rf"<!-- {name} -->\n(.*?)<!-- /{name} -->", README, re.S)
-    assert m, f"README has no <!-- {name} --> section"
+USAGE = (ROOT / "docs" / "usage.md").read_text(encoding="utf-8")
+
+
+def _generator():
+    """docs/generate.py, the script that writes the generated reference pages."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("docs_generate", ROOT / "docs" / "generate.py")
+    assert spec and spec.loader
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def section(name: str, text: str = USAGE) -> str:
+    m = re.search(rf"<!-- {name} -->\n(.*?)<!-- /{name} -->", text, re.S)
+    assert m, f"docs/usage.md has no <!-- {name} --> section"
     return m.group(1)
+
+
+def test_the_readme_is_a_front_page() -> None:
+    """What it is, the two commands, a quick start, links: at most 200 lines and 2,000 words."""
+    assert len(README.splitlines()) <= 200
+    assert len(README.split()) <= 2000
+    for page in ("usage.md", "cli.md", "result.md", "exit-codes.md", "method.md", "icd.md"):
+        assert f"(docs/{page})" in README, page
+        assert (ROOT / "docs" / page).is_file(), page
+    assert "<!-- install-and-run -->" in README and "<!-- test-command -->" in README
+
+
+def test_the_cli_reference_is_what_the_parser_prints() -> None:
+    """docs/cli.md is every subcommand's --help as the parser has it now (docs/generate.py)."""
+    gen = _generator()
+    assert (ROOT / "docs" / "cli.md").read_text(encoding="utf-8") == gen.cli_reference(), (
+        "docs/cli.md differs from the parser: run docs/generate.py"
+    )
+
+
+def test_the_exit_codes_page_is_the_exception_tree() -> None:
+    gen = _generator()
+    page = (ROOT / "docs" / "exit-codes.md").read_text(encoding="utf-8")
+    assert page == gen.exit_codes(), "docs/exit-codes.md differs from the code: run docs/generate.py"
+    listed = {int(c) for c in re.findall(r"^\| (\d+) \|", page, re.M)}
+    constants = {v for k, v in vars(common).items() if k.startswith("EXIT_") and isinstance(v, int)}
+    assert constants <= listed
+    assert {0, 2, 3, 4, 5, 6, 7, 8, 9} <= listed
 
 
 def test_no_document_points_outside_the_project() -> None:
@@ -43,14 +83,6 @@ def test_method_cites_the_paper_and_keeps_the_section_numbers_the_code_cites() -
     assert cited and cited <= headings, f"cited §{sorted(cited)}, the page has §{sorted(headings)}"
 
 
-def test_every_exit_code_is_in_the_readme() -> None:
-    table = section("exit-codes")
-    listed = {int(c) for c in re.findall(r"^\| (\d+) \|", table, re.M)}
-    constants = {v for k, v in vars(common).items() if k.startswith("EXIT_") and isinstance(v, int)}
-    assert constants <= listed, f"exit codes {sorted(constants - listed)} are not in the README"
-    assert {0, 2, 3, 4, 5, 6, 7, 8, 9, 129, 130, 143} <= listed
-
-
 def _resolve(doc, path: str) -> bool:
     node = doc
     for part in path.split("."):
@@ -66,14 +98,19 @@ def _resolve(doc, path: str) -> bool:
     return True
 
 
-def test_the_json_keys_the_readme_names_are_the_real_ones(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    short = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
-    assert main(["demo", "--yes", "--json", "--record", str(tmp_path / "r"), *short, *short_settle_args(tmp_path)]) == 0
-    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    keys = re.findall(r"`([a-z_][\w.\[\]]*)`", section("json-keys"))
-    assert len(keys) > 10
-    missing = [k for k in keys if not _resolve(result, k)]
-    assert not missing, f"the README names JSON keys the result does not have: {missing}"
+def test_the_result_page_names_every_key_of_a_real_result(tmp_path: Path) -> None:
+    """docs/result.md lists exactly the key paths of a written demo's result.json (docs/generate.py)."""
+    gen = _generator()
+    args = ["demo", "--yes", "--history", "off", "--record", str(tmp_path / "r"), *gen.SHORT_DEMO]
+    assert main([*args, *short_settle_args(tmp_path)]) == 0
+    result = json.loads((tmp_path / "r" / "result.json").read_text(encoding="utf-8"))
+    page = (ROOT / "docs" / "result.md").read_text(encoding="utf-8")
+    documented = set(re.findall(r"^\| (?:\*\*)?`([^`]+)`(?:\*\*)? \|", page, re.M))
+    real = {path for path, _ in gen._key_paths(result)}
+    assert real - documented == set(), f"keys of result.json not in docs/result.md: {sorted(real - documented)}"
+    extra = documented - real - set(result)  # a top-level object's row is its note
+    assert extra == set(), f"docs/result.md names keys the result lacks: {sorted(extra)}"
+    assert all(_resolve(result, k) for k in ("status", "corrections.f_b.sigma_m_s2", "review.go", "written.verified"))
 
 
 def _subcommands() -> dict[str, argparse.ArgumentParser]:
@@ -86,14 +123,14 @@ def _subcommands() -> dict[str, argparse.ArgumentParser]:
 
 
 GLOBAL = {"--help", "--verbose", "--log-file"}
-"""Options every command takes (the README's "Every command" bullet)."""
+"""Options every command takes (the manual's "Every command" bullet)."""
 
 
 def _options(p: argparse.ArgumentParser) -> set[str]:
     return {o for a in p._actions for o in a.option_strings if o.startswith("--") and o not in GLOBAL}
 
 
-def test_the_readme_commands_match_their_help() -> None:
+def test_the_manual_commands_match_their_help() -> None:
     text = section("commands")
     bullets = {}
     for m in re.finditer(r"^- (?:`sinsbench (\w+)|(session options))(.*?)(?=^- |\Z)", text, re.M | re.S):
@@ -105,13 +142,13 @@ def test_the_readme_commands_match_their_help() -> None:
         "status": ["countdown"],
     }
     commands = _subcommands()
-    assert set(commands) <= set(bullets), f"commands without a README entry: {set(commands) - set(bullets)}"
+    assert set(commands) <= set(bullets), f"commands without an entry in docs/usage.md: {set(commands) - set(bullets)}"
     for name, parser in commands.items():
         said = set(re.findall(r"--[a-z][\w-]*", bullets[name]))
         known = _options(parser)
-        assert said <= known, f"README {name}: no such option {said - known}"
+        assert said <= known, f"docs/usage.md {name}: no such option {said - known}"
         for other in shared.get(name, []):
             said |= set(re.findall(r"--[a-z][\w-]*", bullets[other]))
-        assert known <= said, f"README {name}: options not described: {sorted(known - said)}"
+        assert known <= said, f"docs/usage.md {name}: options not described: {sorted(known - said)}"
     session_said = set(re.findall(r"--[a-z][\w-]*", bullets["session options"]))
     assert session_said <= _options(commands["demo"]) and session_said <= _options(commands["countdown"])
