@@ -75,7 +75,7 @@ MODULE_MAY_IMPORT: dict[str, set[str]] = {
     # the go/no-go is a pure decision (numbers in, a verdict out): its limits come in as a value
     "sinsbench.session.review": {"session", "estimators", "core", *_PURE_FIRST_PARTY},
     # the one place that starts a virtual block and connects a real link to it, for the CLI,
-    # accept and the tests (issue 11): composition like commands/, so it may import drivers
+    # accept and the tests: composition like commands/, so it may import drivers
     "sinsbench.sim.harness": MAY_IMPORT["sim"] | {"drivers"},
 }
 """Modules whose rule differs from their layer's (it replaces it)."""

@@ -1,4 +1,4 @@
-"""The CAN bus budget of the sample stream (issue 14): the frame lengths, the load at a sample
+"""The CAN bus budget of the sample stream: the frame lengths, the load at a sample
 rate and bit rate, and a countdown on a bus that cannot carry the stream refused before it
 starts, with the figure."""
 

@@ -1,5 +1,5 @@
 """The shipped DBC (``profiles/sins-r1.dbc``): what the EDS gives, and cantools decodes a capture
-with it into the samples the driver read (issue 14)."""
+with it into the samples the driver read."""
 
 from __future__ import annotations
 

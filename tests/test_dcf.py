@@ -1,5 +1,5 @@
 """Each session writes the block's as-found and as-left DCF (CiA 306) beside its TOML
-coefficient files (issue 14), which a CANopen stack reads back into the values the session saw."""
+coefficient files, which a CANopen stack reads back into the values the session saw."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Link supervision and identity (issue 9, findings 4, 8 and 10): the CANopen heartbeat counted and
+"""Link supervision and identity: the CANopen heartbeat counted and
 acted on, identity by what the ICD fixes, exit 8 only for identity, and duplicated or reordered
 samples told apart from a restart. Every test goes through the real links to the virtual block."""
 

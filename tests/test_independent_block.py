@@ -179,7 +179,7 @@ def test_replies_later_than_the_uart_window_write_nothing(capsys: pytest.Capture
     assert not any(index == 0x2300 for index, _, _ in block.write_log)
 
 
-# --- desired behaviour (issue 9) -------------------------------------------------------------
+# --- desired behaviour ---------------------------------------------------------------------------
 @pytest.mark.parametrize("link", LINKS)
 def test_a_level_block_of_another_make_is_written_with_the_truth(
     capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str

@@ -8,6 +8,7 @@ below: this test fails on any other, and on an entry whose import is gone.
 
 from __future__ import annotations
 
+import graphlib
 from pathlib import Path
 
 import pytest
@@ -34,7 +35,7 @@ from .layers import (
 
 # --- known violations -------------------------------------------------------------------------
 # (importing module, imported module or package; a package covers its modules): why it is still
-# here. The list that the move into subpackages left (issue 11) is empty: keep it so. Never add an
+# here. The list that the move into subpackages left is empty: keep it so. Never add an
 # entry: fix the import, or change the rule in tests/layers.py and docs/architecture.md together.
 ALLOWED_VIOLATIONS: dict[tuple[str, str], str] = {}
 
@@ -83,6 +84,28 @@ def test_the_rules_are_layered() -> None:
     for layer in ("core", "estimators", "protocol", "files", "drivers", "session", "sim", "console", "cli"):
         assert "drivers" not in MAY_IMPORT[layer] or layer == "drivers", layer
     assert "drivers" in MAY_IMPORT["commands"]
+
+
+def test_no_module_imports_itself_through_others() -> None:
+    """No import circle between modules (``a`` imports ``b`` imports ``a``, deferred imports too):
+    one of them holds what both need."""
+    project = {i.module for i in walk()}
+    deps: dict[str, set[str]] = {m: set() for m in project}
+    for i in walk():
+        if i.target in project and i.target != i.module:
+            deps[i.module].add(i.target)
+    try:
+        graphlib.TopologicalSorter(deps).prepare()
+    except graphlib.CycleError as exc:
+        pytest.fail(f"an import circle: {' -> '.join(exc.args[1])}")
+
+
+def test_the_walk_finds_who_imports_the_drivers() -> None:
+    """The rules are kept on the real imports: the commands (the composition root) and the
+    simulator's harness import ``drivers``, and no other module outside it does."""
+    importers = {i.module for i in walk() if i.target.split(".")[0] == "drivers" and layer_of(i.module) != "drivers"}
+    assert "sinsbench.commands.common" in importers
+    assert all(layer_of(m) == "commands" or m in MODULE_MAY_IMPORT for m in importers), importers
 
 
 FAKE = Path(ROOT / "sinsbench" / "_fake.py")

@@ -1,6 +1,6 @@
-"""The one link interface (issue 11): every optional capability of a link has a default on
-:class:`sinsbench.link.BlockLink`, so nothing asks a link ``hasattr``; only the CLI's composition
-root (``sinsbench/commands/``) imports ``drivers``."""
+"""The one link interface: every optional capability of a link has a default on
+:class:`sinsbench.link.BlockLink`, so nothing asks a link ``hasattr``. That only the composition
+root imports ``drivers`` is a layer rule (tests/test_layers.py)."""
 
 from __future__ import annotations
 
@@ -17,24 +17,6 @@ PACKAGE = ROOT / "sinsbench"
 
 def _sources() -> list[tuple[Path, ast.Module]]:
     return [(p, ast.parse(p.read_text(), str(p))) for p in sorted(PACKAGE.rglob("*.py"))]
-
-
-def test_only_the_composition_root_imports_drivers() -> None:
-    found = []
-    for path, tree in _sources():
-        if path.parent.name == "commands":
-            continue
-        for node in ast.walk(tree):
-            names = (
-                [a.name for a in node.names]
-                if isinstance(node, ast.Import)
-                else [node.module or ""]
-                if isinstance(node, ast.ImportFrom)
-                else []
-            )
-            if any(n == "drivers" or n.startswith("drivers.") for n in names):
-                found.append(f"{path.relative_to(ROOT)}:{node.lineno}")
-    assert not found, found
 
 
 def test_nothing_asks_a_link_hasattr_or_getattr() -> None:

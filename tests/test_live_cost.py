@@ -1,4 +1,4 @@
-"""The live session's cost (issue 12 item 7): the operator's console lays its corrections table
+"""The live session's cost: the operator's console lays its corrections table
 out once per change, not at every refresh; and what ``bench/speed.py``'s end-to-end measurement
 needs of the virtual block (a pace set while it serves starts from then)."""
 

@@ -1,4 +1,4 @@
-"""The noise gate and the stage-to-stage consistency test (issue 12 item 4): pure checks of the
+"""The noise gate and the stage-to-stage consistency test: pure checks of the
 gate's rules, then sessions through the real links against virtual blocks whose noise the
 simulator knows (the quiet block: 50 µg/√Hz and 0.02 °/√h; the profile's spec: 75 µg/√Hz and
 0.03 °/√h)."""

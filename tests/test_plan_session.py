@@ -1,4 +1,4 @@
-"""A session that runs a pose plan (issue 13): the virtual block turned by its turntable with a
+"""A session that runs a pose plan: the virtual block turned by its turntable with a
 launcher's slew (physics and both links), the session's turns between the poses (told, driven,
 waited for, measured from the block's own gyros and checked against the plan), a pose that was not
 reached, ``demo --plan`` end to end on both links, and the console during a turn."""

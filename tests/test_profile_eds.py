@@ -1,6 +1,4 @@
-"""The profile's EDS is the object dictionary of both links and of the virtual block (issue 11: on
-CANopen the link and the block's canopen node always loaded the shipped EDS and ignored the
-profile's ``eds``).
+"""The profile's EDS is the object dictionary of both links and of the virtual block.
 
 The profile here is the shipped one with an EDS of a later firmware: one object more (0x2500, a
 build number the block answers from its EDS default) and a parameter renamed. A link that read

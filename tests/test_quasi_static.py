@@ -1,4 +1,4 @@
-"""Quasi-static stillness (issue 12, item 2): a launcher that sways and a pad that vibrates are
+"""Quasi-static stillness: a launcher that sways and a pad that vibrates are
 still, a bump that turns the block, a slew, a push or a jolt are not. On the simulator's arrays
 through the detector the session uses (settle, alignment, stages), then end to end through the
 real links."""

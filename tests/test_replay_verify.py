@@ -1,4 +1,4 @@
-"""Replay verifies the whole record (issue 9, finding 6): a record whose events were cut, that has
+"""Replay verifies the whole record: a record whose events were cut, that has
 a line appended, whose ``result.json`` was edited, or that is missing a step of a finished session
 is refused (exit 7) naming what differs; no record folder at all is a missing file (exit 3).
 

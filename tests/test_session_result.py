@@ -1,16 +1,16 @@
-"""The typed session result and the estimators' one interface (issue 11).
+"""The typed session result and the estimators' one interface.
 
 * ``SessionResult.to_dict()`` is the schema of ``result.json``: what a reader gets back with
   ``from_dict()`` serialises to the same bytes, for either estimator;
 * a stage reports only what its estimator measured: the batch estimator has no per-stage fits, so
-  it claims no tangent-frame increments and no zero 1σ (it filled them with placeholders);
-* the layers: the review reads no profile file, and the core and the estimators import nothing
-  from the session, the simulator, the file formats, the drivers, the CLI or the console.
+  it claims no tangent-frame increments and no zero 1σ (it filled them with placeholders).
+
+What each layer may import (the review reads no profile file, the core and the estimators import no
+outer layer) is tests/test_layers.py's, from the one import walk in tests/layers.py.
 """
 
 from __future__ import annotations
 
-import ast
 import json
 from pathlib import Path
 
@@ -102,42 +102,3 @@ def test_a_stage_reports_only_what_its_estimator_measured(lab: CoefficientSet) -
         assert st["f_t_sigma_m_s2"] is None and st["tv_m_s"] is None and st["coupling_g_t_rad_s"] is None
     for s in paper.stages:
         assert s.fit is not None and s.fit.tv.shape == (11, 3) and np.all(s.fit.f_t_sigma > 0)
-
-
-def _imports(path: Path) -> set[str]:
-    found = set()
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-        if isinstance(node, ast.ImportFrom) and node.module:
-            found.add(node.module)
-        elif isinstance(node, ast.Import):
-            found.update(a.name for a in node.names)
-    return found
-
-
-OUTER = ("sinsbench.session", "sinsbench.sim", "sinsbench.files", "drivers", "sinsbench.commands", "sinsbench.console")
-
-
-@pytest.mark.parametrize("layer", ["core", "estimators"])
-def test_the_core_and_the_estimators_import_no_outer_layer(layer: str) -> None:
-    bad = {
-        f"{p.relative_to(PACKAGE)}: {m}"
-        for p in (PACKAGE / layer).glob("*.py")
-        for m in _imports(p)
-        if m.startswith(OUTER) or m in ("sinsbench.cli",)
-    }
-    assert not bad, sorted(bad)
-    if layer == "estimators":  # and the estimators only the core, each other and the exception tree
-        other = {
-            m
-            for p in (PACKAGE / layer).glob("*.py")
-            for m in _imports(p)
-            if m.startswith("sinsbench.")
-            and not m.startswith(("sinsbench.core", "sinsbench.estimators"))
-            and m != "sinsbench.errors"  # pure, allowed to every layer (tests/layers.py)
-        }
-        assert not other, sorted(other)
-
-
-def test_the_review_reads_no_profile_file() -> None:
-    mods = _imports(PACKAGE / "session" / "review.py")
-    assert not [m for m in mods if m.startswith("sinsbench.files")], mods

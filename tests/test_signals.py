@@ -1,4 +1,4 @@
-"""SIGTERM, SIGHUP and a second Ctrl-C end a session like the first Ctrl-C (issue 10): nothing
+"""SIGTERM, SIGHUP and a second Ctrl-C end a session like the first Ctrl-C: nothing
 half-done, the record completed with its outcome and result.json, exit codes 143 / 129 / 130.
 Real processes (``sinsbench demo`` against the virtual block) get real signals at several phases;
 each test waits for the phase's event line, never for a time."""

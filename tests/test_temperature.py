@@ -1,4 +1,4 @@
-"""The block's temperature on the host side (issue 12, item 5): on CANopen 0x2011 polled once a
+"""The block's temperature on the host side: on CANopen 0x2011 polled once a
 second of block time (held between polls, NaN before the first), the session waiting for the
 warm-up before the countdown, |T − T_lab| reported, and T in the result and the record."""
 

@@ -1,4 +1,4 @@
-"""``sinsbench allan RECORD|SCENARIO``: the noise of a block, measured (issue 12 items 4 and 6).
+"""``sinsbench allan RECORD|SCENARIO``: the noise of a block, measured.
 
 The Allan deviation of each accelerometer and gyro (sinsbench/core/allan.py) and the noise table:
 per axis the velocity / angle random walk N with its 1σ against the profile's ``[noise]`` spec

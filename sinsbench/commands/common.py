@@ -57,6 +57,9 @@ EXIT_UNVERIFIED = 9
 """A write-back could not be verified and neither could its rollback: the block applies nothing
 (0x2300 sub 8 = 0) or its state is unknown (session status unverified)."""
 
+NETWORK_CAN_INTERFACES = frozenset({"udp_multicast", "socketcand"})
+"""python-can interfaces that carry CAN over a network: refused, and never probed by ``ports``."""
+
 STATUS_EXIT = {
     "written": EXIT_OK,
     "no-go": EXIT_NOGO,
@@ -252,8 +255,6 @@ def resolve_can_bus(args: argparse.Namespace, default_bitrate: int) -> CanBus:
     CAN interface (CAN over UDP or TCP: sinsbench talks to a block on a local bus only), or its
     bit rate is out of range."""
     import can
-
-    from sinsbench.commands.ports import NETWORK_CAN_INTERFACES
 
     given = {k: getattr(args, k) for k in CAN_BUS_OPTIONS[:-1] if k in args}
     kwargs = dict(getattr(args, "bus_kwargs", None) or {})

@@ -21,13 +21,10 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from sinsbench.commands.common import EXIT_OK
+from sinsbench.commands.common import EXIT_OK, NETWORK_CAN_INTERFACES
 
 LOCAL_CAN_INTERFACES = ("socketcan",)
 """python-can interfaces whose detection is local (the kernel's CAN devices)."""
-
-NETWORK_CAN_INTERFACES = frozenset({"udp_multicast", "socketcand"})
-"""python-can interfaces that carry CAN over a network: never probed."""
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -16,7 +16,7 @@ from canopen.objectdictionary import ODArray, ODRecord, ODVariable
 
 from sinsbench.errors import ConfigError
 from sinsbench.files.resources import profiles_dir
-from sinsbench.files.tomlcheck import read_text_file
+from sinsbench.files.tomlcheck import Table, load_toml, read_text_file
 from sinsbench.protocol.od import (
     DEVICE_NAME,
     IDENTITY,
@@ -40,11 +40,14 @@ REQUIRED_OBJECTS = (DEVICE_NAME, IDENTITY)
 """The communication objects an EDS must describe, besides every object of :attr:`ObjectMap.in_eds`."""
 
 
+@lru_cache(maxsize=1)
 def _shipped_objects() -> ObjectMap:
-    """The shipped device profile's ``[objects]`` (what :func:`load_od` names without a profile)."""
-    from sinsbench.files.device_profile import load_profile
-
-    return load_profile().objects
+    """The shipped device profile's ``[objects]`` (what :func:`load_od` names without a profile),
+    read from its table here, since the profile's loader builds on this module."""
+    path = profiles_dir() / "sins-r1.toml"
+    o = Table(load_toml(path), str(path)).table("objects")
+    assert o is not None
+    return ObjectMap(**{k: o.integer(k, lo=0x1000, hi=0xFFFF) for k in ObjectMap.KEYS})
 
 
 def _read_eds_text(path: Path) -> str:

@@ -548,10 +548,6 @@ class NoiseMonitor:
         self._acc_g.gap()
         self._pose += 1
 
-    def drop_stage(self, stage: int) -> None:
-        """Forget a stage's sums (it is run again)."""
-        self._stages.pop(stage, None)
-
     def evaluate(self) -> bool:
         """Read the figures and the table now (False: too few samples yet)."""
         ad_f, ad_g = self._acc_f.deviation(), self._acc_g.deviation()
