@@ -1,5 +1,6 @@
-"""Each session writes the block's as-found and as-left DCF (CiA 306) beside its TOML
-coefficient files, which a CANopen stack reads back into the values the session saw."""
+"""Each session writes the block's as-found and as-left DCF (CiA 306, written by canopen's
+``export_od``) beside its TOML coefficient files, which a CANopen stack reads back into the values
+the session saw."""
 
 from __future__ import annotations
 
@@ -28,6 +29,7 @@ def test_a_session_leaves_as_found_and_as_left_dcfs(tmp_path: Path, capsys) -> N
     left = canopen.import_od(str(rec / "as-left.dcf"))
     for od in (found, left):  # [DeviceComissioning] and identity
         assert od.node_id == 0x20 and od.bitrate == 1_000_000
+        assert f"serial {ident['serial']}" in od.comments  # [Comments]: the block and the record
         assert od[0x1018][4].value == ident["serial"] and od[0x1018][1].value == ident["vendor_id"]
         assert od[0x2000][1].value == ident["rate_hz"]
         assert od[0x1800][1].value == 0x1A0 and od[0x1A03][1].value == 0x20100710  # sequence, 16 bits

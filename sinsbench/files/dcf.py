@@ -1,7 +1,8 @@
-"""The block's configuration as a DCF (CiA 306 device configuration file): its EDS with each
-object the session read given its ``ParameterValue``, and a ``[DeviceComissioning]`` section
-(node-ID, bit rate, the block's name and serial), so a CANopen tool (CANopen Magic, canopen's
-``import_od``, a configuration manager) can load, compare or download it.
+"""The block's configuration as a DCF (CiA 306 device configuration file), written by canopen's
+``export_od``: its EDS with each object the session read given its ``ParameterValue``, a
+``[DeviceComissioning]`` section (node-ID, bit rate) and the block's name and serial in
+``[Comments]``, so a CANopen tool (CANopen Magic, canopen's ``import_od``, a configuration manager)
+can load, compare or download it.
 
 A session writes ``as-found.dcf`` (what the block held when the session began) and
 ``as-left.dcf`` (what it held at the end) beside ``coefficients-before/after.toml``. Only what
@@ -13,16 +14,11 @@ read (a DCF consumer takes its ``DefaultValue``).
 
 from __future__ import annotations
 
-import configparser
 import io
-import re
-import time
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
-from sinsbench.files.eds import MAX_EDS_BYTES
-from sinsbench.files.tomlcheck import read_text_file
 from sinsbench.protocol.od import (
     COB_ID_SUB,
     DEVICE_NAME,
@@ -34,18 +30,6 @@ from sinsbench.protocol.od import (
     VENDOR_ID,
     ObjectMap,
 )
-
-SECTION = re.compile(r"^([0-9A-Fa-f]{4})(?:sub([0-9A-Fa-f]+))?$")
-FLOAT_TYPES = {0x0008, 0x0011}  # REAL32, REAL64
-STRING_TYPES = {0x0009, 0x000A, 0x000B}  # VISIBLE_STRING, OCTET_STRING, UNICODE_STRING
-
-
-def _value_text(value: Any, data_type: int) -> str:
-    if data_type in FLOAT_TYPES:
-        return repr(float(value))  # a float32 read from the block: its double's repr is exact
-    if data_type in STRING_TYPES:
-        return str(value)
-    return f"0x{int(value):X}"
 
 
 def identity_values(ident: Mapping[str, Any], o: ObjectMap) -> dict[tuple[int, int], Any]:
@@ -118,39 +102,25 @@ def dcf_text(
     node_name: str,
     description: str,
 ) -> str:
-    """The DCF: the EDS ``eds`` with ``ParameterValue`` for every (index, sub) in ``values``; a
-    value for an object the EDS does not describe is a ValueError naming it."""
-    cp = configparser.RawConfigParser(strict=False, interpolation=None)
-    cp.optionxform = str  # type: ignore[assignment,method-assign]  # keep the keys' case
-    cp.read_string(read_text_file(eds, "an EDS", MAX_EDS_BYTES, "an EDS (INI) file"), source=str(eds))
-    sections: dict[tuple[int, int], str] = {}
-    for name in cp.sections():
-        m = SECTION.match(name)
-        if m:
-            index, sub = int(m.group(1), 16), int(m.group(2) or "0", 16)
-            if m.group(2) is None and cp.has_option(name, "SubNumber"):
-                continue  # a record's or an array's header: its subs carry the values
-            sections[(index, sub)] = name
+    """The DCF: the EDS ``eds`` imported by canopen, each (index, sub) of ``values`` given as its
+    value, written by ``canopen.export_od(..., doc_type="dcf")`` (``ParameterValue``, and
+    ``[DeviceComissioning]`` with the node-ID and the bit rate); ``node_name`` and ``description``
+    are its ``[Comments]``. A value for an object the EDS does not describe is a ValueError naming it."""
+    import canopen
+    from canopen.objectdictionary import ODVariable
+
+    od: Any = canopen.import_od(str(eds), node_id)  # canopen is untyped here
+    od.node_id = node_id  # import_od keeps it only from a [DeviceComissioning], which an EDS has not
+    od.bitrate = bitrate or None
     for (index, sub), value in sorted(values.items()):
-        section = sections.get((index, sub))
-        if section is None:
+        obj = od.get(index)
+        var = obj if isinstance(obj, ODVariable) and sub == 0 else None
+        if obj is not None and not isinstance(obj, ODVariable) and sub in obj:
+            var = obj[sub]
+        if var is None:
             raise ValueError(f"{eds}: no object 0x{index:04X} sub {sub} to give a value to")
-        data_type = int(cp.get(section, "DataType", fallback="0x0007"), 0)
-        cp.set(section, "ParameterValue", _value_text(value, data_type))
-    now = time.gmtime()
-    if cp.has_section("FileInfo"):
-        cp.set("FileInfo", "Description", description)
-        cp.set("FileInfo", "ModifiedBy", "sinsbench")
-        cp.set("FileInfo", "ModificationDate", time.strftime("%m-%d-%Y", now))
-        cp.set("FileInfo", "ModificationTime", time.strftime("%I:%M%p", now))
-    if not cp.has_section("DeviceComissioning"):  # CiA 306 spells it so
-        cp.add_section("DeviceComissioning")
-    cp.set("DeviceComissioning", "NodeID", f"0x{node_id:02X}")
-    cp.set("DeviceComissioning", "NodeName", node_name)
-    if bitrate:
-        cp.set("DeviceComissioning", "Baudrate", str(bitrate // 1000))  # kbit/s
-    cp.set("DeviceComissioning", "NetNumber", "0")
-    cp.set("DeviceComissioning", "LSS_SerialNumber", "0")
+        var.value = value
+    od.comments = "\n".join([description, node_name])
     out = io.StringIO()
-    cp.write(out, space_around_delimiters=False)
+    canopen.export_od(od, out, doc_type="dcf")
     return out.getvalue()
