@@ -198,6 +198,7 @@ def test_allan_command_on_scenarios_and_its_exit_codes(tmp_path: Path, capsys) -
     assert main(["allan", "quiet", "--seconds", "30"]) == EXIT_OK
     out = capsys.readouterr().out
     assert "ARW X °/√h" in out and "pass" in out and "fail" not in out
+    assert "µg/√h" in out and "°/h/√h" in out  # K in the profile's units of a random walk
     png = tmp_path / "allan.png"
     assert main(["allan", "noisy-block", "--seconds", "30", "--json", "--out", str(png)]) == EXIT_NOGO
     doc = json.loads(capsys.readouterr().out)
@@ -212,6 +213,26 @@ def test_allan_command_on_scenarios_and_its_exit_codes(tmp_path: Path, capsys) -
     assert main(["allan", str(tmp_path / "no-such-record") + "/"]) == EXIT_CONFIG
     assert main(["allan", "no-such-scenario"]) == EXIT_CONFIG
     assert main(["allan", "quiet", "--seconds", "0"]) == EXIT_USAGE
+
+
+def test_the_spec_line_is_drawn_only_where_white_noise_rules() -> None:
+    """The wander block's accelerometers pass their N spec, yet their curve rises over N_max/√τ at
+    the longest τ (its bias instability): the plot's spec line stops before them, and within it the
+    curve stays under the line; the gyros' white noise rules every τ of 300 s."""
+    from sinsbench.commands.allan import _scenario_increments, white_noise_span
+
+    spec = load_profile().noise
+    dv, dth, dt, _what = _scenario_increments("wander", None, 300.0)
+    for x, limit, whole in ((dv, spec.accel_vrw_max, False), (dth, spec.gyro_arw_max, True)):
+        ad = allan_deviation(x, dt)
+        fig = noise_figures(ad)
+        assert np.all(fig.n < limit)  # the table says pass
+        span = white_noise_span(ad, fig)
+        over = np.any(ad.adev > limit / np.sqrt(ad.tau)[:, None], axis=1)
+        assert span[0] and not np.any(over & span)
+        assert bool(np.all(span)) is whole and bool(np.any(over)) is not whole
+        first_out = int(np.argmin(span)) if not whole else span.size
+        assert np.all(span[:first_out]) and not np.any(span[first_out:])  # one span from the shortest τ
 
 
 def test_the_live_view_shows_the_noise_against_spec() -> None:

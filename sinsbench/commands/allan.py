@@ -3,12 +3,14 @@
 The Allan deviation of each accelerometer and gyro (sinsbench/core/allan.py) and the noise table:
 per axis the velocity / angle random walk N with its 1σ against the profile's ``[noise]`` spec
 (pass / fail / unsure / unmeasured, as the session's noise gate decides), the bias instability B
-and the rate random walk K. From a session record (its raw capture decoded as the link did, the
-still data of its last alignment and the stages run on it: the data the session's gate saw) or a
-scenario (its block simulated, the whole record). ``--out FILE.png`` draws the log-log Allan plot
-with the spec lines (the plots extra, matplotlib). Exit 0; 5 when a figure exceeds its spec at
-the profile's confidence (the gate's NO-GO); 3 for a missing record folder, an unknown scenario
-or a bad profile; 7 for a capture that cannot be read.
+and the rate random walk K in the profile's units (µg/√h, °/h/√h). From a session record (its raw
+capture decoded as the link did, the still data of its last alignment and the stages run on it:
+the data the session's gate saw) or a scenario (its block simulated, the whole record).
+``--out FILE.png`` draws the log-log Allan plot, titled with the record, with the spec line
+N_max/√τ where the spec applies, the τ where white noise is the fitted curve's largest term (the
+plots extra, matplotlib). Exit 0; 5 when a figure exceeds its spec at the profile's confidence
+(the gate's NO-GO); 3 for a missing record folder, an unknown scenario or a bad profile; 7 for a
+capture that cannot be read.
 """
 
 from __future__ import annotations
@@ -25,7 +27,14 @@ from rich.markup import escape
 from rich.table import Table
 
 from sinsbench.commands.common import EXIT_NOGO, EXIT_OK
-from sinsbench.core.allan import AllanDeviation, NoiseFigures, NoiseSpec, allan_deviation, noise_figures
+from sinsbench.core.allan import (
+    BIAS_INSTABILITY_FACTOR,
+    AllanDeviation,
+    NoiseFigures,
+    NoiseSpec,
+    allan_deviation,
+    noise_figures,
+)
 from sinsbench.core.units import DEG_PER_H, DEG_PER_SQRT_H, UG, UG_PER_SQRT_HZ
 from sinsbench.errors import RecordError, RecordMissingError, UsageError
 from sinsbench.files.device_profile import load_profile
@@ -34,6 +43,8 @@ from sinsbench.session.replay import decode_capture
 from sinsbench.session.result import SessionResult, Window
 from sinsbench.session.review import NoiseRow, noise_gate, noise_rows
 
+PER_SQRT_H = 60.0
+"""√(3600 s/h): a random walk per √s times this is per √h (the profile's µg/√h, °/h/√h)."""
 PLOTS_SKIPPED = "plot skipped: matplotlib is not installed (pip install 'sinsbench[plots]' to draw it)"
 
 
@@ -104,27 +115,57 @@ def _scenario_increments(
     return dv, dth, rec.dt, f"scenario {sc.name}, {duration:g} s simulated"
 
 
-def _plot(path: Path, ads: tuple[AllanDeviation, AllanDeviation], spec: NoiseSpec) -> None:
-    """The log-log Allan deviation of both triads with the spec lines N_max/√τ (ModuleNotFoundError
-    without matplotlib)."""
+def white_noise_span(ad: AllanDeviation, fig: NoiseFigures) -> NDArray[np.bool_]:
+    """Where the random-walk spec N_max/√τ applies: the τ of ``ad`` at which, on every axis, the
+    fitted white term N²/τ is the largest of the noise model's terms (beyond, the bias instability
+    or a rate random walk lifts a healthy curve over the line while its N passes)."""
+    tau = ad.tau[:, None]
+    white = fig.n**2 / tau
+    others = np.stack(
+        [
+            3.0 * fig.q**2 / tau**2,
+            np.broadcast_to((BIAS_INSTABILITY_FACTOR * fig.b) ** 2, white.shape),
+            fig.k**2 * tau / 3.0,
+            fig.r**2 * tau**2 / 2.0,
+        ]
+    )
+    span: NDArray[np.bool_] = np.all(white >= others.max(axis=0), axis=1)
+    return span
+
+
+def _plot(
+    path: Path,
+    title: str,
+    ads: tuple[AllanDeviation, AllanDeviation],
+    figs: tuple[NoiseFigures, NoiseFigures],
+    spec: NoiseSpec,
+) -> None:
+    """The log-log Allan deviation of both triads, titled ``title``, with the spec lines N_max/√τ
+    over :func:`white_noise_span` (ModuleNotFoundError without matplotlib)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-    for ax, ad, limit, scale, unit, title in (
-        (axes[0], ads[0], spec.accel_vrw_max, UG, "µg", "accelerometers"),
-        (axes[1], ads[1], spec.gyro_arw_max, DEG_PER_H, "°/h", "gyros"),
+    fig.suptitle(title)
+    for ax, ad, nf, limit, scale, unit, triad in (
+        (axes[0], ads[0], figs[0], spec.accel_vrw_max, UG, "µg", "accelerometers"),
+        (axes[1], ads[1], figs[1], spec.gyro_arw_max, DEG_PER_H, "°/h", "gyros"),
     ):
-        for i, name in enumerate("XYZ"):
+        for i, axis in enumerate("XYZ"):
             lo = (ad.adev[:, i] - ad.ci_low[:, i]) / scale
             hi = (ad.ci_high[:, i] - ad.adev[:, i]) / scale
-            ax.errorbar(ad.tau, ad.adev[:, i] / scale, yerr=[lo, hi], label=name, marker=".", lw=1, capsize=2)
-        ax.loglog(ad.tau, limit / np.sqrt(ad.tau) / scale, "k--", label="spec N_max/√τ")
+            ax.errorbar(ad.tau, ad.adev[:, i] / scale, yerr=[lo, hi], label=axis, marker=".", lw=1, capsize=2)
+        span = white_noise_span(ad, nf)
+        if np.any(span):
+            tau = ad.tau[span]
+            ax.loglog(tau, limit / np.sqrt(tau) / scale, "k--", label="spec N_max/√τ (white noise)")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
         ax.set_xlabel("τ, s")
         ax.set_ylabel(f"Allan deviation, {unit}")
-        ax.set_title(title)
+        ax.set_title(triad)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend()
     fig.tight_layout()
@@ -152,7 +193,7 @@ def run(args: argparse.Namespace, out: Console) -> int:
     plot_note = ""
     if args.out:
         try:
-            _plot(Path(args.out), ads, spec)
+            _plot(Path(args.out), f"noise of {args.source}: {what}", ads, figs, spec)
             plotted = str(args.out)
         except ModuleNotFoundError:
             plot_note = PLOTS_SKIPPED
@@ -210,7 +251,8 @@ def _table(
             b = f"{fig.b[i] / scale:.{bd}f} ± {fig.b_sigma[i] / scale:.{bd}f} {unit}"
         else:  # no floor within the record: an upper bound (2σ)
             b = f"≤ {(fig.b[i] + 2 * fig.b_sigma[i]) / scale:.{bd}f} {unit} (no floor)"
-        k = f"{fig.k[i] / scale:.{bd + 1}f} ± {fig.k_sigma[i] / scale:.{bd + 1}f} {unit}/√s"
+        k_scale = scale / PER_SQRT_H
+        k = f"{fig.k[i] / k_scale:.{bd}f} ± {fig.k_sigma[i] / k_scale:.{bd}f} {unit}/√h"
         style = {"fail": "bold red", "pass": "green", "unsure": "yellow", "unmeasured": "yellow"}[r.status]
         t.add_row(
             f"{r.name} {r.unit}",

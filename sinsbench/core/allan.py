@@ -1,61 +1,11 @@
-"""Allan deviation of inertial sensor data and the noise figures read from it (pure numpy).
-
-The input is what a strapdown block delivers: per-sample increments ``x_i`` (velocity increments,
-m/s, or angle increments, rad) at a fixed interval ``dt``. Their running sum ``θ_k = Σ_{i<k} x_i``
-(``θ_0 = 0``) is the "phase" of frequency metrology and the rate ``x_i/dt`` its "frequency". For a
-cluster of ``m`` samples (``τ = m·dt``) the **overlapping** Allan variance (IEEE Std 952-1997
-eq. C.6; IEEE Std 1293-2018 §B; NIST SP 1065 eq. 13) is::
-
-    σ²(τ) = 1 / (2 τ² (N − 2m)) · Σ_{k=0}^{N−2m−1} (θ_{k+2m} − 2 θ_{k+m} + θ_k)²
-
-with ``N + 1`` running-sum points from ``n = N`` samples. It is computed per τ from the running
-sums with numpy slicing (no Python loop over samples). The constant part of the rate (gravity,
-Earth rate, bias) cancels in the second difference; it is removed before summing only to keep the
-running sums small.
-
-**Confidence intervals.** ``ν·s²/σ²`` is taken as χ² with ``ν`` equivalent degrees of freedom,
-``ν`` from the simple formulas for the overlapping estimator of Howe, Allan & Barnes (1981),
-tabulated in NIST SP 1065 (Riley 2008) Table 5, with ``N`` the number of phase points (samples + 1)
-and the dominant noise type identified at each τ from the local log-log slope μ of the curve
-(white phase / quantisation μ ≈ −1, white rate ≈ −½, flicker rate ≈ 0, random-walk rate ≈ +½;
-the nearest one is used)::
-
-    white PM   ν = (N+1)(N−2m) / (2(N−m))
-    white FM   ν = [3(N−1)/(2m) − 2(N−2)/N] · 4m²/(4m²+5)
-    flicker FM ν = 2(N−2)²/(2.3N−4.9)  (m = 1),   5N²/(4m(N+3m))  (m ≥ 2)
-    RW FM      ν = (N−2)/(m(N−3)²) · [(N−1)² − 3m(N−1) + 4m²]
-
-The interval is ``[s·√(ν/χ²_{1−p/2}(ν)), s·√(ν/χ²_{p/2}(ν))]`` (NIST SP 1065 eq. 45), ``p`` = 1 −
-confidence (default 68.27 %, the 1σ interval); the χ² quantiles by the Wilson–Hilferty cube
-(within 2 % of the tables from ν = 5; 7 % at the 5 % tail of ν = 3, the last τ of a short record).
-
-**Noise figures** (:func:`noise_figures`). As IEEE Std 952-1997 Annex C (C.1, "least-squares
-fit"): the Allan variance is the sum of the independent terms of the usual noise model::
-
-    σ²(τ) = 3Q²/τ² + N²/τ + (2 ln2/π)·B² + K²τ/3 + R²τ²/2
-
-(Q quantisation, N white rate = angle / velocity random walk, B flicker = bias instability, K rate
-random walk, R rate ramp), so the coefficients ``A_j`` of ``τ^j`` are fitted by weighted linear
-least squares, non-negative (the best of the fits on every subset of the terms whose coefficients
-all come out ≥ 0), weighted by the variance of each point ``2σ⁴(τ)/ν`` taken from the model
-itself (iterated: weights from the measured points are biased towards the points that came out
-low). Then ``N = √A_{-1}`` (the −½ slope region), ``K = √(3A_1)`` (+½), ``Q = √(A_{-2}/3)``,
-``R = √(2A_2)`` and the bias instability ``B = √A_0 / 0.664``. Their uncertainties are from the
-fit's covariance (delta method, ``σ_N = σ_A/(2N)``), scaled by the square root of the reduced χ²
-of the fit when it is above 1 (a curve the model does not describe, such as sway, widens them),
-and multiplied by :data:`CORRELATION_FACTOR` for the correlation between the overlapping estimates
-at neighbouring τ, which the weighted fit treats as independent (the factor is measured:
-``tests/test_allan.py`` checks the stated σ against the scatter of many seeds).
-
-**Bias instability** B is the flat floor of the curve: the fit's constant term ``A_0 = (0.664 B)²``
-(``√(2 ln2/π) = 0.664``, IEEE Std 952 C.1.3), i.e. the floor of the fitted curve rather than its
-lowest measured point (the minimum of scattered points is biased low: on flicker noise of 200 s the
-lowest point read B at 0.4–1.0 ×, the fitted floor at 0.9–1.1 ×). Where the floor is not 2σ above
-zero there is none within the record and B is only an upper bound (``b_resolved`` False).
-
-Units: ``adev`` in the units of rate (m/s² or rad/s); N in m/s/√s or rad/√s (× 1/UG_PER_SQRT_HZ
-for µg/√Hz, × 1/DEG_PER_SQRT_H for °/√h, :mod:`sinsbench.core.units`); B in m/s² or rad/s; K in
-m/s²·/√s or rad/s/√s; Q in m/s or rad; R in m/s³ or rad/s².
+"""The Allan deviation of a block's increments and the noise figures read from it (pure numpy): the
+overlapping Allan deviation of a whole record (:func:`allan_deviation`) and of a stream kept as
+running sums (:class:`AllanAccumulator`: the same numbers at a cost per sample that does not grow),
+their χ² intervals from the equivalent degrees of freedom (:func:`edf`, NIST SP 1065 Table 5), the
+IEEE Std 952 Annex C fit of the noise terms (:func:`noise_figures`), and the profile's noise and
+wander specs (:class:`NoiseSpec`, :class:`WanderSpec`); the method is docs/method.md §7, "The
+noise, measured". SI throughout: ``adev`` in m/s² or rad/s, N in m/s/√s or rad/√s, B in m/s² or
+rad/s, K in m/s²/√s or rad/s/√s, Q in m/s or rad, R in m/s³ or rad/s².
 """
 
 from __future__ import annotations
@@ -211,7 +161,7 @@ class AllanDeviation:
 
 @dataclass(frozen=True)
 class NoiseFigures:
-    """Per-axis noise figures read from an Allan deviation (see the module doc for the estimators).
+    """Per-axis noise figures read from an Allan deviation (:func:`noise_figures`).
 
     Every field is shape (3,), SI; each ``*_sigma`` is that figure's 1σ uncertainty.
 
@@ -335,13 +285,18 @@ def _noise_type(tau: NDArray[np.float64], adev: NDArray[np.float64]) -> NDArray[
     return np.select([slope < -0.25, slope <= 0.25], [0, -1], -2).astype(np.int64)
 
 
+# Not allantools (whose oadev this matches to 3e-8): the record's curve must be the live running
+# sums' own numbers (τ grid, dof, intervals) for the noise gate and ``sinsbench allan`` to agree, and
+# it is ten lines of numpy in a core that imports nothing but numpy and scipy.
 def allan_deviation(
     increments: NDArray[np.float64],
     dt: float,
     taus: NDArray[np.float64] | None = None,
     confidence: float = ONE_SIGMA,
 ) -> AllanDeviation:
-    """The overlapping Allan deviation of per-sample increments, per axis (see the module doc).
+    """The overlapping Allan deviation of per-sample increments, per axis: ``σ²(τ) = Σ (θ_{k+2m} −
+    2θ_{k+m} + θ_k)² / (2τ²(N − 2m))`` over the running sums θ (IEEE Std 952-1997 C.6, NIST SP 1065
+    eq. 13), one vectorised pass per τ, with χ² intervals from :func:`edf`.
 
     Args:
         increments: (n, 3) per-sample increments, m/s (velocity) or rad (angle).
@@ -478,7 +433,11 @@ def _fit_axis(
 
 
 def noise_figures(ad: AllanDeviation) -> NoiseFigures:
-    """The noise figures of each axis of an Allan deviation (see the module doc).
+    """The noise figures of each axis of an Allan deviation: ``σ²(τ) = 3Q²/τ² + N²/τ + (0.664 B)² +
+    K²τ/3 + R²τ²/2`` fitted by weighted, non-negative linear least squares (weights ``2σ⁴/ν`` from
+    the model itself, iterated), so ``N = √A₋₁``, ``K = √(3A₁)``, ``Q = √(A₋₂/3)``, ``R = √(2A₂)``,
+    ``B = √A₀ / 0.664``; their σ from the fit's covariance, widened by the reduced χ² above 1 and by
+    :data:`CORRELATION_FACTOR` (docs/method.md §7).
 
     Args:
         ad: from :func:`allan_deviation`.
