@@ -16,7 +16,7 @@ from canopen.objectdictionary import ODArray, ODRecord, ODVariable
 
 from sinsbench.errors import ConfigError
 from sinsbench.files.resources import profiles_dir
-from sinsbench.files.tomlcheck import Table, load_toml, read_text_file
+from sinsbench.files.tomlcheck import load_toml, read_text_file
 from sinsbench.protocol.od import (
     DEVICE_NAME,
     IDENTITY,
@@ -43,11 +43,9 @@ REQUIRED_OBJECTS = (DEVICE_NAME, IDENTITY)
 @lru_cache(maxsize=1)
 def _shipped_objects() -> ObjectMap:
     """The shipped device profile's ``[objects]`` (what :func:`load_od` names without a profile),
-    read from its table here, since the profile's loader builds on this module."""
-    path = profiles_dir() / "sins-r1.toml"
-    o = Table(load_toml(path), str(path)).table("objects")
-    assert o is not None
-    return ObjectMap(**{k: o.integer(k, lo=0x1000, hi=0xFFFF) for k in ObjectMap.KEYS})
+    read from its table here, since the profile's loader (which checks it) builds on this module."""
+    table = load_toml(profiles_dir() / "sins-r1.toml")["objects"]
+    return ObjectMap(**{k: int(table[k]) for k in ObjectMap.KEYS})
 
 
 def _read_eds_text(path: Path) -> str:
