@@ -25,6 +25,7 @@ def _have_matplotlib() -> bool:
     return True
 
 
+@pytest.mark.slow
 def test_accept_gives_the_same_numbers_for_the_same_seed_and_links_its_plots(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -62,6 +63,7 @@ def test_accept_gives_the_same_numbers_for_the_same_seed_and_links_its_plots(
         assert "pip install 'sinsbench[plots]'" in summary_b
 
 
+@pytest.mark.slow
 def test_offline_says_when_the_corrections_made_navigation_worse_and_why(capsys: pytest.CaptureFixture[str]) -> None:
     """paper-test-2 (vibration along X all through the countdown and the navigation) with the
     paper's estimator: its corrections navigate worse than the lab set alone (24.8 m against
@@ -89,6 +91,7 @@ def test_the_reasons_follow_the_numbers() -> None:
     assert any("vibrates" in w for w in why) and any("f_b X cannot be observed" in w for w in why)
 
 
+@pytest.mark.slow
 def test_offline_says_nothing_of_the_kind_when_the_corrections_help(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["offline", "quiet", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)

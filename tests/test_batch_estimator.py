@@ -19,6 +19,7 @@ from .test_paper_estimator import ACCEL_DRIFT, GYRO_DRIFT, POSES, TACTICAL, make
 from .test_session import SHORT, run
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("site", ["mid-north", "south"])
 @pytest.mark.parametrize("pose", list(POSES))
 def test_noise_free_bias_drift_is_recovered(lab: CoefficientSet, pose: str, site: str) -> None:
@@ -32,6 +33,7 @@ def test_noise_free_bias_drift_is_recovered(lab: CoefficientSet, pose: str, site
     assert est.g_observable_b.all() and est.covariance.shape == (6, 6)
 
 
+@pytest.mark.slow
 def test_gyrocompassing_leaves_east_unobservable(lab: CoefficientSet) -> None:
     spec = make(lab, "Z up", "mid-north")
     rec = simulate(spec, 240, 1)
@@ -41,6 +43,7 @@ def test_gyrocompassing_leaves_east_unobservable(lab: CoefficientSet) -> None:
     assert list(est.observability.g_observable_t) == [False, False, True]
 
 
+@pytest.mark.slow
 def test_at_the_bound_where_the_paper_is_not(lab: CoefficientSet) -> None:
     """30 seeded sessions of a steady block in white noise: batch RMS within 1.3 × N/√T_still on
     every observable correction (the bound is 1.0; the paper sits near 2.14 since it keeps stage
@@ -71,6 +74,7 @@ def test_at_the_bound_where_the_paper_is_not(lab: CoefficientSet) -> None:
     assert np.all((ratio > 0.7) & (ratio < 1.4)), ratio
 
 
+@pytest.mark.slow
 def test_a_session_with_the_batch_estimator_replays(tmp_path: Path) -> None:
     from sinsbench.session.replay import replay
 

@@ -3,9 +3,12 @@ cases' seeds move by the offset, so the final round's fresh seeds come from the 
 
 from __future__ import annotations
 
+import pytest
+
 from bench.accuracy import main
 
 
+@pytest.mark.slow
 def test_pad_seed_offset_moves_the_seeds(capsys) -> None:
     assert main(["--no-still", "--pad", "warm-up", "--pad-sessions", "1", "--pad-seed-offset", "100000"]) == 0
     out = capsys.readouterr().out

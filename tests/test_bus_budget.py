@@ -77,6 +77,7 @@ def test_the_limit_leaves_room_for_the_sdos() -> None:
 _n = itertools.count()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("bitrate", "refused"), [(500_000, True), (1_000_000, False)])
 def test_a_countdown_on_a_bus_too_slow_for_the_stream_is_refused_before_it_starts(
     tmp_path: Path, capsys, bitrate: int, refused: bool
@@ -125,6 +126,7 @@ def test_the_measured_load_of_a_real_stream_lies_between_the_bounds() -> None:
     assert 111 <= bits_per_frame <= 135, bits_per_frame  # 8-byte TPDOs (and 1-byte heartbeats, SDOs)
 
 
+@pytest.mark.slow
 def test_the_live_view_shows_the_measured_bus_load(tmp_path: Path, capsys) -> None:
     short = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
     assert main(["demo", "--yes", "--record", str(tmp_path / "r"), *short, *short_settle_args(tmp_path)]) == 0

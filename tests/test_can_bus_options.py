@@ -48,6 +48,7 @@ def no_can_config(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     return home
 
 
+@pytest.mark.slow
 def test_countdown_with_python_cans_short_options(tmp_path: Path, capsys, no_can_config: Path) -> None:
     ch = _channel()
     prof = generous_profile(tmp_path)

@@ -110,6 +110,7 @@ def test_the_samples_decoded_from_any_format_are_the_links(captures: dict[str, A
 SHORT = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fmt", ["blf", "asc"])
 def test_a_session_captured_as_blf_or_asc_replays_bit_exact(tmp_path: Path, capsys, fmt: str) -> None:
     rec = tmp_path / "r"

@@ -232,6 +232,7 @@ def test_a_lost_sample_ends_the_countdown_early_as_a_no_go(kind: str, tmp_path: 
         assert s.stream.index < full - 12 * 200  # at least a whole stage less than the full countdown
 
 
+@pytest.mark.slow
 def test_with_run_to_end_the_countdown_runs_on_to_the_review(tmp_path: Path) -> None:
     cfg = replace(SHORT, run_to_end=True)
     events, prepare = at_phase("settle", drop_soon(), [])
@@ -240,6 +241,7 @@ def test_with_run_to_end_the_countdown_runs_on_to_the_review(tmp_path: Path) -> 
     assert "stage 3" in phases(events) and len(result["stages"]) == 3 and held == (ZERO, 0)
 
 
+@pytest.mark.slow
 def test_a_fault_sample_ends_the_countdown_early(tmp_path: Path) -> None:
     events, prepare = at_phase("stage 2", lambda b: setattr(b.faults, "status_bits", STATUS_GYRO_FAULT), [])
     result, _, held, events = session_run("can-virtual", tmp_path, prepare=prepare, events=events)
@@ -262,6 +264,7 @@ def test_a_vertical_reference_axis_is_refused_in_the_settle(kind: str, tmp_path:
     assert pose["reference_axis_from_vertical_deg"] == pytest.approx(0.0, abs=0.5)
 
 
+@pytest.mark.slow
 def test_a_gravity_magnitude_wrong_for_the_site_is_refused_in_the_settle(tmp_path: Path) -> None:
     sc = load_scenario("quiet").spec
     wrong = replace(sc.site, gravity_m_s2=9.83)  # another site's gravity: 3.6 mg off here
@@ -278,6 +281,7 @@ def test_a_gravity_magnitude_wrong_for_the_site_is_refused_in_the_settle(tmp_pat
     assert ok["status"] == "written" and "align" in phases(ev2)
 
 
+@pytest.mark.slow
 def test_the_settle_timer_counts_steadily(tmp_path: Path) -> None:
     seen: list[int] = []
 
@@ -303,6 +307,7 @@ def hold_until_cancelled(s: Session, review) -> bool:
     return True  # too late: the session has stopped waiting
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
 def test_the_confirmation_times_out_writes_nothing_and_keeps_reading(kind: str, tmp_path: Path) -> None:
     prof = replace(load_profile(), confirm_timeout_s=1.5)
@@ -337,6 +342,7 @@ def test_the_confirm_timeout_is_a_profile_key(tmp_path: Path) -> None:
         load_profile(tmp_path / "bad.toml")
 
 
+@pytest.mark.slow
 def test_a_no_says_that_an_earlier_sessions_corrections_are_still_applied(tmp_path: Path) -> None:
     earlier = [0.0, 0.0, 0.2 * MG, 1.0 * DEG_PER_H, 0.0, 0.0]
 
@@ -356,6 +362,7 @@ def test_a_no_says_that_an_earlier_sessions_corrections_are_still_applied(tmp_pa
     assert apply == 1 and held == pytest.approx(earlier, rel=1e-6)  # untouched
 
 
+@pytest.mark.slow
 def test_the_demo_without_yes_and_without_a_terminal_says_so(tmp_path: Path, capsys) -> None:
     short = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
     short += short_settle_args(tmp_path)
@@ -373,6 +380,7 @@ def _cbreak(fd: int) -> bool:
     return not termios.tcgetattr(fd)[3] & termios.ICANON
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("answer", [b"y\r", b"n\r", b"yes\x7f\x7f\x7fno\r"])
 def test_the_console_asks_on_a_real_terminal_and_the_text_stays(answer: bytes, tmp_path: Path) -> None:
     master, slave = os.openpty()
@@ -407,6 +415,7 @@ def test_the_console_asks_on_a_real_terminal_and_the_text_stays(answer: bytes, t
     assert "about to write to 0x2300" in screen.split("outcome")[-2]  # still on screen above the outcome
 
 
+@pytest.mark.slow
 def test_a_heartbeat_lost_while_pdos_still_flow_is_shown(tmp_path: Path) -> None:
     """The block's heartbeat producer stops in stage 1 while its TPDOs go on: the view shows it
     (on main the link only looked at the heartbeat when no sample came)."""
@@ -428,6 +437,7 @@ def test_a_heartbeat_lost_while_pdos_still_flow_is_shown(tmp_path: Path) -> None
     assert "HEARTBEAT MISSING" in seen["screen"] or "heartbeat lost" in seen["screen"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["can-virtual"])  # an unpaced UART block streams far ahead into the driver
 def test_a_block_gone_silent_shows_no_data_not_a_stale_rate(kind: str, tmp_path: Path) -> None:
     """The block goes silent in stage 1: while the session waits (5 s) the view says how long

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import canopen
 import numpy as np
+import pytest
 
 from sinsbench.cli import main
 from sinsbench.files.coefficient_file import coefficients_from_toml
@@ -18,6 +19,7 @@ from .conftest import short_settle_args
 SHORT = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
 
 
+@pytest.mark.slow
 def test_a_session_leaves_as_found_and_as_left_dcfs(tmp_path: Path, capsys) -> None:
     rec = tmp_path / "r"
     assert main(["demo", "--yes", "--json", "--record", str(rec), *SHORT, *short_settle_args(tmp_path)]) == 0

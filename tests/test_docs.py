@@ -66,6 +66,7 @@ def _resolve(doc, path: str) -> bool:
     return True
 
 
+@pytest.mark.slow
 def test_the_json_keys_the_readme_names_are_the_real_ones(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     short = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
     assert main(["demo", "--yes", "--json", "--record", str(tmp_path / "r"), *short, *short_settle_args(tmp_path)]) == 0

@@ -65,6 +65,7 @@ def _run(plan_name: str, seed: int, scale: bool = False) -> tuple[PlanEstimate, 
     return e, truth(spec.lab, spec.true, recs[0].turn_on), spec, plan
 
 
+@pytest.mark.slow
 def test_one_pose_plan_is_the_batch_estimate() -> None:
     spec = _spec()
     plan = builtin_plan("still", spec.C_bt)
@@ -132,6 +133,7 @@ def test_six_position_finds_the_scale_factors() -> None:
     np.testing.assert_allclose(e.lab_update.accel.scale_pos, LAB.accel.scale_pos * (1 + e.scale_pos))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("plan_name", "sessions"), [("flip", 30), ("six-position", 16)])
 def test_monte_carlo_within_the_plans_bound(plan_name: str, sessions: int) -> None:
     """RMS error over the plan's own Cramér–Rao bound: ≤ 1.2 for every observable correction is

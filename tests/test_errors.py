@@ -204,6 +204,7 @@ def test_a_silent_block_is_a_no_reply_link_error_with_the_timeout_code(kind: str
     assert error_exit(exc) == (EXIT_LINK, "the block refused or did not answer: ")
 
 
+@pytest.mark.slow
 def test_a_block_that_stops_streaming_is_a_link_error_without_a_made_up_abort_code() -> None:
     """The session's "stopped streaming" was a ParameterError with the SDO time-out code on
     0x2010 sub 0: no such request was ever sent, so the message named an abort code and an object
@@ -282,6 +283,7 @@ def test_a_write_answered_with_a_value_is_a_bad_frame_not_an_abort_code() -> Non
     assert error_exit(errors.BadFrameError("x")) == (EXIT_LINK, "")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", [k for k in LINKS if k in ("uart-pty", "can-virtual")])
 def test_a_store_the_block_never_confirms_nor_answers_after_is_a_no_reply(kind: str) -> None:
     """The block goes silent right after it took a store: whether the store landed cannot be read

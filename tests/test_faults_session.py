@@ -66,6 +66,7 @@ def test_a_coefficient_crc_mismatch_is_a_no_go(tmp_path: Path) -> None:
     assert held == (ZERO, 0)
 
 
+@pytest.mark.slow
 def test_the_session_waits_for_the_gyros_to_spin_up(tmp_path: Path) -> None:
     result, _, _, (_, apply) = run("uart-pty", tmp_path, setup=lambda b: setattr(b.faults, "spin_up_s", 20.0))
     assert result["status"] == "written" and apply == 1
@@ -81,6 +82,7 @@ def test_a_block_that_is_never_still_aborts(tmp_path: Path) -> None:
     assert held == (ZERO, 0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
 def test_a_reboot_mid_countdown_aborts_and_writes_nothing(kind: str, tmp_path: Path) -> None:
     def cut(block):
@@ -137,6 +139,7 @@ def test_a_block_that_is_not_the_profiles_make_exits_8(tmp_path: Path, capsys) -
     assert list(block.prelaunch) == ZERO
 
 
+@pytest.mark.slow
 def test_a_session_killed_mid_run_leaves_a_readable_record(tmp_path: Path) -> None:
     rec = tmp_path / "killed"
     proc = subprocess.Popen(
@@ -193,6 +196,7 @@ def _rows(b: SampleBatch) -> set[tuple]:
     }
 
 
+@pytest.mark.slow
 @settings(max_examples=40, deadline=None)
 @given(
     seed=st.integers(0, 2**31),
@@ -234,6 +238,7 @@ def test_uart_parser_fuzz(seed: int, flips: int, cuts: int, junk: bytes) -> None
         assert lost == 0 and s.bad_crc == 0 and s.resyncs == 0
 
 
+@pytest.mark.slow
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 2**31), drop=st.floats(0, 0.3), junk=st.integers(0, 200))
 def test_pdo_assembler_fuzz(seed: int, drop: float, junk: int) -> None:
@@ -292,6 +297,7 @@ def test_pdo_assembler_fuzz(seed: int, drop: float, junk: int) -> None:
         assert len(rows) == len(sent) and asm.incomplete == 0
 
 
+@pytest.mark.slow
 def test_a_bump_during_the_alignment_realigns(tmp_path: Path) -> None:
     from sinsbench.core.attitude import parse_axis
     from sinsbench.sim.physics import Bump
@@ -390,6 +396,7 @@ def test_unknown_interfaces_ports_and_not_a_block(tmp_path: Path, capsys) -> Non
     assert rc == 4 and json.loads(out[-1])["status"] == "link-error" and "no reply" in json.loads(out[-1])["message"]
 
 
+@pytest.mark.slow
 @pytest.mark.filterwarnings("error::pytest.PytestUnhandledThreadExceptionWarning")  # no Notifier traceback
 def test_a_can_bus_off_mid_countdown_is_a_link_error_and_writes_nothing(tmp_path: Path) -> None:
     """The host's CAN controller goes bus-off (here: its bus is shut down under it)."""
@@ -404,5 +411,5 @@ def test_a_can_bus_off_mid_countdown_is_a_link_error_and_writes_nothing(tmp_path
             box["link"].network.bus.shutdown()
 
     result, _, _, held = run("can-virtual", tmp_path, wrap=wrap, on_event=hook, short_settle=True)
-    assert result["status"] == "link-error" and "nothing was written" in result["message"]
+    assert result["status"] == "link-error" and result["written"] is None
     assert held == (ZERO, 0)

@@ -98,6 +98,7 @@ class _Capture:
         return code, json.loads(buf.getvalue().strip().splitlines()[-1])
 
 
+@pytest.mark.slow
 def test_demo_sessions_accumulate_in_the_default_history(fleet: Fleet, monkeypatch: pytest.MonkeyPatch,
                                                         capsys: pytest.CaptureFixture[str]) -> None:
     monkeypatch.setenv("XDG_DATA_HOME", str(fleet.xdg))
@@ -123,6 +124,7 @@ def test_demo_sessions_accumulate_in_the_default_history(fleet: Fleet, monkeypat
     assert len(capsys.readouterr().out.strip().splitlines()) == 1 + 6 * 6
 
 
+@pytest.mark.slow
 def test_a_block_whose_y_gyro_jumped_10_sigma_is_a_no_go(fleet: Fleet) -> None:
     code, res = fleet.codes[1], fleet.results[1]
     assert code == 5 and res["status"] == "no-go" and res["written"] is None
@@ -140,6 +142,7 @@ def test_a_block_whose_y_gyro_jumped_10_sigma_is_a_no_go(fleet: Fleet) -> None:
     assert main(["replay", str(fleet.records[1])]) == 0  # the record, its history event in it, still verifies
 
 
+@pytest.mark.slow
 def test_the_same_block_without_the_jump_is_written(fleet: Fleet) -> None:
     assert fleet.codes[0] == 0 and fleet.codes[2] == 0
     res = fleet.results[2]
@@ -150,6 +153,7 @@ def test_the_same_block_without_the_jump_is_written(fleet: Fleet) -> None:
     assert not first["history"]["finding"]["predictions_si"] and "from 3 on" in first["history"]["finding"]["note"]
 
 
+@pytest.mark.slow
 def test_history_plot_draws_the_block(fleet: Fleet, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     pytest.importorskip("matplotlib")
     png = tmp_path / "drift.png"
@@ -158,6 +162,7 @@ def test_history_plot_draws_the_block(fleet: Fleet, tmp_path: Path, capsys: pyte
     assert f"plot: {png}" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_history_plot_without_matplotlib_says_how(fleet: Fleet, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                                  capsys: pytest.CaptureFixture[str]) -> None:
     monkeypatch.setitem(sys.modules, "matplotlib", None)  # import matplotlib: ModuleNotFoundError
@@ -180,6 +185,7 @@ def test_history_usage_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert "--history mysql://x/y" in capsys.readouterr().err and not (tmp_path / "r").exists()
 
 
+@pytest.mark.slow
 def test_an_unreachable_history_never_blocks_a_session(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))  # bound, not listening: connections are refused
@@ -198,6 +204,7 @@ def test_an_unreachable_history_never_blocks_a_session(tmp_path: Path, capsys: p
         assert [x.status for x in store.sessions("1")] == ["written"]
 
 
+@pytest.mark.slow
 def test_the_live_view_shows_the_blocks_trend_beside_the_estimate(fleet: Fleet) -> None:
     from rich.console import Console
 

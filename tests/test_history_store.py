@@ -70,6 +70,7 @@ def _variants(e: SessionEntry, n: int, tag: str) -> list[SessionEntry]:
     ]
 
 
+@pytest.mark.slow
 def test_a_real_record_is_stored_whole_and_read_back(target: str, record: Path) -> None:
     e = entry_from_record(record)
     result = json.loads((record / "result.json").read_text())
@@ -87,6 +88,7 @@ def test_a_real_record_is_stored_whole_and_read_back(target: str, record: Path) 
     assert back.written is not None and back.written["verified"] is True and back.block_holds_set == "new"
 
 
+@pytest.mark.slow
 def test_import_is_idempotent_by_digest(
     target: str, record: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -117,6 +119,7 @@ def test_an_unreadable_record_is_refused_by_name(
     assert "result.json: missing" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_two_writers_at_once_lose_nothing(target: str, record: Path) -> None:
     e = entry_from_record(record)
     batches = [_variants(e, 12, f"w{k}") for k in range(4)]
@@ -160,6 +163,7 @@ with HistoryStore(target) as store:
 """
 
 
+@pytest.mark.slow
 def test_two_processes_storing_at_once_lose_nothing(target: str, record: Path) -> None:
     procs = [
         subprocess.Popen([sys.executable, "-c", _WRITER, target, str(record), f"p{k}", "15"], cwd=ROOT,
@@ -189,6 +193,7 @@ Dies(sys.argv[1]).add(entry_from_record(sys.argv[2]))
 """
 
 
+@pytest.mark.slow
 def test_a_writer_killed_mid_store_leaves_no_partial_row(target: str, record: Path) -> None:
     p = subprocess.run([sys.executable, "-c", _KILLED, target, str(record)], cwd=ROOT, capture_output=True,
                        text=True, timeout=300)
@@ -201,6 +206,7 @@ def test_a_writer_killed_mid_store_leaves_no_partial_row(target: str, record: Pa
         assert len(store.sessions(entry_from_record(record).serial)[0].corrections) == 6
 
 
+@pytest.mark.slow
 def test_the_schema_upgrades_from_v1(target: str, record: Path) -> None:
     store = HistoryStore(target, migrate=False)  # the engine only (SQLite's locking as always)
     v1_row = {

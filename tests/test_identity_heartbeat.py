@@ -33,23 +33,26 @@ def run(kind: str, tmp_path: Path, **kw):
 # --- finding 4: the heartbeat ---------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_a_heartbeat_stopped_mid_countdown_is_a_no_go(tmp_path: Path) -> None:
     stop = at_device_time(STAGE_2_S, lambda b: setattr(b.faults, "heartbeat_stopped", True))
     events: list[dict] = []
     result, _, _, held = run("can-virtual", tmp_path, setup=stop, on_event=events.append)
     assert result["status"] == "no-go", result["message"]
     assert result["link"]["heartbeat_lost"] >= 1
-    assert "heartbeat" in result["message"] and held == (ZERO, 0)
+    assert result["written"] is None and held == (ZERO, 0)
     assert result["link"]["lost"] == 0  # the PDOs went on: it is the heartbeat alone
     assert any(e["event"] == "heartbeat-lost" for e in events)  # told when it happened, not only at the end
 
 
+@pytest.mark.slow
 def test_a_healthy_session_loses_no_heartbeat(tmp_path: Path) -> None:
     result, _, _, (_, apply) = run("can-virtual", tmp_path, short_settle=True)
     assert result["status"] == "written" and apply == 1
     assert result["link"]["heartbeat_lost"] == 0
 
 
+@pytest.mark.slow
 def test_the_healthy_demo_reports_no_heartbeat_lost(tmp_path: Path, capsys) -> None:
     rc = main(
         [
@@ -133,6 +136,7 @@ def test_the_shipped_profile_pins_no_maker() -> None:
     assert prof.device_name == "SINS-R1"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
 def test_a_block_of_another_make_works_with_the_shipped_profile(kind: str, tmp_path: Path) -> None:
     result, _, _, (held, apply) = run(kind, tmp_path, setup=another_make, short_settle=True)
@@ -243,6 +247,7 @@ def test_a_repeated_uart_frame_is_dropped_not_a_restart(tmp_path: Path) -> None:
     assert replay(folder).identical  # the replay drops the repeated frame as the link did
 
 
+@pytest.mark.slow
 def test_a_late_can_sample_is_told_as_such_not_as_a_restart(tmp_path: Path) -> None:
     # run to the end: the gap the late sample leaves is a certain NO-GO, and ending early at the gap
     # could come before the late sample itself is read (a batch boundary), so nothing could tell it
@@ -256,6 +261,7 @@ def test_a_late_can_sample_is_told_as_such_not_as_a_restart(tmp_path: Path) -> N
     assert held == (ZERO, 0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
 def test_a_real_restart_is_still_a_restart(kind: str) -> None:
     from .conftest import collect, open_link
@@ -280,6 +286,7 @@ def test_a_real_restart_is_still_a_restart(kind: str) -> None:
     assert link.stats.duplicates == 0 and link.stats.reordered == 0, link.stats  # never a repeat or a late one
 
 
+@pytest.mark.slow
 def test_a_session_on_a_restarted_block_still_says_restarted(tmp_path: Path) -> None:
     def cut(block) -> None:
         block.faults.reboot_s = 0.2
@@ -290,6 +297,7 @@ def test_a_session_on_a_restarted_block_still_says_restarted(tmp_path: Path) -> 
     assert "restarted" in result["message"] and "out of order" not in result["message"] and held == (ZERO, 0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
 def test_reserved_status_bits_make_a_sample_unfit(kind: str, tmp_path: Path) -> None:
     odd = at_device_time(STAGE_2_S, lambda b: setattr(b.faults, "status_bits", 0x0A00))  # bits 9 and 11

@@ -145,6 +145,7 @@ def assert_block_holds_the_truth(block: IndependentBlock, spec: BlockSpec, resul
 
 
 # --- the block is right: plain sessions that pass on main -----------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("link", LINKS)
 def test_a_level_block_of_the_shipped_make_is_written_with_the_truth(
     capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
@@ -159,6 +160,7 @@ def test_a_level_block_of_the_shipped_make_is_written_with_the_truth(
     assert_block_holds_the_truth(block, spec, result)
 
 
+@pytest.mark.slow
 def test_late_replies_within_the_reply_window_still_work(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     # Every reply 20 ms late, the stream paced at 20 × real time (the paced mode's test), within the
     # generous test window: 20 ms of the ICD's 50 ms left a 30 ms margin that a loaded run missed
@@ -180,6 +182,7 @@ def test_replies_later_than_the_uart_window_write_nothing(capsys: pytest.Capture
 
 
 # --- desired behaviour ---------------------------------------------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("link", LINKS)
 def test_a_level_block_of_another_make_is_written_with_the_truth(
     capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
@@ -190,6 +193,7 @@ def test_a_level_block_of_another_make_is_written_with_the_truth(
     assert_block_holds_the_truth(block, spec, result)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("link", LINKS)
 def test_a_block_with_an_earlier_applied_set_gets_the_new_one(
     capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
@@ -201,6 +205,7 @@ def test_a_block_with_an_earlier_applied_set_gets_the_new_one(
     assert_block_holds_the_truth(block, spec, result)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("link", LINKS)
 def test_a_block_of_another_make_with_an_earlier_applied_set_gets_the_new_one(
     capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
@@ -211,6 +216,7 @@ def test_a_block_of_another_make_with_an_earlier_applied_set_gets_the_new_one(
     assert_block_holds_the_truth(block, spec, result)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("link", "roll_deg", "pitch_deg"),
     [("uart", 12.0, 0.0), ("uart", 0.0, 40.0), ("uart", -25.0, 30.0), ("can", 0.0, 40.0)],
@@ -224,6 +230,7 @@ def test_a_tilted_block_gets_its_vertical_correction_along_up(
     assert_block_holds_the_truth(block, spec, result)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("link", LINKS)
 def test_a_block_that_stores_another_value_than_written_ends_applying_nothing(
     capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
@@ -237,6 +244,7 @@ def test_a_block_that_stores_another_value_than_written_ends_applying_nothing(
     assert result["written"]["block_holds_set"] == "none"
 
 
+@pytest.mark.slow
 def test_a_heartbeat_that_stops_mid_countdown_is_not_written(
     capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
@@ -259,6 +267,7 @@ def test_a_heartbeat_that_stops_mid_countdown_is_not_written(
     assert result["link"]["heartbeat_lost"] >= 1
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("link", LINKS)
 def test_a_power_cut_during_the_write_back_leaves_nothing_from_before_it_applied(
     capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
@@ -278,6 +287,7 @@ def test_a_power_cut_during_the_write_back_leaves_nothing_from_before_it_applied
     assert rc != 0 and result["status"] != "written"
 
 
+@pytest.mark.slow
 def test_a_cable_pulled_during_the_write_back_leaves_no_mixed_set_applied(
     capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
@@ -366,6 +376,7 @@ def test_the_independent_block_answers_as_the_icd_says(link: str) -> None:
         assert lnk.read(0x2100, 7) == pytest.approx(0.01) and lnk.read(0x2100, 8) == pytest.approx(spec.b_lab[1])
 
 
+@pytest.mark.slow
 def test_a_sensor_fault_mid_countdown_is_announced_by_emcy_and_not_written(
     capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:

@@ -18,6 +18,7 @@ from .conftest import short_settle_args
 SHORT = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
 
 
+@pytest.mark.slow
 def test_the_demo_says_nothing_in_numpy_reprs_or_none(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["demo", "--yes", "--record", str(tmp_path / "r"), *SHORT, *short_settle_args(tmp_path)]) == 0
     out = capsys.readouterr()
@@ -51,6 +52,7 @@ def test_no_can_interface_anywhere_says_so_not_none(
     assert "no CAN interface: give --interface and --channel" in err and "None" not in err
 
 
+@pytest.mark.slow
 def test_a_reboot_mid_countdown_says_nothing_was_written_once(tmp_path: Path) -> None:
     from .test_faults_session import run_hooked
 

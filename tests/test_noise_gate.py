@@ -133,6 +133,7 @@ def noisy(arw_deg_sqrt_h: float):
     return replace(sc, noise=replace(sc.noise, gyro_arw=arw_deg_sqrt_h * DEG_PER_SQRT_H))
 
 
+@pytest.mark.slow
 def test_three_times_the_arw_spec_is_no_go_before_the_countdown_ends(tmp_path: Path) -> None:
     """A block with 3 × the profile's ARW spec (0.09 °/√h), over CANopen: the gate is certain at
     the end of the alignment, the countdown ends early as a NO-GO naming ARW and the spec, the
@@ -163,6 +164,7 @@ def test_the_noisy_block_scenario_over_uart(tmp_path: Path) -> None:
 # --- sinsbench allan RECORD|SCENARIO ------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_allan_command_on_a_record_gives_the_sessions_own_figures(tmp_path: Path, capsys) -> None:
     """A quiet session over CANopen is written with its noise table all pass and no moved bias;
     `sinsbench allan RECORD` decodes its capture and prints the same figures (the same data: the
@@ -254,6 +256,7 @@ def test_the_live_view_shows_the_noise_against_spec() -> None:
     assert "noise   VRW 49.9" in text and "(spec ≤ 0.0300) fail" in text
 
 
+@pytest.mark.slow
 def test_a_bias_that_moves_between_stages_is_a_warning_in_the_review_and_result(tmp_path: Path) -> None:
     """A block warming up fast (τ 60 s, 50 µg/°C on X): its accelerometer X bias moves by far more
     than its noise between the 12 s stages. The profile's warm-up wait is opened wide (100 °C/min)

@@ -74,6 +74,7 @@ def _vertical_written_checks(est, verdict, truth: Corrections, C_bt: np.ndarray,
     assert est.observability.projector_b("f") == pytest.approx(np.outer(up, up), abs=1e-9)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("estimator", [estimate_batch, estimate_paper], ids=["batch", "paper"])
 @pytest.mark.parametrize(("roll", "pitch"), ATTITUDES)
 def test_the_vertical_accelerometer_correction_is_written_at_any_attitude(
@@ -146,6 +147,7 @@ def _east_drifting_block(lab: CoefficientSet, east_deg_h: float, noise=TACTICAL)
     )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("estimator", ["batch", "paper"])
 def test_gyrocompass_azimuth_sigma_carries_the_east_gyro(lab: CoefficientSet, estimator: str) -> None:
     """A block drifting 1 °/h east: the azimuth comes out ~4.7° off. Main reported 0.06–0.14°
@@ -169,6 +171,7 @@ def test_gyrocompass_azimuth_sigma_carries_the_east_gyro(lab: CoefficientSet, es
     assert al.azimuth_sigma_rad == pytest.approx(math.hypot(al.azimuth_noise_sigma_rad, prior / horiz), rel=1e-9)
 
 
+@pytest.mark.slow
 def test_the_review_says_survey_the_azimuth_with_limits_in_their_own_units(lab: CoefficientSet) -> None:
     spec, _ = _east_drifting_block(lab, 1.0)
     rec = simulate(spec, 240, 5)
@@ -188,6 +191,7 @@ def test_the_review_says_survey_the_azimuth_with_limits_in_their_own_units(lab: 
     assert any("above the 0.1 µg trusted" in r for r in f_msgs), f_msgs
 
 
+@pytest.mark.slow
 def test_a_good_gyro_gyrocompasses_and_its_session_is_a_go(lab: CoefficientSet) -> None:
     """Gyrocompassing is judged by the block's drift: a navigation-grade gyro (0.05 °/h prior, 0.01 °/h
     east drift, 0.001 °/√h) finds the azimuth to a fraction of a degree and passes the review."""
@@ -234,6 +238,7 @@ def test_no_fixed_floor_a_short_record_has_no_sigma_and_is_a_no_go(lab: Coeffici
     assert any("too short to measure its own noise" in r for r in v.reasons), v.reasons
 
 
+@pytest.mark.slow
 def test_at_the_shortest_session_the_sigma_is_honest(lab: CoefficientSet) -> None:
     """At the 10 s minimum the measured sigma agrees with the errors over 60 sessions."""
     spec = tilted_spec(lab, 12, 20)
@@ -276,6 +281,7 @@ def test_review_limits_are_checked_on_the_written_vector(lab: CoefficientSet) ->
 E2E = [("uart-pty", 12, 40), ("can-virtual", 45, 45), ("uart-pty", 30, 20), ("can-virtual", 0, 40)]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("kind", "roll", "pitch"), E2E)
 def test_a_tilted_block_gets_its_vertical_correction_end_to_end(
     kind: str, roll: float, pitch: float, tmp_path: Path
@@ -362,6 +368,7 @@ def test_the_cli_refuses_the_short_session_before_opening_the_link(capsys: pytes
     assert "too short" in err and "shortest session is 10 s" in err and "no-such-port" not in err
 
 
+@pytest.mark.slow
 def test_a_gyrocompass_session_says_survey_the_azimuth_and_writes_nothing() -> None:
     """Through CANopen: the quiet block gyrocompassed. Main wrote it (azimuth 8° off, σ 0.33°) or
     refused it with "1.6 °/h is above the 0 µg / 1.00 °/h trusted"."""

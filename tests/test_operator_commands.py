@@ -395,6 +395,7 @@ def test_coeffs_read_shows_0x2300_and_whether_it_is_applied(capsys: pytest.Captu
 SHORT = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
 
 
+@pytest.mark.slow
 def test_records_list_and_show_with_operator_and_notes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     rec = tmp_path / "records"
     argv = ["demo", "--yes", "--json", "--record", str(rec / "s1"), "--operator", "A. Tester", "--notes", "pad 2 [dry]"]
@@ -459,6 +460,7 @@ def test_ports_lists_serial_ports_and_probes_only_local_can_interfaces(
 
 
 # --- logging ---------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_canopen_log_lines_go_to_the_log_file_or_verbose_never_raw_on_stderr(tmp_path: Path) -> None:
     silent = ["coeffs", "read", "--link", "canopen", "--interface", "virtual", "--channel", f"nobody-{os.getpid()}"]
     p = cli(*silent)

@@ -154,6 +154,7 @@ def test_gyrocompassing_makes_east_unobservable(lab: CoefficientSet) -> None:
     assert abs(np.dot(est.alignment.C_bt @ obs.g_b, found_east)) < 1e-18
 
 
+@pytest.mark.slow
 def test_sigmas_agree_with_the_errors_over_a_monte_carlo(lab: CoefficientSet) -> None:
     """50 seeded sessions: RMS error / RMS reported sigma within [0.7, 1.4] on every observable
     correction (a sigma wrong by 2× lands at 0.5 or 2). Also the paper's noise: ≈ 1.07 N/√60 s."""

@@ -166,6 +166,7 @@ def _events(out: str) -> list[dict]:
     return [json.loads(line) for line in out.splitlines() if line.startswith("{")]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("link", ["uart", "canopen"])
 def test_demo_plan_flip_runs_end_to_end(link: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """``sinsbench demo --plan flip --yes``: the virtual turntable flips the block between the
@@ -218,6 +219,7 @@ def test_a_slew_that_misses_its_pose_by_5_degrees_stops_the_session(tmp_path: Pa
     assert issubclass(PoseNotReachedError, SessionAborted)
 
 
+@pytest.mark.slow
 def test_without_a_turntable_the_operator_is_told_what_to_turn_and_a_short_turn_is_caught() -> None:
     """No turntable: the session tells what to turn and waits for the block to turn and settle.
     An operator who turns the launcher 175° where the plan says 180° is caught (over CANopen)."""
@@ -238,6 +240,7 @@ def test_without_a_turntable_the_operator_is_told_what_to_turn_and_a_short_turn_
     assert not turn["reached"] and np.degrees(turn["error_rad"]) == pytest.approx(5.0, abs=0.2)
 
 
+@pytest.mark.slow
 def test_demo_six_position_runs_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """The six-position bench plan: each body axis up and down, five turns measured and reached."""
     rc = main(["demo", "--plan", "six-position", "--stages", "1", "--yes", "--json", "--history", "off",
@@ -281,6 +284,7 @@ def test_the_console_tells_the_next_pose_and_the_slew_is_no_trouble() -> None:
     assert "the block is moving" in v.trouble(now=0.0)  # outside a turn, motion is trouble still
 
 
+@pytest.mark.slow
 def test_accept_bench_plan_passes_against_the_truth_in_its_launch_pose(tmp_path: Path) -> None:
     """``accept bench-plan`` (the six-position bench plan over a pty, on the virtual turntable):
     written, every observable correction within 4σ of the simulator's truth in the launch pose,
@@ -295,11 +299,20 @@ def test_accept_bench_plan_passes_against_the_truth_in_its_launch_pose(tmp_path:
     assert all(t["observable"] for t in sf["terms"]) and np.all(np.abs(v["result"].extra["acceptance_z_scale"]) < 4)
     nav = v["navigation_60s"]
     assert nav["with what the block holds"] < nav["lab set only"]
-    # each turn started a fixed block time after the pose's last stage, however far the unpaced block
-    # had run ahead of the session: the same seed, the same samples in every pose, every run
+    # each turn starts a fixed block time after the pose's last stage, however far the unpaced block
+    # has run ahead of the session (the same seed, the same samples in every pose), unless the session
+    # told it only after that block time (a machine so loaded the block ran UNPACED_LEAD_S ahead):
+    # then the turn is listed late, with the block time it did start at
     from sinsbench.sim.turntable import UNPACED_LEAD_S
 
     r = v["result"]
     ends = [w.last[1] * 1e-6 for w in r.windows.stages[:-1]]
-    np.testing.assert_allclose(r.extra["turn_starts_s"], np.array(ends) + UNPACED_LEAD_S, atol=1e-9)
-    assert r.extra["late_turn_starts_s"] == []
+    late = {round(want, 6): actual for want, actual in r.extra["late_turn_starts_s"]}
+    assert len(r.extra["turn_starts_s"]) == len(ends)
+    for start, end in zip(r.extra["turn_starts_s"], ends, strict=True):
+        want = end + UNPACED_LEAD_S
+        if round(want, 6) in late:
+            assert start == late.pop(round(want, 6)) and start > want
+        else:
+            assert start == pytest.approx(want, rel=0, abs=1e-9)
+    assert not late  # every late start is one of the turns

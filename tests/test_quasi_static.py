@@ -130,6 +130,7 @@ from .test_session import run  # noqa: E402
 SWAY_SESSION = SessionConfig(align_seconds=30, stages=2, stage_seconds=10, mark_seconds=1, settle_seconds=2, yes=True)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("kind", "scenario"), [("uart-pty", "pad-sway"), ("can-virtual", "gusty")])
 def test_a_swaying_launcher_is_not_motion_end_to_end(kind: str, scenario: str, tmp_path: Path) -> None:
     # gusty: 2′ of modes and gusts at 0.1-1 Hz, 20 m above the pivot, 0.01 g pad vibration; at
@@ -147,6 +148,7 @@ def test_a_swaying_launcher_is_not_motion_end_to_end(kind: str, scenario: str, t
     assert done and done[0]["waited_s"] == 0.0 and not [e for e in events if e["event"] == "warm-up"]
 
 
+@pytest.mark.slow
 def test_a_005_deg_bump_under_sway_restarts_the_stage_end_to_end(tmp_path: Path) -> None:
     # the stage starts after the settle (20 s) and the alignment (30 s) of device time, and the
     # UART block runs ahead of the session by at most its queue (10 s): 10 s into a 30 s stage

@@ -54,6 +54,7 @@ def run_with_cut(kind, tmp_path, phase, after, during_store=False, config=SHORT)
 # test_writeback_safety's matrix. Here the steps where the write-back does something else: apply
 # = 0 (1), the first value (2), a value 0.0 that reads back as sent after the restart (3), the
 # stamp (8) and apply = 1 (9).
+@pytest.mark.slow
 @pytest.mark.parametrize("after", [1, 2, 3, 8, 9])
 def test_a_power_cut_after_each_write_back_step_leaves_the_old_set(after: int, tmp_path: Path) -> None:
     result, block, folder, (held, apply) = run_with_cut("uart-pty", tmp_path, "write", after)
@@ -65,6 +66,7 @@ def test_a_power_cut_after_each_write_back_step_leaves_the_old_set(after: int, t
     assert rec["written"]["block_holds_set"] == "old"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("after", [1, 9])
 def test_the_same_on_canopen(after: int, tmp_path: Path) -> None:
     result, block, _, (held, apply) = run_with_cut("can-virtual", tmp_path, "write", after)
@@ -77,6 +79,7 @@ def _sets():
     return lab
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("after", "during_store"),
     # the writes at the fold's phase boundaries (apply = 0, the coefficients, the store, the zeroing

@@ -90,6 +90,7 @@ def _lines(folder: Path) -> list[str]:
     return (folder / "events.jsonl").read_text().splitlines(keepends=True)
 
 
+@pytest.mark.slow
 def test_an_intact_record_replays(copy: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["replay", str(copy)]) == EXIT_OK
     r = replay(copy)
@@ -99,6 +100,7 @@ def test_an_intact_record_replays(copy: Path, capsys: pytest.CaptureFixture[str]
     assert out["identical"] and out["differences"] == []
 
 
+@pytest.mark.slow
 def test_a_can_record_replays_and_is_verified_the_same(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     folder = tmp_path / "can"
     assert _session("can-virtual", folder)["status"] == "written"
@@ -108,6 +110,7 @@ def test_a_can_record_replays_and_is_verified_the_same(tmp_path: Path, capsys: p
     _refused(folder, capsys, "before the session's 'result' event")
 
 
+@pytest.mark.slow
 def test_a_no_go_and_a_declined_record_replay(tmp_path: Path) -> None:
     """The verification knows the sessions that write nothing: no write-back events, no ``written``.
     (The fault-bit NO-GO runs to the end: a countdown ended early has no estimate to reproduce.)"""

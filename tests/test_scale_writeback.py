@@ -58,6 +58,7 @@ def _six(s) -> np.ndarray:
 
 
 # --- the S± written with 0x2300, end to end on both links ------------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
 def test_six_position_session_writes_the_scale_factors_into_0x2100_verified(kind: str) -> None:
     """A block whose S± drifted by 150–300 ppm, the six-position plan on the virtual turntable:
@@ -113,6 +114,7 @@ def test_six_position_session_writes_the_scale_factors_into_0x2100_verified(kind
     assert ev["terms"][0]["name"] == "S+ X"
 
 
+@pytest.mark.slow
 def test_a_fold_after_six_positions_stores_the_scale_factors_with_the_biases(tmp_path: Path) -> None:
     """``--fold`` after the six-position plan: the S± are stored with the folded biases (the fold
     adds the bias alone to the lab set with its new S±); the block then needs no correction: its
@@ -299,6 +301,7 @@ def test_a_nudge_before_the_slew_is_not_taken_for_the_slew() -> None:
 
 
 # --- accept: the truth at the moment the corrections refer to ----------------------------------------
+@pytest.mark.slow
 def test_accept_judges_against_the_truth_at_the_end_of_the_last_stage(tmp_path: Path) -> None:
     """`accept wander` (bias random walk): the verdict's truth is the block's truth at the end of
     the session's last stage, wander included (as `demo` compares), not the power-up's constant

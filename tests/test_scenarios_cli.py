@@ -70,6 +70,7 @@ def test_a_malformed_scenario_names_file_and_key(tmp_path: Path, old: str, new: 
     assert str(p) in str(info.value)
 
 
+@pytest.mark.slow
 def test_cli_offline_json_reports_corrections_against_truth(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["offline", "quiet", "--json"]) == EXIT_OK
     doc = json.loads(capsys.readouterr().out)
@@ -90,6 +91,7 @@ def test_cli_offline_json_reports_corrections_against_truth(capsys: pytest.Captu
     assert doc["warnings"] == []
 
 
+@pytest.mark.slow
 def test_cli_table_and_errors(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     assert main(["offline", "quiet"]) == EXIT_OK
     out = capsys.readouterr().out

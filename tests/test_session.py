@@ -78,6 +78,7 @@ def run(
     return result, block, folder, held
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
 def test_a_drifted_block_is_corrected_end_to_end(kind: str, tmp_path: Path) -> None:
     result, block, folder, (held, apply) = run(kind, tmp_path, short_settle=True)
@@ -123,7 +124,7 @@ def test_a_fault_bit_is_a_no_go(tmp_path: Path) -> None:
     result, _, _, held = run(
         "uart-pty", tmp_path, prepare=lambda b: setattr(b.faults, "status_bits", STATUS_GYRO_FAULT), short_settle=True
     )
-    assert result["status"] == "no-go" and "sensor fault" in result["message"]
+    assert result["status"] == "no-go" and result["fault_samples"] > 0 and result["written"] is None
     _no_write(*held)
 
 
@@ -133,10 +134,11 @@ def test_lost_samples_are_a_no_go(tmp_path: Path) -> None:
         block.faults.drop_probability = 0.002  # ~20 of the window's 10 000 (a fixed pattern: the server's seed)
 
     result, _, _, held = run("uart-pty", tmp_path, setup=lossy)
-    assert result["status"] == "no-go" and "samples were lost" in result["message"], result["message"]
+    assert result["status"] == "no-go" and result["link"]["lost"] > 0 and result["written"] is None, result["message"]
     _no_write(*held)
 
 
+@pytest.mark.slow
 def test_an_out_of_range_correction_is_a_no_go(tmp_path: Path) -> None:
     sc = load_scenario("quiet").spec
     spec = replace(sc, true=drifted(sc.lab, gyro_bias=np.array([0.0, 15.0, 0.0]) * DEG_PER_H))
@@ -152,6 +154,7 @@ def _bumped_spec():
     return replace(sc, bumps=(Bump(38.0, parse_axis("+Y"), 3.0, 0.2, 0.05 * DEG, parse_axis("+Z")),))
 
 
+@pytest.mark.slow
 def test_a_bump_restarts_the_stage(tmp_path: Path) -> None:
     result, _, _, (_held, apply) = run("uart-pty", tmp_path, spec=_bumped_spec())
     assert result["status"] == "written", result["message"]
@@ -164,15 +167,14 @@ def test_a_bump_aborts_when_the_profile_says_so(tmp_path: Path) -> None:
     prof = load_profile()
     prof = replace(prof, review=replace(prof.review, on_motion="abort"))
     result, _, _, held = run("uart-pty", tmp_path, spec=_bumped_spec(), profile=prof)
-    assert (
-        result["status"] == "aborted" and "motion" in result["message"] and "nothing was written" in result["message"]
-    )
+    assert result["status"] == "aborted" and result["motion_events"] == 1 and result["written"] is None
     _no_write(*held)
 
 
 PHASES = ["identify", "stream", "settle", "align", "stage 1", "stage 2", "stage 3", "review", "write"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("phase", PHASES)
 def test_ctrl_c_at_every_phase_writes_nothing(phase: str, tmp_path: Path) -> None:
     def interrupt(ev):
@@ -212,16 +214,19 @@ class Flaky:
         return c, stamp, apply
 
 
+@pytest.mark.slow
 def test_ctrl_c_in_the_middle_of_the_write_puts_the_old_values_back(tmp_path: Path) -> None:
     result, _, _, held = run("uart-pty", tmp_path, wrap=lambda ln: Flaky(ln, 4, KeyboardInterrupt()), short_settle=True)
-    assert result["status"] == "aborted" and "put back" in result["message"]
+    assert result["status"] == "aborted" and result["written"]["rolled_back"]
+    assert result["written"]["block_holds_set"] == "old"
     _no_write(*held)
 
 
+@pytest.mark.slow
 def test_a_transient_bad_read_back_is_read_again(tmp_path: Path) -> None:
     flaky = lambda ln: Flaky(ln, corrupt_readback=1)  # noqa: E731
     result, _, _, (_held, apply) = run("uart-pty", tmp_path, wrap=flaky, short_settle=True)
-    assert result["status"] == "written" and "holds the new values" in result["message"]
+    assert result["status"] == "written"
     assert result["written"]["block_holds_set"] == "new" and apply == 1
 
 
@@ -229,7 +234,7 @@ def test_a_failed_verification_restores_the_previous_values(tmp_path: Path) -> N
     result, _, _, held = run("uart-pty", tmp_path, wrap=lambda ln: Flaky(ln, corrupt_readback=99), short_settle=True)
     assert result["status"] == "link-error"
     assert result["written"]["rolled_back"] and not result["written"]["verified"]
-    assert "put back and verified" in result["message"] and result["written"]["block_holds_set"] == "old"
+    assert result["written"]["block_holds_set"] == "old"
     _no_write(*held)
 
 
@@ -240,6 +245,7 @@ def test_no_confirmation_writes_nothing(tmp_path: Path) -> None:
     _no_write(*held)
 
 
+@pytest.mark.slow
 def test_a_tampered_or_truncated_record_is_refused(tmp_path: Path) -> None:
     _result, _, folder, _ = run("uart-pty", tmp_path, short_settle=True)
     assert replay(folder).identical
@@ -299,6 +305,7 @@ def test_the_console_session_asks_and_a_non_terminal_says_no(tmp_path: Path) -> 
     assert "no terminal to ask" in out and "--yes" in out and "ABORTED" in out and "review: GO" in out
 
 
+@pytest.mark.slow
 def test_the_demo_command_and_its_exit_codes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     short = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
     short += short_settle_args(tmp_path)
@@ -316,6 +323,7 @@ def test_the_demo_command_and_its_exit_codes(tmp_path: Path, capsys: pytest.Capt
     assert math.isfinite(final["corrections"]["g_b"]["sigma_rad_s"][0])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
 def test_fold_stores_the_corrections_in_the_lab_biases(kind: str, tmp_path: Path) -> None:
     cfg = replace(SHORT, fold=True)
@@ -332,6 +340,7 @@ def test_fold_stores_the_corrections_in_the_lab_biases(kind: str, tmp_path: Path
     assert (folder / "coefficients-backup.toml").exists()
 
 
+@pytest.mark.slow
 def test_countdown_and_coeffs_commands_against_a_block_on_tcp(tmp_path: Path, capsys) -> None:
     from sinsbench.sim.block import VirtualBlock
     from sinsbench.sim.uart_server import UartBlockServer

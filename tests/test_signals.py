@@ -12,7 +12,6 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -31,7 +30,7 @@ from .test_session import SHORT, ZERO
 # in it; the shortest countdown the batch estimator accepts (2 s + 3 × 4 s of still data ≥ 10 s)
 # leaves 8 s or more between any phase signalled here and the write.
 SHORT_ARGS = ["--align-seconds", "2", "--stage-seconds", "4", "--mark-seconds", "1", "--settle-seconds", "2"]
-TIMEOUT_S = 120.0  # generous: a loaded two-core machine
+TIMEOUT_S = 120.0  # a process told to end that has not after this long is stuck (a loaded two-core machine)
 
 
 def _lines(stream) -> queue.Queue:
@@ -47,19 +46,13 @@ def _lines(stream) -> queue.Queue:
 
 
 def _wait_for(q: queue.Queue, phase: str, seen: list[dict]) -> None:
-    end = time.monotonic() + TIMEOUT_S
-    while time.monotonic() < end:
-        try:
-            line = q.get(timeout=1.0)
-        except queue.Empty:
-            continue
-        if line is None:
-            raise AssertionError(f"the session ended before phase {phase!r}: {seen[-3:]}")
+    """Read the session's JSON lines until its ``phase`` event (the process's end fails it)."""
+    while (line := q.get()) is not None:
         ev = json.loads(line)
         seen.append(ev)
         if ev.get("event") == "phase" and ev.get("phase") == phase:
             return
-    raise AssertionError(f"no phase {phase!r} within {TIMEOUT_S} s")
+    raise AssertionError(f"the session ended before phase {phase!r}: {seen[-3:]}")
 
 
 def _demo(rec: Path, *extra: str, **kw) -> subprocess.Popen:
@@ -84,6 +77,7 @@ def _check_record(rec: Path, signame: str) -> dict:
     return {"result": result, "events": events}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("signals", "phase", "code"),
     [
@@ -119,6 +113,7 @@ def test_a_signal_ends_the_session_like_ctrl_c(signals, phase: str, code: int, t
         assert ignored == later
 
 
+@pytest.mark.slow
 def test_sigterm_while_the_confirmation_waits_on_a_terminal(tmp_path: Path) -> None:
     """The console session on a real pseudo-terminal, SIGTERM while its prompt waits."""
     rec = tmp_path / "rec"
@@ -130,31 +125,36 @@ def test_sigterm_while_the_confirmation_waits_on_a_terminal(tmp_path: Path) -> N
     proc = _demo(rec, *one, stdin=slave, stdout=slave, stderr=slave, env=env, close_fds=True)
     os.close(slave)
     screen = bytearray()
+    seen = threading.Condition()
+    closed = threading.Event()
 
     def drain() -> None:
         while True:
             try:
                 data = os.read(master, 65536)
             except OSError:
-                return
+                data = b""
+            with seen:
+                screen.extend(data)
+                if not data:
+                    closed.set()
+                seen.notify_all()
             if not data:
                 return
-            screen.extend(data)
 
-    threading.Thread(target=drain, daemon=True).start()
+    reader = threading.Thread(target=drain, daemon=True)
+    reader.start()
     try:
-        end = time.monotonic() + TIMEOUT_S
-        events = rec / "events.jsonl"
-        while not (events.exists() and '"phase": "confirm"' in events.read_text()):
-            assert time.monotonic() < end and proc.poll() is None, f"no confirmation: {bytes(screen[-2000:])!r}"
-            time.sleep(0.05)
+        with seen:  # the prompt on the terminal, or the terminal closed (the session ended)
+            seen.wait_for(lambda: b"[y/N]" in screen or closed.is_set())
+        assert not closed.is_set(), f"no confirmation: {bytes(screen[-2000:])!r}"
         os.kill(proc.pid, signal.SIGTERM)
         rc = proc.wait(TIMEOUT_S)
+        reader.join()  # the terminal's last output, read to its end
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-        time.sleep(0.2)
         os.close(master)
     assert rc == 143
     got = _check_record(rec, "SIGTERM")
@@ -182,6 +182,7 @@ class SignalOnWrite:
         return self._link.write(index, sub, value)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("kind", "first", "second", "code"),
     [

@@ -40,6 +40,7 @@ def _errors_and_sigmas(name: str, seeds: range, start_s: float = 0.0, seconds: f
     return spec, out
 
 
+@pytest.mark.slow
 def test_a_swaying_launcher_gives_errors_within_sigmas_at_the_bound() -> None:
     """pad-sway (0.5′ at 0.45 Hz, 0.3′ at 0.8 Hz, 8 m above the pivot), 80 s records: main's gyro
     sigmas were 3–20 × N/√T (the scatter of one-second sub-means is the sway's) and its gyro
@@ -123,6 +124,7 @@ def test_a_preview_costs_its_new_samples_and_changes_nothing(monkeypatch: pytest
     assert np.array_equal(with_previews.g_sigma_b, plain.g_sigma_b)
 
 
+@pytest.mark.slow
 def test_a_swaying_session_through_a_real_link_lands_within_4_sigma(tmp_path: Path) -> None:
     """One short session on the virtual block over a real pseudo-terminal, the launcher swaying
     (pad-sway): written, and every gyro correction within 4σ of the truth (the profile's motion

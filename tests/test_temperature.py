@@ -49,6 +49,7 @@ def test_canopen_polls_the_temperature_once_a_block_second_and_holds_it() -> Non
     assert 10.0 <= held[0] and held[-1] <= 35.0 and held[-1] > held[0] + 1.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
 def test_the_session_waits_for_the_warm_up_and_reports_the_temperature(kind: str, tmp_path: Path) -> None:
     events: list[dict] = []

@@ -37,6 +37,7 @@ def _fast_warm_up():
     return replace(spec, rate_hz=100.0, thermal=replace(spec.thermal, tau_s=60.0))
 
 
+@pytest.mark.slow
 def test_a_warm_up_is_estimated_at_its_end_within_sigma_with_the_temperature() -> None:
     spec = _fast_warm_up()
     rec = simulate(spec, 120.0, 1, start_s=20.0)
@@ -67,6 +68,7 @@ def test_a_warm_up_is_estimated_at_its_end_within_sigma_with_the_temperature() -
     assert abs(err_r[4]) > 2.5 * sig_r[4], (err_r[4], sig_r[4])
 
 
+@pytest.mark.slow
 def test_a_thermally_steady_block_keeps_its_fit() -> None:
     """quiet (25 °C throughout): a temperature that does not change has nothing to fit, and the
     thermal grid would turn a specified Gauss–Markov floor into a walk: the fit is the one without
@@ -83,6 +85,7 @@ def test_a_thermally_steady_block_keeps_its_fit() -> None:
     assert np.array_equal(e.f_sigma_b, r.f_sigma_b) and np.array_equal(e.g_sigma_b, r.g_sigma_b)
 
 
+@pytest.mark.slow
 def test_a_block_without_temperature_in_some_blocks_falls_back_to_the_ramp() -> None:
     """CANopen before its first poll of 0x2011: the first samples carry NaN. A block without a
     temperature has no temperature change, so the thermal model cannot be used: the time ramps,
@@ -99,6 +102,7 @@ def test_a_block_without_temperature_in_some_blocks_falls_back_to_the_ramp() -> 
     assert np.array_equal(e.corrections.f_b, r.corrections.f_b) and np.array_equal(e.f_sigma_b, r.f_sigma_b)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
 def test_a_session_on_a_warming_block_gives_the_estimator_its_temperature(kind: str, tmp_path: Path) -> None:
     """Through the real links: the UART frames carry the temperature per sample, the CANopen link

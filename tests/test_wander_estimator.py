@@ -66,6 +66,7 @@ def _z(spec, cfg: BatchConfig, seeds: range) -> np.ndarray:
     return np.array(out)
 
 
+@pytest.mark.slow
 def test_a_gauss_markov_bias_is_estimated_at_the_end_with_an_honest_sigma() -> None:
     """Five seeded 90 s records (20 normalised errors): with the block's specified bias
     instability in the model the RMS of error/σ is 0.6–1.5 (measured 0.88 on these five, 0.86 on
@@ -146,6 +147,7 @@ def test_a_malformed_wander_spec_names_its_key(key: str, value: float) -> None:
         BatchConfig(**kwargs)
 
 
+@pytest.mark.slow
 def test_a_block_still_warming_up_is_fitted_as_a_ramp_at_the_end() -> None:
     """The warm-up scenario 30 s after power-up (its vertical accelerometer bias climbs ~17 µg/s:
     the scale factor's 20 ppm/°C read as a bias along gravity, plus the bias coefficient), one

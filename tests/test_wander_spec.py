@@ -113,6 +113,7 @@ def test_a_bad_wander_key_is_refused_by_name(tmp_path: Path, keys: dict[str, str
     assert str(exc.value).startswith(str(tmp_path / "spec.toml"))
 
 
+@pytest.mark.slow
 def test_a_uart_session_carries_the_profiles_wander_and_its_replay_uses_the_records(tmp_path: Path) -> None:
     """A session over a pseudo-terminal whose profile specifies a wander of 0.3 °/h (τ 120 s) and
     20 µg: meta.json and result.json carry it, the gyro sigmas are wider than the white ones (1.27 ×
@@ -203,6 +204,7 @@ def _pad_record(name: str, seed: int):
     return spec, rec, run_on_record(est, rec.dv_raw, rec.dth_raw, 60.0, rec.temperature_c)
 
 
+@pytest.mark.slow
 def test_a_block_within_its_spec_gets_the_bounds_sigma_not_a_wider_one() -> None:
     """A warm-up record (seed 194000 of docs/benchmarks.md's final table: the block within the
     profile's 5 µg / 0.01 °/h, its noise hinting at a wander) with the profile's spec: the
@@ -225,6 +227,7 @@ def test_a_block_within_its_spec_gets_the_bounds_sigma_not_a_wider_one() -> None
     assert wander_warnings(e, load_profile().noise.wander) == []
 
 
+@pytest.mark.slow
 def test_a_block_wandering_beyond_its_spec_is_said_so() -> None:
     """A `wander` record (Gauss–Markov 20 µg / 0.2 °/h at 120 s plus random walks: 4–20 × the
     profile's 5 µg / 0.01 °/h at 600 s) whose 240 s show the accelerometers' wander (seed 193001):
@@ -243,6 +246,7 @@ def test_a_block_wandering_beyond_its_spec_is_said_so() -> None:
     assert len(said) == 1 + (b_g > WANDER_WARN_BAYES)
 
 
+@pytest.mark.slow
 def test_a_session_on_a_block_wandering_beyond_its_spec_warns_in_the_review(tmp_path: Path) -> None:
     """Over a pseudo-terminal, 66 s of still data (past the minute the fit needs to weigh a
     wander) from a block whose accelerometers wander by a Gauss–Markov 200 µg at τ 30 s, 40 × the

@@ -265,6 +265,7 @@ def test_a_block_that_lies_on_read_back_is_left_applying_nothing(kind: str, earl
     assert block.apply == 0 and out.holds["apply"] == 0
 
 
+@pytest.mark.slow
 def test_the_lying_block_ends_a_session_unverified_with_exit_9(tmp_path: Path, capsys) -> None:
     from sinsbench.sim.uart_server import UartBlockServer
 
@@ -288,6 +289,7 @@ def test_the_lying_block_ends_a_session_unverified_with_exit_9(tmp_path: Path, c
     assert json.loads((tmp_path / "r" / "result.json").read_text())["status"] == "unverified"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("after", [5])
 def test_a_session_on_canopen_cut_mid_write_leaves_the_blocks_own_zeroed_set(after: int, tmp_path: Path) -> None:
     """End to end on CANopen, an earlier set applied: the cut zeroes 0x2300; the session writes
@@ -319,6 +321,7 @@ def test_a_session_on_canopen_cut_mid_write_leaves_the_blocks_own_zeroed_set(aft
     assert json.loads((folder / "result.json").read_text())["written"]["block_holds_set"] == "none"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("k", [5, 9])
 def test_the_host_killed_mid_write_leaves_nothing_or_a_whole_set(k: int, tmp_path: Path) -> None:
     """The session runs in its own process against a block on loopback TCP (an earlier set
@@ -376,6 +379,7 @@ def fresh_fold(bench, earlier: bool):
     return fresh(bench, earlier)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("bench", ["can-virtual"], indirect=True)
 @pytest.mark.parametrize("earlier", [False, True], ids=["first-session", "earlier-set-applied"])
 @pytest.mark.parametrize("fault", ["cut", "pull", "ctrl-c"])
