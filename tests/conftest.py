@@ -122,8 +122,13 @@ def open_link(
         yield block, h.server, h.link
 
 
-def collect(link, n: int, timeout: float = 20.0):
-    """At least ``n`` samples from ``link`` (fails the test after ``timeout`` seconds)."""
+HANG_S = 120.0
+"""How long a helper waits for what it waits for before it calls the test stuck: a guard against a
+hang, never a measurement (a loaded two-core machine runs the virtual block several times slower)."""
+
+
+def collect(link, n: int, timeout: float = HANG_S):
+    """At least ``n`` samples from ``link`` (a stuck stream fails the test after ``timeout`` s)."""
     import time
 
     from sinsbench.protocol.samples import SampleBatch
@@ -208,9 +213,9 @@ def short_window_when(link, lost) -> None:
     link._send_write = wrap(link._send_write, True)
 
 
-def wait_until(cond, timeout: float = 30.0, what: str = "the condition", step=None) -> None:
-    """Wait for ``cond()`` to hold (fails the test after ``timeout`` s); ``step()`` runs between
-    polls (reading samples, say), else a short sleep."""
+def wait_until(cond, timeout: float = HANG_S, what: str = "the condition", step=None) -> None:
+    """Wait for ``cond()`` to hold (a condition that never comes fails the test after ``timeout``
+    s); ``step()`` runs between polls (reading samples, say), else a short sleep."""
     import time
 
     end = time.monotonic() + timeout
@@ -230,7 +235,7 @@ def sample_index(batch):
     return batch.time_us.astype(np.int64) // 5000 - 1
 
 
-def collect_from(link, first: int, n: int, timeout: float = 30.0):
+def collect_from(link, first: int, n: int, timeout: float = HANG_S):
     """At least ``n`` samples numbered ``first`` or later since power-up (200 Hz, no time wrap);
     what came before is read and dropped."""
     import time

@@ -17,7 +17,7 @@ import pytest
 from sinsbench.cli import main
 from sinsbench.files.device_profile import load_profile
 
-from .conftest import generous_profile
+from .conftest import generous_profile, wait_until
 from .test_faults_session import STAGE_2_S, at_device_time, run_hooked
 from .test_session import SHORT, ZERO
 from .test_session import run as _run
@@ -267,10 +267,7 @@ def test_a_real_restart_is_still_a_restart(kind: str) -> None:
     from .conftest import collect, open_link
 
     def until(cond, what: str) -> None:
-        end = time.monotonic() + 30.0
-        while not cond():
-            assert time.monotonic() < end, f"no {what} within 30 s"
-            link.read_samples(0.1)
+        wait_until(cond, what=what, step=lambda: link.read_samples(0.1))
 
     with open_link(kind) as (block, _, link):
         collect(link, 3000)  # far past the tracker's reorder window
@@ -360,10 +357,7 @@ def test_a_start_sent_as_soon_as_the_boot_up_is_seen_is_not_lost() -> None:
         block.faults.reboot_s = 0.2
         bootups = link.bootups
         block.power_cut()
-        end = time.monotonic() + 30.0
-        while link.bootups == bootups:
-            assert time.monotonic() < end, "no boot-up within 30 s"
-            link.read_samples(0.01)
+        wait_until(lambda: link.bootups != bootups, what="the boot-up", step=lambda: link.read_samples(0.01))
         link.start_stream()  # at once, as a host may
         time.sleep(1.0)  # the boot has ended by now
         assert block.operational, "the start was undone by the rest of the boot"

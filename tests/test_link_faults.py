@@ -133,9 +133,7 @@ def test_a_uart_cable_pulled_and_put_back(tmp_path) -> None:
     with open_link("uart-tcp") as (_block, server, link):
         before = collect(link, 200)
         server._conn.close()  # the cable: pulled
-        deadline = time.monotonic() + 10
-        while link.stats.reconnects == 0 and time.monotonic() < deadline:
-            link.read_samples(0.1)
+        wait_until(lambda: link.stats.reconnects > 0, what="the reconnect", step=lambda: link.read_samples(0.1))
         after = collect(link, 400)
         assert link.stats.reconnects == 1
         assert any("back" in e for e in link.events)

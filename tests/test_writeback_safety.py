@@ -186,6 +186,7 @@ def _matrix():
 CAN_ONLY = [("late", k) for k in (5, 9)] + [("pull-forever", k) for k in (1, 2, 9)]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("earlier", [False, True], ids=["first-session", "earlier-set-applied"])
 @pytest.mark.parametrize(("bench", "fault", "k"), list(_matrix()), indirect=["bench"])
 def test_an_interrupted_write_back_leaves_nothing_or_one_whole_set(bench, fault: str, k: int, earlier: bool) -> None:
