@@ -210,7 +210,7 @@ def test_a_slew_that_misses_its_pose_by_5_degrees_stops_the_session(tmp_path: Pa
         held = list(block.prelaunch), block.apply
     assert result.status == "aborted" and STATUS_EXIT[result.status] == 6
     assert "pose 2 ('flipped 180°') not reached: the block turned" in result.message
-    assert "-175.0" in result.message and "nothing was written" in result.message  # 185°: what was measured
+    assert "-175.0" in result.message and result.written is None  # 185°: what was measured
     (turn,) = result.extra["plan"]["turns"]
     assert not turn["reached"] and np.degrees(turn["error_rad"]) == pytest.approx(5.0, abs=0.2)
     assert turn["distance_sigma"] > 10
