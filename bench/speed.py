@@ -157,7 +157,7 @@ def long_countdown(
 def live_session(seconds: float) -> tuple[float, dict]:
     """CPU share of one core the host uses for a real-time 1000 Hz session over UART/TCP (the
     virtual block runs in its own process, so only the host is measured)."""
-    from drivers.uart import UartLink
+    from sinsbench.drivers.uart import UartLink
     from sinsbench.files.device_profile import load_profile
     from sinsbench.session.runner import Session, SessionConfig
 
@@ -239,8 +239,8 @@ def live_countdown(minutes: float = 60.0, stages: int = 3, lead_s: float = 120.0
 
     from rich.console import Console
 
-    from drivers.uart import UartLink
     from sinsbench.console import ConsoleUI, site_text
+    from sinsbench.drivers.uart import UartLink
     from sinsbench.files.device_profile import load_profile
     from sinsbench.session.runner import Session, SessionConfig
     from sinsbench.sim.uart_server import IN_PROCESS_REPLY_TIMEOUT_S

@@ -23,7 +23,13 @@ from functools import cache
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+FOLDERS = {"sinsbench": "sinsbench", "drivers": "sinsbench.drivers"}
+"""The source folders walked, and the dotted name each is imported as: ``drivers/`` is the top-level
+folder of the layout and ships as ``sinsbench.drivers`` (the ``sinsbench/drivers`` link, and the
+wheel)."""
 PACKAGES = ("sinsbench", "drivers")
+"""The project's first-party top-level names (``drivers`` only as the folder: an ``import drivers``
+is an import of a module in no layer)."""
 
 # --- the layers --------------------------------------------------------------------------------
 LAYERS = {
@@ -41,7 +47,7 @@ LAYERS = {
     "sinsbench.console": "console",
     "sinsbench.commands": "commands",
     "sinsbench.cli": "cli",
-    "drivers": "drivers",
+    "sinsbench.drivers": "drivers",
 }
 """Module (or package) → layer; a module is in the layer of its longest listed prefix."""
 
@@ -128,16 +134,20 @@ class Import:
 
 
 def module_name(path: Path) -> str:
-    """``sinsbench/session/review.py`` → ``sinsbench.session.review`` (a package: its ``__init__``)."""
-    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    """``sinsbench/session/review.py`` → ``sinsbench.session.review``, ``drivers/uart.py`` →
+    ``sinsbench.drivers.uart`` (a package: its ``__init__``)."""
+    first, *rest = path.relative_to(ROOT).with_suffix("").parts
+    parts = [*FOLDERS.get(first, first).split("."), *rest]
     if parts[-1] == "__init__":
         parts.pop()
     return ".".join(parts)
 
 
 def modules() -> list[Path]:
-    """Every module of the packages, sorted."""
-    return sorted(p for pkg in PACKAGES for p in (ROOT / pkg).rglob("*.py"))
+    """Every module of the source folders, sorted (``sinsbench/drivers``, the link to ``drivers/``,
+    is walked once, as ``drivers/``)."""
+    link = ROOT / "sinsbench" / "drivers"
+    return sorted(p for folder in FOLDERS for p in (ROOT / folder).rglob("*.py") if not p.is_relative_to(link))
 
 
 def _is_project_module(name: str) -> bool:

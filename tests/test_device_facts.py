@@ -134,7 +134,7 @@ def _move_corrections(eds: str) -> str:
 
 
 def test_a_profile_that_moves_the_corrections_is_honoured_over_a_real_uart_link(tmp_path: Path) -> None:
-    from drivers.uart import UartLink
+    from sinsbench.drivers.uart import UartLink
     from sinsbench.session.identity import WrongDeviceError, probe_layout
     from sinsbench.session.writeback import write_corrections
     from sinsbench.sim.block import VirtualBlock
@@ -223,7 +223,7 @@ def test_the_virtual_block_sends_the_tpdos_its_eds_maps(tmp_path: Path) -> None:
     """An EDS that groups the sample fields otherwise: the virtual block packs its TPDOs by it
     and the CANopen link, reading the mapping from the block, gets the same samples as from the
     shipped grouping (real python-can virtual bus, the canopen stack)."""
-    from drivers.canopen_link import CanopenLink
+    from sinsbench.drivers.canopen_link import CanopenLink
     from sinsbench.session.identity import check_mapping
     from sinsbench.sim.block import VirtualBlock
     from sinsbench.sim.can_server import CanBlockServer

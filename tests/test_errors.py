@@ -21,8 +21,8 @@ from pathlib import Path
 import pytest
 from rich.console import Console
 
-import drivers
 import sinsbench
+import sinsbench.drivers
 from sinsbench import errors
 from sinsbench.cli import _dispatch
 from sinsbench.commands.common import EXIT_LINK, error_exit
@@ -53,7 +53,7 @@ def _documented() -> dict[str, tuple[int | None, str | None]]:
 
 def _every_module() -> None:
     """Import every module of sinsbench and drivers, so that every exception class is defined."""
-    for pkg in (sinsbench, drivers):
+    for pkg in (sinsbench, sinsbench.drivers):
         for info in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + "."):
             importlib.import_module(info.name)
 
@@ -162,9 +162,9 @@ def test_a_bug_is_not_taken_for_an_expected_failure() -> None:
 
 
 def test_the_old_names_are_the_tree_s_classes() -> None:
-    from drivers.base import LinkError as BaseLinkError
-    from drivers.lock import PortBusyError
     from sinsbench.commands.common import LinkUnavailableError
+    from sinsbench.drivers.base import LinkError as BaseLinkError
+    from sinsbench.drivers.lock import PortBusyError
     from sinsbench.files.tomlcheck import ConfigError
     from sinsbench.session.identity import WrongDeviceError
     from sinsbench.session.replay import RecordError, RecordMissingError
@@ -250,7 +250,7 @@ def test_a_write_answered_with_a_value_is_a_bad_frame_not_an_abort_code() -> Non
     import os
     import threading
 
-    from drivers.uart import UartLink
+    from sinsbench.drivers.uart import UartLink
     from sinsbench.protocol.uart_framing import FrameParser, encode_value
 
     master, slave = os.openpty()

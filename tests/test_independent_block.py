@@ -22,10 +22,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from drivers.base import BlockLink
-from drivers.canopen_link import CanopenLink
-from drivers.uart import UartLink
 from sinsbench.cli import main
+from sinsbench.drivers.base import BlockLink
+from sinsbench.drivers.canopen_link import CanopenLink
+from sinsbench.drivers.uart import UartLink
 from sinsbench.protocol.abort import ParameterError
 from tests.independent_block import DEG_PER_H, MG, SHIPPED_PRODUCT, SHIPPED_VENDOR, BlockSpec, make_block
 from tests.independent_block.block import IndependentBlock

@@ -51,7 +51,7 @@ def _where(imp: Import) -> str:
 
 def test_every_module_is_in_a_layer() -> None:
     names = [module_name(p) for p in modules()]
-    assert len(names) > 50 and "sinsbench.session.runner" in names and "drivers.uart" in names
+    assert len(names) > 50 and "sinsbench.session.runner" in names and "sinsbench.drivers.uart" in names
     unplaced = [n for n in names if layer_of(n) is None]
     assert not unplaced, f"modules in no layer (add them to tests/layers.py LAYERS): {unplaced}"
 
@@ -103,7 +103,7 @@ def test_no_module_imports_itself_through_others() -> None:
 def test_the_walk_finds_who_imports_the_drivers() -> None:
     """The rules are kept on the real imports: the commands (the composition root) and the
     simulator's harness import ``drivers``, and no other module outside it does."""
-    importers = {i.module for i in walk() if i.target.split(".")[0] == "drivers" and layer_of(i.module) != "drivers"}
+    importers = {i.module for i in walk() if layer_of(i.target) == "drivers" and layer_of(i.module) != "drivers"}
     assert "sinsbench.commands.common" in importers
     assert all(layer_of(m) == "commands" or m in MODULE_MAY_IMPORT for m in importers), importers
 
@@ -135,7 +135,11 @@ def _check(module: str, source: str) -> list[str | None]:
         ("sinsbench.protocol.pdo", "from sinsbench.session.identity import check_identity", True),
         # the session: never a driver, the simulator, a command, the CLI or the console
         ("sinsbench.session.runner", "from sinsbench.protocol import abort\nimport threading, time", False),
-        ("sinsbench.session.runner", "class S:\n    def run(self):\n        from drivers.base import LinkError", True),
+        (
+            "sinsbench.session.runner",
+            "class S:\n    def run(self):\n        from sinsbench.drivers.base import LinkError",
+            True,
+        ),
         ("sinsbench.session.runner", "from sinsbench.sim.block import VirtualBlock", True),
         ("sinsbench.session.runner", "from sinsbench.commands.common import EXIT_OK", True),
         ("sinsbench.session.runner", "import sinsbench.cli", True),
@@ -146,19 +150,29 @@ def _check(module: str, source: str) -> list[str | None]:
         # the simulator: never the session, a command or a driver (the harness alone may connect one)
         ("sinsbench.sim.block", "from sinsbench.session.writeback import write_corrections", True),
         ("sinsbench.sim.block", "from sinsbench.commands import common", True),
-        ("sinsbench.sim.block", "from drivers.uart import UartLink", True),
-        ("sinsbench.sim.harness", "from drivers.uart import UartLink", False),
+        ("sinsbench.sim.block", "from sinsbench.drivers.uart import UartLink", True),
+        ("sinsbench.sim.harness", "from sinsbench.drivers.uart import UartLink", False),
         # the drivers: never the session, the simulator or a command
-        ("drivers.uart", "from .base import BlockLink\nfrom sinsbench.protocol import od\nimport serial", False),
-        ("drivers.uart", "from sinsbench.session.review import review", True),
-        ("drivers.uart", "def f():\n    from sinsbench.sim import uart_server", True),
-        ("drivers.uart", "from sinsbench.commands.common import open_link", True),
+        (
+            "sinsbench.drivers.uart",
+            "from .base import BlockLink\nfrom sinsbench.protocol import od\nimport serial",
+            False,
+        ),
+        ("sinsbench.drivers.uart", "from sinsbench.session.review import review", True),
+        ("sinsbench.drivers.uart", "def f():\n    from sinsbench.sim import uart_server", True),
+        ("sinsbench.drivers.uart", "from sinsbench.commands.common import open_link", True),
         # the composition root imports everything; a real-block command never the simulator
-        ("sinsbench.commands.session", "from drivers.uart import UartLink\nfrom sinsbench.sim import block", False),
+        (
+            "sinsbench.commands.session",
+            "from sinsbench.drivers.uart import UartLink\nfrom sinsbench.sim import block",
+            False,
+        ),
         ("sinsbench.commands.status", "def f():\n    from sinsbench.sim.scenarios import load_scenario", True),
+        # drivers/ is imported as sinsbench.drivers: its folder's own name is a module in no layer
+        ("sinsbench.commands.common", "from drivers.uart import UartLink", True),
         ("sinsbench.commands.common", "from sinsbench.sim.scenarios import load_site", True),
         ("sinsbench.commands.status", "from sinsbench.cli import main", True),
-        ("sinsbench.cli", "from drivers.base import LinkError", True),
+        ("sinsbench.cli", "from sinsbench.drivers.base import LinkError", True),
         ("sinsbench.newthing", "import numpy", True),
     ],
 )
@@ -182,7 +196,9 @@ def test_imports_are_resolved_as_python_does() -> None:
         ("sinsbench.core.units", True),
         ("can.interfaces", True),
     ]
-    assert [i.target for i in imports_of(FAKE, "from .base import BlockLink", "drivers.uart")] == ["drivers.base"]
+    assert [i.target for i in imports_of(FAKE, "from .base import BlockLink", "sinsbench.drivers.uart")] == [
+        "sinsbench.drivers.base"
+    ]
     init = ROOT / "sinsbench" / "estimators" / "__init__.py"
     assert [i.target for i in imports_of(init, "from .batch import BatchEstimator")] == ["sinsbench.estimators.batch"]
 

@@ -91,7 +91,7 @@ def test_a_reboot_is_seen_as_a_boot_up(kind: str) -> None:
 def test_python_can_configuration_is_honoured(monkeypatch: pytest.MonkeyPatch) -> None:
     """With no interface or channel given, the link takes python-can's own configuration
     (here its environment variables), as every python-can program does."""
-    from drivers.canopen_link import CanopenLink
+    from sinsbench.drivers.canopen_link import CanopenLink
     from sinsbench.sim.can_server import CanBlockServer
 
     monkeypatch.setenv("CAN_INTERFACE", "virtual")
@@ -148,7 +148,7 @@ def test_a_uart_cable_pulled_and_put_back(tmp_path) -> None:
 def test_a_bus_gone_under_the_link_fails_it_at_once_without_a_notifier_traceback() -> None:
     """Bus-off (here: the host's bus shut down under the running Notifier): the next read raises
     LinkError naming the bus error, parameters too; the Notifier thread does not die with a traceback."""
-    from drivers.base import LinkError
+    from sinsbench.drivers.base import LinkError
 
     with open_link("can-virtual") as (_block, _server, link):
         collect(link, 20)

@@ -80,7 +80,7 @@ def cli(*args: str, stdin=subprocess.DEVNULL, timeout: float = 120.0) -> subproc
 
 # --- the port lock ---------------------------------------------------------------------------
 def test_a_second_process_on_a_held_pty_is_told_the_port_is_busy_and_sends_nothing() -> None:
-    from drivers.uart import UartLink
+    from sinsbench.drivers.uart import UartLink
 
     with served("uart") as (block, args):
         link = UartLink(args[-1], reply_timeout=TEST_REPLY_TIMEOUT_S)  # the ICD's 50 ms failed a loaded run here
@@ -103,7 +103,7 @@ def test_a_second_process_on_a_held_pty_is_told_the_port_is_busy_and_sends_nothi
 
 
 def test_a_second_process_on_a_held_can_node_is_told_it_is_busy() -> None:
-    from drivers.canopen_link import CanopenLink
+    from sinsbench.drivers.canopen_link import CanopenLink
 
     with served("can") as (_block, args):
         link = CanopenLink("virtual", args[-1], sdo_timeout=TEST_REPLY_TIMEOUT_S)
@@ -122,8 +122,8 @@ def test_a_second_process_on_a_held_can_node_is_told_it_is_busy() -> None:
 
 
 def test_two_opens_in_one_process_and_a_symlinked_device_share_the_lock(tmp_path: Path) -> None:
-    from drivers.lock import PortBusyError
-    from drivers.uart import UartLink
+    from sinsbench.drivers.lock import PortBusyError
+    from sinsbench.drivers.uart import UartLink
 
     with served("uart") as (_block, args):
         first = UartLink(args[-1])
@@ -145,8 +145,8 @@ def test_two_opens_in_one_process_and_a_symlinked_device_share_the_lock(tmp_path
 def test_a_device_another_program_opened_exclusively_is_busy() -> None:
     import serial
 
-    from drivers.lock import PortBusyError
-    from drivers.uart import UartLink
+    from sinsbench.drivers.lock import PortBusyError
+    from sinsbench.drivers.uart import UartLink
 
     with served("uart") as (_block, args):
         other = serial.Serial(args[-1], exclusive=True)  # e.g. a terminal program that asked for it
@@ -165,7 +165,7 @@ def test_a_device_another_program_opened_exclusively_is_busy() -> None:
 
 
 def test_a_killed_holder_leaves_no_stale_lock(tmp_path: Path) -> None:
-    from drivers.lock import BlockLock, PortBusyError, lock_holder
+    from sinsbench.drivers.lock import BlockLock, PortBusyError, lock_holder
 
     key = f"uart:/dev/opcli-test-{os.getpid()}-{time.monotonic_ns()}"
     code = (
@@ -483,7 +483,7 @@ def test_the_lock_folder_and_files_are_open_to_every_user(tmp_path: Path, monkey
     folder is made like /tmp (1777) and the files 0666, whatever the umask."""
     import stat
 
-    from drivers.lock import BlockLock, lock_dir
+    from sinsbench.drivers.lock import BlockLock, lock_dir
 
     monkeypatch.setenv("SINSBENCH_LOCK_DIR", str(tmp_path / "locks"))
     old = os.umask(0o022)

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import sinsbench
 from sinsbench.cli import EXIT_CONFIG, EXIT_OK, main
 from sinsbench.core.units import DEG_PER_H
 from sinsbench.files.site_file import load_site
@@ -112,12 +113,16 @@ def test_the_wheel_carries_the_packages_and_the_profiles(tmp_path: Path) -> None
     names = set(zipfile.ZipFile(wheel).namelist())
     for must in (
         "sinsbench/estimators/paper.py",
-        "drivers/__init__.py",
+        "sinsbench/drivers/__init__.py",
+        "sinsbench/drivers/uart.py",
         "sinsbench/_profiles/scenarios/quiet.toml",
         "sinsbench/_profiles/coefficients/sins-r1-lab.toml",
         "sinsbench/_profiles/sites/example-range.toml",
     ):
         assert must in names, must
+    # only sinsbench at the top of site-packages: drivers/ ships inside it, as sinsbench.drivers, once
+    assert {n.split("/")[0] for n in names} == {"sinsbench", f"sinsbench-{sinsbench.__version__}.dist-info"}
+    assert len(names) == len(set(names)) and not any(n.endswith(".pyc") for n in names)
 
 
 @pytest.mark.parametrize("where", [["--tcp", "0"], ["--pty"]])
@@ -125,7 +130,7 @@ def test_sim_runs_as_its_own_process_and_a_driver_talks_to_it(where: list[str]) 
     import subprocess
     import sys
 
-    from drivers.uart import UartLink
+    from sinsbench.drivers.uart import UartLink
 
     from .conftest import TEST_REPLY_TIMEOUT_S
 

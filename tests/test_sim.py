@@ -43,7 +43,7 @@ def test_a_speed_the_line_cannot_carry_is_refused_with_the_figure(capsys: pytest
 def test_a_paced_block_whose_host_does_not_read_loses_frames_and_still_answers() -> None:
     """At 10× nobody reads for a while: the block does not pile up an unbounded backlog in front
     of its replies; the frames that did not fit are lost (counted by the host), parameters work."""
-    from drivers.uart import UartLink
+    from sinsbench.drivers.uart import UartLink
     from sinsbench.sim.block import VirtualBlock
     from sinsbench.sim.scenarios import load_scenario
     from sinsbench.sim.uart_server import _PACED_IN_FLIGHT, UartBlockServer

@@ -392,8 +392,8 @@ def make_link(
     argument names (``reply_timeout``, ``sdo_timeout``, ``retries``, ...), over both.
 
     This is the composition root's one place that imports ``drivers``."""
-    from drivers.canopen_link import CanopenLink
-    from drivers.uart import UartLink
+    from sinsbench.drivers.canopen_link import CanopenLink
+    from sinsbench.drivers.uart import UartLink
     from sinsbench.files.eds import load_od
 
     if address.kind == "uart":

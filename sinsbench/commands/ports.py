@@ -35,7 +35,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def _holder(key: str) -> str | None:
     """Who holds the sinsbench lock of ``key`` (None: free)."""
-    from drivers.lock import lock_holder
+    from sinsbench.drivers.lock import lock_holder
 
     return lock_holder(key)
 
@@ -44,7 +44,7 @@ def serial_ports() -> list[dict[str, Any]]:
     """pyserial's list of serial ports, each with the session that holds it."""
     from serial.tools import list_ports
 
-    from drivers.lock import uart_lock_key
+    from sinsbench.drivers.lock import uart_lock_key
 
     out = []
     for p in sorted(list_ports.comports(), key=lambda p: p.device):
@@ -115,7 +115,7 @@ def survey() -> dict[str, Any]:
     has_socketcan = socketcan_available()
     devices = kernel_can_devices()
     detected = detected_can() if has_socketcan else []
-    from drivers.lock import can_lock_key, lock_dir
+    from sinsbench.drivers.lock import can_lock_key, lock_dir
 
     for d in devices:
         d["node_0x20_held_by"] = _holder(can_lock_key("socketcan", d["channel"], 0x20))
