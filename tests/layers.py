@@ -23,7 +23,13 @@ from functools import cache
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+FOLDERS = {"sinsbench": "sinsbench", "drivers": "sinsbench.drivers"}
+"""The source folders walked, and the dotted name each is imported as: ``drivers/`` is the top-level
+folder of the layout and ships as ``sinsbench.drivers`` (the ``sinsbench/drivers`` link, and the
+wheel)."""
 PACKAGES = ("sinsbench", "drivers")
+"""The project's first-party top-level names (``drivers`` only as the folder: an ``import drivers``
+is an import of a module in no layer)."""
 
 # --- the layers --------------------------------------------------------------------------------
 LAYERS = {
@@ -41,7 +47,7 @@ LAYERS = {
     "sinsbench.console": "console",
     "sinsbench.commands": "commands",
     "sinsbench.cli": "cli",
-    "drivers": "drivers",
+    "sinsbench.drivers": "drivers",
 }
 """Module (or package) → layer; a module is in the layer of its longest listed prefix."""
 
@@ -75,7 +81,7 @@ MODULE_MAY_IMPORT: dict[str, set[str]] = {
     # the go/no-go is a pure decision (numbers in, a verdict out): its limits come in as a value
     "sinsbench.session.review": {"session", "estimators", "core", *_PURE_FIRST_PARTY},
     # the one place that starts a virtual block and connects a real link to it, for the CLI,
-    # accept and the tests (issue 11): composition like commands/, so it may import drivers
+    # accept and the tests: composition like commands/, so it may import drivers
     "sinsbench.sim.harness": MAY_IMPORT["sim"] | {"drivers"},
 }
 """Modules whose rule differs from their layer's (it replaces it)."""
@@ -128,16 +134,20 @@ class Import:
 
 
 def module_name(path: Path) -> str:
-    """``sinsbench/session/review.py`` → ``sinsbench.session.review`` (a package: its ``__init__``)."""
-    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    """``sinsbench/session/review.py`` → ``sinsbench.session.review``, ``drivers/uart.py`` →
+    ``sinsbench.drivers.uart`` (a package: its ``__init__``)."""
+    first, *rest = path.relative_to(ROOT).with_suffix("").parts
+    parts = [*FOLDERS.get(first, first).split("."), *rest]
     if parts[-1] == "__init__":
         parts.pop()
     return ".".join(parts)
 
 
 def modules() -> list[Path]:
-    """Every module of the packages, sorted."""
-    return sorted(p for pkg in PACKAGES for p in (ROOT / pkg).rglob("*.py"))
+    """Every module of the source folders, sorted (``sinsbench/drivers``, the link to ``drivers/``,
+    is walked once, as ``drivers/``)."""
+    link = ROOT / "sinsbench" / "drivers"
+    return sorted(p for folder in FOLDERS for p in (ROOT / folder).rglob("*.py") if not p.is_relative_to(link))
 
 
 def _is_project_module(name: str) -> bool:

@@ -1,5 +1,6 @@
-"""Each session writes the block's as-found and as-left DCF (CiA 306) beside its TOML
-coefficient files (issue 14), which a CANopen stack reads back into the values the session saw."""
+"""Each session writes the block's as-found and as-left DCF (CiA 306, written by canopen's
+``export_od``) beside its TOML coefficient files, which a CANopen stack reads back into the values
+the session saw."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from pathlib import Path
 
 import canopen
 import numpy as np
+import pytest
 
 from sinsbench.cli import main
 from sinsbench.files.coefficient_file import coefficients_from_toml
@@ -17,6 +19,7 @@ from .conftest import short_settle_args
 SHORT = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
 
 
+@pytest.mark.slow
 def test_a_session_leaves_as_found_and_as_left_dcfs(tmp_path: Path, capsys) -> None:
     rec = tmp_path / "r"
     assert main(["demo", "--yes", "--json", "--record", str(rec), *SHORT, *short_settle_args(tmp_path)]) == 0
@@ -28,6 +31,7 @@ def test_a_session_leaves_as_found_and_as_left_dcfs(tmp_path: Path, capsys) -> N
     left = canopen.import_od(str(rec / "as-left.dcf"))
     for od in (found, left):  # [DeviceComissioning] and identity
         assert od.node_id == 0x20 and od.bitrate == 1_000_000
+        assert f"serial {ident['serial']}" in od.comments  # [Comments]: the block and the record
         assert od[0x1018][4].value == ident["serial"] and od[0x1018][1].value == ident["vendor_id"]
         assert od[0x2000][1].value == ident["rate_hz"]
         assert od[0x1800][1].value == 0x1A0 and od[0x1A03][1].value == 0x20100710  # sequence, 16 bits

@@ -8,6 +8,8 @@ import json
 import re
 from pathlib import Path
 
+import pytest
+
 from sinsbench.cli import _parser, main
 from sinsbench.commands import common
 
@@ -98,6 +100,7 @@ def _resolve(doc, path: str) -> bool:
     return True
 
 
+@pytest.mark.slow
 def test_the_result_page_names_every_key_of_a_real_result(tmp_path: Path) -> None:
     """docs/result.md lists exactly the key paths of a written demo's result.json (docs/generate.py)."""
     gen = _generator()

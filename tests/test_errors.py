@@ -21,8 +21,8 @@ from pathlib import Path
 import pytest
 from rich.console import Console
 
-import drivers
 import sinsbench
+import sinsbench.drivers
 from sinsbench import errors
 from sinsbench.cli import _dispatch
 from sinsbench.commands.common import EXIT_LINK, error_exit
@@ -53,7 +53,7 @@ def _documented() -> dict[str, tuple[int | None, str | None]]:
 
 def _every_module() -> None:
     """Import every module of sinsbench and drivers, so that every exception class is defined."""
-    for pkg in (sinsbench, drivers):
+    for pkg in (sinsbench, sinsbench.drivers):
         for info in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + "."):
             importlib.import_module(info.name)
 
@@ -162,9 +162,9 @@ def test_a_bug_is_not_taken_for_an_expected_failure() -> None:
 
 
 def test_the_old_names_are_the_tree_s_classes() -> None:
-    from drivers.base import LinkError as BaseLinkError
-    from drivers.lock import PortBusyError
     from sinsbench.commands.common import LinkUnavailableError
+    from sinsbench.drivers.base import LinkError as BaseLinkError
+    from sinsbench.drivers.lock import PortBusyError
     from sinsbench.files.tomlcheck import ConfigError
     from sinsbench.session.identity import WrongDeviceError
     from sinsbench.session.replay import RecordError, RecordMissingError
@@ -204,6 +204,7 @@ def test_a_silent_block_is_a_no_reply_link_error_with_the_timeout_code(kind: str
     assert error_exit(exc) == (EXIT_LINK, "the block refused or did not answer: ")
 
 
+@pytest.mark.slow
 def test_a_block_that_stops_streaming_is_a_link_error_without_a_made_up_abort_code() -> None:
     """The session's "stopped streaming" was a ParameterError with the SDO time-out code on
     0x2010 sub 0: no such request was ever sent, so the message named an abort code and an object
@@ -249,7 +250,7 @@ def test_a_write_answered_with_a_value_is_a_bad_frame_not_an_abort_code() -> Non
     import os
     import threading
 
-    from drivers.uart import UartLink
+    from sinsbench.drivers.uart import UartLink
     from sinsbench.protocol.uart_framing import FrameParser, encode_value
 
     master, slave = os.openpty()
@@ -282,6 +283,7 @@ def test_a_write_answered_with_a_value_is_a_bad_frame_not_an_abort_code() -> Non
     assert error_exit(errors.BadFrameError("x")) == (EXIT_LINK, "")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", [k for k in LINKS if k in ("uart-pty", "can-virtual")])
 def test_a_store_the_block_never_confirms_nor_answers_after_is_a_no_reply(kind: str) -> None:
     """The block goes silent right after it took a store: whether the store landed cannot be read

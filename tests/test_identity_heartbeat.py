@@ -1,4 +1,4 @@
-"""Link supervision and identity (issue 9, findings 4, 8 and 10): the CANopen heartbeat counted and
+"""Link supervision and identity: the CANopen heartbeat counted and
 acted on, identity by what the ICD fixes, exit 8 only for identity, and duplicated or reordered
 samples told apart from a restart. Every test goes through the real links to the virtual block."""
 
@@ -17,7 +17,7 @@ import pytest
 from sinsbench.cli import main
 from sinsbench.files.device_profile import load_profile
 
-from .conftest import generous_profile
+from .conftest import generous_profile, wait_until
 from .test_faults_session import STAGE_2_S, at_device_time, run_hooked
 from .test_session import SHORT, ZERO
 from .test_session import run as _run
@@ -33,23 +33,26 @@ def run(kind: str, tmp_path: Path, **kw):
 # --- finding 4: the heartbeat ---------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_a_heartbeat_stopped_mid_countdown_is_a_no_go(tmp_path: Path) -> None:
     stop = at_device_time(STAGE_2_S, lambda b: setattr(b.faults, "heartbeat_stopped", True))
     events: list[dict] = []
     result, _, _, held = run("can-virtual", tmp_path, setup=stop, on_event=events.append)
     assert result["status"] == "no-go", result["message"]
     assert result["link"]["heartbeat_lost"] >= 1
-    assert "heartbeat" in result["message"] and held == (ZERO, 0)
+    assert result["written"] is None and held == (ZERO, 0)
     assert result["link"]["lost"] == 0  # the PDOs went on: it is the heartbeat alone
     assert any(e["event"] == "heartbeat-lost" for e in events)  # told when it happened, not only at the end
 
 
+@pytest.mark.slow
 def test_a_healthy_session_loses_no_heartbeat(tmp_path: Path) -> None:
     result, _, _, (_, apply) = run("can-virtual", tmp_path, short_settle=True)
     assert result["status"] == "written" and apply == 1
     assert result["link"]["heartbeat_lost"] == 0
 
 
+@pytest.mark.slow
 def test_the_healthy_demo_reports_no_heartbeat_lost(tmp_path: Path, capsys) -> None:
     rc = main(
         [
@@ -133,6 +136,7 @@ def test_the_shipped_profile_pins_no_maker() -> None:
     assert prof.device_name == "SINS-R1"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
 def test_a_block_of_another_make_works_with_the_shipped_profile(kind: str, tmp_path: Path) -> None:
     result, _, _, (held, apply) = run(kind, tmp_path, setup=another_make, short_settle=True)
@@ -243,6 +247,7 @@ def test_a_repeated_uart_frame_is_dropped_not_a_restart(tmp_path: Path) -> None:
     assert replay(folder).identical  # the replay drops the repeated frame as the link did
 
 
+@pytest.mark.slow
 def test_a_late_can_sample_is_told_as_such_not_as_a_restart(tmp_path: Path) -> None:
     # run to the end: the gap the late sample leaves is a certain NO-GO, and ending early at the gap
     # could come before the late sample itself is read (a batch boundary), so nothing could tell it
@@ -256,15 +261,13 @@ def test_a_late_can_sample_is_told_as_such_not_as_a_restart(tmp_path: Path) -> N
     assert held == (ZERO, 0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
 def test_a_real_restart_is_still_a_restart(kind: str) -> None:
     from .conftest import collect, open_link
 
     def until(cond, what: str) -> None:
-        end = time.monotonic() + 30.0
-        while not cond():
-            assert time.monotonic() < end, f"no {what} within 30 s"
-            link.read_samples(0.1)
+        wait_until(cond, what=what, step=lambda: link.read_samples(0.1))
 
     with open_link(kind) as (block, _, link):
         collect(link, 3000)  # far past the tracker's reorder window
@@ -280,6 +283,7 @@ def test_a_real_restart_is_still_a_restart(kind: str) -> None:
     assert link.stats.duplicates == 0 and link.stats.reordered == 0, link.stats  # never a repeat or a late one
 
 
+@pytest.mark.slow
 def test_a_session_on_a_restarted_block_still_says_restarted(tmp_path: Path) -> None:
     def cut(block) -> None:
         block.faults.reboot_s = 0.2
@@ -290,6 +294,7 @@ def test_a_session_on_a_restarted_block_still_says_restarted(tmp_path: Path) -> 
     assert "restarted" in result["message"] and "out of order" not in result["message"] and held == (ZERO, 0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
 def test_reserved_status_bits_make_a_sample_unfit(kind: str, tmp_path: Path) -> None:
     odd = at_device_time(STAGE_2_S, lambda b: setattr(b.faults, "status_bits", 0x0A00))  # bits 9 and 11
@@ -352,10 +357,7 @@ def test_a_start_sent_as_soon_as_the_boot_up_is_seen_is_not_lost() -> None:
         block.faults.reboot_s = 0.2
         bootups = link.bootups
         block.power_cut()
-        end = time.monotonic() + 30.0
-        while link.bootups == bootups:
-            assert time.monotonic() < end, "no boot-up within 30 s"
-            link.read_samples(0.01)
+        wait_until(lambda: link.bootups != bootups, what="the boot-up", step=lambda: link.read_samples(0.01))
         link.start_stream()  # at once, as a host may
         time.sleep(1.0)  # the boot has ended by now
         assert block.operational, "the start was undone by the rest of the boot"

@@ -1,4 +1,4 @@
-"""The noise gate and the stage-to-stage consistency test (issue 12 item 4): pure checks of the
+"""The noise gate and the stage-to-stage consistency test: pure checks of the
 gate's rules, then sessions through the real links against virtual blocks whose noise the
 simulator knows (the quiet block: 50 µg/√Hz and 0.02 °/√h; the profile's spec: 75 µg/√Hz and
 0.03 °/√h)."""
@@ -133,6 +133,7 @@ def noisy(arw_deg_sqrt_h: float):
     return replace(sc, noise=replace(sc.noise, gyro_arw=arw_deg_sqrt_h * DEG_PER_SQRT_H))
 
 
+@pytest.mark.slow
 def test_three_times_the_arw_spec_is_no_go_before_the_countdown_ends(tmp_path: Path) -> None:
     """A block with 3 × the profile's ARW spec (0.09 °/√h), over CANopen: the gate is certain at
     the end of the alignment, the countdown ends early as a NO-GO naming ARW and the spec, the
@@ -163,6 +164,7 @@ def test_the_noisy_block_scenario_over_uart(tmp_path: Path) -> None:
 # --- sinsbench allan RECORD|SCENARIO ------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_allan_command_on_a_record_gives_the_sessions_own_figures(tmp_path: Path, capsys) -> None:
     """A quiet session over CANopen is written with its noise table all pass and no moved bias;
     `sinsbench allan RECORD` decodes its capture and prints the same figures (the same data: the
@@ -198,6 +200,7 @@ def test_allan_command_on_scenarios_and_its_exit_codes(tmp_path: Path, capsys) -
     assert main(["allan", "quiet", "--seconds", "30"]) == EXIT_OK
     out = capsys.readouterr().out
     assert "ARW X °/√h" in out and "pass" in out and "fail" not in out
+    assert "µg/√h" in out and "°/h/√h" in out  # K in the profile's units of a random walk
     png = tmp_path / "allan.png"
     assert main(["allan", "noisy-block", "--seconds", "30", "--json", "--out", str(png)]) == EXIT_NOGO
     doc = json.loads(capsys.readouterr().out)
@@ -212,6 +215,26 @@ def test_allan_command_on_scenarios_and_its_exit_codes(tmp_path: Path, capsys) -
     assert main(["allan", str(tmp_path / "no-such-record") + "/"]) == EXIT_CONFIG
     assert main(["allan", "no-such-scenario"]) == EXIT_CONFIG
     assert main(["allan", "quiet", "--seconds", "0"]) == EXIT_USAGE
+
+
+def test_the_spec_line_is_drawn_only_where_white_noise_rules() -> None:
+    """The wander block's accelerometers pass their N spec, yet their curve rises over N_max/√τ at
+    the longest τ (its bias instability): the plot's spec line stops before them, and within it the
+    curve stays under the line; the gyros' white noise rules every τ of 300 s."""
+    from sinsbench.commands.allan import _scenario_increments, white_noise_span
+
+    spec = load_profile().noise
+    dv, dth, dt, _what = _scenario_increments("wander", None, 300.0)
+    for x, limit, whole in ((dv, spec.accel_vrw_max, False), (dth, spec.gyro_arw_max, True)):
+        ad = allan_deviation(x, dt)
+        fig = noise_figures(ad)
+        assert np.all(fig.n < limit)  # the table says pass
+        span = white_noise_span(ad, fig)
+        over = np.any(ad.adev > limit / np.sqrt(ad.tau)[:, None], axis=1)
+        assert span[0] and not np.any(over & span)
+        assert bool(np.all(span)) is whole and bool(np.any(over)) is not whole
+        first_out = int(np.argmin(span)) if not whole else span.size
+        assert np.all(span[:first_out]) and not np.any(span[first_out:])  # one span from the shortest τ
 
 
 def test_the_live_view_shows_the_noise_against_spec() -> None:
@@ -233,6 +256,7 @@ def test_the_live_view_shows_the_noise_against_spec() -> None:
     assert "noise   VRW 49.9" in text and "(spec ≤ 0.0300) fail" in text
 
 
+@pytest.mark.slow
 def test_a_bias_that_moves_between_stages_is_a_warning_in_the_review_and_result(tmp_path: Path) -> None:
     """A block warming up fast (τ 60 s, 50 µg/°C on X): its accelerometer X bias moves by far more
     than its noise between the 12 s stages. The profile's warm-up wait is opened wide (100 °C/min)

@@ -57,6 +57,9 @@ EXIT_UNVERIFIED = 9
 """A write-back could not be verified and neither could its rollback: the block applies nothing
 (0x2300 sub 8 = 0) or its state is unknown (session status unverified)."""
 
+NETWORK_CAN_INTERFACES = frozenset({"udp_multicast", "socketcand"})
+"""python-can interfaces that carry CAN over a network: refused, and never probed by ``ports``."""
+
 STATUS_EXIT = {
     "written": EXIT_OK,
     "no-go": EXIT_NOGO,
@@ -253,8 +256,6 @@ def resolve_can_bus(args: argparse.Namespace, default_bitrate: int) -> CanBus:
     bit rate is out of range."""
     import can
 
-    from sinsbench.commands.ports import NETWORK_CAN_INTERFACES
-
     given = {k: getattr(args, k) for k in CAN_BUS_OPTIONS[:-1] if k in args}
     kwargs = dict(getattr(args, "bus_kwargs", None) or {})
     context = kwargs.pop("config_context", None)
@@ -391,8 +392,8 @@ def make_link(
     argument names (``reply_timeout``, ``sdo_timeout``, ``retries``, ...), over both.
 
     This is the composition root's one place that imports ``drivers``."""
-    from drivers.canopen_link import CanopenLink
-    from drivers.uart import UartLink
+    from sinsbench.drivers.canopen_link import CanopenLink
+    from sinsbench.drivers.uart import UartLink
     from sinsbench.files.eds import load_od
 
     if address.kind == "uart":
