@@ -56,18 +56,16 @@ def _error_classes() -> list[type[BaseException]]:
     """Every class of the exception tree, the modules that define one beside their data imported."""
     import pkgutil
 
-    import drivers
     import sinsbench
     from sinsbench import errors
 
-    for pkg in (sinsbench, drivers):
-        for info in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + "."):
-            importlib.import_module(info.name)
+    for info in pkgutil.walk_packages(sinsbench.__path__, "sinsbench."):
+        importlib.import_module(info.name)
     seen: list[type[BaseException]] = []
 
     def walk(cls: type[BaseException]) -> None:
         for c in sorted(cls.__subclasses__(), key=lambda k: k.__name__):
-            if c not in seen and c.__module__.startswith(("sinsbench", "drivers")):
+            if c not in seen and c.__module__.startswith("sinsbench"):
                 seen.append(c)
                 walk(c)
 
@@ -75,7 +73,7 @@ def _error_classes() -> list[type[BaseException]]:
     from sinsbench.commands.common import ERROR_EXITS
 
     for cls in ERROR_EXITS:
-        if cls not in seen and cls.__module__.startswith(("sinsbench", "drivers")):
+        if cls not in seen and cls.__module__.startswith("sinsbench"):
             seen.append(cls)
             walk(cls)
     return seen
@@ -137,7 +135,7 @@ def exit_codes() -> str:
             continue
         rows.append((known[0], f"{cls.__module__}.{cls.__qualname__}", _first_line(cls)))
     lines += [f"| `{name}` | {code} | {what} |" for code, name, what in sorted(rows)]
-    outside = [c for c in common.ERROR_EXITS if not c.__module__.startswith(("sinsbench", "drivers"))]
+    outside = [c for c in common.ERROR_EXITS if not c.__module__.startswith("sinsbench")]
     lines += [
         "\nPython's own errors the CLI maps: "
         + ", ".join(f"`{c.__name__}` {common.ERROR_EXITS[c][0]}" for c in outside)
