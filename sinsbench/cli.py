@@ -1,5 +1,7 @@
-"""The ``sinsbench`` command line. Exit codes are in :mod:`sinsbench.commands.common`; an error's
-code is its type's (:data:`~sinsbench.commands.common.ERROR_EXITS`, the tree of :mod:`sinsbench.errors`).
+"""The ``sinsbench`` command line. Exit codes are the ``EXIT_*`` of :mod:`sinsbench.errors`; an
+error's code is its type's (its class attribute ``exit_code``, read by
+:func:`~sinsbench.commands.common.error_exit`); Ctrl-C at any moment, the imports included, is
+``interrupted`` and 130, never a traceback.
 
 Start-up imports only what the command given uses: ``sinsbench --help`` and ``--version`` import
 argparse and nothing of numpy, scipy, rich, python-can, canopen or pyserial; a subcommand's module
@@ -18,6 +20,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from sinsbench import __version__
+from sinsbench.errors import EXIT_CONFIG, EXIT_INTERRUPTED, EXIT_USAGE, SinsbenchError
 
 __all__ = ["COMMANDS", "main"]  # EXIT_* too, through __getattr__
 
@@ -41,15 +44,17 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 
 def __getattr__(name: str) -> Any:
-    """``EXIT_*`` from :mod:`sinsbench.commands.common`, imported when first asked for."""
+    """``EXIT_*`` from :mod:`sinsbench.errors`."""
     if name.startswith("EXIT_"):
-        from sinsbench.commands import common
+        from sinsbench import errors
 
-        return getattr(common, name)
+        return getattr(errors, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _add_logging_options(p: argparse.ArgumentParser, default: Any) -> None:
+    from sinsbench.commands.common import FilePath
+
     g = p.add_argument_group("logging")
     g.add_argument(
         "-v",
@@ -61,6 +66,7 @@ def _add_logging_options(p: argparse.ArgumentParser, default: Any) -> None:
     g.add_argument(
         "--log-file",
         metavar="FILE",
+        action=FilePath,
         default=default if default is argparse.SUPPRESS else None,
         help="append the log (the CAN/serial stacks' own lines included) to FILE",
     )
@@ -108,7 +114,7 @@ def _parser(command: str | None = None) -> argparse.ArgumentParser:
 
 
 def _scenarios(args: argparse.Namespace, out: Any) -> int:
-    from sinsbench.commands.common import EXIT_OK
+    from sinsbench.errors import EXIT_OK
     from sinsbench.sim.scenarios import known_scenarios, load_scenario
 
     for name in known_scenarios():
@@ -157,8 +163,8 @@ def _teardown_logging(handlers: list[Any]) -> None:
 
 
 def _dispatch(args: argparse.Namespace, out: Any, err: Any) -> int:
-    """Run the parsed command; every expected failure becomes one message and the exit code its
-    type has in :data:`~sinsbench.commands.common.ERROR_EXITS` (an unexpected one, a bug, raises)."""
+    """Run the parsed command; every expected failure becomes one message and the exit code of
+    its type (:func:`~sinsbench.commands.common.error_exit`; an unexpected one, a bug, raises)."""
     from rich.markup import escape
 
     from sinsbench.commands.common import error_exit
@@ -167,7 +173,7 @@ def _dispatch(args: argparse.Namespace, out: Any, err: Any) -> int:
         return int(args.run(args, out))
     except KeyboardInterrupt:
         err.print("[yellow]interrupted[/]")
-        return 130
+        return EXIT_INTERRUPTED
     except Exception as exc:
         known = error_exit(exc)
         if known is None:
@@ -191,19 +197,28 @@ def single_threaded_blas() -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point; returns the process exit code."""
+    """Entry point; returns the process exit code. Ctrl-C before the command runs (while its
+    modules are imported, say) ends as it does during one: ``interrupted``, exit 130."""
+    try:
+        return _main(list(sys.argv[1:] if argv is None else argv))
+    except KeyboardInterrupt:
+        sys.stderr.write("interrupted\n")
+        return EXIT_INTERRUPTED
+
+
+def _main(argv: list[str]) -> int:
     single_threaded_blas()
-    argv = list(sys.argv[1:] if argv is None else argv)
     try:
         args = _parser(_command_in(argv)).parse_args(argv)
     except SystemExit as exc:  # argparse: --help (0) or a usage error (2)
         return int(exc.code or 0)
+    except SinsbenchError as exc:  # a path argument refused as it was parsed (commands.common.FilePath)
+        sys.stderr.write(f"error: {exc.lead}{exc}\n")
+        return int(exc.exit_code or EXIT_USAGE)
     import logging
 
     from rich.console import Console
     from rich.markup import escape
-
-    from sinsbench.commands.common import EXIT_CONFIG
 
     out = Console()
     err = Console(stderr=True)

@@ -1,11 +1,12 @@
 """The one exception tree: every error sinsbench raises on purpose derives from :class:`SinsbenchError`.
 
 The CLI turns an exception into its exit code by its type alone (never by an abort code or a
-message): the table is :data:`sinsbench.commands.common.ERROR_EXITS`, and a test holds every
-class below to the code written beside it (the EXIT_* constants of
-:mod:`sinsbench.commands.common`). A class below its family has its family's code unless one is
-written. The tree (in brackets the module of a class that lives beside the data or the code it belongs to,
-such as ``sinsbench.protocol.abort`` or ``drivers.lock``; import it from there)::
+message): the code is the class attribute ``exit_code`` (one of the ``EXIT_*`` constants here),
+inherited from the family unless a class sets its own, and ``lead`` the words put before the
+message; :func:`sinsbench.commands.common.error_exit` reads them, and a test holds every class
+below to the code drawn beside it. The tree (in brackets the module of a class that lives beside
+the data or the code it belongs to, such as ``sinsbench.protocol.abort`` or ``drivers.lock``;
+import it from there)::
 
     SinsbenchError                   base; never raised itself
     ├── UsageError                2  bad arguments: missing, conflicting, out of range (a ValueError)
@@ -33,14 +34,27 @@ such as ``sinsbench.protocol.abort`` or ``drivers.lock``; import it from there):
     ├── WrongDeviceError          8  the device is not the block the profile describes (8 is this alone)
     └── VerifyError               9  what was read back is not what was written (write-back unverified)
 
-Outside the tree the CLI maps only Python's own: ``FileNotFoundError`` and ``FileExistsError`` to
-3, any other ``ValueError`` to 2, Ctrl-C to 130; anything else is a bug and shows its traceback.
-Signals end a session with 128 + the signal's number (129 SIGHUP, 130 SIGINT, 143 SIGTERM).
+Outside the tree the CLI maps only Python's own (``commands.common.ERROR_EXITS``):
+``FileNotFoundError`` and ``FileExistsError`` to 3, any other ``ValueError`` to 2, Ctrl-C to 130;
+anything else is a bug and shows its traceback. Signals end a session with 128 + the signal's
+number (129 SIGHUP, 130 SIGINT, 143 SIGTERM).
 """
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 __all__ = [
+    "EXIT_ABORTED",
+    "EXIT_BLOCK",
+    "EXIT_CONFIG",
+    "EXIT_INTERRUPTED",
+    "EXIT_LINK",
+    "EXIT_NOGO",
+    "EXIT_OK",
+    "EXIT_REPLAY",
+    "EXIT_UNVERIFIED",
+    "EXIT_USAGE",
     "BadFrameError",
     "ConfigError",
     "FileError",
@@ -58,17 +72,52 @@ __all__ = [
 ]
 
 
+EXIT_OK = 0
+"""Done (a session: corrections written and verified)."""
+EXIT_USAGE = 2
+"""Bad arguments or data."""
+EXIT_CONFIG = 3
+"""A missing, unreadable or malformed file (profile, site, scenario, record, history)."""
+EXIT_LINK = 4
+"""The link could not be opened or failed (a session: status link-error)."""
+EXIT_NOGO = 5
+"""A session's review said NO-GO: nothing was written."""
+EXIT_ABORTED = 6
+"""A session was aborted (Ctrl-C, no confirmation, a block never still): nothing was written."""
+EXIT_REPLAY = 7
+"""A replay was refused (truncated or tampered record) or did not reproduce the corrections."""
+EXIT_BLOCK = 8
+"""The device on the link is not the block the profile describes."""
+EXIT_UNVERIFIED = 9
+"""A write-back could not be verified and neither could its rollback: the block applies nothing
+(0x2300 sub 8 = 0) or its state is unknown (session status unverified)."""
+EXIT_INTERRUPTED = 130
+"""Ctrl-C (SIGINT) outside a session: 128 + the signal's number, as a shell reports it."""
+
+
 class SinsbenchError(Exception):
     """The base of every error sinsbench raises on purpose; its message is for the operator (it
-    names the option, file, key or object concerned). Never raised itself: raise a family's class."""
+    names the option, file, key or object concerned). Never raised itself: raise a family's class.
+
+    Attributes:
+        exit_code: the CLI's exit code for this type (None here: a family sets it).
+        lead: the words the CLI puts before the message ("wrong device: ").
+    """
+
+    exit_code: ClassVar[int | None] = None
+    lead: ClassVar[str] = ""
 
 
 class UsageError(SinsbenchError, ValueError):
     """Bad arguments: an option missing, conflicting with another or out of its range (exit 2)."""
 
+    exit_code = EXIT_USAGE
+
 
 class FileError(SinsbenchError):
     """A file is missing, cannot be read, or must not be overwritten (exit 3)."""
+
+    exit_code = EXIT_CONFIG
 
 
 class ConfigError(FileError, ValueError):
@@ -77,6 +126,8 @@ class ConfigError(FileError, ValueError):
 
 class LinkError(SinsbenchError):
     """The link cannot be opened, or has failed (port gone, bus off, node silent) (exit 4)."""
+
+    exit_code = EXIT_LINK
 
 
 class LinkUnavailableError(LinkError):
@@ -107,6 +158,8 @@ class RestartedError(SinsbenchError):
         before, now: the power-on counts (0x2400 sub 4).
     """
 
+    exit_code = EXIT_LINK
+
     def __init__(self, before: int, now: int) -> None:
         super().__init__(f"the block restarted (power-on count {before} → {now})")
         self.before, self.now = before, now
@@ -115,9 +168,13 @@ class RestartedError(SinsbenchError):
 class SessionAborted(SinsbenchError):  # noqa: N818 - it is an outcome, not an error
     """The operator (Ctrl-C, a declined confirmation) or the runner stopped the session (exit 6)."""
 
+    exit_code = EXIT_ABORTED
+
 
 class RecordError(SinsbenchError, ValueError):
     """The record cannot be replayed (missing, truncated, tampered, inconsistent) (exit 7)."""
+
+    exit_code = EXIT_REPLAY
 
 
 class RecordMissingError(FileError, RecordError):
@@ -127,6 +184,11 @@ class RecordMissingError(FileError, RecordError):
 class WrongDeviceError(SinsbenchError):
     """The device on the link is not the block the profile describes (the one cause of exit 8)."""
 
+    exit_code = EXIT_BLOCK
+    lead = "wrong device: "
+
 
 class VerifyError(SinsbenchError):
     """What was read back is not what was written (exit 9: the write-back is unverified)."""
+
+    exit_code = EXIT_UNVERIFIED

@@ -1,6 +1,7 @@
-"""Start-up imports only what the command uses (issue 10: ``--help`` took 1.1–2.3 s, 76 % of it
-importing scipy.signal). Checked by what a fresh interpreter has in ``sys.modules`` (deterministic),
-not by a clock; the time itself is ``bench/startup.py``'s."""
+"""Start-up imports only what the command uses: ``--help`` of every subcommand imports nothing of
+numpy, scipy, rich, canopen, pyserial or sqlalchemy (python-can only for a command whose options
+are python-can's own ``can.cli`` ones). Checked by what a fresh interpreter has in ``sys.modules``
+(deterministic), not by a clock; the time itself is ``bench/startup.py``'s."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 HEAVY = (
-    "numpy", "scipy", "rich", "can", "canopen", "serial", "drivers",
+    "numpy", "scipy", "rich", "can", "canopen", "serial", "sqlalchemy", "drivers",
     "sinsbench.session.runner", "sinsbench.sim.physics",
 )
 
@@ -35,6 +36,31 @@ def test_importing_the_cli_imports_nothing_heavy() -> None:
 @pytest.mark.parametrize("argv", [["--help"], ["--version"], [], ["no-such-command"]])
 def test_help_and_version_import_nothing_heavy(argv: list[str]) -> None:
     assert _modules_after(f"from sinsbench.cli import main\nmain({argv!r})") == []
+
+
+def _has_can_cli_options(name: str) -> bool:
+    """Whether ``name``'s parser carries python-can's own bus options (``--bus-kwargs`` is one)."""
+    import argparse
+
+    from sinsbench.cli import _parser
+
+    sub = next(a for a in _parser(name)._actions if isinstance(a, argparse._SubParsersAction))
+    return any(a.dest == "bus_kwargs" for a in sub.choices[name]._actions)
+
+
+def _commands() -> list[str]:
+    from sinsbench.cli import COMMANDS
+
+    return list(COMMANDS)
+
+
+@pytest.mark.parametrize("name", _commands())
+def test_every_subcommand_help_imports_nothing_heavy(name: str) -> None:
+    """``sinsbench CMD --help`` builds a parser: no numpy, rich, canopen, pyserial or sqlalchemy,
+    and python-can only where the options are its own (``can.cli``)."""
+    loaded = set(_modules_after(f"from sinsbench.cli import main\nmain([{name!r}, '--help'])"))
+    allowed = {"can"} if _has_can_cli_options(name) else set()
+    assert loaded - allowed == set(), loaded
 
 
 def test_a_subcommand_imports_only_its_own_module() -> None:

@@ -27,24 +27,15 @@ from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-from rich.console import Console
-from rich.markup import escape
-from rich.table import Table
-
-from sinsbench.commands.common import EXIT_NOGO, EXIT_OK
-from sinsbench.core.coefficients import CoefficientSet, Corrections
-from sinsbench.core.evaluation import stationary_navigation
-from sinsbench.core.site import Site
+from sinsbench.commands.common import EXIT_NOGO, EXIT_OK, FilePath, FolderPath, integer
 from sinsbench.core.units import DEG_PER_H, MG, PPM
-from sinsbench.files.device_profile import load_profile
-from sinsbench.session.records import RecordWriter, write_json_atomic
-from sinsbench.session.result import STATUS_WRITTEN
-from sinsbench.session.runner import Session, SessionConfig
-from sinsbench.sim.scenarios import load_scenario
-from sinsbench.sim.turntable import UNPACED_LEAD_S
 
 if TYPE_CHECKING:
+    import numpy as np
+    from rich.console import Console
+
+    from sinsbench.core.coefficients import Corrections
+    from sinsbench.core.site import Site
     from sinsbench.sim.block import VirtualBlock
 
 Z_LIMIT = 4.0
@@ -58,13 +49,18 @@ PLAN_SCENARIOS = {
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("accept", help="run named scenarios end to end against the virtual block and report")
-    p.add_argument("scenarios", nargs="+", help="scenario names or files (quiet, paper-test-2, paper-test-3, ...)")
-    p.add_argument("--report", default="acceptance", help="report folder (default ./acceptance)")
+    p.add_argument(
+        "scenarios", nargs="+", action=FilePath, help="scenario names or files (quiet, paper-test-2, paper-test-3, ...)"
+    )
+    p.add_argument("--report", default="acceptance", action=FolderPath, help="report folder (default ./acceptance)")
     p.add_argument("--estimator", choices=("batch", "paper"), default="batch")
-    p.add_argument("--seed", type=int, help="override each scenario's seed (the same seed gives the same report)")
+    p.add_argument(
+        "--seed", type=integer(0, 2**63 - 1), help="override each scenario's seed (the same seed gives the same report)"
+    )
     p.add_argument(
         "--plan",
         metavar="NAME|FILE",
+        action=FilePath,
         help="run every scenario with this pose plan on the virtual turntable (launcher-flip, bench-plan: their own)",
     )
     p.add_argument(
@@ -80,6 +76,8 @@ def _launch_site(site: Site, C_bt: np.ndarray) -> Site:
     """The site as the block stands at ``C_bt`` after a plan: the body
     axis nearest the horizontal as the reference axis, with its true azimuth (the tangent frame of
     ``site`` is the one the block's physics runs in)."""
+    import numpy as np
+
     k = int(np.argmin(np.abs(C_bt[2])))
     ref = np.zeros(3)
     ref[k] = 1.0
@@ -101,9 +99,18 @@ def _one(
     ``config`` overrides the session's :class:`SessionConfig` fields (tests: a short session)."""
     from functools import partial
 
+    import numpy as np
+
     from sinsbench.commands.common import make_link
+    from sinsbench.core.coefficients import Corrections
+    from sinsbench.core.evaluation import stationary_navigation
+    from sinsbench.files.device_profile import load_profile
+    from sinsbench.session.records import RecordWriter, write_json_atomic
+    from sinsbench.session.result import STATUS_WRITTEN
+    from sinsbench.session.runner import Session, SessionConfig
     from sinsbench.sim.harness import connect, new_block
-    from sinsbench.sim.turntable import VirtualTurntable
+    from sinsbench.sim.scenarios import load_scenario
+    from sinsbench.sim.turntable import UNPACED_LEAD_S, VirtualTurntable
     from sinsbench.sim.uart_server import IN_PROCESS_REPLY_TIMEOUT_S
 
     scenario, plan = PLAN_SCENARIOS.get(name, (name, plan))
@@ -221,6 +228,8 @@ def acceptance_truth(block: VirtualBlock, scale_written: bool) -> Corrections:
     and its truth is the RAM set's with the true ``S±`` — not the RAM set's own, which folds the
     written ``S±``' error in at the launch pose (−Z up: ``δS−Z · g``, 2–4σ of ``f_b Z`` on its own);
     the ``S±`` are checked against their truth by themselves."""
+    from sinsbench.core.coefficients import CoefficientSet
+
     if not scale_written:
         return block.truth_now()
     ram, true = block.coefficients(), block.spec.true
@@ -261,6 +270,12 @@ def _have_matplotlib() -> bool:
 
 
 def run(args: argparse.Namespace, out: Console) -> int:
+    import numpy as np
+    from rich.markup import escape
+    from rich.table import Table
+
+    from sinsbench.session.records import write_json_atomic
+
     report = Path(args.report)
     report.mkdir(parents=True, exist_ok=True)
     rows = []

@@ -17,22 +17,20 @@ import argparse
 import json
 from dataclasses import asdict
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
-from numpy.typing import NDArray
-from rich.console import Console
-from rich.markup import escape
-from rich.table import Table
-
-from sinsbench.commands.common import EXIT_NOGO, EXIT_OK
-from sinsbench.core.allan import AllanDeviation, NoiseFigures, NoiseSpec, allan_deviation, noise_figures
+from sinsbench.commands.common import EXIT_NOGO, EXIT_OK, FileOrFolderPath, FilePath, integer, number
 from sinsbench.core.units import DEG_PER_H, DEG_PER_SQRT_H, UG, UG_PER_SQRT_HZ
 from sinsbench.errors import RecordError, RecordMissingError, UsageError
-from sinsbench.files.device_profile import load_profile
-from sinsbench.session.records import jsonable
-from sinsbench.session.replay import decode_capture
-from sinsbench.session.result import SessionResult, Window
-from sinsbench.session.review import NoiseRow, noise_gate, noise_rows
+
+if TYPE_CHECKING:
+    import numpy as np
+    from numpy.typing import NDArray
+    from rich.console import Console
+
+    from sinsbench.core.allan import AllanDeviation, NoiseFigures, NoiseSpec
+    from sinsbench.session.result import Window
+    from sinsbench.session.review import NoiseRow
 
 PLOTS_SKIPPED = "plot skipped: matplotlib is not installed (pip install 'sinsbench[plots]' to draw it)"
 
@@ -40,11 +38,30 @@ PLOTS_SKIPPED = "plot skipped: matplotlib is not installed (pip install 'sinsben
 def add_parser(sub: argparse._SubParsersAction) -> None:
     help_line = "the Allan deviation and noise figures of a record or a scenario, against the spec"
     p = sub.add_parser("allan", help=help_line)
-    p.add_argument("source", metavar="RECORD|SCENARIO", help="a session record folder, or a scenario name or file")
-    p.add_argument("--profile", default="sins-r1", help="device profile whose [noise] is the spec (default sins-r1)")
-    p.add_argument("--seed", type=int, help="a scenario's seed (default: the scenario's own)")
-    p.add_argument("--seconds", type=float, help="a scenario: seconds to simulate (default: its duration_s)")
-    p.add_argument("--out", metavar="FILE.png", help="draw the log-log Allan plot with the spec lines (plots extra)")
+    p.add_argument(
+        "source",
+        metavar="RECORD|SCENARIO",
+        action=FileOrFolderPath,
+        help="a session record folder, or a scenario name or file",
+    )
+    p.add_argument(
+        "--profile",
+        default="sins-r1",
+        action=FilePath,
+        help="device profile whose [noise] is the spec (default sins-r1)",
+    )
+    p.add_argument("--seed", type=integer(0, 2**63 - 1), help="a scenario's seed (default: the scenario's own)")
+    p.add_argument(
+        "--seconds",
+        type=number(0.0, 1e7, "s", lo_open=True),
+        help="a scenario: seconds to simulate (default: its duration_s)",
+    )
+    p.add_argument(
+        "--out",
+        metavar="FILE.png",
+        action=FilePath,
+        help="draw the log-log Allan plot with the spec lines (plots extra)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     p.set_defaults(run=run)
 
@@ -52,6 +69,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def _record_increments(folder: Path) -> tuple[NDArray[np.float64], NDArray[np.float64], float, str]:
     """The still run of a record (its last alignment window to its last stage on it, contiguous
     in the capture), as raw increments m/s and rad; the sample interval; what was taken."""
+    import numpy as np
+
+    from sinsbench.session.replay import decode_capture
+    from sinsbench.session.result import SessionResult
+
     try:
         meta = json.loads((folder / "meta.json").read_text(encoding="utf-8"))
         result = SessionResult.from_dict(json.loads((folder / "result.json").read_text(encoding="utf-8")))
@@ -91,6 +113,8 @@ def _record_increments(folder: Path) -> tuple[NDArray[np.float64], NDArray[np.fl
 def _scenario_increments(
     name: str, seed: int | None, seconds: float | None
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], float, str]:
+    import numpy as np
+
     from sinsbench.sim.physics import simulate
     from sinsbench.sim.scenarios import load_scenario
 
@@ -108,6 +132,7 @@ def _plot(path: Path, ads: tuple[AllanDeviation, AllanDeviation], spec: NoiseSpe
     """The log-log Allan deviation of both triads with the spec lines N_max/√τ (ModuleNotFoundError
     without matplotlib)."""
     import matplotlib
+    import numpy as np
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -133,6 +158,13 @@ def _plot(path: Path, ads: tuple[AllanDeviation, AllanDeviation], spec: NoiseSpe
 
 
 def run(args: argparse.Namespace, out: Console) -> int:
+    from rich.markup import escape
+
+    from sinsbench.core.allan import allan_deviation, noise_figures
+    from sinsbench.files.device_profile import load_profile
+    from sinsbench.session.records import jsonable
+    from sinsbench.session.review import noise_gate, noise_rows
+
     profile = load_profile(args.profile)
     spec = profile.noise
     src = Path(args.source)
@@ -198,6 +230,8 @@ def run(args: argparse.Namespace, out: Console) -> int:
 def _table(
     out: Console, source: str, what: str, rows: list[NoiseRow], figs: tuple[NoiseFigures, NoiseFigures], spec: NoiseSpec
 ) -> None:
+    from rich.table import Table
+
     t = Table(title=f"noise of {source}: {what}", title_justify="left")
     for col in ("axis", "N ± 1σ", "spec ≤", f"at {spec.confidence * 100:g} %", "B bias instab.", "K rate RW"):
         t.add_column(col, justify="right" if col != "axis" else "left")

@@ -16,36 +16,37 @@ import sys
 import time
 import tomllib
 from pathlib import Path
-from typing import Any
-
-from rich.console import Console
-from rich.markup import escape
-from rich.table import Table
+from typing import TYPE_CHECKING, Any
 
 from sinsbench.commands.common import (
     EXIT_ABORTED,
     EXIT_LINK,
     EXIT_OK,
     EXIT_UNVERIFIED,
+    FilePath,
     add_link_options,
     open_link,
     profile_from_args,
 )
-from sinsbench.commands.status import corrections_2300, corrections_table
-from sinsbench.core.coefficients import OFFDIAG_NAMES, CoefficientSet
 from sinsbench.core.units import DEG_PER_H, G0, MG
 from sinsbench.errors import UsageError
-from sinsbench.files.coefficient_file import coefficients_from_toml
-from sinsbench.files.eds import load_od
-from sinsbench.protocol.od import ObjectMap
-from sinsbench.session.identity import check_identity, read_identity
+
+if TYPE_CHECKING:
+    from rich.console import Console
+    from rich.table import Table
+
+    from sinsbench.core.coefficients import CoefficientSet
+    from sinsbench.protocol.od import ObjectMap
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("coeffs", help="read, back up or restore the block's coefficient set")
     p.add_argument("action", choices=("read", "backup", "restore"))
     p.add_argument(
-        "file", nargs="?", help="backup: a new file to write (never overwritten); restore: the file to store"
+        "file",
+        nargs="?",
+        action=FilePath,
+        help="backup: a new file to write (never overwritten); restore: the file to store",
     )
     p.add_argument("--yes", action="store_true", help="restore: store without asking")
     p.add_argument(
@@ -64,6 +65,9 @@ def coefficient_names(objects: ObjectMap | None = None) -> list[tuple[int, int, 
     """(index, sub, name, SI unit, human unit in SI, human unit name) of the accelerometer object's
     subs 1–21 and the gyro object's 1–30 (``objects``: a profile's; default the shipped one's), in
     OD order."""
+    from sinsbench.core.coefficients import OFFDIAG_NAMES
+    from sinsbench.files.eds import load_od
+
     o = objects or load_od().objects
     rows: list[tuple[int, int, str, str, float, str]] = []
     for index, s, b, m, bias_unit in (
@@ -88,6 +92,10 @@ def _values(cs: CoefficientSet) -> list[float]:
 
 
 def _table(cs: CoefficientSet, objects: ObjectMap | None = None) -> Table:
+    from rich.table import Table
+
+    from sinsbench.files.eds import load_od
+
     o = objects or load_od().objects
     t = Table(title=f"coefficient set (0x{o.accelerometer:04X} accelerometer, 0x{o.gyro:04X} gyro)")
     for col in ("index", "sub", "name", "value", "unit"):
@@ -121,6 +129,8 @@ def diff_sets(block: CoefficientSet, new: CoefficientSet, objects: ObjectMap | N
 
 
 def _diff_table(rows: list[dict[str, Any]], title: str) -> Table:
+    from rich.table import Table
+
     t = Table(title=title)
     for col in ("index", "sub", "name", "block now", "file", "SI unit", "change"):
         t.add_column(col, justify="right")
@@ -189,6 +199,12 @@ def _ask(out: Console, question: str) -> bool:
 
 # --- the command -----------------------------------------------------------------------------
 def run(args: argparse.Namespace, out: Console) -> int:
+    from rich.markup import escape
+
+    from sinsbench.commands.status import corrections_2300, corrections_table
+    from sinsbench.files.coefficient_file import coefficients_from_toml
+    from sinsbench.session.identity import check_identity, read_identity
+
     if args.action in ("backup", "restore") and not args.file:
         raise UsageError(f"coeffs {args.action} needs a FILE")
     if args.action != "restore" and (args.yes or args.force):

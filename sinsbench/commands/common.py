@@ -4,58 +4,63 @@ The CLI is the composition root: :func:`make_link` is where a driver (``drivers/
 built from a :class:`~sinsbench.link.LinkAddress` and the device profile; nothing else in
 ``sinsbench`` imports ``drivers``.
 
-Exceptions end a command with the exit code of their type (:data:`ERROR_EXITS`)."""
+Exceptions end a command with the exit code of their type (:func:`error_exit`). Importing this
+module and the argument types is light (no numpy, rich, python-can or canopen): a command's
+``--help`` builds its parser from them, and what opens a link or reads a file imports its parts
+when it runs."""
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import errno
 import io
 import math
+import os
+import stat
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from sinsbench.core.attitude import parse_axis
-from sinsbench.core.site import Site
 from sinsbench.core.units import DEG
 from sinsbench.errors import (
+    EXIT_ABORTED,
+    EXIT_BLOCK,
+    EXIT_CONFIG,
+    EXIT_INTERRUPTED,
+    EXIT_LINK,
+    EXIT_NOGO,
+    EXIT_OK,
+    EXIT_REPLAY,
+    EXIT_UNVERIFIED,
+    EXIT_USAGE,
     FileError,
     LinkError,
     LinkUnavailableError,
-    RecordError,
-    RestartedError,
-    SessionAborted,
+    SinsbenchError,
     UsageError,
-    VerifyError,
-    WrongDeviceError,
 )
-from sinsbench.files.device_profile import DeviceProfile, load_profile
-from sinsbench.files.site_file import load_site
-from sinsbench.link import BlockLink, LinkAddress
-from sinsbench.protocol.abort import ParameterError
-from sinsbench.protocol.od import HEARTBEAT, TPDO_MAPPING
-from sinsbench.session.outcomes import CertainNoGo, Motion
 
-EXIT_OK = 0
-"""Done (a session: corrections written and verified)."""
-EXIT_USAGE = 2
-"""Bad arguments or data."""
-EXIT_CONFIG = 3
-"""A missing or malformed file (profile, site, scenario)."""
-EXIT_LINK = 4
-"""The link could not be opened or failed (a session: status link-error)."""
-EXIT_NOGO = 5
-"""A session's review said NO-GO: nothing was written."""
-EXIT_ABORTED = 6
-"""A session was aborted (Ctrl-C, no confirmation, a block never still): nothing was written."""
-EXIT_REPLAY = 7
-"""A replay was refused (truncated or tampered record) or did not reproduce the corrections."""
-EXIT_BLOCK = 8
-"""The device on the link is not the block the profile describes."""
-EXIT_UNVERIFIED = 9
-"""A write-back could not be verified and neither could its rollback: the block applies nothing
-(0x2300 sub 8 = 0) or its state is unknown (session status unverified)."""
+if TYPE_CHECKING:
+    from sinsbench.core.site import Site
+    from sinsbench.files.device_profile import DeviceProfile
+    from sinsbench.link import BlockLink, LinkAddress
+
+__all__ = [
+    "ERROR_EXITS",
+    "EXIT_ABORTED",
+    "EXIT_BLOCK",
+    "EXIT_CONFIG",
+    "EXIT_INTERRUPTED",
+    "EXIT_LINK",
+    "EXIT_NOGO",
+    "EXIT_OK",
+    "EXIT_REPLAY",
+    "EXIT_UNVERIFIED",
+    "EXIT_USAGE",
+    "STATUS_EXIT",
+    "error_exit",
+]
 
 STATUS_EXIT = {
     "written": EXIT_OK,
@@ -64,35 +69,27 @@ STATUS_EXIT = {
     "link-error": EXIT_LINK,
     "unverified": EXIT_UNVERIFIED,
 }
+"""A session's status (``result.json``) → the command's exit code."""
 
 ERROR_EXITS: dict[type[BaseException], tuple[int, str]] = {
-    UsageError: (EXIT_USAGE, ""),
-    FileError: (EXIT_CONFIG, ""),
-    LinkError: (EXIT_LINK, ""),
-    ParameterError: (EXIT_LINK, "the block refused or did not answer: "),
-    RestartedError: (EXIT_LINK, ""),
-    SessionAborted: (EXIT_ABORTED, ""),
-    Motion: (EXIT_ABORTED, ""),  # caught inside a session; listed so that the table is the whole tree
-    CertainNoGo: (EXIT_NOGO, ""),
-    RecordError: (EXIT_REPLAY, ""),
-    WrongDeviceError: (EXIT_BLOCK, "wrong device: "),  # exit 8 is for identity only, never for an abort code
-    VerifyError: (EXIT_UNVERIFIED, ""),
-    # Python's own, outside the tree
     FileNotFoundError: (EXIT_CONFIG, ""),
     FileExistsError: (EXIT_CONFIG, ""),
     ValueError: (EXIT_USAGE, ""),
 }
-"""Exception type → (exit code, the words the CLI puts before its message): the families of
-:mod:`sinsbench.errors` and Python's own file and value errors. A type not listed has the entry of
-the first of its bases (in method resolution order) that is: a ``ConfigError`` is a ``FileError``
-(3) before it is a ``ValueError`` (2), a ``NoReplyError`` a ``ParameterError``, a
-``RecordMissingError`` a ``FileError`` before a ``RecordError``."""
+"""Python's own exceptions that are expected failures → (exit code, words before the message).
+The tree of :mod:`sinsbench.errors` is not listed: each of its classes carries its own code and
+words (``exit_code``, ``lead``), which :func:`error_exit` reads."""
 
 
 def error_exit(exc: BaseException | type[BaseException]) -> tuple[int, str] | None:
-    """The :data:`ERROR_EXITS` entry of an exception (or exception type), by type alone; None for
-    one that is not an expected failure (a bug: the CLI lets its traceback show)."""
+    """(exit code, the words the CLI puts before the message) of an exception or exception type,
+    by type alone: a :class:`~sinsbench.errors.SinsbenchError`'s class attributes ``exit_code``
+    and ``lead`` (inherited from its family: a ``ConfigError`` is a ``FileError``, 3, before it is
+    a ``ValueError``), else the first of its bases in :data:`ERROR_EXITS`; None for one that is
+    not an expected failure (a bug: the CLI lets its traceback show)."""
     cls = exc if isinstance(exc, type) else type(exc)
+    if issubclass(cls, SinsbenchError):
+        return None if cls.exit_code is None else (cls.exit_code, cls.lead)
     for base in cls.__mro__:
         if base in ERROR_EXITS:
             return ERROR_EXITS[base]
@@ -134,12 +131,86 @@ def integer(lo: int, hi: int, what: str = "") -> Callable[[str], int]:
 
 
 def body_axis(text: str) -> str:
-    """An argparse ``type``: a signed body axis name (``+X``, ``-Z``), checked."""
-    try:
-        parse_axis(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
+    """An argparse ``type``: a signed body axis name (``+X``, ``-Z``, ``Y``), checked by the rule of
+    :func:`sinsbench.core.attitude.parse_axis` (without importing numpy to parse a command line)."""
+    s = text.strip().upper()
+    name = s.lstrip("+-")
+    if name not in ("X", "Y", "Z") or len(s) - len(name) > 1:
+        raise argparse.ArgumentTypeError(f"not a body axis: {text!r} (expected one of +X, -X, +Y, -Y, +Z, -Z)")
     return text
+
+
+def _path_refusal(text: str, folder: bool | None) -> str | None:
+    """Why ``text`` cannot be the path of a file (``folder`` False), a folder (True) or either
+    (None), or None when it can.
+    A path that does not exist is not refused here (a shipped name, a file or folder to be made)."""
+    if not text:
+        return "is empty: no path"
+    try:
+        mode = os.stat(text).st_mode
+    except ValueError:  # an embedded NUL
+        return "has a NUL character in it"
+    except OSError as exc:
+        if exc.errno in (errno.ENOENT, errno.ENOTDIR):
+            return None
+        if exc.errno == errno.ENAMETOOLONG:
+            return f"is {len(text)} characters long: too long a path for this system (a name is at most 255 bytes)"
+        return f"cannot be looked at: {exc.strerror or exc}"
+    if stat.S_ISDIR(mode):
+        return None if folder in (True, None) else "is a folder, not a regular file"
+    if stat.S_ISREG(mode):
+        return None if folder in (False, None) else "is a file, not a folder"
+    kind = (
+        "a FIFO" if stat.S_ISFIFO(mode)
+        else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode)
+        else "a socket" if stat.S_ISSOCK(mode)
+        else "something"
+    )
+    return f"is {kind}, not a {'folder' if folder else 'regular file'}"
+
+
+class _PathArgument(argparse.Action):
+    """An argparse action for a path argument, checked as it is parsed (before anything is read
+    or opened): a refusal is a :class:`~sinsbench.errors.FileError` (exit 3) naming the option."""
+
+    folder: bool | None = False
+    """True: a folder; False: a regular file; None: either."""
+
+    def __call__(
+        self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any, option: str | None = None
+    ) -> None:
+        for text in values if isinstance(values, list) else [values]:
+            if not isinstance(text, str):  # an optional positional not given: its default
+                continue
+            why = _path_refusal(text, folder=self.folder)
+            if why is not None:
+                raise FileError(f"{option or self.metavar or self.dest} {_shown(text)}: {why}")
+        setattr(namespace, self.dest, values)
+
+
+class FilePath(_PathArgument):
+    """``action=FilePath``: a file's path (or a shipped name), refused when it is empty, too long
+    for the system, or names something that is not a regular file (a folder, a FIFO, a device
+    such as ``/dev/zero``: reading one would hang or never end)."""
+
+
+class FileOrFolderPath(_PathArgument):
+    """``action=FileOrFolderPath``: a file or a folder (a record, or a scenario file), refused when
+    it is empty, too long for the system, or names something that is neither (a FIFO, a device)."""
+
+    folder = None
+
+
+class FolderPath(_PathArgument):
+    """``action=FolderPath``: a folder's path (it need not exist yet), refused when it is empty,
+    too long for the system, or names something that is not a folder."""
+
+    folder = True
+
+
+def _shown(text: str, most: int = 60) -> str:
+    """``text`` quoted for a message, a long one cut in the middle."""
+    return repr(text) if len(text) <= most else repr(text[: most // 2] + "…" + text[-most // 2 :])
 
 
 NODE_IDS = (1, 127)
@@ -169,7 +240,12 @@ def add_link_options(p: argparse.ArgumentParser, required: bool = True) -> None:
         help="CANopen node-ID, 1–127 (default: the profile's, 0x20)",
     )
     add_can_bus_options(p)
-    p.add_argument("--profile", default="sins-r1", help="device profile name or file (default: the shipped SINS-R1)")
+    p.add_argument(
+        "--profile",
+        default="sins-r1",
+        action=FilePath,
+        help="device profile name or file (default: the shipped SINS-R1)",
+    )
 
 
 CAN_BUS_OPTIONS = ("interface", "channel", "bitrate", "fd", "data_bitrate", "timing", "bus_kwargs")
@@ -283,10 +359,19 @@ def resolve_can_bus(args: argparse.Namespace, default_bitrate: int) -> CanBus:
         )
     extra: dict[str, Any] = {}
     timing = cfg.get("timing")
+    where = "--bus-kwargs" if {"timing", "bitrate"} & set(kwargs) else "python-can's configuration"
     if timing is not None:
-        bitrate = int(getattr(timing, "nom_bitrate", None) or timing.bitrate)
+        if not isinstance(timing, (can.BitTiming, can.BitTimingFd)):
+            raise UsageError(
+                f"{where} gives timing={timing!r}, which is no bit timing: give it with --timing "
+                "(f_clock=... brp=... tseg1=... tseg2=... sjw=...)"
+            )
+        bitrate = int(timing.nom_bitrate if isinstance(timing, can.BitTimingFd) else timing.bitrate)
     elif cfg.get("bitrate") is not None:
-        bitrate = int(cfg["bitrate"])
+        try:
+            bitrate = int(cfg["bitrate"])
+        except (TypeError, ValueError):
+            raise UsageError(f"{where} gives bitrate={cfg['bitrate']!r}: not a whole number of bit/s") from None
     else:
         bitrate = default_bitrate
         extra["bitrate"] = default_bitrate
@@ -312,7 +397,7 @@ def create_can_bus(args: argparse.Namespace, bus: CanBus) -> Any:
 def add_site_options(p: argparse.ArgumentParser) -> None:
     """``--site FILE`` or ``--lat --alt --azimuth [--gravity] [--azimuth-axis]`` (degrees, metres)."""
     g = p.add_argument_group("site")
-    g.add_argument("--site", help="site file (profiles/sites/*.toml) or shipped site name")
+    g.add_argument("--site", action=FilePath, help="site file (profiles/sites/*.toml) or shipped site name")
     g.add_argument("--lat", type=number(-90.0, 90.0, "°"), help="geodetic latitude, degrees (-90..90)")
     g.add_argument(
         "--alt",
@@ -337,6 +422,10 @@ def site_from_args(args: argparse.Namespace, default: Site | None = None) -> Sit
     (``--gravity``) is required, since normal gravity falls by 0.31 mg per 1000 m (a missing
     height taken as 0 m at a 1200 m site is a 0.37 mg vertical error). The azimuth is wrapped to
     [0°, 360°)."""
+    from sinsbench.core.attitude import parse_axis
+    from sinsbench.core.site import Site
+    from sinsbench.files.site_file import load_site
+
     manual = [x is not None for x in (args.lat, args.alt, args.azimuth, args.gravity, args.azimuth_axis)]
     if args.site and any(manual):
         raise UsageError("give either --site or --lat/--alt/--azimuth/--gravity/--azimuth-axis, not both")
@@ -368,6 +457,7 @@ def stream_budget(link: Any, bitrate: int) -> Any:
     what the block says: its TPDO mappings (the TPDO mapping objects, the mapped bits give each frame's
     length), its sample rate and heartbeat period, at ``bitrate``."""
     from sinsbench.protocol.bus_budget import stream_load
+    from sinsbench.protocol.od import HEARTBEAT, TPDO_MAPPING
 
     dlcs = []
     for index in range(TPDO_MAPPING, TPDO_MAPPING + link.od.tpdo_count):
@@ -419,6 +509,8 @@ def make_link(
 def link_address(args: argparse.Namespace, profile: DeviceProfile) -> tuple[LinkAddress, CanBus | None]:
     """The link the options name, and on CANopen the bus python-can's options and configuration
     name (resolved once); UsageError for options of the other link or a missing port."""
+    from sinsbench.link import LinkAddress
+
     if args.link == "uart":
         if can_options_given(args) or args.node_id is not None:
             given = ", ".join([*can_options_given(args), *(["--node-id"] if args.node_id is not None else [])])
@@ -467,6 +559,8 @@ def open_link(
 
 def profile_from_args(args: argparse.Namespace) -> DeviceProfile:
     """The profile ``--profile`` names, its EDS read and checked (before any link is opened)."""
+    from sinsbench.files.device_profile import load_profile
+
     profile = load_profile(args.profile)
     profile.od()  # a bad EDS is a ConfigError naming it now, not a driver's failure later
     return profile

@@ -21,14 +21,13 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from rich.console import Console
-from rich.markup import escape
-from rich.table import Table
-
-from sinsbench.commands.common import EXIT_CONFIG, EXIT_OK, EXIT_USAGE
+from sinsbench.commands.common import EXIT_CONFIG, EXIT_OK, EXIT_USAGE, FilePath
 from sinsbench.core.units import DEG_PER_H, MG
+
+if TYPE_CHECKING:
+    from rich.console import Console
 
 PLOTS_MISSING = "--plot needs matplotlib, which is not installed: pip install 'sinsbench[plots]'"
 
@@ -44,12 +43,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--history", metavar="PATH|URL", help="a SQLite file or postgresql://… (default: the user's data folder)"
     )
-    p.add_argument("--profile", default="sins-r1", help="device profile: [history] due_days, [review] limits")
+    p.add_argument(
+        "--profile", default="sins-r1", action=FilePath, help="device profile: [history] due_days, [review] limits"
+    )
     out = p.add_mutually_exclusive_group()
     out.add_argument("--json", action="store_true", help="JSON (SI units) instead of tables")
     out.add_argument("--csv", action="store_true", help="CSV (SI units) instead of tables")
     p.add_argument(
-        "--plot", metavar="FILE", help="with SERIAL: draw the block's drift and trend to FILE (PNG, SVG, PDF)"
+        "--plot",
+        metavar="FILE",
+        action=FilePath,
+        help="with SERIAL: draw the block's drift and trend to FILE (PNG, SVG, PDF)",
     )
     p.set_defaults(run=run)
 
@@ -77,6 +81,9 @@ def _open(args: argparse.Namespace) -> Any:
 
 
 def run(args: argparse.Namespace, out: Console) -> int:
+    from rich.console import Console
+    from rich.markup import escape
+
     from sinsbench.history.store import HistoryUnavailableError
 
     err = Console(stderr=True)
@@ -118,6 +125,8 @@ def _record_folders(paths: list[Path]) -> list[Path]:
 
 
 def _import(args: argparse.Namespace, out: Console, err: Console, paths: list[Path]) -> int:
+    from rich.markup import escape
+
     from sinsbench.history.entry import RecordUnreadableError, entry_from_record
 
     rows: list[dict[str, Any]] = []
@@ -149,6 +158,9 @@ def _import(args: argparse.Namespace, out: Console, err: Console, paths: list[Pa
 
 # --- the blocks ----------------------------------------------------------------------------
 def _blocks(args: argparse.Namespace, out: Console) -> int:
+    from rich.markup import escape
+    from rich.table import Table
+
     with _open(args) as store:
         blocks = store.blocks()
         where = store.target
@@ -258,6 +270,8 @@ def _entry_dict(e: Any) -> dict[str, Any]:
 
 
 def _block(args: argparse.Namespace, out: Console, err: Console, serial: str) -> int:
+    from rich.markup import escape
+
     from sinsbench.files.device_profile import load_profile
 
     profile = load_profile(args.profile)
@@ -307,6 +321,9 @@ def _block(args: argparse.Namespace, out: Console, err: Console, serial: str) ->
 
 
 def _print_block(out: Console, serial: str, entries: list[Any], trends: dict[str, Any], profile: Any) -> None:
+    from rich.markup import escape
+    from rich.table import Table
+
     from sinsbench.history.entry import AXES, KINDS
 
     name = entries[-1].identity.get("name", "?")

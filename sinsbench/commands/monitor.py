@@ -19,15 +19,15 @@ from __future__ import annotations
 import argparse
 import time
 from dataclasses import dataclass
-from typing import Any
-
-from rich.console import Console
-from rich.markup import escape
-from rich.table import Table
+from typing import TYPE_CHECKING, Any
 
 from sinsbench.commands.common import EXIT_OK, add_link_options, number, open_link, profile_from_args, stream_budget
 from sinsbench.core.units import DEG_PER_H, MG
 from sinsbench.session.bus_meter import FrameMeter
+
+if TYPE_CHECKING:
+    from rich.console import Console
+    from rich.table import Table
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -130,6 +130,9 @@ def table(iv: Interval, title: str) -> Table:
     """The live table (terminal)."""
     import math
 
+    from rich.markup import escape
+    from rich.table import Table
+
     t = Table(title=title, show_header=False)
     t.add_column(justify="right")
     t.add_column()
@@ -155,6 +158,8 @@ def table(iv: Interval, title: str) -> Table:
 
 
 def run(args: argparse.Namespace, out: Console) -> int:
+    from rich.markup import escape
+
     from sinsbench.commands.status import link_text, read_status
 
     profile = profile_from_args(args)

@@ -5,30 +5,20 @@ from __future__ import annotations
 import argparse
 import json
 from dataclasses import asdict
+from typing import TYPE_CHECKING
 
-import numpy as np
-from rich.console import Console
-from rich.table import Table
-
-from sinsbench.commands.common import EXIT_OK
-from sinsbench.core.coefficients import Corrections
+from sinsbench.commands.common import EXIT_OK, FilePath, integer
 from sinsbench.core.countdown import Countdown, check_countdown
-from sinsbench.core.evaluation import radial_error_sigma, stationary_navigation
 from sinsbench.core.units import DEG_PER_H, MG
-from sinsbench.estimators.batch import BatchConfig, estimate_batch
-from sinsbench.estimators.paper import estimate_paper
-from sinsbench.files.device_profile import load_profile
-from sinsbench.session.records import jsonable
-from sinsbench.session.result import AlignmentResult, CorrectionsResult
-from sinsbench.session.review import wander_beyond_dict, wander_warnings
-from sinsbench.sim.physics import simulate
-from sinsbench.sim.scenarios import load_scenario
+
+if TYPE_CHECKING:
+    from rich.console import Console
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     off = sub.add_parser("offline", help="simulate a scenario's block and run the pre-launch estimate on its record")
-    off.add_argument("scenario", help="shipped scenario name or path to a scenario TOML file")
-    off.add_argument("--seed", type=int, help="override the scenario's seed")
+    off.add_argument("scenario", action=FilePath, help="shipped scenario name or path to a scenario TOML file")
+    off.add_argument("--seed", type=integer(0, 2**63 - 1), help="override the scenario's seed")
     off.add_argument("--stages", type=int, default=3, help="chained stages (default 3)")
     off.add_argument("--stage-seconds", type=float, default=60.0, help="stage length, s (default 60)")
     off.add_argument("--mark-seconds", type=float, default=6.0, help="mark interval, s (default 6)")
@@ -37,6 +27,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     off.add_argument(
         "--profile",
         default="sins-r1",
+        action=FilePath,
         help="device profile whose [noise] wander spec the batch fit carries (default sins-r1)",
     )
     off.set_defaults(run=run)
@@ -92,6 +83,20 @@ def worse_reasons(
 
 
 def run(args: argparse.Namespace, out: Console) -> int:
+    import numpy as np
+    from rich.table import Table
+
+    from sinsbench.core.coefficients import Corrections
+    from sinsbench.core.evaluation import radial_error_sigma, stationary_navigation
+    from sinsbench.estimators.batch import BatchConfig, estimate_batch
+    from sinsbench.estimators.paper import estimate_paper
+    from sinsbench.files.device_profile import load_profile
+    from sinsbench.session.records import jsonable
+    from sinsbench.session.result import AlignmentResult, CorrectionsResult
+    from sinsbench.session.review import wander_beyond_dict, wander_warnings
+    from sinsbench.sim.physics import simulate
+    from sinsbench.sim.scenarios import load_scenario
+
     sc = load_scenario(args.scenario)
     wander = load_profile(args.profile).noise.wander  # the block's specified wander, as a session's estimator has it
     check_countdown(sc.align_seconds, args.stages, args.stage_seconds, args.mark_seconds)  # bounded, whole marks

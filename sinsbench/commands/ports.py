@@ -15,13 +15,12 @@ import json
 import socket
 import sys
 from pathlib import Path
-from typing import Any
-
-from rich.console import Console
-from rich.markup import escape
-from rich.table import Table
+from typing import TYPE_CHECKING, Any
 
 from sinsbench.commands.common import EXIT_OK
+
+if TYPE_CHECKING:
+    from rich.console import Console
 
 LOCAL_CAN_INTERFACES = ("socketcan",)
 """python-can interfaces whose detection is local (the kernel's CAN devices)."""
@@ -139,6 +138,9 @@ def survey() -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace, out: Console) -> int:
+    from rich.markup import escape
+    from rich.table import Table
+
     s = survey()
     if args.json:
         print(json.dumps(s), flush=True)

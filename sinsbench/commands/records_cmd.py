@@ -13,22 +13,22 @@ import math
 import re
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from rich.console import Console
-from rich.markup import escape
-from rich.table import Table
-
-from sinsbench.commands.common import EXIT_OK
+from sinsbench.commands.common import EXIT_OK, FolderPath
 from sinsbench.core.units import DEG, DEG_PER_H, MG
 from sinsbench.errors import UsageError
+
+if TYPE_CHECKING:
+    from rich.console import Console
+    from rich.table import Table
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("records", help="past sessions at a glance, or one in detail")
     p.add_argument("action", nargs="?", choices=("list", "show"), default="list", help="list (default) or show")
-    p.add_argument("record", nargs="?", help="show: the record folder, or its name under --dir")
-    p.add_argument("--dir", default="records", help="where the records are (default records/)")
+    p.add_argument("record", nargs="?", action=FolderPath, help="show: the record folder, or its name under --dir")
+    p.add_argument("--dir", default="records", action=FolderPath, help="where the records are (default records/)")
     p.add_argument("--json", action="store_true", help="JSON instead of tables")
     p.set_defaults(run=run)
 
@@ -157,6 +157,9 @@ def _short_site(site: str | None) -> str:
 
 
 def _list_table(rows: list[dict[str, Any]], root: Path) -> Table:
+    from rich.markup import escape
+    from rich.table import Table
+
     t = Table(title=f"session records in {root}")
     for col in ("when (UTC)", "record", "serial", "site", "status", "written (to 0x2300)", "operator"):
         t.add_column(col)
@@ -227,6 +230,9 @@ def _fmt3(values: Any, scale: float, fmt: str) -> str:
 
 
 def _show(d: dict[str, Any], out: Console) -> None:
+    from rich.markup import escape
+    from rich.table import Table
+
     t = Table(title=f"session record {escape(d['path'])}", show_header=False)
     t.add_column(justify="right")
     t.add_column()
@@ -276,6 +282,8 @@ def _show(d: dict[str, Any], out: Console) -> None:
 
 
 def run(args: argparse.Namespace, out: Console) -> int:
+    from rich.markup import escape
+
     root = Path(args.dir)
     if args.action == "list":
         if args.record:

@@ -5,24 +5,28 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
-from rich.console import Console
-from rich.table import Table
-
-from sinsbench.commands.common import EXIT_CONFIG, EXIT_OK, EXIT_REPLAY
+from sinsbench.commands.common import EXIT_CONFIG, EXIT_OK, EXIT_REPLAY, FolderPath
 from sinsbench.core.units import DEG_PER_H, MG
-from sinsbench.session.replay import RecordError, RecordMissingError, replay
+
+if TYPE_CHECKING:
+    from rich.console import Console
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay", help="re-run the estimate of a session record and compare with what it reported")
-    p.add_argument("record", help="the session's record folder")
+    p.add_argument("record", action=FolderPath, help="the session's record folder")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace, out: Console) -> int:
+    import numpy as np
+    from rich.table import Table
+
+    from sinsbench.session.replay import RecordError, RecordMissingError, replay
+
     if not Path(args.record).is_dir():  # a missing folder is a missing file (3), not a refused record (7)
         raise FileNotFoundError(f"no record folder {args.record}")
     try:

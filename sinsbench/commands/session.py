@@ -11,12 +11,11 @@ import threading
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-from rich.console import Console
-
 from sinsbench.commands.common import (
     EXIT_BLOCK,
     STATUS_EXIT,
+    FilePath,
+    FolderPath,
     LinkUnavailableError,
     UsageError,
     add_can_bus_options,
@@ -32,31 +31,26 @@ from sinsbench.commands.common import (
     resolve_can_bus,
     site_from_args,
 )
-from sinsbench.console import ConsoleUI, site_text, summary_line
 from sinsbench.core.countdown import STAGES_MAX
-from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, MG
-from sinsbench.files.device_profile import DeviceProfile
-from sinsbench.link import BlockLink
-from sinsbench.protocol.od import SERIAL_NUMBER
-from sinsbench.session.records import (
-    CAN_CAPTURE_FORMATS,
-    RecordWriter,
-    check_capture_format,
-    default_record_dir,
-    jsonable,
-)
-from sinsbench.session.result import SessionResult
-from sinsbench.session.runner import Session, SessionConfig
-from sinsbench.sim.scenarios import load_scenario
-from sinsbench.turntable import Turntable
 
 if TYPE_CHECKING:
+    import numpy as np
+    from rich.console import Console
+
     from sinsbench.core.plan import Plan
+    from sinsbench.core.site import Site
+    from sinsbench.files.device_profile import DeviceProfile
+    from sinsbench.link import BlockLink
+    from sinsbench.session.result import SessionResult
+    from sinsbench.session.runner import Session, SessionConfig
     from sinsbench.sim.harness import Transport
+    from sinsbench.turntable import Turntable
 
 
 def _add_session_options(p: argparse.ArgumentParser) -> None:
+    from sinsbench.session.records import CAN_CAPTURE_FORMATS
+
     g = p.add_argument_group("session")
     s = number(-math.inf, math.inf, "seconds")  # finite here; bounds and whole marks: sinsbench.core.countdown
     g.add_argument("--align-seconds", type=s, default=60.0, help="alignment window, s (default 60, at most 3600)")
@@ -73,6 +67,7 @@ def _add_session_options(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--plan",
         metavar="NAME|FILE",
+        action=FilePath,
         help="a pose plan: a built-in (flip, six-position, ...) or a plan file (default: one pose, no plan)",
     )
     g.add_argument(
@@ -108,7 +103,7 @@ def _add_session_options(p: argparse.ArgumentParser) -> None:
         help="run the countdown to its end even when a NO-GO is already certain (default: end it at once)",
     )
     g.add_argument("--json", action="store_true", help="no live view: JSON lines of events, then the result")
-    g.add_argument("--record", help="record folder (default: records/<UTC time>-<serial>)")
+    g.add_argument("--record", action=FolderPath, help="record folder (default: records/<UTC time>-<serial>)")
     g.add_argument(
         "--capture-format",
         metavar="FORMAT",
@@ -131,10 +126,17 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         default="canopen",
         help="canopen: a python-can virtual bus (default); uart: a pseudo-terminal",
     )
-    demo.add_argument("--scenario", default="quiet", help="the block's scenario (default quiet: drifted, still)")
+    demo.add_argument(
+        "--scenario", default="quiet", action=FilePath, help="the block's scenario (default quiet: drifted, still)"
+    )
     demo.add_argument("--seed", type=integer(0, 2**63 - 1), help="override the scenario's seed (0 or more)")
     demo.add_argument("--realtime", action="store_true", help="stream in real time (default: as fast as the link goes)")
-    demo.add_argument("--profile", default="sins-r1", help="device profile name or file (default: the shipped SINS-R1)")
+    demo.add_argument(
+        "--profile",
+        default="sins-r1",
+        action=FilePath,
+        help="device profile name or file (default: the shipped SINS-R1)",
+    )
     demo.add_argument(
         "--turntable",
         choices=("virtual",),
@@ -152,6 +154,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
 
 
 def _config(args: argparse.Namespace) -> SessionConfig:
+    from sinsbench.session.runner import SessionConfig
+
     plan = getattr(args, "plan", None)
     stages = 3 if args.stages is None else args.stages
     if plan is not None:  # the countdown's checks see the plan's stages over all its poses
@@ -190,6 +194,8 @@ def check_plan_option(plan: str, stages: int | None, estimator: str) -> Plan:
     """``--plan`` checked before a link opens: a built-in's name, a shipped plan's or a readable
     plan file (else exit 3 naming the file and key), ``--stages`` only with a built-in one, and a multi-pose plan only
     with an estimator that fits every pose (exit 2)."""
+    import numpy as np
+
     from sinsbench.core.plan import BUILTIN_PLANS
     from sinsbench.session.poses import resolve_plan
 
@@ -207,6 +213,8 @@ def _check_record(args: argparse.Namespace) -> None:
     """A ``--record`` that is a file or already holds a session, or a ``--history`` that is neither a
     path nor a postgresql:// URL, is refused before a link opens (and a ``--capture-format`` that is
     none, or one for a UART link)."""
+    from sinsbench.session.records import check_capture_format
+
     if args.capture_format:
         if args.link == "uart":
             raise UsageError(f"--capture-format {args.capture_format}: a UART capture is the raw bytes (capture.bin)")
@@ -234,6 +242,11 @@ def _run(
     config: SessionConfig | None = None,
     turntable: Turntable | None = None,
 ) -> tuple[SessionResult, Session]:
+    from sinsbench.console import ConsoleUI, site_text
+    from sinsbench.protocol.od import SERIAL_NUMBER
+    from sinsbench.session.records import RecordWriter, default_record_dir, jsonable
+    from sinsbench.session.runner import Session
+
     config = config or _config(args)
     serial = "block"
     try:
@@ -327,6 +340,9 @@ class SessionSignals:
 
 
 def _finish(args: argparse.Namespace, out: Console, result: SessionResult) -> int:
+    from sinsbench.console import summary_line
+    from sinsbench.session.records import jsonable
+
     if args.json:
         print(json.dumps(result.to_dict(), default=jsonable), flush=True)
     else:
@@ -356,7 +372,10 @@ def run_countdown(args: argparse.Namespace, out: Console) -> int:
 def run_demo(args: argparse.Namespace, out: Console) -> int:
     from functools import partial
 
+    import numpy as np
+
     from sinsbench.sim.harness import connect, new_block
+    from sinsbench.sim.scenarios import load_scenario
     from sinsbench.sim.uart_server import IN_PROCESS_REPLY_TIMEOUT_S
 
     sc = load_scenario(args.scenario)

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import argparse
 import math
-from typing import Any
-
-from rich.console import Console
+from typing import TYPE_CHECKING, Any
 
 from sinsbench.commands.common import (
     EXIT_OK,
     NODE_IDS,
+    FilePath,
     LinkUnavailableError,
     UsageError,
     add_can_bus_options,
@@ -20,12 +19,16 @@ from sinsbench.commands.common import (
     number,
     resolve_can_bus,
 )
-from sinsbench.sim.scenarios import load_scenario
+
+if TYPE_CHECKING:
+    from rich.console import Console
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     sim = sub.add_parser("sim", help="run the virtual SINS-R1 block on a UART (pty or loopback TCP) or a CAN bus")
-    sim.add_argument("--scenario", default="quiet", help="scenario the block's physics follows (default quiet)")
+    sim.add_argument(
+        "--scenario", default="quiet", action=FilePath, help="scenario the block's physics follows (default quiet)"
+    )
     sim.add_argument("--seed", type=integer(0, 2**63 - 1), help="override the scenario's seed (0 or more)")
     sim.add_argument("--link", choices=("uart", "canopen"), default="uart", help="link to serve (default uart)")
     where = sim.add_mutually_exclusive_group()
@@ -93,6 +96,7 @@ def run(args: argparse.Namespace, out: Console) -> int:
 
     from sinsbench.sim.can_server import BUS_BITRATE
     from sinsbench.sim.harness import Transport, new_block, serve
+    from sinsbench.sim.scenarios import load_scenario
 
     sc = load_scenario(args.scenario)
     seed = sc.seed if args.seed is None else args.seed

@@ -12,15 +12,13 @@ import time
 from dataclasses import asdict
 from typing import TYPE_CHECKING, Any
 
-from rich.console import Console
-from rich.markup import escape
-from rich.table import Table
-
 from sinsbench.commands.common import EXIT_BLOCK, EXIT_OK, add_link_options, open_link, profile_from_args
 from sinsbench.core.units import DEG_PER_H, MG
-from sinsbench.protocol.od import ERROR_REGISTER, HEARTBEAT
 
 if TYPE_CHECKING:
+    from rich.console import Console
+    from rich.table import Table
+
     from sinsbench.link import BlockLink
 
 STREAM_LOOK_S = 0.5
@@ -72,6 +70,8 @@ def corrections_2300(link: Any) -> dict[str, Any]:
 
 def corrections_table(c: dict[str, Any]) -> Table:
     """0x2300 as a table: mg and °/h beside SI, and a title that says whether it is applied."""
+    from rich.table import Table
+
     applied = (
         "[bold green]applied[/] (sub 8 = 1)" if c["applied"] else f"[yellow]not applied[/] (sub 8 = {c['apply']})"
     )
@@ -88,6 +88,8 @@ def corrections_table(c: dict[str, Any]) -> Table:
 
 def _state(link: BlockLink) -> dict[str, Any]:
     """NMT state from the heartbeat (CAN) or 0x2001 (UART), without changing it."""
+    from sinsbench.protocol.od import HEARTBEAT
+
     if link.has_heartbeat:  # CANopen
         period_ms = int(link.read(HEARTBEAT, 0))
         wait_s = 2.0 + 3 * period_ms / 1000.0
@@ -128,6 +130,7 @@ def _last_status_word(link: BlockLink, streaming: bool) -> tuple[int, str]:
 
 def read_status(link: Any, profile: Any) -> dict[str, Any]:
     """Everything ``sinsbench status`` shows, read from the block (JSON-ready, SI with mg, °/h)."""
+    from sinsbench.protocol.od import ERROR_REGISTER
     from sinsbench.session.identity import WrongDeviceError, check_identity
 
     ident = link.identity()
@@ -164,6 +167,9 @@ def read_status(link: Any, profile: Any) -> dict[str, Any]:
 
 def render(s: dict[str, Any], link_text: str, out: Console) -> None:
     """The tables for people."""
+    from rich.markup import escape
+    from rich.table import Table
+
     i = s["identity"]
     who = Table(title=f"block on {link_text}", show_header=False)
     who.add_column(justify="right")

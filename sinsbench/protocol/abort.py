@@ -7,7 +7,7 @@ and their words.
 
 from __future__ import annotations
 
-from sinsbench.errors import LinkError, SinsbenchError
+from sinsbench.errors import EXIT_LINK, LinkError, SinsbenchError
 
 NO_OBJECT = 0x06020000
 NO_SUBINDEX = 0x06090011
@@ -42,6 +42,9 @@ class ParameterError(SinsbenchError):
         index, sub: the object addressed.
         message: plain words for the operator.
     """
+
+    exit_code = EXIT_LINK
+    lead = "the block refused or did not answer: "
 
     def __init__(self, code: int, index: int = 0, sub: int = 0, message: str | None = None) -> None:
         self.code = int(code)

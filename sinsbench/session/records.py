@@ -24,10 +24,11 @@ import queue
 import threading
 import time
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
-from sinsbench.core.coefficients import CoefficientSet, Corrections
-from sinsbench.core.site import Site
+if TYPE_CHECKING:
+    from sinsbench.core.coefficients import CoefficientSet, Corrections
+    from sinsbench.core.site import Site
 
 CAN_CAPTURE_FORMATS: dict[str, str] = {
     "log": "can-utils candump log (1 µs)",
