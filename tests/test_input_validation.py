@@ -384,3 +384,37 @@ def test_sim_checks_its_options_before_serving(capsys: pytest.CaptureFixture[str
     argv = ["sim", *args] if option == "--seconds" else ["sim", *args, "--seconds", "0"]
     assert main(argv) == EXIT_USAGE
     assert option in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("value", ["timing=1", "bitrate=fast"])
+@pytest.mark.parametrize("command", ["status", "countdown"])
+def test_bus_kwargs_that_are_no_bit_timing_are_a_usage_error(
+    command: str, value: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--bus-kwargs timing=1`` reached python-can's configuration as the number 1 and ended in an
+    AttributeError; it is refused before any bus is opened, naming the option."""
+    argv = [command, "--link", "canopen", "-i", "virtual", "-c", "walk", "--bus-kwargs", value]
+    assert main([*argv, *SITE] if command == "countdown" else argv) == EXIT_USAGE
+    assert "--bus-kwargs gives " + value.split("=")[0] in capsys.readouterr().err
+
+
+def test_a_path_that_is_not_a_regular_file_is_refused_before_it_is_read(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A FIFO as --profile hung for ever (nothing writes to it); /dev/zero never ends; a path of
+    400 characters was an OSError traceback. Each is a file error naming the option, exit 3."""
+    import os
+
+    fifo = tmp_path / "profile.toml"
+    os.mkfifo(fifo)
+    for path, why in [
+        (str(fifo), "is a FIFO, not a regular file"),
+        ("/dev/zero", "is a device, not a regular file"),
+        (str(tmp_path / ("p" * 400)), "is 4"),
+    ]:
+        for argv in (["countdown", *NOBODY, *SITE, "--profile", path], ["history", "--profile", path]):
+            assert main(argv) == EXIT_CONFIG, argv
+            err = capsys.readouterr().err
+            assert err.startswith("error: --profile ") and why in err, err
+    assert main(["replay", str(fifo)]) == EXIT_CONFIG
+    assert "is a FIFO, not a folder" in capsys.readouterr().err

@@ -1,0 +1,144 @@
+"""Every option of every subcommand, taken from the parser itself, given empty, huge, NaN, infinite,
+unicode, 400-character, wrong-type and not-a-regular-file values, through the real ``main``: none
+ends in a traceback, none hangs, each ends with a documented exit code.
+
+The walk runs in a child interpreter (one ``main`` after another, in-process), so that a hang is
+caught by the harness: each case has an alarm, and the child as a whole a generous timeout. The
+base arguments of each command make it end soon after its checks: a link to a loopback port
+nobody listens on, a CAN interface python-can does not have, a scenario's countdown that is not a
+whole number of marks, so a value the checks let through still meets a quick, documented end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import os
+import signal
+import subprocess
+import sys
+import traceback
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+NOBODY = ["--link", "uart", "--port", "socket://127.0.0.1:1"]
+SITE = ["--lat", "35.69", "--alt", "1190"]
+CASE_ALARM_S = 60
+"""A case still running after this long is a hang (a guard, not a measurement)."""
+
+
+def _base(name: str, tmp: Path) -> list[str]:
+    """Arguments that make ``name`` end soon after its checks."""
+    return {
+        "countdown": [*NOBODY, *SITE],
+        "status": NOBODY,
+        "monitor": NOBODY,
+        "coeffs": ["read", *NOBODY],
+        "demo": ["-i", "no-such-interface"],
+        "sim": ["--seconds", "0.05"],
+        "offline": ["quiet", "--mark-seconds", "7"],
+        "allan": ["quiet", "--seconds", "0.01"],
+        "accept": ["no-such-scenario", "--report", str(tmp / "acceptance")],
+        "records": ["--dir", str(tmp / "no-records")],
+        "history": ["--history", str(tmp / "history.sqlite")],
+        "replay": [str(tmp / "no-record")],
+    }.get(name, [])
+
+
+def _values(tmp: Path) -> list[str]:
+    fifo = tmp / "fifo"
+    if not fifo.exists():
+        os.mkfifo(fifo)
+    return [
+        "",
+        "9" * 5000,
+        "nan",
+        "inf",
+        "-1e309",
+        "ü\u202e🚀",
+        str(tmp / ("a" * 400)),
+        "[1, 2]",
+        "-5",
+        "timing=1",
+        str(fifo),
+        str(tmp),
+        "/dev/zero",
+    ]
+
+
+def _cases(tmp: Path) -> list[list[str]]:
+    """One argv per (subcommand, option or positional, value), from the parser's own actions."""
+    from sinsbench.cli import COMMANDS, _parser
+
+    cases = []
+    for name in COMMANDS:
+        top = _parser(name)
+        sub = next(a for a in top._actions if isinstance(a, argparse._SubParsersAction))
+        base = _base(name, tmp)
+        for action in sub.choices[name]._actions:
+            if action.nargs == 0 or isinstance(action, argparse._HelpAction):
+                continue  # a flag takes no value
+            for value in _values(tmp):
+                if action.option_strings:
+                    cases.append([name, *base, action.option_strings[-1], value])
+                else:  # a positional: the value in its place, the base's own positional dropped
+                    rest = [a for a in base if a not in ("read", "quiet", "no-such-scenario", str(tmp / "no-record"))]
+                    cases.append([name, value, *rest] if action.dest != "file" else [name, "read", value, *rest])
+    return cases
+
+
+class _HangError(Exception):
+    pass
+
+
+def _alarm(_signum: int, _frame: Any) -> None:
+    raise _HangError
+
+
+def walk(tmp: Path) -> dict[str, Any]:
+    """Run every case; what went wrong, and how many cases there were."""
+    from sinsbench import errors
+    from sinsbench.cli import main
+
+    documented = {getattr(errors, n) for n in dir(errors) if n.startswith("EXIT_")}
+    os.chdir(tmp)  # a value taken for a new folder or file lands here
+    signal.signal(signal.SIGALRM, _alarm)
+    bad = []
+    cases = _cases(tmp)
+    for argv in cases:
+        out, err = io.StringIO(), io.StringIO()
+        signal.alarm(CASE_ALARM_S)
+        try:
+            with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+                code = main(argv)
+        except _HangError:
+            bad.append({"argv": argv, "why": "hang"})
+            continue
+        except BaseException:  # a traceback: what the walk is for
+            bad.append({"argv": argv, "why": traceback.format_exc(limit=-3)})
+            continue
+        finally:
+            signal.alarm(0)
+        if code not in documented or "Traceback" in err.getvalue():
+            bad.append({"argv": argv, "why": f"exit {code}", "stderr": err.getvalue()[-400:]})
+    return {"cases": len(cases), "bad": bad}
+
+
+@pytest.mark.slow
+def test_no_value_of_any_option_makes_a_traceback_or_a_hang(tmp_path: Path) -> None:
+    """About 1,900 cases in one child, ~8 s of CPU."""
+    code = (
+        "import json, pathlib\nfrom tests.test_cli_walk import walk\n"
+        f"print('WALK:' + json.dumps(walk(pathlib.Path({str(tmp_path)!r}))))"
+    )
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=900)
+    lines = [x for x in p.stdout.splitlines() if x.startswith("WALK:")]
+    assert p.returncode == 0 and lines, p.stderr[-2000:]
+    report = json.loads(lines[-1][len("WALK:") :])
+    assert report["cases"] > 1500  # every option of every subcommand, thirteen values each
+    assert report["bad"] == []
