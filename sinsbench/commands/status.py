@@ -150,7 +150,8 @@ def read_status(link: Any, profile: Any) -> dict[str, Any]:
         "profile_mismatch": mismatch,
         "state": state,
         "temperature_c": int(link.read(*link.od.objects.temperature_value)) / 100.0,
-        "error_register": int(link.read(ERROR_REGISTER, 0)),
+        # the ICD lists 0x1001 for CANopen only (its EMCY's register): not asked of a UART block
+        "error_register": int(link.read(ERROR_REGISTER, 0)) if link.has_heartbeat else None,
         "status_word": {"value": word, "source": source, "bits": status_bits(word)},
         "corrections": corrections_2300(link),
         "stored_set": {
@@ -195,7 +196,8 @@ def render(s: dict[str, Any], link_text: str, out: Console) -> None:
     bad = any(not b.startswith("pre-launch") for b in sw["bits"])
     shown = f"[red]{bits}[/]" if bad else bits
     who.add_row("status word", f"0x{sw['value']:04X}: {shown} (from {sw['source']})")
-    who.add_row("error register", f"0x{s['error_register']:02X}")
+    if s["error_register"] is not None:
+        who.add_row("error register", f"0x{s['error_register']:02X}")
     ss = s["stored_set"]
     ram = (
         "[green]RAM holds the stored set[/]"
