@@ -418,3 +418,48 @@ def test_a_path_that_is_not_a_regular_file_is_refused_before_it_is_read(
             assert err.startswith("error: --profile ") and why in err, err
     assert main(["replay", str(fifo)]) == EXIT_CONFIG
     assert "is a FIFO, not a folder" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("rates", "why"),
+    [("[7]", "[7] not among"), ("[100, 200, 7, 1000]", "[7] not among"), ("[200, 200]", "a rate given twice")],
+)
+def test_a_profile_s_rates_are_the_icd_s(tmp_path: Path, rates: str, why: str) -> None:
+    text = SHIPPED.replace("rates_hz = [100, 200, 400, 1000]", f"rates_hz = {rates}").replace(
+        "default_rate_hz = 200", "default_rate_hz = 200" if "200" in rates else "default_rate_hz = 7"
+    )
+    with pytest.raises(ConfigError) as exc:
+        load_profile(_profile(tmp_path, text))
+    assert "sampling.rates_hz" in str(exc.value) and why in str(exc.value)
+    assert load_profile(_profile(tmp_path, SHIPPED.replace("[100, 200, 400, 1000]", "[200, 1000]"), "ok.toml"))
+
+
+@pytest.mark.parametrize(
+    "turn", ["turn_deg = [0, 0, 0]", "turn_deg = [0.0, -0.0, 0.0]", "azimuth_deg = 0", "elevation_deg = 0.0"]
+)
+def test_a_plan_turn_that_does_not_turn_is_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], turn: str
+) -> None:
+    from sinsbench.files.plan_file import load_plan
+
+    p = tmp_path / "still.toml"
+    p.write_text(f'name = "still"\n[[dwell]]\nstages = 1\n[[dwell]]\nstages = 1\n{turn}\n', encoding="utf-8")
+    with pytest.raises(ConfigError, match="does not turn the block"):
+        load_plan(p)
+    assert main(["countdown", *NOBODY, *SITE, "--plan", str(p)]) == EXIT_CONFIG
+    assert "does not turn the block" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("target", [":memory:", "file:x?mode=ro", "file:x", "h?x=1", ""])
+@pytest.mark.parametrize("command", ["history", "countdown"])
+def test_a_history_that_is_no_sqlite_file_is_refused_and_makes_no_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], command: str, target: str
+) -> None:
+    """``--history :memory:`` and ``file:x?mode=ro`` made files of those names in the working folder."""
+    monkeypatch.chdir(tmp_path)
+    argv = (
+        ["history", "--history", target] if command == "history" else ["countdown", *NOBODY, *SITE, "--history", target]
+    )
+    assert main(argv) == EXIT_USAGE
+    assert capsys.readouterr().err.startswith("error: --history ")
+    assert list(tmp_path.iterdir()) == []

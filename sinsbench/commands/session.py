@@ -225,7 +225,7 @@ def _check_record(args: argparse.Namespace) -> None:
             raise FileExistsError(f"--record {p} is a file, not a folder")
         if (p / "result.json").exists():
             raise FileExistsError(f"{p} already holds a session record: choose another --record folder")
-    if getattr(args, "history", None) and args.history.lower() not in ("off", "none", "no"):
+    if getattr(args, "history", None) is not None and args.history.lower() not in ("off", "none", "no"):
         from sinsbench.history.store import resolve_target
 
         resolve_target(args.history)  # neither a path nor postgresql://: exit 2 naming --history, no link opened

@@ -35,6 +35,9 @@ from sinsbench.files.tomlcheck import ConfigError, Table, load_toml
 from sinsbench.protocol.abort import ParameterError
 from sinsbench.protocol.od import HEARTBEAT, ObjectDictionary, ObjectMap, parse_address
 
+ICD_RATES_HZ = (100, 200, 400, 1000)
+"""The sample rates the ICD gives 0x2000 sub 1, Hz: a profile's ``sampling.rates_hz`` is a subset."""
+
 FORMAT = "sinsbench-device/1"
 
 
@@ -200,6 +203,13 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
         or not all(isinstance(r, int) and not isinstance(r, bool) and r > 0 for r in rates)
     ):
         raise ConfigError(f"{p}: key 'sampling.rates_hz' must be a list of positive integers (Hz), got {rates!r}")
+    odd = [r for r in rates if r not in ICD_RATES_HZ]
+    if odd or len(set(rates)) != len(rates):
+        raise ConfigError(
+            f"{p}: key 'sampling.rates_hz' = {rates!r}: "
+            + (f"{odd} not among" if odd else "a rate given twice; each of")
+            + f" the ICD's rates {list(ICD_RATES_HZ)} Hz (0x2000 sub 1)"
+        )
     default_rate = s.integer("default_rate_hz", lo=1)
     if default_rate not in rates:
         raise ConfigError(f"{p}: key 'sampling.default_rate_hz' = {default_rate} is not in sampling.rates_hz")

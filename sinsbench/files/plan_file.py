@@ -54,12 +54,21 @@ def _turn(t: Table) -> NDArray[np.float64] | None:
         v = t.vector("turn_deg", 3, lo=-180.0, hi=180.0, unit="°")
         if float(np.linalg.norm(v)) > 180.0:
             raise ConfigError(f"{t.source}: key '{t.path}turn_deg' = {list(v)} turns more than 180°")
+        if not np.any(v):
+            raise ConfigError(
+                f"{t.source}: key '{t.path}turn_deg' = {list(v)} does not turn the block: a dwell after the first "
+                "is a new pose (more time in the same pose is the dwell's stages)"
+            )
         return np.radians(v)
     if keys[0] == "azimuth_deg":
         az = t.number("azimuth_deg", lo=-180.0, hi=180.0, unit="°")
+        if az == 0.0:
+            raise ConfigError(f"{t.source}: key '{t.path}azimuth_deg' = 0 does not turn the block")
         # azimuth is clockwise from above; a positive rotation about up (tangent axis 3) is counter-clockwise
         return np.array([0.0, 0.0, -math.radians(az)])
     el = t.number("elevation_deg", lo=-90.0, hi=90.0, unit="°")
+    if el == 0.0:
+        raise ConfigError(f"{t.source}: key '{t.path}elevation_deg' = 0 does not turn the block")
     return np.array([0.0, -math.radians(el), 0.0])
 
 

@@ -24,7 +24,7 @@ from typing import Any
 import sqlalchemy as sa
 from sqlalchemy.engine import Connection, Engine
 
-from sinsbench.errors import FileError
+from sinsbench.errors import FileError, UsageError
 from sinsbench.history import schema
 from sinsbench.history.entry import Correction, SessionEntry
 
@@ -58,8 +58,35 @@ def resolve_target(target: str | os.PathLike[str] | None) -> str:
     if is_postgres(t):
         return "postgresql+psycopg://" + t.split("://", 1)[1]
     if "://" in t:
-        raise ValueError(f"--history {t}: a SQLite file path or a postgresql:// URL expected")
+        raise UsageError(f"--history {t}: a SQLite file path or a postgresql:// URL expected")
+    why = _not_a_history_file(t)
+    if why:
+        raise UsageError(f"--history {t!r}: {why}")
     return "sqlite:///" + str(Path(t).expanduser().resolve())
+
+
+def _not_a_history_file(t: str) -> str:
+    """Why ``t`` cannot be the path of a SQLite history file ("" when it can). SQLite's own special
+    names are refused rather than taken for file names (each made a file of that name in the
+    working folder): ``:memory:`` keeps nothing past the command, a ``file:`` URI and a ``?``
+    would be read as SQLite's or SQLAlchemy's options."""
+    if not t.strip():
+        return "an empty path; give a SQLite file, a postgresql:// URL, or off"
+    if t == ":memory:" or t.startswith(":memory:"):
+        return "an in-memory history keeps nothing past this command; give a SQLite file, or --history off"
+    if t.startswith("file:"):
+        return "a SQLite URI (file:...) is not taken; give the file's plain path"
+    if "?" in t or "#" in t:
+        return "a '?' or '#' in the path would be read as URL options; give a path without them"
+    if "\0" in t:
+        return "a NUL character in the path"
+    p = Path(t).expanduser()
+    try:
+        if p.exists() and not p.is_file():
+            return "is a folder, not a SQLite file" if p.is_dir() else "is not a regular file (a FIFO or device?)"
+    except OSError as exc:
+        return f"cannot be looked at: {exc.strerror or exc}"
+    return ""
 
 
 def shown(target: str | os.PathLike[str] | None) -> str:
@@ -119,7 +146,7 @@ class HistoryStore:
 
     Raises:
         HistoryUnavailableError: the database cannot be reached, created or migrated.
-        ValueError: ``target`` is neither a path nor a postgresql:// URL.
+        UsageError: ``target`` is neither a SQLite file's path nor a postgresql:// URL.
     """
 
     def __init__(self, target: str | os.PathLike[str] | None = None, *, migrate: bool = True) -> None:
