@@ -242,9 +242,12 @@ def _run(
     config: SessionConfig | None = None,
     turntable: Turntable | None = None,
 ) -> tuple[SessionResult, Session]:
+    from dataclasses import asdict
+
+    from sinsbench import __version__
     from sinsbench.console import ConsoleUI, site_text
     from sinsbench.protocol.od import SERIAL_NUMBER
-    from sinsbench.session.records import RecordWriter, default_record_dir, jsonable
+    from sinsbench.session.records import RecordWriter, default_record_dir, jsonable, session_meta
     from sinsbench.session.runner import Session
 
     config = config or _config(args)
@@ -255,6 +258,9 @@ def _run(
         pass
     folder = Path(args.record) if args.record else default_record_dir(serial)
     record = RecordWriter(folder, {"operator": args.operator, "notes": args.notes})
+    # what is known before the block is asked anything: a session that ends in identify (a link
+    # error, a wrong device) still leaves its meta.json; identify writes the whole one
+    record.meta(session_meta(__version__, info, profile.path, site, asdict(config), None, []))
     link.start_capture(record.open_capture(info["kind"], args.capture_format))
 
     def emit(ev: dict[str, Any]) -> None:

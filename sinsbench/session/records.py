@@ -109,14 +109,14 @@ def session_meta(
     profile: Path,
     site: Site,
     config: dict[str, Any],
-    identity: dict[str, Any],
+    identity: dict[str, Any] | None,
     pdo_layout: list[dict[str, Any]],
     wander_spec: dict[str, float] | None = None,
 ) -> dict[str, Any]:
     """``meta.json``: what ran — sinsbench's version, how the link was opened, the profile's file,
     the site (SI: rad, m, m/s²; the azimuth null when gyrocompassing), the session's
-    configuration, the block's identity, (CANopen) the TPDO layout a replay decodes with, and the
-    block's specified bias wander the estimator was given (``wander_spec``: the profile's
+    configuration, the block's identity (None before it was read), (CANopen) the TPDO layout a
+    replay decodes with, and the block's specified bias wander the estimator was given (``wander_spec``: the profile's
     ``[noise]`` as :meth:`~sinsbench.core.allan.WanderSpec.to_dict`, SI; a replay uses it, not
     today's profile)."""
     return {
