@@ -1,10 +1,14 @@
-"""Start-up benchmark: how long ``sinsbench --help`` and ``sinsbench --version`` take, and what
-they import, as the median of N fresh interpreter runs (the target is 0.3 s on an idle machine).
+"""Start-up benchmark: the CPU time of ``sinsbench --help``, ``--version`` and every
+``sinsbench CMD --help``, as a ratio to a bare ``python -c pass`` measured in the same run, and
+what each imports.
 
-    python -m bench.startup [--runs 15] [--command "--help"]
+    python -m bench.startup [--runs 9]
 
-The machine's load average is printed beside the numbers: on a loaded machine the times are
-longer (they are wall-clock times of whole processes), so compare medians taken idle.
+Each figure is the median CPU time (user + system) of N fresh interpreters: on a loaded machine
+the CPU a process spends grows far less than its wall-clock time, and the ratio to the baseline
+taken beside it cancels most of what is left. The goal: every ``--help`` at most 6 × the
+baseline; a command whose options are python-can's own (``can.cli``) at most what importing
+``can.cli`` costs plus 4 × the baseline.
 """
 
 from __future__ import annotations
@@ -15,36 +19,29 @@ import resource
 import statistics
 import subprocess
 import sys
-import time
 
-HEAVY = ("numpy", "scipy", "rich", "can", "canopen", "serial")
-TARGET_S = 0.3
+HEAVY = ("numpy", "scipy", "rich", "can", "canopen", "serial", "sqlalchemy")
+HELP_RATIO = 6.0
+CAN_EXTRA_RATIO = 4.0
 
 
-def time_once(args: list[str]) -> tuple[float, float]:
-    """(wall-clock s, CPU s: user + system) of one ``python -m sinsbench.cli ARGS`` process.
-    The CPU time is what the process itself spent: on a loaded machine it grows far less than the
-    wall-clock time, which also counts the time the process waited for a core."""
+def cpu_once(args: list[str]) -> float:
+    """CPU seconds (user + system) of one child ``python ARGS``."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "sinsbench.cli", *args], stdout=subprocess.DEVNULL, check=True)
-    wall = time.perf_counter() - t0
+    subprocess.run([sys.executable, *args], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False)
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
-def baseline_once() -> float:
-    """Wall-clock seconds of a bare ``python -c pass`` (the interpreter's own start-up)."""
-    t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-c", "pass"], check=True)
-    return time.perf_counter() - t0
+def cpu(args: list[str], runs: int) -> float:
+    return statistics.median(cpu_once(args) for _ in range(runs))
 
 
-def imported(args: list[str]) -> list[str]:
-    """Which of :data:`HEAVY` a ``--help``-like run imports (it should be none)."""
+def imported(argv: list[str]) -> list[str]:
+    """Which of :data:`HEAVY` a run of ``main(argv)`` imports."""
     code = (
-        "import sys\nfrom sinsbench.cli import main\n"
-        f"main({args!r})\n"
+        "import sys, contextlib, io\nfrom sinsbench.cli import main\n"
+        f"with contextlib.redirect_stdout(io.StringIO()): main({argv!r})\n"
         f"print('HEAVY:' + ','.join(m for m in {HEAVY!r} if m in sys.modules))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
@@ -54,19 +51,28 @@ def imported(args: list[str]) -> list[str]:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--runs", type=int, default=15)
+    p.add_argument("--runs", type=int, default=9)
     args = p.parse_args()
+    from sinsbench.cli import COMMANDS
+
     print(f"load average {os.getloadavg()[0]:.2f}, {os.cpu_count()} cores, Python {sys.version.split()[0]}")
-    base = statistics.median(baseline_once() for _ in range(args.runs))
-    print(f"| command | wall, median of {args.runs} | CPU (user + sys), median | heavy modules imported | target |")
+    base = cpu(["-c", "pass"], args.runs)
+    can_cli = cpu(["-c", "import can.cli"], args.runs) - base
+    print(f"python -c pass: {base * 1e3:.1f} ms CPU; importing can.cli adds {can_cli * 1e3:.1f} ms")
+    print(f"| command | CPU, median of {args.runs} | × python -c pass | goal | heavy modules imported |")
     print("|---|---|---|---|---|")
-    for cmd in (["--help"], ["--version"]):
-        runs = [time_once(cmd) for _ in range(args.runs)]
-        wall = statistics.median(r[0] for r in runs)
-        cpu = statistics.median(r[1] for r in runs)
-        heavy = ", ".join(imported(cmd)) or "none"
-        print(f"| sinsbench {' '.join(cmd)} | {wall:.3f} s | {cpu:.3f} s | {heavy} | < {TARGET_S} s |")
-    print(f"| python -c pass (the interpreter alone) | {base:.3f} s |  |  |  |")
+    for argv in (["--help"], ["--version"], *([name, "--help"] for name in COMMANDS)):
+        t = cpu(["-m", "sinsbench.cli", *argv], args.runs)
+        heavy = imported(argv)
+        if "can" in heavy:
+            goal = f"≤ can.cli + {CAN_EXTRA_RATIO:g} × = {(can_cli + CAN_EXTRA_RATIO * base) / base:.1f} ×"
+            ok = t <= can_cli + CAN_EXTRA_RATIO * base
+        else:
+            goal = f"≤ {HELP_RATIO:g} ×"
+            ok = t <= HELP_RATIO * base
+        shown = ", ".join(heavy) or "none"
+        mark = "" if ok else " (over)"
+        print(f"| sinsbench {' '.join(argv)} | {t * 1e3:.1f} ms | {t / base:.2f}{mark} | {goal} | {shown} |")
 
 
 if __name__ == "__main__":
