@@ -463,3 +463,18 @@ def test_a_history_that_is_no_sqlite_file_is_refused_and_makes_no_file(
     assert main(argv) == EXIT_USAGE
     assert capsys.readouterr().err.startswith("error: --history ")
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("special", ["fifo", "/dev/zero"])
+def test_a_file_named_inside_a_file_that_is_no_regular_file_is_refused_unread(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], special: str
+) -> None:
+    """A profile whose ``eds`` names a FIFO waited for ever for a writer; ``/dev/zero`` never ends."""
+    import os
+
+    if special == "fifo":
+        os.mkfifo(tmp_path / "fifo.eds")
+    eds = "fifo.eds" if special == "fifo" else special
+    p = _profile(tmp_path, re.sub(r'(?m)^eds = "[^"]*"', f'eds = "{eds}"', SHIPPED))
+    assert main(["countdown", *NOBODY, *SITE, "--profile", str(p)]) == EXIT_CONFIG
+    assert "is not a regular file" in capsys.readouterr().err

@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import difflib
 import math
+import os
 import re
+import stat
 import tomllib
 from pathlib import Path
 from typing import Any, overload
@@ -46,7 +48,15 @@ def read_text_file(path: Path, kind: str, max_bytes: int, expected: str) -> str:
     oversized, binary or NUL-holding one raises :class:`ConfigError` naming the file, ``kind``
     (``"a TOML file"``) and what was ``expected`` (never a traceback)."""
     try:
-        with path.open("rb") as fh:
+        # opened without blocking and checked before a byte is read: a FIFO would wait for ever for a
+        # writer, a device such as /dev/zero never ends
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+        with os.fdopen(fd, "rb") as fh:
+            mode = os.fstat(fh.fileno()).st_mode
+            if stat.S_ISDIR(mode):
+                raise IsADirectoryError
+            if not stat.S_ISREG(mode):
+                raise ConfigError(f"{path}: is not a regular file (a FIFO, a device?): not {kind}")
             data = fh.read(max_bytes + 1)
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such file (expected {kind})") from None
