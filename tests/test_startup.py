@@ -64,10 +64,16 @@ def test_every_subcommand_help_imports_nothing_heavy(name: str) -> None:
 
 
 def test_a_subcommand_imports_only_its_own_module() -> None:
-    # ``records`` opens no link and runs no session (commands.common, shared by every command,
-    # still reads the EDS through canopen); ``coeffs`` needs no session (and nothing of scipy)
+    # ``records`` opens no link, reads no EDS and runs no session; ``coeffs`` needs no session
+    # (and nothing of scipy); a countdown without a history has no sqlalchemy
     loaded = _modules_after("from sinsbench.cli import main\nmain(['records', '--dir', '/nonexistent'])")
-    assert not {"serial", "drivers", "scipy", "sinsbench.session.runner"} & set(loaded), loaded
+    assert set(loaded) <= {"rich"}, loaded
+    loaded = _modules_after(
+        "from sinsbench.cli import main\n"
+        "main(['countdown', '--link', 'uart', '--port', 'socket://127.0.0.1:1', '--lat', '1', '--alt', '1', "
+        "'--history', 'off'])"
+    )
+    assert "sqlalchemy" not in loaded and "drivers" in loaded, loaded
     loaded = _modules_after("from sinsbench.cli import main\nmain(['coeffs', '--help'])")
     assert not {"scipy", "sinsbench.session.runner"} & set(loaded), loaded
 
