@@ -32,22 +32,23 @@ CASE_ALARM_S = 60
 """A case still running after this long is a hang (a guard, not a measurement)."""
 
 
-def _base(name: str, tmp: Path) -> list[str]:
-    """Arguments that make ``name`` end soon after its checks."""
+def _base(name: str, tmp: Path) -> tuple[dict[str, str], list[str]]:
+    """(a valid value of each positional that needs one, options) that make ``name`` end soon after
+    its checks."""
     return {
-        "countdown": [*NOBODY, *SITE],
-        "status": NOBODY,
-        "monitor": NOBODY,
-        "coeffs": ["read", *NOBODY],
-        "demo": ["-i", "no-such-interface"],
-        "sim": ["--seconds", "0.05"],
-        "offline": ["quiet", "--mark-seconds", "7"],
-        "allan": ["quiet", "--seconds", "0.01"],
-        "accept": ["no-such-scenario", "--report", str(tmp / "acceptance")],
-        "records": ["--dir", str(tmp / "no-records")],
-        "history": ["--history", str(tmp / "history.sqlite")],
-        "replay": [str(tmp / "no-record")],
-    }.get(name, [])
+        "countdown": ({}, [*NOBODY, *SITE]),
+        "status": ({}, NOBODY),
+        "monitor": ({}, NOBODY),
+        "coeffs": ({"action": "read"}, NOBODY),
+        "demo": ({}, ["-i", "no-such-interface"]),
+        "sim": ({}, ["--seconds", "0.05"]),
+        "offline": ({"scenario": "quiet"}, ["--mark-seconds", "7"]),
+        "allan": ({"source": "quiet"}, ["--seconds", "0.01"]),
+        "accept": ({"scenarios": "no-such-scenario"}, ["--report", str(tmp / "acceptance")]),
+        "records": ({"action": "show"}, ["--dir", str(tmp / "no-records")]),
+        "history": ({}, ["--history", str(tmp / "history.sqlite")]),
+        "replay": ({"record": str(tmp / "no-record")}, []),
+    }.get(name, ({}, []))
 
 
 def _values(tmp: Path) -> list[str]:
@@ -79,16 +80,21 @@ def _cases(tmp: Path) -> list[list[str]]:
     for name in COMMANDS:
         top = _parser(name)
         sub = next(a for a in top._actions if isinstance(a, argparse._SubParsersAction))
-        base = _base(name, tmp)
-        for action in sub.choices[name]._actions:
+        actions = sub.choices[name]._actions
+        fill, options = _base(name, tmp)
+        positionals = [a for a in actions if not a.option_strings]
+        for action in actions:
             if action.nargs == 0 or isinstance(action, argparse._HelpAction):
                 continue  # a flag takes no value
             for value in _values(tmp):
                 if action.option_strings:
-                    cases.append([name, *base, action.option_strings[-1], value])
-                else:  # a positional: the value in its place, the base's own positional dropped
-                    rest = [a for a in base if a not in ("read", "quiet", "no-such-scenario", str(tmp / "no-record"))]
-                    cases.append([name, value, *rest] if action.dest != "file" else [name, "read", value, *rest])
+                    args = [fill[a.dest] for a in positionals if a.dest in fill]
+                    cases.append([name, *args, *options, action.option_strings[-1], value])
+                else:  # the value in its place, the positionals before it filled in
+                    args = [
+                        value if a is action else fill[a.dest] for a in positionals if a is action or a.dest in fill
+                    ]
+                    cases.append([name, *args, *options])
     return cases
 
 
