@@ -33,6 +33,16 @@ def test_importing_the_cli_imports_nothing_heavy() -> None:
     assert _modules_after("import sinsbench.cli") == []
 
 
+def test_the_shared_argument_types_import_nothing_heavy() -> None:
+    """``commands/common.py`` (its number, integer, axis and path types, the error table) is what
+    every subcommand's parser is built from."""
+    code = (
+        "from sinsbench.commands import common as c\n"
+        "c.number(0, 1)('0.5'); c.integer(0, 9)('3'); c.body_axis('-Z'); c.error_exit(ValueError())"
+    )
+    assert _modules_after(code) == []
+
+
 @pytest.mark.parametrize("argv", [["--help"], ["--version"], [], ["no-such-command"]])
 def test_help_and_version_import_nothing_heavy(argv: list[str]) -> None:
     assert _modules_after(f"from sinsbench.cli import main\nmain({argv!r})") == []
