@@ -156,9 +156,11 @@ def test_a_session_killed_mid_run_leaves_a_readable_record(tmp_path: Path) -> No
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
-    def mid_run() -> bool:  # identified, and raw bytes on disk: the session is under way
-        cap = rec / "capture.bin"
-        return (rec / "meta.json").exists() and cap.exists() and cap.stat().st_size > 0
+    def mid_run() -> bool:  # identified (meta.json is written as the record starts, the identity once read), and raw
+        cap = rec / "capture.bin"  # bytes on disk: the session is under way
+        meta = rec / "meta.json"
+        identified = meta.exists() and json.loads(meta.read_text())["identity"] is not None
+        return identified and cap.exists() and cap.stat().st_size > 0
 
     try:
         wait_until(mid_run, timeout=120, what="the demo's first captured bytes")
