@@ -3,9 +3,11 @@ error's code is its type's (its class attribute ``exit_code``, read by
 :func:`~sinsbench.commands.common.error_exit`); Ctrl-C at any moment, the imports included, is
 ``interrupted`` and 130, never a traceback.
 
-Start-up imports only what the command given uses: ``sinsbench --help`` and ``--version`` import
-argparse and nothing of numpy, scipy, rich, python-can, canopen or pyserial; a subcommand's module
-(and what it needs) is imported only when that subcommand is on the command line. The table
+Start-up imports only what the command given uses: a subcommand's module is imported only when
+that subcommand is on the command line, and its parser is built from argparse and the light
+argument types of :mod:`sinsbench.commands.common` (python-can's ``can.cli`` where the options are
+python-can's own), so ``--help`` of the tool or of any subcommand loads nothing of numpy, scipy,
+rich, canopen, pyserial or sqlalchemy; what a command runs on is imported when it runs. The table
 :data:`COMMANDS` names each subcommand's module and its one-line help (a test keeps the line the
 same as the module's own).
 """
