@@ -294,3 +294,16 @@ def test_a_store_the_block_never_confirms_nor_answers_after_is_a_no_reply(kind: 
         with pytest.raises(abort.NoReplyError, match="the store was not confirmed and the block does not answer"):
             link.store()
     assert (info := error_exit(abort.NoReplyError(0x1010, 1))) is not None and info[0] == EXIT_LINK
+
+
+def test_an_exit_code_is_stated_once_on_its_class() -> None:
+    """The code is the class attribute (a family's, inherited); the CLI's table holds only Python's
+    own exceptions, so no class of the tree has its code written in a second place."""
+    from sinsbench.commands.common import ERROR_EXITS
+
+    doc = _documented()
+    for name, cls in _tree().items():
+        assert cls.exit_code == doc[name][0], name
+    assert not any(issubclass(t, errors.SinsbenchError) for t in ERROR_EXITS)
+    assert error_exit(ValueError("x")) == (errors.EXIT_USAGE, "")
+    assert error_exit(errors.WrongDeviceError("x")) == (errors.EXIT_BLOCK, "wrong device: ")
