@@ -478,3 +478,20 @@ def test_a_file_named_inside_a_file_that_is_no_regular_file_is_refused_unread(
     p = _profile(tmp_path, re.sub(r'(?m)^eds = "[^"]*"', f'eds = "{eds}"', SHIPPED))
     assert main(["countdown", *NOBODY, *SITE, "--profile", str(p)]) == EXIT_CONFIG
     assert "is not a regular file" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("value", "code", "named"),
+    [
+        ("bitrate=-5", EXIT_USAGE, "--bus-kwargs gives -5 bit/s"),
+        ("interface=udp_multicast", EXIT_USAGE, "--bus-kwargs names 'udp_multicast'"),
+        ("interface=no-such-bus", EXIT_LINK, "--bus-kwargs: cannot open CAN interface 'no-such-bus'"),
+    ],
+)
+def test_bus_kwargs_are_named_in_their_error(
+    value: str, code: int, named: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """An interface or bit rate given in --bus-kwargs was reported as --interface's or the
+    configuration's (the unknown interface even by the --interface name it overrode)."""
+    assert main(["status", "--link", "canopen", "-i", "virtual", "-c", "walk", "--bus-kwargs", value]) == code
+    assert named in capsys.readouterr().err

@@ -334,17 +334,26 @@ def resolve_can_bus(args: argparse.Namespace, default_bitrate: int) -> CanBus:
     given = {k: getattr(args, k) for k in CAN_BUS_OPTIONS[:-1] if k in args}
     kwargs = dict(getattr(args, "bus_kwargs", None) or {})
     context = kwargs.pop("config_context", None)
+
+    def named_by(key: str) -> str:
+        """Where the value of ``key`` came from, for a message."""
+        if key in kwargs:
+            return "--bus-kwargs"
+        return f"--{key.replace('_', '-')}" if key in given else "python-can's configuration"
+
     try:
         cfg = can.util.load_config(config={**given, **kwargs}, context=context)
     except can.CanInterfaceNotImplementedError:
-        if given.get("interface") is None:  # a link that cannot be opened: exit 4, as before
+        wanted = {**given, **kwargs}.get("interface")
+        if wanted is None:  # a link that cannot be opened: exit 4, as before
             raise LinkUnavailableError(
                 "no CAN interface: give --interface and --channel (-i, -c), or name them in python-can's "
                 "configuration (~/can.conf or ~/.canrc, section [default], or CAN_INTERFACE and CAN_CHANNEL)"
             ) from None
         known = ", ".join(sorted(can.VALID_INTERFACES))
         raise LinkUnavailableError(
-            f"cannot open CAN interface {given['interface']!r}: python-can has no such interface (it has {known})"
+            f"{named_by('interface')}: cannot open CAN interface {wanted!r}: python-can has no such interface "
+            f"(it has {known})"
         ) from None
     except (ValueError, TypeError) as exc:
         raise ValueError(f"python-can's configuration: {exc}") from None
@@ -352,18 +361,16 @@ def resolve_can_bus(args: argparse.Namespace, default_bitrate: int) -> CanBus:
     configured = tuple(k for k in keys if cfg.get(k) is not None and k not in given)
     iface = str(cfg["interface"])
     if iface in NETWORK_CAN_INTERFACES:
-        where = "python-can's configuration names" if "interface" in configured else "--interface"
         raise ValueError(
-            f"{where} {iface!r}, which carries CAN over a network: sinsbench talks to a block on a local bus "
-            "only (socketcan, pcan, kvaser, vector, ..., or virtual)"
+            f"{named_by('interface')} names {iface!r}, which carries CAN over a network: sinsbench talks to a "
+            "block on a local bus only (socketcan, pcan, kvaser, vector, ..., or virtual)"
         )
     extra: dict[str, Any] = {}
     timing = cfg.get("timing")
-    where = "--bus-kwargs" if {"timing", "bitrate"} & set(kwargs) else "python-can's configuration"
     if timing is not None:
         if not isinstance(timing, (can.BitTiming, can.BitTimingFd)):
             raise UsageError(
-                f"{where} gives timing={timing!r}, which is no bit timing: give it with --timing "
+                f"{named_by('timing')} gives timing={timing!r}, which is no bit timing: give it with --timing "
                 "(f_clock=... brp=... tseg1=... tseg2=... sjw=...)"
             )
         bitrate = int(timing.nom_bitrate if isinstance(timing, can.BitTimingFd) else timing.bitrate)
@@ -371,12 +378,13 @@ def resolve_can_bus(args: argparse.Namespace, default_bitrate: int) -> CanBus:
         try:
             bitrate = int(cfg["bitrate"])
         except (TypeError, ValueError):
-            raise UsageError(f"{where} gives bitrate={cfg['bitrate']!r}: not a whole number of bit/s") from None
+            why = f"{named_by('bitrate')} gives bitrate={cfg['bitrate']!r}: not a whole number of bit/s"
+            raise UsageError(why) from None
     else:
         bitrate = default_bitrate
         extra["bitrate"] = default_bitrate
     if not BITRATES[0] <= bitrate <= BITRATES[1]:
-        where = "python-can's configuration" if "bitrate" in configured else "the bit timing"
+        where = f"{named_by('timing')}'s bit timing" if timing is not None else named_by("bitrate")
         raise ValueError(f"{where} gives {bitrate} bit/s, outside the CiA 301 range [{BITRATES[0]}, {BITRATES[1]}]")
     return CanBus(iface, cfg.get("channel"), bitrate, configured, extra)
 
