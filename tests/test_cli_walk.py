@@ -27,17 +27,24 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 NOBODY = ["--link", "uart", "--port", "socket://127.0.0.1:1"]
+CAN_NOWHERE = ["--link", "canopen", "-i", "virtual", "-c", "walk", "--bus-kwargs", "bitrate=5"]
 SITE = ["--lat", "35.69", "--alt", "1190"]
 CASE_ALARM_S = 60
 """A case still running after this long is a hang (a guard, not a measurement)."""
 
 
-def _base(name: str, tmp: Path) -> tuple[dict[str, str], list[str]]:
+def _bases(name: str, tmp: Path) -> list[tuple[dict[str, str], list[str]]]:
     """(a valid value of each positional that needs one, options) that make ``name`` end soon after
-    its checks."""
+    its checks; ``status`` also on CANopen, a virtual bus at a bit rate CiA 301 does not have, so
+    python-can's options are resolved and refused before any bus opens."""
+    if name == "status":
+        return [({}, NOBODY), ({}, CAN_NOWHERE)]
+    return [_base(name, tmp)]
+
+
+def _base(name: str, tmp: Path) -> tuple[dict[str, str], list[str]]:
     return {
         "countdown": ({}, [*NOBODY, *SITE]),
-        "status": ({}, NOBODY),
         "monitor": ({}, NOBODY),
         "coeffs": ({"action": "read"}, NOBODY),
         "demo": ({}, ["-i", "no-such-interface"]),
@@ -81,9 +88,8 @@ def _cases(tmp: Path) -> list[list[str]]:
         top = _parser(name)
         sub = next(a for a in top._actions if isinstance(a, argparse._SubParsersAction))
         actions = sub.choices[name]._actions
-        fill, options = _base(name, tmp)
         positionals = [a for a in actions if not a.option_strings]
-        for action in actions:
+        for (fill, options), action in ((b, a) for b in _bases(name, tmp) for a in actions):
             if action.nargs == 0 or isinstance(action, argparse._HelpAction):
                 continue  # a flag takes no value
             for value in _values(tmp):
