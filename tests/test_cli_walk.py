@@ -43,6 +43,7 @@ def _bases(name: str, tmp: Path) -> list[tuple[dict[str, str], list[str]]]:
 
 
 def _base(name: str, tmp: Path) -> tuple[dict[str, str], list[str]]:
+    """The one base of a command other than ``status``."""
     return {
         "countdown": ({}, [*NOBODY, *SITE]),
         "monitor": ({}, NOBODY),
