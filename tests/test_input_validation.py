@@ -384,3 +384,114 @@ def test_sim_checks_its_options_before_serving(capsys: pytest.CaptureFixture[str
     argv = ["sim", *args] if option == "--seconds" else ["sim", *args, "--seconds", "0"]
     assert main(argv) == EXIT_USAGE
     assert option in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("value", ["timing=1", "bitrate=fast"])
+@pytest.mark.parametrize("command", ["status", "countdown"])
+def test_bus_kwargs_that_are_no_bit_timing_are_a_usage_error(
+    command: str, value: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--bus-kwargs timing=1`` reached python-can's configuration as the number 1 and ended in an
+    AttributeError; it is refused before any bus is opened, naming the option."""
+    argv = [command, "--link", "canopen", "-i", "virtual", "-c", "walk", "--bus-kwargs", value]
+    assert main([*argv, *SITE] if command == "countdown" else argv) == EXIT_USAGE
+    assert "--bus-kwargs gives " + value.split("=")[0] in capsys.readouterr().err
+
+
+def test_a_path_that_is_not_a_regular_file_is_refused_before_it_is_read(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A FIFO as --profile hung for ever (nothing writes to it); /dev/zero never ends; a path of
+    400 characters was an OSError traceback. Each is a file error naming the option, exit 3."""
+    import os
+
+    fifo = tmp_path / "profile.toml"
+    os.mkfifo(fifo)
+    for path, why in [
+        (str(fifo), "is a FIFO, not a regular file"),
+        ("/dev/zero", "is a device, not a regular file"),
+        (str(tmp_path / ("p" * 400)), "is 4"),
+    ]:
+        for argv in (["countdown", *NOBODY, *SITE, "--profile", path], ["history", "--profile", path]):
+            assert main(argv) == EXIT_CONFIG, argv
+            err = capsys.readouterr().err
+            assert err.startswith("error: --profile ") and why in err, err
+    assert main(["replay", str(fifo)]) == EXIT_CONFIG
+    assert "is a FIFO, not a folder" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("rates", "why"),
+    [("[7]", "[7] not among"), ("[100, 200, 7, 1000]", "[7] not among"), ("[200, 200]", "a rate given twice")],
+)
+def test_a_profile_s_rates_are_the_icd_s(tmp_path: Path, rates: str, why: str) -> None:
+    text = SHIPPED.replace("rates_hz = [100, 200, 400, 1000]", f"rates_hz = {rates}").replace(
+        "default_rate_hz = 200", "default_rate_hz = 200" if "200" in rates else "default_rate_hz = 7"
+    )
+    with pytest.raises(ConfigError) as exc:
+        load_profile(_profile(tmp_path, text))
+    assert "sampling.rates_hz" in str(exc.value) and why in str(exc.value)
+    assert load_profile(_profile(tmp_path, SHIPPED.replace("[100, 200, 400, 1000]", "[200, 1000]"), "ok.toml"))
+
+
+@pytest.mark.parametrize(
+    "turn", ["turn_deg = [0, 0, 0]", "turn_deg = [0.0, -0.0, 0.0]", "azimuth_deg = 0", "elevation_deg = 0.0"]
+)
+def test_a_plan_turn_that_does_not_turn_is_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], turn: str
+) -> None:
+    from sinsbench.files.plan_file import load_plan
+
+    p = tmp_path / "still.toml"
+    p.write_text(f'name = "still"\n[[dwell]]\nstages = 1\n[[dwell]]\nstages = 1\n{turn}\n', encoding="utf-8")
+    with pytest.raises(ConfigError, match="does not turn the block"):
+        load_plan(p)
+    assert main(["countdown", *NOBODY, *SITE, "--plan", str(p)]) == EXIT_CONFIG
+    assert "does not turn the block" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("target", [":memory:", "file:x?mode=ro", "file:x", "h?x=1", ""])
+@pytest.mark.parametrize("command", ["history", "countdown"])
+def test_a_history_that_is_no_sqlite_file_is_refused_and_makes_no_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], command: str, target: str
+) -> None:
+    """``--history :memory:`` and ``file:x?mode=ro`` made files of those names in the working folder."""
+    monkeypatch.chdir(tmp_path)
+    argv = (
+        ["history", "--history", target] if command == "history" else ["countdown", *NOBODY, *SITE, "--history", target]
+    )
+    assert main(argv) == EXIT_USAGE
+    assert capsys.readouterr().err.startswith("error: --history ")
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("special", ["fifo", "/dev/zero"])
+def test_a_file_named_inside_a_file_that_is_no_regular_file_is_refused_unread(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], special: str
+) -> None:
+    """A profile whose ``eds`` names a FIFO waited for ever for a writer; ``/dev/zero`` never ends."""
+    import os
+
+    if special == "fifo":
+        os.mkfifo(tmp_path / "fifo.eds")
+    eds = "fifo.eds" if special == "fifo" else special
+    p = _profile(tmp_path, re.sub(r'(?m)^eds = "[^"]*"', f'eds = "{eds}"', SHIPPED))
+    assert main(["countdown", *NOBODY, *SITE, "--profile", str(p)]) == EXIT_CONFIG
+    assert "is not a regular file" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("value", "code", "named"),
+    [
+        ("bitrate=-5", EXIT_USAGE, "--bus-kwargs gives -5 bit/s"),
+        ("interface=udp_multicast", EXIT_USAGE, "--bus-kwargs names 'udp_multicast'"),
+        ("interface=no-such-bus", EXIT_LINK, "--bus-kwargs: cannot open CAN interface 'no-such-bus'"),
+    ],
+)
+def test_bus_kwargs_are_named_in_their_error(
+    value: str, code: int, named: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """An interface or bit rate given in --bus-kwargs was reported as --interface's or the
+    configuration's (the unknown interface even by the --interface name it overrode)."""
+    assert main(["status", "--link", "canopen", "-i", "virtual", "-c", "walk", "--bus-kwargs", value]) == code
+    assert named in capsys.readouterr().err
