@@ -169,7 +169,7 @@ def test_a_killed_holder_leaves_no_stale_lock(tmp_path: Path) -> None:
 
     key = f"uart:/dev/opcli-test-{os.getpid()}-{time.monotonic_ns()}"
     code = (
-        "import sys, time\nfrom drivers.lock import BlockLock\n"
+        "import sys, time\nfrom sinsbench.drivers.lock import BlockLock\n"
         f"BlockLock({key!r}, 'test port').acquire()\nprint('locked', flush=True)\ntime.sleep(600)\n"
     )
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True, cwd=ROOT)

@@ -15,7 +15,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 HEAVY = (
-    "numpy", "scipy", "rich", "can", "canopen", "serial", "sqlalchemy", "drivers",
+    "numpy", "scipy", "rich", "can", "canopen", "serial", "sqlalchemy", "sinsbench.drivers",
     "sinsbench.session.runner", "sinsbench.sim.physics",
 )
 
@@ -83,7 +83,7 @@ def test_a_subcommand_imports_only_its_own_module() -> None:
         "main(['countdown', '--link', 'uart', '--port', 'socket://127.0.0.1:1', '--lat', '1', '--alt', '1', "
         "'--history', 'off'])"
     )
-    assert "sqlalchemy" not in loaded and "drivers" in loaded, loaded
+    assert "sqlalchemy" not in loaded and "sinsbench.drivers" in loaded, loaded
     loaded = _modules_after("from sinsbench.cli import main\nmain(['coeffs', '--help'])")
     assert not {"scipy", "sinsbench.session.runner"} & set(loaded), loaded
 
