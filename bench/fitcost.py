@@ -3,7 +3,8 @@
 ``python -m bench.fitcost --save ref.npz`` on one commit, ``python -m bench.fitcost --compare
 ref.npz`` on another: the same records (``quiet``, ``wander``, ``warm-up``, ``pad-sway``, 240 s
 each, seed 1, and ``quiet`` gyrocompassing), every estimate, sigma, lever arm, noise figure and
-hypothesis log-likelihood compared at 1e-9 relative (or 1e-12 absolute), and the CPU of the final fit (process time, the
+hypothesis log-likelihood compared at 1e-9 relative (or 1e-12 absolute; ``same to the bit`` when
+every number is equal), and the CPU of the final fit (process time, the
 records and their accumulators built before the clock starts; run with OPENBLAS_NUM_THREADS=1).
 ``--hour`` adds a proxy of the end of an hour's countdown: the final fit over 3600 s of
 ``quiet-1khz`` at 1000 Hz (its 3600 blocks of 1 s)."""
@@ -101,7 +102,8 @@ def main(argv: list[str] | None = None) -> int:
             failed += bool(bad) and "/" not in name  # the named records to 1e-9; gyrocompassing: see dx
             r = {k[len(name) + 1 :]: v for k, v in ref.items() if k.startswith(name + ":")}
             dx = float(np.max(np.abs(got["x"] - r["x"]) / np.sqrt(np.diag(r["P"]))))
-            line += "  same" if not bad else "  DIFFERS: " + "; ".join(bad)
+            exact = all(np.array_equal(v, r[k], equal_nan=True) for k, v in got.items())
+            line += ("  same to the bit" if exact else "  same") if not bad else "  DIFFERS: " + "; ".join(bad)
             line += f" (estimate: at most {dx:.2g} σ apart)"
         print(line, flush=True)
         saved.update({f"{name}:{k}": v for k, v in got.items()})

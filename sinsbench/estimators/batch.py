@@ -805,6 +805,10 @@ class _Filter:
             # or the numbers is impossible: its likelihood is 0 and its state stays where it was
             ok = np.isfinite(ll) & np.all(np.isfinite(x_new), axis=1) & np.all(np.isfinite(P), axis=(1, 2))
             ok &= np.all(np.abs(x_new[:, 6:8]) < 0.1, axis=1)
+            # a position innovation's variance is at least position_sigma_m² in exact arithmetic: one
+            # at or below zero is a covariance that rounding has left (a free heading's 1 rad² beside
+            # a noise-free record's 1e-9 m²): its ν²/S would make the measured noise negative
+            ok &= np.all(d[:, :3] > 0.0, axis=1)
             ok &= self.loglik > -np.inf
             if self.count >= INNOVATION_BURN_IN:  # while the priors dominate S, ν²/S says nothing of the noise
                 self.innov += np.where(ok[:, None], nu[:, :3] ** 2 / d[:, :3], 0.0)
