@@ -57,7 +57,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sinsbench.core.alignment import Alignment, align
-from sinsbench.core.attitude import skew
+from sinsbench.core.attitude import rotation_matrix, rotation_vector, skew
 from sinsbench.core.coefficients import CoefficientSet, Corrections
 from sinsbench.core.countdown import Countdown
 from sinsbench.core.error_model import compensate
@@ -69,46 +69,6 @@ from sinsbench.core.units import DEG_PER_H, PPM, UG
 from sinsbench.errors import SessionAborted
 from sinsbench.estimators.base import Estimate, StageResult
 from sinsbench.estimators.batch import BatchConfig, BatchEstimator
-
-
-def rotation_matrix(rotvec: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``exp([v×])`` of one rotation vector (rad), by Rodrigues' formula (with its series below
-    1e-4 rad): the fit builds a few hundred of them per stage, and scipy's Rotation
-    (:func:`sinsbench.core.attitude.rotation_matrix`, the same map) costs milliseconds a call."""
-    v = np.asarray(rotvec, dtype=float)
-    th2 = float(v @ v)
-    K = skew(v)
-    if th2 < 1e-8:
-        a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
-    else:
-        th = math.sqrt(th2)
-        a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
-    return np.eye(3) + a * K + b * (K @ K)
-
-
-def rotation_vector(C: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Inverse of :func:`rotation_matrix` (angle up to π), rad, through the unit quaternion
-    (Shepperd's choice of the largest component: exact near 0 and near π)."""
-    M = np.asarray(C, dtype=float)
-    tr = float(np.trace(M))
-    d = np.diag(M)
-    i = int(np.argmax(d))
-    if tr >= d[i]:
-        w = 0.5 * math.sqrt(max(1.0 + tr, 0.0))
-        q = np.array([M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]]) / (4.0 * w)
-    else:
-        j, k = (i + 1) % 3, (i + 2) % 3
-        q = np.zeros(3)
-        q[i] = 0.5 * math.sqrt(max(1.0 + d[i] - d[j] - d[k], 0.0))
-        q[j] = (M[j, i] + M[i, j]) / (4.0 * q[i])
-        q[k] = (M[k, i] + M[i, k]) / (4.0 * q[i])
-        w = (M[k, j] - M[j, k]) / (4.0 * q[i])
-    if w < 0:
-        w, q = -w, -q
-    s = float(np.linalg.norm(q))
-    if s < 1e-12:
-        return 2.0 * q / max(w, 1e-300)
-    return 2.0 * math.atan2(s, w) * q / s
 
 
 class NoiseDensities(Protocol):
@@ -273,11 +233,6 @@ def combine(chunks: list[Chunk], dt: float, block_seconds: float) -> DwellData:
         T,
         m * dt,
     )
-
-
-def reduce_dwell(DV: NDArray[np.float64], DTH: NDArray[np.float64], dt: float, block_seconds: float) -> DwellData:
-    """The sufficient statistics of one dwell's compensated increments ``DV`` (m/s), ``DTH`` (rad)."""
-    return combine([chunk(DV, DTH, dt, block_seconds)], dt, block_seconds)
 
 
 def models_scale(attitudes: list[NDArray[np.float64]], cos_limit: float = math.cos(math.radians(30.0))) -> bool:

@@ -32,12 +32,22 @@ simulator's, not the block's.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from sinsbench.core.attitude import rotation_matrix, tangent_from_up_and_reference
+from sinsbench.core.attitude import (
+    quat_conjugate,
+    quat_from_matrix,
+    quat_from_rotvec,
+    quat_multiply,
+    quat_normalize,
+    quat_to_matrix,
+    quat_to_rotvec,
+    rodrigues_coefficients,
+    rotation_matrix,
+    tangent_from_up_and_reference,
+)
 from sinsbench.core.coefficients import CoefficientSet, Corrections
 from sinsbench.core.earth import gravity_t
 from sinsbench.core.error_model import compensate_accel, compensate_gyro, raw_from_true
@@ -250,7 +260,7 @@ class Sway:
         :meth:`rotation` at ``t`` when the caller has it already."""
         th, thd = self.rotation(t, seed) if rotation is None else rotation
         e = np.array([0.0, 0.0, self.lever_arm_m])
-        s, a, b = _rodrigues(th)
+        s, a, b = rodrigues_coefficients(th)
         c1 = np.cross(th, e)
         Re = e + s[:, None] * c1 + a[:, None] * np.cross(th, c1)
         c2 = np.cross(th, thd)
@@ -279,68 +289,6 @@ def _multisine(
         out[s0 : s0 + m] = Z.imag @ amp
         outd[s0 : s0 + m] = Z.real @ (amp * w)
     return out, outd
-
-
-def _quat_from_rotvec(v: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Unit quaternions ``[w, x, y, z]`` of rotation vectors ``v`` (rad), shape (n, 4)."""
-    phi = np.linalg.norm(v, axis=-1)
-    half = 0.5 * phi
-    small = phi < 1e-4
-    k = np.where(small, 0.5 - phi * phi / 48.0, np.sin(half) / np.where(small, 1.0, phi))
-    return np.concatenate([np.cos(half)[..., None], v * k[..., None]], axis=-1)
-
-
-def _quat_mul(p: NDArray[np.float64], q: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Hamilton products ``p ⊗ q`` (broadcast): the rotation of ``q`` first, then ``p``."""
-    pw, px, py, pz = np.moveaxis(p, -1, 0)
-    qw, qx, qy, qz = np.moveaxis(q, -1, 0)
-    return np.stack(
-        [
-            pw * qw - px * qx - py * qy - pz * qz,
-            pw * qx + px * qw + py * qz - pz * qy,
-            pw * qy - px * qz + py * qw + pz * qx,
-            pw * qz + px * qy - py * qx + pz * qw,
-        ],
-        axis=-1,
-    )
-
-
-def _quat_conj(q: NDArray[np.float64]) -> NDArray[np.float64]:
-    return q * np.array([1.0, -1.0, -1.0, -1.0])
-
-
-def _quat_to_matrix(q: NDArray[np.float64]) -> NDArray[np.float64]:
-    """DCMs of unit quaternions ``[w, x, y, z]``, shape (n, 3, 3)."""
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], axis=-1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], axis=-1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1),
-        ],
-        axis=-2,
-    )
-
-
-def _quat_to_rotvec(q: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Rotation vectors (rad) of unit quaternions (angle below π: the sign is taken with w ≥ 0)."""
-    q = np.where(q[..., :1] < 0, -q, q)
-    s = np.linalg.norm(q[..., 1:], axis=-1)
-    angle = 2.0 * np.arctan2(s, q[..., 0])
-    k = np.where(s < 1e-12, 2.0 / np.maximum(q[..., 0], 1e-300), angle / np.where(s < 1e-12, 1.0, s))
-    return np.asarray(q[..., 1:] * k[..., None], dtype=np.float64)
-
-
-def _rodrigues(th: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """``sin φ/φ``, ``(1 − cos φ)/φ²``, ``(φ − sin φ)/φ³`` of ``φ = |th|`` per row (series below 1e-3 rad)."""
-    phi = np.linalg.norm(th, axis=-1)
-    p2 = phi * phi
-    small = phi < 1e-3
-    ps = np.where(small, 1.0, phi)
-    s = np.where(small, 1 - p2 / 6 + p2 * p2 / 120, np.sin(ps) / ps)
-    a = np.where(small, 0.5 - p2 / 24 + p2 * p2 / 720, (1 - np.cos(ps)) / ps**2)
-    b = np.where(small, 1.0 / 6 - p2 / 120 + p2 * p2 / 5040, (ps - np.sin(ps)) / ps**3)
-    return s, a, b
 
 
 @dataclass(frozen=True)
@@ -668,18 +616,19 @@ def _bump_profiles(bump: Bump, t: NDArray[np.float64]) -> tuple[NDArray[np.float
     return theta, bump.peak_m_s2 * np.sin(2 * np.pi * tau)
 
 
-def _bump_rotations(bumps: tuple[Bump, ...], t: NDArray[np.float64], slews: tuple[Slew, ...] = ()) -> Any:
-    """The bumps' permanent turns, then the commanded slews, at times ``t`` as one scipy
-    ``Rotation`` stack (body frame, applied in time order: ``C = C0 · B(t)``)."""
-    from scipy.spatial.transform import Rotation
-
-    B = Rotation.identity(t.shape[0])
+def _bump_rotations(
+    bumps: tuple[Bump, ...], t: NDArray[np.float64], slews: tuple[Slew, ...] = ()
+) -> NDArray[np.float64]:
+    """The bumps' permanent turns, then the commanded slews, at times ``t`` as unit quaternions
+    (n, 4) (body frame, applied in time order: ``C = C0 · B(t)``)."""
+    B = np.zeros((t.shape[0], 4))
+    B[:, 0] = 1.0
     for bump in sorted(bumps, key=lambda b: b.time_s):
         if bump.rotation_rad != 0.0:
             theta, _ = _bump_profiles(bump, t)
-            B = B * Rotation.from_rotvec(theta[:, None] * bump.rotation_axis_b)
+            B = quat_normalize(quat_multiply(B, quat_from_rotvec(theta[:, None] * bump.rotation_axis_b)))
     for slew in slews:  # after the bumps' turns, as on the still path
-        B = B * Rotation.from_rotvec(slew.angle(t)[:, None] * slew.axis_b)
+        B = quat_normalize(quat_multiply(B, quat_from_rotvec(slew.angle(t)[:, None] * slew.axis_b)))
     return B
 
 
@@ -741,23 +690,19 @@ def simulate(
         # Exact kinematics: the attitude at every sample boundary, the angle increment the exact
         # rotation between two of them (seen from inertial space: the tangent frame turns with
         # the Earth), the lever arm's velocity increment the exact difference of its velocity.
-        from scipy.spatial.transform import Rotation
-
-        x, y, z, w = Rotation.from_matrix(C0).as_quat()
-        q0 = np.array([w, x, y, z])
+        q0 = quat_from_matrix(C0)
         th_k, thd_k = sway.rotation(t_k, pseed)
-        q_k = _quat_mul(_quat_from_rotvec(th_k), q0)
+        q_k = quat_multiply(quat_from_rotvec(th_k), q0)
         if any(b.rotation_rad != 0.0 for b in spec.bumps) or spec.slews:
-            xb = _bump_rotations(spec.bumps, t_k, spec.slews).as_quat()
-            q_k = _quat_mul(q_k, np.concatenate([xb[:, 3:], xb[:, :3]], axis=1))
-        q_w = _quat_from_rotvec((w_ie_t * dt)[None])
-        DTH = _quat_to_rotvec(_quat_mul(_quat_mul(_quat_conj(q_k[:-1]), q_w), q_k[1:]))
-        C_all = _quat_to_matrix(q_k)
+            q_k = quat_multiply(q_k, _bump_rotations(spec.bumps, t_k, spec.slews))
+        q_w = quat_from_rotvec((w_ie_t * dt)[None])
+        DTH = quat_to_rotvec(quat_multiply(quat_multiply(quat_conjugate(q_k[:-1]), q_w), q_k[1:]))
+        C_all = quat_to_matrix(q_k)
         C = C_all[:-1]
         C_mid = 0.5 * (C_all[:-1] + C_all[1:])  # the attitude mid-sample, to (Δθ)²/8 ≈ 1e-12
         dv_lever_t = np.diff(sway.lever_velocity_t(t_k, pseed, (th_k, thd_k)), axis=0)
         DV = np.einsum("nji,nj->ni", C_mid, f_t * dt + dv_lever_t) + accel_extra * dt
-        C_rest_end = C0 @ _bump_rotations(spec.bumps, t_k[-2:-1], spec.slews).as_matrix()[0]
+        C_rest_end = C0 @ quat_to_matrix(_bump_rotations(spec.bumps, t_k[-2:-1], spec.slews))[0]
     else:
         dtheta_body = np.zeros((n, 3))  # body rotation relative to the Earth, rad per sample
         C = np.broadcast_to(C0, (n, 3, 3))
