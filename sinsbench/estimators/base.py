@@ -17,12 +17,14 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from sinsbench.core.alignment import Alignment
-from sinsbench.core.coefficients import Corrections
+from sinsbench.core.alignment import Alignment, align
+from sinsbench.core.coefficients import CoefficientSet, Corrections
 from sinsbench.core.countdown import Countdown
+from sinsbench.core.error_model import compensate
 from sinsbench.core.fitting import Fit
 from sinsbench.core.observability import Observability
-from sinsbench.core.plan import Dwell
+from sinsbench.core.plan import Dwell, single_pose_only
+from sinsbench.core.site import Site
 
 
 @dataclass(frozen=True)
@@ -214,6 +216,87 @@ class Estimator(Protocol):
     def result(self) -> Estimate:
         """The answer after the stages."""
         ...
+
+
+class EstimatorBase:
+    """What every estimator shares: the block's lab set, the site, the sample time and the
+    countdown's shape it was made with, the host compensation of a raw window, the coarse
+    alignment, and the single-pose :meth:`begin_dwell`. A subclass states its ``name`` and its
+    gyro drift prior (:attr:`gyro_drift_prior`), adds what its fit keeps when a window is aligned
+    (:meth:`_aligned`), and runs the stages.
+
+    Attributes:
+        lab: the coefficient set the block holds (what the host compensates with).
+        site: the launch site.
+        dt: sample time, s.
+        countdown: the countdown's shape.
+        initial: corrections the compensation adds to the lab set (SI).
+        alignment: the last coarse alignment (None before :meth:`align`).
+        stages: the stages' results so far.
+    """
+
+    name = ""
+
+    def __init__(
+        self,
+        lab: CoefficientSet,
+        site: Site,
+        dt: float,
+        countdown: Countdown | None = None,
+        initial: Corrections | None = None,
+    ) -> None:
+        self.lab = lab
+        self.site = site
+        self.dt = float(dt)
+        self.countdown = countdown or Countdown()
+        self.initial = initial or Corrections()
+        self.alignment: Alignment | None = None
+        self.stages: list[StageResult] = []
+
+    @property
+    def gyro_drift_prior(self) -> float:
+        """Prior 1σ of the east gyro drift for the gyrocompass azimuth sigma, rad/s."""
+        raise NotImplementedError
+
+    def stage_samples(self) -> int:
+        """Samples in one stage at this sample time."""
+        return self.countdown.stage_samples(self.dt)
+
+    def _compensation(self) -> Corrections:
+        """The corrections the host compensation adds to the lab set (SI): :attr:`initial`."""
+        return self.initial
+
+    def _compensated(
+        self, dv: NDArray[np.float64], dth: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Raw increments (m/s, rad) compensated with the lab set and :meth:`_compensation`."""
+        return compensate(dv, dth, self.dt, self.lab, self._compensation())
+
+    def _coarse_align(self, DV: NDArray[np.float64], DTH: NDArray[np.float64]) -> Alignment:
+        """The coarse alignment on compensated still increments; kept as :attr:`alignment`."""
+        self.alignment = align(DV, DTH, self.dt, self.site, self.gyro_drift_prior)
+        return self.alignment
+
+    def align(
+        self,
+        dv_raw: NDArray[np.float64],
+        dth_raw: NDArray[np.float64],
+        temperature_c: NDArray[np.float64] | None = None,
+    ) -> Alignment:
+        """Coarse alignment on a still window compensated by :meth:`_compensated`, then
+        :meth:`_aligned` (``temperature_c``: per sample, °C, NaN or None where not carried)."""
+        alignment = self._coarse_align(*self._compensated(dv_raw, dth_raw))
+        self._aligned(dv_raw, dth_raw, temperature_c)
+        return alignment
+
+    def _aligned(
+        self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64], temperature_c: NDArray[np.float64] | None
+    ) -> None:
+        """What the fit keeps of the alignment window (raw increments, m/s and rad); nothing here."""
+
+    def begin_dwell(self, dwell: Dwell) -> None:
+        """Single-pose: the first dwell only (ValueError "single-pose only" for any later one)."""
+        single_pose_only(self.name, dwell)
 
 
 def run_on_record(

@@ -61,13 +61,11 @@ from sinsbench.core.alignment import GYRO_DRIFT_PRIOR, Alignment, align
 from sinsbench.core.attitude import skew
 from sinsbench.core.coefficients import CoefficientSet, Corrections
 from sinsbench.core.countdown import Countdown
-from sinsbench.core.error_model import compensate
 from sinsbench.core.fitting import MIN_NOISE_DOF
 from sinsbench.core.navigation import navigate
 from sinsbench.core.observability import from_directions
-from sinsbench.core.plan import Dwell, single_pose_only
 from sinsbench.core.site import Site
-from sinsbench.estimators.base import Estimate, StageResult, run_on_record
+from sinsbench.estimators.base import Estimate, EstimatorBase, StageResult, run_on_record
 
 
 @dataclass(frozen=True)
@@ -1167,7 +1165,7 @@ def _observable_directions(P_b: NDArray[np.float64], prior_var: float, ratio: fl
     return D * np.sign(D[np.arange(D.shape[0]), i])[:, None]
 
 
-class BatchEstimator:
+class BatchEstimator(EstimatorBase):
     """All the still data in one fit: an :class:`~sinsbench.estimators.base.Estimator` like
     :class:`~sinsbench.estimators.paper.PaperEstimator` (align, run_stage, preview, result), so the
     runner, console, JSON and replay can use either. Its stages are running snapshots of the fit
@@ -1188,44 +1186,25 @@ class BatchEstimator:
         config: BatchConfig | None = None,
         initial: Corrections | None = None,
     ) -> None:
-        self.countdown = countdown or Countdown()
+        super().__init__(lab, site, dt, countdown, initial)
         self.config = config or BatchConfig()
-        self.lab = lab
-        self.site = site
-        self.dt = float(dt)
-        self.initial = initial or Corrections()
-        self.alignment: Alignment | None = None
-        self.stages: list[StageResult] = []
         self._acc: _Accumulator | None = None
         self._pending: tuple[int, NDArray[np.float64], _Accumulator] | None = None  # (samples, last row, state)
 
-    def stage_samples(self) -> int:
-        return self.countdown.stage_samples(self.dt)
+    @property
+    def gyro_drift_prior(self) -> float:
+        return self.config.prior_g_sigma
 
-    def _compensated(
-        self, dv: NDArray[np.float64], dth: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        return compensate(dv, dth, self.dt, self.lab, self.initial)
-
-    def align(
-        self,
-        dv_raw: NDArray[np.float64],
-        dth_raw: NDArray[np.float64],
-        temperature_c: NDArray[np.float64] | None = None,
-    ) -> Alignment:
-        """Coarse alignment on the window; its data joins the fit. A new alignment (after a bump)
-        starts the still data afresh: the block may have turned. ``temperature_c``: per sample,
-        °C (NaN or None: not carried; the final fit then models a warm-up as a time ramp)."""
-        DV, DTH = self._compensated(dv_raw, dth_raw)
-        self.alignment = align(DV, DTH, self.dt, self.site, self.config.prior_g_sigma)
+    def _aligned(
+        self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64], temperature_c: NDArray[np.float64] | None
+    ) -> None:
+        """The alignment window's data joins the fit. A new alignment (after a bump) starts the
+        still data afresh: the block may have turned. ``temperature_c``: per sample, °C (NaN or
+        None: not carried; the final fit then models a warm-up as a time ramp)."""
+        assert self.alignment is not None
         self._acc = _Accumulator(self.alignment, self.site, self.dt, self.config, self._compensated)
         self._acc.add(dv_raw, dth_raw, temperature_c)
         self._pending = None
-        return self.alignment
-
-    def begin_dwell(self, dwell: Dwell) -> None:
-        """Single-pose: the first dwell only (a plan's fit is :class:`~sinsbench.estimators.dwells.PlanEstimator`)."""
-        single_pose_only(self.name, dwell)
 
     def _stage_state(
         self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64], temperature_c: NDArray[np.float64] | None

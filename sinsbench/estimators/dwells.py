@@ -56,18 +56,17 @@ from typing import NamedTuple, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from sinsbench.core.alignment import Alignment, align
+from sinsbench.core.alignment import Alignment
 from sinsbench.core.attitude import rotation_matrix, rotation_vector, skew
 from sinsbench.core.coefficients import CoefficientSet, Corrections
 from sinsbench.core.countdown import Countdown
-from sinsbench.core.error_model import compensate
 from sinsbench.core.fitting import MIN_NOISE_DOF
 from sinsbench.core.observability import from_directions
 from sinsbench.core.plan import Dwell, Plan, level_turn
 from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, PPM, UG
 from sinsbench.errors import SessionAborted
-from sinsbench.estimators.base import Estimate, StageResult
+from sinsbench.estimators.base import Estimate, EstimatorBase, StageResult
 from sinsbench.estimators.batch import BatchConfig, BatchEstimator
 
 
@@ -759,7 +758,7 @@ def estimate_from_plan_solution(
     )
 
 
-class PlanEstimator:
+class PlanEstimator(EstimatorBase):
     """The batch fit over the dwells of a plan: an :class:`~sinsbench.estimators.base.Estimator`.
 
     The runner calls :meth:`align` on the first dwell's alignment window, :meth:`run_stage` for
@@ -781,20 +780,15 @@ class PlanEstimator:
         initial: Corrections | None = None,
         C_bt_nominal: NDArray[np.float64] | None = None,
     ) -> None:
-        self.countdown = countdown or Countdown(stages=plan.total_stages)
-        if self.countdown.stages != plan.total_stages:
+        countdown = countdown or Countdown(stages=plan.total_stages)
+        if countdown.stages != plan.total_stages:
             raise ValueError(
-                f"the countdown has {self.countdown.stages} stages but plan {plan.name!r} takes {plan.total_stages} "
+                f"the countdown has {countdown.stages} stages but plan {plan.name!r} takes {plan.total_stages} "
                 f"({' + '.join(str(d.stages) for d in plan.dwells)} over its {plan.poses} poses)"
             )
+        super().__init__(lab, site, dt, countdown, initial)
         self.plan = plan
         self.config = config or PlanConfig()
-        self.lab = lab
-        self.site = site
-        self.dt = float(dt)
-        self.initial = initial or Corrections()
-        self.alignment: Alignment | None = None
-        self.stages: list[StageResult] = []
         self.dwell = 0
         self._stages_in_dwell = 0
         self.pose_checks: list[PoseCheck] = []
@@ -808,13 +802,9 @@ class PlanEstimator:
             BatchEstimator(lab, site, dt, self.countdown, self.config.batch, initial) if plan.poses == 1 else None
         )
 
-    def stage_samples(self) -> int:
-        return self.countdown.stage_samples(self.dt)
-
-    def _compensated(
-        self, dv: NDArray[np.float64], dth: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        return compensate(dv, dth, self.dt, self.lab, self.initial)
+    @property
+    def gyro_drift_prior(self) -> float:
+        return self.config.batch.prior_g_sigma
 
     def align(
         self,
@@ -832,7 +822,8 @@ class PlanEstimator:
             return self.alignment
         DV, DTH = self._compensated(dv_raw, dth_raw)
         if self.dwell == 0:
-            self.alignment = align(DV, DTH, self.dt, self.site, self.config.batch.prior_g_sigma)
+            self._coarse_align(DV, DTH)
+            assert self.alignment is not None
             nominal = square_mount(self.alignment.C_bt) if self.C_bt_nominal is None else self.C_bt_nominal
             self._ties = plan_ties(self.plan, nominal, self.config.turn_frame)
             self._free_ties = plan_ties(self.plan, nominal, self.config.turn_frame, free=True)

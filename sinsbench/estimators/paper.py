@@ -35,16 +35,14 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from sinsbench.core.alignment import GYRO_DRIFT_PRIOR, Alignment, align
+from sinsbench.core.alignment import GYRO_DRIFT_PRIOR
 from sinsbench.core.coefficients import CoefficientSet, Corrections
 from sinsbench.core.countdown import Countdown
-from sinsbench.core.error_model import compensate
 from sinsbench.core.fitting import Fit, fit_random_walk
 from sinsbench.core.navigation import navigate
 from sinsbench.core.observability import DEFAULT_TOLERANCE_RAD, still_pose
-from sinsbench.core.plan import Dwell, single_pose_only
 from sinsbench.core.site import Site
-from sinsbench.estimators.base import Estimate, StageFit, StageResult, run_on_record
+from sinsbench.estimators.base import Estimate, EstimatorBase, StageFit, StageResult, run_on_record
 
 
 @dataclass(frozen=True)
@@ -67,7 +65,7 @@ def _rotate_sigma(C_bt: NDArray[np.float64], sigma_t: NDArray[np.float64]) -> ND
     return np.sqrt((C_bt.T**2) @ (sigma_t**2))
 
 
-class PaperEstimator:
+class PaperEstimator(EstimatorBase):
     """The chained-stage estimator, fed one window at a time (no I/O): an
     :class:`~sinsbench.estimators.base.Estimator`.
 
@@ -86,34 +84,17 @@ class PaperEstimator:
         config: PaperConfig | None = None,
         initial: Corrections | None = None,
     ) -> None:
-        self.lab = lab
-        self.site = site
-        self.dt = float(dt)
-        self.countdown = countdown or Countdown()
+        super().__init__(lab, site, dt, countdown, initial)
         self.config = config or PaperConfig()
-        self.cumulative = initial or Corrections()
-        self.alignment: Alignment | None = None
-        self.stages: list[StageResult] = []
+        self.cumulative = self.initial
 
-    def stage_samples(self) -> int:
-        """Samples in one stage at this sample time."""
-        return self.countdown.stage_samples(self.dt)
+    @property
+    def gyro_drift_prior(self) -> float:
+        return self.config.gyro_drift_sigma
 
-    def align(
-        self,
-        dv_raw: NDArray[np.float64],
-        dth_raw: NDArray[np.float64],
-        temperature_c: NDArray[np.float64] | None = None,
-    ) -> Alignment:
-        """Coarse alignment on a still window compensated with the lab set (+ initial corrections).
-        ``temperature_c``: taken, not used (no temperature term in this fit)."""
-        DV, DTH = compensate(dv_raw, dth_raw, self.dt, self.lab, self.cumulative)
-        self.alignment = align(DV, DTH, self.dt, self.site, self.config.gyro_drift_sigma)
-        return self.alignment
-
-    def begin_dwell(self, dwell: Dwell) -> None:
-        """The paper's estimator is single-pose only (method.md §4): the first dwell only."""
-        single_pose_only(self.name, dwell)
+    def _compensation(self) -> Corrections:
+        """The chained corrections so far (the initial ones before the first stage)."""
+        return self.cumulative
 
     def run_stage(
         self,
@@ -155,7 +136,7 @@ class PaperEstimator:
         C = self.alignment.C_bt
         w_ie_t = self.site.w_ie_t(self.alignment.azimuth_rad)
         g = self.site.g
-        DV, DTH = compensate(dv_raw[:n], dth_raw[:n], dt, self.lab, self.cumulative)
+        DV, DTH = self._compensated(dv_raw[:n], dth_raw[:n])
         nav = navigate(DV, DTH, dt, C, w_ie_t, g)
         idx = np.arange(marks + 1) * per_mark
         t_marks = nav.t[idx]
