@@ -18,7 +18,7 @@ import pytest
 
 from sinsbench.core.countdown import Countdown
 from sinsbench.estimators import batch
-from sinsbench.estimators.batch import BatchEstimator, estimate_batch
+from sinsbench.estimators.batch import BatchEstimator, accumulator, estimate_batch
 from sinsbench.sim.physics import simulate
 from sinsbench.sim.scenarios import load_scenario
 
@@ -84,13 +84,13 @@ def test_a_preview_costs_its_new_samples_and_changes_nothing(monkeypatch: pytest
     rec = simulate(spec, 80.0, 5)
     dv, dth, dt = rec.dv_raw, rec.dth_raw, rec.dt
     seen: list[int] = []
-    real = batch.navigate
+    real = accumulator.navigate
 
     def counting(DV, DTH, *a, **k):
         seen.append(DV.shape[0])
         return real(DV, DTH, *a, **k)
 
-    monkeypatch.setattr(batch, "navigate", counting)
+    monkeypatch.setattr(accumulator, "navigate", counting)
     n_align = round(20.0 / dt)
 
     def run(previews: bool):

@@ -19,13 +19,12 @@ from sinsbench.estimators.batch import (
     SPEC_STEADY_PRIOR,
     STEADY_PRIOR,
     BatchConfig,
-    _group_cols,
-    _steady_rows,
     estimate_batch,
     steady_prior,
     walk_grid,
     walk_prior,
 )
+from sinsbench.estimators.batch.hypotheses import _group_cols, _steady_rows
 from sinsbench.sim.physics import simulate
 from sinsbench.sim.scenarios import load_scenario
 

@@ -1,0 +1,107 @@
+"""The batch estimator's parameters (:class:`BatchConfig`) and the modes a sensor group's wander
+states take in a hypothesis (``MODE_*``); the model is in docs/method.md §4 and §6."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sinsbench.core.alignment import GYRO_DRIFT_PRIOR
+
+
+@dataclass(frozen=True)
+class BatchConfig:
+    """Parameters of the batch estimator beyond the countdown's shape (:class:`~sinsbench.core.countdown.Countdown`).
+
+    Attributes:
+        block_seconds: length of the blocks the filter steps by, s (the position and heading are
+            observed at their ends).
+        prior_f_sigma: prior 1σ of each accelerometer correction, m/s² (1e-3 ≈ 0.1 mg, ten times the
+            storage drift the paper measured); it bounds what a horizontal bias, unseen, can
+            leak through the tilt into the gyro estimate: W_ie · σ / g ≈ 7e-9 rad/s (0.0015 °/h).
+        prior_g_sigma: prior 1σ of each gyro correction, rad/s (10 °/h,
+            :data:`sinsbench.core.alignment.GYRO_DRIFT_PRIOR`); gyrocompassing, it is also what the
+            unobservable east gyro may be off by, and so enters the azimuth sigma.
+        heading_sigma_rad: prior 1σ of the surveyed heading (rad).
+        unobservable_ratio: posterior/prior variance above which a direction is not observable:
+            sin²(10°) (the data must have shrunk its variance by 97 %). A test on eigen-directions
+            of the covariance, never on body axes.
+        lsb: the block's dv and dth LSBs, m/s and rad (its EDS, read from the block at identify):
+            the floor of the measured noise (the rounding of the increments); None: no floor.
+        tilt_sigma_rad: prior 1σ of the initial horizontal tilt error, rad (large: the data, not
+            the prior, level the block; the horizontal accelerometer corrections stay unobservable).
+        velocity_sigma_m_s: prior 1σ of the block's velocity at the start, m/s (a swaying block
+            moves: 2′ at 1 Hz, 20 m above the pivot is 0.07 m/s).
+        lever_sigma_m: prior 1σ of each body component of the lever arm ``r_b`` from the sway
+            pivot to the block, m.
+        position_sigma_m: 1σ of the model error of the observed position per block, m (the lever
+            arm turned by the tilt error, ``|r| · |ψ|``; well below the noise).
+        accel_rrw: accelerometer bias random walk assumed, m/s²/√s (0: constant biases; > 0: the
+            estimate is the bias at the end and its sigma includes the walk).
+        gyro_rrw: gyro bias random walk assumed, rad/s/√s (as ``accel_rrw``).
+        fit_random_walk: the final fit weighs the bias random walks too (every pair of
+            :data:`RANDOM_WALK_GRID`, never below ``accel_rrw``/``gyro_rrw``, averaged by their
+            posterior weights, :func:`walk_weights`): a bias that wanders is then estimated at the
+            end of the data, with the sigma of that end value.
+        fit_wander: the final fit's hypotheses include Gauss–Markov biases
+            (:data:`GAUSS_MARKOV_SIGMAS` × :data:`GAUSS_MARKOV_TAUS`) and, for the accelerometers,
+            bias ramps (a block still warming up, :data:`RAMP_VERTICAL_SIGMA`), beside the walks.
+        accel_bias_instability, gyro_bias_instability: the block's specified Gauss–Markov bias,
+            stationary 1σ, m/s² and rad/s (0: none specified). Every hypothesis but the ramps then
+            carries it (the floor of the wander, as ``accel_rrw`` is of the walks): 240 s of data
+            cannot tell a gyro bias instability of a few tenths of °/h from none (it gains ~1.5 in
+            log-likelihood, where the prior favours steady by 4.8), so its sigma must come from the spec.
+        accel_bias_tau_s, gyro_bias_tau_s: its correlation times, s.
+    """
+
+    block_seconds: float = 1.0
+    prior_f_sigma: float = 1e-3
+    prior_g_sigma: float = GYRO_DRIFT_PRIOR
+    heading_sigma_rad: float = 1e-4
+    unobservable_ratio: float = math.sin(math.radians(10.0)) ** 2
+    lsb: tuple[float, float] | None = None
+    tilt_sigma_rad: float = 1e-2
+    velocity_sigma_m_s: float = 0.3
+    lever_sigma_m: float = 30.0
+    position_sigma_m: float = 1e-5
+    accel_rrw: float = 0.0
+    gyro_rrw: float = 0.0
+    fit_random_walk: bool = True
+    fit_wander: bool = True
+    accel_bias_instability: float = 0.0
+    gyro_bias_instability: float = 0.0
+    accel_bias_tau_s: float = 600.0
+    gyro_bias_tau_s: float = 600.0
+
+    def __post_init__(self) -> None:
+        for k in ("accel_bias_instability", "gyro_bias_instability", "accel_rrw", "gyro_rrw"):
+            v = getattr(self, k)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"BatchConfig.{k} must be a finite value ≥ 0, got {v!r}")
+        for k in ("accel_bias_tau_s", "gyro_bias_tau_s"):
+            v = getattr(self, k)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"BatchConfig.{k} must be a finite time > 0 s, got {v!r}")
+
+    def floor_mode(self, j: int) -> tuple[float, float, float]:
+        """``(mode, a, b)`` of sensor group ``j`` (0 accelerometers, 1 gyros) in every hypothesis
+        but the ramps: the specified Gauss–Markov bias, or none."""
+        s, tau = (
+            (self.accel_bias_instability, self.accel_bias_tau_s)
+            if j == 0
+            else (self.gyro_bias_instability, self.gyro_bias_tau_s)
+        )
+        return (float(MODE_GAUSS_MARKOV), s * s, 1.0 / tau) if s > 0.0 else (float(MODE_NONE), 0.0, 0.0)
+
+    def floor_hypothesis(self) -> NDArray[np.float64]:
+        """The one hypothesis of the running filter: the configured walks and specified Gauss–Markov biases."""
+        return np.array([[self.accel_rrw**2, self.gyro_rrw**2, *self.floor_mode(0), *self.floor_mode(1)]])
+
+
+MODE_NONE, MODE_GAUSS_MARKOV, MODE_RAMP, MODE_THERMAL = 0, 1, 2, 3
+"""What the wander states ``m`` of a sensor group are in a hypothesis (:func:`walk_grid`): absent,
+a Gauss–Markov bias added to the (constant or walking) bias, the rate of the bias (a ramp), or
+the bias' temperature coefficient ``k`` (the bias ``b_end + k·(T(t) − T_end)``, ``k`` constant)."""
