@@ -1,37 +1,15 @@
-"""The simulated block's physics: what a SINS-R1 standing on its launcher reads, in raw counts.
-
-Given the site, the block's true attitude, the coefficient set stored in it (``lab``) and its
-*true* coefficient set (the lab set after drift), :func:`simulate` produces the raw increment
-counts the real block would stream (ICD §1): Earth rate and gravity through the true attitude,
-white noise (velocity and angle random walk), bias wander (first-order Gauss–Markov bias
-instability and a bias random walk: rate random walk of the gyros, acceleration random walk of the
-accelerometers), a turn-on bias drawn per power-up, random vibration along a body axis or along
-all three from a flat PSD band, bumps (a translational jolt and an optional permanent turn), the
-sway of the launcher (:class:`Sway`: modes and gusts about a pivot, the block on a lever arm
-above it), a warm-up temperature curve with bias and scale-factor temperature coefficients
-(:class:`Thermal`), the exact inverse of the error model with the true coefficients, and
-quantization with carry. Everything is vectorised over samples and deterministic for a given seed.
-
-What is continuous over a power-up: the processes that have a memory — the sway (modes and
-gusts), the bias wander (Gauss–Markov and random walk) and the temperature — are functions of the
-time since power-up and of the power-up's seed (``power_seed`` of :func:`simulate`), generated on
-a fixed time grid from keyed random streams, so a power-up simulated in chunks (as the virtual
-block does) joins without a step. White noise and vibration are drawn per chunk (``seed``): they
-have no memory to break.
-
-Simplifications (the increments are formed per sample from rates at the sample, no coning or
-sculling, except under sway, where the angle increments are the exact rotation between the
-sample's two attitudes; vibration is generated at the sample rate and band-limited below
-0.45 × the sample rate, so its rectification through unequal ``S+``/``S-`` happens per sample:
-a 200 Hz block sees a 20–200 Hz pad vibration only from 20 to 90 Hz, at the band's PSD, i.e.
-√(70/180) = 0.62 of its rms, the part above 90 Hz is left out rather than folded in; the bias
-wander is exact on its grid, 0.1 s or finer, and linear between grid points) are the
-simulator's, not the block's.
-"""
+"""The simulated block's physics (docs/method.md §7, the simulated pad): what a SINS-R1 standing on
+its launcher reads, in raw counts (:func:`simulate`: the kinematics, swaying or standing, the
+sensor's wander and temperature, white noise, the exact inverse of the error model with the true
+coefficients, quantization with carry), the block's description (:class:`BlockSpec`), the
+record with its truth (:class:`SimRecord`, :func:`still_truth`), a drifted coefficient set
+(:func:`drifted`) and the attitude at a time (:func:`attitude_at`); the disturbances are in
+:mod:`.disturbances`, the random processes in :mod:`.processes`."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -44,7 +22,6 @@ from sinsbench.core.attitude import (
     quat_normalize,
     quat_to_matrix,
     quat_to_rotvec,
-    rodrigues_coefficients,
     rotation_matrix,
     tangent_from_up_and_reference,
 )
@@ -52,7 +29,23 @@ from sinsbench.core.coefficients import CoefficientSet, Corrections
 from sinsbench.core.earth import gravity_t
 from sinsbench.core.error_model import compensate_accel, compensate_gyro, raw_from_true
 from sinsbench.core.site import Site
-from sinsbench.core.units import G0
+from sinsbench.sim.disturbances import Bump, NoiseModel, Slew, Sway, SwayMode, Thermal, Vibration, _bump_profiles
+from sinsbench.sim.processes import (
+    _STREAM_GM_ACCEL,
+    _STREAM_GM_GYRO,
+    _STREAM_RW_ACCEL,
+    _STREAM_RW_GYRO,
+    _band_noise,
+    _gauss_markov,
+    gauss_markov_at,
+    random_walk_at,
+)
+
+__all__ = [
+    "BlockSpec", "Bump", "NoiseModel", "SimRecord", "Slew", "Sway", "SwayMode", "Thermal", "Vibration", "attitude_at",
+    "drifted", "gauss_markov_at", "quantize_with_carry", "random_walk_at", "simulate", "still_truth",
+]  # fmt: skip
+"""What the simulator offers by this module (the disturbances and processes are re-exported)."""
 
 
 def _shipped_dv_lsb() -> float:
@@ -67,337 +60,6 @@ def _shipped_dth_lsb() -> float:
     from sinsbench.files.device_profile import load_profile
 
     return load_profile().dth_lsb
-
-
-@dataclass(frozen=True)
-class NoiseModel:
-    """Sensor noise, SI.
-
-    Attributes:
-        accel_vrw: velocity random walk, m/s/√s.
-        gyro_arw: angle random walk, rad/√s.
-        accel_bias_instability: 1σ of the accelerometer Gauss–Markov bias, m/s².
-        accel_bias_tau: its correlation time, s.
-        gyro_bias_instability: 1σ of the gyro Gauss–Markov bias, rad/s.
-        gyro_bias_tau: its correlation time, s.
-        accel_turn_on: 1σ of the accelerometer turn-on bias, drawn once per power-up, m/s².
-        gyro_turn_on: 1σ of the gyro turn-on bias, rad/s.
-        accel_rrw: acceleration random walk (the accelerometer bias random walk), m/s²/√s: the
-            bias moves by ``accel_rrw·√t`` (1σ per axis) in ``t`` seconds from 0 at power-up.
-        gyro_rrw: rate random walk (the gyro bias random walk), rad/s/√s.
-
-    The Gauss–Markov bias starts each power-up from its stationary distribution (1σ
-    ``*_bias_instability``); the random walk starts from zero (the turn-on bias is its start).
-    """
-
-    accel_vrw: float = 0.0
-    gyro_arw: float = 0.0
-    accel_bias_instability: float = 0.0
-    accel_bias_tau: float = 300.0
-    gyro_bias_instability: float = 0.0
-    gyro_bias_tau: float = 300.0
-    accel_turn_on: float = 0.0
-    gyro_turn_on: float = 0.0
-    accel_rrw: float = 0.0
-    gyro_rrw: float = 0.0
-
-
-@dataclass(frozen=True)
-class Vibration:
-    """Random vibration along one body axis, or along all three: flat acceleration PSD over a band.
-
-    The band is clipped to 0.45 × the block's sample rate (the increments are generated at the
-    sample rate): a 1000 Hz block sees all of a 20–200 Hz pad vibration, a 200 Hz block only its
-    20–90 Hz part (at the same PSD, so √(70/180) = 0.62 of the rms), a 100 Hz block 20–45 Hz.
-
-    Attributes:
-        axis_b: body direction of the vibration (unit vector), or None: each body axis vibrates
-            independently with this PSD (the rms per axis is :attr:`rms_m_s2`).
-        psd_g2_per_hz: one-sided acceleration PSD, g²/Hz (per axis).
-        band_hz: (low, high) edges of the band, Hz.
-        start_s, duration_s: when it acts, s from power-up.
-    """
-
-    axis_b: NDArray[np.float64] | None
-    psd_g2_per_hz: float
-    band_hz: tuple[float, float]
-    start_s: float
-    duration_s: float
-
-    @property
-    def rms_m_s2(self) -> float:
-        """RMS acceleration of the band, m/s² (per axis; before clipping to the sample rate's band)."""
-        return G0 * float(np.sqrt(self.psd_g2_per_hz * (self.band_hz[1] - self.band_hz[0])))
-
-
-@dataclass(frozen=True)
-class Bump:
-    """A knock during the countdown: one full sine period of acceleration along ``axis_b`` (net
-    velocity change zero) and an optional permanent turn of ``rotation_rad`` about
-    ``rotation_axis_b`` over the same ``duration_s``.
-
-    Attributes:
-        time_s: start, s from power-up.
-        axis_b: body direction of the jolt (unit vector).
-        peak_m_s2: peak acceleration, m/s².
-        duration_s: length, s.
-        rotation_rad: permanent attitude change, rad.
-        rotation_axis_b: body axis of that turn (unit vector).
-    """
-
-    time_s: float
-    axis_b: NDArray[np.float64]
-    peak_m_s2: float
-    duration_s: float
-    rotation_rad: float = 0.0
-    rotation_axis_b: NDArray[np.float64] = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
-
-
-@dataclass(frozen=True)
-class SwayMode:
-    """One mode of the launcher's sway: a sinusoidal rotation about a horizontal axis at the pivot.
-
-    Attributes:
-        axis_t: rotation axis, a unit horizontal vector in the tangent frame (axis 1 at the site's
-            azimuth, axis 2 90° left of it, axis 3 up: ``axis_t[2]`` is 0).
-        amplitude_rad: peak rotation, rad.
-        freq_hz: frequency, Hz.
-        phase_rad: phase at power-up, rad (the mode is ``amplitude·sin(2π f t + phase)``).
-    """
-
-    axis_t: NDArray[np.float64]
-    amplitude_rad: float
-    freq_hz: float
-    phase_rad: float = 0.0
-
-    def __post_init__(self) -> None:
-        a = np.asarray(self.axis_t, dtype=float)
-        if a.shape != (3,) or not np.all(np.isfinite(a)) or abs(float(np.linalg.norm(a)) - 1.0) > 1e-9:
-            raise ValueError(f"a sway mode's axis must be a unit vector in the tangent frame, got {self.axis_t!r}")
-        if abs(a[2]) > 1e-9:
-            raise ValueError(f"a sway mode's axis must be horizontal (its up component 0), got {list(a)}")
-        if not (np.isfinite(self.amplitude_rad) and self.amplitude_rad >= 0):
-            raise ValueError(f"a sway mode's amplitude must be ≥ 0 rad, got {self.amplitude_rad!r}")
-        if not (np.isfinite(self.freq_hz) and self.freq_hz > 0):
-            raise ValueError(f"a sway mode's frequency must be > 0 Hz, got {self.freq_hz!r}")
-        object.__setattr__(self, "axis_t", a)
-
-
-_GUST_COMPONENTS = 64
-"""Sinusoids per horizontal axis in the gust process (random frequencies in the band, random phases)."""
-
-
-@dataclass(frozen=True)
-class Sway:
-    """The launcher's sway: rotation about a pivot below the block, as a sum of modes and gusts.
-
-    The rotation vector at the pivot, in the tangent frame, is ``θ_t(t)`` = the sum of the modes
-    plus gusts: on each horizontal tangent axis independently a band-limited random rotation of
-    rms ``gust_rms_rad``, flat over ``gust_band_hz`` (a sum of :data:`_GUST_COMPONENTS` sinusoids
-    with frequencies and phases drawn from the power-up's seed: smooth, with exact derivatives, a
-    function of the time since power-up). The attitude is ``C_bt(t) = R(θ_t(t)) · C_bt0``; the
-    block, ``lever_arm_m`` above the pivot (along up), moves by ``r_t = (R(θ_t) − I)·[0, 0, L]``
-    and feels ``d²r_t/dt²`` (tangential and centripetal) on top of gravity.
-
-    Attributes:
-        modes: the deterministic modes.
-        gust_rms_rad: rms of the gust rotation per horizontal axis, rad.
-        gust_band_hz: (low, high) of the gusts' flat spectrum, Hz.
-        lever_arm_m: height of the block above the pivot, m.
-    """
-
-    modes: tuple[SwayMode, ...] = ()
-    gust_rms_rad: float = 0.0
-    gust_band_hz: tuple[float, float] = (0.1, 1.0)
-    lever_arm_m: float = 0.0
-
-    def __post_init__(self) -> None:
-        lo, hi = self.gust_band_hz
-        if not (np.isfinite(self.gust_rms_rad) and self.gust_rms_rad >= 0):
-            raise ValueError(f"the gust rms must be ≥ 0 rad, got {self.gust_rms_rad!r}")
-        if not (0 < lo < hi and np.isfinite(hi)):
-            raise ValueError(f"the gust band must be (low, high) with 0 < low < high Hz, got {self.gust_band_hz!r}")
-        if not np.isfinite(self.lever_arm_m):
-            raise ValueError(f"the lever arm must be finite, got {self.lever_arm_m!r}")
-
-    @property
-    def active(self) -> bool:
-        """Whether the sway moves the block at all."""
-        return self.gust_rms_rad > 0 or any(m.amplitude_rad > 0 for m in self.modes)
-
-    def rotation(self, t: NDArray[np.float64], seed: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """``(θ_t, dθ_t/dt)`` at times ``t`` (s since power-up), rad and rad/s, shape (n, 3) each,
-        for the power-up of ``seed`` (the gusts' frequencies and phases)."""
-        t = np.asarray(t, dtype=float)
-        th = np.zeros((t.shape[0], 3))
-        thd = np.zeros((t.shape[0], 3))
-        for m in self.modes:
-            w = 2 * np.pi * m.freq_hz
-            arg = w * t + m.phase_rad
-            th += np.multiply.outer(m.amplitude_rad * np.sin(arg), m.axis_t)
-            thd += np.multiply.outer(m.amplitude_rad * w * np.cos(arg), m.axis_t)
-        if self.gust_rms_rad > 0:
-            rng = np.random.default_rng([seed, _STREAM_GUST])
-            lo, hi = self.gust_band_hz
-            amp = np.full(_GUST_COMPONENTS, self.gust_rms_rad * np.sqrt(2.0 / _GUST_COMPONENTS))
-            for axis in (0, 1):
-                f = rng.uniform(lo, hi, _GUST_COMPONENTS)
-                ph = rng.uniform(0.0, 2 * np.pi, _GUST_COMPONENTS)
-                g, gd = _multisine(t, 2 * np.pi * f, ph, amp)
-                th[:, axis] += g
-                thd[:, axis] += gd
-        return th, thd
-
-    def lever_velocity_t(
-        self,
-        t: NDArray[np.float64],
-        seed: int,
-        rotation: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
-    ) -> NDArray[np.float64]:
-        """``dr_t/dt`` of the block at times ``t``: the lever arm's velocity, tangent frame, m/s,
-        shape (n, 3). ``r_t = (R(θ) − I)·[0, 0, L]``, so ``dr_t/dt = ω_t × (R(θ)·[0, 0, L])`` with
-        ``ω_t = J(θ)·dθ/dt`` (the left Jacobian of SO(3): exact for any angle). ``rotation``:
-        :meth:`rotation` at ``t`` when the caller has it already."""
-        th, thd = self.rotation(t, seed) if rotation is None else rotation
-        e = np.array([0.0, 0.0, self.lever_arm_m])
-        s, a, b = rodrigues_coefficients(th)
-        c1 = np.cross(th, e)
-        Re = e + s[:, None] * c1 + a[:, None] * np.cross(th, c1)
-        c2 = np.cross(th, thd)
-        omega = thd + a[:, None] * c2 + b[:, None] * np.cross(th, c2)
-        return np.asarray(np.cross(omega, Re), dtype=np.float64)
-
-
-def _multisine(
-    t: NDArray[np.float64], w: NDArray[np.float64], ph: NDArray[np.float64], amp: NDArray[np.float64], block: int = 1024
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """``Σ amp·sin(w t + ph)`` and its time derivative at times ``t``. On a uniform grid (the
-    samples) by phasors, ``exp(i(w t_0 + ph))·exp(i w j dt)``, one table of ``block`` offsets for
-    every block: a complex product per term instead of a sine and a cosine."""
-    n = t.shape[0]
-    out = np.empty(n)
-    outd = np.empty(n)
-    dt = float(t[-1] - t[0]) / (n - 1) if n > 1 else 0.0
-    uniform = n > block and dt > 0 and np.abs(t - (t[0] + np.arange(n) * dt)).max() < 1e-9
-    E = np.exp(1j * np.multiply.outer(np.arange(block) * dt, w)) if uniform else None
-    for s0 in range(0, n, block):
-        m = min(block, n - s0)
-        if E is not None:
-            Z = E[:m] * np.exp(1j * (w * t[s0] + ph))
-        else:
-            Z = np.exp(1j * (np.multiply.outer(t[s0 : s0 + m], w) + ph))
-        out[s0 : s0 + m] = Z.imag @ amp
-        outd[s0 : s0 + m] = Z.real @ (amp * w)
-    return out, outd
-
-
-@dataclass(frozen=True)
-class Thermal:
-    """A block that warms up after power-up, with temperature coefficients of bias and scale factor.
-
-    The temperature ``T(t) = end_c + (start_c − end_c)·exp(−t/tau_s)`` (t since power-up, °C). The
-    lab calibration holds at ``lab_c``: away from it the biases move by ``*_bias_tc·(T − lab_c)``
-    and the scale factors by the factor ``1 + *_scale_tc·(T − lab_c)`` (per body axis).
-
-    Attributes:
-        start_c, end_c: temperature at power-up and the one it settles to, °C.
-        tau_s: time constant of the warm-up, s.
-        lab_c: temperature of the lab calibration, °C.
-        accel_bias_tc: accelerometer bias temperature coefficient, m/s²/°C, shape (3,).
-        gyro_bias_tc: gyro bias temperature coefficient, rad/s/°C, shape (3,).
-        accel_scale_tc: accelerometer scale-factor temperature coefficient, 1/°C, shape (3,).
-        gyro_scale_tc: gyro scale-factor temperature coefficient, 1/°C, shape (3,).
-        fluctuation_c: 1σ of a slow random fluctuation about the curve (air, sun, the pad's
-            equipment), °C: a first-order Gauss–Markov process of the power-up, continuous over it.
-        fluctuation_tau_s: its correlation time, s.
-    """
-
-    start_c: float
-    end_c: float
-    tau_s: float
-    lab_c: float = 25.0
-    accel_bias_tc: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
-    gyro_bias_tc: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
-    accel_scale_tc: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
-    gyro_scale_tc: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
-    fluctuation_c: float = 0.0
-    fluctuation_tau_s: float = 60.0
-
-    def __post_init__(self) -> None:
-        if not (np.isfinite(self.tau_s) and self.tau_s > 0):
-            raise ValueError(f"the warm-up time constant must be > 0 s, got {self.tau_s!r}")
-        if not (np.isfinite(self.fluctuation_c) and self.fluctuation_c >= 0):
-            raise ValueError(f"the temperature fluctuation must be ≥ 0 °C, got {self.fluctuation_c!r}")
-        if not (np.isfinite(self.fluctuation_tau_s) and self.fluctuation_tau_s > 0):
-            raise ValueError(f"the fluctuation's correlation time must be > 0 s, got {self.fluctuation_tau_s!r}")
-        for name in ("accel_bias_tc", "gyro_bias_tc", "accel_scale_tc", "gyro_scale_tc"):
-            v = np.asarray(getattr(self, name), dtype=float)
-            if v.shape != (3,) or not np.all(np.isfinite(v)):
-                raise ValueError(f"Thermal.{name} must be 3 finite numbers, got {getattr(self, name)!r}")
-            object.__setattr__(self, name, v)
-
-    def temperature(self, t: NDArray[np.float64], seed: int | None = None) -> NDArray[np.float64]:
-        """``T(t)``, °C, at times ``t`` (s since power-up): the warm-up curve, plus the power-up
-        ``seed``'s fluctuation when it is given (and ``fluctuation_c`` > 0)."""
-        t = np.asarray(t, dtype=float)
-        T = self.end_c + (self.start_c - self.end_c) * np.exp(-t / self.tau_s)
-        if seed is not None and self.fluctuation_c > 0:
-            T = T + gauss_markov_at(t, seed, _STREAM_TEMPERATURE, self.fluctuation_c, self.fluctuation_tau_s)[:, 0]
-        return np.asarray(T, dtype=np.float64)
-
-
-# Keys of the random streams of a power-up's continuous processes (see _keyed_normals).
-_STREAM_GM_ACCEL, _STREAM_GM_GYRO, _STREAM_RW_ACCEL, _STREAM_RW_GYRO, _STREAM_GUST = 1, 2, 3, 4, 5
-_STREAM_TEMPERATURE = 6
-_KEYED_BLOCK = 4096
-_RW_STEP_S = 0.1
-
-
-def _keyed_normals(seed: int, stream: int, m: int) -> NDArray[np.float64]:
-    """The first ``m`` (3-vector) standard normals of stream ``stream`` of the power-up ``seed``:
-    drawn in keyed blocks, so the first values never depend on how many are asked for."""
-    blocks = [
-        np.random.default_rng([seed, stream, b]).standard_normal((_KEYED_BLOCK, 3))
-        for b in range(-(-m // _KEYED_BLOCK))
-    ]
-    return np.concatenate(blocks)[:m] if blocks else np.zeros((0, 3))
-
-
-def _interp_grid(values: NDArray[np.float64], step: float, t: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Linear interpolation of grid ``values`` (at ``j·step``, shape (J, 3)) at times ``t``."""
-    x = np.asarray(t, dtype=float) / step
-    j = np.clip(np.floor(x).astype(np.int64), 0, values.shape[0] - 2)
-    u = (x - j)[:, None]
-    return np.asarray(values[j] * (1 - u) + values[j + 1] * u, dtype=np.float64)
-
-
-def gauss_markov_at(t: NDArray[np.float64], seed: int, stream: int, sigma: float, tau: float) -> NDArray[np.float64]:
-    """(n, 3) first-order Gauss–Markov process (stationary 1σ ``sigma``, correlation time ``tau`` s)
-    at times ``t`` (s since power-up) of the power-up ``seed``: exact on a grid of ``tau/50``
-    (0.1 s at most, 1 ms at least) from its stationary start at power-up, linear between."""
-    t = np.asarray(t, dtype=float)
-    if sigma <= 0.0 or t.shape[0] == 0:
-        return np.zeros((t.shape[0], 3))
-    step = float(np.clip(tau / 50.0, 1e-3, _RW_STEP_S))
-    J = int(np.ceil(max(float(t.max()), 0.0) / step)) + 2
-    z = _keyed_normals(seed, stream, J)
-    phi = float(np.exp(-step / tau))
-    w = z[1:] * (sigma * np.sqrt(1.0 - phi**2))
-    x0 = z[0] * sigma
-    grid = np.concatenate([x0[None], ar1_filter(w, phi, x0)])
-    return _interp_grid(grid, step, t)
-
-
-def random_walk_at(t: NDArray[np.float64], seed: int, stream: int, rw: float) -> NDArray[np.float64]:
-    """(n, 3) random walk of ``rw`` per √s (1σ per axis), 0 at power-up, at times ``t`` (s since
-    power-up) of the power-up ``seed``: exact on a 0.1 s grid, linear between."""
-    t = np.asarray(t, dtype=float)
-    if rw <= 0.0 or t.shape[0] == 0:
-        return np.zeros((t.shape[0], 3))
-    J = int(np.ceil(max(float(t.max()), 0.0) / _RW_STEP_S)) + 2
-    z = _keyed_normals(seed, stream, J - 1) * (rw * np.sqrt(_RW_STEP_S))
-    grid = np.concatenate([np.zeros((1, 3)), np.cumsum(z, axis=0)])
-    return _interp_grid(grid, _RW_STEP_S, t)
 
 
 @dataclass(frozen=True)
@@ -520,61 +182,6 @@ def quantize_with_carry(x: NDArray[np.float64], lsb: float) -> NDArray[np.int64]
     return out.astype(np.int64)
 
 
-def _gauss_markov(rng: np.random.Generator, n: int, dt: float, sigma: float, tau: float) -> NDArray[np.float64]:
-    """(n, 3) first-order Gauss–Markov process of stationary 1σ ``sigma``, correlation time ``tau``
-    (s), exact on the sample grid, drawn from ``rng`` (a record that is its own power-up)."""
-    if sigma <= 0.0 or n == 0:
-        return np.zeros((n, 3))
-    phi = np.exp(-dt / tau)
-    w = rng.standard_normal((n, 3)) * sigma * np.sqrt(1.0 - phi**2)
-    x0 = rng.standard_normal(3) * sigma
-    return ar1_filter(w, phi, x0)
-
-
-def ar1_filter(
-    w: NDArray[np.float64], phi: float, x_prev: NDArray[np.float64], block: int = 128
-) -> NDArray[np.float64]:
-    """``x[k] = phi·x[k-1] + w[k]`` along axis 0 from ``x[-1] = x_prev`` (what
-    ``scipy.signal.lfilter([1], [1, -phi], w, zi=phi·x_prev)`` gives, without importing scipy):
-    one matrix product per ``block`` samples, the powers of ``phi`` never above 1 (|phi| ≤ 1)."""
-    w = np.asarray(w, dtype=float)
-    n = w.shape[0]
-    out = np.empty_like(w)
-    if n == 0:
-        return out
-    L = min(block, n)
-    k = np.arange(L)
-    lag = k[:, None] - k[None, :]
-    T = np.where(lag >= 0, float(phi) ** np.maximum(lag, 0), 0.0)  # lower-triangular phi^(k-j)
-    powers = float(phi) ** (k + 1)
-    x = np.asarray(x_prev, dtype=float)
-    for s in range(0, n, L):
-        m = min(L, n - s)
-        out[s : s + m] = T[:m, :m] @ w[s : s + m] + np.multiply.outer(powers[:m], x)
-        x = out[s + m - 1]
-    return out
-
-
-def _band_noise(
-    rng: np.random.Generator, n: int, dt: float, band: tuple[float, float], rms: float
-) -> NDArray[np.float64]:
-    """Gaussian noise of RMS ``rms`` with a flat spectrum over ``band`` (Hz), clipped to 0.45/dt."""
-    if n < 4 or rms <= 0:
-        return np.zeros(n)
-    lo, hi = band
-    nyq = 0.45 / dt
-    hi_c = min(hi, nyq)
-    if hi_c <= lo:
-        return np.zeros(n)
-    spec = np.fft.rfft(rng.standard_normal(n))
-    f = np.fft.rfftfreq(n, dt)
-    spec[(f < lo) | (f > hi_c)] = 0.0
-    x = np.fft.irfft(spec, n)
-    s = x.std()
-    # Keep the PSD level: only the part of the band below the clip survives.
-    return x * (rms * np.sqrt((hi_c - lo) / (hi - lo)) / s) if s > 0 else x
-
-
 def _window(n: int, dt: float, start_s: float, duration_s: float) -> slice:
     a = int(np.clip(round(start_s / dt), 0, n))
     b = int(np.clip(round((start_s + duration_s) / dt), 0, n))
@@ -609,13 +216,6 @@ def still_truth(
     return Corrections(f_b[0], g_b[0])
 
 
-def _bump_profiles(bump: Bump, t: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """(turn angle θ(t) in rad, jolt acceleration a(t) in m/s²) of a bump at times ``t`` (s)."""
-    tau = np.clip((t - bump.time_s) / bump.duration_s, 0.0, 1.0)
-    theta = bump.rotation_rad * (tau - np.sin(2 * np.pi * tau) / (2 * np.pi))
-    return theta, bump.peak_m_s2 * np.sin(2 * np.pi * tau)
-
-
 def _bump_rotations(
     bumps: tuple[Bump, ...], t: NDArray[np.float64], slews: tuple[Slew, ...] = ()
 ) -> NDArray[np.float64]:
@@ -630,6 +230,133 @@ def _bump_rotations(
     for slew in slews:  # after the bumps' turns, as on the still path
         B = quat_normalize(quat_multiply(B, quat_from_rotvec(slew.angle(t)[:, None] * slew.axis_b)))
     return B
+
+
+class _Kinematics(NamedTuple):
+    """The error-free increments of a record (compensated SI domain, body axes) and its attitudes."""
+
+    DV: NDArray[np.float64]
+    """Velocity increments, m/s, shape (n, 3)."""
+    DTH: NDArray[np.float64]
+    """Angle increments, rad, shape (n, 3)."""
+    C: NDArray[np.float64]
+    """True ``C_bt`` at the start of each sample, shape (n, 3, 3)."""
+    C_rest_end: NDArray[np.float64]
+    """The launcher's rest pose (no sway) at the end of the record."""
+
+
+class _SensorErrors(NamedTuple):
+    """What the sensor adds to the kinematics (SI): bias wander and temperature."""
+
+    gm_a: NDArray[np.float64]
+    gm_g: NDArray[np.float64]
+    wander_a: NDArray[np.float64]
+    wander_g: NDArray[np.float64]
+    temperature: NDArray[np.float64]
+    scale_a: NDArray[np.float64]
+    scale_g: NDArray[np.float64]
+
+
+def _extra_acceleration(
+    spec: BlockSpec, rng: np.random.Generator, n: int, t_mid: NDArray[np.float64], start_s: float
+) -> NDArray[np.float64]:
+    """The non-gravitational acceleration, body axes, m/s², shape (n, 3): the bumps' jolts and the
+    vibrations (drawn from ``rng`` in the order of ``spec.vibrations``)."""
+    dt = spec.dt
+    accel_extra = np.zeros((n, 3))
+    for bump in spec.bumps:
+        _, a = _bump_profiles(bump, t_mid)
+        accel_extra += a[:, None] * bump.axis_b
+    for vib in spec.vibrations:
+        s = _window(n, dt, vib.start_s - start_s, vib.duration_s)
+        if vib.axis_b is None:
+            for axis in range(3):
+                accel_extra[s, axis] += _band_noise(rng, s.stop - s.start, dt, vib.band_hz, vib.rms_m_s2)
+        else:
+            a = _band_noise(rng, s.stop - s.start, dt, vib.band_hz, vib.rms_m_s2)
+            accel_extra[s] += a[:, None] * vib.axis_b
+    return accel_extra
+
+
+def _swaying(
+    spec: BlockSpec, sway: Sway, t_k: NDArray[np.float64], pseed: int, accel_extra: NDArray[np.float64]
+) -> _Kinematics:
+    """Exact kinematics of a swaying launcher: the attitude at every sample boundary, the angle
+    increment the exact rotation between two of them (seen from inertial space: the tangent frame
+    turns with the Earth), the lever arm's velocity increment the exact difference of its velocity."""
+    dt = spec.dt
+    C0 = spec.C_bt
+    q0 = quat_from_matrix(C0)
+    th_k, thd_k = sway.rotation(t_k, pseed)
+    q_k = quat_multiply(quat_from_rotvec(th_k), q0)
+    if any(b.rotation_rad != 0.0 for b in spec.bumps) or spec.slews:
+        q_k = quat_multiply(q_k, _bump_rotations(spec.bumps, t_k, spec.slews))
+    q_w = quat_from_rotvec((spec.site.w_ie_t() * dt)[None])
+    DTH = quat_to_rotvec(quat_multiply(quat_multiply(quat_conjugate(q_k[:-1]), q_w), q_k[1:]))
+    C_all = quat_to_matrix(q_k)
+    C_mid = 0.5 * (C_all[:-1] + C_all[1:])  # the attitude mid-sample, to (Δθ)²/8 ≈ 1e-12
+    dv_lever_t = np.diff(sway.lever_velocity_t(t_k, pseed, (th_k, thd_k)), axis=0)
+    f_t = -gravity_t(spec.site.g)
+    DV = np.einsum("nji,nj->ni", C_mid, f_t * dt + dv_lever_t) + accel_extra * dt
+    C_rest_end = C0 @ quat_to_matrix(_bump_rotations(spec.bumps, t_k[-2:-1], spec.slews))[0]
+    return _Kinematics(DV, DTH, C_all[:-1], C_rest_end)
+
+
+def _standing(spec: BlockSpec, t_k: NDArray[np.float64], accel_extra: NDArray[np.float64]) -> _Kinematics:
+    """Kinematics of a launcher that does not sway: gravity and Earth rate through the attitude, the
+    bumps' turns and then the slews composed in the body frame."""
+    dt = spec.dt
+    n = t_k.shape[0] - 1
+    C0 = spec.C_bt
+    dtheta_body = np.zeros((n, 3))  # body rotation relative to the Earth, rad per sample
+    C = np.broadcast_to(C0, (n, 3, 3))
+    for bump in sorted(spec.bumps, key=lambda b: b.time_s):
+        if bump.rotation_rad != 0.0:
+            theta, _ = _bump_profiles(bump, t_k)
+            dtheta_body += np.diff(theta)[:, None] * bump.rotation_axis_b
+            C = C @ rotation_matrix(theta[:-1, None] * bump.rotation_axis_b)
+    for slew in spec.slews:  # after the bumps' turns: a bump's turn is composed before every slew
+        theta = slew.angle(t_k)
+        dtheta_body += np.diff(theta)[:, None] * slew.axis_b
+        if theta[0] != 0.0 or theta[-1] != 0.0:
+            C = C @ rotation_matrix(theta[:-1, None] * slew.axis_b)
+    CT = np.swapaxes(C, 1, 2)
+    DV = (CT @ -gravity_t(spec.site.g) + accel_extra) * dt
+    DTH = (CT @ spec.site.w_ie_t()) * dt + dtheta_body
+    return _Kinematics(DV, DTH, C, C[-1] if n else C0)
+
+
+def _sensor_errors(
+    spec: BlockSpec, rng: np.random.Generator, t_mid: NDArray[np.float64], pseed: int, own_power_up: bool
+) -> _SensorErrors:
+    """The bias wander (Gauss–Markov and random walk) and the temperature's effect at the samples'
+    middles ``t_mid``. ``own_power_up``: the record is a power-up of its own, its Gauss–Markov bias
+    drawn from ``rng`` on the sample grid (as every seeded record of a scenario always read);
+    otherwise from the power-up's keyed streams."""
+    noise, dt, n = spec.noise, spec.dt, t_mid.shape[0]
+    if own_power_up:
+        gm_a = _gauss_markov(rng, n, dt, noise.accel_bias_instability, noise.accel_bias_tau)
+        gm_g = _gauss_markov(rng, n, dt, noise.gyro_bias_instability, noise.gyro_bias_tau)
+    else:
+        gm_a = gauss_markov_at(t_mid, pseed, _STREAM_GM_ACCEL, noise.accel_bias_instability, noise.accel_bias_tau)
+        gm_g = gauss_markov_at(t_mid, pseed, _STREAM_GM_GYRO, noise.gyro_bias_instability, noise.gyro_bias_tau)
+    wander_a = gm_a + random_walk_at(t_mid, pseed, _STREAM_RW_ACCEL, noise.accel_rrw)
+    wander_g = gm_g + random_walk_at(t_mid, pseed, _STREAM_RW_GYRO, noise.gyro_rrw)
+    th = spec.thermal
+    if th is None:
+        ones = np.ones((n, 3))
+        return _SensorErrors(gm_a, gm_g, wander_a, wander_g, np.full(n, float(spec.temperature_c)), ones, ones)
+    temperature = th.temperature(t_mid, pseed)
+    dT = (temperature - th.lab_c)[:, None]
+    return _SensorErrors(
+        gm_a,
+        gm_g,
+        wander_a + dT * th.accel_bias_tc,
+        wander_g + dT * th.gyro_bias_tc,
+        temperature,
+        1.0 + dT * th.accel_scale_tc,
+        1.0 + dT * th.gyro_scale_tc,
+    )
 
 
 def simulate(
@@ -651,106 +378,42 @@ def simulate(
     ``power_seed`` join without a step, whatever their own ``seed`` (the virtual block passes
     one per power-up). Without it the record is a power-up of its own: the gusts and the random
     walk come from ``seed``'s keyed streams, the Gauss–Markov bias from ``seed``'s own stream on
-    the sample grid (the same counts as before the wander became continuous: every seeded record
-    of a scenario reads as it did).
+    the sample grid.
+
+    The steps: the turn-on bias, the disturbances' acceleration, the kinematics (swaying or
+    standing), the sensor's wander and temperature, white noise, the inverse of the error model
+    with the true coefficients, and quantization with carry.
     """
     if spec.site.azimuth_rad is None:
         raise ValueError("the simulator needs the true azimuth of the site")
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(seed)  # its draws, in order: turn-on, vibration, (Gauss–Markov), white noise
     pseed = seed if power_seed is None else power_seed
     dt = spec.dt
     n = round(duration_s / dt)
     noise = spec.noise
-    site = spec.site
-    C0 = spec.C_bt
-    w_ie_t = site.w_ie_t()
-    f_t = -gravity_t(site.g)  # specific force of a still block, tangent frame
-
     drawn = Corrections(rng.standard_normal(3) * noise.accel_turn_on, rng.standard_normal(3) * noise.gyro_turn_on)
     turn_on = drawn if turn_on is None else turn_on
 
-    # Attitude history and kinematic increments; sample k spans [t_k, t_k + dt].
-    t_k: NDArray[np.float64] = np.add(start_s, np.arange(n + 1) * dt, dtype=np.float64)
+    t_k: NDArray[np.float64] = np.add(start_s, np.arange(n + 1) * dt, dtype=np.float64)  # sample k: [t_k, t_k+1]
     t_mid = t_k[:-1] + 0.5 * dt
-    accel_extra = np.zeros((n, 3))  # non-gravitational acceleration, body, m/s²
-    for bump in spec.bumps:
-        _, a = _bump_profiles(bump, t_mid)
-        accel_extra += a[:, None] * bump.axis_b
-    for vib in spec.vibrations:
-        s = _window(n, dt, vib.start_s - start_s, vib.duration_s)
-        if vib.axis_b is None:
-            for axis in range(3):
-                accel_extra[s, axis] += _band_noise(rng, s.stop - s.start, dt, vib.band_hz, vib.rms_m_s2)
-        else:
-            a = _band_noise(rng, s.stop - s.start, dt, vib.band_hz, vib.rms_m_s2)
-            accel_extra[s] += a[:, None] * vib.axis_b
-
+    accel_extra = _extra_acceleration(spec, rng, n, t_mid, start_s)
     sway = spec.sway
     if sway is not None and sway.active and n > 0:
-        # Exact kinematics: the attitude at every sample boundary, the angle increment the exact
-        # rotation between two of them (seen from inertial space: the tangent frame turns with
-        # the Earth), the lever arm's velocity increment the exact difference of its velocity.
-        q0 = quat_from_matrix(C0)
-        th_k, thd_k = sway.rotation(t_k, pseed)
-        q_k = quat_multiply(quat_from_rotvec(th_k), q0)
-        if any(b.rotation_rad != 0.0 for b in spec.bumps) or spec.slews:
-            q_k = quat_multiply(q_k, _bump_rotations(spec.bumps, t_k, spec.slews))
-        q_w = quat_from_rotvec((w_ie_t * dt)[None])
-        DTH = quat_to_rotvec(quat_multiply(quat_multiply(quat_conjugate(q_k[:-1]), q_w), q_k[1:]))
-        C_all = quat_to_matrix(q_k)
-        C = C_all[:-1]
-        C_mid = 0.5 * (C_all[:-1] + C_all[1:])  # the attitude mid-sample, to (Δθ)²/8 ≈ 1e-12
-        dv_lever_t = np.diff(sway.lever_velocity_t(t_k, pseed, (th_k, thd_k)), axis=0)
-        DV = np.einsum("nji,nj->ni", C_mid, f_t * dt + dv_lever_t) + accel_extra * dt
-        C_rest_end = C0 @ quat_to_matrix(_bump_rotations(spec.bumps, t_k[-2:-1], spec.slews))[0]
+        kin = _swaying(spec, sway, t_k, pseed, accel_extra)
     else:
-        dtheta_body = np.zeros((n, 3))  # body rotation relative to the Earth, rad per sample
-        C = np.broadcast_to(C0, (n, 3, 3))
-        for bump in sorted(spec.bumps, key=lambda b: b.time_s):
-            if bump.rotation_rad != 0.0:
-                theta, _ = _bump_profiles(bump, t_k)
-                dtheta_body += np.diff(theta)[:, None] * bump.rotation_axis_b
-                C = C @ rotation_matrix(theta[:-1, None] * bump.rotation_axis_b)
-        for slew in spec.slews:  # after the bumps' turns: a bump's turn is composed before every slew
-            theta = slew.angle(t_k)
-            dtheta_body += np.diff(theta)[:, None] * slew.axis_b
-            if theta[0] != 0.0 or theta[-1] != 0.0:
-                C = C @ rotation_matrix(theta[:-1, None] * slew.axis_b)
-        CT = np.swapaxes(C, 1, 2)
-        DV = (CT @ f_t + accel_extra) * dt
-        DTH = (CT @ w_ie_t) * dt + dtheta_body
-        C_rest_end = C[-1] if n else C0
-
-    # Sensor errors, in the compensated (SI) domain: temperature, bias wander, white noise.
-    if power_seed is None:  # a record of its own: its Gauss–Markov bias from its own stream, as ever
-        gm_a = _gauss_markov(rng, n, dt, noise.accel_bias_instability, noise.accel_bias_tau)
-        gm_g = _gauss_markov(rng, n, dt, noise.gyro_bias_instability, noise.gyro_bias_tau)
-    else:
-        gm_a = gauss_markov_at(t_mid, pseed, _STREAM_GM_ACCEL, noise.accel_bias_instability, noise.accel_bias_tau)
-        gm_g = gauss_markov_at(t_mid, pseed, _STREAM_GM_GYRO, noise.gyro_bias_instability, noise.gyro_bias_tau)
-    wander_a = gm_a + random_walk_at(t_mid, pseed, _STREAM_RW_ACCEL, noise.accel_rrw)
-    wander_g = gm_g + random_walk_at(t_mid, pseed, _STREAM_RW_GYRO, noise.gyro_rrw)
-    th = spec.thermal
-    if th is None:
-        temperature = np.full(n, float(spec.temperature_c))
-        scale_a = scale_g = np.ones((n, 3))
-    else:
-        temperature = th.temperature(t_mid, pseed)
-        dT = (temperature - th.lab_c)[:, None]
-        wander_a = wander_a + dT * th.accel_bias_tc
-        wander_g = wander_g + dT * th.gyro_bias_tc
-        scale_a = 1.0 + dT * th.accel_scale_tc
-        scale_g = 1.0 + dT * th.gyro_scale_tc
-        DV = DV * scale_a
-        DTH = DTH * scale_g
-    DV_sensed = DV + wander_a * dt + rng.standard_normal((n, 3)) * (noise.accel_vrw * np.sqrt(dt))
-    DTH_sensed = DTH + wander_g * dt + rng.standard_normal((n, 3)) * (noise.gyro_arw * np.sqrt(dt))
+        kin = _standing(spec, t_k, accel_extra)
+    err = _sensor_errors(spec, rng, t_mid, pseed, power_seed is None)
+    DV, DTH = kin.DV, kin.DTH
+    if spec.thermal is not None:
+        DV, DTH = DV * err.scale_a, DTH * err.scale_g
+    DV_sensed = DV + err.wander_a * dt + rng.standard_normal((n, 3)) * (noise.accel_vrw * np.sqrt(dt))
+    DTH_sensed = DTH + err.wander_g * dt + rng.standard_normal((n, 3)) * (noise.gyro_arw * np.sqrt(dt))
 
     dv, dth = raw_from_true(DV_sensed, DTH_sensed, dt, spec.true, turn_on)
-    truth = still_truth(spec, C_rest_end, turn_on)
-    truth_end = (
-        still_truth(spec, C_rest_end, turn_on, wander_a[-1], wander_g[-1], scale_a[-1], scale_g[-1]) if n else truth
-    )
+    C_rest = kin.C_rest_end
+    truth = still_truth(spec, C_rest, turn_on)
+    end = (err.wander_a[-1], err.wander_g[-1], err.scale_a[-1], err.scale_g[-1]) if n else None
+    truth_end = still_truth(spec, C_rest, turn_on, *end) if end is not None else truth
     return SimRecord(
         dt=dt,
         start_s=start_s,
@@ -758,16 +421,16 @@ def simulate(
         dth_counts=quantize_with_carry(dth, spec.dth_lsb),
         dv_lsb=spec.dv_lsb,
         dth_lsb=spec.dth_lsb,
-        C_bt=C,
+        C_bt=kin.C,
         turn_on=turn_on,
         truth=truth,
-        gm_accel=gm_a,
-        gm_gyro=gm_g,
-        temperature_c=temperature,
+        gm_accel=err.gm_a,
+        gm_gyro=err.gm_g,
+        temperature_c=err.temperature,
         truth_end=truth_end,
-        wander_accel=wander_a,
-        wander_gyro=wander_g,
-        C_rest=C_rest_end,
+        wander_accel=err.wander_a,
+        wander_gyro=err.wander_g,
+        C_rest=C_rest,
     )
 
 
@@ -796,63 +459,6 @@ def drifted(
         scale_neg=g.scale_neg * (1 + (z if gyro_scale_neg is None else gyro_scale_neg)),
     )
     return CoefficientSet(a, g, lab.F)
-
-
-@dataclass(frozen=True)
-class Slew:
-    """A commanded turn of the launcher or turntable: ``rotation_rad`` about the body axis
-    ``axis_b`` (unit; the tangent-frame axis of the turn seen in the body before it, which a turn
-    about it leaves fixed), starting at ``time_s`` with a trapezoidal rate profile: constant
-    acceleration ``accel_rad_s2`` up to ``rate_rad_s``, cruise, the same deceleration to rest
-    (a triangle when the turn is too short to reach the rate). Translational accelerations of the
-    turn (lever arm) are not modelled: the block turns about its own centre.
-
-    Attributes:
-        time_s: start, s from power-up (negative: a turn made before this power-up).
-        axis_b: body axis of the turn (unit vector).
-        rotation_rad: the turn's angle, rad (signed about ``axis_b``).
-        rate_rad_s: cruise rate, rad/s (> 0).
-        accel_rad_s2: acceleration and deceleration, rad/s² (> 0).
-    """
-
-    time_s: float
-    axis_b: NDArray[np.float64]
-    rotation_rad: float
-    rate_rad_s: float
-    accel_rad_s2: float
-
-    def _phases(self) -> tuple[float, float, float]:
-        """(ramp time, cruise time, peak rate): s, s, rad/s."""
-        a, angle = self.accel_rad_s2, abs(self.rotation_rad)
-        peak = min(self.rate_rad_s, float(np.sqrt(angle * a)))
-        ramp = peak / a
-        cruise = (angle - peak * ramp) / peak if peak > 0 else 0.0
-        return ramp, max(cruise, 0.0), peak
-
-    @property
-    def duration_s(self) -> float:
-        """Length of the turn, s."""
-        ramp, cruise, _ = self._phases()
-        return 2 * ramp + cruise
-
-    @property
-    def end_s(self) -> float:
-        """When the block is at rest again, s from power-up."""
-        return self.time_s + self.duration_s
-
-    def angle(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
-        """The angle turned by times ``t`` (s from power-up), rad: 0 before, exactly
-        ``rotation_rad`` after (so the increments formed from it sum to the turn)."""
-        ramp, cruise, peak = self._phases()
-        a, total = self.accel_rad_s2, abs(self.rotation_rad)
-        tau = np.clip(np.asarray(t, dtype=float) - self.time_s, 0.0, 2 * ramp + cruise)
-        left = 2 * ramp + cruise - tau
-        theta = np.where(
-            tau < ramp,
-            0.5 * a * tau**2,
-            np.where(left < ramp, total - 0.5 * a * left**2, 0.5 * a * ramp**2 + peak * (tau - ramp)),
-        )
-        return np.sign(self.rotation_rad) * theta
 
 
 def attitude_at(spec: BlockSpec, t_s: float) -> NDArray[np.float64]:
