@@ -78,7 +78,7 @@ def _minimal_args(name: str) -> list[str]:
 
 
 def test_the_ar1_filter_is_the_recurrence() -> None:
-    from sinsbench.sim.physics import ar1_filter
+    from sinsbench.core.special import ar1_filter
 
     rng = np.random.default_rng(3)
     phi = float(np.exp(-0.005 / 100.0))

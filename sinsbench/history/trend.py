@@ -26,31 +26,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from sinsbench.core.special import t975
+
 Z95 = 1.959963984540054
 """Two-sided 95 % normal quantile (the interval's factor when τ is not estimated)."""
-
-
-_T975 = (
-    12.706205, 4.302653, 3.182446, 2.776445, 2.570582, 2.446912, 2.364624, 2.306004, 2.262157, 2.228139,
-    2.200985, 2.178813, 2.160369, 2.144787, 2.131450, 2.119905, 2.109816, 2.100922, 2.093024, 2.085963,
-    2.079614, 2.073873, 2.068658, 2.063899, 2.059539, 2.055529, 2.051831, 2.048407, 2.045230, 2.042272,
-)
-
-
-def t975(dof: int) -> float:
-    """Student's t 97.5 % quantile for ``dof`` ≥ 1 degrees of freedom (a table to 30, then the
-    Cornish–Fisher expansion, within 2e-6 of it; no scipy import for a command's table)."""
-    if dof < 1:
-        raise ValueError(f"dof must be at least 1, got {dof}")
-    if dof <= len(_T975):
-        return _T975[dof - 1]
-    z, nu = Z95, float(dof)
-    return (
-        z
-        + (z**3 + z) / (4 * nu)
-        + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * nu**2)
-        + (3 * z**7 + 19 * z**5 + 17 * z**3 - 15 * z) / (384 * nu**3)
-    )
 
 
 @dataclass(frozen=True)

@@ -331,41 +331,6 @@ class Consistency:
         )
 
 
-def chi2_sf(x: float, k: int) -> float:
-    """The χ² survival function P(χ²_k > x) (regularised upper incomplete gamma, series/continued
-    fraction as in Numerical Recipes §6.2; pure Python, k ≥ 1)."""
-    if x <= 0.0:
-        return 1.0
-    a, xx = 0.5 * k, 0.5 * x
-    gln = math.lgamma(a)
-    if xx < a + 1.0:  # the series of P
-        term = total = 1.0 / a
-        ap = a
-        for _ in range(1000):
-            ap += 1.0
-            term *= xx / ap
-            total += term
-            if abs(term) < abs(total) * 1e-15:
-                break
-        return max(0.0, 1.0 - total * math.exp(-xx + a * math.log(xx) - gln))
-    b = xx + 1.0 - a  # the continued fraction of Q (Lentz)
-    c, d = 1.0 / 1e-300, 1.0 / b
-    h = d
-    for i in range(1, 1000):
-        an = -i * (i - a)
-        b += 2.0
-        d = an * d + b
-        d = 1e-300 if abs(d) < 1e-300 else d
-        c = b + an / c
-        c = 1e-300 if abs(c) < 1e-300 else c
-        d = 1.0 / d
-        delta = d * c
-        h *= delta
-        if abs(delta - 1.0) < 1e-15:
-            break
-    return math.exp(-xx + a * math.log(xx) - gln) * h
-
-
 WANDER_WARN_BAYES = 10.0
 """Bayes factor (:attr:`~sinsbench.estimators.base.Estimate.wander_beyond`) of a wander beyond the
 profile's spec against it above which the session warns, per sensor group: strong evidence,
@@ -449,10 +414,11 @@ def stage_consistency(
     dof = s - labels.size
     if not np.any(measured):
         return None
+    from scipy.special import chdtrc  # the χ² survival function; here, not at import (commands start without scipy)
+
     total = float(np.sum(chi2))
-    p = chi2_sf(total, int(np.count_nonzero(measured)) * dof)
-    axis_p = np.array([[chi2_sf(float(c), dof) if ok else 1.0 for c, ok in zip(row, m, strict=True)]
-                       for row, m in zip(chi2, measured, strict=True)])
+    p = float(chdtrc(int(np.count_nonzero(measured)) * dof, total))
+    axis_p = np.where(measured, chdtrc(dof, chi2), 1.0)
     # each axis at alpha / 6 (Bonferroni) beside the joint test at alpha: false alarms at most 2 alpha
     names = [f"{k} {ax}" for k in ("f_b", "g_b") for ax in "XYZ"]
     moved = [name for name, p_axis in zip(names, axis_p.ravel(), strict=True) if p_axis < alpha / 6]

@@ -8,6 +8,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from sinsbench.core.special import ar1_filter
+
 # Keys of the random streams of a power-up's continuous processes (see _keyed_normals).
 _STREAM_GM_ACCEL, _STREAM_GM_GYRO, _STREAM_RW_ACCEL, _STREAM_RW_GYRO, _STREAM_GUST = 1, 2, 3, 4, 5
 
@@ -77,30 +79,6 @@ def _gauss_markov(rng: np.random.Generator, n: int, dt: float, sigma: float, tau
     w = rng.standard_normal((n, 3)) * sigma * np.sqrt(1.0 - phi**2)
     x0 = rng.standard_normal(3) * sigma
     return ar1_filter(w, phi, x0)
-
-
-def ar1_filter(
-    w: NDArray[np.float64], phi: float, x_prev: NDArray[np.float64], block: int = 128
-) -> NDArray[np.float64]:
-    """``x[k] = phi·x[k-1] + w[k]`` along axis 0 from ``x[-1] = x_prev`` (what
-    ``scipy.signal.lfilter([1], [1, -phi], w, zi=phi·x_prev)`` gives, without importing scipy):
-    one matrix product per ``block`` samples, the powers of ``phi`` never above 1 (|phi| ≤ 1)."""
-    w = np.asarray(w, dtype=float)
-    n = w.shape[0]
-    out = np.empty_like(w)
-    if n == 0:
-        return out
-    L = min(block, n)
-    k = np.arange(L)
-    lag = k[:, None] - k[None, :]
-    T = np.where(lag >= 0, float(phi) ** np.maximum(lag, 0), 0.0)  # lower-triangular phi^(k-j)
-    powers = float(phi) ** (k + 1)
-    x = np.asarray(x_prev, dtype=float)
-    for s in range(0, n, L):
-        m = min(L, n - s)
-        out[s : s + m] = T[:m, :m] @ w[s : s + m] + np.multiply.outer(powers[:m], x)
-        x = out[s + m - 1]
-    return out
 
 
 def _band_noise(
