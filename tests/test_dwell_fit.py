@@ -135,7 +135,7 @@ def test_six_position_finds_the_scale_factors() -> None:
 @pytest.mark.parametrize(("plan_name", "sessions"), [("flip", 30), ("six-position", 16)])
 def test_monte_carlo_within_the_plans_bound(plan_name: str, sessions: int) -> None:
     """RMS error over the plan's own Cramér–Rao bound: ≤ 1.2 for every observable correction is
-    the acceptance figure of issue 13, which bench/plans.py measures with 200 sessions of 60 s
+    the plans' acceptance figure, which bench/plans.py measures with 200 sessions of 60 s
     stages (docs/benchmarks.md). Here a few sessions at 25 Hz (the bound is the noise density's,
     whatever the rate): each ratio within 1.2 × the 95 % spread of an RMS from that many
     sessions, their mean within 15 % of 1 (a bound too loose or too tight fails it)."""

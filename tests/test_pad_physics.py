@@ -1,4 +1,4 @@
-"""The pad physics of the simulator (issue 12, item 1 and the simulator's side of item 5): the
+"""The pad physics of the simulator: the
 launcher's sway with its lever arm, the pad vibration, the bias wander (Gauss–Markov and random
 walk), the warm-up with its temperature coefficients, their continuity over a power-up simulated
 in chunks, and the temperature the virtual block serves on its links."""

@@ -1,4 +1,4 @@
-"""Issue 12, items 3, 4 (the estimator's side) and 7: the batch estimator carries the motion of a
+"""The batch estimator carries the motion of a
 swaying launcher (the gyros' attitude history, the lever arm), measures its noise from the
 residuals of that model rather than from the scatter of sub-means, keeps its constant-bias fit on
 a steady block, and keeps running sums so a preview costs what its new samples cost.

@@ -1,4 +1,4 @@
-"""The batch estimator's temperature term (issue 12 items 4–5, method.md §7): a block still
+"""The batch estimator's temperature term (method.md §7): a block still
 warming up has biases linear in its temperature, ``b_end + k·(T − T_end)``; given the temperature
 per sample, the final fit's thermal hypotheses find the bias at the end with the sigma of that end
 value, where a time ramp (the fallback without temperature, main's fit) cannot follow the

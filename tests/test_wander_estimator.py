@@ -1,4 +1,4 @@
-"""The batch estimator's wander states (issue 12 item 4, method.md §7): a Gauss–Markov bias in the
+"""The batch estimator's wander states (method.md §7): a Gauss–Markov bias in the
 filter, so the estimate of a wandering bias at the end of the data (the moment of launch) comes
 with the sigma of that end value. Array level: the simulator's records straight into the fit."""
 

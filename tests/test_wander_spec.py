@@ -1,4 +1,4 @@
-"""The block's specified bias wander from the device profile (issue 12 item 4): the ``[noise]``
+"""The block's specified bias wander from the device profile: the ``[noise]``
 wander keys parsed and refused by name, carried into a real session's batch fit (its record and
 result say so, a replay uses the record's), and, on arrays, a seeded wander record's gyro sigma
 with the spec at the bound of the end value rather than the white N/√T."""

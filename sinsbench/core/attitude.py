@@ -1,17 +1,12 @@
-"""Every rotation of sinsbench: direction cosine matrices (DCMs), rotation vectors and unit
-quaternions, and the conversions between them, in one set of names.
-
-``C_bt`` maps body-frame vectors to the tangent frame: ``x_t = C_bt @ x_b``; its rows are the
-tangent axes expressed in body coordinates. Rotation vectors are in rad; quaternions are
-``[w, x, y, z]`` (scalar first, Hamilton). A function takes one vector or matrix, or a stack of them
-(``(..., 3)``, ``(..., 3, 3)``, ``(..., 4)``); :func:`rotation_matrix` and :func:`rotation_vector`
-take a single one by a scalar path of plain floats (a few microseconds: the plan fit builds
-hundreds a stage) that computes what the stacked path does, operation for operation. The
-arithmetic is scipy's ``Rotation`` (``from_rotvec``, ``as_matrix``, ``from_matrix``,
-``as_rotvec``, composition), so the numbers are the ones it gives (the stacked
-:func:`quat_to_rotvec` to numpy's ``arctan2``, within an ulp of the C library's), without
-importing ``scipy.spatial``.
-"""
+"""Every rotation of sinsbench, in one set of names (frames and units: docs/method.md §3): direction
+cosine matrices (``C_bt`` maps body vectors to the tangent frame, ``x_t = C_bt @ x_b``), rotation
+vectors (rad) and unit quaternions (``[w, x, y, z]``, Hamilton), the conversions between them, the
+Rodrigues coefficients, running products, and the body axes by name. A function takes one vector
+or matrix or a stack (``(..., 3)``, ``(..., 3, 3)``, ``(..., 4)``); :func:`rotation_matrix` and
+:func:`rotation_vector` take a single one by a scalar path of plain floats (4 µs, where a stacked
+call costs 20: the plan fit builds hundreds a stage) that does the stacked path's operations. The
+arithmetic is scipy ``Rotation``'s, so the numbers are its own (the stacked :func:`quat_to_rotvec`
+to numpy's ``arctan2``, within an ulp of the C library's), without importing ``scipy.spatial``."""
 
 from __future__ import annotations
 

@@ -1,13 +1,9 @@
-"""What every estimator is and gives: the :class:`Estimator` interface the session, the replay and
-:func:`run_on_record` call, its per-stage :class:`StageResult` and its answer, :class:`Estimate`.
-
-An estimator is fed one window at a time, raw increments (counts × LSB) in m/s and rad, shape
-(n, 3): :meth:`~Estimator.align` on the alignment window, :meth:`~Estimator.run_stage` once per
-stage of the :class:`~sinsbench.core.countdown.Countdown`, then :meth:`~Estimator.result`. It does
-no I/O. The estimators by name are in :mod:`sinsbench.estimators`. A session that turns the block
-between still dwells (a pose plan, :mod:`sinsbench.core.plan`) calls
-:meth:`~Estimator.begin_dwell` before each new pose's stages.
-"""
+"""What every estimator is, shares and gives (docs/method.md §4): the :class:`Estimator` interface the
+session, the replay and :func:`run_on_record` call (fed one window of raw increments at a time:
+:meth:`~Estimator.align`, :meth:`~Estimator.begin_dwell` before a new pose, one
+:meth:`~Estimator.run_stage` per stage, :meth:`~Estimator.result`; no I/O), the parts the
+estimators share (:class:`EstimatorBase`), the per-stage :class:`StageResult` and the answer,
+:class:`Estimate`."""
 
 from __future__ import annotations
 

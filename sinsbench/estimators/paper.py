@@ -1,32 +1,8 @@
-"""The paper's estimator (method.md §4): three chained stages of velocity- and angle-error fits.
-
-Choices where the paper is ambiguous, each fixed by the physics and pinned by a test:
-
-* **Rows of ``tv``.** Eq. 7's index ranges are off by one. ``tv`` has ``stage/mark + 1`` rows
-  (11 for 60 s / 6 s): row 0 is the zero initial condition, then one row per mark; all are used.
-* **Input of the fit.** The paper fits against ``G × T`` and then divides by 6 and multiplies by
-  ``dt``. Those are unit conversions: here the velocity error is fitted against time in seconds,
-  so the slope is directly in m/s² (our biases are per second, method.md §2). Same estimate.
-* **Sign.** A slope ``a_t`` of the velocity error means the compensated increments carry
-  ``a_t dt`` too much, so the correction that cancels it is ``f_t = -a_t``, rotated into the
-  body as ``f_b = C_bt' f_t``. Likewise ``g_t = -`` (slope of the angle error).
-* **Horizontal axes.** After levelling, a horizontal velocity error grows from two causes: an
-  accelerometer residual (``∝ t``, not observable in one pose, see :mod:`.observability`) and a
-  horizontal gyro residual tilting the frame (``g · eps · t²/2``, method.md §6). The horizontal
-  axes are fitted against ``[t, t²/2]`` by SVD least squares so the coupling is separated, not
-  read as an accelerometer bias, and the implied tilt rate is reported (``coupling_g_t``).
-* **Vertical axis.** Ordinary least squares on ``[t]`` (normal equations, eq. 3/7).
-* **Gyros.** The angle error in the tangent frame (``C_bt DTH - w_ie_t dt``, accumulated; the
-  block does not turn, so ``C_bt`` is the aligned one) is compared with the Earth rate on every
-  axis alike: one-parameter ordinary least squares per axis. In the body frame this is exactly the
-  method.md form ``DTH - C_bt' w_ie_t dt``.
-* **Stage navigation.** Each stage starts from ``v = 0`` and the aligned ``C_bt`` and runs the
-  strapdown of :mod:`.navigation` (attitude propagated, so gyro residuals tilt the frame as they do
-  in flight; Coriolis ``2 w_ie × v``).
-* **Chaining.** Stage n compensates with the lab set plus the cumulative corrections of stages
-  1..n-1 and estimates what is left; stage 3's cumulative set is the answer. Its noise is stage
-  3's alone, so the reported sigma is stage 3's.
-"""
+"""The paper's estimator (``--estimator paper``): three chained stages, each fitting the velocity- and
+angle-error histories of a strapdown navigation over the stage (the horizontal velocity against
+``[t, t²/2]``, so the tilt–gyro coupling is separated), its corrections chained into the next
+stage's compensation; the method and the choices where the paper is ambiguous are in
+docs/method.md §4, each pinned by a test."""
 
 from __future__ import annotations
 
