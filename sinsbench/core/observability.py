@@ -90,6 +90,27 @@ def _within(D_obs: NDArray[np.float64], tol: float) -> NDArray[np.bool_]:
     return np.clip(1.0 - inside, 0.0, 1.0) < np.sin(tol) ** 2
 
 
+def shrunk_directions(
+    P: NDArray[np.float64], prior: float | NDArray[np.float64], ratio: float
+) -> NDArray[np.float64]:
+    """The eigen-directions (rows, in ``P``'s own coordinates) along which the data shrank a
+    posterior covariance ``P`` (3 × 3) below ``ratio`` of its prior (method.md §6): ``prior`` the
+    prior variance of every axis (a number), or the prior 1σ per axis (shape (3,): ``P`` is then
+    taken whitened, ``D⁻¹ P D⁻¹``). All three: the axes themselves. Each direction is signed so
+    its largest component is positive."""
+    if np.ndim(prior) == 0:
+        w, V = np.linalg.eigh(P)
+        D = V[:, w / prior <= ratio].T.reshape(-1, 3)
+    else:
+        Dinv = 1.0 / np.asarray(prior, dtype=float)
+        w, V = np.linalg.eigh(P * Dinv[:, None] * Dinv[None, :])
+        D = V[:, w <= ratio].T.reshape(-1, 3)
+    if D.shape[0] == 3:
+        return np.eye(3)
+    i = np.argmax(np.abs(D), axis=1)
+    return D * np.sign(D[np.arange(D.shape[0]), i])[:, None]
+
+
 def from_directions(
     C_bt: NDArray[np.float64],
     f_directions_b: NDArray[np.float64],

@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 from sinsbench.core.alignment import Alignment
 from sinsbench.core.coefficients import Corrections
 from sinsbench.core.fitting import MIN_NOISE_DOF
-from sinsbench.core.observability import from_directions
+from sinsbench.core.observability import from_directions, shrunk_directions
 from sinsbench.estimators.base import Estimate, StageResult
 from sinsbench.estimators.batch.config import BatchConfig
 
@@ -92,11 +92,11 @@ def estimate_from_solution(
     f_b, g_b = sol.x[3:6], sol.x[6:9]
     P = sol.P.copy()
     pf, pg = sol.prior[3], sol.prior[6]
-    f_dirs = _observable_directions(P[3:6, 3:6], pf**2, cfg.unobservable_ratio)
+    f_dirs = shrunk_directions(P[3:6, 3:6], pf**2, cfg.unobservable_ratio)
     f_dirs = f_dirs * np.where(f_dirs @ C[2] < 0, -1.0, 1.0)[:, None]  # the vertical one along up, not down
     if f_dirs.shape[0] == 1 and float(f_dirs[0] @ C[2]) > UP_SNAP_COS:
         f_dirs = C[2:3].copy()  # the measured up itself (one pose observes the vertical alone, method.md §6)
-    obs = from_directions(C, f_dirs, _observable_directions(P[6:9, 6:9], pg**2, cfg.unobservable_ratio))
+    obs = from_directions(C, f_dirs, shrunk_directions(P[6:9, 6:9], pg**2, cfg.unobservable_ratio))
     if sol.noise_dof < max(min_dof, 1):
         P[:] = np.nan  # the noise was not measured: no sigma at all rather than a made-up one
     sig = np.sqrt(np.maximum(np.diag(P), 0.0))  # a noise-free record's variance rounds about 0 (NaN stays NaN)
@@ -115,15 +115,3 @@ def estimate_from_solution(
         term,
         beyond,
     )
-
-
-def _observable_directions(P_b: NDArray[np.float64], prior_var: float, ratio: float) -> NDArray[np.float64]:
-    """Eigen-directions (body axes, rows) along which the data shrank the variance below
-    ``ratio`` of the prior's (the principal axes: the largest 1σ of the subspace is among them).
-    All three: the body axes themselves. Each is signed so its largest component is positive."""
-    w, V = np.linalg.eigh(P_b)
-    D = V[:, w / prior_var <= ratio].T.reshape(-1, 3)
-    if D.shape[0] == 3:
-        return np.eye(3)
-    i = np.argmax(np.abs(D), axis=1)
-    return D * np.sign(D[np.arange(D.shape[0]), i])[:, None]

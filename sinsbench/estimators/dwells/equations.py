@@ -12,6 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sinsbench.core.attitude import rotation_vector, skew
+from sinsbench.core.observability import shrunk_directions
 from sinsbench.estimators.dwells.config import PlanConfig
 from sinsbench.estimators.dwells.ties import Layout, Tie
 
@@ -76,19 +77,14 @@ def _miss(
 def _observed(
     P: NDArray[np.float64], prior_sigma: NDArray[np.float64], ratio: float
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
-    """Observed eigen-directions (rows, in the block's own coordinates) of a posterior block
-    ``P`` in prior-whitened coordinates (``P_w = D⁻¹ P D⁻¹``, ``D`` the prior σ): those the data
-    shrank below ``ratio``; and per coordinate axis whether it lies within 10° of their span. All
-    three: the axes themselves. Each direction signed so its largest component is positive."""
-    Dinv = 1.0 / prior_sigma
-    w, V = np.linalg.eigh(P * Dinv[:, None] * Dinv[None, :])
-    W = V[:, w <= ratio].T.reshape(-1, 3)
+    """The directions the data shrank below ``ratio`` of the prior (1σ ``prior_sigma`` per axis,
+    :func:`~sinsbench.core.observability.shrunk_directions`) and per coordinate axis whether it
+    lies within 10° of their span."""
+    W = shrunk_directions(P, prior_sigma, ratio)
     if W.shape[0] == 3:
-        return np.eye(3), np.ones(3, bool)
+        return W, np.ones(3, bool)
     inside = np.sum(W**2, axis=0)
-    flags = np.clip(1.0 - inside, 0.0, 1.0) < math.sin(math.radians(10.0)) ** 2
-    i = np.argmax(np.abs(W), axis=1)
-    return W * np.sign(W[np.arange(W.shape[0]), i])[:, None], flags
+    return W, np.clip(1.0 - inside, 0.0, 1.0) < math.sin(math.radians(10.0)) ** 2
 
 
 def _prior(lay: Layout, surveyed: bool, cfg: PlanConfig) -> NDArray[np.float64]:
