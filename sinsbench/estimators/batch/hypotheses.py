@@ -11,6 +11,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from sinsbench.core.units import DEG_PER_H
 from sinsbench.estimators.batch.config import MODE_GAUSS_MARKOV, MODE_RAMP, MODE_THERMAL, BatchConfig
 
 RANDOM_WALK_GRID = (
@@ -59,10 +60,7 @@ the larger wanders' weight from the likelihood alone, and the session says so
 (:func:`wander_weights`, ``sinsbench.session.review.wander_warnings``)."""
 
 
-_UG = 9.80665e-6  # m/s² per µg
-
-
-_DEG_H = math.radians(1.0) / 3600.0  # rad/s per °/h
+_UG = 9.80665e-6  # m/s² per µg, as written (units.UG, G0 × 1e-6, differs from it in the last bit)
 
 
 GAUSS_MARKOV_TAUS = (60.0, 300.0)
@@ -71,7 +69,7 @@ bias instability wanders on 10²–10³ s; shorter than the 1 s blocks it is whi
 than the record a random walk (the walks above)."""
 
 
-GAUSS_MARKOV_SIGMAS = (np.array([5.0, 15.0, 45.0]) * _UG, np.array([0.05, 0.15, 0.45]) * _DEG_H)
+GAUSS_MARKOV_SIGMAS = (np.array([5.0, 15.0, 45.0]) * _UG, np.array([0.05, 0.15, 0.45]) * DEG_PER_H)
 """Stationary 1σ of the Gauss–Markov bias hypotheses, accelerometers (m/s²: 5, 15, 45 µg) and
 gyros (rad/s: 0.05, 0.15, 0.45 °/h), each with every :data:`GAUSS_MARKOV_TAUS`: a factor of 3
 apart, from below the white floor of a 240 s record (3 µg, 0.077 °/h for a tactical block) to
@@ -117,7 +115,7 @@ temperature (the specified Gauss–Markov floor kept as it is: the thermal grid 
 worse model of a steady block's wander)."""
 
 
-THERMAL_GYRO_SIGMA = 0.03 * _DEG_H
+THERMAL_GYRO_SIGMA = 0.03 * DEG_PER_H
 """Prior 1σ of each gyro bias' temperature coefficient, rad/s/°C (0.03 °/h/°C: 0.01–0.02 °/h/°C
 of bias coefficient; the scale coefficient × Earth rate adds 1e-4 °/h/°C)."""
 
