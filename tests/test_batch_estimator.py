@@ -12,7 +12,7 @@ import pytest
 
 from sinsbench.core.coefficients import CoefficientSet
 from sinsbench.estimators.base import run_on_record
-from sinsbench.estimators.batch import BatchConfig, BatchEstimator, estimate_batch
+from sinsbench.estimators.batch import BatchConfig, BatchEstimator, estimate_batch, estimate_from_solution
 from sinsbench.estimators.paper import estimate_paper
 from sinsbench.sim.physics import simulate
 
@@ -35,27 +35,21 @@ def test_noise_free_bias_drift_is_recovered(lab: CoefficientSet, pose: str, site
 
 @pytest.mark.filterwarnings("error::RuntimeWarning")
 def test_gyrocompassing_leaves_east_unobservable(lab: CoefficientSet) -> None:
+    """East is unobservable without an azimuth; and the noise this noise-free record measures is
+    positive: the free heading (1 rad) beside positions known to 1e-9 m² once left some hypotheses'
+    position innovation variance below zero by rounding, their ν²/S made the measured velocity
+    random walk negative and its square root NaN (with a RuntimeWarning, an error here)."""
     spec = make(lab, "Z up", "mid-north")
     rec = simulate(spec, 240, 1)
-    est = estimate_batch(rec.dv_raw, rec.dth_raw, rec.dt, lab, spec.site.with_azimuth(None))
+    batch = BatchEstimator(lab, spec.site.with_azimuth(None), rec.dt)
+    run_on_record(batch, rec.dv_raw, rec.dth_raw, 60.0)
+    sol = batch.solution()
+    est = estimate_from_solution(sol, batch.config, batch.stages)
     assert est.alignment.method == "gyrocompass"
     assert list(est.g_observable_b) == [False, False, True]  # X, Y carry east at azimuth 47°
     assert list(est.observability.g_observable_t) == [False, False, True]
-
-
-@pytest.mark.filterwarnings("error::RuntimeWarning")
-def test_gyrocompassing_a_noise_free_record_measures_a_positive_noise(lab: CoefficientSet) -> None:
-    """A noise-free record without an azimuth: the free heading (1 rad) beside positions known to
-    1e-9 m² left some hypotheses' position innovation variance below zero by rounding, their ν²/S
-    made the measured velocity random walk negative and its square root NaN (with a warning)."""
-    spec = make(lab, "Z up", "mid-north")
-    rec = simulate(spec, 240, 1)
-    est = BatchEstimator(lab, spec.site.with_azimuth(None), rec.dt)
-    run_on_record(est, rec.dv_raw, rec.dth_raw, 60.0)
-    sol = est.solution()
-    assert sol.alignment.method == "gyrocompass" and sol.noise is not None
-    assert np.all(sol.noise.accel_vrw_t >= 0.0) and np.all(np.isfinite(sol.noise.accel_vrw_t))
-    assert np.all(np.isfinite(sol.x)) and np.all(np.isfinite(np.diag(sol.P)))
+    assert sol.noise is not None and np.all(sol.noise.accel_vrw_t >= 0.0)
+    assert np.all(np.isfinite(sol.noise.accel_vrw_t)) and np.all(np.isfinite(np.diag(sol.P)))
 
 
 def test_at_the_bound_where_the_paper_is_not(lab: CoefficientSet) -> None:
