@@ -1,20 +1,9 @@
-"""What a still pose can and cannot observe (method.md §6), as directions.
-
-In one still pose, levelling with the same accelerometers absorbs any horizontal accelerometer
-bias, so only the accelerometer correction along the vertical (tangent axis 3, the block's
-measured up) is observable. With the azimuth surveyed, all three gyro corrections are observable
-against the Earth rate; with the azimuth found by gyrocompassing, the east component is absorbed
-into the azimuth error.
-
-Observability is a property of *directions*, not of body axes: a block on a rail elevated 40°
-observes its accelerometer correction along its up direction, which is no body axis. What is
-written is the projection ``P_b · value`` of the estimate onto the observable directions
-(``P_b = D_b' D_b``, ``D_b`` their orthonormal rows in body axes), whatever the attitude.
-
-The per-axis flags are kept for people: a body axis is *observable* when it lies within
-``tolerance_rad`` of the observable subspace (its own component of the estimate is then
-meaningful on its own). They do not decide what is written.
-"""
+"""What a still pose can and cannot observe, as directions (docs/method.md §6: the physics, and why a
+direction and not a body axis): the observable directions of a pose and their projector
+(:class:`Observability`, :func:`still_pose`, :func:`from_directions`), the directions a fit's
+posterior shrank below a ratio of its prior (:func:`shrunk_directions`), and the per-axis flags
+kept for people (a body axis within ``tolerance_rad`` of the observable subspace), which do not
+decide what is written: the projection ``P_b · value`` onto the observable directions does."""
 
 from __future__ import annotations
 
