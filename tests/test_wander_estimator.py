@@ -1,4 +1,4 @@
-"""The batch estimator's wander states: a Gauss–Markov bias in the
+"""The batch estimator's wander states (method.md §7): a Gauss–Markov bias in the
 filter, so the estimate of a wandering bias at the end of the data (the moment of launch) comes
 with the sigma of that end value. Array level: the simulator's records straight into the fit."""
 
@@ -19,13 +19,12 @@ from sinsbench.estimators.batch import (
     SPEC_STEADY_PRIOR,
     STEADY_PRIOR,
     BatchConfig,
-    _group_cols,
-    _steady_rows,
     estimate_batch,
     steady_prior,
     walk_grid,
     walk_prior,
 )
+from sinsbench.estimators.batch.hypotheses import _group_cols, _steady_rows
 from sinsbench.sim.physics import simulate
 from sinsbench.sim.scenarios import load_scenario
 

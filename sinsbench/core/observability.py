@@ -1,20 +1,9 @@
-"""What a still pose can and cannot observe (method.md §6), as directions.
-
-In one still pose, levelling with the same accelerometers absorbs any horizontal accelerometer
-bias, so only the accelerometer correction along the vertical (tangent axis 3, the block's
-measured up) is observable. With the azimuth surveyed, all three gyro corrections are observable
-against the Earth rate; with the azimuth found by gyrocompassing, the east component is absorbed
-into the azimuth error.
-
-Observability is a property of *directions*, not of body axes: a block on a rail elevated 40°
-observes its accelerometer correction along its up direction, which is no body axis. What is
-written is the projection ``P_b · value`` of the estimate onto the observable directions
-(``P_b = D_b' D_b``, ``D_b`` their orthonormal rows in body axes), whatever the attitude.
-
-The per-axis flags are kept for people: a body axis is *observable* when it lies within
-``tolerance_rad`` of the observable subspace (its own component of the estimate is then
-meaningful on its own). They do not decide what is written.
-"""
+"""What a still pose can and cannot observe, as directions (docs/method.md §6: the physics, and why a
+direction and not a body axis): the observable directions of a pose and their projector
+(:class:`Observability`, :func:`still_pose`, :func:`from_directions`), the directions a fit's
+posterior shrank below a ratio of its prior (:func:`shrunk_directions`), and the per-axis flags
+kept for people (a body axis within ``tolerance_rad`` of the observable subspace), which do not
+decide what is written: the projection ``P_b · value`` onto the observable directions does."""
 
 from __future__ import annotations
 
@@ -88,6 +77,27 @@ def _within(D_obs: NDArray[np.float64], tol: float) -> NDArray[np.bool_]:
         return np.zeros(3, bool)
     inside = np.sum(D_obs**2, axis=0)  # squared length of each axis' projection onto the span
     return np.clip(1.0 - inside, 0.0, 1.0) < np.sin(tol) ** 2
+
+
+def shrunk_directions(
+    P: NDArray[np.float64], prior: float | NDArray[np.float64], ratio: float
+) -> NDArray[np.float64]:
+    """The eigen-directions (rows, in ``P``'s own coordinates) along which the data shrank a
+    posterior covariance ``P`` (3 × 3) below ``ratio`` of its prior (method.md §6): ``prior`` the
+    prior variance of every axis (a number), or the prior 1σ per axis (shape (3,): ``P`` is then
+    taken whitened, ``D⁻¹ P D⁻¹``). All three: the axes themselves. Each direction is signed so
+    its largest component is positive."""
+    if np.ndim(prior) == 0:
+        w, V = np.linalg.eigh(P)
+        D = V[:, w / prior <= ratio].T.reshape(-1, 3)
+    else:
+        Dinv = 1.0 / np.asarray(prior, dtype=float)
+        w, V = np.linalg.eigh(P * Dinv[:, None] * Dinv[None, :])
+        D = V[:, w <= ratio].T.reshape(-1, 3)
+    if D.shape[0] == 3:
+        return np.eye(3)
+    i = np.argmax(np.abs(D), axis=1)
+    return D * np.sign(D[np.arange(D.shape[0]), i])[:, None]
 
 
 def from_directions(

@@ -1,32 +1,8 @@
-"""The paper's estimator (method.md §4): three chained stages of velocity- and angle-error fits.
-
-Choices where the paper is ambiguous, each fixed by the physics and pinned by a test:
-
-* **Rows of ``tv``.** Eq. 7's index ranges are off by one. ``tv`` has ``stage/mark + 1`` rows
-  (11 for 60 s / 6 s): row 0 is the zero initial condition, then one row per mark; all are used.
-* **Input of the fit.** The paper fits against ``G × T`` and then divides by 6 and multiplies by
-  ``dt``. Those are unit conversions: here the velocity error is fitted against time in seconds,
-  so the slope is directly in m/s² (our biases are per second, method.md §2). Same estimate.
-* **Sign.** A slope ``a_t`` of the velocity error means the compensated increments carry
-  ``a_t dt`` too much, so the correction that cancels it is ``f_t = -a_t``, rotated into the
-  body as ``f_b = C_bt' f_t``. Likewise ``g_t = -`` (slope of the angle error).
-* **Horizontal axes.** After levelling, a horizontal velocity error grows from two causes: an
-  accelerometer residual (``∝ t``, not observable in one pose, see :mod:`.observability`) and a
-  horizontal gyro residual tilting the frame (``g · eps · t²/2``, method.md §6). The horizontal
-  axes are fitted against ``[t, t²/2]`` by SVD least squares so the coupling is separated, not
-  read as an accelerometer bias, and the implied tilt rate is reported (``coupling_g_t``).
-* **Vertical axis.** Ordinary least squares on ``[t]`` (normal equations, eq. 3/7).
-* **Gyros.** The angle error in the tangent frame (``C_bt DTH - w_ie_t dt``, accumulated; the
-  block does not turn, so ``C_bt`` is the aligned one) is compared with the Earth rate on every
-  axis alike: one-parameter ordinary least squares per axis. In the body frame this is exactly the
-  method.md form ``DTH - C_bt' w_ie_t dt``.
-* **Stage navigation.** Each stage starts from ``v = 0`` and the aligned ``C_bt`` and runs the
-  strapdown of :mod:`.navigation` (attitude propagated, so gyro residuals tilt the frame as they do
-  in flight; Coriolis ``2 w_ie × v``).
-* **Chaining.** Stage n compensates with the lab set plus the cumulative corrections of stages
-  1..n-1 and estimates what is left; stage 3's cumulative set is the answer. Its noise is stage
-  3's alone, so the reported sigma is stage 3's.
-"""
+"""The paper's estimator (``--estimator paper``): three chained stages, each fitting the velocity- and
+angle-error histories of a strapdown navigation over the stage (the horizontal velocity against
+``[t, t²/2]``, so the tilt–gyro coupling is separated), its corrections chained into the next
+stage's compensation; the method and the choices where the paper is ambiguous are in
+docs/method.md §4, each pinned by a test."""
 
 from __future__ import annotations
 
@@ -35,16 +11,14 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from sinsbench.core.alignment import GYRO_DRIFT_PRIOR, Alignment, align
+from sinsbench.core.alignment import GYRO_DRIFT_PRIOR
 from sinsbench.core.coefficients import CoefficientSet, Corrections
 from sinsbench.core.countdown import Countdown
-from sinsbench.core.error_model import compensate
 from sinsbench.core.fitting import Fit, fit_random_walk
 from sinsbench.core.navigation import navigate
 from sinsbench.core.observability import DEFAULT_TOLERANCE_RAD, still_pose
-from sinsbench.core.plan import Dwell, single_pose_only
 from sinsbench.core.site import Site
-from sinsbench.estimators.base import Estimate, StageFit, StageResult, run_on_record
+from sinsbench.estimators.base import Estimate, EstimatorBase, StageFit, StageResult, run_on_record
 
 
 @dataclass(frozen=True)
@@ -67,7 +41,7 @@ def _rotate_sigma(C_bt: NDArray[np.float64], sigma_t: NDArray[np.float64]) -> ND
     return np.sqrt((C_bt.T**2) @ (sigma_t**2))
 
 
-class PaperEstimator:
+class PaperEstimator(EstimatorBase):
     """The chained-stage estimator, fed one window at a time (no I/O): an
     :class:`~sinsbench.estimators.base.Estimator`.
 
@@ -86,34 +60,17 @@ class PaperEstimator:
         config: PaperConfig | None = None,
         initial: Corrections | None = None,
     ) -> None:
-        self.lab = lab
-        self.site = site
-        self.dt = float(dt)
-        self.countdown = countdown or Countdown()
+        super().__init__(lab, site, dt, countdown, initial)
         self.config = config or PaperConfig()
-        self.cumulative = initial or Corrections()
-        self.alignment: Alignment | None = None
-        self.stages: list[StageResult] = []
+        self.cumulative = self.initial
 
-    def stage_samples(self) -> int:
-        """Samples in one stage at this sample time."""
-        return self.countdown.stage_samples(self.dt)
+    @property
+    def gyro_drift_prior(self) -> float:
+        return self.config.gyro_drift_sigma
 
-    def align(
-        self,
-        dv_raw: NDArray[np.float64],
-        dth_raw: NDArray[np.float64],
-        temperature_c: NDArray[np.float64] | None = None,
-    ) -> Alignment:
-        """Coarse alignment on a still window compensated with the lab set (+ initial corrections).
-        ``temperature_c``: taken, not used (no temperature term in this fit)."""
-        DV, DTH = compensate(dv_raw, dth_raw, self.dt, self.lab, self.cumulative)
-        self.alignment = align(DV, DTH, self.dt, self.site, self.config.gyro_drift_sigma)
-        return self.alignment
-
-    def begin_dwell(self, dwell: Dwell) -> None:
-        """The paper's estimator is single-pose only (method.md §4): the first dwell only."""
-        single_pose_only(self.name, dwell)
+    def _compensation(self) -> Corrections:
+        """The chained corrections so far (the initial ones before the first stage)."""
+        return self.cumulative
 
     def run_stage(
         self,
@@ -155,7 +112,7 @@ class PaperEstimator:
         C = self.alignment.C_bt
         w_ie_t = self.site.w_ie_t(self.alignment.azimuth_rad)
         g = self.site.g
-        DV, DTH = compensate(dv_raw[:n], dth_raw[:n], dt, self.lab, self.cumulative)
+        DV, DTH = self._compensated(dv_raw[:n], dth_raw[:n])
         nav = navigate(DV, DTH, dt, C, w_ie_t, g)
         idx = np.arange(marks + 1) * per_mark
         t_marks = nav.t[idx]
