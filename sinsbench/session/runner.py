@@ -1,97 +1,74 @@
 """The pre-launch session: connect, identify, settle, align, count down, review, write back, verify.
 
-This module is the phase sequence (:class:`Session`); the other parts of a session live beside it:
-:mod:`.stream` reads the stream and checks it as it comes, :mod:`.view` is what a console shows,
-:mod:`.review` the go/no-go, :mod:`.writeback` the verified write with its rollback,
-:mod:`.records` the record folder, :mod:`.result` the typed result (the schema of ``result.json``)
-and :mod:`.outcomes` how a session ends early.
-
-Timing is in device samples, never wall-clock time: a block that streams faster than real time
-(the virtual one) is handled exactly like one that does not. The runner reads the stream through
-any :class:`sinsbench.link.BlockLink`, keeps the live state in :attr:`Session.view` for a console,
-reports every step as an event, writes the record as it goes, and always ends with a result
-whose ``status`` is ``written``, ``no-go``, ``aborted``, ``link-error`` or ``unverified`` (the
-write-back and its rollback could not be verified: the block applies nothing, or its state is
-unknown). Nothing is written to the block before a GO and a confirmation (asked while the stream
-is still read, with a timeout); a write that cannot be verified is rolled back. A NO-GO that is
-already certain (lost samples, a fault sample) ends the countdown early, and a pose the site
-cannot describe is refused in the first seconds of the settle.
-
-With a pose plan (``SessionConfig.plan``, issue 13) the countdown runs each pose's stages in turn:
-between them the operator is told the next pose, a :class:`~sinsbench.turntable.Turntable` (if
-any) drives it, the slew is read as expected motion, and the turn the block's own gyros measured
-is checked against the plan before the next pose's stages (:mod:`sinsbench.session.poses`).
+This module is the phase sequence (:class:`Session`) and, for now, the countdown's own phases
+(settle, align, the stages, a pose plan and its turns); the other steps live beside it in modules
+of their own: :mod:`.identify`, :mod:`.noise_gate`, :mod:`.scale_choice`, :mod:`.confirm`,
+:mod:`.write_step` (the write-back with its verification) and :mod:`.finish` (the result and the
+record's end); the steps share a :class:`~.context.SessionContext`. Timing is in device samples,
+never wall-clock time. Every step is reported as an event, the record is written as it goes, and a
+session always ends with a result whose ``status`` is ``written``, ``no-go``, ``aborted``,
+``link-error`` or ``unverified``. Nothing is written to the block before a GO and a confirmation;
+a write that cannot be verified is rolled back; a NO-GO that is already certain ends the countdown
+early.
 """
 
 from __future__ import annotations
 
 import math
 import threading
-import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from sinsbench import __version__
 from sinsbench.core.alignment import Alignment
 from sinsbench.core.attitude import axis_name, tangent_from_up_and_reference
 from sinsbench.core.coefficients import CoefficientSet, Corrections
-from sinsbench.core.countdown import Countdown, check_countdown
+from sinsbench.core.countdown import Countdown
 from sinsbench.core.earth import W_IE
 from sinsbench.core.motion import MotionMonitor, check_motion
 from sinsbench.core.site import Site
-from sinsbench.core.units import DEG_PER_H, MG, PPM
-from sinsbench.estimators import ESTIMATORS, check_session_length, make_estimator
+from sinsbench.core.units import MG
+from sinsbench.estimators import make_estimator
 from sinsbench.estimators.base import Estimate, Estimator, StageResult
-from sinsbench.estimators.dwells import PlanEstimate, PoseNotReachedError, describe_plan, plan_information
+from sinsbench.estimators.dwells import PoseNotReachedError, describe_plan, plan_information
 from sinsbench.files.device_profile import DeviceProfile
 from sinsbench.link import BlockLink, LinkError
 from sinsbench.protocol.abort import ParameterError
 from sinsbench.protocol.samples import STATUS_SPIN_MOTOR, STATUS_WARM_UP, SampleBatch
-from sinsbench.session.identity import WrongDeviceError, check_identity, check_mapping, probe_layout, read_identity
+from sinsbench.session.config import SessionConfig
+from sinsbench.session.confirm import confirm_write
+from sinsbench.session.context import SessionContext
+from sinsbench.session.finish import build_result, close_record
+from sinsbench.session.identify import identify
+from sinsbench.session.identity import WrongDeviceError
+from sinsbench.session.noise_gate import NoiseGate
 from sinsbench.session.outcomes import CertainNoGo, Motion, SessionAborted
-from sinsbench.session.poses import (
-    TurnCheck,
-    check_turn,
-    integrate_turn,
-    measurement_sigma_t,
-    resolve_plan,
-    turn_text,
-)
-from sinsbench.session.records import RecordWriter, session_meta
+from sinsbench.session.poses import TurnCheck, check_turn, integrate_turn, measurement_sigma_t, resolve_plan, turn_text
+from sinsbench.session.records import RecordWriter
 from sinsbench.session.result import (
     STATUS_ABORTED,
     STATUS_LINK_ERROR,
     STATUS_NO_GO,
     STATUS_UNVERIFIED,
     STATUS_WRITTEN,
-    LinkCounts,
-    ReviewSummary,
     SessionResult,
-    TemperatureResult,
     Windows,
-    WrittenResult,
 )
-from sinsbench.session.review import NoiseMonitor, Review, review, wander_beyond_dict, wander_warnings
+from sinsbench.session.review import NoiseMonitor, Review, review
+from sinsbench.session.scale_choice import choose_scale, scale_dict
 from sinsbench.session.stream import StreamReader, window
 from sinsbench.session.view import DEAD_LINK_S, ConfirmState, LiveView
-from sinsbench.session.writeback import (
-    ScaleWrite,
-    WriteOutcome,
-    fold_corrections,
-    put_back_corrections,
-    wait_for_block,
-    write_corrections,
-)
+from sinsbench.session.write_step import WriteBack, previous_note
+from sinsbench.session.writeback import ScaleWrite, WriteOutcome
 from sinsbench.turntable import Turntable
 
 if TYPE_CHECKING:
     from sinsbench.core.plan import Dwell, Plan
 
 __all__ = ["DEAD_LINK_S", "ConfirmState", "LiveView", "Session", "SessionAborted", "SessionConfig"]
+
 
 GRAVITY_MARGIN = 1.0 * MG
 """How far |f| of a still block may differ from the site's gravity beyond the profile's f_b limit,
@@ -109,76 +86,6 @@ class SettleNoise:
 
     accel_vrw: float
     gyro_arw: float
-
-
-@dataclass(frozen=True)
-class SessionConfig:
-    """How the session runs.
-
-    Attributes:
-        align_seconds: alignment window, s (device time).
-        stages, stage_seconds, mark_seconds: the countdown (3 × 60 s, marks every 6 s).
-        settle_seconds: still data needed before the alignment starts, s.
-        settle_timeout_s: device seconds to wait for a still block before giving up.
-        estimator: ``"batch"`` (the default) or ``"paper"`` (:mod:`sinsbench.estimators`).
-        write_unobservable: write what the fit gave for unobservable corrections instead of 0.
-        fold: fold the corrections into the lab biases and store them (needs pre-operational).
-        yes: do not ask for confirmation before writing.
-        run_to_end: run the countdown to its end even when a NO-GO is already certain (lost
-            samples beyond the limit, a fault sample); by default such a session ends at once.
-        stamp: session stamp written to 0x2300 sub 7 (UNIX time; default: now).
-        plan: a pose plan, a built-in's name (``flip``, ``six-position``, ...) or a plan file
-            (:mod:`sinsbench.core.plan`); None: today's one pose. Resolved on the first still
-            window (the six-position plan's turns depend on the block's attitude).
-        plan_stages: stages per dwell of a built-in plan (None: the plan's own).
-        slew_rate_rad_s: the cruise rate a turntable is commanded to turn at between poses, rad/s.
-        write_scale: after a plan that observed the accelerometers' ``S±`` (the six-position
-            plan), write them into 0x2100 subs 1–6 with 0x2300, verified, not stored (``f_b`` is
-            then the bias alone); False: 0x2300 only, the scale errors folded into ``f_b`` at the
-            launch pose.
-    """
-
-    align_seconds: float = 60.0
-    stages: int = 3
-    stage_seconds: float = 60.0
-    mark_seconds: float = 6.0
-    settle_seconds: float = 5.0
-    settle_timeout_s: float = 300.0
-    estimator: str = "batch"
-    write_unobservable: bool = False
-    fold: bool = False
-    yes: bool = False
-    run_to_end: bool = False
-    stamp: int | None = None
-    plan: str | None = None
-    plan_stages: int | None = None
-    slew_rate_rad_s: float = math.radians(3.0)
-    write_scale: bool = True
-
-    def __post_init__(self) -> None:
-        if self.estimator not in ESTIMATORS:
-            raise ValueError(f"unknown estimator {self.estimator!r} (available: {', '.join(ESTIMATORS)})")
-        # too short to measure its noise first (it names the shortest session), then the bounds
-        check_session_length(self.estimator, self.align_seconds, self.stages, self.stage_seconds, self.mark_seconds)
-        check_countdown(  # finite, bounded, whole marks (sinsbench.core.countdown)
-            self.align_seconds,
-            self.stages,
-            self.stage_seconds,
-            self.mark_seconds,
-            self.settle_seconds,
-            self.settle_timeout_s,
-            self.stamp,
-        )
-        Countdown(self.stages, self.stage_seconds, self.mark_seconds)  # validates the stage shape
-        if not (math.isfinite(self.slew_rate_rad_s) and self.slew_rate_rad_s > 0):
-            raise ValueError(f"the slew rate must be a positive number of rad/s, got {self.slew_rate_rad_s!r}")
-        if self.plan_stages is not None and not 1 <= self.plan_stages <= 10:
-            raise ValueError(f"stages per pose must be 1..10, got {self.plan_stages!r}")
-
-    @property
-    def countdown(self) -> Countdown:
-        """The countdown's shape the estimator runs."""
-        return Countdown(self.stages, self.stage_seconds, self.mark_seconds)
 
 
 def _temperature_sum(b: SampleBatch) -> tuple[float, int]:
@@ -227,23 +134,23 @@ class Session:
         self.site = site
         self.config = config or SessionConfig()
         self.record = record
-        self.on_event = on_event
         self.confirm = confirm
         self.link_info = link_info or {}
         self.history_check = history_check
+        self.turntable = turntable
         self._abort = threading.Event()
-        self._t0 = time.monotonic()
         self.stream = StreamReader(
             link, LiveView(stages=self.config.stages), profile.review, self._event, self._abort, record,
             self.config.run_to_end,
         )
-        self.windows = Windows()  # the stream windows the estimate used
-        self.lab: CoefficientSet | None = None
-        self.previous: tuple[Corrections, int, int] | None = None
+        self.ctx = SessionContext(link, profile, site, self.config, record, self.stream, on_event, self._abort)
+        # the steps, each a class of its own with one job
+        self.noise_gate = NoiseGate(self.ctx)
+        self.writer = WriteBack(self.ctx)
+        self.previous: tuple[Corrections, int, int] | None = None  # 0x2300 as read at identify
         self.estimate: Estimate | None = None
+        self.scale: ScaleWrite | None = None  # the S± a plan session writes into 0x2100 (subs 1–6)
         self.verdict: Review | None = None
-        self.outcome: WriteOutcome | None = None
-        self.dt = 0.0
         self.wrong_device = False
         self.confirm_cancel = threading.Event()  # set when the confirmation stops waiting (a console's cue)
         self._still: MotionMonitor | None = None  # the stillness of the stages, from the alignment on
@@ -252,16 +159,12 @@ class Session:
         self._t_align = (0.0, 0)  # temperature sum (°C) and count over the alignment used
         self._t_stages: list[tuple[float, int]] = []  # ... over each stage used
         self._t_end: float | None = None  # the last temperature of the countdown's data, °C
-        self.noise: NoiseMonitor | None = None  # the session's own noise, measured (the noise gate)
-        self.noise_warnings: list[str] = []
-        self.turntable = turntable
         self.plan: Plan | None = None  # the pose plan, once resolved on the first still window
         self.turns: list[TurnCheck] = []  # each later pose's measured turn against the plan's
         self._still_f_b: np.ndarray | None = None  # mean specific force of the last settle window, m/s²
         self._still_noise = (0.0, 0.0)  # the last settle window's increment scatter per sample: m/s, rad
-        self._motion_ref: tuple[np.ndarray, np.ndarray] | None = None  # a later pose's still f_b, w_b
-        self.scale: ScaleWrite | None = None  # the S± a plan session writes into 0x2100 (subs 1–6)
 
+    # --- what the steps hold, as the session's -----------------------------------------------
     @property
     def view(self) -> LiveView:
         """The live state a console shows (the stream reader keeps its link health current)."""
@@ -271,68 +174,62 @@ class Session:
     def view(self, v: LiveView) -> None:
         self.stream.view = v
 
-    # --- plumbing --------------------------------------------------------------------------
+    @property
+    def on_event(self) -> Callable[[dict[str, Any]], None] | None:
+        """Called with every event (a dict), after the record has it."""
+        return self.ctx.on_event
+
+    @on_event.setter
+    def on_event(self, hook: Callable[[dict[str, Any]], None] | None) -> None:
+        self.ctx.on_event = hook
+
+    @property
+    def dt(self) -> float:
+        """The block's sample period, s (0 before the identify step)."""
+        return self.ctx.dt
+
+    @property
+    def lab(self) -> CoefficientSet | None:
+        """The lab coefficient set read at identify."""
+        return self.ctx.lab
+
+    @property
+    def windows(self) -> Windows:
+        """The stream windows the estimate used."""
+        return self.ctx.windows
+
+    @property
+    def outcome(self) -> WriteOutcome | None:
+        """The write-back's outcome (None: nothing was attempted)."""
+        return self.writer.outcome
+
+    @property
+    def noise(self) -> NoiseMonitor | None:
+        """The session's own noise, measured (the noise gate; None before the countdown)."""
+        return self.noise_gate.monitor
+
+    @property
+    def noise_warnings(self) -> list[str]:
+        """The noise gate's warnings, said at the review."""
+        return self.noise_gate.warnings
+
     def abort(self) -> None:
         """Ask the session to stop at the next sample batch (from another thread); writes nothing."""
         self._abort.set()
 
     def _event(self, kind: str, **data: Any) -> None:
-        ev = {"event": kind, "t_s": round(time.monotonic() - self._t0, 3), **data}
-        if self.record is not None:
-            self.record.event(ev)
-        if self.on_event is not None:
-            self.on_event(ev)
+        self.ctx.event(kind, **data)
 
     def _phase(self, name: str, message: str, total: int = 0) -> None:
-        v = self.view
-        v.phase, v.message, v.phase_total, v.phase_done = name, message, total, 0
-        self._event("phase", phase=name, message=message, samples=total)
+        self.ctx.phase(name, message, total)
 
-    # --- phases ----------------------------------------------------------------------------
+    # --- the phases ----------------------------------------------------------------------------
     def _identify(self) -> None:
-        self._phase("identify", "reading the block's identity and coefficient set")
-        p = self.profile
-        can = self.link.has_pdo_mapping
-        mapping = None
-        try:  # by what the ICD fixes: name, LSBs, the objects and (CANopen) the TPDO mapping
-            ident = read_identity(self.link.identity)
-            check_identity(ident, p)
-            probe_layout(self.link.read, can, self.link.od)
-            if can:
-                mapping = self.link.read_mapping()
-                check_mapping(mapping, self.link.od)
+        try:
+            self.previous = identify(self.ctx, self.link_info).previous
         except WrongDeviceError:
             self.wrong_device = True
             raise
-        self.view.identity = asdict(ident)
-        self.view.rate_hz = float(ident.rate_hz)
-        self.view.wander_spec = self.profile.noise.wander.text()
-        self.dt = self.stream.dt = 1.0 / ident.rate_hz
-        self.lab = self.stream.lab = self.link.read_coefficients()
-        if self.lab.crc32() != ident.coefficient_crc:
-            self._event(
-                "warning",
-                message=f"the coefficients read (CRC 0x{self.lab.crc32():08X}) are not the "
-                f"stored set (0x{ident.coefficient_crc:08X}): RAM was changed since the last store",
-            )
-        self.previous = self.link.read_corrections()
-        if mapping is not None:
-            self.link.read_layout(mapping)  # CANopen: the TPDO mapping checked above, before the stream starts
-        if self.record is not None:
-            self.record.meta(
-                session_meta(
-                    __version__,
-                    self.link_info,
-                    p.path,
-                    self.site,
-                    asdict(self.config),
-                    asdict(ident),
-                    [q.to_dict() for q in self.link.layout],
-                    self.profile.noise.wander.to_dict(),
-                )
-            )
-            self.record.coefficients("before", self.lab, *self.previous)
-        self._event("identity", **asdict(ident))
 
     def _settle(self) -> None:
         """Wait for the spin motor, warm-up and a still block, then check the pose against the
@@ -472,7 +369,7 @@ class Session:
 
         def check(piece: SampleBatch) -> None:
             self.stream.count_faults(piece)
-            self._noise_feed(piece, 0, hold=True)  # counted once the motion check has passed it
+            self.noise_gate.feed(piece, 0, hold=True)  # counted once the motion check has passed it
 
         b, start = self.stream.take(n, check)
         dv, dth = self.stream.raw(b)
@@ -481,7 +378,7 @@ class Session:
         m = check_motion(DV, DTH, self.dt, lim.still)
         if m.moving:
             raise Motion(f"motion during the alignment (at {m.first_window} s: {m.reason})")
-        self._noise_release()
+        self.noise_gate.release()
         al = est.align(dv, dth, b.temperature_c)
         self._keep_temperature(b)
         self._t_align, self._t_stages = _temperature_sum(b), []
@@ -520,7 +417,7 @@ class Session:
             buf_dv[a:done], buf_dth[a:done] = self.stream.raw(b)
             buf_t[a:done] = b.temperature_c
             got[0] = done
-            self._noise_feed(b, k)
+            self.noise_gate.feed(b, k)
             if done - last_preview[0] >= self.view.rate_hz * self.config.mark_seconds:
                 last_preview[0] = done
                 pv = est.preview(buf_dv[:done], buf_dth[:done], buf_t[:done])
@@ -528,7 +425,7 @@ class Session:
                     self._show(pv.cumulative, pv.f_sigma_b, pv.g_sigma_b)
 
         b, start = self.stream.take(n, check)
-        self._noise_release()
+        self.noise_gate.release()
         result = est.run_stage(*self.stream.raw(b), b.temperature_c)
         self._keep_temperature(b)
         self.windows.stages.append(window(b, start, align=len(self.windows.align) - 1))
@@ -574,7 +471,7 @@ class Session:
         )
         k = 1
         need_align = True
-        self.noise = NoiseMonitor(self.dt, self.profile.noise)
+        self.noise_gate.start()
         self.stream.watch()  # a restart from here on ends the session
         while k <= cfg.stages:
             try:
@@ -604,8 +501,7 @@ class Session:
             raise SessionAborted(f"{m}; {why}") from None
         self.view.restarts += 1
         self.stream.drop_pending()
-        if self.noise is not None:
-            self.noise.reset()  # a new still run: its noise and stages are measured afresh
+        self.noise_gate.reset()  # a new still run: its noise and stages are measured afresh
 
     def _finish(self, est: Estimator) -> Estimate:
         """The estimator's result, its observable directions shown."""
@@ -614,7 +510,7 @@ class Session:
         self.view.f_observable, self.view.g_observable = obs.f_observable_b, obs.g_observable_b
         return est_result
 
-    # --- a pose plan (issue 13) ----------------------------------------------------------------
+    # --- a pose plan ----------------------------------------------------------------------------
     def _resolve_plan(self, C_bt0: np.ndarray) -> Plan:
         """The plan of ``config.plan`` from the first still pose's attitude ``C_bt0``."""
         cfg = self.config
@@ -653,10 +549,9 @@ class Session:
         assert self.lab is not None
         cfg = self.config
         ident = self.view.identity
-        noise = self.noise = NoiseMonitor(self.dt, self.profile.noise)  # the noise gate, as in a one-pose countdown
+        noise = self.noise_gate.start()  # the noise gate, as in a one-pose countdown
         self.stream.watch()
         while True:
-            self._motion_ref = None
             try:
                 self._settle()
                 assert self._still_f_b is not None
@@ -784,119 +679,38 @@ class Session:
                 f"pose {i + 1}: the block measures gravity {g_meas:.5f} m/s², the site's is {self.site.g:.5f} m/s² "
                 f"({(g_meas - self.site.g) / MG:+.2f} mg; at most ±{tol / MG:.1f} mg accepted); nothing was written"
             )
-        self._still_f_b, self._motion_ref = f_ref, (f_ref, w_ref)
         # the stages of this pose are judged against its own still window, the net-turn test's history
         self._still = MotionMonitor(self.dt, f_ref, w_ref, lim.still)
         self._still.seed(DVw, DTHw)
         return C_new
 
-    def _restream(self) -> None:
-        """The stream back on after a write-back that stopped it for 0x2100 (the block is left
-        streaming, as after any session); a failure is said, the write-back's outcome stands."""
-        try:
-            self.link.start_stream()
-        except Exception as exc:
-            self._event("warning", message=f"the stream could not be started again after the write-back ({exc})")
-
-    def _scale_choice(self, est: Estimate) -> Estimate:
-        """A plan fit that observed the ``S±`` (``lab_update``): with ``config.write_scale`` they go
-        to 0x2100 with 0x2300 and the estimate's ``f_b`` is the bias alone
-        (:meth:`~sinsbench.estimators.dwells.PlanEstimate.with_scale_written`); the write-back
-        then writes both (:class:`~sinsbench.session.writeback.ScaleWrite`)."""
-        if not isinstance(est, PlanEstimate) or est.lab_update is None or not self.config.write_scale:
-            return est
-        assert self.lab is not None
-        self.scale = ScaleWrite.of(est.lab_update, self.lab)
-        out = est.with_scale_written()
-        self._event("scale-factors", **self._scale_dict(out))
-        return out
-
-    def _scale_dict(self, est: Estimate | None = None) -> dict[str, Any]:
-        """result.json's ``scale_factors``: per ``S±`` of 0x2100 subs 1–6 the value before, the
-        new one, the change and its 1σ in ppm, observed or not; and that ``f_b`` is the bias only."""
-        est = est if est is not None else self.estimate
-        assert self.scale is not None and isinstance(est, PlanEstimate)
-        rel = np.r_[est.scale_pos, est.scale_neg]
-        sig = np.r_[est.scale_pos_sigma, est.scale_neg_sigma]
-        rows = []
-        for i, name in enumerate(f"{p} {a}" for p in ("S+", "S-") for a in "XYZ"):
-            old, new = self.scale.old[i], self.scale.new[i]
-            rows.append(
-                {
-                    "name": name,
-                    "sub": i + 1,
-                    "previous": old,
-                    "new": new,
-                    "change_ppm": (new / old - 1.0) / PPM,
-                    "estimate_ppm": float(rel[i]) / PPM,
-                    "sigma_ppm": float(sig[i]) / PPM,
-                    "observable": bool(est.scale_observable[i]),
-                }
-            )
-        # stored only by --fold (the S± stored with the folded biases); else RAM until a power-up
-        return {"object": "0x2100 subs 1-6", "f_b": "bias only", "stored": self.config.fold, "terms": rows}
-
-    def _restarted(self) -> int | None:
-        """The block's power-on count now when it differs from the session's start (None: same)."""
-        now = wait_for_block(self.link)
-        start = self.view.identity.get("power_on_count")
-        return now if now is not None and now != start else None
-
-    def _write(self, verdict: Review) -> WriteOutcome:
-        stamp = self.config.stamp if self.config.stamp is not None else int(time.time())
-        assert self.previous is not None and self.lab is not None
-        stale = (
-            "the block restarted since its data were taken (power-on count {} → {}): a new power-up has a "
-            "new turn-on bias, so these corrections are not its own"
+    def _review(self, lost_before: int) -> Review:
+        """The go/no-go: the estimate against the profile's limits, then what the link supervision
+        saw, the noise gate and the block's history; shown and said."""
+        assert self.estimate is not None
+        self.ctx.phase("review", "go/no-go")
+        verdict = review(
+            self.estimate,
+            self.profile.review,
+            self.link.stats.lost - lost_before,  # lost during this session's stream
+            self.view.fault_samples,
+            write_unobservable=self.config.write_unobservable,
         )
-        start = self.view.identity.get("power_on_count")
-        if self.config.fold:
-            self._phase("fold", "folding the corrections into the lab biases and storing (pre-operational)")
-        elif self.scale is not None:
-            self._phase("write", "writing the S± to 0x2100, the corrections to 0x2300 (pre-operational), reading back")
-        else:
-            self._phase("write", "writing the corrections to 0x2300 and reading them back")
-        now = self._restarted()
-        if now is not None:
-            raise SessionAborted(stale.format(start, now) + "; nothing was written, run the session again")
-        try:
-            if self.config.fold:
-                self.link.stop_stream()
-                folder = self.record.folder if self.record is not None else Path(".")
-                base = self.estimate.lab_update if isinstance(self.estimate, PlanEstimate) and self.scale else None
-                outcome = fold_corrections(
-                    self.link, self.lab, verdict.to_write, folder / "coefficients-backup.toml", self.previous, start,
-                    base=base,
-                )
-            elif self.scale is not None:  # 0x2100 is pre-operational only (ICD §2): the stream stops
-                self.link.stop_stream()
-                outcome = write_corrections(self.link, verdict.to_write, stamp, self.previous, start, scale=self.scale)
-                self._restream()
-            else:
-                outcome = write_corrections(self.link, verdict.to_write, stamp, self.previous, start)
-        except BaseException:  # a second Ctrl-C while the first was being undone: try once more
-            outcome = put_back_corrections(
-                self.link, self.previous, start, first="interrupted while writing",
-                scale=None if self.config.fold else self.scale,
-            )
-            outcome = replace(outcome, interrupted=True)
-        self.outcome = outcome
-        if outcome.interrupted:
-            raise SessionAborted(f"interrupted while writing; {outcome.message}")
-        if outcome.ok and not self.config.fold:  # a fold verified in the stored bank survives a restart
-            now = self._restarted()
-            if now is not None:  # after the last read-back: its 0x2300 is its own (zero), nothing is written
-                back = put_back_corrections(self.link, self.previous, start, scale=self.scale)
-                outcome = replace(back, message=stale.format(start, now) + f"; {back.message}")
-                self.outcome = outcome
-        kind = "folded" if self.config.fold else "written"
+        verdict = self._supervision_verdict(verdict)
+        verdict = self.noise_gate.verdict(verdict, self.estimate)
+        if self.history_check is not None:
+            verdict = self.history_check(self.view.identity, self.estimate, verdict)
+        self.verdict = verdict
+        self.view.verdict = "GO" if verdict.go else "NO-GO"
+        self.view.reasons = verdict.reasons
         self._event(
-            kind if outcome.ok else ("fold-failed" if self.config.fold else "write-failed"),
-            message=outcome.message,
-            holds=outcome.holds,
-            holds_set=outcome.holds_set,
+            "review",
+            go=verdict.go,
+            reasons=verdict.reasons,
+            items=[asdict(it) for it in verdict.items],
+            warnings=self.noise_warnings,  # the noise gate's: a figure short of certain, a bias that moved
         )
-        return outcome
+        return verdict
 
     def _supervision_verdict(self, verdict: Review) -> Review:
         """The review, made a NO-GO by what the link supervision saw during the session
@@ -906,130 +720,11 @@ class Session:
             return verdict
         return replace(verdict, go=False, reasons=[*verdict.reasons, *reasons])
 
-    # --- the noise gate (sinsbench/core/allan.py; issue 12 item 4) -----------------------------
-    NOISE_HOLD_S = 5.0
-    """Seconds of a stage's newest data the noise gate holds back until the motion check has seen
-    them (a bump restarts the stage; it must not read as a noisy block)."""
-
-    def _noise_feed(self, b: SampleBatch, stage: int, hold: bool = False) -> None:
-        """Feed the live noise figures (the view's noise line); a NO-GO of the noise gate that is
-        certain at the profile's confidence ends the countdown at once (unless ``run_to_end``)."""
-        if self.noise is None:
-            return
-        if self.noise.feed(*self.stream.raw(b), stage=stage, hold_s=None if hold else self.NOISE_HOLD_S):
-            self._noise_show()
-
-    def _noise_release(self) -> None:
-        """The held data passed the motion check: count them, read the figures, gate."""
-        if self.noise is None:
-            return
-        self.noise.release()
-        if self.noise.evaluate():
-            self._noise_show()
-
-    def _noise_show(self) -> None:
-        assert self.noise is not None
-        self.view.noise = self.noise.rows
-        if self.noise.reasons and not self.config.run_to_end:
-            raise CertainNoGo(self.noise.certain_no_go())
-
-    def _noise_verdict(self, verdict: Review) -> Review:
-        """The review with the noise gate's reasons (a NO-GO) and its warnings (said, as events):
-        a figure only above its spec by less than the confidence, and the χ² consistency test of
-        the stages (a bias that moved: a warning, see docs/method.md), and the batch fit's finding
-        that a group's bias wanders beyond the profile's wander spec (a warning)."""
-        warnings = []
-        if self.noise is not None:
-            self.noise.release()
-            self.noise.evaluate()
-            self.view.noise = self.noise.rows
-            warnings += self.noise.warnings
-            c = self.noise.consistency(self.config.stage_seconds)
-            if c is not None and c.flagged:
-                warnings.append(c.message())
-        warnings += wander_warnings(self.estimate, self.profile.noise.wander)
-        for w in warnings:
-            self._event("warning", message=w)
-        self.noise_warnings = warnings  # said again in the review event
-        self.view.warnings = warnings  # and on the console, in the review and the outcome
-        if self.noise is None or not self.noise.reasons:
-            return verdict
-        return replace(verdict, go=False, reasons=[*verdict.reasons, *self.noise.reasons])
-
-    def _previous_note(self) -> str:
-        """What the block still applies when this session wrote nothing (0x2300 as read at identify)."""
-        if self.previous is None:
-            return ""
-        c, stamp, apply = self.previous
-        if not apply:
-            return "; the block applies no pre-launch corrections (0x2300 sub 8 = 0)"
-        f = ", ".join(f"{x / MG:+.4f}" for x in c.f_b)
-        g = ", ".join(f"{x / DEG_PER_H:+.4f}" for x in c.g_b)
-        return (
-            f"; the block still applies an earlier session's corrections (0x2300 stamp {stamp}: "
-            f"f_b [{f}] mg, g_b [{g}] °/h)"
-        )
-
     def _confirm_write(self, verdict: Review) -> None:
-        """Ask ``self.confirm`` (in a thread) while this thread keeps reading the stream, so the
-        view's link health and stillness stay live; no answer within the profile's
-        ``session.confirm_timeout_s`` is a no. Raises SessionAborted unless the answer is yes."""
-        timeout = self.profile.confirm_timeout_s
-        self._phase("confirm", "waiting for the operator to confirm the write")
-        v = self.view
-        v.confirm = ConfirmState(
-            verdict.items, self.previous, timeout, time.monotonic() + timeout,
-            scale=None if self.scale is None else self._scale_dict()["terms"],
-        )
-        self._event("confirm", items=[asdict(it) for it in verdict.items], timeout_s=timeout)
-        if self.confirm is None:
-            v.confirm.answer = "no"
-            raise SessionAborted("there is no prompt to ask the operator in this mode; --yes writes without asking")
-        box: dict[str, Any] = {}
-        answered = threading.Event()
-
-        def ask() -> None:
-            try:
-                box["yes"] = bool(self.confirm(verdict)) if self.confirm is not None else False
-            except BaseException as exc:  # handed to the session's thread
-                box["error"] = exc
-            finally:
-                answered.set()
-
+        """The operator's yes, asked while the stream is read (:func:`.confirm.confirm_write`)."""
+        terms = None if self.scale is None else scale_dict(self.scale, self.estimate, self.config.fold)["terms"]
         monitor = self._still if self.lab is not None else None  # the stages' monitor goes on
-        state = v.confirm
-        self.confirm_cancel.clear()
-        threading.Thread(target=ask, name="sinsbench-confirm", daemon=True).start()
-        v.expect_data = True
-        try:
-            while not answered.is_set():
-                if self._abort.is_set():
-                    raise SessionAborted("aborted by the operator")
-                left = state.seconds_left()
-                if left <= 0:
-                    state.answer = "timeout"
-                    raise SessionAborted(
-                        f"no answer within {timeout:g} s (the profile's session.confirm_timeout_s)"
-                    )
-                b = self.stream.read(timeout=min(0.1, left))
-                if len(b) and monitor is not None:
-                    m = monitor.feed(*self.stream.compensated(b))
-                    if m.first_window >= 0 or m.accel_dev:
-                        v.still = not m.moving
-        except BaseException:
-            if state.answer is None:
-                state.answer = "interrupted"
-            raise
-        finally:
-            v.expect_data = False
-            self.confirm_cancel.set()
-        if "error" in box:
-            state.answer = state.answer or "no"
-            raise box["error"]
-        state.answer = "yes" if box.get("yes") else "no"
-        if not box.get("yes"):
-            raise SessionAborted("the operator did not confirm the write (answered no)")
-        self._event("confirmed")
+        confirm_write(self.ctx, verdict, self.confirm, self.previous, terms, monitor, self.confirm_cancel)
 
     # --- the whole session -----------------------------------------------------------------
     def run(self) -> SessionResult:
@@ -1038,41 +733,20 @@ class Session:
         status, message = STATUS_ABORTED, ""
         try:
             self._identify()
-            self._phase("stream", "starting the stream")
+            self.ctx.phase("stream", "starting the stream")
             self.link.start_stream()
             self.stream.started()
             lost_before = self.stream.lost_before or 0
-            self.estimate = self._scale_choice(self._countdown())
-            self._phase("review", "go/no-go")
-            verdict = review(
-                self.estimate,
-                self.profile.review,
-                self.link.stats.lost - lost_before,  # lost during this session's stream
-                self.view.fault_samples,
-                write_unobservable=self.config.write_unobservable,
-            )
-            verdict = self._supervision_verdict(verdict)
-            verdict = self._noise_verdict(verdict)
-            if self.history_check is not None:
-                verdict = self.history_check(self.view.identity, self.estimate, verdict)
-            self.verdict = verdict
-            self.view.verdict = "GO" if verdict.go else "NO-GO"
-            self.view.reasons = verdict.reasons
-            self._event(
-                "review",
-                go=verdict.go,
-                reasons=verdict.reasons,
-                items=[asdict(it) for it in verdict.items],
-                warnings=self.noise_warnings,  # the noise gate's: a figure short of certain, a bias that moved
-            )
+            self.estimate, self.scale = choose_scale(self.ctx, self._countdown())
+            verdict = self._review(lost_before)
             if not verdict.go:
                 status, message = STATUS_NO_GO, "NO-GO: nothing was written. " + "; ".join(verdict.reasons)
             else:
                 if not self.config.yes:
                     self._confirm_write(verdict)
-                self.outcome = self._write(verdict)
-                status = STATUS_WRITTEN if self.outcome.ok else STATUS_LINK_ERROR
-                message = self.outcome.message
+                outcome = self.writer.run(verdict, self.estimate, self.previous, self.scale)
+                status = STATUS_WRITTEN if outcome.ok else STATUS_LINK_ERROR
+                message = outcome.message
         except CertainNoGo as exc:
             # what the link supervision saw (reserved status bits, late samples, a lost heartbeat)
             # is said too: it is often why the samples were unfit or lost
@@ -1082,11 +756,11 @@ class Session:
             self._event("review", go=False, reasons=reasons, items=[], early=True)
             status = STATUS_NO_GO
             message = "NO-GO, the countdown ended early: nothing was written. " + "; ".join(reasons)
-            message += self._previous_note()
+            message += previous_note(self.previous)
         except (SessionAborted, KeyboardInterrupt) as exc:
             status, message = STATUS_ABORTED, str(exc) or "aborted by the operator (Ctrl-C)"
             if self.outcome is None and "nothing was written" not in message:
-                message += "; nothing was written" + self._previous_note()
+                message += "; nothing was written" + previous_note(self.previous)
         except WrongDeviceError as exc:
             status, message = STATUS_LINK_ERROR, f"{exc}; nothing was written"
         except ParameterError as exc:
@@ -1100,67 +774,22 @@ class Session:
         self.view.expect_data = False
         result = self._result(status, message)
         self._event("result", status=status, message=message)
-        if self.record is not None:
-            try:
-                cs = self.link.read_coefficients()
-                corr = self.link.read_corrections()
-                self.record.coefficients("after", cs, *corr)
-            except Exception as exc:
-                self.record.event({"event": "warning", "message": f"could not read the block back: {exc}"})
-            logger = self.record.can_logger
-            if logger is not None:
-                self.link.stop_capture(logger)
-            self.record.result(result.to_dict())
+        close_record(self.ctx, result)
         return result
 
     def _result(self, status: str, message: str) -> SessionResult:
-        out = SessionResult(
-            status=status,
-            message=message,
-            estimator=self.config.estimator,
-            block=self.view.identity,
-            link=LinkCounts.from_stats(self.link.stats),
+        return build_result(
+            self.ctx, status, message,
             wrong_device=self.wrong_device,
-            motion_events=self.view.motion_events,
-            restarts=self.view.restarts,
-            fault_samples=self.view.fault_samples,
-            windows=self.windows,
-            record=str(self.record.folder) if self.record is not None else None,
+            noise=self.noise,
+            plan=self.plan,
+            turntable=self.turntable,
+            turns=self.turns,
+            estimate=self.estimate,
+            verdict=self.verdict,
+            outcome=self.outcome,
+            scale=self.scale,
+            temperatures=[self._t_align, *self._t_stages],
+            temperature_end_c=self._t_end,
+            warm_rate=self._warm_rate,
         )
-        if self.noise is not None and self.noise.samples:
-            out.extra["noise"] = self.noise.to_dict(self.config.stage_seconds)
-        out.extra["wander_spec"] = self.profile.noise.wander.described()  # what the estimator was given
-        if self.plan is not None:
-            out.extra["plan"] = {
-                "name": self.plan.name,
-                "dwells": [{"label": d.label, "stages": d.stages} for d in self.plan.dwells],
-                "turntable": None if self.turntable is None else self.turntable.name,
-                "turns": [t.to_dict() for t in self.turns],
-            }
-        if self.estimate is not None:
-            out.set_estimate(self.estimate, self.verdict.to_write if self.verdict is not None else Corrections())
-            if self.estimate.temperature_term is not None:  # the batch fit's thermal term, or its fallback
-                out.extra["temperature_term"] = self.estimate.temperature_term
-            beyond = wander_beyond_dict(self.estimate)  # the batch fit's weight on a wander beyond the spec
-            if beyond is not None:
-                out.extra["wander_beyond_spec"] = beyond
-            if self.scale is not None:
-                out.extra["scale_factors"] = self._scale_dict()
-        used = [self._t_align, *self._t_stages]
-        n_t = sum(n for _, n in used)
-        if n_t or self.stream.temperature.last_c is not None:
-            tl = self.profile.temperature
-            out.temperature = TemperatureResult(
-                sum(x for x, _ in used) / n_t if n_t else None,
-                self._t_end if self._t_end is not None else self.stream.temperature.last_c,
-                tl.lab_c,
-                None if self._warm_rate is None else self._warm_rate * 60.0,
-            )
-        if self.verdict is not None:
-            out.review = ReviewSummary(self.verdict.go, self.verdict.reasons)
-            if self.outcome is not None:
-                o = self.outcome
-                out.written = WrittenResult(
-                    self.verdict.to_write, o.ok, o.rolled_back, o.holds, o.holds_set, o.unverified, o.interrupted
-                )
-        return out
