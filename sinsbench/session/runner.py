@@ -1,42 +1,31 @@
 """The pre-launch session: connect, identify, settle, align, count down, review, write back, verify.
 
-This module is the phase sequence (:class:`Session`) and, for now, the countdown's own phases
-(settle, align, the stages, a pose plan and its turns); the other steps live beside it in modules
-of their own: :mod:`.identify`, :mod:`.noise_gate`, :mod:`.scale_choice`, :mod:`.confirm`,
-:mod:`.write_step` (the write-back with its verification) and :mod:`.finish` (the result and the
-record's end); the steps share a :class:`~.context.SessionContext`. Timing is in device samples,
-never wall-clock time. Every step is reported as an event, the record is written as it goes, and a
-session always ends with a result whose ``status`` is ``written``, ``no-go``, ``aborted``,
-``link-error`` or ``unverified``. Nothing is written to the block before a GO and a confirmation;
-a write that cannot be verified is rolled back; a NO-GO that is already certain ends the countdown
-early.
+This module is the phase sequence (:class:`Session`); each step lives beside it in a module of its
+own: :mod:`.identify`, :mod:`.settle` (spin-up, warm-up, stillness and the pose check),
+:mod:`.still_run` (the alignment and the stages), :mod:`.plan_run` and :mod:`.turn` (a pose plan
+and its turns), :mod:`.noise_gate`, :mod:`.scale_choice`, :mod:`.confirm`, :mod:`.write_step` (the
+write-back with its verification) and :mod:`.finish` (the result and the record's end); the steps
+share a :class:`~.context.SessionContext`. Timing is in device samples, never wall-clock time.
+Every step is reported as an event, the record is written as it goes, and a session always ends
+with a result whose ``status`` is ``written``, ``no-go``, ``aborted``, ``link-error`` or
+``unverified``. Nothing is written to the block before a GO and a confirmation; a write that
+cannot be verified is rolled back; a NO-GO that is already certain ends the countdown early.
 """
 
 from __future__ import annotations
 
-import math
 import threading
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, replace
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
-from sinsbench.core.alignment import Alignment
-from sinsbench.core.attitude import axis_name, tangent_from_up_and_reference
 from sinsbench.core.coefficients import CoefficientSet, Corrections
-from sinsbench.core.countdown import Countdown
-from sinsbench.core.earth import W_IE
-from sinsbench.core.motion import MotionMonitor, check_motion
 from sinsbench.core.site import Site
-from sinsbench.core.units import MG
 from sinsbench.estimators import make_estimator
-from sinsbench.estimators.base import Estimate, Estimator, StageResult
-from sinsbench.estimators.dwells import PoseNotReachedError, describe_plan, plan_information
+from sinsbench.estimators.base import Estimate
 from sinsbench.files.device_profile import DeviceProfile
 from sinsbench.link import BlockLink, LinkError
 from sinsbench.protocol.abort import ParameterError
-from sinsbench.protocol.samples import STATUS_SPIN_MOTOR, STATUS_WARM_UP, SampleBatch
 from sinsbench.session.config import SessionConfig
 from sinsbench.session.confirm import confirm_write
 from sinsbench.session.context import SessionContext
@@ -45,7 +34,8 @@ from sinsbench.session.identify import identify
 from sinsbench.session.identity import WrongDeviceError
 from sinsbench.session.noise_gate import NoiseGate
 from sinsbench.session.outcomes import CertainNoGo, Motion, SessionAborted
-from sinsbench.session.poses import TurnCheck, check_turn, integrate_turn, measurement_sigma_t, resolve_plan, turn_text
+from sinsbench.session.plan_run import PlanCountdown
+from sinsbench.session.poses import TurnCheck
 from sinsbench.session.records import RecordWriter
 from sinsbench.session.result import (
     STATUS_ABORTED,
@@ -58,40 +48,18 @@ from sinsbench.session.result import (
 )
 from sinsbench.session.review import NoiseMonitor, Review, review
 from sinsbench.session.scale_choice import choose_scale, scale_dict
-from sinsbench.session.stream import StreamReader, window
+from sinsbench.session.settle import Settle
+from sinsbench.session.still_run import StillRun
+from sinsbench.session.stream import StreamReader
 from sinsbench.session.view import DEAD_LINK_S, ConfirmState, LiveView
 from sinsbench.session.write_step import WriteBack, previous_note
 from sinsbench.session.writeback import ScaleWrite, WriteOutcome
 from sinsbench.turntable import Turntable
 
 if TYPE_CHECKING:
-    from sinsbench.core.plan import Dwell, Plan
+    from sinsbench.core.plan import Plan
 
 __all__ = ["DEAD_LINK_S", "ConfirmState", "LiveView", "Session", "SessionAborted", "SessionConfig"]
-
-
-GRAVITY_MARGIN = 1.0 * MG
-"""How far |f| of a still block may differ from the site's gravity beyond the profile's f_b limit,
-m/s² (noise, scale-factor errors): more is a wrong site (latitude, height, gravity) or a block whose
-vertical correction would exceed its limit anyway."""
-TURN_SHOWN_SHARE = 0.5
-"""Share of a plan's commanded turn the stream must show turning (rad swept in the pieces read as
-turning) before the slew counts as seen."""
-
-
-@dataclass(frozen=True)
-class SettleNoise:
-    """White-noise densities measured on a settle window (what the plan preview needs): velocity
-    random walk ``accel_vrw`` m/s/√s and angle random walk ``gyro_arw`` rad/√s."""
-
-    accel_vrw: float
-    gyro_arw: float
-
-
-def _temperature_sum(b: SampleBatch) -> tuple[float, int]:
-    """The sum (°C) and the count of the batch's temperatures the link carried."""
-    ok = np.isfinite(b.temperature_c)
-    return float(b.temperature_c[ok].sum()), int(ok.sum())
 
 
 class Session:
@@ -146,6 +114,9 @@ class Session:
         self.ctx = SessionContext(link, profile, site, self.config, record, self.stream, on_event, self._abort)
         # the steps, each a class of its own with one job
         self.noise_gate = NoiseGate(self.ctx)
+        self.settle = Settle(self.ctx)
+        self.still = StillRun(self.ctx, self.noise_gate)
+        self.plan_countdown = PlanCountdown(self.ctx, self.settle, self.still, self.noise_gate, turntable)
         self.writer = WriteBack(self.ctx)
         self.previous: tuple[Corrections, int, int] | None = None  # 0x2300 as read at identify
         self.estimate: Estimate | None = None
@@ -153,16 +124,6 @@ class Session:
         self.verdict: Review | None = None
         self.wrong_device = False
         self.confirm_cancel = threading.Event()  # set when the confirmation stops waiting (a console's cue)
-        self._still: MotionMonitor | None = None  # the stillness of the stages, from the alignment on
-        self._no_temperature_said = False
-        self._warm_rate: float | None = None  # °C/s when the warm-up was judged over
-        self._t_align = (0.0, 0)  # temperature sum (°C) and count over the alignment used
-        self._t_stages: list[tuple[float, int]] = []  # ... over each stage used
-        self._t_end: float | None = None  # the last temperature of the countdown's data, °C
-        self.plan: Plan | None = None  # the pose plan, once resolved on the first still window
-        self.turns: list[TurnCheck] = []  # each later pose's measured turn against the plan's
-        self._still_f_b: np.ndarray | None = None  # mean specific force of the last settle window, m/s²
-        self._still_noise = (0.0, 0.0)  # the last settle window's increment scatter per sample: m/s, rad
 
     # --- what the steps hold, as the session's -----------------------------------------------
     @property
@@ -213,15 +174,22 @@ class Session:
         """The noise gate's warnings, said at the review."""
         return self.noise_gate.warnings
 
+    @property
+    def plan(self) -> Plan | None:
+        """The pose plan, once resolved on the first still window."""
+        return self.plan_countdown.plan
+
+    @property
+    def turns(self) -> list[TurnCheck]:
+        """Each later pose's measured turn against the plan's."""
+        return self.plan_countdown.turns
+
     def abort(self) -> None:
         """Ask the session to stop at the next sample batch (from another thread); writes nothing."""
         self._abort.set()
 
     def _event(self, kind: str, **data: Any) -> None:
         self.ctx.event(kind, **data)
-
-    def _phase(self, name: str, message: str, total: int = 0) -> None:
-        self.ctx.phase(name, message, total)
 
     # --- the phases ----------------------------------------------------------------------------
     def _identify(self) -> None:
@@ -231,242 +199,16 @@ class Session:
             self.wrong_device = True
             raise
 
-    def _settle(self) -> None:
-        """Wait for the spin motor, warm-up and a still block, then check the pose against the
-        site on that first still window (:meth:`_check_pose`), before any alignment. The timer
-        counts the still, ready samples gathered so far: it only goes back to 0 when the block
-        moves or is not ready, and says so."""
-        cfg = self.config
-        self.view.align_samples = round(cfg.align_seconds * self.view.rate_hz)  # for the T-minus
-        self.view.stage_samples = cfg.countdown.stage_samples(self.dt)
-        # "still" only after a real check: two of the detector's windows, long against sway periods
-        settle_s = max(self.config.settle_seconds, 2 * self.profile.review.motion_window_s)
-        need = max(round(settle_s * self.view.rate_hz), 1)
-        self._phase("settle", "waiting for the gyros to spin up and the block to be still", need)
-        limits = self.profile.review
-        waited = 0
-        warming = 0  # still, ready samples spent waiting for the warm-up
-        window: list[SampleBatch] = []
-        live = {"base": 0, "got": 0, "ready": True}
-        busy = STATUS_SPIN_MOTOR | STATUS_WARM_UP
-
-        def progress(piece: SampleBatch) -> None:
-            live["got"] += len(piece)
-            if np.any(piece.status & busy):
-                live["ready"] = False
-            self.view.phase_done = min(live["base"] + live["got"], need) if live["ready"] else 0
-
-        while True:
-            b, _ = self.stream.take(max(round(self.view.rate_hz), 1), progress, progress=False)
-            waited += len(b)
-            ready = not np.any(b.status & busy)
-            if not ready:
-                self.view.message = "waiting for the gyros to spin up and the block to warm up"
-            window = [*window, b] if ready else []
-            data = SampleBatch.concat(window)
-            if len(data) >= need:
-                DV, DTH = self.stream.compensated(data[-need:])
-                f_ref = DV.mean(0) / self.dt
-                m = check_motion(DV, DTH, self.dt, limits.still, w_earth=W_IE)  # |Earth rate|: any azimuth
-                self.view.still = not m.moving
-                if not m.moving:
-                    if self._warm(warming):
-                        self._check_pose(f_ref)
-                        self._still_f_b = f_ref
-                        self._still_noise = (float(np.std(DV, 0).mean()), float(np.std(DTH, 0).mean()))
-                        return
-                    window = [data[-need:]]  # still: the wait is the warm-up's, not the settle's
-                    warming += len(b)
-                    waited -= len(b)
-                else:
-                    window = []
-                    self.view.message = f"the block is moving ({m.reason}): waiting for it to be still"
-            live["base"], live["got"], live["ready"] = min(sum(len(w) for w in window), need), 0, True
-            self.view.phase_done = live["base"]
-            if waited * self.dt > self.config.settle_timeout_s:
-                raise SessionAborted(f"the block was not still and ready within {self.config.settle_timeout_s:g} s")
-
-    def _warm(self, warming: int) -> bool:
-        """Whether the block's temperature has settled: |dT/dt| over the profile's window at most its
-        ``temperature.max_rate_c_per_min`` (True, said once, when the link carries no temperature).
-        ``warming``: still samples spent waiting for it so far; past the profile's
-        ``warm_up_timeout_s`` the session aborts naming the rate. On the way: the view's message and
-        a ``warm-up`` event every 10 s of waiting; at the end a ``temperature`` event with |T − T_lab|."""
-        tl = self.profile.temperature
-        track = self.stream.temperature
-        if track.last_c is None:
-            if not self._no_temperature_said:
-                self._no_temperature_said = True
-                self._event("warning", message="the link carries no temperature: the warm-up is not checked")
-            return True
-        rate = track.rate(tl.window_s)
-        v = self.view
-        v.temperature_rate_c_per_min = None if rate is None else rate * 60.0
-        waited_s = warming * self.dt
-        if rate is not None and abs(rate) <= tl.max_rate:
-            t = track.last_c
-            self._event(
-                "temperature",
-                temperature_c=t,
-                rate_c_per_min=rate * 60.0,
-                lab_c=tl.lab_c,
-                from_lab_c=abs(t - tl.lab_c),
-                waited_s=waited_s,
-            )
-            self._warm_rate = rate
-            return True
-        shown = "measuring" if rate is None else f"{rate * 60.0:+.3f} °C/min"
-        v.message = (
-            f"waiting for the block to warm up: dT/dt {shown} (at most ±{tl.max_rate * 60.0:g} °C/min), "
-            f"T {track.last_c:.2f} °C, {waited_s:.0f} of {tl.timeout_s:g} s"
-        )
-        if rate is not None and int(waited_s // 10) != int((waited_s - self.dt * self.view.rate_hz) // 10):
-            self._event("warm-up", temperature_c=track.last_c, rate_c_per_min=rate * 60.0, waited_s=waited_s)
-        if waited_s > tl.timeout_s:
-            raise SessionAborted(
-                f"the block did not warm up within {tl.timeout_s:g} s: its temperature still changes by "
-                f"{shown} over {tl.window_s:g} s (at most ±{tl.max_rate * 60.0:g} °C/min, the profile's "
-                "temperature.max_rate_c_per_min)"
-            )
-        return False
-
-    def _check_pose(self, f_b: np.ndarray) -> None:
-        """Refuse a pose the site cannot describe, from the mean specific force ``f_b`` (m/s², body
-        axes) of the first still window: gravity's magnitude off the site's by more than the
-        profile's f_b limit + :data:`GRAVITY_MARGIN` (a wrong latitude, height or gravity), or an
-        azimuth reference axis within 5° of the vertical (its azimuth is undefined)."""
-        g_meas = float(np.linalg.norm(f_b))
-        up_b = f_b / g_meas
-        ref = np.asarray(self.site.reference_axis_b, dtype=float)
-        ref_up_deg = float(np.degrees(np.arccos(np.clip(abs(np.dot(ref / np.linalg.norm(ref), up_b)), 0.0, 1.0))))
-        tol = self.profile.review.f_limit + GRAVITY_MARGIN
-        self._event(
-            "pose",
-            up_b=up_b,
-            gravity_measured_m_s2=g_meas,
-            gravity_site_m_s2=self.site.g,
-            reference_axis_b=ref,
-            reference_axis_from_vertical_deg=ref_up_deg,
-        )
-        if abs(g_meas - self.site.g) > tol:
-            raise SessionAborted(
-                f"the block measures gravity {g_meas:.5f} m/s², the site's is {self.site.g:.5f} m/s² "
-                f"({(g_meas - self.site.g) / MG:+.2f} mg; at most ±{tol / MG:.1f} mg accepted): check the site's "
-                "latitude, height and gravity (or the block's calibration)"
-            )
-        try:
-            tangent_from_up_and_reference(up_b, ref)
-        except ValueError:
-            raise SessionAborted(
-                f"the azimuth reference axis {axis_name(ref)} is {ref_up_deg:.1f}° from the vertical in this pose "
-                f"(up is {axis_name(np.round(up_b, 3))} in body axes), so it has no azimuth: name a horizontal "
-                "body axis (--azimuth-axis, or the site file's reference_axis)"
-            ) from None
-
-    def _align(self, est: Estimator) -> Alignment:
-        n = round(self.config.align_seconds * self.view.rate_hz)
-        self._phase("align", f"coarse alignment on {self.config.align_seconds:g} s of still data", n)
-
-        def check(piece: SampleBatch) -> None:
-            self.stream.count_faults(piece)
-            self.noise_gate.feed(piece, 0, hold=True)  # counted once the motion check has passed it
-
-        b, start = self.stream.take(n, check)
-        dv, dth = self.stream.raw(b)
-        DV, DTH = self.stream.compensated(b)
-        lim = self.profile.review
-        m = check_motion(DV, DTH, self.dt, lim.still)
-        if m.moving:
-            raise Motion(f"motion during the alignment (at {m.first_window} s: {m.reason})")
-        self.noise_gate.release()
-        al = est.align(dv, dth, b.temperature_c)
-        self._keep_temperature(b)
-        self._t_align, self._t_stages = _temperature_sum(b), []
-        # the stages are judged against the alignment, whose attitude history the net-turn test continues
-        self._still = MotionMonitor(self.dt, al.specific_force_b, al.angular_rate_b, lim.still)
-        self._still.seed(DV, DTH)
-        self.windows.align.append(window(b, start))
-        self._event(
-            "aligned",
-            method=al.method,
-            azimuth_deg=float(np.degrees(al.azimuth_rad)),
-            azimuth_sigma_deg=float(np.degrees(al.azimuth_sigma_rad)),
-            tilt_sigma_deg=float(np.degrees(al.tilt_sigma_rad)),
-        )
-        return al
-
-    def _stage(self, est: Estimator, k: int) -> StageResult:
-        n = est.stage_samples()
-        self.view.stage = k
-        self._phase(f"stage {k}", f"countdown stage {k} of {self.view.stages}", n)
-        al = est.alignment
-        assert al is not None
-        # the stage's raw increments so far, filled as they come: a preview sees views, not copies
-        buf_dv, buf_dth, buf_t = np.empty((n, 3)), np.empty((n, 3)), np.empty(n)
-        last_preview, got = [0], [0]
-        monitor = self._still
-        assert monitor is not None
-
-        def check(b: SampleBatch) -> None:
-            self.stream.count_faults(b)
-            m = monitor.feed(*self.stream.compensated(b))
-            self.view.still = not m.moving
-            if m.moving:
-                raise Motion(f"motion in stage {k}: {m.reason}")
-            a, done = got[0], got[0] + len(b)
-            buf_dv[a:done], buf_dth[a:done] = self.stream.raw(b)
-            buf_t[a:done] = b.temperature_c
-            got[0] = done
-            self.noise_gate.feed(b, k)
-            if done - last_preview[0] >= self.view.rate_hz * self.config.mark_seconds:
-                last_preview[0] = done
-                pv = est.preview(buf_dv[:done], buf_dth[:done], buf_t[:done])
-                if pv is not None:
-                    self._show(pv.cumulative, pv.f_sigma_b, pv.g_sigma_b)
-
-        b, start = self.stream.take(n, check)
-        self.noise_gate.release()
-        result = est.run_stage(*self.stream.raw(b), b.temperature_c)
-        self._keep_temperature(b)
-        self.windows.stages.append(window(b, start, align=len(self.windows.align) - 1))
-        self._t_stages.append(_temperature_sum(b))
-        t_ok = b.temperature_c[np.isfinite(b.temperature_c)]
-        self._t_end = float(t_ok[-1]) if t_ok.size else self._t_end
-        t_stage = self._t_stages[-1]
-        self._show(result.cumulative, result.f_sigma_b, result.g_sigma_b)
-        self._event(
-            "stage",
-            index=k,
-            f_b_m_s2=result.cumulative.f_b,
-            g_b_rad_s=result.cumulative.g_b,
-            f_sigma_m_s2=result.f_sigma_b,
-            g_sigma_rad_s=result.g_sigma_b,
-            coupling_g_t_rad_s=None if result.fit is None else result.fit.coupling_g_t,
-            temperature_mean_c=t_stage[0] / t_stage[1] if t_stage[1] else None,
-            temperature_end_c=self._t_end,
-        )
-        return result
-
-    def _keep_temperature(self, b: SampleBatch) -> None:
-        """Keep in the record the temperatures the estimator was given with a window, where the
-        capture does not carry them (CANopen: 0x2011 polled and held by the link, not in the PDOs),
-        so a replay gives the estimator the same (:func:`sinsbench.session.replay.replay`)."""
-        rec = self.record
-        if rec is not None and rec.capture_path is not None and rec.capture_path.suffix != ".bin":
-            rec.temperature(b.seq, b.time_us, b.temperature_c)
-
-    def _show(self, c: Corrections, fs: np.ndarray, gs: np.ndarray) -> None:
-        v = self.view
-        v.running, v.f_sigma, v.g_sigma = c, fs, gs
-
     def _countdown(self) -> Estimate:
-        assert self.lab is not None
-        cfg = self.config
+        """Settle, align and the stages; a bump restarts the still run (settle and align again,
+        then redo the stage) as the profile says. A pose plan has its own (:mod:`.plan_run`)."""
+        ctx, cfg = self.ctx, self.config
+        assert ctx.lab is not None
         if cfg.plan is not None:
-            return self._plan_countdown()
+            return self.plan_countdown.run()
         ident = self.view.identity
         est = make_estimator(
-            cfg.estimator, self.lab, self.site, self.dt, cfg.countdown, (ident["dv_lsb"], ident["dth_lsb"]),
+            cfg.estimator, ctx.lab, self.site, ctx.dt, cfg.countdown, (ident["dv_lsb"], ident["dth_lsb"]),
             wander=self.profile.noise.wander,
         )
         k = 1
@@ -476,213 +218,15 @@ class Session:
         while k <= cfg.stages:
             try:
                 if need_align:
-                    self._settle()
-                    self._align(est)
+                    self.settle.run()
+                    self.still.align(est)
                     need_align = False
-                self._stage(est, k)
+                self.still.stage(est, k)
                 k += 1
             except Motion as m:
-                self._restart_after(m)
+                self.still.restart_after(m)
                 need_align = True  # the block may have turned: settle and align again, then redo the stage
-        return self._finish(est)
-
-    def _restart_after(self, m: Motion) -> None:
-        """Motion in a still run: said, then a restart (settle and align again) or, when the
-        profile says abort or its restarts are spent, :class:`SessionAborted`."""
-        lim = self.profile.review
-        self.view.motion_events += 1
-        self._event("motion", message=str(m), policy=lim.on_motion)
-        if lim.on_motion == "abort" or self.view.restarts >= lim.max_restarts:
-            why = (
-                "the profile says abort on motion"
-                if lim.on_motion == "abort"
-                else f"{lim.max_restarts} restarts already"
-            )
-            raise SessionAborted(f"{m}; {why}") from None
-        self.view.restarts += 1
-        self.stream.drop_pending()
-        self.noise_gate.reset()  # a new still run: its noise and stages are measured afresh
-
-    def _finish(self, est: Estimator) -> Estimate:
-        """The estimator's result, its observable directions shown."""
-        est_result = est.result()
-        obs = est_result.observability
-        self.view.f_observable, self.view.g_observable = obs.f_observable_b, obs.g_observable_b
-        return est_result
-
-    # --- a pose plan ----------------------------------------------------------------------------
-    def _resolve_plan(self, C_bt0: np.ndarray) -> Plan:
-        """The plan of ``config.plan`` from the first still pose's attitude ``C_bt0``."""
-        cfg = self.config
-        assert cfg.plan is not None
-        plan = resolve_plan(cfg.plan, C_bt0, cfg.plan_stages)
-        self.plan = plan
-        self.view.dwells, self.view.stages = plan.poses, plan.total_stages
-        self.view.plan = plan.name
-        try:  # what the plan will make observable, from the settle window's own noise (per √s)
-            noise = SettleNoise(*(x / math.sqrt(self.dt) for x in self._still_noise))
-            info = plan_information(plan, self.site, C_bt0, noise, cfg.stage_seconds, cfg.align_seconds)
-            preview = describe_plan(plan, info, cfg.stage_seconds, cfg.align_seconds)
-        except (ValueError, np.linalg.LinAlgError) as exc:
-            preview = [f"plan {plan.name}: {plan.poses} poses (what it makes observable could not be computed: {exc})"]
-        self.view.plan_preview = preview
-        self._event(
-            "plan",
-            name=plan.name,
-            description=plan.description,
-            dwells=[
-                {"label": d.label, "turn_t_rad": d.turn_t, "turn_sigma_rad": d.turn_sigma_rad, "stages": d.stages}
-                for d in plan.dwells
-            ],
-            still_seconds=plan.seconds(cfg.stage_seconds, cfg.align_seconds),
-            turntable=None if self.turntable is None else self.turntable.name,
-            preview=preview,
-        )
-        return plan
-
-    def _plan_countdown(self) -> Estimate:
-        """The countdown of a pose plan: the first dwell as a one-pose countdown (settle, align,
-        its stages), then for each later dwell the turn (:meth:`_turn`: told, driven, measured and
-        checked), :meth:`Estimator.begin_dwell`, and its stages. A bump in the first dwell restarts
-        it as the profile says; in a later one it ends the session (the pose is no longer the
-        plan's, and the turns measured so far no longer hold)."""
-        assert self.lab is not None
-        cfg = self.config
-        ident = self.view.identity
-        noise = self.noise_gate.start()  # the noise gate, as in a one-pose countdown
-        self.stream.watch()
-        while True:
-            try:
-                self._settle()
-                assert self._still_f_b is not None
-                C_bt0 = tangent_from_up_and_reference(
-                    self._still_f_b / np.linalg.norm(self._still_f_b), np.asarray(self.site.reference_axis_b, float)
-                )
-                plan = self.plan or self._resolve_plan(C_bt0)
-                countdown = Countdown(plan.total_stages, cfg.stage_seconds, cfg.mark_seconds)
-                try:
-                    est = make_estimator(
-                        cfg.estimator, self.lab, self.site, self.dt, countdown, (ident["dv_lsb"], ident["dth_lsb"]),
-                        plan=plan, wander=self.profile.noise.wander,
-                    )
-                except ValueError as exc:  # a multi-pose plan for a single-pose estimator
-                    raise SessionAborted(f"{exc}; nothing was written") from None
-                al = self._align(est)
-                for k in range(1, plan.dwells[0].stages + 1):
-                    self._stage(est, k)
-                break
-            except Motion as m:
-                self._restart_after(m)
-        k = plan.dwells[0].stages + 1
-        C_prev = al.C_bt
-        for i, dwell in enumerate(plan.dwells[1:], start=1):
-            C_prev = self._turn(i, dwell, C_prev, al)
-            noise.new_pose()  # the slew is not fed: the new pose's data are a new segment
-            est.begin_dwell(dwell)
-            for _ in range(dwell.stages):
-                try:
-                    self._stage(est, k)
-                except Motion as m:
-                    self.view.motion_events += 1
-                    self._event("motion", message=str(m), policy="abort")
-                    raise SessionAborted(
-                        f"{m} (pose {i + 1} of plan {plan.name}: a bump after a turn leaves the block off the plan's "
-                        "pose); nothing was written"
-                    ) from None
-                k += 1
-        return self._finish(est)
-
-    def _turn(self, i: int, dwell: Dwell, C_prev: np.ndarray, al: Alignment) -> np.ndarray:
-        """Into dwell ``i`` (0-based) of the plan: tell the next pose, drive the turntable (if any),
-        read the stream through the slew (motion expected, not a fault), wait for it to end and
-        for ``settle_seconds`` of stillness after it, then measure the turn the block made from
-        every sample since the last stage (:func:`~sinsbench.session.poses.integrate_turn`) and
-        check it against the plan (:class:`PoseNotReachedError` beyond its σ). Returns the
-        measured attitude of the new pose."""
-        assert self.plan is not None and dwell.turn_t is not None
-        cfg, lim, tt = self.config, self.profile.review, self.turntable
-        turn = np.asarray(dwell.turn_t, dtype=float)
-        words = turn_text(turn, C_prev)
-        who = f"the {tt.name} turntable turns the block" if tt is not None else "turn the launcher"
-        self.view.dwell = i + 1
-        self.view.pose = f"next pose: {i + 1} of {self.plan.poses} ({dwell.label}): {who} {words}"
-        self._phase("turn", self.view.pose)
-        self._event("next-pose", dwell=i + 1, label=dwell.label, turn_t_rad=turn, message=self.view.pose,
-                    turntable=None if tt is None else tt.name)
-        if tt is not None:  # told the block time of the last sample read: the session's present (Turntable.move)
-            stages = self.windows.stages
-            tt.move(turn, cfg.slew_rate_rad_s, at_s=stages[-1].last[1] * 1e-6 if stages else None)
-        rate = self.view.rate_hz
-        piece = max(round(rate * 0.25), 1)
-        need = max(round(cfg.settle_seconds * rate), 1)
-        w_earth = float(np.linalg.norm(self.site.w_ie_t()))
-        slew_s = float(np.linalg.norm(turn)) / cfg.slew_rate_rad_s
-        parts: list[SampleBatch] = []
-        got, last_turning, table_done = 0, -1, -1  # samples read; the end of the last turning piece; table done at
-        swept, angle = 0.0, float(np.linalg.norm(turn))  # rad turned through in the turning pieces; commanded
-        while True:
-            b, _ = self.stream.take(piece, self.stream.count_faults, progress=False)
-            parts.append(b)
-            got += len(b)
-            DTH = self.stream.compensated(b)[1]
-            turning = float(np.linalg.norm(DTH.sum(0))) / (len(b) * self.dt) > w_earth + lim.motion_rate
-            self.view.still = not turning
-            if turning:
-                last_turning = got
-                swept += float(np.linalg.norm(DTH.sum(0)))
-            if table_done < 0 and (tt is None or tt.wait_done(0.0)):
-                table_done = got
-            # the slew has ended when the stream has shown it and is still after it (a table's word
-            # alone is not enough: the samples read may lag the table by what the link holds
-            # queued); a stream that shows no turn for settle_timeout_s after the table's "done" (or,
-            # with no table, after the operator was told) is measured as it is: a pose not reached.
-            # The stream has shown the slew once it turned through half the commanded angle: a nudge
-            # or a noisy gyro's few "turning" pieces read before the slew (queued behind them) are not it
-            shown = last_turning >= 0 and swept >= TURN_SHOWN_SHARE * angle
-            ended = table_done >= 0 and (shown or (got - table_done) * self.dt > cfg.settle_timeout_s)
-            still_from = max(last_turning, table_done) if ended else -1
-            self.view.message = f"{self.view.pose} — " + (
-                "waiting for the slew to end" if not ended or turning else "the slew has ended: settling"
-            )
-            if still_from >= 0 and got - still_from >= need:
-                DVw, DTHw = self.stream.compensated(SampleBatch.concat(parts[-(need // piece + 2) :])[-need:])
-                f_ref, w_ref = DVw.mean(0) / self.dt, DTHw.mean(0) / self.dt
-                m = check_motion(DVw, DTHw, self.dt, lim.still, w_earth=w_earth)
-                self.view.still = not m.moving
-                if not m.moving and float(np.linalg.norm(w_ref)) <= w_earth + lim.motion_rate:
-                    break
-            late = (got - still_from) * self.dt > cfg.settle_timeout_s if still_from >= 0 else (
-                table_done < 0 and got * self.dt > cfg.settle_timeout_s + slew_s
-            )
-            if late:
-                why = "the turntable never said its move was done" if still_from < 0 else "it was never still after it"
-                raise SessionAborted(
-                    f"pose {i + 1} of plan {self.plan.name}: {why} (within {cfg.settle_timeout_s:g} s, "
-                    "the session's settle timeout); nothing was written"
-                )
-        data = SampleBatch.concat(parts)
-        seconds = len(data) * self.dt
-        _, DTH = self.stream.compensated(data)
-        measured, C_new = integrate_turn(DTH, self.dt, C_prev, self.site.w_ie_t())
-        arw = float(np.max(np.std(DTHw, axis=0))) / math.sqrt(self.dt)
-        sig = measurement_sigma_t(measured, seconds, arw, al.tilt_sigma_rad, al.azimuth_sigma_rad)
-        check = check_turn(i, turn, dwell.turn_sigma_rad, measured, sig, seconds)
-        self.turns.append(check)
-        reported = None if tt is None else tt.angles.tolist()
-        self._event("turned", label=dwell.label, turntable_reported_t_rad=reported, **check.to_dict())
-        if not check.reached:  # the plan fit's error, with what the block's gyros measured through the slew
-            raise PoseNotReachedError(i, dwell.label, check)
-        g_meas = float(np.linalg.norm(f_ref))
-        tol = lim.f_limit + GRAVITY_MARGIN
-        if abs(g_meas - self.site.g) > tol:
-            raise SessionAborted(
-                f"pose {i + 1}: the block measures gravity {g_meas:.5f} m/s², the site's is {self.site.g:.5f} m/s² "
-                f"({(g_meas - self.site.g) / MG:+.2f} mg; at most ±{tol / MG:.1f} mg accepted); nothing was written"
-            )
-        # the stages of this pose are judged against its own still window, the net-turn test's history
-        self._still = MotionMonitor(self.dt, f_ref, w_ref, lim.still)
-        self._still.seed(DVw, DTHw)
-        return C_new
+        return self.still.finish(est)
 
     def _review(self, lost_before: int) -> Review:
         """The go/no-go: the estimate against the profile's limits, then what the link supervision
@@ -723,7 +267,7 @@ class Session:
     def _confirm_write(self, verdict: Review) -> None:
         """The operator's yes, asked while the stream is read (:func:`.confirm.confirm_write`)."""
         terms = None if self.scale is None else scale_dict(self.scale, self.estimate, self.config.fold)["terms"]
-        monitor = self._still if self.lab is not None else None  # the stages' monitor goes on
+        monitor = self.still.monitor if self.lab is not None else None  # the stages' monitor goes on
         confirm_write(self.ctx, verdict, self.confirm, self.previous, terms, monitor, self.confirm_cancel)
 
     # --- the whole session -----------------------------------------------------------------
@@ -778,6 +322,7 @@ class Session:
         return result
 
     def _result(self, status: str, message: str) -> SessionResult:
+        still = self.still
         return build_result(
             self.ctx, status, message,
             wrong_device=self.wrong_device,
@@ -789,7 +334,7 @@ class Session:
             verdict=self.verdict,
             outcome=self.outcome,
             scale=self.scale,
-            temperatures=[self._t_align, *self._t_stages],
-            temperature_end_c=self._t_end,
-            warm_rate=self._warm_rate,
+            temperatures=[still.t_align, *still.t_stages],
+            temperature_end_c=still.t_end,
+            warm_rate=self.settle.warm_rate,
         )

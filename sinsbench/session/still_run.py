@@ -1,0 +1,173 @@
+"""The still data of a session's countdown: :class:`StillRun` takes the alignment window and each
+stage from the stream, watches them for stillness (:class:`~sinsbench.core.motion.MotionMonitor`,
+against the alignment or a later pose's still window), feeds the noise gate and hands the raw
+increments to the estimator; it keeps the temperatures the estimate used, and a bump's restart."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sinsbench.core.alignment import Alignment
+from sinsbench.core.coefficients import Corrections
+from sinsbench.core.motion import MotionMonitor, check_motion
+from sinsbench.estimators.base import Estimate, Estimator, StageResult
+from sinsbench.protocol.samples import SampleBatch
+from sinsbench.session.context import SessionContext
+from sinsbench.session.noise_gate import NoiseGate
+from sinsbench.session.outcomes import Motion, SessionAborted
+from sinsbench.session.stream import window
+
+__all__ = ["StillRun"]
+
+
+def _temperature_sum(b: SampleBatch) -> tuple[float, int]:
+    """The sum (°C) and the count of the batch's temperatures the link carried."""
+    ok = np.isfinite(b.temperature_c)
+    return float(b.temperature_c[ok].sum()), int(ok.sum())
+
+
+class StillRun:
+    """The alignment and the stages of a countdown.
+
+    Attributes:
+        monitor: the stillness of the stages, from the alignment on (a later pose's after its turn).
+        t_align, t_stages: temperature sum (°C) and count over the alignment and each stage used.
+        t_end: the last temperature of the countdown's data, °C (None: none carried).
+    """
+
+    def __init__(self, ctx: SessionContext, noise: NoiseGate) -> None:
+        self.ctx = ctx
+        self.noise = noise
+        self.monitor: MotionMonitor | None = None
+        self.t_align = (0.0, 0)
+        self.t_stages: list[tuple[float, int]] = []
+        self.t_end: float | None = None
+
+    def align(self, est: Estimator) -> Alignment:
+        """The coarse alignment on ``align_seconds`` of still data (a bump: :class:`Motion`); the
+        stages' stillness is judged against it from here."""
+        ctx = self.ctx
+        n = round(ctx.config.align_seconds * ctx.view.rate_hz)
+        ctx.phase("align", f"coarse alignment on {ctx.config.align_seconds:g} s of still data", n)
+
+        def check(piece: SampleBatch) -> None:
+            ctx.stream.count_faults(piece)
+            self.noise.feed(piece, 0, hold=True)  # counted once the motion check has passed it
+
+        b, start = ctx.stream.take(n, check)
+        dv, dth = ctx.stream.raw(b)
+        DV, DTH = ctx.stream.compensated(b)
+        lim = ctx.profile.review
+        m = check_motion(DV, DTH, ctx.dt, lim.still)
+        if m.moving:
+            raise Motion(f"motion during the alignment (at {m.first_window} s: {m.reason})")
+        self.noise.release()
+        al = est.align(dv, dth, b.temperature_c)
+        self._keep_temperature(b)
+        self.t_align, self.t_stages = _temperature_sum(b), []
+        # the stages are judged against the alignment, whose attitude history the net-turn test continues
+        self.monitor = MotionMonitor(ctx.dt, al.specific_force_b, al.angular_rate_b, lim.still)
+        self.monitor.seed(DV, DTH)
+        ctx.windows.align.append(window(b, start))
+        ctx.event(
+            "aligned",
+            method=al.method,
+            azimuth_deg=float(np.degrees(al.azimuth_rad)),
+            azimuth_sigma_deg=float(np.degrees(al.azimuth_sigma_rad)),
+            tilt_sigma_deg=float(np.degrees(al.tilt_sigma_rad)),
+        )
+        return al
+
+    def stage(self, est: Estimator, k: int) -> StageResult:
+        """Countdown stage ``k`` (1-based): its samples, watched for stillness (a bump:
+        :class:`Motion`), previewed every mark, then the estimator's stage."""
+        ctx = self.ctx
+        n = est.stage_samples()
+        ctx.view.stage = k
+        ctx.phase(f"stage {k}", f"countdown stage {k} of {ctx.view.stages}", n)
+        al = est.alignment
+        assert al is not None
+        # the stage's raw increments so far, filled as they come: a preview sees views, not copies
+        buf_dv, buf_dth, buf_t = np.empty((n, 3)), np.empty((n, 3)), np.empty(n)
+        last_preview, got = [0], [0]
+        monitor = self.monitor
+        assert monitor is not None
+
+        def check(b: SampleBatch) -> None:
+            ctx.stream.count_faults(b)
+            m = monitor.feed(*ctx.stream.compensated(b))
+            ctx.view.still = not m.moving
+            if m.moving:
+                raise Motion(f"motion in stage {k}: {m.reason}")
+            a, done = got[0], got[0] + len(b)
+            buf_dv[a:done], buf_dth[a:done] = ctx.stream.raw(b)
+            buf_t[a:done] = b.temperature_c
+            got[0] = done
+            self.noise.feed(b, k)
+            if done - last_preview[0] >= ctx.view.rate_hz * ctx.config.mark_seconds:
+                last_preview[0] = done
+                pv = est.preview(buf_dv[:done], buf_dth[:done], buf_t[:done])
+                if pv is not None:
+                    self._show(pv.cumulative, pv.f_sigma_b, pv.g_sigma_b)
+
+        b, start = ctx.stream.take(n, check)
+        self.noise.release()
+        result = est.run_stage(*ctx.stream.raw(b), b.temperature_c)
+        self._keep_temperature(b)
+        ctx.windows.stages.append(window(b, start, align=len(ctx.windows.align) - 1))
+        self.t_stages.append(_temperature_sum(b))
+        t_ok = b.temperature_c[np.isfinite(b.temperature_c)]
+        self.t_end = float(t_ok[-1]) if t_ok.size else self.t_end
+        t_stage = self.t_stages[-1]
+        self._show(result.cumulative, result.f_sigma_b, result.g_sigma_b)
+        ctx.event(
+            "stage",
+            index=k,
+            f_b_m_s2=result.cumulative.f_b,
+            g_b_rad_s=result.cumulative.g_b,
+            f_sigma_m_s2=result.f_sigma_b,
+            g_sigma_rad_s=result.g_sigma_b,
+            coupling_g_t_rad_s=None if result.fit is None else result.fit.coupling_g_t,
+            temperature_mean_c=t_stage[0] / t_stage[1] if t_stage[1] else None,
+            temperature_end_c=self.t_end,
+        )
+        return result
+
+    def _keep_temperature(self, b: SampleBatch) -> None:
+        """Keep in the record the temperatures the estimator was given with a window, where the
+        capture does not carry them (CANopen: 0x2011 polled and held by the link, not in the PDOs),
+        so a replay gives the estimator the same (:func:`sinsbench.session.replay.replay`)."""
+        ctx = self.ctx
+        rec = ctx.record
+        if rec is not None and rec.capture_path is not None and rec.capture_path.suffix != ".bin":
+            rec.temperature(b.seq, b.time_us, b.temperature_c)
+
+    def _show(self, c: Corrections, fs: np.ndarray, gs: np.ndarray) -> None:
+        v = self.ctx.view
+        v.running, v.f_sigma, v.g_sigma = c, fs, gs
+
+    def restart_after(self, m: Motion) -> None:
+        """Motion in a still run: said, then a restart (settle and align again) or, when the
+        profile says abort or its restarts are spent, :class:`SessionAborted`."""
+        ctx = self.ctx
+        lim = ctx.profile.review
+        ctx.view.motion_events += 1
+        ctx.event("motion", message=str(m), policy=lim.on_motion)
+        if lim.on_motion == "abort" or ctx.view.restarts >= lim.max_restarts:
+            why = (
+                "the profile says abort on motion"
+                if lim.on_motion == "abort"
+                else f"{lim.max_restarts} restarts already"
+            )
+            raise SessionAborted(f"{m}; {why}") from None
+        ctx.view.restarts += 1
+        ctx.stream.drop_pending()
+        self.noise.reset()  # a new still run: its noise and stages are measured afresh
+
+    def finish(self, est: Estimator) -> Estimate:
+        """The estimator's result, its observable directions shown."""
+        ctx = self.ctx
+        est_result = est.result()
+        obs = est_result.observability
+        ctx.view.f_observable, ctx.view.g_observable = obs.f_observable_b, obs.g_observable_b
+        return est_result
