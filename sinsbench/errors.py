@@ -25,6 +25,7 @@ such as ``sinsbench.protocol.abort`` or ``drivers.lock``; import it from there):
     ├── ParameterError            4  the block refused an access: ICD abort code, index, sub [protocol.abort]
     ├── RestartedError            4  the block restarted (power-on counter) since the data were taken
     ├── SessionAborted            6  the operator or the runner stopped the session; nothing was written
+    │   ├── NothingWritten        6  a session's step stopped it before any write, and says so [session.stops]
     │   └── PoseNotReachedError   6  a pose of a plan was not reached: turned not as planned [estimators.dwells]
     ├── Motion                    6  the block moved; the session restarts the stage or aborts [session.outcomes]
     ├── CertainNoGo               5  the review can only say NO-GO: the countdown ends early [session.outcomes]

@@ -19,10 +19,11 @@ from sinsbench.estimators.base import Estimate
 from sinsbench.estimators.dwells import describe_plan, plan_information
 from sinsbench.session.context import SessionContext
 from sinsbench.session.noise_gate import NoiseGate
-from sinsbench.session.outcomes import Motion, SessionAborted
+from sinsbench.session.outcomes import Motion
 from sinsbench.session.poses import TurnCheck, resolve_plan
 from sinsbench.session.settle import Settle
 from sinsbench.session.still_run import StillRun
+from sinsbench.session.stops import NothingWritten
 from sinsbench.session.turn import Turn
 from sinsbench.turntable import Turntable
 
@@ -110,7 +111,7 @@ class PlanCountdown:
                         plan=plan, wander=ctx.profile.noise.wander,
                     )
                 except ValueError as exc:  # a multi-pose plan for a single-pose estimator
-                    raise SessionAborted(f"{exc}; nothing was written") from None
+                    raise NothingWritten(f"{exc}; nothing was written") from None
                 al = still.align(est)
                 for k in range(1, plan.dwells[0].stages + 1):
                     still.stage(est, k)
@@ -131,7 +132,7 @@ class PlanCountdown:
                 except Motion as m:
                     ctx.view.motion_events += 1
                     ctx.event("motion", message=str(m), policy="abort")
-                    raise SessionAborted(
+                    raise NothingWritten(
                         f"{m} (pose {i + 1} of plan {plan.name}: a bump after a turn leaves the block off the plan's "
                         "pose); nothing was written"
                     ) from None

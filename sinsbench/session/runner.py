@@ -50,6 +50,7 @@ from sinsbench.session.review import NoiseMonitor, Review, review
 from sinsbench.session.scale_choice import choose_scale, scale_dict
 from sinsbench.session.settle import Settle
 from sinsbench.session.still_run import StillRun
+from sinsbench.session.stops import NothingWritten
 from sinsbench.session.stream import StreamReader
 from sinsbench.session.view import DEAD_LINK_S, ConfirmState, LiveView
 from sinsbench.session.write_step import WriteBack, previous_note
@@ -303,7 +304,7 @@ class Session:
             message += previous_note(self.previous)
         except (SessionAborted, KeyboardInterrupt) as exc:
             status, message = STATUS_ABORTED, str(exc) or "aborted by the operator (Ctrl-C)"
-            if self.outcome is None and "nothing was written" not in message:
+            if self.outcome is None and not isinstance(exc, NothingWritten):  # a step that said so
                 message += "; nothing was written" + previous_note(self.previous)
         except WrongDeviceError as exc:
             status, message = STATUS_LINK_ERROR, f"{exc}; nothing was written"

@@ -34,6 +34,7 @@ from sinsbench.protocol.samples import (
 from sinsbench.session.outcomes import CertainNoGo, SessionAborted
 from sinsbench.session.records import RecordWriter
 from sinsbench.session.result import Window
+from sinsbench.session.stops import NothingWritten
 from sinsbench.session.view import LiveView
 
 BATCH_S = 0.05
@@ -323,7 +324,7 @@ class StreamReader:
                 else "its sequence counter jumped back"
             )
             self._discontinuities, self._bootups = st.discontinuities, boots
-            raise SessionAborted(
+            raise NothingWritten(
                 f"the block restarted mid-countdown ({how}): its turn-on bias is new and its 0x2300 "
                 "is gone; nothing was written"
             )
@@ -334,7 +335,7 @@ class StreamReader:
             bad = np.abs(step - seq * period) > max(2, period // 100)
             if np.any(bad):
                 i = int(np.argmax(bad))
-                raise SessionAborted(
+                raise NothingWritten(
                     f"the block's sample period changed: {int(step[i])} µs between samples "
                     f"{int(b.seq[i])} and {int(b.seq[i + 1])}, {period} µs expected at "
                     f"{self.view.rate_hz:g} Hz; nothing was written"

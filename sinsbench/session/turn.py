@@ -19,9 +19,9 @@ from sinsbench.core.units import MG
 from sinsbench.estimators.dwells import PoseNotReachedError
 from sinsbench.protocol.samples import SampleBatch
 from sinsbench.session.context import SessionContext
-from sinsbench.session.outcomes import SessionAborted
 from sinsbench.session.poses import TurnCheck, check_turn, integrate_turn, measurement_sigma_t, turn_text
 from sinsbench.session.settle import GRAVITY_MARGIN
+from sinsbench.session.stops import NothingWritten
 from sinsbench.turntable import Turntable
 
 if TYPE_CHECKING:
@@ -147,7 +147,7 @@ class Turn:
         g_meas = float(np.linalg.norm(f_ref))
         tol = lim.f_limit + GRAVITY_MARGIN
         if abs(g_meas - ctx.site.g) > tol:
-            raise SessionAborted(
+            raise NothingWritten(
                 f"pose {i + 1}: the block measures gravity {g_meas:.5f} m/s², the site's is {ctx.site.g:.5f} m/s² "
                 f"({(g_meas - ctx.site.g) / MG:+.2f} mg; at most ±{tol / MG:.1f} mg accepted); nothing was written"
             )
@@ -198,7 +198,7 @@ class Turn:
                     return parts, DVw, DTHw
             if watch.late(slew_s):
                 why = "the turntable never said its move was done" if still_from < 0 else "it was never still after it"
-                raise SessionAborted(
+                raise NothingWritten(
                     f"pose {self.i + 1} of plan {self.plan.name}: {why} (within {cfg.settle_timeout_s:g} s, "
                     "the session's settle timeout); nothing was written"
                 )

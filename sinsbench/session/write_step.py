@@ -17,6 +17,7 @@ from sinsbench.estimators.dwells import PlanEstimate
 from sinsbench.session.context import SessionContext
 from sinsbench.session.outcomes import SessionAborted
 from sinsbench.session.review import Review
+from sinsbench.session.stops import NothingWritten
 from sinsbench.session.writeback import (
     ScaleWrite,
     WriteOutcome,
@@ -68,7 +69,7 @@ class WriteBack:
             ctx.phase("write", "writing the corrections to 0x2300 and reading them back")
         now = self.restarted()
         if now is not None:
-            raise SessionAborted(STALE.format(start, now) + "; nothing was written, run the session again")
+            raise NothingWritten(STALE.format(start, now) + "; nothing was written, run the session again")
         try:
             if cfg.fold:
                 link.stop_stream()
