@@ -192,7 +192,7 @@ class UartLink(RetryingLink):
 
     def _deliver(self, imu: SampleBatch, frames: list[Frame]) -> None:
         ps = self.parser.stats
-        self.stats.bad_frames = ps.bad_crc + ps.bad_header
+        self.stats.bad_frames = ps.dropped
         self.stats.resyncs = ps.resyncs
         self.stats.garbage_bytes = ps.garbage_bytes
         if len(imu):

@@ -17,6 +17,7 @@ from sinsbench.protocol.od import REAL32, UNSIGNED8, UNSIGNED16, UNSIGNED32, VIS
 from sinsbench.protocol.samples import SampleBatch, SequenceTracker
 from sinsbench.protocol.uart_framing import (
     IMU_FRAME,
+    Frame,
     FrameParser,
     encode_imu,
     encode_read,
@@ -106,11 +107,82 @@ def test_garbage_truncation_and_bad_crc_are_dropped_and_counted() -> None:
     )
     p = FrameParser()
     got, others = p.feed(stream)
-    expect = np.setdiff1d(np.arange(100), [10, 20, 50])
+    expect = np.setdiff1d(np.arange(100), [10, 20, 49, 50])
     assert got.equal_samples(b[expect])
     assert len(others) == 1 and others[0].address() == (7, 0x1008, 0) and others[0].body == b"SINS-R1"
     assert p.stats.bad_crc == 3  # 10 and 20, and the truncated 50 (its 42 bytes run into the reply)
-    assert p.stats.imu_frames == 97 and p.stats.resyncs >= 3 and p.stats.garbage_bytes > 0
+    assert p.stats.unconfirmed == 1  # 49 checks, but garbage follows it where a sync should be
+    assert p.stats.imu_frames == 96 and p.stats.resyncs >= 3 and p.stats.garbage_bytes > 0
+    assert p.stats.dropped == 4
+
+
+VALUE_1008 = encode_value(7, 0x1008, 0, b"SINS-R1")
+
+
+@pytest.mark.parametrize(
+    ("head", "counter"),
+    [
+        (b"\xa5\x5a\x90\xff", "bad_header"),  # a VALUE cannot carry 255 bytes (a value is 32 at most)
+        (b"\xa5\x5a\x91\x09", "bad_header"),  # a RESULT is 8 bytes, never 9
+        (b"\xa5\x5a\x77\x04", "bad_header"),  # no such type
+        (encode_imu(batch(1))[:4], "truncated"),  # a legal IMU header whose 36 bytes never came
+        (encode_imu(batch(1))[:12], "truncated"),  # an IMU frame cut inside its payload
+        (encode_imu(batch(1))[:30], "bad_crc"),  # ... so late that its 42 bytes are all here
+        (encode_value(3, 0x1008, 0, b"S" * 32)[:8], "truncated"),  # a long reply cut short
+        (encode_value(3, 0x2300, 8, b"\x01")[:7], "bad_crc"),  # a short one: it ends in the next
+    ],
+)
+def test_a_reply_behind_a_garbled_header_is_delivered_at_once(head: bytes, counter: str) -> None:
+    """The parser never waits on a length it has not verified: the reply behind the garbled or
+    cut header comes out of this very feed, and the dropped frame is counted by why."""
+    p = FrameParser()
+    got, others = p.feed(head + VALUE_1008)
+    assert len(got) == 0 and others == [Frame(0x90, VALUE_1008[4:-2])]
+    assert getattr(p.stats, counter) == 1 and p.stats.dropped == 1
+    assert p.stats.resyncs == 1 and p.stats.garbage_bytes == len(head)
+
+
+def test_a_cut_frame_whose_crc_checks_by_chance_is_not_taken() -> None:
+    """A frame cut short and run into the next one, where the next one's bytes that land in the
+    cut one's CRC field happen to check (1 in 65536; made so here): the next frame starts inside
+    the cut one, runs past its end and checks too, so the cut one is dropped (truncated) and the
+    whole ones delivered, at once or, while the next is still arriving, once it is here."""
+    b = batch(3)
+    cut = 20
+    head = encode_imu(b[:1])[:cut]
+    nxt = encode_imu(b[1:2])
+    # the cut frame's CRC field is the next frame's bytes 20-21 (the top of its dv Z): set them
+    crc = crc16(head[2:] + nxt[: IMU_FRAME - cut - 2])
+    top = int(b.dv[1, 2]) & 0xFFFF | crc << 16
+    b.dv[1, 2] = top - (1 << 32) if top >= 1 << 31 else top
+    stream = head + encode_imu(b[1:])
+    fake = stream[:IMU_FRAME]
+    assert crc16(fake[2:40]) == struct.unpack("<H", fake[40:])[0]  # the cut one checks
+    p = FrameParser()
+    got, _ = p.feed(stream)
+    assert got.equal_samples(b[1:]) and p.stats.truncated == 1 and p.stats.dropped == 1
+    p = FrameParser()
+    got1, _ = p.feed(stream[: cut + IMU_FRAME - 3])
+    got2, _ = p.feed(stream[cut + IMU_FRAME - 3 :])
+    assert len(got1) == 0 and SampleBatch.concat([got1, got2]).equal_samples(b[1:])
+    assert p.stats.truncated == 1
+
+
+def test_a_frame_with_junk_after_it_is_not_taken() -> None:
+    """A frame that checks but is followed by neither a sync nor the end of what came may hold
+    inserted junk that checks by chance: it is dropped and counted (``unconfirmed``)."""
+    b = batch(3)
+    data = encode_imu(b)
+    p = FrameParser()
+    got, others = p.feed(data[:IMU_FRAME] + b"\x00\x13" + data[IMU_FRAME:] + VALUE_1008)
+    assert got.equal_samples(b[1:]) and len(others) == 1 and p.stats.unconfirmed == 1
+
+
+@pytest.mark.parametrize("length", [4, 5, 36])
+def test_every_legal_value_length_is_a_frame(length: int) -> None:
+    p = FrameParser()
+    _, others = p.feed(encode_value(1, 0x1008, 0, bytes(range(length - 4))))
+    assert len(others) == 1 and len(others[0].payload) == length and p.stats.dropped == 0
 
 
 def test_reply_frames_decode() -> None:

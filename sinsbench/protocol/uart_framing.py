@@ -4,13 +4,16 @@
 like every other multi-byte field. :class:`FrameParser` takes bytes as they arrive, in any
 split, and returns the frames they complete. A stream of ``IMU_DATA`` frames is decoded in bulk:
 the parser checks a whole run of back-to-back frames at once (sync, type, length and CRC as numpy
-column operations) and falls back to frame-by-frame work only where the run breaks (a reply
-frame, garbage, a bad CRC), after which it resynchronises on the next sync.
-"""
+column operations) and works frame by frame only where the run breaks (a reply frame, garbage, a
+bad CRC). It trusts a length only once the frame checks: a header whose type or length the ICD
+does not allow, a bad CRC, a frame cut short by one that checks, or a frame not followed by a
+sync is dropped and counted (:class:`ParserStats`), and the hunt resumes from the byte after the
+rejected sync (the rule is docs/icd.md, "Resynchronisation")"""
 
 from __future__ import annotations
 
 import struct
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,6 +31,18 @@ RESULT = 0x91
 IMU_PAYLOAD = 36
 IMU_FRAME = IMU_PAYLOAD + 6
 OVERHEAD = 6
+MAX_VALUE = 32
+"""The longest value a VALUE or WRITE frame carries (a string of 32 bytes, ICD §3)."""
+PAYLOAD_LENGTHS: dict[int, tuple[int, int]] = {
+    IMU_DATA: (IMU_PAYLOAD, IMU_PAYLOAD),
+    READ: (4, 4),
+    WRITE: (4, 4 + MAX_VALUE),
+    VALUE: (4, 4 + MAX_VALUE),
+    RESULT: (8, 8),
+}
+"""The payload lengths each frame type may have, (shortest, longest), bytes (ICD §3): tag, index
+and sub (4) before a value, or before the u32 code of a RESULT."""
+_NONE, _WAIT = -1, -2
 
 IMU_DTYPE = np.dtype(
     [
@@ -129,52 +144,85 @@ class Frame:
 
 @dataclass
 class ParserStats:
-    """What the parser has seen. ``bad_crc`` and ``bad_header`` frames are dropped and counted;
-    ``resyncs`` counts every time it had to hunt for the next sync; ``garbage_bytes`` the bytes
-    dropped while doing so."""
+    """What the parser has seen; every frame it drops is counted once, by why.
+
+    Attributes:
+        frames: frames delivered (every type).
+        imu_frames: ``IMU_DATA`` frames delivered.
+        bad_crc: frames whose header was legal and whose CRC did not check.
+        bad_header: syncs followed by an unknown type or a length the type cannot have.
+        truncated: frames cut short: a legal header whose bytes ran into a frame that checks.
+        unconfirmed: frames that check but are followed by bytes that are no sync.
+        resyncs: times the parser had to hunt for the next sync.
+        garbage_bytes: the bytes dropped while doing so (those of the dropped frames too).
+    """
 
     frames: int = 0
     imu_frames: int = 0
     bad_crc: int = 0
     bad_header: int = 0
+    truncated: int = 0
+    unconfirmed: int = 0
     resyncs: int = 0
     garbage_bytes: int = 0
+
+    @property
+    def dropped(self) -> int:
+        """Frames dropped, for any of the reasons above."""
+        return self.bad_crc + self.bad_header + self.truncated + self.unconfirmed
 
 
 @dataclass
 class FrameParser:
-    """Incremental frame parser; ``known_types`` maps type → fixed payload length (None = any)."""
+    """Incremental frame parser.
+
+    ``known_types`` maps a frame type to its payload length: an int for a fixed length, None for
+    the ICD's range of that type (:data:`PAYLOAD_LENGTHS`); any other type or length is not a
+    frame. A frame is delivered only once its header is legal and its CRC checks, and only when
+    no other frame that checks starts inside it and runs past its end (then it was cut short);
+    see docs/icd.md, "Resynchronisation".
+    """
 
     known_types: dict[int, int | None] = field(
-        default_factory=lambda: {IMU_DATA: IMU_PAYLOAD, READ: 4, WRITE: None, VALUE: None, RESULT: 8}
+        default_factory=lambda: {IMU_DATA: IMU_PAYLOAD, READ: None, WRITE: None, VALUE: None, RESULT: None}
     )
     stats: ParserStats = field(default_factory=ParserStats)
     _buf: bytearray = field(default_factory=bytearray)
     _hunting: bool = False
+    _lo: list[int] = field(init=False, repr=False)
+    _hi: list[int] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self._lo, self._hi = [1] * 256, [0] * 256  # an unknown type has no legal length
+        for ftype, length in self.known_types.items():
+            self._lo[ftype], self._hi[ftype] = PAYLOAD_LENGTHS[ftype] if length is None else (length, length)
 
     def feed(self, data: bytes) -> tuple[SampleBatch, list[Frame]]:
         """Add received bytes; return the samples and the other frames they complete, in order
-        within each kind. Incomplete frames wait for the next call."""
+        within each kind. Incomplete frames wait for the next call, unless a frame that checks
+        starts inside one: then the one is cut short, dropped and counted, and the other taken."""
         self._buf += data
-        buf = np.frombuffer(bytes(self._buf), dtype=np.uint8)
+        raw = bytes(self._buf)
+        buf = np.frombuffer(raw, dtype=np.uint8)
         n = buf.size
         p = 0
         payload_runs: list[NDArray[np.uint8]] = []
         others: list[Frame] = []
         while p + OVERHEAD <= n:
-            # Fast path: a run of back-to-back IMU frames starting at p.
+            # Fast path: a run of back-to-back IMU frames starting at p. A frame is taken here only
+            # when the next one's header follows it (the last of the run goes the slow way).
             k = (n - p) // IMU_FRAME
-            if k >= 2 and buf[p] == 0xA5 and buf[p + 1] == 0x5A and buf[p + 2] == IMU_DATA:
+            if k >= 2 and raw[p] == 0xA5 and raw[p + 1] == 0x5A and raw[p + 2] == IMU_DATA:
                 grid = buf[p : p + k * IMU_FRAME].reshape(k, IMU_FRAME)
                 ok = (
                     (grid[:, 0] == 0xA5) & (grid[:, 1] == 0x5A) & (grid[:, 2] == IMU_DATA) & (grid[:, 3] == IMU_PAYLOAD)
                 )
                 run = int(np.argmin(ok)) if not ok.all() else k
                 if run >= 2:
-                    g = grid[:run]
+                    g = grid[: run - 1]
                     crc = g[:, -2].astype(np.uint16) | (g[:, -1].astype(np.uint16) << 8)
                     good = crc16_rows(g[:, 2:-2]) == crc
-                    m = int(np.argmin(good)) if not good.all() else run
+                    m = int(np.argmin(good)) if not good.all() else run - 1
                     if m:
                         payload_runs.append(g[:m, 4:-2].copy())
                         self.stats.frames += m
@@ -183,30 +231,42 @@ class FrameParser:
                         self._hunting = False
                         continue
             # Slow path: one frame, or a resync.
-            if buf[p] != 0xA5 or buf[p + 1] != 0x5A:
-                p = self._hunt(buf, p, n)
+            if raw[p] != 0xA5 or raw[p + 1] != 0x5A:
+                p = self._hunt(raw, p, n)
                 continue
-            ftype, length = int(buf[p + 2]), int(buf[p + 3])
-            expected = self.known_types.get(ftype, -1)
-            if expected == -1 or (expected is not None and length != expected):
+            ftype, length = raw[p + 2], raw[p + 3]
+            if not self._lo[ftype] <= length <= self._hi[ftype]:
                 self.stats.bad_header += 1
-                p = self._hunt(buf, p + 1, n, already=1)
+                p = self._hunt(raw, p + 1, n, already=1)
                 continue
             end = p + OVERHEAD + length
-            if end > n:
-                break  # wait for the rest
-            body = buf[p + 2 : end - 2]
-            if crc16(body.tobytes()) != (int(buf[end - 2]) | int(buf[end - 1]) << 8):
+            if end > n:  # wait for the rest, unless a frame that checks has begun inside it
+                q = self._frame_inside(raw, p, n, n)
+                if q < 0:
+                    break
+                p = self._cut_short(p, q)
+                continue
+            if crc16(raw[p + 2 : end - 2]) != raw[end - 2] | raw[end - 1] << 8:
                 self.stats.bad_crc += 1
-                p = self._hunt(buf, p + 1, n, already=1)
+                p = self._hunt(raw, p + 1, n, already=1)
+                continue
+            q = self._overlap(raw, p, end, n)
+            if q == _WAIT:
+                break  # a frame that may run past this one's end is still arriving
+            if q >= 0:
+                p = self._cut_short(p, q)
+                continue
+            if not raw.startswith(SYNC[: n - end], end):
+                self.stats.unconfirmed += 1  # what follows is no sync: its CRC may check by chance
+                p = self._hunt(raw, p + 1, n, already=1)
                 continue
             self.stats.frames += 1
             self._hunting = False
             if ftype == IMU_DATA:
                 self.stats.imu_frames += 1
-                payload_runs.append(body[2:][None, :].copy())
+                payload_runs.append(buf[p + 4 : end - 2][None, :].copy())
             else:
-                others.append(Frame(ftype, body[2:].tobytes()))
+                others.append(Frame(ftype, raw[p + 4 : end - 2]))
             p = end
         del self._buf[:p]
         imu = decode_imu_payloads(np.concatenate(payload_runs)) if payload_runs else SampleBatch.empty()
@@ -217,18 +277,65 @@ class FrameParser:
         self._buf.clear()
         self._hunting = False
 
-    def _hunt(self, buf: NDArray[np.uint8], start: int, n: int, already: int = 0) -> int:
+    # --- resynchronisation -------------------------------------------------------------------
+    def _checks(self, raw: bytes, q: int, n: int) -> int:
+        """The end of the frame at sync ``q`` when it is all here and checks; :data:`_WAIT` when
+        its header is legal and its bytes are still to come; :data:`_NONE` otherwise (no legal
+        header, a bad CRC, or a header not yet received)."""
+        if q + 4 > n:
+            return _NONE
+        length = raw[q + 3]
+        if not self._lo[raw[q + 2]] <= length <= self._hi[raw[q + 2]]:
+            return _NONE
+        end = q + OVERHEAD + length
+        if end > n:
+            return _WAIT
+        return end if crc16(raw[q + 2 : end - 2]) == raw[end - 2] | raw[end - 1] << 8 else _NONE
+
+    def _syncs(self, raw: bytes, start: int, stop: int) -> Iterator[int]:
+        """Every sync that begins in [start, stop) (its second byte may be at ``stop``)."""
+        q = raw.find(SYNC, start, stop + 1)
+        while q >= 0:
+            yield q
+            q = raw.find(SYNC, q + 1, stop + 1)
+
+    def _frame_inside(self, raw: bytes, p: int, stop: int, n: int) -> int:
+        """The first sync after the one at ``p`` and before ``stop`` that begins a frame which is
+        all here and checks; -1 when there is none."""
+        for q in self._syncs(raw, p + 2, stop):
+            if self._checks(raw, q, n) >= 0:
+                return q
+        return -1
+
+    def _overlap(self, raw: bytes, p: int, end: int, n: int) -> int:
+        """For the frame at ``p`` that checks and ends at ``end``: the sync of a frame that also
+        checks, begins inside it and runs past its end (the two cannot both have been sent: this
+        one was cut short and its CRC checks by chance); :data:`_WAIT` while such a frame is
+        still arriving; -1 when there is none."""
+        for q in self._syncs(raw, p + 2, end):
+            got = self._checks(raw, q, n)
+            if got == _WAIT:
+                return _WAIT
+            if got > end:
+                return q
+        return -1
+
+    def _cut_short(self, p: int, q: int) -> int:
+        """The frame at ``p`` was cut short by the one at ``q``: drop and count it."""
+        self.stats.truncated += 1
+        if not self._hunting:
+            self.stats.resyncs += 1
+            self._hunting = True
+        self.stats.garbage_bytes += q - p
+        return q
+
+    def _hunt(self, raw: bytes, start: int, n: int, already: int = 0) -> int:
         """Drop bytes up to the next sync at or after ``start``; count them and the resync."""
         if not self._hunting:
             self.stats.resyncs += 1
             self._hunting = True
-        window = buf[start:n]
-        hits = np.flatnonzero((window[:-1] == 0xA5) & (window[1:] == 0x5A))
-        if hits.size:
-            nxt = start + int(hits[0])
-        elif window.size and window[-1] == 0xA5:
-            nxt = n - 1  # may be the first half of a sync: keep it for the next bytes
-        else:
-            nxt = max(n, start)
+        nxt = raw.find(SYNC, start, n)
+        if nxt < 0:
+            nxt = n - 1 if n > start and raw[n - 1] == 0xA5 else max(n, start)  # keep a first half of a sync
         self.stats.garbage_bytes += nxt - start + already
         return nxt
