@@ -4,13 +4,19 @@ session and the commands type against it without importing a driver) built on on
 and one of a write. The interface's types are named here too, for the drivers.
 
 Every refusal or silence from the block raises :class:`~sinsbench.protocol.abort.ParameterError`
-with the ICD abort code and a plain message; a link that cannot be opened or has died raises
-:class:`~sinsbench.link.LinkError`.
+with the ICD abort code and a plain message (silence: :class:`UnansweredError`, which says whose
+lateness it was); a link that cannot be opened or has died raises :class:`~sinsbench.link.LinkError`.
+A try that got no reply is judged by the driver (:class:`Miss`): the block was silent, the line
+lost frames meanwhile, or the host's own reader did not look at the line in time; only the
+block's silence uses up the link's retries (docs/icd.md, "How sinsbench uses it").
 """
 
 from __future__ import annotations
 
 import abc
+import enum
+from collections.abc import Iterator
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -29,9 +35,106 @@ from sinsbench.protocol.od import (
     STORE,
     STORE_SIGNATURE,
     VENDOR_ID,
+    ObjectDictionary,
 )
 
-__all__ = ["BlockIdentity", "BlockLink", "LinkAddress", "LinkError", "LinkStats", "ParameterError", "RetryingLink"]
+__all__ = [
+    "BlockIdentity",
+    "BlockLink",
+    "LinkAddress",
+    "LinkError",
+    "LinkStats",
+    "Miss",
+    "ParameterError",
+    "RetryingLink",
+    "TryStats",
+    "UnansweredError",
+]
+
+NOISY_TRIES = 4
+"""A request is tried at most this many times ``retries + 1`` in all, when tries are lost to the
+line's noise or to the host's own lateness (which do not use up the retries)."""
+
+
+class Miss(enum.Enum):
+    """Why one try of a request got no reply."""
+
+    SILENT = "silent"
+    """The host read the line after the reply window and the reply was not there: the block."""
+    NOISE = "noise"
+    """The line dropped frames during the window (bad CRC, cut, junk): the reply or the request
+    may have been one of them."""
+    HOST_LATE = "host-late"
+    """The host's reader did not read the line between the end of the window and the end of the
+    host's grace: whether the block answered in time is not known."""
+
+
+@dataclass
+class TryStats:
+    """How the tries of a link's requests went, beyond :class:`~sinsbench.link.LinkStats`.
+
+    Attributes:
+        misses: tries without a reply, by :class:`Miss`.
+        host_late_replies: replies the host's reader took only after their window, from bytes it
+            had not looked for before the window ended (taken: the block may well have been on time).
+        host_late_max_s: the longest the reader was behind the end of a window, s.
+    """
+
+    misses: dict[Miss, int]
+    host_late_replies: int = 0
+    host_late_max_s: float = 0.0
+
+    @classmethod
+    def new(cls) -> TryStats:
+        return cls(dict.fromkeys(Miss, 0))
+
+
+class UnansweredError(NoReplyError):
+    """A request got no reply after all its tries (exit 4, like every :class:`NoReplyError`).
+
+    Attributes:
+        late: whose lateness ended it: ``"block"`` (the host read the line after every counted
+            window and no reply was there), ``"line"`` (tries lost to noise ran out) or ``"host"``
+            (tries ran out while the host's own reader was late).
+        misses: the request's tries without a reply, by :class:`Miss`.
+    """
+
+    def __init__(
+        self,
+        index: int,
+        sub: int,
+        message: str | None = None,
+        late: str = "block",
+        misses: dict[Miss, int] | None = None,
+    ) -> None:
+        super().__init__(index, sub, message)
+        self.late = late
+        self.misses = dict(misses or dict.fromkeys(Miss, 0))
+
+
+class _Tries:
+    """The tries of one request: it goes on while the block's silences (:data:`Miss.SILENT`) are
+    fewer than ``retries + 1`` and all tries fewer than :data:`NOISY_TRIES` times that."""
+
+    def __init__(self, retries: int) -> None:
+        self.counted = retries + 1
+        self.misses = dict.fromkeys(Miss, 0)
+
+    def __iter__(self) -> Iterator[int]:
+        attempt = 0
+        while self.misses[Miss.SILENT] < self.counted and attempt < NOISY_TRIES * self.counted:
+            yield attempt
+            attempt += 1
+
+    def miss(self, why: Miss) -> None:
+        self.misses[why] += 1
+
+    @property
+    def late(self) -> str:
+        """Whose lateness ran the tries out."""
+        if self.misses[Miss.SILENT] >= self.counted:
+            return "block"
+        return "host" if self.misses[Miss.HOST_LATE] >= self.misses[Miss.NOISE] else "line"
 
 
 class RetryingLink(BlockLink):
@@ -55,23 +158,57 @@ class RetryingLink(BlockLink):
         """One write request: True when confirmed, False when no reply came in time;
         ParameterError when the block refused."""
 
+    def __init__(self, od: ObjectDictionary, retries: int, reply_window_s: float) -> None:
+        super().__init__(od, retries, reply_window_s)
+        self.tries = TryStats.new()
+        self._miss = Miss.SILENT  # why the driver's last try got no reply (a driver that cannot tell: silent)
+        self._unanswered: _Tries | None = None  # the tries of the last read that got no reply
+
+    def _try_read(self, index: int, sub: int, tries: _Tries) -> tuple[bool, bytes]:
+        self._miss = Miss.SILENT
+        ok, data = self._send_read(index, sub)
+        if not ok:
+            tries.miss(self._miss)
+            self.tries.misses[self._miss] += 1
+        return ok, data
+
+    def _try_write(self, index: int, sub: int, data: bytes, tries: _Tries) -> bool:
+        self._miss = Miss.SILENT
+        ok = self._send_write(index, sub, data)
+        if not ok:
+            tries.miss(self._miss)
+            self.tries.misses[self._miss] += 1
+        return ok
+
     # --- parameters ------------------------------------------------------------------------
     def _read_once(self, index: int, sub: int) -> tuple[bool, Any]:
         entry = self.od.entry(index, sub)
-        for attempt in range(self.retries + 1):
+        tries = _Tries(self.retries)
+        for attempt in tries:
             if attempt:
                 self.stats.retries += 1
-            ok, data = self._send_read(index, sub)
+            ok, data = self._try_read(index, sub, tries)
             if ok:
                 return True, entry.decode(data[: entry.size] if entry.size is not None else data)
+        self._unanswered = tries
         return False, None
 
-    def _no_reply(self, index: int, sub: int, what: str) -> NoReplyError:
-        return NoReplyError(
-            index,
-            sub,
-            f"no {what} within {self.reply_window_s * 1e3:.0f} ms after {self.retries + 1} tries",
-        )
+    def _no_reply(self, index: int, sub: int, what: str, tries: _Tries | None) -> NoReplyError:
+        m = tries.misses if tries is not None else dict.fromkeys(Miss, 0)
+        n = sum(m.values())
+        text = f"no {what} within {self.reply_window_s * 1e3:.0f} ms after {n} tries"
+        why = []
+        if m[Miss.SILENT]:
+            why.append(f"{m[Miss.SILENT]} with the host reading the line after the window (the block was late)")
+        if m[Miss.NOISE]:
+            why.append(f"{m[Miss.NOISE]} lost to line noise (frames dropped on the line meanwhile)")
+        if m[Miss.HOST_LATE]:
+            why.append(
+                f"{m[Miss.HOST_LATE]} with the host's own reader late (behind by up to "
+                f"{self.tries.host_late_max_s * 1e3:.0f} ms: the host is overloaded, the block may have answered)"
+            )
+        late = tries.late if tries is not None else "block"
+        return UnansweredError(index, sub, f"{text}: {'; '.join(why)}" if why else text, late, m)
 
     _power_on: int | None = None  # the power-on counter last read (the record object's sub 4)
 
@@ -80,7 +217,7 @@ class RetryingLink(BlockLink):
         with self._request:
             ok, value = self._read_once(index, sub)
         if not ok:
-            raise self._no_reply(index, sub, "reply")
+            raise self._no_reply(index, sub, "reply", self._unanswered)
         if (index, sub) == self.od.objects.power_on:
             self._power_on = int(value)
         return value
@@ -96,7 +233,8 @@ class RetryingLink(BlockLink):
         is_store = (index, sub) == STORE and data == entry.encode(STORE_SIGNATURE)
         with self._request:
             before = (self._read_once(*o.revision)[1], self._read_once(*o.power_on)[1]) if is_store else None
-            for attempt in range(self.retries + 1):
+            tries = _Tries(self.retries)
+            for attempt in tries:
                 if attempt:
                     # The write may have landed and only its confirmation been lost: look first.
                     if is_store:
@@ -107,11 +245,12 @@ class RetryingLink(BlockLink):
                         if ok and entry.encode(now) == data:
                             return
                     if self._power_on is not None and not self._same_power_up(index, sub):
-                        continue  # the block does not answer: a resend could land on a new power-up
+                        tries.miss(Miss.SILENT)  # no answer: a resend could land on a new power-up
+                        continue
                     self.stats.retries += 1
-                if self._send_write(index, sub, data):
+                if self._try_write(index, sub, data, tries):
                     return
-        raise self._no_reply(index, sub, "confirmation")
+        raise self._no_reply(index, sub, "confirmation", tries)
 
     def _same_power_up(self, index: int, sub: int) -> bool:
         """Before a resend: True when the power-on counter still reads as last read, False when it
@@ -184,6 +323,8 @@ class RetryingLink(BlockLink):
         """The corrections object: the pre-launch corrections, the session stamp and the apply flag."""
         o = self.od.objects
         v = [self.read(o.corrections, s) for s in range(1, CORRECTION_SUBS + 1)]
-        return Corrections(np.asarray(v[0:3], float), np.asarray(v[3:6], float)), int(self.read(*o.stamp)), int(
-            self.read(*o.apply)
+        return (
+            Corrections(np.asarray(v[0:3], float), np.asarray(v[3:6], float)),
+            int(self.read(*o.stamp)),
+            int(self.read(*o.apply)),
         )

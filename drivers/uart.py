@@ -6,11 +6,19 @@ and routes VALUE/RESULT replies to the waiting request by tag. Parameter access:
 a time; each try waits ``reply_timeout`` (50 ms, ICD §3) for the reply with its tag; a lost reply
 is retried, but a write is never applied twice in effect: before a write is sent again the value
 is read back, and a store is re-sent only if the coefficient revision shows it did not happen.
+
+A reply's lateness is judged on when the reader looked at the line, not on when the waiting
+thread woke: the reader stamps each read with the time it began (every byte that had arrived by
+then is in it). A reply is on time unless the reader had already looked after the window's end
+without finding it; a window that ends before the reader has looked again is waited out for up
+to ``host_grace_s`` more (the host was late, not the block), and only a look after the window
+with no reply in it is the block's silence.
 """
 
 from __future__ import annotations
 
 import contextlib
+import math
 import select
 import threading
 import time
@@ -27,7 +35,7 @@ from sinsbench.protocol.od import ObjectDictionary
 from sinsbench.protocol.samples import SampleBatch
 from sinsbench.protocol.uart_framing import RESULT, VALUE, Frame, FrameParser, encode_read, encode_write
 
-from .base import LinkError, RetryingLink
+from .base import LinkError, Miss, RetryingLink
 from .lock import BlockLock, PortBusyError, uart_lock_key
 
 BAUDRATE = 921600
@@ -37,6 +45,10 @@ READ_BATCH_S = 0.02
 a read), not as each frame or each 10 ms poll comes: a 1000 Hz stream over ``socket://`` cost the
 reader 6 % of a core at ~90 reads a second (pyserial's read loop alone 2.6 %). A request wakes it at
 once. 20 ms of the fastest line (921600 baud) is 1.8 kB, under a tty's 4 kB input buffer."""
+HOST_GRACE_S = 1.0
+"""How long past a reply window a request waits for its own reader to look at the line before the
+try is given up as the host's lateness (not the block's): a host whose reader thread gets no CPU
+for longer than this cannot run a session."""
 
 
 class UartLink(RetryingLink):
@@ -49,6 +61,7 @@ class UartLink(RetryingLink):
         retries: tries after the first, for a request that got no reply.
         od: the object dictionary, the profile's EDS plus 0x2001 (default: the shipped SINS-R1 one).
         reconnect_s: how long to keep reopening a port that failed (a pulled cable), s; 0: never.
+        host_grace_s: how long past a reply window to wait for the host's own reader, s.
     """
 
     def __init__(
@@ -59,6 +72,7 @@ class UartLink(RetryingLink):
         retries: int = 3,
         od: ObjectDictionary | None = None,
         reconnect_s: float = 10.0,
+        host_grace_s: float = HOST_GRACE_S,
     ) -> None:
         super().__init__(od or load_od(uart=True), retries, reply_timeout)
         self.url = url
@@ -72,6 +86,9 @@ class UartLink(RetryingLink):
         self._have_samples = threading.Condition()
         self._reply_lock = threading.Condition()
         self._pending: tuple[int, int, int] | None = None
+        self._deadline = math.inf  # the end of the awaited reply's window (monotonic, s)
+        self._seen = -math.inf  # every byte that had arrived by this time has been parsed (monotonic, s)
+        self._reconnecting = False
         self._reply: Frame | None = None
         self._tag = 0
         self._error: Exception | None = None
@@ -81,6 +98,10 @@ class UartLink(RetryingLink):
         self.max_queue = 2000  # samples read but not yet taken; beyond it the reader waits
         self.reconnect_s = reconnect_s
         self._block_lock: BlockLock | None = None
+        self.host_grace_s = host_grace_s
+        self.reader_gate = threading.Lock()
+        """Held by the reader through each read of the line; whoever else holds it stops the reader
+        between reads (how a test starves the host's reader without loading the machine)."""
 
     # --- lifetime --------------------------------------------------------------------------
     def _open_port(self) -> serial.SerialBase:
@@ -124,6 +145,13 @@ class UartLink(RetryingLink):
     def _reconnect(self, exc: Exception) -> bool:
         """The port failed (a cable pulled, a serial server gone): reopen it for up to
         ``reconnect_s``; True when it is back (counted in ``stats.reconnects``)."""
+        self._reconnecting = True  # a request that waits meanwhile is not waiting on a late host
+        try:
+            return self._reopen(exc)
+        finally:
+            self._reconnecting = False
+
+    def _reopen(self, exc: Exception) -> bool:
         self.events.append(f"UART {self.url!r} lost: {exc}; reconnecting")
         with contextlib.suppress(Exception):
             self._port.close()  # type: ignore[union-attr]
@@ -143,30 +171,51 @@ class UartLink(RetryingLink):
 
     def _reader(self) -> None:
         while not self._stop.is_set():
-            port = self._port
-            assert port is not None
             if self._queued > self.max_queue and self._pending is None:
                 time.sleep(0.005)  # backpressure: the block waits for the reader (unless a reply is awaited)
                 continue
             if self._pending is None:
                 self._wake.wait(READ_BATCH_S)  # let a batch gather; a request sent ends the wait
                 self._wake.clear()
-            try:
-                data = self._read_some(port)
-            except (serial.SerialException, OSError) as exc:
-                if self.reconnect_s > 0 and self._reconnect(exc):
-                    continue
-                self._error = LinkError(f"UART {self.url!r} failed: {exc}")
-                with self._have_samples:
-                    self._have_samples.notify_all()
-                return
-            if not data:
-                continue
-            with self._capture_lock:  # the record sees exactly the bytes the live parser sees
-                if self.raw_sink is not None:
-                    self.raw_sink(data)
-                imu, frames = self.parser.feed(data)
-                self._deliver(imu, frames)
+            with self.reader_gate:
+                if not self._read_once_more():
+                    return
+
+    def _read_once_more(self) -> bool:
+        """One read of the line, parsed and delivered; False when the port failed for good."""
+        if self._stop.is_set():
+            return True
+        port = self._port
+        assert port is not None
+        looked = time.monotonic()  # every byte that has arrived by now is in this read
+        try:
+            data = self._read_some(port)
+        except (serial.SerialException, OSError) as exc:
+            if self.reconnect_s > 0 and self._reconnect(exc):
+                return True
+            self._error = LinkError(f"UART {self.url!r} failed: {exc}")
+            with self._have_samples:
+                self._have_samples.notify_all()
+            with self._reply_lock:
+                self._reply_lock.notify_all()
+            return False
+        if not data:
+            self._looked(looked)
+            return True
+        with self._capture_lock:  # the record sees exactly the bytes the live parser sees
+            if self.raw_sink is not None:
+                self.raw_sink(data)
+            imu, frames = self.parser.feed(data)
+            self._deliver(imu, frames)
+            self._looked(looked)
+        return True
+
+    def _looked(self, at: float) -> None:
+        """The read that began at ``at`` is parsed: a waiting request may now judge its window."""
+        with self._reply_lock:
+            self._seen = at
+            if self._pending is not None:
+                self._reply_lock.notify_all()
 
     def _read_some(self, port: serial.SerialBase) -> bytes:
         """What came, after at most 10 ms. A device node or pty counts its waiting bytes: return at
@@ -209,7 +258,9 @@ class UartLink(RetryingLink):
         if fr.ftype not in (VALUE, RESULT) or len(fr.payload) < 4:
             return
         with self._reply_lock:
-            if self._pending is not None and fr.address() == self._pending:
+            # _seen is still the previous read's start: the reply was not there then. If that was
+            # after the window, the reply came late; if not, it may have come in time.
+            if self._pending is not None and fr.address() == self._pending and self._seen < self._deadline:
                 self._reply = fr
                 self._reply_lock.notify_all()
             else:
@@ -277,23 +328,45 @@ class UartLink(RetryingLink):
         tag = self._tag
         with self._reply_lock:
             self._pending = (tag, index, sub)
+            self._deadline = math.inf
             self._reply = None
+        dropped = self.parser.stats.dropped
         try:
             port.write(frame_for_tag(tag))
         except (serial.SerialException, OSError) as exc:
+            with self._reply_lock:
+                self._pending = None
             raise LinkError(f"UART {self.url!r} failed: {exc}") from None
         self._wake.set()  # the reader reads at once while the reply is awaited
-        deadline = time.monotonic() + self.reply_window_s
         with self._reply_lock:
-            while self._reply is None:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    break
-                self._reply_lock.wait(left)
-            reply, self._pending = self._reply, None
+            deadline = self._deadline = time.monotonic() + self.reply_window_s  # from when the request left
+            host_late = self._await_reply(deadline)
+            reply, self._pending, self._deadline = self._reply, None, math.inf
+        behind = time.monotonic() - deadline  # how long after its window the reply was taken, or given up
+        if reply is not None or host_late:
+            self.tries.host_late_max_s = max(self.tries.host_late_max_s, behind)
+            self.tries.host_late_replies += reply is not None and behind > 0
         if reply is None:
             self.stats.timeouts += 1
+            noisy = self.parser.stats.dropped > dropped
+            self._miss = Miss.HOST_LATE if host_late else Miss.NOISE if noisy else Miss.SILENT
         return reply
+
+    def _await_reply(self, deadline: float) -> bool:
+        """Wait (holding ``_reply_lock``) for the reply, or until the reader has looked at the line
+        after ``deadline`` without it; True when the host's grace ran out first (the reader had
+        not looked since before the deadline: the host was late)."""
+        while self._reply is None:
+            now = time.monotonic()
+            if now < deadline:
+                self._reply_lock.wait(deadline - now)
+            elif self._seen >= deadline or self._reconnecting or self._error is not None:
+                return False
+            elif now >= deadline + self.host_grace_s:
+                return True
+            else:
+                self._reply_lock.wait(deadline + self.host_grace_s - now)
+        return False
 
     def _send_read(self, index: int, sub: int) -> tuple[bool, bytes]:
         reply = self._transact(lambda tag: encode_read(tag, index, sub), index, sub)

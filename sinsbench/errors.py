@@ -19,6 +19,7 @@ such as ``sinsbench.protocol.abort`` or ``drivers.lock``; import it from there):
     │   ├── LinkUnavailableError  4  the link a command names cannot be opened
     │   │   └── PortBusyError     4  another process holds the port or the CAN node [drivers.lock]
     │   ├── NoReplyError          4  no reply in time: also a ParameterError, code 0x05040000 [protocol.abort]
+    │   │   └── UnansweredError   4  after all tries; says whose lateness: block, line or host [drivers.base]
     │   ├── BadFrameError         4  the block answered with a frame that is no reply to the request
     │   ├── StreamStoppedError    4  the block stopped streaming samples
     │   └── TurntableError        4  the turntable refused a move or failed [turntable]

@@ -1,0 +1,91 @@
+"""A late host told apart from a late block on the UART: a reply is judged on when the host's
+reader looked at the line against when the request left. The host's reader is starved on purpose
+by holding its gate (``UartLink.reader_gate``), not by loading the machine."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from drivers.base import Miss, UnansweredError
+
+from .conftest import NO_REPLY_DUE_S, open_link, wait_until
+
+WINDOW_S = 0.05  # the ICD's reply window: each try below expires while the reader is held or the block is dark
+
+
+def _ask(link, result: dict) -> threading.Thread:
+    def run() -> None:
+        try:
+            result["value"] = link.read(0x2400, 2)
+        except Exception as exc:  # the test looks at it
+            result["error"] = exc
+
+    t = threading.Thread(target=run, daemon=True)
+    t.start()
+    return t
+
+
+def _quiet(link) -> None:
+    """Stop the stream, so that what the reader reads is replies alone."""
+    link.stop_stream()
+    link.read_samples(0.05)
+
+
+def test_a_reply_the_starved_reader_sees_late_is_taken_and_told_as_the_hosts() -> None:
+    """The block answers in time, but the host's reader does not look until well after the
+    window: the reply is taken on the first try (the bytes may have come in time: the host was
+    late, not the block), nothing is retried or counted as a time-out."""
+    with open_link("uart-pty", start=False, host_grace_s=600.0) as (block, server, link):
+        _quiet(link)
+        link.set_reply_window(WINDOW_S)
+        before = server.requests
+        result: dict = {}
+        with link.reader_gate:  # the reader stops between reads
+            t = _ask(link, result)
+            wait_until(lambda: server.requests > before, what="the block got the request")
+            wait_until(lambda: link._port.in_waiting > 0, what="the block's reply on the host's line")
+            wait_until(lambda: time.monotonic() > link._deadline, what="the window's end")
+        t.join(30.0)
+        assert result.get("value") == block.read(0x2400, 2) and "error" not in result
+        assert link.stats.timeouts == 0 and link.stats.retries == 0 and link.stats.late_replies == 0
+        assert link.tries.host_late_replies == 1 and link.tries.host_late_max_s > 0
+        assert all(n == 0 for n in link.tries.misses.values())
+
+
+def test_a_reader_starved_past_the_grace_ends_the_request_as_the_hosts_lateness() -> None:
+    """The reader never looks: no try is the block's silence; the tries lost to the host's
+    lateness run out at ``NOISY_TRIES`` times ``retries + 1`` and the error names the host."""
+    from drivers.base import NOISY_TRIES
+
+    with open_link("uart-pty", start=False, retries=1, host_grace_s=0.05) as (_, server, link):
+        _quiet(link)
+        link.set_reply_window(WINDOW_S)
+        result: dict = {}
+        with link.reader_gate:
+            t = _ask(link, result)
+            t.join(60.0)
+        err = result["error"]
+        assert isinstance(err, UnansweredError) and err.code == 0x05040000
+        assert err.late == "host"
+        assert err.misses == {Miss.SILENT: 0, Miss.NOISE: 0, Miss.HOST_LATE: NOISY_TRIES * 2}
+        assert "host's own reader late" in err.message
+        # the block answered every try meanwhile: once the reader runs, each reply is too late
+        wait_until(lambda: link.stats.late_replies == NOISY_TRIES * 2, what="the held replies read")
+        assert server.requests >= NOISY_TRIES * 2
+
+
+def test_a_silent_block_is_the_blocks_lateness_after_its_retries() -> None:
+    """The block is dark; the reader is healthy (a long grace: a loaded host only delays the
+    verdict): every try is the block's silence, the retries run out, the error names the block."""
+    with open_link("uart-pty", start=False, retries=2, host_grace_s=600.0) as (block, _, link):
+        _quiet(link)
+        link.set_reply_window(NO_REPLY_DUE_S)
+        block.faults.silent = True
+        with pytest.raises(UnansweredError) as info:
+            link.read(0x2400, 2)
+        assert info.value.late == "block"
+        assert info.value.misses == {Miss.SILENT: 3, Miss.NOISE: 0, Miss.HOST_LATE: 0}
+        assert link.stats.timeouts == 3 and link.tries.host_late_replies == 0
