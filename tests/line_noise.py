@@ -50,10 +50,13 @@ class Garbler:
         self.fraction = fraction
         self.rng = np.random.default_rng(seed)
         self.counts = GarbleCounts()
+        self.keep: set[bytes] | None = None  # when a set: every frame given, as it was given
 
     def frame(self, frame: bytes) -> bytes:
         """``frame`` as the line delivers it: itself, or garbled."""
         self.counts.frames += 1
+        if self.keep is not None:
+            self.keep.add(frame)
         if self.rng.random() >= self.fraction:
             return frame
         kind = KINDS[int(self.rng.integers(len(KINDS)))]
