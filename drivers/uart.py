@@ -352,6 +352,12 @@ class UartLink(RetryingLink):
             self._miss = Miss.HOST_LATE if host_late else Miss.NOISE if noisy else Miss.SILENT
         return reply
 
+    def _reader_reads(self) -> bool:
+        """Whether the reader is reading the line (not reconnecting, failed, stopped or gone):
+        only then can it be late."""
+        alive = self._thread is not None and self._thread.is_alive()
+        return alive and not (self._reconnecting or self._stop.is_set() or self._error is not None)
+
     def _await_reply(self, deadline: float) -> bool:
         """Wait (holding ``_reply_lock``) for the reply, or until the reader has looked at the line
         after ``deadline`` without it; True when the host's grace ran out first (the reader had
@@ -360,7 +366,7 @@ class UartLink(RetryingLink):
             now = time.monotonic()
             if now < deadline:
                 self._reply_lock.wait(deadline - now)
-            elif self._seen >= deadline or self._reconnecting or self._error is not None:
+            elif self._seen >= deadline or not self._reader_reads():
                 return False
             elif now >= deadline + self.host_grace_s:
                 return True
