@@ -178,9 +178,9 @@ class FrameParser:
 
     ``known_types`` maps a frame type to its payload length: an int for a fixed length, None for
     the ICD's range of that type (:data:`PAYLOAD_LENGTHS`); any other type or length is not a
-    frame. A frame is delivered only once its header is legal and its CRC checks, and only when
-    no other frame that checks starts inside it and runs past its end (then it was cut short);
-    see docs/icd.md, "Resynchronisation".
+    frame. A frame is delivered only once its header is legal and its CRC checks, when no other
+    frame that checks starts inside it and runs past its end (then it was cut short), and when a
+    sync or the end of the bytes received so far follows it (docs/icd.md, "Resynchronisation").
     """
 
     known_types: dict[int, int | None] = field(
