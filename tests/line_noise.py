@@ -22,10 +22,14 @@ from __future__ import annotations
 import os
 import select
 import threading
+import time
 import tty
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from sinsbench.protocol.samples import SampleBatch
+from sinsbench.protocol.uart_framing import FrameParser, encode_frame, encode_imu, encode_result, encode_value
 
 SYNC = b"\xa5\x5a"
 KINDS = ("flip", "cut", "junk")
@@ -193,9 +197,6 @@ class FuzzResult:
 def fuzz_stream(n_frames: int, fraction: float, seed: int) -> tuple[list[bytes], list[bool], bytes]:
     """A seeded stream of ``n_frames`` frames, IMU_DATA with a VALUE or RESULT reply now and then
     (1 in 20), garbled: (the frames sent, whether each went out intact, the line's bytes)."""
-    from sinsbench.protocol.samples import SampleBatch
-    from sinsbench.protocol.uart_framing import encode_imu, encode_result, encode_value
-
     rng = np.random.default_rng(seed)
     i = np.arange(n_frames)
     imu = encode_imu(
@@ -224,10 +225,6 @@ def fuzz_stream(n_frames: int, fraction: float, seed: int) -> tuple[list[bytes],
 def fuzz(n_frames: int, fraction: float, seed: int, chunk: int = 4096) -> FuzzResult:
     """Feed one seeded garbled stream (:func:`fuzz_stream`) to a new ``FrameParser`` in seeded
     chunks of 1 to ``2 * chunk`` bytes and check every frame it delivers against those sent."""
-    import time
-
-    from sinsbench.protocol.uart_framing import FrameParser, encode_frame, encode_imu
-
     frames, intact, line = fuzz_stream(n_frames, fraction, seed)
     rng = np.random.default_rng(seed + 2)
     cuts = np.cumsum(rng.integers(1, 2 * chunk, len(line) // chunk + 2))
