@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from drivers.base import Miss, UnansweredError
+from sinsbench.drivers.base import Miss, UnansweredError
 
 from .conftest import NO_REPLY_DUE_S, open_link, wait_until
 
@@ -58,7 +58,7 @@ def test_a_reply_the_starved_reader_sees_late_is_taken_and_told_as_the_hosts() -
 def test_a_reader_starved_past_the_grace_ends_the_request_as_the_hosts_lateness() -> None:
     """The reader never looks: no try is the block's silence; the tries lost to the host's
     lateness run out at ``NOISY_TRIES`` times ``retries + 1`` and the error names the host."""
-    from drivers.base import NOISY_TRIES
+    from sinsbench.drivers.base import NOISY_TRIES
 
     with open_link("uart-pty", start=False, retries=1, host_grace_s=0.05) as (_, server, link):
         _quiet(link)
