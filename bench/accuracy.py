@@ -253,7 +253,7 @@ def _pad_session(name: str, seed: int, spec_from: str = "scenario") -> dict[str,
 def run_pad_case(
     name: str, sessions: int, seed0: int, jobs: int = 1, spec_from: str = "scenario"
 ) -> dict[str, dict[str, np.ndarray]]:
-    """A scenario of issue 12 (sway, wander, warm-up): RMS error of each estimator against the
+    """A pad scenario (sway, wander, warm-up): RMS error of each estimator against the
     truth at the END of the still data (``SimRecord.truth_end``) over the bound of an estimate of
     that end value (:func:`pad_bound`), and σ over RMS. Beside them, paired on the same records:
     the RMS of the best estimate (the filter that knows the true noise) over the bound — how lucky

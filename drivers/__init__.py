@@ -1,5 +1,3 @@
-"""Links to hardware (UART, CANopen) that adapt a block to the core's sample interface.
-
-The drivers themselves arrive with the drivers issue; the package exists so the layout and the
-wheel are settled from the start.
-"""
+"""The host end of a link: the drivers that adapt a block's UART or CANopen link to the core's
+sample and parameter interfaces (``sinsbench.link.BlockLink``). The folder sits at the top of the
+source tree and ships inside the package as ``sinsbench.drivers`` (docs/architecture.md)."""

@@ -40,7 +40,7 @@ class LinkStats:
     Attributes:
         samples: samples delivered.
         lost: samples missing from the sequence (dropped frames, incomplete PDO sets).
-        bad_frames: frames dropped for a bad CRC or a bad header (UART).
+        bad_frames: frames dropped on UART: a bad header, a bad CRC, a frame cut by another, or one no sync follows.
         resyncs: times the UART parser had to hunt for the next sync.
         garbage_bytes: bytes dropped while resynchronising.
         discontinuities: sequence jumps that are not losses (reboot, reset).

@@ -3,7 +3,7 @@
 Every test runs a real ``sinsbench countdown`` as a user would — over a pseudo-terminal opened
 with pyserial, or a python-can virtual bus through the canopen stack — and then looks at what the
 block itself holds in 0x2300, against the drift the block injected (the session should find
-``-drift``). Each issue-9 finding the block can show (another make, a tilted pose, a lying
+``-drift``). Each fault the block can show (another make, a tilted pose, a lying
 read-back, a stopped heartbeat, a power cut or a pulled cable mid-write, a session too short to
 measure its noise, reserved status bits) has a test here that failed before the fix.
 """

@@ -1,5 +1,4 @@
-"""Every option and file value is checked before a link is opened (issue 9, findings 5 and 7;
-issue 10: a missing height, a stage that is not a whole number of marks).
+"""Every option and file value is checked before a link is opened (a missing height, a stage that is not a whole number of marks among them).
 
 The link in these commands is a loopback port nobody listens on (or a CAN interface that does
 not exist): a value that got past the checks would reach the link and exit 4, so exit 2 (an
@@ -185,7 +184,7 @@ def test_stage_seconds_zero_is_refused_before_the_link_is_opened(capsys: pytest.
     assert "--stage-seconds 0" in capsys.readouterr().err
 
 
-# --- issue 10: nothing about the site is assumed -----------------------------------------------
+# --- nothing about the site is assumed ---------------------------------------------------------
 def test_lat_without_height_or_gravity_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["countdown", *NOBODY, "--lat", "35.69"]) == EXIT_USAGE
     err = capsys.readouterr().err
@@ -203,7 +202,7 @@ def test_the_site_options_make_the_site_they_say() -> None:
     assert site.g == 9.7963 and site.azimuth_rad == 0.0
 
 
-# --- issue 10: a stage is a whole number of marks ----------------------------------------------
+# --- a stage is a whole number of marks --------------------------------------------------------
 def test_a_stage_that_is_not_whole_marks_is_refused_with_the_nearest_valid_values(
     capsys: pytest.CaptureFixture[str],
 ) -> None:

@@ -191,7 +191,7 @@ def review(
     return Review(not reasons, items, reasons, to_write, directions)
 
 
-# --- the noise gate and the stage-to-stage consistency (issue 12, item 4) ------------------------
+# --- the noise gate and the stage-to-stage consistency ---------------------------------------
 
 ARW_UNIT = "°/√h"
 VRW_UNIT = "µg/√Hz"
