@@ -1,4 +1,5 @@
-"""Every option and file value is checked before a link is opened (a missing height, a stage that is not a whole number of marks among them).
+"""Every option and file value is checked before a link is opened (a missing height, a stage that
+is not a whole number of marks among them).
 
 The link in these commands is a loopback port nobody listens on (or a CAN interface that does
 not exist): a value that got past the checks would reach the link and exit 4, so exit 2 (an
