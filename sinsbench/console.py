@@ -47,15 +47,16 @@ def _status_text(word: int) -> str:
 
 
 def site_text(site: Site) -> str:
-    """The header's site line: latitude, height, the gravity used and where the azimuth comes from."""
+    """The header's site line: latitude, height, the gravity used and its source (the vertical
+    accelerometer correction absorbs any error of it) and where the azimuth comes from."""
+    ref = axis_name(site.reference_axis_b) if site.reference_axis_given else "the pose's most horizontal body axis"
     if site.azimuth_rad is None:
-        az = f"azimuth: gyrocompass (of {axis_name(site.reference_axis_b)}; the east gyro is not observable)"
+        az = f"azimuth: gyrocompass (of {ref}; the east gyro is not observable)"
     else:
-        az = f"azimuth: surveyed {site.azimuth_rad / DEG:.3f}° (of {axis_name(site.reference_axis_b)})"
-    g = "given" if site.gravity_m_s2 is not None else "WGS-84 normal gravity at this height"
+        az = f"azimuth: surveyed {site.azimuth_rad / DEG:.3f}° (of {ref})"
     return (
         f"site: latitude {site.latitude_rad / DEG:.4f}°, height {site.height_m:.0f} m, "
-        f"gravity used {site.g:.5f} m/s² ({g}), {az}"
+        f"gravity used {site.g:.5f} m/s² ({site.gravity_source}; its error goes into the vertical f_b), {az}"
     )
 
 

@@ -110,9 +110,12 @@ def test_the_header_shows_latitude_height_gravity_and_the_azimuth_source() -> No
     surveyed = Site(35.69 * DEG, 1200.0, 12.5 * DEG, parse_axis("+Y"))
     line = site_text(surveyed)
     assert "latitude 35.6900°" in line and "height 1200 m" in line and "surveyed 12.500° (of +Y)" in line
-    assert f"gravity used {surveyed.g:.5f} m/s² (WGS-84 normal gravity at this height)" in line
+    assert f"gravity used {surveyed.g:.5f} m/s² (WGS-84 normal gravity at 35.6900° and 1200 m;" in line
+    assert "its error goes into the vertical f_b" in line  # the site's gravity is not a bias
     gyro = site_text(Site(35.69 * DEG, 0.0, None, gravity_m_s2=9.79))
-    assert "gyrocompass" in gyro and "gravity used 9.79000 m/s² (given)" in gyro
+    assert "gyrocompass" in gyro and "gravity used 9.79000 m/s² (surveyed;" in gyro
+    unnamed = site_text(Site(35.69 * DEG, 0.0, 12.5 * DEG, reference_axis_given=False))
+    assert "surveyed 12.500° (of the pose's most horizontal body axis)" in unnamed
     assert "height 1200 m" in text(LiveView(identity=IDENT), line)
 
 
@@ -262,6 +265,17 @@ def test_a_vertical_reference_axis_is_refused_in_the_settle(kind: str, tmp_path:
     assert pose["reference_axis_from_vertical_deg"] == pytest.approx(0.0, abs=0.5)
 
 
+def test_with_no_reference_axis_named_the_most_horizontal_one_is_taken(tmp_path: Path) -> None:
+    sc = load_scenario("quiet").spec  # X up; the scenario's azimuth is of +Y
+    unnamed = replace(sc.site, reference_axis_b=parse_axis("+X"), reference_axis_given=False)
+    result, _, held, events = session_run("uart-pty", tmp_path, site=unnamed, config=replace(SHORT, stages=1))
+    assert result["status"] == "written" and held[1] == 1, result["message"]
+    pose = next(e for e in events if e["event"] == "pose")
+    assert pose["reference_axis_chosen"] and list(pose["reference_axis_b"]) == [0.0, 1.0, 0.0]
+    meta = json.loads((tmp_path / "rec-uart-pty" / "meta.json").read_text())
+    assert meta["site"]["reference_axis_b"] == [0.0, 1.0, 0.0]  # the record (and its replay) says +Y
+
+
 def test_a_gravity_magnitude_wrong_for_the_site_is_refused_in_the_settle(tmp_path: Path) -> None:
     sc = load_scenario("quiet").spec
     wrong = replace(sc.site, gravity_m_s2=9.83)  # another site's gravity: 3.6 mg off here
@@ -271,8 +285,12 @@ def test_a_gravity_magnitude_wrong_for_the_site_is_refused_in_the_settle(tmp_pat
     pose = next(e for e in events if e["event"] == "pose")
     off = (pose["gravity_measured_m_s2"] - wrong.g) / MG
     assert off == pytest.approx((sc.site.g - wrong.g) / MG, abs=0.5)  # the truth: the real site's gravity
-    assert f"{off:+.2f} mg" in msg and "at most ±2.0 mg" in msg
+    assert f"{off:+.3f} mg" in msg and "±1.000 mg" in msg and pose["gravity_source"] == "surveyed"
     assert "align" not in phases(events) and held == (ZERO, 0)
+    # 1.5 mg off: beyond what the vertical correction may take, though within the old "limit + 1 mg"
+    near = replace(sc.site, gravity_m_s2=sc.site.g - 1.5 * MG)
+    result, _, held, events = session_run("can-virtual", tmp_path / "near", site=near)
+    assert result["status"] == "aborted" and "align" not in phases(events) and held == (ZERO, 0)
     # the right site passes the same check
     ok, _, _, ev2 = session_run("can-virtual", tmp_path / "ok", config=replace(SHORT, stages=1))
     assert ok["status"] == "written" and "align" in phases(ev2)

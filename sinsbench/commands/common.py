@@ -327,7 +327,11 @@ def add_site_options(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--gravity", type=number(*GRAVITY_M_S2, "m/s²"), help="local gravity, m/s² (default: WGS-84 normal gravity)"
     )
-    g.add_argument("--azimuth-axis", type=body_axis, help="body axis the azimuth refers to: +X, -Y, ... (default +X)")
+    g.add_argument(
+        "--azimuth-axis",
+        type=body_axis,
+        help="body axis the azimuth refers to: +X, -Y, ... (default: the pose's most horizontal body axis)",
+    )
 
 
 def site_from_args(args: argparse.Namespace, default: Site | None = None) -> Site:
@@ -353,13 +357,14 @@ def site_from_args(args: argparse.Namespace, default: Site | None = None) -> Sit
             "--lat needs the site's height, --alt M (or its surveyed gravity, --gravity M_S2): a missing height "
             "is not taken as 0 m (normal gravity changes by 0.31 mg per 1000 m of height)"
         )
-    axis = parse_axis(args.azimuth_axis) if args.azimuth_axis else parse_axis("+X")
+    axis = parse_axis(args.azimuth_axis or "+X")  # none named: the session takes the pose's most horizontal
     return Site(
         math.radians(args.lat),
         0.0 if args.alt is None else args.alt,
         None if args.azimuth is None else (args.azimuth % 360.0) * DEG,
         axis,
         args.gravity,
+        reference_axis_given=bool(args.azimuth_axis),
     )
 
 

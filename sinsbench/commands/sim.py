@@ -47,6 +47,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     sim.add_argument(
         "--seconds", type=number(0.0, 1e7, "s"), help="stop after this many seconds (default: until Ctrl-C)"
     )
+    sim.add_argument(
+        "--json",
+        action="store_true",
+        help="print one JSON object: where it listens and the site and pose it simulates (port, lat_deg, height_m, "
+        "azimuth_deg, azimuth_axis, ...)",
+    )
     sim.set_defaults(run=run)
 
 
@@ -84,8 +90,42 @@ def parse_speed(text: str) -> float | None:
     return speed
 
 
+def simulated_site(site: Any, up_b: Any) -> dict[str, Any]:
+    """The site and pose a scenario simulates as a countdown needs them: ``lat_deg``, ``height_m``,
+    ``azimuth_deg`` (of ``azimuth_axis``, the reference axis), ``gravity_m_s2`` (None: normal
+    gravity at the height) and ``up_axis`` (the body axis that points up)."""
+    from sinsbench.core.attitude import axis_name
+
+    return {
+        "lat_deg": round(math.degrees(site.latitude_rad), 9),
+        "height_m": float(site.height_m),
+        "azimuth_deg": round(math.degrees(site.azimuth_rad) % 360.0, 9),
+        "azimuth_axis": axis_name(site.reference_axis_b),
+        "gravity_m_s2": site.gravity_m_s2,
+        "up_axis": axis_name(up_b),
+    }
+
+
+def countdown_options(where: dict[str, Any], pose: dict[str, Any]) -> list[str]:
+    """The ``sinsbench countdown`` options that fit the simulated block: its link (``where``: the
+    address's ``kind`` and ``port``, or ``interface``, ``channel`` and ``node_id``) and its site
+    (:func:`simulated_site`)."""
+    if where["kind"] == "uart":
+        link = ["--link", "uart", "--port", str(where["port"])]
+    else:
+        link = ["--link", "canopen", "--interface", str(where["interface"]), "--channel", str(where["channel"])]
+        link += ["--node-id", str(where["node_id"])]
+    site = ["--lat", f"{pose['lat_deg']:g}", "--alt", f"{pose['height_m']:g}"]
+    if pose["gravity_m_s2"] is not None:
+        site += ["--gravity", f"{pose['gravity_m_s2']:g}"]
+    site += ["--azimuth", f"{pose['azimuth_deg']:g}", "--azimuth-axis", pose["azimuth_axis"]]
+    return link + site
+
+
 def run(args: argparse.Namespace, out: Console) -> int:
     import contextlib
+    import json
+    import shlex
     import signal
     import threading
 
@@ -104,7 +144,7 @@ def run(args: argparse.Namespace, out: Console) -> int:
     block = new_block(sc.spec, seed, transport)
     if args.link == "uart":
         check_line_rate(block.rate_hz, speed, args.baudrate)
-    elif bus is not None and bus.interface == "virtual":
+    elif bus is not None and bus.interface == "virtual" and not args.json:
         out.print("[yellow]note:[/] a python-can 'virtual' bus is seen only inside this process")
     with contextlib.ExitStack() as stack:
         try:
@@ -129,11 +169,26 @@ def run(args: argparse.Namespace, out: Console) -> int:
         else:
             where = f"CANopen node 0x{address.node_id or 0:02X} on {bus.interface} {bus.channel}"
         pace = "as fast as read" if speed is None else f"{speed:g}× real time"
-        out.print(
-            f"SINS-R1 virtual block ({sc.name}, seed {seed}, {block.rate_hz} Hz, {pace}) listening on {where}",
-            soft_wrap=True,
-        )
-        print(address.port if address.kind == "uart" else where, flush=True)  # machine-readable last line
+        pose = simulated_site(sc.spec.site, sc.spec.up_b)
+        link_info: dict[str, Any] = {"kind": address.kind, "port": address.port}
+        if bus is not None:
+            link_info.update(interface=bus.interface, channel=bus.channel, node_id=address.node_id or args.node_id)
+        options = countdown_options(link_info, pose)
+        if args.json:  # one object on stdout, nothing else
+            told = {**link_info, **pose, "scenario": sc.name, "seed": seed, "countdown": options}
+            print(json.dumps(told), flush=True)
+        else:
+            out.print(
+                f"SINS-R1 virtual block ({sc.name}, seed {seed}, {block.rate_hz} Hz, {pace}) listening on {where}",
+                soft_wrap=True,
+            )
+            print(address.port if address.kind == "uart" else where, flush=True)  # machine-readable second line
+            out.print(
+                f"it stands at latitude {pose['lat_deg']:g}°, height {pose['height_m']:g} m, {pose['up_axis']} up, "
+                f"its {pose['azimuth_axis']} axis at azimuth {pose['azimuth_deg']:g}°; count down against it with:",
+                soft_wrap=True,
+            )
+            out.print("  sinsbench countdown " + shlex.join(options), soft_wrap=True, markup=False, highlight=False)
         stop = threading.Event()
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
         with contextlib.suppress(KeyboardInterrupt):

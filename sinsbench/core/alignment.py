@@ -11,6 +11,7 @@ from numpy.typing import NDArray
 
 from sinsbench.core.attitude import tangent_from_up_and_reference
 from sinsbench.core.earth import W_IE
+from sinsbench.core.pose_check import most_horizontal_axis
 from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H
 
@@ -90,8 +91,9 @@ def align(
     sigma (:data:`GYRO_DRIFT_PRIOR`).
 
     With ``site.azimuth_rad`` set: up from the mean specific force, tangent axis 1 along the
-    horizontal projection of ``site.reference_axis_b``. Without it: gyrocompassing, north from the
-    horizontal part of the mean angular rate. Raises ValueError for data that cannot be aligned.
+    horizontal projection of ``site.reference_axis_b`` (none named: the most horizontal body axis).
+    Without it: gyrocompassing, north from the horizontal part of the mean angular rate. Raises
+    ValueError for data that cannot be aligned.
     """
     DV = np.atleast_2d(DV)
     DTH = np.atleast_2d(DTH)
@@ -105,10 +107,11 @@ def align(
             f"mean specific force {g_meas:.4f} m/s² is not gravity ({site.g:.4f} m/s²): is the block still?"
         )
     up_b = f_b / g_meas
+    ref_b = site.reference_axis_b if site.reference_axis_given else most_horizontal_axis(up_b)
     tilt_sigma = float(np.sqrt(np.sum(f_sig**2 * (1 - up_b**2)))) / g_meas
     horiz = W_IE * math.cos(site.latitude_rad)
     if site.azimuth_rad is not None:
-        C_bt = tangent_from_up_and_reference(up_b, site.reference_axis_b)
+        C_bt = tangent_from_up_and_reference(up_b, ref_b)
         n_s = DV.shape[0] * dt
         return Alignment(C_bt, float(site.azimuth_rad), "surveyed", 0.0, tilt_sigma, f_b, w_b, n_s, 0.0, 0.0, horiz)
     if horiz < 0.2 * W_IE:
@@ -118,7 +121,7 @@ def align(
     w_h = w_b - np.dot(w_b, up_b) * up_b
     north_b = w_h / np.linalg.norm(w_h)
     east_b = np.cross(north_b, up_b)
-    C_bt = tangent_from_up_and_reference(up_b, site.reference_axis_b)
+    C_bt = tangent_from_up_and_reference(up_b, ref_b)
     h = C_bt[0]
     az = math.atan2(float(np.dot(h, east_b)), float(np.dot(h, north_b))) % (2 * math.pi)
     az_noise = float(np.sqrt(np.sum((w_sig * east_b) ** 2))) / horiz

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,6 +22,8 @@ class Site:
             the block's reference axis, rad; ``None`` when unknown (the block gyrocompasses).
         reference_axis_b: the body axis the azimuth refers to, unit vector (default +X).
         gravity_m_s2: local gravity override, m/s²; ``None`` uses WGS-84 normal gravity.
+        reference_axis_given: False when nobody named the reference axis: the session takes the
+            most horizontal body axis of the pose it measures (``reference_axis_b`` until then).
     """
 
     latitude_rad: float
@@ -29,6 +31,7 @@ class Site:
     azimuth_rad: float | None = None
     reference_axis_b: NDArray[np.float64] = field(default_factory=lambda: np.array([1.0, 0.0, 0.0]))
     gravity_m_s2: float | None = None
+    reference_axis_given: bool = True
 
     def __post_init__(self) -> None:
         if not -math.pi / 2 <= self.latitude_rad <= math.pi / 2:
@@ -43,6 +46,13 @@ class Site:
             return float(self.gravity_m_s2)
         return normal_gravity(self.latitude_rad, self.height_m)
 
+    @property
+    def gravity_source(self) -> str:
+        """Where :attr:`g` comes from, in words: surveyed, or the model at the site's height."""
+        if self.gravity_m_s2 is not None:
+            return "surveyed"
+        return f"WGS-84 normal gravity at {math.degrees(self.latitude_rad):.4f}° and {self.height_m:g} m"
+
     def w_ie_t(self, azimuth_rad: float | None = None) -> NDArray[np.float64]:
         """Earth rate in the tangent frame, rad/s, for this site's (or the given) azimuth."""
         az = self.azimuth_rad if azimuth_rad is None else azimuth_rad
@@ -52,4 +62,8 @@ class Site:
 
     def with_azimuth(self, azimuth_rad: float | None) -> Site:
         """A copy with another azimuth (``None`` for unknown)."""
-        return Site(self.latitude_rad, self.height_m, azimuth_rad, self.reference_axis_b, self.gravity_m_s2)
+        return replace(self, azimuth_rad=azimuth_rad)
+
+    def with_reference_axis(self, reference_axis_b: NDArray[np.float64]) -> Site:
+        """A copy whose azimuth refers to ``reference_axis_b`` (a unit body axis), now given."""
+        return replace(self, reference_axis_b=np.asarray(reference_axis_b, dtype=float), reference_axis_given=True)

@@ -25,7 +25,8 @@ def read_site(t: Table) -> Site:
     az = t.number("azimuth_deg", None, lo=-360.0, hi=360.0, unit="°")
     ref = t.axis("reference_axis", "+X")
     g = t.number("gravity_m_s2", None, lo=9.7, hi=9.9, unit="m/s²")
-    return Site(lat * DEG, height, None if az is None else az * DEG, ref, g)
+    given = t.has("reference_axis")  # none: the session takes the pose's most horizontal body axis
+    return Site(lat * DEG, height, None if az is None else az * DEG, ref, g, reference_axis_given=given)
 
 
 def load_site(path: str | Path) -> Site:

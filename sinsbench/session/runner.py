@@ -37,11 +37,12 @@ import numpy as np
 
 from sinsbench import __version__
 from sinsbench.core.alignment import Alignment
-from sinsbench.core.attitude import axis_name, tangent_from_up_and_reference
+from sinsbench.core.attitude import tangent_from_up_and_reference
 from sinsbench.core.coefficients import CoefficientSet, Corrections
 from sinsbench.core.countdown import Countdown, check_countdown
 from sinsbench.core.earth import W_IE
 from sinsbench.core.motion import MotionMonitor, check_motion
+from sinsbench.core.pose_check import PoseError, check_gravity, check_still_pose
 from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, MG, PPM
 from sinsbench.estimators import ESTIMATORS, check_session_length, make_estimator
@@ -93,10 +94,6 @@ if TYPE_CHECKING:
 
 __all__ = ["DEAD_LINK_S", "ConfirmState", "LiveView", "Session", "SessionAborted", "SessionConfig"]
 
-GRAVITY_MARGIN = 1.0 * MG
-"""How far |f| of a still block may differ from the site's gravity beyond the profile's f_b limit,
-m/s² (noise, scale-factor errors): more is a wrong site (latitude, height, gravity) or a block whose
-vertical correction would exceed its limit anyway."""
 TURN_SHOWN_SHARE = 0.5
 """Share of a plan's commanded turn the stream must show turning (rad swept in the pieces read as
 turning) before the slew counts as seen."""
@@ -318,21 +315,26 @@ class Session:
         self.previous = self.link.read_corrections()
         if mapping is not None:
             self.link.read_layout(mapping)  # CANopen: the TPDO mapping checked above, before the stream starts
+        self._ident = ident
+        self._write_meta()
+        if self.record is not None:
+            self.record.coefficients("before", self.lab, *self.previous)
+        self._event("identity", **asdict(ident))
+
+    def _write_meta(self) -> None:
         if self.record is not None:
             self.record.meta(
                 session_meta(
                     __version__,
                     self.link_info,
-                    p.path,
+                    self.profile.path,
                     self.site,
                     asdict(self.config),
-                    asdict(ident),
+                    asdict(self._ident),
                     [q.to_dict() for q in self.link.layout],
                     self.profile.noise.wander.to_dict(),
                 )
             )
-            self.record.coefficients("before", self.lab, *self.previous)
-        self._event("identity", **asdict(ident))
 
     def _settle(self) -> None:
         """Wait for the spin motor, warm-up and a still block, then check the pose against the
@@ -435,36 +437,14 @@ class Session:
 
     def _check_pose(self, f_b: np.ndarray) -> None:
         """Refuse a pose the site cannot describe, from the mean specific force ``f_b`` (m/s², body
-        axes) of the first still window: gravity's magnitude off the site's by more than the
-        profile's f_b limit + :data:`GRAVITY_MARGIN` (a wrong latitude, height or gravity), or an
-        azimuth reference axis within 5° of the vertical (its azimuth is undefined)."""
-        g_meas = float(np.linalg.norm(f_b))
-        up_b = f_b / g_meas
-        ref = np.asarray(self.site.reference_axis_b, dtype=float)
-        ref_up_deg = float(np.degrees(np.arccos(np.clip(abs(np.dot(ref / np.linalg.norm(ref), up_b)), 0.0, 1.0))))
-        tol = self.profile.review.f_limit + GRAVITY_MARGIN
-        self._event(
-            "pose",
-            up_b=up_b,
-            gravity_measured_m_s2=g_meas,
-            gravity_site_m_s2=self.site.g,
-            reference_axis_b=ref,
-            reference_axis_from_vertical_deg=ref_up_deg,
-        )
-        if abs(g_meas - self.site.g) > tol:
-            raise SessionAborted(
-                f"the block measures gravity {g_meas:.5f} m/s², the site's is {self.site.g:.5f} m/s² "
-                f"({(g_meas - self.site.g) / MG:+.2f} mg; at most ±{tol / MG:.1f} mg accepted): check the site's "
-                "latitude, height and gravity (or the block's calibration)"
-            )
-        try:
-            tangent_from_up_and_reference(up_b, ref)
-        except ValueError:
-            raise SessionAborted(
-                f"the azimuth reference axis {axis_name(ref)} is {ref_up_deg:.1f}° from the vertical in this pose "
-                f"(up is {axis_name(np.round(up_b, 3))} in body axes), so it has no azimuth: name a horizontal "
-                "body axis (--azimuth-axis, or the site file's reference_axis)"
-            ) from None
+        axes) of the first still window, and take its reference axis (``core/pose_check.py``)."""
+        pose = check_still_pose(self.site, f_b, self.profile.review.f_limit)
+        self._event("pose", **pose.event())
+        if pose.error is not None:
+            raise SessionAborted(str(pose.error))
+        if pose.reference_axis_chosen:  # the record says the axis the estimate refers to
+            self.site = pose.site
+            self._write_meta()
 
     def _align(self, est: Estimator) -> Alignment:
         n = round(self.config.align_seconds * self.view.rate_hz)
@@ -777,13 +757,10 @@ class Session:
         self._event("turned", label=dwell.label, turntable_reported_t_rad=reported, **check.to_dict())
         if not check.reached:  # the plan fit's error, with what the block's gyros measured through the slew
             raise PoseNotReachedError(i, dwell.label, check)
-        g_meas = float(np.linalg.norm(f_ref))
-        tol = lim.f_limit + GRAVITY_MARGIN
-        if abs(g_meas - self.site.g) > tol:
-            raise SessionAborted(
-                f"pose {i + 1}: the block measures gravity {g_meas:.5f} m/s², the site's is {self.site.g:.5f} m/s² "
-                f"({(g_meas - self.site.g) / MG:+.2f} mg; at most ±{tol / MG:.1f} mg accepted); nothing was written"
-            )
+        try:
+            check_gravity(float(np.linalg.norm(f_ref)), self.site, lim.f_limit)
+        except PoseError as exc:
+            raise SessionAborted(f"pose {i + 1}: {exc}; nothing was written") from None
         self._still_f_b, self._motion_ref = f_ref, (f_ref, w_ref)
         # the stages of this pose are judged against its own still window, the net-turn test's history
         self._still = MotionMonitor(self.dt, f_ref, w_ref, lim.still)
