@@ -1,7 +1,8 @@
 """The history in real sessions (``sinsbench demo`` on the virtual block over a python-can
-virtual bus): the sessions accumulate in the default history (XDG_DATA_HOME), ``history SERIAL``
-shows them and plots them, a block whose Y gyro jumped by 10 σ is a NO-GO naming the figure, the
-same block without the jump is written, and a history that cannot be reached blocks nothing."""
+virtual bus): the sessions accumulate in the virtual blocks' history (XDG_DATA_HOME), never in the
+user's fleet history, marked virtual; ``history --virtual SERIAL`` shows them and plots them, a
+block whose Y gyro jumped by 10 σ is a NO-GO naming the figure, the same block without the jump is
+written, and a history that cannot be reached blocks nothing."""
 
 from __future__ import annotations
 
@@ -21,6 +22,7 @@ from sinsbench.cli import main
 from sinsbench.core.units import DEG_PER_H
 from sinsbench.files.resources import profiles_dir
 from sinsbench.history.entry import entry_from_record
+from sinsbench.history.hook import virtual_history_path
 from sinsbench.history.store import HistoryStore, default_history_path
 
 from .conftest import short_settle_args
@@ -56,7 +58,7 @@ def fleet(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Fleet]:
         recs = [root / "first", root / "jumped", root / "again"]
         code0, first = cap.demo(recs[0])
         e = entry_from_record(recs[0])
-        with HistoryStore() as store:
+        with HistoryStore(virtual_history_path()) as store:
             for i, k in enumerate(SCATTER):
                 earlier = tuple(dataclasses.replace(c, value=c.value + k * c.sigma) for c in e.corrections)
                 t = e.started_s - (3 - i) * 30 * DAY
@@ -98,29 +100,36 @@ class _Capture:
         return code, json.loads(buf.getvalue().strip().splitlines()[-1])
 
 
-def test_demo_sessions_accumulate_in_the_default_history(fleet: Fleet, monkeypatch: pytest.MonkeyPatch,
-                                                        capsys: pytest.CaptureFixture[str]) -> None:
+def test_demo_sessions_stay_out_of_the_fleet_history(fleet: Fleet, monkeypatch: pytest.MonkeyPatch,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
     monkeypatch.setenv("XDG_DATA_HOME", str(fleet.xdg))
-    assert default_history_path().is_file()
-    assert all(r["history"]["stored"] for r in fleet.results)
+    assert all(r["history"]["stored"] for r in fleet.results)  # three demos, each stored...
+    assert not default_history_path().exists()  # ...but not in the user's fleet history
     assert main(["history", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["blocks"] == []
+    assert main(["history", "import", *map(str, fleet.records)]) == 0  # an import routes them aside too
+    assert "virtual blocks' history" in capsys.readouterr().out
+    with HistoryStore() as fleet_store:
+        assert fleet_store.count() == 0
+    assert main(["history", "--virtual", "--json"]) == 0
     (block,) = json.loads(capsys.readouterr().out)["blocks"]
     assert block["serial"] == "1" and block["sessions"] == 6 and block["written"] == 5  # the jump wrote nothing
-    assert main(["history", "1", "--json"]) == 0
+    assert main(["history", "--virtual", "1", "--json"]) == 0
     got = json.loads(capsys.readouterr().out)
     by_digest = {s["digest"]: s for s in got["sessions"]}
     for rec, res in zip(fleet.records, fleet.results, strict=True):
         s = by_digest[entry_from_record(rec).digest]
-        assert s["status"] == res["status"] and s["record_path"] == str(rec.resolve())
+        assert s["status"] == res["status"] and s["record_path"] == str(rec.resolve()) and s["virtual"]
         g = {c["name"]: c for c in s["corrections"]}["g_b Y"]
         assert g["value_si"] == res["corrections"]["g_b"]["value_rad_s"][1]
         assert g["sigma_si"] == res["corrections"]["g_b"]["sigma_rad_s"][1]
-    assert got["trends"]["g_b Y"]["sessions"] == 5 and got["trends"]["g_b Y"]["linear"]
-    assert main(["history", "1"]) == 0
+    assert got["trends"]["g_b Y"]["sessions"] == 5 and got["trends"]["g_b Y"]["linear"]  # over three months
+    assert main(["history", "--virtual", "1"]) == 0
     table = capsys.readouterr().out
-    assert "serial 1: 6 sessions" in table and "no-go" in table and "trend per correction" in table
-    assert main(["history", "1", "--csv"]) == 0
+    assert "serial 1: 6 sessions" in table and "no-go (virtual)" in table and "trend per correction" in table
+    assert main(["history", "--virtual", "1", "--csv"]) == 0
     assert len(capsys.readouterr().out.strip().splitlines()) == 1 + 6 * 6
+    assert main(["history", "--virtual", "--history", "x.sqlite"]) == 2
 
 
 def test_a_block_whose_y_gyro_jumped_10_sigma_is_a_no_go(fleet: Fleet) -> None:
@@ -153,7 +162,8 @@ def test_the_same_block_without_the_jump_is_written(fleet: Fleet) -> None:
 def test_history_plot_draws_the_block(fleet: Fleet, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     pytest.importorskip("matplotlib")
     png = tmp_path / "drift.png"
-    assert main(["history", "1", "--plot", str(png), "--history", str(fleet.xdg / "sinsbench" / "history.sqlite")]) == 0
+    h = str(fleet.xdg / "sinsbench" / "virtual-history.sqlite")
+    assert main(["history", "1", "--plot", str(png), "--history", h]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
     assert f"plot: {png}" in capsys.readouterr().out
 
@@ -161,7 +171,7 @@ def test_history_plot_draws_the_block(fleet: Fleet, tmp_path: Path, capsys: pyte
 def test_history_plot_without_matplotlib_says_how(fleet: Fleet, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                                  capsys: pytest.CaptureFixture[str]) -> None:
     monkeypatch.setitem(sys.modules, "matplotlib", None)  # import matplotlib: ModuleNotFoundError
-    h = str(fleet.xdg / "sinsbench" / "history.sqlite")
+    h = str(fleet.xdg / "sinsbench" / "virtual-history.sqlite")
     assert main(["history", "1", "--plot", str(tmp_path / "x.png"), "--history", h]) == 3
     assert "pip install 'sinsbench[plots]'" in capsys.readouterr().err and not (tmp_path / "x.png").exists()
 
@@ -206,7 +216,7 @@ def test_the_live_view_shows_the_blocks_trend_beside_the_estimate(fleet: Fleet) 
     from sinsbench.history.hook import SessionHistory
     from sinsbench.session.runner import LiveView
 
-    h = SessionHistory(str(fleet.xdg / "sinsbench" / "history.sqlite"), load_profile(), None)
+    h = SessionHistory(str(fleet.xdg / "sinsbench" / "virtual-history.sqlite"), load_profile(), None)
     predicted = h.predicted("1")
     assert set(predicted) == {"f_b X", "g_b X", "g_b Y", "g_b Z"}  # the axes the X-up block observed
     v = LiveView(history_predicted=predicted)

@@ -182,3 +182,16 @@ def test_the_profile_history_keys(tmp_path: Path) -> None:
     p.write_text(text.replace("min_sessions = 3", "min_sessions = 3\nbogus = 1"))
     with pytest.raises(ConfigError, match="bogus"):
         load_profile(p)
+
+
+def test_sessions_within_a_day_are_the_blocks_scatter_not_its_trend() -> None:
+    """Four sessions ten minutes apart: no slope from them (their spread is scatter); the same
+    four spread over a month give one."""
+    y = np.array([1.0, 1.3, 0.8, 1.6]) * 1e-5
+    sigma = np.full(4, 5e-7)
+    minutes = fit_trend(T0 + np.arange(4) * 600.0, y, sigma)
+    assert minutes is not None and not minutes.linear and minutes.slope == 0.0 and minutes.slope_sigma == 0.0
+    assert minutes.crossing(1e-6, T0 + 1800.0) is None  # no "due for calibration" from minutes
+    assert float(minutes.predict(T0)[0]) == pytest.approx(y.mean(), rel=0.05) and minutes.tau > 0
+    month = fit_trend(T0 + np.arange(4) * 10 * DAY, y, sigma)
+    assert month is not None and month.linear and month.slope != 0.0

@@ -408,19 +408,26 @@ def test_records_list_and_show_with_operator_and_notes(tmp_path: Path, capsys: p
     rows = {r["record"]: r for r in json.loads(capsys.readouterr().out)}
     assert set(rows) == {"s1", "s2"}
     s1 = rows["s1"]
-    assert s1["status"] == "written" and s1["serial"] == 1 and s1["operator"] == "A. Tester"
+    assert s1["status"] == "written" and s1["serial"] == 1 and s1["operator"] == "A. Tester" and s1["virtual"]
+    assert meta["virtual_block"] == {"scenario": "quiet", "seed": 1}
     assert s1["written"]["corrections"] == result["written"]["corrections"]
     assert s1["site"].startswith("35.6900°, 1190 m")
     assert rows["s2"]["status"] == "incomplete" and any("meta.json unreadable" in p for p in rows["s2"]["problems"])
     assert main(["records", "list", "--dir", str(rec)]) == 0
     text = capsys.readouterr().out
     assert "s1" in text and "written" in text and "incomplete" in text and "A. Tester" in text
+    assert "virtual" in text
     assert main(["records", "show", "s1", "--dir", str(rec), "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
     assert d["notes"] == "pad 2 [dry]" and d["review"]["go"] and "capture.log" in d["files"]
     assert main(["records", "show", str(rec / "s1")]) == 0
     text = capsys.readouterr().out
-    assert "pad 2 [dry]" in text and "f_b (mg)" in text
+    assert "pad 2 [dry]" in text and "f_b (mg)" in text and "a virtual block (scenario quiet, seed 1)" in text
+    assert "observed axes" in text and "[True" not in text and "False" not in text  # no Python list
+    from sinsbench.commands.records_cmd import _observable_text
+
+    assert _observable_text(d["corrections"]["f_b"]["observable"]) == "X"  # the X-up block sees f_b X only
+    assert _observable_text([True, True, True]) == "X Y Z" and _observable_text([False] * 3) == "none"
     assert main(["records", "show", "nope", "--dir", str(rec)]) == 3
     assert main(["records", "--dir", str(tmp_path / "none")]) == 3
     assert "no such folder" in capsys.readouterr().err

@@ -123,7 +123,7 @@ def _one(
         cfg = replace(cfg, **config)
     make = partial(make_link, profile=profile, reply_timeout_s=IN_PROCESS_REPLY_TIMEOUT_S)
     with connect(block, "uart-pty", make) as h:
-        record = RecordWriter(folder / "record")
+        record = RecordWriter(folder / "record", {"virtual_block": {"scenario": sc.name, "seed": seed}})
         h.link.start_capture(record.open_uart_capture())
         # each move from the block time the session has read, not from wherever the unpaced block has got to
         table = VirtualTurntable(block, start_lead_s=UNPACED_LEAD_S) if plan is not None else None

@@ -44,6 +44,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--history", metavar="PATH|URL", help="a SQLite file or postgresql://… (default: the user's data folder)"
     )
+    p.add_argument(
+        "--virtual",
+        action="store_true",
+        help="the virtual blocks' history (where demo sessions go), not the fleet's",
+    )
     p.add_argument("--profile", default="sins-r1", help="device profile: [history] due_days, [review] limits")
     out = p.add_mutually_exclusive_group()
     out.add_argument("--json", action="store_true", help="JSON (SI units) instead of tables")
@@ -70,10 +75,19 @@ def _date(t_s: float) -> str:
     return time.strftime("%Y-%m-%d", time.gmtime(t_s))
 
 
+def _target(args: argparse.Namespace) -> Any:
+    """The history the options name: ``--history``, else the virtual blocks' with ``--virtual``, else the fleet's."""
+    if args.history is None and getattr(args, "virtual", False):
+        from sinsbench.history.hook import virtual_history_path
+
+        return virtual_history_path()
+    return args.history
+
+
 def _open(args: argparse.Namespace) -> Any:
     from sinsbench.history.store import HistoryStore
 
-    return HistoryStore(args.history)
+    return HistoryStore(_target(args))
 
 
 def run(args: argparse.Namespace, out: Console) -> int:
@@ -81,6 +95,9 @@ def run(args: argparse.Namespace, out: Console) -> int:
 
     err = Console(stderr=True)
     what = list(args.what)
+    if getattr(args, "virtual", False) and args.history is not None:
+        err.print("[red]error:[/] history: give --history PATH or --virtual, not both")
+        return EXIT_USAGE
     try:
         if what and what[0] == "import":
             if len(what) < 2:
@@ -122,6 +139,8 @@ def _import(args: argparse.Namespace, out: Console, err: Console, paths: list[Pa
 
     rows: list[dict[str, Any]] = []
     bad = 0
+    aside: list[Any] = []  # a virtual block's sessions, kept out of the fleet's default history
+    fleet = _target(args) is None
     with _open(args) as store:
         for folder in _record_folders(paths):
             try:
@@ -132,6 +151,9 @@ def _import(args: argparse.Namespace, out: Console, err: Console, paths: list[Pa
                 if not args.json:
                     err.print(f"[red]refused:[/] {escape(str(exc))}", soft_wrap=True)
                 continue
+            if fleet and entry.virtual:
+                aside.append((folder, entry))
+                continue
             new = store.add(entry)
             rows.append({"record": str(folder), "stored": new, "digest": entry.digest, "serial": entry.serial})
             if not args.json:
@@ -139,6 +161,22 @@ def _import(args: argparse.Namespace, out: Console, err: Console, paths: list[Pa
                 what = f"block {entry.serial or '?'}, {entry.status}"
                 out.print(f"{escape(str(folder))}: {word} ({what})", soft_wrap=True)
         total = store.count()
+    if aside:
+        from sinsbench.history.hook import virtual_history_path
+        from sinsbench.history.store import HistoryStore
+
+        with HistoryStore(virtual_history_path()) as virtual:
+            for folder, entry in aside:
+                new = virtual.add(entry)
+                rows.append({"record": str(folder), "stored": new, "digest": entry.digest, "serial": entry.serial,
+                             "virtual": True})
+                if not args.json:
+                    word = "stored" if new else "already"
+                    out.print(
+                        f"{escape(str(folder))}: a virtual block's session, {word} in the virtual blocks' history "
+                        "(sinsbench history --virtual), not the fleet's",
+                        soft_wrap=True,
+                    )
     if args.json:
         print(json.dumps({"records": rows, "history_sessions": total}))
     else:
@@ -173,7 +211,8 @@ def _blocks(args: argparse.Namespace, out: Console) -> int:
     if not rows:
         out.print(f"the history ({escape(where)}) holds no sessions yet")
         return EXIT_OK
-    t = Table(title=f"blocks in the history ({where})", title_justify="left")
+    whose = "virtual blocks" if getattr(args, "virtual", False) else "blocks"
+    t = Table(title=f"{whose} in the history ({where})", title_justify="left")
     for col in ("serial", "name", "sessions", "written", "first", "last", "last status"):
         t.add_column(col, justify="right" if col in ("sessions", "written") else "left")
     for r in rows:
@@ -249,6 +288,7 @@ def _entry_dict(e: Any) -> dict[str, Any]:
         "block_holds_set": e.block_holds_set,
         "record_path": e.record_path,
         "operator": e.operator,
+        "virtual": e.virtual,
         "corrections": [
             {"name": c.name, "kind": c.kind, "axis": c.axis, "value_si": c.value, "sigma_si": c.sigma,
              "observable": c.observable, "to_write_si": c.to_write}
@@ -328,7 +368,7 @@ def _print_block(out: Console, serial: str, entries: list[Any], trends: dict[str
     for kind, axis in seen:
         t.add_column(f"{kind} {AXES[axis]} {_unit(kind)}", justify="right")
     for e in entries:
-        cells = [e.started_utc.replace("T", " ")[:16], e.status]
+        cells = [e.started_utc.replace("T", " ")[:16], e.status + (" (virtual)" if e.virtual else "")]
         if temps:
             cells.append("" if e.temperature_c is None else f"{e.temperature_c:.1f}")
         for kind, axis in seen:
@@ -353,6 +393,8 @@ def _print_block(out: Console, serial: str, entries: list[Any], trends: dict[str
             f"{_fmt(kind, tr['slope_si_per_month'])} ± {_sig(kind, tr['slope_sigma_si_per_s'] * 2629800.0)} {u}"
             if tr["linear"]
             else "— (fewer than 3)"
+            if tr["sessions"] < 3
+            else "— (within a day: scatter)"
         )
         lo, hi = tr["prediction_95_si"]
         reach = tr["reaches_limit_utc"]
@@ -420,6 +462,11 @@ def plot_block(serial: str, entries: list[Any], trends: dict[str, Any], path: Pa
             ax.grid(True, alpha=0.3)
     axes[0, 0].legend(fontsize=7, loc="best")
     fig.suptitle(f"block {serial}: drift of the calibration over its sessions")
+    import matplotlib.dates as mdates
+
+    for ax in axes[-1]:
+        ax.xaxis.set_major_formatter(mdates.DateFormatter("%Y-%m-%d %H:%M", tz=dt.UTC))
+        ax.set_xlabel("date (UTC)")
     fig.autofmt_xdate()
     fig.tight_layout()
     fig.savefig(path, dpi=100)

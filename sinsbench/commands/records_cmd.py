@@ -129,6 +129,7 @@ def summarise(folder: Path) -> dict[str, Any] | None:
         "written_text": _written_text(result) if result is not None else "?",
         "operator": (meta or {}).get("operator"),
         "notes": (meta or {}).get("notes"),
+        "virtual": (meta or {}).get("virtual_block") is not None,
         "problems": problems,
     }
 
@@ -163,6 +164,8 @@ def _list_table(rows: list[dict[str, Any]], root: Path) -> Table:
     for r in rows:
         style = _STYLE.get(r["status"], "dim")
         status = f"[{style}]{escape(r['status'])}[/]"
+        if r.get("virtual"):
+            status += "\n[dim]virtual block[/]"
         if r["problems"]:
             status += "\n[dim]" + escape("; ".join(p.split(" (")[0] for p in r["problems"])) + "[/]"
         when = (r["when_utc"] or "?").replace("T", " ")[:16]
@@ -209,6 +212,7 @@ def detail(folder: Path) -> dict[str, Any]:
         **row,
         "duration_s": last_t,
         "link": meta.get("link"),
+        "virtual_block": meta.get("virtual_block"),
         "profile": meta.get("profile"),
         "config": meta.get("config"),
         "identity": meta.get("identity") or result.get("block"),
@@ -226,6 +230,15 @@ def _fmt3(values: Any, scale: float, fmt: str) -> str:
         return "?"
 
 
+def _observable_text(flags: Any) -> str:
+    """The axes the pose observes, in words: ``X``, ``X Y Z``, or ``none``."""
+    try:
+        axes = [a for a, f in zip("XYZ", flags, strict=True) if bool(f)]
+    except (TypeError, ValueError):
+        return "?"
+    return " ".join(axes) or "none"
+
+
 def _show(d: dict[str, Any], out: Console) -> None:
     t = Table(title=f"session record {escape(d['path'])}", show_header=False)
     t.add_column(justify="right")
@@ -237,7 +250,10 @@ def _show(d: dict[str, Any], out: Console) -> None:
     t.add_row("when (UTC)", f"{d['when_utc'] or '?'}{dur_text}")
     ident = d.get("identity") or {}
     block = f"{ident.get('name', '?')} serial {ident.get('serial', '?')}"
-    t.add_row("block", escape(f"{block}, coefficients rev {ident.get('coefficient_revision', '?')}"))
+    vb = d.get("virtual_block")
+    if isinstance(vb, dict):
+        block += f", a virtual block (scenario {vb.get('scenario', '?')}, seed {vb.get('seed', '?')})"
+    t.add_row("block", escape(f"{block}, coefficients revision {ident.get('coefficient_revision', '?')}"))
     t.add_row("site", escape(d["site"] or "?"))
     if d.get("link"):
         t.add_row("link", escape(", ".join(f"{k} {v}" for k, v in d["link"].items())))
@@ -259,7 +275,7 @@ def _show(d: dict[str, Any], out: Console) -> None:
     c = d.get("corrections")
     if isinstance(c, dict) and "f_b" in c and "g_b" in c:
         ct = Table(title="corrections (estimate ± 1σ; what was to be written)")
-        for col in ("", "estimate", "1σ", "to write", "observable"):
+        for col in ("", "estimate", "1σ", "to write", "observed axes"):
             ct.add_column(col, justify="right")
         for label, part, si, scale, digits in (
             ("f_b (mg)", c["f_b"], "m_s2", MG, 4),
@@ -270,7 +286,7 @@ def _show(d: dict[str, Any], out: Console) -> None:
                 _fmt3(part.get(f"value_{si}"), scale, f"+.{digits}f"),
                 _fmt3(part.get(f"sigma_{si}"), scale, f".{digits}f"),
                 _fmt3(part.get(f"to_write_{si}"), scale, f"+.{digits}f"),
-                str(part.get("observable")),
+                _observable_text(part.get("observable")),
             )
         out.print(ct)
 

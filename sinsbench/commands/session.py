@@ -233,6 +233,7 @@ def _run(
     extra: dict[str, Any] | None = None,
     config: SessionConfig | None = None,
     turntable: Turntable | None = None,
+    virtual: dict[str, Any] | None = None,
 ) -> tuple[SessionResult, Session]:
     config = config or _config(args)
     serial = "block"
@@ -241,7 +242,10 @@ def _run(
     except Exception:
         pass
     folder = Path(args.record) if args.record else default_record_dir(serial)
-    record = RecordWriter(folder, {"operator": args.operator, "notes": args.notes})
+    meta_extra: dict[str, Any] = {"operator": args.operator, "notes": args.notes}
+    if virtual is not None:  # a virtual block (its scenario, seed): marked, and kept out of the fleet history
+        meta_extra["virtual_block"] = virtual
+    record = RecordWriter(folder, meta_extra)
     link.start_capture(record.open_capture(info["kind"], args.capture_format))
 
     def emit(ev: dict[str, Any]) -> None:
@@ -256,7 +260,9 @@ def _run(
             if args.json:
                 emit(ev)
 
-        history = SessionHistory(where, profile, None if args.json else out, history_event, folder)
+        history = SessionHistory(
+            where, profile, None if args.json else out, history_event, folder, virtual=virtual is not None
+        )
     session = Session(
         link, profile, site, config, record, on_event=emit if args.json else None, link_info=info,
         history_check=history.check if history is not None else None, turntable=turntable,
@@ -412,6 +418,7 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
             {"demo_truth": {"f_b_m_s2": truth.f_b, "g_b_rad_s": truth.g_b}},
             config,
             table,
+            virtual={"scenario": sc.name, "seed": seed},
         )
         # the truth to compare, referred to the end of the countdown (bias wander and warm-up included)
         # and in the launch pose (a plan's last dwell)

@@ -74,7 +74,8 @@ class SessionEntry:
         written: the result's ``written`` object (what was written, verified, what the block holds).
         verified: whether the write was verified; block_holds_set: ``new``/``old``/``none``/``unknown``.
         record_path: where the record folder was when stored.
-        operator, notes, link_kind: from the record.
+        operator, notes, link_kind: from the record (``link_kind`` "virtual uart", say, for a
+            virtual block's).
         corrections: one :class:`Correction` per kind and axis (empty: no estimate was made).
     """
 
@@ -99,6 +100,11 @@ class SessionEntry:
     notes: str | None = None
     link_kind: str | None = None
     corrections: tuple[Correction, ...] = ()
+
+    @property
+    def virtual(self) -> bool:
+        """Whether the session ran on a virtual block (its record says so: ``link_kind`` "virtual …")."""
+        return (self.link_kind or "").startswith("virtual")
 
     @property
     def coefficient_crc(self) -> int | None:
@@ -245,6 +251,7 @@ def entry_from_record(folder: str | Path) -> SessionEntry:
     link = meta.get("link") if isinstance(meta.get("link"), dict) else {}
     site = meta.get("site") if isinstance(meta.get("site"), dict) else {}
     up = pose.get("up_b") if pose else None
+    kind = (link or {}).get("kind")
     return SessionEntry(
         digest=record_digest(folder),
         serial=None if serial is None else str(serial),
@@ -265,6 +272,6 @@ def entry_from_record(folder: str | Path) -> SessionEntry:
         record_path=str(folder.resolve()),
         operator=meta.get("operator"),
         notes=meta.get("notes"),
-        link_kind=(link or {}).get("kind"),
+        link_kind=f"virtual {kind}" if meta.get("virtual_block") else kind,
         corrections=_corrections(result),
     )

@@ -25,6 +25,16 @@ from sinsbench.session.review import Review
 
 OFF = ("off", "none", "no")
 """``--history off``: neither checked nor stored."""
+VIRTUAL_HISTORY = "virtual-history.sqlite"
+"""The file, beside the user's fleet history, that holds the sessions of virtual blocks."""
+
+
+def virtual_history_path() -> Path:
+    """Where the sessions of virtual blocks (``demo``) go by default: beside the fleet history,
+    never in it (a virtual block's serial is no real block's, and its runs are no fleet's trend)."""
+    from sinsbench.history.store import default_history_path
+
+    return default_history_path().with_name(VIRTUAL_HISTORY)
 
 
 def estimate_corrections(est: Estimate) -> list[Correction]:
@@ -49,6 +59,8 @@ class SessionHistory:
         console: where the lines for people go (None: nowhere, e.g. with ``--json``).
         on_event: the session's event sink (the record and ``--json``): gets the ``history`` event.
         record_folder: the session's record folder (named in the line an unreachable history prints).
+        virtual: the block is a virtual one: with no ``target``, its own history
+            (:func:`virtual_history_path`), not the user's fleet.
     """
 
     def __init__(
@@ -58,8 +70,9 @@ class SessionHistory:
         console: Console | None,
         on_event: Callable[[dict[str, Any]], None] | None = None,
         record_folder: Path | None = None,
+        virtual: bool = False,
     ) -> None:
-        self.target = target
+        self.target: str | Path | None = virtual_history_path() if target is None and virtual else target
         self.profile = profile
         self.console = console
         self.on_event = on_event

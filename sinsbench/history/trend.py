@@ -8,9 +8,11 @@ Model: session ``i`` at time ``t_i`` (s) estimated ``y_i`` with its own 1σ ``σ
 where ``τ`` is the between-session scatter the sessions' own σ do not explain (turn-on bias,
 storage shocks, temperature). ``a``, ``b`` are fitted by weighted least squares with weights
 ``1 / (σ_i² + τ²)``, and ``τ²`` by Paule–Mandel: the smallest ``τ² ≥ 0`` for which the weighted
-residuals' χ² equals its degrees of freedom ``n - p``. With fewer than three sessions the trend is
-a constant (``p = 1``: a line through two points would claim a slope it cannot know), with one it
-is that session's value with τ unknown (0).
+residuals' χ² equals its degrees of freedom ``n - p``. With fewer than three sessions, or
+sessions spanning less than :data:`MIN_TREND_SPAN_S` (one day: sessions minutes apart are the
+block's scatter, not its drift), the trend is a constant (``p = 1``: a line through two points, or
+through a morning's sessions, would claim a slope it cannot know), with one it is that session's
+value with τ unknown (0).
 
 The predicted true value at ``t`` has the variance ``x(t)ᵀ C x(t) + τ²`` (``C`` the fit's
 covariance; the 95 % interval uses Student's t with ``n - p`` degrees of freedom when τ was
@@ -26,6 +28,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+MIN_TREND_SPAN_S = 86400.0
+"""The shortest span of sessions a drift rate is fitted over, s: within a day the sessions show
+the block's session-to-session scatter, not how it drifts."""
 Z95 = 1.959963984540054
 """Two-sided 95 % normal quantile (the interval's factor when τ is not estimated)."""
 
@@ -77,7 +82,8 @@ class Trend:
 
     @property
     def linear(self) -> bool:
-        return self.dof >= 1 and self.n >= 3
+        """Whether a drift rate was fitted (three or more sessions over at least :data:`MIN_TREND_SPAN_S`)."""
+        return self.dof >= 1 and self.n >= 3 and float(self.cov[1, 1]) > 0.0
 
     def predict(self, t_s: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """(value, 1σ) of the block's true correction at ``t_s`` (UNIX s): the line's own
@@ -139,7 +145,7 @@ def fit_trend(t_s: ArrayLike, y: ArrayLike, sigma: ArrayLike) -> Trend | None:
         return None
     t0 = float(t.mean())
     dt = t - t0
-    linear = n >= 3 and float(np.ptp(dt)) > 0.0
+    linear = n >= 3 and float(np.ptp(dt)) >= MIN_TREND_SPAN_S
     A = np.column_stack([np.ones(n), dt]) if linear else np.ones((n, 1))
     p = A.shape[1]
     dof = n - p
