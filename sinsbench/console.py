@@ -30,7 +30,7 @@ from sinsbench.session.outcomes import SessionAborted
 from sinsbench.session.result import SessionResult
 from sinsbench.session.review import Review, direction_text, sigma_text
 from sinsbench.session.runner import Session
-from sinsbench.session.view import DEAD_LINK_S, ConfirmState, LiveView
+from sinsbench.session.view import DEAD_LINK_S, ConfirmState, LiveView, stamp_text
 
 _FINAL = {
     "written": ("WRITTEN", "bold white on green"),
@@ -61,16 +61,31 @@ def site_text(site: Site) -> str:
 
 
 def _human(name: str, x: float) -> str:
-    return f"{x / MG:+.4f} mg" if name.startswith("f") else f"{x / DEG_PER_H:+.4f} °/h"
+    """mg or °/h to 4 decimals; an exact 0 as ``0``, a value too small for 4 decimals in full."""
+    unit, scale = ("mg", MG) if name.startswith("f") else ("°/h", DEG_PER_H)
+    if x == 0.0:
+        return f"0 {unit}"
+    return f"{x / scale:+.4f} {unit}" if abs(x / scale) >= 5e-5 else f"{x / scale:+.1e} {unit}"
 
 
 def _si(name: str, x: float) -> str:
-    return f"{x:+.4e} m/s²" if name.startswith("f") else f"{x:+.4e} rad/s"
+    unit = "m/s²" if name.startswith("f") else "rad/s"
+    return f"0 {unit}" if x == 0.0 else f"{x:+.4e} {unit}"
 
 
-def render_confirm(c: ConfirmState, now: float | None = None) -> RenderableType:
-    """The confirmation: what will be written (mg or °/h beside SI), what 0x2300 holds now and
-    whether it is applied, the prompt with a visible ``[y/N]`` and its time left, then the answer."""
+def gravity_note(site: Site) -> str:
+    """Where the confirmation says what the vertical accelerometer correction holds beside the bias."""
+    return (
+        f"gravity used {site.g:.5f} m/s² ({site.gravity_source}): the vertical accelerometer correction "
+        "absorbs any error of it, as if it were a bias"
+    )
+
+
+def render_confirm(c: ConfirmState, now: float | None = None, gravity: str = "") -> RenderableType:
+    """The confirmation: what will be written (mg or °/h beside SI; an exact 0 where nothing is),
+    what 0x2300 holds now (its stamp in ISO UTC) and whether it is applied, the gravity the
+    vertical correction absorbs the error of (``gravity``, :func:`gravity_note`), the prompt with
+    a visible ``[y/N]`` and its time left, then the answer."""
     t = Table(title="about to write to 0x2300 (volatile pre-launch corrections)", expand=False)
     for col in ("term", "to write", "to write (SI)", "0x2300 now", "observable"):
         t.add_column(col, justify="right")
@@ -82,18 +97,22 @@ def render_confirm(c: ConfirmState, now: float | None = None) -> RenderableType:
             _human(it.name, it.written),
             _si(it.name, it.written),
             now_v,
-            "yes" if it.observable else Text("no (writes 0)" if it.written == 0 else "no", style="yellow"),
+            "yes"
+            if it.observable
+            else Text("no (writes 0)" if it.written == 0 else "no (the observed direction's share)", style="yellow"),
         )
     if c.previous is None:
         held = Text("0x2300 was not read: what the block applies now is unknown", style="yellow")
     else:
         _, stamp, apply = c.previous
         held = Text(
-            f"0x2300 now: stamp {stamp}, "
+            f"0x2300 now: stamp {stamp_text(stamp)}, "
             + ("APPLIED (sub 8 = 1): an earlier session's corrections" if apply else "not applied (sub 8 = 0)")
             + "; after the write: applied (sub 8 = 1), verified by reading back"
         )
     parts: list[RenderableType] = [t]
+    if gravity:
+        parts.append(Text(gravity, style="dim"))
     if c.scale:
         st = Table(
             title="and to 0x2100 subs 1–6 (accelerometer S±, in RAM: not stored; a power-up brings back the lab's)",
@@ -165,9 +184,9 @@ def _corrections_table(v: LiveView, verdict: Review | None) -> _Drawn:
     """Each correction's running estimate, 1σ and observability; after the review, the written
     vector (``P_b · value``, method.md §6) and, below, the directions the pose observes. Laid out
     again only when a cell changed (:class:`_Drawn`)."""
-    title = "running estimate (cumulative)" if verdict is None else "estimate and what is written"
+    title = "running estimate (cumulative)" if verdict is None else "estimate and what is to be written"
     predicted = v.history_predicted  # the block's own trend from the fleet history (sinsbench/history)
-    cols = ("term", "estimate", "1σ", "observable") + (() if verdict is None else ("written",))
+    cols = ("term", "estimate", "1σ", "observable") + (() if verdict is None else ("to write",))
     cols += ("this block's trend",) if predicted else ()
     rows: list[list[Text | str]] = []
     caption: str | None = None
@@ -190,14 +209,16 @@ def _corrections_table(v: LiveView, verdict: Review | None) -> _Drawn:
                 )
             else:
                 seen = "—" if obs is None else ("yes" if obs[i] else Text("no", style="yellow"))
-            row = [
-                name,
-                "—" if vals is None else f"{vals[i] / scale:+.4f} {unit}",
-                "—" if sig is None or not np.isfinite(sig[i]) else f"{sig[i] / scale:.4f} {unit}",
-                seen,
-            ]
+            prior = obs is not None and not obs[i]  # the data say nothing of it: what is shown is the prior
+            value_cell: Text | str = "—" if vals is None else f"{vals[i] / scale:+.4f} {unit}"
+            sigma_cell: Text | str = "—" if sig is None or not np.isfinite(sig[i]) else f"{sig[i] / scale:.4f} {unit}"
+            if prior and vals is not None:
+                value_cell = Text(f"{value_cell} (prior)", style="dim")
+            if prior and isinstance(sigma_cell, str) and sigma_cell != "—":
+                sigma_cell = Text(f"{sigma_cell} (prior)", style="dim")
+            row = [name, value_cell, sigma_cell, seen]
             if verdict is not None:
-                row.append(f"{written[name] / scale:+.4f} {unit}")
+                row.append(_human(kind, float(written[name])))
             if predicted:
                 p = predicted.get(name)
                 row.append("—" if p is None else f"{p[0] / scale:+.4f} ± {p[1] / scale:.4f} {unit}")
@@ -232,11 +253,13 @@ def render(
     verdict: Review | None = None,
     now: float | None = None,
     wall: float | None = None,
-    bus: str | None = None,
+    bus: Text | str | None = None,
+    gravity: str = "",
 ) -> RenderableType:
     """The console screen for the current state (``verdict``: the review, once there is one;
     ``now``: ``time.monotonic()``, ``wall``: ``time.time()``, both for tests; default the clocks;
-    ``bus``: the CAN bus load measured, in words)."""
+    ``bus``: the CAN bus load measured, in words (:func:`bus_text`); ``gravity``: what the
+    confirmation says of the gravity used, :func:`gravity_note`)."""
     ident = v.identity
     wall = time.time() if wall is None else wall
     head = Text.assemble(
@@ -312,12 +335,12 @@ def render(
         parts.append(
             Panel(Text("  " + "; ".join(trouble), style="bold white on red"), title="TROUBLE", border_style="red")
         )
-    if v.confirm is not None:
-        parts.append(render_confirm(v.confirm, now))
     warned = Text("".join(f"\n ! {w}" for w in v.warnings), style="bold yellow")
-    if v.verdict is not None and v.status is None:
+    if v.verdict is not None and v.status is None:  # the review's verdict above the question it leads to
         style = "bold white on green" if v.verdict == "GO" else "bold white on red"
         parts.append(Panel(Group(Text(f" {v.verdict} ", style=style, justify="center"), warned), title="review"))
+    if v.confirm is not None:
+        parts.append(render_confirm(v.confirm, now, gravity))
     if v.status is not None:
         word, style = _FINAL.get(v.status, (v.status.upper(), "bold"))
         said = "" if v.verdict is None else f"review: {v.verdict}\n"
@@ -398,18 +421,33 @@ class ConsoleUI:
         session.confirm = self.confirm
         self._session = session
         meter, bitrate = _bus_meter(session)
-        bus = (lambda: bus_text(meter, bitrate)) if meter is not None and bitrate else (lambda: None)
+        virtual = session.link_info.get("interface") == "virtual"
+        bus = (lambda: bus_text(meter, bitrate, virtual)) if meter is not None and bitrate else (lambda: None)
+        forward = session.on_event
+
+        def on_event(ev: dict[str, Any]) -> None:  # the pose tells what it observes, before any estimate
+            if ev.get("event") == "pose" and ev.get("fits_site", True):
+                site = session.site
+                session.view.observe_pose(ev["up_b"], ev["reference_axis_b"], site.azimuth_rad)
+            if forward is not None:
+                forward(ev)
+
+        session.on_event = on_event
         try:
             with Live(
-                get_renderable=lambda: render(session.view, self.site, session.verdict, bus=bus()),
+                get_renderable=lambda: render(
+                    session.view, self.site, session.verdict, bus=bus(), gravity=gravity_note(session.site)
+                ),
                 console=self.console,
                 refresh_per_second=4,
                 transient=False,
             ) as live:
                 self._live = live
                 result = session.run()
-                live.update(render(session.view, self.site, session.verdict, bus=bus()), refresh=True)
+                shown = render(session.view, self.site, session.verdict, bus=bus(), gravity=gravity_note(session.site))
+                live.update(shown, refresh=True)
         finally:
+            session.on_event = forward
             if meter is not None:
                 session.link.unwatch_frames(meter)
         self._live = None
@@ -430,12 +468,25 @@ def _bus_meter(session: Session) -> tuple[Any, int | None]:
     return meter, info.get("bitrate") or 1_000_000
 
 
-def bus_text(meter: Any, bitrate: int) -> str:
-    """``bus load 10.1 % of 1000 kbit/s measured (820 frames/s)``, or that it is being measured."""
+def bus_text(meter: Any, bitrate: int, virtual: bool = False) -> Text:
+    """``bus load 10.1 % of 1000 kbit/s measured (820 frames/s)``, or that it is being measured;
+    red above the stream's budget (:data:`~sinsbench.protocol.bus_budget.BUS_LOAD_LIMIT`); on a
+    python-can virtual bus (``virtual``, unpaced: frames as fast as the host makes them) it says
+    that the figure is no real bus's load."""
+    from sinsbench.protocol.bus_budget import BUS_LOAD_LIMIT
+
     share, fps = meter.share(bitrate)
     if share is None:
-        return f"bus load at {bitrate / 1e3:g} kbit/s: measuring"
-    return f"bus load {share:.1%} of {bitrate / 1e3:g} kbit/s measured ({fps:.0f} frames/s)"
+        return Text(f"bus load at {bitrate / 1e3:g} kbit/s: measuring")
+    out = Text(
+        f"bus load {share:.1%} of {bitrate / 1e3:g} kbit/s measured ({fps:.0f} frames/s)",
+        style="bold red" if share > BUS_LOAD_LIMIT else "",
+    )
+    if virtual:
+        out.append(" on an unpaced virtual bus: as fast as the host runs, not a real bus's load", style="dim")
+    elif share > BUS_LOAD_LIMIT:
+        out.append(f" — over the {BUS_LOAD_LIMIT:.0%} budget", style="bold red")
+    return out
 
 
 def summary_line(result: SessionResult) -> str:

@@ -13,6 +13,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 from rich.console import Console
 
@@ -25,7 +26,7 @@ from sinsbench.core.units import DEG, DEG_PER_H, MG
 from sinsbench.files.device_profile import load_profile
 from sinsbench.protocol.samples import STATUS_GYRO_FAULT
 from sinsbench.session.records import RecordWriter
-from sinsbench.session.review import Item
+from sinsbench.session.review import Item, Review
 from sinsbench.session.runner import ConfirmState, LiveView, Session, SessionConfig
 from sinsbench.sim.scenarios import load_scenario
 
@@ -135,7 +136,10 @@ def test_the_confirmation_shows_what_will_be_written_beside_what_the_block_holds
     assert "+0.3500 mg" in out and f"{0.35 * MG:+.4e} m/s²" in out  # mg beside SI
     assert "+2.0000 °/h" in out and f"{2.0 * DEG_PER_H:+.4e} rad/s" in out
     assert "+0.1000 mg" in out and "+0.5000 °/h" in out  # what 0x2300 holds now
-    assert "stamp 1700000000" in out and "APPLIED (sub 8 = 1)" in out
+    assert "stamp 2023-11-14T22:13:20Z" in out and "APPLIED (sub 8 = 1)" in out  # ISO UTC, as status shows
+    assert "written" not in out.replace("nothing written", "").replace("writes nothing", "")
+    assert "to write" in out
+    assert out.index(" GO ") < out.index("[y/N]")  # the review's GO above the question
     v.confirm.answer = "no"
     v.status, v.message = "aborted", "the operator did not confirm the write (answered no); nothing was written"
     out = text(v, now=600.0)
@@ -143,6 +147,70 @@ def test_the_confirmation_shows_what_will_be_written_beside_what_the_block_holds
     v.confirm = ConfirmState(_items(), (Corrections(), 0, 0), 120.0, 0.0, answer="timeout")
     out = text(v, now=600.0)
     assert "no answer within 120 s — nothing written" in out and "not applied (sub 8 = 0)" in out
+
+
+def test_the_confirmation_shows_exact_zeros_the_gravity_and_to_write_in_the_table() -> None:
+    from sinsbench.console import _human, gravity_note
+    from sinsbench.session.review import Direction
+
+    items = _items()
+    items[1] = Item("f_b Y", 3e-8, 1e-3, False, 0.0, True)  # unobservable, nothing written: exact 0
+    items[2] = Item("f_b Z", 0.35 * MG, 1e-6, True, 0.35 * MG, True)
+    items[0] = Item("f_b X", 1e-8, 1e-3, False, -2.4393e-09, True)  # the observed up's share, not 0
+    v = LiveView(phase="confirm", identity=IDENT, rate_hz=200, still=True, verdict="GO")
+    v.confirm = ConfirmState(items, (Corrections(), 0, 0), 120.0, 618.0)
+    site = Site(35.69 * DEG, 1190.0, 47.0 * DEG, parse_axis("+Y"))
+    con = Console(record=True, width=200, file=open(os.devnull, "w"))
+    up = Direction("f_b", np.array([0.0, 0.0, 1.0]), 0.35 * MG, 1e-6, True)
+    verdict = Review(True, items, [], Corrections(), [up])
+    con.print(render(v, "", verdict, now=500.0, wall=0.0, gravity=gravity_note(site)))
+    out = con.export_text()
+    con.file.close()
+    row_y = next(ln for ln in out.splitlines() if "f_b Y" in ln and "m/s²" in ln)
+    assert "0 mg" in row_y and "0 m/s²" in row_y and "no (writes 0)" in row_y and "e-" not in row_y
+    row_x = next(ln for ln in out.splitlines() if "f_b X" in ln and "m/s²" in ln)
+    assert "no (the observed direction's share)" in row_x and "-2.4393e-09 m/s²" in row_x
+    assert "estimate and what is to be written" in out and "stamp none (0)" in out
+    assert f"gravity used {site.g:.5f} m/s² (WGS-84 normal gravity at 35.6900° and 1190 m)" in out
+    assert "absorbs any error of it" in out
+    assert _human("f_b Y", 0.0) == "0 mg" and _human("g_b X", 0.0) == "0 °/h"
+    assert _human("f_b X", -2.4393e-09) == f"{-2.4393e-09 / MG:+.1e} mg"
+
+
+def test_the_live_view_shows_the_poses_observability_from_the_start_and_marks_a_prior() -> None:
+    v = LiveView(phase="align", identity=IDENT, rate_hz=200, still=True)
+    v.observe_pose([1.0, 0.0, 0.0], [0.0, 1.0, 0.0], 47.0 * DEG)  # X up, azimuth surveyed
+    assert v.f_observable.tolist() == [True, False, False] and v.g_observable.tolist() == [True, True, True]
+    v.running = Corrections([0.04 * MG, 0.0, 0.0], [1.0 * DEG_PER_H, 0.0, 0.0])
+    v.f_sigma, v.g_sigma = np.array([0.01, 0.1021, 0.1021]) * MG, np.full(3, 0.2 * DEG_PER_H)
+    out = text(v)
+    row_y = next(ln for ln in out.splitlines() if "f_b Y" in ln)
+    assert "(prior)" in row_y and "0.1021 mg (prior)" in row_y and "no" in row_y
+    row_x = next(ln for ln in out.splitlines() if "f_b X" in ln)
+    assert "prior" not in row_x and "yes" in row_x
+    gyro = LiveView()
+    gyro.observe_pose([0.0, 0.0, 1.0], [1.0, 0.0, 0.0], None)  # gyrocompassing: the gyros wait for north
+    assert gyro.f_observable.tolist() == [False, False, True] and gyro.g_observable is None
+
+
+def test_the_bus_load_says_an_unpaced_virtual_bus_and_is_red_over_the_budget() -> None:
+    from sinsbench.console import bus_text
+
+    class Meter:
+        def __init__(self, share: float | None) -> None:
+            self.value = share
+
+        def share(self, bitrate: int) -> tuple[float | None, float]:
+            return self.value, 8121.0
+
+    virtual = bus_text(Meter(0.98), 1_000_000, virtual=True)
+    assert "98.0%" in virtual.plain and "unpaced virtual bus" in virtual.plain
+    assert "red" in str(virtual.style)  # over the 90 % budget: red, virtual or not
+    real = bus_text(Meter(0.95), 1_000_000)
+    assert "red" in str(real.style) and "over the 90% budget" in real.plain
+    ok = bus_text(Meter(0.10), 1_000_000)
+    assert "red" not in str(ok.style) and "virtual" not in ok.plain
+    assert "measuring" in bus_text(Meter(None), 500_000).plain
 
 
 # --- sessions through the real links ---------------------------------------------------------
@@ -369,7 +437,7 @@ def test_a_no_says_that_an_earlier_sessions_corrections_are_still_applied(tmp_pa
     )
     msg = result["message"]
     assert result["status"] == "aborted" and "did not confirm" in msg and "nothing was written" in msg
-    assert "still applies an earlier session's corrections (0x2300 stamp 1700000000" in msg
+    assert "still applies an earlier session's corrections (0x2300 stamp 2023-11-14T22:13:20Z" in msg
     assert "+0.2000] mg" in msg and "[+1.0000, +0.0000, +0.0000] °/h" in msg
     assert apply == 1 and held == pytest.approx(earlier, rel=1e-6)  # untouched
 

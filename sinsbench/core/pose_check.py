@@ -119,3 +119,14 @@ def check_still_pose(site: Site, f_b: ArrayLike, f_limit_m_s2: float) -> StillPo
             "most horizontal one"
         )
     return StillPose(up_b, g_meas, resolved, math.degrees(from_vertical), chosen, error)
+
+
+def gravity_dict(site: Site) -> dict[str, Any]:
+    """For result.json: the gravity used (m/s²), its source, and that the vertical accelerometer
+    correction absorbs any error of it."""
+    return {
+        "used_m_s2": site.g,
+        "source": "surveyed" if site.gravity_m_s2 is not None else "model",
+        "source_text": site.gravity_source,
+        "absorbed_by": "the vertical accelerometer correction (f_b along the measured up)",
+    }

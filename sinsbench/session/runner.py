@@ -42,7 +42,7 @@ from sinsbench.core.coefficients import CoefficientSet, Corrections
 from sinsbench.core.countdown import Countdown, check_countdown
 from sinsbench.core.earth import W_IE
 from sinsbench.core.motion import MotionMonitor, check_motion
-from sinsbench.core.pose_check import PoseError, check_gravity, check_still_pose
+from sinsbench.core.pose_check import PoseError, check_gravity, check_still_pose, gravity_dict
 from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, MG, PPM
 from sinsbench.estimators import ESTIMATORS, check_session_length, make_estimator
@@ -78,7 +78,7 @@ from sinsbench.session.result import (
 )
 from sinsbench.session.review import NoiseMonitor, Review, review, wander_beyond_dict, wander_warnings
 from sinsbench.session.stream import StreamReader, window
-from sinsbench.session.view import DEAD_LINK_S, ConfirmState, LiveView
+from sinsbench.session.view import DEAD_LINK_S, ConfirmState, LiveView, stamp_text
 from sinsbench.session.writeback import (
     ScaleWrite,
     WriteOutcome,
@@ -943,7 +943,7 @@ class Session:
         f = ", ".join(f"{x / MG:+.4f}" for x in c.f_b)
         g = ", ".join(f"{x / DEG_PER_H:+.4f}" for x in c.g_b)
         return (
-            f"; the block still applies an earlier session's corrections (0x2300 stamp {stamp}: "
+            f"; the block still applies an earlier session's corrections (0x2300 stamp {stamp_text(stamp)}: "
             f"f_b [{f}] mg, g_b [{g}] °/h)"
         )
 
@@ -1107,6 +1107,7 @@ class Session:
         if self.noise is not None and self.noise.samples:
             out.extra["noise"] = self.noise.to_dict(self.config.stage_seconds)
         out.extra["wander_spec"] = self.profile.noise.wander.described()  # what the estimator was given
+        out.extra["gravity"] = gravity_dict(self.site)  # its error is in the vertical f_b, not a bias
         if self.plan is not None:
             out.extra["plan"] = {
                 "name": self.plan.name,

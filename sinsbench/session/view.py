@@ -9,10 +9,19 @@ from typing import Any
 
 import numpy as np
 
+from sinsbench.core.attitude import tangent_from_up_and_reference
 from sinsbench.core.coefficients import Corrections
+from sinsbench.core.observability import still_pose
 
 DEAD_LINK_S = 0.5
 """Seconds without a sample, while the session reads the stream, before the view says the link is dead."""
+
+
+def stamp_text(stamp: int) -> str:
+    """A 0x2300 session stamp (UNIX s) as ISO-8601 UTC, as ``status`` shows times; 0 is no stamp."""
+    if stamp <= 0:
+        return "none (0)"
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(stamp))
 
 
 @dataclass
@@ -89,6 +98,19 @@ class LiveView:
     temperature_rate_c_per_min: float | None = None  # its rate over the profile's window, °C/min
     noise: list[Any] = field(default_factory=list)  # the noise table against the spec (review.NoiseRow), live
     wander_spec: str = ""  # the specified bias wander the estimator carries, µg and °/h (WanderSpec.text)
+
+    def observe_pose(self, up_b: Any, reference_axis_b: Any, azimuth_rad: float | None) -> None:
+        """What a still pose observes, shown before any estimate (the estimate's own observability
+        replaces it): the accelerometers along the measured up ``up_b`` (body axes), the gyros
+        along every axis when the azimuth (rad, of ``reference_axis_b``) is surveyed; gyrocompassing,
+        the gyros wait for the alignment (north is not known yet)."""
+        if self.f_observable is not None:
+            return
+        C_bt = tangent_from_up_and_reference(np.asarray(up_b, float), np.asarray(reference_axis_b, float))
+        obs = still_pose(C_bt, 0.0 if azimuth_rad is None else azimuth_rad, azimuth_rad is None)
+        self.f_observable = obs.f_observable_b
+        if azimuth_rad is not None:
+            self.g_observable = obs.g_observable_b
 
     def noise_text(self) -> str:
         """The noise figures against the spec on one line (empty before the first reading):
