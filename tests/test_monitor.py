@@ -68,3 +68,41 @@ def test_monitor_is_registered_lazily() -> None:
     from sinsbench.cli import COMMANDS
 
     assert COMMANDS["monitor"][0] == "monitor"
+
+
+def _iv(**kw):
+    from sinsbench.commands.monitor import Interval
+
+    base = dict(t_s=12.0, samples=100, rate_hz=200.0, seq=7, block_time_s=1.0, f_b=[9.79, 0.0, 0.0],
+                w_b=[0.0, 0.0, 0.0], status=0, status_names=[], lost=0, bad_frames=0, interval_s=0.5,
+                total_samples=2400)
+    base.update(kw)
+    return Interval(**base)
+
+
+def test_the_screen_says_what_counts_per_interval_and_what_since_the_start() -> None:
+    from rich.console import Console
+
+    from sinsbench.commands.monitor import plain_line, table
+
+    line = plain_line(_iv())
+    assert "since start, 2400 samples" in line and "this 0.50 s: 100 samples" in line and "lost 0 bad 0" in line
+    lossy = _iv(lost=1195, lost_new=5)
+    assert "LOST 1195 (+5 this interval)" in plain_line(lossy)
+    con = Console(record=True, width=160, color_system="truecolor", file=open(os.devnull, "w"))
+    con.print(table(lossy, "t"))
+    rows = {str(seg.text).strip(): seg.style for seg in con.render(table(lossy, "t")) if "lost" in seg.text}
+    (style,) = [s for t, s in rows.items() if t.startswith("lost 1195")]
+    assert style is not None and style.bgcolor is not None and style.bgcolor.name == "red"  # highlighted
+    text = con.export_text()
+    assert "since start" in text and "this interval" in text and "12.0 s, 2400 samples" in text
+    con.file.close()
+    clean = Console(record=True, width=160, color_system="truecolor", file=open(os.devnull, "w"))
+    assert all(seg.style is None or seg.style.bgcolor is None for seg in clean.render(table(_iv(), "t")))
+
+
+def test_the_revision_is_shown_as_cia_301_lays_it_out() -> None:
+    from sinsbench.commands.monitor import revision_text
+
+    assert revision_text(0x00010000) == "1.0" and revision_text(65536) == "1.0"
+    assert revision_text(0x00020003) == "2.3" and revision_text(0) == "0.0"

@@ -42,7 +42,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 @dataclass
 class Interval:
-    """What one refresh shows (SI; the view converts for people)."""
+    """What one refresh shows (SI; the view converts for people). ``t_s``, ``total_samples``,
+    ``lost`` and ``bad_frames`` count since the monitor started; ``samples``, ``lost_new`` and the
+    means are this interval's (``interval_s`` long)."""
 
     t_s: float
     samples: int
@@ -60,11 +62,21 @@ class Interval:
     emcy: str | None = None
     frames_per_s: float | None = None
     load: float | None = None  # measured share of the bit rate
+    interval_s: float = 0.0
+    total_samples: int = 0
+    lost_new: int = 0  # lost in this interval
+
+
+def revision_text(revision: int) -> str:
+    """The 0x1018 sub 3 revision number as CiA 301 lays it out: major (upper 16 bits) . minor
+    (lower 16 bits), ``1.0`` for 0x00010000."""
+    return f"{(revision >> 16) & 0xFFFF}.{revision & 0xFFFF}"
 
 
 def _interval(
-    t_s: float, dt_s: float, batches: list[Any], ident: Any, link: Any, meter: FrameMeter | None, bitrate: int | None
-) -> Interval:
+    t_s: float, dt_s: float, batches: list[Any], ident: Any, link: Any, meter: FrameMeter | None, bitrate: int | None,
+    lost_before: int = 0,
+) -> Interval:  # fmt: skip
     import numpy as np
 
     from sinsbench.commands.status import status_bits
@@ -87,6 +99,9 @@ def _interval(
         status_bits(int(np.bitwise_or.reduce(b.status))) if n else [],
         int(link.stats.lost),
         int(link.stats.bad_frames),
+        interval_s=dt_s,
+        total_samples=int(link.stats.samples),
+        lost_new=max(int(link.stats.lost) - lost_before, 0),
     )
     if meter is not None:
         iv.nmt = link.nmt_state()
@@ -111,13 +126,19 @@ def plain_line(iv: Interval) -> str:
     """One line per interval (no terminal)."""
     import math
 
-    parts = [f"t={iv.t_s:7.2f}s", f"{iv.rate_hz:7.1f} Hz", f"seq {iv.seq if iv.seq is not None else '—'}"]
+    parts = [
+        f"t={iv.t_s:7.2f}s since start, {iv.total_samples} samples",
+        f"this {iv.interval_s:.2f} s: {iv.samples} samples",
+        f"{iv.rate_hz:7.1f} Hz",
+        f"seq {iv.seq if iv.seq is not None else '—'}",
+    ]
     if iv.f_b is not None and iv.w_b is not None:
         parts.append(f"f_b {_vec(iv.f_b, 1.0, '+.5f')} m/s² = {_vec(iv.f_b, MG, '+.2f')} mg")
         parts.append(f"|f| {math.sqrt(sum(v * v for v in iv.f_b)):.5f} m/s²")
         parts.append(f"w_b {_vec(iv.w_b, 1.0, '+.3e')} rad/s = {_vec(iv.w_b, DEG_PER_H, '+.3f')} °/h")
     parts.append("status " + (", ".join(iv.status_names) or "all clear" if iv.status is not None else "—"))
-    parts.append(f"lost {iv.lost} bad {iv.bad_frames}")
+    lost = f"LOST {iv.lost} (+{iv.lost_new} this interval)" if iv.lost else "lost 0"
+    parts.append(f"{lost} bad {iv.bad_frames} (since start)")
     if iv.nmt is not None or iv.heartbeat is not None:
         parts.append(f"NMT {iv.nmt} heartbeat {iv.heartbeat} EMCY {iv.emcy}")
     if iv.frames_per_s is not None:
@@ -133,7 +154,8 @@ def table(iv: Interval, title: str) -> Table:
     t = Table(title=title, show_header=False)
     t.add_column(justify="right")
     t.add_column()
-    t.add_row("time", f"{iv.t_s:.1f} s; {iv.samples} samples, {iv.rate_hz:.1f} Hz (block clock)")
+    t.add_row("since start", f"{iv.t_s:.1f} s, {iv.total_samples} samples")
+    t.add_row("this interval", f"{iv.interval_s:.2f} s: {iv.samples} samples, {iv.rate_hz:.1f} Hz (block clock)")
     bt = f"{iv.block_time_s:.3f} s" if iv.block_time_s is not None else "—"
     t.add_row("last sample", f"sequence {iv.seq if iv.seq is not None else '—'}, block time {bt}")
     if iv.f_b is not None and iv.w_b is not None:
@@ -144,7 +166,9 @@ def table(iv: Interval, title: str) -> Table:
         bad = [n for n in iv.status_names if not n.startswith("pre-launch")]
         names = ", ".join(iv.status_names) or "all clear"
         t.add_row("status", f"0x{iv.status:04X}: " + (f"[red]{escape(names)}[/]" if bad else escape(names)))
-    t.add_row("link", f"lost {iv.lost}, bad frames {iv.bad_frames}")
+    lost = f"[bold white on red]lost {iv.lost}[/] (+{iv.lost_new} this interval)" if iv.lost else "lost 0"
+    frames = f"[bold red]bad frames {iv.bad_frames}[/]" if iv.bad_frames else "bad frames 0"
+    t.add_row("link (since start)", f"{lost}, {frames}")
     if iv.nmt is not None or iv.heartbeat is not None:
         hb = iv.heartbeat if iv.heartbeat == "ok" else f"[red]{iv.heartbeat}[/]"
         t.add_row("CANopen", f"NMT {iv.nmt}, heartbeat {hb}, EMCY {iv.emcy}")
@@ -168,7 +192,7 @@ def run(args: argparse.Namespace, out: Console) -> int:
         match = "matches" if s["profile_matches"] else f"does NOT match the profile: {s['profile_mismatch']}"
         head = (
             f"{i['name']} serial {i['serial']} ({match}) on {link_text(info)}: vendor 0x{i['vendor_id']:08X}, "
-            f"product 0x{i['product_code']:08X}, rev {i['revision']}; {i['rate_hz']} Hz; "
+            f"product 0x{i['product_code']:08X}, revision {revision_text(i['revision'])}; {i['rate_hz']} Hz; "
             f"state {s['state']['nmt'] or 'unknown'}; "
             f"0x2300 {'applied' if s['corrections']['applied'] else 'not applied'}"
         )
@@ -210,7 +234,7 @@ def _loop(
         live = Live(console=out, auto_refresh=False)
         live.start()
     try:
-        mark = t0
+        mark, lost_before = t0, int(link.stats.lost)
         while end is None or time.monotonic() < end:
             batches = []
             stop = mark + args.interval if end is None else min(mark + args.interval, end)
@@ -221,8 +245,8 @@ def _loop(
             now = time.monotonic()
             if meter is not None and not batches:
                 link.heartbeat_ok()  # no stream: the host clock decides
-            iv = _interval(now - t0, now - mark, batches, ident, link, meter, bitrate)
-            mark = now
+            iv = _interval(now - t0, now - mark, batches, ident, link, meter, bitrate, lost_before)
+            mark, lost_before = now, iv.lost
             if live is not None:
                 live.update(table(iv, title), refresh=True)
             else:

@@ -172,7 +172,10 @@ def render(s: dict[str, Any], link_text: str, out: Console) -> None:
     who.add_row("device", f"{i['name']} serial {i['serial']} ({match} profile {s['profile']})")
     if s["profile_mismatch"]:
         who.add_row("mismatch", f"[red]{escape(s['profile_mismatch'])}[/]")
-    who.add_row("identity", f"vendor 0x{i['vendor_id']:08X}, product 0x{i['product_code']:08X}, rev {i['revision']}")
+    from sinsbench.commands.monitor import revision_text
+
+    rev = revision_text(i["revision"])
+    who.add_row("identity", f"vendor 0x{i['vendor_id']:08X}, product 0x{i['product_code']:08X}, revision {rev}")
     who.add_row("sampling", f"{i['rate_hz']} Hz, dv LSB {i['dv_lsb']:g} m/s, dθ LSB {i['dth_lsb']:g} rad")
     st = s["state"]
     state = st["nmt"] or "[red]unknown[/]"
