@@ -41,6 +41,11 @@ _FINAL = {
 }
 
 
+UNPACED_FACTOR = 1.2
+"""Samples read this much faster than the block's own rate: the virtual block is unpaced, and the bus
+load measured on its virtual bus is the host's speed, not a real bus's."""
+
+
 def _status_text(word: int) -> str:
     names = [name for bit, name in STATUS_NAMES.items() if word & bit]
     return ", ".join(names) if names else "all clear"
@@ -99,7 +104,7 @@ def render_confirm(c: ConfirmState, now: float | None = None, gravity: str = "")
             now_v,
             "yes"
             if it.observable
-            else Text("no (writes 0)" if it.written == 0 else "no (the observed direction's share)", style="yellow"),
+            else Text("no (writes 0)" if it.written == 0 else "no (≈ 0)", style="yellow"),
         )
     if c.previous is None:
         held = Text("0x2300 was not read: what the block applies now is unknown", style="yellow")
@@ -144,6 +149,7 @@ def render_confirm(c: ConfirmState, now: float | None = None, gravity: str = "")
             "no": ("answer: no — nothing written", "bold yellow"),
             "timeout": (f"no answer within {c.timeout_s:g} s — nothing written", "bold yellow"),
             "interrupted": ("interrupted — nothing written", "bold yellow"),
+            "no-terminal": ("no terminal — nothing written", "bold yellow"),
         }.get(c.answer, (c.answer, "bold"))
         prompt = Text.assemble(("Write these corrections to the block? [y/N] ", "bold"), said)
     return Panel(Group(*parts, held, prompt), title="confirm", border_style="cyan")
@@ -288,7 +294,7 @@ def render(
         ProgressBar(total=total, completed=min(v.phase_done, total)),
         f"{v.seconds_left:5.1f} s left" if v.phase_total else "",
     )
-    phase.add_row("", Text(v.message, style="dim"), "")
+    phase.add_row("", Text(v.message if v.status is None else "", style="dim"), "")  # the outcome says it once
     if v.dwells:  # a pose plan: which pose, and while turning what to turn (sinsbench.session.runner._turn)
         where = f"plan {v.plan}: pose {max(v.dwell, 1)} of {v.dwells}"
         phase.add_row(Text("plan", style="bold"), Text(where, style="bold cyan" if v.phase == "turn" else ""), "")
@@ -382,6 +388,8 @@ class ConsoleUI:
         confirmation thread and stops when the session stops waiting (timeout, Ctrl-C)."""
         fd = self._fd()
         if not self.console.is_terminal or fd is None or not os.isatty(fd):
+            if self._session is not None and self._session.view.confirm is not None:
+                self._session.view.confirm.answer = "no-terminal"
             raise SessionAborted(
                 "there is no terminal to ask the operator for confirmation; --yes writes without asking"
             )
@@ -422,7 +430,12 @@ class ConsoleUI:
         self._session = session
         meter, bitrate = _bus_meter(session)
         virtual = session.link_info.get("interface") == "virtual"
-        bus = (lambda: bus_text(meter, bitrate, virtual)) if meter is not None and bitrate else (lambda: None)
+
+        def unpaced() -> bool:  # samples arriving faster than the block's clock makes them: an unpaced virtual block
+            v = session.view
+            return virtual and bool(v.rate_hz) and v.measured_rate_hz > UNPACED_FACTOR * v.rate_hz
+
+        bus = (lambda: bus_text(meter, bitrate, unpaced())) if meter is not None and bitrate else (lambda: None)
         forward = session.on_event
 
         def on_event(ev: dict[str, Any]) -> None:  # the pose tells what it observes, before any estimate
@@ -468,11 +481,11 @@ def _bus_meter(session: Session) -> tuple[Any, int | None]:
     return meter, info.get("bitrate") or 1_000_000
 
 
-def bus_text(meter: Any, bitrate: int, virtual: bool = False) -> Text:
+def bus_text(meter: Any, bitrate: int, unpaced_virtual: bool = False) -> Text:
     """``bus load 10.1 % of 1000 kbit/s measured (820 frames/s)``, or that it is being measured;
-    red above the stream's budget (:data:`~sinsbench.protocol.bus_budget.BUS_LOAD_LIMIT`); on a
-    python-can virtual bus (``virtual``, unpaced: frames as fast as the host makes them) it says
-    that the figure is no real bus's load."""
+    red above the stream's budget (:data:`~sinsbench.protocol.bus_budget.BUS_LOAD_LIMIT`); on an
+    unpaced python-can virtual bus (``unpaced_virtual``: frames as fast as the host makes them) it
+    says that the figure is no real bus's load."""
     from sinsbench.protocol.bus_budget import BUS_LOAD_LIMIT
 
     share, fps = meter.share(bitrate)
@@ -482,7 +495,7 @@ def bus_text(meter: Any, bitrate: int, virtual: bool = False) -> Text:
         f"bus load {share:.1%} of {bitrate / 1e3:g} kbit/s measured ({fps:.0f} frames/s)",
         style="bold red" if share > BUS_LOAD_LIMIT else "",
     )
-    if virtual:
+    if unpaced_virtual:
         out.append(" on an unpaced virtual bus: as fast as the host runs, not a real bus's load", style="dim")
     elif share > BUS_LOAD_LIMIT:
         out.append(f" — over the {BUS_LOAD_LIMIT:.0%} budget", style="bold red")
@@ -490,13 +503,19 @@ def bus_text(meter: Any, bitrate: int, virtual: bool = False) -> Text:
 
 
 def summary_line(result: SessionResult) -> str:
-    """One line for the end of a run."""
-    c = result.corrections
-    if c is None:
-        return f"{result.status}: {result.message}"
-    f = np.asarray(c.f_b.to_write) / MG
-    g = np.asarray(c.g_b.to_write) / DEG_PER_H
+    """One line for the end of a run, after the live view's outcome (which said why): what was
+    written and verified, or that nothing was."""
+    w = result.written
+    if result.status != "written" or w is None:
+        return f"{result.status}: nothing written by this session (the outcome above says why)"
+    f = np.asarray(w.corrections.f_b) / MG
+    g = np.asarray(w.corrections.g_b) / DEG_PER_H
     return (
-        f"{result.status}: f_b = [{', '.join(f'{x:+.4f}' for x in f)}] mg, "
-        f"g_b = [{', '.join(f'{x:+.4f}' for x in g)}] °/h — {result.message}"
+        f"written and verified: f_b = [{', '.join(_num(x) for x in f)}] mg, "
+        f"g_b = [{', '.join(_num(x) for x in g)}] °/h in 0x2300, applied"
     )
+
+
+def _num(x: float) -> str:
+    """4 decimals, an exact 0 as ``0``."""
+    return "0" if x == 0.0 else f"{x:+.4f}"

@@ -169,7 +169,7 @@ def test_the_confirmation_shows_exact_zeros_the_gravity_and_to_write_in_the_tabl
     row_y = next(ln for ln in out.splitlines() if "f_b Y" in ln and "m/s²" in ln)
     assert "0 mg" in row_y and "0 m/s²" in row_y and "no (writes 0)" in row_y and "e-" not in row_y
     row_x = next(ln for ln in out.splitlines() if "f_b X" in ln and "m/s²" in ln)
-    assert "no (the observed direction's share)" in row_x and "-2.4393e-09 m/s²" in row_x
+    assert "no (≈ 0)" in row_x and "-2.4393e-09 m/s²" in row_x
     assert "estimate and what is to be written" in out and "stamp none (0)" in out
     assert f"gravity used {site.g:.5f} m/s² (WGS-84 normal gravity at 35.6900° and 1190 m)" in out
     assert "absorbs any error of it" in out
@@ -203,7 +203,7 @@ def test_the_bus_load_says_an_unpaced_virtual_bus_and_is_red_over_the_budget() -
         def share(self, bitrate: int) -> tuple[float | None, float]:
             return self.value, 8121.0
 
-    virtual = bus_text(Meter(0.98), 1_000_000, virtual=True)
+    virtual = bus_text(Meter(0.98), 1_000_000, unpaced_virtual=True)
     assert "98.0%" in virtual.plain and "unpaced virtual bus" in virtual.plain
     assert "red" in str(virtual.style)  # over the 90 % budget: red, virtual or not
     real = bus_text(Meter(0.95), 1_000_000)
@@ -450,6 +450,10 @@ def test_the_demo_without_yes_and_without_a_terminal_says_so(tmp_path: Path, cap
     assert rc == 6 and result["status"] == "aborted"
     assert "there is no terminal to ask the operator" in result["message"] and "--yes" in result["message"]
     assert "did not confirm" not in result["message"]
+    out = capsys.readouterr().out
+    assert out.count("there is no terminal to ask the operator") == 1, out  # the outcome says it, once
+    assert "no terminal — nothing written" in out and "answer: no" not in out  # not a "no"
+    assert any(ln.startswith("aborted: nothing written by this session") for ln in out.splitlines())
     rc = main(["demo", "--stages", "1", "--json", "--record", str(tmp_path / "c"), *short])
     final = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert rc == 6 and "--yes writes without asking" in final["message"]

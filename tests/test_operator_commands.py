@@ -391,6 +391,25 @@ def test_coeffs_read_shows_0x2300_and_whether_it_is_applied(capsys: pytest.Captu
         assert "not applied (sub 8 = 0)" in capsys.readouterr().out
 
 
+def test_coeffs_read_prints_float32_values_and_peoples_units(capsys: pytest.CaptureFixture[str]) -> None:
+    import numpy as np
+
+    from sinsbench.commands.coeffs import float32_text, people_text
+
+    b = float(np.float32(-0.0008))  # what a REAL32 of -0.0008 m/s² reads back as, in a double
+    assert repr(b) != "-0.0008" and float32_text(b) == "-0.0008"
+    assert people_text("b X", b, MG, "mg") == f"{b / MG:+.4f} mg"
+    assert people_text("S+ X", float(np.float32(1.0001234)), 1e-6, "ppm") == "+123.4 ppm from 1"
+    assert people_text("bg Y", 2.0 * DEG_PER_H, DEG_PER_H, "°/h") == "+2.0000 °/h"
+    with served("uart") as (block, args):
+        assert main(["coeffs", "read", *args]) == 0
+        out = capsys.readouterr().out
+        lab = block.coefficients()
+    assert "for people" in out and "from 1" in out
+    for v in (*lab.accel_od()[6:9], *lab.gyro_od()[6:9]):  # the biases: as float32, and in mg / °/h
+        assert float32_text(v) in out
+
+
 # --- records, operator and notes ---------------------------------------------------------------
 SHORT = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
 

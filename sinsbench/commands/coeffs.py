@@ -87,13 +87,29 @@ def _values(cs: CoefficientSet) -> list[float]:
     return cs.accel_od() + cs.gyro_od()
 
 
+def float32_text(v: float) -> str:
+    """A REAL32 value as the block holds it: the shortest decimal that is that float32
+    (``-0.0008``, not the double's ``-0.00079999998``)."""
+    import numpy as np
+
+    return str(np.float32(v))
+
+
+def people_text(name: str, v: float, scale: float, unit: str) -> str:
+    """A coefficient in people's units: a scale factor's ppm from 1, a bias in mg or °/h, a
+    misalignment in µrad, a g-sensitivity in °/h per g."""
+    if name[0] in "SK":
+        return f"{(v - 1.0) / scale:+.1f} {unit} from 1"
+    return f"{v / scale:+.4f} {unit}" if unit in ("mg", "°/h") else f"{v / scale:+.2f} {unit}"
+
+
 def _table(cs: CoefficientSet, objects: ObjectMap | None = None) -> Table:
     o = objects or load_od().objects
     t = Table(title=f"coefficient set (0x{o.accelerometer:04X} accelerometer, 0x{o.gyro:04X} gyro)")
-    for col in ("index", "sub", "name", "value", "unit"):
+    for col in ("index", "sub", "name", "value (REAL32)", "SI unit", "for people"):
         t.add_column(col, justify="right")
-    for (index, sub, name, unit, _, _), v in zip(coefficient_names(o), _values(cs), strict=True):
-        t.add_row(f"0x{index:04X}", str(sub), name, f"{v:.9g}", unit)
+    for (index, sub, name, unit, scale, human), v in zip(coefficient_names(o), _values(cs), strict=True):
+        t.add_row(f"0x{index:04X}", str(sub), name, float32_text(v), unit or "—", people_text(name, v, scale, human))
     return t
 
 

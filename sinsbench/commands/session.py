@@ -124,14 +124,17 @@ def _add_session_options(p: argparse.ArgumentParser) -> None:
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
-    demo = sub.add_parser("demo", help="the whole session on the built-in virtual SINS-R1 (drifted scenario)")
+    demo = sub.add_parser("demo", help="the whole session on the built-in virtual SINS-R1 (scenario quiet)")
     demo.add_argument(
         "--link",
         choices=("canopen", "uart"),
         default="canopen",
         help="canopen: a python-can virtual bus (default); uart: a pseudo-terminal",
     )
-    demo.add_argument("--scenario", default="quiet", help="the block's scenario (default quiet: drifted, still)")
+    demo.add_argument(
+        "--scenario", default="quiet", help="the block's scenario (default quiet: still, biases 0.02-0.05 mg and "
+        "1-2 °/h off its lab set)"
+    )
     demo.add_argument("--seed", type=integer(0, 2**63 - 1), help="override the scenario's seed (0 or more)")
     demo.add_argument("--realtime", action="store_true", help="stream in real time (default: as fast as the link goes)")
     demo.add_argument("--profile", default="sins-r1", help="device profile name or file (default: the shipped SINS-R1)")
