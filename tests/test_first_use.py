@@ -107,6 +107,8 @@ def test_the_simulators_own_options_give_a_written_countdown(tmp_path: Path) -> 
         result = json.loads(cd.stdout.strip().splitlines()[-1])
         assert result["status"] == "written", result.get("message", "") + cd.stderr
         assert cd.returncode == 0
+        assert result["gravity"]["used_m_s2"] == pytest.approx(truth.g) and result["gravity"]["source"] == "model"
+        assert "vertical accelerometer correction" in result["gravity"]["absorbed_by"]
     finally:
         sim.terminate()
         sim.wait(120)

@@ -195,3 +195,31 @@ def test_sessions_within_a_day_are_the_blocks_scatter_not_its_trend() -> None:
     assert float(minutes.predict(T0)[0]) == pytest.approx(y.mean(), rel=0.05) and minutes.tau > 0
     month = fit_trend(T0 + np.arange(4) * 10 * DAY, y, sigma)
     assert month is not None and month.linear and month.slope != 0.0
+
+
+def test_history_of_a_block_counted_down_four_times_in_ten_minutes_reports_no_slope(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`history 9` over four sessions minutes apart: their spread is scatter, no slope a month and
+    no date the trend reaches a limit (the issue's '-2009 mg a month, due by today')."""
+    import json as _json
+    import time as _time
+
+    from sinsbench.cli import main
+    from sinsbench.history.store import HistoryStore
+
+    h = str(tmp_path / "h.sqlite")
+    now = _time.time()
+    drifts = (0.0, 3.0, -2.0, 6.0)  # in σ: a block wandering within a morning
+    with HistoryStore(h) as store:
+        for i, k in enumerate(drifts):
+            t = now - (len(drifts) - i) * 150.0
+            e = _entry(i, t, -1.8 * DEG_PER_H + k * 0.2 * DEG_PER_H, 0.2 * DEG_PER_H)
+            store.add(dataclasses.replace(e, started_utc=_time.strftime("%Y-%m-%dT%H:%M:%SZ", _time.gmtime(t))))
+    assert main(["history", "9", "--history", h, "--json"]) == 0
+    trend = _json.loads(capsys.readouterr().out)["trends"]["g_b Y"]
+    assert trend["sessions"] == 4 and not trend["linear"] and trend["slope_si_per_s"] == 0.0
+    assert trend["reaches_limit_utc"] is None and not trend["due"]
+    monkeypatch.setenv("COLUMNS", "200")  # the table unwrapped
+    assert main(["history", "9", "--history", h]) == 0
+    assert "within a day: scatter" in capsys.readouterr().out
