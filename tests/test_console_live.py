@@ -5,6 +5,7 @@ early, the confirmation's content, timeout and terminal, through the real links.
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import os
 import termios
@@ -561,3 +562,22 @@ def test_an_early_no_go_renders_with_its_reasons() -> None:
     out = con.export_text()
     con.file.close()
     assert "ended early" in out and "1 samples were lost" in out and "NO-GO" in out
+
+
+def test_under_the_console_the_poses_observability_is_shown_from_the_alignment_on(tmp_path: Path) -> None:
+    seen: dict[str, object] = {}
+
+    class Watched(LiveView):
+        """The view, noting what observability it shows when the alignment starts."""
+
+        def __setattr__(self, name, value):
+            if name == "phase" and value == "align":
+                seen["f"], seen["g"] = self.f_observable, self.g_observable
+            super().__setattr__(name, value)
+
+    buf = io.StringIO()
+    with open_link("can-virtual", start=False) as (_block, _server, link):
+        s = Session(link, short_settle_profile(), load_scenario("quiet").spec.site, replace(SHORT, stages=1))
+        s.view = Watched(stages=1)
+        assert ConsoleUI(Console(file=buf, width=120, color_system=None), "site").run(s).status == "written"
+    assert seen["f"].tolist() == [True, False, False] and seen["g"].tolist() == [True, True, True]  # X up, surveyed
