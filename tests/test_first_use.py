@@ -92,8 +92,9 @@ def test_the_simulators_own_options_give_a_written_countdown(tmp_path: Path) -> 
         assert told["port"].startswith("/dev/")
         options = ["--link", "uart", "--port", told["port"], "--lat", str(told["lat_deg"]),
                    "--alt", str(told["height_m"]), "--azimuth", str(told["azimuth_deg"]),
-                   "--azimuth-axis", told["azimuth_axis"]]
+                   "--azimuth-axis", told["azimuth_axis"], "--history", told["history"]]
         assert told["countdown"][:4] == options[:4]
+        assert told["history"] == str(tmp_path / "data" / "sinsbench" / "virtual-history.sqlite")  # not the fleet's
         short = ["--align-seconds", "12", "--stages", "1", "--stage-seconds", "12", "--mark-seconds", "1.2",
                  "--settle-seconds", "2"]
         cd = subprocess.run(
@@ -109,6 +110,7 @@ def test_the_simulators_own_options_give_a_written_countdown(tmp_path: Path) -> 
         assert cd.returncode == 0
         assert result["gravity"]["used_m_s2"] == pytest.approx(truth.g) and result["gravity"]["source"] == "model"
         assert "vertical accelerometer correction" in result["gravity"]["absorbed_by"]
+        assert result["history"]["stored"] and not (tmp_path / "data" / "sinsbench" / "history.sqlite").exists()
     finally:
         sim.terminate()
         sim.wait(120)

@@ -106,10 +106,11 @@ def simulated_site(site: Any, up_b: Any) -> dict[str, Any]:
     }
 
 
-def countdown_options(where: dict[str, Any], pose: dict[str, Any]) -> list[str]:
+def countdown_options(where: dict[str, Any], pose: dict[str, Any], history: str | None = None) -> list[str]:
     """The ``sinsbench countdown`` options that fit the simulated block: its link (``where``: the
-    address's ``kind`` and ``port``, or ``interface``, ``channel`` and ``node_id``) and its site
-    (:func:`simulated_site`)."""
+    address's ``kind`` and ``port``, or ``interface``, ``channel`` and ``node_id``), its site
+    (:func:`simulated_site`) and, given, the ``history`` its sessions go to (the virtual blocks',
+    not the fleet's)."""
     if where["kind"] == "uart":
         link = ["--link", "uart", "--port", str(where["port"])]
     else:
@@ -119,7 +120,7 @@ def countdown_options(where: dict[str, Any], pose: dict[str, Any]) -> list[str]:
     if pose["gravity_m_s2"] is not None:
         site += ["--gravity", f"{pose['gravity_m_s2']:g}"]
     site += ["--azimuth", f"{pose['azimuth_deg']:g}", "--azimuth-axis", pose["azimuth_axis"]]
-    return link + site
+    return link + site + ([] if history is None else ["--history", history])
 
 
 def run(args: argparse.Namespace, out: Console) -> int:
@@ -173,9 +174,12 @@ def run(args: argparse.Namespace, out: Console) -> int:
         link_info: dict[str, Any] = {"kind": address.kind, "port": address.port}
         if bus is not None:
             link_info.update(interface=bus.interface, channel=bus.channel, node_id=address.node_id or args.node_id)
-        options = countdown_options(link_info, pose)
+        from sinsbench.history.hook import virtual_history_path
+
+        history = str(virtual_history_path())  # a virtual block's sessions stay out of the fleet history
+        options = countdown_options(link_info, pose, history)
         if args.json:  # one object on stdout, nothing else
-            told = {**link_info, **pose, "scenario": sc.name, "seed": seed, "countdown": options}
+            told = {**link_info, **pose, "history": history, "scenario": sc.name, "seed": seed, "countdown": options}
             print(json.dumps(told), flush=True)
         else:
             out.print(
