@@ -41,9 +41,9 @@ _FINAL = {
 }
 
 
-UNPACED_FACTOR = 1.2
-"""Samples read this much faster than the block's own rate: the virtual block is unpaced, and the bus
-load measured on its virtual bus is the host's speed, not a real bus's."""
+UNPACED_FACTOR = 1.5
+"""Frames on a virtual bus this much faster than a paced block sends them: the virtual block is
+unpaced, and the bus load measured is the host's speed, not a real bus's."""
 
 
 def _status_text(word: int) -> str:
@@ -210,8 +210,9 @@ def _corrections_table(v: LiveView, verdict: Review | None) -> _Drawn:
             name = f"{kind} {ax}"
             if kind in share:
                 w = float(share[kind][i])
+                nothing = "no (writes 0)" if written[f"{kind} {ax}"] == 0.0 else "no (≈ 0)"
                 seen: Text | str = (
-                    "yes" if w > 0.97 else Text("no (writes 0)", style="yellow") if w < 1e-6 else f"{w:.0%} of it"
+                    "yes" if w > 0.97 else Text(nothing, style="yellow") if w < 1e-6 else f"{w:.0%} of it"
                 )
             else:
                 seen = "—" if obs is None else ("yes" if obs[i] else Text("no", style="yellow"))
@@ -431,11 +432,12 @@ class ConsoleUI:
         meter, bitrate = _bus_meter(session)
         virtual = session.link_info.get("interface") == "virtual"
 
-        def unpaced() -> bool:  # samples arriving faster than the block's clock makes them: an unpaced virtual block
-            v = session.view
-            return virtual and bool(v.rate_hz) and v.measured_rate_hz > UNPACED_FACTOR * v.rate_hz
+        def paced_fps() -> float:  # the TPDO frames a block paced by its own clock sends
+            return session.view.rate_hz * max(len(session.link.layout), 1)
 
-        bus = (lambda: bus_text(meter, bitrate, unpaced())) if meter is not None and bitrate else (lambda: None)
+        def bus() -> Text | None:
+            return bus_text(meter, bitrate, virtual, paced_fps()) if meter is not None and bitrate else None
+
         forward = session.on_event
 
         def on_event(ev: dict[str, Any]) -> None:  # the pose tells what it observes, before any estimate
@@ -481,14 +483,16 @@ def _bus_meter(session: Session) -> tuple[Any, int | None]:
     return meter, info.get("bitrate") or 1_000_000
 
 
-def bus_text(meter: Any, bitrate: int, unpaced_virtual: bool = False) -> Text:
+def bus_text(meter: Any, bitrate: int, virtual: bool = False, paced_fps: float = 0.0) -> Text:
     """``bus load 10.1 % of 1000 kbit/s measured (820 frames/s)``, or that it is being measured;
-    red above the stream's budget (:data:`~sinsbench.protocol.bus_budget.BUS_LOAD_LIMIT`); on an
-    unpaced python-can virtual bus (``unpaced_virtual``: frames as fast as the host makes them) it
-    says that the figure is no real bus's load."""
+    red above the stream's budget (:data:`~sinsbench.protocol.bus_budget.BUS_LOAD_LIMIT`). On a
+    python-can virtual bus (``virtual``) carrying more than :data:`UNPACED_FACTOR` × the frames a
+    paced block sends (``paced_fps``, frames/s: its rate × its TPDOs) the block is unpaced, frames
+    as fast as the host makes them, and it says the figure is no real bus's load."""
     from sinsbench.protocol.bus_budget import BUS_LOAD_LIMIT
 
     share, fps = meter.share(bitrate)
+    unpaced_virtual = virtual and paced_fps > 0 and fps is not None and fps > UNPACED_FACTOR * paced_fps
     if share is None:
         return Text(f"bus load at {bitrate / 1e3:g} kbit/s: measuring")
     out = Text(
@@ -517,5 +521,5 @@ def summary_line(result: SessionResult) -> str:
 
 
 def _num(x: float) -> str:
-    """4 decimals, an exact 0 as ``0``."""
-    return "0" if x == 0.0 else f"{x:+.4f}"
+    """4 decimals; an exact 0 as ``0``, a value too small for 4 decimals in full."""
+    return "0" if x == 0.0 else f"{x:+.4f}" if abs(x) >= 5e-5 else f"{x:+.1e}"

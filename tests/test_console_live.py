@@ -204,9 +204,11 @@ def test_the_bus_load_says_an_unpaced_virtual_bus_and_is_red_over_the_budget() -
         def share(self, bitrate: int) -> tuple[float | None, float]:
             return self.value, 8121.0
 
-    virtual = bus_text(Meter(0.98), 1_000_000, unpaced_virtual=True)
+    virtual = bus_text(Meter(0.98), 1_000_000, virtual=True, paced_fps=200 * 4)  # 8121 frames/s, 800 paced
     assert "98.0%" in virtual.plain and "unpaced virtual bus" in virtual.plain
     assert "red" in str(virtual.style)  # over the 90 % budget: red, virtual or not
+    paced = bus_text(Meter(0.98), 1_000_000, virtual=True, paced_fps=8000.0)  # as many as a paced block sends
+    assert "unpaced" not in paced.plain and "over the 90% budget" in paced.plain
     real = bus_text(Meter(0.95), 1_000_000)
     assert "red" in str(real.style) and "over the 90% budget" in real.plain
     ok = bus_text(Meter(0.10), 1_000_000)
