@@ -439,11 +439,14 @@ class ConsoleUI:
             return bus_text(meter, bitrate, virtual, paced_fps()) if meter is not None and bitrate else None
 
         forward = session.on_event
+        first_site = session.site
+
+        def site() -> str:  # the header says the reference axis the pose gave, once it has
+            return self.site if session.site is first_site else site_text(session.site)
 
         def on_event(ev: dict[str, Any]) -> None:  # the pose tells what it observes, before any estimate
             if ev.get("event") == "pose" and ev.get("fits_site", True):
-                site = session.site
-                session.view.observe_pose(ev["up_b"], ev["reference_axis_b"], site.azimuth_rad)
+                session.view.observe_pose(ev["up_b"], ev["reference_axis_b"], session.site.azimuth_rad)
             if forward is not None:
                 forward(ev)
 
@@ -451,7 +454,7 @@ class ConsoleUI:
         try:
             with Live(
                 get_renderable=lambda: render(
-                    session.view, self.site, session.verdict, bus=bus(), gravity=gravity_note(session.site)
+                    session.view, site(), session.verdict, bus=bus(), gravity=gravity_note(session.site)
                 ),
                 console=self.console,
                 refresh_per_second=4,
@@ -459,7 +462,7 @@ class ConsoleUI:
             ) as live:
                 self._live = live
                 result = session.run()
-                shown = render(session.view, self.site, session.verdict, bus=bus(), gravity=gravity_note(session.site))
+                shown = render(session.view, site(), session.verdict, bus=bus(), gravity=gravity_note(session.site))
                 live.update(shown, refresh=True)
         finally:
             session.on_event = forward

@@ -578,8 +578,12 @@ def test_under_the_console_the_poses_observability_is_shown_from_the_alignment_o
             super().__setattr__(name, value)
 
     buf = io.StringIO()
+    sc = load_scenario("quiet").spec
+    unnamed = replace(sc.site, reference_axis_b=parse_axis("+X"), reference_axis_given=False)
     with open_link("can-virtual", start=False) as (_block, _server, link):
-        s = Session(link, short_settle_profile(), load_scenario("quiet").spec.site, replace(SHORT, stages=1))
+        s = Session(link, short_settle_profile(), unnamed, replace(SHORT, stages=1))
         s.view = Watched(stages=1)
-        assert ConsoleUI(Console(file=buf, width=120, color_system=None), "site").run(s).status == "written"
+        ui = ConsoleUI(Console(file=buf, width=120, color_system=None), site_text(unnamed))
+        assert ui.run(s).status == "written"
     assert seen["f"].tolist() == [True, False, False] and seen["g"].tolist() == [True, True, True]  # X up, surveyed
+    assert "surveyed 47.000° (of +Y)" in buf.getvalue()  # the header names the axis the pose gave
