@@ -87,7 +87,7 @@ def gravity_note(site: Site) -> str:
 
 
 def render_confirm(c: ConfirmState, now: float | None = None, gravity: str = "") -> RenderableType:
-    """The confirmation: what will be written (mg or °/h beside SI; an exact 0 where nothing is),
+    """The confirmation: what will be written (mg or °/h beside SI; an exact 0 printed as 0),
     what 0x2300 holds now (its stamp in ISO UTC) and whether it is applied, the gravity the
     vertical correction absorbs the error of (``gravity``, :func:`gravity_note`), the prompt with
     a visible ``[y/N]`` and its time left, then the answer."""
