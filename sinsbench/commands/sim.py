@@ -1,4 +1,5 @@
-"""``sinsbench sim``: the virtual SINS-R1 as its own process on a pty, loopback TCP or a CAN bus."""
+"""``sinsbench sim``: the virtual SINS-R1 as its own process on a pty, loopback TCP or a CAN bus,
+and the ``countdown`` options that fit the site and pose it simulates (``--json``: one object)."""
 
 from __future__ import annotations
 
