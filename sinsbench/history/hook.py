@@ -1,5 +1,6 @@
 """The history in a live session (``demo``, ``countdown``): the review's check against the block's
-earlier sessions, and the session stored when its record is closed.
+earlier sessions, and the session stored when its record is closed; a virtual block's sessions
+go to a history of their own, never the user's fleet (:func:`virtual_history_path`).
 
 A history that cannot be reached never stops a session: the check is skipped, the session goes
 on, one line says so and how to import the record later (``sinsbench history import``). The
