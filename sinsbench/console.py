@@ -5,6 +5,7 @@ be rendered into a ``Console(file=...)`` and checked."""
 
 from __future__ import annotations
 
+import math
 import os
 import select
 import sys
@@ -444,9 +445,15 @@ class ConsoleUI:
         def site() -> str:  # the header says the reference axis the pose gave, once it has
             return self.site if session.site is first_site else site_text(session.site)
 
+        pose: dict[str, Any] = {}
+
         def on_event(ev: dict[str, Any]) -> None:  # the pose tells what it observes, before any estimate
             if ev.get("event") == "pose" and ev.get("fits_site", True):
-                session.view.observe_pose(ev["up_b"], ev["reference_axis_b"], session.site.azimuth_rad)
+                pose.update(up_b=ev["up_b"], reference_axis_b=ev["reference_axis_b"])
+                session.view.observe_pose(pose["up_b"], pose["reference_axis_b"], session.site.azimuth_rad)
+            elif ev.get("event") == "aligned" and ev.get("method") == "gyrocompass" and pose:
+                found = math.radians(float(ev["azimuth_deg"]))  # north is known now: the gyros it observes
+                session.view.observe_pose(pose["up_b"], pose["reference_axis_b"], found, gyrocompassed=True)
             if forward is not None:
                 forward(ev)
 

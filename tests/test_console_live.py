@@ -192,6 +192,8 @@ def test_the_live_view_shows_the_poses_observability_from_the_start_and_marks_a_
     gyro = LiveView()
     gyro.observe_pose([0.0, 0.0, 1.0], [1.0, 0.0, 0.0], None)  # gyrocompassing: the gyros wait for north
     assert gyro.f_observable.tolist() == [False, False, True] and gyro.g_observable is None
+    gyro.observe_pose([0.0, 0.0, 1.0], [1.0, 0.0, 0.0], 0.0, gyrocompassed=True)  # found: +X points north
+    assert gyro.g_observable.tolist() == [True, False, True]  # north and up; the east gyro is not seen
 
 
 def test_the_bus_load_says_an_unpaced_virtual_bus_and_is_red_over_the_budget() -> None:

@@ -99,17 +99,19 @@ class LiveView:
     noise: list[Any] = field(default_factory=list)  # the noise table against the spec (review.NoiseRow), live
     wander_spec: str = ""  # the specified bias wander the estimator carries, µg and °/h (WanderSpec.text)
 
-    def observe_pose(self, up_b: Any, reference_axis_b: Any, azimuth_rad: float | None) -> None:
+    def observe_pose(
+        self, up_b: Any, reference_axis_b: Any, azimuth_rad: float | None, gyrocompassed: bool = False
+    ) -> None:
         """What a still pose observes, shown before any estimate (the estimate's own observability
-        replaces it): the accelerometers along the measured up ``up_b`` (body axes), the gyros
-        along every axis when the azimuth (rad, of ``reference_axis_b``) is surveyed; gyrocompassing,
-        the gyros wait for the alignment (north is not known yet)."""
-        if self.f_observable is not None:
-            return
+        replaces it; what is shown already is kept): the accelerometers along the measured up
+        ``up_b`` (body axes); the gyros along every axis with a surveyed azimuth (rad, of
+        ``reference_axis_b``), along north and up once gyrocompassing has found one
+        (``gyrocompassed``); with no azimuth yet the gyros wait."""
         C_bt = tangent_from_up_and_reference(np.asarray(up_b, float), np.asarray(reference_axis_b, float))
-        obs = still_pose(C_bt, 0.0 if azimuth_rad is None else azimuth_rad, azimuth_rad is None)
-        self.f_observable = obs.f_observable_b
-        if azimuth_rad is not None:
+        obs = still_pose(C_bt, 0.0 if azimuth_rad is None else azimuth_rad, gyrocompassed)
+        if self.f_observable is None:
+            self.f_observable = obs.f_observable_b
+        if self.g_observable is None and azimuth_rad is not None:
             self.g_observable = obs.g_observable_b
 
     def noise_text(self) -> str:
