@@ -448,12 +448,15 @@ class ConsoleUI:
         pose: dict[str, Any] = {}
 
         def on_event(ev: dict[str, Any]) -> None:  # the pose tells what it observes, before any estimate
-            if ev.get("event") == "pose" and ev.get("fits_site", True):
-                pose.update(up_b=ev["up_b"], reference_axis_b=ev["reference_axis_b"])
-                session.view.observe_pose(pose["up_b"], pose["reference_axis_b"], session.site.azimuth_rad)
-            elif ev.get("event") == "aligned" and ev.get("method") == "gyrocompass" and pose:
-                found = math.radians(float(ev["azimuth_deg"]))  # north is known now: the gyros it observes
-                session.view.observe_pose(pose["up_b"], pose["reference_axis_b"], found, gyrocompassed=True)
+            try:  # what the view shows; never a reason for the session to stop
+                if ev.get("event") == "pose" and ev.get("fits_site", True):
+                    pose.update(up_b=ev["up_b"], reference_axis_b=ev["reference_axis_b"])
+                    session.view.observe_pose(pose["up_b"], pose["reference_axis_b"], session.site.azimuth_rad)
+                elif ev.get("event") == "aligned" and ev.get("method") == "gyrocompass" and pose:
+                    found = math.radians(float(ev["azimuth_deg"]))  # north is known now: the gyros it observes
+                    session.view.observe_pose(pose["up_b"], pose["reference_axis_b"], found, gyrocompassed=True)
+            except (KeyError, TypeError, ValueError):
+                pass
             if forward is not None:
                 forward(ev)
 
