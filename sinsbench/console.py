@@ -217,7 +217,8 @@ def _corrections_table(v: LiveView, verdict: Review | None) -> _Drawn:
                 )
             else:
                 seen = "—" if obs is None else ("yes" if obs[i] else Text("no", style="yellow"))
-            prior = obs is not None and not obs[i]  # the data say nothing of it: what is shown is the prior
+            # the data say nothing of it: what is shown is the prior (after the review: no share of it observed)
+            prior = float(share[kind][i]) < 1e-6 if kind in share else obs is not None and not obs[i]
             value_cell: Text | str = "—" if vals is None else f"{vals[i] / scale:+.4f} {unit}"
             sigma_cell: Text | str = "—" if sig is None or not np.isfinite(sig[i]) else f"{sig[i] / scale:.4f} {unit}"
             if prior and vals is not None:
