@@ -391,6 +391,25 @@ def test_coeffs_read_shows_0x2300_and_whether_it_is_applied(capsys: pytest.Captu
         assert "not applied (sub 8 = 0)" in capsys.readouterr().out
 
 
+def test_coeffs_read_prints_float32_values_and_peoples_units(capsys: pytest.CaptureFixture[str]) -> None:
+    import numpy as np
+
+    from sinsbench.commands.coeffs import float32_text, people_text
+
+    b = float(np.float32(-0.0008))  # what a REAL32 of -0.0008 m/s² reads back as, in a double
+    assert repr(b) != "-0.0008" and float32_text(b) == "-0.0008"
+    assert people_text("b X", b, MG, "mg") == f"{b / MG:+.4f} mg"
+    assert people_text("S+ X", float(np.float32(1.0001234)), 1e-6, "ppm") == "+123.4 ppm from 1"
+    assert people_text("bg Y", 2.0 * DEG_PER_H, DEG_PER_H, "°/h") == "+2.0000 °/h"
+    with served("uart") as (block, args):
+        assert main(["coeffs", "read", *args]) == 0
+        out = capsys.readouterr().out
+        lab = block.coefficients()
+    assert "for people" in out and "from 1" in out
+    for v in (*lab.accel_od()[6:9], *lab.gyro_od()[6:9]):  # the biases: as float32, and in mg / °/h
+        assert float32_text(v) in out
+
+
 # --- records, operator and notes ---------------------------------------------------------------
 SHORT = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
 
@@ -409,19 +428,26 @@ def test_records_list_and_show_with_operator_and_notes(tmp_path: Path, capsys: p
     rows = {r["record"]: r for r in json.loads(capsys.readouterr().out)}
     assert set(rows) == {"s1", "s2"}
     s1 = rows["s1"]
-    assert s1["status"] == "written" and s1["serial"] == 1 and s1["operator"] == "A. Tester"
+    assert s1["status"] == "written" and s1["serial"] == 1 and s1["operator"] == "A. Tester" and s1["virtual"]
+    assert meta["virtual_block"] == {"scenario": "quiet", "seed": 1}
     assert s1["written"]["corrections"] == result["written"]["corrections"]
     assert s1["site"].startswith("35.6900°, 1190 m")
     assert rows["s2"]["status"] == "incomplete" and any("meta.json unreadable" in p for p in rows["s2"]["problems"])
     assert main(["records", "list", "--dir", str(rec)]) == 0
     text = capsys.readouterr().out
     assert "s1" in text and "written" in text and "incomplete" in text and "A. Tester" in text
+    assert "virtual" in text
     assert main(["records", "show", "s1", "--dir", str(rec), "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
     assert d["notes"] == "pad 2 [dry]" and d["review"]["go"] and "capture.log" in d["files"]
     assert main(["records", "show", str(rec / "s1")]) == 0
     text = capsys.readouterr().out
-    assert "pad 2 [dry]" in text and "f_b (mg)" in text
+    assert "pad 2 [dry]" in text and "f_b (mg)" in text and "a virtual block (scenario quiet, seed 1)" in text
+    assert "observed axes" in text and "[True" not in text and "False" not in text  # no Python list
+    from sinsbench.commands.records_cmd import _observable_text
+
+    assert _observable_text(d["corrections"]["f_b"]["observable"]) == "X"  # the X-up block sees f_b X only
+    assert _observable_text([True, True, True]) == "X Y Z" and _observable_text([False] * 3) == "none"
     assert main(["records", "show", "nope", "--dir", str(rec)]) == 3
     assert main(["records", "--dir", str(tmp_path / "none")]) == 3
     assert "no such folder" in capsys.readouterr().err

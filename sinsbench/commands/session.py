@@ -119,7 +119,7 @@ def _add_session_options(p: argparse.ArgumentParser) -> None:
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
-    demo = sub.add_parser("demo", help="the whole session on the built-in virtual SINS-R1 (drifted scenario)")
+    demo = sub.add_parser("demo", help="the whole session on the built-in virtual SINS-R1 (scenario quiet)")
     demo.add_argument(
         "--link",
         choices=("canopen", "uart"),
@@ -127,7 +127,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         help="canopen: a python-can virtual bus (default); uart: a pseudo-terminal",
     )
     demo.add_argument(
-        "--scenario", default="quiet", action=FilePath, help="the block's scenario (default quiet: drifted, still)"
+        "--scenario", default="quiet", action=FilePath, help="the block's scenario (default quiet: still, biases "
+        "0.02-0.05 mg and 1-2 °/h off its lab set)"
     )
     demo.add_argument("--seed", type=integer(0, 2**63 - 1), help="override the scenario's seed (0 or more)")
     demo.add_argument("--realtime", action="store_true", help="stream in real time (default: as fast as the link goes)")
@@ -241,6 +242,7 @@ def _run(
     extra: dict[str, Any] | None = None,
     config: SessionConfig | None = None,
     turntable: Turntable | None = None,
+    virtual: dict[str, Any] | None = None,
 ) -> tuple[SessionResult, Session]:
     from dataclasses import asdict
 
@@ -257,7 +259,10 @@ def _run(
     except Exception:
         pass
     folder = Path(args.record) if args.record else default_record_dir(serial)
-    record = RecordWriter(folder, {"operator": args.operator, "notes": args.notes})
+    meta_extra: dict[str, Any] = {"operator": args.operator, "notes": args.notes}
+    if virtual is not None:  # a virtual block (its scenario, seed): marked, and kept out of the fleet history
+        meta_extra["virtual_block"] = virtual
+    record = RecordWriter(folder, meta_extra)
     # what is known before the block is asked anything: a session that ends in identify (a link
     # error, a wrong device) still leaves its meta.json; identify writes the whole one
     record.meta(session_meta(__version__, info, profile.path, site, asdict(config), None, []))
@@ -275,7 +280,9 @@ def _run(
             if args.json:
                 emit(ev)
 
-        history = SessionHistory(where, profile, None if args.json else out, history_event, folder)
+        history = SessionHistory(
+            where, profile, None if args.json else out, history_event, folder, virtual=virtual is not None
+        )
     session = Session(
         link, profile, site, config, record, on_event=emit if args.json else None, link_info=info,
         history_check=history.check if history is not None else None, turntable=turntable,
@@ -437,6 +444,7 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
             {"demo_truth": {"f_b_m_s2": truth.f_b, "g_b_rad_s": truth.g_b}},
             config,
             table,
+            virtual={"scenario": sc.name, "seed": seed},
         )
         # the truth to compare, referred to the end of the countdown (bias wander and warm-up included)
         # and in the launch pose (a plan's last dwell)

@@ -14,7 +14,7 @@ from typing import Any
 from sinsbench.core.coefficients import CoefficientSet
 from sinsbench.core.site import Site
 from sinsbench.files.device_profile import DeviceProfile
-from sinsbench.link import BlockLink
+from sinsbench.link import BlockIdentity, BlockLink
 from sinsbench.session.config import SessionConfig
 from sinsbench.session.records import RecordWriter
 from sinsbench.session.result import Windows
@@ -36,6 +36,7 @@ class SessionContext:
         dt: the block's sample period, s (from its identity).
         lab: the lab coefficient set read from the block.
         windows: the stream windows the estimate used.
+        link_info, identity: where the link reaches the block and who it is (the record's meta).
     """
 
     link: BlockLink
@@ -50,6 +51,8 @@ class SessionContext:
     lab: CoefficientSet | None = None
     windows: Windows = field(default_factory=Windows)
     t0: float = field(default_factory=time.monotonic)
+    link_info: dict[str, Any] = field(default_factory=dict)
+    identity: BlockIdentity | None = None
 
     @property
     def view(self) -> LiveView:

@@ -15,12 +15,11 @@ import numpy as np
 
 from sinsbench.core.alignment import Alignment
 from sinsbench.core.motion import MotionMonitor, check_motion
-from sinsbench.core.units import MG
+from sinsbench.core.pose_check import PoseError, check_gravity
 from sinsbench.estimators.dwells import PoseNotReachedError
 from sinsbench.protocol.samples import SampleBatch
 from sinsbench.session.context import SessionContext
 from sinsbench.session.poses import TurnCheck, check_turn, integrate_turn, measurement_sigma_t, turn_text
-from sinsbench.session.settle import GRAVITY_MARGIN
 from sinsbench.session.stops import NothingWritten
 from sinsbench.turntable import Turntable
 
@@ -144,13 +143,10 @@ class Turn:
         ctx.event("turned", label=dwell.label, turntable_reported_t_rad=reported, **check.to_dict())
         if not check.reached:  # the plan fit's error, with what the block's gyros measured through the slew
             raise PoseNotReachedError(i, dwell.label, check)
-        g_meas = float(np.linalg.norm(f_ref))
-        tol = lim.f_limit + GRAVITY_MARGIN
-        if abs(g_meas - ctx.site.g) > tol:
-            raise NothingWritten(
-                f"pose {i + 1}: the block measures gravity {g_meas:.5f} m/s², the site's is {ctx.site.g:.5f} m/s² "
-                f"({(g_meas - ctx.site.g) / MG:+.2f} mg; at most ±{tol / MG:.1f} mg accepted); nothing was written"
-            )
+        try:
+            check_gravity(float(np.linalg.norm(f_ref)), ctx.site, lim.f_limit)
+        except PoseError as exc:
+            raise NothingWritten(f"pose {i + 1}: {exc}; nothing was written") from None
         self.monitor = MotionMonitor(ctx.dt, f_ref, w_ref, lim.still)
         self.monitor.seed(DVw, DTHw)
         return C_new
