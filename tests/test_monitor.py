@@ -102,7 +102,7 @@ def test_the_screen_says_what_counts_per_interval_and_what_since_the_start() -> 
 
 
 def test_the_revision_is_shown_as_cia_301_lays_it_out() -> None:
-    from sinsbench.commands.monitor import revision_text
+    from sinsbench.commands.status import revision_text
 
     assert revision_text(0x00010000) == "1.0" and revision_text(65536) == "1.0"
     assert revision_text(0x00020003) == "2.3" and revision_text(0) == "0.0"

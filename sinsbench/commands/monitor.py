@@ -67,12 +67,6 @@ class Interval:
     lost_new: int = 0  # lost in this interval
 
 
-def revision_text(revision: int) -> str:
-    """The 0x1018 sub 3 revision number as CiA 301 lays it out: major (upper 16 bits) . minor
-    (lower 16 bits), ``1.0`` for 0x00010000."""
-    return f"{(revision >> 16) & 0xFFFF}.{revision & 0xFFFF}"
-
-
 def _interval(
     t_s: float, dt_s: float, batches: list[Any], ident: Any, link: Any, meter: FrameMeter | None, bitrate: int | None,
     lost_before: int = 0,
@@ -184,7 +178,7 @@ def table(iv: Interval, title: str) -> Table:
 def run(args: argparse.Namespace, out: Console) -> int:
     from rich.markup import escape
 
-    from sinsbench.commands.status import link_text, read_status
+    from sinsbench.commands.status import link_text, read_status, revision_text
 
     profile = profile_from_args(args)
     link, info = open_link(args, profile)

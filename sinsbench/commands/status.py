@@ -25,6 +25,12 @@ STREAM_LOOK_S = 0.5
 """How long status listens to a streaming block for its latest status word, s."""
 
 
+def revision_text(revision: int) -> str:
+    """The 0x1018 sub 3 revision number as CiA 301 lays it out: major (upper 16 bits) . minor
+    (lower 16 bits), ``1.0`` for 0x00010000."""
+    return f"{(revision >> 16) & 0xFFFF}.{revision & 0xFFFF}"
+
+
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "status", help="what the block is and holds: identity, state, temperature, status bits, 0x2300, 0x2400"
@@ -179,7 +185,6 @@ def render(s: dict[str, Any], link_text: str, out: Console) -> None:
     who.add_row("device", f"{i['name']} serial {i['serial']} ({match} profile {s['profile']})")
     if s["profile_mismatch"]:
         who.add_row("mismatch", f"[red]{escape(s['profile_mismatch'])}[/]")
-    from sinsbench.commands.monitor import revision_text
 
     rev = revision_text(i["revision"])
     who.add_row("identity", f"vendor 0x{i['vendor_id']:08X}, product 0x{i['product_code']:08X}, revision {rev}")

@@ -100,7 +100,6 @@ class Session:
     ) -> None:
         self.link = link
         self.profile = profile
-        self.site = site
         self.config = config or SessionConfig()
         self.record = record
         self.confirm = confirm
@@ -127,6 +126,11 @@ class Session:
         self.confirm_cancel = threading.Event()  # set when the confirmation stops waiting (a console's cue)
 
     # --- what the steps hold, as the session's -----------------------------------------------
+    @property
+    def site(self) -> Site:
+        """The launch site; after the settle, with the reference axis the pose gave when none was named."""
+        return self.ctx.site
+
     @property
     def view(self) -> LiveView:
         """The live state a console shows (the stream reader keeps its link health current)."""
