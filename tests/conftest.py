@@ -50,6 +50,8 @@ def _own_history(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.M
     """Every test's sessions go to a fleet history of its own (XDG_DATA_HOME), never the user's:
     a demo's block has one serial, and its earlier sessions in another test must not judge it."""
     monkeypatch.setenv("XDG_DATA_HOME", str(tmp_path_factory.mktemp("xdg-data")))
+    # and a write journal of its own (sinsbench/files/write_journal.py), inherited by its processes
+    monkeypatch.setenv("SINSBENCH_JOURNAL_DIR", str(tmp_path_factory.mktemp("journal")))
 
 
 @pytest.fixture(scope="session")

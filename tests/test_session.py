@@ -227,7 +227,7 @@ def test_a_transient_bad_read_back_is_read_again(tmp_path: Path) -> None:
 
 def test_a_failed_verification_restores_the_previous_values(tmp_path: Path) -> None:
     result, _, _, held = run("uart-pty", tmp_path, wrap=lambda ln: Flaky(ln, corrupt_readback=99), short_settle=True)
-    assert result["status"] == "link-error"
+    assert result["status"] == "rolled-back"  # the block answered: its own status, exit 10
     assert result["written"]["rolled_back"] and not result["written"]["verified"]
     assert "put back and verified" in result["message"] and result["written"]["block_holds_set"] == "old"
     _no_write(*held)

@@ -5,7 +5,9 @@ restore one.
   (a ``[backup]`` table: device, serial, revision, CRC, time).
 * ``restore FILE`` refuses a file from another serial, or one that names no block, unless
   ``--force``; shows what would change, coefficient by coefficient with units, and asks
-  ``[y/N]`` (``--yes`` to skip; with no terminal and no ``--yes`` it refuses and writes nothing).
+  ``[y/N]`` (``--yes`` to skip; with no terminal and no ``--yes`` it refuses and writes nothing). The
+  confirmation shows 0x2300 beside the diff: a restore clears its apply flag before the first
+  coefficient and zeroes it after the store (docs/reliability.md, "Every write whole or repaired").
 """
 
 from __future__ import annotations
@@ -24,9 +26,8 @@ from rich.table import Table
 
 from sinsbench.commands.common import (
     EXIT_ABORTED,
-    EXIT_LINK,
     EXIT_OK,
-    EXIT_UNVERIFIED,
+    STATUS_EXIT,
     add_link_options,
     open_link,
     profile_from_args,
@@ -177,6 +178,17 @@ def file_serial(path: Path, text: str) -> tuple[int | None, str]:
     return None, f"{path} names no block (no [backup] serial, not in a session record)"
 
 
+def _what_2300_holds(apply: int) -> str:
+    """What a restore does to 0x2300, in words for the confirmation."""
+    if apply:
+        return (
+            "0x2300 is applied (sub 8 = 1): its corrections were estimated against the set now in the block, "
+            "so the restore sets apply = 0 (read back) before the first coefficient and zeroes 0x2300 after "
+            "the store; run a countdown on the new set for new corrections"
+        )
+    return "0x2300 is not applied (sub 8 = 0): it stays unapplied, and is zeroed after the store"
+
+
 def _ask(out: Console, question: str) -> bool:
     """y/N on the terminal; anything but y/yes is a no."""
     out.print(question, end="", markup=False, highlight=False)  # "[y/N]" exactly as written
@@ -265,6 +277,9 @@ def run(args: argparse.Namespace, out: Console) -> int:
             f"stored now: revision {ident.coefficient_revision}, CRC 0x{ident.coefficient_crc:08X}; "
             f"after: revision {ident.coefficient_revision + 1}, CRC 0x{target_crc:08X}"
         )
+        previous = link.read_corrections()
+        out.print(corrections_table(corrections_2300(link)))
+        out.print(_what_2300_holds(previous[2]), soft_wrap=True)
         if not args.yes:
             if not sys.stdin.isatty():
                 out.print("[yellow]not a terminal: nothing was written (--yes stores without asking)[/]")
@@ -272,11 +287,14 @@ def run(args: argparse.Namespace, out: Console) -> int:
             if not _ask(out, f"Store this set in block serial {ident.serial}? [y/N] "):
                 out.print("nothing was written")
                 return EXIT_ABORTED
+        from sinsbench.session.result import write_status
         from sinsbench.session.writeback import restore_coefficients
 
         link.stop_stream()
-        outcome = restore_coefficients(link, new, cs)
-        out.print(("[green]" if outcome.ok else "[red]") + outcome.message + "[/]")
-        return EXIT_OK if outcome.ok else EXIT_UNVERIFIED if outcome.unverified else EXIT_LINK
+        outcome = restore_coefficients(link, new, cs, previous=previous)
+        out.print(("[green]" if outcome.ok else "[red]") + escape(outcome.message) + "[/]", soft_wrap=True)
+        if outcome.interrupted and not outcome.unverified:
+            return EXIT_ABORTED
+        return STATUS_EXIT[write_status(outcome)]
     finally:
         link.close()

@@ -56,6 +56,9 @@ EXIT_BLOCK = 8
 EXIT_UNVERIFIED = 9
 """A write-back could not be verified and neither could its rollback: the block applies nothing
 (0x2300 sub 8 = 0) or its state is unknown (session status unverified)."""
+EXIT_ROLLED_BACK = 10
+"""The block, on a healthy link, refused a write or read it back wrong, and the previous set was put
+back and verified (session status rolled-back)."""
 
 STATUS_EXIT = {
     "written": EXIT_OK,
@@ -63,6 +66,7 @@ STATUS_EXIT = {
     "aborted": EXIT_ABORTED,
     "link-error": EXIT_LINK,
     "unverified": EXIT_UNVERIFIED,
+    "rolled-back": EXIT_ROLLED_BACK,
 }
 
 ERROR_EXITS: dict[type[BaseException], tuple[int, str]] = {
@@ -462,7 +466,32 @@ def open_link(
         except BaseException:
             link.close()
             raise
+    try:
+        repair = check_writes(link, strict=vars(args).get("command") == "countdown")
+    except BaseException:
+        link.close()
+        raise
+    if repair is not None:
+        info["write_repair"] = repair
     return link, info
+
+
+def check_writes(link: BlockLink, strict: bool = False) -> dict[str, str] | None:
+    """Before anything else on a block just opened: find and put right an interrupted write
+    (:func:`sinsbench.session.write_repair.check_block`; ``strict``, a countdown, also reloads a RAM
+    set the tool did not write) and say it on stderr; what was done (``action``, ``message``) or
+    None. A block a countdown needs put right that cannot be is refused (:class:`VerifyError`, exit 9)."""
+    from rich.console import Console
+
+    from sinsbench.session.write_repair import RepairAction, check_block
+
+    repair = check_block(link, strict=strict)
+    if not repair.said:
+        return None
+    Console(stderr=True, soft_wrap=True).print(f"write journal: {repair.message}", markup=False, highlight=False)
+    if strict and repair.action == RepairAction.FAILED:
+        raise VerifyError(f"{repair.message}; the countdown does not start on a block it cannot put right")
+    return {"action": str(repair.action), "message": repair.message}
 
 
 def profile_from_args(args: argparse.Namespace) -> DeviceProfile:

@@ -28,6 +28,7 @@ from sinsbench.core.alignment import Alignment
 from sinsbench.core.coefficients import Corrections
 from sinsbench.estimators.base import Estimate, StageResult
 from sinsbench.session.records import corrections_dict
+from sinsbench.session.writeback import WriteCause, WriteOutcome
 
 STATUS_WRITTEN = "written"
 """The corrections are in the block, verified."""
@@ -39,6 +40,21 @@ STATUS_LINK_ERROR = "link-error"
 """The link failed or the block is not the profile's."""
 STATUS_UNVERIFIED = "unverified"
 """The write-back and its rollback could not be verified: the block applies nothing, or its state is unknown."""
+STATUS_ROLLED_BACK = "rolled-back"
+"""The block, on a healthy link, refused the write or read it back wrong: the previous set was put back, verified."""
+
+
+def write_status(outcome: WriteOutcome) -> str:
+    """A finished write's status: ``written``; ``unverified`` when neither set could be verified;
+    ``rolled-back`` when a block that answered refused or misread the write and the previous set
+    is back, verified; otherwise (the link failed, the block restarted) ``link-error``."""
+    if outcome.ok:
+        return STATUS_WRITTEN
+    if outcome.unverified:
+        return STATUS_UNVERIFIED
+    if outcome.rolled_back and outcome.cause in (WriteCause.REFUSED, WriteCause.MISMATCH):
+        return STATUS_ROLLED_BACK
+    return STATUS_LINK_ERROR
 
 
 def _floats(x: Any) -> NDArray[np.float64]:

@@ -67,13 +67,13 @@ from sinsbench.session.result import (
     STATUS_LINK_ERROR,
     STATUS_NO_GO,
     STATUS_UNVERIFIED,
-    STATUS_WRITTEN,
     LinkCounts,
     ReviewSummary,
     SessionResult,
     TemperatureResult,
     Windows,
     WrittenResult,
+    write_status,
 )
 from sinsbench.session.review import NoiseMonitor, Review, review, wander_beyond_dict, wander_warnings
 from sinsbench.session.stream import StreamReader, window
@@ -1071,7 +1071,7 @@ class Session:
                 if not self.config.yes:
                     self._confirm_write(verdict)
                 self.outcome = self._write(verdict)
-                status = STATUS_WRITTEN if self.outcome.ok else STATUS_LINK_ERROR
+                status = write_status(self.outcome)
                 message = self.outcome.message
         except CertainNoGo as exc:
             # what the link supervision saw (reserved status bits, late samples, a lost heartbeat)

@@ -1,95 +1,94 @@
-"""Writing corrections into the block and proving they landed; putting back what was there when
-they did not. The order of the writes is chosen so that whatever stops them (a power cut, a
-pulled cable, Ctrl-C, a killed host) the block applies either nothing or one whole verified set —
-never new values mixed with old ones — and every outcome says which (``holds_set``):
-
-* ``"new"``: the session's set is in force, read back.
-* ``"old"``: exactly what the block applied before the session, read back (put back, or never
-  changed).
-* ``"none"``: the block applies no pre-launch corrections (0x2300 sub 8 = 0, read back, or
-  provable from the writes sent: nothing sent since the read-back could set it).
-* ``"unknown"``: neither could be established; the message lists the values read or what the
-  block may be applying.
-
-:func:`write_corrections` writes 0x2300 in this order, on both links:
-
-1. sub 8 (apply) = 0, read back: from here the block applies nothing, whatever its subs 1–7 hold;
-2. subs 1–7 (the corrections, the session stamp);
-3. all 8 read back (subs 1–7 the new values, sub 8 still 0);
-4. sub 8 = 1, and all 8 read back again.
-
-Until step 4 is sent the block applies nothing; after it, the whole set verified in step 3.
-
-After any failure the block is waited for (it may be rebooting) and read. If it holds the new set
-the write is done. Otherwise the previous set is put back in the same order (apply = 0 first,
-the values, read back, then the previous apply flag, read back); when that cannot be verified the
-block is left with apply = 0 (read back when it answers) and the outcome is ``unverified``.
-
-The block's power-on counter (0x2400 sub 4) is read after every write. A block that restarted
-has a new turn-on bias and a zeroed 0x2300 of its own: nothing estimated or read before the
-restart is ever written to it. Only when a write sent before the restart landed after it (a
-link's resend) is it undone, by apply = 0 and zeros (the block's own power-up state).
-
-With the ``S±`` of a plan session (``scale``, 0x2100 subs 1–6: ``S+`` X, Y, Z, ``S-`` X, Y, Z;
-ICD §2: pre-operational only, volatile until a store) the block must be pre-operational (the
-caller stops the stream; an operational block answers 0x08000022 and nothing changes) and the
-order is:
-
-1. 0x2300 sub 8 (apply) = 0, read back;
-2. 0x2100 subs 1–6 the new ``S±``, all six read back bit-exact;
-3. 0x2300 as above (values, read back, apply = 1, read back), then the ``S±`` read back again.
-
-Nothing is stored (0x1010): the lab set on flash stays the lab's and a power-up brings it back.
-After any failure the previous ``S±`` are put back (apply = 0 first, read back) before the
-previous 0x2300: the block holds the old ``S±`` with the old 0x2300, or the new with the new —
-or, when that cannot be verified, the outcome is ``unverified`` with what was read.
-
-* :func:`fold_corrections`: clear 0x2300 sub 8 (verified) first, then add the corrections to the
-  lab biases (0x2100/0x2200 subs 7–9), store, verify values, CRC and revision, then zero 0x2300
-  subs 1–7. The folded biases and an applied 0x2300 set are never in force together. Needs
-  pre-operational; the full set is backed up to disk first.
-* :func:`restore_coefficients`: write a whole set, store and verify (``sinsbench coeffs restore``).
+"""Every write into the block, verified or put back: the pre-launch corrections (0x2300,
+:func:`write_corrections`), with the six-position plan's ``S±`` (0x2100 subs 1–6, :class:`ScaleWrite`),
+a whole set stored (:func:`restore_coefficients`, ``coeffs restore``) and the corrections folded into
+the biases (:func:`fold_corrections`). Each write is announced in the block's write journal
+(:mod:`sinsbench.files.write_journal`) before its first byte and marked verified once the block reads
+back whole; the write orders (apply = 0 first, the values, read back, then apply), what every outcome
+(:class:`WriteOutcome`, :class:`HeldSet`) means, and how an interrupted write is found and repaired by
+the next command (:mod:`sinsbench.session.write_repair`) are in docs/reliability.md ("Every write whole
+or repaired") and docs/icd.md.
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, replace
+from enum import StrEnum
 from pathlib import Path
 
 import numpy as np
 
 from sinsbench.core.coefficients import CoefficientSet, Corrections
-from sinsbench.errors import RestartedError, VerifyError
+from sinsbench.errors import FileError, LinkError, RestartedError, SinsbenchError, VerifyError
+from sinsbench.files.write_journal import Intent, Verified, WriteJournal, WriteKind
+from sinsbench.protocol.abort import ParameterError
 from sinsbench.protocol.od import ObjectMap
 
 WAIT_FOR_BLOCK_S = 5.0
 APPLY = ObjectMap.APPLY_SUB  # the corrections object's sub 8: apply the corrections
+FAILURES = (SinsbenchError, OSError)
+"""What a write can fail with: the link or the block (a refusal, a time-out, a read-back that
+differs, a restart) and the port's own errors. Anything else is a bug and is not caught."""
 
 
-@dataclass(frozen=True)
+class HeldSet(StrEnum):
+    """Which set the block holds after a write (``holds_set``; ``block_holds_set`` of result.json)."""
+
+    NEW = "new"  # the write's set is in force, read back
+    OLD = "old"  # exactly what the block held before, read back (put back, or never changed)
+    NONE = "none"  # the block applies no pre-launch corrections (0x2300 sub 8 = 0 read back, or provable)
+    UNKNOWN = "unknown"  # neither could be established; the message says what was read
+
+
+class WriteCause(StrEnum):
+    """Why a write did not end with the new set: the first failure (``NONE`` when it did)."""
+
+    NONE = "none"
+    REFUSED = "refused"  # the block answered with an abort code (a write check, the wrong state)
+    MISMATCH = "mismatch"  # the block answered, but what it reads back is not what was written
+    LINK = "link"  # no answer in time, the port or the bus failed
+    RESTARTED = "restarted"  # the power-on counter moved: the block restarted during the write
+    INTERRUPTED = "interrupted"  # Ctrl-C or a signal inside the write
+
+
+def cause_of(exc: BaseException) -> WriteCause:
+    """The :class:`WriteCause` of a failure ``exc`` (a no-reply is a link failure, not a refusal)."""
+    if isinstance(exc, RestartedError):
+        return WriteCause.RESTARTED
+    if isinstance(exc, LinkError | OSError):
+        return WriteCause.LINK
+    if isinstance(exc, ParameterError):
+        return WriteCause.REFUSED
+    if isinstance(exc, VerifyError):
+        return WriteCause.MISMATCH
+    return WriteCause.INTERRUPTED if not isinstance(exc, Exception) else WriteCause.LINK
+
+
+@dataclass(frozen=True, kw_only=True)
 class WriteOutcome:
-    """What a write-back did.
+    """What a write did.
 
     Attributes:
         ok: the new values are in the block, verified.
         rolled_back: they were not, and the previous values were put back (verified).
         message: plain words for the operator.
         holds: what the block holds now, read back (None when it could not be read).
-        holds_set: ``"new"``, ``"old"``, ``"none"`` (applies nothing) or ``"unknown"``.
-        unverified: the write-back failed and the block could not be brought back to the
-            previous set, verified: it applies nothing or its state is unknown (session status
-            ``unverified``, exit code 9).
+        holds_set: which set that is (:class:`HeldSet`).
+        unverified: the write failed and the block could not be brought back to the previous set,
+            verified: it applies nothing or its state is unknown (session status ``unverified``, exit 9).
         interrupted: the operator interrupted the write (Ctrl-C); the previous set was put back.
+        cause: the first failure (:class:`WriteCause`); a rolled-back write refused by a healthy
+            block, or read back wrong, has its own status (``rolled-back``, exit 10).
     """
 
     ok: bool
     rolled_back: bool
     message: str
     holds: dict[str, object] | None
-    holds_set: str = "unknown"
+    holds_set: HeldSet = HeldSet.UNKNOWN
     unverified: bool = False
     interrupted: bool = False
+    cause: WriteCause = WriteCause.NONE
 
 
 def _f32(x: float) -> float:
@@ -104,7 +103,7 @@ ZERO_2300: list[float | int] = [0.0] * 6 + [0, 0]
 """0x2300 as a block powers up: no corrections, stamp 0, apply 0."""
 
 
-def _read_2300(link) -> list[float | int]:
+def read_2300(link) -> list[float | int]:
     c, stamp, apply = link.read_corrections()
     return [*(_f32(v) for v in c.f_b), *(_f32(v) for v in c.g_b), stamp, apply]
 
@@ -113,15 +112,15 @@ def _holds(values: list[float | int]) -> dict[str, object]:
     return {"f_b_m_s2": values[0:3], "g_b_rad_s": values[3:6], "stamp": values[6], "apply": values[7]}
 
 
-def _which(held: list[float | int], new: list[float | int] | None, old: list[float | int]) -> str:
-    """Name what the block holds: "new", "old", "none" (apply 0) or "unknown"."""
+def _which(held: list[float | int], new: list[float | int] | None, old: list[float | int]) -> HeldSet:
+    """Name what the block holds (:class:`HeldSet`; NONE: apply 0)."""
     if new is not None and held == new:
-        return "new"
+        return HeldSet.NEW
     if held == old:
-        return "old"
+        return HeldSet.OLD
     if held[7] == 0:
-        return "none"
-    return "unknown"
+        return HeldSet.NONE
+    return HeldSet.UNKNOWN
 
 
 def _fmt(values: list[float | int]) -> str:
@@ -139,8 +138,8 @@ class _Writer:
         self.link = link
         self.power_on = power_on
         self.old = old
-        self.maybe: set[str] = {"old" if old[7] else "none"}  # what the block may apply now
-        self.target = "old"
+        self.maybe: set[HeldSet] = {HeldSet.OLD if old[7] else HeldSet.NONE}  # what the block may apply now
+        self.target: HeldSet = HeldSet.OLD
         self.scale_touched = False  # a 0x2100 S± write was sent
 
     def check(self) -> None:
@@ -151,27 +150,27 @@ class _Writer:
 
     def write(self, sub: int, value: float | int) -> None:
         if sub == APPLY:
-            self.maybe.add("none" if value == 0 else self.target)
+            self.maybe.add(HeldSet.NONE if value == 0 else self.target)
         self.link.write(self.link.od.objects.corrections, sub, value)
         self.check()
 
-    def put(self, target: list[float | int], name: str) -> None:
+    def put(self, target: list[float | int], name: HeldSet) -> None:
         """The safe order: apply 0 (read back), subs 1–7, all read back, then the apply flag."""
         self.target = name
         self.write(APPLY, 0)
         if int(self.link.read(*self.link.od.objects.apply)) != 0:
             raise VerifyError("0x2300 sub 8 does not read back 0")
-        self.maybe = {"none"}  # nothing sent from here until the apply flag can make it apply
+        self.maybe = {HeldSet.NONE}  # nothing sent from here until the apply flag can make it apply
         for sub in range(1, 8):
             self.write(sub, target[sub - 1])
         want = [*target[:7], 0]
-        back = _read_2300(self.link)
+        back = read_2300(self.link)
         self.check()
         if back != want:
             raise VerifyError(f"0x2300 reads back {_fmt(back)}, not {_fmt(want)}")
         if target[7]:
             self.write(APPLY, target[7])
-            back = _read_2300(self.link)
+            back = read_2300(self.link)
             self.check()
             if back != list(target):
                 raise VerifyError(f"0x2300 reads back {_fmt(back)}, not {_fmt(target)}")
@@ -184,7 +183,7 @@ def wait_for_block(link, timeout_s: float = WAIT_FOR_BLOCK_S) -> int | None:
     while True:
         try:
             return int(link.read(*link.od.objects.power_on))
-        except Exception:
+        except FAILURES:
             if time.monotonic() > end:
                 return None
             time.sleep(0.1)
@@ -192,26 +191,30 @@ def wait_for_block(link, timeout_s: float = WAIT_FOR_BLOCK_S) -> int | None:
 
 def _unreadable(w: _Writer, first: str) -> WriteOutcome:
     """The block cannot be read: say what it may apply, from what was sent (a restart: nothing)."""
-    maybe = w.maybe | {"none"}  # a block that restarted meanwhile applies nothing
-    words = {"new": "the new set (verified before apply was set)", "old": "the previous set", "none": "nothing"}
-    if maybe == {"none"}:
+    maybe = w.maybe | {HeldSet.NONE}  # a block that restarted meanwhile applies nothing
+    words = {
+        HeldSet.NEW: "the new set (verified before apply was set)",
+        HeldSet.OLD: "the previous set",
+        HeldSet.NONE: "nothing",
+    }
+    if maybe == {HeldSet.NONE}:
         return WriteOutcome(
-            False,
-            False,
-            f"{first}; the block does not answer: block applies nothing (0x2300 sub 8 = 0 was read back "
+            ok=False,
+            rolled_back=False,
+            message=f"{first}; the block does not answer: block applies nothing (0x2300 sub 8 = 0 was read back "
             "and nothing sent since could set it; a restart clears it too); check it before launch",
-            None,
-            "none",
+            holds=None,
+            holds_set=HeldSet.NONE,
             unverified=True,
         )
     return WriteOutcome(
-        False,
-        False,
-        f"{first}; the block does not answer: block state unknown: it applies "
+        ok=False,
+        rolled_back=False,
+        message=f"{first}; the block does not answer: block state unknown: it applies "
         + " or ".join(words[m] for m in sorted(maybe))
         + "; check 0x2300 before launch",
-        None,
-        "unknown",
+        holds=None,
+        holds_set=HeldSet.UNKNOWN,
         unverified=True,
     )
 
@@ -223,38 +226,42 @@ def _after_restart(link, w: _Writer, now: int, first: str, new: list[float | int
         "turn-on bias, so nothing estimated or read before it is written"
     )
     try:
-        held = _read_2300(link)
+        held = read_2300(link)
         if int(link.read(*link.od.objects.power_on)) != now:
             raise RestartedError(now, int(link.read(*link.od.objects.power_on)))
-    except Exception as exc:
+    except FAILURES as exc:
         return _unreadable(_restarted_view(w, now), f"{why}; reading its 0x2300 failed ({exc})")
     if held == ZERO_2300:
         which = _which(held, new, w.old)
         return WriteOutcome(
-            False, False, f"{why}; its own 0x2300 reads back zero, apply 0: block applies nothing", _holds(held), which
+            ok=False,
+            rolled_back=False,
+            message=f"{why}; its own 0x2300 reads back zero, apply 0: block applies nothing",
+            holds=_holds(held),
+            holds_set=which,
         )
     # a write sent before the restart landed after it (a link's resend): back to the power-up state
     w2 = _Writer(link, now, held)
     try:
-        w2.put(ZERO_2300, "none")
-        back = _read_2300(link)
-    except Exception as exc:
+        w2.put(ZERO_2300, HeldSet.NONE)
+        back = read_2300(link)
+    except FAILURES as exc:
         why = f"{why}; a write landed after the restart and clearing it failed ({exc})"
         return _settle_apply_zero(link, w2, new, w.old, why)
     return WriteOutcome(
-        False,
-        False,
-        f"{why}; a write sent before the restart landed after it: cleared (apply 0 first, then zeros), "
+        ok=False,
+        rolled_back=False,
+        message=f"{why}; a write sent before the restart landed after it: cleared (apply 0 first, then zeros), "
         "read back: block applies nothing",
-        _holds(back),
-        _which(back, new, w.old),
+        holds=_holds(back),
+        holds_set=_which(back, new, w.old),
     )
 
 
 def _restarted_view(w: _Writer, now: int) -> _Writer:
     """The writer's view after a restart: the power-on count is ``now`` (nothing is sent)."""
     w2 = _Writer(w.link, now, w.old)
-    w2.maybe = w.maybe | {"none"}
+    w2.maybe = w.maybe | {HeldSet.NONE}
     return w2
 
 
@@ -267,37 +274,37 @@ def _settle_apply_zero(
         w.write(APPLY, 0)
     except RestartedError as r:
         return _after_restart(link, w, r.now, first, new)
-    except Exception:
+    except FAILURES:
         pass
     try:
-        held = _read_2300(link)
-    except Exception as exc:
+        held = read_2300(link)
+    except FAILURES as exc:
         return _unreadable(w, f"{first}; setting apply = 0 could not be confirmed ({exc})")
     which = _which(held, new, old)
-    if which in ("old", "new"):
+    if which in (HeldSet.OLD, HeldSet.NEW):
         return WriteOutcome(
-            which == "new",
-            which == "old",
-            f"{first}; but the block holds the {which} set, read back and verified",
-            _holds(held),
-            which,
+            ok=which == HeldSet.NEW,
+            rolled_back=which == HeldSet.OLD,
+            message=f"{first}; but the block holds the {which} set, read back and verified",
+            holds=_holds(held),
+            holds_set=which,
         )
-    if which == "none":
+    if which == HeldSet.NONE:
         return WriteOutcome(
-            False,
-            False,
-            f"{first}: block applies nothing (0x2300 sub 8 = 0, read back; the values it holds are "
+            ok=False,
+            rolled_back=False,
+            message=f"{first}: block applies nothing (0x2300 sub 8 = 0, read back; the values it holds are "
             f"neither set: {_fmt(held)}); do not launch on it before a session verifies a set",
-            _holds(held),
-            "none",
+            holds=_holds(held),
+            holds_set=HeldSet.NONE,
             unverified=True,
         )
     return WriteOutcome(
-        False,
-        False,
-        f"{first}: block state unknown: values {_fmt(held)}; set 0x2300 sub 8 = 0 before launch",
-        _holds(held),
-        "unknown",
+        ok=False,
+        rolled_back=False,
+        message=f"{first}: block state unknown: values {_fmt(held)}; set 0x2300 sub 8 = 0 before launch",
+        holds=_holds(held),
+        holds_set=HeldSet.UNKNOWN,
         unverified=True,
     )
 
@@ -313,7 +320,7 @@ def _recover_2300(
 ) -> WriteOutcome:
     """After a failed write: accept the new set if it is there (``new`` not None), else put the
     previous one back in the safe order; failing that, apply = 0. With ``scale`` (a write that
-    touched 0x2100's ``S±`` too) the set is the ``S±`` with 0x2300: "new" and "old" need both, the
+    touched 0x2100's ``S±`` too) the set is the ``S±`` with 0x2300: HeldSet.NEW and HeldSet.OLD need both, the
     previous ``S±`` go back first (apply = 0 before them), and every outcome is made truthful about
     the ``S±`` (:func:`_scale_outcome`)."""
 
@@ -326,7 +333,7 @@ def _recover_2300(
         if w.scale_touched:
             return replace(
                 out,
-                holds_set="unknown",
+                holds_set=HeldSet.UNKNOWN,
                 message=f"{out.message}; 0x2100's S± may be the new or the previous ones (a power-up brings "
                 "back the stored set)",
             )
@@ -335,32 +342,50 @@ def _recover_2300(
         return told(_after_restart(link, w, now, first, new))
     new_s, old_s = (None, None) if scale is None else (scale.new, scale.old)
     try:
-        held = _read_2300(link)
-        held_s = None if scale is None else tuple(_read_scale(link))
+        held = read_2300(link)
+        held_s = None if scale is None else tuple(read_scale(link))
         w.check()
     except RestartedError as r:
         return told(_after_restart(link, w, r.now, first, new))
-    except Exception:
+    except FAILURES:
         held, held_s = None, None
     s_and = "" if scale is None else "S± and "
     if held is not None and new is not None and held == new and held_s == new_s:
         what = "values" if scale is None else "S± and corrections"
         why = f"{first}; but the block holds the new {what}, read back and verified"
-        return WriteOutcome(True, False, why, _with_scale(_holds(held), held_s), "new")
+        return WriteOutcome(
+            ok=True,
+            rolled_back=False,
+            message=why,
+            holds=_with_scale(_holds(held), held_s),
+            holds_set=HeldSet.NEW,
+        )
     if held is not None and held == old and held_s == old_s:
         why = f"{first}; the block holds the previous {s_and}0x2300 values, read back and verified"
-        return WriteOutcome(False, True, why, _with_scale(_holds(held), held_s), "old")
+        return WriteOutcome(
+            ok=False,
+            rolled_back=True,
+            message=why,
+            holds=_with_scale(_holds(held), held_s),
+            holds_set=HeldSet.OLD,
+        )
     try:
         if scale is None:
-            w.put(old, "old")
+            w.put(old, HeldSet.OLD)
         else:
-            _set_with_scale(w, scale.old, old, "old", "previous", put_s=held_s != scale.old)
+            _set_with_scale(w, scale.old, old, HeldSet.OLD, "previous", put_s=held_s != scale.old)
         what = "0x2300" if scale is None else "S± (0x2100 subs 1–6) and 0x2300"
         why = f"{first}; the previous {what} values were put back and verified"
-        return WriteOutcome(False, True, why, _with_scale(_holds(old), old_s), "old")
+        return WriteOutcome(
+            ok=False,
+            rolled_back=True,
+            message=why,
+            holds=_with_scale(_holds(old), old_s),
+            holds_set=HeldSet.OLD,
+        )
     except RestartedError as r:
         return told(_after_restart(link, w, r.now, first, new))
-    except Exception as exc:
+    except FAILURES as exc:
         why = f"{first}; putting the previous {s_and}values back failed too ({exc})"
         return told(_settle_apply_zero(link, w, new, old, why))
 
@@ -387,7 +412,7 @@ SCALE_SUBS = range(1, 7)
 """0x2100's ``S+`` X, Y, Z (subs 1–3) and ``S-`` X, Y, Z (subs 4–6)."""
 
 
-def _read_scale(link) -> list[float]:
+def read_scale(link) -> list[float]:
     return [_f32(link.read(link.od.objects.accelerometer, sub)) for sub in SCALE_SUBS]
 
 
@@ -401,7 +426,7 @@ def _put_scale(w: _Writer, values: tuple[float, ...]) -> None:
     for sub, v in zip(SCALE_SUBS, values, strict=True):
         w.link.write(w.link.od.objects.accelerometer, sub, v)
         w.check()
-    back = _read_scale(w.link)
+    back = read_scale(w.link)
     w.check()
     if back != list(values):
         raise VerifyError(f"0x2100 subs 1–6 read back {_fmt_scale(back)}, not {_fmt_scale(values)}")
@@ -414,31 +439,31 @@ def _with_scale(holds: dict[str, object] | None, s: list[float] | tuple[float, .
 
 
 def _scale_outcome(link, out: WriteOutcome, scale: ScaleWrite) -> WriteOutcome:
-    """A 0x2300 outcome made truthful about 0x2100's ``S±``: "new" needs the new ``S±`` too,
-    "old" and "none" the previous ones; anything else is ``unknown`` (unverified)."""
+    """A 0x2300 outcome made truthful about 0x2100's ``S±``: HeldSet.NEW needs the new ``S±`` too,
+    HeldSet.OLD and HeldSet.NONE the previous ones; anything else is ``unknown`` (unverified)."""
     try:
-        held_s = _read_scale(link)
-    except Exception as exc:
+        held_s = read_scale(link)
+    except FAILURES as exc:
         return replace(
             out,
             ok=False,
             rolled_back=False,
             message=f"{out.message}; 0x2100 subs 1–6 could not be read ({exc}): its S± are unknown (a "
             "power-up brings back the stored ones); check them before launch",
-            holds_set="unknown",
+            holds_set=HeldSet.UNKNOWN,
             unverified=True,
         )
     holds = _with_scale(out.holds, held_s)
-    if out.holds_set == "new" and tuple(held_s) == scale.new:
+    if out.holds_set == HeldSet.NEW and tuple(held_s) == scale.new:
         return replace(out, holds=holds)
-    if out.holds_set in ("old", "none") and tuple(held_s) == scale.old:
+    if out.holds_set in (HeldSet.OLD, HeldSet.NONE) and tuple(held_s) == scale.old:
         return replace(out, holds=holds, ok=False, message=f"{out.message}; 0x2100 S± the previous ones, read back")
     return replace(
         out,
         ok=False,
         rolled_back=False,
         holds=holds,
-        holds_set="unknown",
+        holds_set=HeldSet.UNKNOWN,
         unverified=True,
         message=f"{out.message}; but 0x2100 subs 1–6 read back {_fmt_scale(held_s)}, neither the new "
         f"({_fmt_scale(scale.new)}) nor the previous ({_fmt_scale(scale.old)}) S±: block state unknown; "
@@ -447,7 +472,7 @@ def _scale_outcome(link, out: WriteOutcome, scale: ScaleWrite) -> WriteOutcome:
 
 
 def _set_with_scale(
-    w: _Writer, s: tuple[float, ...], values: list[float | int], target: str, which: str, *, put_s: bool = True
+    w: _Writer, s: tuple[float, ...], values: list[float | int], target: HeldSet, which: str, *, put_s: bool = True
 ) -> None:
     """apply = 0 (read back), 0x2100's ``S±`` ``s`` (read back; skipped with ``put_s`` False), the
     0x2300 ``values`` (read back, their apply flag last), then the ``S±`` read back once more.
@@ -455,11 +480,11 @@ def _set_with_scale(
     w.write(APPLY, 0)
     if int(w.link.read(*w.link.od.objects.apply)) != 0:
         raise VerifyError("0x2300 sub 8 does not read back 0")
-    w.maybe = {"none"}
+    w.maybe = {HeldSet.NONE}
     if put_s:
         _put_scale(w, s)
     w.put(values, target)
-    back = _read_scale(w.link)
+    back = read_scale(w.link)
     w.check()
     if tuple(back) != s:
         raise VerifyError(f"0x2100 subs 1–6 read back {_fmt_scale(back)} after 0x2300, not the {which} S±")
@@ -473,26 +498,144 @@ def _write_with_scale(
     scale: ScaleWrite,
     wait_s: float,
 ) -> WriteOutcome:
-    """The module doc's order with the ``S±``; on any failure the previous ``S±`` and 0x2300."""
+    """apply = 0, the ``S±``, 0x2300, read back (docs/reliability.md); on any failure the previous
+    ``S±`` and 0x2300."""
     try:
         w.check()
-        _set_with_scale(w, scale.new, new, "new", "new")
+        _set_with_scale(w, scale.new, new, HeldSet.NEW, "new")
         return WriteOutcome(
-            True,
-            False,
-            "S± written to 0x2100 subs 1–6 and corrections to 0x2300, all verified (apply = 0 first, the S± read "
-            "back, the corrections read back, then sub 8 = 1); the S± are not stored: a power-up brings back "
-            "the lab's",
-            _with_scale(_holds(new), list(scale.new)),
-            "new",
+            ok=True,
+            rolled_back=False,
+            message="S± written to 0x2100 subs 1–6 and corrections to 0x2300, all verified (apply = 0 first, the "
+            "S± read back, the corrections read back, then sub 8 = 1); the S± are not stored: a power-up brings "
+            "back the lab's",
+            holds=_with_scale(_holds(new), list(scale.new)),
+            holds_set=HeldSet.NEW,
         )
     except RestartedError as r:
-        return _scale_outcome(link, _after_restart(link, w, r.now, "the write-back stopped", new), scale)
-    except Exception as exc:
-        return _recover_2300(link, w, new, old, f"the write-back failed ({exc})", wait_s, scale)
+        out = _scale_outcome(link, _after_restart(link, w, r.now, "the write-back stopped", new), scale)
+        return replace(out, cause=WriteCause.RESTARTED)
+    except FAILURES as exc:
+        out = _recover_2300(link, w, new, old, f"the write-back failed ({exc})", wait_s, scale)
+        return replace(out, cause=cause_of(exc))
     except BaseException:  # Ctrl-C: the previous set back before leaving
         out = _recover_2300(link, w, None, old, "interrupted while writing", wait_s, scale)
-        return replace(out, interrupted=True)
+        return replace(out, interrupted=True, cause=WriteCause.INTERRUPTED)
+
+
+def _write_2300(link, w: _Writer, new: list[float | int], old: list[float | int], wait_s: float) -> WriteOutcome:
+    """0x2300 in the safe order; on any failure the previous set back."""
+    try:
+        w.check()
+        w.put(new, HeldSet.NEW)
+        return WriteOutcome(
+            ok=True,
+            rolled_back=False,
+            message="corrections written and verified in 0x2300 (apply = 0 first, values read back, then sub 8 = 1)",
+            holds=_holds(new),
+            holds_set=HeldSet.NEW,
+        )
+    except RestartedError as r:
+        return replace(_after_restart(link, w, r.now, "the write-back stopped", new), cause=WriteCause.RESTARTED)
+    except FAILURES as exc:
+        return replace(_recover_2300(link, w, new, old, f"the write-back failed ({exc})", wait_s), cause=cause_of(exc))
+    except BaseException:  # Ctrl-C: put the previous set back before leaving
+        out = _recover_2300(link, w, None, old, "interrupted while writing", wait_s)
+        return replace(out, interrupted=True, cause=WriteCause.INTERRUPTED)
+
+
+# --- the journal around a write ----------------------------------------------------------------
+def block_journal(link) -> WriteJournal:
+    """The write journal of the block on ``link`` (by its 0x1018 vendor, product and serial)."""
+    ident = link.identity()
+    return WriteJournal.for_block(ident.vendor_id, ident.product_code, ident.serial)
+
+
+@dataclass(frozen=True)
+class _Announced:
+    """A write announced in the journal: the intent and the RAM set the block held before it."""
+
+    journal: WriteJournal
+    intent: Intent
+    ram: CoefficientSet
+
+    def finish(self, out: WriteOutcome, new_ram_crc: int, new_2300: list[float | int]) -> WriteOutcome:
+        """A write that ended with a whole set read back (the new one, or the previous one put back)
+        gives way to a :class:`Verified` record; anything else stays pending for the next command."""
+        if not (out.ok or out.rolled_back):
+            return replace(
+                out,
+                message=f"{out.message}; the write journal keeps the intent: the next command that "
+                "opens this block repairs it",
+            )
+        ram_crc, corr = (new_ram_crc, new_2300) if out.ok else (self.intent.ram_crc, self.intent.previous_2300)
+        try:
+            self.journal.verified(
+                Verified(
+                    kind=self.intent.kind,
+                    power_on=self.intent.power_on,
+                    ram_crc=ram_crc,
+                    stored_crc=int(_stored_crc_after(out, self.intent)),
+                    corrections_2300=list(corr),
+                )
+            )
+        except FileError as exc:  # the intent stays: the next open finds the whole set and rolls forward
+            return replace(out, message=f"{out.message}; {exc}")
+        return out
+
+
+def _stored_crc_after(out: WriteOutcome, intent: Intent) -> int:
+    """The stored set's CRC after a verified write: the new one after a store that verified."""
+    if out.ok and intent.target_crc is not None:
+        return intent.target_crc
+    return intent.stored_crc
+
+
+def _announce(
+    link,
+    journal: WriteJournal | None,
+    kind: WriteKind,
+    previous_2300: list[float | int],
+    *,
+    new_2300: list[float | int] | None = None,
+    scale: ScaleWrite | None = None,
+    target: CoefficientSet | None = None,
+) -> _Announced:
+    """Read what the block holds (identity, RAM set) and make the intent durable before any write."""
+    ident = link.identity()
+    journal = journal or WriteJournal.for_block(ident.vendor_id, ident.product_code, ident.serial)
+    ram = link.read_coefficients().as_float32()
+    intent = Intent(
+        kind=kind,
+        power_on=int(ident.power_on_count),
+        stored_crc=int(ident.coefficient_crc),
+        stored_revision=int(ident.coefficient_revision),
+        ram_crc=ram.crc32(),
+        previous_2300=list(previous_2300),
+        new_2300=None if new_2300 is None else list(new_2300),
+        new_scale=None if scale is None else list(scale.new),
+        old_scale=None if scale is None else list(scale.old),
+        target_crc=None if target is None else target.as_float32().crc32(),
+    )
+    journal.begin(intent)
+    return _Announced(journal, intent, ram)
+
+
+def _not_started(exc: BaseException, what: str) -> WriteOutcome:
+    """The block could not be read, or the journal not written, before the first write."""
+    return WriteOutcome(
+        ok=False,
+        rolled_back=False,
+        message=f"{what} could not begin ({exc}); nothing was written",
+        holds=None,
+        holds_set=HeldSet.OLD,
+        cause=cause_of(exc),
+    )
+
+
+def _with_new_scale(ram: CoefficientSet, s: tuple[float, ...]) -> CoefficientSet:
+    accel = replace(ram.accel, scale_pos=np.asarray(s[:3]), scale_neg=np.asarray(s[3:]))
+    return CoefficientSet(accel, ram.gyro, ram.F)
 
 
 def write_corrections(
@@ -503,34 +646,27 @@ def write_corrections(
     power_on: int | None = None,
     wait_s: float = WAIT_FOR_BLOCK_S,
     scale: ScaleWrite | None = None,
+    journal: WriteJournal | None = None,
 ) -> WriteOutcome:
-    """Write and verify the pre-launch corrections in the safe order (see the module doc); on any
-    failure put ``previous`` (corrections, stamp, apply as read before) back. ``power_on``: the
-    power-on count the data were taken at (None: not checked). A Ctrl-C inside is caught: the
-    previous set is put back and the outcome says ``interrupted``. ``scale``: the ``S±`` to write
-    into 0x2100 subs 1–6 with them (the block pre-operational; see the module doc)."""
+    """Write and verify the pre-launch corrections (0x2300) in the safe order; on any failure put
+    ``previous`` (corrections, stamp, apply as read before) back. ``power_on``: the power-on count
+    the data were taken at (None: not checked). A Ctrl-C inside is caught: the previous set is put
+    back and the outcome says ``interrupted``. ``scale``: the ``S±`` to write into 0x2100 subs 1–6
+    with them (the block pre-operational). ``journal``: the block's write journal (default
+    :func:`block_journal`), which holds the intent from before the first write until the block
+    reads back whole."""
     new = _corr_values(corrections, stamp, 1)
     old = _corr_values(*previous)
-    w = _Writer(link, power_on, old)
-    if scale is not None:
-        return _write_with_scale(link, w, new, old, scale, wait_s)
+    kind = WriteKind.CORRECTIONS if scale is None else WriteKind.SCALE
     try:
-        w.check()
-        w.put(new, "new")
-        return WriteOutcome(
-            True,
-            False,
-            "corrections written and verified in 0x2300 (apply = 0 first, values read back, then sub 8 = 1)",
-            _holds(new),
-            "new",
-        )
-    except RestartedError as r:
-        return _after_restart(link, w, r.now, "the write-back stopped", new)
-    except Exception as exc:
-        return _recover_2300(link, w, new, old, f"the write-back failed ({exc})", wait_s)
-    except BaseException:  # Ctrl-C: put the previous set back before leaving
-        out = _recover_2300(link, w, None, old, "interrupted while writing", wait_s)
-        return replace(out, interrupted=True)
+        entry = _announce(link, journal, kind, old, new_2300=new, scale=scale)
+    except FAILURES as exc:
+        return _not_started(exc, "the write-back")
+    w = _Writer(link, power_on, old)
+    if scale is None:
+        return entry.finish(_write_2300(link, w, new, old, wait_s), entry.intent.ram_crc, new)
+    out = _write_with_scale(link, w, new, old, scale, wait_s)
+    return entry.finish(out, _with_new_scale(entry.ram, scale.new).as_float32().crc32(), new)
 
 
 def put_back_corrections(
@@ -546,7 +682,7 @@ def put_back_corrections(
     0x2100's ``S±`` too: the previous ones go back first."""
     old = _corr_values(*previous)
     w = _Writer(link, power_on, old)
-    w.maybe = {"old", "none", "new"}  # called when it is not known how far a write got
+    w.maybe = {HeldSet.OLD, HeldSet.NONE, HeldSet.NEW}  # called when it is not known how far a write got
     if scale is not None:
         w.scale_touched = True
         return _recover_2300(link, w, None, old, first, wait_s, scale)
@@ -580,28 +716,17 @@ def _holds_stored(link, target: CoefficientSet, revision: int) -> bool:
     )
 
 
-def restore_coefficients(
-    link,
-    cs: CoefficientSet,
-    backup: CoefficientSet,
-    power_on: int | None = None,
-    wait_s: float = WAIT_FOR_BLOCK_S,
-) -> WriteOutcome:
+def _store_verified(link, cs: CoefficientSet, backup: CoefficientSet, power_on: int, wait_s: float) -> WriteOutcome:
     """Write a whole set, store it and verify (values, CRC, revision + 1); on failure leave the
-    block holding ``backup`` (the stored set before), verified. Pre-operational (the caller).
-    ``power_on`` (default: read at the start): a block whose power-on count is no longer this one
-    restarted: nothing more is written to it and nothing is stored (its RAM is reloaded from its
-    stored bank by a restore, which undoes a write that landed after the restart)."""
+    block holding ``backup`` (the stored set before), verified. Pre-operational (the caller). A
+    block whose power-on count is no longer ``power_on`` restarted: nothing more is written to it
+    and nothing is stored (a restore, 0x1011, reloads its RAM from the stored bank)."""
     target, old = cs.as_float32(), backup.as_float32()
     try:
         rev = int(link.read(*link.od.objects.revision))
-        if power_on is None:
-            power_on = int(link.read(*link.od.objects.power_on))
-    except Exception as exc:
-        return WriteOutcome(
-            False, False, f"the coefficient revision could not be read ({exc}); no coefficient was written", None, "old"
-        )
-    interrupted = False
+    except FAILURES as exc:
+        return _not_started(exc, "the store")
+    interrupted, cause = False, WriteCause.NONE
     try:
         _write_set(link, target, power_on)
         link.store()
@@ -609,18 +734,18 @@ def restore_coefficients(
             raise VerifyError("what the block holds after the store is not the set written")
         _same_power_up(link, power_on)
         return WriteOutcome(
-            True,
-            False,
-            f"coefficients stored and verified (revision {rev + 1}, CRC 0x{target.crc32():08X})",
-            {"crc": target.crc32(), "revision": rev + 1},
-            "new",
+            ok=True,
+            rolled_back=False,
+            message=f"coefficients stored and verified (revision {rev + 1}, CRC 0x{target.crc32():08X})",
+            holds={"crc": target.crc32(), "revision": rev + 1},
+            holds_set=HeldSet.NEW,
         )
-    except Exception as exc:
-        first = f"storing the new set failed ({exc})"
+    except FAILURES as exc:
+        first, cause = f"storing the new set failed ({exc})", cause_of(exc)
     except BaseException:  # Ctrl-C: leave one whole set, as after any failure
-        first, interrupted = "interrupted while storing the new set", True
+        first, interrupted, cause = "interrupted while storing the new set", True, WriteCause.INTERRUPTED
     out = _recover_stored(link, target, old, rev, first, power_on, wait_s)
-    return replace(out, interrupted=interrupted and not out.ok)
+    return replace(out, interrupted=interrupted and not out.ok, cause=WriteCause.NONE if out.ok else cause)
 
 
 def _recover_stored(
@@ -629,11 +754,11 @@ def _recover_stored(
     now = wait_for_block(link, wait_s)
     if now is None:
         return WriteOutcome(
-            False,
-            False,
-            f"{first}; the block does not answer: block state unknown: read its set and CRC before launch",
-            None,
-            "unknown",
+            ok=False,
+            rolled_back=False,
+            message=f"{first}; the block does not answer: block state unknown: read its set and CRC before launch",
+            holds=None,
+            holds_set=HeldSet.UNKNOWN,
             unverified=True,
         )
     restarted = now != power_on
@@ -645,23 +770,23 @@ def _recover_stored(
                 link.restore()  # RAM from the stored bank: undoes a write that landed after the restart
             if _holds_stored(link, target, now_rev):
                 return WriteOutcome(
-                    True,
-                    False,
-                    f"{first}; but the new set is stored (revision {now_rev}, CRC "
+                    ok=True,
+                    rolled_back=False,
+                    message=f"{first}; but the new set is stored (revision {now_rev}, CRC "
                     f"0x{stored_crc:08X}), read back and verified",
-                    {"crc": stored_crc, "revision": now_rev},
-                    "new",
+                    holds={"crc": stored_crc, "revision": now_rev},
+                    holds_set=HeldSet.NEW,
                 )
         if stored_crc == old.crc32():
             link.restore()  # RAM from the stored (old) bank: nothing new is stored, nothing to store again
             if _holds_stored(link, old, now_rev):
                 return WriteOutcome(
-                    False,
-                    True,
-                    f"{first}; the block still stores the previous set (revision "
+                    ok=False,
+                    rolled_back=True,
+                    message=f"{first}; the block still stores the previous set (revision "
                     f"{now_rev}, CRC 0x{stored_crc:08X}); RAM restored from it and verified",
-                    {"crc": stored_crc, "revision": now_rev},
-                    "old",
+                    holds={"crc": stored_crc, "revision": now_rev},
+                    holds_set=HeldSet.OLD,
                 )
         if restarted:
             raise VerifyError(
@@ -673,23 +798,105 @@ def _recover_stored(
         rev2 = int(link.read(*link.od.objects.revision))
         if _holds_stored(link, old, rev2):
             return WriteOutcome(
-                False,
-                True,
-                f"{first}; the previous set was stored again and verified (revision {rev2}, CRC 0x{old.crc32():08X})",
-                {"crc": old.crc32(), "revision": rev2},
-                "old",
+                ok=False,
+                rolled_back=True,
+                message=f"{first}; the previous set was stored again and verified (revision {rev2}, "
+                f"CRC 0x{old.crc32():08X})",
+                holds={"crc": old.crc32(), "revision": rev2},
+                holds_set=HeldSet.OLD,
             )
         raise VerifyError("the previous set does not read back")
-    except Exception as exc:
+    except FAILURES as exc:
         return WriteOutcome(
-            False,
-            False,
-            f"{first}; putting the previous set back failed too ({exc}): block state unknown: read the "
+            ok=False,
+            rolled_back=False,
+            message=f"{first}; putting the previous set back failed too ({exc}): block state unknown: read the "
             "block's set and CRC before launch",
-            None,
-            "unknown",
+            holds=None,
+            holds_set=HeldSet.UNKNOWN,
             unverified=True,
         )
+
+
+def _store_with_2300(
+    link,
+    target: CoefficientSet,
+    backup: CoefficientSet,
+    previous: tuple[Corrections, int, int] | None,
+    power_on: int | None,
+    wait_s: float,
+    journal: WriteJournal | None,
+    kind: WriteKind,
+) -> WriteOutcome:
+    """A whole set stored with 0x2300 kept out of it: apply = 0 (read back) before a single
+    coefficient changes, the set stored and verified, then 0x2300 subs 1–7 zeroed (corrections
+    estimated against the set before never apply on top of the new one). When the store fails with
+    the previous set stored and in RAM, the previous 0x2300 goes back (or nothing is applied)."""
+    try:
+        prev = previous if previous is not None else link.read_corrections()
+        old = _corr_values(*prev)
+        entry = _announce(link, journal, kind, old, target=target)
+    except FAILURES as exc:
+        return _not_started(exc, "the store")
+    start = power_on if power_on is not None else entry.intent.power_on
+    w = _Writer(link, start, old)
+    # 1. nothing applied from 0x2300 before a single coefficient changes
+    try:
+        w.check()
+        w.write(APPLY, 0)
+        if int(link.read(*link.od.objects.apply)) != 0:
+            raise VerifyError("0x2300 sub 8 does not read back 0")
+        w.maybe = {HeldSet.NONE}
+    except RestartedError as r:
+        out = _after_restart(link, w, r.now, "the store stopped before any coefficient was written", None)
+        return entry.finish(replace(out, cause=WriteCause.RESTARTED), entry.intent.ram_crc, old)
+    except FAILURES as exc:
+        out = _recover_2300(link, w, None, old, f"clearing 0x2300 apply before the store failed ({exc})", wait_s)
+        return entry.finish(replace(out, cause=cause_of(exc)), entry.intent.ram_crc, old)
+    except BaseException:
+        out = _recover_2300(link, w, None, old, "interrupted before the store", wait_s)
+        return entry.finish(replace(out, interrupted=True, cause=WriteCause.INTERRUPTED), entry.intent.ram_crc, old)
+    # 2. the set, stored and verified (or the previous set, verified)
+    outcome = _store_verified(link, target, backup, start, wait_s)
+    if outcome.ok:
+        # 3. 0x2300 subs 1–7 to zero (apply is 0 already; a restart zeroes them too)
+        note = "0x2300 cleared (apply 0, corrections and stamp zero, read back)"
+        try:
+            w.check()
+            for sub in range(1, 8):
+                w.write(sub, 0)
+            if read_2300(link) != ZERO_2300:
+                note = "0x2300 apply = 0 (its values could not be zeroed)"
+        except RestartedError:
+            note = "the block restarted after the store: its own 0x2300 is zero"
+        except BaseException as exc:  # a failure or Ctrl-C here: the set is stored and verified, apply is 0
+            note = f"0x2300 apply = 0, read back before the store (zeroing its values failed: {exc!r})"
+        out = replace(outcome, message=f"{outcome.message}; {note}")
+        return entry.finish(out, target.as_float32().crc32(), ZERO_2300)
+    if outcome.holds_set != HeldSet.OLD:  # the stored set is unknown: apply stays 0
+        out = replace(outcome, message=f"{outcome.message}; 0x2300 sub 8 = 0 was read back before the store")
+        return entry.finish(out, entry.intent.ram_crc, old)
+    # the previous set is stored and in RAM, verified: put the previous 0x2300 back (or leave nothing applied)
+    back = _recover_2300(link, w, None, old, outcome.message, wait_s)
+    out = replace(back, rolled_back=back.holds_set == HeldSet.OLD, interrupted=outcome.interrupted, cause=outcome.cause)
+    return entry.finish(out, entry.intent.ram_crc, old)
+
+
+def restore_coefficients(
+    link,
+    cs: CoefficientSet,
+    backup: CoefficientSet,
+    power_on: int | None = None,
+    wait_s: float = WAIT_FOR_BLOCK_S,
+    previous: tuple[Corrections, int, int] | None = None,
+    journal: WriteJournal | None = None,
+) -> WriteOutcome:
+    """Store the whole set ``cs`` (``coeffs restore``) and verify it (values, CRC, revision + 1),
+    0x2300 cleared first and zeroed after (:func:`_store_with_2300`); on failure the block holds
+    ``backup`` (what its RAM held), verified, with ``previous`` (0x2300 as read; default read
+    now) back. Pre-operational (the caller). ``power_on`` (default: read at the start): a block
+    that restarted since gets nothing more and nothing is stored."""
+    return _store_with_2300(link, cs, backup, previous, power_on, wait_s, journal, WriteKind.RESTORE)
 
 
 def fold_corrections(
@@ -701,12 +908,14 @@ def fold_corrections(
     power_on: int | None = None,
     wait_s: float = WAIT_FOR_BLOCK_S,
     base: CoefficientSet | None = None,
+    journal: WriteJournal | None = None,
 ) -> WriteOutcome:
-    """Fold the corrections into the lab biases and store (see the module doc). ``previous`` is
-    what 0x2300 held before (its apply flag is cleared first, and put back if the fold fails
-    with the lab set still stored); ``power_on`` as for :func:`write_corrections`. ``base``: the
-    set the biases are added to (a plan session's lab set with its new ``S±``; default ``lab``):
-    stored, so a fold stores the ``S±`` too; ``lab`` stays the backup."""
+    """Fold the corrections into the lab biases (0x2100/0x2200 subs 7–9) and store, as
+    :func:`restore_coefficients` stores a set: the folded biases and an applied 0x2300 are never in
+    force together. ``previous`` is what 0x2300 held before; ``power_on`` as for
+    :func:`write_corrections`. ``base``: the set the biases are added to (a plan session's lab set
+    with its new ``S±``; default ``lab``): stored, so a fold stores the ``S±`` too; ``lab`` stays
+    the backup, written to ``backup_path`` first. Pre-operational (the caller)."""
     backup_path.write_text(lab.to_toml(), encoding="utf-8")
     into = lab if base is None else base
     folded = CoefficientSet(
@@ -717,53 +926,19 @@ def fold_corrections(
     problems = folded.range_violations(link.od.ranges)
     if problems:
         return WriteOutcome(
-            False,
-            False,
-            "folding would put biases out of range: " + "; ".join(problems) + "; nothing was stored",
-            None,
-            "old",
+            ok=False,
+            rolled_back=False,
+            message="folding would put biases out of range: " + "; ".join(problems) + "; nothing was stored",
+            holds=None,
+            holds_set=HeldSet.OLD,
+            cause=WriteCause.REFUSED,
         )
-    old = _corr_values(*(previous or (Corrections(), 0, 0)))
-    w = _Writer(link, power_on, old)
-    # 1. nothing applied from 0x2300 before a single bias changes
-    try:
-        w.check()
-        w.write(APPLY, 0)
-        if int(link.read(*link.od.objects.apply)) != 0:
-            raise VerifyError("0x2300 sub 8 does not read back 0")
-        w.maybe = {"none"}
-    except RestartedError as r:
-        return _after_restart(link, w, r.now, "the fold stopped before any bias was written", None)
-    except Exception as exc:
-        return _recover_2300(link, w, None, old, f"clearing 0x2300 apply before the fold failed ({exc})", wait_s)
-    except BaseException:
-        out = _recover_2300(link, w, None, old, "interrupted before the fold", wait_s)
-        return replace(out, interrupted=True)
-    # 2. the folded biases, stored and verified (or the lab set, verified)
-    outcome = restore_coefficients(link, folded, lab, power_on, wait_s)
-    if outcome.ok:
-        # 3. 0x2300 subs 1–7 to zero (apply is 0 already; a restart zeroes them too)
-        note = "0x2300 cleared"
-        try:
-            w.check()
-            for sub in range(1, 8):
-                w.write(sub, 0)
-            if _read_2300(link) != ZERO_2300:
-                note = "0x2300 apply = 0 (its values could not be zeroed)"
-        except RestartedError:
-            note = "the block restarted after the store: its own 0x2300 is zero"
-        except BaseException as exc:  # a failure or Ctrl-C here: the fold is stored and verified, apply is 0
-            note = f"0x2300 apply = 0, read back before the fold (zeroing its values failed: {exc!r})"
-        return WriteOutcome(
-            True,
-            False,
-            f"corrections folded into the lab biases and stored; {outcome.message}; {note}; "
-            f"backup of the previous set: {backup_path}",
-            outcome.holds,
-            "new",
-        )
-    if outcome.holds_set != "old":  # the stored set is unknown: apply stays 0
-        return replace(outcome, message=f"{outcome.message}; 0x2300 sub 8 = 0 was read back before the fold")
-    # the lab set is stored and in RAM, verified: put the previous 0x2300 back (or leave nothing applied)
-    back = _recover_2300(link, w, None, old, outcome.message, wait_s)
-    return replace(back, rolled_back=back.holds_set == "old", interrupted=outcome.interrupted)
+    prev = previous or (Corrections(), 0, 0)
+    out = _store_with_2300(link, folded, lab, prev, power_on, wait_s, journal, WriteKind.FOLD)
+    if not out.ok:
+        return out
+    return replace(
+        out,
+        message=f"corrections folded into the lab biases and stored; {out.message}; backup of the previous set: "
+        f"{backup_path}",
+    )

@@ -1,0 +1,207 @@
+"""The check a command runs on opening a block, before anything else: the block's write journal
+(:mod:`sinsbench.files.write_journal`) is read, and a write that never reached its verified end
+(the host killed, the power cut, the cable pulled) is found and put right — rolled forward when
+the block reads back the whole new set, the previous 0x2300 put back, or the stored set reloaded
+into RAM (0x1011) with 0x2300 not applied — and said (:class:`Repair`). A RAM set that is neither
+the stored one nor the one the tool last wrote and verified is said too, and reloaded from the
+stored bank when the command is a countdown (``strict``). The protocol is in docs/reliability.md
+("Every write whole or repaired").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import StrEnum
+
+import numpy as np
+
+from sinsbench.core.coefficients import Corrections
+from sinsbench.errors import LinkError, VerifyError
+from sinsbench.files.write_journal import Intent, Unreadable, Verified, WriteJournal, WriteKind
+from sinsbench.session.writeback import (
+    APPLY,
+    FAILURES,
+    ZERO_2300,
+    HeldSet,
+    block_journal,
+    put_back_corrections,
+    read_2300,
+    read_scale,
+)
+
+
+class RepairAction(StrEnum):
+    """What the check did."""
+
+    CLEAN = "clean"  # nothing pending; RAM is the stored set or the tool's last verified one
+    ROLLED_FORWARD = "rolled-forward"  # the pending write's whole new set is in the block, read back
+    ROLLED_BACK = "rolled-back"  # the previous set is in the block (unchanged, or put back), read back
+    RELOADED = "reloaded"  # 0x2300 apply = 0, the stored set reloaded into RAM (0x1011), read back
+    RESTARTED = "restarted"  # the block restarted since: its stored set, nothing applied, read back
+    FOREIGN = "foreign"  # RAM is neither the stored set nor the tool's; said, left as it is
+    FAILED = "failed"  # the block could not be put right; the journal keeps the intent
+
+
+@dataclass(frozen=True, kw_only=True)
+class Repair:
+    """The check's outcome: ``message`` is for the operator (empty when ``CLEAN``)."""
+
+    action: RepairAction
+    message: str = ""
+    kind: WriteKind | None = None
+
+    @property
+    def said(self) -> bool:
+        """Whether there is something to tell the operator."""
+        return self.action != RepairAction.CLEAN
+
+
+def _crc(x: int) -> str:
+    return f"CRC 0x{int(x):08X}"
+
+
+def _previous(intent: Intent) -> tuple[Corrections, int, int]:
+    p = intent.previous_2300
+    return Corrections(np.asarray(p[0:3], float), np.asarray(p[3:6], float)), int(p[6]), int(p[7])
+
+
+class _Check:
+    """One opening of one block: what it holds, read once, and the journal."""
+
+    def __init__(self, link, journal: WriteJournal) -> None:
+        self.link, self.journal = link, journal
+        self.ident = link.identity()
+        self.ram_crc = link.read_coefficients().as_float32().crc32()
+        self.c2300 = read_2300(link)
+        self.stored = int(self.ident.coefficient_crc)
+        self.power_on = int(self.ident.power_on_count)
+
+    def verified(self, kind: WriteKind, ram_crc: int, c2300: list[float | int]) -> None:
+        self.journal.verified(
+            Verified(kind=kind, power_on=self.power_on, ram_crc=ram_crc, stored_crc=self.stored, corrections_2300=c2300)
+        )
+
+    def holds(self) -> str:
+        return (
+            f"the block holds its stored set (revision {self.ident.coefficient_revision}, {_crc(self.stored)}) "
+            "and applies no 0x2300 corrections"
+        )
+
+    def reload(self, why: str, kind: WriteKind | None) -> Repair:
+        """apply = 0 (read back), the stored set into RAM (0x1011, pre-operational), RAM read back
+        against the stored CRC."""
+        o = self.link.od.objects
+        self.link.stop_stream()
+        self.link.write(o.corrections, APPLY, 0)
+        if int(self.link.read(*o.apply)) != 0:
+            raise VerifyError("0x2300 sub 8 does not read back 0")
+        self.link.restore()
+        ram = self.link.read_coefficients().as_float32().crc32()
+        stored = int(self.link.read(*o.crc))
+        if ram != stored:
+            raise VerifyError(f"after 0x1011 the RAM set ({_crc(ram)}) is still not the stored set ({_crc(stored)})")
+        self.stored, self.ram_crc = stored, ram
+        self.journal.clear()
+        return Repair(
+            action=RepairAction.RELOADED,
+            kind=kind,
+            message=f"{why}: 0x2300 apply set to 0 and the stored set reloaded into RAM (0x1011), read back: "
+            f"{self.holds()}",
+        )
+
+
+def _pending(c: _Check, intent: Intent) -> Repair:
+    """A write announced and never verified: put it right."""
+    what = f"an interrupted {intent.kind} write was found in the write journal ({c.journal.path})"
+    kind = intent.kind
+    if c.power_on != intent.power_on:
+        if c.ram_crc == c.stored and c.c2300[7] == 0:
+            c.journal.clear()
+            which = ""
+            if intent.target_crc is not None:
+                which = " (the new one)" if c.stored == intent.target_crc else " (the one stored before the write)"
+            return Repair(
+                action=RepairAction.RESTARTED,
+                kind=kind,
+                message=f"{what}; the block restarted since (power-on count {intent.power_on} → {c.power_on}), "
+                f"so its RAM came back from its stored set{which}: {c.holds()}, read back; nothing to put right",
+            )
+        return c.reload(f"{what}; the block restarted since and does not hold its stored set alone", kind)
+    if kind in (WriteKind.CORRECTIONS, WriteKind.SCALE):
+        new_scale_there = kind == WriteKind.CORRECTIONS or read_scale(c.link) == intent.new_scale
+        if c.c2300 == intent.new_2300 and new_scale_there:
+            c.verified(kind, c.ram_crc, c.c2300)
+            return Repair(
+                action=RepairAction.ROLLED_FORWARD,
+                kind=kind,
+                message=f"{what}; the block holds the whole new set"
+                + (" (S± and 0x2300)" if kind == WriteKind.SCALE else " (0x2300)")
+                + ", read back: the write is done",
+            )
+        if c.c2300 == intent.previous_2300 and c.ram_crc == intent.ram_crc:
+            c.verified(kind, c.ram_crc, c.c2300)
+            return Repair(
+                action=RepairAction.ROLLED_BACK,
+                kind=kind,
+                message=f"{what}; the block holds the set from before the write, read back: nothing to put right",
+            )
+        if kind == WriteKind.CORRECTIONS and c.ram_crc == intent.ram_crc:
+            out = put_back_corrections(c.link, _previous(intent), intent.power_on, first=what)
+            if out.holds_set == HeldSet.OLD:
+                c.verified(kind, c.ram_crc, list(intent.previous_2300))
+                return Repair(action=RepairAction.ROLLED_BACK, kind=kind, message=out.message)
+        return c.reload(f"{what}; the block holds a mix of the new and the previous set", kind)
+    # a store (restore, fold): the block's two banks hold one whole set each; RAM and 0x2300 may be mixed
+    if c.stored == intent.target_crc and c.ram_crc == c.stored and c.c2300[7] == 0:
+        if c.c2300 != ZERO_2300:
+            for sub in range(1, 8):
+                c.link.write(c.link.od.objects.corrections, sub, 0)
+        c.journal.clear()
+        return Repair(
+            action=RepairAction.ROLLED_FORWARD,
+            kind=kind,
+            message=f"{what}; the new set is stored and in RAM, read back: {c.holds()}; the write is done",
+        )
+    if c.stored == intent.stored_crc and c.ram_crc == intent.ram_crc and c.c2300 == intent.previous_2300:
+        c.journal.clear()
+        return Repair(
+            action=RepairAction.ROLLED_BACK,
+            kind=kind,
+            message=f"{what}; the block holds the set from before the write, read back: nothing to put right",
+        )
+    which = "the new set" if c.stored == intent.target_crc else "the set from before the write"
+    return c.reload(f"{what}; the block's stored bank holds {which} but RAM or 0x2300 does not match it", kind)
+
+
+def check_block(link, journal: WriteJournal | None = None, *, strict: bool = False) -> Repair:
+    """Find and put right what an interrupted write left in the block on ``link`` (module doc).
+    ``strict`` (a countdown): a RAM set that is neither the stored one nor the tool's last verified
+    one is reloaded from the stored bank too; otherwise it is only said. Never raises for a block
+    that cannot be put right: the outcome is ``FAILED`` and says why (the journal keeps the intent);
+    a link that fails raises its :class:`LinkError`, as the command's first read would."""
+    try:
+        journal = journal or block_journal(link)
+        c = _Check(link, journal)
+        rec = journal.read()
+        if isinstance(rec, Intent):
+            return _pending(c, rec)
+        if isinstance(rec, Unreadable):
+            return c.reload(f"the write journal {rec.path} cannot be read ({rec.reason})", None)
+        own = isinstance(rec, Verified) and rec.power_on == c.power_on and rec.ram_crc == c.ram_crc
+        if c.ram_crc == c.stored or own:
+            return Repair(action=RepairAction.CLEAN)
+        why = (
+            f"the block's RAM set ({_crc(c.ram_crc)}) is neither its stored set ({_crc(c.stored)}) nor one "
+            "this tool wrote and verified"
+        )
+        if strict:
+            return c.reload(f"{why}; a countdown never estimates against it", None)
+        return Repair(action=RepairAction.FOREIGN, message=f"{why}; a countdown reloads the stored set (0x1011) first")
+    except LinkError:
+        raise  # the command would fail on its first read too: the link's own error and exit code
+    except FAILURES as exc:
+        return Repair(
+            action=RepairAction.FAILED,
+            message=f"the check of the block's write journal could not finish ({exc}); the journal keeps what it "
+            "holds and the next command that opens this block tries again",
+        )
