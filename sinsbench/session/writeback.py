@@ -869,7 +869,7 @@ def _store_with_2300(
                 note = "0x2300 apply = 0 (its values could not be zeroed)"
         except RestartedError:
             note = "the block restarted after the store: its own 0x2300 is zero"
-        except BaseException as exc:  # a failure or Ctrl-C here: the set is stored and verified, apply is 0
+        except (*FAILURES, KeyboardInterrupt) as exc:  # the set is stored and verified, apply is 0
             note = f"0x2300 apply = 0, read back before the store (zeroing its values failed: {exc!r})"
         out = replace(outcome, message=f"{outcome.message}; {note}")
         return entry.finish(out, target.as_float32().crc32(), ZERO_2300)
