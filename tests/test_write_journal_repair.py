@@ -119,7 +119,7 @@ def fresh(bench) -> tuple[VirtualBlock, object, tuple[Corrections, int, int], in
     return block, link, link.read_corrections(), int(link.read(0x2400, 4))
 
 
-def _scaled(cs: CoefficientSet) -> CoefficientSet:
+def scaled(cs: CoefficientSet) -> CoefficientSet:
     """``cs`` with its accelerometers' S± 150 ppm larger (REAL32)."""
     accel = replace(cs.accel, scale_pos=cs.accel.scale_pos * 1.00015, scale_neg=cs.accel.scale_neg * 1.00015)
     return CoefficientSet(accel, cs.gyro, cs.F).as_float32()
@@ -136,19 +136,25 @@ def _other_set(block: VirtualBlock) -> CoefficientSet:
     ).as_float32()
 
 
-def _write(
-    kind: WriteKind, link, block: VirtualBlock, previous, power_on: int, journal: WriteJournal, folder: Path
+def write_of(
+    kind: WriteKind,
+    link,
+    lab: CoefficientSet,
+    other: CoefficientSet,
+    previous,
+    power_on: int,
+    journal: WriteJournal,
+    folder: Path,
 ) -> None:
-    """Run one write of ``kind`` (a new 0x2300; with S± 150 ppm up; another set stored; NEW folded)."""
-    lab = block.coefficients().as_float32()
+    """Run one write of ``kind`` on a block whose RAM holds ``lab``: a new 0x2300; with S± 150 ppm
+    up; ``other`` stored; NEW folded into ``lab``."""
     if kind == WriteKind.CORRECTIONS:
         write_corrections(link, NEW, NEW_STAMP, previous, power_on, 0.5, journal=journal)
-        return
-    if kind == WriteKind.SCALE:
-        scale = ScaleWrite.of(_scaled(lab), lab)
+    elif kind == WriteKind.SCALE:
+        scale = ScaleWrite.of(scaled(lab), lab)
         write_corrections(link, NEW, NEW_STAMP, previous, power_on, 0.5, scale, journal=journal)
     elif kind == WriteKind.RESTORE:
-        restore_coefficients(link, _other_set(block), lab, power_on, 0.5, previous=previous, journal=journal)
+        restore_coefficients(link, other, lab, power_on, 0.5, previous=previous, journal=journal)
     else:
         fold_corrections(link, lab, NEW, folder / "backup.toml", previous, power_on, 0.5, journal=journal)
 
@@ -162,7 +168,7 @@ def killed_then_reopened(bench, kind: WriteKind, k: int, folder: Path) -> None:
     journal = WriteJournal(folder / f"{kind}-{k}.json")
     dying = Dying(link, k)
     try:
-        _write(kind, dying, block, previous, power_on, journal, folder)
+        write_of(kind, dying, old_ram, _other_set(block), previous, power_on, journal, folder)
     except HostDied:
         pass
     assert dying.dead, f"the {kind} write sent {dying.n} writes, fewer than {k}"
@@ -174,7 +180,7 @@ def killed_then_reopened(bench, kind: WriteKind, k: int, folder: Path) -> None:
     ram, stored = block.coefficients().as_float32(), block.stored_coefficients().as_float32()
     with block.lock:
         held = [*block.prelaunch, block.stamp, block.apply]
-    target_ram = _scaled(old_ram) if kind == WriteKind.SCALE else None
+    target_ram = scaled(old_ram) if kind == WriteKind.SCALE else None
     whole = {
         "previous": ram.crc32() == old_ram.crc32() and held == old_2300 and stored.crc32() == old_stored.crc32(),
         "stored, nothing applied": ram.crc32() == stored.crc32() and held[7] == 0,
@@ -230,11 +236,11 @@ def test_a_write_that_finished_leaves_a_verified_record_and_a_clean_opening(benc
     lab = block.coefficients().as_float32()
     journal = WriteJournal(tmp_path / "j.json")
     out = write_corrections(
-        link, NEW, NEW_STAMP, previous, power_on, 0.5, ScaleWrite.of(_scaled(lab), lab), journal=journal
+        link, NEW, NEW_STAMP, previous, power_on, 0.5, ScaleWrite.of(scaled(lab), lab), journal=journal
     )
     assert out.ok and out.holds_set == HeldSet.NEW, out.message
     rec = journal.read()
-    assert isinstance(rec, Verified) and rec.ram_crc == _scaled(lab).crc32() == block.coefficients().crc32()
+    assert isinstance(rec, Verified) and rec.ram_crc == scaled(lab).crc32() == block.coefficients().crc32()
     # RAM is not the stored set, but it is the one the tool wrote and verified: a countdown may use it
     assert check_block(link, journal, strict=True).action == RepairAction.CLEAN
     # a RAM set nobody wrote: said; a countdown (strict) reloads the stored set first
