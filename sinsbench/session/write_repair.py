@@ -23,7 +23,6 @@ from sinsbench.session.writeback import (
     FAILURES,
     ZERO_2300,
     HeldSet,
-    block_journal,
     put_back_corrections,
     read_2300,
     read_scale,
@@ -39,6 +38,7 @@ class RepairAction(StrEnum):
     RELOADED = "reloaded"  # 0x2300 apply = 0, the stored set reloaded into RAM (0x1011), read back
     RESTARTED = "restarted"  # the block restarted since: its stored set, nothing applied, read back
     FOREIGN = "foreign"  # RAM is neither the stored set nor the tool's; said, left as it is
+    UNCHECKED = "unchecked"  # the block did not answer the check, and nothing was pending for it
     FAILED = "failed"  # the block could not be put right; the journal keeps the intent
 
 
@@ -68,9 +68,8 @@ def _previous(intent: Intent) -> tuple[Corrections, int, int]:
 class _Check:
     """One opening of one block: what it holds, read once, and the journal."""
 
-    def __init__(self, link, journal: WriteJournal) -> None:
-        self.link, self.journal = link, journal
-        self.ident = link.identity()
+    def __init__(self, link, journal: WriteJournal, ident) -> None:
+        self.link, self.journal, self.ident = link, journal, ident
         self.ram_crc = link.read_coefficients().as_float32().crc32()
         self.c2300 = read_2300(link)
         self.stored = int(self.ident.coefficient_crc)
@@ -177,12 +176,15 @@ def check_block(link, journal: WriteJournal | None = None, *, strict: bool = Fal
     """Find and put right what an interrupted write left in the block on ``link`` (module doc).
     ``strict`` (a countdown): a RAM set that is neither the stored one nor the tool's last verified
     one is reloaded from the stored bank too; otherwise it is only said. Never raises for a block
-    that cannot be put right: the outcome is ``FAILED`` and says why (the journal keeps the intent);
-    a link that fails raises its :class:`LinkError`, as the command's first read would."""
+    that cannot be put right: the outcome is ``FAILED`` and says why (the journal keeps the intent).
+    A link that fails raises its :class:`LinkError` when a write is pending for the block, and is
+    ``UNCHECKED`` when none is (or the block's identity could not be read)."""
+    rec = None
     try:
-        journal = journal or block_journal(link)
-        c = _Check(link, journal)
+        ident = link.identity()
+        journal = journal or WriteJournal.for_block(ident.vendor_id, ident.product_code, ident.serial)
         rec = journal.read()
+        c = _Check(link, journal, ident)
         if isinstance(rec, Intent):
             return _pending(c, rec)
         if isinstance(rec, Unreadable):
@@ -197,8 +199,13 @@ def check_block(link, journal: WriteJournal | None = None, *, strict: bool = Fal
         if strict:
             return c.reload(f"{why}; a countdown never estimates against it", None)
         return Repair(action=RepairAction.FOREIGN, message=f"{why}; a countdown reloads the stored set (0x1011) first")
-    except LinkError:
-        raise  # the command would fail on its first read too: the link's own error and exit code
+    except LinkError as exc:
+        if isinstance(rec, Intent | Unreadable):
+            raise  # a write is pending on a block that does not answer: the link's error; the intent stays
+        return Repair(  # the command meets the same link on its own first read, and says it its way
+            action=RepairAction.UNCHECKED,
+            message=f"the write journal could not be checked: the block did not answer ({exc})",
+        )
     except FAILURES as exc:
         return Repair(
             action=RepairAction.FAILED,
