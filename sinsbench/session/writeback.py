@@ -13,82 +13,35 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, replace
-from enum import StrEnum
 from pathlib import Path
 
 import numpy as np
 
 from sinsbench.core.coefficients import CoefficientSet, Corrections
-from sinsbench.errors import FileError, LinkError, RestartedError, SinsbenchError, VerifyError
-from sinsbench.files.write_journal import Intent, Verified, WriteJournal, WriteKind
-from sinsbench.protocol.abort import ParameterError
+from sinsbench.errors import RestartedError, VerifyError
+from sinsbench.files.write_journal import WriteJournal, WriteKind
 from sinsbench.protocol.od import ObjectMap
+from sinsbench.session.write_intent import announce, block_journal, not_started
+from sinsbench.session.write_outcome import FAILURES, HeldSet, WriteCause, WriteOutcome, cause_of
+
+__all__ = [  # the outcome's names, for the callers of the writes
+    "FAILURES",
+    "HeldSet",
+    "ScaleWrite",
+    "WriteCause",
+    "WriteOutcome",
+    "block_journal",
+    "fold_corrections",
+    "put_back_corrections",
+    "read_2300",
+    "read_scale",
+    "restore_coefficients",
+    "wait_for_block",
+    "write_corrections",
+]
 
 WAIT_FOR_BLOCK_S = 5.0
 APPLY = ObjectMap.APPLY_SUB  # the corrections object's sub 8: apply the corrections
-FAILURES = (SinsbenchError, OSError)
-"""What a write can fail with: the link or the block (a refusal, a time-out, a read-back that
-differs, a restart) and the port's own errors. Anything else is a bug and is not caught."""
-
-
-class HeldSet(StrEnum):
-    """Which set the block holds after a write (``holds_set``; ``block_holds_set`` of result.json)."""
-
-    NEW = "new"  # the write's set is in force, read back
-    OLD = "old"  # exactly what the block held before, read back (put back, or never changed)
-    NONE = "none"  # the block applies no pre-launch corrections (0x2300 sub 8 = 0 read back, or provable)
-    UNKNOWN = "unknown"  # neither could be established; the message says what was read
-
-
-class WriteCause(StrEnum):
-    """Why a write did not end with the new set: the first failure (``NONE`` when it did)."""
-
-    NONE = "none"
-    REFUSED = "refused"  # the block answered with an abort code (a write check, the wrong state)
-    MISMATCH = "mismatch"  # the block answered, but what it reads back is not what was written
-    LINK = "link"  # no answer in time, the port or the bus failed
-    RESTARTED = "restarted"  # the power-on counter moved: the block restarted during the write
-    INTERRUPTED = "interrupted"  # Ctrl-C or a signal inside the write
-
-
-def cause_of(exc: BaseException) -> WriteCause:
-    """The :class:`WriteCause` of a failure ``exc`` (a no-reply is a link failure, not a refusal)."""
-    if isinstance(exc, RestartedError):
-        return WriteCause.RESTARTED
-    if isinstance(exc, LinkError | OSError):
-        return WriteCause.LINK
-    if isinstance(exc, ParameterError):
-        return WriteCause.REFUSED
-    if isinstance(exc, VerifyError):
-        return WriteCause.MISMATCH
-    return WriteCause.INTERRUPTED if not isinstance(exc, Exception) else WriteCause.LINK
-
-
-@dataclass(frozen=True, kw_only=True)
-class WriteOutcome:
-    """What a write did.
-
-    Attributes:
-        ok: the new values are in the block, verified.
-        rolled_back: they were not, and the previous values were put back (verified).
-        message: plain words for the operator.
-        holds: what the block holds now, read back (None when it could not be read).
-        holds_set: which set that is (:class:`HeldSet`).
-        unverified: the write failed and the block could not be brought back to the previous set,
-            verified: it applies nothing or its state is unknown (session status ``unverified``, exit 9).
-        interrupted: the operator interrupted the write (Ctrl-C); the previous set was put back.
-        cause: the first failure (:class:`WriteCause`); a rolled-back write refused by a healthy
-            block, or read back wrong, has its own status (``rolled-back``, exit 10).
-    """
-
-    ok: bool
-    rolled_back: bool
-    message: str
-    holds: dict[str, object] | None
-    holds_set: HeldSet = HeldSet.UNKNOWN
-    unverified: bool = False
-    interrupted: bool = False
-    cause: WriteCause = WriteCause.NONE
 
 
 def _f32(x: float) -> float:
@@ -544,95 +497,6 @@ def _write_2300(link, w: _Writer, new: list[float | int], old: list[float | int]
         return replace(out, interrupted=True, cause=WriteCause.INTERRUPTED)
 
 
-# --- the journal around a write ----------------------------------------------------------------
-def block_journal(link) -> WriteJournal:
-    """The write journal of the block on ``link`` (by its 0x1018 vendor, product and serial)."""
-    ident = link.identity()
-    return WriteJournal.for_block(ident.vendor_id, ident.product_code, ident.serial)
-
-
-@dataclass(frozen=True)
-class _Announced:
-    """A write announced in the journal: the intent and the RAM set the block held before it."""
-
-    journal: WriteJournal
-    intent: Intent
-    ram: CoefficientSet
-
-    def finish(self, out: WriteOutcome, new_ram_crc: int, new_2300: list[float | int]) -> WriteOutcome:
-        """A write that ended with a whole set read back (the new one, or the previous one put back)
-        gives way to a :class:`Verified` record; anything else stays pending for the next command."""
-        if not (out.ok or out.rolled_back):
-            return replace(
-                out,
-                message=f"{out.message}; the write journal keeps the intent: the next command that "
-                "opens this block repairs it",
-            )
-        ram_crc, corr = (new_ram_crc, new_2300) if out.ok else (self.intent.ram_crc, self.intent.previous_2300)
-        try:
-            self.journal.verified(
-                Verified(
-                    kind=self.intent.kind,
-                    power_on=self.intent.power_on,
-                    ram_crc=ram_crc,
-                    stored_crc=int(_stored_crc_after(out, self.intent)),
-                    corrections_2300=list(corr),
-                )
-            )
-        except FileError as exc:  # the intent stays: the next open finds the whole set and rolls forward
-            return replace(out, message=f"{out.message}; {exc}")
-        return out
-
-
-def _stored_crc_after(out: WriteOutcome, intent: Intent) -> int:
-    """The stored set's CRC after a verified write: the new one after a store that verified."""
-    if out.ok and intent.target_crc is not None:
-        return intent.target_crc
-    return intent.stored_crc
-
-
-def _announce(
-    link,
-    journal: WriteJournal | None,
-    kind: WriteKind,
-    previous_2300: list[float | int],
-    *,
-    new_2300: list[float | int] | None = None,
-    scale: ScaleWrite | None = None,
-    target: CoefficientSet | None = None,
-) -> _Announced:
-    """Read what the block holds (identity, RAM set) and make the intent durable before any write."""
-    ident = link.identity()
-    journal = journal or WriteJournal.for_block(ident.vendor_id, ident.product_code, ident.serial)
-    ram = link.read_coefficients().as_float32()
-    intent = Intent(
-        kind=kind,
-        power_on=int(ident.power_on_count),
-        stored_crc=int(ident.coefficient_crc),
-        stored_revision=int(ident.coefficient_revision),
-        ram_crc=ram.crc32(),
-        previous_2300=list(previous_2300),
-        new_2300=None if new_2300 is None else list(new_2300),
-        new_scale=None if scale is None else list(scale.new),
-        old_scale=None if scale is None else list(scale.old),
-        target_crc=None if target is None else target.as_float32().crc32(),
-    )
-    journal.begin(intent)
-    return _Announced(journal, intent, ram)
-
-
-def _not_started(exc: BaseException, what: str) -> WriteOutcome:
-    """The block could not be read, or the journal not written, before the first write."""
-    return WriteOutcome(
-        ok=False,
-        rolled_back=False,
-        message=f"{what} could not begin ({exc}); nothing was written",
-        holds=None,
-        holds_set=HeldSet.OLD,
-        cause=cause_of(exc),
-    )
-
-
 def _with_new_scale(ram: CoefficientSet, s: tuple[float, ...]) -> CoefficientSet:
     accel = replace(ram.accel, scale_pos=np.asarray(s[:3]), scale_neg=np.asarray(s[3:]))
     return CoefficientSet(accel, ram.gyro, ram.F)
@@ -659,9 +523,17 @@ def write_corrections(
     old = _corr_values(*previous)
     kind = WriteKind.CORRECTIONS if scale is None else WriteKind.SCALE
     try:
-        entry = _announce(link, journal, kind, old, new_2300=new, scale=scale)
+        entry = announce(
+            link,
+            journal,
+            kind,
+            old,
+            new_2300=new,
+            new_scale=None if scale is None else list(scale.new),
+            old_scale=None if scale is None else list(scale.old),
+        )
     except FAILURES as exc:
-        return _not_started(exc, "the write-back")
+        return not_started(exc, "the write-back")
     w = _Writer(link, power_on, old)
     if scale is None:
         return entry.finish(_write_2300(link, w, new, old, wait_s), entry.intent.ram_crc, new)
@@ -725,7 +597,7 @@ def _store_verified(link, cs: CoefficientSet, backup: CoefficientSet, power_on: 
     try:
         rev = int(link.read(*link.od.objects.revision))
     except FAILURES as exc:
-        return _not_started(exc, "the store")
+        return not_started(exc, "the store")
     interrupted, cause = False, WriteCause.NONE
     try:
         _write_set(link, target, power_on)
@@ -835,9 +707,9 @@ def _store_with_2300(
     try:
         prev = previous if previous is not None else link.read_corrections()
         old = _corr_values(*prev)
-        entry = _announce(link, journal, kind, old, target=target)
+        entry = announce(link, journal, kind, old, target=target)
     except FAILURES as exc:
-        return _not_started(exc, "the store")
+        return not_started(exc, "the store")
     start = power_on if power_on is not None else entry.intent.power_on
     w = _Writer(link, start, old)
     # 1. nothing applied from 0x2300 before a single coefficient changes
