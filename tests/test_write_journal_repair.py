@@ -378,3 +378,71 @@ def test_a_refused_write_on_a_healthy_link_is_rolled_back_with_exit_10(tmp_path:
         assert main(["coeffs", "restore", str(edited), "--yes", *args]) == 10
         assert block.stored_coefficients().crc32() == before == block.coefficients().crc32()
         assert block.apply == 1 and block.stamp == EARLIER_STAMP
+
+
+# --- every command that opens a block checks it first -------------------------------------------
+def _pending_mixed_scale(block: VirtualBlock) -> None:
+    """What a host killed in the middle of the S± leaves: S+ X new in RAM, the rest old, an earlier
+    0x2300 applied, and the journal's intent (the block is pre-operational for 0x2100)."""
+    from sinsbench.files.write_journal import journal_dir
+
+    journal = WriteJournal.for_block(block.read(0x1018, 1), block.read(0x1018, 2), block.read(0x1018, 4), journal_dir())
+    lab = block.coefficients().as_float32()
+    new = scaled(lab)
+    block.preset_corrections(EARLIER, EARLIER_STAMP, 1)
+    journal.begin(
+        Intent(
+            kind=WriteKind.SCALE,
+            power_on=block.read(0x2400, 4),
+            stored_crc=block.read(0x2400, 3),
+            stored_revision=block.read(0x2400, 2),
+            ram_crc=lab.crc32(),
+            previous_2300=values(EARLIER, EARLIER_STAMP, 1),
+            new_2300=NEW_2300,
+            new_scale=[*new.accel.scale_pos, *new.accel.scale_neg],
+            old_scale=[*lab.accel.scale_pos, *lab.accel.scale_neg],
+        )
+    )
+    with block.lock:
+        block.accel[0] = f32(new.accel.scale_pos[0])
+
+
+@pytest.mark.parametrize(
+    "command",
+    [["status"], ["coeffs", "read"], ["monitor", "--seconds", "0.5"]],
+    ids=["status", "coeffs", "monitor"],
+)
+def test_every_command_that_opens_a_block_repairs_a_pending_write_first(command: list[str], capsys) -> None:
+    from .test_operator_commands import served
+
+    with served("uart") as (block, args):
+        _pending_mixed_scale(block)
+        assert block.coefficients().crc32() != block.stored_coefficients().crc32()
+        capsys.readouterr()
+        assert main([*command, *args]) == 0
+        err = capsys.readouterr().err
+        assert "interrupted scale write" in err and "reloaded into RAM (0x1011)" in err, err
+        assert block.coefficients().crc32() == block.stored_coefficients().crc32() and block.apply == 0
+
+
+def test_a_countdown_repairs_first_and_estimates_against_the_stored_set(tmp_path: Path, capsys) -> None:
+    from .test_operator_commands import served
+
+    with served("uart", speed=None) as (block, args):
+        _pending_mixed_scale(block)
+        args[1] = generous_profile(tmp_path, short_settle=True)
+        short = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
+        capsys.readouterr()
+        rc = main(
+            ["countdown", *args, "--site", "example-range", "--yes", "--json", "--record", str(tmp_path / "r"), *short]
+        )
+        captured = capsys.readouterr()
+        assert "interrupted scale write" in captured.err
+        result = json.loads(captured.out.strip().splitlines()[-1])
+        assert rc == 0 and result["status"] == "written", result["message"]
+        meta = json.loads((tmp_path / "r" / "meta.json").read_text())
+        assert "write_repair" in json.dumps(meta)
+        before = (tmp_path / "r" / "coefficients-before.toml").read_text()
+        from sinsbench.files.coefficient_file import coefficients_from_toml
+
+        assert coefficients_from_toml(before).as_float32().crc32() == block.stored_coefficients().crc32()
