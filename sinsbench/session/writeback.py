@@ -471,7 +471,7 @@ def _write_with_scale(
     except FAILURES as exc:
         out = _recover_2300(link, w, new, old, f"the write-back failed ({exc})", wait_s, scale)
         return replace(out, cause=cause_of(exc))
-    except BaseException:  # Ctrl-C: the previous set back before leaving
+    except KeyboardInterrupt:  # Ctrl-C or a signal (the session raises it): the previous set back first
         out = _recover_2300(link, w, None, old, "interrupted while writing", wait_s, scale)
         return replace(out, interrupted=True, cause=WriteCause.INTERRUPTED)
 
@@ -492,7 +492,7 @@ def _write_2300(link, w: _Writer, new: list[float | int], old: list[float | int]
         return replace(_after_restart(link, w, r.now, "the write-back stopped", new), cause=WriteCause.RESTARTED)
     except FAILURES as exc:
         return replace(_recover_2300(link, w, new, old, f"the write-back failed ({exc})", wait_s), cause=cause_of(exc))
-    except BaseException:  # Ctrl-C: put the previous set back before leaving
+    except KeyboardInterrupt:  # Ctrl-C or a signal (the session raises it): the previous set back first
         out = _recover_2300(link, w, None, old, "interrupted while writing", wait_s)
         return replace(out, interrupted=True, cause=WriteCause.INTERRUPTED)
 
@@ -614,7 +614,7 @@ def _store_verified(link, cs: CoefficientSet, backup: CoefficientSet, power_on: 
         )
     except FAILURES as exc:
         first, cause = f"storing the new set failed ({exc})", cause_of(exc)
-    except BaseException:  # Ctrl-C: leave one whole set, as after any failure
+    except KeyboardInterrupt:  # Ctrl-C or a signal: leave one whole set, as after any failure
         first, interrupted, cause = "interrupted while storing the new set", True, WriteCause.INTERRUPTED
     out = _recover_stored(link, target, old, rev, first, power_on, wait_s)
     return replace(out, interrupted=interrupted and not out.ok, cause=WriteCause.NONE if out.ok else cause)
@@ -725,7 +725,7 @@ def _store_with_2300(
     except FAILURES as exc:
         out = _recover_2300(link, w, None, old, f"clearing 0x2300 apply before the store failed ({exc})", wait_s)
         return entry.finish(replace(out, cause=cause_of(exc)), entry.intent.ram_crc, old)
-    except BaseException:
+    except KeyboardInterrupt:
         out = _recover_2300(link, w, None, old, "interrupted before the store", wait_s)
         return entry.finish(replace(out, interrupted=True, cause=WriteCause.INTERRUPTED), entry.intent.ram_crc, old)
     # 2. the set, stored and verified (or the previous set, verified)
