@@ -25,6 +25,7 @@ from sinsbench.session.write_repair import RepairAction, check_block
 from sinsbench.session.writeback import (
     HeldSet,
     ScaleWrite,
+    WriteCause,
     fold_corrections,
     restore_coefficients,
     wait_for_block,
@@ -446,3 +447,17 @@ def test_a_countdown_repairs_first_and_estimates_against_the_stored_set(tmp_path
         from sinsbench.files.coefficient_file import coefficients_from_toml
 
         assert coefficients_from_toml(before).as_float32().crc32() == block.stored_coefficients().crc32()
+
+
+@pytest.mark.parametrize("bench", ["can-virtual"], indirect=True)
+def test_a_journal_that_cannot_be_written_stops_the_write_before_the_block_sees_it(bench, tmp_path) -> None:
+    block, link, previous, power_on = fresh(bench)
+    (tmp_path / "a-file").write_text("")
+    journal = WriteJournal(tmp_path / "a-file" / "j.json")  # its folder is a file: mkdir fails
+    landed: list[int] = []
+    block.faults.after_write.append((1, lambda _b: landed.append(1)))
+    out = write_corrections(link, NEW, NEW_STAMP, previous, power_on, 0.5, journal=journal)
+    assert not out.ok and not out.rolled_back and out.holds_set == HeldSet.OLD and out.cause == WriteCause.JOURNAL
+    assert not landed  # not one write reached the block
+    with block.lock:
+        assert [*block.prelaunch, block.stamp, block.apply] == values(*previous)

@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import StrEnum
 
-from sinsbench.errors import LinkError, RestartedError, SinsbenchError, VerifyError
+from sinsbench.errors import FileError, LinkError, RestartedError, SinsbenchError, VerifyError
 from sinsbench.protocol.abort import ParameterError
 
 FAILURES = (SinsbenchError, OSError)
@@ -35,10 +35,13 @@ class WriteCause(StrEnum):
     LINK = "link"  # no answer in time, the port or the bus failed
     RESTARTED = "restarted"  # the power-on counter moved: the block restarted during the write
     INTERRUPTED = "interrupted"  # Ctrl-C or a signal inside the write
+    JOURNAL = "journal"  # the write journal could not be written: nothing was sent
 
 
 def cause_of(exc: BaseException) -> WriteCause:
     """The :class:`WriteCause` of a failure ``exc`` (a no-reply is a link failure, not a refusal)."""
+    if isinstance(exc, FileError):
+        return WriteCause.JOURNAL
     if isinstance(exc, RestartedError):
         return WriteCause.RESTARTED
     if isinstance(exc, LinkError | OSError):
