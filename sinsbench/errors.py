@@ -55,6 +55,7 @@ __all__ = [
     "EXIT_NOGO",
     "EXIT_OK",
     "EXIT_REPLAY",
+    "EXIT_ROLLED_BACK",
     "EXIT_UNVERIFIED",
     "EXIT_USAGE",
     "BadFrameError",
@@ -93,6 +94,9 @@ EXIT_BLOCK = 8
 EXIT_UNVERIFIED = 9
 """A write-back could not be verified and neither could its rollback: the block applies nothing
 (0x2300 sub 8 = 0) or its state is unknown (session status unverified)."""
+EXIT_ROLLED_BACK = 10
+"""The block, on a healthy link, refused a write or read it back wrong, and the previous set was put
+back and verified (session status rolled-back)."""
 EXIT_INTERRUPTED = 130
 """Ctrl-C (SIGINT) outside a session: 128 + the signal's number, as a shell reports it."""
 

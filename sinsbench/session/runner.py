@@ -42,9 +42,9 @@ from sinsbench.session.result import (
     STATUS_LINK_ERROR,
     STATUS_NO_GO,
     STATUS_UNVERIFIED,
-    STATUS_WRITTEN,
     SessionResult,
     Windows,
+    write_status,
 )
 from sinsbench.session.review import NoiseMonitor, Review, review
 from sinsbench.session.scale_choice import choose_scale, scale_dict
@@ -294,7 +294,7 @@ class Session:
                 if not self.config.yes:
                     self._confirm_write(verdict)
                 outcome = self.writer.run(verdict, self.estimate, self.previous, self.scale)
-                status = STATUS_WRITTEN if outcome.ok else STATUS_LINK_ERROR
+                status = write_status(outcome)
                 message = outcome.message
         except CertainNoGo as exc:
             # what the link supervision saw (reserved status bits, late samples, a lost heartbeat)
