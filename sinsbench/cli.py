@@ -27,7 +27,7 @@ from sinsbench.errors import EXIT_CONFIG, EXIT_INTERRUPTED, EXIT_USAGE, Sinsbenc
 __all__ = ["COMMANDS", "main"]  # EXIT_* too, through __getattr__
 
 COMMANDS: dict[str, tuple[str, str]] = {
-    "demo": ("session", "the whole session on the built-in virtual SINS-R1 (drifted scenario)"),
+    "demo": ("session", "the whole session on the built-in virtual SINS-R1 (scenario quiet)"),
     "countdown": ("session", "the pre-launch session against a real block"),
     "status": ("status", "what the block is and holds: identity, state, temperature, status bits, 0x2300, 0x2400"),
     "coeffs": ("coeffs", "read, back up or restore the block's coefficient set"),

@@ -10,7 +10,8 @@ import it from there)::
 
     SinsbenchError                   base; never raised itself
     ├── UsageError                2  bad arguments: missing, conflicting, out of range (a ValueError)
-    │   └── BusBudgetError        2  the CAN bus cannot carry the block's stream [protocol.bus_budget]
+    │   ├── BusBudgetError        2  the CAN bus cannot carry the block's stream [protocol.bus_budget]
+    │   └── PoseError             2  a still pose the site cannot describe (gravity, reference axis) [core.pose_check]
     ├── FileError                 3  a file missing, unreadable, or one that must not be overwritten
     │   ├── ConfigError           3  a file a person wrote is malformed; names file and key (a ValueError)
     │   ├── RecordMissingError    3  no session-record folder at all (also a RecordError)

@@ -16,6 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 from sinsbench.core.attitude import axis_name
 from sinsbench.core.site import Site
 from sinsbench.core.units import MG
+from sinsbench.errors import UsageError
 
 REFERENCE_MIN_FROM_VERTICAL_RAD = math.radians(5.0)
 """A reference axis closer than this to the vertical has no azimuth (its horizontal projection is
@@ -25,7 +26,7 @@ AXIS_TIE_RAD = math.radians(1.0)
 Z among them is taken, so noise does not pick the axis."""
 
 
-class PoseError(ValueError):
+class PoseError(UsageError):
     """A still pose the site cannot describe; the message says what disagrees and what to check,
     ``gravity_difference_m_s2`` the measured |f| less the site's gravity (m/s²) when that was it."""
 
