@@ -4,8 +4,9 @@
   join that Notifier as another listener (:meth:`CanopenLink.add_listener`).
 * The TPDO layout is read from the block (0x1800–0x1803 COB-IDs, 0x1A00–0x1A03 mappings), not
   assumed; the PDO that maps the sequence counter closes a sample.
-* PDO callbacks only put the frame on a queue; samples are assembled by the reader
-  (:meth:`read_samples`): a sample missing any data PDO since the last closing PDO is lost, not
+* PDO callbacks only put the frame on a queue; the reader (:meth:`read_samples`) drains it in
+  batches and assembles them in numpy (:meth:`~sinsbench.protocol.pdo.PdoAssembler.feed_frames`):
+  a sample whose TPDOs did not come in order between two closes is dropped and counted, not
   guessed, and lost samples are counted from the sequence counter.
 * SDO access raises :class:`~sinsbench.protocol.abort.ParameterError` with the block's abort
   code, or 0x05040000 when it did not answer; writes are retried only after reading back that
@@ -45,13 +46,14 @@ from canopen.sdo import SdoAbortedError, SdoCommunicationError
 from sinsbench.files.eds import load_od
 from sinsbench.protocol.abort import ParameterError
 from sinsbench.protocol.od import COB_ID_SUB, HEARTBEAT, PDO_INVALID, TPDO_COMMUNICATION, TPDO_MAPPING, ObjectDictionary
-from sinsbench.protocol.pdo import PdoAssembler, PdoLayout, rows_to_batch
+from sinsbench.protocol.pdo import PdoAssembler, PdoLayout
 from sinsbench.protocol.samples import SampleBatch
 
 from .base import LinkError, RetryingLink
 from .lock import BlockLock, can_lock_key
 
 _BUS_ERROR = -1  # a pseudo CAN-ID on the frame queue: the bus failed (wakes a waiting reader)
+_DRAIN_FRAMES = 20_000  # frames assembled at most per read (5000 samples: 5 s of a 1000 Hz stream)
 TEMPERATURE_POLL_US = 1_000_000
 """Block time between two polls of the temperature (0x2011) while the block streams, µs (1 Hz)."""
 TEMPERATURE_GIVE_UP = 3
@@ -401,42 +403,79 @@ class CanopenLink(RetryingLink):
 
     @property
     def incomplete(self) -> int:
-        """Samples dropped because one of their data PDOs never came."""
+        """Samples dropped because their TPDOs did not all come, in order, once each."""
         return self.assembler.incomplete if self.assembler is not None else 0
+
+    @property
+    def suspect(self) -> int:
+        """Samples dropped whose TPDOs came in order, beside a sample whose did not."""
+        return self.assembler.suspect if self.assembler is not None else 0
 
     def read_samples(self, timeout: float = 0.1, max_samples: int | None = None) -> SampleBatch:
         if self._bus_error is not None:
             raise self._bus_error
         asm = self.assembler
-        rows: list[tuple[int, ...]] = []
+        if asm is None:
+            return SampleBatch.empty()
+        limit = _DRAIN_FRAMES if max_samples is None else max(4 * max_samples, 4)
+        parts: list[SampleBatch] = []
+        got = 0
         deadline = time.monotonic() + timeout
-        while asm is not None and (max_samples is None or len(rows) < max_samples):
-            try:
-                left = deadline - time.monotonic()
-                can_id, data = (
-                    self._frames.get(timeout=max(left, 0.0)) if not rows and left > 0 else self._frames.get_nowait()
-                )
-            except queue.Empty:
+        while got == 0:
+            frames = self._drain(limit, deadline - time.monotonic())
+            if not frames:
                 break
-            if can_id == _BUS_ERROR:
-                raise self._bus_error or LinkError("CAN bus error")
-            if can_id == 0x700 + self.node_id:
-                self._supervise(None)
-                continue
-            row = asm.feed(can_id, data)
-            if row is not None:
-                self._supervise(row[8])
-                rows.append(row)
-        if not rows:
+            for b in self._assemble(asm, frames):
+                parts.append(b)
+                got += len(b)
+        if not got:
             if not self._streaming:
                 self.heartbeat_ok()
             return SampleBatch.empty()
-        batch = self._count_sequence(rows_to_batch(rows))
+        batch = self._count_sequence(SampleBatch.concat(parts))
         if not len(batch):
             return batch
         batch = replace(batch, temperature_c=np.full(len(batch), self.temperature_c))  # held since the last poll
         self._poll_temperature(int(batch.time_us[-1]))
         return batch
+
+    def _drain(self, limit: int, wait_s: float) -> list[tuple[int, bytes]]:
+        """Up to ``limit`` frames from the queue: all that wait, or the first to come within
+        ``wait_s`` seconds and those behind it."""
+        frames: list[tuple[int, bytes]] = []
+        get = self._frames.get_nowait
+        try:
+            frames.append(self._frames.get(timeout=wait_s) if wait_s > 0 else get())
+            while len(frames) < limit:
+                frames.append(get())
+        except queue.Empty:
+            pass
+        return frames
+
+    def _assemble(self, asm: PdoAssembler, frames: list[tuple[int, bytes]]) -> list[SampleBatch]:
+        """The samples of a run of queued frames, assembled in one vectorised pass per run between
+        two heartbeats (the heartbeat supervision needs their order among the samples: a handful a
+        second, so the loop is over heartbeats, not frames)."""
+        out: list[SampleBatch] = []
+        heartbeat = 0x700 + self.node_id
+        ids = np.fromiter((f[0] for f in frames), np.int64, len(frames))
+        if np.any(ids == _BUS_ERROR):
+            raise self._bus_error or LinkError("CAN bus error")
+        lengths = np.fromiter((len(f[1]) for f in frames), np.int64, len(frames))
+        data = np.frombuffer(b"".join(d[:8].ljust(8, b"\0") for _, d in frames), np.uint8).reshape(-1, 8)
+        cuts = np.flatnonzero(ids == heartbeat)
+        start = 0
+        for end in [*cuts.tolist(), len(frames)]:
+            if end > start:
+                b = asm.feed_frames(ids[start:end], data[start:end], lengths[start:end])
+                if len(b):
+                    self._supervise(int(b.time_us[0]))
+                    self._supervise(int(b.time_us[-1]))
+                    out.append(b)
+            if end < len(frames):
+                self._supervise(None)
+            start = end + 1
+        return out
 
     def _poll_temperature(self, time_us: int) -> None:
         """Read 0x2011 (0.01 °C) once when a second of block time has passed since the last poll."""

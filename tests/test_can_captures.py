@@ -143,3 +143,33 @@ def test_a_capture_format_that_cannot_be_is_refused_before_anything_runs(
 def test_mf4_without_asammdf_says_what_to_install(tmp_path: Path, capsys) -> None:
     assert main(["demo", "--yes", "--json", "--record", str(tmp_path / "r"), "--capture-format", "mf4"]) == 2
     assert "pip install 'sinsbench[mf4]'" in capsys.readouterr().err
+
+
+def test_the_bulk_log_parse_reads_what_python_can_reads(tmp_path: Path) -> None:
+    """The .log capture parsed in bulk gives the frames python-can's own reader gives: standard
+    and extended IDs, short and empty payloads; remote and error frames left out by both."""
+    from sinsbench.session.replay import _log_frames, _reader_frames
+
+    rng = np.random.default_rng(4)
+    msgs = []
+    for k in range(300):
+        n = int(rng.integers(0, 9))
+        msgs.append(
+            can.Message(
+                timestamp=1000.0 + k * 1e-3,
+                arbitration_id=int(rng.choice([0x1A0, 0x2A0, 0x4A0, 0x7A0, 0x18FF1A0])),
+                is_extended_id=k % 17 == 0,
+                data=bytes(rng.integers(0, 256, n).astype(np.uint8)),
+            )
+        )
+    msgs.append(can.Message(timestamp=2000.0, arbitration_id=0x1A0, is_remote_frame=True, dlc=8))
+    msgs.append(can.Message(timestamp=2000.1, is_error_frame=True))
+    path = tmp_path / "capture.log"
+    with can.Logger(str(path)) as log:
+        for m in msgs:
+            log.on_message_received(m)
+    bulk, reader = _log_frames(path), _reader_frames(path)
+    assert bulk is not None
+    for a, b in zip(bulk, reader, strict=True):
+        assert np.array_equal(a, b)
+    assert bulk[0].size == 300

@@ -156,6 +156,7 @@ def test_a_session_killed_mid_run_leaves_a_readable_record(tmp_path: Path) -> No
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
+
     def mid_run() -> bool:  # identified, and raw bytes on disk: the session is under way
         cap = rec / "capture.bin"
         return (rec / "meta.json").exists() and cap.exists() and cap.stat().st_size > 0
@@ -271,7 +272,14 @@ def test_pdo_assembler_fuzz(seed: int, drop: float, junk: int) -> None:
         bad += own
         frames.insert(int(rng.integers(0, len(frames) + 1)), (cid, bytes(rng.integers(0, 256, n).astype(np.uint8))))
     asm = PdoAssembler(layout)
-    rows = [r for cid, data in frames if (r := asm.feed(cid, data)) is not None]
+    payload = np.zeros((len(frames), 8), np.uint8)
+    for k, (_, data) in enumerate(frames):
+        payload[k, : len(data)] = np.frombuffer(data, np.uint8)
+    got = asm.feed_frames(np.array([c for c, _ in frames]), payload, np.array([len(d) for _, d in frames]))
+    rows = [
+        (*map(int, got.dv[k]), *map(int, got.dth[k]), int(got.seq[k]), int(got.status[k]), int(got.time_us[k]))
+        for k in range(len(got))
+    ]
     sent_rows = {
         (
             int(sent.dv[k, 0]),
@@ -289,7 +297,7 @@ def test_pdo_assembler_fuzz(seed: int, drop: float, junk: int) -> None:
     assert {r for r in rows if r[6] not in ambiguous} <= sent_rows  # never a sample that was not sent
     assert asm.bad_length == bad  # every short frame counted
     if drop == 0 and junk == 0:
-        assert len(rows) == len(sent) and asm.incomplete == 0
+        assert len(rows) == len(sent) - 1 and asm.incomplete == 0  # the last waits for the next close
 
 
 def test_a_bump_during_the_alignment_realigns(tmp_path: Path) -> None:

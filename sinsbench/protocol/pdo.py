@@ -2,19 +2,21 @@
 them (the virtual block): both from a mapping (the block's, read from it, or the EDS's defaults).
 
 Each TPDO carries some subs of the sample object (ICD 0x2010, the profile's ``objects.sample``);
-the one that carries the sequence counter (sub 7) closes a sample. A sample missing any data PDO
-since the last closing PDO is lost, not guessed; a data PDO that repeats before the closing one
-means the closing one of the previous sample never came.
+the one that carries the sequence counter (sub 7) closes a sample. A sample is accepted only as
+its mapping's TPDOs in order between two closes of consecutive sequence numbers, beside samples
+whose frames came in order or merely thinned by losses; anything else is dropped and counted,
+never guessed (:class:`PdoAssembler`, vectorised over a batch of frames; docs/reliability.md).
 """
 
 from __future__ import annotations
 
 import functools
 import struct
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from sinsbench.protocol.od import ObjectMap
 from sinsbench.protocol.samples import SampleBatch
@@ -22,6 +24,19 @@ from sinsbench.protocol.samples import SampleBatch
 FIELDS = ObjectMap.SAMPLE_FIELDS
 SIGNED = {8: "b", 16: "h", 32: "i"}
 UNSIGNED = {8: "B", 16: "H", 32: "I"}
+
+
+_GAP = -2  # a position in no layout: a frame cut short, or frames left out (breaks the sample around it)
+_CUT = -3  # frames left out of a bounded tail (a long run without a close)
+_IN_ORDER, _LOSSY, _DISORDER = 2, 1, 0  # how a sample's frames came (see PdoAssembler._codes)
+_LOSSY_RUN = 64  # samples a lossy gap between two closes may span and still be told from disorder
+_NUMPY = {"b": "i1", "h": "<i2", "i": "<i4", "B": "u1", "H": "<u2", "I": "<u4"}
+
+
+@functools.lru_cache(maxsize=64)
+def _dtype(fmt: str) -> np.dtype[Any]:
+    """The numpy record of a TPDO layout's struct format (fields f0, f1, ... packed, little-endian)."""
+    return np.dtype([(f"f{i}", _NUMPY[c]) for i, c in enumerate(fmt.lstrip("<"))])
 
 
 @functools.lru_cache(maxsize=64)
@@ -75,58 +90,191 @@ class PdoLayout:
 
 @dataclass
 class PdoAssembler:
-    """Feeds PDO frames in bus order, returns complete samples."""
+    """Assembles samples from TPDO frames in bus order.
+
+    A sample is accepted only as its mapping's TPDOs in the mapping's order, once each, closed by
+    the TPDO that carries the sequence counter, right after the closing TPDO of the previous
+    sequence number (so every frame between the two closes is of the one sample between them),
+    and only when the samples beside it came so too: the data TPDOs carry no sequence number, so a
+    frame of one sample that takes the place of the same TPDO of the next shows only as a frame
+    missing or extra beside it. Anything else is dropped and counted. A sample is delivered when
+    the next one's closing TPDO has come (one sample late).
+
+    The first sample after :meth:`reset` is accepted without a previous close only when its
+    TPDOs are the very first frames (a stream that starts); otherwise it counts in ``unanchored``.
+
+    Attributes:
+        incomplete: samples dropped because their own TPDOs did not come in order, once each,
+            since the previous close, or their sequence number does not follow it.
+        suspect: samples dropped whose own TPDOs came so, beside a sample whose did not.
+        unanchored: samples dropped for want of a previous close (after a reset).
+        bad_length: frames of a mapped COB-ID cut shorter than their mapping (each breaks its sample).
+    """
 
     layout: list[PdoLayout]
     incomplete: int = 0
+    suspect: int = 0
+    unanchored: int = 0
     bad_length: int = 0
-    _by_cob: dict[int, tuple[struct.Struct, tuple[int, ...], int]] = field(default_factory=dict)
-    _closing: int = -1
-    _data_mask: int = 0
-    _values: list[int] = field(default_factory=lambda: [0] * FIELDS)
-    _seen: int = 0  # bit i: the i-th TPDO of the layout came since the last closing one
 
     def __post_init__(self) -> None:
         mapped = sorted(s for p in self.layout for s in p.subs)
         if mapped != list(range(1, FIELDS + 1)):
             raise ValueError(f"the TPDOs map sample subs {mapped}, not 1–{FIELDS} once each")
-        # per COB-ID: its compiled struct, the positions of its fields in the sample, its bit
-        self._by_cob = {
-            p.cob_id: (_struct(p.fmt), tuple(s - 1 for s in p.subs), 1 << i) for i, p in enumerate(self.layout)
-        }
-        self._closing = next(p.cob_id for p in self.layout if p.closes)
-        self._data_mask = sum(bit for c, (_, _, bit) in self._by_cob.items() if c != self._closing)
+        if len({p.cob_id for p in self.layout}) != len(self.layout):
+            raise ValueError("two TPDOs share a COB-ID")
+        if not self.layout[-1].closes:
+            raise ValueError("the TPDO that maps the sequence counter is not the last one sent")
+        nt = len(self.layout)
+        self._nt = nt
+        self._lut = np.full(0x800, -1, np.int64)  # COB-ID -> position in the layout (-1: not a TPDO)
+        self._size = np.zeros(nt, np.int64)
+        for k, p in enumerate(self.layout):
+            self._lut[p.cob_id] = k
+            self._size[k] = _struct(p.fmt).size
+        self._dtypes = [_dtype(p.fmt) for p in self.layout]
+        close = self.layout[-1]
+        i = close.subs.index(ObjectMap.SEQUENCE_SUB)
+        self._seq_field, self._seq_mod = f"f{i}", 1 << (8 * _struct("<" + close.fmt[1 + i]).size)
+        self._pattern = np.array([nt - 1, *range(nt - 1)], np.int64)  # the previous close, then TPDO 1..nt-1
+        self.reset()
 
     def reset(self) -> None:
-        """Drop a partly received sample (a new stream run)."""
-        self._seen = 0
+        """Drop a partly received sample and what came before (a new stream run)."""
+        self._tail_pos = np.zeros(0, np.int64)  # frames kept for the next batch, as layout positions
+        self._tail_rows = np.zeros((0, 8), np.uint8)
+        self._tail_code: list[int] = []  # per close in the tail: _IN_ORDER, _LOSSY or _DISORDER
+        self._before_clean = True  # the close before the tail's first was not _DISORDER (none: a start)
+        self._origin = True  # the tail starts with the first frame since the reset
 
     def feed(self, can_id: int, data: bytes) -> tuple[int, ...] | None:
-        """One frame; returns the nine sample values of a sample it completes, else None. Per
-        frame: one dict look-up, one compiled unpack into the sample's list, a bit mask of the
-        TPDOs seen (no dict built per frame: this runs 4000 times a second of a 1000 Hz stream)."""
-        p = self._by_cob.get(can_id)
-        if p is None:
+        """One frame: the nine values (subs 1..9) of the sample it lets through, else None
+        (:meth:`feed_frames` with one frame)."""
+        d = np.zeros((1, 8), np.uint8)
+        d[0, : min(len(data), 8)] = np.frombuffer(bytes(data[:8]), np.uint8)
+        b = self.feed_frames(np.array([can_id]), d, np.array([len(data)]))
+        if not len(b):
             return None
-        st, pos, bit = p
-        if len(data) < st.size:  # a frame cut short: dropped, counted, and its sample lost
-            self.bad_length += 1
-            self._seen = 0
-            return None
-        v = self._values
-        for i, x in zip(pos, st.unpack_from(data), strict=True):
-            v[i] = x
-        if can_id != self._closing:
-            if self._seen & bit:  # the closing PDO of the last sample never came: this one starts a new one
-                self._seen = 0
-            self._seen |= bit
-            return None
-        complete = self._seen == self._data_mask
-        self._seen = 0
-        if not complete:
-            self.incomplete += 1
-            return None
-        return tuple(v)
+        return (*map(int, b.dv[-1]), *map(int, b.dth[-1]), int(b.seq[-1]), int(b.status[-1]), int(b.time_us[-1]))
+
+    def feed_frames(
+        self, ids: NDArray[np.integer], data: NDArray[np.uint8], lengths: NDArray[np.integer]
+    ) -> SampleBatch:
+        """Frames in bus order as arrays: CAN-IDs (n,), payloads (n, 8) zero-padded, payload
+        lengths (n,); the samples they let through (no temperature: the TPDOs carry none). Frames
+        of other COB-IDs are ignored; what is not yet decided waits for the next batch."""
+        ids = np.asarray(ids, np.int64)
+        pos = np.where((ids >= 0) & (ids < 0x800), self._lut[np.clip(ids, 0, 0x7FF)], -1)
+        mine = pos >= 0
+        pos, rows, lengths = pos[mine], np.asarray(data, np.uint8)[mine], np.asarray(lengths, np.int64)[mine]
+        short = lengths < self._size[pos]
+        self.bad_length += int(np.count_nonzero(short))
+        pos = np.concatenate([self._tail_pos, np.where(short, _GAP, pos)])
+        rows = np.concatenate([self._tail_rows, rows])
+        nt, m = self._nt, len(self._tail_code)
+        closes = np.flatnonzero(pos == nt - 1)
+        new = closes[m:]
+        if new.size == 0:
+            self._keep_tail(pos, rows, closes, self._tail_code, self._before_clean)
+            return SampleBatch.empty()
+        seq_all = rows[closes, : self._size[-1]].copy().view(self._dtypes[-1])[self._seq_field].ravel()
+        seq_all = seq_all.astype(np.int64)
+        prev = np.concatenate([seq_all[:1] - 1, seq_all[:-1]])[m:]
+        window = new[:, None] + np.arange(-nt, 0)
+        ok = (new >= nt) & np.all(pos[np.maximum(window, 0)] == self._pattern, axis=1)
+        ok &= (seq_all[m:] - prev) % self._seq_mod == 1
+        if m == 0:  # the first close since the reset (or a long gap): none before it
+            ok[0] = self._origin and new[0] == nt - 1 and np.array_equal(pos[:nt], np.arange(nt))
+            self.unanchored += int(not ok[0])
+            self.incomplete += int(np.count_nonzero(~ok[1:]))
+        else:
+            self.incomplete += int(np.count_nonzero(~ok))
+        code = np.concatenate([np.array(self._tail_code, np.int64), self._codes(pos, closes, seq_all, m, ok)])
+        ok_all, clean = code == _IN_ORDER, code != _DISORDER
+        before = np.concatenate([[self._before_clean], clean[:-1]])
+        first = max(
+            m - 1, 0
+        )  # the tail's last close waited for this batch; every later one but the last is decided now
+        decide = np.arange(first, closes.size - 1)
+        accept = ok_all[decide] & before[decide] & clean[decide + 1]
+        self.suspect += int(np.count_nonzero(ok_all[decide] & ~accept))
+        good = closes[decide[accept]]
+        self._keep_tail(pos, rows, closes, code.tolist(), self._before_clean)
+        if good.size == 0:
+            return SampleBatch.empty()
+        cols: list[NDArray[np.int64]] = [np.zeros(0, np.int64)] * FIELDS
+        for k, p in enumerate(self.layout):
+            rec = rows[good - (nt - 1) + k, : self._size[k]].copy().view(self._dtypes[k]).ravel()
+            for i, s in enumerate(p.subs):
+                cols[s - 1] = rec[f"f{i}"].astype(np.int64)
+        return SampleBatch(
+            cols[6].astype(np.uint16),
+            cols[8].astype(np.uint32),
+            np.stack(cols[0:3], axis=1).astype(np.int32),
+            np.stack(cols[3:6], axis=1).astype(np.int32),
+            cols[7].astype(np.uint16),
+            np.full(good.size, np.nan),
+        )
+
+    def _codes(
+        self, pos: NDArray[np.int64], closes: NDArray[np.intp], seq: NDArray[np.int64], m: int, ok: NDArray[np.bool_]
+    ) -> NDArray[np.int64]:
+        """Per new close (``closes[m:]``): _IN_ORDER (``ok``), _LOSSY (not in order, but the frames
+        since the previous close are what a lossy path leaves of the samples between: the TPDOs of
+        each in order, some missing or cut short) or _DISORDER (a frame repeated, reordered, of
+        another sample: the samples beside it are suspect)."""
+        nt = self._nt
+        keep = pos != _GAP
+        p = pos[keep]
+        at = np.cumsum(keep) - 1  # index in p of each frame
+        c = at[closes]
+        step_back = np.zeros(p.size, np.int64)
+        step_back[1:] = (p[1:] <= p[:-1]) & (p[1:] != nt - 1) & (p[:-1] != nt - 1)
+        step_back[p == _CUT] = _LOSSY_RUN * nt  # frames left out of the tail: never a lossy run
+        back = np.cumsum(step_back)
+        code = np.where(ok, _IN_ORDER, _DISORDER)
+        if c.size > 1:
+            d = (seq[1:] - seq[:-1]) % self._seq_mod
+            lossy = (d >= 1) & (d <= _LOSSY_RUN) & (back[c[1:]] - back[c[:-1]] <= d - 1)
+            lossy &= closes[1:] - closes[:-1] <= _LOSSY_RUN * nt
+            new_lossy = lossy[max(m - 1, 0) :] if m else np.concatenate([[False], lossy])
+            code = np.where(ok, _IN_ORDER, np.where(new_lossy, _LOSSY, _DISORDER))
+        return code
+
+    def _keep_tail(
+        self, pos: NDArray[np.int64], rows: NDArray[np.uint8], closes: NDArray[np.intp], code: list[int], before: bool
+    ) -> None:
+        """Keep for the next batch what its decisions need: the last close (undecided) and the
+        frames after it, and the one before it with its sample's frames when the last sample came
+        in order (bounded: frames after the last close beyond a sample's are replaced by a gap)."""
+        nt = self._nt
+        origin = self._origin and closes.size == 0
+        if closes.size == 0:
+            start = 0
+        elif closes.size >= 2 and code[-1] == _IN_ORDER:
+            start = int(closes[-2])
+            before = code[-3] != _DISORDER if len(code) >= 3 else before
+            code = code[-2:]
+        elif code[-1] == _IN_ORDER:  # the first sample of a stream: its frames from the first on
+            start = int(closes[-1]) - (nt - 1)
+            code = code[-1:]
+        else:
+            start = int(closes[-1])
+            before = code[-2] != _DISORDER if len(code) >= 2 else before
+            code = code[-1:]
+        pos, rows = pos[start:], rows[start:]
+        last = int(closes[-1]) - start if closes.size else -1
+        if pos.size - last - 1 > _LOSSY_RUN * nt + nt:
+            pos = np.concatenate([pos[: last + 1], [_CUT], pos[-nt:]])
+            rows = np.concatenate([rows[: last + 1], np.zeros((1, 8), np.uint8), rows[-nt:]])
+            origin = False
+        self._tail_pos, self._tail_rows, self._tail_code, self._before_clean, self._origin = (
+            pos,
+            rows,
+            code,
+            before,
+            origin,
+        )
 
 
 def rows_to_batch(rows: list[tuple[int, ...]]) -> SampleBatch:

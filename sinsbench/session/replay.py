@@ -43,7 +43,7 @@ from sinsbench.estimators.base import Estimate
 from sinsbench.estimators.dwells import PlanEstimate
 from sinsbench.files.coefficient_file import coefficients_from_toml
 from sinsbench.files.eds import load_od
-from sinsbench.protocol.pdo import PdoAssembler, PdoLayout, rows_to_batch
+from sinsbench.protocol.pdo import PdoAssembler, PdoLayout
 from sinsbench.protocol.samples import SampleBatch, SequenceTracker
 from sinsbench.protocol.uart_framing import FrameParser
 from sinsbench.session.records import file_digest, jsonable
@@ -256,25 +256,65 @@ def decode_capture(path: Path, layout: list[dict[str, Any]] | None) -> SampleBat
         parser = FrameParser()
         imu, _ = parser.feed(path.read_bytes())
         return SequenceTracker().feed(imu)[0]  # repeated and late samples dropped, as the link did
-    import can
 
     if not layout:
         raise RecordError(f"{path}: a CAN capture needs the TPDO layout in meta.json")
     asm = PdoAssembler([PdoLayout.from_dict(d) for d in layout])
-    rows = []
     try:
-        for msg in can.LogReader(str(path)):
-            if msg.is_remote_frame or msg.is_error_frame:
-                continue  # as canopen's listener on the live link: neither reaches a PDO
-            row = asm.feed(msg.arbitration_id, bytes(msg.data))
-            if row is not None:
-                rows.append(row)
+        frames = _log_frames(path) if fmt in ("log", "log.gz") else None
+        if frames is None:
+            frames = _reader_frames(path)
     except ImportError as exc:
         need = exc.name or str(exc)
         raise RecordError(f"{path}: reading a .{fmt} capture needs {need}: pip install 'sinsbench[mf4]'") from None
     except (ValueError, KeyError, IndexError, EOFError, OSError) as exc:
         raise RecordError(f"{path}: python-can cannot read it as .{fmt} ({type(exc).__name__}: {exc})") from None
-    return SequenceTracker().feed(rows_to_batch(rows))[0]
+    return SequenceTracker().feed(asm.feed_frames(*frames))[0]
+
+
+_CAN_ERR_FLAG = 0x20000000  # an error frame's ID in a .log (can-utils)
+Frames = tuple[NDArray[np.int64], NDArray[np.uint8], NDArray[np.int64]]
+
+
+def _reader_frames(path: Path) -> Frames:
+    """The data frames of a capture through python-can's ``can.LogReader`` (any format), as the
+    assembler's arrays: CAN-IDs, payloads (n, 8), lengths."""
+    import can
+
+    ids, data, lengths = [], [], []
+    for msg in can.LogReader(str(path)):
+        if msg.is_remote_frame or msg.is_error_frame:
+            continue  # as canopen's listener on the live link: neither reaches a PDO
+        d = bytes(msg.data)
+        ids.append(msg.arbitration_id)
+        data.append(d[:8].ljust(8, b"\0"))
+        lengths.append(len(d))
+    return (
+        np.array(ids, np.int64),
+        np.frombuffer(b"".join(data), np.uint8).reshape(-1, 8),
+        np.array(lengths, np.int64),
+    )
+
+
+def _log_frames(path: Path) -> Frames | None:
+    """The data frames of a python-can ``.log`` (``.log.gz``) capture parsed in bulk: each line
+    ``(timestamp) channel ID#DATA`` (python-can's ``CanutilsLogWriter``), CAN-IDs of 3 hex digits
+    (standard) or 8 (extended), remote and error frames left out as the live link's listener
+    leaves them; None for a CAN FD frame (then ``can.LogReader`` reads the file)."""
+    import gzip
+
+    raw = gzip.decompress(path.read_bytes()) if path.name.lower().endswith(".gz") else path.read_bytes()
+    frames = [w[2] for w in map(bytes.split, raw.splitlines()) if len(w) >= 3]
+    split = [f.partition(b"#") for f in frames]
+    if any(x[2][:1] == b"#" for x in split):
+        return None
+    ids = np.array([int(x[0], 16) for x in split], np.int64)
+    data_frame = np.array([x[2][:1] != b"R" for x in split], bool) & (ids & _CAN_ERR_FLAG == 0)
+    ids = ids[data_frame] & 0x1FFFFFFF
+    payloads = [x[2] for x, keep in zip(split, data_frame.tolist(), strict=True) if keep]
+    lengths = np.array([len(x) // 2 for x in payloads], np.int64)
+    data = np.frombuffer(bytes.fromhex(b"".join(x[:16].ljust(16, b"0") for x in payloads).decode()), np.uint8)
+    return ids, data.reshape(-1, 8), lengths
 
 
 def recorded_temperature(folder: Path, key: NDArray[np.int64]) -> NDArray[np.float64]:
@@ -327,8 +367,12 @@ def plan_of(events: list[dict[str, Any]]) -> Plan | None:
         return None
     try:
         dwells = tuple(
-            Dwell(None if d["turn_t_rad"] is None else np.asarray(d["turn_t_rad"], float), d["turn_sigma_rad"],
-                  int(d["stages"]), str(d["label"]))
+            Dwell(
+                None if d["turn_t_rad"] is None else np.asarray(d["turn_t_rad"], float),
+                d["turn_sigma_rad"],
+                int(d["stages"]),
+                str(d["label"]),
+            )
             for d in ev["dwells"]
         )
         return Plan(str(ev["name"]), dwells, str(ev.get("description", "")))
@@ -417,9 +461,13 @@ def _replay(folder: Path) -> Replay:
     )
     aligned = None
     stage_results = []
-    begins = {} if plan is None else {  # stage index (0-based) → the dwell that begins there
-        sum(d.stages for d in plan.dwells[:i]): d for i, d in enumerate(plan.dwells) if i > 0
-    }
+    begins = (
+        {}
+        if plan is None
+        else {  # stage index (0-based) → the dwell that begins there
+            sum(d.stages for d in plan.dwells[:i]): d for i, d in enumerate(plan.dwells) if i > 0
+        }
+    )
     for k, w in enumerate(win.stages):
         if k in begins:  # a plan's next pose, as the session began it after the turn
             est.begin_dwell(begins[k])
