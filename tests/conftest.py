@@ -122,6 +122,52 @@ def open_link(
         yield block, h.server, h.link
 
 
+SLCAN = "can-slcan"
+"""The CAN link kind across processes: the virtual block in a second process (``sinsbench sim
+--link canopen --slcan``) behind an emulated slcan adapter on a pseudo-terminal, the host on
+python-can's own ``slcan`` interface (:func:`open_slcan_link`). The block is not in this process,
+so only tests that need no fault hook run on it."""
+
+
+@contextlib.contextmanager
+def open_slcan_link(scenario: str = "quiet", seed: int = 1, speed: str = "1", profile=None, **link_kw):
+    """A CANopen link through python-can's ``slcan`` driver to a virtual block served by ``sinsbench
+    sim --link canopen --slcan`` in another process (the options it prints: ``-i slcan -c
+    /dev/pts/N -b 1000000``); the process is ended when the block of the ``with`` ends."""
+    import subprocess
+    import sys
+
+    from sinsbench.commands.common import make_link
+    from sinsbench.files.device_profile import load_profile
+    from sinsbench.link import LinkAddress
+
+    cmd = [sys.executable, "-m", "sinsbench.cli", "sim", "--link", "canopen", "--slcan"]
+    cmd += ["--scenario", scenario, "--seed", str(seed), "--speed", speed]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    try:
+        options = ""
+        while not options.startswith("-i slcan"):
+            options = proc.stdout.readline()
+            if not options:
+                raise AssertionError(f"sim --slcan printed no options: {proc.communicate()[1]}")
+        words = options.split()
+        device = words[words.index("-c") + 1]
+        bitrate = int(words[words.index("-b") + 1])
+        link_kw.setdefault("sdo_timeout", TEST_REPLY_TIMEOUT_S)
+        link_kw.setdefault("sleep_after_open", 0)  # python-can's slcan waits 2 s for a USB adapter's reset
+        address = LinkAddress("canopen", interface="slcan", channel=device, bitrate=bitrate)
+        link = make_link(address, profile or load_profile(), **link_kw)
+        link.open()
+        try:
+            yield link
+        finally:
+            link.close()
+    finally:
+        proc.terminate()
+        proc.communicate(timeout=30)
+
+
 def collect(link, n: int, timeout: float = 20.0):
     """At least ``n`` samples from ``link`` (fails the test after ``timeout`` seconds)."""
     import time

@@ -34,6 +34,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--tcp", type=integer(0, 65535), metavar="PORT", help="UART on 127.0.0.1:PORT (0 picks a free port)"
     )
     add_can_bus_options(sim)  # as countdown's: python-can's options, else its configuration
+    sim.add_argument(
+        "--slcan",
+        action="store_true",
+        help="CANopen behind an emulated slcan USB adapter on a new pseudo-terminal, reachable from "
+        "another process with python-can's slcan interface (the options to use are printed)",
+    )
     sim.add_argument("--node-id", type=integer(*NODE_IDS), default=0x20, help="CANopen node-ID, 1–127 (0x20)")
     sim.add_argument(
         "--speed",
@@ -99,6 +105,12 @@ def run(args: argparse.Namespace, out: Console) -> int:
     speed = parse_speed(args.speed)
     if args.link == "uart" and can_options_given(args):
         raise UsageError(f"{', '.join(can_options_given(args))}: CAN bus options; this is --link uart")
+    if args.slcan:
+        if args.link != "canopen":
+            raise UsageError("--slcan: an slcan adapter carries CAN; give --link canopen")
+        if can_options_given(args):
+            raise UsageError(f"{', '.join(can_options_given(args))}: with --slcan the adapter is the bus")
+        return _run_slcan(args, out, sc, seed, speed)
     bus = resolve_can_bus(args, BUS_BITRATE) if args.link == "canopen" else None
     transport: Transport = "can" if args.link == "canopen" else "uart-tcp" if args.tcp is not None else "uart-pty"
     block = new_block(sc.spec, seed, transport)
@@ -134,6 +146,32 @@ def run(args: argparse.Namespace, out: Console) -> int:
             soft_wrap=True,
         )
         print(address.port if address.kind == "uart" else where, flush=True)  # machine-readable last line
+        stop = threading.Event()
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+        with contextlib.suppress(KeyboardInterrupt):
+            stop.wait(args.seconds)
+    return EXIT_OK
+
+
+def _run_slcan(args: argparse.Namespace, out: Console, sc: Any, seed: int, speed: float | None) -> int:
+    """``--link canopen --slcan``: the block behind an slcan adapter on a pty; prints the
+    python-can options that reach it (last line), serves until stopped."""
+    import contextlib
+    import signal
+    import threading
+
+    from sinsbench.sim.harness import new_block
+    from sinsbench.sim.slcan_adapter import serve_behind_slcan
+
+    block = new_block(sc.spec, seed, "can")
+    with serve_behind_slcan(block, speed, args.node_id) as adapter:
+        pace = "as fast as read" if speed is None else f"{speed:g}× real time"
+        out.print(
+            f"SINS-R1 virtual block ({sc.name}, seed {seed}, {block.rate_hz} Hz, {pace}), CANopen node "
+            f"0x{args.node_id:02X} behind an slcan adapter: connect with {adapter.options()}",
+            soft_wrap=True,
+        )
+        print(adapter.options(), flush=True)
         stop = threading.Event()
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
         with contextlib.suppress(KeyboardInterrupt):
