@@ -184,6 +184,8 @@ class RetryingLink(BlockLink):
         """The corrections object: the pre-launch corrections, the session stamp and the apply flag."""
         o = self.od.objects
         v = [self.read(o.corrections, s) for s in range(1, CORRECTION_SUBS + 1)]
-        return Corrections(np.asarray(v[0:3], float), np.asarray(v[3:6], float)), int(self.read(*o.stamp)), int(
-            self.read(*o.apply)
+        return (
+            Corrections(np.asarray(v[0:3], float), np.asarray(v[3:6], float)),
+            int(self.read(*o.stamp)),
+            int(self.read(*o.apply)),
         )

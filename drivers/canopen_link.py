@@ -85,6 +85,19 @@ class _BusWatch(can.Listener):
         self.link._on_bus_error(exc)
 
 
+class _PdoTap(can.Listener):
+    """A Notifier listener that queues the frames of the TPDO COB-IDs for the reader as they are
+    (no canopen dispatch, no copy: python-can makes a message per frame received)."""
+
+    def __init__(self, frames: queue.SimpleQueue[tuple[int, bytes]]) -> None:
+        self.frames = frames
+        self.ids: frozenset[int] = frozenset()
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if msg.arbitration_id in self.ids and not (msg.is_error_frame or msg.is_remote_frame):
+            self.frames.put((msg.arbitration_id, msg.data))  # type: ignore[arg-type]  # a bytearray: joined as bytes
+
+
 class CanopenLink(RetryingLink):
     """Host side of the CANopen link.
 
@@ -133,6 +146,7 @@ class CanopenLink(RetryingLink):
         self.network: canopen.Network | None = None
         self.node: canopen.RemoteNode | None = None
         self._frames: queue.SimpleQueue[tuple[int, bytes]] = queue.SimpleQueue()
+        self._tap = _PdoTap(self._frames)
         self.assembler: PdoAssembler | None = None
         self._last_heartbeat: float | None = None  # host clock of the last heartbeat
         self._hb_ref_us: int | None = None  # block time of the first sample after the last heartbeat
@@ -188,6 +202,7 @@ class CanopenLink(RetryingLink):
         self._bus_error = None
         if net.notifier is not None:
             net.notifier.add_listener(_BusWatch(self))
+            net.notifier.add_listener(self._tap)
         node = canopen.RemoteNode(self.node_id, canopen.import_od(str(self.od.eds_path), self.node_id))
         net.add_node(node)
         node.sdo.RESPONSE_TIMEOUT = self.reply_window_s
@@ -278,9 +293,6 @@ class CanopenLink(RetryingLink):
         # stops it. Nothing is lost by waiting here: the bus carries nothing any more.
         time.sleep(0.05)
 
-    def _on_pdo(self, can_id: int, data: bytearray, timestamp: float) -> None:
-        self._frames.put((can_id, bytes(data)))
-
     # --- PDO layout ------------------------------------------------------------------------
     def read_mapping(self) -> list[tuple[int, list[int]]]:
         """The block's valid TPDOs as it maps them: (COB-ID, 0x1A0x entries) from 0x1800–0x1803 and
@@ -308,11 +320,8 @@ class CanopenLink(RetryingLink):
             assembler = PdoAssembler(layout)
         except ValueError as exc:
             raise LinkError(str(exc)) from None
-        for p in self.layout:
-            self.network.unsubscribe(p.cob_id, self._on_pdo)
         self.layout, self.assembler = layout, assembler
-        for p in layout:
-            self.network.subscribe(p.cob_id, self._on_pdo)
+        self._tap.ids = frozenset(p.cob_id for p in layout)
         self._heartbeat_period = int(self.read(HEARTBEAT, 0)) / 1000.0  # 0: the block sends none
         return layout
 
@@ -453,29 +462,23 @@ class CanopenLink(RetryingLink):
         return frames
 
     def _assemble(self, asm: PdoAssembler, frames: list[tuple[int, bytes]]) -> list[SampleBatch]:
-        """The samples of a run of queued frames, assembled in one vectorised pass per run between
-        two heartbeats (the heartbeat supervision needs their order among the samples: a handful a
-        second, so the loop is over heartbeats, not frames)."""
-        out: list[SampleBatch] = []
-        heartbeat = 0x700 + self.node_id
+        """The samples of a run of queued frames, assembled in one vectorised pass; the heartbeat
+        supervision sees them in bus order at the run's grain (a heartbeat among them restarts
+        the block-time measure from the run's last sample)."""
         ids = np.fromiter((f[0] for f in frames), np.int64, len(frames))
         if np.any(ids == _BUS_ERROR):
             raise self._bus_error or LinkError("CAN bus error")
         lengths = np.fromiter((len(f[1]) for f in frames), np.int64, len(frames))
         data = np.frombuffer(b"".join(d[:8].ljust(8, b"\0") for _, d in frames), np.uint8).reshape(-1, 8)
-        cuts = np.flatnonzero(ids == heartbeat)
-        start = 0
-        for end in [*cuts.tolist(), len(frames)]:
-            if end > start:
-                b = asm.feed_frames(ids[start:end], data[start:end], lengths[start:end])
-                if len(b):
-                    self._supervise(int(b.time_us[0]))
-                    self._supervise(int(b.time_us[-1]))
-                    out.append(b)
-            if end < len(frames):
-                self._supervise(None)
-            start = end + 1
-        return out
+        b = asm.feed_frames(ids, data, lengths)
+        beat = bool(np.any(ids == 0x700 + self.node_id))
+        if len(b):
+            self._supervise(int(b.time_us[0]))
+        if beat:
+            self._supervise(None)
+        if len(b):
+            self._supervise(int(b.time_us[-1]))
+        return [b] if len(b) else []
 
     def _poll_temperature(self, time_us: int) -> None:
         """Read 0x2011 (0.01 °C) once when a second of block time has passed since the last poll."""

@@ -76,6 +76,19 @@ class PdoLayout:
         """The frame of one sample, from its nine field values (subs 1..9)."""
         return _struct(self.fmt).pack(*(fields[s - 1] for s in self.subs))
 
+    @property
+    def size(self) -> int:
+        """The frame's payload length, bytes."""
+        return _struct(self.fmt).size
+
+    def pack_many(self, fields: list[NDArray[np.integer]]) -> bytes:
+        """The frames of ``n`` samples back to back (``n × size`` bytes), from the nine field
+        columns (subs 1..9, each of ``n`` values)."""
+        rec = np.empty(len(fields[0]), _dtype(self.fmt))
+        for i, s in enumerate(self.subs):
+            rec[f"f{i}"] = fields[s - 1]
+        return rec.tobytes()
+
     def unpack(self, data: bytes) -> dict[int, int]:
         """The fields of a frame (at least ``struct.calcsize(fmt)`` bytes long)."""
         return dict(zip(self.subs, _struct(self.fmt).unpack_from(data), strict=True))
@@ -133,6 +146,14 @@ class PdoAssembler:
             self._lut[p.cob_id] = k
             self._size[k] = _struct(p.fmt).size
         self._dtypes = [_dtype(p.fmt) for p in self.layout]
+        names, formats, offsets = [], [], []  # one sample's frames side by side, 8 bytes each
+        for k, p in enumerate(self.layout):
+            d = self._dtypes[k]
+            for i, sub in enumerate(p.subs):
+                names.append(f"s{sub}")
+                formats.append(d[f"f{i}"])
+                offsets.append(8 * k + _struct("<" + p.fmt[1 : 1 + i]).size)
+        self._sample_dtype = np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": 8 * nt})
         close = self.layout[-1]
         i = close.subs.index(ObjectMap.SEQUENCE_SUB)
         self._seq_field, self._seq_mod = f"f{i}", 1 << (8 * _struct("<" + close.fmt[1 + i]).size)
@@ -189,7 +210,8 @@ class PdoAssembler:
             self.incomplete += int(np.count_nonzero(~ok[1:]))
         else:
             self.incomplete += int(np.count_nonzero(~ok))
-        code = np.concatenate([np.array(self._tail_code, np.int64), self._codes(pos, closes, seq_all, m, ok)])
+        new_code = np.full(ok.size, _IN_ORDER) if ok.all() else self._codes(pos, closes, seq_all, m, ok)
+        code = np.concatenate([np.array(self._tail_code, np.int64), new_code])
         ok_all, clean = code == _IN_ORDER, code != _DISORDER
         before = np.concatenate([[self._before_clean], clean[:-1]])
         first = max(
@@ -202,17 +224,14 @@ class PdoAssembler:
         self._keep_tail(pos, rows, closes, code.tolist(), self._before_clean)
         if good.size == 0:
             return SampleBatch.empty()
-        cols: list[NDArray[np.int64]] = [np.zeros(0, np.int64)] * FIELDS
-        for k, p in enumerate(self.layout):
-            rec = rows[good - (nt - 1) + k, : self._size[k]].copy().view(self._dtypes[k]).ravel()
-            for i, s in enumerate(p.subs):
-                cols[s - 1] = rec[f"f{i}"].astype(np.int64)
+        at = good[:, None] + np.arange(-(nt - 1), 1)  # each sample's frames, in layout order
+        rec = rows[at].reshape(good.size, 8 * nt).view(self._sample_dtype).ravel()
         return SampleBatch(
-            cols[6].astype(np.uint16),
-            cols[8].astype(np.uint32),
-            np.stack(cols[0:3], axis=1).astype(np.int32),
-            np.stack(cols[3:6], axis=1).astype(np.int32),
-            cols[7].astype(np.uint16),
+            rec["s7"].astype(np.uint16),
+            rec["s9"].astype(np.uint32),
+            np.stack([rec["s1"], rec["s2"], rec["s3"]], axis=1).astype(np.int32),
+            np.stack([rec["s4"], rec["s5"], rec["s6"]], axis=1).astype(np.int32),
+            rec["s8"].astype(np.uint16),
             np.full(good.size, np.nan),
         )
 

@@ -9,7 +9,7 @@ streaming thread sends the four TPDOs per sample in order while the node is oper
 EMCY when a fault bit appears. One python-can bus, one Notifier (canopen's), both owned here.
 
 Pacing: ``speed=1.0`` real time, ``k`` k times faster, ``None`` as fast as a 1 Mbit/s bus carries
-four 8-byte frames a sample (about 2000 samples/s).
+four 8-byte frames a sample (about 2000 samples/s); sent in bursts of :data:`BURST_S`.
 """
 
 from __future__ import annotations
@@ -33,6 +33,9 @@ from sinsbench.sim.block import VirtualBlock
 
 BITS_PER_FRAME = 125  # an 8-byte standard frame with typical bit stuffing
 BUS_BITRATE = 1_000_000
+BURST_S = 0.005
+"""The stream goes out in bursts of this much wall time's samples, s (each burst's frames packed
+at once: a sample at a time costs the packing's setup per sample)."""
 EMCY_HARDWARE = 0x5000
 EMCY_TEMPERATURE = 0x4200
 
@@ -200,19 +203,25 @@ class CanBlockServer:
         corrupt = self._rng.random(n) < self.block.faults.corrupt_probability
         tpdos = self._tpdos()
         data_pdos = [j for j, p in enumerate(tpdos) if not p.closes]
-        send = self.network.send_message
+        columns = [*batch.dv.T, *batch.dth.T, batch.seq, batch.status, batch.time_us]
+        frames = [(p.cob_id, p.size, p.pack_many(columns)) for p in tpdos]  # every frame packed at once
+        bus, lock, message = self.network.bus, self.network.send_lock, can.Message
+        assert bus is not None
         beat = 0 if self.block.faults.heartbeat_stopped else round(self.block.rate_hz * self.block.heartbeat_ms / 1000)
-        for k in range(n):  # one python-can send per frame: a loop is what the bus API offers
-            if beat and idx[k] % beat == 0:  # the heartbeat producer also runs on the block's own clock
-                send(0x700 + self.node_id, b"\x05")  # operational
-            dv, dth = batch.dv[k], batch.dth[k]
-            fields = (*dv, *dth, batch.seq[k], batch.status[k], batch.time_us[k])
-            lost = -1
-            if not keep[k] or corrupt[k]:
-                lost = data_pdos[int(self._rng.integers(0, len(data_pdos)))]  # one data TPDO never arrives
-            for j, p in enumerate(tpdos):
-                if j != lost:
-                    send(p.cob_id, p.pack(fields))
+        lost = np.full(n, -1)
+        broken = ~keep | corrupt
+        lost[broken] = np.array(data_pdos)[self._rng.integers(0, len(data_pdos), int(broken.sum()))]  # never arrives
+        beats = (idx % beat == 0) if beat else np.zeros(n, bool)
+        for k, (missing, beat_now) in enumerate(zip(lost.tolist(), beats.tolist(), strict=True)):
+            # one python-can send per frame: a loop is what the bus API offers
+            with lock:
+                if beat_now:  # the heartbeat producer also runs on the block's own clock
+                    bus.send(message(arbitration_id=0x700 + self.node_id, data=b"\x05", is_extended_id=False))
+                for j, (cob, size, data) in enumerate(frames):
+                    if j != missing:
+                        bus.send(
+                            message(arbitration_id=cob, data=data[k * size : (k + 1) * size], is_extended_id=False)
+                        )
         self.samples_sent += n
         self._emcy(int(batch.status[-1]) if n else 0)
 
@@ -262,7 +271,7 @@ class CanBlockServer:
             per_s = rate_bus if self.speed is None else blk.rate_hz * self.speed
             target = dev_ref + int((now - t_ref) * per_s)
             n = min(target - blk.sample_index, 200)
-            if n > 0:
+            if n >= max(1, round(per_s * BURST_S)):
                 self._send_samples(n)
             else:
-                time.sleep(0.001)
+                time.sleep(BURST_S / 2)
