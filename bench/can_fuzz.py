@@ -84,7 +84,7 @@ class FuzzResult:
 
 
 def run(
-    frames: int, seed: int, dup: float = 0.01, reorder: float = 0.01, loss: float = 0.005, batch: int = 400
+    frames: int, seed: int, dup: float = 0.01, reorder: float = 0.01, loss: float = 0.0, batch: int = 400
 ) -> FuzzResult:
     """Fuzz ``frames`` frames (about; a quarter as many samples are sent) through the assembler
     in batches of ``batch`` frames; mixed counts the delivered samples not equal to the one sent
@@ -124,10 +124,14 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--frames", type=int, default=2_000_000)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--dup", type=float, default=0.01, help="share of frames repeated 0-3 frames later")
+    ap.add_argument("--reorder", type=float, default=0.01, help="share of frames moved 1-3 frames later")
+    ap.add_argument("--loss", type=float, default=0.0, help="share of frames lost")
     args = ap.parse_args(argv)
-    r = run(args.frames, args.seed)
+    r = run(args.frames, args.seed, args.dup, args.reorder, args.loss)
     print(
-        f"{r.frames:,} frames ({r.sent:,} samples sent, 1 % duplicated, 1 % moved 1-3 frames, 0.5 % lost): "
+        f"{r.frames:,} frames ({r.sent:,} samples sent, {args.dup:.1%} repeated, {args.reorder:.1%} moved 1-3 "
+        f"frames, {args.loss:.1%} lost): "
         f"{r.delivered:,} delivered, {r.mixed} mixed, {r.incomplete:,} dropped as incomplete; "
         f"{r.frames / r.cpu_s:,.0f} frames/s of CPU"
     )

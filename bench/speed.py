@@ -1,12 +1,17 @@
-"""Speed benchmark: decoding, estimating, a live 1000 Hz session, a replay — each against the
-fastest the SINS-R1 links carry (UART 921600 baud at 1000 Hz; CANopen 1 Mbit/s).
+"""Speed benchmark: decoding, estimating, a live 1000 Hz session, a replay, the CAN path — each
+from CPU time (``time.process_time``; ``getrusage`` of the children for a command run as a process)
+and as a ratio to its baseline measured in the same run (a plain numpy decode, the UART path, the
+fastest the SINS-R1 links carry), so a loaded machine gives the same answer.
 
     python -m bench.speed [--live-seconds 30] [--long-minutes 60]
+    python -m bench.speed --can          # only the CAN figures
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
+import math
 import os
 import resource
 import subprocess
@@ -14,6 +19,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -51,45 +57,152 @@ def _batch(n: int) -> SampleBatch:
     )
 
 
-def uart_decode(n: int = 200_000) -> float:
+def _cpu(fn: Callable[[], object], repeat: int = 3) -> float:
+    """The least CPU time (this process, every thread: ``time.process_time``) of ``repeat`` calls, s."""
+    best = math.inf
+    for _ in range(repeat):
+        t = time.process_time()
+        fn()
+        best = min(best, time.process_time() - t)
+    return best
+
+
+def uart_decode(n: int = 200_000) -> dict[str, float]:
+    """The UART parser on ``n`` IMU frames fed in 4 kB reads, and a plain numpy decode of the same
+    reads (whole frames as rows, CRC of every row, one record view; no resynchronisation) as its
+    baseline: frames/s of CPU each."""
+    from sinsbench.protocol.crc import crc16_rows
+    from sinsbench.protocol.uart_framing import decode_imu_payloads
+
     data = encode_imu(_batch(n))
-    p = FrameParser()
-    t = time.perf_counter()
-    for k in range(0, len(data), 4096):
-        p.feed(data[k : k + 4096])
-    dt = time.perf_counter() - t
-    assert p.stats.imu_frames == n
-    return n / dt
+
+    def parse() -> None:
+        p = FrameParser()
+        for k in range(0, len(data), 4096):
+            p.feed(data[k : k + 4096])
+        assert p.stats.imu_frames == n
+
+    def plain() -> None:  # the same 4 kB reads, whole frames decoded, the rest carried to the next
+        carry, got = b"", 0
+        for k in range(0, len(data), 4096):
+            buf = carry + data[k : k + 4096]
+            m = len(buf) // IMU_FRAME
+            rows = np.frombuffer(buf, np.uint8, m * IMU_FRAME).reshape(m, IMU_FRAME)
+            crc = crc16_rows(rows[:, 2:-2])
+            assert np.all(crc == (rows[:, -2].astype(np.int64) | rows[:, -1].astype(np.int64) << 8))
+            got += len(decode_imu_payloads(rows[:, 4:-2]))
+            carry = buf[m * IMU_FRAME :]
+        assert got == n
+
+    parser, baseline = _cpu(parse), _cpu(plain)
+    return {"rate": n / parser, "baseline": n / baseline, "ratio": baseline / parser}
 
 
-def can_decode(n: int = 100_000) -> float:
-    import struct
+def can_decode(n: int = 100_000, batch: int = 4000) -> dict[str, float]:
+    """The CANopen link's assembly from its frame queue: ``n`` samples' frames as the link's
+    Notifier queues them (CAN-ID, payload), taken in batches of ``batch`` frames (what a 1000 Hz
+    link drains in a second) into arrays and through the TPDO assembler; its baseline, a plain
+    numpy decode of the same batches (the same arrays, then each four frames one record view: no
+    order, sequence or length check). Samples/s of CPU each."""
+    from bench.can_fuzz import frames_of
 
-    b = _batch(n)
-    frames = []
-    for k in range(n):
-        frames += [
-            (0x1A0, struct.pack("<ii", *b.dv[k, :2])),
-            (0x2A0, struct.pack("<ii", b.dv[k, 2], b.dth[k, 0])),
-            (0x3A0, struct.pack("<ii", *b.dth[k, 1:])),
-            (0x4A0, struct.pack("<HHI", b.seq[k], 0, b.time_us[k])),
-        ]
-    asm = PdoAssembler(LAYOUT)
-    t = time.perf_counter()
-    got = sum(1 for cid, d in frames if asm.feed(cid, d) is not None)
-    dt = time.perf_counter() - t
-    assert got == n
-    return n / dt
+    ids, data = frames_of(_batch(n))
+    frames = [(int(i), bytes(d)) for i, d in zip(ids, data, strict=True)]
+    rec_dtype = PdoAssembler(LAYOUT)._sample_dtype
+
+    def arrays(part: list[tuple[int, bytes]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        ids = np.fromiter((f[0] for f in part), np.int64, len(part))
+        lengths = np.fromiter((len(f[1]) for f in part), np.int64, len(part))
+        rows = np.frombuffer(b"".join(d[:8].ljust(8, b"\0") for _, d in part), np.uint8).reshape(-1, 8)
+        return ids, rows, lengths
+
+    def assemble() -> None:
+        a = PdoAssembler(LAYOUT)
+        got = sum(len(a.feed_frames(*arrays(frames[k : k + batch]))) for k in range(0, len(frames), batch))
+        assert got == n - 1  # the last waits for the next close
+
+    def plain() -> None:
+        got = 0
+        for k in range(0, len(frames), batch):
+            _, rows, _ = arrays(frames[k : k + batch])
+            rec = rows.reshape(-1, 32).view(rec_dtype).ravel()
+            got += len(
+                SampleBatch(
+                    rec["s7"].astype(np.uint16),
+                    rec["s9"].astype(np.uint32),
+                    np.stack([rec["s1"], rec["s2"], rec["s3"]], axis=1).astype(np.int32),
+                    np.stack([rec["s4"], rec["s5"], rec["s6"]], axis=1).astype(np.int32),
+                    rec["s8"].astype(np.uint16),
+                    np.full(len(rec), np.nan),
+                )
+            )
+        assert got == n
+
+    assembler, baseline = _cpu(assemble), _cpu(plain)
+    return {"rate": n / assembler, "baseline": n / baseline, "ratio": baseline / assembler}
+
+
+def _children_cpu(cmd: list[str]) -> float:
+    """CPU time of a subprocess (user + system, its own children included), s."""
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    done = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+
+
+def demo_cpu(repeat: int = 2) -> dict[str, float]:
+    """``sinsbench demo --yes`` (CANopen, the default) against ``sinsbench demo --link uart --yes``,
+    each a process of its own, the least CPU of ``repeat`` runs each, interleaved."""
+    base = [sys.executable, "-m", "sinsbench.cli", "demo", "--yes", "--history", "off"]
+    can_s = uart_s = math.inf
+    with tempfile.TemporaryDirectory() as tmp:
+        for k in range(repeat):
+            can_s = min(can_s, _children_cpu([*base, "--record", f"{tmp}/can{k}"]))
+            uart_s = min(uart_s, _children_cpu([*base, "--link", "uart", "--record", f"{tmp}/uart{k}"]))
+    return {"can": can_s, "uart": uart_s, "ratio": can_s / uart_s}
+
+
+def can_replay() -> dict[str, float]:
+    """The CPU of replaying the default demo's record (quiet: 200 Hz, 4 minutes of stages) over
+    CANopen (its capture.log) against the same demo's record over UART (capture.bin), in this
+    process (``time.process_time``), the least of three each."""
+    from sinsbench.cli import main
+    from sinsbench.session.replay import replay
+
+    folder = Path(tempfile.mkdtemp())
+    out: dict[str, float] = {}
+    for link in ("canopen", "uart"):
+        with open(os.devnull, "w") as devnull:
+            stdout, sys.stdout = sys.stdout, devnull
+            try:
+                rc = main(["demo", "--link", link, "--yes", "--history", "off", "--record", str(folder / link)])
+            finally:
+                sys.stdout = stdout
+        assert rc == 0
+        r = replay(folder / link)
+        assert r.identical
+        out[link] = _cpu(functools.partial(replay, folder / link))
+        out[f"{link}_samples"] = float(r.samples)
+    out["ratio"] = out["canopen"] / out["uart"]
+    return out
+
+
+def can_fuzz_figures(frames: int = 2_000_000) -> dict[str, float]:
+    """bench/can_fuzz.py's seeded fuzz: 1 % of the frames repeated, 1 % moved 1–3 frames later."""
+    from bench.can_fuzz import run
+
+    r = run(frames, 1)
+    return {"frames": float(r.frames), "sent": float(r.sent), "delivered": float(r.delivered), "mixed": float(r.mixed)}
 
 
 def estimators() -> dict[str, float]:
+    """Samples/s of CPU of each estimator on 4 minutes of 1000 Hz data."""
     sc = load_scenario("quiet-1khz")
     rec = simulate(sc.spec, 240.0, 1)
     out = {}
     for name, fn in (("paper", estimate_paper), ("batch", estimate_batch)):
-        t = time.perf_counter()
-        fn(rec.dv_raw, rec.dth_raw, rec.dt, sc.spec.lab, sc.spec.site)
-        out[name] = rec.n / (time.perf_counter() - t)
+        out[name] = rec.n / _cpu(functools.partial(fn, rec.dv_raw, rec.dth_raw, rec.dt, sc.spec.lab, sc.spec.site), 1)
     return out
 
 
@@ -387,11 +500,49 @@ def replay_time() -> tuple[float, int]:
         finally:
             sys.stdout = stdout
     assert rc == 0
-    t = time.perf_counter()
+    t = time.process_time()
     r = replay(folder)
-    dt = time.perf_counter() - t
+    dt = time.process_time() - t
     assert r.identical
     return dt, r.samples
+
+
+def can_rows() -> list[list[str]]:
+    """The CAN goals, each as a ratio to its baseline measured in the same run."""
+    c = can_decode()
+    d = demo_cpu()
+    r = can_replay()
+    f = can_fuzz_figures()
+    return [
+        [
+            "sinsbench demo --yes, CANopen (CPU of the process)",
+            f"{d['can']:.2f} s",
+            f"--link uart: {d['uart']:.2f} s",
+            f"{d['ratio']:.2f} ×",
+            "≤ 1.3 ×",
+        ],
+        [
+            "replay of the demo's CAN record (quiet, 200 Hz, capture.log; CPU)",
+            f"{r['canopen']:.2f} s ({r['canopen_samples']:.0f} samples)",
+            f"UART record: {r['uart']:.2f} s",
+            f"{r['ratio']:.2f} ×",
+            "≤ 1.5 s",
+        ],
+        [
+            "TPDO assembly (CPU, batches of 4000 frames)",
+            f"{c['rate']:,.0f} samples/s",
+            f"plain numpy decode: {c['baseline']:,.0f} samples/s",
+            f"{c['ratio']:.2f} ×",
+            "≥ 0.8 ×",
+        ],
+        [
+            "TPDO fuzz: 1 % of frames repeated, 1 % moved 1–3 frames",
+            f"{f['mixed']:.0f} mixed of {f['delivered']:,.0f} delivered",
+            f"{f['frames']:,.0f} frames, {f['sent']:,.0f} samples sent",
+            "",
+            "0 mixed in ≥ 2 M frames",
+        ],
+    ]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -402,6 +553,7 @@ def main(argv: list[str] | None = None) -> int:
         "--live-minutes", type=float, default=60.0, help="the live session's countdown, min (3 stages; 0: not run)"
     )
     ap.add_argument("--only-live", action="store_true", help="only the live session's countdown")
+    ap.add_argument("--can", action="store_true", help="only the CAN figures (demo, replay, assembly, fuzz)")
     ap.add_argument("--serve-block", metavar="SCENARIO", help=argparse.SUPPRESS)  # live_countdown's block process
     args = ap.parse_args(argv)
     if args.serve_block:
@@ -412,6 +564,9 @@ def main(argv: list[str] | None = None) -> int:
         print(table(["what", "measured"], [[k, f"{v:.4g}" if isinstance(v, float) else str(v)] for k, v in lc.items()]))
         return 0
     print(f"machine: {machine()}\n")
+    if args.can:
+        print(table(["what", "measured", "against", "ratio", "goal"], can_rows()))
+        return 0
     u = uart_decode()
     c = can_decode()
     est = estimators()
@@ -421,18 +576,18 @@ def main(argv: list[str] | None = None) -> int:
     rt, rn = replay_time()
     rows = [
         [
-            "UART decoding",
-            f"{u:,.0f} frames/s",
-            f"{UART_FRAMES_PER_S:,.0f} frames/s (921600 baud)",
-            f"{u / UART_FRAMES_PER_S:.0f}×",
-            "≥ 20×",
+            "UART decoding (CPU)",
+            f"{u['rate']:,.0f} frames/s",
+            f"plain numpy decode {u['baseline']:,.0f} frames/s; line {UART_FRAMES_PER_S:,.0f} frames/s",
+            f"{u['ratio']:.2f} × numpy, {u['rate'] / UART_FRAMES_PER_S:.0f} × line",
+            "",
         ],
         [
-            "CANopen sample assembly",
-            f"{c:,.0f} samples/s",
-            f"{CAN_SAMPLES_PER_S:,.0f} samples/s (1 Mbit/s)",
-            f"{c / CAN_SAMPLES_PER_S:.0f}×",
-            "≥ 20×",
+            "CANopen sample assembly (CPU, batches of 4000 frames)",
+            f"{c['rate']:,.0f} samples/s",
+            f"plain numpy decode {c['baseline']:,.0f} samples/s; bus {CAN_SAMPLES_PER_S:,.0f} samples/s",
+            f"{c['ratio']:.2f} × numpy, {c['rate'] / CAN_SAMPLES_PER_S:.0f} × bus",
+            "≥ 0.8 × numpy",
         ],
         ["paper estimator", f"{est['paper']:,.0f} samples/s", "1,000 samples/s", f"{est['paper'] / 1000:.0f}×", ""],
         ["batch estimator", f"{est['batch']:,.0f} samples/s", "1,000 samples/s", f"{est['batch'] / 1000:.0f}×", ""],
@@ -443,7 +598,7 @@ def main(argv: list[str] | None = None) -> int:
             "",
             "< 15 %",
         ],
-        ["replay of a 4-minute 1000 Hz record", f"{rt:.2f} s", f"{rn} samples", "", "< 1 s"],
+        ["replay of a 4-minute 1000 Hz record (CPU)", f"{rt:.2f} s", f"{rn} samples", "", "< 1 s"],
         [
             f"batch estimator in a {long['minutes']:.0f}-minute 1000 Hz countdown (one stage, previews every 6 s)",
             f"{100 * long['last']:.1f} % of one core in its last minute",

@@ -185,12 +185,17 @@ class PdoAssembler:
         lengths (n,); the samples they let through (no temperature: the TPDOs carry none). Frames
         of other COB-IDs are ignored; what is not yet decided waits for the next batch."""
         ids = np.asarray(ids, np.int64)
-        pos = np.where((ids >= 0) & (ids < 0x800), self._lut[np.clip(ids, 0, 0x7FF)], -1)
+        pos = self._lut[ids & 0x7FF]
+        pos[(ids >> 11) != 0] = -1  # an extended ID (or a marker) is no TPDO
+        rows, lengths = np.asarray(data, np.uint8), np.asarray(lengths, np.int64)
         mine = pos >= 0
-        pos, rows, lengths = pos[mine], np.asarray(data, np.uint8)[mine], np.asarray(lengths, np.int64)[mine]
+        if not mine.all():
+            pos, rows, lengths = pos[mine], rows[mine], lengths[mine]
         short = lengths < self._size[pos]
-        self.bad_length += int(np.count_nonzero(short))
-        pos = np.concatenate([self._tail_pos, np.where(short, _GAP, pos)])
+        if short.any():
+            self.bad_length += int(np.count_nonzero(short))
+            pos = np.where(short, _GAP, pos)
+        pos = np.concatenate([self._tail_pos, pos])
         rows = np.concatenate([self._tail_rows, rows])
         nt, m = self._nt, len(self._tail_code)
         closes = np.flatnonzero(pos == nt - 1)
@@ -221,11 +226,14 @@ class PdoAssembler:
         accept = ok_all[decide] & before[decide] & clean[decide + 1]
         self.suspect += int(np.count_nonzero(ok_all[decide] & ~accept))
         good = closes[decide[accept]]
-        self._keep_tail(pos, rows, closes, code.tolist(), self._before_clean)
+        self._keep_tail(pos, rows, closes, code[-3:].tolist(), self._before_clean)
         if good.size == 0:
             return SampleBatch.empty()
-        at = good[:, None] + np.arange(-(nt - 1), 1)  # each sample's frames, in layout order
-        rec = rows[at].reshape(good.size, 8 * nt).view(self._sample_dtype).ravel()
+        if good[-1] - good[0] == nt * (good.size - 1):  # every sample in a row: one slice
+            frames = rows[good[0] - (nt - 1) : good[-1] + 1]
+        else:
+            frames = rows[good[:, None] + np.arange(-(nt - 1), 1)]  # each sample's frames, in layout order
+        rec = frames.reshape(good.size, 8 * nt).view(self._sample_dtype).ravel()
         return SampleBatch(
             rec["s7"].astype(np.uint16),
             rec["s9"].astype(np.uint32),
@@ -261,7 +269,12 @@ class PdoAssembler:
         return code
 
     def _keep_tail(
-        self, pos: NDArray[np.int64], rows: NDArray[np.uint8], closes: NDArray[np.intp], code: list[int], before: bool
+        self,
+        pos: NDArray[np.int64],
+        rows: NDArray[np.uint8],
+        closes: NDArray[np.intp],
+        code: list[int],
+        before: bool,
     ) -> None:
         """Keep for the next batch what its decisions need: the last close (undecided) and the
         frames after it, and the one before it with its sample's frames when the last sample came
