@@ -138,7 +138,7 @@ def can_decode(n: int = 100_000, batch: int = 4000) -> dict[str, float]:
             )
         assert got == n
 
-    assembler, baseline = _cpu(assemble), _cpu(plain)
+    assembler, baseline = _cpu(assemble, 5), _cpu(plain, 5)
     return {"rate": n / assembler, "baseline": n / baseline, "ratio": baseline / assembler}
 
 

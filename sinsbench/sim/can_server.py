@@ -33,9 +33,11 @@ from sinsbench.sim.block import VirtualBlock
 
 BITS_PER_FRAME = 125  # an 8-byte standard frame with typical bit stuffing
 BUS_BITRATE = 1_000_000
-BURST_S = 0.005
-"""The stream goes out in bursts of this much wall time's samples, s (each burst's frames packed
-at once: a sample at a time costs the packing's setup per sample)."""
+BURST_S = 0.05
+"""The stream goes out in bursts of this much wall time's samples, s: each burst's frames packed at
+once, and the threads that pass a frame on (this one, the bus's receivers, the host's reader) wake
+once a burst, not once a frame (per frame, their switching cost more CPU than the frames; the
+host reads in batches of about this length anyway)."""
 EMCY_HARDWARE = 0x5000
 EMCY_TEMPERATURE = 0x4200
 
