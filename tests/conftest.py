@@ -118,6 +118,10 @@ def open_link(
     if setup is not None:
         setup(block)  # before the block streams a single sample
     make = functools.partial(make_link, profile=profile, **link_kw)
+    if kind == SLCAN_HERE:
+        with _behind_slcan(block, make, speed, start) as opened:
+            yield opened
+        return
     with connect(block, transport, make, speed, start_stream=start, **where) as h:
         yield block, h.server, h.link
 
@@ -166,6 +170,35 @@ def open_slcan_link(scenario: str = "quiet", seed: int = 1, speed: str = "1", pr
     finally:
         proc.terminate()
         proc.communicate(timeout=30)
+
+
+SLCAN_HERE = "can-slcan-pty"
+"""The CAN link kind through python-can's real ``slcan`` driver in this process: the virtual block
+on a virtual bus behind the emulated slcan adapter on a pseudo-terminal (the block's fault hooks
+at hand, unlike :data:`SLCAN`'s second process). Not in :data:`LINKS`: a few of the link tests
+run on it (tests/test_can_slcan.py), the driver reads its port a byte at a time."""
+_TRANSPORTS[SLCAN_HERE] = ("can", {})
+
+
+@contextlib.contextmanager
+def _behind_slcan(block, make, speed, start: bool):
+    """Serve ``block`` behind an slcan adapter on a pty; yield (block, server, link) with the link
+    on python-can's slcan interface to it (opened, streaming when ``start``)."""
+    from sinsbench.link import LinkAddress
+    from sinsbench.sim.harness import serve
+    from sinsbench.sim.slcan_adapter import SlcanAdapter
+
+    channel = f"slcan-test-{os.getpid()}-{id(block)}"
+    with serve(block, "can", speed, interface="virtual", channel=channel) as served, SlcanAdapter(channel) as adapter:
+        address = LinkAddress("canopen", interface="slcan", channel=adapter.device, bitrate=adapter.bitrate)
+        link = make(address, sleep_after_open=0)
+        link.open()
+        try:
+            if start:
+                link.start_stream()
+            yield block, served.server, link
+        finally:
+            link.close()
 
 
 def collect(link, n: int, timeout: float = 20.0):

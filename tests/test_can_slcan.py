@@ -13,7 +13,8 @@ from sinsbench.sim.block import VirtualBlock
 from sinsbench.sim.scenarios import load_scenario
 from sinsbench.sim.slcan_adapter import SlcanAdapter
 
-from .conftest import collect, open_slcan_link
+from . import test_links
+from .conftest import SLCAN_HERE, collect, open_slcan_link
 
 
 def _ask(fd: int, command: bytes) -> bytes:
@@ -80,3 +81,17 @@ def test_the_same_samples_across_processes_through_slcan() -> None:
     first = int(got.seq[0])
     assert first < 4000
     assert got.equal_samples(truth[first : first + 300])
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        "test_identity_and_every_readable_entry",
+        "test_abort_codes",
+        "test_lost_samples_are_counted_not_guessed",
+        "test_the_same_samples_on_every_link",
+    ],
+)
+def test_the_link_tests_through_python_can_s_slcan_driver(name: str) -> None:
+    """Some of the CAN link's own tests (tests/test_links.py), through the slcan driver on a pty."""
+    getattr(test_links, name)(SLCAN_HERE)
