@@ -307,18 +307,3 @@ class PdoAssembler:
             before,
             origin,
         )
-
-
-def rows_to_batch(rows: list[tuple[int, ...]]) -> SampleBatch:
-    """Samples from rows of the nine sample values (subs 1..9); no temperature on CAN."""
-    if not rows:
-        return SampleBatch.empty()
-    a = np.array(rows, dtype=np.int64)
-    return SampleBatch(
-        a[:, 6].astype(np.uint16),
-        a[:, 8].astype(np.uint32),
-        a[:, 0:3].astype(np.int32),
-        a[:, 3:6].astype(np.int32),
-        a[:, 7].astype(np.uint16),
-        np.full(len(rows), np.nan),
-    )
