@@ -147,6 +147,7 @@ class CanopenLink(RetryingLink):
         self.node: canopen.RemoteNode | None = None
         self._frames: queue.SimpleQueue[tuple[int, bytes]] = queue.SimpleQueue()
         self._tap = _PdoTap(self._frames)
+        self._held = SampleBatch.empty()  # samples assembled beyond a read's max_samples
         self.assembler: PdoAssembler | None = None
         self._last_heartbeat: float | None = None  # host clock of the last heartbeat
         self._hb_ref_us: int | None = None  # block time of the first sample after the last heartbeat
@@ -256,6 +257,7 @@ class CanopenLink(RetryingLink):
                 break
         if self.assembler is not None:
             self.assembler.reset()
+        self._held = SampleBatch.empty()
         self.sequence.reset()  # what was dropped here is not a loss of the link
         self._hb_ref_us = None  # nor were the heartbeats dropped with it
 
@@ -333,6 +335,7 @@ class CanopenLink(RetryingLink):
         self.sequence.reset()
         assert self.assembler is not None
         self.assembler.reset()
+        self._held = SampleBatch.empty()
         self._hb_ref_us = None
         self._temp_poll_us = None  # poll at the first sample
         self._streaming = True
@@ -427,8 +430,7 @@ class CanopenLink(RetryingLink):
         if asm is None:
             return SampleBatch.empty()
         limit = _DRAIN_FRAMES if max_samples is None else max(4 * max_samples, 4)
-        parts: list[SampleBatch] = []
-        got = 0
+        parts, got, self._held = [self._held], len(self._held), SampleBatch.empty()
         deadline = time.monotonic() + timeout
         while got == 0:
             frames = self._drain(limit, deadline - time.monotonic())
@@ -441,7 +443,10 @@ class CanopenLink(RetryingLink):
             if not self._streaming:
                 self.heartbeat_ok()
             return SampleBatch.empty()
-        batch = self._count_sequence(SampleBatch.concat(parts))
+        batch = SampleBatch.concat(parts)
+        if max_samples is not None and len(batch) > max_samples:
+            batch, self._held = batch[:max_samples], batch[max_samples:]  # the rest for the next read
+        batch = self._count_sequence(batch)
         if not len(batch):
             return batch
         batch = replace(batch, temperature_c=np.full(len(batch), self.temperature_c))  # held since the last poll

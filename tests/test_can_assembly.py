@@ -99,3 +99,19 @@ def test_the_issue_s_sequence_is_dropped() -> None:
     got = asm.feed_frames(ids[order], data[order], np.full(len(order), 8))
     assert mixed(got, sent) == 0
     assert 2 not in got.seq and 3 not in got.seq
+
+
+def test_the_link_gives_at_most_max_samples_and_keeps_the_rest() -> None:
+    """A read with ``max_samples`` returns no more; the samples assembled beyond it come next, in
+    order, none lost."""
+    from .conftest import collect, open_link
+
+    with open_link("can-virtual") as (_, _, link):
+        collect(link, 50)
+        parts = []
+        while sum(len(p) for p in parts) < 200:
+            b = link.read_samples(0.5, max_samples=7)
+            assert len(b) <= 7
+            parts.append(b)
+        seq = SampleBatch.concat(parts).seq.astype(np.int64)
+        assert np.all(np.diff(seq) % 65536 == 1) and link.stats.lost == 0
