@@ -64,7 +64,6 @@ def test_the_adapter_speaks_slcan() -> None:
             os.close(fd)
 
 
-@pytest.mark.xdist_group("slcan")
 def test_the_same_samples_across_processes_through_slcan() -> None:
     """The block's own samples, count for count, through a second process and python-can's slcan
     driver; parameters read and written through SDO on the same path."""
@@ -95,3 +94,11 @@ def test_the_same_samples_across_processes_through_slcan() -> None:
 def test_the_link_tests_through_python_can_s_slcan_driver(name: str) -> None:
     """Some of the CAN link's own tests (tests/test_links.py), through the slcan driver on a pty."""
     getattr(test_links, name)(SLCAN_HERE)
+
+
+@pytest.mark.parametrize("args", [["--slcan"], ["--link", "canopen", "--slcan", "-i", "virtual"]])
+def test_slcan_wants_canopen_and_no_bus_options(args: list[str]) -> None:
+    from sinsbench.cli import main
+    from sinsbench.commands.common import EXIT_USAGE
+
+    assert main(["sim", *args]) == EXIT_USAGE
