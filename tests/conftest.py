@@ -189,7 +189,8 @@ def _behind_slcan(block, make, speed, start: bool):
     from sinsbench.sim.slcan_adapter import SlcanAdapter
 
     channel = f"slcan-test-{os.getpid()}-{id(block)}"
-    with serve(block, "can", speed, interface="virtual", channel=channel) as served, SlcanAdapter(channel) as adapter:
+    pace = 1.0 if speed is None else speed  # real time unless asked: the driver's CPU grows with the frame rate
+    with serve(block, "can", pace, interface="virtual", channel=channel) as served, SlcanAdapter(channel) as adapter:
         address = LinkAddress("canopen", interface="slcan", channel=adapter.device, bitrate=adapter.bitrate)
         link = make(address, sleep_after_open=0)
         link.open()
