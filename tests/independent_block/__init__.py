@@ -72,8 +72,11 @@ class BlockSpec:
         return float(np.degrees(np.arctan2(x_n[0], x_n[1])) % 360.0)
 
     def site_args(self) -> list[str]:
-        """``sinsbench countdown`` site options for this block."""
-        return ["--lat", str(self.lat_deg), "--alt", str(self.height_m), "--azimuth", f"{self.azimuth_deg:.9f}"]
+        """``sinsbench countdown`` site options for this block (its azimuth is body X's)."""
+        return [
+            "--lat", str(self.lat_deg), "--alt", str(self.height_m), "--azimuth", f"{self.azimuth_deg:.9f}",
+            "--azimuth-axis", "+X",
+        ]  # fmt: skip
 
 
 def make_block(spec: BlockSpec, link: str, **knobs: object) -> IndependentBlock:
