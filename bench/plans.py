@@ -4,6 +4,7 @@ against the injected truth divided by its Cramér–Rao bound from the plan's ow
 (:func:`sinsbench.estimators.dwells.plan_information`), and the reported sigma over the RMS.
 
     python -m bench.plans [--sessions 200] [--plot]      (or python -m bench.accuracy --plans)
+    python -m bench.plans --mounts [--sessions 24]         blocks off square, turned about the vertical or their bearing
 
 Offline, each dwell is simulated by :func:`sinsbench.sim.physics.simulate` on a spec whose attitude
 is the plan's (no slew: the fit takes still data only); one power-up, so the turn-on biases are the
@@ -20,20 +21,25 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from sinsbench.core.attitude import parse_axis, rotation_matrix
+from sinsbench.core.attitude import parse_axis, rotation_matrix, rotation_vector
 from sinsbench.core.coefficients import CoefficientSet, Corrections
 from sinsbench.core.countdown import Countdown
-from sinsbench.core.plan import Plan, builtin_plan
+from sinsbench.core.error_model import compensate
+from sinsbench.core.plan import ARCSEC, Plan, builtin_plan
 from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, DEG_PER_SQRT_H, PPM, UG, UG_PER_SQRT_HZ
 from sinsbench.estimators.dwells import (
+    MeasuredTurn,
     PlanEstimate,
     PlanEstimator,
     PoseNotReachedError,
+    measure_turn,
+    own_axis_turn,
     plan_information,
     run_on_dwells,
 )
 from sinsbench.files.coefficient_file import load_coefficients
+from sinsbench.sim.disturbances import Slew
 from sinsbench.sim.physics import BlockSpec, NoiseModel, SimRecord, drifted, simulate
 
 from .common import machine, pyplot, table
@@ -245,10 +251,199 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
     ap.add_argument("--sessions", type=int, default=200)
     ap.add_argument("--plot", action="store_true", help="write docs/img/plans.png (needs the plots extra)")
+    ap.add_argument("--mounts", action="store_true", help="the off-square blocks and their turns' axes instead")
     args = ap.parse_args(argv)
     print(f"machine: {machine()}")
+    if args.mounts:
+        return mount_main(args.sessions)
     return plan_main(args.sessions, args.plot)
 
 
 if __name__ == "__main__":
     raise SystemExit(main())
+
+
+# --- turns about an axis the plan does not know: the block off square, slewed about the true vertical or its bearing
+
+SLEW_RATE = math.radians(3.0)
+"""A launcher's slew rate, rad/s (and its acceleration, rad/s²: up to rate in 1 s)."""
+
+
+def slewed_session(
+    spec: BlockSpec,
+    plan: Plan,
+    seed: int,
+    about: str,
+    stage_seconds: float = STAGE_S,
+    align_seconds: float = ALIGN_S,
+) -> tuple[list[SimRecord], list[MeasuredTurn | None], list[NDArray[np.float64]]]:
+    """One session of ``plan`` from the block's ``spec.C_bt``, each turn slewed ``about``
+    ``"vertical"`` (the commanded tangent-frame axis: the operator turns as the console says, or the
+    bearing is the true vertical) or ``"bearing"`` (the block's own axis nearest it: the block square
+    on a bearing tilted with it), the slew simulated through the block's gyros and measured as the
+    session measures it. Each angle is off by a draw of the dwell's resolver σ; the bearing, when the
+    plan states its mount, is off the block's axis by a draw of that σ per axis (one mount a session).
+    Returns the dwells' records, the measured turns and the true attitudes."""
+    rng = np.random.default_rng(seed)
+    n = spec.noise
+    turn_on = Corrections(rng.standard_normal(3) * n.accel_turn_on, rng.standard_normal(3) * n.gyro_turn_on)
+    mount = rotation_matrix(rng.standard_normal(3) * (plan.mount_sigma_rad or 0.0))
+    att = [np.asarray(spec.C_bt, dtype=float)]
+    turns: list[MeasuredTurn | None] = [None]
+    for k in range(1, plan.poses):
+        turn_t = plan.turn_for(k)
+        C = att[-1]
+        if about == "vertical":
+            phi_b = C.T @ turn_t
+        elif about == "bearing":
+            phi_b = mount @ rotation_vector(own_axis_turn(turn_t, C))
+        else:
+            raise ValueError(f"about {about!r}: 'vertical' or 'bearing'")
+        sigma = plan.dwells[k].turn_sigma_rad
+        phi_b = phi_b * (1.0 + (0.0 if sigma is None else rng.standard_normal() * sigma / float(np.linalg.norm(phi_b))))
+        angle = float(np.linalg.norm(phi_b))
+        slew = Slew(1.0, phi_b / angle, angle, SLEW_RATE, SLEW_RATE)
+        rec = simulate(replace(spec_at(spec, C), slews=(slew,)), slew.end_s + 3.0, seed * 100 + 50 + k, turn_on=turn_on)
+        _, DTH = compensate(rec.dv_raw, rec.dth_raw, spec.dt, spec.lab)
+        turns.append(measure_turn(DTH, spec.dt, n.gyro_arw))
+        att.append(C @ rotation_matrix(phi_b))
+    recs = simulate_plan(spec, plan, seed, stage_seconds, align_seconds, attitudes=att, turn_on=turn_on)
+    return recs, turns, att
+
+
+def tilted(C_bt: NDArray[np.float64], tilt_deg: float) -> NDArray[np.float64]:
+    """``C_bt`` tilted by ``tilt_deg`` about the horizontal tangent axis at 30° from axis 1."""
+    a = math.radians(30.0)
+    return rotation_matrix(math.radians(tilt_deg) * np.array([math.cos(a), math.sin(a), 0.0])) @ C_bt
+
+
+@dataclass(frozen=True)
+class MountCase:
+    name: str
+    plan: str
+    tilt_deg: float
+    about: str
+    mount_arcsec: float | None = None
+
+
+MOUNT_CASES = [
+    *(MountCase(f"flip, {t:g}° off square, about the {a}", "flip", t, a) for t in (0.0, 0.3, 1.0, 5.0)
+      for a in ("vertical", "bearing")),
+    MountCase("flip, rail at 40°, about the vertical", "flip", 40.0, "vertical"),
+    MountCase("flip, rail at 40°, about the bearing", "flip", 40.0, "bearing"),
+    *(MountCase(f"flip, {t:g}° off square, about the bearing, mount stated 2″", "flip", t, "bearing", 2.0)
+      for t in (0.0, 1.0, 5.0)),
+    MountCase("flip, rail at 40°, about the bearing, mount stated 2″", "flip", 40.0, "bearing", 2.0),
+    *(MountCase(f"six-position, {t:g}° off square, about the {a}", "six-position", t, a, None)
+      for t in (0.0, 0.5, 2.0) for a in ("vertical", "bearing")),
+    *(MountCase(f"elevation, {t:g}° off square, about the {a}", "elevation", t, a) for t in (0.5, 2.0)
+      for a in ("vertical", "bearing")),
+]  # fmt: skip
+
+
+def mount_spec(case: MountCase) -> tuple[BlockSpec, Plan]:
+    """The block of :func:`case_spec` (the six-position cases with S± drift), tilted by the case's angle."""
+    base, _ = case_spec(PLAN_CASES[2] if case.plan == "six-position" else PLAN_CASES[1])
+    true = drifted(
+        base.lab,
+        np.array([-122.0, 85.0, 40.0]) * UG,
+        np.array([1.2, -1.8, 0.9]) * DEG_PER_H,
+        *(() if case.plan != "six-position" else (base.true.accel.scale_pos / base.lab.accel.scale_pos - 1,
+                                                  base.true.accel.scale_neg / base.lab.accel.scale_neg - 1)),
+    )  # fmt: skip
+    C = tilted(base.C_bt, case.tilt_deg)
+    spec = replace(spec_at(replace(base, true=true), C))
+    mount = None if case.mount_arcsec is None else case.mount_arcsec * ARCSEC
+    return spec, builtin_plan(case.plan, C, mount_sigma_rad=mount)
+
+
+def run_mount_case(case: MountCase, sessions: int, seed0: int) -> dict[str, object]:
+    """Over the sessions of a case: the z of every written correction (along each observable
+    direction of f_b and g_b, per axis of the S±), σ/RMS per group, the horizontal f_b's RMS and
+    its plan bound where it is observable, the largest horizontal part of a written f_b where it
+    is not (tangent frame), and the sessions a pose check refused."""
+    spec, plan = mount_spec(case)
+    info = plan_information(plan, spec.site, spec.C_bt, spec.noise, STAGE_S, ALIGN_S)
+    z: dict[str, list[float]] = {"f": [], "g": [], "s": []}
+    e2: dict[str, list[float]] = {"f": [], "g": [], "s": []}
+    s2: dict[str, list[float]] = {"f": [], "g": [], "s": []}
+    horizontal: list[NDArray[np.float64]] = []
+    refused, f_dirs, written_h = 0, 3, 0.0
+    for s in range(sessions):
+        recs, turns, att = slewed_session(spec, plan, seed0 + s, case.about)
+        est = PlanEstimator(spec.lab, spec.site, spec.dt, Countdown(plan.total_stages, STAGE_S), plan)
+        try:
+            e = run_on_dwells(est, [(r.dv_raw, r.dth_raw) for r in recs], ALIGN_S, turns)
+        except PoseNotReachedError:
+            refused += 1
+            continue
+        if e.scale_observable.any():
+            e = e.with_scale_written()
+        t = truth(spec.lab, spec.true, recs[0].turn_on)
+        for which in ("f", "g"):
+            D, v, sig = e.along_observable(which)
+            err = v - D @ t[which]
+            z[which] += list(err / sig)
+            e2[which] += list(err**2)
+            s2[which] += list(sig**2)
+        so = e.scale_observable
+        if so.any():
+            err = np.r_[e.scale_pos - t["s+"], e.scale_neg - t["s-"]][so]
+            sig = np.r_[e.scale_pos_sigma, e.scale_neg_sigma][so]
+            z["s"] += list(err / sig)
+            e2["s"] += list(err**2)
+            s2["s"] += list(sig**2)
+        D = e.observability.directions_b("f")
+        f_dirs = min(f_dirs, D.shape[0])
+        written = e.observable_corrections().f_b
+        h_t = att[0] @ written  # in the tangent frame of the first pose
+        if D.shape[0] < 3:
+            written_h = max(written_h, float(np.hypot(h_t[0], h_t[1])))
+        else:
+            horizontal.append((att[0] @ (written - t["f"]))[:2])
+    up = att[0][2]
+    horiz_bound = float(np.sqrt(np.mean((np.eye(3) - np.outer(up, up)) @ info.bounds.f**2) * 1.5))
+    return {
+        "z": {k: np.array(v) for k, v in z.items()},
+        "sigma_over_rms": {k: math.sqrt(np.mean(s2[k]) / np.mean(e2[k])) if e2[k] else math.nan for k in e2},
+        "f_dirs": f_dirs,
+        "refused": refused,
+        "horizontal_rms": float(np.sqrt(np.mean(np.square(horizontal)))) if horizontal else math.nan,
+        "horizontal_bound": horiz_bound,
+        "written_h": written_h,
+    }
+
+
+def mount_main(sessions: int) -> int:
+    t0 = time.time()
+    print(f"{sessions} seeded sessions per case; flip 2 + 2 stages, six-position and elevation 1 stage a pose,")
+    print(f"of {STAGE_S:g} s, {ALIGN_S:g} s alignment; tactical noise; resolver 2″ on the angle; each slew at 3 °/s")
+    print("simulated through the block's gyros and measured as the session measures it. 'about the vertical':")
+    print("the commanded tangent axis (as the console says); 'about the bearing': the block's own nearest axis.")
+    print("A z-score RMS from")
+    print(f"{sessions} sessions is known to ±{100 / math.sqrt(2 * sessions):.0f} % (1σ).\n")
+    rows = []
+    for k, case in enumerate(MOUNT_CASES):
+        r = run_mount_case(case, sessions, 70_000 + 1000 * k)
+        z = r["z"]
+        ratio = r["sigma_over_rms"]
+        assert isinstance(z, dict) and isinstance(ratio, dict)
+        every = np.concatenate(list(z.values()))
+        fh = (
+            f"{r['horizontal_rms'] / UG:.1f} / {r['horizontal_bound'] / UG:.1f}"
+            if r["f_dirs"] == 3
+            else f"0 written (≤ {r['written_h'] / UG:.2g})"
+        )
+        rows.append([
+            case.name,
+            f"{r['refused']}/{sessions}",
+            str(r["f_dirs"]),
+            f"{math.sqrt(np.mean(every**2)):.2f}" if every.size else "-",
+            f"{np.max(np.abs(every)):.2f}" if every.size else "-",
+            " / ".join("-" if math.isnan(ratio[g]) else f"{ratio[g]:.2f}" for g in ("f", "g", "s")),
+            fh,
+        ])  # fmt: skip
+    heads = ["case", "refused", "f_b dirs", "RMS z", "max |z|", "σ/RMS f, g, S±", "horizontal f_b RMS / bound, µg"]
+    print(table(heads, rows))
+    print(f"\n({time.time() - t0:.0f} s)")
+    return 0

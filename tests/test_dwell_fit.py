@@ -45,6 +45,9 @@ SCALE_POS = np.array([120.0, -80.0, 60.0]) * PPM
 SCALE_NEG = np.array([-50.0, 90.0, 70.0]) * PPM
 
 
+MOUNT = 2.0 * math.pi / 648000  # 2″: the bearing's mount to the block, stated
+
+
 def _spec(scale: bool = False, rate: float = RATE) -> BlockSpec:
     true = drifted(LAB, ACCEL_DRIFT, GYRO_DRIFT, SCALE_POS if scale else None, SCALE_NEG if scale else None)
     return BlockSpec(SITE, np.array([1.0, 0.0, 0.0]), LAB, true, NOISE, rate)
@@ -58,8 +61,10 @@ def _fit(
 
 
 def _run(plan_name: str, seed: int, scale: bool = False) -> tuple[PlanEstimate, dict, BlockSpec, Plan]:
+    """The plan on a square block turned about its own axes (a table it is surveyed square on: the
+    mount stated to 2″), each turn missed by a draw of its resolver σ."""
     spec = _spec(scale)
-    plan = builtin_plan(plan_name, spec.C_bt)
+    plan = builtin_plan(plan_name, spec.C_bt, mount_sigma_rad=MOUNT)
     recs = simulate_plan(spec, plan, seed, STAGE, ALIGN)
     e, _ = _fit(spec, plan, recs)
     return e, truth(spec.lab, spec.true, recs[0].turn_on), spec, plan
@@ -95,7 +100,7 @@ def test_flip_observes_and_finds_every_bias() -> None:
     assert np.all(np.abs(z_f) < 4.5), z_f
     assert np.all(np.abs(z_g) < 4.5), z_g
     # the horizontal drift is 60–150 µg; the fit's sigma is the plan's bound, not the prior
-    info = plan_information(plan, spec.site, spec.C_bt, NOISE, STAGE, ALIGN)
+    info = plan_information(plan, spec.site, spec.C_bt, NOISE, STAGE, ALIGN, gyro_turns=False)
     np.testing.assert_allclose(e.f_sigma_b, info.bounds.f, rtol=0.35)
     assert np.all(e.f_sigma_b < 20 * UG)
     # what 0x2300 takes is the whole correction: the observable projection is all of it
@@ -143,8 +148,8 @@ def test_monte_carlo_within_the_plans_bound(plan_name: str, sessions: int) -> No
     sessions, their mean within 15 % of 1 (a bound too loose or too tight fails it)."""
     scale = plan_name == "six-position"
     spec = _spec(scale, rate=25.0)
-    plan = builtin_plan(plan_name, spec.C_bt)
-    info = plan_information(plan, spec.site, spec.C_bt, NOISE, STAGE, ALIGN)
+    plan = builtin_plan(plan_name, spec.C_bt, mount_sigma_rad=MOUNT)
+    info = plan_information(plan, spec.site, spec.C_bt, NOISE, STAGE, ALIGN, gyro_turns=False)  # none measured here
     errs = []
     for s in range(sessions):
         recs = simulate_plan(spec, plan, 1000 + s, STAGE, ALIGN)

@@ -171,7 +171,9 @@ def _events(out: str) -> list[dict]:
 def test_demo_plan_flip_runs_end_to_end(link: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """``sinsbench demo --plan flip --yes``: the virtual turntable flips the block between the
     poses, the session tells the next pose, measures the 180° the block turned and writes; with
-    the two poses every accelerometer and gyro correction is observable."""
+    the two poses every gyro correction is observable, and of the accelerometers only the vertical:
+    the plan states no mount, and the gyros know the turn's axis too coarsely to separate the
+    horizontal biases from the tilt (written 0)."""
     # 10 s stages: with 5 s the horizontal f_b's σ (~16 µg, the noise bound) sits at the observable
     # threshold (17.7 µg: sin 10° of the 0.1 mg prior) and one run in several flagged f_b Z unobservable
     rc = main(["demo", "--link", link, "--plan", "flip", "--stages", "1", "--yes", "--json", "--history", "off",
@@ -183,7 +185,7 @@ def test_demo_plan_flip_runs_end_to_end(link: str, tmp_path: Path, capsys: pytes
     kinds = [e.get("event") for e in evs]
     assert kinds.index("plan") < kinds.index("next-pose") < kinds.index("turned") < kinds.index("review")
     preview = next(e for e in evs if e.get("event") == "plan")["preview"]  # told before the countdown
-    assert any("accelerometer f_b: observable along 3 direction(s)" in ln for ln in preview)
+    assert any("accelerometer f_b: observable along 1 direction(s)" in ln for ln in preview)
     nxt = next(e for e in evs if e.get("event") == "next-pose")
     assert "180.0° in azimuth" in nxt["message"] and nxt["turntable"] == "virtual"
     (turn,) = result["plan"]["turns"]
@@ -191,7 +193,7 @@ def test_demo_plan_flip_runs_end_to_end(link: str, tmp_path: Path, capsys: pytes
     assert np.linalg.norm(turn["measured_t_rad"]) == pytest.approx(math.pi, abs=0.2 * DEG)
     assert not any(e.get("event") == "motion" for e in evs)  # the slew is expected, not a bump
     c = result["corrections"]
-    assert all(c["f_b"]["observable"]) and all(c["g_b"]["observable"])
+    assert c["f_b"]["observable"] == [True, False, False] and all(c["g_b"]["observable"])
     stages = [e for e in evs if e.get("event") == "stage"]
     assert [e["index"] for e in stages] == [1, 2]  # one stage per pose (--stages 1)
     assert main(["replay", str(tmp_path / "r")]) == 0  # the record reproduces the plan's fit, pose by pose

@@ -169,8 +169,8 @@ def test_registry_routes_plans() -> None:
             single.begin_dwell(flip.dwells[1])
 
 
-def _info(plan: Plan, C0: np.ndarray = X_UP, **cfg: object):
-    return plan_information(plan, SITE, C0, NOISE, 60.0, 60.0, PlanConfig(**cfg))  # type: ignore[arg-type]
+def _info(plan: Plan, C0: np.ndarray = X_UP, gyro_turns: bool = True, **cfg: object):
+    return plan_information(plan, SITE, C0, NOISE, 60.0, 60.0, PlanConfig(**cfg), gyro_turns)  # type: ignore[arg-type]
 
 
 def test_plan_information_what_each_plan_observes() -> None:
@@ -180,7 +180,8 @@ def test_plan_information_what_each_plan_observes() -> None:
     # the still bound is the white-noise Cramér–Rao bound N/√T over the 240 s
     assert still.bounds.f[0] == pytest.approx(NOISE.accel_vrw / math.sqrt(240.0), rel=1e-3)
     assert still.bounds.g == pytest.approx(np.full(3, NOISE.gyro_arw / math.sqrt(240.0)), rel=2e-2)
-    flip = _info(builtin_plan("flip", X_UP))
+    # a flip whose bearing's mount is stated (2″) separates the horizontal biases from the tilt
+    flip = _info(builtin_plan("flip", X_UP, mount_sigma_rad=2 * ARCSEC))
     assert flip.observable.f.shape[0] == 3 and flip.observable.f_axes.all()
     assert not np.isfinite(flip.bounds.s_pos).any()  # no S± modelled with two poses
     six = _info(builtin_plan("six-position", X_UP))
@@ -188,15 +189,24 @@ def test_plan_information_what_each_plan_observes() -> None:
 
 
 def test_plan_information_turn_knowledge_is_what_separates_the_tilt() -> None:
-    # estimated turns: the tilt of the second pose is free, its horizontal biases with it
-    free = _info(builtin_plan("flip", X_UP, turn_sigma_rad=None))
+    # the bearing's mount stated to 2″: g · 2 · 2″ across a flip's axis, 10 µg on the horizontal axes
+    square = _info(builtin_plan("flip", X_UP, mount_sigma_rad=2 * ARCSEC))
+    assert square.observable.f.shape[0] == 3
+    assert np.all(square.bounds.f[1:] < 12e-6 * 9.8) and np.all(square.bounds.f[1:] > 8e-6 * 9.8)
+    # what separates the tilt is the turn's axis, not its angle: an estimated angle about a stated
+    # axis still does; a turn neither measured nor stated ties nothing (the second pose's tilt is free)
+    angle_free = _info(builtin_plan("flip", X_UP, turn_sigma_rad=None, mount_sigma_rad=2 * ARCSEC))
+    assert angle_free.observable.f.shape[0] == 3
+    free = _info(builtin_plan("flip", X_UP, turn_sigma_rad=None), gyro_turns=False)
     assert free.observable.f.shape[0] == 1
-    # a resolver of 1′: g · 1′ is 290 µg, three times the prior: nothing gained
-    coarse = _info(builtin_plan("flip", X_UP, turn_sigma_rad=60 * ARCSEC))
+    # a mount known to 1′ only: g · 2′ is 0.6 mg, six times the prior: nothing gained
+    coarse = _info(builtin_plan("flip", X_UP, mount_sigma_rad=60 * ARCSEC))
     assert coarse.observable.f.shape[0] == 1
-    # a turn about the Earth's vertical leaves gravity in the body as it was: no flip helps
-    tangent = _info(builtin_plan("flip", X_UP), turn_frame="tangent")
-    assert tangent.observable.f.shape[0] == 1
+    # no mount stated: the turn's axis is what the gyros measure (to their 1e-4 rad misalignment,
+    # g times it the 0.1 mg prior): a turn about the true vertical and one about a body axis read
+    # alike, and no horizontal bias is separated; the resolver's angle still gives the heading
+    gyro = _info(builtin_plan("flip", X_UP))
+    assert gyro.observable.f.shape[0] == 1 and gyro.observable.g.shape[0] == 3
     # the six-position order matters: quarter turns only (a, b, c, −a, −b, −c) leave a bias
     # along (1, 1, 1) with opposite S± errors unseen
     order, C = [], X_UP
@@ -209,7 +219,7 @@ def test_plan_information_turn_knowledge_is_what_separates_the_tilt() -> None:
 
 
 def test_describe_plan_prints_time_and_observability() -> None:
-    plan = builtin_plan("flip", X_UP)
+    plan = builtin_plan("flip", X_UP, mount_sigma_rad=2 * ARCSEC)
     lines = describe_plan(plan, _info(plan), 60.0, 60.0)
     text = "\n".join(lines)
     assert "300 s still" in text

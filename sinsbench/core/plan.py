@@ -11,12 +11,13 @@ resolver per axis, ``turn_sigma_rad`` (rad); ``None`` there means the change is 
 fit estimates it. ``stages`` is how many countdown stages of the session's stage length are taken
 in that pose (the first dwell also holds the alignment window).
 
-``turn_t`` says the turn at the commanded attitudes; the fit (:mod:`sinsbench.estimators.dwells`)
-takes it as made about the axes that carry the block (a launcher's bearing, a table's axes), so
-a flip reverses the block's tilt in body axes. What the σ decides (method.md §8): a horizontal
-accelerometer bias ``b`` and a tilt ``b / g`` read the same in one pose; a second pose separates
-them only if the turn is known to better than ``b / g`` (1e-4 m/s² is 2″). The azimuth part of
-the σ leaks ``Ω cos L · δα`` into the east gyro.
+``turn_t`` says the turn at the commanded attitudes; its σ is the resolver's, of the angle. The
+turn's axis in body axes is what separates the horizontal accelerometer biases from the tilt
+(method.md §8): the fit (:mod:`sinsbench.estimators.dwells`) takes it as the block's gyros measure
+it through the slew, or, when the plan states the bearing's mount (``mount_sigma_rad``), as the
+block's own axis to that σ. A horizontal bias ``b`` and a tilt ``b / g`` read the same in one pose;
+a second pose separates them only if the turn's axis is known to better than ``b / g`` (1e-4 m/s²
+is 2″). The angle's σ leaks ``Ω cos L · δα`` into the east gyro.
 
 Built-in plans (:func:`builtin_plan`): ``still`` (one dwell), ``flip`` (180° in azimuth, two
 dwells), ``six-position`` (each body axis up and down in turn, from the block's initial attitude),
@@ -102,14 +103,26 @@ class Plan:
         name: the plan's name (a built-in's, or the file's ``name``).
         dwells: the dwells; the first has no turn.
         description: for people.
+        mount_sigma_rad: the bearing's mount to the block, stated: every turn is about the block's
+            own axis nearest the commanded one (a launcher's bearing or a table's axis the block is
+            surveyed square on) to this 1σ per axis, rad; None (the default): not stated, the turn's
+            axis is what the block's gyros measure through the slew.
     """
 
     name: str
     dwells: tuple[Dwell, ...]
     description: str = ""
+    mount_sigma_rad: float | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "dwells", tuple(self.dwells))
+        m = self.mount_sigma_rad
+        if m is not None and (not math.isfinite(float(m)) or not 0 < float(m) <= math.radians(10.0)):
+            raise ValueError(
+                f"plan {self.name!r}: mount_sigma_rad must be more than 0 and at most 10° (rad) or None, got {m!r}"
+            )
+        if m is not None:
+            object.__setattr__(self, "mount_sigma_rad", float(m))
         if not self.dwells:
             raise ValueError(f"plan {self.name!r} has no dwell")
         if self.dwells[0].turn_t is not None:
@@ -223,12 +236,13 @@ def plan_from_attitudes(
     stages: int,
     turn_sigma_rad: float | None,
     description: str = "",
+    mount_sigma_rad: float | None = None,
 ) -> Plan:
     """A plan through the given ``(label, C_bt)`` poses (the first is where the block stands)."""
     dwells = [Dwell(None, None, stages, poses[0][0])]
     for (_, Ca), (label, Cb) in itertools.pairwise(poses):
         dwells.append(Dwell(_turn_between(Ca, Cb), turn_sigma_rad, stages, label))
-    return Plan(name, tuple(dwells), description)
+    return Plan(name, tuple(dwells), description, mount_sigma_rad)
 
 
 def builtin_plan(
@@ -236,21 +250,25 @@ def builtin_plan(
     C_bt0: NDArray[np.float64] | None = None,
     stages: int | None = None,
     turn_sigma_rad: float | None = BENCH_TURN_SIGMA_RAD,
+    mount_sigma_rad: float | None = None,
 ) -> Plan:
     """A named built-in plan (:data:`BUILTIN_PLANS`) from the block's initial attitude ``C_bt0``
     (needed by ``six-position``; the others are turns in the tangent frame that do not depend on
     it). ``stages`` per dwell (default :data:`DEFAULT_STAGES`), ``turn_sigma_rad`` the 1σ per axis
-    of every turn (rad; None: estimated). ValueError for an unknown name."""
+    of every turn (rad; None: estimated), ``mount_sigma_rad`` the bearing's stated mount
+    (:attr:`Plan.mount_sigma_rad`). ValueError for an unknown name."""
     if name not in BUILTIN_PLANS:
         raise ValueError(f"unknown plan {name!r} (built-in: {', '.join(BUILTIN_PLANS)}; or a plan file)")
     n = DEFAULT_STAGES[name] if stages is None else stages
     if name == "still":
-        return Plan("still", (Dwell(None, None, n, "still"),), "one pose: today's countdown")
+        return Plan("still", (Dwell(None, None, n, "still"),), "one pose: today's countdown", mount_sigma_rad)
     if name == "flip":
         return Plan(
             "flip",
             (Dwell(None, None, n, "start"), Dwell(np.array([0.0, 0.0, math.pi]), turn_sigma_rad, n, "flipped 180°")),
-            "two poses 180° apart in azimuth: every bias observable (method.md §8)",
+            "two poses 180° apart in azimuth: the east gyro apart from the azimuth; the horizontal accelerometer "
+            "biases too when the bearing's mount is stated (method.md §8)",
+            mount_sigma_rad,
         )
     if name == "elevation":
         step = math.radians(30.0)
@@ -262,6 +280,7 @@ def builtin_plan(
                 + [Dwell(np.array([0.0, -step, 0.0]), turn_sigma_rad, n, f"{30 * k}°") for k in (1, 2)]
             ),
             "the reference axis raised 0°, 30°, 60° (a launcher's elevation)",
+            mount_sigma_rad,
         )
     if C_bt0 is None:
         raise ValueError("the six-position plan needs the block's initial attitude C_bt0")
@@ -271,4 +290,5 @@ def builtin_plan(
         n,
         turn_sigma_rad,
         "each body axis up and down in turn (±g): the ± scale factors too, with accurate turns",
+        mount_sigma_rad,
     )

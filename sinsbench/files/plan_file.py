@@ -4,7 +4,10 @@ A plan file lists its dwells in order; angles in degrees and arcseconds, units i
 
     name = "launcher-flip"
     description = "the launcher slews 180° in azimuth"
-    turn_sigma_arcsec = 2.0        # default resolver 1σ per axis of every turn; absent: estimated
+    turn_sigma_arcsec = 2.0        # default resolver 1σ of every turn's angle; absent: estimated
+    mount_sigma_arcsec = 10.0      # the bearing's mount to the block, stated: every turn is about the
+                                   # block's own axis nearest the commanded one to this 1σ; absent: the
+                                   # axis is what the block's gyros measure through the slew
 
     [[dwell]]
     label = "start"                # the first dwell: where the block stands (no turn)
@@ -42,6 +45,8 @@ MAX_DWELLS = 24
 """Most dwells in a plan file."""
 MAX_STAGES_PER_DWELL = 10
 """Most stages in one dwell (the countdown's own bound)."""
+MAX_MOUNT_SIGMA_ARCSEC = 36000.0
+"""Largest stated 1σ of the bearing's mount (10°): beyond it the mount is not known."""
 
 
 def _turn(t: Table) -> NDArray[np.float64] | None:
@@ -79,6 +84,11 @@ def read_plan(doc: Table) -> Plan:
     default_sigma = doc.number("turn_sigma_arcsec", None, lo=0.0, hi=36000.0, unit="″")
     if default_sigma is not None and default_sigma <= 0:
         raise ConfigError(f"{doc.source}: key 'turn_sigma_arcsec' must be more than 0 (or absent: estimated)")
+    mount = doc.number("mount_sigma_arcsec", None, lo=0.0, hi=MAX_MOUNT_SIGMA_ARCSEC, unit="″")
+    if mount is not None and mount <= 0:
+        raise ConfigError(
+            f"{doc.source}: key 'mount_sigma_arcsec' must be more than 0 (or absent: the turn's axis is the gyros')"
+        )
     dwells_t = doc.tables("dwell")
     doc.finish()
     if not dwells_t:
@@ -114,7 +124,7 @@ def read_plan(doc: Table) -> Plan:
             )
         s = None if estimated else (sigma if sigma is not None else default_sigma)
         dwells.append(Dwell(turn, None if s is None else s * ARCSEC, stages, label))
-    return Plan(name, tuple(dwells), description)
+    return Plan(name, tuple(dwells), description, None if mount is None else mount * ARCSEC)
 
 
 def load_plan(name: str | Path, C_bt0: NDArray[np.float64] | None = None) -> Plan:

@@ -16,7 +16,7 @@ from sinsbench.core.attitude import tangent_from_up_and_reference
 from sinsbench.core.countdown import Countdown
 from sinsbench.estimators import make_estimator
 from sinsbench.estimators.base import Estimate
-from sinsbench.estimators.dwells import describe_plan, plan_information
+from sinsbench.estimators.dwells import PlanEstimator, describe_plan, plan_information
 from sinsbench.session.context import SessionContext
 from sinsbench.session.noise_gate import NoiseGate
 from sinsbench.session.outcomes import Motion
@@ -78,6 +78,7 @@ class PlanCountdown:
                 {"label": d.label, "turn_t_rad": d.turn_t, "turn_sigma_rad": d.turn_sigma_rad, "stages": d.stages}
                 for d in plan.dwells
             ],
+            mount_sigma_rad=plan.mount_sigma_rad,
             still_seconds=plan.seconds(cfg.stage_seconds, cfg.align_seconds),
             turntable=None if self.turntable is None else self.turntable.name,
             preview=preview,
@@ -125,6 +126,8 @@ class PlanCountdown:
             C_prev = turn.run(C_prev, al, self.turns)
             still.monitor = turn.monitor  # this pose's stages are judged against its own still window
             noise.new_pose()  # the slew is not fed: the new pose's data are a new segment
+            if isinstance(est, PlanEstimator) and turn.measured is not None:  # the fit ties the poses by it
+                est.take_turn(turn.measured)
             est.begin_dwell(dwell)
             for _ in range(dwell.stages):
                 try:

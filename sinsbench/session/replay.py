@@ -40,7 +40,7 @@ from sinsbench.core.site import Site
 from sinsbench.errors import RecordError, RecordMissingError
 from sinsbench.estimators import make_estimator
 from sinsbench.estimators.base import Estimate
-from sinsbench.estimators.dwells import PlanEstimate
+from sinsbench.estimators.dwells import MeasuredTurn, PlanEstimate, PlanEstimator
 from sinsbench.files.coefficient_file import coefficients_from_toml
 from sinsbench.files.eds import load_od
 from sinsbench.protocol.pdo import PdoAssembler, PdoLayout, rows_to_batch
@@ -331,7 +331,7 @@ def plan_of(events: list[dict[str, Any]]) -> Plan | None:
                   int(d["stages"]), str(d["label"]))
             for d in ev["dwells"]
         )
-        return Plan(str(ev["name"]), dwells, str(ev.get("description", "")))
+        return Plan(str(ev["name"]), dwells, str(ev.get("description", "")), ev.get("mount_sigma_rad"))
     except (KeyError, TypeError, ValueError) as exc:
         raise RecordError(f"the plan event of the record is malformed: {exc}") from None
 
@@ -417,11 +417,19 @@ def _replay(folder: Path) -> Replay:
     )
     aligned = None
     stage_results = []
+    gyro_turns = {  # the turn each pose's slew measured, by the pose (0-based)
+        int(e["dwell"]) - 1: MeasuredTurn.from_dict(e["gyro_turn"])
+        for e in events
+        if e.get("event") == "turned" and e.get("gyro_turn") is not None
+    }
     begins = {} if plan is None else {  # stage index (0-based) → the dwell that begins there
         sum(d.stages for d in plan.dwells[:i]): d for i, d in enumerate(plan.dwells) if i > 0
     }
     for k, w in enumerate(win.stages):
-        if k in begins:  # a plan's next pose, as the session began it after the turn
+        if k in begins:  # a plan's next pose, as the session began it after the turn its gyros measured
+            i_dwell = plan.dwells.index(begins[k]) if plan is not None else -1
+            if isinstance(est, PlanEstimator) and i_dwell in gyro_turns:
+                est.take_turn(gyro_turns[i_dwell])
             est.begin_dwell(begins[k])
         if w.align != aligned:  # the stage was run on this alignment (a bump makes the session align again)
             if w.align is None:

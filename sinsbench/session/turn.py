@@ -14,9 +14,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from sinsbench.core.alignment import Alignment
+from sinsbench.core.attitude import rotation_vector
 from sinsbench.core.motion import MotionMonitor, check_motion
 from sinsbench.core.units import MG
-from sinsbench.estimators.dwells import PoseNotReachedError
+from sinsbench.estimators.dwells import MeasuredTurn, PlanConfig, PoseNotReachedError, commanded_ties, measure_turn
 from sinsbench.protocol.samples import SampleBatch
 from sinsbench.session.context import SessionContext
 from sinsbench.session.poses import TurnCheck, check_turn, integrate_turn, measurement_sigma_t, turn_text
@@ -114,14 +115,17 @@ class Turn:
         self.ctx, self.plan, self.i, self.dwell, self.turntable = ctx, plan, i, dwell, turntable
         self.check: TurnCheck | None = None
         self.monitor: MotionMonitor | None = None
+        self.measured: MeasuredTurn | None = None
 
     def run(self, C_prev: np.ndarray, al: Alignment, turns: list[TurnCheck]) -> np.ndarray:
         """Tell the next pose, drive the turntable (if any), read the stream through the slew, wait
         for it to end and for ``settle_seconds`` of stillness after it, then measure the turn the
         block made from every sample since the last stage
         (:func:`~sinsbench.session.poses.integrate_turn`), append its check to ``turns`` and check
-        it against the plan (:class:`PoseNotReachedError` beyond its σ). ``C_prev``: the attitude
-        of the pose before; returns the measured attitude of the new pose."""
+        it against the turns the plan commands (:func:`~sinsbench.estimators.dwells.commanded_ties`:
+        as the console says it or about the block's own axis, the nearer; :class:`PoseNotReachedError`
+        beyond its σ); ``measured`` is the turn for the plan fit. ``C_prev``: the attitude of the
+        pose before; returns the measured attitude of the new pose."""
         ctx, dwell, tt, i = self.ctx, self.dwell, self.turntable, self.i
         assert dwell.turn_t is not None
         cfg, lim = ctx.config, ctx.profile.review
@@ -137,11 +141,13 @@ class Turn:
         _, DTH = ctx.stream.compensated(data)
         measured, C_new = integrate_turn(DTH, ctx.dt, C_prev, ctx.site.w_ie_t())
         arw = float(np.max(np.std(DTHw, axis=0))) / math.sqrt(ctx.dt)
+        self.measured = measure_turn(DTH, ctx.dt, arw)
         sig = measurement_sigma_t(measured, seconds, arw, al.tilt_sigma_rad, al.azimuth_sigma_rad)
-        check = self.check = check_turn(i, turn, dwell.turn_sigma_rad, measured, sig, seconds)
+        check = self.check = self._check(measured, sig, seconds, C_prev)
         turns.append(check)
         reported = None if tt is None else tt.angles.tolist()
-        ctx.event("turned", label=dwell.label, turntable_reported_t_rad=reported, **check.to_dict())
+        ctx.event("turned", label=dwell.label, turntable_reported_t_rad=reported, gyro_turn=self.measured.to_dict(),
+                  **check.to_dict())  # fmt: skip
         if not check.reached:  # the plan fit's error, with what the block's gyros measured through the slew
             raise PoseNotReachedError(i, dwell.label, check)
         g_meas = float(np.linalg.norm(f_ref))
@@ -154,6 +160,19 @@ class Turn:
         self.monitor = MotionMonitor(ctx.dt, f_ref, w_ref, lim.still)
         self.monitor.seed(DVw, DTHw)
         return C_new
+
+    def _check(self, measured: np.ndarray, sig: np.ndarray, seconds: float, C_prev: np.ndarray) -> TurnCheck:
+        """The measured turn against each turn the plan commands from ``C_prev``; the nearer in σ."""
+        dwell, i = self.dwell, self.i
+        best: TurnCheck | None = None
+        for tie, cov in commanded_ties(self.plan, i, C_prev, PlanConfig().estimated_turn_tolerance_rad):
+            planned = rotation_vector(tie.predict(C_prev) @ C_prev.T)
+            across = sig if self.plan.mount_sigma_rad is None else np.hypot(sig, np.sqrt(np.diag(cov)))
+            c = check_turn(i, planned, dwell.turn_sigma_rad, measured, across, seconds)
+            if best is None or c.distance < best.distance:
+                best = c
+        assert best is not None
+        return best
 
     def _tell(self, turn: np.ndarray, C_prev: np.ndarray) -> None:
         """The next pose, on the view and as a ``turn`` phase and a ``next-pose`` event."""

@@ -15,12 +15,24 @@ from sinsbench.estimators.dwells.equations import Bounds, Observable, PlanInform
 from sinsbench.estimators.dwells.estimator import PlanEstimator, run_on_dwells
 from sinsbench.estimators.dwells.fit import PlanEstimate, PlanSolution, estimate_from_plan_solution, solve_dwells
 from sinsbench.estimators.dwells.information import NoiseDensities, describe_plan, plan_information
-from sinsbench.estimators.dwells.ties import Layout, Tie, models_scale, plan_ties, square_mount
+from sinsbench.estimators.dwells.ties import (
+    Layout,
+    MeasuredTurn,
+    Tie,
+    commanded_ties,
+    measure_turn,
+    models_scale,
+    own_axis_turn,
+    plan_ties,
+    slew_turn,
+    square_mount,
+)
 from sinsbench.estimators.dwells.turn_check import PoseCheck, PoseNotReachedError, check_turn
 
 __all__ = [
-    "Bounds", "Chunk", "DwellData", "Layout", "NoiseDensities", "Observable", "PlanConfig", "PlanEstimate",
-    "PlanEstimator", "PlanInformation", "PlanSolution", "PoseCheck", "PoseNotReachedError", "Tie", "check_turn",
-    "chunk", "combine", "describe_plan", "estimate_from_plan_solution", "models_scale", "plan_information",
-    "plan_ties", "run_on_dwells", "solve_dwells", "square_mount",
+    "Bounds", "Chunk", "DwellData", "Layout", "MeasuredTurn", "NoiseDensities", "Observable", "PlanConfig",
+    "PlanEstimate", "PlanEstimator", "PlanInformation", "PlanSolution", "PoseCheck", "PoseNotReachedError", "Tie",
+    "check_turn", "chunk", "combine", "commanded_ties", "describe_plan", "estimate_from_plan_solution", "measure_turn",
+    "models_scale", "own_axis_turn", "plan_information", "plan_ties", "run_on_dwells", "slew_turn", "solve_dwells",
+    "square_mount",
 ]  # fmt: skip

@@ -26,12 +26,8 @@ class PlanConfig:
         estimated_turn_tolerance_rad: the σ a turn to be estimated is checked with (rad): 0.25°,
             a pose within about 1° of the commanded one is reached.
         iterations: Gauss–Newton passes (the later dwells' references re-centred).
-        turn_frame: ``"body"``: a turn is about axes fixed to the block (a launcher's or table's
-            axes carry it; the resolver reads the angle about them), so the attitude error the
-            levelling left is carried through the turn and a flip separates the horizontal
-            accelerometer biases from the tilt (two-position alignment); ``"tangent"``: about
-            axes fixed to the Earth (a block turned about the true vertical reads the same
-            gravity before and after: no accelerometer bias is separated by it). :class:`Tie`.
+        slew_rate_rad_s: the rate a turn not yet made is taken at before the session (the plan's
+            preview: how long the gyros integrate through it), rad/s.
     """
 
     batch: BatchConfig = field(default_factory=BatchConfig)
@@ -41,4 +37,4 @@ class PlanConfig:
     pose_sigmas: float = 4.5
     estimated_turn_tolerance_rad: float = math.radians(0.25)
     iterations: int = 3
-    turn_frame: str = "body"
+    slew_rate_rad_s: float = math.radians(3.0)

@@ -19,7 +19,7 @@ from sinsbench.estimators.dwells.ties import Layout, Tie
 
 def _system(
     refs: list[NDArray[np.float64]],
-    ties: list[Tie | None],
+    ties: list[tuple[Tie, ...]],
     f_mean: list[NDArray[np.float64]],
     w_mean: list[NDArray[np.float64]],
     f_pos: list[NDArray[np.float64]],
@@ -49,28 +49,29 @@ def _system(
         A += H.T @ (H / var[k][:, None])
         b += H.T @ (y / var[k])
     for k in range(1, len(refs)):
-        tie = ties[k]
-        if tie is None or tie.sigma_rad is None:
-            continue
-        eps, J = _miss(refs, ties, np.zeros(n), k, lay)
-        s = tie.sigma_rad
-        A += J.T @ J / s**2
-        b += J.T @ (-eps) / s**2
+        for tie in ties[k]:
+            if tie.free:
+                continue
+            eps, J = _miss(refs, tie, np.zeros(n), k, lay)
+            W = tie.weight_t(refs[k - 1])
+            A += J.T @ W @ J
+            b += J.T @ W @ (-eps)
     return A, b
 
 
 def _miss(
-    refs: list[NDArray[np.float64]], ties: list[Tie | None], x: NDArray[np.float64], k: int, lay: Layout
+    refs: list[NDArray[np.float64]], tie: Tie, x: NDArray[np.float64], k: int, lay: Layout
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """``(δ_k, J)``: the turn's miss into dwell ``k`` (tangent frame, rad) at the solution ``x``
+    """``(δ_k, J)``: the miss of ``tie`` into dwell ``k`` (tangent frame, rad) at the solution ``x``
     and its Jacobian in ``x``: ``C_k = R(δ_k) L C_{k-1} Q`` with ``C_j = (I - [ψ_j×]) Ĉ_j``, so
-    ``δ_k = ε_k - ψ_k + L ψ_{k-1}``, ``ε_k`` the turn from the commanded to the reference."""
-    tie = ties[k]
-    assert tie is not None
+    ``δ_k = ε_k - ψ_k + L ψ_{k-1}``, ``ε_k`` the turn from the tie's prediction to the reference,
+    less the gyro correction's part ``G g_b`` of a measured turn."""
     eps = rotation_vector(refs[k] @ tie.predict(refs[k - 1]).T)
     J = np.zeros((3, lay.size))
     J[:, lay.psi(k - 1)] = tie.L
     J[:, lay.psi(k)] = -np.eye(3)
+    if tie.G is not None:
+        J[:, lay.g] = -tie.L @ refs[k - 1] @ tie.G
     return eps + J @ x, J
 
 

@@ -20,7 +20,7 @@ from sinsbench.estimators.batch import BatchEstimator
 from sinsbench.estimators.dwells.config import PlanConfig
 from sinsbench.estimators.dwells.data import Chunk, DwellData, chunk, combine
 from sinsbench.estimators.dwells.fit import PlanEstimate, PlanSolution, estimate_from_plan_solution, solve_dwells
-from sinsbench.estimators.dwells.ties import Tie, models_scale, plan_ties, square_mount
+from sinsbench.estimators.dwells.ties import MeasuredTurn, Tie, models_scale, plan_ties, square_mount
 from sinsbench.estimators.dwells.turn_check import PoseCheck, PoseNotReachedError, check_turn
 
 
@@ -61,8 +61,10 @@ class PlanEstimator(EstimatorBase):
         self._chunks: list[list[Chunk]] = [[] for _ in plan.dwells]
         self._scale = bool(self.config.scale)  # None: decided on the alignment (models_scale)
         self.C_bt_nominal = None if C_bt_nominal is None else np.asarray(C_bt_nominal, dtype=float)
-        self._ties: list[Tie | None] = []
-        self._free_ties: list[Tie | None] = []
+        self._ties: list[tuple[Tie, ...]] = []
+        self._free_ties: list[tuple[Tie, ...]] = []
+        self._nominal: NDArray[np.float64] | None = None
+        self._measured: list[MeasuredTurn | None] = [None] * plan.poses
         # one pose: the batch estimator's own fit (the sway-carrying filter), not the means' fit
         self._single = (
             BatchEstimator(lab, site, dt, self.countdown, self.config.batch, initial) if plan.poses == 1 else None
@@ -91,8 +93,9 @@ class PlanEstimator(EstimatorBase):
             self._coarse_align(DV, DTH)
             assert self.alignment is not None
             nominal = square_mount(self.alignment.C_bt) if self.C_bt_nominal is None else self.C_bt_nominal
-            self._ties = plan_ties(self.plan, nominal, self.config.turn_frame)
-            self._free_ties = plan_ties(self.plan, nominal, self.config.turn_frame, free=True)
+            self._nominal = nominal
+            self._tie_up()
+            self._free_ties = plan_ties(self.plan, nominal, free=True)
             if self.config.scale is None:
                 self._scale = models_scale(self.plan.attitudes(nominal))
             self._chunks[0] = [self._chunk(DV, DTH)]
@@ -102,11 +105,24 @@ class PlanEstimator(EstimatorBase):
         self._chunks[self.dwell] = [self._chunk(DV, DTH)]
         return self._level_only(DV, DTH)
 
+    def _tie_up(self) -> None:
+        assert self._nominal is not None and self.alignment is not None
+        w_t = self.site.w_ie_t(self.alignment.azimuth_rad)
+        self._ties = plan_ties(self.plan, self._nominal, self._measured, w_ie_t=w_t)
+
+    def take_turn(self, turn: MeasuredTurn) -> None:
+        """The turn the block's gyros measured through the slew into the next dwell (call before
+        :meth:`begin_dwell`): the fit ties the dwells by it (:func:`~.ties.plan_ties`)."""
+        nxt = self.dwell + 1
+        if nxt >= self.plan.poses:
+            raise ValueError(f"plan {self.plan.name!r} has {self.plan.poses} poses: no turn after pose {nxt}")
+        self._measured[nxt] = turn
+        if self._nominal is not None:
+            self._tie_up()
+
     def _level_only(self, DV: NDArray[np.float64], DTH: NDArray[np.float64]) -> Alignment:
         assert self.alignment is not None
-        tie = self._ties[self.dwell]
-        assert tie is not None
-        C_pred = tie.predict(self._attitude(self.dwell - 1))
+        C_pred = self._ties[self.dwell][0].predict(self._attitude(self.dwell - 1))
         f = DV.sum(0) / (DV.shape[0] * self.dt)
         C = rotation_matrix(level_turn(C_pred, f)) @ C_pred
         return replace(
@@ -122,9 +138,7 @@ class PlanEstimator(EstimatorBase):
         assert self.alignment is not None
         C = self.alignment.C_bt
         for j in range(1, k + 1):
-            tie = self._ties[j]
-            assert tie is not None
-            C = tie.predict(C)
+            C = self._ties[j][0].predict(C)
             if self._chunks[j]:
                 C = rotation_matrix(level_turn(C, np.sum([c.dv for c in self._chunks[j]], axis=0))) @ C
         return C
@@ -181,8 +195,7 @@ class PlanEstimator(EstimatorBase):
         data = self._data()[: k + 1]
         if len(data) <= k:
             raise ValueError(f"pose {k + 1} has no data yet")
-        d = self.plan.dwells[k]
-        return check_turn(self._solve(data, free=True), k, self.plan.turn_for(k), d.turn_sigma_rad, self.config)
+        return check_turn(self._solve(data, free=True), k, self.plan, self.config)
 
     def _snapshot(self, data: list[DwellData], index: int) -> StageResult:
         est = estimate_from_plan_solution(self._solve(data), self.config, self.lab, self.site.g, [], min_dof=1)
@@ -251,9 +264,11 @@ def run_on_dwells(
     est: PlanEstimator,
     records: list[tuple[NDArray[np.float64], NDArray[np.float64]]],
     align_seconds: float,
+    turns: list[MeasuredTurn | None] | None = None,
 ) -> PlanEstimate:
     """Feed one still record per dwell of ``est.plan`` (raw increments, m/s and rad): the first
     starts with the alignment window (``align_seconds``, s), each then holds its dwell's stages;
+    ``turns[k]``: the turn the gyros measured into dwell ``k`` (None, or no list: not measured);
     the result."""
     plan = est.plan
     if len(records) != plan.poses:
@@ -267,6 +282,9 @@ def run_on_dwells(
             raise ValueError(f"the record of pose {k + 1} holds {dv.shape[0]} samples; it needs {need}")
         if k == 0:
             est.align(dv[:n_align], dth[:n_align])
+        turn = None if turns is None or k == 0 else turns[k]
+        if turn is not None:
+            est.take_turn(turn)
         est.begin_dwell(d)
         for j in range(d.stages):
             s = slice(start + j * n_stage, start + (j + 1) * n_stage)

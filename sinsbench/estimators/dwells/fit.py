@@ -86,12 +86,12 @@ class PlanSolution:
     alignment: Alignment
     noise_dof: int
     seconds: float
-    ties: list[Tie | None]
+    ties: list[tuple[Tie, ...]]
 
 
 def solve_dwells(
     data: list[DwellData],
-    ties: list[Tie | None],
+    ties: list[tuple[Tie, ...]],
     alignment: Alignment,
     site: Site,
     config: PlanConfig | None = None,
@@ -118,9 +118,7 @@ def solve_dwells(
         var.append(np.maximum(pooled * d.sub_seconds / d.seconds, q) if total_dof >= 1 else np.maximum(q, 1e-30))
     refs = [alignment.C_bt]
     for k in range(1, K):
-        tie = ties[k]
-        assert tie is not None
-        C_pred = tie.predict(refs[k - 1])
+        C_pred = ties[k][0].predict(refs[k - 1])
         refs.append(rotation_matrix(level_turn(C_pred, data[k].f_mean)) @ C_pred)
     prior = _prior(lay, alignment.method == "surveyed", cfg)
     args = ([d.f_mean for d in data], [d.w_mean for d in data], [d.f_pos for d in data], [d.f_neg for d in data])

@@ -15,7 +15,7 @@ from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, PPM, UG
 from sinsbench.estimators.dwells.config import PlanConfig
 from sinsbench.estimators.dwells.equations import PlanInformation, _prior, _summarise, _system
-from sinsbench.estimators.dwells.ties import Layout, models_scale, plan_ties
+from sinsbench.estimators.dwells.ties import Layout, MeasuredTurn, models_scale, plan_ties, slew_turn
 
 
 class NoiseDensities(Protocol):
@@ -37,12 +37,15 @@ def plan_information(
     stage_seconds: float,
     align_seconds: float = 0.0,
     config: PlanConfig | None = None,
+    gyro_turns: bool = True,
 ) -> PlanInformation:
     """What ``plan`` will make observable and the Cramér–Rao bounds of every correction, before
     the session: the fit's own equations at the plan's commanded attitudes from ``C_bt0``, with
     white noise of densities ``noise`` over each dwell's still time (its stages of
     ``stage_seconds`` s, the first dwell also ``align_seconds`` s). The azimuth is the site's
-    (0 where it has none: then the first heading is free, as when gyrocompassing)."""
+    (0 where it has none: then the first heading is free, as when gyrocompassing). ``gyro_turns``:
+    the turns are measured by the gyros through each slew (at :attr:`PlanConfig.slew_rate_rad_s`),
+    as a session measures them; False: only what the plan states ties the poses."""
     cfg = config or PlanConfig()
     att = plan.attitudes(C_bt0)
     lay = Layout(plan.poses, models_scale(att) if cfg.scale is None else cfg.scale)
@@ -55,7 +58,12 @@ def plan_information(
     if not all(np.all(v > 0) and np.all(np.isfinite(v)) for v in var):
         raise ValueError("the noise densities must be positive numbers (accel_vrw m/s/√s, gyro_arw rad/√s)")
     prior = _prior(lay, site.azimuth_rad is not None, cfg)
-    ties = plan_ties(plan, C_bt0, cfg.turn_frame)
+    measured: list[MeasuredTurn | None] = [None]
+    for k in range(1, plan.poses):
+        phi_b = att[k - 1].T @ plan.turn_for(k)
+        seconds = float(np.linalg.norm(phi_b)) / cfg.slew_rate_rad_s
+        measured.append(slew_turn(phi_b, seconds, noise.gyro_arw) if gyro_turns else None)
+    ties = plan_ties(plan, C_bt0, measured, w_ie_t=w_t)
     pos, neg = [np.maximum(x, 0.0) for x in f], [np.minimum(x, 0.0) for x in f]
     A, _ = _system(att, ties, f, [C.T @ w_t for C in att], pos, neg, var, g, w_t, prior, lay)
     P = np.asarray(np.linalg.inv(A), dtype=np.float64)

@@ -11,10 +11,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sinsbench.core.attitude import rotation_matrix, rotation_vector
+from sinsbench.core.plan import Plan
 from sinsbench.errors import SessionAborted
 from sinsbench.estimators.dwells.config import PlanConfig
 from sinsbench.estimators.dwells.equations import _miss
 from sinsbench.estimators.dwells.fit import PlanSolution
+from sinsbench.estimators.dwells.ties import Tie, commanded_ties
 
 
 class PoseNotReachedError(SessionAborted, ValueError):
@@ -68,26 +70,40 @@ class PoseCheck:
     reached: bool
 
 
-def check_turn(
-    sol: PlanSolution,
-    k: int,
-    planned_t: NDArray[np.float64],
-    turn_sigma_rad: float | None,
-    config: PlanConfig | None = None,
-) -> PoseCheck:
+def _heading_second_order(tie: Tie, heading_var: float) -> NDArray[np.float64]:
+    """The second-order part of a tangent-frame turn's miss a heading error ``h`` (variance
+    ``heading_var``, rad²) makes: ``½ h² (R_t ẑ × ẑ)``, an RMS of ``√3/2 σ_h² sin(tilt)`` about the
+    turn's horizontal axis (a turn about the block's own axis has none: a heading error turns both
+    poses alike)."""
+    up = np.array([0.0, 0.0, 1.0])
+    n = np.cross(tie.L @ up, up)
+    return np.asarray(np.outer(n, n) * (math.sqrt(3.0) / 2.0 * heading_var) ** 2, dtype=np.float64)
+
+
+def check_turn(sol: PlanSolution, k: int, plan: Plan, config: PlanConfig | None = None) -> PoseCheck:
     """The measured turn into dwell ``k`` of a fit whose turns were left free (``sol``) against
-    the commanded ``planned_t`` with the resolver's ``turn_sigma_rad`` (None: the estimated-turn
-    tolerance): reached when within :attr:`PlanConfig.pose_sigmas` σ."""
+    the turns ``plan`` commands (:func:`~.ties.commanded_ties`: as the console says it, or about
+    the block's own axis; the one nearer in σ), each with its resolver σ (an estimated turn: the
+    estimated-turn tolerance) and the fit's own σ of the levelled poses (which carries what the
+    biases the levelling cannot see do to them): reached when within :attr:`PlanConfig.pose_sigmas` σ."""
     cfg = config or PlanConfig()
-    miss, J = _miss(sol.refs, sol.ties, sol.x, k, sol.layout)
-    s_plan = cfg.estimated_turn_tolerance_rad if turn_sigma_rad is None else turn_sigma_rad
-    S = J @ sol.P @ J.T + np.eye(3) * s_plan**2
-    d = float(np.sqrt(miss @ np.linalg.solve(S, miss)))
     x, lay = sol.x, sol.layout
+    best: PoseCheck | None = None
     C_prev = rotation_matrix(-x[lay.psi(k - 1)]) @ sol.refs[k - 1]
     C_k = rotation_matrix(-x[lay.psi(k)]) @ sol.refs[k]
     measured = rotation_vector(C_k @ C_prev.T)
-    th = float(np.linalg.norm(measured))
-    if th > math.pi / 2 and float(measured @ planned_t) < 0:  # 184° said as 184°, not as −176°
-        measured = -measured * (2 * math.pi - th) / th
-    return PoseCheck(k, np.asarray(planned_t, float), measured, miss, np.sqrt(np.diag(S)), d, d <= cfg.pose_sigmas)
+    for tie, cov in commanded_ties(plan, k, sol.refs[k - 1], cfg.estimated_turn_tolerance_rad):
+        _, J = _miss(sol.refs, tie, x, k, lay)
+        miss = rotation_vector(C_k @ tie.predict(C_prev).T)  # exact: a heading known to 1° bends a linear miss
+        S = J @ sol.P @ J.T + cov + _heading_second_order(tie, float(sol.P[lay.psi(k - 1), lay.psi(k - 1)][2, 2]))
+        d = float(np.sqrt(miss @ np.linalg.solve(S, miss)))
+        planned = rotation_vector(tie.predict(C_prev) @ C_prev.T)
+        m = measured
+        th = float(np.linalg.norm(m))
+        if th > math.pi / 2 and float(m @ planned) < 0:  # 184° said as 184°, not as −176°
+            m = -m * (2 * math.pi - th) / th
+        check = PoseCheck(k, planned, m, miss, np.sqrt(np.diag(S)), d, d <= cfg.pose_sigmas)
+        if best is None or check.distance < best.distance:
+            best = check
+    assert best is not None
+    return best
