@@ -46,6 +46,8 @@ from .common import machine, pyplot, table
 
 STAGE_S = 60.0
 ALIGN_S = 60.0
+MOUNT_RAD = 2.0 * ARCSEC
+"""The bearing's stated mount in the plan cases (a table the block is surveyed square on)."""
 
 
 def spec_at(spec: BlockSpec, C_bt: NDArray[np.float64]) -> BlockSpec:
@@ -142,7 +144,7 @@ def case_spec(case: PlanCase, rate: float = 100.0) -> tuple[BlockSpec, Plan]:
     sp, sn = (None, None) if case.scale_drift_ppm is None else (np.array(v) * PPM for v in case.scale_drift_ppm)
     true = drifted(lab, np.array([25.0, -18.0, 40.0]) * UG, np.array([1.2, -1.8, 0.9]) * DEG_PER_H, sp, sn)
     spec = BlockSpec(SITE, np.array([1.0, 0.0, 0.0]), lab, true, NOISE, rate)
-    return spec, builtin_plan(case.plan, spec.C_bt)
+    return spec, builtin_plan(case.plan, spec.C_bt, mount_sigma_rad=MOUNT_RAD)
 
 
 def estimate_plan(spec: BlockSpec, plan: Plan, records: list[SimRecord]) -> PlanEstimate:
@@ -156,7 +158,7 @@ def estimate_plan(spec: BlockSpec, plan: Plan, records: list[SimRecord]) -> Plan
 def run_plan_case(case: PlanCase, sessions: int, seed0: int = 50_000) -> dict[str, NDArray[np.float64]]:
     """RMS/bound, σ/RMS and the observable flags of the 12 corrections (NaN where not modelled)."""
     spec, plan = case_spec(case)
-    info = plan_information(plan, spec.site, spec.C_bt, NOISE, STAGE_S, ALIGN_S)
+    info = plan_information(plan, spec.site, spec.C_bt, NOISE, STAGE_S, ALIGN_S, gyro_turns=False)  # none measured
     obs, b = info
     bound = np.r_[b.f, b.g, b.s_pos, b.s_neg]
     observable = np.r_[obs.f_axes, obs.g_axes, obs.s_pos_axes, obs.s_neg_axes]
@@ -258,9 +260,6 @@ def main(argv: list[str] | None = None) -> int:
         return mount_main(args.sessions)
     return plan_main(args.sessions, args.plot)
 
-
-if __name__ == "__main__":
-    raise SystemExit(main())
 
 
 # --- turns about an axis the plan does not know: the block off square, slewed about the true vertical or its bearing
@@ -420,8 +419,7 @@ def mount_main(sessions: int) -> int:
     print(f"of {STAGE_S:g} s, {ALIGN_S:g} s alignment; tactical noise; resolver 2″ on the angle; each slew at 3 °/s")
     print("simulated through the block's gyros and measured as the session measures it. 'about the vertical':")
     print("the commanded tangent axis (as the console says); 'about the bearing': the block's own nearest axis.")
-    print("A z-score RMS from")
-    print(f"{sessions} sessions is known to ±{100 / math.sqrt(2 * sessions):.0f} % (1σ).\n")
+    print(f"A z-score RMS from {sessions} sessions is known to ±{100 / math.sqrt(2 * sessions):.0f} % (1σ).\n")
     rows = []
     for k, case in enumerate(MOUNT_CASES):
         r = run_mount_case(case, sessions, 70_000 + 1000 * k)
@@ -432,7 +430,7 @@ def mount_main(sessions: int) -> int:
         fh = (
             f"{r['horizontal_rms'] / UG:.1f} / {r['horizontal_bound'] / UG:.1f}"
             if r["f_dirs"] == 3
-            else f"0 written (≤ {r['written_h'] / UG:.2g})"
+            else f"not separable (≤ {r['written_h'] / UG:.2g})"
         )
         rows.append([
             case.name,
@@ -443,7 +441,11 @@ def mount_main(sessions: int) -> int:
             " / ".join("-" if math.isnan(ratio[g]) else f"{ratio[g]:.2f}" for g in ("f", "g", "s")),
             fh,
         ])  # fmt: skip
-    heads = ["case", "refused", "f_b dirs", "RMS z", "max |z|", "σ/RMS f, g, S±", "horizontal f_b RMS / bound, µg"]
+    heads = ["case", "refused", "f_b dirs", "RMS z", "max |z|", "σ/RMS f, g, S±", "horizontal f_b µg: RMS / bound"]
     print(table(heads, rows))
     print(f"\n({time.time() - t0:.0f} s)")
     return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

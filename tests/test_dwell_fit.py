@@ -5,6 +5,7 @@ attitude (no slew offline), one power-up. Array-level, seeded, short stages."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -242,3 +243,62 @@ def test_estimator_calls_in_order() -> None:
     assert snap.index == 4 and len(est.result().stages) == 4
     with pytest.raises(ValueError, match="no pose after"):
         est.begin_dwell(plan.dwells[1])
+
+
+# --- turns about an axis the plan does not know: the block off square ---------------------------------
+def _off_square(plan_name: str, tilt_deg: float, about: str, seed: int, mount: float | None = None, stage=30.0):
+    """One session of the off-square cases of bench/plans.py (--mounts) at 25 Hz with ``stage`` s
+    stages: each slew simulated through the block's gyros and measured as the session measures it."""
+    from bench.plans import MountCase, mount_spec, slewed_session
+
+    spec, plan = mount_spec(MountCase("t", plan_name, tilt_deg, about, mount))
+    spec = replace(spec, rate_hz=25.0)
+    recs, turns, att = slewed_session(spec, plan, seed, about, stage, stage)
+    est = PlanEstimator(spec.lab, spec.site, spec.dt, Countdown(plan.total_stages, stage), plan)
+    e = run_on_dwells(est, [(r.dv_raw, r.dth_raw) for r in recs], stage, turns)
+    return e, truth(spec.lab, spec.true, recs[0].turn_on), att, spec, plan
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_a_block_5_degrees_off_square_flipped_about_the_vertical_writes_0_for_the_horizontal_f_b(seed: int) -> None:
+    """The gravity in body axes is the same before and after a turn about the true vertical: the
+    horizontal accelerometer biases (−122, +85 µg here) cannot be told from the tilt, so the fit
+    says so and writes 0 for them, not a value of its assumption; what it writes is within its σ."""
+    e, t, att, _, _ = _off_square("flip", 5.0, "vertical", 100 + seed)
+    D, v, sig = e.along_observable("f")
+    assert D.shape[0] == 1 and abs(float(D[0] @ att[0][2])) > 0.9999  # the vertical only
+    written_t = att[0] @ e.observable_corrections().f_b
+    assert np.hypot(written_t[0], written_t[1]) < 0.5 * UG  # horizontal: 0
+    assert np.hypot(*(att[0] @ t["f"])[:2]) > 50 * UG  # where the truth is far from it
+    assert abs(float(v[0] - D[0] @ t["f"])) < 3.5 * sig[0]
+    Dg, vg, sg = e.along_observable("g")
+    assert Dg.shape[0] == 3 and np.all(np.abs(vg - Dg @ t["g"]) < 3.5 * sg)
+
+
+def test_the_same_block_flipped_about_its_stated_bearing_separates_the_horizontal_f_b() -> None:
+    """The bearing's mount stated (2″, drawn in the simulation): the turn is about the block's own
+    axis, the horizontal biases are separated at the plan's bound, within their σ."""
+    e, t, _, spec, plan = _off_square("flip", 5.0, "bearing", 105, mount=2.0)
+    D, v, sig = e.along_observable("f")
+    assert D.shape[0] == 3
+    assert np.all(np.abs(v - D @ t["f"]) < 3.5 * sig)
+    info = plan_information(plan, spec.site, spec.C_bt, spec.noise, 30.0, 30.0)
+    np.testing.assert_allclose(e.f_sigma_b, info.bounds.f, rtol=0.35)
+    assert np.all(e.f_sigma_b < 25 * UG)
+
+
+@pytest.mark.parametrize("about", ["vertical", "bearing"])
+def test_six_positions_on_a_block_1_degree_off_square_reach_every_pose_either_way_it_is_turned(about: str) -> None:
+    """Turned as the console says (about the tangent axes) or about the block's own axes, 1° off
+    square: every pose check passes (the two differ by twice the tilt), and the S± and biases are
+    found within their σ."""
+    e, t, _, _, _ = _off_square("six-position", 1.0, about, 207, stage=60.0)
+    assert e.scale_observable.all() and e.f_observable_b.all()
+    e = e.with_scale_written()
+    for got, want, sig in (
+        (e.corrections.f_b, t["f"], e.f_sigma_b),
+        (e.scale_pos, t["s+"], e.scale_pos_sigma),
+        (e.scale_neg, t["s-"], e.scale_neg_sigma),
+        (e.corrections.g_b, t["g"], e.g_sigma_b),
+    ):
+        assert np.all(np.abs(got - want) < 4 * sig), (got - want) / sig

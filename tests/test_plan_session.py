@@ -318,3 +318,30 @@ def test_accept_bench_plan_passes_against_the_truth_in_its_launch_pose(tmp_path:
         else:
             assert start == pytest.approx(want, rel=0, abs=1e-9)
     assert not late  # every late start is one of the turns
+
+
+@pytest.mark.slow
+def test_a_block_half_a_degree_off_square_completes_six_positions_turned_as_the_console_says() -> None:
+    """No turntable; the block stands 0.5° off square and the operator turns exactly as the console
+    says (each commanded angle about the tangent axis it names, not about the block's own axis: the
+    two differ by twice the tilt). Every pose is reached, the S± are written and verified."""
+    sc = load_scenario("quiet")
+    up = np.asarray(sc.spec.up_b, dtype=float)
+    side = np.cross(up, [0.3, 0.5, 0.8])
+    side /= np.linalg.norm(side)
+    spec = replace(sc.spec, up_b=up * math.cos(0.5 * DEG) + side * math.sin(0.5 * DEG))
+    told: list[np.ndarray] = []
+    with open_link("can-virtual", start=False, spec=spec) as (block, _server, link):
+
+        def on_event(ev: dict) -> None:
+            if ev["event"] == "next-pose":  # about the tangent axis the console names, by its angle
+                turn_t = np.asarray(ev["turn_t_rad"], dtype=float)
+                told.append(turn_t)
+                block.turn(block.attitude().T @ turn_t, 90 * DEG, 90 * DEG)
+
+        cfg = _short_config("six-position", settle_timeout_s=60.0, plan_stages=1)
+        result = Session(link, load_profile(), sc.spec.site, cfg, on_event=on_event).run()
+    assert result.status == "written", result.message
+    turns = result.extra["plan"]["turns"]
+    assert len(told) == 5 and len(turns) == 5 and all(t["reached"] for t in turns)
+    assert result.extra["scale_factors"]["terms"]  # the S± went to 0x2100 with 0x2300, verified

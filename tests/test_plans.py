@@ -146,6 +146,34 @@ def test_plan_file_errors_name_file_and_key(tmp_path, body: str, match: str) -> 
     assert "bad.toml" in str(err.value)
 
 
+@pytest.mark.parametrize(
+    ("value", "match"),
+    [
+        ("0.0", "key 'mount_sigma_arcsec' must be more than 0"),
+        ("-3", "key 'mount_sigma_arcsec' = -3.*is outside"),
+        ('"square"', "key 'mount_sigma_arcsec' must be a number in ″"),
+        ("36001", "key 'mount_sigma_arcsec' = 36001.*is outside"),
+        ("true", "key 'mount_sigma_arcsec' must be a number"),
+    ],
+)
+def test_the_bearing_mount_key_is_checked_and_named(tmp_path, value: str, match: str) -> None:
+    """``mount_sigma_arcsec``: the bearing's stated mount to the block (arcseconds, 1σ per axis);
+    a bad value is a ConfigError naming the file and the key (exit 3); a good one reaches the plan
+    in rad; absent, the plan states none (the turn's axis is the gyros')."""
+    body = "[[dwell]]\nstages = 1\n[[dwell]]\nstages = 1\nazimuth_deg = 180.0\n"
+    p = tmp_path / "mount.toml"
+    p.write_text(f'name = "m"\nmount_sigma_arcsec = {value}\n' + body)
+    with pytest.raises(ConfigError, match=match) as err:
+        load_plan(p)
+    assert "mount.toml" in str(err.value) and err.value.exit_code == 3
+    p.write_text('name = "m"\nmount_sigma_arcsec = 2.0\n' + body)
+    assert load_plan(p).mount_sigma_rad == pytest.approx(2.0 * ARCSEC)
+    p.write_text('name = "m"\n' + body)
+    assert load_plan(p).mount_sigma_rad is None
+    with pytest.raises(ValueError, match="mount_sigma_rad"):
+        builtin_plan("flip", X_UP, mount_sigma_rad=0.0)
+
+
 def test_plan_file_missing_names_the_built_ins() -> None:
     with pytest.raises(ConfigError, match="six-position"):
         load_plan("no-such-plan")
