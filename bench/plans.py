@@ -92,13 +92,22 @@ def simulate_plan(
 
 def true_attitudes(plan: Plan, C_bt0: NDArray[np.float64], rng: np.random.Generator) -> list[NDArray[np.float64]]:
     """The attitudes a launcher or table reaches: each commanded turn made about the axes that
-    carry the block (``C_k = C_{k-1} Q_k``, ``Q_k`` the commanded turn in body axes) and missed
-    by a rotation drawn from the dwell's σ per axis (none where the turn is estimated)."""
+    carry the block (``C_k = C_{k-1} Q_k``, ``Q_k`` the commanded turn in body axes). With a stated
+    mount, the bearing is off the block's axis by a rotation drawn once from its σ per axis and
+    each angle off by a draw of the dwell's σ; otherwise each turn is missed by a rotation drawn
+    from the dwell's σ per axis (none where the turn is estimated)."""
     nominal = plan.attitudes(C_bt0)
     out = [np.asarray(C_bt0, dtype=float)]
+    mount = None if plan.mount_sigma_rad is None else rotation_matrix(rng.standard_normal(3) * plan.mount_sigma_rad)
     for k in range(1, plan.poses):
         d = plan.dwells[k]
         Q = nominal[k - 1].T @ d.R_t @ nominal[k - 1]
+        if mount is not None:
+            phi = rotation_vector(Q)
+            th = float(np.linalg.norm(phi))
+            miss_angle = 0.0 if d.turn_sigma_rad is None else rng.standard_normal() * d.turn_sigma_rad
+            out.append(out[-1] @ mount @ rotation_matrix(phi * (th + miss_angle) / th) @ mount.T)
+            continue
         miss = np.zeros(3) if d.turn_sigma_rad is None else rng.standard_normal(3) * d.turn_sigma_rad
         out.append(out[-1] @ Q @ rotation_matrix(miss))
     return out

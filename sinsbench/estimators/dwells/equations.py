@@ -72,6 +72,8 @@ def _miss(
     J[:, lay.psi(k)] = -np.eye(3)
     if tie.G is not None:
         J[:, lay.g] = -tie.L @ refs[k - 1] @ tie.G
+    if tie.G_mount is not None and lay.mount:
+        J[:, lay.mu] = -refs[k - 1] @ tie.G_mount
     return eps + J @ x, J
 
 
@@ -88,13 +90,17 @@ def _observed(
     return W, np.clip(1.0 - inside, 0.0, 1.0) < math.sin(math.radians(10.0)) ** 2
 
 
-def _prior(lay: Layout, surveyed: bool, cfg: PlanConfig) -> NDArray[np.float64]:
+def _prior(
+    lay: Layout, surveyed: bool, cfg: PlanConfig, mount_sigma_rad: float | None = None
+) -> NDArray[np.float64]:
     b = cfg.batch
     psi = np.full(3 * lay.dwells, cfg.turn_free_sigma_rad)
     psi[:3] = [1.0, 1.0, b.heading_sigma_rad if surveyed else 1.0]
     parts = [psi, np.full(3, b.prior_f_sigma), np.full(3, b.prior_g_sigma)]
     if lay.scale:
         parts.append(np.full(6, cfg.prior_scale_sigma))
+    if lay.mount:
+        parts.append(np.full(3, mount_sigma_rad if mount_sigma_rad is not None else 1.0))
     return np.concatenate(parts)
 
 
@@ -150,6 +156,7 @@ def _summarise(
         spa = sna = np.zeros(3, bool)
         bp = bn = nan3
     k = 3 * lay.dwells
-    cov = P[k:, k:]
+    e = k + (12 if lay.scale else 6)
+    cov = P[k:e, k:e]
     sig = np.sqrt(np.diag(P))
     return PlanInformation(Observable(fd, gd, sp, sn, fa, ga, spa, sna), Bounds(sig[lay.f], sig[lay.g], bp, bn, cov, T))

@@ -184,7 +184,7 @@ class PlanEstimator(EstimatorBase):
         # the running fit carries the s± once every pose is in; the pose check always (a scale error
         # read as a bias would move the levelled tilts of the poses before)
         scale = self._scale and (free or K == self.plan.poses)
-        return solve_dwells(data, ties, self.alignment, self.site, self.config, scale)
+        return solve_dwells(data, ties, self.alignment, self.site, self.config, scale, self.plan.mount_sigma_rad)
 
     def check_pose(self, k: int | None = None) -> PoseCheck:
         """The measured turn into dwell ``k`` (default: the current one) against the plan's,

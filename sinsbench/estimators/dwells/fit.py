@@ -96,12 +96,14 @@ def solve_dwells(
     site: Site,
     config: PlanConfig | None = None,
     scale: bool = False,
+    mount_sigma_rad: float | None = None,
 ) -> PlanSolution:
     """The fit over the dwells' statistics ``data`` (the first dwell aligned as ``alignment``),
-    tied by ``ties`` (:func:`plan_ties`)."""
+    tied by ``ties`` (:func:`plan_ties`); ``mount_sigma_rad``: the prior 1σ of the bearing's mount
+    the ties about it carry (the plan's stated one)."""
     cfg = config or PlanConfig()
     K = len(data)
-    lay = Layout(K, scale)
+    lay = Layout(K, scale, any(t.G_mount is not None for ts in ties[:K] for t in ts))
     g = site.g
     w_t = site.w_ie_t(alignment.azimuth_rad)
     # the noise: sub-mean variance pooled over the dwells, floored by the LSBs over each dwell
@@ -120,7 +122,7 @@ def solve_dwells(
     for k in range(1, K):
         C_pred = ties[k][0].predict(refs[k - 1])
         refs.append(rotation_matrix(level_turn(C_pred, data[k].f_mean)) @ C_pred)
-    prior = _prior(lay, alignment.method == "surveyed", cfg)
+    prior = _prior(lay, alignment.method == "surveyed", cfg, mount_sigma_rad)
     args = ([d.f_mean for d in data], [d.w_mean for d in data], [d.f_pos for d in data], [d.f_neg for d in data])
     x: NDArray[np.float64] = np.zeros(lay.size)
     P: NDArray[np.float64] = np.eye(lay.size)

@@ -48,7 +48,7 @@ def plan_information(
     as a session measures them; False: only what the plan states ties the poses."""
     cfg = config or PlanConfig()
     att = plan.attitudes(C_bt0)
-    lay = Layout(plan.poses, models_scale(att) if cfg.scale is None else cfg.scale)
+    lay = Layout(plan.poses, models_scale(att) if cfg.scale is None else cfg.scale, plan.mount_sigma_rad is not None)
     g = site.g
     az = site.azimuth_rad if site.azimuth_rad is not None else 0.0
     w_t = site.w_ie_t(az)
@@ -57,7 +57,7 @@ def plan_information(
     var = [np.r_[np.full(3, noise.accel_vrw**2 / t), np.full(3, noise.gyro_arw**2 / t)] for t in T]
     if not all(np.all(v > 0) and np.all(np.isfinite(v)) for v in var):
         raise ValueError("the noise densities must be positive numbers (accel_vrw m/s/√s, gyro_arw rad/√s)")
-    prior = _prior(lay, site.azimuth_rad is not None, cfg)
+    prior = _prior(lay, site.azimuth_rad is not None, cfg, plan.mount_sigma_rad)
     measured: list[MeasuredTurn | None] = [None]
     for k in range(1, plan.poses):
         phi_b = att[k - 1].T @ plan.turn_for(k)

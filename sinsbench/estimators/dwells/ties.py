@@ -25,6 +25,11 @@ the lab set: 0.006°; g times it is 0.1 mg, the accelerometer prior: a turn whos
 know separates no horizontal accelerometer bias)."""
 
 
+MOUNT_WOBBLE = 0.25
+"""1σ of a bearing's wobble about its stated mount, across its axis, as a share of the turn's
+resolver σ (of the mount's σ when the angle is estimated)."""
+
+
 def models_scale(attitudes: list[NDArray[np.float64]], cos_limit: float = math.cos(math.radians(30.0))) -> bool:
     """Whether the poses put every body axis both up and down (within 30°): the plans whose fit
     carries the ``s±`` (with fewer poses a scale error is part of the still pose's bias)."""
@@ -38,6 +43,7 @@ class Layout:
 
     dwells: int
     scale: bool
+    mount: bool = False
 
     @property
     def f(self) -> slice:
@@ -56,8 +62,14 @@ class Layout:
         return slice(3 * self.dwells + 9, 3 * self.dwells + 12)
 
     @property
+    def mu(self) -> slice:
+        """The bearing's mount to the block (a rotation vector, body axes, rad), when stated."""
+        start = 3 * self.dwells + (12 if self.scale else 6)
+        return slice(start, start + 3)
+
+    @property
     def size(self) -> int:
-        return 3 * self.dwells + (12 if self.scale else 6)
+        return 3 * self.dwells + (12 if self.scale else 6) + (3 if self.mount else 0)
 
     def psi(self, k: int) -> slice:
         return slice(3 * k, 3 * k + 3)
@@ -69,7 +81,9 @@ class Tie:
     with the miss ``δ`` (tangent frame, rad; ``C_{k-1}' δ`` in the body axes of dwell k-1) of
     information ``weight`` (3 × 3, 1/rad², those body axes; zero along a direction the statement
     says nothing of: a free turn is all zero) after the part ``L C_{k-1} G g_b`` the gyro
-    correction makes (``G`` s, body axes; None: none).
+    correction makes (``G`` s, body axes; None: none) and the part ``C_{k-1} G_mount μ`` the
+    bearing's mount ``μ`` makes (``G_mount = I - Q``: a turn about the bearing ``exp([μ×]) e``;
+    None: none).
 
     The turn the gyros measured: ``L = exp(-[w_ie_t×] T)``, ``Q`` the body rotation they
     integrated; the resolver's angle: ``Q`` the commanded angle about the measured axis, weighed
@@ -80,6 +94,7 @@ class Tie:
     Q: NDArray[np.float64]
     weight: NDArray[np.float64]
     G: NDArray[np.float64] | None = None
+    G_mount: NDArray[np.float64] | None = None
 
     @property
     def free(self) -> bool:
@@ -229,10 +244,12 @@ tangent frame turns at during a measured slew."""
             a_b = phi / max(float(np.linalg.norm(phi)), 1e-12)
         else:
             a_b = C.T @ turn / th
-        if plan.mount_sigma_rad is not None:
+        if plan.mount_sigma_rad is not None:  # about the bearing: its mount μ (fitted, one for all turns), its wobble
             Q = own_axis_turn(turn, C)
             a = rotation_vector(Q) / th
-            ties.append(Tie(np.eye(3), Q, _axis_weight(a, d.turn_sigma_rad, _across(th, plan.mount_sigma_rad))))
+            wobble = MOUNT_WOBBLE * (plan.mount_sigma_rad if d.turn_sigma_rad is None else d.turn_sigma_rad)
+            W = _axis_weight(a, d.turn_sigma_rad, _across(th, wobble))
+            ties.append(Tie(np.eye(3), Q, W, None, np.eye(3) - Q))
         elif d.turn_sigma_rad is not None:
             Q = rotation_matrix(th * a_b * math.copysign(1.0, float(a_b @ (C.T @ turn))))
             ties.append(Tie(np.eye(3), Q, _axis_weight(a_b, d.turn_sigma_rad, None)))
