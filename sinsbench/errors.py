@@ -10,7 +10,8 @@ import it from there)::
 
     SinsbenchError                   base; never raised itself
     ├── UsageError                2  bad arguments: missing, conflicting, out of range (a ValueError)
-    │   └── BusBudgetError        2  the CAN bus cannot carry the block's stream [protocol.bus_budget]
+    │   ├── BusBudgetError        2  the CAN bus cannot carry the block's stream [protocol.bus_budget]
+    │   └── PoseError             2  a still pose the site cannot describe (gravity, reference axis) [core.pose_check]
     ├── FileError                 3  a file missing, unreadable, or one that must not be overwritten
     │   ├── ConfigError           3  a file a person wrote is malformed; names file and key (a ValueError)
     │   ├── RecordMissingError    3  no session-record folder at all (also a RecordError)
@@ -55,6 +56,7 @@ __all__ = [
     "EXIT_NOGO",
     "EXIT_OK",
     "EXIT_REPLAY",
+    "EXIT_ROLLED_BACK",
     "EXIT_UNVERIFIED",
     "EXIT_USAGE",
     "BadFrameError",
@@ -93,6 +95,9 @@ EXIT_BLOCK = 8
 EXIT_UNVERIFIED = 9
 """A write-back could not be verified and neither could its rollback: the block applies nothing
 (0x2300 sub 8 = 0) or its state is unknown (session status unverified)."""
+EXIT_ROLLED_BACK = 10
+"""The block, on a healthy link, refused a write or read it back wrong, and the previous set was put
+back and verified (session status rolled-back)."""
 EXIT_INTERRUPTED = 130
 """Ctrl-C (SIGINT) outside a session: 128 + the signal's number, as a shell reports it."""
 

@@ -5,7 +5,9 @@ restore one.
   (a ``[backup]`` table: device, serial, revision, CRC, time).
 * ``restore FILE`` refuses a file from another serial, or one that names no block, unless
   ``--force``; shows what would change, coefficient by coefficient with units, and asks
-  ``[y/N]`` (``--yes`` to skip; with no terminal and no ``--yes`` it refuses and writes nothing).
+  ``[y/N]`` (``--yes`` to skip; with no terminal and no ``--yes`` it refuses and writes nothing). The
+  confirmation shows 0x2300 beside the diff: a restore clears its apply flag before the first
+  coefficient and zeroes it after the store (docs/reliability.md, "Every write whole or repaired").
 """
 
 from __future__ import annotations
@@ -20,9 +22,8 @@ from typing import TYPE_CHECKING, Any
 
 from sinsbench.commands.common import (
     EXIT_ABORTED,
-    EXIT_LINK,
     EXIT_OK,
-    EXIT_UNVERIFIED,
+    STATUS_EXIT,
     FilePath,
     add_link_options,
     open_link,
@@ -91,6 +92,22 @@ def _values(cs: CoefficientSet) -> list[float]:
     return cs.accel_od() + cs.gyro_od()
 
 
+def float32_text(v: float) -> str:
+    """A REAL32 value as the block holds it: the shortest decimal that is that float32
+    (``-0.0008``, not the double's ``-0.00079999998``)."""
+    import numpy as np
+
+    return str(np.float32(v))
+
+
+def people_text(name: str, v: float, scale: float, unit: str) -> str:
+    """A coefficient in people's units: a scale factor's ppm from 1, a bias in mg or °/h, a
+    misalignment in µrad, a g-sensitivity in °/h per g."""
+    if name[0] in "SK":
+        return f"{(v - 1.0) / scale:+.1f} {unit} from 1"
+    return f"{v / scale:+.4f} {unit}" if unit in ("mg", "°/h") else f"{v / scale:+.2f} {unit}"
+
+
 def _table(cs: CoefficientSet, objects: ObjectMap | None = None) -> Table:
     from rich.table import Table
 
@@ -98,10 +115,10 @@ def _table(cs: CoefficientSet, objects: ObjectMap | None = None) -> Table:
 
     o = objects or load_od().objects
     t = Table(title=f"coefficient set (0x{o.accelerometer:04X} accelerometer, 0x{o.gyro:04X} gyro)")
-    for col in ("index", "sub", "name", "value", "unit"):
+    for col in ("index", "sub", "name", "value (REAL32)", "SI unit", "for people"):
         t.add_column(col, justify="right")
-    for (index, sub, name, unit, _, _), v in zip(coefficient_names(o), _values(cs), strict=True):
-        t.add_row(f"0x{index:04X}", str(sub), name, f"{v:.9g}", unit)
+    for (index, sub, name, unit, scale, human), v in zip(coefficient_names(o), _values(cs), strict=True):
+        t.add_row(f"0x{index:04X}", str(sub), name, float32_text(v), unit or "—", people_text(name, v, scale, human))
     return t
 
 
@@ -185,6 +202,17 @@ def file_serial(path: Path, text: str) -> tuple[int | None, str]:
         except (ValueError, KeyError, TypeError):
             pass
     return None, f"{path} names no block (no [backup] serial, not in a session record)"
+
+
+def _what_2300_holds(apply: int) -> str:
+    """What a restore does to 0x2300, in words for the confirmation."""
+    if apply:
+        return (
+            "0x2300 is applied (sub 8 = 1): its corrections were estimated against the set now in the block, "
+            "so the restore sets apply = 0 (read back) before the first coefficient and zeroes 0x2300 after "
+            "the store; run a countdown on the new set for new corrections"
+        )
+    return "0x2300 is not applied (sub 8 = 0): it stays unapplied, and is zeroed after the store"
 
 
 def _ask(out: Console, question: str) -> bool:
@@ -281,6 +309,9 @@ def run(args: argparse.Namespace, out: Console) -> int:
             f"stored now: revision {ident.coefficient_revision}, CRC 0x{ident.coefficient_crc:08X}; "
             f"after: revision {ident.coefficient_revision + 1}, CRC 0x{target_crc:08X}"
         )
+        previous = link.read_corrections()
+        out.print(corrections_table(corrections_2300(link)))
+        out.print(_what_2300_holds(previous[2]), soft_wrap=True)
         if not args.yes:
             if not sys.stdin.isatty():
                 out.print("[yellow]not a terminal: nothing was written (--yes stores without asking)[/]")
@@ -288,11 +319,14 @@ def run(args: argparse.Namespace, out: Console) -> int:
             if not _ask(out, f"Store this set in block serial {ident.serial}? [y/N] "):
                 out.print("nothing was written")
                 return EXIT_ABORTED
+        from sinsbench.session.result import write_status
         from sinsbench.session.writeback import restore_coefficients
 
         link.stop_stream()
-        outcome = restore_coefficients(link, new, cs)
-        out.print(("[green]" if outcome.ok else "[red]") + outcome.message + "[/]")
-        return EXIT_OK if outcome.ok else EXIT_UNVERIFIED if outcome.unverified else EXIT_LINK
+        outcome = restore_coefficients(link, new, cs, previous=previous)
+        out.print(("[green]" if outcome.ok else "[red]") + escape(outcome.message) + "[/]", soft_wrap=True)
+        if outcome.interrupted and not outcome.unverified:
+            return EXIT_ABORTED
+        return STATUS_EXIT[write_status(outcome)]
     finally:
         link.close()

@@ -32,6 +32,7 @@ from sinsbench.errors import (
     EXIT_NOGO,
     EXIT_OK,
     EXIT_REPLAY,
+    EXIT_ROLLED_BACK,
     EXIT_UNVERIFIED,
     EXIT_USAGE,
     FileError,
@@ -39,6 +40,7 @@ from sinsbench.errors import (
     LinkUnavailableError,
     SinsbenchError,
     UsageError,
+    VerifyError,
 )
 
 if TYPE_CHECKING:
@@ -56,6 +58,7 @@ __all__ = [
     "EXIT_NOGO",
     "EXIT_OK",
     "EXIT_REPLAY",
+    "EXIT_ROLLED_BACK",
     "EXIT_UNVERIFIED",
     "EXIT_USAGE",
     "STATUS_EXIT",
@@ -71,6 +74,7 @@ STATUS_EXIT = {
     "aborted": EXIT_ABORTED,
     "link-error": EXIT_LINK,
     "unverified": EXIT_UNVERIFIED,
+    "rolled-back": EXIT_ROLLED_BACK,
 }
 """A session's status (``result.json``) → the command's exit code."""
 
@@ -421,7 +425,11 @@ def add_site_options(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--gravity", type=number(*GRAVITY_M_S2, "m/s²"), help="local gravity, m/s² (default: WGS-84 normal gravity)"
     )
-    g.add_argument("--azimuth-axis", type=body_axis, help="body axis the azimuth refers to: +X, -Y, ... (default +X)")
+    g.add_argument(
+        "--azimuth-axis",
+        type=body_axis,
+        help="body axis the azimuth refers to: +X, -Y, ... (default: the pose's most horizontal body axis)",
+    )
 
 
 def site_from_args(args: argparse.Namespace, default: Site | None = None) -> Site:
@@ -451,13 +459,14 @@ def site_from_args(args: argparse.Namespace, default: Site | None = None) -> Sit
             "--lat needs the site's height, --alt M (or its surveyed gravity, --gravity M_S2): a missing height "
             "is not taken as 0 m (normal gravity changes by 0.31 mg per 1000 m of height)"
         )
-    axis = parse_axis(args.azimuth_axis) if args.azimuth_axis else parse_axis("+X")
+    axis = parse_axis(args.azimuth_axis or "+X")  # none named: the session takes the pose's most horizontal
     return Site(
         math.radians(args.lat),
         0.0 if args.alt is None else args.alt,
         None if args.azimuth is None else (args.azimuth % 360.0) * DEG,
         axis,
         args.gravity,
+        reference_axis_given=bool(args.azimuth_axis),
     )
 
 
@@ -563,7 +572,32 @@ def open_link(
         except BaseException:
             link.close()
             raise
+    try:
+        repair = check_writes(link, strict=vars(args).get("command") == "countdown")
+    except BaseException:
+        link.close()
+        raise
+    if repair is not None:
+        info["write_repair"] = repair
     return link, info
+
+
+def check_writes(link: BlockLink, strict: bool = False) -> dict[str, str] | None:
+    """Before anything else on a block just opened: find and put right an interrupted write
+    (:func:`sinsbench.session.write_repair.check_block`; ``strict``, a countdown, also reloads a RAM
+    set the tool did not write) and say it on stderr; what was done (``action``, ``message``) or
+    None. A block a countdown needs put right that cannot be is refused (:class:`VerifyError`, exit 9)."""
+    from rich.console import Console
+
+    from sinsbench.session.write_repair import RepairAction, check_block
+
+    repair = check_block(link, strict=strict)
+    if not repair.said:
+        return None
+    Console(stderr=True, soft_wrap=True).print(f"write journal: {repair.message}", markup=False, highlight=False)
+    if strict and repair.action == RepairAction.FAILED:
+        raise VerifyError(f"{repair.message}; the countdown does not start on a block it cannot put right")
+    return {"action": str(repair.action), "message": repair.message}
 
 
 def profile_from_args(args: argparse.Namespace) -> DeviceProfile:

@@ -1,5 +1,6 @@
 """The history in a live session (``demo``, ``countdown``): the review's check against the block's
-earlier sessions, and the session stored when its record is closed.
+earlier sessions, and the session stored when its record is closed; a virtual block's sessions
+go to a history of their own, never the user's fleet (:func:`virtual_history_path`).
 
 A history that cannot be reached never stops a session: the check is skipped, the session goes
 on, one line says so and how to import the record later (``sinsbench history import``). The
@@ -25,6 +26,16 @@ from sinsbench.session.review import Review
 
 OFF = ("off", "none", "no")
 """``--history off``: neither checked nor stored."""
+VIRTUAL_HISTORY = "virtual-history.sqlite"
+"""The file, beside the user's fleet history, that holds the sessions of virtual blocks."""
+
+
+def virtual_history_path() -> Path:
+    """Where the sessions of virtual blocks (``demo``) go by default: beside the fleet history,
+    never in it (a virtual block's serial is no real block's, and its runs are no fleet's trend)."""
+    from sinsbench.history.store import default_history_path
+
+    return default_history_path().with_name(VIRTUAL_HISTORY)
 
 
 def estimate_corrections(est: Estimate) -> list[Correction]:
@@ -49,6 +60,8 @@ class SessionHistory:
         console: where the lines for people go (None: nowhere, e.g. with ``--json``).
         on_event: the session's event sink (the record and ``--json``): gets the ``history`` event.
         record_folder: the session's record folder (named in the line an unreachable history prints).
+        virtual: the block is a virtual one: with no ``target``, its own history
+            (:func:`virtual_history_path`), not the user's fleet.
     """
 
     def __init__(
@@ -58,8 +71,9 @@ class SessionHistory:
         console: Console | None,
         on_event: Callable[[dict[str, Any]], None] | None = None,
         record_folder: Path | None = None,
+        virtual: bool = False,
     ) -> None:
-        self.target = target
+        self.target: str | Path | None = virtual_history_path() if target is None and virtual else target
         self.profile = profile
         self.console = console
         self.on_event = on_event
