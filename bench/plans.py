@@ -38,6 +38,7 @@ from sinsbench.estimators.dwells import (
     plan_information,
     run_on_dwells,
 )
+from sinsbench.estimators.dwells.ties import MOUNT_WOBBLE
 from sinsbench.files.coefficient_file import load_coefficients
 from sinsbench.sim.disturbances import Slew
 from sinsbench.sim.physics import BlockSpec, NoiseModel, SimRecord, drifted, simulate
@@ -106,11 +107,24 @@ def true_attitudes(plan: Plan, C_bt0: NDArray[np.float64], rng: np.random.Genera
             phi = rotation_vector(Q)
             th = float(np.linalg.norm(phi))
             miss_angle = 0.0 if d.turn_sigma_rad is None else rng.standard_normal() * d.turn_sigma_rad
-            out.append(out[-1] @ mount @ rotation_matrix(phi * (th + miss_angle) / th) @ mount.T)
+            axis = _wobbled(phi / th, plan, d.turn_sigma_rad, rng)
+            out.append(out[-1] @ mount @ rotation_matrix(axis * (th + miss_angle)) @ mount.T)
             continue
         miss = np.zeros(3) if d.turn_sigma_rad is None else rng.standard_normal(3) * d.turn_sigma_rad
         out.append(out[-1] @ Q @ rotation_matrix(miss))
     return out
+
+
+def _wobbled(
+    axis_b: NDArray[np.float64], plan: Plan, turn_sigma_rad: float | None, rng: np.random.Generator
+) -> NDArray[np.float64]:
+    """A bearing's axis ``axis_b`` (unit) with its wobble about the stated mount drawn across it
+    (:data:`~sinsbench.estimators.dwells.ties.MOUNT_WOBBLE` of the turn's σ, as the fit takes it)."""
+    assert plan.mount_sigma_rad is not None
+    w = rng.standard_normal(3) * MOUNT_WOBBLE * (plan.mount_sigma_rad if turn_sigma_rad is None else turn_sigma_rad)
+    w -= (w @ axis_b) * axis_b
+    v = axis_b + w
+    return np.asarray(v / np.linalg.norm(v), dtype=np.float64)
 
 
 def truth(lab: CoefficientSet, true: CoefficientSet, turn_on: Corrections) -> dict[str, NDArray[np.float64]]:
@@ -304,7 +318,10 @@ def slewed_session(
         if about == "vertical":
             phi_b = C.T @ turn_t
         elif about == "bearing":
-            phi_b = mount @ rotation_vector(own_axis_turn(turn_t, C))
+            phi_b = rotation_vector(own_axis_turn(turn_t, C))
+            if plan.mount_sigma_rad is not None:
+                th = float(np.linalg.norm(phi_b))
+                phi_b = mount @ (th * _wobbled(phi_b / th, plan, plan.dwells[k].turn_sigma_rad, rng))
         else:
             raise ValueError(f"about {about!r}: 'vertical' or 'bearing'")
         sigma = plan.dwells[k].turn_sigma_rad
