@@ -140,7 +140,7 @@ def test_six_position_finds_the_scale_factors() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("plan_name", "sessions"), [("flip", 30), ("six-position", 16)])
+@pytest.mark.parametrize(("plan_name", "sessions"), [("flip", 30), ("six-position", 32)])
 def test_monte_carlo_within_the_plans_bound(plan_name: str, sessions: int) -> None:
     """RMS error over the plan's own Cramér–Rao bound: ≤ 1.2 for every observable correction is
     the plans' acceptance figure, which bench/plans.py measures with 200 sessions of 60 s
