@@ -345,3 +345,33 @@ def test_a_block_half_a_degree_off_square_completes_six_positions_turned_as_the_
     turns = result.extra["plan"]["turns"]
     assert len(told) == 5 and len(turns) == 5 and all(t["reached"] for t in turns)
     assert result.extra["scale_factors"]["terms"]  # the S± went to 0x2100 with 0x2300, verified
+
+
+@pytest.mark.slow
+def test_a_block_5_degrees_off_square_flipped_about_the_vertical_writes_0_for_the_horizontal_f_b() -> None:
+    """``--plan flip`` with the operator slewing the launcher 180° about the local vertical, the
+    block 5° off square on it: gravity in body axes is the same in both poses, so the horizontal
+    accelerometer biases are not separated; the session says so and writes 0 for them (an
+    assumed body-axis turn wrote +10 and +12 µg against a truth of −122 and +85), verified."""
+    sc = load_scenario("quiet")
+    up = np.asarray(sc.spec.up_b, dtype=float)
+    side = np.cross(up, [0.3, 0.5, 0.8])
+    side /= np.linalg.norm(side)
+    spec = replace(sc.spec, up_b=up * math.cos(5 * DEG) + side * math.sin(5 * DEG))
+    with open_link("can-virtual", start=False, spec=spec) as (block, _server, link):
+
+        def on_event(ev: dict) -> None:
+            if ev["event"] == "next-pose":  # about the true vertical, as the console says
+                block.turn(block.attitude().T @ np.asarray(ev["turn_t_rad"], dtype=float), 90 * DEG, 90 * DEG)
+
+        cfg = _short_config("flip", settle_timeout_s=60.0, plan_stages=1)
+        result = Session(link, load_profile(), sc.spec.site, cfg, on_event=on_event).run()
+        C_bt = block.attitude()
+        held = np.array(block.prelaunch[:3])
+    assert result.status == "written", result.message
+    assert result.extra["plan"]["turns"][0]["reached"]
+    assert result.corrections is not None
+    D = np.atleast_2d(result.corrections.f_b.observable_directions_b)
+    assert D.shape[0] == 1 and abs(float((C_bt @ D[0])[2])) > 0.9999  # the vertical only
+    written_t = C_bt @ held  # what the block holds, in the tangent frame
+    assert np.hypot(written_t[0], written_t[1]) < 0.5e-6 * 9.8  # horizontal: 0 (float32 in 0x2300)
