@@ -120,8 +120,88 @@ def open_link(
     if setup is not None:
         setup(block)  # before the block streams a single sample
     make = functools.partial(make_link, profile=profile, **link_kw)
+    if kind == SLCAN_HERE:
+        with _behind_slcan(block, make, speed, start) as opened:
+            yield opened
+        return
     with connect(block, transport, make, speed, start_stream=start, **where) as h:
         yield block, h.server, h.link
+
+
+SLCAN = "can-slcan"
+"""The CAN link kind across processes: the virtual block in a second process (``sinsbench sim
+--link canopen --slcan``) behind an emulated slcan adapter on a pseudo-terminal, the host on
+python-can's own ``slcan`` interface (:func:`open_slcan_link`). The block is not in this process,
+so only tests that need no fault hook run on it."""
+
+
+@contextlib.contextmanager
+def open_slcan_link(scenario: str = "quiet", seed: int = 1, speed: str = "1", profile=None, **link_kw):
+    """A CANopen link through python-can's ``slcan`` driver to a virtual block served by ``sinsbench
+    sim --link canopen --slcan`` in another process (the options it prints: ``-i slcan -c
+    /dev/pts/N -b 1000000``); the process is ended when the block of the ``with`` ends."""
+    import subprocess
+    import sys
+
+    from sinsbench.commands.common import make_link
+    from sinsbench.files.device_profile import load_profile
+    from sinsbench.link import LinkAddress
+
+    cmd = [sys.executable, "-m", "sinsbench.cli", "sim", "--link", "canopen", "--slcan"]
+    cmd += ["--scenario", scenario, "--seed", str(seed), "--speed", speed]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    try:
+        options = ""
+        while not options.startswith("-i slcan"):
+            options = proc.stdout.readline()
+            if not options:
+                raise AssertionError(f"sim --slcan printed no options: {proc.communicate()[1]}")
+        words = options.split()
+        device = words[words.index("-c") + 1]
+        bitrate = int(words[words.index("-b") + 1])
+        link_kw.setdefault("sdo_timeout", TEST_REPLY_TIMEOUT_S)
+        link_kw.setdefault("sleep_after_open", 0)  # python-can's slcan waits 2 s for a USB adapter's reset
+        address = LinkAddress("canopen", interface="slcan", channel=device, bitrate=bitrate)
+        link = make_link(address, profile or load_profile(), **link_kw)
+        link.open()
+        try:
+            yield link
+        finally:
+            link.close()
+    finally:
+        proc.terminate()
+        proc.communicate(timeout=30)
+
+
+SLCAN_HERE = "can-slcan-pty"
+"""The CAN link kind through python-can's real ``slcan`` driver in this process: the virtual block
+on a virtual bus behind the emulated slcan adapter on a pseudo-terminal (the block's fault hooks
+at hand, unlike :data:`SLCAN`'s second process). Not in :data:`LINKS`: a few of the link tests
+run on it (tests/test_can_slcan.py), the driver reads its port a byte at a time."""
+_TRANSPORTS[SLCAN_HERE] = ("can", {})
+
+
+@contextlib.contextmanager
+def _behind_slcan(block, make, speed, start: bool):
+    """Serve ``block`` behind an slcan adapter on a pty; yield (block, server, link) with the link
+    on python-can's slcan interface to it (opened, streaming when ``start``)."""
+    from sinsbench.link import LinkAddress
+    from sinsbench.sim.harness import serve
+    from sinsbench.sim.slcan_adapter import SlcanAdapter
+
+    channel = f"slcan-test-{os.getpid()}-{id(block)}"
+    pace = 1.0 if speed is None else speed  # real time unless asked: the driver's CPU grows with the frame rate
+    with serve(block, "can", pace, interface="virtual", channel=channel) as served, SlcanAdapter(channel) as adapter:
+        address = LinkAddress("canopen", interface="slcan", channel=adapter.device, bitrate=adapter.bitrate)
+        link = make(address, sleep_after_open=0)
+        link.open()
+        try:
+            if start:
+                link.start_stream()
+            yield block, served.server, link
+        finally:
+            link.close()
 
 
 HANG_S = 120.0
