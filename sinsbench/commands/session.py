@@ -41,6 +41,7 @@ if TYPE_CHECKING:
     from sinsbench.core.plan import Plan
     from sinsbench.core.site import Site
     from sinsbench.files.device_profile import DeviceProfile
+    from sinsbench.history.hook import SessionHistory
     from sinsbench.link import BlockLink
     from sinsbench.session.result import SessionResult
     from sinsbench.session.runner import Session, SessionConfig
@@ -231,6 +232,26 @@ def _check_record(args: argparse.Namespace) -> None:
         resolve_target(args.history)  # neither a path nor postgresql://: exit 2 naming --history, no link opened
 
 
+def _with_history_prior(
+    profile: DeviceProfile, config: SessionConfig, site: Site, history: SessionHistory | None, serial: str | None
+) -> tuple[DeviceProfile, SessionConfig]:
+    """The profile and config a session runs with, given its block's history: the specified wander
+    widened to what the history measured (a block wandering beyond its spec), and the gyro prior:
+    the history's per-axis one when gyrocompassing (the east gyro is known to nothing else), else
+    the profile's ``[review] gyro_prior_deg_h``. A surveyed session keeps the profile's prior: its
+    gyros are measured by the data alone, so the history's jump check stays independent of it."""
+    from dataclasses import replace
+
+    prior = history.prior(serial) if history is not None else None
+    gyro: Any = profile.review.gyro_prior
+    if prior is not None:
+        if prior.wander != profile.noise.wander:
+            profile = replace(profile, noise=replace(profile.noise, wander=prior.wander))
+        if site.azimuth_rad is None and prior.gyro is not None:
+            gyro = prior.gyro
+    return profile, replace(config, gyro_prior=gyro)
+
+
 def _run(
     args: argparse.Namespace,
     out: Console,
@@ -257,15 +278,6 @@ def _run(
     except Exception:
         pass
     folder = Path(args.record) if args.record else default_record_dir(serial)
-    record = RecordWriter(folder, {"operator": args.operator, "notes": args.notes})
-    # what is known before the block is asked anything: a session that ends in identify (a link
-    # error, a wrong device) still leaves its meta.json; identify writes the whole one
-    record.meta(session_meta(__version__, info, profile.path, site, asdict(config), None, []))
-    link.start_capture(record.open_capture(info["kind"], args.capture_format))
-
-    def emit(ev: dict[str, Any]) -> None:
-        print(json.dumps(ev, default=jsonable), flush=True)
-
     history, where = None, getattr(args, "history", None)
     if where is None or where.lower() not in ("off", "none", "no"):
         from sinsbench.history.hook import SessionHistory
@@ -276,6 +288,18 @@ def _run(
                 emit(ev)
 
         history = SessionHistory(where, profile, None if args.json else out, history_event, folder)
+    # what the block's history knows, handed to the session as values: its measured wander and,
+    # gyrocompassing, its gyros (else the profile's gyro prior)
+    profile, config = _with_history_prior(profile, config, site, history, None if serial == "block" else serial)
+    record = RecordWriter(folder, {"operator": args.operator, "notes": args.notes})
+    # what is known before the block is asked anything: a session that ends in identify (a link
+    # error, a wrong device) still leaves its meta.json; identify writes the whole one
+    record.meta(session_meta(__version__, info, profile.path, site, asdict(config), None, []))
+    link.start_capture(record.open_capture(info["kind"], args.capture_format))
+
+    def emit(ev: dict[str, Any]) -> None:
+        print(json.dumps(ev, default=jsonable), flush=True)
+
     session = Session(
         link, profile, site, config, record, on_event=emit if args.json else None, link_info=info,
         history_check=history.check if history is not None else None, turntable=turntable,

@@ -19,7 +19,33 @@ GYRO_DRIFT_PRIOR = 10.0 * DEG_PER_H
 (10 °/h, the shipped profile's ``[review] g_limit_deg_h``, a few times the paper's Table 1 and 2
 drifts; the batch estimator's prior). Gyrocompassing, the east gyro is not observable, so its
 drift is known only to this prior and turns the azimuth by ``eps_E / (W_ie cos L)``: the prior
-enters the azimuth sigma. A block of a better grade states a smaller one."""
+enters the azimuth sigma. A block of a better grade states a smaller one (the profile's
+``[review] gyro_prior_deg_h``); a block with a history states what its history knows
+(:class:`GyroPrior`)."""
+
+
+@dataclass(frozen=True)
+class GyroPrior:
+    """What is known of the gyro corrections before a session (the block's history): per body
+    axis the expected correction and its 1σ, rad/s. Gyrocompassing, the east gyro is known only
+    to it: the north is found from the mean rate with ``mean_b`` added (a correction is added to
+    the lab bias, as compensation adds it), and the azimuth sigma carries ``sigma_b`` along the
+    east (method.md, "The block's history as a prior")."""
+
+    mean_b: tuple[float, float, float]
+    sigma_b: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        for name in ("mean_b", "sigma_b"):
+            v = getattr(self, name)
+            if len(v) != 3 or not all(math.isfinite(x) for x in v):
+                raise ValueError(f"GyroPrior.{name} must be three finite values (rad/s), got {v!r}")
+        if not all(x > 0.0 for x in self.sigma_b):
+            raise ValueError(f"GyroPrior.sigma_b must be > 0 on every axis, got {self.sigma_b!r}")
+
+    def along(self, u_b: NDArray[np.float64]) -> float:
+        """The prior 1σ of the gyro correction along the unit body vector ``u_b``, rad/s."""
+        return float(np.sqrt(np.sum((np.asarray(self.sigma_b) * u_b) ** 2)))
 
 
 @dataclass(frozen=True)
@@ -82,12 +108,14 @@ def align(
     DTH: NDArray[np.float64],
     dt: float,
     site: Site,
-    gyro_drift_sigma: float = GYRO_DRIFT_PRIOR,
+    gyro_drift_sigma: float | GyroPrior = GYRO_DRIFT_PRIOR,
 ) -> Alignment:
     """Align on still compensated increments ``DV`` (m/s) and ``DTH`` (rad), shape (n, 3).
 
     ``gyro_drift_sigma`` (rad/s): prior 1σ of the east gyro drift, for the gyrocompass azimuth
-    sigma (:data:`GYRO_DRIFT_PRIOR`).
+    sigma (:data:`GYRO_DRIFT_PRIOR`); or a :class:`GyroPrior`, whose mean is added to the
+    measured rate (as compensation adds a correction) before the north is found and whose 1σ
+    along the east enters the azimuth sigma.
 
     With ``site.azimuth_rad`` set: up from the mean specific force, tangent axis 1 along the
     horizontal projection of ``site.reference_axis_b``. Without it: gyrocompassing, north from the
@@ -115,14 +143,15 @@ def align(
         raise ValueError(
             f"gyrocompassing is not possible at latitude {math.degrees(site.latitude_rad):.1f}°: give the azimuth"
         )
-    w_h = w_b - np.dot(w_b, up_b) * up_b
+    prior_mean = np.asarray(gyro_drift_sigma.mean_b) if isinstance(gyro_drift_sigma, GyroPrior) else np.zeros(3)
+    w_e = w_b + prior_mean  # the Earth's rate: the mean rate with the known correction added, as compensation adds it
+    w_h = w_e - np.dot(w_e, up_b) * up_b
     north_b = w_h / np.linalg.norm(w_h)
     east_b = np.cross(north_b, up_b)
     C_bt = tangent_from_up_and_reference(up_b, site.reference_axis_b)
     h = C_bt[0]
     az = math.atan2(float(np.dot(h, east_b)), float(np.dot(h, north_b))) % (2 * math.pi)
     az_noise = float(np.sqrt(np.sum((w_sig * east_b) ** 2))) / horiz
-    az_sigma = math.hypot(az_noise, gyro_drift_sigma / horiz)
-    return Alignment(
-        C_bt, az, "gyrocompass", az_sigma, tilt_sigma, f_b, w_b, DV.shape[0] * dt, az_noise, gyro_drift_sigma, horiz
-    )
+    eps_e = gyro_drift_sigma.along(east_b) if isinstance(gyro_drift_sigma, GyroPrior) else float(gyro_drift_sigma)
+    az_sigma = math.hypot(az_noise, eps_e / horiz)
+    return Alignment(C_bt, az, "gyrocompass", az_sigma, tilt_sigma, f_b, w_b, DV.shape[0] * dt, az_noise, eps_e, horiz)

@@ -31,6 +31,9 @@ class ReviewLimits:
             attitude before it, rad; zero-mean sway leaves at most 0.22 of its amplitude in it.
         motion_window_s: the sliding window of the mean-force and net-turn tests, s (long against
             sway periods).
+        gyro_prior: prior 1σ of each gyro correction without a history, rad/s: what the block may
+            have drifted by since the lab (the batch fit's gyro prior and, gyrocompassing, the east
+            gyro's, which sets the azimuth sigma); a block with a history gets its history's.
     """
 
     f_limit: float = 1.0 * MG
@@ -45,6 +48,7 @@ class ReviewLimits:
     motion_scatter: float = 0.5
     motion_angle: float = 0.025 * DEG
     motion_window_s: float = 10.0
+    gyro_prior: float = 10.0 * DEG_PER_H
 
     @property
     def still(self) -> StillLimits:
@@ -64,12 +68,18 @@ class HistoryLimits:
         min_sessions: earlier trusted sessions of the block needed before it checks.
         due_days: a trend that leaves the review's limits within this many days says the block
             is due for lab calibration (a warning only).
+        accel_turn_on, gyro_turn_on: the block's turn-on repeatability, 1σ per axis, m/s² and rad/s:
+            the scatter between power-ups its spec allows beside its wander (sinsbench/history/wander.py).
+        wander_alpha: the false-alarm rate of the history's test of a wander beyond the spec.
     """
 
     jump_sigma: float = 5.0
     on_jump: str = "no-go"
     min_sessions: int = 3
     due_days: float = 180.0
+    accel_turn_on: float = 30.0 * UG
+    gyro_turn_on: float = 0.2 * DEG_PER_H
+    wander_alpha: float = 0.01
 
 
 @dataclass(frozen=True)

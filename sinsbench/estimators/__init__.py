@@ -6,8 +6,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import asdict
+from dataclasses import asdict, replace
 
+from sinsbench.core.alignment import GyroPrior
 from sinsbench.core.allan import WanderSpec
 from sinsbench.core.coefficients import CoefficientSet
 from sinsbench.core.countdown import Countdown
@@ -39,6 +40,7 @@ def make_estimator(
     lsb: tuple[float, float] | None = None,
     plan: Plan | None = None,
     wander: WanderSpec | None = None,
+    gyro_prior: float | GyroPrior | None = None,
 ) -> Estimator:
     """A fresh estimator by name, with its default parameters, for sample time ``dt`` (s), the
     countdown's shape and the block's dv and dth LSBs (m/s, rad: the batch estimator's noise
@@ -49,10 +51,18 @@ def make_estimator(
     (:class:`~.batch.BatchConfig`'s fields of the same names); None: none specified. The paper's
     estimator has no wander model and ignores it.
 
+    ``gyro_prior``: the batch fit's gyro prior: a 1σ (rad/s, the profile's ``[review]
+    gyro_prior_deg_h``) or what the block's history knows (:class:`~sinsbench.core.alignment.GyroPrior`);
+    None: :data:`~sinsbench.core.alignment.GYRO_DRIFT_PRIOR`.
+
     With a pose ``plan`` of more than one dwell (:mod:`sinsbench.core.plan`), ``batch`` is the
     fit over all the dwells (:class:`~.dwells.PlanEstimator`; the countdown's stages must be the
     plan's ``total_stages``) and ``paper`` is refused: it is single-pose only."""
     batch = BatchConfig(lsb=lsb, **asdict(wander or WanderSpec()))
+    if isinstance(gyro_prior, GyroPrior):
+        batch = replace(batch, gyro_prior=gyro_prior)
+    elif gyro_prior is not None:
+        batch = replace(batch, prior_g_sigma=float(gyro_prior))
     if plan is not None and plan.poses > 1:
         if name == "batch":
             return PlanEstimator(lab, site, dt, countdown, plan, PlanConfig(batch=batch))

@@ -13,7 +13,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from sinsbench.core.alignment import Alignment, align
+from sinsbench.core.alignment import Alignment, GyroPrior, align
 from sinsbench.core.coefficients import CoefficientSet, Corrections
 from sinsbench.core.countdown import Countdown
 from sinsbench.core.error_model import compensate
@@ -250,8 +250,9 @@ class EstimatorBase:
         self.stages: list[StageResult] = []
 
     @property
-    def gyro_drift_prior(self) -> float:
-        """Prior 1σ of the east gyro drift for the gyrocompass azimuth sigma, rad/s."""
+    def gyro_drift_prior(self) -> float | GyroPrior:
+        """Prior 1σ of the east gyro drift for the gyrocompass azimuth sigma, rad/s (or what the
+        block's history knows of each gyro, :class:`~sinsbench.core.alignment.GyroPrior`)."""
         raise NotImplementedError
 
     def stage_samples(self) -> int:

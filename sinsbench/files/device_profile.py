@@ -312,6 +312,10 @@ def _read_history(t: Table | None) -> HistoryLimits:
     d = HistoryLimits()
     if t is None:
         return d
+
+    def scaled(key: str, default_si: float, scale: float, unit: str, lo: float) -> float:
+        return t.number(key, lo=lo, hi=1e5, unit=unit) * scale if t.has(key) else default_si  # a default stays exact
+
     on_jump = t.string("on_jump", d.on_jump)
     if on_jump not in ("warn", "no-go"):
         raise ConfigError(f'{t.source}: key \'{t.path}on_jump\' must be "warn" or "no-go", got {on_jump!r}')
@@ -320,6 +324,9 @@ def _read_history(t: Table | None) -> HistoryLimits:
         on_jump=on_jump,
         min_sessions=t.integer("min_sessions", d.min_sessions, lo=1, hi=100000),
         due_days=t.number("due_days", d.due_days, lo=0.0, hi=36525.0, unit="days"),
+        accel_turn_on=scaled("accel_turn_on_ug", d.accel_turn_on, UG, "µg", 0.0),
+        gyro_turn_on=scaled("gyro_turn_on_deg_h", d.gyro_turn_on, DEG_PER_H, "°/h", 0.0),
+        wander_alpha=t.number("wander_alpha", d.wander_alpha, lo=1e-9, hi=0.5),
     )
     t.finish()
     return h
@@ -487,6 +494,11 @@ def _read_review(t: Table, fl: dict[str, tuple[float, str]]) -> ReviewLimits:
         motion_scatter=capped("motion_scatter_m_s2", d.motion_scatter, 1.0, "m/s²", *fl["motion_scatter"]),
         motion_angle=capped("motion_angle_deg", d.motion_angle, DEG, "°", *fl["motion_angle"]),
         motion_window_s=window,
+        gyro_prior=(
+            t.number("gyro_prior_deg_h", lo=1e-6, hi=1e3, unit="°/h") * DEG_PER_H
+            if t.has("gyro_prior_deg_h")
+            else d.gyro_prior
+        ),
     )
     t.finish()
     return r

@@ -5,6 +5,9 @@ finding out; no I/O).
   (:mod:`.trend`) from its earlier sessions: more than ``jump_sigma`` σ from the predicted value
   is a warning or a NO-GO as the profile's ``[history] on_jump`` says — "g_b Y is 6.2 σ from this
   block's trend: damaged or swapped block?".
+* **A wander beyond the spec.** Each sensor group's scatter between sessions about its trend is
+  tested against the sessions' σ, the turn-on repeatability and the specified wander
+  (:mod:`.wander`): beyond them is a warning with the factor — "g_b wanders beyond its spec: …".
 * **Due for the lab.** A trend whose line leaves the review's limits within ``due_days`` says
   so: "due for lab calibration by …". It never stops a session.
 
@@ -22,10 +25,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from sinsbench.core.allan import WanderSpec
 from sinsbench.core.review_limits import HistoryLimits, ReviewLimits
 from sinsbench.core.units import DEG_PER_H, MG
 from sinsbench.history.entry import AXES, KINDS, Correction, SessionEntry
 from sinsbench.history.trend import Trend, fit_trend
+from sinsbench.history.wander import Scatter, scatters
 from sinsbench.session.review import Review
 
 MONTH_S = 365.25 / 12 * 86400.0
@@ -91,7 +96,7 @@ class Finding:
     Attributes:
         sessions: earlier sessions the trends rest on (the most any axis had).
         predictions: per correction name, the trend's (value, 1σ) at the session's time, SI.
-        jumps, due: see the module doc.
+        jumps, due, wander: see the module doc (``wander``: the groups beyond their spec).
         no_go: a jump and the profile's ``on_jump = "no-go"``.
         note: why nothing was checked (too few sessions), or "".
     """
@@ -101,10 +106,11 @@ class Finding:
     jumps: list[Jump] = field(default_factory=list)
     due: list[Due] = field(default_factory=list)
     no_go: bool = False
+    wander: list[Scatter] = field(default_factory=list)
     note: str = ""
 
     def messages(self) -> list[str]:
-        return [j.message() for j in self.jumps] + [d.message() for d in self.due]
+        return [j.message() for j in self.jumps] + [w.message() for w in self.wander] + [d.message() for d in self.due]
 
     def to_dict(self) -> dict[str, object]:
         return {
@@ -114,6 +120,7 @@ class Finding:
                        "predicted_sigma_si": j.predicted_sigma} for j in self.jumps],
             "due": [{"name": d.name, "date_utc": _date(d.date_s), "limit_si": d.limit} for d in self.due],
             "no_go": self.no_go,
+            "wander": [w.to_dict() for w in self.wander],
             "messages": self.messages(),
             "note": self.note,
         }
@@ -144,8 +151,10 @@ def check_block(
     coefficient_crc: int | None,
     limits: HistoryLimits,
     review_limits: ReviewLimits,
+    spec: WanderSpec | None = None,
 ) -> Finding:
-    """The history's finding on a new session's corrections at ``now_s`` (UNIX s); see the module doc."""
+    """The history's finding on a new session's corrections at ``now_s`` (UNIX s); see the module
+    doc. ``spec``: the profile's specified wander (None: none specified)."""
     base = baseline(past, coefficient_crc)
     predictions: dict[str, tuple[float, float]] = {}
     jumps: list[Jump] = []
@@ -175,7 +184,12 @@ def check_block(
             f"the block has {most} earlier trusted session(s) with this lab set: the history checks from "
             f"{limits.min_sessions} on"
         )
-    return Finding(most, predictions, jumps, due, bool(jumps) and limits.on_jump == "no-go", note)
+    wander = []
+    if len(base) >= limits.min_sessions:
+        wander = [s for s in scatters(base, spec or WanderSpec(), limits) if s.beyond]
+    return Finding(
+        most, predictions, jumps, due, no_go=bool(jumps) and limits.on_jump == "no-go", wander=wander, note=note
+    )
 
 
 def apply_finding(verdict: Review, finding: Finding) -> Review:

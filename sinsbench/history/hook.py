@@ -19,8 +19,9 @@ from rich.markup import escape
 
 from sinsbench.estimators.base import Estimate
 from sinsbench.files.device_profile import DeviceProfile
-from sinsbench.history.check import apply_finding, check_block
+from sinsbench.history.check import apply_finding, baseline, check_block
 from sinsbench.history.entry import Correction
+from sinsbench.history.wander import BlockPrior, block_prior
 from sinsbench.session.review import Review
 
 OFF = ("off", "none", "no")
@@ -104,6 +105,22 @@ class SessionHistory:
         now = time.time() if now_s is None else now_s
         return check_block(past, [], now, crc, self.profile.history, self.profile.review).predictions
 
+    def prior(self, serial: str | None, now_s: float | None = None) -> BlockPrior | None:
+        """What this block's history hands a new session before it starts (its newest session's
+        lab set, as :meth:`predicted`): the wander it measured and what it knows of each gyro
+        (:func:`sinsbench.history.wander.block_prior`); None when it cannot be reached (said once)."""
+        if serial is None or self.failure is not None:
+            return None
+        try:
+            past = self._open().sessions(str(serial))
+        except Exception as exc:
+            self._unreachable(exc)
+            return None
+        crc = past[-1].coefficient_crc if past else None
+        now = time.time() if now_s is None else now_s
+        h = self.profile.history
+        return block_prior(baseline(past, crc), now, self.profile.noise.wander, h)
+
     def check(self, identity: dict[str, Any], est: Estimate, verdict: Review) -> Review:
         """The Session's ``history_check``: the review with the history's finding applied."""
         serial = identity.get("serial")
@@ -118,6 +135,7 @@ class SessionHistory:
                 identity.get("coefficient_crc"),
                 self.profile.history,
                 self.profile.review,
+                self.profile.noise.wander,
             )
         except Exception as exc:  # the history is a help, never a launch's blocker
             self._unreachable(exc)

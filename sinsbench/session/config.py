@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from sinsbench.core.alignment import GyroPrior
 from sinsbench.core.countdown import Countdown, check_countdown
 from sinsbench.estimators import ESTIMATORS, check_session_length
 
@@ -38,6 +39,10 @@ class SessionConfig:
             plan), write them into 0x2100 subs 1–6 with 0x2300, verified, not stored (``f_b`` is
             then the bias alone); False: 0x2300 only, the scale errors folded into ``f_b`` at the
             launch pose.
+        gyro_prior: the batch fit's gyro prior (:func:`sinsbench.estimators.make_estimator`): the
+            profile's 1σ (rad/s, ``[review] gyro_prior_deg_h``) or what the block's history knows
+            (:class:`~sinsbench.core.alignment.GyroPrior`, handed in by the command); None: the
+            estimator's default. Kept in the record, so a replay runs with the same.
     """
 
     align_seconds: float = 60.0
@@ -56,6 +61,7 @@ class SessionConfig:
     plan_stages: int | None = None
     slew_rate_rad_s: float = math.radians(3.0)
     write_scale: bool = True
+    gyro_prior: float | GyroPrior | None = None
 
     def __post_init__(self) -> None:
         if self.estimator not in ESTIMATORS:
@@ -74,6 +80,8 @@ class SessionConfig:
         Countdown(self.stages, self.stage_seconds, self.mark_seconds)  # validates the stage shape
         if not (math.isfinite(self.slew_rate_rad_s) and self.slew_rate_rad_s > 0):
             raise ValueError(f"the slew rate must be a positive number of rad/s, got {self.slew_rate_rad_s!r}")
+        if isinstance(self.gyro_prior, float | int) and not (math.isfinite(self.gyro_prior) and self.gyro_prior > 0):
+            raise ValueError(f"the gyro prior must be a positive number of rad/s, got {self.gyro_prior!r}")
         if self.plan_stages is not None and not 1 <= self.plan_stages <= 10:
             raise ValueError(f"stages per pose must be 1..10, got {self.plan_stages!r}")
 

@@ -108,7 +108,7 @@ class PlanCountdown:
                 try:
                     est = make_estimator(
                         cfg.estimator, ctx.lab, ctx.site, ctx.dt, countdown, (ident["dv_lsb"], ident["dth_lsb"]),
-                        plan=plan, wander=ctx.profile.noise.wander,
+                        plan=plan, wander=ctx.profile.noise.wander, gyro_prior=cfg.gyro_prior,
                     )
                 except ValueError as exc:  # a multi-pose plan for a single-pose estimator
                     raise NothingWritten(f"{exc}; nothing was written") from None

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from sinsbench.core.alignment import GyroPrior
 from sinsbench.core.allan import WanderSpec
 from sinsbench.core.countdown import Countdown
 from sinsbench.core.plan import Dwell, Plan
@@ -85,6 +86,19 @@ WRITE_EVENTS = ("written", "write-failed", "folded", "fold-failed")
 """The write-back's events; the last one says what the result's ``written`` block must say."""
 AFTER_RESULT = ("warning",)
 """Events that may follow the ``result`` event (the read-back of the block for the record)."""
+
+
+def recorded_gyro_prior(value: Any, folder: Path) -> float | GyroPrior | None:
+    """The gyro prior the session's estimator was given, as the record's config keeps it (a 1σ
+    in rad/s, a history's per-axis mean and 1σ, or none); RecordError when it is neither."""
+    if value is None:
+        return None
+    try:
+        if isinstance(value, dict):
+            return GyroPrior(tuple(value["mean_b"]), tuple(value["sigma_b"]))
+        return float(value)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise RecordError(f"{folder}/meta.json config.gyro_prior is malformed ({exc}): truncated or tampered") from None
 
 
 def _load(folder: Path, name: str) -> dict[str, Any]:
@@ -414,6 +428,7 @@ def _replay(folder: Path) -> Replay:
         (ident["dv_lsb"], ident["dth_lsb"]),
         plan=plan,
         wander=wander,
+        gyro_prior=recorded_gyro_prior(cfg.get("gyro_prior"), folder),
     )
     aligned = None
     stage_results = []

@@ -210,7 +210,7 @@ class Session:
         ident = self.view.identity
         est = make_estimator(
             cfg.estimator, ctx.lab, self.site, ctx.dt, cfg.countdown, (ident["dv_lsb"], ident["dth_lsb"]),
-            wander=self.profile.noise.wander,
+            wander=self.profile.noise.wander, gyro_prior=cfg.gyro_prior,
         )
         k = 1
         need_align = True

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from sinsbench.core.alignment import GYRO_DRIFT_PRIOR
+from sinsbench.core.alignment import GYRO_DRIFT_PRIOR, GyroPrior
 
 
 @dataclass(frozen=True)
@@ -55,6 +55,10 @@ class BatchConfig:
             cannot tell a gyro bias instability of a few tenths of °/h from none (it gains ~1.5 in
             log-likelihood, where the prior favours steady by 4.8), so its sigma must come from the spec.
         accel_bias_tau_s, gyro_bias_tau_s: its correlation times, s.
+        gyro_prior: what the block's history knows of the gyro corrections (per axis mean and
+            1σ, rad/s), or None: zero ± ``prior_g_sigma``. It is the fit's initial gyro state and
+            covariance and the gyrocompass' east-gyro prior; the observability test still judges
+            against ``prior_g_sigma`` (what the data shrank, not what the history knew).
     """
 
     block_seconds: float = 1.0
@@ -75,6 +79,7 @@ class BatchConfig:
     gyro_bias_instability: float = 0.0
     accel_bias_tau_s: float = 600.0
     gyro_bias_tau_s: float = 600.0
+    gyro_prior: GyroPrior | None = None
 
     def __post_init__(self) -> None:
         for k in ("accel_bias_instability", "gyro_bias_instability", "accel_rrw", "gyro_rrw"):
@@ -85,6 +90,22 @@ class BatchConfig:
             v = getattr(self, k)
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"BatchConfig.{k} must be a finite time > 0 s, got {v!r}")
+
+    @property
+    def east_gyro_prior(self) -> float | GyroPrior:
+        """The gyrocompass' east-gyro prior (:func:`sinsbench.core.alignment.align`): the history's,
+        else the isotropic ``prior_g_sigma``."""
+        return self.prior_g_sigma if self.gyro_prior is None else self.gyro_prior
+
+    def gyro_prior_state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The fit's initial gyro correction and its covariance, rad/s and (rad/s)² (a history's
+        prior less the specified Gauss–Markov variance, which the wander state carries)."""
+        if self.gyro_prior is None:
+            return np.zeros(3), np.eye(3) * self.prior_g_sigma**2
+        # the prior is of the whole bias at a new power-up: its Gauss–Markov part is the wander state's
+        var = np.asarray(self.gyro_prior.sigma_b) ** 2
+        var = np.maximum(var - self.gyro_bias_instability**2, 0.1 * var)
+        return np.asarray(self.gyro_prior.mean_b, dtype=float), np.diag(var)
 
     def floor_mode(self, j: int) -> tuple[float, float, float]:
         """``(mode, a, b)`` of sensor group ``j`` (0 accelerometers, 1 gyros) in every hypothesis

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from sinsbench.core.alignment import align
+from sinsbench.core.alignment import GyroPrior, align
 from sinsbench.core.coefficients import CoefficientSet, Corrections
 from sinsbench.core.countdown import Countdown
 from sinsbench.core.site import Site
@@ -28,7 +28,7 @@ def solve(
     """The fit on compensated still (or swaying) increments ``DV`` (m/s), ``DTH`` (rad), aligned
     on the same data; ``temperature_c`` per sample, °C (None or NaN: none)."""
     cfg = config or BatchConfig()
-    al = align(DV, DTH, dt, site, cfg.prior_g_sigma)
+    al = align(DV, DTH, dt, site, cfg.east_gyro_prior)
     acc = _Accumulator(al, site, dt, cfg)
     acc.add(DV, DTH, temperature_c)
     return acc.solution(final=True)
@@ -61,8 +61,8 @@ class BatchEstimator(EstimatorBase):
         self._pending: tuple[int, NDArray[np.float64], _Accumulator] | None = None  # (samples, last row, state)
 
     @property
-    def gyro_drift_prior(self) -> float:
-        return self.config.prior_g_sigma
+    def gyro_drift_prior(self) -> float | GyroPrior:
+        return self.config.east_gyro_prior
 
     def _aligned(
         self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64], temperature_c: NDArray[np.float64] | None

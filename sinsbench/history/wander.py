@@ -1,0 +1,252 @@
+"""What a block's history knows that one session cannot see (pure: stored sessions in, numbers
+out; no I/O): the session-to-session scatter of each sensor group's corrections about their trend
+tested against the sessions' own σ, the turn-on repeatability and the specified wander (a χ² test;
+its Birge ratio and the wander it measures, :func:`group_scatter`), and the prior a new session
+takes from it (:func:`block_prior`: the specified wander widened to what was measured, and each
+gyro correction's expected value and 1σ). Sessions within a day of each other are the block's
+scatter, never its trend. The equations are in docs/method.md, "The block's history as a prior".
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sinsbench.core.alignment import GyroPrior
+from sinsbench.core.allan import WanderSpec
+from sinsbench.core.review_limits import HistoryLimits
+from sinsbench.core.units import DEG_PER_H, UG
+from sinsbench.history.entry import KINDS, SessionEntry
+
+DAY_S = 86400.0
+"""Sessions spanning less than this are fitted a constant (their scatter), not a line, s."""
+
+
+@dataclass(frozen=True)
+class AxisSeries:
+    """One correction over the sessions that observed it: times (UNIX s), estimates and their 1σ (SI)."""
+
+    t_s: NDArray[np.float64]
+    y: NDArray[np.float64]
+    sigma: NDArray[np.float64]
+
+    @property
+    def linear(self) -> bool:
+        """A line only over three sessions or more spanning a day or more."""
+        return self.y.size >= 3 and float(np.ptp(self.t_s)) >= DAY_S
+
+    def design(self, t_s: float | None = None) -> NDArray[np.float64]:
+        t0 = float(self.t_s.mean())
+        t = self.t_s if t_s is None else np.array([t_s])
+        return np.column_stack([np.ones(t.size), t - t0]) if self.linear else np.ones((t.size, 1))
+
+    def fit(self, extra_var: float) -> tuple[NDArray[np.float64], NDArray[np.float64], float, int]:
+        """Weighted least squares with weights ``1 / (σ_i² + extra_var)``: (coefficients,
+        covariance, χ², degrees of freedom)."""
+        A = self.design()
+        w = 1.0 / (self.sigma**2 + extra_var)
+        cov = np.asarray(np.linalg.inv(A.T @ (A * w[:, None])), dtype=np.float64)
+        x: NDArray[np.float64] = cov @ (A.T @ (w * self.y))
+        r = self.y - A @ x
+        return x, cov, float(np.sum(w * r**2)), int(self.y.size - A.shape[1])
+
+
+def series(sessions: Sequence[SessionEntry], kind: str, axis: int) -> AxisSeries:
+    """The finite, observed estimates of one correction over ``sessions``."""
+    rows = [
+        (e.started_s, c.value, c.sigma)
+        for e in sessions
+        if (c := e.correction(kind, axis)) is not None
+        and c.observable
+        and math.isfinite(c.value)
+        and math.isfinite(c.sigma)
+        and c.sigma > 0
+    ]
+    a = np.array(rows, dtype=float).reshape(-1, 3)
+    return AxisSeries(a[:, 0], a[:, 1], a[:, 2])
+
+
+@dataclass(frozen=True)
+class Scatter:
+    """One sensor group's scatter between sessions against what its spec allows.
+
+    Attributes:
+        kind: ``f_b`` or ``g_b``.
+        sessions: the most sessions any of its axes had; dof: the degrees of freedom pooled over axes.
+        chi2: Σ r² / (σ_i² + turn_on² + spec²) over the axes' residuals about their trends.
+        threshold: the χ² quantile at ``1 - alpha`` with ``dof`` degrees of freedom.
+        spec: the specified bias instability (1σ), SI; turn_on: the turn-on repeatability, SI.
+        measured: the wander the history measures: the ``s`` for which Σ r² / (σ_i² + turn_on² + s²)
+            equals ``dof`` (0 when the scatter is within the sessions' σ and the turn-on), SI.
+    """
+
+    kind: str
+    sessions: int
+    dof: int
+    chi2: float
+    threshold: float
+    spec: float
+    turn_on: float
+    measured: float
+
+    @property
+    def beyond(self) -> bool:
+        """The scatter is beyond the spec at the test's false-alarm rate."""
+        return self.dof >= 1 and self.chi2 > self.threshold
+
+    @property
+    def birge(self) -> float:
+        """The Birge ratio √(χ²/dof) against the spec (1 for a block within it)."""
+        return math.sqrt(self.chi2 / self.dof) if self.dof >= 1 else math.nan
+
+    @property
+    def factor(self) -> float:
+        """The measured wander over the specified one (inf without a spec)."""
+        return self.measured / self.spec if self.spec > 0 else math.inf
+
+    def _unit(self, x: float) -> str:
+        return f"{x / UG:.1f} µg" if self.kind == "f_b" else f"{x / DEG_PER_H:.3f} °/h"
+
+    def message(self) -> str:
+        times = f"{self.factor:.1f} × the profile's {self._unit(self.spec)}" if self.spec > 0 else "no spec given"
+        return (
+            f"{self.kind} wanders beyond its spec: {self._unit(self.measured)} (1σ) measured over {self.sessions} "
+            f"sessions, {times} (Birge ratio {self.birge:.2f}, χ² {self.chi2:.1f} on {self.dof} dof); the "
+            f"session's fit carries the measured wander"
+        )
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "kind": self.kind,
+            "sessions": self.sessions,
+            "dof": self.dof,
+            "chi2": self.chi2,
+            "threshold": self.threshold,
+            "birge": self.birge,
+            "spec_si": self.spec,
+            "turn_on_si": self.turn_on,
+            "measured_si": self.measured,
+            "factor": self.factor,
+            "beyond": self.beyond,
+        }
+
+
+def _pooled_chi2(axes: Sequence[AxisSeries], extra_var: float) -> tuple[float, int]:
+    q, dof = 0.0, 0
+    for a in axes:
+        _, _, qa, da = a.fit(extra_var)
+        q, dof = q + qa, dof + da
+    return q, dof
+
+
+def group_scatter(
+    sessions: Sequence[SessionEntry], kind: str, spec: float, turn_on: float, alpha: float
+) -> Scatter | None:
+    """The scatter test of the module doc on one sensor group; None with no degree of freedom."""
+    from scipy.stats import chi2 as chi2_dist  # here, not at import: the CLI starts without scipy
+
+    axes = [a for i in range(3) if (a := series(sessions, kind, i)).y.size >= 2]
+    if not axes:
+        return None
+    base = turn_on**2
+    q, dof = _pooled_chi2(axes, base + spec**2)
+    if dof < 1:
+        return None
+    measured = 0.0
+    if _pooled_chi2(axes, base)[0] > dof:  # Paule–Mandel: χ²(s²) falls with s²; bisect on it
+        lo, hi = 0.0, max(float(max(np.var(a.y) for a in axes)) * 4.0, 1e-30)
+        while _pooled_chi2(axes, base + hi)[0] > dof:
+            hi *= 4.0
+        for _ in range(200):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if _pooled_chi2(axes, base + mid)[0] > dof else (lo, mid)
+            if hi - lo <= 1e-6 * hi:
+                break
+        measured = math.sqrt(hi)
+    n = max(a.y.size for a in axes)
+    return Scatter(kind, n, dof, q, float(chi2_dist.ppf(1.0 - alpha, dof)), spec, turn_on, measured)
+
+
+def scatters(sessions: Sequence[SessionEntry], spec: WanderSpec, limits: HistoryLimits) -> list[Scatter]:
+    """Both sensor groups' scatter tests (those with a degree of freedom)."""
+    out = []
+    for kind in KINDS:
+        s, on = (
+            (spec.accel_bias_instability, limits.accel_turn_on)
+            if kind == "f_b"
+            else (spec.gyro_bias_instability, limits.gyro_turn_on)
+        )
+        sc = group_scatter(sessions, kind, s, on, limits.wander_alpha)
+        if sc is not None:
+            out.append(sc)
+    return out
+
+
+def widened(spec: WanderSpec, found: Sequence[Scatter]) -> WanderSpec:
+    """The specified wander with each group set to what the history measured where that is more
+    (the point estimate: a block is warned of only when the test is sure, but its sigmas carry
+    what the history measured either way)."""
+    for sc in found:
+        if sc.kind == "f_b":
+            spec = replace(spec, accel_bias_instability=max(spec.accel_bias_instability, sc.measured))
+        else:
+            spec = replace(spec, gyro_bias_instability=max(spec.gyro_bias_instability, sc.measured))
+    return spec
+
+
+@dataclass(frozen=True)
+class BlockPrior:
+    """What a new session of a block takes from its history.
+
+    Attributes:
+        sessions: the trusted earlier sessions it rests on.
+        wander: the specified wander, widened where the history measured more (:func:`widened`).
+        scatter: the groups' scatter tests.
+        gyro: each gyro correction's expected value and 1σ at the session's time (None: fewer
+            than ``min_sessions`` sessions observed every gyro axis).
+    """
+
+    sessions: int
+    wander: WanderSpec
+    scatter: tuple[Scatter, ...] = ()
+    gyro: GyroPrior | None = None
+
+    @property
+    def beyond(self) -> list[Scatter]:
+        return [s for s in self.scatter if s.beyond]
+
+
+def gyro_prior(
+    sessions: Sequence[SessionEntry], now_s: float, wander: WanderSpec, turn_on: float, min_sessions: int
+) -> GyroPrior | None:
+    """Each gyro correction at ``now_s`` (UNIX s) as the history predicts it: the trend through the
+    sessions (weights ``1 / (σ_i² + turn_on² + s²)``, ``s`` the gyro wander ``wander`` states), and
+    its 1σ: the trend's own uncertainty, the turn-on repeatability and the wander (a new power-up
+    draws both afresh). None unless every axis has ``min_sessions`` sessions."""
+    extra = turn_on**2 + wander.gyro_bias_instability**2
+    mean, sig = [], []
+    for i in range(3):
+        a = series(sessions, "g_b", i)
+        if a.y.size < max(min_sessions, 1):
+            return None
+        x, cov, _, _ = a.fit(extra)
+        d = a.design(now_s)[0]
+        mean.append(float(d @ x))
+        sig.append(math.sqrt(float(d @ cov @ d) + extra))
+    return GyroPrior((mean[0], mean[1], mean[2]), (sig[0], sig[1], sig[2]))
+
+
+def block_prior(
+    sessions: Sequence[SessionEntry], now_s: float, spec: WanderSpec, limits: HistoryLimits
+) -> BlockPrior:
+    """The prior of the module doc from a block's trusted earlier sessions (see
+    :func:`sinsbench.history.check.baseline`), at ``now_s`` (UNIX s)."""
+    if len(sessions) < limits.min_sessions:
+        return BlockPrior(len(sessions), spec)
+    found = tuple(scatters(sessions, spec, limits))
+    w = widened(spec, found)
+    return BlockPrior(len(sessions), w, found, gyro_prior(sessions, now_s, w, limits.gyro_turn_on, limits.min_sessions))
