@@ -5,8 +5,8 @@ set, their estimates kept in a history and the last session run with what the hi
 
 * ``wander``: a block whose gyro bias wanders 3–5 × the profile's spec (Gauss–Markov 0.03–0.05 °/h,
   τ 300 s; the spec 0.01 °/h, τ 600 s), quiet's site and drift, ARW 0.005 °/√h, turn-on 0.02 °/h.
-  Per session index: the share of blocks whose history warns of a wander beyond the spec
-  (sessions before it in the history), and the gyro σ/RMS and worst |z| of that session's
+  Per session index: the share of blocks whose review warns of a wander beyond the spec (the
+  history's test over the sessions before it and this one), and the gyro σ/RMS and worst |z| of that session's
   estimate, run with the profile's spec or, from the fourth, the history's widened one.
 * ``gyrocompass``: a block of the same grade wandering at its spec, three surveyed sessions in
   its history, the fourth gyrocompassed at 45° latitude with the history's gyro prior: the
@@ -26,10 +26,12 @@ import numpy as np
 
 from sinsbench.core.alignment import GyroPrior
 from sinsbench.core.allan import WanderSpec
-from sinsbench.core.review_limits import HistoryLimits
+from sinsbench.core.countdown import Countdown
+from sinsbench.core.review_limits import HistoryLimits, ReviewLimits
 from sinsbench.core.units import DEG, DEG_PER_H, DEG_PER_SQRT_H
 from sinsbench.estimators.base import Estimate, run_on_record
 from sinsbench.estimators.batch import BatchConfig, BatchEstimator
+from sinsbench.history.check import check_block
 from sinsbench.history.entry import Correction, SessionEntry
 from sinsbench.history.hook import estimate_corrections
 from sinsbench.history.wander import block_prior
@@ -65,14 +67,23 @@ def block_spec(wander_deg_h: float, latitude_deg: float | None = None) -> BlockS
 
 
 def run_session(
-    spec: BlockSpec, seed: int, wander: WanderSpec, gyro_prior: GyroPrior | None = None, surveyed: bool = True
+    spec: BlockSpec,
+    seed: int,
+    wander: WanderSpec,
+    gyro_prior: GyroPrior | None = None,
+    surveyed: bool = True,
+    seconds: float = T_STILL,
 ) -> tuple[Estimate, SimRecord]:
-    """One power-up's estimate (the batch fit as a session builds it; ``surveyed`` False: the site
-    without its azimuth, gyrocompassing) and its record (the truth at its end, its attitude)."""
-    rec = simulate(spec, T_STILL, seed)
+    """One power-up's estimate over ``seconds`` of still data (the batch fit as a session builds it;
+    ``surveyed`` False: the site without its azimuth, gyrocompassing) and its record (the truth at
+    its end, its attitude)."""
+    rec = simulate(spec, seconds, seed)
     cfg = BatchConfig(lsb=(spec.dv_lsb, spec.dth_lsb), **asdict(wander), gyro_prior=gyro_prior)
     site = spec.site if surveyed else spec.site.with_azimuth(None)
-    est = run_on_record(BatchEstimator(spec.lab, site, rec.dt, config=cfg), rec.dv_raw, rec.dth_raw, T_ALIGN)
+    countdown = None if seconds == T_STILL else Countdown(1, seconds - T_ALIGN)  # else 3 × 60 s
+    est = run_on_record(
+        BatchEstimator(spec.lab, site, rec.dt, countdown, config=cfg), rec.dv_raw, rec.dth_raw, T_ALIGN
+    )
     return est, rec
 
 
@@ -95,8 +106,9 @@ def wander_case(blocks: int, sessions: int) -> list[list[str]]:
         past: list[SessionEntry] = []
         for k in range(sessions):
             prior = block_prior(past, T0 + k * DAY, SPEC, LIMITS)
-            warned[k] += bool(prior.beyond)
             est, rec = run_session(spec, 70000 + 100 * b + k, prior.wander)
+            found = check_block(past, estimate_corrections(est), T0 + k * DAY, 1, LIMITS, ReviewLimits(), SPEC)
+            warned[k] += bool(found.wander)
             z[k].append((est.corrections.g_b - rec.truth_end.g_b) / est.g_sigma_b)
             past.append(entry(est, k, f"W{b}"))
     rows = []

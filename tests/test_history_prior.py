@@ -26,7 +26,7 @@ from sinsbench.history.check import check_block
 from sinsbench.history.entry import Correction, SessionEntry
 from sinsbench.history.hook import SessionHistory
 from sinsbench.history.store import HistoryStore
-from sinsbench.history.wander import DAY_S, block_prior, scatters, series
+from sinsbench.history.wander import DAY_S, WIDENED_TAU_S, block_prior, scatters, series
 from sinsbench.session.config import SessionConfig
 from sinsbench.session.replay import recorded_gyro_prior
 
@@ -71,11 +71,11 @@ def test_a_block_wandering_beyond_its_spec_is_found_with_the_factor(seed: int) -
     that is never a NO-GO."""
     past = entries(seed, 8, 0.05 * DEG_PER_H)
     sc = gyro_scatter(past)
-    assert sc.beyond and sc.dof == 3 * (8 - 2) and sc.birge > 1.0  # a line per axis: eight sessions over a week
+    assert sc.beyond and sc.dof == 3 * (8 - 1) and sc.birge > 1.0  # a constant per axis: a week is scatter
     assert 0.025 * DEG_PER_H < sc.measured < 0.1 * DEG_PER_H
     assert sc.factor == pytest.approx(sc.measured / SPEC.gyro_bias_instability)
-    new = [c for c in past[-1].corrections]
-    f = check_block(past, new, T0 + 9 * DAY_S, 7, LIMITS, ReviewLimits(), SPEC)
+    # the review of an eighth session: the seven before it and its own estimate are the scatter
+    f = check_block(past[:-1], list(past[-1].corrections), past[-1].started_s, 7, LIMITS, ReviewLimits(), SPEC)
     assert [w.kind for w in f.wander] == ["g_b"] and not f.no_go
     d = f.to_dict()["wander"][0]  # type: ignore[index]
     assert d["kind"] == "g_b" and d["beyond"] and d["factor"] == pytest.approx(sc.factor)
@@ -92,10 +92,12 @@ def test_a_block_within_its_spec_is_not_warned_of(seed: int) -> None:
 
 
 def test_sessions_within_a_day_are_scatter_not_a_trend() -> None:
-    """Four sessions ten minutes apart are fitted a constant; the same a day apart, a line."""
+    """Four sessions ten minutes or a day apart are fitted a constant; four ten days apart, a line;
+    three a month apart still a constant (one degree of freedom per axis would be left)."""
     assert not series(entries(1, 4, 0.0, spacing_s=600.0), "g_b", 0).linear
-    assert series(entries(1, 4, 0.0, spacing_s=DAY_S), "g_b", 0).linear
-    assert not series(entries(1, 2, 0.0, spacing_s=10 * DAY_S), "g_b", 0).linear  # two points: no slope
+    assert not series(entries(1, 4, 0.0, spacing_s=DAY_S), "g_b", 0).linear
+    assert series(entries(1, 4, 0.0, spacing_s=10 * DAY_S), "g_b", 0).linear
+    assert not series(entries(1, 3, 0.0, spacing_s=30 * DAY_S), "g_b", 0).linear
 
 
 def test_the_prior_widens_the_wander_and_knows_the_gyros() -> None:
@@ -105,6 +107,7 @@ def test_the_prior_widens_the_wander_and_knows_the_gyros() -> None:
     p = block_prior(past, T0 + DAY_S, SPEC, LIMITS)
     sc = gyro_scatter(past)
     assert p.wander.gyro_bias_instability == pytest.approx(max(sc.measured, SPEC.gyro_bias_instability))
+    assert p.wander.gyro_bias_tau_s == WIDENED_TAU_S
     assert p.wander.accel_bias_instability >= SPEC.accel_bias_instability
     assert p.gyro is not None
     g = np.array([[c.value for c in e.corrections if c.kind == "g_b"] for e in past])

@@ -5,9 +5,10 @@ finding out; no I/O).
   (:mod:`.trend`) from its earlier sessions: more than ``jump_sigma`` σ from the predicted value
   is a warning or a NO-GO as the profile's ``[history] on_jump`` says — "g_b Y is 6.2 σ from this
   block's trend: damaged or swapped block?".
-* **A wander beyond the spec.** Each sensor group's scatter between sessions about its trend is
-  tested against the sessions' σ, the turn-on repeatability and the specified wander
-  (:mod:`.wander`): beyond them is a warning with the factor — "g_b wanders beyond its spec: …".
+* **A wander beyond the spec.** Each sensor group's scatter between sessions (the earlier
+  trusted ones and the new one) about its trend is tested against the sessions' σ, the turn-on
+  repeatability and the specified wander (:mod:`.wander`): beyond them is a warning with the
+  factor — "g_b wanders beyond its spec: …".
 * **Due for the lab.** A trend whose line leaves the review's limits within ``due_days`` says
   so: "due for lab calibration by …". It never stops a session.
 
@@ -185,8 +186,9 @@ def check_block(
             f"{limits.min_sessions} on"
         )
     wander = []
-    if len(base) >= limits.min_sessions:
-        wander = [s for s in scatters(base, spec or WanderSpec(), limits) if s.beyond]
+    if len(base) >= limits.min_sessions:  # the new session is one more power-up of the scatter
+        now = SessionEntry("", None, "", now_s, "", review_go=True, corrections=tuple(new))
+        wander = [s for s in scatters([*base, now], spec or WanderSpec(), limits) if s.beyond]
     return Finding(
         most, predictions, jumps, due, no_go=bool(jumps) and limits.on_jump == "no-go", wander=wander, note=note
     )

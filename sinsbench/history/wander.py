@@ -3,8 +3,8 @@ out; no I/O): the session-to-session scatter of each sensor group's corrections 
 tested against the sessions' own σ, the turn-on repeatability and the specified wander (a χ² test;
 its Birge ratio and the wander it measures, :func:`group_scatter`), and the prior a new session
 takes from it (:func:`block_prior`: the specified wander widened to what was measured, and each
-gyro correction's expected value and 1σ). Sessions within a day of each other are the block's
-scatter, never its trend. The equations are in docs/method.md, "The block's history as a prior".
+gyro correction's expected value and 1σ). Sessions less than a month apart are the block's
+scatter, never its trend (:data:`TREND_SPAN_S`). The equations are in docs/method.md, "The block's history as a prior".
 """
 
 from __future__ import annotations
@@ -23,7 +23,17 @@ from sinsbench.core.units import DEG_PER_H, UG
 from sinsbench.history.entry import KINDS, SessionEntry
 
 DAY_S = 86400.0
-"""Sessions spanning less than this are fitted a constant (their scatter), not a line, s."""
+"""A day, s."""
+TREND_SPAN_S = 30.0 * DAY_S
+"""A line is fitted only through 4 sessions or more spanning this (a month, s): over less, the
+sessions are the block's scatter (turn-on, wander), not its drift; a line through three points a
+day apart would leave one degree of freedom per axis to test the scatter with."""
+WIDENED_TAU_S = 120.0
+"""The correlation time the fit takes for a wander the history measured, s (the spec's if shorter):
+the history sees the wander's size at each power-up, not how fast it moves, and a shorter τ makes
+the end value of a 240–300 s countdown less certain, down to about 100 s (below, it averages out
+as white noise). On a block wandering 0.03–0.05 °/h with τ 300 s, the fit's gyro σ/RMS is 1.01
+with 120 s, 0.94 with 200 s, 0.87 with the true 300 s and 0.78 with the spec's 600 s."""
 
 
 @dataclass(frozen=True)
@@ -36,8 +46,8 @@ class AxisSeries:
 
     @property
     def linear(self) -> bool:
-        """A line only over three sessions or more spanning a day or more."""
-        return self.y.size >= 3 and float(np.ptp(self.t_s)) >= DAY_S
+        """A line only through four sessions or more spanning :data:`TREND_SPAN_S`."""
+        return self.y.size >= 4 and float(np.ptp(self.t_s)) >= TREND_SPAN_S
 
     def design(self, t_s: float | None = None) -> NDArray[np.float64]:
         t0 = float(self.t_s.mean())
@@ -187,14 +197,16 @@ def scatters(sessions: Sequence[SessionEntry], spec: WanderSpec, limits: History
 
 
 def widened(spec: WanderSpec, found: Sequence[Scatter]) -> WanderSpec:
-    """The specified wander with each group set to what the history measured where that is more
-    (the point estimate: a block is warned of only when the test is sure, but its sigmas carry
-    what the history measured either way)."""
+    """The specified wander with each group set to what the history measured where that is more,
+    with the correlation time :data:`WIDENED_TAU_S` (the point estimate: a block is warned of only
+    when the test is sure, but its sigmas carry what the history measured either way)."""
     for sc in found:
-        if sc.kind == "f_b":
-            spec = replace(spec, accel_bias_instability=max(spec.accel_bias_instability, sc.measured))
-        else:
-            spec = replace(spec, gyro_bias_instability=max(spec.gyro_bias_instability, sc.measured))
+        if sc.kind == "f_b" and sc.measured > spec.accel_bias_instability:
+            tau = min(spec.accel_bias_tau_s, WIDENED_TAU_S)
+            spec = replace(spec, accel_bias_instability=sc.measured, accel_bias_tau_s=tau)
+        elif sc.kind == "g_b" and sc.measured > spec.gyro_bias_instability:
+            tau = min(spec.gyro_bias_tau_s, WIDENED_TAU_S)
+            spec = replace(spec, gyro_bias_instability=sc.measured, gyro_bias_tau_s=tau)
     return spec
 
 
