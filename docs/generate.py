@@ -150,7 +150,7 @@ SHORT_DEMO = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds"
 """A short demo whose result holds every key of a written session (the keys, not the figures, are documented)."""
 
 NOTES = {
-    "status": "`written`, `no-go`, `aborted`, `link-error` or `unverified` "
+    "status": "`written`, `no-go`, `aborted`, `link-error`, `unverified` or `rolled-back` "
     "(its exit code: [exit-codes.md](exit-codes.md))",
     "message": "the outcome in one sentence, for people",
     "block": "the block's identity as read at identify (serial, vendor, product, revision, firmware)",

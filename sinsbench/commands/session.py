@@ -120,7 +120,7 @@ def _add_session_options(p: argparse.ArgumentParser) -> None:
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
-    demo = sub.add_parser("demo", help="the whole session on the built-in virtual SINS-R1 (drifted scenario)")
+    demo = sub.add_parser("demo", help="the whole session on the built-in virtual SINS-R1 (scenario quiet)")
     demo.add_argument(
         "--link",
         choices=("canopen", "uart"),
@@ -128,7 +128,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         help="canopen: a python-can virtual bus (default); uart: a pseudo-terminal",
     )
     demo.add_argument(
-        "--scenario", default="quiet", action=FilePath, help="the block's scenario (default quiet: drifted, still)"
+        "--scenario", default="quiet", action=FilePath, help="the block's scenario (default quiet: still, biases "
+        "0.02-0.05 mg and 1-2 °/h off its lab set)"
     )
     demo.add_argument("--seed", type=integer(0, 2**63 - 1), help="override the scenario's seed (0 or more)")
     demo.add_argument("--realtime", action="store_true", help="stream in real time (default: as fast as the link goes)")
@@ -262,6 +263,7 @@ def _run(
     extra: dict[str, Any] | None = None,
     config: SessionConfig | None = None,
     turntable: Turntable | None = None,
+    virtual: dict[str, Any] | None = None,
 ) -> tuple[SessionResult, Session]:
     from dataclasses import asdict
 
@@ -287,11 +289,16 @@ def _run(
             if args.json:
                 emit(ev)
 
-        history = SessionHistory(where, profile, None if args.json else out, history_event, folder)
+        history = SessionHistory(
+            where, profile, None if args.json else out, history_event, folder, virtual=virtual is not None
+        )
     # what the block's history knows, handed to the session as values: its measured wander and,
     # gyrocompassing, its gyros (else the profile's gyro prior)
     profile, config = _with_history_prior(profile, config, site, history, None if serial == "block" else serial)
-    record = RecordWriter(folder, {"operator": args.operator, "notes": args.notes})
+    meta_extra: dict[str, Any] = {"operator": args.operator, "notes": args.notes}
+    if virtual is not None:  # a virtual block (its scenario, seed): marked, and kept out of the fleet history
+        meta_extra["virtual_block"] = virtual
+    record = RecordWriter(folder, meta_extra)
     # what is known before the block is asked anything: a session that ends in identify (a link
     # error, a wrong device) still leaves its meta.json; identify writes the whole one
     record.meta(session_meta(__version__, info, profile.path, site, asdict(config), None, []))
@@ -461,6 +468,7 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
             {"demo_truth": {"f_b_m_s2": truth.f_b, "g_b_rad_s": truth.g_b}},
             config,
             table,
+            virtual={"scenario": sc.name, "seed": seed},
         )
         # the truth to compare, referred to the end of the countdown (bias wander and warm-up included)
         # and in the launch pose (a plan's last dwell)

@@ -8,6 +8,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from sinsbench.core.coefficients import Corrections
+from sinsbench.core.pose_check import gravity_dict
 from sinsbench.estimators.base import Estimate
 from sinsbench.session.context import SessionContext
 from sinsbench.session.poses import TurnCheck
@@ -62,6 +63,7 @@ def build_result(
     if noise is not None and noise.samples:
         out.extra["noise"] = noise.to_dict(cfg.stage_seconds)
     out.extra["wander_spec"] = ctx.profile.noise.wander.described()  # what the estimator was given
+    out.extra["gravity"] = gravity_dict(ctx.site)  # its error is in the vertical f_b, not a bias
     if plan is not None:
         out.extra["plan"] = {
             "name": plan.name,
