@@ -10,7 +10,8 @@ set, their estimates kept in a history and the last session run with what the hi
   estimate, run with the profile's spec or, from the fourth, the history's widened one.
 * ``gyrocompass``: a block of the same grade wandering at its spec, three surveyed sessions in
   its history, the fourth gyrocompassed at 45° latitude with the history's gyro prior: the
-  azimuth σ and its error/σ, and the north and up gyro corrections' σ/RMS.
+  azimuth σ and its error/σ, and the north, up and east gyro corrections' σ/RMS (the east is
+  written too, with the 1σ the history knows it to).
 
 The truth is the simulator's at the end of each record (``truth_end``). The history is the
 real :class:`~sinsbench.history.entry.SessionEntry` values a store keeps, a day apart."""
@@ -140,12 +141,13 @@ def gyrocompass_case(blocks: int) -> list[list[str]]:
         north_b, up_b = rec.C_rest[1], rec.C_rest[2]  # the true north and up in body axes (C_rest: body → ENU)
         e = est.corrections.g_b - rec.truth_end.g_b
         P = np.diag(est.g_sigma_b**2) if est.covariance is None else np.asarray(est.covariance)[3:, 3:]
-        zs.append([float(u @ e) / math.sqrt(float(u @ P @ u)) for u in (north_b, up_b)])
+        east_b = rec.C_rest[0]
+        zs.append([float(u @ e) / math.sqrt(float(u @ P @ u)) for u in (north_b, up_b, east_b)])
     z = np.array(zs)
     return [[
         f"{np.max(az_s) / DEG:.3f}", f"{1 / math.sqrt(float(np.mean(np.square(az_z)))):.2f}",
-        f"{1 / math.sqrt(float(np.mean(z[:, 0] ** 2))):.2f}", f"{1 / math.sqrt(float(np.mean(z[:, 1] ** 2))):.2f}",
-        f"{float(np.max(np.abs(z))):.1f}",
+        *(f"{1 / math.sqrt(float(np.mean(z[:, j] ** 2))):.2f}" for j in range(3)),
+        f"{float(np.max(np.abs(z[:, :2]))):.1f}",
     ]]
 
 
@@ -161,7 +163,8 @@ def main() -> None:
         print(table(["session", "warned", "g σ/RMS", "worst |z|"], wander_case(a.blocks, a.sessions)))
     if "gyrocompass" in a.case:
         print(f"gyrocompassing at 45° on three surveyed sessions' history, {a.blocks} blocks")
-        print(table(["az σ max (°)", "az σ/RMS", "north σ/RMS", "up σ/RMS", "worst |z|"], gyrocompass_case(a.blocks)))
+        head = ["az σ max (°)", "az σ/RMS", "north σ/RMS", "up σ/RMS", "east σ/RMS", "worst |z| N, U"]
+        print(table(head, gyrocompass_case(a.blocks)))
     print(f"CPU {time.process_time() - t:.0f} s")
 
 
