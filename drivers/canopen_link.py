@@ -4,8 +4,9 @@
   join that Notifier as another listener (:meth:`CanopenLink.add_listener`).
 * The TPDO layout is read from the block (0x1800–0x1803 COB-IDs, 0x1A00–0x1A03 mappings), not
   assumed; the PDO that maps the sequence counter closes a sample.
-* PDO callbacks only put the frame on a queue; samples are assembled by the reader
-  (:meth:`read_samples`): a sample missing any data PDO since the last closing PDO is lost, not
+* PDO callbacks only put the frame on a queue; the reader (:meth:`read_samples`) drains it in
+  batches and assembles them in numpy (:meth:`~sinsbench.protocol.pdo.PdoAssembler.feed_frames`):
+  a sample whose TPDOs did not come in order between two closes is dropped and counted, not
   guessed, and lost samples are counted from the sequence counter.
 * SDO access raises :class:`~sinsbench.protocol.abort.ParameterError` with the block's abort
   code, or 0x05040000 when it did not answer; writes are retried only after reading back that
@@ -45,13 +46,14 @@ from canopen.sdo import SdoAbortedError, SdoCommunicationError
 from sinsbench.files.eds import load_od
 from sinsbench.protocol.abort import ParameterError
 from sinsbench.protocol.od import COB_ID_SUB, HEARTBEAT, PDO_INVALID, TPDO_COMMUNICATION, TPDO_MAPPING, ObjectDictionary
-from sinsbench.protocol.pdo import PdoAssembler, PdoLayout, rows_to_batch
+from sinsbench.protocol.pdo import PdoAssembler, PdoLayout
 from sinsbench.protocol.samples import SampleBatch
 
 from .base import LinkError, RetryingLink
 from .lock import BlockLock, can_lock_key
 
 _BUS_ERROR = -1  # a pseudo CAN-ID on the frame queue: the bus failed (wakes a waiting reader)
+_DRAIN_FRAMES = 20_000  # frames assembled at most per read (5000 samples: 5 s of a 1000 Hz stream)
 TEMPERATURE_POLL_US = 1_000_000
 """Block time between two polls of the temperature (0x2011) while the block streams, µs (1 Hz)."""
 TEMPERATURE_GIVE_UP = 3
@@ -81,6 +83,19 @@ class _BusWatch(can.Listener):
 
     def on_error(self, exc: Exception) -> None:
         self.link._on_bus_error(exc)
+
+
+class _PdoTap(can.Listener):
+    """A Notifier listener that queues the frames of the TPDO COB-IDs for the reader as they are
+    (no canopen dispatch, no copy: python-can makes a message per frame received)."""
+
+    def __init__(self, frames: queue.SimpleQueue[tuple[int, bytes]]) -> None:
+        self.frames = frames
+        self.ids: frozenset[int] = frozenset()
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if msg.arbitration_id in self.ids and not (msg.is_error_frame or msg.is_remote_frame):
+            self.frames.put((msg.arbitration_id, msg.data))  # type: ignore[arg-type]  # a bytearray: joined as bytes
 
 
 class CanopenLink(RetryingLink):
@@ -131,6 +146,8 @@ class CanopenLink(RetryingLink):
         self.network: canopen.Network | None = None
         self.node: canopen.RemoteNode | None = None
         self._frames: queue.SimpleQueue[tuple[int, bytes]] = queue.SimpleQueue()
+        self._tap = _PdoTap(self._frames)
+        self._held = SampleBatch.empty()  # samples assembled beyond a read's max_samples
         self.assembler: PdoAssembler | None = None
         self._last_heartbeat: float | None = None  # host clock of the last heartbeat
         self._hb_ref_us: int | None = None  # block time of the first sample after the last heartbeat
@@ -186,6 +203,7 @@ class CanopenLink(RetryingLink):
         self._bus_error = None
         if net.notifier is not None:
             net.notifier.add_listener(_BusWatch(self))
+            net.notifier.add_listener(self._tap)
         node = canopen.RemoteNode(self.node_id, canopen.import_od(str(self.od.eds_path), self.node_id))
         net.add_node(node)
         node.sdo.RESPONSE_TIMEOUT = self.reply_window_s
@@ -239,6 +257,7 @@ class CanopenLink(RetryingLink):
                 break
         if self.assembler is not None:
             self.assembler.reset()
+        self._held = SampleBatch.empty()
         self.sequence.reset()  # what was dropped here is not a loss of the link
         self._hb_ref_us = None  # nor were the heartbeats dropped with it
 
@@ -276,9 +295,6 @@ class CanopenLink(RetryingLink):
         # stops it. Nothing is lost by waiting here: the bus carries nothing any more.
         time.sleep(0.05)
 
-    def _on_pdo(self, can_id: int, data: bytearray, timestamp: float) -> None:
-        self._frames.put((can_id, bytes(data)))
-
     # --- PDO layout ------------------------------------------------------------------------
     def read_mapping(self) -> list[tuple[int, list[int]]]:
         """The block's valid TPDOs as it maps them: (COB-ID, 0x1A0x entries) from 0x1800–0x1803 and
@@ -306,11 +322,8 @@ class CanopenLink(RetryingLink):
             assembler = PdoAssembler(layout)
         except ValueError as exc:
             raise LinkError(str(exc)) from None
-        for p in self.layout:
-            self.network.unsubscribe(p.cob_id, self._on_pdo)
         self.layout, self.assembler = layout, assembler
-        for p in layout:
-            self.network.subscribe(p.cob_id, self._on_pdo)
+        self._tap.ids = frozenset(p.cob_id for p in layout)
         self._heartbeat_period = int(self.read(HEARTBEAT, 0)) / 1000.0  # 0: the block sends none
         return layout
 
@@ -322,6 +335,7 @@ class CanopenLink(RetryingLink):
         self.sequence.reset()
         assert self.assembler is not None
         self.assembler.reset()
+        self._held = SampleBatch.empty()
         self._hb_ref_us = None
         self._temp_poll_us = None  # poll at the first sample
         self._streaming = True
@@ -401,42 +415,75 @@ class CanopenLink(RetryingLink):
 
     @property
     def incomplete(self) -> int:
-        """Samples dropped because one of their data PDOs never came."""
+        """Samples dropped because their TPDOs did not all come, in order, once each."""
         return self.assembler.incomplete if self.assembler is not None else 0
+
+    @property
+    def suspect(self) -> int:
+        """Samples dropped whose TPDOs came in order, beside a sample whose did not."""
+        return self.assembler.suspect if self.assembler is not None else 0
 
     def read_samples(self, timeout: float = 0.1, max_samples: int | None = None) -> SampleBatch:
         if self._bus_error is not None:
             raise self._bus_error
         asm = self.assembler
-        rows: list[tuple[int, ...]] = []
+        if asm is None:
+            return SampleBatch.empty()
+        limit = _DRAIN_FRAMES if max_samples is None else max(4 * max_samples, 4)
+        parts, got, self._held = [self._held], len(self._held), SampleBatch.empty()
         deadline = time.monotonic() + timeout
-        while asm is not None and (max_samples is None or len(rows) < max_samples):
-            try:
-                left = deadline - time.monotonic()
-                can_id, data = (
-                    self._frames.get(timeout=max(left, 0.0)) if not rows and left > 0 else self._frames.get_nowait()
-                )
-            except queue.Empty:
+        while got == 0:
+            frames = self._drain(limit, deadline - time.monotonic())
+            if not frames:
                 break
-            if can_id == _BUS_ERROR:
-                raise self._bus_error or LinkError("CAN bus error")
-            if can_id == 0x700 + self.node_id:
-                self._supervise(None)
-                continue
-            row = asm.feed(can_id, data)
-            if row is not None:
-                self._supervise(row[8])
-                rows.append(row)
-        if not rows:
+            for b in self._assemble(asm, frames):
+                parts.append(b)
+                got += len(b)
+        if not got:
             if not self._streaming:
                 self.heartbeat_ok()
             return SampleBatch.empty()
-        batch = self._count_sequence(rows_to_batch(rows))
+        batch = SampleBatch.concat(parts)
+        if max_samples is not None and len(batch) > max_samples:
+            batch, self._held = batch[:max_samples], batch[max_samples:]  # the rest for the next read
+        batch = self._count_sequence(batch)
         if not len(batch):
             return batch
         batch = replace(batch, temperature_c=np.full(len(batch), self.temperature_c))  # held since the last poll
         self._poll_temperature(int(batch.time_us[-1]))
         return batch
+
+    def _drain(self, limit: int, wait_s: float) -> list[tuple[int, bytes]]:
+        """Up to ``limit`` frames from the queue: all that wait, or the first to come within
+        ``wait_s`` seconds and those behind it."""
+        frames: list[tuple[int, bytes]] = []
+        get = self._frames.get_nowait
+        try:
+            frames.append(self._frames.get(timeout=wait_s) if wait_s > 0 else get())
+            while len(frames) < limit:
+                frames.append(get())
+        except queue.Empty:
+            pass
+        return frames
+
+    def _assemble(self, asm: PdoAssembler, frames: list[tuple[int, bytes]]) -> list[SampleBatch]:
+        """The samples of a run of queued frames, assembled in one vectorised pass; the heartbeat
+        supervision sees them in bus order at the run's grain (a heartbeat among them restarts
+        the block-time measure from the run's last sample)."""
+        ids = np.fromiter((f[0] for f in frames), np.int64, len(frames))
+        if np.any(ids == _BUS_ERROR):
+            raise self._bus_error or LinkError("CAN bus error")
+        lengths = np.fromiter((len(f[1]) for f in frames), np.int64, len(frames))
+        data = np.frombuffer(b"".join(d[:8].ljust(8, b"\0") for _, d in frames), np.uint8).reshape(-1, 8)
+        b = asm.feed_frames(ids, data, lengths)
+        beat = bool(np.any(ids == 0x700 + self.node_id))
+        if len(b):
+            self._supervise(int(b.time_us[0]))
+        if beat:
+            self._supervise(None)
+        if len(b):
+            self._supervise(int(b.time_us[-1]))
+        return [b] if len(b) else []
 
     def _poll_temperature(self, time_us: int) -> None:
         """Read 0x2011 (0.01 °C) once when a second of block time has passed since the last poll."""
