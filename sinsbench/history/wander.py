@@ -125,8 +125,8 @@ class Scatter:
         times = f"{self.factor:.1f} × the profile's {self._unit(self.spec)}" if self.spec > 0 else "no spec given"
         return (
             f"{self.kind} wanders beyond its spec: {self._unit(self.measured)} (1σ) measured over {self.sessions} "
-            f"sessions, {times} (Birge ratio {self.birge:.2f}, χ² {self.chi2:.1f} on {self.dof} dof); the "
-            f"session's fit carries the measured wander"
+            f"sessions, {times} (Birge ratio {self.birge:.2f}, χ² {self.chi2:.1f} on {self.dof} dof); its "
+            f"sessions' fits carry the wander its history measures"
         )
 
     def to_dict(self) -> dict[str, object]:
