@@ -24,6 +24,7 @@ import time
 from dataclasses import asdict, replace
 
 import numpy as np
+from numpy.typing import NDArray
 
 from sinsbench.core.alignment import GyroPrior
 from sinsbench.core.allan import WanderSpec
@@ -32,6 +33,7 @@ from sinsbench.core.review_limits import HistoryLimits, ReviewLimits
 from sinsbench.core.units import DEG, DEG_PER_H, DEG_PER_SQRT_H
 from sinsbench.estimators.base import Estimate, run_on_record
 from sinsbench.estimators.batch import BatchConfig, BatchEstimator
+from sinsbench.estimators.batch.config import AccelPrior
 from sinsbench.history.check import check_block
 from sinsbench.history.entry import Correction, SessionEntry
 from sinsbench.history.hook import estimate_corrections
@@ -49,6 +51,10 @@ SPEC = WanderSpec(
 LIMITS = HistoryLimits(accel_turn_on=10e-6 * 9.80665, gyro_turn_on=0.02 * DEG_PER_H)
 """The profile's ``[history]`` for this grade: turn-on repeatability 10 µg, 0.02 °/h."""
 T_ALIGN, T_STILL = 60.0, 240.0
+SHORT_ALIGN, SHORT_STILL, SHORT_MARK_S = 12.0, 30.0, 6.0
+"""The short countdown: 12 s of alignment and one 18 s stage (marks every 6 s), 30 s of still data."""
+JUMP_G, JUMP_F = 0.3 * DEG_PER_H, 100e-6 * 9.80665
+"""The bias jump of the ``short`` case's disagreeing block, per gyro axis and on every accelerometer."""
 DAY = 86400.0
 T0 = 1.8e9  # the first session, UNIX s
 
@@ -74,16 +80,22 @@ def run_session(
     gyro_prior: GyroPrior | None = None,
     surveyed: bool = True,
     seconds: float = T_STILL,
+    accel_prior: AccelPrior | None = None,
+    prior_check: bool = False,
+    align_s: float = T_ALIGN,
 ) -> tuple[Estimate, SimRecord]:
     """One power-up's estimate over ``seconds`` of still data (the batch fit as a session builds it;
     ``surveyed`` False: the site without its azimuth, gyrocompassing) and its record (the truth at
     its end, its attitude)."""
     rec = simulate(spec, seconds, seed)
-    cfg = BatchConfig(lsb=(spec.dv_lsb, spec.dth_lsb), **asdict(wander), gyro_prior=gyro_prior)
+    cfg = BatchConfig(
+        lsb=(spec.dv_lsb, spec.dth_lsb), **asdict(wander), gyro_prior=gyro_prior, accel_prior=accel_prior,
+        prior_check=prior_check,
+    )
     site = spec.site if surveyed else spec.site.with_azimuth(None)
-    countdown = None if seconds == T_STILL else Countdown(1, seconds - T_ALIGN)  # else 3 × 60 s
+    countdown = None if seconds == T_STILL else Countdown(1, seconds - align_s, SHORT_MARK_S)  # else 3 × 60 s
     est = run_on_record(
-        BatchEstimator(spec.lab, site, rec.dt, countdown, config=cfg), rec.dv_raw, rec.dth_raw, T_ALIGN
+        BatchEstimator(spec.lab, site, rec.dt, countdown, config=cfg), rec.dv_raw, rec.dth_raw, align_s
     )
     return est, rec
 
@@ -151,11 +163,72 @@ def gyrocompass_case(blocks: int) -> list[list[str]]:
     ]]
 
 
+def _z_rows(est: Estimate, rec: SimRecord) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The errors and 1σ of f_up (along the true up) and the three gyros, SI: shapes (4,), (4,)."""
+    up = rec.C_rest[2]
+    P = np.asarray(est.covariance)
+    e = np.r_[up @ (est.corrections.f_b - rec.truth_end.f_b), est.corrections.g_b - rec.truth_end.g_b]
+    s = np.r_[math.sqrt(float(up @ P[:3, :3] @ up)), est.g_sigma_b]
+    return e, s
+
+
+def jumped(spec: BlockSpec) -> BlockSpec:
+    """The block with its biases jumped by :data:`JUMP_G` per gyro and :data:`JUMP_F` per accelerometer."""
+    t = spec.true
+    acc = replace(t.accel, bias=t.accel.bias + JUMP_F)
+    gyr = replace(t.gyro, bias=t.gyro.bias + JUMP_G)
+    return replace(spec, true=replace(t, accel=acc, gyro=gyr))
+
+
+def short_case(blocks: int, sessions: int) -> tuple[list[list[str]], list[list[str]]]:
+    """Per block ``sessions`` 3 × 60 s sessions at its spec in the history; then the same
+    power-up's truth met by a 3 × 60 s data-alone session, a 30 s one on the history's prior, and
+    30 s on the prior of the block whose biases jumped (the fallback's rate and what it wrote)."""
+    cols = ["f_up (µg)", "g_x (°/h)", "g_y (°/h)", "g_z (°/h)"]
+    unit = np.array([9.80665e-6, DEG_PER_H, DEG_PER_H, DEG_PER_H])
+    err: dict[str, list[NDArray[np.float64]]] = {"long": [], "short": [], "alone": [], "jump": []}
+    sig: dict[str, list[NDArray[np.float64]]] = {k: [] for k in err}
+    drops = {"f_b": 0, "g_b": 0}
+    drops_ok = {"f_b": 0, "g_b": 0}
+    for b in range(blocks):
+        spec = block_spec(0.01)
+        past = [entry(run_session(spec, 90000 + 100 * b + k, SPEC)[0], k, f"S{b}") for k in range(sessions)]
+        prior = block_prior(past, T0 + sessions * DAY, SPEC, LIMITS)
+        seed = 90000 + 100 * b + sessions
+        w, g, f = prior.wander, prior.gyro, prior.accel
+        runs = {
+            "long": run_session(spec, seed, w),
+            "alone": run_session(spec, seed, w, seconds=SHORT_STILL, align_s=SHORT_ALIGN),
+            "short": run_session(spec, seed, w, g, True, SHORT_STILL, f, True, SHORT_ALIGN),
+            "jump": run_session(jumped(spec), seed, w, g, True, SHORT_STILL, f, True, SHORT_ALIGN),
+        }
+        for k, (est, rec) in runs.items():
+            e, s = _z_rows(est, rec)
+            err[k].append(e)
+            sig[k].append(s)
+            if k in ("short", "jump") and est.history_prior is not None:
+                for g in est.history_prior["dropped"]:  # type: ignore[attr-defined]
+                    (drops if k == "jump" else drops_ok)[g] += 1
+    rms = {k: np.sqrt(np.mean(np.square(np.array(v)), axis=0)) for k, v in err.items()}
+    honest = {k: np.sqrt(np.mean(np.square(np.array(sig[k])), axis=0)) / rms[k] for k in err}
+    rows = []
+    for j, c in enumerate(cols):
+        rows.append([
+            c, *(f"{rms[k][j] / unit[j]:.4g}" for k in ("long", "alone", "short")),
+            f"{rms['short'][j] / rms['long'][j]:.2f}", f"{honest['short'][j]:.2f}", f"{honest['long'][j]:.2f}",
+            f"{rms['jump'][j] / unit[j]:.4g}", f"{honest['jump'][j]:.2f}",
+        ])
+    fall = [[g, f"{drops_ok[g] / blocks:.2f}", f"{drops[g] / blocks:.2f}"] for g in ("f_b", "g_b")]
+    return rows, fall
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--blocks", type=int, default=24)
     ap.add_argument("--sessions", type=int, default=4)
-    ap.add_argument("--case", nargs="+", default=["wander", "gyrocompass"], choices=("wander", "gyrocompass"))
+    ap.add_argument(
+        "--case", nargs="+", default=["wander", "gyrocompass", "short"], choices=("wander", "gyrocompass", "short")
+    )
     a = ap.parse_args()
     t = time.process_time()
     if "wander" in a.case:
@@ -165,6 +238,13 @@ def main() -> None:
         print(f"gyrocompassing at 45° on three surveyed sessions' history, {a.blocks} blocks")
         head = ["az σ max (°)", "az σ/RMS", "north σ/RMS", "up σ/RMS", "east σ/RMS", "worst |z| N, U"]
         print(table(head, gyrocompass_case(a.blocks)))
+    if "short" in a.case:
+        print(f"a 30 s countdown on {a.sessions} sessions' history against 3 × 60 s of data alone, {a.blocks} blocks")
+        head = ["correction", "RMS 3×60 s", "RMS 30 s alone", "RMS 30 s prior", "ratio", "σ/RMS", "σ/RMS 3×60",
+                "RMS jumped", "σ/RMS jumped"]  # fmt: skip
+        rows, fall = short_case(a.blocks, a.sessions)
+        print(table(head, rows))
+        print(table(["group", "prior dropped (agreeing)", "prior dropped (jumped)"], fall))
     print(f"CPU {time.process_time() - t:.0f} s")
 
 

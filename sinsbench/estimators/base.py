@@ -97,6 +97,9 @@ class Estimate:
             gyros), of a bias that wanders beyond what the profile states (its ``[noise]`` wander
             spec; a steady bias where it states none), and the Bayes factor of that against the
             spec: ``((w_f, w_g), (B_f, B_g))``; None: not weighed (no wander grid).
+        history_prior: the batch fit's test of the block history's prior against the data
+            (:meth:`sinsbench.estimators.batch.prior_check.PriorCheck.to_dict`: per sensor group χ²,
+            dof, threshold, whether it agrees; the groups kept and dropped); None: not tested.
     """
 
     corrections: Corrections
@@ -110,6 +113,7 @@ class Estimate:
     noise_dof: int | None = None
     temperature_term: str | None = None
     wander_beyond: tuple[tuple[float, float], tuple[float, float]] | None = None
+    history_prior: dict[str, object] | None = None
 
     @property
     def f_observable_b(self) -> NDArray[np.bool_]:

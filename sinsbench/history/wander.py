@@ -3,7 +3,7 @@ out; no I/O): the session-to-session scatter of each sensor group's corrections 
 tested against the sessions' own σ, the turn-on repeatability and the specified wander (a χ² test;
 its Birge ratio and the wander it measures, :func:`group_scatter`), and the prior a new session
 takes from it (:func:`block_prior`: the specified wander widened to what was measured, and each
-gyro correction's expected value and 1σ). Sessions less than a month apart are the block's
+gyro and observed accelerometer correction's expected value and 1σ). Sessions less than a month apart are the block's
 scatter, never its trend (:data:`TREND_SPAN_S`). The equations are in docs/method.md, "The block's history as a prior".
 """
 
@@ -20,6 +20,7 @@ from sinsbench.core.alignment import GyroPrior
 from sinsbench.core.allan import WanderSpec
 from sinsbench.core.review_limits import HistoryLimits
 from sinsbench.core.units import DEG_PER_H, UG
+from sinsbench.estimators.batch.config import AccelPrior, BatchConfig
 from sinsbench.history.entry import KINDS, SessionEntry
 
 DAY_S = 86400.0
@@ -220,16 +221,27 @@ class BlockPrior:
         scatter: the groups' scatter tests.
         gyro: each gyro correction's expected value and 1σ at the session's time (None: fewer
             than ``min_sessions`` sessions observed every gyro axis).
+        accel: the same of the accelerometer corrections on the axes the history observed
+            (:func:`accel_prior`; None: none observed in ``min_sessions`` sessions).
     """
 
     sessions: int
     wander: WanderSpec
     scatter: tuple[Scatter, ...] = ()
     gyro: GyroPrior | None = None
+    accel: AccelPrior | None = None
 
     @property
     def beyond(self) -> list[Scatter]:
         return [s for s in self.scatter if s.beyond]
+
+
+def predict(a: AxisSeries, now_s: float, extra_var: float) -> tuple[float, float]:
+    """One correction at ``now_s`` (UNIX s) as its history predicts it, and the 1σ of that for a new
+    power-up: the trend's own uncertainty and ``extra_var`` (the turn-on and wander variance), SI."""
+    x, cov, _, _ = a.fit(extra_var)
+    d = a.design(now_s)[0]
+    return float(d @ x), math.sqrt(float(d @ cov @ d) + extra_var)
 
 
 def gyro_prior(
@@ -245,11 +257,27 @@ def gyro_prior(
         a = series(sessions, "g_b", i)
         if a.y.size < max(min_sessions, 1):
             return None
-        x, cov, _, _ = a.fit(extra)
-        d = a.design(now_s)[0]
-        mean.append(float(d @ x))
-        sig.append(math.sqrt(float(d @ cov @ d) + extra))
+        m, s = predict(a, now_s, extra)
+        mean.append(m)
+        sig.append(s)
     return GyroPrior((mean[0], mean[1], mean[2]), (sig[0], sig[1], sig[2]))
+
+
+def accel_prior(
+    sessions: Sequence[SessionEntry], now_s: float, wander: WanderSpec, turn_on: float, min_sessions: int
+) -> AccelPrior | None:
+    """The accelerometer corrections' prior as :func:`gyro_prior`'s, on the axes the history
+    observed in ``min_sessions`` sessions or more (one pose observes the vertical alone); any other
+    axis is 0 ± the fit's own prior (``BatchConfig.prior_f_sigma``). None when no axis has them."""
+    extra = turn_on**2 + wander.accel_bias_instability**2
+    mean, sig = [0.0, 0.0, 0.0], [BatchConfig().prior_f_sigma] * 3
+    known = False
+    for i in range(3):
+        a = series(sessions, "f_b", i)
+        if a.y.size >= max(min_sessions, 1):
+            mean[i], sig[i] = predict(a, now_s, extra)
+            known = True
+    return AccelPrior((mean[0], mean[1], mean[2]), (sig[0], sig[1], sig[2])) if known else None
 
 
 def block_prior(
@@ -261,4 +289,8 @@ def block_prior(
         return BlockPrior(len(sessions), spec)
     found = tuple(scatters(sessions, spec, limits))
     w = widened(spec, found)
-    return BlockPrior(len(sessions), w, found, gyro_prior(sessions, now_s, w, limits.gyro_turn_on, limits.min_sessions))
+    n = limits.min_sessions
+    return BlockPrior(
+        len(sessions), w, found, gyro_prior(sessions, now_s, w, limits.gyro_turn_on, n),
+        accel_prior(sessions, now_s, w, limits.accel_turn_on, n),
+    )

@@ -13,6 +13,13 @@ from sinsbench.core.alignment import GYRO_DRIFT_PRIOR, GyroPrior
 
 
 @dataclass(frozen=True)
+class AccelPrior(GyroPrior):
+    """What is known of the accelerometer corrections before a session (the block's history): per
+    body axis the expected correction and its 1σ, m/s² (an axis the history never observed carries
+    the fit's own ``prior_f_sigma``)."""
+
+
+@dataclass(frozen=True)
 class BatchConfig:
     """Parameters of the batch estimator beyond the countdown's shape (:class:`~sinsbench.core.countdown.Countdown`).
 
@@ -59,6 +66,12 @@ class BatchConfig:
             1σ, rad/s), or None: zero ± ``prior_g_sigma``. It is the fit's initial gyro state and
             covariance and the gyrocompass' east-gyro prior; the observability test still judges
             against ``prior_g_sigma`` (what the data shrank, not what the history knew).
+        accel_prior: the same for the accelerometer corrections (m/s²), or None: zero ±
+            ``prior_f_sigma``; the observability test judges against ``prior_f_sigma``.
+        prior_check: test the data's own estimate against ``gyro_prior`` and ``accel_prior`` per
+            sensor group at the end (χ² at ``prior_alpha``), and drop a group's prior that the data
+            disagree with (:mod:`sinsbench.estimators.batch.prior_check`); False: the prior is kept.
+        prior_alpha: that test's false-alarm rate.
     """
 
     block_seconds: float = 1.0
@@ -80,8 +93,13 @@ class BatchConfig:
     accel_bias_tau_s: float = 600.0
     gyro_bias_tau_s: float = 600.0
     gyro_prior: GyroPrior | None = None
+    accel_prior: AccelPrior | None = None
+    prior_check: bool = False
+    prior_alpha: float = 0.01
 
     def __post_init__(self) -> None:
+        if not 0.0 < self.prior_alpha < 0.5:
+            raise ValueError(f"BatchConfig.prior_alpha must be in (0, 0.5), got {self.prior_alpha!r}")
         for k in ("accel_bias_instability", "gyro_bias_instability", "accel_rrw", "gyro_rrw"):
             v = getattr(self, k)
             if not (math.isfinite(v) and v >= 0.0):
@@ -106,6 +124,15 @@ class BatchConfig:
         var = np.asarray(self.gyro_prior.sigma_b) ** 2
         var = np.maximum(var - self.gyro_bias_instability**2, 0.1 * var)
         return np.asarray(self.gyro_prior.mean_b, dtype=float), np.diag(var)
+
+    def accel_prior_state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The fit's initial accelerometer correction and its covariance, m/s² and (m/s²)², as
+        :meth:`gyro_prior_state` for the gyros."""
+        if self.accel_prior is None:
+            return np.zeros(3), np.eye(3) * self.prior_f_sigma**2
+        var = np.asarray(self.accel_prior.sigma_b) ** 2
+        var = np.maximum(var - self.accel_bias_instability**2, 0.1 * var)
+        return np.asarray(self.accel_prior.mean_b, dtype=float), np.diag(var)
 
     def floor_mode(self, j: int) -> tuple[float, float, float]:
         """``(mode, a, b)`` of sensor group ``j`` (0 accelerometers, 1 gyros) in every hypothesis

@@ -4,6 +4,8 @@ one fit, fed one window at a time with previews of the stage under way; :func:`s
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -134,7 +136,13 @@ class BatchEstimator(EstimatorBase):
         return self._acc.solution(final=True)
 
     def result(self) -> Estimate:
-        return estimate_from_solution(self.solution(), self.config, list(self.stages))
+        sol, check = self.solution(), None
+        if self.config.prior_check and self._acc is not None:  # the history's prior against the data
+            from sinsbench.estimators.batch.prior_check import checked_solution
+
+            sol, check = checked_solution(self._acc, sol)
+        est = estimate_from_solution(sol, self.config, list(self.stages))
+        return est if check is None else replace(est, history_prior=check.to_dict())
 
 
 def estimate_batch(

@@ -88,11 +88,12 @@ class _Filter:
         P = np.zeros((_N, _N))
         P[_V, _V] = np.eye(3) * cfg.velocity_sigma_m_s**2
         P[_PSI, _PSI] = np.diag([cfg.tilt_sigma_rad**2, cfg.tilt_sigma_rad**2, heading**2])
-        P[_F, _F] = np.eye(3) * cfg.prior_f_sigma**2
+        f0, P[_F, _F] = cfg.accel_prior_state()
         g0, P[_G, _G] = cfg.gyro_prior_state()
         P[_R, _R] = np.eye(3) * cfg.lever_sigma_m**2
         P[_C, _C] = P[8, 8] = P[8, _C] = P[_C, 8] = heading**2  # ψ_up(0) is the initial heading error
         self.x = np.zeros((G, _N))
+        self.x[:, _F] = f0
         self.x[:, _G] = g0
         self.P = np.broadcast_to(P, (G, _N, _N)).copy()
         self.up_b = C0[2].copy()  # the up in body axes
