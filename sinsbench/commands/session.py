@@ -117,6 +117,14 @@ def _add_session_options(p: argparse.ArgumentParser) -> None:
         metavar="PATH|URL|off",
         help="the fleet history: a SQLite file, postgresql://…, or off (default: the user's data folder)",
     )
+    g.add_argument(
+        "--prior",
+        choices=("profile", "history"),
+        default="profile",
+        help="what the fit starts from: the profile's priors (the data alone, default) or the block's history "
+        "(each correction's trend and its scatter; a short countdown, e.g. --align-seconds 12 --stages 1 "
+        "--stage-seconds 18; a prior the data disagree with is dropped, and the review says so)",
+    )
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
@@ -177,6 +185,7 @@ def _config(args: argparse.Namespace) -> SessionConfig:
         plan_stages=args.stages if plan is not None else None,
         slew_rate_rad_s=math.radians(getattr(args, "slew_rate", 3.0)),
         write_scale=getattr(args, "write_scale", True),
+        prior=getattr(args, "prior", "profile"),
     )
 
 
@@ -240,7 +249,9 @@ def _with_history_prior(
     widened to what the history measured (a block wandering beyond its spec), and the gyro prior:
     the history's per-axis one when gyrocompassing (the east gyro is known to nothing else), else
     the profile's ``[review] gyro_prior_deg_h``. A surveyed session keeps the profile's prior: its
-    gyros are measured by the data alone, so the history's jump check stays independent of it."""
+    gyros are measured by the data alone, so the history's jump check stays independent of it,
+    unless it asks for the history's prior (``prior="history"``): then the history's gyro and
+    accelerometer priors, tested against the data at the end."""
     from dataclasses import replace
 
     prior = history.prior(serial) if history is not None else None
@@ -248,8 +259,10 @@ def _with_history_prior(
     if prior is not None:
         if prior.wander != profile.noise.wander:
             profile = replace(profile, noise=replace(profile.noise, wander=prior.wander))
-        if site.azimuth_rad is None and prior.gyro is not None:
+        if (site.azimuth_rad is None or config.prior == "history") and prior.gyro is not None:
             gyro = prior.gyro
+        if config.prior == "history":
+            config = replace(config, accel_prior=prior.accel)
     return profile, replace(config, gyro_prior=gyro)
 
 

@@ -17,6 +17,7 @@ from sinsbench.core.plan import Plan
 from sinsbench.core.site import Site
 from sinsbench.estimators.base import Estimator
 from sinsbench.estimators.batch import BatchConfig, BatchEstimator
+from sinsbench.estimators.batch.config import AccelPrior
 from sinsbench.estimators.dwells import PlanConfig, PlanEstimator
 from sinsbench.estimators.paper import PaperEstimator
 
@@ -41,6 +42,8 @@ def make_estimator(
     plan: Plan | None = None,
     wander: WanderSpec | None = None,
     gyro_prior: float | GyroPrior | None = None,
+    accel_prior: AccelPrior | None = None,
+    prior_check: bool = False,
 ) -> Estimator:
     """A fresh estimator by name, with its default parameters, for sample time ``dt`` (s), the
     countdown's shape and the block's dv and dth LSBs (m/s, rad: the batch estimator's noise
@@ -53,7 +56,9 @@ def make_estimator(
 
     ``gyro_prior``: the batch fit's gyro prior: a 1σ (rad/s, the profile's ``[review]
     gyro_prior_deg_h``) or what the block's history knows (:class:`~sinsbench.core.alignment.GyroPrior`);
-    None: :data:`~sinsbench.core.alignment.GYRO_DRIFT_PRIOR`.
+    None: :data:`~sinsbench.core.alignment.GYRO_DRIFT_PRIOR`. ``accel_prior``: the history's
+    accelerometer prior (:class:`~.batch.config.AccelPrior`); ``prior_check``: test the history's
+    priors against the data and drop those it disagrees with (:mod:`.batch.prior_check`).
 
     With a pose ``plan`` of more than one dwell (:mod:`sinsbench.core.plan`), ``batch`` is the
     fit over all the dwells (:class:`~.dwells.PlanEstimator`; the countdown's stages must be the
@@ -63,6 +68,7 @@ def make_estimator(
         batch = replace(batch, gyro_prior=gyro_prior)
     elif gyro_prior is not None:
         batch = replace(batch, prior_g_sigma=float(gyro_prior))
+    batch = replace(batch, accel_prior=accel_prior, prior_check=prior_check)
     if plan is not None and plan.poses > 1:
         if name == "batch":
             return PlanEstimator(lab, site, dt, countdown, plan, PlanConfig(batch=batch))

@@ -10,8 +10,12 @@ from dataclasses import dataclass
 from sinsbench.core.alignment import GyroPrior
 from sinsbench.core.countdown import Countdown, check_countdown
 from sinsbench.estimators import ESTIMATORS, check_session_length
+from sinsbench.estimators.batch.config import AccelPrior
 
-__all__ = ["SessionConfig"]
+__all__ = ["PRIORS", "SessionConfig"]
+
+PRIORS = ("profile", "history")
+"""What a session's fit starts from: the profile's priors (the data alone) or the block's history's."""
 
 
 @dataclass(frozen=True)
@@ -43,6 +47,11 @@ class SessionConfig:
             profile's 1σ (rad/s, ``[review] gyro_prior_deg_h``) or what the block's history knows
             (:class:`~sinsbench.core.alignment.GyroPrior`, handed in by the command); None: the
             estimator's default. Kept in the record, so a replay runs with the same.
+        accel_prior: the history's accelerometer prior (:class:`~sinsbench.estimators.batch.config.AccelPrior`,
+            handed in by the command with ``prior="history"``); None: the estimator's default.
+        prior: ``"profile"`` (the default: the data alone, the profile's priors) or ``"history"``
+            (the block's history's gyro and accelerometer priors, each tested against the data at
+            the end and dropped where the data disagree: a short countdown).
     """
 
     align_seconds: float = 60.0
@@ -62,6 +71,8 @@ class SessionConfig:
     slew_rate_rad_s: float = math.radians(3.0)
     write_scale: bool = True
     gyro_prior: float | GyroPrior | None = None
+    accel_prior: AccelPrior | None = None
+    prior: str = "profile"
 
     def __post_init__(self) -> None:
         if self.estimator not in ESTIMATORS:
@@ -82,6 +93,12 @@ class SessionConfig:
             raise ValueError(f"the slew rate must be a positive number of rad/s, got {self.slew_rate_rad_s!r}")
         if isinstance(self.gyro_prior, float | int) and not (math.isfinite(self.gyro_prior) and self.gyro_prior > 0):
             raise ValueError(f"the gyro prior must be a positive number of rad/s, got {self.gyro_prior!r}")
+        if self.prior not in PRIORS:
+            raise ValueError(f"unknown prior {self.prior!r} (available: {', '.join(PRIORS)})")
+        if self.prior == "history" and (self.estimator != "batch" or self.plan is not None):
+            raise ValueError(
+                "--prior history is for a one-pose countdown of the batch estimator (--estimator batch, no --plan)"
+            )
         if self.plan_stages is not None and not 1 <= self.plan_stages <= 10:
             raise ValueError(f"stages per pose must be 1..10, got {self.plan_stages!r}")
 

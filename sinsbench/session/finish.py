@@ -78,6 +78,8 @@ def build_result(
         beyond = wander_beyond_dict(estimate)  # the batch fit's weight on a wander beyond the spec
         if beyond is not None:
             out.extra["wander_beyond_spec"] = beyond
+        if estimate.history_prior is not None:  # the history's prior against the data, kept or dropped
+            out.extra["history_prior"] = estimate.history_prior
         if scale is not None:
             out.extra["scale_factors"] = scale_dict(scale, estimate, cfg.fold)
     n_t = sum(n for _, n in temperatures)

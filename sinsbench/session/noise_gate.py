@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 from sinsbench.estimators.base import Estimate
+from sinsbench.estimators.batch.prior_check import fallback_messages
 from sinsbench.protocol.samples import SampleBatch
 from sinsbench.session.context import SessionContext
 from sinsbench.session.outcomes import CertainNoGo
@@ -79,6 +80,7 @@ class NoiseGate:
             if c is not None and c.flagged:
                 warnings.append(c.message())
         warnings += wander_warnings(estimate, ctx.profile.noise.wander)
+        warnings += fallback_messages(estimate.history_prior if estimate is not None else None)
         for w in warnings:
             ctx.event("warning", message=w)
         self.warnings = warnings  # said again in the review event

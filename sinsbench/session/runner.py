@@ -214,7 +214,8 @@ class Session:
         ident = self.view.identity
         est = make_estimator(
             cfg.estimator, ctx.lab, self.site, ctx.dt, cfg.countdown, (ident["dv_lsb"], ident["dth_lsb"]),
-            wander=self.profile.noise.wander, gyro_prior=cfg.gyro_prior,
+            wander=self.profile.noise.wander, gyro_prior=cfg.gyro_prior, accel_prior=cfg.accel_prior,
+            prior_check=cfg.prior == "history",
         )
         k = 1
         need_align = True

@@ -93,6 +93,22 @@ class PriorCheck:
         return {"tests": [t.to_dict() for t in self.tests], "kept": list(self.kept), "dropped": list(self.dropped)}
 
 
+def fallback_messages(check: dict[str, object] | None) -> list[str]:
+    """The review's words for each group whose prior the data disagreed with (``check`` an
+    :attr:`~sinsbench.estimators.base.Estimate.history_prior`); empty when every prior was kept."""
+    tests = check.get("tests", []) if check is not None else []
+    out = []
+    for t in tests if isinstance(tests, list) else []:
+        if not t["agrees"]:
+            name = "accelerometers" if t["kind"] == "f_b" else "gyros"
+            out.append(
+                f"the {name}' corrections disagree with the block's history (χ² {t['chi2']:.1f} on {t['dof']} dof, "
+                f"above {t['threshold']:.1f} at α = {t['alpha']:g}): its prior was dropped and they were fitted "
+                "from this session's data alone"
+            )
+    return out
+
+
 def _without(cfg: BatchConfig, kinds: tuple[str, ...]) -> BatchConfig:
     if "f_b" in kinds:
         cfg = replace(cfg, accel_prior=None)
