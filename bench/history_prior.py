@@ -182,14 +182,14 @@ def jumped(spec: BlockSpec) -> BlockSpec:
 
 def short_case(blocks: int, sessions: int) -> tuple[list[list[str]], list[list[str]]]:
     """Per block ``sessions`` 3 × 60 s sessions at its spec in the history; then the same
-    power-up's truth met by a 3 × 60 s data-alone session, a 30 s one on the history's prior, and
-    30 s on the prior of the block whose biases jumped (the fallback's rate and what it wrote)."""
-    cols = ["f_up (µg)", "g_x (°/h)", "g_y (°/h)", "g_z (°/h)"]
+    power-up's truth met by a 3 × 60 s data-alone session, a 30 s one alone, a 30 s one on the
+    history's prior, and 30 s on the prior of the block whose biases jumped. Returns the table
+    per correction (the prior's RMS and σ/RMS over the sessions that kept it) and the fallback's."""
     unit = np.array([9.80665e-6, DEG_PER_H, DEG_PER_H, DEG_PER_H])
     err: dict[str, list[NDArray[np.float64]]] = {"long": [], "short": [], "alone": [], "jump": []}
     sig: dict[str, list[NDArray[np.float64]]] = {k: [] for k in err}
-    drops = {"f_b": 0, "g_b": 0}
-    drops_ok = {"f_b": 0, "g_b": 0}
+    kept: list[NDArray[np.bool_]] = []
+    drops = {"short": np.zeros(2), "jump": np.zeros(2)}
     for b in range(blocks):
         spec = block_spec(0.01)
         past = [entry(run_session(spec, 90000 + 100 * b + k, SPEC)[0], k, f"S{b}") for k in range(sessions)]
@@ -206,19 +206,28 @@ def short_case(blocks: int, sessions: int) -> tuple[list[list[str]], list[list[s
             e, s = _z_rows(est, rec)
             err[k].append(e)
             sig[k].append(s)
-            if k in ("short", "jump") and est.history_prior is not None:
-                for g in est.history_prior["dropped"]:  # type: ignore[attr-defined]
-                    (drops if k == "jump" else drops_ok)[g] += 1
-    rms = {k: np.sqrt(np.mean(np.square(np.array(v)), axis=0)) for k, v in err.items()}
-    honest = {k: np.sqrt(np.mean(np.square(np.array(sig[k])), axis=0)) / rms[k] for k in err}
+            if k in drops:
+                dropped = list(est.history_prior["dropped"]) if est.history_prior is not None else ["f_b", "g_b"]
+                d = np.array(["f_b" in dropped, "g_b" in dropped])
+                drops[k] += d
+                if k == "short":
+                    kept.append(~d[[0, 1, 1, 1]])
+    K = np.array(kept)
+    E = {k: np.array(v) for k, v in err.items()}
+    S = {k: np.array(v) for k, v in sig.items()}
     rows = []
-    for j, c in enumerate(cols):
+    for j, c in enumerate(["f_up (µg)", "g_x up (°/h)", "g_y (°/h)", "g_z (°/h)"]):
+        m = K[:, j]
+        r = {k: math.sqrt(float(np.mean(E[k][:, j] ** 2))) for k in E}
+        r_kept = math.sqrt(float(np.mean(E["short"][m, j] ** 2)))
+        h_kept = math.sqrt(float(np.mean(S["short"][m, j] ** 2))) / r_kept
+        h_long, h_jump = (math.sqrt(float(np.mean(S[k][:, j] ** 2))) / r[k] for k in ("long", "jump"))
         rows.append([
-            c, *(f"{rms[k][j] / unit[j]:.4g}" for k in ("long", "alone", "short")),
-            f"{rms['short'][j] / rms['long'][j]:.2f}", f"{honest['short'][j]:.2f}", f"{honest['long'][j]:.2f}",
-            f"{rms['jump'][j] / unit[j]:.4g}", f"{honest['jump'][j]:.2f}",
-        ])
-    fall = [[g, f"{drops_ok[g] / blocks:.2f}", f"{drops[g] / blocks:.2f}"] for g in ("f_b", "g_b")]
+            c, f"{r['long'] / unit[j]:.4g}", f"{r['alone'] / unit[j]:.4g}", f"{r_kept / unit[j]:.4g}",
+            f"{r_kept / r['long']:.2f}", f"{h_kept:.2f}", f"{h_long:.2f}", f"{r['short'] / unit[j]:.4g}",
+            f"{h_jump:.2f}",
+        ])  # fmt: skip
+    fall = [[g, *(f"{drops[k][i] / blocks:.2f}" for k in ("short", "jump"))] for i, g in enumerate(("f_b", "g_b"))]
     return rows, fall
 
 
@@ -240,11 +249,11 @@ def main() -> None:
         print(table(head, gyrocompass_case(a.blocks)))
     if "short" in a.case:
         print(f"a 30 s countdown on {a.sessions} sessions' history against 3 × 60 s of data alone, {a.blocks} blocks")
-        head = ["correction", "RMS 3×60 s", "RMS 30 s alone", "RMS 30 s prior", "ratio", "σ/RMS", "σ/RMS 3×60",
-                "RMS jumped", "σ/RMS jumped"]  # fmt: skip
+        head = ["correction", "RMS 3×60 s alone", "RMS 30 s alone", "RMS 30 s prior kept", "ratio", "σ/RMS",
+                "σ/RMS 3×60 s", "RMS 30 s all", "σ/RMS jumped"]  # fmt: skip
         rows, fall = short_case(a.blocks, a.sessions)
         print(table(head, rows))
-        print(table(["group", "prior dropped (agreeing)", "prior dropped (jumped)"], fall))
+        print(table(["group", "prior dropped (at its spec)", "prior dropped (jumped)"], fall))
     print(f"CPU {time.process_time() - t:.0f} s")
 
 

@@ -155,3 +155,19 @@ def test_the_session_option_is_refused_by_name_and_handed_over_from_a_real_histo
     assert cfg.accel_prior.sigma_b[0] < 1e-3 and cfg.accel_prior.sigma_b[1] == 1e-3
     _, plain = _with_history_prior(profile, replace(short, prior="profile"), site, h, "B1")
     assert plain.gyro_prior == profile.review.gyro_prior and plain.accel_prior is None  # the data alone
+
+
+def test_the_record_keeps_the_history_prior_for_its_replay(tmp_path: Path) -> None:
+    """meta.json's config (asdict) is read back into the same AccelPrior; a malformed one is refused."""
+    from dataclasses import asdict
+
+    from sinsbench.errors import RecordError
+    from sinsbench.session.replay import _recorded_accel_prior
+
+    f = AccelPrior((2e-4, 0.0, 0.0), (1e-4, 1e-3, 1e-3))
+    cfg = asdict(SessionConfig(accel_prior=f, prior="history"))
+    assert cfg["prior"] == "history" and _recorded_accel_prior(cfg["accel_prior"], tmp_path) == f
+    assert _recorded_accel_prior(None, tmp_path) is None
+    for bad in ({"mean_b": [0.0]}, 1e-4):
+        with pytest.raises(RecordError, match="accel_prior"):
+            _recorded_accel_prior(bad, tmp_path)

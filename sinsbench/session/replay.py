@@ -41,6 +41,7 @@ from sinsbench.core.site import Site
 from sinsbench.errors import RecordError, RecordMissingError
 from sinsbench.estimators import make_estimator
 from sinsbench.estimators.base import Estimate
+from sinsbench.estimators.batch.config import AccelPrior
 from sinsbench.estimators.dwells import MeasuredTurn, PlanEstimate, PlanEstimator
 from sinsbench.files.coefficient_file import coefficients_from_toml
 from sinsbench.files.eds import load_od
@@ -88,9 +89,10 @@ AFTER_RESULT = ("warning",)
 """Events that may follow the ``result`` event (the read-back of the block for the record)."""
 
 
-def recorded_gyro_prior(value: Any, folder: Path) -> float | GyroPrior | None:
+def recorded_gyro_prior(value: Any, folder: Path, key: str = "gyro_prior") -> float | GyroPrior | None:
     """The gyro prior the session's estimator was given, as the record's config keeps it (a 1σ
-    in rad/s, a history's per-axis mean and 1σ, or none); RecordError when it is neither."""
+    in rad/s, a history's per-axis mean and 1σ, or none; ``key`` the config's name for it, as the
+    accelerometers' ``accel_prior`` is kept alike); RecordError when it is neither."""
     if value is None:
         return None
     try:
@@ -98,7 +100,15 @@ def recorded_gyro_prior(value: Any, folder: Path) -> float | GyroPrior | None:
             return GyroPrior(tuple(value["mean_b"]), tuple(value["sigma_b"]))
         return float(value)
     except (KeyError, TypeError, ValueError) as exc:
-        raise RecordError(f"{folder}/meta.json config.gyro_prior is malformed ({exc}): truncated or tampered") from None
+        raise RecordError(f"{folder}/meta.json config.{key} is malformed ({exc}): truncated or tampered") from None
+
+
+def _recorded_accel_prior(value: Any, folder: Path) -> AccelPrior | None:
+    """The history's accelerometer prior a ``--prior history`` session ran with (None: none)."""
+    p = recorded_gyro_prior(value, folder, "accel_prior")
+    if p is not None and not isinstance(p, GyroPrior):
+        raise RecordError(f"{folder}/meta.json config.accel_prior is malformed (a number): truncated or tampered")
+    return None if p is None else AccelPrior(p.mean_b, p.sigma_b)
 
 
 def _load(folder: Path, name: str) -> dict[str, Any]:
@@ -473,6 +483,8 @@ def _replay(folder: Path) -> Replay:
         plan=plan,
         wander=wander,
         gyro_prior=recorded_gyro_prior(cfg.get("gyro_prior"), folder),
+        accel_prior=_recorded_accel_prior(cfg.get("accel_prior"), folder),
+        prior_check=cfg.get("prior") == "history",
     )
     aligned = None
     stage_results = []

@@ -104,7 +104,7 @@ def fallback_messages(check: dict[str, object] | None) -> list[str]:
             out.append(
                 f"the {name}' corrections disagree with the block's history (χ² {t['chi2']:.1f} on {t['dof']} dof, "
                 f"above {t['threshold']:.1f} at α = {t['alpha']:g}): its prior was dropped and they were fitted "
-                "from this session's data alone"
+                "from this session's data alone (a short countdown then gives what its own seconds give)"
             )
     return out
 
