@@ -39,6 +39,7 @@ from sinsbench.protocol.od import (
 )
 
 __all__ = [
+    "HOST_GRACE_S",
     "BlockIdentity",
     "BlockLink",
     "LinkAddress",
@@ -54,6 +55,11 @@ __all__ = [
 NOISY_TRIES = 4
 """A request is tried at most this many times ``retries + 1`` in all, when tries are lost to the
 line's noise or to the host's own lateness (which do not use up the retries)."""
+
+HOST_GRACE_S = 1.0
+"""How long past a reply window a request waits for its own reader to look at the line before the
+try is given up as the host's lateness (not the block's): a host whose reader thread gets no CPU
+for longer than this cannot run a session."""
 
 
 class Miss(enum.Enum):

@@ -10,7 +10,12 @@
   guessed, and lost samples are counted from the sequence counter.
 * SDO access raises :class:`~sinsbench.protocol.abort.ParameterError` with the block's abort
   code, or 0x05040000 when it did not answer; writes are retried only after reading back that
-  they did not land (as on the UART link).
+  they did not land (as on the UART link). A reply is judged on when the host received it (the
+  interface's receive stamp where it stamps on the host's clock, else the moment the Notifier
+  handed it on) against when the request left, so a reply that came in time is taken however
+  late the Notifier thread ran; a window that ends before the Notifier has looked at the bus
+  again is waited out for up to ``host_grace_s`` more, and only a look after the window without
+  the reply is the block's silence (:class:`~sinsbench.drivers.base.Miss`).
 * Heartbeat supervision: a miss is ``heartbeat_factor`` producer times (0x1017) without a
   heartbeat. While the block streams it is measured on the block's own clock, in bus order: the
   block time of the samples that came since the last heartbeat (a producer that stopped while
@@ -33,6 +38,7 @@ import contextlib
 import logging
 import math
 import queue
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import replace
@@ -41,7 +47,8 @@ from typing import Any
 import can
 import canopen
 import numpy as np
-from canopen.sdo import SdoAbortedError, SdoCommunicationError
+from canopen.sdo import SdoAbortedError, SdoClient, SdoCommunicationError
+from canopen.sdo.constants import ABORT_GENERAL_ERROR, RESPONSE_ABORTED
 
 from sinsbench.files.eds import load_od
 from sinsbench.protocol.abort import ParameterError
@@ -49,7 +56,7 @@ from sinsbench.protocol.od import COB_ID_SUB, HEARTBEAT, PDO_INVALID, TPDO_COMMU
 from sinsbench.protocol.pdo import PdoAssembler, PdoLayout
 from sinsbench.protocol.samples import SampleBatch
 
-from .base import LinkError, RetryingLink
+from .base import HOST_GRACE_S, LinkError, Miss, RetryingLink
 from .lock import BlockLock, can_lock_key
 
 _BUS_ERROR = -1  # a pseudo CAN-ID on the frame queue: the bus failed (wakes a waiting reader)
@@ -58,6 +65,10 @@ TEMPERATURE_POLL_US = 1_000_000
 """Block time between two polls of the temperature (0x2011) while the block streams, µs (1 Hz)."""
 TEMPERATURE_GIVE_UP = 3
 """Polls of 0x2011 in a row without a reply (or refused) after which the link stops polling."""
+STAMP_TRUST_S = 10.0
+"""A frame's receive stamp (python-can's ``Message.timestamp``) is taken as the host's wall clock
+when it is at most this much older than the moment the Notifier handed the frame on, s; any other
+stamp (an adapter's own clock) is not, and the frame counts as received when it was handed on."""
 logging.getLogger("canopen").addHandler(logging.NullHandler())  # a library logs; the program decides where
 logging.getLogger("can").addHandler(logging.NullHandler())
 
@@ -79,10 +90,111 @@ class _BusWatch(can.Listener):
         self.link = link
 
     def on_message_received(self, msg: can.Message) -> None:
-        pass
+        # after canopen's listener: every frame received up to this one has been handed on
+        sdo = self.link.sdo_client
+        if sdo is not None and sdo._pending:
+            sdo.looked(_received(msg.timestamp))
 
     def on_error(self, exc: Exception) -> None:
         self.link._on_bus_error(exc)
+
+
+def _received(stamp: float) -> float:
+    """When the host received a frame the Notifier hands on now, on the monotonic clock, s: from
+    its receive stamp ``stamp`` where that is the host's wall clock (:data:`STAMP_TRUST_S`), else now."""
+    now = time.monotonic()
+    age = time.time() - stamp
+    return now - max(age, 0.0) if -0.001 <= age <= STAMP_TRUST_S else now
+
+
+class _TimedSdoClient(SdoClient):
+    """canopen's SDO client, its replies judged on when the host received them, not on when the
+    waiting thread woke: each reply is queued with its receive time, and a window that ended is
+    settled by the Notifier's next look at the bus (:meth:`looked`) or, failing that, by the
+    host's grace. One request at a time (the link's request lock); the stack's own retries are
+    off (``MAX_RETRIES`` 1), so a try is one request and its reply or none.
+
+    Attributes:
+        miss: why the last request got no reply (:class:`~sinsbench.drivers.base.Miss`).
+    """
+
+    def __init__(self, link: CanopenLink, rx_cobid: int, tx_cobid: int, od: Any) -> None:
+        super().__init__(rx_cobid, tx_cobid, od)
+        self.link = link
+        self.miss = Miss.SILENT
+        self._pending = False  # a request is out and its reply not yet judged
+        self._sent = math.inf  # when the request began to leave (monotonic, s)
+        self._deadline = math.inf  # the end of its window: from when it had left (monotonic, s)
+        self._heard = -math.inf  # every frame received by then has been handed on (monotonic, s)
+
+    # Notifier thread
+    def on_response(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        if self._pending:
+            self.responses.put((bytes(data), _received(timestamp)))
+        else:
+            self.link.stats.late_replies += 1  # no request waits for it: its own was given up
+
+    def looked(self, at: float) -> None:
+        """Every frame the host received by ``at`` (monotonic, s) has been handed on."""
+        if self._pending and at >= self._deadline > self._heard:
+            self._heard = at
+            self.responses.put(None)  # wakes the waiting request: its window can be judged
+
+    # the requesting thread
+    def send_request(self, request: bytes | bytearray) -> None:
+        self.responses = queue.Queue()
+        self._sent, self._deadline, self._heard = time.monotonic(), math.inf, -math.inf
+        self._pending = True
+        super().send_request(request)
+        self._deadline = time.monotonic() + self.RESPONSE_TIMEOUT
+
+    def abort(self, abort_code: int = ABORT_GENERAL_ERROR) -> None:
+        super().abort(abort_code)
+        self._pending = False  # an abort awaits no reply
+
+    def read_response(self) -> bytes:
+        try:
+            response = self._await()
+        finally:
+            self._pending, self._deadline = False, math.inf
+        if response is None:
+            raise SdoCommunicationError("No SDO response received")
+        if response[0] == RESPONSE_ABORTED:
+            raise SdoAbortedError(int.from_bytes(response[4:8], "little"))
+        return response
+
+    def _await(self) -> bytes | None:
+        """The reply received within the window, or None (``miss`` says why)."""
+        link, deadline = self.link, self._deadline
+        while True:
+            now = time.monotonic()
+            if now < deadline:
+                wait = deadline - now
+            elif self._heard >= deadline or not link.notifier_runs():
+                self.miss = Miss.SILENT
+                return None
+            elif now >= deadline + link.host_grace_s:
+                self.miss = Miss.HOST_LATE
+                link.tries.host_late_max_s = max(link.tries.host_late_max_s, now - deadline)
+                return None
+            else:
+                wait = deadline + link.host_grace_s - now
+            try:
+                item = self.responses.get(timeout=wait)
+            except queue.Empty:
+                continue
+            if item is None:
+                continue
+            data, received = item
+            if received < self._sent or received > deadline:
+                link.stats.late_replies += 1  # before this request: another's; after its window: late
+                self._heard = max(self._heard, received)
+                continue
+            behind = time.monotonic() - deadline
+            if behind > 0:  # received in time, handed on after the window: the host was late
+                link.tries.host_late_replies += 1
+                link.tries.host_late_max_s = max(link.tries.host_late_max_s, behind)
+            return data
 
 
 class _PdoTap(can.Listener):
@@ -114,6 +226,7 @@ class CanopenLink(RetryingLink):
             the canopen stack's node reads the same file.
         bus_factory: opens the bus (under the node's lock) instead of ``can.Bus`` with
             ``interface``, ``channel``, ``bitrate`` and ``bus_kwargs`` (the CLI's python-can options).
+        host_grace_s: how long past a reply window to wait for the Notifier to look at the bus, s.
     """
 
     has_pdo_mapping = True
@@ -131,6 +244,7 @@ class CanopenLink(RetryingLink):
         bus: can.BusABC | None = None,
         od: ObjectDictionary | None = None,
         bus_factory: Callable[[], can.BusABC] | None = None,
+        host_grace_s: float = HOST_GRACE_S,
         **bus_kwargs: Any,
     ) -> None:
         super().__init__(od or load_od(node_id=node_id), retries, sdo_timeout)
@@ -160,6 +274,11 @@ class CanopenLink(RetryingLink):
         self.temperature_c = math.nan  # the last 0x2011 polled, °C (NaN: none yet)
         self._temp_poll_us: int | None = None  # block time of the last poll
         self._temp_failures = 0
+        self.host_grace_s = host_grace_s
+        self.sdo_client: _TimedSdoClient | None = None
+        self.notifier_gate = threading.Lock()
+        """Held by the Notifier through each receive from the bus; whoever else holds it stops the
+        Notifier between receives (how a test starves the host's reader without loading the machine)."""
 
     # --- lifetime --------------------------------------------------------------------------
     def open(self) -> None:
@@ -175,10 +294,8 @@ class CanopenLink(RetryingLink):
         try:
             if self._bus is not None:
                 net.bus = self._bus
-                net.connect()
             elif self._bus_factory is not None:
                 net.bus = self._bus_factory()
-                net.connect()
             else:
                 kwargs: dict[str, Any] = dict(self._bus_kwargs)
                 if self.interface is not None:
@@ -186,7 +303,9 @@ class CanopenLink(RetryingLink):
                 if self.channel is not None:
                     kwargs["channel"] = self.channel
                 kwargs.setdefault("bitrate", self.bitrate)
-                net.connect(**kwargs)
+                net.bus = can.Bus(**kwargs)
+            self._watch_receives(net.bus)
+            net.connect()
         except (can.CanError, OSError, ValueError, NotImplementedError, ImportError) as exc:
             if self._block_lock is not None:
                 self._block_lock.release()
@@ -205,6 +324,8 @@ class CanopenLink(RetryingLink):
             net.notifier.add_listener(_BusWatch(self))
             net.notifier.add_listener(self._tap)
         node = canopen.RemoteNode(self.node_id, canopen.import_od(str(self.od.eds_path), self.node_id))
+        sdo = _TimedSdoClient(self, node.sdo.rx_cobid, node.sdo.tx_cobid, node.object_dictionary)
+        node.sdo = node.sdo_channels[0] = self.sdo_client = sdo
         net.add_node(node)
         node.sdo.RESPONSE_TIMEOUT = self.reply_window_s
         node.sdo.MAX_RETRIES = 1  # retries are ours: never resend a write blindly
@@ -216,12 +337,39 @@ class CanopenLink(RetryingLink):
 
     def close(self) -> None:
         if self.network is not None:
+            bus = self.network.bus
             with contextlib.suppress(Exception):
                 self.network.disconnect()  # the Notifier is stopped (its thread joined) before the bus is shut
+            if bus is not None:
+                vars(bus).pop("recv", None)  # the bus's own recv back (a bus handed in goes as it came)
         self.network = None
+        self.sdo_client = None
         self.node = None
         if self._block_lock is not None:
             self._block_lock.release()
+
+    def _watch_receives(self, bus: can.BusABC) -> None:
+        """Wrap the bus's ``recv`` (the Notifier's one call into the bus) on this instance: each
+        receive runs under :attr:`notifier_gate`, and one that returns nothing tells the waiting
+        SDO request that every frame received before it began has been handed on (on a quiet bus
+        no frame would say so)."""
+        recv = bus.recv
+
+        def watched_recv(timeout: float | None = None) -> can.Message | None:
+            with self.notifier_gate:
+                began = time.monotonic()
+                msg = recv(timeout)
+            sdo = self.sdo_client
+            if msg is None and sdo is not None and sdo._pending:
+                sdo.looked(began)
+            return msg
+
+        bus.recv = watched_recv  # type: ignore[method-assign]
+
+    def notifier_runs(self) -> bool:
+        """Whether the Notifier is receiving from the bus (the link open, the bus not failed): only
+        then can the host's own reader be late."""
+        return self.network is not None and self._bus_error is None
 
     def set_reply_window(self, seconds: float) -> None:
         """Wait ``seconds`` for each SDO reply from now on (also on an open link)."""
@@ -526,6 +674,7 @@ class CanopenLink(RetryingLink):
             raise ParameterError(exc.code, index, sub) from None
         except SdoCommunicationError:
             self.stats.timeouts += 1
+            self._miss = self.sdo_client.miss if self.sdo_client is not None else Miss.SILENT
             return False, b""
         except can.CanError as exc:
             raise LinkError(f"CAN bus error: {exc}") from None

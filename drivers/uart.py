@@ -35,7 +35,7 @@ from sinsbench.protocol.od import ObjectDictionary
 from sinsbench.protocol.samples import SampleBatch
 from sinsbench.protocol.uart_framing import RESULT, VALUE, Frame, FrameParser, encode_read, encode_write
 
-from .base import LinkError, Miss, RetryingLink
+from .base import HOST_GRACE_S, LinkError, Miss, RetryingLink
 from .lock import BlockLock, PortBusyError, uart_lock_key
 
 BAUDRATE = 921600
@@ -45,10 +45,6 @@ READ_BATCH_S = 0.02
 a read), not as each frame or each 10 ms poll comes: a 1000 Hz stream over ``socket://`` cost the
 reader 6 % of a core at ~90 reads a second (pyserial's read loop alone 2.6 %). A request wakes it at
 once. 20 ms of the fastest line (921600 baud) is 1.8 kB, under a tty's 4 kB input buffer."""
-HOST_GRACE_S = 1.0
-"""How long past a reply window a request waits for its own reader to look at the line before the
-try is given up as the host's lateness (not the block's): a host whose reader thread gets no CPU
-for longer than this cannot run a session."""
 
 
 class UartLink(RetryingLink):

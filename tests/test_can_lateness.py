@@ -1,0 +1,108 @@
+"""A late host told apart from a late block on CANopen: an SDO reply is judged on when the host
+received the frame (the virtual bus stamps it on the host's clock as it arrives) against when
+the request left. The host's Notifier is starved on purpose by holding its gate
+(``CanopenLink.notifier_gate``), not by loading the machine."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import can
+import pytest
+
+from sinsbench.drivers.base import NOISY_TRIES, Miss, UnansweredError
+from sinsbench.protocol import abort
+
+from .conftest import NO_REPLY_DUE_S, TEST_REPLY_TIMEOUT_S, open_link, wait_until
+
+WINDOW_S = 0.05  # the ICD's reply window, for tries meant to expire (the reader held or the block dark)
+
+
+def _ask(link, result: dict) -> threading.Thread:
+    def run() -> None:
+        try:
+            result["value"] = link.read(0x2400, 2)
+        except Exception as exc:  # the test looks at it
+            result["error"] = exc
+
+    t = threading.Thread(target=run, daemon=True)
+    t.start()
+    return t
+
+
+def _sdo_replies(link) -> can.BusABC:
+    """A second host on the link's virtual bus that sees the block's SDO replies alone."""
+    cob = link.sdo_client.tx_cobid
+    return can.Bus(interface="virtual", channel=link.channel, can_filters=[{"can_id": cob, "can_mask": 0x7FF}])
+
+
+def test_a_reply_received_in_time_is_taken_however_late_the_notifier_hands_it_on() -> None:
+    """The block answers within the window, but the host's Notifier does not receive from the bus
+    until well after it: the reply is taken on the first try (it reached the host in time: the
+    host was late, not the block), nothing is retried, timed out or counted late."""
+    with open_link("can-virtual", start=False, host_grace_s=600.0) as (block, _, link):
+        link.set_reply_window(TEST_REPLY_TIMEOUT_S)  # the block's reply is due within it
+        observer = _sdo_replies(link)
+        try:
+            result: dict = {}
+            with link.notifier_gate:  # the Notifier stops between receives
+                t = _ask(link, result)
+                reply = observer.recv(30.0)
+                assert reply is not None, "the block did not answer on the bus"
+                wait_until(lambda: time.monotonic() > link.sdo_client._deadline, what="the window's end")
+            t.join(30.0)
+        finally:
+            observer.shutdown()
+        assert result.get("value") == block.read(0x2400, 2) and "error" not in result
+        assert link.stats.timeouts == 0 and link.stats.retries == 0 and link.stats.late_replies == 0
+        assert link.tries.host_late_replies == 1 and link.tries.host_late_max_s > 0
+        assert all(n == 0 for n in link.tries.misses.values())
+
+
+def test_a_notifier_starved_past_the_grace_ends_the_request_as_the_hosts_lateness() -> None:
+    """The Notifier never receives: no try is the block's silence; the tries lost to the host's
+    lateness run out at ``NOISY_TRIES`` times ``retries + 1`` and the error names the host."""
+    with open_link("can-virtual", start=False, retries=1, host_grace_s=0.05) as (_, _, link):
+        link.set_reply_window(WINDOW_S)
+        result: dict = {}
+        with link.notifier_gate:
+            t = _ask(link, result)
+            t.join(60.0)
+        err = result["error"]
+        assert isinstance(err, UnansweredError) and err.code == abort.TIMEOUT
+        assert err.late == "host"
+        assert err.misses == {Miss.SILENT: 0, Miss.NOISE: 0, Miss.HOST_LATE: NOISY_TRIES * 2}
+        assert link.tries.host_late_max_s >= 0.05
+        # the block answered every try meanwhile: once the Notifier runs, each reply finds no request
+        wait_until(lambda: link.stats.late_replies == NOISY_TRIES * 2, what="the held replies received")
+
+
+def test_a_silent_block_is_the_blocks_lateness_after_its_retries() -> None:
+    """The block is dark and the bus quiet; the Notifier is healthy (a long grace: a loaded host
+    only delays the verdict): its empty receives after each window make every try the block's
+    silence, the retries run out, the error names the block."""
+    with open_link("can-virtual", start=False, retries=2, host_grace_s=600.0) as (block, _, link):
+        link.set_reply_window(NO_REPLY_DUE_S)
+        block.faults.silent = True
+        with pytest.raises(UnansweredError) as info:
+            link.read(0x2400, 2)
+        assert info.value.late == "block"
+        assert info.value.misses == {Miss.SILENT: 3, Miss.NOISE: 0, Miss.HOST_LATE: 0}
+        assert link.stats.timeouts == 3 and link.tries.host_late_replies == 0
+
+
+def test_a_reply_received_after_its_window_is_the_blocks_and_never_taken_later() -> None:
+    """The block answers after the window (received late, the Notifier running): the try is the
+    block's silence, the reply is counted late and not taken for the next request."""
+    with open_link("can-virtual", start=False, retries=0, host_grace_s=600.0) as (block, _, link):
+        link.set_reply_window(WINDOW_S)
+        block.faults.reply_delay_s = 0.12  # never within the 50 ms window, however loaded the machine
+        with pytest.raises(UnansweredError) as info:
+            link.read(0x1008, 0)
+        assert info.value.late == "block" and info.value.misses[Miss.SILENT] == 1
+        wait_until(lambda: link.stats.late_replies == 1, what="the late reply received")
+        block.faults.reply_delay_s = 0.0
+        link.set_reply_window(TEST_REPLY_TIMEOUT_S)  # this reply is due: wait for it generously
+        assert link.read(0x1018, 4) == 1  # the late reply to 0x1008 is not taken for this one
+        assert link.stats.late_replies == 1 and link.tries.host_late_replies == 0
