@@ -171,3 +171,14 @@ def test_the_record_keeps_the_history_prior_for_its_replay(tmp_path: Path) -> No
     for bad in ({"mean_b": [0.0]}, 1e-4):
         with pytest.raises(RecordError, match="accel_prior"):
             _recorded_accel_prior(bad, tmp_path)
+
+
+@pytest.mark.parametrize("extra", [["--estimator", "paper"], ["--plan", "flip"]])
+def test_the_cli_refuses_the_history_prior_off_a_one_pose_batch_countdown(
+    extra: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from sinsbench.cli import main
+
+    code = main(["demo", "--yes", "--history", "off", "--prior", "history", "--record", str(tmp_path / "r"), *extra])
+    assert code == 2 and "--prior history" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()  # refused before a block or link was started
