@@ -1,7 +1,7 @@
 """The block's history as a prior: seeded blocks, each over a few sessions (power-ups) of one lab
 set, their estimates kept in a history and the last session run with what the history knows.
 
-    python -m bench.history_prior [--blocks 24] [--sessions 4] [--case wander gyrocompass]
+    python -m bench.history_prior [--blocks 24] [--sessions 4] [--case wander gyrocompass short]
 
 * ``wander``: a block whose gyro bias wanders 3–5 × the profile's spec (Gauss–Markov 0.03–0.05 °/h,
   τ 300 s; the spec 0.01 °/h, τ 600 s), quiet's site and drift, ARW 0.005 °/√h, turn-on 0.02 °/h.
@@ -12,6 +12,11 @@ set, their estimates kept in a history and the last session run with what the hi
   its history, the fourth gyrocompassed at 45° latitude with the history's gyro prior: the
   azimuth σ and its error/σ, and the north, up and east gyro corrections' σ/RMS (the east is
   written too, with the 1σ the history knows it to).
+* ``short``: a block of that grade (its gyros wandering ``--short-wander`` °/h, the spec's by
+  default) with ``--sessions`` 3 × 60 s sessions in its history, its next power-up met by 3 × 60 s
+  of data alone, by 30 s alone and by 30 s on the history's prior (``--prior history``), and by
+  30 s on the prior when its biases jumped (:data:`JUMP_G`, :data:`JUMP_F`): per correction the
+  RMS against the 3 × 60 s one and σ/RMS, and how often each group's prior was dropped.
 
 The truth is the simulator's at the end of each record (``truth_end``). The history is the
 real :class:`~sinsbench.history.entry.SessionEntry` values a store keeps, a day apart."""
@@ -180,8 +185,9 @@ def jumped(spec: BlockSpec) -> BlockSpec:
     return replace(spec, true=replace(t, accel=acc, gyro=gyr))
 
 
-def short_case(blocks: int, sessions: int) -> tuple[list[list[str]], list[list[str]]]:
-    """Per block ``sessions`` 3 × 60 s sessions at its spec in the history; then the same
+def short_case(blocks: int, sessions: int, wander_deg_h: float = 0.01) -> tuple[list[list[str]], list[list[str]]]:
+    """Per block ``sessions`` 3 × 60 s sessions in the history (its gyros wandering
+    ``wander_deg_h``, τ 300 s; the spec's 0.01 °/h by default); then the same
     power-up's truth met by a 3 × 60 s data-alone session, a 30 s one alone, a 30 s one on the
     history's prior, and 30 s on the prior of the block whose biases jumped. Returns the table
     per correction (the prior's RMS and σ/RMS over the sessions that kept it) and the fallback's."""
@@ -191,7 +197,7 @@ def short_case(blocks: int, sessions: int) -> tuple[list[list[str]], list[list[s
     kept: list[NDArray[np.bool_]] = []
     drops = {"short": np.zeros(2), "jump": np.zeros(2)}
     for b in range(blocks):
-        spec = block_spec(0.01)
+        spec = block_spec(wander_deg_h)
         past = [entry(run_session(spec, 90000 + 100 * b + k, SPEC)[0], k, f"S{b}") for k in range(sessions)]
         prior = block_prior(past, T0 + sessions * DAY, SPEC, LIMITS)
         seed = 90000 + 100 * b + sessions
@@ -238,6 +244,7 @@ def main() -> None:
     ap.add_argument(
         "--case", nargs="+", default=["wander", "gyrocompass", "short"], choices=("wander", "gyrocompass", "short")
     )
+    ap.add_argument("--short-wander", type=float, default=0.01, help="the short case's gyro wander, °/h (τ 300 s)")
     a = ap.parse_args()
     t = time.process_time()
     if "wander" in a.case:
@@ -248,10 +255,13 @@ def main() -> None:
         head = ["az σ max (°)", "az σ/RMS", "north σ/RMS", "up σ/RMS", "east σ/RMS", "worst |z| N, U"]
         print(table(head, gyrocompass_case(a.blocks)))
     if "short" in a.case:
-        print(f"a 30 s countdown on {a.sessions} sessions' history against 3 × 60 s of data alone, {a.blocks} blocks")
+        print(
+            f"a 30 s countdown on {a.sessions} sessions' history against 3 × 60 s of data alone, {a.blocks} blocks, "
+            f"gyro wander {a.short_wander:g} °/h"
+        )
         head = ["correction", "RMS 3×60 s alone", "RMS 30 s alone", "RMS 30 s prior kept", "ratio", "σ/RMS",
                 "σ/RMS 3×60 s", "RMS 30 s all", "σ/RMS jumped"]  # fmt: skip
-        rows, fall = short_case(a.blocks, a.sessions)
+        rows, fall = short_case(a.blocks, a.sessions, a.short_wander)
         print(table(head, rows))
         print(table(["group", "prior dropped (at its spec)", "prior dropped (jumped)"], fall))
     print(f"CPU {time.process_time() - t:.0f} s")
