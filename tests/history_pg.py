@@ -11,7 +11,6 @@ import shutil
 import socket
 import subprocess
 import tempfile
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -107,7 +106,6 @@ def start() -> tuple[PgServer | None, str]:
                     return server, ""
                 server.stop()
                 return None, "PostgreSQL started but does not accept connections"
-            time.sleep(0.5)
         why = log.read_text(errors="replace").strip().splitlines()[-1:] if log.exists() else p.stderr
         shutil.rmtree(root, ignore_errors=True)
         return None, f"pg_ctl start failed: {why}"
@@ -124,13 +122,35 @@ def _nobody() -> tuple[int, int]:
 
 
 def _ready(server: PgServer) -> bool:
+    """Whether the server accepts connections. ``pg_ctl -w`` has waited for the start; while
+    ``pg_isready`` answers that the server is still starting (exit 1) it is asked again, under the
+    tests' hang guard; then one connection."""
     import psycopg
 
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
+    from tests.conftest import wait_until
+
+    isready = server.bindir / "pg_isready"
+    tool = str(isready) if isready.is_file() else shutil.which("pg_isready")
+    if tool is not None:
+        answer: list[int] = []
+
+        def settled() -> bool:  # 0: accepting, 1: starting (ask again), 2: no answer, 3: no attempt
+            p = subprocess.run(
+                [tool, "-h", "127.0.0.1", "-p", str(server.port), "-U", "postgres", "-t", "10"],
+                capture_output=True,
+                timeout=60,
+            )
+            answer.append(p.returncode)
+            return p.returncode != 1
+
         try:
-            with psycopg.connect(server.url, connect_timeout=5):
-                return True
-        except psycopg.OperationalError:
-            time.sleep(0.2)
-    return False
+            wait_until(settled, what="PostgreSQL to finish starting")
+        except AssertionError:
+            return False
+        if answer[-1] != 0:
+            return False
+    try:
+        with psycopg.connect(server.url, connect_timeout=30):
+            return True
+    except psycopg.OperationalError:
+        return False

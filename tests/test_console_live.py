@@ -31,7 +31,7 @@ from sinsbench.session.review import Item, Review
 from sinsbench.session.runner import ConfirmState, LiveView, Session, SessionConfig
 from sinsbench.sim.scenarios import load_scenario
 
-from .conftest import open_link, short_settle_args, short_settle_profile
+from .conftest import open_link, short_settle_args, short_settle_profile, wait_until
 from .test_session import SHORT, ZERO
 
 IDENT = {"name": "SINS-R1", "serial": 7, "coefficient_revision": 3, "coefficient_crc": 0xABCD, "rate_hz": 200}
@@ -402,10 +402,14 @@ def hold_until_cancelled(s: Session, review) -> bool:
 @pytest.mark.parametrize("kind", ["uart-pty", "can-virtual"])
 def test_the_confirmation_times_out_writes_nothing_and_keeps_reading(kind: str, tmp_path: Path) -> None:
     prof = replace(load_profile(), confirm_timeout_s=1.5)
-    at_confirm: dict = {}
+    read_while_asking: list[bool] = []
 
     def confirm(s, review):
-        at_confirm["samples"] = s.link.stats.samples
+        # the stream goes on being read while the prompt waits: 50 more samples (0.25 s at 200 Hz)
+        # come in before the session stops waiting
+        first = s.link.stats.samples
+        wait_until(lambda: s.link.stats.samples - first >= 50 or s.confirm_cancel.is_set(), what="samples or the end")
+        read_while_asking.append(not s.confirm_cancel.is_set())
         return hold_until_cancelled(s, review)
 
     result, s, held, _ = session_run(
@@ -414,8 +418,7 @@ def test_the_confirmation_times_out_writes_nothing_and_keeps_reading(kind: str, 
     assert result["status"] == "aborted" and "no answer within 1.5 s" in result["message"]
     assert "nothing was written" in result["message"] and held == (ZERO, 0)
     assert "the block applies no pre-launch corrections (0x2300 sub 8 = 0)" in result["message"]
-    # the stream went on being read while the prompt waited: at 200 Hz, 1.5 s is ~300 samples
-    assert result["link"]["samples"] - at_confirm["samples"] > 100 and s.view.still is True
+    assert read_while_asking == [True] and s.view.still is True
     assert s.view.confirm.answer == "timeout" and s.view.lost == 0
 
 
@@ -488,10 +491,10 @@ def test_the_console_asks_on_a_real_terminal_and_the_text_stays(answer: bytes, t
             s = Session(link, short_settle_profile(), load_scenario("quiet").spec.site, cfg)
             t = threading.Thread(target=lambda: out.setdefault("r", ui.run(s)), daemon=True)
             t.start()
-            end = time.monotonic() + 60
-            while not (s.view.confirm is not None and _cbreak(slave)):  # the prompt reads keys now
-                assert time.monotonic() < end and t.is_alive(), f"no prompt: {out}"
-                time.sleep(0.02)
+            wait_until(  # the prompt reads keys now (or the session ended without one)
+                lambda: (s.view.confirm is not None and _cbreak(slave)) or not t.is_alive(), what="the prompt"
+            )
+            assert t.is_alive(), f"no prompt: {out}"
             os.write(master, answer)
             t.join(60)
             held = (list(block.prelaunch), block.apply)

@@ -9,6 +9,7 @@ import dataclasses
 import itertools
 import json
 import os
+import threading
 import time
 from pathlib import Path
 
@@ -354,15 +355,20 @@ def test_a_start_sent_as_soon_as_the_boot_up_is_seen_is_not_lost() -> None:
                 if new == "PRE-OPERATIONAL":
                     time.sleep(0.5)  # the booting thread preempted right after the boot-up went out
                 base.state.fset(self, new)
+                if new == "PRE-OPERATIONAL":
+                    booted.set()
 
+        booted = threading.Event()  # the boot has set pre-operational, the last of its steps
         nmt.__class__ = PreemptedBoot
         block.faults.reboot_s = 0.2
         bootups = link.bootups
         block.power_cut()
         wait_until(lambda: link.bootups != bootups, what="the boot-up", step=lambda: link.read_samples(0.01))
         link.start_stream()  # at once, as a host may
-        time.sleep(1.0)  # the boot has ended by now
-        assert block.operational, "the start was undone by the rest of the boot"
+        wait_until(
+            lambda: booted.is_set() and nmt.state == "OPERATIONAL" and block.operational,
+            what="the start, served after the boot (undone by it, the block stays pre-operational)",
+        )
         link.read_samples(0.0)
         got = collect(link, 300)
     assert len(got) >= 300

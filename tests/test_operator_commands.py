@@ -27,7 +27,7 @@ from sinsbench.protocol.samples import STATUS_CORRECTIONS_APPLIED, STATUS_SPIN_M
 from sinsbench.sim.block import VirtualBlock
 from sinsbench.sim.scenarios import load_scenario
 
-from .conftest import TEST_REPLY_TIMEOUT_S, generous_profile, short_settle_args
+from .conftest import HANG_S, TEST_REPLY_TIMEOUT_S, generous_profile, short_settle_args
 
 ROOT = Path(__file__).resolve().parent.parent
 _channels = itertools.count()
@@ -331,34 +331,29 @@ def test_restore_diffs_asks_and_refuses_another_serial(tmp_path: Path, capsys: p
 def _run_on_a_terminal(argv: list[str], answer: bytes) -> tuple[int, str]:
     """Run the CLI with its stdin and stdout on a new pseudo-terminal, answer its question."""
     master, slave = pty.openpty()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "sinsbench.cli", *argv],
-        stdin=slave,
-        stdout=slave,
-        stderr=slave,
-        cwd=ROOT,
-        close_fds=True,
-    )
+    cmd = [sys.executable, "-m", "sinsbench.cli", *argv]
+    proc = subprocess.Popen(cmd, stdin=slave, stdout=slave, stderr=slave, cwd=ROOT, close_fds=True)
     os.close(slave)
     seen = b""
     answered = False
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:
-        r, _, _ = select.select([master], [], [], 1.0)
-        if r:
-            try:
-                chunk = os.read(master, 4096)
-            except OSError:  # the child closed the terminal
+    while True:  # until the child closes the terminal (or exits); silence for HANG_S is a hang
+        r, _, _ = select.select([master], [], [], HANG_S)
+        if not r:
+            if proc.poll() is not None:
                 break
-            if not chunk:
-                break
-            seen += chunk
-            if not answered and b"[y/N]" in seen:
-                os.write(master, answer)
-                answered = True
-        elif proc.poll() is not None:
+            proc.kill()
+            raise AssertionError(f"the CLI wrote nothing for {HANG_S:g} s: {seen.decode('utf-8', 'replace')!r}")
+        try:
+            chunk = os.read(master, 4096)
+        except OSError:  # the child closed the terminal
             break
-    rc = proc.wait(timeout=60)
+        if not chunk:
+            break
+        seen += chunk
+        if not answered and b"[y/N]" in seen:
+            os.write(master, answer)
+            answered = True
+    rc = proc.wait(timeout=HANG_S)
     os.close(master)
     return rc, seen.decode("utf-8", "replace")
 

@@ -17,7 +17,7 @@ import json
 import os
 import time
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -124,6 +124,35 @@ def _sqlite_engine(url: str) -> Engine:
     return engine
 
 
+_ROW_FIELDS = tuple(f.name for f in fields(SessionEntry) if f.name != "corrections")
+"""The entry's fields a session row holds, a column each (its corrections have a table of their own)."""
+_JSON_FIELDS = ("identity", "site", "review_reasons")
+"""The fields a row holds as JSON text."""
+_OPTIONAL_JSON_FIELDS = ("pose_up_b", "written")
+"""The fields a row holds as JSON text, or NULL for None."""
+
+
+def _row_values(e: SessionEntry) -> dict[str, Any]:
+    """The session row's columns of ``e`` (its corrections aside)."""
+    values = {name: getattr(e, name) for name in _ROW_FIELDS}
+    for name in _JSON_FIELDS:
+        values[name] = json.dumps(values[name])
+    for name in _OPTIONAL_JSON_FIELDS:
+        values[name] = None if values[name] is None else json.dumps(values[name])
+    return values
+
+
+def _entry_fields(row: Any) -> dict[str, Any]:
+    """The :class:`SessionEntry` fields of a session row (its corrections aside): :func:`_row_values` undone."""
+    values = {name: getattr(row, name) for name in _ROW_FIELDS}
+    for name in _JSON_FIELDS:
+        values[name] = json.loads(values[name])
+    for name in _OPTIONAL_JSON_FIELDS:
+        values[name] = None if values[name] is None else json.loads(values[name])
+    values["started_s"] = float(values["started_s"])
+    return values
+
+
 def _utc_now() -> str:
     return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
 
@@ -210,33 +239,8 @@ class HistoryStore:
             raise
 
     def _insert_session(self, conn: Connection, e: SessionEntry) -> int:
-        crc = e.coefficient_crc
-        r = conn.execute(
-            sa.insert(schema.sessions).values(
-                digest=e.digest,
-                serial=e.serial,
-                started_utc=e.started_utc,
-                started_s=e.started_s,
-                status=e.status,
-                message=e.message,
-                estimator=e.estimator,
-                identity=json.dumps(e.identity),
-                coefficient_crc=crc,
-                site=json.dumps(e.site),
-                pose_up_b=None if e.pose_up_b is None else json.dumps(e.pose_up_b),
-                review_go=e.review_go,
-                review_reasons=json.dumps(e.review_reasons),
-                written=None if e.written is None else json.dumps(e.written),
-                verified=e.verified,
-                block_holds_set=e.block_holds_set,
-                record_path=e.record_path,
-                operator=e.operator,
-                notes=e.notes,
-                link_kind=e.link_kind,
-                stored_utc=_utc_now(),
-                temperature_c=e.temperature_c,
-            )
-        )
+        values = _row_values(e) | {"coefficient_crc": e.coefficient_crc, "stored_utc": _utc_now()}
+        r = conn.execute(sa.insert(schema.sessions).values(**values))
         pk = r.inserted_primary_key
         assert pk is not None
         return int(pk[0])
@@ -311,32 +315,7 @@ class HistoryStore:
                         Correction(r.kind, int(r.axis), float(r.value_si), float(r.sigma_si), bool(r.observable),
                                    None if r.to_write_si is None else float(r.to_write_si))
                     )
-        return [
-            SessionEntry(
-                digest=r.digest,
-                serial=r.serial,
-                started_utc=r.started_utc,
-                started_s=float(r.started_s),
-                status=r.status,
-                message=r.message,
-                estimator=r.estimator,
-                identity=json.loads(r.identity),
-                site=json.loads(r.site),
-                pose_up_b=None if r.pose_up_b is None else json.loads(r.pose_up_b),
-                temperature_c=r.temperature_c,
-                review_go=r.review_go,
-                review_reasons=json.loads(r.review_reasons),
-                written=None if r.written is None else json.loads(r.written),
-                verified=r.verified,
-                block_holds_set=r.block_holds_set,
-                record_path=r.record_path,
-                operator=r.operator,
-                notes=r.notes,
-                link_kind=r.link_kind,
-                corrections=tuple(corr.get(r.id, [])),
-            )
-            for r in rows
-        ]
+        return [SessionEntry(**_entry_fields(r), corrections=tuple(corr.get(r.id, []))) for r in rows]
 
     def schema_version(self) -> int:
         def v() -> int:
