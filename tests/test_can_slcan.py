@@ -99,6 +99,6 @@ def test_the_link_tests_through_python_can_s_slcan_driver(name: str) -> None:
 @pytest.mark.parametrize("args", [["--slcan"], ["--link", "canopen", "--slcan", "-i", "virtual"]])
 def test_slcan_wants_canopen_and_no_bus_options(args: list[str]) -> None:
     from sinsbench.cli import main
-    from sinsbench.commands.common import EXIT_USAGE
+    from sinsbench.errors import EXIT_USAGE
 
     assert main(["sim", *args]) == EXIT_USAGE

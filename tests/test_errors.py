@@ -25,7 +25,8 @@ import sinsbench
 import sinsbench.drivers
 from sinsbench import errors
 from sinsbench.cli import _dispatch
-from sinsbench.commands.common import EXIT_LINK, error_exit
+from sinsbench.commands.common import error_exit
+from sinsbench.errors import EXIT_LINK
 from sinsbench.protocol import abort
 
 from .conftest import LINKS, open_link, set_reply_timeout

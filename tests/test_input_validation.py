@@ -15,8 +15,9 @@ from pathlib import Path
 import pytest
 
 from sinsbench.cli import _parser, main
-from sinsbench.commands.common import EXIT_CONFIG, EXIT_LINK, EXIT_USAGE, site_from_args
+from sinsbench.commands.common import site_from_args
 from sinsbench.core.units import DEG, DEG_PER_H, MG, UG
+from sinsbench.errors import EXIT_CONFIG, EXIT_LINK, EXIT_USAGE
 from sinsbench.files.device_profile import REVIEW_FLOORS, ReviewLimits, load_profile
 from sinsbench.files.resources import profiles_dir
 from sinsbench.files.tomlcheck import ConfigError

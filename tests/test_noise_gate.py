@@ -172,7 +172,7 @@ def test_allan_command_on_a_record_gives_the_sessions_own_figures(tmp_path: Path
     import json
 
     from sinsbench.cli import main
-    from sinsbench.commands.common import EXIT_OK
+    from sinsbench.errors import EXIT_OK
 
     result, _s, _held, _events = session_run("can-virtual", tmp_path)
     assert result["status"] == "written", result["message"]
@@ -195,7 +195,7 @@ def test_allan_command_on_scenarios_and_its_exit_codes(tmp_path: Path, capsys) -
     import json
 
     from sinsbench.cli import main
-    from sinsbench.commands.common import EXIT_CONFIG, EXIT_NOGO, EXIT_OK, EXIT_USAGE
+    from sinsbench.errors import EXIT_CONFIG, EXIT_NOGO, EXIT_OK, EXIT_USAGE
 
     assert main(["allan", "quiet", "--seconds", "30"]) == EXIT_OK
     out = capsys.readouterr().out

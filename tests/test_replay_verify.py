@@ -18,7 +18,7 @@ from typing import Any
 import pytest
 
 from sinsbench.cli import main
-from sinsbench.commands.common import EXIT_CONFIG, EXIT_OK, EXIT_REPLAY
+from sinsbench.errors import EXIT_CONFIG, EXIT_OK, EXIT_REPLAY
 from sinsbench.protocol.samples import STATUS_GYRO_FAULT
 from sinsbench.session.records import RecordWriter, write_json_atomic
 from sinsbench.session.replay import RecordError, replay

@@ -8,7 +8,7 @@ import socket
 import pytest
 
 from sinsbench.cli import main
-from sinsbench.commands.common import EXIT_LINK, EXIT_USAGE
+from sinsbench.errors import EXIT_LINK, EXIT_USAGE
 
 from .conftest import TEST_REPLY_TIMEOUT_S, collect, wait_until
 

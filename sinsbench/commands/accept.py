@@ -27,8 +27,9 @@ from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from sinsbench.commands.common import EXIT_NOGO, EXIT_OK, FilePath, FolderPath, integer
+from sinsbench.commands.common import FilePath, FolderPath, integer
 from sinsbench.core.units import DEG_PER_H, MG, PPM
+from sinsbench.errors import EXIT_NOGO, EXIT_OK
 
 if TYPE_CHECKING:
     import numpy as np

@@ -21,9 +21,9 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from sinsbench.commands.common import EXIT_NOGO, EXIT_OK, FileOrFolderPath, FilePath, integer, number
+from sinsbench.commands.common import FileOrFolderPath, FilePath, integer, number
 from sinsbench.core.units import DEG_PER_H, DEG_PER_SQRT_H, UG, UG_PER_SQRT_HZ
-from sinsbench.errors import RecordError, RecordMissingError, UsageError
+from sinsbench.errors import EXIT_NOGO, EXIT_OK, RecordError, RecordMissingError, UsageError
 
 if TYPE_CHECKING:
     import numpy as np

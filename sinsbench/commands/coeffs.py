@@ -20,17 +20,9 @@ import tomllib
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from sinsbench.commands.common import (
-    EXIT_ABORTED,
-    EXIT_OK,
-    STATUS_EXIT,
-    FilePath,
-    add_link_options,
-    open_link,
-    profile_from_args,
-)
+from sinsbench.commands.common import STATUS_EXIT, FilePath, add_link_options, open_link, profile_from_args
 from sinsbench.core.units import DEG_PER_H, G0, MG
-from sinsbench.errors import UsageError
+from sinsbench.errors import EXIT_ABORTED, EXIT_OK, UsageError
 
 if TYPE_CHECKING:
     from rich.console import Console

@@ -1,4 +1,4 @@
-"""What the subcommands share: exit codes, link and site options, building and opening a link.
+"""What the subcommands share: the exit codes of statuses and errors, link and site options, opening a link.
 
 The CLI is the composition root: :func:`make_link` is where a driver (``drivers/``) is chosen and
 built from a :class:`~sinsbench.link.LinkAddress` and the device profile; nothing else in
@@ -25,13 +25,10 @@ from typing import TYPE_CHECKING, Any
 from sinsbench.core.units import DEG
 from sinsbench.errors import (
     EXIT_ABORTED,
-    EXIT_BLOCK,
     EXIT_CONFIG,
-    EXIT_INTERRUPTED,
     EXIT_LINK,
     EXIT_NOGO,
     EXIT_OK,
-    EXIT_REPLAY,
     EXIT_ROLLED_BACK,
     EXIT_UNVERIFIED,
     EXIT_USAGE,
@@ -48,22 +45,7 @@ if TYPE_CHECKING:
     from sinsbench.files.device_profile import DeviceProfile
     from sinsbench.link import BlockLink, LinkAddress
 
-__all__ = [
-    "ERROR_EXITS",
-    "EXIT_ABORTED",
-    "EXIT_BLOCK",
-    "EXIT_CONFIG",
-    "EXIT_INTERRUPTED",
-    "EXIT_LINK",
-    "EXIT_NOGO",
-    "EXIT_OK",
-    "EXIT_REPLAY",
-    "EXIT_ROLLED_BACK",
-    "EXIT_UNVERIFIED",
-    "EXIT_USAGE",
-    "STATUS_EXIT",
-    "error_exit",
-]
+__all__ = ["ERROR_EXITS", "STATUS_EXIT", "error_exit"]
 
 NETWORK_CAN_INTERFACES = frozenset({"udp_multicast", "socketcand"})
 """python-can interfaces that carry CAN over a network: refused, and never probed by ``ports``."""

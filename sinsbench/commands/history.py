@@ -23,8 +23,9 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from sinsbench.commands.common import EXIT_CONFIG, EXIT_OK, EXIT_USAGE, FilePath
+from sinsbench.commands.common import FilePath
 from sinsbench.core.units import DEG_PER_H, MG
+from sinsbench.errors import EXIT_CONFIG, EXIT_OK, EXIT_USAGE
 
 if TYPE_CHECKING:
     from rich.console import Console

@@ -21,8 +21,9 @@ import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from sinsbench.commands.common import EXIT_OK, add_link_options, number, open_link, profile_from_args, stream_budget
+from sinsbench.commands.common import add_link_options, number, open_link, profile_from_args, stream_budget
 from sinsbench.core.units import DEG_PER_H, MG
+from sinsbench.errors import EXIT_OK
 from sinsbench.session.bus_meter import FrameMeter
 
 if TYPE_CHECKING:

@@ -7,9 +7,10 @@ import json
 from dataclasses import asdict
 from typing import TYPE_CHECKING
 
-from sinsbench.commands.common import EXIT_OK, FilePath, integer
+from sinsbench.commands.common import FilePath, integer
 from sinsbench.core.countdown import Countdown, check_countdown
 from sinsbench.core.units import DEG_PER_H, MG
+from sinsbench.errors import EXIT_OK
 
 if TYPE_CHECKING:
     from rich.console import Console

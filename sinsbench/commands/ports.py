@@ -17,7 +17,8 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from sinsbench.commands.common import EXIT_OK, NETWORK_CAN_INTERFACES
+from sinsbench.commands.common import NETWORK_CAN_INTERFACES
+from sinsbench.errors import EXIT_OK
 
 if TYPE_CHECKING:
     from rich.console import Console

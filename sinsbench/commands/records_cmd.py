@@ -15,9 +15,9 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from sinsbench.commands.common import EXIT_OK, FolderPath
+from sinsbench.commands.common import FolderPath
 from sinsbench.core.units import DEG, DEG_PER_H, MG
-from sinsbench.errors import UsageError
+from sinsbench.errors import EXIT_OK, UsageError
 
 if TYPE_CHECKING:
     from rich.console import Console

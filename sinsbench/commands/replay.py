@@ -7,8 +7,9 @@ import json
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from sinsbench.commands.common import EXIT_CONFIG, EXIT_OK, EXIT_REPLAY, FolderPath
+from sinsbench.commands.common import FolderPath
 from sinsbench.core.units import DEG_PER_H, MG
+from sinsbench.errors import EXIT_CONFIG, EXIT_OK, EXIT_REPLAY
 
 if TYPE_CHECKING:
     from rich.console import Console

@@ -12,7 +12,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from sinsbench.commands.common import (
-    EXIT_BLOCK,
     STATUS_EXIT,
     FilePath,
     FolderPath,
@@ -33,6 +32,7 @@ from sinsbench.commands.common import (
 )
 from sinsbench.core.countdown import STAGES_MAX
 from sinsbench.core.units import DEG_PER_H, MG
+from sinsbench.errors import EXIT_BLOCK
 
 if TYPE_CHECKING:
     import numpy as np

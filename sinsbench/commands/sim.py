@@ -8,7 +8,6 @@ import math
 from typing import TYPE_CHECKING, Any
 
 from sinsbench.commands.common import (
-    EXIT_OK,
     NODE_IDS,
     FilePath,
     LinkUnavailableError,
@@ -20,6 +19,7 @@ from sinsbench.commands.common import (
     number,
     resolve_can_bus,
 )
+from sinsbench.errors import EXIT_OK
 
 if TYPE_CHECKING:
     from rich.console import Console

@@ -12,8 +12,9 @@ import time
 from dataclasses import asdict
 from typing import TYPE_CHECKING, Any
 
-from sinsbench.commands.common import EXIT_BLOCK, EXIT_OK, add_link_options, open_link, profile_from_args
+from sinsbench.commands.common import add_link_options, open_link, profile_from_args
 from sinsbench.core.units import DEG_PER_H, MG
+from sinsbench.errors import EXIT_BLOCK, EXIT_OK
 
 if TYPE_CHECKING:
     from rich.console import Console

@@ -61,6 +61,21 @@ def read_2300(link) -> list[float | int]:
     return [*(_f32(v) for v in c.f_b), *(_f32(v) for v in c.g_b), stamp, apply]
 
 
+def _held(
+    which: HeldSet, *, message: str, holds: dict[str, object] | None, unverified: bool = False
+) -> WriteOutcome:
+    """The outcome of a block found holding ``which`` set (``holds``, as read back or as
+    written): ok for the new set, rolled back for the previous one."""
+    return WriteOutcome(
+        ok=which == HeldSet.NEW,
+        rolled_back=which == HeldSet.OLD,
+        message=message,
+        holds=holds,
+        holds_set=which,
+        unverified=unverified,
+    )
+
+
 def _holds(values: list[float | int]) -> dict[str, object]:
     return {"f_b_m_s2": values[0:3], "g_b_rad_s": values[3:6], "stamp": values[6], "apply": values[7]}
 
@@ -151,23 +166,19 @@ def _unreadable(w: _Writer, first: str) -> WriteOutcome:
         HeldSet.NONE: "nothing",
     }
     if maybe == {HeldSet.NONE}:
-        return WriteOutcome(
-            ok=False,
-            rolled_back=False,
+        return _held(
+            HeldSet.NONE,
             message=f"{first}; the block does not answer: block applies nothing (0x2300 sub 8 = 0 was read back "
             "and nothing sent since could set it; a restart clears it too); check it before launch",
             holds=None,
-            holds_set=HeldSet.NONE,
             unverified=True,
         )
-    return WriteOutcome(
-        ok=False,
-        rolled_back=False,
+    return _held(
+        HeldSet.UNKNOWN,
         message=f"{first}; the block does not answer: block state unknown: it applies "
         + " or ".join(words[m] for m in sorted(maybe))
         + "; check 0x2300 before launch",
         holds=None,
-        holds_set=HeldSet.UNKNOWN,
         unverified=True,
     )
 
@@ -235,29 +246,23 @@ def _settle_apply_zero(
         return _unreadable(w, f"{first}; setting apply = 0 could not be confirmed ({exc})")
     which = _which(held, new, old)
     if which in (HeldSet.OLD, HeldSet.NEW):
-        return WriteOutcome(
-            ok=which == HeldSet.NEW,
-            rolled_back=which == HeldSet.OLD,
+        return _held(
+            which,
             message=f"{first}; but the block holds the {which} set, read back and verified",
             holds=_holds(held),
-            holds_set=which,
         )
     if which == HeldSet.NONE:
-        return WriteOutcome(
-            ok=False,
-            rolled_back=False,
+        return _held(
+            HeldSet.NONE,
             message=f"{first}: block applies nothing (0x2300 sub 8 = 0, read back; the values it holds are "
             f"neither set: {_fmt(held)}); do not launch on it before a session verifies a set",
             holds=_holds(held),
-            holds_set=HeldSet.NONE,
             unverified=True,
         )
-    return WriteOutcome(
-        ok=False,
-        rolled_back=False,
+    return _held(
+        HeldSet.UNKNOWN,
         message=f"{first}: block state unknown: values {_fmt(held)}; set 0x2300 sub 8 = 0 before launch",
         holds=_holds(held),
-        holds_set=HeldSet.UNKNOWN,
         unverified=True,
     )
 
@@ -306,22 +311,10 @@ def _recover_2300(
     if held is not None and new is not None and held == new and held_s == new_s:
         what = "values" if scale is None else "S± and corrections"
         why = f"{first}; but the block holds the new {what}, read back and verified"
-        return WriteOutcome(
-            ok=True,
-            rolled_back=False,
-            message=why,
-            holds=_with_scale(_holds(held), held_s),
-            holds_set=HeldSet.NEW,
-        )
+        return _held(HeldSet.NEW, message=why, holds=_with_scale(_holds(held), held_s))
     if held is not None and held == old and held_s == old_s:
         why = f"{first}; the block holds the previous {s_and}0x2300 values, read back and verified"
-        return WriteOutcome(
-            ok=False,
-            rolled_back=True,
-            message=why,
-            holds=_with_scale(_holds(held), held_s),
-            holds_set=HeldSet.OLD,
-        )
+        return _held(HeldSet.OLD, message=why, holds=_with_scale(_holds(held), held_s))
     try:
         if scale is None:
             w.put(old, HeldSet.OLD)
@@ -329,13 +322,7 @@ def _recover_2300(
             _set_with_scale(w, scale.old, old, HeldSet.OLD, "previous", put_s=held_s != scale.old)
         what = "0x2300" if scale is None else "S± (0x2100 subs 1–6) and 0x2300"
         why = f"{first}; the previous {what} values were put back and verified"
-        return WriteOutcome(
-            ok=False,
-            rolled_back=True,
-            message=why,
-            holds=_with_scale(_holds(old), old_s),
-            holds_set=HeldSet.OLD,
-        )
+        return _held(HeldSet.OLD, message=why, holds=_with_scale(_holds(old), old_s))
     except RestartedError as r:
         return told(_after_restart(link, w, r.now, first, new))
     except FAILURES as exc:
@@ -456,14 +443,12 @@ def _write_with_scale(
     try:
         w.check()
         _set_with_scale(w, scale.new, new, HeldSet.NEW, "new")
-        return WriteOutcome(
-            ok=True,
-            rolled_back=False,
+        return _held(
+            HeldSet.NEW,
             message="S± written to 0x2100 subs 1–6 and corrections to 0x2300, all verified (apply = 0 first, the "
             "S± read back, the corrections read back, then sub 8 = 1); the S± are not stored: a power-up brings "
             "back the lab's",
             holds=_with_scale(_holds(new), list(scale.new)),
-            holds_set=HeldSet.NEW,
         )
     except RestartedError as r:
         out = _scale_outcome(link, _after_restart(link, w, r.now, "the write-back stopped", new), scale)
@@ -481,12 +466,10 @@ def _write_2300(link, w: _Writer, new: list[float | int], old: list[float | int]
     try:
         w.check()
         w.put(new, HeldSet.NEW)
-        return WriteOutcome(
-            ok=True,
-            rolled_back=False,
+        return _held(
+            HeldSet.NEW,
             message="corrections written and verified in 0x2300 (apply = 0 first, values read back, then sub 8 = 1)",
             holds=_holds(new),
-            holds_set=HeldSet.NEW,
         )
     except RestartedError as r:
         return replace(_after_restart(link, w, r.now, "the write-back stopped", new), cause=WriteCause.RESTARTED)
@@ -605,12 +588,10 @@ def _store_verified(link, cs: CoefficientSet, backup: CoefficientSet, power_on: 
         if not _holds_stored(link, target, (rev + 1) & 0xFFFF):
             raise VerifyError("what the block holds after the store is not the set written")
         _same_power_up(link, power_on)
-        return WriteOutcome(
-            ok=True,
-            rolled_back=False,
+        return _held(
+            HeldSet.NEW,
             message=f"coefficients stored and verified (revision {rev + 1}, CRC 0x{target.crc32():08X})",
             holds={"crc": target.crc32(), "revision": rev + 1},
-            holds_set=HeldSet.NEW,
         )
     except FAILURES as exc:
         first, cause = f"storing the new set failed ({exc})", cause_of(exc)
@@ -625,12 +606,10 @@ def _recover_stored(
 ) -> WriteOutcome:
     now = wait_for_block(link, wait_s)
     if now is None:
-        return WriteOutcome(
-            ok=False,
-            rolled_back=False,
+        return _held(
+            HeldSet.UNKNOWN,
             message=f"{first}; the block does not answer: block state unknown: read its set and CRC before launch",
             holds=None,
-            holds_set=HeldSet.UNKNOWN,
             unverified=True,
         )
     restarted = now != power_on
@@ -641,24 +620,20 @@ def _recover_stored(
             if restarted:
                 link.restore()  # RAM from the stored bank: undoes a write that landed after the restart
             if _holds_stored(link, target, now_rev):
-                return WriteOutcome(
-                    ok=True,
-                    rolled_back=False,
+                return _held(
+                    HeldSet.NEW,
                     message=f"{first}; but the new set is stored (revision {now_rev}, CRC "
                     f"0x{stored_crc:08X}), read back and verified",
                     holds={"crc": stored_crc, "revision": now_rev},
-                    holds_set=HeldSet.NEW,
                 )
         if stored_crc == old.crc32():
             link.restore()  # RAM from the stored (old) bank: nothing new is stored, nothing to store again
             if _holds_stored(link, old, now_rev):
-                return WriteOutcome(
-                    ok=False,
-                    rolled_back=True,
+                return _held(
+                    HeldSet.OLD,
                     message=f"{first}; the block still stores the previous set (revision "
                     f"{now_rev}, CRC 0x{stored_crc:08X}); RAM restored from it and verified",
                     holds={"crc": stored_crc, "revision": now_rev},
-                    holds_set=HeldSet.OLD,
                 )
         if restarted:
             raise VerifyError(
@@ -669,23 +644,19 @@ def _recover_stored(
         link.store()
         rev2 = int(link.read(*link.od.objects.revision))
         if _holds_stored(link, old, rev2):
-            return WriteOutcome(
-                ok=False,
-                rolled_back=True,
+            return _held(
+                HeldSet.OLD,
                 message=f"{first}; the previous set was stored again and verified (revision {rev2}, "
                 f"CRC 0x{old.crc32():08X})",
                 holds={"crc": old.crc32(), "revision": rev2},
-                holds_set=HeldSet.OLD,
             )
         raise VerifyError("the previous set does not read back")
     except FAILURES as exc:
-        return WriteOutcome(
-            ok=False,
-            rolled_back=False,
+        return _held(
+            HeldSet.UNKNOWN,
             message=f"{first}; putting the previous set back failed too ({exc}): block state unknown: read the "
             "block's set and CRC before launch",
             holds=None,
-            holds_set=HeldSet.UNKNOWN,
             unverified=True,
         )
 
