@@ -16,7 +16,7 @@ from __future__ import annotations
 import json
 import os
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -126,31 +126,28 @@ def _sqlite_engine(url: str) -> Engine:
 
 _ROW_FIELDS = tuple(f.name for f in fields(SessionEntry) if f.name != "corrections")
 """The entry's fields a session row holds, a column each (its corrections have a table of their own)."""
-_JSON_FIELDS = ("identity", "site", "review_reasons")
-"""The fields a row holds as JSON text."""
-_OPTIONAL_JSON_FIELDS = ("pose_up_b", "written")
-"""The fields a row holds as JSON text, or NULL for None."""
 
 
-def _row_values(e: SessionEntry) -> dict[str, Any]:
-    """The session row's columns of ``e`` (its corrections aside)."""
-    values = {name: getattr(e, name) for name in _ROW_FIELDS}
-    for name in _JSON_FIELDS:
-        values[name] = json.dumps(values[name])
-    for name in _OPTIONAL_JSON_FIELDS:
-        values[name] = None if values[name] is None else json.dumps(values[name])
-    return values
+def _or_none(convert: Callable[[Any], Any]) -> Callable[[Any], Any]:
+    return lambda v: None if v is None else convert(v)
 
 
-def _entry_fields(row: Any) -> dict[str, Any]:
-    """The :class:`SessionEntry` fields of a session row (its corrections aside): :func:`_row_values` undone."""
-    values = {name: getattr(row, name) for name in _ROW_FIELDS}
-    for name in _JSON_FIELDS:
-        values[name] = json.loads(values[name])
-    for name in _OPTIONAL_JSON_FIELDS:
-        values[name] = None if values[name] is None else json.loads(values[name])
-    values["started_s"] = float(values["started_s"])
-    return values
+_TO_ROW: dict[str, Callable[[Any], Any]] = {
+    **dict.fromkeys(("identity", "site", "review_reasons"), json.dumps),
+    **dict.fromkeys(("pose_up_b", "written"), _or_none(json.dumps)),  # None: NULL
+}
+"""How an entry's field becomes its column where it is not the same value: JSON text."""
+_FROM_ROW: dict[str, Callable[[Any], Any]] = {
+    **dict.fromkeys(("identity", "site", "review_reasons"), json.loads),
+    **dict.fromkeys(("pose_up_b", "written"), _or_none(json.loads)),
+    "started_s": float,
+}
+"""How a column becomes its entry's field: :data:`_TO_ROW` undone."""
+
+
+def _converted(obj: Any, how: dict[str, Callable[[Any], Any]]) -> dict[str, Any]:
+    """The :data:`_ROW_FIELDS` of ``obj`` (an entry or a row), each converted as ``how`` says."""
+    return {name: how[name](getattr(obj, name)) if name in how else getattr(obj, name) for name in _ROW_FIELDS}
 
 
 def _utc_now() -> str:
@@ -239,7 +236,7 @@ class HistoryStore:
             raise
 
     def _insert_session(self, conn: Connection, e: SessionEntry) -> int:
-        values = _row_values(e) | {"coefficient_crc": e.coefficient_crc, "stored_utc": _utc_now()}
+        values = _converted(e, _TO_ROW) | {"coefficient_crc": e.coefficient_crc, "stored_utc": _utc_now()}
         r = conn.execute(sa.insert(schema.sessions).values(**values))
         pk = r.inserted_primary_key
         assert pk is not None
@@ -315,7 +312,7 @@ class HistoryStore:
                         Correction(r.kind, int(r.axis), float(r.value_si), float(r.sigma_si), bool(r.observable),
                                    None if r.to_write_si is None else float(r.to_write_si))
                     )
-        return [SessionEntry(**_entry_fields(r), corrections=tuple(corr.get(r.id, []))) for r in rows]
+        return [SessionEntry(**_converted(r, _FROM_ROW), corrections=tuple(corr.get(r.id, []))) for r in rows]
 
     def schema_version(self) -> int:
         def v() -> int:

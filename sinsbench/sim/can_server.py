@@ -19,6 +19,7 @@ import queue
 import struct
 import threading
 import time
+from collections.abc import Callable
 
 import can
 import canopen
@@ -30,6 +31,7 @@ from sinsbench.protocol.od import HEARTBEAT
 from sinsbench.protocol.pdo import PdoLayout
 from sinsbench.protocol.samples import STATUS_ACCEL_FAULT, STATUS_GYRO_FAULT, STATUS_TEMPERATURE
 from sinsbench.sim.block import VirtualBlock
+from sinsbench.sim.serving import ThreadedServer
 
 BITS_PER_FRAME = 125  # an 8-byte standard frame with typical bit stuffing
 BUS_BITRATE = 1_000_000
@@ -42,7 +44,7 @@ EMCY_HARDWARE = 0x5000
 EMCY_TEMPERATURE = 0x4200
 
 
-class CanBlockServer:
+class CanBlockServer(ThreadedServer):
     """Serve ``block`` as CANopen node ``node_id`` on a python-can bus.
 
     Args:
@@ -65,6 +67,7 @@ class CanBlockServer:
         bus: can.BusABC | None = None,
         **bus_kwargs: object,
     ) -> None:
+        super().__init__()
         self.block = block
         self.node_id = node_id
         self.speed = speed
@@ -78,8 +81,6 @@ class CanBlockServer:
         self.node.add_read_callback(self._on_read)
         self.node.add_write_callback(self._on_write)
         self._requests: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
-        self._stop = threading.Event()
-        self._threads: list[threading.Thread] = []
         self._booted_power = 0
         self._nmt_lock = threading.RLock()  # a boot and an NMT command never interleave
         self.samples_sent = 0
@@ -89,7 +90,7 @@ class CanBlockServer:
         self._layout: list[PdoLayout] | None = None
 
     # --- lifetime --------------------------------------------------------------------------
-    def start(self) -> CanBlockServer:
+    def _open(self) -> None:
         self.network.connect(**self._bus_args) if self.network.bus is None else self.network.connect()
         self.network.add_node(self.node)
         # Route SDO and NMT through our handlers: silence and delays are the block's to decide.
@@ -99,27 +100,18 @@ class CanBlockServer:
         self.network.unsubscribe(0, self.node.nmt.on_command)
         self.network.subscribe(0, self._nmt_command)
         self._boot()
-        for target, name in ((self._sdo_worker, "sins-r1-sdo"), (self._stream, "sins-r1-tpdo")):
-            t = threading.Thread(target=target, name=name, daemon=True)
-            t.start()
-            self._threads.append(t)
-        return self
 
-    def stop(self) -> None:
-        self._stop.set()
+    def _workers(self) -> list[tuple[Callable[[], None], str]]:
+        return [(self._sdo_worker, "sins-r1-sdo"), (self._stream, "sins-r1-tpdo")]
+
+    def _wake(self) -> None:
         self._requests.put(None)
-        for t in self._threads:
-            t.join(timeout=2.0)
+
+    def _close(self) -> None:
         with contextlib.suppress(Exception):
             self.node.nmt.stop_heartbeat()
         with contextlib.suppress(Exception):
             self.network.disconnect()
-
-    def __enter__(self) -> CanBlockServer:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
 
     # --- NMT -------------------------------------------------------------------------------
     def _boot(self) -> None:

@@ -15,16 +15,18 @@ extended ID, ``r``/``R`` remote); error frames are not forwarded.
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import select
 import threading
 import tty
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import can
 
 from sinsbench.sim.block import VirtualBlock
 from sinsbench.sim.can_server import BUS_BITRATE, CanBlockServer
+from sinsbench.sim.serving import ThreadedServer, send_pending
 
 OK, ERROR = b"\r", b"\a"
 BITRATES = {0: 10_000, 1: 20_000, 2: 50_000, 3: 100_000, 4: 125_000, 5: 250_000, 6: 500_000, 7: 750_000, 8: 1_000_000}
@@ -34,7 +36,7 @@ SERIAL = b"NSINS\r"
 _DRAIN = 512  # frames forwarded to the host in one write at most
 
 
-class SlcanAdapter:
+class SlcanAdapter(ThreadedServer):
     """An slcan adapter on a new pseudo-terminal (:attr:`device`), bridged to the python-can bus
     ``interface``/``channel`` (the virtual block's: by default a ``virtual`` bus of this process).
 
@@ -46,6 +48,7 @@ class SlcanAdapter:
     """
 
     def __init__(self, channel: str, interface: str = "virtual", bitrate: int = 1_000_000) -> None:
+        super().__init__()
         self.bitrate = bitrate
         self.bus = can.Bus(interface=interface, channel=channel)
         master, slave = os.openpty()
@@ -59,36 +62,21 @@ class SlcanAdapter:
         self.frames_from_host = 0
         self._out = bytearray()  # bytes for the host not yet written (the pty full)
         self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._threads: list[threading.Thread] = []
 
     def options(self) -> str:
         """The python-can options that reach the bus through this adapter."""
         return f"-i slcan -c {self.device} -b {self.bitrate}"
 
     # --- lifetime --------------------------------------------------------------------------
-    def start(self) -> SlcanAdapter:
-        for target, name in ((self._from_host, "slcan-rx"), (self._to_host, "slcan-tx")):
-            t = threading.Thread(target=target, name=name, daemon=True)
-            t.start()
-            self._threads.append(t)
-        return self
+    def _workers(self) -> list[tuple[Callable[[], None], str]]:
+        return [(self._from_host, "slcan-rx"), (self._to_host, "slcan-tx")]
 
-    def stop(self) -> None:
-        self._stop.set()
-        for t in self._threads:
-            t.join(timeout=2.0)
+    def _close(self) -> None:
         for fd in (self._fd, self._keep_fd):
             with contextlib.suppress(OSError):
                 os.close(fd)
         with contextlib.suppress(Exception):
             self.bus.shutdown()
-
-    def __enter__(self) -> SlcanAdapter:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
 
     # --- host → bus ------------------------------------------------------------------------
     def _from_host(self) -> None:
@@ -181,14 +169,7 @@ class SlcanAdapter:
                 _, ready, _ = select.select([], [self._fd], [], wait_s)
                 if not ready:
                     return
-            try:
-                n = os.write(self._fd, self._out)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:
-                self._out.clear()
-                return
-            del self._out[:n]
+            send_pending(functools.partial(os.write, self._fd), self._out)
 
 
 def _parse_frame(op: bytes, arg: bytes) -> can.Message:

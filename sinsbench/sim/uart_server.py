@@ -17,13 +17,14 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import functools
 import os
 import select
 import socket
 import termios
-import threading
 import time
 import tty
+from collections.abc import Callable
 
 import numpy as np
 
@@ -39,6 +40,7 @@ from sinsbench.protocol.uart_framing import (
     encode_value,
 )
 from sinsbench.sim.block import VirtualBlock
+from sinsbench.sim.serving import ThreadedServer, send_pending
 
 IN_PROCESS_REPLY_TIMEOUT_S = 2.0
 """Reply timeout for a host link to a virtual block in the same process (the demo, ``accept``), s.
@@ -58,10 +60,11 @@ _MAX_IN_FLIGHT = 4096  # bytes: unpaced, the block runs ahead of the reader by a
 _PACED_IN_FLIGHT = 65536  # bytes: paced, frames beyond this many not taken by the host are lost
 
 
-class UartBlockServer:
+class UartBlockServer(ThreadedServer):
     """Serve ``block`` over a byte link. Create with :meth:`pty` or :meth:`tcp`, then :meth:`start`."""
 
     def __init__(self, block: VirtualBlock, speed: float | None = 1.0, seed: int = 0) -> None:
+        super().__init__()
         self.block = block
         self.speed = speed
         self.url = ""
@@ -69,8 +72,6 @@ class UartBlockServer:
         self._parser = FrameParser(known_types={READ: 4, WRITE: None})
         self._out = bytearray()
         self._replies: list[tuple[float, bytes]] = []
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
         self._fd: int | None = None  # pty master
         self._keep_fd: int | None = None  # pty slave, kept open so the master never sees EOF
         self._listener: socket.socket | None = None
@@ -111,15 +112,10 @@ class UartBlockServer:
         return srv
 
     # --- lifetime --------------------------------------------------------------------------
-    def start(self) -> UartBlockServer:
-        self._thread = threading.Thread(target=self._run, name="sins-r1-uart", daemon=True)
-        self._thread.start()
-        return self
+    def _workers(self) -> list[tuple[Callable[[], None], str]]:
+        return [(self._run, "sins-r1-uart")]
 
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
+    def _close(self) -> None:
         for closer in (self._conn, self._listener):
             if closer is not None:
                 with contextlib.suppress(OSError):
@@ -129,12 +125,6 @@ class UartBlockServer:
                 with contextlib.suppress(OSError):
                     os.close(fd)
         self._fd = self._keep_fd = None
-
-    def __enter__(self) -> UartBlockServer:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
 
     # --- byte I/O --------------------------------------------------------------------------
     def _rx(self) -> bytes:
@@ -170,20 +160,12 @@ class UartBlockServer:
     def _tx(self) -> None:
         if not self._out:
             return
-        try:
-            if self._fd is not None:
-                n = os.write(self._fd, self._out)
-            elif self._conn is not None:
-                n = self._conn.send(self._out)
-            else:
-                self._out.clear()
-                return
-        except (BlockingIOError, InterruptedError):
-            return
-        except OSError:
+        if self._fd is not None:
+            send_pending(functools.partial(os.write, self._fd), self._out)
+        elif self._conn is not None:
+            send_pending(self._conn.send, self._out)
+        else:
             self._out.clear()
-            return
-        del self._out[:n]
 
     def _in_flight(self) -> int:
         """Bytes written but not yet taken by the reader (our buffer plus the kernel's queue)."""
