@@ -76,18 +76,15 @@ TEST_REPLY_TIMEOUT_S = 2.0
 firmware answering; the virtual block's replies share two loaded CPU cores with the host and every
 other test, so a test link waits generously. Tests of the timeout itself set a short one
 (:func:`set_reply_timeout`) only where no reply is due."""
-LINKS = [
-    "uart-pty",
-    "uart-tcp",
-    "can-virtual",
-    pytest.param(
-        "can-vcan0",
-        marks=[
-            pytest.mark.skipif(not HAVE_VCAN0, reason="no SocketCAN vcan0 on this machine (no CAN in the kernel)"),
-            pytest.mark.xdist_group("vcan0"),  # one real bus: its tests on one worker (--dist loadgroup)
-        ],
-    ),
-]
+VCAN0 = pytest.param(
+    "can-vcan0",
+    marks=[
+        pytest.mark.skipif(not HAVE_VCAN0, reason="no SocketCAN vcan0 on this machine (no CAN in the kernel)"),
+        pytest.mark.xdist_group("vcan0"),  # one real bus: its tests on one worker (--dist loadgroup)
+    ],
+)
+"""The link kind on SocketCAN's vcan0, where the kernel has it."""
+LINKS = ["uart-pty", "uart-tcp", "can-virtual", VCAN0]
 _TRANSPORTS = {"uart-pty": ("uart-pty", {}), "uart-tcp": ("uart-tcp", {}), "can-virtual": ("can", {})}
 _TRANSPORTS["can-vcan0"] = ("can", {"interface": "socketcan", "channel": "vcan0"})
 
@@ -207,6 +204,16 @@ def _behind_slcan(block, make, speed, start: bool):
 HANG_S = 120.0
 """How long a helper waits for what it waits for before it calls the test stuck: a guard against a
 hang, never a measurement (a loaded two-core machine runs the virtual block several times slower)."""
+
+
+def recording(link, kind: str, folder):
+    """A :class:`~sinsbench.session.records.RecordWriter` in ``folder`` whose capture ``link``
+    writes as it goes (the UART bytes or the CAN frames, by ``kind``)."""
+    from sinsbench.session.records import RecordWriter
+
+    record = RecordWriter(folder)
+    link.start_capture(record.open_uart_capture() if kind.startswith("uart") else record.open_can_capture())
+    return record
 
 
 def collect(link, n: int, timeout: float = HANG_S):

@@ -26,12 +26,11 @@ from sinsbench.core.site import Site
 from sinsbench.core.units import DEG, DEG_PER_H, MG
 from sinsbench.files.device_profile import load_profile
 from sinsbench.protocol.samples import STATUS_GYRO_FAULT
-from sinsbench.session.records import RecordWriter
 from sinsbench.session.review import Item, Review
 from sinsbench.session.runner import ConfirmState, LiveView, Session, SessionConfig
 from sinsbench.sim.scenarios import load_scenario
 
-from .conftest import open_link, short_settle_args, short_settle_profile, wait_until
+from .conftest import open_link, recording, short_settle_args, short_settle_profile, wait_until
 from .test_session import SHORT, ZERO
 
 IDENT = {"name": "SINS-R1", "serial": 7, "coefficient_revision": 3, "coefficient_crc": 0xABCD, "rate_hz": 200}
@@ -241,8 +240,7 @@ def session_run(
     with open_link(kind, start=False, spec=spec, setup=setup) as (block, _server, link):
         if prepare is not None:
             prepare(block)
-        record = RecordWriter(tmp_path / f"rec-{kind}")
-        (link.start_capture(record.open_uart_capture() if kind.startswith("uart") else record.open_can_capture()))
+        record = recording(link, kind, tmp_path / f"rec-{kind}")
         s = Session(
             wrap(link) if wrap else link,
             short_settle_profile(profile) if short_settle else profile or load_profile(),

@@ -181,6 +181,21 @@ def test_replies_later_than_the_uart_window_write_nothing(capsys: pytest.Capture
     assert not any(index == 0x2300 for index, _, _ in block.write_log)
 
 
+def written_with_the_truth(
+    capsys: pytest.CaptureFixture[str],
+    tmp_path: Path,
+    link: str,
+    spec: BlockSpec,
+    block_knobs: dict[str, object] | None = None,
+) -> dict:
+    """A countdown on the independent block (:func:`countdown`) that ends written, the block
+    holding the truth; its result."""
+    rc, result, block = countdown(capsys, tmp_path, link, spec, block_knobs=block_knobs)
+    assert rc == 0 and result["status"] == "written", result.get("message")
+    assert_block_holds_the_truth(block, spec, result)
+    return result
+
+
 # --- desired behaviour ---------------------------------------------------------------------------
 @pytest.mark.slow
 @pytest.mark.parametrize("link", LINKS)
@@ -188,9 +203,7 @@ def test_a_level_block_of_another_make_is_written_with_the_truth(
     capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
 ) -> None:
     spec = BlockSpec(seed=21)  # vendor 0x000004D2, product 0x00000101: ICD-conforming, not pinned
-    rc, result, block = countdown(capsys, tmp_path, link, spec)
-    assert rc == 0 and result["status"] == "written", result.get("message")
-    assert_block_holds_the_truth(block, spec, result)
+    written_with_the_truth(capsys, tmp_path, link, spec)
 
 
 @pytest.mark.slow
@@ -199,10 +212,8 @@ def test_a_block_with_an_earlier_applied_set_gets_the_new_one(
     capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
 ) -> None:
     spec = shipped(seed=31)
-    rc, result, block = countdown(capsys, tmp_path, link, spec, block_knobs={"earlier_set": EARLIER})
-    assert rc == 0 and result["status"] == "written", result.get("message")
+    result = written_with_the_truth(capsys, tmp_path, link, spec, block_knobs={"earlier_set": EARLIER})
     assert result["written"]["block_holds_set"] == "new"
-    assert_block_holds_the_truth(block, spec, result)
 
 
 @pytest.mark.slow
@@ -211,9 +222,7 @@ def test_a_block_of_another_make_with_an_earlier_applied_set_gets_the_new_one(
     capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
 ) -> None:
     spec = BlockSpec(seed=32)
-    rc, result, block = countdown(capsys, tmp_path, link, spec, block_knobs={"earlier_set": EARLIER})
-    assert rc == 0 and result["status"] == "written", result.get("message")
-    assert_block_holds_the_truth(block, spec, result)
+    written_with_the_truth(capsys, tmp_path, link, spec, block_knobs={"earlier_set": EARLIER})
 
 
 @pytest.mark.slow
@@ -225,9 +234,7 @@ def test_a_tilted_block_gets_its_vertical_correction_along_up(
     capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str, roll_deg: float, pitch_deg: float
 ) -> None:
     spec = shipped(roll_deg=roll_deg, pitch_deg=pitch_deg, seed=41)
-    rc, result, block = countdown(capsys, tmp_path, link, spec)
-    assert rc == 0 and result["status"] == "written", result.get("message")
-    assert_block_holds_the_truth(block, spec, result)
+    written_with_the_truth(capsys, tmp_path, link, spec)
 
 
 @pytest.mark.slow

@@ -13,18 +13,9 @@ from sinsbench.protocol.samples import STATUS_GYRO_FAULT, SampleBatch
 from sinsbench.sim.block import VirtualBlock
 from sinsbench.sim.scenarios import load_scenario
 
-from .conftest import HAVE_VCAN0, TEST_REPLY_TIMEOUT_S, collect, open_link, set_reply_timeout, wait_until
+from .conftest import TEST_REPLY_TIMEOUT_S, VCAN0, collect, open_link, set_reply_timeout, wait_until
 
-CAN_KINDS = [
-    "can-virtual",
-    pytest.param(
-        "can-vcan0",
-        marks=[
-            pytest.mark.skipif(not HAVE_VCAN0, reason="no SocketCAN vcan0 on this machine"),
-            pytest.mark.xdist_group("vcan0"),  # one real bus: its tests on one worker (--dist loadgroup)
-        ],
-    ),
-]
+CAN_KINDS = ["can-virtual", VCAN0]
 
 
 @pytest.mark.parametrize("kind", ["uart-pty", "uart-tcp"])

@@ -20,12 +20,12 @@ import pytest
 from sinsbench.cli import main
 from sinsbench.errors import EXIT_CONFIG, EXIT_OK, EXIT_REPLAY
 from sinsbench.protocol.samples import STATUS_GYRO_FAULT
-from sinsbench.session.records import RecordWriter, write_json_atomic
+from sinsbench.session.records import write_json_atomic
 from sinsbench.session.replay import RecordError, replay
 from sinsbench.session.runner import Session, SessionConfig
 from sinsbench.sim.scenarios import load_scenario
 
-from .conftest import open_link, short_settle_profile
+from .conftest import open_link, recording, short_settle_profile
 
 # One worker (--dist loadgroup): the module's recorded session is run once, not once per xdist worker.
 pytestmark = pytest.mark.xdist_group("replay-record")
@@ -39,11 +39,7 @@ def _session(kind: str, folder: Path, config: SessionConfig = SHORT, prepare=Non
     with open_link(kind, start=False, **patience) as (block, _server, link):
         if prepare is not None:
             prepare(block)
-        record = RecordWriter(folder)
-        if kind.startswith("uart"):
-            link.start_capture(record.open_uart_capture())
-        else:
-            link.start_capture(record.open_can_capture())
+        record = recording(link, kind, folder)
         site = load_scenario("quiet").spec.site
         # the short settle (~5 s, not 20 s, of still data): the record is the point, not the settle
         s = Session(link, short_settle_profile(), site, config, record, confirm=confirm, link_info={"kind": kind})

@@ -22,13 +22,12 @@ from sinsbench.core.units import DEG, DEG_PER_H, MG
 from sinsbench.files.coefficient_file import coefficients_from_toml
 from sinsbench.files.device_profile import load_profile
 from sinsbench.protocol.samples import STATUS_GYRO_FAULT
-from sinsbench.session.records import RecordWriter
 from sinsbench.session.replay import RecordError, replay
 from sinsbench.session.runner import LiveView, Session, SessionConfig
 from sinsbench.sim.physics import Bump, drifted
 from sinsbench.sim.scenarios import load_scenario
 
-from .conftest import generous_profile, open_link, short_settle_args, short_settle_profile
+from .conftest import generous_profile, open_link, recording, short_settle_args, short_settle_profile
 
 SHORT = SessionConfig(align_seconds=12, stages=3, stage_seconds=12, mark_seconds=1.2, settle_seconds=2, yes=True)
 ZERO = [0.0] * 6
@@ -55,11 +54,7 @@ def run(
     with open_link(kind, start=False, spec=spec, setup=setup, **(link_kw or {})) as (block, _server, link):
         if prepare is not None:
             prepare(block)
-        record = RecordWriter(folder)
-        if kind.startswith("uart"):
-            link.start_capture(record.open_uart_capture())
-        else:
-            link.start_capture(record.open_can_capture())
+        record = recording(link, kind, folder)
         site = (spec or load_scenario("quiet").spec).site
         target = wrap(link) if wrap is not None else link
         s = Session(

@@ -21,6 +21,7 @@ import can
 from can.interfaces.virtual import VirtualBus
 
 from .block import Abort, Entry, IndependentBlock
+from .threads import Threaded
 
 NMT_PRE, NMT_OP, NMT_STOPPED, NMT_BOOT = 0x7F, 0x05, 0x04, 0x00
 NMT_OFF = -1  # no power: nothing sent, nothing heard
@@ -36,7 +37,7 @@ _MAPPING = (
 )
 
 
-class CanopenBlock:
+class CanopenBlock(Threaded):
     """Serve an :class:`IndependentBlock` (built with ``link="can"``) on a python-can bus.
 
     Args:
@@ -67,6 +68,7 @@ class CanopenBlock:
         power_off_s: float = 0.2,
         max_backlog: int = 200,
     ) -> None:
+        super().__init__([(self._rx, "indep-can-rx"), (self._tx, "indep-can-tx"), (self._heartbeat, "indep-can-hb")])
         self.block = block
         self.node_id = node_id
         self.speed = speed
@@ -77,7 +79,6 @@ class CanopenBlock:
         self.max_backlog = max_backlog
         self.bus = can.Bus(interface=interface, channel=channel, receive_own_messages=False)
         self._send_lock = threading.Lock()
-        self._stop = threading.Event()
         self.state = NMT_PRE
         self._sdo: dict[str, Any] | None = None  # a segmented transfer in progress
         self.heartbeats_sent = 0
@@ -85,11 +86,6 @@ class CanopenBlock:
         self._fault_announced = False
         self._add_pdo_objects()
         block.on_power_cycle = self._on_power_cycle
-        self._threads = [
-            threading.Thread(target=self._rx, name="indep-can-rx", daemon=True),
-            threading.Thread(target=self._tx, name="indep-can-tx", daemon=True),
-            threading.Thread(target=self._heartbeat, name="indep-can-hb", daemon=True),
-        ]
 
     def _add_pdo_objects(self) -> None:
         e = self.block.entries
@@ -107,22 +103,10 @@ class CanopenBlock:
         self.block.error_register = lambda: 0x01 if self._fault_announced else 0x00  # type: ignore[method-assign]
 
     # --- lifetime --------------------------------------------------------------------------
-    def __enter__(self) -> CanopenBlock:
-        self.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
-
-    def start(self) -> None:
+    def _begin(self) -> None:
         self._boot()
-        for t in self._threads:
-            t.start()
 
-    def stop(self) -> None:
-        self._stop.set()
-        for t in self._threads:
-            t.join(timeout=5.0)
+    def _end(self) -> None:
         with contextlib.suppress(Exception):
             self.bus.shutdown()
 

@@ -22,6 +22,7 @@ import time
 import tty
 
 from .block import Abort, IndependentBlock
+from .threads import Threaded
 
 SYNC = b"\xa5\x5a"
 IMU_DATA, READ, WRITE, VALUE, RESULT = 0x01, 0x10, 0x11, 0x90, 0x91
@@ -44,7 +45,7 @@ def imu_frame(seq: int, t_us: int, dv: tuple[int, ...], dth: tuple[int, ...], st
     return frame(IMU_DATA, struct.pack("<HI3i3iHhH", seq, t_us, *dv, *dth, status, temp, 0))
 
 
-class UartBlock:
+class UartBlock(Threaded):
     """Serve an :class:`IndependentBlock` on a pty.
 
     Args:
@@ -56,6 +57,7 @@ class UartBlock:
     """
 
     def __init__(self, block: IndependentBlock, speed: float | None = None, late_replies_s: float = 0.0) -> None:
+        super().__init__([(self._rx, "indep-uart-rx"), (self._tx, "indep-uart-tx")])
         self.block = block
         self.speed = speed
         self.late_replies_s = late_replies_s
@@ -63,32 +65,13 @@ class UartBlock:
         tty.setraw(self._slave)  # no echo, no line discipline until the host opens it
         os.set_blocking(self.master, False)
         self.port = os.ttyname(self._slave)
-        self._stop = threading.Event()
         self._write_lock = threading.Lock()  # one writer at a time: frames are never interleaved
         self._rx_buf = bytearray()
         self.requests = 0
         self.bad_requests = 0
-        self._threads = [
-            threading.Thread(target=self._rx, name="indep-uart-rx", daemon=True),
-            threading.Thread(target=self._tx, name="indep-uart-tx", daemon=True),
-        ]
         block.on_power_cycle = self._on_power_cycle
 
-    def __enter__(self) -> UartBlock:
-        self.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
-
-    def start(self) -> None:
-        for t in self._threads:
-            t.start()
-
-    def stop(self) -> None:
-        self._stop.set()
-        for t in self._threads:
-            t.join(timeout=5.0)
+    def _end(self) -> None:
         for fd in (self.master, self._slave):
             with contextlib.suppress(OSError):
                 os.close(fd)
