@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
+from sinsbench import errors
 from sinsbench.cli import _parser, main
-from sinsbench.commands import common
 
 from .conftest import short_settle_args
 
@@ -62,7 +62,7 @@ def test_the_exit_codes_page_is_the_exception_tree() -> None:
     page = (ROOT / "docs" / "exit-codes.md").read_text(encoding="utf-8")
     assert page == gen.exit_codes(), "docs/exit-codes.md differs from the code: run docs/generate.py"
     listed = {int(c) for c in re.findall(r"^\| (\d+) \|", page, re.M)}
-    constants = {v for k, v in vars(common).items() if k.startswith("EXIT_") and isinstance(v, int)}
+    constants = {v for k, v in vars(errors).items() if k.startswith("EXIT_") and isinstance(v, int)}
     assert constants <= listed
     assert {0, 2, 3, 4, 5, 6, 7, 8, 9} <= listed
 
