@@ -616,25 +616,18 @@ def _recover_stored(
     try:
         link.stop_stream()  # a block that rebooted may stream again (UART)
         stored_crc, now_rev = int(link.read(*link.od.objects.crc)), int(link.read(*link.od.objects.revision))
+        stored: dict[str, object] = {"crc": stored_crc, "revision": now_rev}
         if stored_crc == target.crc32() and now_rev == (rev + 1) & 0xFFFF:
             if restarted:
                 link.restore()  # RAM from the stored bank: undoes a write that landed after the restart
             if _holds_stored(link, target, now_rev):
-                return _held(
-                    HeldSet.NEW,
-                    message=f"{first}; but the new set is stored (revision {now_rev}, CRC "
-                    f"0x{stored_crc:08X}), read back and verified",
-                    holds={"crc": stored_crc, "revision": now_rev},
-                )
+                why = f"{first}; but the new set is stored (revision {now_rev}, CRC 0x{stored_crc:08X}), read back"
+                return _held(HeldSet.NEW, message=f"{why} and verified", holds=stored)
         if stored_crc == old.crc32():
             link.restore()  # RAM from the stored (old) bank: nothing new is stored, nothing to store again
             if _holds_stored(link, old, now_rev):
-                return _held(
-                    HeldSet.OLD,
-                    message=f"{first}; the block still stores the previous set (revision "
-                    f"{now_rev}, CRC 0x{stored_crc:08X}); RAM restored from it and verified",
-                    holds={"crc": stored_crc, "revision": now_rev},
-                )
+                why = f"{first}; the block still stores the previous set (revision {now_rev}, CRC 0x{stored_crc:08X})"
+                return _held(HeldSet.OLD, message=f"{why}; RAM restored from it and verified", holds=stored)
         if restarted:
             raise VerifyError(
                 f"the block restarted (power-on count {power_on} → {now}) and stores neither set "
