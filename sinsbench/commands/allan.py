@@ -21,7 +21,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from sinsbench.commands.common import FileOrFolderPath, FilePath, integer, number
+from sinsbench.commands.common import FileOrFolderPath, FilePath, add_profile_option, integer, number
 from sinsbench.core.units import DEG_PER_H, DEG_PER_SQRT_H, UG, UG_PER_SQRT_HZ
 from sinsbench.errors import EXIT_NOGO, EXIT_OK, RecordError, RecordMissingError, UsageError
 
@@ -48,12 +48,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         action=FileOrFolderPath,
         help="a session record folder, or a scenario name or file",
     )
-    p.add_argument(
-        "--profile",
-        default="sins-r1",
-        action=FilePath,
-        help="device profile whose [noise] is the spec (default sins-r1)",
-    )
+    add_profile_option(p, "device profile whose [noise] is the spec (default sins-r1)")
     p.add_argument("--seed", type=integer(0, 2**63 - 1), help="a scenario's seed (default: the scenario's own)")
     p.add_argument(
         "--seconds",

@@ -229,12 +229,16 @@ def add_link_options(p: argparse.ArgumentParser, required: bool = True) -> None:
         help="CANopen node-ID, 1–127 (default: the profile's, 0x20)",
     )
     add_can_bus_options(p)
-    p.add_argument(
-        "--profile",
-        default="sins-r1",
-        action=FilePath,
-        help="device profile name or file (default: the shipped SINS-R1)",
-    )
+    add_profile_option(p)
+
+
+PROFILE_HELP = "device profile name or file (default: the shipped SINS-R1)"
+
+
+def add_profile_option(p: argparse.ArgumentParser, help_text: str = PROFILE_HELP) -> None:
+    """``--profile NAME|FILE`` (default ``sins-r1``, the shipped profile); ``help_text`` may say
+    what the command takes from it."""
+    p.add_argument("--profile", default="sins-r1", action=FilePath, help=help_text)
 
 
 CAN_BUS_OPTIONS = ("interface", "channel", "bitrate", "fd", "data_bitrate", "timing", "bus_kwargs")

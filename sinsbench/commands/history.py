@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from sinsbench.commands.common import FilePath
+from sinsbench.commands.common import FilePath, add_profile_option
 from sinsbench.core.units import DEG_PER_H, MG
 from sinsbench.errors import EXIT_CONFIG, EXIT_OK, EXIT_USAGE
 
@@ -49,9 +49,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="the virtual blocks' history (where demo sessions go), not the fleet's",
     )
-    p.add_argument(
-        "--profile", default="sins-r1", action=FilePath, help="device profile: [history] due_days, [review] limits"
-    )
+    add_profile_option(p, "device profile: [history] due_days, [review] limits")
     out = p.add_mutually_exclusive_group()
     out.add_argument("--json", action="store_true", help="JSON (SI units) instead of tables")
     out.add_argument("--csv", action="store_true", help="CSV (SI units) instead of tables")

@@ -7,7 +7,7 @@ import json
 from dataclasses import asdict
 from typing import TYPE_CHECKING
 
-from sinsbench.commands.common import FilePath, integer
+from sinsbench.commands.common import FilePath, add_profile_option, integer
 from sinsbench.core.countdown import Countdown, check_countdown
 from sinsbench.core.units import DEG_PER_H, MG
 from sinsbench.errors import EXIT_OK
@@ -25,12 +25,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     off.add_argument("--mark-seconds", type=float, default=6.0, help="mark interval, s (default 6)")
     off.add_argument("--estimator", choices=("batch", "paper"), default="batch", help="estimator (default batch)")
     off.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
-    off.add_argument(
-        "--profile",
-        default="sins-r1",
-        action=FilePath,
-        help="device profile whose [noise] wander spec the batch fit carries (default sins-r1)",
-    )
+    add_profile_option(off, "device profile whose [noise] wander spec the batch fit carries (default sins-r1)")
     off.set_defaults(run=run)
 
 

@@ -19,6 +19,7 @@ from sinsbench.commands.common import (
     UsageError,
     add_can_bus_options,
     add_link_options,
+    add_profile_option,
     add_site_options,
     can_options_given,
     create_can_bus,
@@ -132,12 +133,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     )
     demo.add_argument("--seed", type=integer(0, 2**63 - 1), help="override the scenario's seed (0 or more)")
     demo.add_argument("--realtime", action="store_true", help="stream in real time (default: as fast as the link goes)")
-    demo.add_argument(
-        "--profile",
-        default="sins-r1",
-        action=FilePath,
-        help="device profile name or file (default: the shipped SINS-R1)",
-    )
+    add_profile_option(demo)
     demo.add_argument(
         "--turntable",
         choices=("virtual",),
