@@ -190,6 +190,18 @@ class CanopenBlock(Threaded):
     def _abort(index: int, sub: int, code: int) -> bytes:
         return struct.pack("<BHBI", 0x80, index, sub, code)
 
+    def _segment(self, op: str, d: bytes) -> tuple[dict[str, Any], int] | bytes:
+        """The transfer in progress (``op``: ``up`` or ``down``) that the segment ``d`` continues,
+        and its toggle bit; or the abort to answer with (no such transfer, a wrong toggle)."""
+        t = self._sdo
+        if t is None or t["op"] != op:
+            return self._abort(0, 0, SDO_BAD_COMMAND)
+        toggle = (d[0] >> 4) & 1
+        if toggle != t["toggle"]:
+            self._sdo = None
+            return self._abort(t["index"], t["sub"], SDO_TOGGLE)
+        return t, toggle
+
     def _sdo_request(self, d: bytes) -> bytes | None:
         ccs = d[0] >> 5
         index, sub = struct.unpack_from("<HB", d, 1)
@@ -207,13 +219,10 @@ class CanopenBlock(Threaded):
                 self._sdo = {"op": "up", "index": index, "sub": sub, "data": value, "toggle": 0}
                 return struct.pack("<BHBI", 0x41, index, sub, len(value))
             if ccs == 3:  # upload segment
-                t = self._sdo
-                if t is None or t["op"] != "up":
-                    return self._abort(0, 0, SDO_BAD_COMMAND)
-                toggle = (d[0] >> 4) & 1
-                if toggle != t["toggle"]:
-                    self._sdo = None
-                    return self._abort(t["index"], t["sub"], SDO_TOGGLE)
+                seg = self._segment("up", d)
+                if isinstance(seg, bytes):
+                    return seg
+                t, toggle = seg
                 chunk, t["data"] = t["data"][:7], t["data"][7:]
                 last = not t["data"]
                 t["toggle"] ^= 1
@@ -233,13 +242,10 @@ class CanopenBlock(Threaded):
                 self._sdo = {"op": "down", "index": index, "sub": sub, "data": b"", "size": size, "toggle": 0}
                 return struct.pack("<BHB", 0x60, index, sub) + b"\0" * 4
             if ccs == 0:  # download segment
-                t = self._sdo
-                if t is None or t["op"] != "down":
-                    return self._abort(0, 0, SDO_BAD_COMMAND)
-                toggle = (d[0] >> 4) & 1
-                if toggle != t["toggle"]:
-                    self._sdo = None
-                    return self._abort(t["index"], t["sub"], SDO_TOGGLE)
+                seg = self._segment("down", d)
+                if isinstance(seg, bytes):
+                    return seg
+                t, toggle = seg
                 n = 7 - ((d[0] >> 1) & 0x7)
                 t["data"] += d[1 : 1 + n]
                 t["toggle"] ^= 1
