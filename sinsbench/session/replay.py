@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from sinsbench.core.alignment import GyroPrior
 from sinsbench.core.allan import WanderSpec
 from sinsbench.core.countdown import Countdown
 from sinsbench.core.plan import Dwell, Plan
@@ -40,7 +41,7 @@ from sinsbench.core.site import Site
 from sinsbench.errors import RecordError, RecordMissingError
 from sinsbench.estimators import make_estimator
 from sinsbench.estimators.base import Estimate
-from sinsbench.estimators.dwells import PlanEstimate
+from sinsbench.estimators.dwells import MeasuredTurn, PlanEstimate, PlanEstimator
 from sinsbench.files.coefficient_file import coefficients_from_toml
 from sinsbench.files.eds import load_od
 from sinsbench.protocol.pdo import PdoAssembler, PdoLayout
@@ -85,6 +86,19 @@ WRITE_EVENTS = ("written", "write-failed", "folded", "fold-failed")
 """The write-back's events; the last one says what the result's ``written`` block must say."""
 AFTER_RESULT = ("warning",)
 """Events that may follow the ``result`` event (the read-back of the block for the record)."""
+
+
+def recorded_gyro_prior(value: Any, folder: Path) -> float | GyroPrior | None:
+    """The gyro prior the session's estimator was given, as the record's config keeps it (a 1σ
+    in rad/s, a history's per-axis mean and 1σ, or none); RecordError when it is neither."""
+    if value is None:
+        return None
+    try:
+        if isinstance(value, dict):
+            return GyroPrior(tuple(value["mean_b"]), tuple(value["sigma_b"]))
+        return float(value)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise RecordError(f"{folder}/meta.json config.gyro_prior is malformed ({exc}): truncated or tampered") from None
 
 
 def _load(folder: Path, name: str) -> dict[str, Any]:
@@ -375,7 +389,7 @@ def plan_of(events: list[dict[str, Any]]) -> Plan | None:
             )
             for d in ev["dwells"]
         )
-        return Plan(str(ev["name"]), dwells, str(ev.get("description", "")))
+        return Plan(str(ev["name"]), dwells, str(ev.get("description", "")), ev.get("mount_sigma_rad"))
     except (KeyError, TypeError, ValueError) as exc:
         raise RecordError(f"the plan event of the record is malformed: {exc}") from None
 
@@ -458,9 +472,15 @@ def _replay(folder: Path) -> Replay:
         (ident["dv_lsb"], ident["dth_lsb"]),
         plan=plan,
         wander=wander,
+        gyro_prior=recorded_gyro_prior(cfg.get("gyro_prior"), folder),
     )
     aligned = None
     stage_results = []
+    gyro_turns = {  # the turn each pose's slew measured, by the pose (0-based)
+        int(e["dwell"]) - 1: MeasuredTurn.from_dict(e["gyro_turn"])
+        for e in events
+        if e.get("event") == "turned" and e.get("gyro_turn") is not None
+    }
     begins = (
         {}
         if plan is None
@@ -469,7 +489,10 @@ def _replay(folder: Path) -> Replay:
         }
     )
     for k, w in enumerate(win.stages):
-        if k in begins:  # a plan's next pose, as the session began it after the turn
+        if k in begins:  # a plan's next pose, as the session began it after the turn its gyros measured
+            i_dwell = plan.dwells.index(begins[k]) if plan is not None else -1
+            if isinstance(est, PlanEstimator) and i_dwell in gyro_turns:
+                est.take_turn(gyro_turns[i_dwell])
             est.begin_dwell(begins[k])
         if w.align != aligned:  # the stage was run on this alignment (a bump makes the session align again)
             if w.align is None:

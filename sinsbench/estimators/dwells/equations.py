@@ -19,7 +19,7 @@ from sinsbench.estimators.dwells.ties import Layout, Tie
 
 def _system(
     refs: list[NDArray[np.float64]],
-    ties: list[Tie | None],
+    ties: list[tuple[Tie, ...]],
     f_mean: list[NDArray[np.float64]],
     w_mean: list[NDArray[np.float64]],
     f_pos: list[NDArray[np.float64]],
@@ -49,28 +49,31 @@ def _system(
         A += H.T @ (H / var[k][:, None])
         b += H.T @ (y / var[k])
     for k in range(1, len(refs)):
-        tie = ties[k]
-        if tie is None or tie.sigma_rad is None:
-            continue
-        eps, J = _miss(refs, ties, np.zeros(n), k, lay)
-        s = tie.sigma_rad
-        A += J.T @ J / s**2
-        b += J.T @ (-eps) / s**2
+        for tie in ties[k]:
+            if tie.free:
+                continue
+            eps, J = _miss(refs, tie, np.zeros(n), k, lay)
+            W = tie.weight_t(refs[k - 1])
+            A += J.T @ W @ J
+            b += J.T @ W @ (-eps)
     return A, b
 
 
 def _miss(
-    refs: list[NDArray[np.float64]], ties: list[Tie | None], x: NDArray[np.float64], k: int, lay: Layout
+    refs: list[NDArray[np.float64]], tie: Tie, x: NDArray[np.float64], k: int, lay: Layout
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """``(δ_k, J)``: the turn's miss into dwell ``k`` (tangent frame, rad) at the solution ``x``
+    """``(δ_k, J)``: the miss of ``tie`` into dwell ``k`` (tangent frame, rad) at the solution ``x``
     and its Jacobian in ``x``: ``C_k = R(δ_k) L C_{k-1} Q`` with ``C_j = (I - [ψ_j×]) Ĉ_j``, so
-    ``δ_k = ε_k - ψ_k + L ψ_{k-1}``, ``ε_k`` the turn from the commanded to the reference."""
-    tie = ties[k]
-    assert tie is not None
+    ``δ_k = ε_k - ψ_k + L ψ_{k-1}``, ``ε_k`` the turn from the tie's prediction to the reference,
+    less the gyro correction's part ``G g_b`` of a measured turn."""
     eps = rotation_vector(refs[k] @ tie.predict(refs[k - 1]).T)
     J = np.zeros((3, lay.size))
     J[:, lay.psi(k - 1)] = tie.L
     J[:, lay.psi(k)] = -np.eye(3)
+    if tie.G is not None:
+        J[:, lay.g] = -tie.L @ refs[k - 1] @ tie.G
+    if tie.G_mount is not None and lay.mount:
+        J[:, lay.mu] = -refs[k - 1] @ tie.G_mount
     return eps + J @ x, J
 
 
@@ -87,13 +90,17 @@ def _observed(
     return W, np.clip(1.0 - inside, 0.0, 1.0) < math.sin(math.radians(10.0)) ** 2
 
 
-def _prior(lay: Layout, surveyed: bool, cfg: PlanConfig) -> NDArray[np.float64]:
+def _prior(
+    lay: Layout, surveyed: bool, cfg: PlanConfig, mount_sigma_rad: float | None = None
+) -> NDArray[np.float64]:
     b = cfg.batch
     psi = np.full(3 * lay.dwells, cfg.turn_free_sigma_rad)
     psi[:3] = [1.0, 1.0, b.heading_sigma_rad if surveyed else 1.0]
     parts = [psi, np.full(3, b.prior_f_sigma), np.full(3, b.prior_g_sigma)]
     if lay.scale:
         parts.append(np.full(6, cfg.prior_scale_sigma))
+    if lay.mount:
+        parts.append(np.full(3, mount_sigma_rad if mount_sigma_rad is not None else 1.0))
     return np.concatenate(parts)
 
 
@@ -149,6 +156,7 @@ def _summarise(
         spa = sna = np.zeros(3, bool)
         bp = bn = nan3
     k = 3 * lay.dwells
-    cov = P[k:, k:]
+    e = k + (12 if lay.scale else 6)
+    cov = P[k:e, k:e]
     sig = np.sqrt(np.diag(P))
     return PlanInformation(Observable(fd, gd, sp, sn, fa, ga, spa, sna), Bounds(sig[lay.f], sig[lay.g], bp, bn, cov, T))
