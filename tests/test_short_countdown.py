@@ -182,3 +182,40 @@ def test_the_cli_refuses_the_history_prior_off_a_one_pose_batch_countdown(
     code = main(["demo", "--yes", "--history", "off", "--prior", "history", "--record", str(tmp_path / "r"), *extra])
     assert code == 2 and "--prior history" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()  # refused before a block or link was started
+
+
+@pytest.mark.slow
+def test_a_short_countdown_on_a_history_the_block_disagrees_with_falls_back_said_so(tmp_path: Path) -> None:
+    """Through the virtual block and a real SQLite history: one short demo stored, and a history of
+    four copies of it with every gyro 2 °/h off (a block that no longer matches it); a 30 s demo on
+    ``--prior history`` drops the gyros' prior (χ² far above its threshold), keeps the
+    accelerometers', warns in its review and says so in result.json."""
+    import json
+
+    from sinsbench.cli import main
+
+    from .conftest import short_settle_args
+
+    db, moved = str(tmp_path / "h.sqlite"), str(tmp_path / "moved.sqlite")
+    common = ["demo", "--yes", "--align-seconds", "12", "--stages", "1", "--mark-seconds", "1.2",
+              "--settle-seconds", "2", *short_settle_args(tmp_path)]  # fmt: skip
+    first_run = ["--history", db, "--seed", "71", "--stage-seconds", "24", "--record", str(tmp_path / "r1")]
+    assert main([*common, *first_run]) == 0
+    with HistoryStore(db) as store:
+        (block,) = store.blocks()
+        (first,) = store.sessions(block.serial)
+    corr = tuple(replace(c, value=c.value + 2 * DEG_PER_H) if c.kind == "g_b" else c for c in first.corrections)
+    with HistoryStore(moved) as store:
+        for k in range(4):  # four sessions alike, each gyro 2 °/h from what the block has now
+            t = first.started_s - k * 600.0
+            assert store.add(replace(first, digest=f"{first.digest[:-2]}{k:02d}", corrections=corr, started_s=t))
+    args = ["--history", moved, "--seed", "74", "--stage-seconds", "18", "--prior", "history"]
+    code = main([*common, *args, "--record", str(tmp_path / "r4")])
+    result = json.loads((tmp_path / "r4" / "result.json").read_text(encoding="utf-8"))
+    check = result["history_prior"]
+    assert check["dropped"] == ["g_b"] and check["kept"] == ["f_b"], (code, check)
+    g = next(t for t in check["tests"] if t["kind"] == "g_b")
+    assert g["dof"] == 3 and g["chi2"] > g["threshold"]
+    events = [json.loads(x) for x in (tmp_path / "r4" / "events.jsonl").read_text(encoding="utf-8").splitlines()]
+    review = next(e for e in events if e.get("event") == "review")
+    assert any(w.startswith("the gyros' corrections disagree with the block's history") for w in review["warnings"])
