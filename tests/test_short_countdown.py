@@ -186,21 +186,27 @@ def test_the_cli_refuses_the_history_prior_off_a_one_pose_batch_countdown(
 
 @pytest.mark.slow
 def test_a_short_countdown_on_a_history_the_block_disagrees_with_falls_back_said_so(tmp_path: Path) -> None:
-    """Through the virtual block and a real SQLite history: one short demo stored, and a history of
+    """Through the virtual block and a real SQLite history: one short demo on an empty history (no
+    prior: it says so and is its data alone) stored, and a history of
     four copies of it with every gyro 2 °/h off (a block that no longer matches it); a 30 s demo on
     ``--prior history`` drops the gyros' prior (χ² far above its threshold), keeps the
     accelerometers', warns in its review and says so in result.json."""
     import json
 
     from sinsbench.cli import main
+    from sinsbench.commands.session import NO_HISTORY_PRIOR
 
     from .conftest import short_settle_args
 
     db, moved = str(tmp_path / "h.sqlite"), str(tmp_path / "moved.sqlite")
     common = ["demo", "--yes", "--align-seconds", "12", "--stages", "1", "--mark-seconds", "1.2",
               "--settle-seconds", "2", *short_settle_args(tmp_path)]  # fmt: skip
-    first_run = ["--history", db, "--seed", "71", "--stage-seconds", "24", "--record", str(tmp_path / "r1")]
-    assert main([*common, *first_run]) == 0
+    first_run = ["--history", db, "--seed", "71", "--stage-seconds", "24", "--prior", "history"]
+    assert main([*common, *first_run, "--record", str(tmp_path / "r1")]) == 0
+    lines = (tmp_path / "r1" / "events.jsonl").read_text(encoding="utf-8").splitlines()
+    said = [e["message"] for e in map(json.loads, lines) if e.get("event") == "warning"]
+    assert NO_HISTORY_PRIOR in said  # an empty history: no prior to be had, and the session says so
+    assert "history_prior" not in json.loads((tmp_path / "r1" / "result.json").read_text(encoding="utf-8"))
     with HistoryStore(db) as store:
         (block,) = store.blocks()
         (first,) = store.sessions(block.serial)

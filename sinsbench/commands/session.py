@@ -238,6 +238,12 @@ def _check_record(args: argparse.Namespace) -> None:
         resolve_target(args.history)  # neither a path nor postgresql://: exit 2 naming --history, no link opened
 
 
+NO_HISTORY_PRIOR = (
+    "--prior history: the block's history has no prior for it (fewer than [history] min_sessions trusted "
+    "sessions, or no history): the countdown is its own data alone"
+)
+
+
 def _with_history_prior(
     profile: DeviceProfile, config: SessionConfig, site: Site, history: SessionHistory | None, serial: str | None
 ) -> tuple[DeviceProfile, SessionConfig]:
@@ -278,6 +284,7 @@ def _run(
 
     from sinsbench import __version__
     from sinsbench.console import ConsoleUI, site_text
+    from sinsbench.core.alignment import GyroPrior
     from sinsbench.protocol.od import SERIAL_NUMBER
     from sinsbench.session.records import RecordWriter, default_record_dir, jsonable, session_meta
     from sinsbench.session.runner import Session
@@ -315,6 +322,14 @@ def _run(
 
     def emit(ev: dict[str, Any]) -> None:
         print(json.dumps(ev, default=jsonable), flush=True)
+
+    if config.prior == "history" and config.accel_prior is None and not isinstance(config.gyro_prior, GyroPrior):
+        ev = {"event": "warning", "message": NO_HISTORY_PRIOR}  # asked for, none to be had: said, in the record too
+        record.event(ev)
+        if args.json:
+            emit(ev)
+        else:
+            out.print(NO_HISTORY_PRIOR)
 
     session = Session(
         link, profile, site, config, record, on_event=emit if args.json else None, link_info=info,
