@@ -2,9 +2,11 @@
 grades), for each estimator and each observable correction: RMS error against the injected truth
 divided by the Cramér–Rao bound N/√T_still, and the reported sigma over the observed RMS.
 
-    python -m bench.accuracy [--sessions 200] [--plot] [--plans]
+    python -m bench.accuracy [--sessions 200] [--plot] [--plans] [--grades NAME ...] [--pad NAME ...]
 
-``--plans``: the pose plans instead (1, 2 and 6 poses, :mod:`bench.plans`).
+``--plans``: the pose plans instead (1, 2 and 6 poses, :mod:`bench.plans`). ``--grades``: the
+still cases of these grades only (``--grades bound`` for the grid of :data:`BOUND_GRADES`, the
+corners of the noise the bound is claimed over, on one pose and site).
 
 T_still is all the still data a session has: the 60 s alignment plus the 3 × 60 s countdown.
 """
@@ -34,6 +36,14 @@ GRADES = {  # velocity random walk µg/√Hz, angle random walk °/√h, turn-on
     "navigation (better)": (10.0, 0.003, 10.0, 0.02),
     "industrial (worse)": (150.0, 0.1, 100.0, 1.0),
 }
+BOUND_GRADES = {  # the corners of ARW 0.002–0.05 °/√h × VRW 20–150 µg/√Hz and the low-noise gyros
+    "ARW 0.005, VRW 50 (low-noise gyros)": (50.0, 0.005, 30.0, 0.2),
+    "ARW 0.002, VRW 20": (20.0, 0.002, 30.0, 0.2),
+    "ARW 0.002, VRW 150": (150.0, 0.002, 30.0, 0.2),
+    "ARW 0.05, VRW 20": (20.0, 0.05, 30.0, 0.2),
+    "ARW 0.05, VRW 150": (150.0, 0.05, 30.0, 0.2),
+}
+GRADES.update(BOUND_GRADES)
 SITES = {
     "35.7° N, az 47°": (35.69, 1190.0, 47.0),
     "33.9° S, az 200°": (-33.9, 20.0, 200.0),
@@ -63,6 +73,7 @@ CASES = [
     Case("industrial (worse)", "35.7° N, az 47°", "Z up"),
     Case("tactical (the paper's)", "35.7° N, az 47°", "Z up", gyrocompass=True),
 ]
+BOUND_CASES = [Case(g, "35.7° N, az 47°", "Z up") for g in BOUND_GRADES]
 NAMES = ["f_b X", "f_b Y", "f_b Z", "g_b X", "g_b Y", "g_b Z"]
 
 
@@ -103,6 +114,7 @@ def run_case(case: Case, sessions: int, rate: float = 100.0, seed0: int = 10_000
         res[name] = {
             "rms_over_bound": rms / bound,
             "sigma_over_rms": np.sqrt(np.mean(sig**2, axis=0)) / rms,
+            "sigma_over_bound": np.sqrt(np.mean(sig**2, axis=0)) / bound,
             "observable": seen.all(axis=0),
         }
     return res
@@ -111,6 +123,7 @@ def run_case(case: Case, sessions: int, rate: float = 100.0, seed0: int = 10_000
 PAD_CASES = {  # scenario: (seconds since power-up the session starts, why)
     "pad-sway/white": (0.0, "pad-sway with white noise only (its Gauss–Markov wander off): the sway alone"),
     "pad-sway": (0.0, "0.5′ at 0.45 Hz and 0.3′ at 0.8 Hz, 8 m above the pivot, quiet's 5 µg / 0.01 °/h wander"),
+    "pad-sway/2arcmin-20m": (0.0, "pad-sway's block on a 2′ sway at 0.3 Hz (peak), 20 m above the pivot"),
     "gusty": (0.0, "sway modes plus gusts"),
     "wander": (0.0, "Gauss–Markov 20 µg / 0.2 °/h (120 s) and random walks 30 µg/√h, 0.8 °/h/√h"),
     "warm-up": (600.0, "powered cold: the countdown starts 600 s after power-up (T 30.9 → 33.2 °C)"),
@@ -161,7 +174,8 @@ def true_hypothesis(spec, name: str) -> np.ndarray:
     thermal bias (the bias linear in the block's temperature with an unknown coefficient, the
     estimator's prior on it: the bound of an estimate that knows the shape but not the
     coefficient; it replaced Round 3's straight ramp of the accelerometer bias), their
-    Gauss–Markov bias then counted as a walk of 2s²/τ."""
+    Gauss–Markov bias then counted as a walk of 2s²/τ; the last column the launcher's motion (1
+    still: the gyro means; 0 swaying)."""
     from sinsbench.estimators.batch import (
         MODE_GAUSS_MARKOV,
         MODE_NONE,
@@ -181,7 +195,8 @@ def true_hypothesis(spec, name: str) -> np.ndarray:
         f, g = [MODE_THERMAL, THERMAL_VERTICAL_SIGMA**2, 0.0], [MODE_THERMAL, THERMAL_GYRO_SIGMA**2, 0.0]
         qf += 2 * n.accel_bias_instability**2 / n.accel_bias_tau if n.accel_bias_instability else 0.0
         qg += 2 * n.gyro_bias_instability**2 / n.gyro_bias_tau if n.gyro_bias_instability else 0.0
-    return np.array([qf, qg, *f, *g])
+    still = 0.0 if (spec.sway is not None and spec.sway.active) else 1.0  # the true launcher motion
+    return np.array([qf, qg, *f, *g, still])
 
 
 def pad_bound(spec, rec, rw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -209,6 +224,11 @@ def _pad_spec(name: str):
     from sinsbench.sim.scenarios import load_scenario
 
     spec = load_scenario(name.split("/")[0]).spec
+    if name.endswith("/2arcmin-20m"):
+        from sinsbench.sim.disturbances import SwayMode
+
+        mode = SwayMode(np.array([0.6, 0.8, 0.0]), math.radians(2.0 / 60.0), 0.3, 0.7)
+        spec = replace(spec, sway=replace(spec.sway, modes=(mode,), lever_arm_m=20.0))
     if name.endswith("/white"):
         spec = replace(spec, noise=replace(spec.noise, accel_bias_instability=0.0, gyro_bias_instability=0.0))
     return spec
@@ -302,12 +322,17 @@ bound on the same records (the draw's luck), the batch RMS over the best one's (
 estimator adds) and the batch σ over the bound (what σ/RMS tends to with many sessions)."""
 
 
+STILL_HEAD = ["correction", "paper RMS/bound", "batch RMS/bound", "paper σ/RMS", "batch σ/RMS", "batch σ/bound"]
+"""The still tables' columns: the batch σ over the bound is what its RMS/bound tends to when its
+σ is honest, known to a few % from a few sessions (an RMS from 24 to ±28 %)."""
+
+
 def _rows(res: dict[str, dict[str, np.ndarray]]) -> list[list[str]]:
     pad = "best_over_bound" in res["batch"]
     rows = []
     for i, n in enumerate(NAMES):
         if not (res["paper"]["observable"][i] and res["batch"]["observable"][i]):
-            rows.append([n, "not observable", "", "", ""] + (["", "", ""] if pad else []))
+            rows.append([n, "not observable", "", "", ""] + (["", "", ""] if pad else [""]))
             continue
         rows.append(
             [
@@ -324,7 +349,7 @@ def _rows(res: dict[str, dict[str, np.ndarray]]) -> list[list[str]]:
                     f"{res['batch']['sigma_over_bound'][i]:.2f}",
                 ]
                 if pad
-                else []
+                else [f"{res['batch']['sigma_over_bound'][i]:.2f}"]
             )
         )
     return rows
@@ -356,6 +381,9 @@ def main(argv: list[str] | None = None) -> int:
         "the final one used",
     )
     ap.add_argument("--plans", action="store_true", help="the multi-pose plans instead (bench/plans.py)")
+    ap.add_argument(
+        "--grades", nargs="*", help="still cases of these grades only (names of GRADES; 'bound': the BOUND_GRADES grid)"
+    )
     args = ap.parse_args(argv)
     if args.plans:  # pose plans: 1, 2 and 6 poses against the plan's own bound (bench/plans.py)
         from .plans import plan_main
@@ -369,11 +397,17 @@ def main(argv: list[str] | None = None) -> int:
     ci = 1.96 / math.sqrt(2 * args.sessions)  # relative 95 % half-width of an RMS from n normal errors
     if not args.no_still:
         print(f"An RMS from {args.sessions} sessions is known to ±{100 * ci:.0f} % (95 %).\n")
-    for k, case in enumerate([] if args.no_still else CASES):
-        res = run_case(case, args.sessions, seed0=10_000 * (k + 1))
+    cases = CASES + BOUND_CASES
+    if args.grades:
+        bad = [g for g in args.grades if g != "bound" and g not in GRADES]
+        if bad:
+            ap.error(f"unknown grade {bad[0]!r}: one of {', '.join(['bound', *GRADES])}")
+        cases = [c for c in cases if c.grade in args.grades or ("bound" in args.grades and c.grade in BOUND_GRADES)]
+    for case in [] if args.no_still else cases:
+        res = run_case(case, args.sessions, seed0=10_000 * (cases.index(case) + 1))
         all_res[case.name] = res
         print(f"### {case.name}\n")
-        print(table(["correction", "paper RMS/bound", "batch RMS/bound", "paper σ/RMS", "batch σ/RMS"], _rows(res)))
+        print(table(STILL_HEAD, _rows(res)))
         print()
     pad = {}
     if args.pad_sessions:

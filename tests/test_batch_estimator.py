@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 
 from sinsbench.core.coefficients import CoefficientSet
+from sinsbench.core.units import DEG_PER_H, DEG_PER_SQRT_H, UG, UG_PER_SQRT_HZ
 from sinsbench.estimators.base import run_on_record
 from sinsbench.estimators.batch import BatchConfig, BatchEstimator, estimate_batch, estimate_from_solution
 from sinsbench.estimators.paper import estimate_paper
-from sinsbench.sim.physics import simulate
+from sinsbench.sim.physics import NoiseModel, simulate
 
 from .test_paper_estimator import ACCEL_DRIFT, GYRO_DRIFT, POSES, TACTICAL, make
 from .test_session import SHORT, run
@@ -104,7 +105,7 @@ def test_the_one_factorisation_of_the_innovation_covariance_is_the_lapack_solve(
     solve and slogdet on positive, badly scaled and indefinite matrices, and a singular
     one gives non-finite numbers, never an exception (np.linalg.solve raises on it: a diverging
     hypothesis would have ended the whole fit)."""
-    from sinsbench.estimators.batch import _ldl_solve4
+    from sinsbench.estimators.batch import _ldl_solve
 
     rng = np.random.default_rng(3)
     A = rng.standard_normal((5, 4, 4))
@@ -115,7 +116,7 @@ def test_the_one_factorisation_of_the_innovation_covariance_is_the_lapack_solve(
     S[4] = 0.0  # singular
     B, nu = rng.standard_normal((5, 25, 4)), rng.standard_normal((5, 4))
     with np.errstate(all="ignore"):
-        d, U, e = _ldl_solve4(S, B, nu)
+        d, U, e = _ldl_solve(S, B, nu)
         Ud = U / d[:, None, :]
     ok = slice(0, 4)
     Sinv_nu = np.linalg.solve(S[ok], nu[ok][:, :, None])[:, :, 0]
@@ -131,3 +132,67 @@ def test_the_one_factorisation_of_the_innovation_covariance_is_the_lapack_solve(
     assert not np.all(np.isfinite(Ud[4]))  # the singular one: non-finite, the filter drops it
     with pytest.raises(np.linalg.LinAlgError):
         np.linalg.solve(S[4:], nu[4:, :, None])
+
+
+LOW_NOISE_GYROS = NoiseModel(
+    accel_vrw=50 * UG_PER_SQRT_HZ, gyro_arw=0.005 * DEG_PER_SQRT_H, accel_turn_on=30 * UG, gyro_turn_on=0.2 * DEG_PER_H
+)
+
+
+def _still_fit(lab: CoefficientSet, noise: NoiseModel, seed: int):
+    """A 240 s still record (Z up) through the batch estimator: its estimate, solution, truth, bound."""
+    spec = make(lab, "Z up", "mid-north", noise=noise)
+    rec = simulate(spec, 240, seed)
+    est = BatchEstimator(lab, spec.site, rec.dt)
+    e = run_on_record(est, rec.dv_raw, rec.dth_raw, 60.0)
+    bound = np.r_[np.full(3, noise.accel_vrw), np.full(3, noise.gyro_arw)] / math.sqrt(240.0)
+    return e, est.solution(), rec.truth, bound
+
+
+def test_the_data_weigh_a_still_launcher_against_a_swaying_one() -> None:
+    """A grid of both motions (:func:`with_motion`) puts :data:`STILL_PRIOR` on the still copies
+    and weighs each copy within its motion as the grid alone is weighed; the still weight of the
+    posterior is the still copies' sum."""
+    from sinsbench.estimators.batch import STILL_PRIOR, still_weight, walk_grid, walk_prior, with_motion
+
+    cfg = BatchConfig()
+    grid = walk_grid(cfg)
+    both = with_motion(grid)
+    assert both.shape == (2 * grid.shape[0], grid.shape[1] + 1)
+    assert list(np.unique(both[:, -1])) == [0.0, 1.0]
+    w = walk_prior(both, cfg)
+    n = grid.shape[0]
+    assert w[n:].sum() == pytest.approx(STILL_PRIOR) and w.sum() == pytest.approx(1.0)
+    assert np.allclose(w[:n] / w[:n].sum(), walk_prior(grid, cfg), rtol=1e-12)
+    assert np.allclose(w[n:] / w[n:].sum(), walk_prior(grid, cfg), rtol=1e-12)
+    post = np.r_[np.zeros(n), np.full(n, 1.0 / n)]
+    assert still_weight(post, both) == pytest.approx(1.0) and still_weight(post[::-1], both) == 0.0
+
+
+def test_a_still_low_noise_block_gets_the_gyro_means_bound(lab: CoefficientSet) -> None:
+    """A still block with low-noise gyros (0.005 °/√h, 50 µg/√Hz): the data choose the still
+    launcher and its horizontal gyros' sigma is the gyro means' N/√T (within 1.1; the swaying
+    model alone, which compares the gyro-carried tilt with the accelerometers', gave 1.25–1.32 on
+    these records), the vertical's too, the errors within 4 σ of the truth."""
+    e, sol, truth, bound = _still_fit(lab, LOW_NOISE_GYROS, 10_000)
+    assert sol.noise is not None and sol.noise.still_weight > 1.0 - 1e-9
+    assert np.all(e.g_sigma_b / bound[3:] < 1.1), e.g_sigma_b / bound[3:]
+    assert np.all(e.g_sigma_b / bound[3:] > 0.9), e.g_sigma_b / bound[3:]
+    assert np.all(np.abs(e.corrections.g_b - truth.g_b) < 4 * e.g_sigma_b)
+    up = 2  # Z up: the vertical accelerometer is observable, at its bound
+    assert abs(e.corrections.f_b[up] - truth.f_b[up]) < 4 * e.f_sigma_b[up]
+    assert 0.9 < e.f_sigma_b[up] / bound[up] < 1.1
+
+
+@pytest.mark.slow
+def test_still_low_noise_blocks_are_at_the_bound_over_seeds(lab: CoefficientSet) -> None:
+    """Six seeded still low-noise blocks: the gyros' sigma within 1.1 × N/√T on every seed, and
+    their errors within it (RMS z of the 18 gyro errors 0.6–1.5: honest, not wide)."""
+    z = []
+    for seed in range(6):
+        e, sol, truth, bound = _still_fit(lab, LOW_NOISE_GYROS, 20_000 + seed)
+        assert sol.noise is not None and sol.noise.still_weight > 1.0 - 1e-9
+        assert np.all(e.g_sigma_b / bound[3:] < 1.1), e.g_sigma_b / bound[3:]
+        z.append((e.corrections.g_b - truth.g_b) / e.g_sigma_b)
+    rms_z = float(np.sqrt(np.mean(np.square(z))))
+    assert 0.6 < rms_z < 1.5, rms_z

@@ -18,6 +18,7 @@ import pytest
 
 from sinsbench.core.countdown import Countdown
 from sinsbench.estimators import batch
+from sinsbench.estimators.base import run_on_record
 from sinsbench.estimators.batch import BatchEstimator, accumulator, estimate_batch
 from sinsbench.sim.physics import simulate
 from sinsbench.sim.scenarios import load_scenario
@@ -146,3 +147,28 @@ def test_a_swaying_session_through_a_real_link_lands_within_4_sigma(tmp_path: Pa
     n = spec.noise
     T = cfg.align_seconds + cfg.stages * cfg.stage_seconds
     assert np.all(s < 1.5 * n.gyro_arw / math.sqrt(T)), s / (n.gyro_arw / math.sqrt(T))
+
+
+@pytest.mark.slow
+def test_a_2_arcmin_sway_at_20_m_stays_with_the_swaying_model_and_honest() -> None:
+    """A 2′ sway at 0.3 Hz, 20 m above the pivot (bench.accuracy's ``pad-sway/2arcmin-20m``), two
+    seeded 240 s records: the data give the still launcher no weight (its tilt track is the
+    sway's, hundreds of the gyro noise per block), the gyro sigmas stay the swaying model's
+    (within 1.2 × the bound of the filter that knows the true noise and wander, bench.accuracy's
+    pad_bound) and every observable error within 4 σ of the truth at the end."""
+    from bench.accuracy import _pad_spec, pad_bound, true_hypothesis
+
+    name = "pad-sway/2arcmin-20m"
+    spec = _pad_spec(name)
+    for seed in (1, 2):
+        rec = simulate(spec, 240.0, seed)
+        est = BatchEstimator(spec.lab, spec.site, rec.dt, config=batch.BatchConfig(lsb=(spec.dv_lsb, spec.dth_lsb)))
+        e = run_on_record(est, rec.dv_raw, rec.dth_raw, 60.0, rec.temperature_c)
+        sol = est.solution()
+        assert sol.noise is not None and sol.noise.still_weight < 1e-9
+        bound, _ = pad_bound(spec, rec, true_hypothesis(spec, name))
+        assert np.all(e.g_sigma_b < 1.2 * bound[3:]), e.g_sigma_b / bound[3:]
+        up = rec.C_rest[2]
+        err = np.r_[up @ (e.corrections.f_b - rec.truth_end.f_b), e.corrections.g_b - rec.truth_end.g_b]
+        sig = np.r_[math.sqrt(up @ e.covariance_b("f") @ up), e.g_sigma_b]
+        assert np.all(np.abs(err) < 4 * sig), err / sig

@@ -19,15 +19,19 @@ from sinsbench.core.site import Site
 from sinsbench.estimators.batch.config import BatchConfig
 from sinsbench.estimators.batch.filter import _Filter
 from sinsbench.estimators.batch.hypotheses import (
+    MOTION_COL,
+    MOTION_DECISIVE,
     STEADY_PRIOR,
     THERMAL_MIN_CHANGE_C,
     WALK_MIN_BLOCKS,
     mixture,
+    still_weight,
     walk_grid,
     walk_prior,
     walk_weights,
     wander_evidence,
     wander_weights,
+    with_motion,
 )
 from sinsbench.estimators.batch.solution import BatchSolution, NoiseFigures
 
@@ -215,8 +219,10 @@ class _Accumulator:
 
     def final(self) -> tuple[_Filter, NDArray[np.float64], NDArray[np.float64]]:
         """The fit over all the data with the noise measured from its own residuals: pass 1 assumes
-        steady biases, starts from the second-difference noise and measures the velocity random walk
-        from its innovations; pass 2 runs every pair of bias random walks of
+        steady biases, a swaying and a still launcher (:func:`with_motion`), starts from the
+        second-difference noise and measures the velocity random walk from the likelier one's
+        innovations; where one motion wins by :data:`MOTION_DECISIVE` the passes after hold its
+        hypotheses alone, else both; pass 2 runs every pair of bias random walks of
         :data:`RANDOM_WALK_GRID` (gyros' × accelerometers', one batched pass of the filter) and
         re-measures the velocity random walk under the most likely pair; pass 3 runs the whole grid
         (:func:`walk_grid`: the walks and the wander states' hypotheses) with that noise. The
@@ -232,16 +238,21 @@ class _Accumulator:
         def fresh(rw: NDArray[np.float64] | None = None) -> _Filter:
             return _Filter(self.C0, self.w_t, self.g, cfg, self.heading, rw)
 
-        flt = fresh()
+        flt = fresh(with_motion(cfg.floor_hypothesis()))  # the steady hypothesis, swaying and still
         if not np.all(np.isfinite(qth_b)):
             return flt, qv, qth_b
         self._run(flt, blocks, qv, qth_b)
+        lead = int(np.argmax(flt.loglik))  # the likelier motion measures the noise
         if flt.innov_n >= MIN_NOISE_DOF:
-            qv = qv * flt.innov[0] / flt.innov_n
+            qv = qv * flt.innov[lead] / flt.innov_n
         if not (cfg.fit_random_walk and flt.count >= max(MIN_NOISE_DOF + 1, WALK_MIN_BLOCKS)):
             return flt, qv, qth_b
+        ll = flt.loglik
+        both = bool(np.all(np.isfinite(ll))) and abs(float(ll[1] - ll[0])) <= MOTION_DECISIVE
+        motions = (0, 1) if both else (lead,)
         thermal = self.temperature_term(blocks) == "thermal"
-        walks = walk_grid(replace(cfg, fit_wander=False), thermal)  # pass 2: the walks alone (64), re-measure the noise
+        # pass 2: the walks alone (64 per motion), re-measure the noise
+        walks = with_motion(walk_grid(replace(cfg, fit_wander=False), thermal), motions)
         many = fresh(walks)
         self._run(many, blocks, qv, qth_b)
         # the noise is re-measured under the most likely walk pair by the walks' own prior (0.9 on
@@ -249,7 +260,7 @@ class _Accumulator:
         best = int(np.argmax(many.loglik + np.log(walk_prior(walks, cfg, (STEADY_PRIOR, STEADY_PRIOR)))))
         if many.innov_n >= MIN_NOISE_DOF:
             qv = qv * many.innov[best] / many.innov_n
-        grid = walk_grid(cfg, thermal)
+        grid = with_motion(walk_grid(cfg, thermal), motions)
         many = fresh(grid)
         self._run(many, blocks, qv, qth_b)
         return many, qv, qth_b
@@ -286,9 +297,10 @@ class _Accumulator:
         prior = np.r_[cfg.tilt_sigma_rad, cfg.tilt_sigma_rad, self.heading, np.full(3, pf), np.full(3, pg)]
         qf_b, _ = self.hf_noise()
         modes = [tuple(float(w[h == k].sum()) for k in range(4)) for h in (flt.rw[:, 2], flt.rw[:, 5])]
-        term = self.temperature_term() if final and cfg.fit_wander and flt.rw.shape[0] > 1 else None
+        several = np.unique(flt.rw[:, :MOTION_COL], axis=0).shape[0] > 1  # more than one wander hypothesis
+        term = self.temperature_term() if final and cfg.fit_wander and several else None
         wb = None
-        if flt.rw.shape[0] > 1:
+        if several:
             wp = wander_weights(w, flt.rw, cfg)
             bf = wander_evidence(wp, cfg)
             wb = ((float(wp[0]), float(wp[1])), (float(bf[0]), float(bf[1])))
@@ -303,6 +315,7 @@ class _Accumulator:
             modes[1],
             term,
             wb,
+            still_weight(w, flt.rw),
         )
         return BatchSolution(x, P, prior, self.al, T, max(flt.count - 1, 0), noise, lever)
 

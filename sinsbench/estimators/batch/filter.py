@@ -1,7 +1,8 @@
 """The batch fit's Kalman filter over blocks (method.md §4, §6): the error state of a still
-navigator with the lever arm, the initial heading and the wander states, stepped for every
-hypothesis of the grid at once (:class:`_Filter`), its transition and process noise by Van Loan's
-discretisation, and the 4 × 4 LDLᵀ solve of each step (:func:`_ldl_solve4`)."""
+navigator with the lever arm, the initial attitude and the wander states, stepped for every
+hypothesis of the grid at once (:class:`_Filter`, a swaying or a still launcher per hypothesis),
+its transition and process noise by Van Loan's discretisation, and the LDLᵀ solve of each step's
+innovation covariance (:func:`_ldl_solve`)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,13 @@ from numpy.typing import NDArray
 
 from sinsbench.core.attitude import skew
 from sinsbench.estimators.batch.config import MODE_GAUSS_MARKOV, MODE_RAMP, MODE_THERMAL, BatchConfig
-from sinsbench.estimators.batch.hypotheses import RAMP_HORIZONTAL_SIGMA, THERMAL_HORIZONTAL_SIGMA, _hypotheses
+from sinsbench.estimators.batch.hypotheses import (
+    MOTION_COL,
+    RAMP_HORIZONTAL_SIGMA,
+    SWAY_SIGMA,
+    THERMAL_HORIZONTAL_SIGMA,
+    _hypotheses,
+)
 
 INNOVATION_BURN_IN = 10
 """Blocks the filter takes before its position innovations count towards the velocity random walk
@@ -26,46 +33,55 @@ _P, _V, _PSI, _F, _G, _R, _C = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 1
 _MF, _MG = slice(19, 22), slice(22, 25)  # the wander states of the accelerometers and gyros (body axes)
 
 
-_N = 25
+_T0 = slice(25, 27)  # ψ_E(0), ψ_N(0): the initial horizontal tilt error (the tilt changes are observed from it)
+
+
+_N = 27
 
 
 def _vec(x: NDArray[np.float64]) -> tuple[float, ...]:
     return tuple(float(f"{v:.4g}") for v in np.ravel(x))
 
 
-def _ldl_solve4(
+def _ldl_solve(
     S: NDArray[np.float64], B: NDArray[np.float64], nu: NDArray[np.float64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """The factorisation ``S = L D L'`` (``L`` unit lower triangular, ``D`` diagonal) of each 4×4
-    ``S`` (G, 4, 4), written out over the leading axis (one vectorised pass, no LAPACK call per
-    matrix), and with it ``U = B L'⁻¹`` (G, n, 4) and ``e = L⁻¹ ν`` (G, 4). Returns ``(diag D, U,
+    """The factorisation ``S = L D L'`` (``L`` unit lower triangular, ``D`` diagonal) of each k×k
+    ``S`` (G, k, k; k a few), written out over the leading axis (one vectorised pass, no LAPACK call
+    per matrix), and with it ``U = B L'⁻¹`` (G, n, k) and ``e = L⁻¹ ν`` (G, k). Returns ``(diag D, U,
     e)``: then ``B S⁻¹ ν = U D⁻¹ e``, ``B S⁻¹ B' = U D⁻¹ U'``, ``log |det S| = Σ log |d|``,
     ``ν' S⁻¹ ν = Σ e²/d``. No square root: a pivot that rounding leaves a hair below zero (a heading
     innovation free within 1 rad, its variance the difference of two equal ones) is taken as it is,
     as an LU solve takes it; a zero pivot (a diverging hypothesis) gives inf or NaN in its rows,
     never an exception: call under ``np.errstate(all="ignore")``."""
+    k = S.shape[1]
     Lo = np.zeros_like(S)  # Lo[:, i, j] = L_ij, i > j
     d = np.empty(S.shape[:2])
-    for j in range(4):
+    for j in range(k):
         ld = Lo[:, j, :j] * d[:, :j]
         d[:, j] = S[:, j, j] - np.einsum("gk,gk->g", ld, Lo[:, j, :j]) if j else S[:, 0, 0]
-        for i in range(j + 1, 4):
+        for i in range(j + 1, k):
             t = S[:, i, j] - np.einsum("gk,gk->g", Lo[:, i, :j], ld) if j else S[:, i, 0]
             Lo[:, i, j] = t / d[:, j]
     U = np.empty_like(B)
     e = np.empty_like(nu)
     U[:, :, 0], e[:, 0] = B[:, :, 0], nu[:, 0]
-    for i in range(1, 4):  # forward substitution L u = b, for the rows of B and for ν at once
+    for i in range(1, k):  # forward substitution L u = b, for the rows of B and for ν at once
         U[:, :, i] = B[:, :, i] - np.einsum("gnk,gk->gn", U[:, :, :i], Lo[:, i, :i])
         e[:, i] = nu[:, i] - np.einsum("gk,gk->g", e[:, :i], Lo[:, i, :i])
     return d, U, e
 
 
 class _Filter:
-    """The Kalman filter over blocks: state ``[δp, δv, ψ, f_b, g_b, r_b, ψ_up(0), m_f, m_g]`` (SI,
-    tangent frame but the corrections, the lever arm and the wander states, body axes) and its
-    covariance, for ``G`` hypotheses of the bias wander at once (``rw``: rows of :func:`walk_grid`,
-    or ``[q_accel, q_gyro]`` for walks alone), each with its log-likelihood. Per group the wander
+    """The Kalman filter over blocks: state ``[δp, δv, ψ, f_b, g_b, r_b, ψ_up(0), m_f, m_g,
+    ψ_h(0)]`` (SI, tangent frame but the corrections, the lever arm and the wander states, body
+    axes) and its covariance, for ``G`` hypotheses at once (``rw``: rows of :func:`walk_grid` with
+    the motion column, or ``[q_accel, q_gyro]`` for walks alone), each with its log-likelihood.
+    Each block observes the navigated position, the heading change and the horizontal tilt
+    change: a swaying hypothesis takes the tilt change as the sway (white, :data:`SWAY_SIGMA`
+    about the error's), its position carried by the lever arm; a still one (the motion column 1)
+    takes it as the attitude error's own change (the gyro means, to the increments' rounding) and
+    has no lever arm. Per group the wander
     state ``m`` is, by the hypothesis' mode, absent (zero, no variance), a first-order Gauss–Markov
     bias ``m' = -m/τ + w`` added to the bias (stationary at the start), the rate of the bias
     (``f_b' = m_f``, a ramp; its rate a random walk), or the bias' temperature coefficient
@@ -83,7 +99,7 @@ class _Filter:
     ):
         self.C0, self.w_t, self.g, self.cfg = C0, w_t, g, cfg
         self.surveyed = heading < 0.01
-        self.rw = cfg.floor_hypothesis() if rw is None else _hypotheses(rw)
+        self.rw = _hypotheses(cfg.floor_hypothesis() if rw is None else rw)
         G = self.rw.shape[0]
         P = np.zeros((_N, _N))
         P[_V, _V] = np.eye(3) * cfg.velocity_sigma_m_s**2
@@ -92,8 +108,11 @@ class _Filter:
         P[_G, _G] = np.eye(3) * cfg.prior_g_sigma**2
         P[_R, _R] = np.eye(3) * cfg.lever_sigma_m**2
         P[_C, _C] = P[8, 8] = P[8, _C] = P[_C, 8] = heading**2  # ψ_up(0) is the initial heading error
+        P[_T0, _T0] = P[6:8, _T0] = P[_T0, 6:8] = np.eye(2) * cfg.tilt_sigma_rad**2  # ψ_h(0) the initial tilt
         self.x = np.zeros((G, _N))
         self.P = np.broadcast_to(P, (G, _N, _N)).copy()
+        self.still = self.rw[:, MOTION_COL] == 1.0
+        self.P[np.ix_(self.still, np.r_[_R], np.r_[_R])] = 0.0  # a still launcher carries no lever arm
         self.up_b = C0[2].copy()  # the up in body axes
         for i, h in enumerate(self.rw):
             self.P[i, _MF, _MF], self.P[i, _MG, _MG] = self._wander_prior(h)
@@ -309,24 +328,36 @@ class _Filter:
         x[:, _P] += 0.5 * h * dv2
         P = Phi @ self.P @ self._phi_t
         P += Q
-        # H = [[I at δp, L at r_b], [-1 at ψ_up, +1 at ψ_up(0)]], used through its structure
-        PHt = np.empty((P.shape[0], _N, 4))
+        # H = [[I at δp, L at r_b], [-1 at ψ_up, +1 at ψ_up(0)], [-1 at ψ_h, +1 at ψ_h(0)]], used
+        # through its structure; the tilt change -(ψ_h(t) - ψ_h(0)) read from L as the heading's is.
+        # A filter of swaying hypotheses alone leaves the tilt rows out: they would weigh every
+        # hypothesis alike and move no estimate (SWAY_SIGMA), so only a grid with a still one needs them
+        k = 6 if self.still.any() else 4
+        PHt = np.empty((P.shape[0], _N, k))
         PHt[:, :, :3] = P[:, :, _P] + P[:, :, _R] @ L.T
         PHt[:, :, 3] = P[:, :, _C] - P[:, :, 8]
-        S = np.empty((P.shape[0], 4, 4))
+        if k == 6:
+            PHt[:, :, 4:] = P[:, :, _T0] - P[:, :, 6:8]
+        S = np.empty((P.shape[0], k, k))
         S[:, :3] = PHt[:, _P] + L @ PHt[:, _R]
         S[:, 3] = PHt[:, _C] - PHt[:, 8]
+        nu = np.empty((P.shape[0], k))
+        nu[:, :3] = y - x[:, _P] - x[:, _R] @ L.T
+        nu[:, 3] = z + x[:, 8] - x[:, _C]
+        if k == 6:
+            M = L @ self.C0.T
+            S[:, 4:] = PHt[:, _T0] - PHt[:, 6:8]
+            nu[:, 4:] = 0.5 * np.array([M[2, 1] - M[1, 2], M[0, 2] - M[2, 0]]) + x[:, 6:8] - x[:, _T0]
         S = 0.5 * (S + np.swapaxes(S, 1, 2))
         S[:, np.arange(3), np.arange(3)] += self.cfg.position_sigma_m**2
         S[:, 3, 3] += heading_noise**2
-        nu = np.empty((P.shape[0], 4))
-        nu[:, :3] = y - x[:, _P] - x[:, _R] @ L.T
-        nu[:, 3] = z + x[:, 8] - x[:, _C]
+        if k == 6:
+            S[:, 4:, 4:] += np.where(self.still, heading_noise**2, SWAY_SIGMA**2)[:, None, None] * np.eye(2)
         with np.errstate(all="ignore"):  # a diverging hypothesis is dropped below, not warned about
             # one factorisation S = L D L' per hypothesis serves the gain, the likelihood's
-            # determinant and its quadratic form (:func:`_ldl_solve4`): K ν = U D⁻¹ e and
+            # determinant and its quadratic form (:func:`_ldl_solve`): K ν = U D⁻¹ e and
             # K H P = K S K' = U D⁻¹ U' (the Joseph form with the optimal gain is P - U D⁻¹ U')
-            dS, U, e = _ldl_solve4(S, PHt, nu)
+            dS, U, e = _ldl_solve(S, PHt, nu)
             Ud = U / dS[:, None, :]
             x_new = x + (Ud @ e[:, :, None])[:, :, 0]
             P -= Ud @ np.swapaxes(U, 1, 2)  # P is this step's own array: in place

@@ -1,8 +1,9 @@
-"""The bias-wander hypotheses of the batch fit's final pass (method.md §6): the grid of bias random
-walks, Gauss–Markov biases, ramps and thermal biases per sensor group (:func:`walk_grid`), their
-prior weights (:func:`walk_prior`, the steady priors), posterior weights (:func:`walk_weights`),
-the weight and Bayes factor of a wander beyond the spec (:func:`wander_weights`,
-:func:`wander_evidence`) and the mixture of their estimates (:func:`mixture`)."""
+"""The hypotheses of the batch fit's final pass (method.md §6): the grid of bias random walks,
+Gauss–Markov biases, ramps and thermal biases per sensor group (:func:`walk_grid`), each for a
+swaying or a still launcher (:func:`with_motion`), their prior weights (:func:`walk_prior`, the
+steady and still priors), posterior weights (:func:`walk_weights`), the weight and Bayes factor of
+a wander beyond the spec (:func:`wander_weights`, :func:`wander_evidence`), the weight of the
+still launcher (:func:`still_weight`) and the mixture of their estimates (:func:`mixture`)."""
 
 from __future__ import annotations
 
@@ -173,12 +174,54 @@ def walk_grid(cfg: BatchConfig | None = None, thermal: bool = False) -> NDArray[
     return np.c_[a[:, 0], b[:, 0], a[:, 1:], b[:, 1:]]
 
 
+MOTION_COL = 8
+"""The column of a hypothesis row that says how the launcher moves: 0 it may sway (the tilt the
+gyros carry is the sway's, the position the lever arm's), 1 it stands still (:func:`with_motion`)."""
+
+
+SWAY_SIGMA = 1e-3
+"""1σ of the sway angle about each horizontal axis in a swaying hypothesis, rad (3.4′, white from
+block to block): what a swaying launcher's tilt track may do beyond the attitude error's own
+drift. It makes the swaying hypotheses' likelihood of the tilt track proper, so the data weigh
+them against the still ones: a still block's track follows the gyro noise (1.5e-6 rad per 1 s
+block at 0.005 °/√h) and the still launcher wins by ~log(SWAY_SIGMA/1.5e-6) ≈ 6.5 per axis and
+block; a sway of more than a few times the gyro noise per block (a few arcseconds) loses it as
+decisively. Its value moves neither model's estimate (against the position's, the tilt row of
+the swaying hypotheses carries 1e-6 of the information)."""
+
+
+STILL_PRIOR = 0.5
+"""Prior probability that the launcher stands still (no sway): the data decide (:data:`SWAY_SIGMA`)."""
+
+
+MOTION_DECISIVE = 30.0
+"""Log-likelihood margin (nats) between the still and the swaying launcher, on the steady
+hypotheses of the fit's first pass, beyond which the final grid holds the winner's hypotheses
+alone: the loser's posterior weight is below e⁻³⁰ ≈ 1e-13 there and a wander hypothesis moves a
+log-likelihood by a few nats, not tens. Within it both motions run the whole grid (twice the cost)."""
+
+
 def _hypotheses(rw: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Rows of ``[q_accel, q_gyro]`` (walks alone) widened to the 8 columns of :func:`walk_grid`."""
+    """Rows of ``[q_accel, q_gyro]`` (walks alone) or of :func:`walk_grid` widened to its 8 columns
+    and the motion column (:data:`MOTION_COL`; 0, a swaying launcher, where not given)."""
     rw = np.atleast_2d(np.asarray(rw, dtype=float))
-    if rw.shape[1] == 8:
+    if rw.shape[1] == MOTION_COL + 1:
         return rw
-    return np.c_[rw[:, :2], np.zeros((rw.shape[0], 6))]
+    if rw.shape[1] == MOTION_COL:
+        return np.c_[rw, np.zeros(rw.shape[0])]
+    return np.c_[rw[:, :2], np.zeros((rw.shape[0], 7))]
+
+
+def with_motion(rw: NDArray[np.float64], motions: tuple[int, ...] = (0, 1)) -> NDArray[np.float64]:
+    """The hypotheses ``rw`` (rows of :func:`walk_grid`) for each launcher motion of ``motions``
+    (0 swaying, 1 still), one copy of the grid per motion, in that order."""
+    rw = _hypotheses(rw)[:, :MOTION_COL]
+    return np.concatenate([np.c_[rw, np.full(rw.shape[0], float(m))] for m in motions])
+
+
+def still_weight(w: NDArray[np.float64], rw: NDArray[np.float64]) -> float:
+    """The posterior weight ``w`` puts on the still launcher (the hypotheses ``rw`` with motion 1)."""
+    return float(w[_hypotheses(rw)[:, MOTION_COL] == 1.0].sum())
 
 
 def _group_cols(j: int) -> list[int]:
@@ -222,10 +265,17 @@ def walk_prior(
     A group hypothesis the grid holds more than once (a specified walk at or above the grid's
     second walk: the walks below it are raised to it, so the steady row repeats) shares its
     weight among its copies, so the steady prior stays ``p`` (and the Bayes factor of
-    :func:`wander_evidence` true); a grid without copies is weighed as it always was, to the bit."""
+    :func:`wander_evidence` true); a grid without copies is weighed as it always was, to the bit.
+    A grid of both launcher motions (:func:`with_motion`) weighs them by :data:`STILL_PRIOR`."""
     rw = _hypotheses(rw)
     if rw.shape[0] == 1:
         return np.ones(1)
+    still = rw[:, MOTION_COL] == 1.0
+    if still.any() and not still.all():
+        out = np.empty(rw.shape[0])
+        out[~still] = (1.0 - STILL_PRIOR) * walk_prior(rw[~still], cfg, steady)
+        out[still] = STILL_PRIOR * walk_prior(rw[still], cfg, steady)
+        return out
     out = np.ones(rw.shape[0])
     for j, p in enumerate(_steady_pair(cfg, steady)):
         st = _steady_rows(rw, cfg, j)

@@ -41,6 +41,9 @@ class NoiseFigures:
             specified wander, or a steady bias where it states none) and the Bayes factor of that
             against it (:func:`wander_evidence`), ``((w_f, w_g), (B_f, B_g))``; None for a fit of
             one hypothesis (a running snapshot, a record under a minute).
+        still_weight: posterior weight of a still launcher against a swaying one (method.md §6):
+            near 1 the fit is the still model's (the gyro means), near 0 the sway's (the gyro-carried
+            tilt against the accelerometers'); 0 for the running snapshot (a swaying model alone).
     """
 
     accel_vrw_t: NDArray[np.float64]
@@ -53,6 +56,7 @@ class NoiseFigures:
     gyro_modes: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0)
     temperature_term: str | None = None
     wander_beyond: tuple[tuple[float, float], tuple[float, float]] | None = None
+    still_weight: float = 0.0
 
 
 @dataclass(frozen=True)
