@@ -16,7 +16,7 @@ import numpy as np
 
 from bench.accuracy import pad_bound
 from sinsbench.core.countdown import Countdown
-from sinsbench.estimators.batch import estimate_batch
+from sinsbench.estimators.batch import BatchConfig, estimate_batch
 from sinsbench.sim.physics import simulate
 from sinsbench.sim.scenarios import load_scenario
 
@@ -33,8 +33,8 @@ def test_the_batch_estimate_of_a_swaying_record_is_its_best_and_the_sway_costs_n
     assert np.array_equal(rec.truth_end.g_b, rec0.truth_end.g_b)
     assert rec.C_rest[2, 0] > 0.9999  # X up: f_b X is the vertical accelerometer, the observable one
     got = []
-    for r in (rec, rec0):
-        e = estimate_batch(r.dv_raw, r.dth_raw, r.dt, spec.lab, spec.site, 20.0, COUNTDOWN)
+    for r, cfg in ((rec, None), (rec0, BatchConfig(fit_still=False))):  # the still record under the sway's model
+        e = estimate_batch(r.dv_raw, r.dth_raw, r.dt, spec.lab, spec.site, 20.0, COUNTDOWN, cfg)
         got.append((np.r_[e.corrections.f_b[0], e.corrections.g_b], np.r_[e.f_sigma_b[0], e.g_sigma_b]))
     (x, sig), (x0, _) = got
     # the sway costs nothing: the same corrections as the still record's, to a tenth of a sigma

@@ -238,7 +238,7 @@ class _Accumulator:
         def fresh(rw: NDArray[np.float64] | None = None) -> _Filter:
             return _Filter(self.C0, self.w_t, self.g, cfg, self.heading, rw)
 
-        flt = fresh(with_motion(cfg.floor_hypothesis()))  # the steady hypothesis, swaying and still
+        flt = fresh(with_motion(cfg.floor_hypothesis(), (0, 1) if cfg.fit_still else (0,)))  # swaying, still
         if not np.all(np.isfinite(qth_b)):
             return flt, qv, qth_b
         self._run(flt, blocks, qv, qth_b)
@@ -248,7 +248,7 @@ class _Accumulator:
         if not (cfg.fit_random_walk and flt.count >= max(MIN_NOISE_DOF + 1, WALK_MIN_BLOCKS)):
             return flt, qv, qth_b
         ll = flt.loglik
-        both = bool(np.all(np.isfinite(ll))) and abs(float(ll[1] - ll[0])) <= MOTION_DECISIVE
+        both = ll.size == 2 and bool(np.all(np.isfinite(ll))) and abs(float(ll[1] - ll[0])) <= MOTION_DECISIVE
         motions = (0, 1) if both else (lead,)
         thermal = self.temperature_term(blocks) == "thermal"
         # pass 2: the walks alone (64 per motion), re-measure the noise

@@ -55,6 +55,9 @@ class BatchConfig:
             cannot tell a gyro bias instability of a few tenths of °/h from none (it gains ~1.5 in
             log-likelihood, where the prior favours steady by 4.8), so its sigma must come from the spec.
         accel_bias_tau_s, gyro_bias_tau_s: its correlation times, s.
+        fit_still: the final fit weighs a still launcher (the gyro means, no lever arm) against
+            a swaying one by the data (method.md §6); False: the swaying model alone, whose gyro
+            sigma on a still block is the gyro-carried tilt's against the accelerometers'.
     """
 
     block_seconds: float = 1.0
@@ -75,6 +78,7 @@ class BatchConfig:
     gyro_bias_instability: float = 0.0
     accel_bias_tau_s: float = 600.0
     gyro_bias_tau_s: float = 600.0
+    fit_still: bool = True
 
     def __post_init__(self) -> None:
         for k in ("accel_bias_instability", "gyro_bias_instability", "accel_rrw", "gyro_rrw"):
