@@ -123,10 +123,10 @@ def run_case(case: Case, sessions: int, rate: float = 100.0, seed0: int = 10_000
 PAD_CASES = {  # scenario: (seconds since power-up the session starts, why)
     "pad-sway/white": (0.0, "pad-sway with white noise only (its Gauss–Markov wander off): the sway alone"),
     "pad-sway": (0.0, "0.5′ at 0.45 Hz and 0.3′ at 0.8 Hz, 8 m above the pivot, quiet's 5 µg / 0.01 °/h wander"),
-    "pad-sway/2arcmin-20m": (0.0, "pad-sway's block on a 2′ sway at 0.3 Hz (peak), 20 m above the pivot"),
     "gusty": (0.0, "sway modes plus gusts"),
     "wander": (0.0, "Gauss–Markov 20 µg / 0.2 °/h (120 s) and random walks 30 µg/√h, 0.8 °/h/√h"),
     "warm-up": (600.0, "powered cold: the countdown starts 600 s after power-up (T 30.9 → 33.2 °C)"),
+    "pad-sway/2arcmin-20m": (0.0, "pad-sway's block on a 2′ sway at 0.3 Hz (peak), 20 m above the pivot"),
 }
 
 

@@ -45,7 +45,7 @@ def test_a_warm_up_is_estimated_at_its_end_within_sigma_with_the_temperature() -
     T = np.round(rec.temperature_c, 2)  # as the UART frames carry it: 0.01 °C
     truth = np.r_[rec.truth_end.f_b, rec.truth_end.g_b]
 
-    def fit(temperature_c):
+    def fit(temperature_c, cfg=cfg):
         e = estimate_batch(
             rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site, ALIGN_S, COUNTDOWN, cfg, temperature_c
         )
@@ -57,15 +57,20 @@ def test_a_warm_up_is_estimated_at_its_end_within_sigma_with_the_temperature() -
     assert e.f_observable_b.tolist() == [True, False, False] and e.g_observable_b.all()
     z = err[[0, 3, 4, 5]] / sig[[0, 3, 4, 5]]  # the vertical accelerometer and the three gyros
     assert np.all(np.abs(z) < 2.0), z
-    # without the temperature the fit falls back to the time ramp (main's grid, the same numbers):
-    # the exponential is not a straight line, the walks take it up with a wider sigma and still miss
-    r, err_r, sig_r = fit(None)
+    # without the temperature the fit falls back to the time ramp (main's grid, the same numbers;
+    # the swaying model's, fit_still=False): the exponential is not a straight line, the walks take
+    # it up with a wider sigma and still miss
+    r, err_r, sig_r = fit(None, replace(cfg, fit_still=False))
     assert r.temperature_term == "ramp: no temperature"
     assert abs(err_r[0]) > 2.5 * sig_r[0], (err_r[0], sig_r[0])
     assert sig[0] < 0.8 * sig_r[0] and abs(err[0]) < 0.2 * abs(err_r[0]), (sig[0], sig_r[0], err[0], err_r[0])
     # the horizontal accelerometers' own coefficient tilts the block as the temperature climbs: the
     # ramp's prior (0.05 µg/s across the up) does not hold it and the horizontal gyros are off
     assert abs(err_r[4]) > 2.5 * sig_r[4], (err_r[4], sig_r[4])
+    # the still model (the default here) pins the tilt to the gyros: the horizontal ramp is seen, not
+    # taken for a gyro bias, and its horizontal gyros hold without the temperature too
+    _, err_s, sig_s = fit(None)
+    assert np.all(np.abs(err_s[3:]) < 3.0 * sig_s[3:]), err_s[3:] / sig_s[3:]
 
 
 @pytest.mark.slow

@@ -242,7 +242,8 @@ def test_a_block_wandering_beyond_its_spec_is_said_so() -> None:
     text = load_profile().noise.wander.text()
     said = wander_warnings(e, load_profile().noise.wander)
     assert said and said[0].startswith("the accelerometers' bias may wander beyond the profile's wander spec (")
-    assert text in said[0] and f"{b_f:.0f} to 1" in said[0]
+    odds = f"{b_f:.0f}" if b_f < 1e6 else "more than a million"  # the review's wording of the factor
+    assert text in said[0] and f"{odds} to 1" in said[0]
     assert len(said) == 1 + (b_g > WANDER_WARN_BAYES)
 
 

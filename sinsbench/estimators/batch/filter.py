@@ -16,6 +16,7 @@ from sinsbench.estimators.batch.config import MODE_GAUSS_MARKOV, MODE_RAMP, MODE
 from sinsbench.estimators.batch.hypotheses import (
     MOTION_COL,
     RAMP_HORIZONTAL_SIGMA,
+    RAMP_HORIZONTAL_SIGMA_STILL,
     SWAY_SIGMA,
     THERMAL_HORIZONTAL_SIGMA,
     _hypotheses,
@@ -139,7 +140,8 @@ class _Filter:
     def _wander_prior(self, h: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Initial covariance of ``m_f`` and ``m_g`` under hypothesis ``h`` (a row of :func:`walk_grid`)."""
         uu = np.outer(self.up_b, self.up_b)
-        across = {MODE_RAMP: RAMP_HORIZONTAL_SIGMA, MODE_THERMAL: THERMAL_HORIZONTAL_SIGMA}
+        ramp = RAMP_HORIZONTAL_SIGMA_STILL if h[MOTION_COL] == 1.0 else RAMP_HORIZONTAL_SIGMA
+        across = {MODE_RAMP: ramp, MODE_THERMAL: THERMAL_HORIZONTAL_SIGMA}
         out = []
         for j, (mode, a) in enumerate(((h[2], h[3]), (h[5], h[6]))):
             if mode == MODE_GAUSS_MARKOV or (mode == MODE_THERMAL and j == 1):  # each axis alike
@@ -191,7 +193,8 @@ class _Filter:
         h = self.rw
         vf = self.cfg.prior_f_sigma**2 + h[:, 0] * T
         vf = vf + np.where(h[:, 2] == MODE_GAUSS_MARKOV, h[:, 3], 0.0)
-        vf = vf + np.where(h[:, 2] == MODE_RAMP, (RAMP_HORIZONTAL_SIGMA * T) ** 2, 0.0)
+        ramp = np.where(h[:, MOTION_COL] == 1.0, RAMP_HORIZONTAL_SIGMA_STILL, RAMP_HORIZONTAL_SIGMA)
+        vf = vf + np.where(h[:, 2] == MODE_RAMP, (ramp * T) ** 2, 0.0)
         vf = vf + np.where(h[:, 2] == MODE_THERMAL, (THERMAL_HORIZONTAL_SIGMA * self.temp_change) ** 2, 0.0)
         vg = self.cfg.prior_g_sigma**2 + h[:, 1] * T + np.where(h[:, 5] == MODE_GAUSS_MARKOV, h[:, 6], 0.0)
         vg = vg + np.where(h[:, 5] == MODE_THERMAL, h[:, 6] * self.temp_change**2, 0.0)

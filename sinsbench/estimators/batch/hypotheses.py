@@ -91,6 +91,14 @@ bias ramp is seen only as a gyro bias (the tilt follows it: r/g), so this prior 
 block's horizontal accelerometers may leak into the horizontal gyro estimate: 0.01 °/h."""
 
 
+RAMP_HORIZONTAL_SIGMA_STILL = 1.0 * _UG
+"""Prior 1σ of the horizontal accelerometer bias rate in a still hypothesis, m/s³ (1 µg/s: 15 µg/°C
+of bias coefficient at the 0.06 °C/s of a warm-up's first minutes). A still launcher's tilt is
+the gyros' (method.md §6), so a horizontal ramp is no longer a tilt the gyros cannot tell from
+their bias: the data see it, and its prior can be the physical one. The swaying hypotheses keep
+:data:`RAMP_HORIZONTAL_SIGMA`, which there is what an unseen ramp may leak into the gyros."""
+
+
 RAMP_RATE_WALKS = (0.0, 1e-12)
 """Random walks of the ramp's rate along the up, m²/s⁷, of the ramp hypotheses: 0 a straight
 ramp, 1e-12 one whose rate changes by ~1.5 µg/s over 240 s (a warm-up's exponential halves its
