@@ -397,14 +397,14 @@ def main(argv: list[str] | None = None) -> int:
     ci = 1.96 / math.sqrt(2 * args.sessions)  # relative 95 % half-width of an RMS from n normal errors
     if not args.no_still:
         print(f"An RMS from {args.sessions} sessions is known to ±{100 * ci:.0f} % (95 %).\n")
-    cases = CASES + BOUND_CASES
+    cases = every = CASES + BOUND_CASES  # each case's seeds by its place in the whole list
     if args.grades:
         bad = [g for g in args.grades if g != "bound" and g not in GRADES]
         if bad:
             ap.error(f"unknown grade {bad[0]!r}: one of {', '.join(['bound', *GRADES])}")
         cases = [c for c in cases if c.grade in args.grades or ("bound" in args.grades and c.grade in BOUND_GRADES)]
     for case in [] if args.no_still else cases:
-        res = run_case(case, args.sessions, seed0=10_000 * (cases.index(case) + 1))
+        res = run_case(case, args.sessions, seed0=10_000 * (every.index(case) + 1))
         all_res[case.name] = res
         print(f"### {case.name}\n")
         print(table(STILL_HEAD, _rows(res)))
