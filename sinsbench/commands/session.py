@@ -41,6 +41,7 @@ if TYPE_CHECKING:
     from sinsbench.core.plan import Plan
     from sinsbench.core.site import Site
     from sinsbench.files.device_profile import DeviceProfile
+    from sinsbench.history.hook import SessionHistory
     from sinsbench.link import BlockLink
     from sinsbench.session.result import SessionResult
     from sinsbench.session.runner import Session, SessionConfig
@@ -119,7 +120,7 @@ def _add_session_options(p: argparse.ArgumentParser) -> None:
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
-    demo = sub.add_parser("demo", help="the whole session on the built-in virtual SINS-R1 (drifted scenario)")
+    demo = sub.add_parser("demo", help="the whole session on the built-in virtual SINS-R1 (scenario quiet)")
     demo.add_argument(
         "--link",
         choices=("canopen", "uart"),
@@ -127,7 +128,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
         help="canopen: a python-can virtual bus (default); uart: a pseudo-terminal",
     )
     demo.add_argument(
-        "--scenario", default="quiet", action=FilePath, help="the block's scenario (default quiet: drifted, still)"
+        "--scenario", default="quiet", action=FilePath, help="the block's scenario (default quiet: still, biases "
+        "0.02-0.05 mg and 1-2 °/h off its lab set)"
     )
     demo.add_argument("--seed", type=integer(0, 2**63 - 1), help="override the scenario's seed (0 or more)")
     demo.add_argument("--realtime", action="store_true", help="stream in real time (default: as fast as the link goes)")
@@ -231,6 +233,26 @@ def _check_record(args: argparse.Namespace) -> None:
         resolve_target(args.history)  # neither a path nor postgresql://: exit 2 naming --history, no link opened
 
 
+def _with_history_prior(
+    profile: DeviceProfile, config: SessionConfig, site: Site, history: SessionHistory | None, serial: str | None
+) -> tuple[DeviceProfile, SessionConfig]:
+    """The profile and config a session runs with, given its block's history: the specified wander
+    widened to what the history measured (a block wandering beyond its spec), and the gyro prior:
+    the history's per-axis one when gyrocompassing (the east gyro is known to nothing else), else
+    the profile's ``[review] gyro_prior_deg_h``. A surveyed session keeps the profile's prior: its
+    gyros are measured by the data alone, so the history's jump check stays independent of it."""
+    from dataclasses import replace
+
+    prior = history.prior(serial) if history is not None else None
+    gyro: Any = profile.review.gyro_prior
+    if prior is not None:
+        if prior.wander != profile.noise.wander:
+            profile = replace(profile, noise=replace(profile.noise, wander=prior.wander))
+        if site.azimuth_rad is None and prior.gyro is not None:
+            gyro = prior.gyro
+    return profile, replace(config, gyro_prior=gyro)
+
+
 def _run(
     args: argparse.Namespace,
     out: Console,
@@ -241,6 +263,7 @@ def _run(
     extra: dict[str, Any] | None = None,
     config: SessionConfig | None = None,
     turntable: Turntable | None = None,
+    virtual: dict[str, Any] | None = None,
 ) -> tuple[SessionResult, Session]:
     from dataclasses import asdict
 
@@ -257,15 +280,6 @@ def _run(
     except Exception:
         pass
     folder = Path(args.record) if args.record else default_record_dir(serial)
-    record = RecordWriter(folder, {"operator": args.operator, "notes": args.notes})
-    # what is known before the block is asked anything: a session that ends in identify (a link
-    # error, a wrong device) still leaves its meta.json; identify writes the whole one
-    record.meta(session_meta(__version__, info, profile.path, site, asdict(config), None, []))
-    link.start_capture(record.open_capture(info["kind"], args.capture_format))
-
-    def emit(ev: dict[str, Any]) -> None:
-        print(json.dumps(ev, default=jsonable), flush=True)
-
     history, where = None, getattr(args, "history", None)
     if where is None or where.lower() not in ("off", "none", "no"):
         from sinsbench.history.hook import SessionHistory
@@ -275,7 +289,24 @@ def _run(
             if args.json:
                 emit(ev)
 
-        history = SessionHistory(where, profile, None if args.json else out, history_event, folder)
+        history = SessionHistory(
+            where, profile, None if args.json else out, history_event, folder, virtual=virtual is not None
+        )
+    # what the block's history knows, handed to the session as values: its measured wander and,
+    # gyrocompassing, its gyros (else the profile's gyro prior)
+    profile, config = _with_history_prior(profile, config, site, history, None if serial == "block" else serial)
+    meta_extra: dict[str, Any] = {"operator": args.operator, "notes": args.notes}
+    if virtual is not None:  # a virtual block (its scenario, seed): marked, and kept out of the fleet history
+        meta_extra["virtual_block"] = virtual
+    record = RecordWriter(folder, meta_extra)
+    # what is known before the block is asked anything: a session that ends in identify (a link
+    # error, a wrong device) still leaves its meta.json; identify writes the whole one
+    record.meta(session_meta(__version__, info, profile.path, site, asdict(config), None, []))
+    link.start_capture(record.open_capture(info["kind"], args.capture_format))
+
+    def emit(ev: dict[str, Any]) -> None:
+        print(json.dumps(ev, default=jsonable), flush=True)
+
     session = Session(
         link, profile, site, config, record, on_event=emit if args.json else None, link_info=info,
         history_check=history.check if history is not None else None, turntable=turntable,
@@ -437,6 +468,7 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
             {"demo_truth": {"f_b_m_s2": truth.f_b, "g_b_rad_s": truth.g_b}},
             config,
             table,
+            virtual={"scenario": sc.name, "seed": seed},
         )
         # the truth to compare, referred to the end of the countdown (bias wander and warm-up included)
         # and in the launch pose (a plan's last dwell)

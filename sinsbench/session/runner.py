@@ -42,9 +42,9 @@ from sinsbench.session.result import (
     STATUS_LINK_ERROR,
     STATUS_NO_GO,
     STATUS_UNVERIFIED,
-    STATUS_WRITTEN,
     SessionResult,
     Windows,
+    write_status,
 )
 from sinsbench.session.review import NoiseMonitor, Review, review
 from sinsbench.session.scale_choice import choose_scale, scale_dict
@@ -100,7 +100,6 @@ class Session:
     ) -> None:
         self.link = link
         self.profile = profile
-        self.site = site
         self.config = config or SessionConfig()
         self.record = record
         self.confirm = confirm
@@ -127,6 +126,11 @@ class Session:
         self.confirm_cancel = threading.Event()  # set when the confirmation stops waiting (a console's cue)
 
     # --- what the steps hold, as the session's -----------------------------------------------
+    @property
+    def site(self) -> Site:
+        """The launch site; after the settle, with the reference axis the pose gave when none was named."""
+        return self.ctx.site
+
     @property
     def view(self) -> LiveView:
         """The live state a console shows (the stream reader keeps its link health current)."""
@@ -210,7 +214,7 @@ class Session:
         ident = self.view.identity
         est = make_estimator(
             cfg.estimator, ctx.lab, self.site, ctx.dt, cfg.countdown, (ident["dv_lsb"], ident["dth_lsb"]),
-            wander=self.profile.noise.wander,
+            wander=self.profile.noise.wander, gyro_prior=cfg.gyro_prior,
         )
         k = 1
         need_align = True
@@ -290,7 +294,7 @@ class Session:
                 if not self.config.yes:
                     self._confirm_write(verdict)
                 outcome = self.writer.run(verdict, self.estimate, self.previous, self.scale)
-                status = STATUS_WRITTEN if outcome.ok else STATUS_LINK_ERROR
+                status = write_status(outcome)
                 message = outcome.message
         except CertainNoGo as exc:
             # what the link supervision saw (reserved status bits, late samples, a lost heartbeat)

@@ -7,20 +7,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from sinsbench.core.attitude import axis_name, tangent_from_up_and_reference
 from sinsbench.core.earth import W_IE
 from sinsbench.core.motion import check_motion
-from sinsbench.core.units import MG
+from sinsbench.core.pose_check import check_still_pose
 from sinsbench.protocol.samples import STATUS_SPIN_MOTOR, STATUS_WARM_UP, SampleBatch
 from sinsbench.session.context import SessionContext
+from sinsbench.session.identify import write_meta
 from sinsbench.session.outcomes import SessionAborted
 
-__all__ = ["GRAVITY_MARGIN", "Settle"]
-
-GRAVITY_MARGIN = 1.0 * MG
-"""How far |f| of a still block may differ from the site's gravity beyond the profile's f_b limit,
-m/s² (noise, scale-factor errors): more is a wrong site (latitude, height, gravity) or a block whose
-vertical correction would exceed its limit anyway."""
+__all__ = ["Settle"]
 
 
 class Settle:
@@ -138,34 +133,13 @@ class Settle:
 
     def check_pose(self, f_b: np.ndarray) -> None:
         """Refuse a pose the site cannot describe, from the mean specific force ``f_b`` (m/s², body
-        axes) of the first still window: gravity's magnitude off the site's by more than the
-        profile's f_b limit + :data:`GRAVITY_MARGIN` (a wrong latitude, height or gravity), or an
-        azimuth reference axis within 5° of the vertical (its azimuth is undefined)."""
+        axes) of the first still window, and take its reference axis (``core/pose_check.py``); when
+        the pose chose the axis, the site changes and the record's meta is written again."""
         ctx = self.ctx
-        g_meas = float(np.linalg.norm(f_b))
-        up_b = f_b / g_meas
-        ref = np.asarray(ctx.site.reference_axis_b, dtype=float)
-        ref_up_deg = float(np.degrees(np.arccos(np.clip(abs(np.dot(ref / np.linalg.norm(ref), up_b)), 0.0, 1.0))))
-        tol = ctx.profile.review.f_limit + GRAVITY_MARGIN
-        ctx.event(
-            "pose",
-            up_b=up_b,
-            gravity_measured_m_s2=g_meas,
-            gravity_site_m_s2=ctx.site.g,
-            reference_axis_b=ref,
-            reference_axis_from_vertical_deg=ref_up_deg,
-        )
-        if abs(g_meas - ctx.site.g) > tol:
-            raise SessionAborted(
-                f"the block measures gravity {g_meas:.5f} m/s², the site's is {ctx.site.g:.5f} m/s² "
-                f"({(g_meas - ctx.site.g) / MG:+.2f} mg; at most ±{tol / MG:.1f} mg accepted): check the site's "
-                "latitude, height and gravity (or the block's calibration)"
-            )
-        try:
-            tangent_from_up_and_reference(up_b, ref)
-        except ValueError:
-            raise SessionAborted(
-                f"the azimuth reference axis {axis_name(ref)} is {ref_up_deg:.1f}° from the vertical in this pose "
-                f"(up is {axis_name(np.round(up_b, 3))} in body axes), so it has no azimuth: name a horizontal "
-                "body axis (--azimuth-axis, or the site file's reference_axis)"
-            ) from None
+        pose = check_still_pose(ctx.site, f_b, ctx.profile.review.f_limit)
+        ctx.event("pose", **pose.event())
+        if pose.error is not None:
+            raise SessionAborted(str(pose.error))
+        if pose.reference_axis_chosen:  # the record says the axis the estimate refers to
+            ctx.site = pose.site
+            write_meta(ctx)
