@@ -34,10 +34,13 @@ _P, _V, _PSI, _F, _G, _R, _C = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 1
 _MF, _MG = slice(19, 22), slice(22, 25)  # the wander states of the accelerometers and gyros (body axes)
 
 
-_T0 = slice(25, 27)  # ψ_E(0), ψ_N(0): the initial horizontal tilt error (the tilt changes are observed from it)
+_N = 25  # the state of a filter of one motion: a still one holds ψ_h(0) where a swaying one holds r_b[:2]
 
 
-_N = 27
+_N_BOTH = 27  # both motions at once: ψ_h(0) after the wander states
+
+
+_T0_STILL, _T0_BOTH = slice(15, 17), slice(25, 27)  # ψ_E(0), ψ_N(0): the initial horizontal tilt error
 
 
 def _vec(x: NDArray[np.float64]) -> tuple[float, ...]:
@@ -74,10 +77,12 @@ def _ldl_solve(
 
 
 class _Filter:
-    """The Kalman filter over blocks: state ``[δp, δv, ψ, f_b, g_b, r_b, ψ_up(0), m_f, m_g,
-    ψ_h(0)]`` (SI, tangent frame but the corrections, the lever arm and the wander states, body
-    axes) and its covariance, for ``G`` hypotheses at once (``rw``: rows of :func:`walk_grid` with
-    the motion column, or ``[q_accel, q_gyro]`` for walks alone), each with its log-likelihood.
+    """The Kalman filter over blocks: state ``[δp, δv, ψ, f_b, g_b, r_b, ψ_up(0), m_f, m_g]``
+    (SI, tangent frame but the corrections, the lever arm and the wander states, body axes; a
+    filter of still hypotheses alone holds the initial horizontal tilt ``ψ_h(0)`` in the lever
+    arm's first two slots, one of both motions after ``m_g``) and its covariance, for ``G``
+    hypotheses at once (``rw``: rows of :func:`walk_grid` with the motion column, or ``[q_accel,
+    q_gyro]`` for walks alone), each with its log-likelihood.
     Each block observes the navigated position, the heading change and the horizontal tilt
     change: a swaying hypothesis takes the tilt change as the sway (white, :data:`SWAY_SIGMA`
     about the error's), its position carried by the lever arm; a still one (the motion column 1)
@@ -102,19 +107,28 @@ class _Filter:
         self.surveyed = heading < 0.01
         self.rw = _hypotheses(cfg.floor_hypothesis() if rw is None else rw)
         G = self.rw.shape[0]
-        P = np.zeros((_N, _N))
+        self.still = self.rw[:, MOTION_COL] == 1.0
+        self.swaying = bool((~self.still).any())  # the lever arm's states are in use
+        both = self.swaying and bool(self.still.any())
+        N = self.N = _N_BOTH if both else _N
+        self.t0 = _T0_BOTH if both else _T0_STILL  # where ψ_h(0) is (none in a swaying filter)
+        P = np.zeros((N, N))
         P[_V, _V] = np.eye(3) * cfg.velocity_sigma_m_s**2
         P[_PSI, _PSI] = np.diag([cfg.tilt_sigma_rad**2, cfg.tilt_sigma_rad**2, heading**2])
         P[_F, _F] = np.eye(3) * cfg.prior_f_sigma**2
         g0, P[_G, _G] = cfg.gyro_prior_state()
         P[_R, _R] = np.eye(3) * cfg.lever_sigma_m**2
         P[_C, _C] = P[8, 8] = P[8, _C] = P[_C, 8] = heading**2  # ψ_up(0) is the initial heading error
-        P[_T0, _T0] = P[6:8, _T0] = P[_T0, 6:8] = np.eye(2) * cfg.tilt_sigma_rad**2  # ψ_h(0) the initial tilt
-        self.x = np.zeros((G, _N))
+        if self.still.any():
+            if not both:
+                P[_R, _R] = 0.0  # a still launcher carries no lever arm: its slots hold ψ_h(0)
+            t0 = self.t0
+            P[t0, t0] = P[6:8, t0] = P[t0, 6:8] = np.eye(2) * cfg.tilt_sigma_rad**2  # ψ_h(0) the initial tilt
+        self.x = np.zeros((G, N))
         self.x[:, _G] = g0
-        self.P = np.broadcast_to(P, (G, _N, _N)).copy()
-        self.still = self.rw[:, MOTION_COL] == 1.0
-        self.P[np.ix_(self.still, np.r_[_R], np.r_[_R])] = 0.0  # a still launcher carries no lever arm
+        self.P = np.broadcast_to(P, (G, N, N)).copy()
+        if both:  # a still launcher carries no lever arm
+            self.P[np.ix_(self.still, np.r_[_R], np.r_[_R])] = 0.0
         self.up_b = C0[2].copy()  # the up in body axes
         for i, h in enumerate(self.rw):
             self.P[i, _MF, _MF], self.P[i, _MG, _MG] = self._wander_prior(h)
@@ -128,8 +142,8 @@ class _Filter:
         self._cache: dict[float, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}  # by step length
         self._last_q: tuple[tuple, NDArray[np.float64], NDArray[np.float64]] | None = None  # the last noise, its (Φ, Q)
         self._phi: NDArray[np.float64] | None = None  # the last Φ stepped with, and Φ' contiguous
-        self._phi_t = np.zeros((0, _N, _N))
-        F = np.zeros((_N, _N))
+        self._phi_t = np.zeros((0, N, N))
+        F = np.zeros((N, N))
         F[_P, _V] = np.eye(3)
         F[_V, _PSI] = skew([0.0, 0.0, g])
         F[_V, _V] = -2.0 * skew(w_t)
@@ -157,7 +171,7 @@ class _Filter:
         """(F, Qc) of the continuous model under hypothesis ``h``, ``Qc`` its own wander noise (the
         bias walks and the wander state's; the white noise is :meth:`_basis`'s units)."""
         F = self.F.copy()
-        Qc = np.zeros((_N, _N))
+        Qc = np.zeros((self.N, self.N))
         Qc[_F, _F] = np.eye(3) * h[0]
         Qc[_G, _G] = np.eye(3) * h[1]
         groups = ((h[2], h[3], h[4], _MF, _F, _V, -1.0), (h[5], h[6], h[7], _MG, _G, _PSI, 1.0))
@@ -178,8 +192,10 @@ class _Filter:
         ``f_b + m_f`` under a Gauss–Markov hypothesis, ``f_b`` otherwise) and its covariance,
         shapes (G, 12) and (G, 12, 12)."""
         G = self.rw.shape[0]
-        A = np.zeros((G, 12, _N))
+        A = np.zeros((G, 12, self.N))
         A[:, np.arange(12), np.r_[6:18]] = 1.0
+        if not self.swaying:
+            A[:, 9:12] = 0.0  # no lever arm (its slots hold ψ_h(0))
         for j, (col, M) in enumerate(((2, _MF), (5, _MG))):
             gm = self.rw[:, col] == MODE_GAUSS_MARKOV
             A[np.ix_(gm, np.arange(3 + 3 * j, 6 + 3 * j), np.r_[M])] = np.eye(3)
@@ -221,28 +237,30 @@ class _Filter:
             return hit
         from scipy.linalg import expm  # here, not at import: the CLI starts without scipy
 
+        N = self.N
+
         def van_loan(F: NDArray[np.float64], Qc: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
-            M = np.zeros((2 * _N, 2 * _N))
-            M[:_N, :_N] = -F * h
-            M[:_N, _N:] = Qc * h
-            M[_N:, _N:] = F.T * h
+            M = np.zeros((2 * N, 2 * N))
+            M[:N, :N] = -F * h
+            M[:N, N:] = Qc * h
+            M[N:, N:] = F.T * h
             E = expm(M)
-            Phi = E[_N:, _N:].T
-            Qi = Phi @ E[:_N, _N:]
+            Phi = E[N:, N:].T
+            Qi = Phi @ E[:N, N:]
             return Phi, 0.5 * (Qi + Qi.T)
 
         units = []
         for i in range(3):
-            U = np.zeros((_N, _N))
+            U = np.zeros((N, N))
             U[3 + i, 3 + i] = 1.0
             units.append(U)
         for i in range(3):
-            U = np.zeros((_N, _N))
+            U = np.zeros((N, N))
             U[_PSI, _PSI] = np.outer(self.C0[:, i], self.C0[:, i])
             units.append(U)
         G = self.rw.shape[0]
-        Phi = np.empty((G, _N, _N))
-        Qk = np.empty((G, 7, _N, _N))
+        Phi = np.empty((G, N, N))
+        Qk = np.empty((G, 7, N, N))
         white: dict[bytes, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
         unit: dict[tuple[bytes, int, bytes], NDArray[np.float64]] = {}
         blocks = (_F, _G, _MF, _MG)
@@ -257,12 +275,12 @@ class _Filter:
                 rest[B, B] = 0.0
             if np.any(rest):  # not block-diagonal over them: at once
                 return van_loan(F, Qc)[1]
-            Q = np.zeros((_N, _N))
+            Q = np.zeros((N, N))
             for i, B in enumerate(blocks):
                 c = float(np.max(np.abs(Qc[B, B])))
                 if c == 0.0:
                     continue
-                U = np.zeros((_N, _N))
+                U = np.zeros((N, N))
                 U[B, B] = Qc[B, B] / c
                 k = (fk, i, U[B, B].tobytes())
                 if k not in unit:
@@ -337,21 +355,22 @@ class _Filter:
         # A filter of swaying hypotheses alone leaves the tilt rows out: they would weigh every
         # hypothesis alike and move no estimate (SWAY_SIGMA), so only a grid with a still one needs them
         k = 6 if self.still.any() else 4
-        PHt = np.empty((P.shape[0], _N, k))
-        PHt[:, :, :3] = P[:, :, _P] + P[:, :, _R] @ L.T
+        t0 = self.t0
+        PHt = np.empty((P.shape[0], self.N, k))
+        PHt[:, :, :3] = P[:, :, _P] + P[:, :, _R] @ L.T if self.swaying else P[:, :, _P]
         PHt[:, :, 3] = P[:, :, _C] - P[:, :, 8]
         if k == 6:
-            PHt[:, :, 4:] = P[:, :, _T0] - P[:, :, 6:8]
+            PHt[:, :, 4:] = P[:, :, t0] - P[:, :, 6:8]
         S = np.empty((P.shape[0], k, k))
-        S[:, :3] = PHt[:, _P] + L @ PHt[:, _R]
+        S[:, :3] = PHt[:, _P] + L @ PHt[:, _R] if self.swaying else PHt[:, _P]
         S[:, 3] = PHt[:, _C] - PHt[:, 8]
         nu = np.empty((P.shape[0], k))
-        nu[:, :3] = y - x[:, _P] - x[:, _R] @ L.T
+        nu[:, :3] = y - x[:, _P] - x[:, _R] @ L.T if self.swaying else y - x[:, _P]
         nu[:, 3] = z + x[:, 8] - x[:, _C]
         if k == 6:
             M = L @ self.C0.T
-            S[:, 4:] = PHt[:, _T0] - PHt[:, 6:8]
-            nu[:, 4:] = 0.5 * np.array([M[2, 1] - M[1, 2], M[0, 2] - M[2, 0]]) + x[:, 6:8] - x[:, _T0]
+            S[:, 4:] = PHt[:, t0] - PHt[:, 6:8]
+            nu[:, 4:] = 0.5 * np.array([M[2, 1] - M[1, 2], M[0, 2] - M[2, 0]]) + x[:, 6:8] - x[:, t0]
         S = 0.5 * (S + np.swapaxes(S, 1, 2))
         S[:, np.arange(3), np.arange(3)] += self.cfg.position_sigma_m**2
         S[:, 3, 3] += heading_noise**2
