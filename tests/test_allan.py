@@ -15,6 +15,7 @@ from sinsbench.core.allan import (
     allan_deviation,
     chi2_quantile,
     edf,
+    gauss_markov_shape,
     noise_figures,
     normal_quantile,
 )
@@ -215,3 +216,52 @@ def test_bad_input_is_a_value_error_naming_it() -> None:
     bad[3, 1] = np.nan
     with pytest.raises(ValueError, match="finite"):
         allan_deviation(bad, DT)
+
+
+def test_gauss_markov_shape_is_the_closed_form_and_its_limits() -> None:
+    """The Gauss–Markov Allan variance: the exact discrete one of the simulator's recursion (the
+    test's :func:`gm_avar`) within 1 % at τ from 0.1 to 10 × T_c, a rate random walk of K² = 2σ²/T_c
+    well below T_c and white noise of N² = 2σ²T_c well above."""
+    t_c, sigma = 5.0, 2.0 * N_GYRO
+    m = np.array([100.0, 1000.0, 5000.0, 10000.0])
+    exact = gm_avar(m, sigma, t_c, 0.0)
+    np.testing.assert_allclose(sigma**2 * gauss_markov_shape(m * DT, t_c), exact, rtol=0.01)
+    tau = np.array([1e-4, 1e-2]) * t_c
+    np.testing.assert_allclose(gauss_markov_shape(tau, t_c), 2.0 * tau / (3.0 * t_c), rtol=0.01)
+    np.testing.assert_allclose(gauss_markov_shape(np.array([1e4 * t_c]), t_c), [2.0 / 1e4], rtol=1e-3)
+    # below τ/T_c = 0.01 the series, which is the closed form there (computed here in full)
+    x = np.array([0.003, 0.0099999])
+    closed = (2.0 / x) * (1.0 - (3.0 - 4.0 * np.exp(-x) + np.exp(-2.0 * x)) / (2.0 * x))
+    np.testing.assert_allclose(gauss_markov_shape(x * t_c, t_c), closed, rtol=1e-5)
+
+
+def test_wander_rate_random_walk_is_fitted_apart_from_the_gauss_markov_bias() -> None:
+    """The ``wander`` scenario's block (Gauss–Markov 20 µg / 0.2 °/h, T_c 120 s; random walks
+    30 µg/√h and 0.8 °/h/√h) over an hour, seed 1: the Gauss–Markov fit puts every accelerometer's
+    injected K within its 68 % interval (two of the three gyros': seeds 1–6 cover 94 % and 89 %),
+    and the accelerometers' bias σ and T_c within theirs, where the
+    power-law fit alone reads the bias as a K about three times the injected one, 3.7–5.4σ above it."""
+    from sinsbench.sim.physics import simulate
+    from sinsbench.sim.scenarios import load_scenario
+
+    sc = load_scenario("wander")
+    rec = simulate(sc.spec, 3600.0, 1)
+    noise = sc.spec.noise
+    for x, k_true, gm_true, t_true, accel in (
+        (rec.dv_counts * rec.dv_lsb, noise.accel_rrw, noise.accel_bias_instability, noise.accel_bias_tau, True),
+        (rec.dth_counts * rec.dth_lsb, noise.gyro_rrw, noise.gyro_bias_instability, noise.gyro_bias_tau, False),
+    ):
+        ad = allan_deviation(np.asarray(x, dtype=float), rec.dt)
+        fig = noise_figures(ad, gauss_markov=True)
+        assert fig.k_low is not None and fig.k_high is not None and fig.gm is not None
+        inside = (fig.k_low <= k_true) & (k_true <= fig.k_high)
+        if not accel:  # 68 % intervals: all three axes inside for 31 % of seeds; two of three here
+            assert np.count_nonzero(inside) >= 2, (fig.k_low / k_true, fig.k_high / k_true)
+            continue  # the gyros' bias is not resolved on every axis within an hour: only K is asserted
+        assert np.all(inside), (fig.k_low / k_true, fig.k_high / k_true)
+        assert fig.gm_sigma is not None and fig.gm_tau is not None
+        assert np.all(np.abs(fig.gm - gm_true) < fig.gm_sigma), fig.gm / gm_true
+        assert np.all((fig.gm_tau[:, 1] <= t_true) & (t_true <= fig.gm_tau[:, 2])), fig.gm_tau
+        plain = noise_figures(ad)
+        assert np.all(plain.k - k_true > 3.0 * plain.k_sigma), (plain.k / k_true, plain.k_sigma / k_true)
+        assert np.all(plain.k > 2.5 * k_true)

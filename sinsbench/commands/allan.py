@@ -2,8 +2,9 @@
 
 The Allan deviation of each accelerometer and gyro (sinsbench/core/allan.py) and the noise table:
 per axis the velocity / angle random walk N with its 1σ against the profile's ``[noise]`` spec
-(pass / fail / unsure / unmeasured, as the session's noise gate decides), the bias instability B
-and the rate random walk K in the profile's units (µg/√h, °/h/√h). From a session record (its raw
+(pass / fail / unsure / unmeasured, as the session's noise gate decides, from the gate's own
+fit), the bias instability as a Gauss–Markov bias (its σ and correlation time) and the rate random
+walk K fitted apart from it, in the profile's units (µg/√h, °/h/√h). From a session record (its raw
 capture decoded as the link did, the still data of its last alignment and the stages run on it:
 the data the session's gate saw) or a scenario (its block simulated, the whole record).
 ``--out FILE.png`` draws the log-log Allan plot, titled with the record, with the spec line
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from dataclasses import asdict
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -135,21 +137,29 @@ def _scenario_increments(
 def white_noise_span(ad: AllanDeviation, fig: NoiseFigures) -> NDArray[np.bool_]:
     """Where the random-walk spec N_max/√τ applies: the τ of ``ad`` at which, on every axis, the
     fitted white term N²/τ is the largest of the noise model's terms (beyond, the bias instability
-    or a rate random walk lifts a healthy curve over the line while its N passes)."""
+    or a rate random walk lifts a healthy curve over the line while its N passes; a Gauss–Markov
+    bias where ``fig`` has one fitted)."""
     import numpy as np
 
-    from sinsbench.core.allan import BIAS_INSTABILITY_FACTOR
+    from sinsbench.core.allan import BIAS_INSTABILITY_FACTOR, gauss_markov_shape
 
     tau = ad.tau[:, None]
     white = fig.n**2 / tau
-    others = np.stack(
-        [
-            3.0 * fig.q**2 / tau**2,
-            np.broadcast_to((BIAS_INSTABILITY_FACTOR * fig.b) ** 2, white.shape),
-            fig.k**2 * tau / 3.0,
-            fig.r**2 * tau**2 / 2.0,
+    terms = [
+        3.0 * fig.q**2 / tau**2,
+        np.broadcast_to((BIAS_INSTABILITY_FACTOR * fig.b) ** 2, white.shape),
+        fig.k**2 * tau / 3.0,
+        fig.r**2 * tau**2 / 2.0,
+    ]
+    if fig.gm is not None and fig.gm_tau is not None:
+        gm = [
+            fig.gm[i] ** 2 * gauss_markov_shape(ad.tau, fig.gm_tau[i, 0])
+            if np.isfinite(fig.gm_tau[i, 0])
+            else np.zeros(ad.tau.size)
+            for i in range(3)
         ]
-    )
+        terms.append(np.column_stack(gm))
+    others = np.stack(terms)
     span: NDArray[np.bool_] = np.all(white >= others.max(axis=0), axis=1)
     return span
 
@@ -215,8 +225,9 @@ def run(args: argparse.Namespace, out: Console) -> int:
     if len(dv) < 64:
         raise RecordError(f"{args.source}: {len(dv)} samples, too few for an Allan deviation")
     ads = (allan_deviation(dv, dt), allan_deviation(dth, dt))
-    figs = (noise_figures(ads[0]), noise_figures(ads[1]))
-    rows = noise_rows(*figs, spec)
+    gate = (noise_figures(ads[0]), noise_figures(ads[1]))  # N as the session's noise gate reads it
+    figs = (noise_figures(ads[0], gauss_markov=True), noise_figures(ads[1], gauss_markov=True))
+    rows = noise_rows(*gate, spec)
     reasons, warnings = noise_gate(rows, spec)
     plotted: str | None = None
     plot_note = ""
@@ -239,8 +250,9 @@ def run(args: argparse.Namespace, out: Console) -> int:
                 "wander": spec.wander.described(),  # what the batch fit carries
             },
             "table": [asdict(r) for r in rows],
-            "accelerometers": figs[0].to_dict(),
-            "gyros": figs[1].to_dict(),
+            "accelerometers": gate[0].to_dict(),
+            "gyros": gate[1].to_dict(),
+            "gauss_markov": {"accelerometers": figs[0].to_dict(), "gyros": figs[1].to_dict()},
             "allan": {
                 k: {"tau_s": ad.tau, "adev": ad.adev, "ci_low": ad.ci_low, "ci_high": ad.ci_high}
                 for k, ad in (("accelerometers", ads[0]), ("gyros", ads[1]))
@@ -271,19 +283,21 @@ def _table(
     from rich.table import Table
 
     t = Table(title=f"noise of {source}: {what}", title_justify="left")
-    for col in ("axis", "N ± 1σ", "spec ≤", f"at {spec.confidence * 100:g} %", "B bias instab.", "K rate RW"):
+    columns = ("axis", "N ± 1σ", "spec ≤", f"at {spec.confidence * 100:g} %", "bias instab. (GM σ, τ)", "K rate RW")
+    for col in columns:
         t.add_column(col, justify="right" if col != "axis" else "left")
     for j, r in enumerate(rows):
         fig = figs[0] if j < 3 else figs[1]
         i = j % 3
         d = 1 if r.name.startswith("VRW") else 4
         scale, unit, bd = (UG, "µg", 2) if j < 3 else (DEG_PER_H, "°/h", 4)
-        if fig.b_resolved[i]:
-            b = f"{fig.b[i] / scale:.{bd}f} ± {fig.b_sigma[i] / scale:.{bd}f} {unit}"
-        else:  # no floor within the record: an upper bound (2σ)
-            b = f"≤ {(fig.b[i] + 2 * fig.b_sigma[i]) / scale:.{bd}f} {unit} (no floor)"
+        b = _gauss_markov_cell(fig, i, scale, unit, bd)
         k_scale = scale / PER_SQRT_H
-        k = f"{fig.k[i] / k_scale:.{bd}f} ± {fig.k_sigma[i] / k_scale:.{bd}f} {unit}/√h"
+        assert fig.k_low is not None and fig.k_high is not None
+        if fig.k_low[i] > 0.0:
+            k = f"{fig.k[i] / k_scale:.{bd}f} ± {fig.k_sigma[i] / k_scale:.{bd}f} {unit}/√h"
+        else:  # within its σ of 0: the interval, from 0
+            k = f"0–{fig.k_high[i] / k_scale:.{bd}f} {unit}/√h"
         style = {"fail": "bold red", "pass": "green", "unsure": "yellow", "unmeasured": "yellow"}[r.status]
         t.add_row(
             f"{r.name} {r.unit}",
@@ -294,3 +308,14 @@ def _table(
             k,
         )
     out.print(t)
+
+
+def _gauss_markov_cell(fig: NoiseFigures, i: int, scale: float, unit: str, digits: int) -> str:
+    """The table's bias instability of axis ``i``: the Gauss–Markov σ ± 1σ with its correlation
+    time and the 68 % interval of it, or its upper bound (2σ) where it is not 2σ above 0."""
+    assert fig.gm is not None and fig.gm_sigma is not None and fig.gm_tau is not None
+    s, ss = fig.gm[i] / scale, fig.gm_sigma[i] / scale
+    best, lo, hi = fig.gm_tau[i]
+    if s > 2.0 * ss and math.isfinite(best):
+        return f"{s:.{digits}f} ± {ss:.{digits}f} {unit} (τ {best:.3g} s, {lo:.3g}–{hi:.3g})"
+    return f"≤ {s + 2.0 * ss:.{digits}f} {unit} (not resolved)"

@@ -176,6 +176,14 @@ class NoiseFigures:
         q: quantisation noise Q (σ(τ) = √3·Q/τ), rad or m/s.
         r: rate ramp R (σ(τ) = R·τ/√2), rad/s² or m/s³.
         fit_chi2: the reduced χ² of the Allan-variance fit (about 1 when the noise model fits).
+        k_low, k_high: K's interval, ``√(A ± σ_A)`` of its Allan-variance term (0 at the low end
+            where the term is within its σ of 0): ``k ± k_sigma`` is its centre and half-width
+            only away from 0 (None where the figures came from elsewhere).
+        gm, gm_sigma: the stationary 1σ of a first-order Gauss–Markov bias, rad/s or m/s², and its
+            1σ (None: not fitted, :func:`noise_figures` ``gauss_markov``).
+        gm_tau: its correlation time, s, (3, 3): per axis the best fit's and its 68 % interval
+            (NaN: no Gauss–Markov term in the best fit). gm, gm_sigma and the other figures are the
+            best fit's, each σ the half-width of its interval over that interval of T_c.
     """
 
     n: NDArray[np.float64]
@@ -191,11 +199,30 @@ class NoiseFigures:
     r: NDArray[np.float64]
     r_sigma: NDArray[np.float64]
     fit_chi2: NDArray[np.float64]
+    k_low: NDArray[np.float64] | None = None
+    k_high: NDArray[np.float64] | None = None
+    gm: NDArray[np.float64] | None = None
+    gm_sigma: NDArray[np.float64] | None = None
+    gm_tau: NDArray[np.float64] | None = None
+
+    @property
+    def gm_resolved(self) -> NDArray[np.bool_] | None:
+        """Where the Gauss–Markov σ is 2σ above zero (None: not fitted)."""
+        if self.gm is None or self.gm_sigma is None:
+            return None
+        out: NDArray[np.bool_] = self.gm > 2.0 * self.gm_sigma
+        return out
 
     def to_dict(self) -> dict[str, NDArray[np.float64]]:
-        """The figures by name (SI, per axis): what ``result.json`` and ``sinsbench allan --json`` carry."""
+        """The figures by name (SI, per axis): what ``result.json`` and ``sinsbench allan --json`` carry
+        (the Gauss–Markov bias only where it was fitted: ``gm``, ``gm_sigma``, ``gm_resolved`` and
+        ``gm_tau_s``, the correlation time with its 68 % interval, (3, 3)) and K's interval."""
         keys = ("n", "n_sigma", "b", "b_sigma", "b_resolved", "k", "k_sigma", "fit_chi2")
-        return {k: getattr(self, k) for k in keys}
+        out = {k: getattr(self, k) for k in keys}
+        if self.gm is not None:
+            out.update(k_low=self.k_low, k_high=self.k_high)
+            out.update(gm=self.gm, gm_sigma=self.gm_sigma, gm_resolved=self.gm_resolved, gm_tau_s=self.gm_tau)
+        return out
 
     def n_bounds(self, confidence: float = 0.95) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """One-sided bounds of N at ``confidence``: (lower, upper), each (3,): N is above the lower
@@ -368,21 +395,28 @@ def _subsets(p: int) -> list[NDArray[np.int64]]:
 
 
 _SUBSETS = _subsets(len(_TERMS))
+_SUBSETS_GM = _subsets(len(_TERMS) + 1)
 
 
 def _fit_axis(
-    tau: NDArray[np.float64], avar: NDArray[np.float64], nu: NDArray[np.float64]
-) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
-    """Non-negative weighted least squares of ``avar ≈ Σ_j A_j τ^j`` (j in _TERMS) for one axis.
+    tau: NDArray[np.float64],
+    avar: NDArray[np.float64],
+    nu: NDArray[np.float64],
+    gm_shape: NDArray[np.float64] | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], float, float]:
+    """Non-negative weighted least squares of ``avar ≈ Σ_j A_j τ^j`` (j in _TERMS) for one axis,
+    and ``+ A_gm·gm_shape`` when a Gauss–Markov shape (:func:`gauss_markov_shape`) is given.
 
     Every subset of the terms is solved at once by its normal equations (columns scaled to unit
     weighted norm), and the one with the smallest χ² among those with all coefficients ≥ 0 is
     kept; the weights come from the model of the previous pass (iterated until the coefficients
     change by under 1e-4, at most 10 passes).
-    Returns (A (5,), covariance (5, 5), reduced χ²). A term not in the chosen subset is 0, with
-    the variance it would have had fitted alongside the chosen ones (an upper bound on it)."""
-    x_all = np.column_stack([tau**j for j in _TERMS])
-    p = len(_TERMS)
+    Returns (A (5,) or (6,), covariance, reduced χ², χ²). A term not in the chosen subset is 0,
+    with the variance it would have had fitted alongside the chosen ones (an upper bound on it)."""
+    columns = [tau**j for j in _TERMS] if gm_shape is None else [*(tau**j for j in _TERMS), gm_shape]
+    x_all = np.column_stack(columns)
+    p = len(columns)
+    subsets = _SUBSETS if gm_shape is None else _SUBSETS_GM
     floor = float(np.max(avar)) * 1e-12
     model = np.maximum(avar, floor)
     chosen = np.zeros(0, dtype=np.int64)
@@ -399,7 +433,7 @@ def _fit_axis(
         z = xw / norms
         gram, rhs, yy = z.T @ z, z.T @ yw, float(yw @ yw)
         best_chi2, best_idx, best_c = math.inf, chosen, np.zeros(0)
-        for idx in _SUBSETS:
+        for idx in subsets:
             if idx.shape[1] > tau.size:
                 continue
             g = gram[idx[:, :, None], idx[:, None, :]]
@@ -429,49 +463,143 @@ def _fit_axis(
             cols = [*chosen.tolist(), i]
             cov_z[i, i] = np.linalg.pinv(gram[np.ix_(cols, cols)])[-1, -1]
     cov = cov_z / np.outer(norms, norms) * max(red, 1.0)
-    return coefs, cov, red
+    return coefs, cov, red, chi2
 
 
-def noise_figures(ad: AllanDeviation) -> NoiseFigures:
+def gauss_markov_shape(tau: NDArray[np.float64], t_c: float) -> NDArray[np.float64]:
+    """The Allan variance of a first-order Gauss–Markov rate of unit stationary variance and
+    correlation time ``t_c`` (s), at ``tau`` (s): ``(2T/τ)·[1 − (T/2τ)(3 − 4e^(−τ/T) + e^(−2τ/T))]``
+    (IEEE Std 952; El-Sheimy, Hou & Niu 2008); ``2τ/3T`` (a rate random walk of K² = 2/T) for
+    τ ≪ T and ``2T/τ`` (white rate noise of N² = 2T) for τ ≫ T. Its series below τ/T = 0.01,
+    where the closed form cancels."""
+    x = np.asarray(tau, dtype=float) / t_c
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        closed = (2.0 / x) * (1.0 - (3.0 - 4.0 * np.exp(-x) + np.exp(-2.0 * x)) / (2.0 * x))
+    series = 2.0 * x / 3.0 - x**2 / 2.0 + 7.0 * x**3 / 30.0
+    out: NDArray[np.float64] = np.where(x < 0.01, series, closed)
+    return out
+
+
+GM_TAU_PER_DECADE = 4
+"""Correlation times tried per decade by the Gauss–Markov fit (:func:`gauss_markov_grid`)."""
+
+
+def gauss_markov_grid(tau: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The correlation times the Gauss–Markov fit tries on a curve of cluster times ``tau`` (s):
+    log-spaced, :data:`GM_TAU_PER_DECADE` a decade, from 4 × the shortest τ (shorter, the bias
+    is white noise to the curve) to 10 × the longest (longer, it is a rate random walk)."""
+    lo, hi = math.log10(4.0 * float(tau[0])), math.log10(10.0 * float(tau[-1]))
+    k = max(math.ceil((hi - lo) * GM_TAU_PER_DECADE), 1)
+    return np.asarray(10.0 ** np.linspace(lo, hi, k + 1), dtype=np.float64)
+
+
+# the figures fitted as squares: name → (the A index, the factor from A to the figure squared)
+_SQUARES = (("q", 0, 1.0 / 3.0), ("n", 1, 1.0), ("k", 3, 3.0), ("r", 4, 2.0))
+
+
+def _axis_figures(coef: NDArray[np.float64], cov: NDArray[np.float64]) -> dict[str, tuple[float, float, float]]:
+    """One fit's figures by name, each (value, low, high): ``√a`` and the interval ``√(a ± σ_a)``
+    (σ_a widened by :data:`CORRELATION_FACTOR`; low 0 where σ_a ≥ a). ``b`` is √A₀ (the flat
+    floor, not yet / 0.664), ``gm`` the Gauss–Markov σ where that term was fitted, ``a0`` the flat
+    term A₀ itself with its interval ``A₀ ± σ``."""
+    var = np.maximum(np.diag(cov), 0.0) * CORRELATION_FACTOR**2
+    terms = [*_SQUARES, ("b", 2, 1.0)] + ([("gm", 5, 1.0)] if coef.size > 5 else [])
+    out: dict[str, tuple[float, float, float]] = {}
+    for key, j, mult in terms:
+        a, sa = coef[j] * mult, math.sqrt(var[j]) * mult  # the figure squared and its σ
+        out[key] = (math.sqrt(a), math.sqrt(max(a - sa, 0.0)), math.sqrt(a + sa))
+    out.setdefault("gm", (0.0, 0.0, 0.0))
+    a0, sa0 = float(coef[2]), math.sqrt(var[2])
+    out["a0"] = (a0, a0 - sa0, a0 + sa0)
+    return out
+
+
+def _fit_gauss_markov(
+    tau: NDArray[np.float64], avar: NDArray[np.float64], nu: NDArray[np.float64]
+) -> tuple[dict[str, tuple[float, float, float]], NDArray[np.float64], float, tuple[float, float, float], float]:
+    """The curve fitted with a Gauss–Markov term beside the power-law terms, at each correlation
+    time of :func:`gauss_markov_grid`, the correlation time profiled out: the best T_c's figures,
+    each interval the union of the intervals at every T_c whose χ² is within ``c²`` of the best
+    (c: :data:`CORRELATION_FACTOR`, times the best fit's reduced χ² above 1: the 68 % region of
+    one parameter, on the information the overlapping points really carry). Returns those
+    figures (:func:`_axis_figures`'s names), the best fit's A (6,), its reduced χ², the
+    correlation time (best, low, high; s) and the best T_c."""
+    grid = gauss_markov_grid(tau)
+    fits = [_fit_axis(tau, avar, nu, gauss_markov_shape(tau, t_c)) for t_c in grid]
+    chi2 = np.array([f[3] for f in fits])
+    best = int(np.argmin(chi2))
+    scale = CORRELATION_FACTOR**2 * max(fits[best][2], 1.0)
+    kept = np.flatnonzero(chi2 - chi2[best] <= scale)
+    per = [_axis_figures(fits[i][0], fits[i][1]) for i in kept]
+    top = _axis_figures(fits[best][0], fits[best][1])
+    figs = {k: (v[0], min(h[k][1] for h in per), max(h[k][2] for h in per)) for k, v in top.items()}
+    with_gm = [int(i) for i, h in zip(kept, per, strict=True) if h["gm"][2] > 0.0]
+    t_c = (
+        (float(grid[best]), float(grid[min(with_gm)]), float(grid[max(with_gm)]))
+        if with_gm and fits[best][0][5] > 0.0
+        else (math.nan, math.nan, math.nan)
+    )
+    return figs, fits[best][0], fits[best][2], t_c, float(grid[best])
+
+
+def noise_figures(ad: AllanDeviation, gauss_markov: bool = False) -> NoiseFigures:
     """The noise figures of each axis of an Allan deviation: ``σ²(τ) = 3Q²/τ² + N²/τ + (0.664 B)² +
     K²τ/3 + R²τ²/2`` fitted by weighted, non-negative linear least squares (weights ``2σ⁴/ν`` from
     the model itself, iterated), so ``N = √A₋₁``, ``K = √(3A₁)``, ``Q = √(A₋₂/3)``, ``R = √(2A₂)``,
     ``B = √A₀ / 0.664``; their σ from the fit's covariance, widened by the reduced χ² above 1 and by
     :data:`CORRELATION_FACTOR` (docs/method.md §7).
 
+    With ``gauss_markov``, a first-order Gauss–Markov bias (stationary σ, correlation time T_c:
+    :func:`gauss_markov_shape`) is fitted beside them, over a grid of T_c, the hypotheses averaged
+    by their likelihood (:func:`_fit_gauss_markov`): a bias instability that would otherwise be
+    read as a rate random walk (its Allan variance rises as ``2σ²τ/3T_c`` below T_c) is fitted as
+    what it is, and K's σ carries how well the curve tells the two apart.
+
     Args:
         ad: from :func:`allan_deviation`.
+        gauss_markov: fit the Gauss–Markov bias too (the ``allan`` command; the live noise gate
+            does not).
 
     Returns:
         :class:`NoiseFigures`, SI (N in rad/√s or m/s/√s, B in rad/s or m/s², ...).
     """
     fig: dict[str, list[float]] = {
-        k: [] for k in ("n", "n_s", "k", "k_s", "q", "q_s", "r", "r_s", "b", "b_s", "b_tau", "chi2")
+        k: [] for k in ("n", "n_s", "k", "k_s", "q", "q_s", "r", "r_s", "b", "b_s", "gm", "gm_s", "b_tau", "chi2")
     }
+    k_range: list[tuple[float, float]] = []
+    t_cs: list[tuple[float, float, float]] = []
     resolved: list[bool] = []
+    model_x = np.column_stack([ad.tau**j for j in _TERMS])
     for axis in range(3):
         avar = ad.adev[:, axis] ** 2
         nu = ad.dof[:, axis]
+        t_c = (math.nan, math.nan, math.nan)
         if not np.any(avar > 0.0):
-            coef, cov, red = np.zeros(5), np.zeros((5, 5)), 0.0
+            coef, red = np.zeros(5), 0.0
+            figs = _axis_figures(coef, np.zeros((5, 5)))
+            model = model_x @ coef
+        elif gauss_markov:
+            figs, coef, red, t_c, t_best = _fit_gauss_markov(ad.tau, avar, nu)
+            model = model_x @ coef[:5] + coef[5] * gauss_markov_shape(ad.tau, t_best)
         else:
-            coef, cov, red = _fit_axis(ad.tau, avar, nu)
-        var = np.maximum(np.diag(cov), 0.0) * CORRELATION_FACTOR**2
-        for key, j, mult in (("q", 0, 1.0 / 3.0), ("n", 1, 1.0), ("k", 3, 3.0), ("r", 4, 2.0)):  # A_j → figure²
-            a, sa = coef[j] * mult, math.sqrt(var[j]) * mult  # the figure squared and its σ
-            value = math.sqrt(a)
-            # the half-width of √(a ± σ_a): the delta method σ_a/(2√a) when σ_a ≪ a, and a bound
-            # √σ_a/2 when a is about 0
+            coef, cov, red, _ = _fit_axis(ad.tau, avar, nu)
+            figs = _axis_figures(coef, cov)
+            model = model_x @ coef
+        for key in ("q", "n", "k", "r", "gm"):
+            value, lo, hi = figs[key]
             fig[key].append(value)
-            fig[f"{key}_s"].append(0.5 * (math.sqrt(a + sa) - math.sqrt(max(a - sa, 0.0))))
-        a0, sa0 = coef[2], math.sqrt(var[2])  # the flat term (0.664 B)² and its σ
-        fig["b"].append(math.sqrt(a0) / BIAS_INSTABILITY_FACTOR)
-        fig["b_s"].append(0.5 * (math.sqrt(a0 + sa0) - math.sqrt(max(a0 - sa0, 0.0))) / BIAS_INSTABILITY_FACTOR)
-        model = np.column_stack([ad.tau**j for j in _TERMS]) @ coef
+            fig[f"{key}_s"].append(0.5 * (hi - lo))  # the half-width of the interval
+        k_range.append(figs["k"][1:])
+        value, lo, hi = figs["b"]
+        fig["b"].append(value / BIAS_INSTABILITY_FACTOR)
+        fig["b_s"].append(0.5 * (hi - lo) / BIAS_INSTABILITY_FACTOR)
         fig["b_tau"].append(float(ad.tau[int(np.argmin(model))]))
         fig["chi2"].append(float(red))
-        resolved.append(bool(a0 > 2.0 * sa0))  # a floor 2σ above zero
+        _, a0_lo, a0_hi = figs["a0"]
+        resolved.append(bool(a0_lo > 0.5 * (a0_hi - a0_lo)))  # a floor 2σ above zero (A₀ − σ > σ)
+        t_cs.append(t_c)
     arr = {k: np.array(v, dtype=float) for k, v in fig.items()}
+    kr = np.array(k_range, dtype=float)
     return NoiseFigures(
         n=arr["n"],
         n_sigma=arr["n_s"],
@@ -486,6 +614,11 @@ def noise_figures(ad: AllanDeviation) -> NoiseFigures:
         r=arr["r"],
         r_sigma=arr["r_s"],
         fit_chi2=arr["chi2"],
+        k_low=kr[:, 0],
+        k_high=kr[:, 1],
+        gm=arr["gm"] if gauss_markov else None,
+        gm_sigma=arr["gm_s"] if gauss_markov else None,
+        gm_tau=np.array(t_cs, dtype=float) if gauss_markov else None,
     )
 
 
