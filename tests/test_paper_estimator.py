@@ -15,6 +15,7 @@ from sinsbench.core.earth import W_IE, north_east_t
 from sinsbench.core.evaluation import stationary_navigation
 from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, DEG_PER_SQRT_H, UG, UG_PER_SQRT_HZ
+from sinsbench.estimators.base import Estimate
 from sinsbench.estimators.paper import estimate_paper
 from sinsbench.sim.physics import BlockSpec, NoiseModel, drifted, simulate
 
@@ -210,3 +211,44 @@ def test_scale_factor_drift_is_absorbed_as_an_equivalent_bias(lab: CoefficientSe
     est = estimate_paper(rec.dv_raw, rec.dth_raw, rec.dt, lab, spec.site)
     assert rec.truth.f_b[0] == pytest.approx(200e-6 * spec.site.g, rel=2e-3)
     assert est.corrections.f_b[0] == pytest.approx(rec.truth.f_b[0], rel=1e-3)
+
+
+def test_a_long_stage_is_navigated_in_pieces_to_the_same_estimate(
+    lab: CoefficientSet, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A stage longer than a piece (:data:`~sinsbench.estimators.paper.CHUNK_SAMPLES`, here made
+    1 000 samples) is navigated piece by piece from where the last ended: the corrections and their
+    σ are those of the stage navigated whole (to 1e-9 of σ), the truth injected is found within 4σ, and the
+    memory the estimate allocates at its peak (tracemalloc, numpy's arrays included) is under a
+    quarter of the whole stage's."""
+    import tracemalloc
+
+    from sinsbench.estimators import paper
+
+    spec = make(lab, "tilted", "mid-north", noise=TACTICAL, rate=100.0)
+    rec = simulate(spec, 60.0 + 3 * 120.0, 4)
+    cd = Countdown(stages=3, stage_seconds=120.0, mark_seconds=12.0)
+
+    dv, dth = rec.dv_raw, rec.dth_raw  # made once, outside what is traced
+
+    def run() -> tuple[Estimate, int]:
+        tracemalloc.start()
+        est = estimate_paper(dv, dth, rec.dt, lab, spec.site, 60.0, cd)
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        return est, peak
+
+    whole, peak_whole = run()
+    monkeypatch.setattr(paper, "CHUNK_SAMPLES", 1000)
+    pieces, peak_pieces = run()
+    for a, b, s in (
+        (whole.corrections.f_b, pieces.corrections.f_b, whole.f_sigma_b),
+        (whole.corrections.g_b, pieces.corrections.g_b, whole.g_sigma_b),
+    ):
+        assert np.all(np.abs(a - b) < 1e-9 * s)
+    np.testing.assert_allclose(pieces.f_sigma_b, whole.f_sigma_b, rtol=1e-9)
+    np.testing.assert_allclose(pieces.g_sigma_b, whole.g_sigma_b, rtol=1e-9)
+    C = spec.C_bt  # the vertical accelerometer and the three gyros against the truth injected
+    assert abs((C @ (pieces.corrections.f_b - rec.truth.f_b))[2]) < 4 * (C**2 @ pieces.f_sigma_b**2)[2] ** 0.5
+    assert np.all(np.abs(pieces.corrections.g_b - rec.truth.g_b) < 4 * pieces.g_sigma_b)
+    assert peak_pieces < peak_whole / 4, (peak_pieces, peak_whole)

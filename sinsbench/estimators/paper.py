@@ -20,6 +20,10 @@ from sinsbench.core.observability import DEFAULT_TOLERANCE_RAD, still_pose
 from sinsbench.core.site import Site
 from sinsbench.estimators.base import Estimate, EstimatorBase, StageFit, StageResult, run_on_record
 
+CHUNK_SAMPLES = 2**16
+"""Samples a stage is navigated in at a time (:meth:`PaperEstimator._histories`): a 60 s stage at
+1000 Hz is one piece; a longer one costs memory of a piece (~50 MB), not of the stage."""
+
 
 @dataclass(frozen=True)
 class PaperConfig:
@@ -111,16 +115,11 @@ class PaperEstimator(EstimatorBase):
         dt = self.dt
         C = self.alignment.C_bt
         w_ie_t = self.site.w_ie_t(self.alignment.azimuth_rad)
-        g = self.site.g
-        DV, DTH = self._compensated(dv_raw[:n], dth_raw[:n])
-        nav = navigate(DV, DTH, dt, C, w_ie_t, g)
         idx = np.arange(marks + 1) * per_mark
-        t_marks = nav.t[idx]
-        tv = nav.v_t[idx]
-        angle_t = np.zeros((n + 1, 3))
-        angle_t[1:] = np.cumsum(DTH @ C.T - w_ie_t * dt, axis=0)
-        ta = angle_t[idx]
+        t_marks = idx * dt
+        tv, ta = self._histories(dv_raw[:n], dth_raw[:n], C, w_ie_t, idx)
 
+        g = self.site.g
         fits: dict[str, Fit] = {}
         for i in (0, 1):
             fits[f"f{i + 1}"] = fit_random_walk(t_marks, tv[:, i], quadratic=True, solver="svd")
@@ -157,6 +156,33 @@ class PaperEstimator(EstimatorBase):
             g_sigma_b=_rotate_sigma(C, g_t_sigma),
             fit=fit,
         )
+
+    def _histories(
+        self,
+        dv_raw: NDArray[np.float64],
+        dth_raw: NDArray[np.float64],
+        C_bt: NDArray[np.float64],
+        w_ie_t: NDArray[np.float64],
+        idx: NDArray[np.int64],
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The velocity error (m/s) and the angle error (rad) in the tangent frame at the epochs
+        ``idx`` of a stage navigated from ``C_bt`` at rest, each (len(idx), 3). The stage is
+        compensated and navigated :data:`CHUNK_SAMPLES` at a time, each piece from where the last
+        ended (attitude, velocity, angle), so the memory is that of a piece however long the
+        stage; a stage of one piece is navigated whole."""
+        n = dv_raw.shape[0]
+        dt, g = self.dt, self.site.g
+        tv, ta = np.empty((idx.size, 3)), np.empty((idx.size, 3))
+        C_k, v_k, angle_k = C_bt, None, np.zeros(3)
+        for a in range(0, max(n, 1), CHUNK_SAMPLES):
+            b = min(a + CHUNK_SAMPLES, n)
+            DV, DTH = self._compensated(dv_raw[a:b], dth_raw[a:b])
+            nav = navigate(DV, DTH, dt, C_k, w_ie_t, g, v_k)
+            angle = np.cumsum(np.vstack([angle_k[None], DTH @ C_bt.T - w_ie_t * dt]), axis=0)  # epochs a..b
+            at = (idx >= a) & (idx <= b)
+            tv[at], ta[at] = nav.v_t[idx[at] - a], angle[idx[at] - a]
+            C_k, v_k, angle_k = nav.C_bt[-1], nav.v_t[-1], angle[-1]
+        return tv, ta
 
     def result(self) -> Estimate:
         """The answer: the last stage's cumulative corrections with that stage's sigmas."""

@@ -1,7 +1,8 @@
 """The still data of a session's countdown: :class:`StillRun` takes the alignment window and each
 stage from the stream, watches them for stillness (:class:`~sinsbench.core.motion.MotionMonitor`,
 against the alignment or a later pose's still window), feeds the noise gate and hands the raw
-increments to the estimator; it keeps the temperatures the estimate used, and a bump's restart."""
+increments to the estimator; it keeps the temperatures the estimate used, and a bump's restart.
+A stage is held as it comes in the block's own counts (:class:`StageBuffer`), not as increments."""
 
 from __future__ import annotations
 
@@ -24,6 +25,35 @@ def _temperature_sum(b: SampleBatch) -> tuple[float, int]:
     """The sum (°C) and the count of the batch's temperatures the link carried."""
     ok = np.isfinite(b.temperature_c)
     return float(b.temperature_c[ok].sum()), int(ok.sum())
+
+
+class StageBuffer:
+    """A stage's samples as they come, as the block sent them: the increments in counts (int32,
+    24 B a sample where their float64 increments take 48), the temperature (°C, float64) and, for
+    a record whose capture does not carry the temperature, each sample's sequence and block time
+    (6 B more). The estimator is given them made increments (:meth:`StreamReader.scale`) only when
+    it runs.
+
+    Args:
+        n: the stage's samples.
+        keys: keep each sample's sequence and block time.
+    """
+
+    def __init__(self, n: int, keys: bool) -> None:
+        self.dv = np.empty((n, 3), dtype=np.int32)
+        self.dth = np.empty((n, 3), dtype=np.int32)
+        self.temperature_c = np.empty(n)
+        self.seq = np.empty(n, dtype=np.uint16) if keys else None
+        self.time_us = np.empty(n, dtype=np.uint32) if keys else None
+        self.n = 0
+
+    def add(self, b: SampleBatch) -> None:
+        """Append a piece (no more than the stage holds)."""
+        a, done = self.n, self.n + len(b)
+        self.dv[a:done], self.dth[a:done], self.temperature_c[a:done] = b.dv, b.dth, b.temperature_c
+        if self.seq is not None and self.time_us is not None:
+            self.seq[a:done], self.time_us[a:done] = b.seq, b.time_us
+        self.n = done
 
 
 class StillRun:
@@ -87,9 +117,9 @@ class StillRun:
         ctx.phase(f"stage {k}", f"countdown stage {k} of {ctx.view.stages}", n)
         al = est.alignment
         assert al is not None
-        # the stage's raw increments so far, filled as they come: a preview sees views, not copies
-        buf_dv, buf_dth, buf_t = np.empty((n, 3)), np.empty((n, 3)), np.empty(n)
-        last_preview, got = [0], [0]
+        # the stage's counts so far, filled as they come (the stream keeps no copy of them)
+        buf = StageBuffer(n, keys=self._record_keeps_temperature())
+        last_preview = [0]
         monitor = self.monitor
         assert monitor is not None
 
@@ -99,24 +129,25 @@ class StillRun:
             ctx.view.still = not m.moving
             if m.moving:
                 raise Motion(f"motion in stage {k}: {m.reason}")
-            a, done = got[0], got[0] + len(b)
-            buf_dv[a:done], buf_dth[a:done] = ctx.stream.raw(b)
-            buf_t[a:done] = b.temperature_c
-            got[0] = done
+            buf.add(b)
+            done = buf.n
             self.noise.feed(b, k)
             if done - last_preview[0] >= ctx.view.rate_hz * ctx.config.mark_seconds:
                 last_preview[0] = done
-                pv = est.preview(buf_dv[:done], buf_dth[:done], buf_t[:done])
+                pv = est.preview(*ctx.stream.scale(buf.dv[:done], buf.dth[:done]), buf.temperature_c[:done])
                 if pv is not None:
                     self._show(pv.cumulative, pv.f_sigma_b, pv.g_sigma_b)
 
-        b, start = ctx.stream.take(n, check)
+        ends, start = ctx.stream.take(n, check, keep=False)
         self.noise.release()
-        result = est.run_stage(*ctx.stream.raw(b), b.temperature_c)
-        self._keep_temperature(b)
-        ctx.windows.stages.append(window(b, start, align=len(ctx.windows.align) - 1))
-        self.t_stages.append(_temperature_sum(b))
-        t_ok = b.temperature_c[np.isfinite(b.temperature_c)]
+        result = est.run_stage(*ctx.stream.scale(buf.dv, buf.dth), buf.temperature_c)
+        if buf.seq is not None and buf.time_us is not None and ctx.record is not None:
+            ctx.record.temperature(buf.seq, buf.time_us, buf.temperature_c)
+        ctx.windows.stages.append(window(ends, start, align=len(ctx.windows.align) - 1, n=n))
+        t = buf.temperature_c
+        ok = np.isfinite(t)
+        self.t_stages.append((float(t[ok].sum()), int(ok.sum())))
+        t_ok = t[ok]
         self.t_end = float(t_ok[-1]) if t_ok.size else self.t_end
         t_stage = self.t_stages[-1]
         self._show(result.cumulative, result.f_sigma_b, result.g_sigma_b)
@@ -133,13 +164,18 @@ class StillRun:
         )
         return result
 
-    def _keep_temperature(self, b: SampleBatch) -> None:
-        """Keep in the record the temperatures the estimator was given with a window, where the
+    def _record_keeps_temperature(self) -> bool:
+        """The record keeps the temperatures the estimator was given with a window, where the
         capture does not carry them (CANopen: 0x2011 polled and held by the link, not in the PDOs),
         so a replay gives the estimator the same (:func:`sinsbench.session.replay.replay`)."""
-        ctx = self.ctx
-        rec = ctx.record
-        if rec is not None and rec.capture_path is not None and rec.capture_path.suffix != ".bin":
+        rec = self.ctx.record
+        return rec is not None and rec.capture_path is not None and rec.capture_path.suffix != ".bin"
+
+    def _keep_temperature(self, b: SampleBatch) -> None:
+        """Keep the window's temperatures in the record where it needs them
+        (:meth:`_record_keeps_temperature`)."""
+        rec = self.ctx.record
+        if rec is not None and self._record_keeps_temperature():
             rec.temperature(b.seq, b.time_us, b.temperature_c)
 
     def _show(self, c: Corrections, fs: np.ndarray, gs: np.ndarray) -> None:

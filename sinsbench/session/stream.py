@@ -89,12 +89,13 @@ class TemperatureTrack:
         return float(tm @ (cs - cs.mean()) / (tm @ tm))
 
 
-def window(b: SampleBatch, start: int, align: int | None = None) -> Window:
+def window(b: SampleBatch, start: int, align: int | None = None, n: int | None = None) -> Window:
     """Where the window ``b`` lies: its stream positions from ``start``, and its first and last
-    samples' (sequence, block time), by which a replay finds it in the capture whatever came before."""
+    samples' (sequence, block time), by which a replay finds it in the capture whatever came before
+    (``n``: its length, where ``b`` holds only its ends, :meth:`StreamReader.take` ``keep=False``)."""
     return Window(
         start,
-        start + len(b),
+        start + (len(b) if n is None else n),
         (int(b.seq[0]), int(b.time_us[0])),
         (int(b.seq[-1]), int(b.time_us[-1])),
         align,
@@ -198,12 +199,15 @@ class StreamReader:
         return b
 
     def take(
-        self, n: int, check: Callable[[SampleBatch], None] | None = None, progress: bool = True
+        self, n: int, check: Callable[[SampleBatch], None] | None = None, progress: bool = True, keep: bool = True
     ) -> tuple[SampleBatch, int]:
         """Exactly ``n`` samples of the stream (device samples, however fast they come), and the
         stream index of the first. ``check`` sees each new piece (motion, status, live view);
-        ``progress=False`` leaves the view's phase progress to the caller."""
+        ``progress=False`` leaves the view's phase progress to the caller. ``keep=False``: the
+        samples are not kept (``check`` keeps what it needs of them), the batch returned holds only
+        the first and the last (the window's ends, :func:`window`)."""
         parts: list[SampleBatch] = []
+        last = SampleBatch.empty()
         got = 0
         start = self.index
         idle_since = time.monotonic()
@@ -231,7 +235,9 @@ class StreamReader:
             if got + len(b) > n:
                 self._pending = b[n - got :]
                 b = b[: n - got]
-            parts.append(b)
+            if keep or not parts:
+                parts.append(b if keep else b[:1])
+            last = b
             got += len(b)
             self.index += len(b)
             if progress:
@@ -241,13 +247,21 @@ class StreamReader:
                 check(b)
             self.check_certain_no_go()
         self.view.expect_data = False
+        if not keep and n:
+            parts.append(last[-1:])
         return SampleBatch.concat(parts), start
 
     # --- the samples, in SI -------------------------------------------------------------------
     def raw(self, b: SampleBatch) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Raw increments (counts × LSB), m/s and rad."""
+        return self.scale(b.dv, b.dth)
+
+    def scale(
+        self, dv_counts: NDArray[np.int32], dth_counts: NDArray[np.int32]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Increments in counts made raw increments (× the block's LSBs), m/s and rad."""
         ident = self.view.identity
-        return b.dv * ident["dv_lsb"], b.dth * ident["dth_lsb"]
+        return dv_counts * ident["dv_lsb"], dth_counts * ident["dth_lsb"]
 
     def compensated(self, b: SampleBatch) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Increments compensated with the lab set, m/s and rad."""

@@ -1,0 +1,149 @@
+"""Memory benchmark: what a long 1000 Hz countdown holds per sample, and the paper estimator's
+cost as its data grow.
+
+    python -m bench.memory [--minutes 2 8] [--paper-minutes 2 8]
+
+The session: a whole session (align, three stages, review, write-back without confirmation)
+against the virtual ``quiet-1khz`` block served by another process on a pseudo-terminal, as fast
+as the host reads, one fresh host process per countdown length. Each reports its peak RSS
+(``ru_maxrss``) and its CPU time; the figure is the growth of the peak between two lengths over
+the samples between them, so what every process holds anyway (the interpreter, numpy) cancels.
+The paper estimator: its peak traced memory (tracemalloc, numpy's allocations included) and its
+CPU time per sample on the whole record, at each length.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import time
+import tracemalloc
+from dataclasses import replace
+
+from .common import machine, table
+
+
+def _session(minutes: float) -> dict[str, float]:
+    """One session of a ``minutes``-long countdown (3 stages) in this process, the virtual block
+    in its own (``sinsbench sim --speed max`` on a pseudo-terminal: its own memory is not the
+    host's): peak RSS (bytes), CPU (s) of this process, samples taken."""
+    from sinsbench.drivers.uart import UartLink
+    from sinsbench.files.device_profile import load_profile
+    from sinsbench.session.runner import Session, SessionConfig
+    from sinsbench.sim.scenarios import load_scenario
+
+    profile = load_profile()
+    profile = replace(
+        profile,
+        review=replace(profile.review, motion_window_s=2.0),
+        temperature=replace(profile.temperature, window_s=2.0),
+    )
+    stage = minutes * 60.0 / 3.0
+    cfg = SessionConfig(
+        align_seconds=10, stages=3, stage_seconds=stage, mark_seconds=stage / 10, settle_seconds=2, yes=True
+    )
+    block = [sys.executable, "-m", "sinsbench.cli", "sim", "--link", "uart", "--pty", "--speed", "max"]
+    proc = subprocess.Popen([*block, "--scenario", "quiet-1khz"], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    try:
+        proc.stdout.readline()
+        port = proc.stdout.readline().strip()
+        link = UartLink(port, reply_timeout=2.0)
+        link.open()
+        c0 = time.process_time()
+        result = Session(link, profile, load_scenario("quiet-1khz").spec.site, cfg).run()
+        cpu = time.process_time() - c0
+        link.close()
+    finally:
+        proc.terminate()
+        proc.wait(10)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024.0  # Linux: kB
+    return {"status": result.status, "rss": peak, "cpu": cpu, "samples": float(result.link.samples)}
+
+
+def _paper(minutes: float) -> dict[str, float]:
+    """The paper estimator on a ``minutes``-long 1000 Hz still record (3 stages after a 60 s
+    alignment): peak traced memory (bytes) and CPU (s) of the estimate, samples."""
+    from sinsbench.core.countdown import Countdown
+    from sinsbench.estimators.paper import estimate_paper
+    from sinsbench.sim.physics import simulate
+    from sinsbench.sim.scenarios import load_scenario
+
+    sc = load_scenario("quiet-1khz")
+    stage = minutes * 60.0 / 3.0
+    rec = simulate(sc.spec, 60.0 + minutes * 60.0, 3)
+    cd = Countdown(stages=3, stage_seconds=stage, mark_seconds=stage / 10)
+    tracemalloc.start()
+    base = tracemalloc.get_traced_memory()[0]
+    c0 = time.process_time()
+    estimate_paper(rec.dv_raw, rec.dth_raw, rec.dt, sc.spec.lab, sc.spec.site, 60.0, cd)
+    cpu = time.process_time() - c0
+    peak = tracemalloc.get_traced_memory()[1] - base
+    tracemalloc.stop()
+    return {"peak": float(peak), "cpu": cpu, "samples": minutes * 60.0 / rec.dt}
+
+
+def _in_child(kind: str, minutes: float) -> dict[str, float]:
+    out = subprocess.run(
+        [sys.executable, "-m", "bench.memory", f"--child-{kind}", str(minutes)],
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout
+    doc: dict[str, float] = json.loads(out.strip().splitlines()[-1])
+    return doc
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--minutes", type=float, nargs=2, default=[2.0, 8.0], help="the two countdown lengths, min")
+    ap.add_argument("--paper-minutes", type=float, nargs=2, default=[2.0, 8.0], help="the paper's two lengths, min")
+    ap.add_argument("--child-session", type=float, help=argparse.SUPPRESS)
+    ap.add_argument("--child-paper", type=float, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.child_session is not None:
+        print(json.dumps(_session(args.child_session)))
+        return
+    if args.child_paper is not None:
+        print(json.dumps(_paper(args.child_paper)))
+        return
+    print(machine())
+    a, b = (_in_child("session", m) for m in args.minutes)
+    per_sample = (b["rss"] - a["rss"]) / (b["samples"] - a["samples"])
+    rows = [
+        (
+            f"session, {m:g}-minute 1000 Hz countdown",
+            f"peak RSS {r['rss'] / 2**20:.0f} MiB, {r['cpu']:.1f} s CPU, {r['samples']:.0f} samples ({r['status']})",
+        )
+        for m, r in zip(args.minutes, (a, b), strict=True)
+    ]
+    rows.append(("session, peak RSS growth per sample", f"{per_sample:.1f} B"))
+    p1, p2 = (_in_child("paper", m) for m in args.paper_minutes)
+    for m, r in zip(args.paper_minutes, (p1, p2), strict=True):
+        rows.append(
+            (
+                f"paper estimator, {m:g} min of 1000 Hz stages",
+                f"peak traced {r['peak'] / 2**20:.0f} MiB ({r['peak'] / r['samples']:.0f} B/sample), "
+                f"{1e6 * r['cpu'] / r['samples']:.2f} µs CPU/sample",
+            )
+        )
+    rows.append(
+        (
+            "paper estimator, CPU growth exponent",
+            f"{_exponent(p1['cpu'], p2['cpu'], p1['samples'], p2['samples']):.2f} (1: linear)",
+        )
+    )
+    print(table(["what", "measured"], [list(r) for r in rows]))
+
+
+def _exponent(c1: float, c2: float, n1: float, n2: float) -> float:
+    import math
+
+    return math.log(c2 / c1) / math.log(n2 / n1)
+
+
+if __name__ == "__main__":
+    main()
