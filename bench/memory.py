@@ -1,7 +1,7 @@
 """Memory benchmark: what a long 1000 Hz countdown holds per sample, and the paper estimator's
 cost as its data grow.
 
-    python -m bench.memory [--minutes 2 8] [--paper-minutes 2 8]
+    python -m bench.memory [--minutes 2 8] [--stages 3] [--paper-minutes 2 8] [--no-paper]
 
 The session: a whole session (align, three stages, review, write-back without confirmation)
 against the virtual ``quiet-1khz`` block served by another process on a pseudo-terminal, as fast
@@ -16,18 +16,22 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import resource
 import subprocess
 import sys
+import threading
 import time
 import tracemalloc
 from dataclasses import replace
 
+import numpy as np
+
 from .common import machine, table
 
 
-def _session(minutes: float) -> dict[str, float]:
-    """One session of a ``minutes``-long countdown (3 stages) in this process, the virtual block
+def _session(minutes: float, stages: int = 3) -> dict[str, float]:
+    """One session of a ``minutes``-long countdown of ``stages`` stages in this process, the virtual block
     in its own (``sinsbench sim --speed max`` on a pseudo-terminal: its own memory is not the
     host's): peak RSS (bytes), CPU (s) of this process, samples taken."""
     from sinsbench.drivers.uart import UartLink
@@ -41,9 +45,9 @@ def _session(minutes: float) -> dict[str, float]:
         review=replace(profile.review, motion_window_s=2.0),
         temperature=replace(profile.temperature, window_s=2.0),
     )
-    stage = minutes * 60.0 / 3.0
+    stage = minutes * 60.0 / stages
     cfg = SessionConfig(
-        align_seconds=10, stages=3, stage_seconds=stage, mark_seconds=stage / 10, settle_seconds=2, yes=True
+        align_seconds=10, stages=stages, stage_seconds=stage, mark_seconds=stage / 10, settle_seconds=2, yes=True
     )
     block = [sys.executable, "-m", "sinsbench.cli", "sim", "--link", "uart", "--pty", "--speed", "max"]
     proc = subprocess.Popen([*block, "--scenario", "quiet-1khz"], stdout=subprocess.PIPE, text=True)
@@ -53,15 +57,39 @@ def _session(minutes: float) -> dict[str, float]:
         port = proc.stdout.readline().strip()
         link = UartLink(port, reply_timeout=2.0)
         link.open()
+        trace: list[tuple[int, int]] = []  # (samples the link read, current RSS in pages)
+        done = threading.Event()
+
+        def sample_rss() -> None:
+            with open("/proc/self/statm", encoding="ascii") as f:
+                while not done.wait(0.1):
+                    f.seek(0)
+                    trace.append((link.stats.samples, int(f.read().split()[1])))
+
+        sampler = threading.Thread(target=sample_rss, daemon=True)
+        sampler.start()
         c0 = time.process_time()
         result = Session(link, profile, load_scenario("quiet-1khz").spec.site, cfg).run()
         cpu = time.process_time() - c0
+        done.set()
+        sampler.join()
         link.close()
     finally:
         proc.terminate()
         proc.wait(10)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024.0  # Linux: kB
-    return {"status": result.status, "rss": peak, "cpu": cpu, "samples": float(result.link.samples)}
+    # the current RSS's growth per sample from 20 % to 90 % of the session (least squares): what
+    # the session holds, without the moments a preview's increments exist
+    n, rss = (np.array(v, dtype=float) for v in zip(*trace, strict=True))
+    mid = (n > n[0] + 0.2 * (n[-1] - n[0])) & (n < n[0] + 0.9 * (n[-1] - n[0]))
+    slope = float(np.polyfit(n[mid], rss[mid] * resource.getpagesize(), 1)[0]) if mid.sum() > 2 else math.nan
+    return {
+        "status": result.status,
+        "rss": peak,
+        "slope": slope,
+        "cpu": cpu,
+        "samples": float(result.link.samples),
+    }
 
 
 def _paper(minutes: float) -> dict[str, float]:
@@ -76,19 +104,20 @@ def _paper(minutes: float) -> dict[str, float]:
     stage = minutes * 60.0 / 3.0
     rec = simulate(sc.spec, 60.0 + minutes * 60.0, 3)
     cd = Countdown(stages=3, stage_seconds=stage, mark_seconds=stage / 10)
+    dv, dth = rec.dv_raw, rec.dth_raw  # the record's increments, made before the tracing
     tracemalloc.start()
     base = tracemalloc.get_traced_memory()[0]
     c0 = time.process_time()
-    estimate_paper(rec.dv_raw, rec.dth_raw, rec.dt, sc.spec.lab, sc.spec.site, 60.0, cd)
+    estimate_paper(dv, dth, rec.dt, sc.spec.lab, sc.spec.site, 60.0, cd)
     cpu = time.process_time() - c0
     peak = tracemalloc.get_traced_memory()[1] - base
     tracemalloc.stop()
     return {"peak": float(peak), "cpu": cpu, "samples": minutes * 60.0 / rec.dt}
 
 
-def _in_child(kind: str, minutes: float) -> dict[str, float]:
+def _in_child(kind: str, minutes: float, stages: int = 3) -> dict[str, float]:
     out = subprocess.run(
-        [sys.executable, "-m", "bench.memory", f"--child-{kind}", str(minutes)],
+        [sys.executable, "-m", "bench.memory", f"--child-{kind}", str(minutes), "--stages", str(stages)],
         check=True,
         capture_output=True,
         text=True,
@@ -101,26 +130,32 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--minutes", type=float, nargs=2, default=[2.0, 8.0], help="the two countdown lengths, min")
     ap.add_argument("--paper-minutes", type=float, nargs=2, default=[2.0, 8.0], help="the paper's two lengths, min")
+    ap.add_argument("--stages", type=int, default=3, help="the session's stages (default 3)")
+    ap.add_argument("--no-paper", action="store_true", help="the session only")
     ap.add_argument("--child-session", type=float, help=argparse.SUPPRESS)
     ap.add_argument("--child-paper", type=float, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child_session is not None:
-        print(json.dumps(_session(args.child_session)))
+        print(json.dumps(_session(args.child_session, args.stages)))
         return
     if args.child_paper is not None:
         print(json.dumps(_paper(args.child_paper)))
         return
     print(machine())
-    a, b = (_in_child("session", m) for m in args.minutes)
+    a, b = (_in_child("session", m, args.stages) for m in args.minutes)
     per_sample = (b["rss"] - a["rss"]) / (b["samples"] - a["samples"])
     rows = [
         (
-            f"session, {m:g}-minute 1000 Hz countdown",
-            f"peak RSS {r['rss'] / 2**20:.0f} MiB, {r['cpu']:.1f} s CPU, {r['samples']:.0f} samples ({r['status']})",
+            f"session, {m:g}-minute 1000 Hz countdown, {args.stages} stage(s)",
+            f"peak RSS {r['rss'] / 2**20:.0f} MiB, current RSS growing {r['slope']:.1f} B a sample, "
+            f"{r['cpu']:.1f} s CPU, {r['samples']:.0f} samples ({r['status']})",
         )
         for m, r in zip(args.minutes, (a, b), strict=True)
     ]
     rows.append(("session, peak RSS growth per sample", f"{per_sample:.1f} B"))
+    if args.no_paper:
+        print(table(["what", "measured"], [list(r) for r in rows]))
+        return
     p1, p2 = (_in_child("paper", m) for m in args.paper_minutes)
     for m, r in zip(args.paper_minutes, (p1, p2), strict=True):
         rows.append(
@@ -140,8 +175,6 @@ def main() -> None:
 
 
 def _exponent(c1: float, c2: float, n1: float, n2: float) -> float:
-    import math
-
     return math.log(c2 / c1) / math.log(n2 / n1)
 
 
