@@ -5,6 +5,7 @@ be rendered into a ``Console(file=...)`` and checked."""
 
 from __future__ import annotations
 
+import math
 import os
 import select
 import sys
@@ -30,7 +31,7 @@ from sinsbench.session.outcomes import SessionAborted
 from sinsbench.session.result import SessionResult
 from sinsbench.session.review import Review, direction_text, sigma_text
 from sinsbench.session.runner import Session
-from sinsbench.session.view import DEAD_LINK_S, ConfirmState, LiveView
+from sinsbench.session.view import DEAD_LINK_S, ConfirmState, LiveView, stamp_text
 
 _FINAL = {
     "written": ("WRITTEN", "bold white on green"),
@@ -41,35 +42,56 @@ _FINAL = {
 }
 
 
+UNPACED_FACTOR = 1.5
+"""Frames on a virtual bus this much faster than a paced block sends them: the virtual block is
+unpaced, and the bus load measured is the host's speed, not a real bus's."""
+
+
 def _status_text(word: int) -> str:
     names = [name for bit, name in STATUS_NAMES.items() if word & bit]
     return ", ".join(names) if names else "all clear"
 
 
 def site_text(site: Site) -> str:
-    """The header's site line: latitude, height, the gravity used and where the azimuth comes from."""
+    """The header's site line: latitude, height, the gravity used and its source (the vertical
+    accelerometer correction absorbs any error of it) and where the azimuth comes from."""
+    ref = axis_name(site.reference_axis_b) if site.reference_axis_given else "the pose's most horizontal body axis"
     if site.azimuth_rad is None:
-        az = f"azimuth: gyrocompass (of {axis_name(site.reference_axis_b)}; the east gyro is not observable)"
+        az = f"azimuth: gyrocompass (of {ref}; the east gyro is not observable)"
     else:
-        az = f"azimuth: surveyed {site.azimuth_rad / DEG:.3f}° (of {axis_name(site.reference_axis_b)})"
-    g = "given" if site.gravity_m_s2 is not None else "WGS-84 normal gravity at this height"
+        az = f"azimuth: surveyed {site.azimuth_rad / DEG:.3f}° (of {ref})"
     return (
         f"site: latitude {site.latitude_rad / DEG:.4f}°, height {site.height_m:.0f} m, "
-        f"gravity used {site.g:.5f} m/s² ({g}), {az}"
+        f"gravity used {site.g:.5f} m/s² ({site.gravity_source}; its error goes into the vertical f_b), {az}"
     )
 
 
 def _human(name: str, x: float) -> str:
-    return f"{x / MG:+.4f} mg" if name.startswith("f") else f"{x / DEG_PER_H:+.4f} °/h"
+    """mg or °/h to 4 decimals; an exact 0 as ``0``, a value too small for 4 decimals in full."""
+    unit, scale = ("mg", MG) if name.startswith("f") else ("°/h", DEG_PER_H)
+    if x == 0.0:
+        return f"0 {unit}"
+    return f"{x / scale:+.4f} {unit}" if abs(x / scale) >= 5e-5 else f"{x / scale:+.1e} {unit}"
 
 
 def _si(name: str, x: float) -> str:
-    return f"{x:+.4e} m/s²" if name.startswith("f") else f"{x:+.4e} rad/s"
+    unit = "m/s²" if name.startswith("f") else "rad/s"
+    return f"0 {unit}" if x == 0.0 else f"{x:+.4e} {unit}"
 
 
-def render_confirm(c: ConfirmState, now: float | None = None) -> RenderableType:
-    """The confirmation: what will be written (mg or °/h beside SI), what 0x2300 holds now and
-    whether it is applied, the prompt with a visible ``[y/N]`` and its time left, then the answer."""
+def gravity_note(site: Site) -> str:
+    """Where the confirmation says what the vertical accelerometer correction holds beside the bias."""
+    return (
+        f"gravity used {site.g:.5f} m/s² ({site.gravity_source}): the vertical accelerometer correction "
+        "absorbs any error of it, as if it were a bias"
+    )
+
+
+def render_confirm(c: ConfirmState, now: float | None = None, gravity: str = "") -> RenderableType:
+    """The confirmation: what will be written (mg or °/h beside SI; an exact 0 printed as 0),
+    what 0x2300 holds now (its stamp in ISO UTC) and whether it is applied, the gravity the
+    vertical correction absorbs the error of (``gravity``, :func:`gravity_note`), the prompt with
+    a visible ``[y/N]`` and its time left, then the answer."""
     t = Table(title="about to write to 0x2300 (volatile pre-launch corrections)", expand=False)
     for col in ("term", "to write", "to write (SI)", "0x2300 now", "observable"):
         t.add_column(col, justify="right")
@@ -81,18 +103,22 @@ def render_confirm(c: ConfirmState, now: float | None = None) -> RenderableType:
             _human(it.name, it.written),
             _si(it.name, it.written),
             now_v,
-            "yes" if it.observable else Text("no (writes 0)" if it.written == 0 else "no", style="yellow"),
+            "yes"
+            if it.observable
+            else Text("no (writes 0)" if it.written == 0 else "no (≈ 0)", style="yellow"),
         )
     if c.previous is None:
         held = Text("0x2300 was not read: what the block applies now is unknown", style="yellow")
     else:
         _, stamp, apply = c.previous
         held = Text(
-            f"0x2300 now: stamp {stamp}, "
+            f"0x2300 now: stamp {stamp_text(stamp)}, "
             + ("APPLIED (sub 8 = 1): an earlier session's corrections" if apply else "not applied (sub 8 = 0)")
             + "; after the write: applied (sub 8 = 1), verified by reading back"
         )
     parts: list[RenderableType] = [t]
+    if gravity:
+        parts.append(Text(gravity, style="dim"))
     if c.scale:
         st = Table(
             title="and to 0x2100 subs 1–6 (accelerometer S±, in RAM: not stored; a power-up brings back the lab's)",
@@ -124,6 +150,7 @@ def render_confirm(c: ConfirmState, now: float | None = None) -> RenderableType:
             "no": ("answer: no — nothing written", "bold yellow"),
             "timeout": (f"no answer within {c.timeout_s:g} s — nothing written", "bold yellow"),
             "interrupted": ("interrupted — nothing written", "bold yellow"),
+            "no-terminal": ("no terminal — nothing written", "bold yellow"),
         }.get(c.answer, (c.answer, "bold"))
         prompt = Text.assemble(("Write these corrections to the block? [y/N] ", "bold"), said)
     return Panel(Group(*parts, held, prompt), title="confirm", border_style="cyan")
@@ -164,9 +191,9 @@ def _corrections_table(v: LiveView, verdict: Review | None) -> _Drawn:
     """Each correction's running estimate, 1σ and observability; after the review, the written
     vector (``P_b · value``, method.md §6) and, below, the directions the pose observes. Laid out
     again only when a cell changed (:class:`_Drawn`)."""
-    title = "running estimate (cumulative)" if verdict is None else "estimate and what is written"
+    title = "running estimate (cumulative)" if verdict is None else "estimate and what is to be written"
     predicted = v.history_predicted  # the block's own trend from the fleet history (sinsbench/history)
-    cols = ("term", "estimate", "1σ", "observable") + (() if verdict is None else ("written",))
+    cols = ("term", "estimate", "1σ", "observable") + (() if verdict is None else ("to write",))
     cols += ("this block's trend",) if predicted else ()
     rows: list[list[Text | str]] = []
     caption: str | None = None
@@ -184,19 +211,23 @@ def _corrections_table(v: LiveView, verdict: Review | None) -> _Drawn:
             name = f"{kind} {ax}"
             if kind in share:
                 w = float(share[kind][i])
+                nothing = "no (writes 0)" if written[f"{kind} {ax}"] == 0.0 else "no (≈ 0)"
                 seen: Text | str = (
-                    "yes" if w > 0.97 else Text("no (writes 0)", style="yellow") if w < 1e-6 else f"{w:.0%} of it"
+                    "yes" if w > 0.97 else Text(nothing, style="yellow") if w < 1e-6 else f"{w:.0%} of it"
                 )
             else:
                 seen = "—" if obs is None else ("yes" if obs[i] else Text("no", style="yellow"))
-            row = [
-                name,
-                "—" if vals is None else f"{vals[i] / scale:+.4f} {unit}",
-                "—" if sig is None or not np.isfinite(sig[i]) else f"{sig[i] / scale:.4f} {unit}",
-                seen,
-            ]
+            # the data say nothing of it: what is shown is the prior (after the review: no share of it observed)
+            prior = float(share[kind][i]) < 1e-6 if kind in share else obs is not None and not obs[i]
+            value_cell: Text | str = "—" if vals is None else f"{vals[i] / scale:+.4f} {unit}"
+            sigma_cell: Text | str = "—" if sig is None or not np.isfinite(sig[i]) else f"{sig[i] / scale:.4f} {unit}"
+            if prior and vals is not None:
+                value_cell = Text(f"{value_cell} (prior)", style="dim")
+            if prior and isinstance(sigma_cell, str) and sigma_cell != "—":
+                sigma_cell = Text(f"{sigma_cell} (prior)", style="dim")
+            row = [name, value_cell, sigma_cell, seen]
             if verdict is not None:
-                row.append(f"{written[name] / scale:+.4f} {unit}")
+                row.append(_human(kind, float(written[name])))
             if predicted:
                 p = predicted.get(name)
                 row.append("—" if p is None else f"{p[0] / scale:+.4f} ± {p[1] / scale:.4f} {unit}")
@@ -231,11 +262,13 @@ def render(
     verdict: Review | None = None,
     now: float | None = None,
     wall: float | None = None,
-    bus: str | None = None,
+    bus: Text | str | None = None,
+    gravity: str = "",
 ) -> RenderableType:
     """The console screen for the current state (``verdict``: the review, once there is one;
     ``now``: ``time.monotonic()``, ``wall``: ``time.time()``, both for tests; default the clocks;
-    ``bus``: the CAN bus load measured, in words)."""
+    ``bus``: the CAN bus load measured, in words (:func:`bus_text`); ``gravity``: what the
+    confirmation says of the gravity used, :func:`gravity_note`)."""
     ident = v.identity
     wall = time.time() if wall is None else wall
     head = Text.assemble(
@@ -264,7 +297,7 @@ def render(
         ProgressBar(total=total, completed=min(v.phase_done, total)),
         f"{v.seconds_left:5.1f} s left" if v.phase_total else "",
     )
-    phase.add_row("", Text(v.message, style="dim"), "")
+    phase.add_row("", Text(v.message if v.status is None else "", style="dim"), "")  # the outcome says it once
     if v.dwells:  # a pose plan: which pose, and while turning what to turn (sinsbench.session.runner._turn)
         where = f"plan {v.plan}: pose {max(v.dwell, 1)} of {v.dwells}"
         phase.add_row(Text("plan", style="bold"), Text(where, style="bold cyan" if v.phase == "turn" else ""), "")
@@ -311,12 +344,12 @@ def render(
         parts.append(
             Panel(Text("  " + "; ".join(trouble), style="bold white on red"), title="TROUBLE", border_style="red")
         )
-    if v.confirm is not None:
-        parts.append(render_confirm(v.confirm, now))
     warned = Text("".join(f"\n ! {w}" for w in v.warnings), style="bold yellow")
-    if v.verdict is not None and v.status is None:
+    if v.verdict is not None and v.status is None:  # the review's verdict above the question it leads to
         style = "bold white on green" if v.verdict == "GO" else "bold white on red"
         parts.append(Panel(Group(Text(f" {v.verdict} ", style=style, justify="center"), warned), title="review"))
+    if v.confirm is not None:
+        parts.append(render_confirm(v.confirm, now, gravity))
     if v.status is not None:
         word, style = _FINAL.get(v.status, (v.status.upper(), "bold"))
         said = "" if v.verdict is None else f"review: {v.verdict}\n"
@@ -358,6 +391,8 @@ class ConsoleUI:
         confirmation thread and stops when the session stops waiting (timeout, Ctrl-C)."""
         fd = self._fd()
         if not self.console.is_terminal or fd is None or not os.isatty(fd):
+            if self._session is not None and self._session.view.confirm is not None:
+                self._session.view.confirm.answer = "no-terminal"
             raise SessionAborted(
                 "there is no terminal to ask the operator for confirmation; --yes writes without asking"
             )
@@ -397,18 +432,51 @@ class ConsoleUI:
         session.confirm = self.confirm
         self._session = session
         meter, bitrate = _bus_meter(session)
-        bus = (lambda: bus_text(meter, bitrate)) if meter is not None and bitrate else (lambda: None)
+        virtual = session.link_info.get("interface") == "virtual"
+
+        def paced_fps() -> float:  # the TPDO frames a block paced by its own clock sends
+            return session.view.rate_hz * max(len(session.link.layout), 1)
+
+        def bus() -> Text | None:
+            return bus_text(meter, bitrate, virtual, paced_fps()) if meter is not None and bitrate else None
+
+        forward = session.on_event
+        first_site = session.site
+
+        def site() -> str:  # the header says the reference axis the pose gave, once it has
+            return self.site if session.site is first_site else site_text(session.site)
+
+        pose: dict[str, Any] = {}
+
+        def on_event(ev: dict[str, Any]) -> None:  # the pose tells what it observes, before any estimate
+            try:  # what the view shows; never a reason for the session to stop
+                if ev.get("event") == "pose" and ev.get("fits_site", True):
+                    pose.update(up_b=ev["up_b"], reference_axis_b=ev["reference_axis_b"])
+                    session.view.observe_pose(pose["up_b"], pose["reference_axis_b"], session.site.azimuth_rad)
+                elif ev.get("event") == "aligned" and ev.get("method") == "gyrocompass" and pose:
+                    found = math.radians(float(ev["azimuth_deg"]))  # north is known now: the gyros it observes
+                    session.view.observe_pose(pose["up_b"], pose["reference_axis_b"], found, gyrocompassed=True)
+            except (KeyError, TypeError, ValueError):
+                pass
+            if forward is not None:
+                forward(ev)
+
+        session.on_event = on_event
         try:
             with Live(
-                get_renderable=lambda: render(session.view, self.site, session.verdict, bus=bus()),
+                get_renderable=lambda: render(
+                    session.view, site(), session.verdict, bus=bus(), gravity=gravity_note(session.site)
+                ),
                 console=self.console,
                 refresh_per_second=4,
                 transient=False,
             ) as live:
                 self._live = live
                 result = session.run()
-                live.update(render(session.view, self.site, session.verdict, bus=bus()), refresh=True)
+                shown = render(session.view, site(), session.verdict, bus=bus(), gravity=gravity_note(session.site))
+                live.update(shown, refresh=True)
         finally:
+            session.on_event = forward
             if meter is not None:
                 session.link.unwatch_frames(meter)
         self._live = None
@@ -429,22 +497,43 @@ def _bus_meter(session: Session) -> tuple[Any, int | None]:
     return meter, info.get("bitrate") or 1_000_000
 
 
-def bus_text(meter: Any, bitrate: int) -> str:
-    """``bus load 10.1 % of 1000 kbit/s measured (820 frames/s)``, or that it is being measured."""
+def bus_text(meter: Any, bitrate: int, virtual: bool = False, paced_fps: float = 0.0) -> Text:
+    """``bus load 10.1 % of 1000 kbit/s measured (820 frames/s)``, or that it is being measured;
+    red above the stream's budget (:data:`~sinsbench.protocol.bus_budget.BUS_LOAD_LIMIT`). On a
+    python-can virtual bus (``virtual``) carrying more than :data:`UNPACED_FACTOR` × the frames a
+    paced block sends (``paced_fps``, frames/s: its rate × its TPDOs) the block is unpaced, frames
+    as fast as the host makes them, and it says the figure is no real bus's load."""
+    from sinsbench.protocol.bus_budget import BUS_LOAD_LIMIT
+
     share, fps = meter.share(bitrate)
+    unpaced_virtual = virtual and paced_fps > 0 and fps is not None and fps > UNPACED_FACTOR * paced_fps
     if share is None:
-        return f"bus load at {bitrate / 1e3:g} kbit/s: measuring"
-    return f"bus load {share:.1%} of {bitrate / 1e3:g} kbit/s measured ({fps:.0f} frames/s)"
+        return Text(f"bus load at {bitrate / 1e3:g} kbit/s: measuring")
+    out = Text(
+        f"bus load {share:.1%} of {bitrate / 1e3:g} kbit/s measured ({fps:.0f} frames/s)",
+        style="bold red" if share > BUS_LOAD_LIMIT else "",
+    )
+    if unpaced_virtual:
+        out.append(" on an unpaced virtual bus: as fast as the host runs, not a real bus's load", style="dim")
+    elif share > BUS_LOAD_LIMIT:
+        out.append(f" — over the {BUS_LOAD_LIMIT:.0%} budget", style="bold red")
+    return out
 
 
 def summary_line(result: SessionResult) -> str:
-    """One line for the end of a run."""
-    c = result.corrections
-    if c is None:
-        return f"{result.status}: {result.message}"
-    f = np.asarray(c.f_b.to_write) / MG
-    g = np.asarray(c.g_b.to_write) / DEG_PER_H
+    """One line for the end of a run, after the live view's outcome (which said why): what was
+    written and verified, or that nothing was."""
+    w = result.written
+    if result.status != "written" or w is None:
+        return f"{result.status}: nothing written by this session (the outcome above says why)"
+    f = np.asarray(w.corrections.f_b) / MG
+    g = np.asarray(w.corrections.g_b) / DEG_PER_H
     return (
-        f"{result.status}: f_b = [{', '.join(f'{x:+.4f}' for x in f)}] mg, "
-        f"g_b = [{', '.join(f'{x:+.4f}' for x in g)}] °/h — {result.message}"
+        f"written and verified: f_b = [{', '.join(_num(x) for x in f)}] mg, "
+        f"g_b = [{', '.join(_num(x) for x in g)}] °/h in 0x2300, applied"
     )
+
+
+def _num(x: float) -> str:
+    """4 decimals; an exact 0 as ``0``, a value too small for 4 decimals in full."""
+    return "0" if x == 0.0 else f"{x:+.4f}" if abs(x) >= 5e-5 else f"{x:+.1e}"

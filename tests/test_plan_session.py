@@ -171,7 +171,9 @@ def _events(out: str) -> list[dict]:
 def test_demo_plan_flip_runs_end_to_end(link: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """``sinsbench demo --plan flip --yes``: the virtual turntable flips the block between the
     poses, the session tells the next pose, measures the 180° the block turned and writes; with
-    the two poses every accelerometer and gyro correction is observable."""
+    the two poses every gyro correction is observable, and of the accelerometers only the vertical:
+    the plan states no mount, and the gyros know the turn's axis too coarsely to separate the
+    horizontal biases from the tilt (written 0)."""
     # 10 s stages: with 5 s the horizontal f_b's σ (~16 µg, the noise bound) sits at the observable
     # threshold (17.7 µg: sin 10° of the 0.1 mg prior) and one run in several flagged f_b Z unobservable
     rc = main(["demo", "--link", link, "--plan", "flip", "--stages", "1", "--yes", "--json", "--history", "off",
@@ -183,7 +185,7 @@ def test_demo_plan_flip_runs_end_to_end(link: str, tmp_path: Path, capsys: pytes
     kinds = [e.get("event") for e in evs]
     assert kinds.index("plan") < kinds.index("next-pose") < kinds.index("turned") < kinds.index("review")
     preview = next(e for e in evs if e.get("event") == "plan")["preview"]  # told before the countdown
-    assert any("accelerometer f_b: observable along 3 direction(s)" in ln for ln in preview)
+    assert any("accelerometer f_b: observable along 1 direction(s)" in ln for ln in preview)
     nxt = next(e for e in evs if e.get("event") == "next-pose")
     assert "180.0° in azimuth" in nxt["message"] and nxt["turntable"] == "virtual"
     (turn,) = result["plan"]["turns"]
@@ -191,7 +193,7 @@ def test_demo_plan_flip_runs_end_to_end(link: str, tmp_path: Path, capsys: pytes
     assert np.linalg.norm(turn["measured_t_rad"]) == pytest.approx(math.pi, abs=0.2 * DEG)
     assert not any(e.get("event") == "motion" for e in evs)  # the slew is expected, not a bump
     c = result["corrections"]
-    assert all(c["f_b"]["observable"]) and all(c["g_b"]["observable"])
+    assert c["f_b"]["observable"] == [True, False, False] and all(c["g_b"]["observable"])
     stages = [e for e in evs if e.get("event") == "stage"]
     assert [e["index"] for e in stages] == [1, 2]  # one stage per pose (--stages 1)
     assert main(["replay", str(tmp_path / "r")]) == 0  # the record reproduces the plan's fit, pose by pose
@@ -316,3 +318,60 @@ def test_accept_bench_plan_passes_against_the_truth_in_its_launch_pose(tmp_path:
         else:
             assert start == pytest.approx(want, rel=0, abs=1e-9)
     assert not late  # every late start is one of the turns
+
+
+@pytest.mark.slow
+def test_a_block_half_a_degree_off_square_completes_six_positions_turned_as_the_console_says() -> None:
+    """No turntable; the block stands 0.5° off square and the operator turns exactly as the console
+    says (each commanded angle about the tangent axis it names, not about the block's own axis: the
+    two differ by twice the tilt). Every pose is reached, the S± are written and verified."""
+    sc = load_scenario("quiet")
+    up = np.asarray(sc.spec.up_b, dtype=float)
+    side = np.cross(up, [0.3, 0.5, 0.8])
+    side /= np.linalg.norm(side)
+    spec = replace(sc.spec, up_b=up * math.cos(0.5 * DEG) + side * math.sin(0.5 * DEG))
+    told: list[np.ndarray] = []
+    with open_link("can-virtual", start=False, spec=spec) as (block, _server, link):
+
+        def on_event(ev: dict) -> None:
+            if ev["event"] == "next-pose":  # about the tangent axis the console names, by its angle
+                turn_t = np.asarray(ev["turn_t_rad"], dtype=float)
+                told.append(turn_t)
+                block.turn(block.attitude().T @ turn_t, 90 * DEG, 90 * DEG)
+
+        cfg = _short_config("six-position", settle_timeout_s=60.0, plan_stages=1)
+        result = Session(link, load_profile(), sc.spec.site, cfg, on_event=on_event).run()
+    assert result.status == "written", result.message
+    turns = result.extra["plan"]["turns"]
+    assert len(told) == 5 and len(turns) == 5 and all(t["reached"] for t in turns)
+    assert result.extra["scale_factors"]["terms"]  # the S± went to 0x2100 with 0x2300, verified
+
+
+@pytest.mark.slow
+def test_a_block_5_degrees_off_square_flipped_about_the_vertical_writes_0_for_the_horizontal_f_b() -> None:
+    """``--plan flip`` with the operator slewing the launcher 180° about the local vertical, the
+    block 5° off square on it: gravity in body axes is the same in both poses, so the horizontal
+    accelerometer biases are not separated; the session says so and writes 0 for them (an
+    assumed body-axis turn wrote +10 and +12 µg against a truth of −122 and +85), verified."""
+    sc = load_scenario("quiet")
+    up = np.asarray(sc.spec.up_b, dtype=float)
+    side = np.cross(up, [0.3, 0.5, 0.8])
+    side /= np.linalg.norm(side)
+    spec = replace(sc.spec, up_b=up * math.cos(5 * DEG) + side * math.sin(5 * DEG))
+    with open_link("can-virtual", start=False, spec=spec) as (block, _server, link):
+
+        def on_event(ev: dict) -> None:
+            if ev["event"] == "next-pose":  # about the true vertical, as the console says
+                block.turn(block.attitude().T @ np.asarray(ev["turn_t_rad"], dtype=float), 90 * DEG, 90 * DEG)
+
+        cfg = _short_config("flip", settle_timeout_s=60.0, plan_stages=1)
+        result = Session(link, load_profile(), sc.spec.site, cfg, on_event=on_event).run()
+        C_bt = block.attitude()
+        held = np.array(block.prelaunch[:3])
+    assert result.status == "written", result.message
+    assert result.extra["plan"]["turns"][0]["reached"]
+    assert result.corrections is not None
+    D = np.atleast_2d(result.corrections.f_b.observable_directions_b)
+    assert D.shape[0] == 1 and abs(float((C_bt @ D[0])[2])) > 0.9999  # the vertical only
+    written_t = C_bt @ held  # what the block holds, in the tangent frame
+    assert np.hypot(written_t[0], written_t[1]) < 0.5e-6 * 9.8  # horizontal: 0 (float32 in 0x2300)

@@ -1,5 +1,6 @@
 """The history in a live session (``demo``, ``countdown``): the review's check against the block's
-earlier sessions, and the session stored when its record is closed.
+earlier sessions, and the session stored when its record is closed; a virtual block's sessions
+go to a history of their own, never the user's fleet (:func:`virtual_history_path`).
 
 A history that cannot be reached never stops a session: the check is skipped, the session goes
 on, one line says so and how to import the record later (``sinsbench history import``). The
@@ -19,12 +20,23 @@ from rich.markup import escape
 
 from sinsbench.estimators.base import Estimate
 from sinsbench.files.device_profile import DeviceProfile
-from sinsbench.history.check import apply_finding, check_block
+from sinsbench.history.check import apply_finding, baseline, check_block
 from sinsbench.history.entry import Correction
+from sinsbench.history.wander import BlockPrior, block_prior
 from sinsbench.session.review import Review
 
 OFF = ("off", "none", "no")
 """``--history off``: neither checked nor stored."""
+VIRTUAL_HISTORY = "virtual-history.sqlite"
+"""The file, beside the user's fleet history, that holds the sessions of virtual blocks."""
+
+
+def virtual_history_path() -> Path:
+    """Where the sessions of virtual blocks (``demo``) go by default: beside the fleet history,
+    never in it (a virtual block's serial is no real block's, and its runs are no fleet's trend)."""
+    from sinsbench.history.store import default_history_path
+
+    return default_history_path().with_name(VIRTUAL_HISTORY)
 
 
 def estimate_corrections(est: Estimate) -> list[Correction]:
@@ -49,6 +61,8 @@ class SessionHistory:
         console: where the lines for people go (None: nowhere, e.g. with ``--json``).
         on_event: the session's event sink (the record and ``--json``): gets the ``history`` event.
         record_folder: the session's record folder (named in the line an unreachable history prints).
+        virtual: the block is a virtual one: with no ``target``, its own history
+            (:func:`virtual_history_path`), not the user's fleet.
     """
 
     def __init__(
@@ -58,8 +72,9 @@ class SessionHistory:
         console: Console | None,
         on_event: Callable[[dict[str, Any]], None] | None = None,
         record_folder: Path | None = None,
+        virtual: bool = False,
     ) -> None:
-        self.target = target
+        self.target: str | Path | None = virtual_history_path() if target is None and virtual else target
         self.profile = profile
         self.console = console
         self.on_event = on_event
@@ -104,6 +119,22 @@ class SessionHistory:
         now = time.time() if now_s is None else now_s
         return check_block(past, [], now, crc, self.profile.history, self.profile.review).predictions
 
+    def prior(self, serial: str | None, now_s: float | None = None) -> BlockPrior | None:
+        """What this block's history hands a new session before it starts (its newest session's
+        lab set, as :meth:`predicted`): the wander it measured and what it knows of each gyro
+        (:func:`sinsbench.history.wander.block_prior`); None when it cannot be reached (said once)."""
+        if serial is None or self.failure is not None:
+            return None
+        try:
+            past = self._open().sessions(str(serial))
+        except Exception as exc:
+            self._unreachable(exc)
+            return None
+        crc = past[-1].coefficient_crc if past else None
+        now = time.time() if now_s is None else now_s
+        h = self.profile.history
+        return block_prior(baseline(past, crc), now, self.profile.noise.wander, h)
+
     def check(self, identity: dict[str, Any], est: Estimate, verdict: Review) -> Review:
         """The Session's ``history_check``: the review with the history's finding applied."""
         serial = identity.get("serial")
@@ -118,6 +149,7 @@ class SessionHistory:
                 identity.get("coefficient_crc"),
                 self.profile.history,
                 self.profile.review,
+                self.profile.noise.wander,
             )
         except Exception as exc:  # the history is a help, never a launch's blocker
             self._unreachable(exc)

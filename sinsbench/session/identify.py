@@ -14,7 +14,7 @@ from sinsbench.session.context import SessionContext
 from sinsbench.session.identity import check_identity, check_mapping, probe_layout, read_identity
 from sinsbench.session.records import session_meta
 
-__all__ = ["Identified", "identify"]
+__all__ = ["Identified", "identify", "write_meta"]
 
 
 @dataclass(frozen=True)
@@ -55,19 +55,26 @@ def identify(ctx: SessionContext, link_info: dict[str, Any]) -> Identified:
     previous = link.read_corrections()
     if mapping is not None:
         link.read_layout(mapping)  # CANopen: the TPDO mapping checked above, before the stream starts
+    ctx.link_info, ctx.identity = link_info, ident
+    write_meta(ctx)
     if ctx.record is not None:
-        ctx.record.meta(
-            session_meta(
-                __version__,
-                link_info,
-                p.path,
-                ctx.site,
-                asdict(ctx.config),
-                asdict(ident),
-                [q.to_dict() for q in link.layout],
-                p.noise.wander.to_dict(),
-            )
-        )
         ctx.record.coefficients("before", lab, *previous)
     ctx.event("identity", **asdict(ident))
     return Identified(ident, previous)
+
+
+def write_meta(ctx: SessionContext) -> None:
+    """The record's ``meta.json`` (again after the settle when the pose chose the site's reference axis)."""
+    if ctx.record is not None and ctx.identity is not None:
+        ctx.record.meta(
+            session_meta(
+                __version__,
+                ctx.link_info,
+                ctx.profile.path,
+                ctx.site,
+                asdict(ctx.config),
+                asdict(ctx.identity),
+                [q.to_dict() for q in ctx.link.layout],
+                ctx.profile.noise.wander.to_dict(),
+            )
+        )

@@ -18,6 +18,7 @@ from sinsbench.session.context import SessionContext
 from sinsbench.session.outcomes import SessionAborted
 from sinsbench.session.review import Review
 from sinsbench.session.stops import NothingWritten
+from sinsbench.session.view import stamp_text
 from sinsbench.session.writeback import (
     ScaleWrite,
     WriteOutcome,
@@ -129,6 +130,6 @@ def previous_note(previous: tuple[Corrections, int, int] | None) -> str:
     f = ", ".join(f"{x / MG:+.4f}" for x in c.f_b)
     g = ", ".join(f"{x / DEG_PER_H:+.4f}" for x in c.g_b)
     return (
-        f"; the block still applies an earlier session's corrections (0x2300 stamp {stamp}: "
+        f"; the block still applies an earlier session's corrections (0x2300 stamp {stamp_text(stamp)}: "
         f"f_b [{f}] mg, g_b [{g}] °/h)"
     )
