@@ -7,6 +7,7 @@ A stage is held as it comes in the block's own counts (:class:`StageBuffer`), no
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import NDArray
 
 from sinsbench.core.alignment import Alignment
 from sinsbench.core.coefficients import Corrections
@@ -21,10 +22,10 @@ from sinsbench.session.stream import window
 __all__ = ["StillRun"]
 
 
-def _temperature_sum(b: SampleBatch) -> tuple[float, int]:
-    """The sum (°C) and the count of the batch's temperatures the link carried."""
-    ok = np.isfinite(b.temperature_c)
-    return float(b.temperature_c[ok].sum()), int(ok.sum())
+def _temperature_sum(temperature_c: NDArray[np.float64]) -> tuple[float, int]:
+    """The sum (°C) and the count of the temperatures the link carried (NaN: none)."""
+    ok = np.isfinite(temperature_c)
+    return float(temperature_c[ok].sum()), int(ok.sum())
 
 
 class StageBuffer:
@@ -94,7 +95,7 @@ class StillRun:
         self.noise.release()
         al = est.align(dv, dth, b.temperature_c)
         self._keep_temperature(b)
-        self.t_align, self.t_stages = _temperature_sum(b), []
+        self.t_align, self.t_stages = _temperature_sum(b.temperature_c), []
         # the stages are judged against the alignment, whose attitude history the net-turn test continues
         self.monitor = MotionMonitor(ctx.dt, al.specific_force_b, al.angular_rate_b, lim.still)
         self.monitor.seed(DV, DTH)
@@ -144,10 +145,8 @@ class StillRun:
         if buf.seq is not None and buf.time_us is not None and ctx.record is not None:
             ctx.record.temperature(buf.seq, buf.time_us, buf.temperature_c)
         ctx.windows.stages.append(window(ends, start, align=len(ctx.windows.align) - 1, n=n))
-        t = buf.temperature_c
-        ok = np.isfinite(t)
-        self.t_stages.append((float(t[ok].sum()), int(ok.sum())))
-        t_ok = t[ok]
+        self.t_stages.append(_temperature_sum(buf.temperature_c))
+        t_ok = buf.temperature_c[np.isfinite(buf.temperature_c)]
         self.t_end = float(t_ok[-1]) if t_ok.size else self.t_end
         t_stage = self.t_stages[-1]
         self._show(result.cumulative, result.f_sigma_b, result.g_sigma_b)
