@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from itertools import combinations
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -213,15 +214,16 @@ class NoiseFigures:
         out: NDArray[np.bool_] = self.gm > 2.0 * self.gm_sigma
         return out
 
-    def to_dict(self) -> dict[str, NDArray[np.float64]]:
+    def to_dict(self) -> dict[str, Any]:
         """The figures by name (SI, per axis): what ``result.json`` and ``sinsbench allan --json`` carry
         (the Gauss–Markov bias only where it was fitted: ``gm``, ``gm_sigma``, ``gm_resolved`` and
-        ``gm_tau_s``, the correlation time with its 68 % interval, (3, 3)) and K's interval."""
+        ``gm_tau_s``, per axis the correlation time with its 68 % interval or None) and K's interval."""
         keys = ("n", "n_sigma", "b", "b_sigma", "b_resolved", "k", "k_sigma", "fit_chi2")
         out = {k: getattr(self, k) for k in keys}
-        if self.gm is not None:
+        if self.gm is not None and self.gm_tau is not None:
             out.update(k_low=self.k_low, k_high=self.k_high)
-            out.update(gm=self.gm, gm_sigma=self.gm_sigma, gm_resolved=self.gm_resolved, gm_tau_s=self.gm_tau)
+            tau = [row if np.all(np.isfinite(row)) else None for row in self.gm_tau]  # None: no GM term
+            out.update(gm=self.gm, gm_sigma=self.gm_sigma, gm_resolved=self.gm_resolved, gm_tau_s=tau)
         return out
 
     def n_bounds(self, confidence: float = 0.95) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
