@@ -1,7 +1,7 @@
 """Memory benchmark: what a long 1000 Hz countdown holds per sample, and the paper estimator's
 cost as its data grow.
 
-    python -m bench.memory [--minutes 2 8] [--stages 3] [--paper-minutes 2 8] [--no-paper]
+    python -m bench.memory [--minutes 2 8] [--stages 3] [--paper-minutes 2 8] [--no-paper] [--live]
 
 The session: a whole session (align, three stages, review, write-back without confirmation)
 against the virtual ``quiet-1khz`` block served by another process on a pseudo-terminal, as fast
@@ -9,7 +9,8 @@ as the host reads, one fresh host process per countdown length. Each reports its
 (``ru_maxrss``) and its CPU time; the figure is the growth of the peak between two lengths over
 the samples between them, so what every process holds anyway (the interpreter, numpy) cancels.
 The paper estimator: its peak traced memory (tracemalloc, numpy's allocations included) and its
-CPU time per sample on the whole record, at each length.
+CPU time per sample on the whole record, at each length. ``--live``: what a one-stage session
+allocates and keeps alive per sample mid-stage (tracemalloc), beside its stage buffer.
 """
 
 from __future__ import annotations
@@ -92,6 +93,55 @@ def _session(minutes: float, stages: int = 3) -> dict[str, float]:
     }
 
 
+def _live(stage_s: float = 240.0) -> dict[str, float]:
+    """A one-stage session of ``stage_s`` seconds (the block in its own process) under tracemalloc:
+    what was allocated and is still alive grows by how much per sample between 30 % and 85 % of
+    the stage (the stage's buffer is allocated whole at its start: beside this), B."""
+    from sinsbench.drivers.uart import UartLink
+    from sinsbench.files.device_profile import load_profile
+    from sinsbench.session.runner import Session, SessionConfig
+    from sinsbench.sim.scenarios import load_scenario
+
+    profile = load_profile()
+    profile = replace(
+        profile,
+        review=replace(profile.review, motion_window_s=2.0),
+        temperature=replace(profile.temperature, window_s=2.0),
+    )
+    cfg = SessionConfig(
+        align_seconds=10, stages=1, stage_seconds=stage_s, mark_seconds=stage_s / 10, settle_seconds=2, yes=True
+    )
+    block = [sys.executable, "-m", "sinsbench.cli", "sim", "--link", "uart", "--pty", "--speed", "max"]
+    proc = subprocess.Popen([*block, "--scenario", "quiet-1khz"], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    snaps: dict[float, tuple[int, tracemalloc.Snapshot]] = {}
+    try:
+        proc.stdout.readline()
+        link = UartLink(proc.stdout.readline().strip(), reply_timeout=2.0)
+        link.open()
+
+        def watch() -> None:  # the stage starts after the settle and the 10 s alignment
+            while link.stats.samples < 20_000:
+                time.sleep(0.05)
+            base = link.stats.samples
+            for frac in (0.3, 0.85):
+                while link.stats.samples < base + frac * stage_s * 1000.0:
+                    time.sleep(0.02)
+                snaps[frac] = (link.stats.samples, tracemalloc.take_snapshot())
+
+        tracemalloc.start(1)
+        threading.Thread(target=watch, daemon=True).start()
+        result = Session(link, profile, load_scenario("quiet-1khz").spec.site, cfg).run()
+        tracemalloc.stop()
+        link.close()
+    finally:
+        proc.terminate()
+        proc.wait(10)
+    (n1, s1), (n2, s2) = snaps[0.3], snaps[0.85]
+    grown = sum(st.size_diff for st in s2.compare_to(s1, "lineno"))
+    return {"status": result.status, "per_sample": grown / (n2 - n1), "samples": float(n2 - n1)}
+
+
 def _paper(minutes: float) -> dict[str, float]:
     """The paper estimator on a ``minutes``-long 1000 Hz still record (3 stages after a 60 s
     alignment): peak traced memory (bytes) and CPU (s) of the estimate, samples."""
@@ -132,6 +182,7 @@ def main() -> None:
     ap.add_argument("--paper-minutes", type=float, nargs=2, default=[2.0, 8.0], help="the paper's two lengths, min")
     ap.add_argument("--stages", type=int, default=3, help="the session's stages (default 3)")
     ap.add_argument("--no-paper", action="store_true", help="the session only")
+    ap.add_argument("--live", action="store_true", help="the live memory of a one-stage session only")
     ap.add_argument("--child-session", type=float, help=argparse.SUPPRESS)
     ap.add_argument("--child-paper", type=float, help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -142,6 +193,20 @@ def main() -> None:
         print(json.dumps(_paper(args.child_paper)))
         return
     print(machine())
+    if args.live:
+        live = _live()
+        print(
+            table(
+                ["what", "measured"],
+                [
+                    [
+                        "live memory besides the stage's buffer (32 B a sample), 240 s stage, 30 → 85 %",
+                        f"{live['per_sample']:.1f} B a sample over {live['samples']:.0f} samples ({live['status']})",
+                    ]
+                ],
+            )
+        )
+        return
     a, b = (_in_child("session", m, args.stages) for m in args.minutes)
     per_sample = (b["rss"] - a["rss"]) / (b["samples"] - a["samples"])
     rows = [
