@@ -12,7 +12,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from sinsbench.commands.common import (
-    EXIT_BLOCK,
     STATUS_EXIT,
     FilePath,
     FolderPath,
@@ -20,6 +19,7 @@ from sinsbench.commands.common import (
     UsageError,
     add_can_bus_options,
     add_link_options,
+    add_profile_option,
     add_site_options,
     can_options_given,
     create_can_bus,
@@ -33,6 +33,7 @@ from sinsbench.commands.common import (
 )
 from sinsbench.core.countdown import STAGES_MAX
 from sinsbench.core.units import DEG_PER_H, MG
+from sinsbench.errors import EXIT_BLOCK
 
 if TYPE_CHECKING:
     import numpy as np
@@ -133,12 +134,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     )
     demo.add_argument("--seed", type=integer(0, 2**63 - 1), help="override the scenario's seed (0 or more)")
     demo.add_argument("--realtime", action="store_true", help="stream in real time (default: as fast as the link goes)")
-    demo.add_argument(
-        "--profile",
-        default="sins-r1",
-        action=FilePath,
-        help="device profile name or file (default: the shipped SINS-R1)",
-    )
+    add_profile_option(demo)
     demo.add_argument(
         "--turntable",
         choices=("virtual",),

@@ -21,6 +21,7 @@ import can
 from can.interfaces.virtual import VirtualBus
 
 from .block import Abort, Entry, IndependentBlock
+from .threads import Threaded
 
 NMT_PRE, NMT_OP, NMT_STOPPED, NMT_BOOT = 0x7F, 0x05, 0x04, 0x00
 NMT_OFF = -1  # no power: nothing sent, nothing heard
@@ -36,7 +37,7 @@ _MAPPING = (
 )
 
 
-class CanopenBlock:
+class CanopenBlock(Threaded):
     """Serve an :class:`IndependentBlock` (built with ``link="can"``) on a python-can bus.
 
     Args:
@@ -67,6 +68,7 @@ class CanopenBlock:
         power_off_s: float = 0.2,
         max_backlog: int = 200,
     ) -> None:
+        super().__init__([(self._rx, "indep-can-rx"), (self._tx, "indep-can-tx"), (self._heartbeat, "indep-can-hb")])
         self.block = block
         self.node_id = node_id
         self.speed = speed
@@ -77,7 +79,6 @@ class CanopenBlock:
         self.max_backlog = max_backlog
         self.bus = can.Bus(interface=interface, channel=channel, receive_own_messages=False)
         self._send_lock = threading.Lock()
-        self._stop = threading.Event()
         self.state = NMT_PRE
         self._sdo: dict[str, Any] | None = None  # a segmented transfer in progress
         self.heartbeats_sent = 0
@@ -85,11 +86,6 @@ class CanopenBlock:
         self._fault_announced = False
         self._add_pdo_objects()
         block.on_power_cycle = self._on_power_cycle
-        self._threads = [
-            threading.Thread(target=self._rx, name="indep-can-rx", daemon=True),
-            threading.Thread(target=self._tx, name="indep-can-tx", daemon=True),
-            threading.Thread(target=self._heartbeat, name="indep-can-hb", daemon=True),
-        ]
 
     def _add_pdo_objects(self) -> None:
         e = self.block.entries
@@ -107,22 +103,10 @@ class CanopenBlock:
         self.block.error_register = lambda: 0x01 if self._fault_announced else 0x00  # type: ignore[method-assign]
 
     # --- lifetime --------------------------------------------------------------------------
-    def __enter__(self) -> CanopenBlock:
-        self.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
-
-    def start(self) -> None:
+    def _begin(self) -> None:
         self._boot()
-        for t in self._threads:
-            t.start()
 
-    def stop(self) -> None:
-        self._stop.set()
-        for t in self._threads:
-            t.join(timeout=5.0)
+    def _end(self) -> None:
         with contextlib.suppress(Exception):
             self.bus.shutdown()
 
@@ -206,6 +190,18 @@ class CanopenBlock:
     def _abort(index: int, sub: int, code: int) -> bytes:
         return struct.pack("<BHBI", 0x80, index, sub, code)
 
+    def _segment(self, op: str, d: bytes) -> tuple[dict[str, Any], int] | bytes:
+        """The transfer in progress (``op``: ``up`` or ``down``) that the segment ``d`` continues,
+        and its toggle bit; or the abort to answer with (no such transfer, a wrong toggle)."""
+        t = self._sdo
+        if t is None or t["op"] != op:
+            return self._abort(0, 0, SDO_BAD_COMMAND)
+        toggle = (d[0] >> 4) & 1
+        if toggle != t["toggle"]:
+            self._sdo = None
+            return self._abort(t["index"], t["sub"], SDO_TOGGLE)
+        return t, toggle
+
     def _sdo_request(self, d: bytes) -> bytes | None:
         ccs = d[0] >> 5
         index, sub = struct.unpack_from("<HB", d, 1)
@@ -223,13 +219,10 @@ class CanopenBlock:
                 self._sdo = {"op": "up", "index": index, "sub": sub, "data": value, "toggle": 0}
                 return struct.pack("<BHBI", 0x41, index, sub, len(value))
             if ccs == 3:  # upload segment
-                t = self._sdo
-                if t is None or t["op"] != "up":
-                    return self._abort(0, 0, SDO_BAD_COMMAND)
-                toggle = (d[0] >> 4) & 1
-                if toggle != t["toggle"]:
-                    self._sdo = None
-                    return self._abort(t["index"], t["sub"], SDO_TOGGLE)
+                seg = self._segment("up", d)
+                if isinstance(seg, bytes):
+                    return seg
+                t, toggle = seg
                 chunk, t["data"] = t["data"][:7], t["data"][7:]
                 last = not t["data"]
                 t["toggle"] ^= 1
@@ -249,13 +242,10 @@ class CanopenBlock:
                 self._sdo = {"op": "down", "index": index, "sub": sub, "data": b"", "size": size, "toggle": 0}
                 return struct.pack("<BHB", 0x60, index, sub) + b"\0" * 4
             if ccs == 0:  # download segment
-                t = self._sdo
-                if t is None or t["op"] != "down":
-                    return self._abort(0, 0, SDO_BAD_COMMAND)
-                toggle = (d[0] >> 4) & 1
-                if toggle != t["toggle"]:
-                    self._sdo = None
-                    return self._abort(t["index"], t["sub"], SDO_TOGGLE)
+                seg = self._segment("down", d)
+                if isinstance(seg, bytes):
+                    return seg
+                t, toggle = seg
                 n = 7 - ((d[0] >> 1) & 0x7)
                 t["data"] += d[1 : 1 + n]
                 t["toggle"] ^= 1
