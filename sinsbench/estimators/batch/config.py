@@ -62,6 +62,9 @@ class BatchConfig:
             cannot tell a gyro bias instability of a few tenths of °/h from none (it gains ~1.5 in
             log-likelihood, where the prior favours steady by 4.8), so its sigma must come from the spec.
         accel_bias_tau_s, gyro_bias_tau_s: its correlation times, s.
+        fit_still: the final fit weighs a still launcher (the gyro means, no lever arm) against
+            a swaying one by the data (method.md §6); False: the swaying model alone, whose gyro
+            sigma on a still block is the gyro-carried tilt's against the accelerometers'.
         gyro_prior: what the block's history knows of the gyro corrections (per axis mean and
             1σ, rad/s), or None: zero ± ``prior_g_sigma``. It is the fit's initial gyro state and
             covariance and the gyrocompass' east-gyro prior; the observability test still judges
@@ -92,6 +95,7 @@ class BatchConfig:
     gyro_bias_instability: float = 0.0
     accel_bias_tau_s: float = 600.0
     gyro_bias_tau_s: float = 600.0
+    fit_still: bool = True
     gyro_prior: GyroPrior | None = None
     accel_prior: AccelPrior | None = None
     prior_check: bool = False
