@@ -1,5 +1,5 @@
 """python-can's own bus options (``-i/-c/-b``, ``--bus-kwargs``, ``--timing``) and its
-configuration file / environment on every command that opens a CAN bus (issue 14).
+configuration file / environment on every command that opens a CAN bus.
 
 The python-can ``virtual`` bus lives inside one process: the block server runs here, in its own
 threads, and the command's ``main()`` in the test's thread, on the same channel.

@@ -1,5 +1,5 @@
 """CAN captures in every format python-can's ``can.Logger`` writes and ``can.LogReader`` reads,
-chosen by the file's suffix (issue 14), checked by round trip rather than trusted: python-can's
+chosen by the file's suffix, checked by round trip rather than trusted: python-can's
 BLF and ASC writers have had timestamp bugs.
 
 One stream from the virtual block over a real python-can virtual bus and the canopen stack is

@@ -1,4 +1,4 @@
-"""The operator's live view and the confirmation (issue 10): trouble shown as it happens, the
+"""The operator's live view and the confirmation: trouble shown as it happens, the
 T-minus and the wall clock, pose checks in the settle, a NO-GO that is certain ends the countdown
 early, the confirmation's content, timeout and terminal, through the real links."""
 

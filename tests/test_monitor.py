@@ -1,4 +1,4 @@
-"""``sinsbench monitor`` on both links (issue 14): the identity, the state, each interval's
+"""``sinsbench monitor`` on both links: the identity, the state, each interval's
 samples decoded in SI and mg / °/h against what the simulated block's physics makes (gravity),
 the status bits by name; on CAN the NMT state, heartbeat, EMCY and the bus load. Plain lines when
 stdout is not a terminal (pytest's capture is not one); ``--seconds`` ends it."""

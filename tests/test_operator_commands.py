@@ -1,4 +1,4 @@
-"""The operator's commands (issue 10): the port lock, ``status``, safe ``coeffs``, ``records``,
+"""The operator's commands: the port lock, ``status``, safe ``coeffs``, ``records``,
 ``ports``, ``--log-file``/``-v`` and the operator's name and notes in the record. Every block here
 is the virtual SINS-R1 behind a real pseudo-terminal or a real python-can virtual bus."""
 

@@ -5,7 +5,7 @@ A scenario passes when the session wrote its corrections, every observable corre
 within 4σ of the truth, and the block, applying what it now holds, navigates (60 s, still)
 with a smaller radial error than with its lab set alone.
 
-A pose plan (issue 13): the scenarios ``launcher-flip`` (the quiet block on a launcher that slews
+A pose plan: the scenarios ``launcher-flip`` (the quiet block on a launcher that slews
 180° in azimuth between two dwells, ``profiles/plans/launcher-flip.toml``) and ``bench-plan`` (on a
 two-axis bench table, each body axis up and down, ``profiles/plans/bench-six.toml``) run their plan
 with the virtual turntable at a launcher's 3 °/s; ``--plan`` runs every named scenario with one.
