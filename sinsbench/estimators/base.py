@@ -8,7 +8,7 @@ estimators share (:class:`EstimatorBase`), the per-stage :class:`StageResult` an
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, ClassVar, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -21,6 +21,11 @@ from sinsbench.core.fitting import Fit
 from sinsbench.core.observability import Observability
 from sinsbench.core.plan import Dwell, single_pose_only
 from sinsbench.core.site import Site
+
+Raw = NDArray[np.float64]
+"""Raw increments of one triad, counts × LSB (m/s or rad), shape (n, 3), the lab set not applied."""
+Temps = NDArray[np.float64] | None
+"""The block's temperature per sample, °C, shape (n,), NaN where the link carried none; None for none."""
 
 
 @dataclass(frozen=True)
@@ -176,12 +181,7 @@ class Estimator(Protocol):
         """Samples in one stage at this sample time."""
         ...
 
-    def align(
-        self,
-        dv_raw: NDArray[np.float64],
-        dth_raw: NDArray[np.float64],
-        temperature_c: NDArray[np.float64] | None = None,
-    ) -> Alignment:
+    def align(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> Alignment:
         """Coarse alignment on a still window; a new alignment (after a bump) starts afresh.
         ``temperature_c`` (every call): the block's temperature per sample, °C, shape (n,), NaN
         where the link carried none (CANopen before its first poll of 0x2011), None for none at
@@ -195,21 +195,11 @@ class Estimator(Protocol):
         first dwell and raises ValueError ("single-pose only") for any later one."""
         ...
 
-    def run_stage(
-        self,
-        dv_raw: NDArray[np.float64],
-        dth_raw: NDArray[np.float64],
-        temperature_c: NDArray[np.float64] | None = None,
-    ) -> StageResult:
+    def run_stage(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> StageResult:
         """Take one stage's window (at least one stage long; extra samples ignored)."""
         ...
 
-    def preview(
-        self,
-        dv_raw: NDArray[np.float64],
-        dth_raw: NDArray[np.float64],
-        temperature_c: NDArray[np.float64] | None = None,
-    ) -> StageResult | None:
+    def preview(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> StageResult | None:
         """The running estimate of a stage still under way (None when too short); nothing is kept."""
         ...
 
@@ -236,6 +226,9 @@ class EstimatorBase:
     """
 
     name = ""
+    config_type: ClassVar[type[Any]] = dict
+    """What makes the estimator's default :attr:`config` (its configuration dataclass)."""
+    config: Any
 
     def __init__(
         self,
@@ -243,15 +236,21 @@ class EstimatorBase:
         site: Site,
         dt: float,
         countdown: Countdown | None = None,
+        config: Any = None,
         initial: Corrections | None = None,
     ) -> None:
         self.lab = lab
         self.site = site
         self.dt = float(dt)
         self.countdown = countdown or Countdown()
+        self.config = config if config is not None else self.config_type()
         self.initial = initial or Corrections()
         self.alignment: Alignment | None = None
         self.stages: list[StageResult] = []
+        self._start()
+
+    def _start(self) -> None:
+        """Set up what the estimator's own fit keeps, once the shared parts are in place."""
 
     @property
     def gyro_drift_prior(self) -> float | GyroPrior:
@@ -278,12 +277,7 @@ class EstimatorBase:
         self.alignment = align(DV, DTH, self.dt, self.site, self.gyro_drift_prior)
         return self.alignment
 
-    def align(
-        self,
-        dv_raw: NDArray[np.float64],
-        dth_raw: NDArray[np.float64],
-        temperature_c: NDArray[np.float64] | None = None,
-    ) -> Alignment:
+    def align(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> Alignment:
         """Coarse alignment on a still window compensated by :meth:`_compensated`, then
         :meth:`_aligned` (``temperature_c``: per sample, °C, NaN or None where not carried)."""
         alignment = self._coarse_align(*self._compensated(dv_raw, dth_raw))

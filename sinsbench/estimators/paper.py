@@ -18,7 +18,7 @@ from sinsbench.core.fitting import Fit, fit_random_walk
 from sinsbench.core.navigation import navigate
 from sinsbench.core.observability import DEFAULT_TOLERANCE_RAD, still_pose
 from sinsbench.core.site import Site
-from sinsbench.estimators.base import Estimate, EstimatorBase, StageFit, StageResult, run_on_record
+from sinsbench.estimators.base import Estimate, EstimatorBase, Raw, StageFit, StageResult, Temps, run_on_record
 
 CHUNK_SAMPLES = 2**16
 """Samples a stage is navigated in at a time (:meth:`PaperEstimator._histories`): a 60 s stage at
@@ -54,18 +54,10 @@ class PaperEstimator(EstimatorBase):
     """
 
     name = "paper"
+    config_type = PaperConfig
+    config: PaperConfig
 
-    def __init__(
-        self,
-        lab: CoefficientSet,
-        site: Site,
-        dt: float,
-        countdown: Countdown | None = None,
-        config: PaperConfig | None = None,
-        initial: Corrections | None = None,
-    ) -> None:
-        super().__init__(lab, site, dt, countdown, initial)
-        self.config = config or PaperConfig()
+    def _start(self) -> None:
         self.cumulative = self.initial
 
     @property
@@ -76,12 +68,7 @@ class PaperEstimator(EstimatorBase):
         """The chained corrections so far (the initial ones before the first stage)."""
         return self.cumulative
 
-    def run_stage(
-        self,
-        dv_raw: NDArray[np.float64],
-        dth_raw: NDArray[np.float64],
-        temperature_c: NDArray[np.float64] | None = None,
-    ) -> StageResult:
+    def run_stage(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> StageResult:
         """Estimate one stage from its raw window (at least one stage long; extra samples ignored)
         and chain its corrections into the cumulative set."""
         per_mark, marks = self.countdown.samples(self.dt)
@@ -93,12 +80,7 @@ class PaperEstimator(EstimatorBase):
         self.stages.append(result)
         return result
 
-    def preview(
-        self,
-        dv_raw: NDArray[np.float64],
-        dth_raw: NDArray[np.float64],
-        temperature_c: NDArray[np.float64] | None = None,
-    ) -> StageResult | None:
+    def preview(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> StageResult | None:
         """The running estimate of a stage still under way, from its whole marks so far (None before
         two marks); nothing is chained."""
         per_mark, marks = self.countdown.samples(self.dt)

@@ -10,10 +10,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sinsbench.core.alignment import GyroPrior, align
-from sinsbench.core.coefficients import CoefficientSet, Corrections
+from sinsbench.core.coefficients import CoefficientSet
 from sinsbench.core.countdown import Countdown
 from sinsbench.core.site import Site
-from sinsbench.estimators.base import Estimate, EstimatorBase, StageResult, run_on_record
+from sinsbench.estimators.base import Estimate, EstimatorBase, Raw, StageResult, Temps, run_on_record
 from sinsbench.estimators.batch.accumulator import _Accumulator
 from sinsbench.estimators.batch.config import BatchConfig
 from sinsbench.estimators.batch.solution import BatchSolution, estimate_from_solution
@@ -47,18 +47,10 @@ class BatchEstimator(EstimatorBase):
     whatever the length of the countdown; a stage is taken whole once, at its end."""
 
     name = "batch"
+    config_type = BatchConfig
+    config: BatchConfig
 
-    def __init__(
-        self,
-        lab: CoefficientSet,
-        site: Site,
-        dt: float,
-        countdown: Countdown | None = None,
-        config: BatchConfig | None = None,
-        initial: Corrections | None = None,
-    ) -> None:
-        super().__init__(lab, site, dt, countdown, initial)
-        self.config = config or BatchConfig()
+    def _start(self) -> None:
         self._acc: _Accumulator | None = None
         self._pending: tuple[int, NDArray[np.float64], _Accumulator] | None = None  # (samples, last row, state)
 
@@ -101,12 +93,7 @@ class BatchEstimator(EstimatorBase):
         est = estimate_from_solution(acc.solution(final=False), self.config, [], min_dof=1)
         return StageResult(index, est.corrections, est.f_sigma_b, est.g_sigma_b)
 
-    def run_stage(
-        self,
-        dv_raw: NDArray[np.float64],
-        dth_raw: NDArray[np.float64],
-        temperature_c: NDArray[np.float64] | None = None,
-    ) -> StageResult:
+    def run_stage(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> StageResult:
         """Add a stage's data; returns the fit over everything so far. The stage continues from
         its last preview (only the samples after it are navigated: the end of a long stage costs
         what its last seconds cost); the accumulator takes each block on its own, so a replay of
@@ -118,12 +105,7 @@ class BatchEstimator(EstimatorBase):
         self.stages.append(snap)
         return snap
 
-    def preview(
-        self,
-        dv_raw: NDArray[np.float64],
-        dth_raw: NDArray[np.float64],
-        temperature_c: NDArray[np.float64] | None = None,
-    ) -> StageResult | None:
+    def preview(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> StageResult | None:
         if dv_raw.shape[0] < 2:
             return None
         acc = self._stage_state(dv_raw, dth_raw, temperature_c)

@@ -15,7 +15,7 @@ from sinsbench.core.coefficients import CoefficientSet, Corrections
 from sinsbench.core.countdown import Countdown
 from sinsbench.core.plan import Dwell, Plan, level_turn
 from sinsbench.core.site import Site
-from sinsbench.estimators.base import Estimate, EstimatorBase, StageResult
+from sinsbench.estimators.base import Estimate, EstimatorBase, Raw, StageResult, Temps
 from sinsbench.estimators.batch import BatchEstimator
 from sinsbench.estimators.dwells.config import PlanConfig
 from sinsbench.estimators.dwells.data import Chunk, DwellData, chunk, combine
@@ -34,6 +34,8 @@ class PlanEstimator(EstimatorBase):
     Stages are running snapshots of the fit over everything so far."""
 
     name = "batch"
+    config_type = PlanConfig
+    config: PlanConfig
 
     def __init__(
         self,
@@ -52,9 +54,8 @@ class PlanEstimator(EstimatorBase):
                 f"the countdown has {countdown.stages} stages but plan {plan.name!r} takes {plan.total_stages} "
                 f"({' + '.join(str(d.stages) for d in plan.dwells)} over its {plan.poses} poses)"
             )
-        super().__init__(lab, site, dt, countdown, initial)
         self.plan = plan
-        self.config = config or PlanConfig()
+        super().__init__(lab, site, dt, countdown, config, initial)
         self.dwell = 0
         self._stages_in_dwell = 0
         self.pose_checks: list[PoseCheck] = []
@@ -74,12 +75,7 @@ class PlanEstimator(EstimatorBase):
     def gyro_drift_prior(self) -> float:
         return self.config.batch.prior_g_sigma
 
-    def align(
-        self,
-        dv_raw: NDArray[np.float64],
-        dth_raw: NDArray[np.float64],
-        temperature_c: NDArray[np.float64] | None = None,
-    ) -> Alignment:
+    def align(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> Alignment:
         """On the first dwell: the coarse alignment, its data joins the fit, everything before
         starts afresh. On a later dwell (after :meth:`begin_dwell`): a levelling window in the new
         pose, which replaces that dwell's data so far; the first alignment is kept.
@@ -201,12 +197,7 @@ class PlanEstimator(EstimatorBase):
         est = estimate_from_plan_solution(self._solve(data), self.config, self.lab, self.site.g, [], min_dof=1)
         return StageResult(index, est.corrections, est.f_sigma_b, est.g_sigma_b)
 
-    def run_stage(
-        self,
-        dv_raw: NDArray[np.float64],
-        dth_raw: NDArray[np.float64],
-        temperature_c: NDArray[np.float64] | None = None,
-    ) -> StageResult:
+    def run_stage(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> StageResult:
         """Add a stage's data to the current dwell; the fit over everything so far. In a later
         dwell every stage first checks the pose on the dwell's data so far (a 5° miss in azimuth
         shows in the Earth rate the more clearly the longer the dwell):
@@ -236,12 +227,7 @@ class PlanEstimator(EstimatorBase):
         self.stages.append(snap)
         return snap
 
-    def preview(
-        self,
-        dv_raw: NDArray[np.float64],
-        dth_raw: NDArray[np.float64],
-        temperature_c: NDArray[np.float64] | None = None,
-    ) -> StageResult | None:
+    def preview(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> StageResult | None:
         if dv_raw.shape[0] < 2 or self.alignment is None:
             return None
         if self._single is not None:
