@@ -188,7 +188,8 @@ def _cell_key(cell: Text | str) -> tuple[str, str]:
 
 
 def _corrections_table(v: LiveView, verdict: Review | None) -> _Drawn:
-    """Each correction's running estimate, 1σ and observability; after the review, the written
+    """Each correction's running estimate, 1σ and observability; after the review, the final
+    estimate and 1σ (the review's, as the result reports them), the written
     vector (``P_b · value``, method.md §6) and, below, the directions the pose observes. Laid out
     again only when a cell changed (:class:`_Drawn`)."""
     title = "running estimate (cumulative)" if verdict is None else "estimate and what is to be written"
@@ -198,6 +199,7 @@ def _corrections_table(v: LiveView, verdict: Review | None) -> _Drawn:
     rows: list[list[Text | str]] = []
     caption: str | None = None
     written = {it.name: it.written for it in verdict.items} if verdict is not None else {}
+    final = {it.name: it for it in verdict.items} if verdict is not None else {}  # the final fit, not a preview
     share: dict[str, np.ndarray] = {}
     if verdict is not None:
         for kind in ("f_b", "g_b"):
@@ -221,7 +223,11 @@ def _corrections_table(v: LiveView, verdict: Review | None) -> _Drawn:
             prior = float(share[kind][i]) < 1e-6 if kind in share else obs is not None and not obs[i]
             value_cell: Text | str = "—" if vals is None else f"{vals[i] / scale:+.4f} {unit}"
             sigma_cell: Text | str = "—" if sig is None or not np.isfinite(sig[i]) else f"{sig[i] / scale:.4f} {unit}"
-            if prior and vals is not None:
+            if name in final:  # after the review: the estimate that is reported, replayed and written
+                it = final[name]
+                value_cell = f"{it.value / scale:+.4f} {unit}"
+                sigma_cell = f"{it.sigma / scale:.4f} {unit}" if np.isfinite(it.sigma) else "—"
+            if prior and value_cell != "—":
                 value_cell = Text(f"{value_cell} (prior)", style="dim")
             if prior and isinstance(sigma_cell, str) and sigma_cell != "—":
                 sigma_cell = Text(f"{sigma_cell} (prior)", style="dim")

@@ -248,12 +248,12 @@ def test_the_live_view_shows_the_noise_against_spec() -> None:
     v = LiveView()
     v.noise = noise_rows(f_fig, g_fig, SPEC)
     line = v.noise_text()
-    assert line.startswith("VRW 49.9 49.3 49.6 µg/√Hz (spec ≤ 75.0) pass")
-    assert "°/√h (spec ≤ 0.0300) fail" in line and " · ARW 0.09" in line
+    assert line.startswith("VRW 49.9 49.3 49.6 µg/√Hz (spec ≤ 75.0 µg/√Hz) pass")
+    assert "°/√h (spec ≤ 0.0300 °/√h) fail" in line and " · ARW 0.09" in line
     con = Console(record=True, width=160)
     con.print(render(v))
     text = con.export_text()
-    assert "noise   VRW 49.9" in text and "(spec ≤ 0.0300) fail" in text
+    assert "noise   VRW 49.9" in text and "(spec ≤ 0.0300 °/√h) fail" in text
 
 
 @pytest.mark.slow

@@ -67,6 +67,7 @@ def _demo(rec: Path, *extra: str, **kw) -> subprocess.Popen:
 def _check_record(rec: Path, signame: str) -> dict:
     result = json.loads((rec / "result.json").read_text())
     assert result["status"] == "aborted", result["message"]
+    assert result["signal"] == signame  # result.json says what ended the session, as the docs promise
     assert "nothing was written" in result["message"] and result["written"] is None
     events = [json.loads(x) for x in (rec / "events.jsonl").read_text().splitlines()]
     assert any(e["event"] == "result" and e["status"] == "aborted" for e in events)

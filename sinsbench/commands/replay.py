@@ -17,7 +17,7 @@ if TYPE_CHECKING:
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay", help="re-run the estimate of a session record and compare with what it reported")
-    p.add_argument("record", action=FolderPath, help="the session's record folder")
+    p.add_argument("record", action=FolderPath, help="the session's record folder, or its name under records/")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(run=run)
 
@@ -28,8 +28,10 @@ def run(args: argparse.Namespace, out: Console) -> int:
 
     from sinsbench.session.replay import RecordError, RecordMissingError, replay
 
+    if not Path(args.record).is_dir() and (Path("records") / args.record).is_dir():
+        args.record = str(Path("records") / args.record)  # a record's name, as `records` lists it
     if not Path(args.record).is_dir():  # a missing folder is a missing file (3), not a refused record (7)
-        raise FileNotFoundError(f"no record folder {args.record}")
+        raise FileNotFoundError(f"no record folder {args.record} (nor records/{args.record})")
     try:
         r = replay(args.record)
     except RecordError as exc:

@@ -65,7 +65,12 @@ def _add_session_options(p: argparse.ArgumentParser) -> None:
         "--stage-seconds", type=s, default=60.0, help="stage length, s, a whole number of marks (default 60, ≤ 3600)"
     )
     g.add_argument("--mark-seconds", type=s, default=6.0, help="mark interval, s (default 6, at least 0.01)")
-    g.add_argument("--settle-seconds", type=s, default=5.0, help="still data needed before aligning, s (5)")
+    g.add_argument(
+        "--settle-seconds",
+        type=s,
+        default=5.0,
+        help="still data needed before aligning, s (5; the settle itself takes at least two motion windows, 20 s)",
+    )
     g.add_argument(
         "--plan",
         metavar="NAME|FILE",
@@ -116,7 +121,8 @@ def _add_session_options(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--history",
         metavar="PATH|URL|off",
-        help="the fleet history: a SQLite file, postgresql://…, or off (default: the user's data folder)",
+        help="the fleet history: a SQLite file, postgresql://…, or off (default: the user's data folder; "
+        "demo: the virtual blocks' history beside it)",
     )
     g.add_argument(
         "--prior",
@@ -382,6 +388,8 @@ class SessionSignals:
     def _handler(self, signum: int, frame: Any) -> None:
         self.received.append(signum)
         self.session.abort()
+        if len(self.received) == 1:
+            self.session.ctx.signal = signal.Signals(signum).name  # result.json says what ended it
         if len(self.received) == 1 and self.session.view.status is None:
             name = signal.Signals(signum).name
             raise KeyboardInterrupt("" if signum == signal.SIGINT else f"ended by {name}")

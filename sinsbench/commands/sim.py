@@ -209,7 +209,7 @@ def run(args: argparse.Namespace, out: Console) -> int:
                 f"its {pose['azimuth_axis']} axis at azimuth {pose['azimuth_deg']:g}°; count down against it with:",
                 soft_wrap=True,
             )
-            out.print("  sinsbench countdown " + shlex.join(options), soft_wrap=True, markup=False, highlight=False)
+            out.print(f"  {_program()} countdown " + shlex.join(options), soft_wrap=True, markup=False, highlight=False)
         stop = threading.Event()
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
         with contextlib.suppress(KeyboardInterrupt):
@@ -241,3 +241,13 @@ def _run_slcan(args: argparse.Namespace, out: Console, sc: Any, seed: int, speed
         with contextlib.suppress(KeyboardInterrupt):
             stop.wait(args.seconds)
     return EXIT_OK
+
+
+def _program() -> str:
+    """The ``sinsbench`` this simulator was started as (``.venv/bin/sinsbench`` when started so, a
+    venv that is not activated), else ``sinsbench``: the line it prints pastes as it is."""
+    import sys
+    from pathlib import Path
+
+    started = sys.argv[0] if sys.argv else ""
+    return started if Path(started).name == "sinsbench" else "sinsbench"

@@ -37,6 +37,7 @@ class SessionContext:
         lab: the lab coefficient set read from the block.
         windows: the stream windows the estimate used.
         link_info, identity: where the link reaches the block and who it is (the record's meta).
+        signal: the name of the signal that ended the session (``SIGTERM``, ...), or None.
     """
 
     link: BlockLink
@@ -53,6 +54,7 @@ class SessionContext:
     t0: float = field(default_factory=time.monotonic)
     link_info: dict[str, Any] = field(default_factory=dict)
     identity: BlockIdentity | None = None
+    signal: str | None = None
 
     @property
     def view(self) -> LiveView:

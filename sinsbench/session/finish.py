@@ -48,6 +48,7 @@ def build_result(
     over (None: not judged)."""
     view, cfg = ctx.view, ctx.config
     out = SessionResult(
+        signal=ctx.signal,
         status=status,
         message=message,
         estimator=cfg.estimator,

@@ -234,11 +234,11 @@ class NoiseRow:
     fit_chi2: float = 0.0
 
     def text(self) -> str:
-        """``ARW X 0.0201 ± 0.0003 °/√h (spec ≤ 0.0300): pass``."""
+        """``ARW X 0.0201 ± 0.0003 °/√h (spec ≤ 0.0300 °/√h): pass``."""
         digits = 4 if self.unit == ARW_UNIT else 1
         return (
             f"{self.name} {self.value:.{digits}f} ± {self.sigma:.{digits}f} {self.unit} "
-            f"(spec ≤ {self.spec:.{digits}f}): {self.status}"
+            f"(spec ≤ {self.spec:.{digits}f} {self.unit}): {self.status}"
         )
 
 

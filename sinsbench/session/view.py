@@ -115,9 +115,9 @@ class LiveView:
             self.g_observable = obs.g_observable_b
 
     def noise_text(self) -> str:
-        """The noise figures against the spec on one line (empty before the first reading):
-        ``VRW 50.0 50.6 50.0 µg/√Hz (spec ≤ 75.0) pass · ARW 0.0196 0.0200 0.0203 °/√h (spec ≤ 0.0300) pass``,
-        each triad with its worst row's status (fail, unmeasured, unsure, pass)."""
+        """The noise figures against the spec on one line (empty before the first reading), such as
+        ``VRW 50.0 50.6 50.0 µg/√Hz (spec ≤ 75.0 µg/√Hz) pass · ARW 0.0196 0.0200 0.0203 °/√h (spec ≤
+        0.0300 °/√h) pass``, each triad with its worst row's status (fail, unmeasured, unsure, pass)."""
         out = []
         order = ["fail", "unmeasured", "unsure", "pass"]
         for kind in ("VRW", "ARW"):
@@ -127,7 +127,7 @@ class LiveView:
             d = 1 if kind == "VRW" else 4
             worst = min((r.status for r in rows), key=order.index)
             values = " ".join(f"{r.value:.{d}f}" for r in rows)
-            out.append(f"{kind} {values} {rows[0].unit} (spec ≤ {rows[0].spec:.{d}f}) {worst}")
+            out.append(f"{kind} {values} {rows[0].unit} (spec ≤ {rows[0].spec:.{d}f} {rows[0].unit}) {worst}")
         return " · ".join(out)
     plan: str = ""  # the pose plan's name ("" : one pose)
     dwell: int = 0  # the plan's pose under way (1-based; 0: none yet)
