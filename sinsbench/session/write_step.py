@@ -19,7 +19,10 @@ from sinsbench.session.outcomes import SessionAborted
 from sinsbench.session.review import Review
 from sinsbench.session.stops import NothingWritten
 from sinsbench.session.view import stamp_text
+from sinsbench.session.write_repair import Repair, RepairAction, check_block
 from sinsbench.session.writeback import (
+    FAILURES,
+    HeldSet,
     ScaleWrite,
     WriteOutcome,
     fold_corrections,
@@ -87,11 +90,11 @@ class WriteBack:
             else:
                 outcome = write_corrections(link, verdict.to_write, stamp, previous, start)
         except BaseException:  # a second Ctrl-C while the first was being undone: try once more
-            outcome = put_back_corrections(
-                link, previous, start, first="interrupted while writing",
-                scale=None if cfg.fold else scale,
-            )
-            outcome = replace(outcome, interrupted=True)
+            if cfg.fold:  # RAM may be part folded: the journal's intent reloads the stored set, apply 0
+                outcome = replace(_repaired(link), interrupted=True)
+            else:
+                outcome = put_back_corrections(link, previous, start, first="interrupted while writing", scale=scale)
+                outcome = replace(outcome, interrupted=True)
         self.outcome = outcome
         if outcome.interrupted:
             raise SessionAborted(f"interrupted while writing; {outcome.message}")
@@ -117,6 +120,28 @@ class WriteBack:
             self.ctx.link.start_stream()
         except Exception as exc:
             self.ctx.event("warning", message=f"the stream could not be started again after the write-back ({exc})")
+
+
+FIRST = "interrupted while folding"
+
+
+def _repaired(link) -> WriteOutcome:
+    """After an interrupted fold: the block put right by its write journal (:func:`check_block`:
+    the pending intent reloads the stored set with apply = 0), never the previous 0x2300 on top of
+    a RAM set that may be part folded; what it then holds."""
+    try:
+        repair = check_block(link)
+    except FAILURES as exc:
+        repair = Repair(action=RepairAction.FAILED, message=f"the block could not be checked ({exc})")
+    message = f"{FIRST}; {repair.message or 'the write journal holds no pending write'}"
+    if repair.action == RepairAction.ROLLED_FORWARD:
+        return WriteOutcome(ok=True, rolled_back=False, message=message, holds=None, holds_set=HeldSet.NEW)
+    if repair.action == RepairAction.ROLLED_BACK:
+        return WriteOutcome(ok=False, rolled_back=True, message=message, holds=None, holds_set=HeldSet.OLD)
+    held = HeldSet.NONE if repair.action in (RepairAction.RELOADED, RepairAction.RESTARTED) else HeldSet.UNKNOWN
+    if held == HeldSet.UNKNOWN:
+        message += "; block state unknown: read its set, CRC and 0x2300 before launch"
+    return WriteOutcome(ok=False, rolled_back=False, message=message, holds=None, holds_set=held, unverified=True)
 
 
 def previous_note(previous: tuple[Corrections, int, int] | None) -> str:

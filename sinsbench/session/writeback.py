@@ -157,8 +157,9 @@ def wait_for_block(link, timeout_s: float = WAIT_FOR_BLOCK_S) -> int | None:
             time.sleep(0.1)
 
 
-def _unreadable(w: _Writer, first: str) -> WriteOutcome:
-    """The block cannot be read: say what it may apply, from what was sent (a restart: nothing)."""
+def _unreadable(w: _Writer, first: str, state: str = "the block does not answer") -> WriteOutcome:
+    """The block cannot be read (``state`` says why): say what it may apply, from what was sent (a
+    restart: nothing)."""
     maybe = w.maybe | {HeldSet.NONE}  # a block that restarted meanwhile applies nothing
     words = {
         HeldSet.NEW: "the new set (verified before apply was set)",
@@ -168,14 +169,14 @@ def _unreadable(w: _Writer, first: str) -> WriteOutcome:
     if maybe == {HeldSet.NONE}:
         return _held(
             HeldSet.NONE,
-            message=f"{first}; the block does not answer: block applies nothing (0x2300 sub 8 = 0 was read back "
+            message=f"{first}; {state}: block applies nothing (0x2300 sub 8 = 0 was read back "
             "and nothing sent since could set it; a restart clears it too); check it before launch",
             holds=None,
             unverified=True,
         )
     return _held(
         HeldSet.UNKNOWN,
-        message=f"{first}; the block does not answer: block state unknown: it applies "
+        message=f"{first}; {state}: block state unknown: it applies "
         + " or ".join(words[m] for m in sorted(maybe))
         + "; check 0x2300 before launch",
         holds=None,
@@ -571,11 +572,23 @@ def _holds_stored(link, target: CoefficientSet, revision: int) -> bool:
     )
 
 
-def _store_verified(link, cs: CoefficientSet, backup: CoefficientSet, power_on: int, wait_s: float) -> WriteOutcome:
+@dataclass(frozen=True)
+class _Before:
+    """What the block held before a store, as the write's intent recorded it: the stored set's CRC
+    and the RAM set's CRC (REAL32)."""
+
+    stored_crc: int
+    ram_crc: int
+
+
+def _store_verified(
+    link, cs: CoefficientSet, backup: CoefficientSet, before: _Before, power_on: int, wait_s: float
+) -> WriteOutcome:
     """Write a whole set, store it and verify (values, CRC, revision + 1); on failure leave the
-    block holding ``backup`` (the stored set before), verified. Pre-operational (the caller). A
-    block whose power-on count is no longer ``power_on`` restarted: nothing more is written to it
-    and nothing is stored (a restore, 0x1011, reloads its RAM from the stored bank)."""
+    block holding the set stored ``before`` the write, verified (:func:`_recover_stored`).
+    Pre-operational (the caller). A block whose power-on count is no longer ``power_on``
+    restarted: nothing more is written to it and nothing is stored (a restore, 0x1011, reloads its
+    RAM from the stored bank)."""
     target, old = cs.as_float32(), backup.as_float32()
     try:
         rev = int(link.read(*link.od.objects.revision))
@@ -597,13 +610,54 @@ def _store_verified(link, cs: CoefficientSet, backup: CoefficientSet, power_on: 
         first, cause = f"storing the new set failed ({exc})", cause_of(exc)
     except KeyboardInterrupt:  # Ctrl-C or a signal: leave one whole set, as after any failure
         first, interrupted, cause = "interrupted while storing the new set", True, WriteCause.INTERRUPTED
-    out = _recover_stored(link, target, old, rev, first, power_on, wait_s)
+    try:
+        out = _recover_stored(link, target, old, before, rev, first, power_on, wait_s)
+    except KeyboardInterrupt:  # a second Ctrl-C while the set was being put right: nothing more is sent
+        interrupted, cause = True, WriteCause.INTERRUPTED
+        out = _held(
+            HeldSet.UNKNOWN,
+            message=f"{first}; interrupted again while the stored set was being put back: block state unknown: "
+            "its RAM set may be part new, part previous; read its set and CRC before launch",
+            holds=None,
+            unverified=True,
+        )
     return replace(out, interrupted=interrupted and not out.ok, cause=WriteCause.NONE if out.ok else cause)
 
 
+def _reloaded(link, stored_crc: int, before: _Before, rev: int, first: str) -> WriteOutcome:
+    """The stored bank holds the set from before the write: RAM reloaded from it (0x1011) and read
+    back against its CRC; the previous set (OLD) only when RAM held that stored set before too."""
+    link.restore()
+    ram_crc = link.read_coefficients().as_float32().crc32()
+    if ram_crc != stored_crc or int(link.read(*link.od.objects.crc)) != stored_crc:
+        raise VerifyError(f"after 0x1011 the RAM set (CRC 0x{ram_crc:08X}) is not the stored set (0x{stored_crc:08X})")
+    stored: dict[str, object] = {"crc": stored_crc, "revision": rev}
+    why = f"{first}; the block still stores the set from before the write (revision {rev}, CRC 0x{stored_crc:08X})"
+    if before.ram_crc == stored_crc:
+        return _held(HeldSet.OLD, message=f"{why}; RAM restored from it and verified", holds=stored)
+    return _held(
+        HeldSet.NONE,
+        message=f"{why}; RAM reloaded from it (0x1011) and verified; the RAM set before the write "
+        f"(CRC 0x{before.ram_crc:08X}) was never stored and is gone, so no 0x2300 estimated against it is applied",
+        holds=stored,
+        unverified=True,
+    )
+
+
 def _recover_stored(
-    link, target: CoefficientSet, old: CoefficientSet, rev: int, first: str, power_on: int, wait_s: float
+    link,
+    target: CoefficientSet,
+    old: CoefficientSet,
+    before: _Before,
+    rev: int,
+    first: str,
+    power_on: int,
+    wait_s: float,
 ) -> WriteOutcome:
+    """After a failed store: the new set if it is stored and in RAM; else the set stored before
+    the write, reloaded into RAM (:func:`_reloaded`); a stored bank that holds neither is stored
+    again only with ``old`` whose CRC is the one stored before the write (never a RAM set that was
+    not stored)."""
     now = wait_for_block(link, wait_s)
     if now is None:
         return _held(
@@ -623,26 +677,24 @@ def _recover_stored(
             if _holds_stored(link, target, now_rev):
                 why = f"{first}; but the new set is stored (revision {now_rev}, CRC 0x{stored_crc:08X}), read back"
                 return _held(HeldSet.NEW, message=f"{why} and verified", holds=stored)
-        if stored_crc == old.crc32():
-            link.restore()  # RAM from the stored (old) bank: nothing new is stored, nothing to store again
-            if _holds_stored(link, old, now_rev):
-                why = f"{first}; the block still stores the previous set (revision {now_rev}, CRC 0x{stored_crc:08X})"
-                return _held(HeldSet.OLD, message=f"{why}; RAM restored from it and verified", holds=stored)
+        if stored_crc == before.stored_crc:  # nothing new is stored, nothing to store again
+            return _reloaded(link, stored_crc, before, now_rev, first)
         if restarted:
             raise VerifyError(
                 f"the block restarted (power-on count {power_on} → {now}) and stores neither set "
                 f"(CRC 0x{stored_crc:08X}); nothing from before the restart is written to it"
             )
+        if old.crc32() != before.stored_crc:
+            raise VerifyError(
+                f"the block stores neither the new set nor the one from before (CRC 0x{stored_crc:08X}), and the "
+                f"set at hand (CRC 0x{old.crc32():08X}) is not the one stored before (0x{before.stored_crc:08X}): "
+                "nothing is stored in its place"
+            )
         _write_set(link, old, now)
         link.store()
         rev2 = int(link.read(*link.od.objects.revision))
         if _holds_stored(link, old, rev2):
-            return _held(
-                HeldSet.OLD,
-                message=f"{first}; the previous set was stored again and verified (revision {rev2}, "
-                f"CRC 0x{old.crc32():08X})",
-                holds={"crc": old.crc32(), "revision": rev2},
-            )
+            return _reloaded(link, old.crc32(), before, rev2, f"{first}; the previous set was stored again")
         raise VerifyError("the previous set does not read back")
     except FAILURES as exc:
         return _held(
@@ -652,6 +704,16 @@ def _recover_stored(
             holds=None,
             unverified=True,
         )
+
+
+def _put_2300_back(link, w: _Writer, old: list[float | int], first: str, wait_s: float) -> WriteOutcome:
+    """The previous 0x2300 back (:func:`_recover_2300`); a Ctrl-C meanwhile sends nothing more and
+    says what the block may apply, from what was sent."""
+    try:
+        return _recover_2300(link, w, None, old, first, wait_s)
+    except KeyboardInterrupt:
+        out = _unreadable(w, first, "interrupted again while the previous 0x2300 was being put back")
+        return replace(out, interrupted=True, cause=WriteCause.INTERRUPTED)
 
 
 def _store_with_2300(
@@ -687,13 +749,14 @@ def _store_with_2300(
         out = _after_restart(link, w, r.now, "the store stopped before any coefficient was written", None)
         return entry.finish(replace(out, cause=WriteCause.RESTARTED), entry.intent.ram_crc, old)
     except FAILURES as exc:
-        out = _recover_2300(link, w, None, old, f"clearing 0x2300 apply before the store failed ({exc})", wait_s)
+        out = _put_2300_back(link, w, old, f"clearing 0x2300 apply before the store failed ({exc})", wait_s)
         return entry.finish(replace(out, cause=cause_of(exc)), entry.intent.ram_crc, old)
     except KeyboardInterrupt:
-        out = _recover_2300(link, w, None, old, "interrupted before the store", wait_s)
+        out = _put_2300_back(link, w, old, "interrupted before the store", wait_s)
         return entry.finish(replace(out, interrupted=True, cause=WriteCause.INTERRUPTED), entry.intent.ram_crc, old)
     # 2. the set, stored and verified (or the previous set, verified)
-    outcome = _store_verified(link, target, backup, start, wait_s)
+    before = _Before(entry.intent.stored_crc, entry.intent.ram_crc)
+    outcome = _store_verified(link, target, backup, before, start, wait_s)
     if outcome.ok:
         # 3. 0x2300 subs 1–7 to zero (apply is 0 already; a restart zeroes them too)
         note = "0x2300 cleared (apply 0, corrections and stamp zero, read back)"
@@ -713,8 +776,13 @@ def _store_with_2300(
         out = replace(outcome, message=f"{outcome.message}; 0x2300 sub 8 = 0 was read back before the store")
         return entry.finish(out, entry.intent.ram_crc, old)
     # the previous set is stored and in RAM, verified: put the previous 0x2300 back (or leave nothing applied)
-    back = _recover_2300(link, w, None, old, outcome.message, wait_s)
-    out = replace(back, rolled_back=back.holds_set == HeldSet.OLD, interrupted=outcome.interrupted, cause=outcome.cause)
+    back = _put_2300_back(link, w, old, outcome.message, wait_s)
+    out = replace(
+        back,
+        rolled_back=back.holds_set == HeldSet.OLD,
+        interrupted=outcome.interrupted or back.interrupted,
+        cause=outcome.cause,
+    )
     return entry.finish(out, entry.intent.ram_crc, old)
 
 
@@ -729,9 +797,11 @@ def restore_coefficients(
 ) -> WriteOutcome:
     """Store the whole set ``cs`` (``coeffs restore``) and verify it (values, CRC, revision + 1),
     0x2300 cleared first and zeroed after (:func:`_store_with_2300`); on failure the block holds
-    ``backup`` (what its RAM held), verified, with ``previous`` (0x2300 as read; default read
-    now) back. Pre-operational (the caller). ``power_on`` (default: read at the start): a block
-    that restarted since gets nothing more and nothing is stored."""
+    the set it stored before, reloaded into RAM and verified, with ``previous`` (0x2300 as read;
+    default read now) back only when RAM held that stored set before too (else apply stays 0);
+    ``backup`` (what its RAM held) is stored again only if its CRC is the one stored before.
+    Pre-operational (the caller). ``power_on`` (default: read at the start): a block that
+    restarted since gets nothing more and nothing is stored."""
     return _store_with_2300(link, cs, backup, previous, power_on, wait_s, journal, WriteKind.RESTORE)
 
 
