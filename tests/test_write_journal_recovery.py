@@ -1,4 +1,4 @@
-"""A store's recovery on the virtual block, read from the block itself (the truth): a failed store
+"""A store's recovery on the virtual block (UART pty, CANopen), read from the block itself: a failed store
 never stores a RAM set that was not the stored one (it reloads the stored set, and the previous
 0x2300 goes back only onto the set it was estimated against); a second Ctrl-C inside a fold's
 recovery, or an escape from the fold, never leaves the previous 0x2300 applied on top of a RAM set
@@ -90,7 +90,7 @@ def _repaired_to_the_stored_set(block, link, journal: WriteJournal | None = None
     assert check_block(link, journal, strict=True).action == RepairAction.CLEAN
 
 
-@pytest.mark.parametrize("bench", ["can-virtual"], indirect=True)
+@pytest.mark.parametrize("bench", ["uart-pty", "can-virtual"], indirect=True)
 @pytest.mark.parametrize("ram", ["verified S±", "foreign"])
 def test_a_failed_store_never_stores_a_ram_set_that_was_not_stored(bench, ram: str, tmp_path: Path) -> None:
     block, link, previous, power_on = fresh(bench)
