@@ -102,18 +102,22 @@ def _resolve(doc, path: str) -> bool:
 
 @pytest.mark.slow
 def test_the_result_page_names_every_key_of_a_real_result(tmp_path: Path) -> None:
-    """docs/result.md lists exactly the key paths of a written demo's result.json (docs/generate.py)."""
+    """docs/result.md lists exactly the key paths of the reference demos' result.json (docs/generate.py)."""
     gen = _generator()
-    args = ["demo", "--yes", "--history", "off", "--record", str(tmp_path / "r"), *gen.SHORT_DEMO]
-    assert main([*args, *short_settle_args(tmp_path)]) == 0
-    result = json.loads((tmp_path / "r" / "result.json").read_text(encoding="utf-8"))
+    results = []
+    for k, options in enumerate(gen.REFERENCE_DEMOS):
+        folder = tmp_path / f"r{k}"
+        args = ["demo", "--yes", "--history", "off", "--record", str(folder), *options]
+        assert main([*args, *short_settle_args(tmp_path)]) == 0
+        results.append(json.loads((folder / "result.json").read_text(encoding="utf-8")))
     page = (ROOT / "docs" / "result.md").read_text(encoding="utf-8")
     documented = set(re.findall(r"^\| (?:\*\*)?`([^`]+)`(?:\*\*)? \|", page, re.M))
-    real = {path for path, _ in gen._key_paths(result)}
+    real = {path for path, _ in gen.key_paths(results)}
     assert real - documented == set(), f"keys of result.json not in docs/result.md: {sorted(real - documented)}"
-    extra = documented - real - set(result)  # a top-level object's row is its note
+    extra = documented - real - {k for r in results for k in r}  # a top-level object's row is its note
     assert extra == set(), f"docs/result.md names keys the result lacks: {sorted(extra)}"
-    assert all(_resolve(result, k) for k in ("status", "corrections.f_b.sigma_m_s2", "review.go", "written.verified"))
+    keys = ("status", "corrections.f_b.sigma_m_s2", "review.go", "written.verified")
+    assert all(_resolve(results[0], k) for k in keys)
 
 
 def _subcommands() -> dict[str, argparse.ArgumentParser]:
