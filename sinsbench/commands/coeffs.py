@@ -315,7 +315,10 @@ def run(args: argparse.Namespace, out: Console) -> int:
         from sinsbench.session.writeback import restore_coefficients
 
         link.stop_stream()
-        outcome = restore_coefficients(link, new, cs, previous=previous)
+        # what the restore falls back to, read again after the prompt; it begins only in the power-up
+        # the diff was read in (a block restarted meanwhile is refused, nothing written)
+        cs, previous = link.read_coefficients(), link.read_corrections()
+        outcome = restore_coefficients(link, new, cs, power_on=int(ident.power_on_count), previous=previous)
         out.print(("[green]" if outcome.ok else "[red]") + escape(outcome.message) + "[/]", soft_wrap=True)
         if outcome.interrupted and not outcome.unverified:
             return EXIT_ABORTED

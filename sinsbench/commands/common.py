@@ -572,7 +572,8 @@ def check_writes(link: BlockLink, strict: bool = False) -> dict[str, str] | None
     """Before anything else on a block just opened: find and put right an interrupted write
     (:func:`sinsbench.session.write_repair.check_block`; ``strict``, a countdown, also reloads a RAM
     set the tool did not write) and say it on stderr; what was done (``action``, ``message``) or
-    None. A block a countdown needs put right that cannot be is refused (:class:`VerifyError`, exit 9)."""
+    None. A block a countdown needs put right that cannot be is refused (:class:`VerifyError`, exit 9),
+    and so is one whose check the link did not let finish (:class:`LinkError`, exit 4)."""
     from rich.console import Console
 
     from sinsbench.session.write_repair import RepairAction, check_block
@@ -583,6 +584,8 @@ def check_writes(link: BlockLink, strict: bool = False) -> dict[str, str] | None
     Console(stderr=True, soft_wrap=True).print(f"write journal: {repair.message}", markup=False, highlight=False)
     if strict and repair.action == RepairAction.FAILED:
         raise VerifyError(f"{repair.message}; the countdown does not start on a block it cannot put right")
+    if strict and repair.action == RepairAction.UNCHECKED:
+        raise LinkError(f"{repair.message}; the countdown does not start on a block whose writes it could not check")
     return {"action": str(repair.action), "message": repair.message}
 
 

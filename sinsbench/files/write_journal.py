@@ -40,10 +40,14 @@ class Intent:
 
     Attributes:
         kind: the write.
-        power_on: 0x2400 sub 4 when the write began (a block that restarted since reloaded its RAM
-            from the stored bank and zeroed 0x2300 itself).
+        power_on: 0x2400 sub 4 of the power-up the write is for (its ``previous_2300`` and RAM set
+            were read in it, and the write begins only in it); a block that restarted since reloaded
+            its RAM from the stored bank and zeroed 0x2300 itself.
         stored_crc, stored_revision: 0x2400 subs 3 and 2 before the write.
         ram_crc: CRC-32 of the RAM set (0x2100, 0x2200 as REAL32) before the write.
+        ram_own: that RAM set was the stored one or the one the journal's :class:`Verified`
+            record said the tool wrote and verified in this power-up (False: foreign, or not known),
+            so that a write put back to it records it as the tool's only when it was.
         previous_2300: 0x2300 subs 1–8 before (m/s², rad/s, stamp, apply).
         new_2300: 0x2300 subs 1–8 to be written (None: the write does not set a correction).
         new_scale, old_scale: 0x2100 subs 1–6 after and before (``SCALE``; None otherwise).
@@ -57,6 +61,7 @@ class Intent:
     stored_revision: int
     ram_crc: int
     previous_2300: list[float | int]
+    ram_own: bool = False
     new_2300: list[float | int] | None = None
     new_scale: list[float] | None = None
     old_scale: list[float] | None = None

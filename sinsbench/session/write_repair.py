@@ -109,7 +109,31 @@ class _Check:
         )
 
 
-def _pending(c: _Check, intent: Intent) -> Repair:
+def _settled(
+    c: _Check, intent: Intent, action: RepairAction, message: str, c2300: list[float | int], strict: bool
+) -> Repair:
+    """The pending write settled (its new set in the block, or the set from before): the journal
+    cleared when RAM is the stored set; a :class:`Verified` only when the RAM set is one the tool
+    made from a set of its own (``intent.ram_own``); else RAM is foreign: said, and reloaded from the
+    stored bank when ``strict``."""
+    kind = intent.kind
+    if c.ram_crc == c.stored:
+        c.journal.clear()
+    elif intent.ram_own:
+        c.verified(kind, c.ram_crc, c2300)
+    else:
+        why = (
+            f"{message}; but the block's RAM set ({_crc(c.ram_crc)}) is neither its stored set ({_crc(c.stored)}) "
+            "nor one this tool wrote and verified"
+        )
+        if strict:
+            return c.reload(f"{why}: a countdown never estimates against it", kind)
+        c.journal.clear()
+        message = f"{why}: a countdown reloads the stored set (0x1011) first"
+    return Repair(action=action, kind=kind, message=message)
+
+
+def _pending(c: _Check, intent: Intent, strict: bool) -> Repair:
     """A write announced and never verified: put it right."""
     what = f"an interrupted {intent.kind} write was found in the write journal ({c.journal.path})"
     kind = intent.kind
@@ -129,26 +153,19 @@ def _pending(c: _Check, intent: Intent) -> Repair:
     if kind in (WriteKind.CORRECTIONS, WriteKind.SCALE):
         new_scale_there = kind == WriteKind.CORRECTIONS or read_scale(c.link) == intent.new_scale
         if c.c2300 == intent.new_2300 and new_scale_there:
-            c.verified(kind, c.ram_crc, c.c2300)
-            return Repair(
-                action=RepairAction.ROLLED_FORWARD,
-                kind=kind,
-                message=f"{what}; the block holds the whole new set"
+            done = (
+                f"{what}; the block holds the whole new set"
                 + (" (S± and 0x2300)" if kind == WriteKind.SCALE else " (0x2300)")
-                + ", read back: the write is done",
+                + ", read back: the write is done"
             )
+            return _settled(c, intent, RepairAction.ROLLED_FORWARD, done, c.c2300, strict)
         if c.c2300 == intent.previous_2300 and c.ram_crc == intent.ram_crc:
-            c.verified(kind, c.ram_crc, c.c2300)
-            return Repair(
-                action=RepairAction.ROLLED_BACK,
-                kind=kind,
-                message=f"{what}; the block holds the set from before the write, read back: nothing to put right",
-            )
+            before = f"{what}; the block holds the set from before the write, read back: nothing to put right"
+            return _settled(c, intent, RepairAction.ROLLED_BACK, before, c.c2300, strict)
         if kind == WriteKind.CORRECTIONS and c.ram_crc == intent.ram_crc:
             out = put_back_corrections(c.link, _previous(intent), intent.power_on, first=what)
             if out.holds_set == HeldSet.OLD:
-                c.verified(kind, c.ram_crc, list(intent.previous_2300))
-                return Repair(action=RepairAction.ROLLED_BACK, kind=kind, message=out.message)
+                return _settled(c, intent, RepairAction.ROLLED_BACK, out.message, list(intent.previous_2300), strict)
         return c.reload(f"{what}; the block holds a mix of the new and the previous set", kind)
     # a store (restore, fold): the block's two banks hold one whole set each; RAM and 0x2300 may be mixed
     if c.stored == intent.target_crc and c.ram_crc == c.stored and c.c2300[7] == 0:
@@ -162,12 +179,8 @@ def _pending(c: _Check, intent: Intent) -> Repair:
             message=f"{what}; the new set is stored and in RAM, read back: {c.holds()}; the write is done",
         )
     if c.stored == intent.stored_crc and c.ram_crc == intent.ram_crc and c.c2300 == intent.previous_2300:
-        c.journal.clear()
-        return Repair(
-            action=RepairAction.ROLLED_BACK,
-            kind=kind,
-            message=f"{what}; the block holds the set from before the write, read back: nothing to put right",
-        )
+        before = f"{what}; the block holds the set from before the write, read back: nothing to put right"
+        return _settled(c, intent, RepairAction.ROLLED_BACK, before, c.c2300, strict)
     which = "the new set" if c.stored == intent.target_crc else "the set from before the write"
     return c.reload(f"{what}; the block's stored bank holds {which} but RAM or 0x2300 does not match it", kind)
 
@@ -186,7 +199,7 @@ def check_block(link, journal: WriteJournal | None = None, *, strict: bool = Fal
         rec = journal.read()
         c = _Check(link, journal, ident)
         if isinstance(rec, Intent):
-            return _pending(c, rec)
+            return _pending(c, rec, strict)
         if isinstance(rec, Unreadable):
             return c.reload(f"the write journal {rec.path} cannot be read ({rec.reason})", None)
         own = isinstance(rec, Verified) and rec.power_on == c.power_on and rec.ram_crc == c.ram_crc

@@ -511,6 +511,7 @@ def write_corrections(
             journal,
             kind,
             old,
+            power_on=power_on,
             new_2300=new,
             new_scale=None if scale is None else list(scale.new),
             old_scale=None if scale is None else list(scale.old),
@@ -671,7 +672,7 @@ def _store_with_2300(
     try:
         prev = previous if previous is not None else link.read_corrections()
         old = _corr_values(*prev)
-        entry = announce(link, journal, kind, old, target=target)
+        entry = announce(link, journal, kind, old, power_on=power_on, target=target)
     except FAILURES as exc:
         return not_started(exc, "the store")
     start = power_on if power_on is not None else entry.intent.power_on
