@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from sinsbench.cli import main
 from sinsbench.core.pose_check import PoseError, check_gravity, check_still_pose, most_horizontal_axis
 from sinsbench.core.site import Site
 from sinsbench.core.units import DEG, MG
@@ -114,3 +115,18 @@ def test_the_simulators_own_options_give_a_written_countdown(tmp_path: Path) -> 
     finally:
         sim.terminate()
         sim.wait(120)
+
+
+@pytest.mark.slow
+def test_a_demo_writes_its_journal_beside_the_real_blocks_never_into_theirs(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The demo's block has a real block's identity (serial 1): its write journal is the virtual
+    blocks' folder, so a killed demo never leaves an intent a real serial-1 block's next command
+    would act on."""
+    monkeypatch.delenv("SINSBENCH_JOURNAL_DIR", raising=False)
+    monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path / "state"))
+    short = ["--align-seconds", "12", "--stage-seconds", "12", "--mark-seconds", "1.2", "--settle-seconds", "2"]
+    assert main(["demo", "--yes", "--history", "off", "--record", str(tmp_path / "r"), *short]) == 0
+    assert not (tmp_path / "state" / "sinsbench" / "writes").exists()
+    assert list((tmp_path / "state" / "sinsbench" / "virtual-writes").glob("block-*.json"))

@@ -450,6 +450,7 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
     sc = load_scenario(args.scenario)
     config = _config(args)  # checked before the virtual block and its link are started
     _check_record(args)
+    _virtual_journal()
     seed = sc.seed if args.seed is None else args.seed
     profile = profile_from_args(args)  # the block's and the host's (default: the shipped SINS-R1)
     speed = 1.0 if args.realtime else None
@@ -526,3 +527,13 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
             soft_wrap=True,
         )
     return _finish(args, out, result)
+
+
+def _virtual_journal() -> None:
+    """This process writes into a virtual block: its write journal is the virtual blocks' folder
+    (:func:`~sinsbench.files.write_journal.journal_dir`), never a real block's of the same identity."""
+    import os
+
+    from sinsbench.files.write_journal import JOURNAL_DIR_ENV, journal_dir
+
+    os.environ[JOURNAL_DIR_ENV] = str(journal_dir(virtual=True))

@@ -94,13 +94,15 @@ class Unreadable:
 Record = Intent | Verified | Unreadable
 
 
-def journal_dir() -> Path:
-    """The folder of the journal files (module doc)."""
+def journal_dir(virtual: bool = False) -> Path:
+    """The folder of the journal files (module doc); ``virtual``: the virtual blocks' folder beside
+    it (a demo's block has a real block's identity, serial 1: its writes never meet a real one's)."""
     env = os.environ.get(JOURNAL_DIR_ENV)
-    if env:
-        return Path(env)
     state = os.environ.get("XDG_STATE_HOME") or str(Path.home() / ".local" / "state")
-    return Path(state) / "sinsbench" / "writes"
+    base = Path(env) if env else Path(state) / "sinsbench" / "writes"
+    if not virtual or base.name in ("virtual", "virtual-writes"):  # already the virtual blocks' own
+        return base
+    return base / "virtual" if env else base.parent / "virtual-writes"
 
 
 class WriteJournal:
