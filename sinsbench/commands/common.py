@@ -573,9 +573,11 @@ def check_writes(link: BlockLink, strict: bool = False) -> dict[str, str] | None
     (:func:`sinsbench.session.write_repair.check_block`; ``strict``, a countdown, also reloads a RAM
     set the tool did not write) and say it on stderr; what was done (``action``, ``message``) or
     None. A block a countdown needs put right that cannot be is refused (:class:`VerifyError`, exit 9),
-    and so is one whose check the link did not let finish (:class:`LinkError`, exit 4)."""
+    and so is one whose check the link did not let finish while a write is pending in the journal
+    (:class:`LinkError`, exit 4; with none pending the countdown goes on and meets the link its own way)."""
     from rich.console import Console
 
+    from sinsbench.files.write_journal import any_pending
     from sinsbench.session.write_repair import RepairAction, check_block
 
     repair = check_block(link, strict=strict)
@@ -584,7 +586,8 @@ def check_writes(link: BlockLink, strict: bool = False) -> dict[str, str] | None
     Console(stderr=True, soft_wrap=True).print(f"write journal: {repair.message}", markup=False, highlight=False)
     if strict and repair.action == RepairAction.FAILED:
         raise VerifyError(f"{repair.message}; the countdown does not start on a block it cannot put right")
-    if strict and repair.action == RepairAction.UNCHECKED:
+    if strict and repair.action == RepairAction.UNCHECKED and any_pending():
+        # the block could not say who it is, and some block's write is still pending: it may be this one's
         raise LinkError(f"{repair.message}; the countdown does not start on a block whose writes it could not check")
     return {"action": str(repair.action), "message": repair.message}
 

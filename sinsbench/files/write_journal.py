@@ -105,6 +105,14 @@ def journal_dir(virtual: bool = False) -> Path:
     return base / "virtual" if env else base.parent / "virtual-writes"
 
 
+def any_pending(folder: Path | None = None) -> bool:
+    """Whether any block's journal in ``folder`` (default :func:`journal_dir`) holds a write not yet
+    verified (pending, or a file that cannot be read): what a check that could not learn which
+    block it is on must assume may be this one."""
+    where = folder if folder is not None else journal_dir()
+    return any(not isinstance(WriteJournal(p).read(), Verified) for p in where.glob("block-*.json"))
+
+
 class WriteJournal:
     """The journal file of one block: :meth:`begin` before its first write, :meth:`verified` once
     the block reads back whole, :meth:`read` when a command opens it."""

@@ -10,7 +10,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from sinsbench.core.coefficients import Corrections
+from sinsbench.core.coefficients import CoefficientSet, Corrections
 from sinsbench.core.units import DEG_PER_H, MG
 from sinsbench.estimators.base import Estimate
 from sinsbench.estimators.dwells import PlanEstimate
@@ -91,7 +91,7 @@ class WriteBack:
                 outcome = write_corrections(link, verdict.to_write, stamp, previous, start)
         except BaseException:  # a second Ctrl-C while the first was being undone: try once more
             if cfg.fold:  # RAM may be part folded: the journal's intent reloads the stored set, apply 0
-                outcome = replace(_repaired(link), interrupted=True)
+                outcome = replace(_repaired(link, ctx.lab), interrupted=True)
             else:
                 outcome = put_back_corrections(link, previous, start, first="interrupted while writing", scale=scale)
                 outcome = replace(outcome, interrupted=True)
@@ -125,7 +125,7 @@ class WriteBack:
 FIRST = "interrupted while folding"
 
 
-def _repaired(link) -> WriteOutcome:
+def _repaired(link, lab: CoefficientSet | None = None) -> WriteOutcome:
     """After an interrupted fold: the block put right by its write journal (:func:`check_block`:
     the pending intent reloads the stored set with apply = 0), never the previous 0x2300 on top of
     a RAM set that may be part folded; what it then holds."""
@@ -138,10 +138,21 @@ def _repaired(link) -> WriteOutcome:
         return WriteOutcome(ok=True, rolled_back=False, message=message, holds=None, holds_set=HeldSet.NEW)
     if repair.action == RepairAction.ROLLED_BACK:
         return WriteOutcome(ok=False, rolled_back=True, message=message, holds=None, holds_set=HeldSet.OLD)
+    if repair.action == RepairAction.CLEAN and lab is not None and _stored_crc(link) == lab.crc32():
+        # nothing pending: RAM is the stored set (the check says so), and the stored set is the lab's
+        return WriteOutcome(ok=False, rolled_back=True, message=message, holds=None, holds_set=HeldSet.OLD)
     held = HeldSet.NONE if repair.action in (RepairAction.RELOADED, RepairAction.RESTARTED) else HeldSet.UNKNOWN
     if held == HeldSet.UNKNOWN:
         message += "; block state unknown: read its set, CRC and 0x2300 before launch"
     return WriteOutcome(ok=False, rolled_back=False, message=message, holds=None, holds_set=held, unverified=True)
+
+
+def _stored_crc(link) -> int | None:
+    """The stored set's CRC-32 (0x2400 sub 3, the identity's), or None when the block cannot say."""
+    try:
+        return int(link.identity().coefficient_crc)
+    except FAILURES:
+        return None
 
 
 def previous_note(previous: tuple[Corrections, int, int] | None) -> str:
