@@ -64,6 +64,7 @@ def lab() -> CoefficientSet:
 import contextlib  # noqa: E402
 import functools  # noqa: E402
 import os  # noqa: E402
+import threading  # noqa: E402
 import time  # noqa: E402
 from collections.abc import Iterator  # noqa: E402
 
@@ -300,6 +301,21 @@ def short_window_when(link, lost) -> None:
 
     link._send_read = wrap(link._send_read, False)
     link._send_write = wrap(link._send_write, True)
+
+
+def ask_in_thread(link, result: dict) -> threading.Thread:
+    """Read 0x2400 sub 2 from ``link`` in a thread of its own (started; joined by the caller):
+    ``result["value"]``, or the exception it raised as ``result["error"]`` for the test to look at."""
+
+    def run() -> None:
+        try:
+            result["value"] = link.read(0x2400, 2)
+        except Exception as exc:  # the test looks at it
+            result["error"] = exc
+
+    t = threading.Thread(target=run, daemon=True)
+    t.start()
+    return t
 
 
 def wait_until(cond, timeout: float = HANG_S, what: str = "the condition", step=None) -> None:

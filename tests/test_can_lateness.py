@@ -5,7 +5,6 @@ the request left. The host's Notifier is starved on purpose by holding its gate
 
 from __future__ import annotations
 
-import threading
 import time
 
 import can
@@ -14,21 +13,9 @@ import pytest
 from sinsbench.drivers.base import NOISY_TRIES, Miss, UnansweredError
 from sinsbench.protocol import abort
 
-from .conftest import NO_REPLY_DUE_S, TEST_REPLY_TIMEOUT_S, open_link, wait_until
+from .conftest import NO_REPLY_DUE_S, TEST_REPLY_TIMEOUT_S, ask_in_thread, open_link, wait_until
 
 WINDOW_S = 0.05  # the ICD's reply window, for tries meant to expire (the reader held or the block dark)
-
-
-def _ask(link, result: dict) -> threading.Thread:
-    def run() -> None:
-        try:
-            result["value"] = link.read(0x2400, 2)
-        except Exception as exc:  # the test looks at it
-            result["error"] = exc
-
-    t = threading.Thread(target=run, daemon=True)
-    t.start()
-    return t
 
 
 def _sdo_replies(link) -> can.BusABC:
@@ -47,7 +34,7 @@ def test_a_reply_received_in_time_is_taken_however_late_the_notifier_hands_it_on
         try:
             result: dict = {}
             with link.notifier_gate:  # the Notifier stops between receives
-                t = _ask(link, result)
+                t = ask_in_thread(link, result)
                 reply = observer.recv(30.0)
                 assert reply is not None, "the block did not answer on the bus"
                 wait_until(lambda: time.monotonic() > link.sdo_client._deadline, what="the window's end")
@@ -67,7 +54,7 @@ def test_a_notifier_starved_past_the_grace_ends_the_request_as_the_hosts_latenes
         link.set_reply_window(WINDOW_S)
         result: dict = {}
         with link.notifier_gate:
-            t = _ask(link, result)
+            t = ask_in_thread(link, result)
             t.join(60.0)
         err = result["error"]
         assert isinstance(err, UnansweredError) and err.code == abort.TIMEOUT

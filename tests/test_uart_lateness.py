@@ -4,28 +4,15 @@ by holding its gate (``UartLink.reader_gate``), not by loading the machine."""
 
 from __future__ import annotations
 
-import threading
 import time
 
 import pytest
 
 from sinsbench.drivers.base import Miss, UnansweredError
 
-from .conftest import NO_REPLY_DUE_S, open_link, wait_until
+from .conftest import NO_REPLY_DUE_S, ask_in_thread, open_link, wait_until
 
 WINDOW_S = 0.05  # the ICD's reply window: each try below expires while the reader is held or the block is dark
-
-
-def _ask(link, result: dict) -> threading.Thread:
-    def run() -> None:
-        try:
-            result["value"] = link.read(0x2400, 2)
-        except Exception as exc:  # the test looks at it
-            result["error"] = exc
-
-    t = threading.Thread(target=run, daemon=True)
-    t.start()
-    return t
 
 
 def _quiet(link) -> None:
@@ -44,7 +31,7 @@ def test_a_reply_the_starved_reader_sees_late_is_taken_and_told_as_the_hosts() -
         before = server.requests
         result: dict = {}
         with link.reader_gate:  # the reader stops between reads
-            t = _ask(link, result)
+            t = ask_in_thread(link, result)
             wait_until(lambda: server.requests > before, what="the block got the request")
             wait_until(lambda: link._port.in_waiting > 0, what="the block's reply on the host's line")
             wait_until(lambda: time.monotonic() > link._deadline, what="the window's end")
@@ -65,7 +52,7 @@ def test_a_reader_starved_past_the_grace_ends_the_request_as_the_hosts_lateness(
         link.set_reply_window(WINDOW_S)
         result: dict = {}
         with link.reader_gate:
-            t = _ask(link, result)
+            t = ask_in_thread(link, result)
             t.join(60.0)
         err = result["error"]
         assert isinstance(err, UnansweredError) and err.code == 0x05040000
