@@ -276,16 +276,6 @@ def at_phase(phase: str, action, events: list):
     return Hook(events), lambda block: box.__setitem__("block", block)
 
 
-def drop_every(step: int, count: int = 60):
-    """Drop one sample in every ``step`` from a few samples ahead of what the block has made."""
-
-    def action(b):
-        with b.lock:
-            b.faults.drop_samples.update(range(b.sample_index + 50, b.sample_index + 50 + step * count, step))
-
-    return action
-
-
 def drop_soon(n: int = 1):
     """Drop ``n`` samples a few samples ahead of what the block has made."""
 
@@ -300,18 +290,17 @@ def drop_soon(n: int = 1):
 def test_a_lost_sample_ends_the_countdown_early_as_a_no_go(kind: str, tmp_path: Path) -> None:
     # where the drop lands depends on how far ahead of the host the block streams (a UART block
     # streams from power-up into the driver's buffer); it is in the session's stream either way
-    events, prepare = at_phase("settle", drop_every(2000), [])
-    # the shipped settle; a sample every 10 s of block time is dropped from the settle on, so the
-    # first the host reads ends the countdown however far its reader lets an unpaced UART block run
-    # ahead (one drop went unseen on a loaded host: the block was past the session's last sample)
+    events, prepare = at_phase("settle", drop_soon(), [])
+    # the shipped settle: where the drop lands in the host's stream is this test's reasoning (with a
+    # 5 s settle the UART drop went unseen and the session was written)
     result, s, held, events = session_run(kind, tmp_path, prepare=prepare, events=events, short_settle=False)
     assert result["status"] == "no-go" and "ended early" in result["message"], result["message"]
     assert "1 samples were lost" in result["message"] and "nothing was written" in result["message"]
     assert held == (ZERO, 0) and result["written"] is None and result["review"]["go"] is False
     assert "write" not in phases(events)
     assert s.view.verdict == "NO-GO" and result["link"]["lost"] == 1
-    full = (2 + 12 + 3 * 12) * 200
-    assert s.stream.index < full  # the countdown did not run to its end
+    full = (20 + 12 + 3 * 12) * 200  # the shipped settle (two 10 s windows), the alignment, three stages
+    assert s.stream.index < full  # the countdown did not run to its end (a UART block may be far ahead)
     if kind.startswith("can"):  # no buffer ahead of the host: the drop lands within the stage it was made in
         assert "stage 3" not in phases(events)
         assert s.stream.index < full - 12 * 200  # at least a whole stage less than the full countdown
