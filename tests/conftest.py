@@ -318,6 +318,15 @@ def ask_in_thread(link, result: dict) -> threading.Thread:
     return t
 
 
+def assert_taken_first_as_host_late(link, result: dict, expected: object) -> None:
+    """What :func:`ask_in_thread` got is ``expected``, taken on the first try: no time-out, retry or
+    late reply, no try missed, one reply the host's reader saw late (its lateness measured)."""
+    assert result.get("value") == expected and "error" not in result
+    assert link.stats.timeouts == 0 and link.stats.retries == 0 and link.stats.late_replies == 0
+    assert link.tries.host_late_replies == 1 and link.tries.host_late_max_s > 0
+    assert all(n == 0 for n in link.tries.misses.values())
+
+
 def wait_until(cond, timeout: float = HANG_S, what: str = "the condition", step=None) -> None:
     """Wait for ``cond()`` to hold (a condition that never comes fails the test after ``timeout``
     s); ``step()`` runs between polls (reading samples, say), else a short sleep."""

@@ -13,7 +13,14 @@ import pytest
 from sinsbench.drivers.base import NOISY_TRIES, Miss, UnansweredError
 from sinsbench.protocol import abort
 
-from .conftest import NO_REPLY_DUE_S, TEST_REPLY_TIMEOUT_S, ask_in_thread, open_link, wait_until
+from .conftest import (
+    NO_REPLY_DUE_S,
+    TEST_REPLY_TIMEOUT_S,
+    ask_in_thread,
+    assert_taken_first_as_host_late,
+    open_link,
+    wait_until,
+)
 
 WINDOW_S = 0.05  # the ICD's reply window, for tries meant to expire (the reader held or the block dark)
 
@@ -41,10 +48,7 @@ def test_a_reply_received_in_time_is_taken_however_late_the_notifier_hands_it_on
             t.join(30.0)
         finally:
             observer.shutdown()
-        assert result.get("value") == block.read(0x2400, 2) and "error" not in result
-        assert link.stats.timeouts == 0 and link.stats.retries == 0 and link.stats.late_replies == 0
-        assert link.tries.host_late_replies == 1 and link.tries.host_late_max_s > 0
-        assert all(n == 0 for n in link.tries.misses.values())
+        assert_taken_first_as_host_late(link, result, block.read(0x2400, 2))
 
 
 def test_a_notifier_starved_past_the_grace_ends_the_request_as_the_hosts_lateness() -> None:

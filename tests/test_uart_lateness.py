@@ -10,7 +10,7 @@ import pytest
 
 from sinsbench.drivers.base import Miss, UnansweredError
 
-from .conftest import NO_REPLY_DUE_S, ask_in_thread, open_link, wait_until
+from .conftest import NO_REPLY_DUE_S, ask_in_thread, assert_taken_first_as_host_late, open_link, wait_until
 
 WINDOW_S = 0.05  # the ICD's reply window: each try below expires while the reader is held or the block is dark
 
@@ -36,10 +36,7 @@ def test_a_reply_the_starved_reader_sees_late_is_taken_and_told_as_the_hosts() -
             wait_until(lambda: link._port.in_waiting > 0, what="the block's reply on the host's line")
             wait_until(lambda: time.monotonic() > link._deadline, what="the window's end")
         t.join(30.0)
-        assert result.get("value") == block.read(0x2400, 2) and "error" not in result
-        assert link.stats.timeouts == 0 and link.stats.retries == 0 and link.stats.late_replies == 0
-        assert link.tries.host_late_replies == 1 and link.tries.host_late_max_s > 0
-        assert all(n == 0 for n in link.tries.misses.values())
+        assert_taken_first_as_host_late(link, result, block.read(0x2400, 2))
 
 
 def test_a_reader_starved_past_the_grace_ends_the_request_as_the_hosts_lateness() -> None:
