@@ -8,7 +8,7 @@ estimators share (:class:`EstimatorBase`), the per-stage :class:`StageResult` an
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Protocol
+from typing import Any, ClassVar, Protocol, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -292,6 +292,27 @@ class EstimatorBase:
     def begin_dwell(self, dwell: Dwell) -> None:
         """Single-pose: the first dwell only (ValueError "single-pose only" for any later one)."""
         single_pose_only(self.name, dwell)
+
+    @classmethod
+    def on_record(
+        cls,
+        dv_raw: Raw,
+        dth_raw: Raw,
+        dt: float,
+        lab: CoefficientSet,
+        site: Site,
+        align_seconds: float = 60.0,
+        countdown: Countdown | None = None,
+        config: Any = None,
+        temperature_c: Temps = None,
+    ) -> Estimate:
+        """This estimator's answer on a whole still record (raw increments, m/s and rad, shape
+        (n, 3); ``dt`` s): the alignment window of ``align_seconds`` s at its start, then the
+        stages of ``countdown`` (default 3 × 60 s), fed by :func:`run_on_record`; ``config`` the
+        estimator's own parameters (None: its defaults), ``temperature_c`` per sample, °C (None:
+        not carried)."""
+        est = cast("Estimator", cls(lab, site, dt, countdown, config))  # a subclass completes the interface
+        return run_on_record(est, dv_raw, dth_raw, align_seconds, temperature_c)
 
 
 def run_on_record(

@@ -12,13 +12,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sinsbench.core.alignment import GYRO_DRIFT_PRIOR
-from sinsbench.core.coefficients import CoefficientSet, Corrections
-from sinsbench.core.countdown import Countdown
+from sinsbench.core.coefficients import Corrections
 from sinsbench.core.fitting import Fit, fit_random_walk
 from sinsbench.core.navigation import navigate
 from sinsbench.core.observability import DEFAULT_TOLERANCE_RAD, still_pose
-from sinsbench.core.site import Site
-from sinsbench.estimators.base import Estimate, EstimatorBase, Raw, StageFit, StageResult, Temps, run_on_record
+from sinsbench.estimators.base import Estimate, EstimatorBase, Raw, StageFit, StageResult, Temps
 
 CHUNK_SAMPLES = 2**16
 """Samples a stage is navigated in at a time (:meth:`PaperEstimator._histories`): a 60 s stage at
@@ -184,25 +182,6 @@ class PaperEstimator(EstimatorBase):
         )
 
 
-def estimate_paper(
-    dv_raw: NDArray[np.float64],
-    dth_raw: NDArray[np.float64],
-    dt: float,
-    lab: CoefficientSet,
-    site: Site,
-    align_seconds: float = 60.0,
-    countdown: Countdown | None = None,
-    config: PaperConfig | None = None,
-) -> Estimate:
-    """Run the whole pre-launch estimate on a still record: alignment window, then the stages.
-
-    Args:
-        dv_raw, dth_raw: raw increments (counts × LSB), m/s and rad, shape (n, 3).
-        dt: sample time, s.
-        lab: the coefficient set stored in the block.
-        site: the launch site.
-        align_seconds: length of the alignment window at the start of the record, s.
-        countdown: the stages' shape (default 3 × 60 s, marks every 6 s).
-        config: the estimator's other parameters.
-    """
-    return run_on_record(PaperEstimator(lab, site, dt, countdown, config), dv_raw, dth_raw, align_seconds)
+estimate_paper = PaperEstimator.on_record
+"""The paper's pre-launch estimate over a whole still record (:meth:`EstimatorBase.on_record`:
+the alignment window, ``align_seconds`` s, then the stages of ``countdown``, default 3 × 60 s)."""

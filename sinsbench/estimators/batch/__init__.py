@@ -20,34 +20,14 @@ from sinsbench.estimators.batch.config import (
 )
 from sinsbench.estimators.batch.estimator import BatchEstimator, estimate_batch, solve
 from sinsbench.estimators.batch.filter import INNOVATION_BURN_IN, _Filter, _ldl_solve
-from sinsbench.estimators.batch.hypotheses import (
-    GAUSS_MARKOV_SIGMAS,
-    GAUSS_MARKOV_TAUS,
-    MOTION_COL,
-    MOTION_DECISIVE,
-    RAMP_HORIZONTAL_SIGMA,
-    RAMP_RATE_WALKS,
-    RAMP_VERTICAL_SIGMA,
-    RANDOM_WALK_GRID,
-    SPEC_STEADY_PRIOR,
-    STEADY_PRIOR,
-    STILL_PRIOR,
-    SWAY_SIGMA,
-    THERMAL_GYRO_SIGMA,
-    THERMAL_HORIZONTAL_SIGMA,
-    THERMAL_MIN_CHANGE_C,
-    THERMAL_VERTICAL_SIGMA,
-    WALK_MIN_BLOCKS,
-    mixture,
-    steady_prior,
-    still_weight,
-    walk_grid,
-    walk_prior,
-    walk_weights,
-    wander_evidence,
-    wander_weights,
+
+from sinsbench.estimators.batch.hypotheses import (  # isort: skip  (a list of names, packed as __all__ below)
+    GAUSS_MARKOV_SIGMAS, GAUSS_MARKOV_TAUS, MOTION_COL, MOTION_DECISIVE, RAMP_HORIZONTAL_SIGMA, RAMP_RATE_WALKS,
+    RAMP_VERTICAL_SIGMA, RANDOM_WALK_GRID, SPEC_STEADY_PRIOR, STEADY_PRIOR, STILL_PRIOR, SWAY_SIGMA,
+    THERMAL_GYRO_SIGMA, THERMAL_HORIZONTAL_SIGMA, THERMAL_MIN_CHANGE_C, THERMAL_VERTICAL_SIGMA, WALK_MIN_BLOCKS,
+    mixture, steady_prior, still_weight, walk_grid, walk_prior, walk_weights, wander_evidence, wander_weights,
     with_motion,
-)
+)  # fmt: skip
 from sinsbench.estimators.batch.solution import UP_SNAP_COS, BatchSolution, NoiseFigures, estimate_from_solution
 
 __all__ = [

@@ -10,10 +10,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sinsbench.core.alignment import GyroPrior, align
-from sinsbench.core.coefficients import CoefficientSet
-from sinsbench.core.countdown import Countdown
 from sinsbench.core.site import Site
-from sinsbench.estimators.base import Estimate, EstimatorBase, Raw, StageResult, Temps, run_on_record
+from sinsbench.estimators.base import Estimate, EstimatorBase, Raw, StageResult, Temps
 from sinsbench.estimators.batch.accumulator import _Accumulator
 from sinsbench.estimators.batch.config import BatchConfig
 from sinsbench.estimators.batch.solution import BatchSolution, estimate_from_solution
@@ -127,19 +125,6 @@ class BatchEstimator(EstimatorBase):
         return est if check is None else replace(est, history_prior=check.to_dict())
 
 
-def estimate_batch(
-    dv_raw: NDArray[np.float64],
-    dth_raw: NDArray[np.float64],
-    dt: float,
-    lab: CoefficientSet,
-    site: Site,
-    align_seconds: float = 60.0,
-    countdown: Countdown | None = None,
-    config: BatchConfig | None = None,
-    temperature_c: NDArray[np.float64] | None = None,
-) -> Estimate:
-    """The batch estimate over a whole record (alignment window, ``align_seconds`` s, plus the
-    stages of ``countdown``); ``temperature_c`` per sample, °C (None: not carried)."""
-    return run_on_record(
-        BatchEstimator(lab, site, dt, countdown, config), dv_raw, dth_raw, align_seconds, temperature_c
-    )
+estimate_batch = BatchEstimator.on_record
+"""The batch estimate over a whole record (:meth:`EstimatorBase.on_record`: the alignment window,
+``align_seconds`` s, then the stages of ``countdown``; ``temperature_c`` per sample, °C)."""
