@@ -24,19 +24,9 @@ import numpy as np
 from sinsbench.core.coefficients import ACCEL_SUBS, CORRECTION_SUBS, GYRO_SUBS, CoefficientSet, Corrections
 from sinsbench.link import BlockIdentity, BlockLink, LinkAddress, LinkError, LinkStats
 from sinsbench.protocol import abort
+from sinsbench.protocol import od as cia301
 from sinsbench.protocol.abort import NoReplyError, ParameterError
-from sinsbench.protocol.od import (
-    DEVICE_NAME,
-    PRODUCT_CODE,
-    RESTORE,
-    RESTORE_SIGNATURE,
-    REVISION_NUMBER,
-    SERIAL_NUMBER,
-    STORE,
-    STORE_SIGNATURE,
-    VENDOR_ID,
-    ObjectDictionary,
-)
+from sinsbench.protocol.od import ObjectDictionary
 
 __all__ = [
     "HOST_GRACE_S",
@@ -236,7 +226,7 @@ class RetryingLink(BlockLink):
         """Write wire bytes as they are (no encoding: a wrong length reaches the block)."""
         entry = self.od.entry(index, sub)
         o = self.od.objects
-        is_store = (index, sub) == STORE and data == entry.encode(STORE_SIGNATURE)
+        is_store = (index, sub) == cia301.STORE and data == entry.encode(cia301.STORE_SIGNATURE)
         with self._request:
             before = (self._read_once(*o.revision)[1], self._read_once(*o.power_on)[1]) if is_store else None
             tries = _Tries(self.retries)
@@ -246,7 +236,7 @@ class RetryingLink(BlockLink):
                     if is_store:
                         if self._store_landed(before):
                             return
-                    elif "r" in entry.access and (index, sub) != RESTORE:
+                    elif "r" in entry.access and (index, sub) != cia301.RESTORE:
                         ok, now = self._read_once(index, sub)
                         if ok and entry.encode(now) == data:
                             return
@@ -279,14 +269,14 @@ class RetryingLink(BlockLink):
         ok_p, power = self._read_once(*self.od.objects.power_on)
         if before is None or not (ok_r and ok_p):
             raise NoReplyError(
-                *STORE,
+                *cia301.STORE,
                 "the store was not confirmed and the block does not "
                 "answer: read the coefficient record back before trusting either set",
             )
         if power != before[1]:
             raise ParameterError(
                 abort.GENERAL,
-                *STORE,
+                *cia301.STORE,
                 f"the block restarted during the store (revision "
                 f"{revision}, was {before[0]}): what it held in RAM is gone; verify the stored set",
             )
@@ -294,21 +284,21 @@ class RetryingLink(BlockLink):
 
     def store(self) -> None:
         """Store all parameters (0x1010 sub 1, "save"); pre-operational only."""
-        self.write(*STORE, STORE_SIGNATURE)
+        self.write(*cia301.STORE, cia301.STORE_SIGNATURE)
 
     def restore(self) -> None:
         """Restore the lab coefficients (0x1011 sub 1, "load"); pre-operational only."""
-        self.write(*RESTORE, RESTORE_SIGNATURE)
+        self.write(*cia301.RESTORE, cia301.RESTORE_SIGNATURE)
 
     def identity(self) -> BlockIdentity:
         """Read the block's identity, sampling and coefficient record."""
         r, o = self.read, self.od.objects
         return BlockIdentity(
-            name=str(r(DEVICE_NAME, 0)),
-            vendor_id=r(*VENDOR_ID),
-            product_code=r(*PRODUCT_CODE),
-            revision=r(*REVISION_NUMBER),
-            serial=r(*SERIAL_NUMBER),
+            name=str(r(cia301.DEVICE_NAME, 0)),
+            vendor_id=r(*cia301.VENDOR_ID),
+            product_code=r(*cia301.PRODUCT_CODE),
+            revision=r(*cia301.REVISION_NUMBER),
+            serial=r(*cia301.SERIAL_NUMBER),
             rate_hz=r(*o.rate),
             dv_lsb=r(*o.dv_lsb),
             dth_lsb=r(*o.dth_lsb),

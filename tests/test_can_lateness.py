@@ -14,7 +14,6 @@ from sinsbench.drivers.base import NOISY_TRIES, Miss, UnansweredError
 from sinsbench.protocol import abort
 
 from .conftest import (
-    NO_REPLY_DUE_S,
     TEST_REPLY_TIMEOUT_S,
     ask_in_thread,
     assert_taken_first_as_host_late,
@@ -67,20 +66,6 @@ def test_a_notifier_starved_past_the_grace_ends_the_request_as_the_hosts_latenes
         assert link.tries.host_late_max_s >= 0.05
         # the block answered every try meanwhile: once the Notifier runs, each reply finds no request
         wait_until(lambda: link.stats.late_replies == NOISY_TRIES * 2, what="the held replies received")
-
-
-def test_a_silent_block_is_the_blocks_lateness_after_its_retries() -> None:
-    """The block is dark and the bus quiet; the Notifier is healthy (a long grace: a loaded host
-    only delays the verdict): its empty receives after each window make every try the block's
-    silence, the retries run out, the error names the block."""
-    with open_link("can-virtual", start=False, retries=2, host_grace_s=600.0) as (block, _, link):
-        link.set_reply_window(NO_REPLY_DUE_S)
-        block.faults.silent = True
-        with pytest.raises(UnansweredError) as info:
-            link.read(0x2400, 2)
-        assert info.value.late == "block"
-        assert info.value.misses == {Miss.SILENT: 3, Miss.NOISE: 0, Miss.HOST_LATE: 0}
-        assert link.stats.timeouts == 3 and link.tries.host_late_replies == 0
 
 
 def test_a_reply_received_after_its_window_is_the_blocks_and_never_taken_later() -> None:

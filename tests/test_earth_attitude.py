@@ -8,16 +8,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from sinsbench.core import attitude as att
 from sinsbench.core.attitude import (
     parse_axis,
     prefix_products,
-    quat_conjugate,
-    quat_from_matrix,
-    quat_from_rotvec,
-    quat_multiply,
-    quat_normalize,
-    quat_to_matrix,
-    quat_to_rotvec,
     rotation_matrix,
     rotation_vector,
     tangent_from_up_and_reference,
@@ -63,20 +57,20 @@ def test_the_rotations_are_scipys_numbers(scale: float) -> None:
     phi, other = rng.normal(size=(2, 500, 3)) * scale
     r, r2 = Rotation.from_rotvec(phi), Rotation.from_rotvec(other)
     xyzw = r.as_quat()
-    assert np.array_equal(quat_from_rotvec(phi), np.roll(xyzw, 1, axis=-1))
+    assert np.array_equal(att.quat_from_rotvec(phi), np.roll(xyzw, 1, axis=-1))
     assert np.array_equal(rotation_matrix(phi), r.as_matrix())
     assert all(np.array_equal(rotation_matrix(p), m) for p, m in zip(phi[:50], r.as_matrix()[:50], strict=True))
     M = r.as_matrix()
-    assert np.array_equal(quat_from_matrix(M), np.roll(Rotation.from_matrix(M).as_quat(), 1, axis=-1))
+    assert np.array_equal(att.quat_from_matrix(M), np.roll(Rotation.from_matrix(M).as_quat(), 1, axis=-1))
     assert all(
         np.array_equal(rotation_vector(m), v)
         for m, v in zip(M[:50], Rotation.from_matrix(M[:50]).as_rotvec(), strict=True)
     )
-    composed = quat_normalize(quat_multiply(quat_from_rotvec(phi), quat_from_rotvec(other)))
+    composed = att.quat_normalize(att.quat_multiply(att.quat_from_rotvec(phi), att.quat_from_rotvec(other)))
     assert np.array_equal(composed, np.roll((r * r2).as_quat(), 1, axis=-1))
-    assert np.array_equal(quat_to_matrix(composed), (r * r2).as_matrix())
+    assert np.array_equal(att.quat_to_matrix(composed), (r * r2).as_matrix())
     assert np.allclose(rotation_vector(M), Rotation.from_matrix(M).as_rotvec(), rtol=0, atol=4 * np.spacing(scale))
-    back = quat_to_rotvec(quat_multiply(quat_conjugate(composed), composed))  # q* q is the identity
+    back = att.quat_to_rotvec(att.quat_multiply(att.quat_conjugate(composed), composed))  # q* q is the identity
     assert np.allclose(back, 0.0, atol=1e-15)
 
 

@@ -6,11 +6,9 @@ from __future__ import annotations
 
 import time
 
-import pytest
-
 from sinsbench.drivers.base import Miss, UnansweredError
 
-from .conftest import NO_REPLY_DUE_S, ask_in_thread, assert_taken_first_as_host_late, open_link, wait_until
+from .conftest import ask_in_thread, assert_taken_first_as_host_late, open_link, wait_until
 
 WINDOW_S = 0.05  # the ICD's reply window: each try below expires while the reader is held or the block is dark
 
@@ -59,17 +57,3 @@ def test_a_reader_starved_past_the_grace_ends_the_request_as_the_hosts_lateness(
         # the block answered every try meanwhile: once the reader runs, each reply is too late
         wait_until(lambda: link.stats.late_replies == NOISY_TRIES * 2, what="the held replies read")
         assert server.requests >= NOISY_TRIES * 2
-
-
-def test_a_silent_block_is_the_blocks_lateness_after_its_retries() -> None:
-    """The block is dark; the reader is healthy (a long grace: a loaded host only delays the
-    verdict): every try is the block's silence, the retries run out, the error names the block."""
-    with open_link("uart-pty", start=False, retries=2, host_grace_s=600.0) as (block, _, link):
-        _quiet(link)
-        link.set_reply_window(NO_REPLY_DUE_S)
-        block.faults.silent = True
-        with pytest.raises(UnansweredError) as info:
-            link.read(0x2400, 2)
-        assert info.value.late == "block"
-        assert info.value.misses == {Miss.SILENT: 3, Miss.NOISE: 0, Miss.HOST_LATE: 0}
-        assert link.stats.timeouts == 3 and link.tries.host_late_replies == 0

@@ -29,7 +29,7 @@ from sinsbench.session.writeback import (
     write_corrections,
 )
 
-from .test_write_journal_repair import NEW, NEW_STAMP, _other_set, bench, f32, fresh, scaled, values
+from .test_write_journal_repair import NEW, NEW_STAMP, CountedWrites, _other_set, bench, f32, fresh, scaled, values
 
 __all__ = ["bench"]  # the module's fixture: the virtual block on each link
 
@@ -50,30 +50,19 @@ class StoreFailsOnce:
         self._link.store()
 
 
-class Interrupts:
+class Interrupts(CountedWrites):
     """The host's link where the writes numbered in ``at`` (0x1010 and 0x1011 count as writes)
     raise what ``at`` names instead of reaching the block."""
 
     def __init__(self, link, at: dict[int, BaseException]) -> None:
-        self._link, self.at, self.n = link, at, 0
-
-    def __getattr__(self, name):
-        return getattr(self._link, name)
+        super().__init__(link)
+        self.at, self.n = at, 0
 
     def _counted(self, fn, *args) -> None:
         self.n += 1
         if self.n in self.at:
             raise self.at[self.n]
         fn(*args)
-
-    def write(self, index, sub, value) -> None:
-        self._counted(self._link.write, index, sub, value)
-
-    def store(self) -> None:
-        self._counted(self._link.store)
-
-    def restore(self) -> None:
-        self._counted(self._link.restore)
 
 
 def _held(block) -> list[float | int]:

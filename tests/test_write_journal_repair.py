@@ -61,13 +61,37 @@ class HostDied(BaseException):
     """The host's process ends here: nothing it would still send reaches the block."""
 
 
-class Dying:
-    """The host's link, dead from its k-th write on (that write reaches the block; 0x1010 store and
-    0x1011 restore count as writes): every call after it raises :class:`HostDied`, which no
-    ``except`` of the write-back takes for a failure it can recover from."""
+class CountedWrites:
+    """The host's link whose every write (0x1010 store and 0x1011 restore count as writes) goes
+    through :meth:`_counted`, where a subclass decides what becomes of it; the rest is the link's."""
+
+    def __init__(self, link) -> None:
+        self._link = link
+
+    def __getattr__(self, name):
+        return getattr(self._link, name)
+
+    def _counted(self, fn, *args) -> None:
+        fn(*args)
+
+    def write(self, index, sub, value) -> None:
+        self._counted(self._link.write, index, sub, value)
+
+    def store(self) -> None:
+        self._counted(self._link.store)
+
+    def restore(self) -> None:
+        self._counted(self._link.restore)
+
+
+class Dying(CountedWrites):
+    """The host's link, dead from its k-th write on (that write reaches the block): every call
+    after it raises :class:`HostDied`, which no ``except`` of the write-back takes for a failure
+    it can recover from."""
 
     def __init__(self, link, k: int) -> None:
-        self._link, self._k, self.n, self.dead = link, k, 0, False
+        super().__init__(link)
+        self._k, self.n, self.dead = k, 0, False
 
     def __getattr__(self, name):
         if self.dead:
@@ -87,15 +111,6 @@ class Dying:
         if self.dead:
             raise HostDied
         return self._link.read(index, sub)
-
-    def write(self, index, sub, value) -> None:
-        self._counted(self._link.write, index, sub, value)
-
-    def store(self) -> None:
-        self._counted(self._link.store)
-
-    def restore(self) -> None:
-        self._counted(self._link.restore)
 
 
 @pytest.fixture(scope="module", params=KINDS)

@@ -129,7 +129,9 @@ def run(args: argparse.Namespace, out: Console) -> int:
             cov = est.covariance if est.covariance is not None else np.diag(sig6**2)
             cov = np.where(np.outer(obs, obs), cov, 0.0)  # terms written as 0 carry no uncertainty
             nav["corrections 1σ"] = radial_error_sigma(
-                rec.dv_raw, rec.dth_raw, rec.dt, sc.spec.lab, sc.spec.site, written, cov, end, nav_s
+                lambda c: stationary_navigation(rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site, c, end, nav_s),
+                written,
+                cov,
             )
             z = (np.r_[c.f_b, c.g_b] - np.r_[tr.f_b, tr.g_b]) / np.where(sig6 > 0, sig6, np.inf)
             vib = any(v.start_s < end + nav_s and v.start_s + v.duration_s > end for v in sc.spec.vibrations)

@@ -7,6 +7,8 @@ would), then navigate and report the radial position error.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -52,16 +54,7 @@ def stationary_navigation(
 
 
 def radial_error_sigma(
-    dv_raw: NDArray[np.float64],
-    dth_raw: NDArray[np.float64],
-    dt: float,
-    lab: CoefficientSet,
-    site: Site,
-    corrections: Corrections,
-    covariance: NDArray[np.float64],
-    nav_start_s: float,
-    nav_seconds: float,
-    align_seconds: float = 60.0,
+    navigation: Callable[[Corrections], NavSolution], corrections: Corrections, covariance: NDArray[np.float64]
 ) -> float:
     """1σ of the final radial error that the corrections' own uncertainty gives, m.
 
@@ -70,13 +63,12 @@ def radial_error_sigma(
     step its 1σ), projected on the error's direction and combined with ``covariance``.
 
     Args:
+        navigation: the navigation with given corrections (such as :func:`stationary_navigation`
+            on one record and its windows, the corrections its only argument).
         corrections: the corrections navigated with (terms written as 0 carry no uncertainty).
         covariance: 6 × 6 covariance of ``[f_b (m/s²), g_b (rad/s)]``; zero rows for terms fixed at 0.
-        The rest as :func:`stationary_navigation`.
     """
-    base = stationary_navigation(
-        dv_raw, dth_raw, dt, lab, site, corrections, nav_start_s, nav_seconds, align_seconds
-    ).p_t[-1]
+    base = navigation(corrections).p_t[-1]
     norm = float(np.linalg.norm(base))
     if norm == 0.0:
         return 0.0
@@ -88,8 +80,6 @@ def radial_error_sigma(
     for i in np.flatnonzero(sig > 0):
         x = x0.copy()
         x[i] += sig[i]
-        p = stationary_navigation(
-            dv_raw, dth_raw, dt, lab, site, Corrections(x[:3], x[3:]), nav_start_s, nav_seconds, align_seconds
-        ).p_t[-1]
+        p = navigation(Corrections(x[:3], x[3:])).p_t[-1]
         grad[i] = float(u @ (p - base)) / sig[i]
     return float(np.sqrt(max(grad @ cov @ grad, 0.0)))

@@ -18,7 +18,7 @@ by the record when it writes ``result.json``). The command's output (``--json``)
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -65,6 +65,13 @@ def _corrections(d: dict[str, Any]) -> Corrections:
     return Corrections(_floats(d["f_b_m_s2"]), _floats(d["g_b_rad_s"]))
 
 
+def _fields(obj: Any, names: Any = None) -> dict[str, Any]:
+    """``obj``'s attributes named as the fields of the dataclass ``names`` (default: ``obj``'s
+    own), in their order: a result whose keys are its fields, or one taken from an object that
+    has the same names."""
+    return {f.name: getattr(obj, f.name) for f in fields(names if names is not None else obj)}
+
+
 @dataclass(frozen=True)
 class LinkCounts:
     """What the link counted over the whole connection (``link``): samples, lost samples, bad
@@ -86,34 +93,10 @@ class LinkCounts:
     @classmethod
     def from_stats(cls, st: Any) -> LinkCounts:
         """From a link's ``stats`` (:class:`drivers.base.LinkStats`)."""
-        return cls(
-            st.samples,
-            st.lost,
-            st.bad_frames,
-            st.resyncs,
-            st.garbage_bytes,
-            st.timeouts,
-            st.retries,
-            [list(e[:2]) for e in st.emcy],
-            st.heartbeat_lost,
-            st.duplicates,
-            st.reordered,
-        )
+        return cls(**{**_fields(st, cls), "emcy": [list(e[:2]) for e in st.emcy]})
 
     def to_dict(self) -> dict[str, Any]:
-        return {
-            "samples": self.samples,
-            "lost": self.lost,
-            "bad_frames": self.bad_frames,
-            "resyncs": self.resyncs,
-            "garbage_bytes": self.garbage_bytes,
-            "timeouts": self.timeouts,
-            "retries": self.retries,
-            "emcy": self.emcy,
-            "heartbeat_lost": self.heartbeat_lost,
-            "duplicates": self.duplicates,
-            "reordered": self.reordered,
-        }
+        return _fields(self)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> LinkCounts:
@@ -294,26 +277,10 @@ class AlignmentResult:
 
     @classmethod
     def from_alignment(cls, al: Alignment) -> AlignmentResult:
-        return cls(
-            al.method,
-            al.azimuth_rad,
-            al.azimuth_sigma_rad,
-            al.azimuth_noise_sigma_rad,
-            al.gyro_drift_prior_rad_s,
-            al.up_b,
-            al.C_bt,
-        )
+        return cls(**_fields(al, cls))
 
     def to_dict(self) -> dict[str, Any]:
-        return {
-            "method": self.method,
-            "azimuth_rad": self.azimuth_rad,
-            "azimuth_sigma_rad": self.azimuth_sigma_rad,
-            "azimuth_noise_sigma_rad": self.azimuth_noise_sigma_rad,
-            "gyro_drift_prior_rad_s": self.gyro_drift_prior_rad_s,
-            "up_b": self.up_b,
-            "C_bt": self.C_bt,
-        }
+        return _fields(self)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> AlignmentResult:
