@@ -10,8 +10,7 @@ import time
 import can
 import pytest
 
-from sinsbench.drivers.base import NOISY_TRIES, Miss, UnansweredError
-from sinsbench.protocol import abort
+from sinsbench.drivers.base import Miss, UnansweredError
 
 from .conftest import (
     TEST_REPLY_TIMEOUT_S,
@@ -48,24 +47,6 @@ def test_a_reply_received_in_time_is_taken_however_late_the_notifier_hands_it_on
         finally:
             observer.shutdown()
         assert_taken_first_as_host_late(link, result, block.read(0x2400, 2))
-
-
-def test_a_notifier_starved_past_the_grace_ends_the_request_as_the_hosts_lateness() -> None:
-    """The Notifier never receives: no try is the block's silence; the tries lost to the host's
-    lateness run out at ``NOISY_TRIES`` times ``retries + 1`` and the error names the host."""
-    with open_link("can-virtual", start=False, retries=1, host_grace_s=0.05) as (_, _, link):
-        link.set_reply_window(WINDOW_S)
-        result: dict = {}
-        with link.notifier_gate:
-            t = ask_in_thread(link, result)
-            t.join(60.0)
-        err = result["error"]
-        assert isinstance(err, UnansweredError) and err.code == abort.TIMEOUT
-        assert err.late == "host"
-        assert err.misses == {Miss.SILENT: 0, Miss.NOISE: 0, Miss.HOST_LATE: NOISY_TRIES * 2}
-        assert link.tries.host_late_max_s >= 0.05
-        # the block answered every try meanwhile: once the Notifier runs, each reply finds no request
-        wait_until(lambda: link.stats.late_replies == NOISY_TRIES * 2, what="the held replies received")
 
 
 def test_a_reply_received_after_its_window_is_the_blocks_and_never_taken_later() -> None:

@@ -27,11 +27,11 @@ from sinsbench.core.units import DEG, DEG_PER_H, MG
 from sinsbench.files.device_profile import load_profile
 from sinsbench.protocol.samples import STATUS_GYRO_FAULT
 from sinsbench.session.review import Item, Review
-from sinsbench.session.runner import ConfirmState, LiveView, Session, SessionConfig
+from sinsbench.session.runner import ConfirmState, LiveView, Session
 from sinsbench.sim.scenarios import load_scenario
 
-from .conftest import open_link, recording, short_settle_args, short_settle_profile, wait_until
-from .test_session import SHORT, ZERO
+from .conftest import open_link, short_settle_args, short_settle_profile, wait_until
+from .test_session import SHORT, ZERO, run
 
 IDENT = {"name": "SINS-R1", "serial": 7, "coefficient_revision": 3, "coefficient_crc": 0xABCD, "rate_hz": 200}
 
@@ -218,44 +218,24 @@ def test_the_bus_load_says_an_unpaced_virtual_bus_and_is_red_over_the_budget() -
 
 
 # --- sessions through the real links ---------------------------------------------------------
-def session_run(
-    kind: str,
-    tmp_path: Path,
-    config: SessionConfig = SHORT,
-    profile=None,
-    spec=None,
-    site: Site | None = None,
-    setup=None,
-    confirm=None,
-    wrap=None,
-    events: list | None = None,
-    prepare=None,
-    short_settle=True,
-):
-    """One session on ``kind``: (result, session, what 0x2300 holds afterwards, events).
-    ``short_settle`` (the default here: no test of this helper is of the settle's length): ~5 s of
-    settle instead of 20 s (conftest's ``short_settle_profile``)."""
+def session_run(kind: str, tmp_path: Path, events: list | None = None, confirm=None, short_settle=True, **run_kw):
+    """One session on ``kind`` through test_session's :func:`run` (``run_kw`` its arguments, such as
+    ``config``, ``profile``, ``site``, ``prepare``): (result, session, what 0x2300 holds afterwards,
+    events). ``confirm(session, review)`` answers the prompt. ``short_settle`` (the default here:
+    no test of this helper is of the settle's length): ~5 s of settle instead of 20 s."""
     events = [] if events is None else events
-    spec = spec or load_scenario("quiet").spec
-    with open_link(kind, start=False, spec=spec, setup=setup) as (block, _server, link):
-        if prepare is not None:
-            prepare(block)
-        record = recording(link, kind, tmp_path / f"rec-{kind}")
-        s = Session(
-            wrap(link) if wrap else link,
-            short_settle_profile(profile) if short_settle else profile or load_profile(),
-            site or spec.site,
-            config,
-            record,
-            on_event=events.append,
-            link_info={"kind": kind},
-        )
+    sessions: list[Session] = []
+
+    def started(s: Session) -> None:
+        sessions.append(s)
         if confirm is not None:
             s.confirm = lambda review: confirm(s, review)
-        result = s.run().to_dict()
-        record.close()
-        held = (list(block.prelaunch), block.apply)
-    return result, s, held, events
+
+    result, _block, _folder, held = run(
+        kind, tmp_path, on_event=events.append, short_settle=short_settle, link_info={"kind": kind},
+        on_session=started, **run_kw,
+    )  # fmt: skip
+    return result, sessions[0], held, events
 
 
 def phases(events: list) -> list[str]:

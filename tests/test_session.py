@@ -46,27 +46,33 @@ def run(
     setup=None,
     link_kw=None,
     short_settle=False,
+    site=None,
+    link_info=None,
+    on_session=None,
 ):
-    """One session on ``kind``; returns (result, block, record folder). ``short_settle``: the
-    profile's motion and temperature-rate windows the shortest allowed (conftest's ``SHORT_SETTLE``):
-    the settle waits ~5 s of still data instead of 20 s, for tests whose point is not the settle."""
+    """One session on ``kind``; returns (result, block, record folder, what 0x2300 holds afterwards).
+    ``short_settle``: the profile's motion and temperature-rate windows the shortest allowed
+    (conftest's ``SHORT_SETTLE``): the settle waits ~5 s of still data instead of 20 s, for tests
+    whose point is not the settle. ``site``: default the scenario's; ``on_session``: given the
+    session before it runs."""
     folder = tmp_path / f"rec-{kind}"
     with open_link(kind, start=False, spec=spec, setup=setup, **(link_kw or {})) as (block, _server, link):
         if prepare is not None:
             prepare(block)
         record = recording(link, kind, folder)
-        site = (spec or load_scenario("quiet").spec).site
         target = wrap(link) if wrap is not None else link
         s = Session(
             target,
             short_settle_profile(profile) if short_settle else profile or load_profile(),
-            site,
+            site or (spec or load_scenario("quiet").spec).site,
             config,
             record,
             on_event=on_event,
             confirm=confirm,
-            link_info={"kind": "uart" if kind.startswith("uart") else "canopen"},
+            link_info=link_info or {"kind": "uart" if kind.startswith("uart") else "canopen"},
         )
+        if on_session is not None:
+            on_session(s)
         result = s.run().to_dict()
         record.close()
         held = list(block.prelaunch), block.apply

@@ -132,6 +132,17 @@ class Entry:
             )
 
 
+class _Address:
+    """One sub of one of :class:`ObjectMap`'s objects, read on a map as its ``(index, sub)``:
+    ``_Address("record", 2)`` on a map ``o`` is ``(o.record, 2)``."""
+
+    def __init__(self, key: str, sub: int) -> None:
+        self.key, self.sub = key, sub
+
+    def __get__(self, objects: ObjectMap, owner: type | None = None) -> tuple[int, int]:
+        return (getattr(objects, self.key), self.sub)
+
+
 @dataclass(frozen=True)
 class ObjectMap:
     """The manufacturer objects of the ICD's dictionary (§2) by what they hold. Their indices are
@@ -169,53 +180,12 @@ class ObjectMap:
         """(key, index) of the objects an EDS must describe (all but the UART-only stream state)."""
         return tuple((k, getattr(self, k)) for k in self.KEYS if k != "stream")
 
-    @property
-    def rate(self) -> tuple[int, int]:
-        return (self.sampling, 1)
-
-    @property
-    def dv_lsb(self) -> tuple[int, int]:
-        return (self.sampling, 2)
-
-    @property
-    def dth_lsb(self) -> tuple[int, int]:
-        return (self.sampling, 3)
-
-    @property
-    def stream_state(self) -> tuple[int, int]:
-        return (self.stream, 0)
-
-    @property
-    def status_word(self) -> tuple[int, int]:
-        return (self.sample, self.STATUS_SUB)
-
-    @property
-    def temperature_value(self) -> tuple[int, int]:
-        return (self.temperature, 0)
-
-    @property
-    def stamp(self) -> tuple[int, int]:
-        return (self.corrections, self.STAMP_SUB)
-
-    @property
-    def apply(self) -> tuple[int, int]:
-        return (self.corrections, self.APPLY_SUB)
-
-    @property
-    def lab_date(self) -> tuple[int, int]:
-        return (self.record, 1)
-
-    @property
-    def revision(self) -> tuple[int, int]:
-        return (self.record, 2)
-
-    @property
-    def crc(self) -> tuple[int, int]:
-        return (self.record, 3)
-
-    @property
-    def power_on(self) -> tuple[int, int]:
-        return (self.record, 4)
+    rate, dv_lsb, dth_lsb = (_Address("sampling", sub) for sub in (1, 2, 3))
+    stream_state = _Address("stream", 0)
+    status_word = _Address("sample", STATUS_SUB)
+    temperature_value = _Address("temperature", 0)
+    stamp, apply = (_Address("corrections", sub) for sub in (STAMP_SUB, APPLY_SUB))
+    lab_date, revision, crc, power_on = (_Address("record", sub) for sub in (1, 2, 3, 4))
 
 
 @dataclass(frozen=True)

@@ -72,6 +72,11 @@ def _fields(obj: Any, names: Any = None) -> dict[str, Any]:
     return {f.name: getattr(obj, f.name) for f in fields(names if names is not None else obj)}
 
 
+def _keyed(cls: Any, d: dict[str, Any]) -> dict[str, Any]:
+    """The values of ``d`` under the names of the dataclass ``cls``'s fields, in their order."""
+    return {f.name: d[f.name] for f in fields(cls)}
+
+
 @dataclass(frozen=True)
 class LinkCounts:
     """What the link counted over the whole connection (``link``): samples, lost samples, bad
@@ -100,7 +105,7 @@ class LinkCounts:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> LinkCounts:
-        return cls(**{k: d[k] for k in cls().to_dict()})
+        return cls(**_keyed(cls, d))
 
 
 @dataclass(frozen=True)
@@ -387,27 +392,11 @@ class WrittenResult:
     interrupted: bool
 
     def to_dict(self) -> dict[str, Any]:
-        return {
-            "corrections": corrections_dict(self.corrections),
-            "verified": self.verified,
-            "rolled_back": self.rolled_back,
-            "block_holds": self.block_holds,
-            "block_holds_set": self.block_holds_set,  # "new", "old", "none" (applies nothing), "unknown"
-            "unverified": self.unverified,
-            "interrupted": self.interrupted,
-        }
+        return {**_fields(self), "corrections": corrections_dict(self.corrections)}
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> WrittenResult:
-        return cls(
-            _corrections(d["corrections"]),
-            d["verified"],
-            d["rolled_back"],
-            d["block_holds"],
-            d["block_holds_set"],
-            d["unverified"],
-            d["interrupted"],
-        )
+        return cls(**{**_keyed(cls, d), "corrections": _corrections(d["corrections"])})
 
 
 @dataclass(frozen=True)

@@ -136,17 +136,12 @@ def connect(
     speed: float | None = None,
     *,
     start_stream: bool = False,
-    tcp_port: int = 0,
-    interface: str = "virtual",
-    channel: str | None = None,
-    node_id: int | None = None,
-    bus: Any = None,
+    **where: Any,
 ) -> Iterator[Connected]:
-    """Serve ``block`` (:func:`serve`) and open ``make_link(address)`` to it; with ``start_stream``
-    the block is made to stream. The link is closed before the server stops."""
-    with serve(
-        block, transport, speed, tcp_port=tcp_port, interface=interface, channel=channel, node_id=node_id, bus=bus
-    ) as served:
+    """Serve ``block`` (:func:`serve`, ``where`` its keyword arguments: ``tcp_port``,
+    ``interface``, ``channel``, ``node_id``, ``bus``) and open ``make_link(address)`` to it; with
+    ``start_stream`` the block is made to stream. The link is closed before the server stops."""
+    with serve(block, transport, speed, **where) as served:
         link = make_link(served.address)
         link.open()
         try:
