@@ -65,11 +65,11 @@ def _corrections(d: dict[str, Any]) -> Corrections:
     return Corrections(_floats(d["f_b_m_s2"]), _floats(d["g_b_rad_s"]))
 
 
-def _fields(obj: Any, names: Any = None) -> dict[str, Any]:
-    """``obj``'s attributes named as the fields of the dataclass ``names`` (default: ``obj``'s
-    own), in their order: a result whose keys are its fields, or one taken from an object that
-    has the same names."""
-    return {f.name: getattr(obj, f.name) for f in fields(names if names is not None else obj)}
+def _fields(obj: Any, like: Any = None) -> dict[str, Any]:
+    """``obj``'s attributes under the names of the fields of the dataclass ``like`` (default:
+    ``obj``'s own), in their order: a result whose keys are its fields, or the values a result
+    takes from an object that has the same names."""
+    return {f.name: getattr(obj, f.name) for f in fields(like if like is not None else obj)}
 
 
 def _keyed(cls: Any, d: dict[str, Any]) -> dict[str, Any]:
