@@ -56,13 +56,19 @@ def _invert_split(
     return x
 
 
+def _biases(coeffs: CoefficientSet, corr: Corrections | None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The accelerometer and gyro biases the compensation removes (m/s², rad/s): the lab set's,
+    plus the pre-launch corrections ``corr`` where given."""
+    f_b, g_b = (0.0, 0.0) if corr is None else (corr.f_b, corr.g_b)
+    return coeffs.accel.bias + f_b, coeffs.gyro.bias + g_b
+
+
 def compensate_accel(
     dv_raw: NDArray[np.float64], dt: float, coeffs: CoefficientSet, corr: Corrections | None = None
 ) -> NDArray[np.float64]:
     """Compensated velocity increments ``DV`` (m/s), shape (n, 3), from raw ``dv`` (m/s)."""
     dv_raw = np.atleast_2d(np.asarray(dv_raw, dtype=float))
-    bias = coeffs.accel.bias + (corr.f_b if corr is not None else 0.0)
-    return _apply_split(coeffs.accel.A_pos, coeffs.accel.A_neg, dv_raw) + bias * dt
+    return _apply_split(coeffs.accel.A_pos, coeffs.accel.A_neg, dv_raw) + _biases(coeffs, corr)[0] * dt
 
 
 def compensate_gyro(
@@ -75,7 +81,7 @@ def compensate_gyro(
     """Compensated angle increments ``DTH`` (rad), shape (n, 3), from raw ``dth`` (rad) and the
     compensated ``DV`` (m/s) of the same samples."""
     dth_raw = np.atleast_2d(np.asarray(dth_raw, dtype=float))
-    bias = coeffs.gyro.bias + (corr.g_b if corr is not None else 0.0)
+    bias = _biases(coeffs, corr)[1]
     return _apply_split(coeffs.gyro.A_pos, coeffs.gyro.A_neg, dth_raw) + bias * dt + DV @ coeffs.F.T
 
 
@@ -103,8 +109,7 @@ def raw_from_true(
     increments ``DV``, ``DTH``."""
     DV = np.atleast_2d(np.asarray(DV, dtype=float))
     DTH = np.atleast_2d(np.asarray(DTH, dtype=float))
-    f = coeffs.accel.bias + (corr.f_b if corr is not None else 0.0)
-    w = coeffs.gyro.bias + (corr.g_b if corr is not None else 0.0)
+    f, w = _biases(coeffs, corr)
     dv = _invert_split(coeffs.accel.A_pos, coeffs.accel.A_neg, DV - f * dt)
     dth = _invert_split(coeffs.gyro.A_pos, coeffs.gyro.A_neg, DTH - w * dt - DV @ coeffs.F.T)
     return dv, dth
