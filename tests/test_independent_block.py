@@ -197,32 +197,25 @@ def written_with_the_truth(
 
 
 # --- desired behaviour ---------------------------------------------------------------------------
-@pytest.mark.slow
-@pytest.mark.parametrize("link", LINKS)
-def test_a_level_block_of_another_make_is_written_with_the_truth(
-    capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
-) -> None:
-    spec = BlockSpec(seed=21)  # vendor 0x000004D2, product 0x00000101: ICD-conforming, not pinned
-    written_with_the_truth(capsys, tmp_path, link, spec)
+WRITTEN = {
+    "another make": (BlockSpec, 21, None),  # vendor 0x000004D2, product 0x00000101: ICD-conforming, not pinned
+    "an earlier applied set": (shipped, 31, {"earlier_set": EARLIER}),
+    "another make with an earlier applied set": (BlockSpec, 32, {"earlier_set": EARLIER}),
+}
+"""Level blocks a countdown writes with the truth: (what makes the spec, its seed, the block's knobs)."""
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("link", LINKS)
-def test_a_block_with_an_earlier_applied_set_gets_the_new_one(
-    capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
+@pytest.mark.parametrize("case", list(WRITTEN))
+def test_a_level_block_is_written_with_the_truth_and_holds_the_new_set(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str, case: str
 ) -> None:
-    spec = shipped(seed=31)
-    result = written_with_the_truth(capsys, tmp_path, link, spec, block_knobs={"earlier_set": EARLIER})
+    """A block of another make than the shipped profile pins, one that applies an earlier set, and
+    both: the countdown ends written, the block holding the truth, and it holds the new set."""
+    make, seed, knobs = WRITTEN[case]
+    result = written_with_the_truth(capsys, tmp_path, link, make(seed=seed), block_knobs=knobs)
     assert result["written"]["block_holds_set"] == "new"
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("link", LINKS)
-def test_a_block_of_another_make_with_an_earlier_applied_set_gets_the_new_one(
-    capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
-) -> None:
-    spec = BlockSpec(seed=32)
-    written_with_the_truth(capsys, tmp_path, link, spec, block_knobs={"earlier_set": EARLIER})
 
 
 @pytest.mark.slow
