@@ -150,14 +150,11 @@ def assert_block_holds_the_truth(block: IndependentBlock, spec: BlockSpec, resul
 def test_a_level_block_of_the_shipped_make_is_written_with_the_truth(
     capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str
 ) -> None:
-    spec = shipped()
-    rc, result, block = countdown(capsys, tmp_path, link, spec)
-    assert rc == 0 and result["status"] == "written", result.get("message")
+    result = written_with_the_truth(capsys, tmp_path, link, shipped())
     assert result["written"]["verified"] and result["written"]["block_holds_set"] == "new"
     assert result["link"]["lost"] == 0
     if link == "can":
         assert result["link"]["heartbeat_lost"] == 0
-    assert_block_holds_the_truth(block, spec, result)
 
 
 @pytest.mark.slow
@@ -166,11 +163,8 @@ def test_late_replies_within_the_reply_window_still_work(capsys: pytest.CaptureF
     # generous test window: 20 ms of the ICD's 50 ms left a 30 ms margin that a loaded run missed
     # ("0x2000 sub 3: no reply within 50 ms after 4 tries"). The ICD window itself:
     # test_replies_later_than_the_uart_window_write_nothing (a window meant to expire).
-    spec = shipped(seed=11)
     knobs = {"late_replies_s": 0.02, "speed": 20.0}
-    rc, result, block = countdown(capsys, tmp_path, "uart", spec, link_knobs=knobs)
-    assert rc == 0 and result["status"] == "written", result.get("message")
-    assert_block_holds_the_truth(block, spec, result)
+    written_with_the_truth(capsys, tmp_path, "uart", shipped(seed=11), link_knobs=knobs)
 
 
 def test_replies_later_than_the_uart_window_write_nothing(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
@@ -182,15 +176,11 @@ def test_replies_later_than_the_uart_window_write_nothing(capsys: pytest.Capture
 
 
 def written_with_the_truth(
-    capsys: pytest.CaptureFixture[str],
-    tmp_path: Path,
-    link: str,
-    spec: BlockSpec,
-    block_knobs: dict[str, object] | None = None,
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, link: str, spec: BlockSpec, **countdown_kw: Any
 ) -> dict:
-    """A countdown on the independent block (:func:`countdown`) that ends written, the block
-    holding the truth; its result."""
-    rc, result, block = countdown(capsys, tmp_path, link, spec, block_knobs=block_knobs)
+    """A countdown on the independent block (:func:`countdown`, ``countdown_kw`` its other
+    arguments) that ends written, the block holding the truth; its result."""
+    rc, result, block = countdown(capsys, tmp_path, link, spec, **countdown_kw)
     assert rc == 0 and result["status"] == "written", result.get("message")
     assert_block_holds_the_truth(block, spec, result)
     return result
