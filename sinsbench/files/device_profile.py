@@ -30,6 +30,7 @@ from sinsbench.core.coefficients import ACCEL_SUBS, GYRO_SUBS, Ranges
 from sinsbench.core.review_limits import HistoryLimits, ReviewLimits, TemperatureLimits
 from sinsbench.core.units import DEG, DEG_PER_H, DEG_PER_SQRT_H, G0, MG, UG, UG_PER_SQRT_HZ
 from sinsbench.files.eds import load_od
+from sinsbench.files.plan_file import read_mount
 from sinsbench.files.resources import profiles_dir
 from sinsbench.files.tomlcheck import ConfigError, Table, load_toml
 from sinsbench.protocol.abort import ParameterError
@@ -103,6 +104,9 @@ class DeviceProfile:
         history: the fleet history's check (``[history]``).
         temperature: T_lab and the warm-up wait (``[temperature]``).
         noise: the block's noise specification (``[noise]``; the noise gate, sinsbench/core/allan.py).
+        plan_mount_sigma_rad: the bearing's mount to the block every pose plan run with this profile
+            states, 1σ per axis, rad (``[plan] mount_sigma_arcsec``; a plan file's own key overrides
+            it); None: not stated.
     """
 
     path: Path
@@ -129,6 +133,7 @@ class DeviceProfile:
     history: HistoryLimits = HistoryLimits()  # noqa: RUF009 - frozen, shared safely
     temperature: TemperatureLimits = TemperatureLimits()  # noqa: RUF009 - frozen, shared safely
     noise: NoiseSpec = NoiseSpec()  # noqa: RUF009 - frozen, shared safely
+    plan_mount_sigma_rad: float | None = None
 
     def od(self, uart: bool = False) -> ObjectDictionary:
         """The profile's object dictionary (with the stream-state object for the UART link), its
@@ -176,6 +181,10 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
     and ``on_motion`` (``restart``/``abort``) are both safe either way. Limits set in code
     (``dataclasses.replace``, as ``accept`` does for a shaker scenario) are not profiles and are
     not checked here.
+
+    ``[plan] mount_sigma_arcsec`` (optional): the bearing's mount to the block every pose plan run
+    with the profile states, checked as a plan file's key (:func:`~sinsbench.files.plan_file.read_mount`);
+    a plan file's own key overrides it.
     """
     p = Path(name_or_path)
     if not p.exists():
@@ -262,6 +271,11 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
     history = _read_history(t.table("history", required=False))
     temperature = _read_temperature(t.table("temperature", required=False))
     noise = _read_noise(t.table("noise", required=False))
+    plan_t = t.table("plan", required=False)
+    mount = None
+    if plan_t is not None:
+        mount = read_mount(plan_t)
+        plan_t.finish()
     t.finish()
     return DeviceProfile(
         p,
@@ -288,6 +302,7 @@ def load_profile(name_or_path: str | Path = "sins-r1") -> DeviceProfile:
         history,
         temperature,
         noise=noise,
+        plan_mount_sigma_rad=mount,
     )
 
 

@@ -21,6 +21,9 @@ A plan file lists its dwells in order; angles in degrees and arcseconds, units i
                                    # or turn_deg = [a1, a2, a3] (rotation vector, tangent frame, °)
     turn_sigma_arcsec = 5.0        # this turn's 1σ; or turn_estimated = true
 
+A device profile may state the mount for every plan run with it (``[plan] mount_sigma_arcsec``,
+read by :func:`read_mount`, the same check); a plan file's own key overrides it.
+
 A bad key is a :class:`~sinsbench.errors.ConfigError` naming the file and the key (exit 3).
 :func:`load_plan` takes a built-in name (:data:`~sinsbench.core.plan.BUILTIN_PLANS`), a shipped
 plan's name or a path.
@@ -39,7 +42,7 @@ from sinsbench.errors import ConfigError
 from sinsbench.files.resources import find_profile
 from sinsbench.files.tomlcheck import Table, load_toml
 
-__all__ = ["load_plan", "read_plan"]
+__all__ = ["load_plan", "read_mount", "read_plan"]
 
 MAX_DWELLS = 24
 """Most dwells in a plan file."""
@@ -77,6 +80,19 @@ def _turn(t: Table) -> NDArray[np.float64] | None:
     return np.array([0.0, -math.radians(el), 0.0])
 
 
+def read_mount(t: Table) -> float | None:
+    """The bearing's stated mount to the block, ``mount_sigma_arcsec`` of ``t`` (a plan file, or a
+    device profile's ``[plan]``): its 1σ per axis in rad, None where absent; a value that is not a
+    number in (0, 36000] ″ is refused naming the file and the key."""
+    mount = t.number("mount_sigma_arcsec", None, lo=0.0, hi=MAX_MOUNT_SIGMA_ARCSEC, unit="″")
+    if mount is not None and mount <= 0:
+        raise ConfigError(
+            f"{t.source}: key '{t.path}mount_sigma_arcsec' must be more than 0 "
+            "(or absent: the turn's axis is the gyros')"
+        )
+    return None if mount is None else mount * ARCSEC
+
+
 def read_plan(doc: Table) -> Plan:
     """A plan from a parsed plan file (module doc)."""
     name = doc.string("name")
@@ -84,11 +100,7 @@ def read_plan(doc: Table) -> Plan:
     default_sigma = doc.number("turn_sigma_arcsec", None, lo=0.0, hi=36000.0, unit="″")
     if default_sigma is not None and default_sigma <= 0:
         raise ConfigError(f"{doc.source}: key 'turn_sigma_arcsec' must be more than 0 (or absent: estimated)")
-    mount = doc.number("mount_sigma_arcsec", None, lo=0.0, hi=MAX_MOUNT_SIGMA_ARCSEC, unit="″")
-    if mount is not None and mount <= 0:
-        raise ConfigError(
-            f"{doc.source}: key 'mount_sigma_arcsec' must be more than 0 (or absent: the turn's axis is the gyros')"
-        )
+    mount = read_mount(doc)
     dwells_t = doc.tables("dwell")
     doc.finish()
     if not dwells_t:
@@ -124,7 +136,7 @@ def read_plan(doc: Table) -> Plan:
             )
         s = None if estimated else (sigma if sigma is not None else default_sigma)
         dwells.append(Dwell(turn, None if s is None else s * ARCSEC, stages, label))
-    return Plan(name, tuple(dwells), description, None if mount is None else mount * ARCSEC)
+    return Plan(name, tuple(dwells), description, mount)
 
 
 def load_plan(name: str | Path, C_bt0: NDArray[np.float64] | None = None) -> Plan:

@@ -7,7 +7,7 @@ one-pose countdown (settle, align, its stages), then for each later dwell the tu
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -55,11 +55,17 @@ class PlanCountdown:
         self.turns: list[TurnCheck] = []
 
     def resolve(self, C_bt0: np.ndarray) -> Plan:
-        """The plan of ``config.plan`` from the first still pose's attitude ``C_bt0``."""
+        """The plan of ``config.plan`` from the first still pose's attitude ``C_bt0``; the bearing's
+        mount is the plan's own (``mount_sigma_arcsec`` of a plan file) or, where it states none, the
+        profile's (``[plan] mount_sigma_arcsec``)."""
         ctx = self.ctx
         cfg = ctx.config
         assert cfg.plan is not None
         plan = resolve_plan(cfg.plan, C_bt0, cfg.plan_stages)
+        mount_from = None if plan.mount_sigma_rad is None else "plan"
+        if plan.mount_sigma_rad is None and ctx.profile.plan_mount_sigma_rad is not None:
+            plan = replace(plan, mount_sigma_rad=ctx.profile.plan_mount_sigma_rad)  # the plan file's own key wins
+            mount_from = "profile"
         self.plan = plan
         ctx.view.dwells, ctx.view.stages = plan.poses, plan.total_stages
         ctx.view.plan = plan.name
@@ -79,6 +85,7 @@ class PlanCountdown:
                 for d in plan.dwells
             ],
             mount_sigma_rad=plan.mount_sigma_rad,
+            mount_from=mount_from,
             still_seconds=plan.seconds(cfg.stage_seconds, cfg.align_seconds),
             turntable=None if self.turntable is None else self.turntable.name,
             preview=preview,
