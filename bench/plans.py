@@ -5,6 +5,8 @@ against the injected truth divided by its Cramér–Rao bound from the plan's ow
 
     python -m bench.plans [--sessions 200] [--plot]      (or python -m bench.accuracy --plans)
     python -m bench.plans --mounts [--sessions 24]         blocks off square, turned about the vertical or their bearing
+    python -m bench.plans --external [--sessions 8]        six positions against imucal's Ferraris calibration
+                                                           (the bench extra: pip install -e '.[bench]')
 
 Offline, each dwell is simulated by :func:`sinsbench.sim.physics.simulate` on a spec whose attitude
 is the plan's (no slew: the fit takes still data only); one power-up, so the turn-on biases are the
@@ -16,6 +18,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -277,16 +280,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sessions", type=int, default=200)
     ap.add_argument("--plot", action="store_true", help="write docs/img/plans.png (needs the plots extra)")
     ap.add_argument("--mounts", action="store_true", help="the off-square blocks and their turns' axes instead")
+    ap.add_argument("--external", action="store_true", help="six positions against imucal's Ferraris calibration")
     args = ap.parse_args(argv)
     print(f"machine: {machine()}")
     if args.mounts:
         return mount_main(args.sessions)
+    if args.external:
+        return external_main(args.sessions)
     return plan_main(args.sessions, args.plot)
-
 
 
 # --- turns about an axis the plan does not know: the block off square, slewed about the true vertical or its bearing
 
+Z3_RATE = math.erfc(3.0 / math.sqrt(2.0))
+"""P(|z| > 3) of a Gaussian: 0.27 %."""
 SLEW_RATE = math.radians(3.0)
 """A launcher's slew rate, rad/s (and its acceleration, rad/s²: up to rate in 1 s)."""
 
@@ -440,19 +447,22 @@ def run_mount_case(case: MountCase, sessions: int, seed0: int) -> dict[str, obje
 
 
 def mount_main(sessions: int) -> int:
-    t0 = time.time()
+    t0, c0 = time.time(), time.process_time()
     print(f"{sessions} seeded sessions per case; flip 2 + 2 stages, six-position and elevation 1 stage a pose,")
     print(f"of {STAGE_S:g} s, {ALIGN_S:g} s alignment; tactical noise; resolver 2″ on the angle; each slew at 3 °/s")
     print("simulated through the block's gyros and measured as the session measures it. 'about the vertical':")
     print("the commanded tangent axis (as the console says); 'about the bearing': the block's own nearest axis.")
     print(f"A z-score RMS from {sessions} sessions is known to ±{100 / math.sqrt(2 * sessions):.0f} % (1σ).\n")
     rows = []
+    z3 = n_all = 0
     for k, case in enumerate(MOUNT_CASES):
         r = run_mount_case(case, sessions, 70_000 + 1000 * k)
         z = r["z"]
         ratio = r["sigma_over_rms"]
         assert isinstance(z, dict) and isinstance(ratio, dict)
         every = np.concatenate(list(z.values()))
+        z3 += int(np.sum(np.abs(every) > 3.0))
+        n_all += every.size
         fh = (
             f"{r['horizontal_rms'] / UG:.1f} / {r['horizontal_bound'] / UG:.1f}"
             if r["f_dirs"] == 3
@@ -464,12 +474,197 @@ def mount_main(sessions: int) -> int:
             str(r["f_dirs"]),
             f"{math.sqrt(np.mean(every**2)):.2f}" if every.size else "-",
             f"{np.max(np.abs(every)):.2f}" if every.size else "-",
+            f"{int(np.sum(np.abs(every) > 3.0))} / {every.size * Z3_RATE:.1f} of {every.size}",
             " / ".join("-" if math.isnan(ratio[g]) else f"{ratio[g]:.2f}" for g in ("f", "g", "s")),
             fh,
         ])  # fmt: skip
-    heads = ["case", "refused", "f_b dirs", "RMS z", "max |z|", "σ/RMS f, g, S±", "horizontal f_b µg: RMS / bound"]
+    heads = ["case", "refused", "f_b dirs", "RMS z", "max |z|", "|z| > 3: seen / expected", "σ/RMS f, g, S±",
+             "horizontal f_b µg: RMS / bound"]  # fmt: skip
     print(table(heads, rows))
-    print(f"\n({time.time() - t0:.0f} s)")
+    print(
+        f"\nOver every case: |z| > 3 in {z3} of {n_all} draws, {n_all * Z3_RATE:.1f} expected of a Gaussian "
+        f"(P(|z| > 3) = {100 * Z3_RATE:.2f} %; Poisson 1σ {math.sqrt(n_all * Z3_RATE):.1f})."
+    )
+    print(f"\n({time.time() - t0:.0f} s, {time.process_time() - c0:.0f} s of CPU)")
+    return 0
+
+
+# --- an external six-position calibration of the same dwells: imucal's Ferraris calibration
+
+
+@dataclass(frozen=True)
+class SixPositionCompared:
+    """One session's six-position dwells calibrated twice, per body axis (relative, and m/s²):
+    ours, the mean scale correction ``(s+ + s-)/2`` and the up/down bias ``f_b + g (s+ - s-)/2``
+    with their 1σ from the fit's covariance, the same two from the external Ferraris calibration
+    (``1 - K_a``, ``-b_a``), and the truth."""
+
+    s_pos: NDArray[np.float64]
+    s_neg: NDArray[np.float64]
+    mean_scale: NDArray[np.float64]
+    mean_scale_sigma: NDArray[np.float64]
+    updown_bias: NDArray[np.float64]
+    updown_bias_sigma: NDArray[np.float64]
+    ext_mean_scale: NDArray[np.float64]
+    ext_updown_bias: NDArray[np.float64]
+    true_mean_scale: NDArray[np.float64]
+    true_updown_bias: NDArray[np.float64]
+    tilt_rad: NDArray[np.float64]
+
+
+def dwell_axes(attitudes: list[NDArray[np.float64]]) -> dict[str, int]:
+    """Which dwell puts each body axis up (``x_p``) and down (``x_a``), imucal's names, from the
+    dwells' attitudes (the body axis nearest up; a first dwell of the block's own pose is left out
+    when another dwell puts the same axis up)."""
+    out: dict[str, int] = {}
+    for k, C in enumerate(attitudes):  # a later dwell with the same axis up is the levelled one
+        i = int(np.argmax(np.abs(C[2])))
+        out["xyz"[i] + ("_p" if C[2][i] > 0 else "_a")] = k
+    if len(out) != 6:
+        raise ValueError(f"the dwells put {sorted(out)} up: six positions need each axis up and down")
+    return out
+
+
+def ferraris(
+    f_dwells: list[NDArray[np.float64]], attitudes: list[NDArray[np.float64]], g: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """imucal's Ferraris calibration (``FerrarisCalibration.compute``) of the specific force of
+    each dwell (``f_dwells[k]``: samples × 3, m/s², lab-compensated) at gravity ``g``: its scale
+    ``K_a`` (diagonal) and bias ``b_a`` (m/s²). Its gyro part needs 360° turns about each axis the
+    plan does not make: it is given the still dwells for them and its gyro answer is not used."""
+    from imucal import FerrarisCalibration, FerrarisSignalRegions
+
+    where = dwell_axes(attitudes)
+    regions = {}
+    for name, k in where.items():
+        regions[f"acc_{name}"] = f_dwells[k]
+        regions[f"gyr_{name}"] = np.zeros_like(f_dwells[k])
+    for a in "xyz":
+        regions[f"acc_{a}_rot"] = f_dwells[where[f"{a}_p"]]
+        regions[f"gyr_{a}_rot"] = np.full_like(f_dwells[where[f"{a}_p"]], -1.0)
+    cal = FerrarisCalibration(grav=g).compute(
+        FerrarisSignalRegions(**regions), sampling_rate_hz=100.0, from_acc_unit="m/s^2", from_gyr_unit="deg/s"
+    )
+    return np.diag(cal.K_a).copy(), np.asarray(cal.b_a, dtype=float).copy()
+
+
+Calibration = Callable[
+    [list[NDArray[np.float64]], list[NDArray[np.float64]], float], tuple[NDArray[np.float64], NDArray[np.float64]]
+]
+"""A six-position calibration as :func:`ferraris` is: ``(f_dwells, attitudes, g) -> (K_a diagonal, b_a)``."""
+
+
+def compare_six_position(
+    spec: BlockSpec, plan: Plan, seed: int, about: str | None, external: Calibration | None = None
+) -> SixPositionCompared:
+    """One session of the six-position ``plan`` (still dwells at the commanded poses when ``about``
+    is None, else slewed :func:`slewed_session`), fitted by the plan fit and calibrated by
+    ``external`` (default: imucal's, :func:`ferraris`)."""
+    if about is None:
+        recs = simulate_plan(spec, plan, seed)
+        att = true_attitudes(plan, spec.C_bt, np.random.default_rng(seed))
+        est = PlanEstimator(spec.lab, spec.site, spec.dt, Countdown(plan.total_stages, STAGE_S), plan,
+                            C_bt_nominal=spec.C_bt)  # fmt: skip
+        e = run_on_dwells(est, [(r.dv_raw, r.dth_raw) for r in recs], ALIGN_S)
+    else:
+        recs, turns, att = slewed_session(spec, plan, seed, about)
+        est = PlanEstimator(spec.lab, spec.site, spec.dt, Countdown(plan.total_stages, STAGE_S), plan)
+        e = run_on_dwells(est, [(r.dv_raw, r.dth_raw) for r in recs], ALIGN_S, turns)
+    g = spec.site.g
+    info = e.information
+    assert info is not None and e.scale_observable.all()
+    P = info.bounds.covariance  # [f_b, g_b, s+, s-], the fit's own
+    f, sp, sn = e.bias_f_b, e.scale_pos, e.scale_neg
+    J_s = np.zeros((3, 12))
+    J_b = np.zeros((3, 12))
+    J_s[:, 6:9] = J_s[:, 9:12] = 0.5 * np.eye(3)
+    J_b[:, 0:3] = np.eye(3)
+    J_b[:, 6:9], J_b[:, 9:12] = 0.5 * g * np.eye(3), -0.5 * g * np.eye(3)
+    f_dwells = [compensate(r.dv_raw, r.dth_raw, spec.dt, spec.lab)[0] / spec.dt for r in recs]
+    K, b = (external or ferraris)(f_dwells, att, g)
+    t = truth(spec.lab, spec.true, recs[0].turn_on)
+    return SixPositionCompared(
+        sp, sn,
+        (sp + sn) / 2, np.sqrt(np.diag(J_s @ P @ J_s.T)),
+        f + g * (sp - sn) / 2, np.sqrt(np.diag(J_b @ P @ J_b.T)),
+        1.0 - K, -b,
+        (t["s+"] + t["s-"]) / 2, t["f"] + g * (t["s+"] - t["s-"]) / 2,
+        _pose_tilts(att),
+    )  # fmt: skip
+
+
+def _pose_tilts(att: list[NDArray[np.float64]]) -> NDArray[np.float64]:
+    """Per body axis, the largest angle between it and the vertical in the dwells Ferraris takes
+    as that axis up or down (rad): what its model assumes is 0."""
+    where = dwell_axes(att)
+    out = np.zeros(3)
+    for name, k in where.items():
+        i = "xyz".index(name[0])
+        out[i] = max(out[i], math.acos(min(1.0, abs(float(att[k][2][i])))))
+    return out
+
+
+EXTERNAL_CASES: list[tuple[str, MountCase | None]] = [
+    ("six-position, square, mount stated 2″ (still dwells)", None),
+    *((c.name, c) for c in MOUNT_CASES if c.plan == "six-position"),
+]
+
+
+def external_main(sessions: int) -> int:
+    try:
+        import imucal
+    except ImportError:
+        print("--external needs imucal (the bench extra): pip install -e '.[bench]'")
+        return 2
+    t0, c0 = time.time(), time.process_time()
+    print("The six-position dwells of each session calibrated twice: by the plan fit and by imucal")
+    print(f"{imucal.__version__}'s FerrarisCalibration.compute on the same dwells' lab-compensated specific force.")
+    print("Ferraris takes one scale per axis: the comparable figures are the mean scale correction (S+ + S-)/2")
+    print("(its 1 - K_a) and the up/down bias f_b + g (S+ - S-)/2 (its -b_a); Δ is ours minus its, in ppm or µg and")
+    print(f"in our σ of the figure. {sessions} seeded sessions a case.\n")
+    summary = []
+    for j, (name, mc) in enumerate(EXTERNAL_CASES):
+        if mc is None:
+            spec, plan = case_spec(PLAN_CASES[2])
+        else:
+            spec, plan = mount_spec(mc)
+        rows = []
+        dz_s, dz_b, ez_s, ext_err, tilts = [], [], [], [], []
+        for s in range(sessions):
+            seed = 90_000 + 1000 * j + s
+            r = compare_six_position(spec, plan, seed, None if mc is None else mc.about)
+            d_s = (r.mean_scale - r.ext_mean_scale) / r.mean_scale_sigma
+            d_b = (r.updown_bias - r.ext_updown_bias) / r.updown_bias_sigma
+            dz_s += list(d_s)
+            dz_b += list(d_b)
+            ez_s += list((r.mean_scale - r.true_mean_scale) / r.mean_scale_sigma)
+            ext_err += list(r.ext_mean_scale - r.true_mean_scale)
+            tilts += list(r.tilt_rad)
+            for i in range(3):
+                rows.append([
+                    str(seed), "XYZ"[i],
+                    f"{r.s_pos[i] / PPM:+.1f} / {r.s_neg[i] / PPM:+.1f}",
+                    f"{r.mean_scale[i] / PPM:+.1f} ± {r.mean_scale_sigma[i] / PPM:.1f}",
+                    f"{r.ext_mean_scale[i] / PPM:+.1f}",
+                    f"{(r.mean_scale[i] - r.ext_mean_scale[i]) / PPM:+.2f} ({d_s[i]:+.2f} σ)",
+                    f"{(r.updown_bias[i] - r.ext_updown_bias[i]) / UG:+.2f} ({d_b[i]:+.2f} σ)",
+                ])  # fmt: skip
+        print(f"### {name}\n")
+        print(table(["seed", "axis", "our S+ / S- ppm", "our (S+ + S-)/2 ppm", "Ferraris 1 - K_a ppm",
+                     "Δ scale ppm (in σ)", "Δ up/down bias µg (in σ)"], rows))  # fmt: skip
+        print()
+        summary.append([
+            name,
+            f"{math.sqrt(np.mean(np.square(dz_s))):.2f}", f"{np.max(np.abs(dz_s)):.2f}",
+            f"{math.sqrt(np.mean(np.square(dz_b))):.2f}", f"{np.max(np.abs(dz_b)):.2f}",
+            f"{math.sqrt(np.mean(np.square(ez_s))):.2f}",
+            f"{math.sqrt(np.mean(np.square(ext_err))) / PPM:.1f}",
+            f"{math.degrees(max(tilts)):.3f}",
+        ])  # fmt: skip
+    print("### Summary\n")
+    print(table(["case", "Δ scale RMS σ", "max |Δ| σ", "Δ bias RMS σ", "max |Δ| σ", "ours − truth: scale RMS z",
+                 "Ferraris − truth: scale RMS ppm", "largest axis tilt in a ±g dwell °"], summary))  # fmt: skip
+    print(f"\n({time.time() - t0:.0f} s, {time.process_time() - c0:.0f} s of CPU)")
     return 0
 
 
