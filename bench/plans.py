@@ -224,14 +224,16 @@ def _bias_sigma(e: PlanEstimate) -> NDArray[np.float64]:
     return np.sqrt(np.diag(info.bounds.covariance)[:3])
 
 
-def plan_main(sessions: int, plot: bool) -> int:
-    t0 = time.time()
+def plan_main(sessions: int, plot: bool, only: list[str] | None = None) -> int:
+    t0, c0 = time.time(), time.process_time()
     ci = 1.96 / math.sqrt(2 * sessions)
     print(f"{sessions} seeded sessions per plan; stages of {STAGE_S:g} s, {ALIGN_S:g} s alignment; tactical noise")
     print(f"(50 µg/√Hz, 0.02 °/√h), turns known to 2″ (1σ per axis). An RMS from {sessions} sessions is known to")
     print(f"±{100 * ci:.0f} % (95 %).\n")
     results = {}
     for k, case in enumerate(PLAN_CASES):
+        if only and case.plan not in only:
+            continue
         res = run_plan_case(case, sessions, seed0=50_000 * (k + 1))
         results[case.name] = res
         rows = []
@@ -252,7 +254,7 @@ def plan_main(sessions: int, plot: bool) -> int:
         print(f"### {case.name}\n")
         print(table(["correction", "bound 1σ (µg, °/h, ppm)", "RMS/bound", "σ/RMS"], rows))
         print(f"\n{int(res['refused'])} of {sessions} sessions stopped by the pose check (every pose was reached).\n")
-    print(f"({time.time() - t0:.0f} s)")
+    print(f"({time.time() - t0:.0f} s, {time.process_time() - c0:.0f} s of CPU)")
     plt = pyplot() if plot else None
     if plt is not None:
         from .common import DOCS_IMG
@@ -281,13 +283,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--plot", action="store_true", help="write docs/img/plans.png (needs the plots extra)")
     ap.add_argument("--mounts", action="store_true", help="the off-square blocks and their turns' axes instead")
     ap.add_argument("--external", action="store_true", help="six positions against imucal's Ferraris calibration")
+    ap.add_argument("--plan", action="append", choices=[c.plan for c in PLAN_CASES], help="only this plan (repeat)")
     args = ap.parse_args(argv)
     print(f"machine: {machine()}")
     if args.mounts:
         return mount_main(args.sessions)
     if args.external:
         return external_main(args.sessions)
-    return plan_main(args.sessions, args.plot)
+    return plan_main(args.sessions, args.plot, args.plan)
 
 
 # --- turns about an axis the plan does not know: the block off square, slewed about the true vertical or its bearing
