@@ -9,9 +9,11 @@ from pathlib import Path
 
 import pytest
 
-from sinsbench.core.plan import ARCSEC
+from sinsbench.core.plan import ARCSEC, builtin_plan
 from sinsbench.errors import ConfigError
 from sinsbench.files.device_profile import DeviceProfile, load_profile
+from sinsbench.files.plan_file import load_plan
+from sinsbench.session.plan_run import with_profile_mount
 from sinsbench.session.runner import Session
 from sinsbench.sim.scenarios import load_scenario
 from sinsbench.sim.turntable import VirtualTurntable
@@ -60,6 +62,21 @@ def test_a_malformed_mount_in_a_profile_is_refused_naming_the_file_and_the_key(
     with pytest.raises(ConfigError, match=match) as err:
         load_profile(path)
     assert str(path) in str(err.value) and err.value.exit_code == 3
+
+
+def test_the_profile_s_mount_joins_a_plan_that_states_none_and_never_overrides_one(tmp_path: Path) -> None:
+    """What the session and ``demo``'s preview take: the built-in flip with the profile's 2″ (from
+    the profile), a plan file's own 10′ kept (from the plan), neither stated: none."""
+    flip = builtin_plan("flip")
+    plan, where = with_profile_mount(flip, 2.0 * ARCSEC)
+    assert plan.mount_sigma_rad == pytest.approx(2.0 * ARCSEC) and where == "profile"
+    assert plan.dwells == flip.dwells and plan.name == "flip"
+    assert with_profile_mount(flip, None) == (flip, None)
+    f = tmp_path / "own.toml"
+    f.write_text('name = "own"\nmount_sigma_arcsec = 600.0\n[[dwell]]\nstages = 1\n'
+                 "[[dwell]]\nstages = 1\nazimuth_deg = 90\n")  # fmt: skip
+    own, where = with_profile_mount(load_plan(f), 2.0 * ARCSEC)
+    assert own.mount_sigma_rad == pytest.approx(600.0 * ARCSEC) and where == "plan"
 
 
 def _flip_session(profile: DeviceProfile, plan: str) -> tuple[dict, object]:

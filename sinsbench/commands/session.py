@@ -191,14 +191,18 @@ def _config(args: argparse.Namespace) -> SessionConfig:
     )
 
 
-def _plan_preview(config: SessionConfig, site: Site, C_bt0: np.ndarray, noise: Any) -> list[str]:
+def _plan_preview(
+    config: SessionConfig, site: Site, C_bt0: np.ndarray, noise: Any, mount_sigma_rad: float | None = None
+) -> list[str]:
     """Before the session: what the plan will make observable (the plan fit's own covariance, at the
-    block's attitude and noise densities) and its total time (sinsbench.estimators.dwells)."""
+    block's attitude and noise densities, the profile's ``mount_sigma_rad`` where the plan states
+    no mount) and its total time (sinsbench.estimators.dwells)."""
     from sinsbench.estimators.dwells import describe_plan, plan_information
+    from sinsbench.session.plan_run import with_profile_mount
     from sinsbench.session.poses import resolve_plan
 
     assert config.plan is not None
-    plan = resolve_plan(config.plan, C_bt0, config.plan_stages)
+    plan, _ = with_profile_mount(resolve_plan(config.plan, C_bt0, config.plan_stages), mount_sigma_rad)
     info = plan_information(plan, site, C_bt0, noise, config.stage_seconds, config.align_seconds)
     return describe_plan(plan, info, config.stage_seconds, config.align_seconds)
 
@@ -489,7 +493,8 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
             # --turntable virtual: the block's own; unpaced, each move where the session's samples put it
             table = VirtualTurntable(block, start_lead_s=0.0 if args.realtime else UNPACED_LEAD_S)
             if not args.json:
-                for line in _plan_preview(config, sc.spec.site, block.attitude(), sc.spec.noise):
+                mount = profile.plan_mount_sigma_rad
+                for line in _plan_preview(config, sc.spec.site, block.attitude(), sc.spec.noise, mount):
                     out.print(line, soft_wrap=True, markup=False)
         result, _session = _run(
             args,

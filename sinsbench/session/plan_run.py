@@ -2,18 +2,19 @@
 (what it will make observable, from the settle window's own noise), runs the first dwell as a
 one-pose countdown (settle, align, its stages), then for each later dwell the turn
 (:class:`~sinsbench.session.turn.Turn`), the estimator's new dwell and its stages. The plans are
-:mod:`sinsbench.core.plan`; the turns' maths is :mod:`sinsbench.session.poses`."""
+:mod:`sinsbench.core.plan` (the bearing's mount the profile states joins a plan that states none:
+:func:`with_profile_mount`); the turns' maths is :mod:`sinsbench.session.poses`."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from sinsbench.core.attitude import tangent_from_up_and_reference
 from sinsbench.core.countdown import Countdown
+from sinsbench.core.plan import Plan
 from sinsbench.estimators import make_estimator
 from sinsbench.estimators.base import Estimate
 from sinsbench.estimators.dwells import PlanEstimator, describe_plan, plan_information
@@ -27,10 +28,7 @@ from sinsbench.session.stops import NothingWritten
 from sinsbench.session.turn import Turn
 from sinsbench.turntable import Turntable
 
-if TYPE_CHECKING:
-    from sinsbench.core.plan import Plan
-
-__all__ = ["PlanCountdown", "SettleNoise"]
+__all__ = ["PlanCountdown", "SettleNoise", "with_profile_mount"]
 
 
 @dataclass(frozen=True)
@@ -40,6 +38,17 @@ class SettleNoise:
 
     accel_vrw: float
     gyro_arw: float
+
+
+def with_profile_mount(plan: Plan, mount_sigma_rad: float | None) -> tuple[Plan, str | None]:
+    """``plan`` with the profile's stated bearing mount (``[plan] mount_sigma_arcsec``, rad) where
+    it states none itself (a plan file's own key wins), and where the mount came from: ``"plan"``,
+    ``"profile"`` or None (not stated)."""
+    if plan.mount_sigma_rad is not None:
+        return plan, "plan"
+    if mount_sigma_rad is None:
+        return plan, None
+    return replace(plan, mount_sigma_rad=mount_sigma_rad), "profile"
 
 
 class PlanCountdown:
@@ -61,11 +70,8 @@ class PlanCountdown:
         ctx = self.ctx
         cfg = ctx.config
         assert cfg.plan is not None
-        plan = resolve_plan(cfg.plan, C_bt0, cfg.plan_stages)
-        mount_from = None if plan.mount_sigma_rad is None else "plan"
-        if plan.mount_sigma_rad is None and ctx.profile.plan_mount_sigma_rad is not None:
-            plan = replace(plan, mount_sigma_rad=ctx.profile.plan_mount_sigma_rad)  # the plan file's own key wins
-            mount_from = "profile"
+        plan, mount_from = with_profile_mount(resolve_plan(cfg.plan, C_bt0, cfg.plan_stages),
+                                              ctx.profile.plan_mount_sigma_rad)  # fmt: skip
         self.plan = plan
         ctx.view.dwells, ctx.view.stages = plan.poses, plan.total_stages
         ctx.view.plan = plan.name
