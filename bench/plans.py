@@ -33,6 +33,7 @@ from sinsbench.core.site import Site
 from sinsbench.core.units import DEG_PER_H, DEG_PER_SQRT_H, PPM, UG, UG_PER_SQRT_HZ
 from sinsbench.estimators.dwells import (
     MeasuredTurn,
+    PlanConfig,
     PlanEstimate,
     PlanEstimator,
     PoseNotReachedError,
@@ -253,7 +254,8 @@ def plan_main(sessions: int, plot: bool, only: list[str] | None = None) -> int:
             )
         print(f"### {case.name}\n")
         print(table(["correction", "bound 1σ (µg, °/h, ppm)", "RMS/bound", "σ/RMS"], rows))
-        print(f"\n{int(res['refused'])} of {sessions} sessions stopped by the pose check (every pose was reached).\n")
+        print(f"\n{int(res['refused'])} of {sessions} sessions stopped by the pose check (every pose was reached:")
+        print(f"a false alarm of a check at {PlanConfig().pose_sigmas:g} σ).\n")
     print(f"({time.time() - t0:.0f} s, {time.process_time() - c0:.0f} s of CPU)")
     plt = pyplot() if plot else None
     if plt is not None:
