@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -619,7 +620,7 @@ def external_main(sessions: int) -> int:
     try:
         import imucal
     except ImportError:
-        print("--external needs imucal (the bench extra): pip install -e '.[bench]'")
+        print("--external needs imucal (the bench extra): pip install -e '.[bench]'", file=sys.stderr)
         return 2
     t0, c0 = time.time(), time.process_time()
     print("The six-position dwells of each session calibrated twice: by the plan fit and by imucal")
