@@ -7,9 +7,11 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from sinsbench.core.plan import ARCSEC, builtin_plan
+from sinsbench.core.units import UG
 from sinsbench.errors import ConfigError
 from sinsbench.files.device_profile import DeviceProfile, load_profile
 from sinsbench.files.plan_file import load_plan
@@ -80,13 +82,15 @@ def test_the_profile_s_mount_joins_a_plan_that_states_none_and_never_overrides_o
 
 
 def _flip_session(profile: DeviceProfile, plan: str) -> tuple[dict, object]:
-    """A short flip of the quiet block on the virtual turntable (about the block's own axis: a
-    bearing it is mounted square on); the ``plan`` event and the result."""
+    """A flip of the quiet block on the virtual turntable (about the block's own axis: a bearing it
+    is mounted square on), 20 s alignment and 2 + 2 stages of 15 s (time enough for the horizontal
+    f_b's σ to be clear of the observability ratio, 17.7 µg); the ``plan`` event and the result."""
     sc = load_scenario("quiet")
     seen: list[dict] = []
     with open_link("uart-pty", start=False) as (block, _server, link):
         table = VirtualTurntable(block)
-        cfg = _short_config(plan, plan_stages=1) if plan == "flip" else _short_config(plan)
+        longer = {"align_seconds": 20.0, "stage_seconds": 15.0}
+        cfg = _short_config(plan, plan_stages=2, **longer) if plan == "flip" else _short_config(plan, **longer)
         result = Session(link, short_settle_profile(profile), sc.spec.site, cfg, on_event=seen.append,
                          turntable=table).run()  # fmt: skip
     (ev,) = [e for e in seen if e["event"] == "plan"]
@@ -104,7 +108,9 @@ def test_the_profile_s_mount_reaches_the_fit_of_a_flip(tmp_path: Path) -> None:
     assert ev["mount_sigma_rad"] == pytest.approx(2.0 * ARCSEC) and ev["mount_from"] == "profile"
     assert result.status == "written", result.message
     assert result.corrections is not None
-    assert list(result.corrections.f_b.observable) == [True, True, True]
+    f_b = result.corrections.f_b
+    assert list(f_b.observable) == [True, True, True]
+    assert np.all(np.asarray(f_b.sigma)[1:] < 15.0 * UG)  # the horizontal ones: 2″ across a flip and the noise
 
 
 @pytest.mark.slow
@@ -115,7 +121,7 @@ def test_a_plan_file_s_own_mount_overrides_the_profile_s(tmp_path: Path) -> None
     plan = tmp_path / "loose.toml"
     plan.write_text(
         'name = "loose"\nmount_sigma_arcsec = 600.0\nturn_sigma_arcsec = 2.0\n'
-        "[[dwell]]\nstages = 1\n[[dwell]]\nstages = 1\nazimuth_deg = 180.0\n"
+        "[[dwell]]\nstages = 2\n[[dwell]]\nstages = 2\nazimuth_deg = 180.0\n"
     )
     mounted = load_profile(profile_with_plan(tmp_path, "mount_sigma_arcsec = 2.0"))
     ev, result = _flip_session(mounted, str(plan))
