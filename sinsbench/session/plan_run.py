@@ -2,18 +2,19 @@
 (what it will make observable, from the settle window's own noise), runs the first dwell as a
 one-pose countdown (settle, align, its stages), then for each later dwell the turn
 (:class:`~sinsbench.session.turn.Turn`), the estimator's new dwell and its stages. The plans are
-:mod:`sinsbench.core.plan`; the turns' maths is :mod:`sinsbench.session.poses`."""
+:mod:`sinsbench.core.plan` (the bearing's mount the profile states joins a plan that states none:
+:func:`with_profile_mount`); the turns' maths is :mod:`sinsbench.session.poses`."""
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from sinsbench.core.attitude import tangent_from_up_and_reference
 from sinsbench.core.countdown import Countdown
+from sinsbench.core.plan import Plan
 from sinsbench.estimators import make_estimator
 from sinsbench.estimators.base import Estimate
 from sinsbench.estimators.dwells import PlanEstimator, describe_plan, plan_information
@@ -27,10 +28,7 @@ from sinsbench.session.stops import NothingWritten
 from sinsbench.session.turn import Turn
 from sinsbench.turntable import Turntable
 
-if TYPE_CHECKING:
-    from sinsbench.core.plan import Plan
-
-__all__ = ["PlanCountdown", "SettleNoise"]
+__all__ = ["PlanCountdown", "SettleNoise", "with_profile_mount"]
 
 
 @dataclass(frozen=True)
@@ -40,6 +38,17 @@ class SettleNoise:
 
     accel_vrw: float
     gyro_arw: float
+
+
+def with_profile_mount(plan: Plan, mount_sigma_rad: float | None) -> tuple[Plan, str | None]:
+    """``plan`` with the profile's stated bearing mount (``[plan] mount_sigma_arcsec``, rad) where
+    it states none itself (a plan file's own key wins), and where the mount came from: ``"plan"``,
+    ``"profile"`` or None (not stated)."""
+    if plan.mount_sigma_rad is not None:
+        return plan, "plan"
+    if mount_sigma_rad is None:
+        return plan, None
+    return replace(plan, mount_sigma_rad=mount_sigma_rad), "profile"
 
 
 class PlanCountdown:
@@ -55,11 +64,14 @@ class PlanCountdown:
         self.turns: list[TurnCheck] = []
 
     def resolve(self, C_bt0: np.ndarray) -> Plan:
-        """The plan of ``config.plan`` from the first still pose's attitude ``C_bt0``."""
+        """The plan of ``config.plan`` from the first still pose's attitude ``C_bt0``; the bearing's
+        mount is the plan's own (``mount_sigma_arcsec`` of a plan file) or, where it states none, the
+        profile's (``[plan] mount_sigma_arcsec``)."""
         ctx = self.ctx
         cfg = ctx.config
         assert cfg.plan is not None
-        plan = resolve_plan(cfg.plan, C_bt0, cfg.plan_stages)
+        plan, mount_from = with_profile_mount(resolve_plan(cfg.plan, C_bt0, cfg.plan_stages),
+                                              ctx.profile.plan_mount_sigma_rad)  # fmt: skip
         self.plan = plan
         ctx.view.dwells, ctx.view.stages = plan.poses, plan.total_stages
         ctx.view.plan = plan.name
@@ -79,6 +91,7 @@ class PlanCountdown:
                 for d in plan.dwells
             ],
             mount_sigma_rad=plan.mount_sigma_rad,
+            mount_from=mount_from,
             still_seconds=plan.seconds(cfg.stage_seconds, cfg.align_seconds),
             turntable=None if self.turntable is None else self.turntable.name,
             preview=preview,
