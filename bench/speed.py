@@ -102,19 +102,15 @@ def can_decode(n: int = 100_000, batch: int = 4000) -> dict[str, float]:
     """The CANopen link's assembly from its frame queue: ``n`` samples' frames as the link's
     Notifier queues them (CAN-ID, payload), taken in batches of ``batch`` frames (what a 1000 Hz
     link drains in a second) into arrays and through the TPDO assembler; its baseline, a plain
-    numpy decode of the same batches (the same arrays, then each four frames one record view: no
-    order, sequence or length check). Samples/s of CPU each."""
+    numpy decode of the same batches (the same arrays, the link's ``frame_arrays``, then each four
+    frames one record view: no order, sequence or length check). Samples/s of CPU each."""
     from bench.can_fuzz import frames_of
 
     ids, data = frames_of(_batch(n))
     frames = [(int(i), bytes(d)) for i, d in zip(ids, data, strict=True)]
     rec_dtype = PdoAssembler(LAYOUT)._sample_dtype
 
-    def arrays(part: list[tuple[int, bytes]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        ids = np.fromiter((f[0] for f in part), np.int64, len(part))
-        lengths = np.fromiter((len(f[1]) for f in part), np.int64, len(part))
-        rows = np.frombuffer(b"".join(d[:8].ljust(8, b"\0") for _, d in part), np.uint8).reshape(-1, 8)
-        return ids, rows, lengths
+    from sinsbench.drivers.canopen_link import frame_arrays as arrays  # the link's own, for both
 
     def assemble() -> None:
         a = PdoAssembler(LAYOUT)
@@ -142,25 +138,32 @@ def can_decode(n: int = 100_000, batch: int = 4000) -> dict[str, float]:
     return {"rate": n / assembler, "baseline": n / baseline, "ratio": baseline / assembler}
 
 
-def _children_cpu(cmd: list[str]) -> float:
-    """CPU time of a subprocess (user + system, its own children included), s."""
+def _children_cpu(cmd: list[str]) -> tuple[float, float]:
+    """CPU time of a subprocess (user + system, its own children included) and its wall time, s."""
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.monotonic()
     done = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    wall = time.monotonic() - t0
     r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     assert done.returncode == 0, done.stderr[-2000:]
-    return (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    return (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime), wall
 
 
 def demo_cpu(repeat: int = 2) -> dict[str, float]:
     """``sinsbench demo --yes`` (CANopen, the default) against ``sinsbench demo --link uart --yes``,
-    each a process of its own, the least CPU of ``repeat`` runs each, interleaved."""
+    each a process of its own, the least CPU of ``repeat`` runs each, interleaved; the wall time
+    of the same runs (the least each), which only an idle machine makes a figure, and the load
+    average beside them (``os.getloadavg``, one minute, at the start)."""
     base = [sys.executable, "-m", "sinsbench.cli", "demo", "--yes", "--history", "off"]
-    can_s = uart_s = math.inf
+    can_s = uart_s = can_w = uart_w = math.inf
+    load = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(repeat):
-            can_s = min(can_s, _children_cpu([*base, "--record", f"{tmp}/can{k}"]))
-            uart_s = min(uart_s, _children_cpu([*base, "--link", "uart", "--record", f"{tmp}/uart{k}"]))
-    return {"can": can_s, "uart": uart_s, "ratio": can_s / uart_s}
+            cpu, wall = _children_cpu([*base, "--record", f"{tmp}/can{k}"])
+            can_s, can_w = min(can_s, cpu), min(can_w, wall)
+            cpu, wall = _children_cpu([*base, "--link", "uart", "--record", f"{tmp}/uart{k}"])
+            uart_s, uart_w = min(uart_s, cpu), min(uart_w, wall)
+    return {"can": can_s, "uart": uart_s, "ratio": can_s / uart_s, "can_wall": can_w, "uart_wall": uart_w, "load": load}
 
 
 def can_replay() -> dict[str, float]:
@@ -520,6 +523,13 @@ def can_rows() -> list[list[str]]:
             f"--link uart: {d['uart']:.2f} s",
             f"{d['ratio']:.2f} ×",
             "≤ 1.3 ×",
+        ],
+        [
+            "sinsbench demo --yes, CANopen (wall; a figure only on an idle machine)",
+            f"{d['can_wall']:.1f} s",
+            f"--link uart: {d['uart_wall']:.1f} s; load average {d['load']:.1f} on {os.cpu_count()} cores",
+            f"{d['can_wall'] / d['uart_wall']:.2f} ×",
+            "≤ 15 s idle",
         ],
         [
             "replay of the demo's CAN record (quiet, 200 Hz, capture.log; CPU)",

@@ -1,7 +1,11 @@
 """The SINS-R1 CANopen link (ICD §4) through the canopen stack, over any python-can interface.
 
-* One python-can bus and one Notifier (canopen's ``Network`` owns both); a record logger can
-  join that Notifier as another listener (:meth:`CanopenLink.add_listener`).
+* One python-can bus and one Notifier (canopen's ``Network`` owns both) with one listener of the
+  link's own (:class:`_Router`): a TPDO frame goes to the reader's queue as it is, and never
+  through canopen's dispatch; every other frame to canopen's. A record logger can join that
+  Notifier as another listener (:meth:`CanopenLink.add_listener`); a bus-load meter
+  (:meth:`CanopenLink.watch_frames`) is not one: the reader counts the frames it drains into it,
+  a batch at a time, with the block time their samples span.
 * The TPDO layout is read from the block (0x1800–0x1803 COB-IDs, 0x1A00–0x1A03 mappings), not
   assumed; the PDO that maps the sequence counter closes a sample.
 * PDO callbacks only put the frame on a queue; the reader (:meth:`read_samples`) drains it in
@@ -47,8 +51,10 @@ from typing import Any
 import can
 import canopen
 import numpy as np
+from canopen.network import MessageListener
 from canopen.sdo import SdoAbortedError, SdoClient, SdoCommunicationError
 from canopen.sdo.constants import ABORT_GENERAL_ERROR, RESPONSE_ABORTED
+from numpy.typing import NDArray
 
 from sinsbench.files.eds import load_od
 from sinsbench.protocol.abort import ParameterError
@@ -60,6 +66,7 @@ from .base import HOST_GRACE_S, LinkError, Miss, RetryingLink
 from .lock import BlockLock, can_lock_key
 
 _BUS_ERROR = -1  # a pseudo CAN-ID on the frame queue: the bus failed (wakes a waiting reader)
+_EXTENDED = 1 << 29  # a pseudo CAN-ID on the frame queue: an extended frame (no TPDO; a meter drops it)
 _DRAIN_FRAMES = 20_000  # frames assembled at most per read (5000 samples: 5 s of a 1000 Hz stream)
 TEMPERATURE_POLL_US = 1_000_000
 """Block time between two polls of the temperature (0x2011) while the block streams, µs (1 Hz)."""
@@ -79,24 +86,6 @@ def _configured_interface() -> str | None:
         return can.util.load_config().get("interface")
     except Exception:
         return None
-
-
-class _BusWatch(can.Listener):
-    """The Notifier's last listener: a receive error (bus-off, the interface gone, the bus shut
-    down under the link) fails the link at once instead of killing the Notifier thread with a
-    traceback on stderr."""
-
-    def __init__(self, link: CanopenLink) -> None:
-        self.link = link
-
-    def on_message_received(self, msg: can.Message) -> None:
-        # after canopen's listener: every frame received up to this one has been handed on
-        sdo = self.link.sdo_client
-        if sdo is not None and sdo._pending:
-            sdo.looked(_received(msg.timestamp))
-
-    def on_error(self, exc: Exception) -> None:
-        self.link._on_bus_error(exc)
 
 
 def _received(stamp: float) -> float:
@@ -197,17 +186,60 @@ class _TimedSdoClient(SdoClient):
             return data
 
 
-class _PdoTap(can.Listener):
-    """A Notifier listener that queues the frames of the TPDO COB-IDs for the reader as they are
-    (no canopen dispatch, no copy: python-can makes a message per frame received)."""
+class _Router(can.Listener):
+    """The Notifier's one listener: a TPDO frame (a standard data frame of the layout's COB-IDs)
+    to the reader's queue as it is (no canopen dispatch, no copy: python-can makes a message per
+    frame received); any other frame to canopen's dispatch, and to the queue too (in bus order,
+    for the heartbeat supervision and the bus-load meter) when it is the heartbeat or the block
+    streams. After each frame the waiting SDO request learns the bus was looked at; a receive
+    error (bus-off, the interface gone, the bus shut down under the link) fails the link at once
+    instead of killing the Notifier thread with a traceback on stderr."""
 
-    def __init__(self, frames: queue.SimpleQueue[tuple[int, bytes]]) -> None:
-        self.frames = frames
+    def __init__(self, link: CanopenLink, dispatch: can.Listener) -> None:
+        self.link = link
+        self.dispatch = dispatch  # canopen's MessageListener
+        self.put = link._frames.put
         self.ids: frozenset[int] = frozenset()
+        self.heartbeat = 0x700 + link.node_id
 
     def on_message_received(self, msg: can.Message) -> None:
-        if msg.arbitration_id in self.ids and not (msg.is_error_frame or msg.is_remote_frame):
-            self.frames.put((msg.arbitration_id, msg.data))  # type: ignore[arg-type]  # a bytearray: joined as bytes
+        can_id = msg.arbitration_id
+        plain = not (msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id)
+        if plain and can_id in self.ids:
+            self.put((can_id, msg.data))  # type: ignore[arg-type]  # a bytearray: joined as bytes
+        else:
+            self.dispatch.on_message_received(msg)
+            if plain and (can_id == self.heartbeat or self.link._streaming):
+                self.put((can_id, msg.data))  # type: ignore[arg-type]
+            elif msg.is_extended_id and not msg.is_error_frame:
+                self.put((_EXTENDED, b""))  # seen on the bus, and no frame of the block's
+        sdo = self.link.sdo_client
+        if sdo is not None and sdo._pending:  # every frame received up to this one has been handed on
+            sdo.looked(_received(msg.timestamp))
+
+    def on_error(self, exc: Exception) -> None:
+        self.link._on_bus_error(exc)
+
+
+def frame_arrays(frames: list[tuple[int, bytes]]) -> tuple[NDArray[np.int64], NDArray[np.uint8], NDArray[np.int64]]:
+    """Queued frames (CAN-ID, payload) as arrays: CAN-IDs (n,), payloads (n, 8) zero-padded,
+    payload lengths (n,), in one pass of numpy over the joined payloads (a payload past 8 bytes,
+    CAN FD, is cut to its first 8)."""
+    n = len(frames)
+    if n == 0:
+        return np.zeros(0, np.int64), np.zeros((0, 8), np.uint8), np.zeros(0, np.int64)
+    ids_t, datas = zip(*frames, strict=True)
+    ids = np.array(ids_t, np.int64)
+    lengths = np.fromiter(map(len, datas), np.int64, n)
+    if lengths.max() > 8:
+        datas = tuple(bytes(d[:8]) for d in datas)
+        lengths = np.minimum(lengths, 8)
+    flat = np.frombuffer(b"".join(datas), np.uint8)
+    if flat.size == 8 * n:
+        return ids, flat.reshape(n, 8), lengths
+    rows = np.zeros((n, 8), np.uint8)
+    rows[np.arange(8) < lengths[:, None]] = flat  # row-major: each frame's bytes in its row, in order
+    return ids, rows, lengths
 
 
 class CanopenLink(RetryingLink):
@@ -260,7 +292,9 @@ class CanopenLink(RetryingLink):
         self.network: canopen.Network | None = None
         self.node: canopen.RemoteNode | None = None
         self._frames: queue.SimpleQueue[tuple[int, bytes]] = queue.SimpleQueue()
-        self._tap = _PdoTap(self._frames)
+        self._watchers: list[Any] = []  # bus-load meters the reader counts its drained frames into
+        self._watch_us: int | None = None  # block time of the last sample counted into them, µs
+        self._router: _Router | None = None
         self._held = SampleBatch.empty()  # samples assembled beyond a read's max_samples
         self.assembler: PdoAssembler | None = None
         self._last_heartbeat: float | None = None  # host clock of the last heartbeat
@@ -305,6 +339,9 @@ class CanopenLink(RetryingLink):
                 kwargs.setdefault("bitrate", self.bitrate)
                 net.bus = can.Bus(**kwargs)
             self._watch_receives(net.bus)
+            self._router = _Router(self, MessageListener(net))
+            self._router.ids = frozenset(p.cob_id for p in self.layout)
+            net.listeners = [self._router]  # type: ignore[list-item]  # canopen's dispatch behind the link's own
             net.connect()
         except (can.CanError, OSError, ValueError, NotImplementedError, ImportError) as exc:
             if self._block_lock is not None:
@@ -320,9 +357,6 @@ class CanopenLink(RetryingLink):
             raise LinkError(f"cannot open CAN interface {iface} channel {chan}: {exc}") from None
         self.network = net
         self._bus_error = None
-        if net.notifier is not None:
-            net.notifier.add_listener(_BusWatch(self))
-            net.notifier.add_listener(self._tap)
         node = canopen.RemoteNode(self.node_id, canopen.import_od(str(self.od.eds_path), self.node_id))
         sdo = _TimedSdoClient(self, node.sdo.rx_cobid, node.sdo.tx_cobid, node.object_dictionary)
         node.sdo = node.sdo_channels[0] = self.sdo_client = sdo
@@ -330,7 +364,6 @@ class CanopenLink(RetryingLink):
         node.sdo.RESPONSE_TIMEOUT = self.reply_window_s
         node.sdo.MAX_RETRIES = 1  # retries are ours: never resend a write blindly
         node.nmt.add_heartbeat_callback(self._on_heartbeat)
-        net.subscribe(0x700 + self.node_id, self._on_heartbeat_frame)
         node.emcy.add_callback(self._on_emcy)
         self.node = node
         self._last_heartbeat = time.monotonic()  # grace: the first one is due within a period
@@ -384,12 +417,17 @@ class CanopenLink(RetryingLink):
         self.network.notifier.add_listener(listener)
 
     def watch_frames(self, listener: Any) -> bool:
-        """Every received frame to ``listener`` too (the live view's bus-load meter)."""
-        self.add_listener(listener)
+        """Count every frame the reader drains into ``listener`` (a bus-load meter:
+        :class:`~sinsbench.session.bus_meter.FrameMeter`), a batch at a time with the block time
+        its samples span (``listener.count(ids, rows, lengths, block_s)``): no per-frame work in
+        the Notifier. While the block streams every frame is drained; before, only heartbeats."""
+        if listener not in self._watchers:
+            self._watchers.append(listener)
         return True
 
     def unwatch_frames(self, listener: Any) -> None:
-        self.remove_listener(listener)
+        with contextlib.suppress(ValueError):
+            self._watchers.remove(listener)
 
     def nmt_state(self) -> str | None:
         return None if self.node is None else str(self.node.nmt.state)
@@ -408,6 +446,7 @@ class CanopenLink(RetryingLink):
         self._held = SampleBatch.empty()
         self.sequence.reset()  # what was dropped here is not a loss of the link
         self._hb_ref_us = None  # nor were the heartbeats dropped with it
+        self._watch_us = None
 
     def remove_listener(self, listener: can.Listener) -> None:
         """Detach a listener added by :meth:`add_listener` (before closing its file)."""
@@ -430,9 +469,6 @@ class CanopenLink(RetryingLink):
     def _on_emcy(self, err: canopen.emcy.EmcyError) -> None:
         self.stats.emcy.append((err.code, err.register, bytes(err.data)))
         self.events.append(f"EMCY 0x{err.code:04X} (register 0x{err.register:02X}): {err.get_desc()}")
-
-    def _on_heartbeat_frame(self, can_id: int, data: bytearray, timestamp: float) -> None:
-        self._frames.put((can_id, b""))  # a marker, in bus order among the PDOs
 
     def _on_bus_error(self, exc: Exception) -> None:
         if self._bus_error is None:
@@ -471,7 +507,8 @@ class CanopenLink(RetryingLink):
         except ValueError as exc:
             raise LinkError(str(exc)) from None
         self.layout, self.assembler = layout, assembler
-        self._tap.ids = frozenset(p.cob_id for p in layout)
+        if self._router is not None:
+            self._router.ids = frozenset(p.cob_id for p in layout)
         self._heartbeat_period = int(self.read(HEARTBEAT, 0)) / 1000.0  # 0: the block sends none
         return layout
 
@@ -485,6 +522,7 @@ class CanopenLink(RetryingLink):
         self.assembler.reset()
         self._held = SampleBatch.empty()
         self._hb_ref_us = None
+        self._watch_us = None
         self._temp_poll_us = None  # poll at the first sample
         self._streaming = True
         self.node.nmt.state = "OPERATIONAL"
@@ -618,12 +656,12 @@ class CanopenLink(RetryingLink):
         """The samples of a run of queued frames, assembled in one vectorised pass; the heartbeat
         supervision sees them in bus order at the run's grain (a heartbeat among them restarts
         the block-time measure from the run's last sample)."""
-        ids = np.fromiter((f[0] for f in frames), np.int64, len(frames))
+        ids, data, lengths = frame_arrays(frames)
         if np.any(ids == _BUS_ERROR):
             raise self._bus_error or LinkError("CAN bus error")
-        lengths = np.fromiter((len(f[1]) for f in frames), np.int64, len(frames))
-        data = np.frombuffer(b"".join(d[:8].ljust(8, b"\0") for _, d in frames), np.uint8).reshape(-1, 8)
         b = asm.feed_frames(ids, data, lengths)
+        if self._watchers:
+            self._count_watched(ids, data, lengths, b)
         beat = bool(np.any(ids == 0x700 + self.node_id))
         if len(b):
             self._supervise(int(b.time_us[0]))
@@ -632,6 +670,23 @@ class CanopenLink(RetryingLink):
         if len(b):
             self._supervise(int(b.time_us[-1]))
         return [b] if len(b) else []
+
+    def _count_watched(
+        self, ids: NDArray[np.int64], data: NDArray[np.uint8], lengths: NDArray[np.int64], b: SampleBatch
+    ) -> None:
+        """The drained frames into each watcher, with the block time from the last sample counted
+        before them to the last of theirs (the first batch: its own span, one sample period more)."""
+        block_s = 0.0
+        if len(b):
+            last = int(b.time_us[-1])
+            step = (last - self._watch_us) % 2**32 if self._watch_us is not None else 2**31
+            if step < 2**31:
+                block_s = step * 1e-6
+            elif len(b) > 1:  # the first batch, or block time went back (a restart)
+                block_s = ((last - int(b.time_us[0])) % 2**32) * 1e-6 * len(b) / (len(b) - 1)
+            self._watch_us = last
+        for w in list(self._watchers):
+            w.count(ids, data, lengths, block_s)
 
     def _poll_temperature(self, time_us: int) -> None:
         """Read 0x2011 (0.01 °C) once when a second of block time has passed since the last poll."""
@@ -677,6 +732,7 @@ class CanopenLink(RetryingLink):
             self._miss = self.sdo_client.miss if self.sdo_client is not None else Miss.SILENT
             return False, b""
         except can.CanError as exc:
+            self.events.append(f"CAN bus error: {exc}")  # also when the Notifier has not met it yet
             raise LinkError(f"CAN bus error: {exc}") from None
 
     def _send_read(self, index: int, sub: int) -> tuple[bool, bytes]:

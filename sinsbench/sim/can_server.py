@@ -8,8 +8,16 @@ handed to a worker thread (so a delayed reply, a fault hook, never blocks the No
 streaming thread sends the four TPDOs per sample in order while the node is operational, and an
 EMCY when a fault bit appears. One python-can bus, one Notifier (canopen's), both owned here.
 
-Pacing: ``speed=1.0`` real time, ``k`` k times faster, ``None`` as fast as a 1 Mbit/s bus carries
-four 8-byte frames a sample (about 2000 samples/s); sent in bursts of :data:`BURST_S`.
+Pacing: ``speed=1.0`` real time, ``k`` k times faster (sent in bursts of :data:`BURST_S`);
+``None`` unpaced: as fast as the host takes the samples, the way a pseudo-terminal's buffer holds
+an unpaced UART block. The host's reads are seen on the wire: while the block streams, the CAN link
+reads the temperature (0x2011) once a second of the block's time it has taken, so the block runs
+at most :data:`LEAD_S` of its time past where it stood when the last such read came. A host that
+does not poll (another tool, a link whose polls gave up) holds it for :data:`HOLD_S` of wall time,
+then it goes on at the pace a 1 Mbit/s bus carries four 8-byte frames a sample (about 2000
+samples/s) until the next poll. Unpaced on an in-process virtual bus the block's frames come
+faster than any real bus carries them: the host's bus-load meter counts them against the block's
+own time (:class:`~sinsbench.session.bus_meter.FrameMeter`).
 """
 
 from __future__ import annotations
@@ -40,6 +48,18 @@ BURST_S = 0.05
 once, and the threads that pass a frame on (this one, the bus's receivers, the host's reader) wake
 once a burst, not once a frame (per frame, their switching cost more CPU than the frames; the
 host reads in batches of about this length anyway)."""
+LEAD_S = 2.0
+"""Unpaced: block time the stream may run past where the block stood at the host's last 0x2011
+read, s (twice the link's poll period, so a host that keeps reading always polls in time)."""
+HOLD_S = 1.0
+"""Unpaced: wall time the block waits at :data:`LEAD_S` for a poll before it goes on at the bus's
+pace, s (a host that does not poll is never starved)."""
+UNPACED_BURST = 400
+"""Unpaced: samples sent at most per burst while the host keeps up."""
+CHUNK = 64
+"""Samples whose frames go out under one hold of the network's send lock (an SDO reply or a
+heartbeat waits at most one chunk: about 320 frames, a few milliseconds)."""
+SDO_UPLOAD = 0x40  # an SDO upload (read) initiate request's command byte (CiA 301)
 EMCY_HARDWARE = 0x5000
 EMCY_TEMPERATURE = 0x4200
 
@@ -88,6 +108,13 @@ class CanBlockServer(ThreadedServer):
         self._emcy_state = (False, False)  # (hardware fault, temperature) last reported by EMCY
         self._request_power = 0  # the power-on count when the SDO request in hand arrived
         self._layout: list[PdoLayout] | None = None
+        self._polled_at = 0  # the block's sample index when the host last read 0x2011 (unpaced pacing)
+        self._polled = threading.Event()  # set by a poll: wakes a held stream
+        self.held = False
+        """Unpaced: the stream waits at :data:`LEAD_S` past the host's last poll (held, not yet at
+        the bus's pace)."""
+        index, sub = block.od.objects.temperature_value
+        self._poll_request = bytes([SDO_UPLOAD, index & 0xFF, index >> 8, sub])
 
     # --- lifetime --------------------------------------------------------------------------
     def _open(self) -> None:
@@ -141,6 +168,9 @@ class CanBlockServer(ThreadedServer):
 
     # --- SDO -------------------------------------------------------------------------------
     def _sdo_request(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        if data[:4] == self._poll_request:  # the host's temperature poll: it has read this far
+            self._polled_at = self.block.sample_index
+            self._polled.set()
         self._requests.put(bytes(data))  # nothing blocking in the Notifier thread
 
     def _send_sdo_response(self, response: bytes) -> None:
@@ -205,17 +235,21 @@ class CanBlockServer(ThreadedServer):
         lost = np.full(n, -1)
         broken = ~keep | corrupt
         lost[broken] = np.array(data_pdos)[self._rng.integers(0, len(data_pdos), int(broken.sum()))]  # never arrives
-        beats = (idx % beat == 0) if beat else np.zeros(n, bool)
-        for k, (missing, beat_now) in enumerate(zip(lost.tolist(), beats.tolist(), strict=True)):
+        beats = ((idx % beat == 0) if beat else np.zeros(n, bool)).tolist()
+        missing_of = lost.tolist()
+        heartbeat = 0x700 + self.node_id
+        for first in range(0, n, CHUNK):
             # one python-can send per frame: a loop is what the bus API offers
             with lock:
-                if beat_now:  # the heartbeat producer also runs on the block's own clock
-                    bus.send(message(arbitration_id=0x700 + self.node_id, data=b"\x05", is_extended_id=False))
-                for j, (cob, size, data) in enumerate(frames):
-                    if j != missing:
-                        bus.send(
-                            message(arbitration_id=cob, data=data[k * size : (k + 1) * size], is_extended_id=False)
-                        )
+                for k in range(first, min(first + CHUNK, n)):
+                    if beats[k]:  # the heartbeat producer also runs on the block's own clock
+                        bus.send(message(arbitration_id=heartbeat, data=b"\x05", is_extended_id=False))
+                    missing = missing_of[k]
+                    for j, (cob, size, data) in enumerate(frames):
+                        if j != missing:
+                            bus.send(
+                                message(arbitration_id=cob, data=data[k * size : (k + 1) * size], is_extended_id=False)
+                            )
         self.samples_sent += n
         self._emcy(int(batch.status[-1]) if n else 0)
 
@@ -258,14 +292,28 @@ class CanBlockServer(ThreadedServer):
                 self.node.nmt.stop_heartbeat()  # the fault hook (idempotent): the producer stops, the rest goes on
             if not blk.operational:
                 t_ref, dev_ref = now, blk.sample_index
+                self._polled_at = blk.sample_index  # the lead counts from where the stream starts
                 time.sleep(0.002)
                 continue
             if blk.sample_index < dev_ref:
                 t_ref, dev_ref = now, blk.sample_index
-            per_s = rate_bus if self.speed is None else blk.rate_hz * self.speed
-            target = dev_ref + int((now - t_ref) * per_s)
+                self._polled_at = blk.sample_index
+            if self.speed is None:
+                ahead = self._polled_at + round(LEAD_S * blk.rate_hz) - blk.sample_index
+                self.held = ahead <= 0 and now < t_ref
+                if ahead > 0:  # the host keeps up: as fast as it takes them
+                    self._send_samples(min(ahead, UNPACED_BURST))
+                    t_ref, dev_ref = time.monotonic() + HOLD_S, blk.sample_index
+                    continue
+                per_s = rate_bus  # held: no poll for HOLD_S, then the bus's pace
+            else:
+                per_s = blk.rate_hz * self.speed
+            target = dev_ref + int(max(now - t_ref, 0.0) * per_s)
             n = min(target - blk.sample_index, 200)
             if n >= max(1, round(per_s * BURST_S)):
                 self._send_samples(n)
+            elif self.speed is None:
+                self._polled.wait(BURST_S / 2)
+                self._polled.clear()
             else:
                 time.sleep(BURST_S / 2)
