@@ -134,7 +134,9 @@ def can_decode(n: int = 100_000, batch: int = 4000) -> dict[str, float]:
             )
         assert got == n
 
-    assembler, baseline = _cpu(assemble, 5), _cpu(plain, 5)
+    assembler = baseline = math.inf
+    for _ in range(7):  # interleaved, the least of each: a load that comes and goes hits both alike
+        assembler, baseline = min(assembler, _cpu(assemble, 1)), min(baseline, _cpu(plain, 1))
     return {"rate": n / assembler, "baseline": n / baseline, "ratio": baseline / assembler}
 
 

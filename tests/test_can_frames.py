@@ -112,11 +112,11 @@ def test_the_unpaced_block_waits_at_its_lead_for_the_hosts_poll(monkeypatch: pyt
 
 
 def test_a_host_that_never_polls_still_gets_the_stream() -> None:
-    """A link whose temperature polls gave up sends the block no poll: the block waits HOLD_S,
-    then streams at a 1 Mbit/s bus's pace; the host is never starved."""
-    with open_link("can-virtual", start=False) as (block, _server, link):
+    """A link whose temperature polls gave up sends the block no poll: past its lead the block
+    streams at a 1 Mbit/s bus's pace, never held; the host is never starved."""
+    with open_link("can-virtual", start=False) as (block, server, link):
         link._temp_failures = TEMPERATURE_GIVE_UP
         link.start_stream()
         lead = round(can_server.LEAD_S * block.rate_hz)
         b = collect(link, 2 * lead)
-        assert len(b) >= 2 * lead and link.stats.lost == 0
+        assert len(b) >= 2 * lead and link.stats.lost == 0 and not server.held

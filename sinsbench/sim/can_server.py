@@ -12,12 +12,14 @@ Pacing: ``speed=1.0`` real time, ``k`` k times faster (sent in bursts of :data:`
 ``None`` unpaced: as fast as the host takes the samples, the way a pseudo-terminal's buffer holds
 an unpaced UART block. The host's reads are seen on the wire: while the block streams, the CAN link
 reads the temperature (0x2011) once a second of the block's time it has taken, so the block runs
-at most :data:`LEAD_S` of its time past where it stood when the last such read came. A host that
-does not poll (another tool, a link whose polls gave up) holds it for :data:`HOLD_S` of wall time,
-then it goes on at the pace a 1 Mbit/s bus carries four 8-byte frames a sample (about 2000
-samples/s) until the next poll. Unpaced on an in-process virtual bus the block's frames come
-faster than any real bus carries them: the host's bus-load meter counts them against the block's
-own time (:class:`~sinsbench.session.bus_meter.FrameMeter`).
+at most :data:`LEAD_S` of its time past where it stood when the last such read came (or where its
+stream was started). Once a host has polled, the block waits there up to :data:`HOLD_S` of wall
+time for the next poll (a host busy with its final fit is not sent what it will never read); a
+host that never polled (another tool), or whose polls stopped, gets the rest at the pace a
+1 Mbit/s bus carries four 8-byte frames a sample (about 2000 samples/s), until it polls. Unpaced
+on an in-process virtual bus the block's frames come faster than any real bus carries them: the
+host's bus-load meter counts them against the block's own time
+(:class:`~sinsbench.session.bus_meter.FrameMeter`).
 """
 
 from __future__ import annotations
@@ -51,9 +53,9 @@ host reads in batches of about this length anyway)."""
 LEAD_S = 2.0
 """Unpaced: block time the stream may run past where the block stood at the host's last 0x2011
 read, s (twice the link's poll period, so a host that keeps reading always polls in time)."""
-HOLD_S = 1.0
-"""Unpaced: wall time the block waits at :data:`LEAD_S` for a poll before it goes on at the bus's
-pace, s (a host that does not poll is never starved)."""
+HOLD_S = 5.0
+"""Unpaced: wall time the block waits at :data:`LEAD_S` for a host that has polled to poll again
+before it goes on at the bus's pace, s (a host whose polls stopped is never starved)."""
 UNPACED_BURST = 400
 """Unpaced: samples sent at most per burst while the host keeps up."""
 CHUNK = 64
@@ -108,7 +110,8 @@ class CanBlockServer(ThreadedServer):
         self._emcy_state = (False, False)  # (hardware fault, temperature) last reported by EMCY
         self._request_power = 0  # the power-on count when the SDO request in hand arrived
         self._layout: list[PdoLayout] | None = None
-        self._polled_at = 0  # the block's sample index when the host last read 0x2011 (unpaced pacing)
+        self._polled_at = 0  # the block's sample index at the host's last 0x2011 read or the stream's start
+        self._host_polls = False  # a poll came since the stream was started
         self._polled = threading.Event()  # set by a poll: wakes a held stream
         self.held = False
         """Unpaced: the stream waits at :data:`LEAD_S` past the host's last poll (held, not yet at
@@ -165,11 +168,17 @@ class CanBlockServer(ThreadedServer):
                 return
             self.node.nmt.on_command(can_id, data, timestamp)
             self.block.operational = self.node.nmt.state == "OPERATIONAL"
+            if cmd == 0x01:  # a start (also to a streaming block): a new host's lead from here
+                self._lead_from_here()
 
     # --- SDO -------------------------------------------------------------------------------
+    def _lead_from_here(self) -> None:
+        """The unpaced lead counted from the block's present, no poll from its host yet."""
+        self._polled_at, self._host_polls = self.block.sample_index, False
+
     def _sdo_request(self, can_id: int, data: bytearray, timestamp: float) -> None:
         if data[:4] == self._poll_request:  # the host's temperature poll: it has read this far
-            self._polled_at = self.block.sample_index
+            self._polled_at, self._host_polls = self.block.sample_index, True
             self._polled.set()
         self._requests.put(bytes(data))  # nothing blocking in the Notifier thread
 
@@ -292,20 +301,20 @@ class CanBlockServer(ThreadedServer):
                 self.node.nmt.stop_heartbeat()  # the fault hook (idempotent): the producer stops, the rest goes on
             if not blk.operational:
                 t_ref, dev_ref = now, blk.sample_index
-                self._polled_at = blk.sample_index  # the lead counts from where the stream starts
+                self._lead_from_here()  # the lead counts from where the stream starts
                 time.sleep(0.002)
                 continue
             if blk.sample_index < dev_ref:
                 t_ref, dev_ref = now, blk.sample_index
-                self._polled_at = blk.sample_index
+                self._lead_from_here()
             if self.speed is None:
                 ahead = self._polled_at + round(LEAD_S * blk.rate_hz) - blk.sample_index
                 self.held = ahead <= 0 and now < t_ref
                 if ahead > 0:  # the host keeps up: as fast as it takes them
                     self._send_samples(min(ahead, UNPACED_BURST))
-                    t_ref, dev_ref = time.monotonic() + HOLD_S, blk.sample_index
+                    t_ref, dev_ref = time.monotonic() + (HOLD_S if self._host_polls else 0.0), blk.sample_index
                     continue
-                per_s = rate_bus  # held: no poll for HOLD_S, then the bus's pace
+                per_s = rate_bus  # held (a host that polls) for HOLD_S, then the bus's pace
             else:
                 per_s = blk.rate_hz * self.speed
             target = dev_ref + int(max(now - t_ref, 0.0) * per_s)
