@@ -508,15 +508,18 @@ def bus_text(meter: Any, bitrate: int, virtual: bool = False, paced_fps: float =
     red above the stream's budget (:data:`~sinsbench.protocol.bus_budget.BUS_LOAD_LIMIT`). On a
     python-can virtual bus (``virtual``) carrying more than :data:`UNPACED_FACTOR` × the frames a
     paced block sends (``paced_fps``, frames/s: its rate × its TPDOs) the block is unpaced, frames
-    as fast as the host makes them, and it says the figure is no real bus's load."""
+    as fast as the host makes them, and it says the figure is no real bus's load. A meter that
+    counted per second of the block's time (``clock`` ``block``: a CAN link's drained frames)
+    says so: that is the load the stream puts on a real bus, at any pace."""
     from sinsbench.protocol.bus_budget import BUS_LOAD_LIMIT
 
     share, fps = meter.share(bitrate)
     unpaced_virtual = virtual and paced_fps > 0 and fps is not None and fps > UNPACED_FACTOR * paced_fps
     if share is None:
         return Text(f"bus load at {bitrate / 1e3:g} kbit/s: measuring")
+    clock = " of the block's time" if getattr(meter, "clock", "host") == "block" else ""  # the link's counts
     out = Text(
-        f"bus load {share:.1%} of {bitrate / 1e3:g} kbit/s measured ({fps:.0f} frames/s)",
+        f"bus load {share:.1%} of {bitrate / 1e3:g} kbit/s measured ({fps:.0f} frames/s{clock})",
         style="bold red" if share > BUS_LOAD_LIMIT else "",
     )
     if unpaced_virtual:

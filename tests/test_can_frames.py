@@ -120,3 +120,20 @@ def test_a_host_that_never_polls_still_gets_the_stream() -> None:
         lead = round(can_server.LEAD_S * block.rate_hz)
         b = collect(link, 2 * lead)
         assert len(b) >= 2 * lead and link.stats.lost == 0 and not server.held
+
+
+def test_the_screen_gives_the_load_counted_on_the_block_s_time() -> None:
+    """Frames counted with the block time they span: the load is their stuffed bits per second of
+    that time, and the live view's line says it is the block's time (no 'unpaced' caveat: that is
+    the load a real bus would carry)."""
+    from sinsbench.console import bus_text
+    from sinsbench.protocol.bus_budget import stuffed_frame_bits
+
+    meter = FrameMeter(window_s=0.0)
+    ids = np.repeat(np.array([0x1A0, 0x2A0, 0x3A0, 0x4A0]), 100)
+    meter.count(ids, np.zeros((400, 8), np.uint8), np.full(400, 8), 0.25)  # 800 frames a block second
+    meter.count(np.array([0x1A0 | 1 << 29]), np.zeros((1, 8), np.uint8), np.array([0]), 0.25)  # an extended one
+    text = bus_text(meter, 1_000_000, virtual=True, paced_fps=200 * 4).plain
+    bits = sum(100 * stuffed_frame_bits(i, bytes(8)) for i in (0x1A0, 0x2A0, 0x3A0, 0x4A0))
+    assert f"bus load {bits / 0.5 / 1e6:.1%} of 1000 kbit/s measured (800 frames/s of the block's time)" in text
+    assert "unpaced" not in text and meter.clock == "block" and meter.dropped == 1
