@@ -168,6 +168,38 @@ def demo_cpu(repeat: int = 2) -> dict[str, float]:
     return {"can": can_s, "uart": uart_s, "ratio": can_s / uart_s, "can_wall": can_w, "uart_wall": uart_w, "load": load}
 
 
+def can_floor(frames: int = 211_000) -> float:
+    """python-can's own work for ``frames`` frames over its in-process virtual bus (the CAN demo's
+    count: 52 100 samples of four TPDOs and a heartbeat every 20): a ``Message`` built and sent
+    per frame by one bus, received by another through a ``Notifier`` whose one listener only
+    counts; CPU of this process (every thread), s. No CAN demo can cost less than the UART demo
+    plus this."""
+    import can
+
+    channel = f"floor-{os.getpid()}"
+    tx, rx = can.Bus(interface="virtual", channel=channel), can.Bus(interface="virtual", channel=channel)
+    got = [0]
+    done = threading.Event()
+
+    def count(msg: can.Message) -> None:
+        got[0] += 1
+        if got[0] == frames:
+            done.set()
+
+    notifier = can.Notifier(rx, [count], timeout=0.1)
+    payload = bytes(range(8))
+    t = time.process_time()
+    try:
+        for k in range(frames):
+            tx.send(can.Message(arbitration_id=0x1A0 + (k & 3) * 0x100, data=payload, is_extended_id=False))
+        done.wait()
+        return time.process_time() - t
+    finally:
+        notifier.stop()
+        tx.shutdown()
+        rx.shutdown()
+
+
 def can_replay() -> dict[str, float]:
     """The CPU of replaying the default demo's record (quiet: 200 Hz, 4 minutes of stages) over
     CANopen (its capture.log) against the same demo's record over UART (capture.bin), in this
@@ -516,6 +548,7 @@ def can_rows() -> list[list[str]]:
     """The CAN goals, each as a ratio to its baseline measured in the same run."""
     c = can_decode()
     d = demo_cpu()
+    floor = can_floor()
     r = can_replay()
     f = can_fuzz_figures()
     return [
@@ -525,6 +558,13 @@ def can_rows() -> list[list[str]]:
             f"--link uart: {d['uart']:.2f} s",
             f"{d['ratio']:.2f} ×",
             "≤ 1.3 ×",
+        ],
+        [
+            "python-can alone: the demo's 211 k frames built, sent and received over a virtual bus (CPU)",
+            f"{floor:.2f} s",
+            f"the UART demo: {d['uart']:.2f} s",
+            f"{(d['uart'] + floor) / d['uart']:.2f} × (the UART demo plus this: the least a CAN demo can cost)",
+            "",
         ],
         [
             "sinsbench demo --yes, CANopen (wall; a figure only on an idle machine)",
