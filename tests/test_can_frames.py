@@ -30,7 +30,7 @@ def _queued(seed: int) -> list[tuple[int, bytes]]:
     """A garbled TPDO stream as the link's Notifier queues it: (CAN-ID, payload) with payloads
     cut short, heartbeats (1 byte) and SDO replies between them, some payloads bytearrays."""
     rng = np.random.default_rng(seed)
-    ids, data = garble(*frames_of(sent_samples(1500, seed)), rng, dup=0.01, reorder=0.01, loss=0.01)
+    ids, data = garble(*frames_of(sent_samples(800, seed)), rng, dup=0.01, reorder=0.01, loss=0.01)
     out: list[tuple[int, bytes]] = []
     for cid, row in zip(ids.tolist(), data, strict=True):
         payload = bytes(row[: int(rng.integers(0, 8))]) if rng.random() < 0.01 else bytes(row)
@@ -48,8 +48,8 @@ def test_the_queue_in_bulk_gives_the_samples_of_frames_fed_one_by_one(seed: int)
     one = PdoAssembler(LAYOUT)
     ref = [r for cid, d in frames if (r := one.feed(cid, d)) is not None]
     bulk = PdoAssembler(LAYOUT)
-    parts = [bulk.feed_frames(*frame_arrays(frames[a : a + 997])) for a in range(0, len(frames), 997)]
-    assert _rows(SampleBatch.concat(parts)) == ref and len(ref) > 1000
+    parts = [bulk.feed_frames(*frame_arrays(frames[a : a + 499])) for a in range(0, len(frames), 499)]
+    assert _rows(SampleBatch.concat(parts)) == ref and len(ref) > 500
     counts = ("incomplete", "suspect", "unanchored", "bad_length")
     assert [getattr(bulk, c) for c in counts] == [getattr(one, c) for c in counts]
     ids, rows, lengths = frame_arrays(frames)

@@ -284,6 +284,7 @@ class CanBlockServer(ThreadedServer):
         rate_bus = BUS_BITRATE / (4 * BITS_PER_FRAME)  # samples/s a 1 Mbit/s bus carries
         t_ref, dev_ref = time.monotonic(), self.block.sample_index
         was_dark = False
+        pace = self.speed
         while not self._stop.is_set():
             blk = self.block
             now = time.monotonic()
@@ -304,8 +305,8 @@ class CanBlockServer(ThreadedServer):
                 self._lead_from_here()  # the lead counts from where the stream starts
                 time.sleep(0.002)
                 continue
-            if blk.sample_index < dev_ref:
-                t_ref, dev_ref = now, blk.sample_index
+            if blk.sample_index < dev_ref or self.speed != pace:  # rebooted, or a new pace: from now on
+                t_ref, dev_ref, pace = now, blk.sample_index, self.speed
                 self._lead_from_here()
             if self.speed is None:
                 ahead = self._polled_at + round(LEAD_S * blk.rate_hz) - blk.sample_index
