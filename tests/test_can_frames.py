@@ -137,3 +137,12 @@ def test_the_screen_gives_the_load_counted_on_the_block_s_time() -> None:
     bits = sum(100 * stuffed_frame_bits(i, bytes(8)) for i in (0x1A0, 0x2A0, 0x3A0, 0x4A0))
     assert f"bus load {bits / 0.5 / 1e6:.1%} of 1000 kbit/s measured (800 frames/s of the block's time)" in text
     assert "unpaced" not in text and meter.clock == "block" and meter.dropped == 1
+
+
+def test_a_window_without_frames_keeps_the_last_load() -> None:
+    """While the session does not read (its final fit) the link counts nothing: the meter keeps
+    the last window's figure rather than show an empty bus."""
+    meter = FrameMeter(window_s=0.0)
+    meter.count(np.full(8, 0x1A0), np.zeros((8, 8), np.uint8), np.full(8, 8), 0.01)
+    first = meter.share(1_000_000)
+    assert first[1] == pytest.approx(800.0) and meter.share(1_000_000) == first

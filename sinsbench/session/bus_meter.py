@@ -100,9 +100,12 @@ class FrameMeter:
 
     def share(self, bitrate: int) -> tuple[float | None, float | None]:
         """(share of ``bitrate``, frames per second) over the last window; (None, None) before the
-        first window has passed."""
+        first window has passed. A window in which nothing was counted (a link that is not read
+        meanwhile counts nothing) keeps the figure of the last one that had frames."""
         if time.monotonic() - self._since >= self.window_s:
             counts, last, dt = self.take()
+            if not counts and self._share is not None:
+                return self._share, self._fps
             bits = sum(c * stuffed_frame_bits(i, last[i]) for i, c in counts.items() if i in last and i <= 0x7FF)
             self._share = bits / dt / bitrate
             self._fps = sum(counts.values()) / dt
