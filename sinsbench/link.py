@@ -207,8 +207,9 @@ class BlockLink(abc.ABC):
         return None
 
     def watch_frames(self, listener: Any) -> bool:
-        """Let ``listener`` (a python-can listener) see every frame the link receives, for a bus-load
-        meter; False where the link carries no frames (UART), True once it is attached."""
+        """Let ``listener``, a bus-load meter (:class:`~sinsbench.session.bus_meter.FrameMeter`: its
+        ``count(ids, rows, lengths, block_s)``), count every frame the link receives; False where
+        the link carries no frames (UART), True once it is attached."""
         return False
 
     def unwatch_frames(self, listener: Any) -> None:
