@@ -145,4 +145,4 @@ def test_a_window_without_frames_keeps_the_last_load() -> None:
     meter = FrameMeter(window_s=0.0)
     meter.count(np.full(8, 0x1A0), np.zeros((8, 8), np.uint8), np.full(8, 8), 0.01)
     first = meter.share(1_000_000)
-    assert first[1] == pytest.approx(800.0) and meter.share(1_000_000) == first
+    assert first[1] == pytest.approx(800.0) and meter.share(1_000_000) == first and meter.clock == "block"

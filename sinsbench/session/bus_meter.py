@@ -103,8 +103,10 @@ class FrameMeter:
         first window has passed. A window in which nothing was counted (a link that is not read
         meanwhile counts nothing) keeps the figure of the last one that had frames."""
         if time.monotonic() - self._since >= self.window_s:
+            clock = self.clock
             counts, last, dt = self.take()
             if not counts and self._share is not None:
+                self.clock = clock  # the figure kept is the last window's, on its clock
                 return self._share, self._fps
             bits = sum(c * stuffed_frame_bits(i, last[i]) for i, c in counts.items() if i in last and i <= 0x7FF)
             self._share = bits / dt / bitrate
