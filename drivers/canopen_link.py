@@ -675,15 +675,15 @@ class CanopenLink(RetryingLink):
         self, ids: NDArray[np.int64], data: NDArray[np.uint8], lengths: NDArray[np.int64], b: SampleBatch
     ) -> None:
         """The drained frames into each watcher, with the block time from the last sample counted
-        before them to the last of theirs (the first batch: its own span, one sample period more)."""
+        before them to the last of theirs (the first batch, or after block time went back: from
+        its own first sample), so the sum is the block time from the first sample to the last."""
         block_s = 0.0
         if len(b):
             last = int(b.time_us[-1])
             step = (last - self._watch_us) % 2**32 if self._watch_us is not None else 2**31
-            if step < 2**31:
-                block_s = step * 1e-6
-            elif len(b) > 1:  # the first batch, or block time went back (a restart)
-                block_s = ((last - int(b.time_us[0])) % 2**32) * 1e-6 * len(b) / (len(b) - 1)
+            if step >= 2**31:  # none before, or a restart
+                step = (last - int(b.time_us[0])) % 2**32
+            block_s = step * 1e-6
             self._watch_us = last
         for w in list(self._watchers):
             w.count(ids, data, lengths, block_s)

@@ -91,7 +91,7 @@ def test_the_meter_counts_every_frame_drained_against_the_block_time() -> None:
     assert np.all(np.diff(read.time_us.astype(np.int64)) == 5000)  # every sample in order, none from the bad frame
     assert meter.dropped == 1
     assert [meter.counts.get(p.cob_id, 0) for p in link.layout] == [sent] * 4
-    assert meter.block_s == pytest.approx(len(read) * 0.005, abs=1e-9)  # from the first sample's start to the last's
+    assert meter.block_s == pytest.approx((len(read) - 1) * 0.005, abs=1e-9)  # the first sample's time to the last's
     share, fps = meter.share(1_000_000)
     assert meter.clock == "block" and fps is not None and share is not None
     assert 800 <= fps < 800 * 1.1  # 200 Hz × 4 TPDOs, and the heartbeats and SDOs beside them
