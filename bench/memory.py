@@ -2,6 +2,7 @@
 cost as its data grow.
 
     python -m bench.memory [--minutes 2 8] [--stages 3] [--paper-minutes 2 8] [--no-paper] [--live]
+                           [--end-phase [MINUTES]]
 
 The session: a whole session (align, three stages, review, write-back without confirmation)
 against the virtual ``quiet-1khz`` block served by another process on a pseudo-terminal, as fast
@@ -10,7 +11,10 @@ as the host reads, one fresh host process per countdown length. Each reports its
 the samples between them, so what every process holds anyway (the interpreter, numpy) cancels.
 The paper estimator: its peak traced memory (tracemalloc, numpy's allocations included) and its
 CPU time per sample on the whole record, at each length. ``--live``: what a one-stage session
-allocates and keeps alive per sample mid-stage (tracemalloc), beside its stage buffer.
+allocates and keeps alive per sample mid-stage (tracemalloc). ``--end-phase``: one session of a
+60-minute (or MINUTES) countdown and the CPU time of the session's own thread after the last
+sample of its last stage (from the stage's end to the session's: the final fit, the review, the
+write-back and the record), what the operator waits for; every session reports it.
 """
 
 from __future__ import annotations
@@ -53,6 +57,7 @@ def _session(minutes: float, stages: int = 3) -> dict[str, float]:
     block = [sys.executable, "-m", "sinsbench.cli", "sim", "--link", "uart", "--pty", "--speed", "max"]
     proc = subprocess.Popen([*block, "--scenario", "quiet-1khz"], stdout=subprocess.PIPE, text=True)
     assert proc.stdout is not None
+    last_sample = _watch_stage_ends()
     try:
         proc.stdout.readline()
         port = proc.stdout.readline().strip()
@@ -72,6 +77,7 @@ def _session(minutes: float, stages: int = 3) -> dict[str, float]:
         c0 = time.process_time()
         result = Session(link, profile, load_scenario("quiet-1khz").spec.site, cfg).run()
         cpu = time.process_time() - c0
+        end_cpu = time.thread_time() - last_sample[-1]  # the session runs in this thread
         done.set()
         sampler.join()
         link.close()
@@ -89,14 +95,33 @@ def _session(minutes: float, stages: int = 3) -> dict[str, float]:
         "rss": peak,
         "slope": slope,
         "cpu": cpu,
+        "end_cpu": end_cpu,
         "samples": float(result.link.samples),
     }
+
+
+def _watch_stage_ends() -> list[float]:
+    """The session thread's CPU time (``time.thread_time``, s) as each stage is closed, the last
+    sample of the stage just taken: the batch estimator's ``end_stage`` (``run_stage`` where the
+    estimator has no ``end_stage``: a tree from before it) is wrapped to note it."""
+    from sinsbench.estimators.batch import BatchEstimator
+
+    name = "end_stage" if "end_stage" in vars(BatchEstimator) else "run_stage"
+    real = getattr(BatchEstimator, name)
+    seen: list[float] = [math.nan]
+
+    def noted(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+        seen.append(time.thread_time())
+        return real(self, *args, **kwargs)
+
+    setattr(BatchEstimator, name, noted)
+    return seen
 
 
 def _live(stage_s: float = 240.0) -> dict[str, float]:
     """A one-stage session of ``stage_s`` seconds (the block in its own process) under tracemalloc:
     what was allocated and is still alive grows by how much per sample between 30 % and 85 % of
-    the stage (the stage's buffer is allocated whole at its start: beside this), B."""
+    the stage (everything the session holds of it over UART, where it keeps no stage buffer), B."""
     from sinsbench.drivers.uart import UartLink
     from sinsbench.files.device_profile import load_profile
     from sinsbench.session.runner import Session, SessionConfig
@@ -183,6 +208,14 @@ def main() -> None:
     ap.add_argument("--stages", type=int, default=3, help="the session's stages (default 3)")
     ap.add_argument("--no-paper", action="store_true", help="the session only")
     ap.add_argument("--live", action="store_true", help="the live memory of a one-stage session only")
+    ap.add_argument(
+        "--end-phase",
+        type=float,
+        nargs="?",
+        const=60.0,
+        metavar="MINUTES",
+        help="the end phase's CPU after the last sample of one countdown this long (default 60 min)",
+    )
     ap.add_argument("--child-session", type=float, help=argparse.SUPPRESS)
     ap.add_argument("--child-paper", type=float, help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -193,6 +226,23 @@ def main() -> None:
         print(json.dumps(_paper(args.child_paper)))
         return
     print(machine())
+    if args.end_phase is not None:
+        r = _in_child("session", args.end_phase, args.stages)
+        print(
+            table(
+                ["what", "measured"],
+                [
+                    [
+                        f"end phase after the last sample, {args.end_phase:g}-minute 1000 Hz countdown, "
+                        f"{args.stages} stage(s) (the session thread's CPU)",
+                        f"{r['end_cpu']:.2f} s CPU; the whole session {r['cpu']:.1f} s CPU, peak RSS "
+                        f"{r['rss'] / 2**20:.0f} MiB, current RSS growing {r['slope']:.1f} B a sample, "
+                        f"{r['samples']:.0f} samples ({r['status']})",
+                    ]
+                ],
+            )
+        )
+        return
     if args.live:
         live = _live()
         print(
@@ -200,7 +250,7 @@ def main() -> None:
                 ["what", "measured"],
                 [
                     [
-                        "live memory besides the stage's buffer (32 B a sample), 240 s stage, 30 → 85 %",
+                        "live memory, 240 s stage, 30 → 85 % (UART: no stage buffer)",
                         f"{live['per_sample']:.1f} B a sample over {live['samples']:.0f} samples ({live['status']})",
                     ]
                 ],
@@ -213,7 +263,8 @@ def main() -> None:
         (
             f"session, {m:g}-minute 1000 Hz countdown, {args.stages} stage(s)",
             f"peak RSS {r['rss'] / 2**20:.0f} MiB, current RSS growing {r['slope']:.1f} B a sample, "
-            f"{r['cpu']:.1f} s CPU, {r['samples']:.0f} samples ({r['status']})",
+            f"{r['cpu']:.1f} s CPU ({r['end_cpu']:.2f} s after the last sample), {r['samples']:.0f} samples "
+            f"({r['status']})",
         )
         for m, r in zip(args.minutes, (a, b), strict=True)
     ]

@@ -1,9 +1,11 @@
 """What every estimator is, shares and gives (docs/method.md §4): the :class:`Estimator` interface the
 session, the replay and :func:`run_on_record` call (fed one window of raw increments at a time:
-:meth:`~Estimator.align`, :meth:`~Estimator.begin_dwell` before a new pose, one
-:meth:`~Estimator.run_stage` per stage, :meth:`~Estimator.result`; no I/O), the parts the
-estimators share (:class:`EstimatorBase`), the per-stage :class:`StageResult` and the answer,
-:class:`Estimate`."""
+:meth:`~Estimator.align`, :meth:`~Estimator.begin_dwell` before a new pose, each stage either fed
+piece by piece as it comes, :meth:`~Estimator.feed_stage`, :meth:`~Estimator.preview_stage`,
+:meth:`~Estimator.end_stage`, or whole, :meth:`~Estimator.run_stage`, then
+:meth:`~Estimator.result`; no I/O), the parts the estimators share (:class:`EstimatorBase`, and
+:class:`StageFeedBase` for one that keeps what a stage's pieces give instead of the pieces), the
+per-stage :class:`StageResult` and the answer, :class:`Estimate`."""
 
 from __future__ import annotations
 
@@ -195,12 +197,29 @@ class Estimator(Protocol):
         first dwell and raises ValueError ("single-pose only") for any later one."""
         ...
 
+    def feed_stage(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> None:
+        """The next samples of the stage under way (it starts with the first feed after
+        :meth:`align` or :meth:`end_stage`); samples past the stage's :meth:`stage_samples` are
+        ignored. The estimator keeps what it needs of them, not the caller."""
+        ...
+
+    def preview_stage(self) -> StageResult | None:
+        """The running estimate over the stage under way so far (None when too short); nothing is
+        closed."""
+        ...
+
+    def end_stage(self) -> StageResult:
+        """Close the stage under way, fed whole (ValueError when it holds fewer than
+        :meth:`stage_samples`); its result."""
+        ...
+
     def run_stage(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> StageResult:
         """Take one stage's window (at least one stage long; extra samples ignored)."""
         ...
 
     def preview(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> StageResult | None:
-        """The running estimate of a stage still under way (None when too short); nothing is kept."""
+        """The running estimate of a stage still under way from its window so far (None when too
+        short); nothing is closed."""
         ...
 
     def result(self) -> Estimate:
@@ -247,6 +266,9 @@ class EstimatorBase:
         self.initial = initial or Corrections()
         self.alignment: Alignment | None = None
         self.stages: list[StageResult] = []
+        self._stage_n = 0  # samples of the stage under way fed so far
+        self._stage_last: NDArray[np.float64] | None = None  # its last sample fed, [dv, dth] raw
+        self._fed: list[tuple[Raw, Raw, Temps]] = []  # its pieces, where the estimator keeps none itself
         self._start()
 
     def _start(self) -> None:
@@ -281,6 +303,7 @@ class EstimatorBase:
         """Coarse alignment on a still window compensated by :meth:`_compensated`, then
         :meth:`_aligned` (``temperature_c``: per sample, °C, NaN or None where not carried)."""
         alignment = self._coarse_align(*self._compensated(dv_raw, dth_raw))
+        self._stage_n, self._stage_last, self._fed = 0, None, []
         self._aligned(dv_raw, dth_raw, temperature_c)
         return alignment
 
@@ -292,6 +315,122 @@ class EstimatorBase:
     def begin_dwell(self, dwell: Dwell) -> None:
         """Single-pose: the first dwell only (ValueError "single-pose only" for any later one)."""
         single_pose_only(self.name, dwell)
+
+    def run_stage(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> StageResult:
+        """Take one stage's window; see :class:`Estimator`."""
+        raise NotImplementedError
+
+    def preview(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> StageResult | None:
+        """The running estimate of a stage's window so far; see :class:`Estimator`."""
+        raise NotImplementedError
+
+    # the stage under way, fed piece by piece: here for an estimator that fits a stage's window
+    # (run_stage, preview), which is handed the pieces kept as given (float64, 48 B a sample)
+    def feed_stage(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> None:
+        """The next samples of the stage under way, kept until it ends (extra ones ignored)."""
+        k = min(dv_raw.shape[0], self.stage_samples() - self._stage_n)
+        if k <= 0:
+            return
+        T = None if temperature_c is None else np.asarray(temperature_c, dtype=float)[:k].copy()
+        self._fed.append((np.array(dv_raw[:k], dtype=float), np.array(dth_raw[:k], dtype=float), T))
+        self._stage_n += k
+
+    def _fed_window(self) -> tuple[Raw, Raw, Temps]:
+        """The pieces fed so far as one window (raw increments, m/s and rad; temperatures, °C)."""
+        if not self._fed:
+            return np.zeros((0, 3)), np.zeros((0, 3)), None
+        dv = np.concatenate([p[0] for p in self._fed])
+        dth = np.concatenate([p[1] for p in self._fed])
+        if all(p[2] is None for p in self._fed):
+            return dv, dth, None
+        T = np.concatenate([np.full(p[0].shape[0], np.nan) if p[2] is None else p[2] for p in self._fed])
+        return dv, dth, T
+
+    def preview_stage(self) -> StageResult | None:
+        """The running estimate over the stage under way (:meth:`preview` on its pieces)."""
+        return self.preview(*self._fed_window()) if self._stage_n else None
+
+    def end_stage(self) -> StageResult:
+        """Close the stage under way (:meth:`run_stage` on its pieces)."""
+        window = self._fed_window()
+        self._stage_n, self._fed = 0, []
+        return self.run_stage(*window)
+
+
+class StageFeedBase(EstimatorBase):
+    """An estimator that keeps what each piece of a stage gives (its sums, its navigation, its
+    filter), not the pieces: it states :meth:`_begin_stage`, :meth:`_feed`, :meth:`_preview`,
+    :meth:`_end` and :meth:`_dropped`. The window calls (:meth:`run_stage`, :meth:`preview`)
+    continue the stage under way when the window extends what was fed (its first samples the
+    ones fed, as a session's growing stage is), else start the stage afresh; so a stage costs
+    what its samples cost however it comes, and a record fed whole gives what its pieces give."""
+
+    def _begin_stage(self) -> None:
+        """A stage starts (its first piece follows)."""
+
+    def _feed(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps) -> None:
+        """Take the next piece of the stage under way (raw, m/s and rad; °C or None)."""
+        raise NotImplementedError
+
+    def _preview(self) -> StageResult | None:
+        """The running estimate over the stage so far (None when too short)."""
+        raise NotImplementedError
+
+    def _end(self) -> StageResult:
+        """The stage, fed whole, closed: its result (appended to :attr:`stages` by the caller)."""
+        raise NotImplementedError
+
+    def _dropped(self) -> None:
+        """The stage under way is dropped: what it fed is forgotten."""
+
+    def feed_stage(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> None:
+        k = min(dv_raw.shape[0], self.stage_samples() - self._stage_n)
+        if k <= 0:
+            return
+        if self._stage_n == 0:
+            self._begin_stage()
+        T = None if temperature_c is None else np.asarray(temperature_c, dtype=float)[:k]
+        self._feed(dv_raw[:k], dth_raw[:k], T)
+        self._stage_n += k
+        self._stage_last = np.r_[dv_raw[k - 1], dth_raw[k - 1]]
+
+    def preview_stage(self) -> StageResult | None:
+        return self._preview() if self._stage_n else None
+
+    def end_stage(self) -> StageResult:
+        n = self.stage_samples()
+        if self._stage_n < n:
+            raise ValueError(f"a stage needs {n} samples, got {self._stage_n}")
+        self._stage_n, self._stage_last = 0, None
+        result = self._end()
+        self.stages.append(result)
+        return result
+
+    def _window(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps) -> None:
+        """Feed the window's samples after those the stage under way already holds, or the whole
+        window afresh when it does not extend them."""
+        m, p = dv_raw.shape[0], self._stage_n
+        last = self._stage_last
+        if p and not (p <= m and last is not None and np.array_equal(np.r_[dv_raw[p - 1], dth_raw[p - 1]], last)):
+            self._stage_n, self._stage_last, p = 0, None, 0
+            self._dropped()
+        if m > p:
+            self.feed_stage(dv_raw[p:], dth_raw[p:], None if temperature_c is None else temperature_c[p:])
+
+    def run_stage(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> StageResult:
+        """One stage's window (at least one stage long; extra samples ignored), continuing the
+        stage under way where the window extends it (a stage after its previews)."""
+        n = self.stage_samples()
+        if dv_raw.shape[0] < n or dth_raw.shape[0] < n:
+            raise ValueError(f"a stage needs {n} samples, got {min(dv_raw.shape[0], dth_raw.shape[0])}")
+        self._window(dv_raw[:n], dth_raw[:n], None if temperature_c is None else temperature_c[:n])
+        return self.end_stage()
+
+    def preview(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> StageResult | None:
+        """The running estimate of a stage's window so far, continuing the stage under way where
+        the window extends it (only its new samples are taken)."""
+        self._window(dv_raw, dth_raw, temperature_c)
+        return self.preview_stage()
 
 
 def run_on_record(

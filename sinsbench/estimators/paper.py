@@ -18,11 +18,11 @@ from sinsbench.core.fitting import Fit, fit_random_walk
 from sinsbench.core.navigation import navigate
 from sinsbench.core.observability import DEFAULT_TOLERANCE_RAD, still_pose
 from sinsbench.core.site import Site
-from sinsbench.estimators.base import Estimate, EstimatorBase, Raw, StageFit, StageResult, Temps, run_on_record
+from sinsbench.estimators.base import Estimate, Raw, StageFeedBase, StageFit, StageResult, Temps, run_on_record
 
 CHUNK_SAMPLES = 2**16
-"""Samples a stage is navigated in at a time (:meth:`PaperEstimator._histories`): a 60 s stage at
-1000 Hz is one piece; a longer one costs memory of a piece (~50 MB), not of the stage."""
+"""Samples a stage is navigated in at a time (:class:`_StageHistories`): a 60 s stage at 1000 Hz is
+one piece; a longer one costs memory of a piece (~50 MB while it is navigated), not of the stage."""
 
 
 @dataclass(frozen=True)
@@ -45,12 +45,76 @@ def _rotate_sigma(C_bt: NDArray[np.float64], sigma_t: NDArray[np.float64]) -> ND
     return np.sqrt((C_bt.T**2) @ (sigma_t**2))
 
 
-class PaperEstimator(EstimatorBase):
+class _StageHistories:
+    """The velocity error (m/s) and the angle error (rad), tangent frame, at a stage's marks, its
+    samples navigated as they come :data:`CHUNK_SAMPLES` at a time from the stage start (each
+    piece from where the last ended: attitude, velocity, angle), only the samples of the piece
+    under way kept (raw, at most a piece's): the marks of a stage of any length, at the memory
+    of a piece. Navigation at an epoch does not depend on the samples after it, so the marks so
+    far (:meth:`upto`) are those of the stage navigated up to them, to the last bit."""
+
+    def __init__(self, est: PaperEstimator, n: int, idx: NDArray[np.int64]) -> None:
+        assert est.alignment is not None
+        self.est, self.n, self.idx = est, n, idx
+        self.C_bt = est.alignment.C_bt
+        self.w_ie_t = est.site.w_ie_t(est.alignment.azimuth_rad)
+        self.tv, self.ta = np.empty((idx.size, 3)), np.empty((idx.size, 3))
+        self.tv[0], self.ta[0] = 0.0, 0.0
+        self.a = 0  # the piece under way starts here (samples from the stage start)
+        self.C_k, self.v_k, self.angle_k = self.C_bt, None, np.zeros(3)
+        size = min(CHUNK_SAMPLES, max(n, 1))
+        self.dv, self.dth = np.empty((size, 3)), np.empty((size, 3))
+        self.fill = 0  # samples of the piece under way held
+
+    def feed(self, dv_raw: Raw, dth_raw: Raw) -> None:
+        """The next raw samples (m/s, rad); a piece navigated once whole."""
+        k0 = 0
+        while k0 < dv_raw.shape[0]:
+            size = min(CHUNK_SAMPLES, self.n - self.a)
+            k = min(dv_raw.shape[0] - k0, size - self.fill)
+            self.dv[self.fill : self.fill + k], self.dth[self.fill : self.fill + k] = (
+                dv_raw[k0 : k0 + k],
+                dth_raw[k0 : k0 + k],
+            )
+            self.fill += k
+            k0 += k
+            if self.fill == size:
+                self._navigate(size, keep=True)
+
+    def _navigate(self, m: int, keep: bool) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Navigate the piece under way's first ``m`` samples from its start; store the marks in
+        it; ``keep``: the piece is whole, the next one starts at its end."""
+        est = self.est
+        a, b = self.a, self.a + m
+        DV, DTH = est._compensated(self.dv[:m], self.dth[:m])
+        nav = navigate(DV, DTH, est.dt, self.C_k, self.w_ie_t, est.site.g, self.v_k)
+        angle = np.cumsum(np.vstack([self.angle_k[None], DTH @ self.C_bt.T - self.w_ie_t * est.dt]), axis=0)
+        at = (self.idx >= a) & (self.idx <= b)
+        tv, ta = nav.v_t[self.idx[at] - a], angle[self.idx[at] - a]
+        if keep:
+            self.tv[at], self.ta[at] = tv, ta
+            self.C_k, self.v_k, self.angle_k = nav.C_bt[-1], nav.v_t[-1], angle[-1]
+            self.a, self.fill = b, 0
+        return tv, ta
+
+    def upto(self, marks: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The histories at the first ``marks + 1`` epochs (the stage start and ``marks`` marks),
+        each (marks + 1, 3); the samples up to the last of them fed."""
+        end = int(self.idx[marks])
+        tv, ta = self.tv[: marks + 1].copy(), self.ta[: marks + 1].copy()
+        if end > self.a:  # marks in the piece under way: navigate it up to the last of them
+            at = self.idx[: marks + 1] >= self.a
+            tv[at], ta[at] = self._navigate(end - self.a, keep=False)
+        return tv, ta
+
+
+class PaperEstimator(StageFeedBase):
     """The chained-stage estimator, fed one window at a time (no I/O): an
     :class:`~sinsbench.estimators.base.Estimator`.
 
-    Use: :meth:`align` on the alignment window, then :meth:`run_stage` once per stage, then
-    :meth:`result`. Raw increments are counts × LSB in m/s and rad, shape (n, 3).
+    Use: :meth:`align` on the alignment window, then each stage fed as it comes
+    (:meth:`feed_stage`, :meth:`preview_stage`, :meth:`end_stage`) or whole (:meth:`run_stage`),
+    then :meth:`result`. Raw increments are counts × LSB in m/s and rad, shape (n, 3).
     """
 
     name = "paper"
@@ -59,6 +123,7 @@ class PaperEstimator(EstimatorBase):
 
     def _start(self) -> None:
         self.cumulative = self.initial
+        self._histories: _StageHistories | None = None  # the stage under way
 
     @property
     def gyro_drift_prior(self) -> float:
@@ -68,38 +133,44 @@ class PaperEstimator(EstimatorBase):
         """The chained corrections so far (the initial ones before the first stage)."""
         return self.cumulative
 
-    def run_stage(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> StageResult:
-        """Estimate one stage from its raw window (at least one stage long; extra samples ignored)
-        and chain its corrections into the cumulative set."""
-        per_mark, marks = self.countdown.samples(self.dt)
-        n = per_mark * marks
-        if dv_raw.shape[0] < n or dth_raw.shape[0] < n:
-            raise ValueError(f"a stage needs {n} samples, got {min(dv_raw.shape[0], dth_raw.shape[0])}")
-        result = self._fit(dv_raw[:n], dth_raw[:n], marks)
-        self.cumulative = result.cumulative
-        self.stages.append(result)
-        return result
-
-    def preview(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> StageResult | None:
-        """The running estimate of a stage still under way, from its whole marks so far (None before
-        two marks); nothing is chained."""
-        per_mark, marks = self.countdown.samples(self.dt)
-        done = min(dv_raw.shape[0] // per_mark, marks)
-        if done < 2:
-            return None
-        return self._fit(dv_raw[: done * per_mark], dth_raw[: done * per_mark], done)
-
-    def _fit(self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64], marks: int) -> StageResult:
+    def _begin_stage(self) -> None:
         if self.alignment is None:
             raise RuntimeError("align() must run before the stages")
-        per_mark = dv_raw.shape[0] // marks
-        n = per_mark * marks
-        dt = self.dt
+        per_mark, marks = self.countdown.samples(self.dt)
+        self._histories = _StageHistories(self, per_mark * marks, np.arange(marks + 1) * per_mark)
+
+    def _feed(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps) -> None:
+        self._stage_histories().feed(dv_raw, dth_raw)
+
+    def _stage_histories(self) -> _StageHistories:
+        assert self._histories is not None, "a stage is under way"
+        return self._histories
+
+    def _dropped(self) -> None:
+        self._histories = None
+
+    def _preview(self) -> StageResult | None:
+        """The running estimate of the stage under way from its whole marks so far (None before
+        two marks); nothing is chained."""
+        per_mark, marks = self.countdown.samples(self.dt)
+        done = min(self._stage_n // per_mark, marks)
+        if done < 2:
+            return None
+        return self._fit(*self._stage_histories().upto(done), per_mark)
+
+    def _end(self) -> StageResult:
+        """The stage's fit over all its marks; its corrections chained into the cumulative set."""
+        per_mark, marks = self.countdown.samples(self.dt)
+        result = self._fit(*self._stage_histories().upto(marks), per_mark)
+        self.cumulative = result.cumulative
+        return result
+
+    def _fit(self, tv: NDArray[np.float64], ta: NDArray[np.float64], per_mark: int) -> StageResult:
+        """The stage's fits from its histories at the marks (``tv`` m/s, ``ta`` rad, (marks + 1, 3)),
+        ``per_mark`` samples apart."""
+        assert self.alignment is not None
         C = self.alignment.C_bt
-        w_ie_t = self.site.w_ie_t(self.alignment.azimuth_rad)
-        idx = np.arange(marks + 1) * per_mark
-        t_marks = idx * dt
-        tv, ta = self._histories(dv_raw[:n], dth_raw[:n], C, w_ie_t, idx)
+        t_marks = np.asarray(np.arange(tv.shape[0]) * per_mark * self.dt, dtype=np.float64)  # the epochs × dt
 
         g = self.site.g
         fits: dict[str, Fit] = {}
@@ -138,33 +209,6 @@ class PaperEstimator(EstimatorBase):
             g_sigma_b=_rotate_sigma(C, g_t_sigma),
             fit=fit,
         )
-
-    def _histories(
-        self,
-        dv_raw: NDArray[np.float64],
-        dth_raw: NDArray[np.float64],
-        C_bt: NDArray[np.float64],
-        w_ie_t: NDArray[np.float64],
-        idx: NDArray[np.int64],
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """The velocity error (m/s) and the angle error (rad) in the tangent frame at the epochs
-        ``idx`` of a stage navigated from ``C_bt`` at rest, each (len(idx), 3). The stage is
-        compensated and navigated :data:`CHUNK_SAMPLES` at a time, each piece from where the last
-        ended (attitude, velocity, angle), so the memory is that of a piece however long the
-        stage; a stage of one piece is navigated whole."""
-        n = dv_raw.shape[0]
-        dt, g = self.dt, self.site.g
-        tv, ta = np.empty((idx.size, 3)), np.empty((idx.size, 3))
-        C_k, v_k, angle_k = C_bt, None, np.zeros(3)
-        for a in range(0, max(n, 1), CHUNK_SAMPLES):
-            b = min(a + CHUNK_SAMPLES, n)
-            DV, DTH = self._compensated(dv_raw[a:b], dth_raw[a:b])
-            nav = navigate(DV, DTH, dt, C_k, w_ie_t, g, v_k)
-            angle = np.cumsum(np.vstack([angle_k[None], DTH @ C_bt.T - w_ie_t * dt]), axis=0)  # epochs a..b
-            at = (idx >= a) & (idx <= b)
-            tv[at], ta[at] = nav.v_t[idx[at] - a], angle[idx[at] - a]
-            C_k, v_k, angle_k = nav.C_bt[-1], nav.v_t[-1], angle[-1]
-        return tv, ta
 
     def result(self) -> Estimate:
         """The answer: the last stage's cumulative corrections with that stage's sigmas."""

@@ -1,8 +1,9 @@
 """The still data of a session's countdown: :class:`StillRun` takes the alignment window and each
 stage from the stream, watches them for stillness (:class:`~sinsbench.core.motion.MotionMonitor`,
 against the alignment or a later pose's still window), feeds the noise gate and hands the raw
-increments to the estimator; it keeps the temperatures the estimate used, and a bump's restart.
-A stage is held as it comes in the block's own counts (:class:`StageBuffer`), not as increments."""
+increments to the estimator piece by piece as they come (the estimator keeps what it needs of
+them, the session holds no stage); it keeps the temperatures the estimate used (where the record
+needs them, :class:`StageKeys`), and a bump's restart."""
 
 from __future__ import annotations
 
@@ -28,32 +29,27 @@ def _temperature_sum(temperature_c: NDArray[np.float64]) -> tuple[float, int]:
     return float(temperature_c[ok].sum()), int(ok.sum())
 
 
-class StageBuffer:
-    """A stage's samples as they come, as the block sent them: the increments in counts (int32,
-    24 B a sample where their float64 increments take 48), the temperature (°C, float64) and, for
-    a record whose capture does not carry the temperature, each sample's sequence and block time
-    (6 B more). The estimator is given them made increments (:meth:`StreamReader.scale`) only when
-    it runs.
+class StageKeys:
+    """What the record keeps of a stage's samples where its capture does not carry the
+    temperature (CAN): each sample's sequence and block time and the temperature the estimator
+    was given (14 B a sample), written once the stage is taken whole (a stage a bump restarts
+    leaves nothing). The samples themselves go to the estimator as they come; nothing here holds
+    them.
 
     Args:
         n: the stage's samples.
-        keys: keep each sample's sequence and block time.
     """
 
-    def __init__(self, n: int, keys: bool) -> None:
-        self.dv = np.empty((n, 3), dtype=np.int32)
-        self.dth = np.empty((n, 3), dtype=np.int32)
+    def __init__(self, n: int) -> None:
+        self.seq = np.empty(n, dtype=np.uint16)
+        self.time_us = np.empty(n, dtype=np.uint32)
         self.temperature_c = np.empty(n)
-        self.seq = np.empty(n, dtype=np.uint16) if keys else None
-        self.time_us = np.empty(n, dtype=np.uint32) if keys else None
         self.n = 0
 
     def add(self, b: SampleBatch) -> None:
         """Append a piece (no more than the stage holds)."""
         a, done = self.n, self.n + len(b)
-        self.dv[a:done], self.dth[a:done], self.temperature_c[a:done] = b.dv, b.dth, b.temperature_c
-        if self.seq is not None and self.time_us is not None:
-            self.seq[a:done], self.time_us[a:done] = b.seq, b.time_us
+        self.seq[a:done], self.time_us[a:done], self.temperature_c[a:done] = b.seq, b.time_us, b.temperature_c
         self.n = done
 
 
@@ -118,9 +114,11 @@ class StillRun:
         ctx.phase(f"stage {k}", f"countdown stage {k} of {ctx.view.stages}", n)
         al = est.alignment
         assert al is not None
-        # the stage's counts so far, filled as they come (the stream keeps no copy of them)
-        buf = StageBuffer(n, keys=self._record_keeps_temperature())
-        last_preview = [0]
+        # the samples go to the estimator as they come; the record's keys where it needs them
+        keys = StageKeys(n) if self._record_keeps_temperature() else None
+        taken = [0, 0]  # samples taken, at the last preview
+        t_sum: list[tuple[float, int]] = []  # per piece
+        t_last: list[float] = []
         monitor = self.monitor
         assert monitor is not None
 
@@ -130,24 +128,29 @@ class StillRun:
             ctx.view.still = not m.moving
             if m.moving:
                 raise Motion(f"motion in stage {k}: {m.reason}")
-            buf.add(b)
-            done = buf.n
+            est.feed_stage(*ctx.stream.scale(b.dv, b.dth), b.temperature_c)
+            if keys is not None:
+                keys.add(b)
+            t_sum.append(_temperature_sum(b.temperature_c))
+            t_ok = b.temperature_c[np.isfinite(b.temperature_c)]
+            if t_ok.size:
+                t_last[:] = [float(t_ok[-1])]
+            taken[0] += len(b)
             self.noise.feed(b, k)
-            if done - last_preview[0] >= ctx.view.rate_hz * ctx.config.mark_seconds:
-                last_preview[0] = done
-                pv = est.preview(*ctx.stream.scale(buf.dv[:done], buf.dth[:done]), buf.temperature_c[:done])
+            if taken[0] - taken[1] >= ctx.view.rate_hz * ctx.config.mark_seconds:
+                taken[1] = taken[0]
+                pv = est.preview_stage()
                 if pv is not None:
                     self._show(pv.cumulative, pv.f_sigma_b, pv.g_sigma_b)
 
         ends, start = ctx.stream.take(n, check, keep=False)
         self.noise.release()
-        result = est.run_stage(*ctx.stream.scale(buf.dv, buf.dth), buf.temperature_c)
-        if buf.seq is not None and buf.time_us is not None and ctx.record is not None:
-            ctx.record.temperature(buf.seq, buf.time_us, buf.temperature_c)
+        result = est.end_stage()
+        if keys is not None and ctx.record is not None:
+            ctx.record.temperature(keys.seq, keys.time_us, keys.temperature_c)
         ctx.windows.stages.append(window(ends, start, align=len(ctx.windows.align) - 1, n=n))
-        self.t_stages.append(_temperature_sum(buf.temperature_c))
-        t_ok = buf.temperature_c[np.isfinite(buf.temperature_c)]
-        self.t_end = float(t_ok[-1]) if t_ok.size else self.t_end
+        self.t_stages.append((sum(t for t, _ in t_sum), sum(c for _, c in t_sum)))
+        self.t_end = t_last[0] if t_last else self.t_end
         t_stage = self.t_stages[-1]
         self._show(result.cumulative, result.f_sigma_b, result.g_sigma_b)
         ctx.event(

@@ -45,6 +45,116 @@ class _Block:
     dT: float = math.nan  # the temperature change over the block, °C (block means; NaN: not carried)
 
 
+FOLD_FROM_BLOCKS = 600
+"""Blocks (10 minutes of 1 s blocks) from which the final fit's passes are kept up as the blocks
+come (:class:`_Fold`): the fold started here has caught up about 450 blocks later; the final fit
+of a record shorter than that runs its passes at the end (about 3 s of CPU at 1050 blocks)."""
+
+
+FOLD_STEPS = 6
+"""Filter steps a fold under way makes for each block that comes (besides the whole fold's):
+started at ``c`` blocks it has ``c`` steps of pass 1 and of pass 2 to make, then pass 1's and
+pass 3's up to the present ``N``, so it catches up at ``N = c (k + 1)/(k − 2)`` = 1.75 c, and
+the final fit's noise is measured on 1/1.75² = 33 % to 1/1.75 = 57 % of the data."""
+
+
+class _Fold:
+    """The final fit's passes (:meth:`_Accumulator.final`) over the first ``c`` blocks, with the
+    noise measured on them, then kept up block by block: pass 1 and pass 2 over the ``c`` blocks
+    measure the velocity random walk and choose the motions, pass 3 (the grid) runs over every
+    block so far and then takes each one as it comes, and pass 1 goes on beside it (its motions
+    are checked against the fold's at the end). A fold under way is advanced
+    :data:`FOLD_STEPS` filter steps a block (:meth:`advance`), a whole one a step a block
+    (:meth:`take`), so the final fit's cost is spread over the countdown."""
+
+    def __init__(self, acc: _Accumulator) -> None:
+        self.cfg = acc.cfg
+        self.c = len(acc.blocks)
+        qf_b, self.qth_b = acc._noise(acc._d2, acc._d2n)
+        self.qv1 = self.qv = acc._qv_start(qf_b)  # pass 1's noise, the passes' after it
+        self.pass1 = acc._pass1()
+        self.flt: _Filter | None = None  # pass 2, then pass 3 (None: pass 1 is the fit)
+        self.i1 = self.i = 0  # the next block of pass 1, of self.flt
+        self.phase = "pass 1"  # then "pass 2", "catch up", "whole"
+        self.motions: tuple[int, ...] | None = None
+        self.thermal = False
+
+    def copy(self) -> _Fold:
+        c = object.__new__(_Fold)
+        c.__dict__.update(self.__dict__)
+        c.pass1 = self.pass1.copy()
+        c.flt = None if self.flt is None else self.flt.copy()
+        return c
+
+    @property
+    def whole(self) -> bool:
+        """The fold has taken every block so far."""
+        return self.phase == "whole"
+
+    def _step(self, flt: _Filter, b: _Block, acc: _Accumulator, qv: NDArray[np.float64]) -> None:
+        flt.step(b.samples * acc.dt, b.y, b.z, b.L, qv, self.qth_b, acc._heading_noise(), b.dT)
+
+    def advance(self, acc: _Accumulator, steps: int) -> None:
+        """Up to ``steps`` filter steps towards every block so far."""
+        blocks = acc.blocks
+        while steps > 0 and self.phase != "whole":
+            if self.phase == "pass 1" and self.i1 < self.c:
+                self._step(self.pass1, blocks[self.i1], acc, self.qv1)
+                self.i1, steps = self.i1 + 1, steps - 1
+            elif self.phase == "pass 1":
+                self.qv, self.motions = acc._after_pass1(self.pass1, self.qv1)
+                self.phase = "catch up" if self.motions is None else "pass 2"
+                if self.motions is not None:
+                    self.thermal = acc.temperature_term(blocks[: self.c]) == "thermal"
+                    self.flt, self.i = acc._pass2(self.motions, self.thermal), 0
+            elif self.phase == "pass 2" and self.i < self.c:
+                assert self.flt is not None
+                self._step(self.flt, blocks[self.i], acc, self.qv)
+                self.i, steps = self.i + 1, steps - 1
+            elif self.phase == "pass 2":
+                assert self.flt is not None and self.motions is not None
+                self.qv = acc._after_pass2(self.flt, self.qv)
+                self.flt, self.i, self.phase = acc._pass3(self.motions, self.thermal), 0, "catch up"
+            elif self.i1 < len(blocks):  # catching up: pass 1 goes on, pass 3 takes every block
+                self._step(self.pass1, blocks[self.i1], acc, self.qv1)
+                self.i1, steps = self.i1 + 1, steps - 1
+            elif self.flt is not None and self.i < len(blocks):
+                self._step(self.flt, blocks[self.i], acc, self.qv)
+                self.i, steps = self.i + 1, steps - 1
+            else:
+                self.phase = "whole"
+
+    def take(self, acc: _Accumulator) -> None:
+        """Step the whole fold by the block just taken."""
+        b = acc.blocks[-1]
+        self._step(self.pass1, b, acc, self.qv1)
+        if self.flt is not None:
+            self._step(self.flt, b, acc, self.qv)
+        self.i1 = self.i = len(acc.blocks)
+
+    def answer(self, acc: _Accumulator) -> tuple[_Filter, NDArray[np.float64], NDArray[np.float64]] | None:
+        """The fit over every block and the samples after them (the tail) with the fold's noise;
+        None when the fold is not whole or all the data decide otherwise than it did (the motions
+        from pass 1 over every block, the temperature term)."""
+        if not self.whole or self.i1 != len(acc.blocks):
+            return None
+        tail = acc.tail
+        rest = [tail] if tail is not None else []
+        p1 = self.pass1.copy()
+        acc._run(p1, rest, self.qv1, self.qth_b)
+        qv, motions = acc._after_pass1(p1, self.qv1)
+        if motions != self.motions:
+            return None
+        if motions is None:
+            return p1, qv, self.qth_b
+        if (acc.temperature_term() == "thermal") != self.thermal:
+            return None
+        assert self.flt is not None
+        flt = self.flt.copy()
+        acc._run(flt, rest, self.qv, self.qth_b)
+        return flt, self.qv, self.qth_b
+
+
 class _Accumulator:
     """The running sufficient statistics of the fit: the navigation state at the last whole block,
     the blocks observed so far (a few numbers each), the sums of the noise measurement, and the
@@ -84,12 +194,16 @@ class _Accumulator:
         self._d2 = np.zeros(6)
         self._d2n = 0
         self._last = np.zeros((0, 6))
+        self._fold: _Fold | None = None  # the final fit kept up, whole (None: not yet)
+        self._folding: _Fold | None = None  # and the next one, under way
 
     def copy(self) -> _Accumulator:
         c = object.__new__(_Accumulator)
         c.__dict__.update(self.__dict__)
         c.blocks = list(self.blocks)
         c.filter = self.filter.copy()
+        c._fold = None if self._fold is None else self._fold.copy()
+        c._folding = None if self._folding is None else self._folding.copy()
         return c
 
     # --- data ---
@@ -139,6 +253,20 @@ class _Accumulator:
         self.blocks.append(_Block(DV.shape[0], self.p.copy(), _heading(C, self.C0), C - self.C0, dT))
         self.C, self.v = C, nav.v_t[-1]
         self._step_running()
+        self._keep_up()
+
+    def _keep_up(self) -> None:
+        """The final fit kept up by the block just taken (:class:`_Fold`): the whole fold steps by
+        it, the one under way makes its steps and, once whole, takes over and the next starts."""
+        if self._fold is not None:
+            self._fold.take(self)
+        if self._folding is None and len(self.blocks) >= FOLD_FROM_BLOCKS and self._fold is None:
+            if np.all(np.isfinite(self._noise(self._d2, self._d2n)[1])):
+                self._folding = _Fold(self)
+        if self._folding is not None:
+            self._folding.advance(self, FOLD_STEPS)
+            if self._folding.whole:
+                self._fold, self._folding = self._folding, _Fold(self)
 
     @property
     def tail(self) -> _Block | None:
@@ -229,39 +357,75 @@ class _Accumulator:
         returned filter holds every hypothesis with its log-likelihood; the solution averages them
         by their posterior weights (:func:`walk_weights`), so a walk the data hint at but cannot
         establish widens the sigma by as much as it is likely, instead of being kept or dropped
-        whole."""
-        qf_b, qth_b = self.hf_noise()
-        qv = self._qv_start(qf_b)
-        blocks = self.fit_blocks()
+        whole.
+
+        After :data:`FOLD_FROM_BLOCKS` blocks the passes are kept up as the blocks come
+        (:class:`_Fold`, method.md §6): the last whole fold's filter, stepped by the samples after
+        its last block, is the answer when its decisions (the motions, the temperature term) are
+        the ones all the data make; else the passes run here over every block."""
+        fold = self._fold
+        if fold is not None and fold.cfg is self.cfg:
+            done = fold.answer(self)
+            if done is not None:
+                return done
+        return self._passes(self.fit_blocks())
+
+    def _pass1(self) -> _Filter:
+        """Pass 1's filter, not yet stepped: the floor hypothesis, swaying and still."""
         cfg = self.cfg
+        return self._fresh(with_motion(cfg.floor_hypothesis(), (0, 1) if cfg.fit_still else (0,)))
 
-        def fresh(rw: NDArray[np.float64] | None = None) -> _Filter:
-            return _Filter(self.C0, self.w_t, self.g, cfg, self.heading, rw)
+    def _fresh(self, rw: NDArray[np.float64] | None = None) -> _Filter:
+        return _Filter(self.C0, self.w_t, self.g, self.cfg, self.heading, rw)
 
-        flt = fresh(with_motion(cfg.floor_hypothesis(), (0, 1) if cfg.fit_still else (0,)))  # swaying, still
-        if not np.all(np.isfinite(qth_b)):
-            return flt, qv, qth_b
-        self._run(flt, blocks, qv, qth_b)
+    def _after_pass1(
+        self, flt: _Filter, qv: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], tuple[int, ...] | None]:
+        """The velocity random walk re-measured by pass 1 and the motions the passes after hold
+        (None: no walk grid, pass 1 is the fit)."""
+        cfg = self.cfg
         lead = int(np.argmax(flt.loglik))  # the likelier motion measures the noise
         if flt.innov_n >= MIN_NOISE_DOF:
             qv = qv * flt.innov[lead] / flt.innov_n
         if not (cfg.fit_random_walk and flt.count >= max(MIN_NOISE_DOF + 1, WALK_MIN_BLOCKS)):
-            return flt, qv, qth_b
+            return qv, None
         ll = flt.loglik
         both = ll.size == 2 and bool(np.all(np.isfinite(ll))) and abs(float(ll[1] - ll[0])) <= MOTION_DECISIVE
-        motions = (0, 1) if both else (lead,)
-        thermal = self.temperature_term(blocks) == "thermal"
-        # pass 2: the walks alone (64 per motion), re-measure the noise
-        walks = with_motion(walk_grid(replace(cfg, fit_wander=False), thermal), motions)
-        many = fresh(walks)
-        self._run(many, blocks, qv, qth_b)
-        # the noise is re-measured under the most likely walk pair by the walks' own prior (0.9 on
-        # steady), as before a stated spec was trusted 0.99: that prior weighs the final grid only
-        best = int(np.argmax(many.loglik + np.log(walk_prior(walks, cfg, (STEADY_PRIOR, STEADY_PRIOR)))))
+        return qv, ((0, 1) if both else (lead,))
+
+    def _pass2(self, motions: tuple[int, ...], thermal: bool) -> _Filter:
+        """Pass 2's filter, not yet stepped: the walks alone (64 per motion)."""
+        return self._fresh(with_motion(walk_grid(replace(self.cfg, fit_wander=False), thermal), motions))
+
+    def _after_pass2(self, many: _Filter, qv: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The velocity random walk re-measured under pass 2's most likely walk pair by the walks'
+        own prior (0.9 on steady), as before a stated spec was trusted 0.99: that prior weighs the
+        final grid only."""
+        best = int(np.argmax(many.loglik + np.log(walk_prior(many.rw, self.cfg, (STEADY_PRIOR, STEADY_PRIOR)))))
         if many.innov_n >= MIN_NOISE_DOF:
             qv = qv * many.innov[best] / many.innov_n
-        grid = with_motion(walk_grid(cfg, thermal), motions)
-        many = fresh(grid)
+        return qv
+
+    def _pass3(self, motions: tuple[int, ...], thermal: bool) -> _Filter:
+        """Pass 3's filter, not yet stepped: the whole grid."""
+        return self._fresh(with_motion(walk_grid(self.cfg, thermal), motions))
+
+    def _passes(self, blocks: list[_Block]) -> tuple[_Filter, NDArray[np.float64], NDArray[np.float64]]:
+        """The three passes over ``blocks`` (:meth:`final`)."""
+        qf_b, qth_b = self.hf_noise()
+        qv = self._qv_start(qf_b)
+        flt = self._pass1()
+        if not np.all(np.isfinite(qth_b)):
+            return flt, qv, qth_b
+        self._run(flt, blocks, qv, qth_b)
+        qv, motions = self._after_pass1(flt, qv)
+        if motions is None:
+            return flt, qv, qth_b
+        thermal = self.temperature_term(blocks) == "thermal"
+        many = self._pass2(motions, thermal)
+        self._run(many, blocks, qv, qth_b)
+        qv = self._after_pass2(many, qv)
+        many = self._pass3(motions, thermal)
         self._run(many, blocks, qv, qth_b)
         return many, qv, qth_b
 
@@ -285,7 +449,13 @@ class _Accumulator:
         return f"ramp: no temperature in {missing} of {len(blocks)} blocks"
 
     def solution(self, final: bool) -> BatchSolution:
-        flt, qv, qth = self.final() if final else self.running()
+        """The final fit's solution (:meth:`final`), or the running one a preview shows."""
+        return self.solution_of(*(self.final() if final else self.running()), final=final)
+
+    def solution_of(
+        self, flt: _Filter, qv: NDArray[np.float64], qth: NDArray[np.float64], final: bool = True
+    ) -> BatchSolution:
+        """The solution from a fit's filter and the noise it ran with (``final``: the final fit's)."""
         cfg = self.cfg
         T = self.n * self.dt
         w = walk_weights(flt.loglik, flt.rw, cfg)

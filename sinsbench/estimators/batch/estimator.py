@@ -1,6 +1,6 @@
 """The batch estimator (:class:`BatchEstimator`, method.md §4): all the still data of a session in
-one fit, fed one window at a time with previews of the stage under way; :func:`solve` and
-:func:`estimate_batch` for a whole record."""
+one fit, each stage fed piece by piece as it comes (or whole) with previews of the stage under
+way; :func:`solve` and :func:`estimate_batch` for a whole record."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from sinsbench.core.alignment import GyroPrior, align
 from sinsbench.core.coefficients import CoefficientSet
 from sinsbench.core.countdown import Countdown
 from sinsbench.core.site import Site
-from sinsbench.estimators.base import Estimate, EstimatorBase, Raw, StageResult, Temps, run_on_record
+from sinsbench.estimators.base import Estimate, Raw, StageFeedBase, StageResult, Temps, run_on_record
 from sinsbench.estimators.batch.accumulator import _Accumulator
 from sinsbench.estimators.batch.config import BatchConfig
 from sinsbench.estimators.batch.solution import BatchSolution, estimate_from_solution
@@ -36,23 +36,25 @@ def solve(
     return acc.solution(final=True)
 
 
-class BatchEstimator(EstimatorBase):
+class BatchEstimator(StageFeedBase):
     """All the still data in one fit: an :class:`~sinsbench.estimators.base.Estimator` like
-    :class:`~sinsbench.estimators.paper.PaperEstimator` (align, run_stage, preview, result), so the
-    runner, console, JSON and replay can use either. Its stages are running snapshots of the fit
-    over everything so far (no per-stage fits: :attr:`StageResult.fit` is None).
+    :class:`~sinsbench.estimators.paper.PaperEstimator` (align, the stages, previews, result), so
+    the runner, console, JSON and replay can use either. Its stages are running snapshots of the
+    fit over everything so far (no per-stage fits: :attr:`StageResult.fit` is None).
 
-    Running: a preview of the stage under way continues from where the last preview of the same
-    stage stopped (nothing of it is kept for the result), so each costs what its new samples cost,
-    whatever the length of the countdown; a stage is taken whole once, at its end."""
+    Running: each piece of a stage joins the fit's running sums as it comes (the accumulator
+    navigates and sums it block by block) and is not kept, so a preview costs what its new
+    samples cost and the stage's memory is the fit's few numbers a block, whatever the length of
+    the countdown; the accumulator takes each block on its own, so the same samples in any pieces
+    (a session's, a replay's whole windows) give the same numbers to the last bit."""
 
     name = "batch"
     config_type = BatchConfig
     config: BatchConfig
 
     def _start(self) -> None:
-        self._acc: _Accumulator | None = None
-        self._pending: tuple[int, NDArray[np.float64], _Accumulator] | None = None  # (samples, last row, state)
+        self._acc: _Accumulator | None = None  # the fit after the stages closed
+        self._live: _Accumulator | None = None  # and the stage under way
 
     @property
     def gyro_drift_prior(self) -> float | GyroPrior:
@@ -67,49 +69,33 @@ class BatchEstimator(EstimatorBase):
         assert self.alignment is not None
         self._acc = _Accumulator(self.alignment, self.site, self.dt, self.config, self._compensated)
         self._acc.add(dv_raw, dth_raw, temperature_c)
-        self._pending = None
+        self._live = None
 
-    def _stage_state(
-        self, dv_raw: NDArray[np.float64], dth_raw: NDArray[np.float64], temperature_c: NDArray[np.float64] | None
-    ) -> _Accumulator:
-        """The accumulator after the stage's data so far: the last preview's, continued when these
-        data extend the ones it saw (same length prefix, same last sample), else afresh from the
-        stages before."""
+    def _begin_stage(self) -> None:
         if self._acc is None:
             raise RuntimeError("align() must run before the stages")
-        n = dv_raw.shape[0]
-        p = self._pending
-        if p is not None and p[0] <= n and np.array_equal(np.r_[dv_raw[p[0] - 1], dth_raw[p[0] - 1]], p[1]):
-            acc, start = p[2].copy(), p[0]
-        else:
-            acc, start = self._acc.copy(), 0
-        if n > start:
-            acc.add(dv_raw[start:n], dth_raw[start:n], None if temperature_c is None else temperature_c[start:n])
-        if n:
-            self._pending = (n, np.r_[dv_raw[n - 1], dth_raw[n - 1]], acc)
-        return acc
+        self._live = self._acc.copy()  # the stage's pieces join a copy: a dropped stage leaves the fit as it was
+
+    def _feed(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps) -> None:
+        assert self._live is not None
+        self._live.add(dv_raw, dth_raw, temperature_c)
+
+    def _dropped(self) -> None:
+        self._live = None
 
     def _snapshot(self, acc: _Accumulator, index: int) -> StageResult:
         est = estimate_from_solution(acc.solution(final=False), self.config, [], min_dof=1)
         return StageResult(index, est.corrections, est.f_sigma_b, est.g_sigma_b)
 
-    def run_stage(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> StageResult:
-        """Add a stage's data; returns the fit over everything so far. The stage continues from
-        its last preview (only the samples after it are navigated: the end of a long stage costs
-        what its last seconds cost); the accumulator takes each block on its own, so a replay of
-        the record, which has no previews, computes the same numbers to the last bit."""
-        n = self.stage_samples()
-        acc = self._stage_state(dv_raw[:n], dth_raw[:n], None if temperature_c is None else temperature_c[:n])
-        self._acc, self._pending = acc, None
-        snap = self._snapshot(acc, len(self.stages) + 1)
-        self.stages.append(snap)
-        return snap
-
-    def preview(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> StageResult | None:
-        if dv_raw.shape[0] < 2:
+    def _preview(self) -> StageResult | None:
+        if self._live is None or self._stage_n < 2:
             return None
-        acc = self._stage_state(dv_raw, dth_raw, temperature_c)
-        return self._snapshot(acc, len(self.stages) + 1)
+        return self._snapshot(self._live, len(self.stages) + 1)
+
+    def _end(self) -> StageResult:
+        assert self._live is not None
+        self._acc, self._live = self._live, None
+        return self._snapshot(self._acc, len(self.stages) + 1)
 
     def solution(self) -> BatchSolution:
         """The final fit over all the data so far (noise measured from its own innovations)."""
