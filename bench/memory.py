@@ -106,7 +106,7 @@ def _watch_stage_ends() -> list[float]:
     estimator has no ``end_stage``: a tree from before it) is wrapped to note it."""
     from sinsbench.estimators.batch import BatchEstimator
 
-    name = "end_stage" if "end_stage" in vars(BatchEstimator) else "run_stage"
+    name = "end_stage" if hasattr(BatchEstimator, "end_stage") else "run_stage"
     real = getattr(BatchEstimator, name)
     seen: list[float] = [math.nan]
 
