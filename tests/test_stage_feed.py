@@ -5,13 +5,15 @@ blocks come against the passes run over every block at the end."""
 from __future__ import annotations
 
 import tracemalloc
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
+from sinsbench.core.alignment import GyroPrior
 from sinsbench.core.countdown import Countdown
 from sinsbench.estimators.base import run_on_record
-from sinsbench.estimators.batch import BatchEstimator, accumulator
+from sinsbench.estimators.batch import BatchConfig, BatchEstimator, accumulator
 from sinsbench.estimators.paper import PaperEstimator
 from sinsbench.sim.physics import simulate
 from sinsbench.sim.scenarios import load_scenario
@@ -137,7 +139,7 @@ def test_the_final_fit_kept_up_as_the_blocks_come_agrees_with_the_passes_over_ev
     est = BatchEstimator(sc.spec.lab, sc.spec.site, rec.dt, cd)
     _feed(est, dv, dth, T, pieces=50, preview_every=round(7.0 / rec.dt))
     acc = est._acc
-    assert acc is not None and acc._fold is not None and acc._fold.whole and acc._fold.c < len(acc.blocks)
+    assert acc is not None and acc.fold is not None and acc.fold.whole and acc.fold.c < len(acc.blocks)
     kept = acc.solution(final=True)
     exact = acc.solution_of(*acc._passes(acc.fit_blocks()))
     sig = np.sqrt(np.diag(exact.P))[3:9]
@@ -146,3 +148,37 @@ def test_the_final_fit_kept_up_as_the_blocks_come_agrees_with_the_passes_over_ev
     whole = run_on_record(BatchEstimator(sc.spec.lab, sc.spec.site, rec.dt, cd), dv, dth, ALIGN_S, T)
     assert np.array_equal(est.result().corrections.g_b, whole.corrections.g_b)
     assert np.array_equal(est.result().f_sigma_b, whole.f_sigma_b)
+
+
+def test_the_fit_without_the_history_s_priors_is_kept_up_beside_the_one_with_them(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """With ``prior_check`` the final fit is tested by a second one without the history's priors:
+    both are kept up (a fold each), so the test costs no passes at the end, and the kept-up fit
+    without the priors is within 0.05 σ of its passes over every block."""
+    monkeypatch.setattr(accumulator, "FOLD_FROM_BLOCKS", 60)
+    sc = load_scenario("quiet")
+    cd = Countdown(stages=2, stage_seconds=70.0, mark_seconds=7.0)
+    rec = simulate(sc.spec, ALIGN_S + 140.0, 5)
+    prior = GyroPrior(mean_b=(0.0, 0.0, 0.0), sigma_b=(3e-8, 3e-8, 3e-8))
+    cfg = BatchConfig(gyro_prior=prior, prior_check=True)
+    est = BatchEstimator(sc.spec.lab, sc.spec.site, rec.dt, cd, cfg)
+    _feed(est, rec.dv_raw, rec.dth_raw, rec.temperature_c, pieces=100, preview_every=round(7.0 / rec.dt))
+    acc = est._acc
+    assert acc is not None and len(acc._folds) == 2 and all(v[0] is not None for v in acc._folds.values())
+    passes = accumulator._Accumulator._passes
+    calls: list[int] = []
+
+    def counted(self, blocks):
+        calls.append(len(blocks))
+        return passes(self, blocks)
+
+    monkeypatch.setattr(accumulator._Accumulator, "_passes", counted)
+    got = est.result()
+    assert calls == [] and got.history_prior is not None
+    alone = acc.copy()
+    alone.cfg = replace(cfg, gyro_prior=None)
+    exact = alone.solution_of(*passes(alone, alone.fit_blocks()))
+    kept = alone.solution(final=True)
+    sig = np.sqrt(np.diag(exact.P))[3:9]
+    assert np.all(np.abs(kept.x[3:9] - exact.x[3:9]) < 0.05 * sig)

@@ -58,6 +58,15 @@ pass 3's up to the present ``N``, so it catches up at ``N = c (k + 1)/(k − 2)`
 the final fit's noise is measured on 1/1.75² = 33 % to 1/1.75 = 57 % of the data."""
 
 
+def _kept_configs(cfg: BatchConfig) -> tuple[BatchConfig, ...]:
+    """The configurations whose final fits are kept up: ``cfg``'s, and where it tests the history's
+    priors against the data (``prior_check``), the fit without them it tests them by
+    (:func:`~sinsbench.estimators.batch.prior_check.checked_solution`)."""
+    if cfg.prior_check and (cfg.accel_prior is not None or cfg.gyro_prior is not None):
+        return cfg, replace(cfg, accel_prior=None, gyro_prior=None)
+    return (cfg,)
+
+
 class _Fold:
     """The final fit's passes (:meth:`_Accumulator.final`) over the first ``c`` blocks, with the
     noise measured on them, then kept up block by block: pass 1 and pass 2 over the ``c`` blocks
@@ -67,12 +76,12 @@ class _Fold:
     :data:`FOLD_STEPS` filter steps a block (:meth:`advance`), a whole one a step a block
     (:meth:`take`), so the final fit's cost is spread over the countdown."""
 
-    def __init__(self, acc: _Accumulator) -> None:
-        self.cfg = acc.cfg
+    def __init__(self, acc: _Accumulator, cfg: BatchConfig) -> None:
+        self.cfg = cfg
         self.c = len(acc.blocks)
         qf_b, self.qth_b = acc._noise(acc._d2, acc._d2n)
         self.qv1 = self.qv = acc._qv_start(qf_b)  # pass 1's noise, the passes' after it
-        self.pass1 = acc._pass1()
+        self.pass1 = acc._pass1(cfg)
         self.flt: _Filter | None = None  # pass 2, then pass 3 (None: pass 1 is the fit)
         self.i1 = self.i = 0  # the next block of pass 1, of self.flt
         self.phase = "pass 1"  # then "pass 2", "catch up", "whole"
@@ -102,19 +111,19 @@ class _Fold:
                 self._step(self.pass1, blocks[self.i1], acc, self.qv1)
                 self.i1, steps = self.i1 + 1, steps - 1
             elif self.phase == "pass 1":
-                self.qv, self.motions = acc._after_pass1(self.pass1, self.qv1)
+                self.qv, self.motions = acc._after_pass1(self.pass1, self.qv1, self.cfg)
                 self.phase = "catch up" if self.motions is None else "pass 2"
                 if self.motions is not None:
                     self.thermal = acc.temperature_term(blocks[: self.c]) == "thermal"
-                    self.flt, self.i = acc._pass2(self.motions, self.thermal), 0
+                    self.flt, self.i = acc._pass2(self.motions, self.thermal, self.cfg), 0
             elif self.phase == "pass 2" and self.i < self.c:
                 assert self.flt is not None
                 self._step(self.flt, blocks[self.i], acc, self.qv)
                 self.i, steps = self.i + 1, steps - 1
             elif self.phase == "pass 2":
                 assert self.flt is not None and self.motions is not None
-                self.qv = acc._after_pass2(self.flt, self.qv)
-                self.flt, self.i, self.phase = acc._pass3(self.motions, self.thermal), 0, "catch up"
+                self.qv = acc._after_pass2(self.flt, self.qv, self.cfg)
+                self.flt, self.i, self.phase = acc._pass3(self.motions, self.thermal, self.cfg), 0, "catch up"
             elif self.i1 < len(blocks):  # catching up: pass 1 goes on, pass 3 takes every block
                 self._step(self.pass1, blocks[self.i1], acc, self.qv1)
                 self.i1, steps = self.i1 + 1, steps - 1
@@ -142,7 +151,7 @@ class _Fold:
         rest = [tail] if tail is not None else []
         p1 = self.pass1.copy()
         acc._run(p1, rest, self.qv1, self.qth_b)
-        qv, motions = acc._after_pass1(p1, self.qv1)
+        qv, motions = acc._after_pass1(p1, self.qv1, self.cfg)
         if motions != self.motions:
             return None
         if motions is None:
@@ -194,16 +203,16 @@ class _Accumulator:
         self._d2 = np.zeros(6)
         self._d2n = 0
         self._last = np.zeros((0, 6))
-        self._fold: _Fold | None = None  # the final fit kept up, whole (None: not yet)
-        self._folding: _Fold | None = None  # and the next one, under way
+        # the final fit kept up (:class:`_Fold`) under each configuration a final fit will take:
+        # [the whole fold (None: not yet), the next one under way]
+        self._folds: dict[BatchConfig, list[_Fold | None]] = {c: [None, None] for c in _kept_configs(cfg)}
 
     def copy(self) -> _Accumulator:
         c = object.__new__(_Accumulator)
         c.__dict__.update(self.__dict__)
         c.blocks = list(self.blocks)
         c.filter = self.filter.copy()
-        c._fold = None if self._fold is None else self._fold.copy()
-        c._folding = None if self._folding is None else self._folding.copy()
+        c._folds = {k: [None if f is None else f.copy() for f in v] for k, v in self._folds.items()}
         return c
 
     # --- data ---
@@ -256,17 +265,27 @@ class _Accumulator:
         self._keep_up()
 
     def _keep_up(self) -> None:
-        """The final fit kept up by the block just taken (:class:`_Fold`): the whole fold steps by
-        it, the one under way makes its steps and, once whole, takes over and the next starts."""
-        if self._fold is not None:
-            self._fold.take(self)
-        if self._folding is None and len(self.blocks) >= FOLD_FROM_BLOCKS and self._fold is None:
-            if np.all(np.isfinite(self._noise(self._d2, self._d2n)[1])):
-                self._folding = _Fold(self)
-        if self._folding is not None:
-            self._folding.advance(self, FOLD_STEPS)
-            if self._folding.whole:
-                self._fold, self._folding = self._folding, _Fold(self)
+        """The final fit kept up by the block just taken (:class:`_Fold`), under each
+        configuration: the whole fold steps by it, the one under way makes its steps and, once
+        whole, takes over and the next starts."""
+        for cfg, slots in self._folds.items():
+            whole, under_way = slots
+            if whole is not None:
+                whole.take(self)
+            if under_way is None and whole is None and len(self.blocks) >= FOLD_FROM_BLOCKS:
+                if np.all(np.isfinite(self._noise(self._d2, self._d2n)[1])):
+                    under_way = _Fold(self, cfg)
+            if under_way is not None:
+                under_way.advance(self, FOLD_STEPS)
+                if under_way.whole:
+                    whole, under_way = under_way, _Fold(self, cfg)
+            slots[:] = [whole, under_way]
+
+    @property
+    def fold(self) -> _Fold | None:
+        """The whole fold of this configuration's final fit (None: none yet)."""
+        slots = self._folds.get(self.cfg)
+        return None if slots is None else slots[0]
 
     @property
     def tail(self) -> _Block | None:
@@ -363,27 +382,28 @@ class _Accumulator:
         (:class:`_Fold`, method.md §6): the last whole fold's filter, stepped by the samples after
         its last block, is the answer when its decisions (the motions, the temperature term) are
         the ones all the data make; else the passes run here over every block."""
-        fold = self._fold
-        if fold is not None and fold.cfg is self.cfg:
+        fold = self.fold
+        if fold is not None:
             done = fold.answer(self)
             if done is not None:
                 return done
         return self._passes(self.fit_blocks())
 
-    def _pass1(self) -> _Filter:
-        """Pass 1's filter, not yet stepped: the floor hypothesis, swaying and still."""
-        cfg = self.cfg
-        return self._fresh(with_motion(cfg.floor_hypothesis(), (0, 1) if cfg.fit_still else (0,)))
+    def _pass1(self, cfg: BatchConfig | None = None) -> _Filter:
+        """Pass 1's filter under ``cfg`` (default: :attr:`cfg`), not yet stepped: the floor
+        hypothesis, swaying and still."""
+        cfg = cfg or self.cfg
+        return self._fresh(with_motion(cfg.floor_hypothesis(), (0, 1) if cfg.fit_still else (0,)), cfg)
 
-    def _fresh(self, rw: NDArray[np.float64] | None = None) -> _Filter:
-        return _Filter(self.C0, self.w_t, self.g, self.cfg, self.heading, rw)
+    def _fresh(self, rw: NDArray[np.float64] | None = None, cfg: BatchConfig | None = None) -> _Filter:
+        return _Filter(self.C0, self.w_t, self.g, cfg or self.cfg, self.heading, rw)
 
     def _after_pass1(
-        self, flt: _Filter, qv: NDArray[np.float64]
+        self, flt: _Filter, qv: NDArray[np.float64], cfg: BatchConfig | None = None
     ) -> tuple[NDArray[np.float64], tuple[int, ...] | None]:
         """The velocity random walk re-measured by pass 1 and the motions the passes after hold
         (None: no walk grid, pass 1 is the fit)."""
-        cfg = self.cfg
+        cfg = cfg or self.cfg
         lead = int(np.argmax(flt.loglik))  # the likelier motion measures the noise
         if flt.innov_n >= MIN_NOISE_DOF:
             qv = qv * flt.innov[lead] / flt.innov_n
@@ -393,22 +413,26 @@ class _Accumulator:
         both = ll.size == 2 and bool(np.all(np.isfinite(ll))) and abs(float(ll[1] - ll[0])) <= MOTION_DECISIVE
         return qv, ((0, 1) if both else (lead,))
 
-    def _pass2(self, motions: tuple[int, ...], thermal: bool) -> _Filter:
+    def _pass2(self, motions: tuple[int, ...], thermal: bool, cfg: BatchConfig | None = None) -> _Filter:
         """Pass 2's filter, not yet stepped: the walks alone (64 per motion)."""
-        return self._fresh(with_motion(walk_grid(replace(self.cfg, fit_wander=False), thermal), motions))
+        cfg = cfg or self.cfg
+        return self._fresh(with_motion(walk_grid(replace(cfg, fit_wander=False), thermal), motions), cfg)
 
-    def _after_pass2(self, many: _Filter, qv: NDArray[np.float64]) -> NDArray[np.float64]:
+    def _after_pass2(
+        self, many: _Filter, qv: NDArray[np.float64], cfg: BatchConfig | None = None
+    ) -> NDArray[np.float64]:
         """The velocity random walk re-measured under pass 2's most likely walk pair by the walks'
         own prior (0.9 on steady), as before a stated spec was trusted 0.99: that prior weighs the
         final grid only."""
-        best = int(np.argmax(many.loglik + np.log(walk_prior(many.rw, self.cfg, (STEADY_PRIOR, STEADY_PRIOR)))))
+        best = int(np.argmax(many.loglik + np.log(walk_prior(many.rw, cfg or self.cfg, (STEADY_PRIOR, STEADY_PRIOR)))))
         if many.innov_n >= MIN_NOISE_DOF:
             qv = qv * many.innov[best] / many.innov_n
         return qv
 
-    def _pass3(self, motions: tuple[int, ...], thermal: bool) -> _Filter:
+    def _pass3(self, motions: tuple[int, ...], thermal: bool, cfg: BatchConfig | None = None) -> _Filter:
         """Pass 3's filter, not yet stepped: the whole grid."""
-        return self._fresh(with_motion(walk_grid(self.cfg, thermal), motions))
+        cfg = cfg or self.cfg
+        return self._fresh(with_motion(walk_grid(cfg, thermal), motions), cfg)
 
     def _passes(self, blocks: list[_Block]) -> tuple[_Filter, NDArray[np.float64], NDArray[np.float64]]:
         """The three passes over ``blocks`` (:meth:`final`)."""
