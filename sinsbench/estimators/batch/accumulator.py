@@ -1,7 +1,7 @@
 """The batch fit's running sufficient statistics (:class:`_Accumulator`): the navigation at the
 last whole block, the blocks observed (:class:`_Block`), the noise measured from second
 differences, the running filter, and the final fit's three passes over the hypotheses
-(method.md §6)."""
+(method.md §6), kept up as the blocks come in a long countdown (:class:`_Fold`, method.md §4)."""
 
 from __future__ import annotations
 
