@@ -13,12 +13,21 @@ import pytest
 from sinsbench.core.coefficients import CoefficientSet
 from sinsbench.core.units import DEG_PER_H, DEG_PER_SQRT_H, UG, UG_PER_SQRT_HZ
 from sinsbench.estimators.base import run_on_record
-from sinsbench.estimators.batch import BatchConfig, BatchEstimator, estimate_batch, estimate_from_solution
+from sinsbench.estimators.batch import BatchConfig, BatchEstimator, estimate_batch
 from sinsbench.estimators.paper import estimate_paper
 from sinsbench.sim.physics import NoiseModel, simulate
 
 from .test_paper_estimator import ACCEL_DRIFT, GYRO_DRIFT, POSES, TACTICAL, make
 from .test_session import SHORT, run
+
+
+class _KeptSolution(BatchEstimator):
+    """The batch estimator, keeping the final solution its :meth:`result` computed (``kept``): a
+    test that looks at both gets them from one final fit (the fit is most of a record's CPU)."""
+
+    def solution(self):
+        self.kept = super().solution()
+        return self.kept
 
 
 @pytest.mark.slow
@@ -44,10 +53,9 @@ def test_gyrocompassing_leaves_east_unobservable(lab: CoefficientSet) -> None:
     random walk negative and its square root NaN (with a RuntimeWarning, an error here)."""
     spec = make(lab, "Z up", "mid-north")
     rec = simulate(spec, 240, 1)
-    batch = BatchEstimator(lab, spec.site.with_azimuth(None), rec.dt)
-    run_on_record(batch, rec.dv_raw, rec.dth_raw, 60.0)
-    sol = batch.solution()
-    est = estimate_from_solution(sol, batch.config, batch.stages)
+    batch = _KeptSolution(lab, spec.site.with_azimuth(None), rec.dt)
+    est = run_on_record(batch, rec.dv_raw, rec.dth_raw, 60.0)
+    sol = batch.kept
     assert est.alignment.method == "gyrocompass"
     assert list(est.g_observable_b) == [False, False, True]  # X, Y carry east at azimuth 47°
     assert list(est.observability.g_observable_t) == [False, False, True]
@@ -143,10 +151,21 @@ def _still_fit(lab: CoefficientSet, noise: NoiseModel, seed: int):
     """A 240 s still record (Z up) through the batch estimator: its estimate, solution, truth, bound."""
     spec = make(lab, "Z up", "mid-north", noise=noise)
     rec = simulate(spec, 240, seed)
-    est = BatchEstimator(lab, spec.site, rec.dt)
+    est = _KeptSolution(lab, spec.site, rec.dt)
     e = run_on_record(est, rec.dv_raw, rec.dth_raw, 60.0)
     bound = np.r_[np.full(3, noise.accel_vrw), np.full(3, noise.gyro_arw)] / math.sqrt(240.0)
-    return e, est.solution(), rec.truth, bound
+    return e, est.kept, rec.truth, bound
+
+
+_STILL_FITS: dict[int, tuple] = {}
+
+
+def _still_low_noise_fit(lab: CoefficientSet, seed: int):
+    """:func:`_still_fit` of a :data:`LOW_NOISE_GYROS` block, each seed fitted once per worker: the
+    one-seed test and the over-seeds test share their first seed's record and fit."""
+    if seed not in _STILL_FITS:
+        _STILL_FITS[seed] = _still_fit(lab, LOW_NOISE_GYROS, seed)
+    return _STILL_FITS[seed]
 
 
 def test_the_data_weigh_a_still_launcher_against_a_swaying_one() -> None:
@@ -169,12 +188,13 @@ def test_the_data_weigh_a_still_launcher_against_a_swaying_one() -> None:
     assert still_weight(post, both) == pytest.approx(1.0) and still_weight(post[::-1], both) == 0.0
 
 
+@pytest.mark.xdist_group("still-low-noise")  # on one worker with the over-seeds test: they share a fit
 def test_a_still_low_noise_block_gets_the_gyro_means_bound(lab: CoefficientSet) -> None:
     """A still block with low-noise gyros (0.005 °/√h, 50 µg/√Hz): the data choose the still
     launcher and its horizontal gyros' sigma is the gyro means' N/√T (within 1.1; the swaying
     model alone, which compares the gyro-carried tilt with the accelerometers', gave 1.25–1.32 on
     these records), the vertical's too, the errors within 4 σ of the truth."""
-    e, sol, truth, bound = _still_fit(lab, LOW_NOISE_GYROS, 10_000)
+    e, sol, truth, bound = _still_low_noise_fit(lab, 20_000)  # the over-seeds test's first
     assert sol.noise is not None and sol.noise.still_weight > 1.0 - 1e-9
     assert np.all(e.g_sigma_b / bound[3:] < 1.1), e.g_sigma_b / bound[3:]
     assert np.all(e.g_sigma_b / bound[3:] > 0.9), e.g_sigma_b / bound[3:]
@@ -185,12 +205,13 @@ def test_a_still_low_noise_block_gets_the_gyro_means_bound(lab: CoefficientSet) 
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("still-low-noise")
 def test_still_low_noise_blocks_are_at_the_bound_over_seeds(lab: CoefficientSet) -> None:
     """Six seeded still low-noise blocks: the gyros' sigma within 1.1 × N/√T on every seed, and
     their errors within it (RMS z of the 18 gyro errors 0.6–1.5: honest, not wide)."""
     z = []
     for seed in range(6):
-        e, sol, truth, bound = _still_fit(lab, LOW_NOISE_GYROS, 20_000 + seed)
+        e, sol, truth, bound = _still_low_noise_fit(lab, 20_000 + seed)
         assert sol.noise is not None and sol.noise.still_weight > 1.0 - 1e-9
         assert np.all(e.g_sigma_b / bound[3:] < 1.1), e.g_sigma_b / bound[3:]
         z.append((e.corrections.g_b - truth.g_b) / e.g_sigma_b)
