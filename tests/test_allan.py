@@ -235,6 +235,7 @@ def test_gauss_markov_shape_is_the_closed_form_and_its_limits() -> None:
     np.testing.assert_allclose(gauss_markov_shape(x * t_c, t_c), closed, rtol=1e-5)
 
 
+@pytest.mark.slow
 def test_wander_rate_random_walk_is_fitted_apart_from_the_gauss_markov_bias() -> None:
     """The ``wander`` scenario's block (Gauss–Markov 20 µg / 0.2 °/h, T_c 120 s; random walks
     30 µg/√h and 0.8 °/h/√h) over an hour, seed 1: the Gauss–Markov fit puts every accelerometer's

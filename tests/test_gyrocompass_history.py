@@ -35,6 +35,7 @@ def history_of(seed: int, block) -> list:
     return [entry(run_session(block, seed + k, SPEC, seconds=SECONDS)[0], k, f"G{seed}") for k in range(3)]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [81000, 81100])
 def test_a_block_with_three_sessions_gyrocompasses_to_half_a_degree(seed: int) -> None:
     block = block_spec(0.01, 45.0)

@@ -231,6 +231,7 @@ def test_coeffs_refuses_a_block_named_differently_with_exit_8(tmp_path: Path, ca
 MID_COUNTDOWN = STAGE_2_S * 200  # a sample number in stage 2 (200 Hz)
 
 
+@pytest.mark.slow
 def test_a_repeated_uart_frame_is_dropped_not_a_restart(tmp_path: Path) -> None:
     from sinsbench.session.replay import replay
 

@@ -59,7 +59,7 @@ def noisy_block(
         shutil.rmtree(folder, ignore_errors=True)
 
 
-@pytest.mark.parametrize(("fraction", "seed"), [(0.02, 20), (0.2, 22)])
+@pytest.mark.parametrize(("fraction", "seed"), [(0.02, 20), pytest.param(0.2, 22, marks=pytest.mark.slow)])
 def test_status_and_coeffs_read_the_block_right_through_a_noisy_line(fraction: float, seed: int, tmp_path, capsys):
     with noisy_block(fraction, seed) as (block, args, line):
         assert main(["status", *args, "--json"]) == 0

@@ -426,6 +426,7 @@ def test_every_command_that_opens_a_block_repairs_a_pending_write_first(command:
         assert block.coefficients().crc32() == block.stored_coefficients().crc32() and block.apply == 0
 
 
+@pytest.mark.slow
 def test_a_countdown_repairs_first_and_estimates_against_the_stored_set(tmp_path: Path, capsys) -> None:
     from .test_operator_commands import served
 
