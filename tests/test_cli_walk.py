@@ -149,7 +149,12 @@ def test_no_value_of_any_option_makes_a_traceback_or_a_hang(tmp_path: Path) -> N
         "import json, pathlib\nfrom tests.test_cli_walk import walk\n"
         f"print('WALK:' + json.dumps(walk(pathlib.Path({str(tmp_path)!r}))))"
     )
-    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=900)
+    # LANGUAGE=C: argparse looks every help string up in gettext's catalogues, a stat of each
+    # candidate file of the locale per lookup (LANG=C.UTF-8 tries four); no catalogue exists for
+    # either (Python ships none for argparse), so the messages are the same, and each case's parser
+    # costs a third less CPU (1,900 parsers are built).
+    env = {**os.environ, "LANGUAGE": "C"}
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=900, env=env)
     lines = [x for x in p.stdout.splitlines() if x.startswith("WALK:")]
     assert p.returncode == 0 and lines, p.stderr[-2000:]
     report = json.loads(lines[-1][len("WALK:") :])
