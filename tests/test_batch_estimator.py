@@ -73,7 +73,7 @@ def test_at_the_bound_where_the_paper_is_not(lab: CoefficientSet) -> None:
     bench.accuracy), a quarter of the default fit's CPU. Measured over these 30 (f_b X, g_b X, Y,
     Z): batch 1.22 / 1.02 / 0.98 / 1.04, σ/RMS 0.82 / 0.98 / 1.02 / 0.96; the default fit 1.21 /
     1.02 / 0.98 / 1.17 and 0.91 / 1.07 / 1.14 / 0.96 (its σ the walk average's, no spec given);
-    paper 2.00 / 2.14 / 2.14 / 2.59. Thirty, not fewer: over the first 20 the paper's g_b Z is
+    paper 2.00 / 2.14 / 2.14 / 2.59. Thirty, not fewer: over the first 20 the paper's g_b Y is
     1.67 × the bound, over the first 15 1.48, below the 1.6 that tells it from the batch fit."""
     spec = make(lab, "X up", "mid-north", noise=TACTICAL)
     steady = BatchConfig(fit_random_walk=False)
