@@ -452,6 +452,8 @@ RUN_FIRST = (
     "test_can_captures.py",
     "test_signals.py",  # real-time sessions in their own processes
     "test_accept_offline.py",
+    "test_cli_walk.py",  # one child of ~13 s of CPU
+    "test_batch_estimator.py",  # the bound Monte Carlos
     "test_session.py",
     "test_independent_block.py",
 )
