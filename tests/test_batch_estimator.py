@@ -103,7 +103,9 @@ def test_at_the_bound_where_the_paper_is_not(lab: CoefficientSet) -> None:
 def test_a_session_with_the_batch_estimator_replays(tmp_path: Path) -> None:
     from sinsbench.session.replay import replay
 
-    result, block, folder, (_, apply) = run("uart-pty", tmp_path, config=replace(SHORT, estimator="batch"))
+    # the shortest settle the profile allows: the settle is not this test's point (~5 s of still data, not 20 s)
+    cfg = replace(SHORT, estimator="batch")
+    result, block, folder, (_, apply) = run("uart-pty", tmp_path, config=cfg, short_settle=True)
     assert result["status"] == "written" and result["estimator"] == "batch" and apply == 1
     assert len(result["corrections"]["covariance_si"]) == 6
     truth = block.truth()
