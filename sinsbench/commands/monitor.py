@@ -24,11 +24,12 @@ from typing import TYPE_CHECKING, Any
 from sinsbench.commands.common import add_link_options, number, open_link, profile_from_args, stream_budget
 from sinsbench.core.units import DEG_PER_H, MG
 from sinsbench.errors import EXIT_OK
-from sinsbench.session.bus_meter import FrameMeter
 
 if TYPE_CHECKING:
     from rich.console import Console
     from rich.table import Table
+
+    from sinsbench.session.bus_meter import FrameMeter
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -199,6 +200,8 @@ def run(args: argparse.Namespace, out: Console) -> int:
         if info["kind"] == "canopen":
             need = stream_budget(link, info["bitrate"])
             head += f"; the stream needs {need.describe()}"
+            from sinsbench.session.bus_meter import FrameMeter  # numpy: only once a link is open
+
             meter = FrameMeter()
             link.watch_frames(meter)
         out.print(escape(head), soft_wrap=True)
