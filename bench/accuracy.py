@@ -77,7 +77,16 @@ BOUND_CASES = [Case(g, "35.7° N, az 47°", "Z up") for g in BOUND_GRADES]
 NAMES = ["f_b X", "f_b Y", "f_b Z", "g_b X", "g_b Y", "g_b Z"]
 
 
-def run_case(case: Case, sessions: int, rate: float = 100.0, seed0: int = 10_000) -> dict[str, dict[str, np.ndarray]]:
+STILL_SPECS = ("block", "none")
+"""What the still cases' batch fit is told of the block's wander: ``block`` its own, stated (these
+blocks have white noise and a constant bias: a stated none, ``BatchConfig.wander_stated``, as the
+pad cases state their scenario's by default), or ``none`` (nothing stated: the fit's
+``STEADY_PRIOR``)."""
+
+
+def _case_spec(case: Case) -> tuple[BlockSpec, Site, np.ndarray]:
+    """The simulated block of a still case, the site the estimators are given (the azimuth left
+    out when gyrocompassing) and the bound N/√T_still per correction (f_b, g_b; SI)."""
     vrw, arw, to_a, to_g = GRADES[case.grade]
     lat, h, az = SITES[case.site]
     up, ref = POSES[case.pose]
@@ -90,33 +99,93 @@ def run_case(case: Case, sessions: int, rate: float = 100.0, seed0: int = 10_000
         gyro_turn_on=to_g * DEG_PER_H,
     )
     true = drifted(lab, np.array([25.0, -18.0, 40.0]) * UG, np.array([1.2, -1.8, 0.9]) * DEG_PER_H)
-    spec = BlockSpec(site, np.array(up) / np.linalg.norm(up), lab, true, noise, rate)
-    est_site = site.with_azimuth(None) if case.gyrocompass else site
-    out: dict[str, dict[str, list]] = {k: {"err": [], "sig": [], "obs": []} for k in ("paper", "batch")}
-    C = spec.C_bt
-    for s in range(sessions):
-        rec = simulate(spec, T_STILL, seed0 + s)
-        for name, fn in (("paper", estimate_paper), ("batch", estimate_batch)):
-            kw = {"temperature_c": rec.temperature_c} if name == "batch" else {}  # the block's, as UART carries it
-            e = fn(rec.dv_raw, rec.dth_raw, rec.dt, lab, est_site, **kw)
-            obs = e.observable_corrections()
-            # compare what the data supports: the observable part, against the observable part of the truth
-            truth_f = C.T @ e.observability.project_observable(C @ rec.truth.f_b, "f")
-            truth_g = C.T @ e.observability.project_observable(C @ rec.truth.g_b, "g")
-            out[name]["err"].append(np.r_[obs.f_b - truth_f, obs.g_b - truth_g])
-            out[name]["sig"].append(np.r_[e.f_sigma_b, e.g_sigma_b])
-            out[name]["obs"].append(np.r_[e.f_observable_b, e.g_observable_b])
-    res = {}
+    spec = BlockSpec(site, np.array(up) / np.linalg.norm(up), lab, true, noise, 100.0)
     bound = np.r_[np.full(3, noise.accel_vrw), np.full(3, noise.gyro_arw)] / math.sqrt(T_STILL)
-    for name, d in out.items():
-        err, sig, seen = (np.array(d[k]) for k in ("err", "sig", "obs"))
-        rms = np.sqrt(np.mean(err**2, axis=0))
-        res[name] = {
-            "rms_over_bound": rms / bound,
-            "sigma_over_rms": np.sqrt(np.mean(sig**2, axis=0)) / rms,
-            "sigma_over_bound": np.sqrt(np.mean(sig**2, axis=0)) / bound,
-            "observable": seen.all(axis=0),
+    return spec, site.with_azimuth(None) if case.gyrocompass else site, bound
+
+
+def _still_session(
+    case: Case, seed: int, still_spec: str = "block", estimators: tuple[str, ...] = ("paper", "batch")
+) -> dict[str, dict[str, np.ndarray]]:
+    """One seeded record of a still case: per estimator its error on the observable part (against
+    the observable part of the truth), its σ and its observability flags, body axes (f_b, g_b).
+    ``still_spec``: what the batch fit is told of the block's wander (:data:`STILL_SPECS`)."""
+    if still_spec not in STILL_SPECS:
+        raise ValueError(f"unknown still spec {still_spec!r} (one of {', '.join(STILL_SPECS)})")
+    spec, est_site, _ = _case_spec(case)
+    rec = simulate(spec, T_STILL, seed)
+    C = spec.C_bt
+    out = {}
+    for name in estimators:
+        if name == "batch":  # the block's temperature, as UART carries it
+            cfg = BatchConfig(wander_stated=still_spec == "block")
+            e = estimate_batch(
+                rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, est_site, config=cfg, temperature_c=rec.temperature_c
+            )
+        else:
+            e = estimate_paper(rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, est_site)
+        obs = e.observable_corrections()
+        # compare what the data supports: the observable part, against the observable part of the truth
+        truth_f = C.T @ e.observability.project_observable(C @ rec.truth.f_b, "f")
+        truth_g = C.T @ e.observability.project_observable(C @ rec.truth.g_b, "g")
+        out[name] = {
+            "err": np.r_[obs.f_b - truth_f, obs.g_b - truth_g],
+            "sig": np.r_[e.f_sigma_b, e.g_sigma_b],
+            "obs": np.r_[e.f_observable_b, e.g_observable_b],
         }
+    return out
+
+
+def rms_interval(rms: np.ndarray, n: int, level: float = 0.68) -> tuple[np.ndarray, np.ndarray]:
+    """The ``level`` interval of the true RMS given the RMS ``rms`` of ``n`` independent normal
+    errors (``n·rms²/σ²`` is χ² with ``n`` degrees of freedom): ``(low, high)``, same shape."""
+    from scipy.stats import chi2
+
+    a = 0.5 * (1.0 - level)
+    return rms * math.sqrt(n / chi2.ppf(1.0 - a, n)), rms * math.sqrt(n / chi2.ppf(a, n))
+
+
+def run_case(
+    case: Case,
+    sessions: int,
+    seed0: int = 10_000,
+    jobs: int = 1,
+    still_spec: str = "block",
+    estimators: tuple[str, ...] = ("paper", "batch"),
+) -> dict[str, dict[str, np.ndarray]]:
+    """A still case over ``sessions`` seeded records (seeds from ``seed0``), in ``jobs`` processes:
+    per estimator and correction the RMS error over the bound N/√T_still with its 68 % interval
+    (``rms_lo``, ``rms_hi``: where the true RMS lies, :func:`rms_interval`), σ over RMS with its
+    interval (σ, the RMS of the reported sigmas, known to a few %: the interval is the RMS's), σ
+    over the bound, the observability flags."""
+    seeds = [seed0 + s for s in range(sessions)]
+    args = ([case] * sessions, seeds, [still_spec] * sessions, [estimators] * sessions)
+    if jobs > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(jobs) as pool:
+            per = list(pool.map(_still_session, *args, chunksize=4))
+    else:
+        per = [_still_session(*a) for a in zip(*args, strict=True)]
+    _, _, bound = _case_spec(case)
+    res = {}
+    for name in estimators:
+        err, sig, seen = (np.array([p[name][k] for p in per]) for k in ("err", "sig", "obs"))
+        rms = np.sqrt(np.mean(err**2, axis=0))
+        s = np.sqrt(np.mean(sig**2, axis=0))
+        lo, hi = rms_interval(rms, sessions)
+        with np.errstate(divide="ignore", invalid="ignore"):  # an unobservable axis: its error is 0
+            res[name] = {
+                "rms_over_bound": rms / bound,
+                "rms_lo": lo / bound,
+                "rms_hi": hi / bound,
+                "sigma_over_rms": s / rms,
+                "sigma_rms_lo": s / hi,
+                "sigma_rms_hi": s / lo,
+                "sigma_over_bound": s / bound,
+                "observable": seen.all(axis=0),
+                "sessions": np.full(6, float(sessions)),
+            }
     return res
 
 
@@ -322,9 +391,48 @@ bound on the same records (the draw's luck), the batch RMS over the best one's (
 estimator adds) and the batch σ over the bound (what σ/RMS tends to with many sessions)."""
 
 
-STILL_HEAD = ["correction", "paper RMS/bound", "batch RMS/bound", "paper σ/RMS", "batch σ/RMS", "batch σ/bound"]
-"""The still tables' columns: the batch σ over the bound is what its RMS/bound tends to when its
-σ is honest, known to a few % from a few sessions (an RMS from 24 to ±28 %)."""
+STILL_HEAD = ["correction", "batch RMS/bound [68 %]", "batch σ/RMS [68 %]", "batch σ/bound", "goals met"]
+"""The still tables' columns: the batch RMS/bound and σ/RMS each with the 68 % interval the draw
+leaves it (:func:`rms_interval`), the σ over the bound (what RMS/bound tends to when σ is honest,
+known to a few % from a few sessions), and whether each goal (RMS/bound ≤ 1.1, σ/RMS 0.9–1.1)
+is met: ``yes`` (the value within), ``within the draw`` (the value outside but its interval
+reaching the goal), ``no``; then the paper estimator's RMS/bound and σ/RMS where it ran."""
+
+RMS_GOAL, SIGMA_GOAL = 1.1, (0.9, 1.1)
+"""The still cases' goals: RMS/bound at most 1.1, σ/RMS within 0.9–1.1."""
+
+
+def _met(value: float, lo: float, hi: float, goal_lo: float, goal_hi: float) -> str:
+    if goal_lo <= value <= goal_hi:
+        return "yes"
+    return "within the draw" if hi >= goal_lo and lo <= goal_hi else "no"
+
+
+def _still_rows(res: dict[str, dict[str, np.ndarray]]) -> list[list[str]]:
+    """The rows of a still case's table (:data:`STILL_HEAD`, the paper's two columns after it
+    where it ran)."""
+    b, paper = res["batch"], res.get("paper")
+    n = int(b["sessions"][0])
+    rows = []
+    for i, name in enumerate(NAMES):
+        if not b["observable"][i] or (paper is not None and not paper["observable"][i]):
+            rows.append([name, "not observable", "", "", ""] + (["", ""] if paper is not None else []))
+            continue
+        r, q = b["rms_over_bound"][i], b["sigma_over_rms"][i]
+        rl, rh, ql, qh = b["rms_lo"][i], b["rms_hi"][i], b["sigma_rms_lo"][i], b["sigma_rms_hi"][i]
+        met = (_met(r, rl, rh, 0.0, RMS_GOAL), _met(q, ql, qh, *SIGMA_GOAL))
+        rows.append(
+            [
+                name,
+                f"{r:.2f} [{rl:.2f}–{rh:.2f}]",
+                f"{q:.2f} [{ql:.2f}–{qh:.2f}]",
+                f"{b['sigma_over_bound'][i]:.3f}",
+                "both" if met == ("yes", "yes") else f"RMS {met[0]}, σ {met[1]}",
+            ]
+            + ([f"{paper['rms_over_bound'][i]:.2f}", f"{paper['sigma_over_rms'][i]:.2f}"] if paper is not None else [])
+        )
+    del n
+    return rows
 
 
 def _rows(res: dict[str, dict[str, np.ndarray]]) -> list[list[str]]:
@@ -362,7 +470,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--pad-sessions", type=int, default=100, help="sessions per pad scenario (0: none)")
     ap.add_argument("--pad", nargs="*", help="only these pad scenarios")
     ap.add_argument("--no-still", action="store_true", help="skip the still cases")
-    ap.add_argument("--jobs", type=int, default=1, help="pad sessions run in this many processes")
+    ap.add_argument("--jobs", type=int, default=1, help="sessions run in this many processes")
+    ap.add_argument(
+        "--still-spec",
+        choices=STILL_SPECS,
+        default="block",
+        help="still cases: the batch fit told the block's own wander (default: none, stated) or nothing of it",
+    )
+    ap.add_argument("--batch-only", action="store_true", help="still cases: the batch estimator alone")
     ap.add_argument(
         "--no-spec", action="store_true", help="pad cases: the batch fit without the block's specified wander"
     )
@@ -403,12 +518,18 @@ def main(argv: list[str] | None = None) -> int:
         if bad:
             ap.error(f"unknown grade {bad[0]!r}: one of {', '.join(['bound', *GRADES])}")
         cases = [c for c in cases if c.grade in args.grades or ("bound" in args.grades and c.grade in BOUND_GRADES)]
+    estimators = ("batch",) if args.batch_only else ("paper", "batch")
+    if not args.no_still:
+        told = "the block's own, stated" if args.still_spec == "block" else "none"
+        print(f"The batch fit's wander spec: {told}.\n")
+    head = STILL_HEAD + ([] if args.batch_only else ["paper RMS/bound", "paper σ/RMS"])
     for case in [] if args.no_still else cases:
-        res = run_case(case, args.sessions, seed0=10_000 * (every.index(case) + 1))
+        seed0 = 10_000 * (every.index(case) + 1)
+        res = run_case(case, args.sessions, seed0, args.jobs, args.still_spec, estimators)
         all_res[case.name] = res
-        print(f"### {case.name}\n")
-        print(table(STILL_HEAD, _rows(res)))
-        print()
+        print(f"### {case.name} (seeds {seed0}–{seed0 + args.sessions - 1})\n")
+        print(table(head, _still_rows(res)))
+        print(flush=True)
     pad = {}
     if args.pad_sessions:
         print(f"## Real pads: {args.pad_sessions} seeded sessions per scenario, against the truth at the end\n")
@@ -433,7 +554,7 @@ def main(argv: list[str] | None = None) -> int:
         labels, paper, batch = [], [], []
         for cname, res in all_res.items():
             for i, n in enumerate(NAMES):
-                if res["batch"]["observable"][i] and res["paper"]["observable"][i]:
+                if "paper" in res and res["batch"]["observable"][i] and res["paper"]["observable"][i]:
                     parts = cname.split(", ")
                     labels.append(
                         f"{n}\n{parts[0].split(' ')[0]}\n{parts[1]} {parts[3]}"

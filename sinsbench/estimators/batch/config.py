@@ -62,6 +62,11 @@ class BatchConfig:
             cannot tell a gyro bias instability of a few tenths of °/h from none (it gains ~1.5 in
             log-likelihood, where the prior favours steady by 4.8), so its sigma must come from the spec.
         accel_bias_tau_s, gyro_bias_tau_s: its correlation times, s.
+        wander_stated: the block's wander is stated, a zero included (a maker's "no bias
+            instability, no bias random walk": a steady block's spec). With it, or with any
+            wander figure above 0, a sensor group's steady hypothesis is the spec's and its prior
+            :data:`~sinsbench.estimators.batch.hypotheses.SPEC_STEADY_PRIOR`; without (nothing
+            known of the wander) :data:`~sinsbench.estimators.batch.hypotheses.STEADY_PRIOR`.
         fit_still: the final fit weighs a still launcher (the gyro means, no lever arm) against
             a swaying one by the data (method.md §6); False: the swaying model alone, whose gyro
             sigma on a still block is the gyro-carried tilt's against the accelerometers'.
@@ -95,6 +100,7 @@ class BatchConfig:
     gyro_bias_instability: float = 0.0
     accel_bias_tau_s: float = 600.0
     gyro_bias_tau_s: float = 600.0
+    wander_stated: bool = False
     fit_still: bool = True
     gyro_prior: GyroPrior | None = None
     accel_prior: AccelPrior | None = None

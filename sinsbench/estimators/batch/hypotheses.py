@@ -35,8 +35,8 @@ minute does not account for wander."""
 
 
 STEADY_PRIOR = 0.9
-"""Prior probability that a sensor group's bias is steady (no random walk), per group, where the
-profile states no wander for it (:func:`steady_prior`; :data:`SPEC_STEADY_PRIOR` where it does);
+"""Prior probability that a sensor group's bias is steady (no random walk), per group, where
+nothing is stated of its wander (:func:`steady_prior`; :data:`SPEC_STEADY_PRIOR` where it is);
 the rest is spread evenly over the grid's walks (log-uniform in the walk). No walk of the grid is
 favoured before the data: the posterior weights of :func:`walk_weights` then rest on the
 likelihoods alone.
@@ -51,14 +51,15 @@ two. Averaging over the walks by their posterior weights has neither step."""
 
 SPEC_STEADY_PRIOR = 0.99
 """Prior probability that a sensor group wanders no more than the profile states (its specified
-Gauss–Markov bias instability and bias random walk), when it states any (:func:`steady_prior`):
-one block in a hundred beyond its maker's figure. The spec is then the steady hypothesis and the
-grid's larger wanders share 0.01. At :data:`STEADY_PRIOR`'s 0.9 the average over those larger
-wanders widened the sigma of a block within its spec by 4–11 % (one session in ten by 15–60 %:
-the noise of that record hints at a wander); at 0.99 its sigma is the bound's to 1 %
-(``python -m bench.prior_sweep``, docs/benchmarks.md). A block that wanders beyond its spec wins
-the larger wanders' weight from the likelihood alone, and the session says so
-(:func:`wander_weights`, ``sinsbench.session.review.wander_warnings``)."""
+Gauss–Markov bias instability and bias random walk), when it states any, a none included
+(:func:`steady_prior`, ``BatchConfig.wander_stated``): one block in a hundred beyond its maker's
+figure. The spec is then the steady hypothesis and the grid's larger wanders share 0.01. At
+:data:`STEADY_PRIOR`'s 0.9 the average over those larger wanders widened the sigma of a block
+within its spec by 4–11 % (one session in ten by 15–60 %: the noise of that record hints at a
+wander); at 0.99 its sigma is the bound's to 1 % (``python -m bench.prior_sweep``,
+docs/benchmarks.md). A block that wanders beyond its spec wins the larger wanders' weight from
+the likelihood alone, and the session says so (:func:`wander_weights`,
+``sinsbench.session.review.wander_warnings``)."""
 
 
 _UG = 9.80665e-6  # m/s² per µg, as written (units.UG, G0 × 1e-6, differs from it in the last bit)
@@ -238,10 +239,11 @@ def _group_cols(j: int) -> list[int]:
 
 def steady_prior(cfg: BatchConfig, j: int) -> float:
     """Prior probability that sensor group ``j`` (0 accelerometers, 1 gyros) wanders no more than
-    its steady hypothesis says: :data:`SPEC_STEADY_PRIOR` when the profile states its wander (a
-    Gauss–Markov bias instability or a bias random walk), else :data:`STEADY_PRIOR`."""
+    its steady hypothesis says: :data:`SPEC_STEADY_PRIOR` when its wander is stated (a Gauss–Markov
+    bias instability or a bias random walk, or a stated none: ``cfg.wander_stated``), else
+    :data:`STEADY_PRIOR`."""
     s, q = (cfg.accel_bias_instability, cfg.accel_rrw) if j == 0 else (cfg.gyro_bias_instability, cfg.gyro_rrw)
-    return SPEC_STEADY_PRIOR if (s > 0.0 or q > 0.0) else STEADY_PRIOR
+    return SPEC_STEADY_PRIOR if (cfg.wander_stated or s > 0.0 or q > 0.0) else STEADY_PRIOR
 
 
 def _steady_pair(cfg: BatchConfig, steady: tuple[float, float] | None) -> tuple[float, float]:
