@@ -167,7 +167,15 @@ def run_case(
             per = list(pool.map(_still_session, *args, chunksize=4))
     else:
         per = [_still_session(*a) for a in zip(*args, strict=True)]
+    return still_summary(case, per, estimators)
+
+
+def still_summary(
+    case: Case, per: list[dict[str, dict[str, np.ndarray]]], estimators: tuple[str, ...] = ("paper", "batch")
+) -> dict[str, dict[str, np.ndarray]]:
+    """:func:`run_case`'s figures from its sessions' results (:func:`_still_session`, any number)."""
     _, _, bound = _case_spec(case)
+    sessions = len(per)
     res = {}
     for name in estimators:
         err, sig, seen = (np.array([p[name][k] for p in per]) for k in ("err", "sig", "obs"))
