@@ -44,8 +44,13 @@ class BatchConfig:
             moves: 2′ at 1 Hz, 20 m above the pivot is 0.07 m/s).
         lever_sigma_m: prior 1σ of each body component of the lever arm ``r_b`` from the sway
             pivot to the block, m.
-        position_sigma_m: 1σ of the model error of the observed position per block, m (the lever
-            arm turned by the tilt error, ``|r| · |ψ|``; well below the noise).
+        position_sigma_m: 1σ of the model error of the observed position per block in a swaying
+            hypothesis, m (the lever arm turned by the tilt error, ``|r| · |ψ|``).
+        still_position_sigma_m: the same in a still hypothesis, m: a still launcher has no lever
+            arm, so only a floor for the numbers (a variance of 1e-14 m², where a 1 s block's
+            position innovation at 10 µg/√Hz has ~3e-9 m²). The swaying model's 1e-5 m there
+            (1e-10 m²) is a few % of that innovation: the velocity random walk measured from the
+            innovations came out 3–15 % low at 10 µg/√Hz (method.md §6).
         accel_rrw: accelerometer bias random walk assumed, m/s²/√s (0: constant biases; > 0: the
             estimate is the bias at the end and its sigma includes the walk).
         gyro_rrw: gyro bias random walk assumed, rad/s/√s (as ``accel_rrw``).
@@ -92,6 +97,7 @@ class BatchConfig:
     velocity_sigma_m_s: float = 0.3
     lever_sigma_m: float = 30.0
     position_sigma_m: float = 1e-5
+    still_position_sigma_m: float = 1e-7
     accel_rrw: float = 0.0
     gyro_rrw: float = 0.0
     fit_random_walk: bool = True

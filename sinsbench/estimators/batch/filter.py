@@ -108,6 +108,8 @@ class _Filter:
         self.rw = _hypotheses(cfg.floor_hypothesis() if rw is None else rw)
         G = self.rw.shape[0]
         self.still = self.rw[:, MOTION_COL] == 1.0
+        # the position's model error per block: the lever arm turned by the tilt error, none when still
+        self.pos_var = np.where(self.still, cfg.still_position_sigma_m, cfg.position_sigma_m) ** 2
         self.swaying = bool((~self.still).any())  # the lever arm's states are in use
         both = self.swaying and bool(self.still.any())
         N = self.N = _N_BOTH if both else _N
@@ -373,7 +375,7 @@ class _Filter:
             S[:, 4:] = PHt[:, t0] - PHt[:, 6:8]
             nu[:, 4:] = 0.5 * np.array([M[2, 1] - M[1, 2], M[0, 2] - M[2, 0]]) + x[:, 6:8] - x[:, t0]
         S = 0.5 * (S + np.swapaxes(S, 1, 2))
-        S[:, np.arange(3), np.arange(3)] += self.cfg.position_sigma_m**2
+        S[:, np.arange(3), np.arange(3)] += self.pos_var[:, None]
         S[:, 3, 3] += heading_noise**2
         if k == 6:
             S[:, 4:, 4:] += np.where(self.still, heading_noise**2, SWAY_SIGMA**2)[:, None, None] * np.eye(2)
@@ -393,7 +395,7 @@ class _Filter:
             # or the numbers is impossible: its likelihood is 0 and its state stays where it was
             ok = np.isfinite(ll) & np.all(np.isfinite(x_new), axis=1) & np.all(np.isfinite(P), axis=(1, 2))
             ok &= np.all(np.abs(x_new[:, 6:8]) < 0.1, axis=1)
-            # a position innovation's variance is at least position_sigma_m² in exact arithmetic: one
+            # a position innovation's variance is at least pos_var in exact arithmetic: one
             # at or below zero is a covariance that rounding has left (a free heading's 1 rad² beside
             # a noise-free record's 1e-9 m²): its ν²/S would make the measured noise negative
             ok &= np.all(d[:, :3] > 0.0, axis=1)
