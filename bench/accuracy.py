@@ -105,11 +105,16 @@ def _case_spec(case: Case) -> tuple[BlockSpec, Site, np.ndarray]:
 
 
 def _still_session(
-    case: Case, seed: int, still_spec: str = "block", estimators: tuple[str, ...] = ("paper", "batch")
+    case: Case,
+    seed: int,
+    still_spec: str = "block",
+    estimators: tuple[str, ...] = ("paper", "batch"),
+    best: bool = False,
 ) -> dict[str, dict[str, np.ndarray]]:
     """One seeded record of a still case: per estimator its error on the observable part (against
     the observable part of the truth), its σ and its observability flags, body axes (f_b, g_b).
-    ``still_spec``: what the batch fit is told of the block's wander (:data:`STILL_SPECS`)."""
+    ``still_spec``: what the batch fit is told of the block's wander (:data:`STILL_SPECS`);
+    ``best``: the best estimate's error too (:func:`still_best`)."""
     if still_spec not in STILL_SPECS:
         raise ValueError(f"unknown still spec {still_spec!r} (one of {', '.join(STILL_SPECS)})")
     spec, est_site, _ = _case_spec(case)
@@ -133,7 +138,28 @@ def _still_session(
             "sig": np.r_[e.f_sigma_b, e.g_sigma_b],
             "obs": np.r_[e.f_observable_b, e.g_observable_b],
         }
+    if best:
+        out["best"] = {"err": still_best(case, seed)}
     return out
+
+
+def still_best(case: Case, seed: int) -> np.ndarray:
+    """The error of the best estimate of a still case's record (:func:`pad_bound`'s filter: the
+    steady still model with the true white noise) on what one pose observes, body axes (f_b, g_b):
+    the vertical accelerometer and every gyro, the east one left out when gyrocompassing. Paired
+    with the batch estimate of the same record it tells the draw's luck from the estimator's
+    cost."""
+    from sinsbench.estimators.batch import MOTION_COL
+
+    spec, _, _ = _case_spec(case)
+    rec = simulate(spec, T_STILL, seed)
+    rw = np.zeros(MOTION_COL + 1)
+    rw[MOTION_COL] = 1.0  # still, steady
+    _, best = pad_bound(spec, rec, rw)
+    C = spec.C_bt
+    up, east = C[2], C[0]
+    P_g = np.eye(3) - np.outer(east, east) if case.gyrocompass else np.eye(3)
+    return np.r_[up * (up @ (best[:3] - rec.truth.f_b)), P_g @ (best[3:] - rec.truth.g_b)]
 
 
 def rms_interval(rms: np.ndarray, n: int, level: float = 0.68) -> tuple[np.ndarray, np.ndarray]:
@@ -152,14 +178,16 @@ def run_case(
     jobs: int = 1,
     still_spec: str = "block",
     estimators: tuple[str, ...] = ("paper", "batch"),
+    best: bool = False,
 ) -> dict[str, dict[str, np.ndarray]]:
     """A still case over ``sessions`` seeded records (seeds from ``seed0``), in ``jobs`` processes:
     per estimator and correction the RMS error over the bound N/√T_still with its 68 % interval
     (``rms_lo``, ``rms_hi``: where the true RMS lies, :func:`rms_interval`), σ over RMS with its
     interval (σ, the RMS of the reported sigmas, known to a few %: the interval is the RMS's), σ
-    over the bound, the observability flags."""
+    over the bound, the observability flags; with ``best``, the best estimate's RMS over the bound
+    and the batch RMS over it (:func:`still_best`)."""
     seeds = [seed0 + s for s in range(sessions)]
-    args = ([case] * sessions, seeds, [still_spec] * sessions, [estimators] * sessions)
+    args = ([case] * sessions, seeds, [still_spec] * sessions, [estimators] * sessions, [best] * sessions)
     if jobs > 1:
         from concurrent.futures import ProcessPoolExecutor
 
@@ -194,6 +222,11 @@ def still_summary(
                 "observable": seen.all(axis=0),
                 "sessions": np.full(6, float(sessions)),
             }
+        if name == "batch" and all("best" in p for p in per):  # the best estimate of the same records
+            rms_best = np.sqrt(np.mean(np.array([p["best"]["err"] for p in per]) ** 2, axis=0))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                res[name]["best_over_bound"] = rms_best / bound
+                res[name]["rms_over_best"] = rms / rms_best
     return res
 
 
@@ -404,7 +437,9 @@ STILL_HEAD = ["correction", "batch RMS/bound [68 %]", "batch σ/RMS [68 %]", "ba
 leaves it (:func:`rms_interval`), the σ over the bound (what RMS/bound tends to when σ is honest,
 known to a few % from a few sessions), and whether each goal (RMS/bound ≤ 1.1, σ/RMS 0.9–1.1)
 is met: ``yes`` (the value within), ``within the draw`` (the value outside but its interval
-reaching the goal), ``no``; then the paper estimator's RMS/bound and σ/RMS where it ran."""
+reaching the goal), ``no``; then, where computed, the best estimate's RMS over the bound (the
+draw's luck) and the batch RMS over it (what the estimator adds), and the paper estimator's
+RMS/bound and σ/RMS where it ran."""
 
 RMS_GOAL, SIGMA_GOAL = 1.1, (0.9, 1.1)
 """The still cases' goals: RMS/bound at most 1.1, σ/RMS within 0.9–1.1."""
@@ -424,7 +459,8 @@ def _still_rows(res: dict[str, dict[str, np.ndarray]]) -> list[list[str]]:
     rows = []
     for i, name in enumerate(NAMES):
         if not b["observable"][i] or (paper is not None and not paper["observable"][i]):
-            rows.append([name, "not observable", "", "", ""] + (["", ""] if paper is not None else []))
+            extra = (2 if paper is not None else 0) + (2 if "best_over_bound" in b else 0)
+            rows.append([name, "not observable", "", "", "", *[""] * extra])
             continue
         r, q = b["rms_over_bound"][i], b["sigma_over_rms"][i]
         rl, rh, ql, qh = b["rms_lo"][i], b["rms_hi"][i], b["sigma_rms_lo"][i], b["sigma_rms_hi"][i]
@@ -437,6 +473,7 @@ def _still_rows(res: dict[str, dict[str, np.ndarray]]) -> list[list[str]]:
                 f"{b['sigma_over_bound'][i]:.3f}",
                 "both" if met == ("yes", "yes") else f"RMS {met[0]}, σ {met[1]}",
             ]
+            + ([f"{b['best_over_bound'][i]:.2f}", f"{b['rms_over_best'][i]:.3f}"] if "best_over_bound" in b else [])
             + ([f"{paper['rms_over_bound'][i]:.2f}", f"{paper['sigma_over_rms'][i]:.2f}"] if paper is not None else [])
         )
     del n
@@ -487,6 +524,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--batch-only", action="store_true", help="still cases: the batch estimator alone")
     ap.add_argument(
+        "--best", action="store_true", help="still cases: the best estimate of the same records too (the draw's luck)"
+    )
+    ap.add_argument(
         "--no-spec", action="store_true", help="pad cases: the batch fit without the block's specified wander"
     )
     ap.add_argument(
@@ -530,10 +570,11 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_still:
         told = "the block's own, stated" if args.still_spec == "block" else "none"
         print(f"The batch fit's wander spec: {told}.\n")
-    head = STILL_HEAD + ([] if args.batch_only else ["paper RMS/bound", "paper σ/RMS"])
+    head = STILL_HEAD + (["best RMS/bound", "batch RMS/best"] if args.best else [])
+    head += [] if args.batch_only else ["paper RMS/bound", "paper σ/RMS"]
     for case in [] if args.no_still else cases:
         seed0 = 10_000 * (every.index(case) + 1)
-        res = run_case(case, args.sessions, seed0, args.jobs, args.still_spec, estimators)
+        res = run_case(case, args.sessions, seed0, args.jobs, args.still_spec, estimators, args.best)
         all_res[case.name] = res
         print(f"### {case.name} (seeds {seed0}–{seed0 + args.sessions - 1})\n")
         print(table(head, _still_rows(res)))
