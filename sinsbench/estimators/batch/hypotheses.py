@@ -39,7 +39,9 @@ STEADY_PRIOR = 0.9
 nothing is stated of its wander (:func:`steady_prior`; :data:`SPEC_STEADY_PRIOR` where it is);
 the rest is spread evenly over the grid's walks (log-uniform in the walk). No walk of the grid is
 favoured before the data: the posterior weights of :func:`walk_weights` then rest on the
-likelihoods alone.
+likelihoods alone. The walks and wander states a record cannot tell from a steady bias keep
+their share of it, so on a steady block with nothing stated the σ is 1.06–1.09 × the bound
+(ARW 0.002 °/√h, VRW 150 µg/√Hz), against 1.01–1.02 with its none stated (method.md §6).
 
 Why not keep the most likely walk when it gains enough (the test this replaced, a gain of 1 in
 log-likelihood): on white noise the most likely walk of the grid gains more than 1 in about one
