@@ -3,10 +3,13 @@ grades), for each estimator and each observable correction: RMS error against th
 divided by the Cramér–Rao bound N/√T_still, and the reported sigma over the observed RMS.
 
     python -m bench.accuracy [--sessions 200] [--plot] [--plans] [--grades NAME ...] [--pad NAME ...]
+        [--jobs 2] [--still-spec block|none] [--best] [--batch-only]
 
 ``--plans``: the pose plans instead (1, 2 and 6 poses, :mod:`bench.plans`). ``--grades``: the
 still cases of these grades only (``--grades bound`` for the grid of :data:`BOUND_GRADES`, the
-corners of the noise the bound is claimed over, on one pose and site).
+corners of the noise the bound is claimed over, on one pose and site). The still cases' batch fit
+is told the block's own wander (a stated none: white noise, a constant bias) unless
+``--still-spec none``; ``--best`` pairs each case with the best estimate of the same records.
 
 T_still is all the still data a session has: the 60 s alignment plus the 3 × 60 s countdown.
 """
