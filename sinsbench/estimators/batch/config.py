@@ -44,8 +44,13 @@ class BatchConfig:
             moves: 2′ at 1 Hz, 20 m above the pivot is 0.07 m/s).
         lever_sigma_m: prior 1σ of each body component of the lever arm ``r_b`` from the sway
             pivot to the block, m.
-        position_sigma_m: 1σ of the model error of the observed position per block, m (the lever
-            arm turned by the tilt error, ``|r| · |ψ|``; well below the noise).
+        position_sigma_m: 1σ of the model error of the observed position per block in a swaying
+            hypothesis, m (the lever arm turned by the tilt error, ``|r| · |ψ|``).
+        still_position_sigma_m: the same in a still hypothesis, m: a still launcher has no lever
+            arm, so only a floor for the numbers (a variance of 1e-14 m², where a 1 s block's
+            position innovation at 10 µg/√Hz has ~3e-9 m²). The swaying model's 1e-5 m there
+            (1e-10 m²) is a few % of that innovation: the velocity random walk measured from the
+            innovations came out 3–15 % low at 10 µg/√Hz (method.md §6).
         accel_rrw: accelerometer bias random walk assumed, m/s²/√s (0: constant biases; > 0: the
             estimate is the bias at the end and its sigma includes the walk).
         gyro_rrw: gyro bias random walk assumed, rad/s/√s (as ``accel_rrw``).
@@ -62,6 +67,11 @@ class BatchConfig:
             cannot tell a gyro bias instability of a few tenths of °/h from none (it gains ~1.5 in
             log-likelihood, where the prior favours steady by 4.8), so its sigma must come from the spec.
         accel_bias_tau_s, gyro_bias_tau_s: its correlation times, s.
+        wander_stated: the block's wander is stated, a zero included (a maker's "no bias
+            instability, no bias random walk": a steady block's spec). With it, or with any
+            wander figure above 0, a sensor group's steady hypothesis is the spec's and its prior
+            :data:`~sinsbench.estimators.batch.hypotheses.SPEC_STEADY_PRIOR`; without (nothing
+            known of the wander) :data:`~sinsbench.estimators.batch.hypotheses.STEADY_PRIOR`.
         fit_still: the final fit weighs a still launcher (the gyro means, no lever arm) against
             a swaying one by the data (method.md §6); False: the swaying model alone, whose gyro
             sigma on a still block is the gyro-carried tilt's against the accelerometers'.
@@ -87,6 +97,7 @@ class BatchConfig:
     velocity_sigma_m_s: float = 0.3
     lever_sigma_m: float = 30.0
     position_sigma_m: float = 1e-5
+    still_position_sigma_m: float = 1e-7
     accel_rrw: float = 0.0
     gyro_rrw: float = 0.0
     fit_random_walk: bool = True
@@ -95,6 +106,7 @@ class BatchConfig:
     gyro_bias_instability: float = 0.0
     accel_bias_tau_s: float = 600.0
     gyro_bias_tau_s: float = 600.0
+    wander_stated: bool = False
     fit_still: bool = True
     gyro_prior: GyroPrior | None = None
     accel_prior: AccelPrior | None = None
