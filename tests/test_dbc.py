@@ -97,6 +97,10 @@ def test_cantools_decodes_a_capture_into_the_drivers_samples(tmp_path: Path) -> 
                 si.append(partial_si)
             partial, partial_si = {}, {}
     n = len(live)
+    # the capture starts on a stream already flowing: its first whole sample may be one the link had
+    # read before `collect` began, so the two line up on the link's first sample's counter
+    first = [r["Sequence_counter"] for r in rows].index(int(live.seq[0]))
+    rows, si = rows[first:], si[first:]
     assert len(rows) >= n
     seq = np.array([r["Sequence_counter"] for r in rows[:n]])
     t_us = np.array([r["Block_time_us"] for r in rows[:n]])
