@@ -1,13 +1,17 @@
 """The block's history as a prior: seeded blocks, each over a few sessions (power-ups) of one lab
 set, their estimates kept in a history and the last session run with what the history knows.
 
-    python -m bench.history_prior [--blocks 24] [--sessions 4] [--case wander gyrocompass short]
+    python -m bench.history_prior [--blocks 24] [--sessions 4] [--case wander quiet gyrocompass short]
+        [--widen posterior]
 
 * ``wander``: a block whose gyro bias wanders 3–5 × the profile's spec (Gauss–Markov 0.03–0.05 °/h,
   τ 300 s; the spec 0.01 °/h, τ 600 s), quiet's site and drift, ARW 0.005 °/√h, turn-on 0.02 °/h.
   Per session index: the share of blocks whose review warns of a wander beyond the spec (the
-  history's test over the sessions before it and this one), and the gyro σ/RMS and worst |z| of that session's
-  estimate, run with the profile's spec or, from the fourth, the history's widened one.
+  history's test over the sessions before it and this one) at α = 0.01 and 0.05, and the gyro
+  σ/RMS and worst |z| of that session's estimate, run with the profile's spec or, from the
+  fourth, the history's widened one (``--widen``: its posterior mean, as the code does, or the
+  point estimate).
+* ``quiet``: the same on blocks wandering at the spec (0.01 °/h): the false-warning rate.
 * ``gyrocompass``: a block of the same grade wandering at its spec, three surveyed sessions in
   its history, the fourth gyrocompassed at 45° latitude with the history's gyro prior: the
   azimuth σ and its error/σ, and the north, up and east gyro corrections' σ/RMS (the east is
@@ -16,7 +20,8 @@ set, their estimates kept in a history and the last session run with what the hi
   default) with ``--sessions`` 3 × 60 s sessions in its history, its next power-up met by 3 × 60 s
   of data alone, by 30 s alone and by 30 s on the history's prior (``--prior history``), and by
   30 s on the prior when its biases jumped (:data:`JUMP_G`, :data:`JUMP_F`): per correction the
-  RMS against the 3 × 60 s one and σ/RMS, and how often each group's prior was dropped.
+  RMS against the paper estimator's on the same 3 × 60 s records (the issue's yardstick) and the
+  batch fit's, σ/RMS, and how often each group's prior was dropped.
 
 The truth is the simulator's at the end of each record (``truth_end``). The history is the
 real :class:`~sinsbench.history.entry.SessionEntry` values a store keeps, a day apart."""
@@ -39,17 +44,20 @@ from sinsbench.core.units import DEG, DEG_PER_H, DEG_PER_SQRT_H
 from sinsbench.estimators.base import Estimate, run_on_record
 from sinsbench.estimators.batch import BatchConfig, BatchEstimator
 from sinsbench.estimators.batch.config import AccelPrior
+from sinsbench.estimators.paper import estimate_paper
 from sinsbench.history.check import check_block
 from sinsbench.history.entry import Correction, SessionEntry
 from sinsbench.history.hook import estimate_corrections
-from sinsbench.history.wander import block_prior
+from sinsbench.history.wander import block_prior, widened
 from sinsbench.sim.physics import BlockSpec, SimRecord, simulate
 from sinsbench.sim.scenarios import load_scenario
 
 from .common import table
 
 SPEC = WanderSpec(
-    accel_bias_instability=5e-6 * 9.80665, accel_bias_tau_s=600.0, gyro_bias_instability=0.01 * DEG_PER_H,
+    accel_bias_instability=5e-6 * 9.80665,
+    accel_bias_tau_s=600.0,
+    gyro_bias_instability=0.01 * DEG_PER_H,
     gyro_bias_tau_s=600.0,
 )
 """The profile's specified wander (the shipped SINS-R1's)."""
@@ -68,9 +76,14 @@ def block_spec(wander_deg_h: float, latitude_deg: float | None = None) -> BlockS
     """quiet's block of the grade above with a gyro Gauss–Markov bias of ``wander_deg_h`` (τ 300 s)."""
     spec = load_scenario("quiet").spec
     noise = replace(
-        spec.noise, gyro_arw=0.005 * DEG_PER_SQRT_H, gyro_bias_instability=wander_deg_h * DEG_PER_H,
-        gyro_bias_tau=300.0, gyro_turn_on=LIMITS.gyro_turn_on, accel_turn_on=LIMITS.accel_turn_on,
-        accel_bias_instability=SPEC.accel_bias_instability, accel_bias_tau=600.0,
+        spec.noise,
+        gyro_arw=0.005 * DEG_PER_SQRT_H,
+        gyro_bias_instability=wander_deg_h * DEG_PER_H,
+        gyro_bias_tau=300.0,
+        gyro_turn_on=LIMITS.gyro_turn_on,
+        accel_turn_on=LIMITS.accel_turn_on,
+        accel_bias_instability=SPEC.accel_bias_instability,
+        accel_bias_tau=600.0,
     )
     site = spec.site
     if latitude_deg is not None:
@@ -94,14 +107,15 @@ def run_session(
     its end, its attitude)."""
     rec = simulate(spec, seconds, seed)
     cfg = BatchConfig(
-        lsb=(spec.dv_lsb, spec.dth_lsb), **asdict(wander), gyro_prior=gyro_prior, accel_prior=accel_prior,
+        lsb=(spec.dv_lsb, spec.dth_lsb),
+        **asdict(wander),
+        gyro_prior=gyro_prior,
+        accel_prior=accel_prior,
         prior_check=prior_check,
     )
     site = spec.site if surveyed else spec.site.with_azimuth(None)
     countdown = None if seconds == T_STILL else Countdown(1, seconds - align_s, SHORT_MARK_S)  # else 3 × 60 s
-    est = run_on_record(
-        BatchEstimator(spec.lab, site, rec.dt, countdown, config=cfg), rec.dv_raw, rec.dth_raw, align_s
-    )
+    est = run_on_record(BatchEstimator(spec.lab, site, rec.dt, countdown, config=cfg), rec.dv_raw, rec.dth_raw, align_s)
     return est, rec
 
 
@@ -110,32 +124,55 @@ def entry(est: Estimate, k: int, serial: str) -> SessionEntry:
     corr: tuple[Correction, ...] = tuple(estimate_corrections(est))
     t = T0 + k * DAY
     return SessionEntry(
-        f"{serial}-{k}", serial, time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(t)), t, "written",
-        identity={"coefficient_crc": 1}, review_go=True, corrections=corr,
+        f"{serial}-{k}",
+        serial,
+        time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(t)),
+        t,
+        "written",
+        identity={"coefficient_crc": 1},
+        review_go=True,
+        corrections=corr,
     )
 
 
-def wander_case(blocks: int, sessions: int) -> list[list[str]]:
-    warned = np.zeros(sessions)
+def wander_case(
+    blocks: int, sessions: int, lo: float = 0.03, hi: float = 0.05, seed0: int = 70000, widen: str = "posterior"
+) -> list[list[str]]:
+    """Per session index over ``blocks`` blocks wandering ``lo``–``hi`` °/h (τ 300 s): the share
+    warned at α = 0.01 and at α = 0.05, the gyro σ/RMS and worst |z|, and the median wander the
+    next session was fitted with (°/h). ``widen``: ``posterior`` (the posterior mean the code
+    uses) or ``point`` (the Paule–Mandel point estimate it replaced)."""
+    alphas = (0.01, 0.05)
+    warned = np.zeros((sessions, len(alphas)))
     z: list[list[np.ndarray]] = [[] for _ in range(sessions)]
+    fitted: list[list[float]] = [[] for _ in range(sessions)]
     for b in range(blocks):
-        wander = 0.03 + 0.02 * (b % 5) / 4  # 3–5 × the spec
+        wander = lo + (hi - lo) * (b % 5) / 4
         spec = block_spec(wander)
         past: list[SessionEntry] = []
         for k in range(sessions):
-            prior = block_prior(past, T0 + k * DAY, SPEC, LIMITS)
-            est, rec = run_session(spec, 70000 + 100 * b + k, prior.wander)
-            found = check_block(past, estimate_corrections(est), T0 + k * DAY, 1, LIMITS, ReviewLimits(), SPEC)
-            warned[k] += bool(found.wander)
+            now = T0 + k * DAY
+            prior = block_prior(past, now, SPEC, LIMITS)
+            w = prior.wander
+            if widen == "point":
+                w = widened(SPEC, [replace(sc, expected=sc.measured) for sc in prior.scatter])
+            fitted[k].append(w.gyro_bias_instability / DEG_PER_H)
+            est, rec = run_session(spec, seed0 + 100 * b + k, w)
+            new = estimate_corrections(est)
+            for j, a in enumerate(alphas):
+                lim = replace(LIMITS, wander_alpha=a)
+                found = check_block(past, new, now, 1, lim, ReviewLimits(), SPEC)
+                warned[k, j] += any(sc.kind == "g_b" for sc in found.wander)
             z[k].append((est.corrections.g_b - rec.truth_end.g_b) / est.g_sigma_b)
             past.append(entry(est, k, f"W{b}"))
     rows = []
     for k in range(sessions):
         zk = np.array(z[k])
         rows.append([
-            str(k + 1), f"{warned[k] / blocks:.2f}", f"{1 / math.sqrt(float(np.mean(zk**2))):.2f}",
-            f"{float(np.max(np.abs(zk))):.1f}",
-        ])
+            str(k + 1), *(f"{warned[k, j] / blocks:.2f}" for j in range(len(alphas))),
+            f"{1 / math.sqrt(float(np.mean(zk**2))):.2f}", f"{float(np.max(np.abs(zk))):.1f}",
+            f"{float(np.median(fitted[k])):.3f}",
+        ])  # fmt: skip
     return rows
 
 
@@ -161,19 +198,26 @@ def gyrocompass_case(blocks: int) -> list[list[str]]:
         east_b = rec.C_rest[0]
         zs.append([float(u @ e) / math.sqrt(float(u @ P @ u)) for u in (north_b, up_b, east_b)])
     z = np.array(zs)
-    return [[
-        f"{np.max(az_s) / DEG:.3f}", f"{1 / math.sqrt(float(np.mean(np.square(az_z)))):.2f}",
-        *(f"{1 / math.sqrt(float(np.mean(z[:, j] ** 2))):.2f}" for j in range(3)),
-        f"{float(np.max(np.abs(z[:, :2]))):.1f}",
-    ]]
+    return [
+        [
+            f"{np.max(az_s) / DEG:.3f}",
+            f"{1 / math.sqrt(float(np.mean(np.square(az_z)))):.2f}",
+            *(f"{1 / math.sqrt(float(np.mean(z[:, j] ** 2))):.2f}" for j in range(3)),
+            f"{float(np.max(np.abs(z[:, :2]))):.1f}",
+        ]
+    ]
 
 
 def _z_rows(est: Estimate, rec: SimRecord) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """The errors and 1σ of f_up (along the true up) and the three gyros, SI: shapes (4,), (4,)."""
+    """The errors and 1σ of f_up (along the true up) and the three gyros, SI: shapes (4,), (4,)
+    (an estimate without a covariance, the paper's, gives its per-axis σ of the up)."""
     up = rec.C_rest[2]
-    P = np.asarray(est.covariance)
     e = np.r_[up @ (est.corrections.f_b - rec.truth_end.f_b), est.corrections.g_b - rec.truth_end.g_b]
-    s = np.r_[math.sqrt(float(up @ P[:3, :3] @ up)), est.g_sigma_b]
+    if est.covariance is None:
+        s_up = math.sqrt(float((up**2) @ est.f_sigma_b**2))
+    else:
+        s_up = math.sqrt(float(up @ np.asarray(est.covariance)[:3, :3] @ up))
+    s = np.r_[s_up, est.g_sigma_b]
     return e, s
 
 
@@ -192,7 +236,7 @@ def short_case(blocks: int, sessions: int, wander_deg_h: float = 0.01) -> tuple[
     history's prior, and 30 s on the prior of the block whose biases jumped. Returns the table
     per correction (the prior's RMS and σ/RMS over the sessions that kept it) and the fallback's."""
     unit = np.array([9.80665e-6, DEG_PER_H, DEG_PER_H, DEG_PER_H])
-    err: dict[str, list[NDArray[np.float64]]] = {"long": [], "short": [], "alone": [], "jump": []}
+    err: dict[str, list[NDArray[np.float64]]] = {"long": [], "paper": [], "short": [], "alone": [], "jump": []}
     sig: dict[str, list[NDArray[np.float64]]] = {k: [] for k in err}
     kept: list[NDArray[np.bool_]] = []
     drops = {"short": np.zeros(2), "jump": np.zeros(2)}
@@ -208,6 +252,8 @@ def short_case(blocks: int, sessions: int, wander_deg_h: float = 0.01) -> tuple[
             "short": run_session(spec, seed, w, g, True, SHORT_STILL, f, True, SHORT_ALIGN),
             "jump": run_session(jumped(spec), seed, w, g, True, SHORT_STILL, f, True, SHORT_ALIGN),
         }
+        rec = runs["long"][1]  # the paper's estimator on the same 3 × 60 s record: the yardstick
+        runs["paper"] = (estimate_paper(rec.dv_raw, rec.dth_raw, rec.dt, spec.lab, spec.site, T_ALIGN), rec)
         for k, (est, rec) in runs.items():
             e, s = _z_rows(est, rec)
             err[k].append(e)
@@ -227,11 +273,11 @@ def short_case(blocks: int, sessions: int, wander_deg_h: float = 0.01) -> tuple[
         r = {k: math.sqrt(float(np.mean(E[k][:, j] ** 2))) for k in E}
         r_kept = math.sqrt(float(np.mean(E["short"][m, j] ** 2)))
         h_kept = math.sqrt(float(np.mean(S["short"][m, j] ** 2))) / r_kept
-        h_long, h_jump = (math.sqrt(float(np.mean(S[k][:, j] ** 2))) / r[k] for k in ("long", "jump"))
+        h_long, h_paper, h_jump = (math.sqrt(float(np.mean(S[k][:, j] ** 2))) / r[k] for k in ("long", "paper", "jump"))
         rows.append([
-            c, f"{r['long'] / unit[j]:.4g}", f"{r['alone'] / unit[j]:.4g}", f"{r_kept / unit[j]:.4g}",
-            f"{r_kept / r['long']:.2f}", f"{h_kept:.2f}", f"{h_long:.2f}", f"{r['short'] / unit[j]:.4g}",
-            f"{h_jump:.2f}",
+            c, f"{r['paper'] / unit[j]:.4g}", f"{r['long'] / unit[j]:.4g}", f"{r['alone'] / unit[j]:.4g}",
+            f"{r_kept / unit[j]:.4g}", f"{r_kept / r['paper']:.2f}", f"{r_kept / r['long']:.2f}", f"{h_kept:.2f}",
+            f"{h_paper:.2f}", f"{h_long:.2f}", f"{r['short'] / unit[j]:.4g}", f"{h_jump:.2f}",
         ])  # fmt: skip
     fall = [[g, *(f"{drops[k][i] / blocks:.2f}" for k in ("short", "jump"))] for i, g in enumerate(("f_b", "g_b"))]
     return rows, fall
@@ -242,14 +288,27 @@ def main() -> None:
     ap.add_argument("--blocks", type=int, default=24)
     ap.add_argument("--sessions", type=int, default=4)
     ap.add_argument(
-        "--case", nargs="+", default=["wander", "gyrocompass", "short"], choices=("wander", "gyrocompass", "short")
+        "--case",
+        nargs="+",
+        default=["wander", "quiet", "gyrocompass", "short"],
+        choices=("wander", "quiet", "gyrocompass", "short"),
+    )
+    ap.add_argument(
+        "--widen",
+        default="posterior",
+        choices=("posterior", "point"),
+        help="the wander a session is fitted with: the history's posterior mean (the code's) or its point estimate",
     )
     ap.add_argument("--short-wander", type=float, default=0.01, help="the short case's gyro wander, °/h (τ 300 s)")
     a = ap.parse_args()
     t = time.process_time()
+    head = ["session", "warned α 0.01", "warned α 0.05", "g σ/RMS", "worst |z|", "wander fitted (°/h)"]
     if "wander" in a.case:
-        print(f"wander 3–5 × the spec, {a.blocks} blocks × {a.sessions} sessions")
-        print(table(["session", "warned", "g σ/RMS", "worst |z|"], wander_case(a.blocks, a.sessions)))
+        print(f"gyro wander 3–5 × the spec, {a.blocks} blocks × {a.sessions} sessions, widened by its {a.widen}")
+        print(table(head, wander_case(a.blocks, a.sessions, widen=a.widen)))
+    if "quiet" in a.case:
+        print(f"gyro wander at the spec, {a.blocks} blocks × {a.sessions} sessions, widened by its {a.widen}")
+        print(table(head, wander_case(a.blocks, a.sessions, 0.01, 0.01, 75000, a.widen)))
     if "gyrocompass" in a.case:
         print(f"gyrocompassing at 45° on three surveyed sessions' history, {a.blocks} blocks")
         head = ["az σ max (°)", "az σ/RMS", "north σ/RMS", "up σ/RMS", "east σ/RMS", "worst |z| N, U"]
@@ -259,8 +318,9 @@ def main() -> None:
             f"a 30 s countdown on {a.sessions} sessions' history against 3 × 60 s of data alone, {a.blocks} blocks, "
             f"gyro wander {a.short_wander:g} °/h"
         )
-        head = ["correction", "RMS 3×60 s alone", "RMS 30 s alone", "RMS 30 s prior kept", "ratio", "σ/RMS",
-                "σ/RMS 3×60 s", "RMS 30 s all", "σ/RMS jumped"]  # fmt: skip
+        head = ["correction", "RMS paper 3×60 s", "RMS batch 3×60 s", "RMS 30 s alone", "RMS 30 s prior kept",
+                "ratio to paper", "ratio to batch", "σ/RMS", "σ/RMS paper", "σ/RMS batch 3×60 s", "RMS 30 s all",
+                "σ/RMS jumped"]  # fmt: skip
         rows, fall = short_case(a.blocks, a.sessions, a.short_wander)
         print(table(head, rows))
         print(table(["group", "prior dropped (at its spec)", "prior dropped (jumped)"], fall))

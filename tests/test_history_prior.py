@@ -1,6 +1,6 @@
 """The block's history as a prior: the scatter of its corrections between sessions tested against
 their σ, the turn-on repeatability and the specified wander (a block beyond it is warned of with
-the factor, and the next session's fit carries the measured wander); sessions within a day are
+the factor, and the next session's fit carries the wander it expects); sessions within a day are
 scatter, not a trend; the prior a session takes from a real SQLite history; the profile's new
 keys read in SI and refused by name; the gyro prior a record keeps for its replay."""
 
@@ -101,12 +101,12 @@ def test_sessions_within_a_day_are_scatter_not_a_trend() -> None:
 
 
 def test_the_prior_widens_the_wander_and_knows_the_gyros() -> None:
-    """The widened spec is the measured wander (never below the spec); the gyro prior's mean is
-    the sessions' and its 1σ at least the turn-on and the wander."""
+    """The widened spec is the wander the history expects (its posterior mean; never below the
+    spec); the gyro prior's mean is the sessions' and its 1σ at least the turn-on and the wander."""
     past = entries(2, 6, 0.04 * DEG_PER_H, spacing_s=600.0)
     p = block_prior(past, T0 + DAY_S, SPEC, LIMITS)
     sc = gyro_scatter(past)
-    assert p.wander.gyro_bias_instability == pytest.approx(max(sc.measured, SPEC.gyro_bias_instability))
+    assert p.wander.gyro_bias_instability == pytest.approx(max(sc.expected, SPEC.gyro_bias_instability))
     assert p.wander.gyro_bias_tau_s == WIDENED_TAU_S
     assert p.wander.accel_bias_instability >= SPEC.accel_bias_instability
     assert p.gyro is not None
@@ -157,7 +157,7 @@ def test_the_profile_keys_are_read_in_si_and_refused_by_name(tmp_path: Path) -> 
     for old, new, key in (
         ("gyro_prior_deg_h = 10.0", "gyro_prior_deg_h = 0", "gyro_prior_deg_h"),
         ("gyro_turn_on_deg_h = 0.2", "gyro_turn_on_deg_h = -1", "gyro_turn_on_deg_h"),
-        ("wander_alpha = 0.01", "wander_alpha = 0.9", "wander_alpha"),
+        ("wander_alpha = 0.05", "wander_alpha = 0.9", "wander_alpha"),
     ):
         (tmp_path / "bad.toml").write_text(text.replace(old, new))
         with pytest.raises(ConfigError, match=key):

@@ -79,7 +79,7 @@ class HistoryLimits:
     due_days: float = 180.0
     accel_turn_on: float = 30.0 * UG
     gyro_turn_on: float = 0.2 * DEG_PER_H
-    wander_alpha: float = 0.01
+    wander_alpha: float = 0.05
 
 
 @dataclass(frozen=True)

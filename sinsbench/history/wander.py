@@ -93,6 +93,9 @@ class Scatter:
         spec: the specified bias instability (1σ), SI; turn_on: the turn-on repeatability, SI.
         measured: the wander the history measures: the ``s`` for which Σ r² / (σ_i² + turn_on² + s²)
             equals ``dof`` (0 when the scatter is within the sessions' σ and the turn-on), SI.
+        expected: the wander a next session is fitted with: √E[s² | the residuals], the posterior
+            mean of the excess variance (:func:`posterior_wander`; ``measured`` when it cannot be
+            formed), SI.
     """
 
     kind: str
@@ -103,6 +106,7 @@ class Scatter:
     spec: float
     turn_on: float
     measured: float
+    expected: float = math.nan
 
     @property
     def beyond(self) -> bool:
@@ -141,6 +145,7 @@ class Scatter:
             "spec_si": self.spec,
             "turn_on_si": self.turn_on,
             "measured_si": self.measured,
+            "expected_si": self.expected,
             "factor": self.factor,
             "beyond": self.beyond,
         }
@@ -152,6 +157,32 @@ def _pooled_chi2(axes: Sequence[AxisSeries], extra_var: float) -> tuple[float, i
         _, _, qa, da = a.fit(extra_var)
         q, dof = q + qa, dof + da
     return q, dof
+
+
+def posterior_wander(axes: Sequence[AxisSeries], base: float, points: int = 241) -> float:
+    """√E[s² | r]: the posterior mean of the excess variance ``s²`` of the residuals of ``axes``
+    about their trends, beside the sessions' σ_i² and ``base`` (the turn-on variance), SI.
+
+    The likelihood is the restricted one of each axis' weighted fit (its trend's parameters
+    integrated out), pooled over the axes; the prior is ``1 / (v + s²)`` on ``s² ≥ 0`` (``v``
+    the median σ_i² + ``base``: scale-free in the residuals' total variance), integrated on a
+    grid of ``points`` values of ``s²`` from 0 to 10⁴ ``v``. Unlike the point estimate, the mean
+    carries how little a few sessions say of the variance (about ν / (ν − 2) × the point
+    estimate on ν degrees of freedom), so a session fitted with it is honest in the mean square.
+    """
+    v = float(np.median(np.concatenate([a.sigma**2 for a in axes]))) + base
+    s2 = np.concatenate([[0.0], v * np.logspace(-4.0, 4.0, points - 1)])
+    ll = np.zeros(s2.size)
+    for a in axes:  # a handful of axes; the grid is vectorised
+        A = a.design()
+        W = 1.0 / (a.sigma[None, :] ** 2 + base + s2[:, None])  # (grid, sessions)
+        N = np.einsum("ki,ip,iq->kpq", W, A, A)
+        b = np.einsum("ki,ip,i->kp", W, A, a.y)
+        x = np.linalg.solve(N, b[:, :, None])[:, :, 0]
+        r = a.y[None, :] - x @ A.T
+        ll += 0.5 * (np.sum(np.log(W), axis=1) - np.linalg.slogdet(N)[1] - np.sum(W * r**2, axis=1))
+    post = np.exp(ll - ll.max()) / (v + s2)
+    return math.sqrt(float(np.trapezoid(post * s2, s2) / np.trapezoid(post, s2)))
 
 
 def group_scatter(
@@ -179,7 +210,9 @@ def group_scatter(
                 break
         measured = math.sqrt(hi)
     n = max(a.y.size for a in axes)
-    return Scatter(kind, n, dof, q, float(chi2_dist.ppf(1.0 - alpha, dof)), spec, turn_on, measured)
+    expected = posterior_wander(axes, base) if dof >= 3 else measured
+    threshold = float(chi2_dist.ppf(1.0 - alpha, dof))
+    return Scatter(kind, n, dof, q, threshold, spec, turn_on, measured, expected)
 
 
 def scatters(sessions: Sequence[SessionEntry], spec: WanderSpec, limits: HistoryLimits) -> list[Scatter]:
@@ -198,16 +231,17 @@ def scatters(sessions: Sequence[SessionEntry], spec: WanderSpec, limits: History
 
 
 def widened(spec: WanderSpec, found: Sequence[Scatter]) -> WanderSpec:
-    """The specified wander with each group set to what the history measured where that is more,
-    with the correlation time :data:`WIDENED_TAU_S` (the point estimate: a block is warned of only
-    when the test is sure, but its sigmas carry what the history measured either way)."""
+    """The specified wander with each group set to the wander its history expects where that is
+    more (:attr:`Scatter.expected`, the posterior mean), with the correlation time
+    :data:`WIDENED_TAU_S`: a block is warned of only when the test is sure, but its sigmas carry
+    what the history knows either way, below the warning's threshold too."""
     for sc in found:
-        if sc.kind == "f_b" and sc.measured > spec.accel_bias_instability:
+        if sc.kind == "f_b" and sc.expected > spec.accel_bias_instability:
             tau = min(spec.accel_bias_tau_s, WIDENED_TAU_S)
-            spec = replace(spec, accel_bias_instability=sc.measured, accel_bias_tau_s=tau)
-        elif sc.kind == "g_b" and sc.measured > spec.gyro_bias_instability:
+            spec = replace(spec, accel_bias_instability=sc.expected, accel_bias_tau_s=tau)
+        elif sc.kind == "g_b" and sc.expected > spec.gyro_bias_instability:
             tau = min(spec.gyro_bias_tau_s, WIDENED_TAU_S)
-            spec = replace(spec, gyro_bias_instability=sc.measured, gyro_bias_tau_s=tau)
+            spec = replace(spec, gyro_bias_instability=sc.expected, gyro_bias_tau_s=tau)
     return spec
 
 
@@ -280,9 +314,7 @@ def accel_prior(
     return AccelPrior((mean[0], mean[1], mean[2]), (sig[0], sig[1], sig[2])) if known else None
 
 
-def block_prior(
-    sessions: Sequence[SessionEntry], now_s: float, spec: WanderSpec, limits: HistoryLimits
-) -> BlockPrior:
+def block_prior(sessions: Sequence[SessionEntry], now_s: float, spec: WanderSpec, limits: HistoryLimits) -> BlockPrior:
     """The prior of the module doc from a block's trusted earlier sessions (see
     :func:`sinsbench.history.check.baseline`), at ``now_s`` (UNIX s)."""
     if len(sessions) < limits.min_sessions:
@@ -291,6 +323,9 @@ def block_prior(
     w = widened(spec, found)
     n = limits.min_sessions
     return BlockPrior(
-        len(sessions), w, found, gyro_prior(sessions, now_s, w, limits.gyro_turn_on, n),
+        len(sessions),
+        w,
+        found,
+        gyro_prior(sessions, now_s, w, limits.gyro_turn_on, n),
         accel_prior(sessions, now_s, w, limits.accel_turn_on, n),
     )
