@@ -24,24 +24,26 @@ BLOCKS = 400
 
 def test_the_posterior_mean_is_the_quadrature_of_the_restricted_likelihood() -> None:
     """One axis, equal σ, a constant: the restricted likelihood is V^-(n-1)/2 exp(-SS / 2V) with
-    V = σ² + base + s²; under the prior 1/(σ² + base + s²) on [0, 10⁴ v] its posterior mean of
-    s², by scipy's quad, is what the grid gives to 1 %."""
+    V = σ² + base + s²; under the prior 1/(spec² + s²) on [0, 10⁴ (σ² + base)] (with no spec,
+    σ² + base in its place) its posterior mean of s², by scipy's quad, is what the grid gives to 1 %."""
     rng = np.random.default_rng(5)
     sigma, base = 2.0, 1.5
-    for n, spread in ((4, 1.0), (6, 3.0), (9, 5.0)):
+    for n, spread, spec in ((4, 1.0, 0.5), (6, 3.0, 1.0), (9, 5.0, 0.0), (5, 2.0, 0.0)):
         y = rng.normal(0.0, spread, n)
         a = AxisSeries(np.arange(n) * 86400.0, y, np.full(n, sigma))
         ss = float(np.sum((y - y.mean()) ** 2))
         v = sigma**2 + base
 
-        def post(s2: float, k: int, ss: float = ss, n: int = n, v: float = v) -> float:
+        scale = spec**2 if spec > 0 else v
+
+        def post(s2: float, k: int, ss: float = ss, n: int = n, v: float = v, scale: float = scale) -> float:
             V = v + s2
-            return s2**k * V ** (-(n - 1) / 2) * math.exp(-ss / (2 * V)) / V
+            return s2**k * V ** (-(n - 1) / 2) * math.exp(-ss / (2 * V)) / (scale + s2)
 
         hi = 1e4 * v
         num = integrate.quad(post, 0.0, hi, args=(1,), points=[v, 10 * v, 100 * v], limit=400)[0]
         den = integrate.quad(post, 0.0, hi, args=(0,), points=[v, 10 * v, 100 * v], limit=400)[0]
-        assert posterior_wander([a], base) == pytest.approx(math.sqrt(num / den), rel=0.01)
+        assert posterior_wander([a], base, spec) == pytest.approx(math.sqrt(num / den), rel=0.01)
 
 
 def _warned(n: int, wander_deg_h: float, seed0: int, blocks: int = BLOCKS) -> float:
@@ -86,12 +88,13 @@ def test_a_block_wandering_3_to_5_times_its_spec_is_warned_of_by_its_fourth_sess
     assert _warned(6, 0.03, 40000, 200) > four
 
 
-@pytest.mark.parametrize(("wander_deg_h", "lo", "hi"), [(0.03, 0.9, 1.25), (0.05, 0.9, 1.2)])
+@pytest.mark.parametrize(("wander_deg_h", "lo", "hi"), [(0.01, 0.95, 1.3), (0.03, 0.9, 1.15), (0.05, 0.85, 1.15)])
 def test_the_next_power_up_on_the_widened_wander_is_honest(wander_deg_h: float, lo: float, hi: float) -> None:
-    """Three sessions of a block wandering 3 or 5 × its spec predict its fourth power-up's gyro
-    corrections (the history's prior: the trend and √(σ_on² + s²), ``s`` the posterior mean of
-    the wander): over 200 blocks σ/RMS of (estimate − prediction) against its 1σ within [lo, hi].
-    The point estimate it replaced gave 0.84–0.90 there (bench.history_prior)."""
+    """Three sessions of a block at its spec, or wandering 3 or 5 × it, predict its fourth
+    power-up's gyro corrections (the history's prior: the trend and √(σ_on² + s²), ``s`` the
+    posterior mean of the wander): over 200 blocks σ/RMS of (estimate − prediction) against its
+    1σ within [lo, hi]: honest beyond the spec (the point estimate it replaced gave 0.84–0.90
+    there), on the safe side within it (three sessions cannot show that a block is quiet)."""
     z = []
     for s in range(200):
         es = entries(50000 + s, 4, wander_deg_h * DEG_PER_H)

@@ -1,10 +1,12 @@
 """What a block's history knows that one session cannot see (pure: stored sessions in, numbers
 out; no I/O): the session-to-session scatter of each sensor group's corrections about their trend
 tested against the sessions' own σ, the turn-on repeatability and the specified wander (a χ² test;
-its Birge ratio and the wander it measures, :func:`group_scatter`), and the prior a new session
-takes from it (:func:`block_prior`: the specified wander widened to what was measured, and each
-gyro and observed accelerometer correction's expected value and 1σ). Sessions less than a month apart are the block's
-scatter, never its trend (:data:`TREND_SPAN_S`). The equations are in docs/method.md, "The block's history as a prior".
+its Birge ratio, the wander it measures and the posterior mean of that wander,
+:func:`group_scatter`, :func:`posterior_wander`), and the prior a new session takes from it
+(:func:`block_prior`: the specified wander widened to what the history expects, and each gyro and
+observed accelerometer correction's expected value and 1σ). Sessions less than a month apart are
+the block's scatter, never its trend (:data:`TREND_SPAN_S`). The equations are in
+docs/method.md, "The block's history as a prior".
 """
 
 from __future__ import annotations
@@ -89,7 +91,8 @@ class Scatter:
         kind: ``f_b`` or ``g_b``.
         sessions: the most sessions any of its axes had; dof: the degrees of freedom pooled over axes.
         chi2: Σ r² / (σ_i² + turn_on² + spec²) over the axes' residuals about their trends.
-        threshold: the χ² quantile at ``1 - alpha`` with ``dof`` degrees of freedom.
+        threshold: the χ² quantile at ``1 - alpha`` with ``dof`` degrees of freedom; alpha: the
+            test's false-alarm rate.
         spec: the specified bias instability (1σ), SI; turn_on: the turn-on repeatability, SI.
         measured: the wander the history measures: the ``s`` for which Σ r² / (σ_i² + turn_on² + s²)
             equals ``dof`` (0 when the scatter is within the sessions' σ and the turn-on), SI.
@@ -107,6 +110,7 @@ class Scatter:
     turn_on: float
     measured: float
     expected: float = math.nan
+    alpha: float = math.nan
 
     @property
     def beyond(self) -> bool:
@@ -130,8 +134,9 @@ class Scatter:
         times = f"{self.factor:.1f} × the profile's {self._unit(self.spec)}" if self.spec > 0 else "no spec given"
         return (
             f"{self.kind} wanders beyond its spec: {self._unit(self.measured)} (1σ) measured over {self.sessions} "
-            f"sessions, {times} (Birge ratio {self.birge:.2f}, χ² {self.chi2:.1f} on {self.dof} dof); its "
-            f"sessions' fits carry the wander its history measures"
+            f"sessions, {times} (Birge ratio {self.birge:.2f}, χ² {self.chi2:.1f} on {self.dof} dof, false-alarm "
+            f"rate {self.alpha:g}); its next sessions' fits carry {self._unit(self.expected)}, the wander its "
+            f"history expects"
         )
 
     def to_dict(self) -> dict[str, object]:
@@ -146,6 +151,7 @@ class Scatter:
             "turn_on_si": self.turn_on,
             "measured_si": self.measured,
             "expected_si": self.expected,
+            "alpha": self.alpha,
             "factor": self.factor,
             "beyond": self.beyond,
         }
@@ -159,18 +165,21 @@ def _pooled_chi2(axes: Sequence[AxisSeries], extra_var: float) -> tuple[float, i
     return q, dof
 
 
-def posterior_wander(axes: Sequence[AxisSeries], base: float, points: int = 241) -> float:
+def posterior_wander(axes: Sequence[AxisSeries], base: float, spec: float, points: int = 241) -> float:
     """√E[s² | r]: the posterior mean of the excess variance ``s²`` of the residuals of ``axes``
     about their trends, beside the sessions' σ_i² and ``base`` (the turn-on variance), SI.
 
     The likelihood is the restricted one of each axis' weighted fit (its trend's parameters
-    integrated out), pooled over the axes; the prior is ``1 / (v + s²)`` on ``s² ≥ 0`` (``v``
-    the median σ_i² + ``base``: scale-free in the residuals' total variance), integrated on a
-    grid of ``points`` values of ``s²`` from 0 to 10⁴ ``v``. Unlike the point estimate, the mean
-    carries how little a few sessions say of the variance (about ν / (ν − 2) × the point
-    estimate on ν degrees of freedom), so a session fitted with it is honest in the mean square.
+    integrated out), pooled over the axes; the prior is ``1 / (spec² + s²)`` on ``s² ≥ 0`` (the
+    block is built to its specified wander ``spec``, and how far beyond it wanders is
+    scale-free; with no spec, the median σ_i² + ``base`` takes its place), integrated on a grid
+    of ``points`` values of ``s²`` from 0 to 10⁴ × the median σ_i² + ``base``. Unlike the point
+    estimate, the mean carries how little a few sessions say of the variance (about ν / (ν − 2) ×
+    the point estimate on ν degrees of freedom), so a session fitted with it is honest in the mean
+    square.
     """
     v = float(np.median(np.concatenate([a.sigma**2 for a in axes]))) + base
+    scale = spec**2 if spec > 0 else v
     s2 = np.concatenate([[0.0], v * np.logspace(-4.0, 4.0, points - 1)])
     ll = np.zeros(s2.size)
     for a in axes:  # a handful of axes; the grid is vectorised
@@ -181,7 +190,7 @@ def posterior_wander(axes: Sequence[AxisSeries], base: float, points: int = 241)
         x = np.linalg.solve(N, b[:, :, None])[:, :, 0]
         r = a.y[None, :] - x @ A.T
         ll += 0.5 * (np.sum(np.log(W), axis=1) - np.linalg.slogdet(N)[1] - np.sum(W * r**2, axis=1))
-    post = np.exp(ll - ll.max()) / (v + s2)
+    post = np.exp(ll - ll.max()) / (scale + s2)
     return math.sqrt(float(np.trapezoid(post * s2, s2) / np.trapezoid(post, s2)))
 
 
@@ -210,9 +219,9 @@ def group_scatter(
                 break
         measured = math.sqrt(hi)
     n = max(a.y.size for a in axes)
-    expected = posterior_wander(axes, base) if dof >= 3 else measured
+    expected = posterior_wander(axes, base, spec) if dof >= 3 else measured
     threshold = float(chi2_dist.ppf(1.0 - alpha, dof))
-    return Scatter(kind, n, dof, q, threshold, spec, turn_on, measured, expected)
+    return Scatter(kind, n, dof, q, threshold, spec, turn_on, measured, expected, alpha)
 
 
 def scatters(sessions: Sequence[SessionEntry], spec: WanderSpec, limits: HistoryLimits) -> list[Scatter]:
