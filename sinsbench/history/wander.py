@@ -39,6 +39,14 @@ as white noise). On a block wandering 0.03–0.05 °/h with τ 300 s, the fit's 
 with 120 s, 0.94 with 200 s, 0.87 with the true 300 s and 0.78 with the spec's 600 s."""
 
 
+POSTERIOR_DOF = 6
+"""The fewest degrees of freedom the wander's posterior mean is taken from (:func:`posterior_wander`);
+with fewer, the point estimate. On ν degrees of freedom the mean is about ν / (ν − 2) of the point
+estimate (1.5 at 6: three sessions of three gyros); below, the prior's tail decides it (on one
+accelerometer axis over four sessions, ν = 3, a block within its 5 µg spec was handed 15 µg, and
+its f_up RMS over 3 × 60 s grew 1.5 × on the shorter memory)."""
+
+
 @dataclass(frozen=True)
 class AxisSeries:
     """One correction over the sessions that observed it: times (UNIX s), estimates and their 1σ (SI)."""
@@ -97,8 +105,8 @@ class Scatter:
         measured: the wander the history measures: the ``s`` for which Σ r² / (σ_i² + turn_on² + s²)
             equals ``dof`` (0 when the scatter is within the sessions' σ and the turn-on), SI.
         expected: the wander a next session is fitted with: √E[s² | the residuals], the posterior
-            mean of the excess variance (:func:`posterior_wander`; ``measured`` when it cannot be
-            formed), SI.
+            mean of the excess variance (:func:`posterior_wander`; ``measured`` on fewer than
+            :data:`POSTERIOR_DOF` degrees of freedom), SI.
     """
 
     kind: str
@@ -219,7 +227,7 @@ def group_scatter(
                 break
         measured = math.sqrt(hi)
     n = max(a.y.size for a in axes)
-    expected = posterior_wander(axes, base, spec) if dof >= 3 else measured
+    expected = posterior_wander(axes, base, spec) if dof >= POSTERIOR_DOF else measured
     threshold = float(chi2_dist.ppf(1.0 - alpha, dof))
     return Scatter(kind, n, dof, q, threshold, spec, turn_on, measured, expected, alpha)
 
