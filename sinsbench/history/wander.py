@@ -1,10 +1,12 @@
 """What a block's history knows that one session cannot see (pure: stored sessions in, numbers
 out; no I/O): the session-to-session scatter of each sensor group's corrections about their trend
 tested against the sessions' own σ, the turn-on repeatability and the specified wander (a χ² test;
-its Birge ratio and the wander it measures, :func:`group_scatter`), and the prior a new session
-takes from it (:func:`block_prior`: the specified wander widened to what was measured, and each
-gyro and observed accelerometer correction's expected value and 1σ). Sessions less than a month apart are the block's
-scatter, never its trend (:data:`TREND_SPAN_S`). The equations are in docs/method.md, "The block's history as a prior".
+its Birge ratio, the wander it measures and the posterior mean of that wander,
+:func:`group_scatter`, :func:`posterior_wander`), and the prior a new session takes from it
+(:func:`block_prior`: the specified wander widened to what the history expects, and each gyro and
+observed accelerometer correction's expected value and 1σ). Sessions less than a month apart are
+the block's scatter, never its trend (:data:`TREND_SPAN_S`). The equations are in
+docs/method.md, "The block's history as a prior".
 """
 
 from __future__ import annotations
@@ -35,6 +37,14 @@ the history sees the wander's size at each power-up, not how fast it moves, and 
 the end value of a 240–300 s countdown less certain, down to about 100 s (below, it averages out
 as white noise). On a block wandering 0.03–0.05 °/h with τ 300 s, the fit's gyro σ/RMS is 1.01
 with 120 s, 0.94 with 200 s, 0.87 with the true 300 s and 0.78 with the spec's 600 s."""
+
+
+POSTERIOR_DOF = 6
+"""The fewest degrees of freedom the wander's posterior mean is taken from (:func:`posterior_wander`);
+with fewer, the point estimate. On ν degrees of freedom the mean is about ν / (ν − 2) of the point
+estimate (1.5 at 6: three sessions of three gyros); below, the prior's tail decides it (on one
+accelerometer axis over four sessions, ν = 3, a block within its 5 µg spec was handed 15 µg, and
+its f_up RMS over 3 × 60 s grew 1.5 × on the shorter memory)."""
 
 
 @dataclass(frozen=True)
@@ -89,10 +99,14 @@ class Scatter:
         kind: ``f_b`` or ``g_b``.
         sessions: the most sessions any of its axes had; dof: the degrees of freedom pooled over axes.
         chi2: Σ r² / (σ_i² + turn_on² + spec²) over the axes' residuals about their trends.
-        threshold: the χ² quantile at ``1 - alpha`` with ``dof`` degrees of freedom.
+        threshold: the χ² quantile at ``1 - alpha`` with ``dof`` degrees of freedom; alpha: the
+            test's false-alarm rate.
         spec: the specified bias instability (1σ), SI; turn_on: the turn-on repeatability, SI.
         measured: the wander the history measures: the ``s`` for which Σ r² / (σ_i² + turn_on² + s²)
             equals ``dof`` (0 when the scatter is within the sessions' σ and the turn-on), SI.
+        expected: the wander a next session is fitted with: √E[s² | the residuals], the posterior
+            mean of the excess variance (:func:`posterior_wander`; ``measured`` on fewer than
+            :data:`POSTERIOR_DOF` degrees of freedom), SI.
     """
 
     kind: str
@@ -103,6 +117,8 @@ class Scatter:
     spec: float
     turn_on: float
     measured: float
+    expected: float = math.nan
+    alpha: float = math.nan
 
     @property
     def beyond(self) -> bool:
@@ -126,8 +142,9 @@ class Scatter:
         times = f"{self.factor:.1f} × the profile's {self._unit(self.spec)}" if self.spec > 0 else "no spec given"
         return (
             f"{self.kind} wanders beyond its spec: {self._unit(self.measured)} (1σ) measured over {self.sessions} "
-            f"sessions, {times} (Birge ratio {self.birge:.2f}, χ² {self.chi2:.1f} on {self.dof} dof); its "
-            f"sessions' fits carry the wander its history measures"
+            f"sessions, {times} (Birge ratio {self.birge:.2f}, χ² {self.chi2:.1f} on {self.dof} dof, false-alarm "
+            f"rate {self.alpha:g}); its next sessions' fits carry {self._unit(self.expected)}, the wander its "
+            f"history expects"
         )
 
     def to_dict(self) -> dict[str, object]:
@@ -141,6 +158,8 @@ class Scatter:
             "spec_si": self.spec,
             "turn_on_si": self.turn_on,
             "measured_si": self.measured,
+            "expected_si": self.expected,
+            "alpha": self.alpha,
             "factor": self.factor,
             "beyond": self.beyond,
         }
@@ -152,6 +171,35 @@ def _pooled_chi2(axes: Sequence[AxisSeries], extra_var: float) -> tuple[float, i
         _, _, qa, da = a.fit(extra_var)
         q, dof = q + qa, dof + da
     return q, dof
+
+
+def posterior_wander(axes: Sequence[AxisSeries], base: float, spec: float, points: int = 241) -> float:
+    """√E[s² | r]: the posterior mean of the excess variance ``s²`` of the residuals of ``axes``
+    about their trends, beside the sessions' σ_i² and ``base`` (the turn-on variance), SI.
+
+    The likelihood is the restricted one of each axis' weighted fit (its trend's parameters
+    integrated out), pooled over the axes; the prior is ``1 / (spec² + s²)`` on ``s² ≥ 0`` (the
+    block is built to its specified wander ``spec``, and how far beyond it wanders is
+    scale-free; with no spec, the median σ_i² + ``base`` takes its place), integrated on a grid
+    of ``points`` values of ``s²`` from 0 to 10⁴ × the median σ_i² + ``base``. Unlike the point
+    estimate, the mean carries how little a few sessions say of the variance (about ν / (ν − 2) ×
+    the point estimate on ν degrees of freedom), so a session fitted with it is honest in the mean
+    square.
+    """
+    v = float(np.median(np.concatenate([a.sigma**2 for a in axes]))) + base
+    scale = spec**2 if spec > 0 else v
+    s2 = np.concatenate([[0.0], v * np.logspace(-4.0, 4.0, points - 1)])
+    ll = np.zeros(s2.size)
+    for a in axes:  # a handful of axes; the grid is vectorised
+        A = a.design()
+        W = 1.0 / (a.sigma[None, :] ** 2 + base + s2[:, None])  # (grid, sessions)
+        N = np.einsum("ki,ip,iq->kpq", W, A, A)
+        b = np.einsum("ki,ip,i->kp", W, A, a.y)
+        x = np.linalg.solve(N, b[:, :, None])[:, :, 0]
+        r = a.y[None, :] - x @ A.T
+        ll += 0.5 * (np.sum(np.log(W), axis=1) - np.linalg.slogdet(N)[1] - np.sum(W * r**2, axis=1))
+    post = np.exp(ll - ll.max()) / (scale + s2)
+    return math.sqrt(float(np.trapezoid(post * s2, s2) / np.trapezoid(post, s2)))
 
 
 def group_scatter(
@@ -179,7 +227,9 @@ def group_scatter(
                 break
         measured = math.sqrt(hi)
     n = max(a.y.size for a in axes)
-    return Scatter(kind, n, dof, q, float(chi2_dist.ppf(1.0 - alpha, dof)), spec, turn_on, measured)
+    expected = posterior_wander(axes, base, spec) if dof >= POSTERIOR_DOF else measured
+    threshold = float(chi2_dist.ppf(1.0 - alpha, dof))
+    return Scatter(kind, n, dof, q, threshold, spec, turn_on, measured, expected, alpha)
 
 
 def scatters(sessions: Sequence[SessionEntry], spec: WanderSpec, limits: HistoryLimits) -> list[Scatter]:
@@ -198,16 +248,17 @@ def scatters(sessions: Sequence[SessionEntry], spec: WanderSpec, limits: History
 
 
 def widened(spec: WanderSpec, found: Sequence[Scatter]) -> WanderSpec:
-    """The specified wander with each group set to what the history measured where that is more,
-    with the correlation time :data:`WIDENED_TAU_S` (the point estimate: a block is warned of only
-    when the test is sure, but its sigmas carry what the history measured either way)."""
+    """The specified wander with each group set to the wander its history expects where that is
+    more (:attr:`Scatter.expected`, the posterior mean), with the correlation time
+    :data:`WIDENED_TAU_S`: a block is warned of only when the test is sure, but its sigmas carry
+    what the history knows either way, below the warning's threshold too."""
     for sc in found:
-        if sc.kind == "f_b" and sc.measured > spec.accel_bias_instability:
+        if sc.kind == "f_b" and sc.expected > spec.accel_bias_instability:
             tau = min(spec.accel_bias_tau_s, WIDENED_TAU_S)
-            spec = replace(spec, accel_bias_instability=sc.measured, accel_bias_tau_s=tau)
-        elif sc.kind == "g_b" and sc.measured > spec.gyro_bias_instability:
+            spec = replace(spec, accel_bias_instability=sc.expected, accel_bias_tau_s=tau)
+        elif sc.kind == "g_b" and sc.expected > spec.gyro_bias_instability:
             tau = min(spec.gyro_bias_tau_s, WIDENED_TAU_S)
-            spec = replace(spec, gyro_bias_instability=sc.measured, gyro_bias_tau_s=tau)
+            spec = replace(spec, gyro_bias_instability=sc.expected, gyro_bias_tau_s=tau)
     return spec
 
 
@@ -280,9 +331,7 @@ def accel_prior(
     return AccelPrior((mean[0], mean[1], mean[2]), (sig[0], sig[1], sig[2])) if known else None
 
 
-def block_prior(
-    sessions: Sequence[SessionEntry], now_s: float, spec: WanderSpec, limits: HistoryLimits
-) -> BlockPrior:
+def block_prior(sessions: Sequence[SessionEntry], now_s: float, spec: WanderSpec, limits: HistoryLimits) -> BlockPrior:
     """The prior of the module doc from a block's trusted earlier sessions (see
     :func:`sinsbench.history.check.baseline`), at ``now_s`` (UNIX s)."""
     if len(sessions) < limits.min_sessions:
@@ -291,6 +340,9 @@ def block_prior(
     w = widened(spec, found)
     n = limits.min_sessions
     return BlockPrior(
-        len(sessions), w, found, gyro_prior(sessions, now_s, w, limits.gyro_turn_on, n),
+        len(sessions),
+        w,
+        found,
+        gyro_prior(sessions, now_s, w, limits.gyro_turn_on, n),
         accel_prior(sessions, now_s, w, limits.accel_turn_on, n),
     )
