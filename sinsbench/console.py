@@ -345,7 +345,9 @@ def render(
         health.add_row("noise", Text(v.noise_text(), style="bold white on red" if "fail" in v.noise_text() else ""))
     if v.wander_spec:  # the specified wander the estimator's sigmas carry (the profile's [noise])
         health.add_row("wander", f"spec: {v.wander_spec}")
-    parts: list[RenderableType] = [Panel(head, border_style="red" if trouble else "green"), phase, est, health]
+    # once the outcome is known the phase row is history (the outcome panel says what was done)
+    shown_phase: list[RenderableType] = [phase] if v.status is None else []
+    parts: list[RenderableType] = [Panel(head, border_style="red" if trouble else "green"), *shown_phase, est, health]
     if trouble and v.status is None:
         parts.append(
             Panel(Text("  " + "; ".join(trouble), style="bold white on red"), title="TROUBLE", border_style="red")
