@@ -58,6 +58,10 @@ class WanderSpec:
             Gauss–Markov bias of 1σ ``s`` has its Allan maximum ≈ 0.62 ``s`` near 1.9 τ.
         accel_bias_tau_s, gyro_bias_tau_s: its correlation times, s.
         accel_rrw, gyro_rrw: the bias random walks, m/s²/√s and rad/s/√s (0: none).
+        wander_stated: the figures are the block's whole wander, a zero one meaning none (the
+            profile's ``bias_wander = "none"``: a block stated to have no bias wander); False:
+            a zero figure is not known. The batch fit then weighs a steady bias as the stated
+            spec, not as a guess (``BatchConfig.wander_stated``).
     """
 
     accel_bias_instability: float = 0.0
@@ -66,32 +70,51 @@ class WanderSpec:
     gyro_bias_tau_s: float = 600.0
     accel_rrw: float = 0.0
     gyro_rrw: float = 0.0
+    wander_stated: bool = False
+
+    FIGURES = (
+        "accel_bias_instability",
+        "gyro_bias_instability",
+        "accel_bias_tau_s",
+        "gyro_bias_tau_s",
+        "accel_rrw",
+        "gyro_rrw",
+    )
+    """The numeric fields, SI (every one a record's ``wander_spec`` carries)."""
 
     @property
     def given(self) -> bool:
-        """Any wander specified at all."""
+        """Any wander specified at all, a stated none included."""
         figures = (self.accel_bias_instability, self.gyro_bias_instability, self.accel_rrw, self.gyro_rrw)
-        return any(v > 0.0 for v in figures)
+        return self.wander_stated or any(v > 0.0 for v in figures)
 
-    def to_dict(self) -> dict[str, float]:
+    def to_dict(self) -> dict[str, float | bool]:
         """SI, the field names (what a record's ``meta.json`` and ``result.json`` carry)."""
-        return {k: float(getattr(self, k)) for k in self.__dataclass_fields__}
+        return {**{k: float(getattr(self, k)) for k in self.FIGURES}, "wander_stated": self.wander_stated}
 
-    def described(self) -> dict[str, float | str]:
+    def described(self) -> dict[str, float | bool | str]:
         """:meth:`to_dict` with :meth:`text` under ``"text"``: what a result, ``offline --json`` and
         ``allan --json`` show of it."""
         return {**self.to_dict(), "text": self.text()}
 
     @classmethod
-    def from_dict(cls, d: dict[str, float]) -> WanderSpec:
-        """From :meth:`to_dict` (KeyError, TypeError or ValueError for a malformed one)."""
-        return cls(**{k: float(d[k]) for k in cls.__dataclass_fields__})
+    def from_dict(cls, d: dict[str, Any]) -> WanderSpec:
+        """From :meth:`to_dict` (KeyError, TypeError or ValueError for a malformed one). A dict
+        without ``wander_stated`` (a record written before it was carried) is a spec not stated
+        as whole, as such a record's session ran."""
+        stated = d.get("wander_stated", False)
+        if not isinstance(stated, bool):
+            raise TypeError(f"wander_stated must be true or false, got {stated!r}")
+        return cls(**{k: float(d[k]) for k in cls.FIGURES}, wander_stated=stated)
 
     def text(self) -> str:
         """For people, in µg and °/h: ``bias instability 5 µg (τ 600 s) · 0.01 °/h (τ 600 s); random walk
-        none · none`` (``none specified`` when nothing is)."""
+        none · none`` (``none specified`` when nothing is, ``stated: no bias wander`` for a stated none)."""
         if not self.given:
             return "none specified"
+        figures = (self.accel_bias_instability, self.gyro_bias_instability, self.accel_rrw, self.gyro_rrw)
+        if not any(v > 0.0 for v in figures):
+            return "stated: no bias wander"
 
         def gm(s: float, tau: float, scale: float, unit: str) -> str:
             return f"{s / scale:.3g} {unit} (τ {tau:g} s)" if s > 0.0 else "none"

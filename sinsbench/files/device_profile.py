@@ -371,6 +371,17 @@ def _read_noise(t: Table | None) -> NoiseSpec:
     return n
 
 
+NO_WANDER = "none"
+"""``[noise] bias_wander``'s one value: the block is stated to have no bias wander."""
+
+_FIGURE_KEYS = (
+    ("accel_bias_instability_ug", "µg"),
+    ("gyro_bias_instability_deg_h", "°/h"),
+    ("accel_rrw_ug_per_sqrt_h", "µg/√h"),
+    ("gyro_rrw_deg_h_per_sqrt_h", "°/h/√h"),
+)
+
+
 def _read_wander(t: Table) -> WanderSpec:
     """The wander keys of ``[noise]`` (each optional; absent: none specified), in the units of the
     scenario files' ``[noise]`` and of a datasheet: ``accel_bias_instability_ug`` and
@@ -378,9 +389,21 @@ def _read_wander(t: Table) -> WanderSpec:
     0–100 °/h) with their correlation times ``accel_bias_tau_s`` / ``gyro_bias_tau_s`` (1 s–10⁷ s,
     needed with an instability above 0: a Gauss–Markov bias without one is no model), and the bias
     random walks ``accel_rrw_ug_per_sqrt_h`` (0–10⁵ µg/√h) and ``gyro_rrw_deg_h_per_sqrt_h``
-    (0–100 °/h/√h)."""
+    (0–100 °/h/√h). ``bias_wander = "none"`` states that the block has no bias wander at all
+    (:attr:`WanderSpec.wander_stated` with every figure 0; a figure left out or 0 alone says
+    nothing is known of it); a figure above 0 beside it contradicts it and is refused naming both keys."""
     d = WanderSpec()
     per_sqrt_h = 1.0 / 60.0  # 1/√h in 1/√s
+    stated = False
+    if t.has("bias_wander"):
+        v = t.data["bias_wander"]  # any TOML value: one not "none" is refused below, shown as written
+        t.used.add("bias_wander")
+        if v != NO_WANDER:
+            raise ConfigError(
+                f"{t.source}: key '{t.path}bias_wander' must be \"{NO_WANDER}\" (the block has no bias wander), "
+                f"got {v!r}; a wander is stated by its figures ({', '.join(t.path + k for k, _ in _FIGURE_KEYS)})"
+            )
+        stated = True
 
     def gm(key: str, tau_key: str, scale: float, unit: str, hi: float, tau_default: float) -> tuple[float, float]:
         s = t.number(key, 0.0, lo=0.0, hi=hi, unit=unit) * scale
@@ -393,14 +416,23 @@ def _read_wander(t: Table) -> WanderSpec:
 
     fs, ftau = gm("accel_bias_instability_ug", "accel_bias_tau_s", UG, "µg", 1e4, d.accel_bias_tau_s)
     gs, gtau = gm("gyro_bias_instability_deg_h", "gyro_bias_tau_s", DEG_PER_H, "°/h", 100.0, d.gyro_bias_tau_s)
-    return WanderSpec(
+    spec = WanderSpec(
         accel_bias_instability=fs,
         gyro_bias_instability=gs,
         accel_bias_tau_s=ftau,
         gyro_bias_tau_s=gtau,
         accel_rrw=t.number("accel_rrw_ug_per_sqrt_h", 0.0, lo=0.0, hi=1e5, unit="µg/√h") * UG * per_sqrt_h,
         gyro_rrw=t.number("gyro_rrw_deg_h_per_sqrt_h", 0.0, lo=0.0, hi=100.0, unit="°/h/√h") * DEG_PER_H * per_sqrt_h,
+        wander_stated=stated,
     )
+    if stated:
+        for key, unit in _FIGURE_KEYS:
+            if t.has(key) and t.number(key) > 0.0:
+                raise ConfigError(
+                    f"{t.source}: key '{t.path}bias_wander' = \"{NO_WANDER}\" contradicts {t.path}{key} = "
+                    f"{t.number(key):g} {unit}: state the block's wander either as none or by its figures"
+                )
+    return spec
 
 
 def _check_against_eds(
