@@ -1,7 +1,9 @@
 """The operator console (rich): a live view of the session, refreshed a few times a second
 (rich's own refresh thread reads :class:`~sinsbench.session.view.LiveView`; nothing is drawn per
-sample), and an unmistakable GO / NO-GO at the end. :func:`render` is pure, so every phase can
-be rendered into a ``Console(file=...)`` and checked."""
+sample), and an unmistakable GO / NO-GO at the end; without a terminal (a pipe, a log, a CI job)
+a plain line per phase, stage and turn as it happens (:func:`event_line`), then the same final
+screen. :func:`render` is pure, so every phase can be rendered into a ``Console(file=...)`` and
+checked."""
 
 from __future__ import annotations
 
@@ -11,6 +13,7 @@ import select
 import sys
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -253,8 +256,8 @@ def _corrections_table(v: LiveView, verdict: Review | None) -> _Drawn:
 
     def make() -> Table:
         est = Table(title=title, expand=False, caption=caption)
-        for col in cols:
-            est.add_column(col, justify="right")
+        for col in cols:  # a value too wide for its column wraps whole, never cut to an ellipsis
+            est.add_column(col, justify="right", overflow="fold")
         for row in rows:
             est.add_row(*row)
         return est
@@ -313,8 +316,8 @@ def render(
 
     est = _corrections_table(v, verdict if verdict is not None and verdict.items else None)  # an early NO-GO has none
     health = Table.grid(padding=(0, 2))
-    health.add_column(style="bold")
-    health.add_column()
+    health.add_column(style="bold", overflow="fold")
+    health.add_column(overflow="fold")
     dead = v.no_data_s(now)
     if dead > DEAD_LINK_S:
         rate = Text(f"NO DATA for {dead:.1f} s", style="bold white on red")
@@ -377,7 +380,10 @@ class ConsoleUI:
     The confirmation is drawn inside the live view (it stays on screen after the answer) and
     read from the terminal a key at a time without echo (``input_fd``, default stdin), so the view
     goes on refreshing while the session reads the stream. A console or input that is not a
-    terminal cannot ask: the session then writes nothing and says that ``--yes`` is the way."""
+    terminal cannot ask: the session then writes nothing and says that ``--yes`` is the way. A
+    console that is not a terminal (rich's ``Console.is_terminal``: stdout a pipe or a file) gets
+    no live view, which it could not redraw: a line per event as it happens, flushed, then the
+    final screen below them."""
 
     def __init__(self, console: Console | None = None, site: str = "", input_fd: int | None = None) -> None:
         self.console = console or Console()
@@ -470,6 +476,12 @@ class ConsoleUI:
                 forward(ev)
 
         session.on_event = on_event
+        if not self.console.is_terminal:  # a pipe, a log, a CI job: a line per step as it happens
+
+            def screen() -> RenderableType:
+                return render(session.view, site(), session.verdict, bus=bus(), gravity=gravity_note(session.site))
+
+            return self._run_plain(session, on_event, forward, meter, screen)
         try:
             with Live(
                 get_renderable=lambda: render(
@@ -489,6 +501,117 @@ class ConsoleUI:
                 session.link.unwatch_frames(meter)
         self._live = None
         return result
+
+    def _run_plain(
+        self,
+        session: Session,
+        on_event: Callable[[dict[str, Any]], None],
+        forward: Callable[[dict[str, Any]], None] | None,
+        meter: Any,
+        final: Callable[[], RenderableType],
+    ) -> SessionResult:
+        """The session without a terminal: each event worth a line (:func:`event_line`) printed
+        and flushed as it happens, then the final screen (``final()``) below the last of them."""
+
+        def logged(ev: dict[str, Any]) -> None:
+            on_event(ev)
+            try:
+                line = event_line(ev, session.view)
+            except (KeyError, TypeError, ValueError, IndexError):
+                line = None  # a line is for the reader; never a reason for the session to stop
+            if line is not None:
+                self.console.print(line, markup=False, highlight=False, soft_wrap=True)
+                self.console.file.flush()
+
+        session.on_event = logged
+        try:
+            result = session.run()
+            self.console.print(final())
+        finally:
+            session.on_event = forward
+            if meter is not None:
+                session.link.unwatch_frames(meter)
+        return result
+
+
+def _t_minus(v: LiveView) -> str:
+    """The block's clock as the header shows it: ``T- 180.0 s`` to the end of the countdown
+    (device time), ``T-     —`` before it is known."""
+    tm = v.t_minus_s
+    return f"T-{tm:6.1f} s" if tm is not None else "T-     —  "
+
+
+def _triads(v: LiveView, f_b: Any, g_b: Any, f_sigma: Any, g_sigma: Any) -> str:
+    """``f_b X +0.0312 ± 0.0040 mg  g_b X +1.0100 ± 0.0775, Y … °/h``: the axes the pose observes
+    (all three while it is not known), mg and °/h."""
+    out = []
+    for kind, x, sig, obs, scale, unit in (
+        ("f_b", f_b, f_sigma, v.f_observable, MG, "mg"),
+        ("g_b", g_b, g_sigma, v.g_observable, DEG_PER_H, "°/h"),
+    ):
+        axes = [i for i in range(3) if obs is None or obs[i]]
+        if not axes:
+            continue
+        terms = ", ".join(f"{'XYZ'[i]} {x[i] / scale:+.4f} ± {sig[i] / scale:.4f}" for i in axes)
+        out.append(f"{kind} {terms} {unit}")
+    return "  ".join(out)
+
+
+def event_line(ev: dict[str, Any], v: LiveView) -> str | None:
+    """One plain line for a session event, for a log or a pipe (None: the event is not worth
+    one): the block's clock (:func:`_t_minus`), what the step is and what it found, with units,
+    such as ``T- 180.0 s  stage 1 of 3  60 s`` or ``T- 120.0 s  stage 1 of 3 done  f_b X
+    +0.0345 ± 0.0048 mg  g_b X +1.1453 ± 0.1077, … °/h``."""
+    kind, t = ev.get("event"), _t_minus(v)
+    pose = f" (pose {max(v.dwell, 1)} of {v.dwells})" if v.dwells else ""  # a plan: the stage's pose
+    if kind == "phase":
+        name, n = str(ev["phase"]), int(ev.get("samples") or 0)
+        if name.startswith("stage"):
+            return f"{t}  {name} of {v.stages}{pose}" + (f"  {n / v.rate_hz:g} s" if n and v.rate_hz else "")
+        if name == "align" and n and v.rate_hz:
+            return f"{t}  align  {n / v.rate_hz:g} s  {ev.get('message', '')}"
+        return f"{t}  {name}  {ev.get('message', '')}"
+    if kind == "stage":
+        data = (np.asarray(ev[k], float) for k in ("f_b_m_s2", "g_b_rad_s", "f_sigma_m_s2", "g_sigma_rad_s"))
+        return f"{t}  stage {ev['index']} of {v.stages}{pose} done  {_triads(v, *data)}"
+    if kind == "identity":
+        return (
+            f"{t}  identity  {ev.get('name', '?')} serial {ev.get('serial', '?')}, {ev.get('rate_hz', '?')} Hz, "
+            f"coefficients rev {ev.get('coefficient_revision', '?')}"
+        )
+    if kind in ("temperature", "warm-up"):
+        return f"{t}  {kind}  {float(ev['temperature_c']):.1f} °C, {float(ev['rate_c_per_min']):+.2f} °C/min"
+    if kind == "pose":
+        fits = "" if ev.get("fits_site", True) else "  does not fit the site"
+        return (
+            f"{t}  pose  up {direction_text(np.asarray(ev['up_b'], float))}, gravity measured "
+            f"{float(ev['gravity_measured_m_s2']):.5f} m/s² (site {float(ev['gravity_site_m_s2']):.5f} m/s²){fits}"
+        )
+    if kind == "aligned":
+        return (
+            f"{t}  aligned  {ev['method']} azimuth {float(ev['azimuth_deg']):.3f}° "
+            f"± {float(ev['azimuth_sigma_deg']):.3f}°, tilt 1σ {float(ev['tilt_sigma_deg']):.4f}°"
+        )
+    if kind == "plan":
+        return f"{t}  plan {ev['name']}  {len(ev['dwells'])} poses, {float(ev['still_seconds']):g} s still"
+    if kind == "turned":
+        return f"{t}  turned  to {ev['label']}: " + ("reached" if ev.get("reached", True) else "NOT reached")
+    if kind == "review":
+        go = "GO" if ev.get("go") else "NO-GO"
+        return f"{t}  verdict  {go}" + "".join(f"; {r}" for r in ev.get("reasons") or [])
+    if kind == "confirm":
+        return f"{t}  confirm  asking before the write ({float(ev['timeout_s']):g} s)"
+    if kind == "written":
+        return f"{t}  verified  0x2300 holds the {ev.get('holds_set', '?')} set"
+    if kind == "result":
+        return f"{t}  outcome  {ev['status']}"
+    if kind == "status-fault":
+        meaning = ev.get("meaning")
+        said = ", ".join(map(str, meaning)) if isinstance(meaning, list) else str(meaning)
+        return f"{t}  status-fault  {ev['samples']} samples unfit: {said}"
+    if kind in ("motion", "warning", "heartbeat-lost") and ev.get("message"):
+        return f"{t}  {kind}  {ev['message']}"
+    return None
 
 
 def _bus_meter(session: Session) -> tuple[Any, int | None]:
