@@ -5,20 +5,29 @@ shared by the tests."""
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import re
 import subprocess
 import sys
+from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+from rich.console import Console
 
-from sinsbench.console import _human, event_line
+from sinsbench.console import ConsoleUI, _human, event_line
 from sinsbench.core.units import DEG_PER_H, MG
+from sinsbench.session.runner import Session
 from sinsbench.session.view import LiveView
+from sinsbench.sim.scenarios import load_scenario
+
+from .conftest import open_link, short_settle_profile
+from .test_session import SHORT
 
 LINE = re.compile(r"^T-\s*(?:(\d+\.\d) s|—)\s{2,}(\S.*?)(?:\s{2}(.*))?$")
 """A plain line: the block's clock (T-minus, s; — before it is known), what the step is, what it found."""
@@ -151,3 +160,39 @@ def test_a_line_says_the_block_clock_the_step_and_its_numbers() -> None:
         "T-     —    identify  reading"
     )
     assert event_line({"event": "scale-factors"}, v) is None
+
+
+class _Noting(io.StringIO):
+    """A console's file that notes, for every line written, what the session's view said then."""
+
+    def __init__(self, view: Callable[[], LiveView]) -> None:
+        super().__init__()
+        self.view = view
+        self.written: list[tuple[str, str, str | None]] = []  # (text, the view's phase, its outcome)
+
+    def write(self, s: str) -> int:
+        v = self.view()
+        self.written.append((s, v.phase, v.status))
+        return super().write(s)
+
+
+@pytest.mark.slow
+def test_each_phase_line_is_written_while_its_phase_runs(tmp_path: Path) -> None:
+    """In process, on a real link: every phase line reaches the console's file while the view is in
+    that phase and before the outcome is known; the final screen after it."""
+    with open_link("can-virtual", start=False) as (_block, _server, link):
+        s = Session(link, short_settle_profile(), load_scenario("quiet").spec.site, replace(SHORT, stages=2))
+        out = _Noting(lambda: s.view)
+        result = ConsoleUI(Console(file=out, width=80, color_system=None), "site").run(s)
+    assert result.status == "written"
+    lines = [(m, phase, status) for text, phase, status in out.written for m in [LINE.match(text.rstrip("\n"))] if m]
+    steps = [m.group(2) for m, _, _ in lines]
+    assert steps[:3] == ["identify", "identity", "stream"] and "stage 2 of 2 done" in steps
+    for m, phase, status in lines:
+        step = m.group(2)
+        if step in ("identify", "stream", "settle", "align", "review", "write") or re.fullmatch(r"stage \d of 2", step):
+            assert phase == step.replace(" of 2", "")  # said as it began, not after
+        assert status is None or step == "outcome"  # before the outcome, but the outcome itself
+    screen = next(i for i, (text, _, _) in enumerate(out.written) if "╭" in text)
+    assert all(not LINE.match(text.rstrip("\n")) for text, _, _ in out.written[screen:])
+    assert out.written[screen][2] == "written"  # the final screen, once the outcome is known
