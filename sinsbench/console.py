@@ -13,7 +13,7 @@ import select
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -381,14 +381,17 @@ class ConsoleUI:
     read from the terminal a key at a time without echo (``input_fd``, default stdin), so the view
     goes on refreshing while the session reads the stream. A console or input that is not a
     terminal cannot ask: the session then writes nothing and says that ``--yes`` is the way. A
-    console that is not a terminal (rich's ``Console.is_terminal``: stdout a pipe or a file) gets
-    no live view, which it could not redraw: a line per event as it happens, flushed, then the
-    final screen below them."""
+    console that cannot be redrawn (``live`` False; default rich's ``Console.is_terminal``, the
+    command line gives :func:`redraws`) gets no live view: a line per event as it happens,
+    flushed, then the final screen below them."""
 
-    def __init__(self, console: Console | None = None, site: str = "", input_fd: int | None = None) -> None:
+    def __init__(
+        self, console: Console | None = None, site: str = "", input_fd: int | None = None, live: bool | None = None
+    ) -> None:
         self.console = console or Console()
         self.site = site
         self.input_fd = input_fd
+        self.live = self.console.is_terminal if live is None else live  # False: the plain lines
         self._live: Live | None = None
         self._session: Session | None = None
 
@@ -476,7 +479,7 @@ class ConsoleUI:
                 forward(ev)
 
         session.on_event = on_event
-        if not self.console.is_terminal:  # a pipe, a log, a CI job: a line per step as it happens
+        if not self.live:  # a pipe, a log, a CI job: a line per step as it happens
 
             def screen() -> RenderableType:
                 return render(session.view, site(), session.verdict, bus=bus(), gravity=gravity_note(session.site))
@@ -532,6 +535,22 @@ class ConsoleUI:
             if meter is not None:
                 session.link.unwatch_frames(meter)
         return result
+
+
+def redraws(console: Console, environ: Mapping[str, str] | None = None) -> bool:
+    """Whether a live view can redraw itself on ``console``: rich takes it for a terminal
+    (``Console.is_terminal``) and it is one, a tty, or ``TTY_COMPATIBLE=1`` says it behaves as
+    one. ``FORCE_COLOR`` alone (a CI job's log that keeps colours) makes rich call a pipe a
+    terminal; a live view would fill that log with cursor moves, so it gets the plain lines."""
+    env = os.environ if environ is None else environ
+    if not console.is_terminal:
+        return False
+    if env.get("TTY_COMPATIBLE") == "1":
+        return True
+    try:
+        return console.file.isatty()
+    except (AttributeError, ValueError, OSError):
+        return False
 
 
 def _t_minus(v: LiveView) -> str:

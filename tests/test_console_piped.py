@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from rich.console import Console
 
-from sinsbench.console import ConsoleUI, _human, event_line
+from sinsbench.console import ConsoleUI, _human, event_line, redraws
 from sinsbench.core.units import DEG_PER_H, MG
 from sinsbench.session.runner import Session
 from sinsbench.session.view import LiveView
@@ -196,3 +196,22 @@ def test_each_phase_line_is_written_while_its_phase_runs(tmp_path: Path) -> None
     screen = next(i for i, (text, _, _) in enumerate(out.written) if "╭" in text)
     assert all(not LINE.match(text.rstrip("\n")) for text, _, _ in out.written[screen:])
     assert out.written[screen][2] == "written"  # the final screen, once the outcome is known
+
+
+def test_only_a_console_that_can_be_redrawn_gets_the_live_view(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A pipe is plain; FORCE_COLOR (a CI log keeping colours) makes rich call it a terminal, but
+    it still cannot be redrawn; a real pseudo-terminal, or TTY_COMPATIBLE=1, is live."""
+    for name in ("FORCE_COLOR", "TTY_COMPATIBLE", "NO_COLOR"):
+        monkeypatch.delenv(name, raising=False)
+    assert not redraws(Console(file=io.StringIO()))
+    monkeypatch.setenv("FORCE_COLOR", "1")
+    forced = Console(file=io.StringIO())
+    assert forced.is_terminal and not redraws(forced)
+    monkeypatch.setenv("TTY_COMPATIBLE", "1")
+    assert redraws(Console(file=io.StringIO()))
+    monkeypatch.delenv("FORCE_COLOR")
+    monkeypatch.delenv("TTY_COMPATIBLE")
+    primary, secondary = os.openpty()
+    with os.fdopen(secondary, "w") as tty:
+        assert redraws(Console(file=tty))
+    os.close(primary)

@@ -293,7 +293,7 @@ def _run(
     from dataclasses import asdict
 
     from sinsbench import __version__
-    from sinsbench.console import ConsoleUI, site_text
+    from sinsbench.console import ConsoleUI, redraws, site_text
     from sinsbench.core.alignment import GyroPrior
     from sinsbench.protocol.od import SERIAL_NUMBER
     from sinsbench.session.records import RecordWriter, default_record_dir, jsonable, session_meta
@@ -353,7 +353,7 @@ def _run(
             if args.json:
                 result = session.run()  # no prompt: without --yes nothing is written, and it says so
             else:
-                result = ConsoleUI(out, site_text(site)).run(session)
+                result = ConsoleUI(out, site_text(site), live=redraws(out)).run(session)
             for name in signals.names[1:]:
                 record.event({"event": "signal", "signal": name, "message": "ignored: the session was already ending"})
         finally:
