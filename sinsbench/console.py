@@ -407,7 +407,7 @@ class ConsoleUI:
         """Read y/yes + Enter from the terminal (anything else is a no); runs in the session's
         confirmation thread and stops when the session stops waiting (timeout, Ctrl-C)."""
         fd = self._fd()
-        if not self.console.is_terminal or fd is None or not os.isatty(fd):
+        if not self.live or fd is None or not os.isatty(fd):  # no live view: no prompt to show
             if self._session is not None and self._session.view.confirm is not None:
                 self._session.view.confirm.answer = "no-terminal"
             raise SessionAborted(
@@ -618,8 +618,6 @@ def event_line(ev: dict[str, Any], v: LiveView) -> str | None:
     if kind == "review":
         go = "GO" if ev.get("go") else "NO-GO"
         return f"{t}  verdict  {go}" + "".join(f"; {r}" for r in ev.get("reasons") or [])
-    if kind == "confirm":
-        return f"{t}  confirm  asking before the write ({float(ev['timeout_s']):g} s)"
     if kind == "written":
         return f"{t}  verified  0x2300 holds the {ev.get('holds_set', '?')} set"
     if kind == "result":
