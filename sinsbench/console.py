@@ -17,6 +17,7 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
+from rich.cells import cell_len
 from rich.console import Console, ConsoleOptions, Group, RenderableType, RenderResult
 from rich.live import Live
 from rich.measure import Measurement
@@ -175,7 +176,7 @@ class _Drawn:
         key = (self.key, options.max_width, options.min_width, options.legacy_windows, console.color_system)
         last = _Drawn._last
         if last is None or last[0] != key:
-            last = (key, console.render_lines(self.make(), options, pad=False, new_lines=False))
+            last = (key, console.render_lines(self.make(console, options), options, pad=False, new_lines=False))
             _Drawn._last = last
         new_line = Segment.line()
         for line in last[1]:
@@ -183,7 +184,7 @@ class _Drawn:
             yield new_line
 
     def __rich_measure__(self, console: Console, options: ConsoleOptions) -> Measurement:
-        return Measurement.get(console, options, self.make())
+        return Measurement.get(console, options, self.make(console, options))
 
 
 def _cell_key(cell: Text | str) -> tuple[str, str]:
@@ -254,13 +255,41 @@ def _corrections_table(v: LiveView, verdict: Review | None) -> _Drawn:
                 )
         caption = "observed, body axes:\n" + "\n".join(lines)
 
-    def make() -> Table:
+    # a cell's text on one line, and its longest word (header or cell): the widest and narrowest
+    # a column can be without cutting a value
+    texts = [[_cell_key(r[j])[0] for r in [*rows, cols]] for j in range(len(cols))]
+    natural = [max(cell_len(t) for t in col) for col in texts]
+    words = [max(cell_len(w) for t in col for w in t.split()) for col in texts]
+
+    def table(keep: list[int], widths: list[int] | None) -> Table:
         est = Table(title=title, expand=False, caption=caption)
-        for col in cols:  # a value too wide for its column wraps whole, never cut to an ellipsis
-            est.add_column(col, justify="right", overflow="fold")
+        for n, j in enumerate(keep):  # nothing is ever cut to an ellipsis: a word too wide folds
+            est.add_column(cols[j], justify="right", overflow="fold", width=None if widths is None else widths[n])
         for row in rows:
-            est.add_row(*row)
+            est.add_row(*(row[j] for j in keep))
         return est
+
+    def make(console: Console, options: ConsoleOptions) -> Table:
+        """Every column as wide as its cells where that fits; narrower, each column between its
+        longest word and its longest cell (a cell wraps at its spaces, never inside a number),
+        without the block's trend (an aside to the estimate) where even that does not fit; on a
+        screen narrower than every word, rich's own layout with the words folded."""
+        every = list(range(len(cols)))
+        trimmed = [j for j in every if cols[j] != "this block's trend"]
+        for keep in (every, trimmed) if trimmed != every else (every,):
+            borders = 3 * len(keep) + 1  # a cell's padding (1 each side) and the rules between and beside
+            if sum(natural[j] for j in keep) + borders <= options.max_width:
+                return table(keep, None)
+            room = options.max_width - borders - sum(words[j] for j in keep)
+            if room >= 0:  # the room left, shared out: the columns that need least first, whole
+                width = {j: words[j] for j in keep}
+                by_need = sorted(keep, key=lambda j: natural[j] - words[j])
+                for left, j in zip(range(len(by_need), 0, -1), by_need, strict=True):
+                    more = min(natural[j] - words[j], room // left)
+                    width[j] += more
+                    room -= more
+                return table(keep, [width[j] for j in keep])
+        return table(every, None)
 
     return _Drawn((title, cols, tuple(tuple(_cell_key(c) for c in r) for r in rows), caption), make)
 

@@ -215,3 +215,35 @@ def test_only_a_console_that_can_be_redrawn_gets_the_live_view(monkeypatch: pyte
     with os.fdopen(secondary, "w") as tty:
         assert redraws(Console(file=tty))
     os.close(primary)
+
+
+@pytest.mark.parametrize("width", [60, 80, 130])
+def test_a_narrow_screen_wraps_the_final_table_at_its_spaces_and_cuts_no_value(width: int) -> None:
+    """The final table with the block's trend and priors: at every width each value is whole on one
+    line (no '…', no number split); below 80 the trend (an aside) is left out, not cut."""
+    from rich.console import Console as RichConsole
+
+    from sinsbench.console import render
+    from sinsbench.core.coefficients import Corrections
+    from sinsbench.session.review import Direction, Item, Review
+
+    f, g = np.array([0.0312, -5e-7, 0.0551]) * MG, np.array([1.01, -11.0123, 0.9546]) * DEG_PER_H
+    written = [f[0], -5.3e-9 * MG, f[2]]  # Y unobserved: a trace of the observed up
+    items = [Item(f"f_b {a}", f[i], 0.004 * MG, i != 1, written[i], True) for i, a in enumerate("XYZ")]
+    items += [Item(f"g_b {a}", g[i], 0.0775 * DEG_PER_H, True, g[i], True) for i, a in enumerate("XYZ")]
+    v = LiveView(phase="done", stages=3, rate_hz=200.0, still=True, verdict="GO", status="written", message="written")
+    v.running = Corrections(f, g)
+    v.f_sigma, v.g_sigma = np.full(3, 0.004 * MG), np.full(3, 0.0775 * DEG_PER_H)
+    v.history_predicted = {it.name: (it.value * 1.1, it.sigma * 3) for it in items}
+    directions = [Direction("f_b", np.eye(3)[i], f[i], 0.004 * MG, True) for i in (0, 2)]
+    directions += [Direction("g_b", np.eye(3)[i], g[i], 0.0775 * DEG_PER_H, True) for i in range(3)]
+    con = RichConsole(record=True, width=width, file=io.StringIO(), color_system=None)
+    con.print(render(v, "site", Review(True, items, [], Corrections(), directions), now=0.0, wall=0.0))
+    lines = con.export_text().splitlines()
+    assert all(len(ln) <= width for ln in lines) and not any("…" in ln for ln in lines)
+    cells = [c.strip() for ln in lines if ln.startswith("│") for c in ln.split("│")]
+    for it in items:
+        scale = MG if it.name.startswith("f") else DEG_PER_H
+        assert f"{it.value / scale:+.4f}" in " ".join(cells).split()  # each number whole, in one cell
+        assert _human(it.name[:3], it.written).split()[0] in " ".join(cells).split()
+    assert ("block's" in " ".join(lines)) == (width >= 80)  # the trend kept where it fits whole
