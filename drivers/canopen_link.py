@@ -211,8 +211,9 @@ class _Router(can.Listener):
             self.dispatch.on_message_received(msg)
             if plain and (can_id == self.heartbeat or self.link._streaming):
                 self.put((can_id, msg.data))  # type: ignore[arg-type]
-            elif msg.is_extended_id and not msg.is_error_frame:
-                self.put((_EXTENDED, b""))  # seen on the bus, and no frame of the block's
+            elif msg.is_extended_id and not msg.is_error_frame and self.link._streaming:
+                self.put((_EXTENDED, b""))  # seen on the bus, and no frame of the block's (counted
+                # while streaming only: nothing drains the queue otherwise)
         sdo = self.link.sdo_client
         if sdo is not None and sdo._pending:  # every frame received up to this one has been handed on
             sdo.looked(_received(msg.timestamp))

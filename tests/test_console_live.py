@@ -502,6 +502,11 @@ def test_a_heartbeat_lost_while_pdos_still_flow_is_shown(tmp_path: Path) -> None
         def hook(ev):
             if ev.get("event") == "phase" and ev.get("phase") == "stage 1":
                 block.faults.heartbeat_stopped = True  # the producer stops; the TPDOs go on
+                # a loss needs the window on both clocks; the block's runs past it within the stage,
+                # the host's is waited for here (an unpaced block keeps pace with a fast host, whose
+                # whole stage may take less wall time than the window)
+                while link._host_gap_s() < link.heartbeat_window_s:
+                    time.sleep(0.01)
             if ev.get("event") == "phase" and ev.get("phase") == "stage 3":
                 seen["trouble"] = s.view.trouble()
                 seen["screen"] = text(s.view)

@@ -53,9 +53,10 @@ host reads in batches of about this length anyway)."""
 LEAD_S = 2.0
 """Unpaced: block time the stream may run past where the block stood at the host's last 0x2011
 read, s (twice the link's poll period, so a host that keeps reading always polls in time)."""
-HOLD_S = 5.0
+HOLD_S = 2.0
 """Unpaced: wall time the block waits at :data:`LEAD_S` for a host that has polled to poll again
-before it goes on at the bus's pace, s (a host whose polls stopped is never starved)."""
+before it goes on at the bus's pace, s: a host whose polls stopped is never starved, and the pause
+it sees stays well inside a session's 5 s silence limit (``session.stream.SILENT_S``)."""
 UNPACED_BURST = 400
 """Unpaced: samples sent at most per burst while the host keeps up."""
 CHUNK = 64
