@@ -73,9 +73,7 @@ def site_text(site: Site) -> str:
 def _human(name: str, x: float) -> str:
     """mg or °/h to 4 decimals; an exact 0 as ``0``, a value too small for 4 decimals in full."""
     unit, scale = ("mg", MG) if name.startswith("f") else ("°/h", DEG_PER_H)
-    if x == 0.0:
-        return f"0 {unit}"
-    return f"{x / scale:+.4f} {unit}" if abs(x / scale) >= 5e-5 else f"{x / scale:+.1e} {unit}"
+    return f"{_num(x / scale)} {unit}"
 
 
 def _si(name: str, x: float) -> str:
@@ -508,25 +506,22 @@ class ConsoleUI:
                 forward(ev)
 
         session.on_event = on_event
+
+        def screen() -> RenderableType:
+            return render(session.view, site(), session.verdict, bus=bus(), gravity=gravity_note(session.site))
+
         if not self.live:  # a pipe, a log, a CI job: a line per step as it happens
-
-            def screen() -> RenderableType:
-                return render(session.view, site(), session.verdict, bus=bus(), gravity=gravity_note(session.site))
-
             return self._run_plain(session, on_event, forward, meter, screen)
         try:
             with Live(
-                get_renderable=lambda: render(
-                    session.view, site(), session.verdict, bus=bus(), gravity=gravity_note(session.site)
-                ),
+                get_renderable=screen,
                 console=self.console,
                 refresh_per_second=4,
                 transient=False,
             ) as live:
                 self._live = live
                 result = session.run()
-                shown = render(session.view, site(), session.verdict, bus=bus(), gravity=gravity_note(session.site))
-                live.update(shown, refresh=True)
+                live.update(screen(), refresh=True)
         finally:
             session.on_event = forward
             if meter is not None:
