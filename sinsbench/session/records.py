@@ -17,7 +17,6 @@ half of one.
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import os
@@ -186,58 +185,19 @@ class CanCapture:
             self._thread.join()
 
     def _run(self) -> None:
-        import can
-
-        fast = isinstance(self.writer, can.CanutilsLogWriter)  # the .log lines written in bulk
-        get, take = self._queue.get, self._queue.get_nowait
         try:
             while True:
-                batch = [get()]
-                with contextlib.suppress(queue.Empty):
-                    while len(batch) < _CAPTURE_BATCH:
-                        batch.append(take())
-                lines: list[str] = []
-                for item in batch:
-                    if item is self._STOP or item is self._FLUSH:
-                        self._write_lines(lines)
-                        if item is self._STOP:
-                            return
-                        fh = getattr(self.writer, "file", None)
-                        if fh is not None:
-                            fh.flush()
-                    elif fast and _plain(item):
-                        lines.append(self._log_line(item))
-                    else:
-                        self._write_lines(lines)
-                        self.writer.on_message_received(item)
-                self._write_lines(lines)
+                item = self._queue.get()
+                if item is self._STOP:
+                    return
+                if item is self._FLUSH:
+                    fh = getattr(self.writer, "file", None)
+                    if fh is not None:
+                        fh.flush()
+                else:
+                    self.writer.on_message_received(item)
         finally:
             self.writer.stop()
-
-    def _write_lines(self, lines: list[str]) -> None:
-        if lines:
-            self.writer.file.write("".join(lines))
-            lines.clear()
-
-    def _log_line(self, msg: Any) -> str:
-        """A standard data frame's line as python-can's ``CanutilsLogWriter`` writes it (its
-        timestamp rule: one before the first frame's is written as the first's)."""
-        w = self.writer
-        if w.last_timestamp is None:
-            w.last_timestamp = msg.timestamp or 0.0
-        ts = w.last_timestamp if msg.timestamp is None or msg.timestamp < w.last_timestamp else msg.timestamp
-        channel = msg.channel if msg.channel is not None else w.channel
-        if isinstance(channel, int) or (isinstance(channel, str) and channel.isdigit()):
-            channel = f"can{channel}"
-        return f"({ts:f}) {channel} {msg.arbitration_id:03X}#{msg.data.hex().upper()}{' R' if msg.is_rx else ' T'}\n"
-
-
-_CAPTURE_BATCH = 4096  # frames the capture's thread takes off its queue at a time
-
-
-def _plain(msg: Any) -> bool:
-    """A standard-ID classic data frame (what a SINS-R1 sends)."""
-    return not (msg.is_error_frame or msg.is_extended_id or msg.is_remote_frame or msg.is_fd)
 
 
 class RecordWriter:
