@@ -59,7 +59,7 @@ from numpy.typing import NDArray
 from sinsbench.files.eds import load_od
 from sinsbench.protocol.abort import ParameterError
 from sinsbench.protocol.od import COB_ID_SUB, HEARTBEAT, PDO_INVALID, TPDO_COMMUNICATION, TPDO_MAPPING, ObjectDictionary
-from sinsbench.protocol.pdo import PdoAssembler, PdoLayout
+from sinsbench.protocol.pdo import PdoAssembler, PdoLayout, frame_arrays
 from sinsbench.protocol.samples import SampleBatch
 
 from .base import HOST_GRACE_S, LinkError, Miss, RetryingLink
@@ -220,27 +220,6 @@ class _Router(can.Listener):
 
     def on_error(self, exc: Exception) -> None:
         self.link._on_bus_error(exc)
-
-
-def frame_arrays(frames: list[tuple[int, bytes]]) -> tuple[NDArray[np.int64], NDArray[np.uint8], NDArray[np.int64]]:
-    """Queued frames (CAN-ID, payload) as arrays: CAN-IDs (n,), payloads (n, 8) zero-padded,
-    payload lengths (n,), in one pass of numpy over the joined payloads (a payload past 8 bytes,
-    CAN FD, is cut to its first 8)."""
-    n = len(frames)
-    if n == 0:
-        return np.zeros(0, np.int64), np.zeros((0, 8), np.uint8), np.zeros(0, np.int64)
-    ids_t, datas = zip(*frames, strict=True)
-    ids = np.array(ids_t, np.int64)
-    lengths = np.fromiter(map(len, datas), np.int64, n)
-    if lengths.max() > 8:
-        datas = tuple(bytes(d[:8]) for d in datas)
-        lengths = np.minimum(lengths, 8)
-    flat = np.frombuffer(b"".join(datas), np.uint8)
-    if flat.size == 8 * n:
-        return ids, flat.reshape(n, 8), lengths
-    rows = np.zeros((n, 8), np.uint8)
-    rows[np.arange(8) < lengths[:, None]] = flat  # row-major: each frame's bytes in its row, in order
-    return ids, rows, lengths
 
 
 class CanopenLink(RetryingLink):

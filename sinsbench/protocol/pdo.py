@@ -72,10 +72,6 @@ class PdoLayout:
         """Whether this TPDO carries the sequence counter (closes a sample)."""
         return ObjectMap.SEQUENCE_SUB in self.subs
 
-    def pack(self, fields: tuple[int, ...] | list[int]) -> bytes:
-        """The frame of one sample, from its nine field values (subs 1..9)."""
-        return _struct(self.fmt).pack(*(fields[s - 1] for s in self.subs))
-
     @property
     def size(self) -> int:
         """The frame's payload length, bytes."""
@@ -89,16 +85,33 @@ class PdoLayout:
             rec[f"f{i}"] = fields[s - 1]
         return rec.tobytes()
 
-    def unpack(self, data: bytes) -> dict[int, int]:
-        """The fields of a frame (at least ``struct.calcsize(fmt)`` bytes long)."""
-        return dict(zip(self.subs, _struct(self.fmt).unpack_from(data), strict=True))
-
     def to_dict(self) -> dict[str, object]:
         return {"cob_id": self.cob_id, "subs": list(self.subs), "fmt": self.fmt}
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> PdoLayout:
         return cls(int(d["cob_id"]), tuple(int(x) for x in d["subs"]), str(d["fmt"]))
+
+
+def frame_arrays(frames: list[tuple[int, bytes]]) -> tuple[NDArray[np.int64], NDArray[np.uint8], NDArray[np.int64]]:
+    """Queued frames (CAN-ID, payload) as arrays: CAN-IDs (n,), payloads (n, 8) zero-padded,
+    payload lengths (n,), in one pass of numpy over the joined payloads (a payload past 8 bytes,
+    CAN FD, is cut to its first 8)."""
+    n = len(frames)
+    if n == 0:
+        return np.zeros(0, np.int64), np.zeros((0, 8), np.uint8), np.zeros(0, np.int64)
+    ids_t, datas = zip(*frames, strict=True)
+    ids = np.array(ids_t, np.int64)
+    lengths = np.fromiter(map(len, datas), np.int64, n)
+    if lengths.max() > 8:
+        datas = tuple(bytes(d[:8]) for d in datas)
+        lengths = np.minimum(lengths, 8)
+    flat = np.frombuffer(b"".join(datas), np.uint8)
+    if flat.size == 8 * n:
+        return ids, flat.reshape(n, 8), lengths
+    rows = np.zeros((n, 8), np.uint8)
+    rows[np.arange(8) < lengths[:, None]] = flat  # row-major: each frame's bytes in its row, in order
+    return ids, rows, lengths
 
 
 @dataclass
@@ -171,9 +184,7 @@ class PdoAssembler:
     def feed(self, can_id: int, data: bytes) -> tuple[int, ...] | None:
         """One frame: the nine values (subs 1..9) of the sample it lets through, else None
         (:meth:`feed_frames` with one frame)."""
-        d = np.zeros((1, 8), np.uint8)
-        d[0, : min(len(data), 8)] = np.frombuffer(bytes(data[:8]), np.uint8)
-        b = self.feed_frames(np.array([can_id]), d, np.array([len(data)]))
+        b = self.feed_frames(*frame_arrays([(can_id, bytes(data))]))
         if not len(b):
             return None
         return (*map(int, b.dv[-1]), *map(int, b.dth[-1]), int(b.seq[-1]), int(b.status[-1]), int(b.time_us[-1]))

@@ -45,7 +45,7 @@ from sinsbench.estimators.batch.config import AccelPrior
 from sinsbench.estimators.dwells import MeasuredTurn, PlanEstimate, PlanEstimator
 from sinsbench.files.coefficient_file import coefficients_from_toml
 from sinsbench.files.eds import load_od
-from sinsbench.protocol.pdo import PdoAssembler, PdoLayout
+from sinsbench.protocol.pdo import PdoAssembler, PdoLayout, frame_arrays
 from sinsbench.protocol.samples import SampleBatch, SequenceTracker
 from sinsbench.protocol.uart_framing import FrameParser
 from sinsbench.session.records import file_digest, jsonable
@@ -305,18 +305,12 @@ def _reader_frames(path: Path) -> Frames:
     assembler's arrays: CAN-IDs, payloads (n, 8), lengths."""
     import can
 
-    ids, data, lengths = [], [], []
-    for msg in can.LogReader(str(path)):
-        if msg.is_remote_frame or msg.is_error_frame:
-            continue  # as canopen's listener on the live link: neither reaches a PDO
-        d = bytes(msg.data)
-        ids.append(msg.arbitration_id)
-        data.append(d[:8].ljust(8, b"\0"))
-        lengths.append(len(d))
-    return (
-        np.array(ids, np.int64),
-        np.frombuffer(b"".join(data), np.uint8).reshape(-1, 8),
-        np.array(lengths, np.int64),
+    return frame_arrays(
+        [
+            (msg.arbitration_id, bytes(msg.data))
+            for msg in can.LogReader(str(path))
+            if not (msg.is_remote_frame or msg.is_error_frame)  # as canopen's listener on the live link
+        ]
     )
 
 
