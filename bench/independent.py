@@ -120,7 +120,7 @@ def batch(
         1.0 / RATE_HZ,
         countdown,
         (DV_LSB, DTH_LSB),
-        wander=SPEC,
+        wander=wander,
         **prior,  # type: ignore[arg-type]
     )
     n = round(seconds * RATE_HZ)

@@ -128,7 +128,7 @@ class StillRun:
             ctx.view.still = not m.moving
             if m.moving:
                 raise Motion(f"motion in stage {k}: {m.reason}")
-            est.feed_stage(*ctx.stream.scale(b.dv, b.dth), b.temperature_c)
+            est.feed_stage(*ctx.stream.raw(b), b.temperature_c)
             if keys is not None:
                 keys.add(b)
             t_sum.append(_temperature_sum(b.temperature_c))

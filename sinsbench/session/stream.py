@@ -253,15 +253,9 @@ class StreamReader:
 
     # --- the samples, in SI -------------------------------------------------------------------
     def raw(self, b: SampleBatch) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Raw increments (counts × LSB), m/s and rad."""
-        return self.scale(b.dv, b.dth)
-
-    def scale(
-        self, dv_counts: NDArray[np.int32], dth_counts: NDArray[np.int32]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Increments in counts made raw increments (× the block's LSBs), m/s and rad."""
+        """Raw increments (counts × the block's LSBs), m/s and rad."""
         ident = self.view.identity
-        return dv_counts * ident["dv_lsb"], dth_counts * ident["dth_lsb"]
+        return b.dv * ident["dv_lsb"], b.dth * ident["dth_lsb"]
 
     def compensated(self, b: SampleBatch) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Increments compensated with the lab set, m/s and rad."""

@@ -134,21 +134,12 @@ class BatchConfig:
     def gyro_prior_state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The fit's initial gyro correction and its covariance, rad/s and (rad/s)² (a history's
         prior less the specified Gauss–Markov variance, which the wander state carries)."""
-        if self.gyro_prior is None:
-            return np.zeros(3), np.eye(3) * self.prior_g_sigma**2
-        # the prior is of the whole bias at a new power-up: its Gauss–Markov part is the wander state's
-        var = np.asarray(self.gyro_prior.sigma_b) ** 2
-        var = np.maximum(var - self.gyro_bias_instability**2, 0.1 * var)
-        return np.asarray(self.gyro_prior.mean_b, dtype=float), np.diag(var)
+        return _prior_state(self.gyro_prior, self.prior_g_sigma, self.gyro_bias_instability)
 
     def accel_prior_state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The fit's initial accelerometer correction and its covariance, m/s² and (m/s²)², as
         :meth:`gyro_prior_state` for the gyros."""
-        if self.accel_prior is None:
-            return np.zeros(3), np.eye(3) * self.prior_f_sigma**2
-        var = np.asarray(self.accel_prior.sigma_b) ** 2
-        var = np.maximum(var - self.accel_bias_instability**2, 0.1 * var)
-        return np.asarray(self.accel_prior.mean_b, dtype=float), np.diag(var)
+        return _prior_state(self.accel_prior, self.prior_f_sigma, self.accel_bias_instability)
 
     def floor_mode(self, j: int) -> tuple[float, float, float]:
         """``(mode, a, b)`` of sensor group ``j`` (0 accelerometers, 1 gyros) in every hypothesis
@@ -169,3 +160,16 @@ MODE_NONE, MODE_GAUSS_MARKOV, MODE_RAMP, MODE_THERMAL = 0, 1, 2, 3
 """What the wander states ``m`` of a sensor group are in a hypothesis (:func:`walk_grid`): absent,
 a Gauss–Markov bias added to the (constant or walking) bias, the rate of the bias (a ramp), or
 the bias' temperature coefficient ``k`` (the bias ``b_end + k·(T(t) − T_end)``, ``k`` constant)."""
+
+
+def _prior_state(
+    prior: GyroPrior | None, prior_sigma: float, bias_instability: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """A sensor group's initial correction and covariance (SI): the prior's mean and its variance
+    less the specified Gauss–Markov variance (the wander state carries that part of a new
+    power-up's bias; at least a tenth of it is kept), else zero at ``prior_sigma``."""
+    if prior is None:
+        return np.zeros(3), np.eye(3) * prior_sigma**2
+    var = np.asarray(prior.sigma_b) ** 2
+    var = np.maximum(var - bias_instability**2, 0.1 * var)
+    return np.asarray(prior.mean_b, dtype=float), np.diag(var)
