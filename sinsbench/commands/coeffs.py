@@ -301,9 +301,9 @@ def run(args: argparse.Namespace, out: Console) -> int:
             f"stored now: revision {ident.coefficient_revision}, CRC 0x{ident.coefficient_crc:08X}; "
             f"after: revision {ident.coefficient_revision + 1}, CRC 0x{target_crc:08X}"
         )
-        previous = link.read_corrections()
-        out.print(corrections_table(corrections_2300(link)))
-        out.print(_what_2300_holds(previous[2]), soft_wrap=True)
+        held = corrections_2300(link)
+        out.print(corrections_table(held))
+        out.print(_what_2300_holds(held["apply"]), soft_wrap=True)
         if not args.yes:
             if not sys.stdin.isatty():
                 out.print("[yellow]not a terminal: nothing was written (--yes stores without asking)[/]")

@@ -122,13 +122,18 @@ class _Writer:
         self.link.write(self.link.od.objects.corrections, sub, value)
         self.check()
 
-    def put(self, target: list[float | int], name: HeldSet) -> None:
-        """The safe order: apply 0 (read back), subs 1–7, all read back, then the apply flag."""
-        self.target = name
+    def clear_apply(self) -> None:
+        """apply = 0, read back (VerifyError when it does not read 0): nothing sent from here on is
+        applied until the apply flag is set again."""
         self.write(APPLY, 0)
         if int(self.link.read(*self.link.od.objects.apply)) != 0:
             raise VerifyError("0x2300 sub 8 does not read back 0")
-        self.maybe = {HeldSet.NONE}  # nothing sent from here until the apply flag can make it apply
+        self.maybe = {HeldSet.NONE}
+
+    def put(self, target: list[float | int], name: HeldSet) -> None:
+        """The safe order: apply 0 (read back), subs 1–7, all read back, then the apply flag."""
+        self.target = name
+        self.clear_apply()
         for sub in range(1, 8):
             self.write(sub, target[sub - 1])
         want = [*target[:7], 0]
@@ -418,10 +423,7 @@ def _set_with_scale(
     """apply = 0 (read back), 0x2100's ``S±`` ``s`` (read back; skipped with ``put_s`` False), the
     0x2300 ``values`` (read back, their apply flag last), then the ``S±`` read back once more.
     ``which`` names ``s`` in an error ("new", "previous")."""
-    w.write(APPLY, 0)
-    if int(w.link.read(*w.link.od.objects.apply)) != 0:
-        raise VerifyError("0x2300 sub 8 does not read back 0")
-    w.maybe = {HeldSet.NONE}
+    w.clear_apply()
     if put_s:
         _put_scale(w, s)
     w.put(values, target)
@@ -742,10 +744,7 @@ def _store_with_2300(
     # 1. nothing applied from 0x2300 before a single coefficient changes
     try:
         w.check()
-        w.write(APPLY, 0)
-        if int(link.read(*link.od.objects.apply)) != 0:
-            raise VerifyError("0x2300 sub 8 does not read back 0")
-        w.maybe = {HeldSet.NONE}
+        w.clear_apply()
     except RestartedError as r:
         out = _after_restart(link, w, r.now, "the store stopped before any coefficient was written", None)
         return entry.finish(replace(out, cause=WriteCause.RESTARTED), entry.intent.ram_crc, old)
