@@ -5,7 +5,9 @@ the bytes they hold for a host that has not taken them yet (:func:`send_pending`
 
 from __future__ import annotations
 
+import os
 import threading
+import tty
 from collections.abc import Callable
 from typing import Self
 
@@ -71,3 +73,13 @@ def send_pending(write: Callable[[bytearray], int], out: bytearray) -> None:
         out.clear()
         return
     del out[:n]
+
+
+def open_pty() -> tuple[int, int, str]:
+    """A new pseudo-terminal for a simulated device: (master fd, raw and non-blocking; slave fd,
+    raw, to be kept open so the master never sees a hang-up; the slave's path, for the host)."""
+    master, slave = os.openpty()
+    tty.setraw(master)
+    tty.setraw(slave)
+    os.set_blocking(master, False)
+    return master, slave, os.ttyname(slave)

@@ -19,14 +19,13 @@ import functools
 import os
 import select
 import threading
-import tty
 from collections.abc import Callable, Iterator
 
 import can
 
 from sinsbench.sim.block import VirtualBlock
 from sinsbench.sim.can_server import BUS_BITRATE, CanBlockServer
-from sinsbench.sim.serving import ThreadedServer, send_pending
+from sinsbench.sim.serving import ThreadedServer, open_pty, send_pending
 
 OK, ERROR = b"\r", b"\a"
 BITRATES = {0: 10_000, 1: 20_000, 2: 50_000, 3: 100_000, 4: 125_000, 5: 250_000, 6: 500_000, 7: 750_000, 8: 1_000_000}
@@ -51,12 +50,7 @@ class SlcanAdapter(ThreadedServer):
         super().__init__()
         self.bitrate = bitrate
         self.bus = can.Bus(interface=interface, channel=channel)
-        master, slave = os.openpty()
-        tty.setraw(master)
-        tty.setraw(slave)
-        os.set_blocking(master, False)
-        self._fd, self._keep_fd = master, slave  # the slave kept open: the master never sees a hang-up
-        self.device = os.ttyname(slave)
+        self._fd, self._keep_fd, self.device = open_pty()  # the slave kept open: no hang-up
         self.is_open = False
         self.frames_to_host = 0
         self.frames_from_host = 0

@@ -23,7 +23,6 @@ import select
 import socket
 import termios
 import time
-import tty
 from collections.abc import Callable
 
 import numpy as np
@@ -40,7 +39,7 @@ from sinsbench.protocol.uart_framing import (
     encode_value,
 )
 from sinsbench.sim.block import VirtualBlock
-from sinsbench.sim.serving import ThreadedServer, send_pending
+from sinsbench.sim.serving import ThreadedServer, open_pty, send_pending
 
 IN_PROCESS_REPLY_TIMEOUT_S = 2.0
 """Reply timeout for a host link to a virtual block in the same process (the demo, ``accept``), s.
@@ -85,12 +84,7 @@ class UartBlockServer(ThreadedServer):
     def pty(cls, block: VirtualBlock, speed: float | None = 1.0, seed: int = 0) -> UartBlockServer:
         """On a new pseudo-terminal; ``url`` is the slave device path for pyserial."""
         srv = cls(block, speed, seed)
-        master, slave = os.openpty()
-        tty.setraw(slave)
-        tty.setraw(master)
-        os.set_blocking(master, False)
-        srv._fd, srv._keep_fd = master, slave
-        srv.url = os.ttyname(slave)
+        srv._fd, srv._keep_fd, srv.url = open_pty()
         return srv
 
     @classmethod
