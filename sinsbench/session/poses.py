@@ -74,13 +74,19 @@ class TurnCheck(PoseCheck):
 
 
 def integrate_turn(
-    DTH: NDArray[np.float64], dt: float, C_bt0: NDArray[np.float64], w_ie_t: NDArray[np.float64]
+    DTH: NDArray[np.float64],
+    dt: float,
+    C_bt0: NDArray[np.float64],
+    w_ie_t: NDArray[np.float64],
+    R_b: NDArray[np.float64] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """``(turn_t, C_bt1)``: the tangent-frame turn (rotation vector, rad) over the compensated
     angle increments ``DTH`` (rad, body axes, shape (n, 3), sample time ``dt`` s) from the attitude
-    ``C_bt0``, and the attitude after it."""
+    ``C_bt0``, and the attitude after it; ``R_b`` the body turn the increments make, where the
+    caller has it already (a :class:`~sinsbench.estimators.dwells.MeasuredTurn`'s), else made here."""
     n = DTH.shape[0]
-    R_b = prefix_products(rotation_matrix(DTH))[-1] if n else np.eye(3)
+    if R_b is None:
+        R_b = prefix_products(rotation_matrix(DTH))[-1] if n else np.eye(3)
     C1 = rotation_matrix(-np.asarray(w_ie_t, dtype=float) * n * dt) @ C_bt0 @ R_b
     return np.asarray(rotation_vector(C1 @ C_bt0.T), dtype=np.float64), np.asarray(C1, dtype=np.float64)
 

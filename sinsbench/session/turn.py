@@ -138,9 +138,9 @@ class Turn:
         data = SampleBatch.concat(parts)
         seconds = len(data) * ctx.dt
         _, DTH = ctx.stream.compensated(data)
-        measured, C_new = integrate_turn(DTH, ctx.dt, C_prev, ctx.site.w_ie_t())
         arw = float(np.max(np.std(DTHw, axis=0))) / math.sqrt(ctx.dt)
         self.measured = measure_turn(DTH, ctx.dt, arw)
+        measured, C_new = integrate_turn(DTH, ctx.dt, C_prev, ctx.site.w_ie_t(), self.measured.R_b)
         sig = measurement_sigma_t(measured, seconds, arw, al.tilt_sigma_rad, al.azimuth_sigma_rad)
         check = self.check = self._check(measured, sig, seconds, C_prev)
         turns.append(check)
