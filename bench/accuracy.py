@@ -30,7 +30,7 @@ from sinsbench.core.units import DEG_PER_H, DEG_PER_SQRT_H, UG, UG_PER_SQRT_HZ
 from sinsbench.estimators.batch import BatchConfig, estimate_batch
 from sinsbench.estimators.paper import estimate_paper
 from sinsbench.files.coefficient_file import load_coefficients
-from sinsbench.sim.physics import BlockSpec, NoiseModel, drifted, simulate
+from sinsbench.sim.physics import BlockSpec, NoiseModel, SimRecord, drifted, simulate
 
 from .common import machine, pyplot, table
 
@@ -142,20 +142,18 @@ def _still_session(
             "obs": np.r_[e.f_observable_b, e.g_observable_b],
         }
     if best:
-        out["best"] = {"err": still_best(case, seed)}
+        out["best"] = {"err": still_best(case, spec, rec)}
     return out
 
 
-def still_best(case: Case, seed: int) -> np.ndarray:
+def still_best(case: Case, spec: BlockSpec, rec: SimRecord) -> np.ndarray:
     """The error of the best estimate of a still case's record (:func:`pad_bound`'s filter: the
     steady still model with the true white noise) on what one pose observes, body axes (f_b, g_b):
     the vertical accelerometer and every gyro, the east one left out when gyrocompassing. Paired
     with the batch estimate of the same record it tells the draw's luck from the estimator's
-    cost."""
+    cost (``spec``, ``rec``: the case's block and its simulated record)."""
     from sinsbench.estimators.batch import MOTION_COL
 
-    spec, _, _ = _case_spec(case)
-    rec = simulate(spec, T_STILL, seed)
     rw = np.zeros(MOTION_COL + 1)
     rw[MOTION_COL] = 1.0  # still, steady
     _, best = pad_bound(spec, rec, rw)
