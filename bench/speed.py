@@ -26,7 +26,7 @@ import numpy as np
 
 from sinsbench.estimators.batch import estimate_batch
 from sinsbench.estimators.paper import estimate_paper
-from sinsbench.protocol.pdo import PdoAssembler, PdoLayout
+from sinsbench.protocol.pdo import PdoAssembler
 from sinsbench.protocol.samples import SampleBatch
 from sinsbench.protocol.uart_framing import IMU_FRAME, FrameParser, encode_imu
 from sinsbench.sim.physics import simulate
@@ -36,12 +36,6 @@ from .common import machine, table
 
 UART_FRAMES_PER_S = 921600 / 10 / IMU_FRAME  # 8N1: 10 bits a byte
 CAN_SAMPLES_PER_S = 1_000_000 / (4 * 111)  # four 8-byte standard frames a sample, no stuffing
-LAYOUT = [
-    PdoLayout.from_mapping(0x1A0, [0x20100120, 0x20100220], 0x2010),
-    PdoLayout.from_mapping(0x2A0, [0x20100320, 0x20100420], 0x2010),
-    PdoLayout.from_mapping(0x3A0, [0x20100520, 0x20100620], 0x2010),
-    PdoLayout.from_mapping(0x4A0, [0x20100710, 0x20100810, 0x20100920], 0x2010),
-]
 
 
 def _batch(n: int) -> SampleBatch:
@@ -104,7 +98,7 @@ def can_decode(n: int = 100_000, batch: int = 4000) -> dict[str, float]:
     link drains in a second) into arrays and through the TPDO assembler; its baseline, a plain
     numpy decode of the same batches (the same arrays, the link's ``frame_arrays``, then each four
     frames one record view: no order, sequence or length check). Samples/s of CPU each."""
-    from bench.can_fuzz import frames_of
+    from bench.can_fuzz import LAYOUT, frames_of
 
     ids, data = frames_of(_batch(n))
     frames = [(int(i), bytes(d)) for i, d in zip(ids, data, strict=True)]
