@@ -137,8 +137,6 @@ def run(args: argparse.Namespace, out: Console) -> int:
     import contextlib
     import json
     import shlex
-    import signal
-    import threading
 
     import can
 
@@ -186,7 +184,7 @@ def run(args: argparse.Namespace, out: Console) -> int:
             where = f"UART {address.port}"
         else:
             where = f"CANopen node 0x{address.node_id or 0:02X} on {bus.interface} {bus.channel}"
-        pace = "as fast as read" if speed is None else f"{speed:g}× real time"
+        pace = _pace_text(speed)
         pose = simulated_site(sc.spec.site, sc.spec.up_b)
         link_info: dict[str, Any] = {"kind": address.kind, "port": address.port}
         if bus is not None:
@@ -210,37 +208,46 @@ def run(args: argparse.Namespace, out: Console) -> int:
                 soft_wrap=True,
             )
             out.print(f"  {_program()} countdown " + shlex.join(options), soft_wrap=True, markup=False, highlight=False)
-        stop = threading.Event()
-        signal.signal(signal.SIGTERM, lambda *_: stop.set())
-        with contextlib.suppress(KeyboardInterrupt):
-            stop.wait(args.seconds)
+        _serve_until_stopped(args.seconds)
     return EXIT_OK
 
 
 def _run_slcan(args: argparse.Namespace, out: Console, sc: Any, seed: int, speed: float | None) -> int:
     """``--link canopen --slcan``: the block behind an slcan adapter on a pty; prints the
     python-can options that reach it (last line), serves until stopped."""
-    import contextlib
-    import signal
-    import threading
 
     from sinsbench.sim.harness import new_block
     from sinsbench.sim.slcan_adapter import serve_behind_slcan
 
     block = new_block(sc.spec, seed, "can")
     with serve_behind_slcan(block, speed, args.node_id) as adapter:
-        pace = "as fast as read" if speed is None else f"{speed:g}× real time"
+        pace = _pace_text(speed)
         out.print(
             f"SINS-R1 virtual block ({sc.name}, seed {seed}, {block.rate_hz} Hz, {pace}), CANopen node "
             f"0x{args.node_id:02X} behind an slcan adapter: connect with {adapter.options()}",
             soft_wrap=True,
         )
         print(adapter.options(), flush=True)
-        stop = threading.Event()
-        signal.signal(signal.SIGTERM, lambda *_: stop.set())
-        with contextlib.suppress(KeyboardInterrupt):
-            stop.wait(args.seconds)
+        _serve_until_stopped(args.seconds)
     return EXIT_OK
+
+
+def _pace_text(speed: float | None) -> str:
+    """The block's pace in words: ``as fast as read`` (unpaced) or ``2× real time``."""
+    return "as fast as read" if speed is None else f"{speed:g}× real time"
+
+
+def _serve_until_stopped(seconds: float | None) -> None:
+    """Serve (the block's threads run) until ``seconds`` s have passed (None: for ever), Ctrl-C or
+    SIGTERM."""
+    import contextlib
+    import signal
+    import threading
+
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    with contextlib.suppress(KeyboardInterrupt):
+        stop.wait(seconds)
 
 
 def _program() -> str:
