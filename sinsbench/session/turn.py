@@ -17,7 +17,14 @@ from sinsbench.core.alignment import Alignment
 from sinsbench.core.attitude import rotation_vector
 from sinsbench.core.motion import MotionMonitor, check_motion
 from sinsbench.core.pose_check import PoseError, check_gravity
-from sinsbench.estimators.dwells import MeasuredTurn, PlanConfig, PoseNotReachedError, commanded_ties, measure_turn
+from sinsbench.estimators.dwells import (
+    MeasuredTurn,
+    PlanConfig,
+    PoseNotReachedError,
+    Tie,
+    commanded_ties,
+    measure_turn,
+)
 from sinsbench.protocol.samples import SampleBatch
 from sinsbench.session.context import SessionContext
 from sinsbench.session.poses import TurnCheck, check_turn, integrate_turn, measurement_sigma_t, turn_text
@@ -160,15 +167,14 @@ class Turn:
     def _check(self, measured: np.ndarray, sig: np.ndarray, seconds: float, C_prev: np.ndarray) -> TurnCheck:
         """The measured turn against each turn the plan commands from ``C_prev``; the nearer in σ."""
         dwell, i = self.dwell, self.i
-        best: TurnCheck | None = None
-        for tie, cov in commanded_ties(self.plan, i, C_prev, PlanConfig().estimated_turn_tolerance_rad):
+
+        def check(tie: Tie, cov: np.ndarray) -> TurnCheck:
             planned = rotation_vector(tie.predict(C_prev) @ C_prev.T)
             across = sig if self.plan.mount_sigma_rad is None else np.hypot(sig, np.sqrt(np.diag(cov)))
-            c = check_turn(i, planned, dwell.turn_sigma_rad, measured, across, seconds)
-            if best is None or c.distance < best.distance:
-                best = c
-        assert best is not None
-        return best
+            return check_turn(i, planned, dwell.turn_sigma_rad, measured, across, seconds)
+
+        ties = commanded_ties(self.plan, i, C_prev, PlanConfig().estimated_turn_tolerance_rad)
+        return min((check(tie, cov) for tie, cov in ties), key=lambda c: c.distance)
 
     def _tell(self, turn: np.ndarray, C_prev: np.ndarray) -> None:
         """The next pose, on the view and as a ``turn`` phase and a ``next-pose`` event."""

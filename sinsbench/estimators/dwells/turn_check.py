@@ -88,11 +88,11 @@ def check_turn(sol: PlanSolution, k: int, plan: Plan, config: PlanConfig | None 
     biases the levelling cannot see do to them): reached when within :attr:`PlanConfig.pose_sigmas` σ."""
     cfg = config or PlanConfig()
     x, lay = sol.x, sol.layout
-    best: PoseCheck | None = None
     C_prev = rotation_matrix(-x[lay.psi(k - 1)]) @ sol.refs[k - 1]
     C_k = rotation_matrix(-x[lay.psi(k)]) @ sol.refs[k]
     measured = rotation_vector(C_k @ C_prev.T)
-    for tie, cov in commanded_ties(plan, k, sol.refs[k - 1], cfg.estimated_turn_tolerance_rad):
+
+    def check(tie: Tie, cov: NDArray[np.float64]) -> PoseCheck:
         _, J = _miss(sol.refs, tie, x, k, lay)
         miss = rotation_vector(C_k @ tie.predict(C_prev).T)  # exact: a heading known to 1° bends a linear miss
         S = J @ sol.P @ J.T + cov + _heading_second_order(tie, float(sol.P[lay.psi(k - 1), lay.psi(k - 1)][2, 2]))
@@ -102,8 +102,7 @@ def check_turn(sol: PlanSolution, k: int, plan: Plan, config: PlanConfig | None 
         th = float(np.linalg.norm(m))
         if th > math.pi / 2 and float(m @ planned) < 0:  # 184° said as 184°, not as −176°
             m = -m * (2 * math.pi - th) / th
-        check = PoseCheck(k, planned, m, miss, np.sqrt(np.diag(S)), d, d <= cfg.pose_sigmas)
-        if best is None or check.distance < best.distance:
-            best = check
-    assert best is not None
-    return best
+        return PoseCheck(k, planned, m, miss, np.sqrt(np.diag(S)), d, d <= cfg.pose_sigmas)
+
+    ties = commanded_ties(plan, k, sol.refs[k - 1], cfg.estimated_turn_tolerance_rad)
+    return min((check(tie, cov) for tie, cov in ties), key=lambda c: c.distance)
