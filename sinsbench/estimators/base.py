@@ -268,7 +268,10 @@ class EstimatorBase:
         self.stages: list[StageResult] = []
         self._stage_n = 0  # samples of the stage under way fed so far
         self._stage_last: NDArray[np.float64] | None = None  # its last sample fed, [dv, dth] raw
-        self._fed: list[tuple[Raw, Raw, Temps]] = []  # its pieces, where the estimator keeps none itself
+        # the stage under way, where the estimator keeps none of it itself: raw dv, dth (n, 3) and
+        # °C (n,), filled as it is fed; whether any piece carried temperatures
+        self._fed: tuple[Raw, Raw, NDArray[np.float64]] | None = None
+        self._fed_T = False
         self._start()
 
     def _start(self) -> None:
@@ -303,7 +306,7 @@ class EstimatorBase:
         """Coarse alignment on a still window compensated by :meth:`_compensated`, then
         :meth:`_aligned` (``temperature_c``: per sample, °C, NaN or None where not carried)."""
         alignment = self._coarse_align(*self._compensated(dv_raw, dth_raw))
-        self._stage_n, self._stage_last, self._fed = 0, None, []
+        self._stage_n, self._stage_last, self._fed = 0, None, None
         self._aligned(dv_raw, dth_raw, temperature_c)
         return alignment
 
@@ -346,26 +349,31 @@ class EstimatorBase:
         raise NotImplementedError
 
     # the stage under way, fed piece by piece: here for an estimator that fits a stage's window
-    # (run_stage, preview), which is handed the pieces kept as given (float64, 48 B a sample)
+    # (run_stage, preview), which is handed the stage so far (float64, 48 B a sample)
     def feed_stage(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> None:
         """The next samples of the stage under way, kept until it ends (extra ones ignored)."""
-        k = min(dv_raw.shape[0], self.stage_samples() - self._stage_n)
+        n = self.stage_samples()
+        a = self._stage_n
+        k = min(dv_raw.shape[0], n - a)
         if k <= 0:
             return
-        T = None if temperature_c is None else np.asarray(temperature_c, dtype=float)[:k].copy()
-        self._fed.append((np.array(dv_raw[:k], dtype=float), np.array(dth_raw[:k], dtype=float), T))
+        if a == 0 or self._fed is None:
+            self._fed, self._fed_T = (np.empty((n, 3)), np.empty((n, 3)), np.full(n, np.nan)), False
+        dv, dth, T = self._fed
+        dv[a : a + k], dth[a : a + k] = dv_raw[:k], dth_raw[:k]
+        if temperature_c is not None:
+            T[a : a + k] = np.asarray(temperature_c, dtype=float)[:k]
+            self._fed_T = True
         self._stage_n += k
 
     def _fed_window(self) -> tuple[Raw, Raw, Temps]:
-        """The pieces fed so far as one window (raw increments, m/s and rad; temperatures, °C)."""
-        if not self._fed:
+        """The stage fed so far as one window (raw increments, m/s and rad; temperatures, °C, NaN
+        where a piece carried none; None when none did)."""
+        m = self._stage_n
+        if self._fed is None or m == 0:
             return np.zeros((0, 3)), np.zeros((0, 3)), None
-        dv = np.concatenate([p[0] for p in self._fed])
-        dth = np.concatenate([p[1] for p in self._fed])
-        if all(p[2] is None for p in self._fed):
-            return dv, dth, None
-        T = np.concatenate([np.full(p[0].shape[0], np.nan) if p[2] is None else p[2] for p in self._fed])
-        return dv, dth, T
+        dv, dth, T = self._fed
+        return dv[:m], dth[:m], (T[:m] if self._fed_T else None)
 
     def preview_stage(self) -> StageResult | None:
         """The running estimate over the stage under way (:meth:`preview` on its pieces)."""
@@ -374,7 +382,7 @@ class EstimatorBase:
     def end_stage(self) -> StageResult:
         """Close the stage under way (:meth:`run_stage` on its pieces)."""
         window = self._fed_window()
-        self._stage_n, self._fed = 0, []
+        self._stage_n, self._fed = 0, None
         return self.run_stage(*window)
 
 
