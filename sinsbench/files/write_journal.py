@@ -2,10 +2,11 @@
 the host was about to write into that block (an :class:`Intent`, made durable before the first
 write) or what it last wrote and verified (a :class:`Verified`), so that the next command opening
 the block after a killed host, a power cut or a pulled cable knows what to put right. Written
-whole to a temporary file, fsync'd, renamed over the old one and the folder fsync'd: a reader
-finds the old record or the new one, never a part. The protocol is in docs/reliability.md
-("The write journal"); the folder is ``$SINSBENCH_JOURNAL_DIR``, else
-``$XDG_STATE_HOME/sinsbench/writes``, else ``~/.local/state/sinsbench/writes``.
+whole to a temporary file, fsync'd, renamed over the old one and the folder fsync'd (the folders
+a first write makes are fsync'd once, as they are made): a reader finds the old record or the new
+one, never a part. The protocol is in docs/reliability.md ("The write journal"); the folder is
+``$SINSBENCH_JOURNAL_DIR``, else ``$XDG_STATE_HOME/sinsbench/writes``, else
+``~/.local/state/sinsbench/writes``.
 """
 
 from __future__ import annotations
@@ -169,7 +170,7 @@ class WriteJournal:
 
     def _put(self, doc: dict[str, Any]) -> None:
         try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
+            _make_folders(self.path.parent)
             tmp = self.path.with_name(f"{self.path.name}.{os.getpid()}.tmp")
             with open(tmp, "w", encoding="utf-8") as fh:
                 fh.write(json.dumps(doc, indent=1) + "\n")
@@ -187,6 +188,17 @@ class WriteJournal:
 def _plain(d: dict[str, Any]) -> dict[str, Any]:
     """JSON-ready: enums as their values, tuples as lists."""
     return {k: (str(v) if isinstance(v, StrEnum) else list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+
+
+def _make_folders(folder: Path) -> None:
+    """``folder`` and any missing parents made, each new one and the folder above the topmost
+    fsync'd once, so that a power loss after the first write finds the folders it is in."""
+    missing = [f for f in (folder, *folder.parents) if not f.exists()]
+    if not missing:
+        return
+    folder.mkdir(parents=True, exist_ok=True)
+    for f in (*missing, missing[-1].parent):  # each new folder's entry lives in the one above it
+        _sync_dir(f)
 
 
 def _sync_dir(folder: Path) -> None:
