@@ -161,6 +161,8 @@ def _write_back(link, lab, power_on: int, folder: Path) -> WriteBack:
         view=SimpleNamespace(identity={"power_on_count": power_on}),
         lab=lab,
         record=SimpleNamespace(folder=folder),
+        identity=link.identity(),
+        journal_dir=None,  # the user's journal folder (the test's own, tests/conftest.py)
         phase=lambda *a, **k: None,
         event=lambda *a, **k: None,
     )

@@ -289,6 +289,7 @@ def _run(
     config: SessionConfig | None = None,
     turntable: Turntable | None = None,
     virtual: dict[str, Any] | None = None,
+    journal: Path | None = None,
 ) -> tuple[SessionResult, Session]:
     from dataclasses import asdict
 
@@ -343,7 +344,7 @@ def _run(
 
     session = Session(
         link, profile, site, config, record, on_event=emit if args.json else None, link_info=info,
-        history_check=history.check if history is not None else None, turntable=turntable,
+        history_check=history.check if history is not None else None, turntable=turntable, journal_dir=journal,
     )
     if history is not None and serial != "block":  # the live view shows this block's trend beside the estimate
         session.view.history_predicted = history.predicted(serial)
@@ -454,7 +455,9 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
     sc = load_scenario(args.scenario)
     config = _config(args)  # checked before the virtual block and its link are started
     _check_record(args)
-    _virtual_journal()
+    from sinsbench.files.write_journal import journal_dir
+
+    journal = journal_dir(virtual=True)  # a demo's block has a real one's identity: never a real block's journal
     seed = sc.seed if args.seed is None else args.seed
     profile = profile_from_args(args)  # the block's and the host's (default: the shipped SINS-R1)
     speed = 1.0 if args.realtime else None
@@ -507,6 +510,7 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
             config,
             table,
             virtual={"scenario": sc.name, "seed": seed},
+            journal=journal,
         )
         # the truth to compare, referred to the end of the countdown (bias wander and warm-up included)
         # and in the launch pose (a plan's last dwell)
@@ -532,13 +536,3 @@ def run_demo(args: argparse.Namespace, out: Console) -> int:
             soft_wrap=True,
         )
     return _finish(args, out, result)
-
-
-def _virtual_journal() -> None:
-    """This process writes into a virtual block: its write journal is the virtual blocks' folder
-    (:func:`~sinsbench.files.write_journal.journal_dir`), never a real block's of the same identity."""
-    import os
-
-    from sinsbench.files.write_journal import JOURNAL_DIR_ENV, journal_dir
-
-    os.environ[JOURNAL_DIR_ENV] = str(journal_dir(virtual=True))

@@ -97,13 +97,14 @@ Record = Intent | Verified | Unreadable
 
 def journal_dir(virtual: bool = False) -> Path:
     """The folder of the journal files (module doc); ``virtual``: the virtual blocks' folder beside
-    it (a demo's block has a real block's identity, serial 1: its writes never meet a real one's)."""
+    it, ``virtual`` inside ``$SINSBENCH_JOURNAL_DIR`` or ``virtual-writes`` beside ``writes`` (a
+    demo's block has a real block's identity, serial 1: its writes never meet a real one's). A
+    command hands the folder it chose down to where the journal is opened; nothing here is set."""
     env = os.environ.get(JOURNAL_DIR_ENV)
+    if env:
+        return Path(env) / "virtual" if virtual else Path(env)
     state = os.environ.get("XDG_STATE_HOME") or str(Path.home() / ".local" / "state")
-    base = Path(env) if env else Path(state) / "sinsbench" / "writes"
-    if not virtual or base.name in ("virtual", "virtual-writes"):  # already the virtual blocks' own
-        return base
-    return base / "virtual" if env else base.parent / "virtual-writes"
+    return Path(state) / "sinsbench" / ("virtual-writes" if virtual else "writes")
 
 
 def any_pending(folder: Path | None = None) -> bool:

@@ -9,6 +9,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from sinsbench.core.coefficients import CoefficientSet
@@ -38,6 +39,8 @@ class SessionContext:
         windows: the stream windows the estimate used.
         link_info, identity: where the link reaches the block and who it is (the record's meta).
         signal: the name of the signal that ended the session (``SIGTERM``, ...), or None.
+        journal_dir: the folder of the write journal the write-back keeps (None: the user's,
+            :func:`~sinsbench.files.write_journal.journal_dir`; a demo's block: the virtual blocks').
     """
 
     link: BlockLink
@@ -55,6 +58,7 @@ class SessionContext:
     link_info: dict[str, Any] = field(default_factory=dict)
     identity: BlockIdentity | None = None
     signal: str | None = None
+    journal_dir: Path | None = None
 
     @property
     def view(self) -> LiveView:

@@ -58,6 +58,8 @@ from sinsbench.session.writeback import ScaleWrite, WriteOutcome
 from sinsbench.turntable import Turntable
 
 if TYPE_CHECKING:
+    from pathlib import Path
+
     from sinsbench.core.plan import Plan
 
 __all__ = ["DEAD_LINK_S", "ConfirmState", "LiveView", "Session", "SessionAborted", "SessionConfig"]
@@ -83,6 +85,8 @@ class Session:
         turntable: what turns the block between the poses of ``config.plan``
             (:class:`sinsbench.turntable.Turntable`); None: the operator turns it, told by the
             console, and the session waits for the turn and the stillness after it.
+        journal_dir: the folder of the block's write journal (None: the user's; a demo: the
+            virtual blocks', :func:`sinsbench.files.write_journal.journal_dir`).
     """
 
     def __init__(
@@ -97,6 +101,7 @@ class Session:
         link_info: dict[str, Any] | None = None,
         history_check: Callable[[dict[str, Any], Estimate, Review], Review] | None = None,
         turntable: Turntable | None = None,
+        journal_dir: Path | None = None,
     ) -> None:
         self.link = link
         self.profile = profile
@@ -112,6 +117,7 @@ class Session:
             self.config.run_to_end,
         )
         self.ctx = SessionContext(link, profile, site, self.config, record, self.stream, on_event, self._abort)
+        self.ctx.journal_dir = journal_dir
         # the steps, each a class of its own with one job
         self.noise_gate = NoiseGate(self.ctx)
         self.settle = Settle(self.ctx)

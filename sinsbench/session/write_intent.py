@@ -6,6 +6,7 @@ intent made durable before the first write (:func:`announce`), and its verified 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 from sinsbench.core.coefficients import CoefficientSet
 from sinsbench.errors import FileError, RestartedError
@@ -13,10 +14,11 @@ from sinsbench.files.write_journal import Intent, Record, Verified, WriteJournal
 from sinsbench.session.write_outcome import HeldSet, WriteOutcome, cause_of
 
 
-def block_journal(link) -> WriteJournal:
-    """The write journal of the block on ``link`` (by its 0x1018 vendor, product and serial)."""
+def block_journal(link, folder: Path | None = None) -> WriteJournal:
+    """The write journal of the block on ``link`` (by its 0x1018 vendor, product and serial), in
+    ``folder`` (default :func:`~sinsbench.files.write_journal.journal_dir`)."""
     ident = link.identity()
-    return WriteJournal.for_block(ident.vendor_id, ident.product_code, ident.serial)
+    return WriteJournal.for_block(ident.vendor_id, ident.product_code, ident.serial, folder)
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import StrEnum
+from pathlib import Path
 
 import numpy as np
 
@@ -185,8 +186,11 @@ def _pending(c: _Check, intent: Intent, strict: bool) -> Repair:
     return c.reload(f"{what}; the block's stored bank holds {which} but RAM or 0x2300 does not match it", kind)
 
 
-def check_block(link, journal: WriteJournal | None = None, *, strict: bool = False) -> Repair:
-    """Find and put right what an interrupted write left in the block on ``link`` (module doc).
+def check_block(
+    link, journal: WriteJournal | None = None, *, strict: bool = False, folder: Path | None = None
+) -> Repair:
+    """Find and put right what an interrupted write left in the block on ``link`` (module doc);
+    ``journal``: the block's (default: its file in ``folder``, else in the user's journal folder).
     ``strict`` (a countdown): a RAM set that is neither the stored one nor the tool's last verified
     one is reloaded from the stored bank too; otherwise it is only said. Never raises for a block
     that cannot be put right: the outcome is ``FAILED`` and says why (the journal keeps the intent).
@@ -195,7 +199,7 @@ def check_block(link, journal: WriteJournal | None = None, *, strict: bool = Fal
     rec = None
     try:
         ident = link.identity()
-        journal = journal or WriteJournal.for_block(ident.vendor_id, ident.product_code, ident.serial)
+        journal = journal or WriteJournal.for_block(ident.vendor_id, ident.product_code, ident.serial, folder)
         rec = journal.read()
         c = _Check(link, journal, ident)
         if isinstance(rec, Intent):

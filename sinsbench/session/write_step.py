@@ -14,6 +14,7 @@ from sinsbench.core.coefficients import CoefficientSet, Corrections
 from sinsbench.core.units import DEG_PER_H, MG
 from sinsbench.estimators.base import Estimate
 from sinsbench.estimators.dwells import PlanEstimate
+from sinsbench.files.write_journal import WriteJournal
 from sinsbench.session.context import SessionContext
 from sinsbench.session.outcomes import SessionAborted
 from sinsbench.session.review import Review
@@ -74,6 +75,7 @@ class WriteBack:
         now = self.restarted()
         if now is not None:
             raise NothingWritten(STALE.format(start, now) + "; nothing was written, run the session again")
+        journal = self._journal()
         try:
             if cfg.fold:
                 link.stop_stream()
@@ -81,17 +83,19 @@ class WriteBack:
                 base = estimate.lab_update if isinstance(estimate, PlanEstimate) and scale else None
                 outcome = fold_corrections(
                     link, ctx.lab, verdict.to_write, folder / "coefficients-backup.toml", previous, start,
-                    base=base,
+                    base=base, journal=journal,
                 )
             elif scale is not None:  # 0x2100 is pre-operational only (ICD §2): the stream stops
                 link.stop_stream()
-                outcome = write_corrections(link, verdict.to_write, stamp, previous, start, scale=scale)
+                outcome = write_corrections(
+                    link, verdict.to_write, stamp, previous, start, scale=scale, journal=journal
+                )
                 self._restream()
             else:
-                outcome = write_corrections(link, verdict.to_write, stamp, previous, start)
+                outcome = write_corrections(link, verdict.to_write, stamp, previous, start, journal=journal)
         except BaseException:  # a second Ctrl-C while the first was being undone: try once more
             if cfg.fold:  # RAM may be part folded: the journal's intent reloads the stored set, apply 0
-                outcome = replace(_repaired(link, ctx.lab), interrupted=True)
+                outcome = replace(_repaired(link, journal, ctx.lab), interrupted=True)
             else:
                 outcome = put_back_corrections(link, previous, start, first="interrupted while writing", scale=scale)
                 outcome = replace(outcome, interrupted=True)
@@ -113,6 +117,12 @@ class WriteBack:
         )
         return outcome
 
+    def _journal(self) -> WriteJournal:
+        """The write journal of the block identified, in the session's journal folder."""
+        ident = self.ctx.identity
+        assert ident is not None  # the identify step came first
+        return WriteJournal.for_block(ident.vendor_id, ident.product_code, ident.serial, self.ctx.journal_dir)
+
     def _restream(self) -> None:
         """The stream back on after a write-back that stopped it for 0x2100 (the block is left
         streaming, as after any session); a failure is said, the write-back's outcome stands."""
@@ -125,12 +135,12 @@ class WriteBack:
 FIRST = "interrupted while folding"
 
 
-def _repaired(link, lab: CoefficientSet | None = None) -> WriteOutcome:
-    """After an interrupted fold: the block put right by its write journal (:func:`check_block`:
+def _repaired(link, journal: WriteJournal, lab: CoefficientSet | None = None) -> WriteOutcome:
+    """After an interrupted fold: the block put right by its write ``journal`` (:func:`check_block`:
     the pending intent reloads the stored set with apply = 0), never the previous 0x2300 on top of
     a RAM set that may be part folded; what it then holds."""
     try:
-        repair = check_block(link)
+        repair = check_block(link, journal)
     except FAILURES as exc:
         repair = Repair(action=RepairAction.FAILED, message=f"the block could not be checked ({exc})")
     message = f"{FIRST}; {repair.message or 'the write journal holds no pending write'}"
