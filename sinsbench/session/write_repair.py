@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sinsbench.core.coefficients import Corrections
+from sinsbench.core.coefficients import CoefficientSet, Corrections
 from sinsbench.errors import LinkError, VerifyError
 from sinsbench.files.write_journal import Intent, Unreadable, Verified, WriteJournal, WriteKind
 from sinsbench.session.writeback import (
@@ -26,7 +26,6 @@ from sinsbench.session.writeback import (
     HeldSet,
     put_back_corrections,
     read_2300,
-    read_scale,
 )
 
 
@@ -71,7 +70,8 @@ class _Check:
 
     def __init__(self, link, journal: WriteJournal, ident) -> None:
         self.link, self.journal, self.ident = link, journal, ident
-        self.ram_crc = link.read_coefficients().as_float32().crc32()
+        self.ram = link.read_coefficients().as_float32()
+        self.ram_crc = self.ram.crc32()
         self.c2300 = read_2300(link)
         self.stored = int(self.ident.coefficient_crc)
         self.power_on = int(self.ident.power_on_count)
@@ -96,11 +96,13 @@ class _Check:
         if int(self.link.read(*o.apply)) != 0:
             raise VerifyError("0x2300 sub 8 does not read back 0")
         self.link.restore()
-        ram = self.link.read_coefficients().as_float32().crc32()
+        ram = self.link.read_coefficients().as_float32()
         stored = int(self.link.read(*o.crc))
-        if ram != stored:
-            raise VerifyError(f"after 0x1011 the RAM set ({_crc(ram)}) is still not the stored set ({_crc(stored)})")
-        self.stored, self.ram_crc = stored, ram
+        if ram.crc32() != stored:
+            raise VerifyError(
+                f"after 0x1011 the RAM set ({_crc(ram.crc32())}) is still not the stored set ({_crc(stored)})"
+            )
+        self.stored, self.ram, self.ram_crc = stored, ram, ram.crc32()
         self.journal.clear()
         return Repair(
             action=RepairAction.RELOADED,
@@ -134,6 +136,21 @@ def _settled(
     return Repair(action=action, kind=kind, message=message)
 
 
+def _holds_new_ram(ram: CoefficientSet, intent: Intent) -> bool:
+    """Whether the RAM set read (REAL32) is the whole one a 0x2300 or S± write leaves: every entry
+    as before the write (its CRC-32, ``intent.ram_crc``) but, for the S±, 0x2100 subs 1–6, which
+    are the new ones."""
+    if intent.kind == WriteKind.CORRECTIONS:
+        return ram.crc32() == intent.ram_crc
+    if intent.new_scale is None or intent.old_scale is None:
+        return False
+    accel = ram.accel_od()
+    if accel[:6] != list(intent.new_scale):
+        return False
+    before = CoefficientSet.from_od([*intent.old_scale, *accel[6:]], ram.gyro_od())
+    return before.as_float32().crc32() == intent.ram_crc
+
+
 def _pending(c: _Check, intent: Intent, strict: bool) -> Repair:
     """A write announced and never verified: put it right."""
     what = f"an interrupted {intent.kind} write was found in the write journal ({c.journal.path})"
@@ -152,8 +169,7 @@ def _pending(c: _Check, intent: Intent, strict: bool) -> Repair:
             )
         return c.reload(f"{what}; the block restarted since and does not hold its stored set alone", kind)
     if kind in (WriteKind.CORRECTIONS, WriteKind.SCALE):
-        new_scale_there = kind == WriteKind.CORRECTIONS or read_scale(c.link) == intent.new_scale
-        if c.c2300 == intent.new_2300 and new_scale_there:
+        if c.c2300 == intent.new_2300 and _holds_new_ram(c.ram, intent):
             done = (
                 f"{what}; the block holds the whole new set"
                 + (" (S± and 0x2300)" if kind == WriteKind.SCALE else " (0x2300)")
