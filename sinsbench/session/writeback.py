@@ -322,10 +322,7 @@ def _recover_2300(
         why = f"{first}; the block holds the previous {s_and}0x2300 values, read back and verified"
         return _held(HeldSet.OLD, message=why, holds=_with_scale(_holds(held), held_s))
     try:
-        if scale is None:
-            w.put(old, HeldSet.OLD)
-        else:
-            _set_with_scale(w, scale.old, old, HeldSet.OLD, "previous", put_s=held_s != scale.old)
+        _set_with_scale(w, old_s, old, HeldSet.OLD, "previous", put_s=held_s != old_s)
         what = "0x2300" if scale is None else "S± (0x2100 subs 1–6) and 0x2300"
         why = f"{first}; the previous {what} values were put back and verified"
         return _held(HeldSet.OLD, message=why, holds=_with_scale(_holds(old), old_s))
@@ -418,11 +415,21 @@ def _scale_outcome(link, out: WriteOutcome, scale: ScaleWrite) -> WriteOutcome:
 
 
 def _set_with_scale(
-    w: _Writer, s: tuple[float, ...], values: list[float | int], target: HeldSet, which: str, *, put_s: bool = True
+    w: _Writer,
+    s: tuple[float, ...] | None,
+    values: list[float | int],
+    target: HeldSet,
+    which: str,
+    *,
+    put_s: bool = True,
 ) -> None:
     """apply = 0 (read back), 0x2100's ``S±`` ``s`` (read back; skipped with ``put_s`` False), the
     0x2300 ``values`` (read back, their apply flag last), then the ``S±`` read back once more.
-    ``which`` names ``s`` in an error ("new", "previous")."""
+    ``which`` names ``s`` in an error ("new", "previous"). ``s`` None: 0x2300 alone, in its safe order
+    (:meth:`_Writer.put`)."""
+    if s is None:
+        w.put(values, target)
+        return
     w.clear_apply()
     if put_s:
         _put_scale(w, s)
@@ -433,53 +440,39 @@ def _set_with_scale(
         raise VerifyError(f"0x2100 subs 1–6 read back {_fmt_scale(back)} after 0x2300, not the {which} S±")
 
 
-def _write_with_scale(
+_WRITTEN = "corrections written and verified in 0x2300 (apply = 0 first, values read back, then sub 8 = 1)"
+_WRITTEN_WITH_SCALE = (
+    "S± written to 0x2100 subs 1–6 and corrections to 0x2300, all verified (apply = 0 first, the S± read back, "
+    "the corrections read back, then sub 8 = 1); the S± are not stored: a power-up brings back the lab's"
+)
+
+
+def _write(
     link,
     w: _Writer,
     new: list[float | int],
     old: list[float | int],
-    scale: ScaleWrite,
     wait_s: float,
+    scale: ScaleWrite | None = None,
 ) -> WriteOutcome:
-    """apply = 0, the ``S±``, 0x2300, read back (docs/reliability.md); on any failure the previous
-    ``S±`` and 0x2300."""
+    """0x2300 in the safe order, with ``scale`` the ``S±`` first (docs/reliability.md); on any
+    failure the previous set (the previous ``S±`` and 0x2300) back."""
     try:
         w.check()
-        _set_with_scale(w, scale.new, new, HeldSet.NEW, "new")
+        _set_with_scale(w, None if scale is None else scale.new, new, HeldSet.NEW, "new")
         return _held(
             HeldSet.NEW,
-            message="S± written to 0x2100 subs 1–6 and corrections to 0x2300, all verified (apply = 0 first, the "
-            "S± read back, the corrections read back, then sub 8 = 1); the S± are not stored: a power-up brings "
-            "back the lab's",
-            holds=_with_scale(_holds(new), list(scale.new)),
+            message=_WRITTEN if scale is None else _WRITTEN_WITH_SCALE,
+            holds=_with_scale(_holds(new), None if scale is None else scale.new),
         )
     except RestartedError as r:
-        out = _scale_outcome(link, _after_restart(link, w, r.now, "the write-back stopped", new), scale)
-        return replace(out, cause=WriteCause.RESTARTED)
+        out = _after_restart(link, w, r.now, "the write-back stopped", new)
+        return replace(out if scale is None else _scale_outcome(link, out, scale), cause=WriteCause.RESTARTED)
     except FAILURES as exc:
         out = _recover_2300(link, w, new, old, f"the write-back failed ({exc})", wait_s, scale)
         return replace(out, cause=cause_of(exc))
     except KeyboardInterrupt:  # Ctrl-C or a signal (the session raises it): the previous set back first
         out = _recover_2300(link, w, None, old, "interrupted while writing", wait_s, scale)
-        return replace(out, interrupted=True, cause=WriteCause.INTERRUPTED)
-
-
-def _write_2300(link, w: _Writer, new: list[float | int], old: list[float | int], wait_s: float) -> WriteOutcome:
-    """0x2300 in the safe order; on any failure the previous set back."""
-    try:
-        w.check()
-        w.put(new, HeldSet.NEW)
-        return _held(
-            HeldSet.NEW,
-            message="corrections written and verified in 0x2300 (apply = 0 first, values read back, then sub 8 = 1)",
-            holds=_holds(new),
-        )
-    except RestartedError as r:
-        return replace(_after_restart(link, w, r.now, "the write-back stopped", new), cause=WriteCause.RESTARTED)
-    except FAILURES as exc:
-        return replace(_recover_2300(link, w, new, old, f"the write-back failed ({exc})", wait_s), cause=cause_of(exc))
-    except KeyboardInterrupt:  # Ctrl-C or a signal (the session raises it): the previous set back first
-        out = _recover_2300(link, w, None, old, "interrupted while writing", wait_s)
         return replace(out, interrupted=True, cause=WriteCause.INTERRUPTED)
 
 
@@ -521,11 +514,9 @@ def write_corrections(
         )
     except FAILURES as exc:
         return not_started(exc, "the write-back")
-    w = _Writer(link, power_on, old)
-    if scale is None:
-        return entry.finish(_write_2300(link, w, new, old, wait_s), entry.intent.ram_crc, new)
-    out = _write_with_scale(link, w, new, old, scale, wait_s)
-    return entry.finish(out, _with_new_scale(entry.ram, scale.new).as_float32().crc32(), new)
+    out = _write(link, _Writer(link, power_on, old), new, old, wait_s, scale)
+    ram_crc = entry.intent.ram_crc if scale is None else _with_new_scale(entry.ram, scale.new).as_float32().crc32()
+    return entry.finish(out, ram_crc, new)
 
 
 def put_back_corrections(
@@ -542,10 +533,8 @@ def put_back_corrections(
     old = _corr_values(*previous)
     w = _Writer(link, power_on, old)
     w.maybe = {HeldSet.OLD, HeldSet.NONE, HeldSet.NEW}  # called when it is not known how far a write got
-    if scale is not None:
-        w.scale_touched = True
-        return _recover_2300(link, w, None, old, first, wait_s, scale)
-    return _recover_2300(link, w, None, old, first, wait_s)
+    w.scale_touched = scale is not None
+    return _recover_2300(link, w, None, old, first, wait_s, scale)
 
 
 def _same_power_up(link, power_on: int) -> None:
