@@ -44,6 +44,7 @@ if TYPE_CHECKING:
     from sinsbench.core.site import Site
     from sinsbench.files.device_profile import DeviceProfile
     from sinsbench.link import BlockLink, LinkAddress
+    from sinsbench.session.write_repair import RamSet, Repair
 
 __all__ = ["ERROR_EXITS", "STATUS_EXIT", "error_exit"]
 
@@ -531,13 +532,32 @@ def link_address(args: argparse.Namespace, profile: DeviceProfile) -> tuple[Link
     return address, bus
 
 
+@dataclass(frozen=True)
+class OpenedBlock:
+    """A block just opened and checked (:func:`open_block`): the link, its description for the
+    record, and the RAM set the write journal's check read (after any repair; None: not read),
+    which a countdown's identify takes instead of reading it again."""
+
+    link: BlockLink
+    info: dict[str, Any]
+    ram: RamSet | None
+
+
 def open_link(
     args: argparse.Namespace, profile: DeviceProfile, budget: bool = False
 ) -> tuple[BlockLink, dict[str, Any]]:
-    """Open the link the options name; (link, description for the record). With ``budget``, a
-    CAN bus that cannot carry the block's stream is refused once the link is open, before
-    anything else is done (:class:`~sinsbench.protocol.bus_budget.BusBudgetError`, exit 2, with
-    the figure: :func:`stream_budget`)."""
+    """Open the link the options name and check the block (:func:`open_block`); (link, description
+    for the record)."""
+    opened = open_block(args, profile, budget)
+    return opened.link, opened.info
+
+
+def open_block(args: argparse.Namespace, profile: DeviceProfile, budget: bool = False) -> OpenedBlock:
+    """Open the link the options name, and before anything else find and put right an interrupted
+    write (:func:`check_writes`). With ``budget``, a CAN bus that cannot carry the block's stream
+    is refused once the link is open, before anything else is done
+    (:class:`~sinsbench.protocol.bus_budget.BusBudgetError`, exit 2, with the figure:
+    :func:`stream_budget`)."""
     address, bus = link_address(args, profile)
     driver_kw: dict[str, Any] = {}
     if bus is not None:  # python-can opens the bus the options and its configuration name
@@ -559,13 +579,13 @@ def open_link(
             link.close()
             raise
     try:
-        repair = check_writes(link, strict=vars(args).get("command") == "countdown")
+        repair = _repair(link, strict=vars(args).get("command") == "countdown")
     except BaseException:
         link.close()
         raise
-    if repair is not None:
-        info["write_repair"] = repair
-    return link, info
+    if repair.said:
+        info["write_repair"] = _said(repair)
+    return OpenedBlock(link, info, repair.ram)
 
 
 def check_writes(link: BlockLink, strict: bool = False) -> dict[str, str] | None:
@@ -575,6 +595,16 @@ def check_writes(link: BlockLink, strict: bool = False) -> dict[str, str] | None
     None. A block a countdown needs put right that cannot be is refused (:class:`VerifyError`, exit 9),
     and so is one whose check the link did not let finish while a write is pending in the journal
     (:class:`LinkError`, exit 4; with none pending the countdown goes on and meets the link its own way)."""
+    repair = _repair(link, strict)
+    return _said(repair) if repair.said else None
+
+
+def _said(repair: Repair) -> dict[str, str]:
+    return {"action": str(repair.action), "message": repair.message}
+
+
+def _repair(link: BlockLink, strict: bool) -> Repair:
+    """:func:`check_writes`, its whole outcome."""
     from rich.console import Console
 
     from sinsbench.files.write_journal import any_pending
@@ -582,14 +612,14 @@ def check_writes(link: BlockLink, strict: bool = False) -> dict[str, str] | None
 
     repair = check_block(link, strict=strict)
     if not repair.said:
-        return None
+        return repair
     Console(stderr=True, soft_wrap=True).print(f"write journal: {repair.message}", markup=False, highlight=False)
     if strict and repair.action == RepairAction.FAILED:
         raise VerifyError(f"{repair.message}; the countdown does not start on a block it cannot put right")
     if strict and repair.action == RepairAction.UNCHECKED and any_pending():
         # the block could not say who it is, and some block's write is still pending: it may be this one's
         raise LinkError(f"{repair.message}; the countdown does not start on a block whose writes it could not check")
-    return {"action": str(repair.action), "message": repair.message}
+    return repair
 
 
 def profile_from_args(args: argparse.Namespace) -> DeviceProfile:

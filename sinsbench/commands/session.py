@@ -26,7 +26,7 @@ from sinsbench.commands.common import (
     integer,
     make_link,
     number,
-    open_link,
+    open_block,
     profile_from_args,
     resolve_can_bus,
     site_from_args,
@@ -46,6 +46,7 @@ if TYPE_CHECKING:
     from sinsbench.link import BlockLink
     from sinsbench.session.result import SessionResult
     from sinsbench.session.runner import Session, SessionConfig
+    from sinsbench.session.write_repair import RamSet
     from sinsbench.sim.harness import Transport
     from sinsbench.turntable import Turntable
 
@@ -290,6 +291,7 @@ def _run(
     turntable: Turntable | None = None,
     virtual: dict[str, Any] | None = None,
     journal: Path | None = None,
+    ram: RamSet | None = None,
 ) -> tuple[SessionResult, Session]:
     from dataclasses import asdict
 
@@ -345,6 +347,7 @@ def _run(
     session = Session(
         link, profile, site, config, record, on_event=emit if args.json else None, link_info=info,
         history_check=history.check if history is not None else None, turntable=turntable, journal_dir=journal,
+        opened_ram=ram,
     )
     if history is not None and serial != "block":  # the live view shows this block's trend beside the estimate
         session.view.history_predicted = history.predicted(serial)
@@ -435,11 +438,11 @@ def run_countdown(args: argparse.Namespace, out: Console) -> int:
     site = site_from_args(args)
     config = _config(args)  # every option and file checked (an impossible session refused) before the link opens
     _check_record(args)
-    link, info = open_link(args, profile, budget=True)  # a bus that cannot carry the stream: refused, exit 2
+    opened = open_block(args, profile, budget=True)  # a bus that cannot carry the stream: refused, exit 2
     try:
-        result, _ = _run(args, out, link, info, profile, site, config=config)
+        result, _ = _run(args, out, opened.link, opened.info, profile, site, config=config, ram=opened.ram)
     finally:
-        link.close()
+        opened.link.close()
     return _finish(args, out, result)
 
 

@@ -10,7 +10,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sinsbench.core.coefficients import CoefficientSet
 from sinsbench.core.site import Site
@@ -21,6 +21,9 @@ from sinsbench.session.records import RecordWriter
 from sinsbench.session.result import Windows
 from sinsbench.session.stream import StreamReader
 from sinsbench.session.view import LiveView
+
+if TYPE_CHECKING:
+    from sinsbench.session.write_repair import RamSet
 
 __all__ = ["SessionContext"]
 
@@ -41,6 +44,8 @@ class SessionContext:
         signal: the name of the signal that ended the session (``SIGTERM``, ...), or None.
         journal_dir: the folder of the write journal the write-back keeps (None: the user's,
             :func:`~sinsbench.files.write_journal.journal_dir`; a demo's block: the virtual blocks').
+        opened_ram: the block's RAM set as the command's opening read it (the write journal's
+            check, :func:`~sinsbench.session.write_repair.check_block`); None: identify reads it.
     """
 
     link: BlockLink
@@ -59,6 +64,7 @@ class SessionContext:
     identity: BlockIdentity | None = None
     signal: str | None = None
     journal_dir: Path | None = None
+    opened_ram: RamSet | None = None
 
     @property
     def view(self) -> LiveView:

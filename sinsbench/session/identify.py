@@ -8,7 +8,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 from sinsbench import __version__
-from sinsbench.core.coefficients import Corrections
+from sinsbench.core.coefficients import CoefficientSet, Corrections
 from sinsbench.link import BlockIdentity
 from sinsbench.session.context import SessionContext
 from sinsbench.session.identity import check_identity, check_mapping, probe_layout, read_identity
@@ -45,7 +45,7 @@ def identify(ctx: SessionContext, link_info: dict[str, Any]) -> Identified:
     view.rate_hz = float(ident.rate_hz)
     view.wander_spec = p.noise.wander.text()
     ctx.dt = ctx.stream.dt = 1.0 / ident.rate_hz
-    lab = ctx.lab = ctx.stream.lab = link.read_coefficients()
+    lab = ctx.lab = ctx.stream.lab = _ram_set(ctx, ident)
     if lab.crc32() != ident.coefficient_crc:
         ctx.event(
             "warning",
@@ -61,6 +61,15 @@ def identify(ctx: SessionContext, link_info: dict[str, Any]) -> Identified:
         ctx.record.coefficients("before", lab, *previous)
     ctx.event("identity", **asdict(ident))
     return Identified(ident, previous)
+
+
+def _ram_set(ctx: SessionContext, ident: BlockIdentity) -> CoefficientSet:
+    """The block's RAM set: as the command's opening read it (``ctx.opened_ram``) when that was in
+    this power-up, else read now (a block that restarted since reloaded its RAM from the stored bank)."""
+    opened = ctx.opened_ram
+    if opened is not None and opened.power_on == int(ident.power_on_count):
+        return opened.coefficients
+    return ctx.link.read_coefficients()
 
 
 def write_meta(ctx: SessionContext) -> None:

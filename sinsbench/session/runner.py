@@ -61,6 +61,7 @@ if TYPE_CHECKING:
     from pathlib import Path
 
     from sinsbench.core.plan import Plan
+    from sinsbench.session.write_repair import RamSet
 
 __all__ = ["DEAD_LINK_S", "ConfirmState", "LiveView", "Session", "SessionAborted", "SessionConfig"]
 
@@ -87,6 +88,8 @@ class Session:
             console, and the session waits for the turn and the stillness after it.
         journal_dir: the folder of the block's write journal (None: the user's; a demo: the
             virtual blocks', :func:`sinsbench.files.write_journal.journal_dir`).
+        opened_ram: the block's RAM set as the command's opening read it (the write journal's
+            check), taken by identify in the same power-up instead of reading it again.
     """
 
     def __init__(
@@ -102,6 +105,7 @@ class Session:
         history_check: Callable[[dict[str, Any], Estimate, Review], Review] | None = None,
         turntable: Turntable | None = None,
         journal_dir: Path | None = None,
+        opened_ram: RamSet | None = None,
     ) -> None:
         self.link = link
         self.profile = profile
@@ -117,7 +121,7 @@ class Session:
             self.config.run_to_end,
         )
         self.ctx = SessionContext(link, profile, site, self.config, record, self.stream, on_event, self._abort)
-        self.ctx.journal_dir = journal_dir
+        self.ctx.journal_dir, self.ctx.opened_ram = journal_dir, opened_ram
         # the steps, each a class of its own with one job
         self.noise_gate = NoiseGate(self.ctx)
         self.settle = Settle(self.ctx)

@@ -2,15 +2,16 @@
 (:mod:`sinsbench.files.write_journal`) is read, and a write that never reached its verified end
 (the host killed, the power cut, the cable pulled) is found and put right — rolled forward when
 the block reads back the whole new set, the previous 0x2300 put back, or the stored set reloaded
-into RAM (0x1011) with 0x2300 not applied — and said (:class:`Repair`). A RAM set that is neither
-the stored one nor the one the tool last wrote and verified is said too, and reloaded from the
-stored bank when the command is a countdown (``strict``). The protocol is in docs/reliability.md
-("Every write whole or repaired").
+into RAM (0x1011) with 0x2300 not applied — and said (:class:`Repair`, with the RAM set the check
+read, :class:`RamSet`, which a countdown's identify takes instead of reading it again). A RAM set
+that is neither the stored one nor the one the tool last wrote and verified is said too, and
+reloaded from the stored bank when the command is a countdown (``strict``). The protocol is in
+docs/reliability.md ("Every write whole or repaired").
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import StrEnum
 from pathlib import Path
 
@@ -42,13 +43,23 @@ class RepairAction(StrEnum):
     FAILED = "failed"  # the block could not be put right; the journal keeps the intent
 
 
+@dataclass(frozen=True)
+class RamSet:
+    """The block's RAM set (0x2100, 0x2200, REAL32) read whole in the power-up ``power_on`` (0x2400 sub 4)."""
+
+    coefficients: CoefficientSet
+    power_on: int
+
+
 @dataclass(frozen=True, kw_only=True)
 class Repair:
-    """The check's outcome: ``message`` is for the operator (empty when ``CLEAN``)."""
+    """The check's outcome: ``message`` is for the operator (empty when ``CLEAN``); ``ram``: the
+    RAM set as the check left it (read whole; after a reload, read back), None when it was not read."""
 
     action: RepairAction
     message: str = ""
     kind: WriteKind | None = None
+    ram: RamSet | None = None
 
     @property
     def said(self) -> bool:
@@ -202,6 +213,24 @@ def _pending(c: _Check, intent: Intent, strict: bool) -> Repair:
     return c.reload(f"{what}; the block's stored bank holds {which} but RAM or 0x2300 does not match it", kind)
 
 
+def _checked(c: _Check, rec: Intent | Verified | Unreadable | None, strict: bool) -> Repair:
+    """What the journal's record ``rec`` asks of the block ``c`` read (:func:`check_block`)."""
+    if isinstance(rec, Intent):
+        return _pending(c, rec, strict)
+    if isinstance(rec, Unreadable):
+        return c.reload(f"the write journal {rec.path} cannot be read ({rec.reason})", None)
+    own = isinstance(rec, Verified) and rec.power_on == c.power_on and rec.ram_crc == c.ram_crc
+    if c.ram_crc == c.stored or own:
+        return Repair(action=RepairAction.CLEAN)
+    why = (
+        f"the block's RAM set ({_crc(c.ram_crc)}) is neither its stored set ({_crc(c.stored)}) nor one "
+        "this tool wrote and verified"
+    )
+    if strict:
+        return c.reload(f"{why}; a countdown never estimates against it", None)
+    return Repair(action=RepairAction.FOREIGN, message=f"{why}; a countdown reloads the stored set (0x1011) first")
+
+
 def check_block(
     link, journal: WriteJournal | None = None, *, strict: bool = False, folder: Path | None = None
 ) -> Repair:
@@ -218,20 +247,7 @@ def check_block(
         journal = journal or WriteJournal.for_block(ident.vendor_id, ident.product_code, ident.serial, folder)
         rec = journal.read()
         c = _Check(link, journal, ident)
-        if isinstance(rec, Intent):
-            return _pending(c, rec, strict)
-        if isinstance(rec, Unreadable):
-            return c.reload(f"the write journal {rec.path} cannot be read ({rec.reason})", None)
-        own = isinstance(rec, Verified) and rec.power_on == c.power_on and rec.ram_crc == c.ram_crc
-        if c.ram_crc == c.stored or own:
-            return Repair(action=RepairAction.CLEAN)
-        why = (
-            f"the block's RAM set ({_crc(c.ram_crc)}) is neither its stored set ({_crc(c.stored)}) nor one "
-            "this tool wrote and verified"
-        )
-        if strict:
-            return c.reload(f"{why}; a countdown never estimates against it", None)
-        return Repair(action=RepairAction.FOREIGN, message=f"{why}; a countdown reloads the stored set (0x1011) first")
+        return replace(_checked(c, rec, strict), ram=RamSet(c.ram, c.power_on))
     except LinkError as exc:
         if isinstance(rec, Intent | Unreadable):
             raise  # a write is pending on a block that does not answer: the link's error; the intent stays
