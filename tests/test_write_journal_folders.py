@@ -97,3 +97,19 @@ def test_a_demo_writes_its_journal_in_the_virtual_folder_and_leaves_the_process_
     [demo] = (users / "virtual").glob("block-*.json")
     assert isinstance(WriteJournal(demo).read(), Verified)  # the demo's write, verified, in its own folder
     assert not list(users.glob("block-*.json"))  # nothing in the folder a real serial-1 block's commands open
+
+
+def test_an_acceptance_session_journals_its_virtual_block_s_writes_apart_too(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``accept`` writes into a virtual block of a real block's identity as the demo does."""
+    from sinsbench.commands.accept import _one
+
+    users = tmp_path / "journal"
+    monkeypatch.setenv(JOURNAL_DIR_ENV, str(users))
+    short = {"align_seconds": 12.0, "stages": 1, "stage_seconds": 12.0, "mark_seconds": 1.2, "settle_seconds": 2.0}
+    verdict = _one("quiet", tmp_path / "a", "batch", config=short)
+    assert verdict["result"].status == "written", verdict["result"].message
+    [written] = (users / "virtual").glob("block-*.json")
+    assert isinstance(WriteJournal(written).read(), Verified)
+    assert not list(users.glob("block-*.json"))

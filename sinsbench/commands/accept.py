@@ -106,6 +106,7 @@ def _one(
     from sinsbench.core.coefficients import Corrections
     from sinsbench.core.evaluation import stationary_navigation
     from sinsbench.files.device_profile import load_profile
+    from sinsbench.files.write_journal import journal_dir
     from sinsbench.session.records import RecordWriter, write_json_atomic
     from sinsbench.session.result import STATUS_WRITTEN
     from sinsbench.session.runner import Session, SessionConfig
@@ -135,8 +136,9 @@ def _one(
         h.link.start_capture(record.open_uart_capture())
         # each move from the block time the session has read, not from wherever the unpaced block has got to
         table = VirtualTurntable(block, start_lead_s=UNPACED_LEAD_S) if plan is not None else None
-        result = Session(
-            h.link, profile, sc.spec.site, cfg, record, link_info={"kind": "uart"}, turntable=table
+        result = Session(  # the virtual block has a real one's identity: its own journal folder
+            h.link, profile, sc.spec.site, cfg, record, link_info={"kind": "uart"}, turntable=table,
+            journal_dir=journal_dir(virtual=True),
         ).run()
         record.close()
         held = Corrections(np.asarray(block.prelaunch[:3]), np.asarray(block.prelaunch[3:]))
