@@ -322,7 +322,7 @@ def _recover_2300(
         why = f"{first}; the block holds the previous {s_and}0x2300 values, read back and verified"
         return _held(HeldSet.OLD, message=why, holds=_with_scale(_holds(held), held_s))
     try:
-        _set_with_scale(w, old_s, old, HeldSet.OLD, "previous", put_s=held_s != old_s)
+        _put_set(w, old_s, old, HeldSet.OLD, "previous", put_s=held_s != old_s)
         what = "0x2300" if scale is None else "S± (0x2100 subs 1–6) and 0x2300"
         why = f"{first}; the previous {what} values were put back and verified"
         return _held(HeldSet.OLD, message=why, holds=_with_scale(_holds(old), old_s))
@@ -414,7 +414,7 @@ def _scale_outcome(link, out: WriteOutcome, scale: ScaleWrite) -> WriteOutcome:
     )
 
 
-def _set_with_scale(
+def _put_set(
     w: _Writer,
     s: tuple[float, ...] | None,
     values: list[float | int],
@@ -423,10 +423,10 @@ def _set_with_scale(
     *,
     put_s: bool = True,
 ) -> None:
-    """apply = 0 (read back), 0x2100's ``S±`` ``s`` (read back; skipped with ``put_s`` False), the
+    """One whole set in the safe order: 0x2300 ``values`` alone (``s`` None, :meth:`_Writer.put`), or
+    apply = 0 (read back), 0x2100's ``S±`` ``s`` (read back; skipped with ``put_s`` False), the
     0x2300 ``values`` (read back, their apply flag last), then the ``S±`` read back once more.
-    ``which`` names ``s`` in an error ("new", "previous"). ``s`` None: 0x2300 alone, in its safe order
-    (:meth:`_Writer.put`)."""
+    ``which`` names ``s`` in an error ("new", "previous")."""
     if s is None:
         w.put(values, target)
         return
@@ -459,7 +459,7 @@ def _write(
     failure the previous set (the previous ``S±`` and 0x2300) back."""
     try:
         w.check()
-        _set_with_scale(w, None if scale is None else scale.new, new, HeldSet.NEW, "new")
+        _put_set(w, None if scale is None else scale.new, new, HeldSet.NEW, "new")
         return _held(
             HeldSet.NEW,
             message=_WRITTEN if scale is None else _WRITTEN_WITH_SCALE,
