@@ -119,7 +119,8 @@ def align(
     along the east enters the azimuth sigma.
 
     With ``site.azimuth_rad`` set: up from the mean specific force, tangent axis 1 along the
-    horizontal projection of ``site.reference_axis_b`` (none named: the most horizontal body axis).
+    horizontal projection of ``site.reference_axis_b`` (none named: this window's most horizontal body
+    axis; a session names the one its settle chose, so the rule is applied once).
     Without it: gyrocompassing, north from the horizontal part of the mean angular rate. Raises
     ValueError for data that cannot be aligned.
     """

@@ -28,6 +28,8 @@ Raw = NDArray[np.float64]
 """Raw increments of one triad, counts × LSB (m/s or rad), shape (n, 3), the lab set not applied."""
 Temps = NDArray[np.float64] | None
 """The block's temperature per sample, °C, shape (n,), NaN where the link carried none; None for none."""
+Axis = NDArray[np.float64]
+"""A body axis, unit vector in body axes, shape (3,)."""
 
 
 @dataclass(frozen=True)
@@ -183,11 +185,16 @@ class Estimator(Protocol):
         """Samples in one stage at this sample time."""
         ...
 
-    def align(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> Alignment:
+    def align(
+        self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None, reference_axis_b: Axis | None = None
+    ) -> Alignment:
         """Coarse alignment on a still window; a new alignment (after a bump) starts afresh.
         ``temperature_c`` (every call): the block's temperature per sample, °C, shape (n,), NaN
         where the link carried none (CANopen before its first poll of 0x2011), None for none at
-        all; an estimator that has no use for it ignores it."""
+        all; an estimator that has no use for it ignores it. ``reference_axis_b``: the body axis
+        the azimuth refers to (unit vector) as the session's settle chose it, which the estimator's
+        site takes from here on; None: the site's (where it names none, the alignment window's
+        most horizontal axis)."""
         ...
 
     def begin_dwell(self, dwell: Dwell) -> None:
@@ -302,9 +309,19 @@ class EstimatorBase:
         self.alignment = align(DV, DTH, self.dt, self.site, self.gyro_drift_prior)
         return self.alignment
 
-    def align(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> Alignment:
+    def _take_reference_axis(self, reference_axis_b: Axis | None) -> None:
+        """The site from here on refers its azimuth to ``reference_axis_b`` (unit body vector; None:
+        the site as it is), the axis the session's settle chose."""
+        if reference_axis_b is not None:
+            self.site = self.site.with_reference_axis(reference_axis_b)
+
+    def align(
+        self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None, reference_axis_b: Axis | None = None
+    ) -> Alignment:
         """Coarse alignment on a still window compensated by :meth:`_compensated`, then
-        :meth:`_aligned` (``temperature_c``: per sample, °C, NaN or None where not carried)."""
+        :meth:`_aligned` (``temperature_c``: per sample, °C, NaN or None where not carried;
+        ``reference_axis_b``: the settle's reference axis, see :class:`Estimator`)."""
+        self._take_reference_axis(reference_axis_b)
         alignment = self._coarse_align(*self._compensated(dv_raw, dth_raw))
         self._stage_n, self._stage_last, self._fed = 0, None, None
         self._aligned(dv_raw, dth_raw, temperature_c)

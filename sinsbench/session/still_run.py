@@ -71,7 +71,8 @@ class StillRun:
         self.t_end: float | None = None
 
     def align(self, est: Estimator) -> Alignment:
-        """The coarse alignment on ``align_seconds`` of still data (a bump: :class:`Motion`); the
+        """The coarse alignment on ``align_seconds`` of still data (a bump: :class:`Motion`), its
+        azimuth referred to the axis the settle took (the estimator chooses none of its own); the
         stages' stillness is judged against it from here."""
         ctx = self.ctx
         n = round(ctx.config.align_seconds * ctx.view.rate_hz)
@@ -89,7 +90,8 @@ class StillRun:
         if m.moving:
             raise Motion(f"motion during the alignment (at {m.first_window} s: {m.reason})")
         self.noise.release()
-        al = est.align(dv, dth, b.temperature_c)
+        site = ctx.site  # its reference axis the settle's (named, or chosen from the settle's pose)
+        al = est.align(dv, dth, b.temperature_c, site.reference_axis_b if site.reference_axis_given else None)
         self._keep_temperature(b)
         self.t_align, self.t_stages = _temperature_sum(b.temperature_c), []
         # the stages are judged against the alignment, whose attitude history the net-turn test continues

@@ -15,7 +15,7 @@ from sinsbench.core.coefficients import CoefficientSet, Corrections
 from sinsbench.core.countdown import Countdown
 from sinsbench.core.plan import Dwell, Plan, level_turn
 from sinsbench.core.site import Site
-from sinsbench.estimators.base import Estimate, EstimatorBase, Raw, StageResult, Temps
+from sinsbench.estimators.base import Axis, Estimate, EstimatorBase, Raw, StageResult, Temps
 from sinsbench.estimators.batch import BatchEstimator
 from sinsbench.estimators.dwells.config import PlanConfig
 from sinsbench.estimators.dwells.data import Chunk, DwellData, chunk, combine
@@ -75,13 +75,17 @@ class PlanEstimator(EstimatorBase):
     def gyro_drift_prior(self) -> float:
         return self.config.batch.prior_g_sigma
 
-    def align(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> Alignment:
+    def align(
+        self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None, reference_axis_b: Axis | None = None
+    ) -> Alignment:
         """On the first dwell: the coarse alignment, its data joins the fit, everything before
         starts afresh. On a later dwell (after :meth:`begin_dwell`): a levelling window in the new
         pose, which replaces that dwell's data so far; the first alignment is kept.
-        ``temperature_c``: taken, not used (no temperature term in this fit)."""
+        ``temperature_c``: taken, not used (no temperature term in this fit); ``reference_axis_b``:
+        the settle's reference axis (:meth:`Estimator.align`)."""
+        self._take_reference_axis(reference_axis_b)
         if self._single is not None:
-            self.alignment = self._single.align(dv_raw, dth_raw)
+            self.alignment = self._single.align(dv_raw, dth_raw, reference_axis_b=reference_axis_b)
             self.stages = self._single.stages
             return self.alignment
         DV, DTH = self._compensated(dv_raw, dth_raw)
