@@ -1,6 +1,6 @@
 """What every estimator is, shares and gives (docs/method.md §4): the :class:`Estimator` interface the
 session, the replay and :func:`run_on_record` call (fed one window of raw increments at a time:
-:meth:`~Estimator.align`, :meth:`~Estimator.begin_dwell` before a new pose, each stage either fed
+:meth:`~Estimator.align`, :meth:`~Estimator.next_dwell` before a new pose, each stage either fed
 piece by piece as it comes, :meth:`~Estimator.feed_stage`, :meth:`~Estimator.preview_stage`,
 :meth:`~Estimator.end_stage`, or whole, :meth:`~Estimator.run_stage`, then
 :meth:`~Estimator.result`; no I/O), the parts the estimators share (:class:`EstimatorBase`, and
@@ -10,7 +10,7 @@ per-stage :class:`StageResult` and the answer, :class:`Estimate`."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Protocol, cast
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -23,6 +23,9 @@ from sinsbench.core.fitting import Fit
 from sinsbench.core.observability import Observability
 from sinsbench.core.plan import Dwell, single_pose_only
 from sinsbench.core.site import Site
+
+if TYPE_CHECKING:
+    from sinsbench.estimators.dwells.ties import MeasuredTurn
 
 Raw = NDArray[np.float64]
 """Raw increments of one triad, counts × LSB (m/s or rad), shape (n, 3), the lab set not applied."""
@@ -204,6 +207,13 @@ class Estimator(Protocol):
         first dwell and raises ValueError ("single-pose only") for any later one."""
         ...
 
+    def next_dwell(self, dwell: Dwell, turn: MeasuredTurn | None = None) -> None:
+        """The plan's next pose after the slew into it: ``turn``, the turn the block's gyros
+        measured through the slew (None: not measured), which a fit over the dwells ties them by
+        (for an estimator that has no use for it, ignored), then :meth:`begin_dwell`. What the
+        session, the replay and a record per dwell call."""
+        ...
+
     def feed_stage(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> None:
         """The next samples of the stage under way (it starts with the first feed after
         :meth:`align` or :meth:`end_stage`); samples past the stage's :meth:`stage_samples` are
@@ -335,6 +345,10 @@ class EstimatorBase:
     def begin_dwell(self, dwell: Dwell) -> None:
         """Single-pose: the first dwell only (ValueError "single-pose only" for any later one)."""
         single_pose_only(self.name, dwell)
+
+    def next_dwell(self, dwell: Dwell, turn: MeasuredTurn | None = None) -> None:
+        """The plan's next pose (:meth:`Estimator.next_dwell`); a single pose has no turn to take."""
+        self.begin_dwell(dwell)
 
     @classmethod
     def on_record(

@@ -17,7 +17,7 @@ from sinsbench.core.countdown import Countdown
 from sinsbench.core.plan import Plan
 from sinsbench.estimators import make_estimator
 from sinsbench.estimators.base import Estimate
-from sinsbench.estimators.dwells import PlanEstimator, describe_plan, plan_information
+from sinsbench.estimators.dwells import describe_plan, plan_information
 from sinsbench.session.context import SessionContext
 from sinsbench.session.noise_gate import NoiseGate
 from sinsbench.session.outcomes import Motion
@@ -100,7 +100,7 @@ class PlanCountdown:
 
     def run(self) -> Estimate:
         """The first dwell as a one-pose countdown, then each later dwell: the turn (told, driven,
-        measured and checked), :meth:`Estimator.begin_dwell`, and its stages. A bump in the first
+        measured and checked), :meth:`Estimator.next_dwell`, and its stages. A bump in the first
         dwell restarts it as the profile says; in a later one it ends the session (the pose is no
         longer the plan's, and the turns measured so far no longer hold)."""
         ctx, still = self.ctx, self.still
@@ -139,9 +139,7 @@ class PlanCountdown:
             C_prev = turn.run(C_prev, al, self.turns)
             still.monitor = turn.monitor  # this pose's stages are judged against its own still window
             noise.new_pose()  # the slew is not fed: the new pose's data are a new segment
-            if isinstance(est, PlanEstimator) and turn.measured is not None:  # the fit ties the poses by it
-                est.take_turn(turn.measured)
-            est.begin_dwell(dwell)
+            est.next_dwell(dwell, turn.measured)  # the fit ties the poses by the measured turn
             for _ in range(dwell.stages):
                 try:
                     still.stage(est, k)

@@ -42,7 +42,7 @@ from sinsbench.errors import RecordError, RecordMissingError
 from sinsbench.estimators import make_estimator
 from sinsbench.estimators.base import Estimate
 from sinsbench.estimators.batch.config import AccelPrior
-from sinsbench.estimators.dwells import MeasuredTurn, PlanEstimate, PlanEstimator
+from sinsbench.estimators.dwells import MeasuredTurn, PlanEstimate
 from sinsbench.files.coefficient_file import coefficients_from_toml
 from sinsbench.files.eds import load_od
 from sinsbench.protocol.pdo import PdoAssembler, PdoLayout, frame_arrays
@@ -497,9 +497,7 @@ def _replay(folder: Path) -> Replay:
     for k, w in enumerate(win.stages):
         if k in begins:  # a plan's next pose, as the session began it after the turn its gyros measured
             i_dwell = plan.dwells.index(begins[k]) if plan is not None else -1
-            if isinstance(est, PlanEstimator) and i_dwell in gyro_turns:
-                est.take_turn(gyro_turns[i_dwell])
-            est.begin_dwell(begins[k])
+            est.next_dwell(begins[k], gyro_turns.get(i_dwell))
         if w.align != aligned:  # the stage was run on this alignment (a bump makes the session align again)
             if w.align is None:
                 raise RecordError(f"{folder}/result.json: a stage window names no alignment window")

@@ -120,6 +120,13 @@ class PlanEstimator(EstimatorBase):
         if self._nominal is not None:
             self._tie_up()
 
+    def next_dwell(self, dwell: Dwell, turn: MeasuredTurn | None = None) -> None:
+        """The plan's next pose: the turn the gyros measured into it (:meth:`take_turn`; None: not
+        measured, the fit ties the poses by the plan's turn alone), then :meth:`begin_dwell`."""
+        if turn is not None:
+            self.take_turn(turn)
+        self.begin_dwell(dwell)
+
     def _level_only(self, DV: NDArray[np.float64], DTH: NDArray[np.float64]) -> Alignment:
         assert self.alignment is not None
         C_pred = self._ties[self.dwell][0].predict(self._attitude(self.dwell - 1))
@@ -272,10 +279,7 @@ def run_on_dwells(
             raise ValueError(f"the record of pose {k + 1} holds {dv.shape[0]} samples; it needs {need}")
         if k == 0:
             est.align(dv[:n_align], dth[:n_align])
-        turn = None if turns is None or k == 0 else turns[k]
-        if turn is not None:
-            est.take_turn(turn)
-        est.begin_dwell(d)
+        est.next_dwell(d, None if turns is None or k == 0 else turns[k])
         for j in range(d.stages):
             s = slice(start + j * n_stage, start + (j + 1) * n_stage)
             est.run_stage(dv[s], dth[s])
