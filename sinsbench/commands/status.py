@@ -41,11 +41,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
-def utc(stamp: int) -> str | None:
-    """A UNIX time as ``YYYY-MM-DDTHH:MM:SSZ``; None for 0 (never set)."""
-    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(stamp)) if stamp else None
-
-
 def status_bits(word: int) -> list[str]:
     """The names of the bits set in a SINS-R1 status word (ICD §1); reserved bits by number."""
     from sinsbench.protocol.samples import STATUS_NAMES
@@ -60,6 +55,8 @@ def status_bits(word: int) -> list[str]:
 
 def corrections_2300(link: Any) -> dict[str, Any]:
     """0x2300 read from the block: values in SI and in mg / °/h, the stamp and the apply flag."""
+    from sinsbench.session.view import utc
+
     corr, stamp, apply = link.read_corrections()
     f = [float(x) for x in corr.f_b]
     g = [float(x) for x in corr.g_b]
@@ -139,6 +136,7 @@ def read_status(link: Any, profile: Any) -> dict[str, Any]:
     """Everything ``sinsbench status`` shows, read from the block (JSON-ready, SI with mg, °/h)."""
     from sinsbench.protocol.od import ERROR_REGISTER
     from sinsbench.session.identity import WrongDeviceError, check_identity
+    from sinsbench.session.view import utc
 
     ident = link.identity()
     try:  # the same identity rule as a session: what the ICD fixes, the maker only where pinned

@@ -17,11 +17,15 @@ DEAD_LINK_S = 0.5
 """Seconds without a sample, while the session reads the stream, before the view says the link is dead."""
 
 
+def utc(stamp: int) -> str | None:
+    """A UNIX time (s: a 0x2300 session stamp, a 0x2400 lab date) as ISO-8601 UTC,
+    ``YYYY-MM-DDTHH:MM:SSZ``, as every command shows times; None for 0 (never set)."""
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(stamp)) if stamp > 0 else None
+
+
 def stamp_text(stamp: int) -> str:
-    """A 0x2300 session stamp (UNIX s) as ISO-8601 UTC, as ``status`` shows times; 0 is no stamp."""
-    if stamp <= 0:
-        return "none (0)"
-    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(stamp))
+    """A 0x2300 session stamp (UNIX s) for a sentence: :func:`utc`, or ``none (0)`` for no stamp."""
+    return utc(stamp) or "none (0)"
 
 
 @dataclass
