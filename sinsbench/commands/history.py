@@ -15,6 +15,7 @@ its corrections over its life with a trend, and the import of record folders.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import io
 import json
@@ -144,12 +145,15 @@ def _import(args: argparse.Namespace, out: Console, err: Console, paths: list[Pa
     from rich.markup import escape
 
     from sinsbench.history.entry import RecordUnreadableError, entry_from_record
+    from sinsbench.history.hook import virtual_history_path
+    from sinsbench.history.store import HistoryStore
 
     rows: list[dict[str, Any]] = []
     bad = 0
-    aside: list[Any] = []  # a virtual block's sessions, kept out of the fleet's default history
-    fleet = _target(args) is None
-    with _open(args) as store:
+    fleet = _target(args) is None  # a virtual block's sessions are kept out of the fleet's default history
+    with contextlib.ExitStack() as stores:
+        store = stores.enter_context(_open(args))
+        virtual: Any = None  # the virtual blocks' history, opened for the first such session
         for folder in _record_folders(paths):
             try:
                 entry = entry_from_record(folder)
@@ -159,32 +163,23 @@ def _import(args: argparse.Namespace, out: Console, err: Console, paths: list[Pa
                 if not args.json:
                     err.print(f"[red]refused:[/] {escape(str(exc))}", soft_wrap=True)
                 continue
-            if fleet and entry.virtual:
-                aside.append((folder, entry))
+            aside = fleet and entry.virtual
+            if aside and virtual is None:
+                virtual = stores.enter_context(HistoryStore(virtual_history_path()))
+            new = (virtual if aside else store).add(entry)
+            rows.append({"record": str(folder), "stored": new, "digest": entry.digest, "serial": entry.serial,
+                         **({"virtual": True} if aside else {})})  # fmt: skip
+            if args.json:
                 continue
-            new = store.add(entry)
-            rows.append({"record": str(folder), "stored": new, "digest": entry.digest, "serial": entry.serial})
-            if not args.json:
-                word = "stored" if new else "already in the history"
-                what = f"block {entry.serial or '?'}, {entry.status}"
-                out.print(f"{escape(str(folder))}: {word} ({what})", soft_wrap=True)
+            if aside:
+                said = (
+                    f"a virtual block's session, {'stored' if new else 'already'} in the virtual blocks' history "
+                    "(sinsbench history --virtual), not the fleet's"
+                )
+            else:
+                said = f"{'stored' if new else 'already in the history'} (block {entry.serial or '?'}, {entry.status})"
+            out.print(f"{escape(str(folder))}: {said}", soft_wrap=True)
         total = store.count()
-    if aside:
-        from sinsbench.history.hook import virtual_history_path
-        from sinsbench.history.store import HistoryStore
-
-        with HistoryStore(virtual_history_path()) as virtual:
-            for folder, entry in aside:
-                new = virtual.add(entry)
-                rows.append({"record": str(folder), "stored": new, "digest": entry.digest, "serial": entry.serial,
-                             "virtual": True})
-                if not args.json:
-                    word = "stored" if new else "already"
-                    out.print(
-                        f"{escape(str(folder))}: a virtual block's session, {word} in the virtual blocks' history "
-                        "(sinsbench history --virtual), not the fleet's",
-                        soft_wrap=True,
-                    )
     if args.json:
         print(json.dumps({"records": rows, "history_sessions": total}))
     else:
