@@ -185,8 +185,8 @@ def test_history_usage_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     h = str(tmp_path / "h.sqlite")
     assert main(["history", "--history", h]) == 0
     assert "holds no sessions yet" in capsys.readouterr().out
-    assert main(["history", "42", "--history", h]) == 3
-    assert "no sessions of block 42" in capsys.readouterr().err
+    assert main(["history", "42", "--history", h]) == 2
+    assert "no block of serial 42" in capsys.readouterr().err
     assert main(["history", "import", "--history", h]) == 2
     assert main(["history", "--plot", "x.png", "--history", h]) == 2
     assert main(["history", "--history", "mysql://x/y"]) == 2

@@ -312,13 +312,17 @@ def _block(args: argparse.Namespace, out: Console, err: Console, serial: str) ->
     with _open(args) as store:
         entries = store.sessions(serial)
         known = [b.serial for b in store.blocks()] if not entries else []
-    if not entries:
+        where = store.target
+    if not entries:  # a serial the history does not know is a bad argument: nothing is missing or malformed
         err.print(
-            f"[red]error:[/] no sessions of block {escape(serial)} in the history"
-            + (f" (its blocks: {', '.join(str(k) for k in known)})" if known else " (it is empty)"),
+            f"[red]error:[/] history {escape(serial)}: no block of serial {escape(serial)} in the history "
+            f"({escape(where)}), "
+            + (f"whose blocks are {', '.join(str(k) for k in known)}" if known else "which holds no sessions yet")
+            + (" (sinsbench history lists them)" if known else "")
+            + ("; a demo's virtual blocks: sinsbench history --virtual" if _target(args) is None else ""),
             soft_wrap=True,
         )
-        return EXIT_CONFIG
+        return EXIT_USAGE
     now = time.time()
     trends = block_trends(entries, profile, now)
     if args.plot:
