@@ -118,7 +118,8 @@ def simulated_site(site: Any, up_b: Any) -> dict[str, Any]:
 
 def countdown_options(where: dict[str, Any], pose: dict[str, Any], history: str | None = None) -> list[str]:
     """The ``sinsbench countdown`` options that fit the simulated block: its link (``where``: the
-    address's ``kind`` and ``port``, or ``interface``, ``channel`` and ``node_id``), its site
+    address's ``kind`` and ``port``, or ``interface``, ``channel``, ``node_id`` and, where the bus
+    needs it named (an slcan adapter), ``bitrate``), its site
     (:func:`simulated_site`) and, given, the ``history`` its sessions go to (the virtual blocks',
     not the fleet's)."""
     if where["kind"] == "uart":
@@ -126,6 +127,7 @@ def countdown_options(where: dict[str, Any], pose: dict[str, Any], history: str 
     else:
         link = ["--link", "canopen", "--interface", str(where["interface"]), "--channel", str(where["channel"])]
         link += ["--node-id", str(where["node_id"])]
+        link += [] if where.get("bitrate") is None else ["--bitrate", str(where["bitrate"])]
     site = ["--lat", f"{pose['lat_deg']:g}", "--alt", f"{pose['height_m']:g}"]
     if pose["gravity_m_s2"] is not None:
         site += ["--gravity", f"{pose['gravity_m_s2']:g}"]
@@ -135,8 +137,6 @@ def countdown_options(where: dict[str, Any], pose: dict[str, Any], history: str 
 
 def run(args: argparse.Namespace, out: Console) -> int:
     import contextlib
-    import json
-    import shlex
 
     import can
 
@@ -184,50 +184,67 @@ def run(args: argparse.Namespace, out: Console) -> int:
             where = f"UART {address.port}"
         else:
             where = f"CANopen node 0x{address.node_id or 0:02X} on {bus.interface} {bus.channel}"
-        pace = _pace_text(speed)
-        pose = simulated_site(sc.spec.site, sc.spec.up_b)
         link_info: dict[str, Any] = {"kind": address.kind, "port": address.port}
         if bus is not None:
             link_info.update(interface=bus.interface, channel=bus.channel, node_id=address.node_id or args.node_id)
-        from sinsbench.history.hook import virtual_history_path
-
-        history = str(virtual_history_path())  # a virtual block's sessions stay out of the fleet history
-        options = countdown_options(link_info, pose, history)
-        if args.json:  # one object on stdout, nothing else
-            told = {**link_info, **pose, "history": history, "scenario": sc.name, "seed": seed, "countdown": options}
-            print(json.dumps(told), flush=True)
-        else:
-            out.print(
-                f"SINS-R1 virtual block ({sc.name}, seed {seed}, {block.rate_hz} Hz, {pace}) listening on {where}",
-                soft_wrap=True,
-            )
-            print(address.port if address.kind == "uart" else where, flush=True)  # machine-readable second line
-            out.print(
-                f"it stands at latitude {pose['lat_deg']:g}°, height {pose['height_m']:g} m, {pose['up_axis']} up, "
-                f"its {pose['azimuth_axis']} axis at azimuth {pose['azimuth_deg']:g}°; count down against it with:",
-                soft_wrap=True,
-            )
-            out.print(f"  {_program()} countdown " + shlex.join(options), soft_wrap=True, markup=False, highlight=False)
+        block_text = f"SINS-R1 virtual block ({sc.name}, seed {seed}, {block.rate_hz} Hz, {_pace_text(speed)})"
+        machine_line = str(address.port) if address.kind == "uart" else where
+        _tell(out, args.json, _told(sc, seed, link_info), f"{block_text} listening on {where}", machine_line)
         _serve_until_stopped(args.seconds)
     return EXIT_OK
 
 
+def _told(sc: Any, seed: int, link_info: dict[str, Any]) -> dict[str, Any]:
+    """What the simulator tells of the block it serves (``--json``'s object): where it is
+    (``link_info``: ``kind``, ``port``; on CAN ``interface``, ``channel``, ``node_id``, behind an
+    slcan adapter ``bitrate``), the site and pose it simulates (:func:`simulated_site`), the history
+    its sessions go to, the scenario and seed, and the ``countdown`` options that fit it."""
+    from sinsbench.history.hook import virtual_history_path
+
+    pose = simulated_site(sc.spec.site, sc.spec.up_b)
+    history = str(virtual_history_path())  # a virtual block's sessions stay out of the fleet history
+    options = countdown_options(link_info, pose, history)
+    return {**link_info, **pose, "history": history, "scenario": sc.name, "seed": seed, "countdown": options}
+
+
+def _tell(out: Console, as_json: bool, told: dict[str, Any], headline: str, machine_line: str) -> None:
+    """Tell where the block is: with ``as_json`` (``--json``) ``told`` (:func:`_told`) as one object
+    on stdout and nothing else; else the ``headline``, then its own line ``machine_line`` (what a
+    script reads: the port, the bus, python-can's options), the site and pose in words and the
+    countdown command line that fits the block."""
+    import json
+    import shlex
+
+    if as_json:
+        print(json.dumps(told), flush=True)
+        return
+    out.print(headline, soft_wrap=True)
+    print(machine_line, flush=True)
+    out.print(
+        f"it stands at latitude {told['lat_deg']:g}°, height {told['height_m']:g} m, {told['up_axis']} up, "
+        f"its {told['azimuth_axis']} axis at azimuth {told['azimuth_deg']:g}°; count down against it with:",
+        soft_wrap=True,
+    )
+    line = f"  {_program()} countdown " + shlex.join(told["countdown"])
+    out.print(line, soft_wrap=True, markup=False, highlight=False)
+
+
 def _run_slcan(args: argparse.Namespace, out: Console, sc: Any, seed: int, speed: float | None) -> int:
     """``--link canopen --slcan``: the block behind an slcan adapter on a pty; prints the
-    python-can options that reach it (last line), serves until stopped."""
-
+    python-can options that reach it (their own line) and the countdown that fits it, or with
+    ``--json`` one object as the other modes do (:func:`_tell`); serves until stopped."""
     from sinsbench.sim.harness import new_block
     from sinsbench.sim.slcan_adapter import serve_behind_slcan
 
     block = new_block(sc.spec, seed, "can")
     with serve_behind_slcan(block, speed, args.node_id) as adapter:
-        pace = _pace_text(speed)
-        out.print(
-            f"SINS-R1 virtual block ({sc.name}, seed {seed}, {block.rate_hz} Hz, {pace}), CANopen node "
-            f"0x{args.node_id:02X} behind an slcan adapter: connect with {adapter.options()}",
-            soft_wrap=True,
+        link_info = {"kind": "canopen", "port": None, "interface": "slcan", "channel": adapter.device,
+                     "node_id": args.node_id, "bitrate": adapter.bitrate}  # fmt: skip
+        headline = (
+            f"SINS-R1 virtual block ({sc.name}, seed {seed}, {block.rate_hz} Hz, {_pace_text(speed)}), CANopen "
+            f"node 0x{args.node_id:02X} behind an slcan adapter: connect with {adapter.options()}"
         )
-        print(adapter.options(), flush=True)
+        _tell(out, args.json, _told(sc, seed, link_info), headline, adapter.options())
         _serve_until_stopped(args.seconds)
     return EXIT_OK
 
