@@ -8,6 +8,7 @@ the virtual block turned by its virtual turntable; the truth is the simulator's.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -33,6 +34,12 @@ DEG = math.pi / 180.0
 S_POS = np.array([300.0, -250.0, 200.0]) * PPM
 S_NEG = np.array([-200.0, 280.0, 150.0]) * PPM
 """The S± drift injected: 150–300 ppm, 10 × the short session's σ and well inside the fit's prior."""
+
+
+STALL_S = 3.5
+"""Wall time the CAN session stalls before its first turn, s: past the block's 2 s wait for a host
+that polls, after which it streamed on at the bus's pace (20× real time at 100 Hz), 30 s of block
+time beyond the turntable's 20 s lead."""
 
 
 def _scale_drifted() -> BlockSpec:
@@ -70,14 +77,25 @@ def test_six_position_session_writes_the_scale_factors_into_0x2100_verified(kind
     if kind == "can-virtual":  # 100 Hz: half the frames of the slower link (the σ √2 larger, still 10× the drift)
         spec = replace(spec, rate_hz=100.0)
     seen: list[dict] = []
-    with open_link(kind, start=False, spec=spec) as (block, _server, link):
+
+    def on_event(ev: dict) -> None:
+        seen.append(ev)
+        if kind == "can-virtual" and ev["event"] == "next-pose" and ev["dwell"] == 2:
+            time.sleep(STALL_S)  # the session stalls before its first turn, as a loaded machine stalls it
+
+    with open_link(kind, start=False, spec=spec) as (block, server, link):
         link.stop_stream()  # off until the session starts it, as `accept` has it (a UART block streams from power-up)
         # each turn at a block time fixed by the session's samples, as accept has it: the same samples
         # every run, however far the unpaced block ran ahead (a CAN run on a loaded machine failed
-        # "pose 6 (−Z up) not reached … 4.6 σ" on a stretch of noise that another run did not read)
+        # "pose 6 (−Z up) not reached … 4.6 σ" on a stretch of noise that another run did not read).
+        # The block can run only so far ahead of what the session has read: on UART the pty's buffer
+        # holds it, on CAN it waits for the host's next poll (however long the host stalls: a stall
+        # of a few seconds let it run on at the bus's pace, 40 s past the session, and a turn started late)
+        if kind == "can-virtual":
+            server.hold_s = None
         table = VirtualTurntable(block, start_lead_s=UNPACED_LEAD_S)
         result = Session(
-            link, load_profile(), spec.site, _config("six-position"), on_event=seen.append, turntable=table,
+            link, load_profile(), spec.site, _config("six-position"), on_event=on_event, turntable=table,
         ).run()
         streaming = block.operational
     assert result.status == "written", result.message

@@ -25,6 +25,7 @@ host's bus-load meter counts them against the block's own time
 from __future__ import annotations
 
 import contextlib
+import math
 import queue
 import struct
 import threading
@@ -117,6 +118,10 @@ class CanBlockServer(ThreadedServer):
         self.held = False
         """Unpaced: the stream waits at :data:`LEAD_S` past the host's last poll (held, not yet at
         the bus's pace)."""
+        self.hold_s: float | None = HOLD_S
+        """Unpaced: wall time the stream waits there for a host that has polled, s; None: until it
+        polls again, however long it takes (a test whose every sample must be where the host's
+        reads put it, on a machine whose load may stall the host for seconds)."""
         index, sub = block.od.objects.temperature_value
         self._poll_request = bytes([SDO_UPLOAD, index & 0xFF, index >> 8, sub])
 
@@ -314,7 +319,8 @@ class CanBlockServer(ThreadedServer):
                 self.held = ahead <= 0 and now < t_ref
                 if ahead > 0:  # the host keeps up: as fast as it takes them
                     self._send_samples(min(ahead, UNPACED_BURST))
-                    t_ref, dev_ref = time.monotonic() + (HOLD_S if self._host_polls else 0.0), blk.sample_index
+                    hold = (math.inf if self.hold_s is None else self.hold_s) if self._host_polls else 0.0
+                    t_ref, dev_ref = time.monotonic() + hold, blk.sample_index
                     continue
                 per_s = rate_bus  # held (a host that polls) for HOLD_S, then the bus's pace
             else:
