@@ -201,10 +201,11 @@ class Estimator(Protocol):
         ...
 
     def begin_dwell(self, dwell: Dwell) -> None:
-        """A new pose of the plan (:mod:`sinsbench.core.plan`): the runner calls it after the slew
-        to the pose, once the block has settled, before that dwell's stages (for the first dwell,
-        after :meth:`align`; calling it there is optional). A single-pose estimator accepts the
-        first dwell and raises ValueError ("single-pose only") for any later one."""
+        """A new pose of the plan (:mod:`sinsbench.core.plan`): the runner calls it (through
+        :meth:`next_dwell`) after the slew to the pose, once the block has settled, before that
+        dwell's stages (for the first dwell, after :meth:`align`; calling it there is optional). A
+        single-pose estimator accepts the first dwell and raises ValueError ("single-pose only")
+        for any later one."""
         ...
 
     def next_dwell(self, dwell: Dwell, turn: MeasuredTurn | None = None) -> None:

@@ -28,7 +28,7 @@ class PlanEstimator(EstimatorBase):
     """The batch fit over the dwells of a plan: an :class:`~sinsbench.estimators.base.Estimator`.
 
     The runner calls :meth:`align` on the first dwell's alignment window, :meth:`run_stage` for
-    each stage, and :meth:`begin_dwell` before each later dwell's stages (optionally followed by
+    each stage, and :meth:`next_dwell` before each later dwell's stages (optionally followed by
     :meth:`align` on a levelling window in the new pose: it replaces that dwell's data so far and
     joins its fit). The first stage of a new dwell checks the pose (:class:`PoseNotReachedError`).
     Stages are running snapshots of the fit over everything so far."""
