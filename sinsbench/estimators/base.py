@@ -1,6 +1,6 @@
 """What every estimator is, shares and gives (docs/method.md §4): the :class:`Estimator` interface the
 session, the replay and :func:`run_on_record` call (fed one window of raw increments at a time:
-:meth:`~Estimator.align`, :meth:`~Estimator.begin_dwell` before a new pose, each stage either fed
+:meth:`~Estimator.align`, :meth:`~Estimator.next_dwell` before a new pose, each stage either fed
 piece by piece as it comes, :meth:`~Estimator.feed_stage`, :meth:`~Estimator.preview_stage`,
 :meth:`~Estimator.end_stage`, or whole, :meth:`~Estimator.run_stage`, then
 :meth:`~Estimator.result`; no I/O), the parts the estimators share (:class:`EstimatorBase`, and
@@ -10,7 +10,7 @@ per-stage :class:`StageResult` and the answer, :class:`Estimate`."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Protocol, cast
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,10 +24,15 @@ from sinsbench.core.observability import Observability
 from sinsbench.core.plan import Dwell, single_pose_only
 from sinsbench.core.site import Site
 
+if TYPE_CHECKING:
+    from sinsbench.estimators.dwells.ties import MeasuredTurn
+
 Raw = NDArray[np.float64]
 """Raw increments of one triad, counts × LSB (m/s or rad), shape (n, 3), the lab set not applied."""
 Temps = NDArray[np.float64] | None
 """The block's temperature per sample, °C, shape (n,), NaN where the link carried none; None for none."""
+Axis = NDArray[np.float64]
+"""A body axis, unit vector in body axes, shape (3,)."""
 
 
 @dataclass(frozen=True)
@@ -183,18 +188,31 @@ class Estimator(Protocol):
         """Samples in one stage at this sample time."""
         ...
 
-    def align(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> Alignment:
+    def align(
+        self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None, reference_axis_b: Axis | None = None
+    ) -> Alignment:
         """Coarse alignment on a still window; a new alignment (after a bump) starts afresh.
         ``temperature_c`` (every call): the block's temperature per sample, °C, shape (n,), NaN
         where the link carried none (CANopen before its first poll of 0x2011), None for none at
-        all; an estimator that has no use for it ignores it."""
+        all; an estimator that has no use for it ignores it. ``reference_axis_b``: the body axis
+        the azimuth refers to (unit vector) as the session's settle chose it, which the estimator's
+        site takes from here on; None: the site's (where it names none, the alignment window's
+        most horizontal axis)."""
         ...
 
     def begin_dwell(self, dwell: Dwell) -> None:
-        """A new pose of the plan (:mod:`sinsbench.core.plan`): the runner calls it after the slew
-        to the pose, once the block has settled, before that dwell's stages (for the first dwell,
-        after :meth:`align`; calling it there is optional). A single-pose estimator accepts the
-        first dwell and raises ValueError ("single-pose only") for any later one."""
+        """A new pose of the plan (:mod:`sinsbench.core.plan`): the runner calls it (through
+        :meth:`next_dwell`) after the slew to the pose, once the block has settled, before that
+        dwell's stages (for the first dwell, after :meth:`align`; calling it there is optional). A
+        single-pose estimator accepts the first dwell and raises ValueError ("single-pose only")
+        for any later one."""
+        ...
+
+    def next_dwell(self, dwell: Dwell, turn: MeasuredTurn | None = None) -> None:
+        """The plan's next pose after the slew into it: ``turn``, the turn the block's gyros
+        measured through the slew (None: not measured), which a fit over the dwells ties them by
+        (for an estimator that has no use for it, ignored), then :meth:`begin_dwell`. What the
+        session, the replay and a record per dwell call."""
         ...
 
     def feed_stage(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> None:
@@ -302,9 +320,19 @@ class EstimatorBase:
         self.alignment = align(DV, DTH, self.dt, self.site, self.gyro_drift_prior)
         return self.alignment
 
-    def align(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> Alignment:
+    def _take_reference_axis(self, reference_axis_b: Axis | None) -> None:
+        """The site from here on refers its azimuth to ``reference_axis_b`` (unit body vector; None:
+        the site as it is), the axis the session's settle chose."""
+        if reference_axis_b is not None:
+            self.site = self.site.with_reference_axis(reference_axis_b)
+
+    def align(
+        self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None, reference_axis_b: Axis | None = None
+    ) -> Alignment:
         """Coarse alignment on a still window compensated by :meth:`_compensated`, then
-        :meth:`_aligned` (``temperature_c``: per sample, °C, NaN or None where not carried)."""
+        :meth:`_aligned` (``temperature_c``: per sample, °C, NaN or None where not carried;
+        ``reference_axis_b``: the settle's reference axis, see :class:`Estimator`)."""
+        self._take_reference_axis(reference_axis_b)
         alignment = self._coarse_align(*self._compensated(dv_raw, dth_raw))
         self._stage_n, self._stage_last, self._fed = 0, None, None
         self._aligned(dv_raw, dth_raw, temperature_c)
@@ -318,6 +346,10 @@ class EstimatorBase:
     def begin_dwell(self, dwell: Dwell) -> None:
         """Single-pose: the first dwell only (ValueError "single-pose only" for any later one)."""
         single_pose_only(self.name, dwell)
+
+    def next_dwell(self, dwell: Dwell, turn: MeasuredTurn | None = None) -> None:
+        """The plan's next pose (:meth:`Estimator.next_dwell`); a single pose has no turn to take."""
+        self.begin_dwell(dwell)
 
     @classmethod
     def on_record(

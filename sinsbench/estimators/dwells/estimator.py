@@ -15,7 +15,7 @@ from sinsbench.core.coefficients import CoefficientSet, Corrections
 from sinsbench.core.countdown import Countdown
 from sinsbench.core.plan import Dwell, Plan, level_turn
 from sinsbench.core.site import Site
-from sinsbench.estimators.base import Estimate, EstimatorBase, Raw, StageResult, Temps
+from sinsbench.estimators.base import Axis, Estimate, EstimatorBase, Raw, StageResult, Temps
 from sinsbench.estimators.batch import BatchEstimator
 from sinsbench.estimators.dwells.config import PlanConfig
 from sinsbench.estimators.dwells.data import Chunk, DwellData, chunk, combine
@@ -28,7 +28,7 @@ class PlanEstimator(EstimatorBase):
     """The batch fit over the dwells of a plan: an :class:`~sinsbench.estimators.base.Estimator`.
 
     The runner calls :meth:`align` on the first dwell's alignment window, :meth:`run_stage` for
-    each stage, and :meth:`begin_dwell` before each later dwell's stages (optionally followed by
+    each stage, and :meth:`next_dwell` before each later dwell's stages (optionally followed by
     :meth:`align` on a levelling window in the new pose: it replaces that dwell's data so far and
     joins its fit). The first stage of a new dwell checks the pose (:class:`PoseNotReachedError`).
     Stages are running snapshots of the fit over everything so far."""
@@ -75,13 +75,17 @@ class PlanEstimator(EstimatorBase):
     def gyro_drift_prior(self) -> float:
         return self.config.batch.prior_g_sigma
 
-    def align(self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None) -> Alignment:
+    def align(
+        self, dv_raw: Raw, dth_raw: Raw, temperature_c: Temps = None, reference_axis_b: Axis | None = None
+    ) -> Alignment:
         """On the first dwell: the coarse alignment, its data joins the fit, everything before
         starts afresh. On a later dwell (after :meth:`begin_dwell`): a levelling window in the new
         pose, which replaces that dwell's data so far; the first alignment is kept.
-        ``temperature_c``: taken, not used (no temperature term in this fit)."""
+        ``temperature_c``: taken, not used (no temperature term in this fit); ``reference_axis_b``:
+        the settle's reference axis (:meth:`Estimator.align`)."""
+        self._take_reference_axis(reference_axis_b)
         if self._single is not None:
-            self.alignment = self._single.align(dv_raw, dth_raw)
+            self.alignment = self._single.align(dv_raw, dth_raw, reference_axis_b=reference_axis_b)
             self.stages = self._single.stages
             return self.alignment
         DV, DTH = self._compensated(dv_raw, dth_raw)
@@ -115,6 +119,13 @@ class PlanEstimator(EstimatorBase):
         self._measured[nxt] = turn
         if self._nominal is not None:
             self._tie_up()
+
+    def next_dwell(self, dwell: Dwell, turn: MeasuredTurn | None = None) -> None:
+        """The plan's next pose: the turn the gyros measured into it (:meth:`take_turn`; None: not
+        measured, the fit ties the poses by the plan's turn alone), then :meth:`begin_dwell`."""
+        if turn is not None:
+            self.take_turn(turn)
+        self.begin_dwell(dwell)
 
     def _level_only(self, DV: NDArray[np.float64], DTH: NDArray[np.float64]) -> Alignment:
         assert self.alignment is not None
@@ -268,10 +279,7 @@ def run_on_dwells(
             raise ValueError(f"the record of pose {k + 1} holds {dv.shape[0]} samples; it needs {need}")
         if k == 0:
             est.align(dv[:n_align], dth[:n_align])
-        turn = None if turns is None or k == 0 else turns[k]
-        if turn is not None:
-            est.take_turn(turn)
-        est.begin_dwell(d)
+        est.next_dwell(d, None if turns is None or k == 0 else turns[k])
         for j in range(d.stages):
             s = slice(start + j * n_stage, start + (j + 1) * n_stage)
             est.run_stage(dv[s], dth[s])
