@@ -41,6 +41,7 @@ def _session(minutes: float, stages: int = 3) -> dict[str, float]:
     host's): peak RSS (bytes), CPU (s) of this process, samples taken."""
     from sinsbench.drivers.uart import UartLink
     from sinsbench.files.device_profile import load_profile
+    from sinsbench.files.write_journal import journal_dir
     from sinsbench.session.runner import Session, SessionConfig
     from sinsbench.sim.scenarios import load_scenario
 
@@ -75,7 +76,9 @@ def _session(minutes: float, stages: int = 3) -> dict[str, float]:
         sampler = threading.Thread(target=sample_rss, daemon=True)
         sampler.start()
         c0 = time.process_time()
-        result = Session(link, profile, load_scenario("quiet-1khz").spec.site, cfg).run()
+        result = Session(
+            link, profile, load_scenario("quiet-1khz").spec.site, cfg, journal_dir=journal_dir(virtual=True)
+        ).run()
         cpu = time.process_time() - c0
         end_cpu = time.thread_time() - last_sample[-1]  # the session runs in this thread
         done.set()
@@ -124,6 +127,7 @@ def _live(stage_s: float = 240.0) -> dict[str, float]:
     the stage (everything the session holds of it over UART, where it keeps no stage buffer), B."""
     from sinsbench.drivers.uart import UartLink
     from sinsbench.files.device_profile import load_profile
+    from sinsbench.files.write_journal import journal_dir
     from sinsbench.session.runner import Session, SessionConfig
     from sinsbench.sim.scenarios import load_scenario
 
@@ -156,7 +160,9 @@ def _live(stage_s: float = 240.0) -> dict[str, float]:
 
         tracemalloc.start(1)
         threading.Thread(target=watch, daemon=True).start()
-        result = Session(link, profile, load_scenario("quiet-1khz").spec.site, cfg).run()
+        result = Session(
+            link, profile, load_scenario("quiet-1khz").spec.site, cfg, journal_dir=journal_dir(virtual=True)
+        ).run()
         tracemalloc.stop()
         link.close()
     finally:

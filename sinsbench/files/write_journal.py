@@ -194,9 +194,11 @@ def _plain(d: dict[str, Any]) -> dict[str, Any]:
 def _make_folders(folder: Path) -> None:
     """``folder`` and any missing parents made, each new one and the folder above the topmost
     fsync'd once, so that a power loss after the first write finds the folders it is in."""
-    missing = [f for f in (folder, *folder.parents) if not f.exists()]
-    if not missing:
+    if folder.is_dir():
         return
+    missing = [folder]
+    while not missing[-1].parent.exists():
+        missing.append(missing[-1].parent)
     folder.mkdir(parents=True, exist_ok=True)
     for f in (*missing, missing[-1].parent):  # each new folder's entry lives in the one above it
         _sync_dir(f)

@@ -25,6 +25,7 @@ from sinsbench.session.writeback import (
     FAILURES,
     ZERO_2300,
     HeldSet,
+    _with_new_scale,
     put_back_corrections,
     read_2300,
 )
@@ -155,11 +156,9 @@ def _holds_new_ram(ram: CoefficientSet, intent: Intent) -> bool:
         return ram.crc32() == intent.ram_crc
     if intent.new_scale is None or intent.old_scale is None:
         return False
-    accel = ram.accel_od()
-    if accel[:6] != list(intent.new_scale):
+    if ram.accel_od()[:6] != list(intent.new_scale):
         return False
-    before = CoefficientSet.from_od([*intent.old_scale, *accel[6:]], ram.gyro_od())
-    return before.as_float32().crc32() == intent.ram_crc
+    return _with_new_scale(ram, tuple(intent.old_scale)).as_float32().crc32() == intent.ram_crc
 
 
 def _pending(c: _Check, intent: Intent, strict: bool) -> Repair:
