@@ -46,3 +46,13 @@ def test_one_import_routes_each_record_to_its_history_in_the_folders_order(
     out = capsys.readouterr().out
     assert "already in the history" in out and "already in the virtual blocks' history" in out
     assert "0 stored, 2 already there, 0 refused; the history holds 1 sessions" in out
+    virtual_history_path().write_bytes(b"not a database")  # the virtual blocks' history broken ...
+    fleet_path = default_history_path()
+    fleet_path.unlink()
+    capsys.readouterr()
+    assert main(["history", "import", str(demo), str(real), "--json"]) == EXIT_CONFIG
+    rows = json.loads(capsys.readouterr().out)["records"]
+    assert [r["stored"] for r in rows] == [False, True]  # ... refuses the demo's record, and the real one is stored
+    assert rows[0]["virtual"] and "error" in rows[0]
+    with HistoryStore(fleet_path) as fleet:
+        assert [e.record_path for e in fleet.sessions(rows[1]["serial"])] == [str(real.resolve())]

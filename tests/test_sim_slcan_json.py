@@ -27,6 +27,7 @@ def test_sim_slcan_json_names_a_link_that_reaches_the_block() -> None:
         opts = told["countdown"]
         assert opts[:10] == ["--link", "canopen", "--interface", "slcan", "--channel", told["channel"],
                              "--node-id", "32", "--bitrate", "1000000"]  # fmt: skip
+        assert opts[10:12] == ["--bus-kwargs", "sleep_after_open=0"]  # a pty is no USB adapter to wait for
         assert opts[opts.index("--history") + 1] == told["history"]
         assert told["history"].endswith("virtual-history.sqlite")  # the virtual blocks' history, not the fleet's
         address = LinkAddress("canopen", interface="slcan", channel=told["channel"], bitrate=told["bitrate"])

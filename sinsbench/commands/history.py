@@ -146,7 +146,7 @@ def _import(args: argparse.Namespace, out: Console, err: Console, paths: list[Pa
 
     from sinsbench.history.entry import RecordUnreadableError, entry_from_record
     from sinsbench.history.hook import virtual_history_path
-    from sinsbench.history.store import HistoryStore
+    from sinsbench.history.store import HistoryStore, HistoryUnavailableError
 
     rows: list[dict[str, Any]] = []
     bad = 0
@@ -164,9 +164,18 @@ def _import(args: argparse.Namespace, out: Console, err: Console, paths: list[Pa
                     err.print(f"[red]refused:[/] {escape(str(exc))}", soft_wrap=True)
                 continue
             aside = fleet and entry.virtual
-            if aside and virtual is None:
-                virtual = stores.enter_context(HistoryStore(virtual_history_path()))
-            new = (virtual if aside else store).add(entry)
+            try:
+                if aside and virtual is None:
+                    virtual = stores.enter_context(HistoryStore(virtual_history_path()))
+                new = (virtual if aside else store).add(entry)
+            except HistoryUnavailableError as exc:
+                if not aside:
+                    raise
+                bad += 1  # the virtual blocks' history is broken: the fleet's records are stored all the same
+                rows.append({"record": str(folder), "stored": False, "error": str(exc), "virtual": True})
+                if not args.json:
+                    err.print(f"[red]refused:[/] {escape(str(folder))}: {escape(str(exc))}", soft_wrap=True)
+                continue
             rows.append({"record": str(folder), "stored": new, "digest": entry.digest, "serial": entry.serial,
                          **({"virtual": True} if aside else {})})  # fmt: skip
             if args.json:

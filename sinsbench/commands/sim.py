@@ -128,6 +128,8 @@ def countdown_options(where: dict[str, Any], pose: dict[str, Any], history: str 
         link = ["--link", "canopen", "--interface", str(where["interface"]), "--channel", str(where["channel"])]
         link += ["--node-id", str(where["node_id"])]
         link += [] if where.get("bitrate") is None else ["--bitrate", str(where["bitrate"])]
+        if where["interface"] == "slcan":  # a pty needs none of the 2 s python-can waits for a USB adapter's reset
+            link += ["--bus-kwargs", "sleep_after_open=0"]
     site = ["--lat", f"{pose['lat_deg']:g}", "--alt", f"{pose['height_m']:g}"]
     if pose["gravity_m_s2"] is not None:
         site += ["--gravity", f"{pose['gravity_m_s2']:g}"]

@@ -90,8 +90,8 @@ class StillRun:
         if m.moving:
             raise Motion(f"motion during the alignment (at {m.first_window} s: {m.reason})")
         self.noise.release()
-        site = ctx.site  # its reference axis the settle's (named, or chosen from the settle's pose)
-        al = est.align(dv, dth, b.temperature_c, site.reference_axis_b if site.reference_axis_given else None)
+        # the reference axis the settle's (named, or chosen from the settle's pose: check_pose gives it)
+        al = est.align(dv, dth, b.temperature_c, ctx.site.reference_axis_b)
         self._keep_temperature(b)
         self.t_align, self.t_stages = _temperature_sum(b.temperature_c), []
         # the stages are judged against the alignment, whose attitude history the net-turn test continues
