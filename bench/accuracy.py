@@ -3,13 +3,14 @@ grades), for each estimator and each observable correction: RMS error against th
 divided by the Cramér–Rao bound N/√T_still, and the reported sigma over the observed RMS.
 
     python -m bench.accuracy [--sessions 200] [--plot] [--plans] [--grades NAME ...] [--pad NAME ...]
-        [--jobs 2] [--still-spec block|none] [--best] [--batch-only]
+        [--jobs 2] [--still-spec block|none] [--best] [--batch-only] [--seed-offset N]
 
 ``--plans``: the pose plans instead (1, 2 and 6 poses, :mod:`bench.plans`). ``--grades``: the
 still cases of these grades only (``--grades bound`` for the grid of :data:`BOUND_GRADES`, the
 corners of the noise the bound is claimed over, on one pose and site). The still cases' batch fit
 is told the block's own wander (a stated none: white noise, a constant bias) unless
-``--still-spec none``; ``--best`` pairs each case with the best estimate of the same records.
+``--still-spec none``; ``--best`` pairs each case with the best estimate of the same records;
+``--seed-offset`` draws the still cases from other seeds (a second, independent draw).
 
 T_still is all the still data a session has: the 60 s alignment plus the 3 × 60 s countdown.
 """
@@ -544,6 +545,13 @@ def main(argv: list[str] | None = None) -> int:
         help="pad cases: seeds from 90000 + 1000·k + this (k the scenario's index); 100000 gives seeds no round before "
         "the final one used",
     )
+    ap.add_argument(
+        "--seed-offset",
+        type=int,
+        default=0,
+        help="still cases: seeds from 10000·(k + 1) + this (k the case's index); 1000000 gives a second draw of "
+        "every case that shares no seed with any table's",
+    )
     ap.add_argument("--plans", action="store_true", help="the multi-pose plans instead (bench/plans.py)")
     ap.add_argument(
         "--grades", nargs="*", help="still cases of these grades only (names of GRADES; 'bound': the BOUND_GRADES grid)"
@@ -574,7 +582,7 @@ def main(argv: list[str] | None = None) -> int:
     head = STILL_HEAD + (["best RMS/bound", "batch RMS/best"] if args.best else [])
     head += [] if args.batch_only else ["paper RMS/bound", "paper σ/RMS"]
     for case in [] if args.no_still else cases:
-        seed0 = 10_000 * (every.index(case) + 1)
+        seed0 = 10_000 * (every.index(case) + 1) + args.seed_offset
         res = run_case(case, args.sessions, seed0, args.jobs, args.still_spec, estimators, args.best)
         all_res[case.name] = res
         print(f"### {case.name} (seeds {seed0}–{seed0 + args.sessions - 1})\n")
