@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from bench.accuracy import BOUND_CASES, T_STILL, _case_spec, pad_bound
 from sinsbench.core.error_model import compensate
@@ -51,6 +52,7 @@ def test_each_gyro_channel_carries_the_generators_normals_times_its_arw() -> Non
     assert np.abs(err.mean(axis=0)).max() < 1e-3 * spec.noise.gyro_arw / math.sqrt(T_STILL)
 
 
+@pytest.mark.slow
 def test_the_gyro_noise_has_the_stated_arw_on_every_channel_and_every_scale() -> None:
     """Over 120 records of 60 s (seeds of no benchmark table): the per-sample spread and the
     Allan deviation at 0.1, 1 and 10 s are ARW/√τ on each channel; the record means scatter as
