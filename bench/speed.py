@@ -5,12 +5,14 @@ fastest the SINS-R1 links carry), so a loaded machine gives the same answer.
 
     python -m bench.speed [--live-seconds 30] [--long-minutes 60]
     python -m bench.speed --can          # only the CAN figures
+    python -m bench.speed --can-demo     # only the CAN demo by thread and python-can's floor
 """
 
 from __future__ import annotations
 
 import argparse
 import functools
+import json
 import math
 import os
 import resource
@@ -147,27 +149,47 @@ def _children_cpu(cmd: list[str]) -> tuple[float, float]:
 
 def demo_cpu(repeat: int = 2) -> dict[str, float]:
     """``sinsbench demo --yes`` (CANopen, the default) against ``sinsbench demo --link uart --yes``,
-    each a process of its own, the least CPU of ``repeat`` runs each, interleaved; the wall time
-    of the same runs (the least each), which only an idle machine makes a figure, and the load
-    average beside them (``os.getloadavg``, one minute, at the start)."""
-    base = [sys.executable, "-m", "sinsbench.cli", "demo", "--yes", "--history", "off"]
-    can_s = uart_s = can_w = uart_w = math.inf
+    each a process of its own run through :mod:`bench.thread_cpu`, interleaved, the least of
+    ``repeat`` runs each: the whole process's CPU (``getrusage`` of the children), and its split by
+    thread into the virtual block's (``block``: the stand-in for hardware, whose CPU on a real bench
+    is the block's own) and the host's (``host``: the session, the link's reader or Notifier, the
+    capture, the console); the wall time of the same runs (the least each), which only an idle
+    machine makes a figure, and the load average at the start (``os.getloadavg``, one minute)."""
+    base = [sys.executable, "-m", "bench.thread_cpu"]
+    demo = ["demo", "--yes", "--history", "off"]
+    best: dict[str, float] = {}
     load = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(repeat):
-            cpu, wall = _children_cpu([*base, "--record", f"{tmp}/can{k}"])
-            can_s, can_w = min(can_s, cpu), min(can_w, wall)
-            cpu, wall = _children_cpu([*base, "--link", "uart", "--record", f"{tmp}/uart{k}"])
-            uart_s, uart_w = min(uart_s, cpu), min(uart_w, wall)
-    return {"can": can_s, "uart": uart_s, "ratio": can_s / uart_s, "can_wall": can_w, "uart_wall": uart_w, "load": load}
+            for link in ("canopen", "uart"):
+                out = Path(tmp) / f"{link}{k}.json"
+                cpu, wall = _children_cpu([*base, str(out), *demo, "--link", link, "--record", f"{tmp}/{link}{k}"])
+                split = json.loads(out.read_text())
+                for key, value in (("", cpu), ("_wall", wall), ("_host", split["host"]), ("_block", split["block"])):
+                    best[link + key] = min(best.get(link + key, math.inf), value)
+    return {
+        "can": best["canopen"],
+        "uart": best["uart"],
+        "ratio": best["canopen"] / best["uart"],
+        "can_host": best["canopen_host"],
+        "uart_host": best["uart_host"],
+        "host_ratio": best["canopen_host"] / best["uart_host"],
+        "can_block": best["canopen_block"],
+        "uart_block": best["uart_block"],
+        "can_wall": best["canopen_wall"],
+        "uart_wall": best["uart_wall"],
+        "load": load,
+    }
 
 
-def can_floor(frames: int = 211_000) -> float:
+def can_floor(frames: int = 211_000) -> dict[str, float]:
     """python-can's own work for ``frames`` frames over its in-process virtual bus (the CAN demo's
-    count: 52 100 samples of four TPDOs and a heartbeat every 20): a ``Message`` built and sent
-    per frame by one bus, received by another through a ``Notifier`` whose one listener only
-    counts; CPU of this process (every thread), s. No CAN demo can cost less than the UART demo
-    plus this."""
+    count: 52 100 samples of four TPDOs and a heartbeat every 20), with no sinsbench code: one
+    ``Message`` re-addressed and sent per frame by one bus (the least a sender can do: the bus
+    deep-copies it for its receiver), received by another through a ``Notifier`` whose one
+    listener only counts. CPU s of the sending thread (``send``), of the Notifier's
+    (``receive``) and of both (``total``). No CAN demo through this bus can cost less than the
+    UART demo plus ``total``, nor its host less than the UART demo's host plus ``receive``."""
     import can
 
     channel = f"floor-{os.getpid()}"
@@ -181,13 +203,20 @@ def can_floor(frames: int = 211_000) -> float:
             done.set()
 
     notifier = can.Notifier(rx, [count], timeout=0.1)
+    reader = notifier._readers[0]
+    assert isinstance(reader, threading.Thread) and reader.ident is not None
+    clock = time.pthread_getcpuclockid(reader.ident)
     payload = bytes(range(8))
-    t = time.process_time()
+    msg = can.Message(is_extended_id=False, dlc=8)
+    r0, s0 = time.clock_gettime(clock), time.thread_time()
     try:
         for k in range(frames):
-            tx.send(can.Message(arbitration_id=0x1A0 + (k & 3) * 0x100, data=payload, is_extended_id=False))
+            msg.arbitration_id, msg.data = 0x1A0 + (k & 3) * 0x100, payload  # type: ignore[assignment]
+            tx.send(msg)
+        send = time.thread_time() - s0
         done.wait()
-        return time.process_time() - t
+        receive = time.clock_gettime(clock) - r0
+        return {"send": send, "receive": receive, "total": send + receive}
     finally:
         notifier.stop()
         tx.shutdown()
@@ -538,26 +567,41 @@ def replay_time() -> tuple[float, int]:
     return dt, r.samples
 
 
-def can_rows() -> list[list[str]]:
-    """The CAN goals, each as a ratio to its baseline measured in the same run."""
-    c = can_decode()
+def can_rows(demo_only: bool = False) -> list[list[str]]:
+    """The CAN goals, each as a ratio to its baseline measured in the same run (``demo_only``: the
+    demo's CPU and python-can's floor alone)."""
     d = demo_cpu()
     floor = can_floor()
-    r = can_replay()
-    f = can_fuzz_figures()
-    return [
+    rows = [
         [
-            "sinsbench demo --yes, CANopen (CPU of the process)",
+            "sinsbench demo --yes, CANopen: the whole process (host and virtual block; CPU)",
             f"{d['can']:.2f} s",
             f"--link uart: {d['uart']:.2f} s",
             f"{d['ratio']:.2f} ×",
             "≤ 1.3 ×",
         ],
         [
-            "python-can alone: the demo's 211 k frames built, sent and received over a virtual bus (CPU)",
-            f"{floor:.2f} s",
-            f"the UART demo: {d['uart']:.2f} s",
-            f"{(d['uart'] + floor) / d['uart']:.2f} × (the UART demo plus this: the least a CAN demo can cost)",
+            "the same demo, the host's threads alone (session, link reader and Notifier, capture, console)",
+            f"{d['can_host']:.2f} s",
+            f"--link uart, the host's: {d['uart_host']:.2f} s",
+            f"{d['host_ratio']:.2f} ×",
+            "",
+        ],
+        [
+            "the same demo, the virtual block's threads (a real bench's block does this work)",
+            f"{d['can_block']:.2f} s",
+            f"--link uart, the block's: {d['uart_block']:.2f} s",
+            f"{d['can_block'] / d['uart_block']:.2f} ×",
+            "",
+        ],
+        [
+            "python-can alone: the demo's 211 k frames sent (one Message re-addressed) and received "
+            "through a Notifier over a virtual bus (CPU: send + receive)",
+            f"{floor['total']:.2f} s ({floor['send']:.2f} + {floor['receive']:.2f})",
+            f"the UART demo: {d['uart']:.2f} s; its host: {d['uart_host']:.2f} s",
+            f"{(d['uart'] + floor['total']) / d['uart']:.2f} × the process, "
+            f"{(d['uart_host'] + floor['receive']) / d['uart_host']:.2f} × the host "
+            "(the UART demo plus this: the least a CAN demo can cost)",
             "",
         ],
         [
@@ -567,6 +611,14 @@ def can_rows() -> list[list[str]]:
             f"{d['can_wall'] / d['uart_wall']:.2f} ×",
             "≤ 15 s idle",
         ],
+    ]
+    if demo_only:
+        return rows
+    c = can_decode()
+    r = can_replay()
+    f = can_fuzz_figures()
+    return [
+        *rows,
         [
             "replay of the demo's CAN record (quiet, 200 Hz, capture.log; CPU)",
             f"{r['canopen']:.2f} s ({r['canopen_samples']:.0f} samples)",
@@ -600,6 +652,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--only-live", action="store_true", help="only the live session's countdown")
     ap.add_argument("--can", action="store_true", help="only the CAN figures (demo, replay, assembly, fuzz)")
+    ap.add_argument("--can-demo", action="store_true", help="only the CAN demo's CPU by thread and python-can's floor")
     ap.add_argument("--serve-block", metavar="SCENARIO", help=argparse.SUPPRESS)  # live_countdown's block process
     args = ap.parse_args(argv)
     if args.serve_block:
@@ -610,8 +663,8 @@ def main(argv: list[str] | None = None) -> int:
         print(table(["what", "measured"], [[k, f"{v:.4g}" if isinstance(v, float) else str(v)] for k, v in lc.items()]))
         return 0
     print(f"machine: {machine()}\n")
-    if args.can:
-        print(table(["what", "measured", "against", "ratio", "goal"], can_rows()))
+    if args.can or args.can_demo:
+        print(table(["what", "measured", "against", "ratio", "goal"], can_rows(demo_only=args.can_demo)))
         return 0
     u = uart_decode()
     c = can_decode()

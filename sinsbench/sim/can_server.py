@@ -25,6 +25,7 @@ host's bus-load meter counts them against the block's own time
 from __future__ import annotations
 
 import contextlib
+import copy
 import queue
 import struct
 import threading
@@ -65,6 +66,18 @@ heartbeat waits at most one chunk: about 320 frames, a few milliseconds)."""
 SDO_UPLOAD = 0x40  # an SDO upload (read) initiate request's command byte (CiA 301)
 EMCY_HARDWARE = 0x5000
 EMCY_TEMPERATURE = 0x4200
+
+
+COPYING_BUSES = frozenset({"VirtualBus", "SocketcanBus", "slcanBus"})
+"""python-can buses whose ``send`` is done with the message when it returns: the virtual bus
+deep-copies it for each receiver, socketcan packs it into a kernel frame, slcan into its ASCII
+line. On these the block re-addresses one :class:`can.Message` for every frame it sends."""
+
+
+def copies_on_send(bus: can.BusABC) -> bool:
+    """Whether ``bus`` copies or serialises a message on ``send`` (:data:`COPYING_BUSES`, by the
+    class python-can made it of), so one message may be sent again and again."""
+    return type(bus).__name__ in COPYING_BUSES and type(bus).__module__.startswith("can.interfaces.")
 
 
 class CanBlockServer(ThreadedServer):
@@ -247,19 +260,24 @@ class CanBlockServer(ThreadedServer):
         lost[broken] = np.array(data_pdos)[self._rng.integers(0, len(data_pdos), int(broken.sum()))]  # never arrives
         beats = ((idx % beat == 0) if beat else np.zeros(n, bool)).tolist()
         missing_of = lost.tolist()
-        heartbeat = 0x700 + self.node_id
+        heartbeat = message(arbitration_id=0x700 + self.node_id, data=b"\x05", is_extended_id=False)
+        reuse = copies_on_send(bus)
+        msg = message(is_extended_id=False, check=False)
         for first in range(0, n, CHUNK):
             # one python-can send per frame: a loop is what the bus API offers
             with lock:
                 for k in range(first, min(first + CHUNK, n)):
                     if beats[k]:  # the heartbeat producer also runs on the block's own clock
-                        bus.send(message(arbitration_id=heartbeat, data=b"\x05", is_extended_id=False))
+                        bus.send(heartbeat if reuse else copy.copy(heartbeat))
                     missing = missing_of[k]
                     for j, (cob, size, data) in enumerate(frames):
                         if j != missing:
-                            bus.send(
-                                message(arbitration_id=cob, data=data[k * size : (k + 1) * size], is_extended_id=False)
-                            )
+                            if not reuse:
+                                msg = message(is_extended_id=False, check=False)
+                            # the payload as immutable bytes: the virtual bus's deepcopy takes them as they are
+                            msg.arbitration_id, msg.dlc = cob, size
+                            msg.data = data[k * size : (k + 1) * size]  # type: ignore[assignment]
+                            bus.send(msg)
         self.samples_sent += n
         self._emcy(int(batch.status[-1]) if n else 0)
 
