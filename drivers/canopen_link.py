@@ -66,7 +66,8 @@ from .base import HOST_GRACE_S, LinkError, Miss, RetryingLink
 from .lock import BlockLock, can_lock_key
 
 _BUS_ERROR = -1  # a pseudo CAN-ID on the frame queue: the bus failed (wakes a waiting reader)
-_EXTENDED = 1 << 29  # a pseudo CAN-ID on the frame queue: an extended frame (no TPDO; a meter drops it)
+_OTHER = 1 << 29  # a pseudo CAN-ID on the frame queue: an extended, remote or error frame (no TPDO; a meter drops it)
+_UNSEEN = object()  # the router's channel before the first frame
 _DRAIN_FRAMES = 20_000  # frames assembled at most per read (5000 samples: 5 s of a 1000 Hz stream)
 TEMPERATURE_POLL_US = 1_000_000
 """Block time between two polls of the temperature (0x2011) while the block streams, µs (1 Hz)."""
@@ -190,10 +191,13 @@ class _Router(can.Listener):
     """The Notifier's one listener: a TPDO frame (a standard data frame of the layout's COB-IDs)
     to the reader's queue as it is (no canopen dispatch, no copy: python-can makes a message per
     frame received); any other frame to canopen's dispatch, and to the queue too (in bus order,
-    for the heartbeat supervision and the bus-load meter) when it is the heartbeat or the block
-    streams. After each frame the waiting SDO request learns the bus was looked at; a receive
-    error (bus-off, the interface gone, the bus shut down under the link) fails the link at once
-    instead of killing the Notifier thread with a traceback on stderr."""
+    for the heartbeat supervision, the bus-load meter and the capture) when it is the heartbeat,
+    the block streams or a capture records. A queued frame is (CAN-ID, payload, receive stamp),
+    or, for a frame the capture cannot write as one line of many (:meth:`_simple`: an extended,
+    remote, error or CAN FD frame, one sent, one of another channel), (CAN-ID or :data:`_OTHER`,
+    payload, the message itself). After each frame the waiting SDO request learns the bus was
+    looked at; a receive error (bus-off, the interface gone, the bus shut down under the link)
+    fails the link at once instead of killing the Notifier thread with a traceback on stderr."""
 
     def __init__(self, link: CanopenLink, dispatch: can.Listener) -> None:
         self.link = link
@@ -201,22 +205,37 @@ class _Router(can.Listener):
         self.put = link._frames.put
         self.ids: frozenset[int] = frozenset()
         self.heartbeat = 0x700 + link.node_id
+        self.channel: Any = _UNSEEN
+        """The channel of the frames received (python-can's ``Message.channel``), from the first."""
+
+    def _simple(self, msg: can.Message) -> bool:
+        """Whether a standard data frame is one the capture writes in bulk: received, not CAN FD,
+        on the channel of the first frame."""
+        if msg.channel != self.channel:
+            if self.channel is not _UNSEEN:
+                return False
+            self.channel = msg.channel
+        return msg.is_rx and not msg.is_fd
 
     def on_message_received(self, msg: can.Message) -> None:
         can_id = msg.arbitration_id
         plain = not (msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id)
         if plain and can_id in self.ids:
-            self.put((can_id, msg.data))  # type: ignore[arg-type]  # a bytearray: joined as bytes
+            ok = msg.channel is self.channel and msg.is_rx and not msg.is_fd
+            self.put((can_id, msg.data, msg.timestamp if ok or self._simple(msg) else msg))  # type: ignore[arg-type]
         else:
             self.dispatch.on_message_received(msg)
-            if plain and (can_id == self.heartbeat or self.link._streaming):
-                self.put((can_id, msg.data))  # type: ignore[arg-type]
-            elif msg.is_extended_id and not msg.is_error_frame and self.link._streaming:
-                self.put((_EXTENDED, b""))  # seen on the bus, and no frame of the block's (counted
-                # while streaming only: nothing drains the queue otherwise)
+            link = self.link
+            if plain and (can_id == self.heartbeat or link._streaming or link._capture is not None):
+                self.put((can_id, msg.data, msg.timestamp if self._simple(msg) else msg))  # type: ignore[arg-type]
+            elif not plain and (link._streaming or link._capture is not None):
+                self.put((_OTHER, b"", msg))  # seen on the bus, no frame of the block's (queued while
+                # it streams or a capture records: nothing drains the queue otherwise)
         sdo = self.link.sdo_client
         if sdo is not None and sdo._pending:  # every frame received up to this one has been handed on
             sdo.looked(_received(msg.timestamp))
+
+    __call__ = on_message_received  # the Notifier calls the listener: one call a frame, not two
 
     def on_error(self, exc: Exception) -> None:
         self.link._on_bus_error(exc)
@@ -271,7 +290,8 @@ class CanopenLink(RetryingLink):
         self.layout: list[PdoLayout] = []
         self.network: canopen.Network | None = None
         self.node: canopen.RemoteNode | None = None
-        self._frames: queue.SimpleQueue[tuple[int, bytes]] = queue.SimpleQueue()
+        self._frames: queue.SimpleQueue[tuple[int, bytes, Any]] = queue.SimpleQueue()
+        self._capture: Any = None  # the record's capture, written from the drained frames
         self._watchers: list[Any] = []  # bus-load meters the reader counts its drained frames into
         self._watch_us: int | None = None  # block time of the last sample counted into them, µs
         self._router: _Router | None = None
@@ -412,10 +432,18 @@ class CanopenLink(RetryingLink):
     def nmt_state(self) -> str | None:
         return None if self.node is None else str(self.node.nmt.state)
 
-    def start_capture(self, listener: can.Listener) -> None:
+    def start_capture(self, listener: Any) -> None:
         """Record every frame to ``listener`` from now on; frames that came before are dropped, so
-        the samples a caller reads from here on are all in the capture."""
-        self.add_listener(listener)
+        the samples a caller reads from here on are all in the capture. A record's capture (one
+        with ``write_frames(ids, rows, lengths, stamps, channel)``, the
+        :class:`~sinsbench.session.records.CanCapture`) is handed the frames as the reader drains
+        them, a batch at a time (every frame received is queued while it records, and those still
+        queued are handed on by :meth:`stop_capture`); any other python-can listener joins the
+        Notifier."""
+        if callable(getattr(listener, "write_frames", None)):
+            self._capture = listener
+        else:
+            self.add_listener(listener)
         while True:
             try:
                 self._frames.get_nowait()
@@ -429,14 +457,29 @@ class CanopenLink(RetryingLink):
         self._watch_us = None
 
     def remove_listener(self, listener: can.Listener) -> None:
-        """Detach a listener added by :meth:`add_listener` (before closing its file)."""
+        """Detach a listener added by :meth:`add_listener` or a capture (:meth:`stop_capture`),
+        before closing its file."""
+        if listener is self._capture:
+            self.stop_capture(listener)
+            return
         if self.network is not None and self.network.notifier is not None:
             with contextlib.suppress(ValueError):
                 self.network.notifier.remove_listener(listener)
 
-    def stop_capture(self, listener: can.Listener) -> None:
-        """Stop recording to ``listener`` (:meth:`remove_listener`)."""
-        self.remove_listener(listener)
+    def stop_capture(self, listener: Any) -> None:
+        """Stop recording to ``listener``: a record's capture is handed every frame queued so far
+        first (their samples are kept for the next read); a listener leaves the Notifier."""
+        if listener is not self._capture:
+            self.remove_listener(listener)
+            return
+        try:
+            frames = self._drain(2**62, 0.0)
+            if frames:
+                self._held = SampleBatch.concat([self._held, *self._assemble(self.assembler, frames)])
+        except LinkError:
+            pass  # the bus failed: what came before the failure was handed on by the reads
+        finally:
+            self._capture = None
 
     # --- callbacks (Notifier thread: nothing blocking) --------------------------------------
     def _on_heartbeat(self, state: int) -> None:
@@ -454,7 +497,7 @@ class CanopenLink(RetryingLink):
         if self._bus_error is None:
             self._bus_error = LinkError(f"CAN bus error: {exc}")
             self.events.append(f"CAN bus error: {exc}")
-            self._frames.put((_BUS_ERROR, b""))
+            self._frames.put((_BUS_ERROR, b"", math.nan))
         # The Notifier calls recv again at once; on a dead bus that would spin a core until close()
         # stops it. Nothing is lost by waiting here: the bus carries nothing any more.
         time.sleep(0.05)
@@ -619,10 +662,10 @@ class CanopenLink(RetryingLink):
         self._poll_temperature(int(batch.time_us[-1]))
         return batch
 
-    def _drain(self, limit: int, wait_s: float) -> list[tuple[int, bytes]]:
+    def _drain(self, limit: int, wait_s: float) -> list[tuple[int, bytes, Any]]:
         """Up to ``limit`` frames from the queue: all that wait, or the first to come within
         ``wait_s`` seconds and those behind it."""
-        frames: list[tuple[int, bytes]] = []
+        frames: list[tuple[int, bytes, Any]] = []
         get = self._frames.get_nowait
         try:
             frames.append(self._frames.get(timeout=wait_s) if wait_s > 0 else get())
@@ -632,13 +675,18 @@ class CanopenLink(RetryingLink):
             pass
         return frames
 
-    def _assemble(self, asm: PdoAssembler, frames: list[tuple[int, bytes]]) -> list[SampleBatch]:
-        """The samples of a run of queued frames, assembled in one vectorised pass; the heartbeat
-        supervision sees them in bus order at the run's grain (a heartbeat among them restarts
-        the block-time measure from the run's last sample)."""
+    def _assemble(self, asm: PdoAssembler | None, frames: list[tuple[int, bytes, Any]]) -> list[SampleBatch]:
+        """The samples of a run of queued frames, assembled in one vectorised pass (and the frames
+        handed to the capture); the heartbeat supervision sees them in bus order at the run's
+        grain (a heartbeat among them restarts the block-time measure from the run's last sample)."""
         ids, data, lengths = frame_arrays(frames)
         if np.any(ids == _BUS_ERROR):
             raise self._bus_error or LinkError("CAN bus error")
+        capture = self._capture
+        if capture is not None:
+            capture.write_frames(ids, data, lengths, [f[2] for f in frames], self._router_channel())
+        if asm is None:
+            return []
         b = asm.feed_frames(ids, data, lengths)
         if self._watchers:
             self._count_watched(ids, data, lengths, b)
@@ -650,6 +698,11 @@ class CanopenLink(RetryingLink):
         if len(b):
             self._supervise(int(b.time_us[-1]))
         return [b] if len(b) else []
+
+    def _router_channel(self) -> Any:
+        """The channel of the frames received (None before the first)."""
+        ch = self._router.channel if self._router is not None else _UNSEEN
+        return None if ch is _UNSEEN else ch
 
     def _count_watched(
         self, ids: NDArray[np.int64], data: NDArray[np.uint8], lengths: NDArray[np.int64], b: SampleBatch

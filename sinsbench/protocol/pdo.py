@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import struct
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -93,14 +94,16 @@ class PdoLayout:
         return cls(int(d["cob_id"]), tuple(int(x) for x in d["subs"]), str(d["fmt"]))
 
 
-def frame_arrays(frames: list[tuple[int, bytes]]) -> tuple[NDArray[np.int64], NDArray[np.uint8], NDArray[np.int64]]:
-    """Queued frames (CAN-ID, payload) as arrays: CAN-IDs (n,), payloads (n, 8) zero-padded,
-    payload lengths (n,), in one pass of numpy over the joined payloads (a payload past 8 bytes,
-    CAN FD, is cut to its first 8)."""
+def frame_arrays(
+    frames: Sequence[tuple[int, bytes] | tuple[int, bytes, Any]],
+) -> tuple[NDArray[np.int64], NDArray[np.uint8], NDArray[np.int64]]:
+    """Queued frames (CAN-ID, payload, and whatever a queue keeps beside them) as arrays: CAN-IDs
+    (n,), payloads (n, 8) zero-padded, payload lengths (n,), in one pass of numpy over the joined
+    payloads (a payload past 8 bytes, CAN FD, is cut to its first 8)."""
     n = len(frames)
     if n == 0:
         return np.zeros(0, np.int64), np.zeros((0, 8), np.uint8), np.zeros(0, np.int64)
-    ids_t, datas = zip(*frames, strict=True)
+    ids_t, datas, *_ = zip(*frames, strict=True)
     ids = np.array(ids_t, np.int64)
     lengths = np.fromiter(map(len, datas), np.int64, n)
     if lengths.max() > 8:

@@ -4,8 +4,8 @@ truncated and unreadable.
 * ``meta.json``: what ran (link, profile, site, configuration, identity), written at the start;
 * ``events.jsonl``: one JSON object per line, flushed line by line;
 * ``capture.bin`` (UART: the raw bytes as received) or ``capture.<format>`` (CAN: every frame on
-  the bus, written by python-can's ``can.Logger`` in the format its suffix names, ``log`` by
-  default: :data:`CAN_CAPTURE_FORMATS`);
+  the bus, in the format its suffix names, ``log`` by default: :data:`CAN_CAPTURE_FORMATS`;
+  written by :class:`~sinsbench.session.can_capture.CanCapture`);
 * ``coefficients-before.toml`` / ``coefficients-after.toml`` and ``corrections-*.json``, and the
   block's ``as-found.dcf`` / ``as-left.dcf`` (CiA 306: its EDS with the values read);
 * ``result.json``: the outcome, with the capture's size and SHA-256 so a replay can refuse a
@@ -20,7 +20,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import queue
 import threading
 import time
 from pathlib import Path
@@ -42,8 +41,9 @@ CAN_CAPTURE_FORMATS: dict[str, str] = {
     "trc.gz": "TRC, gzip",
     "csv.gz": "CSV, gzip",
 }
-"""The CAN capture formats (``capture.<format>``, written by ``can.Logger`` and read by
-``can.LogReader``, both choosing by the suffix) and the timestamp resolution each keeps, as the
+"""The CAN capture formats (``capture.<format>``, written as python-can's ``can.Logger`` writes
+them, ``log`` and ``log.gz`` a batch at a time, and read by ``can.LogReader``, both choosing by
+the suffix) and the timestamp resolution each keeps, as the
 round-trip tests check it (tests/test_can_captures.py). BLF compresses itself (no ``blf.gz``)."""
 CAN_CAPTURE_DEFAULT = "log"
 DCF_NAMES = {"before": "as-found.dcf", "after": "as-left.dcf"}
@@ -146,60 +146,6 @@ def file_digest(path: Path) -> tuple[int, str]:
     return path.stat().st_size, h.hexdigest()
 
 
-class CanCapture:
-    """A python-can listener that writes every frame to ``path`` through ``can.Logger`` (the
-    writer the suffix names) in a thread of its own: the link's Notifier only queues the frame,
-    so a writer slower than the bus (ASC formats each line; an unpaced virtual block sends some
-    8000 frames/s) never delays the SDO replies the Notifier hands to the canopen stack. The
-    frames are written in bus order, all of them by :meth:`stop`."""
-
-    _FLUSH = object()
-    _STOP = object()
-
-    def __init__(self, path: Path) -> None:
-        import can
-
-        self.path = path
-        self.writer: Any = can.Logger(str(path))  # the writer of its suffix (.log: CanutilsLogWriter)
-        self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
-        self._thread = threading.Thread(target=self._run, name=f"capture {path.name}", daemon=True)
-        self._thread.start()
-
-    # the can.Listener interface (duck-typed: the Notifier calls these)
-    def on_message_received(self, msg: Any) -> None:
-        self._queue.put(msg)
-
-    __call__ = on_message_received
-
-    def on_error(self, exc: Exception) -> None:
-        pass
-
-    def flush(self) -> None:
-        """Have what was queued so far pushed to the file (not waited for)."""
-        self._queue.put(self._FLUSH)
-
-    def stop(self) -> None:
-        """Write what is queued, then close the file."""
-        if self._thread.is_alive():
-            self._queue.put(self._STOP)
-            self._thread.join()
-
-    def _run(self) -> None:
-        try:
-            while True:
-                item = self._queue.get()
-                if item is self._STOP:
-                    return
-                if item is self._FLUSH:
-                    fh = getattr(self.writer, "file", None)
-                    if fh is not None:
-                        fh.flush()
-                else:
-                    self.writer.on_message_received(item)
-        finally:
-            self.writer.stop()
-
-
 class RecordWriter:
     """Writes one session's record folder (created if missing; refused if it holds a result)."""
 
@@ -215,7 +161,7 @@ class RecordWriter:
         self._raw_lock = threading.Lock()
         self.capture_path: Path | None = None
         self._meta: dict[str, Any] = {}
-        self.can_logger: Any = None  # a can.Logger's writer
+        self.can_logger: Any = None  # the CAN capture (can_capture.CanCapture)
 
     # --- pieces ----------------------------------------------------------------------------
     def meta(self, obj: dict[str, Any]) -> None:
@@ -292,8 +238,8 @@ class RecordWriter:
     def open_capture(self, kind: str, fmt: str | None = None) -> Any:
         """Start the raw capture of a link of ``kind`` (``uart``, or ``canopen``/``can``); returns
         what the link's ``start_capture`` takes. UART: ``capture.bin``, the bytes as received (no
-        ``fmt``). CAN: ``capture.<fmt>`` through python-can's ``can.Logger``, which picks the writer
-        by the suffix (``fmt`` one of :data:`CAN_CAPTURE_FORMATS`, default ``log``)."""
+        ``fmt``). CAN: ``capture.<fmt>``, a :class:`~sinsbench.session.can_capture.CanCapture`
+        (``fmt`` one of :data:`CAN_CAPTURE_FORMATS`, default ``log``)."""
         if kind == "uart":
             if fmt not in (None, "bin"):
                 raise ValueError(f"--capture-format {fmt}: a UART capture is the raw bytes (capture.bin)")
@@ -322,6 +268,8 @@ class RecordWriter:
         return sink
 
     def _open_can_capture(self, fmt: str) -> Any:
+        from sinsbench.session.can_capture import CanCapture
+
         self.capture_path = self.folder / f"capture.{fmt}"
         self.can_logger = CanCapture(self.capture_path)
         return self.can_logger
