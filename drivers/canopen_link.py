@@ -665,14 +665,14 @@ class CanopenLink(RetryingLink):
     def _drain(self, limit: int, wait_s: float) -> list[tuple[int, bytes, Any]]:
         """Up to ``limit`` frames from the queue: all that wait, or the first to come within
         ``wait_s`` seconds and those behind it."""
-        frames: list[tuple[int, bytes, Any]] = []
-        get = self._frames.get_nowait
+        q = self._frames
+        get = q.get_nowait
         try:
-            frames.append(self._frames.get(timeout=wait_s) if wait_s > 0 else get())
-            while len(frames) < limit:
-                frames.append(get())
+            frames = [q.get(timeout=wait_s) if wait_s > 0 else get()]
         except queue.Empty:
-            pass
+            return []
+        while (n := min(q.qsize(), limit - len(frames))) > 0:  # this thread alone takes from the queue:
+            frames += [get() for _ in range(n)]  # the n it holds are there
         return frames
 
     def _assemble(self, asm: PdoAssembler | None, frames: list[tuple[int, bytes, Any]]) -> list[SampleBatch]:

@@ -177,13 +177,17 @@ class RecordWriter:
         """Append samples' temperatures (°C, as the link gave them to the estimator) to
         ``temperature.csv`` (``seq,time_us,temperature_c``, exact decimal floats, ``nan`` where
         none): what a CAN capture does not carry, for the replay."""
+        import numpy as np
+
         path = self.folder / TEMPERATURE_FILE
         new = not path.exists()
         with path.open("a", encoding="utf-8") as f:
             if new:
                 f.write("seq,time_us,temperature_c\n")
-            rows = zip(seq, time_us, temperature_c, strict=True)
-            f.writelines(f"{int(q)},{int(t)},{float(c)!r}\n" for q, t, c in rows)
+            values, which = np.unique(np.asarray(temperature_c, np.float64), return_inverse=True)
+            text = [repr(float(c)) for c in values]  # the few values polled, each made text once
+            rows = zip(np.asarray(seq).tolist(), np.asarray(time_us).tolist(), which.ravel().tolist(), strict=True)
+            f.write("".join([f"{q},{t},{text[c]}\n" for q, t, c in rows]))
 
     def coefficients(self, tag: str, cs: CoefficientSet, corrections: Corrections, stamp: int, apply: int) -> None:
         """``coefficients-<tag>.toml`` and ``corrections-<tag>.json``."""
