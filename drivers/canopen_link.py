@@ -386,15 +386,16 @@ class CanopenLink(RetryingLink):
         receive runs under :attr:`notifier_gate`, and one that returns nothing tells the waiting
         SDO request that every frame received before it began has been handed on (on a quiet bus
         no frame would say so)."""
-        recv = bus.recv
+        recv, gate, monotonic = bus.recv, self.notifier_gate, time.monotonic
 
         def watched_recv(timeout: float | None = None) -> can.Message | None:
-            with self.notifier_gate:
-                began = time.monotonic()
+            with gate:
+                began = monotonic()
                 msg = recv(timeout)
-            sdo = self.sdo_client
-            if msg is None and sdo is not None and sdo._pending:
-                sdo.looked(began)
+            if msg is None:
+                sdo = self.sdo_client
+                if sdo is not None and sdo._pending:
+                    sdo.looked(began)
             return msg
 
         bus.recv = watched_recv  # type: ignore[method-assign]

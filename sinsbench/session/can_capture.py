@@ -26,7 +26,7 @@ BULK_FORMATS = ("log", "log.gz")
 
 _HEX = np.frombuffer("".join(f"{i:02X}" for i in range(256)).encode(), np.uint8).reshape(256, 2)
 _ID3 = np.frombuffer("".join(f"{i:03X}" for i in range(0x800)).encode(), np.uint8).reshape(0x800, 3)
-_POW10 = 10 ** np.arange(19, dtype=np.int64)
+_D3 = np.frombuffer("".join(f"{i:03d}" for i in range(1000)).encode(), np.uint8).reshape(1000, 3)
 
 
 def _log_channel(channel: Any) -> str:
@@ -64,8 +64,11 @@ class CandumpText:
         n = len(stamps)
         if n == 0:
             return b""
-        special = [k for k, x in enumerate(stamps) if not isinstance(x, float)]
-        ts = np.array([x if isinstance(x, float) else math.nan for x in stamps], np.float64)
+        try:
+            ts, special = np.fromiter(stamps, np.float64, n), []  # all received standard data frames
+        except TypeError:  # a Message among them
+            special = [k for k, x in enumerate(stamps) if not isinstance(x, float)]
+            ts = np.array([x if isinstance(x, float) else math.nan for x in stamps], np.float64)
         if self.first is None:
             x0 = stamps[0]
             self.first = (x0 if isinstance(x0, float) else x0.timestamp) or 0.0
@@ -77,25 +80,21 @@ class CandumpText:
         micros = np.round((ts - whole) * 1e6).astype(np.int64)  # exact below 2**39 s: as "%f" rounds
         seconds = whole.astype(np.int64) + (micros == 1_000_000)
         micros %= 1_000_000
-        digits = np.maximum(1, np.searchsorted(_POW10, seconds, side="right"))  # of the whole seconds
+        lengths = np.minimum(np.asarray(lengths, np.int64), 8)
+        values, which = np.unique(seconds, return_inverse=True)  # a batch spans a few whole seconds
+        digits = np.array([len(str(v)) for v in values.tolist()], np.int64)[which.ravel()]
         width = int(digits.max())
         head = f") {_log_channel(channel)} ".encode()
         # a row: "(" seconds (right-aligned in `width`) "." micros(6) head ID(3) "#" hex(16) " R\n"
         w = 1 + width + 1 + 6 + len(head) + 3 + 1 + 16 + 3
         out = np.empty((n, w), np.uint8)
-        keep = np.ones((n, w), bool)
         out[:, 0] = ord("(")
         col = 1 + width
-        x = seconds.copy()
-        for c in range(col - 1, 0, -1):
-            out[:, c] = 48 + x % 10
-            x //= 10
-        keep[:, 1:col] = np.arange(width)[None, :] >= (width - digits)[:, None]
+        texts = "".join(f"{v:>{width}}" for v in values.tolist()).encode()
+        out[:, 1:col] = np.frombuffer(texts, np.uint8).reshape(len(values), width)[which.ravel()]
         out[:, col] = ord(".")
-        x = micros
-        for c in range(col + 6, col, -1):
-            out[:, c] = 48 + x % 10
-            x = x // 10
+        out[:, col + 1 : col + 4] = _D3[micros // 1000]
+        out[:, col + 4 : col + 7] = _D3[micros % 1000]
         col += 7
         out[:, col : col + len(head)] = np.frombuffer(head, np.uint8)
         col += len(head)
@@ -103,13 +102,18 @@ class CandumpText:
         out[:, col + 3] = ord("#")
         col += 4
         out[:, col : col + 16] = _HEX[rows].reshape(n, 16)
-        keep[:, col : col + 16] = np.arange(16)[None, :] < 2 * np.minimum(np.asarray(lengths, np.int64), 8)[:, None]
         out[:, col + 16 :] = np.frombuffer(b" R\n", np.uint8)
+        whole_batch = not special and bool(bulk.all())
+        if whole_batch and digits.min() == width and lengths.min() == 8:
+            return out.tobytes()  # every line of one width
+        keep = np.ones((n, w), bool)
+        keep[:, 1 : 1 + width] = np.arange(width)[None, :] >= (width - digits)[:, None]
+        keep[:, col : col + 16] = np.arange(16)[None, :] < 2 * lengths[:, None]
         keep[~bulk] = False
         for k in special:
             keep[k] = False
         text = out[keep].tobytes()
-        if not special and bulk.all():
+        if whole_batch:
             return text
         return self._splice(text, keep.sum(axis=1), stamps, bulk)
 
