@@ -147,7 +147,7 @@ def _children_cpu(cmd: list[str]) -> tuple[float, float]:
     return (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime), wall
 
 
-def demo_cpu(repeat: int = 2) -> dict[str, float]:
+def demo_cpu(repeat: int = 3) -> dict[str, float]:
     """``sinsbench demo --yes`` (CANopen, the default) against ``sinsbench demo --link uart --yes``,
     each a process of its own run through :mod:`bench.thread_cpu`, interleaved, the least of
     ``repeat`` runs each: the whole process's CPU (``getrusage`` of the children), and its split by
@@ -602,6 +602,15 @@ def can_rows(demo_only: bool = False) -> list[list[str]]:
             f"{(d['uart'] + floor['total']) / d['uart']:.2f} × the process, "
             f"{(d['uart_host'] + floor['receive']) / d['uart_host']:.2f} × the host "
             "(the UART demo plus this: the least a CAN demo can cost)",
+            "",
+        ],
+        [
+            "what the CAN demo costs above that: CANopen less UART less python-can alone (the UART "
+            "path's own work, its pty and CRC, is not in the CAN demo: this may be below 0)",
+            f"{d['can'] - d['uart'] - floor['total']:+.2f} s the process, "
+            f"{d['can_host'] - d['uart_host'] - floor['receive']:+.2f} s the host",
+            "",
+            "",
             "",
         ],
         [
