@@ -681,11 +681,14 @@ class CanopenLink(RetryingLink):
         handed to the capture); the heartbeat supervision sees them in bus order at the run's
         grain (a heartbeat among them restarts the block-time measure from the run's last sample)."""
         ids, data, lengths = frame_arrays(frames)
-        if np.any(ids == _BUS_ERROR):
-            raise self._bus_error or LinkError("CAN bus error")
+        failed = np.flatnonzero(ids == _BUS_ERROR)
+        end = int(failed[0]) if failed.size else len(frames)  # the frames received before the bus failed
         capture = self._capture
-        if capture is not None:
-            capture.write_frames(ids, data, lengths, [f[2] for f in frames], self._router_channel())
+        if capture is not None and end:
+            stamps = [f[2] for f in frames[:end]]
+            capture.write_frames(ids[:end], data[:end], lengths[:end], stamps, self._router_channel())
+        if failed.size:
+            raise self._bus_error or LinkError("CAN bus error")
         if asm is None:
             return []
         b = asm.feed_frames(ids, data, lengths)

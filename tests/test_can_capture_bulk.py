@@ -18,7 +18,7 @@ from sinsbench.session.can_capture import CandumpText
 from sinsbench.session.records import CAN_CAPTURE_FORMATS, RecordWriter
 from sinsbench.session.replay import decode_capture
 
-from .conftest import collect, open_link
+from .conftest import collect, open_link, wait_until
 from .test_can_captures import HAVE_ASAMMDF, RELATIVE, TOLERANCE_S
 
 CHANNEL = "bench-0"
@@ -174,3 +174,26 @@ def test_a_capture_from_the_drained_batches_round_trips(drained: dict[str, Any],
     live = drained["live"]
     for name in ("seq", "time_us", "dv", "dth", "status"):
         assert np.array_equal(getattr(got, name)[: len(live)], getattr(live, name)), name
+
+
+def test_every_frame_received_before_the_bus_failed_is_in_the_capture(tmp_path: Path) -> None:
+    from sinsbench.drivers.base import LinkError
+
+    rec = RecordWriter(tmp_path)
+    keeper = _Keeper()
+    with open_link("can-virtual") as (_block, _server, link):
+        link.add_listener(keeper)
+        capture = rec.open_capture("canopen")
+        link.start_capture(capture)
+        collect(link, 50)
+        wait_until(lambda: link._frames.qsize() > 200, what="frames queued")  # not yet read when
+        link.network.bus.shutdown()  # the bus fails (bus-off, as a real adapter fails)
+        wait_until(lambda: link._bus_error is not None, what="the bus error")
+        with pytest.raises(LinkError):
+            link.read_samples(0.1)
+        link.stop_capture(capture)  # what was queued before the failure goes to the capture
+        rec.close()
+    back = list(can.LogReader(str(rec.capture_path)))
+    sent = _window(keeper.frames, back[0])
+    assert len(back) > 200
+    assert [(m.arbitration_id, bytes(m.data)) for m in back] == [(m.arbitration_id, bytes(m.data)) for m in sent]
