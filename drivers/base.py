@@ -40,6 +40,7 @@ __all__ = [
     "RetryingLink",
     "TryStats",
     "UnansweredError",
+    "reply_wait",
 ]
 
 NOISY_TRIES = 4
@@ -63,6 +64,23 @@ class Miss(enum.Enum):
     HOST_LATE = "host-late"
     """The host's reader did not read the line between the end of the window and the end of the
     host's grace: whether the block answered in time is not known."""
+
+
+def reply_wait(now: float, deadline: float, heard: float, reading: bool, grace_s: float) -> float | Miss:
+    """What a try whose reply window ends at ``deadline`` does at ``now`` (both monotonic, s) while
+    its reply has not come: wait on, this many seconds (a float: to the window's end, or past it
+    to the end of the host's grace ``grace_s`` while the host's reader has not looked at the link
+    since the window ended: ``heard`` is when it last looked, every reply received by then handed
+    on), or give up: :attr:`Miss.SILENT` once the reader looked after the window without the reply,
+    or is not reading at all (the block's silence), :attr:`Miss.HOST_LATE` once the grace ran out
+    first (the host was late). The one rule of both links' waits."""
+    if now < deadline:
+        return deadline - now
+    if heard >= deadline or not reading:
+        return Miss.SILENT
+    if now >= deadline + grace_s:
+        return Miss.HOST_LATE
+    return deadline + grace_s - now
 
 
 @dataclass

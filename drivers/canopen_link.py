@@ -62,7 +62,7 @@ from sinsbench.protocol.od import COB_ID_SUB, HEARTBEAT, PDO_INVALID, TPDO_COMMU
 from sinsbench.protocol.pdo import PdoAssembler, PdoLayout, frame_arrays
 from sinsbench.protocol.samples import SampleBatch
 
-from .base import HOST_GRACE_S, LinkError, Miss, RetryingLink
+from .base import HOST_GRACE_S, LinkError, Miss, RetryingLink, reply_wait
 from .lock import BlockLock, can_lock_key
 
 _BUS_ERROR = -1  # a pseudo CAN-ID on the frame queue: the bus failed (wakes a waiting reader)
@@ -158,17 +158,12 @@ class _TimedSdoClient(SdoClient):
         link, deadline = self.link, self._deadline
         while True:
             now = time.monotonic()
-            if now < deadline:
-                wait = deadline - now
-            elif self._heard >= deadline or not link.notifier_runs():
-                self.miss = Miss.SILENT
+            wait = reply_wait(now, deadline, self._heard, link.notifier_runs(), link.host_grace_s)
+            if isinstance(wait, Miss):
+                self.miss = wait
+                if wait is Miss.HOST_LATE:
+                    link.tries.host_late_max_s = max(link.tries.host_late_max_s, now - deadline)
                 return None
-            elif now >= deadline + link.host_grace_s:
-                self.miss = Miss.HOST_LATE
-                link.tries.host_late_max_s = max(link.tries.host_late_max_s, now - deadline)
-                return None
-            else:
-                wait = deadline + link.host_grace_s - now
             try:
                 item = self.responses.get(timeout=wait)
             except queue.Empty:

@@ -35,7 +35,7 @@ from sinsbench.protocol.od import ObjectDictionary
 from sinsbench.protocol.samples import SampleBatch
 from sinsbench.protocol.uart_framing import RESULT, VALUE, Frame, FrameParser, encode_read, encode_write
 
-from .base import HOST_GRACE_S, LinkError, Miss, RetryingLink
+from .base import HOST_GRACE_S, LinkError, Miss, RetryingLink, reply_wait
 from .lock import BlockLock, PortBusyError, uart_lock_key
 
 BAUDRATE = 921600
@@ -359,15 +359,10 @@ class UartLink(RetryingLink):
         after ``deadline`` without it; True when the host's grace ran out first (the reader had
         not looked since before the deadline: the host was late)."""
         while self._reply is None:
-            now = time.monotonic()
-            if now < deadline:
-                self._reply_lock.wait(deadline - now)
-            elif self._seen >= deadline or not self._reader_reads():
-                return False
-            elif now >= deadline + self.host_grace_s:
-                return True
-            else:
-                self._reply_lock.wait(deadline + self.host_grace_s - now)
+            step = reply_wait(time.monotonic(), deadline, self._seen, self._reader_reads(), self.host_grace_s)
+            if isinstance(step, Miss):
+                return step is Miss.HOST_LATE
+            self._reply_lock.wait(step)
         return False
 
     def _send_read(self, index: int, sub: int) -> tuple[bool, bytes]:
