@@ -182,7 +182,13 @@ def demo_cpu(repeat: int = 3) -> dict[str, float]:
     }
 
 
-def can_floor(frames: int = 211_000) -> dict[str, float]:
+def can_floor(frames: int = 211_000, repeat: int = 3) -> dict[str, float]:
+    """:func:`can_floor_once` ``repeat`` times: the run of least total CPU (as the demos, the least
+    of their runs)."""
+    return min((can_floor_once(frames) for _ in range(repeat)), key=lambda r: r["total"])
+
+
+def can_floor_once(frames: int = 211_000) -> dict[str, float]:
     """python-can's own work for ``frames`` frames over its in-process virtual bus (the CAN demo's
     count: 52 100 samples of four TPDOs and a heartbeat every 20), with no sinsbench code: one
     ``Message`` re-addressed and sent per frame by one bus (the least a sender can do: the bus
