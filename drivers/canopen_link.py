@@ -2,10 +2,11 @@
 
 * One python-can bus and one Notifier (canopen's ``Network`` owns both) with one listener of the
   link's own (:class:`_Router`): a TPDO frame goes to the reader's queue as it is, and never
-  through canopen's dispatch; every other frame to canopen's. A record logger can join that
-  Notifier as another listener (:meth:`CanopenLink.add_listener`); a bus-load meter
-  (:meth:`CanopenLink.watch_frames`) is not one: the reader counts the frames it drains into it,
-  a batch at a time, with the block time their samples span.
+  through canopen's dispatch; every other frame to canopen's. Neither the record's capture
+  (:meth:`CanopenLink.start_capture`) nor a bus-load meter (:meth:`CanopenLink.watch_frames`) is
+  another listener: the reader hands them the frames it drains, a batch at a time (the meter with
+  the block time their samples span); any other python-can listener can join the Notifier
+  (:meth:`CanopenLink.add_listener`).
 * The TPDO layout is read from the block (0x1800–0x1803 COB-IDs, 0x1A00–0x1A03 mappings), not
   assumed; the PDO that maps the sequence counter closes a sample.
 * PDO callbacks only put the frame on a queue; the reader (:meth:`read_samples`) drains it in
