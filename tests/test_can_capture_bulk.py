@@ -197,3 +197,19 @@ def test_every_frame_received_before_the_bus_failed_is_in_the_capture(tmp_path: 
     sent = _window(keeper.frames, back[0])
     assert len(back) > 200
     assert [(m.arbitration_id, bytes(m.data)) for m in back] == [(m.arbitration_id, bytes(m.data)) for m in sent]
+
+
+def test_a_capture_stopped_before_the_link_lets_go_takes_nothing_more(tmp_path: Path) -> None:
+    """A record closed while the link still hands its capture frames (a session that failed before
+    its end): the file is whole as closed, and what comes after is dropped, not queued forever."""
+    rec = RecordWriter(tmp_path)
+    with open_link("can-virtual") as (_block, _server, link):
+        capture = rec.open_capture("canopen")
+        link.start_capture(capture)
+        collect(link, 50)
+        rec.close()
+        size = rec.capture_path.stat().st_size
+        collect(link, 50)
+        assert capture._queue.qsize() == 0 and rec.capture_path.stat().st_size == size
+        link.stop_capture(capture)
+    assert len(list(can.LogReader(str(rec.capture_path)))) >= 200

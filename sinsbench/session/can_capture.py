@@ -165,6 +165,7 @@ class CanCapture:
 
             self.writer = can.Logger(str(path))  # the writer of its suffix
         self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        self.stopped = False  # the file is closed: frames handed in now are dropped
         self._thread = threading.Thread(target=self._run, name=f"capture {path.name}", daemon=True)
         self._thread.start()
 
@@ -176,12 +177,15 @@ class CanCapture:
         stamps: list[Any],
         channel: Any,
     ) -> None:
-        """Frames in bus order, as the link drains them (see :meth:`CandumpText.lines`)."""
-        self._queue.put((ids, rows, lengths, stamps, channel))
+        """Frames in bus order, as the link drains them (see :meth:`CandumpText.lines`); dropped
+        once :meth:`stop` closed the file."""
+        if not self.stopped:
+            self._queue.put((ids, rows, lengths, stamps, channel))
 
     # the can.Listener interface (duck-typed: the Notifier calls these)
     def on_message_received(self, msg: Any) -> None:
-        self._queue.put(msg)
+        if not self.stopped:
+            self._queue.put(msg)
 
     __call__ = on_message_received
 
@@ -194,6 +198,7 @@ class CanCapture:
 
     def stop(self) -> None:
         """Write what is queued, then close the file."""
+        self.stopped = True
         if self._thread.is_alive():
             self._queue.put(self._STOP)
             self._thread.join()
