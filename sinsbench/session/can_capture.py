@@ -24,7 +24,7 @@ __all__ = ["BULK_FORMATS", "CanCapture", "CandumpText"]
 BULK_FORMATS = ("log", "log.gz")
 """The capture formats written a batch at a time (python-can's candump log, plain or gzip)."""
 
-_HEX = np.frombuffer("".join(f"{i:02X}" for i in range(256)).encode(), np.uint8).reshape(256, 2)
+_HEX = np.frombuffer("".join(f"{i:02X}" for i in range(256)).encode(), np.uint16)  # a byte's two digits
 _ID3 = np.frombuffer("".join(f"{i:03X}" for i in range(0x800)).encode(), np.uint8).reshape(0x800, 3)
 _D3 = np.frombuffer("".join(f"{i:03d}" for i in range(1000)).encode(), np.uint8).reshape(1000, 3)
 
@@ -101,7 +101,7 @@ class CandumpText:
         out[:, col : col + 3] = _ID3[np.asarray(ids, np.int64) & 0x7FF]
         out[:, col + 3] = ord("#")
         col += 4
-        out[:, col : col + 16] = _HEX[rows].reshape(n, 16)
+        out[:, col : col + 16] = np.take(_HEX, rows).view(np.uint8).reshape(n, 16)
         out[:, col + 16 :] = np.frombuffer(b" R\n", np.uint8)
         whole_batch = not special and bool(bulk.all())
         if whole_batch and digits.min() == width and lengths.min() == 8:
