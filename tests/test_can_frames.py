@@ -146,3 +146,14 @@ def test_a_window_without_frames_keeps_the_last_load() -> None:
     meter.count(np.full(8, 0x1A0), np.zeros((8, 8), np.uint8), np.full(8, 8), 0.01)
     first = meter.share(1_000_000)
     assert first[1] == pytest.approx(800.0) and meter.share(1_000_000) == first and meter.clock == "block"
+
+
+def test_a_stream_faster_than_the_host_s_clock_is_measured_once_it_spans_the_window() -> None:
+    """An unpaced block can send a block second's frames in a fraction of the host's: the figure
+    comes once the frames span the window on the block's clock, not only after the host's."""
+    meter = FrameMeter(window_s=3600.0)  # an hour of the host's clock: never passed here
+    meter.count(np.full(8, 0x1A0), np.zeros((8, 8), np.uint8), np.full(8, 8), 1800.0)
+    assert meter.share(1_000_000) == (None, None)  # half the window of the block's time
+    meter.count(np.full(8, 0x1A0), np.zeros((8, 8), np.uint8), np.full(8, 8), 1800.0)
+    share, fps = meter.share(1_000_000)
+    assert fps == pytest.approx(16 / 3600.0) and share is not None and meter.clock == "block"

@@ -28,7 +28,7 @@ class FrameMeter:
     :meth:`share` turns them into bits — each identifier's last frame at its exact stuffed length
     (:func:`stuffed_frame_bits`) times its count — per second of the block's time where the
     frames came with some, else of the host's clock, over at least ``window_s`` of the host's
-    clock. Error, remote and extended frames are not counted (``dropped``).
+    clock or of the block's. Error, remote and extended frames are not counted (``dropped``).
 
     Attributes:
         clock: the clock of the last :meth:`share`: ``block`` or ``host``.
@@ -99,10 +99,12 @@ class FrameMeter:
             return counts, dict(self.last), (block_s if block_s > 0 else max(dt, 1e-9))
 
     def share(self, bitrate: int) -> tuple[float | None, float | None]:
-        """(share of ``bitrate``, frames per second) over the last window; (None, None) before the
-        first window has passed. A window in which nothing was counted (a link that is not read
+        """(share of ``bitrate``, frames per second) over the last window: ``window_s`` of the host's
+        clock, or as soon as the frames counted span that much of the block's time (an unpaced
+        block's stream can come faster than the host's clock runs); (None, None) before the first
+        window has passed. A window in which nothing was counted (a link that is not read
         meanwhile counts nothing) keeps the figure of the last one that had frames."""
-        if time.monotonic() - self._since >= self.window_s:
+        if time.monotonic() - self._since >= self.window_s or self.block_s >= self.window_s:
             clock = self.clock
             counts, last, dt = self.take()
             if not counts and self._share is not None:
