@@ -13,8 +13,8 @@ Pacing: ``speed=1.0`` real time, ``k`` k times faster (sent in bursts of :data:`
 an unpaced UART block. The host's reads are seen on the wire: while the block streams, the CAN link
 reads the temperature (0x2011) once a second of the block's time it has taken, so the block runs
 at most :data:`LEAD_S` of its time past where it stood when the last such read came (or where its
-stream was started). Once a host has polled, the block waits there up to :data:`HOLD_S` of wall
-time for the next poll (a host busy with its final fit is not sent what it will never read); a
+stream was started). Once a host has polled, the block waits there up to ``hold_s`` (default
+:data:`HOLD_S`; None, for tests that must not lose pace: until it polls) of wall time for the next poll (a host busy with its final fit is not sent what it will never read); a
 host that never polled (another tool), or whose polls stopped, gets the rest at the pace a
 1 Mbit/s bus carries four 8-byte frames a sample (about 2000 samples/s), until it polls. Unpaced
 on an in-process virtual bus the block's frames come faster than any real bus carries them: the
@@ -340,7 +340,7 @@ class CanBlockServer(ThreadedServer):
                     hold = (math.inf if self.hold_s is None else self.hold_s) if self._host_polls else 0.0
                     t_ref, dev_ref = time.monotonic() + hold, blk.sample_index
                     continue
-                per_s = rate_bus  # held (a host that polls) for HOLD_S, then the bus's pace
+                per_s = rate_bus  # held (a host that polls) for hold_s, then the bus's pace
             else:
                 per_s = blk.rate_hz * self.speed
             target = dev_ref + int(max(now - t_ref, 0.0) * per_s)
