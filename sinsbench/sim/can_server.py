@@ -14,7 +14,8 @@ an unpaced UART block. The host's reads are seen on the wire: while the block st
 reads the temperature (0x2011) once a second of the block's time it has taken, so the block runs
 at most :data:`LEAD_S` of its time past where it stood when the last such read came (or where its
 stream was started). Once a host has polled, the block waits there up to ``hold_s`` (default
-:data:`HOLD_S`; None, for tests that must not lose pace: until it polls) of wall time for the next poll (a host busy with its final fit is not sent what it will never read); a
+:data:`HOLD_S`; None, for tests that must not lose pace: until it polls) of wall time for the
+next poll (a host busy with its final fit is not sent what it will never read); a
 host that never polled (another tool), or whose polls stopped, gets the rest at the pace a
 1 Mbit/s bus carries four 8-byte frames a sample (about 2000 samples/s), until it polls. Unpaced
 on an in-process virtual bus the block's frames come faster than any real bus carries them: the
