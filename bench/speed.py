@@ -338,7 +338,10 @@ def live_session(seconds: float) -> tuple[float, dict]:
     virtual block runs in its own process, so only the host is measured)."""
     from sinsbench.drivers.uart import UartLink
     from sinsbench.files.device_profile import load_profile
+    from sinsbench.files.write_journal import journal_dir
     from sinsbench.session.runner import Session, SessionConfig
+
+    virtual_writes = journal_dir(virtual=True)  # a simulated block (serial 1) never writes into a real one's journal
 
     proc = subprocess.Popen(
         [
@@ -369,7 +372,9 @@ def live_session(seconds: float) -> tuple[float, dict]:
         link = UartLink(url)
         link.open()
         r0, w0 = resource.getrusage(resource.RUSAGE_SELF), time.perf_counter()
-        result = Session(link, load_profile(), load_scenario("quiet-1khz").spec.site, cfg).run()
+        result = Session(
+            link, load_profile(), load_scenario("quiet-1khz").spec.site, cfg, journal_dir=virtual_writes
+        ).run()
         r1, w1 = resource.getrusage(resource.RUSAGE_SELF), time.perf_counter()
         link.close()
     finally:
@@ -421,7 +426,10 @@ def live_countdown(minutes: float = 60.0, stages: int = 3, lead_s: float = 120.0
     from sinsbench.console import ConsoleUI, site_text
     from sinsbench.drivers.uart import UartLink
     from sinsbench.files.device_profile import load_profile
+    from sinsbench.files.write_journal import journal_dir
     from sinsbench.session.runner import Session, SessionConfig
+
+    virtual_writes = journal_dir(virtual=True)  # a simulated block (serial 1) never writes into a real one's journal
     from sinsbench.sim.uart_server import IN_PROCESS_REPLY_TIMEOUT_S
 
     scenario = "quiet-1khz"
@@ -452,7 +460,7 @@ def live_countdown(minutes: float = 60.0, stages: int = 3, lead_s: float = 120.0
         )
         link = UartLink(url, reply_timeout=IN_PROCESS_REPLY_TIMEOUT_S)  # the measure is the CPU, not the reply times
         link.open()
-        session = Session(link, load_profile(), site, cfg)
+        session = Session(link, load_profile(), site, cfg, journal_dir=virtual_writes)
         term = Console(file=open(os.devnull, "w"), force_terminal=True, width=120, height=50, color_system="truecolor")
         ui = ConsoleUI(term, site_text(site))
         n_stage = cfg.countdown.stage_samples(0.001)
