@@ -206,18 +206,19 @@ class _Router(can.Listener):
 
     def _simple(self, msg: can.Message) -> bool:
         """Whether a standard data frame is one the capture writes in bulk: received, not CAN FD,
-        on the channel of the first frame."""
+        its DLC its payload's length (a format that keeps the DLC keeps the frame's own), on the
+        channel of the first frame."""
         if msg.channel != self.channel:
             if self.channel is not _UNSEEN:
                 return False
             self.channel = msg.channel
-        return msg.is_rx and not msg.is_fd
+        return msg.is_rx and not msg.is_fd and msg.dlc == len(msg.data)
 
     def on_message_received(self, msg: can.Message) -> None:
         can_id = msg.arbitration_id
         plain = not (msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id)
         if plain and can_id in self.ids:
-            ok = msg.channel is self.channel and msg.is_rx and not msg.is_fd
+            ok = msg.channel is self.channel and msg.is_rx and not msg.is_fd and msg.dlc == len(msg.data)
             self.put((can_id, msg.data, msg.timestamp if ok or self._simple(msg) else msg))  # type: ignore[arg-type]
         else:
             self.dispatch.on_message_received(msg)
@@ -287,6 +288,7 @@ class CanopenLink(RetryingLink):
         self.network: canopen.Network | None = None
         self.node: canopen.RemoteNode | None = None
         self._frames: queue.SimpleQueue[tuple[int, bytes, Any]] = queue.SimpleQueue()
+        self._drain_lock = threading.RLock()  # one drain at a time: the reader's, or the capture's pull
         self._capture: Any = None  # the record's capture, written from the drained frames
         self._watchers: list[Any] = []  # bus-load meters the reader counts its drained frames into
         self._watch_us: int | None = None  # block time of the last sample counted into them, µs
@@ -433,12 +435,15 @@ class CanopenLink(RetryingLink):
         """Record every frame to ``listener`` from now on; frames that came before are dropped, so
         the samples a caller reads from here on are all in the capture. A record's capture (one
         with ``write_frames(ids, rows, lengths, stamps, channel)``, the
-        :class:`~sinsbench.session.records.CanCapture`) is handed the frames as the reader drains
-        them, a batch at a time (every frame received is queued while it records, and those still
-        queued are handed on by :meth:`stop_capture`); any other python-can listener joins the
-        Notifier."""
+        :class:`~sinsbench.session.can_capture.CanCapture`) is handed the frames as the reader
+        drains them, a batch at a time (every frame received is queued while it records); those
+        still queued are handed on after each SDO transfer, by
+        :meth:`stop_capture`, and whenever the capture calls its ``pull``, set here (its flush
+        and its stop do); any other python-can listener joins the Notifier."""
         if callable(getattr(listener, "write_frames", None)):
             self._capture = listener
+            if hasattr(listener, "pull"):
+                listener.pull = self._hand_on
         else:
             self.add_listener(listener)
         while True:
@@ -470,13 +475,21 @@ class CanopenLink(RetryingLink):
             self.remove_listener(listener)
             return
         try:
-            frames = self._drain(2**62, 0.0)
-            if frames:
-                self._held = SampleBatch.concat([self._held, *self._assemble(self.assembler, frames)])
-        except LinkError:
-            pass  # the bus failed: what came before the failure was handed on by the reads
+            self._hand_on()
         finally:
             self._capture = None
+            if getattr(listener, "pull", None) == self._hand_on:
+                listener.pull = None
+
+    def _hand_on(self) -> None:
+        """Hand the capture every frame queued so far; their samples are kept for the next read."""
+        with self._drain_lock:
+            try:
+                frames = self._drain(2**62, 0.0)
+                if frames:
+                    self._held = SampleBatch.concat([self._held, *self._assemble(self.assembler, frames)])
+            except LinkError:
+                pass  # the bus failed: what came before the failure was handed on (read_samples says it)
 
     # --- callbacks (Notifier thread: nothing blocking) --------------------------------------
     def _on_heartbeat(self, state: int) -> None:
@@ -633,18 +646,22 @@ class CanopenLink(RetryingLink):
         if self._bus_error is not None:
             raise self._bus_error
         asm = self.assembler
-        if asm is None:
+        if asm is None:  # no layout yet: what is queued (heartbeats, SDO replies) to the capture
+            with self._drain_lock:
+                if frames := self._drain(_DRAIN_FRAMES, 0.0):
+                    self._assemble(None, frames)
             return SampleBatch.empty()
         limit = _DRAIN_FRAMES if max_samples is None else max(4 * max_samples, 4)
-        parts, got, self._held = [self._held], len(self._held), SampleBatch.empty()
-        deadline = time.monotonic() + timeout
-        while got == 0:
-            frames = self._drain(limit, deadline - time.monotonic())
-            if not frames:
-                break
-            for b in self._assemble(asm, frames):
-                parts.append(b)
-                got += len(b)
+        with self._drain_lock:
+            parts, got, self._held = [self._held], len(self._held), SampleBatch.empty()
+            deadline = time.monotonic() + timeout
+            while got == 0:
+                frames = self._drain(limit, deadline - time.monotonic())
+                if not frames:
+                    break
+                for b in self._assemble(asm, frames):
+                    parts.append(b)
+                    got += len(b)
         if not got:
             if not self._streaming:
                 self.heartbeat_ok()
@@ -680,6 +697,8 @@ class CanopenLink(RetryingLink):
         failed = np.flatnonzero(ids == _BUS_ERROR)
         end = int(failed[0]) if failed.size else len(frames)  # the frames received before the bus failed
         capture = self._capture
+        if capture is not None and getattr(capture, "stopped", False):  # its file closed: records no more
+            self._capture = capture = None
         if capture is not None and end:
             stamps = [f[2] for f in frames[:end]]
             capture.write_frames(ids[:end], data[:end], lengths[:end], stamps, self._router_channel())
@@ -767,6 +786,9 @@ class CanopenLink(RetryingLink):
         except can.CanError as exc:
             self.events.append(f"CAN bus error: {exc}")  # also when the Notifier has not met it yet
             raise LinkError(f"CAN bus error: {exc}") from None
+        finally:
+            if self._capture is not None:  # the transfer's frames to the capture now: a write-back
+                self._hand_on()  # reads no samples (what streams meanwhile is kept for the next read)
 
     def _send_read(self, index: int, sub: int) -> tuple[bool, bytes]:
         return self._sdo("r", index, sub)

@@ -7,6 +7,7 @@ the link's on its Notifier), and decodes to the samples the link read."""
 from __future__ import annotations
 
 import io
+import math
 from pathlib import Path
 from typing import Any
 
@@ -91,6 +92,28 @@ def test_the_microseconds_round_as_python_formats_them() -> None:
         m.channel = CHANNEL
     msgs.sort(key=lambda m: m.timestamp)
     assert CandumpText().lines(*_columns(msgs, CHANNEL), CHANNEL) == _python_can_text(msgs)
+
+
+@pytest.mark.parametrize("tick_s", [1e-7, 1e-9])
+def test_tick_stamps_from_zero_round_as_python_formats_them(tick_s: float) -> None:
+    ts = np.arange(100_000) * tick_s  # a clock of 100 ns or 1 ns ticks from 0: many products near a half
+    msgs = [can.Message(timestamp=float(t), arbitration_id=0x1A0, data=b"\x01", is_extended_id=False) for t in ts]
+    for m in msgs:
+        m.channel = CHANNEL
+    assert CandumpText().lines(*_columns(msgs, CHANNEL), CHANNEL) == _python_can_text(msgs)
+
+
+def test_a_stamp_not_laid_out_in_bulk_is_written_as_python_can_writes_it() -> None:
+    stamps = [5.0, math.nan, 6.0, math.inf, 2e18, 7.0]  # NaN, infinite, past 1e18 s: written, not dropped
+    msgs = [
+        can.Message(timestamp=t, arbitration_id=0x1A0 + k, data=bytes([k]), is_extended_id=False)
+        for k, t in enumerate(stamps)
+    ]
+    for m in msgs:
+        m.channel = CHANNEL
+    got = CandumpText().lines(*_columns(msgs, CHANNEL), CHANNEL)
+    assert got == _python_can_text(msgs)
+    assert len(got.splitlines()) == len(stamps)
 
 
 class _Fan:

@@ -13,6 +13,7 @@ import io
 import math
 import queue
 import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +36,22 @@ def _log_channel(channel: Any) -> str:
     if isinstance(channel, int) or (isinstance(channel, str) and channel.isdigit()):
         return f"can{channel}"
     return f"{channel}"
+
+
+def _micros(ts: NDArray[np.float64], whole: NDArray[np.float64]) -> NDArray[np.int64]:
+    """The microseconds of ``ts`` (s, finite, >= 0) past ``whole`` (its floor), rounded as Python's
+    ``"%f"`` rounds the exact value of the double: to nearest, a tie to even. The fraction is
+    exact; its product with 1e6 is not, so a product within 1e-6 of a half is recomputed exactly
+    (``fractions.Fraction``), as one that rounded onto or across the half would round wrong."""
+    prod = (ts - whole) * 1e6
+    micros = np.round(prod).astype(np.int64)
+    near = np.flatnonzero(np.abs(prod - np.floor(prod) - 0.5) < 1e-6)
+    if near.size:
+        from fractions import Fraction
+
+        t, w = ts[near].tolist(), whole[near].tolist()
+        micros[near] = [round((Fraction(a) - int(b)) * 1_000_000) for a, b in zip(t, w, strict=True)]
+    return micros
 
 
 class CandumpText:
@@ -77,7 +94,7 @@ class CandumpText:
         bulk &= ts < 1e18
         ts[~bulk] = 0.0
         whole = np.floor(ts)
-        micros = np.round((ts - whole) * 1e6).astype(np.int64)  # exact below 2**39 s: as "%f" rounds
+        micros = _micros(ts, whole)
         seconds = whole.astype(np.int64) + (micros == 1_000_000)
         micros %= 1_000_000
         lengths = np.minimum(np.asarray(lengths, np.int64), 8)
@@ -115,20 +132,38 @@ class CandumpText:
         text = out[keep].tobytes()
         if whole_batch:
             return text
-        return self._splice(text, keep.sum(axis=1), stamps, bulk)
+        return self._splice(text, keep.sum(axis=1), bulk, ids, rows, lengths, stamps, channel)
 
-    def _splice(self, text: bytes, lengths: NDArray[np.int64], stamps: list[Any], bulk: NDArray[np.bool_]) -> bytes:
-        """``text`` (the bulk lines, of ``lengths`` bytes each, 0 for a frame not in bulk) with the
-        other frames' lines put in their places, written by python-can's own writer."""
+    def _splice(
+        self,
+        text: bytes,
+        sizes: NDArray[np.int64],
+        bulk: NDArray[np.bool_],
+        ids: NDArray[np.integer],
+        rows: NDArray[np.uint8],
+        lengths: NDArray[np.integer],
+        stamps: list[Any],
+        channel: Any,
+    ) -> bytes:
+        """``text`` (the bulk lines, of ``sizes`` bytes each, 0 for a frame not in bulk) with the
+        other frames' lines put in their places, written by python-can's own writer (a float
+        stamp the bulk lines do not lay out, NaN, infinite or past 1e18 s, as the ``Message``
+        the link would have made of the frame)."""
         import can
 
-        ends = np.cumsum(lengths).tolist()
+        ends = np.cumsum(sizes).tolist()
         pieces, at = [], 0
         for k in np.flatnonzero(~bulk).tolist():
             x = stamps[k]
             msg = x if isinstance(x, can.Message) else None
-            if msg is None:  # a timestamp the bulk lines do not lay out (NaN, or past 1e18 s)
-                continue
+            if msg is None:
+                msg = can.Message(
+                    timestamp=x,
+                    arbitration_id=int(ids[k]),
+                    is_extended_id=False,
+                    data=rows[k, : int(lengths[k])].tobytes(),
+                    channel=channel,
+                )
             start = ends[k]  # == the end of the line before (this frame's is empty)
             pieces.append(text[at:start])
             self._one.last_timestamp = self.first
@@ -146,7 +181,13 @@ class CanCapture:
     suffix, in a thread of its own, so that writing never holds up the link's reader or its
     Notifier (which hands the SDO replies to the canopen stack). Frames come a batch at a time
     from the link (:meth:`write_frames`) or one at a time as a python-can listener; they are
-    written in the order given, all of them by :meth:`stop`."""
+    written in the order given, all of them by :meth:`stop`. The link sets :attr:`pull`, which
+    hands it the frames it still holds: :meth:`flush` and :meth:`stop` call it first, so a record
+    flushed or closed without the link's ``stop_capture`` still has every frame received. It runs
+    the link's drain, so it is called from the thread that reads the link (in sinsbench the
+    session's one thread reads the link and writes the record; the link locks its drain besides).
+    A failure in the writing thread ends the capture: :attr:`error` says it, and frames handed in
+    after it are dropped, not queued."""
 
     _FLUSH = object()
     _STOP = object()
@@ -166,6 +207,10 @@ class CanCapture:
             self.writer = can.Logger(str(path))  # the writer of its suffix
         self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
         self.stopped = False  # the file is closed: frames handed in now are dropped
+        self.pull: Callable[[], None] | None = None
+        """Hands on the frames the link still holds (set by the link's ``start_capture``)."""
+        self.error: str | None = None
+        """Why the capture stopped writing before :meth:`stop` (None while it writes)."""
         self._thread = threading.Thread(target=self._run, name=f"capture {path.name}", daemon=True)
         self._thread.start()
 
@@ -193,15 +238,29 @@ class CanCapture:
         pass
 
     def flush(self) -> None:
-        """Have what was handed in so far pushed to the file (not waited for)."""
-        self._queue.put(self._FLUSH)
+        """Have the frames the link holds handed in, and all so far pushed to the file (not
+        waited for)."""
+        self._pull()
+        if not self.stopped:
+            self._queue.put(self._FLUSH)
 
     def stop(self) -> None:
-        """Write what is queued, then close the file."""
+        """Have the frames the link holds handed in, write what is queued, then close the file."""
+        self._pull()
+        self.pull = None
         self.stopped = True
         if self._thread.is_alive():
             self._queue.put(self._STOP)
             self._thread.join()
+
+    def _pull(self) -> None:
+        pull = self.pull
+        if pull is None or self.stopped:
+            return
+        try:
+            pull()
+        except Exception as exc:  # the capture's loss, said by `error`; never the caller's failure
+            self.error = self.error or f"the link's frames not handed on: {exc}"
 
     def _run(self) -> None:
         try:
@@ -217,11 +276,19 @@ class CanCapture:
                     self._batch(*item)
                 else:
                     self._batch(np.zeros(1, np.int64), np.zeros((1, 8), np.uint8), np.zeros(1, np.int64), [item], None)
+        except Exception as exc:
+            self.error = f"{type(exc).__name__}: {exc}"
+            self.stopped = True  # nothing more is queued
+            while not self._queue.empty():  # nor kept: what was queued will not be written
+                self._queue.get_nowait()
         finally:
-            if self._file is not None:
-                self._file.close()
-            if self.writer is not None:
-                self.writer.stop()
+            try:
+                if self._file is not None:
+                    self._file.close()
+                if self.writer is not None:
+                    self.writer.stop()
+            except Exception as exc:
+                self.error = self.error or f"{type(exc).__name__}: {exc}"
 
     def _batch(
         self,

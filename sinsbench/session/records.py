@@ -9,7 +9,7 @@ truncated and unreadable.
 * ``coefficients-before.toml`` / ``coefficients-after.toml`` and ``corrections-*.json``, and the
   block's ``as-found.dcf`` / ``as-left.dcf`` (CiA 306: its EDS with the values read);
 * ``result.json``: the outcome, with the capture's size and SHA-256 so a replay can refuse a
-  truncated or tampered record.
+  truncated or tampered record (and, where the capture failed while writing, why).
 
 JSON files are written whole to a temporary name, synced and renamed, so a reader never sees
 half of one.
@@ -162,6 +162,8 @@ class RecordWriter:
         self.capture_path: Path | None = None
         self._meta: dict[str, Any] = {}
         self.can_logger: Any = None  # the CAN capture (can_capture.CanCapture)
+        self.capture_error: str | None = None
+        """Why the CAN capture stopped writing before the record closed (None: it did not)."""
 
     # --- pieces ----------------------------------------------------------------------------
     def meta(self, obj: dict[str, Any]) -> None:
@@ -285,13 +287,25 @@ class RecordWriter:
                 self._raw.flush()
         if self.can_logger is not None:
             self.can_logger.flush()
+            self._capture_failed()
+
+    def _capture_failed(self) -> None:
+        """Say once, as a warning event, that the CAN capture failed (:attr:`capture_error`)."""
+        error = getattr(self.can_logger, "error", None)
+        if error and self.capture_error is None:
+            self.capture_error = error
+            name = self.capture_path.name if self.capture_path is not None else "the capture"
+            self.event({"event": "warning", "message": f"{name} stopped being written: {error}"})
 
     def result(self, obj: dict[str, Any]) -> None:
         """Close the capture and write ``result.json`` with the capture's size and digest."""
         self.close_capture()
         if self.capture_path is not None and self.capture_path.exists():
             size, digest = file_digest(self.capture_path)
-            obj = {**obj, "capture": {"file": self.capture_path.name, "bytes": size, "sha256": digest}}
+            capture = {"file": self.capture_path.name, "bytes": size, "sha256": digest}
+            if self.capture_error is not None:  # the file ends where the capture failed
+                capture["error"] = self.capture_error
+            obj = {**obj, "capture": capture}
         write_json_atomic(self.folder / "result.json", obj)
 
     def close_capture(self) -> None:
@@ -300,7 +314,8 @@ class RecordWriter:
                 self._raw.close()
                 self._raw = None
         if self.can_logger is not None:
-            self.can_logger.stop()
+            self.can_logger.stop()  # the frames the link still holds first
+            self._capture_failed()
             self.can_logger = None
 
     def close(self) -> None:

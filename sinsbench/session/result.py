@@ -401,18 +401,23 @@ class WrittenResult:
 
 @dataclass(frozen=True)
 class Capture:
-    """``capture``: the raw capture's file name (in the record folder), size in bytes and SHA-256."""
+    """``capture``: the raw capture's file name (in the record folder), size in bytes and SHA-256,
+    and (only where the capture failed while it was written) why it ends early."""
 
     file: str
     bytes: int
     sha256: str
+    error: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        return {"file": self.file, "bytes": self.bytes, "sha256": self.sha256}
+        out: dict[str, Any] = {"file": self.file, "bytes": self.bytes, "sha256": self.sha256}
+        if self.error is not None:
+            out["error"] = self.error
+        return out
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Capture:
-        return cls(d["file"], int(d["bytes"]), d["sha256"])
+        return cls(d["file"], int(d["bytes"]), d["sha256"], d.get("error"))
 
 
 @dataclass(frozen=True)
