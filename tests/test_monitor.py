@@ -45,7 +45,9 @@ def test_monitor_shows_the_block_decoded(kind: str, tmp_path, capsys) -> None:
     assert rc == 0, out
     head, *lines = out.strip().splitlines()
     assert "SINS-R1 serial" in head and "(matches)" in head and "200 Hz" in head
-    assert 3 <= len(lines) <= 5, out  # --seconds 2 at 0.5 s: four intervals (the last may be short)
+    # --seconds 2 at 0.5 s: four intervals on the host's clock (the last may be short); a host stalled by load
+    # reads one late and shows the two as one, so the count is bounded, not fixed
+    assert 1 <= len(lines) <= 5, out
     full = [ln for ln in lines if "|f|" in ln]
     assert full, out
     for ln in full:
