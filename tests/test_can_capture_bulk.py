@@ -103,6 +103,17 @@ def test_tick_stamps_from_zero_round_as_python_formats_them(tick_s: float) -> No
     assert CandumpText().lines(*_columns(msgs, CHANNEL), CHANNEL) == _python_can_text(msgs)
 
 
+@pytest.mark.parametrize("t0", [0.0, 7.0, 1000.0, 1.7e9])
+def test_stamps_on_and_beside_a_half_microsecond_round_as_python_formats_them(t0: float) -> None:
+    k = np.random.default_rng(int(t0) % 97).integers(0, 10**6, 1000)
+    half = t0 + (k + 0.5) / 1e6  # the double nearest each half, and its neighbours either side
+    ts = np.sort(np.concatenate([half, np.nextafter(half, np.inf), np.nextafter(half, 0.0)]))
+    msgs = [can.Message(timestamp=float(t), arbitration_id=0x1A0, data=b"\x01", is_extended_id=False) for t in ts]
+    for m in msgs:
+        m.channel = CHANNEL
+    assert CandumpText().lines(*_columns(msgs, CHANNEL), CHANNEL) == _python_can_text(msgs)
+
+
 def test_a_stamp_not_laid_out_in_bulk_is_written_as_python_can_writes_it() -> None:
     stamps = [5.0, math.nan, 6.0, math.inf, 2e18, 7.0]  # NaN, infinite, past 1e18 s: written, not dropped
     msgs = [

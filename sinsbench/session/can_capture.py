@@ -41,16 +41,21 @@ def _log_channel(channel: Any) -> str:
 def _micros(ts: NDArray[np.float64], whole: NDArray[np.float64]) -> NDArray[np.int64]:
     """The microseconds of ``ts`` (s, finite, >= 0) past ``whole`` (its floor), rounded as Python's
     ``"%f"`` rounds the exact value of the double: to nearest, a tie to even. The fraction is
-    exact; its product with 1e6 is not, so a product within 1e-6 of a half is recomputed exactly
-    (``fractions.Fraction``), as one that rounded onto or across the half would round wrong."""
-    prod = (ts - whole) * 1e6
-    micros = np.round(prod).astype(np.int64)
-    near = np.flatnonzero(np.abs(prod - np.floor(prod) - 0.5) < 1e-6)
-    if near.size:
-        from fractions import Fraction
-
-        t, w = ts[near].tolist(), whole[near].tolist()
-        micros[near] = [round((Fraction(a) - int(b)) * 1_000_000) for a, b in zip(t, w, strict=True)]
+    exact, its product with 1e6 is not; rounding is monotonic, so the rounded product is wrong only
+    where it lands exactly on a half that the exact one is not: there the product's exact error
+    (Dekker's, 1e6 having 14 significant bits) says which way."""
+    frac = ts - whole
+    prod = frac * 1e6
+    micros = np.round(prod).astype(np.int64)  # a tie to even, as "%f"
+    half = np.flatnonzero(prod - np.floor(prod) == 0.5)
+    if half.size:
+        a = frac[half]
+        t = a * 134217729.0  # Veltkamp's split: a = hi + lo, 26 bits each, so hi·1e6 and lo·1e6 are exact
+        hi = t - (t - a)
+        lo = a - hi
+        err = (hi * 1e6 - prod[half]) + lo * 1e6  # the exact product less the rounded one
+        low = np.floor(prod[half]).astype(np.int64)
+        micros[half] = np.where(err > 0, low + 1, np.where(err < 0, low, micros[half]))
     return micros
 
 
