@@ -331,7 +331,6 @@ def _run(
     # what is known before the block is asked anything: a session that ends in identify (a link
     # error, a wrong device) still leaves its meta.json; identify writes the whole one
     record.meta(session_meta(__version__, info, profile.path, site, asdict(config), None, []))
-    link.start_capture(record.open_capture(info["kind"], args.capture_format))
 
     def emit(ev: dict[str, Any]) -> None:
         print(json.dumps(ev, default=jsonable), flush=True)
@@ -353,7 +352,8 @@ def _run(
         session.view.history_predicted = history.predicted(serial)
     signals = SessionSignals(session)
     with signals:  # until the record is closed: a second signal does not cut it short
-        try:
+        try:  # the capture starts here: whatever fails from now on closes the record with every frame
+            link.start_capture(record.open_capture(info["kind"], args.capture_format))
             if args.json:
                 result = session.run()  # no prompt: without --yes nothing is written, and it says so
             else:
