@@ -481,15 +481,19 @@ class CanopenLink(RetryingLink):
             if getattr(listener, "pull", None) == self._hand_on:
                 listener.pull = None
 
-    def _hand_on(self) -> None:
-        """Hand the capture every frame queued so far; their samples are kept for the next read."""
-        with self._drain_lock:
-            try:
-                frames = self._drain(2**62, 0.0)
-                if frames:
-                    self._held = SampleBatch.concat([self._held, *self._assemble(self.assembler, frames)])
-            except LinkError:
-                pass  # the bus failed: what came before the failure was handed on (read_samples says it)
+    def _hand_on(self, wait: bool = True) -> None:
+        """Hand the capture every frame queued so far; their samples are kept for the next read.
+        ``wait=False``: not while another thread drains (it hands them on itself)."""
+        if not self._drain_lock.acquire(blocking=wait):
+            return
+        try:
+            frames = self._drain(2**62, 0.0)
+            if frames:
+                self._held = SampleBatch.concat([self._held, *self._assemble(self.assembler, frames)])
+        except LinkError:
+            pass  # the bus failed: what came before the failure was handed on (read_samples says it)
+        finally:
+            self._drain_lock.release()
 
     # --- callbacks (Notifier thread: nothing blocking) --------------------------------------
     def _on_heartbeat(self, state: int) -> None:
@@ -788,7 +792,7 @@ class CanopenLink(RetryingLink):
             raise LinkError(f"CAN bus error: {exc}") from None
         finally:
             if self._capture is not None:  # the transfer's frames to the capture now: a write-back
-                self._hand_on()  # reads no samples (what streams meanwhile is kept for the next read)
+                self._hand_on(wait=False)  # reads no samples (what streams meanwhile is kept for the next read)
 
     def _send_read(self, index: int, sub: int) -> tuple[bool, bytes]:
         return self._sdo("r", index, sub)
