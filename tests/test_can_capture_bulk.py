@@ -7,6 +7,7 @@ the link's on its Notifier), and decodes to the samples the link read."""
 from __future__ import annotations
 
 import io
+import itertools
 import math
 from pathlib import Path
 from typing import Any
@@ -81,6 +82,16 @@ def test_the_bulk_lines_are_python_cans(t0: float) -> None:
     msgs = _frames(rng, 3000, t0)
     text = CandumpText()
     got = b"".join(text.lines(*_columns(msgs[a : a + 700], CHANNEL), CHANNEL) for a in range(0, len(msgs), 700))
+    assert got == _python_can_text(msgs)
+
+
+def test_batches_of_a_few_frames_are_python_cans_too() -> None:
+    rng = np.random.default_rng(11)
+    msgs = _frames(rng, 600, 1_798_000_000.0)
+    cuts = np.cumsum(rng.integers(1, 24, 100))  # batches of 1 to 23 frames: either side of the few
+    cuts = [0, *cuts[cuts < len(msgs)].tolist(), len(msgs)]
+    text = CandumpText()
+    got = b"".join(text.lines(*_columns(msgs[a:b], CHANNEL), CHANNEL) for a, b in itertools.pairwise(cuts))
     assert got == _python_can_text(msgs)
 
 

@@ -25,6 +25,8 @@ __all__ = ["BULK_FORMATS", "CanCapture", "CandumpText"]
 BULK_FORMATS = ("log", "log.gz")
 """The capture formats written a batch at a time (python-can's candump log, plain or gzip)."""
 
+_FEW = 16
+"""Batches of at most this many frames are written by python-can's own writer, frame by frame."""
 _HEX = np.frombuffer("".join(f"{i:02X}" for i in range(256)).encode(), np.uint16)  # a byte's two digits
 _ID3 = np.frombuffer("".join(f"{i:03X}" for i in range(0x800)).encode(), np.uint8).reshape(0x800, 3)
 _D3 = np.frombuffer("".join(f"{i:03d}" for i in range(1000)).encode(), np.uint8).reshape(1000, 3)
@@ -86,14 +88,16 @@ class CandumpText:
         n = len(stamps)
         if n == 0:
             return b""
+        if self.first is None:
+            x0 = stamps[0]
+            self.first = (x0 if isinstance(x0, float) else x0.timestamp) or 0.0
+        if n <= _FEW:  # a few frames (an SDO transfer's): python-can's writer costs less than the layout
+            return self._splice(b"", np.zeros(n, np.int64), np.zeros(n, bool), ids, rows, lengths, stamps, channel)
         try:
             ts, special = np.fromiter(stamps, np.float64, n), []  # all received standard data frames
         except TypeError:  # a Message among them
             special = [k for k, x in enumerate(stamps) if not isinstance(x, float)]
             ts = np.array([x if isinstance(x, float) else math.nan for x in stamps], np.float64)
-        if self.first is None:
-            x0 = stamps[0]
-            self.first = (x0 if isinstance(x0, float) else x0.timestamp) or 0.0
         bulk = np.isfinite(ts)
         ts = np.where(bulk, np.maximum(ts, self.first), 0.0)
         bulk &= ts < 1e18
