@@ -48,7 +48,14 @@ from sinsbench.estimators.paper import estimate_paper
 from sinsbench.history.check import check_block
 from sinsbench.history.entry import Correction, SessionEntry
 from sinsbench.history.hook import estimate_corrections
-from sinsbench.history.wander import block_prior, widened
+from sinsbench.history.wander import (
+    AxisSeries,
+    _pooled_chi2,
+    block_prior,
+    group_scatter,
+    wander_posterior,
+    widened,
+)
 from sinsbench.sim.physics import BlockSpec, SimRecord, simulate
 from sinsbench.sim.scenarios import load_scenario
 
@@ -70,6 +77,24 @@ JUMP_G, JUMP_F = 0.3 * DEG_PER_H, 100e-6 * 9.80665
 """The bias jump of the ``short`` case's disagreeing block, per gyro axis and on every accelerometer."""
 DAY = 86400.0
 T0 = 1.8e9  # the first session, UNIX s
+
+
+def ratio_cell(ratio: float, n: int) -> str:
+    """σ/RMS from ``n`` samples with its 68 % interval: the mean square of ``n`` normal errors
+    scatters as χ²_n / n, so the true ratio lies in ratio · √(χ²_n(0.16, 0.84) / n)."""
+    from scipy.stats import chi2
+
+    lo, hi = (ratio * math.sqrt(float(chi2.ppf(q, n)) / n) for q in (0.16, 0.84))
+    return f"{ratio:.2f} ({lo:.2f}–{hi:.2f})"
+
+
+def share_cell(k: float, n: int) -> str:
+    """``k`` of ``n`` as a share with its 68 % Clopper–Pearson interval."""
+    from scipy.stats import beta
+
+    lo = float(beta.ppf(0.16, k, n - k + 1)) if k > 0 else 0.0
+    hi = float(beta.ppf(0.84, k + 1, n - k)) if k < n else 1.0
+    return f"{k / n:.2f} ({lo:.2f}–{hi:.2f})"
 
 
 def block_spec(wander_deg_h: float, latitude_deg: float | None = None) -> BlockSpec:
@@ -136,23 +161,34 @@ def entry(est: Estimate, k: int, serial: str) -> SessionEntry:
 
 
 def wander_case(
-    blocks: int, sessions: int, lo: float = 0.03, hi: float = 0.05, seed0: int = 70000, widen: str = "posterior"
+    blocks: int,
+    sessions: int,
+    lo: float = 0.03,
+    hi: float = 0.05,
+    seed0: int = 70000,
+    widen: str = "posterior",
+    limits: HistoryLimits = LIMITS,
 ) -> list[list[str]]:
     """Per session index over ``blocks`` blocks wandering ``lo``–``hi`` °/h (τ 300 s): the share
     warned at α = 0.01 and at α = 0.05, the gyro σ/RMS and worst |z|, and the median wander the
     next session was fitted with (°/h). ``widen``: ``posterior`` (the posterior mean the code
     uses) or ``point`` (the Paule–Mandel point estimate it replaced)."""
+    from scipy.stats import chi2
+
     alphas = (0.01, 0.05)
     warned = np.zeros((sessions, len(alphas)))
     z: list[list[np.ndarray]] = [[] for _ in range(sessions)]
     fitted: list[list[float]] = [[] for _ in range(sessions)]
+    birge2: list[list[float]] = [[] for _ in range(sessions)]  # χ²/dof of the review's test
+    beyond: list[list[float]] = [[] for _ in range(sessions)]  # the mixture's P(beyond the spec)
+    dofs = [0] * sessions
     for b in range(blocks):
         wander = lo + (hi - lo) * (b % 5) / 4
         spec = block_spec(wander)
         past: list[SessionEntry] = []
         for k in range(sessions):
             now = T0 + k * DAY
-            prior = block_prior(past, now, SPEC, LIMITS)
+            prior = block_prior(past, now, SPEC, limits)
             w = prior.wander
             if widen == "point":
                 w = widened(SPEC, [replace(sc, expected=sc.measured) for sc in prior.scatter])
@@ -160,23 +196,78 @@ def wander_case(
             est, rec = run_session(spec, seed0 + 100 * b + k, w)
             new = estimate_corrections(est)
             for j, a in enumerate(alphas):
-                lim = replace(LIMITS, wander_alpha=a)
+                lim = replace(limits, wander_alpha=a)
                 found = check_block(past, new, now, 1, lim, ReviewLimits(), SPEC)
                 warned[k, j] += any(sc.kind == "g_b" for sc in found.wander)
             z[k].append((est.corrections.g_b - rec.truth_end.g_b) / est.g_sigma_b)
             past.append(entry(est, k, f"W{b}"))
+            if k >= limits.min_sessions:
+                sc = group_scatter(past, "g_b", SPEC.gyro_bias_instability, limits.gyro_turn_on, 0.05, limits.at_spec)
+                assert sc is not None
+                birge2[k].append(sc.chi2 / sc.dof)
+                beyond[k].append(sc.p_beyond)
+                dofs[k] = sc.dof
     rows = []
     for k in range(sessions):
         zk = np.array(z[k])
+        lam = float(np.mean(birge2[k])) if birge2[k] else math.nan
+        bound = float(chi2.sf(chi2.ppf(0.95, dofs[k]) / lam, dofs[k])) if dofs[k] else math.nan
         rows.append([
-            str(k + 1), *(f"{warned[k, j] / blocks:.2f}" for j in range(len(alphas))),
-            f"{1 / math.sqrt(float(np.mean(zk**2))):.2f}", f"{float(np.max(np.abs(zk))):.1f}",
-            f"{float(np.median(fitted[k])):.3f}",
+            str(k + 1), *(share_cell(warned[k, j], blocks) for j in range(len(alphas))),
+            ratio_cell(1 / math.sqrt(float(np.mean(zk**2))), zk.size), f"{float(np.max(np.abs(zk))):.1f}",
+            f"{float(np.median(fitted[k])):.3f}", f"{lam:.2f}", f"{bound:.2f}",
+            f"{float(np.median(beyond[k])):.2f}" if beyond[k] else "—",
         ])  # fmt: skip
     return rows
 
 
-def gyrocompass_case(blocks: int) -> list[list[str]]:
+def synthetic_axes(
+    rng: np.random.Generator, n: int, factor: float, sigma: float = 0.02 * DEG_PER_H
+) -> list[AxisSeries]:
+    """Three gyro axes over ``n`` power-ups a day apart, as the history keeps them: per power-up
+    the turn-on and a wander of ``factor`` × the spec drawn afresh, and each session's error at
+    its stated 1σ ``sigma`` (rad/s)."""
+    scatter = math.hypot(LIMITS.gyro_turn_on, factor * SPEC.gyro_bias_instability, sigma)
+    t = T0 + DAY * np.arange(n)
+    return [AxisSeries(t, rng.normal(0.0, scatter, n), np.full(n, sigma)) for _ in range(3)]
+
+
+def power_case(histories: int, alpha: float = 0.05, limits: HistoryLimits = LIMITS) -> list[list[str]]:
+    """The review's χ² test against the information in synthetic histories (:func:`synthetic_axes`,
+    each session at its true σ): per number of sessions and wander factor, the share warned by
+    the χ² at ``alpha``, by the fleet mixture's Bayes factor with its threshold set on the
+    blocks at their spec to the same false-warning rate, and the Neyman–Pearson bound (the
+    likelihood-ratio test of the spec against that factor, the most powerful at ``alpha``: with
+    every σ equal it is the χ² itself, so its power is P(χ²_ν > χ²_ν(1 − α) · V₀ / V₁))."""
+    from scipy.stats import chi2
+
+    spec, on, sig = SPEC.gyro_bias_instability, limits.gyro_turn_on, 0.02 * DEG_PER_H
+    rows = []
+    for n in (4, 5, 6):
+        stats: dict[float, tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
+        for factor in (1.0, 3.0, 5.0):
+            rng = np.random.default_rng(int(1000 * n + factor))
+            q, bf = [], []
+            for _ in range(histories):
+                axes = synthetic_axes(rng, n, factor, sig)
+                q.append(_pooled_chi2(axes, on**2 + spec**2)[0])
+                bf.append(wander_posterior(axes, on**2, spec, limits.at_spec).bayes)
+            stats[factor] = (np.array(q), np.array(bf))
+        dof = 3 * (n - 1)
+        thr_q = float(chi2.ppf(1.0 - alpha, dof))
+        thr_bf = float(np.quantile(stats[1.0][1], 1.0 - alpha))
+        v0 = sig**2 + on**2 + spec**2
+        for factor, (q, bf) in stats.items():
+            lam = (sig**2 + on**2 + (factor * spec) ** 2) / v0
+            rows.append([
+                str(n), f"{factor:g} ×", str(dof), share_cell(float(np.sum(q > thr_q)), histories),
+                share_cell(float(np.sum(bf > thr_bf)), histories), f"{float(chi2.sf(thr_q / lam, dof)):.2f}",
+                f"{lam:.2f}",
+            ])  # fmt: skip
+    return rows
+
+
+def gyrocompass_case(blocks: int, limits: HistoryLimits = LIMITS) -> list[list[str]]:
     zs, az_s, az_z = [], [], []
     for b in range(blocks):
         surveyed = block_spec(0.01, 45.0)
@@ -184,7 +275,7 @@ def gyrocompass_case(blocks: int) -> list[list[str]]:
         for k in range(3):
             est, _ = run_session(surveyed, 80000 + 100 * b + k, SPEC)
             past.append(entry(est, k, f"G{b}"))
-        prior = block_prior(past, T0 + 3 * DAY, SPEC, LIMITS)
+        prior = block_prior(past, T0 + 3 * DAY, SPEC, limits)
         est, rec = run_session(surveyed, 80000 + 100 * b + 3, prior.wander, prior.gyro, surveyed=False)
         al = est.alignment
         true_az = surveyed.site.azimuth_rad
@@ -201,8 +292,8 @@ def gyrocompass_case(blocks: int) -> list[list[str]]:
     return [
         [
             f"{np.max(az_s) / DEG:.3f}",
-            f"{1 / math.sqrt(float(np.mean(np.square(az_z)))):.2f}",
-            *(f"{1 / math.sqrt(float(np.mean(z[:, j] ** 2))):.2f}" for j in range(3)),
+            ratio_cell(1 / math.sqrt(float(np.mean(np.square(az_z)))), blocks),
+            *(ratio_cell(1 / math.sqrt(float(np.mean(z[:, j] ** 2))), blocks) for j in range(3)),
             f"{float(np.max(np.abs(z[:, :2]))):.1f}",
         ]
     ]
@@ -229,7 +320,9 @@ def jumped(spec: BlockSpec) -> BlockSpec:
     return replace(spec, true=replace(t, accel=acc, gyro=gyr))
 
 
-def short_case(blocks: int, sessions: int, wander_deg_h: float = 0.01) -> tuple[list[list[str]], list[list[str]]]:
+def short_case(
+    blocks: int, sessions: int, wander_deg_h: float = 0.01, limits: HistoryLimits = LIMITS
+) -> tuple[list[list[str]], list[list[str]]]:
     """Per block ``sessions`` 3 × 60 s sessions in the history (its gyros wandering
     ``wander_deg_h``, τ 300 s; the spec's 0.01 °/h by default); then the same
     power-up's truth met by a 3 × 60 s data-alone session, a 30 s one alone, a 30 s one on the
@@ -243,7 +336,7 @@ def short_case(blocks: int, sessions: int, wander_deg_h: float = 0.01) -> tuple[
     for b in range(blocks):
         spec = block_spec(wander_deg_h)
         past = [entry(run_session(spec, 90000 + 100 * b + k, SPEC)[0], k, f"S{b}") for k in range(sessions)]
-        prior = block_prior(past, T0 + sessions * DAY, SPEC, LIMITS)
+        prior = block_prior(past, T0 + sessions * DAY, SPEC, limits)
         seed = 90000 + 100 * b + sessions
         w, g, f = prior.wander, prior.gyro, prior.accel
         runs = {
@@ -276,8 +369,9 @@ def short_case(blocks: int, sessions: int, wander_deg_h: float = 0.01) -> tuple[
         h_long, h_paper, h_jump = (math.sqrt(float(np.mean(S[k][:, j] ** 2))) / r[k] for k in ("long", "paper", "jump"))
         rows.append([
             c, f"{r['paper'] / unit[j]:.4g}", f"{r['long'] / unit[j]:.4g}", f"{r['alone'] / unit[j]:.4g}",
-            f"{r_kept / unit[j]:.4g}", f"{r_kept / r['paper']:.2f}", f"{r_kept / r['long']:.2f}", f"{h_kept:.2f}",
-            f"{h_paper:.2f}", f"{h_long:.2f}", f"{r['short'] / unit[j]:.4g}", f"{h_jump:.2f}",
+            f"{r_kept / unit[j]:.4g}", f"{r_kept / r['paper']:.2f}", f"{r_kept / r['long']:.2f}",
+            ratio_cell(h_kept, int(m.sum())), ratio_cell(h_paper, blocks), ratio_cell(h_long, blocks),
+            f"{r['short'] / unit[j]:.4g}", ratio_cell(h_jump, blocks),
         ])  # fmt: skip
     fall = [[g, *(f"{drops[k][i] / blocks:.2f}" for k in ("short", "jump"))] for i, g in enumerate(("f_b", "g_b"))]
     return rows, fall
@@ -291,7 +385,7 @@ def main() -> None:
         "--case",
         nargs="+",
         default=["wander", "quiet", "gyrocompass", "short"],
-        choices=("wander", "quiet", "gyrocompass", "short"),
+        choices=("wander", "quiet", "gyrocompass", "short", "power"),
     )
     ap.add_argument(
         "--widen",
@@ -300,19 +394,29 @@ def main() -> None:
         help="the wander a session is fitted with: the history's posterior mean (the code's) or its point estimate",
     )
     ap.add_argument("--short-wander", type=float, default=0.01, help="the short case's gyro wander, °/h (τ 300 s)")
+    ap.add_argument(
+        "--at-spec", type=float, default=LIMITS.at_spec, help="the fleet prior's share of blocks at their wander spec"
+    )
+    ap.add_argument("--histories", type=int, default=2000, help="synthetic histories per cell of --case power")
     a = ap.parse_args()
+    lim = replace(LIMITS, at_spec=a.at_spec)
     t = time.process_time()
-    head = ["session", "warned α 0.01", "warned α 0.05", "g σ/RMS", "worst |z|", "wander fitted (°/h)"]
+    head = ["session", "warned α 0.01", "warned α 0.05", "g σ/RMS", "worst |z|", "wander fitted (°/h)",
+            "mean χ²/dof", "power bound α 0.05", "P(beyond) median"]  # fmt: skip
     if "wander" in a.case:
         print(f"gyro wander 3–5 × the spec, {a.blocks} blocks × {a.sessions} sessions, widened by its {a.widen}")
-        print(table(head, wander_case(a.blocks, a.sessions, widen=a.widen)))
+        print(table(head, wander_case(a.blocks, a.sessions, widen=a.widen, limits=lim)))
     if "quiet" in a.case:
         print(f"gyro wander at the spec, {a.blocks} blocks × {a.sessions} sessions, widened by its {a.widen}")
-        print(table(head, wander_case(a.blocks, a.sessions, 0.01, 0.01, 75000, a.widen)))
+        print(table(head, wander_case(a.blocks, a.sessions, 0.01, 0.01, 75000, a.widen, lim)))
+    if "power" in a.case:
+        print(f"the χ² test against the information: {a.histories} synthetic histories per cell, α 0.05")
+        head = ["sessions", "wander", "dof", "warned χ²", "warned Bayes factor", "Neyman–Pearson bound", "V₁/V₀"]
+        print(table(head, power_case(a.histories, limits=lim)))
     if "gyrocompass" in a.case:
         print(f"gyrocompassing at 45° on three surveyed sessions' history, {a.blocks} blocks")
         head = ["az σ max (°)", "az σ/RMS", "north σ/RMS", "up σ/RMS", "east σ/RMS", "worst |z| N, U"]
-        print(table(head, gyrocompass_case(a.blocks)))
+        print(table(head, gyrocompass_case(a.blocks, lim)))
     if "short" in a.case:
         print(
             f"a 30 s countdown on {a.sessions} sessions' history against 3 × 60 s of data alone, {a.blocks} blocks, "
@@ -321,7 +425,7 @@ def main() -> None:
         head = ["correction", "RMS paper 3×60 s", "RMS batch 3×60 s", "RMS 30 s alone", "RMS 30 s prior kept",
                 "ratio to paper", "ratio to batch", "σ/RMS", "σ/RMS paper", "σ/RMS batch 3×60 s", "RMS 30 s all",
                 "σ/RMS jumped"]  # fmt: skip
-        rows, fall = short_case(a.blocks, a.sessions, a.short_wander)
+        rows, fall = short_case(a.blocks, a.sessions, a.short_wander, lim)
         print(table(head, rows))
         print(table(["group", "prior dropped (at its spec)", "prior dropped (jumped)"], fall))
     print(f"CPU {time.process_time() - t:.0f} s")

@@ -101,13 +101,14 @@ def test_sessions_within_a_day_are_scatter_not_a_trend() -> None:
 
 
 def test_the_prior_widens_the_wander_and_knows_the_gyros() -> None:
-    """The widened spec is the wander the history expects (its posterior mean; never below the
-    spec); the gyro prior's mean is the sessions' and its 1σ at least the turn-on and the wander."""
+    """The widened spec is the wander the history expects (the fleet mixture's mean; never below
+    the spec), at a correlation time between the beyond component's and the spec's; the gyro
+    prior's mean is the sessions' and its 1σ at least the turn-on and the wander."""
     past = entries(2, 6, 0.04 * DEG_PER_H, spacing_s=600.0)
     p = block_prior(past, T0 + DAY_S, SPEC, LIMITS)
     sc = gyro_scatter(past)
     assert p.wander.gyro_bias_instability == pytest.approx(max(sc.expected, SPEC.gyro_bias_instability))
-    assert p.wander.gyro_bias_tau_s == WIDENED_TAU_S
+    assert WIDENED_TAU_S <= p.wander.gyro_bias_tau_s <= SPEC.gyro_bias_tau_s
     assert p.wander.accel_bias_instability >= SPEC.accel_bias_instability
     assert p.gyro is not None
     g = np.array([[c.value for c in e.corrections if c.kind == "g_b"] for e in past])

@@ -71,6 +71,8 @@ class HistoryLimits:
         accel_turn_on, gyro_turn_on: the block's turn-on repeatability, 1σ per axis, m/s² and rad/s:
             the scatter between power-ups its spec allows beside its wander (sinsbench/history/wander.py).
         wander_alpha: the false-alarm rate of the history's test of a wander beyond the spec.
+        at_spec: the fleet prior's share of blocks at their wander spec (the rest wander beyond
+            it): what the σ a history hands a next session rests on.
     """
 
     jump_sigma: float = 5.0
@@ -80,6 +82,7 @@ class HistoryLimits:
     accel_turn_on: float = 30.0 * UG
     gyro_turn_on: float = 0.2 * DEG_PER_H
     wander_alpha: float = 0.05
+    at_spec: float = 0.5
 
 
 @dataclass(frozen=True)

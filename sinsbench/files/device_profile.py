@@ -342,6 +342,7 @@ def _read_history(t: Table | None) -> HistoryLimits:
         accel_turn_on=scaled("accel_turn_on_ug", d.accel_turn_on, UG, "µg", 0.0),
         gyro_turn_on=scaled("gyro_turn_on_deg_h", d.gyro_turn_on, DEG_PER_H, "°/h", 0.0),
         wander_alpha=t.number("wander_alpha", d.wander_alpha, lo=1e-9, hi=0.5),
+        at_spec=t.number("at_spec", d.at_spec, lo=0.01, hi=0.999),
     )
     t.finish()
     return h

@@ -1,12 +1,12 @@
 """What a block's history knows that one session cannot see (pure: stored sessions in, numbers
 out; no I/O): the session-to-session scatter of each sensor group's corrections about their trend
 tested against the sessions' own σ, the turn-on repeatability and the specified wander (a χ² test;
-its Birge ratio, the wander it measures and the posterior mean of that wander,
-:func:`group_scatter`, :func:`posterior_wander`), and the prior a new session takes from it
-(:func:`block_prior`: the specified wander widened to what the history expects, and each gyro and
-observed accelerometer correction's expected value and 1σ). Sessions less than a month apart are
-the block's scatter, never its trend (:data:`TREND_SPAN_S`). The equations are in
-docs/method.md, "The block's history as a prior".
+its Birge ratio, the wander it measures, and the wander's posterior under a fleet prior of blocks
+at their spec or beyond it, :func:`group_scatter`, :func:`wander_posterior`), and the prior a new
+session takes from it (:func:`block_prior`: the specified wander widened to what the history
+expects, and each gyro and observed accelerometer correction's expected value and 1σ). Sessions
+less than a month apart are the block's scatter, never its trend (:data:`TREND_SPAN_S`). The
+equations are in docs/method.md, "The block's history as a prior".
 """
 
 from __future__ import annotations
@@ -39,12 +39,10 @@ as white noise). On a block wandering 0.03–0.05 °/h with τ 300 s, the fit's 
 with 120 s, 0.94 with 200 s, 0.87 with the true 300 s and 0.78 with the spec's 600 s."""
 
 
-POSTERIOR_DOF = 6
-"""The fewest degrees of freedom the wander's posterior mean is taken from (:func:`posterior_wander`);
-with fewer, the point estimate. On ν degrees of freedom the mean is about ν / (ν − 2) of the point
-estimate (1.5 at 6: three sessions of three gyros); below, the prior's tail decides it (on one
-accelerometer axis over four sessions, ν = 3, a block within its 5 µg spec was handed 15 µg, and
-its f_up RMS over 3 × 60 s grew 1.5 × on the shorter memory)."""
+WANDER_CEILING = 30.0
+"""The most a block may wander, as a multiple of its spec: the fleet prior's wandering blocks are
+spread log-uniformly in ``s`` from the spec up to this (a block wandering more is damaged, and its
+sessions' scatter shows it to any prior)."""
 
 
 @dataclass(frozen=True)
@@ -104,9 +102,10 @@ class Scatter:
         spec: the specified bias instability (1σ), SI; turn_on: the turn-on repeatability, SI.
         measured: the wander the history measures: the ``s`` for which Σ r² / (σ_i² + turn_on² + s²)
             equals ``dof`` (0 when the scatter is within the sessions' σ and the turn-on), SI.
-        expected: the wander a next session is fitted with: √E[s² | the residuals], the posterior
-            mean of the excess variance (:func:`posterior_wander`; ``measured`` on fewer than
-            :data:`POSTERIOR_DOF` degrees of freedom), SI.
+        expected: the wander a next session is fitted with: √E[s² | the residuals] under the
+            fleet prior (:func:`wander_posterior`), SI.
+        p_beyond: the posterior probability that the block wanders beyond its spec, under that prior.
+        expected_beyond: √E[s² | the residuals, beyond the spec], SI.
     """
 
     kind: str
@@ -119,6 +118,8 @@ class Scatter:
     measured: float
     expected: float = math.nan
     alpha: float = math.nan
+    p_beyond: float = math.nan
+    expected_beyond: float = math.nan
 
     @property
     def beyond(self) -> bool:
@@ -159,6 +160,8 @@ class Scatter:
             "turn_on_si": self.turn_on,
             "measured_si": self.measured,
             "expected_si": self.expected,
+            "p_beyond": self.p_beyond,
+            "expected_beyond_si": self.expected_beyond,
             "alpha": self.alpha,
             "factor": self.factor,
             "beyond": self.beyond,
@@ -173,22 +176,10 @@ def _pooled_chi2(axes: Sequence[AxisSeries], extra_var: float) -> tuple[float, i
     return q, dof
 
 
-def posterior_wander(axes: Sequence[AxisSeries], base: float, spec: float, points: int = 241) -> float:
-    """√E[s² | r]: the posterior mean of the excess variance ``s²`` of the residuals of ``axes``
-    about their trends, beside the sessions' σ_i² and ``base`` (the turn-on variance), SI.
-
-    The likelihood is the restricted one of each axis' weighted fit (its trend's parameters
-    integrated out), pooled over the axes; the prior is ``1 / (spec² + s²)`` on ``s² ≥ 0`` (the
-    block is built to its specified wander ``spec``, and how far beyond it wanders is
-    scale-free; with no spec, the median σ_i² + ``base`` takes its place), integrated on a grid
-    of ``points`` values of ``s²`` from 0 to 10⁴ × the median σ_i² + ``base``. Unlike the point
-    estimate, the mean carries how little a few sessions say of the variance (about ν / (ν − 2) ×
-    the point estimate on ν degrees of freedom), so a session fitted with it is honest in the mean
-    square.
-    """
-    v = float(np.median(np.concatenate([a.sigma**2 for a in axes]))) + base
-    scale = spec**2 if spec > 0 else v
-    s2 = np.concatenate([[0.0], v * np.logspace(-4.0, 4.0, points - 1)])
+def _restricted_loglik(axes: Sequence[AxisSeries], base: float, s2: NDArray[np.float64]) -> NDArray[np.float64]:
+    """ln L(s²) on a grid of excess variances ``s2`` (SI²): the restricted likelihood of each
+    axis' weighted fit (its trend's parameters integrated out), pooled over ``axes``, beside the
+    sessions' σ_i² and ``base`` (the turn-on variance); up to a constant."""
     ll = np.zeros(s2.size)
     for a in axes:  # a handful of axes; the grid is vectorised
         A = a.design()
@@ -198,12 +189,58 @@ def posterior_wander(axes: Sequence[AxisSeries], base: float, spec: float, point
         x = np.linalg.solve(N, b[:, :, None])[:, :, 0]
         r = a.y[None, :] - x @ A.T
         ll += 0.5 * (np.sum(np.log(W), axis=1) - np.linalg.slogdet(N)[1] - np.sum(W * r**2, axis=1))
-    post = np.exp(ll - ll.max()) / (scale + s2)
-    return math.sqrt(float(np.trapezoid(post * s2, s2) / np.trapezoid(post, s2)))
+    return ll
+
+
+@dataclass(frozen=True)
+class WanderPosterior:
+    """What a history says of a sensor group's wander ``s`` under the fleet prior of
+    :func:`wander_posterior`.
+
+    Attributes:
+        beyond: the posterior probability that the block wanders beyond its spec.
+        bayes: the Bayes factor of a wander beyond the spec against the spec (the data's odds).
+        s2_beyond: E[s² | the residuals, beyond the spec], SI².
+        s2: E[s² | the residuals], the mixture's: ``(1 − beyond) spec² + beyond · s2_beyond``, SI².
+    """
+
+    beyond: float
+    bayes: float
+    s2_beyond: float
+    s2: float
+
+
+def wander_posterior(
+    axes: Sequence[AxisSeries], base: float, spec: float, at_spec: float, points: int = 241
+) -> WanderPosterior:
+    """The posterior of the excess variance ``s²`` of the residuals of ``axes`` about their trends
+    (beside the sessions' σ_i² and ``base``, the turn-on variance) under a fleet prior: a block is
+    at its specified wander ``spec`` with probability ``at_spec``; else it wanders beyond it, ``s``
+    log-uniform from ``spec`` to :data:`WANDER_CEILING` × ``spec`` (with no spec, ``s = 0`` or
+    log-uniform from a tenth of the median √(σ_i² + base), a wander the sessions cannot see, up
+    to the ceiling's multiple of that). The likelihood is the restricted one
+    (:func:`_restricted_loglik`), the beyond component integrated on ``points`` values even in
+    ``ln s``. The mixture's mean ``s2`` is the variance a next power-up's wander has, as far as
+    the history knows: the spec's on a block whose sessions agree with it, the measured one once
+    they favour a wander."""
+    v = float(np.median(np.concatenate([a.sigma**2 for a in axes]))) + base
+    lo = spec if spec > 0 else 0.1 * math.sqrt(v)
+    s2 = lo**2 * np.logspace(0.0, 2.0 * math.log10(WANDER_CEILING), points)
+    ll = _restricted_loglik(axes, base, np.concatenate([[spec**2], s2]))
+    ref = float(ll.max())
+    L = np.exp(ll - ref)
+    u = np.log(s2)
+    span = float(u[-1] - u[0])
+    m_beyond = float(np.trapezoid(L[1:], u)) / span  # the beyond component's marginal likelihood
+    s2_beyond = float(np.trapezoid(L[1:] * s2, u)) / span / m_beyond
+    bayes = m_beyond / float(L[0])
+    odds = bayes * (1.0 - at_spec) / at_spec
+    beyond = odds / (1.0 + odds) if math.isfinite(odds) else 1.0
+    return WanderPosterior(beyond, bayes, s2_beyond, (1.0 - beyond) * spec**2 + beyond * s2_beyond)
 
 
 def group_scatter(
-    sessions: Sequence[SessionEntry], kind: str, spec: float, turn_on: float, alpha: float
+    sessions: Sequence[SessionEntry], kind: str, spec: float, turn_on: float, alpha: float, at_spec: float
 ) -> Scatter | None:
     """The scatter test of the module doc on one sensor group; None with no degree of freedom."""
     from scipy.stats import chi2 as chi2_dist  # here, not at import: the CLI starts without scipy
@@ -227,9 +264,12 @@ def group_scatter(
                 break
         measured = math.sqrt(hi)
     n = max(a.y.size for a in axes)
-    expected = posterior_wander(axes, base, spec) if dof >= POSTERIOR_DOF else measured
+    post = wander_posterior(axes, base, spec, at_spec)
     threshold = float(chi2_dist.ppf(1.0 - alpha, dof))
-    return Scatter(kind, n, dof, q, threshold, spec, turn_on, measured, expected, alpha)
+    return Scatter(
+        kind, n, dof, q, threshold, spec, turn_on, measured, math.sqrt(post.s2), alpha, post.beyond,
+        math.sqrt(post.s2_beyond),
+    )
 
 
 def scatters(sessions: Sequence[SessionEntry], spec: WanderSpec, limits: HistoryLimits) -> list[Scatter]:
@@ -241,23 +281,38 @@ def scatters(sessions: Sequence[SessionEntry], spec: WanderSpec, limits: History
             if kind == "f_b"
             else (spec.gyro_bias_instability, limits.gyro_turn_on)
         )
-        sc = group_scatter(sessions, kind, s, on, limits.wander_alpha)
+        sc = group_scatter(sessions, kind, s, on, limits.wander_alpha, limits.at_spec)
         if sc is not None:
             out.append(sc)
     return out
 
 
-def widened(spec: WanderSpec, found: Sequence[Scatter]) -> WanderSpec:
+def mixture_tau(spec: float, tau_spec: float, sc: Scatter) -> float:
+    """The correlation time the fit takes for the mixture's wander ``sc.expected``, s: the one
+    that keeps the mixture's walk intensity ``2 s²/τ`` (what a countdown shorter than τ sees of a
+    Gauss–Markov bias), ``spec`` at ``tau_spec`` with probability ``1 − p_beyond`` and
+    ``expected_beyond`` at :data:`WIDENED_TAU_S` (at most ``tau_spec``) with ``p_beyond``."""
+    tau_w = min(tau_spec, WIDENED_TAU_S)
+    q = (1.0 - sc.p_beyond) * spec**2 / tau_spec + sc.p_beyond * sc.expected_beyond**2 / tau_w
+    return float(min(max(sc.expected**2 / q, tau_w), tau_spec)) if q > 0 else tau_spec
+
+
+def widened(spec: WanderSpec, found: Sequence[Scatter], seen: tuple[str, ...] = ("f_b",)) -> WanderSpec:
     """The specified wander with each group set to the wander its history expects where that is
-    more (:attr:`Scatter.expected`, the posterior mean), with the correlation time
-    :data:`WIDENED_TAU_S`: a block is warned of only when the test is sure, but its sigmas carry
-    what the history knows either way, below the warning's threshold too."""
+    more (:attr:`Scatter.expected`, the mixture's mean), with the correlation time
+    :func:`mixture_tau`: a block is warned of only when the test is sure, but its sigmas carry
+    what the history knows either way, below the warning's threshold too. A group in ``seen``
+    (the accelerometers: a countdown's own data weigh a vertical wander beyond the spec, the
+    fit's grid of Gauss–Markov hypotheses) is widened only where the test says beyond; a
+    gyro wander beyond the spec is not seen in a countdown, so the history's is carried."""
     for sc in found:
+        if sc.kind in seen and not sc.beyond:
+            continue
         if sc.kind == "f_b" and sc.expected > spec.accel_bias_instability:
-            tau = min(spec.accel_bias_tau_s, WIDENED_TAU_S)
+            tau = mixture_tau(spec.accel_bias_instability, spec.accel_bias_tau_s, sc)
             spec = replace(spec, accel_bias_instability=sc.expected, accel_bias_tau_s=tau)
         elif sc.kind == "g_b" and sc.expected > spec.gyro_bias_instability:
-            tau = min(spec.gyro_bias_tau_s, WIDENED_TAU_S)
+            tau = mixture_tau(spec.gyro_bias_instability, spec.gyro_bias_tau_s, sc)
             spec = replace(spec, gyro_bias_instability=sc.expected, gyro_bias_tau_s=tau)
     return spec
 
@@ -268,7 +323,8 @@ class BlockPrior:
 
     Attributes:
         sessions: the trusted earlier sessions it rests on.
-        wander: the specified wander, widened where the history measured more (:func:`widened`).
+        wander: the specified wander, widened where the history measured more (:func:`widened`):
+            what the session's fit carries.
         scatter: the groups' scatter tests.
         gyro: each gyro correction's expected value and 1σ at the session's time (None: fewer
             than ``min_sessions`` sessions observed every gyro axis).
@@ -337,12 +393,12 @@ def block_prior(sessions: Sequence[SessionEntry], now_s: float, spec: WanderSpec
     if len(sessions) < limits.min_sessions:
         return BlockPrior(len(sessions), spec)
     found = tuple(scatters(sessions, spec, limits))
-    w = widened(spec, found)
+    expected = widened(spec, found, seen=())  # a next power-up's wander, as the history knows it
     n = limits.min_sessions
     return BlockPrior(
         len(sessions),
-        w,
+        widened(spec, found),
         found,
-        gyro_prior(sessions, now_s, w, limits.gyro_turn_on, n),
-        accel_prior(sessions, now_s, w, limits.accel_turn_on, n),
+        gyro_prior(sessions, now_s, expected, limits.gyro_turn_on, n),
+        accel_prior(sessions, now_s, expected, limits.accel_turn_on, n),
     )
