@@ -145,7 +145,7 @@ class Scatter:
             f"{self.kind} wanders beyond its spec: {self._unit(self.measured)} (1σ) measured over {self.sessions} "
             f"sessions, {times} (Birge ratio {self.birge:.2f}, χ² {self.chi2:.1f} on {self.dof} dof, false-alarm "
             f"rate {self.alpha:g}); its next sessions' fits carry {self._unit(self.expected)}, the wander its "
-            f"history expects"
+            f"history expects (beyond the spec with probability {self.p_beyond:.2f} on the fleet prior)"
         )
 
     def to_dict(self) -> dict[str, object]:
