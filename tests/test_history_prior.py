@@ -148,14 +148,16 @@ def test_the_profile_keys_are_read_in_si_and_refused_by_name(tmp_path: Path) -> 
     assert prof.history.accel_turn_on == pytest.approx(30 * UG)
     (tmp_path / Path(prof.eds).name).write_bytes(Path(prof.eds).read_bytes())
     text = prof.path.read_text()
+    assert prof.history.at_spec == 0.5  # the shipped profile states the fleet prior's default
     good = text.replace("gyro_prior_deg_h = 10.0", "gyro_prior_deg_h = 0.05").replace(
         "gyro_turn_on_deg_h = 0.2", "gyro_turn_on_deg_h = 0.03"
-    )
+    ).replace("at_spec = 0.5", "at_spec = 0.9")
     (tmp_path / "p.toml").write_text(good)
     p = load_profile(tmp_path / "p.toml")
     assert p.review.gyro_prior == pytest.approx(0.05 * DEG_PER_H)
-    assert p.history.gyro_turn_on == pytest.approx(0.03 * DEG_PER_H)
+    assert p.history.gyro_turn_on == pytest.approx(0.03 * DEG_PER_H) and p.history.at_spec == 0.9
     for old, new, key in (
+        ("at_spec = 0.5", "at_spec = 1.0", "at_spec"),
         ("gyro_prior_deg_h = 10.0", "gyro_prior_deg_h = 0", "gyro_prior_deg_h"),
         ("gyro_turn_on_deg_h = 0.2", "gyro_turn_on_deg_h = -1", "gyro_turn_on_deg_h"),
         ("wander_alpha = 0.05", "wander_alpha = 0.9", "wander_alpha"),
