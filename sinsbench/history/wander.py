@@ -32,7 +32,8 @@ TREND_SPAN_S = 30.0 * DAY_S
 sessions are the block's scatter (turn-on, wander), not its drift; a line through three points a
 day apart would leave one degree of freedom per axis to test the scatter with."""
 WIDENED_TAU_S = 120.0
-"""The correlation time the fit takes for a wander the history measured, s (the spec's if shorter):
+"""The correlation time of the fleet prior's wander beyond the spec, s (the spec's if shorter; the
+fit takes the mixture's, :func:`mixture_tau`):
 the history sees the wander's size at each power-up, not how fast it moves, and a shorter τ makes
 the end value of a 240–300 s countdown less certain, down to about 100 s (below, it averages out
 as white noise). On a block wandering 0.03–0.05 °/h with τ 300 s, the fit's gyro σ/RMS is 1.01
