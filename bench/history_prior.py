@@ -50,9 +50,9 @@ from sinsbench.history.entry import Correction, SessionEntry
 from sinsbench.history.hook import estimate_corrections
 from sinsbench.history.wander import (
     AxisSeries,
-    _pooled_chi2,
     block_prior,
     group_scatter,
+    pooled_chi2,
     wander_posterior,
     widened,
 )
@@ -250,7 +250,7 @@ def power_case(histories: int, alpha: float = 0.05, limits: HistoryLimits = LIMI
             q, bf = [], []
             for _ in range(histories):
                 axes = synthetic_axes(rng, n, factor, sig)
-                q.append(_pooled_chi2(axes, on**2 + spec**2)[0])
+                q.append(pooled_chi2(axes, on**2 + spec**2)[0])
                 bf.append(wander_posterior(axes, on**2, spec, limits.at_spec).bayes)
             stats[factor] = (np.array(q), np.array(bf))
         dof = 3 * (n - 1)

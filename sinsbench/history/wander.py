@@ -169,7 +169,9 @@ class Scatter:
         }
 
 
-def _pooled_chi2(axes: Sequence[AxisSeries], extra_var: float) -> tuple[float, int]:
+def pooled_chi2(axes: Sequence[AxisSeries], extra_var: float) -> tuple[float, int]:
+    """Σ r² / (σ_i² + ``extra_var``) over the axes' residuals about their weighted fits, and the
+    degrees of freedom those leave (the review's test statistic)."""
     q, dof = 0.0, 0
     for a in axes:
         _, _, qa, da = a.fit(extra_var)
@@ -250,17 +252,17 @@ def group_scatter(
     if not axes:
         return None
     base = turn_on**2
-    q, dof = _pooled_chi2(axes, base + spec**2)
+    q, dof = pooled_chi2(axes, base + spec**2)
     if dof < 1:
         return None
     measured = 0.0
-    if _pooled_chi2(axes, base)[0] > dof:  # Paule–Mandel: χ²(s²) falls with s²; bisect on it
+    if pooled_chi2(axes, base)[0] > dof:  # Paule–Mandel: χ²(s²) falls with s²; bisect on it
         lo, hi = 0.0, max(float(max(np.var(a.y) for a in axes)) * 4.0, 1e-30)
-        while _pooled_chi2(axes, base + hi)[0] > dof:
+        while pooled_chi2(axes, base + hi)[0] > dof:
             hi *= 4.0
         for _ in range(200):
             mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if _pooled_chi2(axes, base + mid)[0] > dof else (lo, mid)
+            lo, hi = (mid, hi) if pooled_chi2(axes, base + mid)[0] > dof else (lo, mid)
             if hi - lo <= 1e-6 * hi:
                 break
         measured = math.sqrt(hi)
@@ -268,8 +270,18 @@ def group_scatter(
     post = wander_posterior(axes, base, spec, at_spec)
     threshold = float(chi2_dist.ppf(1.0 - alpha, dof))
     return Scatter(
-        kind, n, dof, q, threshold, spec, turn_on, measured, math.sqrt(post.s2), alpha, post.beyond,
-        math.sqrt(post.s2_beyond),
+        kind=kind,
+        sessions=n,
+        dof=dof,
+        chi2=q,
+        threshold=threshold,
+        spec=spec,
+        turn_on=turn_on,
+        measured=measured,
+        expected=math.sqrt(post.s2),
+        alpha=alpha,
+        p_beyond=post.beyond,
+        expected_beyond=math.sqrt(post.s2_beyond),
     )
 
 
