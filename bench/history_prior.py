@@ -1,16 +1,19 @@
 """The block's history as a prior: seeded blocks, each over a few sessions (power-ups) of one lab
 set, their estimates kept in a history and the last session run with what the history knows.
 
-    python -m bench.history_prior [--blocks 24] [--sessions 4] [--case wander quiet gyrocompass short]
-        [--widen posterior]
+    python -m bench.history_prior [--blocks 24] [--sessions 4]
+        [--case wander quiet gyrocompass short power] [--widen posterior] [--at-spec 0.5]
+        [--histories 2000]
 
 * ``wander``: a block whose gyro bias wanders 3–5 × the profile's spec (Gauss–Markov 0.03–0.05 °/h,
   τ 300 s; the spec 0.01 °/h, τ 600 s), quiet's site and drift, ARW 0.005 °/√h, turn-on 0.02 °/h.
   Per session index: the share of blocks whose review warns of a wander beyond the spec (the
   history's test over the sessions before it and this one) at α = 0.01 and 0.05, and the gyro
   σ/RMS and worst |z| of that session's estimate, run with the profile's spec or, from the
-  fourth, the history's widened one (``--widen``: its posterior mean, as the code does, or the
-  point estimate).
+  fourth, the history's widened one (``--widen``: the fleet mixture's mean, as the code does, its
+  prior's share at the spec ``--at-spec``, or the point estimate); the review's test's mean
+  χ²/dof, the Neyman–Pearson bound on its power at that variance ratio, and the mixture's median
+  probability beyond the spec.
 * ``quiet``: the same on blocks wandering at the spec (0.01 °/h): the false-warning rate.
 * ``gyrocompass``: a block of the same grade wandering at its spec, three surveyed sessions in
   its history, the fourth gyrocompassed at 45° latitude with the history's gyro prior: the
@@ -22,7 +25,11 @@ set, their estimates kept in a history and the last session run with what the hi
   30 s on the prior when its biases jumped (:data:`JUMP_G`, :data:`JUMP_F`): per correction the
   RMS against the paper estimator's on the same 3 × 60 s records (the issue's yardstick) and the
   batch fit's, σ/RMS, and how often each group's prior was dropped.
+* ``power``: the review's χ² on ``--histories`` synthetic histories per cell (no fit: each
+  session at its true σ) of 4–6 sessions at 1, 3 and 5 × the spec, against the fleet mixture's
+  Bayes factor at the same false-warning rate and the Neyman–Pearson bound.
 
+Every σ/RMS and share carries its 68 % interval.
 The truth is the simulator's at the end of each record (``truth_end``). The history is the
 real :class:`~sinsbench.history.entry.SessionEntry` values a store keeps, a day apart."""
 
