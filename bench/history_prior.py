@@ -2,7 +2,7 @@
 set, their estimates kept in a history and the last session run with what the history knows.
 
     python -m bench.history_prior [--blocks 24] [--sessions 4]
-        [--case wander quiet gyrocompass short power] [--widen posterior] [--at-spec 0.5]
+        [--case wander quiet gyrocompass short power] [--wander 0.03 0.05] [--widen posterior] [--at-spec 0.5]
         [--histories 2000]
 
 * ``wander``: a block whose gyro bias wanders 3–5 × the profile's spec (Gauss–Markov 0.03–0.05 °/h,
@@ -400,6 +400,10 @@ def main() -> None:
         choices=("posterior", "point"),
         help="the wander a session is fitted with: the history's posterior mean (the code's) or its point estimate",
     )
+    ap.add_argument(
+        "--wander", type=float, nargs=2, default=(0.03, 0.05), metavar=("LO", "HI"),
+        help="the wander case's gyro wander range, °/h (τ 300 s), spread over the blocks",
+    )
     ap.add_argument("--short-wander", type=float, default=0.01, help="the short case's gyro wander, °/h (τ 300 s)")
     ap.add_argument(
         "--at-spec", type=float, default=LIMITS.at_spec, help="the fleet prior's share of blocks at their wander spec"
@@ -411,8 +415,9 @@ def main() -> None:
     head = ["session", "warned α 0.01", "warned α 0.05", "g σ/RMS", "worst |z|", "wander fitted (°/h)",
             "mean χ²/dof", "power bound α 0.05", "P(beyond) median"]  # fmt: skip
     if "wander" in a.case:
-        print(f"gyro wander 3–5 × the spec, {a.blocks} blocks × {a.sessions} sessions, widened by its {a.widen}")
-        print(table(head, wander_case(a.blocks, a.sessions, widen=a.widen, limits=lim)))
+        lo, hi = a.wander
+        print(f"gyro wander {lo:g}–{hi:g} °/h, {a.blocks} blocks × {a.sessions} sessions, widened by its {a.widen}")
+        print(table(head, wander_case(a.blocks, a.sessions, lo, hi, widen=a.widen, limits=lim)))
     if "quiet" in a.case:
         print(f"gyro wander at the spec, {a.blocks} blocks × {a.sessions} sessions, widened by its {a.widen}")
         print(table(head, wander_case(a.blocks, a.sessions, 0.01, 0.01, 75000, a.widen, lim)))
