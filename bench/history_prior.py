@@ -12,8 +12,9 @@ set, their estimates kept in a history and the last session run with what the hi
   σ/RMS and worst |z| of that session's estimate, run with the profile's spec or, from the
   fourth, the history's widened one (``--widen``: the fleet mixture's mean, as the code does, its
   prior's share at the spec ``--at-spec``, or the point estimate); the review's test's mean
-  χ²/dof, the Neyman–Pearson bound on its power at that variance ratio, and the mixture's median
-  probability beyond the spec.
+  χ²/dof, the power the χ² would have were its statistic that ratio times a χ²_ν (the
+  Neyman–Pearson bound of ``power``'s Gaussian model, at that variance ratio), and the mixture's
+  median probability beyond the spec.
 * ``quiet``: the same on blocks wandering at the spec (0.01 °/h): the false-warning rate.
 * ``gyrocompass``: a block of the same grade wandering at its spec, three surveyed sessions in
   its history, the fourth gyrocompassed at 45° latitude with the history's gyro prior: the
@@ -413,7 +414,7 @@ def main() -> None:
     lim = replace(LIMITS, at_spec=a.at_spec)
     t = time.process_time()
     head = ["session", "warned α 0.01", "warned α 0.05", "g σ/RMS", "worst |z|", "wander fitted (°/h)",
-            "mean χ²/dof", "power bound α 0.05", "P(beyond) median"]  # fmt: skip
+            "mean χ²/dof", "Gaussian power at it", "P(beyond) median"]  # fmt: skip
     if "wander" in a.case:
         lo, hi = a.wander
         print(f"gyro wander {lo:g}–{hi:g} °/h, {a.blocks} blocks × {a.sessions} sessions, widened by its {a.widen}")
