@@ -101,13 +101,14 @@ def test_sessions_within_a_day_are_scatter_not_a_trend() -> None:
 
 
 def test_the_prior_widens_the_wander_and_knows_the_gyros() -> None:
-    """The widened spec is the wander the history expects (its posterior mean; never below the
-    spec); the gyro prior's mean is the sessions' and its 1σ at least the turn-on and the wander."""
+    """The widened spec is the wander the history expects (the fleet mixture's mean; never below
+    the spec), at a correlation time between the beyond component's and the spec's; the gyro
+    prior's mean is the sessions' and its 1σ at least the turn-on and the wander."""
     past = entries(2, 6, 0.04 * DEG_PER_H, spacing_s=600.0)
     p = block_prior(past, T0 + DAY_S, SPEC, LIMITS)
     sc = gyro_scatter(past)
     assert p.wander.gyro_bias_instability == pytest.approx(max(sc.expected, SPEC.gyro_bias_instability))
-    assert p.wander.gyro_bias_tau_s == WIDENED_TAU_S
+    assert WIDENED_TAU_S <= p.wander.gyro_bias_tau_s <= SPEC.gyro_bias_tau_s
     assert p.wander.accel_bias_instability >= SPEC.accel_bias_instability
     assert p.gyro is not None
     g = np.array([[c.value for c in e.corrections if c.kind == "g_b"] for e in past])
@@ -147,14 +148,16 @@ def test_the_profile_keys_are_read_in_si_and_refused_by_name(tmp_path: Path) -> 
     assert prof.history.accel_turn_on == pytest.approx(30 * UG)
     (tmp_path / Path(prof.eds).name).write_bytes(Path(prof.eds).read_bytes())
     text = prof.path.read_text()
+    assert prof.history.at_spec == 0.5  # the shipped profile states the fleet prior's default
     good = text.replace("gyro_prior_deg_h = 10.0", "gyro_prior_deg_h = 0.05").replace(
         "gyro_turn_on_deg_h = 0.2", "gyro_turn_on_deg_h = 0.03"
-    )
+    ).replace("at_spec = 0.5", "at_spec = 0.9")
     (tmp_path / "p.toml").write_text(good)
     p = load_profile(tmp_path / "p.toml")
     assert p.review.gyro_prior == pytest.approx(0.05 * DEG_PER_H)
-    assert p.history.gyro_turn_on == pytest.approx(0.03 * DEG_PER_H)
+    assert p.history.gyro_turn_on == pytest.approx(0.03 * DEG_PER_H) and p.history.at_spec == 0.9
     for old, new, key in (
+        ("at_spec = 0.5", "at_spec = 1.0", "at_spec"),
         ("gyro_prior_deg_h = 10.0", "gyro_prior_deg_h = 0", "gyro_prior_deg_h"),
         ("gyro_turn_on_deg_h = 0.2", "gyro_turn_on_deg_h = -1", "gyro_turn_on_deg_h"),
         ("wander_alpha = 0.05", "wander_alpha = 0.9", "wander_alpha"),
