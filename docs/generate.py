@@ -162,7 +162,7 @@ NOTES = {
     "stages": "per stage: its window, the cumulative estimate (the paper estimator's `tv` fits; null for batch)",
     "review": "the go/no-go: `go`, its reasons and warnings, the limits applied",
     "written": "what the write-back did: verified, rolled back, what the block holds (0x2300 values and the named set)",
-    "capture": "the raw capture's file and format",
+    "capture": "the raw capture's file and format; `error`, only when the capture failed mid-session (what stopped it)",
     "temperature": "°C: mean over the data used, at the end, the lab's, the distance from it, the rate",
     "temperature_c": "the mean temperature, °C (the fleet history's key)",
     "noise": "the noise gate: N per axis (SI), the table of VRW/ARW against the spec, the stage-to-stage χ² test",
