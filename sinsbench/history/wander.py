@@ -315,11 +315,12 @@ def widened(spec: WanderSpec, found: Sequence[Scatter], seen: tuple[str, ...] = 
     more (:attr:`Scatter.expected`, the mixture's mean), with the correlation time
     :func:`mixture_tau`: a block is warned of only when the test is sure, but its sigmas carry
     what the history knows either way, below the warning's threshold too. A group in ``seen``
-    (the accelerometers: a countdown's own data weigh a vertical wander beyond the spec, the
-    fit's grid of Gauss–Markov hypotheses) is widened only where the test says beyond; a
+    (the accelerometers) keeps its spec: a countdown's own data weigh a vertical wander beyond
+    it (the fit's grid of Gauss–Markov hypotheses), and a scatter between power-ups beyond the
+    spec may as well be a turn-on beyond its stated repeatability, which no countdown sees; a
     gyro wander beyond the spec is not seen in a countdown, so the history's is carried."""
     for sc in found:
-        if sc.kind in seen and not sc.beyond:
+        if sc.kind in seen:
             continue
         if sc.kind == "f_b" and sc.expected > spec.accel_bias_instability:
             tau = mixture_tau(spec.accel_bias_instability, spec.accel_bias_tau_s, sc)
