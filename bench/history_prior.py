@@ -2,7 +2,8 @@
 set, their estimates kept in a history and the last session run with what the history knows.
 
     python -m bench.history_prior [--blocks 24] [--sessions 4]
-        [--case wander quiet gyrocompass short power] [--wander 0.03 0.05] [--widen posterior] [--at-spec 0.5]
+        [--case wander quiet gyrocompass short power] [--first-block 0] [--per-block]
+        [--wander 0.03 0.05] [--widen posterior] [--at-spec 0.5]
         [--histories 2000]
 
 * ``wander``: a block whose gyro bias wanders 3–5 × the profile's spec (Gauss–Markov 0.03–0.05 °/h,
@@ -25,7 +26,9 @@ set, their estimates kept in a history and the last session run with what the hi
   of data alone, by 30 s alone and by 30 s on the history's prior (``--prior history``), and by
   30 s on the prior when its biases jumped (:data:`JUMP_G`, :data:`JUMP_F`): per correction the
   RMS against the paper estimator's on the same 3 × 60 s records (the issue's yardstick) and the
-  batch fit's, σ/RMS, and how often each group's prior was dropped.
+  batch fit's, σ/RMS, and how often each group's prior was dropped; ``--per-block`` adds per block
+  the accelerometer floor the fits were handed, the history's accelerometer test and mixture,
+  and the f_up error and σ (``--first-block``: a subset by its seeds).
 * ``power``: the review's χ² on ``--histories`` synthetic histories per cell (no fit: each
   session at its true σ) of 4–6 sessions at 1, 3 and 5 × the spec, against the fleet mixture's
   Bayes factor at the same false-warning rate and the Neyman–Pearson bound.
@@ -58,6 +61,7 @@ from sinsbench.history.entry import Correction, SessionEntry
 from sinsbench.history.hook import estimate_corrections
 from sinsbench.history.wander import (
     AxisSeries,
+    BlockPrior,
     block_prior,
     group_scatter,
     pooled_chi2,
@@ -328,20 +332,48 @@ def jumped(spec: BlockSpec) -> BlockSpec:
     return replace(spec, true=replace(t, accel=acc, gyro=gyr))
 
 
+def block_row(b: int, prior: BlockPrior, runs: dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]]) -> list[str]:
+    """One block of ``short`` as ``--per-block`` prints it: the accelerometer floor its fits were
+    handed (µg, τ s), the history's accelerometer test (verdict, χ²/dof, the fleet mixture's Bayes
+    factor and P(beyond), the wander it expects, µg), the prior's f_up 1σ (µg), and the f_up error
+    and 1σ (µg) of the batch fit's 3 × 60 s and of 30 s on the prior (``runs``: errors, sigmas)."""
+    sc = next((s for s in prior.scatter if s.kind == "f_b"), None)
+    w = prior.wander
+    ug = 9.80665e-6
+    test = ["—"] * 5
+    if sc is not None:
+        at = LIMITS.at_spec
+        bayes = sc.p_beyond / (1.0 - sc.p_beyond) * at / (1.0 - at) if sc.p_beyond < 1.0 else math.inf
+        test = [
+            "beyond" if sc.beyond else "within", f"{sc.chi2:.2f}/{sc.dof}", f"{bayes:.2f}",
+            f"{sc.p_beyond:.2f}", f"{sc.expected / ug:.1f}",
+        ]  # fmt: skip
+    prior_up = f"{prior.accel.sigma_b[0] / ug:.1f}" if prior.accel is not None else "—"
+    cells = [f"{runs[k][i][0] / ug:.2f}" for k in ("long", "short") for i in (0, 1)]
+    return [str(b), f"{w.accel_bias_instability / ug:.1f} @ {w.accel_bias_tau_s:.0f}", *test, prior_up, *cells]
+
+
 def short_case(
-    blocks: int, sessions: int, wander_deg_h: float = 0.01, limits: HistoryLimits = LIMITS
+    blocks: int,
+    sessions: int,
+    wander_deg_h: float = 0.01,
+    limits: HistoryLimits = LIMITS,
+    first: int = 0,
+    per_block: list[list[str]] | None = None,
 ) -> tuple[list[list[str]], list[list[str]]]:
     """Per block ``sessions`` 3 × 60 s sessions in the history (its gyros wandering
     ``wander_deg_h``, τ 300 s; the spec's 0.01 °/h by default); then the same
     power-up's truth met by a 3 × 60 s data-alone session, a 30 s one alone, a 30 s one on the
     history's prior, and 30 s on the prior of the block whose biases jumped. Returns the table
-    per correction (the prior's RMS and σ/RMS over the sessions that kept it) and the fallback's."""
+    per correction (the prior's RMS and σ/RMS over the sessions that kept it) and the fallback's.
+    Blocks ``first`` to ``first + blocks − 1`` (their seeds); ``per_block``: a list to append
+    :func:`block_row` to (f_up, with the up along body X)."""
     unit = np.array([9.80665e-6, DEG_PER_H, DEG_PER_H, DEG_PER_H])
     err: dict[str, list[NDArray[np.float64]]] = {"long": [], "paper": [], "short": [], "alone": [], "jump": []}
     sig: dict[str, list[NDArray[np.float64]]] = {k: [] for k in err}
     kept: list[NDArray[np.bool_]] = []
     drops = {"short": np.zeros(2), "jump": np.zeros(2)}
-    for b in range(blocks):
+    for b in range(first, first + blocks):
         spec = block_spec(wander_deg_h)
         past = [entry(run_session(spec, 90000 + 100 * b + k, SPEC)[0], k, f"S{b}") for k in range(sessions)]
         prior = block_prior(past, T0 + sessions * DAY, SPEC, limits)
@@ -365,6 +397,8 @@ def short_case(
                 drops[k] += d
                 if k == "short":
                     kept.append(~d[[0, 1, 1, 1]])
+        if per_block is not None:
+            per_block.append(block_row(b, prior, {k: (err[k][-1], sig[k][-1]) for k in ("long", "short")}))
     K = np.array(kept)
     E = {k: np.array(v) for k, v in err.items()}
     S = {k: np.array(v) for k, v in sig.items()}
@@ -409,6 +443,8 @@ def main() -> None:
     ap.add_argument(
         "--at-spec", type=float, default=LIMITS.at_spec, help="the fleet prior's share of blocks at their wander spec"
     )
+    ap.add_argument("--first-block", type=int, default=0, help="the short case's first block (its seeds)")
+    ap.add_argument("--per-block", action="store_true", help="the short case's f_up per block")
     ap.add_argument("--histories", type=int, default=2000, help="synthetic histories per cell of --case power")
     a = ap.parse_args()
     lim = replace(LIMITS, at_spec=a.at_spec)
@@ -438,7 +474,13 @@ def main() -> None:
         head = ["correction", "RMS paper 3×60 s", "RMS batch 3×60 s", "RMS 30 s alone", "RMS 30 s prior kept",
                 "ratio to paper", "ratio to batch", "σ/RMS", "σ/RMS paper", "σ/RMS batch 3×60 s", "RMS 30 s all",
                 "σ/RMS jumped"]  # fmt: skip
-        rows, fall = short_case(a.blocks, a.sessions, a.short_wander, lim)
+        each: list[list[str]] | None = [] if a.per_block else None
+        rows, fall = short_case(a.blocks, a.sessions, a.short_wander, lim, a.first_block, each)
+        if each is not None:
+            head_b = ["block", "f floor (µg @ τ s)", "f test", "χ²/dof", "Bayes factor", "P(beyond)",
+                      "wander expected (µg)", "prior f_up σ (µg)", "3×60 s err", "3×60 s σ", "30 s prior err",
+                      "30 s prior σ"]  # fmt: skip
+            print(table(head_b, each))
         print(table(head, rows))
         print(table(["group", "prior dropped (at its spec)", "prior dropped (jumped)"], fall))
     print(f"CPU {time.process_time() - t:.0f} s")
