@@ -179,7 +179,7 @@ def wander_case(
 ) -> list[list[str]]:
     """Per session index over ``blocks`` blocks wandering ``lo``–``hi`` °/h (τ 300 s): the share
     warned at α = 0.01 and at α = 0.05, the gyro σ/RMS and worst |z|, and the median wander the
-    next session was fitted with (°/h). ``widen``: ``posterior`` (the posterior mean the code
+    next session was fitted with (°/h). ``widen``: ``posterior`` (the fleet mixture's mean the code
     uses) or ``point`` (the Paule–Mandel point estimate it replaced)."""
     from scipy.stats import chi2
 
@@ -199,7 +199,13 @@ def wander_case(
             prior = block_prior(past, now, SPEC, limits)
             w = prior.wander
             if widen == "point":
-                w = widened(SPEC, [replace(sc, expected=sc.measured) for sc in prior.scatter])
+                w = widened(
+                    SPEC,
+                    [
+                        replace(sc, expected=sc.measured, expected_beyond=sc.measured, p_beyond=1.0)
+                        for sc in prior.scatter
+                    ],
+                )
             fitted[k].append(w.gyro_bias_instability / DEG_PER_H)
             est, rec = run_session(spec, seed0 + 100 * b + k, w)
             new = estimate_corrections(est)
@@ -399,10 +405,14 @@ def main() -> None:
         "--widen",
         default="posterior",
         choices=("posterior", "point"),
-        help="the wander a session is fitted with: the history's posterior mean (the code's) or its point estimate",
+        help="the wander a session is fitted with: the fleet mixture's mean (the code's) or the point estimate",
     )
     ap.add_argument(
-        "--wander", type=float, nargs=2, default=(0.03, 0.05), metavar=("LO", "HI"),
+        "--wander",
+        type=float,
+        nargs=2,
+        default=(0.03, 0.05),
+        metavar=("LO", "HI"),
         help="the wander case's gyro wander range, °/h (τ 300 s), spread over the blocks",
     )
     ap.add_argument("--short-wander", type=float, default=0.01, help="the short case's gyro wander, °/h (τ 300 s)")

@@ -163,3 +163,18 @@ def test_the_widened_wander_is_the_mixture_mean_and_at_least_the_spec() -> None:
     assert p.wander.gyro_bias_tau_s == pytest.approx(tau) and WIDENED_TAU_S <= tau <= SPEC.gyro_bias_tau_s
     assert not f.beyond and p.wander.accel_bias_instability == SPEC.accel_bias_instability
     assert g.to_dict()["expected_si"] == g.expected and g.to_dict()["p_beyond"] == g.p_beyond
+
+
+@pytest.mark.parametrize("factor, n", [(50.0, 8), (100.0, 6), (100.0, 10)])
+def test_a_block_far_beyond_its_spec_is_carried_at_what_its_scatter_shows(factor: float, n: int) -> None:
+    """A damaged block wandering 50–100 × its spec (beyond the fleet prior's ceiling of 30 ×):
+    the spec's likelihood underflows, and the posterior must still say beyond (no division by
+    zero), and hand the next power-up a wander at least about the one its scatter measures, never
+    the ceiling's (20 blocks each)."""
+    for s in range(20):
+        past = entries(9100 + s, n, factor * SPEC.gyro_bias_instability)
+        sc = next(x for x in scatters(past, SPEC, LIMITS) if x.kind == "g_b")
+        assert sc.p_beyond == pytest.approx(1.0) and math.isfinite(sc.expected)
+        assert sc.measured > WANDER_CEILING * SPEC.gyro_bias_instability  # beyond the prior's ceiling
+        assert sc.expected >= 0.9 * sc.measured
+        assert block_prior(past, T0 + n * 86400.0, SPEC, LIMITS).wander.gyro_bias_instability >= 0.9 * sc.measured

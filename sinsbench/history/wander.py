@@ -42,8 +42,8 @@ with 120 s, 0.94 with 200 s, 0.87 with the true 300 s and 0.78 with the spec's 6
 
 WANDER_CEILING = 30.0
 """The most a block may wander, as a multiple of its spec: the fleet prior's wandering blocks are
-spread log-uniformly in ``s`` from the spec up to this (a block wandering more is damaged, and its
-sessions' scatter shows it to any prior)."""
+spread log-uniformly in ``s`` from the spec up to this (a block wandering more is damaged: its
+sessions' scatter shows it to any prior, and :func:`wander_posterior` raises the ceiling to it)."""
 
 
 @dataclass(frozen=True)
@@ -214,31 +214,36 @@ class WanderPosterior:
 
 
 def wander_posterior(
-    axes: Sequence[AxisSeries], base: float, spec: float, at_spec: float, points: int = 241
+    axes: Sequence[AxisSeries], base: float, spec: float, at_spec: float, points: int = 241, measured: float = 0.0
 ) -> WanderPosterior:
     """The posterior of the excess variance ``s²`` of the residuals of ``axes`` about their trends
     (beside the sessions' σ_i² and ``base``, the turn-on variance) under a fleet prior: a block is
     at its specified wander ``spec`` with probability ``at_spec``; else it wanders beyond it, ``s``
     log-uniform from ``spec`` to :data:`WANDER_CEILING` × ``spec`` (with no spec, ``s = 0`` or
     log-uniform from a tenth of the median √(σ_i² + base), a wander the sessions cannot see, up
-    to the ceiling's multiple of that). The likelihood is the restricted one
+    to the ceiling's multiple of that; the ceiling rises to three times ``measured``, the wander the
+    sessions' scatter shows, where that is more). The likelihood is the restricted one
     (:func:`_restricted_loglik`), the beyond component integrated on ``points`` values even in
     ``ln s``. The mixture's mean ``s2`` is the variance a next power-up's wander has, as far as
     the history knows: the spec's on a block whose sessions agree with it, the measured one once
     they favour a wander."""
     v = float(np.median(np.concatenate([a.sigma**2 for a in axes]))) + base
     lo = spec if spec > 0 else 0.1 * math.sqrt(v)
-    s2 = lo**2 * np.logspace(0.0, 2.0 * math.log10(WANDER_CEILING), points)
+    top = max(WANDER_CEILING * lo, 3.0 * measured)  # a block shown to wander more is carried at what it shows
+    s2 = lo**2 * np.logspace(0.0, 2.0 * math.log10(top / lo), points)
     ll = _restricted_loglik(axes, base, np.concatenate([[spec**2], s2]))
     ref = float(ll.max())
     L = np.exp(ll - ref)
     u = np.log(s2)
     span = float(u[-1] - u[0])
-    m_beyond = float(np.trapezoid(L[1:], u)) / span  # the beyond component's marginal likelihood
+    m_beyond = float(np.trapezoid(L[1:], u)) / span  # the beyond component's marginal likelihood (× e^-ref)
+    if m_beyond <= 0.0:  # the spec's likelihood beyond every wander's by more than a float holds
+        return WanderPosterior(0.0, 0.0, lo**2, spec**2)
     s2_beyond = float(np.trapezoid(L[1:] * s2, u)) / span / m_beyond
-    bayes = m_beyond / float(L[0])
-    odds = bayes * (1.0 - at_spec) / at_spec
-    beyond = odds / (1.0 + odds) if math.isfinite(odds) else 1.0
+    # in logs: the spec's likelihood L[0] underflows to 0 on a block far beyond its spec
+    log_odds = math.log(m_beyond) + ref - float(ll[0]) + math.log((1.0 - at_spec) / at_spec)
+    beyond = 1.0 / (1.0 + math.exp(-log_odds)) if log_odds > -700.0 else 0.0
+    bayes = math.exp(log_odds) * at_spec / (1.0 - at_spec) if log_odds < 700.0 else math.inf
     return WanderPosterior(beyond, bayes, s2_beyond, (1.0 - beyond) * spec**2 + beyond * s2_beyond)
 
 
@@ -267,7 +272,7 @@ def group_scatter(
                 break
         measured = math.sqrt(hi)
     n = max(a.y.size for a in axes)
-    post = wander_posterior(axes, base, spec, at_spec)
+    post = wander_posterior(axes, base, spec, at_spec, measured=measured)
     threshold = float(chi2_dist.ppf(1.0 - alpha, dof))
     return Scatter(
         kind=kind,
@@ -307,7 +312,7 @@ def mixture_tau(spec: float, tau_spec: float, sc: Scatter) -> float:
     ``expected_beyond`` at :data:`WIDENED_TAU_S` (at most ``tau_spec``) with ``p_beyond``."""
     tau_w = min(tau_spec, WIDENED_TAU_S)
     q = (1.0 - sc.p_beyond) * spec**2 / tau_spec + sc.p_beyond * sc.expected_beyond**2 / tau_w
-    return float(min(max(sc.expected**2 / q, tau_w), tau_spec)) if q > 0 else tau_spec
+    return float(sc.expected**2 / q) if q > 0 else tau_spec  # between tau_w and tau_spec: a weighted mean
 
 
 def widened(spec: WanderSpec, found: Sequence[Scatter], seen: tuple[str, ...] = ("f_b",)) -> WanderSpec:
