@@ -449,6 +449,8 @@ RUN_FIRST = (
     "test_history_store.py",  # one-worker groups (xdist_group): a group scheduled last runs alone
     "test_history_session.py",
     "test_replay_verify.py",
+    "test_short_countdown_yardstick.py",  # a group: its blocks' sessions fitted once, on one worker
+    "test_console_piped.py",
     "test_can_captures.py",
     "test_signals.py",  # real-time sessions in their own processes
     "test_accept_offline.py",

@@ -68,6 +68,9 @@ class Piped:
         return self.lines[start : end + 1]
 
 
+pytestmark = pytest.mark.xdist_group("console-piped")  # one worker runs the module's demo once
+
+
 @pytest.fixture(scope="module")
 def piped(tmp_path_factory: pytest.TempPathFactory) -> Piped:
     return Piped(tmp_path_factory.mktemp("piped") / "rec")

@@ -28,6 +28,8 @@ from sinsbench.history.wander import block_prior
 
 BLOCKS = 4
 
+pytestmark = pytest.mark.xdist_group("short-countdown-yardstick")  # one worker fits the module's blocks once
+
 
 @pytest.fixture(scope="module")
 def met() -> dict[str, np.ndarray]:
